@@ -1,0 +1,140 @@
+"""The `hpsctl` command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+from . import __version__
+from .config import load_config
+from .errors import HpsctlError
+from .log import free_path
+from .sim.scenarios import DESCRIPTIONS
+
+app = typer.Typer(
+    name="hpsctl",
+    help="Ground station for an autonomous submarine roll controller.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+err_console = Console(stderr=True, highlight=False)
+out_console = Console(highlight=False)
+
+
+class LinkKind(str, Enum):
+    sim = "sim"
+    serial = "serial"
+    udp = "udp"
+    ble = "ble"
+
+
+class ControllerKind(str, Enum):
+    cascade = "cascade"
+    thesis = "thesis"
+
+
+Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"hpsctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    pass
+
+
+@app.command()
+def run(
+    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (see configs/).")] = None,
+    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
+    duration: Annotated[Optional[float], typer.Option(
+        min=0.01, max=1e7, help="Seconds to run (default: until Ctrl-C).")] = None,
+    rate: Annotated[Optional[float], typer.Option(
+        min=1, max=2000, help="Control loop rate in Hz (default: config).")] = None,
+    log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
+    no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
+    fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
+    controller: Annotated[Optional[ControllerKind], typer.Option(help="Override control.controller.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
+) -> None:
+    """Run the closed loop: estimate roll, control the fins, log everything."""
+    from .run import RunOptions, default_log_path, execute
+
+    overrides = list(set_ or [])
+    if rate is not None:
+        overrides.append(f"loop.rate_hz={rate}")
+    if controller is not None:
+        overrides.append(f"control.controller='{controller.value}'")
+    cfg = load_config(config, overrides)
+    kind = link.value if link else "sim"
+    if link is None and not json_:
+        err_console.print("no --link given: using the simulated board (--link sim)")
+    if fast and kind != "sim":
+        raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
+    if fast and duration is None:
+        raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
+    log_path = None if no_log else (free_path(log) if log else default_log_path())
+    if log is not None and log_path != log and not json_:
+        err_console.print(f"{log} exists: writing {log_path} instead")
+    opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
+                      log_path, fast, seed, open_loop, not no_dashboard, json_)
+    summary = execute(opts, err_console, out_console)
+    if json_:
+        print(json.dumps(summary, sort_keys=True))
+
+
+try:  # typer < 0.25 raises click's own exceptions; newer ones vendor click
+    import click
+
+    _USAGE_ERRORS: tuple[type[Exception], ...] = (typer.TyperException, click.ClickException)
+    _ABORTS: tuple[type[BaseException], ...] = (typer.Abort, click.exceptions.Abort)
+except ImportError:  # pragma: no cover - depends on the installed typer
+    _USAGE_ERRORS = (typer.TyperException,)
+    _ABORTS = (typer.Abort,)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: every failure the user can fix is one line and a non-zero exit."""
+    command = typer.main.get_command(app)
+    try:
+        code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+    except HpsctlError as e:
+        print(f"hpsctl: error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except _USAGE_ERRORS as e:
+        ctx = getattr(e, "ctx", None)
+        if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help(), file=sys.stderr)
+            sys.exit(2)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        message = e.format_message() if hasattr(e, "format_message") else str(e)
+        print(f"hpsctl: error: {message}{hint}", file=sys.stderr)
+        sys.exit(getattr(e, "exit_code", 2))
+    except _ABORTS:
+        print("hpsctl: aborted", file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        print("hpsctl: interrupted", file=sys.stderr)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -1,0 +1,59 @@
+"""Clocks for the control loop: the wall clock, and a simulated one for --fast."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Seconds since the clock started."""
+
+    def sleep_until(self, t: float) -> None:
+        """Return at (not before) time t."""
+
+
+class WallClock:
+    """perf_counter time; sleeps to an absolute deadline, then spins the last stretch.
+
+    time.sleep alone wakes 50-100 us late on Linux (timer slack) and asyncio
+    rounds timeouts up to whole milliseconds; spinning the final `spin_s`
+    lands within a microsecond at the cost of a little CPU.
+    """
+
+    def __init__(self, spin_s: float = 0.0015) -> None:
+        self._t0 = time.perf_counter()
+        self.spin_s = spin_s
+
+    def now(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def sleep_until(self, t: float) -> None:
+        target = self._t0 + t
+        coarse = target - self.spin_s - time.perf_counter()
+        if coarse > 0:
+            time.sleep(coarse)
+        while time.perf_counter() < target:
+            pass
+
+
+class SimClock:
+    """Simulated time that jumps to each deadline, advancing whatever listens to it."""
+
+    def __init__(self) -> None:
+        self._t = 0.0
+        self._listeners: list[Callable[[float], None]] = []
+
+    def on_advance(self, listener: Callable[[float], None]) -> None:
+        self._listeners.append(listener)
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep_until(self, t: float) -> None:
+        if t > self._t:
+            self._t = t
+        for listener in self._listeners:
+            listener(self._t)

@@ -1,0 +1,326 @@
+"""The TOML configuration: dataclasses validated once, at load.
+
+Every field carries its unit, range and meaning in its metadata; the loader
+walks the dataclasses, so an unknown key or a value out of range is reported
+as one line naming the file, the key, the value and what is allowed.
+The defaults are the Underdawg's (`configs/underdawg.toml` states them with
+their sources; a test keeps the two equal).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import HpsctlError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+def num(default: float, lo: float | None = None, hi: float | None = None, unit: str = "",
+        doc: str = "") -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "unit": unit, "doc": doc})
+
+
+def vec(default: tuple[float, float, float], unit: str = "", doc: str = "",
+        lo: float | None = None, hi: float | None = None) -> Any:
+    return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi})
+
+
+def choice(default: str, options: tuple[str, ...], doc: str = "") -> Any:
+    return field(default=default, metadata={"options": options, "doc": doc})
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    name: str = field(default="underdawg", metadata={"doc": "label shown in logs"})
+    mass_kg: float = num(181.44, 0.1, 5000, "kg", "thesis table 2.1")
+    metacentric_height_m: float = num(0.0366, 0.0001, 2.0, "m",
+                                      "z_CB - z_CG, thesis table 2.2")
+    roll_inertia_kg_m2: float = num(8.0, 0.001, 1000, "kg m^2",
+                                    "assumed: not in the thesis")
+    roll_damping_n_m_s: float = num(4.6, 0.0, 1000, "N m s/rad", "assumed")
+    roll_damping_quadratic_n_m_s2: float = num(2.0, 0.0, 1000, "N m s^2/rad^2", "assumed")
+    speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "thesis section 2.1.5")
+    water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
+
+
+@dataclass(frozen=True)
+class FinConfig:
+    chord_m: float = num(0.247, 0.005, 2.0, "m", "thesis table 3.4")
+    span_m: float = num(0.5, 0.005, 2.0, "m", "thesis table 3.4")
+    moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift")
+    lift_slope_per_rad: float = num(0.0, 0.0, 10.0, "1/rad",
+                                    "0 = Helmbold low-aspect-ratio estimate from chord and span")
+    stall_deg: float = num(22.0, 1.0, 90.0, "deg", "assumed")
+    limit_deg: float = num(45.0, 1.0, 90.0, "deg", "thesis fin limit")
+    pitch_trim_deg: float = num(0.0, -30.0, 30.0, "deg", "common-mode trim on both fins")
+    servo_rate_dps: float = num(300.0, 1.0, 5000.0, "deg/s", "assumed hobby servo under load")
+
+
+@dataclass(frozen=True)
+class MountingConfig:
+    board_to_vehicle_rpy_deg: tuple[float, float, float] = vec(
+        (180.0, 0.0, 0.0), "deg",
+        "board->vehicle rotation (roll, pitch, yaw); 180,0,0 = component side up, antenna forward")
+    lever_arm_m: tuple[float, float, float] = vec(
+        (0.4, 0.0, -0.12), "m", "board position from the roll axis, vehicle frame (z down)")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    time_constant_s: float = num(1.0, 0.02, 100.0, "s", "accelerometer blend time constant")
+    bias_time_constant_s: float = num(20.0, 0.5, 10000.0, "s", "gyro-bias tracking time")
+    accel_gate_g: float = num(0.15, 0.01, 2.0, "g", "|f| deviation at which accel is ignored")
+    lever_arm_compensation: bool = field(default=True, metadata={"doc": "subtract w'xr + wx(wxr)"})
+    rate_derivative_cutoff_hz: float = num(8.0, 0.1, 200.0, "Hz")
+
+
+@dataclass(frozen=True)
+class OuterLoopConfig:
+    kp_per_s: float = num(2.0, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
+    rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
+
+
+@dataclass(frozen=True)
+class InnerLoopConfig:
+    kp: float = num(1.0, 0.0, 100.0, "deg/(deg/s)")
+    ki: float = num(2.0, 0.0, 1000.0, "deg/deg")
+    kd: float = num(0.02, 0.0, 100.0, "deg/(deg/s^2)")
+    ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
+    i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
+    d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
+
+
+@dataclass(frozen=True)
+class ThesisPidConfig:
+    kp: float = num(4.0, 0.0, 100.0, "deg/deg", "thesis section 4.4")
+    ki: float = num(1.0, 0.0, 100.0, "deg/(deg s)", "thesis section 4.4")
+    kd: float = num(1.0, 0.0, 100.0, "deg/(deg/s)", "thesis section 4.4")
+    i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    controller: str = choice("cascade", ("cascade", "thesis"))
+    roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
+    deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
+    deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg", "error at which a correction ends")
+    outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
+    inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    thesis: ThesisPidConfig = field(default_factory=ThesisPidConfig)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = num(100.0, 1.0, 2000.0, "Hz")
+    stale_after_periods: int = num(5, 1, 1000, "periods", "no new sample this long -> neutral")
+
+
+@dataclass(frozen=True)
+class SensorSimConfig:
+    accel_fs_g: int = field(default=2, metadata={"options": (2, 4, 8, 16), "unit": "g"})
+    gyro_fs_dps: int = field(default=245, metadata={"options": (125, 245, 500, 1000, 2000),
+                                                    "unit": "dps"})
+    odr_hz: float = field(default=104.0, metadata={"options": (52.0, 104.0, 208.0, 416.0),
+                                                   "unit": "Hz"})
+    gyro_noise_dps: float = num(0.05, 0.0, 100.0, "deg/s rms")
+    accel_noise_mg: float = num(1.0, 0.0, 1000.0, "mg rms")
+    gyro_bias_dps: tuple[float, float, float] = vec((0.3, -0.2, 0.1), "deg/s", "board frame")
+    accel_offset_mg: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "mg", "board frame")
+    accel_scale: tuple[float, float, float] = vec((1.0, 1.0, 1.0), "", "board frame", 0.5, 1.5)
+    whoami: int = field(default=0x69, metadata={"options": (0x69, 0x6C)})
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
+    disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
+    prop_torque_n_m: float = num(8.0, -1000.0, 1000.0, "N m",
+                                 "pedalling reaction torque; ~7 deg uncontrolled roll")
+    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s")
+    initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll scenario")
+    samples_per_frame: int = num(1, 1, 16, "", "IMU samples batched per frame")
+    link_latency_ms: float = num(0.0, 0.0, 5000.0, "ms", "one-way, each direction")
+    link_loss: float = num(0.0, 0.0, 0.9, "", "fraction of frames dropped, each direction")
+    board_time_start_us: int = num(0, 0, 2**32 - 1, "us", "board clock at power-on")
+    failsafe_ms: int = num(300, 20, 10000, "ms")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    key_hex: str = field(default="", metadata={
+        "doc": "UDP link key (32-64 hex digits); empty = commands are not authenticated"})
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    fins: FinConfig = field(default_factory=FinConfig)
+    mounting: MountingConfig = field(default_factory=MountingConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+
+    @property
+    def link_key(self) -> bytes | None:
+        return bytes.fromhex(self.link.key_hex) if self.link.key_hex else None
+
+
+def _describe(meta: typing.Mapping[str, Any]) -> str:
+    if "options" in meta:
+        return "one of " + ", ".join(str(o) for o in meta["options"])
+    lo, hi, unit = meta.get("lo"), meta.get("hi"), meta.get("unit", "")
+    unit = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        return f"a number from {lo:g} to {hi:g}{unit}"
+    return f"a number{unit}"
+
+
+def _convert(value: Any, tp: Any, meta: typing.Mapping[str, Any], where: str) -> Any:
+    def bad(what: str) -> HpsctlError:
+        return HpsctlError(f"{where} = {value!r}: {what}")
+
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad("expected true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad("expected a string" + (f" ({_describe(meta)})" if "options" in meta else ""))
+        if "options" in meta and value not in meta["options"]:
+            raise bad(f"expected {_describe(meta)}")
+        return value
+    if tp in (int, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad(f"expected {_describe(meta)}")
+        if tp is int and not (isinstance(value, int) or float(value).is_integer()):
+            raise bad("expected a whole number")
+        out = tp(value)
+        if isinstance(out, float) and not math.isfinite(out):
+            raise bad("expected a finite number")
+        if "options" in meta and out not in meta["options"]:
+            raise bad(f"expected {_describe(meta)}")
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if (lo is not None and out < lo) or (hi is not None and out > hi):
+            raise bad(f"expected {_describe(meta)}")
+        return out
+    if origin is tuple:
+        if not isinstance(value, list) or len(value) != 3:
+            raise bad("expected a list of 3 numbers")
+        return tuple(_convert(v, float, meta, f"{where}[{i}]") for i, v in enumerate(value))
+    raise AssertionError(f"unsupported config type {tp}")  # pragma: no cover
+
+
+def _build(cls: type, data: typing.Mapping[str, Any], prefix: str, source: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            known = ", ".join(fields)
+            raise HpsctlError(f"{source}: unknown key '{prefix}{key}' (known here: {known})")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        tp, where = hints[name], f"{source}: {prefix}{name}"
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(data[name], dict):
+                raise HpsctlError(f"{where} must be a table ([{prefix}{name}])")
+            kwargs[name] = _build(tp, data[name], f"{prefix}{name}.", source)  # type: ignore[arg-type]
+        else:
+            kwargs[name] = _convert(data[name], tp, f.metadata, where)
+    return cls(**kwargs)
+
+
+def _check(cfg: Config, source: str) -> Config:
+    c = cfg.control
+    if c.deadband_release_deg > c.deadband_deg:
+        raise HpsctlError(f"{source}: control.deadband_release_deg = {c.deadband_release_deg:g} "
+                          f"must not exceed control.deadband_deg = {c.deadband_deg:g}")
+    if abs(cfg.fins.pitch_trim_deg) >= cfg.fins.limit_deg:
+        raise HpsctlError(f"{source}: fins.pitch_trim_deg = {cfg.fins.pitch_trim_deg:g} must be "
+                          f"smaller than fins.limit_deg = {cfg.fins.limit_deg:g}")
+    key = cfg.link.key_hex
+    if key:
+        try:
+            raw = bytes.fromhex(key)
+        except ValueError:
+            raw = b""
+        if not 16 <= len(raw) <= 32:
+            raise HpsctlError(f"{source}: link.key_hex must be 32 to 64 hex digits "
+                              "(make one with: python3 -c 'import secrets; print(secrets.token_hex(16))')")
+    return cfg
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """'control.inner.kp=0.2' -> (['control','inner','kp'], 0.2); values are TOML."""
+    if "=" not in text:
+        raise HpsctlError(f"--set {text!r}: expected KEY=VALUE, e.g. control.inner.kp=0.2")
+    key, raw = (part.strip() for part in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word is a string: controller=thesis
+    return key.split("."), value
+
+
+def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
+    for part in path[:-1]:
+        data = data.setdefault(part, {})
+        if not isinstance(data, dict):
+            raise HpsctlError(f"--set {'.'.join(path)}: {part} is not a table")
+    data[path[-1]] = value
+
+
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
+                data: typing.Mapping[str, Any] | None = None) -> Config:
+    """Defaults, then the file (or `data`), then --set overrides; all validated."""
+    merged: dict[str, Any] = {}
+    source = "defaults"
+    if path is not None:
+        p = Path(path)
+        source = str(p)
+        try:
+            merged = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise HpsctlError(f"config file {p} not found: pass an existing file to --config "
+                              "(see configs/ for examples)") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise HpsctlError(f"config file {p} cannot be read: {e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise HpsctlError(f"config file {p} is not valid TOML: {e}") from None
+    elif data is not None:
+        merged = _deepcopy(data)
+        source = "recorded config"
+    for text in overrides:
+        keys, value = parse_override(text)
+        _merge(merged, keys, value)
+        if source == "defaults":
+            source = "--set"
+    return _check(_build(Config, merged, "", source), source)
+
+
+def _deepcopy(d: typing.Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deepcopy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A TOML/JSON-ready dict that `load_config(data=...)` turns back into `cfg`."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else list(v) if isinstance(v, tuple) else v
+    return out
+

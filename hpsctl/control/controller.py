@@ -1,0 +1,21 @@
+"""What every roll controller offers the loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    delta_deg: float  # coupled fin deflection, already inside the mixer's delta limit
+    rate_setpoint_dps: float
+    engaged: bool  # outside the deadband (acting on the roll error)
+    saturated: bool
+
+
+class Controller(Protocol):
+    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput: ...
+
+    def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
+        """Re-engage bumplessly: the next update at this roll and rate outputs `delta_deg`."""

@@ -1,0 +1,28 @@
+"""Coupled elevator mixer: port = +delta + trim, starboard = -delta + trim."""
+
+from __future__ import annotations
+
+
+class FinMixer:
+    def __init__(self, limit_deg: float, pitch_trim_deg: float = 0.0) -> None:
+        if abs(pitch_trim_deg) >= limit_deg:
+            raise ValueError("pitch trim must be smaller than the fin limit")
+        self.limit_deg = limit_deg
+        self.pitch_trim_deg = pitch_trim_deg
+
+    @property
+    def delta_limit_deg(self) -> float:
+        """Largest |delta| that keeps both fins inside their limit."""
+        return self.limit_deg - abs(self.pitch_trim_deg)
+
+    def mix(self, delta_deg: float) -> tuple[float, float]:
+        """(port_deg, starboard_deg), each clamped to +-limit."""
+        lim = self.limit_deg
+        port = delta_deg + self.pitch_trim_deg
+        stbd = -delta_deg + self.pitch_trim_deg
+        return (max(-lim, min(lim, port)), max(-lim, min(lim, stbd)))
+
+    @staticmethod
+    def delta_of(port_deg: float, starboard_deg: float) -> float:
+        """The coupled deflection a pair of fin angles represents."""
+        return 0.5 * (port_deg - starboard_deg)

@@ -1,0 +1,66 @@
+"""The roll-rate PID of the inner loop, after PX4's RateControl."""
+
+from __future__ import annotations
+
+import math
+
+
+def _clamp(x: float, limit: float) -> float:
+    return -limit if x < -limit else limit if x > limit else x
+
+
+class RatePid:
+    """Roll-rate error -> coupled fin deflection.
+
+    u = kp*e + I + ff*setpoint - kd*D, with e = setpoint - rate and D the
+    low-passed derivative of the *measured* rate (no kick on setpoint steps).
+
+    Units: kp [deg fin per deg/s], ki [deg fin per deg of integrated rate
+    error, i.e. per deg], kd [deg fin per deg/s^2], ff [deg fin per deg/s],
+    i_limit_deg and output_limit_deg [deg fin], d_cutoff_hz [Hz], dt_s [s].
+
+    The I and D terms use the nominal loop period `dt_s`, not the measured
+    one, so a late tick does not spike the derivative. Anti-windup is an
+    integrator clamp plus conditional integration: while the output sits on
+    its limit, the integrator only moves back toward the unsaturated side.
+    """
+
+    def __init__(self, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
+                 d_cutoff_hz: float, dt_s: float, output_limit_deg: float) -> None:
+        self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
+        self.i_limit_deg = i_limit_deg
+        self.output_limit_deg = output_limit_deg
+        self.dt_s = dt_s
+        rc = 1.0 / (2.0 * math.pi * d_cutoff_hz)
+        self._d_alpha = dt_s / (rc + dt_s)
+        self.reset()
+
+    def reset(self, output_deg: float = 0.0, rate_dps: float = 0.0,
+              setpoint_dps: float = 0.0) -> None:
+        """Seed the state so that the next output continues from `output_deg`."""
+        self._prev_rate = rate_dps
+        self._d_filtered = 0.0
+        self.integral_deg = _clamp(
+            output_deg - self.kp * (setpoint_dps - rate_dps) - self.ff * setpoint_dps,
+            self.i_limit_deg)
+
+    def update(self, setpoint_dps: float, rate_dps: float,
+               integrate: bool = True) -> tuple[float, bool]:
+        """(deflection_deg clamped to the output limit, saturated).
+
+        With `integrate` false the integrator holds its value (the cascade
+        does this inside the deadband).
+        """
+        error = setpoint_dps - rate_dps
+        accel = (rate_dps - self._prev_rate) / self.dt_s
+        self._prev_rate = rate_dps
+        self._d_filtered += self._d_alpha * (accel - self._d_filtered)
+
+        raw = (self.kp * error + self.integral_deg + self.ff * setpoint_dps
+               - self.kd * self._d_filtered)
+        lim = self.output_limit_deg
+        saturated = raw >= lim or raw <= -lim
+        if integrate and not ((raw >= lim and error > 0.0) or (raw <= -lim and error < 0.0)):
+            self.integral_deg = _clamp(self.integral_deg + self.ki * error * self.dt_s,
+                                       self.i_limit_deg)
+        return _clamp(raw, lim), saturated

@@ -1,0 +1,135 @@
+"""Link health, the same for every link: rates, loss, errors, round trips, outages."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+_WINDOW = 256
+_HALF = 128
+_UNKNOWN, _SEEN, _MISSING = 0, 1, 2
+
+
+class SampleSequence:
+    """Classifies IMU sample counters (u8) as new, duplicate or late.
+
+    Gaps count as lost; a late arrival of a sample counted lost moves it
+    from `lost` to `reordered`. Gaps longer than half the counter range are
+    measured with the board timestamps instead, which do not alias.
+    """
+
+    def __init__(self) -> None:
+        self.lost = 0
+        self.duplicates = 0
+        self.reordered = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the window (board rebooted): the next sample starts afresh."""
+        self._newest: int | None = None
+        self._newest_t = 0
+        self._seen = bytearray(_WINDOW)
+
+    def classify(self, seq: int, t_us: int, period_us: float) -> str:
+        """'new', 'duplicate' or 'late'; only 'new' samples feed the estimator."""
+        newest = self._newest
+        if newest is None:
+            self._accept(seq, t_us)
+            return "new"
+        dt = (t_us - self._newest_t) & 0xFFFFFFFF
+        if dt < 0x80000000 and dt > period_us * (_HALF - 1):
+            self.lost += max(0, round(dt / period_us) - 1)
+            self._seen = bytearray(_WINDOW)
+            self._accept(seq, t_us)
+            return "new"
+        d = (seq - newest) & 0xFF
+        if d == 0:
+            self.duplicates += 1
+            return "duplicate"
+        if d < _HALF:
+            seen = self._seen
+            for k in range(1, d):
+                seen[(newest + k) & 0xFF] = _MISSING
+            self.lost += d - 1
+            self._accept(seq, t_us)
+            return "new"
+        mark = self._seen[seq]
+        if mark == _SEEN:
+            self.duplicates += 1
+            return "duplicate"
+        if mark == _MISSING:
+            self.lost -= 1
+        self._seen[seq] = _SEEN
+        self.reordered += 1
+        return "late"
+
+    def _accept(self, seq: int, t_us: int) -> None:
+        self._newest = seq
+        self._newest_t = t_us
+        self._seen[seq] = _SEEN
+
+
+def percentile(values: list[float] | deque[float], q: float) -> float | None:
+    """Nearest-rank percentile, or None without data."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    k = max(0, min(len(ordered) - 1, round(q / 100.0 * (len(ordered) - 1))))
+    return ordered[k]
+
+
+@dataclass
+class LinkHealth:
+    frames: int = 0
+    samples: int = 0
+    crc_errors: int = 0
+    malformed: int = 0
+    resyncs: int = 0
+    reconnects: int = 0
+    outages_s: list[float] = field(default_factory=list)
+    last_frame_s: float | None = None
+    sequence: SampleSequence = field(default_factory=SampleSequence)
+    rtt_ms: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
+    _recent: deque[float] = field(default_factory=deque)
+
+    def on_frame(self, t_s: float) -> None:
+        self.frames += 1
+        self.last_frame_s = t_s
+        recent = self._recent
+        recent.append(t_s)
+        while recent[0] < t_s - 1.0:
+            recent.popleft()
+
+    def frames_per_s(self, now_s: float) -> float:
+        recent = self._recent
+        while recent and recent[0] < now_s - 1.0:
+            recent.popleft()
+        return float(len(recent))
+
+    @property
+    def lost(self) -> int:
+        return self.sequence.lost
+
+    @property
+    def loss_pct(self) -> float:
+        lost = self.sequence.lost
+        total = self.samples + lost
+        return 100.0 * lost / total if total else 0.0
+
+    def summary(self, now_s: float) -> dict[str, float | int | None | list[float]]:
+        return {
+            "frames": self.frames,
+            "frames_per_s": self.frames_per_s(now_s),
+            "lost_frames": self.sequence.lost,
+            "loss_pct": round(self.loss_pct, 3),
+            "crc_errors": self.crc_errors,
+            "malformed_frames": self.malformed,
+            "resyncs": self.resyncs,
+            "duplicates": self.sequence.duplicates,
+            "reordered": self.sequence.reordered,
+            "rtt_p50_ms": percentile(self.rtt_ms, 50),
+            "rtt_p99_ms": percentile(self.rtt_ms, 99),
+            "since_last_frame_s": None if self.last_frame_s is None else now_s - self.last_frame_s,
+            "reconnects": self.reconnects,
+            "outages_s": [round(x, 3) for x in self.outages_s],
+        }

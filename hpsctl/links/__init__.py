@@ -1,0 +1,5 @@
+"""Links carry bare frames between hpsctl and a board, whatever the medium."""
+
+from .base import Link, LinkState
+
+__all__ = ["Link", "LinkState"]

@@ -1,0 +1,100 @@
+"""The simulated board behind an in-process byte link.
+
+Frames cross as COBS bytes in both directions, exactly as over USB serial,
+with optional one-way latency and frame loss. On the simulated clock the
+board advances with the clock (deterministic for a seed); on the wall clock
+a thread advances it in real time.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from collections import deque
+
+from ..clock import Clock, SimClock
+from ..protocol import ImuSample, Packetizer, cobs_frame
+from ..sim.board import SimBoard
+from .base import LinkState
+
+
+class SimLink:
+    name = "sim"
+
+    def __init__(self, board: SimBoard, clock: Clock, latency_s: float = 0.0,
+                 loss: float = 0.0, seed: int = 0) -> None:
+        self.board = board
+        self.clock = clock
+        self.latency_s = latency_s
+        self.loss = loss
+        self.description = f"simulated board ({board.scenario.name})"
+        self._rng_up = random.Random(seed * 31 + 5)
+        self._rng_down = random.Random(seed * 31 + 6)
+        self._to_host: deque[tuple[float, bytes]] = deque()
+        self._host_rx = Packetizer()
+        self._board_rx = Packetizer()
+        self._stop = threading.Event()
+        self._runner: threading.Thread | None = None
+        self._state = LinkState.CONNECTING
+        self.reconnects = 0
+        board.attach(self._from_board)
+
+    @property
+    def resyncs(self) -> int:
+        return self._host_rx.resyncs
+
+    @property
+    def state(self) -> LinkState:
+        return self._state
+
+    def open(self) -> None:
+        if isinstance(self.clock, SimClock):
+            self.clock.on_advance(self.board.advance_to)
+        else:
+            self._runner = threading.Thread(target=self._run, name="simboard", daemon=True)
+            self._runner.start()
+        self._state = LinkState.UP
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._runner is not None:
+            self._runner.join(timeout=1.0)
+        self._state = LinkState.LOST
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.board.advance_to(self.clock.now())
+            time.sleep(0.001)
+
+    def _from_board(self, frame: bytes) -> None:
+        if self.loss and self._rng_down.random() < self.loss:
+            return
+        self._to_host.append((self.board.t_s + self.latency_s, cobs_frame(frame)))
+
+    def poll(self) -> list[bytes]:
+        now = self.clock.now() + 1e-9
+        queue = self._to_host
+        chunks = []
+        while queue and queue[0][0] <= now:
+            chunks.append(queue.popleft()[1])
+        return self._host_rx.feed(b"".join(chunks)) if chunks else []
+
+    def send(self, frame: bytes) -> None:
+        if self.loss and self._rng_up.random() < self.loss:
+            return
+        at = self.clock.now() + self.latency_s
+        for f in self._board_rx.feed(cobs_frame(frame)):
+            self.board.deliver(f, at)
+
+    def take_events(self) -> list[str]:
+        return []
+
+    def truth(self, sample: ImuSample) -> float | None:
+        """True roll (deg) when `sample` was taken, if the board still remembers it."""
+        got = self.board.truth.get(sample.seq)
+        return got[1] if got is not None and got[0] == sample.t_us else None
+
+    @property
+    def true_roll_deg(self) -> float:
+        return self.board.true_roll_deg

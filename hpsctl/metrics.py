@@ -1,0 +1,114 @@
+"""Run summary: how well roll was held, at what effort. Fed tick by tick."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .health import percentile
+from .station import Tick
+
+
+class RunMetrics:
+    """Accumulates per-tick figures; `summary()` gives the keys `run --json` prints.
+
+    Roll figures use the station's estimate (what a real run knows); on the
+    simulator the `true_*` and `estimate_rmse_deg` keys compare with truth.
+    `return_time_s` is the time from the disturbance until roll last left
+    the deadband; None if it is still outside at the end.
+    """
+
+    def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float,
+                 disturbance_at_s: float = 0.0) -> None:
+        self.period_s = period_s
+        self.deadband_deg = deadband_deg
+        self.delta_limit_deg = delta_limit_deg
+        self.disturbance_at_s = disturbance_at_s
+        self.ticks = 0
+        self.samples = 0
+        self._t0: float | None = None
+        self._t_last = 0.0
+        self._roll_sq = 0.0
+        self._roll_n = 0
+        self._roll_max = 0.0
+        self._outside_s = 0.0
+        self._effort = 0.0
+        self._saturated_s = 0.0
+        self._last_outside_t: float | None = None
+        self._inside_at_end = True
+        self._err_sq = 0.0
+        self._err_n = 0
+        self._true_sq = 0.0
+        self._true_n = 0
+        self._true_max = 0.0
+        self.lateness_s: list[float] = []
+        self.compute_s: list[float] = []
+        self.skipped_ticks = 0
+        self.states: dict[str, int] = {}
+
+    def on_tick(self, tick: Tick, lateness_s: float = 0.0, compute_s: float = 0.0,
+                true_roll_deg: float | None = None) -> None:
+        dt = self.period_s
+        self.ticks += 1
+        if self._t0 is None:
+            self._t0 = tick.t_s
+        self._t_last = tick.t_s
+        self.lateness_s.append(lateness_s)
+        self.compute_s.append(compute_s)
+        self.states[tick.state] = self.states.get(tick.state, 0) + 1
+        roll = tick.roll_deg
+        if not math.isnan(roll):
+            self._roll_sq += roll * roll
+            self._roll_n += 1
+            self._roll_max = max(self._roll_max, abs(roll))
+            outside = abs(roll) > self.deadband_deg
+            if outside:
+                self._outside_s += dt
+                if tick.t_s >= self.disturbance_at_s:
+                    self._last_outside_t = tick.t_s
+            self._inside_at_end = not outside
+        self._effort += abs(tick.delta_deg) * dt
+        if abs(tick.delta_deg) >= self.delta_limit_deg - 1e-9:
+            self._saturated_s += dt
+        if true_roll_deg is not None:
+            self._true_sq += true_roll_deg * true_roll_deg
+            self._true_n += 1
+            self._true_max = max(self._true_max, abs(true_roll_deg))
+
+    def on_estimate(self, estimate_deg: float, true_deg: float | None) -> None:
+        self.samples += 1
+        if true_deg is not None:
+            e = estimate_deg - true_deg
+            self._err_sq += e * e
+            self._err_n += 1
+
+    def summary(self) -> dict[str, Any]:
+        duration = 0.0 if self._t0 is None else self._t_last - self._t0 + self.period_s
+        if not self._inside_at_end:
+            ret: float | None = None
+        elif self._last_outside_t is None:
+            ret = 0.0
+        else:
+            ret = self._last_outside_t + self.period_s - self.disturbance_at_s
+        p99 = percentile(self.lateness_s, 99)
+        out: dict[str, Any] = {
+            "samples": self.samples,
+            "ticks": self.ticks,
+            "duration_s": round(duration, 6),
+            "roll_rms_deg": math.sqrt(self._roll_sq / self._roll_n) if self._roll_n else None,
+            "roll_max_abs_deg": self._roll_max if self._roll_n else None,
+            "time_outside_deadband_s": round(self._outside_s, 6),
+            "return_time_s": None if ret is None else round(ret, 6),
+            "fin_effort_deg_s": self._effort,
+            "saturated_s": round(self._saturated_s, 6),
+            "loop_lateness_p99_ms": None if p99 is None else p99 * 1e3,
+            "loop_compute_p50_ms": (percentile(self.compute_s, 50) or 0.0) * 1e3,
+            "skipped_ticks": self.skipped_ticks,
+            "states": dict(self.states),
+        }
+        if self._err_n:
+            out["estimate_rmse_deg"] = math.sqrt(self._err_sq / self._err_n)
+        if self._true_n:
+            out["true_roll_rms_deg"] = math.sqrt(self._true_sq / self._true_n)
+            out["true_roll_max_abs_deg"] = self._true_max
+        return out

@@ -1,0 +1,199 @@
+"""`hpsctl run`: wire a link, the station, the loop, the log and the dashboard."""
+
+from __future__ import annotations
+
+import datetime as dt
+import platform
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from . import __version__
+from .clock import Clock, SimClock, WallClock
+from .config import Config, to_dict
+from .dashboard import View, render, status_line
+from .errors import HpsctlError
+from .health import percentile
+from .imu import Calibration
+from .links.base import Link
+from .links.sim import SimLink
+from .log import CsvLog, free_path
+from .loop import ControlLoop, Truth
+from .metrics import RunMetrics
+from .sim.board import SimBoard
+from .sim.scenarios import make_scenario
+from .station import Station
+
+DASHBOARD_HZ = 10
+
+
+@dataclass
+class RunOptions:
+    config: Config
+    config_source: str
+    link: str = "sim"
+    scenario: str = "prop-torque"
+    duration_s: float | None = None
+    log_path: Path | None = None
+    fast: bool = False
+    seed: int = 0
+    open_loop: bool = False
+    dashboard: bool = True
+    json: bool = False
+    calibration: Calibration | None = None
+    extra_meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Prepared:
+    link: Link
+    clock: Clock
+    truth: Truth | None
+    disturbance_at_s: float
+
+
+def _prepare_sim(opts: RunOptions) -> Prepared:
+    cfg = opts.config
+    scenario = make_scenario(opts.scenario, cfg.sim)
+    clock: Clock = SimClock() if opts.fast else WallClock()
+    board = SimBoard(cfg, scenario, opts.seed)
+    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, opts.seed)
+    return Prepared(link, clock, link, scenario.disturbance_at_s)
+
+
+def prepare(opts: RunOptions) -> Prepared:
+    if opts.link == "sim":
+        return _prepare_sim(opts)
+    raise HpsctlError(f"--link {opts.link} is not available in this build yet: "
+                      "use --link sim (the simulated board)")
+
+
+def run_meta(opts: RunOptions) -> dict[str, Any]:
+    return {
+        "hpsctl": __version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "link": opts.link,
+        "scenario": opts.scenario if opts.link == "sim" else None,
+        "seed": opts.seed,
+        "fast": opts.fast,
+        "open_loop": opts.open_loop,
+        "config_source": opts.config_source,
+        "config": to_dict(opts.config),
+        "calibration": None if opts.calibration is None else {
+            "source": opts.calibration.source,
+            **{k: v for k, v in to_dict(opts.calibration).items() if k != "source"}},
+        **opts.extra_meta,
+    }
+
+
+def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
+    """Run until the duration ends or Ctrl-C; return the summary."""
+    prep = prepare(opts)
+    cfg = opts.config
+    station = Station(cfg, opts.calibration, opts.open_loop)
+    metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
+                         prep.disturbance_at_s)
+    log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
+    loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
+    stop = threading.Event()
+    if opts.link == "sim" and not opts.json:
+        err.print(f"[dim]link: {prep.link.description}[/]")
+    prep.link.open()
+    thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
+                              daemon=True)
+    wall_start = time.monotonic()
+    interrupted = False
+    thread.start()
+
+    def view() -> View:
+        status = station.status
+        return View(loop.last_tick, station.health, prep.link.name, prep.link.state.value,
+                    prep.clock.now(), None if not metrics.lateness_s else
+                    (percentile(metrics.lateness_s[-1000:], 99) or 0.0) * 1e3,
+                    cfg.control.deadband_deg, cfg.fins.limit_deg,
+                    str(log.path) if log else None, log.rows if log else 0,
+                    bool(status and status.failsafe), bool(status and status.override))
+
+    try:
+        if opts.dashboard and err.is_terminal:
+            with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
+                      transient=False) as live:
+                while not loop.finished.wait(1.0 / DASHBOARD_HZ):
+                    live.update(render(view()))
+                live.update(render(view()))
+        else:
+            next_line = time.monotonic() + 1.0
+            while not loop.finished.wait(0.05):
+                if time.monotonic() >= next_line:
+                    print(status_line(view()), file=sys.stderr, flush=True)
+                    next_line += 1.0
+    except KeyboardInterrupt:
+        interrupted = True
+        stop.set()
+        loop.finished.wait(5.0)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        prep.link.close()
+        if log:
+            log.close()
+    if loop.error is not None:
+        if isinstance(loop.error, HpsctlError):
+            raise loop.error
+        raise HpsctlError(f"the control loop stopped: {loop.error!r}") from loop.error
+
+    summary = metrics.summary()
+    summary.update({k: v for k, v in station.health.summary(prep.clock.now()).items()
+                    if k != "frames_per_s"})
+    summary.update({
+        "link": opts.link,
+        "scenario": opts.scenario if opts.link == "sim" else None,
+        "controller": "open-loop" if opts.open_loop else cfg.control.controller,
+        "interrupted": interrupted,
+        "wall_time_s": round(time.monotonic() - wall_start, 3),
+        "log": str(log.path) if log else None,
+        "log_rows": log.rows if log else 0,
+    })
+    if log and log.error:
+        summary["log_error"] = log.error
+        err.print(f"[bold red]warning:[/] {log.error}")
+    if not opts.json:
+        out.print(summary_table(summary))
+    return summary
+
+
+def summary_table(s: dict[str, Any]) -> Table:
+    rows = [
+        ("samples", s["samples"], ""), ("duration", s["duration_s"], "s"),
+        ("roll rms", s["roll_rms_deg"], "deg"), ("max |roll|", s["roll_max_abs_deg"], "deg"),
+        ("time outside deadband", s["time_outside_deadband_s"], "s"),
+        ("return inside deadband", s["return_time_s"], "s"),
+        ("fin effort", s["fin_effort_deg_s"], "deg s"), ("saturated", s["saturated_s"], "s"),
+        ("loop lateness p99", s["loop_lateness_p99_ms"], "ms"),
+        ("lost frames", s["lost_frames"], ""), ("crc errors", s["crc_errors"], ""),
+    ]
+    if "estimate_rmse_deg" in s:
+        rows.append(("estimate rmse (vs truth)", s["estimate_rmse_deg"], "deg"))
+    table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for name, value, unit in rows:
+        text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
+        table.add_row(name, text, unit)
+    table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows" if s.get("log") else "")
+    return table
+
+
+def default_log_path() -> Path:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return free_path(Path("logs") / f"hpsctl-{stamp}.csv")

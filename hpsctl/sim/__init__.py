@@ -1,0 +1,1 @@
+"""The simulated board: a 1-DOF roll plant, an LSM6DS3 model and the firmware's rules."""

@@ -1,0 +1,165 @@
+"""A simulated Nano 33 IoT running hps_link, down to the bytes it sends.
+
+The board keeps integer microseconds from power-on and works through its
+events in time order: IMU samples at the output data rate, servo refreshes
+at 50 Hz (a new command reaches the fin only at the next pulse), STATUS at
+5 Hz, HELLO once a second on USB, and host frames at their arrival times.
+Between events the roll plant is integrated. Nothing here reads a clock:
+`advance_to` is driven by the simulated or the wall clock from outside.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from collections.abc import Callable
+
+from .. import __version__
+from .. import protocol as p
+from ..config import Config
+from ..imu import DEG, accel_fs_code, gyro_fs_code, odr_code
+from .firmware import FirmwareCore
+from .plant import RollPlant
+from .scenarios import Scenario
+from .sensor import ImuSensor
+
+SERVO_PERIOD_US = 20_000
+STATUS_PERIOD_US = 200_000
+HELLO_PERIOD_US = 1_000_000
+DISTURBANCE_TAU_S = 0.5
+
+
+def firmware_version() -> tuple[int, int, int]:
+    parts = (__version__.split(".") + ["0", "0"])[:3]
+    return tuple(int("".join(c for c in x if c.isdigit()) or 0) for x in parts)  # type: ignore[return-value]
+
+
+class SimBoard:
+    def __init__(self, config: Config, scenario: Scenario, seed: int = 0,
+                 transport: p.Transport = p.Transport.USB) -> None:
+        self.config = config
+        self.scenario = scenario
+        self.transport = transport
+        sim = config.sim
+        self._rng_sensor = random.Random(seed * 7919 + 1)
+        self._rng_disturb = random.Random(seed * 7919 + 2)
+        boot = random.Random(seed * 7919 + 3)
+        self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
+        self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor)
+        self.core = FirmwareCore(round(config.fins.limit_deg * 100), sim.failsafe_ms * 1000,
+                                 config.link_key, boot.getrandbits(32))
+        s = sim.sensor
+        self.hello = p.Hello(p.PROTOCOL_VERSION, firmware_version(), s.whoami,
+                             accel_fs_code(s.accel_fs_g), gyro_fs_code(s.gyro_fs_dps),
+                             odr_code(s.odr_hz), boot.getrandbits(32), sim.failsafe_ms,
+                             sim.samples_per_frame,
+                             p.HelloFlag.OVERRIDE_INPUT
+                             | (p.HelloFlag.AUTH_REQUIRED if config.link_key else 0),
+                             transport, self.core.session_nonce)
+        self._send: Callable[[bytes], None] = lambda frame: None
+        self._inbox: deque[tuple[int, bytes]] = deque()
+        self.t_us = 0
+        self._start_us = sim.board_time_start_us
+        self._odr_hz = s.odr_hz
+        self._sample_index = 0
+        self._next_sample_us = 0
+        self._next_servo_us = 0
+        self._next_status_us = STATUS_PERIOD_US
+        self._next_hello_us = 0 if transport == p.Transport.USB else math.inf
+        self._batch: list[p.ImuSample] = []
+        self._batch_size = sim.samples_per_frame
+        self._servo_port_rad = 0.0
+        self._servo_stbd_rad = 0.0
+        self._random_moment = 0.0
+        self._disturb_a = math.exp(-SERVO_PERIOD_US * 1e-6 / DISTURBANCE_TAU_S)
+        self.truth: dict[int, tuple[int, float]] = {}
+        self.frames_sent = 0
+
+    def attach(self, send: Callable[[bytes], None]) -> None:
+        """Where the board's bare frames go (the link frames them for its medium)."""
+        self._send = send
+
+    def micros(self) -> int:
+        return (self._start_us + self.t_us) & 0xFFFFFFFF
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+    @property
+    def true_roll_deg(self) -> float:
+        return self.plant.roll_rad / DEG
+
+    def set_override(self, active: bool) -> None:
+        self.core.set_override(active)
+
+    def deliver(self, frame: bytes, at_s: float | None = None) -> None:
+        """A bare host frame that reaches the board at `at_s` (default: now)."""
+        at_us = self.t_us if at_s is None else max(self.t_us, round(at_s * 1e6))
+        self._inbox.append((at_us, frame))
+
+    def _emit(self, frame: bytes) -> None:
+        self.frames_sent += 1
+        self._send(frame)
+
+    def _streaming(self) -> bool:
+        return self.transport != p.Transport.UDP or self.core.session
+
+    def _external_moment(self) -> float:
+        return self.scenario.external_moment_n_m(self.t_s) + self._random_moment
+
+    def advance_to(self, t_s: float) -> None:
+        target = round(t_s * 1e6)
+        while True:
+            inbox_us = self._inbox[0][0] if self._inbox else math.inf
+            nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
+                      self._next_hello_us, inbox_us, target)
+            if nxt > self.t_us:
+                self.plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad,
+                                self._servo_stbd_rad, self._external_moment())
+                self.t_us = int(nxt)
+            now = self.t_us
+            while self._inbox and self._inbox[0][0] <= now:
+                self._on_host_frame(self._inbox.popleft()[1])
+            self.core.poll(now)
+            if now >= self._next_servo_us:
+                self._servo_port_rad = self.core.port_cdeg * 0.01 * DEG
+                self._servo_stbd_rad = self.core.starboard_cdeg * 0.01 * DEG
+                sigma = self.scenario.disturbance_rms_n_m
+                a = self._disturb_a
+                self._random_moment = (a * self._random_moment
+                                       + sigma * math.sqrt(1 - a * a) * self._rng_disturb.gauss(0, 1))
+                self._next_servo_us += SERVO_PERIOD_US
+            if now >= self._next_sample_us:
+                self._sample()
+            if now >= self._next_status_us:
+                if self._streaming():
+                    self._emit(p.encode_status(self.core.status(now, self.micros())))
+                self._next_status_us += STATUS_PERIOD_US
+            if now >= self._next_hello_us:
+                self._emit(p.encode_hello(self.hello))
+                self._next_hello_us += HELLO_PERIOD_US
+            if now >= target:
+                return
+
+    def _sample(self) -> None:
+        plant = self.plant
+        w = (plant.rate_rad_s, 0.0, 0.0)
+        wdot = (plant.current_accel(self._external_moment()), 0.0, 0.0)
+        counts = self.sensor.read(plant.roll_rad, 0.0, w, wdot)
+        seq = self._sample_index & 0xFF
+        t = self.micros()
+        self.truth[seq] = (t, plant.roll_rad / DEG)
+        self._batch.append(p.ImuSample(seq, t, *counts))
+        self._sample_index += 1
+        self._next_sample_us = round(self._sample_index * 1e6 / self._odr_hz)
+        if len(self._batch) >= self._batch_size:
+            if self._streaming():
+                self._emit(p.encode_imu(self._batch))
+            self._batch = []
+
+    def _on_host_frame(self, raw: bytes) -> None:
+        result = self.core.on_frame(raw, self.t_us)
+        if result.reply_hello:
+            self._emit(p.encode_hello(self.hello))

@@ -1,0 +1,69 @@
+"""An LSM6DS3 on a lever arm: what the chip would report, as raw counts.
+
+The sensor sits at `lever_arm_m` from the roll axis, so besides gravity it
+feels its own acceleration w' x r + w x (w x r). Errors are applied in the
+board frame: accel = scale*f + offset + noise, gyro = w + bias + noise, then
+quantised at the datasheet sensitivity and saturated at the int16 range.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+from ..config import MountingConfig, SensorSimConfig
+from ..imu import DEG, G0_M_S2, SensorSettings, Vec3, mat_vec, rotation_rpy_deg, transpose
+
+WHOAMI = {"LSM6DS3": 0x69, "LSM6DSOX": 0x6C}
+
+
+def _cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _count(x: float) -> int:
+    c = round(x)
+    return -32768 if c < -32768 else 32767 if c > 32767 else c
+
+
+class ImuSensor:
+    def __init__(self, cfg: SensorSimConfig, mounting: MountingConfig, rng: random.Random) -> None:
+        self.settings = SensorSettings("LSM6DS3" if cfg.whoami == 0x69 else "LSM6DSOX",
+                                       cfg.accel_fs_g, cfg.gyro_fs_dps, cfg.odr_hz)
+        self.cfg = cfg
+        self.rng = rng
+        self.vehicle_to_board = transpose(rotation_rpy_deg(*mounting.board_to_vehicle_rpy_deg))
+        self.lever_arm_m = mounting.lever_arm_m
+        self._gyro_lsb = self.settings.gyro_rad_s_per_lsb
+        self._accel_lsb = self.settings.accel_m_s2_per_lsb
+        self._gyro_noise = cfg.gyro_noise_dps * DEG
+        self._accel_noise = cfg.accel_noise_mg * 1e-3 * G0_M_S2
+        self._bias = tuple(b * DEG for b in cfg.gyro_bias_dps)
+        self._offset = tuple(o * 1e-3 * G0_M_S2 for o in cfg.accel_offset_mg)
+
+    def specific_force(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3) -> Vec3:
+        """Vehicle-frame specific force at the sensor (m/s^2)."""
+        r = self.lever_arm_m
+        a = tuple(x + y for x, y in zip(_cross(wdot, r), _cross(w, _cross(w, r))))
+        cth = math.cos(pitch_rad)
+        g = (-G0_M_S2 * math.sin(pitch_rad), G0_M_S2 * math.sin(roll_rad) * cth,
+             G0_M_S2 * math.cos(roll_rad) * cth)
+        return (a[0] - g[0], a[1] - g[1], a[2] - g[2])
+
+    def read(self, roll_rad: float, pitch_rad: float, w: Vec3,
+             wdot: Vec3) -> tuple[int, int, int, int, int, int]:
+        """(gx, gy, gz, ax, ay, az) counts for a vehicle attitude, rate and angular accel."""
+        m = self.vehicle_to_board
+        f = mat_vec(m, self.specific_force(roll_rad, pitch_rad, w, wdot))
+        wb = mat_vec(m, w)
+        gauss = self.rng.gauss
+        scale, off, bias = self.cfg.accel_scale, self._offset, self._bias
+        gn, an, kg, ka = self._gyro_noise, self._accel_noise, self._gyro_lsb, self._accel_lsb
+        return (
+            _count((wb[0] + bias[0] + gn * gauss(0.0, 1.0)) / kg),
+            _count((wb[1] + bias[1] + gn * gauss(0.0, 1.0)) / kg),
+            _count((wb[2] + bias[2] + gn * gauss(0.0, 1.0)) / kg),
+            _count((scale[0] * f[0] + off[0] + an * gauss(0.0, 1.0)) / ka),
+            _count((scale[1] * f[1] + off[1] + an * gauss(0.0, 1.0)) / ka),
+            _count((scale[2] * f[2] + off[2] + an * gauss(0.0, 1.0)) / ka),
+        )

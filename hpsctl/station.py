@@ -1,0 +1,226 @@
+"""The ground station's core: frames in, fin commands out. Pure and deterministic.
+
+The live loop and replay both drive this class, so a replay with the
+recorded config reproduces the recorded commands exactly. Every input
+carries the host time at which the loop processed it; nothing here reads
+a clock, sleeps, or does I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import protocol as p
+from .config import Config
+from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
+from .estimator import EstimatorSettings, RollEstimator
+from .health import LinkHealth
+from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+
+OPEN_RETRY_S = 0.5
+STATUS_FRESH_S = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """One accepted sample and the roll estimate right after it."""
+
+    sample: p.ImuSample
+    roll_deg: float
+    rate_dps: float
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    kind: str  # hello, imu, status, command, open, error
+    frame: p.Frame | None = None
+    estimates: tuple[Estimate, ...] = ()
+    error: p.FrameError | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    t_s: float
+    state: str  # waiting, stale, open-loop, override, deadband, active, saturated
+    roll_deg: float
+    rate_dps: float
+    rate_setpoint_dps: float
+    delta_deg: float
+    port_deg: float
+    starboard_deg: float
+    command_seq: int | None
+    frames: tuple[bytes, ...]
+
+
+def build_controller(config: Config) -> Controller:
+    c = config.control
+    dt = 1.0 / config.loop.rate_hz
+    mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg)
+    if c.controller == "thesis":
+        t = c.thesis
+        return ThesisPid(t.kp, t.ki, t.kd, t.i_limit_deg, dt, mixer.delta_limit_deg, deadband,
+                         c.roll_setpoint_deg)
+    i = c.inner
+    inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
+                    mixer.delta_limit_deg)
+    return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
+                             c.roll_setpoint_deg)
+
+
+def estimator_settings(config: Config) -> EstimatorSettings:
+    e = config.estimator
+    return EstimatorSettings(e.time_constant_s, e.bias_time_constant_s, e.accel_gate_g,
+                             config.mounting.lever_arm_m, e.lever_arm_compensation,
+                             e.rate_derivative_cutoff_hz)
+
+
+class Station:
+    def __init__(self, config: Config, calibration: Calibration | None = None,
+                 open_loop: bool = False) -> None:
+        self.config = config
+        self.calibration = calibration
+        self.open_loop = open_loop
+        self.period_s = 1.0 / config.loop.rate_hz
+        self.stale_after_s = config.loop.stale_after_periods * self.period_s
+        self.mounting = rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg)
+        self.mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
+        self.controller = build_controller(config)
+        self.estimator = RollEstimator(estimator_settings(config))
+        self.health = LinkHealth()
+        self.key = config.link_key
+        self.hello: p.Hello | None = None
+        self.settings: SensorSettings | None = None
+        self.status: p.Status | None = None
+        self._scaler: Scaler | None = None
+        self._unwrap = p.TimeUnwrapper()
+        self._period_us = 1e6 / 104.0
+        self._last_sample_s: float | None = None
+        self._status_s = -math.inf
+        self._open_sent_s = -math.inf
+        self._engaged = False
+        self._seq = 0
+        self._auth_counter = 0
+        self._sent_at: dict[int, float] = {}
+        self._rtt_seen_seq: int | None = None
+        self.samples_before_hello = 0
+        self.stale_samples = 0
+
+    # -- inputs ----------------------------------------------------------------
+    def receive(self, raw: bytes, t_s: float) -> Received:
+        """Decode one bare frame and act on it."""
+        try:
+            frame = p.decode(raw)
+        except p.FrameError as e:
+            if e.kind == "crc":
+                self.health.crc_errors += 1
+            else:
+                self.health.malformed += 1
+            return Received("error", error=e)
+        self.health.on_frame(t_s)
+        if isinstance(frame, p.ImuFrame):
+            return Received("imu", frame, self.on_samples(frame.samples, t_s))
+        if isinstance(frame, p.Status):
+            self.on_status(frame, t_s)
+            return Received("status", frame)
+        if isinstance(frame, p.Hello):
+            self.on_hello(frame)
+            return Received("hello", frame)
+        return Received("command" if isinstance(frame, p.Command) else "open", frame)
+
+    def on_hello(self, hello: p.Hello) -> None:
+        settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code,
+                                             hello.gyro_fs_code, hello.odr_code)
+        rebooted = self.hello is not None and hello.session_nonce != self.hello.session_nonce
+        if rebooted:
+            self._unwrap.reset()
+            self.health.sequence.reset()
+            self.estimator.reset()
+            self._engaged = False
+            self._auth_counter = 0
+        if self.hello is None or rebooted or settings != self.settings:
+            self._scaler = Scaler(settings, self.mounting, self.calibration)
+            self._period_us = 1e6 / settings.odr_hz
+        self.hello, self.settings = hello, settings
+
+    def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
+        scaler = self._scaler
+        if scaler is None:
+            self.samples_before_hello += len(samples)
+            return ()
+        out = []
+        seq_tracker, est, health = self.health.sequence, self.estimator, self.health
+        for s in samples:
+            if seq_tracker.classify(s.seq, s.t_us, self._period_us) != "new":
+                continue
+            t_us = self._unwrap.unwrap(s.t_us)
+            health.samples += 1
+            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            out.append(Estimate(s, est.roll_rad / DEG, est.rate_rad_s / DEG))
+        if out:
+            self._last_sample_s = t_s
+        return tuple(out)
+
+    def on_status(self, status: p.Status, t_s: float) -> None:
+        self.status, self._status_s = status, t_s
+        seq = status.last_command_seq
+        sent = self._sent_at.get(seq)
+        if (sent is not None and seq != self._rtt_seen_seq
+                and status.command_age_us < p.COMMAND_AGE_MAX_US):
+            self._rtt_seen_seq = seq
+            self.health.rtt_ms.append(((t_s - sent) - status.command_age_us * 1e-6) * 1e3)
+
+    # -- the control tick --------------------------------------------------------
+    def _open_frame(self) -> bytes:
+        if self.key is not None and self.hello is not None:
+            self._auth_counter += 1
+            return p.encode_open(key=self.key, counter=self._auth_counter,
+                                 nonce=self.hello.session_nonce)
+        return p.encode_open()
+
+    def tick(self, t_s: float) -> Tick:
+        est = self.estimator
+        roll = est.roll_rad / DEG if est.initialised else math.nan
+        rate = est.rate_rad_s / DEG if est.initialised else math.nan
+        fresh = self._last_sample_s is not None and t_s - self._last_sample_s <= self.stale_after_s
+        frames: list[bytes] = []
+        if not fresh and t_s - self._open_sent_s >= OPEN_RETRY_S:
+            self._open_sent_s = t_s
+            frames.append(self._open_frame())
+        if self.hello is None:
+            return Tick(t_s, "waiting", roll, rate, 0.0, 0.0, 0.0, 0.0, None, tuple(frames))
+
+        status = self.status
+        override = status is not None and status.override and t_s - self._status_s <= STATUS_FRESH_S
+        sp = delta = 0.0
+        if not fresh:
+            state = "stale"
+        elif self.open_loop:
+            state = "open-loop"
+        elif override:
+            state = "override"
+        else:
+            if not self._engaged:
+                applied = 0.0
+                if status is not None and t_s - self._status_s <= STATUS_FRESH_S:
+                    applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
+                self.controller.reset(applied, roll, rate)
+            out = self.controller.update(roll, rate)
+            sp, delta = out.rate_setpoint_dps, out.delta_deg
+            state = "saturated" if out.saturated else "active" if out.engaged else "deadband"
+        self._engaged = state in ("active", "deadband", "saturated")
+        port, stbd = self.mixer.mix(delta) if self._engaged else (0.0, 0.0)
+        flags = 0 if self._engaged else p.CommandFlag.NEUTRAL
+        seq = self._seq = (self._seq + 1) & 0xFFFF
+        if self.key is not None:
+            self._auth_counter += 1
+            frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags,
+                                           key=self.key, counter=self._auth_counter,
+                                           nonce=self.hello.session_nonce))
+        else:
+            frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags))
+        self._sent_at[seq] = t_s
+        if len(self._sent_at) > 4096:
+            self._sent_at.pop(next(iter(self._sent_at)))
+        return Tick(t_s, state, roll, rate, sp, delta, port, stbd, seq, tuple(frames))

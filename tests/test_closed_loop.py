@@ -1,0 +1,137 @@
+"""The whole path on the simulated board: counts -> bytes -> link -> estimate -> PID -> fins."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import replace
+
+import pytest
+
+from hpsctl import protocol as p
+from hpsctl.clock import SimClock
+from hpsctl.config import load_config
+from hpsctl.links.sim import SimLink
+from hpsctl.loop import ControlLoop
+from hpsctl.metrics import RunMetrics
+from hpsctl.sim.board import SimBoard
+from hpsctl.sim.scenarios import make_scenario
+from hpsctl.station import Station
+from tests.conftest import ListLog, sim_run
+
+
+def _quiet_board(seed: int = 0) -> SimBoard:
+    cfg = load_config(overrides=["sim.disturbance_rms_n_m=0"])
+    return SimBoard(cfg, make_scenario("calm", cfg.sim), seed)
+
+
+def test_positive_delta_rolls_the_vehicle_starboard_down() -> None:
+    """The documented sign convention, proven on the plant through real COMMAND bytes."""
+    for delta_cdeg, sign in ((1000, 1), (-1000, -1)):
+        board = _quiet_board()
+        for k in range(100):  # 2 s of commands at 50 Hz
+            board.deliver(p.encode_command(k + 1, delta_cdeg, -delta_cdeg))
+            board.advance_to((k + 1) * 0.02)
+        assert sign * board.true_roll_deg > 1.0
+
+
+def test_prop_torque_is_rejected_and_held_inside_the_deadband() -> None:
+    log = ListLog()
+    s, _, _ = sim_run("prop-torque", 40.0, log=log)
+    assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
+    after = [r for r in log.rows if r[1] == "cmd" and r[0] > 2.0 + s["return_time_s"]]
+    assert after and max(abs(r[17]) for r in after) < 2.0  # truth, not only the estimate
+    assert s["saturated_s"] == 0.0
+
+
+def test_without_control_the_torque_holds_the_vehicle_rolled() -> None:
+    s, _, _ = sim_run("prop-torque", 40.0, open_loop=True)
+    assert s["return_time_s"] is None
+    assert 5.0 < s["true_roll_rms_deg"] < 10.0
+    assert s["fin_effort_deg_s"] == 0.0
+
+
+def test_release_from_15_degrees_returns() -> None:
+    s, _, _ = sim_run("initial-roll", 20.0)
+    assert s["roll_max_abs_deg"] > 14.0
+    assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
+
+
+def test_thesis_baseline_is_one_flag_away_and_stable() -> None:
+    s, station, _ = sim_run("initial-roll", 20.0, overrides=("control.controller=thesis",))
+    assert type(station.controller).__name__ == "ThesisPid"
+    assert s["return_time_s"] is not None
+
+
+def test_same_seed_same_run_other_seed_other_run() -> None:
+    a, _, _ = sim_run("calm", 10.0, seed=5)
+    b, _, _ = sim_run("calm", 10.0, seed=5)
+    c, _, _ = sim_run("calm", 10.0, seed=6)
+    assert a == b
+    assert a["roll_rms_deg"] != c["roll_rms_deg"]
+
+
+def test_stable_with_latency_and_loss() -> None:
+    cfg = load_config(overrides=["sim.link_latency_ms=100", "sim.link_loss=0.1"])
+    s, _, _ = sim_run("prop-torque", 40.0, config=cfg)
+    assert s["return_time_s"] is not None
+    assert 7.0 < s["loss_pct"] < 13.0
+
+
+def test_board_failsafe_returns_fins_to_neutral() -> None:
+    board = _quiet_board()
+    board.deliver(p.encode_command(1, 2000, -2000))
+    board.advance_to(0.25)
+    assert (board.core.port_cdeg, board.plant.port_rad) == (2000, pytest.approx(20 * math.pi / 180))
+    board.advance_to(0.25 + 0.3 + 0.05)  # failsafe 300 ms, then the next servo pulse
+    assert board.core.failsafe and board.core.port_cdeg == 0
+    board.advance_to(1.0)
+    assert abs(board.plant.port_rad) < 1e-9
+
+
+def test_override_is_honoured_and_reengage_is_bumpless() -> None:
+    log = ListLog()
+    cfg = load_config()
+    board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0)
+    clock = SimClock()
+    link = SimLink(board, clock)
+    link.open()
+    station = Station(cfg)
+    loop = ControlLoop(station, link, clock, RunMetrics(0.01, 2, 45), log, link)
+    fins_in_override: list[int] = []
+
+    def pilot(t: float) -> None:
+        board.set_override(10.0 <= t < 12.0)
+        if 10.5 <= t < 12.0:
+            fins_in_override.append(board.core.port_cdeg)
+
+    clock.on_advance(pilot)
+    loop.run(16.0, threading.Event())
+    cmds = [r for r in log.rows if r[1] == "cmd"]
+    before = [r for r in cmds if 9.0 < r[0] < 10.0]
+    assert before and min(abs(r[13]) for r in before) > 5.0  # holding the prop torque
+    assert {r[16] for r in cmds if 10.5 < r[0] < 11.9} == {"override"}
+    assert fins_in_override and set(fins_in_override) == {0}
+    resumed = [r for r in cmds if r[0] > 12.0 and r[16] != "override"]
+    # the board held the fins neutral, so control resumes from neutral, not from its old -13 deg
+    assert abs(resumed[0][13]) < 2.0
+
+
+def test_station_commands_neutral_when_data_goes_stale() -> None:
+    cfg = load_config()
+    st = Station(cfg)
+    st.on_hello(p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 9))
+    st.on_samples((p.ImuSample(0, 0, 0, 0, 0, 0, 2000, 16000),), 0.0)
+    tick = st.tick(0.01)
+    assert tick.state != "stale"
+    late = st.tick(0.01 + 6 * st.period_s)
+    assert late.state == "stale" and (late.port_deg, late.starboard_deg) == (0.0, 0.0)
+    cmd = p.decode(late.frames[-1])
+    assert isinstance(cmd, p.Command) and cmd.flags & p.CommandFlag.NEUTRAL
+
+
+def test_unwrap_across_board_time_wrap_in_closed_loop() -> None:
+    cfg = load_config()
+    cfg = replace(cfg, sim=replace(cfg.sim, board_time_start_us=2**32 - 3_000_000))
+    s, _, _ = sim_run("prop-torque", 20.0, config=cfg)
+    assert s["return_time_s"] is not None and s["lost_frames"] == 0

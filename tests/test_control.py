@@ -1,0 +1,109 @@
+"""Controller behaviour: deadband, saturation, anti-windup, bumpless transfer, sign."""
+
+from __future__ import annotations
+
+import pytest
+
+from hpsctl.config import load_config
+from hpsctl.control import CascadeController, Deadband, FinMixer, RatePid, ThesisPid
+from hpsctl.station import build_controller
+
+DT = 0.01
+
+
+def pid(**kw: float) -> RatePid:
+    args = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
+                output_limit_deg=45.0)
+    args.update(kw)
+    return RatePid(**args)  # type: ignore[arg-type]
+
+
+def cascade(**kw: float) -> CascadeController:
+    return CascadeController(2.0, 30.0, pid(**kw), Deadband(2.0, 0.5))
+
+
+def test_deadband_ignores_small_errors_and_finishes_corrections() -> None:
+    db = Deadband(2.0, 0.5)
+    assert db(1.9) == 0.0 and not db.active
+    assert db(2.1) == 2.1 and db.active
+    assert db(1.0) == 1.0  # still correcting inside the band
+    assert db(0.4) == 0.0 and not db.active
+    assert db(-1.5) == 0.0
+
+
+def test_cascade_does_not_chase_errors_inside_the_deadband() -> None:
+    c = cascade()
+    for _ in range(200):
+        out = c.update(roll_deg=1.5, rate_dps=0.0)
+    assert out.rate_setpoint_dps == 0.0 and out.delta_deg == 0.0 and not out.engaged
+
+
+def test_cascade_answers_positive_roll_with_negative_delta() -> None:
+    out = cascade().update(roll_deg=10.0, rate_dps=0.0)
+    assert out.rate_setpoint_dps < 0 and out.delta_deg < 0
+
+
+def test_rate_setpoint_is_clamped() -> None:
+    out = cascade().update(roll_deg=-80.0, rate_dps=0.0)
+    assert out.rate_setpoint_dps == 30.0
+
+
+def test_output_saturates_at_the_limit() -> None:
+    p = pid(kp=10.0)
+    delta, saturated = p.update(setpoint_dps=20.0, rate_dps=0.0)
+    assert delta == 45.0 and saturated
+
+
+def test_no_windup_while_saturated() -> None:
+    p = pid(kp=3.0, ki=5.0, i_limit_deg=90.0)
+    for _ in range(500):  # 5 s against a wall
+        delta, saturated = p.update(setpoint_dps=20.0, rate_dps=0.0)
+    assert saturated and p.integral_deg < 1.0
+    # and it comes off the limit as soon as the error reverses
+    delta, saturated = p.update(setpoint_dps=0.0, rate_dps=5.0)
+    assert not saturated and delta == pytest.approx(-15.0, abs=1.0)
+
+
+def test_integrator_is_clamped() -> None:
+    p = pid(kp=0.0, ki=10.0, i_limit_deg=5.0)
+    for _ in range(1000):
+        p.update(setpoint_dps=1.0, rate_dps=0.0)
+    assert p.integral_deg == 5.0
+
+
+def test_derivative_acts_on_measurement_not_setpoint() -> None:
+    p = pid(kp=0.0, ki=0.0, kd=0.5)
+    p.update(0.0, 0.0)
+    d_sp, _ = p.update(setpoint_dps=100.0, rate_dps=0.0)
+    assert d_sp == 0.0  # no kick on a setpoint step
+    d_meas, _ = p.update(setpoint_dps=100.0, rate_dps=10.0)
+    assert d_meas < 0.0
+
+
+def test_bumpless_reengage_continues_from_the_applied_fins() -> None:
+    for roll in (0.3, 4.0):  # inside and outside the deadband
+        c = cascade()
+        c.reset(delta_deg=-12.0, roll_deg=roll, rate_dps=0.5)
+        out = c.update(roll_deg=roll, rate_dps=0.5)
+        assert out.delta_deg == pytest.approx(-12.0, abs=1e-9)
+        t = ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))
+        t.reset(delta_deg=7.0, roll_deg=roll, rate_dps=-1.0)
+        assert t.update(roll_deg=roll, rate_dps=-1.0).delta_deg == pytest.approx(7.0)
+
+
+def test_thesis_pid_is_kp4_ki1_kd1() -> None:
+    cfg = load_config(overrides=["control.controller=thesis"])
+    c = build_controller(cfg)
+    assert isinstance(c, ThesisPid) and (c.kp, c.ki, c.kd) == (4.0, 1.0, 1.0)
+    out = c.update(roll_deg=5.0, rate_dps=2.0)
+    assert out.delta_deg == pytest.approx(4 * -5.0 - 1 * 2.0)
+
+
+def test_mixer_couples_fins_equal_and_opposite() -> None:
+    m = FinMixer(45.0)
+    assert m.mix(10.0) == (10.0, -10.0)
+    assert m.mix(60.0) == (45.0, -45.0)
+    t = FinMixer(45.0, pitch_trim_deg=5.0)
+    assert t.mix(10.0) == (15.0, -5.0)
+    assert t.delta_limit_deg == 40.0
+    assert FinMixer.delta_of(15.0, -5.0) == 10.0

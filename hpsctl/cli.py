@@ -88,8 +88,6 @@ def run(
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
     kind = link.value if link else "sim"
-    if link is None and not json_:
-        err_console.print("no --link given: using the simulated board (--link sim)")
     if fast and kind != "sim":
         raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
     if fast and duration is None:
@@ -98,7 +96,8 @@ def run(
     if log is not None and log_path != log and not json_:
         err_console.print(f"{log} exists: writing {log_path} instead")
     opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
-                      log_path, fast, seed, open_loop, not no_dashboard, json_)
+                      log_path, fast, seed, open_loop, not no_dashboard, json_,
+                      announce_default_link=link is None)
     summary = execute(opts, err_console, out_console)
     if json_:
         print(json.dumps(summary, sort_keys=True))

@@ -27,6 +27,11 @@ class WallClock:
         self._t0 = time.perf_counter()
         self.spin_s = spin_s
 
+    @classmethod
+    def for_period(cls, period_s: float) -> WallClock:
+        """Spin at most a fifth of the period, so a fast loop leaves the CPU some room."""
+        return cls(spin_s=min(0.0015, period_s / 5))
+
     def now(self) -> float:
         return time.perf_counter() - self._t0
 

@@ -324,3 +324,35 @@ def to_dict(cfg: Any) -> dict[str, Any]:
         out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else list(v) if isinstance(v, tuple) else v
     return out
 
+
+
+def reference_markdown() -> str:
+    """docs/config.md, from the dataclasses themselves (a test keeps the file current)."""
+    lines = ["# Configuration reference", "",
+             "Generated from `hpsctl/config.py`; `configs/underdawg.toml` gives the same defaults",
+             "with their sources. Any key may be left out. `--set KEY=VALUE` overrides one.", ""]
+
+    def table(cls: type, prefix: str) -> None:
+        hints = typing.get_type_hints(cls)
+        rows, subs = [], []
+        for f in dataclasses.fields(cls):
+            tp = hints[f.name]
+            if dataclasses.is_dataclass(tp):
+                subs.append((tp, f"{prefix}{f.name}"))
+                continue
+            default = f.default
+            shown = (f'"{default}"' if isinstance(default, str)
+                     else str(default).lower() if isinstance(default, bool)
+                     else f"[{', '.join(f'{x:g}' for x in default)}]" if isinstance(default, tuple)
+                     else f"{default:g}" if isinstance(default, float) else str(default))
+            allowed = _describe(f.metadata) if ("lo" in f.metadata or "options" in f.metadata) else ""
+            rows.append(f"| `{f.name}` | {shown} | {f.metadata.get('unit', '')} | {allowed} | "
+                        f"{f.metadata.get('doc', '')} |")
+        if rows:
+            lines.extend([f"## [{prefix.rstrip('.')}]", "", "| key | default | unit | allowed | meaning |",
+                          "|---|---|---|---|---|", *rows, ""])
+        for tp, name in subs:
+            table(tp, f"{name}.")
+
+    table(Config, "")
+    return "\n".join(lines)

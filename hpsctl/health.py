@@ -116,7 +116,7 @@ class LinkHealth:
         total = self.samples + lost
         return 100.0 * lost / total if total else 0.0
 
-    def summary(self, now_s: float) -> dict[str, float | int | None | list[float]]:
+    def summary(self, now_s: float) -> dict[str, float | int | list[float] | None]:
         return {
             "frames": self.frames,
             "frames_per_s": self.frames_per_s(now_s),

@@ -51,6 +51,9 @@ class CsvLog:
         self.path = path
         self.rows = 0
         self.error: str | None = None
+        if path.parent.exists() and not path.parent.is_dir():
+            raise HpsctlError(f"cannot create log {path}: {path.parent} is not a directory; "
+                              "pass a writable path with --log")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(path, "x", newline="", encoding="utf-8")  # noqa: SIM115

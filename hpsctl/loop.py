@@ -32,7 +32,7 @@ class Truth(Protocol):
 
 
 def _imu_row(t: float, r: Received, truth: Truth | None) -> list[tuple[object, ...]]:
-    rows = []
+    rows: list[tuple[object, ...]] = []
     for e in r.estimates:
         s = e.sample
         rows.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz,

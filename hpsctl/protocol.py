@@ -90,7 +90,10 @@ class Hello:
     session_nonce: int
 
 
-@dataclass(frozen=True, slots=True)
+# Records built once per sample are slotted but not frozen: a frozen dataclass
+# costs about three times as much to construct, on the loop's hot path.
+# Treat them as immutable all the same.
+@dataclass(slots=True)
 class ImuSample:
     """One raw LSM6DS3 reading: board counts, board time in wrapping u32 us."""
 
@@ -104,7 +107,7 @@ class ImuSample:
     az: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ImuFrame:
     samples: tuple[ImuSample, ...]
 
@@ -345,7 +348,8 @@ def verify_auth(frame: Command | Open, raw: bytes, key: bytes, nonce: int) -> bo
 
 def cobs_frame(frame: bytes) -> bytes:
     """Stream form of a frame: COBS-encoded, ended by a 0x00 delimiter."""
-    return cobs.encode(frame) + b"\x00"
+    encoded: bytes = cobs.encode(frame)
+    return encoded + b"\x00"
 
 
 class Packetizer:

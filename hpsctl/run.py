@@ -48,6 +48,7 @@ class RunOptions:
     dashboard: bool = True
     json: bool = False
     calibration: Calibration | None = None
+    announce_default_link: bool = False
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -62,7 +63,7 @@ class Prepared:
 def _prepare_sim(opts: RunOptions) -> Prepared:
     cfg = opts.config
     scenario = make_scenario(opts.scenario, cfg.sim)
-    clock: Clock = SimClock() if opts.fast else WallClock()
+    clock: Clock = SimClock() if opts.fast else WallClock.for_period(1.0 / cfg.loop.rate_hz)
     board = SimBoard(cfg, scenario, opts.seed)
     link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, opts.seed)
     return Prepared(link, clock, link, scenario.disturbance_at_s)
@@ -105,6 +106,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
     loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
     stop = threading.Event()
+    if opts.announce_default_link and not opts.json:
+        err.print("no --link given: using the simulated board (--link sim)")
     if opts.link == "sim" and not opts.json:
         err.print(f"[dim]link: {prep.link.description}[/]")
     prep.link.open()

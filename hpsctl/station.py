@@ -22,7 +22,7 @@ OPEN_RETRY_S = 0.5
 STATUS_FRESH_S = 0.5
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Estimate:
     """One accepted sample and the roll estimate right after it."""
 
@@ -31,7 +31,7 @@ class Estimate:
     rate_dps: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Received:
     kind: str  # hello, imu, status, command, open, error
     frame: p.Frame | None = None
@@ -39,7 +39,7 @@ class Received:
     error: p.FrameError | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Tick:
     t_s: float
     state: str  # waiting, stale, open-loop, override, deadband, active, saturated

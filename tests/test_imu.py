@@ -47,7 +47,7 @@ def test_gyro_is_not_the_thesis_scale() -> None:
 
 
 def test_unknown_chip_is_refused_with_the_fix() -> None:
-    with pytest.raises(HpsctlError, match="0x6a.*0x69.*0x6C"):
+    with pytest.raises(HpsctlError, match=r"0x6a.*0x69.*0x6C"):
         SensorSettings.from_codes(0x6A, 0, 0, 4)
 
 
@@ -82,7 +82,7 @@ def test_level_reference_rotates_out_the_mounting_tilt() -> None:
     tilt = 3.0
     # board tilted 3 deg in roll inside the vehicle: vehicle level reads 3 deg without a level cal
     r = rotation_rpy_deg(tilt, 0, 0)
-    g_board = mat_vec(tuple(zip(*r)), (0.0, 0.0, -G0_M_S2))  # type: ignore[arg-type]
+    g_board = mat_vec(tuple(zip(*r, strict=True)), (0.0, 0.0, -G0_M_S2))  # type: ignore[arg-type]
     counts = tuple(round(x / s.accel_m_s2_per_lsb) for x in g_board)
     plain = Scaler(s, IDENTITY).accel(*counts)
     reading = math.degrees(math.atan2(-plain[1], -plain[2]))

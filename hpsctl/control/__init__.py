@@ -8,7 +8,7 @@ moment. A controller therefore answers positive roll with negative delta.
 """
 
 from .cascade import CascadeController
-from .controller import ControlOutput, Controller
+from .controller import Controller, ControlOutput
 from .deadband import Deadband
 from .mixer import FinMixer
 from .pid import RatePid

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ControlOutput:
     delta_deg: float  # coupled fin deflection, already inside the mixer's delta limit
     rate_setpoint_dps: float

@@ -19,8 +19,9 @@ class FinMixer:
         """(port_deg, starboard_deg), each clamped to +-limit."""
         lim = self.limit_deg
         port = delta_deg + self.pitch_trim_deg
-        stbd = -delta_deg + self.pitch_trim_deg
-        return (max(-lim, min(lim, port)), max(-lim, min(lim, stbd)))
+        stbd = self.pitch_trim_deg - delta_deg
+        return (-lim if port < -lim else lim if port > lim else port,
+                -lim if stbd < -lim else lim if stbd > lim else stbd)
 
     @staticmethod
     def delta_of(port_deg: float, starboard_deg: float) -> float:

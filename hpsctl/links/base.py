@@ -22,8 +22,14 @@ class Link(Protocol):
 
     name: str
     description: str
-    resyncs: int
-    reconnects: int
+
+    @property
+    def resyncs(self) -> int:
+        """Times the stream decoder threw bytes away to find the next frame."""
+        ...
+
+    @property
+    def reconnects(self) -> int: ...
 
     @property
     def state(self) -> LinkState: ...

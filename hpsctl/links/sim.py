@@ -37,12 +37,15 @@ class SimLink:
         self._stop = threading.Event()
         self._runner: threading.Thread | None = None
         self._state = LinkState.CONNECTING
-        self.reconnects = 0
         board.attach(self._from_board)
 
     @property
     def resyncs(self) -> int:
         return self._host_rx.resyncs
+
+    @property
+    def reconnects(self) -> int:
+        return 0
 
     @property
     def state(self) -> LinkState:

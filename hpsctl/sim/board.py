@@ -31,7 +31,7 @@ DISTURBANCE_TAU_S = 0.5
 
 
 def firmware_version() -> tuple[int, int, int]:
-    parts = (__version__.split(".") + ["0", "0"])[:3]
+    parts = [*__version__.split("."), "0", "0"][:3]
     return tuple(int("".join(c for c in x if c.isdigit()) or 0) for x in parts)  # type: ignore[return-value]
 
 

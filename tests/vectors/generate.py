@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from hpsctl import protocol as p  # noqa: E402
+from hpsctl import protocol as p
 
 KEY = bytes(range(0x10, 0x30))  # 32 bytes
 NONCE = 0x12345678

@@ -1,0 +1,189 @@
+"""The real `hpsctl` command in subprocesses: the issue's acceptance runs and every bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tests.conftest import hpsctl
+
+
+def _one_line_error(r: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert r.returncode != 0
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def _cmd_rows(path: Path) -> list[dict[str, str]]:
+    lines = path.read_text().splitlines()
+    return [r for r in csv.DictReader(lines[2:]) if r["kind"] == "cmd"]
+
+
+def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "prop-torque", "--duration", "60",
+               "--json", "--log", str(log))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    for key in ("samples", "duration_s", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s",
+                "fin_effort_deg_s", "saturated_s", "loop_lateness_p99_ms", "lost_frames", "crc_errors",
+                "estimate_rmse_deg"):
+        assert key in s, key
+    assert s["duration_s"] == 60.0 and s["samples"] > 6000
+    assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
+    settled = [float(x["roll_deg"]) for x in _cmd_rows(log)
+               if float(x["host_time_s"]) > 2.0 + s["return_time_s"]]
+    assert len(settled) > 5000 and max(abs(x) for x in settled) <= 2.0
+
+
+def test_open_loop_does_not_return(tmp_path: Path) -> None:
+    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "prop-torque", "--duration", "60",
+               "--json", "--open-loop", "--no-log")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["return_time_s"] is None and s["time_outside_deadband_s"] > 50
+    assert s["fin_effort_deg_s"] == 0.0
+
+
+def test_log_has_the_required_columns_and_every_sample(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    lines = log.read_text().splitlines()
+    assert lines[0] == "# hpsctl log v1" and lines[1].startswith("# meta: ")
+    meta = json.loads(lines[1][len("# meta: "):])
+    assert meta["config"]["control"]["controller"] == "cascade" and meta["seed"] == 0
+    rows = list(csv.DictReader(lines[2:]))
+    needed = {"host_time_s", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
+              "gz_raw", "roll_deg", "roll_rate_dps", "port_deg", "starboard_deg", "true_roll_deg"}
+    assert needed <= set(rows[0])
+    imu = [x for x in rows if x["kind"] == "imu"]
+    assert len(imu) == s["samples"] and all(x["ax_raw"] and x["board_time_us"] for x in imu)
+    cmds = [x for x in rows if x["kind"] == "cmd"]
+    assert len(cmds) == 500
+    assert all(float(c["port_deg"]) == -float(c["starboard_deg"]) for c in cmds)
+    assert s["log_rows"] == len(rows)
+
+
+def test_no_link_means_the_simulator_and_says_so() -> None:
+    r = hpsctl("run", "--fast", "--duration", "1", "--no-log")
+    assert r.returncode == 0, r.stderr
+    assert "using the simulated board" in r.stderr
+    assert "hpsctl run summary" in r.stdout
+
+
+def test_bad_flag_values_are_one_line() -> None:
+    _one_line_error(hpsctl("run", "--rate", "0"), "--rate")
+    _one_line_error(hpsctl("run", "--link", "carrier-pigeon"), "--link")
+    _one_line_error(hpsctl("run", "--scenario", "storm"), "--scenario")
+    _one_line_error(hpsctl("run", "--duration", "abc"), "--duration")
+    _one_line_error(hpsctl("run", "--bogus"), "--bogus")
+    _one_line_error(hpsctl("run", "--fast"), "--fast needs --duration")
+    _one_line_error(hpsctl("run", "--set", "control.inner.kp"), "KEY=VALUE")
+
+
+def test_bad_config_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[control.inner]\nkp = -1\n")
+    _one_line_error(hpsctl("run", "--config", str(bad), "--fast", "--duration", "1"),
+                    str(bad), "control.inner.kp", "-1")
+    bad.write_text("[vehicle]\nmas_kg = 1\n")
+    _one_line_error(hpsctl("run", "--config", str(bad)), "vehicle.mas_kg")
+    _one_line_error(hpsctl("run", "--config", str(tmp_path / "missing.toml")), "not found")
+
+
+def test_log_that_cannot_be_created_is_one_line(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    _one_line_error(hpsctl("run", "--fast", "--duration", "1", "--log", str(blocker / "x.csv")),
+                    "cannot create log")
+
+
+def test_existing_log_is_not_overwritten(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    log.write_text("precious")
+    r = hpsctl("run", "--fast", "--duration", "1", "--log", str(log))
+    assert r.returncode == 0 and log.read_text() == "precious"
+    assert (tmp_path / "run.1.csv").exists() and "run.1.csv" in r.stderr
+
+
+def test_ctrl_c_ends_cleanly_with_a_summary(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-dashboard", "--log", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    time.sleep(2.5)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err
+    assert "interrupted" in out and "Traceback" not in err
+    assert err.count("t=") >= 1  # one status line a second without a dashboard
+    assert _cmd_rows(log)  # the log was closed properly
+
+
+def test_killed_run_loses_at_most_a_flush_interval(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-dashboard", "--log", str(log)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not (log.exists() and len(_cmd_rows(log)) > 0):
+            time.sleep(0.02)
+        first = float(_cmd_rows(log)[0]["host_time_s"])
+        t_first = time.monotonic()
+        time.sleep(1.5)
+        elapsed = time.monotonic() - t_first
+        p.kill()
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    last = float(_cmd_rows(log)[-1]["host_time_s"])
+    # the first row was seen up to one flush late, the kill can cost one flush more
+    assert last >= first + elapsed - 0.3
+
+
+def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
+    master, slave = pty.openpty()
+    env = dict(os.environ, COLUMNS="110", LINES="40", TERM="xterm-256color")
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--duration", "1.5", "--no-log"],
+                         stdin=slave, stdout=slave, stderr=slave, env=env, cwd=tmp_path)
+    os.close(slave)
+    out = b""
+    try:
+        while True:
+            ready, _, _ = select.select([master], [], [], 10)
+            if not ready:
+                break
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+    finally:
+        p.wait(timeout=20)
+        os.close(master)
+    text = out.decode(errors="replace")
+    assert p.returncode == 0
+    for needle in ("hpsctl", "roll", "starboard fin", "frames/s", "loop lateness p99", "port down"):
+        assert needle in text, needle
+
+
+def test_version_and_help() -> None:
+    r = hpsctl("--version")
+    assert r.returncode == 0 and r.stdout.startswith("hpsctl ")
+    r = hpsctl("run", "--help")
+    assert r.returncode == 0 and "--scenario" in r.stdout

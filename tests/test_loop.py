@@ -1,0 +1,81 @@
+"""Loop timing: absolute deadlines on both clocks, skipping after overruns."""
+
+from __future__ import annotations
+
+import threading
+
+from hpsctl.clock import SimClock, WallClock
+from hpsctl.config import load_config
+from hpsctl.links.sim import SimLink
+from hpsctl.loop import ControlLoop
+from hpsctl.metrics import RunMetrics
+from hpsctl.sim.board import SimBoard
+from hpsctl.sim.scenarios import make_scenario
+from hpsctl.station import Station, Tick
+from tests.conftest import ListLog
+
+
+def _loop(clock: SimClock | WallClock, rate_hz: float = 100.0,
+          station_cls: type[Station] = Station) -> tuple[ControlLoop, ListLog]:
+    cfg = load_config(overrides=[f"loop.rate_hz={rate_hz}"])
+    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    link = SimLink(board, clock)
+    link.open()
+    station = station_cls(cfg)
+    log = ListLog()
+    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45), log, link)
+    return loop, log
+
+
+def _tick_times(log: ListLog) -> list[float]:
+    return [r[0] for r in log.rows if r[1] == "cmd"]
+
+
+def test_ticks_land_on_absolute_deadlines_on_the_simulated_clock() -> None:
+    loop, log = _loop(SimClock(), 250.0)
+    loop.run(2.0, threading.Event())
+    times = _tick_times(log)
+    assert len(times) == 500
+    assert all(abs(t - k / 250.0) < 1e-12 for k, t in enumerate(times))
+
+
+def test_overrun_skips_missed_ticks_without_drift() -> None:
+    clock = SimClock()
+
+    class Stuck(Station):
+        """Tick 20 takes 35 ms: the world (and the board) moves on meanwhile."""
+
+        def tick(self, t_s: float) -> Tick:
+            out = super().tick(t_s)
+            if abs(t_s - 0.2) < 1e-9:
+                clock.sleep_until(t_s + 0.035)
+            return out
+
+    loop, log = _loop(clock, 100.0, Stuck)
+    loop.run(1.0, threading.Event())
+    times = _tick_times(log)
+    assert loop.metrics.skipped_ticks == 2  # the periods of 0.21 and 0.22 had fully passed
+    assert [round(t, 6) for t in times[20:23]] == [0.2, 0.235, 0.24]  # 0.23 runs late, then the grid
+    assert all(abs(t * 100 - round(t * 100)) < 1e-9 for t in times[22:])
+
+
+def test_wall_clock_loop_keeps_its_grid() -> None:
+    """Absolute deadlines: after 1 s at 100 Hz the last tick is at 0.99 s, not later."""
+    loop, log = _loop(WallClock())
+    loop.run(1.0, threading.Event())
+    times = _tick_times(log)
+    assert len(times) + loop.metrics.skipped_ticks == 100
+    assert min(loop.metrics.lateness_s) >= 0.0  # never early
+    # sleeping a period per tick would have drifted past 0.995 s by now
+    assert times[-1] - times[0] < 0.995
+
+
+def test_stop_event_ends_the_loop() -> None:
+    loop, _ = _loop(WallClock())
+    stop = threading.Event()
+    th = threading.Thread(target=loop.run, args=(None, stop))
+    th.start()
+    assert not loop.finished.wait(0.2)
+    stop.set()
+    assert loop.finished.wait(2.0)
+    th.join()

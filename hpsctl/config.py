@@ -334,11 +334,12 @@ def reference_markdown() -> str:
 
     def table(cls: type, prefix: str) -> None:
         hints = typing.get_type_hints(cls)
-        rows, subs = [], []
+        rows: list[str] = []
+        subs: list[tuple[type, str]] = []
         for f in dataclasses.fields(cls):
             tp = hints[f.name]
             if dataclasses.is_dataclass(tp):
-                subs.append((tp, f"{prefix}{f.name}"))
+                subs.append((typing.cast(type, tp), f"{prefix}{f.name}"))
                 continue
             default = f.default
             shown = (f'"{default}"' if isinstance(default, str)

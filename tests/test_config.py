@@ -76,5 +76,5 @@ def test_set_overrides() -> None:
     assert cfg.control.inner.kp == 0.2 and cfg.control.controller == "thesis"
     with pytest.raises(HpsctlError, match="KEY=VALUE"):
         load_config(overrides=["control.inner.kp"])
-X:
+    with pytest.raises(HpsctlError, match=r"unknown key 'control\.inner\.kq'"):
         load_config(overrides=["control.inner.kq=1"])

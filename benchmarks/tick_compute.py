@@ -26,7 +26,7 @@ def frames(n: int) -> list[bytes]:
     cfg = load_config()
     board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 1)
     out: list[bytes] = []
-    board.attach(lambda f: out.append(f) if f[0] == p.FrameType.IMU else None)
+    board.attach(lambda f, peer: out.append(f) if f[0] == p.FrameType.IMU else None)
     board.advance_to(n / cfg.sim.sensor.odr_hz + 0.001)
     return out[:n]
 

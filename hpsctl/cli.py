@@ -77,6 +77,11 @@ def run(
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
     no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
+    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
+    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
+    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
+    name: Annotated[Optional[str], typer.Option(help="BLE device name to connect to.")] = None,
+    address: Annotated[Optional[str], typer.Option(help="BLE device address to connect to.")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from .run import RunOptions, default_log_path, execute
@@ -88,6 +93,14 @@ def run(
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
     kind = link.value if link else "sim"
+    if port is not None and kind != "serial":
+        raise HpsctlError("--port goes with --link serial")
+    if (host is not None) != (kind == "udp"):
+        raise HpsctlError("--link udp needs --host (the board's IP address); --host goes with --link udp")
+    if (name is not None or address is not None) and kind != "ble":
+        raise HpsctlError("--name and --address go with --link ble")
+    if name is not None and address is not None:
+        raise HpsctlError("give --name or --address, not both")
     if fast and kind != "sim":
         raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
     if fast and duration is None:
@@ -97,10 +110,80 @@ def run(
         err_console.print(f"{log} exists: writing {log_path} instead")
     opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
                       log_path, fast, seed, open_loop, not no_dashboard, json_,
-                      announce_default_link=link is None)
+                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port,
+                      ble_name=name, ble_address=address)
     summary = execute(opts, err_console, out_console)
     if json_:
         print(json.dumps(summary, sort_keys=True))
+
+
+@app.command()
+def simboard(
+    serial_pty: Annotated[bool, typer.Option("--serial-pty", help="Serve on a new pseudo-terminal.")] = False,
+    udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT.")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
+    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+) -> None:
+    """A simulated board in its own process, speaking protocol v1 as the firmware does.
+
+    With --serial-pty the first line of stdout is the pseudo-terminal's path;
+    with --udp it is 'udp HOST:PORT'. Runs until Ctrl-C or SIGTERM.
+    """
+    from .simboard import serve_pty, serve_udp
+
+    if serial_pty == (udp is not None):
+        raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
+    cfg = load_config(config, list(set_ or []))
+    if serial_pty:
+        serve_pty(cfg, scenario.value, seed, serial_number)
+    else:
+        assert udp is not None
+        serve_udp(cfg, scenario.value, seed, udp)
+
+
+@app.command("ports")
+def ports_command() -> None:
+    """List serial ports with their USB ids, marking likely boards."""
+    from rich.table import Table
+
+    from .links import ports
+
+    found = ports.scan()
+    if not found:
+        print("no serial ports found")
+        return
+    table = Table(title="serial ports")
+    for col in ("port", "VID:PID", "serial number", "description", "board?"):
+        table.add_column(col)
+    for p in found:
+        table.add_row(p.device, p.ids, p.serial_number or "-", p.description, p.note)
+    out_console.print(table)
+
+
+@app.command()
+def scan(
+    timeout: Annotated[float, typer.Option(min=0.5, max=120, help="Seconds to scan.")] = 5.0,
+) -> None:
+    """List BLE devices that advertise the hps_link service."""
+    import asyncio
+
+    from .links import ble
+
+    try:
+        bleak = ble._bleak()
+        found = asyncio.run(ble.discover(bleak, timeout))
+    except HpsctlError:
+        raise
+    except Exception as e:
+        raise ble.bluetooth_error(e) from None
+    if not found:
+        print(f"no BLE device advertising the hps_link service ({ble.SERVICE_UUID}) in {timeout:g} s")
+        return
+    for device, adv in found:
+        print(f"{device.address}  {device.name or adv.local_name or '?'}  RSSI {adv.rssi} dBm")
 
 
 try:  # typer < 0.25 raises click's own exceptions; newer ones vendor click

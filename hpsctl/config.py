@@ -159,6 +159,8 @@ class SimConfig:
 class LinkConfig:
     key_hex: str = field(default="", metadata={
         "doc": "UDP link key (32-64 hex digits); empty = commands are not authenticated"})
+    udp_command_rate_hz: float = num(25.0, 1.0, 200.0, "Hz",
+                                     "most commands per second over UDP (each costs the NINA ~10 ms)")
 
 
 @dataclass(frozen=True)

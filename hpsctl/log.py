@@ -46,14 +46,25 @@ def free_path(path: Path) -> Path:
         n += 1
 
 
+def check_writable(path: Path) -> None:
+    """Fail early, with the fix, if a log cannot be created at `path`."""
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise HpsctlError(f"cannot create log {path}: {parent} is not a directory; "
+                          "pass a writable path with --log")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise HpsctlError(f"cannot create log {path}: {parent} is not writable; "
+                          "pass a writable path with --log")
+
+
 class CsvLog:
     def __init__(self, path: Path, meta: dict[str, Any]) -> None:
         self.path = path
         self.rows = 0
         self.error: str | None = None
-        if path.parent.exists() and not path.parent.is_dir():
-            raise HpsctlError(f"cannot create log {path}: {path.parent} is not a directory; "
-                              "pass a writable path with --log")
+        check_writable(path)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(path, "x", newline="", encoding="utf-8")  # noqa: SIM115

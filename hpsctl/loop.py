@@ -82,10 +82,13 @@ class ControlLoop:
             clock.sleep_until(deadline)
             t = clock.now()
             lateness = t - deadline
-            for text in link.take_events():
-                self._event(t, text)
-            for raw in link.poll():
-                r = station.receive(raw, t)
+            for ev in link.take_events():
+                if ev.kind == "up" and ev.outage_s is not None:
+                    station.health.reconnects += 1
+                    station.health.outages_s.append(ev.outage_s)
+                self._event(t, ev.text)
+            for arrived, raw in link.poll():
+                r = station.receive(raw, t, arrived)
                 if r.kind == "imu":
                     for e in r.estimates:
                         metrics.on_estimate(e.roll_deg, truth.truth(e.sample) if truth else None)

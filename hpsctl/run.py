@@ -24,7 +24,7 @@ from .health import percentile
 from .imu import Calibration
 from .links.base import Link
 from .links.sim import SimLink
-from .log import CsvLog, free_path
+from .log import CsvLog, check_writable, free_path
 from .loop import ControlLoop, Truth
 from .metrics import RunMetrics
 from .sim.board import SimBoard
@@ -49,6 +49,11 @@ class RunOptions:
     json: bool = False
     calibration: Calibration | None = None
     announce_default_link: bool = False
+    port: str | None = None
+    host: str | None = None
+    udp_port: int = 5005
+    ble_name: str | None = None
+    ble_address: str | None = None
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -72,8 +77,26 @@ def _prepare_sim(opts: RunOptions) -> Prepared:
 def prepare(opts: RunOptions) -> Prepared:
     if opts.link == "sim":
         return _prepare_sim(opts)
-    raise HpsctlError(f"--link {opts.link} is not available in this build yet: "
-                      "use --link sim (the simulated board)")
+    clock = WallClock.for_period(1.0 / opts.config.loop.rate_hz)
+    link: Link
+    if opts.link == "serial":
+        from .links.serial import SerialLink
+
+        link = SerialLink(opts.port)
+    elif opts.link == "udp":
+        from .links.udp import UdpLink
+
+        if not opts.host:
+            raise HpsctlError("--link udp needs --host: the board's IP address (it prints it on USB serial)")
+        link = UdpLink(opts.host, opts.udp_port, command_rate_hz=opts.config.link.udp_command_rate_hz)
+    elif opts.link == "ble":
+        from .links.ble import BleLink
+
+        link = BleLink(name=opts.ble_name, address=opts.ble_address)
+    else:
+        raise HpsctlError(f"unknown link {opts.link!r}: use sim, serial, udp or ble")
+    link.bind_clock(clock.now)
+    return Prepared(link, clock, None, 0.0)
 
 
 def run_meta(opts: RunOptions) -> dict[str, Any]:
@@ -98,19 +121,25 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
 
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
+    if opts.log_path:
+        check_writable(opts.log_path)
     prep = prepare(opts)
     cfg = opts.config
     station = Station(cfg, opts.calibration, opts.open_loop)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
                          prep.disturbance_at_s)
-    log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
-    loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
-    stop = threading.Event()
     if opts.announce_default_link and not opts.json:
         err.print("no --link given: using the simulated board (--link sim)")
-    if opts.link == "sim" and not opts.json:
-        err.print(f"[dim]link: {prep.link.description}[/]")
     prep.link.open()
+    try:
+        log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
+    except HpsctlError:
+        prep.link.close()
+        raise
+    if not opts.json:
+        err.print(f"[dim]link: {prep.link.description}[/]")
+    loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
+    stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
     wall_start = time.monotonic()

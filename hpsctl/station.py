@@ -108,8 +108,11 @@ class Station:
         self.stale_samples = 0
 
     # -- inputs ----------------------------------------------------------------
-    def receive(self, raw: bytes, t_s: float) -> Received:
-        """Decode one bare frame and act on it."""
+    def receive(self, raw: bytes, t_s: float, arrived_s: float | None = None) -> Received:
+        """Decode one bare frame and act on it at tick time `t_s`.
+
+        `arrived_s`, when the link knows it, is only used to time round trips.
+        """
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
@@ -122,7 +125,7 @@ class Station:
         if isinstance(frame, p.ImuFrame):
             return Received("imu", frame, self.on_samples(frame.samples, t_s))
         if isinstance(frame, p.Status):
-            self.on_status(frame, t_s)
+            self.on_status(frame, t_s, arrived_s)
             return Received("status", frame)
         if isinstance(frame, p.Hello):
             self.on_hello(frame)
@@ -162,14 +165,15 @@ class Station:
             self._last_sample_s = t_s
         return tuple(out)
 
-    def on_status(self, status: p.Status, t_s: float) -> None:
+    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> None:
         self.status, self._status_s = status, t_s
         seq = status.last_command_seq
         sent = self._sent_at.get(seq)
         if (sent is not None and seq != self._rtt_seen_seq
                 and status.command_age_us < p.COMMAND_AGE_MAX_US):
             self._rtt_seen_seq = seq
-            self.health.rtt_ms.append(((t_s - sent) - status.command_age_us * 1e-6) * 1e3)
+            rx = t_s if arrived_s is None else arrived_s
+            self.health.rtt_ms.append(((rx - sent) - status.command_age_us * 1e-6) * 1e3)
 
     # -- the control tick --------------------------------------------------------
     def _open_frame(self) -> bytes:
@@ -220,7 +224,7 @@ class Station:
                                            nonce=self.hello.session_nonce))
         else:
             frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags))
-        self._sent_at[seq] = t_s
+        self._sent_at[seq] = t_s  # the loop sends right after the tick
         if len(self._sent_at) > 4096:
             self._sent_at.pop(next(iter(self._sent_at)))
         return Tick(t_s, state, roll, rate, sp, delta, port, stbd, seq, tuple(frames))

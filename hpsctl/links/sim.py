@@ -12,11 +12,12 @@ import random
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 from ..clock import Clock, SimClock
 from ..protocol import ImuSample, Packetizer, cobs_frame
 from ..sim.board import SimBoard
-from .base import LinkState
+from .base import LinkEvent, LinkState
 
 
 class SimLink:
@@ -70,18 +71,22 @@ class SimLink:
             self.board.advance_to(self.clock.now())
             time.sleep(0.001)
 
-    def _from_board(self, frame: bytes) -> None:
+    def _from_board(self, frame: bytes, peer: object) -> None:
         if self.loss and self._rng_down.random() < self.loss:
             return
         self._to_host.append((self.board.t_s + self.latency_s, cobs_frame(frame)))
 
-    def poll(self) -> list[bytes]:
+    def bind_clock(self, now: Callable[[], float]) -> None:
+        """The simulated link always runs on the clock it was made with."""
+
+    def poll(self) -> list[tuple[float, bytes]]:
         now = self.clock.now() + 1e-9
         queue = self._to_host
-        chunks = []
+        out: list[tuple[float, bytes]] = []
         while queue and queue[0][0] <= now:
-            chunks.append(queue.popleft()[1])
-        return self._host_rx.feed(b"".join(chunks)) if chunks else []
+            at, chunk = queue.popleft()
+            out.extend((at, f) for f in self._host_rx.feed(chunk))
+        return out
 
     def send(self, frame: bytes) -> None:
         if self.loss and self._rng_up.random() < self.loss:
@@ -90,7 +95,7 @@ class SimLink:
         for f in self._board_rx.feed(cobs_frame(frame)):
             self.board.deliver(f, at)
 
-    def take_events(self) -> list[str]:
+    def take_events(self) -> list[LinkEvent]:
         return []
 
     def truth(self, sample: ImuSample) -> float | None:

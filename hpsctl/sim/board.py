@@ -57,8 +57,9 @@ class SimBoard:
                              p.HelloFlag.OVERRIDE_INPUT
                              | (p.HelloFlag.AUTH_REQUIRED if config.link_key else 0),
                              transport, self.core.session_nonce)
-        self._send: Callable[[bytes], None] = lambda frame: None
-        self._inbox: deque[tuple[int, bytes]] = deque()
+        self._send: Callable[[bytes, object], None] = lambda frame, peer: None
+        self._inbox: deque[tuple[int, bytes, object]] = deque()
+        self.session_peer: object = None
         self.t_us = 0
         self._start_us = sim.board_time_start_us
         self._odr_hz = s.odr_hz
@@ -76,8 +77,13 @@ class SimBoard:
         self.truth: dict[int, tuple[int, float]] = {}
         self.frames_sent = 0
 
-    def attach(self, send: Callable[[bytes], None]) -> None:
-        """Where the board's bare frames go (the link frames them for its medium)."""
+    def attach(self, send: Callable[[bytes, object], None]) -> None:
+        """Where the board's bare frames go: send(frame, peer).
+
+        `peer` is where the frame is addressed: the host that opened the
+        session for telemetry (None on USB and BLE), or the sender of the
+        frame being answered. The link frames bytes for its medium.
+        """
         self._send = send
 
     def micros(self) -> int:
@@ -94,14 +100,14 @@ class SimBoard:
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
 
-    def deliver(self, frame: bytes, at_s: float | None = None) -> None:
-        """A bare host frame that reaches the board at `at_s` (default: now)."""
+    def deliver(self, frame: bytes, at_s: float | None = None, peer: object = None) -> None:
+        """A bare host frame from `peer` that reaches the board at `at_s` (default: now)."""
         at_us = self.t_us if at_s is None else max(self.t_us, round(at_s * 1e6))
-        self._inbox.append((at_us, frame))
+        self._inbox.append((at_us, frame, peer))
 
-    def _emit(self, frame: bytes) -> None:
+    def _emit(self, frame: bytes, peer: object = None) -> None:
         self.frames_sent += 1
-        self._send(frame)
+        self._send(frame, self.session_peer if peer is None else peer)
 
     def _streaming(self) -> bool:
         return self.transport != p.Transport.UDP or self.core.session
@@ -121,7 +127,8 @@ class SimBoard:
                 self.t_us = int(nxt)
             now = self.t_us
             while self._inbox and self._inbox[0][0] <= now:
-                self._on_host_frame(self._inbox.popleft()[1])
+                _, frame, peer = self._inbox.popleft()
+                self._on_host_frame(frame, peer)
             self.core.poll(now)
             if now >= self._next_servo_us:
                 self._servo_port_rad = self.core.port_cdeg * 0.01 * DEG
@@ -159,7 +166,9 @@ class SimBoard:
                 self._emit(p.encode_imu(self._batch))
             self._batch = []
 
-    def _on_host_frame(self, raw: bytes) -> None:
+    def _on_host_frame(self, raw: bytes, peer: object) -> None:
         result = self.core.on_frame(raw, self.t_us)
+        if result.open_session:
+            self.session_peer = peer
         if result.reply_hello:
-            self._emit(p.encode_hello(self.hello))
+            self._emit(p.encode_hello(self.hello), peer)

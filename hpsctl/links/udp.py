@@ -1,0 +1,92 @@
+"""WiFi/UDP: one bare frame per datagram, a session with one board."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from ..errors import HpsctlError
+from ..protocol import FrameType
+from .threaded import ThreadedLink
+
+DEFAULT_PORT = 5005
+MAX_DATAGRAM = 1500
+
+
+class UdpLink(ThreadedLink):
+    """A UDP socket connected to the board's address.
+
+    `connect()` makes the kernel drop datagrams from any other address, so
+    telemetry is accepted only from the board. The session itself is opened
+    by the station's OPEN frames, which it repeats while no data arrives:
+    that is also how a rebooted board, or one that lost WiFi, is picked up
+    again. Silence for `silence_lost_s` marks the link lost.
+    """
+
+    name = "udp"
+
+    def __init__(self, host: str, port: int = DEFAULT_PORT, local_port: int = 0,
+                 command_rate_hz: float = 25.0, silence_lost_s: float = 1.0) -> None:
+        super().__init__(silence_lost_s=silence_lost_s)
+        self.host, self.port, self.local_port = host, port, local_port
+        # Each received datagram costs the board's NINA radio about 10 ms
+        # (nina-fw parsePacket), so commands are thinned to this rate.
+        self.min_command_interval_s = 1.0 / command_rate_hz
+        self._last_command = -1e9
+        self._sock: socket.socket | None = None
+        self.tx_dropped = 0
+
+    def _connect(self, first: bool) -> str | None:
+        try:
+            addr = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)[0]
+        except socket.gaierror as e:
+            raise HpsctlError(f"cannot resolve board address {self.host!r}: {e.strerror}; "
+                              "pass the board's IP with --host") from None
+        family, _, _, _, sockaddr = addr
+        where = f"{self.host}:{self.port}"
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.bind(("", self.local_port) if family == socket.AF_INET else ("::", self.local_port))
+            sock.connect(sockaddr)
+        except OSError as e:
+            sock.close()
+            raise HpsctlError(f"cannot open UDP to {self.host}:{self.port}: {e.strerror or e}") from None
+        sock.settimeout(0.05)
+        self._sock = sock
+        return f"{where} (from local port {sock.getsockname()[1]})"
+
+    def _receive(self) -> list[bytes]:
+        sock = self._sock
+        if sock is None:
+            return []
+        frames = []
+        try:
+            frames.append(sock.recv(MAX_DATAGRAM))
+            sock.setblocking(False)
+            try:
+                while True:
+                    frames.append(sock.recv(MAX_DATAGRAM))
+            finally:
+                sock.settimeout(0.05)
+        except OSError:
+            pass  # timeout, or ICMP port-unreachable while the board is away: keep listening
+        return frames
+
+    def _transmit(self, frame: bytes) -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        now = time.monotonic()
+        if frame[0] == FrameType.COMMAND:
+            if now - self._last_command < self.min_command_interval_s:
+                return
+            self._last_command = now
+        try:
+            sock.send(frame)
+        except OSError:  # unreachable for now: UDP has no connection to lose
+            self.tx_dropped += 1
+
+    def _disconnect(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()

@@ -128,7 +128,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     station = Station(cfg, opts.calibration, opts.open_loop)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
                          prep.disturbance_at_s)
-    if opts.announce_default_link and not opts.json:
+    # Human messages go to stderr, so they never spoil --json on stdout.
+    if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
     prep.link.open()
     try:
@@ -136,8 +137,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     except HpsctlError:
         prep.link.close()
         raise
-    if not opts.json:
-        err.print(f"[dim]link: {prep.link.description}[/]")
+    err.print(f"[dim]link: {prep.link.description}[/]")
     loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",

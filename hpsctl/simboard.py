@@ -77,8 +77,9 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str) -> None
                         if e.errno != errno.EIO:  # EIO: no host has the port open
                             raise
                         data = b""
+                    arrived = clock.now()  # the board reads it now, not at its last step
                     for frame in rx.feed(data):
-                        board.deliver(frame)
+                        board.deliver(frame, arrived)
                 board.advance_to(clock.now())
     finally:
         record.unlink(missing_ok=True)
@@ -120,7 +121,7 @@ def serve_udp(cfg: Config, scenario: str, seed: int, address: str) -> None:
                             data, peer = sock.recvfrom(2048)
                         except (BlockingIOError, ConnectionRefusedError):
                             break
-                        board.deliver(data, peer=peer)
+                        board.deliver(data, clock.now(), peer)
                 board.advance_to(clock.now())
     finally:
         sock.close()

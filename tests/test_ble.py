@@ -1,0 +1,187 @@
+"""The BLE link, everything from the notification bytes inward being the real code.
+
+TEST DOUBLE: these machines have no Bluetooth controller, so `FakeBleak`
+stands in for the bleak API (BleakScanner, BleakClient) and nothing else.
+Behind it a real SimBoard produces the firmware's frames, batched as the
+negotiated MTU allows, and applies the commands written to it. The link's
+asyncio thread, its bridging to the loop thread, reconnection, the station,
+the loop and the CLI's error path are the production code.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from dataclasses import replace
+from types import SimpleNamespace
+from typing import Any
+
+from hpsctl import protocol as p
+from hpsctl.clock import WallClock
+from hpsctl.config import load_config
+from hpsctl.errors import HpsctlError
+from hpsctl.links import ble
+from hpsctl.loop import ControlLoop
+from hpsctl.metrics import RunMetrics
+from hpsctl.sim.board import SimBoard
+from hpsctl.sim.scenarios import make_scenario
+from hpsctl.station import Station
+from tests.conftest import ListLog, hpsctl
+
+
+class FakeBleakError(Exception):
+    pass
+
+
+class FakeBoardRadio:
+    """The far side of the fake radio: a simulated board advancing on the wall clock."""
+
+    def __init__(self, mtu: int) -> None:
+        cfg = load_config()
+        batch = min(p.MAX_SAMPLES_PER_FRAME, (mtu - 3 - p.IMU_FIRST_BYTES) // p.IMU_NEXT_BYTES + 1)
+        cfg = replace(cfg, sim=replace(cfg.sim, samples_per_frame=min(batch, 2)))
+        self.board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0, p.Transport.BLE)
+        self.mtu = mtu
+        self.clock = WallClock(spin_s=0.0)
+        self.notify: Any = None
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.advertising = True
+        self.sizes: list[int] = []
+        self.board.attach(self._send)
+        self._stop = threading.Event()
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.board.advance_to(self.clock.now())
+            time.sleep(0.001)
+
+    def _send(self, frame: bytes, peer: object) -> None:
+        if frame[0] == p.FrameType.HELLO:
+            return  # HELLO lives in the info characteristic on BLE
+        assert len(frame) <= self.mtu - 3, "ArduinoBLE would truncate this notification"
+        if self.notify is not None and self.loop is not None:
+            self.sizes.append(len(frame))
+            self.loop.call_soon_threadsafe(self.notify, "telemetry", bytearray(frame))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+def fake_bleak(radio: FakeBoardRadio) -> Any:
+    device = SimpleNamespace(name=ble.DEVICE_NAME, address="AA:BB:CC:DD:EE:FF")
+    adv = SimpleNamespace(service_uuids=[ble.SERVICE_UUID], local_name=ble.DEVICE_NAME, rssi=-60)
+
+    class Scanner:
+        @staticmethod
+        async def find_device_by_filter(match: Any, timeout: float = 10.0) -> Any:
+            await asyncio.sleep(0.05)
+            return device if radio.advertising and match(device, adv) else None
+
+        @staticmethod
+        async def find_device_by_address(address: str, timeout: float = 10.0) -> Any:
+            return device if radio.advertising and address == device.address else None
+
+    class Client:
+        def __init__(self, dev: Any, disconnected_callback: Any = None) -> None:
+            self.on_disconnect = disconnected_callback
+            self.address = dev.address
+            self.mtu_size = radio.mtu
+            radio.client = self
+
+        async def connect(self) -> None:
+            radio.loop = asyncio.get_running_loop()
+
+        async def start_notify(self, uuid: str, callback: Any) -> None:
+            assert uuid == ble.TELEMETRY_UUID
+            radio.notify = callback
+
+        async def read_gatt_char(self, uuid: str) -> bytearray:
+            assert uuid == ble.INFO_UUID
+            return bytearray(p.encode_hello(radio.board.hello))
+
+        async def write_gatt_char(self, uuid: str, data: bytes, response: bool | None = None) -> None:
+            assert uuid == ble.COMMAND_UUID and response is False
+            radio.board.deliver(bytes(data), radio.clock.now())
+
+        async def disconnect(self) -> None:
+            radio.notify = None
+
+    return SimpleNamespace(BleakScanner=Scanner, BleakClient=Client, exc=SimpleNamespace(BleakError=FakeBleakError))
+
+
+def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> None:
+    radio = FakeBoardRadio(mtu=247)
+    link = ble.BleLink(bleak=fake_bleak(radio), retry_s=0.2)
+    cfg = load_config()
+    clock = WallClock()
+    link.bind_clock(clock.now)
+    link.open()
+    station = Station(cfg)
+    log = ListLog()
+    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45), log)
+    stop = threading.Event()
+    th = threading.Thread(target=loop.run, args=(6.0, stop))
+    th.start()
+    try:
+        time.sleep(2.5)
+        radio.advertising = False  # out of range
+        radio.notify = None
+        radio.loop.call_soon_threadsafe(radio.client.on_disconnect, radio.client)  # type: ignore[union-attr]
+        time.sleep(0.6)
+        radio.advertising = True
+        th.join(timeout=20)
+    finally:
+        stop.set()
+        link.close()
+        radio.stop()
+    assert loop.error is None
+    h = station.health
+    assert h.samples > 400
+    assert max(radio.sizes) == p.IMU_FIRST_BYTES + p.IMU_NEXT_BYTES  # two samples per notification
+    assert radio.board.core.commanded and abs(radio.board.core.port_cdeg) > 100  # holding the torque
+    assert h.reconnects == 1 and len(h.outages_s) == 1 and 0.5 < h.outages_s[0] < 2.0
+    events = [r[-1] for r in log.rows if r[1] == "event"]
+    assert any("link lost" in e for e in events) and any("reconnected" in e for e in events)
+
+
+def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:
+    radio = FakeBoardRadio(mtu=23)
+    link = ble.BleLink(bleak=fake_bleak(radio))
+    link.bind_clock(time.perf_counter)
+    link.open()
+    try:
+        time.sleep(0.5)
+        frames = [f for _, f in link.poll()]
+    finally:
+        link.close()
+        radio.stop()
+    assert frames[0][0] == p.FrameType.HELLO  # read from the info characteristic
+    assert set(radio.sizes) <= {20}  # IMU and STATUS frames both fit 20 bytes
+    imu = [p.decode(f) for f in frames if f[0] == p.FrameType.IMU]
+    assert len(imu) > 30 and all(len(x.samples) == 1 for x in imu)  # type: ignore[union-attr]
+
+
+def test_board_not_found_is_one_clear_error() -> None:
+    radio = FakeBoardRadio(mtu=23)
+    radio.advertising = False
+    link = ble.BleLink(bleak=fake_bleak(radio), scan_timeout_s=0.2)
+    try:
+        link.open()
+        raise AssertionError("should not connect")
+    except HpsctlError as e:
+        assert "no BLE board found" in str(e) and "hpsctl scan" in str(e)
+    finally:
+        radio.stop()
+
+
+def test_scan_without_a_bluetooth_adapter_says_so() -> None:
+    r = hpsctl("scan", "--timeout", "0.5")
+    assert r.returncode == 1
+    assert len(r.stderr.splitlines()) == 1 and "Bluetooth adapter" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_run_over_ble_without_an_adapter_is_one_line() -> None:
+    r = hpsctl("run", "--link", "ble", "--no-log", timeout=60)
+    assert r.returncode == 1 and "Bluetooth adapter" in r.stderr and len(r.stderr.splitlines()) == 1

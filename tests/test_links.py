@@ -1,0 +1,325 @@
+"""Real links over real pseudo-terminals and loopback sockets, against `hpsctl simboard` processes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import random
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hpsctl import protocol as p
+from hpsctl.config import load_config
+from hpsctl.links.serial import SerialLink, _explain
+from hpsctl.station import Station
+from tests.simboards import SimBoardProcess, ports_env, simboard
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _run(args: list[str], registry: Path, cwd: Path, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hpsctl", "run", *args], cwd=cwd, env=ports_env(registry),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _rows(log: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(log.read_text().splitlines()[2:]))
+
+
+def _held(rows: list[dict[str, str]], after_s: float) -> float:
+    late = [abs(float(r["roll_deg"])) for r in rows if r["kind"] == "cmd" and r["roll_deg"]
+            and float(r["host_time_s"]) > after_s]
+    assert late
+    return max(late)
+
+
+def test_closed_loop_over_a_pty(tmp_path: Path) -> None:
+    log = tmp_path / "serial.csv"
+    with simboard("--serial-pty", "--set", "sim.prop_torque_at_s=3", registry=tmp_path) as board:
+        r = _run(["--link", "serial", "--port", board.pty, "--duration", "9", "--json", "--no-dashboard",
+                  "--log", str(log)], tmp_path, tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["samples"] > 800 and s["lost_frames"] == 0 and s["crc_errors"] == 0
+    assert s["rtt_p50_ms"] is not None and s["rtt_p50_ms"] >= 0
+    assert _held(_rows(log), 7.0) < 2.0  # the torque came at 3 s; control holds it
+    assert any(r["kind"] == "status" for r in _rows(log))
+
+
+def test_closed_loop_over_udp(tmp_path: Path) -> None:
+    port = _free_udp_port()
+    log = tmp_path / "udp.csv"
+    with simboard("--udp", f"127.0.0.1:{port}", "--set", "sim.prop_torque_at_s=3", registry=tmp_path):
+        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "9",
+                  "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["samples"] > 800 and s["lost_frames"] == 0
+    assert _held(_rows(log), 7.0) < 2.0
+
+
+def test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    first = SimBoardProcess(["--serial-pty"], ports_env(tmp_path))
+    run = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--duration", "9",
+                            "--json", "--no-dashboard", "--log", str(log)], cwd=tmp_path,
+                           env=ports_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    second = None
+    import pty
+
+    blocker = None
+    try:
+        time.sleep(3.0)
+        first.kill()
+        killed_at = time.monotonic()
+        time.sleep(0.5)
+        blocker = pty.openpty()  # takes the freed name, so the board comes back under another
+        time.sleep(1.0)
+        second = SimBoardProcess(["--serial-pty"], ports_env(tmp_path))
+        assert second.pty != first.pty
+        out, err = run.communicate(timeout=60)
+    finally:
+        if blocker:
+            os.close(blocker[0])
+            os.close(blocker[1])
+        first.kill()
+        if second:
+            second.stop()
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, err
+    assert "found by USB id 2341:8057" in err
+    s = json.loads(out)
+    assert s["reconnects"] == 1 and len(s["outages_s"]) == 1
+    outage = s["outages_s"][0]
+    back_after = second.ready_at - killed_at
+    assert back_after - 0.2 < outage < back_after + 1.0  # reconnected within 1 s of its return
+    rows = _rows(log)
+    events = [r["detail"] for r in rows if r["kind"] == "event"]
+    assert any("link lost" in e for e in events) and any(second.pty in e and "reconnected" in e for e in events)
+    lost_t = next(float(r["host_time_s"]) for r in rows if r["kind"] == "event" and "link lost" in r["detail"])
+    gap = [r["state"] for r in rows if r["kind"] == "cmd" and lost_t + 0.1 < float(r["host_time_s"]) < lost_t + 1.0]
+    assert gap and set(gap) == {"stale"}  # no control while the board is away
+
+
+def test_several_boards_mean_choose_one_and_none_means_say_so(tmp_path: Path) -> None:
+    r = _run(["--link", "serial", "--no-log"], tmp_path, tmp_path)
+    assert r.returncode == 1 and "no Nano 33 IoT found" in r.stderr and len(r.stderr.splitlines()) == 1
+    with simboard("--serial-pty", "--serial-number", "A1", registry=tmp_path) as a, \
+            simboard("--serial-pty", "--serial-number", "B2", registry=tmp_path) as b:
+        r = _run(["--link", "serial", "--no-log"], tmp_path, tmp_path)
+        listing = subprocess.run([sys.executable, "-m", "hpsctl", "ports"], env=ports_env(tmp_path),
+                                 capture_output=True, text=True, timeout=30).stdout
+    assert r.returncode == 1 and "several boards found" in r.stderr and "--port" in r.stderr
+    assert a.pty in r.stderr and b.pty in r.stderr and len(r.stderr.splitlines()) == 1
+    assert "2341:8057" in listing and "Nano 33 IoT" in listing
+
+
+def test_missing_port_and_permission_denied_are_one_line(tmp_path: Path) -> None:
+    r = _run(["--link", "serial", "--port", "/dev/does-not-exist", "--no-log"], tmp_path, tmp_path)
+    assert r.returncode == 1 and "does not exist" in r.stderr and len(r.stderr.splitlines()) == 1
+    denied = PermissionError(13, "Permission denied")
+    assert "dialout" in str(_explain("/dev/ttyACM0", denied))
+
+
+def _crafted_stream(rng: random.Random) -> tuple[bytes, set[int], int]:
+    """200 one-sample IMU frames with damage between and inside some of them."""
+    out = bytearray()
+    damaged: set[int] = set()
+    for k in range(200):
+        frame = bytearray(p.encode_imu([p.ImuSample(k & 0xFF, k * 9615, 1, 2, 3, 0, 0, 16384)]))
+        kind = k % 10
+        if kind == 3:  # garbage between frames, delimited
+            out += bytes(rng.randrange(1, 256) for _ in range(rng.randrange(1, 30))) + b"\x00"
+        if kind == 5:  # a bit flip inside the frame
+            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+            damaged.add(k)
+        enc = p.cobs_frame(bytes(frame))
+        if kind == 7:  # truncated frame
+            enc = enc[: rng.randrange(2, len(enc) - 2)] + b"\x00"
+            damaged.add(k)
+        out += enc
+    return bytes(out), damaged, 200
+
+
+def test_damaged_stream_loses_only_the_damaged_frames(tmp_path: Path) -> None:
+    import pty
+
+    master, slave = pty.openpty()
+    path = os.ttyname(slave)
+    link = SerialLink(path)
+    link.open()
+    try:
+        data, damaged, total = _crafted_stream(random.Random(4))
+        for i in range(0, len(data), 61):  # arbitrary chunking across frame borders
+            os.write(master, data[i:i + 61])
+        station = Station(load_config())
+        station.on_hello(p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 1))
+        got: list[int] = []
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and len(got) < total - len(damaged):
+            for _, raw in link.poll():
+                r = station.receive(raw, 0.0)
+                got += [e.sample.seq for e in r.estimates]
+            time.sleep(0.01)
+        time.sleep(0.2)
+        for _, raw in link.poll():
+            got += [e.sample.seq for e in station.receive(raw, 0.0).estimates]
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
+    assert got == [k for k in range(total) if k not in damaged]
+    h = station.health
+    assert h.lost == len(damaged)
+    assert h.crc_errors + h.malformed + link.resyncs >= len(damaged)
+
+
+class LossyProxy:
+    """A UDP path that drops, duplicates and reorders datagrams, both ways, and counts the truth."""
+
+    def __init__(self, board_port: int, drop: float, dup: float, reorder: float, seed: int = 1) -> None:
+        self.board = ("127.0.0.1", board_port)
+        self.sock_host = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock_host.bind(("127.0.0.1", 0))
+        self.sock_board = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock_board.bind(("127.0.0.1", 0))
+        self.port = self.sock_host.getsockname()[1]
+        self.host_addr: Any = None
+        self.rng = random.Random(seed)
+        self.drop, self.dup, self.reorder = drop, dup, reorder
+        self.samples_sent = self.samples_dropped = 0
+        self.captured: list[bytes] = []
+        self.inject: list[bytes] = []
+        self._stop = threading.Event()
+        self._held: bytes | None = None
+        self.threads = [threading.Thread(target=self._up, daemon=True),
+                        threading.Thread(target=self._down, daemon=True)]
+        for t in self.threads:
+            t.start()
+
+    def _up(self) -> None:
+        self.sock_host.settimeout(0.05)
+        while not self._stop.is_set():
+            while self.inject:
+                self.sock_board.sendto(self.inject.pop(0), self.board)
+            try:
+                data, addr = self.sock_host.recvfrom(2048)
+            except TimeoutError:
+                continue
+            self.host_addr = addr
+            if data[0] == p.FrameType.COMMAND:
+                self.captured.append(data)
+            if self.rng.random() >= self.drop:
+                self.sock_board.sendto(data, self.board)
+
+    def _down(self) -> None:
+        self.sock_board.settimeout(0.05)
+        while not self._stop.is_set():
+            try:
+                data, _ = self.sock_board.recvfrom(2048)
+            except TimeoutError:
+                continue
+            n = (len(data) - 20) // 14 + 1 if data[0] == p.FrameType.IMU else 0
+            if self.host_addr is None:
+                continue
+            self.samples_sent += n
+            if self.rng.random() < self.drop:
+                self.samples_dropped += n
+                continue
+            if self._held is None and n and self.rng.random() < self.reorder:
+                self._held = data  # send it after the next one
+                continue
+            self.sock_host.sendto(data, self.host_addr)
+            if n and self.rng.random() < self.dup:
+                self.sock_host.sendto(data, self.host_addr)
+            if self._held is not None:
+                self.sock_host.sendto(self._held, self.host_addr)
+                self._held = None
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self.threads:
+            t.join(timeout=2)
+        self.sock_host.close()
+        self.sock_board.close()
+
+
+def test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss(tmp_path: Path) -> None:
+    port = _free_udp_port()
+    log = tmp_path / "lossy.csv"
+    with simboard("--udp", f"127.0.0.1:{port}", "--set", "sim.prop_torque_at_s=3", registry=tmp_path):
+        proxy = LossyProxy(port, drop=0.2, dup=0.05, reorder=0.05)
+        try:
+            r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "10",
+                      "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+        finally:
+            proxy.close()
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    true_loss = 100.0 * proxy.samples_dropped / proxy.samples_sent
+    assert 15 < true_loss < 25
+    assert abs(s["loss_pct"] - true_loss) <= 1.0, (s["loss_pct"], true_loss)
+    assert s["duplicates"] > 0 and s["reordered"] > 0
+    assert _held(_rows(log), 8.0) < 2.5  # still controlled through 20 % loss
+
+
+def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> None:
+    key = "00112233445566778899aabbccddeeff"
+    cfg = tmp_path / "keyed.toml"
+    cfg.write_text(f'[link]\nkey_hex = "{key}"\n')
+    port = _free_udp_port()
+    log = tmp_path / "keyed.csv"
+    with simboard("--udp", f"127.0.0.1:{port}", "--config", str(cfg), registry=tmp_path):
+        proxy = LossyProxy(port, drop=0.0, dup=0.0, reorder=0.0)
+
+        def attack() -> None:
+            time.sleep(3.0)
+            replays = proxy.captured[-5:]
+            forged = []
+            for k, good in enumerate(replays):
+                f = bytearray(good)
+                f[3:5] = (4000).to_bytes(2, "little", signed=True)  # port fin to 40 deg
+                forged.append(p._seal(bytes(f[:-2])))  # CRC fixed up; the tag cannot be
+                forged.append(p.encode_command(60000 + k, 4000, -4000))  # no tag at all
+                forged.append(p.encode_command(60100 + k, 4000, -4000, key=bytes(16), counter=10**9, nonce=0))
+            proxy.inject.extend(replays + forged)
+        attacker = threading.Thread(target=attack)
+        attacker.start()
+        try:
+            r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "6",
+                      "--config", str(cfg), "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+        finally:
+            attacker.join()
+            proxy.close()
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["samples"] > 400  # the keyed session itself works
+    statuses = [p.decode(bytes.fromhex(x["detail"])) for x in _rows(log) if x["kind"] == "status"]
+    assert statuses and all(isinstance(st, p.Status) for st in statuses)
+    assert max(st.commands_rejected for st in statuses) >= 20  # 5 replays + 15 forgeries
+    assert all(st.port_cdeg != 4000 for st in statuses)
+    assert statuses[-1].flags & p.StatusFlag.COMMANDED
+
+
+def test_udp_without_host_is_one_line(tmp_path: Path) -> None:
+    r = _run(["--link", "udp"], tmp_path, tmp_path)
+    assert r.returncode == 1 and "--host" in r.stderr and len(r.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("bad", ["nohost", "127.0.0.1:", "127.0.0.1:99999"])
+def test_simboard_bad_address_is_one_line(bad: str) -> None:
+    r = subprocess.run([sys.executable, "-m", "hpsctl", "simboard", "--udp", bad], capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 1 and "HOST:PORT" in r.stderr and len(r.stderr.splitlines()) == 1

@@ -18,19 +18,22 @@ class Clock(Protocol):
 class WallClock:
     """perf_counter time; sleeps to an absolute deadline, then spins the last stretch.
 
-    time.sleep alone wakes 50-100 us late on Linux (timer slack) and asyncio
+    time.sleep alone wakes 50-200 us late on Linux (timer slack) and asyncio
     rounds timeouts up to whole milliseconds; spinning the final `spin_s`
-    lands within a microsecond at the cost of a little CPU.
+    lands within microseconds. The spin is kept short because a spinning
+    thread holds the GIL: a link's reader thread that wakes meanwhile waits
+    for the spin to end (yielding with sleep(0) instead made the loop itself
+    late, queued behind the other threads).
     """
 
-    def __init__(self, spin_s: float = 0.0015) -> None:
+    def __init__(self, spin_s: float = 0.0004) -> None:
         self._t0 = time.perf_counter()
         self.spin_s = spin_s
 
     @classmethod
     def for_period(cls, period_s: float) -> WallClock:
         """Spin at most a fifth of the period, so a fast loop leaves the CPU some room."""
-        return cls(spin_s=min(0.0015, period_s / 5))
+        return cls(spin_s=min(0.0004, period_s / 5))
 
     def now(self) -> float:
         return time.perf_counter() - self._t0

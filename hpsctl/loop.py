@@ -100,6 +100,7 @@ class ControlLoop:
                         log.write((t, r.kind) + (None,) * 16 + (raw.hex(),))
                     elif r.kind == "error" and r.error is not None:
                         self._event(t, f"bad frame: {r.error}")
+            station.health.resyncs = link.resyncs
             tick = station.tick(t)
             for frame in tick.frames:
                 link.send(frame)

@@ -321,6 +321,9 @@ def decode(data: bytes) -> Frame:
 
 def _decode_imu(data: bytes) -> ImuFrame:
     n = len(data)
+    if n == IMU_FIRST_BYTES:  # the common case, kept short
+        _, *fields = _IMU_HEAD.unpack_from(data)
+        return ImuFrame((ImuSample(*fields),))
     if n < IMU_FIRST_BYTES:
         raise FrameError("truncated", f"IMU frame of {n} bytes, needs {IMU_FIRST_BYTES}")
     extra, rem = divmod(n - IMU_FIRST_BYTES, IMU_NEXT_BYTES)

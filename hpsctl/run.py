@@ -184,8 +184,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         raise HpsctlError(f"the control loop stopped: {loop.error!r}") from loop.error
 
     summary = metrics.summary()
-    summary.update({k: v for k, v in station.health.summary(prep.clock.now()).items()
-                    if k != "frames_per_s"})
+    summary.update(station.health.summary(prep.clock.now()))
+    summary["frames_per_s"] = round(station.health.frames / summary["duration_s"], 3) if summary["duration_s"] else 0.0
     summary.update({
         "link": opts.link,
         "scenario": opts.scenario if opts.link == "sim" else None,
@@ -211,8 +211,15 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("return inside deadband", s["return_time_s"], "s"),
         ("fin effort", s["fin_effort_deg_s"], "deg s"), ("saturated", s["saturated_s"], "s"),
         ("loop lateness p99", s["loop_lateness_p99_ms"], "ms"),
-        ("lost frames", s["lost_frames"], ""), ("crc errors", s["crc_errors"], ""),
+        ("frames/s", s["frames_per_s"], ""), ("lost frames", s["lost_frames"], ""),
+        ("loss", s["loss_pct"], "%"), ("crc errors", s["crc_errors"], ""),
+        ("resyncs", s["resyncs"], ""), ("duplicates / reordered", f"{s['duplicates']} / {s['reordered']}", ""),
+        ("command rtt p50 / p99", "-" if s["rtt_p50_ms"] is None
+         else f"{s['rtt_p50_ms']:.2f} / {s['rtt_p99_ms']:.2f}", "ms"),
+        ("reconnects", s["reconnects"], ""),
     ]
+    if s["outages_s"]:
+        rows.append(("outages", ", ".join(f"{x:.2f}" for x in s["outages_s"]), "s"))
     if "estimate_rmse_deg" in s:
         rows.append(("estimate rmse (vs truth)", s["estimate_rmse_deg"], "deg"))
     table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))

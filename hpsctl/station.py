@@ -173,7 +173,8 @@ class Station:
                 and status.command_age_us < p.COMMAND_AGE_MAX_US):
             self._rtt_seen_seq = seq
             rx = t_s if arrived_s is None else arrived_s
-            self.health.rtt_ms.append(((rx - sent) - status.command_age_us * 1e-6) * 1e3)
+            rtt_ms = ((rx - sent) - status.command_age_us * 1e-6) * 1e3
+            self.health.rtt_ms.append(round(rtt_ms, 6) + 0.0)  # + 0.0: no "-0.0" on the simulator
 
     # -- the control tick --------------------------------------------------------
     def _open_frame(self) -> bytes:

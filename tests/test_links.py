@@ -47,27 +47,27 @@ def _held(rows: list[dict[str, str]], after_s: float) -> float:
 
 def test_closed_loop_over_a_pty(tmp_path: Path) -> None:
     log = tmp_path / "serial.csv"
-    with simboard("--serial-pty", "--set", "sim.prop_torque_at_s=3", registry=tmp_path) as board:
-        r = _run(["--link", "serial", "--port", board.pty, "--duration", "9", "--json", "--no-dashboard",
+    with simboard("--serial-pty", "--set", "sim.prop_torque_at_s=2", registry=tmp_path) as board:
+        r = _run(["--link", "serial", "--port", board.pty, "--duration", "7", "--json", "--no-dashboard",
                   "--log", str(log)], tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 800 and s["lost_frames"] == 0 and s["crc_errors"] == 0
+    assert s["samples"] > 600 and s["lost_frames"] == 0 and s["crc_errors"] == 0
     assert s["rtt_p50_ms"] is not None and s["rtt_p50_ms"] >= 0
-    assert _held(_rows(log), 7.0) < 2.0  # the torque came at 3 s; control holds it
+    assert _held(_rows(log), 5.5) < 2.0  # the torque came at 2 s; control holds it
     assert any(r["kind"] == "status" for r in _rows(log))
 
 
 def test_closed_loop_over_udp(tmp_path: Path) -> None:
     port = _free_udp_port()
     log = tmp_path / "udp.csv"
-    with simboard("--udp", f"127.0.0.1:{port}", "--set", "sim.prop_torque_at_s=3", registry=tmp_path):
-        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "9",
+    with simboard("--udp", f"127.0.0.1:{port}", "--set", "sim.prop_torque_at_s=2", registry=tmp_path):
+        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "7",
                   "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 800 and s["lost_frames"] == 0
-    assert _held(_rows(log), 7.0) < 2.0
+    assert s["samples"] > 600 and s["lost_frames"] == 0
+    assert _held(_rows(log), 5.5) < 2.0
 
 
 def test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name(tmp_path: Path) -> None:

@@ -142,6 +142,8 @@ class Station:
             self.estimator.reset()
             self._engaged = False
             self._auth_counter = 0
+        if self.key is not None and (self.hello is None or rebooted):
+            self._open_sent_s = -math.inf  # answer the nonce with an authenticated OPEN at once
         if self.hello is None or rebooted or settings != self.settings:
             self._scaler = Scaler(settings, self.mounting, self.calibration)
             self._period_us = 1e6 / settings.odr_hz

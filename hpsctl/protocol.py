@@ -151,6 +151,7 @@ class Command:
 @dataclass(frozen=True, slots=True)
 class Open:
     flags: int = 0
+    max_frame_bytes: int = 0  # the largest frame the host takes in one packet; 0 = the medium's default
     auth: Auth | None = None
 
 
@@ -165,7 +166,7 @@ COMMAND_AGE_MAX_US = 0xFFFF * 10
 _STATUS_BYTES = _STATUS.size + 2
 _COMMAND = struct.Struct("<BHhhB")
 _COMMAND_BYTES = _COMMAND.size + 2
-_OPEN = struct.Struct("<BB")
+_OPEN = struct.Struct("<BBB")
 _OPEN_BYTES = _OPEN.size + 2
 _AUTH = struct.Struct("<I")
 _AUTH_BYTES = _AUTH.size + AUTH_TAG_BYTES
@@ -246,9 +247,12 @@ def encode_command(seq: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0
     return _with_auth(body, key, counter, nonce)
 
 
-def encode_open(*, key: bytes | None = None, counter: int = 0, nonce: int = 0) -> bytes:
+def encode_open(max_frame_bytes: int = 0, *, key: bytes | None = None, counter: int = 0,
+                nonce: int = 0) -> bytes:
+    """OPEN; `max_frame_bytes` tells the board how large a packet the host takes (BLE: MTU - 3)."""
     flags = CommandFlag.AUTH if key is not None else 0
-    return _with_auth(_OPEN.pack(FrameType.OPEN, flags), key, counter, nonce)
+    return _with_auth(_OPEN.pack(FrameType.OPEN, flags, min(max_frame_bytes, MAX_FRAME_BYTES)), key,
+                      counter, nonce)
 
 
 def encode(frame: Frame) -> bytes:
@@ -263,7 +267,7 @@ def encode(frame: Frame) -> bytes:
         body = _COMMAND.pack(FrameType.COMMAND, frame.seq, frame.port_cdeg,
                              frame.starboard_cdeg, frame.flags)
     else:
-        body = _OPEN.pack(FrameType.OPEN, frame.flags)
+        body = _OPEN.pack(FrameType.OPEN, frame.flags, frame.max_frame_bytes)
     if frame.auth is not None:
         body += _AUTH.pack(frame.auth.counter) + frame.auth.tag
     return _seal(body)
@@ -313,9 +317,11 @@ def decode(data: bytes) -> Frame:
         _expect(n, _COMMAND_BYTES + (_AUTH_BYTES if flags & CommandFlag.AUTH else 0), "COMMAND")
         return Command(seq, port, stbd, flags, _auth_fields(data, _COMMAND.size, flags))
     if kind == FrameType.OPEN:
-        flags = data[1]
+        if n < _OPEN_BYTES:
+            _expect(n, _OPEN_BYTES, "OPEN")
+        _, flags, max_frame = _OPEN.unpack_from(data)
         _expect(n, _OPEN_BYTES + (_AUTH_BYTES if flags & CommandFlag.AUTH else 0), "OPEN")
-        return Open(flags, _auth_fields(data, _OPEN.size, flags))
+        return Open(flags, max_frame, _auth_fields(data, _OPEN.size, flags))
     raise FrameError("unknown_type", f"frame type {kind:#04x}")
 
 

@@ -39,8 +39,7 @@ class FakeBoardRadio:
 
     def __init__(self, mtu: int) -> None:
         cfg = load_config()
-        batch = min(p.MAX_SAMPLES_PER_FRAME, (mtu - 3 - p.IMU_FIRST_BYTES) // p.IMU_NEXT_BYTES + 1)
-        cfg = replace(cfg, sim=replace(cfg.sim, samples_per_frame=min(batch, 2)))
+        cfg = replace(cfg, sim=replace(cfg.sim, samples_per_frame=2))  # the firmware's cap
         self.board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0, p.Transport.BLE)
         self.mtu = mtu
         self.clock = WallClock(spin_s=0.0)

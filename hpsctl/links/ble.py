@@ -20,7 +20,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from ..errors import HpsctlError
-from ..protocol import FrameType
+from ..protocol import MAX_FRAME_BYTES, FrameType, encode_open
 from .base import LinkEvent, LinkState
 
 SERVICE_UUID = "7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10"
@@ -159,6 +159,7 @@ class BleLink:
         self.mtu = client.mtu_size
         await client.start_notify(TELEMETRY_UUID, self._on_notify)
         self._client = client
+        await self._write(encode_open(min(self.mtu - 3, MAX_FRAME_BYTES)))
         await self._read_info()
         now = time.monotonic()
         self.description = f"{getattr(device, 'name', None) or DEVICE_NAME} {client.address} (MTU {self.mtu})"
@@ -221,6 +222,9 @@ class BleLink:
         if self._state != LinkState.UP:
             return
         if frame[0] == FrameType.OPEN:
+            # Tell the board how many samples a notification may batch, and read HELLO,
+            # which does not fit a default notification.
+            self._submit(self._write(encode_open(min(self.mtu - 3, MAX_FRAME_BYTES))))
             self._submit(self._read_info())
         else:
             self._submit(self._write(frame))  # queued, never awaited by the loop

@@ -25,6 +25,7 @@ from .scenarios import Scenario
 from .sensor import ImuSensor
 
 SERVO_PERIOD_US = 20_000
+BATCH_FLUSH_US = 15_000  # a batched sample never waits longer than this
 STATUS_PERIOD_US = 200_000
 HELLO_PERIOD_US = 1_000_000
 DISTURBANCE_TAU_S = 0.5
@@ -69,7 +70,9 @@ class SimBoard:
         self._next_status_us = STATUS_PERIOD_US
         self._next_hello_us = 0 if transport == p.Transport.USB else math.inf
         self._batch: list[p.ImuSample] = []
-        self._batch_size = sim.samples_per_frame
+        self._batch_cap = sim.samples_per_frame
+        # BLE notifications carry 20 bytes until the host says otherwise in OPEN
+        self._batch_size = 1 if transport == p.Transport.BLE else self._batch_cap
         self._servo_port_rad = 0.0
         self._servo_stbd_rad = 0.0
         self._random_moment = 0.0
@@ -161,7 +164,8 @@ class SimBoard:
         self._batch.append(p.ImuSample(seq, t, *counts))
         self._sample_index += 1
         self._next_sample_us = round(self._sample_index * 1e6 / self._odr_hz)
-        if len(self._batch) >= self._batch_size:
+        first_us = (t - self._batch[0].t_us) & 0xFFFFFFFF
+        if len(self._batch) >= self._batch_size or first_us >= BATCH_FLUSH_US:
             if self._streaming():
                 self._emit(p.encode_imu(self._batch))
             self._batch = []
@@ -170,5 +174,8 @@ class SimBoard:
         result = self.core.on_frame(raw, self.t_us)
         if result.open_session:
             self.session_peer = peer
+            if result.max_frame_bytes:
+                fit = (result.max_frame_bytes - p.IMU_FIRST_BYTES) // p.IMU_NEXT_BYTES + 1
+                self._batch_size = max(1, min(self._batch_cap, fit))
         if result.reply_hello:
             self._emit(p.encode_hello(self.hello), peer)

@@ -35,6 +35,7 @@ class Applied:
     open_session: bool = False
     applied: bool = False
     reason: str = ""
+    max_frame_bytes: int = 0  # from OPEN: how large a packet the host takes
 
 
 class FirmwareCore:
@@ -82,14 +83,14 @@ class FirmwareCore:
         if isinstance(frame, p.Open):
             if self.key is None:
                 self.session = True
-                return Applied(reply_hello=True, open_session=True)
+                return Applied(reply_hello=True, open_session=True, max_frame_bytes=frame.max_frame_bytes)
             if frame.auth is None:
                 return Applied(reply_hello=True, reason="open without tag")
             if not self._fresh_auth(frame, raw):
                 self.rejected += 1
                 return Applied(reason="auth")
             self.session = True
-            return Applied(reply_hello=True, open_session=True)
+            return Applied(reply_hello=True, open_session=True, max_frame_bytes=frame.max_frame_bytes)
         if not isinstance(frame, p.Command):
             self.rejected += 1
             return Applied(reason="not a host frame")

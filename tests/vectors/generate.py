@@ -71,6 +71,7 @@ def main() -> None:
                                                         nonce=NONCE),
               auth_valid=True),
         entry("open", p.encode_open()),
+        entry("open from a BLE central with MTU 247", p.encode_open(244)),
         entry("open authenticated", p.encode_open(key=KEY, counter=1, nonce=NONCE),
               auth_valid=True),
     ]

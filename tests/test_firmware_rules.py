@@ -21,6 +21,8 @@ def test_board_rule_vectors(vectors: dict[str, Any]) -> None:
             if step["hex"] is not None:
                 r = core.on_frame(bytes.fromhex(step["hex"]), now)
                 outcome = "applied" if r.applied else r.reason
+                if "max_frame_bytes" in step:
+                    assert r.max_frame_bytes == step["max_frame_bytes"]
             elif outcome is None:
                 outcome = "failsafe" if core.failsafe else "none"
             where = f"{case['name']} @ {step['t_ms']} ms"

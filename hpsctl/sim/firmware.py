@@ -81,16 +81,14 @@ class FirmwareCore:
                 self.rejected += 1
             return Applied(reason=e.kind)
         if isinstance(frame, p.Open):
-            if self.key is None:
-                self.session = True
-                return Applied(reply_hello=True, open_session=True, max_frame_bytes=frame.max_frame_bytes)
-            if frame.auth is None:
-                return Applied(reply_hello=True, reason="open without tag")
+            if self.key is not None and frame.auth is None:
+                return Applied(reply_hello=True, reason="hello only")  # the host needs the nonce first
             if not self._fresh_auth(frame, raw):
                 self.rejected += 1
                 return Applied(reason="auth")
             self.session = True
-            return Applied(reply_hello=True, open_session=True, max_frame_bytes=frame.max_frame_bytes)
+            return Applied(reply_hello=True, open_session=True, reason="opened",
+                           max_frame_bytes=frame.max_frame_bytes)
         if not isinstance(frame, p.Command):
             self.rejected += 1
             return Applied(reason="not a host frame")

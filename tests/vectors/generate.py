@@ -122,6 +122,8 @@ def main() -> None:
         {"name": "boot neutral, apply, clamp, stale, range, failsafe, restart",
          "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None,
          "steps": [
+             {"t_ms": 0, "hex": p.encode_open(244).hex(), "outcome": "opened", "fins": [0, 0],
+              "max_frame_bytes": 244},
              {"t_ms": 0, "hex": cmd_hex(10, 1000, -1000), "outcome": "applied", "fins": [1000, -1000]},
              {"t_ms": 10, "hex": cmd_hex(10, 2000, -2000), "outcome": "stale", "fins": [1000, -1000]},
              {"t_ms": 20, "hex": cmd_hex(9, 2000, -2000), "outcome": "stale", "fins": [1000, -1000]},
@@ -148,6 +150,11 @@ def main() -> None:
         {"name": "with a link key: forged, replayed and unauthenticated commands are refused",
          "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": KEY.hex(), "session_nonce": NONCE,
          "steps": [
+             {"t_ms": 0, "hex": p.encode_open().hex(), "outcome": "hello only", "fins": [0, 0]},
+             {"t_ms": 0, "hex": p.encode_open(key=KEY, counter=3, nonce=NONCE).hex(), "outcome": "opened",
+              "fins": [0, 0]},
+             {"t_ms": 0, "hex": p.encode_open(key=KEY, counter=3, nonce=NONCE).hex(), "outcome": "auth",
+              "fins": [0, 0]},
              {"t_ms": 0, "hex": cmd_hex(1, 100, -100), "outcome": "auth", "fins": [0, 0]},
              {"t_ms": 10, "hex": cmd_hex(1, 100, -100, key=KEY, counter=5, nonce=NONCE),
               "outcome": "applied", "fins": [100, -100]},

@@ -1,0 +1,57 @@
+# Host builds of the firmware's portable core, and a size check for the M0+.
+#   make test           unit tests against tests/vectors/protocol_v1.json
+#   make virtual-board  the sketch's main loop on a PC, Serial on a pty
+#   make target-check   the core built for the SAMD21 (Cortex-M0+), with sizes
+CXX ?= g++
+ARM_CXX ?= arm-none-eabi-g++
+ARM_SIZE ?= arm-none-eabi-size
+BUILD := build
+CORE := hps_link/hps_protocol.cpp hps_link/hps_core.cpp hps_link/hps_sha256.cpp hps_link/hps_board.cpp
+HEADERS := $(wildcard hps_link/*.h) $(wildcard test/*.h)
+WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
+HOST_FLAGS := -std=c++11 -O1 -g $(WARN) -fsanitize=address,undefined -fno-omit-frame-pointer
+TEST_FLAGS := -std=c++17 -O1 -g -Wall -Wextra -Werror -fsanitize=address,undefined -fno-omit-frame-pointer
+ARM_FLAGS := -mcpu=cortex-m0plus -mthumb -Os -fno-exceptions -fno-rtti -std=gnu++11 \
+	-ffunction-sections -fdata-sections $(WARN)
+VECTORS := ../tests/vectors/protocol_v1.json
+
+.PHONY: test virtual-board target-check clean
+
+test: $(BUILD)/test_core
+	./$(BUILD)/test_core $(VECTORS)
+
+$(BUILD)/core-host/%.o: hps_link/%.cpp $(HEADERS)
+	@mkdir -p $(dir $@)
+	$(CXX) $(HOST_FLAGS) -c $< -o $@
+
+HOST_OBJS := $(patsubst hps_link/%.cpp,$(BUILD)/core-host/%.o,$(CORE))
+
+$(BUILD)/test_core: test/test_core.cpp $(HOST_OBJS) $(HEADERS)
+	$(CXX) $(TEST_FLAGS) test/test_core.cpp $(HOST_OBJS) -o $@
+
+virtual-board: $(BUILD)/virtual_board
+
+$(BUILD)/virtual_board: test/virtual_board.cpp $(HOST_OBJS) $(HEADERS)
+	$(CXX) $(TEST_FLAGS) test/virtual_board.cpp $(HOST_OBJS) -o $@ -lutil
+
+$(BUILD)/core-arm/%.o: hps_link/%.cpp $(HEADERS)
+	@mkdir -p $(dir $@)
+	$(ARM_CXX) $(ARM_FLAGS) -c $< -o $@
+
+ARM_OBJS := $(patsubst hps_link/%.cpp,$(BUILD)/core-arm/%.o,$(CORE))
+
+# A whole image of the core (with test/target_stub.cpp standing in for the
+# Arduino glue), linked with --gc-sections: what the core costs in flash and RAM.
+$(BUILD)/core-arm/core.elf: $(ARM_OBJS) test/target_stub.cpp
+	$(ARM_CXX) $(ARM_FLAGS) -c test/target_stub.cpp -o $(BUILD)/core-arm/target_stub.o
+	$(ARM_CXX) $(ARM_FLAGS) -specs=nano.specs -specs=nosys.specs -Wl,--gc-sections \
+		$(BUILD)/core-arm/target_stub.o $(ARM_OBJS) -o $@
+
+target-check: $(BUILD)/core-arm/core.elf
+	@echo "portable core for the SAMD21 (cortex-m0plus, -Os), per object:"
+	@$(ARM_SIZE) $(ARM_OBJS)
+	@echo "linked with a stub HAL (--gc-sections; flash = text + data, RAM = data + bss):"
+	@$(ARM_SIZE) $(BUILD)/core-arm/core.elf | awk 'NR==1{print} NR==2{print; printf "flash %d bytes of 262144, RAM %d bytes of 32768\n", $$1+$$2, $$2+$$3}'
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,72 @@
+// The hardware the board's main loop needs, as small interfaces. hps_link.ino
+// implements them with the Arduino libraries; the virtual board in
+// firmware/test/ implements them on a PC (pseudo-terminal, scripted IMU,
+// recorded servos), so both run the same Board::poll().
+#ifndef HPS_HAL_H
+#define HPS_HAL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "hps_protocol.h"
+
+namespace hps {
+
+class Hal {
+ public:
+  virtual ~Hal() {}
+  virtual uint32_t micros() = 0;
+  // Configure the IMU; `whoami` gets what the chip answered (0 if nothing did).
+  virtual bool imu_begin(uint8_t accel_fs_code, uint8_t gyro_fs_code, uint8_t odr_code, uint8_t& whoami) = 0;
+  // True when a new sample was ready and has been read (raw counts, board axes).
+  virtual bool imu_read(int16_t gyro[3], int16_t accel[3]) = 0;
+  virtual void servo_write_us(int fin, uint16_t pulse_us) = 0;  // fin 0 port, 1 starboard
+  virtual bool override_active() = 0;                           // the pilot's switch
+  virtual void led(bool on) = 0;
+  virtual void watchdog_kick() = 0;
+  virtual void log_line(const char* text) = 0;  // a human-readable line on USB serial
+};
+
+// One medium to the host. Frames are bare; a transport frames them itself.
+class Transport {
+ public:
+  virtual ~Transport() {}
+  virtual uint8_t kind() const = 0;  // TransportKind
+  virtual void poll() {}
+  virtual size_t receive(uint8_t* frame, size_t capacity) = 0;  // one host frame, or 0
+  virtual void send(const uint8_t* frame, size_t n) = 0;        // telemetry, to the session
+  virtual void reply(const uint8_t* frame, size_t n) { send(frame, n); }  // to the last sender
+  virtual void bind_session() {}  // the last sender becomes the session (UDP)
+  virtual bool streaming() = 0;   // is anyone there to stream to
+  virtual size_t default_max_frame() const { return kMaxFrameBytes; }
+};
+
+// What a COBS stream transport needs from Arduino's Stream (or a pty).
+class ByteStream {
+ public:
+  virtual ~ByteStream() {}
+  virtual int read_byte() = 0;  // -1 when nothing is waiting
+  virtual void write_bytes(const uint8_t* data, size_t n) = 0;
+  virtual bool host_present() = 0;  // USB: the host holds DTR
+};
+
+// COBS frames over a byte stream: USB serial on the board, a pty on a PC.
+class StreamTransport : public Transport {
+ public:
+  explicit StreamTransport(ByteStream& stream, uint8_t kind = kTransportUsb) : stream_(stream), kind_(kind) {}
+  uint8_t kind() const override { return kind_; }
+  size_t receive(uint8_t* frame, size_t capacity) override;
+  void send(const uint8_t* frame, size_t n) override;
+  bool streaming() override { return stream_.host_present(); }
+  uint32_t resyncs() const { return decoder_.resyncs(); }
+
+ private:
+  ByteStream& stream_;
+  uint8_t kind_;
+  StreamDecoder decoder_;
+  uint8_t encoded_[kMaxEncodedBytes];
+};
+
+}  // namespace hps
+
+#endif  // HPS_HAL_H

@@ -1,0 +1,88 @@
+// hps_link: the Nano 33 IoT end of hpsctl. Streams raw LSM6DS3 samples and
+// applies validated fin commands; the protocol is docs/protocol.md.
+//
+// This file is only the hardware glue: every rule (validation, failsafe,
+// batching, timing) lives in the portable hps_*.cpp files beside it, which
+// are compiled and tested on a PC (firmware/Makefile).
+//
+// Library calls used here, and the headers that declare them:
+//   Wire.begin/setClock/beginTransmission/write/endTransmission/requestFrom/read
+//       ArduinoCore-samd libraries/Wire/Wire.h
+//   Serial (SerialUSB): begin/available/read/write/dtr   ArduinoCore-samd cores/arduino/USB/USBAPI.h
+//   Servo.attach(pin, min, max)/writeMicroseconds         Servo src/Servo.h
+//   WiFi.begin/beginAP/status/noLowPowerMode/localIP/setFeedWatchdogFunc/firmwareVersion
+//       WiFiNINA src/WiFi.h
+//   WiFiUDP begin/parsePacket/read/remoteIP/remotePort/beginPacket/write/endPacket
+//       WiFiNINA src/WiFiUdp.h
+//   BLE.begin/setLocalName/setAdvertisedService/addService/setConnectionInterval/advertise/
+//       poll/central, BLEService.addCharacteristic, BLECharacteristic written/value/
+//       valueLength/subscribed/writeValue      ArduinoBLE src/local/BLELocalDevice.h,
+//       src/BLEService.h, src/BLECharacteristic.h, src/BLEDevice.h
+//   WDT, GCLK registers                       CMSIS-Atmel samd21/include/component/wdt.h, gclk.h
+
+#if __has_include("config.h")
+#include "config.h"
+#else
+#error "hps_link: copy config.example.h to config.h (beside hps_link.ino) and edit it"
+#endif
+
+#include "hps_arduino.h"
+
+using namespace hps_arduino;
+
+void setup() {
+  pinMode(LED_BUILTIN, OUTPUT);
+  if (HPS_OVERRIDE_PIN >= 0) pinMode(HPS_OVERRIDE_PIN, INPUT_PULLUP);
+  Serial.begin(115200);  // USB CDC ignores the rate
+  hal.attach_servos();
+  size_t key_length = hps::parse_key_hex(HPS_LINK_KEY_HEX, key, sizeof(key));
+  static hps::Board b(hal, HPS_BOARD_CONFIG(key, key_length, board_uid()), session_nonce());
+  board = &b;
+  b.add_transport(usb, 1);
+  b.begin();  // fins neutral from here on; an unknown IMU puts the board in fault mode
+  if (sizeof(HPS_LINK_KEY_HEX) > 1 && key_length == 0) {
+    hal.log_line("hps_link: HPS_LINK_KEY_HEX must be 32 to 64 hex digits; commands are refused until fixed");
+  }
+
+#if HPS_RADIO == HPS_RADIO_WIFI_UDP
+  int status;
+#if HPS_WIFI_MODE == HPS_WIFI_ACCESS_POINT
+  status = WiFi.beginAP(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
+  bool up = status == WL_AP_LISTENING;
+#else
+  status = WiFi.begin(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
+  bool up = status == WL_CONNECTED;
+#endif
+  WiFi.noLowPowerMode();  // power save adds 100+ ms to every datagram
+  if (up && radio.begin()) {
+    b.add_transport(radio, HPS_UDP_MAX_SAMPLES);
+    IPAddress ip = WiFi.localIP();
+    String text = String("hps_link: WiFi up, UDP on ") + ip[0] + "." + ip[1] + "." + ip[2] + "." + ip[3] + ":" +
+                  HPS_UDP_PORT;
+    hal.log_line(text.c_str());
+  } else {
+    hal.log_line("hps_link: WiFi did not come up (check SSID and password in config.h); USB only");
+  }
+#elif HPS_RADIO == HPS_RADIO_BLE
+  if (BLE.begin()) {
+    BLE.setLocalName(HPS_BLE_NAME);
+    BLE.setAdvertisedService(service);
+    service.addCharacteristic(telemetry);
+    service.addCharacteristic(command);
+    service.addCharacteristic(info);
+    BLE.addService(service);
+    BLE.setConnectionInterval(6, 12);  // 7.5 to 15 ms, if the central agrees
+    b.add_transport(radio, HPS_BLE_MAX_SAMPLES);
+    uint8_t hello[hps::kHelloBytes];
+    info.writeValue(hello, static_cast<int>(b.hello_frame(1, hello)));
+    BLE.advertise();
+    hal.log_line("hps_link: BLE advertising as " HPS_BLE_NAME);
+  } else {
+    hal.log_line("hps_link: BLE did not start (ArduinoBLE 2.x needs NINA firmware 3.0.0 or newer); USB only");
+  }
+#endif
+  // Only now: starting the WiFi access point blocks for seconds without feeding it.
+  wdt_begin();
+}
+
+void loop() { board->poll(); }

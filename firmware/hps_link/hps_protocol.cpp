@@ -1,0 +1,294 @@
+#include "hps_protocol.h"
+
+#include <string.h>
+
+namespace hps {
+
+namespace {
+
+// Explicit little-endian packing: the same bytes on the M0+ and on x86-64.
+void put16(uint8_t* p, uint16_t v) {
+  p[0] = static_cast<uint8_t>(v);
+  p[1] = static_cast<uint8_t>(v >> 8);
+}
+void put32(uint8_t* p, uint32_t v) {
+  for (int i = 0; i < 4; i++) p[i] = static_cast<uint8_t>(v >> (8 * i));
+}
+uint16_t get16(const uint8_t* p) { return static_cast<uint16_t>(p[0] | (p[1] << 8)); }
+int16_t geti16(const uint8_t* p) { return static_cast<int16_t>(get16(p)); }
+uint32_t get32(const uint8_t* p) {
+  return static_cast<uint32_t>(p[0]) | (static_cast<uint32_t>(p[1]) << 8) |
+         (static_cast<uint32_t>(p[2]) << 16) | (static_cast<uint32_t>(p[3]) << 24);
+}
+
+size_t seal(uint8_t* out, size_t body) {
+  put16(out + body, crc16(out, body));
+  return body + 2;
+}
+
+void put_raw(uint8_t* p, const ImuSample& s) {
+  for (int i = 0; i < 3; i++) put16(p + 2 * i, static_cast<uint16_t>(s.gyro[i]));
+  for (int i = 0; i < 3; i++) put16(p + 6 + 2 * i, static_cast<uint16_t>(s.accel[i]));
+}
+
+void get_raw(const uint8_t* p, ImuSample& s) {
+  for (int i = 0; i < 3; i++) s.gyro[i] = geti16(p + 2 * i);
+  for (int i = 0; i < 3; i++) s.accel[i] = geti16(p + 6 + 2 * i);
+}
+
+size_t put_auth(uint8_t* out, size_t at, const Auth& a) {
+  put32(out + at, a.counter);
+  memcpy(out + at + 4, a.tag, kAuthTagBytes);
+  return at + kAuthBytes;
+}
+
+void get_auth(const uint8_t* p, Auth& a) {
+  a.present = true;
+  a.counter = get32(p);
+  memcpy(a.tag, p + 4, kAuthTagBytes);
+}
+
+FrameError expect(size_t n, size_t want) {
+  if (n < want) return kTruncated;
+  if (n > want) return kOversize;
+  return kOk;
+}
+
+}  // namespace
+
+const char* frame_error_name(FrameError e) {
+  switch (e) {
+    case kOk: return "ok";
+    case kTruncated: return "truncated";
+    case kOversize: return "oversize";
+    case kCrc: return "crc";
+    case kUnknownType: return "unknown_type";
+    case kBadLength: return "bad_length";
+  }
+  return "?";
+}
+
+uint16_t crc16(const uint8_t* data, size_t n) {
+  uint16_t crc = 0xFFFF;
+  for (size_t i = 0; i < n; i++) {
+    crc ^= static_cast<uint16_t>(data[i] << 8);
+    for (int b = 0; b < 8; b++) {
+      crc = (crc & 0x8000) ? static_cast<uint16_t>((crc << 1) ^ 0x1021) : static_cast<uint16_t>(crc << 1);
+    }
+  }
+  return crc;
+}
+
+size_t encode_hello(const Hello& h, uint8_t* out) {
+  out[0] = kHello;
+  out[1] = h.protocol_version;
+  memcpy(out + 2, h.firmware_version, 3);
+  out[5] = h.whoami;
+  out[6] = h.accel_fs_code;
+  out[7] = h.gyro_fs_code;
+  out[8] = h.odr_code;
+  put32(out + 9, h.board_uid);
+  put16(out + 13, h.failsafe_ms);
+  out[15] = h.max_samples_per_frame;
+  out[16] = static_cast<uint8_t>((h.flags & 0x0F) | ((h.transport & 0x03) << 4));
+  put32(out + 17, h.session_nonce);
+  return seal(out, 21);
+}
+
+size_t encode_imu(const ImuSample* s, size_t n, uint8_t* out) {
+  if (n == 0 || n > kMaxSamplesPerFrame) return 0;
+  out[0] = kImu;
+  out[1] = s[0].seq;
+  put32(out + 2, s[0].t_us);
+  put_raw(out + 6, s[0]);
+  size_t at = 18;
+  for (size_t k = 1; k < n; k++) {
+    uint32_t dt = s[k].t_us - s[k - 1].t_us;
+    if (dt > 0xFFFF || s[k].seq != static_cast<uint8_t>(s[k - 1].seq + 1)) return 0;
+    put16(out + at, static_cast<uint16_t>(dt));
+    put_raw(out + at + 2, s[k]);
+    at += kImuNextBytes;
+  }
+  return seal(out, at);
+}
+
+size_t encode_status(const Status& s, uint8_t* out) {
+  uint32_t age = s.command_age_us < kCommandAgeMaxUs ? s.command_age_us : kCommandAgeMaxUs;
+  out[0] = kStatus;
+  out[1] = s.flags;
+  put32(out + 2, s.t_us);
+  put16(out + 6, s.last_command_seq);
+  put16(out + 8, static_cast<uint16_t>(age / 10));
+  put16(out + 10, static_cast<uint16_t>(s.port_cdeg));
+  put16(out + 12, static_cast<uint16_t>(s.starboard_cdeg));
+  put16(out + 14, s.crc_errors);
+  put16(out + 16, s.commands_rejected);
+  return seal(out, 18);
+}
+
+size_t encode_command(const Command& c, uint8_t* out) {
+  out[0] = kCommand;
+  put16(out + 1, c.seq);
+  put16(out + 3, static_cast<uint16_t>(c.port_cdeg));
+  put16(out + 5, static_cast<uint16_t>(c.starboard_cdeg));
+  out[7] = static_cast<uint8_t>(c.auth.present ? (c.flags | kCommandAuth) : (c.flags & ~kCommandAuth));
+  return seal(out, c.auth.present ? put_auth(out, 8, c.auth) : 8);
+}
+
+size_t encode_open(const Open& o, uint8_t* out) {
+  out[0] = kOpen;
+  out[1] = static_cast<uint8_t>(o.auth.present ? (o.flags | kCommandAuth) : (o.flags & ~kCommandAuth));
+  out[2] = o.max_frame_bytes;
+  return seal(out, o.auth.present ? put_auth(out, 3, o.auth) : 3);
+}
+
+FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
+  if (n > kMaxFrameBytes) return kOversize;
+  if (n < 3) return kTruncated;
+  if (get16(d + n - 2) != crc16(d, n - 2)) return kCrc;
+  out.type = d[0];
+  FrameError e;
+  switch (d[0]) {
+    case kImu: {
+      if (n < kImuFirstBytes) return kTruncated;
+      if ((n - kImuFirstBytes) % kImuNextBytes) return kBadLength;
+      size_t count = 1 + (n - kImuFirstBytes) / kImuNextBytes;
+      ImuSample* s = out.samples;
+      s[0].seq = d[1];
+      s[0].t_us = get32(d + 2);
+      get_raw(d + 6, s[0]);
+      for (size_t k = 1; k < count; k++) {
+        const uint8_t* p = d + 18 + (k - 1) * kImuNextBytes;
+        s[k].seq = static_cast<uint8_t>(s[k - 1].seq + 1);
+        s[k].t_us = s[k - 1].t_us + get16(p);
+        get_raw(p + 2, s[k]);
+      }
+      out.n_samples = count;
+      return kOk;
+    }
+    case kStatus: {
+      if ((e = expect(n, kStatusBytes)) != kOk) return e;
+      Status& s = out.status;
+      s.flags = d[1];
+      s.t_us = get32(d + 2);
+      s.last_command_seq = get16(d + 6);
+      s.command_age_us = static_cast<uint32_t>(get16(d + 8)) * 10u;
+      s.port_cdeg = geti16(d + 10);
+      s.starboard_cdeg = geti16(d + 12);
+      s.crc_errors = get16(d + 14);
+      s.commands_rejected = get16(d + 16);
+      return kOk;
+    }
+    case kHello: {
+      if ((e = expect(n, kHelloBytes)) != kOk) return e;
+      Hello& h = out.hello;
+      h.protocol_version = d[1];
+      memcpy(h.firmware_version, d + 2, 3);
+      h.whoami = d[5];
+      h.accel_fs_code = d[6];
+      h.gyro_fs_code = d[7];
+      h.odr_code = d[8];
+      h.board_uid = get32(d + 9);
+      h.failsafe_ms = get16(d + 13);
+      h.max_samples_per_frame = d[15];
+      h.flags = d[16] & 0x0F;
+      h.transport = (d[16] >> 4) & 0x03;
+      h.session_nonce = get32(d + 17);
+      return kOk;
+    }
+    case kCommand: {
+      if (n < kCommandBytes) return kTruncated;
+      Command& c = out.command;
+      c.flags = d[7];
+      bool auth = (c.flags & kCommandAuth) != 0;
+      if ((e = expect(n, kCommandBytes + (auth ? kAuthBytes : 0))) != kOk) return e;
+      c.seq = get16(d + 1);
+      c.port_cdeg = geti16(d + 3);
+      c.starboard_cdeg = geti16(d + 5);
+      c.auth.present = false;
+      if (auth) get_auth(d + 8, c.auth);
+      return kOk;
+    }
+    case kOpen: {
+      if (n < kOpenBytes) return kTruncated;
+      Open& o = out.open;
+      o.flags = d[1];
+      bool auth = (o.flags & kCommandAuth) != 0;
+      if ((e = expect(n, kOpenBytes + (auth ? kAuthBytes : 0))) != kOk) return e;
+      o.max_frame_bytes = d[2];
+      o.auth.present = false;
+      if (auth) get_auth(d + 3, o.auth);
+      return kOk;
+    }
+    default:
+      return kUnknownType;
+  }
+}
+
+size_t cobs_encode(const uint8_t* in, size_t n, uint8_t* out) {
+  size_t code_at = 0, w = 1;
+  uint8_t code = 1;
+  for (size_t i = 0; i < n; i++) {
+    if (in[i] == 0) {
+      out[code_at] = code;
+      code_at = w++;
+      code = 1;
+    } else {
+      out[w++] = in[i];
+      if (++code == 0xFF) {
+        out[code_at] = code;
+        code_at = w++;
+        code = 1;
+      }
+    }
+  }
+  out[code_at] = code;
+  out[w++] = 0;
+  return w;
+}
+
+size_t cobs_decode(const uint8_t* in, size_t n, uint8_t* out) {
+  size_t r = 0, w = 0;
+  while (r < n) {
+    uint8_t code = in[r++];
+    if (code == 0 || r + code - 1 > n) return 0;
+    for (uint8_t i = 1; i < code; i++) out[w++] = in[r++];
+    if (code != 0xFF && r < n) out[w++] = 0;
+  }
+  return w;
+}
+
+StreamDecoder::StreamDecoder() : length_(0), discarding_(false), frame_length_(0), resyncs_(0) {}
+
+bool StreamDecoder::push(uint8_t byte) {
+  if (byte != 0) {
+    if (discarding_) return false;
+    if (length_ == sizeof(buf_)) {  // longer than any frame: drop it up to the next 0x00
+      discarding_ = true;
+      length_ = 0;
+      resyncs_++;
+      return false;
+    }
+    buf_[length_++] = byte;
+    return false;
+  }
+  if (discarding_) {
+    discarding_ = false;
+    return false;
+  }
+  size_t n = length_;
+  length_ = 0;
+  if (n == 0) return false;  // an empty chunk between delimiters
+  if (n > kMaxFrameBytes + kMaxFrameBytes / 254 + 1) {
+    resyncs_++;
+    return false;
+  }
+  frame_length_ = cobs_decode(buf_, n, frame_);
+  if (frame_length_ == 0) {
+    resyncs_++;
+    return false;
+  }
+  return true;
+}
+
+}  // namespace hps

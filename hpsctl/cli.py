@@ -82,8 +82,12 @@ def run(
     udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
     name: Annotated[Optional[str], typer.Option(help="BLE device name to connect to.")] = None,
     address: Annotated[Optional[str], typer.Option(help="BLE device address to connect to.")] = None,
+    calibration: Annotated[Optional[Path], typer.Option(
+        help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
+    no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
+    from .calibrate_cli import calibration_for_run
     from .run import RunOptions, default_log_path, execute
 
     overrides = list(set_ or [])
@@ -105,14 +109,71 @@ def run(
         raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
+    cal = calibration_for_run(calibration, no_calibration, err_console)
     log_path = None if no_log else (free_path(log) if log else default_log_path())
     if log is not None and log_path != log and not json_:
         err_console.print(f"{log} exists: writing {log_path} instead")
     opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
                       log_path, fast, seed, open_loop, not no_dashboard, json_,
-                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port,
-                      ble_name=name, ble_address=address)
+                      calibration=cal, announce_default_link=link is None, port=port, host=host,
+                      udp_port=udp_port, ble_name=name, ble_address=address)
     summary = execute(opts, err_console, out_console)
+    if json_:
+        print(json.dumps(summary, sort_keys=True))
+
+
+@app.command()
+def calibrate(
+    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
+    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
+    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
+    name: Annotated[Optional[str], typer.Option(help="BLE device name.")] = None,
+    address: Annotated[Optional[str], typer.Option(help="BLE device address.")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (mounting, and the simulator).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    out: Annotated[Path, typer.Option(help="Where to write the calibration.")] = Path("calibration.toml"),
+    from_log: Annotated[Optional[Path], typer.Option(
+        help="Take the gyro bias from a still stretch of this log.")] = None,
+    yes: Annotated[bool, typer.Option("--yes", help="Do not wait for Enter (the simulator poses itself).")] = False,
+    still_s: Annotated[float, typer.Option(min=1.0, max=120.0, help="Seconds to hold still for the gyro.")] = 5.0,
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+) -> None:
+    """Calibrate the IMU: gyro bias, six-pose accelerometer fit, level reference."""
+    from .calibrate_cli import from_log as calibrate_from_log
+    from .calibrate_cli import wizard
+    from .run import RunOptions
+
+    if from_log is not None:
+        calibrate_from_log(from_log, out, still_s, out_console)
+        return
+    cfg = load_config(config, list(set_ or []))
+    kind = link.value if link else "sim"
+    if link is None:
+        err_console.print("no --link given: calibrating the simulated board (--link sim)")
+    opts = RunOptions(cfg, str(config) if config else "defaults", kind, "calm", None, None,
+                      fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
+                      ble_name=name, ble_address=address)
+    wizard(opts, out, still_s, yes, out_console)
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
+    config: Annotated[Optional[Path], typer.Option(help="Replay with this config instead of the recorded one.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="What-if: override KEY=VALUE.")] = None,
+    calibration: Annotated[Optional[Path], typer.Option(help="Use this calibration, not the recorded one.")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Write the replayed rows to this CSV.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Draw roll, rate, fins and link events to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout.")] = False,
+    no_gyro_rescale: Annotated[bool, typer.Option(
+        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
+) -> None:
+    """Re-run estimation and control from a log; what-if with other settings; plot."""
+    from .replay_cli import execute as replay_log
+
+    summary = replay_log(log, config, list(set_ or []), calibration, out, plot, not no_gyro_rescale,
+                         err_console, None if json_ else out_console)
     if json_:
         print(json.dumps(summary, sort_keys=True))
 

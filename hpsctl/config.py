@@ -153,6 +153,11 @@ class SimConfig:
     link_loss: float = num(0.0, 0.0, 0.9, "", "fraction of frames dropped, each direction")
     board_time_start_us: int = num(0, 0, 2**32 - 1, "us", "board clock at power-on")
     failsafe_ms: int = num(300, 20, 10000, "ms")
+    mounting_error_rpy_deg: tuple[float, float, float] = vec(
+        (0.0, 0.0, 0.0), "deg", "how the real mounting differs from [mounting] (the level calibration finds it)",
+        -30.0, 30.0)
+    calibration_bump_at_s: float = num(-1.0, -1.0, 1e6, "s",
+                                       "the simulated user jostles the board for 1 s then (-1: never)")
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from .imu import G0_M_S2, Vec3
 
 _MAX_DT_S = 0.1
+_INV_G = 1.0 / G0_M_S2
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -36,10 +38,6 @@ class EstimatorSettings:
     rate_derivative_cutoff_hz: float = 8.0
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class RollEstimator:
     """Complementary roll/pitch filter with lever-arm compensation."""
 
@@ -47,6 +45,11 @@ class RollEstimator:
         self.settings = settings
         self._r = settings.lever_arm_m if settings.lever_arm_compensation else (0.0, 0.0, 0.0)
         self._compensate = any(self._r)
+        # constants of the hot path, computed once
+        self._tau = settings.time_constant_s
+        self._gate_inv = 1.0 / settings.accel_gate_g
+        self._bias_gain = 1.0 / (settings.time_constant_s * settings.bias_time_constant_s)
+        self._rc = 1.0 / (2.0 * math.pi * settings.rate_derivative_cutoff_hz)
         self.reset()
 
     def reset(self) -> None:
@@ -59,15 +62,11 @@ class RollEstimator:
         self._w: Vec3 = (0.0, 0.0, 0.0)
         self._wdot: Vec3 = (0.0, 0.0, 0.0)
 
-    def _gravity_angles(self, f: Vec3) -> tuple[float, float]:
-        fx, fy, fz = f
-        return math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
-
     def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
         """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
-        s = self.settings
         if not self.initialised:
-            self.roll_rad, self.pitch_rad = self._gravity_angles(f)
+            fx, fy, fz = f
+            self.roll_rad, self.pitch_rad = math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
             self._t_s, self._w, self.initialised = t_s, w, True
             self.rate_rad_s = w[0]
             return
@@ -79,20 +78,21 @@ class RollEstimator:
             dt = _MAX_DT_S
 
         p, q, r = w
+        fx, fy, fz = f
         if self._compensate:
-            a = dt / (dt + 1.0 / (2.0 * math.pi * s.rate_derivative_cutoff_hz))
+            a = dt / (dt + self._rc)
             pw = self._w
-            wd = self._wdot
-            wd = (wd[0] + a * ((p - pw[0]) / dt - wd[0]),
-                  wd[1] + a * ((q - pw[1]) / dt - wd[1]),
-                  wd[2] + a * ((r - pw[2]) / dt - wd[2]))
-            self._wdot = wd
+            wd0, wd1, wd2 = self._wdot
+            wd0 += a * ((p - pw[0]) / dt - wd0)
+            wd1 += a * ((q - pw[1]) / dt - wd1)
+            wd2 += a * ((r - pw[2]) / dt - wd2)
+            self._wdot = (wd0, wd1, wd2)
             rx, ry, rz = self._r
             # omega x r, then the sensor's own acceleration: w' x r + w x (w x r)
             ux, uy, uz = q * rz - r * ry, r * rx - p * rz, p * ry - q * rx
-            f = (f[0] - (wd[1] * rz - wd[2] * ry + q * uz - r * uy),
-                 f[1] - (wd[2] * rx - wd[0] * rz + r * ux - p * uz),
-                 f[2] - (wd[0] * ry - wd[1] * rx + p * uy - q * ux))
+            fx -= wd1 * rz - wd2 * ry + q * uz - r * uy
+            fy -= wd2 * rx - wd0 * rz + r * ux - p * uz
+            fz -= wd0 * ry - wd1 * rx + p * uy - q * ux
         self._w = w
 
         p -= self.bias_rad_s
@@ -101,16 +101,16 @@ class RollEstimator:
         phi += (p + math.tan(theta) * (q * sphi + r * cphi)) * dt
         theta += (q * cphi - r * sphi) * dt
 
-        norm_g = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / G0_M_S2
-        trust = 1.0 - abs(norm_g - 1.0) / s.accel_gate_g
+        norm_g = math.sqrt(fx * fx + fy * fy + fz * fz) * _INV_G
+        trust = 1.0 - abs(norm_g - 1.0) * self._gate_inv
         if trust > 0.0:
-            k = trust * dt / (s.time_constant_s + dt)
-            phi_acc, theta_acc = self._gravity_angles(f)
-            err = _wrap_pi(phi_acc - phi)
+            k = trust * dt / (self._tau + dt)
+            err = math.atan2(-fy, -fz) - phi
+            err = (err + math.pi) % _TWO_PI - math.pi
             phi += k * err
-            theta += k * (theta_acc - theta)
+            theta += k * (math.atan2(fx, math.hypot(fy, fz)) - theta)
             # A gyro bias b leaves a standing error e = -b*tau: integrate it out.
-            self.bias_rad_s -= trust * err * dt / (s.time_constant_s * s.bias_time_constant_s)
-        self.roll_rad = _wrap_pi(phi)
+            self.bias_rad_s -= trust * err * dt * self._bias_gain
+        self.roll_rad = (phi + math.pi) % _TWO_PI - math.pi
         self.pitch_rad = theta
         self.rate_rad_s = p

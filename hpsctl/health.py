@@ -112,8 +112,9 @@ class LinkHealth:
 
     @property
     def loss_pct(self) -> float:
+        """100 * lost / (received + lost); late samples were received, though not used."""
         lost = self.sequence.lost
-        total = self.samples + lost
+        total = self.samples + self.sequence.reordered + lost
         return 100.0 * lost / total if total else 0.0
 
     def summary(self, now_s: float) -> dict[str, float | int | list[float] | None]:

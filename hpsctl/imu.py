@@ -120,6 +120,7 @@ class Calibration:
     level_roll_deg: float = 0.0
     level_pitch_deg: float = 0.0
     source: str | None = field(default=None, compare=False)
+    board_uid: int | None = None  # the board it was made on (HELLO's board_uid)
 
 
 class Scaler:

@@ -19,7 +19,8 @@ class RunMetrics:
     """
 
     def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float,
-                 disturbance_at_s: float = 0.0) -> None:
+                 disturbance_at_s: float = 0.0, timing: bool = True) -> None:
+        self.timing = timing  # keep per-tick lateness and compute (a replay has none)
         self.period_s = period_s
         self.deadband_deg = deadband_deg
         self.delta_limit_deg = delta_limit_deg
@@ -49,26 +50,33 @@ class RunMetrics:
     def on_tick(self, tick: Tick, lateness_s: float = 0.0, compute_s: float = 0.0,
                 true_roll_deg: float | None = None) -> None:
         dt = self.period_s
+        t = tick.t_s
         self.ticks += 1
         if self._t0 is None:
-            self._t0 = tick.t_s
-        self._t_last = tick.t_s
-        self.lateness_s.append(lateness_s)
-        self.compute_s.append(compute_s)
-        self.states[tick.state] = self.states.get(tick.state, 0) + 1
+            self._t0 = t
+        self._t_last = t
+        if self.timing:
+            self.lateness_s.append(lateness_s)
+            self.compute_s.append(compute_s)
+        states = self.states
+        states[tick.state] = states.get(tick.state, 0) + 1
         roll = tick.roll_deg
-        if not math.isnan(roll):
+        if roll == roll:  # not NaN
             self._roll_sq += roll * roll
             self._roll_n += 1
-            self._roll_max = max(self._roll_max, abs(roll))
-            outside = abs(roll) > self.deadband_deg
+            a = roll if roll >= 0.0 else -roll
+            if a > self._roll_max:
+                self._roll_max = a
+            outside = a > self.deadband_deg
             if outside:
                 self._outside_s += dt
-                if tick.t_s >= self.disturbance_at_s:
-                    self._last_outside_t = tick.t_s
+                if t >= self.disturbance_at_s:
+                    self._last_outside_t = t
             self._inside_at_end = not outside
-        self._effort += abs(tick.delta_deg) * dt
-        if abs(tick.delta_deg) >= self.delta_limit_deg - 1e-9:
+        d = tick.delta_deg
+        d = d if d >= 0.0 else -d
+        self._effort += d * dt
+        if d >= self.delta_limit_deg - 1e-9:
             self._saturated_s += dt
         if true_roll_deg is not None:
             self._true_sq += true_roll_deg * true_roll_deg

@@ -236,14 +236,17 @@ def _with_auth(body: bytes, key: bytes | None, counter: int, nonce: int) -> byte
     return _seal(signed + auth_tag(key, nonce, signed))
 
 
+_AUTH_BIT = int(CommandFlag.AUTH)  # plain ints: IntEnum arithmetic is slow on the hot path
+_COMMAND_TYPE = int(FrameType.COMMAND)
+
+
 def encode_command(seq: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0, *,
                    key: bytes | None = None, counter: int = 0, nonce: int = 0) -> bytes:
     """A COMMAND; with `key` it carries `counter` and an HMAC tag bound to `nonce`."""
-    if key is not None:
-        flags |= CommandFlag.AUTH
-    else:
-        flags &= ~CommandFlag.AUTH
-    body = _COMMAND.pack(FrameType.COMMAND, seq & 0xFFFF, port_cdeg, starboard_cdeg, flags)
+    if key is None:
+        body = _COMMAND.pack(_COMMAND_TYPE, seq & 0xFFFF, port_cdeg, starboard_cdeg, flags & ~_AUTH_BIT)
+        return body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
+    body = _COMMAND.pack(_COMMAND_TYPE, seq & 0xFFFF, port_cdeg, starboard_cdeg, flags | _AUTH_BIT)
     return _with_auth(body, key, counter, nonce)
 
 

@@ -194,7 +194,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "wall_time_s": round(time.monotonic() - wall_start, 3),
         "log": str(log.path) if log else None,
         "log_rows": log.rows if log else 0,
+        "calibration": opts.calibration.source if opts.calibration else None,
+        "calibration_applied": station.calibration_applied,
     })
+    if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
+        err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
+                  f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "
+                  "it was not applied; run hpsctl calibrate for this board")
     if log and log.error:
         summary["log_error"] = log.error
         err.print(f"[bold red]warning:[/] {log.error}")

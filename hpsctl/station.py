@@ -20,6 +20,9 @@ from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 
 OPEN_RETRY_S = 0.5
 STATUS_FRESH_S = 0.5
+_SENT_MASK = 4095
+_RAD_TO_DEG = 1.0 / DEG
+_NEUTRAL = int(p.CommandFlag.NEUTRAL)
 
 
 @dataclass(slots=True)
@@ -102,8 +105,10 @@ class Station:
         self._engaged = False
         self._seq = 0
         self._auth_counter = 0
-        self._sent_at: dict[int, float] = {}
+        self._sent_seq = [-1] * (_SENT_MASK + 1)  # when each recent command went out, for round trips
+        self._sent_t = [0.0] * (_SENT_MASK + 1)
         self._rtt_seen_seq: int | None = None
+        self.calibration_applied = False
         self.samples_before_hello = 0
         self.stale_samples = 0
 
@@ -145,7 +150,10 @@ class Station:
         if self.key is not None and (self.hello is None or rebooted):
             self._open_sent_s = -math.inf  # answer the nonce with an authenticated OPEN at once
         if self.hello is None or rebooted or settings != self.settings:
-            self._scaler = Scaler(settings, self.mounting, self.calibration)
+            cal = self.calibration
+            # Another board's offsets would be worse than none: refuse them, and say so.
+            self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
+            self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
             self._period_us = 1e6 / settings.odr_hz
         self.hello, self.settings = hello, settings
 
@@ -155,14 +163,14 @@ class Station:
             self.samples_before_hello += len(samples)
             return ()
         out = []
-        seq_tracker, est, health = self.health.sequence, self.estimator, self.health
+        classify, unwrap = self.health.sequence.classify, self._unwrap.unwrap
+        est, health, period = self.estimator, self.health, self._period_us
         for s in samples:
-            if seq_tracker.classify(s.seq, s.t_us, self._period_us) != "new":
+            if classify(s.seq, s.t_us, period) != "new":
                 continue
-            t_us = self._unwrap.unwrap(s.t_us)
             health.samples += 1
-            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
-            out.append(Estimate(s, est.roll_rad / DEG, est.rate_rad_s / DEG))
+            est.update(unwrap(s.t_us) * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG))
         if out:
             self._last_sample_s = t_s
         return tuple(out)
@@ -170,7 +178,8 @@ class Station:
     def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> None:
         self.status, self._status_s = status, t_s
         seq = status.last_command_seq
-        sent = self._sent_at.get(seq)
+        slot = seq & _SENT_MASK
+        sent = self._sent_t[slot] if self._sent_seq[slot] == seq else None
         if (sent is not None and seq != self._rtt_seen_seq
                 and status.command_age_us < p.COMMAND_AGE_MAX_US):
             self._rtt_seen_seq = seq
@@ -216,9 +225,9 @@ class Station:
             out = self.controller.update(roll, rate)
             sp, delta = out.rate_setpoint_dps, out.delta_deg
             state = "saturated" if out.saturated else "active" if out.engaged else "deadband"
-        self._engaged = state in ("active", "deadband", "saturated")
-        port, stbd = self.mixer.mix(delta) if self._engaged else (0.0, 0.0)
-        flags = 0 if self._engaged else p.CommandFlag.NEUTRAL
+        self._engaged = engaged = state in ("active", "deadband", "saturated")
+        port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
+        flags = 0 if engaged else _NEUTRAL
         seq = self._seq = (self._seq + 1) & 0xFFFF
         if self.key is not None:
             self._auth_counter += 1
@@ -227,7 +236,7 @@ class Station:
                                            nonce=self.hello.session_nonce))
         else:
             frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags))
-        self._sent_at[seq] = t_s  # the loop sends right after the tick
-        if len(self._sent_at) > 4096:
-            self._sent_at.pop(next(iter(self._sent_at)))
+        slot = seq & _SENT_MASK  # the loop sends right after the tick
+        self._sent_seq[slot] = seq
+        self._sent_t[slot] = t_s
         return Tick(t_s, state, roll, rate, sp, delta, port, stbd, seq, tuple(frames))

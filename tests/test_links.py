@@ -201,6 +201,7 @@ class LossyProxy:
         self.rng = random.Random(seed)
         self.drop, self.dup, self.reorder = drop, dup, reorder
         self.samples_sent = self.samples_dropped = 0
+        self.imu: list[tuple[int, int, bool]] = []  # (board time of the first sample, samples, dropped)
         self.captured: list[bytes] = []
         self.inject: list[bytes] = []
         self._stop = threading.Event()
@@ -236,7 +237,10 @@ class LossyProxy:
             if self.host_addr is None:
                 continue
             self.samples_sent += n
-            if self.rng.random() < self.drop:
+            dropped = self.rng.random() < self.drop
+            if n:
+                self.imu.append((int.from_bytes(data[2:6], "little"), n, dropped))
+            if dropped:
                 self.samples_dropped += n
                 continue
             if self._held is None and n and self.rng.random() < self.reorder:
@@ -269,7 +273,10 @@ def test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss(tmp_path: Pa
             proxy.close()
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    true_loss = 100.0 * proxy.samples_dropped / proxy.samples_sent
+    # the truth over exactly the stretch hpsctl saw, first to last sample it received
+    seen = [int(x["board_time_us"]) for x in _rows(log) if x["kind"] == "imu"]
+    window = [(n, dropped) for t, n, dropped in proxy.imu if min(seen) <= t <= max(seen)]
+    true_loss = 100.0 * sum(n for n, d in window if d) / sum(n for n, _ in window)
     assert 15 < true_loss < 25
     assert abs(s["loss_pct"] - true_loss) <= 1.0, (s["loss_pct"], true_loss)
     assert s["duplicates"] > 0 and s["reordered"] > 0

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from .. import __version__
 from .. import protocol as p
 from ..config import Config
-from ..imu import DEG, accel_fs_code, gyro_fs_code, odr_code
+from ..imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
 from .firmware import FirmwareCore
 from .plant import RollPlant
 from .scenarios import Scenario
@@ -47,7 +47,10 @@ class SimBoard:
         self._rng_disturb = random.Random(seed * 7919 + 2)
         boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
-        self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor)
+        self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
+        # While someone holds the board in a pose (calibration), the plant is not in charge.
+        self.pose_deg: tuple[float, float] | None = None
+        self._bump_at_us = -1 if sim.calibration_bump_at_s < 0 else round(sim.calibration_bump_at_s * 1e6)
         self.core = FirmwareCore(round(config.fins.limit_deg * 100), sim.failsafe_ms * 1000,
                                  config.link_key, boot.getrandbits(32))
         s = sim.sensor
@@ -153,14 +156,34 @@ class SimBoard:
             if now >= target:
                 return
 
-    def _sample(self) -> None:
+    def set_pose(self, roll_deg: float, pitch_deg: float) -> None:
+        """Hold the board at a fixed attitude (the simulated user doing a calibration)."""
+        self.pose_deg = (roll_deg, pitch_deg)
+
+    def release_pose(self) -> None:
+        self.pose_deg = None
+
+    def _attitude(self) -> tuple[float, float, Vec3, Vec3]:
         plant = self.plant
-        w = (plant.rate_rad_s, 0.0, 0.0)
-        wdot = (plant.current_accel(self._external_moment()), 0.0, 0.0)
-        counts = self.sensor.read(plant.roll_rad, 0.0, w, wdot)
+        if self.pose_deg is None:
+            w = (plant.rate_rad_s, 0.0, 0.0)
+            return plant.roll_rad, 0.0, w, (plant.current_accel(self._external_moment()), 0.0, 0.0)
+        roll, pitch = self.pose_deg[0] * DEG, self.pose_deg[1] * DEG
+        since_bump = self.t_us - self._bump_at_us
+        if self._bump_at_us >= 0 and 0 <= since_bump < 1_000_000:  # a hand knocks the table
+            wn = 2 * math.pi * 2.0
+            a = 4.0 * DEG
+            ph = wn * since_bump * 1e-6
+            return (roll + a * math.sin(ph), pitch, (a * wn * math.cos(ph), 0.0, 0.0),
+                    (-a * wn * wn * math.sin(ph), 0.0, 0.0))
+        return roll, pitch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+    def _sample(self) -> None:
+        roll, pitch, w, wdot = self._attitude()
+        counts = self.sensor.read(roll, pitch, w, wdot)
         seq = self._sample_index & 0xFF
         t = self.micros()
-        self.truth[seq] = (t, plant.roll_rad / DEG)
+        self.truth[seq] = (t, roll / DEG)
         self._batch.append(p.ImuSample(seq, t, *counts))
         self._sample_index += 1
         self._next_sample_us = round(self._sample_index * 1e6 / self._odr_hz)

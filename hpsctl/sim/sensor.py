@@ -12,7 +12,7 @@ import math
 import random
 
 from ..config import MountingConfig, SensorSimConfig
-from ..imu import DEG, G0_M_S2, SensorSettings, Vec3, mat_vec, rotation_rpy_deg, transpose
+from ..imu import DEG, G0_M_S2, SensorSettings, Vec3, mat_mul, mat_vec, rotation_rpy_deg, transpose
 
 WHOAMI = {"LSM6DS3": 0x69, "LSM6DSOX": 0x6C}
 
@@ -27,12 +27,17 @@ def _count(x: float) -> int:
 
 
 class ImuSensor:
-    def __init__(self, cfg: SensorSimConfig, mounting: MountingConfig, rng: random.Random) -> None:
+    def __init__(self, cfg: SensorSimConfig, mounting: MountingConfig, rng: random.Random,
+                 error_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         self.settings = SensorSettings("LSM6DS3" if cfg.whoami == 0x69 else "LSM6DSOX",
                                        cfg.accel_fs_g, cfg.gyro_fs_dps, cfg.odr_hz)
         self.cfg = cfg
         self.rng = rng
         self.vehicle_to_board = transpose(rotation_rpy_deg(*mounting.board_to_vehicle_rpy_deg))
+        if any(error_rpy_deg):
+            # the board really sits a little rotated from where the config says
+            actual = mat_mul(rotation_rpy_deg(*error_rpy_deg), rotation_rpy_deg(*mounting.board_to_vehicle_rpy_deg))
+            self.vehicle_to_board = transpose(actual)
         self.lever_arm_m = mounting.lever_arm_m
         self._gyro_lsb = self.settings.gyro_rad_s_per_lsb
         self._accel_lsb = self.settings.accel_m_s2_per_lsb

@@ -1,0 +1,379 @@
+"""Reading run logs back: hpsctl's own CSV, and the thesis sketch's serial-monitor captures.
+
+A log is turned into `Record`s in file order. Damaged rows (a crash's
+truncated last line, a corrupted or short row) are skipped and counted with
+their line numbers; a file that cannot be a log at all raises HpsctlError
+with one line saying why.
+
+The serial-monitor format is what the thesis's Arduino sketch printed, as
+the Arduino IDE captured it with timestamps on:
+
+    22:41:47.155 -> 0.64, -0.64, 0.46, -1.34, -4.09, -2.20
+
+accel in g (scaled by 2/32768) and gyro in deg/s (scaled by 250/32768, or
+the Arduino_LSM6DS3 library's 2000/32768 on its own range). The LSM6DS3's
+gyro sensitivity is 8.75 mdps/LSB at +-245 dps, so those rates read 12.8 %
+low: `GYRO_RESCALE` corrects them unless told not to.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import re
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import protocol as p
+from .errors import HpsctlError
+from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, odr_code
+from .log import COLUMNS, FORMAT_TAG, META_PREFIX
+
+GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
+_MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
+REQUIRED = ("host_time_s", "kind", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
+            "gz_raw", "port_deg", "starboard_deg")
+
+
+@dataclass(slots=True)
+class Record:
+    """One log row: kind is imu, cmd, hello, status or event."""
+
+    kind: str
+    t_s: float
+    sample: p.ImuSample | None = None
+    frame: p.Frame | None = None
+    port_deg: float = 0.0
+    starboard_deg: float = 0.0
+    roll_deg: float | None = None
+    rate_dps: float | None = None
+    rate_setpoint_dps: float | None = None
+    state: str = ""
+    true_roll_deg: float | None = None
+    text: str = ""
+
+
+@dataclass
+class LogInfo:
+    path: Path
+    format: str  # "hpsctl" or "serial-monitor"
+    meta: dict[str, Any] = field(default_factory=dict)
+    bad_lines: list[int] = field(default_factory=list)
+    bad_reasons: dict[int, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    size_bytes: int = 0
+    bytes_read: int = 0
+    avg_row_bytes: int = 80  # for progress: text-mode files cannot tell() while iterated
+
+    def bad(self, line: int, why: str) -> None:
+        self.bad_lines.append(line)
+        self.bad_reasons[line] = why
+
+
+def _open_text(path: Path) -> tuple[Any, str]:
+    try:
+        f = open(path, encoding="utf-8", newline="")  # noqa: SIM115 - the caller's generator closes it
+    except FileNotFoundError:
+        raise HpsctlError(f"log {path} not found") from None
+    except IsADirectoryError:
+        raise HpsctlError(f"{path} is a directory, not a log") from None
+    except OSError as e:
+        raise HpsctlError(f"cannot read log {path}: {e.strerror or e}") from None
+    try:
+        head = f.read(4096)
+    except UnicodeDecodeError:
+        f.close()
+        raise HpsctlError(f"{path} is not a text file, so not a log: hpsctl reads its own CSV logs and "
+                          "Arduino serial-monitor captures") from None
+    f.seek(0)
+    return f, head
+
+
+def detect(path: Path) -> LogInfo:
+    f, head = _open_text(path)
+    f.close()
+    info = LogInfo(path, "", size_bytes=path.stat().st_size)
+    if not head.strip():
+        raise HpsctlError(f"log {path} is empty: nothing to replay")
+    if "\x00" in head:
+        raise HpsctlError(f"{path} is a binary file, not a log: hpsctl reads its own CSV logs and "
+                          "Arduino serial-monitor captures")
+    lines = head.splitlines()
+    if lines[0].startswith(FORMAT_TAG) or lines[0].startswith("host_time_s,"):
+        info.format = "hpsctl"
+        data = [ln for ln in lines[:-1] if not ln.startswith(("#", "host_time_s"))]
+        if data:
+            info.avg_row_bytes = max(1, sum(len(ln) + 1 for ln in data) // len(data))
+        return info
+    if any(_MONITOR.match(ln) for ln in lines[:30]):
+        info.format = "serial-monitor"
+        return info
+    raise HpsctlError(f"{path} is neither an hpsctl log (first line '{FORMAT_TAG}') nor an Arduino "
+                      "serial-monitor capture (lines like '22:41:47.155 -> 0.64, -0.64, 0.46, ...')")
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return True
+        f.seek(-1, 2)
+        return f.read(1) == b"\n"
+
+
+# A row is a plain tuple, the cheapest thing to build, pickle and unpack on
+# replay's hot path (a one-hour log is 730 000 rows):
+#   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
+#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
+#   ("hello" | "status", t_s, frame)      ("event", t_s, text)
+Row = tuple[Any, ...]
+
+
+def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
+    complete = _ends_with_newline(info.path)
+    f, _ = _open_text(info.path)
+    with f:
+        line_no = 0
+        header: list[str] | None = None
+        for raw_line in f:
+            line_no += 1
+            info.bytes_read += len(raw_line)
+            if raw_line.startswith("#"):
+                if raw_line.startswith(META_PREFIX):
+                    try:
+                        info.meta = json.loads(raw_line[len(META_PREFIX):])
+                    except json.JSONDecodeError:
+                        info.bad(line_no, "unreadable meta line")
+                continue
+            header = next(csv.reader([raw_line]))
+            break
+        if header is None:
+            raise HpsctlError(f"log {info.path} has no header row: it ends inside its comments")
+        missing = [c for c in REQUIRED if c not in header]
+        if missing:
+            raise HpsctlError(f"log {info.path} lacks the column(s) {', '.join(missing)}: "
+                              "it was not written by hpsctl run, or its header is damaged")
+        ix = {name: header.index(name) for name in header}
+        n_cols = len(header)
+        t_i, k_i, bt_i, seq_i = ix["host_time_s"], ix["kind"], ix["board_time_us"], ix["seq"]
+        gx_i, gy_i, gz_i = ix["gx_raw"], ix["gy_raw"], ix["gz_raw"]
+        ax_i, ay_i, az_i = ix["ax_raw"], ix["ay_raw"], ix["az_raw"]
+        port_i, stbd_i = ix["port_deg"], ix["starboard_deg"]
+        roll_i = ix.get("roll_deg", -1)
+        rate_i = ix.get("roll_rate_dps", -1)
+        sp_i = ix.get("rate_setpoint_dps", -1)
+        state_i = ix.get("state", -1)
+        truth_i = ix.get("true_roll_deg", -1)
+        detail_i = ix.get("detail", len(COLUMNS) - 1)
+        pending: Row | None = None  # held back one row: the last one may be cut off
+        pending_line = 0
+        rows_read = 0
+        split_csv = csv.reader
+        for text in f:
+            line_no += 1
+            rows_read += 1
+            # Sample and command rows never hold quotes: str.split is twice as fast as csv here.
+            row = text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text]))
+            if len(row) != n_cols:
+                info.bad(line_no, f"{len(row)} fields instead of {n_cols}")
+                continue
+            try:
+                kind = row[k_i]
+                t = float(row[t_i])
+                truth_text = row[truth_i] if truth_i >= 0 else ""
+                truth = float(truth_text) if truth_text else None
+                if kind == "imu":
+                    rec: Row = ("imu", t, int(row[seq_i]) & 0xFF, int(row[bt_i]) & 0xFFFFFFFF,
+                                int(row[gx_i]), int(row[gy_i]), int(row[gz_i]),
+                                int(row[ax_i]), int(row[ay_i]), int(row[az_i]), truth)
+                elif kind == "cmd":
+                    roll_text = row[roll_i] if roll_i >= 0 else ""
+                    rate_text = row[rate_i] if rate_i >= 0 else ""
+                    sp_text = row[sp_i] if sp_i >= 0 else ""
+                    rec = ("cmd", t, float(row[port_i]), float(row[stbd_i]),
+                           float(roll_text) if roll_text else None, float(rate_text) if rate_text else None,
+                           float(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                elif kind in ("hello", "status"):
+                    rec = (kind, t, p.decode(bytes.fromhex(row[detail_i])))
+                elif kind == "event":
+                    rec = ("event", t, row[detail_i])
+                else:
+                    info.bad(line_no, f"unknown row kind {kind!r}")
+                    continue
+            except (ValueError, p.FrameError) as e:
+                info.bad(line_no, f"unreadable value ({e})")
+                continue
+            if pending is not None:
+                yield pending
+            pending, pending_line = rec, line_no
+            if rows_read & 1023 == 0:
+                info.bytes_read += 1024 * info.avg_row_bytes
+        if pending is not None:
+            if complete:
+                yield pending
+            else:  # cut off mid-row (a crash): its numbers may be cut too
+                info.bad(pending_line, "truncated last line")
+
+
+_BATCH = 4096
+
+
+def _worker(path: str, conn: Any) -> None:
+    """Parse in a child process and stream batches of rows, then the file's findings."""
+    info = detect(Path(path))
+    try:
+        batch: list[Row] = []
+        sent_meta = False
+        for row in _parse_hpsctl_rows(info):
+            if not sent_meta:
+                conn.send(("meta", info.meta))
+                sent_meta = True
+            batch.append(row)
+            if len(batch) == _BATCH:
+                conn.send(("rows", batch, info.bytes_read))
+                batch = []
+        if not sent_meta:
+            conn.send(("meta", info.meta))
+        conn.send(("rows", batch, info.bytes_read))
+        conn.send(("end", info.bad_lines, info.bad_reasons))
+    except HpsctlError as e:
+        conn.send(("error", str(e)))
+    finally:
+        conn.close()
+
+
+def _parallel_rows(info: LogInfo) -> Iterator[Row]:
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_worker, args=(str(info.path), send), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        while True:
+            try:
+                msg = recv.recv()
+            except EOFError:
+                raise HpsctlError(f"reading {info.path} failed: the reader process ended early") from None
+            tag = msg[0]
+            if tag == "rows":
+                info.bytes_read = msg[2]
+                yield from msg[1]
+            elif tag == "meta":
+                info.meta = msg[1]
+            elif tag == "end":
+                for line, why in zip(msg[1], (msg[2][k] for k in msg[1]), strict=True):
+                    info.bad(line, why)
+                return
+            else:
+                raise HpsctlError(msg[1])
+    finally:
+        recv.close()
+        proc.join(timeout=5)
+        if proc.is_alive():
+            proc.kill()
+
+
+PARALLEL_FROM_BYTES = 4_000_000  # below this a second process costs more than it saves
+
+
+def hpsctl_rows(info: LogInfo, parallel: bool = True) -> Iterator[Row]:
+    """Rows of an hpsctl log; a large one is parsed in a second process while replay runs."""
+    if parallel and sys.platform == "linux" and info.size_bytes >= PARALLEL_FROM_BYTES:
+        return _parallel_rows(info)
+    return _parse_hpsctl_rows(info)
+
+
+def to_record(row: Row) -> Record:
+    kind = row[0]
+    if kind == "imu":
+        return Record("imu", row[1], p.ImuSample(*row[2:10]), true_roll_deg=row[10])
+    if kind == "cmd":
+        return Record("cmd", row[1], None, None, row[2], row[3], row[4], row[5], row[6], row[7], row[8])
+    if kind in ("hello", "status"):
+        return Record(kind, row[1], frame=row[2])
+    return Record("event", row[1], text=row[2])
+
+
+def read_hpsctl(info: LogInfo) -> Iterator[Record]:
+    """Records of an hpsctl CSV log; fills info.meta from its header comment."""
+    return (to_record(row) for row in _parse_hpsctl_rows(info))
+
+
+def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Row]:
+    """The thesis sketch's capture, as raw counts at +-2 g / +-245 dps, led by a made-up HELLO."""
+    accel_lsb_g = ACCEL_MG_PER_LSB[2] * 1e-3
+    gyro_lsb_dps = GYRO_MDPS_PER_LSB[245] * 1e-3
+    scale = GYRO_RESCALE if rescale_gyro else 1.0
+    f, _ = _open_text(info.path)
+    times: list[float] = []
+    rows: list[tuple[int, float, list[float]]] = []
+    with f:
+        day = 0.0
+        last = None
+        for line_no, line in enumerate(f, start=1):
+            info.bytes_read += len(line)
+            m = _MONITOR.match(line)
+            if not m:
+                if line.strip():
+                    info.bad(line_no, "not a 'HH:MM:SS.mmm -> values' line")
+                continue
+            hh, mm, ss, ms, rest = m.groups()
+            t = int(hh) * 3600 + int(mm) * 60 + int(ss) + int(ms) / 1000.0 + day
+            if last is not None and t < last - 43200:  # past midnight
+                day += 86400.0
+                t += 86400.0
+            try:
+                values = [float(v) for v in rest.split(",")]
+            except ValueError:
+                info.bad(line_no, "unreadable number")
+                continue
+            if len(values) != 6:
+                info.bad(line_no, f"{len(values)} values instead of 6 (ax, ay, az in g, gx, gy, gz in deg/s)")
+                continue
+            last = t
+            times.append(t)
+            rows.append((line_no, t, values))
+    if not rows:
+        raise HpsctlError(f"log {info.path} has no readable sample lines")
+    t0 = rows[0][1]
+    gaps = sorted(b - a for a, b in itertools.pairwise(times) if b > a)
+    period = gaps[len(gaps) // 2] if gaps else 0.01
+    rate = 1.0 / period
+    odr = min((52.0, 104.0, 208.0, 416.0), key=lambda x: abs(x - rate))
+    info.notes.append(f"serial-monitor capture: {len(rows)} samples at about {rate:.0f} Hz")
+    info.notes.append(
+        f"gyro rates multiplied by {GYRO_RESCALE:.4f}: the thesis sketch scaled them by 250/32768, "
+        "the datasheet says 8.75 mdps/LSB (--no-gyro-rescale for captures from a corrected sketch)"
+        if rescale_gyro else "gyro rates used as captured (--no-gyro-rescale)")
+    info.meta.setdefault("serial_monitor", {"samples": len(rows), "rate_hz": rate,
+                                            "gyro_rescale": scale})
+    yield ("hello", 0.0, p.Hello(p.PROTOCOL_VERSION, (0, 0, 0), 0x69, 0, 0, odr_code(odr), 0, 0, 1, 0, 0, 0))
+
+    def count(x: float, lsb: float) -> int:
+        return max(-32768, min(32767, round(x / lsb)))
+
+    for k, (_, t, v) in enumerate(rows):
+        yield ("imu", t - t0, k & 0xFF, round((t - t0) * 1e6) & 0xFFFFFFFF,
+               count(v[3] * scale, gyro_lsb_dps), count(v[4] * scale, gyro_lsb_dps),
+               count(v[5] * scale, gyro_lsb_dps),
+               count(v[0], accel_lsb_g), count(v[1], accel_lsb_g), count(v[2], accel_lsb_g), None)
+
+
+def open_rows(path: Path, rescale_gyro: bool = True, parallel: bool = True) -> tuple[LogInfo, Iterator[Row]]:
+    """The log's rows, for replay."""
+    info = detect(path)
+    if info.format == "hpsctl":
+        return info, hpsctl_rows(info, parallel)
+    return info, serial_monitor_rows(info, rescale_gyro)
+
+
+def open_log(path: Path, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Record]]:
+    """The log's records (the readable form of its rows)."""
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    return info, (to_record(row) for row in rows)

@@ -213,9 +213,9 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
             if rows_read & 1023 == 0:
                 info.bytes_read += 1024 * info.avg_row_bytes
         if pending is not None:
-            if complete:
+            if complete or pending_line != line_no:
                 yield pending
-            else:  # cut off mid-row (a crash): its numbers may be cut too
+            else:  # the last line, cut off mid-row (a crash): its numbers may be cut too
                 info.bad(pending_line, "truncated last line")
 
 

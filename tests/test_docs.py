@@ -43,8 +43,8 @@ def test_every_readme_hpsctl_command_works(tmp_path: Path) -> None:
     for args in cmds:
         argv = [sys.executable, "-m", "hpsctl", *[str(ROOT / a) if a.startswith("configs/") else a
                                                   for a in args]]
-        if "--fast" in args:
-            r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+        if args[0] != "run" or "--fast" in args:
+            r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
             assert r.returncode == 0, (args, r.stderr)
             continue
         # real-time runs: start them, let them run a moment, stop them like a user would

@@ -1,0 +1,167 @@
+"""Replay: bit-exact against the live loop, what-if, plots, serial-monitor captures, damaged logs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import hpsctl
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("replay")
+    log = d / "run.csv"
+    r = hpsctl("run", "--fast", "--duration", "30", "--log", str(log), "--no-calibration",
+               "--set", "sim.link_loss=0.05", "--set", "sim.link_latency_ms=40", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return log
+
+
+def _replay(*args: str, cwd: Path) -> dict[str, object]:
+    r = hpsctl("replay", *args, "--json", cwd=cwd)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)  # type: ignore[no-any-return]
+
+
+def test_replay_reproduces_the_logged_commands(sim_log: Path, tmp_path: Path) -> None:
+    s = _replay(str(sim_log), cwd=tmp_path)
+    assert s["max_command_diff_deg"] is not None and s["max_command_diff_deg"] <= 1e-6  # type: ignore[operator]
+    assert s["samples"] > 2500 and s["lost_frames"] > 0  # the lossy link's gaps are replayed too
+    for key in ("roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s", "saturated_s",
+                "duration_s", "crc_errors", "estimate_rmse_deg"):
+        assert key in s, key
+
+
+def test_replay_of_a_wall_clock_run_is_exact_too(tmp_path: Path) -> None:
+    log = tmp_path / "wall.csv"
+    r = hpsctl("run", "--duration", "2", "--no-dashboard", "--log", str(log), "--no-calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert _replay(str(log), cwd=tmp_path)["max_command_diff_deg"] == 0.0
+
+
+def test_what_if_reports_the_change(sim_log: Path, tmp_path: Path) -> None:
+    s = _replay(str(sim_log), "--set", "control.inner.kp=3.0", cwd=tmp_path)
+    w = s["what_if"]
+    assert isinstance(w, dict) and set(w) >= {"roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s",
+                                              "fin_effort_deg_s", "saturated_s"}
+    assert w["fin_effort_deg_s"]["change"] != 0.0
+    assert s["max_command_diff_deg"] > 0.01  # type: ignore[operator]
+    table = hpsctl("replay", str(sim_log), "--set", "control.inner.kp=3.0", cwd=tmp_path)
+    assert "what-if" in table.stdout and "not simulated" in table.stdout
+
+
+def test_out_and_plot(sim_log: Path, tmp_path: Path) -> None:
+    out, png = tmp_path / "replayed.csv", tmp_path / "replay.png"
+    s = _replay(str(sim_log), "--out", str(out), "--plot", str(png), cwd=tmp_path)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    rows = list(csv.DictReader(out.read_text().splitlines()[2:]))
+    assert sum(r["kind"] == "imu" for r in rows) == s["samples"]
+    logged = [r for r in csv.DictReader(sim_log.read_text().splitlines()[2:]) if r["kind"] == "cmd"]
+    replayed = [r for r in rows if r["kind"] == "cmd"]
+    assert [r["port_deg"] for r in replayed] == [r["port_deg"] for r in logged]
+
+
+def _monitor_capture(path: Path, amplitude_deg: float = 10.0, hz: float = 0.5) -> None:
+    """What the thesis sketch printed: g and deg/s, the rates scaled the thesis's way (12.8 % low)."""
+    lines, t0 = [], 23 * 3600 + 59 * 60 + 50.0  # crosses midnight too
+    w = 2 * math.pi * hz
+    for k in range(2000):
+        t = k * 0.0096
+        roll = math.radians(amplitude_deg) * math.sin(w * t)
+        rate_dps = amplitude_deg * w * math.cos(w * t) / 1.1469
+        ts = (t0 + t) % 86400
+        lines.append(f"{int(ts // 3600):02d}:{int(ts % 3600 // 60):02d}:{ts % 60:06.3f} -> "
+                     f"0.00, {math.sin(roll):.4f}, {math.cos(roll):.4f}, {rate_dps:.2f}, 0.00, 0.00")
+    lines.insert(500, "22:41:47.155 -> 0.64, -0.64")  # a damaged line
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_serial_monitor_capture_with_the_gyro_rescaled(tmp_path: Path) -> None:
+    cap = tmp_path / "thesis.txt"
+    _monitor_capture(cap)
+    amplitude = 10.0 * 2 * math.pi * 0.5  # deg/s
+    # the board sits component side up: board y is vehicle -y, so the capture's +roll reads as -roll
+    for flag, expected in ((), amplitude), (("--no-gyro-rescale",), amplitude / 1.1469):
+        out = tmp_path / f"out{len(flag)}.csv"
+        r = hpsctl("replay", str(cap), "--out", str(out), "--json", *flag, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        s = json.loads(r.stdout)
+        assert s["format"] == "serial-monitor" and s["bad_rows"] == 1 and s["bad_lines"] == [501]
+        assert ("1.1469" in r.stderr) == (not flag)
+        rates = [abs(float(x["roll_rate_dps"])) for x in csv.DictReader(out.read_text().splitlines()[2:])
+                 if x["kind"] == "imu"]
+        assert max(rates) == pytest.approx(expected, rel=0.03)
+
+
+def _one_line(r: object, *needles: str) -> None:
+    assert r.returncode == 1  # type: ignore[attr-defined]
+    lines = r.stderr.strip().splitlines()  # type: ignore[attr-defined]
+    assert len(lines) == 1 and "Traceback" not in lines[0], lines
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_files_that_cannot_be_logs(tmp_path: Path) -> None:
+    (tmp_path / "empty.csv").write_text("")
+    _one_line(hpsctl("replay", str(tmp_path / "empty.csv"), cwd=tmp_path), "empty")
+    (tmp_path / "blob.csv").write_bytes(bytes(range(256)) * 4)
+    _one_line(hpsctl("replay", str(tmp_path / "blob.csv"), cwd=tmp_path), "not a text file")
+    (tmp_path / "other.csv").write_text("a,b,c\n1,2,3\n")
+    _one_line(hpsctl("replay", str(tmp_path / "other.csv"), cwd=tmp_path), "neither an hpsctl log")
+    _one_line(hpsctl("replay", str(tmp_path / "missing.csv"), cwd=tmp_path), "not found")
+    _one_line(hpsctl("replay", str(tmp_path), cwd=tmp_path), "directory")
+
+
+def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path) -> None:
+    lines = sim_log.read_text().splitlines(keepends=True)
+    damaged = tmp_path / "damaged.csv"
+    lines[40] = "0.4,imu,garbage\r\n"  # a corrupted row (line 41)
+    lines[60] = lines[60].replace(",imu,", ",imu,x")  # an unreadable value (line 61)
+    text = "".join(lines)
+    damaged.write_text(text[: len(text) - 25])  # a crash mid-row: too few fields
+    s = _replay(str(damaged), cwd=tmp_path)
+    assert s["bad_rows"] == 3 and s["bad_lines"][:2] == [41, 61], (s["bad_lines"], s["bad_row_reasons"])
+    cut = tmp_path / "cut.csv"
+    cut.write_text(text[: len(text) - 1])  # a crash before the newline: the fields are all there
+    s = _replay(str(cut), cwd=tmp_path)
+    assert s["bad_rows"] == 3 and "truncated last line" in json.dumps(s["bad_row_reasons"])
+    head = sim_log.read_text().splitlines()
+    (tmp_path / "headonly.csv").write_text("\n".join(head[:3]) + "\n")
+    head[2] = head[2].replace("gx_raw", "gx")
+    (tmp_path / "nocol.csv").write_text("\n".join(head[:50]) + "\n")
+    _one_line(hpsctl("replay", str(tmp_path / "nocol.csv"), cwd=tmp_path), "lacks the column", "gx_raw")
+    _one_line(hpsctl("replay", str(tmp_path / "headonly.csv"), cwd=tmp_path), "no rows")
+
+
+def test_a_long_log_shows_progress_on_a_terminal(tmp_path: Path) -> None:
+    import os
+    import pty
+    import select
+    import subprocess
+    import sys
+
+    log = tmp_path / "long.csv"
+    assert hpsctl("run", "--fast", "--duration", "150", "--log", str(log), "--no-calibration",
+                  cwd=tmp_path).returncode == 0
+    assert log.stat().st_size > 2_000_000
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "replay", str(log)], stdin=slave, stdout=slave,
+                         stderr=slave, cwd=tmp_path, env=dict(os.environ, COLUMNS="100", TERM="xterm"))
+    os.close(slave)
+    out = b""
+    while select.select([master], [], [], 20)[0]:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+    p.wait(timeout=30)
+    os.close(master)
+    assert p.returncode == 0 and b"replaying" in out

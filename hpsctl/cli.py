@@ -178,6 +178,67 @@ def replay(
         print(json.dumps(summary, sort_keys=True))
 
 
+@app.command("analyze")
+def analyze_command(
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    speed: Annotated[Optional[float], typer.Option(min=0.05, max=10.0, help="Water speed in m/s.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Bode plots and step responses to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
+    suggest: Annotated[bool, typer.Option("--suggest", help="Propose cascade gains for the model.")] = False,
+    bandwidth_hz: Annotated[Optional[float], typer.Option(
+        min=0.05, max=20.0, help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).")] = None,
+) -> None:
+    """Margins, crossovers, bandwidth and step responses of the roll loops (python-control)."""
+    from .analyze_cli import run_analyze
+
+    if bandwidth_hz is not None and not suggest:
+        raise HpsctlError("--bandwidth-hz goes with --suggest")
+    cfg = load_config(config, list(set_ or []))
+    result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
+    if json_:
+        print(json.dumps(result, sort_keys=True, default=_json_default))
+
+
+def _json_default(x: object) -> object:
+    if isinstance(x, float):
+        return None
+    raise TypeError(f"not JSON: {type(x).__name__}")
+
+
+bench_app = typer.Typer(help="Benchmarks on the simulated vehicle.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("control")
+def bench_control(
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and the cascade).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
+    seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
+    suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
+    speeds: Annotated[Optional[str], typer.Option(
+        help="Comma-separated speeds (m/s) for the fixed-vs-scheduled gain sweep, e.g. 0.3,0.5,1,2.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
+) -> None:
+    """The uncontrolled vehicle, the thesis PID, a PX4-style PD and the cascade, side by side."""
+    from .analyze_cli import run_bench_control
+
+    cfg = load_config(config, list(set_ or []))
+    speed_list = None
+    if speeds:
+        try:
+            speed_list = [float(x) for x in speeds.split(",") if x.strip()]
+        except ValueError:
+            raise HpsctlError(f"--speeds {speeds!r}: expected numbers separated by commas, e.g. 0.3,0.5,1,2") from None
+        if not speed_list or not all(0.05 <= v <= 10.0 for v in speed_list):
+            raise HpsctlError(f"--speeds {speeds!r}: each speed must be 0.05 to 10 m/s")
+    result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
+                               None if json_ else out_console)
+    if json_:
+        print(json.dumps(result, sort_keys=True))
+
+
 @app.command()
 def simboard(
     serial_pty: Annotated[bool, typer.Option("--serial-pty", help="Serve on a new pseudo-terminal.")] = False,

@@ -86,14 +86,14 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class OuterLoopConfig:
-    kp_per_s: float = num(2.0, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
+    kp_per_s: float = num(4.0, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
     rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
 
 
 @dataclass(frozen=True)
 class InnerLoopConfig:
-    kp: float = num(1.0, 0.0, 100.0, "deg/(deg/s)")
-    ki: float = num(2.0, 0.0, 1000.0, "deg/deg")
+    kp: float = num(1.8, 0.0, 100.0, "deg/(deg/s)", "SIMC, tau_c = 0.1 s (docs/control.md)")
+    ki: float = num(3.8, 0.0, 1000.0, "deg/deg", "SIMC: kp / (4 (tau_c + delay))")
     kd: float = num(0.02, 0.0, 100.0, "deg/(deg/s^2)")
     ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
     i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
@@ -114,6 +114,12 @@ class ControlConfig:
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg", "error at which a correction ends")
+    deadband_settle_s: float = num(1.0, 0.0, 30.0, "s", "how long the error stays that small before it does")
+    speed_scheduling: bool = field(default=True, metadata={
+        "doc": "scale the inner-loop gains by (reference_speed / speed)^2: fin authority grows with v^2"})
+    reference_speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "the speed the inner gains are tuned for")
+    schedule_min: float = num(0.05, 0.001, 1.0, "", "smallest gain scale (fast)")
+    schedule_max: float = num(4.0, 1.0, 100.0, "", "largest gain scale (slow)")
     outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
     inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
     thesis: ThesisPidConfig = field(default_factory=ThesisPidConfig)

@@ -12,15 +12,17 @@ from .station import Tick
 class RunMetrics:
     """Accumulates per-tick figures; `summary()` gives the keys `run --json` prints.
 
-    Roll figures use the station's estimate (what a real run knows); on the
-    simulator the `true_*` and `estimate_rmse_deg` keys compare with truth.
+    Roll figures use the station's estimate (what a real run knows), or the
+    true roll with `score_truth`; on the simulator the `true_*` and
+    `estimate_rmse_deg` keys compare with truth.
     `return_time_s` is the time from the disturbance until roll last left
     the deadband; None if it is still outside at the end.
     """
 
     def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float,
-                 disturbance_at_s: float = 0.0, timing: bool = True) -> None:
+                 disturbance_at_s: float = 0.0, timing: bool = True, score_truth: bool = False) -> None:
         self.timing = timing  # keep per-tick lateness and compute (a replay has none)
+        self.score_truth = score_truth  # roll figures from the true roll, when the simulator gives it
         self.period_s = period_s
         self.deadband_deg = deadband_deg
         self.delta_limit_deg = delta_limit_deg
@@ -60,7 +62,7 @@ class RunMetrics:
             self.compute_s.append(compute_s)
         states = self.states
         states[tick.state] = states.get(tick.state, 0) + 1
-        roll = tick.roll_deg
+        roll = true_roll_deg if self.score_truth and true_roll_deg is not None else tick.roll_deg
         if roll == roll:  # not NaN
             self._roll_sq += roll * roll
             self._roll_n += 1

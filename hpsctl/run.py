@@ -32,6 +32,7 @@ from .sim.scenarios import make_scenario
 from .station import Station
 
 DASHBOARD_HZ = 10
+SLOW_LINK_MS = 30.0
 
 
 @dataclass
@@ -201,6 +202,11 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
                   f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "
                   "it was not applied; run hpsctl calibrate for this board")
+    rtt = summary.get("rtt_p50_ms")
+    if rtt is not None and rtt > SLOW_LINK_MS and opts.link != "sim":
+        err.print(f"[yellow]note:[/] commands took {rtt:.0f} ms round trip (p50). The default gains assume about "
+                  f"20 ms of loop delay; gains for this link: hpsctl analyze --suggest "
+                  f"--set sim.link_latency_ms={rtt / 2:.0f}")
     if log and log.error:
         summary["log_error"] = log.error
         err.print(f"[bold red]warning:[/] {log.error}")

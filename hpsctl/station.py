@@ -60,7 +60,7 @@ def build_controller(config: Config) -> Controller:
     c = config.control
     dt = 1.0 / config.loop.rate_hz
     mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg)
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt))
     if c.controller == "thesis":
         t = c.thesis
         return ThesisPid(t.kp, t.ki, t.kd, t.i_limit_deg, dt, mixer.delta_limit_deg, deadband,
@@ -90,6 +90,8 @@ class Station:
         self.mounting = rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg)
         self.mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
         self.controller = build_controller(config)
+        self.gain_scale = 1.0
+        self.set_speed_m_s(config.vehicle.speed_m_s)
         self.estimator = RollEstimator(estimator_settings(config))
         self.health = LinkHealth()
         self.key = config.link_key
@@ -111,6 +113,22 @@ class Station:
         self.calibration_applied = False
         self.samples_before_hello = 0
         self.stale_samples = 0
+
+    def set_speed_m_s(self, speed_m_s: float) -> None:
+        """The water speed, from the config or a pilot/telemetry input.
+
+        Fin authority grows with v^2, so the inner-loop gains are scaled by
+        (v_ref / v)^2, clamped, as ArduPilot's fixed-wing roll controller does
+        with airspeed.
+        """
+        c = self.config.control
+        self.speed_m_s = speed_m_s
+        if c.speed_scheduling:
+            scale = (c.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2
+            self.gain_scale = min(c.schedule_max, max(c.schedule_min, scale))
+        else:
+            self.gain_scale = 1.0
+        self.controller.set_gain_scale(self.gain_scale)
 
     # -- inputs ----------------------------------------------------------------
     def receive(self, raw: bytes, t_s: float, arrived_s: float | None = None) -> Received:

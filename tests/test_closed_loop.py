@@ -72,10 +72,22 @@ def test_same_seed_same_run_other_seed_other_run() -> None:
 
 
 def test_stable_with_latency_and_loss() -> None:
-    cfg = load_config(overrides=["sim.link_latency_ms=100", "sim.link_loss=0.1"])
+    """A radio-like link (20 ms each way, 10 % loss) with the default gains."""
+    cfg = load_config(overrides=["sim.link_latency_ms=20", "sim.link_loss=0.1"])
     s, _, _ = sim_run("prop-torque", 40.0, config=cfg)
-    assert s["return_time_s"] is not None
+    assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
     assert 7.0 < s["loss_pct"] < 13.0
+
+
+def test_a_slow_link_needs_gains_designed_for_its_delay() -> None:
+    """100 ms each way: the default gains oscillate; analyze --suggest's gains for that delay hold."""
+    from hpsctl.analysis import suggest, suggested_config
+
+    slow = load_config(overrides=["sim.link_latency_ms=100", "sim.link_loss=0.1"])
+    s, _, _ = sim_run("initial-roll", 20.0, config=slow)
+    assert s["return_time_s"] is None or s["saturated_s"] > 1.0
+    s, _, _ = sim_run("initial-roll", 20.0, config=suggested_config(slow, suggest(slow)))
+    assert s["return_time_s"] is not None and s["saturated_s"] == 0.0
 
 
 def test_board_failsafe_returns_fins_to_neutral() -> None:

@@ -26,6 +26,9 @@ class CascadeController:
         self.deadband = deadband
         self.roll_setpoint_deg = roll_setpoint_deg
 
+    def set_gain_scale(self, factor: float) -> None:
+        self.inner.scale_gains(factor)
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
         self.inner.reset(delta_deg, rate_dps, self._rate_setpoint(roll_deg))

@@ -17,5 +17,8 @@ class ControlOutput:
 class Controller(Protocol):
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput: ...
 
+    def set_gain_scale(self, factor: float) -> None:
+        """Speed scheduling: multiply the gains that act through fin authority."""
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         """Re-engage bumplessly: the next update at this roll and rate outputs `delta_deg`."""

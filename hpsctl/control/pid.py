@@ -28,12 +28,18 @@ class RatePid:
     def __init__(self, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
                  d_cutoff_hz: float, dt_s: float, output_limit_deg: float) -> None:
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
+        self._base = (kp, ki, kd, ff)
         self.i_limit_deg = i_limit_deg
         self.output_limit_deg = output_limit_deg
         self.dt_s = dt_s
         rc = 1.0 / (2.0 * math.pi * d_cutoff_hz)
         self._d_alpha = dt_s / (rc + dt_s)
         self.reset()
+
+    def scale_gains(self, factor: float) -> None:
+        """Multiply kp, ki, kd and ff by `factor` (speed scheduling); the integrator keeps its output."""
+        kp, ki, kd, ff = self._base
+        self.kp, self.ki, self.kd, self.ff = kp * factor, ki * factor, kd * factor, ff * factor
 
     def reset(self, output_deg: float = 0.0, rate_dps: float = 0.0,
               setpoint_dps: float = 0.0) -> None:
@@ -61,6 +67,5 @@ class RatePid:
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
         if integrate and not ((raw >= lim and error > 0.0) or (raw <= -lim and error < 0.0)):
-            self.integral_deg = _clamp(self.integral_deg + self.ki * error * self.dt_s,
-                                       self.i_limit_deg)
+            self.integral_deg = _clamp(self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg)
         return _clamp(raw, lim), saturated

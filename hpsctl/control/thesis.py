@@ -26,6 +26,9 @@ class ThesisPid:
         self.roll_setpoint_deg = roll_setpoint_deg
         self.integral_deg = 0.0
 
+    def set_gain_scale(self, factor: float) -> None:
+        """The thesis PID has fixed gains: it is the baseline as published."""
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
         error = self.deadband(self.roll_setpoint_deg - roll_deg)

@@ -1,0 +1,183 @@
+"""`hpsctl analyze` and `hpsctl bench control`: tables, JSON and plots around analysis.py and bench.py."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from .analysis import analyze, build_loops, suggest, suggested_config
+from .bench import CONTROLLERS, SCENARIOS, margins, run_bench, speed_sweep
+from .config import Config
+from .errors import HpsctlError
+
+
+def _f(x: Any, fmt: str = ".2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def analysis_table(a: dict[str, Any]) -> Table:
+    t = Table(title=f"{a['controller']} at {a['speed_m_s']:g} m/s (gain scale {a['gain_scale']:.3g}, "
+                    f"loop delay {a['model']['loop_delay_ms']:.0f} ms)")
+    t.add_column("loop")
+    t.add_column("gain margin", justify="right")
+    t.add_column("phase margin", justify="right")
+    t.add_column("crossover", justify="right")
+    for name in ("inner", "outer"):
+        m = a[name]
+        if m is None:
+            continue
+        label = "inner (rate)" if name == "inner" else ("outer (roll)" if a["inner"] else "roll (single loop)")
+        t.add_row(label, f"{_f(m['gain_margin_db'], '.1f')} dB", f"{_f(m['phase_margin_deg'], '.0f')} deg",
+                  f"{_f(m['crossover_hz'], '.2f')} Hz")
+    s, pt = a.get("step"), a.get("prop_torque")
+    lines = [f"closed-loop bandwidth {_f(a['bandwidth_hz'])} Hz"]
+    if s:
+        lines.append(f"roll step: rise {_f(s['rise_time_s'])} s, overshoot {_f(s['overshoot_pct'], '.1f')} %, "
+                     f"2 % settling {_f(s['settling_time_s'])} s")
+    if pt:
+        lines.append(f"{pt['torque_n_m']:g} N m propeller torque step: peak {_f(pt['peak_roll_deg'])} deg, "
+                     f"settles in {_f(pt['settling_time_s'])} s (linear: the deadband is left out)")
+    if not a["stable"]:
+        lines.append("[bold red]the closed loop is unstable[/]")
+    t.caption = "\n".join(lines)
+    return t
+
+
+def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise HpsctlError("--plot needs matplotlib: pip install 'hpsctl[plot]'") from None
+    import control as ct
+    import numpy as np
+
+    loops = build_loops(config, speed)
+    w = np.logspace(-2, 2.5, 600) * 2 * np.pi
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    for loop, label in ((loops.inner, "inner (rate)"), (loops.outer, "outer (roll)")):
+        if loop is None:
+            continue
+        resp = ct.frequency_response(loop, w)
+        mag = 20 * np.log10(np.abs(resp.complex).ravel())
+        phase = np.degrees(np.unwrap(np.angle(resp.complex).ravel()))
+        axes[0][0].semilogx(w / (2 * np.pi), mag, label=label)
+        axes[1][0].semilogx(w / (2 * np.pi), phase, label=label)
+    axes[0][0].axhline(0, color="k", lw=0.6)
+    axes[1][0].axhline(-180, color="k", lw=0.6)
+    axes[0][0].set_ylabel("loop gain (dB)")
+    axes[1][0].set_ylabel("phase (deg)")
+    axes[1][0].set_xlabel("frequency (Hz)")
+    axes[0][0].set_title("Bode: loop gains broken at the fin")
+    t = np.linspace(0, 10, 2001)
+    step = ct.step_response(loops.closed, T=t)
+    axes[0][1].plot(t, np.ravel(step.outputs))
+    axes[0][1].set_title("roll setpoint step (1 deg)")
+    axes[0][1].set_ylabel("roll (deg)")
+    torque = ct.step_response(loops.torque * config.sim.prop_torque_n_m, T=t)
+    axes[1][1].plot(t, np.degrees(np.ravel(torque.outputs)))
+    band = config.control.deadband_deg
+    axes[1][1].axhspan(-band, band, color="0.9")
+    axes[1][1].set_title(f"{config.sim.prop_torque_n_m:g} N m propeller torque step (linear, no deadband)")
+    axes[1][1].set_ylabel("roll (deg)")
+    axes[1][1].set_xlabel("time (s)")
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend()
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as e:
+        raise HpsctlError(f"cannot write the plot {path}: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
+
+
+def run_analyze(config: Config, speed: float | None, plot: Path | None, do_suggest: bool,
+                bandwidth_hz: float | None, show: Console | None) -> dict[str, Any]:
+    if do_suggest:
+        result = suggest(config, bandwidth_hz)
+        if show is not None:
+            show.print(analysis_table(result))
+            sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
+            show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):"
+                       f"\n  {sets}")
+        if plot is not None:
+            plot_analysis(suggested_config(config, result), None, plot)
+        return result
+    result = analyze(config, speed)
+    if show is not None:
+        show.print(analysis_table(result))
+    if plot is not None:
+        plot_analysis(config, speed, plot)
+    return result
+
+
+def bench_table(result: dict[str, Any], name: str, marg: dict[str, Any]) -> Table:
+    t = Table(title=f"{name} ({result['seeds']} seed(s), true roll)")
+    for col in ("controller", "roll rms", "max |roll|", "return", "outside band", "fin effort", "saturated",
+                "GM / PM"):
+        t.add_column(col, justify="left" if col == "controller" else "right")
+    for ctrl, m in result["scenarios"][name].items():
+        g = marg.get(ctrl)
+        gmpm = "-" if g is None else f"{_f(g['gain_margin_db'], '.0f')} dB / {_f(g['phase_margin_deg'], '.0f')} deg"
+        ret = _f(m["return_time_s"]) + " s" if m["return_time_s"] is not None else f"no ({m['returned']}/{m['runs']})"
+        t.add_row(ctrl, f"{_f(m['roll_rms_deg'])} deg", f"{_f(m['roll_max_abs_deg'])} deg", ret,
+                  f"{_f(m['time_outside_deadband_s'])} s", f"{_f(m['fin_effort_deg_s'], '.0f')} deg s",
+                  f"{_f(m['saturated_s'])} s", gmpm)
+    return t
+
+
+def speed_table(sweep: dict[str, Any]) -> Table:
+    t = Table(title="speed scheduling: one gain set across speeds (cascade, prop torque ~ v^2)")
+    for col in ("speed", "gains", "prop-torque return", "rms", "saturated", "initial-roll return", "rms",
+                "saturated"):
+        t.add_column(col, justify="right")
+    for v, row in sweep.items():
+        for label in ("fixed", "scheduled"):
+            p, r = row[label]["prop-torque"], row[label]["initial-roll"]
+            t.add_row(f"{v} m/s", label,
+                      _f(p["return_time_s"]) + " s" if p["return_time_s"] is not None else "no",
+                      f"{_f(p['roll_rms_deg'])}", f"{_f(p['saturated_s'])} s",
+                      _f(r["return_time_s"]) + " s" if r["return_time_s"] is not None else "no",
+                      f"{_f(r['roll_rms_deg'])}", f"{_f(r['saturated_s'])} s")
+    return t
+
+
+def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, with_suggested: bool,
+                      speeds: list[float] | None, err: Console, show: Console | None) -> dict[str, Any]:
+    names = scenarios or list(SCENARIOS)
+    unknown = [s for s in names if s not in SCENARIOS]
+    if unknown:
+        raise HpsctlError(f"unknown bench scenario {unknown[0]!r}: choose from {', '.join(SCENARIOS)}")
+    from .bench import suggested_for
+
+    nominal = suggested_for(config, False) if with_suggested else None
+    degraded = suggested_for(config, True) if with_suggested else None
+    with err.status("benchmarking") as status:
+        result = run_bench(config, names, seeds, with_suggested, lambda text: status.update(f"benchmarking {text}"))
+        result["margins"] = margins(config, nominal)
+        result["margins_degraded"] = margins(config, degraded, degraded=True)
+        if speeds:
+            result["speeds"] = speed_sweep(config, speeds, 1, lambda text: status.update(f"speed sweep {text}"))
+    result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
+
+    def gains(c: Config) -> dict[str, float]:
+        return {"control.inner.kp": c.control.inner.kp, "control.inner.ki": c.control.inner.ki,
+                "control.inner.kd": c.control.inner.kd, "control.outer.kp_per_s": c.control.outer.kp_per_s}
+
+    if nominal is not None and degraded is not None:
+        result["suggested_gains"] = {"nominal": gains(nominal), "degraded": gains(degraded)}
+    if show is not None:
+        for name in names:
+            marg = result["margins_degraded"] if SCENARIOS[name].degraded else result["margins"]
+            show.print(bench_table(result, name, marg))
+        if speeds:
+            show.print(speed_table(result["speeds"]))
+    return result

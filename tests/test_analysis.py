@@ -1,0 +1,141 @@
+"""`hpsctl analyze` and `hpsctl bench control`: the linear analysis agrees with the simulator."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+from hpsctl.analysis import analyze, suggest, suggested_config
+from hpsctl.config import load_config
+from hpsctl.simulate import simulate
+from tests.conftest import hpsctl
+
+
+def test_analyze_json_has_the_margins_and_the_step() -> None:
+    r = hpsctl("analyze", "--json")
+    assert r.returncode == 0, r.stderr
+    a = json.loads(r.stdout)
+    for loop in ("inner", "outer"):
+        assert {"gain_margin_db", "phase_margin_deg", "crossover_hz"} <= set(a[loop])
+        assert a[loop]["gain_margin_db"] >= 6.0 and a[loop]["phase_margin_deg"] >= 45.0
+    assert {"rise_time_s", "overshoot_pct", "settling_time_s"} <= set(a["step"])
+    assert a["stable"] and a["bandwidth_hz"] > 0 and a["prop_torque"]["peak_roll_deg"] > 0
+
+
+def _ringing(config_overrides: list[str]) -> tuple[float, int, bool]:
+    """(predicted worst phase margin, roll zero crossings after the release, returned)."""
+    import threading
+
+    from hpsctl.clock import SimClock
+    from hpsctl.links.sim import SimLink
+    from hpsctl.loop import ControlLoop
+    from hpsctl.metrics import RunMetrics
+    from hpsctl.sim.board import SimBoard
+    from hpsctl.sim.scenarios import make_scenario
+    from hpsctl.station import Station
+    from tests.conftest import ListLog
+
+    cfg = load_config(overrides=[*config_overrides, "sim.disturbance_rms_n_m=0"])
+    a = analyze(cfg)
+    pm = min(a["inner"]["phase_margin_deg"], a["outer"]["phase_margin_deg"])
+    clock = SimClock()
+    board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 0)
+    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3)
+    link.open()
+    log = ListLog()
+    metrics = RunMetrics(0.01, 2, 45, 0.0, score_truth=True)
+    ControlLoop(Station(cfg), link, clock, metrics, log, link).run(15.0, threading.Event())
+    roll = [r[17] for r in log.rows if r[1] == "cmd" and r[0] > 1.0]
+    crossings = sum(1 for a_, b_ in itertools.pairwise(roll) if a_ * b_ < 0)
+    return pm, crossings, metrics.summary()["return_time_s"] is not None
+
+
+def test_margins_agree_with_the_simulator() -> None:
+    """A wide-margin design settles; shrinking the margin with delay makes it ring, then diverge."""
+    wide = _ringing([])
+    low = _ringing(["sim.link_latency_ms=45"])
+    gone = _ringing(["sim.link_latency_ms=60"])
+    assert wide[0] > 60 and wide[1] <= 2 and wide[2]  # at most one overshoot through level
+    assert 0 < low[0] < 30 and low[1] >= 2 * wide[1]  # it swings through level again and again
+    assert gone[0] < 0 and gone[1] >= 10 and not gone[2]  # an oscillation that never settles
+
+
+def test_thesis_pid_is_one_loop() -> None:
+    a = analyze(load_config(overrides=["control.controller=thesis"]))
+    assert a["inner"] is None and a["outer"]["phase_margin_deg"] > 0
+
+
+def test_speed_scheduling_keeps_the_margins_across_speeds() -> None:
+    base = load_config()
+    slow, fast = analyze(base, 0.3), analyze(base, 2.0)
+    assert math.isclose(fast["gain_scale"], (0.5 / 2.0) ** 2)
+    for a in (slow, fast):
+        assert a["stable"] and a["inner"]["phase_margin_deg"] > 45
+    fixed = analyze(load_config(overrides=["control.speed_scheduling=false"]), 2.0)
+    assert fixed["inner"]["phase_margin_deg"] < 30  # 16 x the fin authority
+
+
+def test_suggest_meets_its_margins_and_works_on_the_simulator() -> None:
+    cfg = load_config()
+    result = suggest(cfg)
+    for loop in ("inner", "outer"):
+        assert result[loop]["gain_margin_db"] >= 10 and result[loop]["phase_margin_deg"] >= 70
+    s = simulate(suggested_config(cfg, result), "initial-roll", 20.0)
+    assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
+    slow_link = suggest(load_config(overrides=["sim.link_latency_ms=100"]))
+    assert slow_link["suggested"]["control.inner.kp"] < result["suggested"]["control.inner.kp"]
+    r = hpsctl("analyze", "--suggest")
+    assert r.returncode == 0 and "--set control.inner.kp=" in r.stdout
+
+
+def test_analyze_plot(tmp_path: Path) -> None:
+    png = tmp_path / "bode.png"
+    r = hpsctl("analyze", "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
+
+
+def test_bench_control_compares_the_controllers() -> None:
+    r = hpsctl("bench", "control", "--scenario", "prop-torque", "--scenario", "initial-roll", "--seeds", "2",
+               "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    b = json.loads(r.stdout)
+    keys = {"roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s", "fin_effort_deg_s",
+            "saturated_s"}
+    for sc in ("prop-torque", "initial-roll"):
+        assert set(b["scenarios"][sc]) >= {"none", "thesis", "px4-uuv-pd", "cascade"}
+        for m in b["scenarios"][sc].values():
+            assert keys <= set(m)
+    pt = b["scenarios"]["prop-torque"]
+    assert pt["none"]["return_time_s"] is None  # the torque holds the bare hull rolled
+    cascade, thesis = pt["cascade"], pt["thesis"]
+    assert cascade["return_time_s"] < 3.0 and cascade["roll_rms_deg"] < thesis["roll_rms_deg"]
+    assert cascade["roll_max_abs_deg"] < thesis["roll_max_abs_deg"]
+    ir = b["scenarios"]["initial-roll"]
+    assert ir["cascade"]["roll_rms_deg"] < ir["thesis"]["roll_rms_deg"]
+    assert ir["cascade"]["fin_effort_deg_s"] < ir["thesis"]["fin_effort_deg_s"]
+    m = b["margins"]["cascade"]
+    assert m["gain_margin_db"] >= 6 and m["phase_margin_deg"] >= 45
+
+
+def test_bench_speed_sweep_shows_scheduling_holds_where_fixed_gains_fail() -> None:
+    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--speeds", "0.5,2", "--json",
+               timeout=300)
+    assert r.returncode == 0, r.stderr
+    sweep = json.loads(r.stdout)["speeds"]
+    fast = sweep["2"]
+    assert fast["fixed"]["initial-roll"]["return_time_s"] is None
+    assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0
+    assert fast["scheduled"]["initial-roll"]["return_time_s"] < 3.0
+    assert fast["scheduled"]["initial-roll"]["saturated_s"] == 0.0
+
+
+def test_bad_bench_and_analyze_flags_are_one_line() -> None:
+    for args, needle in ((["bench", "control", "--speeds", "fast"], "--speeds"),
+                         (["bench", "control", "--scenario", "storm"], "storm"),
+                         (["analyze", "--bandwidth-hz", "1"], "--suggest"),
+                         (["analyze", "--speed", "0"], "--speed")):
+        r = hpsctl(*args)
+        assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, (args, r.stderr)

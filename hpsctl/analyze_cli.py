@@ -13,6 +13,7 @@ from .analysis import analyze, build_loops, suggest, suggested_config
 from .bench import CONTROLLERS, SCENARIOS, margins, run_bench, speed_sweep
 from .config import Config
 from .errors import HpsctlError
+from .plot import pyplot, save_figure
 
 
 def _f(x: Any, fmt: str = ".2f") -> str:
@@ -48,13 +49,7 @@ def analysis_table(a: dict[str, Any]) -> Table:
 
 
 def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise HpsctlError("--plot needs matplotlib: pip install 'hpsctl[plot]'") from None
+    plt = pyplot()
     import control as ct
     import numpy as np
 
@@ -91,12 +86,7 @@ def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
         ax.grid(True, alpha=0.3)
     axes[0][0].legend()
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as e:
-        raise HpsctlError(f"cannot write the plot {path}: {e.strerror or e}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path)
 
 
 def run_analyze(config: Config, speed: float | None, plot: Path | None, do_suggest: bool,

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 _WINDOW = 256
 _HALF = 128
-_UNKNOWN, _SEEN, _MISSING = 0, 1, 2
+_SEEN, _MISSING = 1, 2  # window marks; a fresh bytearray's 0 means not yet known
 
 
 class SampleSequence:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from .errors import HpsctlError
 from .replay import Trace
@@ -10,7 +11,8 @@ from .replay import Trace
 EVENT_COLOURS = {"lost": "tab:red", "reconnected": "tab:green", "stale": "tab:orange", "bad frame": "tab:purple"}
 
 
-def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: float, title: str) -> None:
+def pyplot() -> Any:
+    """matplotlib.pyplot on the file-only backend, or a clear error if matplotlib is missing."""
     try:
         import matplotlib
 
@@ -18,6 +20,23 @@ def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: flo
         import matplotlib.pyplot as plt
     except ImportError:
         raise HpsctlError("--plot needs matplotlib: pip install 'hpsctl[plot]'") from None
+    return plt
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    """Write `fig` to `path` and free it; an unwritable path is one clear error."""
+    import matplotlib.pyplot as plt
+
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as e:
+        raise HpsctlError(f"cannot write the plot {path}: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
+
+
+def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: float, title: str) -> None:
+    plt = pyplot()
     if not trace.t_s:
         raise HpsctlError("nothing to plot: the log has no control ticks")
     fig, (ax_roll, ax_rate, ax_fin) = plt.subplots(3, 1, sharex=True, figsize=(11, 8.5))
@@ -52,9 +71,4 @@ def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: flo
         ax.legend(loc="upper right", fontsize=8)
     ax_roll.set_title(title)
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as e:
-        raise HpsctlError(f"cannot write the plot {path}: {e.strerror or e}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 from .clock import SimClock
 from .config import Config
@@ -14,6 +14,35 @@ from .metrics import RunMetrics
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 from .station import Station
+
+
+class SimRun(NamedTuple):
+    summary: dict[str, Any]
+    station: Station
+    board: SimBoard
+
+
+def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0,
+                 open_loop: bool = False, score_truth: bool = False, log: Any = None) -> SimRun:
+    """Run `scenario` for `duration_s`; the summary plus the station and board, to inspect.
+
+    `log`, if given, takes each row the loop would write (anything with `write(row)`).
+    """
+    sc = make_scenario(scenario, config.sim)
+    clock = SimClock()
+    board = SimBoard(config, sc, seed)
+    link = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, seed)
+    link.open()
+    station = Station(config, open_loop=open_loop)
+    metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
+                         sc.disturbance_at_s, score_truth=score_truth)
+    loop = ControlLoop(station, link, clock, metrics, log, link)
+    loop.run(duration_s, threading.Event())
+    if loop.error is not None:
+        raise loop.error
+    out = metrics.summary()
+    out.update(station.health.summary(clock.now()))
+    return SimRun(out, station, board)
 
 
 def simulate(config: Config, scenario: str, duration_s: float, seed: int = 0, open_loop: bool = False,
@@ -26,18 +55,4 @@ def simulate(config: Config, scenario: str, duration_s: float, seed: int = 0, op
     """
     if speed_m_s is not None:
         config = replace(config, vehicle=replace(config.vehicle, speed_m_s=speed_m_s))
-    sc = make_scenario(scenario, config.sim)
-    clock = SimClock()
-    board = SimBoard(config, sc, seed)
-    link = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, seed)
-    link.open()
-    station = Station(config, open_loop=open_loop)
-    metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
-                         sc.disturbance_at_s, score_truth=score_truth)
-    loop = ControlLoop(station, link, clock, metrics, None, link)
-    loop.run(duration_s, threading.Event())
-    if loop.error is not None:
-        raise loop.error
-    out = metrics.summary()
-    out.update(station.health.summary(clock.now()))
-    return out
+    return simulate_run(config, scenario, duration_s, seed, open_loop, score_truth).summary

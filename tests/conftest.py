@@ -4,19 +4,14 @@ import json
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from hpsctl.clock import SimClock
 from hpsctl.config import Config, load_config
-from hpsctl.links.sim import SimLink
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
 from hpsctl.sim.board import SimBoard
-from hpsctl.sim.scenarios import make_scenario
+from hpsctl.simulate import simulate_run
 from hpsctl.station import Station
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,20 +45,6 @@ class ListLog:
 def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int = 0,
             config: Config | None = None, open_loop: bool = False, overrides: tuple[str, ...] = (),
             log: ListLog | None = None) -> tuple[dict[str, Any], Station, SimBoard]:
-    """A whole closed loop on the simulated clock, in-process."""
+    """A whole closed loop on the simulated clock, in-process, scored on the estimate."""
     cfg = config or load_config(overrides=overrides)
-    sc = make_scenario(scenario, cfg.sim)
-    clock = SimClock()
-    board = SimBoard(cfg, sc, seed)
-    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, seed)
-    link.open()
-    station = Station(cfg, open_loop=open_loop)
-    metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
-                         sc.disturbance_at_s)
-    loop = ControlLoop(station, link, clock, metrics, log, link)  # type: ignore[arg-type]
-    loop.run(duration_s, threading.Event())
-    if loop.error:
-        raise loop.error
-    summary = metrics.summary()
-    summary.update(station.health.summary(clock.now()))
-    return summary, station, board
+    return tuple(simulate_run(cfg, scenario, duration_s, seed, open_loop, log=log))  # type: ignore[return-value]

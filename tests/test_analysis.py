@@ -130,6 +130,9 @@ def test_bench_speed_sweep_shows_scheduling_holds_where_fixed_gains_fail() -> No
     assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0
     assert fast["scheduled"]["initial-roll"]["return_time_s"] < 3.0
     assert fast["scheduled"]["initial-roll"]["saturated_s"] == 0.0
+    # the propeller torque grows with v^2 as well: 16 times the 0.5 m/s one
+    assert fast["scheduled"]["prop-torque"]["return_time_s"] < 3.0
+    assert fast["scheduled"]["prop-torque"]["roll_rms_deg"] < 3.0
 
 
 def test_bad_bench_and_analyze_flags_are_one_line() -> None:

@@ -31,8 +31,7 @@ class CascadeController:
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
-        self.inner.reset(delta_deg, rate_dps, self._rate_setpoint(roll_deg))
-        self.deadband.reset()
+        self.inner.reset(delta_deg, rate_dps)
 
     def _rate_setpoint(self, roll_deg: float) -> float:
         sp = self.outer_kp * self.deadband(self.roll_setpoint_deg - roll_deg)

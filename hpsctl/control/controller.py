@@ -21,4 +21,9 @@ class Controller(Protocol):
         """Speed scheduling: multiply the gains that act through fin authority."""
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
-        """Re-engage bumplessly: the next update at this roll and rate outputs `delta_deg`."""
+        """Re-engage: the integrator takes the applied deflection `delta_deg` as its trim.
+
+        The proportional and derivative terms act from the next update, so a
+        standing roll is corrected at once; a controller without integral
+        action (ki = 0) keeps no trim.
+        """

@@ -31,10 +31,8 @@ class ThesisPid:
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
-        error = self.deadband(self.roll_setpoint_deg - roll_deg)
-        self.deadband.reset()
         lim = self.i_limit_deg
-        self.integral_deg = max(-lim, min(lim, delta_deg - self.kp * error + self.kd * rate_dps))
+        self.integral_deg = max(-lim, min(lim, delta_deg)) if self.ki != 0.0 else 0.0
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
         error = self.deadband(self.roll_setpoint_deg - roll_deg)

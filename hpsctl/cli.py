@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from enum import Enum
 from pathlib import Path
@@ -119,7 +120,7 @@ def run(
                       udp_port=udp_port, ble_name=name, ble_address=address)
     summary = execute(opts, err_console, out_console)
     if json_:
-        print(json.dumps(summary, sort_keys=True))
+        _print_json(summary)
 
 
 @app.command()
@@ -175,7 +176,7 @@ def replay(
     summary = replay_log(log, config, list(set_ or []), calibration, out, plot, not no_gyro_rescale,
                          err_console, None if json_ else out_console)
     if json_:
-        print(json.dumps(summary, sort_keys=True))
+        _print_json(summary)
 
 
 @app.command("analyze")
@@ -197,13 +198,22 @@ def analyze_command(
     cfg = load_config(config, list(set_ or []))
     result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
     if json_:
-        print(json.dumps(result, sort_keys=True, default=_json_default))
+        _print_json(result)
 
 
-def _json_default(x: object) -> object:
+def _finite(x: object) -> object:
+    """NaN and infinities (an unstable loop's margins, a run with no samples) become null: valid JSON."""
     if isinstance(x, float):
-        return None
-    raise TypeError(f"not JSON: {type(x).__name__}")
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _print_json(obj: object) -> None:
+    print(json.dumps(_finite(obj), sort_keys=True, allow_nan=False))
 
 
 bench_app = typer.Typer(help="Benchmarks on the simulated vehicle.", no_args_is_help=True)
@@ -236,7 +246,7 @@ def bench_control(
     result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
                                None if json_ else out_console)
     if json_:
-        print(json.dumps(result, sort_keys=True))
+        _print_json(result)
 
 
 @app.command()

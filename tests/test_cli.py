@@ -187,3 +187,10 @@ def test_version_and_help() -> None:
     assert r.returncode == 0 and r.stdout.startswith("hpsctl ")
     r = hpsctl("run", "--help")
     assert r.returncode == 0 and "--scenario" in r.stdout
+
+
+def test_json_output_is_strict_json_even_for_non_finite_figures() -> None:
+    from hpsctl.cli import _finite
+
+    assert _finite({"gm": float("inf"), "steps": [float("nan"), 1.5], "n": 3}) == {"gm": None, "steps": [None, 1.5],
+                                                                                    "n": 3}

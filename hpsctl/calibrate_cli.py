@@ -47,7 +47,7 @@ def wizard(opts: RunOptions, out: Path, still_s: float, yes: bool, console: Cons
     operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)
     link.open()
     try:
-        sampler = Sampler(link, prep.clock)
+        sampler = Sampler(link, prep.clock, opts.config.link_key)
         result = run_wizard(sampler, operator, rotation_rpy_deg(*opts.config.mounting.board_to_vehicle_rpy_deg),
                             console, still_s)
     finally:

@@ -10,6 +10,7 @@ their sources; a test keeps the two equal).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import sys
 import typing
@@ -169,7 +170,7 @@ class SimConfig:
 @dataclass(frozen=True)
 class LinkConfig:
     key_hex: str = field(default="", metadata={
-        "doc": "UDP link key (32-64 hex digits); empty = commands are not authenticated"})
+        "doc": "link key, the firmware's HPS_LINK_KEY_HEX (32-64 hex digits); empty = commands are not authenticated"})
     udp_command_rate_hz: float = num(25.0, 1.0, 200.0, "Hz",
                                      "most commands per second over UDP (each costs the NINA ~10 ms)")
 
@@ -337,6 +338,18 @@ def to_dict(cfg: Any) -> dict[str, Any]:
         out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else list(v) if isinstance(v, tuple) else v
     return out
 
+
+def loggable(cfg: Config) -> dict[str, Any]:
+    """`to_dict`, minus the link key: logs get shared, and the key would let anyone command the fins."""
+    out = to_dict(cfg)
+    out["link"]["key_hex"] = ""
+    return out
+
+
+def key_fingerprint(cfg: Config) -> str | None:
+    """Enough of the key's SHA-256 to tell which key a log was made with, and no more."""
+    key = cfg.link_key
+    return None if key is None else hashlib.sha256(key).hexdigest()[:8]
 
 
 def reference_markdown() -> str:

@@ -18,8 +18,8 @@ from .clock import Clock
 from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
-from .protocol import ImuSample
-from .station import Received, Station, Tick
+from .protocol import Hello, ImuSample
+from .station import Received, Station, Tick, check_key
 
 
 class Truth(Protocol):
@@ -77,15 +77,18 @@ class ControlLoop:
         k = 0
         n_ticks = None if duration_s is None else max(1, round(duration_s / period))
         was_stale = True
+        station.max_frame_bytes = link.max_frame_bytes
         while not stop.is_set() and (n_ticks is None or k < n_ticks):
             deadline = start + k * period
             clock.sleep_until(deadline)
             t = clock.now()
             lateness = t - deadline
             for ev in link.take_events():
-                if ev.kind == "up" and ev.outage_s is not None:
-                    station.health.reconnects += 1
-                    station.health.outages_s.append(ev.outage_s)
+                if ev.kind == "up":
+                    station.max_frame_bytes = link.max_frame_bytes  # a BLE reconnect may bring another MTU
+                    if ev.outage_s is not None:
+                        station.health.reconnects += 1
+                        station.health.outages_s.append(ev.outage_s)
                 self._event(t, ev.text)
             for arrived, raw in link.poll():
                 r = station.receive(raw, t, arrived)
@@ -100,6 +103,8 @@ class ControlLoop:
                         log.write((t, r.kind) + (None,) * 16 + (raw.hex(),))
                     elif r.kind == "error" and r.error is not None:
                         self._event(t, f"bad frame: {r.error}")
+                if r.kind == "hello" and isinstance(r.frame, Hello):
+                    check_key(r.frame, station.key)
             station.health.resyncs = link.resyncs
             tick = station.tick(t)
             for frame in tick.frames:

@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from .calibration import load_calibration
-from .config import Config, load_config, to_dict
+from .config import Config, load_config, loggable
 from .errors import HpsctlError
 from .imu import Calibration
 from .log import CsvLog, check_writable, free_path
@@ -78,7 +78,7 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
         err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
     if out is not None:
-        meta = {"replay_of": str(path), "format": info.format, "what_if": what_if_run, "config": to_dict(config)}
+        meta = {"replay_of": str(path), "format": info.format, "what_if": what_if_run, "config": loggable(config)}
         log = CsvLog(out, meta)
         for row in result.rows:
             log.write(row)

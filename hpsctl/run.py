@@ -17,7 +17,7 @@ from rich.table import Table
 
 from . import __version__
 from .clock import Clock, SimClock, WallClock
-from .config import Config, to_dict
+from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
 from .health import percentile
@@ -112,7 +112,8 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "fast": opts.fast,
         "open_loop": opts.open_loop,
         "config_source": opts.config_source,
-        "config": to_dict(opts.config),
+        "config": loggable(opts.config),
+        "link_key_sha256": key_fingerprint(opts.config),
         "calibration": None if opts.calibration is None else {
             "source": opts.calibration.source,
             **{k: v for k, v in to_dict(opts.calibration).items() if k != "source"}},

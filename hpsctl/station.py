@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from . import protocol as p
 from .config import Config
 from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
+from .errors import HpsctlError
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
@@ -54,6 +55,13 @@ class Tick:
     starboard_deg: float
     command_seq: int | None
     frames: tuple[bytes, ...]
+
+
+def check_key(hello: p.Hello, key: bytes | None) -> None:
+    """A board built with a link key ignores every unauthenticated command: say so, once, clearly."""
+    if hello.flags & p.HelloFlag.AUTH_REQUIRED and key is None:
+        raise HpsctlError("the board requires a link key (it was built with HPS_LINK_KEY_HEX): set [link] "
+                          "key_hex in your config to the same value")
 
 
 def build_controller(config: Config) -> Controller:
@@ -110,6 +118,7 @@ class Station:
         self._sent_seq = [-1] * (_SENT_MASK + 1)  # when each recent command went out, for round trips
         self._sent_t = [0.0] * (_SENT_MASK + 1)
         self._rtt_seen_seq: int | None = None
+        self.max_frame_bytes = 0  # the link's, for OPEN: the board batches samples to fit it
         self.calibration_applied = False
         self.samples_before_hello = 0
         self.stale_samples = 0
@@ -209,9 +218,9 @@ class Station:
     def _open_frame(self) -> bytes:
         if self.key is not None and self.hello is not None:
             self._auth_counter += 1
-            return p.encode_open(key=self.key, counter=self._auth_counter,
+            return p.encode_open(self.max_frame_bytes, key=self.key, counter=self._auth_counter,
                                  nonce=self.hello.session_nonce)
-        return p.encode_open()
+        return p.encode_open(self.max_frame_bytes)
 
     def tick(self, t_s: float) -> Tick:
         est = self.estimator

@@ -28,6 +28,7 @@ from .imu import DEG, G0_M_S2, Calibration, Mat3, Scaler, SensorSettings, rotati
 from .links.base import Link
 from .logfile import open_log
 from .sim.board import SimBoard
+from .station import check_key
 
 IDENTITY = rotation_rpy_deg(0.0, 0.0, 0.0)
 POSE_S = 1.0
@@ -39,8 +40,9 @@ POSE_ATTEMPTS = 3
 class Sampler:
     """Board-frame SI samples (no mounting, no calibration) from a link."""
 
-    def __init__(self, link: Link, clock: Clock) -> None:
-        self.link, self.clock = link, clock
+    def __init__(self, link: Link, clock: Clock, key: bytes | None = None) -> None:
+        self.link, self.clock, self.key = link, clock, key
+        self._auth_counter = 0
         self.hello: p.Hello | None = None
         self.settings: SensorSettings | None = None
         self._scaler: Scaler | None = None
@@ -49,7 +51,7 @@ class Sampler:
     def _pump(self, sink: list[tuple[float, ...]] | None) -> None:
         now = self.clock.now()
         if now - self._open_at >= 0.5 and (self.hello is None or (sink is not None and not sink)):
-            self.link.send(p.encode_open())
+            self.link.send(self._open_frame())
             self._open_at = now
         self.clock.sleep_until(now + 0.01)
         for _, raw in self.link.poll():
@@ -58,6 +60,10 @@ class Sampler:
             except p.FrameError:
                 continue
             if isinstance(frame, p.Hello):
+                check_key(frame, self.key)
+                if self.key is not None and (self.hello is None or frame.session_nonce != self.hello.session_nonce):
+                    self._auth_counter = 0
+                    self._open_at = -1.0  # open the session with the new nonce at once
                 self.hello = frame
                 self.settings = SensorSettings.from_codes(frame.whoami, frame.accel_fs_code, frame.gyro_fs_code,
                                                           frame.odr_code)
@@ -65,6 +71,15 @@ class Sampler:
             elif isinstance(frame, p.ImuFrame) and sink is not None and self._scaler is not None:
                 for s in frame.samples:
                     sink.append(self._scaler.gyro(s.gx, s.gy, s.gz) + self._scaler.accel(s.ax, s.ay, s.az))
+
+    def _open_frame(self) -> bytes:
+        # A board with a link key streams over UDP only once an authenticated OPEN
+        # names its boot's nonce; the first, plain OPEN fetches that nonce.
+        size = self.link.max_frame_bytes
+        if self.key is None or self.hello is None:
+            return p.encode_open(size)
+        self._auth_counter += 1
+        return p.encode_open(size, key=self.key, counter=self._auth_counter, nonce=self.hello.session_nonce)
 
     def connect(self, timeout_s: float = 5.0) -> p.Hello:
         deadline = self.clock.now() + timeout_s

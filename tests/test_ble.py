@@ -37,8 +37,8 @@ class FakeBleakError(Exception):
 class FakeBoardRadio:
     """The far side of the fake radio: a simulated board advancing on the wall clock."""
 
-    def __init__(self, mtu: int) -> None:
-        cfg = load_config()
+    def __init__(self, mtu: int, overrides: tuple[str, ...] = ()) -> None:
+        cfg = load_config(overrides=list(overrides))
         cfg = replace(cfg, sim=replace(cfg.sim, samples_per_frame=2))  # the firmware's cap
         self.board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0, p.Transport.BLE)
         self.mtu = mtu
@@ -143,6 +143,27 @@ def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> No
     assert h.reconnects == 1 and len(h.outages_s) == 1 and 0.5 < h.outages_s[0] < 2.0
     events = [r[-1] for r in log.rows if r[1] == "event"]
     assert any("link lost" in e for e in events) and any("reconnected" in e for e in events)
+
+
+def test_a_board_with_a_link_key_opens_its_session_over_ble_and_takes_commands() -> None:
+    key = ("link.key_hex='000102030405060708090a0b0c0d0e0f'",)
+    radio = FakeBoardRadio(mtu=247, overrides=key)
+    link = ble.BleLink(bleak=fake_bleak(radio))
+    cfg = load_config(overrides=list(key))
+    clock = WallClock()
+    link.bind_clock(clock.now)
+    link.open()
+    station = Station(cfg)
+    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45))
+    try:
+        loop.run(3.0, threading.Event())
+    finally:
+        link.close()
+        radio.stop()
+    assert loop.error is None
+    assert station.health.samples > 150  # the authenticated OPEN reached the board
+    assert max(radio.sizes) > p.IMU_FIRST_BYTES  # ... and it still carried the MTU
+    assert radio.board.core.commanded and abs(radio.board.core.port_cdeg) > 100
 
 
 def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:

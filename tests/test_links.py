@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import random
@@ -17,9 +18,13 @@ from typing import Any
 import pytest
 
 from hpsctl import protocol as p
+from hpsctl.clock import WallClock
 from hpsctl.config import load_config
+from hpsctl.errors import HpsctlError
 from hpsctl.links.serial import SerialLink, _explain
+from hpsctl.links.udp import UdpLink
 from hpsctl.station import Station
+from hpsctl.wizard import Sampler
 from tests.simboards import SimBoardProcess, ports_env, simboard
 
 
@@ -318,6 +323,48 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
     assert max(st.commands_rejected for st in statuses) >= 20  # 5 replays + 15 forgeries
     assert all(st.port_cdeg != 4000 for st in statuses)
     assert statuses[-1].flags & p.StatusFlag.COMMANDED
+    # Logs get shared: the key stays out of them, and replay does not need it.
+    assert key not in log.read_text()
+    meta = json.loads(log.read_text().splitlines()[1][len("# meta: "):])
+    assert meta["link_key_sha256"] == hashlib.sha256(bytes.fromhex(key)).hexdigest()[:8]
+    replayed = subprocess.run([sys.executable, "-m", "hpsctl", "replay", str(log), "--json"], capture_output=True,
+                              text=True, timeout=60)
+    assert replayed.returncode == 0, replayed.stderr
+    assert json.loads(replayed.stdout)["max_command_diff_deg"] == 0
+
+
+def test_a_keyed_board_without_the_key_is_one_line(tmp_path: Path) -> None:
+    cfg = tmp_path / "keyed.toml"
+    cfg.write_text('[link]\nkey_hex = "00112233445566778899aabbccddeeff"\n')
+    port = _free_udp_port()
+    with simboard("--udp", f"127.0.0.1:{port}", "--config", str(cfg), registry=tmp_path):
+        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "5", "--no-log",
+                  "--no-dashboard"], tmp_path, tmp_path)
+    assert r.returncode == 1
+    last = r.stderr.strip().splitlines()[-1]
+    assert "requires a link key" in last and "key_hex" in last and "Traceback" not in r.stderr
+
+
+def test_the_calibration_sampler_opens_a_keyed_session(tmp_path: Path) -> None:
+    key = "00112233445566778899aabbccddeeff"
+    cfg = tmp_path / "keyed.toml"
+    cfg.write_text(f'[link]\nkey_hex = "{key}"\n')
+    port = _free_udp_port()
+    with simboard("--udp", f"127.0.0.1:{port}", "--config", str(cfg), registry=tmp_path):
+        link = UdpLink("127.0.0.1", port)
+        clock = WallClock()
+        link.bind_clock(clock.now)
+        link.open()
+        try:
+            sampler = Sampler(link, clock, bytes.fromhex(key))
+            assert sampler.connect().flags & p.HelloFlag.AUTH_REQUIRED
+            gyro, accel = sampler.collect(1.0, lambda _: None)
+            with pytest.raises(HpsctlError, match="requires a link key"):
+                Sampler(link, clock).connect()
+        finally:
+            link.close()
+    assert len(gyro) > 50  # a keyed board streams over UDP only after an authenticated OPEN
+    assert abs(float((accel.mean(axis=0) ** 2).sum()) ** 0.5 - 9.81) < 0.3  # gravity, scaled
 
 
 def test_udp_without_host_is_one_line(tmp_path: Path) -> None:

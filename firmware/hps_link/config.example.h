@@ -21,7 +21,7 @@
 #define HPS_UDP_PORT 5005
 #define HPS_UDP_MAX_SAMPLES 4              // samples per datagram: ~26 datagrams/s at 104 Hz
 
-// UDP link key: 32 to 64 hex digits, the same as [link] key_hex in the hpsctl
+// Link key (every transport): 32 to 64 hex digits, the same as [link] key_hex in the hpsctl
 // config. Empty: commands are not authenticated. Make one with
 //   python3 -c 'import secrets; print(secrets.token_hex(16))'
 #define HPS_LINK_KEY_HEX ""

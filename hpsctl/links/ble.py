@@ -87,6 +87,10 @@ class BleLink:
         return 0
 
     @property
+    def max_frame_bytes(self) -> int:
+        return min(self.mtu - 3, MAX_FRAME_BYTES)
+
+    @property
     def reconnects(self) -> int:
         return self._reconnects
 
@@ -159,7 +163,9 @@ class BleLink:
         self.mtu = client.mtu_size
         await client.start_notify(TELEMETRY_UUID, self._on_notify)
         self._client = client
-        await self._write(encode_open(min(self.mtu - 3, MAX_FRAME_BYTES)))
+        # Unauthenticated: a board with a link key answers it with HELLO only, and
+        # the station then opens the session with an authenticated OPEN.
+        await self._write(encode_open(self.max_frame_bytes))
         await self._read_info()
         now = time.monotonic()
         self.description = f"{getattr(device, 'name', None) or DEVICE_NAME} {client.address} (MTU {self.mtu})"
@@ -221,13 +227,9 @@ class BleLink:
     def send(self, frame: bytes) -> None:
         if self._state != LinkState.UP:
             return
+        self._submit(self._write(frame))  # queued, never awaited by the loop
         if frame[0] == FrameType.OPEN:
-            # Tell the board how many samples a notification may batch, and read HELLO,
-            # which does not fit a default notification.
-            self._submit(self._write(encode_open(min(self.mtu - 3, MAX_FRAME_BYTES))))
-            self._submit(self._read_info())
-        else:
-            self._submit(self._write(frame))  # queued, never awaited by the loop
+            self._submit(self._read_info())  # HELLO does not fit a default notification
 
     def take_events(self) -> list[LinkEvent]:
         out = []

@@ -62,6 +62,10 @@ class ThreadedLink:
     def resyncs(self) -> int:
         return 0
 
+    @property
+    def max_frame_bytes(self) -> int:
+        return 0  # a stream, or a datagram of up to MAX_DATAGRAM
+
     # -- the Link interface ------------------------------------------------------
     @property
     def state(self) -> LinkState:

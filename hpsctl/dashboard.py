@@ -90,9 +90,9 @@ def render(v: View) -> Panel:
     table.add_row("crc errors", str(h.crc_errors), "rtt p50/p99",
                   f"{_f(percentile(h.rtt_ms, 50), '.1f')}/{_f(percentile(h.rtt_ms, 99), '.1f')} ms")
     since = None if h.last_frame_s is None else v.now_s - h.last_frame_s
-    outages = ", ".join(f"{x:.1f}" for x in h.outages_s[-3:]) or "none"
+    outages = ", ".join(f"{x:.1f}" for x in h.outages_s[-3:]) + " s" if h.outages_s else "none"
     table.add_row("last frame", _f(since, ".2f", " s ago"), "reconnects",
-                  f"{h.reconnects} (outages: {outages} s)")
+                  f"{h.reconnects} (outages: {outages})")
     table.add_row("duplicates", str(h.sequence.duplicates), "reordered", str(h.sequence.reordered))
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]

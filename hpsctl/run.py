@@ -146,6 +146,11 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                               daemon=True)
     wall_start = time.monotonic()
     interrupted = False
+    # A thread that wants the GIL waits up to the switch interval (5 ms by
+    # default) while another holds it; drawing the dashboard would then make
+    # ticks up to 3 ms late at p99; at 0.1 ms they are 0.3 ms late.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch_interval, 0.0001))
     thread.start()
 
     def view() -> View:
@@ -177,6 +182,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     finally:
         stop.set()
         thread.join(timeout=5.0)
+        sys.setswitchinterval(switch_interval)
         prep.link.close()
         if log:
             log.close()

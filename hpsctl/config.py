@@ -299,8 +299,8 @@ def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
 
 
 def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
-                data: typing.Mapping[str, Any] | None = None) -> Config:
-    """Defaults, then the file (or `data`), then --set overrides; all validated."""
+                data: typing.Mapping[str, Any] | None = None, data_source: str = "recorded config") -> Config:
+    """Defaults, then the file (or `data`, named `data_source` in errors), then --set overrides; all validated."""
     merged: dict[str, Any] = {}
     source = "defaults"
     if path is not None:
@@ -317,7 +317,7 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
             raise HpsctlError(f"config file {p} is not valid TOML: {e}") from None
     elif data is not None:
         merged = _deepcopy(data)
-        source = "recorded config"
+        source = data_source
     for text in overrides:
         keys, value = parse_override(text)
         _merge(merged, keys, value)

@@ -104,10 +104,10 @@ def render(v: View) -> Panel:
 def status_line(v: View) -> str:
     t = v.tick
     h = v.health
-    if t is None:
-        return f"t={v.now_s:.1f}s waiting for the board"
+    if t is None or t.state == "waiting":
+        return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else ""))
-    return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg)}deg rate={_f(t.rate_dps)}deg/s "
+    return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state}{flags} "
             f"link={v.link_state} {h.frames_per_s(v.now_s):.0f}fr/s loss={h.loss_pct:.2f}% "
-            f"lat_p99={_f(v.lateness_p99_ms, '.3f')}ms log_rows={v.log_rows}")
+            f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")

@@ -52,9 +52,11 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
         config = load_config(config_path, overrides)
     elif recorded is not None:
         try:
-            config = load_config(data=recorded, overrides=overrides)
+            config = load_config(data=recorded)
         except HpsctlError as e:
             raise HpsctlError(f"the log's recorded config does not load ({e}): pass --config") from None
+        if overrides:  # the recorded config is sound, so what fails now is a --set
+            config = load_config(data=recorded, overrides=overrides, data_source="--set")
     else:
         config = load_config(overrides=overrides)
         info.notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")

@@ -33,6 +33,13 @@ from .station import Station
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
+NO_BOARD_HINTS = {
+    "serial": "is hps_link flashed and running? (a board that prints text runs another sketch; "
+              "close any serial monitor)",
+    "udp": "is the board powered, on the same network, and built with HPS_RADIO_WIFI_UDP? "
+           "(it prints its address on USB serial)",
+    "ble": "is the board running hps_link built with HPS_RADIO_BLE?",
+}
 
 
 @dataclass
@@ -190,6 +197,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         if isinstance(loop.error, HpsctlError):
             raise loop.error
         raise HpsctlError(f"the control loop stopped: {loop.error!r}") from loop.error
+    if station.hello is None and opts.link != "sim":
+        raise HpsctlError(f"no data from the board over {prep.link.description} in "
+                          f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
 
     summary = metrics.summary()
     summary.update(station.health.summary(prep.clock.now()))

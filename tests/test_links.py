@@ -367,6 +367,19 @@ def test_the_calibration_sampler_opens_a_keyed_session(tmp_path: Path) -> None:
     assert abs(float((accel.mean(axis=0) ** 2).sum()) ** 0.5 - 9.81) < 0.3  # gravity, scaled
 
 
+def test_no_board_at_the_address_ends_with_the_reason_and_keeps_the_log(tmp_path: Path) -> None:
+    port = _free_udp_port()  # nobody listens here
+    log = tmp_path / "nobody.csv"
+    r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "1.5",
+              "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("hpsctl: error: no data from the board over 127.0.0.1:") and "HPS_RADIO_WIFI_UDP" in last
+    assert any("waiting for the board" in line for line in r.stderr.splitlines())
+    rows = _rows(log)
+    assert rows and all(x["state"] == "waiting" for x in rows if x["kind"] == "cmd")  # the log is whole
+
+
 def test_udp_without_host_is_one_line(tmp_path: Path) -> None:
     r = _run(["--link", "udp"], tmp_path, tmp_path)
     assert r.returncode == 1 and "--host" in r.stderr and len(r.stderr.splitlines()) == 1

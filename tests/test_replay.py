@@ -55,6 +55,13 @@ def test_what_if_reports_the_change(sim_log: Path, tmp_path: Path) -> None:
     assert "what-if" in table.stdout and "not simulated" in table.stdout
 
 
+def test_a_bad_what_if_setting_is_blamed_on_the_set_not_the_log(sim_log: Path, tmp_path: Path) -> None:
+    for bad, needle in (("nonsense.key=1", "unknown key 'nonsense'"), ("control.inner.kp=-3", "control.inner.kp")):
+        r = hpsctl("replay", str(sim_log), "--set", bad, cwd=tmp_path)
+        assert r.returncode == 1 and len(r.stderr.splitlines()) == 1
+        assert r.stderr.startswith("hpsctl: error: --set:") and needle in r.stderr and "recorded" not in r.stderr
+
+
 def test_out_and_plot(sim_log: Path, tmp_path: Path) -> None:
     out, png = tmp_path / "replayed.csv", tmp_path / "replay.png"
     s = _replay(str(sim_log), "--out", str(out), "--plot", str(png), cwd=tmp_path)

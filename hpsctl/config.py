@@ -116,6 +116,8 @@ class ControlConfig:
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg", "error at which a correction ends")
     deadband_settle_s: float = num(1.0, 0.0, 30.0, "s", "how long the error stays that small before it does")
+    reengage_ramp_dps: float = num(30.0, 0.1, 1000.0, "deg/s", "on re-engaging, the roll reference moves from "
+                                   "the roll then to the setpoint at this rate")
     speed_scheduling: bool = field(default=True, metadata={
         "doc": "scale the inner-loop gains by (reference_speed / speed)^2: fin authority grows with v^2"})
     reference_speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "the speed the inner gains are tuned for")

@@ -72,12 +72,12 @@ def build_controller(config: Config) -> Controller:
     if c.controller == "thesis":
         t = c.thesis
         return ThesisPid(t.kp, t.ki, t.kd, t.i_limit_deg, dt, mixer.delta_limit_deg, deadband,
-                         c.roll_setpoint_deg)
+                         c.roll_setpoint_deg, c.reengage_ramp_dps)
     i = c.inner
     inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
                     mixer.delta_limit_deg)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg)
+                             c.roll_setpoint_deg, c.reengage_ramp_dps)
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from hpsctl.analysis import analyze, suggest, suggested_config
 from hpsctl.config import load_config
-from hpsctl.simulate import simulate
-from tests.conftest import hpsctl
+from hpsctl.simulate import simulate, simulate_run
+from tests.conftest import ListLog, hpsctl
 
 
 def test_analyze_json_has_the_margins_and_the_step() -> None:
@@ -24,32 +24,17 @@ def test_analyze_json_has_the_margins_and_the_step() -> None:
     assert a["stable"] and a["bandwidth_hz"] > 0 and a["prop_torque"]["peak_roll_deg"] > 0
 
 
-def _ringing(config_overrides: list[str]) -> tuple[float, int, bool]:
-    """(predicted worst phase margin, roll zero crossings after the release, returned)."""
-    import threading
-
-    from hpsctl.clock import SimClock
-    from hpsctl.links.sim import SimLink
-    from hpsctl.loop import ControlLoop
-    from hpsctl.metrics import RunMetrics
-    from hpsctl.sim.board import SimBoard
-    from hpsctl.sim.scenarios import make_scenario
-    from hpsctl.station import Station
-    from tests.conftest import ListLog
-
+def _ringing(config_overrides: list[str]) -> tuple[float, int, float]:
+    """(predicted worst phase margin, roll zero crossings after the release, max |roll| in the last 5 s)."""
     cfg = load_config(overrides=[*config_overrides, "sim.disturbance_rms_n_m=0"])
     a = analyze(cfg)
     pm = min(a["inner"]["phase_margin_deg"], a["outer"]["phase_margin_deg"])
-    clock = SimClock()
-    board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 0)
-    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3)
-    link.open()
     log = ListLog()
-    metrics = RunMetrics(0.01, 2, 45, 0.0, score_truth=True)
-    ControlLoop(Station(cfg), link, clock, metrics, log, link).run(15.0, threading.Event())
-    roll = [r[17] for r in log.rows if r[1] == "cmd" and r[0] > 1.0]
+    simulate_run(cfg, "initial-roll", 15.0, log=log)
+    cmds = [r for r in log.rows if r[1] == "cmd"]
+    roll = [r[17] for r in cmds if r[0] > 1.0]  # the true roll
     crossings = sum(1 for a_, b_ in itertools.pairwise(roll) if a_ * b_ < 0)
-    return pm, crossings, metrics.summary()["return_time_s"] is not None
+    return pm, crossings, max(abs(r[17]) for r in cmds if r[0] > 10.0)
 
 
 def test_margins_agree_with_the_simulator() -> None:
@@ -57,9 +42,9 @@ def test_margins_agree_with_the_simulator() -> None:
     wide = _ringing([])
     low = _ringing(["sim.link_latency_ms=45"])
     gone = _ringing(["sim.link_latency_ms=60"])
-    assert wide[0] > 60 and wide[1] <= 2 and wide[2]  # at most one overshoot through level
+    assert wide[0] > 60 and wide[1] <= 2 and wide[2] < 1.0  # at most one overshoot through level; settled
     assert 0 < low[0] < 30 and low[1] >= 2 * wide[1]  # it swings through level again and again
-    assert gone[0] < 0 and gone[1] >= 10 and not gone[2]  # an oscillation that never settles
+    assert gone[0] < 0 and gone[1] >= 10 and gone[2] > 3.0  # an oscillation that never settles
 
 
 def test_thesis_pid_is_one_loop() -> None:

@@ -101,7 +101,7 @@ def test_board_failsafe_returns_fins_to_neutral() -> None:
     assert abs(board.plant.port_rad) < 1e-9
 
 
-def test_override_is_honoured_and_reengage_starts_without_the_old_trim() -> None:
+def test_override_is_honoured_and_reengage_is_bumpless() -> None:
     log = ListLog()
     cfg = load_config()
     board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0)
@@ -125,12 +125,9 @@ def test_override_is_honoured_and_reengage_starts_without_the_old_trim() -> None
     assert {r[16] for r in cmds if 10.5 < r[0] < 11.9} == {"override"}
     assert fins_in_override and set(fins_in_override) == {0}
     resumed = [r for r in cmds if r[0] > 12.0 and r[16] != "override"]
-    # The board held the fins neutral, so control resumes with no trim (not its
-    # old -13 deg): the first command is the proportional term alone.
-    first = resumed[0]
-    kp, ff = cfg.control.inner.kp, cfg.control.inner.ff
-    assert first[13] == pytest.approx(kp * (first[12] - first[11]) + ff * first[12], abs=1e-6)
-    assert abs(first[13] - before[-1][13]) > 3.0
+    # the board held the fins neutral, so control resumes from neutral, not from its old -13 deg
+    assert abs(resumed[0][13]) < 2.0
+    assert min(abs(r[13]) for r in cmds if r[0] > 15.0) > 5.0  # and soon holds the torque again
 
 
 def test_station_commands_neutral_when_data_goes_stale() -> None:

@@ -1,4 +1,4 @@
-"""Controller behaviour: deadband, saturation, anti-windup, re-engage, sign."""
+"""Controller behaviour: deadband, saturation, anti-windup, bumpless re-engage, sign."""
 
 from __future__ import annotations
 
@@ -80,28 +80,28 @@ def test_derivative_acts_on_measurement_not_setpoint() -> None:
     assert d_meas < 0.0
 
 
-def test_reengage_keeps_the_applied_trim_and_corrects_at_once() -> None:
-    for roll in (0.3, 4.0):  # inside and outside the deadband
+def test_bumpless_reengage_continues_from_the_applied_fins() -> None:
+    for roll in (0.3, 4.0, 15.0):  # inside and outside the deadband
         c = cascade()
         c.reset(delta_deg=-12.0, roll_deg=roll, rate_dps=0.5)
         out = c.update(roll_deg=roll, rate_dps=0.5)
-        assert out.delta_deg == pytest.approx(-12.0 + c.inner.kp * (out.rate_setpoint_dps - 0.5))
+        assert out.delta_deg == pytest.approx(-12.0, abs=1e-9)
         t = ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))
         t.reset(delta_deg=7.0, roll_deg=roll, rate_dps=-1.0)
-        error = -roll if roll > 2.0 else 0.0  # the deadband passes the whole error once outside
-        assert t.update(roll_deg=roll, rate_dps=-1.0).delta_deg == pytest.approx(7.0 + 4 * error + 1.0)
+        assert t.update(roll_deg=roll, rate_dps=-1.0).delta_deg == pytest.approx(7.0)
 
 
-def test_reengage_far_from_level_does_not_charge_the_integrator_against_the_error() -> None:
-    # Seeding I so that the first output equals the neutral fins would store
+def test_reengage_far_from_level_ramps_in_and_does_not_charge_the_integrator_against_the_error() -> None:
+    # Seeding I so that the first output cancels a 15 deg error would store
     # +kp*error in it, and the fins would push the wrong way once P let go.
-    c = cascade()
-    c.reset(delta_deg=0.0, roll_deg=15.0, rate_dps=0.0)
-    assert c.inner.integral_deg == 0.0
-    assert c.update(roll_deg=15.0, rate_dps=0.0).delta_deg < -20.0
-    t = ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))
-    t.reset(delta_deg=0.0, roll_deg=15.0, rate_dps=0.0)
-    assert t.integral_deg == 0.0 and t.update(roll_deg=15.0, rate_dps=0.0).delta_deg == -45.0
+    # The reference starts at the roll instead and ramps to level at 30 deg/s.
+    for c in (cascade(), ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))):
+        c.reset(delta_deg=0.0, roll_deg=15.0, rate_dps=0.0)
+        outs = [c.update(roll_deg=15.0, rate_dps=0.0).delta_deg for _ in range(60)]
+        assert outs[0] == 0.0 and all(d <= 0.0 for d in outs) and outs[-1] < -20.0
+        integral = c.inner.integral_deg if isinstance(c, CascadeController) else c.integral_deg
+        assert integral <= 0.0
+        assert c.reference.deg == 0.0  # level after 0.5 s
 
 
 def test_a_controller_without_integral_action_keeps_no_trim() -> None:

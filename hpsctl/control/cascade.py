@@ -5,6 +5,7 @@ from __future__ import annotations
 from .controller import ControlOutput
 from .deadband import Deadband
 from .pid import RatePid
+from .reference import RollReference
 
 
 class CascadeController:
@@ -19,22 +20,23 @@ class CascadeController:
     """
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
-                 deadband: Deadband, roll_setpoint_deg: float = 0.0) -> None:
+                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0) -> None:
         self.outer_kp = outer_kp
         self.rate_limit_dps = rate_limit_dps
         self.inner = inner
         self.deadband = deadband
-        self.roll_setpoint_deg = roll_setpoint_deg
+        self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
 
     def set_gain_scale(self, factor: float) -> None:
         self.inner.scale_gains(factor)
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
-        self.inner.reset(delta_deg, rate_dps)
+        self.reference.start_at(roll_deg)
+        self.inner.reset(delta_deg, rate_dps, 0.0)  # zero roll error, so a zero rate setpoint
 
     def _rate_setpoint(self, roll_deg: float) -> float:
-        sp = self.outer_kp * self.deadband(self.roll_setpoint_deg - roll_deg)
+        sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
         lim = self.rate_limit_dps
         return -lim if sp < -lim else lim if sp > lim else sp
 

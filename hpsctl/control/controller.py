@@ -21,9 +21,10 @@ class Controller(Protocol):
         """Speed scheduling: multiply the gains that act through fin authority."""
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
-        """Re-engage: the integrator takes the applied deflection `delta_deg` as its trim.
+        """Re-engage bumplessly: the next update at this roll and rate outputs `delta_deg`.
 
-        The proportional and derivative terms act from the next update, so a
-        standing roll is corrected at once; a controller without integral
-        action (ki = 0) keeps no trim.
+        The roll reference restarts at `roll_deg` and ramps to the setpoint
+        (control.reengage_ramp_dps), so the integrator is not charged against
+        a large roll error. Without integral action (ki = 0) there is nothing
+        to seed, and the first output is the derivative term alone.
         """

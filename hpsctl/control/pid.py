@@ -41,17 +41,21 @@ class RatePid:
         kp, ki, kd, ff = self._base
         self.kp, self.ki, self.kd, self.ff = kp * factor, ki * factor, kd * factor, ff * factor
 
-    def reset(self, trim_deg: float = 0.0, rate_dps: float = 0.0) -> None:
-        """Start afresh with the integrator holding `trim_deg`, the deflection the fins hold.
+    def reset(self, output_deg: float = 0.0, rate_dps: float = 0.0,
+              setpoint_dps: float = 0.0) -> None:
+        """Seed the state so that the next output continues from `output_deg`.
 
-        Only the trim is carried over: seeding the integrator so that the first
-        output equals the applied deflection exactly would charge it against the
-        error (at a 15 deg roll, by its whole limit), and the fins would then
-        fight the correction until it unwound.
+        Without integral action (ki = 0) there is no state to seed: the
+        integrator stays at zero, or it would hold that output for ever.
         """
         self._prev_rate = rate_dps
         self._d_filtered = 0.0
-        self.integral_deg = _clamp(trim_deg, self.i_limit_deg) if self.ki != 0.0 else 0.0
+        if self.ki == 0.0:
+            self.integral_deg = 0.0
+            return
+        self.integral_deg = _clamp(
+            output_deg - self.kp * (setpoint_dps - rate_dps) - self.ff * setpoint_dps,
+            self.i_limit_deg)
 
     def update(self, setpoint_dps: float, rate_dps: float,
                integrate: bool = True) -> tuple[float, bool]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from .controller import ControlOutput
 from .deadband import Deadband
+from .reference import RollReference
 
 
 class ThesisPid:
@@ -17,13 +18,13 @@ class ThesisPid:
 
     def __init__(self, kp: float, ki: float, kd: float, i_limit_deg: float, dt_s: float,
                  output_limit_deg: float, deadband: Deadband,
-                 roll_setpoint_deg: float = 0.0) -> None:
+                 roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0) -> None:
         self.kp, self.ki, self.kd = kp, ki, kd
         self.i_limit_deg = i_limit_deg
         self.dt_s = dt_s
         self.output_limit_deg = output_limit_deg
         self.deadband = deadband
-        self.roll_setpoint_deg = roll_setpoint_deg
+        self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, dt_s)
         self.integral_deg = 0.0
 
     def set_gain_scale(self, factor: float) -> None:
@@ -31,11 +32,12 @@ class ThesisPid:
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
+        self.reference.start_at(roll_deg)  # zero roll error: the first output is delta_deg
         lim = self.i_limit_deg
-        self.integral_deg = max(-lim, min(lim, delta_deg)) if self.ki != 0.0 else 0.0
+        self.integral_deg = max(-lim, min(lim, delta_deg + self.kd * rate_dps)) if self.ki != 0.0 else 0.0
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
-        error = self.deadband(self.roll_setpoint_deg - roll_deg)
+        error = self.deadband(self.reference.advance() - roll_deg)
         raw = self.kp * error + self.integral_deg - self.kd * rate_dps
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim

@@ -155,7 +155,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     interrupted = False
     # A thread that wants the GIL waits up to the switch interval (5 ms by
     # default) while another holds it; drawing the dashboard would then make
-    # ticks up to 3 ms late at p99; at 0.1 ms they are 0.3 ms late.
+    # ticks 3.6 ms late at p99; at 0.1 ms, under 0.6 ms (benchmarks/loop_lateness.py).
     switch_interval = sys.getswitchinterval()
     sys.setswitchinterval(min(switch_interval, 0.0001))
     thread.start()

@@ -11,7 +11,7 @@ class ThesisPid:
     """delta = kp*e + ki*integral(e) - kd*rate, e = setpoint - roll (deadbanded).
 
     Units: kp [deg/deg], ki [deg/(deg s)], kd [deg/(deg/s)]. The derivative is
-    taken as the measured roll rate (the setpoint is constant), so it needs no
+    taken as the measured roll rate (no kick when the reference moves), so it needs no
     numerical differentiation. It shares the cascade's deadband, integrator
     clamp and conditional integration so that comparisons are like for like.
     """

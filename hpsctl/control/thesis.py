@@ -8,12 +8,13 @@ from .reference import RollReference
 
 
 class ThesisPid:
-    """delta = kp*e + ki*integral(e) - kd*rate, e = setpoint - roll (deadbanded).
+    """delta = kp*e + ki*integral(e) - kd*rate, e = reference - roll (deadbanded).
 
     Units: kp [deg/deg], ki [deg/(deg s)], kd [deg/(deg/s)]. The derivative is
     taken as the measured roll rate (no kick when the reference moves), so it needs no
     numerical differentiation. It shares the cascade's deadband, integrator
-    clamp and conditional integration so that comparisons are like for like.
+    clamp, conditional integration and bumpless re-engage (the reference
+    ramp), so that comparisons are like for like.
     """
 
     def __init__(self, kp: float, ki: float, kd: float, i_limit_deg: float, dt_s: float,

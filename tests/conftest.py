@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import json
 import os
+import pty
+import select
 import subprocess
 import sys
 from pathlib import Path
@@ -29,6 +31,30 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
     env = dict(os.environ, COLUMNS="120")
     return subprocess.run([sys.executable, "-m", "hpsctl", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout, input=input)
+
+
+def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110,
+                         timeout: float = 30.0) -> tuple[int, str]:
+    """Run the real CLI with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it drew)."""
+    master, slave = pty.openpty()
+    env = dict(os.environ, COLUMNS=str(columns), LINES="40", TERM="xterm-256color")
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", *args], stdin=slave, stdout=slave, stderr=slave,
+                         env=env, cwd=cwd)
+    os.close(slave)
+    out = b""
+    try:
+        while select.select([master], [], [], timeout)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # EIO: the child closed its end
+                break
+            if not chunk:
+                break
+            out += chunk
+    finally:
+        p.wait(timeout=timeout)
+        os.close(master)
+    return p.returncode, out.decode(errors="replace")
 
 
 class ListLog:

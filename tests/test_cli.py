@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import pty
-import select
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
 def _one_line_error(r: subprocess.CompletedProcess[str], *needles: str) -> None:
@@ -155,29 +152,8 @@ def test_killed_run_loses_at_most_a_flush_interval(tmp_path: Path) -> None:
 
 
 def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
-    master, slave = pty.openpty()
-    env = dict(os.environ, COLUMNS="110", LINES="40", TERM="xterm-256color")
-    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--duration", "1.5", "--no-log"],
-                         stdin=slave, stdout=slave, stderr=slave, env=env, cwd=tmp_path)
-    os.close(slave)
-    out = b""
-    try:
-        while True:
-            ready, _, _ = select.select([master], [], [], 10)
-            if not ready:
-                break
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:
-                break
-            if not chunk:
-                break
-            out += chunk
-    finally:
-        p.wait(timeout=20)
-        os.close(master)
-    text = out.decode(errors="replace")
-    assert p.returncode == 0
+    code, text = hpsctl_on_a_terminal("run", "--duration", "1.5", "--no-log", cwd=tmp_path, timeout=20)
+    assert code == 0
     for needle in ("hpsctl", "roll", "starboard fin", "frames/s", "loop lateness p99", "port down"):
         assert needle in text, needle
 

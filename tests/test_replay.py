@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
 @pytest.fixture(scope="module")
@@ -146,29 +146,9 @@ def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path)
 
 
 def test_a_long_log_shows_progress_on_a_terminal(tmp_path: Path) -> None:
-    import os
-    import pty
-    import select
-    import subprocess
-    import sys
-
     log = tmp_path / "long.csv"
     assert hpsctl("run", "--fast", "--duration", "150", "--log", str(log), "--no-calibration",
                   cwd=tmp_path).returncode == 0
     assert log.stat().st_size > 2_000_000
-    master, slave = pty.openpty()
-    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "replay", str(log)], stdin=slave, stdout=slave,
-                         stderr=slave, cwd=tmp_path, env=dict(os.environ, COLUMNS="100", TERM="xterm"))
-    os.close(slave)
-    out = b""
-    while select.select([master], [], [], 20)[0]:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:
-            break
-        if not chunk:
-            break
-        out += chunk
-    p.wait(timeout=30)
-    os.close(master)
-    assert p.returncode == 0 and b"replaying" in out
+    code, text = hpsctl_on_a_terminal("replay", str(log), cwd=tmp_path, columns=100)
+    assert code == 0 and "replaying" in text

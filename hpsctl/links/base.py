@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
@@ -70,3 +72,53 @@ class Link(Protocol):
     def take_events(self) -> list[LinkEvent]:
         """Link events since the last call."""
         ...
+
+
+class Mailbox:
+    """The loop-facing half of a link whose I/O runs on another thread.
+
+    That thread appends arrivals and events to deques (appends and pops are
+    thread-safe), and the loop drains them with `poll` and `take_events`.
+    `_announce_up` and `_announce_lost` keep the connect/outage bookkeeping
+    the same for every such link.
+    """
+
+    def __init__(self) -> None:
+        self._inbox: deque[tuple[float, bytes]] = deque()
+        self._events: deque[LinkEvent] = deque()
+        self._now: Callable[[], float] = time.perf_counter
+        self._lost_at: float | None = None
+        self._reconnects = 0
+
+    @property
+    def reconnects(self) -> int:
+        return self._reconnects
+
+    def bind_clock(self, now: Callable[[], float]) -> None:
+        self._now = now
+
+    def poll(self) -> list[tuple[float, bytes]]:
+        inbox = self._inbox
+        out = []
+        while inbox:
+            out.append(inbox.popleft())
+        return out
+
+    def take_events(self) -> list[LinkEvent]:
+        out = []
+        while self._events:
+            out.append(self._events.popleft())
+        return out
+
+    def _announce_up(self, described: str) -> None:
+        if self._lost_at is None:
+            self._events.append(LinkEvent("up", f"connected: {described}"))
+            return
+        outage = time.monotonic() - self._lost_at
+        self._reconnects += 1
+        self._events.append(LinkEvent("up", f"reconnected: {described} after {outage:.2f} s", outage))
+        self._lost_at = None
+
+    def _announce_lost(self, text: str) -> None:
+        self._lost_at = time.monotonic()
+        self._events.append(LinkEvent("lost", text))

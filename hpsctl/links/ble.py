@@ -13,15 +13,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import threading
-import time
-from collections import deque
-from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
 from ..errors import HpsctlError
 from ..protocol import MAX_FRAME_BYTES, FrameType, encode_open
-from .base import LinkEvent, LinkState
+from .base import LinkState, Mailbox
 
 SERVICE_UUID = "7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 TELEMETRY_UUID = "7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10"
@@ -58,7 +55,7 @@ async def discover(bleak: Any, timeout_s: float) -> list[tuple[Any, Any]]:
     return [(d, a) for d, a in found.values() if _advertises_service(d, a)]
 
 
-class BleLink:
+class BleLink(Mailbox):
     name = "ble"
 
     def __init__(self, name: str | None = None, address: str | None = None,
@@ -67,19 +64,15 @@ class BleLink:
         self.address = address
         self._bleak = bleak
         self.scan_timeout_s = scan_timeout_s
+        super().__init__()
         self.retry_s = retry_s
         self.description = "BLE"
         self.mtu = 23
-        self._inbox: deque[tuple[float, bytes]] = deque()
-        self._now: Callable[[], float] = time.perf_counter
-        self._events: deque[LinkEvent] = deque()
         self._state = LinkState.CONNECTING
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._client: Any = None
         self._closing = False
-        self._lost_at: float | None = None
-        self._reconnects = 0
         self.write_errors = 0
 
     @property
@@ -89,10 +82,6 @@ class BleLink:
     @property
     def max_frame_bytes(self) -> int:
         return min(self.mtu - 3, MAX_FRAME_BYTES)
-
-    @property
-    def reconnects(self) -> int:
-        return self._reconnects
 
     @property
     def state(self) -> LinkState:
@@ -167,16 +156,8 @@ class BleLink:
         # the station then opens the session with an authenticated OPEN.
         await self._write(encode_open(self.max_frame_bytes))
         await self._read_info()
-        now = time.monotonic()
         self.description = f"{getattr(device, 'name', None) or DEVICE_NAME} {client.address} (MTU {self.mtu})"
-        if self._lost_at is None:
-            self._events.append(LinkEvent("up", f"connected: {self.description}"))
-        else:
-            outage = now - self._lost_at
-            self._reconnects += 1
-            self._events.append(LinkEvent("up", f"reconnected: {self.description} after {outage:.2f} s",
-                                          outage))
-            self._lost_at = None
+        self._announce_up(self.description)
         self._state = LinkState.UP
 
     async def _read_info(self) -> None:
@@ -191,9 +172,8 @@ class BleLink:
         if self._closing or self._state == LinkState.LOST:
             return
         self._state = LinkState.LOST
-        self._lost_at = time.monotonic()
         self._client = None
-        self._events.append(LinkEvent("lost", f"link lost: {self.description} (disconnected)"))
+        self._announce_lost(f"link lost: {self.description} (disconnected)")
         assert self._loop is not None
         self._loop.create_task(self._reconnect())
 
@@ -214,25 +194,9 @@ class BleLink:
             self.write_errors += 1
 
     # -- the Link interface, from the loop thread -----------------------------------------
-    def bind_clock(self, now: Callable[[], float]) -> None:
-        self._now = now
-
-    def poll(self) -> list[tuple[float, bytes]]:
-        inbox = self._inbox
-        out = []
-        while inbox:
-            out.append(inbox.popleft())
-        return out
-
     def send(self, frame: bytes) -> None:
         if self._state != LinkState.UP:
             return
         self._submit(self._write(frame))  # queued, never awaited by the loop
         if frame[0] == FrameType.OPEN:
             self._submit(self._read_info())  # HELLO does not fit a default notification
-
-    def take_events(self) -> list[LinkEvent]:
-        out = []
-        while self._events:
-            out.append(self._events.popleft())
-        return out

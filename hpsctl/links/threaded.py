@@ -11,34 +11,28 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections import deque
-from collections.abc import Callable
 
 from ..errors import HpsctlError
-from .base import LinkEvent, LinkState
+from .base import LinkState, Mailbox
 
 
 class LinkLost(Exception):
     """The transport is gone (unplugged, closed, unreachable)."""
 
 
-class ThreadedLink:
+class ThreadedLink(Mailbox):
     name = "threaded"
     description = ""
 
     def __init__(self, retry_s: float = 0.1, silence_lost_s: float | None = None) -> None:
+        super().__init__()
         self.retry_s = retry_s
         self.silence_lost_s = silence_lost_s
-        self._inbox: deque[tuple[float, bytes]] = deque()
-        self._now: Callable[[], float] = time.perf_counter
-        self._events: deque[LinkEvent] = deque()
         self._state = LinkState.CONNECTING
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._lost_at: float | None = None
         self._last_rx = time.monotonic()
-        self._reconnects = 0
 
     # -- transport hooks ---------------------------------------------------------
     def _connect(self, first: bool) -> str | None:
@@ -71,10 +65,6 @@ class ThreadedLink:
     def state(self) -> LinkState:
         return self._state
 
-    @property
-    def reconnects(self) -> int:
-        return self._reconnects
-
     def open(self) -> None:
         described = self._connect(first=True)
         if described is None:
@@ -92,16 +82,6 @@ class ThreadedLink:
                 self._disconnect()
             self._state = LinkState.LOST
 
-    def bind_clock(self, now: Callable[[], float]) -> None:
-        self._now = now
-
-    def poll(self) -> list[tuple[float, bytes]]:
-        inbox = self._inbox
-        out = []
-        while inbox:
-            out.append(inbox.popleft())
-        return out
-
     def send(self, frame: bytes) -> None:
         # A lost stream drops the frame (the board's failsafe covers the gap); a
         # datagram link keeps sending, which is how the host re-opens a session.
@@ -112,36 +92,22 @@ class ThreadedLink:
         except (LinkLost, OSError) as e:
             self._lost(f"write failed: {e}")
 
-    def take_events(self) -> list[LinkEvent]:
-        out = []
-        while self._events:
-            out.append(self._events.popleft())
-        return out
-
     # -- internals ---------------------------------------------------------------
     def _up(self, described: str) -> None:
-        now = time.monotonic()
-        self._last_rx = now
-        outage = None if self._lost_at is None else now - self._lost_at
+        self._last_rx = time.monotonic()
         self._state = LinkState.UP
         self.description = described
-        if outage is None:
-            self._events.append(LinkEvent("up", f"connected: {described}"))
-        else:
-            self._reconnects += 1
-            self._events.append(LinkEvent("up", f"reconnected: {described} after {outage:.2f} s", outage))
-        self._lost_at = None
+        self._announce_up(described)
 
     def _lost(self, why: str, disconnect: bool = True) -> None:
         with self._lock:
             if self._state != LinkState.UP:
                 return
             self._state = LinkState.LOST
-            self._lost_at = time.monotonic()
             if disconnect:
                 with contextlib.suppress(OSError):
                     self._disconnect()
-        self._events.append(LinkEvent("lost", f"link lost: {self.description} ({why})"))
+        self._announce_lost(f"link lost: {self.description} ({why})")
 
     def _run(self) -> None:
         while not self._stop.is_set():

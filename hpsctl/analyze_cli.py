@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from .analysis import analyze, build_loops, suggest, suggested_config
-from .bench import CONTROLLERS, SCENARIOS, margins, run_bench, speed_sweep
+from .bench import CONTROLLERS, SCENARIOS, lean_tradeoff, margins, run_bench, speed_sweep
 from .config import Config
 from .errors import HpsctlError
 from .plot import pyplot, save_figure
@@ -109,6 +109,12 @@ def run_analyze(config: Config, speed: float | None, plot: Path | None, do_sugge
     return result
 
 
+def _return(m: dict[str, Any]) -> str:
+    """Seed-averaged return time, or how many of the runs came back when some did not."""
+    back = m["return_time_s"]
+    return _f(back) + " s" if back is not None else f"no ({m['returned']}/{m['runs']})"
+
+
 def bench_table(result: dict[str, Any], name: str, marg: dict[str, Any]) -> Table:
     t = Table(title=f"{name} ({result['seeds']} seed(s), true roll)")
     for col in ("controller", "roll rms", "max |roll|", "return", "outside band", "fin effort", "saturated",
@@ -117,8 +123,7 @@ def bench_table(result: dict[str, Any], name: str, marg: dict[str, Any]) -> Tabl
     for ctrl, m in result["scenarios"][name].items():
         g = marg.get(ctrl)
         gmpm = "-" if g is None else f"{_f(g['gain_margin_db'], '.0f')} dB / {_f(g['phase_margin_deg'], '.0f')} deg"
-        ret = _f(m["return_time_s"]) + " s" if m["return_time_s"] is not None else f"no ({m['returned']}/{m['runs']})"
-        t.add_row(ctrl, f"{_f(m['roll_rms_deg'])} deg", f"{_f(m['roll_max_abs_deg'])} deg", ret,
+        t.add_row(ctrl, f"{_f(m['roll_rms_deg'])} deg", f"{_f(m['roll_max_abs_deg'])} deg", _return(m),
                   f"{_f(m['time_outside_deadband_s'])} s", f"{_f(m['fin_effort_deg_s'], '.0f')} deg s",
                   f"{_f(m['saturated_s'])} s", gmpm)
     return t
@@ -140,8 +145,49 @@ def speed_table(sweep: dict[str, Any]) -> Table:
     return t
 
 
+def tradeoff_table(tradeoff: dict[str, Any]) -> Table:
+    t = Table(title="lean against fin: prop-torque, control.lean_allowance_deg swept")
+    for col in ("controller", "lean allowance", "mean roll", "roll rms", "max |roll|", "return", "fin effort"):
+        t.add_column(col, justify="right")
+    for ctrl, rows in tradeoff.items():
+        for r in rows:
+            t.add_row(ctrl, f"{r['lean_allowance_deg']:g} deg", f"{_f(r['roll_mean_deg'])} deg",
+                      f"{_f(r['roll_rms_deg'])} deg", f"{_f(r['roll_max_abs_deg'])} deg", _return(r),
+                      f"{_f(r['fin_effort_deg_s'], '.0f')} deg s")
+    t.caption = ("a steady torque is carried by the fins or by the hull's righting moment: "
+                 "less lean costs more fin, whatever the controller")
+    return t
+
+
+def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
+    plt = pyplot()
+    fig, (ax_rms, ax_lean) = plt.subplots(1, 2, figsize=(12, 5))
+    for k, (ctrl, rows) in enumerate(tradeoff.items()):
+        effort = [r["fin_effort_deg_s"] for r in rows]
+        rms = [r["roll_rms_deg"] for r in rows]
+        line, = ax_rms.plot(effort, rms, marker="o", label=ctrl)
+        for r, x, y in zip(rows, effort, rms, strict=True):
+            ax_rms.annotate(f"{r['lean_allowance_deg']:g}", (x, y), textcoords="offset points",
+                            xytext=(6, 4) if k % 2 == 0 else (-4, -12), fontsize=8, color=line.get_color())
+        ax_lean.plot([r["roll_mean_deg"] for r in rows], effort, marker="o", ls="none", color=line.get_color(),
+                     label=ctrl)
+    ax_rms.set_xlabel("fin effort, integral of |delta| (deg s)")
+    ax_rms.set_ylabel("roll RMS (deg)")
+    ax_rms.set_title("roll against fin (labels: lean allowance, deg)")
+    ax_lean.set_xlabel("mean roll (deg)")
+    ax_lean.set_ylabel("fin effort (deg s)")
+    ax_lean.set_title("the fin a steady torque needs depends on the lean alone")
+    for ax in (ax_rms, ax_lean):
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.suptitle("propeller-torque step, control.lean_allowance_deg swept")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, with_suggested: bool,
-                      speeds: list[float] | None, err: Console, show: Console | None) -> dict[str, Any]:
+                      speeds: list[float] | None, err: Console, show: Console | None,
+                      tradeoff: list[float] | None = None, plot: Path | None = None) -> dict[str, Any]:
     names = scenarios or list(SCENARIOS)
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
@@ -156,6 +202,9 @@ def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, w
         result["margins_degraded"] = margins(config, degraded, degraded=True)
         if speeds:
             result["speeds"] = speed_sweep(config, speeds, 1, lambda text: status.update(f"speed sweep {text}"))
+        if tradeoff:
+            result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
+                                               lambda text: status.update(f"lean trade-off {text}"))
     result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:
@@ -170,4 +219,10 @@ def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, w
             show.print(bench_table(result, name, marg))
         if speeds:
             show.print(speed_table(result["speeds"]))
+        if tradeoff:
+            show.print(tradeoff_table(result["tradeoff"]))
+    if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results
+        plot_tradeoff(result["tradeoff"], plot)
+        result["plot"] = str(plot)
+        err.print(f"plot: {plot}")
     return result

@@ -24,8 +24,8 @@ from .errors import HpsctlError
 from .simulate import simulate
 
 CONTROLLERS = ("none", "thesis", "px4-uuv-pd", "cascade")
-METRICS = ("roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s", "fin_effort_deg_s",
-           "saturated_s")
+METRICS = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s",
+           "fin_effort_deg_s", "saturated_s")
 DEGRADED_LATENCY_MS = 100.0
 DEGRADED_LOSS = 0.10
 
@@ -144,4 +144,30 @@ def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
                 runs = [simulate(cfg, sc, SCENARIOS[sc].duration_s, seed=k, speed_m_s=v) for k in range(seeds)]
                 row[label][sc] = _average(runs)
         out[f"{v:g}"] = row
+    return out
+
+
+TRADEOFF_CONTROLLERS = ("thesis", "cascade")
+
+
+def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
+                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Roll against fin on the propeller-torque step, for each lean allowance.
+
+    Under a steady torque T the fins supply what the hull's righting moment
+    (m g GM sin phi) does not, so a mean lean spares fin in proportion and
+    roll RMS and fin effort trade against each other; sweeping
+    control.lean_allowance_deg traces each controller's side of that trade.
+    """
+    sc = SCENARIOS["prop-torque"]
+    out: dict[str, Any] = {}
+    for ctrl in TRADEOFF_CONTROLLERS:
+        rows = []
+        for a in allowances:
+            cfg, _ = controller_config(replace(base, control=replace(base.control, lean_allowance_deg=a)), ctrl)
+            if progress:
+                progress(f"{ctrl}: lean allowance {a:g} deg")
+            runs = [simulate(cfg, sc.sim_scenario, sc.duration_s, seed=k) for k in range(seeds)]
+            rows.append({"lean_allowance_deg": a, **_average(runs)})
+        out[ctrl] = rows
     return out

@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 
 from . import __version__
-from .config import load_config
+from .config import Config, load_config
 from .errors import HpsctlError
 from .log import free_path
 from .sim.scenarios import DESCRIPTIONS
@@ -216,6 +216,19 @@ def _print_json(obj: object) -> None:
     print(json.dumps(_finite(obj), sort_keys=True, allow_nan=False))
 
 
+def _lean_allowances(text: str, cfg: Config) -> list[float]:
+    c = cfg.control
+    most = c.deadband_deg - c.deadband_release_deg
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise HpsctlError(f"--tradeoff {text!r}: expected numbers separated by commas, e.g. 0,0.5,1,1.5") from None
+    if not values or not all(0.0 <= a <= most for a in values):
+        raise HpsctlError(f"--tradeoff {text!r}: each lean allowance must be 0 to {most:g} deg "
+                          "(control.deadband_deg less control.deadband_release_deg)")
+    return values
+
+
 bench_app = typer.Typer(help="Benchmarks on the simulated vehicle.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
 
@@ -229,6 +242,10 @@ def bench_control(
     suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
     speeds: Annotated[Optional[str], typer.Option(
         help="Comma-separated speeds (m/s) for the fixed-vs-scheduled gain sweep, e.g. 0.3,0.5,1,2.")] = None,
+    tradeoff: Annotated[Optional[str], typer.Option(
+        help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
+             "e.g. 0,0.5,1,1.5.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Draw the --tradeoff sweep to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
 ) -> None:
     """The uncontrolled vehicle, the thesis PID, a PX4-style PD and the cascade, side by side."""
@@ -243,8 +260,11 @@ def bench_control(
             raise HpsctlError(f"--speeds {speeds!r}: expected numbers separated by commas, e.g. 0.3,0.5,1,2") from None
         if not speed_list or not all(0.05 <= v <= 10.0 for v in speed_list):
             raise HpsctlError(f"--speeds {speeds!r}: each speed must be 0.05 to 10 m/s")
+    allowances = _lean_allowances(tradeoff, cfg) if tradeoff else None
+    if plot is not None and not allowances:
+        raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
-                               None if json_ else out_console)
+                               None if json_ else out_console, allowances, plot)
     if json_:
         _print_json(result)
 

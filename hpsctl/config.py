@@ -114,8 +114,12 @@ class ControlConfig:
     controller: str = choice("cascade", ("cascade", "thesis"))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
-    deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg", "error at which a correction ends")
+    deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",
+                                      "error (beyond the lean allowance) at which a correction ends")
     deadband_settle_s: float = num(1.0, 0.0, 30.0, "s", "how long the error stays that small before it does")
+    lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
+                                    "aims for within this of the setpoint, and the hull's righting moment "
+                                    "carries part of a steady torque")
     reengage_ramp_dps: float = num(30.0, 0.1, 1000.0, "deg/s", "on re-engaging, the roll reference moves from "
                                    "the roll then to the setpoint at this rate")
     speed_scheduling: bool = field(default=True, metadata={
@@ -265,6 +269,10 @@ def _check(cfg: Config, source: str) -> Config:
     if c.deadband_release_deg > c.deadband_deg:
         raise HpsctlError(f"{source}: control.deadband_release_deg = {c.deadband_release_deg:g} "
                           f"must not exceed control.deadband_deg = {c.deadband_deg:g}")
+    if c.lean_allowance_deg + c.deadband_release_deg > c.deadband_deg:
+        raise HpsctlError(f"{source}: control.lean_allowance_deg + control.deadband_release_deg = "
+                          f"{c.lean_allowance_deg + c.deadband_release_deg:g} must not exceed "
+                          f"control.deadband_deg = {c.deadband_deg:g}")
     if abs(cfg.fins.pitch_trim_deg) >= cfg.fins.limit_deg:
         raise HpsctlError(f"{source}: fins.pitch_trim_deg = {cfg.fins.pitch_trim_deg:g} must be "
                           f"smaller than fins.limit_deg = {cfg.fins.limit_deg:g}")

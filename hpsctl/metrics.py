@@ -31,6 +31,7 @@ class RunMetrics:
         self.samples = 0
         self._t0: float | None = None
         self._t_last = 0.0
+        self._roll_sum = 0.0
         self._roll_sq = 0.0
         self._roll_n = 0
         self._roll_max = 0.0
@@ -64,6 +65,7 @@ class RunMetrics:
         states[tick.state] = states.get(tick.state, 0) + 1
         roll = true_roll_deg if self.score_truth and true_roll_deg is not None else tick.roll_deg
         if roll == roll:  # not NaN
+            self._roll_sum += roll
             self._roll_sq += roll * roll
             self._roll_n += 1
             a = roll if roll >= 0.0 else -roll
@@ -105,6 +107,7 @@ class RunMetrics:
             "samples": self.samples,
             "ticks": self.ticks,
             "duration_s": round(duration, 6),
+            "roll_mean_deg": self._roll_sum / self._roll_n if self._roll_n else None,  # the steady lean
             "roll_rms_deg": math.sqrt(self._roll_sq / self._roll_n) if self._roll_n else None,
             "roll_max_abs_deg": self._roll_max if self._roll_n else None,
             "time_outside_deadband_s": round(self._outside_s, 6),

@@ -68,7 +68,8 @@ def build_controller(config: Config) -> Controller:
     c = config.control
     dt = 1.0 / config.loop.rate_hz
     mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt))
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
+                        c.lean_allowance_deg)
     if c.controller == "thesis":
         t = c.thesis
         return ThesisPid(t.kp, t.ki, t.kd, t.i_limit_deg, dt, mixer.delta_limit_deg, deadband,

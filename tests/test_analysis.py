@@ -7,6 +7,8 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from hpsctl.analysis import analyze, suggest, suggested_config
 from hpsctl.config import load_config
 from hpsctl.simulate import simulate, simulate_run
@@ -120,9 +122,36 @@ def test_bench_speed_sweep_shows_scheduling_holds_where_fixed_gains_fail() -> No
     assert fast["scheduled"]["prop-torque"]["roll_rms_deg"] < 3.0
 
 
+def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller(tmp_path: Path) -> None:
+    """Under a steady torque the fins carry what the hull's righting moment does not.
+
+    So fin effort is set by the mean lean: the thesis PID's points lie on the
+    line through the cascade's, and more allowance costs less fin for both.
+    """
+    png = tmp_path / "tradeoff.png"
+    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--tradeoff", "0,1,1.5",
+               "--plot", str(png), "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    tradeoff = json.loads(r.stdout)["tradeoff"]
+    assert set(tradeoff) == {"thesis", "cascade"}
+    for rows in tradeoff.values():
+        assert [row["lean_allowance_deg"] for row in rows] == [0, 1, 1.5]
+        efforts = [row["fin_effort_deg_s"] for row in rows]
+        leans = [row["roll_mean_deg"] for row in rows]
+        assert efforts == sorted(efforts, reverse=True) and leans == sorted(leans)
+    (a, b) = (tradeoff["cascade"][0], tradeoff["cascade"][-1])
+    slope = (b["fin_effort_deg_s"] - a["fin_effort_deg_s"]) / (b["roll_mean_deg"] - a["roll_mean_deg"])
+    for row in tradeoff["thesis"]:
+        on_line = a["fin_effort_deg_s"] + slope * (row["roll_mean_deg"] - a["roll_mean_deg"])
+        assert row["fin_effort_deg_s"] == pytest.approx(on_line, rel=0.01)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
 def test_bad_bench_and_analyze_flags_are_one_line() -> None:
     for args, needle in ((["bench", "control", "--speeds", "fast"], "--speeds"),
                          (["bench", "control", "--scenario", "storm"], "storm"),
+                         (["bench", "control", "--tradeoff", "0,3"], "--tradeoff"),
+                         (["bench", "control", "--plot", "x.png"], "--tradeoff"),
                          (["analyze", "--bandwidth-hz", "1"], "--suggest"),
                          (["analyze", "--speed", "0"], "--speed")):
         r = hpsctl(*args)

@@ -16,6 +16,7 @@ from hpsctl.loop import ControlLoop
 from hpsctl.metrics import RunMetrics
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
+from hpsctl.simulate import simulate
 from hpsctl.station import Station
 from tests.conftest import ListLog, sim_run
 
@@ -42,6 +43,16 @@ def test_prop_torque_is_rejected_and_held_inside_the_deadband() -> None:
     after = [r for r in log.rows if r[1] == "cmd" and r[0] > 2.0 + s["return_time_s"]]
     assert after and max(abs(r[17]) for r in after) < 2.0  # truth, not only the estimate
     assert s["saturated_s"] == 0.0
+
+
+def test_a_lean_allowance_lets_the_hull_carry_part_of_a_steady_torque() -> None:
+    """Leaning 1 deg, the righting moment takes part of the propeller torque, and the fins do less."""
+    level = simulate(load_config(), "prop-torque", 40.0)
+    lean = simulate(load_config(overrides=["control.lean_allowance_deg=1"]), "prop-torque", 40.0)
+    assert abs(level["roll_mean_deg"]) < 0.2 < 0.7 < lean["roll_mean_deg"] < 1.2
+    assert lean["fin_effort_deg_s"] < 0.92 * level["fin_effort_deg_s"]
+    assert lean["return_time_s"] is not None and lean["return_time_s"] < 3.0
+    assert lean["roll_max_abs_deg"] < 2.6
 
 
 def test_without_control_the_torque_holds_the_vehicle_rolled() -> None:

@@ -62,6 +62,7 @@ def test_choices(tmp_path: Path) -> None:
 def test_cross_field_checks(tmp_path: Path) -> None:
     assert "deadband_release_deg" in _error(
         tmp_path, "[control]\ndeadband_deg = 1.0\ndeadband_release_deg = 1.5\n")
+    assert "lean_allowance_deg" in _error(tmp_path, "[control]\nlean_allowance_deg = 1.8\n")
     assert "key_hex" in _error(tmp_path, '[link]\nkey_hex = "abc"\n')
 
 

@@ -31,6 +31,20 @@ def test_deadband_ignores_small_errors_and_finishes_corrections() -> None:
     assert db(-1.5) == 0.0
 
 
+def test_lean_allowance_aims_a_correction_at_the_allowance_not_at_level() -> None:
+    db = Deadband(2.0, 0.5, settle_ticks=2, allowance_deg=1.0)
+    assert db(1.9) == 0.0 and not db.active
+    assert db(2.5) == pytest.approx(1.5) and db.active  # only the part beyond the allowance
+    assert db(-2.5) == pytest.approx(-1.5)
+    assert db(1.2) == pytest.approx(0.2)  # within allowance + release: settling, 1 tick
+    assert db(1.8) == pytest.approx(0.8)  # out again: the settling starts over
+    assert db(0.8) == 0.0 and db.active  # inside the allowance: nothing to correct, but not yet settled
+    assert db(1.4) == pytest.approx(0.4) and db.active
+    assert db(1.4) == 0.0 and not db.active  # settled for more than 2 ticks
+    with pytest.raises(ValueError, match="allowance"):
+        Deadband(2.0, 0.5, allowance_deg=1.6)
+
+
 def test_cascade_does_not_chase_errors_inside_the_deadband() -> None:
     c = cascade()
     for _ in range(200):

@@ -1,25 +1,36 @@
-"""Roll-error deadband with hysteresis."""
+"""Roll-error deadband with hysteresis and a lean allowance."""
 
 from __future__ import annotations
 
 
 class Deadband:
     """Ignore roll errors inside +-`width_deg`; once outside, act until the error
-    has stayed within `release_deg` for `settle_ticks` calls.
+    has stayed within `allowance_deg + release_deg` for `settle_ticks` calls.
 
     A plain deadband lets the vehicle park on the band's edge and chatter in
     and out of it under a steady disturbance. Finishing the correction, and
     holding it a moment (`settle_ticks`), lets the controller's integrator
     learn the trim a steady torque needs before the band lets go, so that the
-    hull then stays near level instead of drifting back to the edge.
+    hull then stays where the correction left it instead of drifting back to
+    the edge.
+
+    `allowance_deg` is the steady lean the pilot accepts to spare fin: a
+    correction aims for the nearest roll within +-allowance of the reference
+    (it acts on the error beyond the allowance), so that under a steady
+    torque the hull's righting moment carries part of it. 0 aims for the
+    reference itself: the least roll, and the most fin.
     """
 
-    def __init__(self, width_deg: float, release_deg: float, settle_ticks: int = 0) -> None:
+    def __init__(self, width_deg: float, release_deg: float, settle_ticks: int = 0,
+                 allowance_deg: float = 0.0) -> None:
         if not 0.0 <= release_deg <= width_deg:
             raise ValueError("deadband release must lie between 0 and the deadband width")
+        if not 0.0 <= allowance_deg <= width_deg - release_deg:
+            raise ValueError("lean allowance must lie between 0 and the deadband width less the release")
         self.width_deg = width_deg
         self.release_deg = release_deg
         self.settle_ticks = settle_ticks
+        self.allowance_deg = allowance_deg
         self.active = False
         self._settled = 0
 
@@ -31,7 +42,7 @@ class Deadband:
         """The error the controller should act on (0 while inside the band)."""
         magnitude = abs(error_deg)
         if self.active:
-            if magnitude <= self.release_deg:
+            if magnitude <= self.allowance_deg + self.release_deg:
                 self._settled += 1
                 if self._settled > self.settle_ticks:
                     self.active = False
@@ -40,4 +51,7 @@ class Deadband:
         elif magnitude > self.width_deg:
             self.active = True
             self._settled = 0
-        return error_deg if self.active else 0.0
+        if not self.active:
+            return 0.0
+        a = self.allowance_deg
+        return error_deg - a if error_deg > a else error_deg + a if error_deg < -a else 0.0

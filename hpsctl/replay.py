@@ -22,7 +22,8 @@ from .metrics import RunMetrics
 from .protocol import ImuSample
 from .station import Station, Tick
 
-COMPARED = ("roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s", "saturated_s")
+COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
+            "saturated_s")
 
 
 @dataclass

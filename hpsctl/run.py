@@ -235,7 +235,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
 def summary_table(s: dict[str, Any]) -> Table:
     rows = [
         ("samples", s["samples"], ""), ("duration", s["duration_s"], "s"),
-        ("roll rms", s["roll_rms_deg"], "deg"), ("max |roll|", s["roll_max_abs_deg"], "deg"),
+        ("mean roll", s["roll_mean_deg"], "deg"), ("roll rms", s["roll_rms_deg"], "deg"),
+        ("max |roll|", s["roll_max_abs_deg"], "deg"),
         ("time outside deadband", s["time_outside_deadband_s"], "s"),
         ("return inside deadband", s["return_time_s"], "s"),
         ("fin effort", s["fin_effort_deg_s"], "deg s"), ("saturated", s["saturated_s"], "s"),

@@ -34,6 +34,9 @@ class View:
     log_rows: int
     failsafe: bool
     override: bool
+    speed_m_s: float
+    gain_scale: float
+    speed_keys: bool  # + and - change the speed
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -83,6 +86,8 @@ def render(v: View) -> Panel:
     table.add_row("port fin", _f(t.port_deg if t else None, "+6.2f", " deg"),
                   "starboard fin", _f(t.starboard_deg if t else None, "+6.2f", " deg"))
     table.add_row("deadband", f"+-{v.deadband_deg:g} deg", "fin limit", f"+-{v.fin_limit_deg:g} deg")
+    table.add_row("speed", f"{v.speed_m_s:.2f} m/s" + ("  (+/- keys)" if v.speed_keys else ""),
+                  "inner gains", f"x{v.gain_scale:.3g}")
     table.add_row("loop lateness p99", _f(v.lateness_p99_ms, ".3f", " ms"),
                   "link", f"{v.link_name} ({v.link_state})")
     table.add_row("frames/s", f"{h.frames_per_s(v.now_s):.0f}",
@@ -108,6 +113,6 @@ def status_line(v: View) -> str:
         return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else ""))
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
-            f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state}{flags} "
+            f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state}{flags} speed={v.speed_m_s:.2f}m/s "
             f"link={v.link_state} {h.frames_per_s(v.now_s):.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")

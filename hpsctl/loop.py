@@ -19,7 +19,7 @@ from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
 from .protocol import Hello, ImuSample
-from .station import Received, Station, Tick, check_key
+from .station import Received, Station, Tick, check_key, speed_event, speed_input
 
 
 class Truth(Protocol):
@@ -56,6 +56,24 @@ class ControlLoop:
         self.last_tick: Tick | None = None
         self.finished = threading.Event()
         self.error: BaseException | None = None
+        self._speed_request: float | None = None  # the latest input, set by request_speed
+        self._speed_applied: float | None = None
+
+    def request_speed(self, speed_m_s: float) -> float:
+        """A pilot or telemetry speed input, from any thread; the next tick applies and logs it.
+
+        The request is the latest value, never cleared by the loop, so a
+        request made while a tick runs is applied at the next one, not lost.
+        """
+        v = speed_input(speed_m_s)
+        self._speed_request = v  # one reference assignment: safe across threads
+        return v
+
+    @property
+    def speed_m_s(self) -> float:
+        """The speed the gains are scheduled for, counting a request not applied yet."""
+        pending = self._speed_request
+        return self.station.speed_m_s if pending is None else pending
 
     def _event(self, t: float, text: str) -> None:
         if self.log:
@@ -83,6 +101,11 @@ class ControlLoop:
             clock.sleep_until(deadline)
             t = clock.now()
             lateness = t - deadline
+            speed = self._speed_request
+            if speed is not None and speed != self._speed_applied:
+                self._speed_applied = speed
+                station.set_speed_m_s(speed)
+                self._event(t, speed_event(speed, station.gain_scale))
             for ev in link.take_events():
                 if ev.kind == "up":
                     station.max_frame_bytes = link.max_frame_bytes  # a BLE reconnect may bring another MTU

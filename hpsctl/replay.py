@@ -20,7 +20,7 @@ from .imu import Calibration
 from .logfile import Row
 from .metrics import RunMetrics
 from .protocol import ImuSample
-from .station import Station, Tick
+from .station import Station, Tick, speed_from_event
 
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
             "saturated_s")
@@ -129,8 +129,12 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
         elif kind == "status":
             station.on_status(row[2], row[1])
         elif kind == "event":
-            if row[2].startswith("bad frame: crc"):
+            text = row[2]
+            if text.startswith("bad frame: crc"):
                 crc_events += 1
+            speed = speed_from_event(text)
+            if speed is not None:  # a speed input during the run: schedule the gains as it did
+                station.set_speed_m_s(speed)
             if keep_trace:
                 trace.events.append((row[1], row[2]))
     summary = metrics.summary()

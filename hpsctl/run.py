@@ -22,6 +22,7 @@ from .dashboard import View, render, status_line
 from .errors import HpsctlError
 from .health import percentile
 from .imu import Calibration
+from .keys import KeyReader
 from .links.base import Link
 from .links.sim import SimLink
 from .log import CsvLog, check_writable, free_path
@@ -29,7 +30,7 @@ from .loop import ControlLoop, Truth
 from .metrics import RunMetrics
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
-from .station import Station
+from .station import SPEED_STEP_M_S, Station
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -167,21 +168,31 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                     (percentile(metrics.lateness_s[-1000:], 99) or 0.0) * 1e3,
                     cfg.control.deadband_deg, cfg.fins.limit_deg,
                     str(log.path) if log else None, log.rows if log else 0,
-                    bool(status and status.failsafe), bool(status and status.override))
+                    bool(status and status.failsafe), bool(status and status.override),
+                    loop.speed_m_s, station.gain_scale, keys.active)
+
+    def on_key(ch: str) -> None:
+        if ch in "+=":
+            loop.request_speed(loop.speed_m_s + SPEED_STEP_M_S)
+        elif ch in "-_":
+            loop.request_speed(loop.speed_m_s - SPEED_STEP_M_S)
+
+    keys = KeyReader(on_key)
 
     try:
-        if opts.dashboard and err.is_terminal:
-            with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
-                      transient=False) as live:
-                while not loop.finished.wait(1.0 / DASHBOARD_HZ):
+        with keys:  # the terminal is restored before anything else is printed
+            if opts.dashboard and err.is_terminal:
+                with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
+                          transient=False) as live:
+                    while not loop.finished.wait(1.0 / DASHBOARD_HZ):
+                        live.update(render(view()))
                     live.update(render(view()))
-                live.update(render(view()))
-        else:
-            next_line = time.monotonic() + 1.0
-            while not loop.finished.wait(0.05):
-                if time.monotonic() >= next_line:
-                    print(status_line(view()), file=sys.stderr, flush=True)
-                    next_line += 1.0
+            else:
+                next_line = time.monotonic() + 1.0
+                while not loop.finished.wait(0.05):
+                    if time.monotonic() >= next_line:
+                        print(status_line(view()), file=sys.stderr, flush=True)
+                        next_line += 1.0
     except KeyboardInterrupt:
         interrupted = True
         stop.set()
@@ -208,6 +219,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "link": opts.link,
         "scenario": opts.scenario if opts.link == "sim" else None,
         "controller": "open-loop" if opts.open_loop else cfg.control.controller,
+        "speed_m_s": station.speed_m_s,
         "interrupted": interrupted,
         "wall_time_s": round(time.monotonic() - wall_start, 3),
         "log": str(log.path) if log else None,
@@ -240,6 +252,7 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("time outside deadband", s["time_outside_deadband_s"], "s"),
         ("return inside deadband", s["return_time_s"], "s"),
         ("fin effort", s["fin_effort_deg_s"], "deg s"), ("saturated", s["saturated_s"], "s"),
+        ("speed at the end", s["speed_m_s"], "m/s"),
         ("loop lateness p99", s["loop_lateness_p99_ms"], "ms"),
         ("frames/s", s["frames_per_s"], ""), ("lost frames", s["lost_frames"], ""),
         ("loss", s["loss_pct"], "%"), ("crc errors", s["crc_errors"], ""),

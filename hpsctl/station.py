@@ -88,6 +88,31 @@ def estimator_settings(config: Config) -> EstimatorSettings:
                              e.rate_derivative_cutoff_hz)
 
 
+SPEED_STEP_M_S = 0.1  # one press of + or - on the dashboard
+SPEED_RANGE_M_S = (0.05, 10.0)  # vehicle.speed_m_s's
+
+
+def speed_event(speed_m_s: float, gain_scale: float) -> str:
+    """The log's record of a speed input; replay reads it back with `speed_from_event`."""
+    return f"speed {speed_m_s:.3f} m/s: inner gains x{gain_scale:.4g}"
+
+
+def speed_from_event(text: str) -> float | None:
+    if not text.startswith("speed ") or " m/s" not in text:
+        return None
+    try:
+        return float(text[6:text.index(" m/s")])
+    except ValueError:
+        return None
+
+
+def speed_input(speed_m_s: float) -> float:
+    """A speed as the log records it (3 decimals), inside vehicle.speed_m_s's range, so that
+    the live run and its replay schedule the gains from the very same number."""
+    lo, hi = SPEED_RANGE_M_S
+    return float(f"{min(hi, max(lo, speed_m_s)):.3f}")
+
+
 class Station:
     def __init__(self, config: Config, calibration: Calibration | None = None,
                  open_loop: bool = False) -> None:

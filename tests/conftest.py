@@ -6,6 +6,8 @@ import pty
 import select
 import subprocess
 import sys
+import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,17 +35,28 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
                           capture_output=True, text=True, timeout=timeout, input=input)
 
 
-def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110,
-                         timeout: float = 30.0) -> tuple[int, str]:
-    """Run the real CLI with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it drew)."""
+def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: float = 30.0,
+                         keys: Sequence[tuple[float, bytes]] = ()) -> tuple[int, str]:
+    """Run the real CLI with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it drew).
+
+    `keys` are (seconds after the start, bytes) to type on that terminal.
+    """
     master, slave = pty.openpty()
     env = dict(os.environ, COLUMNS=str(columns), LINES="40", TERM="xterm-256color")
     p = subprocess.Popen([sys.executable, "-m", "hpsctl", *args], stdin=slave, stdout=slave, stderr=slave,
                          env=env, cwd=cwd)
     os.close(slave)
+    start = time.monotonic()
+    pending = sorted(keys)
     out = b""
     try:
-        while select.select([master], [], [], timeout)[0]:
+        while True:
+            wait = timeout if not pending else max(0.0, start + pending[0][0] - time.monotonic())
+            if not select.select([master], [], [], wait)[0]:
+                if not pending:
+                    break
+                os.write(master, pending.pop(0)[1])
+                continue
             try:
                 chunk = os.read(master, 65536)
             except OSError:  # EIO: the child closed its end

@@ -22,9 +22,12 @@ def _one_line_error(r: subprocess.CompletedProcess[str], *needles: str) -> None:
         assert n in lines[0], lines[0]
 
 
+def _rows(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(path.read_text().splitlines()[2:]))
+
+
 def _cmd_rows(path: Path) -> list[dict[str, str]]:
-    lines = path.read_text().splitlines()
-    return [r for r in csv.DictReader(lines[2:]) if r["kind"] == "cmd"]
+    return [r for r in _rows(path) if r["kind"] == "cmd"]
 
 
 def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> None:
@@ -156,6 +159,54 @@ def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
     assert code == 0
     for needle in ("hpsctl", "roll", "starboard fin", "frames/s", "loop lateness p99", "port down"):
         assert needle in text, needle
+
+
+def test_speed_keys_schedule_the_gains_and_replay_follows_them(tmp_path: Path) -> None:
+    """+ and - on the terminal are the pilot's speed input: logged, shown, and replayed exactly."""
+    log = tmp_path / "speed.csv"
+    code, text = hpsctl_on_a_terminal("run", "--duration", "3", "--log", str(log), cwd=tmp_path, timeout=30,
+                                      keys=[(1.0, b"+"), (1.5, b"+"), (2.2, b"-")])
+    assert code == 0, text
+    assert "(+/- keys)" in text and "0.70 m/s" in text
+    events = [r["detail"] for r in _rows(log) if r["kind"] == "event" and r["detail"].startswith("speed")]
+    assert [e.split(":")[0] for e in events] == ["speed 0.600 m/s", "speed 0.700 m/s", "speed 0.600 m/s"]
+    assert events[0].endswith("inner gains x0.6944")  # (0.5 / 0.6)^2
+    r = hpsctl("replay", str(log), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["max_command_diff_deg"] == 0.0
+    # without the speed events, the replayed gains are the config's: the commands differ
+    kept = [line for line in log.read_text().splitlines(keepends=True) if ",event," not in line or
+            ",speed " not in line]
+    bare = tmp_path / "bare.csv"
+    bare.write_text("".join(kept))
+    r = hpsctl("replay", str(bare), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["max_command_diff_deg"] > 0.0
+
+
+def test_key_reader_takes_single_keys_and_restores_the_terminal() -> None:
+    import os
+    import pty
+    import queue
+    import termios
+
+    from hpsctl.keys import KeyReader
+
+    master, slave = pty.openpty()
+    got: queue.Queue[str] = queue.Queue()
+    with os.fdopen(slave, "r") as tty_in:
+        before = termios.tcgetattr(slave)
+        with KeyReader(got.put, tty_in) as keys:
+            assert keys.active
+            assert not termios.tcgetattr(slave)[3] & termios.ICANON  # one key at a time, no Enter
+            os.write(master, b"+-")
+            assert [got.get(timeout=2), got.get(timeout=2)] == ["+", "-"]
+        assert termios.tcgetattr(slave) == before
+    os.close(master)
+    r, w = os.pipe()
+    with os.fdopen(r, "r") as pipe_in, KeyReader(got.put, pipe_in) as keys:
+        assert not keys.active  # no terminal: nothing to read keys from
+    os.close(w)
 
 
 def test_version_and_help() -> None:

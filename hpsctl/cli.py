@@ -195,6 +195,10 @@ def analyze_command(
 
     if bandwidth_hz is not None and not suggest:
         raise HpsctlError("--bandwidth-hz goes with --suggest")
+    if plot is not None:
+        from .plot import check_plot_path
+
+        check_plot_path(plot)
     cfg = load_config(config, list(set_ or []))
     result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
     if json_:
@@ -222,8 +226,10 @@ def _lean_allowances(text: str, cfg: Config) -> list[float]:
     try:
         values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise HpsctlError(f"--tradeoff {text!r}: expected numbers separated by commas, e.g. 0,0.5,1,1.5") from None
-    if not values or not all(0.0 <= a <= most for a in values):
+        values = []
+    if not values:
+        raise HpsctlError(f"--tradeoff {text!r}: expected numbers separated by commas, e.g. 0,0.5,1,1.5")
+    if not all(0.0 <= a <= most for a in values):
         raise HpsctlError(f"--tradeoff {text!r}: each lean allowance must be 0 to {most:g} deg "
                           "(control.deadband_deg less control.deadband_release_deg)")
     return values
@@ -263,6 +269,10 @@ def bench_control(
     allowances = _lean_allowances(tradeoff, cfg) if tradeoff else None
     if plot is not None and not allowances:
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
+    if plot is not None:
+        from .plot import check_plot_path
+
+        check_plot_path(plot)
     result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
                                None if json_ else out_console, allowances, plot)
     if json_:

@@ -17,6 +17,7 @@ from .errors import HpsctlError
 from .imu import Calibration
 from .log import CsvLog, check_writable, free_path
 from .logfile import open_rows
+from .plot import check_plot_path
 from .replay import ReplayResult, replay, what_if
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
@@ -40,6 +41,8 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
     if out is not None:
         out = free_path(out)
         check_writable(out)
+    if plot is not None:
+        check_plot_path(plot)
     info, records = open_rows(path, rescale_gyro)
     first = next(records, None)
     if first is None:

@@ -152,6 +152,7 @@ def test_bad_bench_and_analyze_flags_are_one_line() -> None:
                          (["bench", "control", "--scenario", "storm"], "storm"),
                          (["bench", "control", "--tradeoff", "0,3"], "--tradeoff"),
                          (["bench", "control", "--plot", "x.png"], "--tradeoff"),
+                         (["bench", "control", "--tradeoff", "0", "--plot", "/nonexistent/x.png"], "--plot"),
                          (["analyze", "--bandwidth-hz", "1"], "--suggest"),
                          (["analyze", "--speed", "0"], "--speed")):
         r = hpsctl(*args)

@@ -9,10 +9,10 @@ a clock, sleeps, or does I/O.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from . import protocol as p
-from .config import Config
+from .config import Config, VehicleConfig
 from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
 from .errors import HpsctlError
 from .estimator import EstimatorSettings, RollEstimator
@@ -89,7 +89,8 @@ def estimator_settings(config: Config) -> EstimatorSettings:
 
 
 SPEED_STEP_M_S = 0.1  # one press of + or - on the dashboard
-SPEED_RANGE_M_S = (0.05, 10.0)  # vehicle.speed_m_s's
+_SPEED = next(f.metadata for f in fields(VehicleConfig) if f.name == "speed_m_s")
+SPEED_RANGE_M_S = (_SPEED["lo"], _SPEED["hi"])  # what the config accepts
 
 
 def speed_event(speed_m_s: float, gain_scale: float) -> str:

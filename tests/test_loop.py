@@ -11,7 +11,7 @@ from hpsctl.loop import ControlLoop
 from hpsctl.metrics import RunMetrics
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station, Tick
+from hpsctl.station import Station, Tick, speed_from_event
 from tests.conftest import ListLog
 
 
@@ -79,3 +79,16 @@ def test_stop_event_ends_the_loop() -> None:
     stop.set()
     assert loop.finished.wait(2.0)
     th.join()
+
+
+def test_a_speed_request_is_applied_once_at_the_next_tick_and_logged() -> None:
+    loop, log = _loop(SimClock())
+    assert loop.request_speed(0.6000000001) == 0.6  # as the log will record it
+    assert loop.station.gain_scale == 1.0 and loop.speed_m_s == 0.6  # pending until the loop ticks
+    loop.run(0.5, threading.Event())
+    events = [r for r in log.rows if r[1] == "event" and r[-1].startswith("speed")]
+    assert [(r[0], r[-1]) for r in events] == [(0.0, "speed 0.600 m/s: inner gains x0.6944")]
+    assert loop.station.gain_scale == (0.5 / 0.6) ** 2
+    assert speed_from_event(events[0][-1]) == 0.6
+    assert loop.request_speed(-3.0) == 0.05 and loop.request_speed(99.0) == 10.0  # the config's range
+    assert speed_from_event("speed of sound unknown") is None

@@ -36,24 +36,25 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
 
 
 def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: float = 30.0,
-                         keys: Sequence[tuple[float, bytes]] = ()) -> tuple[int, str]:
+                         keys: Sequence[tuple[float, bytes]] = (), ready: bytes = b"") -> tuple[int, str]:
     """Run the real CLI with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it drew).
 
-    `keys` are (seconds after the start, bytes) to type on that terminal.
+    `keys` are (seconds, bytes) to type on that terminal, the seconds counted
+    from when the output first shows `ready` (from the start if empty).
     """
     master, slave = pty.openpty()
     env = dict(os.environ, COLUMNS=str(columns), LINES="40", TERM="xterm-256color")
     p = subprocess.Popen([sys.executable, "-m", "hpsctl", *args], stdin=slave, stdout=slave, stderr=slave,
                          env=env, cwd=cwd)
     os.close(slave)
-    start = time.monotonic()
+    start = None if ready else time.monotonic()
     pending = sorted(keys)
     out = b""
     try:
         while True:
-            wait = timeout if not pending else max(0.0, start + pending[0][0] - time.monotonic())
+            wait = timeout if not pending or start is None else max(0.0, start + pending[0][0] - time.monotonic())
             if not select.select([master], [], [], wait)[0]:
-                if not pending:
+                if not pending or start is None:
                     break
                 os.write(master, pending.pop(0)[1])
                 continue
@@ -64,6 +65,8 @@ def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: flo
             if not chunk:
                 break
             out += chunk
+            if start is None and ready in out:
+                start = time.monotonic()
     finally:
         p.wait(timeout=timeout)
         os.close(master)

@@ -164,8 +164,8 @@ def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
 def test_speed_keys_schedule_the_gains_and_replay_follows_them(tmp_path: Path) -> None:
     """+ and - on the terminal are the pilot's speed input: logged, shown, and replayed exactly."""
     log = tmp_path / "speed.csv"
-    code, text = hpsctl_on_a_terminal("run", "--duration", "3", "--log", str(log), cwd=tmp_path, timeout=30,
-                                      keys=[(1.0, b"+"), (1.5, b"+"), (2.2, b"-")])
+    code, text = hpsctl_on_a_terminal("run", "--duration", "4", "--log", str(log), cwd=tmp_path, timeout=30,
+                                      keys=[(0.3, b"+"), (0.8, b"+"), (1.5, b"-")], ready=b"(+/- keys)")
     assert code == 0, text
     assert "(+/- keys)" in text and "0.70 m/s" in text
     events = [r["detail"] for r in _rows(log) if r["kind"] == "event" and r["detail"].startswith("speed")]

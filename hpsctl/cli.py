@@ -16,6 +16,7 @@ from . import __version__
 from .config import Config, load_config
 from .errors import HpsctlError
 from .log import free_path
+from .signals import interrupt_on_termination
 from .sim.scenarios import DESCRIPTIONS
 
 app = typer.Typer(
@@ -362,7 +363,8 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
     command = typer.main.get_command(app)
     try:
-        code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+        with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
+            code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)

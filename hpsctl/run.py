@@ -28,6 +28,7 @@ from .links.sim import SimLink
 from .log import CsvLog, check_writable, free_path
 from .loop import ControlLoop, Truth
 from .metrics import RunMetrics
+from .signals import uninterrupted
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 from .station import SPEED_STEP_M_S, Station
@@ -198,12 +199,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         stop.set()
         loop.finished.wait(5.0)
     finally:
-        stop.set()
-        thread.join(timeout=5.0)
-        sys.setswitchinterval(switch_interval)
-        prep.link.close()
-        if log:
-            log.close()
+        with uninterrupted():  # a second Ctrl-C must not cut the log short
+            stop.set()
+            thread.join(timeout=5.0)
+            sys.setswitchinterval(switch_interval)
+            prep.link.close()
+            if log:
+                log.close()
     if loop.error is not None:
         if isinstance(loop.error, HpsctlError):
             raise loop.error

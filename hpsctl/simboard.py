@@ -11,12 +11,9 @@ import contextlib
 import errno
 import os
 import select
-import signal
 import socket
 import termios
 import tty
-from collections.abc import Iterator
-from types import FrameType as PyFrame
 
 from . import protocol as p
 from .clock import WallClock
@@ -27,20 +24,6 @@ from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 
 STEP_S = 0.001
-
-
-@contextlib.contextmanager
-def _terminate_on_signals() -> Iterator[None]:
-    def stop(signum: int, frame: PyFrame | None) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> SimBoard:
@@ -67,7 +50,7 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str) -> None
     rx = p.Packetizer()
     clock = WallClock(spin_s=0.0)
     try:
-        with _terminate_on_signals():
+        with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C, or kill (hpsctl's main makes it one)
             while True:
                 ready, _, _ = select.select([master], [], [], STEP_S)
                 if ready:
@@ -112,7 +95,7 @@ def serve_udp(cfg: Config, scenario: str, seed: int, address: str) -> None:
     board.attach(send)
     clock = WallClock(spin_s=0.0)
     try:
-        with _terminate_on_signals():
+        with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C, or kill (hpsctl's main makes it one)
             while True:
                 ready, _, _ = select.select([sock], [], [], STEP_S)
                 if ready:

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
@@ -119,17 +121,21 @@ def test_existing_log_is_not_overwritten(tmp_path: Path) -> None:
     assert (tmp_path / "run.1.csv").exists() and "run.1.csv" in r.stderr
 
 
-def test_ctrl_c_ends_cleanly_with_a_summary(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["ctrl-c", "kill", "hangup"])
+def test_ctrl_c_kill_or_a_closed_terminal_end_cleanly_with_a_summary(tmp_path: Path, sig: signal.Signals) -> None:
     log = tmp_path / "run.csv"
-    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-dashboard", "--log", str(log)],
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-dashboard", "--log", str(log), "--json"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     time.sleep(2.5)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     out, err = p.communicate(timeout=20)
     assert p.returncode == 0, err
-    assert "interrupted" in out and "Traceback" not in err
+    summary = json.loads(out)
+    assert summary["interrupted"] is True and "Traceback" not in err
     assert err.count("t=") >= 1  # one status line a second without a dashboard
-    assert _cmd_rows(log)  # the log was closed properly
+    text = log.read_text()
+    assert text.endswith("\n")  # the log was closed properly: every row whole
+    assert len(_cmd_rows(log)) == summary["ticks"]
 
 
 def test_killed_run_loses_at_most_a_flush_interval(tmp_path: Path) -> None:

@@ -1,0 +1,42 @@
+"""Ending a command from outside the way Ctrl-C ends it, and cleanup that a signal cannot cut short."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from types import FrameType
+
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _handlers(signals: tuple[signal.Signals, ...], handler: object) -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    old = {s: signal.signal(s, handler) for s in signals}  # type: ignore[arg-type]
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def interrupt_on_termination() -> contextlib.AbstractContextManager[None]:
+    """Inside, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread.
+
+    So a command that is killed politely, or whose terminal is closed, takes
+    the Ctrl-C path: for a run, fins neutral, log flushed and closed, summary.
+    """
+    return _handlers(TERMINATING, _interrupt)
+
+
+def uninterrupted() -> contextlib.AbstractContextManager[None]:
+    """Inside, Ctrl-C, SIGTERM and SIGHUP are ignored: for closing a log, which must finish."""
+    return _handlers((signal.SIGINT, *TERMINATING), signal.SIG_IGN)

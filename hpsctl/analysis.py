@@ -10,8 +10,9 @@ Everything between a sample and the fin acting is lumped into one delay,
 half a servo refresh (the servos take a new pulse every 20 ms) and the link's
 latency both ways. The deadband is left out: this is the loop once it acts.
 
-Loops are broken at the fin: the inner loop L_in = C(s) G_rate(s) e^-sT with
-C the rate PID (derivative filtered), the outer loop L_out = Ka T_in(s) / s.
+Loops are broken at the fin: the inner loop L_in = C(s) F(s) G_rate(s) e^-sT
+with C the rate PID (derivative filtered) and F the low-pass on the measured
+rate, the outer loop L_out = Ka T_in(s) / s.
 The thesis PID is one loop, L = (Kp + Ki/s + Kd s) P(s) e^-sT.
 """
 
@@ -111,13 +112,14 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     tf_d = 1.0 / (2 * math.pi * i.d_cutoff_hz)
     c_pi = scale * (i.kp + i.ki / s)
     c_d = scale * i.kd * s / (tf_d * s + 1)
+    rate_filter = 1 / (s / (2 * math.pi * i.rate_cutoff_hz) + 1) if i.rate_cutoff_hz > 0 else 1
     rate_plant = plant * s
-    inner = (c_pi + c_d) * rate_plant * delay
+    inner = (c_pi + c_d) * rate_filter * rate_plant * delay
     # setpoint enters through P and I only: the derivative acts on the measurement
     t_in = ct.minreal(c_pi * rate_plant * delay / (1 + inner), verbose=False)
     outer = ct.minreal(c.outer.kp_per_s * t_in / s, verbose=False)
     closed = ct.minreal(ct.feedback(outer, 1), verbose=False)
-    controller = c_pi * c.outer.kp_per_s + (c_pi + c_d) * s
+    controller = c_pi * c.outer.kp_per_s + (c_pi + c_d) * rate_filter * s
     torque = ct.minreal(ct.feedback(plant_m, controller * m.fin_gain * delay), verbose=False)
     return Loops(m, inner, outer, closed, torque, scale)
 
@@ -228,7 +230,9 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
                   control=replace(config.control, controller="cascade"))
     m = roll_model(ref)
     k_int = m.fin_gain / m.inertia
-    theta = m.delay_s
+    cutoff = ref.control.inner.rate_cutoff_hz
+    # SIMC's half rule, simplified: a small lag (the rate filter's) adds to the delay
+    theta = m.delay_s + (1.0 / (2 * math.pi * cutoff) if cutoff > 0 else 0.0)
 
     def design(tau_c: float) -> Config:
         kp = 1.0 / (k_int * (tau_c + theta))

@@ -117,15 +117,15 @@ def _return(m: dict[str, Any]) -> str:
 
 def bench_table(result: dict[str, Any], name: str, marg: dict[str, Any]) -> Table:
     t = Table(title=f"{name} ({result['seeds']} seed(s), true roll)")
-    for col in ("controller", "roll rms", "max |roll|", "return", "outside band", "fin effort", "saturated",
-                "GM / PM"):
+    for col in ("controller", "roll rms", "max |roll|", "return", "outside band", "fin effort", "fin travel",
+                "saturated", "GM / PM"):
         t.add_column(col, justify="left" if col == "controller" else "right")
     for ctrl, m in result["scenarios"][name].items():
         g = marg.get(ctrl)
         gmpm = "-" if g is None else f"{_f(g['gain_margin_db'], '.0f')} dB / {_f(g['phase_margin_deg'], '.0f')} deg"
         t.add_row(ctrl, f"{_f(m['roll_rms_deg'])} deg", f"{_f(m['roll_max_abs_deg'])} deg", _return(m),
                   f"{_f(m['time_outside_deadband_s'])} s", f"{_f(m['fin_effort_deg_s'], '.0f')} deg s",
-                  f"{_f(m['saturated_s'])} s", gmpm)
+                  f"{_f(m['fin_travel_deg'], '.0f')} deg", f"{_f(m['saturated_s'])} s", gmpm)
     return t
 
 

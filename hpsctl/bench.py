@@ -25,7 +25,7 @@ from .simulate import simulate
 
 CONTROLLERS = ("none", "thesis", "px4-uuv-pd", "cascade")
 METRICS = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s",
-           "fin_effort_deg_s", "saturated_s")
+           "fin_effort_deg_s", "fin_travel_deg", "saturated_s")
 DEGRADED_LATENCY_MS = 100.0
 DEGRADED_LOSS = 0.10
 

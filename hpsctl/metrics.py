@@ -37,6 +37,8 @@ class RunMetrics:
         self._roll_max = 0.0
         self._outside_s = 0.0
         self._effort = 0.0
+        self._travel = 0.0
+        self._last_delta: float | None = None
         self._saturated_s = 0.0
         self._last_outside_t: float | None = None
         self._inside_at_end = True
@@ -78,6 +80,10 @@ class RunMetrics:
                     self._last_outside_t = t
             self._inside_at_end = not outside
         d = tick.delta_deg
+        if self._last_delta is not None:
+            step = d - self._last_delta
+            self._travel += step if step >= 0.0 else -step
+        self._last_delta = d
         d = d if d >= 0.0 else -d
         self._effort += d * dt
         if d >= self.delta_limit_deg - 1e-9:
@@ -113,6 +119,7 @@ class RunMetrics:
             "time_outside_deadband_s": round(self._outside_s, 6),
             "return_time_s": None if ret is None else round(ret, 6),
             "fin_effort_deg_s": self._effort,
+            "fin_travel_deg": self._travel,  # how far the fins were told to move in all: servo wear
             "saturated_s": round(self._saturated_s, 6),
             "loop_lateness_p99_ms": None if p99 is None else p99 * 1e3,
             "loop_compute_p50_ms": (percentile(self.compute_s, 50) or 0.0) * 1e3,

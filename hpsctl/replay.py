@@ -23,7 +23,7 @@ from .protocol import ImuSample
 from .station import Station, Tick, speed_from_event
 
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
-            "saturated_s")
+            "fin_travel_deg", "saturated_s")
 
 
 @dataclass

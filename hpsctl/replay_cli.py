@@ -126,8 +126,8 @@ def summary_table(s: dict[str, Any], config: Config) -> Table:
         return "-" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
 
     for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
-                "time_outside_deadband_s", "fin_effort_deg_s", "saturated_s", "lost_frames", "max_command_diff_deg",
-                "bad_rows"):
+                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_frames",
+                "max_command_diff_deg", "bad_rows"):
         row = [key, fmt(s.get(key))]
         if changes:
             c = changes.get(key)

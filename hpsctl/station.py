@@ -76,7 +76,7 @@ def build_controller(config: Config) -> Controller:
                          c.roll_setpoint_deg, c.reengage_ramp_dps)
     i = c.inner
     inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
-                    mixer.delta_limit_deg)
+                    mixer.delta_limit_deg, i.rate_cutoff_hz)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from hpsctl.config import load_config
@@ -83,6 +85,29 @@ def test_integrator_is_clamped() -> None:
     for _ in range(1000):
         p.update(setpoint_dps=1.0, rate_dps=0.0)
     assert p.integral_deg == 5.0
+
+
+def test_rate_filter_keeps_gyro_noise_off_the_fins_and_passes_a_steady_rate() -> None:
+    import random
+
+    rng = random.Random(1)
+    noise = [rng.gauss(0.0, 0.05) for _ in range(5000)]  # the simulated gyro's noise, deg/s
+
+    def jitter(**kw: float) -> float:
+        p = pid(kp=1.8, ki=0.0, kd=0.02, **kw)
+        out = [p.update(0.0, r)[0] for r in noise]
+        return sum(abs(b - a) for a, b in itertools.pairwise(out))
+
+    assert jitter(rate_cutoff_hz=20.0) < 0.5 * jitter()
+    p = pid(kp=2.0, ki=0.0, rate_cutoff_hz=20.0)
+    first = p.update(0.0, 10.0)[0]
+    assert -20.0 < first < -1.0  # a step is smoothed, not passed at once
+    for _ in range(100):  # 1 s: many filter time constants
+        delta, _ = p.update(0.0, 10.0)
+    assert delta == pytest.approx(-20.0, rel=1e-3)  # unity gain at DC
+    p = pid(kp=2.0, ki=1.0, rate_cutoff_hz=20.0)
+    p.reset(output_deg=3.0, rate_dps=10.0)  # bumpless re-engage: the filter starts at the rate
+    assert p.update(0.0, 10.0)[0] == pytest.approx(3.0, abs=0.01)
 
 
 def test_derivative_acts_on_measurement_not_setpoint() -> None:

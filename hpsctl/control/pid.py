@@ -5,6 +5,12 @@ from __future__ import annotations
 import math
 
 
+def _lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """The smoothing factor of a first-order low-pass at `cutoff_hz` sampled every `dt_s`."""
+    rc = 1.0 / (2.0 * math.pi * cutoff_hz)
+    return dt_s / (rc + dt_s)
+
+
 def _clamp(x: float, limit: float) -> float:
     return -limit if x < -limit else limit if x > limit else x
 
@@ -15,9 +21,15 @@ class RatePid:
     u = kp*e + I + ff*setpoint - kd*D, with e = setpoint - rate and D the
     low-passed derivative of the *measured* rate (no kick on setpoint steps).
 
+    With `rate_cutoff_hz` the measured rate is low-passed first (first
+    order), as PX4 filters the gyro (IMU_GYRO_CUTOFF): gyro noise is white
+    up to the Nyquist frequency, far above the loop's crossover, and would
+    otherwise reach the fins through kp as jitter.
+
     Units: kp [deg fin per deg/s], ki [deg fin per deg of integrated rate
     error, i.e. per deg], kd [deg fin per deg/s^2], ff [deg fin per deg/s],
-    i_limit_deg and output_limit_deg [deg fin], d_cutoff_hz [Hz], dt_s [s].
+    i_limit_deg and output_limit_deg [deg fin], d_cutoff_hz and
+    rate_cutoff_hz [Hz; 0: no rate filter], dt_s [s].
 
     The I and D terms use the nominal loop period `dt_s`, not the measured
     one, so a late tick does not spike the derivative. Anti-windup is an
@@ -26,14 +38,14 @@ class RatePid:
     """
 
     def __init__(self, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
-                 d_cutoff_hz: float, dt_s: float, output_limit_deg: float) -> None:
+                 d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0) -> None:
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
         self.i_limit_deg = i_limit_deg
         self.output_limit_deg = output_limit_deg
         self.dt_s = dt_s
-        rc = 1.0 / (2.0 * math.pi * d_cutoff_hz)
-        self._d_alpha = dt_s / (rc + dt_s)
+        self._d_alpha = _lowpass_alpha(d_cutoff_hz, dt_s)
+        self._rate_alpha = _lowpass_alpha(rate_cutoff_hz, dt_s) if rate_cutoff_hz > 0.0 else 1.0
         self.reset()
 
     def scale_gains(self, factor: float) -> None:
@@ -48,6 +60,7 @@ class RatePid:
         Without integral action (ki = 0) there is no state to seed: the
         integrator stays at zero, or it would hold that output for ever.
         """
+        self._rate_filtered = rate_dps
         self._prev_rate = rate_dps
         self._d_filtered = 0.0
         if self.ki == 0.0:
@@ -64,6 +77,8 @@ class RatePid:
         With `integrate` false the integrator holds its value (the cascade
         does this inside the deadband).
         """
+        self._rate_filtered += self._rate_alpha * (rate_dps - self._rate_filtered)
+        rate_dps = self._rate_filtered
         error = setpoint_dps - rate_dps
         accel = (rate_dps - self._prev_rate) / self.dt_s
         self._prev_rate = rate_dps

@@ -99,7 +99,7 @@ class InnerLoopConfig:
     ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
     i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
     d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
-    rate_cutoff_hz: float = num(20.0, 0.0, 1000.0, "Hz", "low-pass on the measured rate, as PX4's "
+    rate_cutoff_hz: float = num(30.0, 0.0, 1000.0, "Hz", "low-pass on the measured rate, as PX4's "
                                 "IMU_GYRO_CUTOFF: keeps gyro noise off the fins (0: none)")
 
 

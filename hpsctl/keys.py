@@ -36,8 +36,11 @@ class KeyReader:
             return self
         if not os.isatty(fd):
             return self
-        import termios
-        import tty
+        try:
+            import termios
+            import tty
+        except ImportError:  # not a POSIX terminal (Windows): no keys, the run goes on
+            return self
 
         try:
             foreground = os.tcgetpgrp(fd) == os.getpgrp()

@@ -5,10 +5,12 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import FrameType
+from typing import Union
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
+Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
@@ -16,11 +18,11 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 @contextlib.contextmanager
-def _handlers(signals: tuple[signal.Signals, ...], handler: object) -> Iterator[None]:
+def _handlers(signals: tuple[signal.Signals, ...], handler: Handler) -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield  # signal handlers can only be set from the main thread
         return
-    old = {s: signal.signal(s, handler) for s in signals}  # type: ignore[arg-type]
+    old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import socket
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
+
+from machine import describe  # benchmarks/machine.py: run these as scripts
 
 from hpsctl import protocol as p
 from hpsctl.clock import WallClock
@@ -114,8 +115,7 @@ def main() -> None:
     ap.add_argument("--mb", type=float, default=4.0)
     ap.add_argument("--seconds", type=float, default=8.0)
     args = ap.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
-          f"{platform.python_version()}, {platform.system()} {platform.release()}")
+    print(describe())
     size = int(args.mb * 1e6)
     ours, n_ours = our_stream(size)
     theirs, n_theirs = mavlink_stream(size)

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
-import platform
 import resource
 import statistics
 import sys
 import threading
 import time
 
+from machine import describe  # benchmarks/machine.py: run these as scripts
 from rich.console import Console
 
 from hpsctl.clock import WallClock
@@ -74,8 +73,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     args = ap.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
-          f"{platform.python_version()}, {platform.system()} {platform.release()}")
+    print(describe())
     print("(the simulated board's own thread runs beside the loop, as in `hpsctl run`)")
     for rate in (100.0, 1000.0):
         results = {}

@@ -11,9 +11,10 @@ of time so that only the station is timed. Prints median, p90 and p99 in us.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
+
+from machine import describe  # benchmarks/machine.py: run these as scripts
 
 from hpsctl import protocol as p
 from hpsctl.config import load_config
@@ -52,8 +53,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=60_000)
     args = ap.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
-          f"{platform.python_version()}, {platform.system()} {platform.release()}")
+    print(describe())
     for controller in ("cascade", "thesis"):
         us = sorted(measure(args.ticks, controller))
         q = statistics.quantiles(us, n=100)

@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 
 from . import __version__
-from .config import Config, load_config
+from .config import load_config
 from .errors import HpsctlError
 from .log import free_path
 from .signals import interrupt_on_termination
@@ -221,18 +221,16 @@ def _print_json(obj: object) -> None:
     print(json.dumps(_finite(obj), sort_keys=True, allow_nan=False))
 
 
-def _lean_allowances(text: str, cfg: Config) -> list[float]:
-    c = cfg.control
-    most = c.deadband_deg - c.deadband_release_deg
+def _numbers(option: str, text: str, example: str, lo: float, hi: float, each: str) -> list[float]:
+    """A comma-separated list of numbers, each from lo to hi, or one clear error."""
     try:
         values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
         values = []
     if not values:
-        raise HpsctlError(f"--tradeoff {text!r}: expected numbers separated by commas, e.g. 0,0.5,1,1.5")
-    if not all(0.0 <= a <= most for a in values):
-        raise HpsctlError(f"--tradeoff {text!r}: each lean allowance must be 0 to {most:g} deg "
-                          "(control.deadband_deg less control.deadband_release_deg)")
+        raise HpsctlError(f"{option} {text!r}: expected numbers separated by commas, e.g. {example}")
+    if not all(lo <= v <= hi for v in values):
+        raise HpsctlError(f"{option} {text!r}: each {each}")
     return values
 
 
@@ -259,15 +257,12 @@ def bench_control(
     from .analyze_cli import run_bench_control
 
     cfg = load_config(config, list(set_ or []))
-    speed_list = None
-    if speeds:
-        try:
-            speed_list = [float(x) for x in speeds.split(",") if x.strip()]
-        except ValueError:
-            raise HpsctlError(f"--speeds {speeds!r}: expected numbers separated by commas, e.g. 0.3,0.5,1,2") from None
-        if not speed_list or not all(0.05 <= v <= 10.0 for v in speed_list):
-            raise HpsctlError(f"--speeds {speeds!r}: each speed must be 0.05 to 10 m/s")
-    allowances = _lean_allowances(tradeoff, cfg) if tradeoff else None
+    speed_list = _numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s") \
+        if speeds else None
+    most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
+    allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
+                          f"lean allowance must be 0 to {most:g} deg "
+                          "(control.deadband_deg less control.deadband_release_deg)") if tradeoff else None
     if plot is not None and not allowances:
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     if plot is not None:

@@ -14,6 +14,7 @@ import select
 import socket
 import termios
 import tty
+from collections.abc import Callable
 
 from . import protocol as p
 from .clock import WallClock
@@ -24,6 +25,16 @@ from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 
 STEP_S = 0.001
+
+
+def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard) -> None:
+    """Step the board every STEP_S, and `receive` whenever `source` has input, until Ctrl-C or kill."""
+    clock = WallClock(spin_s=0.0)
+    with contextlib.suppress(KeyboardInterrupt):  # hpsctl's main turns kill into one
+        while True:
+            if select.select([source], [], [], STEP_S)[0]:
+                receive(clock)
+            board.advance_to(clock.now())
 
 
 def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> SimBoard:
@@ -48,22 +59,20 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str) -> None
             dropped += 1  # nobody is reading: USB CDC drops too
     board.attach(write)
     rx = p.Packetizer()
-    clock = WallClock(spin_s=0.0)
+
+    def receive(clock: WallClock) -> None:
+        try:
+            data = os.read(master, 4096)
+        except OSError as e:
+            if e.errno != errno.EIO:  # EIO: no host has the port open
+                raise
+            data = b""
+        arrived = clock.now()  # the board reads it now, not at its last step
+        for frame in rx.feed(data):
+            board.deliver(frame, arrived)
+
     try:
-        with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C, or kill (hpsctl's main makes it one)
-            while True:
-                ready, _, _ = select.select([master], [], [], STEP_S)
-                if ready:
-                    try:
-                        data = os.read(master, 4096)
-                    except OSError as e:
-                        if e.errno != errno.EIO:  # EIO: no host has the port open
-                            raise
-                        data = b""
-                    arrived = clock.now()  # the board reads it now, not at its last step
-                    for frame in rx.feed(data):
-                        board.deliver(frame, arrived)
-                board.advance_to(clock.now())
+        _serve(master, receive, board)
     finally:
         record.unlink(missing_ok=True)
         os.close(master)
@@ -93,19 +102,17 @@ def serve_udp(cfg: Config, scenario: str, seed: int, address: str) -> None:
             with contextlib.suppress(OSError):
                 sock.sendto(frame, peer)
     board.attach(send)
-    clock = WallClock(spin_s=0.0)
+
+    def receive(clock: WallClock) -> None:
+        while True:
+            try:
+                data, peer = sock.recvfrom(2048)
+            except (BlockingIOError, ConnectionRefusedError):
+                return
+            board.deliver(data, clock.now(), peer)
+
     try:
-        with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C, or kill (hpsctl's main makes it one)
-            while True:
-                ready, _, _ = select.select([sock], [], [], STEP_S)
-                if ready:
-                    while True:
-                        try:
-                            data, peer = sock.recvfrom(2048)
-                        except (BlockingIOError, ConnectionRefusedError):
-                            break
-                        board.deliver(data, clock.now(), peer)
-                board.advance_to(clock.now())
+        _serve(sock, receive, board)
     finally:
         sock.close()
 

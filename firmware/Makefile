@@ -1,5 +1,5 @@
 # Host builds of the firmware's portable core, and a size check for the M0+.
-#   make test           unit tests against tests/vectors/protocol_v1.json
+#   make test           unit tests against tests/vectors/protocol_v2.json
 #   make virtual-board  the sketch's main loop on a PC, Serial on a pty
 #   make target-check   the core built for the SAMD21 (Cortex-M0+), with sizes
 CXX ?= g++
@@ -13,7 +13,7 @@ HOST_FLAGS := -std=c++11 -O1 -g $(WARN) -fsanitize=address,undefined -fno-omit-f
 TEST_FLAGS := -std=c++17 -O1 -g -Wall -Wextra -Werror -fsanitize=address,undefined -fno-omit-frame-pointer
 ARM_FLAGS := -mcpu=cortex-m0plus -mthumb -Os -fno-exceptions -fno-rtti -std=gnu++11 \
 	-ffunction-sections -fdata-sections $(WARN)
-VECTORS := ../tests/vectors/protocol_v1.json
+VECTORS := ../tests/vectors/protocol_v2.json
 
 .PHONY: test virtual-board target-check clean
 

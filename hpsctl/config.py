@@ -152,7 +152,7 @@ class SensorSimConfig:
     gyro_bias_dps: tuple[float, float, float] = vec((0.3, -0.2, 0.1), "deg/s", "board frame")
     accel_offset_mg: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "mg", "board frame")
     accel_scale: tuple[float, float, float] = vec((1.0, 1.0, 1.0), "", "board frame", 0.5, 1.5)
-    whoami: int = field(default=0x69, metadata={"options": (0x69, 0x6C)})
+    whoami: int = field(default=0x69, metadata={"options": (0x69, 0x6A, 0x6C)})
 
 
 @dataclass(frozen=True)

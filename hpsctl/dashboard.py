@@ -18,7 +18,7 @@ BAR_WIDTH = 45
 BAR_RANGE_DEG = 30.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class View:
     """Everything the dashboard shows, gathered in the main thread."""
 
@@ -37,6 +37,9 @@ class View:
     speed_m_s: float
     gain_scale: float
     speed_keys: bool  # + and - change the speed
+    board_refused: int = 0  # host frames the board refused, from its STATUS
+    refusal: str = ""  # why it last refused one
+    unauthenticated: int = 0  # board frames ignored here for a bad or missing tag
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -70,7 +73,7 @@ def render(v: View) -> Panel:
     table.add_column(justify="right", style="cyan")
     table.add_column()
     roll = t.roll_deg if t else math.nan
-    state = t.state if t else "starting"
+    state = t.state.value if t else "starting"
     flags = []
     if state in ("stale", "waiting"):
         flags.append("[bold yellow]STALE[/]")
@@ -80,6 +83,8 @@ def render(v: View) -> Panel:
         flags.append("[bold magenta]PILOT OVERRIDE[/]")
     if t and t.state == "saturated":
         flags.append("[bold red]SATURATED[/]")
+    if v.board_refused:
+        flags.append(f"[bold red]BOARD REFUSES COMMANDS ({v.refusal})[/]")
     table.add_row("roll", f"{_f(roll, '+6.2f', ' deg')}", "state", state)
     table.add_row("roll rate", _f(t.rate_dps if t else None, "+6.2f", " deg/s"),
                   "rate setpoint", _f(t.rate_setpoint_dps if t else None, "+6.2f", " deg/s"))
@@ -91,7 +96,7 @@ def render(v: View) -> Panel:
     table.add_row("loop lateness p99", _f(v.lateness_p99_ms, ".3f", " ms"),
                   "link", f"{v.link_name} ({v.link_state})")
     table.add_row("frames/s", f"{h.frames_per_s(v.now_s):.0f}",
-                  "loss", f"{h.loss_pct:.2f} % ({h.lost} lost)")
+                  "loss", f"{h.loss_pct:.2f} % ({h.lost_samples} samples lost)")
     table.add_row("crc errors", str(h.crc_errors), "rtt p50/p99",
                   f"{_f(percentile(h.rtt_ms, 50), '.1f')}/{_f(percentile(h.rtt_ms, 99), '.1f')} ms")
     since = None if h.last_frame_s is None else v.now_s - h.last_frame_s
@@ -99,6 +104,8 @@ def render(v: View) -> Panel:
     table.add_row("last frame", _f(since, ".2f", " s ago"), "reconnects",
                   f"{h.reconnects} (outages: {outages})")
     table.add_row("duplicates", str(h.sequence.duplicates), "reordered", str(h.sequence.reordered))
+    table.add_row("refused by board", f"{v.board_refused}" + (f" (last: {v.refusal})" if v.board_refused else ""),
+                  "unauthenticated", str(v.unauthenticated))
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
@@ -111,8 +118,10 @@ def status_line(v: View) -> str:
     h = v.health
     if t is None or t.state == "waiting":
         return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
-    flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else ""))
+    flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
+                     f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else ""))
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
-            f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state}{flags} speed={v.speed_m_s:.2f}m/s "
+            f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
+            f"speed={v.speed_m_s:.2f}m/s "
             f"link={v.link_state} {h.frames_per_s(v.now_s):.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from .imu import G0_M_S2, Vec3
 
 _MAX_DT_S = 0.1
+SEED_SAMPLES = 8  # control waits this many samples after a (re)start: rate, derivative and bias settle
+_SEED_G = (0.5, 1.5)  # the first sample must look like gravity: not taken mid-shake
 _INV_G = 1.0 / G0_M_S2
 _TWO_PI = 2.0 * math.pi
 
@@ -58,14 +60,24 @@ class RollEstimator:
         self.rate_rad_s = 0.0
         self.bias_rad_s = 0.0
         self.initialised = False
+        self.samples = 0
         self._t_s = 0.0
         self._w: Vec3 = (0.0, 0.0, 0.0)
         self._wdot: Vec3 = (0.0, 0.0, 0.0)
+
+    @property
+    def seeded(self) -> bool:
+        """Initialised, and settled enough for control to act on it."""
+        return self.samples >= SEED_SAMPLES
 
     def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
         """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
         if not self.initialised:
             fx, fy, fz = f
+            g = math.sqrt(fx * fx + fy * fy + fz * fz) * _INV_G
+            if not _SEED_G[0] <= g <= _SEED_G[1]:
+                return  # seed from a sample that shows gravity, not a knock
+            self.samples = 1
             self.roll_rad, self.pitch_rad = math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
             self._t_s, self._w, self.initialised = t_s, w, True
             self.rate_rad_s = w[0]
@@ -74,6 +86,7 @@ class RollEstimator:
         if dt <= 0.0:
             return
         self._t_s = t_s
+        self.samples += 1
         if dt > _MAX_DT_S:
             dt = _MAX_DT_S
 

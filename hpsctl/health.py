@@ -84,6 +84,9 @@ class LinkHealth:
     samples: int = 0
     crc_errors: int = 0
     malformed: int = 0
+    unauthenticated: int = 0  # board frames whose tag did not verify (or was missing): ignored
+    implausible_time: int = 0  # samples whose board time went far back or ran ahead of the host's
+    board_sessions: int = 0  # boots of the board seen in this run
     resyncs: int = 0
     reconnects: int = 0
     outages_s: list[float] = field(default_factory=list)
@@ -107,7 +110,7 @@ class LinkHealth:
         return float(len(recent))
 
     @property
-    def lost(self) -> int:
+    def lost_samples(self) -> int:
         return self.sequence.lost
 
     @property
@@ -121,10 +124,13 @@ class LinkHealth:
         return {
             "frames": self.frames,
             "frames_per_s": self.frames_per_s(now_s),
-            "lost_frames": self.sequence.lost,
+            "lost_samples": self.sequence.lost,
             "loss_pct": round(self.loss_pct, 3),
             "crc_errors": self.crc_errors,
             "malformed_frames": self.malformed,
+            "unauthenticated_frames": self.unauthenticated,
+            "implausible_time_samples": self.implausible_time,
+            "board_sessions": self.board_sessions,
             "resyncs": self.resyncs,
             "duplicates": self.sequence.duplicates,
             "reordered": self.sequence.reordered,

@@ -15,7 +15,7 @@ from .errors import HpsctlError
 G0_M_S2 = 9.80665
 DEG = math.pi / 180.0
 
-WHOAMI_CHIPS = {0x69: "LSM6DS3", 0x6C: "LSM6DSOX"}
+WHOAMI_CHIPS = {0x69: "LSM6DS3", 0x6A: "LSM6DS3TR-C", 0x6C: "LSM6DSOX"}  # 0x6A: register-compatible
 
 # CTRL1_XL FS_XL[1:0] -> full scale in g (00=2, 01=16, 10=4, 11=8).
 ACCEL_FS_G = {0: 2, 1: 16, 2: 4, 3: 8}
@@ -62,8 +62,9 @@ class SensorSettings:
     @classmethod
     def from_codes(cls, whoami: int, accel_code: int, gyro_code: int, odr: int) -> SensorSettings:
         if whoami not in WHOAMI_CHIPS:
-            raise HpsctlError(f"board reports IMU WHO_AM_I {whoami:#04x}; hpsctl knows "
-                              "0x69 (LSM6DS3) and 0x6C (LSM6DSOX): check the board or firmware")
+            found = "no IMU answered" if whoami == 0 else f"IMU WHO_AM_I {whoami:#04x}"
+            raise HpsctlError(f"board reports {found}; hpsctl knows 0x69 (LSM6DS3), 0x6A (LSM6DS3TR-C) and "
+                              "0x6C (LSM6DSOX): check the board or firmware")
         if accel_code not in ACCEL_FS_G or gyro_code not in GYRO_FS_DPS or odr not in ODR_HZ:
             raise HpsctlError(f"board reports unknown IMU settings (accel FS code {accel_code}, "
                               f"gyro FS code {gyro_code}, ODR code {odr}): update hpsctl or the firmware")

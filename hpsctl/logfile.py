@@ -22,6 +22,7 @@ import csv
 import itertools
 import json
 import re
+import struct
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from . import protocol as p
 from .errors import HpsctlError
 from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, odr_code
 from .log import COLUMNS, FORMAT_TAG, META_PREFIX
+from .session import HelloVerdict
 
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
 _MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
@@ -129,8 +131,29 @@ def _ends_with_newline(path: Path) -> bool:
 # replay's hot path (a one-hour log is 730 000 rows):
 #   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
 #   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
-#   ("hello" | "status", t_s, frame)      ("event", t_s, text)
+#   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
 Row = tuple[Any, ...]
+
+_V1_HELLO = struct.Struct("<BB3BBBBBIHBBI")  # protocol v1 (hps_link 0.1): 23 bytes, no counter or challenge
+
+
+def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple[p.Hello, HelloVerdict]:
+    """A logged HELLO and what the live station made of it; v1 logs recorded every HELLO without a verdict."""
+    if len(raw) == _V1_HELLO.size + 2 and raw[:1] == b"\x01" and raw[1:2] == b"\x01":
+        if p.crc16(raw[:-2]) != struct.unpack_from("<H", raw, len(raw) - 2)[0]:
+            raise p.FrameError("crc", "v1 HELLO")
+        (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags,
+         nonce) = _V1_HELLO.unpack_from(raw)
+        hello = p.Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
+                        gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
+                        max_samples_per_frame=batch, flags=flags & 0x0F, transport=(flags >> 4) & 0x03,
+                        session_nonce=nonce)
+        new = previous is None or previous.session_nonce != nonce
+        return hello, HelloVerdict.NEW_BOARD_OPEN if new else HelloVerdict.SAME
+    frame = p.decode(raw)
+    if not isinstance(frame, p.Hello):
+        raise ValueError("a hello row that holds another frame")
+    return frame, HelloVerdict(verdict_text)
 
 
 def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
@@ -169,6 +192,7 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
         state_i = ix.get("state", -1)
         truth_i = ix.get("true_roll_deg", -1)
         detail_i = ix.get("detail", len(COLUMNS) - 1)
+        previous: p.Hello | None = None
         pending: Row | None = None  # held back one row: the last one may be cut off
         pending_line = 0
         rows_read = 0
@@ -197,14 +221,19 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
                     rec = ("cmd", t, float(row[port_i]), float(row[stbd_i]),
                            float(roll_text) if roll_text else None, float(rate_text) if rate_text else None,
                            float(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
-                elif kind in ("hello", "status"):
-                    rec = (kind, t, p.decode(bytes.fromhex(row[detail_i])))
+                elif kind == "hello":
+                    hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
+                                                previous)
+                    previous = hello
+                    rec = ("hello", t, hello, verdict)
+                elif kind == "status":
+                    rec = ("status", t, p.decode(bytes.fromhex(row[detail_i])))
                 elif kind == "event":
                     rec = ("event", t, row[detail_i])
                 else:
                     info.bad(line_no, f"unknown row kind {kind!r}")
                     continue
-            except (ValueError, p.FrameError) as e:
+            except (ValueError, p.FrameError, struct.error) as e:
                 info.bad(line_no, f"unreadable value ({e})")
                 continue
             if pending is not None:
@@ -296,7 +325,7 @@ def to_record(row: Row) -> Record:
     if kind == "cmd":
         return Record("cmd", row[1], None, None, row[2], row[3], row[4], row[5], row[6], row[7], row[8])
     if kind in ("hello", "status"):
-        return Record(kind, row[1], frame=row[2])
+        return Record(kind, row[1], frame=row[2], state=row[3].value if kind == "hello" else "")
     return Record("event", row[1], text=row[2])
 
 
@@ -353,7 +382,10 @@ def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Ro
         if rescale_gyro else "gyro rates used as captured (--no-gyro-rescale)")
     info.meta.setdefault("serial_monitor", {"samples": len(rows), "rate_hz": rate,
                                             "gyro_rescale": scale})
-    yield ("hello", 0.0, p.Hello(p.PROTOCOL_VERSION, (0, 0, 0), 0x69, 0, 0, odr_code(odr), 0, 0, 1, 0, 0, 0))
+    yield ("hello", 0.0, p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=(0, 0, 0), whoami=0x69,
+                                 accel_fs_code=0, gyro_fs_code=0, odr_code=odr_code(odr), board_uid=0,
+                                 failsafe_ms=0, max_samples_per_frame=1, flags=0, transport=0, session_nonce=0),
+           HelloVerdict.NEW_BOARD_OPEN)
 
     def count(x: float, lsb: float) -> int:
         return max(-32768, min(32767, round(x / lsb)))

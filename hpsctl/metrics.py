@@ -64,7 +64,8 @@ class RunMetrics:
             self.lateness_s.append(lateness_s)
             self.compute_s.append(compute_s)
         states = self.states
-        states[tick.state] = states.get(tick.state, 0) + 1
+        state = tick.state.value
+        states[state] = states.get(state, 0) + 1
         roll = true_roll_deg if self.score_truth and true_roll_deg is not None else tick.roll_deg
         if roll == roll:  # not NaN
             self._roll_sum += roll

@@ -1,12 +1,14 @@
-"""Wire protocol v1: frames <-> bytes.
+"""Wire protocol v2: frames <-> bytes.
 
 `docs/protocol.md` is the authority; this module and the firmware's
-`hps_protocol.cpp` implement it and share `tests/vectors/protocol_v1.json`.
+`hps_protocol.cpp` implement it and share `tests/vectors/protocol_v2.json`.
 
-A frame is ``type:u8 | payload | crc:u16le`` where the CRC is
+A frame is ``type:u8 | payload | [auth] | crc:u16le`` where the CRC is
 CRC-16/CCITT-FALSE over every byte before it. Byte streams carry frames
 COBS-encoded and ended by 0x00; datagrams and BLE notifications carry one
-bare frame each.
+bare frame each. With a link key every frame, in both directions, carries
+an 8-byte HMAC tag bound to the board's session nonce; this module encodes,
+decodes and checks tags, and `hpsctl.session` decides what to trust.
 """
 
 from __future__ import annotations
@@ -16,19 +18,21 @@ import hashlib
 import hmac
 import struct
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import Union
+from enum import IntEnum, IntFlag
+from typing import NamedTuple, Union
 
 from cobs import cobs
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_FRAME_BYTES = 244  # an ATT_MTU of 247 minus the 3-byte notification header
 MAX_SAMPLES_PER_FRAME = 16
 AUTH_TAG_BYTES = 8
 CDEG_LIMIT = 9000  # commands beyond +-90.00 deg are malformed, not merely large
+COUNTER_MAX = 0xFFFFFFFF
 
 IMU_FIRST_BYTES = 20  # type, seq, t_us, 12 raw bytes, crc
 IMU_NEXT_BYTES = 14  # dt_us, 12 raw bytes
+BLE_DEFAULT_PAYLOAD = 20  # ATT_MTU 23 - 3
 
 
 class FrameType(IntEnum):
@@ -39,9 +43,11 @@ class FrameType(IntEnum):
     OPEN = 0x11
 
 
-class HelloFlag(IntEnum):
+class HelloFlag(IntFlag):
     AUTH_REQUIRED = 0x01
     OVERRIDE_INPUT = 0x02
+    KEY_ERROR = 0x04  # the board's key is malformed: it refuses every command
+    BUSY = 0x08  # this OPEN was refused: another host holds the session
 
 
 class Transport(IntEnum):
@@ -50,7 +56,7 @@ class Transport(IntEnum):
     BLE = 2
 
 
-class StatusFlag(IntEnum):
+class StatusFlag(IntFlag):
     FAILSAFE = 0x01
     OVERRIDE = 0x02
     IMU_FAULT = 0x04
@@ -58,15 +64,40 @@ class StatusFlag(IntEnum):
     COMMANDED = 0x10
 
 
-class CommandFlag(IntEnum):
-    NEUTRAL = 0x01  # host asks for neutral fins (e.g. its data went stale)
-    AUTH = 0x80  # counter and tag follow the payload
+class Refusal(IntEnum):
+    """Why the board last refused a host frame: STATUS flags bits 5-7."""
+
+    NONE = 0
+    CRC = 1
+    MALFORMED = 2
+    VERSION = 3
+    AUTH = 4
+    STALE = 5
+    RANGE = 6
+    NO_SESSION = 7
+
+
+class CommandFlag(IntFlag):
+    NEUTRAL = 0x01  # host asks for neutral fins (its data is stale, or open loop)
+    CLOSE = 0x02  # host is leaving: fins neutral, session ends, STATUS at once
+    AUTH = 0x80  # a tag follows the values
+
+
+class ResetCause(IntFlag):
+    """SAMD21 PM.RCAUSE, as HELLO reports it."""
+
+    POWER_ON = 0x01
+    BROWN_OUT_1V2 = 0x02
+    BROWN_OUT_3V3 = 0x04
+    RESET_PIN = 0x10
+    WATCHDOG = 0x20
+    SOFTWARE = 0x40
 
 
 class FrameError(ValueError):
     """A frame that fails validation. `kind` is one of KINDS."""
 
-    KINDS = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "bad_value")
+    KINDS = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "version")
 
     def __init__(self, kind: str, detail: str) -> None:
         assert kind in self.KINDS
@@ -74,7 +105,7 @@ class FrameError(ValueError):
         self.kind = kind
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Hello:
     protocol_version: int
     firmware_version: tuple[int, int, int]
@@ -85,17 +116,21 @@ class Hello:
     board_uid: int
     failsafe_ms: int
     max_samples_per_frame: int
-    flags: int
+    flags: int  # HelloFlag bits (the transport is its own field)
     transport: int
     session_nonce: int
+    reset_cause: int = 0
+    last_counter: int = 0  # the highest host counter the board accepted this boot
+    challenge: int = 0  # of the OPEN this HELLO answers
+    tag: bytes | None = None
 
 
-# Records built once per sample are slotted but not frozen: a frozen dataclass
-# costs about three times as much to construct, on the loop's hot path.
-# Treat them as immutable all the same.
-@dataclass(slots=True)
-class ImuSample:
-    """One raw LSM6DS3 reading: board counts, board time in wrapping u32 us."""
+class ImuSample(NamedTuple):
+    """One raw LSM6DS3 reading: board counts, board time in wrapping u32 us.
+
+    A NamedTuple: built once per sample on the loop's hot path, where a
+    dataclass costs several times as much to construct.
+    """
 
     seq: int
     t_us: int
@@ -107,22 +142,23 @@ class ImuSample:
     az: int
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class ImuFrame:
     samples: tuple[ImuSample, ...]
+    tag: bytes | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Status:
     flags: int
     t_us: int
-    last_command_seq: int
+    last_command: int  # low 16 bits of the counter of the last applied COMMAND
     port_cdeg: int
     starboard_cdeg: int
     crc_errors: int
     commands_rejected: int
-    command_age_us: int  # since last_command_seq was applied; 10 us steps, saturates
-
+    command_age_us: int  # since last_command was applied; 10 us steps, saturates
+    tag: bytes | None = None
 
     @property
     def failsafe(self) -> bool:
@@ -132,45 +168,47 @@ class Status:
     def override(self) -> bool:
         return bool(self.flags & StatusFlag.OVERRIDE)
 
-
-@dataclass(frozen=True, slots=True)
-class Auth:
-    counter: int
-    tag: bytes
+    @property
+    def refusal(self) -> Refusal:
+        return Refusal((self.flags >> 5) & 0x07)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Command:
-    seq: int
+    counter: int
     port_cdeg: int
     starboard_cdeg: int
     flags: int = 0
-    auth: Auth | None = None
+    tag: bytes | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Open:
-    flags: int = 0
+    challenge: int
     max_frame_bytes: int = 0  # the largest frame the host takes in one packet; 0 = the medium's default
-    auth: Auth | None = None
+    flags: int = 0
+    protocol_version: int = PROTOCOL_VERSION
+    counter: int = 0  # only with AUTH
+    tag: bytes | None = None
 
 
 Frame = Union[Hello, ImuFrame, Status, Command, Open]
 
-_HELLO = struct.Struct("<8BIHBBI")
-_HELLO_BYTES = 1 + _HELLO.size + 2
+_HELLO = struct.Struct("<BB3BBBBBIHBBIBII")
+HELLO_BYTES = _HELLO.size + 2
 _IMU_HEAD = struct.Struct("<BBI6h")
 _IMU_NEXT = struct.Struct("<H6h")
 _STATUS = struct.Struct("<BBIHHhhHH")
+STATUS_BYTES = _STATUS.size + 2
 COMMAND_AGE_MAX_US = 0xFFFF * 10
-_STATUS_BYTES = _STATUS.size + 2
-_COMMAND = struct.Struct("<BHhhB")
-_COMMAND_BYTES = _COMMAND.size + 2
-_OPEN = struct.Struct("<BBB")
-_OPEN_BYTES = _OPEN.size + 2
-_AUTH = struct.Struct("<I")
-_AUTH_BYTES = _AUTH.size + AUTH_TAG_BYTES
+_COMMAND = struct.Struct("<BBIhh")
+COMMAND_BYTES = _COMMAND.size + 2
+_OPEN = struct.Struct("<BBBBI")
+OPEN_BYTES = _OPEN.size + 2
+_COUNTER = struct.Struct("<I")
 _CRC = struct.Struct("<H")
+_NONCE = struct.Struct("<I")
+MAX_IMU_BYTES = IMU_FIRST_BYTES + IMU_NEXT_BYTES * (MAX_SAMPLES_PER_FRAME - 1) + AUTH_TAG_BYTES
 
 
 def crc16(data: bytes) -> int:
@@ -178,35 +216,38 @@ def crc16(data: bytes) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
-def _seal(body: bytes) -> bytes:
-    return body + _CRC.pack(crc16(body))
+def seal(body: bytes) -> bytes:
+    """`body` with its CRC appended: a complete bare frame."""
+    return body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
 
 
 def auth_tag(key: bytes, session_nonce: int, signed: bytes) -> bytes:
     """HMAC-SHA256(key, nonce_le32 || signed)[:8]: `signed` is the frame up to the tag."""
-    mac = hmac.new(key, struct.pack("<I", session_nonce) + signed, hashlib.sha256)
+    mac = hmac.new(key, _NONCE.pack(session_nonce) + signed, hashlib.sha256)
     return mac.digest()[:AUTH_TAG_BYTES]
 
 
-def encode_hello(h: Hello) -> bytes:
-    body = bytes([FrameType.HELLO]) + _HELLO.pack(
-        h.protocol_version,
-        *h.firmware_version,
-        h.whoami,
-        h.accel_fs_code,
-        h.gyro_fs_code,
-        h.odr_code,
-        h.board_uid,
-        h.failsafe_ms,
-        h.max_samples_per_frame,
-        (h.flags & 0x0F) | ((h.transport & 0x03) << 4),
-        h.session_nonce,
-    )
-    return _seal(body)
+def _signed(body: bytes, key: bytes | None, nonce: int) -> bytes:
+    return seal(body if key is None else body + auth_tag(key, nonce, body))
 
 
-def encode_imu(samples: tuple[ImuSample, ...] | list[ImuSample]) -> bytes:
-    """Batch consecutive samples; each later sample is stored as a u16 time step."""
+def _tagged(body: bytes, tag: bytes | None) -> bytes:
+    return seal(body if tag is None else body + tag)
+
+
+def _hello_body(h: Hello) -> bytes:
+    return _HELLO.pack(FrameType.HELLO, h.protocol_version, *h.firmware_version, h.whoami,
+                       h.accel_fs_code, h.gyro_fs_code, h.odr_code, h.board_uid, h.failsafe_ms,
+                       h.max_samples_per_frame, (h.flags & 0x0F) | ((h.transport & 0x03) << 4),
+                       h.session_nonce, h.reset_cause, h.last_counter & COUNTER_MAX, h.challenge & COUNTER_MAX)
+
+
+def encode_hello(h: Hello, *, key: bytes | None = None) -> bytes:
+    """HELLO; with `key` it is signed with the nonce it carries."""
+    return _signed(_hello_body(h), key, h.session_nonce)
+
+
+def _imu_body(samples: tuple[ImuSample, ...] | list[ImuSample]) -> bytes:
     if not 1 <= len(samples) <= MAX_SAMPLES_PER_FRAME:
         raise ValueError(f"an IMU frame holds 1..{MAX_SAMPLES_PER_FRAME} samples")
     first = samples[0]
@@ -215,72 +256,74 @@ def encode_imu(samples: tuple[ImuSample, ...] | list[ImuSample]) -> bytes:
     prev = first
     for s in samples[1:]:
         dt = (s.t_us - prev.t_us) & 0xFFFFFFFF
-        if dt > 0xFFFF or s.seq != (prev.seq + 1) & 0xFF:
-            raise ValueError("batched samples must be consecutive and < 65.536 ms apart")
+        if dt > 0xFFFF:
+            raise ValueError("batched samples must be < 65.536 ms apart")
+        if s.seq != (prev.seq + 1) & 0xFF:
+            raise ValueError("batched samples must be consecutive")
         parts.append(_IMU_NEXT.pack(dt, s.gx, s.gy, s.gz, s.ax, s.ay, s.az))
         prev = s
-    return _seal(b"".join(parts))
+    return b"".join(parts)
 
 
-def encode_status(s: Status) -> bytes:
+def encode_imu(samples: tuple[ImuSample, ...] | list[ImuSample], *, key: bytes | None = None,
+               nonce: int = 0) -> bytes:
+    """Batch consecutive samples; each later sample is stored as a u16 time step."""
+    return _signed(_imu_body(samples), key, nonce)
+
+
+def _status_body(s: Status) -> bytes:
     age = min(s.command_age_us, COMMAND_AGE_MAX_US) // 10
-    return _seal(_STATUS.pack(FrameType.STATUS, s.flags, s.t_us & 0xFFFFFFFF,
-                              s.last_command_seq & 0xFFFF, age, s.port_cdeg, s.starboard_cdeg,
-                              s.crc_errors & 0xFFFF, s.commands_rejected & 0xFFFF))
+    return _STATUS.pack(FrameType.STATUS, s.flags, s.t_us & 0xFFFFFFFF, s.last_command & 0xFFFF, age,
+                        s.port_cdeg, s.starboard_cdeg, s.crc_errors & 0xFFFF, s.commands_rejected & 0xFFFF)
 
 
-def _with_auth(body: bytes, key: bytes | None, counter: int, nonce: int) -> bytes:
-    if key is None:
-        return _seal(body)
-    signed = body + _AUTH.pack(counter & 0xFFFFFFFF)
-    return _seal(signed + auth_tag(key, nonce, signed))
+def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0) -> bytes:
+    return _signed(_status_body(s), key, nonce)
 
 
-_AUTH_BIT = int(CommandFlag.AUTH)  # plain ints: IntEnum arithmetic is slow on the hot path
+_AUTH_BIT = int(CommandFlag.AUTH)  # plain ints: IntFlag arithmetic is slow on the hot path
 _COMMAND_TYPE = int(FrameType.COMMAND)
 
 
-def encode_command(seq: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0, *,
-                   key: bytes | None = None, counter: int = 0, nonce: int = 0) -> bytes:
-    """A COMMAND; with `key` it carries `counter` and an HMAC tag bound to `nonce`."""
+def encode_command(counter: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0, *,
+                   key: bytes | None = None, nonce: int = 0) -> bytes:
+    """A COMMAND; with `key` it carries an HMAC tag bound to `nonce`."""
     if key is None:
-        body = _COMMAND.pack(_COMMAND_TYPE, seq & 0xFFFF, port_cdeg, starboard_cdeg, flags & ~_AUTH_BIT)
-        return body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
-    body = _COMMAND.pack(_COMMAND_TYPE, seq & 0xFFFF, port_cdeg, starboard_cdeg, flags | _AUTH_BIT)
-    return _with_auth(body, key, counter, nonce)
+        return seal(_COMMAND.pack(_COMMAND_TYPE, flags & ~_AUTH_BIT, counter & COUNTER_MAX, port_cdeg,
+                                  starboard_cdeg))
+    body = _COMMAND.pack(_COMMAND_TYPE, flags | _AUTH_BIT, counter & COUNTER_MAX, port_cdeg, starboard_cdeg)
+    return seal(body + auth_tag(key, nonce, body))
 
 
-def encode_open(max_frame_bytes: int = 0, *, key: bytes | None = None, counter: int = 0,
+def encode_open(challenge: int, max_frame_bytes: int = 0, *, key: bytes | None = None, counter: int = 0,
                 nonce: int = 0) -> bytes:
     """OPEN; `max_frame_bytes` tells the board how large a packet the host takes (BLE: MTU - 3)."""
-    flags = CommandFlag.AUTH if key is not None else 0
-    return _with_auth(_OPEN.pack(FrameType.OPEN, flags, min(max_frame_bytes, MAX_FRAME_BYTES)), key,
-                      counter, nonce)
+    flags = _AUTH_BIT if key is not None else 0
+    body = _OPEN.pack(FrameType.OPEN, flags, PROTOCOL_VERSION, min(max_frame_bytes, MAX_FRAME_BYTES),
+                      challenge & COUNTER_MAX)
+    if key is None:
+        return seal(body)
+    body += _COUNTER.pack(counter & COUNTER_MAX)
+    return seal(body + auth_tag(key, nonce, body))
 
 
 def encode(frame: Frame) -> bytes:
     """Encode any frame; authenticated frames keep the tag they carry."""
     if isinstance(frame, Hello):
-        return encode_hello(frame)
+        return _tagged(_hello_body(frame), frame.tag)
     if isinstance(frame, ImuFrame):
-        return encode_imu(frame.samples)
+        return _tagged(_imu_body(frame.samples), frame.tag)
     if isinstance(frame, Status):
-        return encode_status(frame)
+        return _tagged(_status_body(frame), frame.tag)
     if isinstance(frame, Command):
-        body = _COMMAND.pack(FrameType.COMMAND, frame.seq, frame.port_cdeg,
-                             frame.starboard_cdeg, frame.flags)
-    else:
-        body = _OPEN.pack(FrameType.OPEN, frame.flags, frame.max_frame_bytes)
-    if frame.auth is not None:
-        body += _AUTH.pack(frame.auth.counter) + frame.auth.tag
-    return _seal(body)
-
-
-def _auth_fields(data: bytes, at: int, flags: int) -> Auth | None:
-    if not flags & CommandFlag.AUTH:
-        return None
-    (counter,) = _AUTH.unpack_from(data, at)
-    return Auth(counter, bytes(data[at + 4:at + 4 + AUTH_TAG_BYTES]))
+        flags = (frame.flags | _AUTH_BIT) if frame.tag is not None else (frame.flags & ~_AUTH_BIT)
+        return _tagged(_COMMAND.pack(FrameType.COMMAND, flags, frame.counter, frame.port_cdeg,
+                                     frame.starboard_cdeg), frame.tag)
+    flags = (frame.flags | _AUTH_BIT) if frame.tag is not None else (frame.flags & ~_AUTH_BIT)
+    body = _OPEN.pack(FrameType.OPEN, flags, frame.protocol_version, frame.max_frame_bytes, frame.challenge)
+    if frame.tag is not None:
+        body += _COUNTER.pack(frame.counter)
+    return _tagged(body, frame.tag)
 
 
 def _expect(n: int, want: int, name: str) -> None:
@@ -290,8 +333,22 @@ def _expect(n: int, want: int, name: str) -> None:
         raise FrameError("oversize", f"{name} frame of {n} bytes, needs {want}")
 
 
+def _board_tag(data: bytes, plain: int, name: str) -> bytes | None:
+    """A board frame is `plain` bytes, or `plain` + a tag: the tag, None, or a FrameError."""
+    n = len(data)
+    if n == plain:
+        return None
+    if n == plain + AUTH_TAG_BYTES:
+        return bytes(data[n - 2 - AUTH_TAG_BYTES:n - 2])
+    if n < plain:
+        raise FrameError("truncated", f"{name} frame of {n} bytes, needs {plain}")
+    if n > plain + AUTH_TAG_BYTES:
+        raise FrameError("oversize", f"{name} frame of {n} bytes, needs {plain} or {plain + AUTH_TAG_BYTES}")
+    raise FrameError("bad_length", f"{name} frame of {n} bytes, needs {plain} or {plain + AUTH_TAG_BYTES}")
+
+
 def decode(data: bytes) -> Frame:
-    """Validate and decode one bare frame (no COBS). Raises FrameError."""
+    """Validate and decode one bare frame (no COBS), in the spec's order of checks. Raises FrameError."""
     n = len(data)
     if n > MAX_FRAME_BYTES:
         raise FrameError("oversize", f"{n} bytes, the limit is {MAX_FRAME_BYTES}")
@@ -304,27 +361,41 @@ def decode(data: bytes) -> Frame:
     if kind == FrameType.IMU:
         return _decode_imu(data)
     if kind == FrameType.STATUS:
-        _expect(n, _STATUS_BYTES, "STATUS")
-        _, flags, t_us, seq, age, port, stbd, crc_err, rejected = _STATUS.unpack_from(data)
-        return Status(flags, t_us, seq, port, stbd, crc_err, rejected, age * 10)
+        tag = _board_tag(data, STATUS_BYTES, "STATUS")
+        _, flags, t_us, last, age, port, stbd, crc_err, rejected = _STATUS.unpack_from(data)
+        return Status(flags=flags, t_us=t_us, last_command=last, port_cdeg=port, starboard_cdeg=stbd,
+                      crc_errors=crc_err, commands_rejected=rejected, command_age_us=age * 10, tag=tag)
     if kind == FrameType.HELLO:
-        _expect(n, _HELLO_BYTES, "HELLO")
-        (ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags,
-         nonce) = _HELLO.unpack_from(data, 1)
-        return Hello(ver, (fw0, fw1, fw2), who, afs, gfs, odr, uid, failsafe, batch,
-                     flags & 0x0F, (flags >> 4) & 0x03, nonce)
+        if n >= 4 and data[1] != PROTOCOL_VERSION:
+            raise FrameError("version", f"HELLO of protocol version {data[1]}, this hpsctl speaks "
+                                        f"{PROTOCOL_VERSION}")
+        tag = _board_tag(data, HELLO_BYTES, "HELLO")
+        (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags, nonce, reset, last,
+         challenge) = _HELLO.unpack_from(data)
+        return Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
+                     gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
+                     max_samples_per_frame=batch, flags=flags & 0x0F, transport=(flags >> 4) & 0x03,
+                     session_nonce=nonce, reset_cause=reset, last_counter=last, challenge=challenge, tag=tag)
     if kind == FrameType.COMMAND:
-        if n < _COMMAND_BYTES:
-            _expect(n, _COMMAND_BYTES, "COMMAND")
-        _, seq, port, stbd, flags = _COMMAND.unpack_from(data)
-        _expect(n, _COMMAND_BYTES + (_AUTH_BYTES if flags & CommandFlag.AUTH else 0), "COMMAND")
-        return Command(seq, port, stbd, flags, _auth_fields(data, _COMMAND.size, flags))
+        if n < COMMAND_BYTES:
+            _expect(n, COMMAND_BYTES, "COMMAND")
+        _, flags, counter, port, stbd = _COMMAND.unpack_from(data)
+        authed = bool(flags & _AUTH_BIT)
+        _expect(n, COMMAND_BYTES + (AUTH_TAG_BYTES if authed else 0), "COMMAND")
+        return Command(counter=counter, port_cdeg=port, starboard_cdeg=stbd, flags=flags,
+                       tag=bytes(data[_COMMAND.size:_COMMAND.size + AUTH_TAG_BYTES]) if authed else None)
     if kind == FrameType.OPEN:
-        if n < _OPEN_BYTES:
-            _expect(n, _OPEN_BYTES, "OPEN")
-        _, flags, max_frame = _OPEN.unpack_from(data)
-        _expect(n, _OPEN_BYTES + (_AUTH_BYTES if flags & CommandFlag.AUTH else 0), "OPEN")
-        return Open(flags, max_frame, _auth_fields(data, _OPEN.size, flags))
+        if n >= 5 and data[2] != PROTOCOL_VERSION:
+            raise FrameError("version", f"OPEN of protocol version {data[2]}")
+        if n < OPEN_BYTES:
+            _expect(n, OPEN_BYTES, "OPEN")
+        _, flags, version, max_frame, challenge = _OPEN.unpack_from(data)
+        authed = bool(flags & _AUTH_BIT)
+        _expect(n, OPEN_BYTES + (_COUNTER.size + AUTH_TAG_BYTES if authed else 0), "OPEN")
+        counter = _COUNTER.unpack_from(data, _OPEN.size)[0] if authed else 0
+        at = _OPEN.size + _COUNTER.size
+        return Open(challenge=challenge, max_frame_bytes=max_frame, flags=flags, protocol_version=version,
+                    counter=counter, tag=bytes(data[at:at + AUTH_TAG_BYTES]) if authed else None)
     raise FrameError("unknown_type", f"frame type {kind:#04x}")
 
 
@@ -336,8 +407,14 @@ def _decode_imu(data: bytes) -> ImuFrame:
     if n < IMU_FIRST_BYTES:
         raise FrameError("truncated", f"IMU frame of {n} bytes, needs {IMU_FIRST_BYTES}")
     extra, rem = divmod(n - IMU_FIRST_BYTES, IMU_NEXT_BYTES)
+    tag = None
     if rem:
-        raise FrameError("bad_length", f"IMU frame of {n} bytes is not 20 + 14*k")
+        extra, rem = divmod(n - IMU_FIRST_BYTES - AUTH_TAG_BYTES, IMU_NEXT_BYTES)
+        if rem or extra < 0:
+            raise FrameError("bad_length", f"IMU frame of {n} bytes is neither 20 + 14k nor 28 + 14k")
+        tag = bytes(data[n - 2 - AUTH_TAG_BYTES:n - 2])
+    if extra + 1 > MAX_SAMPLES_PER_FRAME:
+        raise FrameError("oversize", f"IMU frame of {extra + 1} samples, at most {MAX_SAMPLES_PER_FRAME}")
     _, seq, t_us, gx, gy, gz, ax, ay, az = _IMU_HEAD.unpack_from(data)
     samples = [ImuSample(seq, t_us, gx, gy, gz, ax, ay, az)]
     at = _IMU_HEAD.size
@@ -347,21 +424,39 @@ def _decode_imu(data: bytes) -> ImuFrame:
         seq = (seq + 1) & 0xFF
         t_us = (t_us + dt) & 0xFFFFFFFF
         samples.append(ImuSample(seq, t_us, gx, gy, gz, ax, ay, az))
-    return ImuFrame(tuple(samples))
+    return ImuFrame(tuple(samples), tag)
 
 
-def verify_auth(frame: Command | Open, raw: bytes, key: bytes, nonce: int) -> bool:
-    """True when `raw` (the bare frame) carries a tag that `key` and `nonce` produce."""
-    if frame.auth is None:
+def verify(raw: bytes, key: bytes, nonce: int) -> bool:
+    """True when the bare frame `raw` ends in a tag that `key` and `nonce` produce (CRC not checked here)."""
+    n = len(raw)
+    if n < 2 + AUTH_TAG_BYTES + 1:
         return False
-    signed = raw[: len(raw) - 2 - AUTH_TAG_BYTES]
-    return hmac.compare_digest(auth_tag(key, nonce, signed), frame.auth.tag)
+    at = n - 2 - AUTH_TAG_BYTES
+    return hmac.compare_digest(auth_tag(key, nonce, raw[:at]), raw[at:n - 2])
 
 
 def cobs_frame(frame: bytes) -> bytes:
     """Stream form of a frame: COBS-encoded, ended by a 0x00 delimiter."""
     encoded: bytes = cobs.encode(frame)
     return encoded + b"\x00"
+
+
+def batch_for(max_frame_bytes: int, cap: int, *, keyed: bool) -> int:
+    """How many samples the board puts in one IMU frame for a host that takes `max_frame_bytes`."""
+    first = IMU_FIRST_BYTES + (AUTH_TAG_BYTES if keyed else 0)
+    if max_frame_bytes < first:
+        return 1
+    return max(1, min(cap, MAX_SAMPLES_PER_FRAME, (max_frame_bytes - first) // IMU_NEXT_BYTES + 1))
+
+
+BATCH_FLUSH_US = 15_000  # a batched sample never waits longer than this
+
+
+def frame_interval_s(batch: int, odr_hz: float) -> float:
+    """How often the board sends an IMU frame: when it holds `batch` samples or the oldest is 15 ms old."""
+    n = min(batch, int(BATCH_FLUSH_US * 1e-6 * odr_hz) + 1)
+    return max(1, n) / odr_hz
 
 
 class Packetizer:
@@ -403,30 +498,3 @@ class Packetizer:
             tail = b""
         self._buf = bytearray(tail)
         return frames
-
-
-class TimeUnwrapper:
-    """Board time (wrapping u32 us) -> monotonic int us since the first sample.
-
-    A step of 2^31 us or more is read as going backwards (a stale frame),
-    which the caller drops; nothing legitimate waits 35 minutes between samples.
-    """
-
-    def __init__(self) -> None:
-        self._last_raw: int | None = None
-        self._last = 0
-
-    def reset(self) -> None:
-        self._last_raw = None
-        self._last = 0
-
-    def unwrap(self, raw_us: int) -> int:
-        if self._last_raw is None:
-            self._last_raw = raw_us
-            return 0
-        d = (raw_us - self._last_raw) & 0xFFFFFFFF
-        if d >= 0x80000000:
-            return self._last - (0x100000000 - d)
-        self._last_raw = raw_us
-        self._last += d
-        return self._last

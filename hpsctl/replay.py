@@ -20,7 +20,7 @@ from .imu import Calibration
 from .logfile import Row
 from .metrics import RunMetrics
 from .protocol import ImuSample
-from .station import Station, Tick, speed_from_event
+from .station import ControlState, Station, Tick, speed_from_event
 
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
             "fin_travel_deg", "saturated_s")
@@ -51,8 +51,10 @@ class ReplayResult:
 
 def _logged_tick(row: Row) -> Tick:
     _, t, port, stbd, roll, rate, sp, state, _ = row
-    return Tick(t, state, math.nan if roll is None else roll, math.nan if rate is None else rate, sp or 0.0,
-                0.5 * (port - stbd), port, stbd, None, ())
+    return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
+                roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
+                rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
+                command_seq=None, frames=())
 
 
 def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
@@ -66,12 +68,15 @@ def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
     yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
 
 
-def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None = None,
-           open_loop: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
+def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None = None, *,
+           open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
            keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
            progress: Callable[[], None] | None = None) -> ReplayResult:
-    """Feed log rows (see hpsctl.logfile) to a station; `compare` also scores the logged commands."""
-    station = Station(config, calibration, open_loop)
+    """Feed log rows (see hpsctl.logfile) to a station; `compare` also scores the logged commands.
+
+    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
+    """
+    station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
     deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
     metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
@@ -113,7 +118,7 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
                 out.append((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                             tick.roll_deg if known else None, tick.rate_dps if known else None,
                             tick.rate_setpoint_dps, tick.delta_deg, tick.port_deg, tick.starboard_deg,
-                            tick.state, truth, None))
+                            tick.state.value, truth, None))
             if keep_trace:
                 tr = trace
                 tr.t_s.append(t)
@@ -125,7 +130,7 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
                 tr.starboard_deg.append(tick.starboard_deg)
                 tr.logged_port_deg.append(row[2] if has_commands else math.nan)
         elif kind == "hello":
-            station.on_hello(row[2])
+            station.apply_hello(row[2], row[3], row[1])
         elif kind == "status":
             station.on_status(row[2], row[1])
         elif kind == "event":
@@ -139,7 +144,7 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
                 trace.events.append((row[1], row[2]))
     summary = metrics.summary()
     health = station.health.summary(station.health.last_frame_s or 0.0)
-    summary.update({"lost_frames": health["lost_frames"], "loss_pct": health["loss_pct"],
+    summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
                     "duplicates": health["duplicates"], "reordered": health["reordered"],
                     "crc_errors": crc_events})
     summary["max_command_diff_deg"] = max_diff if has_commands else None

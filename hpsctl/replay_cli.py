@@ -75,9 +75,10 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
     with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
         task = bar.add_task("replay", total=max(1, info.size_bytes))
-        result = replay(stream, config, calibration, bool(info.meta.get("open_loop")), has_commands,
-                        disturbance, keep_rows=out is not None, keep_trace=plot is not None, compare=what_if_run,
-                        progress=lambda: bar.update(task, completed=info.bytes_read))
+        result = replay(stream, config, calibration, open_loop=bool(info.meta.get("open_loop")),
+                        keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
+                        disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
+                        compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read))
     summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
     if info.bad_lines:
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
@@ -126,7 +127,7 @@ def summary_table(s: dict[str, Any], config: Config) -> Table:
         return "-" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
 
     for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
-                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_frames",
+                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_samples",
                 "max_command_diff_deg", "bad_rows"):
         row = [key, fmt(s.get(key))]
         if changes:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import os
 import platform
 import sys
 import threading
@@ -136,7 +137,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         check_writable(opts.log_path)
     prep = prepare(opts)
     cfg = opts.config
-    station = Station(cfg, opts.calibration, opts.open_loop)
+    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
                          prep.disturbance_at_s)
     # Human messages go to stderr, so they never spoil --json on stdout.
@@ -149,7 +150,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         prep.link.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
-    loop = ControlLoop(station, prep.link, prep.clock, metrics, log, prep.truth)
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics, log=log,
+                       truth=prep.truth)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -164,13 +166,18 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
 
     def view() -> View:
         status = station.status
-        return View(loop.last_tick, station.health, prep.link.name, prep.link.state.value,
-                    prep.clock.now(), None if not metrics.lateness_s else
+        session = station.session
+        return View(tick=loop.last_tick, health=station.health, link_name=prep.link.name,
+                    link_state=prep.link.state.value, now_s=prep.clock.now(),
+                    lateness_p99_ms=None if not metrics.lateness_s else
                     (percentile(metrics.lateness_s[-1000:], 99) or 0.0) * 1e3,
-                    cfg.control.deadband_deg, cfg.fins.limit_deg,
-                    str(log.path) if log else None, log.rows if log else 0,
-                    bool(status and status.failsafe), bool(status and status.override),
-                    loop.speed_m_s, station.gain_scale, keys.active)
+                    deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                    log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
+                    failsafe=bool(status and status.failsafe), override=bool(status and status.override),
+                    speed_m_s=loop.speed_m_s, gain_scale=station.gain_scale, speed_keys=keys.active,
+                    board_refused=session.board_refused,
+                    refusal=status.refusal.name.lower() if status is not None else "",
+                    unauthenticated=station.health.unauthenticated)
 
     def on_key(ch: str) -> None:
         if ch in "+=":
@@ -206,6 +213,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             prep.link.close()
             if log:
                 log.close()
+    closed = loop.close_result
+    if closed is not None:
+        err.print(closed.text)
     if loop.error is not None:
         if isinstance(loop.error, HpsctlError):
             raise loop.error
@@ -228,6 +238,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "log_rows": log.rows if log else 0,
         "calibration": opts.calibration.source if opts.calibration else None,
         "calibration_applied": station.calibration_applied,
+        "board_refused": station.session.board_refused,
+        "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
+        "neutral_ack_ms": None if closed is None else closed.after_ms,
     })
     if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
         err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
@@ -257,12 +270,16 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("saturated", s["saturated_s"], "s"),
         ("speed at the end", s["speed_m_s"], "m/s"),
         ("loop lateness p99", s["loop_lateness_p99_ms"], "ms"),
-        ("frames/s", s["frames_per_s"], ""), ("lost frames", s["lost_frames"], ""),
+        ("frames/s", s["frames_per_s"], ""), ("lost samples", s["lost_samples"], ""),
         ("loss", s["loss_pct"], "%"), ("crc errors", s["crc_errors"], ""),
         ("resyncs", s["resyncs"], ""), ("duplicates / reordered", f"{s['duplicates']} / {s['reordered']}", ""),
         ("command rtt p50 / p99", "-" if s["rtt_p50_ms"] is None
          else f"{s['rtt_p50_ms']:.2f} / {s['rtt_p99_ms']:.2f}", "ms"),
         ("reconnects", s["reconnects"], ""),
+        ("board sessions (boots seen)", s["board_sessions"], ""),
+        ("refused by the board", s["board_refused"], "frames"),
+        ("unauthenticated, ignored", s["unauthenticated_frames"], "frames"),
+        ("fins neutral at the end", "acknowledged" if s["fins_neutral_acknowledged"] else "not acknowledged", ""),
     ]
     if s["outages_s"]:
         rows.append(("outages", ", ".join(f"{x:.2f}" for x in s["outages_s"]), "s"))

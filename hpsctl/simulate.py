@@ -36,7 +36,7 @@ def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0
     station = Station(config, open_loop=open_loop)
     metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
                          sc.disturbance_at_s, score_truth=score_truth)
-    loop = ControlLoop(station, link, clock, metrics, log, link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=log, truth=link)
     loop.run(duration_s, threading.Event())
     if loop.error is not None:
         raise loop.error

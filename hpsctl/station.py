@@ -3,27 +3,55 @@
 The live loop and replay both drive this class, so a replay with the
 recorded config reproduces the recorded commands exactly. Every input
 carries the host time at which the loop processed it; nothing here reads
-a clock, sleeps, or does I/O.
+a clock, sleeps, or does I/O. The protocol session (what to trust, what to
+send) is `hpsctl.session`; this class adds scaling, estimation and control,
+and starts them afresh at each new board session (a reboot).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from enum import Enum
 
 from . import protocol as p
+from .board_clock import BoardClock, Step
 from .config import Config, VehicleConfig
 from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
 from .errors import HpsctlError
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from .session import HelloVerdict, HostSession, Phase
 
-OPEN_RETRY_S = 0.5
 STATUS_FRESH_S = 0.5
-_SENT_MASK = 4095
 _RAD_TO_DEG = 1.0 / DEG
 _NEUTRAL = int(p.CommandFlag.NEUTRAL)
+
+
+class ControlState(str, Enum):
+    WAITING = "waiting"  # no board session yet, or not open
+    STALE = "stale"
+    OPEN_LOOP = "open-loop"
+    OVERRIDE = "override"
+    DEADBAND = "deadband"
+    ACTIVE = "active"
+    SATURATED = "saturated"
+
+
+ENGAGED = (ControlState.DEADBAND, ControlState.ACTIVE, ControlState.SATURATED)
+
+
+class Kind(str, Enum):
+    """What a received frame was, and what became of it."""
+
+    HELLO = "hello"  # adopted: the log keeps it, with its verdict
+    HELLO_IGNORED = "hello ignored"
+    IMU = "imu"
+    STATUS = "status"
+    IGNORED = "ignored"  # authentic but out of date, or not a board frame
+    REFUSED = "refused"  # unauthenticated board frame
+    ERROR = "error"  # failed to decode
 
 
 @dataclass(slots=True)
@@ -35,18 +63,20 @@ class Estimate:
     rate_dps: float
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, kw_only=True)
 class Received:
-    kind: str  # hello, imu, status, command, open, error
+    kind: Kind
     frame: p.Frame | None = None
     estimates: tuple[Estimate, ...] = ()
     error: p.FrameError | None = None
+    verdict: HelloVerdict | None = None
+    note: str = ""  # for the log's event row, when something worth saying happened
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, kw_only=True)
 class Tick:
     t_s: float
-    state: str  # waiting, stale, open-loop, override, deadband, active, saturated
+    state: ControlState
     roll_deg: float
     rate_dps: float
     rate_setpoint_dps: float
@@ -55,13 +85,7 @@ class Tick:
     starboard_deg: float
     command_seq: int | None
     frames: tuple[bytes, ...]
-
-
-def check_key(hello: p.Hello, key: bytes | None) -> None:
-    """A board built with a link key ignores every unauthenticated command: say so, once, clearly."""
-    if hello.flags & p.HelloFlag.AUTH_REQUIRED and key is None:
-        raise HpsctlError("the board requires a link key (it was built with HPS_LINK_KEY_HEX): set [link] "
-                          "key_hex in your config to the same value")
+    fault: str = ""  # a command the station refused to send (and sent neutral instead)
 
 
 def build_controller(config: Config) -> Controller:
@@ -114,14 +138,19 @@ def speed_input(speed_m_s: float) -> float:
     return float(f"{min(hi, max(lo, speed_m_s)):.3f}")
 
 
+def _cdeg(deg: float) -> int:
+    return round(deg * 100)
+
+
 class Station:
-    def __init__(self, config: Config, calibration: Calibration | None = None,
-                 open_loop: bool = False) -> None:
+    def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
+                 entropy: bytes = b"hpsctl", keyed: bool | None = None) -> None:
+        """`entropy` makes the session's challenges unpredictable (the shell passes os.urandom);
+        `keyed` tells replay, which has no key, that the run it replays had one."""
         self.config = config
         self.calibration = calibration
         self.open_loop = open_loop
         self.period_s = 1.0 / config.loop.rate_hz
-        self.stale_after_s = config.loop.stale_after_periods * self.period_s
         self.mounting = rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg)
         self.mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
         self.controller = build_controller(config)
@@ -130,25 +159,26 @@ class Station:
         self.estimator = RollEstimator(estimator_settings(config))
         self.health = LinkHealth()
         self.key = config.link_key
-        self.hello: p.Hello | None = None
+        self.session = HostSession(key=self.key, entropy=entropy,
+                                   keyed=self.key is not None if keyed is None else keyed)
         self.settings: SensorSettings | None = None
-        self.status: p.Status | None = None
         self._scaler: Scaler | None = None
-        self._unwrap = p.TimeUnwrapper()
+        self._clock = BoardClock()
         self._period_us = 1e6 / 104.0
+        self.stale_after_s = config.loop.stale_after_periods * self.period_s
         self._last_sample_s: float | None = None
-        self._status_s = -math.inf
-        self._open_sent_s = -math.inf
         self._engaged = False
-        self._seq = 0
-        self._auth_counter = 0
-        self._sent_seq = [-1] * (_SENT_MASK + 1)  # when each recent command went out, for round trips
-        self._sent_t = [0.0] * (_SENT_MASK + 1)
-        self._rtt_seen_seq: int | None = None
-        self.max_frame_bytes = 0  # the link's, for OPEN: the board batches samples to fit it
         self.calibration_applied = False
         self.samples_before_hello = 0
-        self.stale_samples = 0
+
+    @property
+    def hello(self) -> p.Hello | None:
+        board = self.session.board
+        return None if board is None else board.hello
+
+    @property
+    def status(self) -> p.Status | None:
+        return self.session.status
 
     def set_speed_m_s(self, speed_m_s: float) -> None:
         """The water speed, from the config or a pilot/telemetry input.
@@ -166,50 +196,100 @@ class Station:
             self.gain_scale = 1.0
         self.controller.set_gain_scale(self.gain_scale)
 
+    def set_max_frame_bytes(self, n: int) -> None:
+        """The link's largest packet from the board (BLE: MTU - 3), for OPEN; 0: the medium's default."""
+        self.session.max_frame_bytes = n
+
+    def on_link_up(self, outage_s: float | None) -> None:
+        if outage_s is not None:
+            self.health.reconnects += 1
+            self.health.outages_s.append(outage_s)
+
     # -- inputs ----------------------------------------------------------------
     def receive(self, raw: bytes, t_s: float, arrived_s: float | None = None) -> Received:
         """Decode one bare frame and act on it at tick time `t_s`.
 
         `arrived_s`, when the link knows it, is only used to time round trips.
         """
+        health = self.health
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
             if e.kind == "crc":
-                self.health.crc_errors += 1
+                health.crc_errors += 1
+            elif e.kind == "version" and self.session.board is None:
+                raise HpsctlError(f"the board speaks another protocol version ({e}): flash the firmware in "
+                                  "firmware/hps_link from this hpsctl's release") from None
             else:
-                self.health.malformed += 1
-            return Received("error", error=e)
-        self.health.on_frame(t_s)
+                health.malformed += 1
+            return Received(kind=Kind.ERROR, error=e)
+        health.on_frame(t_s)
+        session = self.session
+        if session.board is None and isinstance(frame, (p.ImuFrame, p.Status)):
+            if isinstance(frame, p.ImuFrame):
+                self.samples_before_hello += len(frame.samples)
+            return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
         if isinstance(frame, p.ImuFrame):
-            return Received("imu", frame, self.on_samples(frame.samples, t_s))
+            if not session.verify_board_frame(raw, frame.tag):
+                health.unauthenticated += 1
+                return Received(kind=Kind.REFUSED, frame=frame)
+            return self._on_imu(frame, t_s)
         if isinstance(frame, p.Status):
-            self.on_status(frame, t_s, arrived_s)
-            return Received("status", frame)
+            if not session.verify_board_frame(raw, frame.tag):
+                health.unauthenticated += 1
+                return Received(kind=Kind.REFUSED, frame=frame)
+            if not self.on_status(frame, t_s, arrived_s):
+                return Received(kind=Kind.IGNORED, frame=frame)
+            return Received(kind=Kind.STATUS, frame=frame)
         if isinstance(frame, p.Hello):
-            self.on_hello(frame)
-            return Received("hello", frame)
-        return Received("command" if isinstance(frame, p.Command) else "open", frame)
+            verdict = session.judge_hello(frame, raw, t_s)
+            if verdict.adopts:
+                self.apply_hello(frame, verdict, t_s)
+                return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
+            if verdict == HelloVerdict.FAILED:
+                health.unauthenticated += 1
+            note = ("" if verdict == HelloVerdict.IGNORED
+                    else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
+            return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
+        health.malformed += 1  # a host frame coming back: a loop in the wiring, or an echo
+        return Received(kind=Kind.IGNORED, frame=frame)
 
-    def on_hello(self, hello: p.Hello) -> None:
-        settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code,
-                                             hello.gyro_fs_code, hello.odr_code)
-        rebooted = self.hello is not None and hello.session_nonce != self.hello.session_nonce
-        if rebooted:
-            self._unwrap.reset()
-            self.health.sequence.reset()
-            self.estimator.reset()
-            self._engaged = False
-            self._auth_counter = 0
-        if self.key is not None and (self.hello is None or rebooted):
-            self._open_sent_s = -math.inf  # answer the nonce with an authenticated OPEN at once
-        if self.hello is None or rebooted or settings != self.settings:
-            cal = self.calibration
-            # Another board's offsets would be worse than none: refuse them, and say so.
-            self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
-            self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
-            self._period_us = 1e6 / settings.odr_hz
-        self.hello, self.settings = hello, settings
+    def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
+        """Act on a HELLO the session adopted (live), or that a log says was adopted (replay)."""
+        old = self.session.board
+        self.session.apply_hello(hello, verdict, t_s)
+        if not verdict.new_board:
+            return
+        board = self.session.board
+        assert board is not None
+        if old is not None and self._last_sample_s is not None:
+            # the samples the board did not send while it restarted
+            self.health.sequence.lost += max(0, round((t_s - self._last_sample_s) * board.settings.odr_hz) - 1)
+        self._clock.reset()
+        self.health.sequence.reset()
+        self.health.board_sessions = board.number
+        self.estimator.reset()
+        self._engaged = False
+        self._last_sample_s = None
+        settings = board.settings
+        cal = self.calibration
+        # Another board's offsets would be worse than none: refuse them, and say so.
+        self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
+        self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
+        self.settings = settings
+        self._period_us = 1e6 / settings.odr_hz
+        keyed = self.session.keyed
+        batch = p.batch_for(self.session.max_frame_bytes or p.MAX_FRAME_BYTES, hello.max_samples_per_frame,
+                            keyed=keyed)
+        if hello.transport == p.Transport.BLE and not self.session.max_frame_bytes:
+            batch = 1
+        interval = p.frame_interval_s(batch, settings.odr_hz)
+        self.stale_after_s = max(self.config.loop.stale_after_periods * self.period_s,
+                                 2 * interval + self.period_s)
+
+    def _on_imu(self, frame: p.ImuFrame, t_s: float) -> Received:
+        estimates = self.on_samples(frame.samples, t_s)
+        return Received(kind=Kind.IMU, frame=frame, estimates=estimates)
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         scaler = self._scaler
@@ -217,80 +297,85 @@ class Station:
             self.samples_before_hello += len(samples)
             return ()
         out = []
-        classify, unwrap = self.health.sequence.classify, self._unwrap.unwrap
+        place, classify = self._clock.place, self.health.sequence.classify
         est, health, period = self.estimator, self.health, self._period_us
         for s in samples:
+            step, t_us = place(s.t_us, t_s)
+            if step is Step.BACKWARDS or step is Step.AHEAD:
+                health.implausible_time += 1
+                self.session.board_time_suspect(t_s)
+                continue
             if classify(s.seq, s.t_us, period) != "new":
                 continue
             health.samples += 1
-            est.update(unwrap(s.t_us) * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
             out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG))
         if out:
             self._last_sample_s = t_s
         return tuple(out)
 
-    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> None:
-        self.status, self._status_s = status, t_s
-        seq = status.last_command_seq
-        slot = seq & _SENT_MASK
-        sent = self._sent_t[slot] if self._sent_seq[slot] == seq else None
-        if (sent is not None and seq != self._rtt_seen_seq
-                and status.command_age_us < p.COMMAND_AGE_MAX_US):
-            self._rtt_seen_seq = seq
-            rx = t_s if arrived_s is None else arrived_s
-            rtt_ms = ((rx - sent) - status.command_age_us * 1e-6) * 1e3
-            self.health.rtt_ms.append(round(rtt_ms, 6) + 0.0)  # + 0.0: no "-0.0" on the simulator
+    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> bool:
+        """An authentic STATUS; False when it is older than the last one (ignored)."""
+        outcome = self.session.on_status(status, t_s, arrived_s)
+        if outcome.rtt_ms is not None:
+            self.health.rtt_ms.append(outcome.rtt_ms)
+        return outcome.accepted
 
     # -- the control tick --------------------------------------------------------
-    def _open_frame(self) -> bytes:
-        if self.key is not None and self.hello is not None:
-            self._auth_counter += 1
-            return p.encode_open(self.max_frame_bytes, key=self.key, counter=self._auth_counter,
-                                 nonce=self.hello.session_nonce)
-        return p.encode_open(self.max_frame_bytes)
-
     def tick(self, t_s: float) -> Tick:
+        session = self.session
         est = self.estimator
-        roll = est.roll_rad / DEG if est.initialised else math.nan
-        rate = est.rate_rad_s / DEG if est.initialised else math.nan
-        fresh = self._last_sample_s is not None and t_s - self._last_sample_s <= self.stale_after_s
+        seeded = est.seeded
+        roll = est.roll_rad * _RAD_TO_DEG if seeded else math.nan
+        rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
+        last = self._last_sample_s
+        fresh = seeded and last is not None and t_s - last <= self.stale_after_s
+        if session.phase == Phase.OPEN and t_s - max(last if last is not None else -math.inf,
+                                                     session.opened_s) > self.stale_after_s:
+            session.data_stale(t_s)
         frames: list[bytes] = []
-        if not fresh and t_s - self._open_sent_s >= OPEN_RETRY_S:
-            self._open_sent_s = t_s
-            frames.append(self._open_frame())
-        if self.hello is None:
-            return Tick(t_s, "waiting", roll, rate, 0.0, 0.0, 0.0, 0.0, None, tuple(frames))
+        opening = session.open_frame(t_s)
+        if opening is not None:
+            frames.append(opening)
+        if not session.may_command:
+            self._engaged = False
+            return Tick(t_s=t_s, state=ControlState.WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
+                        delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
 
-        status = self.status
-        override = status is not None and status.override and t_s - self._status_s <= STATUS_FRESH_S
+        status = session.status
+        override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
         sp = delta = 0.0
         if not fresh:
-            state = "stale"
+            state = ControlState.STALE
         elif self.open_loop:
-            state = "open-loop"
+            state = ControlState.OPEN_LOOP
         elif override:
-            state = "override"
+            state = ControlState.OVERRIDE
         else:
             if not self._engaged:
                 applied = 0.0
-                if status is not None and t_s - self._status_s <= STATUS_FRESH_S:
+                if status is not None and t_s - session.status_s <= STATUS_FRESH_S:
                     applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
                 self.controller.reset(applied, roll, rate)
             out = self.controller.update(roll, rate)
             sp, delta = out.rate_setpoint_dps, out.delta_deg
-            state = "saturated" if out.saturated else "active" if out.engaged else "deadband"
-        self._engaged = engaged = state in ("active", "deadband", "saturated")
+            state = (ControlState.SATURATED if out.saturated else ControlState.ACTIVE if out.engaged
+                     else ControlState.DEADBAND)
+        engaged = state in ENGAGED
+        fault = ""
+        if engaged and not (math.isfinite(delta) and math.isfinite(sp)):
+            # Never a NaN on the wire, nor an infinity clamped to a full fin: neutral, start the controller
+            # afresh at the next tick, and say so.
+            fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
+            state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
         port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
-        flags = 0 if engaged else _NEUTRAL
-        seq = self._seq = (self._seq + 1) & 0xFFFF
-        if self.key is not None:
-            self._auth_counter += 1
-            frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags,
-                                           key=self.key, counter=self._auth_counter,
-                                           nonce=self.hello.session_nonce))
-        else:
-            frames.append(p.encode_command(seq, round(port * 100), round(stbd * 100), flags))
-        slot = seq & _SENT_MASK  # the loop sends right after the tick
-        self._sent_seq[slot] = seq
-        self._sent_t[slot] = t_s
-        return Tick(t_s, state, roll, rate, sp, delta, port, stbd, seq, tuple(frames))
+        self._engaged = engaged
+        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)
+        frames.append(frame)
+        return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
+                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)
+
+    def close_frame(self, t_s: float) -> bytes | None:
+        """CLOSE: fins neutral and the session ends. None when no command ever went out."""
+        self._engaged = False
+        return self.session.close_frame(t_s)

@@ -9,6 +9,7 @@ itself.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,8 +28,8 @@ from .errors import HpsctlError
 from .imu import DEG, G0_M_S2, Calibration, Mat3, Scaler, SensorSettings, rotation_rpy_deg
 from .links.base import Link
 from .logfile import open_log
+from .session import HostSession, Phase
 from .sim.board import SimBoard
-from .station import check_key
 
 IDENTITY = rotation_rpy_deg(0.0, 0.0, 0.0)
 POSE_S = 1.0
@@ -38,21 +39,28 @@ POSE_ATTEMPTS = 3
 
 
 class Sampler:
-    """Board-frame SI samples (no mounting, no calibration) from a link."""
+    """Board-frame SI samples (no mounting, no calibration) from a link.
+
+    It opens a session as the station does (`hpsctl.session`), and sends no
+    commands: the board's failsafe keeps the fins neutral.
+    """
 
     def __init__(self, link: Link, clock: Clock, key: bytes | None = None) -> None:
         self.link, self.clock, self.key = link, clock, key
-        self._auth_counter = 0
+        self.session = HostSession(key=key, entropy=os.urandom(16), max_frame_bytes=link.max_frame_bytes)
         self.hello: p.Hello | None = None
         self.settings: SensorSettings | None = None
         self._scaler: Scaler | None = None
-        self._open_at = -1.0
+        self._last_sample_s = -1.0
 
     def _pump(self, sink: list[tuple[float, ...]] | None) -> None:
         now = self.clock.now()
-        if now - self._open_at >= 0.5 and (self.hello is None or (sink is not None and not sink)):
-            self.link.send(self._open_frame())
-            self._open_at = now
+        session = self.session
+        if session.phase == Phase.OPEN and now - max(self._last_sample_s, session.opened_s) > 0.5:
+            session.data_stale(now)
+        frame_out = session.open_frame(now)
+        if frame_out is not None:
+            self.link.send(frame_out)
         self.clock.sleep_until(now + 0.01)
         for _, raw in self.link.poll():
             try:
@@ -60,30 +68,23 @@ class Sampler:
             except p.FrameError:
                 continue
             if isinstance(frame, p.Hello):
-                check_key(frame, self.key)
-                if self.key is not None and (self.hello is None or frame.session_nonce != self.hello.session_nonce):
-                    self._auth_counter = 0
-                    self._open_at = -1.0  # open the session with the new nonce at once
-                self.hello = frame
-                self.settings = SensorSettings.from_codes(frame.whoami, frame.accel_fs_code, frame.gyro_fs_code,
-                                                          frame.odr_code)
-                self._scaler = Scaler(self.settings, IDENTITY)
-            elif isinstance(frame, p.ImuFrame) and sink is not None and self._scaler is not None:
-                for s in frame.samples:
-                    sink.append(self._scaler.gyro(s.gx, s.gy, s.gz) + self._scaler.accel(s.ax, s.ay, s.az))
-
-    def _open_frame(self) -> bytes:
-        # A board with a link key streams over UDP only once an authenticated OPEN
-        # names its boot's nonce; the first, plain OPEN fetches that nonce.
-        size = self.link.max_frame_bytes
-        if self.key is None or self.hello is None:
-            return p.encode_open(size)
-        self._auth_counter += 1
-        return p.encode_open(size, key=self.key, counter=self._auth_counter, nonce=self.hello.session_nonce)
+                verdict = session.judge_hello(frame, raw, now)
+                if verdict.adopts:
+                    session.apply_hello(frame, verdict, now)
+                    board = session.board
+                    assert board is not None
+                    self.hello, self.settings = board.hello, board.settings
+                    self._scaler = Scaler(board.settings, IDENTITY)
+            elif (isinstance(frame, p.ImuFrame) and self._scaler is not None
+                  and session.verify_board_frame(raw, frame.tag)):
+                self._last_sample_s = now
+                if sink is not None:
+                    for s in frame.samples:
+                        sink.append(self._scaler.gyro(s.gx, s.gy, s.gz) + self._scaler.accel(s.ax, s.ay, s.az))
 
     def connect(self, timeout_s: float = 5.0) -> p.Hello:
         deadline = self.clock.now() + timeout_s
-        while self.hello is None:
+        while self.hello is None or self.session.phase != Phase.OPEN:
             if self.clock.now() > deadline:
                 raise HpsctlError(f"no HELLO from the board within {timeout_s:g} s: is it running hps_link?")
             self._pump(None)

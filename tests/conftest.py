@@ -13,13 +13,28 @@ from typing import Any
 
 import pytest
 
+from hpsctl import protocol as p
 from hpsctl.config import Config, load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.simulate import simulate_run
 from hpsctl.station import Station
 
 ROOT = Path(__file__).resolve().parents[1]
-VECTORS = ROOT / "tests" / "vectors" / "protocol_v1.json"
+VECTORS = ROOT / "tests" / "vectors" / "protocol_v2.json"
+
+
+def opened(board: SimBoard, origin: object = None) -> SimBoard:
+    """A simulated board whose session this test holds, as a host's OPEN would open it (unkeyed)."""
+    board.deliver(p.encode_open(1), peer=origin)
+    board.advance_to(board.t_s)
+    return board
+
+
+def adopt(station: Station, t_s: float = 0.0, **hello: Any) -> None:
+    """Give a station the HELLO that answers its challenge: the board session opens (unkeyed)."""
+    from tests.vectors.generate import hello as make_hello
+
+    station.receive(p.encode_hello(make_hello(challenge=station.session.challenge, **hello)), t_s)
 
 
 @pytest.fixture(scope="session")

@@ -47,6 +47,7 @@ class FakeBoardRadio:
         self.loop: asyncio.AbstractEventLoop | None = None
         self.advertising = True
         self.sizes: list[int] = []
+        self.info = self.board.hello_frame()  # the info characteristic: the HELLO answering the last OPEN
         self.board.attach(self._send)
         self._stop = threading.Event()
         threading.Thread(target=self._run, daemon=True).start()
@@ -58,7 +59,8 @@ class FakeBoardRadio:
 
     def _send(self, frame: bytes, peer: object) -> None:
         if frame[0] == p.FrameType.HELLO:
-            return  # HELLO lives in the info characteristic on BLE
+            self.info = frame  # HELLO lives in the info characteristic on BLE
+            return
         assert len(frame) <= self.mtu - 3, "ArduinoBLE would truncate this notification"
         if self.notify is not None and self.loop is not None:
             self.sizes.append(len(frame))
@@ -98,7 +100,7 @@ def fake_bleak(radio: FakeBoardRadio) -> Any:
 
         async def read_gatt_char(self, uuid: str) -> bytearray:
             assert uuid == ble.INFO_UUID
-            return bytearray(p.encode_hello(radio.board.hello))
+            return bytearray(radio.info)
 
         async def write_gatt_char(self, uuid: str, data: bytes, response: bool | None = None) -> None:
             assert uuid == ble.COMMAND_UUID and response is False
@@ -119,7 +121,7 @@ def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> No
     link.open()
     station = Station(cfg)
     log = ListLog()
-    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45), log)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(station.period_s, 2, 45), log=log)
     stop = threading.Event()
     th = threading.Thread(target=loop.run, args=(6.0, stop))
     th.start()
@@ -139,7 +141,10 @@ def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> No
     h = station.health
     assert h.samples > 400
     assert max(radio.sizes) == p.IMU_FIRST_BYTES + p.IMU_NEXT_BYTES  # two samples per notification
-    assert radio.board.core.commanded and abs(radio.board.core.port_cdeg) > 100  # holding the torque
+    held = [abs(r[14]) for r in log.rows if r[1] == "cmd" and r[0] > 5.0]
+    assert held and min(held) > 1.0  # holding the torque through the reconnect
+    assert loop.close_result is not None and loop.close_result.acknowledged  # and left the fins neutral
+    assert radio.board.core.port_cdeg == 0
     assert h.reconnects == 1 and len(h.outages_s) == 1 and 0.5 < h.outages_s[0] < 2.0
     events = [r[-1] for r in log.rows if r[1] == "event"]
     assert any("link lost" in e for e in events) and any("reconnected" in e for e in events)
@@ -154,7 +159,8 @@ def test_a_board_with_a_link_key_opens_its_session_over_ble_and_takes_commands()
     link.bind_clock(clock.now)
     link.open()
     station = Station(cfg)
-    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45))
+    log = ListLog()
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(station.period_s, 2, 45), log=log)
     try:
         loop.run(3.0, threading.Event())
     finally:
@@ -162,8 +168,9 @@ def test_a_board_with_a_link_key_opens_its_session_over_ble_and_takes_commands()
         radio.stop()
     assert loop.error is None
     assert station.health.samples > 150  # the authenticated OPEN reached the board
-    assert max(radio.sizes) > p.IMU_FIRST_BYTES  # ... and it still carried the MTU
-    assert radio.board.core.commanded and abs(radio.board.core.port_cdeg) > 100
+    assert max(radio.sizes) > p.IMU_FIRST_BYTES + p.AUTH_TAG_BYTES  # ... and it still carried the MTU
+    assert radio.board.core.applied_counter > 100 and radio.board.core.rejected == 0  # every command applied
+    assert loop.close_result is not None and loop.close_result.acknowledged
 
 
 def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:
@@ -177,7 +184,6 @@ def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:
     finally:
         link.close()
         radio.stop()
-    assert frames[0][0] == p.FrameType.HELLO  # read from the info characteristic
     assert set(radio.sizes) <= {20}  # IMU and STATUS frames both fit 20 bytes
     imu = [p.decode(f) for f in frames if f[0] == p.FrameType.IMU]
     assert len(imu) > 30 and all(len(x.samples) == 1 for x in imu)  # type: ignore[union-attr]

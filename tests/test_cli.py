@@ -40,7 +40,7 @@ def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> No
     s = json.loads(r.stdout)
     for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
                 "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "speed_m_s",
-                "loop_lateness_p99_ms", "lost_frames", "crc_errors", "estimate_rmse_deg"):
+                "loop_lateness_p99_ms", "lost_samples", "crc_errors", "estimate_rmse_deg"):
         assert key in s, key
     assert s["duration_s"] == 60.0 and s["samples"] > 6000
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0

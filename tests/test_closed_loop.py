@@ -18,7 +18,7 @@ from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 from hpsctl.simulate import simulate
 from hpsctl.station import Station
-from tests.conftest import ListLog, sim_run
+from tests.conftest import ListLog, adopt, opened, sim_run
 
 
 def _quiet_board(seed: int = 0) -> SimBoard:
@@ -29,7 +29,7 @@ def _quiet_board(seed: int = 0) -> SimBoard:
 def test_positive_delta_rolls_the_vehicle_starboard_down() -> None:
     """The documented sign convention, proven on the plant through real COMMAND bytes."""
     for delta_cdeg, sign in ((1000, 1), (-1000, -1)):
-        board = _quiet_board()
+        board = opened(_quiet_board())
         for k in range(100):  # 2 s of commands at 50 Hz
             board.deliver(p.encode_command(k + 1, delta_cdeg, -delta_cdeg))
             board.advance_to((k + 1) * 0.02)
@@ -109,7 +109,7 @@ def test_a_slow_link_needs_gains_designed_for_its_delay() -> None:
 
 
 def test_board_failsafe_returns_fins_to_neutral() -> None:
-    board = _quiet_board()
+    board = opened(_quiet_board())
     board.deliver(p.encode_command(1, 2000, -2000))
     board.advance_to(0.25)
     assert (board.core.port_cdeg, board.plant.port_rad) == (2000, pytest.approx(20 * math.pi / 180))
@@ -127,7 +127,7 @@ def test_override_is_honoured_and_reengage_is_bumpless() -> None:
     link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
-    loop = ControlLoop(station, link, clock, RunMetrics(0.01, 2, 45), log, link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45), log=log, truth=link)
     fins_in_override: list[int] = []
 
     def pilot(t: float) -> None:
@@ -151,8 +151,9 @@ def test_override_is_honoured_and_reengage_is_bumpless() -> None:
 def test_station_commands_neutral_when_data_goes_stale() -> None:
     cfg = load_config()
     st = Station(cfg)
-    st.on_hello(p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 9))
-    st.on_samples((p.ImuSample(0, 0, 0, 0, 0, 0, 2000, 16000),), 0.0)
+    adopt(st)
+    for k in range(8):
+        st.on_samples((p.ImuSample(k, k * 9615, 0, 0, 0, 0, 2000, 16000),), k * 0.001)
     tick = st.tick(0.01)
     assert tick.state != "stale"
     late = st.tick(0.01 + 6 * st.period_s)
@@ -165,4 +166,4 @@ def test_unwrap_across_board_time_wrap_in_closed_loop() -> None:
     cfg = load_config()
     cfg = replace(cfg, sim=replace(cfg.sim, board_time_start_us=2**32 - 3_000_000))
     s, _, _ = sim_run("prop-torque", 20.0, config=cfg)
-    assert s["return_time_s"] is not None and s["lost_frames"] == 0
+    assert s["return_time_s"] is not None and s["lost_samples"] == 0

@@ -12,6 +12,7 @@ from hpsctl.estimator import EstimatorSettings, RollEstimator
 from hpsctl.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 from hpsctl.sim.sensor import ImuSensor
 from hpsctl.station import Station
+from tests.conftest import adopt
 
 ODR = 104.0
 
@@ -72,7 +73,6 @@ def test_residual_gyro_bias_is_tracked_out() -> None:
 def test_board_timestamps_drive_it_not_host_arrival() -> None:
     """The same samples in bursts at odd host times give the same estimates."""
     cfg = load_config()
-    hello = p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 7)
     model = ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(2))
     samples = []
     for k, (t, phi, rate, accel) in enumerate(oscillation(8.0, 0.5, 5.0)):
@@ -81,7 +81,7 @@ def test_board_timestamps_drive_it_not_host_arrival() -> None:
 
     def run(burst: int, host_dt: float) -> list[float]:
         st = Station(cfg)
-        st.on_hello(hello)
+        adopt(st)
         out = []
         for i in range(0, len(samples), burst):
             out += [e.roll_deg for e in st.on_samples(tuple(samples[i:i + burst]), i * host_dt)]

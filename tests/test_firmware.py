@@ -116,7 +116,7 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
         time.sleep(0.6)
         pulses = vb.pulses()
     s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_frames"] == 0 and s["crc_errors"] == 0
+    assert s["samples"] > 250 and s["lost_samples"] == 0 and s["crc_errors"] == 0
     hellos = [p.decode(bytes.fromhex(line.split(",")[-1])) for line in log.read_text().splitlines()
               if ",hello," in line]
     assert hellos and all(isinstance(h, p.Hello) and h.whoami == 0x69 and h.odr_code == 4 for h in hellos)
@@ -232,6 +232,6 @@ def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Pat
                         cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_frames"] == 0 and s["states"].get("stale", 0) <= 1
+    assert s["samples"] > 250 and s["lost_samples"] == 0 and s["states"].get("stale", 0) <= 1
 
 

@@ -47,8 +47,11 @@ def test_gyro_is_not_the_thesis_scale() -> None:
 
 
 def test_unknown_chip_is_refused_with_the_fix() -> None:
-    with pytest.raises(HpsctlError, match=r"0x6a.*0x69.*0x6C"):
-        SensorSettings.from_codes(0x6A, 0, 0, 4)
+    with pytest.raises(HpsctlError, match=r"0x42.*0x69.*0x6A.*0x6C"):
+        SensorSettings.from_codes(0x42, 0, 0, 4)
+    with pytest.raises(HpsctlError, match=r"no IMU answered"):
+        SensorSettings.from_codes(0x00, 0, 0, 4)
+    assert SensorSettings.from_codes(0x6A, 0, 0, 4).chip == "LSM6DS3TR-C"  # register-compatible: accepted
 
 
 def test_default_mounting_maps_board_up_to_vehicle_down() -> None:

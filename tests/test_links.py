@@ -25,6 +25,7 @@ from hpsctl.links.serial import SerialLink, _explain
 from hpsctl.links.udp import UdpLink
 from hpsctl.station import Station
 from hpsctl.wizard import Sampler
+from tests.conftest import adopt
 from tests.simboards import SimBoardProcess, ports_env, simboard
 
 
@@ -57,7 +58,7 @@ def test_closed_loop_over_a_pty(tmp_path: Path) -> None:
                   "--log", str(log)], tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 600 and s["lost_frames"] == 0 and s["crc_errors"] == 0
+    assert s["samples"] > 600 and s["lost_samples"] == 0 and s["crc_errors"] == 0
     assert s["rtt_p50_ms"] is not None and s["rtt_p50_ms"] >= 0
     assert _held(_rows(log), 5.5) < 2.0  # the torque came at 2 s; control holds it
     assert any(r["kind"] == "status" for r in _rows(log))
@@ -71,7 +72,7 @@ def test_closed_loop_over_udp(tmp_path: Path) -> None:
                   "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 600 and s["lost_frames"] == 0
+    assert s["samples"] > 600 and s["lost_samples"] == 0
     assert _held(_rows(log), 5.5) < 2.0
 
 
@@ -171,7 +172,7 @@ def test_damaged_stream_loses_only_the_damaged_frames(tmp_path: Path) -> None:
         for i in range(0, len(data), 61):  # arbitrary chunking across frame borders
             os.write(master, data[i:i + 61])
         station = Station(load_config())
-        station.on_hello(p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 1))
+        adopt(station)
         got: list[int] = []
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and len(got) < total - len(damaged):
@@ -188,7 +189,7 @@ def test_damaged_stream_loses_only_the_damaged_frames(tmp_path: Path) -> None:
         os.close(slave)
     assert got == [k for k in range(total) if k not in damaged]
     h = station.health
-    assert h.lost == len(damaged)
+    assert h.lost_samples == len(damaged)
     assert h.crc_errors + h.malformed + link.resyncs >= len(damaged)
 
 
@@ -303,10 +304,10 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
             forged = []
             for k, good in enumerate(replays):
                 f = bytearray(good)
-                f[3:5] = (4000).to_bytes(2, "little", signed=True)  # port fin to 40 deg
-                forged.append(p._seal(bytes(f[:-2])))  # CRC fixed up; the tag cannot be
-                forged.append(p.encode_command(60000 + k, 4000, -4000))  # no tag at all
-                forged.append(p.encode_command(60100 + k, 4000, -4000, key=bytes(16), counter=10**9, nonce=0))
+                f[6:8] = (4000).to_bytes(2, "little", signed=True)  # port fin to 40 deg
+                forged.append(p.seal(bytes(f[:-2])))  # CRC fixed up; the tag cannot be
+                forged.append(p.encode_command(10**9 + k, 4000, -4000))  # no tag at all
+                forged.append(p.encode_command(10**9 + 100 + k, 4000, -4000, key=bytes(16), nonce=0))
             proxy.inject.extend(replays + forged)
         attacker = threading.Thread(target=attack)
         attacker.start()

@@ -23,7 +23,8 @@ def _loop(clock: SimClock | WallClock, rate_hz: float = 100.0,
     link.open()
     station = station_cls(cfg)
     log = ListLog()
-    loop = ControlLoop(station, link, clock, RunMetrics(station.period_s, 2, 45), log, link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(station.period_s, 2, 45), log=log,
+                       truth=link)
     return loop, log
 
 

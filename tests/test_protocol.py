@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import binascii
-import struct
 from typing import Any
 
 import pytest
@@ -38,23 +37,6 @@ def test_one_sample_imu_frame_fits_a_default_ble_notification(vectors: dict[str,
     assert len(bytes.fromhex(one["hex"])) == 20
 
 
-def test_imu_layout_by_hand() -> None:
-    body = struct.pack("<BBI6h", 0x02, 7, 0xDEADBEEF, 1, -2, 3, -4, 5, -6)
-    body += struct.pack("<H6h", 10000, 11, 12, 13, 14, 15, 16)
-    raw = body + struct.pack("<H", binascii.crc_hqx(body, 0xFFFF))
-    frame = p.decode(raw)
-    assert isinstance(frame, p.ImuFrame)
-    a, b = frame.samples
-    assert (a.seq, a.t_us, a.gx, a.gy, a.gz, a.ax, a.ay, a.az) == (7, 0xDEADBEEF, 1, -2, 3, -4, 5, -6)
-    assert (b.seq, b.t_us, b.gx, b.az) == (8, (0xDEADBEEF + 10000) & 0xFFFFFFFF, 11, 16)
-
-
-def test_command_layout_by_hand() -> None:
-    raw = p.encode_command(0x1234, -4500, 4500, p.CommandFlag.NEUTRAL)
-    assert raw[:8] == bytes([0x10, 0x34, 0x12]) + struct.pack("<hh", -4500, 4500) + b"\x01"
-    assert struct.unpack("<H", raw[8:])[0] == binascii.crc_hqx(raw[:8], 0xFFFF)
-
-
 def test_error_vectors_are_refused_with_their_kind(vectors: dict[str, Any]) -> None:
     kinds = set()
     for v in vectors["errors"]:
@@ -62,7 +44,7 @@ def test_error_vectors_are_refused_with_their_kind(vectors: dict[str, Any]) -> N
             p.decode(bytes.fromhex(v["hex"]))
         assert info.value.kind == v["error"], v["name"]
         kinds.add(v["error"])
-    assert kinds == {"crc", "truncated", "oversize", "unknown_type", "bad_length"}
+    assert kinds == {"crc", "truncated", "oversize", "unknown_type", "bad_length", "version"}
 
 
 def test_streams_recover_exactly_the_good_frames(vectors: dict[str, Any]) -> None:
@@ -91,18 +73,20 @@ def test_packetizer_drops_a_run_longer_than_any_frame_then_resyncs() -> None:
     assert rx.resyncs == 1
 
 
-def test_auth_tag_verifies_only_with_key_nonce_and_bytes(vectors: dict[str, Any]) -> None:
+def test_tags_verify_only_with_the_key_the_nonce_and_the_bytes(vectors: dict[str, Any]) -> None:
     key = bytes.fromhex(vectors["auth"]["key_hex"])
     nonce = vectors["auth"]["session_nonce"]
-    for v in vectors["frames"]:
-        if not v.get("auth_valid"):
-            continue
+    signed = [v for v in vectors["frames"] if v.get("auth_valid")]
+    assert {v["type"] for v in signed} == {"HELLO", "IMU", "STATUS", "COMMAND", "OPEN"}  # both directions
+    for v in signed:
         raw = bytes.fromhex(v["hex"])
-        frame = p.decode(raw)
-        assert isinstance(frame, (p.Command, p.Open))
-        assert p.verify_auth(frame, raw, key, nonce)
-        assert not p.verify_auth(frame, raw, bytes(32), nonce)
-        assert not p.verify_auth(frame, raw, key, nonce ^ 1)
+        assert p.decode(raw).tag is not None, v["name"]
+        assert p.verify(raw, key, nonce), v["name"]
+        assert not p.verify(raw, bytes(32), nonce), v["name"]
+        assert not p.verify(raw, key, nonce ^ 1), v["name"]
+        flipped = bytearray(raw)
+        flipped[3] ^= 0x01
+        assert not p.verify(bytes(flipped), key, nonce), v["name"]
 
 
 def test_batch_refuses_gaps() -> None:
@@ -111,10 +95,24 @@ def test_batch_refuses_gaps() -> None:
         p.encode_imu(s)
 
 
-def test_time_unwrapper_crosses_the_u32_wrap() -> None:
-    u = p.TimeUnwrapper()
-    assert u.unwrap(0xFFFFFF00) == 0
-    assert u.unwrap(0x00000010) == 0x110
-    assert u.unwrap(0x00001000) == 0x1100
-    assert u.unwrap(0x00000F00) < 0x1100  # backwards: the caller drops it
-    assert u.unwrap(0x00002000) == 0x2100
+def test_an_imu_frame_of_seventeen_samples_is_refused_not_read(vectors: dict[str, Any]) -> None:
+    v = next(v for v in vectors["errors"] if "17 samples" in v["name"])
+    raw = bytes.fromhex(v["hex"])
+    assert len(raw) == p.MAX_FRAME_BYTES  # within the frame limit: only the sample count refuses it
+    with pytest.raises(p.FrameError, match="oversize"):
+        p.decode(raw)
+
+
+@pytest.mark.parametrize(("max_frame", "keyed", "batch"), [(20, False, 1), (20, True, 1), (244, False, 16),
+                                                            (244, True, 16), (34, False, 2), (41, True, 1),
+                                                            (42, True, 2)])
+def test_batch_size_follows_the_hosts_packet_size(max_frame: int, keyed: bool, batch: int) -> None:
+    assert p.batch_for(max_frame, 16, keyed=keyed) == batch
+    assert len(p.encode_imu([p.ImuSample(k, k, 0, 0, 0, 0, 0, 0) for k in range(batch)],
+                            key=bytes(16) if keyed else None)) <= max(max_frame, 20 if not keyed else 28)
+
+
+def test_frame_interval_follows_the_15_ms_rule() -> None:
+    assert p.frame_interval_s(1, 104.0) == pytest.approx(1 / 104)
+    assert p.frame_interval_s(4, 104.0) == pytest.approx(2 / 104)  # flushed at 15 ms, with 2 samples
+    assert p.frame_interval_s(16, 416.0) == pytest.approx(7 / 416)

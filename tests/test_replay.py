@@ -31,7 +31,7 @@ def _replay(*args: str, cwd: Path) -> dict[str, object]:
 def test_replay_reproduces_the_logged_commands(sim_log: Path, tmp_path: Path) -> None:
     s = _replay(str(sim_log), cwd=tmp_path)
     assert s["max_command_diff_deg"] is not None and s["max_command_diff_deg"] <= 1e-6  # type: ignore[operator]
-    assert s["samples"] > 2500 and s["lost_frames"] > 0  # the lossy link's gaps are replayed too
+    assert s["samples"] > 2500 and s["lost_samples"] > 0  # the lossy link's gaps are replayed too
     for key in ("roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s", "saturated_s",
                 "duration_s", "crc_errors", "estimate_rmse_deg"):
         assert key in s, key
@@ -128,11 +128,12 @@ def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path)
     lines = sim_log.read_text().splitlines(keepends=True)
     damaged = tmp_path / "damaged.csv"
     lines[40] = "0.4,imu,garbage\r\n"  # a corrupted row (line 41)
-    lines[60] = lines[60].replace(",imu,", ",imu,x")  # an unreadable value (line 61)
+    imu = next(k for k in range(60, len(lines)) if ",imu," in lines[k])
+    lines[imu] = lines[imu].replace(",imu,", ",imu,x")  # an unreadable value
     text = "".join(lines)
     damaged.write_text(text[: len(text) - 25])  # a crash mid-row: too few fields
     s = _replay(str(damaged), cwd=tmp_path)
-    assert s["bad_rows"] == 3 and s["bad_lines"][:2] == [41, 61], (s["bad_lines"], s["bad_row_reasons"])
+    assert s["bad_rows"] == 3 and s["bad_lines"][:2] == [41, imu + 1], (s["bad_lines"], s["bad_row_reasons"])
     cut = tmp_path / "cut.csv"
     cut.write_text(text[: len(text) - 1])  # a crash before the newline: the fields are all there
     s = _replay(str(cut), cwd=tmp_path)

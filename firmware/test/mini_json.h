@@ -1,4 +1,4 @@
-// Just enough JSON to read tests/vectors/protocol_v1.json: objects, arrays,
+// Just enough JSON to read tests/vectors/protocol_v2.json: objects, arrays,
 // strings (with simple escapes), integers, true, false, null.
 #ifndef HPS_TEST_MINI_JSON_H
 #define HPS_TEST_MINI_JSON_H

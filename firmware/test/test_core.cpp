@@ -1,5 +1,5 @@
 // Host tests of the firmware's portable core against the shared vectors.
-//   build/test_core ../tests/vectors/protocol_v1.json
+//   build/test_core ../tests/vectors/protocol_v2.json
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -374,7 +374,7 @@ std::string read_file(const char* path) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const char* path = argc > 1 ? argv[1] : "../tests/vectors/protocol_v1.json";
+  const char* path = argc > 1 ? argv[1] : "../tests/vectors/protocol_v2.json";
   std::string text = read_file(path);
   if (text.empty()) {
     std::fprintf(stderr, "cannot read the vectors at %s\n", path);

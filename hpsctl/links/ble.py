@@ -17,7 +17,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from ..errors import HpsctlError
-from ..protocol import MAX_FRAME_BYTES, FrameType, encode_open
+from ..protocol import MAX_FRAME_BYTES, FrameError, FrameType, Hello, Open, decode
 from .base import LinkState, Mailbox
 
 SERVICE_UUID = "7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10"
@@ -25,6 +25,8 @@ TELEMETRY_UUID = "7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 COMMAND_UUID = "7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 INFO_UUID = "7b1e0004-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 DEVICE_NAME = "hps_link"
+INFO_READS = 5  # reads of the info characteristic per OPEN, INFO_RETRY_S apart, until it answers
+INFO_RETRY_S = 0.02
 
 NO_ADAPTER = ("no usable Bluetooth adapter ({why}): BLE needs a Bluetooth adapter and, on Linux, "
               "BlueZ running; otherwise use --link serial or --link udp")
@@ -152,17 +154,27 @@ class BleLink(Mailbox):
         self.mtu = client.mtu_size
         await client.start_notify(TELEMETRY_UUID, self._on_notify)
         self._client = client
-        # Unauthenticated: a board with a link key answers it with HELLO only, and
-        # the station then opens the session with an authenticated OPEN.
-        await self._write(encode_open(self.max_frame_bytes))
-        await self._read_info()
         self.description = f"{getattr(device, 'name', None) or DEVICE_NAME} {client.address} (MTU {self.mtu})"
         self._announce_up(self.description)
         self._state = LinkState.UP
 
-    async def _read_info(self) -> None:
-        if self._client is not None:
-            info = bytes(await self._client.read_gatt_char(INFO_UUID))
+    async def _read_info(self, challenge: int) -> None:
+        """The HELLO that answers an OPEN: the info characteristic, read until it echoes the OPEN's challenge
+        (the board may not have handled the write yet when the first read arrives)."""
+        info = b""
+        for _ in range(INFO_READS):
+            client = self._client
+            if client is None:
+                return
+            info = bytes(await client.read_gatt_char(INFO_UUID))
+            try:
+                hello = decode(info)
+            except FrameError:
+                break
+            if isinstance(hello, Hello) and hello.challenge == challenge:
+                break
+            await asyncio.sleep(INFO_RETRY_S)
+        if info:
             self._inbox.append((self._now(), info))
 
     def _on_notify(self, characteristic: Any, data: bytearray) -> None:
@@ -199,4 +211,9 @@ class BleLink(Mailbox):
             return
         self._submit(self._write(frame))  # queued, never awaited by the loop
         if frame[0] == FrameType.OPEN:
-            self._submit(self._read_info())  # HELLO does not fit a default notification
+            try:
+                opened = decode(frame)
+            except FrameError:
+                return
+            if isinstance(opened, Open):
+                self._submit(self._read_info(opened.challenge))  # HELLO does not fit a default notification

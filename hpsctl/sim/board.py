@@ -1,11 +1,16 @@
 """A simulated Nano 33 IoT running hps_link, down to the bytes it sends.
 
 The board keeps integer microseconds from power-on and works through its
-events in time order: IMU samples at the output data rate, servo refreshes
-at 50 Hz (a new command reaches the fin only at the next pulse), STATUS at
-5 Hz, HELLO once a second on USB, and host frames at their arrival times.
-Between events the roll plant is integrated. Nothing here reads a clock:
-`advance_to` is driven by the simulated or the wall clock from outside.
+events in time order: IMU samples at the output data rate, batch flushes
+(15 ms), servo refreshes at 50 Hz (a new command reaches the fin only at the
+next pulse), STATUS at 5 Hz, HELLO once a second on USB, and host frames at
+their arrival times. Between events the roll plant is integrated. Nothing
+here reads a clock: `advance_to` is driven by the simulated or the wall
+clock from outside.
+
+`reboot()` restarts the board as a power cycle would (the vehicle keeps
+rolling): a new nonce unless told otherwise, board time from the start
+again, no session, fins neutral.
 """
 
 from __future__ import annotations
@@ -19,15 +24,15 @@ from .. import __version__
 from .. import protocol as p
 from ..config import Config
 from ..imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
-from .firmware import FirmwareCore
+from .firmware import FirmwareCore, Reply
 from .plant import RollPlant
 from .scenarios import Scenario
 from .sensor import ImuSensor
 
 SERVO_PERIOD_US = 20_000
-BATCH_FLUSH_US = 15_000  # a batched sample never waits longer than this
 STATUS_PERIOD_US = 200_000
 HELLO_PERIOD_US = 1_000_000
+UDP_SESSION_IDLE_US = 2_000_000  # a UDP session with no valid frame from its holder this long ends
 DISTURBANCE_TAU_S = 0.5
 
 
@@ -45,55 +50,72 @@ class SimBoard:
         sim = config.sim
         self._rng_sensor = random.Random(seed * 7919 + 1)
         self._rng_disturb = random.Random(seed * 7919 + 2)
-        boot = random.Random(seed * 7919 + 3)
+        self._rng_boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None
         self._bump_at_us = -1 if sim.calibration_bump_at_s < 0 else round(sim.calibration_bump_at_s * 1e6)
-        self.core = FirmwareCore(round(config.fins.limit_deg * 100), sim.failsafe_ms * 1000,
-                                 config.link_key, boot.getrandbits(32))
-        s = sim.sensor
-        self.hello = p.Hello(p.PROTOCOL_VERSION, firmware_version(), s.whoami,
-                             accel_fs_code(s.accel_fs_g), gyro_fs_code(s.gyro_fs_dps),
-                             odr_code(s.odr_hz), boot.getrandbits(32), sim.failsafe_ms,
-                             sim.samples_per_frame,
-                             p.HelloFlag.OVERRIDE_INPUT
-                             | (p.HelloFlag.AUTH_REQUIRED if config.link_key else 0),
-                             transport, self.core.session_nonce)
+        self.board_uid = self._rng_boot.getrandbits(32)
+        self.key = config.link_key
         self._send: Callable[[bytes, object], None] = lambda frame, peer: None
         self._inbox: deque[tuple[int, bytes, object]] = deque()
-        self.session_peer: object = None
-        self.t_us = 0
-        self._start_us = sim.board_time_start_us
-        self._odr_hz = s.odr_hz
-        self._sample_index = 0
-        self._next_sample_us = 0
-        self._next_servo_us = 0
-        self._next_status_us = STATUS_PERIOD_US
-        self._next_hello_us = 0 if transport == p.Transport.USB else math.inf
-        self._batch: list[p.ImuSample] = []
+        self.t_us = 0  # since the simulation began; the board's own clock restarts at each boot
+        self._odr_hz = sim.sensor.odr_hz
         self._batch_cap = sim.samples_per_frame
-        # BLE notifications carry 20 bytes until the host says otherwise in OPEN
-        self._batch_size = 1 if transport == p.Transport.BLE else self._batch_cap
         self._servo_port_rad = 0.0
         self._servo_stbd_rad = 0.0
+        self._next_servo_us = 0
         self._random_moment = 0.0
         self._disturb_a = math.exp(-SERVO_PERIOD_US * 1e-6 / DISTURBANCE_TAU_S)
         self.truth: dict[int, tuple[int, float]] = {}
         self.frames_sent = 0
+        self.boots = 0
+        self._boot(self._rng_boot.getrandbits(32), sim.board_time_start_us, p.ResetCause.POWER_ON)
+
+    def _boot(self, nonce: int, clock_start_us: int, cause: int) -> None:
+        cfg = self.config
+        self.boots += 1
+        self.core = FirmwareCore(fin_limit_cdeg=round(cfg.fins.limit_deg * 100), failsafe_us=cfg.sim.failsafe_ms * 1000,
+                                 key=self.key, session_nonce=nonce)
+        self.reset_cause = cause
+        self.session_peer: object = None
+        self._boot_us = self.t_us
+        self._clock_start_us = clock_start_us
+        self._periods = 0  # sample periods since boot: the IMU counter
+        self._next_sample_us = self.t_us
+        self._next_status_us = self.t_us + STATUS_PERIOD_US
+        self._next_hello_us = self.t_us if self.transport == p.Transport.USB else math.inf
+        self._flush_at_us = math.inf
+        self._batch: list[p.ImuSample] = []
+        # BLE notifications carry 20 bytes until the host says otherwise in OPEN
+        self._batch_size = self._default_batch()
+        self._inbox.clear()
+
+    def reboot(self, *, same_nonce: bool = False, cause: int = p.ResetCause.WATCHDOG) -> None:
+        """Restart the firmware: fins neutral, a new nonce (or the old one), board time from 0."""
+        nonce = self.core.session_nonce if same_nonce else self._rng_boot.getrandbits(32)
+        self._boot(nonce, 0, cause)
+
+    @property
+    def session_nonce(self) -> int:
+        return self.core.session_nonce
+
+    def _default_batch(self) -> int:
+        default = p.BLE_DEFAULT_PAYLOAD if self.transport == p.Transport.BLE else p.MAX_FRAME_BYTES
+        return p.batch_for(default, self._batch_cap, keyed=self.key is not None)
 
     def attach(self, send: Callable[[bytes, object], None]) -> None:
         """Where the board's bare frames go: send(frame, peer).
 
-        `peer` is where the frame is addressed: the host that opened the
-        session for telemetry (None on USB and BLE), or the sender of the
+        `peer` is where the frame is addressed: the host that holds the
+        session, for telemetry (None on USB and BLE), or the sender of the
         frame being answered. The link frames bytes for its medium.
         """
         self._send = send
 
     def micros(self) -> int:
-        return (self._start_us + self.t_us) & 0xFFFFFFFF
+        return (self._clock_start_us + self.t_us - self._boot_us) & 0xFFFFFFFF
 
     @property
     def t_s(self) -> float:
@@ -105,6 +127,22 @@ class SimBoard:
 
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
+
+    def hello(self, *, challenge: int | None = None, busy: bool = False) -> p.Hello:
+        s = self.config.sim.sensor
+        flags = p.HelloFlag.OVERRIDE_INPUT | (p.HelloFlag.AUTH_REQUIRED if self.key else 0)
+        if busy:
+            flags |= p.HelloFlag.BUSY
+        return p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=firmware_version(), whoami=s.whoami,
+                       accel_fs_code=accel_fs_code(s.accel_fs_g), gyro_fs_code=gyro_fs_code(s.gyro_fs_dps),
+                       odr_code=odr_code(s.odr_hz), board_uid=self.board_uid,
+                       failsafe_ms=self.config.sim.failsafe_ms, max_samples_per_frame=self._batch_cap,
+                       flags=int(flags), transport=int(self.transport), session_nonce=self.core.session_nonce,
+                       reset_cause=self.reset_cause, last_counter=self.core.last_counter,
+                       challenge=self.core.challenge if challenge is None else challenge)
+
+    def hello_frame(self, *, busy: bool = False) -> bytes:
+        return p.encode_hello(self.hello(busy=busy), key=self.key)
 
     def deliver(self, frame: bytes, at_s: float | None = None, peer: object = None) -> None:
         """A bare host frame from `peer` that reaches the board at `at_s` (default: now)."""
@@ -126,7 +164,7 @@ class SimBoard:
         while True:
             inbox_us = self._inbox[0][0] if self._inbox else math.inf
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
-                      self._next_hello_us, inbox_us, target)
+                      self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
                 self.plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad,
                                 self._servo_stbd_rad, self._external_moment())
@@ -135,10 +173,13 @@ class SimBoard:
             while self._inbox and self._inbox[0][0] <= now:
                 _, frame, peer = self._inbox.popleft()
                 self._on_host_frame(frame, peer)
-            self.core.poll(now)
+            core = self.core
+            idle_us = UDP_SESSION_IDLE_US if self.transport == p.Transport.UDP else 0
+            if core.poll(self.t_us - self._boot_us, session_timeout_us=idle_us):
+                self.session_peer = None
             if now >= self._next_servo_us:
-                self._servo_port_rad = self.core.port_cdeg * 0.01 * DEG
-                self._servo_stbd_rad = self.core.starboard_cdeg * 0.01 * DEG
+                self._servo_port_rad = core.port_cdeg * 0.01 * DEG
+                self._servo_stbd_rad = core.starboard_cdeg * 0.01 * DEG
                 sigma = self.scenario.disturbance_rms_n_m
                 a = self._disturb_a
                 self._random_moment = (a * self._random_moment
@@ -146,15 +187,21 @@ class SimBoard:
                 self._next_servo_us += SERVO_PERIOD_US
             if now >= self._next_sample_us:
                 self._sample()
+            if now >= self._flush_at_us:
+                self._flush()
             if now >= self._next_status_us:
                 if self._streaming():
-                    self._emit(p.encode_status(self.core.status(now, self.micros())))
+                    self._emit(self._status_frame())
                 self._next_status_us += STATUS_PERIOD_US
             if now >= self._next_hello_us:
-                self._emit(p.encode_hello(self.hello))
+                self._emit(self.hello_frame())
                 self._next_hello_us += HELLO_PERIOD_US
             if now >= target:
                 return
+
+    def _status_frame(self) -> bytes:
+        return p.encode_status(self.core.status(self.t_us - self._boot_us, self.micros()), key=self.key,
+                               nonce=self.core.session_nonce)
 
     def set_pose(self, roll_deg: float, pitch_deg: float) -> None:
         """Hold the board at a fixed attitude (the simulated user doing a calibration)."""
@@ -181,24 +228,37 @@ class SimBoard:
     def _sample(self) -> None:
         roll, pitch, w, wdot = self._attitude()
         counts = self.sensor.read(roll, pitch, w, wdot)
-        seq = self._sample_index & 0xFF
+        seq = self._periods & 0xFF
         t = self.micros()
         self.truth[seq] = (t, roll / DEG)
-        self._batch.append(p.ImuSample(seq, t, *counts))
-        self._sample_index += 1
-        self._next_sample_us = round(self._sample_index * 1e6 / self._odr_hz)
-        first_us = (t - self._batch[0].t_us) & 0xFFFFFFFF
-        if len(self._batch) >= self._batch_size or first_us >= BATCH_FLUSH_US:
-            if self._streaming():
-                self._emit(p.encode_imu(self._batch))
+        self._periods += 1
+        self._next_sample_us = self._boot_us + round(self._periods * 1e6 / self._odr_hz)
+        if not self._streaming():
             self._batch = []
+            return
+        self._batch.append(p.ImuSample(seq, t, *counts))
+        if len(self._batch) == 1:
+            self._flush_at_us = self.t_us + p.BATCH_FLUSH_US
+        if len(self._batch) >= self._batch_size:
+            self._flush()
+
+    def _flush(self) -> None:
+        self._flush_at_us = math.inf
+        if self._batch and self._streaming():
+            self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce))
+        self._batch = []
 
     def _on_host_frame(self, raw: bytes, peer: object) -> None:
-        result = self.core.on_frame(raw, self.t_us)
-        if result.open_session:
+        result = self.core.on_frame(raw, self.t_us - self._boot_us, peer)  # the core's time does not wrap
+        if result.opened:
+            self._flush()
             self.session_peer = peer
-            if result.max_frame_bytes:
-                fit = (result.max_frame_bytes - p.IMU_FIRST_BYTES) // p.IMU_NEXT_BYTES + 1
-                self._batch_size = max(1, min(self._batch_cap, fit))
-        if result.reply_hello:
-            self._emit(p.encode_hello(self.hello), peer)
+            self._batch_size = (p.batch_for(result.max_frame_bytes, self._batch_cap, keyed=self.key is not None)
+                                if result.max_frame_bytes else self._default_batch())
+        if result.closed:
+            self._flush()
+            self.session_peer = None
+        if result.reply == Reply.HELLO:
+            self._emit(self.hello_frame(busy=result.busy), peer)
+        elif result.reply == Reply.STATUS:
+            self._emit(self._status_frame(), peer)

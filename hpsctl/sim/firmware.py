@@ -1,134 +1,182 @@
 """The firmware's rules for host frames, as the simulated board runs them.
 
 This is the Python twin of `firmware/hps_link/hps_core.cpp`; both follow
-docs/protocol.md section "Board rules", and the virtual-board tests hold
-the C++ one to the same behaviour.
+docs/protocol.md ("Board rules" and "Session lifecycle"), and both pass the
+`board_rules` vectors.
 
-- A COMMAND is applied only if its CRC is good, it is well-formed, its
-  values are within +-90 deg, its sequence is newer than the last applied
-  one (serial-number arithmetic on u16), and (with a link key) its tag is
-  valid and its counter is fresh. The board clamps to its own fin limit.
-- Fins are neutral from boot until the first valid command, and again when
-  no valid command arrived for `failsafe_us`; failsafe also forgets the last
-  sequence so that a restarted host is accepted.
-- While the pilot-override input is active, commands are ignored.
+Each host frame comes from an `origin` (the transport, and on UDP the
+address and port). The board acts on a COMMAND only from the origin that
+holds the session, only with a counter above the last accepted one, and,
+with a link key, only with a valid tag. Fins are neutral from boot, in
+failsafe (no valid command for `failsafe_us`), under pilot override, and
+after a CLOSE.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 from .. import protocol as p
 
 
-def seq_newer(seq: int, last: int) -> bool:
-    """RFC 1982 serial-number comparison on u16."""
-    d = (seq - last) & 0xFFFF
-    return 0 < d < 0x8000
+class Reply(Enum):
+    NONE = "none"
+    HELLO = "hello"
+    STATUS = "status"
 
 
-@dataclass
-class Applied:
-    """The outcome of one host frame."""
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Outcome:
+    """What became of one host frame. `name` is the vectors' outcome string."""
 
-    reply_hello: bool = False
-    open_session: bool = False
-    applied: bool = False
-    reason: str = ""
+    name: str
+    reply: Reply = Reply.NONE
+    busy: bool = False  # a HELLO reply carries the busy flag
+    opened: bool = False
     max_frame_bytes: int = 0  # from OPEN: how large a packet the host takes
+    closed: bool = False
+
+    @property
+    def applied(self) -> bool:
+        return self.name == "applied"
+
+
+_REFUSAL = {"crc": p.Refusal.CRC, "truncated": p.Refusal.MALFORMED, "oversize": p.Refusal.MALFORMED,
+            "bad_length": p.Refusal.MALFORMED, "unknown_type": p.Refusal.MALFORMED,
+            "not a host frame": p.Refusal.MALFORMED, "version": p.Refusal.VERSION, "auth": p.Refusal.AUTH,
+            "stale": p.Refusal.STALE, "range": p.Refusal.RANGE, "no_session": p.Refusal.NO_SESSION}
 
 
 class FirmwareCore:
-    def __init__(self, fin_limit_cdeg: int, failsafe_us: int, key: bytes | None,
-                 session_nonce: int) -> None:
+    def __init__(self, *, fin_limit_cdeg: int, failsafe_us: int, key: bytes | None, session_nonce: int,
+                 key_error: bool = False) -> None:
         self.fin_limit_cdeg = fin_limit_cdeg
         self.failsafe_us = failsafe_us
         self.key = key
+        self.key_error = key_error  # a malformed key: refuse every command, never fail open
         self.session_nonce = session_nonce
         self.port_cdeg = 0
         self.starboard_cdeg = 0
-        self.last_seq: int | None = None  # the window; forgotten in failsafe
-        self.applied_seq = 0  # what STATUS echoes
-        self.last_valid_us: int | None = None
+        self.last_counter = 0  # never forgotten within a boot
+        self.applied_counter = 0  # what STATUS echoes
+        self.last_valid_us: int | None = None  # None: failsafe
         self.commanded = False
         self.override = False
         self.session = False
-        self.auth_counter = 0
+        self.session_origin: object = None  # who holds the session: the transport, and on UDP the address
+        self.session_frame_us = 0  # the holder's last valid frame
+        self.challenge = 0  # of the last OPEN answered
         self.crc_errors = 0
         self.rejected = 0
+        self.refusal = p.Refusal.NONE
+
+    @property
+    def keyed(self) -> bool:
+        return self.key is not None or self.key_error
 
     @property
     def failsafe(self) -> bool:
         return self.last_valid_us is None
 
-    def _fresh_auth(self, frame: p.Command | p.Open, raw: bytes) -> bool:
+    def _active(self, now_us: int) -> bool:
+        return self.session and now_us - self.session_frame_us <= self.failsafe_us
+
+    def _refuse(self, name: str, reply: Reply = Reply.NONE, busy: bool = False) -> Outcome:
+        code = _REFUSAL[name]
+        if code == p.Refusal.CRC:
+            self.crc_errors += 1
+        else:
+            self.rejected += 1
+        self.refusal = code
+        return Outcome(name=name, reply=reply, busy=busy)
+
+    def _authentic(self, raw: bytes, tag: bytes | None) -> bool:
+        if self.key_error:
+            return False
         if self.key is None:
             return True
-        if frame.auth is None or not p.verify_auth(frame, raw, self.key, self.session_nonce):
-            return False
-        if frame.auth.counter <= self.auth_counter:
-            return False
-        self.auth_counter = frame.auth.counter
-        return True
+        return tag is not None and p.verify(raw, self.key, self.session_nonce)
 
-    def on_frame(self, raw: bytes, now_us: int) -> Applied:
+    def on_frame(self, raw: bytes, now_us: int, origin: object = 0) -> Outcome:
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
-            if e.kind == "crc":
-                self.crc_errors += 1
-            else:
-                self.rejected += 1
-            return Applied(reason=e.kind)
+            return self._refuse(e.kind)
         if isinstance(frame, p.Open):
-            if self.key is not None and frame.auth is None:
-                return Applied(reply_hello=True, reason="hello only")  # the host needs the nonce first
-            if not self._fresh_auth(frame, raw):
-                self.rejected += 1
-                return Applied(reason="auth")
-            self.session = True
-            return Applied(reply_hello=True, open_session=True, reason="opened",
-                           max_frame_bytes=frame.max_frame_bytes)
+            return self._on_open(frame, raw, now_us, origin)
         if not isinstance(frame, p.Command):
-            self.rejected += 1
-            return Applied(reason="not a host frame")
-        if not self._fresh_auth(frame, raw):
-            self.rejected += 1
-            return Applied(reason="auth")
+            return self._refuse("not a host frame")
+        close = bool(frame.flags & p.CommandFlag.CLOSE)
+        if not self._authentic(raw, frame.tag):
+            return self._refuse("auth")
+        if origin != self.session_origin or not self.session:
+            return self._refuse("no_session", Reply.STATUS if close else Reply.NONE)
+        if frame.counter <= self.last_counter:
+            return self._refuse("stale")
+        self.last_counter = frame.counter
+        self.session_frame_us = now_us
         if abs(frame.port_cdeg) > p.CDEG_LIMIT or abs(frame.starboard_cdeg) > p.CDEG_LIMIT:
-            self.rejected += 1
-            return Applied(reason="range")
-        if self.last_seq is not None and not seq_newer(frame.seq, self.last_seq):
-            self.rejected += 1
-            return Applied(reason="stale")
+            return self._refuse("range")
         if self.override:
-            return Applied(reason="override")
-        lim = self.fin_limit_cdeg
-        if frame.flags & p.CommandFlag.NEUTRAL:
-            port, stbd = 0, 0
-        else:
-            port = max(-lim, min(lim, frame.port_cdeg))
-            stbd = max(-lim, min(lim, frame.starboard_cdeg))
-        self.port_cdeg, self.starboard_cdeg = port, stbd
-        self.last_seq = self.applied_seq = frame.seq
-        self.last_valid_us = now_us
+            return Outcome(name="override")
+        self.applied_counter = frame.counter
         self.commanded = True
-        return Applied(applied=True)
+        if close:
+            self.port_cdeg = self.starboard_cdeg = 0
+            self.last_valid_us = None
+            self.session, self.session_origin = False, None
+            return Outcome(name="closed", reply=Reply.STATUS, closed=True)
+        if frame.flags & p.CommandFlag.NEUTRAL:
+            self.port_cdeg = self.starboard_cdeg = 0
+        else:
+            lim = self.fin_limit_cdeg
+            self.port_cdeg = max(-lim, min(lim, frame.port_cdeg))
+            self.starboard_cdeg = max(-lim, min(lim, frame.starboard_cdeg))
+        self.last_valid_us = now_us
+        return Outcome(name="applied")
+
+    def _on_open(self, frame: p.Open, raw: bytes, now_us: int, origin: object) -> Outcome:
+        if self.keyed and frame.tag is None:
+            self.challenge = frame.challenge
+            return Outcome(name="hello only", reply=Reply.HELLO)
+        if not self._authentic(raw, frame.tag):
+            return self._refuse("auth")
+        if self._active(now_us) and origin != self.session_origin:
+            self.challenge = frame.challenge
+            return self._refuse("no_session", Reply.HELLO, busy=True)
+        if self.keyed:
+            if frame.counter <= self.last_counter:
+                return self._refuse("stale")
+            self.last_counter = frame.counter
+        self.session, self.session_origin = True, origin
+        self.session_frame_us = now_us
+        self.challenge = frame.challenge
+        return Outcome(name="opened", reply=Reply.HELLO, opened=True, max_frame_bytes=frame.max_frame_bytes)
 
     def set_override(self, active: bool) -> None:
         self.override = active
         if active:
             self.port_cdeg = self.starboard_cdeg = 0
 
-    def poll(self, now_us: int) -> None:
-        """Enter failsafe when commands stopped arriving."""
+    def poll(self, now_us: int, *, session_timeout_us: int = 0) -> bool:
+        """Enter failsafe when commands stopped arriving (the firmware's 1 kHz interrupt does this), and
+        end a session whose holder sent nothing valid for `session_timeout_us` (UDP; 0: never).
+        True when that ended the session."""
         if self.last_valid_us is not None and now_us - self.last_valid_us > self.failsafe_us:
             self.last_valid_us = None
-            self.last_seq = None
             self.port_cdeg = self.starboard_cdeg = 0
+        if session_timeout_us and self.session and now_us - self.session_frame_us > session_timeout_us:
+            self.end_session()
+            return True
+        return False
+
+    def end_session(self) -> None:
+        """The holder went away: USB DTR dropped, BLE disconnected, or 2 s of UDP silence."""
+        self.session, self.session_origin = False, None
 
     def status(self, now_us: int, t_us: int) -> p.Status:
-        flags = 0
+        flags = int(self.refusal) << 5
         if self.failsafe:
             flags |= p.StatusFlag.FAILSAFE
         if self.override:
@@ -138,5 +186,6 @@ class FirmwareCore:
         if self.commanded:
             flags |= p.StatusFlag.COMMANDED
         age = p.COMMAND_AGE_MAX_US if self.last_valid_us is None else now_us - self.last_valid_us
-        return p.Status(flags, t_us, self.applied_seq, self.port_cdeg, self.starboard_cdeg,
-                        self.crc_errors, self.rejected, age)
+        return p.Status(flags=flags, t_us=t_us, last_command=self.applied_counter & 0xFFFF,
+                        port_cdeg=self.port_cdeg, starboard_cdeg=self.starboard_cdeg,
+                        crc_errors=self.crc_errors, commands_rejected=self.rejected, command_age_us=age)

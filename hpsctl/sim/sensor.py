@@ -12,9 +12,7 @@ import math
 import random
 
 from ..config import MountingConfig, SensorSimConfig
-from ..imu import DEG, G0_M_S2, SensorSettings, Vec3, mat_mul, mat_vec, rotation_rpy_deg, transpose
-
-WHOAMI = {"LSM6DS3": 0x69, "LSM6DSOX": 0x6C}
+from ..imu import DEG, G0_M_S2, WHOAMI_CHIPS, SensorSettings, Vec3, mat_mul, mat_vec, rotation_rpy_deg, transpose
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
@@ -29,7 +27,7 @@ def _count(x: float) -> int:
 class ImuSensor:
     def __init__(self, cfg: SensorSimConfig, mounting: MountingConfig, rng: random.Random,
                  error_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
-        self.settings = SensorSettings("LSM6DS3" if cfg.whoami == 0x69 else "LSM6DSOX",
+        self.settings = SensorSettings(WHOAMI_CHIPS[cfg.whoami],
                                        cfg.accel_fs_g, cfg.gyro_fs_dps, cfg.odr_hz)
         self.cfg = cfg
         self.rng = rng

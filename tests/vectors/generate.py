@@ -1,9 +1,12 @@
-"""Writes protocol_v1.json. Run only when the protocol version changes:
+"""Writes protocol_v2.json. Run only when the protocol changes:
 
-    python tests/vectors/generate.py > tests/vectors/protocol_v1.json
+    python tests/vectors/generate.py > tests/vectors/protocol_v2.json
 
 The committed file is the contract; tests compare both implementations with
-it, never with this script's current output.
+it, never with this script's current output. The frames are encoded with
+hpsctl's codec, but their layout is pinned independently by
+tests/test_protocol_layout.py (bytes built by hand from docs/protocol.md),
+and every rule outcome below is written by hand, not computed.
 """
 
 from __future__ import annotations
@@ -12,21 +15,23 @@ import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from hpsctl import protocol as p
 
 KEY = bytes(range(0x10, 0x30))  # 32 bytes
+OTHER_KEY = bytes(32)
 NONCE = 0x12345678
 
 
 def fields(frame: p.Frame) -> dict[str, object]:
-    d = asdict(frame)
     if isinstance(frame, p.ImuFrame):
-        d = {"samples": [asdict(s) for s in frame.samples]}
-    if d.get("auth") is not None:
-        d["auth"] = {"counter": frame.auth.counter, "tag_hex": frame.auth.tag.hex()}  # type: ignore[union-attr]
+        return {"samples": [s._asdict() for s in frame.samples],
+                "tag_hex": None if frame.tag is None else frame.tag.hex()}
+    d = asdict(frame)
+    d["tag_hex"] = None if d.pop("tag") is None else frame.tag.hex()  # type: ignore[union-attr]
     if "firmware_version" in d:
         d["firmware_version"] = list(d["firmware_version"])  # type: ignore[call-overload]
     return d
@@ -48,136 +53,395 @@ def samples(n: int, seq: int = 250, t_us: int = 0xFFFFF000) -> list[p.ImuSample]
     return out
 
 
-def main() -> None:
-    hello = p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 0xA1B2C3D4, 300, 16,
-                    p.HelloFlag.OVERRIDE_INPUT, p.Transport.USB, NONCE)
-    hello_dsox = p.Hello(1, (0, 1, 0), 0x6C, 2, 3, 5, 1, 500, 4,
-                         p.HelloFlag.AUTH_REQUIRED | p.HelloFlag.OVERRIDE_INPUT,
-                         p.Transport.UDP, NONCE)
-    status = p.Status(p.StatusFlag.SESSION | p.StatusFlag.COMMANDED, 123456789, 65535,
-                      -4500, 4500, 3, 7, 12340)
-    frames = [
-        entry("hello LSM6DS3 2g 245dps 104Hz usb", p.encode_hello(hello)),
-        entry("hello LSM6DSOX 4g 2000dps 208Hz udp auth", p.encode_hello(hello_dsox)),
+def hello(**changes: Any) -> p.Hello:
+    base: dict[str, Any] = {
+        "protocol_version": 2, "firmware_version": (0, 2, 0), "whoami": 0x69, "accel_fs_code": 0,
+        "gyro_fs_code": 0, "odr_code": 4, "board_uid": 0xA1B2C3D4, "failsafe_ms": 300,
+        "max_samples_per_frame": 16, "flags": int(p.HelloFlag.OVERRIDE_INPUT), "transport": int(p.Transport.USB),
+        "session_nonce": NONCE, "reset_cause": int(p.ResetCause.POWER_ON), "last_counter": 0, "challenge": 0}
+    base.update(changes)
+    return p.Hello(**base)
+
+
+def status(**changes: Any) -> p.Status:
+    base: dict[str, Any] = {"flags": int(p.StatusFlag.SESSION | p.StatusFlag.COMMANDED), "t_us": 123456789,
+                            "last_command": 65535, "port_cdeg": -4500, "starboard_cdeg": 4500, "crc_errors": 3,
+                            "commands_rejected": 7, "command_age_us": 12340}
+    base.update(changes)
+    return p.Status(**base)
+
+
+def frames() -> list[dict[str, object]]:
+    keyed_hello = hello(whoami=0x6C, accel_fs_code=2, gyro_fs_code=3, odr_code=5, board_uid=1, failsafe_ms=500,
+                        max_samples_per_frame=4, flags=int(p.HelloFlag.AUTH_REQUIRED | p.HelloFlag.OVERRIDE_INPUT),
+                        transport=int(p.Transport.UDP), reset_cause=int(p.ResetCause.WATCHDOG),
+                        last_counter=41, challenge=0xCAFEF00D)
+    return [
+        entry("hello LSM6DS3 2g 245dps 104Hz usb", p.encode_hello(hello())),
+        entry("hello LSM6DS3TR-C, busy, after a brown-out",
+              p.encode_hello(hello(whoami=0x6A, flags=int(p.HelloFlag.BUSY),
+                                   reset_cause=int(p.ResetCause.BROWN_OUT_3V3), last_counter=0xFFFFFFFE,
+                                   challenge=1))),
+        entry("hello LSM6DSOX 4g 2000dps 208Hz udp, keyed and signed", p.encode_hello(keyed_hello, key=KEY),
+              auth_valid=True),
+        entry("hello with a malformed board key", p.encode_hello(hello(flags=int(p.HelloFlag.KEY_ERROR)))),
         entry("imu one sample (20 bytes)", p.encode_imu(samples(1))),
         entry("imu three samples, counter and time wrap", p.encode_imu(samples(3, 254, 0xFFFFD000))),
-        entry("imu sixteen samples (max)", p.encode_imu(samples(16, 0, 0))),
-        entry("status", p.encode_status(status)),
-        entry("status failsafe, age saturated", p.encode_status(
-            p.Status(p.StatusFlag.FAILSAFE, 0, 0, 0, 0, 0, 0, p.COMMAND_AGE_MAX_US))),
+        entry("imu sixteen samples (max, 230 bytes)", p.encode_imu(samples(16, 0, 0))),
+        entry("imu one sample, signed (28 bytes)", p.encode_imu(samples(1), key=KEY, nonce=NONCE), auth_valid=True),
+        entry("imu sixteen samples, signed (238 bytes)", p.encode_imu(samples(16, 0, 0), key=KEY, nonce=NONCE),
+              auth_valid=True),
+        entry("status", p.encode_status(status())),
+        entry("status failsafe, age saturated, last refusal auth", p.encode_status(
+            status(flags=int(p.StatusFlag.FAILSAFE) | (int(p.Refusal.AUTH) << 5), t_us=0, last_command=0, port_cdeg=0,
+                   starboard_cdeg=0, crc_errors=0, commands_rejected=0, command_age_us=p.COMMAND_AGE_MAX_US))),
+        entry("status signed, last refusal no_session", p.encode_status(
+            status(flags=int(p.StatusFlag.SESSION) | (int(p.Refusal.NO_SESSION) << 5)), key=KEY, nonce=NONCE),
+              auth_valid=True),
         entry("command", p.encode_command(1, 1234, -1234)),
-        entry("command neutral", p.encode_command(65535, 0, 0, p.CommandFlag.NEUTRAL)),
-        entry("command authenticated", p.encode_command(7, -250, 250, key=KEY, counter=42,
-                                                        nonce=NONCE),
-              auth_valid=True),
-        entry("open", p.encode_open()),
-        entry("open from a BLE central with MTU 247", p.encode_open(244)),
-        entry("open authenticated", p.encode_open(key=KEY, counter=1, nonce=NONCE),
-              auth_valid=True),
+        entry("command neutral, counter 2^32 - 1", p.encode_command(0xFFFFFFFF, 0, 0, p.CommandFlag.NEUTRAL)),
+        entry("command authenticated (20 bytes: one default BLE write)",
+              p.encode_command(42, -250, 250, key=KEY, nonce=NONCE), auth_valid=True),
+        entry("command close, authenticated", p.encode_command(
+            43, 0, 0, p.CommandFlag.CLOSE | p.CommandFlag.NEUTRAL, key=KEY, nonce=NONCE), auth_valid=True),
+        entry("open", p.encode_open(0x01020304)),
+        entry("open from a BLE central with MTU 247", p.encode_open(0xFFFFFFFF, 244)),
+        entry("open authenticated", p.encode_open(0xCAFEF00D, 0, key=KEY, counter=1, nonce=NONCE), auth_valid=True),
     ]
+
+
+def errors() -> list[dict[str, object]]:
     good_imu = p.encode_imu(samples(1))
     bad_crc = bytearray(good_imu)
     bad_crc[-1] ^= 0x01
     flipped = bytearray(good_imu)
     flipped[8] ^= 0x10
     cmd = p.encode_command(1, 0, 0)
-    errors = [
+    imu17 = p.seal(p.encode_imu(samples(16, 0, 0))[:-2] + bytes(14))  # the shape of 17 samples: 244 bytes
+    assert len(imu17) == 244
+    v1_hello = p.seal(bytes([0x01, 0x01, 0, 1, 0, 0x69, 0, 0, 4]) + bytes(12))
+    v1_open = p.seal(bytes([0x11, 0x00, 0xF4]))
+    return [
         {"name": "bad crc", "hex": bytes(bad_crc).hex(), "error": "crc"},
         {"name": "bit flip in payload", "hex": bytes(flipped).hex(), "error": "crc"},
         {"name": "imu cut short", "hex": good_imu[:15].hex(), "error": "crc"},
         {"name": "two bytes", "hex": "0201", "error": "truncated"},
         {"name": "empty", "hex": "", "error": "truncated"},
-        {"name": "imu 19 bytes with a valid crc", "hex": p._seal(good_imu[:17]).hex(),
-         "error": "truncated"},
-        {"name": "imu 21 bytes", "hex": p._seal(good_imu[:-2] + b"\x00").hex(),
+        {"name": "imu 19 bytes with a valid crc", "hex": p.seal(good_imu[:17]).hex(), "error": "truncated"},
+        {"name": "imu 21 bytes", "hex": p.seal(good_imu[:-2] + b"\x00").hex(), "error": "bad_length"},
+        {"name": "imu of 17 samples (244 bytes: overflowed the v1 firmware)", "hex": imu17.hex(),
+         "error": "oversize"},
+        {"name": "status 21 bytes", "hex": p.seal(p.encode_status(status())[:-2] + b"\x00").hex(),
          "error": "bad_length"},
-        {"name": "status 21 bytes", "hex": p._seal(p.encode_status(status)[:-2] + b"\x00").hex(),
+        {"name": "status 29 bytes", "hex": p.seal(p.encode_status(status())[:-2] + bytes(9)).hex(),
          "error": "oversize"},
-        {"name": "command claims auth but has none", "hex": p._seal(cmd[:7] + b"\x80").hex(),
+        {"name": "command claims auth but has no tag", "hex": p.seal(bytes([0x10, 0x80]) + cmd[2:10]).hex(),
          "error": "truncated"},
-        {"name": "frame over 244 bytes", "hex": p._seal(b"\x02" + bytes(243)).hex(),
+        {"name": "command with a tag it does not claim", "hex": p.seal(cmd[:-2] + bytes(8)).hex(),
          "error": "oversize"},
-        {"name": "unknown type 0x7f", "hex": p._seal(b"\x7f\x00\x00").hex(),
-         "error": "unknown_type"},
+        {"name": "frame over 244 bytes", "hex": p.seal(b"\x02" + bytes(243)).hex(), "error": "oversize"},
+        {"name": "unknown type 0x7f", "hex": p.seal(b"\x7f\x00\x00").hex(), "error": "unknown_type"},
+        {"name": "a protocol v1 HELLO", "hex": v1_hello.hex(), "error": "version"},
+        {"name": "a protocol v1 OPEN", "hex": v1_open.hex(), "error": "version"},
+        {"name": "open of version 3", "hex": p.seal(bytes([0x11, 0, 3, 0]) + bytes(4)).hex(), "error": "version"},
     ]
+
+
+def streams() -> list[dict[str, object]]:
+    good_imu = p.encode_imu(samples(1))
+    flipped = bytearray(good_imu)
+    flipped[8] ^= 0x10
     a, b, c = (p.encode_imu(samples(1, s, 1000 * s)) for s in (1, 2, 3))
-    streams = [
+    return [
         {"name": "garbage, a bit flip and a truncated frame between good frames",
          "hex": (b"\x13\x37\xff\x00" + p.cobs_frame(a) + p.cobs_frame(bytes(flipped))
                  + p.cobs_frame(b)[:-6] + b"\x00" + p.cobs_frame(c)).hex(),
-         "frames_hex": [a.hex(), c.hex()],
-         "damaged": 3},
+         "frames_hex": [a.hex(), c.hex()], "damaged": 3},
         {"name": "a partial frame at the start (port opened mid-stream)",
-         "hex": (p.cobs_frame(a)[9:] + p.cobs_frame(b)).hex(),
-         "frames_hex": [b.hex()], "damaged": 1},
+         "hex": (p.cobs_frame(a)[9:] + p.cobs_frame(b)).hex(), "frames_hex": [b.hex()], "damaged": 1},
         {"name": "two good frames back to back, empty chunks ignored",
          "hex": (b"\x00\x00" + p.cobs_frame(a) + b"\x00" + p.cobs_frame(b)).hex(),
          "frames_hex": [a.hex(), b.hex()], "damaged": 0},
+        {"name": "a run longer than any frame, then a good frame",
+         "hex": (b"\x01" * 400 + b"\x00" + p.cobs_frame(a)).hex(), "frames_hex": [a.hex()], "damaged": 1},
     ]
 
-    def cmd_hex(seq: int, port: int, stbd: int, flags: int = 0, **auth: object) -> str:
-        return p.encode_command(seq, port, stbd, flags, **auth).hex()  # type: ignore[arg-type]
 
-    rules = [
-        {"name": "boot neutral, apply, clamp, stale, range, failsafe, restart",
-         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None,
+def cmd(counter: int, port: int, stbd: int, flags: int = 0, **auth: Any) -> str:
+    return p.encode_command(counter, port, stbd, flags, **auth).hex()
+
+
+def step(t_ms: int, hex_: str | None, outcome: str, fins: tuple[int, int], **more: Any) -> dict[str, Any]:
+    """One host frame (or none) at t_ms and what the board does. Unless given: origin 0, no reply."""
+    return {"t_ms": t_ms, "hex": hex_, "outcome": outcome, "fins": list(fins), **more}
+
+
+CLOSE = p.CommandFlag.CLOSE | p.CommandFlag.NEUTRAL
+NEUTRAL = p.CommandFlag.NEUTRAL
+
+
+def board_rules() -> list[dict[str, Any]]:
+    good_imu = p.encode_imu(samples(1))
+    bad_crc = bytearray(good_imu)
+    bad_crc[-1] ^= 0x01
+    imu17 = p.seal(p.encode_imu(samples(16, 0, 0))[:-2] + bytes(14))
+    v1_open = p.seal(bytes([0x11, 0x00, 0xF4]))
+    K = {"key": KEY, "nonce": NONCE}
+    return [
+        {"name": "unkeyed: session, apply, clamp, stale, range, override, failsafe, close",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "session_nonce": NONCE,
          "steps": [
-             {"t_ms": 0, "hex": p.encode_open(244).hex(), "outcome": "opened", "fins": [0, 0],
-              "max_frame_bytes": 244},
-             {"t_ms": 0, "hex": cmd_hex(10, 1000, -1000), "outcome": "applied", "fins": [1000, -1000]},
-             {"t_ms": 10, "hex": cmd_hex(10, 2000, -2000), "outcome": "stale", "fins": [1000, -1000]},
-             {"t_ms": 20, "hex": cmd_hex(9, 2000, -2000), "outcome": "stale", "fins": [1000, -1000]},
-             {"t_ms": 30, "hex": cmd_hex(11, 6000, -6000), "outcome": "applied", "fins": [4500, -4500]},
-             {"t_ms": 40, "hex": cmd_hex(12, 9001, 0), "outcome": "range", "fins": [4500, -4500]},
-             {"t_ms": 50, "hex": bytes(bad_crc).hex(), "outcome": "crc", "fins": [4500, -4500]},
-             {"t_ms": 60, "hex": cmd_hex(13, 500, -500, p.CommandFlag.NEUTRAL), "outcome": "applied",
-              "fins": [0, 0]},
-             {"t_ms": 70, "hex": cmd_hex(14, 500, -500), "outcome": "applied", "fins": [500, -500]},
-             {"t_ms": 371, "hex": None, "outcome": "failsafe", "fins": [0, 0]},
-             {"t_ms": 380, "hex": cmd_hex(1, 300, -300), "outcome": "applied", "fins": [300, -300]},
-             {"t_ms": 390, "hex": cmd_hex(0x8001, 300, -300), "outcome": "stale", "fins": [300, -300]},
-             {"t_ms": 400, "hex": cmd_hex(0x8000, 200, -200), "outcome": "applied", "fins": [200, -200]},
-             {"t_ms": 410, "override": True, "hex": None, "outcome": "override", "fins": [0, 0]},
-             {"t_ms": 420, "hex": cmd_hex(0x8001, 700, -700), "outcome": "override", "fins": [0, 0]},
-             {"t_ms": 430, "override": False, "hex": cmd_hex(0x8002, 700, -700), "outcome": "applied",
-              "fins": [700, -700]},
-             {"t_ms": 440, "hex": "", "outcome": "truncated", "fins": [700, -700]},
-             {"t_ms": 450, "hex": p._seal(b"\x7f\x00\x00").hex(), "outcome": "unknown_type",
-              "fins": [700, -700]},
-             {"t_ms": 460, "hex": p.encode_hello(hello).hex(), "outcome": "not a host frame",
-              "fins": [700, -700]},
+             step(0, cmd(1, 500, -500), "no_session", (0, 0), refusal="no_session", rejected=1, session=False),
+             step(0, p.encode_open(7, 244).hex(), "opened", (0, 0), reply="hello", challenge=7, max_frame_bytes=244,
+                  session=True),
+             step(0, cmd(10, 1000, -1000), "applied", (1000, -1000), last_counter=10, applied=10),
+             step(10, cmd(10, 2000, -2000), "stale", (1000, -1000), refusal="stale", rejected=2),
+             step(20, cmd(9, 2000, -2000), "stale", (1000, -1000), rejected=3),
+             step(30, cmd(11, 6000, -6000), "applied", (4500, -4500)),
+             step(40, cmd(12, 9001, 0), "range", (4500, -4500), refusal="range", rejected=4, last_counter=12,
+                  applied=11),
+             step(50, bytes(bad_crc).hex(), "crc", (4500, -4500), refusal="crc", crc_errors=1, rejected=4),
+             step(60, cmd(13, 500, -500, NEUTRAL), "applied", (0, 0)),
+             step(70, cmd(14, 500, -500), "applied", (500, -500), failsafe=False),
+             step(370, None, "none", (500, -500), failsafe=False),
+             step(371, None, "failsafe", (0, 0), failsafe=True, session=True),
+             step(380, cmd(15, 300, -300), "applied", (300, -300), failsafe=False),
+             step(390, None, "override", (0, 0), override=True),
+             step(400, cmd(16, 700, -700), "override", (0, 0), last_counter=16, applied=15, rejected=4),
+             step(691, None, "failsafe", (0, 0), failsafe=True),
+             step(700, cmd(16, 700, -700), "stale", (0, 0), override=False, rejected=5),
+             step(710, cmd(17, 700, -700), "applied", (700, -700), failsafe=False),
+             step(720, "", "truncated", (700, -700), refusal="malformed", rejected=6),
+             step(730, p.seal(b"\x7f\x00\x00").hex(), "unknown_type", (700, -700), rejected=7),
+             step(740, p.encode_hello(hello()).hex(), "not a host frame", (700, -700), rejected=8),
+             step(750, v1_open.hex(), "version", (700, -700), refusal="version", rejected=9),
+             step(760, imu17.hex(), "oversize", (700, -700), refusal="malformed", rejected=10),
+             step(770, cmd(18, 0, 0, CLOSE), "closed", (0, 0), reply="status", session=False, failsafe=True,
+                  applied=18),
+             step(780, cmd(19, 0, 0, CLOSE), "no_session", (0, 0), reply="status", refusal="no_session",
+                  rejected=11, last_counter=18),
+             step(790, cmd(20, 900, -900), "no_session", (0, 0), rejected=12),
          ]},
-        {"name": "with a link key: forged, replayed and unauthenticated commands are refused",
+        {"name": "keyed: plain OPEN gives the nonce only; forged, replayed, unsigned and other-boot frames refused",
          "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": KEY.hex(), "session_nonce": NONCE,
          "steps": [
-             {"t_ms": 0, "hex": p.encode_open().hex(), "outcome": "hello only", "fins": [0, 0]},
-             {"t_ms": 0, "hex": p.encode_open(key=KEY, counter=3, nonce=NONCE).hex(), "outcome": "opened",
-              "fins": [0, 0]},
-             {"t_ms": 0, "hex": p.encode_open(key=KEY, counter=3, nonce=NONCE).hex(), "outcome": "auth",
-              "fins": [0, 0]},
-             {"t_ms": 0, "hex": cmd_hex(1, 100, -100), "outcome": "auth", "fins": [0, 0]},
-             {"t_ms": 10, "hex": cmd_hex(1, 100, -100, key=KEY, counter=5, nonce=NONCE),
-              "outcome": "applied", "fins": [100, -100]},
-             {"t_ms": 20, "hex": cmd_hex(1, 100, -100, key=KEY, counter=5, nonce=NONCE),
-              "outcome": "auth", "fins": [100, -100]},
-             {"t_ms": 30, "hex": cmd_hex(2, 900, -900, key=KEY, counter=4, nonce=NONCE),
-              "outcome": "auth", "fins": [100, -100]},
-             {"t_ms": 40, "hex": cmd_hex(2, 900, -900, key=bytes(32), counter=6, nonce=NONCE),
-              "outcome": "auth", "fins": [100, -100]},
-             {"t_ms": 50, "hex": cmd_hex(2, 900, -900, key=KEY, counter=6, nonce=NONCE + 1),
-              "outcome": "auth", "fins": [100, -100]},
-             {"t_ms": 60, "hex": cmd_hex(2, 900, -900, key=KEY, counter=6, nonce=NONCE),
-              "outcome": "applied", "fins": [900, -900]},
+             step(0, p.encode_open(5).hex(), "hello only", (0, 0), reply="hello", challenge=5, session=False,
+                  rejected=0),
+             step(0, p.encode_open(6, key=OTHER_KEY, counter=1, nonce=NONCE).hex(), "auth", (0, 0),
+                  refusal="auth", rejected=1, session=False),
+             step(0, p.encode_open(6, key=KEY, counter=3, nonce=NONCE).hex(), "opened", (0, 0), reply="hello",
+                  challenge=6, session=True, last_counter=3),
+             step(0, p.encode_open(6, key=KEY, counter=3, nonce=NONCE).hex(), "stale", (0, 0), refusal="stale",
+                  rejected=2),
+             step(0, cmd(4, 100, -100), "auth", (0, 0), refusal="auth", rejected=3),
+             step(10, cmd(5, 100, -100, **K), "applied", (100, -100), last_counter=5),
+             step(20, cmd(5, 100, -100, **K), "stale", (100, -100), refusal="stale", rejected=4),
+             step(30, cmd(4, 900, -900, **K), "stale", (100, -100), rejected=5),
+             step(40, cmd(6, 900, -900, key=OTHER_KEY, nonce=NONCE), "auth", (100, -100), refusal="auth",
+                  rejected=6),
+             step(50, cmd(6, 900, -900, key=KEY, nonce=NONCE + 1), "auth", (100, -100), rejected=7, last_counter=5),
+             step(60, cmd(6, 900, -900, **K), "applied", (900, -900)),
+             step(70, cmd(1000, 0, 0, CLOSE, **K), "closed", (0, 0), reply="status", session=False, failsafe=True,
+                  last_counter=1000),
+             step(80, p.encode_open(9, key=KEY, counter=999, nonce=NONCE).hex(), "stale", (0, 0), rejected=8),
+             step(90, p.encode_open(9, key=KEY, counter=1001, nonce=NONCE).hex(), "opened", (0, 0),
+                  reply="hello", session=True, last_counter=1001),
+         ]},
+        {"name": "one holder at a time: busy while active, taken over when idle, ended by the transport",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "session_nonce": NONCE,
+         "steps": [
+             step(0, p.encode_open(1).hex(), "opened", (0, 0), origin=1, reply="hello", session=True),
+             step(10, cmd(1, 100, -100), "applied", (100, -100), origin=1),
+             step(100, p.encode_open(2).hex(), "no_session", (100, -100), origin=2, reply="hello", busy=True,
+                  refusal="no_session", rejected=1, challenge=2),
+             step(110, cmd(2, 900, -900), "no_session", (100, -100), origin=2, rejected=2, last_counter=1),
+             step(120, cmd(2, 200, -200), "applied", (200, -200), origin=1, last_counter=2),
+             step(421, None, "failsafe", (0, 0), failsafe=True, session=True),
+             step(430, p.encode_open(3).hex(), "opened", (0, 0), origin=2, reply="hello", busy=False),
+             step(440, cmd(3, 300, -300), "no_session", (0, 0), origin=1, rejected=3),
+             step(450, cmd(3, 300, -300), "applied", (300, -300), origin=2),
+             step(460, None, "session ended", (300, -300), end_session=True, session=False),
+             step(470, cmd(4, 400, -400), "no_session", (300, -300), origin=2, rejected=4),
+         ]},
+        {"name": "keyed: a second host's OPEN while the first is active consumes no counter",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": KEY.hex(), "session_nonce": NONCE,
+         "steps": [
+             step(0, p.encode_open(1, key=KEY, counter=10, nonce=NONCE).hex(), "opened", (0, 0), origin=1,
+                  reply="hello"),
+             step(10, cmd(11, 100, -100, **K), "applied", (100, -100), origin=1),
+             step(20, p.encode_open(2, key=KEY, counter=12, nonce=NONCE).hex(), "no_session", (100, -100),
+                  origin=2, reply="hello", busy=True, last_counter=11),
+             step(30, cmd(12, 200, -200, **K), "applied", (200, -200), origin=1, last_counter=12),
+         ]},
+        {"name": "UDP: the holder's session ends after 2 s without a valid frame",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "session_nonce": NONCE,
+         "session_timeout_ms": 2000,
+         "steps": [
+             step(0, p.encode_open(1).hex(), "opened", (0, 0), origin=7, reply="hello", session=True),
+             step(10, cmd(1, 100, -100), "applied", (100, -100), origin=7),
+             step(2010, None, "failsafe", (0, 0), session=True, failsafe=True),
+             step(2011, None, "session ended", (0, 0), session=False),
+             step(2020, cmd(2, 100, -100), "no_session", (0, 0), origin=7, rejected=1),
+         ]},
+        {"name": "a malformed board key refuses everything and never fails open",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "key_error": True, "session_nonce": NONCE,
+         "steps": [
+             step(0, p.encode_open(1).hex(), "hello only", (0, 0), reply="hello", session=False),
+             step(0, p.encode_open(1, key=KEY, counter=1, nonce=NONCE).hex(), "auth", (0, 0), refusal="auth",
+                  rejected=1),
+             step(10, cmd(2, 100, -100), "auth", (0, 0), rejected=2),
+             step(20, cmd(3, 100, -100, **K), "auth", (0, 0), rejected=3, session=False),
          ]},
     ]
+
+
+def _h(**changes: Any) -> dict[str, Any]:
+    """A HELLO in a host rule, by its fields; "challenge": "current" is the host's outstanding one."""
+    return {"frame": "hello", "fields": changes}
+
+
+def host_rules() -> list[dict[str, Any]]:
+    """Board frames at host times, and what the host must make of them (tests/test_session.py)."""
+    N2, N3 = 0x0BADF00D, 0x600DCAFE
+    return [
+        {"name": "unkeyed: an unasked HELLO is not adopted; the answer is, and the counter continues the board's",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge=0, last_counter=500), "expect": {"verdict": "ignored", "phase": "waiting"}},
+             {"t_ms": 1, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 2, **_h(challenge="current", last_counter=500),
+              "expect": {"verdict": "new board session, open", "phase": "open", "board_sessions": 1}},
+             {"t_ms": 10, "tick": True, "expect": {"open": None, "command_counter": 501}},
+         ]},
+        {"name": "unkeyed: a reboot's unasked HELLO with a new nonce is probed, and its answer starts a new board "
+                 "session that counts from its own last_counter",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", last_counter=0),
+              "expect": {"verdict": "new board session, open", "board_sessions": 1}},
+             {"t_ms": 10, "tick": True, "expect": {"command_counter": 1}},
+             {"t_ms": 20, "tick": True, "expect": {"command_counter": 2}},
+             {"t_ms": 30, **_h(challenge=0, session_nonce=N2, reset_cause=int(p.ResetCause.WATCHDOG)),
+              "expect": {"verdict": "probe", "board_sessions": 1}},
+             {"t_ms": 30, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 31, **_h(challenge="current", session_nonce=N2, last_counter=0),
+              "expect": {"verdict": "new board session, open", "board_sessions": 2}},
+             {"t_ms": 40, "tick": True, "expect": {"command_counter": 1}},
+         ]},
+        {"name": "a same-nonce reboot: board time far back is dropped and probed; an answer with a last_counter "
+                 "below what the board acknowledged is a new board session",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", last_counter=0), "expect": {"board_sessions": 1}},
+             {"t_ms": 5, "frame": "imu", "t_us": 5_000_000, "expect": {"accepted": 1}},
+             {"t_ms": 10, "tick": True, "expect": {"command_counter": 1}},
+             {"t_ms": 12, "frame": "status", "last_command": 1, "t_us": 5_002_000, "expect": {"acked_counter": 1}},
+             {"t_ms": 15, "frame": "imu", "t_us": 5_010_000, "expect": {"accepted": 1}},
+             {"t_ms": 20, "frame": "imu", "t_us": 3_000, "expect": {"accepted": 0, "implausible": 1}},
+             {"t_ms": 20, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 21, **_h(challenge="current", last_counter=0),
+              "expect": {"verdict": "new board session, open", "board_sessions": 2}},
+             {"t_ms": 22, "frame": "imu", "t_us": 13_000, "expect": {"accepted": 1}},
+         ]},
+        {"name": "board time that runs ahead of the host's clock is dropped (a recording half a wrap old)",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current"), "expect": {"board_sessions": 1}},
+             {"t_ms": 5, "frame": "imu", "t_us": 1_000_000, "expect": {"accepted": 1}},
+             {"t_ms": 15, "frame": "imu", "t_us": 1_010_000, "expect": {"accepted": 1}},
+             {"t_ms": 25, "frame": "imu", "t_us": 1_000_000 + 2_100_000_000, "expect": {"accepted": 0,
+                                                                                     "implausible": 1}},
+             {"t_ms": 35, "frame": "imu", "t_us": 1_030_000, "expect": {"accepted": 1}},
+             {"t_ms": 2035, "frame": "imu", "t_us": 3_030_000, "expect": {"accepted": 1}},
+         ]},
+        {"name": "keyed: plain OPEN, the answer, an authenticated OPEN counting from last_counter, then open",
+         "key_hex": KEY.hex(),
+         "steps": [
+             {"t_ms": 0, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 1, **_h(challenge="current", last_counter=5000, sign=True),
+              "expect": {"verdict": "new board session, opening", "phase": "opening"}},
+             {"t_ms": 10, "tick": True, "expect": {"open": "auth", "open_counter": 5001, "command_counter": None}},
+             {"t_ms": 11, **_h(challenge="current", last_counter=5001, sign=True),
+              "expect": {"verdict": "session open", "phase": "open", "board_sessions": 1}},
+             {"t_ms": 20, "tick": True, "expect": {"open": None, "command_counter": 5002}},
+         ]},
+        {"name": "keyed: an unsigned HELLO before any session is a downgrade, refused",
+         "key_hex": KEY.hex(),
+         "steps": [{"t_ms": 0, **_h(challenge="current"), "expect": {"error": "downgrade"}}]},
+        {"name": "keyed: a HELLO signed with another key is a wrong key, refused",
+         "key_hex": KEY.hex(),
+         "steps": [{"t_ms": 0, **_h(challenge="current", sign="other"), "expect": {"error": "wrong_key"}}]},
+        {"name": "unkeyed: a board that wants a key is refused, naming key_hex",
+         "key_hex": None,
+         "steps": [{"t_ms": 0, **_h(challenge="current", flags=int(p.HelloFlag.AUTH_REQUIRED), sign=True),
+                    "expect": {"error": "needs_key"}}]},
+        {"name": "keyed: mid-session, forged and other-boot frames change nothing",
+         "key_hex": KEY.hex(),
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", sign=True), "expect": {"phase": "opening"}},
+             {"t_ms": 1, **_h(challenge="current", sign=True), "expect": {"phase": "open"}},
+             {"t_ms": 5, "frame": "imu", "t_us": 1_000_000, "sign": True, "expect": {"accepted": 1}},
+             {"t_ms": 6, **_h(challenge="current", session_nonce=N2, sign="other"),
+              "expect": {"verdict": "failed", "board_sessions": 1, "phase": "open"}},
+             {"t_ms": 7, **_h(challenge="current", session_nonce=N2, flags=int(p.HelloFlag.OVERRIDE_INPUT)),
+              "expect": {"verdict": "failed", "board_sessions": 1}},
+             {"t_ms": 8, "frame": "imu", "t_us": 1_010_000, "expect": {"accepted": 0, "unauthenticated": 3}},
+             {"t_ms": 9, "frame": "imu", "t_us": 1_020_000, "sign": "nonce", "nonce": N2,
+              "expect": {"accepted": 0, "unauthenticated": 4}},
+             {"t_ms": 10, "frame": "imu", "t_us": 1_030_000, "sign": True, "expect": {"accepted": 1}},
+         ]},
+        {"name": "keyed: a recorded HELLO of another boot is only probed; the real board's answer keeps the session",
+         "key_hex": KEY.hex(),
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", sign=True, last_counter=10), "expect": {"phase": "opening"}},
+             {"t_ms": 1, **_h(challenge="current", sign=True, last_counter=11), "expect": {"phase": "open"}},
+             {"t_ms": 10, "tick": True, "expect": {"command_counter": 12}},
+             {"t_ms": 12, "frame": "status", "last_command": 12, "t_us": 100_000, "sign": True,
+              "expect": {"acked_counter": 12}},
+             {"t_ms": 20, **_h(challenge=12345, session_nonce=N3, sign=True, last_counter=3),
+              "expect": {"verdict": "probe", "board_sessions": 1}},
+             {"t_ms": 20, "tick": True, "expect": {"open": "plain", "command_counter": 13}},
+             {"t_ms": 21, **_h(challenge="current", sign=True, last_counter=13),
+              "expect": {"verdict": "same board", "board_sessions": 1, "phase": "open"}},
+         ]},
+        {"name": "stale data in OPEN sends the host back to WAITING and a fresh challenge",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current"), "expect": {"phase": "open"}},
+             {"t_ms": 5, "frame": "imu", "t_us": 1_000_000, "expect": {"accepted": 1}},
+             {"t_ms": 10, "tick": True, "expect": {"phase": "open"}},
+             {"t_ms": 80, "tick": True, "expect": {"phase": "waiting", "open": "plain", "command_counter": 2}},
+         ]},
+        {"name": "a busy answer: another host holds the session",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", flags=int(p.HelloFlag.BUSY)),
+              "expect": {"verdict": "busy", "phase": "waiting", "board_sessions": 0}},
+         ]},
+        {"name": "close: acknowledged by a STATUS that echoes the CLOSE with neutral fins",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", last_counter=99), "expect": {"phase": "open"}},
+             {"t_ms": 10, "tick": True, "expect": {"command_counter": 100}},
+             {"t_ms": 20, "close": True, "expect": {"close_counter": 101, "acknowledged": False}},
+             {"t_ms": 21, "frame": "status", "last_command": 100, "t_us": 20_000, "port_cdeg": 0,
+              "expect": {"acknowledged": False}},
+             {"t_ms": 22, "frame": "status", "last_command": 101, "t_us": 21_000, "port_cdeg": 0,
+              "expect": {"acknowledged": True}},
+         ]},
+    ]
+
+
+def main() -> None:
     doc = {
         "protocol_version": p.PROTOCOL_VERSION,
         "crc": {"name": "CRC-16/CCITT-FALSE", "input_ascii": "123456789", "check": "29b1"},
-        "auth": {"key_hex": KEY.hex(), "session_nonce": NONCE},
-        "frames": frames,
-        "errors": errors,
-        "streams": streams,
-        "board_rules": rules,
+        "auth": {"key_hex": KEY.hex(), "other_key_hex": OTHER_KEY.hex(), "session_nonce": NONCE},
+        "frames": frames(),
+        "errors": errors(),
+        "streams": streams(),
+        "board_rules": board_rules(),
+        "host_rules": host_rules(),
     }
     json.dump(doc, sys.stdout, indent=1)
     sys.stdout.write("\n")

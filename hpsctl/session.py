@@ -1,0 +1,373 @@
+"""The host's side of a protocol session: docs/protocol.md, "Session lifecycle". Pure.
+
+`HostSession` decides which board frames to trust and which host frames to
+send. It adopts a HELLO only when it answers the host's current challenge
+(and, with a link key, verifies), tells a board reboot from a replay or a
+forgery, keeps the host's counter above the board's `last_counter`, reads
+the board's refusals and acknowledgements from STATUS, and ends a session
+with CLOSE. Time is an input: nothing here reads a clock or does I/O.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
+
+from . import protocol as p
+from .errors import HpsctlError
+from .imu import SensorSettings
+
+OPEN_RETRY_S = 0.5
+KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
+NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why
+_SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
+
+
+class Phase(str, Enum):
+    WAITING = "waiting"  # for a HELLO that answers the challenge
+    OPENING = "opening"  # keyed: the authenticated OPEN is out
+    OPEN = "open"
+
+
+class HelloVerdict(str, Enum):
+    """What a HELLO did. The log keeps the adopted ones with their verdict, and replay applies it."""
+
+    NEW_BOARD_OPEN = "new board session, open"
+    NEW_BOARD_OPENING = "new board session, opening"
+    OPENING = "opening"  # keyed: the authenticated OPEN goes out next
+    OPEN = "session open"
+    SAME = "same board"
+    BUSY = "busy"  # the board answered that another host holds its session
+    PROBE = "probe"  # another nonce, not answering the challenge: ask again
+    IGNORED = "ignored"  # unasked, with nothing new
+    FAILED = "failed"  # unverifiable or unusable: counted in `problems`
+
+    @property
+    def adopts(self) -> bool:
+        return self in _ADOPTING
+
+    @property
+    def new_board(self) -> bool:
+        return self in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENING)
+
+
+_ADOPTING = frozenset({HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENING, HelloVerdict.OPENING,
+                       HelloVerdict.OPEN, HelloVerdict.SAME})
+
+
+class StatusOutcome(NamedTuple):
+    accepted: bool
+    rtt_ms: float | None = None  # the command round trip this STATUS completes
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BoardSession:
+    """One boot of the board, as adopted from its HELLO."""
+
+    number: int  # 1 for the first board session of a run
+    hello: p.Hello
+    settings: SensorSettings
+    started_s: float
+
+
+def hello_problem(hello: p.Hello, key: bytes | None, raw: bytes) -> tuple[str, str] | None:
+    """Why a HELLO cannot start a session with this host: (kind, one line with the fix), or None."""
+    flags = hello.flags
+    if flags & p.HelloFlag.KEY_ERROR:
+        return ("board_key_error", "the board's HPS_LINK_KEY_HEX is malformed, so it refuses every command: set it "
+                                   "to 32-64 hex digits in firmware/hps_link/config.h and flash it again")
+    if key is None:
+        if flags & p.HelloFlag.AUTH_REQUIRED:
+            return ("needs_key", "the board requires a link key (it was built with HPS_LINK_KEY_HEX): set [link] "
+                                 "key_hex in your config to the same value")
+    else:
+        if not flags & p.HelloFlag.AUTH_REQUIRED or hello.tag is None:
+            return ("downgrade", "the board has no link key but [link] key_hex is set: refusing to run "
+                                 "unauthenticated; build the firmware with the same HPS_LINK_KEY_HEX, or remove "
+                                 "key_hex from your config")
+        if not p.verify(raw, key, hello.session_nonce):
+            return ("wrong_key", "the board's HELLO does not verify with [link] key_hex: the board was built "
+                                 "with another key (HPS_LINK_KEY_HEX in its config.h)")
+    try:
+        SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
+    except HpsctlError as e:
+        return ("bad_imu", str(e))
+    return None
+
+
+class HostSession:
+    """Handshake, counters, trust and acknowledgements for one run against one board."""
+
+    def __init__(self, *, key: bytes | None, entropy: bytes, keyed: bool | None = None,
+                 max_frame_bytes: int = 0) -> None:
+        """`keyed` without `key`: replaying a keyed run, whose log holds no key."""
+        self.key = key
+        self.keyed = key is not None if keyed is None else keyed
+        self._entropy = entropy
+        self._draws = 0
+        self.challenge = self._draw()
+        self.max_frame_bytes = max_frame_bytes
+        self.phase = Phase.WAITING
+        self.board: BoardSession | None = None
+        self.sessions = 0
+        self.ever_open = False  # in this board session: commands may go out
+        self.opened_s = -math.inf  # when the phase last became OPEN
+        self.counter = 0  # the last one used
+        self.acked_counter = 0  # the highest counter the board acknowledged in this board session
+        self._open_due_s = -math.inf
+        self._last_open_s = -math.inf
+        self._last_sent_s = -math.inf  # any host frame
+        self._probe_for_time = False
+        self.problems: dict[str, int] = {}  # kind -> count, for frames refused here
+        self.problem_text: dict[str, str] = {}
+        self.first_hello_s: float | None = None
+        self.last_applied_s: float | None = None  # host time of the last acknowledged command
+        self.status: p.Status | None = None
+        self.status_s = -math.inf
+        self._status_t_us: int | None = None
+        self.board_refused = 0  # host frames the board refused in this run (from STATUS)
+        self._rejected_seen: int | None = None
+        self.busy_seen = False
+        self._sent_counter = [-1] * (_SENT_MASK + 1)
+        self._sent_t = [0.0] * (_SENT_MASK + 1)
+        self._sent_close = [False] * (_SENT_MASK + 1)
+        self._rtt_seen: int | None = None
+        self.close_sent_s: float | None = None
+        self.close_acked_s: float | None = None
+
+    # -- challenges and counters ------------------------------------------------------------
+    def _draw(self) -> int:
+        """The next challenge: unpredictable without the entropy, reproducible with it."""
+        while True:
+            self._draws += 1
+            digest = hashlib.sha256(self._entropy + self._draws.to_bytes(8, "little")).digest()
+            value = int.from_bytes(digest[:4], "little")
+            if value:  # 0 means "none" on the wire
+                return value
+
+    def _next_counter(self) -> int:
+        if self.counter >= p.COUNTER_MAX:
+            raise HpsctlError("the command counter reached 2^32 - 1 in this boot of the board: power-cycle it")
+        self.counter += 1
+        return self.counter
+
+    def _problem(self, kind: str, text: str) -> None:
+        self.problems[kind] = self.problems.get(kind, 0) + 1
+        self.problem_text[kind] = text
+
+    # -- board frames ---------------------------------------------------------------------------
+    def judge_hello(self, hello: p.Hello, raw: bytes, t_s: float) -> HelloVerdict:
+        """Judge one HELLO (decoded from `raw`); `apply_hello` acts on an adopting verdict.
+
+        Before any board session, a HELLO that shows a configuration problem
+        raises HpsctlError with the fix; afterwards it is counted and ignored.
+        """
+        if self.first_hello_s is None:
+            self.first_hello_s = t_s
+        problem = hello_problem(hello, self.key, raw)
+        if problem is not None:
+            kind, text = problem
+            if self.board is None:
+                raise HpsctlError(text)
+            self._problem(kind, text)
+            return HelloVerdict.FAILED
+        board = self.board
+        if hello.challenge != self.challenge:
+            if board is not None and hello.session_nonce != board.hello.session_nonce:
+                self._probe(t_s)  # a reboot answers this at once
+                return HelloVerdict.PROBE
+            return HelloVerdict.IGNORED
+        # A fresh answer: it tells the truth about the board's boot.
+        self.challenge = self._draw()
+        if hello.flags & p.HelloFlag.BUSY:
+            self.busy_seen = True
+            self._problem("busy", "another host holds the board's session (a second hpsctl, on another link "
+                                  "or laptop?): stop it, or wait for it to end")
+            return HelloVerdict.BUSY
+        rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
+                    or hello.last_counter < self.acked_counter
+                    or (self._probe_for_time and self.acked_counter == 0))
+        self._probe_for_time = False
+        if rebooted:
+            return HelloVerdict.NEW_BOARD_OPENING if self.keyed else HelloVerdict.NEW_BOARD_OPEN
+        if self.phase == Phase.OPEN:
+            return HelloVerdict.SAME
+        if self.keyed and self.phase == Phase.WAITING:
+            return HelloVerdict.OPENING
+        return HelloVerdict.OPEN
+
+    def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
+        """Adopt `hello` as `verdict` says (live: from `judge_hello`; replay: from the log)."""
+        board = self.board
+        if verdict.new_board or board is None:
+            self.sessions += 1
+            settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code,
+                                                 hello.odr_code)
+            self.board = BoardSession(number=self.sessions, hello=hello, settings=settings, started_s=t_s)
+            self.counter = hello.last_counter
+            self.acked_counter = 0
+            self.ever_open = False
+            self.status, self._status_t_us, self._rejected_seen = None, None, None
+            self._sent_counter = [-1] * (_SENT_MASK + 1)
+            self._rtt_seen = None
+        else:
+            self.board = BoardSession(number=board.number, hello=hello, settings=board.settings,
+                                      started_s=board.started_s)
+            self.counter = max(self.counter, hello.last_counter)
+        if verdict in (HelloVerdict.NEW_BOARD_OPENING, HelloVerdict.OPENING):
+            self.phase = Phase.OPENING
+            self._open_due_s = t_s  # the authenticated OPEN goes out at once
+        elif verdict in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.OPEN):
+            self.phase = Phase.OPEN
+            self.ever_open = True
+            self.opened_s = t_s
+            self._open_due_s = math.inf
+            self._last_sent_s = max(self._last_sent_s, t_s)  # the keep-alive counts from here
+
+    def _probe(self, t_s: float) -> None:
+        """Send the challenge soon: at once, or 0.5 s after the last OPEN."""
+        self._open_due_s = min(self._open_due_s, max(t_s, self._last_open_s + OPEN_RETRY_S))
+
+    def verify_board_frame(self, raw: bytes, tag: bytes | None) -> bool:
+        """A board frame (IMU, STATUS) of the current board session: is it authentic?"""
+        board = self.board
+        if board is None:
+            return False
+        if self.key is None:
+            if tag is not None:
+                self._problem("unexpected_tag", "a board frame carried a tag the host has no key for")
+                return False
+            return True
+        if tag is None or not p.verify(raw, self.key, board.hello.session_nonce):
+            self._problem("unauthenticated", "board frames that do not verify with [link] key_hex were ignored "
+                                             "(a forgery, or another boot of the board)")
+            return False
+        return True
+
+    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> StatusOutcome:
+        """An authentic STATUS: is it newer than the last one, and which round trip does it complete?"""
+        last_t = self._status_t_us
+        if last_t is not None and not 0 < (status.t_us - last_t) & 0xFFFFFFFF < 0x80000000:
+            return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
+        self._status_t_us = status.t_us
+        self.status, self.status_s = status, t_s
+        seen = self._rejected_seen
+        if seen is not None:
+            self.board_refused += (status.commands_rejected - seen) & 0xFFFF
+        self._rejected_seen = status.commands_rejected
+        slot = status.last_command & _SENT_MASK
+        counter = self._sent_counter[slot]
+        if counter < 0 or counter & 0xFFFF != status.last_command:
+            return StatusOutcome(accepted=True)
+        if status.flags & p.StatusFlag.COMMANDED and counter > self.acked_counter:
+            self.acked_counter = counter
+            self.last_applied_s = t_s
+        if (self._sent_close[slot] and status.port_cdeg == 0 and status.starboard_cdeg == 0
+                and self.close_acked_s is None):
+            self.close_acked_s = t_s
+        if counter == self._rtt_seen or status.command_age_us >= p.COMMAND_AGE_MAX_US:
+            return StatusOutcome(accepted=True)
+        self._rtt_seen = counter
+        rx = t_s if arrived_s is None else arrived_s
+        rtt_ms = round(((rx - self._sent_t[slot]) - status.command_age_us * 1e-6) * 1e3, 6) + 0.0
+        return StatusOutcome(accepted=True, rtt_ms=rtt_ms)
+
+    def board_time_suspect(self, t_s: float) -> None:
+        """Board time went back, or ran implausibly ahead: ask the board who it is."""
+        self._probe_for_time = True
+        self._probe(t_s)
+
+    def data_stale(self, t_s: float) -> None:
+        """No valid sample for the stale time: open again, from a fresh challenge."""
+        if self.phase == Phase.OPEN:
+            self.phase = Phase.WAITING
+            self._probe(t_s)
+
+    # -- host frames ----------------------------------------------------------------------------
+    def open_frame(self, t_s: float) -> bytes | None:
+        """The OPEN due at `t_s`, if one is: plain (the challenge) or, keyed, authenticated.
+
+        In OPEN, a host that has sent nothing for KEEPALIVE_S re-opens, so that
+        the board keeps its session.
+        """
+        keepalive = self.phase == Phase.OPEN and t_s - self._last_sent_s >= KEEPALIVE_S
+        if t_s < self._open_due_s and not keepalive:
+            return None
+        self._last_open_s = self._last_sent_s = t_s
+        self._open_due_s = math.inf if self.phase == Phase.OPEN else t_s + OPEN_RETRY_S
+        board = self.board
+        authenticated = self.phase == Phase.OPENING or (keepalive and self.phase == Phase.OPEN)
+        if authenticated and board is not None and self.key is not None:
+            return p.encode_open(self.challenge, self.max_frame_bytes, key=self.key, counter=self._next_counter(),
+                                 nonce=board.hello.session_nonce)
+        return p.encode_open(self.challenge, self.max_frame_bytes)
+
+    @property
+    def may_command(self) -> bool:
+        """Commands go out once the board session has been open (NEUTRAL while stale)."""
+        return self.board is not None and self.ever_open
+
+    def command_frame(self, port_cdeg: int, starboard_cdeg: int, flags: int, t_s: float) -> tuple[int, bytes]:
+        """(counter, frame) of the next COMMAND, remembered for its acknowledgement."""
+        board = self.board
+        assert board is not None
+        counter = self._next_counter()
+        self._last_sent_s = t_s
+        slot = counter & _SENT_MASK
+        self._sent_counter[slot] = counter
+        self._sent_t[slot] = t_s
+        self._sent_close[slot] = bool(flags & p.CommandFlag.CLOSE)
+        if self.key is None:
+            return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags)
+        return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags, key=self.key,
+                                         nonce=board.hello.session_nonce)
+
+    def close_frame(self, t_s: float) -> bytes | None:
+        """A CLOSE, when the board session has been open; None when no command ever went out."""
+        if not self.may_command:
+            return None
+        if self.close_sent_s is None:
+            self.close_sent_s = t_s
+        return self.command_frame(0, 0, p.CommandFlag.CLOSE | p.CommandFlag.NEUTRAL, t_s)[1]
+
+    # -- what the shell shows and decides ---------------------------------------------------------
+    def no_control_cause(self, t_s: float) -> str | None:
+        """Why the board has applied no command for NO_CONTROL_S since the first HELLO, if it has not."""
+        since = self.last_applied_s if self.last_applied_s is not None else self.first_hello_s
+        if since is None or t_s - since < NO_CONTROL_S:
+            return None
+        status = self.status
+        if status is not None and status.override and t_s - self.status_s <= 1.0:
+            return None  # the pilot holds the override: not a fault
+        if self.last_applied_s is not None:
+            return None  # control was there and is only interrupted: the dashboard shows why
+        refusal = status.refusal if status is not None else p.Refusal.NONE
+        if self.busy_seen:
+            return self.problem_text["busy"]
+        for kind in ("unauthenticated", "wrong_key", "downgrade", "board_key_error", "bad_imu", "needs_key"):
+            if kind in self.problems:
+                return self.problem_text[kind]
+        if refusal == p.Refusal.AUTH:
+            return ("the board refuses the commands' tags: its key (HPS_LINK_KEY_HEX) differs from [link] "
+                    "key_hex, or it rebooted and this host missed the new nonce")
+        if refusal == p.Refusal.NO_SESSION:
+            return "the board says this host holds no session: another host opened it, or the link changed"
+        if refusal == p.Refusal.STALE:
+            return "the board refuses the commands as replays (their counter is too low)"
+        if refusal == p.Refusal.VERSION:
+            return f"the board refuses this hpsctl's protocol version {p.PROTOCOL_VERSION}: flash matching firmware"
+        if self.board is None:
+            return "the board never answered this host's OPEN (its HELLO did not echo the challenge)"
+        if self.phase == Phase.OPENING:
+            return "the board never opened a session for this host's authenticated OPEN"
+        if status is None:
+            return "the board sends no STATUS, so no command was ever acknowledged"
+        return "the board applied none of this host's commands"
+
+    @property
+    def close_acknowledged(self) -> bool:
+        return self.close_acked_s is not None
+

@@ -1,0 +1,170 @@
+"""The host's side of the session lifecycle (hpsctl.session, through the Station) against the host_rules vectors,
+and the station's guards at the edges of a board session."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from hpsctl import protocol as p
+from hpsctl.config import load_config
+from hpsctl.control import ControlOutput
+from hpsctl.errors import HpsctlError
+from hpsctl.station import ControlState, Station
+from tests.vectors.generate import hello as base_hello
+
+ERROR_WORDS = {"downgrade": "unauthenticated", "wrong_key": "does not verify", "needs_key": "requires a link key"}
+
+
+class Harness:
+    """Drives a Station with the board frames a host rule describes."""
+
+    def __init__(self, key_hex: str | None, vectors: dict[str, Any]) -> None:
+        overrides = [f"link.key_hex='{key_hex}'"] if key_hex else []
+        self.key = bytes.fromhex(key_hex) if key_hex else None
+        self.other = bytes.fromhex(vectors["auth"]["other_key_hex"])
+        self.nonce = vectors["auth"]["session_nonce"]
+        self.station = Station(load_config(overrides=overrides), entropy=b"test")
+        self.seq = 0
+        self.last_tick: Any = None
+        self.last_close: p.Command | None = None
+        self.accepted = 0
+        self.verdict: str | None = None
+
+    def _key(self, sign: Any) -> bytes | None:
+        return None if not sign else self.other if sign == "other" else bytes.fromhex(
+            "101112131415161718191a1b1c1d1e1f202122232425262728292a2b2c2d2e2f")
+
+    def board_nonce(self) -> int:
+        board = self.station.session.board
+        return self.nonce if board is None else board.hello.session_nonce
+
+    def frame(self, step: dict[str, Any], t: float) -> None:
+        st = self.station
+        kind = step["frame"]
+        sign = step.get("sign", False)
+        if kind == "hello":
+            changes = dict(step["fields"])
+            sign = changes.pop("sign", False)
+            if changes.get("challenge") == "current":
+                changes["challenge"] = st.session.challenge
+            h = base_hello(**changes)
+            if sign:
+                h = base_hello(**{**changes, "flags": changes.get("flags", h.flags) | p.HelloFlag.AUTH_REQUIRED})
+            raw = p.encode_hello(h, key=self._key(sign))
+        elif kind == "imu":
+            self.seq += 1
+            sample = p.ImuSample(self.seq & 0xFF, step["t_us"] & 0xFFFFFFFF, 0, 0, 0, 0, 0, 16393)
+            nonce = step.get("nonce", self.board_nonce())
+            raw = p.encode_imu([sample], key=self._key(bool(sign)), nonce=nonce)
+        else:
+            status = p.Status(flags=int(p.StatusFlag.SESSION | p.StatusFlag.COMMANDED), t_us=step["t_us"],
+                              last_command=step["last_command"], port_cdeg=step.get("port_cdeg", 100),
+                              starboard_cdeg=-step.get("port_cdeg", 100), crc_errors=0, commands_rejected=0,
+                              command_age_us=1000)
+            raw = p.encode_status(status, key=self._key(sign), nonce=self.board_nonce())
+        r = st.receive(raw, t)
+        self.accepted = len(r.estimates)
+        self.verdict = r.verdict.value if r.verdict is not None else None
+
+    def expect(self, want: dict[str, Any], where: str) -> None:
+        st, session = self.station, self.station.session
+        for name, value in want.items():
+            if name == "verdict":
+                got: Any = self.verdict
+            elif name == "phase":
+                got = session.phase.value
+            elif name == "board_sessions":
+                got = session.sessions
+            elif name == "accepted":
+                got = self.accepted
+            elif name == "implausible":
+                got = st.health.implausible_time
+            elif name == "unauthenticated":
+                got = st.health.unauthenticated
+            elif name == "acked_counter":
+                got = session.acked_counter
+            elif name == "acknowledged":
+                got = session.close_acknowledged
+            elif name == "close_counter":
+                assert self.last_close is not None
+                got = self.last_close.counter
+            elif name in ("open", "open_counter", "command_counter"):
+                tick = self.last_tick
+                opens = [f for f in map(p.decode, tick.frames) if isinstance(f, p.Open)]
+                if name == "open":
+                    got = None if not opens else "auth" if opens[0].tag is not None else "plain"
+                elif name == "open_counter":
+                    got = opens[0].counter if opens else None
+                else:
+                    got = tick.command_seq
+            else:
+                raise AssertionError(f"unknown expectation {name}")
+            assert got == value, f"{where}: {name} is {got!r}, the rule says {value!r}"
+
+
+def test_host_rule_vectors(vectors: dict[str, Any]) -> None:
+    assert len(vectors["host_rules"]) >= 12
+    for case in vectors["host_rules"]:
+        h = Harness(case["key_hex"], vectors)
+        for step in case["steps"]:
+            t = step["t_ms"] * 1e-3
+            where = f"{case['name']} @ {step['t_ms']} ms"
+            want = step["expect"]
+            if "error" in want:
+                with pytest.raises(HpsctlError, match=ERROR_WORDS[want["error"]]):
+                    h.frame(step, t)
+                continue
+            if step.get("tick"):
+                h.last_tick = h.station.tick(t)
+            elif step.get("close"):
+                raw = h.station.close_frame(t)
+                assert raw is not None
+                frame = p.decode(raw)
+                assert isinstance(frame, p.Command) and frame.flags & p.CommandFlag.CLOSE
+                h.last_close = frame
+            else:
+                h.frame(step, t)
+            h.expect(want, where)
+
+
+def _opened(station: Station, t: float = 0.0) -> None:
+    h = base_hello(challenge=station.session.challenge)
+    station.receive(p.encode_hello(h), t)
+
+
+def test_no_command_is_sent_before_the_estimator_is_seeded_and_none_is_ever_non_finite() -> None:
+    st = Station(load_config(), entropy=b"x")
+    _opened(st)
+    flat = p.ImuSample(0, 0, 0, 0, 0, 0, 0, 16393)
+    st.receive(p.encode_imu([flat]), 0.001)
+    tick = st.tick(0.01)
+    assert tick.state == ControlState.STALE and math.isnan(tick.roll_deg)  # one sample: not seeded yet
+    for k in range(1, 12):
+        st.receive(p.encode_imu([p.ImuSample(k, k * 9615, 0, 0, 0, 0, 0, 16393)]), 0.01 + k * 0.0096)
+    assert st.tick(0.12).state in (ControlState.DEADBAND, ControlState.ACTIVE)
+    # a controller that blows up: NaN must never reach the wire
+    for bad in (math.nan, math.inf, -math.inf):
+        st.controller.update = lambda roll, rate, bad=bad: ControlOutput(bad, 0.0, True, False)  # type: ignore
+        tick = st.tick(0.13)
+        assert tick.fault and tick.state == ControlState.STALE and tick.port_deg == 0.0, bad
+        command = p.decode(tick.frames[-1])
+        assert isinstance(command, p.Command) and command.flags & p.CommandFlag.NEUTRAL
+        assert command.port_cdeg == 0 and command.starboard_cdeg == 0
+
+
+def test_a_new_board_session_starts_the_estimate_afresh() -> None:
+    st = Station(load_config(), entropy=b"x")
+    _opened(st)
+    for k in range(20):  # rolled 30 deg
+        st.receive(p.encode_imu([p.ImuSample(k, 1_000_000 + k * 9615, 0, 0, 0, 0, 8196, 14195)]), k * 0.0096)
+    assert st.tick(0.2).roll_deg == pytest.approx(30.0, abs=0.5)
+    st.receive(p.encode_hello(base_hello(challenge=0, session_nonce=99)), 0.21)  # unasked: probed, not adopted
+    assert st.session.sessions == 1
+    st.tick(0.215)
+    st.receive(p.encode_hello(base_hello(challenge=st.session.challenge, session_nonce=99)), 0.22)
+    assert st.session.sessions == 2 and not st.estimator.initialised
+    tick = st.tick(0.23)
+    assert tick.state == ControlState.STALE and math.isnan(tick.roll_deg)  # not the old board's 30 deg

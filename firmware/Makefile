@@ -1,7 +1,10 @@
+SHELL := /bin/bash
 # Host builds of the firmware's portable core, and a size check for the M0+.
 #   make test           unit tests against tests/vectors/protocol_v2.json
 #   make virtual-board  the sketch's main loop on a PC, Serial on a pty
 #   make target-check   the core built for the SAMD21 (Cortex-M0+), with sizes
+#   make fuzz           >= 10^6 fuzzed inputs through the decoder, the gate and the main loop,
+#                       under ASan/UBSan: libFuzzer with clang++, else a seeded generator with g++
 CXX ?= g++
 ARM_CXX ?= arm-none-eabi-g++
 ARM_SIZE ?= arm-none-eabi-size
@@ -15,7 +18,12 @@ ARM_FLAGS := -mcpu=cortex-m0plus -mthumb -Os -fno-exceptions -fno-rtti -std=gnu+
 	-ffunction-sections -fdata-sections $(WARN)
 VECTORS := ../tests/vectors/protocol_v2.json
 
-.PHONY: test virtual-board target-check clean
+CLANGXX ?= clang++
+FUZZ_RUNS ?= 1000000
+FUZZ_SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+FUZZ_SRC := test/fuzz_board.cpp $(CORE)
+
+.PHONY: test virtual-board target-check fuzz clean
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core $(VECTORS)
@@ -52,6 +60,23 @@ target-check: $(BUILD)/core-arm/core.elf
 	@$(ARM_SIZE) $(ARM_OBJS)
 	@echo "linked with a stub HAL (--gc-sections; flash = text + data, RAM = data + bss):"
 	@$(ARM_SIZE) $(BUILD)/core-arm/core.elf | awk 'NR==1{print} NR==2{print; printf "flash %d bytes of 262144, RAM %d bytes of 32768\n", $$1+$$2, $$2+$$3}'
+
+# libFuzzer when clang++ links it (Debian: clang and libclang-rt-dev), otherwise the harness's own
+# seeded generator; either way every input runs under ASan and UBSan and any report fails the target.
+fuzz: $(FUZZ_SRC) $(HEADERS)
+	@mkdir -p $(BUILD)/fuzz-corpus
+	@if echo 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }' | \
+	    $(CLANGXX) -x c++ -fsanitize=fuzzer - -o $(BUILD)/.fuzz-probe >/dev/null 2>&1; then \
+	  echo "fuzz: libFuzzer ($(CLANGXX)), $(FUZZ_RUNS) inputs"; \
+	  $(CLANGXX) -std=c++11 -O1 -g -fsanitize=fuzzer $(FUZZ_SAN) $(FUZZ_SRC) -o $(BUILD)/fuzz_board && \
+	  ./$(BUILD)/fuzz_board -runs=$(FUZZ_RUNS) -seed=1 -max_len=1024 -print_final_stats=1 \
+	    $(BUILD)/fuzz-corpus 2>&1 | grep -E "^(Done [0-9]+ runs|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY|.*runtime error)" ; \
+	  test $${PIPESTATUS[0]} -eq 0; \
+	else \
+	  echo "fuzz: no libFuzzer here; the seeded generator with $(CXX), $(FUZZ_RUNS) inputs"; \
+	  $(CXX) -std=c++11 -O1 -g -DHPS_FUZZ_STANDALONE $(FUZZ_SAN) $(FUZZ_SRC) -o $(BUILD)/fuzz_board_standalone && \
+	  ./$(BUILD)/fuzz_board_standalone $(FUZZ_RUNS) 1; \
+	fi
 
 clean:
 	rm -rf $(BUILD)

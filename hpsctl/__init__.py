@@ -1,3 +1,3 @@
 """hpsctl: ground station for an autonomous submarine roll controller."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -284,8 +284,10 @@ def simboard(
     seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
     serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    control: Annotated[bool, typer.Option(
+        "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
 ) -> None:
-    """A simulated board in its own process, speaking protocol v1 as the firmware does.
+    """A simulated board in its own process, speaking protocol v2 as the firmware does.
 
     With --serial-pty the first line of stdout is the pseudo-terminal's path;
     with --udp it is 'udp HOST:PORT'. Runs until Ctrl-C or SIGTERM.
@@ -296,10 +298,10 @@ def simboard(
         raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
     cfg = load_config(config, list(set_ or []))
     if serial_pty:
-        serve_pty(cfg, scenario.value, seed, serial_number)
+        serve_pty(cfg, scenario.value, seed, serial_number, controlled=control)
     else:
         assert udp is not None
-        serve_udp(cfg, scenario.value, seed, udp)
+        serve_udp(cfg, scenario.value, seed, udp, controlled=control)
 
 
 @app.command("ports")

@@ -1,8 +1,14 @@
 """`hpsctl simboard`: the simulated board as its own process, on a real pty or UDP socket.
 
-It speaks protocol v1 exactly as the firmware does: COBS frames on the
+It speaks protocol v2 exactly as the firmware does: COBS frames on the
 pseudo-terminal (as on USB serial), bare datagrams over UDP with a session
 opened by the host. The board runs on the wall clock.
+
+With `--control`, lines on stdin act on the board, each answered with
+`ok LINE` on stdout once done: `reboot` (a new nonce, board time from 0),
+`reboot-same` (the same nonce), `forge-hello NONCE WHOAMI` (an unsigned
+HELLO the firmware did not make). This is how the tests play a power cycle
+or an attacker, and how a user can watch hpsctl ride through one.
 """
 
 from __future__ import annotations
@@ -12,9 +18,11 @@ import errno
 import os
 import select
 import socket
+import sys
 import termios
 import tty
 from collections.abc import Callable
+from dataclasses import replace
 
 from . import protocol as p
 from .clock import WallClock
@@ -27,13 +35,39 @@ from .sim.scenarios import make_scenario
 STEP_S = 0.001
 
 
-def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard) -> None:
+def control(board: SimBoard, line: str) -> str:
+    """Act on one control line; returns what to answer."""
+    words = line.split()
+    if words == ["reboot"]:
+        board.reboot()
+    elif words == ["reboot-same"]:
+        board.reboot(same_nonce=True)
+    elif len(words) == 3 and words[0] == "forge-hello":
+        forged = replace(board.hello(), session_nonce=int(words[1], 0) & 0xFFFFFFFF, whoami=int(words[2], 0) & 0xFF,
+                         flags=int(p.HelloFlag.OVERRIDE_INPUT), challenge=0)
+        board.inject(p.encode_hello(forged))
+    else:
+        return f"unknown control line {line!r}: reboot, reboot-same, forge-hello NONCE WHOAMI"
+    return f"ok {line}"
+
+
+def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard,
+           controlled: bool = False) -> None:
     """Step the board every STEP_S, and `receive` whenever `source` has input, until Ctrl-C or kill."""
     clock = WallClock(spin_s=0.0)
+    sources: list[int | socket.socket] = [source, sys.stdin.fileno()] if controlled else [source]
     with contextlib.suppress(KeyboardInterrupt):  # hpsctl's main turns kill into one
         while True:
-            if select.select([source], [], [], STEP_S)[0]:
+            ready = select.select(sources, [], [], STEP_S)[0]
+            board.advance_to(clock.now())
+            if source in ready:
                 receive(clock)
+            if controlled and sys.stdin.fileno() in ready:
+                line = sys.stdin.readline()
+                if not line:
+                    sources = [source]  # stdin closed: no more control
+                    continue
+                print(control(board, line.strip()), flush=True)
             board.advance_to(clock.now())
 
 
@@ -41,7 +75,7 @@ def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> Sim
     return SimBoard(cfg, make_scenario(scenario, cfg.sim), seed, transport)
 
 
-def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str) -> None:
+def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, controlled: bool = False) -> None:
     master, slave = os.openpty()
     tty.setraw(slave, termios.TCSANOW)
     path = os.ttyname(slave)
@@ -72,7 +106,7 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str) -> None
             board.deliver(frame, arrived)
 
     try:
-        _serve(master, receive, board)
+        _serve(master, receive, board, controlled)
     finally:
         record.unlink(missing_ok=True)
         os.close(master)
@@ -86,7 +120,7 @@ def parse_hostport(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def serve_udp(cfg: Config, scenario: str, seed: int, address: str) -> None:
+def serve_udp(cfg: Config, scenario: str, seed: int, address: str, *, controlled: bool = False) -> None:
     host, port = parse_hostport(address)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -112,7 +146,7 @@ def serve_udp(cfg: Config, scenario: str, seed: int, address: str) -> None:
             board.deliver(data, clock.now(), peer)
 
     try:
-        _serve(sock, receive, board)
+        _serve(sock, receive, board, controlled)
     finally:
         sock.close()
 

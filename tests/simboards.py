@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import select
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -15,7 +17,8 @@ from pathlib import Path
 class SimBoardProcess:
     def __init__(self, args: list[str], env: dict[str, str]) -> None:
         self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "simboard", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env=env)
         assert self.proc.stdout is not None
         self.first_line = self.proc.stdout.readline().strip()
         self.ready_at = time.monotonic()
@@ -26,6 +29,16 @@ class SimBoardProcess:
     @property
     def pty(self) -> str:
         return self.first_line
+
+    def control(self, line: str, timeout_s: float = 10.0) -> None:
+        """One control line (the board runs with --control); returns once the board says it is done."""
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        assert ready, f"simboard did not answer {line!r}"
+        answer = self.proc.stdout.readline().strip()
+        assert answer == f"ok {line}", answer
 
     def kill(self) -> None:
         if self.proc.poll() is None:
@@ -52,3 +65,96 @@ def simboard(*args: str, registry: Path) -> Iterator[SimBoardProcess]:
         yield board
     finally:
         board.stop()
+
+
+ROOT = Path(__file__).resolve().parents[1]
+FIRMWARE = ROOT / "firmware"
+NEUTRAL = 1500  # the virtual board's neutral servo pulse, us
+
+
+def make_firmware(target: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """make in firmware/, one at a time: the test workers share firmware/build."""
+    (FIRMWARE / "build").mkdir(exist_ok=True)
+    with open(FIRMWARE / "build" / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return subprocess.run(["make", "-s", "-C", str(FIRMWARE), target, *args], capture_output=True, text=True,
+                              timeout=600)
+
+
+def build_virtual_board() -> Path:
+    r = make_firmware("virtual-board")
+    assert r.returncode == 0, r.stdout + r.stderr
+    return FIRMWARE / "build" / "virtual_board"
+
+
+class VirtualBoard:
+    """The firmware's own main loop on a pty (firmware/test/virtual_board.cpp), with its servo log."""
+
+    def __init__(self, binary: Path, tmp: Path, *args: str) -> None:
+        self.servo_log = tmp / f"servo-{time.monotonic_ns()}.log"
+        self.override = tmp / "override"
+        self.proc = subprocess.Popen([str(binary), "--servo-log", str(self.servo_log), "--override-file",
+                                      str(self.override), *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        self.pty = self.proc.stdout.readline().strip()
+        assert self.pty.startswith("/dev/"), self.proc.stderr.read() if self.proc.stderr else ""
+
+    def _lines(self) -> list[list[str]]:
+        return [line.split() for line in self.servo_log.read_text().splitlines() if line.count(" ") == 2]
+
+    def pulses(self) -> list[tuple[float, int, int]]:
+        """(board process time s, fin, pulse us) for every servo write so far."""
+        return [(int(t) * 1e-6, int(fin), int(us)) for t, fin, us in self._lines() if fin != "C"]
+
+    def commands(self) -> list[float]:
+        """When (board process time s) the count of valid commands last changed, for each change."""
+        return [int(t) * 1e-6 for t, tag, _ in self._lines() if tag == "C"]
+
+    def last_command_s(self) -> float:
+        return self.commands()[-1]
+
+    def clock_s(self) -> float:
+        lines = self._lines()
+        return int(lines[-1][0]) * 1e-6 if lines else 0.0
+
+    def wait_for(self, done: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            assert time.monotonic() < deadline, f"the virtual board never showed {what}"
+            time.sleep(0.02)
+
+    def wait_for_neutral_after_last_command(self, timeout_s: float = 20.0) -> None:
+        """Until both fins got a neutral pulse after the last valid command (the failsafe fired)."""
+        def neutral() -> bool:
+            cmds = self.commands()
+            if not cmds:
+                return False
+            fins = {fin for t, fin, us in self.pulses() if t > cmds[-1] and us == NEUTRAL}
+            return fins == {0, 1}
+        self.wait_for(neutral, "neutral fins after the last command", timeout_s)
+
+    def control(self, line: str, timeout_s: float = 10.0) -> None:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        assert ready, f"the virtual board did not answer {line!r}"
+        answer = self.proc.stdout.readline().strip()
+        assert answer == f"ok {line}", answer
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+@contextmanager
+def virtual_board(binary: Path, tmp: Path, *args: str) -> Iterator[VirtualBoard]:
+    vb = VirtualBoard(binary, tmp, *args)
+    try:
+        yield vb
+    finally:
+        vb.stop()

@@ -1,44 +1,31 @@
-"""The firmware's own code: its host unit tests, the M0+ build check, and the
-virtual board (hps::Board, the sketch's main loop, on a pseudo-terminal) driven
-by hpsctl and by hand-made frames."""
+"""The firmware's own code: its host unit tests, the M0+ build check, the fuzz target, and the
+virtual board (hps::Board, the sketch's main loop, on a pseudo-terminal) driven by hpsctl and
+by hand-made frames. The session lifecycle across every transport is tests/test_lifecycle.py."""
 
 from __future__ import annotations
 
-import fcntl
 import json
 import re
+import select
 import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
 
 from hpsctl import protocol as p
-from tests.conftest import ROOT
+from tests.simboards import NEUTRAL, build_virtual_board, make_firmware, virtual_board
 
-FIRMWARE = ROOT / "firmware"
-NEUTRAL = 1500
-
-
-def _make(target: str) -> subprocess.CompletedProcess[str]:
-    """make in firmware/, one at a time: the test workers share firmware/build."""
-    (FIRMWARE / "build").mkdir(exist_ok=True)
-    with open(FIRMWARE / "build" / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        return subprocess.run(["make", "-s", "-C", str(FIRMWARE), target], capture_output=True, text=True,
-                              timeout=300)
+_make = make_firmware
 
 
 @pytest.fixture(scope="session")
 def virtual_board_bin() -> Path:
-    r = _make("virtual-board")
-    assert r.returncode == 0, r.stdout + r.stderr
-    return FIRMWARE / "build" / "virtual_board"
+    return build_virtual_board()
 
 
 def test_firmware_core_host_tests_pass() -> None:
@@ -59,42 +46,6 @@ def test_core_builds_for_the_cortex_m0plus_and_fits() -> None:
     assert 0 < flash < 64 * 1024 and 0 < ram < 8 * 1024
 
 
-class VirtualBoard:
-    def __init__(self, binary: Path, tmp: Path, *args: str) -> None:
-        self.servo_log = tmp / "servo.log"
-        self.override = tmp / "override"
-        self.proc = subprocess.Popen([str(binary), "--servo-log", str(self.servo_log), "--override-file",
-                                      str(self.override), *args], stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        assert self.proc.stdout is not None
-        self.pty = self.proc.stdout.readline().strip()
-        assert self.pty.startswith("/dev/"), self.proc.stderr.read() if self.proc.stderr else ""
-
-    def pulses(self) -> list[tuple[float, int, int]]:
-        """(board time s, fin, pulse us) for every servo write so far."""
-        out = []
-        for line in self.servo_log.read_text().splitlines():
-            t, fin, us = line.split()
-            out.append((int(t) * 1e-6, int(fin), int(us)))
-        return out
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-
-
-@contextmanager
-def virtual_board(binary: Path, tmp: Path, *args: str) -> Iterator[VirtualBoard]:
-    vb = VirtualBoard(binary, tmp, *args)
-    try:
-        yield vb
-    finally:
-        vb.stop()
-
-
 def _hpsctl_run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "hpsctl", "run", *args], capture_output=True, text=True,
                           timeout=60, cwd=cwd)
@@ -112,11 +63,11 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
         r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--no-dashboard",
                         "--log", str(log), cwd=tmp_path)
         assert r.returncode == 0, r.stderr
-        stopped = time.monotonic()
-        time.sleep(0.6)
         pulses = vb.pulses()
     s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_samples"] == 0 and s["crc_errors"] == 0
+    # A sample the IMU overwrote while the virtual board's process was descheduled is counted lost, as
+    # on the board: on a busy test machine a few can be, so the bound is 1 %, not 0.
+    assert s["samples"] > 250 and s["lost_samples"] <= 0.01 * s["samples"] and s["crc_errors"] == 0
     hellos = [p.decode(bytes.fromhex(line.split(",")[-1])) for line in log.read_text().splitlines()
               if ",hello," in line]
     assert hellos and all(isinstance(h, p.Hello) and h.whoami == 0x69 and h.odr_code == 4 for h in hellos)
@@ -124,8 +75,9 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
     port = [us for _, fin, us in pulses if fin == 0]
     stbd = [us for _, fin, us in pulses if fin == 1]
     assert min(port) < NEUTRAL - 100 and min(stbd) < NEUTRAL - 100  # rolled right: port down, stbd up
-    assert port[-1] == NEUTRAL and stbd[-1] == NEUTRAL  # and neutral again once hpsctl stopped
-    assert time.monotonic() - stopped >= 0.5
+    # and hpsctl's CLOSE, acknowledged, left them neutral before it exited
+    assert port[-1] == NEUTRAL and stbd[-1] == NEUTRAL
+    assert s["fins_neutral_acknowledged"] and "fins neutral: acknowledged by the board" in r.stderr
 
 
 def _send(port: serial.Serial, frame: bytes) -> None:
@@ -133,60 +85,74 @@ def _send(port: serial.Serial, frame: bytes) -> None:
     port.flush()
 
 
-def _read_hello(port: serial.Serial, timeout_s: float = 3.0) -> p.Hello:
+def _read_hello(port: serial.Serial, challenge: int = 1, timeout_s: float = 3.0) -> p.Hello:
     rx = p.Packetizer()
     deadline = time.monotonic() + timeout_s
-    _send(port, p.encode_open())
+    _send(port, p.encode_open(challenge))
     while time.monotonic() < deadline:
         for raw in rx.feed(port.read(port.in_waiting or 1)):
             frame = p.decode(raw)
-            if isinstance(frame, p.Hello):
+            if isinstance(frame, p.Hello) and frame.challenge == challenge:
                 return frame
     raise AssertionError("no HELLO from the virtual board")
 
 
 def test_fins_return_to_neutral_within_the_failsafe_time(virtual_board_bin: Path, tmp_path: Path) -> None:
     with virtual_board(virtual_board_bin, tmp_path) as vb, serial.Serial(vb.pty, 115200, timeout=0.05) as port:
-        for seq in range(1, 40):
-            _send(port, p.encode_command(seq, 1000, -1000))
+        _read_hello(port)
+        for counter in range(1, 40):
+            _send(port, p.encode_command(counter, 1000 + counter, -1000))
             time.sleep(0.02)
-        _send(port, p.encode_command(40, 1234, -1234))  # a last command we can find in the servo log
-        time.sleep(0.8)
+        vb.wait_for_neutral_after_last_command()
         pulses = vb.pulses()
-    last = max(t for t, fin, us in pulses if fin == 0 and us == _pulse(1234))
+    last = vb.last_command_s()
     neutral = min(t for t, fin, us in pulses if fin == 0 and us == NEUTRAL and t > last)
-    assert 0.300 <= neutral - last <= 0.320, neutral - last
+    # the firmware's 300 ms, timed by its own clock; the 2 ms is its 1 ms interrupt and log granularity
+    assert 0.298 <= neutral - last <= 0.302, neutral - last
 
 
 def test_bad_frames_never_move_a_servo(virtual_board_bin: Path, tmp_path: Path) -> None:
     with virtual_board(virtual_board_bin, tmp_path) as vb, serial.Serial(vb.pty, 115200, timeout=0.05) as port:
+        _send(port, p.encode_command(1, 2500, -2500))  # before any OPEN: no session
+        _read_hello(port)
         good = p.encode_command(100, 500, -500)
         bad_crc = bytearray(p.encode_command(101, 2000, -2000))
         bad_crc[-1] ^= 0xFF
         truncated = p.encode_command(102, 2100, -2100)[:-3]
-        for frame in (good, bytes(bad_crc), p.encode_command(100, 2200, -2200),  # stale: same seq
+        imu17 = p.seal(p.encode_imu([p.ImuSample(k, k, 0, 0, 0, 0, 0, 0) for k in range(16)])[:-2] + bytes(14))
+        for frame in (good, bytes(bad_crc), p.encode_command(100, 2200, -2200),  # stale: same counter
                       p.encode_command(99, 2300, -2300),  # stale: older
                       p.encode_command(103, 9500, -9500),  # out of range
-                      p._seal(p.encode_command(104, 2400, -2400)[:7])):  # no flags byte: short
+                      imu17,  # the 244-byte frame that overflowed protocol v1's decoder
+                      p.seal(p.encode_command(104, 2400, -2400)[:9])):  # short
             _send(port, frame)
             time.sleep(0.03)
         port.write(b"\x13\x37garbage\xff" + p.cobs_frame(truncated) + b"\x00\x01\x02\x03\x00")
         time.sleep(0.05)
+        vb.wait_for_neutral_after_last_command()
         pulses = vb.pulses()
     moved = {us for t, fin, us in pulses if fin == 0}
     assert moved == {NEUTRAL, _pulse(500)}  # boot neutral, the good command, failsafe neutral
+
+
+def _read_line(stream: Any, timeout_s: float) -> str:
+    ready, _, _ = select.select([stream], [], [], timeout_s)
+    assert ready, "hpsctl printed nothing"
+    return str(stream.readline())
 
 
 def test_override_is_honoured(virtual_board_bin: Path, tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
     with virtual_board(virtual_board_bin, tmp_path, "--roll-deg", "6") as vb:
         proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", vb.pty,
-                                 "--duration", "5", "--json", "--no-dashboard", "--log", str(log)],
+                                 "--duration", "8", "--json", "--no-dashboard", "--log", str(log)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-        time.sleep(2.0)
+        vb.wait_for(lambda: any(us < NEUTRAL - 100 for _, fin, us in vb.pulses() if fin == 0), "the fins moved")
         vb.override.touch()
-        switched = vb.pulses()[-1][0] if vb.pulses() else 0.0
-        time.sleep(1.5)
+        switched = vb.pulses()[-1][0]
+        seen = 0
+        while seen < 2:  # two of hpsctl's once-a-second status lines under override: at least 1 s of it
+            seen += " OVERRIDE" in _read_line(proc.stderr, 10.0)
         during = [x for x in vb.pulses() if x[0] > switched + 0.05]
         vb.override.unlink()
         out, err = proc.communicate(timeout=30)
@@ -195,7 +161,7 @@ def test_override_is_honoured(virtual_board_bin: Path, tmp_path: Path) -> None:
     states = json.loads(out)["states"]
     assert states.get("override", 0) > 50  # hpsctl saw it in STATUS and stopped commanding
     assert all(us == NEUTRAL for _, _, us in during[-4:])  # the board held the fins neutral
-    assert min(us for t, fin, us in after if fin == 0 and t > switched + 1.5) < NEUTRAL - 100  # resumed
+    assert min(us for t, fin, us in after if fin == 0 and t > switched + 1.0) < NEUTRAL - 100  # resumed
 
 
 def test_with_a_key_unauthenticated_commands_never_move_a_servo(virtual_board_bin: Path, tmp_path: Path) -> None:
@@ -203,35 +169,87 @@ def test_with_a_key_unauthenticated_commands_never_move_a_servo(virtual_board_bi
     with virtual_board(virtual_board_bin, tmp_path, "--key", key.hex()) as vb, \
             serial.Serial(vb.pty, 115200, timeout=0.05) as port:
         hello = _read_hello(port)
-        assert hello.flags & p.HelloFlag.AUTH_REQUIRED
-        _send(port, p.encode_command(1, 700, -700))  # no tag
-        _send(port, p.encode_command(2, 800, -800, key=bytes(16), counter=1, nonce=hello.session_nonce))  # forged
-        good = p.encode_command(3, 900, -900, key=key, counter=5, nonce=hello.session_nonce)
+        assert hello.flags & p.HelloFlag.AUTH_REQUIRED and hello.tag is not None
+        assert p.verify(p.encode(hello), key, hello.session_nonce)  # the board signs its HELLO
+        nonce = hello.session_nonce
+        _send(port, p.encode_open(2, key=key, counter=1, nonce=nonce))
+        _send(port, p.encode_command(2, 700, -700))  # no tag
+        _send(port, p.encode_command(3, 800, -800, key=bytes(16), nonce=nonce))  # forged
+        good = p.encode_command(5, 900, -900, key=key, nonce=nonce)
         _send(port, good)
         time.sleep(0.05)
         _send(port, good)  # replayed
-        _send(port, p.encode_command(4, 1100, -1100, key=key, counter=5, nonce=hello.session_nonce))  # old counter
+        _send(port, p.encode_command(4, 1100, -1100, key=key, nonce=nonce))  # old counter
         time.sleep(0.05)
+        vb.wait_for_neutral_after_last_command()
         pulses = vb.pulses()
     moved = {us for t, fin, us in pulses if fin == 0}
     assert moved == {NEUTRAL, _pulse(900)}
 
 
+def test_a_malformed_key_refuses_every_command_and_says_so(virtual_board_bin: Path, tmp_path: Path) -> None:
+    with virtual_board(virtual_board_bin, tmp_path, "--key", "00112233") as vb:
+        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--no-log",
+                        "--set", "link.key_hex='00112233445566778899aabbccddeeff'", cwd=tmp_path)
+        pulses = vb.pulses()
+    assert r.returncode == 1
+    last = r.stderr.strip().splitlines()[-1]
+    assert "HPS_LINK_KEY_HEX is malformed" in last and "Traceback" not in r.stderr
+    assert {us for _, _, us in pulses} == {NEUTRAL}  # never failed open
+
+
 def test_an_unknown_imu_is_refused_clearly(virtual_board_bin: Path, tmp_path: Path) -> None:
-    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x6A") as vb:
+    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x42") as vb:
         r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--no-log", cwd=tmp_path)
-        time.sleep(0.2)
     assert r.returncode == 1
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("hpsctl: error")]
-    assert len(lines) == 1 and "0x6a" in lines[0] and "Traceback" not in r.stderr
+    assert len(lines) == 1 and "0x42" in lines[0] and "Traceback" not in r.stderr
+
+
+def test_an_lsm6ds3tr_c_is_accepted(virtual_board_bin: Path, tmp_path: Path) -> None:
+    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x6A") as vb:
+        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "2", "--json", "--no-log",
+                        cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["samples"] > 150
 
 
 def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Path) -> None:
+    log = tmp_path / "wrap.csv"
     with virtual_board(virtual_board_bin, tmp_path, "--micros-start", str(2**32 - 1_500_000)) as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--no-log",
-                        cwd=tmp_path)
+        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--log", str(log),
+                        "--no-dashboard", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_samples"] == 0 and s["states"].get("stale", 0) <= 1
+    assert s["samples"] > 250 and s["lost_samples"] <= 0.01 * s["samples"]  # as above: a busy machine
+    assert s["implausible_time_samples"] == 0 and s["board_sessions"] == 1  # the wrap is no reboot
+    states = [line.split(",")[16] for line in log.read_text().splitlines() if ",cmd," in line]
+    engaged = states.index("deadband")
+    assert "stale" not in states[engaged:]  # through the wrap at 1.5 s, control never let go
 
 
+def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_board_bin: Path,
+                                                                      tmp_path: Path) -> None:
+    """ArduinoBLE can block inside a send when the link drops: the fins must still go neutral on time."""
+    with virtual_board(virtual_board_bin, tmp_path) as vb, serial.Serial(vb.pty, 115200, timeout=0.05) as port:
+        _read_hello(port)
+        for counter in range(1, 20):
+            _send(port, p.encode_command(counter, 2000, -2000))
+            time.sleep(0.02)
+        vb.control("stall 1500")  # the loop's next USB write blocks for 1.5 s
+        for counter in range(20, 60):  # the host keeps sending; the stuck loop reads none of it
+            _send(port, p.encode_command(counter, 2000, -2000))
+            time.sleep(0.02)
+        vb.wait_for_neutral_after_last_command()
+        pulses = vb.pulses()
+    last = vb.last_command_s()
+    neutral = [t for t, fin, us in pulses if us == NEUTRAL and t > last]
+    assert len(neutral) >= 2 and 0.298 <= neutral[0] - last <= 0.302, (neutral[:2], last)
+    stuck_until = last + 1.4  # the loop sat in the send at least this long after its last command
+    assert not [t for t, fin, us in pulses if us != NEUTRAL and last < t < stuck_until]  # and nothing moved them
+
+
+def test_fuzzing_the_firmware_core_finds_nothing() -> None:
+    r = _make("fuzz", "FUZZ_RUNS=20000")  # .ci/run runs the full 10^6 as make -C firmware fuzz
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "20000" in r.stdout and "ERROR" not in r.stdout + r.stderr

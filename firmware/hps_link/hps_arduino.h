@@ -100,6 +100,8 @@ class ArduinoHal : public hps::Hal {
     servos_[1].attach(HPS_SERVO_STARBOARD_PIN, HPS_SERVO_MIN_US, HPS_SERVO_MAX_US);
   }
   uint32_t micros() override { return ::micros(); }
+  // Servo::writeMicroseconds only stores the pulse width for the TC4 interrupt (Servo src/samd/Servo.cpp),
+  // so the failsafe interrupt may call it.
   bool imu_begin(uint8_t accel_fs, uint8_t gyro_fs, uint8_t odr, uint8_t& whoami) override {
     Wire.begin();
     Wire.setClock(400000);
@@ -107,7 +109,7 @@ class ArduinoHal : public hps::Hal {
       whoami = 0;
       return false;
     }
-    if (whoami != 0x69 && whoami != 0x6C) return true;
+    if (!hps::known_imu(whoami)) return true;
     imu_write(kCtrl3C, 0x01);  // SW_RESET, self-clearing
     delay(10);
     imu_write(kCtrl3C, 0x44);  // BDU: no torn samples; IF_INC: burst reads
@@ -130,6 +132,7 @@ class ArduinoHal : public hps::Hal {
   bool override_active() override { return HPS_OVERRIDE_PIN >= 0 && digitalRead(HPS_OVERRIDE_PIN) == LOW; }
   void led(bool on) override { digitalWrite(LED_BUILTIN, on ? HIGH : LOW); }
   void watchdog_kick() override { wdt_kick(); }
+  uint8_t reset_cause() override { return PM->RCAUSE.reg; }  // CMSIS-Atmel component/pm.h: the bits HELLO reports
   void log_line(const char* text) override {
     // Text, then a 0x00: a host decoding frames drops the text as one resync.
     Serial.write(reinterpret_cast<const uint8_t*>(text), strlen(text));
@@ -139,6 +142,8 @@ class ArduinoHal : public hps::Hal {
  private:
   Servo servos_[2];
 };
+
+ArduinoHal hal;
 
 class UsbStream : public hps::ByteStream {
  public:
@@ -150,10 +155,60 @@ class UsbStream : public hps::ByteStream {
 };
 
 #if HPS_RADIO == HPS_RADIO_WIFI_UDP
+// Joins (or re-joins) the network without blocking: WiFi.begin with a zero timeout only
+// sends the credentials to the NINA (WiFiNINA WiFi.cpp), and status() is one SPI exchange.
+class WifiJoin {
+ public:
+  bool start() {
+#if HPS_WIFI_MODE == HPS_WIFI_ACCESS_POINT
+    return WiFi.beginAP(HPS_WIFI_SSID, HPS_WIFI_PASSWORD) == WL_AP_LISTENING;  // blocks: setup() only
+#else
+    WiFi.setTimeout(0);
+    WiFi.begin(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
+    last_try_ms_ = millis();
+    return true;
+#endif
+  }
+  // True when the link just came (back) up.
+  bool poll() {
+#if HPS_WIFI_MODE == HPS_WIFI_ACCESS_POINT
+    return false;
+#else
+    uint32_t now = millis();
+    if (now - last_check_ms_ < 500) return false;
+    last_check_ms_ = now;
+    bool up = WiFi.status() == WL_CONNECTED;
+    bool came_up = up && !up_;
+    up_ = up;
+    if (!up && now - last_try_ms_ >= 5000) {  // the NINA does not rejoin by itself after most drops
+      WiFi.begin(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
+      last_try_ms_ = now;
+    }
+    return came_up;
+#endif
+  }
+
+ private:
+  uint32_t last_check_ms_ = 0, last_try_ms_ = 0;
+  bool up_ = false;
+};
+WifiJoin wifi;
+
 class UdpTransport : public hps::Transport {
  public:
   bool begin() { return udp_.begin(HPS_UDP_PORT) == 1; }
   uint8_t kind() const override { return hps::kTransportUdp; }
+  void poll() override {
+    if (wifi.poll()) {  // a new association: the NINA's old socket is gone
+      udp_.stop();
+      begin();
+      session_ = false;
+      IPAddress ip = WiFi.localIP();
+      String text = String("hps_link: WiFi joined, UDP on ") + ip[0] + "." + ip[1] + "." + ip[2] + "." + ip[3] +
+                    ":" + HPS_UDP_PORT;
+      hal.log_line(text.c_str());
+    }
+  }
   size_t receive(uint8_t* frame, size_t capacity) override {
     int n = udp_.parsePacket();  // ~10 ms on the NINA when a datagram is waiting
     if (n <= 0) return 0;
@@ -166,6 +221,9 @@ class UdpTransport : public hps::Transport {
     int r = udp_.read(frame, static_cast<size_t>(n));
     return r > 0 ? static_cast<size_t>(r) : 0;
   }
+  uint64_t sender() const override {
+    return (static_cast<uint64_t>(static_cast<uint32_t>(last_ip_)) << 16) | last_port_;
+  }
   void send(const uint8_t* frame, size_t n) override {
     if (session_) write_to(session_ip_, session_port_, frame, n);
   }
@@ -175,7 +233,8 @@ class UdpTransport : public hps::Transport {
     session_port_ = last_port_;
     session_ = true;
   }
-  bool streaming() override { return session_; }
+  void unbind_session() override { session_ = false; }
+  bool connected() override { return true; }
 
  private:
   void write_to(IPAddress ip, uint16_t port, const uint8_t* frame, size_t n) {
@@ -194,7 +253,7 @@ UdpTransport radio;
 BLEService service("7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10");
 BLECharacteristic telemetry("7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLENotify, hps::kMaxFrameBytes);
 BLECharacteristic command("7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLEWriteWithoutResponse, 32);
-BLECharacteristic info("7b1e0004-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLERead, hps::kHelloBytes, true);
+BLECharacteristic info("7b1e0004-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLERead, hps::kMaxHelloBytes, false);
 
 class BleTransport : public hps::Transport {
  public:
@@ -207,22 +266,40 @@ class BleTransport : public hps::Transport {
     memcpy(frame, command.value(), n);
     return n;
   }
+  // ArduinoBLE truncates a notification to MTU - 3 without a word (utility/ATT.cpp): the host's
+  // OPEN says how large a frame it takes, and the board batches to fit.
   void send(const uint8_t* frame, size_t n) override { telemetry.writeValue(frame, static_cast<int>(n)); }
-  // HELLO is the info characteristic's value: a default notification cannot hold it.
-  void reply(const uint8_t* frame, size_t n) override { info.writeValue(frame, static_cast<int>(n)); }
-  bool streaming() override { return BLE.connected() && telemetry.subscribed(); }
+  // HELLO is the info characteristic's value (a default notification cannot hold it); a CLOSE's
+  // STATUS goes out as a notification like any other.
+  void reply(const uint8_t* frame, size_t n) override {
+    if (frame[0] == hps::kHello) {
+      info.writeValue(frame, static_cast<int>(n));
+    } else {
+      send(frame, n);
+    }
+  }
+  bool connected() override { return BLE.connected() && telemetry.subscribed(); }
   size_t default_max_frame() const override { return 20; }  // ATT MTU 23 until the host says more
 };
 BleTransport radio;
 #endif
 
-ArduinoHal hal;
 UsbStream usb_stream;
 hps::StreamTransport usb(usb_stream);
 uint8_t key[32];
-hps::Board* board = nullptr;
+hps::Board* volatile board = nullptr;  // set once setup() built it; the SysTick hook reads it
 
 }  // namespace hps_arduino
+
+// ArduinoCore-samd calls this from SysTick_Handler every millisecond (cores/arduino/cortex_handlers.c),
+// in interrupt context: the failsafe runs even while loop() is stuck inside a radio library
+// (ArduinoBLE's HCIClass::sendAclPkt can spin for ever when the link drops, its issue #45).
+// It must return 0, or the core would skip its own tick: millis() and the 1200-baud reset.
+extern "C" int sysTickHook(void) {
+  hps::Board* b = hps_arduino::board;
+  if (b != nullptr) b->failsafe_interrupt();
+  return 0;
+}
 
 
 #endif  // HPS_ARDUINO_H

@@ -14,19 +14,30 @@ GateConfig gate_config(const BoardConfig& c, uint32_t nonce) {
   g.fin_limit_cdeg = c.fin_limit_cdeg;
   g.failsafe_us = static_cast<uint32_t>(c.failsafe_ms) * 1000u;
   g.key = c.key;
-  g.key_length = c.key_length;
+  g.key_error = c.key_error;
   g.session_nonce = nonce;
   return g;
 }
 
-uint8_t batch_for(size_t max_frame_bytes, uint8_t cap) {
-  if (max_frame_bytes < kImuFirstBytes) return 1;
-  size_t fit = (max_frame_bytes - kImuFirstBytes) / kImuNextBytes + 1;
+uint8_t batch_for(size_t max_frame_bytes, uint8_t cap, bool keyed) {
+  size_t first = kImuFirstBytes + (keyed ? kTagBytes : 0);
+  if (max_frame_bytes < first) return 1;
+  size_t fit = (max_frame_bytes - first) / kImuNextBytes + 1;
   if (fit > cap) fit = cap;
   return static_cast<uint8_t>(fit < 1 ? 1 : fit);
 }
 
+Origin origin_of(int slot, uint64_t sender) { return (static_cast<Origin>(slot + 1) << 48) | (sender & 0xFFFFFFFFFFFFull); }
+
 }  // namespace
+
+uint32_t odr_period_us(uint8_t odr_code) {
+  // 12.5, 26, 52, 104, 208, 416, 833, 1660, 3330, 6660 Hz (LSM6DS3 datasheet, CTRL1_XL ODR_XL)
+  static const uint32_t kPeriods[] = {80000, 38462, 19231, 9615, 4808, 2404, 1200, 602, 300, 150};
+  return odr_code >= 1 && odr_code <= 10 ? kPeriods[odr_code - 1] : 9615;
+}
+
+bool known_imu(uint8_t whoami) { return whoami == 0x69 || whoami == 0x6A || whoami == 0x6C; }
 
 size_t StreamTransport::receive(uint8_t* frame, size_t capacity) {
   int b;
@@ -50,14 +61,22 @@ Board::Board(Hal& hal, const BoardConfig& config, uint32_t session_nonce)
       config_(config),
       gate_(gate_config(config, session_nonce)),
       session_nonce_(session_nonce),
+      reset_cause_(0),
       n_slots_(0),
+      bound_(-1),
       imu_fault_(false),
       whoami_(0),
       seq_(0),
+      sampled_(false),
+      last_sample_us_(0),
+      period_us_(odr_period_us(config.odr_code)),
       next_status_us_(0),
       next_hello_us_(0),
       next_fault_report_us_(0) {
-  pulse_us_[0] = pulse_us_[1] = 0;
+  for (int fin = 0; fin < 2; fin++) {
+    neutral_us_[fin] = fin_pulse_us(0, config_.fins[fin]);
+    pulse_us_[fin] = 0;
+  }
 }
 
 void Board::add_transport(Transport& transport, uint8_t max_samples) {
@@ -65,14 +84,15 @@ void Board::add_transport(Transport& transport, uint8_t max_samples) {
   Slot& s = slots_[n_slots_++];
   s.transport = &transport;
   s.cap = max_samples < 1 ? 1 : max_samples > kMaxSamplesPerFrame ? kMaxSamplesPerFrame : max_samples;
-  s.batch = batch_for(transport.default_max_frame(), s.cap);
+  s.batch = batch_for(transport.default_max_frame(), s.cap, gate_.keyed());
   s.pending = 0;
 }
 
 bool Board::begin() {
   drive_servos();  // neutral from the first pulse
+  reset_cause_ = hal_.reset_cause();
   bool answered = hal_.imu_begin(config_.accel_fs_code, config_.gyro_fs_code, config_.odr_code, whoami_);
-  imu_fault_ = !answered || (whoami_ != 0x69 && whoami_ != 0x6C);
+  imu_fault_ = !answered || !known_imu(whoami_);
   uint32_t now = hal_.micros();
   next_status_us_ = now + kStatusPeriodUs;
   next_hello_us_ = now;
@@ -80,7 +100,7 @@ bool Board::begin() {
   return !imu_fault_;
 }
 
-Hello Board::hello(const Slot& slot) const {
+Hello Board::hello(const Slot& slot, bool busy) const {
   Hello h;
   h.protocol_version = kProtocolVersion;
   memcpy(h.firmware_version, config_.firmware_version, 3);
@@ -91,74 +111,139 @@ Hello Board::hello(const Slot& slot) const {
   h.board_uid = config_.board_uid;
   h.failsafe_ms = config_.failsafe_ms;
   h.max_samples_per_frame = slot.cap;
-  h.flags = static_cast<uint8_t>((config_.key ? kHelloAuthRequired : 0) |
-                                 (config_.override_input ? kHelloOverrideInput : 0));
+  h.flags = static_cast<uint8_t>((gate_.keyed() ? kHelloAuthRequired : 0) | (config_.key_error ? kHelloKeyError : 0) |
+                                 (config_.override_input ? kHelloOverrideInput : 0) | (busy ? kHelloBusy : 0));
   h.transport = slot.transport->kind();
   h.session_nonce = session_nonce_;
+  h.reset_cause = reset_cause_;
+  h.last_counter = gate_.last_counter();
+  h.challenge = gate_.challenge();
   return h;
+}
+
+size_t Board::sealed(size_t body) {
+  const Key* key = config_.key.bytes != 0 && !config_.key_error ? &config_.key : 0;
+  return seal(frame_, body, key, session_nonce_);
 }
 
 size_t Board::hello_frame(int transport_index, uint8_t* out) const {
   if (transport_index < 0 || transport_index >= n_slots_) return 0;
-  Hello h = hello(slots_[transport_index]);
-  return encode_hello(h, out);
+  const Key* key = config_.key.bytes != 0 && !config_.key_error ? &config_.key : 0;
+  return seal(out, hello_body(hello(slots_[transport_index], false), out), key, session_nonce_);
 }
 
-void Board::handle_host_frames(Slot& slot, uint32_t now) {
+int Board::holder() const {
+  if (!gate_.session()) return -1;
+  int slot = static_cast<int>(gate_.session_origin() >> 48) - 1;
+  return slot >= 0 && slot < n_slots_ ? slot : -1;
+}
+
+bool Board::streaming(int slot) const {
+  Transport& t = *slots_[slot].transport;
+  if (t.kind() == kTransportUdp) return holder() == slot;  // UDP: only to the session's address
+  return t.connected();
+}
+
+void Board::end_session() {
+  gate_.end_session();
+  if (bound_ >= 0) slots_[bound_].transport->unbind_session();
+  bound_ = -1;
+}
+
+void Board::handle_host_frames(int index, uint32_t now) {
+  Slot& slot = slots_[index];
   Transport& t = *slot.transport;
   uint8_t in[kMaxFrameBytes];
   size_t n;
   // A bounded number per loop, so a flood of frames cannot starve the IMU.
   for (int k = 0; k < 8 && (n = t.receive(in, sizeof(in))) > 0; k++) {
-    FrameResult r = gate_.on_frame(in, n, now);
-    if (r.open_session) {
+    int before = holder();
+    FrameResult r = gate_.on_frame(in, n, now, origin_of(index, t.sender()));
+    if (r.opened) {
+      if (bound_ >= 0 && bound_ != index) slots_[bound_].transport->unbind_session();
       t.bind_session();
+      bound_ = index;
       flush(slot);
-      slot.batch = batch_for(r.max_frame_bytes ? r.max_frame_bytes : t.default_max_frame(), slot.cap);
+      slot.batch = batch_for(r.max_frame_bytes ? r.max_frame_bytes : t.default_max_frame(), slot.cap, gate_.keyed());
     }
-    if (r.reply_hello) {
-      Hello h = hello(slot);
-      t.reply(frame_, encode_hello(h, frame_));
+    if (r.closed || (before >= 0 && holder() < 0)) {
+      flush(slot);
+      if (bound_ >= 0) slots_[bound_].transport->unbind_session();
+      bound_ = -1;
+    }
+    if (r.reply == kReplyHello) {
+      t.reply(frame_, sealed(hello_body(hello(slot, r.busy), frame_)));
+    } else if (r.reply == kReplyStatus) {
+      Status s = gate_.status(now, hal_.micros());
+      if (imu_fault_) s.flags |= kStatusImuFault;
+      t.reply(frame_, sealed(status_body(s, frame_)));
     }
   }
 }
 
 void Board::flush(Slot& slot) {
   if (slot.pending == 0) return;
-  size_t n = encode_imu(slot.samples, slot.pending, frame_);
+  size_t n = sealed(imu_body(slot.samples, slot.pending, frame_));
   slot.pending = 0;
-  if (n && slot.transport->streaming()) slot.transport->send(frame_, n);
+  int index = static_cast<int>(&slot - slots_);
+  if (n && streaming(index)) slot.transport->send(frame_, n);
 }
 
-void Board::sample(uint32_t now) {
+void Board::sample() {
   int16_t g[3], a[3];
   if (!hal_.imu_read(g, a)) return;
+  uint32_t t = hal_.micros();  // at the read: a loop held up by a radio must not shift it
+  if (sampled_) {
+    // The IMU overwrote the samples of the periods the loop missed: count them, so the host sees the gap.
+    uint32_t periods = (t - last_sample_us_ + period_us_ / 2) / period_us_;
+    if (periods > 1) seq_ = static_cast<uint8_t>(seq_ + (periods - 1));
+  }
   ImuSample s;
   s.seq = seq_++;
-  s.t_us = now;
+  s.t_us = t;
   memcpy(s.gyro, g, sizeof(g));
   memcpy(s.accel, a, sizeof(a));
   for (int i = 0; i < n_slots_; i++) {
     Slot& slot = slots_[i];
-    if (!slot.transport->streaming()) {
+    if (!streaming(i)) {
       // Nobody to send to; the next host says its own frame size in OPEN.
       slot.pending = 0;
-      slot.batch = batch_for(slot.transport->default_max_frame(), slot.cap);
+      slot.batch = batch_for(slot.transport->default_max_frame(), slot.cap, gate_.keyed());
       continue;
+    }
+    if (slot.pending) {
+      const ImuSample& prev = slot.samples[slot.pending - 1];
+      if (s.seq != static_cast<uint8_t>(prev.seq + 1) || t - prev.t_us > 0xFFFF) flush(slot);  // not batchable
     }
     slot.samples[slot.pending++] = s;
     if (slot.pending >= slot.batch) flush(slot);
   }
+  sampled_ = true;
+  last_sample_us_ = t;
 }
 
 void Board::drive_servos() {
-  int16_t cdeg[2] = {gate_.port_cdeg(), gate_.starboard_cdeg()};
+  uint32_t valid = gate_.valid_commands();
   for (int fin = 0; fin < 2; fin++) {
-    uint16_t us = fin_pulse_us(cdeg[fin], config_.fins[fin]);
+    // Once the interrupt has centred the fins, only a new valid command moves them again.
+    int16_t cdeg = guard_.tripped(valid) ? 0 : fin == 0 ? gate_.port_cdeg() : gate_.starboard_cdeg();
+    uint16_t us = fin_pulse_us(cdeg, config_.fins[fin]);
     if (us != pulse_us_[fin]) {
       hal_.servo_write_us(fin, us);
       pulse_us_[fin] = us;
+      // The interrupt may have tripped between the check and the write: centre again.
+      if (guard_.tripped(valid) && cdeg != 0) {
+        hal_.servo_write_us(fin, neutral_us_[fin]);
+        pulse_us_[fin] = neutral_us_[fin];
+      }
     }
+  }
+}
+
+void Board::failsafe_interrupt() {
+  if (guard_.tick(gate_.valid_commands(), config_.failsafe_ms)) {
+    hal_.servo_write_us(0, neutral_us_[0]);
+    hal_.servo_write_us(1, neutral_us_[1]);
   }
 }
 
@@ -172,19 +257,19 @@ void Board::periodic(uint32_t now) {
     if (due(now, next_status_us_)) next_status_us_ = now + kStatusPeriodUs;  // after a stall: no burst
     Status s = gate_.status(now, now);
     if (imu_fault_) s.flags |= kStatusImuFault;
-    size_t n = encode_status(s, frame_);
+    size_t n = sealed(status_body(s, frame_));
     for (int i = 0; i < n_slots_; i++) {
-      if (slots_[i].transport->streaming()) slots_[i].transport->send(frame_, n);
+      if (streaming(i)) slots_[i].transport->send(frame_, n);
     }
   }
   if (due(now, next_hello_us_)) {
     next_hello_us_ += kHelloPeriodUs;
+    if (due(now, next_hello_us_)) next_hello_us_ = now + kHelloPeriodUs;  // a slow radio start: one, not a burst
     for (int i = 0; i < n_slots_; i++) {
       Slot& slot = slots_[i];
       // Only USB repeats HELLO: a host may open the port at any time.
-      if (slot.transport->kind() == kTransportUsb && slot.transport->streaming()) {
-        Hello h = hello(slot);
-        slot.transport->send(frame_, encode_hello(h, frame_));
+      if (slot.transport->kind() == kTransportUsb && slot.transport->connected()) {
+        slot.transport->send(frame_, sealed(hello_body(hello(slot, false), frame_)));
       }
     }
   }
@@ -193,12 +278,19 @@ void Board::periodic(uint32_t now) {
 void Board::poll() {
   hal_.watchdog_kick();
   uint32_t now = hal_.micros();
+  // The switch first: a command in this pass must see whether the pilot holds the override.
+  if (config_.override_input) gate_.set_override(hal_.override_active());
   for (int i = 0; i < n_slots_; i++) {
     slots_[i].transport->poll();
-    handle_host_frames(slots_[i], now);
+    handle_host_frames(i, now);
   }
-  if (config_.override_input) gate_.set_override(hal_.override_active());
-  gate_.poll(now);
+  int h = holder();
+  if (h >= 0) {
+    Transport& t = *slots_[h].transport;
+    bool udp = t.kind() == kTransportUdp;
+    if ((!udp && !t.connected()) || gate_.poll(now, udp ? kUdpSessionIdleUs : 0)) end_session();
+  }
+  gate_.poll(now, 0);
   drive_servos();
   if (imu_fault_) {
     hal_.led(((now / 250000u) & 1u) != 0);  // fast blink: look at the serial monitor
@@ -206,14 +298,16 @@ void Board::poll() {
       next_fault_report_us_ = now + kFaultReportUs;
       // Formatted by hand: snprintf would pull newlib's printf into the M0+ image.
       static const char kHex[] = "0123456789ABCDEF";
-      char text[] = "hps_link: IMU WHO_AM_I is 0x??, expected 0x69 (LSM6DS3) or 0x6C (LSM6DSOX): no samples sent";
+      char text[] =
+          "hps_link: IMU WHO_AM_I is 0x??, expected 0x69 (LSM6DS3), 0x6A (LSM6DS3TR-C) or 0x6C (LSM6DSOX): no samples "
+          "sent";
       char* q = strchr(text, '?');
       q[0] = kHex[whoami_ >> 4];
       q[1] = kHex[whoami_ & 0xF];
       hal_.log_line(text);
     }
   } else {
-    sample(now);
+    sample();
     hal_.led(gate_.commanded() && !gate_.failsafe());  // on while the host is in control
   }
   periodic(now);

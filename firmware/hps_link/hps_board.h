@@ -1,6 +1,8 @@
 // The firmware's main loop, hardware-free: IMU sampling and batching, host
-// frames through the CommandGate, servos, STATUS and HELLO, the fault mode.
-// hps_link.ino calls begin() once and poll() from loop().
+// frames through the CommandGate, the session's holder, servos, STATUS and
+// HELLO, the fault mode, and the failsafe interrupt's work.
+// hps_link.ino calls begin() once, poll() from loop(), and
+// failsafe_interrupt() from a 1 kHz interrupt.
 #ifndef HPS_BOARD_H
 #define HPS_BOARD_H
 
@@ -21,16 +23,20 @@ struct BoardConfig {
   uint16_t failsafe_ms;
   int16_t fin_limit_cdeg;
   FinServo fins[2];  // port, starboard
-  const uint8_t* key;
-  size_t key_length;
+  Key key;           // bytes null: no link key
+  bool key_error;    // a key was configured but is malformed: refuse every command
   uint32_t board_uid;
   bool override_input;  // an override switch is fitted
 };
 
 const uint32_t kStatusPeriodUs = 200000;
 const uint32_t kHelloPeriodUs = 1000000;
-const uint32_t kBatchFlushUs = 15000;  // a batched sample never waits longer than this
 const uint32_t kFaultReportUs = 2000000;
+const uint32_t kUdpSessionIdleUs = 2000000;  // a UDP holder silent this long loses the session
+
+// The IMU's sample period for an ODR code (1..10), in microseconds.
+uint32_t odr_period_us(uint8_t odr_code);
+bool known_imu(uint8_t whoami);  // LSM6DS3 0x69, LSM6DS3TR-C 0x6A, LSM6DSOX 0x6C
 
 class Board {
  public:
@@ -41,6 +47,9 @@ class Board {
   void add_transport(Transport& transport, uint8_t max_samples);
   bool begin();  // false: wrong or missing IMU; poll() then blinks and reports
   void poll();
+  // From a 1 kHz interrupt: neutral pulses when no valid command came for failsafe_ms,
+  // however long poll() has been held up.
+  void failsafe_interrupt();
 
   // The HELLO this transport sends (BLE keeps it as its info characteristic's value).
   size_t hello_frame(int transport_index, uint8_t* out) const;
@@ -56,9 +65,13 @@ class Board {
     size_t pending;
     ImuSample samples[kMaxSamplesPerFrame];
   };
-  Hello hello(const Slot& slot) const;
-  void handle_host_frames(Slot& slot, uint32_t now);
-  void sample(uint32_t now);
+  Hello hello(const Slot& slot, bool busy) const;
+  size_t sealed(size_t body);  // frame_ with its tag and CRC
+  int holder() const;          // the slot whose host holds the session, or -1
+  bool streaming(int slot) const;
+  void handle_host_frames(int slot, uint32_t now);
+  void end_session();
+  void sample();
   void flush(Slot& slot);
   void drive_servos();
   void periodic(uint32_t now);
@@ -66,16 +79,23 @@ class Board {
   Hal& hal_;
   BoardConfig config_;
   CommandGate gate_;
+  FailsafeGuard guard_;
   uint32_t session_nonce_;
+  uint8_t reset_cause_;
   Slot slots_[kMaxTransports];
   int n_slots_;
+  int bound_;  // the slot told bind_session(), or -1
   bool imu_fault_;
   uint8_t whoami_;
   uint8_t seq_;
+  bool sampled_;
+  uint32_t last_sample_us_;
+  uint32_t period_us_;
   uint32_t next_status_us_;
   uint32_t next_hello_us_;
   uint32_t next_fault_report_us_;
   uint16_t pulse_us_[2];
+  uint16_t neutral_us_[2];
   uint8_t frame_[kMaxFrameBytes];
 };
 

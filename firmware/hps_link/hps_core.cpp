@@ -7,29 +7,34 @@ namespace hps {
 const char* outcome_name(Outcome o) {
   switch (o) {
     case kApplied: return "applied";
+    case kClosed: return "closed";
+    case kOpened: return "opened";
+    case kHelloOnly: return "hello only";
+    case kIgnoredOverride: return "override";
     case kRejectedCrc: return "crc";
     case kRejectedTruncated: return "truncated";
     case kRejectedOversize: return "oversize";
     case kRejectedBadLength: return "bad_length";
     case kRejectedUnknownType: return "unknown_type";
+    case kRejectedVersion: return "version";
     case kRejectedNotHostFrame: return "not a host frame";
     case kRejectedAuth: return "auth";
-    case kRejectedRange: return "range";
     case kRejectedStale: return "stale";
-    case kIgnoredOverride: return "override";
-    case kOpened: return "opened";
-    case kHelloOnly: return "hello only";
+    case kRejectedNoSession: return "no_session";
+    case kRejectedRange: return "range";
   }
   return "?";
 }
 
 namespace {
 
-FrameResult result(Outcome o) {
+FrameResult result(Outcome o, Reply reply = kReplyNone) {
   FrameResult r;
   r.outcome = o;
-  r.reply_hello = false;
-  r.open_session = false;
+  r.reply = reply;
+  r.busy = false;
+  r.opened = false;
+  r.closed = false;
   r.max_frame_bytes = 0;
   return r;
 }
@@ -41,9 +46,14 @@ Outcome from_error(FrameError e) {
     case kOversize: return kRejectedOversize;
     case kBadLength: return kRejectedBadLength;
     case kUnknownType: return kRejectedUnknownType;
+    case kVersion: return kRejectedVersion;
     case kOk: break;
   }
   return kRejectedNotHostFrame;
+}
+
+Refusal refusal_of(FrameError e) {
+  return e == kCrc ? kRefusalCrc : e == kVersion ? kRefusalVersion : kRefusalMalformed;
 }
 
 int16_t clamp(int16_t v, int16_t lim) { return v < -lim ? static_cast<int16_t>(-lim) : v > lim ? lim : v; }
@@ -57,98 +67,128 @@ CommandGate::CommandGate(const GateConfig& config)
     : config_(config),
       port_cdeg_(0),
       starboard_cdeg_(0),
-      have_seq_(false),
-      last_seq_(0),
-      applied_seq_(0),
+      last_counter_(0),
+      applied_counter_(0),
       valid_(false),
       last_valid_us_(0),
+      valid_commands_(0),
       commanded_(false),
       override_(false),
       session_(false),
-      auth_counter_(0),
+      session_origin_(0),
+      session_frame_us_(0),
+      challenge_(0),
+      refusal_(kRefusalNone),
       crc_errors_(0),
       rejected_(0) {}
 
-bool CommandGate::fresh_auth(const Auth& auth, const uint8_t* raw, size_t n) {
-  if (config_.key == 0) return true;
-  if (!auth.present) return false;
-  uint8_t nonce[4];
-  for (int i = 0; i < 4; i++) nonce[i] = static_cast<uint8_t>(config_.session_nonce >> (8 * i));
-  uint8_t mac[32];
-  hmac_sha256(config_.key, config_.key_length, nonce, 4, raw, auth_signed_length(n), mac);
-  if (!equal_constant_time(mac, auth.tag, kAuthTagBytes)) return false;
-  if (auth.counter <= auth_counter_) return false;  // a replay, or out of order
-  auth_counter_ = auth.counter;
-  return true;
+FrameResult CommandGate::refuse(Outcome o, Refusal why, Reply reply, bool busy) {
+  if (why == kRefusalCrc) {
+    crc_errors_++;
+  } else {
+    rejected_++;
+  }
+  refusal_ = why;
+  FrameResult r = result(o, reply);
+  r.busy = busy;
+  return r;
 }
 
-FrameResult CommandGate::on_frame(const uint8_t* raw, size_t n, uint32_t now_us) {
+bool CommandGate::authentic(const uint8_t* raw, const Decoded& d) const {
+  if (config_.key_error) return false;
+  if (config_.key.bytes == 0) return true;
+  if (!d.has_tag) return false;
+  uint8_t tag[kTagBytes];
+  frame_tag(raw, d.signed_length, config_.key, config_.session_nonce, tag);
+  return equal_constant_time(tag, d.tag, kTagBytes);
+}
+
+bool CommandGate::active(uint32_t now_us) const {
+  return session_ && static_cast<uint32_t>(now_us - session_frame_us_) <= config_.failsafe_us;
+}
+
+FrameResult CommandGate::on_open(const uint8_t* raw, const Decoded& d, uint32_t now_us, Origin origin) {
+  const Open& o = d.open;
+  if (keyed() && !d.has_tag) {
+    challenge_ = o.challenge;
+    return result(kHelloOnly, kReplyHello);  // the host needs the nonce and last_counter first
+  }
+  if (!authentic(raw, d)) return refuse(kRejectedAuth, kRefusalAuth);
+  if (active(now_us) && origin != session_origin_) {
+    challenge_ = o.challenge;
+    return refuse(kRejectedNoSession, kRefusalNoSession, kReplyHello, true);
+  }
+  if (keyed()) {
+    if (o.counter <= last_counter_) return refuse(kRejectedStale, kRefusalStale);
+    last_counter_ = o.counter;
+  }
+  session_ = true;
+  session_origin_ = origin;
+  session_frame_us_ = now_us;
+  challenge_ = o.challenge;
+  FrameResult r = result(kOpened, kReplyHello);
+  r.opened = true;
+  r.max_frame_bytes = o.max_frame_bytes;
+  return r;
+}
+
+FrameResult CommandGate::on_frame(const uint8_t* raw, size_t n, uint32_t now_us, Origin origin) {
   Decoded& d = g_decoded;
   FrameError e = decode(raw, n, d);
-  if (e != kOk) {
-    if (e == kCrc) {
-      crc_errors_++;
-    } else {
-      rejected_++;
-    }
-    return result(from_error(e));
-  }
-  if (d.type == kOpen) {
-    if (config_.key != 0 && !d.open.auth.present) {
-      FrameResult r = result(kHelloOnly);  // the host needs the nonce first
-      r.reply_hello = true;
-      return r;
-    }
-    if (!fresh_auth(d.open.auth, raw, n)) {
-      rejected_++;
-      return result(kRejectedAuth);
-    }
-    session_ = true;
-    FrameResult r = result(kOpened);
-    r.reply_hello = true;
-    r.open_session = true;
-    r.max_frame_bytes = d.open.max_frame_bytes;
-    return r;
-  }
-  if (d.type != kCommand) {
-    rejected_++;
-    return result(kRejectedNotHostFrame);
-  }
+  if (e != kOk) return refuse(from_error(e), refusal_of(e));
+  if (d.type == kOpen) return on_open(raw, d, now_us, origin);
+  if (d.type != kCommand) return refuse(kRejectedNotHostFrame, kRefusalMalformed);
   const Command& c = d.command;
-  if (!fresh_auth(c.auth, raw, n)) {
-    rejected_++;
-    return result(kRejectedAuth);
+  bool close = (c.flags & kCommandClose) != 0;
+  if (!authentic(raw, d)) return refuse(kRejectedAuth, kRefusalAuth);
+  if (!session_ || origin != session_origin_) {
+    return refuse(kRejectedNoSession, kRefusalNoSession, close ? kReplyStatus : kReplyNone);
   }
+  if (c.counter <= last_counter_) return refuse(kRejectedStale, kRefusalStale);
+  last_counter_ = c.counter;
+  session_frame_us_ = now_us;
   if (c.port_cdeg > kCdegLimit || c.port_cdeg < -kCdegLimit || c.starboard_cdeg > kCdegLimit ||
       c.starboard_cdeg < -kCdegLimit) {
-    rejected_++;
-    return result(kRejectedRange);
-  }
-  if (have_seq_ && !seq_newer(c.seq, last_seq_)) {
-    rejected_++;
-    return result(kRejectedStale);
+    return refuse(kRejectedRange, kRefusalRange);
   }
   if (override_) return result(kIgnoredOverride);
+  applied_counter_ = c.counter;
+  commanded_ = true;
+  valid_commands_ = valid_commands_ + 1;
+  if (close) {
+    port_cdeg_ = starboard_cdeg_ = 0;
+    valid_ = false;
+    session_ = false;
+    FrameResult r = result(kClosed, kReplyStatus);
+    r.closed = true;
+    return r;
+  }
   if (c.flags & kCommandNeutral) {
     port_cdeg_ = starboard_cdeg_ = 0;
   } else {
     port_cdeg_ = clamp(c.port_cdeg, config_.fin_limit_cdeg);
     starboard_cdeg_ = clamp(c.starboard_cdeg, config_.fin_limit_cdeg);
   }
-  have_seq_ = true;
-  last_seq_ = applied_seq_ = c.seq;
   valid_ = true;
   last_valid_us_ = now_us;
-  commanded_ = true;
   return result(kApplied);
 }
 
-void CommandGate::poll(uint32_t now_us) {
+bool CommandGate::poll(uint32_t now_us, uint32_t session_timeout_us) {
   if (valid_ && static_cast<uint32_t>(now_us - last_valid_us_) > config_.failsafe_us) {
     valid_ = false;
-    have_seq_ = false;
     port_cdeg_ = starboard_cdeg_ = 0;
   }
+  if (session_timeout_us && session_ && static_cast<uint32_t>(now_us - session_frame_us_) > session_timeout_us) {
+    end_session();
+    return true;
+  }
+  return false;
+}
+
+void CommandGate::end_session() {
+  session_ = false;
+  session_origin_ = 0;
 }
 
 void CommandGate::set_override(bool active) {
@@ -158,13 +198,13 @@ void CommandGate::set_override(bool active) {
 
 Status CommandGate::status(uint32_t now_us, uint32_t t_us) const {
   Status s;
-  s.flags = 0;
+  s.flags = static_cast<uint8_t>(refusal_ << 5);
   if (!valid_) s.flags |= kStatusFailsafe;
   if (override_) s.flags |= kStatusOverride;
   if (session_) s.flags |= kStatusSession;
   if (commanded_) s.flags |= kStatusCommanded;
   s.t_us = t_us;
-  s.last_command_seq = applied_seq_;
+  s.last_command = static_cast<uint16_t>(applied_counter_);
   s.command_age_us = valid_ ? static_cast<uint32_t>(now_us - last_valid_us_) : kCommandAgeMaxUs;
   s.port_cdeg = port_cdeg_;
   s.starboard_cdeg = starboard_cdeg_;

@@ -20,11 +20,13 @@ class Hal {
   virtual bool imu_begin(uint8_t accel_fs_code, uint8_t gyro_fs_code, uint8_t odr_code, uint8_t& whoami) = 0;
   // True when a new sample was ready and has been read (raw counts, board axes).
   virtual bool imu_read(int16_t gyro[3], int16_t accel[3]) = 0;
-  virtual void servo_write_us(int fin, uint16_t pulse_us) = 0;  // fin 0 port, 1 starboard
-  virtual bool override_active() = 0;                           // the pilot's switch
+  // Fin 0 port, 1 starboard. Also called from the failsafe interrupt: it must be interrupt-safe.
+  virtual void servo_write_us(int fin, uint16_t pulse_us) = 0;
+  virtual bool override_active() = 0;  // the pilot's switch
   virtual void led(bool on) = 0;
   virtual void watchdog_kick() = 0;
   virtual void log_line(const char* text) = 0;  // a human-readable line on USB serial
+  virtual uint8_t reset_cause() { return kResetPowerOn; }  // ResetCause bits of the last reset
 };
 
 // One medium to the host. Frames are bare; a transport frames them itself.
@@ -34,10 +36,15 @@ class Transport {
   virtual uint8_t kind() const = 0;  // TransportKind
   virtual void poll() {}
   virtual size_t receive(uint8_t* frame, size_t capacity) = 0;  // one host frame, or 0
-  virtual void send(const uint8_t* frame, size_t n) = 0;        // telemetry, to the session
+  // Who sent the last frame received, within this transport (UDP: address and port).
+  virtual uint64_t sender() const { return 0; }
+  virtual void send(const uint8_t* frame, size_t n) = 0;  // telemetry: to the session's holder (UDP) or the host
   virtual void reply(const uint8_t* frame, size_t n) { send(frame, n); }  // to the last sender
-  virtual void bind_session() {}  // the last sender becomes the session (UDP)
-  virtual bool streaming() = 0;   // is anyone there to stream to
+  virtual void bind_session() {}    // the last sender now holds the session (UDP streams to it)
+  virtual void unbind_session() {}  // nobody on this transport holds it any more
+  // USB: a host holds the port open (DTR); BLE: a central is connected and subscribed.
+  // UDP has no connection: true, and the board streams only to the session's holder.
+  virtual bool connected() = 0;
   virtual size_t default_max_frame() const { return kMaxFrameBytes; }
 };
 
@@ -57,7 +64,7 @@ class StreamTransport : public Transport {
   uint8_t kind() const override { return kind_; }
   size_t receive(uint8_t* frame, size_t capacity) override;
   void send(const uint8_t* frame, size_t n) override;
-  bool streaming() override { return stream_.host_present(); }
+  bool connected() override { return stream_.host_present(); }
   uint32_t resyncs() const { return decoder_.resyncs(); }
 
  private:

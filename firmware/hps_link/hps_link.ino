@@ -10,7 +10,7 @@
 //       ArduinoCore-samd libraries/Wire/Wire.h
 //   Serial (SerialUSB): begin/available/read/write/dtr   ArduinoCore-samd cores/arduino/USB/USBAPI.h
 //   Servo.attach(pin, min, max)/writeMicroseconds         Servo src/Servo.h
-//   WiFi.begin/beginAP/status/noLowPowerMode/localIP/setFeedWatchdogFunc/firmwareVersion
+//   WiFi.begin/beginAP/status/noLowPowerMode/localIP/setTimeout
 //       WiFiNINA src/WiFi.h
 //   WiFiUDP begin/parsePacket/read/remoteIP/remotePort/beginPacket/write/endPacket
 //       WiFiNINA src/WiFiUdp.h
@@ -18,7 +18,8 @@
 //       poll/central, BLEService.addCharacteristic, BLECharacteristic written/value/
 //       valueLength/subscribed/writeValue      ArduinoBLE src/local/BLELocalDevice.h,
 //       src/BLEService.h, src/BLECharacteristic.h, src/BLEDevice.h
-//   WDT, GCLK registers                       CMSIS-Atmel samd21/include/component/wdt.h, gclk.h
+//   WDT, GCLK, PM->RCAUSE registers           CMSIS-Atmel samd21/include/component/wdt.h, gclk.h, pm.h
+//   sysTickHook (weak, called from SysTick_Handler each ms)   ArduinoCore-samd cores/arduino/hooks.c
 
 #if __has_include("config.h")
 #include "config.h"
@@ -35,31 +36,25 @@ void setup() {
   if (HPS_OVERRIDE_PIN >= 0) pinMode(HPS_OVERRIDE_PIN, INPUT_PULLUP);
   Serial.begin(115200);  // USB CDC ignores the rate
   hal.attach_servos();
+  // HPS_CHECK_CONFIG has already refused a malformed HPS_LINK_KEY_HEX at compile time.
   size_t key_length = hps::parse_key_hex(HPS_LINK_KEY_HEX, key, sizeof(key));
-  static hps::Board b(hal, HPS_BOARD_CONFIG(key, key_length, board_uid()), session_nonce());
-  board = &b;
+  static hps::Board b(hal, HPS_BOARD_CONFIG(key, key_length, false, board_uid()), session_nonce());
   b.add_transport(usb, 1);
   b.begin();  // fins neutral from here on; an unknown IMU puts the board in fault mode
-  if (sizeof(HPS_LINK_KEY_HEX) > 1 && key_length == 0) {
-    hal.log_line("hps_link: HPS_LINK_KEY_HEX must be 32 to 64 hex digits; commands are refused until fixed");
-  }
+  board = &b;
 
 #if HPS_RADIO == HPS_RADIO_WIFI_UDP
-  int status;
-#if HPS_WIFI_MODE == HPS_WIFI_ACCESS_POINT
-  status = WiFi.beginAP(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
-  bool up = status == WL_AP_LISTENING;
-#else
-  status = WiFi.begin(HPS_WIFI_SSID, HPS_WIFI_PASSWORD);
-  bool up = status == WL_CONNECTED;
-#endif
   WiFi.noLowPowerMode();  // power save adds 100+ ms to every datagram
-  if (up && radio.begin()) {
+  if (wifi.start() && radio.begin()) {
     b.add_transport(radio, HPS_UDP_MAX_SAMPLES);
+#if HPS_WIFI_MODE == HPS_WIFI_ACCESS_POINT
     IPAddress ip = WiFi.localIP();
-    String text = String("hps_link: WiFi up, UDP on ") + ip[0] + "." + ip[1] + "." + ip[2] + "." + ip[3] + ":" +
-                  HPS_UDP_PORT;
+    String text = String("hps_link: WiFi access point up, UDP on ") + ip[0] + "." + ip[1] + "." + ip[2] + "." +
+                  ip[3] + ":" + HPS_UDP_PORT;
     hal.log_line(text.c_str());
+#else
+    hal.log_line("hps_link: joining WiFi " HPS_WIFI_SSID " (its address follows on USB once joined)");
+#endif
   } else {
     hal.log_line("hps_link: WiFi did not come up (check SSID and password in config.h); USB only");
   }
@@ -73,7 +68,7 @@ void setup() {
     BLE.addService(service);
     BLE.setConnectionInterval(6, 12);  // 7.5 to 15 ms, if the central agrees
     b.add_transport(radio, HPS_BLE_MAX_SAMPLES);
-    uint8_t hello[hps::kHelloBytes];
+    uint8_t hello[hps::kMaxHelloBytes];
     info.writeValue(hello, static_cast<int>(b.hello_frame(1, hello)));
     BLE.advertise();
     hal.log_line("hps_link: BLE advertising as " HPS_BLE_NAME);

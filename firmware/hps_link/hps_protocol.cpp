@@ -2,6 +2,8 @@
 
 #include <string.h>
 
+#include "hps_sha256.h"
+
 namespace hps {
 
 namespace {
@@ -21,11 +23,6 @@ uint32_t get32(const uint8_t* p) {
          (static_cast<uint32_t>(p[2]) << 16) | (static_cast<uint32_t>(p[3]) << 24);
 }
 
-size_t seal(uint8_t* out, size_t body) {
-  put16(out + body, crc16(out, body));
-  return body + 2;
-}
-
 void put_raw(uint8_t* p, const ImuSample& s) {
   for (int i = 0; i < 3; i++) put16(p + 2 * i, static_cast<uint16_t>(s.gyro[i]));
   for (int i = 0; i < 3; i++) put16(p + 6 + 2 * i, static_cast<uint16_t>(s.accel[i]));
@@ -36,22 +33,25 @@ void get_raw(const uint8_t* p, ImuSample& s) {
   for (int i = 0; i < 3; i++) s.accel[i] = geti16(p + 6 + 2 * i);
 }
 
-size_t put_auth(uint8_t* out, size_t at, const Auth& a) {
-  put32(out + at, a.counter);
-  memcpy(out + at + 4, a.tag, kAuthTagBytes);
-  return at + kAuthBytes;
-}
-
-void get_auth(const uint8_t* p, Auth& a) {
-  a.present = true;
-  a.counter = get32(p);
-  memcpy(a.tag, p + 4, kAuthTagBytes);
-}
-
 FrameError expect(size_t n, size_t want) {
   if (n < want) return kTruncated;
   if (n > want) return kOversize;
   return kOk;
+}
+
+// A board frame is `plain` bytes, or `plain` + a tag.
+FrameError board_length(size_t n, size_t plain, bool& tagged) {
+  tagged = n == plain + kTagBytes;
+  if (n == plain || tagged) return kOk;
+  if (n < plain) return kTruncated;
+  if (n > plain + kTagBytes) return kOversize;
+  return kBadLength;
+}
+
+void take_tag(const uint8_t* d, size_t n, bool tagged, Decoded& out) {
+  out.has_tag = tagged;
+  out.signed_length = tagged ? n - 2 - kTagBytes : n - 2;
+  if (tagged) memcpy(out.tag, d + n - 2 - kTagBytes, kTagBytes);
 }
 
 }  // namespace
@@ -64,6 +64,7 @@ const char* frame_error_name(FrameError e) {
     case kCrc: return "crc";
     case kUnknownType: return "unknown_type";
     case kBadLength: return "bad_length";
+    case kVersion: return "version";
   }
   return "?";
 }
@@ -79,7 +80,25 @@ uint16_t crc16(const uint8_t* data, size_t n) {
   return crc;
 }
 
-size_t encode_hello(const Hello& h, uint8_t* out) {
+void frame_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint8_t tag[kTagBytes]) {
+  uint8_t nb[4];
+  put32(nb, nonce);
+  uint8_t mac[32];
+  hmac_sha256(key.bytes, key.length, nb, 4, frame, signed_length, mac);
+  memcpy(tag, mac, kTagBytes);
+}
+
+size_t seal(uint8_t* out, size_t body, const Key* key, uint32_t nonce) {
+  if (body == 0) return 0;
+  if (key != 0 && key->bytes != 0) {
+    frame_tag(out, body, *key, nonce, out + body);
+    body += kTagBytes;
+  }
+  put16(out + body, crc16(out, body));
+  return body + 2;
+}
+
+size_t hello_body(const Hello& h, uint8_t* out) {
   out[0] = kHello;
   out[1] = h.protocol_version;
   memcpy(out + 2, h.firmware_version, 3);
@@ -92,10 +111,13 @@ size_t encode_hello(const Hello& h, uint8_t* out) {
   out[15] = h.max_samples_per_frame;
   out[16] = static_cast<uint8_t>((h.flags & 0x0F) | ((h.transport & 0x03) << 4));
   put32(out + 17, h.session_nonce);
-  return seal(out, 21);
+  out[21] = h.reset_cause;
+  put32(out + 22, h.last_counter);
+  put32(out + 26, h.challenge);
+  return 30;
 }
 
-size_t encode_imu(const ImuSample* s, size_t n, uint8_t* out) {
+size_t imu_body(const ImuSample* s, size_t n, uint8_t* out) {
   if (n == 0 || n > kMaxSamplesPerFrame) return 0;
   out[0] = kImu;
   out[1] = s[0].seq;
@@ -109,37 +131,41 @@ size_t encode_imu(const ImuSample* s, size_t n, uint8_t* out) {
     put_raw(out + at + 2, s[k]);
     at += kImuNextBytes;
   }
-  return seal(out, at);
+  return at;
 }
 
-size_t encode_status(const Status& s, uint8_t* out) {
+size_t status_body(const Status& s, uint8_t* out) {
   uint32_t age = s.command_age_us < kCommandAgeMaxUs ? s.command_age_us : kCommandAgeMaxUs;
   out[0] = kStatus;
   out[1] = s.flags;
   put32(out + 2, s.t_us);
-  put16(out + 6, s.last_command_seq);
+  put16(out + 6, s.last_command);
   put16(out + 8, static_cast<uint16_t>(age / 10));
   put16(out + 10, static_cast<uint16_t>(s.port_cdeg));
   put16(out + 12, static_cast<uint16_t>(s.starboard_cdeg));
   put16(out + 14, s.crc_errors);
   put16(out + 16, s.commands_rejected);
-  return seal(out, 18);
+  return 18;
 }
 
-size_t encode_command(const Command& c, uint8_t* out) {
+size_t command_body(const Command& c, bool authenticated, uint8_t* out) {
   out[0] = kCommand;
-  put16(out + 1, c.seq);
-  put16(out + 3, static_cast<uint16_t>(c.port_cdeg));
-  put16(out + 5, static_cast<uint16_t>(c.starboard_cdeg));
-  out[7] = static_cast<uint8_t>(c.auth.present ? (c.flags | kCommandAuth) : (c.flags & ~kCommandAuth));
-  return seal(out, c.auth.present ? put_auth(out, 8, c.auth) : 8);
+  out[1] = static_cast<uint8_t>(authenticated ? (c.flags | kCommandAuth) : (c.flags & ~kCommandAuth));
+  put32(out + 2, c.counter);
+  put16(out + 6, static_cast<uint16_t>(c.port_cdeg));
+  put16(out + 8, static_cast<uint16_t>(c.starboard_cdeg));
+  return 10;
 }
 
-size_t encode_open(const Open& o, uint8_t* out) {
+size_t open_body(const Open& o, bool authenticated, uint8_t* out) {
   out[0] = kOpen;
-  out[1] = static_cast<uint8_t>(o.auth.present ? (o.flags | kCommandAuth) : (o.flags & ~kCommandAuth));
-  out[2] = o.max_frame_bytes;
-  return seal(out, o.auth.present ? put_auth(out, 3, o.auth) : 3);
+  out[1] = static_cast<uint8_t>(authenticated ? (o.flags | kCommandAuth) : (o.flags & ~kCommandAuth));
+  out[2] = o.protocol_version;
+  out[3] = o.max_frame_bytes;
+  put32(out + 4, o.challenge);
+  if (!authenticated) return 8;
+  put32(out + 8, o.counter);
+  return 12;
 }
 
 FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
@@ -147,40 +173,54 @@ FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
   if (n < 3) return kTruncated;
   if (get16(d + n - 2) != crc16(d, n - 2)) return kCrc;
   out.type = d[0];
+  out.has_tag = false;
+  out.n_samples = 0;
   FrameError e;
+  bool tagged = false;
   switch (d[0]) {
     case kImu: {
       if (n < kImuFirstBytes) return kTruncated;
-      if ((n - kImuFirstBytes) % kImuNextBytes) return kBadLength;
-      size_t count = 1 + (n - kImuFirstBytes) / kImuNextBytes;
+      size_t extra;
+      if ((n - kImuFirstBytes) % kImuNextBytes == 0) {
+        extra = (n - kImuFirstBytes) / kImuNextBytes;
+      } else if (n >= kImuFirstBytes + kTagBytes && (n - kImuFirstBytes - kTagBytes) % kImuNextBytes == 0) {
+        extra = (n - kImuFirstBytes - kTagBytes) / kImuNextBytes;
+        tagged = true;
+      } else {
+        return kBadLength;
+      }
+      if (extra + 1 > kMaxSamplesPerFrame) return kOversize;  // a 244-byte frame has the shape of 17
       ImuSample* s = out.samples;
       s[0].seq = d[1];
       s[0].t_us = get32(d + 2);
       get_raw(d + 6, s[0]);
-      for (size_t k = 1; k < count; k++) {
+      for (size_t k = 1; k <= extra; k++) {
         const uint8_t* p = d + 18 + (k - 1) * kImuNextBytes;
         s[k].seq = static_cast<uint8_t>(s[k - 1].seq + 1);
         s[k].t_us = s[k - 1].t_us + get16(p);
         get_raw(p + 2, s[k]);
       }
-      out.n_samples = count;
+      out.n_samples = extra + 1;
+      take_tag(d, n, tagged, out);
       return kOk;
     }
     case kStatus: {
-      if ((e = expect(n, kStatusBytes)) != kOk) return e;
+      if ((e = board_length(n, kStatusBytes, tagged)) != kOk) return e;
       Status& s = out.status;
       s.flags = d[1];
       s.t_us = get32(d + 2);
-      s.last_command_seq = get16(d + 6);
+      s.last_command = get16(d + 6);
       s.command_age_us = static_cast<uint32_t>(get16(d + 8)) * 10u;
       s.port_cdeg = geti16(d + 10);
       s.starboard_cdeg = geti16(d + 12);
       s.crc_errors = get16(d + 14);
       s.commands_rejected = get16(d + 16);
+      take_tag(d, n, tagged, out);
       return kOk;
     }
     case kHello: {
-      if ((e = expect(n, kHelloBytes)) != kOk) return e;
+      if (n >= 4 && d[1] != kProtocolVersion) return kVersion;
+      if ((e = board_length(n, kHelloBytes, tagged)) != kOk) return e;
       Hello& h = out.hello;
       h.protocol_version = d[1];
       memcpy(h.firmware_version, d + 2, 3);
@@ -194,30 +234,36 @@ FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
       h.flags = d[16] & 0x0F;
       h.transport = (d[16] >> 4) & 0x03;
       h.session_nonce = get32(d + 17);
+      h.reset_cause = d[21];
+      h.last_counter = get32(d + 22);
+      h.challenge = get32(d + 26);
+      take_tag(d, n, tagged, out);
       return kOk;
     }
     case kCommand: {
       if (n < kCommandBytes) return kTruncated;
       Command& c = out.command;
-      c.flags = d[7];
-      bool auth = (c.flags & kCommandAuth) != 0;
-      if ((e = expect(n, kCommandBytes + (auth ? kAuthBytes : 0))) != kOk) return e;
-      c.seq = get16(d + 1);
-      c.port_cdeg = geti16(d + 3);
-      c.starboard_cdeg = geti16(d + 5);
-      c.auth.present = false;
-      if (auth) get_auth(d + 8, c.auth);
+      c.flags = d[1];
+      tagged = (c.flags & kCommandAuth) != 0;
+      if ((e = expect(n, kCommandBytes + (tagged ? kTagBytes : 0))) != kOk) return e;
+      c.counter = get32(d + 2);
+      c.port_cdeg = geti16(d + 6);
+      c.starboard_cdeg = geti16(d + 8);
+      take_tag(d, n, tagged, out);
       return kOk;
     }
     case kOpen: {
+      if (n >= 5 && d[2] != kProtocolVersion) return kVersion;
       if (n < kOpenBytes) return kTruncated;
       Open& o = out.open;
       o.flags = d[1];
-      bool auth = (o.flags & kCommandAuth) != 0;
-      if ((e = expect(n, kOpenBytes + (auth ? kAuthBytes : 0))) != kOk) return e;
-      o.max_frame_bytes = d[2];
-      o.auth.present = false;
-      if (auth) get_auth(d + 3, o.auth);
+      tagged = (o.flags & kCommandAuth) != 0;
+      if ((e = expect(n, kOpenBytes + (tagged ? 4 + kTagBytes : 0))) != kOk) return e;
+      o.protocol_version = d[2];
+      o.max_frame_bytes = d[3];
+      o.challenge = get32(d + 4);
+      o.counter = tagged ? get32(d + 8) : 0;
+      take_tag(d, n, tagged, out);
       return kOk;
     }
     default:
@@ -247,13 +293,19 @@ size_t cobs_encode(const uint8_t* in, size_t n, uint8_t* out) {
   return w;
 }
 
-size_t cobs_decode(const uint8_t* in, size_t n, uint8_t* out) {
+size_t cobs_decode(const uint8_t* in, size_t n, uint8_t* out, size_t capacity) {
   size_t r = 0, w = 0;
   while (r < n) {
     uint8_t code = in[r++];
     if (code == 0 || r + code - 1 > n) return 0;
-    for (uint8_t i = 1; i < code; i++) out[w++] = in[r++];
-    if (code != 0xFF && r < n) out[w++] = 0;
+    for (uint8_t i = 1; i < code; i++) {
+      if (w == capacity) return 0;
+      out[w++] = in[r++];
+    }
+    if (code != 0xFF && r < n) {
+      if (w == capacity) return 0;
+      out[w++] = 0;
+    }
   }
   return w;
 }
@@ -283,7 +335,7 @@ bool StreamDecoder::push(uint8_t byte) {
     resyncs_++;
     return false;
   }
-  frame_length_ = cobs_decode(buf_, n, frame_);
+  frame_length_ = cobs_decode(buf_, n, frame_, sizeof(frame_));
   if (frame_length_ == 0) {
     resyncs_++;
     return false;

@@ -1,4 +1,4 @@
-// Wire protocol v1, board side. docs/protocol.md is the authority; this file
+// Wire protocol v2, board side. docs/protocol.md is the authority; this file
 // and hpsctl/protocol.py both pass tests/vectors/protocol_v2.json.
 //
 // Portable C++11: fixed-width types, no Arduino headers, no heap, no exceptions.
@@ -10,24 +10,25 @@
 
 namespace hps {
 
-const uint8_t kProtocolVersion = 1;
+const uint8_t kProtocolVersion = 2;
 const size_t kMaxFrameBytes = 244;  // ATT_MTU 247 minus the notification header
 const size_t kMaxSamplesPerFrame = 16;
 const size_t kImuFirstBytes = 20;
 const size_t kImuNextBytes = 14;
-const size_t kAuthTagBytes = 8;
-const size_t kAuthBytes = 4 + kAuthTagBytes;
+const size_t kTagBytes = 8;
 const int16_t kCdegLimit = 9000;  // beyond +-90.00 deg a command is malformed
-const size_t kHelloBytes = 23;
-const size_t kStatusBytes = 20;
-const size_t kCommandBytes = 10;
-const size_t kOpenBytes = 5;
+const size_t kHelloBytes = 32;    // + kTagBytes with a key
+const size_t kStatusBytes = 20;   // + kTagBytes with a key
+const size_t kCommandBytes = 12;  // + kTagBytes with AUTH
+const size_t kOpenBytes = 10;     // + 4 (counter) + kTagBytes with AUTH
+const size_t kMaxHelloBytes = kHelloBytes + kTagBytes;
 const uint32_t kCommandAgeMaxUs = 0xFFFFul * 10ul;
+const uint32_t kBatchFlushUs = 15000;  // a batched sample never waits longer than this
 // COBS adds one byte per 254 plus one, and the stream adds the 0x00 delimiter.
 const size_t kMaxEncodedBytes = kMaxFrameBytes + kMaxFrameBytes / 254 + 2;
 
 enum FrameType { kHello = 0x01, kImu = 0x02, kStatus = 0x03, kCommand = 0x10, kOpen = 0x11 };
-enum HelloFlag { kHelloAuthRequired = 0x01, kHelloOverrideInput = 0x02 };
+enum HelloFlag { kHelloAuthRequired = 0x01, kHelloOverrideInput = 0x02, kHelloKeyError = 0x04, kHelloBusy = 0x08 };
 enum TransportKind { kTransportUsb = 0, kTransportUdp = 1, kTransportBle = 2 };
 enum StatusFlag {
   kStatusFailsafe = 0x01,
@@ -36,13 +37,39 @@ enum StatusFlag {
   kStatusSession = 0x08,
   kStatusCommanded = 0x10
 };
-enum CommandFlag { kCommandNeutral = 0x01, kCommandAuth = 0x80 };
+// Why the board last refused a host frame: STATUS flags bits 5-7.
+enum Refusal {
+  kRefusalNone = 0,
+  kRefusalCrc = 1,
+  kRefusalMalformed = 2,
+  kRefusalVersion = 3,
+  kRefusalAuth = 4,
+  kRefusalStale = 5,
+  kRefusalRange = 6,
+  kRefusalNoSession = 7
+};
+enum CommandFlag { kCommandNeutral = 0x01, kCommandClose = 0x02, kCommandAuth = 0x80 };
+// SAMD21 PM.RCAUSE bits, as HELLO reports them.
+enum ResetCause {
+  kResetPowerOn = 0x01,
+  kResetBrownOut12 = 0x02,
+  kResetBrownOut33 = 0x04,
+  kResetPin = 0x10,
+  kResetWatchdog = 0x20,
+  kResetSoftware = 0x40
+};
 
-enum FrameError { kOk = 0, kTruncated, kOversize, kCrc, kUnknownType, kBadLength };
+enum FrameError { kOk = 0, kTruncated, kOversize, kCrc, kUnknownType, kBadLength, kVersion };
 const char* frame_error_name(FrameError e);
 
 // CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, no final XOR.
 uint16_t crc16(const uint8_t* data, size_t n);
+
+// A link key; a null pointer means "no key".
+struct Key {
+  const uint8_t* bytes;
+  size_t length;
+};
 
 struct Hello {
   uint8_t protocol_version;
@@ -57,6 +84,9 @@ struct Hello {
   uint8_t flags;      // HelloFlag bits
   uint8_t transport;  // TransportKind
   uint32_t session_nonce;
+  uint8_t reset_cause;    // ResetCause bits
+  uint32_t last_counter;  // the highest host counter accepted this boot
+  uint32_t challenge;     // of the OPEN this HELLO answers
 };
 
 struct ImuSample {
@@ -67,9 +97,9 @@ struct ImuSample {
 };
 
 struct Status {
-  uint8_t flags;
+  uint8_t flags;  // StatusFlag bits, and the Refusal code in bits 5-7
   uint32_t t_us;
-  uint16_t last_command_seq;
+  uint16_t last_command;    // low 16 bits of the counter of the last applied COMMAND
   uint32_t command_age_us;  // sent in 10 us steps, saturating
   int16_t port_cdeg;
   int16_t starboard_cdeg;
@@ -77,24 +107,19 @@ struct Status {
   uint16_t commands_rejected;
 };
 
-struct Auth {
-  bool present;
-  uint32_t counter;
-  uint8_t tag[kAuthTagBytes];
-};
-
 struct Command {
-  uint16_t seq;
+  uint8_t flags;
+  uint32_t counter;
   int16_t port_cdeg;
   int16_t starboard_cdeg;
-  uint8_t flags;
-  Auth auth;
 };
 
 struct Open {
   uint8_t flags;
+  uint8_t protocol_version;
   uint8_t max_frame_bytes;
-  Auth auth;
+  uint32_t challenge;
+  uint32_t counter;  // only with AUTH
 };
 
 // Everything decode() can produce; `type` says which member is valid.
@@ -104,31 +129,37 @@ struct Decoded {
   Status status;
   Command command;
   Open open;
-  size_t n_samples;
-  ImuSample samples[kMaxSamplesPerFrame];
+  bool has_tag;
+  uint8_t tag[kTagBytes];
+  size_t signed_length;  // the bytes a tag covers: from the type up to the tag
+  size_t n_samples;      // never more than kMaxSamplesPerFrame
+  ImuSample samples[kMaxSamplesPerFrame];  // last: an overrun would leave the object, where ASan sees it
 };
 
-// Encoders write one bare frame (CRC included) and return its length;
-// `out` must hold kMaxFrameBytes. encode_imu returns 0 for a batch that
-// cannot be one frame (empty, too many, not consecutive, or gaps over 65 ms).
-size_t encode_hello(const Hello& h, uint8_t* out);
-size_t encode_imu(const ImuSample* samples, size_t n, uint8_t* out);
-size_t encode_status(const Status& s, uint8_t* out);
-// Command and Open carry `auth` as given (the board never signs; tests do).
-size_t encode_command(const Command& c, uint8_t* out);
-size_t encode_open(const Open& o, uint8_t* out);
+// Frame bodies (no tag, no CRC) into `out`, which must hold kMaxFrameBytes; they return
+// the body's length (hello_body, imu_body: 0 for a batch that cannot be one frame:
+// empty, too many, not consecutive, or gaps over 65 ms).
+size_t hello_body(const Hello& h, uint8_t* out);
+size_t imu_body(const ImuSample* samples, size_t n, uint8_t* out);
+size_t status_body(const Status& s, uint8_t* out);
+size_t command_body(const Command& c, bool authenticated, uint8_t* out);
+size_t open_body(const Open& o, bool authenticated, uint8_t* out);
 
-// Validates one bare frame: length limits, CRC, type, exact length.
+// Ends a body: the tag (with a key: HMAC-SHA256(key, nonce_le32 || body)[:8]) and the CRC.
+// Returns the frame's length; 0 for an empty body.
+size_t seal(uint8_t* out, size_t body_length, const Key* key, uint32_t nonce);
+// The tag a frame of `signed_length` bytes should carry, for checking one.
+void frame_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint8_t tag[kTagBytes]);
+
+// Validates one bare frame in the spec's order: length limits, CRC, type, version, exact length.
 FrameError decode(const uint8_t* data, size_t n, Decoded& out);
-
-// The bytes an authentication tag covers: from the type through auth_counter.
-inline size_t auth_signed_length(size_t frame_length) { return frame_length - 2 - kAuthTagBytes; }
 
 // COBS: encode `n` bytes plus the trailing 0x00 into `out` (room for
 // n + n/254 + 2); returns the bytes written.
 size_t cobs_encode(const uint8_t* in, size_t n, uint8_t* out);
-// Decode one delimiter-free chunk; returns the decoded length, 0 if invalid.
-size_t cobs_decode(const uint8_t* in, size_t n, uint8_t* out);
+// Decode one delimiter-free chunk into `out` (room for `capacity`); returns the decoded
+// length, 0 if invalid or too long.
+size_t cobs_decode(const uint8_t* in, size_t n, uint8_t* out, size_t capacity);
 
 // Byte stream -> bare frames, resynchronising at the next 0x00 after garbage.
 class StreamDecoder {

@@ -37,10 +37,13 @@ int main() {
   c.fin_limit_cdeg = 4500;
   c.fins[0] = {1500, 1, 111, 900, 2100};
   c.fins[1] = {1500, -1, 111, 900, 2100};
-  c.key = key;
-  c.key_length = sizeof(key);
+  c.key.bytes = key;
+  c.key.length = sizeof(key);
   static hps::Board board(hal, c, 1);
   board.add_transport(usb, 1);
   board.begin();
-  for (;;) board.poll();
+  for (;;) {
+    board.poll();
+    board.failsafe_interrupt();  // in the sketch, from the SysTick hook
+  }
 }

@@ -1,4 +1,5 @@
-// Host tests of the firmware's portable core against the shared vectors.
+// Host tests of the firmware's portable core against the shared vectors, and of the
+// main loop (hps::Board) over an in-memory HAL.
 //   build/test_core ../tests/vectors/protocol_v2.json
 #include <cstring>
 #include <fstream>
@@ -7,6 +8,7 @@
 #include <vector>
 
 #include "../hps_link/hps_board.h"
+#include "../hps_link/hps_config.h"
 #include "../hps_link/hps_core.h"
 #include "../hps_link/hps_protocol.h"
 #include "../hps_link/hps_sha256.h"
@@ -18,16 +20,6 @@ using json::Value;
 namespace {
 
 std::string name_of(const Value& v) { return v.has("name") ? v["name"].s() : "?"; }
-
-void check_auth(const hps::Auth& a, const Value& f, const std::string& where) {
-  if (f["auth"].is_null()) {
-    CHECK_MSG(!a.present, where);
-    return;
-  }
-  CHECK_MSG(a.present, where);
-  CHECK_MSG(a.counter == static_cast<uint32_t>(f["auth"]["counter"].i()), where);
-  CHECK_MSG(json::to_hex(a.tag, hps::kAuthTagBytes) == f["auth"]["tag_hex"].s(), where);
-}
 
 void test_crc() { CHECK(hps::crc16(reinterpret_cast<const uint8_t*>("123456789"), 9) == 0x29B1); }
 
@@ -52,17 +44,24 @@ void test_sha256_and_hmac() {
   CHECK(json::to_hex(mac, 32) == "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54");
 }
 
+std::string tag_hex(const hps::Decoded& d) { return d.has_tag ? json::to_hex(d.tag, hps::kTagBytes) : ""; }
+std::string want_tag(const Value& f) { return f["tag_hex"].is_null() ? "" : f["tag_hex"].s(); }
+
 void test_frames(const Value& doc) {
   const Value& frames = doc["frames"];
-  CHECK(frames.size() >= 10);
+  CHECK(frames.size() >= 15);
+  std::vector<uint8_t> key = json::hex(doc["auth"]["key_hex"].s());
+  uint32_t nonce = static_cast<uint32_t>(doc["auth"]["session_nonce"].i());
+  hps::Key k = {key.data(), key.size()};
   for (const Value& v : frames.items) {
     std::string where = name_of(v);
     std::vector<uint8_t> raw = json::hex(v["hex"].s());
     hps::Decoded d;
     CHECK_MSG(hps::decode(raw.data(), raw.size(), d) == hps::kOk, where);
     const Value& f = v["fields"];
+    CHECK_MSG(tag_hex(d) == want_tag(f), where + ": tag");
     uint8_t out[hps::kMaxFrameBytes];
-    size_t n = 0;
+    size_t body = 0;
     const std::string& type = v["type"].s();
     if (type == "HELLO") {
       const hps::Hello& h = d.hello;
@@ -71,58 +70,63 @@ void test_frames(const Value& doc) {
                     h.odr_code == f["odr_code"].i() && h.board_uid == f["board_uid"].i() &&
                     h.failsafe_ms == f["failsafe_ms"].i() &&
                     h.max_samples_per_frame == f["max_samples_per_frame"].i() && h.flags == f["flags"].i() &&
-                    h.transport == f["transport"].i() && h.session_nonce == f["session_nonce"].i(),
+                    h.transport == f["transport"].i() && h.session_nonce == f["session_nonce"].i() &&
+                    h.reset_cause == f["reset_cause"].i() && h.last_counter == f["last_counter"].i() &&
+                    h.challenge == f["challenge"].i(),
                 where);
       for (int i = 0; i < 3; i++) CHECK_MSG(h.firmware_version[i] == f["firmware_version"][i].i(), where);
-      n = hps::encode_hello(h, out);
+      body = hps::hello_body(h, out);
     } else if (type == "IMU") {
       const Value& ss = f["samples"];
       CHECK_MSG(d.n_samples == ss.size(), where);
-      for (size_t k = 0; k < d.n_samples && k < ss.size(); k++) {
-        const hps::ImuSample& s = d.samples[k];
-        const Value& e = ss[k];
+      for (size_t j = 0; j < d.n_samples && j < ss.size(); j++) {
+        const hps::ImuSample& s = d.samples[j];
+        const Value& e = ss[j];
         CHECK_MSG(s.seq == e["seq"].i() && s.t_us == static_cast<uint32_t>(e["t_us"].i()) &&
                       s.gyro[0] == e["gx"].i() && s.gyro[1] == e["gy"].i() && s.gyro[2] == e["gz"].i() &&
                       s.accel[0] == e["ax"].i() && s.accel[1] == e["ay"].i() && s.accel[2] == e["az"].i(),
-                  where + " sample " + std::to_string(k));
+                  where + " sample " + std::to_string(j));
       }
-      n = hps::encode_imu(d.samples, d.n_samples, out);
+      body = hps::imu_body(d.samples, d.n_samples, out);
     } else if (type == "STATUS") {
       const hps::Status& s = d.status;
       CHECK_MSG(s.flags == f["flags"].i() && s.t_us == static_cast<uint32_t>(f["t_us"].i()) &&
-                    s.last_command_seq == f["last_command_seq"].i() && s.port_cdeg == f["port_cdeg"].i() &&
+                    s.last_command == f["last_command"].i() && s.port_cdeg == f["port_cdeg"].i() &&
                     s.starboard_cdeg == f["starboard_cdeg"].i() && s.crc_errors == f["crc_errors"].i() &&
                     s.commands_rejected == f["commands_rejected"].i() &&
                     s.command_age_us == static_cast<uint32_t>(f["command_age_us"].i()),
                 where);
-      n = hps::encode_status(s, out);
+      body = hps::status_body(s, out);
     } else if (type == "COMMAND") {
       const hps::Command& c = d.command;
-      CHECK_MSG(c.seq == f["seq"].i() && c.port_cdeg == f["port_cdeg"].i() &&
+      CHECK_MSG(c.counter == static_cast<uint32_t>(f["counter"].i()) && c.port_cdeg == f["port_cdeg"].i() &&
                     c.starboard_cdeg == f["starboard_cdeg"].i() && c.flags == f["flags"].i(),
                 where);
-      check_auth(c.auth, f, where);
-      n = hps::encode_command(c, out);
+      body = hps::command_body(c, d.has_tag, out);
     } else if (type == "OPEN") {
       const hps::Open& o = d.open;
-      CHECK_MSG(o.flags == f["flags"].i() && o.max_frame_bytes == f["max_frame_bytes"].i(), where);
-      check_auth(o.auth, f, where);
-      n = hps::encode_open(o, out);
+      CHECK_MSG(o.flags == f["flags"].i() && o.max_frame_bytes == f["max_frame_bytes"].i() &&
+                    o.challenge == static_cast<uint32_t>(f["challenge"].i()) &&
+                    o.counter == static_cast<uint32_t>(f["counter"].i()) &&
+                    o.protocol_version == f["protocol_version"].i(),
+                where);
+      body = hps::open_body(o, d.has_tag, out);
     } else {
       CHECK_MSG(false, "unknown type " + type);
     }
+    // Re-encoded, and signed with the vectors' key where the vector is signed: the same bytes.
+    uint32_t frame_nonce = type == "HELLO" ? d.hello.session_nonce : nonce;
+    size_t n = hps::seal(out, body, d.has_tag ? &k : nullptr, frame_nonce);
     CHECK_MSG(json::to_hex(out, n) == v["hex"].s(), where + ": re-encoded bytes differ");
     uint8_t enc[hps::kMaxEncodedBytes];
     size_t m = hps::cobs_encode(raw.data(), raw.size(), enc);
     CHECK_MSG(json::to_hex(enc, m) == v["cobs_hex"].s(), where + ": COBS differs");
     if (v.has("auth_valid")) {
-      std::vector<uint8_t> key = json::hex(doc["auth"]["key_hex"].s());
-      uint32_t nonce = static_cast<uint32_t>(doc["auth"]["session_nonce"].i());
-      uint8_t nb[4] = {static_cast<uint8_t>(nonce), static_cast<uint8_t>(nonce >> 8),
-                       static_cast<uint8_t>(nonce >> 16), static_cast<uint8_t>(nonce >> 24)};
-      uint8_t mac[32];
-      hps::hmac_sha256(key.data(), key.size(), nb, 4, raw.data(), hps::auth_signed_length(raw.size()), mac);
-      CHECK_MSG(json::to_hex(mac, 8) == f["auth"]["tag_hex"].s(), where + ": tag");
+      uint8_t tag[hps::kTagBytes];
+      hps::frame_tag(raw.data(), d.signed_length, k, frame_nonce, tag);
+      CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) == 0, where + ": tag does not verify");
+      hps::frame_tag(raw.data(), d.signed_length, k, frame_nonce ^ 1u, tag);
+      CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) != 0, where + ": tag verifies with another nonce");
     }
   }
 }
@@ -134,6 +138,7 @@ void test_errors(const Value& doc) {
     hps::FrameError e = hps::decode(raw.data(), raw.size(), d);
     CHECK_MSG(std::string(hps::frame_error_name(e)) == v["error"].s(),
               name_of(v) + ": got " + hps::frame_error_name(e));
+    CHECK_MSG(d.n_samples <= hps::kMaxSamplesPerFrame, name_of(v));
   }
 }
 
@@ -160,6 +165,13 @@ void test_streams(const Value& doc) {
   }
 }
 
+const char* refusal_name(hps::Refusal r) {
+  static const char* kNames[] = {"none", "crc", "malformed", "version", "auth", "stale", "range", "no_session"};
+  return kNames[r];
+}
+
+const char* reply_name(hps::Reply r) { return r == hps::kReplyHello ? "hello" : r == hps::kReplyStatus ? "status" : "none"; }
+
 void test_board_rules(const Value& doc) {
   for (const Value& c : doc["board_rules"].items) {
     std::vector<uint8_t> key;
@@ -167,26 +179,46 @@ void test_board_rules(const Value& doc) {
     hps::GateConfig g;
     g.fin_limit_cdeg = static_cast<int16_t>(c["fin_limit_cdeg"].i());
     g.failsafe_us = static_cast<uint32_t>(c["failsafe_ms"].i()) * 1000u;
-    g.key = key.empty() ? nullptr : key.data();
-    g.key_length = key.size();
-    g.session_nonce = c.has("session_nonce") ? static_cast<uint32_t>(c["session_nonce"].i()) : 0;
+    g.key.bytes = key.empty() ? nullptr : key.data();
+    g.key.length = key.size();
+    g.key_error = c.has("key_error") && c["key_error"].boolean;
+    g.session_nonce = static_cast<uint32_t>(c["session_nonce"].i());
+    uint32_t timeout = c.has("session_timeout_ms") ? static_cast<uint32_t>(c["session_timeout_ms"].i()) * 1000u : 0;
     hps::CommandGate gate(g);
     for (const Value& step : c["steps"].items) {
       uint32_t now = static_cast<uint32_t>(step["t_ms"].i()) * 1000u;
       std::string where = name_of(c) + " @ " + std::to_string(step["t_ms"].i()) + " ms";
       if (step.has("override")) gate.set_override(step["override"].boolean);
-      gate.poll(now);
-      std::string outcome = step.has("override") && step["override"].boolean ? "override" : "none";
+      bool ended = gate.poll(now, timeout);
+      std::string outcome;
+      hps::Reply reply = hps::kReplyNone;
+      bool busy = false;
       if (!step["hex"].is_null()) {
         std::vector<uint8_t> raw = json::hex(step["hex"].s());
-        hps::FrameResult r = gate.on_frame(raw.data(), raw.size(), now);
+        hps::Origin origin = step.has("origin") ? static_cast<hps::Origin>(step["origin"].i()) : 0;
+        hps::FrameResult r = gate.on_frame(raw.data(), raw.size(), now, origin);
         outcome = hps::outcome_name(r.outcome);
+        reply = r.reply;
+        busy = r.busy;
         if (step.has("max_frame_bytes")) CHECK_MSG(r.max_frame_bytes == step["max_frame_bytes"].i(), where);
-      } else if (outcome == "none") {
-        outcome = gate.failsafe() ? "failsafe" : "none";
+      } else if (step.has("end_session") && step["end_session"].boolean) {
+        gate.end_session();
+        outcome = "session ended";
+      } else {
+        outcome = ended ? "session ended" : gate.failsafe() ? "failsafe" : gate.override_active() ? "override" : "none";
       }
       CHECK_MSG(outcome == step["outcome"].s(), where + ": got " + outcome);
       CHECK_MSG(gate.port_cdeg() == step["fins"][0].i() && gate.starboard_cdeg() == step["fins"][1].i(), where);
+      CHECK_MSG(std::string(reply_name(reply)) == (step.has("reply") ? step["reply"].s() : "none"), where + ": reply");
+      CHECK_MSG(busy == (step.has("busy") && step["busy"].boolean), where + ": busy");
+      if (step.has("refusal")) CHECK_MSG(step["refusal"].s() == refusal_name(gate.refusal()), where + ": refusal");
+      if (step.has("rejected")) CHECK_MSG(gate.rejected() == step["rejected"].i(), where + ": rejected");
+      if (step.has("crc_errors")) CHECK_MSG(gate.crc_errors() == step["crc_errors"].i(), where + ": crc_errors");
+      if (step.has("session")) CHECK_MSG(gate.session() == step["session"].boolean, where + ": session");
+      if (step.has("failsafe")) CHECK_MSG(gate.failsafe() == step["failsafe"].boolean, where + ": failsafe");
+      if (step.has("last_counter")) CHECK_MSG(gate.last_counter() == step["last_counter"].i(), where + ": counter");
+      if (step.has("applied")) CHECK_MSG(gate.applied_counter() == step["applied"].i(), where + ": applied");
+      if (step.has("challenge")) CHECK_MSG(gate.challenge() == step["challenge"].i(), where + ": challenge");
     }
   }
 }
@@ -194,12 +226,23 @@ void test_board_rules(const Value& doc) {
 void test_fin_pulses() {
   hps::FinServo s = {1500, 1, 111, 900, 2100};
   CHECK(hps::fin_pulse_us(0, s) == 1500);
-  CHECK(hps::fin_pulse_us(4500, s) == 2000);   // 45 deg * 11.1 us/deg = 499.5 -> 500
+  CHECK(hps::fin_pulse_us(4500, s) == 2000);  // 45 deg * 11.1 us/deg = 499.5 -> 500
   CHECK(hps::fin_pulse_us(-4500, s) == 1000);
-  CHECK(hps::fin_pulse_us(9000, s) == 2100);   // clamped to the servo's travel
+  CHECK(hps::fin_pulse_us(9000, s) == 2100);  // clamped to the servo's travel
   s.direction = -1;
-  s.center_us = 1520;                          // trim
-  CHECK(hps::fin_pulse_us(1000, s) == 1409);   // 10 deg the other way: 1520 - 111
+  s.center_us = 1520;                         // trim
+  CHECK(hps::fin_pulse_us(1000, s) == 1409);  // 10 deg the other way: 1520 - 111
+}
+
+void test_key_checks() {
+  static_assert(hps::key_hex_valid(""), "no key");
+  static_assert(hps::key_hex_valid("000102030405060708090a0b0c0d0e0f"), "16 bytes");
+  static_assert(!hps::key_hex_valid("000102030405060708090a0b0c0d0e0"), "odd");
+  static_assert(!hps::key_hex_valid("000102030405060708090a0b0c0d0e"), "15 bytes");
+  static_assert(!hps::key_hex_valid("000102030405060708090a0b0c0d0e0g"), "not hex");
+  uint8_t k[32];
+  CHECK(hps::parse_key_hex("000102030405060708090a0b0c0d0eFF", k, sizeof(k)) == 16 && k[15] == 0xFF);
+  CHECK(hps::parse_key_hex("zz0102030405060708090a0b0c0d0eFF", k, sizeof(k)) == 0);
 }
 
 // --- the main loop over an in-memory HAL --------------------------------------------------
@@ -207,9 +250,12 @@ void test_fin_pulses() {
 struct FakeHal : hps::Hal {
   uint32_t t = 0;
   uint8_t chip = 0x69;
+  uint8_t cause = hps::kResetWatchdog;
   uint32_t next_sample = 0;
+  uint32_t read_at = 0;  // when the last sample was read
   bool overridden = false;
   std::vector<std::pair<int, uint16_t>> pulses;
+  std::vector<uint32_t> pulse_times;
   std::vector<std::string> lines;
   uint32_t micros() override { return t; }
   bool imu_begin(uint8_t, uint8_t, uint8_t, uint8_t& whoami) override {
@@ -218,7 +264,8 @@ struct FakeHal : hps::Hal {
   }
   bool imu_read(int16_t g[3], int16_t a[3]) override {
     if (static_cast<int32_t>(t - next_sample) < 0) return false;
-    next_sample += 9615;
+    while (static_cast<int32_t>(t - next_sample) >= 0) next_sample += 9615;  // newer samples overwrite older
+    read_at = t;
     g[0] = 1;
     g[1] = 2;
     g[2] = 3;
@@ -227,29 +274,57 @@ struct FakeHal : hps::Hal {
     a[2] = 16393;
     return true;
   }
-  void servo_write_us(int fin, uint16_t us) override { pulses.push_back(std::make_pair(fin, us)); }
+  void servo_write_us(int fin, uint16_t us) override {
+    pulses.push_back(std::make_pair(fin, us));
+    pulse_times.push_back(t);
+  }
   bool override_active() override { return overridden; }
   void led(bool) override {}
   void watchdog_kick() override {}
   void log_line(const char* text) override { lines.push_back(text); }
+  uint8_t reset_cause() override { return cause; }
 };
 
 struct FakeTransport : hps::Transport {
   uint8_t kind_;
   size_t default_max;
-  std::vector<std::vector<uint8_t>> inbox, sent;
+  bool present = true;
+  uint32_t stall_us = 0;  // each poll() takes this long, as a blocking radio would
+  FakeHal* hal = nullptr;
+  uint64_t from = 0, last_from = 0, bound = 0;
+  bool has_session = false;
+  struct In {
+    std::vector<uint8_t> bytes;
+    uint64_t sender;
+  };
+  std::vector<In> inbox;
+  std::vector<std::vector<uint8_t>> sent, replies;
   explicit FakeTransport(uint8_t k, size_t max_frame = hps::kMaxFrameBytes) : kind_(k), default_max(max_frame) {}
   uint8_t kind() const override { return kind_; }
+  void poll() override {
+    if (hal) hal->t += stall_us;
+  }
   size_t receive(uint8_t* frame, size_t cap) override {
-    if (inbox.empty() || inbox.front().size() > cap) return 0;
-    size_t n = inbox.front().size();
-    memcpy(frame, inbox.front().data(), n);
+    if (inbox.empty() || inbox.front().bytes.size() > cap) return 0;
+    size_t n = inbox.front().bytes.size();
+    memcpy(frame, inbox.front().bytes.data(), n);
+    last_from = inbox.front().sender;
     inbox.erase(inbox.begin());
     return n;
   }
-  void send(const uint8_t* frame, size_t n) override { sent.push_back(std::vector<uint8_t>(frame, frame + n)); }
-  bool streaming() override { return true; }
+  uint64_t sender() const override { return last_from; }
+  void send(const uint8_t* frame, size_t n) override {
+    if (kind_ != hps::kTransportUdp || has_session) sent.push_back(std::vector<uint8_t>(frame, frame + n));
+  }
+  void reply(const uint8_t* frame, size_t n) override { replies.push_back(std::vector<uint8_t>(frame, frame + n)); }
+  void bind_session() override {
+    bound = last_from;
+    has_session = true;
+  }
+  void unbind_session() override { has_session = false; }
+  bool connected() override { return present; }
   size_t default_max_frame() const override { return default_max; }
+  void push(const std::vector<uint8_t>& f, uint64_t who = 0) { inbox.push_back(In{f, who}); }
   size_t count(uint8_t type) const {
     size_t c = 0;
     for (const auto& f : sent) c += f[0] == type;
@@ -260,7 +335,7 @@ struct FakeTransport : hps::Transport {
 hps::BoardConfig board_config() {
   hps::BoardConfig c;
   c.firmware_version[0] = 0;
-  c.firmware_version[1] = 1;
+  c.firmware_version[1] = 2;
   c.firmware_version[2] = 0;
   c.accel_fs_code = 0;
   c.gyro_fs_code = 0;
@@ -269,8 +344,9 @@ hps::BoardConfig board_config() {
   c.fin_limit_cdeg = 4500;
   c.fins[0] = {1500, 1, 111, 900, 2100};
   c.fins[1] = {1500, -1, 111, 900, 2100};
-  c.key = nullptr;
-  c.key_length = 0;
+  c.key.bytes = nullptr;
+  c.key.length = 0;
+  c.key_error = false;
   c.board_uid = 42;
   c.override_input = true;
   return c;
@@ -284,11 +360,30 @@ void run_for(hps::Board& b, FakeHal& hal, uint32_t us) {
   }
 }
 
-std::vector<uint8_t> command(uint16_t seq, int16_t port, int16_t stbd) {
-  hps::Command c = {seq, port, stbd, 0, {false, 0, {0}}};
+const uint8_t kKey[16] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15};
+
+std::vector<uint8_t> command(uint32_t counter, int16_t port, int16_t stbd, uint8_t flags = 0, uint32_t nonce = 0,
+                             bool sign = false) {
+  hps::Command c = {flags, counter, port, stbd};
   uint8_t out[hps::kMaxFrameBytes];
-  size_t n = hps::encode_command(c, out);
+  hps::Key k = {kKey, sizeof(kKey)};
+  size_t n = hps::seal(out, hps::command_body(c, sign, out), sign ? &k : nullptr, nonce);
   return std::vector<uint8_t>(out, out + n);
+}
+
+std::vector<uint8_t> open_frame(uint32_t challenge, uint8_t max_frame = 0, uint32_t counter = 0, uint32_t nonce = 0,
+                                bool sign = false) {
+  hps::Open o = {0, hps::kProtocolVersion, max_frame, challenge, counter};
+  uint8_t out[hps::kMaxFrameBytes];
+  hps::Key k = {kKey, sizeof(kKey)};
+  size_t n = hps::seal(out, hps::open_body(o, sign, out), sign ? &k : nullptr, nonce);
+  return std::vector<uint8_t>(out, out + n);
+}
+
+hps::Decoded decoded(const std::vector<uint8_t>& f) {
+  hps::Decoded d;
+  CHECK(hps::decode(f.data(), f.size(), d) == hps::kOk);
+  return d;
 }
 
 void test_board_loop_usb() {
@@ -302,9 +397,15 @@ void test_board_loop_usb() {
   CHECK(usb.count(hps::kImu) >= 103 && usb.count(hps::kImu) <= 105);  // 104 Hz, one sample a frame
   CHECK(usb.count(hps::kStatus) == 4 || usb.count(hps::kStatus) == 5);
   CHECK(usb.count(hps::kHello) >= 1);  // USB repeats HELLO
-  usb.inbox.push_back(command(1, 1000, -1000));
+  usb.push(command(1, 1000, -1000));   // no session yet: refused
   run_for(board, hal, 20000);
-  CHECK(hal.pulses.back().second == 1389 || hal.pulses.back().second == 1611);
+  CHECK(board.gate().port_cdeg() == 0 && board.gate().refusal() == hps::kRefusalNoSession);
+  usb.push(open_frame(77));
+  run_for(board, hal, 2000);
+  CHECK(!usb.replies.empty() && decoded(usb.replies.back()).hello.challenge == 77);
+  CHECK(decoded(usb.replies.back()).hello.reset_cause == hps::kResetWatchdog);
+  usb.push(command(2, 1000, -1000));
+  run_for(board, hal, 20000);
   CHECK(board.gate().port_cdeg() == 1000);
   bool port_moved = false;
   for (const auto& p : hal.pulses) port_moved |= p.first == 0 && p.second == 1611;  // +10 deg * 11.1
@@ -312,12 +413,26 @@ void test_board_loop_usb() {
   run_for(board, hal, 350000);  // no command for longer than the failsafe time
   CHECK(board.gate().failsafe() && hal.pulses[hal.pulses.size() - 1].second == 1500 &&
         hal.pulses[hal.pulses.size() - 2].second == 1500);
-  usb.inbox.push_back(command(2, 1000, -1000));
+  usb.push(command(3, 1000, -1000));
   hal.overridden = true;
   run_for(board, hal, 20000);
   CHECK(board.gate().port_cdeg() == 0 && board.gate().override_active());
-  hps::Decoded d;
-  CHECK(hps::decode(usb.sent.back().data(), usb.sent.back().size(), d) == hps::kOk);
+  hal.overridden = false;
+  usb.push(command(4, 500, -500));
+  run_for(board, hal, 2000);
+  CHECK(board.gate().port_cdeg() == 500);
+  size_t replies = usb.replies.size();
+  usb.push(command(5, 0, 0, hps::kCommandClose));  // the host leaves: neutral and STATUS at once
+  run_for(board, hal, 1000);
+  CHECK(board.gate().port_cdeg() == 0 && !board.gate().session());
+  CHECK(usb.replies.size() == replies + 1 && usb.replies.back()[0] == hps::kStatus);
+  CHECK(decoded(usb.replies.back()).status.last_command == 5);
+  usb.push(open_frame(1));
+  run_for(board, hal, 2000);
+  CHECK(board.gate().session());
+  usb.present = false;  // the host closed the port
+  run_for(board, hal, 2000);
+  CHECK(!board.gate().session());  // no DTR: the session ends
 }
 
 void test_board_batches_to_the_hosts_frame_size() {
@@ -329,39 +444,180 @@ void test_board_batches_to_the_hosts_frame_size() {
   run_for(board, hal, 200000);
   for (const auto& f : radio.sent) CHECK(f.size() <= 20);  // default MTU: one sample each
   CHECK(radio.count(hps::kHello) == 0);                    // HELLO is not repeated on BLE
-  hps::Open o = {0, 244, {false, 0, {0}}};
-  uint8_t out[hps::kMaxFrameBytes];
-  size_t n = hps::encode_open(o, out);
-  radio.inbox.push_back(std::vector<uint8_t>(out, out + n));
+  radio.push(open_frame(5, 244));
   radio.sent.clear();
   run_for(board, hal, 500000);
   size_t biggest = 0;
   for (const auto& f : radio.sent) {
-    hps::Decoded d;
-    CHECK(hps::decode(f.data(), f.size(), d) == hps::kOk);
+    hps::Decoded d = decoded(f);
     if (d.type == hps::kImu && d.n_samples > biggest) biggest = d.n_samples;
   }
   CHECK(biggest == 2);  // 15 ms flush limit at 104 Hz: two samples, never more
-  CHECK(radio.count(hps::kHello) == 1);  // the reply to OPEN
+  CHECK(radio.replies.size() == 1 && radio.replies[0][0] == hps::kHello);  // the reply to OPEN
 }
 
-void test_board_refuses_an_unknown_imu() {
+void test_board_refuses_an_unknown_imu_and_takes_the_tr_c() {
   FakeHal hal;
-  hal.chip = 0x6A;
+  hal.chip = 0x42;
   FakeTransport usb(hps::kTransportUsb);
   hps::Board board(hal, board_config(), 7);
   board.add_transport(usb, 1);
   CHECK(!board.begin());
   run_for(board, hal, 3000000);
   CHECK(usb.count(hps::kImu) == 0);
-  CHECK(!hal.lines.empty() && hal.lines[0].find("0x6A") != std::string::npos);
+  CHECK(!hal.lines.empty() && hal.lines[0].find("0x42") != std::string::npos);
   bool fault_flag = false;
   for (const auto& f : usb.sent) {
-    hps::Decoded d;
-    if (hps::decode(f.data(), f.size(), d) == hps::kOk && d.type == hps::kStatus)
-      fault_flag |= (d.status.flags & hps::kStatusImuFault) != 0;
+    hps::Decoded d = decoded(f);
+    if (d.type == hps::kStatus) fault_flag |= (d.status.flags & hps::kStatusImuFault) != 0;
   }
   CHECK(fault_flag);
+  FakeHal tr;
+  tr.chip = 0x6A;  // LSM6DS3TR-C: register-compatible
+  FakeTransport usb2(hps::kTransportUsb);
+  hps::Board b2(tr, board_config(), 7);
+  b2.add_transport(usb2, 1);
+  CHECK(b2.begin());
+  run_for(b2, tr, 100000);
+  CHECK(usb2.count(hps::kImu) > 5);
+}
+
+void test_samples_are_timed_at_the_read_and_missed_ones_counted() {
+  FakeHal hal;
+  FakeTransport usb(hps::kTransportUsb);
+  usb.hal = &hal;
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(usb, 1);
+  board.begin();
+  run_for(board, hal, 100000);
+  usb.sent.clear();
+  usb.stall_us = 30000;  // the radio holds the loop up 30 ms per pass: three sample periods
+  run_for(board, hal, 200000);
+  std::vector<hps::ImuSample> got;
+  for (const auto& f : usb.sent) {
+    hps::Decoded d = decoded(f);
+    if (d.type == hps::kImu) got.push_back(d.samples[0]);
+  }
+  CHECK(got.size() >= 4);
+  for (size_t i = 1; i < got.size(); i++) {
+    uint32_t dt = got[i].t_us - got[i - 1].t_us;
+    uint8_t dseq = static_cast<uint8_t>(got[i].seq - got[i - 1].seq);
+    CHECK_MSG(dseq == (dt + 4807) / 9615, "seq steps by the periods elapsed: " + std::to_string(dseq));
+    CHECK(dseq >= 3);
+  }
+  CHECK(got.back().t_us == hal.read_at || got.back().t_us + 30500 >= hal.read_at);  // stamped at the read
+}
+
+void test_hello_does_not_burst_after_a_slow_start() {
+  FakeHal hal;
+  FakeTransport usb(hps::kTransportUsb);
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(usb, 1);
+  board.begin();
+  hal.t += 5000000;  // setup() took 5 s (a radio starting)
+  board.poll();
+  board.poll();
+  CHECK(usb.count(hps::kHello) == 1);
+  run_for(board, hal, 1100000);
+  CHECK(usb.count(hps::kHello) == 2);
+}
+
+void test_the_failsafe_interrupt_centres_the_fins_while_the_loop_is_stuck() {
+  FakeHal hal;
+  FakeTransport usb(hps::kTransportUsb);
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(usb, 1);
+  board.begin();
+  usb.push(open_frame(1));
+  usb.push(command(1, 2000, -2000));
+  for (int ms = 0; ms < 5; ms++) {
+    hal.t += 1000;
+    board.poll();
+    board.failsafe_interrupt();
+  }
+  CHECK(hal.pulses.back().second != 1500);
+  uint32_t stuck_at = hal.t;  // the loop never runs again: only the interrupt does
+  size_t before = hal.pulses.size();
+  for (int ms = 0; ms < 400; ms++) {
+    hal.t += 1000;
+    board.failsafe_interrupt();
+  }
+  CHECK(hal.pulses.size() == before + 2);  // one neutral pulse per fin, once
+  CHECK(hal.pulses[before].second == 1500 && hal.pulses[before + 1].second == 1500);
+  uint32_t after_ms = (hal.pulse_times[before] - stuck_at) / 1000;
+  CHECK_MSG(after_ms >= 294 && after_ms <= 300, "neutral " + std::to_string(after_ms) + " ms after the last command");
+  board.poll();  // the loop resumes: it keeps the fins neutral
+  CHECK(hal.pulses.back().second == 1500);
+  usb.push(command(2, 1000, -1000));  // and a new command moves them again
+  board.poll();
+  CHECK(hal.pulses.back().second != 1500);
+}
+
+void test_one_udp_holder_and_its_idle_timeout() {
+  FakeHal hal;
+  FakeTransport udp(hps::kTransportUdp);
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(udp, 4);
+  board.begin();
+  run_for(board, hal, 100000);
+  CHECK(udp.sent.empty());  // nobody to stream to
+  udp.push(open_frame(1), 0xA);
+  udp.push(command(1, 100, -100), 0xA);
+  run_for(board, hal, 100000);
+  CHECK(udp.has_session && udp.bound == 0xA && udp.count(hps::kImu) > 3);
+  udp.push(open_frame(2), 0xB);  // a second host while the first is active: busy
+  run_for(board, hal, 2000);
+  CHECK(udp.bound == 0xA && (decoded(udp.replies.back()).hello.flags & hps::kHelloBusy));
+  udp.push(command(2, 900, -900), 0xB);
+  run_for(board, hal, 2000);
+  CHECK(board.gate().port_cdeg() == 0 || board.gate().port_cdeg() == 100);  // B's command never applied
+  CHECK(board.gate().refusal() == hps::kRefusalNoSession);
+  run_for(board, hal, 2100000);  // A falls silent: after 2 s the session ends and streaming stops
+  CHECK(!board.gate().session() && !udp.has_session);
+  size_t sent = udp.sent.size();
+  run_for(board, hal, 100000);
+  CHECK(udp.sent.size() == sent);
+}
+
+void test_a_keyed_board_signs_everything_and_a_bad_key_refuses_everything() {
+  FakeHal hal;
+  FakeTransport usb(hps::kTransportUsb);
+  hps::BoardConfig c = board_config();
+  c.key.bytes = kKey;
+  c.key.length = sizeof(kKey);
+  const uint32_t nonce = 0x5EED;
+  hps::Board board(hal, c, nonce);
+  board.add_transport(usb, 1);
+  board.begin();
+  usb.push(open_frame(9, 0, 1, nonce, true));
+  usb.push(command(2, 300, -300, 0, nonce, true));
+  run_for(board, hal, 300000);
+  CHECK(board.gate().port_cdeg() == 300);
+  hps::Key k = {kKey, sizeof(kKey)};
+  size_t types = 0;
+  for (const auto& f : usb.sent) {
+    hps::Decoded d = decoded(f);
+    CHECK(d.has_tag);
+    uint8_t tag[hps::kTagBytes];
+    hps::frame_tag(f.data(), d.signed_length, k, nonce, tag);
+    CHECK(memcmp(tag, d.tag, hps::kTagBytes) == 0);
+    types |= 1u << d.type;
+  }
+  CHECK(types == ((1u << hps::kHello) | (1u << hps::kImu) | (1u << hps::kStatus)));
+  FakeHal hal2;
+  FakeTransport usb2(hps::kTransportUsb);
+  hps::BoardConfig bad = board_config();
+  bad.key_error = true;
+  hps::Board b2(hal2, bad, nonce);
+  b2.add_transport(usb2, 1);
+  b2.begin();
+  usb2.push(open_frame(9));
+  usb2.push(open_frame(9, 0, 1, nonce, true));
+  usb2.push(command(2, 300, -300));
+  usb2.push(command(3, 300, -300, 0, nonce, true));
+  run_for(b2, hal2, 50000);
+  CHECK(b2.gate().port_cdeg() == 0 && !b2.gate().session() && b2.gate().rejected() == 3);
+  CHECK(decoded(usb2.replies.at(0)).hello.flags & hps::kHelloKeyError);
 }
 
 std::string read_file(const char* path) {
@@ -389,9 +645,15 @@ int main(int argc, char** argv) {
   test_streams(doc);
   test_board_rules(doc);
   test_fin_pulses();
+  test_key_checks();
   test_board_loop_usb();
   test_board_batches_to_the_hosts_frame_size();
-  test_board_refuses_an_unknown_imu();
+  test_board_refuses_an_unknown_imu_and_takes_the_tr_c();
+  test_samples_are_timed_at_the_read_and_missed_ones_counted();
+  test_hello_does_not_burst_after_a_slow_start();
+  test_the_failsafe_interrupt_centres_the_fins_while_the_loop_is_stuck();
+  test_one_udp_holder_and_its_idle_timeout();
+  test_a_keyed_board_signs_everything_and_a_bad_key_refuses_everything();
   std::printf("firmware core: %d checks, %d failed\n", check::checks(), check::failures());
   return check::failures() == 0 ? 0 : 1;
 }

@@ -2,26 +2,42 @@
 // sketch runs) on a PC, over a fake hardware layer:
 //   - USB serial is a pseudo-terminal; its path is the first line of stdout;
 //   - the IMU answers from a script (a roll angle, or a file of them);
-//   - servo pulses are recorded to a file; the override switch is a file.
-// The Python tests drive it with hpsctl over the pty.
+//   - servo pulses are recorded to a file ("t_us fin pulse_us"), with a line "t_us C n" each
+//     time the count of valid commands changes (so a test can time the failsafe from the last
+//     one); the override switch is a file;
+//   - a thread plays the 1 kHz SysTick interrupt that runs the failsafe.
+// The Python tests drive it with hpsctl over the pty, and steer it with lines on stdin:
+//   reboot            restart the firmware with a new nonce (board time from 0)
+//   reboot-same       restart it with the same nonce
+//   stall MS          hold the main loop MS ms inside its next USB write, as ArduinoBLE can
+//   forge-hello NONCE WHOAMI   write an unsigned HELLO that the firmware did not make
+// Each line is answered with "ok <line>" on stdout once it has taken effect.
 //
 //   virtual_board [--roll-deg X] [--roll-script FILE] [--whoami 0x69]
 //                 [--servo-log FILE] [--override-file FILE] [--key HEX]
-//                 [--micros-start N]
+//                 [--micros-start N] [--nonce N]
 #include <fcntl.h>
+#include <poll.h>
 #include <pty.h>
 #include <signal.h>
 #include <sys/stat.h>
 #include <termios.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <fstream>
+#include <memory>
+#include <mutex>
+#include <random>
+#include <sstream>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -33,12 +49,22 @@ namespace {
 volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
+typedef std::chrono::steady_clock Clock;
+const Clock::time_point kProcessStart = Clock::now();
+
+uint32_t process_us() {
+  return static_cast<uint32_t>(
+      std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - kProcessStart).count());
+}
+
 struct Options {
   double roll_deg = 0.0;
   std::vector<std::pair<double, double>> script;  // (t_s, roll_deg), piecewise constant
   uint8_t whoami = 0x69;
   std::string servo_log, override_file, key_hex = HPS_LINK_KEY_HEX;
   uint32_t micros_start = 0;
+  bool fixed_nonce = false;
+  uint32_t nonce = 0;
 };
 
 class PtyStream : public hps::ByteStream {
@@ -54,10 +80,13 @@ class PtyStream : public hps::ByteStream {
     return buf_[at_++];
   }
   void write_bytes(const uint8_t* data, size_t n) override {
+    int stall = stall_ms.exchange(0);
+    if (stall > 0) std::this_thread::sleep_for(std::chrono::milliseconds(stall));  // a send that blocks
     ssize_t w = ::write(fd_, data, n);  // a full pty drops the frame, as USB CDC does
     (void)w;
   }
   bool host_present() override { return true; }
+  std::atomic<int> stall_ms{0};
 
  private:
   int fd_;
@@ -67,27 +96,32 @@ class PtyStream : public hps::ByteStream {
 
 class VirtualHal : public hps::Hal {
  public:
-  VirtualHal(const Options& o, int pty_fd) : o_(o), pty_(pty_fd), t0_(std::chrono::steady_clock::now()) {
+  VirtualHal(const Options& o, int pty_fd) : o_(o), pty_(pty_fd) {
     if (!o.servo_log.empty()) servo_log_ = std::fopen(o.servo_log.c_str(), "w");
+    restart(hps::kResetPowerOn);
   }
   ~VirtualHal() override {
     if (servo_log_) std::fclose(servo_log_);
   }
+  void restart(uint8_t cause) {
+    boot_ = Clock::now();
+    cause_ = cause;
+  }
   uint32_t micros() override {
-    auto us = std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now() - t0_).count();
+    auto us = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - boot_).count();
     return o_.micros_start + static_cast<uint32_t>(us);
   }
   bool imu_begin(uint8_t, uint8_t, uint8_t odr, uint8_t& whoami) override {
     whoami = o_.whoami;
-    period_us_ = odr == 4 ? 9615 : odr == 5 ? 4808 : 2404;
+    period_us_ = hps::odr_period_us(odr);
     next_us_ = micros();
     return true;
   }
   bool imu_read(int16_t g[3], int16_t a[3]) override {
     uint32_t now = micros();
     if (static_cast<int32_t>(now - next_us_) < 0) return false;
-    next_us_ += period_us_;
-    double roll = roll_at((now - o_.micros_start) * 1e-6) * M_PI / 180.0;
+    while (static_cast<int32_t>(now - next_us_) >= 0) next_us_ += period_us_;  // the IMU overwrites old samples
+    double roll = roll_at(process_us() * 1e-6) * M_PI / 180.0;
     // Board component side up, antenna forward (the default mounting): the
     // board reads +1 g on z when level and g*sin(roll) on y.
     const double lsb_g = 0.061e-3;
@@ -97,9 +131,18 @@ class VirtualHal : public hps::Hal {
     a[2] = static_cast<int16_t>(std::lround(std::cos(roll) / lsb_g));
     return true;
   }
+  // Called from the loop and from the interrupt thread: one line per write, in process time.
   void servo_write_us(int fin, uint16_t us) override {
+    std::lock_guard<std::mutex> lock(log_mutex_);
     if (servo_log_) {
-      std::fprintf(servo_log_, "%u %d %u\n", micros() - o_.micros_start, fin, us);
+      std::fprintf(servo_log_, "%u %d %u\n", process_us(), fin, us);
+      std::fflush(servo_log_);
+    }
+  }
+  void note_valid_commands(uint32_t n) {
+    std::lock_guard<std::mutex> lock(log_mutex_);
+    if (servo_log_) {
+      std::fprintf(servo_log_, "%u C %u\n", process_us(), n);
       std::fflush(servo_log_);
     }
   }
@@ -115,6 +158,7 @@ class VirtualHal : public hps::Hal {
     ssize_t w = ::write(pty_, line.c_str(), line.size() + 1);  // + the 0x00: hosts resync after it
     (void)w;
   }
+  uint8_t reset_cause() override { return cause_; }
 
  private:
   double roll_at(double t) const {
@@ -126,7 +170,9 @@ class VirtualHal : public hps::Hal {
   }
   const Options& o_;
   int pty_;
-  std::chrono::steady_clock::time_point t0_;
+  Clock::time_point boot_;
+  uint8_t cause_ = hps::kResetPowerOn;
+  std::mutex log_mutex_;
   std::FILE* servo_log_ = nullptr;
   uint32_t period_us_ = 9615, next_us_ = 0;
 };
@@ -152,6 +198,9 @@ bool parse(int argc, char** argv, Options& o) {
       o.key_hex = v;
     } else if (a == "--micros-start") {
       o.micros_start = static_cast<uint32_t>(std::strtoul(v, nullptr, 0));
+    } else if (a == "--nonce") {
+      o.fixed_nonce = true;
+      o.nonce = static_cast<uint32_t>(std::strtoul(v, nullptr, 0));
     } else {
       return false;
     }
@@ -159,6 +208,44 @@ bool parse(int argc, char** argv, Options& o) {
   }
   return true;
 }
+
+// Lines from stdin, read on their own thread so the loop never waits for them.
+class Control {
+ public:
+  Control() : thread_([this] { run(); }) { thread_.detach(); }
+  bool take(std::string& line) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (lines_.empty()) return false;
+    line = lines_.front();
+    lines_.pop_front();
+    return true;
+  }
+
+ private:
+  void run() {
+    char buf[256];
+    while (std::fgets(buf, sizeof(buf), stdin) != nullptr) {
+      std::string s(buf);
+      while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+      std::lock_guard<std::mutex> lock(mutex_);
+      lines_.push_back(s);
+    }
+  }
+  std::mutex mutex_;
+  std::deque<std::string> lines_;
+  std::thread thread_;
+};
+
+// One boot of the firmware: what a reset throws away and builds again.
+struct Firmware {
+  Firmware(VirtualHal& hal, PtyStream& stream, const hps::BoardConfig& config, uint32_t nonce)
+      : usb(stream), board(hal, config, nonce) {
+    board.add_transport(usb, 1);
+    board.begin();
+  }
+  hps::StreamTransport usb;
+  hps::Board board;
+};
 
 }  // namespace
 
@@ -168,7 +255,7 @@ int main(int argc, char** argv) {
   Options opts;
   if (!parse(argc, argv, opts)) {
     std::fprintf(stderr, "usage: virtual_board [--roll-deg X] [--roll-script FILE] [--whoami N] "
-                         "[--servo-log FILE] [--override-file FILE] [--key HEX] [--micros-start N]\n");
+                         "[--servo-log FILE] [--override-file FILE] [--key HEX] [--micros-start N] [--nonce N]\n");
     return 2;
   }
   int master = -1, slave = -1;
@@ -188,21 +275,73 @@ int main(int argc, char** argv) {
 
   static uint8_t key[32];
   size_t key_length = hps::parse_key_hex(opts.key_hex.c_str(), key, sizeof(key));
-  if (!opts.key_hex.empty() && key_length == 0) {
-    std::fprintf(stderr, "virtual_board: the key must be 32 to 64 hex digits\n");
-    return 2;
-  }
+  // A key that does not parse must not mean "no key": the board refuses every command and says so.
+  bool key_error = !opts.key_hex.empty() && key_length == 0;
+  if (key_error) std::fprintf(stderr, "virtual_board: the key must be 32 to 64 hex digits; refusing every command\n");
+  std::mt19937 rng(static_cast<uint32_t>(Clock::now().time_since_epoch().count()));
+  uint32_t nonce = opts.fixed_nonce ? opts.nonce : static_cast<uint32_t>(rng());
+  hps::BoardConfig config = HPS_BOARD_CONFIG(key, key_length, key_error, 0x56425244u);
   VirtualHal hal(opts, master);
   PtyStream stream(master);
-  hps::StreamTransport usb(stream);
-  uint32_t nonce = static_cast<uint32_t>(std::chrono::steady_clock::now().time_since_epoch().count()) ^ 0x9E3779B9u;
-  static hps::Board board(hal, HPS_BOARD_CONFIG(key, key_length, 0x56425244u), nonce);
-  board.add_transport(usb, 1);
-  board.begin();
+  std::mutex firmware_mutex;  // held by the "interrupt" while it runs, and by a reset
+  std::unique_ptr<Firmware> fw(new Firmware(hal, stream, config, nonce));
+  std::atomic<bool> running{true};
+  std::thread systick([&] {
+    Clock::time_point next = Clock::now();
+    while (running) {
+      next += std::chrono::milliseconds(1);
+      std::this_thread::sleep_until(next);
+      std::lock_guard<std::mutex> lock(firmware_mutex);
+      fw->board.failsafe_interrupt();
+    }
+  });
+  Control control;
+  std::string line;
+  uint32_t valid = 0;
   while (!g_stop) {
-    board.poll();
+    fw->board.poll();
+    if (fw->board.gate().valid_commands() != valid) {
+      valid = fw->board.gate().valid_commands();
+      hal.note_valid_commands(valid);
+    }
+    while (control.take(line)) {
+      std::istringstream in(line);
+      std::string verb;
+      in >> verb;
+      if (verb == "reboot" || verb == "reboot-same") {
+        if (verb == "reboot") nonce = opts.fixed_nonce ? nonce + 1 : static_cast<uint32_t>(rng());
+        std::lock_guard<std::mutex> lock(firmware_mutex);
+        fw.reset();
+        hal.restart(hps::kResetWatchdog);
+        fw.reset(new Firmware(hal, stream, config, nonce));
+        valid = 0;
+      } else if (verb == "stall") {
+        int ms = 0;
+        in >> ms;
+        stream.stall_ms = ms;
+      } else if (verb == "forge-hello") {
+        std::string nonce_text, who_text;
+        in >> nonce_text >> who_text;
+        hps::Hello h;
+        std::memset(&h, 0, sizeof(h));
+        h.protocol_version = hps::kProtocolVersion;
+        h.whoami = static_cast<uint8_t>(std::strtoul(who_text.c_str(), nullptr, 0));
+        h.odr_code = 4;
+        h.session_nonce = static_cast<uint32_t>(std::strtoul(nonce_text.c_str(), nullptr, 0));
+        uint8_t frame[hps::kMaxFrameBytes];
+        size_t n = hps::seal(frame, hps::hello_body(h, frame), nullptr, 0);
+        fw->usb.send(frame, n);
+      } else {
+        std::fprintf(stderr, "virtual_board: unknown control line '%s'\n", line.c_str());
+        continue;
+      }
+      std::printf("ok %s\n", line.c_str());
+      std::fflush(stdout);
+    }
     usleep(200);
   }
+  running = false;
+  systick.join();
   close(master);
   close(slave);
   return 0;

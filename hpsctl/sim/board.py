@@ -149,6 +149,10 @@ class SimBoard:
         at_us = self.t_us if at_s is None else max(self.t_us, round(at_s * 1e6))
         self._inbox.append((at_us, frame, peer))
 
+    def inject(self, frame: bytes) -> None:
+        """Put bytes on the wire that this firmware did not make (a forgery), to the session's host."""
+        self._send(frame, self.session_peer)
+
     def _emit(self, frame: bytes, peer: object = None) -> None:
         self.frames_sent += 1
         self._send(frame, self.session_peer if peer is None else peer)

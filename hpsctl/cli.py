@@ -286,6 +286,8 @@ def simboard(
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
     control: Annotated[bool, typer.Option(
         "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
+    device_link: Annotated[Optional[str], typer.Option(
+        help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")] = None,
 ) -> None:
     """A simulated board in its own process, speaking protocol v2 as the firmware does.
 
@@ -296,9 +298,11 @@ def simboard(
 
     if serial_pty == (udp is not None):
         raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
+    if device_link is not None and not serial_pty:
+        raise HpsctlError("--device-link goes with --serial-pty")
     cfg = load_config(config, list(set_ or []))
     if serial_pty:
-        serve_pty(cfg, scenario.value, seed, serial_number, controlled=control)
+        serve_pty(cfg, scenario.value, seed, serial_number, controlled=control, device_link=device_link)
     else:
         assert udp is not None
         serve_udp(cfg, scenario.value, seed, udp, controlled=control)
@@ -358,9 +362,9 @@ except ImportError:  # pragma: no cover - depends on the installed typer
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
-    command = typer.main.get_command(app)
     try:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
+            command = typer.main.get_command(app)
             code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)

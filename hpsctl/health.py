@@ -85,6 +85,7 @@ class LinkHealth:
     crc_errors: int = 0
     malformed: int = 0
     unauthenticated: int = 0  # board frames whose tag did not verify (or was missing): ignored
+    bad_hellos: int = 0  # HELLOs that cannot be this board's (another version, an unknown IMU): ignored
     implausible_time: int = 0  # samples whose board time went far back or ran ahead of the host's
     board_sessions: int = 0  # boots of the board seen in this run
     resyncs: int = 0
@@ -130,6 +131,7 @@ class LinkHealth:
             "malformed_frames": self.malformed,
             "unauthenticated_frames": self.unauthenticated,
             "implausible_time_samples": self.implausible_time,
+            "bad_hellos": self.bad_hellos,
             "board_sessions": self.board_sessions,
             "resyncs": self.resyncs,
             "duplicates": self.sequence.duplicates,

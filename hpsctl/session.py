@@ -123,6 +123,7 @@ class HostSession:
         self._probe_for_time = False
         self.problems: dict[str, int] = {}  # kind -> count, for frames refused here
         self.problem_text: dict[str, str] = {}
+        self.last_problem = ""
         self.first_hello_s: float | None = None
         self.last_applied_s: float | None = None  # host time of the last acknowledged command
         self.status: p.Status | None = None
@@ -157,6 +158,7 @@ class HostSession:
     def _problem(self, kind: str, text: str) -> None:
         self.problems[kind] = self.problems.get(kind, 0) + 1
         self.problem_text[kind] = text
+        self.last_problem = kind
 
     # -- board frames ---------------------------------------------------------------------------
     def judge_hello(self, hello: p.Hello, raw: bytes, t_s: float) -> HelloVerdict:
@@ -207,7 +209,9 @@ class HostSession:
             settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code,
                                                  hello.odr_code)
             self.board = BoardSession(number=self.sessions, hello=hello, settings=settings, started_s=t_s)
-            self.counter = hello.last_counter
+            # Never down: commands of the old board session may still be on their way, and a rebooted
+            # board that took one would count the lower numbers that follow as replays.
+            self.counter = max(self.counter, hello.last_counter)
             self.acked_counter = 0
             self.ever_open = False
             self.status, self._status_t_us, self._rejected_seen = None, None, None

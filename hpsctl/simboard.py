@@ -23,6 +23,7 @@ import termios
 import tty
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 
 from . import protocol as p
 from .clock import WallClock
@@ -75,10 +76,20 @@ def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> Sim
     return SimBoard(cfg, make_scenario(scenario, cfg.sim), seed, transport)
 
 
-def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, controlled: bool = False) -> None:
+def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, controlled: bool = False,
+              device_link: str | None = None) -> None:
     master, slave = os.openpty()
     tty.setraw(slave, termios.TCSANOW)
     path = os.ttyname(slave)
+    link = None
+    if device_link is not None:  # a name of its own, as udev gives /dev/ttyACM0: the kernel's pty numbers get reused
+        link = Path(device_link)
+        try:
+            link.unlink(missing_ok=True)
+            link.symlink_to(path)
+        except OSError as e:
+            raise HpsctlError(f"--device-link {device_link}: cannot create it ({e.strerror or e})") from None
+        path = str(link)
     os.set_blocking(master, False)
     print(path, flush=True)
     record = ports.register_simulated(path, serial_number)
@@ -109,6 +120,8 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, cont
         _serve(master, receive, board, controlled)
     finally:
         record.unlink(missing_ok=True)
+        if link is not None:
+            link.unlink(missing_ok=True)
         os.close(master)
         os.close(slave)
 

@@ -25,6 +25,7 @@ from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 from .session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
+UNAUTHENTIC = ("wrong_key", "downgrade", "unauthenticated", "needs_key")
 _RAD_TO_DEG = 1.0 / DEG
 _NEUTRAL = int(p.CommandFlag.NEUTRAL)
 
@@ -247,7 +248,10 @@ class Station:
                 self.apply_hello(frame, verdict, t_s)
                 return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
             if verdict == HelloVerdict.FAILED:
-                health.unauthenticated += 1
+                if session.last_problem in UNAUTHENTIC:
+                    health.unauthenticated += 1
+                else:
+                    health.bad_hellos += 1
             note = ("" if verdict == HelloVerdict.IGNORED
                     else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
             return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)

@@ -78,28 +78,28 @@ def test_closed_loop_over_udp(tmp_path: Path) -> None:
 
 def test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name(tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
-    first = SimBoardProcess(["--serial-pty"], ports_env(tmp_path))
+    # The board's two names, as udev gives them: the kernel's pty numbers are reused by whoever asks first.
+    first = SimBoardProcess(["--serial-pty", "--device-link", str(tmp_path / "ttyACM0")], ports_env(tmp_path))
     run = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--duration", "9",
                             "--json", "--no-dashboard", "--log", str(log)], cwd=tmp_path,
                            env=ports_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     second = None
-    import pty
-
-    blocker = None
+    early = ""
     try:
-        time.sleep(3.0)
+        assert run.stderr is not None
+        while True:  # until hpsctl's first status line: it has the board
+            line = run.stderr.readline()
+            assert line, early
+            early += line
+            if line.startswith("t="):
+                break
         first.kill()
         killed_at = time.monotonic()
-        time.sleep(0.5)
-        blocker = pty.openpty()  # takes the freed name, so the board comes back under another
-        time.sleep(1.0)
-        second = SimBoardProcess(["--serial-pty"], ports_env(tmp_path))
+        second = SimBoardProcess(["--serial-pty", "--device-link", str(tmp_path / "ttyACM1")], ports_env(tmp_path))
         assert second.pty != first.pty
         out, err = run.communicate(timeout=60)
+        err = early + err
     finally:
-        if blocker:
-            os.close(blocker[0])
-            os.close(blocker[1])
         first.kill()
         if second:
             second.stop()
@@ -116,8 +116,9 @@ def test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name(tmp_pa
     events = [r["detail"] for r in rows if r["kind"] == "event"]
     assert any("link lost" in e for e in events) and any(second.pty in e and "reconnected" in e for e in events)
     lost_t = next(float(r["host_time_s"]) for r in rows if r["kind"] == "event" and "link lost" in r["detail"])
-    gap = [r["state"] for r in rows if r["kind"] == "cmd" and lost_t + 0.1 < float(r["host_time_s"]) < lost_t + 1.0]
-    assert gap and set(gap) == {"stale"}  # no control while the board is away
+    back_t = next(float(r["host_time_s"]) for r in rows if r["kind"] == "event" and "reconnected" in r["detail"])
+    gap = [r["state"] for r in rows if r["kind"] == "cmd" and lost_t + 0.1 < float(r["host_time_s"]) < back_t]
+    assert gap and set(gap) <= {"stale", "waiting"}  # no control while the board is away
 
 
 def test_several_boards_mean_choose_one_and_none_means_say_so(tmp_path: Path) -> None:

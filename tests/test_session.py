@@ -168,3 +168,54 @@ def test_a_new_board_session_starts_the_estimate_afresh() -> None:
     assert st.session.sessions == 2 and not st.estimator.initialised
     tick = st.tick(0.23)
     assert tick.state == ControlState.STALE and math.isnan(tick.roll_deg)  # not the old board's 30 deg
+
+
+def test_a_board_of_another_protocol_version_is_one_line(vectors: dict[str, Any]) -> None:
+    v1 = next(v for v in vectors["errors"] if v["name"] == "a protocol v1 HELLO")
+    st = Station(load_config(), entropy=b"x")
+    with pytest.raises(HpsctlError, match=r"another protocol version.*flash the firmware"):
+        st.receive(bytes.fromhex(v1["hex"]), 0.0)
+    _opened(st)
+    assert st.receive(bytes.fromhex(v1["hex"]), 0.1).error is not None  # once running: counted, not fatal
+    assert st.health.malformed == 1
+
+
+def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
+    """A link that spoils every command's tag: the board refuses them all, and the operator sees why."""
+    import threading
+
+    from hpsctl.clock import SimClock
+    from hpsctl.dashboard import View, status_line
+    from hpsctl.links.sim import SimLink
+    from hpsctl.loop import ControlLoop
+    from hpsctl.metrics import RunMetrics
+    from hpsctl.sim.board import SimBoard
+    from hpsctl.sim.scenarios import make_scenario
+
+    key = ("link.key_hex='000102030405060708090a0b0c0d0e0f'",)
+    cfg = load_config(overrides=list(key))
+    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    clock = SimClock()
+
+    class Spoiling(SimLink):
+        def send(self, frame: bytes) -> None:
+            if frame[0] == p.FrameType.COMMAND:
+                spoilt = bytearray(frame)
+                spoilt[-3] ^= 0x01  # a tag byte
+                frame = p.seal(bytes(spoilt[:-2]))
+            super().send(frame)
+
+    link = Spoiling(board, clock)
+    link.open()
+    station = Station(cfg, entropy=b"x")
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45), check_control=False)
+    loop.run(1.0, threading.Event())
+    status = station.status
+    assert status is not None and status.refusal == p.Refusal.AUTH and station.session.board_refused > 50
+    line = status_line(View(tick=loop.last_tick, health=station.health, link_name="sim", link_state="up", now_s=1.0,
+                            lateness_p99_ms=None, deadband_deg=2, fin_limit_deg=45, log_path=None, log_rows=0,
+                            failsafe=status.failsafe, override=False, speed_m_s=0.5, gain_scale=1.0,
+                            speed_keys=False, board_refused=station.session.board_refused,
+                            refusal=status.refusal.name.lower()))
+    assert f"REFUSED={station.session.board_refused}(auth)" in line and "FAILSAFE" in line
+    assert station.session.no_control_cause(5.5) is not None and "key" in str(station.session.no_control_cause(5.5))

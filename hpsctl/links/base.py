@@ -119,6 +119,8 @@ class Mailbox:
         self._events.append(LinkEvent("up", f"reconnected: {described} after {outage:.2f} s", outage))
         self._lost_at = None
 
-    def _announce_lost(self, text: str) -> None:
-        self._lost_at = time.monotonic()
+    def _announce_lost(self, text: str, since: float | None = None) -> None:
+        """`since`: when the board was last heard from (time.monotonic), if earlier than now: the outage
+        counts from there, not from when its silence was noticed."""
+        self._lost_at = time.monotonic() if since is None else since
         self._events.append(LinkEvent("lost", text))

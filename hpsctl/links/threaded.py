@@ -107,7 +107,7 @@ class ThreadedLink(Mailbox):
             if disconnect:
                 with contextlib.suppress(OSError):
                     self._disconnect()
-        self._announce_lost(f"link lost: {self.description} ({why})")
+        self._announce_lost(f"link lost: {self.description} ({why})", since=self._last_rx)
 
     def _run(self) -> None:
         while not self._stop.is_set():

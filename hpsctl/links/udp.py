@@ -6,7 +6,7 @@ import socket
 import time
 
 from ..errors import HpsctlError
-from ..protocol import FrameType
+from ..protocol import CommandFlag, FrameType
 from .threaded import ThreadedLink
 
 DEFAULT_PORT = 5005
@@ -77,7 +77,7 @@ class UdpLink(ThreadedLink):
         if sock is None:
             return
         now = time.monotonic()
-        if frame[0] == FrameType.COMMAND:
+        if frame[0] == FrameType.COMMAND and not frame[1] & CommandFlag.CLOSE:  # a CLOSE is never held back
             if now - self._last_command < self.min_command_interval_s:
                 return
             self._last_command = now

@@ -314,7 +314,7 @@ def host_rules() -> list[dict[str, Any]]:
              {"t_ms": 10, "tick": True, "expect": {"open": None, "command_counter": 501}},
          ]},
         {"name": "unkeyed: a reboot's unasked HELLO with a new nonce is probed, and its answer starts a new board "
-                 "session that counts from its own last_counter",
+                 "session; the host's counter does not go down to the rebooted board's last_counter",
          "key_hex": None,
          "steps": [
              {"t_ms": 0, **_h(challenge="current", last_counter=0),
@@ -326,7 +326,7 @@ def host_rules() -> list[dict[str, Any]]:
              {"t_ms": 30, "tick": True, "expect": {"open": "plain"}},
              {"t_ms": 31, **_h(challenge="current", session_nonce=N2, last_counter=0),
               "expect": {"verdict": "new board session, open", "board_sessions": 2}},
-             {"t_ms": 40, "tick": True, "expect": {"command_counter": 1}},
+             {"t_ms": 40, "tick": True, "expect": {"command_counter": 4}},
          ]},
         {"name": "a same-nonce reboot: board time far back is dropped and probed; an answer with a last_counter "
                  "below what the board acknowledged is a new board session",
@@ -411,6 +411,16 @@ def host_rules() -> list[dict[str, Any]]:
              {"t_ms": 5, "frame": "imu", "t_us": 1_000_000, "expect": {"accepted": 1}},
              {"t_ms": 10, "tick": True, "expect": {"phase": "open"}},
              {"t_ms": 80, "tick": True, "expect": {"phase": "waiting", "open": "plain", "command_counter": 2}},
+         ]},
+        {"name": "the stale time covers one lost frame at the board's frame interval (26 Hz: 38.5 ms frames)",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", odr_code=2, transport=int(p.Transport.UDP),
+                              max_samples_per_frame=4), "expect": {"phase": "open"}},
+             {"t_ms": 1, "frame": "imu", "t_us": 1_000_000, "expect": {"accepted": 1}},
+             {"t_ms": 78, "tick": True, "expect": {"phase": "open"}},
+             {"t_ms": 79, "frame": "imu", "t_us": 1_077_000, "expect": {"accepted": 1}},
+             {"t_ms": 170, "tick": True, "expect": {"phase": "waiting"}},
          ]},
         {"name": "a busy answer: another host holds the session",
          "key_hex": None,

@@ -1,0 +1,406 @@
+"""The edges of a session, on every transport that runs here (docs/protocol.md, "Session lifecycle").
+
+Transports: `sim` (the simulated board in-process, on the simulated clock), `serial` (an `hpsctl simboard`
+on a real pseudo-terminal), `udp` (an `hpsctl simboard` on a loopback socket), and `virtual` (the
+firmware's own main loop, firmware/test/virtual_board.cpp, on a pty). The boards are steered through
+their control lines (reboot, reboot-same, forge-hello); hpsctl is the real CLI in a subprocess.
+
+Each test asserts the outcome the spec promises: a reboot is a new board session with control back within
+0.5 s, a restarted keyed host has control within 1 s, a wrong key ends the run with one line, forged
+HELLOs change nothing, and every way a run ends leaves the fins neutral and says so.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hpsctl import protocol as p
+from hpsctl.clock import SimClock
+from hpsctl.config import load_config
+from hpsctl.errors import HpsctlError
+from hpsctl.links.sim import SimLink
+from hpsctl.loop import ControlLoop
+from hpsctl.metrics import RunMetrics
+from hpsctl.sim.board import SimBoard
+from hpsctl.sim.scenarios import make_scenario
+from hpsctl.station import Station
+from tests.conftest import ListLog
+from tests.simboards import NEUTRAL, SimBoardProcess, VirtualBoard, build_virtual_board, ports_env
+
+KEY = "00112233445566778899aabbccddeeff"
+OTHER_KEY = "ffeeddccbbaa99887766554433221100"
+ENGAGED = {"deadband", "active", "saturated"}
+WIRED = ["serial", "udp", "virtual"]
+RESUME_S = 0.5  # the spec: control back within 0.5 s of the new board session's HELLO
+RESTART_S = 1.0  # the spec: a restarted keyed host has control within 1 s
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _keyed_config(tmp: Path, key: str) -> Path:
+    path = tmp / f"key-{key[:6]}.toml"
+    path.write_text(f'[link]\nkey_hex = "{key}"\n')
+    return path
+
+
+class Board:
+    """One board of any wired transport, and how hpsctl reaches it."""
+
+    def __init__(self, kind: str, tmp: Path, key: str | None, binary: Path | None) -> None:
+        self.kind = kind
+        self.tmp = tmp
+        self.virtual: VirtualBoard | None = None
+        self.sim: SimBoardProcess | None = None
+        config = ["--config", str(_keyed_config(tmp, key))] if key else []
+        if kind == "virtual":
+            assert binary is not None
+            self.virtual = VirtualBoard(binary, tmp, "--roll-deg", "5", *(["--key", key] if key else []))
+            self.host = ["--link", "serial", "--port", self.virtual.pty]
+        elif kind == "serial":
+            self.sim = SimBoardProcess(["--serial-pty", "--control", *config], ports_env(tmp))
+            self.host = ["--link", "serial", "--port", self.sim.pty]
+        else:
+            port = _free_udp_port()
+            self.sim = SimBoardProcess(["--udp", f"127.0.0.1:{port}", "--control", *config], ports_env(tmp))
+            self.host = ["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port)]
+
+    def control(self, line: str) -> None:
+        (self.virtual or self.sim).control(line)  # type: ignore[union-attr]
+
+    def stop(self) -> None:
+        (self.virtual or self.sim).stop()  # type: ignore[union-attr]
+
+
+@pytest.fixture(scope="module")
+def firmware_bin() -> Path:
+    return build_virtual_board()
+
+
+@contextmanager
+def board(kind: str, tmp: Path, firmware: Path, key: str | None = None) -> Iterator[Board]:
+    b = Board(kind, tmp, key, firmware if kind == "virtual" else None)
+    try:
+        yield b
+    finally:
+        b.stop()
+
+
+class HostRun:
+    """`hpsctl run` in a subprocess, read line by line as it runs (it prints a status line a second)."""
+
+    def __init__(self, args: list[str], tmp: Path, log: Path) -> None:
+        self.log = log
+        self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--json", "--no-dashboard",
+                                      "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     cwd=tmp, env=ports_env(tmp))
+        self.err: list[str] = []
+
+    def wait_for(self, words: tuple[str, ...], timeout_s: float = 30.0) -> str:
+        """The next stderr line that holds one of `words`."""
+        assert self.proc.stderr is not None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            assert left > 0, f"hpsctl never printed any of {words}: {''.join(self.err)}"
+            if select.select([self.proc.stderr], [], [], left)[0]:
+                line = self.proc.stderr.readline()
+                assert line, f"hpsctl ended first: {''.join(self.err)}"
+                self.err.append(line)
+                if any(w in line for w in words):
+                    return line
+
+    def controlling(self) -> None:
+        self.wait_for(tuple(f"state={s}" for s in ENGAGED))
+
+    def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
+        out, err = self.proc.communicate(timeout=timeout_s)
+        text = "".join(self.err) + err
+        return self.proc.returncode, json.loads(out) if out.strip() else None, text
+
+
+def _rows(log: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(log.read_text().splitlines()[2:]))
+
+
+def _resume_times(rows: list[dict[str, str]]) -> list[float]:
+    """For every new board session after the first: seconds from its HELLO to the first engaged command."""
+    starts = [float(r["host_time_s"]) for r in rows if r["kind"] == "hello" and r["state"].startswith("new board")]
+    out = []
+    for t in starts[1:]:
+        first = next(float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED
+                     and float(r["host_time_s"]) > t)
+        out.append(first - t)
+    return out
+
+
+def _assert_clean(code: int, summary: dict[str, Any] | None, text: str) -> dict[str, Any]:
+    assert code == 0 and summary is not None, text
+    assert "Traceback" not in text and "non-finite" not in text
+    assert summary["fins_neutral_acknowledged"] and "fins neutral: acknowledged by the board" in text
+    return summary
+
+
+# -- wired transports -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", WIRED)
+def test_a_reboot_new_nonce_or_same_is_a_new_board_session(kind: str, tmp_path: Path, firmware_bin: Path) -> None:
+    log = tmp_path / "reboot.csv"
+    with board(kind, tmp_path, firmware_bin) as b:
+        run = HostRun([*b.host, "--duration", "8"], tmp_path, log)
+        run.controlling()
+        b.control("reboot")
+        run.controlling()
+        run.wait_for(("t=",))  # a further second of control
+        b.control("reboot-same")
+        run.controlling()
+        code, summary, text = run.finish()
+    s = _assert_clean(code, summary, text)
+    assert s["board_sessions"] == 3, text
+    rows = _rows(log)
+    resumed = _resume_times(rows)
+    assert len(resumed) == 2 and max(resumed) <= RESUME_S, resumed
+    # After each reboot the estimate started afresh and control came back: the final stretch is held.
+    late = [r for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > 7.0]
+    assert late and all(r["state"] in ENGAGED for r in late)
+    reasons = [r["detail"] for r in rows if r["kind"] == "event" and r["detail"].startswith("board session")]
+    assert len(reasons) == 3 and "WATCHDOG" in reasons[1]  # HELLO's reset cause, logged
+
+
+@pytest.mark.parametrize("kind", WIRED)
+def test_a_restarted_keyed_host_has_control_at_once(kind: str, tmp_path: Path, firmware_bin: Path) -> None:
+    config = str(_keyed_config(tmp_path, KEY))
+    with board(kind, tmp_path, firmware_bin, key=KEY) as b:
+        results = []
+        for k in range(2):
+            log = tmp_path / f"run{k}.csv"
+            run = HostRun([*b.host, "--config", config, "--duration", "2.5"], tmp_path, log)
+            results.append((run.finish(), log))
+    for (code, summary, text), log in results:
+        s = _assert_clean(code, summary, text)
+        assert s["board_refused"] == 0, text  # the second run's counter continued above the first's
+        rows = _rows(log)
+        first = next(float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED)
+        assert first <= RESTART_S, (first, text)
+
+
+@pytest.mark.parametrize("kind", WIRED)
+def test_a_wrong_key_ends_the_run_with_one_line(kind: str, tmp_path: Path, firmware_bin: Path) -> None:
+    with board(kind, tmp_path, firmware_bin, key=KEY) as b:
+        run = HostRun([*b.host, "--config", str(_keyed_config(tmp_path, OTHER_KEY)), "--duration", "10"], tmp_path,
+                      tmp_path / "wrong.csv")
+        code, _, text = run.finish()
+        pulses = b.virtual.pulses() if b.virtual else []
+    assert code == 1 and "Traceback" not in text
+    errors = [ln for ln in text.splitlines() if ln.startswith("hpsctl: error")]
+    assert len(errors) == 1 and "does not verify with [link] key_hex" in errors[0], text
+    assert {us for _, _, us in pulses} <= {NEUTRAL}  # the fins never moved
+
+
+@pytest.mark.parametrize("keyed", [False, True], ids=["no-key", "key"])
+@pytest.mark.parametrize("kind", WIRED)
+def test_forged_board_hellos_change_nothing(kind: str, keyed: bool, tmp_path: Path, firmware_bin: Path) -> None:
+    log = tmp_path / "forged.csv"
+    key = KEY if keyed else None
+    extra = ["--config", str(_keyed_config(tmp_path, KEY))] if keyed else []
+    with board(kind, tmp_path, firmware_bin, key=key) as b:
+        run = HostRun([*b.host, *extra, "--duration", "5"], tmp_path, log)
+        run.controlling()
+        engaged_at = time.monotonic()
+        b.control("forge-hello 0x0BADF00D 0x69")  # another "boot", in the board's own name
+        b.control("forge-hello 0x0BADF00E 0x00")  # an IMU that would refuse the run
+        b.control("forge-hello 0x0BADF00F 0x69")
+        forged_in = time.monotonic() - engaged_at
+        code, summary, text = run.finish()
+    s = _assert_clean(code, summary, text)
+    assert s["board_sessions"] == 1 and s["board_refused"] == 0, text
+    rows = _rows(log)
+    first = next(float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED)
+    after = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > first + 0.2]
+    assert after and set(after) <= ENGAGED, set(after)  # control never let go
+    noted = [r["detail"] for r in rows if r["kind"] == "event" and "0x0badf00" in r["detail"].lower()]
+    assert len(noted) == 3, (noted, forged_in)  # each was seen, and only noted
+    if keyed:
+        assert s["unauthenticated_frames"] == 3
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["ctrl-c", "kill", "hangup"])
+@pytest.mark.parametrize("kind", WIRED)
+def test_every_signal_ends_the_run_with_the_fins_neutral(kind: str, sig: signal.Signals, tmp_path: Path,
+                                                         firmware_bin: Path) -> None:
+    with board(kind, tmp_path, firmware_bin) as b:
+        run = HostRun([*b.host], tmp_path, tmp_path / "signal.csv")
+        run.controlling()
+        run.proc.send_signal(sig)
+        code, summary, text = run.finish()
+        pulses = b.virtual.pulses() if b.virtual else []
+    s = _assert_clean(code, summary, text)
+    assert s["interrupted"]
+    if pulses:  # the firmware's own servo output: moved during the run, neutral at its end
+        assert any(us != NEUTRAL for _, _, us in pulses)
+        assert [us for _, fin, us in pulses if fin == 0][-1] == NEUTRAL
+        assert [us for _, fin, us in pulses if fin == 1][-1] == NEUTRAL
+
+
+def test_kill_9_of_the_host_leaves_the_firmware_to_centre_the_fins(tmp_path: Path, firmware_bin: Path) -> None:
+    with board("virtual", tmp_path, firmware_bin) as b:
+        vb = b.virtual
+        assert vb is not None
+        run = HostRun([*b.host], tmp_path, tmp_path / "kill9.csv")
+        run.controlling()
+        vb.wait_for(lambda: any(us != NEUTRAL for _, _, us in vb.pulses()), "a deflected fin")
+        run.proc.kill()
+        run.proc.wait(timeout=10)
+        vb.wait_for_neutral_after_last_command()
+        last = vb.last_command_s()
+        neutral = [t for t, fin, us in vb.pulses() if us == NEUTRAL and t > last]
+    assert len(neutral) >= 2
+    # measured on the board's clock: its 300 ms, +2 ms for the 1 ms interrupt and the log's resolution
+    assert 0.298 <= neutral[0] - last <= 0.302, (neutral[0] - last)
+
+
+def test_a_ctrl_c_in_the_first_moments_has_no_traceback_and_moves_nothing(tmp_path: Path,
+                                                                         firmware_bin: Path) -> None:
+    with board("virtual", tmp_path, firmware_bin) as b:
+        vb = b.virtual
+        assert vb is not None
+        proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *b.host, "--no-log", "--no-dashboard"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        time.sleep(0.1)  # on purpose: not waiting for readiness is what this test is about
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        pulses = vb.pulses()
+    assert "Traceback" not in err, err
+    assert proc.returncode in (0, 130), err
+    assert {us for _, _, us in pulses} == {NEUTRAL}
+
+
+# -- the simulated board, in-process, on the simulated clock ------------------------------------
+
+def _sim(overrides: tuple[str, ...] = (), seed: int = 0) -> tuple[SimBoard, SimLink, SimClock]:
+    cfg = load_config(overrides=list(overrides))
+    b = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), seed)
+    clock = SimClock()
+    link = SimLink(b, clock)
+    link.open()
+    return b, link, clock
+
+
+def _loop(link: SimLink, clock: SimClock, overrides: tuple[str, ...] = ()) -> tuple[ControlLoop, ListLog]:
+    station = Station(load_config(overrides=list(overrides)), entropy=os.urandom(8))
+    log = ListLog()
+    return ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45), log=log,
+                       truth=link), log
+
+
+@pytest.mark.parametrize("same_nonce", [False, True], ids=["new-nonce", "same-nonce"])
+def test_sim_reboot_is_a_new_board_session_with_control_back_in_half_a_second(same_nonce: bool) -> None:
+    b, link, clock = _sim()
+    loop, log = _loop(link, clock)
+    rebooted: list[float] = []
+
+    def reboot_at(t: float) -> None:
+        if t >= 5.0 and not rebooted:
+            rebooted.append(t)
+            b.reboot(same_nonce=same_nonce)
+
+    clock.on_advance(reboot_at)
+    loop.run(10.0, threading.Event())
+    assert loop.error is None and b.boots == 2
+    station = loop.station
+    assert station.session.sessions == 2 and station.health.board_sessions == 2
+    rows = [dict(zip(("t", "kind"), r[:2], strict=True)) | {"state": r[16]} for r in log.rows]
+    hellos = [r["t"] for r in rows if r["kind"] == "hello" and str(r["state"]).startswith("new board")]
+    assert len(hellos) == 2 and hellos[1] >= rebooted[0]
+    back = next(r["t"] for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED and r["t"] > hellos[1])
+    assert back - hellos[1] <= RESUME_S
+    ports = [r[14] for r in log.rows if r[1] == "cmd"]
+    assert all(math.isfinite(x) for x in ports)
+    assert loop.close_result is not None and loop.close_result.acknowledged
+
+
+def test_sim_host_restart_with_a_key_continues_the_counter() -> None:
+    key = (f"link.key_hex='{KEY}'",)
+    b, link, clock = _sim(key)
+    first, _ = _loop(link, clock, key)
+    first.run(2.0, threading.Event())
+    second, log = _loop(link, clock, key)
+    start = clock.now()
+    second.run(2.0, threading.Event())
+    assert first.error is None and second.error is None
+    assert second.station.session.board_refused == 0
+    engaged = next(r[0] for r in log.rows if r[1] == "cmd" and r[16] in ENGAGED)
+    assert engaged - start <= RESTART_S
+    assert b.core.rejected == 0 and second.close_result is not None and second.close_result.acknowledged
+
+
+def test_sim_wrong_key_and_missing_key_are_refused_before_any_command() -> None:
+    b, link, clock = _sim((f"link.key_hex='{KEY}'",))
+    wrong, _ = _loop(link, clock, (f"link.key_hex='{OTHER_KEY}'",))
+    wrong.run(3.0, threading.Event())
+    assert isinstance(wrong.error, HpsctlError) and "does not verify" in str(wrong.error)
+    missing, _ = _loop(link, clock)
+    missing.run(3.0, threading.Event())
+    assert isinstance(missing.error, HpsctlError) and "requires a link key" in str(missing.error)
+    assert b.core.applied_counter == 0  # no command ever reached the fins
+
+
+@pytest.mark.parametrize("keyed", [False, True], ids=["no-key", "key"])
+def test_sim_forged_hellos_change_nothing(keyed: bool) -> None:
+    overrides = (f"link.key_hex='{KEY}'",) if keyed else ()
+    b, link, clock = _sim(overrides)
+    loop, log = _loop(link, clock, overrides)
+    forged = [False]
+
+    def forge(t: float) -> None:
+        if t >= 3.0 and not forged[0]:
+            forged[0] = True
+            for nonce, whoami in ((0x0BADF00D, 0x69), (0x0BADF00E, 0x00), (0x0BADF00F, 0x69)):
+                h = b.hello()
+                fake = p.Hello(**{**{f: getattr(h, f) for f in h.__dataclass_fields__},
+                                  "session_nonce": nonce, "whoami": whoami, "challenge": 0, "tag": None,
+                                  "flags": int(p.HelloFlag.OVERRIDE_INPUT)})
+                b.inject(p.encode_hello(fake))
+
+    clock.on_advance(forge)
+    loop.run(6.0, threading.Event())
+    assert loop.error is None and loop.station.session.sessions == 1
+    after = {r[16] for r in log.rows if r[1] == "cmd" and r[0] > 3.0}
+    assert after <= ENGAGED
+    if keyed:
+        assert loop.station.health.unauthenticated == 3
+
+
+def test_a_second_host_is_told_the_board_is_busy_and_the_first_keeps_control(tmp_path: Path,
+                                                                            firmware_bin: Path) -> None:
+    with board("udp", tmp_path, firmware_bin) as b:
+        first = HostRun([*b.host, "--duration", "9"], tmp_path, tmp_path / "first.csv")
+        first.controlling()
+        second = HostRun([*b.host, "--duration", "20"], tmp_path, tmp_path / "second.csv")
+        code2, _, text2 = second.finish()
+        code1, summary1, text1 = first.finish()
+    assert code2 == 1 and "another host holds the board's session" in text2.strip().splitlines()[-1], text2
+    s = _assert_clean(code1, summary1, text1)
+    # The board counts every host's refused frames: the first host sees the second one's OPENs refused.
+    assert s["board_sessions"] == 1 and s["board_refused"] > 0
+    late = [r["state"] for r in _rows(tmp_path / "first.csv") if r["kind"] == "cmd" and float(r["host_time_s"]) > 2]
+    assert late and set(late) <= ENGAGED  # the second host never took the fins

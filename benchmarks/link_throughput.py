@@ -96,7 +96,7 @@ def round_trip(link: Link, seconds: float) -> tuple[float | None, float | None, 
     link.bind_clock(clock.now)
     link.open()
     station = Station(cfg)
-    loop = ControlLoop(station, link, clock, RunMetrics(0.01, 2, 45))
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45))
     loop.run(seconds, threading.Event())
     link.close()
     rtt = list(station.health.rtt_ms)

@@ -38,8 +38,10 @@ def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.
     """The dashboard's work: render the live panel ten times a second."""
     console = Console(file=io.StringIO(), width=100, force_terminal=True)
     while not stop.wait(0.1):
-        console.print(render(View(loop.last_tick, station.health, "sim", "up", clock.now(), None, 2.0, 45.0,
-                                  None, 0, False, False)))
+        console.print(render(View(tick=loop.last_tick, health=station.health, link_name="sim", link_state="up",
+                                  now_s=clock.now(), lateness_p99_ms=None, deadband_deg=2.0, fin_limit_deg=45.0,
+                                  log_path=None, log_rows=0, failsafe=False, override=False, speed_m_s=0.5,
+                                  gain_scale=1.0, speed_keys=False)))
         console.file = io.StringIO()
 
 
@@ -51,7 +53,7 @@ def run(rate_hz: float, seconds: float, spin: bool, dashboard: bool = False) -> 
     link.open()
     station = Station(cfg)
     metrics = RunMetrics(station.period_s, 2.0, 45.0)
-    loop = ControlLoop(station, link, clock, metrics, None, link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, truth=link)
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     wall0 = time.monotonic()
     stop_drawing = threading.Event()

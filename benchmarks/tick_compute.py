@@ -35,7 +35,8 @@ def frames(n: int) -> list[bytes]:
 def measure(ticks: int, controller: str = "cascade") -> list[float]:
     cfg = load_config(overrides=[f"control.controller={controller}"])
     station = Station(cfg)
-    station.on_hello(p.Hello(1, (0, 1, 0), 0x69, 0, 0, 4, 1, 300, 1, 0, 0, 1))
+    board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 1)
+    station.receive(p.encode_hello(board.hello(challenge=station.session.challenge)), 0.0)  # the session opens
     data = frames(ticks)
     period = station.period_s
     clock = time.perf_counter_ns

@@ -6,7 +6,8 @@ row, then one row per event. `kind` says what a row is: `imu` (one received
 sample, raw counts and board time, with the estimate after it), `cmd` (one
 command sent), `hello` / `status` (the board's frame, hex in `detail`), and
 `event` (link and loop events, text in `detail`). Columns that do not apply
-to a kind are empty.
+to a kind are empty. Only frames the station accepted are logged as rows
+(a forged or unverifiable one is an event), so replay needs no key.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from typing import Any
 
 from .errors import HpsctlError
 
-FORMAT_TAG = "# hpsctl log v1"
+FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
+FORMAT_PREFIX = "# hpsctl log v"
 META_PREFIX = "# meta: "
 COLUMNS = ("host_time_s", "kind", "board_time_us", "seq",
            "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw",

@@ -32,7 +32,7 @@ from typing import Any
 from . import protocol as p
 from .errors import HpsctlError
 from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, odr_code
-from .log import COLUMNS, FORMAT_TAG, META_PREFIX
+from .log import COLUMNS, FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
 from .session import HelloVerdict
 
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
@@ -105,7 +105,7 @@ def detect(path: Path) -> LogInfo:
         raise HpsctlError(f"{path} is a binary file, not a log: hpsctl reads its own CSV logs and "
                           "Arduino serial-monitor captures")
     lines = head.splitlines()
-    if lines[0].startswith(FORMAT_TAG) or lines[0].startswith("host_time_s,"):
+    if lines[0].startswith(FORMAT_PREFIX) or lines[0].startswith("host_time_s,"):
         info.format = "hpsctl"
         data = [ln for ln in lines[:-1] if not ln.startswith(("#", "host_time_s"))]
         if data:

@@ -26,7 +26,7 @@ from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
 from .protocol import ImuSample
-from .station import Kind, Received, Station, speed_event, speed_input
+from .station import Kind, Received, Station, Tick, speed_event, speed_input
 
 CLOSE_WAIT_S = 0.3
 
@@ -86,7 +86,7 @@ class ControlLoop:
         self.check_control = check_control
         self.raw_frames = raw_frames
         self.period_s = station.period_s
-        self.last_tick = None
+        self.last_tick: Tick | None = None
         self.finished = threading.Event()
         self.error: BaseException | None = None
         self.close_result: CloseResult | None = None

@@ -101,7 +101,11 @@ class VirtualBoard:
         assert self.pty.startswith("/dev/"), self.proc.stderr.read() if self.proc.stderr else ""
 
     def _lines(self) -> list[list[str]]:
-        return [line.split() for line in self.servo_log.read_text().splitlines() if line.count(" ") == 2]
+        try:
+            text = self.servo_log.read_text()
+        except FileNotFoundError:  # the board has not opened it yet
+            return []
+        return [line.split() for line in text.splitlines() if line.count(" ") == 2]
 
     def pulses(self) -> list[tuple[float, int, int]]:
         """(board process time s, fin, pulse us) for every servo write so far."""

@@ -64,7 +64,7 @@ def test_log_has_the_required_columns_and_every_sample(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     lines = log.read_text().splitlines()
-    assert lines[0] == "# hpsctl log v1" and lines[1].startswith("# meta: ")
+    assert lines[0] == "# hpsctl log v2" and lines[1].startswith("# meta: ")
     meta = json.loads(lines[1][len("# meta: "):])
     assert meta["config"]["control"]["controller"] == "cascade" and meta["seed"] == 0
     rows = list(csv.DictReader(lines[2:]))

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import re
+import select
 import shlex
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from hpsctl.config import reference_markdown
@@ -47,13 +47,19 @@ def test_every_readme_hpsctl_command_works(tmp_path: Path) -> None:
             r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
             assert r.returncode == 0, (args, r.stderr)
             continue
-        # real-time runs: start them, let them run a moment, stop them like a user would
+        # real-time runs: start them, wait until they run (the status line), stop them like a user would
         p = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
-        time.sleep(1.5)
+        assert p.stderr is not None
+        early = ""
+        while "t=" not in early:
+            assert select.select([p.stderr], [], [], 60)[0], (args, early)
+            line = p.stderr.readline()
+            assert line, (args, early)
+            early += line
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=20)
-        assert p.returncode == 0 and "Traceback" not in err, (args, err)
+        assert p.returncode == 0 and "Traceback" not in err, (args, early + err)
         assert "hpsctl run summary" in out
 
 

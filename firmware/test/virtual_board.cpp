@@ -3,8 +3,8 @@
 //   - USB serial is a pseudo-terminal; its path is the first line of stdout;
 //   - the IMU answers from a script (a roll angle, or a file of them);
 //   - servo pulses are recorded to a file ("t_us fin pulse_us"), with a line "t_us C n" each
-//     time the count of valid commands changes (so a test can time the failsafe from the last
-//     one); the override switch is a file;
+//     time the failsafe interrupt sees the count of valid commands change (so a test can time
+//     the failsafe from the last one); the override switch is a file;
 //   - a thread plays the 1 kHz SysTick interrupt that runs the failsafe.
 // The Python tests drive it with hpsctl over the pty, and steer it with lines on stdin:
 //   reboot            restart the firmware with a new nonce (board time from 0)
@@ -18,6 +18,8 @@
 //                 [--micros-start N] [--nonce N]
 #include <fcntl.h>
 #include <poll.h>
+#include <pthread.h>
+#include <sched.h>
 #include <pty.h>
 #include <signal.h>
 #include <sys/stat.h>
@@ -287,23 +289,32 @@ int main(int argc, char** argv) {
   std::unique_ptr<Firmware> fw(new Firmware(hal, stream, config, nonce));
   std::atomic<bool> running{true};
   std::thread systick([&] {
+    // An interrupt preempts everything on the board; here the closest is a real-time thread, where
+    // the system allows one (a busy test machine would otherwise delay the failsafe by its scheduling).
+    sched_param rt;
+    rt.sched_priority = sched_get_priority_min(SCHED_FIFO);
+    if (pthread_setschedparam(pthread_self(), SCHED_FIFO, &rt) != 0) {
+      std::fprintf(stderr, "virtual_board: no real-time priority for the SysTick thread; its timing is the OS's\n");
+    }
     Clock::time_point next = Clock::now();
+    uint32_t seen = 0;
     while (running) {
       next += std::chrono::milliseconds(1);
       std::this_thread::sleep_until(next);
       std::lock_guard<std::mutex> lock(firmware_mutex);
       fw->board.failsafe_interrupt();
+      // Noted here, where the failsafe sees it, so that a test times the failsafe against what it counts from.
+      uint32_t valid = fw->board.gate().valid_commands();
+      if (valid != seen) {
+        seen = valid;
+        hal.note_valid_commands(valid);
+      }
     }
   });
   Control control;
   std::string line;
-  uint32_t valid = 0;
   while (!g_stop) {
     fw->board.poll();
-    if (fw->board.gate().valid_commands() != valid) {
-      valid = fw->board.gate().valid_commands();
-      hal.note_valid_commands(valid);
-    }
     while (control.take(line)) {
       std::istringstream in(line);
       std::string verb;
@@ -314,7 +325,6 @@ int main(int argc, char** argv) {
         fw.reset();
         hal.restart(hps::kResetWatchdog);
         fw.reset(new Firmware(hal, stream, config, nonce));
-        valid = 0;
       } else if (verb == "stall") {
         int ms = 0;
         in >> ms;

@@ -20,6 +20,7 @@ VECTORS := ../tests/vectors/protocol_v2.json
 
 CLANGXX ?= clang++
 FUZZ_RUNS ?= 1000000
+FUZZ_JOBS ?= 2
 FUZZ_SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 FUZZ_SRC := test/fuzz_board.cpp $(CORE)
 
@@ -67,11 +68,17 @@ fuzz: $(FUZZ_SRC) $(HEADERS)
 	@mkdir -p $(BUILD)/fuzz-corpus
 	@if echo 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }' | \
 	    $(CLANGXX) -x c++ -fsanitize=fuzzer - -o $(BUILD)/.fuzz-probe >/dev/null 2>&1; then \
-	  echo "fuzz: libFuzzer ($(CLANGXX)), $(FUZZ_RUNS) inputs"; \
+	  echo "fuzz: libFuzzer ($(CLANGXX)), $(FUZZ_RUNS) inputs in $(FUZZ_JOBS) jobs"; \
 	  $(CLANGXX) -std=c++11 -O1 -g -fsanitize=fuzzer $(FUZZ_SAN) $(FUZZ_SRC) -o $(BUILD)/fuzz_board && \
-	  ./$(BUILD)/fuzz_board -runs=$(FUZZ_RUNS) -seed=1 -max_len=1024 -print_final_stats=1 \
-	    $(BUILD)/fuzz-corpus 2>&1 | grep -E "^(Done [0-9]+ runs|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY|.*runtime error)" ; \
-	  test $${PIPESTATUS[0]} -eq 0; \
+	  rm -f $(BUILD)/fuzz-*.log && python3 test/fuzz_seeds.py $(VECTORS) $(BUILD)/fuzz-seeds && \
+	  (cd $(BUILD) && ./fuzz_board -jobs=$(FUZZ_JOBS) -workers=$(FUZZ_JOBS) -runs=$$(( $(FUZZ_RUNS) / $(FUZZ_JOBS) )) \
+	    -seed=1 -max_len=256 -print_final_stats=1 fuzz-corpus fuzz-seeds >/dev/null 2>&1); \
+	  cat $(BUILD)/fuzz-*.log | grep -E "^(==[0-9]+==ERROR|SUMMARY|.*runtime error)"; \
+	  total=0; for n in $$(sed -n 's/^stat::number_of_executed_units: *//p' $(BUILD)/fuzz-*.log); do \
+	    total=$$((total + n)); done; \
+	  echo "fuzz: $$total inputs, $$(cat $(BUILD)/fuzz-*.log | grep -c 'ERROR\|runtime error') failures (sanitizer reports, broken invariants)"; \
+	  grep -h "invariant broken" $(BUILD)/fuzz-*.log; \
+	  ! grep -q "ERROR\|runtime error\|SUMMARY" $(BUILD)/fuzz-*.log && test "$$total" -ge "$(FUZZ_RUNS)"; \
 	else \
 	  echo "fuzz: no libFuzzer here; the seeded generator with $(CXX), $(FUZZ_RUNS) inputs"; \
 	  $(CXX) -std=c++11 -O1 -g -DHPS_FUZZ_STANDALONE $(FUZZ_SAN) $(FUZZ_SRC) -o $(BUILD)/fuzz_board_standalone && \

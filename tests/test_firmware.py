@@ -252,4 +252,4 @@ def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_b
 def test_fuzzing_the_firmware_core_finds_nothing() -> None:
     r = _make("fuzz", "FUZZ_RUNS=20000")  # .ci/run runs the full 10^6 as make -C firmware fuzz
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "20000" in r.stdout and "ERROR" not in r.stdout + r.stderr
+    assert "20000 inputs" in r.stdout and "ERROR" not in r.stdout + r.stderr

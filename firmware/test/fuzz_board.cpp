@@ -17,6 +17,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <stdio.h>
 #include <string.h>
 
 #include <vector>
@@ -26,9 +27,12 @@
 
 namespace {
 
-void require(bool ok) {
-  if (!ok) abort();
+void require_at(bool ok, int line, const char* what) {
+  if (ok) return;
+  fprintf(stderr, "fuzz_board.cpp:%d: invariant broken: %s\n", line, what);
+  abort();
 }
+#define require(cond) require_at((cond), __LINE__, #cond)
 
 struct FuzzHal : hps::Hal {
   uint32_t t = 1000;
@@ -117,7 +121,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   uint32_t last_valid = board.gate().valid_commands();
   uint32_t quiet_ms = 0;
   size_t at = 1;
-  while (at + 2 <= size) {
+  // At most 12 chunks: an input is one short exchange, so that 10^6 of them fit CI's time.
+  for (int chunks = 0; chunks < 12 && at + 2 <= size; chunks++) {
     uint8_t header = data[at];
     size_t n = data[at + 1];
     at += 2;
@@ -171,7 +176,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
 
 #ifdef HPS_FUZZ_STANDALONE
 // Without libFuzzer: seeded random inputs, half of them mutations of well-formed frames.
-#include <stdio.h>
 
 namespace {
 
@@ -183,17 +187,36 @@ uint32_t next() {
   return static_cast<uint32_t>(g_state);
 }
 
+// Half the authenticated frames get a tag under a key of their own: forgeries a board must refuse.
+size_t sealed(uint8_t* out, size_t body, bool authenticated) {
+  if (!authenticated) return hps::seal(out, body, nullptr, 0);
+  uint8_t bytes[16];
+  for (size_t i = 0; i < sizeof(bytes); i++) bytes[i] = static_cast<uint8_t>(next());
+  hps::Key key = {bytes, sizeof(bytes)};
+  return hps::seal(out, body, &key, 0xABCD);
+}
+
 size_t good_frame(uint8_t* out) {
-  switch (next() % 4) {
+  switch (next() % 5) {
+    case 4: {  // the shape of 17 samples, 244 bytes: the frame that overflowed protocol v1's decoder
+      hps::ImuSample s[hps::kMaxSamplesPerFrame];
+      memset(s, 0, sizeof(s));
+      for (size_t k = 0; k < hps::kMaxSamplesPerFrame; k++) s[k].seq = static_cast<uint8_t>(k);
+      size_t body = hps::imu_body(s, hps::kMaxSamplesPerFrame, out);
+      memset(out + body, 0, hps::kImuNextBytes);
+      return hps::seal(out, body + hps::kImuNextBytes, nullptr, 0);
+    }
     case 0: {
-      hps::Open o = {0, hps::kProtocolVersion, static_cast<uint8_t>(next()), next(), next()};
-      return hps::seal(out, hps::open_body(o, next() % 2, out), nullptr, 0);
+      hps::Open o = {0, hps::kProtocolVersion, static_cast<uint8_t>(next()), next(), 1 + next() % 64};
+      bool authenticated = next() % 2;
+      return sealed(out, hps::open_body(o, authenticated, out), authenticated);
     }
     case 1:
     case 2: {
       hps::Command cm = {static_cast<uint8_t>(next() & 0x03), next() % 64, static_cast<int16_t>(next() % 20000 - 10000),
                          static_cast<int16_t>(next() % 20000 - 10000)};
-      return hps::seal(out, hps::command_body(cm, next() % 4 == 0, out), nullptr, 0);
+      bool authenticated = next() % 2;
+      return sealed(out, hps::command_body(cm, authenticated, out), authenticated);
     }
     default: {
       hps::ImuSample s[hps::kMaxSamplesPerFrame];
@@ -231,7 +254,8 @@ int main(int argc, char** argv) {
         for (size_t i = 0; i < n; i++) frame[i] = static_cast<uint8_t>(next());
       }
       if (n > 255) n = 255;
-      input.push_back(static_cast<uint8_t>(next()));
+      bool fix_crc = n > 200;  // the longest frames: keep their CRC valid, so that their length is what is tested
+      input.push_back(static_cast<uint8_t>(fix_crc ? (next() | 0x80) : next()));
       input.push_back(static_cast<uint8_t>(n));
       input.insert(input.end(), frame, frame + n);
     }

@@ -33,6 +33,7 @@ COUNTER_MAX = 0xFFFFFFFF
 IMU_FIRST_BYTES = 20  # type, seq, t_us, 12 raw bytes, crc
 IMU_NEXT_BYTES = 14  # dt_us, 12 raw bytes
 BLE_DEFAULT_PAYLOAD = 20  # ATT_MTU 23 - 3
+KEYED_MIN_PACKET = IMU_FIRST_BYTES + AUTH_TAG_BYTES  # 28: a signed one-sample IMU frame, or a signed STATUS
 
 
 class FrameType(IntEnum):

@@ -29,6 +29,7 @@ from .links.sim import SimLink
 from .log import CsvLog, check_writable, free_path
 from .loop import ControlLoop, Truth
 from .metrics import RunMetrics
+from .protocol import KEYED_MIN_PACKET
 from .signals import uninterrupted
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
@@ -110,6 +111,16 @@ def prepare(opts: RunOptions) -> Prepared:
     return Prepared(link, clock, None, 0.0)
 
 
+def check_packet_size(link: Link, cfg: Config) -> None:
+    """A keyed board's frames carry an 8-byte tag: a link whose packets cannot hold them is refused now,
+    not discovered as silence once the loop runs."""
+    size = link.max_frame_bytes
+    if cfg.link_key is not None and 0 < size < KEYED_MIN_PACKET:
+        raise HpsctlError(f"{link.description}: this link carries {size}-byte packets (BLE MTU {size + 3}), and "
+                          f"a keyed board's frames need {KEYED_MIN_PACKET} (MTU {KEYED_MIN_PACKET + 3}); "
+                          "this platform did not raise the MTU: use --link serial or udp, or run without a key")
+
+
 def run_meta(opts: RunOptions) -> dict[str, Any]:
     return {
         "hpsctl": __version__,
@@ -145,6 +156,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         err.print("no --link given: using the simulated board (--link sim)")
     prep.link.open()
     try:
+        check_packet_size(prep.link, cfg)
         log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
     except HpsctlError:
         prep.link.close()

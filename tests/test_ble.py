@@ -189,6 +189,26 @@ def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:
     assert len(imu) > 30 and all(len(x.samples) == 1 for x in imu)  # type: ignore[union-attr]
 
 
+def test_a_keyed_link_that_stays_at_the_default_mtu_is_refused_with_one_line() -> None:
+    from hpsctl.run import check_packet_size
+
+    key = ("link.key_hex='000102030405060708090a0b0c0d0e0f'",)
+    radio = FakeBoardRadio(mtu=23, overrides=key)
+    link = ble.BleLink(bleak=fake_bleak(radio))
+    link.bind_clock(time.perf_counter)
+    link.open()
+    try:
+        try:
+            check_packet_size(link, load_config(overrides=list(key)))
+            raise AssertionError("should refuse")
+        except HpsctlError as e:
+            assert "MTU 23" in str(e) and "need 28 (MTU 31)" in str(e) and "\n" not in str(e)
+        check_packet_size(link, load_config())  # without a key, 20 bytes carry every frame
+    finally:
+        link.close()
+        radio.stop()
+
+
 def test_board_not_found_is_one_clear_error() -> None:
     radio = FakeBoardRadio(mtu=23)
     radio.advertising = False

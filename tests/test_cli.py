@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import re
+import select
 import signal
 import subprocess
 import sys
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from hpsctl import protocol
 from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
@@ -123,19 +126,31 @@ def test_existing_log_is_not_overwritten(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["ctrl-c", "kill", "hangup"])
 def test_ctrl_c_kill_or_a_closed_terminal_end_cleanly_with_a_summary(tmp_path: Path, sig: signal.Signals) -> None:
+    """The simulated board (in hpsctl's process): the signal ends the session with an acknowledged CLOSE."""
     log = tmp_path / "run.csv"
     p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-dashboard", "--log", str(log), "--json"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    time.sleep(2.5)
+    assert p.stderr is not None
+    early = ""
+    while not re.search(r"state=(deadband|active|saturated)", early):  # the status line: under control
+        assert select.select([p.stderr], [], [], 60)[0], early
+        line = p.stderr.readline()
+        assert line, early
+        early += line
     p.send_signal(sig)
     out, err = p.communicate(timeout=20)
+    err = early + err
     assert p.returncode == 0, err
     summary = json.loads(out)
     assert summary["interrupted"] is True and "Traceback" not in err
-    assert err.count("t=") >= 1  # one status line a second without a dashboard
+    assert summary["fins_neutral_acknowledged"] and "fins neutral: acknowledged by the board" in err
     text = log.read_text()
     assert text.endswith("\n")  # the log was closed properly: every row whole
     assert len(_cmd_rows(log)) == summary["ticks"]
+    statuses = [protocol.decode(bytes.fromhex(r.split(",")[-1])) for r in text.splitlines() if ",status," in r]
+    last = statuses[-1]  # the board's acknowledgement of the CLOSE: fins neutral, session ended
+    assert isinstance(last, protocol.Status) and (last.port_cdeg, last.starboard_cdeg) == (0, 0)
+    assert last.failsafe and not last.flags & protocol.StatusFlag.SESSION
 
 
 def test_killed_run_loses_at_most_a_flush_interval(tmp_path: Path) -> None:

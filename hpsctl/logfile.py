@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 import re
 import struct
 import sys
@@ -31,11 +32,13 @@ from typing import Any
 
 from . import protocol as p
 from .errors import HpsctlError
-from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, odr_code
+from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
 from .log import COLUMNS, FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
 from .session import HelloVerdict
 
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
+NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
+I16 = (-32768, 32767)
 _MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
 REQUIRED = ("host_time_s", "kind", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
             "gz_raw", "port_deg", "starboard_deg")
@@ -78,19 +81,19 @@ class LogInfo:
 
 def _open_text(path: Path) -> tuple[Any, str]:
     try:
-        f = open(path, encoding="utf-8", newline="")  # noqa: SIM115 - the caller's generator closes it
+        # Replacement, not an exception: a damaged byte makes its row bad, not the whole log unreadable.
+        f = open(path, encoding="utf-8", errors="replace", newline="")  # noqa: SIM115 - the caller closes it
     except FileNotFoundError:
         raise HpsctlError(f"log {path} not found") from None
     except IsADirectoryError:
         raise HpsctlError(f"{path} is a directory, not a log") from None
     except OSError as e:
         raise HpsctlError(f"cannot read log {path}: {e.strerror or e}") from None
-    try:
-        head = f.read(4096)
-    except UnicodeDecodeError:
+    head = f.read(4096)
+    if head.count(NOT_UTF8) > 16:
         f.close()
         raise HpsctlError(f"{path} is not a text file, so not a log: hpsctl reads its own CSV logs and "
-                          "Arduino serial-monitor captures") from None
+                          "Arduino serial-monitor captures")
     f.seek(0)
     return f, head
 
@@ -134,6 +137,22 @@ def _ends_with_newline(path: Path) -> bool:
 #   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
 Row = tuple[Any, ...]
 
+def _finite(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):
+        raise ValueError(f"{text[:20]!r} is not a finite number")
+    return x
+
+
+def _int(text: str, lo: int, hi: int) -> int:
+    if len(text) > 12:
+        raise ValueError(f"{text[:12]!r}... has too many digits")
+    x = int(text)
+    if not lo <= x <= hi:
+        raise ValueError(f"{x} is outside {lo}..{hi}")
+    return x
+
+
 _V1_HELLO = struct.Struct("<BB3BBBBBIHBBI")  # protocol v1 (hps_link 0.1): 23 bytes, no counter or challenge
 
 
@@ -148,11 +167,13 @@ def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple
                         gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
                         max_samples_per_frame=batch, flags=flags & 0x0F, transport=(flags >> 4) & 0x03,
                         session_nonce=nonce)
+        SensorSettings.from_codes(who, afs, gfs, odr)
         new = previous is None or previous.session_nonce != nonce
         return hello, HelloVerdict.NEW_BOARD_OPEN if new else HelloVerdict.SAME
     frame = p.decode(raw)
     if not isinstance(frame, p.Hello):
-        raise ValueError("a hello row that holds another frame")
+        raise ValueError(f"a hello row holds a {type(frame).__name__} frame")
+    SensorSettings.from_codes(frame.whoami, frame.accel_fs_code, frame.gyro_fs_code, frame.odr_code)
     return frame, HelloVerdict(verdict_text)
 
 
@@ -168,9 +189,13 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
             if raw_line.startswith("#"):
                 if raw_line.startswith(META_PREFIX):
                     try:
-                        info.meta = json.loads(raw_line[len(META_PREFIX):])
+                        meta = json.loads(raw_line[len(META_PREFIX):])
                     except json.JSONDecodeError:
-                        info.bad(line_no, "unreadable meta line")
+                        meta = None
+                    if isinstance(meta, dict):
+                        info.meta = meta
+                    else:
+                        info.bad(line_no, "unreadable meta line (not a JSON object)")
                 continue
             header = next(csv.reader([raw_line]))
             break
@@ -200,6 +225,9 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
         for text in f:
             line_no += 1
             rows_read += 1
+            if NOT_UTF8 in text:
+                info.bad(line_no, "bytes that are not UTF-8")
+                continue
             # Sample and command rows never hold quotes: str.split is twice as fast as csv here.
             row = text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text]))
             if len(row) != n_cols:
@@ -207,33 +235,36 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
                 continue
             try:
                 kind = row[k_i]
-                t = float(row[t_i])
+                t = _finite(row[t_i])
                 truth_text = row[truth_i] if truth_i >= 0 else ""
-                truth = float(truth_text) if truth_text else None
+                truth = _finite(truth_text) if truth_text else None
                 if kind == "imu":
-                    rec: Row = ("imu", t, int(row[seq_i]) & 0xFF, int(row[bt_i]) & 0xFFFFFFFF,
-                                int(row[gx_i]), int(row[gy_i]), int(row[gz_i]),
-                                int(row[ax_i]), int(row[ay_i]), int(row[az_i]), truth)
+                    rec: Row = ("imu", t, _int(row[seq_i], 0, 0xFF), _int(row[bt_i], 0, 0xFFFFFFFF),
+                                _int(row[gx_i], *I16), _int(row[gy_i], *I16), _int(row[gz_i], *I16),
+                                _int(row[ax_i], *I16), _int(row[ay_i], *I16), _int(row[az_i], *I16), truth)
                 elif kind == "cmd":
                     roll_text = row[roll_i] if roll_i >= 0 else ""
                     rate_text = row[rate_i] if rate_i >= 0 else ""
                     sp_text = row[sp_i] if sp_i >= 0 else ""
-                    rec = ("cmd", t, float(row[port_i]), float(row[stbd_i]),
-                           float(roll_text) if roll_text else None, float(rate_text) if rate_text else None,
-                           float(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                    rec = ("cmd", t, _finite(row[port_i]), _finite(row[stbd_i]),
+                           _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
+                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)
                     previous = hello
                     rec = ("hello", t, hello, verdict)
                 elif kind == "status":
-                    rec = ("status", t, p.decode(bytes.fromhex(row[detail_i])))
+                    status = p.decode(bytes.fromhex(row[detail_i]))
+                    if not isinstance(status, p.Status):
+                        raise ValueError(f"a status row holds a {type(status).__name__} frame")
+                    rec = ("status", t, status)
                 elif kind == "event":
                     rec = ("event", t, row[detail_i])
                 else:
                     info.bad(line_no, f"unknown row kind {kind!r}")
                     continue
-            except (ValueError, p.FrameError, struct.error) as e:
+            except (ValueError, p.FrameError, struct.error, HpsctlError) as e:
                 info.bad(line_no, f"unreadable value ({e})")
                 continue
             if pending is not None:
@@ -343,34 +374,38 @@ def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Ro
     times: list[float] = []
     rows: list[tuple[int, float, list[float]]] = []
     with f:
-        day = 0.0
-        last = None
         for line_no, line in enumerate(f, start=1):
             info.bytes_read += len(line)
+            if NOT_UTF8 in line:
+                info.bad(line_no, "bytes that are not UTF-8")
+                continue
             m = _MONITOR.match(line)
             if not m:
                 if line.strip():
                     info.bad(line_no, "not a 'HH:MM:SS.mmm -> values' line")
                 continue
             hh, mm, ss, ms, rest = m.groups()
-            t = int(hh) * 3600 + int(mm) * 60 + int(ss) + int(ms) / 1000.0 + day
-            if last is not None and t < last - 43200:  # past midnight
-                day += 86400.0
-                t += 86400.0
+            if int(hh) > 23 or int(mm) > 59 or int(ss) > 59:
+                info.bad(line_no, f"{hh}:{mm}:{ss} is not a time of day")
+                continue
             try:
-                values = [float(v) for v in rest.split(",")]
-            except ValueError:
-                info.bad(line_no, "unreadable number")
+                values = [_finite(v) for v in rest.split(",")]
+            except ValueError as e:
+                info.bad(line_no, f"unreadable number ({e})")
                 continue
             if len(values) != 6:
                 info.bad(line_no, f"{len(values)} values instead of 6 (ax, ay, az in g, gx, gy, gz in deg/s)")
                 continue
-            last = t
-            times.append(t)
-            rows.append((line_no, t, values))
+            rows.append((line_no, int(hh) * 3600 + int(mm) * 60 + int(ss) + int(ms) / 1000.0, values))
+    rows = _monotonic(rows, info)
+    times = [t for _, t, _ in rows]
     if not rows:
         raise HpsctlError(f"log {info.path} has no readable sample lines")
     t0 = rows[0][1]
+    span = rows[-1][1] - t0
+    if span > max(60.0, 10 * len(rows) * 0.1):  # ten times what the rows hold at a slow 10 Hz
+        raise HpsctlError(f"log {info.path}: its timestamps span {span:.0f} s for {len(rows)} samples, so its "
+                          "clock jumps: it cannot be replayed in time order")
     gaps = sorted(b - a for a, b in itertools.pairwise(times) if b > a)
     period = gaps[len(gaps) // 2] if gaps else 0.01
     rate = 1.0 / period
@@ -395,6 +430,34 @@ def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Ro
                count(v[3] * scale, gyro_lsb_dps), count(v[4] * scale, gyro_lsb_dps),
                count(v[5] * scale, gyro_lsb_dps),
                count(v[0], accel_lsb_g), count(v[1], accel_lsb_g), count(v[2], accel_lsb_g), None)
+
+
+MIDNIGHT_S = 86400.0
+JUMP_S = 10.0  # a capture's clock may pause this long; a longer jump needs the next line to agree
+
+
+def _monotonic(rows: list[tuple[int, float, list[float]]], info: LogInfo) -> list[tuple[int, float, list[float]]]:
+    """Time of day -> a clock that only runs forward: past midnight once, and rows whose time goes back,
+    or jumps ahead alone, become bad rows (a capture's clock is the serial monitor's, not the board's)."""
+    out: list[tuple[int, float, list[float]]] = []
+    day = 0.0
+    for k, (line_no, tod, values) in enumerate(rows):
+        t = tod + day
+        if out:
+            last = out[-1][1]
+            if t < last and last - day > MIDNIGHT_S - 600 and tod < 600:  # a real midnight: 23:5x to 00:0x
+                day += MIDNIGHT_S
+                t += MIDNIGHT_S
+            if t < last:
+                info.bad(line_no, "its time goes back")
+                continue
+            if t - last > JUMP_S:
+                following = rows[k + 1][1] + day if k + 1 < len(rows) else None
+                if following is None or not 0 <= following - t <= JUMP_S:
+                    info.bad(line_no, f"its time jumps {t - last:.0f} s ahead")
+                    continue
+        out.append((line_no, t, values))
+    return out
 
 
 def open_rows(path: Path, rescale_gyro: bool = True, parallel: bool = True) -> tuple[LogInfo, Iterator[Row]]:

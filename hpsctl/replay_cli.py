@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .calibration import load_calibration
+from .calibration import calibration_from_record, load_calibration
 from .config import Config, load_config, loggable
 from .errors import HpsctlError
 from .imu import Calibration
@@ -27,12 +26,7 @@ def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
     data = meta.get("calibration")
     if not data:
         return None
-    names = {f.name for f in fields(Calibration)}
-    try:
-        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in names}
-        return Calibration(**kwargs)
-    except TypeError as e:
-        raise HpsctlError(f"the log's recorded calibration is unreadable ({e}): pass --calibration") from None
+    return calibration_from_record(data, "the log's recorded calibration")
 
 
 def execute(path: Path, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
@@ -54,6 +48,8 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
     if config_path is not None:
         config = load_config(config_path, overrides)
     elif recorded is not None:
+        if not isinstance(recorded, dict):
+            raise HpsctlError("the log's recorded config is not a table of settings: pass --config")
         try:
             config = load_config(data=recorded)
         except HpsctlError as e:

@@ -47,7 +47,7 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
     lines = []
     t = 22 * 3600 + 41 * 60 + 47.0
     for _ in range(160):
-        ms = int(round((t % 1) * 1000))
+        ms = min(999, round((t % 1) * 1000))
         stamp = f"{int(t // 3600) % 24:02d}:{int(t // 60) % 60:02d}:{int(t) % 60:02d}.{ms:03d}"
         values = [rng.gauss(0, 0.01), rng.gauss(0, 0.01), 1 + rng.gauss(0, 0.01)] + \
                  [rng.gauss(0, 0.5) for _ in range(3)]

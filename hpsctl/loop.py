@@ -48,12 +48,16 @@ class RowSink(Protocol):
 class CloseResult:
     """How the session ended, for the summary: were the fins left neutral, and who says so."""
 
-    sent: bool  # a CLOSE went out (False: no command was ever sent, so the fins were never moved)
+    sent: bool  # a CLOSE went out (False: this boot of the board was never commanded by this run)
     acknowledged: bool
     after_ms: float | None  # from the first CLOSE to the acknowledging STATUS
+    commanded_before: bool = False  # commands went to an earlier boot of the board in this run
 
     @property
     def text(self) -> str:
+        if not self.sent and self.commanded_before:
+            return ("fins neutral: the board restarted and this run never commanded its new boot, which starts "
+                    "with neutral fins")
         if not self.sent:
             return "fins neutral: no command was ever sent"
         if self.acknowledged:
@@ -222,9 +226,13 @@ class ControlLoop:
         """CLOSE every period until the board acknowledges neutral fins, for at most CLOSE_WAIT_S."""
         clock, station, link, session = self.clock, self.station, self.link, self.station.session
         start = clock.now()
-        first = station.close_frame(start)
+        try:
+            first = station.close_frame(start)
+        except HpsctlError:  # no counter left: the board's failsafe is all there is
+            first = None
         if first is None:
-            self.close_result = CloseResult(sent=False, acknowledged=False, after_ms=None)
+            self.close_result = CloseResult(sent=False, acknowledged=False, after_ms=None,
+                                            commanded_before=session.commands_sent > 0)
             return
         link.send(first)
         k = 1

@@ -49,6 +49,10 @@ class HelloFlag(IntFlag):
     OVERRIDE_INPUT = 0x02
     KEY_ERROR = 0x04  # the board's key is malformed: it refuses every command
     BUSY = 0x08  # this OPEN was refused: another host holds the session
+    OPENED = 0x40  # this HELLO answers an OPEN that gave its sender the session (bits 4-5 are the transport)
+
+
+_HELLO_FLAG_BITS = 0x4F
 
 
 class Transport(IntEnum):
@@ -123,6 +127,8 @@ class Hello:
     reset_cause: int = 0
     last_counter: int = 0  # the highest host counter the board accepted this boot
     challenge: int = 0  # of the OPEN this HELLO answers
+    t_us: int = 0  # board time when the HELLO was made
+    epoch: int = 0  # how often board time has wrapped since boot, at t_us
     tag: bytes | None = None
 
 
@@ -195,7 +201,7 @@ class Open:
 
 Frame = Union[Hello, ImuFrame, Status, Command, Open]
 
-_HELLO = struct.Struct("<BB3BBBBBIHBBIBII")
+_HELLO = struct.Struct("<BB3BBBBBIHBBIBIIIH")
 HELLO_BYTES = _HELLO.size + 2
 _IMU_HEAD = struct.Struct("<BBI6h")
 _IMU_NEXT = struct.Struct("<H6h")
@@ -209,6 +215,7 @@ OPEN_BYTES = _OPEN.size + 2
 _COUNTER = struct.Struct("<I")
 _CRC = struct.Struct("<H")
 _NONCE = struct.Struct("<I")
+_EPOCH = struct.Struct("<H")
 MAX_IMU_BYTES = IMU_FIRST_BYTES + IMU_NEXT_BYTES * (MAX_SAMPLES_PER_FRAME - 1) + AUTH_TAG_BYTES
 
 
@@ -222,14 +229,18 @@ def seal(body: bytes) -> bytes:
     return body + _CRC.pack(binascii.crc_hqx(body, 0xFFFF))
 
 
-def auth_tag(key: bytes, session_nonce: int, signed: bytes) -> bytes:
-    """HMAC-SHA256(key, nonce_le32 || signed)[:8]: `signed` is the frame up to the tag."""
-    mac = hmac.new(key, _NONCE.pack(session_nonce) + signed, hashlib.sha256)
-    return mac.digest()[:AUTH_TAG_BYTES]
+def auth_tag(key: bytes, session_nonce: int, signed: bytes, epoch: int | None = None) -> bytes:
+    """HMAC-SHA256(key, nonce_le32 [|| epoch_le16] || signed)[:8]: `signed` is the frame up to the tag.
+
+    Telemetry (IMU, STATUS) carries the board-time epoch in its tag (not on the wire), so that a frame
+    recorded one wrap of board time earlier (71.6 min) no longer verifies.
+    """
+    prefix = _NONCE.pack(session_nonce) + (b"" if epoch is None else _EPOCH.pack(epoch & 0xFFFF))
+    return hmac.new(key, prefix + signed, hashlib.sha256).digest()[:AUTH_TAG_BYTES]
 
 
-def _signed(body: bytes, key: bytes | None, nonce: int) -> bytes:
-    return seal(body if key is None else body + auth_tag(key, nonce, body))
+def _signed(body: bytes, key: bytes | None, nonce: int, epoch: int | None = None) -> bytes:
+    return seal(body if key is None else body + auth_tag(key, nonce, body, epoch))
 
 
 def _tagged(body: bytes, tag: bytes | None) -> bytes:
@@ -239,8 +250,9 @@ def _tagged(body: bytes, tag: bytes | None) -> bytes:
 def _hello_body(h: Hello) -> bytes:
     return _HELLO.pack(FrameType.HELLO, h.protocol_version, *h.firmware_version, h.whoami,
                        h.accel_fs_code, h.gyro_fs_code, h.odr_code, h.board_uid, h.failsafe_ms,
-                       h.max_samples_per_frame, (h.flags & 0x0F) | ((h.transport & 0x03) << 4),
-                       h.session_nonce, h.reset_cause, h.last_counter & COUNTER_MAX, h.challenge & COUNTER_MAX)
+                       h.max_samples_per_frame, (h.flags & _HELLO_FLAG_BITS) | ((h.transport & 0x03) << 4),
+                       h.session_nonce, h.reset_cause, h.last_counter & COUNTER_MAX, h.challenge & COUNTER_MAX,
+                       h.t_us & 0xFFFFFFFF, h.epoch & 0xFFFF)
 
 
 def encode_hello(h: Hello, *, key: bytes | None = None) -> bytes:
@@ -267,9 +279,10 @@ def _imu_body(samples: tuple[ImuSample, ...] | list[ImuSample]) -> bytes:
 
 
 def encode_imu(samples: tuple[ImuSample, ...] | list[ImuSample], *, key: bytes | None = None,
-               nonce: int = 0) -> bytes:
-    """Batch consecutive samples; each later sample is stored as a u16 time step."""
-    return _signed(_imu_body(samples), key, nonce)
+               nonce: int = 0, epoch: int = 0) -> bytes:
+    """Batch consecutive samples; each later sample is stored as a u16 time step. `epoch`: the
+    board-time wraps since boot at the first sample, which a tag covers."""
+    return _signed(_imu_body(samples), key, nonce, epoch)
 
 
 def _status_body(s: Status) -> bytes:
@@ -278,8 +291,8 @@ def _status_body(s: Status) -> bytes:
                         s.port_cdeg, s.starboard_cdeg, s.crc_errors & 0xFFFF, s.commands_rejected & 0xFFFF)
 
 
-def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0) -> bytes:
-    return _signed(_status_body(s), key, nonce)
+def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0, epoch: int = 0) -> bytes:
+    return _signed(_status_body(s), key, nonce, epoch)
 
 
 _AUTH_BIT = int(CommandFlag.AUTH)  # plain ints: IntFlag arithmetic is slow on the hot path
@@ -372,11 +385,12 @@ def decode(data: bytes) -> Frame:
                                         f"{PROTOCOL_VERSION}")
         tag = _board_tag(data, HELLO_BYTES, "HELLO")
         (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags, nonce, reset, last,
-         challenge) = _HELLO.unpack_from(data)
+         challenge, t_us, epoch) = _HELLO.unpack_from(data)
         return Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
                      gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
-                     max_samples_per_frame=batch, flags=flags & 0x0F, transport=(flags >> 4) & 0x03,
-                     session_nonce=nonce, reset_cause=reset, last_counter=last, challenge=challenge, tag=tag)
+                     max_samples_per_frame=batch, flags=flags & _HELLO_FLAG_BITS, transport=(flags >> 4) & 0x03,
+                     session_nonce=nonce, reset_cause=reset, last_counter=last, challenge=challenge, t_us=t_us,
+                     epoch=epoch, tag=tag)
     if kind == FrameType.COMMAND:
         if n < COMMAND_BYTES:
             _expect(n, COMMAND_BYTES, "COMMAND")
@@ -428,13 +442,14 @@ def _decode_imu(data: bytes) -> ImuFrame:
     return ImuFrame(tuple(samples), tag)
 
 
-def verify(raw: bytes, key: bytes, nonce: int) -> bool:
-    """True when the bare frame `raw` ends in a tag that `key` and `nonce` produce (CRC not checked here)."""
+def verify(raw: bytes, key: bytes, nonce: int, epoch: int | None = None) -> bool:
+    """True when the bare frame `raw` ends in a tag that `key`, `nonce` (and, for telemetry, `epoch`)
+    produce (CRC not checked here)."""
     n = len(raw)
     if n < 2 + AUTH_TAG_BYTES + 1:
         return False
     at = n - 2 - AUTH_TAG_BYTES
-    return hmac.compare_digest(auth_tag(key, nonce, raw[:at]), raw[at:n - 2])
+    return hmac.compare_digest(auth_tag(key, nonce, raw[:at], epoch), raw[at:n - 2])
 
 
 def cobs_frame(frame: bytes) -> bytes:
@@ -489,8 +504,12 @@ class Packetizer:
             if not chunk:
                 continue
             try:
-                frames.append(cobs.decode(chunk))
+                frame = cobs.decode(chunk)
             except cobs.DecodeError:
+                frame = b""
+            if frame:
+                frames.append(frame)
+            else:  # not COBS, or COBS of nothing (0x01 0x00): garbage, as the firmware counts it
                 self.resyncs += 1
         if len(tail) > self.MAX_ENCODED:
             if not self._discarding:

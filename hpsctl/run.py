@@ -232,9 +232,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         if isinstance(loop.error, HpsctlError):
             raise loop.error
         raise HpsctlError(f"the control loop stopped: {loop.error!r}") from loop.error
-    if station.hello is None and opts.link != "sim":
-        raise HpsctlError(f"no data from the board over {prep.link.description} in "
-                          f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
+    if station.hello is None:
+        why = station.session.refusal_text()  # a board that answered, but not usably: say what was wrong
+        if why is not None:
+            raise HpsctlError(why)
+        if opts.link != "sim":
+            raise HpsctlError(f"no data from the board over {prep.link.description} in "
+                              f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
 
     summary = metrics.summary()
     summary.update(station.health.summary(prep.clock.now()))

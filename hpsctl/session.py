@@ -17,13 +17,19 @@ from enum import Enum
 from typing import NamedTuple
 
 from . import protocol as p
+from .board_clock import BoardClock, Step
 from .errors import HpsctlError
 from .imu import SensorSettings
 
 OPEN_RETRY_S = 0.5
 KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
 NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why
+UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
+COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
 _SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
+# What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
+_PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
+             "unauthenticated", "unexpected_tag")
 
 
 class Phase(str, Enum):
@@ -37,7 +43,7 @@ class HelloVerdict(str, Enum):
 
     NEW_BOARD_OPEN = "new board session, open"
     NEW_BOARD_OPENING = "new board session, opening"
-    OPENING = "opening"  # keyed: the authenticated OPEN goes out next
+    OPENING = "opening"  # keyed: the (next) authenticated OPEN goes out
     OPEN = "session open"
     SAME = "same board"
     BUSY = "busy"  # the board answered that another host holds its session
@@ -73,6 +79,25 @@ class BoardSession:
     started_s: float
 
 
+class Epochs:
+    """Which wrap of board time a frame's t_us falls in, for its tag: counted from the last known
+    (t_us, epoch), from a HELLO or a verified frame."""
+
+    def __init__(self, t_us: int, epoch: int) -> None:
+        self.t_us, self.epoch = t_us, epoch
+
+    def of(self, t_us: int) -> int:
+        d = ((t_us - self.t_us + 0x80000000) & 0xFFFFFFFF) - 0x80000000  # signed distance
+        if d >= 0:
+            return self.epoch + (1 if t_us < self.t_us else 0)  # forward, across the wrap or not
+        return self.epoch - (1 if t_us > self.t_us else 0)  # backward, across the wrap or not
+
+    def seen(self, t_us: int) -> None:
+        epoch = self.of(t_us)
+        if epoch > self.epoch or (epoch == self.epoch and t_us > self.t_us):
+            self.t_us, self.epoch = t_us, epoch
+
+
 def hello_problem(hello: p.Hello, key: bytes | None, raw: bytes) -> tuple[str, str] | None:
     """Why a HELLO cannot start a session with this host: (kind, one line with the fix), or None."""
     flags = hello.flags
@@ -95,6 +120,9 @@ def hello_problem(hello: p.Hello, key: bytes | None, raw: bytes) -> tuple[str, s
         SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
     except HpsctlError as e:
         return ("bad_imu", str(e))
+    if hello.last_counter >= COUNTER_CEILING:
+        return ("bad_counter", f"the board reports a command counter of {hello.last_counter}, more than any run "
+                               "reaches: a forged HELLO, or power-cycle the board")
     return None
 
 
@@ -117,10 +145,15 @@ class HostSession:
         self.opened_s = -math.inf  # when the phase last became OPEN
         self.counter = 0  # the last one used
         self.acked_counter = 0  # the highest counter the board acknowledged in this board session
+        self.commands_sent = 0  # in the whole run
         self._open_due_s = -math.inf
         self._last_open_s = -math.inf
         self._last_sent_s = -math.inf  # any host frame
         self._probe_for_time = False
+        self._probing = False  # the next OPEN asks plainly, whatever the phase
+        self._unanswered = 0  # authenticated OPENs since the last answer
+        self._epochs: Epochs | None = None
+        self._status_clock = BoardClock()
         self.problems: dict[str, int] = {}  # kind -> count, for frames refused here
         self.problem_text: dict[str, str] = {}
         self.last_problem = ""
@@ -128,7 +161,6 @@ class HostSession:
         self.last_applied_s: float | None = None  # host time of the last acknowledged command
         self.status: p.Status | None = None
         self.status_s = -math.inf
-        self._status_t_us: int | None = None
         self.board_refused = 0  # host frames the board refused in this run (from STATUS)
         self._rejected_seen: int | None = None
         self.busy_seen = False
@@ -155,7 +187,8 @@ class HostSession:
         self.counter += 1
         return self.counter
 
-    def _problem(self, kind: str, text: str) -> None:
+    def problem(self, kind: str, text: str) -> None:
+        """A frame this host could not use, and why: counted, and the run's likely cause if nothing works."""
         self.problems[kind] = self.problems.get(kind, 0) + 1
         self.problem_text[kind] = text
         self.last_problem = kind
@@ -164,17 +197,15 @@ class HostSession:
     def judge_hello(self, hello: p.Hello, raw: bytes, t_s: float) -> HelloVerdict:
         """Judge one HELLO (decoded from `raw`); `apply_hello` acts on an adopting verdict.
 
-        Before any board session, a HELLO that shows a configuration problem
-        raises HpsctlError with the fix; afterwards it is counted and ignored.
+        A HELLO that shows a problem (a wrong key, a downgrade, an unknown IMU...) is counted and
+        ignored, before a board session as after: it may be a forgery. If nothing better comes, the
+        run ends naming it (no_control_cause).
         """
         if self.first_hello_s is None:
             self.first_hello_s = t_s
-        problem = hello_problem(hello, self.key, raw)
-        if problem is not None:
-            kind, text = problem
-            if self.board is None:
-                raise HpsctlError(text)
-            self._problem(kind, text)
+        found = hello_problem(hello, self.key, raw)
+        if found is not None:
+            self.problem(*found)
             return HelloVerdict.FAILED
         board = self.board
         if hello.challenge != self.challenge:
@@ -184,46 +215,60 @@ class HostSession:
             return HelloVerdict.IGNORED
         # A fresh answer: it tells the truth about the board's boot.
         self.challenge = self._draw()
-        if hello.flags & p.HelloFlag.BUSY:
-            self.busy_seen = True
-            self._problem("busy", "another host holds the board's session (a second hpsctl, on another link "
-                                  "or laptop?): stop it, or wait for it to end")
-            return HelloVerdict.BUSY
+        self._unanswered = 0
         rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
                     or hello.last_counter < self.acked_counter
                     or (self._probe_for_time and self.acked_counter == 0))
         self._probe_for_time = False
+        if hello.flags & p.HelloFlag.BUSY:
+            self.busy_seen = True
+            self.problem("busy", "another host holds the board's session (a second hpsctl, on another link or "
+                                 "laptop?): stop it, or wait for it to end")
+            self.counter = max(self.counter, hello.last_counter)  # to take over once the other host leaves
+            if self.phase != Phase.OPEN:
+                self.phase = Phase.WAITING
+            return HelloVerdict.BUSY
+        opened = bool(hello.flags & p.HelloFlag.OPENED)  # the board says this host holds its session
         if rebooted:
-            return HelloVerdict.NEW_BOARD_OPENING if self.keyed else HelloVerdict.NEW_BOARD_OPEN
+            if opened:
+                return HelloVerdict.NEW_BOARD_OPEN
+            return HelloVerdict.NEW_BOARD_OPENING if self.keyed else HelloVerdict.IGNORED
         if self.phase == Phase.OPEN:
             return HelloVerdict.SAME
-        if self.keyed and self.phase == Phase.WAITING:
-            return HelloVerdict.OPENING
-        return HelloVerdict.OPEN
+        if opened:
+            return HelloVerdict.OPEN
+        return HelloVerdict.OPENING if self.keyed else HelloVerdict.IGNORED
 
     def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
         """Adopt `hello` as `verdict` says (live: from `judge_hello`; replay: from the log)."""
         board = self.board
+        before = self.counter
         if verdict.new_board or board is None:
             self.sessions += 1
             settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code,
                                                  hello.odr_code)
             self.board = BoardSession(number=self.sessions, hello=hello, settings=settings, started_s=t_s)
-            # Never down: commands of the old board session may still be on their way, and a rebooted
-            # board that took one would count the lower numbers that follow as replays.
-            self.counter = max(self.counter, hello.last_counter)
             self.acked_counter = 0
             self.ever_open = False
-            self.status, self._status_t_us, self._rejected_seen = None, None, None
+            self.status, self._rejected_seen = None, None
+            self._status_clock.reset()
             self._sent_counter = [-1] * (_SENT_MASK + 1)
             self._rtt_seen = None
+            self._epochs = Epochs(hello.t_us, hello.epoch)
         else:
             self.board = BoardSession(number=board.number, hello=hello, settings=board.settings,
                                       started_s=board.started_s)
-            self.counter = max(self.counter, hello.last_counter)
+            if self._epochs is None:
+                self._epochs = Epochs(hello.t_us, hello.epoch)
+            else:
+                self._epochs.seen(hello.t_us)
+        # Never down: commands of the old board session may still be on their way, and a rebooted board
+        # that took one would count the lower numbers that follow as replays.
+        self.counter = max(self.counter, hello.last_counter)
         if verdict in (HelloVerdict.NEW_BOARD_OPENING, HelloVerdict.OPENING):
+            if verdict.new_board or self.phase != Phase.OPENING or self.counter > before:
+                self._open_due_s = t_s  # the (next) authenticated OPEN goes out at once
             self.phase = Phase.OPENING
-            self._open_due_s = t_s  # the authenticated OPEN goes out at once
         elif verdict in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.OPEN):
             self.phase = Phase.OPEN
             self.ever_open = True
@@ -232,31 +277,35 @@ class HostSession:
             self._last_sent_s = max(self._last_sent_s, t_s)  # the keep-alive counts from here
 
     def _probe(self, t_s: float) -> None:
-        """Send the challenge soon: at once, or 0.5 s after the last OPEN."""
+        """Ask plainly, soon: at once, or 0.5 s after the last OPEN."""
+        self._probing = True
         self._open_due_s = min(self._open_due_s, max(t_s, self._last_open_s + OPEN_RETRY_S))
 
-    def verify_board_frame(self, raw: bytes, tag: bytes | None) -> bool:
-        """A board frame (IMU, STATUS) of the current board session: is it authentic?"""
+    def verify_board_frame(self, raw: bytes, tag: bytes | None, t_us: int) -> bool:
+        """A board frame of the current board session (IMU, STATUS, with its board time): is it authentic?"""
         board = self.board
         if board is None:
             return False
         if self.key is None:
             if tag is not None:
-                self._problem("unexpected_tag", "a board frame carried a tag the host has no key for")
+                self.problem("unexpected_tag", "a board frame carried a tag the host has no key for")
                 return False
             return True
-        if tag is None or not p.verify(raw, self.key, board.hello.session_nonce):
-            self._problem("unauthenticated", "board frames that do not verify with [link] key_hex were ignored "
-                                             "(a forgery, or another boot of the board)")
+        epochs = self._epochs
+        assert epochs is not None
+        if tag is None or not p.verify(raw, self.key, board.hello.session_nonce, epochs.of(t_us)):
+            self.problem("unauthenticated", "board frames that do not verify with [link] key_hex were ignored "
+                                            "(a forgery, a recording, or another boot of the board)")
             return False
+        epochs.seen(t_us)
         return True
 
     def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> StatusOutcome:
-        """An authentic STATUS: is it newer than the last one, and which round trip does it complete?"""
-        last_t = self._status_t_us
-        if last_t is not None and not 0 < (status.t_us - last_t) & 0xFFFFFFFF < 0x80000000:
+        """An authentic STATUS: is it newer than the last one (and no further ahead than the host's own
+        clock allows), and which round trip does it complete?"""
+        step, _ = self._status_clock.place(status.t_us, t_s)
+        if step is not Step.FORWARD:
             return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
-        self._status_t_us = status.t_us
         self.status, self.status_s = status, t_s
         seen = self._rejected_seen
         if seen is not None:
@@ -269,9 +318,9 @@ class HostSession:
         if status.flags & p.StatusFlag.COMMANDED and counter > self.acked_counter:
             self.acked_counter = counter
             self.last_applied_s = t_s
-        if (self._sent_close[slot] and status.port_cdeg == 0 and status.starboard_cdeg == 0
-                and self.close_acked_s is None):
-            self.close_acked_s = t_s
+        if (self._sent_close[slot] and self.close_acked_s is None and status.port_cdeg == 0
+                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & p.StatusFlag.SESSION):
+            self.close_acked_s = t_s  # the board ended the session on one of our CLOSEs, fins neutral
         if counter == self._rtt_seen or status.command_age_us >= p.COMMAND_AGE_MAX_US:
             return StatusOutcome(accepted=True)
         self._rtt_seen = counter
@@ -300,11 +349,19 @@ class HostSession:
         keepalive = self.phase == Phase.OPEN and t_s - self._last_sent_s >= KEEPALIVE_S
         if t_s < self._open_due_s and not keepalive:
             return None
+        if self.phase == Phase.OPENING and not self._probing:
+            self._unanswered += 1
+            if self._unanswered > UNANSWERED_OPENS:  # nobody answers the board's old nonce: ask who is there
+                self.phase = Phase.WAITING
+                self._unanswered = 0
         self._last_open_s = self._last_sent_s = t_s
         self._open_due_s = math.inf if self.phase == Phase.OPEN else t_s + OPEN_RETRY_S
         board = self.board
-        authenticated = self.phase == Phase.OPENING or (keepalive and self.phase == Phase.OPEN)
-        if authenticated and board is not None and self.key is not None:
+        authenticated = ((self.phase == Phase.OPENING or keepalive) and not self._probing
+                         and board is not None and self.key is not None)
+        self._probing = False
+        if authenticated:
+            assert board is not None and self.key is not None
             return p.encode_open(self.challenge, self.max_frame_bytes, key=self.key, counter=self._next_counter(),
                                  nonce=board.hello.session_nonce)
         return p.encode_open(self.challenge, self.max_frame_bytes)
@@ -320,6 +377,7 @@ class HostSession:
         assert board is not None
         counter = self._next_counter()
         self._last_sent_s = t_s
+        self.commands_sent += 1
         slot = counter & _SENT_MASK
         self._sent_counter[slot] = counter
         self._sent_t[slot] = t_s
@@ -330,7 +388,7 @@ class HostSession:
                                          nonce=board.hello.session_nonce)
 
     def close_frame(self, t_s: float) -> bytes | None:
-        """A CLOSE, when the board session has been open; None when no command ever went out."""
+        """A CLOSE, when this board session has been open; None when it never was (no command to undo)."""
         if not self.may_command:
             return None
         if self.close_sent_s is None:
@@ -338,6 +396,13 @@ class HostSession:
         return self.command_frame(0, 0, p.CommandFlag.CLOSE | p.CommandFlag.NEUTRAL, t_s)[1]
 
     # -- what the shell shows and decides ---------------------------------------------------------
+    def refusal_text(self) -> str | None:
+        """The most telling problem this host met, as one line with the fix, if any."""
+        for kind in _PROBLEMS:
+            if kind in self.problems:
+                return self.problem_text[kind]
+        return None
+
     def no_control_cause(self, t_s: float) -> str | None:
         """Why the board has applied no command for NO_CONTROL_S since the first HELLO, if it has not."""
         since = self.last_applied_s if self.last_applied_s is not None else self.first_hello_s
@@ -348,12 +413,10 @@ class HostSession:
             return None  # the pilot holds the override: not a fault
         if self.last_applied_s is not None:
             return None  # control was there and is only interrupted: the dashboard shows why
+        text = self.refusal_text()
+        if text is not None:
+            return text
         refusal = status.refusal if status is not None else p.Refusal.NONE
-        if self.busy_seen:
-            return self.problem_text["busy"]
-        for kind in ("unauthenticated", "wrong_key", "downgrade", "board_key_error", "bad_imu", "needs_key"):
-            if kind in self.problems:
-                return self.problem_text[kind]
         if refusal == p.Refusal.AUTH:
             return ("the board refuses the commands' tags: its key (HPS_LINK_KEY_HEX) differs from [link] "
                     "key_hex, or it rebooted and this host missed the new nonce")
@@ -374,4 +437,3 @@ class HostSession:
     @property
     def close_acknowledged(self) -> bool:
         return self.close_acked_s is not None
-

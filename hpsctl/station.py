@@ -18,14 +18,13 @@ from . import protocol as p
 from .board_clock import BoardClock, Step
 from .config import Config, VehicleConfig
 from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
-from .errors import HpsctlError
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 from .session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
-UNAUTHENTIC = ("wrong_key", "downgrade", "unauthenticated", "needs_key")
+UNAUTHENTIC = ("wrong_key", "downgrade", "unauthenticated", "needs_key", "unexpected_tag")
 _RAD_TO_DEG = 1.0 / DEG
 _NEUTRAL = int(p.CommandFlag.NEUTRAL)
 
@@ -218,11 +217,11 @@ class Station:
         except p.FrameError as e:
             if e.kind == "crc":
                 health.crc_errors += 1
-            elif e.kind == "version" and self.session.board is None:
-                raise HpsctlError(f"the board speaks another protocol version ({e}): flash the firmware in "
-                                  "firmware/hps_link from this hpsctl's release") from None
             else:
                 health.malformed += 1
+                if e.kind == "version":
+                    self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
+                                                    "firmware in firmware/hps_link from this hpsctl's release")
             return Received(kind=Kind.ERROR, error=e)
         health.on_frame(t_s)
         session = self.session
@@ -231,12 +230,12 @@ class Station:
                 self.samples_before_hello += len(frame.samples)
             return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
         if isinstance(frame, p.ImuFrame):
-            if not session.verify_board_frame(raw, frame.tag):
+            if not session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us):
                 health.unauthenticated += 1
                 return Received(kind=Kind.REFUSED, frame=frame)
             return self._on_imu(frame, t_s)
         if isinstance(frame, p.Status):
-            if not session.verify_board_frame(raw, frame.tag):
+            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
                 health.unauthenticated += 1
                 return Received(kind=Kind.REFUSED, frame=frame)
             if not self.on_status(frame, t_s, arrived_s):

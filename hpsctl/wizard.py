@@ -76,7 +76,7 @@ class Sampler:
                     self.hello, self.settings = board.hello, board.settings
                     self._scaler = Scaler(board.settings, IDENTITY)
             elif (isinstance(frame, p.ImuFrame) and self._scaler is not None
-                  and session.verify_board_frame(raw, frame.tag)):
+                  and session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us)):
                 self._last_sample_s = now
                 if sink is not None:
                     for s in frame.samples:
@@ -90,7 +90,8 @@ class Sampler:
         deadline = self.clock.now() + timeout_s
         while self.hello is None or self.session.phase != Phase.OPEN:
             if self.clock.now() > deadline:
-                raise HpsctlError(f"no HELLO from the board within {timeout_s:g} s: is it running hps_link?")
+                why = self.session.refusal_text()
+                raise HpsctlError(why or f"no HELLO from the board within {timeout_s:g} s: is it running hps_link?")
             self._pump(None)
         return self.hello
 

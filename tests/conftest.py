@@ -34,6 +34,7 @@ def adopt(station: Station, t_s: float = 0.0, **hello: Any) -> None:
     """Give a station the HELLO that answers its challenge: the board session opens (unkeyed)."""
     from tests.vectors.generate import hello as make_hello
 
+    hello.setdefault("flags", int(p.HelloFlag.OVERRIDE_INPUT | p.HelloFlag.OPENED))
     station.receive(p.encode_hello(make_hello(challenge=station.session.challenge, **hello)), t_s)
 
 

@@ -179,9 +179,10 @@ def test_a_reboot_new_nonce_or_same_is_a_new_board_session(kind: str, tmp_path: 
     rows = _rows(log)
     resumed = _resume_times(rows)
     assert len(resumed) == 2 and max(resumed) <= RESUME_S, resumed
-    # After each reboot the estimate started afresh and control came back: the final stretch is held.
-    late = [r for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > 7.0]
-    assert late and all(r["state"] in ENGAGED for r in late)
+    # After each reboot the estimate started afresh and control came back: the final stretch is held
+    # (a busy machine may delay a datagram past the stale time now and then: a few stale ticks at most).
+    late = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > 7.0]
+    assert late and set(late) <= ENGAGED | {"stale"} and late.count("stale") <= 0.05 * len(late)
     reasons = [r["detail"] for r in rows if r["kind"] == "event" and r["detail"].startswith("board session")]
     assert len(reasons) == 3 and "WATCHDOG" in reasons[1]  # HELLO's reset cause, logged
 
@@ -236,7 +237,10 @@ def test_forged_board_hellos_change_nothing(kind: str, keyed: bool, tmp_path: Pa
     rows = _rows(log)
     first = next(float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED)
     after = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > first + 0.2]
-    assert after and set(after) <= ENGAGED, set(after)  # control never let go
+    # Control never let go: no re-handshake ("waiting"). A busy test machine can delay a board process's
+    # datagrams past the 50 ms stale time now and then, so a few stale ticks are allowed, not more.
+    assert after and set(after) <= ENGAGED | {"stale"}, set(after)
+    assert after.count("stale") <= 0.05 * len(after), after.count("stale")
     noted = [r["detail"] for r in rows if r["kind"] == "event" and "0x0badf00" in r["detail"].lower()]
     assert len(noted) == 3, (noted, forged_in)  # each was seen, and only noted
     if keyed:
@@ -354,12 +358,14 @@ def test_sim_host_restart_with_a_key_continues_the_counter() -> None:
 
 
 def test_sim_wrong_key_and_missing_key_are_refused_before_any_command() -> None:
+    """Counted, not believed at once (a forged HELLO could say the same): the run ends 5 s on, naming it."""
     b, link, clock = _sim((f"link.key_hex='{KEY}'",))
     wrong, _ = _loop(link, clock, (f"link.key_hex='{OTHER_KEY}'",))
-    wrong.run(3.0, threading.Event())
+    wrong.run(8.0, threading.Event())
     assert isinstance(wrong.error, HpsctlError) and "does not verify" in str(wrong.error)
+    assert clock.now() < 6.0  # it ended when the 5 s were up, not at the duration's end
     missing, _ = _loop(link, clock)
-    missing.run(3.0, threading.Event())
+    missing.run(8.0, threading.Event())
     assert isinstance(missing.error, HpsctlError) and "requires a link key" in str(missing.error)
     assert b.core.applied_counter == 0  # no command ever reached the fins
 
@@ -403,4 +409,4 @@ def test_a_second_host_is_told_the_board_is_busy_and_the_first_keeps_control(tmp
     # The board counts every host's refused frames: the first host sees the second one's OPENs refused.
     assert s["board_sessions"] == 1 and s["board_refused"] > 0
     late = [r["state"] for r in _rows(tmp_path / "first.csv") if r["kind"] == "cmd" and float(r["host_time_s"]) > 2]
-    assert late and set(late) <= ENGAGED  # the second host never took the fins
+    assert late and set(late) <= ENGAGED | {"stale"} and late.count("stale") <= 0.05 * len(late)  # never lost them

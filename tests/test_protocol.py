@@ -80,13 +80,18 @@ def test_tags_verify_only_with_the_key_the_nonce_and_the_bytes(vectors: dict[str
     assert {v["type"] for v in signed} == {"HELLO", "IMU", "STATUS", "COMMAND", "OPEN"}  # both directions
     for v in signed:
         raw = bytes.fromhex(v["hex"])
-        assert p.decode(raw).tag is not None, v["name"]
-        assert p.verify(raw, key, nonce), v["name"]
-        assert not p.verify(raw, bytes(32), nonce), v["name"]
-        assert not p.verify(raw, key, nonce ^ 1), v["name"]
+        frame = p.decode(raw)
+        assert frame.tag is not None, v["name"]
+        epoch = v.get("epoch")  # telemetry: the tag covers the board-time epoch too
+        own = frame.session_nonce if isinstance(frame, p.Hello) else nonce  # a HELLO is signed with its nonce
+        assert p.verify(raw, key, own, epoch), v["name"]
+        assert not p.verify(raw, bytes(32), own, epoch), v["name"]
+        assert not p.verify(raw, key, own ^ 1, epoch), v["name"]
+        if epoch is not None:
+            assert not p.verify(raw, key, own, epoch + 1), v["name"]  # a recording one wrap old
         flipped = bytearray(raw)
         flipped[3] ^= 0x01
-        assert not p.verify(bytes(flipped), key, nonce), v["name"]
+        assert not p.verify(bytes(flipped), key, own, epoch), v["name"]
 
 
 def test_batch_refuses_gaps() -> None:

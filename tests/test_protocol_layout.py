@@ -22,28 +22,33 @@ def crc(body: bytes) -> bytes:
     return struct.pack("<H", binascii.crc_hqx(body, 0xFFFF))
 
 
-def tag(body: bytes, nonce: int = NONCE) -> bytes:
-    return hmac.new(KEY, struct.pack("<I", nonce) + body, hashlib.sha256).digest()[:8]
+def tag(body: bytes, nonce: int = NONCE, epoch: int | None = None) -> bytes:
+    prefix = struct.pack("<I", nonce) + (b"" if epoch is None else struct.pack("<H", epoch))
+    return hmac.new(KEY, prefix + body, hashlib.sha256).digest()[:8]
 
 
 def test_hello_layout() -> None:
-    # offsets 0..29 of the HELLO table: type, version, fw x3, whoami, afs, gfs, odr, uid, failsafe, batch,
-    # flags (bits 4-5 transport), nonce, reset cause, last_counter, challenge
+    # offsets 0..35 of the HELLO table: type, version, fw x3, whoami, afs, gfs, odr, uid, failsafe, batch,
+    # flags (bits 4-5 transport, bit 6 opened), nonce, reset cause, last_counter, challenge, t_us, epoch
     body = (bytes([0x01, 2, 1, 2, 3, 0x6A, 2, 3, 5]) + struct.pack("<I", 0xDEADBEEF) + struct.pack("<H", 300)
-            + bytes([4, 0x01 | 0x02 | (1 << 4)]) + struct.pack("<I", NONCE) + bytes([0x20])
-            + struct.pack("<I", 777) + struct.pack("<I", 0xABCDEF01))
-    assert len(body) == 30
+            + bytes([4, 0x01 | 0x02 | (1 << 4) | 0x40]) + struct.pack("<I", NONCE) + bytes([0x20])
+            + struct.pack("<I", 777) + struct.pack("<I", 0xABCDEF01) + struct.pack("<I", 0xFFFFFFF0)
+            + struct.pack("<H", 513))
+    assert len(body) == 36
     raw = body + tag(body) + crc(body + tag(body))
-    assert len(raw) == 40
+    assert len(raw) == 46
     h = p.decode(raw)
     assert isinstance(h, p.Hello)
     assert (h.protocol_version, h.firmware_version, h.whoami, h.accel_fs_code, h.gyro_fs_code, h.odr_code) == \
         (2, (1, 2, 3), 0x6A, 2, 3, 5)
-    assert (h.board_uid, h.failsafe_ms, h.max_samples_per_frame, h.flags, h.transport) == (0xDEADBEEF, 300, 4, 3, 1)
+    assert (h.board_uid, h.failsafe_ms, h.max_samples_per_frame, h.flags, h.transport) == \
+        (0xDEADBEEF, 300, 4, 0x43, 1)
+    assert h.flags & p.HelloFlag.OPENED and h.flags & p.HelloFlag.AUTH_REQUIRED
     assert (h.session_nonce, h.reset_cause, h.last_counter, h.challenge) == (NONCE, 0x20, 777, 0xABCDEF01)
+    assert (h.t_us, h.epoch) == (0xFFFFFFF0, 513)
     assert h.tag == tag(body) and p.verify(raw, KEY, NONCE)
     assert p.encode(h) == raw
-    assert len(body + crc(body)) == 32 and p.decode(body + crc(body)).tag is None  # type: ignore[union-attr]
+    assert len(body + crc(body)) == 38 and p.decode(body + crc(body)).tag is None  # type: ignore[union-attr]
 
 
 def test_status_layout() -> None:
@@ -56,8 +61,9 @@ def test_status_layout() -> None:
     assert (s.flags, s.t_us, s.last_command, s.command_age_us, s.port_cdeg, s.starboard_cdeg) == \
         (flags, 0x11223344, 0xBEEF, 12340, -4500, 4500)
     assert (s.crc_errors, s.commands_rejected, s.failsafe, s.refusal) == (7, 65535, True, p.Refusal.AUTH)
-    signed = body + tag(body) + crc(body + tag(body))
-    assert len(signed) == 28 and p.decode(signed).tag == tag(body)  # type: ignore[union-attr]
+    signed = body + tag(body, epoch=7) + crc(body + tag(body, epoch=7))
+    assert len(signed) == 28 and p.decode(signed).tag == tag(body, epoch=7)  # type: ignore[union-attr]
+    assert p.verify(signed, KEY, NONCE, 7) and not p.verify(signed, KEY, NONCE, 6)
 
 
 def test_command_layout() -> None:
@@ -89,7 +95,7 @@ def test_imu_layout() -> None:
     a, b = frame.samples
     assert (a.seq, a.t_us, a.gx, a.gy, a.gz, a.ax, a.ay, a.az) == (7, 0xDEADBEEF, 1, -2, 3, -4, 5, -6)
     assert (b.seq, b.t_us, b.gx, b.az) == (8, (0xDEADBEEF + 10000) & 0xFFFFFFFF, 11, 16)
-    signed = body + tag(body) + crc(body + tag(body))
+    signed = body + tag(body, epoch=2) + crc(body + tag(body, epoch=2))
     assert len(signed) == 20 + 14 + 8
     assert p.decode(signed).samples == frame.samples  # type: ignore[union-attr]
-    assert p.encode_imu(frame.samples, key=KEY, nonce=NONCE) == signed
+    assert p.encode_imu(frame.samples, key=KEY, nonce=NONCE, epoch=2) == signed

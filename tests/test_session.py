@@ -11,11 +11,8 @@ import pytest
 from hpsctl import protocol as p
 from hpsctl.config import load_config
 from hpsctl.control import ControlOutput
-from hpsctl.errors import HpsctlError
 from hpsctl.station import ControlState, Station
 from tests.vectors.generate import hello as base_hello
-
-ERROR_WORDS = {"downgrade": "unauthenticated", "wrong_key": "does not verify", "needs_key": "requires a link key"}
 
 
 class Harness:
@@ -32,6 +29,7 @@ class Harness:
         self.last_close: p.Command | None = None
         self.accepted = 0
         self.verdict: str | None = None
+        self.status_accepted = False
 
     def _key(self, sign: Any) -> bytes | None:
         return None if not sign else self.other if sign == "other" else bytes.fromhex(
@@ -58,18 +56,19 @@ class Harness:
             self.seq += 1
             sample = p.ImuSample(self.seq & 0xFF, step["t_us"] & 0xFFFFFFFF, 0, 0, 0, 0, 0, 16393)
             nonce = step.get("nonce", self.board_nonce())
-            raw = p.encode_imu([sample], key=self._key(bool(sign)), nonce=nonce)
+            raw = p.encode_imu([sample], key=self._key(bool(sign)), nonce=nonce, epoch=step.get("epoch", 0))
         else:
-            status = p.Status(flags=int(p.StatusFlag.SESSION | p.StatusFlag.COMMANDED), t_us=step["t_us"],
-                              last_command=step["last_command"], port_cdeg=step.get("port_cdeg", 100),
-                              starboard_cdeg=-step.get("port_cdeg", 100), crc_errors=0, commands_rejected=0,
-                              command_age_us=1000)
-            raw = p.encode_status(status, key=self._key(sign), nonce=self.board_nonce())
+            flags = step.get("flags", int(p.StatusFlag.SESSION | p.StatusFlag.COMMANDED))
+            status = p.Status(flags=flags, t_us=step["t_us"], last_command=step["last_command"],
+                              port_cdeg=step.get("port_cdeg", 100), starboard_cdeg=-step.get("port_cdeg", 100),
+                              crc_errors=0, commands_rejected=0, command_age_us=1000)
+            raw = p.encode_status(status, key=self._key(sign), nonce=self.board_nonce(), epoch=step.get("epoch", 0))
         r = st.receive(raw, t)
         self.accepted = len(r.estimates)
         self.verdict = r.verdict.value if r.verdict is not None else None
+        self.status_accepted = r.kind.value == "status"
 
-    def expect(self, want: dict[str, Any], where: str) -> None:
+    def expect(self, want: dict[str, Any], where: str, t: float) -> None:
         st, session = self.station, self.station.session
         for name, value in want.items():
             if name == "verdict":
@@ -80,6 +79,8 @@ class Harness:
                 got = session.sessions
             elif name == "accepted":
                 got = self.accepted
+            elif name == "status_accepted":
+                got = self.status_accepted
             elif name == "implausible":
                 got = st.health.implausible_time
             elif name == "unauthenticated":
@@ -88,6 +89,11 @@ class Harness:
                 got = session.acked_counter
             elif name == "acknowledged":
                 got = session.close_acknowledged
+            elif name in ("cause", "cause_at_5s"):
+                cause = session.no_control_cause(t + (5.0 if name == "cause_at_5s" else 0.0))
+                assert (cause is None) == (value is None) and (value is None or value in str(cause)), \
+                    f"{where}: {name} is {cause!r}, the rule says {value!r}"
+                continue
             elif name == "close_counter":
                 assert self.last_close is not None
                 got = self.last_close.counter
@@ -106,17 +112,12 @@ class Harness:
 
 
 def test_host_rule_vectors(vectors: dict[str, Any]) -> None:
-    assert len(vectors["host_rules"]) >= 12
+    assert len(vectors["host_rules"]) >= 20
     for case in vectors["host_rules"]:
         h = Harness(case["key_hex"], vectors)
         for step in case["steps"]:
             t = step["t_ms"] * 1e-3
             where = f"{case['name']} @ {step['t_ms']} ms"
-            want = step["expect"]
-            if "error" in want:
-                with pytest.raises(HpsctlError, match=ERROR_WORDS[want["error"]]):
-                    h.frame(step, t)
-                continue
             if step.get("tick"):
                 h.last_tick = h.station.tick(t)
             elif step.get("close"):
@@ -127,11 +128,11 @@ def test_host_rule_vectors(vectors: dict[str, Any]) -> None:
                 h.last_close = frame
             else:
                 h.frame(step, t)
-            h.expect(want, where)
+            h.expect(step["expect"], where, t)
 
 
 def _opened(station: Station, t: float = 0.0) -> None:
-    h = base_hello(challenge=station.session.challenge)
+    h = base_hello(challenge=station.session.challenge, flags=int(p.HelloFlag.OVERRIDE_INPUT | p.HelloFlag.OPENED))
     station.receive(p.encode_hello(h), t)
 
 
@@ -164,7 +165,8 @@ def test_a_new_board_session_starts_the_estimate_afresh() -> None:
     st.receive(p.encode_hello(base_hello(challenge=0, session_nonce=99)), 0.21)  # unasked: probed, not adopted
     assert st.session.sessions == 1
     st.tick(0.215)
-    st.receive(p.encode_hello(base_hello(challenge=st.session.challenge, session_nonce=99)), 0.22)
+    st.receive(p.encode_hello(base_hello(challenge=st.session.challenge, session_nonce=99,
+                                         flags=int(p.HelloFlag.OVERRIDE_INPUT | p.HelloFlag.OPENED))), 0.22)
     assert st.session.sessions == 2 and not st.estimator.initialised
     tick = st.tick(0.23)
     assert tick.state == ControlState.STALE and math.isnan(tick.roll_deg)  # not the old board's 30 deg
@@ -173,11 +175,11 @@ def test_a_new_board_session_starts_the_estimate_afresh() -> None:
 def test_a_board_of_another_protocol_version_is_one_line(vectors: dict[str, Any]) -> None:
     v1 = next(v for v in vectors["errors"] if v["name"] == "a protocol v1 HELLO")
     st = Station(load_config(), entropy=b"x")
-    with pytest.raises(HpsctlError, match=r"another protocol version.*flash the firmware"):
-        st.receive(bytes.fromhex(v1["hex"]), 0.0)
+    assert st.receive(bytes.fromhex(v1["hex"]), 0.0).error is not None  # counted: it may be a forgery
+    text = st.session.refusal_text()
+    assert text is not None and "another protocol version" in text and "flash the firmware" in text
     _opened(st)
-    assert st.receive(bytes.fromhex(v1["hex"]), 0.1).error is not None  # once running: counted, not fatal
-    assert st.health.malformed == 1
+    assert st.session.board is not None and st.health.malformed == 1
 
 
 def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:

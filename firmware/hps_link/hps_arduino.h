@@ -216,7 +216,7 @@ class UdpTransport : public hps::Transport {
     last_port_ = udp_.remotePort();
     if (static_cast<size_t>(n) > capacity) {
       udp_.flush();
-      return 0;
+      return capacity + 1;  // counted as oversize, never read
     }
     int r = udp_.read(frame, static_cast<size_t>(n));
     return r > 0 ? static_cast<size_t>(r) : 0;
@@ -262,7 +262,7 @@ class BleTransport : public hps::Transport {
   size_t receive(uint8_t* frame, size_t capacity) override {
     if (!command.written()) return 0;
     size_t n = static_cast<size_t>(command.valueLength());
-    if (n > capacity) return 0;
+    if (n > capacity) return capacity + 1;  // counted as oversize, never read
     memcpy(frame, command.value(), n);
     return n;
   }

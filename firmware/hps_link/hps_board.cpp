@@ -72,7 +72,10 @@ Board::Board(Hal& hal, const BoardConfig& config, uint32_t session_nonce)
       period_us_(odr_period_us(config.odr_code)),
       next_status_us_(0),
       next_hello_us_(0),
-      next_fault_report_us_(0) {
+      next_fault_report_us_(0),
+      trips_seen_(0),
+      clock_us_(0),
+      epoch_(0) {
   for (int fin = 0; fin < 2; fin++) {
     neutral_us_[fin] = fin_pulse_us(0, config_.fins[fin]);
     pulse_us_[fin] = 0;
@@ -88,19 +91,27 @@ void Board::add_transport(Transport& transport, uint8_t max_samples) {
   s.pending = 0;
 }
 
+uint32_t Board::clock() {
+  uint32_t t = hal_.micros();
+  if (t < clock_us_) epoch_ = static_cast<uint16_t>(epoch_ + 1);  // read at least once a wrap: every loop
+  clock_us_ = t;
+  return t;
+}
+
 bool Board::begin() {
   drive_servos();  // neutral from the first pulse
   reset_cause_ = hal_.reset_cause();
   bool answered = hal_.imu_begin(config_.accel_fs_code, config_.gyro_fs_code, config_.odr_code, whoami_);
   imu_fault_ = !answered || !known_imu(whoami_);
-  uint32_t now = hal_.micros();
+  clock_us_ = hal_.micros();
+  uint32_t now = clock_us_;
   next_status_us_ = now + kStatusPeriodUs;
   next_hello_us_ = now;
   next_fault_report_us_ = now;
   return !imu_fault_;
 }
 
-Hello Board::hello(const Slot& slot, bool busy) const {
+Hello Board::hello(const Slot& slot, bool busy, bool opened) {
   Hello h;
   h.protocol_version = kProtocolVersion;
   memcpy(h.firmware_version, config_.firmware_version, 3);
@@ -112,12 +123,15 @@ Hello Board::hello(const Slot& slot, bool busy) const {
   h.failsafe_ms = config_.failsafe_ms;
   h.max_samples_per_frame = slot.cap;
   h.flags = static_cast<uint8_t>((gate_.keyed() ? kHelloAuthRequired : 0) | (config_.key_error ? kHelloKeyError : 0) |
-                                 (config_.override_input ? kHelloOverrideInput : 0) | (busy ? kHelloBusy : 0));
+                                 (config_.override_input ? kHelloOverrideInput : 0) | (busy ? kHelloBusy : 0) |
+                                 (opened ? kHelloOpened : 0));
   h.transport = slot.transport->kind();
   h.session_nonce = session_nonce_;
   h.reset_cause = reset_cause_;
   h.last_counter = gate_.last_counter();
   h.challenge = gate_.challenge();
+  h.t_us = clock();
+  h.epoch = epoch_;
   return h;
 }
 
@@ -126,10 +140,15 @@ size_t Board::sealed(size_t body) {
   return seal(frame_, body, key, session_nonce_);
 }
 
-size_t Board::hello_frame(int transport_index, uint8_t* out) const {
+size_t Board::sealed_telemetry(size_t body, uint16_t epoch) {
+  const Key* key = config_.key.bytes != 0 && !config_.key_error ? &config_.key : 0;
+  return seal_telemetry(frame_, body, key, session_nonce_, epoch);
+}
+
+size_t Board::hello_frame(int transport_index, uint8_t* out) {
   if (transport_index < 0 || transport_index >= n_slots_) return 0;
   const Key* key = config_.key.bytes != 0 && !config_.key_error ? &config_.key : 0;
-  return seal(out, hello_body(hello(slots_[transport_index], false), out), key, session_nonce_);
+  return seal(out, hello_body(hello(slots_[transport_index], false, false), out), key, session_nonce_);
 }
 
 int Board::holder() const {
@@ -153,7 +172,7 @@ void Board::end_session() {
 void Board::handle_host_frames(int index, uint32_t now) {
   Slot& slot = slots_[index];
   Transport& t = *slot.transport;
-  uint8_t in[kMaxFrameBytes];
+  uint8_t in[kMaxFrameBytes];  // a longer frame arrives as kMaxFrameBytes + 1, unread: decode refuses it first
   size_t n;
   // A bounded number per loop, so a flood of frames cannot starve the IMU.
   for (int k = 0; k < 8 && (n = t.receive(in, sizeof(in))) > 0; k++) {
@@ -172,18 +191,19 @@ void Board::handle_host_frames(int index, uint32_t now) {
       bound_ = -1;
     }
     if (r.reply == kReplyHello) {
-      t.reply(frame_, sealed(hello_body(hello(slot, r.busy), frame_)));
+      bool holder = gate_.session() && gate_.session_origin() == origin_of(index, t.sender());
+      t.reply(frame_, sealed(hello_body(hello(slot, r.busy, holder), frame_)));
     } else if (r.reply == kReplyStatus) {
-      Status s = gate_.status(now, hal_.micros());
+      Status s = gate_.status(now, clock());
       if (imu_fault_) s.flags |= kStatusImuFault;
-      t.reply(frame_, sealed(status_body(s, frame_)));
+      t.reply(frame_, sealed_telemetry(status_body(s, frame_), epoch_));
     }
   }
 }
 
 void Board::flush(Slot& slot) {
   if (slot.pending == 0) return;
-  size_t n = sealed(imu_body(slot.samples, slot.pending, frame_));
+  size_t n = sealed_telemetry(imu_body(slot.samples, slot.pending, frame_), slot.epoch);
   slot.pending = 0;
   int index = static_cast<int>(&slot - slots_);
   if (n && streaming(index)) slot.transport->send(frame_, n);
@@ -192,7 +212,7 @@ void Board::flush(Slot& slot) {
 void Board::sample() {
   int16_t g[3], a[3];
   if (!hal_.imu_read(g, a)) return;
-  uint32_t t = hal_.micros();  // at the read: a loop held up by a radio must not shift it
+  uint32_t t = clock();  // at the read: a loop held up by a radio must not shift it
   if (sampled_) {
     // The IMU overwrote the samples of the periods the loop missed: count them, so the host sees the gap.
     uint32_t periods = (t - last_sample_us_ + period_us_ / 2) / period_us_;
@@ -215,6 +235,7 @@ void Board::sample() {
       const ImuSample& prev = slot.samples[slot.pending - 1];
       if (s.seq != static_cast<uint8_t>(prev.seq + 1) || t - prev.t_us > 0xFFFF) flush(slot);  // not batchable
     }
+    if (slot.pending == 0) slot.epoch = epoch_;
     slot.samples[slot.pending++] = s;
     if (slot.pending >= slot.batch) flush(slot);
   }
@@ -223,6 +244,12 @@ void Board::sample() {
 }
 
 void Board::drive_servos() {
+  uint32_t trips = guard_.trips();
+  if (trips != trips_seen_) {  // the interrupt wrote neutral pulses behind the loop's back
+    trips_seen_ = trips;
+    pulse_us_[0] = neutral_us_[0];
+    pulse_us_[1] = neutral_us_[1];
+  }
   uint32_t valid = gate_.valid_commands();
   for (int fin = 0; fin < 2; fin++) {
     // Once the interrupt has centred the fins, only a new valid command moves them again.
@@ -257,7 +284,7 @@ void Board::periodic(uint32_t now) {
     if (due(now, next_status_us_)) next_status_us_ = now + kStatusPeriodUs;  // after a stall: no burst
     Status s = gate_.status(now, now);
     if (imu_fault_) s.flags |= kStatusImuFault;
-    size_t n = sealed(status_body(s, frame_));
+    size_t n = sealed_telemetry(status_body(s, frame_), epoch_);
     for (int i = 0; i < n_slots_; i++) {
       if (streaming(i)) slots_[i].transport->send(frame_, n);
     }
@@ -269,7 +296,7 @@ void Board::periodic(uint32_t now) {
       Slot& slot = slots_[i];
       // Only USB repeats HELLO: a host may open the port at any time.
       if (slot.transport->kind() == kTransportUsb && slot.transport->connected()) {
-        slot.transport->send(frame_, sealed(hello_body(hello(slot, false), frame_)));
+        slot.transport->send(frame_, sealed(hello_body(hello(slot, false, holder() == i), frame_)));
       }
     }
   }
@@ -277,7 +304,7 @@ void Board::periodic(uint32_t now) {
 
 void Board::poll() {
   hal_.watchdog_kick();
-  uint32_t now = hal_.micros();
+  uint32_t now = clock();
   // The switch first: a command in this pass must see whether the pilot holds the override.
   if (config_.override_input) gate_.set_override(hal_.override_active());
   for (int i = 0; i < n_slots_; i++) {

@@ -52,7 +52,7 @@ class Board {
   void failsafe_interrupt();
 
   // The HELLO this transport sends (BLE keeps it as its info characteristic's value).
-  size_t hello_frame(int transport_index, uint8_t* out) const;
+  size_t hello_frame(int transport_index, uint8_t* out);
   const CommandGate& gate() const { return gate_; }
   bool imu_fault() const { return imu_fault_; }
   uint8_t whoami() const { return whoami_; }
@@ -63,10 +63,13 @@ class Board {
     uint8_t cap;
     uint8_t batch;
     size_t pending;
+    uint16_t epoch;  // of the first pending sample
     ImuSample samples[kMaxSamplesPerFrame];
   };
-  Hello hello(const Slot& slot, bool busy) const;
-  size_t sealed(size_t body);  // frame_ with its tag and CRC
+  Hello hello(const Slot& slot, bool busy, bool opened);
+  uint32_t clock();                             // micros(), and the wraps since boot it has seen
+  size_t sealed(size_t body);                   // frame_ with its tag and CRC (HELLO)
+  size_t sealed_telemetry(size_t body, uint16_t epoch);  // IMU, STATUS: the tag covers the epoch
   int holder() const;          // the slot whose host holds the session, or -1
   bool streaming(int slot) const;
   void handle_host_frames(int slot, uint32_t now);
@@ -96,6 +99,9 @@ class Board {
   uint32_t next_fault_report_us_;
   uint16_t pulse_us_[2];
   uint16_t neutral_us_[2];
+  uint32_t trips_seen_;  // failsafe trips the loop has caught up with
+  uint32_t clock_us_;    // the last micros() read
+  uint16_t epoch_;       // how often micros() has wrapped since boot
   uint8_t frame_[kMaxFrameBytes];
 };
 

@@ -109,23 +109,19 @@ bool CommandGate::active(uint32_t now_us) const {
 
 FrameResult CommandGate::on_open(const uint8_t* raw, const Decoded& d, uint32_t now_us, Origin origin) {
   const Open& o = d.open;
-  if (keyed() && !d.has_tag) {
-    challenge_ = o.challenge;
-    return result(kHelloOnly, kReplyHello);  // the host needs the nonce and last_counter first
-  }
-  if (!authentic(raw, d)) return refuse(kRejectedAuth, kRefusalAuth);
-  if (active(now_us) && origin != session_origin_) {
-    challenge_ = o.challenge;
-    return refuse(kRejectedNoSession, kRefusalNoSession, kReplyHello, true);
-  }
+  // Every OPEN of this version is answered with a HELLO, refused ones too: the host learns the
+  // nonce and last_counter it got wrong (a reboot while it opened, another host's counters).
+  challenge_ = o.challenge;
+  if (keyed() && !d.has_tag) return result(kHelloOnly, kReplyHello);
+  if (!authentic(raw, d)) return refuse(kRejectedAuth, kRefusalAuth, kReplyHello);
+  if (active(now_us) && origin != session_origin_) return refuse(kRejectedNoSession, kRefusalNoSession, kReplyHello, true);
   if (keyed()) {
-    if (o.counter <= last_counter_) return refuse(kRejectedStale, kRefusalStale);
+    if (o.counter <= last_counter_) return refuse(kRejectedStale, kRefusalStale, kReplyHello);
     last_counter_ = o.counter;
   }
   session_ = true;
   session_origin_ = origin;
   session_frame_us_ = now_us;
-  challenge_ = o.challenge;
   FrameResult r = result(kOpened, kReplyHello);
   r.opened = true;
   r.max_frame_bytes = o.max_frame_bytes;
@@ -135,6 +131,8 @@ FrameResult CommandGate::on_open(const uint8_t* raw, const Decoded& d, uint32_t 
 FrameResult CommandGate::on_frame(const uint8_t* raw, size_t n, uint32_t now_us, Origin origin) {
   Decoded& d = g_decoded;
   FrameError e = decode(raw, n, d);
+  // A HELLO of another version is of no use to a board: not a host frame, whatever its version.
+  if (e == kVersion && n > 0 && raw[0] != kOpen) return refuse(kRejectedNotHostFrame, kRefusalMalformed);
   if (e != kOk) return refuse(from_error(e), refusal_of(e));
   if (d.type == kOpen) return on_open(raw, d, now_us, origin);
   if (d.type != kCommand) return refuse(kRejectedNotHostFrame, kRefusalMalformed);
@@ -151,11 +149,10 @@ FrameResult CommandGate::on_frame(const uint8_t* raw, size_t n, uint32_t now_us,
       c.starboard_cdeg < -kCdegLimit) {
     return refuse(kRejectedRange, kRefusalRange);
   }
-  if (override_) return result(kIgnoredOverride);
-  applied_counter_ = c.counter;
-  commanded_ = true;
-  valid_commands_ = valid_commands_ + 1;
-  if (close) {
+  if (close) {  // before the override: the fins go neutral either way, and the host must hear so
+    applied_counter_ = c.counter;
+    commanded_ = true;
+    valid_commands_ = valid_commands_ + 1;
     port_cdeg_ = starboard_cdeg_ = 0;
     valid_ = false;
     session_ = false;
@@ -163,6 +160,10 @@ FrameResult CommandGate::on_frame(const uint8_t* raw, size_t n, uint32_t now_us,
     r.closed = true;
     return r;
   }
+  if (override_) return result(kIgnoredOverride);
+  applied_counter_ = c.counter;
+  commanded_ = true;
+  valid_commands_ = valid_commands_ + 1;
   if (c.flags & kCommandNeutral) {
     port_cdeg_ = starboard_cdeg_ = 0;
   } else {

@@ -128,7 +128,7 @@ uint16_t fin_pulse_us(int16_t cdeg, const FinServo& servo);
 // atomic on the Cortex-M0+), so no lock is needed.
 class FailsafeGuard {
  public:
-  FailsafeGuard() : seen_(0), ms_(0), tripped_on_(0xFFFFFFFFu) {}
+  FailsafeGuard() : seen_(0), ms_(0), tripped_on_(0xFFFFFFFFu), trips_(0) {}
   // Interrupt context. True once per stretch of silence, when the fins must go neutral.
   bool tick(uint32_t valid_commands, uint32_t timeout_ms) {
     if (valid_commands == 0) return false;  // never commanded: neutral since boot
@@ -141,15 +141,20 @@ class FailsafeGuard {
     ms_ = ms_ + 1;
     if (ms_ < timeout_ms) return false;
     tripped_on_ = valid_commands;
+    trips_ = trips_ + 1;
     return true;
   }
   // Loop context: has the interrupt centred the fins since the last valid command?
   bool tripped(uint32_t valid_commands) const { return tripped_on_ == valid_commands; }
+  // Loop context: how often the interrupt has written neutral pulses (the loop's idea of the pulses is
+  // then out of date, even once a new command has come).
+  uint32_t trips() const { return trips_; }
 
  private:
   volatile uint32_t seen_;
   volatile uint32_t ms_;
   volatile uint32_t tripped_on_;
+  volatile uint32_t trips_;
 };
 
 }  // namespace hps

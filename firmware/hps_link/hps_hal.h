@@ -35,7 +35,9 @@ class Transport {
   virtual ~Transport() {}
   virtual uint8_t kind() const = 0;  // TransportKind
   virtual void poll() {}
-  virtual size_t receive(uint8_t* frame, size_t capacity) = 0;  // one host frame, or 0
+  // One host frame, or 0. A frame longer than `capacity` is dropped and reported as `capacity + 1`
+  // (its bytes are not copied), so that the board counts it as oversize.
+  virtual size_t receive(uint8_t* frame, size_t capacity) = 0;
   // Who sent the last frame received, within this transport (UDP: address and port).
   virtual uint64_t sender() const { return 0; }
   virtual void send(const uint8_t* frame, size_t n) = 0;  // telemetry: to the session's holder (UDP) or the host

@@ -80,12 +80,34 @@ uint16_t crc16(const uint8_t* data, size_t n) {
   return crc;
 }
 
-void frame_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint8_t tag[kTagBytes]) {
-  uint8_t nb[4];
-  put32(nb, nonce);
+namespace {
+
+void tag_of(const uint8_t* frame, size_t signed_length, const Key& key, const uint8_t* prefix, size_t prefix_length,
+            uint8_t tag[kTagBytes]) {
   uint8_t mac[32];
-  hmac_sha256(key.bytes, key.length, nb, 4, frame, signed_length, mac);
+  hmac_sha256(key.bytes, key.length, prefix, prefix_length, frame, signed_length, mac);
   memcpy(tag, mac, kTagBytes);
+}
+
+size_t finish(uint8_t* out, size_t body) {
+  put16(out + body, crc16(out, body));
+  return body + 2;
+}
+
+}  // namespace
+
+void frame_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint8_t tag[kTagBytes]) {
+  uint8_t prefix[4];
+  put32(prefix, nonce);
+  tag_of(frame, signed_length, key, prefix, 4, tag);
+}
+
+void telemetry_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint16_t epoch,
+                   uint8_t tag[kTagBytes]) {
+  uint8_t prefix[6];
+  put32(prefix, nonce);
+  put16(prefix + 4, epoch);
+  tag_of(frame, signed_length, key, prefix, 6, tag);
 }
 
 size_t seal(uint8_t* out, size_t body, const Key* key, uint32_t nonce) {
@@ -94,8 +116,16 @@ size_t seal(uint8_t* out, size_t body, const Key* key, uint32_t nonce) {
     frame_tag(out, body, *key, nonce, out + body);
     body += kTagBytes;
   }
-  put16(out + body, crc16(out, body));
-  return body + 2;
+  return finish(out, body);
+}
+
+size_t seal_telemetry(uint8_t* out, size_t body, const Key* key, uint32_t nonce, uint16_t epoch) {
+  if (body == 0) return 0;
+  if (key != 0 && key->bytes != 0) {
+    telemetry_tag(out, body, *key, nonce, epoch, out + body);
+    body += kTagBytes;
+  }
+  return finish(out, body);
 }
 
 size_t hello_body(const Hello& h, uint8_t* out) {
@@ -109,12 +139,14 @@ size_t hello_body(const Hello& h, uint8_t* out) {
   put32(out + 9, h.board_uid);
   put16(out + 13, h.failsafe_ms);
   out[15] = h.max_samples_per_frame;
-  out[16] = static_cast<uint8_t>((h.flags & 0x0F) | ((h.transport & 0x03) << 4));
+  out[16] = static_cast<uint8_t>((h.flags & kHelloFlagBits) | ((h.transport & 0x03) << 4));
   put32(out + 17, h.session_nonce);
   out[21] = h.reset_cause;
   put32(out + 22, h.last_counter);
   put32(out + 26, h.challenge);
-  return 30;
+  put32(out + 30, h.t_us);
+  put16(out + 34, h.epoch);
+  return 36;
 }
 
 size_t imu_body(const ImuSample* s, size_t n, uint8_t* out) {
@@ -231,12 +263,14 @@ FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
       h.board_uid = get32(d + 9);
       h.failsafe_ms = get16(d + 13);
       h.max_samples_per_frame = d[15];
-      h.flags = d[16] & 0x0F;
+      h.flags = d[16] & kHelloFlagBits;
       h.transport = (d[16] >> 4) & 0x03;
       h.session_nonce = get32(d + 17);
       h.reset_cause = d[21];
       h.last_counter = get32(d + 22);
       h.challenge = get32(d + 26);
+      h.t_us = get32(d + 30);
+      h.epoch = get16(d + 34);
       take_tag(d, n, tagged, out);
       return kOk;
     }

@@ -17,7 +17,7 @@ const size_t kImuFirstBytes = 20;
 const size_t kImuNextBytes = 14;
 const size_t kTagBytes = 8;
 const int16_t kCdegLimit = 9000;  // beyond +-90.00 deg a command is malformed
-const size_t kHelloBytes = 32;    // + kTagBytes with a key
+const size_t kHelloBytes = 38;    // + kTagBytes with a key
 const size_t kStatusBytes = 20;   // + kTagBytes with a key
 const size_t kCommandBytes = 12;  // + kTagBytes with AUTH
 const size_t kOpenBytes = 10;     // + 4 (counter) + kTagBytes with AUTH
@@ -28,7 +28,14 @@ const uint32_t kBatchFlushUs = 15000;  // a batched sample never waits longer th
 const size_t kMaxEncodedBytes = kMaxFrameBytes + kMaxFrameBytes / 254 + 2;
 
 enum FrameType { kHello = 0x01, kImu = 0x02, kStatus = 0x03, kCommand = 0x10, kOpen = 0x11 };
-enum HelloFlag { kHelloAuthRequired = 0x01, kHelloOverrideInput = 0x02, kHelloKeyError = 0x04, kHelloBusy = 0x08 };
+enum HelloFlag {
+  kHelloAuthRequired = 0x01,
+  kHelloOverrideInput = 0x02,
+  kHelloKeyError = 0x04,
+  kHelloBusy = 0x08,
+  kHelloOpened = 0x40  // the recipient holds the session (bits 4-5 of the byte are the transport)
+};
+const uint8_t kHelloFlagBits = 0x4F;
 enum TransportKind { kTransportUsb = 0, kTransportUdp = 1, kTransportBle = 2 };
 enum StatusFlag {
   kStatusFailsafe = 0x01,
@@ -87,6 +94,8 @@ struct Hello {
   uint8_t reset_cause;    // ResetCause bits
   uint32_t last_counter;  // the highest host counter accepted this boot
   uint32_t challenge;     // of the OPEN this HELLO answers
+  uint32_t t_us;          // board time when it was made
+  uint16_t epoch;         // wraps of board time since boot, at t_us
 };
 
 struct ImuSample {
@@ -146,10 +155,15 @@ size_t command_body(const Command& c, bool authenticated, uint8_t* out);
 size_t open_body(const Open& o, bool authenticated, uint8_t* out);
 
 // Ends a body: the tag (with a key: HMAC-SHA256(key, nonce_le32 || body)[:8]) and the CRC.
-// Returns the frame's length; 0 for an empty body.
+// Returns the frame's length; 0 for an empty body. For HELLO, OPEN, COMMAND.
 size_t seal(uint8_t* out, size_t body_length, const Key* key, uint32_t nonce);
-// The tag a frame of `signed_length` bytes should carry, for checking one.
+// The same for telemetry (IMU, STATUS), whose tag also covers the board-time epoch:
+// HMAC-SHA256(key, nonce_le32 || epoch_le16 || body)[:8]. The epoch is not sent.
+size_t seal_telemetry(uint8_t* out, size_t body_length, const Key* key, uint32_t nonce, uint16_t epoch);
+// The tag a frame of `signed_length` bytes should carry, for checking one (telemetry: with its epoch).
 void frame_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint8_t tag[kTagBytes]);
+void telemetry_tag(const uint8_t* frame, size_t signed_length, const Key& key, uint32_t nonce, uint16_t epoch,
+                   uint8_t tag[kTagBytes]);
 
 // Validates one bare frame in the spec's order: length limits, CRC, type, version, exact length.
 FrameError decode(const uint8_t* data, size_t n, Decoded& out);

@@ -81,7 +81,8 @@ struct Datagrams : hps::Transport {
     last = from.front();
     in.erase(in.begin());
     from.erase(from.begin());
-    if (f.size() > capacity || f.empty()) return 0;
+    if (f.size() > capacity) return capacity + 1;  // as UdpTransport: counted, never read
+    if (f.empty()) return 0;
     memcpy(frame, f.data(), f.size());
     return f.size();
   }

@@ -72,7 +72,8 @@ void test_frames(const Value& doc) {
                     h.max_samples_per_frame == f["max_samples_per_frame"].i() && h.flags == f["flags"].i() &&
                     h.transport == f["transport"].i() && h.session_nonce == f["session_nonce"].i() &&
                     h.reset_cause == f["reset_cause"].i() && h.last_counter == f["last_counter"].i() &&
-                    h.challenge == f["challenge"].i(),
+                    h.challenge == f["challenge"].i() && h.t_us == static_cast<uint32_t>(f["t_us"].i()) &&
+                    h.epoch == f["epoch"].i(),
                 where);
       for (int i = 0; i < 3; i++) CHECK_MSG(h.firmware_version[i] == f["firmware_version"][i].i(), where);
       body = hps::hello_body(h, out);
@@ -116,15 +117,25 @@ void test_frames(const Value& doc) {
     }
     // Re-encoded, and signed with the vectors' key where the vector is signed: the same bytes.
     uint32_t frame_nonce = type == "HELLO" ? d.hello.session_nonce : nonce;
-    size_t n = hps::seal(out, body, d.has_tag ? &k : nullptr, frame_nonce);
+    bool telemetry = type == "IMU" || type == "STATUS";
+    uint16_t epoch = v.has("epoch") ? static_cast<uint16_t>(v["epoch"].i()) : 0;
+    size_t n = telemetry ? hps::seal_telemetry(out, body, d.has_tag ? &k : nullptr, frame_nonce, epoch)
+                         : hps::seal(out, body, d.has_tag ? &k : nullptr, frame_nonce);
     CHECK_MSG(json::to_hex(out, n) == v["hex"].s(), where + ": re-encoded bytes differ");
     uint8_t enc[hps::kMaxEncodedBytes];
     size_t m = hps::cobs_encode(raw.data(), raw.size(), enc);
     CHECK_MSG(json::to_hex(enc, m) == v["cobs_hex"].s(), where + ": COBS differs");
     if (v.has("auth_valid")) {
       uint8_t tag[hps::kTagBytes];
-      hps::frame_tag(raw.data(), d.signed_length, k, frame_nonce, tag);
-      CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) == 0, where + ": tag does not verify");
+      if (telemetry) {
+        hps::telemetry_tag(raw.data(), d.signed_length, k, frame_nonce, epoch, tag);
+        CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) == 0, where + ": tag does not verify");
+        hps::telemetry_tag(raw.data(), d.signed_length, k, frame_nonce, static_cast<uint16_t>(epoch + 1), tag);
+        CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) != 0, where + ": tag verifies in another epoch");
+      } else {
+        hps::frame_tag(raw.data(), d.signed_length, k, frame_nonce, tag);
+        CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) == 0, where + ": tag does not verify");
+      }
       hps::frame_tag(raw.data(), d.signed_length, k, frame_nonce ^ 1u, tag);
       CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) != 0, where + ": tag verifies with another nonce");
     }
@@ -551,6 +562,46 @@ void test_the_failsafe_interrupt_centres_the_fins_while_the_loop_is_stuck() {
   usb.push(command(2, 1000, -1000));  // and a new command moves them again
   board.poll();
   CHECK(hal.pulses.back().second != 1500);
+  // Stuck again; and the first thing the loop reads when it resumes is the very command it last applied.
+  for (int ms = 0; ms < 400; ms++) {
+    hal.t += 1000;
+    board.failsafe_interrupt();
+  }
+  CHECK(hal.pulses.back().second == 1500);
+  usb.push(command(3, 1000, -1000));
+  board.poll();
+  CHECK_MSG(hal.pulses[hal.pulses.size() - 2].second != 1500 && hal.pulses.back().second != 1500,
+            "the same command, after the interrupt centred the fins, reaches the servos again");
+}
+
+void test_the_epoch_counts_board_time_wraps_into_telemetry_tags() {
+  FakeHal hal;
+  hal.t = 0xFFFFF000u;  // 4 ms before micros() wraps
+  hal.next_sample = hal.t;
+  FakeTransport usb(hps::kTransportUsb);
+  hps::BoardConfig c = board_config();
+  c.key.bytes = kKey;
+  c.key.length = sizeof(kKey);
+  hps::Board board(hal, c, 0x77);
+  board.add_transport(usb, 1);
+  board.begin();
+  run_for(board, hal, 40000);  // across the wrap
+  hps::Key k = {kKey, sizeof(kKey)};
+  int before = 0, after = 0;
+  for (const auto& f : usb.sent) {
+    hps::Decoded d = decoded(f);
+    if (d.type != hps::kImu) continue;
+    uint16_t epoch = d.samples[0].t_us >= 0xF0000000u ? 0 : 1;
+    uint8_t tag[hps::kTagBytes];
+    hps::telemetry_tag(f.data(), d.signed_length, k, 0x77, epoch, tag);
+    CHECK_MSG(memcmp(tag, d.tag, hps::kTagBytes) == 0, "signed in epoch " + std::to_string(epoch));
+    (epoch ? after : before)++;
+  }
+  CHECK(before > 0 && after > 0);
+  usb.push(open_frame(5));
+  run_for(board, hal, 2000);
+  hps::Decoded h = decoded(usb.replies.back());
+  CHECK(h.hello.epoch == 1 && h.hello.t_us < 0x10000000u);  // HELLO says where board time is
 }
 
 void test_one_udp_holder_and_its_idle_timeout() {
@@ -599,7 +650,11 @@ void test_a_keyed_board_signs_everything_and_a_bad_key_refuses_everything() {
     hps::Decoded d = decoded(f);
     CHECK(d.has_tag);
     uint8_t tag[hps::kTagBytes];
-    hps::frame_tag(f.data(), d.signed_length, k, nonce, tag);
+    if (d.type == hps::kHello) {
+      hps::frame_tag(f.data(), d.signed_length, k, nonce, tag);
+    } else {
+      hps::telemetry_tag(f.data(), d.signed_length, k, nonce, 0, tag);  // board time has not wrapped yet
+    }
     CHECK(memcmp(tag, d.tag, hps::kTagBytes) == 0);
     types |= 1u << d.type;
   }
@@ -652,6 +707,7 @@ int main(int argc, char** argv) {
   test_samples_are_timed_at_the_read_and_missed_ones_counted();
   test_hello_does_not_burst_after_a_slow_start();
   test_the_failsafe_interrupt_centres_the_fins_while_the_loop_is_stuck();
+  test_the_epoch_counts_board_time_wraps_into_telemetry_tags();
   test_one_udp_holder_and_its_idle_timeout();
   test_a_keyed_board_signs_everything_and_a_bad_key_refuses_everything();
   std::printf("firmware core: %d checks, %d failed\n", check::checks(), check::failures());

@@ -88,6 +88,7 @@ class SimBoard:
         self._next_hello_us = self.t_us if self.transport == p.Transport.USB else math.inf
         self._flush_at_us = math.inf
         self._batch: list[p.ImuSample] = []
+        self._batch_epoch = 0
         # BLE notifications carry 20 bytes until the host says otherwise in OPEN
         self._batch_size = self._default_batch()
         self._inbox.clear()
@@ -128,21 +129,28 @@ class SimBoard:
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
 
-    def hello(self, *, challenge: int | None = None, busy: bool = False) -> p.Hello:
+    def hello(self, *, challenge: int | None = None, busy: bool = False, opened: bool = False) -> p.Hello:
         s = self.config.sim.sensor
         flags = p.HelloFlag.OVERRIDE_INPUT | (p.HelloFlag.AUTH_REQUIRED if self.key else 0)
         if busy:
             flags |= p.HelloFlag.BUSY
+        if opened:
+            flags |= p.HelloFlag.OPENED
         return p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=firmware_version(), whoami=s.whoami,
                        accel_fs_code=accel_fs_code(s.accel_fs_g), gyro_fs_code=gyro_fs_code(s.gyro_fs_dps),
                        odr_code=odr_code(s.odr_hz), board_uid=self.board_uid,
                        failsafe_ms=self.config.sim.failsafe_ms, max_samples_per_frame=self._batch_cap,
                        flags=int(flags), transport=int(self.transport), session_nonce=self.core.session_nonce,
                        reset_cause=self.reset_cause, last_counter=self.core.last_counter,
-                       challenge=self.core.challenge if challenge is None else challenge)
+                       challenge=self.core.challenge if challenge is None else challenge, t_us=self.micros(),
+                       epoch=self.epoch())
 
-    def hello_frame(self, *, busy: bool = False) -> bytes:
-        return p.encode_hello(self.hello(busy=busy), key=self.key)
+    def hello_frame(self, *, busy: bool = False, opened: bool = False) -> bytes:
+        return p.encode_hello(self.hello(busy=busy, opened=opened), key=self.key)
+
+    def epoch(self) -> int:
+        """How often the board's micros() has wrapped since boot: telemetry tags cover it."""
+        return (self._clock_start_us + self.t_us - self._boot_us) >> 32
 
     def deliver(self, frame: bytes, at_s: float | None = None, peer: object = None) -> None:
         """A bare host frame from `peer` that reaches the board at `at_s` (default: now)."""
@@ -198,14 +206,14 @@ class SimBoard:
                     self._emit(self._status_frame())
                 self._next_status_us += STATUS_PERIOD_US
             if now >= self._next_hello_us:
-                self._emit(self.hello_frame())
+                self._emit(self.hello_frame(opened=self.core.session))
                 self._next_hello_us += HELLO_PERIOD_US
             if now >= target:
                 return
 
     def _status_frame(self) -> bytes:
         return p.encode_status(self.core.status(self.t_us - self._boot_us, self.micros()), key=self.key,
-                               nonce=self.core.session_nonce)
+                               nonce=self.core.session_nonce, epoch=self.epoch())
 
     def set_pose(self, roll_deg: float, pitch_deg: float) -> None:
         """Hold the board at a fixed attitude (the simulated user doing a calibration)."""
@@ -243,13 +251,15 @@ class SimBoard:
         self._batch.append(p.ImuSample(seq, t, *counts))
         if len(self._batch) == 1:
             self._flush_at_us = self.t_us + p.BATCH_FLUSH_US
+            self._batch_epoch = self.epoch()
         if len(self._batch) >= self._batch_size:
             self._flush()
 
     def _flush(self) -> None:
         self._flush_at_us = math.inf
         if self._batch and self._streaming():
-            self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce))
+            self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce,
+                                    epoch=self._batch_epoch))
         self._batch = []
 
     def _on_host_frame(self, raw: bytes, peer: object) -> None:
@@ -263,6 +273,7 @@ class SimBoard:
             self._flush()
             self.session_peer = None
         if result.reply == Reply.HELLO:
-            self._emit(self.hello_frame(busy=result.busy), peer)
+            holder = self.core.session and peer == self.core.session_origin
+            self._emit(self.hello_frame(busy=result.busy, opened=holder), peer)
         elif result.reply == Reply.STATUS:
             self._emit(self._status_frame(), peer)

@@ -102,6 +102,8 @@ class FirmwareCore:
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
+            if e.kind == "version" and raw[:1] != bytes([p.FrameType.OPEN]):
+                return self._refuse("not a host frame")  # a HELLO of another version: the board has no use for it
             return self._refuse(e.kind)
         if isinstance(frame, p.Open):
             return self._on_open(frame, raw, now_us, origin)
@@ -118,15 +120,17 @@ class FirmwareCore:
         self.session_frame_us = now_us
         if abs(frame.port_cdeg) > p.CDEG_LIMIT or abs(frame.starboard_cdeg) > p.CDEG_LIMIT:
             return self._refuse("range")
-        if self.override:
-            return Outcome(name="override")
-        self.applied_counter = frame.counter
-        self.commanded = True
-        if close:
+        if close:  # before the override: the fins go neutral either way, and the host must hear so
+            self.applied_counter = frame.counter
+            self.commanded = True
             self.port_cdeg = self.starboard_cdeg = 0
             self.last_valid_us = None
             self.session, self.session_origin = False, None
             return Outcome(name="closed", reply=Reply.STATUS, closed=True)
+        if self.override:
+            return Outcome(name="override")
+        self.applied_counter = frame.counter
+        self.commanded = True
         if frame.flags & p.CommandFlag.NEUTRAL:
             self.port_cdeg = self.starboard_cdeg = 0
         else:
@@ -137,21 +141,21 @@ class FirmwareCore:
         return Outcome(name="applied")
 
     def _on_open(self, frame: p.Open, raw: bytes, now_us: int, origin: object) -> Outcome:
+        # Every OPEN of this version is answered with a HELLO, refused ones too: the host learns the
+        # nonce and last_counter it got wrong (a reboot while it opened, another host's counters).
+        self.challenge = frame.challenge
         if self.keyed and frame.tag is None:
-            self.challenge = frame.challenge
             return Outcome(name="hello only", reply=Reply.HELLO)
         if not self._authentic(raw, frame.tag):
-            return self._refuse("auth")
+            return self._refuse("auth", Reply.HELLO)
         if self._active(now_us) and origin != self.session_origin:
-            self.challenge = frame.challenge
             return self._refuse("no_session", Reply.HELLO, busy=True)
         if self.keyed:
             if frame.counter <= self.last_counter:
-                return self._refuse("stale")
+                return self._refuse("stale", Reply.HELLO)
             self.last_counter = frame.counter
         self.session, self.session_origin = True, origin
         self.session_frame_us = now_us
-        self.challenge = frame.challenge
         return Outcome(name="opened", reply=Reply.HELLO, opened=True, max_frame_bytes=frame.max_frame_bytes)
 
     def set_override(self, active: bool) -> None:

@@ -169,6 +169,8 @@ def streams() -> list[dict[str, object]]:
         {"name": "two good frames back to back, empty chunks ignored",
          "hex": (b"\x00\x00" + p.cobs_frame(a) + b"\x00" + p.cobs_frame(b)).hex(),
          "frames_hex": [a.hex(), b.hex()], "damaged": 0},
+        {"name": "COBS of nothing (0x01 0x00) is garbage, not a frame",
+         "hex": (b"\x01\x00" + p.cobs_frame(a)).hex(), "frames_hex": [a.hex()], "damaged": 1},
         {"name": "a run longer than any frame, then a good frame",
          "hex": (b"\x01" * 400 + b"\x00" + p.cobs_frame(a)).hex(), "frames_hex": [a.hex()], "damaged": 1},
     ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -96,17 +97,23 @@ def run_analyze(config: Config, speed: float | None, plot: Path | None, do_sugge
         if show is not None:
             show.print(analysis_table(result))
             sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
-            show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):"
-                       f"\n  {sets}")
+            show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):")
+            show.print(f"  {sets}", soft_wrap=True)  # one line, to paste whole
         if plot is not None:
             plot_analysis(suggested_config(config, result), None, plot)
+            _wrote(plot)
         return result
     result = analyze(config, speed)
     if show is not None:
         show.print(analysis_table(result))
     if plot is not None:
         plot_analysis(config, speed, plot)
+        _wrote(plot)
     return result
+
+
+def _wrote(path: Path) -> None:
+    print(f"wrote {path}", file=sys.stderr)
 
 
 def _return(m: dict[str, Any]) -> str:
@@ -224,5 +231,5 @@ def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, w
     if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results
         plot_tradeoff(result["tradeoff"], plot)
         result["plot"] = str(plot)
-        err.print(f"plot: {plot}")
+        err.print(f"wrote {plot}")
     return result

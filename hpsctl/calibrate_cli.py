@@ -36,7 +36,7 @@ def from_log(log: Path, out: Path, still_s: float, console: Console) -> Calibrat
     _backup(out, console)
     save_calibration(out, cal, board, {"gyro_noise_dps": noise, "still_s": still_s,
                                        "gyro_source": f"log {log}", "poses": 0})
-    console.print(results_table(cal, {"gyro_noise_dps": noise}))
+    console.print(results_table(cal, {"gyro_noise_dps": noise, "poses": 0}))
     console.print(f"wrote {out} (gyro bias from the stillest {still_s:g} s of {log})")
     return cal
 

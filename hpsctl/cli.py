@@ -13,10 +13,10 @@ import typer
 from rich.console import Console
 
 from . import __version__
-from .config import load_config
+from .config import load_config, refuse_unused
 from .errors import HpsctlError
-from .log import free_path
-from .signals import interrupt_on_termination
+from .outputs import check_plot, target
+from .signals import interrupt_on_termination, pressed_during_cleanup
 from .sim.scenarios import DESCRIPTIONS
 
 app = typer.Typer(
@@ -28,8 +28,9 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
-err_console = Console(stderr=True, highlight=False)
-out_console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
+# Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
+out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
 
 
 class LinkKind(str, Enum):
@@ -45,6 +46,24 @@ class ControllerKind(str, Enum):
 
 
 Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
+
+# The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
+HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
+             "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
+             "sim.link_loss": "the in-process link's"}
+SIMBOARD_UNUSED = HOST_ONLY
+CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
+SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
+REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simulated",
+                 "link.": "a replay talks to no board",
+                 **{f"vehicle.{k}": "the vehicle is not simulated in a replay" for k in (
+                     "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
+                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
+                 **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
+                  "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
+                  "loop.stale_after_periods": "the linear model has no link"}
 
 
 def _version(value: bool) -> None:
@@ -90,7 +109,7 @@ def run(
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from .calibrate_cli import calibration_for_run
-    from .run import RunOptions, default_log_path, execute
+    from .run import RunOptions, execute
 
     overrides = list(set_ or [])
     if rate is not None:
@@ -99,6 +118,8 @@ def run(
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
     kind = link.value if link else "sim"
+    if kind != "sim":
+        refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
     if port is not None and kind != "serial":
         raise HpsctlError("--port goes with --link serial")
     if (host is not None) != (kind == "udp"):
@@ -112,9 +133,12 @@ def run(
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
     cal = calibration_for_run(calibration, no_calibration, err_console)
-    log_path = None if no_log else (free_path(log) if log else default_log_path())
-    if log is not None and log_path != log and not json_:
-        err_console.print(f"{log} exists: writing {log_path} instead")
+    if no_log and log is not None:
+        raise HpsctlError("give --log PATH or --no-log, not both")
+    log_target = None if no_log else target(log if log is not None else Path("logs") / "", "--log")
+    if log_target is not None and log_target.note:
+        err_console.print(log_target.note)
+    log_path = None if log_target is None else log_target.path
     opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
                       log_path, fast, seed, open_loop, not no_dashboard, json_,
                       calibration=cal, announce_default_link=link is None, port=port, host=host,
@@ -151,6 +175,7 @@ def calibrate(
         return
     cfg = load_config(config, list(set_ or []))
     kind = link.value if link else "sim"
+    refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
     if link is None:
         err_console.print("no --link given: calibrating the simulated board (--link sim)")
     opts = RunOptions(cfg, str(config) if config else "defaults", kind, "calm", None, None,
@@ -174,6 +199,7 @@ def replay(
     """Re-run estimation and control from a log; what-if with other settings; plot."""
     from .replay_cli import execute as replay_log
 
+    refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
     summary = replay_log(log, config, list(set_ or []), calibration, out, plot, not no_gyro_rescale,
                          err_console, None if json_ else out_console)
     if json_:
@@ -197,9 +223,8 @@ def analyze_command(
     if bandwidth_hz is not None and not suggest:
         raise HpsctlError("--bandwidth-hz goes with --suggest")
     if plot is not None:
-        from .plot import check_plot_path
-
-        check_plot_path(plot)
+        check_plot(plot)
+    refuse_unused(list(set_ or []), ANALYZE_UNUSED, "analyze")
     cfg = load_config(config, list(set_ or []))
     result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
     if json_:
@@ -256,6 +281,7 @@ def bench_control(
     """The uncontrolled vehicle, the thesis PID, a PX4-style PD and the cascade, side by side."""
     from .analyze_cli import run_bench_control
 
+    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
     cfg = load_config(config, list(set_ or []))
     speed_list = _numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s") \
         if speeds else None
@@ -266,9 +292,7 @@ def bench_control(
     if plot is not None and not allowances:
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     if plot is not None:
-        from .plot import check_plot_path
-
-        check_plot_path(plot)
+        check_plot(plot)
     result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
                                None if json_ else out_console, allowances, plot)
     if json_:
@@ -278,7 +302,7 @@ def bench_control(
 @app.command()
 def simboard(
     serial_pty: Annotated[bool, typer.Option("--serial-pty", help="Serve on a new pseudo-terminal.")] = False,
-    udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT.")] = None,
+    udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT (port 0: any free one).")] = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
     scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
     seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
@@ -300,6 +324,7 @@ def simboard(
         raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
     if device_link is not None and not serial_pty:
         raise HpsctlError("--device-link goes with --serial-pty")
+    refuse_unused(list(set_ or []), SIMBOARD_UNUSED, "simboard")
     cfg = load_config(config, list(set_ or []))
     if serial_pty:
         serve_pty(cfg, scenario.value, seed, serial_number, controlled=control, device_link=device_link)
@@ -383,5 +408,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(130)
     except KeyboardInterrupt:
         print("hpsctl: interrupted", file=sys.stderr)
+        sys.exit(130)
+    if pressed_during_cleanup():  # Ctrl-C again while the run was closing: it finished, but say it was cut
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)

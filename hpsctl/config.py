@@ -290,6 +290,16 @@ def _check(cfg: Config, source: str) -> Config:
     return cfg
 
 
+def refuse_unused(overrides: typing.Sequence[str], unused: typing.Mapping[str, str], command: str) -> None:
+    """A --set that `command` would ignore is an error naming the key: `unused` maps a key, or a section
+    ending in '.', to why this command has no use for it."""
+    for text in overrides:
+        key = ".".join(parse_override(text)[0])
+        for prefix, why in unused.items():
+            if key == prefix or (prefix.endswith(".") and key.startswith(prefix)):
+                raise HpsctlError(f"--set {text}: {command} does not use {key} ({why})")
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """'control.inner.kp=0.2' -> (['control','inner','kp'], 0.2); values are TOML."""
     if "=" not in text:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import HpsctlError
+from .outputs import check_writable
 
 FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
 FORMAT_PREFIX = "# hpsctl log v"
@@ -36,43 +37,18 @@ FLUSH_EVERY_S = 0.1
 Row = tuple[Any, ...]
 
 
-def free_path(path: Path) -> Path:
-    """`path`, or the first `stem.N.csv` beside it that does not exist yet."""
-    if not path.exists():
-        return path
-    n = 1
-    while True:
-        candidate = path.with_name(f"{path.stem}.{n}{path.suffix}")
-        if not candidate.exists():
-            return candidate
-        n += 1
-
-
-def check_writable(path: Path) -> None:
-    """Fail early, with the fix, if a log cannot be created at `path`."""
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise HpsctlError(f"cannot create log {path}: {parent} is not a directory; "
-                          "pass a writable path with --log")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise HpsctlError(f"cannot create log {path}: {parent} is not writable; "
-                          "pass a writable path with --log")
-
-
 class CsvLog:
-    def __init__(self, path: Path, meta: dict[str, Any]) -> None:
+    def __init__(self, path: Path, meta: dict[str, Any], option: str = "--log") -> None:
+        """`option`: the command-line option the path came from, for the error that names it."""
         self.path = path
         self.rows = 0
         self.error: str | None = None
-        check_writable(path)
+        check_writable(path, option)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(path, "x", newline="", encoding="utf-8")  # noqa: SIM115
         except OSError as e:
-            raise HpsctlError(f"cannot create log {path}: {e.strerror or e}; "
-                              "pass a writable path with --log") from None
+            raise HpsctlError(f"cannot create {path}: {e.strerror or e}; pass a writable path to {option}") from None
         self._file.write(f"{FORMAT_TAG}\n{META_PREFIX}{json.dumps(meta, sort_keys=True)}\n")
         csv.writer(self._file).writerow(COLUMNS)
         self._file.flush()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +21,6 @@ def pyplot() -> Any:
     except ImportError:
         raise HpsctlError("--plot needs matplotlib: pip install 'hpsctl[plot]'") from None
     return plt
-
-
-def check_plot_path(path: Path) -> None:
-    """Fail before the work, not after it, if the plot could not be written."""
-    parent = path.parent
-    if not parent.is_dir():
-        raise HpsctlError(f"cannot write the plot {path}: {parent} is not a directory; pass another --plot path")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise HpsctlError(f"cannot write the plot {path}: {parent} is not writable; pass another --plot path")
 
 
 def save_figure(fig: Any, path: Path) -> None:

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
+from . import protocol as p
 from .config import Config
 from .imu import Calibration
 from .logfile import Row
@@ -131,10 +132,16 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
                 tr.logged_port_deg.append(row[2] if has_commands else math.nan)
         elif kind == "hello":
             station.apply_hello(row[2], row[3], row[1])
+            if keep_rows:
+                out.append((row[1], "hello") + (None,) * 14 + (row[3].value, None, p.encode(row[2]).hex()))
         elif kind == "status":
             station.on_status(row[2], row[1])
+            if keep_rows:
+                out.append((row[1], "status") + (None,) * 16 + (p.encode(row[2]).hex(),))
         elif kind == "event":
             text = row[2]
+            if keep_rows:
+                out.append((row[1], "event") + (None,) * 16 + (text,))
             if text.startswith("bad frame: crc"):
                 crc_events += 1
             speed = speed_from_event(text)

@@ -14,9 +14,9 @@ from .calibration import calibration_from_record, load_calibration
 from .config import Config, load_config, loggable
 from .errors import HpsctlError
 from .imu import Calibration
-from .log import CsvLog, check_writable, free_path
+from .log import CsvLog
 from .logfile import open_rows
-from .plot import check_plot_path
+from .outputs import check_plot, target
 from .replay import ReplayResult, replay, what_if
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
@@ -33,10 +33,12 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
             out: Path | None, plot: Path | None, rescale_gyro: bool, err: Console,
             show: Console | None) -> dict[str, Any]:
     if out is not None:
-        out = free_path(out)
-        check_writable(out)
+        out_target = target(out, "--out")
+        if out_target.note:
+            err.print(out_target.note)
+        out = out_target.path
     if plot is not None:
-        check_plot_path(plot)
+        check_plot(plot)
     info, records = open_rows(path, rescale_gyro)
     first = next(records, None)
     if first is None:
@@ -80,18 +82,24 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
         err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
     if out is not None:
-        meta = {"replay_of": str(path), "format": info.format, "what_if": what_if_run, "config": loggable(config)}
-        log = CsvLog(out, meta)
+        # A log in its own right: the source's settings, the config it was replayed with, every row.
+        meta = {**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
+                "config": loggable(config)}
+        log = CsvLog(out, meta, option="--out")
         for row in result.rows:
             log.write(row)
         log.close()
+        if log.error:
+            raise HpsctlError(f"{log.error}: pass another --out path")
         summary["out"] = str(out)
+        err.print(f"wrote {out} ({log.rows} rows)")
     if plot is not None:
         from .plot import plot_trace
 
         plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg,
                    f"replay of {path.name}" + (" (what-if)" if what_if_run else ""))
         summary["plot"] = str(plot)
+        err.print(f"wrote {plot}")
     if show is not None:
         show.print(summary_table(summary, config))
     return summary

@@ -26,9 +26,10 @@ from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
 from .links.sim import SimLink
-from .log import CsvLog, check_writable, free_path
+from .log import CsvLog
 from .loop import ControlLoop, Truth
 from .metrics import RunMetrics
+from .outputs import check_writable
 from .protocol import KEYED_MIN_PACKET
 from .signals import uninterrupted
 from .sim.board import SimBoard
@@ -145,7 +146,7 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
-        check_writable(opts.log_path)
+        check_writable(opts.log_path, "--log")
     prep = prepare(opts)
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
@@ -241,6 +242,10 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                               f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
 
     summary = metrics.summary()
+    if summary["samples"] == 0 and not interrupted:
+        kept = f"; the log {log.path} is kept" if log else ""
+        raise HpsctlError(f"the run received no samples from the board in {summary['duration_s']:g} s over "
+                          f"{prep.link.description}{kept}: is the board streaming, and the run long enough?")
     summary.update(station.health.summary(prep.clock.now()))
     summary["frames_per_s"] = round(station.health.frames / summary["duration_s"], 3) if summary["duration_s"] else 0.0
     summary.update({
@@ -270,6 +275,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     if log and log.error:
         summary["log_error"] = log.error
         err.print(f"[bold red]warning:[/] {log.error}")
+    elif log:
+        err.print(f"wrote {log.path} ({log.rows} rows)")
     if not opts.json:
         out.print(summary_table(summary))
     return summary
@@ -312,6 +319,4 @@ def summary_table(s: dict[str, Any]) -> Table:
     return table
 
 
-def default_log_path() -> Path:
-    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return free_path(Path("logs") / f"hpsctl-{stamp}.csv")
+

@@ -39,6 +39,20 @@ def interrupt_on_termination() -> contextlib.AbstractContextManager[None]:
     return _handlers(TERMINATING, _interrupt)
 
 
+class _Pressed:
+    """Signals that arrived while cleanup could not be cut short: the user wanted out, and the exit code says so."""
+
+    count = 0
+
+
+def _count(signum: int, frame: FrameType | None) -> None:
+    _Pressed.count += 1
+
+
 def uninterrupted() -> contextlib.AbstractContextManager[None]:
-    """Inside, Ctrl-C, SIGTERM and SIGHUP are ignored: for closing a log, which must finish."""
-    return _handlers((signal.SIGINT, *TERMINATING), signal.SIG_IGN)
+    """Inside, Ctrl-C, SIGTERM and SIGHUP do not interrupt (closing a log must finish); they are counted."""
+    return _handlers((signal.SIGINT, *TERMINATING), _count)
+
+
+def pressed_during_cleanup() -> int:
+    return _Pressed.count

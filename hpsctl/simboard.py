@@ -128,8 +128,8 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, cont
 
 def parse_hostport(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise HpsctlError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise HpsctlError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005 (port 0: any free one, printed)")
     return host, int(port)
 
 

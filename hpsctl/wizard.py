@@ -286,7 +286,9 @@ def results_table(c: Calibration, fit: dict[str, Any]) -> Table:
     t.add_row("accel offset", *(f"{o / G0_M_S2 * 1000:+.2f}" for o in c.accel_offset_m_s2), "mg")
     t.add_row("accel scale", *(f"{s:.5f}" for s in c.accel_scale), "")
     t.add_row("level", f"{c.level_roll_deg:+.3f}", f"{c.level_pitch_deg:+.3f}", "", "deg roll, pitch")
-    t.caption = (f"fit residual {fit.get('residual_mg', 0.0):.2f} mg over {fit.get('poses', 0)} poses; "
-                 f"gyro noise {fit.get('gyro_noise_dps', 0.0):.3f} deg/s")
+    noise = f"gyro noise {fit.get('gyro_noise_dps', 0.0):.3f} deg/s"
+    poses = int(fit.get("poses", 0))
+    t.caption = (f"fit residual {fit.get('residual_mg', 0.0):.2f} mg over {poses} poses; {noise}" if poses
+                 else f"{noise}; the accelerometer and level values are kept from before (no poses in a log)")
     return t
 

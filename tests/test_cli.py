@@ -113,7 +113,7 @@ def test_log_that_cannot_be_created_is_one_line(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
     _one_line_error(hpsctl("run", "--fast", "--duration", "1", "--log", str(blocker / "x.csv")),
-                    "cannot create log")
+                    "cannot create", "--log")
 
 
 def test_existing_log_is_not_overwritten(tmp_path: Path) -> None:

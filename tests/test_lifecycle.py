@@ -18,7 +18,6 @@ import math
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -51,12 +50,6 @@ RESUME_S = 0.5  # the spec: control back within 0.5 s of the new board session's
 RESTART_S = 1.0  # the spec: a restarted keyed host has control within 1 s
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _keyed_config(tmp: Path, key: str) -> Path:
     path = tmp / f"key-{key[:6]}.toml"
     path.write_text(f'[link]\nkey_hex = "{key}"\n')
@@ -80,9 +73,8 @@ class Board:
             self.sim = SimBoardProcess(["--serial-pty", "--control", *config], ports_env(tmp))
             self.host = ["--link", "serial", "--port", self.sim.pty]
         else:
-            port = _free_udp_port()
-            self.sim = SimBoardProcess(["--udp", f"127.0.0.1:{port}", "--control", *config], ports_env(tmp))
-            self.host = ["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port)]
+            self.sim = SimBoardProcess(["--udp", "127.0.0.1:0", "--control", *config], ports_env(tmp))
+            self.host = ["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(self.sim.udp_port)]
 
     def control(self, line: str) -> None:
         (self.virtual or self.sim).control(line)  # type: ignore[union-attr]

@@ -14,10 +14,12 @@ from __future__ import annotations
 import math
 
 from ..config import FinConfig, VehicleConfig
+from ..errors import HpsctlError
 from ..imu import DEG, G0_M_S2
 
 _MAX_STEP_S = 0.002
-
+_RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
+_FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged
 
 def helmbold_lift_slope(aspect_ratio: float) -> float:
     """dC_L/d(alpha) per rad for a low-aspect-ratio wing (Helmbold's equation)."""
@@ -36,11 +38,26 @@ class RollPlant:
         self.stall_rad = fins.stall_deg * DEG
         self.servo_rate_rad_s = fins.servo_rate_dps * DEG
         self._rho_s_arm = vehicle.water_density_kg_m3 * area * fins.moment_arm_m
+        self._check_stiffness()
         self.set_speed(vehicle.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
         self.port_rad = 0.0
         self.starboard_rad = 0.0
+
+    def _check_stiffness(self) -> None:
+        """Refuse a vehicle the integrator cannot follow, rather than diverge into a math error mid-run."""
+        i, c, k = self.inertia, self.damping, self.restoring_n_m
+        disc = c * c - 4 * i * k
+        fastest = (c + math.sqrt(disc)) / (2 * i) if disc > 0 else math.sqrt(k / i)
+        fastest = max(fastest, 2 * self.damping_quad * _FAST_RATE_RAD_S / i)
+        if fastest * _MAX_STEP_S > _RK4_LIMIT:
+            raise HpsctlError(
+                f"the simulated vehicle is too stiff for its {_MAX_STEP_S * 1e3:g} ms integration step: "
+                f"vehicle.roll_inertia_kg_m2 = {i:g} with vehicle.roll_damping_n_m_s = {c:g}, "
+                f"roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a restoring {k:g} N m/rad make a "
+                f"{fastest:.0f} 1/s mode (at most {_RK4_LIMIT / _MAX_STEP_S:.0f}): raise the inertia or lower the "
+                "damping")
 
     def set_speed(self, speed_m_s: float) -> None:
         self.speed_m_s = speed_m_s
@@ -84,6 +101,9 @@ class RollPlant:
             k4v = self.roll_accel(x + h * k3x, k4x, m_fins, m_ext)
             self.roll_rad = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
             self.rate_rad_s = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
+            raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
+                              "and sim.* values")
 
     def current_accel(self, m_ext: float) -> float:
         m_fins = self.fin_moment_n_m(self.port_rad, self.starboard_rad)

@@ -1,0 +1,122 @@
+"""What the commands write and print: paths a user expects, every file reported, piped output whole,
+every option honoured or refused, and exit codes that tell the truth."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import hpsctl
+
+
+def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> str:
+    assert r.returncode == 1, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("hpsctl: error")]
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("outputs")
+    log = d / "run.csv"
+    r = hpsctl("run", "--fast", "--duration", "2", "--log", str(log), "--no-calibration", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return log
+
+
+def test_log_dir_gets_a_timestamped_file_inside_and_every_file_written_is_reported(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    r = hpsctl("run", "--fast", "--duration", "1", "--log", str(logs), "--no-calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    made = list(logs.glob("hpsctl-*.csv"))
+    assert len(made) == 1 and not (tmp_path / "logs.1").exists()
+    assert re.search(rf"^wrote {re.escape(str(made[0]))} \(\d+ rows\)$", r.stderr, re.M), r.stderr
+    again = hpsctl("run", "--fast", "--duration", "1", "--log", str(made[0]), "--no-calibration", "--json",
+                   cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    renamed = made[0].with_name(made[0].stem + ".1.csv")
+    assert renamed.exists() and f"{made[0]} exists: writing {renamed} instead" in again.stderr  # said, with --json
+    assert f"wrote {renamed}" in again.stderr
+    assert json.loads(again.stdout)["log"] == str(renamed)
+
+
+@pytest.mark.parametrize("plot", ["x.jpg2", "noext"])
+def test_a_plot_format_is_checked_before_the_work(plot: str, short_log: Path, tmp_path: Path) -> None:
+    _one_line(hpsctl("replay", str(short_log), "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
+    _one_line(hpsctl("analyze", "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
+    assert not list(tmp_path.iterdir())
+
+
+def test_replay_out_names_its_own_option_and_writes_a_log_that_replays(short_log: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    _one_line(hpsctl("replay", str(short_log), "--out", str(blocker / "x.csv"), cwd=tmp_path), "--out")
+    out = tmp_path / "again.csv"
+    r = hpsctl("replay", str(short_log), "--out", str(out), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert re.search(rf"^wrote {re.escape(str(out))} \(\d+ rows\)$", r.stderr, re.M), r.stderr
+    kinds = {line.split(",")[1] for line in out.read_text().splitlines()[3:]}
+    assert {"hello", "status", "event", "imu", "cmd"} <= kinds
+    first = json.loads(r.stdout)
+    second = hpsctl("replay", str(out), "--json", cwd=tmp_path)
+    assert second.returncode == 0, second.stderr
+    s = json.loads(second.stdout)
+    assert s["samples"] == first["samples"] > 100 and s["max_command_diff_deg"] == 0
+
+
+def test_piped_output_is_whole(tmp_path: Path) -> None:
+    env_free = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # no COLUMNS: what a pipe gets
+    bench = subprocess.run([sys.executable, "-m", "hpsctl", "bench", "control", "--scenario", "initial-roll",
+                            "--seeds", "1"], capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env_free)
+    assert bench.returncode == 0, bench.stderr
+    assert "…" not in bench.stdout and re.search(r"│ cascade +│", bench.stdout), bench.stdout
+    suggest = subprocess.run([sys.executable, "-m", "hpsctl", "analyze", "--suggest"], capture_output=True,
+                             text=True, timeout=120, cwd=tmp_path, env=env_free)
+    assert suggest.returncode == 0, suggest.stderr
+    sets = [ln for ln in suggest.stdout.splitlines() if "--set" in ln]
+    assert len(sets) == 1 and sets[0].count("--set") == 4  # the suggested command line, on one line
+
+
+@pytest.mark.parametrize(("args", "word"), [
+    (["simboard", "--serial-pty", "--set", "sim.link_loss=0.2"], "simboard does not use sim.link_loss"),
+    (["run", "--link", "udp", "--host", "127.0.0.1", "--set", "sim.prop_torque_n_m=3", "--no-log"],
+     "run does not use sim.prop_torque_n_m"),
+    (["analyze", "--set", "estimator.time_constant_s=2"], "analyze does not use estimator.time_constant_s"),
+    (["bench", "control", "--set", "link.key_hex='00112233445566778899aabbccddeeff'"], "bench does not use link"),
+])
+def test_a_set_that_a_command_would_ignore_is_refused(args: list[str], word: str, tmp_path: Path) -> None:
+    _one_line(hpsctl(*args, cwd=tmp_path), word)
+
+
+def test_a_replay_what_if_of_the_simulator_is_refused(short_log: Path, tmp_path: Path) -> None:
+    _one_line(hpsctl("replay", str(short_log), "--set", "vehicle.roll_inertia_kg_m2=20", cwd=tmp_path),
+              "replay does not use vehicle.roll_inertia_kg_m2", "not simulated")
+
+
+def test_a_vehicle_the_integrator_cannot_follow_is_refused_with_the_values(tmp_path: Path) -> None:
+    _one_line(hpsctl("run", "--fast", "--duration", "5", "--no-log", "--set", "vehicle.roll_inertia_kg_m2=0.001",
+                     "--set", "vehicle.roll_damping_n_m_s=1000", cwd=tmp_path),
+              "too stiff", "roll_inertia_kg_m2 = 0.001", "roll_damping_n_m_s = 1000")
+
+
+def test_a_run_without_samples_exits_non_zero_and_keeps_its_log(tmp_path: Path) -> None:
+    log = tmp_path / "empty.csv"
+    line = _one_line(hpsctl("run", "--fast", "--rate", "1", "--duration", "1", "--log", str(log), cwd=tmp_path),
+                     "no samples")  # one tick a second: the board's answer to OPEN comes after the run
+    assert str(log) in line and log.exists()
+
+
+def test_calibrate_from_a_log_does_not_claim_a_pose_fit(short_log: Path, tmp_path: Path) -> None:
+    r = hpsctl("calibrate", "--from-log", str(short_log), "--still-s", "1", "--out", str(tmp_path / "c.toml"),
+               cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "over 0 poses" not in r.stdout and "kept from before" in r.stdout

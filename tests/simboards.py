@@ -115,11 +115,16 @@ class VirtualBoard:
 
     def pulses(self) -> list[tuple[float, int, int]]:
         """(board process time s, fin, pulse us) for every servo write so far."""
-        return [(int(t) * 1e-6, int(fin), int(us)) for t, fin, us in self._lines() if fin != "C"]
+        return [(int(t) * 1e-6, int(fin), int(us)) for t, fin, us in self._lines() if fin.isdigit()]
 
     def commands(self) -> list[float]:
         """When (board process time s) the count of valid commands last changed, for each change."""
         return [int(t) * 1e-6 for t, tag, _ in self._lines() if tag == "C"]
+
+    def overwritten_samples(self) -> int:
+        """How many IMU samples were replaced before the firmware's loop read them (its process was descheduled)."""
+        counts = [int(n) for _, tag, n in self._lines() if tag == "O"]
+        return counts[-1] if counts else 0
 
     def last_command_s(self) -> float:
         return self.commands()[-1]

@@ -47,6 +47,7 @@ class FakeBoardRadio:
         self.loop: asyncio.AbstractEventLoop | None = None
         self.advertising = True
         self.sizes: list[int] = []
+        self.truncated: list[int] = []
         self.info = self.board.hello_frame()  # the info characteristic: the HELLO answering the last OPEN
         self.board.attach(self._send)
         self._stop = threading.Event()
@@ -61,7 +62,8 @@ class FakeBoardRadio:
         if frame[0] == p.FrameType.HELLO:
             self.info = frame  # HELLO lives in the info characteristic on BLE
             return
-        assert len(frame) <= self.mtu - 3, "ArduinoBLE would truncate this notification"
+        if len(frame) > self.mtu - 3:  # ArduinoBLE would cut it short; the board must not send it
+            self.truncated.append(len(frame))
         if self.notify is not None and self.loop is not None:
             self.sizes.append(len(frame))
             self.loop.call_soon_threadsafe(self.notify, "telemetry", bytearray(frame))
@@ -126,7 +128,10 @@ def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> No
     th = threading.Thread(target=loop.run, args=(6.0, stop))
     th.start()
     try:
-        time.sleep(2.5)
+        deadline = time.monotonic() + 20.0
+        while not any(r[1] == "cmd" and abs(r[14]) > 1.0 for r in list(log.rows)):  # holding the torque
+            assert time.monotonic() < deadline, "the loop never took up the propeller torque"
+            time.sleep(0.01)
         radio.advertising = False  # out of range
         radio.notify = None
         radio.loop.call_soon_threadsafe(radio.client.on_disconnect, radio.client)  # type: ignore[union-attr]
@@ -141,6 +146,7 @@ def test_closed_loop_over_ble_with_batched_notifications_and_a_reconnect() -> No
     h = station.health
     assert h.samples > 400
     assert max(radio.sizes) == p.IMU_FIRST_BYTES + p.IMU_NEXT_BYTES  # two samples per notification
+    assert radio.truncated == []
     held = [abs(r[14]) for r in log.rows if r[1] == "cmd" and r[0] > 5.0]
     assert held and min(held) > 1.0  # holding the torque through the reconnect
     assert loop.close_result is not None and loop.close_result.acknowledged  # and left the fins neutral
@@ -178,13 +184,18 @@ def test_default_mtu_means_one_twenty_byte_sample_per_notification() -> None:
     link = ble.BleLink(bleak=fake_bleak(radio))
     link.bind_clock(time.perf_counter)
     link.open()
+    frames: list[bytes] = []
     try:
-        time.sleep(0.5)
-        frames = [f for _, f in link.poll()]
+        deadline = time.monotonic() + 10.0
+        while sum(f[0] == p.FrameType.IMU for f in frames) <= 30:
+            assert time.monotonic() < deadline, "the board's notifications stopped"
+            frames += [f for _, f in link.poll()]
+            time.sleep(0.01)
     finally:
         link.close()
         radio.stop()
     assert set(radio.sizes) <= {20}  # IMU and STATUS frames both fit 20 bytes
+    assert radio.truncated == []
     imu = [p.decode(f) for f in frames if f[0] == p.FrameType.IMU]
     assert len(imu) > 30 and all(len(x.samples) == 1 for x in imu)  # type: ignore[union-attr]
 
@@ -204,6 +215,11 @@ def test_a_keyed_link_that_stays_at_the_default_mtu_is_refused_with_one_line() -
         except HpsctlError as e:
             assert "MTU 23" in str(e) and "need 28 (MTU 31)" in str(e) and "\n" not in str(e)
         check_packet_size(link, load_config())  # without a key, 20 bytes carry every frame
+        deadline = time.monotonic() + 10.0
+        while radio.board.unsent_frames == 0:  # a signed frame is 28 bytes: the board holds it back
+            assert time.monotonic() < deadline, "the board never produced a frame"
+            time.sleep(0.01)
+        assert radio.truncated == []
     finally:
         link.close()
         radio.stop()

@@ -300,8 +300,13 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
         proxy = LossyProxy(port, drop=0.0, dup=0.0, reorder=0.0)
 
         def attack() -> None:
-            time.sleep(3.0)
-            replays = proxy.captured[-5:]
+            deadline = time.monotonic() + 30.0
+            # once the session runs: five of its signed commands, each already applied once
+            while len(commands := [f for f in proxy.captured if f[0] == p.FrameType.COMMAND]) < 50:
+                if time.monotonic() > deadline:
+                    return  # the run's own assertions say what went wrong
+                time.sleep(0.01)
+            replays = commands[-5:]
             forged = []
             for k, good in enumerate(replays):
                 f = bytearray(good)

@@ -74,6 +74,7 @@ Board::Board(Hal& hal, const BoardConfig& config, uint32_t session_nonce)
       next_hello_us_(0),
       next_fault_report_us_(0),
       trips_seen_(0),
+      unsent_(0),
       clock_us_(0),
       epoch_(0) {
   for (int fin = 0; fin < 2; fin++) {
@@ -87,8 +88,28 @@ void Board::add_transport(Transport& transport, uint8_t max_samples) {
   Slot& s = slots_[n_slots_++];
   s.transport = &transport;
   s.cap = max_samples < 1 ? 1 : max_samples > kMaxSamplesPerFrame ? kMaxSamplesPerFrame : max_samples;
-  s.batch = batch_for(transport.default_max_frame(), s.cap, gate_.keyed());
+  set_max_frame(s, transport.default_max_frame());
   s.pending = 0;
+}
+
+void Board::set_max_frame(Slot& slot, size_t max_frame) {
+  slot.max_frame = max_frame;
+  slot.batch = batch_for(max_frame, slot.cap, gate_.keyed());
+}
+
+// ArduinoBLE would cut a notification longer than MTU - 3 short without a word: such a frame
+// (a keyed one before the host has said its MTU) is not sent at all, and counted.
+void Board::transmit(Slot& slot, size_t n, bool reply) {
+  if (n == 0) return;
+  if (n > slot.max_frame) {
+    unsent_++;
+    return;
+  }
+  if (reply) {
+    slot.transport->reply(frame_, n);
+  } else {
+    slot.transport->send(frame_, n);
+  }
 }
 
 uint32_t Board::clock() {
@@ -183,7 +204,7 @@ void Board::handle_host_frames(int index, uint32_t now) {
       t.bind_session();
       bound_ = index;
       flush(slot);
-      slot.batch = batch_for(r.max_frame_bytes ? r.max_frame_bytes : t.default_max_frame(), slot.cap, gate_.keyed());
+      set_max_frame(slot, r.max_frame_bytes ? r.max_frame_bytes : t.default_max_frame());
     }
     if (r.closed || (before >= 0 && holder() < 0)) {
       flush(slot);
@@ -196,7 +217,7 @@ void Board::handle_host_frames(int index, uint32_t now) {
     } else if (r.reply == kReplyStatus) {
       Status s = gate_.status(now, clock());
       if (imu_fault_) s.flags |= kStatusImuFault;
-      t.reply(frame_, sealed_telemetry(status_body(s, frame_), epoch_));
+      transmit(slot, sealed_telemetry(status_body(s, frame_), epoch_), true);
     }
   }
 }
@@ -206,7 +227,7 @@ void Board::flush(Slot& slot) {
   size_t n = sealed_telemetry(imu_body(slot.samples, slot.pending, frame_), slot.epoch);
   slot.pending = 0;
   int index = static_cast<int>(&slot - slots_);
-  if (n && streaming(index)) slot.transport->send(frame_, n);
+  if (streaming(index)) transmit(slot, n, false);
 }
 
 void Board::sample() {
@@ -228,7 +249,7 @@ void Board::sample() {
     if (!streaming(i)) {
       // Nobody to send to; the next host says its own frame size in OPEN.
       slot.pending = 0;
-      slot.batch = batch_for(slot.transport->default_max_frame(), slot.cap, gate_.keyed());
+      set_max_frame(slot, slot.transport->default_max_frame());
       continue;
     }
     if (slot.pending) {
@@ -286,7 +307,7 @@ void Board::periodic(uint32_t now) {
     if (imu_fault_) s.flags |= kStatusImuFault;
     size_t n = sealed_telemetry(status_body(s, frame_), epoch_);
     for (int i = 0; i < n_slots_; i++) {
-      if (streaming(i)) slots_[i].transport->send(frame_, n);
+      if (streaming(i)) transmit(slots_[i], n, false);
     }
   }
   if (due(now, next_hello_us_)) {

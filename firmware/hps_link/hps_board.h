@@ -56,12 +56,14 @@ class Board {
   const CommandGate& gate() const { return gate_; }
   bool imu_fault() const { return imu_fault_; }
   uint8_t whoami() const { return whoami_; }
+  uint32_t unsent_frames() const { return unsent_; }
 
  private:
   struct Slot {
     Transport* transport;
     uint8_t cap;
     uint8_t batch;
+    size_t max_frame;  // the host's, from OPEN, else the medium's: a longer frame is never sent
     size_t pending;
     uint16_t epoch;  // of the first pending sample
     ImuSample samples[kMaxSamplesPerFrame];
@@ -76,6 +78,8 @@ class Board {
   void end_session();
   void sample();
   void flush(Slot& slot);
+  void set_max_frame(Slot& slot, size_t max_frame);
+  void transmit(Slot& slot, size_t n, bool reply);
   void drive_servos();
   void periodic(uint32_t now);
 
@@ -100,6 +104,7 @@ class Board {
   uint16_t pulse_us_[2];
   uint16_t neutral_us_[2];
   uint32_t trips_seen_;  // failsafe trips the loop has caught up with
+  uint32_t unsent_;      // telemetry frames longer than the host takes, dropped
   uint32_t clock_us_;    // the last micros() read
   uint16_t epoch_;       // how often micros() has wrapped since boot
   uint8_t frame_[kMaxFrameBytes];

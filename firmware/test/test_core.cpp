@@ -467,6 +467,24 @@ void test_board_batches_to_the_hosts_frame_size() {
   CHECK(radio.replies.size() == 1 && radio.replies[0][0] == hps::kHello);  // the reply to OPEN
 }
 
+void test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut() {
+  FakeHal hal;
+  FakeTransport radio(hps::kTransportBle, 20);
+  hps::BoardConfig c = board_config();
+  c.key.bytes = kKey;
+  c.key.length = sizeof(kKey);
+  const uint32_t nonce = 0x5EED;
+  hps::Board board(hal, c, nonce);
+  board.add_transport(radio, 16);
+  board.begin();
+  run_for(board, hal, 300000);
+  CHECK(radio.sent.empty() && board.unsent_frames() > 0);  // a signed IMU frame is 28 bytes: not sent
+  radio.push(open_frame(5, 244, 1, nonce, true));
+  run_for(board, hal, 300000);
+  CHECK(radio.count(hps::kImu) > 10);
+  for (const auto& f : radio.sent) CHECK(f.size() <= 244);
+}
+
 void test_board_refuses_an_unknown_imu_and_takes_the_tr_c() {
   FakeHal hal;
   hal.chip = 0x42;
@@ -703,6 +721,7 @@ int main(int argc, char** argv) {
   test_key_checks();
   test_board_loop_usb();
   test_board_batches_to_the_hosts_frame_size();
+  test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut();
   test_board_refuses_an_unknown_imu_and_takes_the_tr_c();
   test_samples_are_timed_at_the_read_and_missed_ones_counted();
   test_hello_does_not_burst_after_a_slow_start();

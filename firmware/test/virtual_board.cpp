@@ -122,7 +122,12 @@ class VirtualHal : public hps::Hal {
   bool imu_read(int16_t g[3], int16_t a[3]) override {
     uint32_t now = micros();
     if (static_cast<int32_t>(now - next_us_) < 0) return false;
-    while (static_cast<int32_t>(now - next_us_) >= 0) next_us_ += period_us_;  // the IMU overwrites old samples
+    uint32_t periods = 0;
+    while (static_cast<int32_t>(now - next_us_) >= 0) {  // the IMU overwrites old samples
+      next_us_ += period_us_;
+      ++periods;
+    }
+    if (periods > 1) note_overwritten(periods - 1);
     double roll = roll_at(process_us() * 1e-6) * M_PI / 180.0;
     // Board component side up, antenna forward (the default mounting): the
     // board reads +1 g on z when level and g*sin(roll) on y.
@@ -145,6 +150,16 @@ class VirtualHal : public hps::Hal {
     std::lock_guard<std::mutex> lock(log_mutex_);
     if (servo_log_) {
       std::fprintf(servo_log_, "%u C %u\n", process_us(), n);
+      std::fflush(servo_log_);
+    }
+  }
+  // The samples the IMU replaced before the loop read them (the process was descheduled): the
+  // firmware reports them as seq gaps, and a test can tell them from samples lost on the link.
+  void note_overwritten(uint32_t n) {
+    std::lock_guard<std::mutex> lock(log_mutex_);
+    overwritten_ += n;
+    if (servo_log_) {
+      std::fprintf(servo_log_, "%u O %u\n", process_us(), overwritten_);
       std::fflush(servo_log_);
     }
   }
@@ -172,6 +187,7 @@ class VirtualHal : public hps::Hal {
   }
   const Options& o_;
   int pty_;
+  uint32_t overwritten_ = 0;
   Clock::time_point boot_;
   uint8_t cause_ = hps::kResetPowerOn;
   std::mutex log_mutex_;

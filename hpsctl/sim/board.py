@@ -70,6 +70,7 @@ class SimBoard:
         self._disturb_a = math.exp(-SERVO_PERIOD_US * 1e-6 / DISTURBANCE_TAU_S)
         self.truth: dict[int, tuple[int, float]] = {}
         self.frames_sent = 0
+        self.unsent_frames = 0  # telemetry larger than the link could carry: never sent, as the firmware
         self.boots = 0
         self._boot(self._rng_boot.getrandbits(32), sim.board_time_start_us, p.ResetCause.POWER_ON)
 
@@ -90,6 +91,7 @@ class SimBoard:
         self._batch: list[p.ImuSample] = []
         self._batch_epoch = 0
         # BLE notifications carry 20 bytes until the host says otherwise in OPEN
+        self._max_frame = self._default_max_frame()
         self._batch_size = self._default_batch()
         self._inbox.clear()
 
@@ -102,9 +104,11 @@ class SimBoard:
     def session_nonce(self) -> int:
         return self.core.session_nonce
 
+    def _default_max_frame(self) -> int:
+        return p.BLE_DEFAULT_PAYLOAD if self.transport == p.Transport.BLE else p.MAX_FRAME_BYTES
+
     def _default_batch(self) -> int:
-        default = p.BLE_DEFAULT_PAYLOAD if self.transport == p.Transport.BLE else p.MAX_FRAME_BYTES
-        return p.batch_for(default, self._batch_cap, keyed=self.key is not None)
+        return p.batch_for(self._default_max_frame(), self._batch_cap, keyed=self.key is not None)
 
     def attach(self, send: Callable[[bytes, object], None]) -> None:
         """Where the board's bare frames go: send(frame, peer).
@@ -162,6 +166,11 @@ class SimBoard:
         self._send(frame, self.session_peer)
 
     def _emit(self, frame: bytes, peer: object = None) -> None:
+        # A notification longer than MTU - 3 would be cut short by ArduinoBLE; HELLO is the info
+        # characteristic's value on BLE, read whole.
+        if frame[0] != p.FrameType.HELLO and len(frame) > self._max_frame:
+            self.unsent_frames += 1
+            return
         self.frames_sent += 1
         self._send(frame, self.session_peer if peer is None else peer)
 
@@ -267,8 +276,8 @@ class SimBoard:
         if result.opened:
             self._flush()
             self.session_peer = peer
-            self._batch_size = (p.batch_for(result.max_frame_bytes, self._batch_cap, keyed=self.key is not None)
-                                if result.max_frame_bytes else self._default_batch())
+            self._max_frame = result.max_frame_bytes or self._default_max_frame()
+            self._batch_size = p.batch_for(self._max_frame, self._batch_cap, keyed=self.key is not None)
         if result.closed:
             self._flush()
             self.session_peer = None

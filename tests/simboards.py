@@ -121,9 +121,10 @@ class VirtualBoard:
         """When (board process time s) the count of valid commands last changed, for each change."""
         return [int(t) * 1e-6 for t, tag, _ in self._lines() if tag == "C"]
 
-    def overwritten_samples(self) -> int:
-        """How many IMU samples were replaced before the firmware's loop read them (its process was descheduled)."""
-        counts = [int(n) for _, tag, n in self._lines() if tag == "O"]
+    def sent_gaps(self) -> int:
+        """How many samples are missing from the seq numbers of the IMU frames the board sent: the periods its
+        loop missed while its process was descheduled, which the IMU overwrote."""
+        counts = [int(n) for _, tag, n in self._lines() if tag == "G"]
         return counts[-1] if counts else 0
 
     def last_command_s(self) -> float:

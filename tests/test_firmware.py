@@ -64,11 +64,12 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
                         "--log", str(log), cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         pulses = vb.pulses()
-        overwritten = vb.overwritten_samples()
+        sent_gaps = vb.sent_gaps()
     s = json.loads(r.stdout)
-    # A sample the IMU overwrote while the virtual board's process was descheduled (a busy machine) is
-    # a seq gap the host counts lost, as on the board; the virtual IMU counts those. Nothing else may be lost.
-    assert s["samples"] > 250 and s["lost_samples"] <= overwritten and s["crc_errors"] == 0
+    # A sample the IMU overwrote while the virtual board's process was descheduled (a busy machine) is a
+    # seq gap in what the board sent, and the host counts it lost, as on the board. Nothing may be lost on
+    # the link: the host's count is at most the gaps the board sent (those before its first sample it misses).
+    assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps and s["crc_errors"] == 0
     hellos = [p.decode(bytes.fromhex(line.split(",")[-1])) for line in log.read_text().splitlines()
               if ",hello," in line]
     assert hellos and all(isinstance(h, p.Hello) and h.whoami == 0x69 and h.odr_code == 4 for h in hellos)
@@ -220,10 +221,10 @@ def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Pat
     with virtual_board(virtual_board_bin, tmp_path, "--micros-start", str(2**32 - 1_500_000)) as vb:
         r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--log", str(log),
                         "--no-dashboard", cwd=tmp_path)
-        overwritten = vb.overwritten_samples()
+        sent_gaps = vb.sent_gaps()
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_samples"] <= overwritten  # as above: only what the IMU overwrote
+    assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps  # as above: none lost on the link
     assert s["implausible_time_samples"] == 0 and s["board_sessions"] == 1  # the wrap is no reboot
     states = [line.split(",")[16] for line in log.read_text().splitlines() if ",cmd," in line]
     engaged = states.index("deadband")

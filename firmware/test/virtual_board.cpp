@@ -122,12 +122,7 @@ class VirtualHal : public hps::Hal {
   bool imu_read(int16_t g[3], int16_t a[3]) override {
     uint32_t now = micros();
     if (static_cast<int32_t>(now - next_us_) < 0) return false;
-    uint32_t periods = 0;
-    while (static_cast<int32_t>(now - next_us_) >= 0) {  // the IMU overwrites old samples
-      next_us_ += period_us_;
-      ++periods;
-    }
-    if (periods > 1) note_overwritten(periods - 1);
+    while (static_cast<int32_t>(now - next_us_) >= 0) next_us_ += period_us_;  // the IMU overwrites old samples
     double roll = roll_at(process_us() * 1e-6) * M_PI / 180.0;
     // Board component side up, antenna forward (the default mounting): the
     // board reads +1 g on z when level and g*sin(roll) on y.
@@ -153,13 +148,13 @@ class VirtualHal : public hps::Hal {
       std::fflush(servo_log_);
     }
   }
-  // The samples the IMU replaced before the loop read them (the process was descheduled): the
-  // firmware reports them as seq gaps, and a test can tell them from samples lost on the link.
-  void note_overwritten(uint32_t n) {
+  // The seq gaps in the IMU frames the board sent: the periods its loop missed (the process was
+  // descheduled) and the IMU overwrote. A test tells them from samples lost on the link.
+  void note_sent_gaps(uint32_t n) {
     std::lock_guard<std::mutex> lock(log_mutex_);
-    overwritten_ += n;
+    sent_gaps_ += n;
     if (servo_log_) {
-      std::fprintf(servo_log_, "%u O %u\n", process_us(), overwritten_);
+      std::fprintf(servo_log_, "%u G %u\n", process_us(), sent_gaps_);
       std::fflush(servo_log_);
     }
   }
@@ -187,7 +182,7 @@ class VirtualHal : public hps::Hal {
   }
   const Options& o_;
   int pty_;
-  uint32_t overwritten_ = 0;
+  uint32_t sent_gaps_ = 0;
   Clock::time_point boot_;
   uint8_t cause_ = hps::kResetPowerOn;
   std::mutex log_mutex_;
@@ -255,13 +250,36 @@ class Control {
 };
 
 // One boot of the firmware: what a reset throws away and builds again.
+// The board's USB transport, watching the seq numbers of the IMU frames it sends.
+class WatchedTransport : public hps::StreamTransport {
+ public:
+  WatchedTransport(hps::ByteStream& stream, VirtualHal& hal) : hps::StreamTransport(stream), hal_(hal) {}
+  void send(const uint8_t* frame, size_t n) override {
+    hps::Decoded d;
+    if (n && frame[0] == hps::kImu && hps::decode(frame, n, d) == hps::kOk && d.n_samples) {
+      if (sent_any_) {
+        uint8_t gap = static_cast<uint8_t>(d.samples[0].seq - last_seq_ - 1);
+        if (gap) hal_.note_sent_gaps(gap);
+      }
+      sent_any_ = true;
+      last_seq_ = d.samples[d.n_samples - 1].seq;
+    }
+    hps::StreamTransport::send(frame, n);
+  }
+
+ private:
+  VirtualHal& hal_;
+  bool sent_any_ = false;
+  uint8_t last_seq_ = 0;
+};
+
 struct Firmware {
   Firmware(VirtualHal& hal, PtyStream& stream, const hps::BoardConfig& config, uint32_t nonce)
-      : usb(stream), board(hal, config, nonce) {
+      : usb(stream, hal), board(hal, config, nonce) {
     board.add_transport(usb, 1);
     board.begin();
   }
-  hps::StreamTransport usb;
+  WatchedTransport usb;
   hps::Board board;
 };
 

@@ -48,7 +48,7 @@ def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.
 def run(rate_hz: float, seconds: float, spin: bool, dashboard: bool = False) -> dict[str, float]:
     cfg = load_config(overrides=[f"loop.rate_hz={rate_hz}"])
     clock = WallClock.for_period(1.0 / rate_hz) if spin else WallClock(spin_s=0.0)
-    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    board = SimBoard(cfg, make_scenario("calm", cfg), 0)
     link = SimLink(board, clock)
     link.open()
     station = Station(cfg)

@@ -25,7 +25,7 @@ from hpsctl.station import Station
 
 def frames(n: int) -> list[bytes]:
     cfg = load_config()
-    board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 1)
+    board = SimBoard(cfg, make_scenario("initial-roll", cfg), 1)
     out: list[bytes] = []
     board.attach(lambda f, peer: out.append(f) if f[0] == p.FrameType.IMU else None)
     board.advance_to(n / cfg.sim.sensor.odr_hz + 0.001)
@@ -35,7 +35,7 @@ def frames(n: int) -> list[bytes]:
 def measure(ticks: int, controller: str = "cascade") -> list[float]:
     cfg = load_config(overrides=[f"control.controller={controller}"])
     station = Station(cfg)
-    board = SimBoard(cfg, make_scenario("initial-roll", cfg.sim), 1)
+    board = SimBoard(cfg, make_scenario("initial-roll", cfg), 1)
     station.receive(p.encode_hello(board.hello(challenge=station.session.challenge)), 0.0)  # the session opens
     data = frames(ticks)
     period = station.period_s

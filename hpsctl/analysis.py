@@ -1,19 +1,28 @@
 """`hpsctl analyze`: the roll loops linearised, with python-control.
 
-The plant is the simulator's, linearised about level at one speed:
+The plant is the simulator's, linearised about level at one speed
+(sim/plant.py's `linear_model`):
 
-    I phi'' + c phi' + K phi = b delta + M,   K = m g GM,   b = 2 * 0.5 rho v^2 S arm dCL/dalpha
+    I phi'' + c phi' + K phi = b delta + M,   K = m g GM,   b = rho v^2 S r dCL/dalpha
 
-(quadratic damping, stall and the servo's rate limit drop out near level).
-Everything between a sample and the fin acting is lumped into one delay,
+where I includes the fins' added inertia and c their roll damping, which
+grows with v (stall, the fins' cross-flow drag, the hull's quadratic
+damping and the servo's rate limit drop out near level). Everything
+between a sample and the fin acting is lumped into one delay,
 `loop_delay_s`: a loop period (the sample's age plus the command's hold),
-half a servo refresh (the servos take a new pulse every 20 ms) and the link's
-latency both ways. The deadband is left out: this is the loop once it acts.
+half a servo refresh (the servos take a new pulse every 20 ms) and the
+link's latency both ways. Deadbands are left out: this is the loop once it
+acts.
 
-Loops are broken at the fin: the inner loop L_in = C(s) F(s) G_rate(s) e^-sT
-with C the rate PID (derivative filtered) and F the low-pass on the measured
-rate, the outer loop L_out = Ka T_in(s) / s.
-The thesis PID is one loop, L = (Kp + Ki/s + Kd s) P(s) e^-sT.
+Margins are given three ways. The binding ones are at the fin, the plant
+input: the loop broken where the command enters the vehicle, every
+controller path closed through it (L_fin = C(s) G(s) e^-sT), a single-input
+loop whatever the controller's structure; the delay margin is the extra
+latency that loop takes before it goes unstable (the smallest phase margin
+over each gain crossover, divided by its frequency, with the exact delay).
+For the cascade, its inner loop (rate) and outer loop (roll, inner closed)
+are also given: each alone overstates the robustness, since the other
+loop's phase loss is hidden inside it.
 """
 
 from __future__ import annotations
@@ -24,11 +33,13 @@ from typing import Any
 
 from .config import Config
 from .errors import HpsctlError
-from .imu import G0_M_S2
-from .sim.plant import helmbold_lift_slope
+from .sim.plant import LinearRollModel, linear_model
+from .sim.scenarios import propeller_torque_n_m
 
 SERVO_PERIOD_S = 0.020
 PADE_ORDER = 4
+GAIN_MARGIN_TARGET_DB = 6.0
+PHASE_MARGIN_TARGET_DEG = 45.0
 
 
 def _control() -> Any:
@@ -39,28 +50,12 @@ def _control() -> Any:
     return control
 
 
-@dataclass(frozen=True)
-class RollModel:
-    inertia: float  # kg m^2
-    damping: float  # N m s/rad
-    stiffness: float  # N m/rad
-    fin_gain: float  # N m per rad of coupled deflection
-    delay_s: float
-    speed_m_s: float
-
-    @property
-    def natural_hz(self) -> float:
-        return math.sqrt(self.stiffness / self.inertia) / (2 * math.pi)
+def loop_delay_s(config: Config) -> float:
+    return 1.0 / config.loop.rate_hz + SERVO_PERIOD_S / 2 + 2 * config.sim.link_latency_ms * 1e-3
 
 
-def roll_model(config: Config, speed_m_s: float | None = None) -> RollModel:
-    v = config.vehicle.speed_m_s if speed_m_s is None else speed_m_s
-    f = config.fins
-    slope = f.lift_slope_per_rad or helmbold_lift_slope(f.span_m / f.chord_m)
-    b = 2.0 * 0.5 * config.vehicle.water_density_kg_m3 * v * v * f.chord_m * f.span_m * f.moment_arm_m * slope
-    k = config.vehicle.mass_kg * G0_M_S2 * config.vehicle.metacentric_height_m
-    delay = 1.0 / config.loop.rate_hz + SERVO_PERIOD_S / 2 + 2 * config.sim.link_latency_ms * 1e-3
-    return RollModel(config.vehicle.roll_inertia_kg_m2, config.vehicle.roll_damping_n_m_s, k, b, delay, v)
+def roll_model(config: Config, speed_m_s: float | None = None) -> LinearRollModel:
+    return linear_model(config.vehicle, config.fins, speed_m_s)
 
 
 def _margins(ct: Any, loop: Any) -> dict[str, float | None]:
@@ -77,11 +72,63 @@ def _margins(ct: Any, loop: Any) -> dict[str, float | None]:
     }
 
 
+def fin_margins(rational: Any, delay_s: float) -> dict[str, float | None]:
+    """Gain, phase and delay margin of L(s) = rational(s) e^-s delay, from its exact frequency response.
+
+    The gain margin is the one nearest 0 dB over the phase crossovers (-180
+    deg, every branch of the unwrapped phase; negative where the loop gain
+    is above 1 there), the phase margin the smallest over
+    the gain crossovers, and the delay margin the smallest of each gain
+    crossover's phase margin over its frequency.
+    """
+    import numpy as np
+
+    w = np.logspace(-3, 4, 40000)
+    resp = np.asarray(rational(1j * w)).ravel() * np.exp(-1j * w * delay_s)
+    mag = np.abs(resp)
+    phase = np.unwrap(np.angle(resp))
+    # gain crossovers: |L| passes 1
+    gm_db: float | None = None
+    pm_deg: float | None = None
+    dm_s: float | None = None
+    wc_hz: float | None = None
+    log_mag = np.log(mag)
+    for k in np.nonzero(np.sign(log_mag[:-1]) != np.sign(log_mag[1:]))[0]:
+        f = log_mag[k] / (log_mag[k] - log_mag[k + 1])
+        wc = w[k] + f * (w[k + 1] - w[k])
+        ph = phase[k] + f * (phase[k + 1] - phase[k])
+        pm_rad = (ph + 2 * math.pi) % (2 * math.pi) - math.pi  # 180 deg + the phase, within +-180 deg
+        pm = math.degrees(pm_rad)
+        dm = pm_rad / wc if pm_rad > 0 else 0.0
+        if pm_deg is None or pm < pm_deg:
+            pm_deg, wc_hz = pm, wc / (2 * math.pi)
+        if dm_s is None or dm < dm_s:
+            dm_s = dm
+    # phase crossovers: the phase passes -180 deg (or -540, ...)
+    shifted = (phase + math.pi) / (2 * math.pi)
+    branch = np.floor(shifted)
+    for k in np.nonzero(branch[:-1] != branch[1:])[0]:
+        if abs(int(branch[k]) - int(branch[k + 1])) != 1:
+            continue
+        edge = max(branch[k], branch[k + 1])
+        f = (edge - shifted[k]) / (shifted[k + 1] - shifted[k])
+        m = mag[k] + f * (mag[k + 1] - mag[k])
+        if edge % 2 == 0 and m > 0:  # an odd multiple of -180 deg
+            g = -20 * math.log10(m)
+            if gm_db is None or abs(g) < abs(gm_db):  # the crossover nearest 0 dB; negative: unstable there
+                gm_db = g
+    return {"gain_margin_db": gm_db, "phase_margin_deg": pm_deg, "crossover_hz": wc_hz,
+            "delay_margin_ms": None if dm_s is None else dm_s * 1e3}
+
+
 @dataclass
 class Loops:
-    model: RollModel
-    inner: Any | None  # loop gains
-    outer: Any
+    model: LinearRollModel
+    delay_s: float
+    inner: Any | None  # the cascade's rate loop, Pade delay
+    outer: Any  # the cascade's roll loop with the inner closed; a single-loop controller's loop
+    fin: Any  # the controller's transfer from roll to fin (negative feedback), for the loop at the fin
+    fin_rational: Any  # C(s) G(s) without the delay
     closed: Any  # roll setpoint -> roll
     torque: Any  # propeller torque (N m) -> roll (rad)
     gain_scale: float
@@ -90,20 +137,30 @@ class Loops:
 def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     ct = _control()
     m = roll_model(config, speed_m_s)
+    delay_s = loop_delay_s(config)
     s = ct.tf("s")
-    plant_m = 1 / (m.inertia * s**2 + m.damping * s + m.stiffness)  # torque -> roll
-    plant = m.fin_gain * plant_m  # fin deflection -> roll
-    num, den = ct.pade(m.delay_s, PADE_ORDER)
+    plant_m = 1 / (m.inertia_kg_m2 * s**2 + m.damping_n_m_s * s + m.stiffness_n_m)  # torque -> roll
+    plant = m.fin_gain_n_m * plant_m  # fin deflection -> roll
+    num, den = ct.pade(delay_s, PADE_ORDER)
     delay = ct.tf(num, den)
     c = config.control
-    if c.controller == "thesis":
-        t = c.thesis
-        pid = t.kp + t.ki / s + t.kd * s
-        loop = pid * plant * delay
-        # the derivative acts on the measured rate: the setpoint enters through P and I
-        closed = ct.minreal((t.kp + t.ki / s) * plant * delay / (1 + loop), verbose=False)
-        torque = ct.minreal(ct.feedback(plant_m, pid * m.fin_gain * delay), verbose=False)
-        return Loops(m, None, loop, closed, torque, 1.0)
+    deg_per_rad = 180.0 / math.pi
+    if c.controller in ("thesis", "px4-uuv-pd"):
+        if c.controller == "thesis":
+            t = c.thesis
+            n = 100.0  # Simulink's derivative filter (control/thesis.py)
+            feedback = t.kp + t.ki / s + t.kd * n * s / (s + n)
+            setpoint = feedback  # the thesis differentiates the error
+        else:
+            x = c.px4
+            scale = x.full_deflection_deg / deg_per_rad  # deg fin per deg roll, per unit of PX4's gain
+            feedback = scale * (x.roll_p + x.roll_d * s)
+            setpoint = scale * x.roll_p + 0 * s  # the D term acts on the rate
+        loop = ct.minreal(feedback * plant * delay, verbose=False)
+        closed = ct.minreal(setpoint * plant * delay / (1 + loop), verbose=False)
+        torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
+        return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
+                     torque, 1.0)
     from .station import Station
 
     scale = Station(config).gain_scale if speed_m_s is None else Station(
@@ -120,8 +177,31 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     outer = ct.minreal(c.outer.kp_per_s * t_in / s, verbose=False)
     closed = ct.minreal(ct.feedback(outer, 1), verbose=False)
     controller = c_pi * c.outer.kp_per_s + (c_pi + c_d) * rate_filter * s
-    torque = ct.minreal(ct.feedback(plant_m, controller * m.fin_gain * delay), verbose=False)
-    return Loops(m, inner, outer, closed, torque, scale)
+    torque = ct.minreal(ct.feedback(plant_m, controller * m.fin_gain_n_m * delay), verbose=False)
+    return Loops(m, delay_s, inner, outer, controller, ct.minreal(controller * plant, verbose=False), closed,
+                 torque, scale)
+
+
+def binding_margin(fin: dict[str, float | None]) -> dict[str, Any]:
+    """Which of the margins at the fin is nearest its usual target (6 dB, 45 deg)."""
+    gm, pm = fin["gain_margin_db"], fin["phase_margin_deg"]
+    ratios = {}
+    if gm is not None:
+        ratios["gain_margin_db"] = gm / GAIN_MARGIN_TARGET_DB
+    if pm is not None:
+        ratios["phase_margin_deg"] = pm / PHASE_MARGIN_TARGET_DEG
+    if not ratios:
+        return {"figure": None, "value": None, "of_target": None}
+    key = min(ratios, key=lambda k: ratios[k])
+    return {"figure": key, "value": fin[key], "of_target": ratios[key]}
+
+
+def plant_summary(model: LinearRollModel) -> dict[str, float]:
+    return {"speed_m_s": model.speed_m_s, "roll_inertia_total_kg_m2": model.inertia_kg_m2,
+            "roll_inertia_added_kg_m2": model.added_inertia_kg_m2, "natural_period_s": model.natural_period_s,
+            "damping_ratio": model.damping_ratio, "damping_n_m_s": model.damping_n_m_s,
+            "fin_damping_n_m_s": model.fin_damping_n_m_s, "stiffness_n_m_per_rad": model.stiffness_n_m,
+            "fin_gain_n_m_per_rad": model.fin_gain_n_m}
 
 
 def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
@@ -138,13 +218,15 @@ def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
 def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
     ct = _control()
     loops = build_loops(config, speed_m_s)
+    fin = fin_margins(loops.fin_rational, loops.delay_s)
     out: dict[str, Any] = {
         "controller": config.control.controller,
         "speed_m_s": loops.model.speed_m_s,
         "gain_scale": loops.gain_scale,
-        "model": {"inertia_kg_m2": loops.model.inertia, "damping_n_m_s": loops.model.damping,
-                  "stiffness_n_m_per_rad": loops.model.stiffness, "fin_gain_n_m_per_rad": loops.model.fin_gain,
-                  "natural_hz": loops.model.natural_hz, "loop_delay_ms": loops.model.delay_s * 1e3},
+        "plant": plant_summary(loops.model),
+        "loop_delay_ms": loops.delay_s * 1e3,
+        "fin": fin,
+        "binding": binding_margin(fin),
         "inner": None if loops.inner is None else _margins(ct, loops.inner),
         "outer": _margins(ct, loops.outer),
     }
@@ -156,7 +238,7 @@ def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
         info = ct.step_info(loops.closed, SettlingTimeThreshold=0.02)
         out["step"] = {"rise_time_s": float(info["RiseTime"]), "overshoot_pct": float(info["Overshoot"]),
                        "settling_time_s": float(info["SettlingTime"])}
-        torque = config.sim.prop_torque_n_m
+        torque = propeller_torque_n_m(config.sim)
         t = _horizon(loops)
         resp = ct.step_response(loops.torque * torque, T=t)
         roll_deg = [math.degrees(float(x)) for x in resp.outputs]
@@ -229,10 +311,11 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
     ref = replace(config, vehicle=replace(config.vehicle, speed_m_s=config.control.reference_speed_m_s),
                   control=replace(config.control, controller="cascade"))
     m = roll_model(ref)
-    k_int = m.fin_gain / m.inertia
+    k_int = m.fin_gain_n_m / m.inertia_kg_m2
+    delay_s = loop_delay_s(ref)
     cutoff = ref.control.inner.rate_cutoff_hz
     # SIMC's half rule, simplified: a small lag (the rate filter's) adds to the delay
-    theta = m.delay_s + (1.0 / (2 * math.pi * cutoff) if cutoff > 0 else 0.0)
+    theta = delay_s + (1.0 / (2 * math.pi * cutoff) if cutoff > 0 else 0.0)
 
     def design(tau_c: float) -> Config:
         kp = 1.0 / (k_int * (tau_c + theta))
@@ -243,12 +326,15 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
 
     def ok(cfg: Config) -> bool:
         loops = build_loops(cfg)
-        for loop in (loops.inner, loops.outer):
-            mg = _margins(ct, loop)
+        checks = [(_margins(ct, loop), min_gain_margin_db, min_phase_margin_deg) for loop in (loops.inner, loops.outer)]
+        # and at the fin, where the two loops' phase losses add up: the usual 6 dB / 45 deg
+        checks.append((fin_margins(loops.fin_rational, loops.delay_s), GAIN_MARGIN_TARGET_DB, PHASE_MARGIN_TARGET_DEG))
+        for mg, min_gm, min_pm in checks:
             gm, pm = mg["gain_margin_db"], mg["phase_margin_deg"]
-            if (gm is not None and gm < min_gain_margin_db) or pm is None or pm < min_phase_margin_deg:
+            # no gain crossover (pm None): the loop gain stays below 1, as a heavily fin-damped rate loop's can
+            if (gm is not None and gm < min_gm) or (pm is not None and pm < min_pm):
                 return False
-        return True
+        return all(p.real < 0 for p in ct.poles(loops.closed))
 
     if bandwidth_hz is not None:
         tau_c = 1.0 / (2 * math.pi * bandwidth_hz)

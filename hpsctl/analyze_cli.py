@@ -11,10 +11,11 @@ from rich.console import Console
 from rich.table import Table
 
 from .analysis import analyze, build_loops, suggest, suggested_config
-from .bench import CONTROLLERS, SCENARIOS, lean_tradeoff, margins, run_bench, speed_sweep
+from .bench import CONTROLLERS, SCENARIOS, fin_effort_line, lean_tradeoff, robustness, run_bench, speed_sweep
 from .config import Config
 from .errors import HpsctlError
 from .plot import pyplot, save_figure
+from .sim.scenarios import propeller_torque_n_m
 
 
 def _f(x: Any, fmt: str = ".2f") -> str:
@@ -22,27 +23,40 @@ def _f(x: Any, fmt: str = ".2f") -> str:
 
 
 def analysis_table(a: dict[str, Any]) -> Table:
+    pl = a["plant"]
     t = Table(title=f"{a['controller']} at {a['speed_m_s']:g} m/s (gain scale {a['gain_scale']:.3g}, "
-                    f"loop delay {a['model']['loop_delay_ms']:.0f} ms)")
+                    f"loop delay {a['loop_delay_ms']:.0f} ms)")
     t.add_column("loop")
     t.add_column("gain margin", justify="right")
     t.add_column("phase margin", justify="right")
     t.add_column("crossover", justify="right")
+    t.add_column("delay margin", justify="right")
+    f = a["fin"]
+    t.add_row("at the fin (binding)", f"{_f(f['gain_margin_db'], '.1f')} dB", f"{_f(f['phase_margin_deg'], '.0f')} deg",
+              f"{_f(f['crossover_hz'], '.2f')} Hz", f"{_f(f['delay_margin_ms'], '.0f')} ms")
     for name in ("inner", "outer"):
         m = a[name]
-        if m is None:
-            continue
-        label = "inner (rate)" if name == "inner" else ("outer (roll)" if a["inner"] else "roll (single loop)")
+        if m is None or a["inner"] is None:
+            continue  # a single loop is the loop at the fin
+        label = "inner (rate)" if name == "inner" else "outer (roll)"
         t.add_row(label, f"{_f(m['gain_margin_db'], '.1f')} dB", f"{_f(m['phase_margin_deg'], '.0f')} deg",
-                  f"{_f(m['crossover_hz'], '.2f')} Hz")
+                  f"{_f(m['crossover_hz'], '.2f')} Hz", "")
     s, pt = a.get("step"), a.get("prop_torque")
-    lines = [f"closed-loop bandwidth {_f(a['bandwidth_hz'])} Hz"]
+    lines = [f"plant: inertia {pl['roll_inertia_total_kg_m2']:.1f} kg m^2 ({pl['roll_inertia_added_kg_m2']:.1f} of it "
+             f"the fins' added), period {pl['natural_period_s']:.2f} s, damping ratio {pl['damping_ratio']:.2f} "
+             f"({pl['fin_damping_n_m_s']:.0f} of {pl['damping_n_m_s']:.0f} N m s/rad from the fins)"]
+    b = a["binding"]
+    if b["figure"] is not None:
+        what = "gain margin" if b["figure"] == "gain_margin_db" else "phase margin"
+        lines.append(f"binding: the {what} at the fin, {b['of_target']:.2f} of its target (6 dB / 45 deg); the "
+                     f"loop takes {_f(f['delay_margin_ms'], '.0f')} ms more latency before it goes unstable")
+    lines.append(f"closed-loop bandwidth {_f(a['bandwidth_hz'])} Hz")
     if s:
         lines.append(f"roll step: rise {_f(s['rise_time_s'])} s, overshoot {_f(s['overshoot_pct'], '.1f')} %, "
                      f"2 % settling {_f(s['settling_time_s'])} s")
     if pt:
-        lines.append(f"{pt['torque_n_m']:g} N m propeller torque step: peak {_f(pt['peak_roll_deg'])} deg, "
-                     f"settles in {_f(pt['settling_time_s'])} s (linear: the deadband is left out)")
+        lines.append(f"{pt['torque_n_m']:.1f} N m propeller torque step: peak {_f(pt['peak_roll_deg'])} deg, "
+                     f"settles in {_f(pt['settling_time_s'])} s (linear: deadband, stall and servo rate left out)")
     if not a["stable"]:
         lines.append("[bold red]the closed loop is unstable[/]")
     t.caption = "\n".join(lines)
@@ -57,12 +71,14 @@ def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
     loops = build_loops(config, speed)
     w = np.logspace(-2, 2.5, 600) * 2 * np.pi
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
-    for loop, label in ((loops.inner, "inner (rate)"), (loops.outer, "outer (roll)")):
-        if loop is None:
-            continue
-        resp = ct.frequency_response(loop, w)
-        mag = 20 * np.log10(np.abs(resp.complex).ravel())
-        phase = np.degrees(np.unwrap(np.angle(resp.complex).ravel()))
+    at_fin = np.asarray(loops.fin_rational(1j * w)).ravel() * np.exp(-1j * w * loops.delay_s)
+    curves = [(at_fin, "at the fin (binding)")]
+    if loops.inner is not None:
+        curves += [(ct.frequency_response(loops.inner, w).complex.ravel(), "inner (rate)"),
+                   (ct.frequency_response(loops.outer, w).complex.ravel(), "outer (roll)")]
+    for resp, label in curves:
+        mag = 20 * np.log10(np.abs(resp))
+        phase = np.degrees(np.unwrap(np.angle(resp)))
         axes[0][0].semilogx(w / (2 * np.pi), mag, label=label)
         axes[1][0].semilogx(w / (2 * np.pi), phase, label=label)
     axes[0][0].axhline(0, color="k", lw=0.6)
@@ -76,11 +92,12 @@ def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
     axes[0][1].plot(t, np.ravel(step.outputs))
     axes[0][1].set_title("roll setpoint step (1 deg)")
     axes[0][1].set_ylabel("roll (deg)")
-    torque = ct.step_response(loops.torque * config.sim.prop_torque_n_m, T=t)
+    q = propeller_torque_n_m(config.sim)
+    torque = ct.step_response(loops.torque * q, T=t)
     axes[1][1].plot(t, np.degrees(np.ravel(torque.outputs)))
     band = config.control.deadband_deg
     axes[1][1].axhspan(-band, band, color="0.9")
-    axes[1][1].set_title(f"{config.sim.prop_torque_n_m:g} N m propeller torque step (linear, no deadband)")
+    axes[1][1].set_title(f"{q:.1f} N m propeller torque step (linear, no deadband)")
     axes[1][1].set_ylabel("roll (deg)")
     axes[1][1].set_xlabel("time (s)")
     for ax in axes.ravel():
@@ -122,22 +139,29 @@ def _return(m: dict[str, Any]) -> str:
     return _f(back) + " s" if back is not None else f"no ({m['returned']}/{m['runs']})"
 
 
-def bench_table(result: dict[str, Any], name: str, marg: dict[str, Any]) -> Table:
-    t = Table(title=f"{name} ({result['seeds']} seed(s), true roll)")
-    for col in ("controller", "roll rms", "max |roll|", "return", "outside band", "fin effort", "fin travel",
-                "saturated", "GM / PM"):
+def bench_table(result: dict[str, Any], name: str, speed: str, robust: dict[str, Any]) -> Table:
+    t = Table(title=f"{name} at {speed} m/s ({result['seeds']} seed(s), true roll; figures about each "
+                    "controller's own lean)")
+    for col in ("controller", "lean", "peak", "return", "ISE", "int delta^2", "fin travel", "roll rms",
+                "fin effort", "at the fin: GM / PM / delay"):
         t.add_column(col, justify="left" if col == "controller" else "right")
-    for ctrl, m in result["scenarios"][name].items():
-        g = marg.get(ctrl)
-        gmpm = "-" if g is None else f"{_f(g['gain_margin_db'], '.0f')} dB / {_f(g['phase_margin_deg'], '.0f')} deg"
-        t.add_row(ctrl, f"{_f(m['roll_rms_deg'])} deg", f"{_f(m['roll_max_abs_deg'])} deg", _return(m),
-                  f"{_f(m['time_outside_deadband_s'])} s", f"{_f(m['fin_effort_deg_s'], '.0f')} deg s",
-                  f"{_f(m['fin_travel_deg'], '.0f')} deg", f"{_f(m['saturated_s'])} s", gmpm)
+    for ctrl, m in result["scenarios"][name]["speeds"][speed].items():
+        g = robust.get(ctrl, {}).get(speed)
+        margins = "-" if g is None else (f"{_f(g['fin_gain_margin_db'], '.0f')} dB / "
+                                         f"{_f(g['fin_phase_margin_deg'], '.0f')} deg / "
+                                         f"{_f(g['delay_margin_ms'], '.0f')} ms")
+        ml = m["matched_lean"]
+        back = ml["return_time_s"]
+        t.add_row(ctrl, f"{_f(ml['lean_deg'])} deg", f"{_f(ml['peak_deg'])} deg",
+                  _f(back) + " s" if back is not None else f"no ({ml['returned']}/{m['runs']})",
+                  f"{_f(ml['ise_deg2_s'], '.1f')}", f"{_f(ml['fin_sq_deg2_s'], '.0f')}",
+                  f"{_f(ml['fin_travel_deg'], '.0f')} deg", f"{_f(m['roll_rms_deg'])} deg",
+                  f"{_f(m['fin_effort_deg_s'], '.0f')} deg s", margins)
     return t
 
 
 def speed_table(sweep: dict[str, Any]) -> Table:
-    t = Table(title="speed scheduling: one gain set across speeds (cascade, prop torque ~ v^2)")
+    t = Table(title="speed scheduling: one gain set across speeds (cascade, the same pilot power at each)")
     for col in ("speed", "gains", "prop-torque return", "rms", "saturated", "initial-roll return", "rms",
                 "saturated"):
         t.add_column(col, justify="right")
@@ -173,11 +197,16 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
         effort = [r["fin_effort_deg_s"] for r in rows]
         rms = [r["roll_rms_deg"] for r in rows]
         line, = ax_rms.plot(effort, rms, marker="o", label=ctrl)
-        for r, x, y in zip(rows, effort, rms, strict=True):
+        for r, x, y in zip(rows, effort, rms, strict=True) if len(rows) > 1 else ():
             ax_rms.annotate(f"{r['lean_allowance_deg']:g}", (x, y), textcoords="offset points",
                             xytext=(6, 4) if k % 2 == 0 else (-4, -12), fontsize=8, color=line.get_color())
         ax_lean.plot([r["roll_mean_deg"] for r in rows], effort, marker="o", ls="none", color=line.get_color(),
                      label=ctrl)
+    intercept, slope = fin_effort_line(tradeoff)
+    leans = [r["roll_mean_deg"] for rows in tradeoff.values() for r in rows]
+    span = [min(leans), max(leans)]
+    ax_lean.plot(span, [intercept + slope * x for x in span], color="0.6", lw=0.8, zorder=0,
+                 label=f"{intercept:.0f} {slope:+.0f} x lean (the cascade's sweep)")
     ax_rms.set_xlabel("fin effort, integral of |delta| (deg s)")
     ax_rms.set_ylabel("roll RMS (deg)")
     ax_rms.set_title("roll against fin (labels: lean allowance, deg)")
@@ -192,10 +221,10 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
     save_figure(fig, path)
 
 
-def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, with_suggested: bool,
-                      speeds: list[float] | None, err: Console, show: Console | None,
+def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
+                      speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
                       tradeoff: list[float] | None = None, plot: Path | None = None) -> dict[str, Any]:
-    names = scenarios or list(SCENARIOS)
+    names = scenarios or [n for n in SCENARIOS if not SCENARIOS[n].degraded]
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
         raise HpsctlError(f"unknown bench scenario {unknown[0]!r}: choose from {', '.join(SCENARIOS)}")
@@ -204,11 +233,14 @@ def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, w
     nominal = suggested_for(config, False) if with_suggested else None
     degraded = suggested_for(config, True) if with_suggested else None
     with err.status("benchmarking") as status:
-        result = run_bench(config, names, seeds, with_suggested, lambda text: status.update(f"benchmarking {text}"))
-        result["margins"] = margins(config, nominal)
-        result["margins_degraded"] = margins(config, degraded, degraded=True)
-        if speeds:
-            result["speeds"] = speed_sweep(config, speeds, 1, lambda text: status.update(f"speed sweep {text}"))
+        result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
+                           progress=lambda text: status.update(f"benchmarking {text}"))
+        result["robustness"] = robustness(config, speeds, nominal)
+        if any(SCENARIOS[n].degraded for n in names):
+            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True)
+        if scheduling:
+            result["scheduling"] = speed_sweep(config, list(speeds), 1,
+                                               lambda text: status.update(f"speed sweep {text}"))
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
                                                lambda text: status.update(f"lean trade-off {text}"))
@@ -222,10 +254,11 @@ def run_bench_control(config: Config, scenarios: list[str] | None, seeds: int, w
         result["suggested_gains"] = {"nominal": gains(nominal), "degraded": gains(degraded)}
     if show is not None:
         for name in names:
-            marg = result["margins_degraded"] if SCENARIOS[name].degraded else result["margins"]
-            show.print(bench_table(result, name, marg))
-        if speeds:
-            show.print(speed_table(result["speeds"]))
+            robust = result["robustness_degraded"] if SCENARIOS[name].degraded else result["robustness"]
+            for v in result["speeds"]:
+                show.print(bench_table(result, name, v, robust))
+        if scheduling:
+            show.print(speed_table(result["scheduling"]))
         if tradeoff:
             show.print(tradeoff_table(result["tradeoff"]))
     if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results

@@ -270,21 +270,21 @@ def bench_control(
     scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
     seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
     suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
-    speeds: Annotated[Optional[str], typer.Option(
-        help="Comma-separated speeds (m/s) for the fixed-vs-scheduled gain sweep, e.g. 0.3,0.5,1,2.")] = None,
+    speeds: Annotated[str, typer.Option(help="Comma-separated water speeds (m/s) to bench at.")] = "0.3,0.5,1,2",
+    scheduling: Annotated[bool, typer.Option(
+        "--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")] = False,
     tradeoff: Annotated[Optional[str], typer.Option(
         help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
              "e.g. 0,0.5,1,1.5.")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Draw the --tradeoff sweep to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
 ) -> None:
-    """The uncontrolled vehicle, the thesis PID, a PX4-style PD and the cascade, side by side."""
+    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from .analyze_cli import run_bench_control
 
     refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
     cfg = load_config(config, list(set_ or []))
-    speed_list = _numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s") \
-        if speeds else None
+    speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
     most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
     allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
                           f"lean allowance must be 0 to {most:g} deg "
@@ -293,8 +293,9 @@ def bench_control(
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     if plot is not None:
         check_plot(plot)
-    result = run_bench_control(cfg, scenario, seeds, suggested, speed_list, err_console,
-                               None if json_ else out_console, allowances, plot)
+    result = run_bench_control(cfg, scenario, seeds=seeds, with_suggested=suggested, speeds=speed_list,
+                               scheduling=scheduling, err=err_console, show=None if json_ else out_console,
+                               tradeoff=allowances, plot=plot)
     if json_:
         _print_json(result)
 

@@ -46,10 +46,14 @@ class VehicleConfig:
     mass_kg: float = num(181.44, 0.1, 5000, "kg", "thesis table 2.1")
     metacentric_height_m: float = num(0.0366, 0.0001, 2.0, "m",
                                       "z_CB - z_CG, thesis table 2.2")
-    roll_inertia_kg_m2: float = num(8.0, 0.001, 1000, "kg m^2",
-                                    "assumed: not in the thesis")
-    roll_damping_n_m_s: float = num(4.6, 0.0, 1000, "N m s/rad", "assumed")
-    roll_damping_quadratic_n_m_s2: float = num(2.0, 0.0, 1000, "N m s^2/rad^2", "assumed")
+    roll_inertia_kg_m2: float = num(7.0, 0.001, 1000, "kg m^2",
+                                    "rigid body with the pilot; the fins' added inertia comes from [fins]. "
+                                    "Assumed: not in the thesis (configs/underdawg.toml shows the estimate)")
+    roll_damping_n_m_s: float = num(0.5, 0.0, 1000, "N m s/rad",
+                                    "the bare hull's (skin friction); the fins' comes from their lift. Assumed")
+    roll_damping_quadratic_n_m_s2: float = num(2.0, 0.0, 1000, "N m s^2/rad^2",
+                                               "the bare hull's cross-flow; the fins' comes from their drag. "
+                                               "Assumed")
     speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "thesis section 2.1.5")
     water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
 
@@ -58,13 +62,28 @@ class VehicleConfig:
 class FinConfig:
     chord_m: float = num(0.247, 0.005, 2.0, "m", "thesis table 3.4")
     span_m: float = num(0.5, 0.005, 2.0, "m", "thesis table 3.4")
-    moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift")
+    moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift (all four fins)")
+    rudder_count: int = num(2, 0, 2, "", "fins besides the two elevators (the pilot's rudders): they damp roll")
     lift_slope_per_rad: float = num(0.0, 0.0, 10.0, "1/rad",
                                     "0 = Helmbold low-aspect-ratio estimate from chord and span")
-    stall_deg: float = num(22.0, 1.0, 90.0, "deg", "assumed")
-    limit_deg: float = num(45.0, 1.0, 90.0, "deg", "thesis fin limit")
+    stall_deg: float = num(22.0, 1.0, 60.0, "deg", "assumed")
+    post_stall_floor: float = num(0.7, 0.0, 1.0, "", "lift left past the stall, as a fraction of the peak")
+    post_stall_drop_deg: float = num(22.0, 0.5, 60.0, "deg", "how far past the stall the lift falls to the floor")
+    zero_lift_drag: float = num(0.01, 0.0, 1.0, "", "C_D0 of the section; assumed")
+    cross_flow_drag: float = num(1.2, 0.0, 3.0, "", "C_D of the fin broadside to the flow (a flat plate's)")
+    stall_margin_deg: float = num(3.0, 0.0, 30.0, "deg", "commands stop this far below the stall: the usable lift")
+    limit_deg: float = num(45.0, 1.0, 90.0, "deg", "thesis fin limit (structural)")
     pitch_trim_deg: float = num(0.0, -30.0, 30.0, "deg", "common-mode trim on both fins")
     servo_rate_dps: float = num(300.0, 1.0, 5000.0, "deg/s", "assumed hobby servo under load")
+
+    @property
+    def command_limit_deg(self) -> float:
+        """The largest deflection hpsctl commands: the structural limit, or a margin below the stall if less.
+
+        Past the stall more deflection gives less lift, so a controller that
+        asks for more would drive the fin further into the stall and lock it there.
+        """
+        return min(self.limit_deg, self.stall_deg - self.stall_margin_deg)
 
 
 @dataclass(frozen=True)
@@ -87,15 +106,15 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class OuterLoopConfig:
-    kp_per_s: float = num(4.0, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
+    kp_per_s: float = num(3.9161, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
     rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
 
 
 @dataclass(frozen=True)
 class InnerLoopConfig:
-    kp: float = num(1.8, 0.0, 100.0, "deg/(deg/s)", "SIMC, tau_c = 0.1 s (docs/control.md)")
-    ki: float = num(3.8, 0.0, 1000.0, "deg/deg", "SIMC: kp / (4 (tau_c + delay))")
-    kd: float = num(0.02, 0.0, 100.0, "deg/(deg/s^2)")
+    kp: float = num(4.9131, 0.0, 100.0, "deg/(deg/s)", "analyze --suggest: SIMC, tau_c = 0.1 s (docs/control.md)")
+    ki: float = num(9.6201, 0.0, 1000.0, "deg/deg", "SIMC: kp / (4 (tau_c + delay))")
+    kd: float = num(0.0, 0.0, 100.0, "deg/(deg/s^2)")
     ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
     i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
     d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
@@ -108,12 +127,21 @@ class ThesisPidConfig:
     kp: float = num(4.0, 0.0, 100.0, "deg/deg", "thesis section 4.4")
     ki: float = num(1.0, 0.0, 100.0, "deg/(deg s)", "thesis section 4.4")
     kd: float = num(1.0, 0.0, 100.0, "deg/(deg/s)", "thesis section 4.4")
-    i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
+    dead_zone_deg: float = num(2.0, 0.0, 30.0, "deg", "its actuator constraint, thesis figure 4.13")
+    output_limit_deg: float = num(45.0, 1.0, 90.0, "deg", "its output constraint, thesis figure 4.14")
+
+
+@dataclass(frozen=True)
+class Px4PdConfig:
+    roll_p: float = num(4.0, 0.0, 100.0, "1/rad", "UUV_ROLL_P, PX4's default: normalised output per rad")
+    roll_d: float = num(1.5, 0.0, 100.0, "s/rad", "UUV_ROLL_D, PX4's default: normalised output per rad/s")
+    full_deflection_deg: float = num(45.0, 1.0, 90.0, "deg", "the deflection PX4's +-1 stands for")
 
 
 @dataclass(frozen=True)
 class ControlConfig:
-    controller: str = choice("cascade", ("cascade", "thesis"))
+    controller: str = choice("cascade", ("cascade", "thesis", "px4-uuv-pd"),
+                             "cascade: hpsctl's; thesis: the thesis's PID as published; px4-uuv-pd: PX4's UUV PD")
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",
@@ -132,6 +160,7 @@ class ControlConfig:
     outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
     inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
     thesis: ThesisPidConfig = field(default_factory=ThesisPidConfig)
+    px4: Px4PdConfig = field(default_factory=Px4PdConfig)
 
 
 @dataclass(frozen=True)
@@ -159,10 +188,20 @@ class SensorSimConfig:
 class SimConfig:
     sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
     disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
-    prop_torque_n_m: float = num(8.0, -1000.0, 1000.0, "N m",
-                                 "pedalling reaction torque; ~7 deg uncontrolled roll")
-    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s")
+    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "at the propeller: its reaction torque on the hull is "
+                               "power / shaft speed. Assumed: a start at the thesis's 0.5 m/s")
+    cadence_rpm: float = num(60.0, 10.0, 200.0, "rpm", "pedalling cadence; assumed")
+    prop_rpm_per_cadence: float = num(1.0, 0.1, 20.0, "", "drive ratio (propeller rpm per crank rpm); assumed")
+    prop_turns_starboard_down: bool = field(default=True, metadata={
+        "doc": "the propeller's reaction rolls the hull starboard-down (positive roll)"})
+    cadence_ripple: float = num(0.5, 0.0, 1.0, "", "torque ripple at twice the cadence, as a fraction of the "
+                                "mean (two pedal strokes per turn); assumed")
+    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling")
+    list_cg_offset_m: float = num(0.0038, -0.1, 0.1, "m", "for the list scenario: y_G - y_B, thesis table 2.2 "
+                                  "(0.0041 - 0.0003) before ballast")
     initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll scenario")
+    release_at_s: float = num(0.0, 0.0, 1e6, "s", "initial-roll: divers hold the hull at initial_roll_deg until "
+                              "then (as in a pool test of the free roll)")
     samples_per_frame: int = num(1, 1, 16, "", "IMU samples batched per frame")
     link_latency_ms: float = num(0.0, 0.0, 5000.0, "ms", "one-way, each direction")
     link_loss: float = num(0.0, 0.0, 0.9, "", "fraction of frames dropped, each direction")
@@ -245,11 +284,43 @@ def _convert(value: Any, tp: Any, meta: typing.Mapping[str, Any], where: str) ->
     raise AssertionError(f"unsupported config type {tp}")  # pragma: no cover
 
 
+# Keys an earlier version had, and what took their place.
+RETIRED = {
+    "sim.prop_torque_n_m": "sim.pilot_power_w and sim.cadence_rpm (the torque is power / shaft speed: "
+                           "8 N m is 50 W at 60 rpm)",
+    "control.thesis.i_limit_deg": "nothing: the thesis's PID as published has no integrator clamp",
+}
+
+
+def upgrade_recorded(data: dict[str, Any]) -> list[str]:
+    """Bring a config an earlier version recorded (in a log) up to this one, in place; notes on what changed."""
+    notes = []
+    sim = data.get("sim")
+    if isinstance(sim, dict) and "prop_torque_n_m" in sim:
+        q = sim.pop("prop_torque_n_m")
+        if isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q):
+            cadence = sim.get("cadence_rpm", 60.0)
+            cadence = cadence if isinstance(cadence, (int, float)) and cadence > 0 else 60.0
+            sim["pilot_power_w"] = min(2000.0, abs(q) * cadence * 2 * math.pi / 60.0)
+            sim["cadence_rpm"] = cadence
+            sim["prop_turns_starboard_down"] = q >= 0
+            sim["cadence_ripple"] = 0.0
+            notes.append(f"the log's config has sim.prop_torque_n_m = {q:g}: replayed as "
+                         f"sim.pilot_power_w = {sim['pilot_power_w']:.3g} at {cadence:g} rpm, without ripple")
+    thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
+    if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
+        notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")
+    return notes
+
+
 def _build(cls: type, data: typing.Mapping[str, Any], prefix: str, source: str) -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in fields:
+            if f"{prefix}{key}" in RETIRED:
+                raise HpsctlError(f"{source}: '{prefix}{key}' is no longer a setting: use "
+                                  f"{RETIRED[prefix + key]}")
             known = ", ".join(fields)
             raise HpsctlError(f"{source}: unknown key '{prefix}{key}' (known here: {known})")
     kwargs: dict[str, Any] = {}
@@ -275,9 +346,17 @@ def _check(cfg: Config, source: str) -> Config:
         raise HpsctlError(f"{source}: control.lean_allowance_deg + control.deadband_release_deg = "
                           f"{c.lean_allowance_deg + c.deadband_release_deg:g} must not exceed "
                           f"control.deadband_deg = {c.deadband_deg:g}")
-    if abs(cfg.fins.pitch_trim_deg) >= cfg.fins.limit_deg:
-        raise HpsctlError(f"{source}: fins.pitch_trim_deg = {cfg.fins.pitch_trim_deg:g} must be "
-                          f"smaller than fins.limit_deg = {cfg.fins.limit_deg:g}")
+    f = cfg.fins
+    if f.stall_deg + f.post_stall_drop_deg >= 90.0:
+        raise HpsctlError(f"{source}: fins.stall_deg + fins.post_stall_drop_deg = "
+                          f"{f.stall_deg + f.post_stall_drop_deg:g} must be below 90 deg")
+    if f.stall_margin_deg >= f.stall_deg:
+        raise HpsctlError(f"{source}: fins.stall_margin_deg = {f.stall_margin_deg:g} must be smaller than "
+                          f"fins.stall_deg = {f.stall_deg:g}")
+    if abs(f.pitch_trim_deg) >= f.command_limit_deg:
+        raise HpsctlError(f"{source}: fins.pitch_trim_deg = {f.pitch_trim_deg:g} must be smaller than the "
+                          f"command limit {f.command_limit_deg:g} deg (fins.limit_deg, or fins.stall_deg less "
+                          "fins.stall_margin_deg)")
     key = cfg.link.key_hex
     if key:
         try:

@@ -64,6 +64,7 @@ class RollEstimator:
         self._t_s = 0.0
         self._w: Vec3 = (0.0, 0.0, 0.0)
         self._wdot: Vec3 = (0.0, 0.0, 0.0)
+        self._window: list[tuple[float, Vec3, Vec3]] = []  # the start-up samples (board s, rad/s, m/s^2)
 
     @property
     def seeded(self) -> bool:
@@ -81,6 +82,7 @@ class RollEstimator:
             self.roll_rad, self.pitch_rad = math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
             self._t_s, self._w, self.initialised = t_s, w, True
             self.rate_rad_s = w[0]
+            self._window = [(t_s, w, f)]
             return
         dt = t_s - self._t_s
         if dt <= 0.0:
@@ -127,3 +129,53 @@ class RollEstimator:
         self.roll_rad = (phi + math.pi) % _TWO_PI - math.pi
         self.pitch_rad = theta
         self.rate_rad_s = p
+        if self.samples <= SEED_SAMPLES:
+            self._window.append((t_s, w, f))
+            if self.samples == SEED_SAMPLES:
+                self._seed()
+
+    def _seed(self) -> None:
+        """Restart roll and pitch from the whole start-up window, with the lever arm compensated.
+
+        The first sample alone cannot be compensated (w' needs two), and a
+        hull released from a lean is accelerating hardest just then, so a
+        sensor off the roll axis reads tens of mg of w' x r: degrees of
+        error that the accelerometer's slow blend would take seconds to
+        remove. Here every sample of the window gets its w' from its
+        neighbours, gives a compensated gravity direction, and is carried to
+        the window's end by the gyro; their mean is the seed.
+        """
+        win = self._window
+        n = len(win)
+        rx, ry, rz = self._r
+        rolls: list[float] = []
+        pitches: list[float] = []
+        carried = 0.0  # roll the gyro adds from this sample to the window's end
+        wdot: Vec3 = (0.0, 0.0, 0.0)
+        for k in range(n - 1, -1, -1):
+            t, (p, q, r), (fx, fy, fz) = win[k]
+            if k < n - 1:
+                carried += 0.5 * (p + win[k + 1][1][0]) * (win[k + 1][0] - t)
+            lo, hi = win[max(0, k - 1)], win[min(n - 1, k + 1)]
+            span = hi[0] - lo[0]
+            if span <= 0.0:
+                continue
+            wd = tuple((hi[1][i] - lo[1][i]) / span for i in range(3))
+            if k == n - 1:
+                wdot = wd  # type: ignore[assignment]
+            if self._compensate:
+                wd0, wd1, wd2 = wd
+                ux, uy, uz = q * rz - r * ry, r * rx - p * rz, p * ry - q * rx
+                fx -= wd1 * rz - wd2 * ry + q * uz - r * uy
+                fy -= wd2 * rx - wd0 * rz + r * ux - p * uz
+                fz -= wd0 * ry - wd1 * rx + p * uy - q * ux
+            if abs(math.sqrt(fx * fx + fy * fy + fz * fz) * _INV_G - 1.0) * self._gate_inv >= 1.0:
+                continue  # not gravity: a knock
+            rolls.append(math.atan2(-fy, -fz) + carried)
+            pitches.append(math.atan2(fx, math.hypot(fy, fz)))
+        self._window = []
+        if not rolls:
+            return
+        self.roll_rad = (sum(rolls) / len(rolls) + math.pi) % _TWO_PI - math.pi
+        self.pitch_rad = sum(pitches) / len(pitches)
+        self._wdot = wdot

@@ -143,7 +143,7 @@ class ControlLoop:
             kind = r.kind
             if kind is Kind.IMU:
                 for e in r.estimates:
-                    metrics.on_estimate(e.roll_deg, truth.truth(e.sample) if truth else None)
+                    metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
                 if log:
                     for row in _imu_rows(t, r, truth):
                         log.write(row)

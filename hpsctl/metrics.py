@@ -5,8 +5,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from .free_roll import NoRelease, fit_free_roll
 from .health import percentile
-from .station import Tick
+from .station import Estimate, Tick
+
+MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
 
 
 class RunMetrics:
@@ -20,9 +23,12 @@ class RunMetrics:
     """
 
     def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float,
-                 disturbance_at_s: float = 0.0, timing: bool = True, score_truth: bool = False) -> None:
+                 disturbance_at_s: float = 0.0, timing: bool = True, score_truth: bool = False,
+                 free_roll: bool = False) -> None:
         self.timing = timing  # keep per-tick lateness and compute (a replay has none)
         self.score_truth = score_truth  # roll figures from the true roll, when the simulator gives it
+        # an open-loop run: keep the estimates, to fit the hull's free roll (hpsctl.free_roll) at the end
+        self._free: tuple[list[float], list[float], list[float]] | None = ([], [], []) if free_roll else None
         self.period_s = period_s
         self.deadband_deg = deadband_deg
         self.delta_limit_deg = delta_limit_deg
@@ -44,6 +50,8 @@ class RunMetrics:
         self._inside_at_end = True
         self._err_sq = 0.0
         self._err_n = 0
+        self._startup_err: float | None = None
+        self._tracking_err = 0.0
         self._true_sq = 0.0
         self._true_n = 0
         self._true_max = 0.0
@@ -66,6 +74,10 @@ class RunMetrics:
         states = self.states
         state = tick.state.value
         states[state] = states.get(state, 0) + 1
+        if self._free is not None and tick.roll_deg == tick.roll_deg:
+            self._free[0].append(t)
+            self._free[1].append(tick.roll_deg)
+            self._free[2].append(tick.rate_dps)
         roll = true_roll_deg if self.score_truth and true_roll_deg is not None else tick.roll_deg
         if roll == roll:  # not NaN
             self._roll_sum += roll
@@ -94,12 +106,18 @@ class RunMetrics:
             self._true_n += 1
             self._true_max = max(self._true_max, abs(true_roll_deg))
 
-    def on_estimate(self, estimate_deg: float, true_deg: float | None) -> None:
+    def on_estimate(self, estimate: Estimate, true_deg: float | None) -> None:
         self.samples += 1
         if true_deg is not None:
-            e = estimate_deg - true_deg
+            e = estimate.roll_deg - true_deg
             self._err_sq += e * e
             self._err_n += 1
+            if estimate.seeded:
+                a = e if e >= 0.0 else -e
+                if self._startup_err is None:
+                    self._startup_err = a
+                elif abs(estimate.rate_dps) >= MOVING_DPS and a > self._tracking_err:
+                    self._tracking_err = a
 
     def summary(self) -> dict[str, Any]:
         duration = 0.0 if self._t0 is None else self._t_last - self._t0 + self.period_s
@@ -129,7 +147,14 @@ class RunMetrics:
         }
         if self._err_n:
             out["estimate_rmse_deg"] = math.sqrt(self._err_sq / self._err_n)
+            out["estimate_startup_error_deg"] = self._startup_err
+            out["estimate_tracking_error_deg"] = self._tracking_err
         if self._true_n:
             out["true_roll_rms_deg"] = math.sqrt(self._true_sq / self._true_n)
             out["true_roll_max_abs_deg"] = self._true_max
+        if self._free is not None:
+            try:
+                out["free_roll"] = fit_free_roll(*self._free).as_dict()
+            except NoRelease as e:
+                out["free_roll"] = {"error": f"no free roll to fit: {e}"}
         return out

@@ -79,7 +79,7 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
     """
     station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
     deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
-    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
+    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
               if has_commands and compare else None)
     trace = Trace()
@@ -96,7 +96,7 @@ def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None 
         if kind == "imu":
             t, truth = row[1], row[10]
             for e in on_samples((sample_cls(*row[2:10]),), t):
-                on_estimate(e.roll_deg, truth)
+                on_estimate(e, truth)
                 if keep_rows:
                     s = e.sample
                     out.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz, e.roll_deg,

@@ -11,7 +11,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from .calibration import calibration_from_record, load_calibration
-from .config import Config, load_config, loggable
+from .config import Config, load_config, loggable, upgrade_recorded
 from .errors import HpsctlError
 from .imu import Calibration
 from .log import CsvLog
@@ -52,6 +52,7 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
     elif recorded is not None:
         if not isinstance(recorded, dict):
             raise HpsctlError("the log's recorded config is not a table of settings: pass --config")
+        info.notes.extend(upgrade_recorded(recorded))
         try:
             config = load_config(data=recorded)
         except HpsctlError as e:

@@ -80,7 +80,7 @@ class Prepared:
 
 def _prepare_sim(opts: RunOptions) -> Prepared:
     cfg = opts.config
-    scenario = make_scenario(opts.scenario, cfg.sim)
+    scenario = make_scenario(opts.scenario, cfg)
     clock: Clock = SimClock() if opts.fast else WallClock.for_period(1.0 / cfg.loop.rate_hz)
     board = SimBoard(cfg, scenario, opts.seed)
     link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, opts.seed)
@@ -151,7 +151,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
-                         prep.disturbance_at_s)
+                         prep.disturbance_at_s, free_roll=opts.open_loop)
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
@@ -308,6 +308,14 @@ def summary_table(s: dict[str, Any]) -> Table:
         rows.append(("outages", ", ".join(f"{x:.2f}" for x in s["outages_s"]), "s"))
     if "estimate_rmse_deg" in s:
         rows.append(("estimate rmse (vs truth)", s["estimate_rmse_deg"], "deg"))
+        rows.append(("estimate error at start-up (vs truth)", s["estimate_startup_error_deg"], "deg"))
+        rows.append(("estimate error while rolling, max (vs truth)", s["estimate_tracking_error_deg"], "deg"))
+    fr = s.get("free_roll")
+    if fr is not None and "error" in fr:
+        rows.append(("free roll", fr["error"], ""))
+    elif fr is not None:
+        rows.append(("free roll: natural period (compare hpsctl analyze)", fr["natural_period_s"], "s"))
+        rows.append(("free roll: damping ratio", fr["damping_ratio"], ""))
     table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))
     table.add_column("metric")
     table.add_column("value", justify="right")

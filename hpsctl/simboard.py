@@ -73,7 +73,7 @@ def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], bo
 
 
 def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> SimBoard:
-    return SimBoard(cfg, make_scenario(scenario, cfg.sim), seed, transport)
+    return SimBoard(cfg, make_scenario(scenario, cfg), seed, transport)
 
 
 def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, controlled: bool = False,

@@ -28,7 +28,7 @@ def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0
 
     `log`, if given, takes each row the loop would write (anything with `write(row)`).
     """
-    sc = make_scenario(scenario, config.sim)
+    sc = make_scenario(scenario, config)
     clock = SimClock()
     board = SimBoard(config, sc, seed)
     link = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, seed)

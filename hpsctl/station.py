@@ -17,7 +17,7 @@ from enum import Enum
 from . import protocol as p
 from .board_clock import BoardClock, Step
 from .config import Config, VehicleConfig
-from .control import CascadeController, Controller, Deadband, FinMixer, RatePid, ThesisPid
+from .control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
@@ -61,6 +61,7 @@ class Estimate:
     sample: p.ImuSample
     roll_deg: float
     rate_dps: float
+    seeded: bool = True  # settled enough for control to act on it
 
 
 @dataclass(slots=True, kw_only=True)
@@ -88,16 +89,26 @@ class Tick:
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
 
 
+def fin_mixer(config: Config) -> FinMixer:
+    """Every controller's output is held to the usable lift (fins.command_limit_deg), not the structural limit."""
+    return FinMixer(config.fins.command_limit_deg, config.fins.pitch_trim_deg)
+
+
 def build_controller(config: Config) -> Controller:
     c = config.control
     dt = 1.0 / config.loop.rate_hz
-    mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
-                        c.lean_allowance_deg)
+    mixer = fin_mixer(config)
     if c.controller == "thesis":
         t = c.thesis
-        return ThesisPid(t.kp, t.ki, t.kd, t.i_limit_deg, dt, mixer.delta_limit_deg, deadband,
-                         c.roll_setpoint_deg, c.reengage_ramp_dps)
+        return ThesisPid(t.kp, t.ki, t.kd, dt_s=dt, dead_zone_deg=t.dead_zone_deg,
+                         output_limit_deg=min(t.output_limit_deg, mixer.delta_limit_deg),
+                         roll_setpoint_deg=c.roll_setpoint_deg)
+    if c.controller == "px4-uuv-pd":
+        x = c.px4
+        return Px4UuvPd(x.roll_p, x.roll_d, full_deflection_deg=x.full_deflection_deg,
+                        output_limit_deg=mixer.delta_limit_deg, roll_setpoint_deg=c.roll_setpoint_deg)
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
+                        c.lean_allowance_deg)
     i = c.inner
     inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
                     mixer.delta_limit_deg, i.rate_cutoff_hz)
@@ -152,7 +163,7 @@ class Station:
         self.open_loop = open_loop
         self.period_s = 1.0 / config.loop.rate_hz
         self.mounting = rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg)
-        self.mixer = FinMixer(config.fins.limit_deg, config.fins.pitch_trim_deg)
+        self.mixer = fin_mixer(config)
         self.controller = build_controller(config)
         self.gain_scale = 1.0
         self.set_speed_m_s(config.vehicle.speed_m_s)
@@ -312,7 +323,7 @@ class Station:
                 continue
             health.samples += 1
             est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
-            out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG))
+            out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded))
         if out:
             self._last_sample_s = t_s
         return tuple(out)

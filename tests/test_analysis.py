@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,38 +15,47 @@ from hpsctl.simulate import simulate, simulate_run
 from tests.conftest import ListLog, hpsctl
 
 
-def test_analyze_json_has_the_margins_and_the_step() -> None:
+def test_analyze_json_has_the_plant_the_margins_at_the_fin_and_the_step() -> None:
     r = hpsctl("analyze", "--json")
     assert r.returncode == 0, r.stderr
     a = json.loads(r.stdout)
     for loop in ("inner", "outer"):
         assert {"gain_margin_db", "phase_margin_deg", "crossover_hz"} <= set(a[loop])
         assert a[loop]["gain_margin_db"] >= 6.0 and a[loop]["phase_margin_deg"] >= 45.0
+    fin = a["fin"]
+    assert fin["gain_margin_db"] >= 6.0 and fin["phase_margin_deg"] >= 45.0 and fin["delay_margin_ms"] > 50
+    # broken at the fin the cascade has less phase margin than either of its loops alone shows
+    assert fin["phase_margin_deg"] < min(a["inner"]["phase_margin_deg"], a["outer"]["phase_margin_deg"])
+    assert a["binding"]["figure"] in ("gain_margin_db", "phase_margin_deg")
     assert {"rise_time_s", "overshoot_pct", "settling_time_s"} <= set(a["step"])
     assert a["stable"] and a["bandwidth_hz"] > 0 and a["prop_torque"]["peak_roll_deg"] > 0
 
 
-def _ringing(config_overrides: list[str]) -> tuple[float, int, float]:
-    """(predicted worst phase margin, roll zero crossings after the release, max |roll| in the last 5 s)."""
-    cfg = load_config(overrides=[*config_overrides, "sim.disturbance_rms_n_m=0"])
-    a = analyze(cfg)
-    pm = min(a["inner"]["phase_margin_deg"], a["outer"]["phase_margin_deg"])
+def _settled(latency_ms: float) -> tuple[dict[str, Any], float]:
+    """(analyze's result, the fins' peak-to-peak swing over the last 5 s of a 20 s release) at this latency."""
+    cfg = load_config(overrides=[f"sim.link_latency_ms={latency_ms}", "sim.disturbance_rms_n_m=0"])
     log = ListLog()
-    simulate_run(cfg, "initial-roll", 15.0, log=log)
-    cmds = [r for r in log.rows if r[1] == "cmd"]
-    roll = [r[17] for r in cmds if r[0] > 1.0]  # the true roll
-    crossings = sum(1 for a_, b_ in itertools.pairwise(roll) if a_ * b_ < 0)
-    return pm, crossings, max(abs(r[17]) for r in cmds if r[0] > 10.0)
+    simulate_run(cfg, "initial-roll", 20.0, log=log)
+    fins = [r[13] for r in log.rows if r[1] == "cmd" and r[0] > 15.0]
+    return analyze(cfg), max(fins) - min(fins)
 
 
 def test_margins_agree_with_the_simulator() -> None:
-    """A wide-margin design settles; shrinking the margin with delay makes it ring, then diverge."""
-    wide = _ringing([])
-    low = _ringing(["sim.link_latency_ms=45"])
-    gone = _ringing(["sim.link_latency_ms=60"])
-    assert wide[0] > 60 and wide[1] <= 2 and wide[2] < 1.0  # at most one overshoot through level; settled
-    assert 0 < low[0] < 30 and low[1] >= 2 * wide[1]  # it swings through level again and again
-    assert gone[0] < 0 and gone[1] >= 10 and gone[2] > 3.0  # an oscillation that never settles
+    """Where analyze says stable, the simulator settles; where the delay margin is used up, it limit-cycles.
+
+    A sustained limit cycle (the fins still swinging 10 deg or more after 15 s) counts as a failure: ringing
+    is not settling. The delay margin at the fin is the extra round trip the loop takes: 119 ms without
+    latency, so ~60 ms of one-way latency. Between 60 and 90 ms the two disagree on the safe side: inside
+    the deadband only the rate loop acts, with more margin than the full loop the analysis describes.
+    """
+    for latency in (0, 20, 40):
+        a, swing = _settled(latency)
+        # what is left of the delay margin once the link's round trip is in the loop
+        assert a["stable"] and a["fin"]["delay_margin_ms"] == pytest.approx(119.5 - 2 * latency, abs=2.0), latency
+        assert swing < 5.0, (latency, swing)  # the sensor noise's jitter, no limit cycle
+    a, swing = _settled(90)
+    assert not a["stable"] and a["fin"]["delay_margin_ms"] == 0.0
+    assert swing > 20.0  # a limit cycle, as predicted
 
 
 def test_thesis_pid_is_one_loop() -> None:
@@ -59,9 +68,9 @@ def test_speed_scheduling_keeps_the_margins_across_speeds() -> None:
     slow, fast = analyze(base, 0.3), analyze(base, 2.0)
     assert math.isclose(fast["gain_scale"], (0.5 / 2.0) ** 2)
     for a in (slow, fast):
-        assert a["stable"] and a["inner"]["phase_margin_deg"] > 45
+        assert a["stable"] and a["fin"]["phase_margin_deg"] > 45 and a["fin"]["gain_margin_db"] > 6
     fixed = analyze(load_config(overrides=["control.speed_scheduling=false"]), 2.0)
-    assert fixed["inner"]["phase_margin_deg"] < 30  # 16 x the fin authority
+    assert not fixed["stable"] and fixed["fin"]["phase_margin_deg"] < 0  # 16 x the fin authority
 
 
 def test_suggest_meets_its_margins_and_works_on_the_simulator() -> None:
@@ -84,66 +93,73 @@ def test_analyze_plot(tmp_path: Path) -> None:
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
 
 
-def test_bench_control_compares_the_controllers() -> None:
-    r = hpsctl("bench", "control", "--scenario", "prop-torque", "--scenario", "initial-roll", "--seeds", "2",
-               "--json", timeout=300)
+def test_bench_control_compares_the_published_baselines_at_matched_lean() -> None:
+    r = hpsctl("bench", "control", "--scenario", "prop-torque", "--scenario", "initial-roll", "--speeds", "0.5",
+               "--seeds", "1", "--json", timeout=300)
     assert r.returncode == 0, r.stderr
     b = json.loads(r.stdout)
-    keys = {"roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s", "fin_effort_deg_s",
-            "saturated_s"}
+    keys = {"roll_rms_deg", "roll_max_abs_deg", "return_time_s", "fin_effort_deg_s"}
+    lean_keys = {"lean_deg", "peak_deg", "return_time_s", "ise_deg2_s", "fin_sq_deg2_s", "fin_travel_deg"}
     for sc in ("prop-torque", "initial-roll"):
-        assert set(b["scenarios"][sc]) >= {"none", "thesis", "px4-uuv-pd", "cascade"}
-        for m in b["scenarios"][sc].values():
-            assert keys <= set(m)
-    pt = b["scenarios"]["prop-torque"]
-    assert pt["none"]["return_time_s"] is None  # the torque holds the bare hull rolled
-    cascade, thesis = pt["cascade"], pt["thesis"]
-    assert cascade["return_time_s"] < 3.0 and cascade["roll_rms_deg"] < thesis["roll_rms_deg"]
-    assert cascade["roll_max_abs_deg"] < thesis["roll_max_abs_deg"]
-    ir = b["scenarios"]["initial-roll"]
-    assert ir["cascade"]["roll_rms_deg"] < ir["thesis"]["roll_rms_deg"]
-    assert ir["cascade"]["fin_effort_deg_s"] < ir["thesis"]["fin_effort_deg_s"]
-    m = b["margins"]["cascade"]
-    assert m["gain_margin_db"] >= 6 and m["phase_margin_deg"] >= 45
+        row = b["scenarios"][sc]["speeds"]["0.5"]
+        assert set(row) == {"none", "thesis", "px4-uuv-pd", "cascade"}
+        for m in row.values():
+            assert keys <= set(m) and lean_keys <= set(m["matched_lean"])
+    for ctrl in ("thesis", "px4-uuv-pd", "cascade"):
+        assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(b["robustness"][ctrl]["0.5"])
+    pt = b["scenarios"]["prop-torque"]["speeds"]["0.5"]
+    assert pt["none"]["matched_lean"]["lean_deg"] > 5.0  # the torque holds the bare hull rolled
+    assert pt["thesis"]["matched_lean"]["lean_deg"] > 1.0  # parked inside its +-2 deg dead zone
+    assert pt["px4-uuv-pd"]["matched_lean"]["lean_deg"] > 1.5  # no integrator: a proportional lean
+    assert abs(pt["cascade"]["matched_lean"]["lean_deg"]) < 0.5
+    ir = b["scenarios"]["initial-roll"]["speeds"]["0.5"]
+    # What docs/benchmarks.md reports: the cascade has the smallest peak on both, and returns soonest after a
+    # release; PX4's PD, settling at its own lean, has the smaller transient ISE (docs/benchmarks.md says why).
+    for scenario in (pt, ir):
+        assert scenario["cascade"]["matched_lean"]["peak_deg"] < scenario["thesis"]["matched_lean"]["peak_deg"]
+        assert scenario["cascade"]["matched_lean"]["peak_deg"] < scenario["px4-uuv-pd"]["matched_lean"]["peak_deg"]
+    assert ir["cascade"]["matched_lean"]["return_time_s"] < min(ir["thesis"]["matched_lean"]["return_time_s"],
+                                                                ir["px4-uuv-pd"]["matched_lean"]["return_time_s"])
+    robust = b["robustness"]["cascade"]["0.5"]
+    assert robust["fin_gain_margin_db"] >= 6 and robust["fin_phase_margin_deg"] >= 45
 
 
-def test_bench_speed_sweep_shows_scheduling_holds_where_fixed_gains_fail() -> None:
-    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--speeds", "0.5,2", "--json",
-               timeout=300)
+def test_bench_scheduling_holds_across_speeds_where_fixed_gains_fail() -> None:
+    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--speeds", "0.5,2", "--scheduling",
+               "--json", timeout=300)
     assert r.returncode == 0, r.stderr
-    sweep = json.loads(r.stdout)["speeds"]
-    fast = sweep["2"]
-    assert fast["fixed"]["initial-roll"]["return_time_s"] is None
-    assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0
+    fast = json.loads(r.stdout)["scheduling"]["2"]
+    assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0  # 16 x the fin authority: a limit cycle
     assert fast["scheduled"]["initial-roll"]["return_time_s"] < 3.0
     assert fast["scheduled"]["initial-roll"]["saturated_s"] == 0.0
-    # the propeller torque grows with v^2 as well: 16 times the 0.5 m/s one
-    assert fast["scheduled"]["prop-torque"]["return_time_s"] < 3.0
-    assert fast["scheduled"]["prop-torque"]["roll_rms_deg"] < 3.0
+    # the same pilot power: held without saturating (if slowly: docs/benchmarks.md, speed scheduling)
+    assert fast["scheduled"]["prop-torque"]["saturated_s"] == 0.0
+    assert fast["scheduled"]["prop-torque"]["return_time_s"] is not None
 
 
 def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller(tmp_path: Path) -> None:
     """Under a steady torque the fins carry what the hull's righting moment does not.
 
-    So fin effort is set by the mean lean: the thesis PID's points lie on the
-    line through the cascade's, and more allowance costs less fin for both.
+    So fin effort is set by the mean lean: the baselines' points lie on the line through the cascade's
+    sweep, and more allowance costs less fin.
     """
+    from hpsctl.bench import fin_effort_line
+
     png = tmp_path / "tradeoff.png"
-    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--tradeoff", "0,1,1.5",
-               "--plot", str(png), "--json", timeout=300)
+    r = hpsctl("bench", "control", "--scenario", "noise", "--speeds", "0.5", "--seeds", "1",
+               "--tradeoff", "0,0.75,1.5", "--plot", str(png), "--json", timeout=300)
     assert r.returncode == 0, r.stderr
     tradeoff = json.loads(r.stdout)["tradeoff"]
-    assert set(tradeoff) == {"thesis", "cascade"}
-    for rows in tradeoff.values():
-        assert [row["lean_allowance_deg"] for row in rows] == [0, 1, 1.5]
-        efforts = [row["fin_effort_deg_s"] for row in rows]
-        leans = [row["roll_mean_deg"] for row in rows]
-        assert efforts == sorted(efforts, reverse=True) and leans == sorted(leans)
-    (a, b) = (tradeoff["cascade"][0], tradeoff["cascade"][-1])
-    slope = (b["fin_effort_deg_s"] - a["fin_effort_deg_s"]) / (b["roll_mean_deg"] - a["roll_mean_deg"])
-    for row in tradeoff["thesis"]:
-        on_line = a["fin_effort_deg_s"] + slope * (row["roll_mean_deg"] - a["roll_mean_deg"])
-        assert row["fin_effort_deg_s"] == pytest.approx(on_line, rel=0.01)
+    assert set(tradeoff) == {"thesis", "px4-uuv-pd", "cascade"}
+    rows = tradeoff["cascade"]
+    assert [row["lean_allowance_deg"] for row in rows] == [0, 0.75, 1.5]
+    efforts = [row["fin_effort_deg_s"] for row in rows]
+    assert efforts == sorted(efforts, reverse=True)
+    intercept, slope = fin_effort_line(tradeoff)
+    assert slope < 0
+    for ctrl in ("thesis", "px4-uuv-pd"):
+        row = tradeoff[ctrl][0]
+        assert row["fin_effort_deg_s"] == pytest.approx(intercept + slope * row["roll_mean_deg"], rel=0.05), ctrl
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 

@@ -40,7 +40,7 @@ class FakeBoardRadio:
     def __init__(self, mtu: int, overrides: tuple[str, ...] = ()) -> None:
         cfg = load_config(overrides=list(overrides))
         cfg = replace(cfg, sim=replace(cfg.sim, samples_per_frame=2))  # the firmware's cap
-        self.board = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), 0, p.Transport.BLE)
+        self.board = SimBoard(cfg, make_scenario("prop-torque", cfg), 0, p.Transport.BLE)
         self.mtu = mtu
         self.clock = WallClock(spin_s=0.0)
         self.notify: Any = None

@@ -65,7 +65,7 @@ def test_previous_calibration_is_kept(tmp_path: Path) -> None:
 def _wizard(operator_cls: type[SimOperator]) -> None:
     cfg = load_config()
     clock = SimClock()
-    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    board = SimBoard(cfg, make_scenario("calm", cfg), 0)
     link = SimLink(board, clock)
     link.open()
     run_wizard(Sampler(link, clock), operator_cls(board, Console(quiet=True)),

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import pytest
 
 from hpsctl.config import load_config
-from hpsctl.control import CascadeController, Deadband, FinMixer, RatePid, ThesisPid
+from hpsctl.control import CascadeController, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
 from hpsctl.station import build_controller
 
 DT = 0.01
@@ -119,32 +120,39 @@ def test_derivative_acts_on_measurement_not_setpoint() -> None:
     assert d_meas < 0.0
 
 
+def thesis(ki: float = 1.0) -> ThesisPid:
+    return ThesisPid(4.0, ki, 1.0, dt_s=DT, dead_zone_deg=2.0, output_limit_deg=45.0)
+
+
 def test_bumpless_reengage_continues_from_the_applied_fins() -> None:
     for roll in (0.3, 4.0, 15.0):  # inside and outside the deadband
         c = cascade()
         c.reset(delta_deg=-12.0, roll_deg=roll, rate_dps=0.5)
         out = c.update(roll_deg=roll, rate_dps=0.5)
         assert out.delta_deg == pytest.approx(-12.0, abs=1e-9)
-        t = ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))
-        t.reset(delta_deg=7.0, roll_deg=roll, rate_dps=-1.0)
-        assert t.update(roll_deg=roll, rate_dps=-1.0).delta_deg == pytest.approx(7.0)
+    # The published PID has no reference ramp: it holds the fins where they are and acts on the error from
+    # there, without a derivative kick.
+    t = thesis()
+    t.reset(delta_deg=7.0, roll_deg=1.0, rate_dps=-1.0)
+    assert t.update(roll_deg=1.0, rate_dps=-1.0).delta_deg == pytest.approx(7.0)  # inside its dead zone
+    t.reset(delta_deg=7.0, roll_deg=5.0, rate_dps=0.0)
+    assert t.update(roll_deg=5.0, rate_dps=0.0).delta_deg == pytest.approx(7.0 + 4 * -3.0 - 3.0 * DT)
 
 
 def test_reengage_far_from_level_ramps_in_and_does_not_charge_the_integrator_against_the_error() -> None:
     # Seeding I so that the first output cancels a 15 deg error would store
     # +kp*error in it, and the fins would push the wrong way once P let go.
     # The reference starts at the roll instead and ramps to level at 30 deg/s.
-    for c in (cascade(), ThesisPid(4, 1, 1, 30, DT, 45, Deadband(2, 0.5))):
-        c.reset(delta_deg=0.0, roll_deg=15.0, rate_dps=0.0)
-        outs = [c.update(roll_deg=15.0, rate_dps=0.0).delta_deg for _ in range(60)]
-        assert outs[0] == 0.0 and all(d <= 0.0 for d in outs) and outs[-1] < -20.0
-        integral = c.inner.integral_deg if isinstance(c, CascadeController) else c.integral_deg
-        assert integral <= 0.0
-        assert c.reference.deg == 0.0  # level after 0.5 s
+    c = cascade()
+    c.reset(delta_deg=0.0, roll_deg=15.0, rate_dps=0.0)
+    outs = [c.update(roll_deg=15.0, rate_dps=0.0).delta_deg for _ in range(60)]
+    assert outs[0] == 0.0 and all(d <= 0.0 for d in outs) and outs[-1] < -20.0
+    assert c.inner.integral_deg <= 0.0
+    assert c.reference.deg == 0.0  # level after 0.5 s
 
 
 def test_a_controller_without_integral_action_keeps_no_trim() -> None:
-    pd = ThesisPid(4, 0, 1.5, 30, DT, 45, Deadband(2, 0.5))
+    pd = thesis(ki=0.0)
     pd.reset(delta_deg=9.0, roll_deg=5.0, rate_dps=0.0)
     assert pd.integral_deg == 0.0
     p = pid(ki=0.0)
@@ -152,12 +160,40 @@ def test_a_controller_without_integral_action_keeps_no_trim() -> None:
     assert p.integral_deg == 0.0
 
 
-def test_thesis_pid_is_kp4_ki1_kd1() -> None:
-    cfg = load_config(overrides=["control.controller=thesis"])
+def test_thesis_pid_is_the_published_one() -> None:
+    """Kp 4, Ki 1, Kd 1 on the dead-zoned error (+-2 deg), the derivative Simulink-filtered, clamped to 45 deg."""
+    cfg = load_config(overrides=["control.controller=thesis", "fins.stall_deg=60", "fins.post_stall_drop_deg=20"])
     c = build_controller(cfg)
-    assert isinstance(c, ThesisPid) and (c.kp, c.ki, c.kd) == (4.0, 1.0, 1.0)
-    out = c.update(roll_deg=5.0, rate_dps=2.0)
-    assert out.delta_deg == pytest.approx(4 * -5.0 - 1 * 2.0)
+    assert isinstance(c, ThesisPid) and (c.kp, c.ki, c.kd) == (4.0, 1.0, 1.0) and c.output_limit_deg == 45.0
+    c.reset(0.0, roll_deg=5.0, rate_dps=0.0)
+    assert c.update(roll_deg=5.0, rate_dps=2.0).delta_deg == pytest.approx(4 * -3.0 - 3.0 * DT)  # rate unused
+    # the derivative of the error, through N = 100/s: half the step's slope at a 10 ms period
+    second = c.update(roll_deg=5.1, rate_dps=0.0).delta_deg
+    assert second == pytest.approx(4 * -3.1 - 6.1 * DT + 1.0 * 0.5 * (-0.1 / DT))
+    assert c.update(roll_deg=30.0, rate_dps=0.0).delta_deg == -45.0  # its output constraint
+    assert c.integral_deg < -0.3  # and no anti-windup, as published: it still integrates
+
+
+def test_px4_pd_is_the_published_one_in_degrees() -> None:
+    """UUV_ROLL_P 4 and UUV_ROLL_D 1.5 on radians, +-1 = 45 deg: 3.14 deg/deg and 1.18 deg/(deg/s)."""
+    cfg = load_config(overrides=["control.controller=px4-uuv-pd"])
+    c = build_controller(cfg)
+    assert isinstance(c, Px4UuvPd)
+    assert c.update(roll_deg=1.0, rate_dps=0.0).delta_deg == pytest.approx(-4.0 * math.sin(math.radians(1)) * 45)
+    assert c.update(roll_deg=0.0, rate_dps=1.0).delta_deg == pytest.approx(-1.5 * math.radians(1) * 45)
+    assert c.update(roll_deg=0.2, rate_dps=0.0).engaged  # no deadband
+    # saturates at +-1, and then at the fins' usable lift
+    assert c.update(roll_deg=30.0, rate_dps=0.0).delta_deg == -cfg.fins.command_limit_deg
+
+
+def test_every_controller_stops_at_the_usable_lift_not_the_structural_limit() -> None:
+    for name in ("cascade", "thesis", "px4-uuv-pd"):
+        cfg = load_config(overrides=[f"control.controller={name}", "fins.stall_deg=15"])
+        assert cfg.fins.command_limit_deg == 12.0  # 3 deg below the stall
+        c = build_controller(cfg)
+        c.reset(0.0, 40.0, 0.0)
+        worst = min(c.update(roll_deg=40.0, rate_dps=0.0).delta_deg for _ in range(200))
+        assert worst == -12.0, name
 
 
 def test_mixer_couples_fins_equal_and_opposite() -> None:

@@ -294,7 +294,7 @@ def test_a_ctrl_c_in_the_first_moments_has_no_traceback_and_moves_nothing(tmp_pa
 
 def _sim(overrides: tuple[str, ...] = (), seed: int = 0) -> tuple[SimBoard, SimLink, SimClock]:
     cfg = load_config(overrides=list(overrides))
-    b = SimBoard(cfg, make_scenario("prop-torque", cfg.sim), seed)
+    b = SimBoard(cfg, make_scenario("prop-torque", cfg), seed)
     clock = SimClock()
     link = SimLink(b, clock)
     link.open()

@@ -18,7 +18,7 @@ from tests.conftest import ListLog
 def _loop(clock: SimClock | WallClock, rate_hz: float = 100.0,
           station_cls: type[Station] = Station) -> tuple[ControlLoop, ListLog]:
     cfg = load_config(overrides=[f"loop.rate_hz={rate_hz}"])
-    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    board = SimBoard(cfg, make_scenario("calm", cfg), 0)
     link = SimLink(board, clock)
     link.open()
     station = station_cls(cfg)

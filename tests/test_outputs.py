@@ -88,8 +88,8 @@ def test_piped_output_is_whole(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("args", "word"), [
     (["simboard", "--serial-pty", "--set", "sim.link_loss=0.2"], "simboard does not use sim.link_loss"),
-    (["run", "--link", "udp", "--host", "127.0.0.1", "--set", "sim.prop_torque_n_m=3", "--no-log"],
-     "run does not use sim.prop_torque_n_m"),
+    (["run", "--link", "udp", "--host", "127.0.0.1", "--set", "sim.pilot_power_w=3", "--no-log"],
+     "run does not use sim.pilot_power_w"),
     (["analyze", "--set", "estimator.time_constant_s=2"], "analyze does not use estimator.time_constant_s"),
     (["bench", "control", "--set", "link.key_hex='00112233445566778899aabbccddeeff'"], "bench does not use link"),
 ])
@@ -103,8 +103,10 @@ def test_a_replay_what_if_of_the_simulator_is_refused(short_log: Path, tmp_path:
 
 
 def test_a_vehicle_the_integrator_cannot_follow_is_refused_with_the_values(tmp_path: Path) -> None:
+    # tiny fins, so that their added inertia does not rescue it
     _one_line(hpsctl("run", "--fast", "--duration", "5", "--no-log", "--set", "vehicle.roll_inertia_kg_m2=0.001",
-                     "--set", "vehicle.roll_damping_n_m_s=1000", cwd=tmp_path),
+                     "--set", "vehicle.roll_damping_n_m_s=1000", "--set", "fins.chord_m=0.005",
+                     "--set", "fins.span_m=0.005", cwd=tmp_path),
               "too stiff", "roll_inertia_kg_m2 = 0.001", "roll_damping_n_m_s = 1000")
 
 

@@ -196,7 +196,7 @@ def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
 
     key = ("link.key_hex='000102030405060708090a0b0c0d0e0f'",)
     cfg = load_config(overrides=list(key))
-    board = SimBoard(cfg, make_scenario("calm", cfg.sim), 0)
+    board = SimBoard(cfg, make_scenario("calm", cfg), 0)
     clock = SimClock()
 
     class Spoiling(SimLink):

@@ -1,4 +1,4 @@
-"""Roll control: deadband, PID, cascade, the thesis baseline, and the fin mixer.
+"""Roll control: deadband, PID, cascade, the published baselines (thesis, PX4), and the fin mixer.
 
 Sign convention (the one place it is defined): vehicle frame x forward,
 y starboard, z down. Positive roll is starboard-down. A positive coupled fin
@@ -12,7 +12,8 @@ from .controller import Controller, ControlOutput
 from .deadband import Deadband
 from .mixer import FinMixer
 from .pid import RatePid
+from .px4 import Px4UuvPd
 from .thesis import ThesisPid
 
-__all__ = ["CascadeController", "ControlOutput", "Controller", "Deadband", "FinMixer",
+__all__ = ["CascadeController", "ControlOutput", "Controller", "Deadband", "FinMixer", "Px4UuvPd",
            "RatePid", "ThesisPid"]

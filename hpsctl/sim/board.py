@@ -177,8 +177,12 @@ class SimBoard:
     def _streaming(self) -> bool:
         return self.transport != p.Transport.UDP or self.core.session
 
+    def _held(self) -> bool:
+        """Divers hold the hull at the scenario's initial roll until its release."""
+        return self.t_s < self.scenario.release_at_s
+
     def _external_moment(self) -> float:
-        return self.scenario.external_moment_n_m(self.t_s) + self._random_moment
+        return self.scenario.external_moment_n_m(self.t_s, self.plant.roll_rad) + self._random_moment
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
@@ -190,6 +194,8 @@ class SimBoard:
                 self.plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad,
                                 self._servo_stbd_rad, self._external_moment())
                 self.t_us = int(nxt)
+                if self._held():
+                    self.plant.hold(self.scenario.initial_roll_deg * DEG)
             now = self.t_us
             while self._inbox and self._inbox[0][0] <= now:
                 _, frame, peer = self._inbox.popleft()
@@ -233,6 +239,8 @@ class SimBoard:
 
     def _attitude(self) -> tuple[float, float, Vec3, Vec3]:
         plant = self.plant
+        if self.pose_deg is None and self._held():
+            return plant.roll_rad, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         if self.pose_deg is None:
             w = (plant.rate_rad_s, 0.0, 0.0)
             return plant.roll_rad, 0.0, w, (plant.current_accel(self._external_moment()), 0.0, 0.0)

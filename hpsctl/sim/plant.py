@@ -1,17 +1,29 @@
-"""1-DOF roll dynamics of a fin-steered submarine.
+"""1-DOF roll dynamics of a cross-form-finned submarine.
 
-    I*phi'' + c*phi' + c2*phi'|phi'| + m*g*GM*sin(phi) = M_fins + M_ext
+    I phi'' = M_fins(delta, phi', v) - c phi' - c2 phi'|phi'| - m g GM sin(phi) + M_ext
 
-M_fins comes from the lift of the two coupled elevators,
-L = 0.5*rho*v^2*S*C_L(delta), with a low-aspect-ratio lift slope, a stall
-beyond `stall_deg`, and servos that move at most `servo_rate_dps`.
-Signs follow hpsctl.control: positive roll is starboard-down, and a positive
-port deflection (trailing edge down) makes a positive moment.
+I is the rigid body's inertia (with the pilot) plus the fins' added
+inertia. Each of the four fins sits at `moment_arm_m` from the roll axis.
+When the hull rolls at p, a fin there moves sideways at p r, so the water
+meets it at an inflow angle gamma = atan(p r / v), at a local speed
+sqrt(v^2 + (p r)^2), and its angle of attack is its deflection less gamma.
+Its lift (across the local flow) and drag (along it) both have a
+component in the roll direction:
+
+    M_fin = q S r (C_L(alpha) cos(gamma) - C_D(alpha) sin(gamma))
+
+The elevators take the coupled command; the rudders (the pilot's, held for
+roll) only damp. Fin roll damping, its growth with speed, stall under fast
+roll and the cross-flow drag of a slow hull all come out of that one
+model; c and c2 are the bare hull's. Signs follow hpsctl.control: positive
+roll is starboard-down, and a positive port deflection makes a positive
+moment.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from ..config import FinConfig, VehicleConfig
 from ..errors import HpsctlError
@@ -21,62 +33,176 @@ _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
 _FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged
 
+
 def helmbold_lift_slope(aspect_ratio: float) -> float:
     """dC_L/d(alpha) per rad for a low-aspect-ratio wing (Helmbold's equation)."""
     return 2.0 * math.pi * aspect_ratio / (2.0 + math.sqrt(aspect_ratio ** 2 + 4.0))
 
 
+def lift_slope_per_rad(fins: FinConfig) -> float:
+    return fins.lift_slope_per_rad or helmbold_lift_slope(fins.span_m / fins.chord_m)
+
+
+def fin_added_mass_kg(fins: FinConfig, water_density_kg_m3: float) -> float:
+    """One fin's added mass moving normal to its plane.
+
+    Strip theory for a flat plate (pi/4 rho c^2 per unit span) times the
+    thesis's own 3-D factor k = 1 / sqrt(1 + 1/AR) (its eq. 3.85). The
+    thesis's Table 3.5 (5.06 kg) used b^3 where its eq. 3.83 needs b, a
+    factor b^2 = 0.25 low.
+    """
+    aspect = fins.span_m / fins.chord_m
+    k = 1.0 / math.sqrt(1.0 + 1.0 / aspect)
+    return k * 0.25 * math.pi * water_density_kg_m3 * fins.chord_m ** 2 * fins.span_m
+
+
+def fin_count(fins: FinConfig) -> int:
+    return 2 + fins.rudder_count
+
+
+def added_inertia_kg_m2(vehicle: VehicleConfig, fins: FinConfig) -> float:
+    """The water the fins carry as the hull rolls: each fin's added mass at its moment arm."""
+    return fin_count(fins) * fin_added_mass_kg(fins, vehicle.water_density_kg_m3) * fins.moment_arm_m ** 2
+
+
+@dataclass(frozen=True)
+class LinearRollModel:
+    """The plant linearised about level at one speed: I phi'' + c phi' + K phi = b delta + M."""
+
+    speed_m_s: float
+    inertia_kg_m2: float  # rigid body with the pilot, plus the fins' added inertia
+    added_inertia_kg_m2: float
+    damping_n_m_s: float  # hull plus fins
+    fin_damping_n_m_s: float
+    stiffness_n_m: float  # per rad: m g GM
+    fin_gain_n_m: float  # per rad of coupled deflection
+
+    @property
+    def natural_rad_s(self) -> float:
+        return math.sqrt(self.stiffness_n_m / self.inertia_kg_m2)
+
+    @property
+    def natural_period_s(self) -> float:
+        """2 pi / omega_n: the undamped period (the damped one is longer, and absent past critical)."""
+        return 2 * math.pi / self.natural_rad_s
+
+    @property
+    def damping_ratio(self) -> float:
+        return self.damping_n_m_s / (2.0 * math.sqrt(self.stiffness_n_m * self.inertia_kg_m2))
+
+
+def linear_model(vehicle: VehicleConfig, fins: FinConfig, speed_m_s: float | None = None) -> LinearRollModel:
+    """d M_fin / d p at level is -1/2 rho v S r^2 (dC_L/dalpha + C_D0) per fin: roll damping grows with v."""
+    v = vehicle.speed_m_s if speed_m_s is None else speed_m_s
+    rho, s, r = vehicle.water_density_kg_m3, fins.chord_m * fins.span_m, fins.moment_arm_m
+    slope = lift_slope_per_rad(fins)
+    fin_damping = fin_count(fins) * 0.5 * rho * v * s * r * r * (slope + fins.zero_lift_drag)
+    added = added_inertia_kg_m2(vehicle, fins)
+    return LinearRollModel(
+        speed_m_s=v, inertia_kg_m2=vehicle.roll_inertia_kg_m2 + added, added_inertia_kg_m2=added,
+        damping_n_m_s=vehicle.roll_damping_n_m_s + fin_damping, fin_damping_n_m_s=fin_damping,
+        stiffness_n_m=vehicle.mass_kg * G0_M_S2 * vehicle.metacentric_height_m,
+        fin_gain_n_m=2.0 * 0.5 * rho * v * v * s * r * slope)
+
+
+class FinSection:
+    """Lift and drag coefficients of one fin over the whole angle range.
+
+    C_L is linear to the stall, falls linearly to `post_stall_floor` of its
+    peak over the next `post_stall_drop_deg`, then follows a flat plate's
+    shape (sin 2 alpha) from there: zero broadside at 90 deg, reversed past
+    it. C_D = C_D0 + cross_flow_drag sin^2 alpha: at small angles
+    that is close to the induced drag C_L^2 / (pi e AR) at these aspect
+    ratios, and at 90 deg it is the flat plate's.
+    """
+
+    def __init__(self, fins: FinConfig) -> None:
+        self.slope = lift_slope_per_rad(fins)
+        self.stall_rad = fins.stall_deg * DEG
+        self.peak = self.slope * self.stall_rad
+        self.floor = fins.post_stall_floor
+        self.drop_rad = fins.post_stall_drop_deg * DEG
+        self.cd0 = fins.zero_lift_drag
+        self.cd90 = fins.cross_flow_drag
+
+    def lift(self, alpha_rad: float) -> float:
+        a = alpha_rad if alpha_rad >= 0.0 else -alpha_rad
+        s = self.stall_rad
+        if a <= s:
+            cl = self.slope * a
+        elif a <= s + self.drop_rad:
+            cl = self.peak * (1.0 - (1.0 - self.floor) * (a - s) / self.drop_rad)
+        else:  # a flat plate's shape from the floor on: sin(2 alpha), zero broadside, reversed past it
+            end = s + self.drop_rad
+            cl = self.peak * self.floor * math.sin(2.0 * a) / math.sin(2.0 * end)
+        return cl if alpha_rad >= 0.0 else -cl
+
+    def drag(self, alpha_rad: float) -> float:
+        s = math.sin(alpha_rad)
+        return self.cd0 + self.cd90 * s * s
+
+
 class RollPlant:
     def __init__(self, vehicle: VehicleConfig, fins: FinConfig, roll_deg: float = 0.0) -> None:
-        self.inertia = vehicle.roll_inertia_kg_m2
+        self.rigid_inertia = vehicle.roll_inertia_kg_m2
+        self.inertia = vehicle.roll_inertia_kg_m2 + added_inertia_kg_m2(vehicle, fins)
         self.damping = vehicle.roll_damping_n_m_s
         self.damping_quad = vehicle.roll_damping_quadratic_n_m_s2
         self.restoring_n_m = vehicle.mass_kg * G0_M_S2 * vehicle.metacentric_height_m
-        area = fins.chord_m * fins.span_m
-        slope = fins.lift_slope_per_rad or helmbold_lift_slope(fins.span_m / fins.chord_m)
-        self.lift_slope_per_rad = slope
-        self.stall_rad = fins.stall_deg * DEG
+        self.section = FinSection(fins)
+        self.arm_m = fins.moment_arm_m
+        self.rudders = fins.rudder_count
         self.servo_rate_rad_s = fins.servo_rate_dps * DEG
-        self._rho_s_arm = vehicle.water_density_kg_m3 * area * fins.moment_arm_m
-        self._check_stiffness()
+        self._vehicle, self._fins = vehicle, fins
+        self._half_rho_s = 0.5 * vehicle.water_density_kg_m3 * fins.chord_m * fins.span_m
         self.set_speed(vehicle.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
         self.port_rad = 0.0
         self.starboard_rad = 0.0
 
+    def set_speed(self, speed_m_s: float) -> None:
+        self.speed_m_s = speed_m_s
+        self._check_stiffness()
+
+    def linear(self) -> LinearRollModel:
+        return linear_model(self._vehicle, self._fins, self.speed_m_s)
+
     def _check_stiffness(self) -> None:
         """Refuse a vehicle the integrator cannot follow, rather than diverge into a math error mid-run."""
-        i, c, k = self.inertia, self.damping, self.restoring_n_m
+        m = self.linear()
+        i, c, k = m.inertia_kg_m2, m.damping_n_m_s, m.stiffness_n_m
         disc = c * c - 4 * i * k
         fastest = (c + math.sqrt(disc)) / (2 * i) if disc > 0 else math.sqrt(k / i)
-        fastest = max(fastest, 2 * self.damping_quad * _FAST_RATE_RAD_S / i)
+        fins_quad = fin_count(self._fins) * self._half_rho_s * self.section.cd90 * self.arm_m ** 3  # cross-flow
+        fastest = max(fastest, 2 * (self.damping_quad + fins_quad) * _FAST_RATE_RAD_S / i)
         if fastest * _MAX_STEP_S > _RK4_LIMIT:
             raise HpsctlError(
                 f"the simulated vehicle is too stiff for its {_MAX_STEP_S * 1e3:g} ms integration step: "
-                f"vehicle.roll_inertia_kg_m2 = {i:g} with vehicle.roll_damping_n_m_s = {c:g}, "
-                f"roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a restoring {k:g} N m/rad make a "
-                f"{fastest:.0f} 1/s mode (at most {_RK4_LIMIT / _MAX_STEP_S:.0f}): raise the inertia or lower the "
-                "damping")
+                f"vehicle.roll_inertia_kg_m2 = {self.rigid_inertia:g} (with the fins' added inertia {i:g}), "
+                f"a damping of {c:g} N m s/rad (vehicle.roll_damping_n_m_s = {self.damping:g} plus the fins' at "
+                f"{self.speed_m_s:g} m/s), roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a "
+                f"restoring {k:g} N m/rad make a {fastest:.0f} 1/s mode (at most {_RK4_LIMIT / _MAX_STEP_S:.0f}): "
+                "raise the inertia or lower the damping")
 
-    def set_speed(self, speed_m_s: float) -> None:
-        self.speed_m_s = speed_m_s
-        self._k_fin = 0.5 * self._rho_s_arm * speed_m_s ** 2
+    def fin_moment_n_m(self, port_rad: float, starboard_rad: float, rate_rad_s: float) -> float:
+        v = self.speed_m_s
+        sideways = rate_rad_s * self.arm_m  # how fast each fin moves across the flow, m/s
+        gamma = math.atan2(sideways, v)
+        q_s_r = self._half_rho_s * (v * v + sideways * sideways) * self.arm_m
+        sec = self.section
+        cos_g, sin_g = math.cos(gamma), math.sin(gamma)
+        # each fin's angle of attack, in the roll sense (positive: lift that rolls the hull positive)
+        a_port, a_stbd = port_rad - gamma, -starboard_rad - gamma
+        lift = sec.lift(a_port) + sec.lift(a_stbd)
+        drag = sec.drag(a_port) + sec.drag(a_stbd)
+        if self.rudders:
+            lift += self.rudders * sec.lift(-gamma)
+            drag += self.rudders * sec.drag(-gamma)
+        return q_s_r * (lift * cos_g - drag * sin_g)
 
-    def lift_coefficient(self, delta_rad: float) -> float:
-        """Linear to stall, then falling to 70 % of the peak at twice the stall angle."""
-        a, s = abs(delta_rad), self.stall_rad
-        if a <= s:
-            cl = self.lift_slope_per_rad * a
-        else:
-            peak = self.lift_slope_per_rad * s
-            cl = peak * (1.0 - 0.3 * min(1.0, (a - s) / s))
-        return math.copysign(cl, delta_rad)
-
-    def fin_moment_n_m(self, port_rad: float, starboard_rad: float) -> float:
-        return self._k_fin * (self.lift_coefficient(port_rad) - self.lift_coefficient(starboard_rad))
-
-    def roll_accel(self, roll: float, rate: float, m_fins: float, m_ext: float) -> float:
+    def roll_accel(self, roll: float, rate: float, m_ext: float) -> float:
+        m_fins = self.fin_moment_n_m(self.port_rad, self.starboard_rad, rate)
         return (m_fins + m_ext - self.damping * rate - self.damping_quad * rate * abs(rate)
                 - self.restoring_n_m * math.sin(roll)) / self.inertia
 
@@ -86,25 +212,29 @@ class RollPlant:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
         max_move = self.servo_rate_rad_s * h
+        accel = self.roll_accel
         for _ in range(n):
             self.port_rad += max(-max_move, min(max_move, port_target_rad - self.port_rad))
             self.starboard_rad += max(-max_move, min(max_move,
                                                      starboard_target_rad - self.starboard_rad))
-            m_fins = self.fin_moment_n_m(self.port_rad, self.starboard_rad)
             x, v = self.roll_rad, self.rate_rad_s
-            k1x, k1v = v, self.roll_accel(x, v, m_fins, m_ext)
+            k1x, k1v = v, accel(x, v, m_ext)
             k2x = v + 0.5 * h * k1v
-            k2v = self.roll_accel(x + 0.5 * h * k1x, k2x, m_fins, m_ext)
+            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext)
             k3x = v + 0.5 * h * k2v
-            k3v = self.roll_accel(x + 0.5 * h * k2x, k3x, m_fins, m_ext)
+            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext)
             k4x = v + h * k3v
-            k4v = self.roll_accel(x + h * k3x, k4x, m_fins, m_ext)
+            k4v = accel(x + h * k3x, k4x, m_ext)
             self.roll_rad = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
             self.rate_rad_s = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
                               "and sim.* values")
 
+    def hold(self, roll_rad: float) -> None:
+        """Held still from outside (divers): the fins still move, the hull does not."""
+        self.roll_rad = roll_rad
+        self.rate_rad_s = 0.0
+
     def current_accel(self, m_ext: float) -> float:
-        m_fins = self.fin_moment_n_m(self.port_rad, self.starboard_rad)
-        return self.roll_accel(self.roll_rad, self.rate_rad_s, m_fins, m_ext)
+        return self.roll_accel(self.roll_rad, self.rate_rad_s, m_ext)

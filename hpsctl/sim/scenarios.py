@@ -1,12 +1,29 @@
-"""Named test situations for the simulated vehicle."""
+"""Named test situations for the simulated vehicle, and the moments they put on it."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from ..config import SimConfig
+from ..config import Config, SimConfig, VehicleConfig
 from ..errors import HpsctlError
+from ..imu import G0_M_S2
+
+
+def propeller_torque_n_m(sim: SimConfig) -> float:
+    """The mean reaction torque of the propeller on the hull: Q = P / omega of the shaft.
+
+    At 50 W and 60 rpm (direct drive) that is 8.0 N m. It does not depend
+    on the water speed: the pilot's power and cadence set it.
+    """
+    shaft_rad_s = sim.cadence_rpm * sim.prop_rpm_per_cadence * 2 * math.pi / 60.0
+    q = sim.pilot_power_w / shaft_rad_s
+    return q if sim.prop_turns_starboard_down else -q
+
+
+def list_moment_n_m(vehicle: VehicleConfig, sim: SimConfig) -> float:
+    """The steady heel of a centre of gravity `list_cg_offset_m` to starboard of the centre of buoyancy (level)."""
+    return vehicle.mass_kg * G0_M_S2 * sim.list_cg_offset_m
 
 
 @dataclass(frozen=True)
@@ -14,8 +31,12 @@ class Scenario:
     name: str
     description: str
     initial_roll_deg: float = 0.0
-    prop_torque_n_m: float = 0.0
+    release_at_s: float = 0.0  # held at initial_roll_deg until then
+    prop_torque_n_m: float = 0.0  # the mean
     prop_torque_at_s: float = math.inf
+    ripple: float = 0.0  # fraction of the mean, at twice the cadence
+    cadence_hz: float = 1.0
+    list_moment_n_m: float = 0.0  # at level; it falls with cos(roll)
     disturbance_rms_n_m: float = 0.0
 
     @property
@@ -25,25 +46,36 @@ class Scenario:
             return self.prop_torque_at_s
         return 0.0
 
-    def external_moment_n_m(self, t_s: float) -> float:
-        return self.prop_torque_n_m if t_s >= self.prop_torque_at_s else 0.0
+    def external_moment_n_m(self, t_s: float, roll_rad: float = 0.0) -> float:
+        m = self.list_moment_n_m * math.cos(roll_rad) if self.list_moment_n_m else 0.0
+        if t_s >= self.prop_torque_at_s:
+            # two pedal strokes a turn: the torque peaks twice per crank revolution
+            phase = 2.0 * math.pi * 2.0 * self.cadence_hz * (t_s - self.prop_torque_at_s)
+            m += self.prop_torque_n_m * (1.0 + self.ripple * math.sin(phase))
+        return m
 
 
 DESCRIPTIONS = {
     "calm": "level start, small random moments and sensor noise only",
-    "prop-torque": "the pilot starts pedalling: a propeller reaction-torque step",
+    "prop-torque": "the pilot starts pedalling: the propeller's reaction torque, with its ripple",
     "initial-roll": "released from a rolled attitude",
+    "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel",
 }
 
 
-def make_scenario(name: str, sim: SimConfig) -> Scenario:
+def make_scenario(name: str, config: Config) -> Scenario:
+    sim = config.sim
     rms = sim.disturbance_rms_n_m
     if name == "calm":
         return Scenario(name, DESCRIPTIONS[name], disturbance_rms_n_m=rms)
     if name == "prop-torque":
-        return Scenario(name, DESCRIPTIONS[name], prop_torque_n_m=sim.prop_torque_n_m,
-                        prop_torque_at_s=sim.prop_torque_at_s, disturbance_rms_n_m=rms)
+        return Scenario(name, DESCRIPTIONS[name], prop_torque_n_m=propeller_torque_n_m(sim),
+                        prop_torque_at_s=sim.prop_torque_at_s, ripple=sim.cadence_ripple,
+                        cadence_hz=sim.cadence_rpm / 60.0, disturbance_rms_n_m=rms)
     if name == "initial-roll":
         return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg,
+                        release_at_s=sim.release_at_s, disturbance_rms_n_m=rms)
+    if name == "list":
+        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim),
                         disturbance_rms_n_m=rms)
     raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")

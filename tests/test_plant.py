@@ -1,0 +1,116 @@
+"""The simulated vehicle's physics, and what the pool can confirm of it: free roll, stall, the list, the estimator."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from hpsctl.config import load_config
+from hpsctl.sim.plant import FinSection, RollPlant, helmbold_lift_slope, linear_model
+from hpsctl.sim.scenarios import list_moment_n_m, propeller_torque_n_m
+from hpsctl.simulate import simulate
+from tests.conftest import hpsctl
+
+
+def test_fin_roll_damping_comes_from_each_fins_angle_of_attack() -> None:
+    """A hull rolling at p meets its fins at p r / v: their lift opposes the roll, more the faster the water."""
+    for v in (0.3, 0.5, 2.0):
+        cfg = load_config(overrides=[f"vehicle.speed_m_s={v}"])
+        plant = RollPlant(cfg.vehicle, cfg.fins)
+        p = 1e-4
+        slope = (plant.fin_moment_n_m(0.0, 0.0, p) - plant.fin_moment_n_m(0.0, 0.0, -p)) / (2 * p)
+        lin = linear_model(cfg.vehicle, cfg.fins)
+        assert -slope == pytest.approx(lin.fin_damping_n_m_s, rel=1e-4)
+        # four fins, 1/2 rho v S r^2 (dCL/dalpha + CD0) each
+        f = cfg.fins
+        slope_per_rad = helmbold_lift_slope(f.span_m / f.chord_m)  # 2.62 at aspect ratio 2.02
+        expected = 4 * 0.5 * 1000 * v * f.chord_m * f.span_m * f.moment_arm_m ** 2 * (slope_per_rad + 0.01)
+        assert lin.fin_damping_n_m_s == pytest.approx(expected, rel=1e-3)
+    # a slow hull rolling fast: the fins are broadside to the flow, and the moment grows as p^2 (cross-flow)
+    slow = load_config(overrides=["vehicle.speed_m_s=0.05"])
+    plant = RollPlant(slow.vehicle, slow.fins)
+    m1, m2 = plant.fin_moment_n_m(0.0, 0.0, 2.0), plant.fin_moment_n_m(0.0, 0.0, 4.0)
+    assert m1 < 0 and m2 / m1 == pytest.approx(4.0, rel=0.1)
+
+
+def test_lift_stalls_and_falls_to_its_floor() -> None:
+    cfg = load_config(overrides=["fins.stall_deg=15", "fins.post_stall_floor=0.4", "fins.post_stall_drop_deg=10"])
+    sec = FinSection(cfg.fins)
+    peak = sec.lift(math.radians(15))
+    assert sec.lift(math.radians(10)) == pytest.approx(sec.slope * math.radians(10))
+    assert sec.lift(math.radians(25)) == pytest.approx(0.4 * peak)  # the floor
+    assert sec.lift(math.radians(20)) < peak and sec.lift(-math.radians(25)) == -sec.lift(math.radians(25))
+    assert sec.lift(math.radians(90)) == pytest.approx(0.0, abs=1e-9)  # broadside: all drag
+    assert sec.lift(math.radians(120)) < 0  # the flow from behind
+    assert sec.drag(math.radians(90)) == pytest.approx(1.2 + 0.01)
+
+
+def test_the_propeller_torque_is_power_over_shaft_speed() -> None:
+    sim = load_config().sim
+    assert propeller_torque_n_m(sim) == pytest.approx(50.0 / (2 * math.pi))  # 50 W at 60 rpm: 8.0 N m
+    geared = load_config(overrides=["sim.prop_rpm_per_cadence=2", "sim.pilot_power_w=300"]).sim
+    assert propeller_torque_n_m(geared) == pytest.approx(300.0 / (2 * math.pi * 2))
+    cfg = load_config()
+    assert list_moment_n_m(cfg.vehicle, cfg.sim) == pytest.approx(181.44 * 9.80665 * 0.0038)  # 6.8 N m
+
+
+@pytest.mark.parametrize("speed", [0.3, 0.5, 2.0])
+def test_free_roll_from_an_open_loop_run_agrees_with_analyze(speed: float) -> None:
+    """Held at 15 deg for a second and let go, fins neutral, in calm water: the fit of the estimated roll
+    gives analyze's linearised period within 2 % and damping ratio within 10 %, under- (0.3, 0.5 m/s) and
+    overdamped (2 m/s) alike."""
+    run = hpsctl("run", "--fast", "--open-loop", "--scenario", "initial-roll", "--duration", "20", "--no-log",
+                 "--json", "--set", f"vehicle.speed_m_s={speed}", "--set", "sim.release_at_s=1",
+                 "--set", "sim.disturbance_rms_n_m=0")
+    assert run.returncode == 0, run.stderr
+    fit = json.loads(run.stdout)["free_roll"]
+    an = hpsctl("analyze", "--json", "--speed", str(speed))
+    assert an.returncode == 0, an.stderr
+    plant = json.loads(an.stdout)["plant"]
+    assert plant["speed_m_s"] == speed
+    assert fit["natural_period_s"] == pytest.approx(plant["natural_period_s"], rel=0.02)
+    assert fit["damping_ratio"] == pytest.approx(plant["damping_ratio"], rel=0.10)
+    assert abs(fit["released_at_s"] - 1.0) < 0.05 and fit["release_deg"] == pytest.approx(15.0, abs=0.5)
+
+
+def test_a_run_without_a_release_says_there_is_nothing_to_fit() -> None:
+    run = hpsctl("run", "--fast", "--open-loop", "--scenario", "calm", "--duration", "3", "--no-log", "--json")
+    assert run.returncode == 0, run.stderr
+    assert "no free roll to fit" in json.loads(run.stdout)["free_roll"]["error"]
+
+
+def test_past_the_stall_no_controller_pins_the_fins() -> None:
+    """Stall at 15 deg with 40 % of the lift left past it: every controller stops at the usable lift (12 deg),
+    so none drives a fin into the stall, where more deflection gives less lift, and holds it at 45 deg.
+    (Commanded up to the structural 45 deg, the thesis's PID and the cascade sat there for most of the run.)"""
+    from hpsctl.bench import SCENARIOS, run_one
+
+    for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
+        cfg = load_config(overrides=[f"control.controller={ctrl}", "fins.stall_deg=15", "fins.post_stall_floor=0.4"])
+        summary, lean = run_one(cfg, SCENARIOS["prop-torque"], 0, False)
+        assert summary["structural_limit_s"] <= 1.0, ctrl
+        assert summary["roll_max_abs_deg"] < 8.0 and lean["return_time_s"] is not None, ctrl
+
+
+def test_the_list_scenario_heels_the_bare_hull_and_the_controller_holds_it() -> None:
+    bare = simulate(load_config(), "list", 20.0, open_loop=True)
+    assert bare["roll_mean_deg"] == pytest.approx(math.degrees(6.77 / 65.12), abs=0.5)  # m g dy / (m g GM)
+    held = simulate(load_config(), "list", 20.0)
+    assert abs(held["roll_mean_deg"]) < 1.0
+
+
+@pytest.mark.parametrize("overrides", [
+    ["sim.initial_roll_deg=30"],
+    ["mounting.lever_arm_m=[0.4, 0.0, -0.25]"],
+    ["vehicle.roll_inertia_kg_m2=1.0"],  # a light hull: only the fins' added inertia left
+    ["sim.initial_roll_deg=30", "mounting.lever_arm_m=[0.4, 0.0, -0.25]", "vehicle.roll_inertia_kg_m2=1.0"],
+], ids=["30-deg", "arm-0.25m", "light-hull", "all-three"])
+def test_the_estimator_starts_right_and_tracks_a_release(overrides: list[str]) -> None:
+    """Seeded from its whole start-up window with the lever arm compensated, the estimate starts within
+    0.2 deg of the truth and stays within 0.5 deg while the hull rolls, open loop and closed."""
+    for open_loop in (True, False):
+        s = simulate(load_config(overrides=overrides), "initial-roll", 10.0, open_loop=open_loop, score_truth=False)
+        assert s["estimate_startup_error_deg"] < 0.2, (overrides, open_loop, s["estimate_startup_error_deg"])
+        assert s["estimate_tracking_error_deg"] < 0.5, (overrides, open_loop, s["estimate_tracking_error_deg"])

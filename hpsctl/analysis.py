@@ -121,6 +121,71 @@ def fin_margins(rational: Any, delay_s: float) -> dict[str, float | None]:
             "delay_margin_ms": None if dm_s is None else dm_s * 1e3}
 
 
+def rate_limit_describing_function(rho: Any) -> Any:
+    """What a rate limit does to a sinusoid: the fundamental of the output over the input's (complex).
+
+    It depends on rho = R / (A omega) alone (R the rate limit, A the swing,
+    omega the frequency): 1 where rho >= 1 (the servo keeps up), less and
+    lagging below (the output turns into a triangle). Computed once on a grid
+    by running a rate limiter over a sinusoid, then interpolated.
+    """
+    import numpy as np
+
+    grid, table = _rate_limit_table()
+    r = np.clip(np.asarray(rho, dtype=float), grid[0], 1.0)
+    return np.interp(r, grid, table.real) + 1j * np.interp(r, grid, table.imag)
+
+
+_RATE_TABLE: tuple[Any, Any] | None = None
+
+
+def _rate_limit_table() -> tuple[Any, Any]:
+    global _RATE_TABLE
+    if _RATE_TABLE is None:
+        import numpy as np
+
+        steps = 4000  # per period
+        t = np.arange(3 * steps) / steps * 2 * np.pi  # three periods of omega t, the last one used
+        x = np.sin(t)
+        grid = np.linspace(0.02, 1.0, 200)
+        table = np.empty(len(grid), dtype=complex)
+        basis = np.exp(-1j * t[2 * steps:])
+        x1 = np.mean(x[2 * steps:] * basis)
+        for k, rho in enumerate(grid):
+            step = rho * 2 * np.pi / steps  # the most the output moves per step, for a unit swing
+            y = np.empty_like(x)
+            level = 0.0
+            for i, target in enumerate(x):
+                level += min(step, max(-step, target - level))
+                y[i] = level
+            table[k] = np.mean(y[2 * steps:] * basis) / x1
+        _RATE_TABLE = (grid, table)
+    return _RATE_TABLE
+
+
+def servo_rate_effect(loops: Loops, rate_dps: float, swing_deg: float) -> dict[str, float | None]:
+    """The loop at the fin with the servo's rate limit, for fins swinging `swing_deg` (the describing function).
+
+    Small swings are followed and the margins are the linear ones; a swing
+    as large as the command limit, near the crossover, may not be, and the
+    limit's lag then eats into the phase and delay margins.
+    """
+    import numpy as np
+
+    def with_limit(s: Any) -> Any:
+        w = np.abs(np.imag(s))
+        rho = rate_dps / (swing_deg * np.maximum(w, 1e-9))  # the swing's top rate, deg * rad/s = deg/s
+        return loops.fin_rational(s) * rate_limit_describing_function(rho)
+
+    linear = fin_margins(loops.fin_rational, loops.delay_s)
+    limited = fin_margins(with_limit, loops.delay_s)
+    wc = linear["crossover_hz"]
+    return {"rate_dps": rate_dps, "swing_deg": swing_deg,
+            "largest_swing_followed_at_crossover_deg": None if not wc else rate_dps / (2 * math.pi * wc),
+            "fin_gain_margin_db": limited["gain_margin_db"], "fin_phase_margin_deg": limited["phase_margin_deg"],
+            "delay_margin_ms": limited["delay_margin_ms"]}
+
+
 @dataclass
 class Loops:
     model: LinearRollModel
@@ -229,6 +294,8 @@ def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
         "binding": binding_margin(fin),
         "inner": None if loops.inner is None else _margins(ct, loops.inner),
         "outer": _margins(ct, loops.outer),
+        "servo_rate_limit": servo_rate_effect(loops, config.fins.servo_rate_dps,
+                                              config.fins.command_limit_deg - abs(config.fins.pitch_trim_deg)),
     }
     stable = all(p.real < 0 for p in ct.poles(loops.closed))
     out["stable"] = bool(stable)

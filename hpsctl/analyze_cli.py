@@ -50,6 +50,11 @@ def analysis_table(a: dict[str, Any]) -> Table:
         what = "gain margin" if b["figure"] == "gain_margin_db" else "phase margin"
         lines.append(f"binding: the {what} at the fin, {b['of_target']:.2f} of its target (6 dB / 45 deg); the "
                      f"loop takes {_f(f['delay_margin_ms'], '.0f')} ms more latency before it goes unstable")
+    sr = a["servo_rate_limit"]
+    lines.append(f"with the servo's {sr['rate_dps']:g} deg/s rate limit, fins swinging +-{sr['swing_deg']:g} deg: "
+                 f"{_f(sr['fin_gain_margin_db'], '.1f')} dB / {_f(sr['fin_phase_margin_deg'], '.0f')} deg / "
+                 f"{_f(sr['delay_margin_ms'], '.0f')} ms at the fin (it follows up to "
+                 f"+-{_f(sr['largest_swing_followed_at_crossover_deg'], '.0f')} deg at the crossover)")
     lines.append(f"closed-loop bandwidth {_f(a['bandwidth_hz'])} Hz")
     if s:
         lines.append(f"roll step: rise {_f(s['rise_time_s'])} s, overshoot {_f(s['overshoot_pct'], '.1f')} %, "

@@ -160,11 +160,11 @@ class RollEstimator:
             span = hi[0] - lo[0]
             if span <= 0.0:
                 continue
-            wd = tuple((hi[1][i] - lo[1][i]) / span for i in range(3))
+            (p0, q0, r0), (p1, q1, r1) = lo[1], hi[1]
+            wd0, wd1, wd2 = (p1 - p0) / span, (q1 - q0) / span, (r1 - r0) / span
             if k == n - 1:
-                wdot = wd  # type: ignore[assignment]
+                wdot = (wd0, wd1, wd2)
             if self._compensate:
-                wd0, wd1, wd2 = wd
                 ux, uy, uz = q * rz - r * ry, r * rx - p * rz, p * ry - q * rx
                 fx -= wd1 * rz - wd2 * ry + q * uz - r * uy
                 fy -= wd2 * rx - wd0 * rz + r * ux - p * uz

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from hpsctl.analysis import analyze, suggest, suggested_config
@@ -56,6 +57,21 @@ def test_margins_agree_with_the_simulator() -> None:
     a, swing = _settled(90)
     assert not a["stable"] and a["fin"]["delay_margin_ms"] == 0.0
     assert swing > 20.0  # a limit cycle, as predicted
+
+
+def test_the_servo_rate_limit_by_its_describing_function() -> None:
+    from hpsctl.analysis import rate_limit_describing_function
+
+    n = rate_limit_describing_function(np.array([1.0, 2.0, 0.1]))
+    assert n[0] == pytest.approx(1.0) and n[1] == pytest.approx(1.0)  # the servo keeps up
+    # far behind, the output is a triangle wave: its fundamental is 4 rho / pi of the input's, lagging
+    assert abs(n[2]) == pytest.approx(4 * 0.1 / math.pi, rel=0.03) and np.angle(n[2]) < -1.0
+    fast = analyze(load_config())
+    limited, linear = fast["servo_rate_limit"], fast["fin"]
+    assert limited["fin_phase_margin_deg"] == pytest.approx(linear["phase_margin_deg"], abs=0.5)
+    assert linear["gain_margin_db"] - 3 < limited["fin_gain_margin_db"] < linear["gain_margin_db"]
+    slow = analyze(load_config(overrides=["fins.servo_rate_dps=30"]))["servo_rate_limit"]
+    assert slow["fin_phase_margin_deg"] < 5 and slow["largest_swing_followed_at_crossover_deg"] < 4
 
 
 def test_thesis_pid_is_one_loop() -> None:

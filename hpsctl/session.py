@@ -308,7 +308,9 @@ class HostSession:
             return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
         self.status, self.status_s = status, t_s
         seen = self._rejected_seen
-        if seen is not None:
+        if seen is not None and self.close_acked_s is None:
+            # Once one of our CLOSEs ended the session, all the host sends is more CLOSEs (one a tick
+            # until the ack arrives), and the board refuses them for want of a session: not news.
             self.board_refused += (status.commands_rejected - seen) & 0xFFFF
         self._rejected_seen = status.commands_rejected
         slot = status.last_command & _SENT_MASK

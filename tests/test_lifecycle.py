@@ -402,3 +402,34 @@ def test_a_second_host_is_told_the_board_is_busy_and_the_first_keeps_control(tmp
     assert s["board_sessions"] == 1 and s["board_refused"] > 0
     late = [r["state"] for r in _rows(tmp_path / "first.csv") if r["kind"] == "cmd" and float(r["host_time_s"]) > 2]
     assert late and set(late) <= ENGAGED | {"stale"} and late.count("stale") <= 0.05 * len(late)  # never lost them
+
+
+class _DescheduledOnce(SimClock):
+    """A busy machine: one sleep, from `late_at_s` on, returns `late_s` late."""
+
+    def __init__(self, *, late_at_s: float, late_s: float) -> None:
+        super().__init__()
+        self.late_at_s: float | None = late_at_s
+        self.late_s = late_s
+
+    def sleep_until(self, t: float) -> None:
+        if self.late_at_s is not None and t >= self.late_at_s:
+            t, self.late_at_s = t + self.late_s, None
+        super().sleep_until(t)
+
+
+def test_the_closes_repeated_while_the_ack_travels_are_not_counted_as_refused() -> None:
+    # The loop sends CLOSE every tick until the board's STATUS acknowledges it (a lost CLOSE must not leave
+    # the fins deflected). On a 30 ms round trip the board gets three, ends its session on the first and
+    # refuses the other two (no session); a host descheduled just then reads all three answers at once.
+    # The user was told "refused by the board: 2" for a clean stop (seen in CI).
+    cfg = load_config()
+    b = SimBoard(cfg, make_scenario("calm", cfg), 0)
+    clock = _DescheduledOnce(late_at_s=2.015, late_s=0.03)
+    link = SimLink(b, clock, latency_s=0.015)
+    link.open()
+    loop, _ = _loop(link, clock)
+    loop.run(2.0, threading.Event())
+    assert loop.error is None and loop.close_result is not None and loop.close_result.acknowledged
+    assert b.core.rejected == 2 and b.core.refusal == p.Refusal.NO_SESSION  # the situation, as the board saw it
+    assert loop.station.session.board_refused == 0

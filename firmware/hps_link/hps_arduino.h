@@ -252,20 +252,23 @@ UdpTransport radio;
 #elif HPS_RADIO == HPS_RADIO_BLE
 BLEService service("7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10");
 BLECharacteristic telemetry("7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLENotify, hps::kMaxFrameBytes);
-BLECharacteristic command("7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLEWriteWithoutResponse, 32);
+const int kCommandValueBytes = 32;  // a keyed COMMAND is 22 bytes, an authenticated OPEN 28
+BLECharacteristic command("7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLEWriteWithoutResponse, kCommandValueBytes);
 BLECharacteristic info("7b1e0004-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLERead, hps::kMaxHelloBytes, false);
+hps::FrameQueue<4, kCommandValueBytes> written_commands;
+
+// Every write, in order (see FrameQueue). ArduinoBLE calls this from whichever of its calls polls the
+// controller (BLE.poll, BLE.connected, a notification waiting for buffers): always in loop(), never
+// in an interrupt, so the queue needs no lock.
+void on_command_written(BLEDevice, BLECharacteristic c) {
+  written_commands.push(c.value(), static_cast<size_t>(c.valueLength()));
+}
 
 class BleTransport : public hps::Transport {
  public:
   uint8_t kind() const override { return hps::kTransportBle; }
   void poll() override { BLE.poll(); }
-  size_t receive(uint8_t* frame, size_t capacity) override {
-    if (!command.written()) return 0;
-    size_t n = static_cast<size_t>(command.valueLength());
-    if (n > capacity) return capacity + 1;  // counted as oversize, never read
-    memcpy(frame, command.value(), n);
-    return n;
-  }
+  size_t receive(uint8_t* frame, size_t capacity) override { return written_commands.pop(frame, capacity); }
   // ArduinoBLE truncates a notification to MTU - 3 without a word (utility/ATT.cpp): the host's
   // OPEN says how large a frame it takes, and the board batches to fit.
   void send(const uint8_t* frame, size_t n) override { telemetry.writeValue(frame, static_cast<int>(n)); }

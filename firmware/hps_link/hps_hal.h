@@ -7,6 +7,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "hps_protocol.h"
 
@@ -48,6 +49,46 @@ class Transport {
   // UDP has no connection: true, and the board streams only to the session's holder.
   virtual bool connected() = 0;
   virtual size_t default_max_frame() const { return kMaxFrameBytes; }
+};
+
+// Frames a radio library hands over one at a time, kept in order until the main loop reads them.
+// ArduinoBLE keeps one value per characteristic and one written() flag, and BLE.poll() handles every
+// packet waiting (HCI.cpp, HCIClass::poll): two writes in one poll, which one connection event can
+// carry, would leave only the last, and an OPEN followed by the tick's COMMAND would lose the OPEN.
+// Its written-event handler runs for each write, so it pushes here.
+template <size_t kDepth, size_t kBytes>
+class FrameQueue {
+ public:
+  // Full: the oldest goes (a newer command supersedes it) and is counted. Longer than kBytes: cut,
+  // as the characteristic's value would be.
+  void push(const uint8_t* frame, size_t n) {
+    if (n == 0) return;  // nothing to act on; as a 0 from pop() it would end the board's read for this pass
+    if (count_ == kDepth) {
+      head_ = (head_ + 1) % kDepth;
+      count_--;
+      dropped_++;
+    }
+    size_t slot = (head_ + count_) % kDepth;
+    lengths_[slot] = n < kBytes ? n : kBytes;
+    memcpy(frames_[slot], frame, lengths_[slot]);
+    count_++;
+  }
+  // As Transport::receive: the oldest frame, 0 when empty, `capacity + 1` (uncopied) when it is longer.
+  size_t pop(uint8_t* out, size_t capacity) {
+    if (count_ == 0) return 0;
+    size_t n = lengths_[head_];
+    if (n <= capacity) memcpy(out, frames_[head_], n);
+    head_ = (head_ + 1) % kDepth;
+    count_--;
+    return n <= capacity ? n : capacity + 1;
+  }
+  uint32_t dropped() const { return dropped_; }
+
+ private:
+  uint8_t frames_[kDepth][kBytes];
+  size_t lengths_[kDepth] = {};
+  size_t head_ = 0, count_ = 0;
+  uint32_t dropped_ = 0;
 };
 
 // What a COBS stream transport needs from Arduino's Stream (or a pty).

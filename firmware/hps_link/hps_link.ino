@@ -15,8 +15,8 @@
 //   WiFiUDP begin/parsePacket/read/remoteIP/remotePort/beginPacket/write/endPacket
 //       WiFiNINA src/WiFiUdp.h
 //   BLE.begin/setLocalName/setAdvertisedService/addService/setConnectionInterval/advertise/
-//       poll/central, BLEService.addCharacteristic, BLECharacteristic written/value/
-//       valueLength/subscribed/writeValue      ArduinoBLE src/local/BLELocalDevice.h,
+//       poll/connected, BLEService.addCharacteristic, BLECharacteristic setEventHandler(BLEWritten)/
+//       value/valueLength/subscribed/writeValue      ArduinoBLE src/local/BLELocalDevice.h,
 //       src/BLEService.h, src/BLECharacteristic.h, src/BLEDevice.h
 //   WDT, GCLK, PM->RCAUSE registers           CMSIS-Atmel samd21/include/component/wdt.h, gclk.h, pm.h
 //   sysTickHook (weak, called from SysTick_Handler each ms)   ArduinoCore-samd cores/arduino/hooks.c
@@ -63,6 +63,7 @@ void setup() {
     BLE.setLocalName(HPS_BLE_NAME);
     BLE.setAdvertisedService(service);
     service.addCharacteristic(telemetry);
+    command.setEventHandler(BLEWritten, on_command_written);
     service.addCharacteristic(command);
     service.addCharacteristic(info);
     BLE.addService(service);

@@ -446,6 +446,64 @@ void test_board_loop_usb() {
   CHECK(!board.gate().session());  // no DTR: the session ends
 }
 
+// What one BLE packet carries (docs/protocol.md, "BLE"): the board's frame sizes against the vectors'.
+void test_ble_packet_sizes(const Value& doc) {
+  const Value& b = doc["ble_packets"];
+  const Value& f = b["frame_bytes"];
+  CHECK(f["imu_one_sample"].i() == static_cast<long long>(hps::kImuFirstBytes));
+  CHECK(f["imu_one_sample_keyed"].i() == static_cast<long long>(hps::kImuFirstBytes + hps::kTagBytes));
+  CHECK(f["imu_next_sample"].i() == static_cast<long long>(hps::kImuNextBytes));
+  CHECK(f["status"].i() == static_cast<long long>(hps::kStatusBytes));
+  CHECK(f["status_keyed"].i() == static_cast<long long>(hps::kStatusBytes + hps::kTagBytes));
+  CHECK(f["hello"].i() == static_cast<long long>(hps::kHelloBytes));
+  CHECK(f["hello_keyed"].i() == static_cast<long long>(hps::kMaxHelloBytes));
+  CHECK(f["command"].i() == static_cast<long long>(hps::kCommandBytes));
+  CHECK(f["command_keyed"].i() == static_cast<long long>(hps::kCommandBytes + hps::kTagBytes));
+  CHECK(f["open"].i() == static_cast<long long>(hps::kOpenBytes));
+  CHECK(f["open_keyed"].i() == static_cast<long long>(hps::kOpenBytes + 4 + hps::kTagBytes));
+  CHECK(b["default_payload"].i() == 20 && b["default_mtu"].i() - b["att_header_bytes"].i() == 20);
+  CHECK(b["keyed_min_payload"].i() == static_cast<long long>(hps::kImuFirstBytes + hps::kTagBytes));
+  CHECK(static_cast<long long>(hps::kMaxFrameBytes) == 247 - b["att_header_bytes"].i());
+}
+
+// The BLE transport's receive() is a FrameQueue filled by ArduinoBLE's written handler: an OPEN and
+// the tick's COMMAND written in one BLE.poll() must both reach the board, in order.
+struct QueuedTransport : hps::Transport {
+  hps::FrameQueue<4, 32> queue;
+  std::vector<std::vector<uint8_t>> sent;
+  uint8_t kind() const override { return hps::kTransportBle; }
+  size_t receive(uint8_t* frame, size_t cap) override { return queue.pop(frame, cap); }
+  void send(const uint8_t* frame, size_t n) override { sent.push_back(std::vector<uint8_t>(frame, frame + n)); }
+  bool connected() override { return true; }
+  size_t default_max_frame() const override { return 20; }
+  void write(const std::vector<uint8_t>& f) { queue.push(f.data(), f.size()); }
+};
+
+void test_writes_in_one_radio_poll_all_reach_the_board_in_order() {
+  FakeHal hal;
+  QueuedTransport ble;
+  hps::Board board(hal, board_config(), 0x1234);
+  board.add_transport(ble, 16);
+  CHECK(board.begin());
+  run_for(board, hal, 10000);
+  ble.write(open_frame(5, 244));
+  ble.write(command(1, 700, -700));  // the same connection event
+  run_for(board, hal, 2000);
+  CHECK(board.gate().session() && board.gate().port_cdeg() == 700);
+  for (uint32_t c = 2; c <= 7; c++) ble.write(command(c, static_cast<int16_t>(110 * c), 0));  // 6 > depth 4
+  CHECK(ble.queue.dropped() == 2);
+  run_for(board, hal, 2000);
+  CHECK(board.gate().port_cdeg() == 770 && board.gate().refusal() == hps::kRefusalNone);  // the newest four, in order
+  uint8_t out[8];
+  std::vector<uint8_t> long_frame(40, 0xAB);
+  ble.queue.push(long_frame.data(), 40);  // cut to the value's 32 bytes, as ArduinoBLE does
+  CHECK(ble.queue.pop(out, sizeof(out)) == sizeof(out) + 1);  // longer than the reader takes: oversize
+  CHECK(ble.queue.pop(out, sizeof(out)) == 0);
+  ble.queue.push(long_frame.data(), 0);  // an empty write is not a frame: it must not hide the next one
+  ble.queue.push(long_frame.data(), 5);
+  CHECK(ble.queue.pop(out, sizeof(out)) == 5);
+}
+
 void test_board_batches_to_the_hosts_frame_size() {
   FakeHal hal;
   FakeTransport radio(hps::kTransportBle, 20);
@@ -720,6 +778,8 @@ int main(int argc, char** argv) {
   test_fin_pulses();
   test_key_checks();
   test_board_loop_usb();
+  test_ble_packet_sizes(doc);
+  test_writes_in_one_radio_poll_all_reach_the_board_in_order();
   test_board_batches_to_the_hosts_frame_size();
   test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut();
   test_board_refuses_an_unknown_imu_and_takes_the_tr_c();

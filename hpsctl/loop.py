@@ -136,7 +136,7 @@ class ControlLoop:
         for ev in self.link.take_events():
             if ev.kind == "up":
                 station.set_max_frame_bytes(self.link.max_frame_bytes)  # a BLE reconnect may bring another MTU
-                station.on_link_up(ev.outage_s)
+                station.on_link_up(ev.outage_s, t)
             self._event(t, ev.text)
         for arrived, raw in self.link.poll():
             r = station.receive(raw, t, arrived)

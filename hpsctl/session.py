@@ -145,6 +145,10 @@ class HostSession:
         self.opened_s = -math.inf  # when the phase last became OPEN
         self.counter = 0  # the last one used
         self.acked_counter = 0  # the highest counter the board acknowledged in this board session
+        # acked_counter when the first OPEN with this challenge went out: a HELLO answering it was made
+        # later, so a board that did not reboot has at least this last_counter. Later acks prove nothing:
+        # on BLE the HELLO is read after the STATUS notifications that followed it.
+        self._acked_when_asked: int | None = None
         self.commands_sent = 0  # in the whole run
         self._open_due_s = -math.inf
         self._last_open_s = -math.inf
@@ -214,10 +218,12 @@ class HostSession:
                 return HelloVerdict.PROBE
             return HelloVerdict.IGNORED
         # A fresh answer: it tells the truth about the board's boot.
+        asked = self.acked_counter if self._acked_when_asked is None else self._acked_when_asked
         self.challenge = self._draw()
+        self._acked_when_asked = None
         self._unanswered = 0
         rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
-                    or hello.last_counter < self.acked_counter
+                    or hello.last_counter < asked
                     or (self._probe_for_time and self.acked_counter == 0))
         self._probe_for_time = False
         if hello.flags & p.HelloFlag.BUSY:
@@ -337,6 +343,17 @@ class HostSession:
 
     def data_stale(self, t_s: float) -> None:
         """No valid sample for the stale time: open again, from a fresh challenge."""
+        self._reopen(t_s)
+
+    def link_restored(self, t_s: float) -> None:
+        """The link is back after an outage. The board ended the session when it went (USB: DTR dropped;
+        BLE: the central disconnected; UDP: 2 s idle), and streams again before anyone opens one, so
+        fresh data would not show it: open again, from a fresh challenge, at once (the OPENs sent while
+        it was down went nowhere)."""
+        self._reopen(t_s)
+        self._open_due_s = t_s
+
+    def _reopen(self, t_s: float) -> None:
         if self.phase == Phase.OPEN:
             self.phase = Phase.WAITING
             self._probe(t_s)
@@ -357,6 +374,8 @@ class HostSession:
                 self.phase = Phase.WAITING
                 self._unanswered = 0
         self._last_open_s = self._last_sent_s = t_s
+        if self._acked_when_asked is None:
+            self._acked_when_asked = self.acked_counter
         self._open_due_s = math.inf if self.phase == Phase.OPEN else t_s + OPEN_RETRY_S
         board = self.board
         authenticated = ((self.phase == Phase.OPENING or keepalive) and not self._probing

@@ -211,10 +211,12 @@ class Station:
         """The link's largest packet from the board (BLE: MTU - 3), for OPEN; 0: the medium's default."""
         self.session.max_frame_bytes = n
 
-    def on_link_up(self, outage_s: float | None) -> None:
+    def on_link_up(self, outage_s: float | None, t_s: float) -> None:
+        """The link connected at `t_s`; `outage_s` when that ends an outage."""
         if outage_s is not None:
             self.health.reconnects += 1
             self.health.outages_s.append(outage_s)
+            self.session.link_restored(t_s)
 
     # -- inputs ----------------------------------------------------------------
     def receive(self, raw: bytes, t_s: float, arrived_s: float | None = None) -> Received:

@@ -11,8 +11,10 @@ import pytest
 from hpsctl import protocol as p
 from hpsctl.config import load_config
 from hpsctl.control import ControlOutput
+from hpsctl.session import HelloVerdict, HostSession
 from hpsctl.station import ControlState, Station
 from tests.vectors.generate import hello as base_hello
+from tests.vectors.generate import status
 
 
 class Harness:
@@ -221,3 +223,52 @@ def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
                             refusal=status.refusal.name.lower()))
     assert f"REFUSED={station.session.board_refused}(auth)" in line and "FAILSAFE" in line
     assert station.session.no_control_cause(5.5) is not None and "key" in str(station.session.no_control_cause(5.5))
+
+
+@pytest.mark.parametrize(("last_counter", "verdict"), [(12, HelloVerdict.OPEN), (3, HelloVerdict.NEW_BOARD_OPEN)],
+                         ids=["same-board", "same-nonce-reboot"])
+def test_a_hello_read_after_newer_acknowledgements_is_still_the_same_board(last_counter: int,
+                                                                           verdict: HelloVerdict) -> None:
+    # On BLE the HELLO answering an OPEN is read from the info characteristic, after the STATUS
+    # notifications that followed it: the acks that arrive first say nothing about the board's boot.
+    # Only a last_counter below what the board had acknowledged when the OPEN went out is a reboot.
+    session = HostSession(key=None, entropy=b"test")
+    first = p.decode(session.open_frame(0.0) or b"")
+    assert isinstance(first, p.Open)
+    h = base_hello(challenge=first.challenge, flags=int(p.HelloFlag.OPENED))
+    session.apply_hello(h, session.judge_hello(h, p.encode_hello(h), 0.0), 0.0)
+
+    def commands_acked_through(n: int, t_s: float) -> None:
+        while session.counter < n:
+            session.command_frame(0, 0, 0, t_s)
+        session.on_status(status(last_command=n, t_us=round(t_s * 1e6), commands_rejected=0), t_s)
+        assert session.acked_counter == n
+
+    commands_acked_through(10, 1.0)
+    session.data_stale(1.1)  # the host asks again who is there
+    asked = p.decode(session.open_frame(1.1) or b"")
+    assert isinstance(asked, p.Open)
+    commands_acked_through(15, 1.2)  # acknowledged before the HELLO is read
+    answer = base_hello(challenge=asked.challenge, flags=int(p.HelloFlag.OPENED), last_counter=last_counter,
+                        t_us=1_300_000)
+    assert session.judge_hello(answer, p.encode_hello(answer), 1.3) == verdict
+
+
+@pytest.mark.parametrize("outage_s", [0.02, 0.3], ids=["shorter-than-stale", "longer"])
+def test_the_link_coming_back_opens_again_at_once(outage_s: float) -> None:
+    # The board ended the session when the link went (DTR, BLE disconnect) and streams again before
+    # anyone opens one: the host must not wait for its OPEN retry, nor take fresh data for an open session.
+    session = HostSession(key=None, entropy=b"test")
+    first = p.decode(session.open_frame(0.0) or b"")
+    assert isinstance(first, p.Open)
+    h = base_hello(challenge=first.challenge, flags=int(p.HelloFlag.OPENED))
+    session.apply_hello(h, session.judge_hello(h, p.encode_hello(h), 0.0), 0.0)
+    lost = 0.6  # within the keep-alive, which would re-open by itself
+    if outage_s > 0.05:
+        session.data_stale(lost + 0.05)
+        assert session.open_frame(lost + 0.05) is not None  # into the dead link
+    back = lost + outage_s
+    assert session.open_frame(back) is None  # the next retry (0.5 s after the last OPEN) is not due yet
+    session.link_restored(back)
+    again = p.decode(session.open_frame(back) or b"")
+    assert isinstance(again, p.Open) and again.tag is None and session.phase.value == "waiting"

@@ -362,18 +362,9 @@ def scan(
 
     from .links import ble
 
-    try:
-        bleak = ble._bleak()
-        found = asyncio.run(ble.discover(bleak, timeout))
-    except HpsctlError:
-        raise
-    except Exception as e:
-        raise ble.bluetooth_error(e) from None
-    if not found:
-        print(f"no BLE device advertising the hps_link service ({ble.SERVICE_UUID}) in {timeout:g} s")
-        return
-    for device, adv in found:
-        print(f"{device.address}  {device.name or adv.local_name or '?'}  RSSI {adv.rssi} dBm")
+    found = asyncio.run(ble.discover(timeout))
+    for line in ble.scan_lines(found, timeout):
+        print(line)
 
 
 try:  # typer < 0.25 raises click's own exceptions; newer ones vendor click

@@ -40,6 +40,7 @@ class View:
     board_refused: int = 0  # host frames the board refused, from its STATUS
     refusal: str = ""  # why it last refused one
     unauthenticated: int = 0  # board frames ignored here for a bad or missing tag
+    write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -107,6 +108,8 @@ def render(v: View) -> Panel:
     table.add_row("refused by board", f"{v.board_refused}" + (f" (last: {v.refusal})" if v.board_refused else ""),
                   "unauthenticated", str(v.unauthenticated))
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
+    if v.write_errors:
+        table.add_row("[bold red]not sent[/]", f"{v.write_errors} host frames", "", "")
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
         parts.append(Text.from_markup("  ".join(flags)))
@@ -119,7 +122,8 @@ def status_line(v: View) -> str:
     if t is None or t.state == "waiting":
         return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
-                     f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else ""))
+                     f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else "",
+                     f" NOT_SENT={v.write_errors}" if v.write_errors else ""))
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
             f"speed={v.speed_m_s:.2f}m/s "

@@ -190,7 +190,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                     speed_m_s=loop.speed_m_s, gain_scale=station.gain_scale, speed_keys=keys.active,
                     board_refused=session.board_refused,
                     refusal=status.refusal.name.lower() if status is not None else "",
-                    unauthenticated=station.health.unauthenticated)
+                    unauthenticated=station.health.unauthenticated, write_errors=prep.link.write_errors)
 
     def on_key(ch: str) -> None:
         if ch in "+=":
@@ -260,6 +260,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "calibration": opts.calibration.source if opts.calibration else None,
         "calibration_applied": station.calibration_applied,
         "board_refused": station.session.board_refused,
+        "link_write_errors": prep.link.write_errors,
         "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
         "neutral_ack_ms": None if closed is None else closed.after_ms,
     })
@@ -301,6 +302,7 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("reconnects", s["reconnects"], ""),
         ("board sessions (boots seen)", s["board_sessions"], ""),
         ("refused by the board", s["board_refused"], "frames"),
+        ("not sent by the link", s["link_write_errors"], "frames"),
         ("unauthenticated, ignored", s["unauthenticated_frames"], "frames"),
         ("fins neutral at the end", "acknowledged" if s["fins_neutral_acknowledged"] else "not acknowledged", ""),
     ]

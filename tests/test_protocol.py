@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 
 from hpsctl import protocol as p
+from tests.vectors.generate import hello as make_hello
 
 
 def _fields(frame: p.Frame) -> dict[str, Any]:
@@ -121,3 +122,28 @@ def test_frame_interval_follows_the_15_ms_rule() -> None:
     assert p.frame_interval_s(1, 104.0) == pytest.approx(1 / 104)
     assert p.frame_interval_s(4, 104.0) == pytest.approx(2 / 104)  # flushed at 15 ms, with 2 samples
     assert p.frame_interval_s(16, 416.0) == pytest.approx(7 / 416)
+
+
+def test_the_ble_packet_sizes_of_the_vectors(vectors: dict[str, Any]) -> None:
+    """The sizes that decide what one BLE packet carries (docs/protocol.md, "BLE"), as the codec makes them;
+    the firmware's tests check its own against the same numbers."""
+    ble = vectors["ble_packets"]
+    key, nonce = bytes(16), 1
+    sample, following = p.ImuSample(0, 0, 0, 0, 0, 0, 0, 0), p.ImuSample(1, 9615, 0, 0, 0, 0, 0, 0)
+    status = p.Status(flags=0, t_us=0, last_command=0, port_cdeg=0, starboard_cdeg=0, crc_errors=0,
+                      commands_rejected=0, command_age_us=0)
+    made = {
+        "imu_one_sample": len(p.encode_imu([sample])),
+        "imu_one_sample_keyed": len(p.encode_imu([sample], key=key, nonce=nonce)),
+        "imu_next_sample": len(p.encode_imu([sample, following])) - len(p.encode_imu([sample])),
+        "status": len(p.encode_status(status)), "status_keyed": len(p.encode_status(status, key=key, nonce=nonce)),
+        "command": len(p.encode_command(1, 0, 0, 0)),
+        "command_keyed": len(p.encode_command(1, 0, 0, 0, key=key, nonce=nonce)),
+        "open": len(p.encode_open(1)), "open_keyed": len(p.encode_open(1, key=key, counter=1, nonce=nonce)),
+        "hello": len(p.encode_hello(make_hello())), "hello_keyed": len(p.encode_hello(make_hello(), key=key)),
+    }
+    assert made == ble["frame_bytes"]
+    assert ble["default_payload"] == ble["default_mtu"] - ble["att_header_bytes"] == p.BLE_DEFAULT_PAYLOAD
+    assert ble["keyed_min_payload"] == p.KEYED_MIN_PACKET == ble["keyed_min_mtu"] - ble["att_header_bytes"]
+    assert ble["keyed_min_payload"] == max(ble["frame_bytes"]["imu_one_sample_keyed"],
+                                           ble["frame_bytes"]["status_keyed"])

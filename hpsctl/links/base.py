@@ -50,6 +50,11 @@ class Link(Protocol):
     def reconnects(self) -> int: ...
 
     @property
+    def write_errors(self) -> int:
+        """Frames the link could not send: refused by the OS's stack, or too long for the packet."""
+        ...
+
+    @property
     def max_frame_bytes(self) -> int:
         """The largest frame one packet from the board may carry (BLE: MTU - 3); 0: no limit."""
         ...
@@ -89,10 +94,15 @@ class Mailbox:
         self._now: Callable[[], float] = time.perf_counter
         self._lost_at: float | None = None
         self._reconnects = 0
+        self._write_errors = 0  # counted on the I/O thread only
 
     @property
     def reconnects(self) -> int:
         return self._reconnects
+
+    @property
+    def write_errors(self) -> int:
+        return self._write_errors
 
     def bind_clock(self, now: Callable[[], float]) -> None:
         self._now = now

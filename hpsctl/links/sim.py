@@ -49,6 +49,10 @@ class SimLink:
         return 0
 
     @property
+    def write_errors(self) -> int:
+        return 0
+
+    @property
     def max_frame_bytes(self) -> int:
         return 0
 

@@ -72,6 +72,7 @@ class SimBoard:
         self.frames_sent = 0
         self.unsent_frames = 0  # telemetry larger than the link could carry: never sent, as the firmware
         self.boots = 0
+        self._host_connected = True
         self._boot(self._rng_boot.getrandbits(32), sim.board_time_start_us, p.ResetCause.POWER_ON)
 
     def _boot(self, nonce: int, clock_start_us: int, cause: int) -> None:
@@ -174,8 +175,22 @@ class SimBoard:
         self.frames_sent += 1
         self._send(frame, self.session_peer if peer is None else peer)
 
+    def set_host_connected(self, connected: bool) -> None:
+        """A host on the medium (USB: DTR high; BLE: a central connected and subscribed), or none.
+
+        Without one the firmware ends the session and streams nothing, and the next host starts at the
+        medium's default frame size until its OPEN says its own (hps_board.cpp, Board::poll and sample)."""
+        self._host_connected = connected
+        if not connected:
+            self.core.end_session()
+            self.session_peer = None
+            self._batch, self._flush_at_us = [], math.inf
+            self._max_frame, self._batch_size = self._default_max_frame(), self._default_batch()
+
     def _streaming(self) -> bool:
-        return self.transport != p.Transport.UDP or self.core.session
+        if self.transport == p.Transport.UDP:
+            return self.core.session
+        return self._host_connected
 
     def _held(self) -> bool:
         """Divers hold the hull at the scenario's initial roll until its release."""

@@ -546,6 +546,19 @@ def host_rules() -> list[dict[str, Any]]:
     ]
 
 
+def ble_packets() -> dict[str, Any]:
+    """What decides whether a frame fits one BLE packet (docs/protocol.md, "BLE"), written from the
+    frame tables, not from the codec: ATT_MTU - 3 bytes a notification or a write without response."""
+    return {
+        "default_mtu": 23, "att_header_bytes": 3, "default_payload": 20,
+        "frame_bytes": {"imu_one_sample": 20, "imu_one_sample_keyed": 28, "imu_next_sample": 14,
+                        "status": 20, "status_keyed": 28, "command": 12, "command_keyed": 20,
+                        "open": 10, "open_keyed": 22, "hello": 38, "hello_keyed": 46},
+        # a keyed board's smallest telemetry frame, and the MTU that carries it: below it, refused
+        "keyed_min_payload": 28, "keyed_min_mtu": 31,
+    }
+
+
 def main() -> None:
     doc = {
         "protocol_version": p.PROTOCOL_VERSION,
@@ -556,6 +569,7 @@ def main() -> None:
         "streams": streams(),
         "board_rules": board_rules(),
         "host_rules": host_rules(),
+        "ble_packets": ble_packets(),
     }
     json.dump(doc, sys.stdout, indent=1)
     sys.stdout.write("\n")

@@ -38,10 +38,11 @@ def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.
     """The dashboard's work: render the live panel ten times a second."""
     console = Console(file=io.StringIO(), width=100, force_terminal=True)
     while not stop.wait(0.1):
-        console.print(render(View(tick=loop.last_tick, health=station.health, link_name="sim", link_state="up",
-                                  now_s=clock.now(), lateness_p99_ms=None, deadband_deg=2.0, fin_limit_deg=45.0,
-                                  log_path=None, log_rows=0, failsafe=False, override=False, speed_m_s=0.5,
-                                  gain_scale=1.0, speed_keys=False)))
+        snap = loop.snapshot
+        console.print(render(View(tick=snap.tick, health=snap.health, link_name="sim", link_state="up",
+                                  now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms, deadband_deg=2.0,
+                                  fin_limit_deg=45.0, log_path=None, log_rows=0, failsafe=False, override=False,
+                                  speed_m_s=0.5, gain_scale=1.0, speed_keys=False)))
         console.file = io.StringIO()
 
 

@@ -11,7 +11,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from .health import LinkHealth, percentile
+from .health import HealthSnapshot
 from .station import Tick
 
 BAR_WIDTH = 45
@@ -20,10 +20,10 @@ BAR_RANGE_DEG = 30.0
 
 @dataclass(frozen=True, kw_only=True)
 class View:
-    """Everything the dashboard shows, gathered in the main thread."""
+    """Everything the dashboard shows, gathered in the main thread from what the loop's thread published."""
 
     tick: Tick | None
-    health: LinkHealth
+    health: HealthSnapshot
     link_name: str
     link_state: str
     now_s: float
@@ -39,7 +39,6 @@ class View:
     speed_keys: bool  # + and - change the speed
     board_refused: int = 0  # host frames the board refused, from its STATUS
     refusal: str = ""  # why it last refused one
-    unauthenticated: int = 0  # board frames ignored here for a bad or missing tag
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -95,17 +94,17 @@ def render(v: View) -> Panel:
                   "inner gains", f"x{v.gain_scale:.3g}")
     table.add_row("loop lateness p99", _f(v.lateness_p99_ms, ".3f", " ms"),
                   "link", f"{v.link_name} ({v.link_state})")
-    table.add_row("frames/s", f"{h.frames_per_s(v.now_s):.0f}",
+    table.add_row("frames/s", f"{h.frames_per_s:.0f}",
                   "loss", f"{h.loss_pct:.2f} % ({h.lost_samples} samples lost)")
     table.add_row("crc errors", str(h.crc_errors), "rtt p50/p99",
-                  f"{_f(percentile(h.rtt_ms, 50), '.1f')}/{_f(percentile(h.rtt_ms, 99), '.1f')} ms")
+                  f"{_f(h.rtt_p50_ms, '.1f')}/{_f(h.rtt_p99_ms, '.1f')} ms")
     since = None if h.last_frame_s is None else v.now_s - h.last_frame_s
     outages = ", ".join(f"{x:.1f}" for x in h.outages_s[-3:]) + " s" if h.outages_s else "none"
     table.add_row("last frame", _f(since, ".2f", " s ago"), "reconnects",
                   f"{h.reconnects} (outages: {outages})")
-    table.add_row("duplicates", str(h.sequence.duplicates), "reordered", str(h.sequence.reordered))
+    table.add_row("duplicates", str(h.duplicates), "reordered", str(h.reordered))
     table.add_row("refused by board", f"{v.board_refused}" + (f" (last: {v.refusal})" if v.board_refused else ""),
-                  "unauthenticated", str(v.unauthenticated))
+                  "unauthenticated", str(h.unauthenticated))
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
@@ -123,5 +122,5 @@ def status_line(v: View) -> str:
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
             f"speed={v.speed_m_s:.2f}m/s "
-            f"link={v.link_state} {h.frames_per_s(v.now_s):.0f}fr/s loss={h.loss_pct:.2f}% "
+            f"link={v.link_state} {h.frames_per_s:.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")

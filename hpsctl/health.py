@@ -78,8 +78,29 @@ def percentile(values: list[float] | deque[float], q: float) -> float | None:
     return ordered[k]
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HealthSnapshot:
+    """LinkHealth at one moment, for another thread to read: LinkHealth itself belongs to the loop's thread."""
+
+    t_s: float
+    frames_per_s: float
+    loss_pct: float
+    lost_samples: int
+    crc_errors: int
+    unauthenticated: int
+    rtt_p50_ms: float | None
+    rtt_p99_ms: float | None
+    last_frame_s: float | None
+    reconnects: int
+    outages_s: tuple[float, ...]
+    duplicates: int
+    reordered: int
+
+
 @dataclass
 class LinkHealth:
+    """Counters the loop's thread updates; other threads read its `snapshot`s, never this."""
+
     frames: int = 0
     samples: int = 0
     crc_errors: int = 0
@@ -109,6 +130,14 @@ class LinkHealth:
         while recent and recent[0] < now_s - 1.0:
             recent.popleft()
         return float(len(recent))
+
+    def snapshot(self, now_s: float) -> HealthSnapshot:
+        return HealthSnapshot(t_s=now_s, frames_per_s=self.frames_per_s(now_s), loss_pct=self.loss_pct,
+                              lost_samples=self.sequence.lost, crc_errors=self.crc_errors,
+                              unauthenticated=self.unauthenticated, rtt_p50_ms=percentile(self.rtt_ms, 50),
+                              rtt_p99_ms=percentile(self.rtt_ms, 99), last_frame_s=self.last_frame_s,
+                              reconnects=self.reconnects, outages_s=tuple(self.outages_s),
+                              duplicates=self.sequence.duplicates, reordered=self.sequence.reordered)
 
     @property
     def lost_samples(self) -> int:

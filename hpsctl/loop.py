@@ -22,6 +22,7 @@ from typing import Protocol
 from . import protocol as p
 from .clock import Clock
 from .errors import HpsctlError
+from .health import HealthSnapshot, percentile
 from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
@@ -29,6 +30,8 @@ from .protocol import ImuSample
 from .station import Kind, Received, Station, Tick, speed_event, speed_input
 
 CLOSE_WAIT_S = 0.3
+PUBLISH_EVERY_S = 0.1  # the dashboard redraws at 10 Hz; a snapshot costs two sorts of up to 2000 values
+LATENESS_WINDOW = 1000  # ticks the published lateness p99 covers
 
 
 class Truth(Protocol):
@@ -38,6 +41,21 @@ class Truth(Protocol):
 
     @property
     def true_roll_deg(self) -> float: ...
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoopSnapshot:
+    """What other threads (the dashboard) may know of a running loop: the loop's thread replaces it whole,
+    and nothing in it is shared with the loop, whose own state those threads never read."""
+
+    t_s: float
+    tick: Tick | None
+    health: HealthSnapshot
+    status: p.Status | None
+    board_refused: int
+    speed_m_s: float
+    gain_scale: float
+    lateness_p99_ms: float | None
 
 
 class RowSink(Protocol):
@@ -97,6 +115,8 @@ class ControlLoop:
         self._speed_request: float | None = None  # the latest input, set by request_speed
         self._speed_applied: float | None = None
         self._refused_logged = 0
+        self.snapshot = self._snapshot(clock.now())
+        self._published_s = -math.inf
 
     def request_speed(self, speed_m_s: float) -> float:
         """A pilot or telemetry speed input, from any thread; the next tick applies and logs it.
@@ -112,7 +132,19 @@ class ControlLoop:
     def speed_m_s(self) -> float:
         """The speed the gains are scheduled for, counting a request not applied yet."""
         pending = self._speed_request
-        return self.station.speed_m_s if pending is None else pending
+        return self.snapshot.speed_m_s if pending is None else pending
+
+    def _snapshot(self, t: float) -> LoopSnapshot:
+        station, lateness = self.station, self.metrics.lateness_s
+        p99 = percentile(lateness[-LATENESS_WINDOW:], 99) if lateness else None
+        return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
+                            board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
+                            gain_scale=station.gain_scale, lateness_p99_ms=None if p99 is None else p99 * 1e3)
+
+    def _publish(self, t: float, *, force: bool = False) -> None:
+        if force or t - self._published_s >= PUBLISH_EVERY_S:
+            self._published_s = t
+            self.snapshot = self._snapshot(t)  # one reference assignment: readers see the old or the new one
 
     def _event(self, t: float, text: str) -> None:
         if self.log:
@@ -129,7 +161,10 @@ class ControlLoop:
             except BaseException as e:  # a link that died on the way out: the board's failsafe remains
                 if self.error is None:
                     self.error = e
-            self.finished.set()
+            try:
+                self._publish(self.clock.now(), force=True)
+            finally:
+                self.finished.set()
 
     def _drain(self, t: float) -> None:
         station, log, metrics, truth = self.station, self.log, self.metrics, self.truth
@@ -209,6 +244,7 @@ class ControlLoop:
                            tick.rate_setpoint_dps, tick.delta_deg,
                            tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None))
             self.last_tick = tick
+            self._publish(t)
             if self.check_control:
                 cause = session.no_control_cause(t)
                 if cause is not None:

@@ -21,7 +21,6 @@ from .clock import Clock, SimClock, WallClock
 from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
-from .health import percentile
 from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
@@ -143,6 +142,21 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
     }
 
 
+def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool) -> View:
+    """What the dashboard draws now: the loop's latest snapshot, never the loop's own state, which its
+    thread changes while the dashboard's thread reads."""
+    snap, cfg = loop.snapshot, loop.station.config
+    status = snap.status
+    return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
+                now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
+                deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
+                failsafe=bool(status and status.failsafe), override=bool(status and status.override),
+                speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
+                board_refused=snap.board_refused,
+                refusal=status.refusal.name.lower() if status is not None else "")
+
+
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
@@ -178,19 +192,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     thread.start()
 
     def view() -> View:
-        status = station.status
-        session = station.session
-        return View(tick=loop.last_tick, health=station.health, link_name=prep.link.name,
-                    link_state=prep.link.state.value, now_s=prep.clock.now(),
-                    lateness_p99_ms=None if not metrics.lateness_s else
-                    (percentile(metrics.lateness_s[-1000:], 99) or 0.0) * 1e3,
-                    deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
-                    log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
-                    failsafe=bool(status and status.failsafe), override=bool(status and status.override),
-                    speed_m_s=loop.speed_m_s, gain_scale=station.gain_scale, speed_keys=keys.active,
-                    board_refused=session.board_refused,
-                    refusal=status.refusal.name.lower() if status is not None else "",
-                    unauthenticated=station.health.unauthenticated)
+        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active)
 
     def on_key(ch: str) -> None:
         if ch in "+=":

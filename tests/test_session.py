@@ -214,9 +214,9 @@ def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
     loop.run(1.0, threading.Event())
     status = station.status
     assert status is not None and status.refusal == p.Refusal.AUTH and station.session.board_refused > 50
-    line = status_line(View(tick=loop.last_tick, health=station.health, link_name="sim", link_state="up", now_s=1.0,
-                            lateness_p99_ms=None, deadband_deg=2, fin_limit_deg=45, log_path=None, log_rows=0,
-                            failsafe=status.failsafe, override=False, speed_m_s=0.5, gain_scale=1.0,
+    line = status_line(View(tick=loop.last_tick, health=station.health.snapshot(1.0), link_name="sim", link_state="up",
+                            now_s=1.0, lateness_p99_ms=None, deadband_deg=2, fin_limit_deg=45, log_path=None,
+                            log_rows=0, failsafe=status.failsafe, override=False, speed_m_s=0.5, gain_scale=1.0,
                             speed_keys=False, board_refused=station.session.board_refused,
                             refusal=status.refusal.name.lower()))
     assert f"REFUSED={station.session.board_refused}(auth)" in line and "FAILSAFE" in line

@@ -7,7 +7,7 @@ import select
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,17 @@ def adopt(station: Station, t_s: float = 0.0, **hello: Any) -> None:
 
     hello.setdefault("flags", int(p.HelloFlag.OVERRIDE_INPUT | p.HelloFlag.OPENED))
     station.receive(p.encode_hello(make_hello(challenge=station.session.challenge, **hello)), t_s)
+
+
+@pytest.fixture
+def switch_every_microsecond() -> Iterator[None]:
+    """The interpreter switches threads every microsecond: races between threads show within a second."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
 
 
 @pytest.fixture(scope="session")

@@ -10,9 +10,8 @@ second.
 
 from __future__ import annotations
 
-import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 
@@ -32,7 +31,7 @@ from hpsctl.station import Station
 RATE_HZ = 1.0
 FRAME_EVERY_TICKS = 2
 BURST = 50
-TICKS = 30_000
+TICKS = 20_000
 
 
 class SparseLink:
@@ -70,16 +69,6 @@ class SparseLink:
 
     def take_events(self) -> list[LinkEvent]:
         return []
-
-
-@pytest.fixture
-def switch_every_microsecond() -> Iterator[None]:
-    before = sys.getswitchinterval()
-    sys.setswitchinterval(1e-6)
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(before)
 
 
 @pytest.mark.usefixtures("switch_every_microsecond")

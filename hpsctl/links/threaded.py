@@ -83,14 +83,19 @@ class ThreadedLink(Mailbox):
             self._state = LinkState.LOST
 
     def send(self, frame: bytes) -> None:
-        # A lost stream drops the frame (the board's failsafe covers the gap); a
-        # datagram link keeps sending, which is how the host re-opens a session.
-        if self._state != LinkState.UP and self.silence_lost_s is None:
-            return
-        try:
-            self._transmit(frame)
-        except (LinkLost, OSError) as e:
-            self._lost(f"write failed: {e}")
+        # Under the lock that losing and reconnecting take (as pyserial's ReaderThread.write does): the
+        # reader thread cannot close the port between the state check and the write.
+        with self._lock:
+            # A lost stream drops the frame (the board's failsafe covers the gap); a
+            # datagram link keeps sending, which is how the host re-opens a session.
+            if self._state != LinkState.UP and self.silence_lost_s is None:
+                return
+            try:
+                self._transmit(frame)
+                return
+            except (LinkLost, OSError) as e:
+                why = f"write failed: {e}"
+        self._lost(why)  # outside: _lost takes the lock
 
     # -- internals ---------------------------------------------------------------
     def _up(self, described: str) -> None:
@@ -132,7 +137,8 @@ class ThreadedLink(Mailbox):
                 stamp = self._now()
                 self._inbox.extend((stamp, f) for f in frames)
                 if self._state != LinkState.UP:
-                    self._up(self.description)
+                    with self._lock:
+                        self._up(self.description)
             elif (self.silence_lost_s is not None and self._state == LinkState.UP
                   and now - self._last_rx > self.silence_lost_s):
                 self._lost(f"nothing received for {self.silence_lost_s:g} s", disconnect=False)

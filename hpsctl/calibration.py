@@ -19,14 +19,16 @@ from __future__ import annotations
 import datetime as dt
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import tomli_w
 
 from . import __version__
+from .config import from_table, num, vec
 from .errors import HpsctlError
 from .imu import DEG, G0_M_S2, Calibration, Mat3, mat_vec, transpose
 
@@ -154,8 +156,53 @@ def level_angles(accel_vehicle_m_s2: Array) -> tuple[float, float]:
 
 # -- the file ------------------------------------------------------------------------------
 
-def _vec(v: tuple[float, float, float], fmt: str = ".6f") -> str:
-    return "[" + ", ".join(format(x, fmt) for x in v) + "]"
+# The file's tables, read through the config's validation: a wrong type, a value out of range or an
+# unknown key is one line naming the file, the key and what is allowed.
+@dataclass(frozen=True)
+class BoardRecord:
+    uid: int = num(0, 0, 2**32 - 1, "", "HELLO's board_uid; 0: not recorded (any board)")
+    chip: str = "?"
+    firmware: str = "?"
+    accel_fs_g: int = num(0, 0, 16, "g")
+    gyro_fs_dps: int = num(0, 0, 2000, "deg/s")
+
+
+@dataclass(frozen=True)
+class GyroRecord:
+    bias_dps: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "deg/s", lo=-100.0, hi=100.0)
+    noise_dps: float = num(0.0, 0.0, None, "deg/s")
+    still_s: float = num(0.0, 0.0, None, "s")
+    source: str = "wizard"
+
+
+@dataclass(frozen=True)
+class AccelRecord:
+    offset_mg: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "mg", lo=-1000.0, hi=1000.0)
+    scale: tuple[float, float, float] = vec((1.0, 1.0, 1.0), "", lo=0.5, hi=1.5)
+    residual_mg: float = num(0.0, 0.0, None, "mg")
+    poses: int = num(0, 0, 6)
+
+
+@dataclass(frozen=True)
+class LevelRecord:
+    roll_deg: float = num(0.0, -180.0, 180.0, "deg")
+    pitch_deg: float = num(0.0, -90.0, 90.0, "deg")
+
+
+@dataclass(frozen=True)
+class CalibrationFile:
+    board: BoardRecord = field(default_factory=BoardRecord)
+    gyro: GyroRecord = field(default_factory=GyroRecord)
+    accel: AccelRecord = field(default_factory=AccelRecord)
+    level: LevelRecord = field(default_factory=LevelRecord)
+
+
+REQUIRED = (("gyro", "bias_dps"), ("accel", "offset_mg"), ("accel", "scale"))  # what every calibration measures
+REWRITE = "write it again with hpsctl calibrate"
+
+
+def _rounded(v: tuple[float, ...], digits: int) -> list[float]:
+    return [round(x, digits) for x in v]
 
 
 def save_calibration(path: Path, cal: Calibration, board: dict[str, Any], fit: dict[str, Any]) -> None:
@@ -164,51 +211,25 @@ def save_calibration(path: Path, cal: Calibration, board: dict[str, Any], fit: d
     bias_dps = (b[0] / DEG, b[1] / DEG, b[2] / DEG)
     offset_mg = (o[0] / G0_M_S2 * 1e3, o[1] / G0_M_S2 * 1e3, o[2] / G0_M_S2 * 1e3)
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-    lines = [
-        f"# IMU calibration, written by hpsctl {__version__} calibrate on {now}.",
-        "# Board frame (x USB->antenna, y toward the digital pins, z out of the component side).",
-        "# Applied as: rate = measured - bias; accel = (measured - offset) / scale; then mounting, then level.",
-        "",
-        "[board]",
-        f"uid = {int(board.get('uid', 0))}",
-        f'chip = "{board.get("chip", "?")}"',
-        f'firmware = "{board.get("firmware", "?")}"',
-        f"accel_fs_g = {int(board.get('accel_fs_g', 0))}",
-        f"gyro_fs_dps = {int(board.get('gyro_fs_dps', 0))}",
-        "",
-        "[gyro]",
-        f"bias_dps = {_vec(bias_dps)}",
-        f"noise_dps = {fit.get('gyro_noise_dps', 0.0):.4f}",
-        f"still_s = {fit.get('still_s', 0.0):g}",
-        f'source = "{fit.get("gyro_source", "wizard")}"',
-        "",
-        "[accel]",
-        f"offset_mg = {_vec(offset_mg, '.3f')}",
-        f"scale = {_vec(cal.accel_scale)}",
-        f"residual_mg = {fit.get('residual_mg', 0.0):.3f}",
-        f"poses = {int(fit.get('poses', 0))}",
-        "",
-        "[level]",
-        f"roll_deg = {cal.level_roll_deg:.4f}",
-        f"pitch_deg = {cal.level_pitch_deg:.4f}",
-        "",
-    ]
+    document = {
+        "board": {"uid": int(board.get("uid", 0)), "chip": str(board.get("chip", "?")),
+                  "firmware": str(board.get("firmware", "?")), "accel_fs_g": int(board.get("accel_fs_g", 0)),
+                  "gyro_fs_dps": int(board.get("gyro_fs_dps", 0))},
+        "gyro": {"bias_dps": _rounded(bias_dps, 6), "noise_dps": round(float(fit.get("gyro_noise_dps", 0.0)), 4),
+                 "still_s": float(fit.get("still_s", 0.0)), "source": str(fit.get("gyro_source", "wizard"))},
+        "accel": {"offset_mg": _rounded(offset_mg, 3), "scale": _rounded(cal.accel_scale, 6),
+                  "residual_mg": round(float(fit.get("residual_mg", 0.0)), 3), "poses": int(fit.get("poses", 0))},
+        "level": {"roll_deg": round(cal.level_roll_deg, 4), "pitch_deg": round(cal.level_pitch_deg, 4)},
+    }
+    header = (f"# IMU calibration, written by hpsctl {__version__} calibrate on {now}.\n"
+              "# Board frame (x USB->antenna, y toward the digital pins, z out of the component side).\n"
+              "# Applied as: rate = measured - bias; accel = (measured - offset) / scale; then mounting, then level.\n"
+              "\n")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("\n".join(lines), encoding="utf-8")
+        path.write_text(header + tomli_w.dumps(document), encoding="utf-8")
     except OSError as e:
         raise HpsctlError(f"cannot write the calibration {path}: {e.strerror or e}") from None
-
-
-def _three(data: dict[str, Any], section: str, key: str, where: str) -> tuple[float, float, float]:
-    try:
-        v = data[section][key]
-        if len(v) != 3:
-            raise ValueError
-        return (float(v[0]), float(v[1]), float(v[2]))
-    except (KeyError, TypeError, ValueError):
-        raise HpsctlError(f"{where}: [{section}] {key} must be a list of 3 numbers: "
-                          "write the file again with hpsctl calibrate") from None
 
 
 def _numbers(value: Any, n: int, what: str) -> tuple[float, ...]:
@@ -259,21 +280,21 @@ def load_calibration(path: Path) -> Calibration:
     except (OSError, UnicodeDecodeError) as e:
         raise HpsctlError(f"cannot read the calibration {path}: {e}") from None
     except tomllib.TOMLDecodeError as e:
-        raise HpsctlError(f"calibration {path} is not valid TOML ({e}): write it again with hpsctl calibrate") from None
-    bias = _three(data, "gyro", "bias_dps", where)
-    offset = _three(data, "accel", "offset_mg", where)
-    scale = _three(data, "accel", "scale", where)
-    if not all(0.5 < s < 1.5 for s in scale):
-        raise HpsctlError(f"{where}: [accel] scale {list(scale)} is not near 1: calibrate again")
-    level = data.get("level", {})
-    board = data.get("board", {})
-    uid = board.get("uid")
+        raise HpsctlError(f"calibration {path} is not valid TOML ({e}): {REWRITE}") from None
+    try:
+        f = from_table(CalibrationFile, data, where)
+    except HpsctlError as e:
+        raise HpsctlError(f"{e}: {REWRITE}") from None
+    for section, key in REQUIRED:
+        if key not in data.get(section, {}):
+            raise HpsctlError(f"{where}: {section}.{key} is missing: {REWRITE}")
+    bias, offset = f.gyro.bias_dps, f.accel.offset_mg
     return Calibration(
-        gyro_bias_rad_s=tuple(b * DEG for b in bias),  # type: ignore[arg-type]
-        accel_offset_m_s2=tuple(o * 1e-3 * G0_M_S2 for o in offset),  # type: ignore[arg-type]
-        accel_scale=scale,
-        level_roll_deg=float(level.get("roll_deg", 0.0)),
-        level_pitch_deg=float(level.get("pitch_deg", 0.0)),
+        gyro_bias_rad_s=(bias[0] * DEG, bias[1] * DEG, bias[2] * DEG),
+        accel_offset_m_s2=(offset[0] * 1e-3 * G0_M_S2, offset[1] * 1e-3 * G0_M_S2, offset[2] * 1e-3 * G0_M_S2),
+        accel_scale=f.accel.scale,
+        level_roll_deg=f.level.roll_deg,
+        level_pitch_deg=f.level.pitch_deg,
         source=where,
-        board_uid=int(uid) if isinstance(uid, int) and uid else None,
+        board_uid=f.board.uid or None,
     )

@@ -238,13 +238,17 @@ class Config:
         return bytes.fromhex(self.link.key_hex) if self.link.key_hex else None
 
 
+def _bound(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"  # a board id's 4294967295, not 4.29497e+09
+
+
 def _describe(meta: typing.Mapping[str, Any]) -> str:
     if "options" in meta:
         return "one of " + ", ".join(str(o) for o in meta["options"])
     lo, hi, unit = meta.get("lo"), meta.get("hi"), meta.get("unit", "")
     unit = f" {unit}" if unit else ""
     if lo is not None and hi is not None:
-        return f"a number from {lo:g} to {hi:g}{unit}"
+        return f"a number from {_bound(lo)} to {_bound(hi)}{unit}"
     return f"a number{unit}"
 
 
@@ -335,6 +339,17 @@ def _build(cls: type, data: typing.Mapping[str, Any], prefix: str, source: str) 
         else:
             kwargs[name] = _convert(data[name], tp, f.metadata, where)
     return cls(**kwargs)
+
+
+T = typing.TypeVar("T")
+
+
+def from_table(cls: type[T], data: typing.Mapping[str, Any], source: str) -> T:
+    """A (nested) dataclass of config-style fields from a parsed TOML table, validated as a config is."""
+    if not isinstance(data, dict):
+        raise HpsctlError(f"{source} is not a table")
+    built: T = _build(cls, data, "", source)
+    return built
 
 
 def _check(cfg: Config, source: str) -> Config:

@@ -145,3 +145,34 @@ def test_bad_calibration_file_is_one_line(tmp_path: Path) -> None:
     assert r.returncode == 1 and "bias_dps" in r.stderr and len(r.stderr.splitlines()) == 1
     r = hpsctl("run", "--fast", "--duration", "1", "--calibration", str(tmp_path / "none.toml"), cwd=tmp_path)
     assert r.returncode == 1 and "not found" in r.stderr
+
+
+def test_a_calibration_from_a_log_whose_name_has_a_quote_is_applied_by_run(tmp_path: Path) -> None:
+    log = tmp_path / 'pool "A" still.csv'
+    r = hpsctl("run", "--fast", "--duration", "12", "--scenario", "calm", "--open-loop", "--log", str(log),
+               "--set", "sim.disturbance_rms_n_m=0", "--no-calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = hpsctl("calibrate", "--from-log", str(log), "--out", "c.toml", "--still-s", "6", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = hpsctl("run", "--fast", "--duration", "2", "--json", "--no-log", "--calibration", "c.toml", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["calibration_applied"] is True
+
+
+_MEASURED = "[gyro]\nbias_dps = [0.1, 0, 0]\n[accel]\noffset_mg = [0, 0, 0]\nscale = [1, 1, 1]\n"
+
+
+@pytest.mark.parametrize(("text", "named"), [
+    (_MEASURED + '[level]\nroll_deg = "x"\n', "level.roll_deg"),
+    ("level = 3\n" + _MEASURED, "level"),
+    ('[board]\nuid = "0x3ceb3ffd"\n' + _MEASURED, "board.uid"),
+    ("[board]\nuid = -1\n" + _MEASURED, "board.uid"),
+    ("[board]\nuid = 4294967296\n" + _MEASURED, "board.uid"),
+    ("[board]\nuid = 1.5\n" + _MEASURED, "board.uid"),
+    ("[accel]\noffset_mg = [0, 0, 0]\nscale = [1, 1, 1]\n", "gyro.bias_dps"),
+])
+def test_a_wrong_value_in_the_calibration_file_is_one_line_naming_it(tmp_path: Path, text: str, named: str) -> None:
+    (tmp_path / "calibration.toml").write_text(text)
+    r = hpsctl("run", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.splitlines()) == 1 and named in r.stderr and "hpsctl calibrate" in r.stderr, r.stderr

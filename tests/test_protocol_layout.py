@@ -99,3 +99,63 @@ def test_imu_layout() -> None:
     assert len(signed) == 20 + 14 + 8
     assert p.decode(signed).samples == frame.samples  # type: ignore[union-attr]
     assert p.encode_imu(frame.samples, key=KEY, nonce=NONCE, epoch=2) == signed
+
+
+def test_hello_without_a_key_both_ways() -> None:
+    # Every field a distinct value with its top bit set where the type allows, so a swapped, shifted or
+    # signed field shows.
+    body = (bytes([0x01, 2, 9, 8, 7, 0x6C, 3, 4, 6]) + struct.pack("<I", 0x89ABCDEF) + struct.pack("<H", 40000)
+            + bytes([16, 0x02 | (2 << 4)]) + struct.pack("<I", 0xF1E2D3C4) + bytes([0x41])
+            + struct.pack("<I", 0x80000001) + struct.pack("<I", 0x90000002) + struct.pack("<I", 0xA0000003)
+            + struct.pack("<H", 0xB004))
+    raw = body + crc(body)
+    assert len(raw) == 38
+    h = p.decode(raw)
+    assert isinstance(h, p.Hello)
+    assert (h.protocol_version, h.firmware_version, h.whoami) == (2, (9, 8, 7), 0x6C)
+    assert (h.accel_fs_code, h.gyro_fs_code, h.odr_code) == (3, 4, 6)
+    assert (h.board_uid, h.failsafe_ms, h.max_samples_per_frame) == (0x89ABCDEF, 40000, 16)
+    assert (h.flags, h.transport) == (0x02, p.Transport.BLE)  # the transport bits are the transport field
+    assert (h.session_nonce, h.reset_cause, h.last_counter) == (0xF1E2D3C4, 0x41, 0x80000001)
+    assert (h.challenge, h.t_us, h.epoch, h.tag) == (0x90000002, 0xA0000003, 0xB004, None)
+    assert p.encode_hello(h) == raw and p.encode(h) == raw
+
+
+def test_status_encodes_to_the_table_s_bytes() -> None:
+    flags = 0x02 | 0x04 | 0x10 | (7 << 5)  # override, IMU fault, commanded, last refusal: no_session
+    body = (bytes([0x03, flags]) + struct.pack("<I", 0x8899AABB) + struct.pack("<H", 0xFEDC)
+            + struct.pack("<H", 0xFFFF) + struct.pack("<h", 9000) + struct.pack("<h", -9000)
+            + struct.pack("<H", 0x8001) + struct.pack("<H", 0xFFFE))
+    raw = body + crc(body)
+    assert len(raw) == 20
+    s = p.decode(raw)
+    assert isinstance(s, p.Status)
+    assert (s.flags, s.t_us, s.last_command, s.command_age_us) == (flags, 0x8899AABB, 0xFEDC, 655350)
+    assert (s.port_cdeg, s.starboard_cdeg, s.crc_errors, s.commands_rejected) == (9000, -9000, 0x8001, 0xFFFE)
+    assert s.override and not s.failsafe and s.refusal == p.Refusal.NO_SESSION and s.tag is None
+    assert p.encode_status(s) == raw and p.encode(s) == raw
+    # the age is sent in 10 us steps, saturating at 0xFFFF
+    made = p.Status(flags=0x08, t_us=1, last_command=2, port_cdeg=-1, starboard_cdeg=1, crc_errors=0,
+                    commands_rejected=0, command_age_us=123456)
+    assert p.encode_status(made)[8:10] == struct.pack("<H", 12345)
+    signed = body + tag(body, epoch=0x1234) + crc(body + tag(body, epoch=0x1234))
+    assert p.encode_status(s, key=KEY, nonce=NONCE, epoch=0x1234) == signed
+
+
+def test_open_both_ways() -> None:
+    body = bytes([0x11, 0x00, 2, 200]) + struct.pack("<I", 0x8A0B0C0D)
+    raw = body + crc(body)
+    assert len(raw) == 10
+    o = p.decode(raw)
+    assert isinstance(o, p.Open)
+    assert (o.flags, o.protocol_version, o.max_frame_bytes, o.challenge, o.counter, o.tag) == \
+        (0, 2, 200, 0x8A0B0C0D, 0, None)
+    assert p.encode(o) == raw and p.encode_open(0x8A0B0C0D, 200) == raw
+    signed = bytes([0x11, 0x80, 2, 61]) + struct.pack("<I", 0xC0000001) + struct.pack("<I", 0x80000009)
+    keyed = signed + tag(signed) + crc(signed + tag(signed))
+    o = p.decode(keyed)
+    assert isinstance(o, p.Open)
+    assert (o.flags, o.protocol_version, o.max_frame_bytes, o.challenge, o.counter, o.tag) == \
+        (0x80, 2, 61, 0xC0000001, 0x80000009, tag(signed))
+    assert p.encode(o) == keyed
+    assert p.encode_open(0xC0000001, 61, key=KEY, counter=0x80000009, nonce=NONCE) == keyed

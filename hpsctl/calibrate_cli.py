@@ -22,7 +22,7 @@ def _backup(out: Path, console: Console) -> None:
         console.print(f"[dim]kept the previous calibration as {backup}[/]")
 
 
-def from_log(log: Path, out: Path, still_s: float, console: Console) -> Calibration:
+def from_log(log: Path, *, out: Path, still_s: float, console: Console) -> Calibration:
     bias, board, noise = gyro_bias_from_log(log, still_s)
     base = Calibration()
     if out.exists():
@@ -41,7 +41,7 @@ def from_log(log: Path, out: Path, still_s: float, console: Console) -> Calibrat
     return cal
 
 
-def wizard(opts: RunOptions, out: Path, still_s: float, yes: bool, console: Console) -> Calibration:
+def wizard(opts: RunOptions, *, out: Path, still_s: float, yes: bool, console: Console) -> Calibration:
     prep = prepare(opts)
     link = prep.link
     operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)

@@ -139,10 +139,11 @@ def run(
     if log_target is not None and log_target.note:
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
-    opts = RunOptions(cfg, str(config) if config else "defaults", kind, scenario.value, duration,
-                      log_path, fast, seed, open_loop, not no_dashboard, json_,
-                      calibration=cal, announce_default_link=link is None, port=port, host=host,
-                      udp_port=udp_port, ble_name=name, ble_address=address)
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
+                      scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
+                      open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
+                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
+                      ble_address=address)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -171,17 +172,17 @@ def calibrate(
     from .run import RunOptions
 
     if from_log is not None:
-        calibrate_from_log(from_log, out, still_s, out_console)
+        calibrate_from_log(from_log, out=out, still_s=still_s, console=out_console)
         return
     cfg = load_config(config, list(set_ or []))
     kind = link.value if link else "sim"
     refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
     if link is None:
         err_console.print("no --link given: calibrating the simulated board (--link sim)")
-    opts = RunOptions(cfg, str(config) if config else "defaults", kind, "calm", None, None,
-                      fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
+                      scenario="calm", fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
                       ble_name=name, ble_address=address)
-    wizard(opts, out, still_s, yes, out_console)
+    wizard(opts, out=out, still_s=still_s, yes=yes, console=out_console)
 
 
 @app.command()
@@ -200,8 +201,9 @@ def replay(
     from .replay_cli import execute as replay_log
 
     refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
-    summary = replay_log(log, config, list(set_ or []), calibration, out, plot, not no_gyro_rescale,
-                         err_console, None if json_ else out_console)
+    summary = replay_log(log, config_path=config, overrides=list(set_ or []), calibration_path=calibration, out=out,
+                         plot=plot, rescale_gyro=not no_gyro_rescale, err=err_console,
+                         show=None if json_ else out_console)
     if json_:
         _print_json(summary)
 

@@ -69,7 +69,7 @@ def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
     yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
 
 
-def replay(rows: Iterator[Row], config: Config, calibration: Calibration | None = None, *,
+def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
            keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
            progress: Callable[[], None] | None = None) -> ReplayResult:

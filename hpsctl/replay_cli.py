@@ -29,7 +29,7 @@ def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
     return calibration_from_record(data, "the log's recorded calibration")
 
 
-def execute(path: Path, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
+def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
             out: Path | None, plot: Path | None, rescale_gyro: bool, err: Console,
             show: Console | None) -> dict[str, Any]:
     if out is not None:
@@ -74,7 +74,7 @@ def execute(path: Path, config_path: Path | None, overrides: list[str], calibrat
     with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
         task = bar.add_task("replay", total=max(1, info.size_bytes))
-        result = replay(stream, config, calibration, open_loop=bool(info.meta.get("open_loop")),
+        result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
                         keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
                         disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
                         compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read))

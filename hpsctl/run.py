@@ -46,7 +46,7 @@ NO_BOARD_HINTS = {
 }
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunOptions:
     config: Config
     config_source: str

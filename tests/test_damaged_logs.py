@@ -167,7 +167,8 @@ def test_every_damaged_log_replays_or_says_why_in_one_line(kind: str, base: dict
         err = Console(file=io.StringIO(), width=120)
         t0 = time.monotonic()
         try:
-            summary = execute(path, None, [], None, None, None, True, err, None)
+            summary = execute(path, config_path=None, overrides=[], calibration_path=None, out=None, plot=None,
+                              rescale_gyro=True, err=err, show=None)
         except HpsctlError as e:
             text = str(e)
             assert text and "\n" not in text and "Traceback" not in text, (kind, k, text)

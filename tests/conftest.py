@@ -51,7 +51,8 @@ def switch_every_microsecond() -> Iterator[None]:
 
 @pytest.fixture(scope="session")
 def vectors() -> dict[str, Any]:
-    return json.loads(VECTORS.read_text())
+    data: dict[str, Any] = json.loads(VECTORS.read_text())
+    return data
 
 
 def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,

@@ -114,7 +114,7 @@ def test_board_failsafe_returns_fins_to_neutral() -> None:
     board = opened(_quiet_board())
     board.deliver(p.encode_command(1, 2000, -2000))
     board.advance_to(0.25)
-    assert (board.core.port_cdeg, board.plant.port_rad) == (2000, pytest.approx(20 * math.pi / 180))
+    assert board.core.port_cdeg == 2000 and board.plant.port_rad == pytest.approx(20 * math.pi / 180)
     board.advance_to(0.25 + 0.3 + 0.05)  # failsafe 300 ms, then the next servo pulse
     assert board.core.failsafe and board.core.port_cdeg == 0
     board.advance_to(1.0)

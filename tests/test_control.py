@@ -18,7 +18,7 @@ def pid(**kw: float) -> RatePid:
     args = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
                 output_limit_deg=45.0)
     args.update(kw)
-    return RatePid(**args)  # type: ignore[arg-type]
+    return RatePid(**args)
 
 
 def cascade(**kw: float) -> CascadeController:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Iterable, Iterator
 from dataclasses import replace
 
 from hpsctl import protocol as p
@@ -14,10 +15,12 @@ from hpsctl.sim.sensor import ImuSensor
 from hpsctl.station import Station
 from tests.conftest import adopt
 
+Motion = tuple[float, float, float, float]  # t (s), roll (rad), rate (rad/s), roll acceleration (rad/s^2)
+
 ODR = 104.0
 
 
-def oscillation(amplitude_deg: float, freq_hz: float, seconds: float):  # type: ignore[no-untyped-def]
+def oscillation(amplitude_deg: float, freq_hz: float, seconds: float) -> Iterator[Motion]:
     w = 2 * math.pi * freq_hz
     a = amplitude_deg * DEG
     for k in range(int(seconds * ODR)):
@@ -27,7 +30,7 @@ def oscillation(amplitude_deg: float, freq_hz: float, seconds: float):  # type: 
 
 def estimate_rmse(lever_arm: tuple[float, float, float], compensate: bool,
                   sensor: SensorSimConfig | None = None, calibration: Calibration | None = None,
-                  motion=None, skip_s: float = 3.0) -> float:  # type: ignore[no-untyped-def]
+                  motion: Iterable[Motion] | None = None, skip_s: float = 3.0) -> float:
     sensor = sensor or SensorSimConfig()
     mounting = MountingConfig(lever_arm_m=lever_arm)
     model = ImuSensor(sensor, mounting, random.Random(1))

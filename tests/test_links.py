@@ -325,8 +325,9 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
             proxy.close()
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["samples"] > 400  # the keyed session itself works
-    statuses = [p.decode(bytes.fromhex(x["detail"])) for x in _rows(log) if x["kind"] == "status"]
-    assert statuses and all(isinstance(st, p.Status) for st in statuses)
+    frames = [p.decode(bytes.fromhex(x["detail"])) for x in _rows(log) if x["kind"] == "status"]
+    statuses = [st for st in frames if isinstance(st, p.Status)]
+    assert statuses and len(statuses) == len(frames)
     assert max(st.commands_rejected for st in statuses) >= 20  # 5 replays + 15 forgeries
     assert all(st.port_cdeg != 4000 for st in statuses)
     assert statuses[-1].flags & p.StatusFlag.COMMANDED

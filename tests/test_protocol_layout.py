@@ -48,7 +48,7 @@ def test_hello_layout() -> None:
     assert (h.t_us, h.epoch) == (0xFFFFFFF0, 513)
     assert h.tag == tag(body) and p.verify(raw, KEY, NONCE)
     assert p.encode(h) == raw
-    assert len(body + crc(body)) == 38 and p.decode(body + crc(body)).tag is None  # type: ignore[union-attr]
+    assert len(body + crc(body)) == 38 and p.decode(body + crc(body)).tag is None
 
 
 def test_status_layout() -> None:
@@ -62,7 +62,7 @@ def test_status_layout() -> None:
         (flags, 0x11223344, 0xBEEF, 12340, -4500, 4500)
     assert (s.crc_errors, s.commands_rejected, s.failsafe, s.refusal) == (7, 65535, True, p.Refusal.AUTH)
     signed = body + tag(body, epoch=7) + crc(body + tag(body, epoch=7))
-    assert len(signed) == 28 and p.decode(signed).tag == tag(body, epoch=7)  # type: ignore[union-attr]
+    assert len(signed) == 28 and p.decode(signed).tag == tag(body, epoch=7)
     assert p.verify(signed, KEY, NONCE, 7) and not p.verify(signed, KEY, NONCE, 6)
 
 

@@ -6,6 +6,7 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -22,15 +23,16 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return log
 
 
-def _replay(*args: str, cwd: Path) -> dict[str, object]:
+def _replay(*args: str, cwd: Path) -> dict[str, Any]:
     r = hpsctl("replay", *args, "--json", cwd=cwd)
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)  # type: ignore[no-any-return]
+    summary: dict[str, Any] = json.loads(r.stdout)
+    return summary
 
 
 def test_replay_reproduces_the_logged_commands(sim_log: Path, tmp_path: Path) -> None:
     s = _replay(str(sim_log), cwd=tmp_path)
-    assert s["max_command_diff_deg"] is not None and s["max_command_diff_deg"] <= 1e-6  # type: ignore[operator]
+    assert s["max_command_diff_deg"] is not None and s["max_command_diff_deg"] <= 1e-6
     assert s["samples"] > 2500 and s["lost_samples"] > 0  # the lossy link's gaps are replayed too
     for key in ("roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s", "saturated_s",
                 "duration_s", "crc_errors", "estimate_rmse_deg"):
@@ -50,7 +52,7 @@ def test_what_if_reports_the_change(sim_log: Path, tmp_path: Path) -> None:
     assert isinstance(w, dict) and set(w) >= {"roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s",
                                               "fin_effort_deg_s", "saturated_s"}
     assert w["fin_effort_deg_s"]["change"] != 0.0
-    assert s["max_command_diff_deg"] > 0.01  # type: ignore[operator]
+    assert s["max_command_diff_deg"] > 0.01
     table = hpsctl("replay", str(sim_log), "--set", "control.inner.kp=3.0", cwd=tmp_path)
     assert "what-if" in table.stdout and "not simulated" in table.stdout
 

@@ -33,7 +33,7 @@ def fields(frame: p.Frame) -> dict[str, object]:
     d = asdict(frame)
     d["tag_hex"] = None if d.pop("tag") is None else frame.tag.hex()  # type: ignore[union-attr]
     if "firmware_version" in d:
-        d["firmware_version"] = list(d["firmware_version"])  # type: ignore[call-overload]
+        d["firmware_version"] = list(d["firmware_version"])
     return d
 
 
@@ -196,7 +196,7 @@ def board_rules() -> list[dict[str, Any]]:
     imu17 = p.seal(p.encode_imu(samples(16, 0, 0))[:-2] + bytes(14))
     v1_open = p.seal(bytes([0x11, 0x00, 0xF4]))
     v1_hello = p.seal(bytes([0x01, 0x01, 0, 1, 0, 0x69, 0, 0, 4]) + bytes(12))
-    K = {"key": KEY, "nonce": NONCE}
+    K: dict[str, Any] = {"key": KEY, "nonce": NONCE}
     return [
         {"name": "unkeyed: session, apply, clamp, stale, range, override, failsafe, close",
          "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "session_nonce": NONCE,

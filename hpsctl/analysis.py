@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from .config import Config
-from .errors import HpsctlError
+from .errors import ANALYSIS_EXTRA, HpsctlError
 from .sim.plant import LinearRollModel, linear_model
 from .sim.scenarios import propeller_torque_n_m
 
@@ -42,11 +42,13 @@ GAIN_MARGIN_TARGET_DB = 6.0
 PHASE_MARGIN_TARGET_DEG = 45.0
 
 
-def _control() -> Any:
+def python_control() -> Any:
+    """The python-control module, or one line saying how to install it: run does not need it."""
     try:
         import control
-    except ImportError:  # pragma: no cover - a dependency
-        raise HpsctlError("analyze needs python-control: pip install control") from None
+    except ImportError:
+        raise HpsctlError(f"python-control is not installed (analyze and suggested gains need it): "
+                          f"{ANALYSIS_EXTRA}") from None
     return control
 
 
@@ -200,7 +202,7 @@ class Loops:
 
 
 def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
-    ct = _control()
+    ct = python_control()
     m = roll_model(config, speed_m_s)
     delay_s = loop_delay_s(config)
     s = ct.tf("s")
@@ -281,7 +283,7 @@ def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
 
 
 def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
-    ct = _control()
+    ct = python_control()
     loops = build_loops(config, speed_m_s)
     fin = fin_margins(loops.fin_rational, loops.delay_s)
     out: dict[str, Any] = {
@@ -374,7 +376,7 @@ def suggest(config: Config, bandwidth_hz: float | None = None, min_gain_margin_d
 
 def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: float,
              min_phase_margin_deg: float) -> dict[str, Any]:
-    ct = _control()
+    ct = python_control()
     ref = replace(config, vehicle=replace(config.vehicle, speed_m_s=config.control.reference_speed_m_s),
                   control=replace(config.control, controller="cascade"))
     m = roll_model(ref)

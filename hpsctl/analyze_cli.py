@@ -10,7 +10,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from .analysis import analyze, build_loops, suggest, suggested_config
+from .analysis import analyze, build_loops, python_control, suggest, suggested_config
 from .bench import CONTROLLERS, SCENARIOS, fin_effort_line, lean_tradeoff, robustness, run_bench, speed_sweep
 from .config import Config
 from .errors import HpsctlError
@@ -70,7 +70,7 @@ def analysis_table(a: dict[str, Any]) -> Table:
 
 def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
     plt = pyplot()
-    import control as ct
+    ct = python_control()
     import numpy as np
 
     loops = build_loops(config, speed)

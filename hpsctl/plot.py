@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .errors import HpsctlError
+from .errors import ANALYSIS_EXTRA, HpsctlError
 from .replay import Trace
 
 EVENT_COLOURS = {"lost": "tab:red", "reconnected": "tab:green", "stale": "tab:orange", "bad frame": "tab:purple"}
@@ -19,7 +19,7 @@ def pyplot() -> Any:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise HpsctlError("--plot needs matplotlib: pip install 'hpsctl[plot]'") from None
+        raise HpsctlError(f"matplotlib is not installed (--plot needs it): {ANALYSIS_EXTRA}") from None
     return plt
 
 

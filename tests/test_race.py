@@ -1,11 +1,11 @@
 """The dashboard's thread and the loop's thread: the dashboard reads only what the loop publishes.
 
 The stress test draws the dashboard as fast as it can while the loop runs on
-the simulated clock and frames arrive more than a second apart (as after a
+the simulated clock and bursts of frames arrive two seconds apart (as after a
 reconnect), with the interpreter switching threads every microsecond. Before
 the dashboard read snapshots, both threads pruned the same deque of frame
-times, and the loop died with `IndexError: deque index out of range` within a
-second.
+times, and the loop died with `IndexError: deque index out of range` within two
+seconds in nearly every run.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ import select
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +38,21 @@ def adopt(station: Station, t_s: float = 0.0, **hello: Any) -> None:
     station.receive(p.encode_hello(make_hello(challenge=station.session.challenge, **hello)), t_s)
 
 
+@pytest.fixture
+def switch_every_microsecond() -> Iterator[None]:
+    """The interpreter switches threads every microsecond: races between threads show within a second."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
+
+
 @pytest.fixture(scope="session")
 def vectors() -> dict[str, Any]:
-    return json.loads(VECTORS.read_text())
+    data: dict[str, Any] = json.loads(VECTORS.read_text())
+    return data
 
 
 def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,

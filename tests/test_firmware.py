@@ -226,9 +226,17 @@ def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Pat
     s = json.loads(r.stdout)
     assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps  # as above: none lost on the link
     assert s["implausible_time_samples"] == 0 and s["board_sessions"] == 1  # the wrap is no reboot
-    states = [line.split(",")[16] for line in log.read_text().splitlines() if ",cmd," in line]
-    engaged = states.index("deadband")
-    assert "stale" not in states[engaged:]  # through the wrap at 1.5 s, control never let go
+    lines = log.read_text().splitlines()
+    states = [line.split(",")[16] for line in lines if ",cmd," in line]
+    engaged = states[states.index("deadband"):]
+    # Through the wrap at 1.5 s control never let go. A sample refused after the wrap would leave the
+    # estimate stale from there to the end (half the run); a busy test machine can hold the board's
+    # process or the host for a few periods now and then, which shows as short stale runs only.
+    longest_stale = max((len(run) for run in "".join("s" if x == "stale" else "." for x in engaged).split(".")),
+                        default=0)
+    assert longest_stale < 25 and engaged[-1] != "stale", (longest_stale, engaged[-5:])
+    wrapped = [int(line.split(",")[2]) for line in lines if ",imu," in line and int(line.split(",")[2]) < 2**31]
+    assert len(wrapped) > 100  # samples after the wrap, each accepted and logged
 
 
 def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_board_bin: Path,

@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from .config import Config
+from .control.schedule import gain_scale
 from .errors import ANALYSIS_EXTRA, HpsctlError
 from .sim.plant import LinearRollModel, linear_model
 from .sim.scenarios import propeller_torque_n_m
@@ -228,10 +229,7 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
         torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
         return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
                      torque, 1.0)
-    from .station import Station
-
-    scale = Station(config).gain_scale if speed_m_s is None else Station(
-        replace(config, vehicle=replace(config.vehicle, speed_m_s=speed_m_s))).gain_scale
+    scale = gain_scale(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
     i = c.inner
     tf_d = 1.0 / (2 * math.pi * i.d_cutoff_hz)
     c_pi = scale * (i.kp + i.ki / s)

@@ -219,7 +219,7 @@ class ControlLoop:
                 station.set_speed_m_s(speed)
                 self._event(t, speed_event(speed, station.gain_scale))
             self._drain(t)
-            station.health.resyncs = link.resyncs
+            station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)
             for frame in tick.frames:
                 link.send(frame)

@@ -18,6 +18,7 @@ from . import protocol as p
 from .board_clock import BoardClock, Step
 from .config import Config, VehicleConfig
 from .control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
+from .control.schedule import gain_scale
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
@@ -192,20 +193,14 @@ class Station:
         return self.session.status
 
     def set_speed_m_s(self, speed_m_s: float) -> None:
-        """The water speed, from the config or a pilot/telemetry input.
-
-        Fin authority grows with v^2, so the inner-loop gains are scaled by
-        (v_ref / v)^2, clamped, as ArduPilot's fixed-wing roll controller does
-        with airspeed.
-        """
-        c = self.config.control
+        """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it."""
         self.speed_m_s = speed_m_s
-        if c.speed_scheduling:
-            scale = (c.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2
-            self.gain_scale = min(c.schedule_max, max(c.schedule_min, scale))
-        else:
-            self.gain_scale = 1.0
+        self.gain_scale = gain_scale(self.config.control, speed_m_s)
         self.controller.set_gain_scale(self.gain_scale)
+
+    def set_link_resyncs(self, resyncs: int) -> None:
+        """The link's own count of bytes its stream decoder threw away, for the link health."""
+        self.health.resyncs = resyncs
 
     def set_max_frame_bytes(self, n: int) -> None:
         """The link's largest packet from the board (BLE: MTU - 3), for OPEN; 0: the medium's default."""

@@ -121,7 +121,7 @@ class BleLink(Mailbox):
         self._thread: threading.Thread | None = None
         self._client: BleakClient | None = None
         self._command: BleakGATTCharacteristic | None = None
-        self._reconnecting: asyncio.Task[None] | None = None
+        self._reconnecting: asyncio.Task[None] | None = None  # asyncio itself keeps only a weak reference
         self._closing = False
 
     @property
@@ -233,7 +233,8 @@ class BleLink(Mailbox):
         # that does not advertise while connected, and every later scan misses it.
         try:
             command = client.services.get_characteristic(COMMAND_UUID)
-            if command is None or client.services.get_characteristic(INFO_UUID) is None:
+            if command is None or any(client.services.get_characteristic(u) is None
+                                      for u in (TELEMETRY_UUID, INFO_UUID)):
                 raise HpsctlError(f"BLE: {label} does not offer the hps_link characteristics: is it running "
                                   "this firmware (firmware/hps_link)?")
             write_size = await self._settled_write_size(command, settle_s)

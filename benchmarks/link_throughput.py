@@ -1,13 +1,16 @@
 """Stream decode throughput against pymavlink, and command round trips over real links.
 
     pip install pymavlink   # benchmark-only
-    python benchmarks/link_throughput.py [--mb 4] [--seconds 8]
+    python benchmarks/link_throughput.py [--mb 4] [--blocks 10] [--seconds 8]
 
 1. Decode: a byte stream of one-sample IMU frames (COBS + 0x00, as on USB)
    through `Packetizer.feed` and `protocol.decode`, against pymavlink's
    `MAVLink.parse_buffer` on a MAVLink 2 RAW_IMU stream of the same byte
-   size, in the same run, both fed 4 KiB chunks. Reported as frames/s and as
-   the ratio.
+   size, both fed 4 KiB chunks. The two alternate in blocks (hpsctl,
+   pymavlink, pymavlink, hpsctl, ...: each goes first as often), each block
+   timed on this thread's CPU time (`time.thread_time`), so that load from
+   elsewhere moves neither; the ratio is taken within each pair of blocks.
+   Reported as min / median / max over the blocks.
 2. Round trip: `hpsctl simboard` as its own process on a pseudo-terminal and
    on loopback UDP, the real SerialLink/UdpLink and the control loop at
    100 Hz; COMMAND -> board -> STATUS echo, less the board's own hold time.
@@ -18,13 +21,14 @@ from __future__ import annotations
 import argparse
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
 
-from machine import describe  # benchmarks/machine.py: run these as scripts
+from harness import BenchmarkFailed, check, spread, start  # benchmarks/harness.py: run these as scripts
 
 from hpsctl import protocol as p
 from hpsctl.clock import WallClock
@@ -62,9 +66,10 @@ def mavlink_stream(size: int) -> tuple[bytes, int]:
 
 
 def timed(fn: Callable[[], int]) -> tuple[float, int]:
-    t0 = time.perf_counter()
+    """(CPU seconds of this thread, what fn returned)."""
+    t0 = time.thread_time()
     count = fn()
-    return time.perf_counter() - t0, count
+    return time.thread_time() - t0, count
 
 
 def decode_ours(data: bytes) -> int:
@@ -90,7 +95,7 @@ def decode_mavlink(data: bytes) -> int:
     return n
 
 
-def round_trip(link: Link, seconds: float) -> tuple[float | None, float | None, int]:
+def round_trip(link: Link, seconds: float) -> tuple[float, float, int]:
     cfg = load_config()
     clock = WallClock.for_period(0.01)
     link.bind_clock(clock.now)
@@ -99,35 +104,64 @@ def round_trip(link: Link, seconds: float) -> tuple[float | None, float | None, 
     loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45))
     loop.run(seconds, threading.Event())
     link.close()
+    if loop.error is not None:  # the loop keeps its error for the caller: here, that is a failed benchmark
+        raise BenchmarkFailed(f"the control loop over {link.description} failed: {loop.error!r}") from loop.error
     rtt = list(station.health.rtt_ms)
-    return percentile(rtt, 50), percentile(rtt, 99), len(rtt)
+    p50, p99 = percentile(rtt, 50), percentile(rtt, 99)
+    check(p50 is not None and p99 is not None, f"no command round trip measured over {link.description}")
+    assert p50 is not None and p99 is not None
+    return p50, p99, len(rtt)
 
 
 def simboard(*args: str) -> tuple[subprocess.Popen[str], str]:
     proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "simboard", *args], stdout=subprocess.PIPE, text=True,
                             env=dict(os.environ, HPSCTL_PORTS_DIR="/tmp/hpsctl-bench-ports"))
     assert proc.stdout is not None
-    return proc, proc.stdout.readline().strip()
+    first = proc.stdout.readline().strip()
+    check(bool(first), f"hpsctl simboard {' '.join(args)} printed nothing (exit {proc.poll()})")
+    return proc, first
+
+
+def decode_blocks(ours: bytes, n_ours: int, theirs: bytes, n_theirs: int,
+                  blocks: int) -> tuple[list[float], list[float], list[float]]:
+    """Messages/s of each decoder and their ratio, block by block, the order alternating."""
+    rate_ours, rate_theirs, ratios = [], [], []
+    for b in range(blocks):
+        first_ours = b % 2 == 0
+        results: dict[str, tuple[float, int]] = {}
+        for name in (("ours", "theirs") if first_ours else ("theirs", "ours")):
+            if name == "ours":
+                results[name] = timed(lambda: decode_ours(ours))
+            else:
+                results[name] = timed(lambda: decode_mavlink(theirs))
+        (t_o, got_o), (t_t, got_t) = results["ours"], results["theirs"]
+        check(got_o == n_ours and got_t == n_theirs, f"decoded {got_o} of {n_ours} and {got_t} of {n_theirs}")
+        check(t_o > 0 and t_t > 0, "a block took no CPU time: give more --mb")
+        rate_ours.append(got_o / t_o)
+        rate_theirs.append(got_t / t_t)
+        ratios.append(rate_ours[-1] / rate_theirs[-1])
+    return rate_ours, rate_theirs, ratios
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mb", type=float, default=4.0)
-    ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--mb", type=float, default=4.0, help="bytes of each stream per block")
+    ap.add_argument("--blocks", type=int, default=10, help="blocks of each decoder, alternating")
+    ap.add_argument("--seconds", type=float, default=8.0, help="seconds of each round-trip run")
     args = ap.parse_args()
-    print(describe())
+    start()
     size = int(args.mb * 1e6)
     ours, n_ours = our_stream(size)
     theirs, n_theirs = mavlink_stream(size)
-    t_ours, got_ours = timed(lambda: decode_ours(ours))
-    t_theirs, got_theirs = timed(lambda: decode_mavlink(theirs))
-    assert got_ours == n_ours and got_theirs == n_theirs, (got_ours, n_ours, got_theirs, n_theirs)
-    fo, fm = got_ours / t_ours, got_theirs / t_theirs
-    print(f"decode, {len(ours) / 1e6:.1f} MB each: hpsctl {fo:,.0f} frames/s ({len(ours) / t_ours / 1e6:.1f} MB/s, "
-          f"{len(ours) / n_ours:.0f} B/frame); pymavlink {fm:,.0f} msgs/s ({len(theirs) / t_theirs / 1e6:.1f} MB/s, "
-          f"{len(theirs) / n_theirs:.0f} B/msg)")
-    print(f"decode ratio hpsctl/pymavlink: {fo / fm:.1f}x messages/s, "
-          f"{(len(ours) / t_ours) / (len(theirs) / t_theirs):.1f}x bytes/s")
+    decode_ours(ours), decode_mavlink(theirs)  # warm up both
+    fo, fm, ratio = decode_blocks(ours, n_ours, theirs, n_theirs, args.blocks)
+    print(f"decode on CPU time, {args.blocks} alternating blocks of {len(ours) / 1e6:.1f} MB each "
+          f"({len(ours) / n_ours:.0f} B/frame against {len(theirs) / n_theirs:.0f} B/msg):")
+    print(f"  hpsctl    {spread([x / 1e3 for x in fo], ',.0f', 'k')} frames/s; "
+          f"median {statistics.median(fo) * len(ours) / n_ours / 1e6:.1f} MB/s")
+    print(f"  pymavlink {spread([x / 1e3 for x in fm], ',.0f', 'k')} msgs/s; "
+          f"median {statistics.median(fm) * len(theirs) / n_theirs / 1e6:.1f} MB/s")
+    print(f"  ratio hpsctl/pymavlink, messages/s: {spread(ratio, '.2f', 'x')}")
 
     from hpsctl.links.serial import SerialLink
     from hpsctl.links.udp import UdpLink

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import argparse
 import io
+import math
 import resource
 import statistics
 import sys
 import threading
 import time
 
-from machine import describe  # benchmarks/machine.py: run these as scripts
+from harness import BenchmarkFailed, check, start  # benchmarks/harness.py: run these as scripts
 from rich.console import Console
 
 from hpsctl.clock import WallClock
@@ -31,18 +32,38 @@ from hpsctl.loop import ControlLoop
 from hpsctl.metrics import RunMetrics
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station
+from hpsctl.station import Station, Tick
 
 
-def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.Event) -> None:
-    """The dashboard's work: render the live panel ten times a second."""
+def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.Event, drawn: list[int]) -> None:
+    """The dashboard's work: render the live panel ten times a second (View by keyword: its fields change)."""
     console = Console(file=io.StringIO(), width=100, force_terminal=True)
     while not stop.wait(0.1):
         console.print(render(View(tick=loop.last_tick, health=station.health, link_name="sim", link_state="up",
                                   now_s=clock.now(), lateness_p99_ms=None, deadband_deg=2.0, fin_limit_deg=45.0,
                                   log_path=None, log_rows=0, failsafe=False, override=False, speed_m_s=0.5,
                                   gain_scale=1.0, speed_keys=False)))
+        check("roll" in console.file.getvalue(), "the dashboard drew nothing")  # type: ignore[attr-defined]
         console.file = io.StringIO()
+        drawn[0] += 1
+
+
+class Recording(RunMetrics):
+    """The run's metrics, and every tick's lateness kept: exact percentiles for a short benchmark."""
+
+    def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float) -> None:
+        super().__init__(period_s, deadband_deg, delta_limit_deg)
+        self.lateness: list[float] = []
+
+    def on_tick(self, tick: Tick, lateness_s: float = 0.0, compute_s: float = 0.0,
+                true_roll_deg: float | None = None) -> None:
+        self.lateness.append(lateness_s)
+        super().on_tick(tick, lateness_s, compute_s, true_roll_deg)
+
+
+def nearest_rank(ordered: list[float], q: float) -> float:
+    """The q-th percentile of sorted values, one of them (so never past the max)."""
+    return ordered[max(0, math.ceil(q / 100 * len(ordered)) - 1)]
 
 
 def run(rate_hz: float, seconds: float, spin: bool, dashboard: bool = False) -> dict[str, float]:
@@ -52,22 +73,30 @@ def run(rate_hz: float, seconds: float, spin: bool, dashboard: bool = False) -> 
     link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
-    metrics = RunMetrics(station.period_s, 2.0, 45.0)
+    metrics = Recording(station.period_s, 2.0, 45.0)
     loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, truth=link)
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     wall0 = time.monotonic()
     stop_drawing = threading.Event()
+    drawn = [0]
+    drawer = threading.Thread(target=draw, args=(loop, station, clock, stop_drawing, drawn), name="dashboard")
     if dashboard:
-        threading.Thread(target=draw, args=(loop, station, clock, stop_drawing), daemon=True).start()
+        drawer.start()
     loop.run(seconds, threading.Event())
     stop_drawing.set()
+    if dashboard:
+        drawer.join()
     wall = time.monotonic() - wall0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     link.close()
-    lat = sorted(x * 1e3 for x in metrics.lateness_s[10:])
-    q = statistics.quantiles(lat, n=100)
+    if loop.error is not None:
+        raise BenchmarkFailed(f"the control loop failed: {loop.error!r}") from loop.error
+    check(not dashboard or drawn[0] >= max(1, int(seconds * 10) - 2), f"the dashboard was drawn {drawn[0]} times")
+    lat = sorted(x * 1e3 for x in metrics.lateness[10:])
+    check(len(lat) >= max(1, int(0.9 * (seconds * rate_hz - 10))),
+          f"{len(lat)} ticks in {seconds:g} s at {rate_hz:g} Hz")
     cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / wall
-    return {"p50": statistics.median(lat), "p99": q[98], "max": lat[-1], "cpu": cpu,
+    return {"p50": statistics.median(lat), "p99": nearest_rank(lat, 99), "max": lat[-1], "cpu": cpu,
             "skipped": metrics.skipped_ticks, "ticks": len(lat)}
 
 
@@ -75,7 +104,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     args = ap.parse_args()
-    print(describe())
+    start()
     print("(the simulated board's own thread runs beside the loop, as in `hpsctl run`)")
     for rate in (100.0, 1000.0):
         results = {}

@@ -14,13 +14,13 @@ import argparse
 import statistics
 import time
 
-from machine import describe  # benchmarks/machine.py: run these as scripts
+from harness import check, start  # benchmarks/harness.py: run these as scripts
 
 from hpsctl import protocol as p
 from hpsctl.config import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station
+from hpsctl.station import ENGAGED, Kind, Station
 
 
 def frames(n: int) -> list[bytes]:
@@ -36,27 +36,36 @@ def measure(ticks: int, controller: str = "cascade") -> list[float]:
     cfg = load_config(overrides=[f"control.controller={controller}"])
     station = Station(cfg)
     board = SimBoard(cfg, make_scenario("initial-roll", cfg), 1)
-    station.receive(p.encode_hello(board.hello(challenge=station.session.challenge)), 0.0)  # the session opens
+    # the board's answer to the station's OPEN: the session opens (a HELLO without OPENED would be ignored,
+    # and every tick below would time a station that waits, with no estimate and no control)
+    opened = station.receive(p.encode_hello(board.hello(challenge=station.session.challenge, opened=True)), 0.0)
+    check(opened.kind is Kind.HELLO, f"the station did not adopt the board's HELLO: {opened.kind}")
     data = frames(ticks)
+    check(len(data) == ticks, f"the board made {len(data)} of {ticks} frames")
     period = station.period_s
     clock = time.perf_counter_ns
     out = []
+    engaged = 0
     for k, raw in enumerate(data):
         t = k * period
         t0 = clock()
-        station.receive(raw, t)
-        station.tick(t)
+        got = station.receive(raw, t)
+        tick = station.tick(t)
         out.append((clock() - t0) / 1e3)
-    return out[100:]  # leave out the warm-up
+        check(len(got.estimates) == 1 and len(tick.frames) == 1, f"tick {k}: no estimate or no command")
+        engaged += tick.state in ENGAGED
+    check(engaged >= 0.9 * len(data), f"the controller ran on {engaged} of {len(data)} ticks")
+    return out[min(100, len(out) // 10):]  # leave out the warm-up
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=60_000)
     args = ap.parse_args()
-    print(describe())
+    start()
     for controller in ("cascade", "thesis"):
         us = sorted(measure(args.ticks, controller))
+        check(len(us) >= 2, f"{len(us)} ticks measured: give more --ticks")
         q = statistics.quantiles(us, n=100)
         print(f"{controller:8s} per tick: median {statistics.median(us):.2f} us, p90 {q[89]:.2f} us, "
               f"p99 {q[98]:.2f} us over {len(us)} ticks")

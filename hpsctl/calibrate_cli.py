@@ -1,18 +1,25 @@
-"""`hpsctl calibrate`: pick the data source, run the wizard (or read a log), write the file."""
+"""`hpsctl calibrate`: pick the data source, run the wizard (or read a log), write the file.
+
+`hpsctl run` imports this module for `calibration_for_run`, so the wizard and
+the fits (numpy) are imported inside the functions that use them: a run
+without a calibration file loads neither.
+"""
 
 from __future__ import annotations
 
 import shutil
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 
-from .calibration import load_calibration, save_calibration
 from .imu import Calibration, rotation_rpy_deg
-from .links.sim import SimLink
-from .run import RunOptions, prepare
-from .wizard import HumanOperator, Operator, Sampler, SimOperator, gyro_bias_from_log, results_table, run_wizard
+
+if TYPE_CHECKING:
+    from .run import RunOptions
+
+DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.calibration.DEFAULT_PATH, without importing numpy
 
 
 def _backup(out: Path, console: Console) -> None:
@@ -23,6 +30,9 @@ def _backup(out: Path, console: Console) -> None:
 
 
 def from_log(log: Path, out: Path, still_s: float, console: Console) -> Calibration:
+    from .calibration import load_calibration, save_calibration
+    from .wizard import gyro_bias_from_log, results_table
+
     bias, board, noise = gyro_bias_from_log(log, still_s)
     base = Calibration()
     if out.exists():
@@ -42,6 +52,11 @@ def from_log(log: Path, out: Path, still_s: float, console: Console) -> Calibrat
 
 
 def wizard(opts: RunOptions, out: Path, still_s: float, yes: bool, console: Console) -> Calibration:
+    from .calibration import save_calibration
+    from .links.sim import SimLink
+    from .run import prepare
+    from .wizard import HumanOperator, Operator, Sampler, SimOperator, results_table, run_wizard
+
     prep = prepare(opts)
     link = prep.link
     operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)
@@ -63,14 +78,14 @@ def wizard(opts: RunOptions, out: Path, still_s: float, yes: bool, console: Cons
 
 def calibration_for_run(path: Path | None, disabled: bool, console: Console) -> Calibration | None:
     """What `run` applies: --calibration, else calibration.toml if it exists; never with --no-calibration."""
-    from .calibration import DEFAULT_PATH
-
     if disabled:
         return None
     if path is None:
-        if not DEFAULT_PATH.exists():
+        if not DEFAULT_CALIBRATION.exists():
             return None
-        path = DEFAULT_PATH
+        path = DEFAULT_CALIBRATION
+    from .calibration import load_calibration
+
     cal = load_calibration(path)
     board = f"board {cal.board_uid:#010x}" if cal.board_uid else "any board"
     console.print(f"[dim]calibration: {path} ({board})[/]")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 from .free_roll import NoRelease, fit_free_roll
@@ -10,6 +11,62 @@ from .health import percentile
 from .station import Estimate, Tick
 
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
+RECENT_TICKS = 1000  # the dashboard's lateness p99 is over this many ticks
+
+
+class Histogram:
+    """Percentiles of a run's durations (seconds) in fixed memory, however long the run.
+
+    Bins are spaced by a factor of `RATIO` (1 %) from `FLOOR_S` (0.1 us) to
+    `CEILING_S` (1000 s), about 2300 of them, and hold counts only; a
+    percentile is the geometric middle of the bin that holds the nearest-rank
+    value, clamped to the exact min and max seen. So it is within 0.5 % of
+    the exact nearest-rank percentile (health.percentile over every value),
+    or within 0.1 us of it below FLOOR_S (those count as 0). Count, min and
+    max are exact.
+    """
+
+    RATIO = 1.01
+    FLOOR_S = 1e-7
+    CEILING_S = 1e3
+    _LOG_RATIO = math.log(RATIO)
+    BINS = math.ceil(math.log(CEILING_S / FLOOR_S) / _LOG_RATIO) + 1  # bin 0: below the floor
+
+    def __init__(self) -> None:
+        self.counts = [0] * (self.BINS + 1)  # the last: at or above the ceiling
+        self.n = 0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, x: float) -> None:
+        self.n += 1
+        if x < self.min:
+            self.min = x
+        if x > self.max:
+            self.max = x
+        if x < self.FLOOR_S:
+            self.counts[0] += 1
+        elif x >= self.CEILING_S:
+            self.counts[-1] += 1
+        else:
+            self.counts[1 + int(math.log(x / self.FLOOR_S) / self._LOG_RATIO)] += 1
+
+    def percentile(self, q: float) -> float | None:
+        """Nearest-rank percentile, as health.percentile ranks it; None without data."""
+        if not self.n:
+            return None
+        rank = max(0, min(self.n - 1, round(q / 100.0 * (self.n - 1))))
+        k, seen = 0, self.counts[0]
+        while seen <= rank:  # the bin that holds the value of that rank
+            k += 1
+            seen += self.counts[k]
+        if k == 0:
+            x = 0.0
+        elif k == len(self.counts) - 1:
+            x = self.max
+        else:
+            x = self.FLOOR_S * self.RATIO ** (k - 0.5)
+        return min(self.max, max(self.min, x))
 
 
 class RunMetrics:
@@ -25,7 +82,7 @@ class RunMetrics:
     def __init__(self, period_s: float, deadband_deg: float, delta_limit_deg: float,
                  disturbance_at_s: float = 0.0, timing: bool = True, score_truth: bool = False,
                  free_roll: bool = False) -> None:
-        self.timing = timing  # keep per-tick lateness and compute (a replay has none)
+        self.timing = timing  # count per-tick lateness and compute (a replay has none)
         self.score_truth = score_truth  # roll figures from the true roll, when the simulator gives it
         # an open-loop run: keep the estimates, to fit the hull's free roll (hpsctl.free_roll) at the end
         self._free: tuple[list[float], list[float], list[float]] | None = ([], [], []) if free_roll else None
@@ -55,8 +112,9 @@ class RunMetrics:
         self._true_sq = 0.0
         self._true_n = 0
         self._true_max = 0.0
-        self.lateness_s: list[float] = []
-        self.compute_s: list[float] = []
+        self.lateness = Histogram()  # whole-run percentiles in fixed memory (a run may last days)
+        self.compute = Histogram()
+        self.recent_lateness_s: deque[float] = deque(maxlen=RECENT_TICKS)  # for the dashboard
         self.skipped_ticks = 0
         self.states: dict[str, int] = {}
 
@@ -69,8 +127,9 @@ class RunMetrics:
             self._t0 = t
         self._t_last = t
         if self.timing:
-            self.lateness_s.append(lateness_s)
-            self.compute_s.append(compute_s)
+            self.lateness.add(lateness_s)
+            self.compute.add(compute_s)
+            self.recent_lateness_s.append(lateness_s)
         states = self.states
         state = tick.state.value
         states[state] = states.get(state, 0) + 1
@@ -119,6 +178,11 @@ class RunMetrics:
                 elif abs(estimate.rate_dps) >= MOVING_DPS and a > self._tracking_err:
                     self._tracking_err = a
 
+    def recent_lateness_p99_ms(self) -> float | None:
+        """Lateness p99 over the last RECENT_TICKS ticks (the dashboard's), None before the first."""
+        p99 = percentile(self.recent_lateness_s, 99)
+        return None if p99 is None else p99 * 1e3
+
     def summary(self) -> dict[str, Any]:
         duration = 0.0 if self._t0 is None else self._t_last - self._t0 + self.period_s
         if not self._inside_at_end:
@@ -127,7 +191,7 @@ class RunMetrics:
             ret = 0.0
         else:
             ret = self._last_outside_t + self.period_s - self.disturbance_at_s
-        p99 = percentile(self.lateness_s, 99)
+        p99 = self.lateness.percentile(99)
         out: dict[str, Any] = {
             "samples": self.samples,
             "ticks": self.ticks,
@@ -141,7 +205,7 @@ class RunMetrics:
             "fin_travel_deg": self._travel,  # how far the fins were told to move in all: servo wear
             "saturated_s": round(self._saturated_s, 6),
             "loop_lateness_p99_ms": None if p99 is None else p99 * 1e3,
-            "loop_compute_p50_ms": (percentile(self.compute_s, 50) or 0.0) * 1e3,
+            "loop_compute_p50_ms": (self.compute.percentile(50) or 0.0) * 1e3,
             "skipped_ticks": self.skipped_ticks,
             "states": dict(self.states),
         }

@@ -69,6 +69,9 @@ class StatusFlag(IntFlag):
     COMMANDED = 0x10
 
 
+_FAILSAFE_BIT, _OVERRIDE_BIT = int(StatusFlag.FAILSAFE), int(StatusFlag.OVERRIDE)  # plain ints: IntFlag & is slow
+
+
 class Refusal(IntEnum):
     """Why the board last refused a host frame: STATUS flags bits 5-7."""
 
@@ -169,11 +172,11 @@ class Status:
 
     @property
     def failsafe(self) -> bool:
-        return bool(self.flags & StatusFlag.FAILSAFE)
+        return bool(self.flags & _FAILSAFE_BIT)
 
     @property
     def override(self) -> bool:
-        return bool(self.flags & StatusFlag.OVERRIDE)
+        return bool(self.flags & _OVERRIDE_BIT)
 
     @property
     def refusal(self) -> Refusal:

@@ -21,7 +21,6 @@ from .clock import Clock, SimClock, WallClock
 from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
-from .health import percentile
 from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
@@ -182,8 +181,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         session = station.session
         return View(tick=loop.last_tick, health=station.health, link_name=prep.link.name,
                     link_state=prep.link.state.value, now_s=prep.clock.now(),
-                    lateness_p99_ms=None if not metrics.lateness_s else
-                    (percentile(metrics.lateness_s[-1000:], 99) or 0.0) * 1e3,
+                    lateness_p99_ms=metrics.recent_lateness_p99_ms(),
                     deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
                     log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
                     failsafe=bool(status and status.failsafe), override=bool(status and status.override),

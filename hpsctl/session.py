@@ -27,6 +27,7 @@ NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the ru
 UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
 COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
 _SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
+_CLOSE_BIT = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
 # What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
 _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
              "unauthenticated", "unexpected_tag")
@@ -383,7 +384,7 @@ class HostSession:
         slot = counter & _SENT_MASK
         self._sent_counter[slot] = counter
         self._sent_t[slot] = t_s
-        self._sent_close[slot] = bool(flags & p.CommandFlag.CLOSE)
+        self._sent_close[slot] = bool(flags & _CLOSE_BIT)
         if self.key is None:
             return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags)
         return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags, key=self.key,

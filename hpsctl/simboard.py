@@ -33,7 +33,7 @@ from .links import ports
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 
-STEP_S = 0.001
+MAX_WAIT_S = 1.0  # the longest it sleeps with nothing to do (a board with no timer due: never, in practice)
 
 
 def control(board: SimBoard, line: str) -> str:
@@ -54,12 +54,14 @@ def control(board: SimBoard, line: str) -> str:
 
 def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard,
            controlled: bool = False) -> None:
-    """Step the board every STEP_S, and `receive` whenever `source` has input, until Ctrl-C or kill."""
+    """Step the board at its next event (sample, servo pulse, STATUS, ...) and `receive` whenever `source` has
+    input, until Ctrl-C or kill: it sleeps in select() in between, instead of waking every millisecond."""
     clock = WallClock(spin_s=0.0)
     sources: list[int | socket.socket] = [source, sys.stdin.fileno()] if controlled else [source]
     with contextlib.suppress(KeyboardInterrupt):  # hpsctl's main turns kill into one
         while True:
-            ready = select.select(sources, [], [], STEP_S)[0]
+            wait = min(MAX_WAIT_S, max(0.0, board.next_event_s() - clock.now()))
+            ready = select.select(sources, [], [], wait)[0]
             board.advance_to(clock.now())
             if source in ready:
                 receive(clock)

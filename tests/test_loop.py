@@ -66,7 +66,7 @@ def test_wall_clock_loop_keeps_its_grid() -> None:
     loop.run(1.0, threading.Event())
     times = _tick_times(log)
     assert len(times) + loop.metrics.skipped_ticks == 100
-    assert min(loop.metrics.lateness_s) >= 0.0  # never early
+    assert loop.metrics.lateness.min >= 0.0  # never early
     # sleeping a period per tick would have drifted past 0.995 s by now
     assert times[-1] - times[0] < 0.995
 

@@ -114,3 +114,20 @@ def test_the_estimator_starts_right_and_tracks_a_release(overrides: list[str]) -
         s = simulate(load_config(overrides=overrides), "initial-roll", 10.0, open_loop=open_loop, score_truth=False)
         assert s["estimate_startup_error_deg"] < 0.2, (overrides, open_loop, s["estimate_startup_error_deg"])
         assert s["estimate_tracking_error_deg"] < 0.5, (overrides, open_loop, s["estimate_tracking_error_deg"])
+
+
+def test_the_integrators_inlined_acceleration_is_roll_accel_bit_for_bit() -> None:
+    """RollPlant.step uses an inlined copy of roll_accel (for speed): the same bits, or the simulation changes."""
+    import random
+
+    for rudders, speed in ((0, 0.5), (1, 0.3), (2, 2.0)):
+        cfg = load_config(overrides=[f"fins.rudder_count={rudders}", f"vehicle.speed_m_s={speed}"])
+        plant = RollPlant(cfg.vehicle, cfg.fins)
+        accel = plant._accel_function()
+        rng = random.Random(rudders)
+        for _ in range(5000):
+            # fin angles and roll rates from level flight to deep stall, both signs, and exact zeros
+            port, stbd = (rng.choice([0.0, -0.0, rng.uniform(-1.2, 1.2), rng.uniform(-0.35, 0.35)]) for _ in "ps")
+            roll, rate, m = rng.uniform(-1, 1), rng.choice([0.0, rng.uniform(-3, 3)]), rng.uniform(-20, 20)
+            plant.port_rad, plant.starboard_rad = port, stbd
+            assert accel(roll, rate, m, port, stbd) == plant.roll_accel(roll, rate, m), (port, stbd, roll, rate, m)

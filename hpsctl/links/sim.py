@@ -3,14 +3,15 @@
 Frames cross as COBS bytes in both directions, exactly as over USB serial,
 with optional one-way latency and frame loss. On the simulated clock the
 board advances with the clock (deterministic for a seed); on the wall clock
-a thread advances it in real time.
+a thread advances it in real time, sleeping until the board's next event (a
+sample, a servo pulse, a STATUS: `SimBoard.next_event_s`) or until the host
+sends it a frame, whichever comes first.
 """
 
 from __future__ import annotations
 
 import random
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 
@@ -36,6 +37,7 @@ class SimLink:
         self._host_rx = Packetizer()
         self._board_rx = Packetizer()
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a host frame for the board: it may be due before its next event
         self._runner: threading.Thread | None = None
         self._state = LinkState.CONNECTING
         board.attach(self._from_board)
@@ -66,14 +68,19 @@ class SimLink:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         if self._runner is not None:
             self._runner.join(timeout=1.0)
         self._state = LinkState.LOST
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            self.board.advance_to(self.clock.now())
-            time.sleep(0.001)
+        board, now, wake, stop = self.board, self.clock.now, self._wake, self._stop
+        while not stop.is_set():
+            wake.clear()  # before advancing: a frame delivered from here on wakes the wait below
+            board.advance_to(now())
+            wait = board.next_event_s() - now()
+            if wait > 0:
+                wake.wait(wait)
 
     def _from_board(self, frame: bytes, peer: object) -> None:
         if self.loss and self._rng_down.random() < self.loss:
@@ -98,6 +105,8 @@ class SimLink:
         at = self.clock.now() + self.latency_s
         for f in self._board_rx.feed(cobs_frame(frame)):
             self.board.deliver(f, at)
+        if self._runner is not None:
+            self._wake.set()
 
     def take_events(self) -> list[LinkEvent]:
         return []

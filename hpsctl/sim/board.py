@@ -184,6 +184,12 @@ class SimBoard:
     def _external_moment(self) -> float:
         return self.scenario.external_moment_n_m(self.t_s, self.plant.roll_rad) + self._random_moment
 
+    def next_event_s(self) -> float:
+        """When the board next has work (a sample, batch flush, servo pulse, STATUS, HELLO, a host frame due)."""
+        inbox_us = self._inbox[0][0] if self._inbox else math.inf
+        return min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_hello_us,
+                   self._flush_at_us, inbox_us) * 1e-6
+
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
         while True:

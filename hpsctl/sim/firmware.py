@@ -42,6 +42,7 @@ class Outcome:
         return self.name == "applied"
 
 
+_CLOSE_BIT, _NEUTRAL_BIT = int(p.CommandFlag.CLOSE), int(p.CommandFlag.NEUTRAL)  # plain ints: IntFlag & is slow
 _REFUSAL = {"crc": p.Refusal.CRC, "truncated": p.Refusal.MALFORMED, "oversize": p.Refusal.MALFORMED,
             "bad_length": p.Refusal.MALFORMED, "unknown_type": p.Refusal.MALFORMED,
             "not a host frame": p.Refusal.MALFORMED, "version": p.Refusal.VERSION, "auth": p.Refusal.AUTH,
@@ -109,7 +110,7 @@ class FirmwareCore:
             return self._on_open(frame, raw, now_us, origin)
         if not isinstance(frame, p.Command):
             return self._refuse("not a host frame")
-        close = bool(frame.flags & p.CommandFlag.CLOSE)
+        close = bool(frame.flags & _CLOSE_BIT)
         if not self._authentic(raw, frame.tag):
             return self._refuse("auth")
         if origin != self.session_origin or not self.session:
@@ -131,7 +132,7 @@ class FirmwareCore:
             return Outcome(name="override")
         self.applied_counter = frame.counter
         self.commanded = True
-        if frame.flags & p.CommandFlag.NEUTRAL:
+        if frame.flags & _NEUTRAL_BIT:
             self.port_cdeg = self.starboard_cdeg = 0
         else:
             lim = self.fin_limit_cdeg

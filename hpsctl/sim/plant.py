@@ -23,6 +23,7 @@ moment.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..config import FinConfig, VehicleConfig
@@ -212,24 +213,62 @@ class RollPlant:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
         max_move = self.servo_rate_rad_s * h
-        accel = self.roll_accel
+        accel = self._accel_function()
         for _ in range(n):
             self.port_rad += max(-max_move, min(max_move, port_target_rad - self.port_rad))
             self.starboard_rad += max(-max_move, min(max_move,
                                                      starboard_target_rad - self.starboard_rad))
+            port, stbd = self.port_rad, self.starboard_rad
             x, v = self.roll_rad, self.rate_rad_s
-            k1x, k1v = v, accel(x, v, m_ext)
+            k1x, k1v = v, accel(x, v, m_ext, port, stbd)
             k2x = v + 0.5 * h * k1v
-            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext)
+            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port, stbd)
             k3x = v + 0.5 * h * k2v
-            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext)
+            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext, port, stbd)
             k4x = v + h * k3v
-            k4v = accel(x + h * k3x, k4x, m_ext)
+            k4v = accel(x + h * k3x, k4x, m_ext, port, stbd)
             self.roll_rad = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
             self.rate_rad_s = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
                               "and sim.* values")
+
+    def _accel_function(self) -> Callable[[float, float, float, float, float], float]:
+        """`roll_accel` with the fins at (port, stbd), as one function of locals: the same operations in the same
+        order, so the same bits (tests/test_plant.py checks), at half the cost. RK4 calls it four times a step."""
+        speed, arm, half_rho_s, rudders = self.speed_m_s, self.arm_m, self._half_rho_s, self.rudders
+        sec = self.section
+        # up to the stall C_L = slope |alpha| with alpha's sign, inlined; past it, FinSection.lift itself
+        slope, linear_to, lift_of, cd0, cd90 = sec.slope, sec.stall_rad, sec.lift, sec.cd0, sec.cd90
+        damping, damping_quad, restoring, inertia = self.damping, self.damping_quad, self.restoring_n_m, self.inertia
+        atan2, sin, cos = math.atan2, math.sin, math.cos
+
+        def accel(roll: float, rate: float, m_ext: float, port: float, stbd: float) -> float:
+            sideways = rate * arm
+            gamma = atan2(sideways, speed)
+            q_s_r = half_rho_s * (speed * speed + sideways * sideways) * arm
+            cos_g, sin_g = cos(gamma), sin(gamma)
+            a_port, a_stbd = port - gamma, -stbd - gamma
+            if a_port >= 0.0:
+                lp = slope * a_port if a_port <= linear_to else lift_of(a_port)
+            else:
+                lp = -(slope * -a_port) if -a_port <= linear_to else lift_of(a_port)
+            if a_stbd >= 0.0:
+                ls = slope * a_stbd if a_stbd <= linear_to else lift_of(a_stbd)
+            else:
+                ls = -(slope * -a_stbd) if -a_stbd <= linear_to else lift_of(a_stbd)
+            lift = lp + ls
+            sp, ss = sin(a_port), sin(a_stbd)
+            drag = (cd0 + cd90 * sp * sp) + (cd0 + cd90 * ss * ss)
+            if rudders:
+                lift += rudders * lift_of(-gamma)
+                sr = sin(-gamma)
+                drag += rudders * (cd0 + cd90 * sr * sr)
+            m_fins = q_s_r * (lift * cos_g - drag * sin_g)
+            return (m_fins + m_ext - damping * rate - damping_quad * rate * abs(rate)
+                    - restoring * sin(roll)) / inertia
+
+        return accel
 
     def hold(self, roll_rad: float) -> None:
         """Held still from outside (divers): the fins still move, the hull does not."""

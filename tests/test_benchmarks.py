@@ -1,0 +1,90 @@
+"""Every benchmark runs, seconds long, so that an API change breaks it here and not in front of a reader.
+
+No figure is asserted (speed is measured in benchmarks/, not here): only that each benchmark finishes with
+exit 0 and prints its machine line and its figures; and that a failure in a benchmark, in any thread, exits
+non-zero instead of printing numbers it did not measure.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from tests.conftest import ROOT
+
+BENCH = ROOT / "benchmarks"
+
+SMOKE = {
+    "tick_compute.py": (["--ticks", "300"], "per tick: median"),
+    "loop_lateness.py": (["--seconds", "0.3"], "dashboard, 0.1 ms switch: lateness p50"),
+    "link_throughput.py": (["--mb", "0.05", "--blocks", "2", "--seconds", "0.5"], "round trip over loopback UDP"),
+    "replay_speed.py": (["--minutes", "0.05", "--runs", "1"], "max_command_diff_deg 0"),
+    "memory.py": (["--durations", "0.5,1"], "peak RSS"),
+    "fast_speed.py": (["--seconds", "1", "--runs", "1"], "real time on CPU"),
+    "startup.py": (["--runs", "1"], "imported: numpy"),
+    "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),
+    "log_writer.py": (["--seconds", "0.3", "--kills", "1"], "kill -9: rows lost"),
+}
+
+
+def test_every_benchmark_has_a_smoke_run() -> None:
+    scripts = {p.name for p in BENCH.glob("*.py")} - {"machine.py", "harness.py"}
+    assert scripts == set(SMOKE)
+
+
+@pytest.mark.parametrize("script", sorted(SMOKE))
+def test_benchmark_smoke_run(script: str) -> None:
+    args, needle = SMOKE[script]
+    if script == "link_throughput.py":
+        pytest.importorskip("pymavlink")  # the bench extra; the test extra installs it too
+    r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.startswith("machine: ") and needle in r.stdout, r.stdout
+
+
+def _snippet(code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=60,
+                          cwd=BENCH)
+
+
+def test_an_exception_in_a_benchmark_thread_exits_non_zero_before_any_figure() -> None:
+    r = _snippet("""
+        import threading, time
+        from harness import start
+        start()
+        threading.Thread(target=lambda: 1 / 0, name="drawer").start()
+        time.sleep(5)
+        print("figures")
+    """)
+    assert r.returncode != 0 and "figures" not in r.stdout
+    assert "ZeroDivisionError" in r.stderr and "drawer" in r.stderr
+
+
+def test_a_failed_child_process_fails_the_benchmark() -> None:
+    r = _snippet("""
+        import sys
+        from harness import child, start
+        start()
+        child([sys.executable, "-c", "raise SystemExit(3)"])
+        print("figures")
+    """)
+    assert r.returncode != 0 and "figures" not in r.stdout and "exited 3" in r.stderr
+
+
+def test_a_control_loop_error_fails_the_lateness_benchmark(tmp_path: object) -> None:
+    """The loop keeps its error for its caller: the benchmark must raise it, not report the ticks before it."""
+    r = _snippet("""
+        import sys
+        sys.argv = ["loop_lateness.py"]
+        import loop_lateness
+        from hpsctl.station import Station
+        def broken(self, t_s):
+            raise RuntimeError("station broke")
+        Station.tick = broken
+        loop_lateness.run(100.0, 0.2, True)
+        print("figures")
+    """)
+    assert r.returncode != 0 and "figures" not in r.stdout and "station broke" in r.stderr

@@ -40,7 +40,6 @@ COLUMNS = ("host_time_s", "kind", "board_time_us", "seq",
            "roll_deg", "roll_rate_dps", "rate_setpoint_dps", "delta_deg",
            "port_deg", "starboard_deg", "state", "true_roll_deg", "detail")
 DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin for a late wake-up and formatting
-FLUSH_EVERY_S = DRAIN_EVERY_S  # the name the tests know
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
 

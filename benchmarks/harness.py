@@ -88,8 +88,8 @@ def child(argv: Sequence[str], cwd: Path | None = None, timeout_s: float = 3600.
         stdout, stderr = out.read(), err.read()
     if proc.returncode != 0:
         raise BenchmarkFailed(f"{' '.join(argv)} exited {proc.returncode}:\n{stderr[-3000:]}")
-    # ru_maxrss is in KiB on Linux
-    return Child(wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, stdout, stderr)
+    rss_mb = usage.ru_maxrss / (2**20 if sys.platform == "darwin" else 2**10)  # bytes on macOS, KiB on Linux
+    return Child(wall, usage.ru_utime + usage.ru_stime, rss_mb, stdout, stderr)
 
 
 def hpsctl(*args: str) -> list[str]:

@@ -79,6 +79,7 @@ def switches(tid: int) -> int:
 
 
 def wakeups(seconds: float, d: Path) -> None:
+    check(sys.platform == "linux", "counting the writer's wake-ups needs Linux's /proc/self/task")
     log = CsvLog(d / "wake.csv", {"benchmark": "log_writer"})
     tid = log._thread.native_id
     check(tid is not None, "the writer thread has no native id")

@@ -152,8 +152,10 @@ class ImuSample(NamedTuple):
     az: int
 
 
-@dataclass(frozen=True, slots=True)
-class ImuFrame:
+class ImuFrame(NamedTuple):
+    """The samples of one IMU frame (and its tag, on a keyed link). A NamedTuple, like ImuSample: one is built
+    per frame on the decode path, where a frozen dataclass costs twice as much to construct."""
+
     samples: tuple[ImuSample, ...]
     tag: bytes | None = None
 
@@ -207,6 +209,9 @@ Frame = Union[Hello, ImuFrame, Status, Command, Open]
 _HELLO = struct.Struct("<BB3BBBBBIHBBIBIIIH")
 HELLO_BYTES = _HELLO.size + 2
 _IMU_HEAD = struct.Struct("<BBI6h")
+_IMU_TYPE = int(FrameType.IMU)
+_sample = ImuSample
+crc_hqx = binascii.crc_hqx
 _IMU_NEXT = struct.Struct("<H6h")
 _STATUS = struct.Struct("<BBIHHhhHH")
 STATUS_BYTES = _STATUS.size + 2
@@ -372,10 +377,12 @@ def decode(data: bytes) -> Frame:
     if n < 3:
         raise FrameError("truncated", f"{n} bytes, a frame has at least 3")
     (crc,) = _CRC.unpack_from(data, n - 2)
-    if crc != crc16(data[:-2]):
+    if crc != crc_hqx(data[:-2], 0xFFFF):
         raise FrameError("crc", f"CRC {crc:#06x} != computed {crc16(data[:-2]):#06x}")
     kind = data[0]
-    if kind == FrameType.IMU:
+    if kind == _IMU_TYPE:
+        if n == IMU_FIRST_BYTES:  # one sample, unkeyed: nearly all of the traffic, kept short
+            return ImuFrame((_sample(*_IMU_HEAD.unpack_from(data)[1:]),))
         return _decode_imu(data)
     if kind == FrameType.STATUS:
         tag = _board_tag(data, STATUS_BYTES, "STATUS")

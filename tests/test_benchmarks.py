@@ -40,6 +40,8 @@ def test_benchmark_smoke_run(script: str) -> None:
     args, needle = SMOKE[script]
     if script == "link_throughput.py":
         pytest.importorskip("pymavlink")  # the bench extra; the test extra installs it too
+    if script == "log_writer.py" and sys.platform != "linux":
+        pytest.skip("counts the writer thread's wake-ups in /proc")
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.startswith("machine: ") and needle in r.stdout, r.stdout

@@ -157,3 +157,19 @@ def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> No
                        timeout=60)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stderr.strip().splitlines()[-1]) == []
+
+
+def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(log_module, "BATCH_ROWS", 4)
+    monkeypatch.setattr(log_module, "MAX_WAITING_ROWS", 16)
+    path = tmp_path / "run.csv"
+    log = CsvLog(path, {})
+    most = 0
+    for k in range(2000):
+        log.write((k, "cmd") + (None,) * 17)
+        most = max(most, len(log._rows))
+    log.close()
+    rows = path.read_text().splitlines()[3:]
+    assert [int(r.split(",", 1)[0]) for r in rows] == list(range(2000))
+    assert most <= 16 + 1  # it waited for the writer rather than queue without bound

@@ -22,7 +22,7 @@ from typing import Protocol
 from . import protocol as p
 from .clock import Clock
 from .errors import HpsctlError
-from .health import HealthSnapshot, percentile
+from .health import HealthSnapshot
 from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
@@ -31,7 +31,6 @@ from .station import Kind, Received, Station, Tick, speed_event, speed_input
 
 CLOSE_WAIT_S = 0.3
 PUBLISH_EVERY_S = 0.1  # the dashboard redraws at 10 Hz; a snapshot costs two sorts of up to 2000 values
-LATENESS_WINDOW = 1000  # ticks the published lateness p99 covers
 
 
 class Truth(Protocol):
@@ -135,11 +134,10 @@ class ControlLoop:
         return self.snapshot.speed_m_s if pending is None else pending
 
     def _snapshot(self, t: float) -> LoopSnapshot:
-        station, lateness = self.station, self.metrics.lateness_s
-        p99 = percentile(lateness[-LATENESS_WINDOW:], 99) if lateness else None
+        station = self.station
         return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
                             board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
-                            gain_scale=station.gain_scale, lateness_p99_ms=None if p99 is None else p99 * 1e3)
+                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
 
     def _publish(self, t: float, *, force: bool = False) -> None:
         if force or t - self._published_s >= PUBLISH_EVERY_S:

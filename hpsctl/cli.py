@@ -208,6 +208,22 @@ def replay(
         _print_json(summary)
 
 
+@app.command()
+def export(
+    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
+    mcap: Annotated[Optional[Path], typer.Option(help="Write the topics to this MCAP file (Foxglove).")] = None,
+    parquet: Annotated[Optional[Path], typer.Option(help="Write the rows to this Parquet file.")] = None,
+    plotjuggler: Annotated[Optional[Path], typer.Option(help="Write a CSV PlotJuggler opens as it is.")] = None,
+    no_gyro_rescale: Annotated[bool, typer.Option(
+        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
+) -> None:
+    """Convert a log for Foxglove (MCAP), pandas (Parquet) or PlotJuggler."""
+    from .export_cli import execute as export_log
+
+    export_log(log, mcap=mcap, parquet=parquet, plotjuggler=plotjuggler, rescale_gyro=not no_gyro_rescale,
+               err=err_console)
+
+
 @app.command("analyze")
 def analyze_command(
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,

@@ -472,3 +472,10 @@ def open_log(path: Path, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[R
     """The log's records (the readable form of its rows)."""
     info, rows = open_rows(path, rescale_gyro, parallel=False)
     return info, (to_record(row) for row in rows)
+
+
+def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
+    """The log as a pandas DataFrame, with its meta block as `df.attrs` (see hpsctl.export.read_log)."""
+    from .export import read_log as to_frame  # pandas is optional: imported only when asked for
+
+    return to_frame(path, rescale_gyro=rescale_gyro)

@@ -1,0 +1,243 @@
+"""`hpsctl export LOG`: a log (or a serial-monitor capture) in the formats other tools read.
+
+MCAP (Foxglove; the topics of hpsctl.topics), a pandas DataFrame
+(`read_log`), Parquet, and a PlotJuggler CSV. The CSV log stays the source
+of truth: an export never changes it, and a file it writes appears only
+once it is whole (written beside it, then renamed).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .calibration import calibration_from_record
+from .config import Config, load_config, upgrade_recorded
+from .errors import HpsctlError
+from .imu import Calibration, rotation_rpy_deg
+from .log import COLUMNS
+from .logfile import LogInfo, Row, detect, open_rows
+from .outputs import check_writable, free_path
+from .topics import TOPICS, Message, TopicBuilder
+
+INSTALL = "pip install -e '.[export]'"
+
+
+@dataclass
+class Exported:
+    path: Path
+    messages: dict[str, int] = field(default_factory=dict)
+    note: str | None = None  # the asked-for path existed: `path` is the next free name
+
+
+def _output(out: Path, option: str) -> tuple[Path, str | None]:
+    if out.is_dir():
+        raise HpsctlError(f"{option} {out} is a directory: give a file name, e.g. {out / 'session'}")
+    check_writable(out, option)
+    free = free_path(out)
+    return free, None if free == out else f"{out} exists: writing {free} instead"
+
+
+def _recorded(info: LogInfo) -> tuple[Config, Calibration | None]:
+    """The config and calibration the log recorded, as replay reads them; defaults without."""
+    recorded = info.meta.get("config")
+    config = load_config()
+    if isinstance(recorded, dict):
+        info.notes.extend(upgrade_recorded(recorded))
+        try:
+            config = load_config(data=recorded)
+        except HpsctlError as e:
+            info.notes.append(f"the log's recorded config does not load ({e}): exporting with hpsctl's defaults")
+    data = info.meta.get("calibration")
+    return config, calibration_from_record(data, "the log's recorded calibration") if data else None
+
+
+def _start_ns(meta: dict[str, Any]) -> int:
+    """The run's start (UTC) as the log records it; a capture has none, so its times start at 0."""
+    try:
+        started = dt.datetime.fromisoformat(str(meta["started_utc"]))
+    except (KeyError, ValueError):
+        return 0
+    if started.tzinfo is None:
+        started = started.replace(tzinfo=dt.timezone.utc)
+    return round(started.timestamp()) * 1_000_000_000
+
+
+def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Message]]:
+    """Every topic message of a log, in log order."""
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    first = next(rows, None)
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows to export" + (
+            f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
+    config, calibration = _recorded(info)
+    builder = TopicBuilder(start_ns=_start_ns(info.meta),
+                           mounting=rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
+                           calibration=calibration, fin_limit_deg=config.fins.limit_deg,
+                           command_limit_deg=config.fins.command_limit_deg)
+
+    def stream() -> Iterator[Message]:
+        last: Row = first
+        yield from builder.rows(first)
+        for row in rows:
+            last = row
+            yield from builder.rows(row)
+        yield from builder.finish(last[1])
+
+    return info, stream()
+
+
+def _atomic(path: Path) -> Path:
+    return path.with_name(f".{path.name}.partial")
+
+
+def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
+    try:
+        from mcap.writer import Writer
+    except ImportError:
+        raise HpsctlError(f"--mcap needs the mcap library: {INSTALL}") from None
+    detect(path)  # a bad input is named before anything is written
+    target, note = _output(out, "--mcap")
+    info, stream = messages(path, rescale_gyro=rescale_gyro)
+    result = Exported(target, {topic: 0 for topic in TOPICS}, note)
+    partial = _atomic(target)
+    try:
+        with open(partial, "wb") as f:
+            writer = Writer(f)
+            writer.start(profile="", library="hpsctl")
+            channels = {}
+            for topic, schema in TOPICS.items():
+                schema_id = writer.register_schema(name=schema["title"], encoding="jsonschema",
+                                                   data=json.dumps(schema).encode())
+                channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+            writer.add_metadata("hpsctl", {"source": str(path), "format": info.format,
+                                           "meta": json.dumps(info.meta, sort_keys=True)})
+            counts = result.messages
+            for m in stream:
+                n = counts[m.topic]
+                writer.add_message(channels[m.topic], log_time=m.time_ns, publish_time=m.time_ns, sequence=n,
+                                   data=json.dumps(m.data, separators=(",", ":")).encode())
+                counts[m.topic] = n + 1
+            writer.finish()  # type: ignore[no-untyped-call]
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    return result
+
+
+# -- pandas ----------------------------------------------------------------------------
+INT_COLUMNS = ("board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw")
+TEXT_COLUMNS = ("kind", "state", "detail")
+FLOAT_COLUMNS = tuple(c for c in COLUMNS if c not in INT_COLUMNS + TEXT_COLUMNS)
+DTYPES = {**{c: "Int64" for c in INT_COLUMNS}, **{c: "string" for c in TEXT_COLUMNS},
+          **{c: "float64" for c in FLOAT_COLUMNS}}
+
+
+def _pandas() -> Any:
+    try:
+        import pandas
+    except ImportError:
+        raise HpsctlError(f"read_log and --parquet need pandas: {INSTALL}") from None
+    return pandas
+
+
+def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
+    """A serial-monitor capture's rows in the log's columns (raw counts at +-2 g / +-245 dps)."""
+    for row in rows:
+        if row[0] == "imu":
+            _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
+            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
+
+
+def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
+    """The log as a pandas DataFrame: one row per log row, the log's columns and units, with
+    nullable integer columns (`Int64`) and text as `string`; the meta block is `df.attrs`.
+
+    A serial-monitor capture gives its samples as `imu` rows, in raw counts as replay reads them.
+    """
+    pd = _pandas()
+    path = Path(path)
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    if info.format == "hpsctl":
+        with open(path, encoding="utf-8", errors="replace") as f:
+            comments = 0
+            for line in f:
+                if not line.startswith("#"):
+                    break
+                comments += 1
+        for _ in rows:  # reads the meta block (and finds damaged rows) as replay does
+            pass
+        # Everything as text first, so a damaged value becomes a missing one instead of failing the whole file.
+        raw = pd.read_csv(path, skiprows=comments, dtype=str, keep_default_na=False, on_bad_lines="skip",
+                          encoding_errors="replace")
+        df = pd.DataFrame({c: _column(pd, raw[c] if c in raw else pd.Series([""] * len(raw)), c) for c in COLUMNS})
+    else:
+        df = pd.DataFrame(list(_capture_rows(rows)), columns=list(COLUMNS)).astype(DTYPES)
+    df.attrs.update(info.meta)
+    df.attrs["format"] = info.format
+    df.attrs["bad_lines"] = list(info.bad_lines)
+    return df
+
+
+def _column(pd: Any, text: Any, name: str) -> Any:
+    if name in TEXT_COLUMNS:
+        return text.where(text != "", None).astype("string")
+    numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    if name in INT_COLUMNS:
+        return numbers.round().astype("Int64")
+    return numbers.astype("float64")
+
+
+def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
+    _pandas()
+    try:
+        import pyarrow  # noqa: F401 - pandas' Parquet engine
+    except ImportError:
+        raise HpsctlError("--parquet needs pyarrow: pip install -e '.[parquet]'") from None
+    detect(path)
+    target, note = _output(out, "--parquet")
+    df = read_log(path, rescale_gyro=rescale_gyro)
+    partial = _atomic(target)
+    try:
+        df.to_parquet(partial, engine="pyarrow", index=False)
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --parquet path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    return Exported(target, {"rows": len(df)}, note)
+
+
+
+# -- PlotJuggler -------------------------------------------------------------------------
+def export_plotjuggler(path: Path, out: Path) -> Exported:
+    """The log without its two `#` lines: PlotJuggler's CSV loader takes the first line as the header
+    (and guesses the delimiter from it), so the format tag would make every column a word of it."""
+    info = detect(path)
+    if info.format != "hpsctl":
+        raise HpsctlError(f"--plotjuggler converts hpsctl CSV logs; {path} is a {info.format} capture: "
+                          "replay it with --out CSV first, then export that")
+    target, note = _output(out, "--plotjuggler")
+    partial = _atomic(target)
+    rows = 0
+    try:
+        with open(path, encoding="utf-8", errors="replace", newline="") as src, \
+                open(partial, "w", encoding="utf-8", newline="") as dst:
+            for line in src:
+                if line.startswith("#"):
+                    continue
+                dst.write(line)
+                rows += 1
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --plotjuggler path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    return Exported(target, {"rows": max(0, rows - 1)}, note)

@@ -1,0 +1,212 @@
+"""hpsctl export (MCAP for Foxglove, Parquet, PlotJuggler's CSV) and read_log, through the real CLI and readers."""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+
+from hpsctl.export import DTYPES
+from hpsctl.log import COLUMNS
+from hpsctl.logfile import read_log
+from tests.conftest import ROOT, hpsctl
+from tests.test_replay import _monitor_capture
+
+TOPICS = ("/imu", "/roll", "/fins", "/hull", "/link", "/events")
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("export")
+    log = d / "run.csv"
+    r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration",
+               "--set", "sim.link_loss=0.05", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return log
+
+
+def _rows(log: Path) -> list[dict[str, str]]:
+    lines = log.read_text().splitlines()
+    return list(csv.DictReader(line for line in lines if not line.startswith("#")))
+
+
+def _read_mcap(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
+    """Every message by topic, each checked against the JSON schema its channel names."""
+    out: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            data = json.loads(message.data)
+            jsonschema.validate(data, json.loads(schema.data))
+            assert message.log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            out.setdefault(channel.topic, []).append((message.log_time, data))
+    return out
+
+
+def test_mcap_of_a_sim_log_has_a_message_per_row_on_each_topic(sim_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    r = hpsctl("export", str(sim_log), "--mcap", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert f"wrote {out}" in r.stderr
+    got = _read_mcap(out)
+    rows = _rows(sim_log)
+    kinds = [row["kind"] for row in rows]
+    cmds = [row for row in rows if row["kind"] == "cmd"]
+    times = [float(row["host_time_s"]) for row in rows]
+    expected = {"/imu": kinds.count("imu"), "/roll": len(cmds), "/fins": len(cmds),
+                "/hull": sum(1 for row in cmds if row["roll_deg"]),
+                "/events": kinds.count("event") + kinds.count("hello"),
+                "/link": math.floor(times[-1]) - math.floor(times[0]) + 1}
+    assert {topic: len(got.get(topic, [])) for topic in TOPICS} == expected
+    assert expected["/imu"] > 400 and expected["/hull"] > 400
+
+    # Host time, as the log has it: the run's start plus host_time_s.
+    meta = json.loads(sim_log.read_text().splitlines()[1][len("# meta: "):])
+    start_ns = round(dt.datetime.fromisoformat(meta["started_utc"]).timestamp()) * 10**9
+    assert [t for t, _ in got["/fins"]] == [start_ns + round(float(row["host_time_s"]) * 1e9) for row in cmds]
+    assert [d["port_deg"] for _, d in got["/fins"]] == [float(row["port_deg"]) for row in cmds]
+    # The hull's attitude is the estimated roll about x, so the 3D panel rolls with the estimate.
+    rolls = [float(row["roll_deg"]) for row in cmds if row["roll_deg"]]
+    assert all(math.isclose(math.degrees(2 * math.atan2(d["rotation"]["x"], d["rotation"]["w"])), roll, abs_tol=1e-9)
+               for (_, d), roll in zip(got["/hull"], rolls, strict=True))
+    # Scaled SI, in the vehicle frame: gravity's magnitude, and a roll rate that follows the estimate's sign.
+    first = got["/imu"][0][1]["linear_acceleration_m_s2"]
+    assert 9.0 < math.hypot(first["x"], first["y"], first["z"]) < 10.6
+    truth = [d for _, d in got["/imu"] if "true_roll_deg" in d]
+    assert len(truth) == expected["/imu"]
+    board = [d["board_time_s"] for _, d in got["/imu"]]
+    assert board == sorted(board) and 4.0 < board[-1] - board[0] < 5.1
+    # The lossy link's gaps show in its health.
+    assert sum(d["lost_samples"] for _, d in got["/link"]) > 0
+    assert sum(d["samples"] for _, d in got["/link"]) == expected["/imu"]
+
+
+def test_a_serial_monitor_capture_converts_too(tmp_path: Path) -> None:
+    cap = tmp_path / "thesis.txt"
+    _monitor_capture(cap)
+    out = tmp_path / "thesis.mcap"
+    r = hpsctl("export", str(cap), "--mcap", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    got = _read_mcap(out)
+    assert len(got["/imu"]) == 2000 and len(got["/events"]) == 1 and "/roll" not in got
+    # The gyro rates are rescaled as replay does: the capture's 10 deg amplitude at 0.5 Hz peaks at 31.4 deg/s.
+    peak = max(abs(d["angular_velocity_rad_s"]["x"]) for _, d in got["/imu"])
+    assert math.isclose(math.degrees(peak), 10 * 2 * math.pi * 0.5, rel_tol=0.01)
+    assert got["/imu"][0][0] == 0  # no date in a capture: its times start at 0
+
+
+@pytest.mark.parametrize("case", ["missing", "not a log", "directory out", "no output"])
+def test_bad_input_is_one_line_and_a_non_zero_exit(case: str, tmp_path: Path) -> None:
+    text = tmp_path / "notes.txt"
+    text.write_text("shopping list\neggs\n")
+    args = {"missing": ("nope.csv", "--mcap", "x.mcap"), "not a log": (str(text), "--mcap", "x.mcap"),
+            "directory out": (str(text), "--mcap", str(tmp_path)), "no output": (str(text),)}[case]
+    r = hpsctl("export", *args, cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith("hpsctl: error: ")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def _without(tmp_path: Path, names: tuple[str, ...], *args: str) -> subprocess.CompletedProcess[str]:
+    """The real CLI with `names` failing to import, as a missing package does."""
+    hide = tmp_path / "hidden"
+    for name in names:
+        (hide / name).mkdir(parents=True, exist_ok=True)
+        (hide / name / "__init__.py").write_text(f"raise ModuleNotFoundError(\"No module named '{name}'\")\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(hide), str(ROOT)]))
+    return subprocess.run([sys.executable, "-m", "hpsctl", *args], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.parametrize(("hidden", "option", "extra"), [
+    (("mcap",), "--mcap", "export"), (("pyarrow",), "--parquet", "parquet"), (("pandas",), "--parquet", "export")])
+def test_without_the_library_it_says_what_to_install(sim_log: Path, tmp_path: Path, hidden: tuple[str, ...],
+                                                     option: str, extra: str) -> None:
+    r = _without(tmp_path, hidden, "export", str(sim_log), option, "out")
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and f"pip install -e '.[{extra}]'" in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_read_log_round_trips_columns_dtypes_values_and_meta(sim_log: Path) -> None:
+    df = read_log(sim_log)
+    rows = _rows(sim_log)
+    assert list(df.columns) == list(COLUMNS) and len(df) == len(rows)
+    assert {c: str(t) for c, t in df.dtypes.items()} == DTYPES
+    assert df.attrs["format"] == "hpsctl" and df.attrs["bad_lines"] == []
+    meta = json.loads(sim_log.read_text().splitlines()[1][len("# meta: "):])
+    assert {k: df.attrs[k] for k in meta} == meta
+    imu = df[df["kind"] == "imu"]
+    assert list(imu["gx_raw"]) == [int(r["gx_raw"]) for r in rows if r["kind"] == "imu"]
+    assert list(imu["board_time_us"]) == [int(r["board_time_us"]) for r in rows if r["kind"] == "imu"]
+    cmd = df[df["kind"] == "cmd"]
+    assert list(cmd["port_deg"]) == [float(r["port_deg"]) for r in rows if r["kind"] == "cmd"]
+    assert cmd["ax_raw"].isna().all() and imu["port_deg"].isna().all()
+    assert list(df["detail"].dropna()) == [r["detail"] for r in rows if r["detail"]]
+
+
+def test_read_log_keeps_a_damaged_log_and_reads_a_capture(sim_log: Path, tmp_path: Path) -> None:
+    lines = sim_log.read_text().splitlines(keepends=True)
+    damaged = tmp_path / "damaged.csv"
+    bad = next(i for i, line in enumerate(lines) if ",imu," in line)
+    fields = lines[bad].split(",")
+    fields[COLUMNS.index("gx_raw")] = "12x"
+    lines[bad] = ",".join(fields)
+    damaged.write_text("".join(lines) + "0.5,imu,12")  # a corrupted value, and a crash's cut last line
+    df = read_log(damaged)
+    assert len(df) == len(lines) - 3 + 1  # every row kept, the damaged values missing
+    assert df["gx_raw"].iloc[bad - 3] is pd.NA and df["board_time_us"].iloc[bad - 3] == int(fields[2])
+    assert df.attrs["bad_lines"] == [bad + 1, len(lines) + 1]
+    assert {c: str(t) for c, t in df.dtypes.items()} == DTYPES
+    cap = tmp_path / "thesis.txt"
+    _monitor_capture(cap)
+    frame = read_log(cap)
+    assert len(frame) == 2000 and set(frame["kind"]) == {"imu"} and frame.attrs["format"] == "serial-monitor"
+    assert {c: str(t) for c, t in frame.dtypes.items()} == DTYPES
+
+
+def test_parquet_holds_the_same_frame(sim_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run.parquet"
+    r = hpsctl("export", str(sim_log), "--parquet", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    back = pd.read_parquet(out)
+    df = read_log(sim_log)
+    assert back.equals(df) and back.attrs["seed"] == 0 and back.attrs["config"] == df.attrs["config"]
+
+
+def _plotjuggler_delimiter(first_line: str) -> str:
+    """PlotJuggler's DataLoadCSV DetectDelimiter (csv_parser.cpp): the most frequent of tab, ';', ',' and runs of
+    spaces (a space needs two), ties to tab, then ';', then ','; ',' when none is there (no quotes here)."""
+    counts = {"\t": first_line.count("\t"), ";": first_line.count(";"), ",": first_line.count(","),
+              " ": len(re.findall(" +", first_line))}
+    priority = {"\t": 4, ";": 3, ",": 2, " ": 1}
+    eligible = [d for d, n in counts.items() if n >= (2 if d == " " else 1)]
+    return max(eligible, key=lambda d: (counts[d], priority[d])) if eligible else ","
+
+
+def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> None:
+    # As the log is, PlotJuggler's loader would take '# hpsctl log v2' for the header, split at spaces.
+    assert _plotjuggler_delimiter(sim_log.read_text().splitlines()[0]) == " "
+    out = tmp_path / "pj.csv"
+    r = hpsctl("export", str(sim_log), "--plotjuggler", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = out.read_text().splitlines()
+    assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == list(COLUMNS)
+    assert lines[0].split(",")[0] == "host_time_s" and "host_time_s" in r.stderr
+    assert lines[1:] == [line for line in sim_log.read_text().splitlines()[3:]]
+    stamps = [float(line.split(",")[0]) for line in lines[1:]]
+    assert stamps == sorted(stamps)  # PlotJuggler warns about a time column that goes back

@@ -91,6 +91,7 @@ def run(
         min=1, max=2000, help="Control loop rate in Hz (default: config).")] = None,
     log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
+    mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
     seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
@@ -139,14 +140,27 @@ def run(
     if log_target is not None and log_target.note:
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
+    mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address)
+                      ble_address=address, mcap_path=mcap_path)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
+
+
+def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
+    from .mcap_log import require_mcap
+
+    if log_path is None:
+        raise HpsctlError("--mcap records beside the CSV log, which stays the source of truth: drop --no-log")
+    require_mcap()
+    t = target(mcap, "--mcap")
+    if t.note:
+        err_console.print(t.note)
+    return t.path
 
 
 @app.command()

@@ -8,7 +8,6 @@ once it is whole (written beside it, then renamed).
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import os
 from collections.abc import Iterator
@@ -19,13 +18,12 @@ from typing import Any
 from .calibration import calibration_from_record
 from .config import Config, load_config, upgrade_recorded
 from .errors import HpsctlError
-from .imu import Calibration, rotation_rpy_deg
+from .imu import Calibration
 from .log import COLUMNS
 from .logfile import LogInfo, Row, detect, open_rows
+from .mcap_log import INSTALL, add_message, require_mcap, start_writer
 from .outputs import check_writable, free_path
-from .topics import TOPICS, Message, TopicBuilder
-
-INSTALL = "pip install -e '.[export]'"
+from .topics import TOPICS, Message, TopicBuilder, start_ns_of
 
 
 @dataclass
@@ -57,17 +55,6 @@ def _recorded(info: LogInfo) -> tuple[Config, Calibration | None]:
     return config, calibration_from_record(data, "the log's recorded calibration") if data else None
 
 
-def _start_ns(meta: dict[str, Any]) -> int:
-    """The run's start (UTC) as the log records it; a capture has none, so its times start at 0."""
-    try:
-        started = dt.datetime.fromisoformat(str(meta["started_utc"]))
-    except (KeyError, ValueError):
-        return 0
-    if started.tzinfo is None:
-        started = started.replace(tzinfo=dt.timezone.utc)
-    return round(started.timestamp()) * 1_000_000_000
-
-
 def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Message]]:
     """Every topic message of a log, in log order."""
     info, rows = open_rows(path, rescale_gyro, parallel=False)
@@ -76,10 +63,7 @@ def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterato
         raise HpsctlError(f"log {path} holds no rows to export" + (
             f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
     config, calibration = _recorded(info)
-    builder = TopicBuilder(start_ns=_start_ns(info.meta),
-                           mounting=rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
-                           calibration=calibration, fin_limit_deg=config.fins.limit_deg,
-                           command_limit_deg=config.fins.command_limit_deg)
+    builder = TopicBuilder.for_config(config, calibration, start_ns_of(info.meta))
 
     def stream() -> Iterator[Message]:
         last: Row = first
@@ -97,10 +81,7 @@ def _atomic(path: Path) -> Path:
 
 
 def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
-    try:
-        from mcap.writer import Writer
-    except ImportError:
-        raise HpsctlError(f"--mcap needs the mcap library: {INSTALL}") from None
+    writer_cls = require_mcap()
     detect(path)  # a bad input is named before anything is written
     target, note = _output(out, "--mcap")
     info, stream = messages(path, rescale_gyro=rescale_gyro)
@@ -108,22 +89,14 @@ def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported
     partial = _atomic(target)
     try:
         with open(partial, "wb") as f:
-            writer = Writer(f)
-            writer.start(profile="", library="hpsctl")
-            channels = {}
-            for topic, schema in TOPICS.items():
-                schema_id = writer.register_schema(name=schema["title"], encoding="jsonschema",
-                                                   data=json.dumps(schema).encode())
-                channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
-            writer.add_metadata("hpsctl", {"source": str(path), "format": info.format,
-                                           "meta": json.dumps(info.meta, sort_keys=True)})
+            writer, channels = start_writer(writer_cls, f, {"source": str(path), "format": info.format,
+                                                            "meta": json.dumps(info.meta, sort_keys=True)})
             counts = result.messages
             for m in stream:
                 n = counts[m.topic]
-                writer.add_message(channels[m.topic], log_time=m.time_ns, publish_time=m.time_ns, sequence=n,
-                                   data=json.dumps(m.data, separators=(",", ":")).encode())
+                add_message(writer, channels[m.topic], m.time_ns, n, m.data)
                 counts[m.topic] = n + 1
-            writer.finish()  # type: ignore[no-untyped-call]
+            writer.finish()
         os.replace(partial, target)
     except OSError as e:
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None

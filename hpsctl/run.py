@@ -27,6 +27,7 @@ from .links.base import Link
 from .links.sim import SimLink
 from .log import CsvLog
 from .loop import ControlLoop, Truth
+from .mcap_log import McapRecorder, Tee
 from .metrics import RunMetrics
 from .outputs import check_writable
 from .protocol import KEYED_MIN_PACKET
@@ -34,6 +35,7 @@ from .signals import uninterrupted
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 from .station import SPEED_STEP_M_S, Station
+from .topics import start_ns_of
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -66,6 +68,7 @@ class RunOptions:
     udp_port: int = 5005
     ble_name: str | None = None
     ble_address: str | None = None
+    mcap_path: Path | None = None  # the topics, live, beside the CSV log
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -171,15 +174,23 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
     prep.link.open()
+    log: CsvLog | None = None
+    mcap: McapRecorder | None = None
     try:
         check_packet_size(prep.link, cfg)
-        log = CsvLog(opts.log_path, run_meta(opts)) if opts.log_path else None
+        meta = run_meta(opts)
+        log = CsvLog(opts.log_path, meta) if opts.log_path else None
+        if opts.mcap_path is not None:
+            mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
+                                meta=meta)
     except HpsctlError:
         prep.link.close()
+        if log:
+            log.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
-    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics, log=log,
-                       truth=prep.truth)
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -229,6 +240,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             prep.link.close()
             if log:
                 log.close()
+            if mcap:
+                mcap.close()
     closed = loop.close_result
     if closed is not None:
         err.print(closed.text)
@@ -281,6 +294,11 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         err.print(f"[bold red]warning:[/] {log.error}")
     elif log:
         err.print(f"wrote {log.path} ({log.rows} rows)")
+    if mcap is not None:
+        summary["mcap"] = str(mcap.path)
+        summary["mcap_error"] = mcap.error
+        err.print(f"[bold red]warning:[/] {mcap.error}" if mcap.error else
+                  f"wrote {mcap.path} ({mcap.messages} messages)")
     if not opts.json:
         out.print(summary_table(summary))
     return summary

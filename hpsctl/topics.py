@@ -17,14 +17,16 @@ its Log panel. The other topics use hpsctl's own schemas, named `hpsctl.*`.
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 from dataclasses import dataclass
 from typing import Any
 
 from . import protocol as p
 from .board_clock import BoardClock, Step
+from .config import Config
 from .health import SampleSequence
-from .imu import Calibration, Mat3, Scaler, SensorSettings, Vec3
+from .imu import Calibration, Mat3, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from .session import HelloVerdict
 
 Row = tuple[Any, ...]
@@ -179,6 +181,12 @@ class TopicBuilder:
         self._status: p.Status | None = None
         self.samples_before_hello = 0
 
+    @classmethod
+    def for_config(cls, config: Config, calibration: Calibration | None, start_ns: int) -> TopicBuilder:
+        return cls(start_ns=start_ns, mounting=rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
+                   calibration=calibration, fin_limit_deg=config.fins.limit_deg,
+                   command_limit_deg=config.fins.command_limit_deg)
+
     def _ns(self, t_s: float) -> int:
         return self.start_ns + round(t_s * 1e9)
 
@@ -293,3 +301,34 @@ class TopicBuilder:
                         failsafe=status.failsafe)
         self._window = {"samples": 0, "lost": 0, "duplicates": 0, "events": 0}
         return Message("/link", ns, data)
+
+
+def start_ns_of(meta: dict[str, Any]) -> int:
+    """The run's start (UTC, whole seconds) as the log's meta records it; a capture has none: 0."""
+    try:
+        started = dt.datetime.fromisoformat(str(meta["started_utc"]))
+    except (KeyError, ValueError):
+        return 0
+    if started.tzinfo is None:
+        started = started.replace(tzinfo=dt.timezone.utc)
+    return round(started.timestamp()) * 1_000_000_000
+
+
+def from_log_row(row: tuple[Any, ...]) -> Row | None:
+    """A row as the loop hands it to the CSV log (hpsctl.log.COLUMNS) -> the row hpsctl.logfile reads back;
+    None for one that is not a topic's (an unknown kind)."""
+    t, kind = row[0], row[1]
+    if kind == "imu":
+        # COLUMNS: t, kind, board_time_us, seq, ax, ay, az, gx, gy, gz, ..., true_roll_deg (17)
+        return ("imu", t, row[3], row[2], row[7], row[8], row[9], row[4], row[5], row[6], row[17])
+    if kind == "cmd":
+        return ("cmd", t, row[14], row[15], row[10], row[11], row[12], row[16] or "", row[17])
+    if kind == "hello":
+        hello = p.decode(bytes.fromhex(row[18]))
+        return ("hello", t, hello, HelloVerdict(row[16])) if isinstance(hello, p.Hello) else None
+    if kind == "status":
+        status = p.decode(bytes.fromhex(row[18]))
+        return ("status", t, status) if isinstance(status, p.Status) else None
+    if kind == "event":
+        return ("event", t, row[18])
+    return None

@@ -210,3 +210,29 @@ def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> 
     assert lines[1:] == [line for line in sim_log.read_text().splitlines()[3:]]
     stamps = [float(line.split(",")[0]) for line in lines[1:]]
     assert stamps == sorted(stamps)  # PlotJuggler warns about a time column that goes back
+
+
+def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None:
+    log, live, exported = tmp_path / "run.csv", tmp_path / "live.mcap", tmp_path / "exported.mcap"
+    r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--mcap", str(live), "--no-calibration",
+               "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["mcap"] == str(live) and s["mcap_error"] is None
+    r = hpsctl("export", str(log), "--mcap", str(exported), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    recorded, converted = _read_mcap(live), _read_mcap(exported)
+    assert set(recorded) == set(TOPICS)
+    assert recorded == converted  # the CSV is the source of truth: the live file is what it converts to
+
+
+@pytest.mark.parametrize("case", ["no log", "no mcap library"])
+def test_run_mcap_refusals_are_one_line(case: str, tmp_path: Path) -> None:
+    if case == "no log":
+        r = hpsctl("run", "--fast", "--duration", "1", "--no-log", "--mcap", "x.mcap", cwd=tmp_path)
+    else:
+        r = _without(tmp_path, ("mcap",), "run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.mcap")
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert ("drop --no-log" if case == "no log" else "pip install -e '.[export]'") in r.stderr
+    assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.csv").exists()

@@ -236,3 +236,26 @@ def test_run_mcap_refusals_are_one_line(case: str, tmp_path: Path) -> None:
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     assert ("drop --no-log" if case == "no log" else "pip install -e '.[export]'") in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.csv").exists()
+
+
+def test_imu_is_in_the_vehicle_frame_with_the_recorded_mounting(tmp_path: Path) -> None:
+    """A board mounted turned round (yaw 180) sends x and y negated; the export turns them back with the
+    mounting the log recorded, as the station does, so the hull's roll rate reads as on a board mounted straight
+    (but for the simulated gyro's bias, which is the board's and turns with it: a constant difference)."""
+    rates = []
+    for name, yaw in (("straight", 0.0), ("turned", 180.0)):
+        log, out = tmp_path / f"{name}.csv", tmp_path / f"{name}.mcap"
+        # open loop, released from a roll: the same motion whatever the estimator makes of the board
+        r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration", "--open-loop",
+                   "--scenario", "initial-roll", "--set", f"mounting.board_to_vehicle_rpy_deg=[0.0, 0.0, {yaw}]",
+                   cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert hpsctl("export", str(log), "--mcap", str(out), cwd=tmp_path).returncode == 0
+        rates.append({d["board_time_us"]: d["angular_velocity_rad_s"]["x"] for _, d in _read_mcap(out)["/imu"]})
+    straight, turned = rates
+    both = straight.keys() & turned.keys()
+    assert len(both) > 400
+    diffs = sorted(straight[t] - turned[t] for t in both)
+    swing = max(straight[t] for t in both) - min(straight[t] for t in both)
+    assert swing > 0.1
+    assert max(abs(d - diffs[len(diffs) // 2]) for d in diffs) < 0.05 * swing

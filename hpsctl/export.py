@@ -31,6 +31,15 @@ class Exported:
     path: Path
     messages: dict[str, int] = field(default_factory=dict)
     note: str | None = None  # the asked-for path existed: `path` is the next free name
+    notes: list[str] = field(default_factory=list)  # what the reader found: settings it upgraded, damaged rows
+
+
+def _findings(info: LogInfo) -> list[str]:
+    notes = list(info.notes)
+    if info.bad_lines:
+        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+        notes.append(f"skipped {len(info.bad_lines)} unreadable row(s): line {shown}")
+    return notes
 
 
 def _output(out: Path, option: str) -> tuple[Path, str | None]:
@@ -102,6 +111,7 @@ def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None
     finally:
         partial.unlink(missing_ok=True)
+    result.notes = _findings(info)
     return result
 
 
@@ -185,7 +195,8 @@ def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True) -> Expor
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --parquet path") from None
     finally:
         partial.unlink(missing_ok=True)
-    return Exported(target, {"rows": len(df)}, note)
+    return Exported(target, {"rows": len(df)}, note, [f"skipped {len(df.attrs['bad_lines'])} unreadable row(s)"]
+                    if df.attrs["bad_lines"] else [])
 
 
 

@@ -32,6 +32,8 @@ def execute(log: Path, *, mcap: Path | None, parquet: Path | None, plotjuggler: 
 
 
 def _say(err: Console, r: Exported, what: str) -> None:
+    for note in r.notes:
+        err.print(f"[dim]{note}[/]")
     if r.note:
         err.print(r.note)
     err.print(f"wrote {r.path} ({what})")

@@ -167,6 +167,8 @@ def test_read_log_keeps_a_damaged_log_and_reads_a_capture(sim_log: Path, tmp_pat
     fields[COLUMNS.index("gx_raw")] = "12x"
     lines[bad] = ",".join(fields)
     damaged.write_text("".join(lines) + "0.5,imu,12")  # a corrupted value, and a crash's cut last line
+    r = hpsctl("export", str(damaged), "--mcap", str(tmp_path / "damaged.mcap"), cwd=tmp_path)
+    assert r.returncode == 0 and f"skipped 2 unreadable row(s): line {bad + 1}, {len(lines) + 1}" in r.stderr, r.stderr
     df = read_log(damaged)
     assert len(df) == len(lines) - 3 + 1  # every row kept, the damaged values missing
     assert df["gx_raw"].iloc[bad - 3] is pd.NA and df["board_time_us"].iloc[bad - 3] == int(fields[2])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -157,6 +158,11 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
     if log_path is None:
         raise HpsctlError("--mcap records beside the CSV log, which stays the source of truth: drop --no-log")
     require_mcap()
+    if mcap.is_dir() or str(mcap).endswith(os.sep):  # a folder: the log's name, as an MCAP
+        mcap = mcap / log_path.with_suffix(".mcap").name
+    if mcap.resolve() == log_path.resolve():
+        raise HpsctlError(f"--mcap {mcap} is the CSV log's path: give the MCAP its own, "
+                          f"e.g. {mcap.with_suffix('.mcap')}")
     t = target(mcap, "--mcap")
     if t.note:
         err_console.print(t.note)

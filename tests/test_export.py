@@ -221,6 +221,12 @@ def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["mcap"] == str(live) and s["mcap_error"] is None
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    r = hpsctl("run", "--fast", "--duration", "1", "--log", f"{folder}/", "--mcap", f"{folder}/", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    made = sorted(p.suffix for p in folder.iterdir())
+    assert made == [".csv", ".mcap"] and len({p.stem for p in folder.iterdir()}) == 1  # a folder: the log's name
     r = hpsctl("export", str(log), "--mcap", str(exported), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     recorded, converted = _read_mcap(live), _read_mcap(exported)
@@ -228,15 +234,18 @@ def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None
     assert recorded == converted  # the CSV is the source of truth: the live file is what it converts to
 
 
-@pytest.mark.parametrize("case", ["no log", "no mcap library"])
+@pytest.mark.parametrize("case", ["no log", "the log's path", "no mcap library"])
 def test_run_mcap_refusals_are_one_line(case: str, tmp_path: Path) -> None:
     if case == "no log":
         r = hpsctl("run", "--fast", "--duration", "1", "--no-log", "--mcap", "x.mcap", cwd=tmp_path)
+    elif case == "the log's path":
+        r = hpsctl("run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.csv", cwd=tmp_path)
     else:
         r = _without(tmp_path, ("mcap",), "run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.mcap")
     assert r.returncode == 1, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
-    assert ("drop --no-log" if case == "no log" else "pip install -e '.[export]'") in r.stderr
+    assert {"no log": "drop --no-log", "the log's path": "e.g. x.mcap",
+            "no mcap library": "pip install -e '.[export]'"}[case] in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.csv").exists()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -91,6 +92,7 @@ def run(
         min=1, max=2000, help="Control loop rate in Hz (default: config).")] = None,
     log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
+    mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
     seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
@@ -139,14 +141,32 @@ def run(
     if log_target is not None and log_target.note:
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
+    mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address)
+                      ble_address=address, mcap_path=mcap_path)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
+
+
+def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
+    from .mcap_log import require_mcap
+
+    if log_path is None:
+        raise HpsctlError("--mcap records beside the CSV log, which stays the source of truth: drop --no-log")
+    require_mcap()
+    if mcap.is_dir() or str(mcap).endswith(os.sep):  # a folder: the log's name, as an MCAP
+        mcap = mcap / log_path.with_suffix(".mcap").name
+    if mcap.resolve() == log_path.resolve():
+        raise HpsctlError(f"--mcap {mcap} is the CSV log's path: give the MCAP its own, "
+                          f"e.g. {mcap.with_suffix('.mcap')}")
+    t = target(mcap, "--mcap")
+    if t.note:
+        err_console.print(t.note)
+    return t.path
 
 
 @app.command()
@@ -206,6 +226,22 @@ def replay(
                          show=None if json_ else out_console)
     if json_:
         _print_json(summary)
+
+
+@app.command()
+def export(
+    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
+    mcap: Annotated[Optional[Path], typer.Option(help="Write the topics to this MCAP file (Foxglove).")] = None,
+    parquet: Annotated[Optional[Path], typer.Option(help="Write the rows to this Parquet file.")] = None,
+    plotjuggler: Annotated[Optional[Path], typer.Option(help="Write a CSV PlotJuggler opens as it is.")] = None,
+    no_gyro_rescale: Annotated[bool, typer.Option(
+        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
+) -> None:
+    """Convert a log for Foxglove (MCAP), pandas (Parquet) or PlotJuggler."""
+    from .export_cli import execute as export_log
+
+    export_log(log, mcap=mcap, parquet=parquet, plotjuggler=plotjuggler, rescale_gyro=not no_gyro_rescale,
+               err=err_console)
 
 
 @app.command("analyze")

@@ -64,8 +64,8 @@ def test_run_metrics_keep_nothing_per_tick() -> None:
     before = tracemalloc.take_snapshot()
     for k in range(2000, 52_000):
         m.on_tick(_tick(k * 0.01), 1e-5 * (k % 7), 2e-5)
-    # Only what hpsctl's code allocated: other tests' threads in this worker allocate meanwhile.
-    ours = [tracemalloc.Filter(True, "*/hpsctl/*")]
+    # Only what the metrics allocated: other tests' threads in this worker allocate meanwhile.
+    ours = [tracemalloc.Filter(True, "*/hpsctl/metrics.py"), tracemalloc.Filter(True, "*/hpsctl/health.py")]
     after = tracemalloc.take_snapshot().filter_traces(ours)
     grown = sum(s.size_diff for s in after.compare_to(before.filter_traces(ours), "filename"))
     tracemalloc.stop()

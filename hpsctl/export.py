@@ -13,15 +13,13 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from .calibration import calibration_from_record
 from .config import Config, load_config, upgrade_recorded
 from .errors import HpsctlError
 from .imu import Calibration
-from .log import COLUMNS
-from .logfile import LogInfo, Row, detect, open_rows
-from .mcap_log import INSTALL, add_message, require_mcap, start_writer
+from .logfile import LogInfo, Row, detect, open_rows, pandas_or_hint, read_log
+from .mcap_log import add_message, require_mcap, start_writer
 from .outputs import check_writable, free_path
 from .topics import TOPICS, Message, TopicBuilder, start_ns_of
 
@@ -116,70 +114,8 @@ def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported
 
 
 # -- pandas ----------------------------------------------------------------------------
-INT_COLUMNS = ("board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw")
-TEXT_COLUMNS = ("kind", "state", "detail")
-FLOAT_COLUMNS = tuple(c for c in COLUMNS if c not in INT_COLUMNS + TEXT_COLUMNS)
-DTYPES = {**{c: "Int64" for c in INT_COLUMNS}, **{c: "string" for c in TEXT_COLUMNS},
-          **{c: "float64" for c in FLOAT_COLUMNS}}
-
-
-def _pandas() -> Any:
-    try:
-        import pandas
-    except ImportError:
-        raise HpsctlError(f"read_log and --parquet need pandas: {INSTALL}") from None
-    return pandas
-
-
-def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
-    """A serial-monitor capture's rows in the log's columns (raw counts at +-2 g / +-245 dps)."""
-    for row in rows:
-        if row[0] == "imu":
-            _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
-            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
-
-
-def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
-    """The log as a pandas DataFrame: one row per log row, the log's columns and units, with
-    nullable integer columns (`Int64`) and text as `string`; the meta block is `df.attrs`.
-
-    A serial-monitor capture gives its samples as `imu` rows, in raw counts as replay reads them.
-    """
-    pd = _pandas()
-    path = Path(path)
-    info, rows = open_rows(path, rescale_gyro, parallel=False)
-    if info.format == "hpsctl":
-        with open(path, encoding="utf-8", errors="replace") as f:
-            comments = 0
-            for line in f:
-                if not line.startswith("#"):
-                    break
-                comments += 1
-        for _ in rows:  # reads the meta block (and finds damaged rows) as replay does
-            pass
-        # Everything as text first, so a damaged value becomes a missing one instead of failing the whole file.
-        raw = pd.read_csv(path, skiprows=comments, dtype=str, keep_default_na=False, on_bad_lines="skip",
-                          encoding_errors="replace")
-        df = pd.DataFrame({c: _column(pd, raw[c] if c in raw else pd.Series([""] * len(raw)), c) for c in COLUMNS})
-    else:
-        df = pd.DataFrame(list(_capture_rows(rows)), columns=list(COLUMNS)).astype(DTYPES)
-    df.attrs.update(info.meta)
-    df.attrs["format"] = info.format
-    df.attrs["bad_lines"] = list(info.bad_lines)
-    return df
-
-
-def _column(pd: Any, text: Any, name: str) -> Any:
-    if name in TEXT_COLUMNS:
-        return text.where(text != "", None).astype("string")
-    numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
-    if name in INT_COLUMNS:
-        return numbers.round().astype("Int64")
-    return numbers.astype("float64")
-
-
 def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
-    _pandas()
+    pandas_or_hint()
     try:
         import pyarrow  # noqa: F401 - pandas' Parquet engine
     except ImportError:

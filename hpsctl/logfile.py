@@ -474,8 +474,65 @@ def open_log(path: Path, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[R
     return info, (to_record(row) for row in rows)
 
 
-def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
-    """The log as a pandas DataFrame, with its meta block as `df.attrs` (see hpsctl.export.read_log)."""
-    from .export import read_log as to_frame  # pandas is optional: imported only when asked for
+# -- the log as a pandas DataFrame ---------------------------------------------------------
+INT_COLUMNS = ("board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw")
+TEXT_COLUMNS = ("kind", "state", "detail")
+FLOAT_COLUMNS = tuple(c for c in COLUMNS if c not in INT_COLUMNS + TEXT_COLUMNS)
+DTYPES = {**{c: "Int64" for c in INT_COLUMNS}, **{c: "string" for c in TEXT_COLUMNS},
+          **{c: "float64" for c in FLOAT_COLUMNS}}
 
-    return to_frame(path, rescale_gyro=rescale_gyro)
+
+def pandas_or_hint() -> Any:
+    """pandas, which is optional, or one line saying how to install it."""
+    try:
+        import pandas
+    except ImportError:
+        raise HpsctlError("read_log and --parquet need pandas: pip install -e '.[export]'") from None
+    return pandas
+
+
+def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
+    """A serial-monitor capture's rows in the log's columns (raw counts at +-2 g / +-245 dps)."""
+    for row in rows:
+        if row[0] == "imu":
+            _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
+            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
+
+
+def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
+    """The log as a pandas DataFrame: one row per log row, the log's columns and units, with
+    nullable integer columns (`Int64`) and text as `string`; the meta block is `df.attrs`.
+
+    A serial-monitor capture gives its samples as `imu` rows, in raw counts as replay reads them.
+    """
+    pd = pandas_or_hint()
+    path = Path(path)
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    if info.format == "hpsctl":
+        with open(path, encoding="utf-8", errors="replace") as f:
+            comments = 0
+            for line in f:
+                if not line.startswith("#"):
+                    break
+                comments += 1
+        for _ in rows:  # reads the meta block (and finds damaged rows) as replay does
+            pass
+        # Everything as text first, so a damaged value becomes a missing one instead of failing the whole file.
+        raw = pd.read_csv(path, skiprows=comments, dtype=str, keep_default_na=False, on_bad_lines="skip",
+                          encoding_errors="replace")
+        df = pd.DataFrame({c: _column(pd, raw[c] if c in raw else pd.Series([""] * len(raw)), c) for c in COLUMNS})
+    else:
+        df = pd.DataFrame(list(_capture_rows(rows)), columns=list(COLUMNS)).astype(DTYPES)
+    df.attrs.update(info.meta)
+    df.attrs["format"] = info.format
+    df.attrs["bad_lines"] = list(info.bad_lines)
+    return df
+
+
+def _column(pd: Any, text: Any, name: str) -> Any:
+    if name in TEXT_COLUMNS:
+        return text.where(text != "", None).astype("string")
+    numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    if name in INT_COLUMNS:
+        return numbers.round().astype("Int64")
+    return numbers.astype("float64")

@@ -18,9 +18,8 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from hpsctl.export import DTYPES
 from hpsctl.log import COLUMNS
-from hpsctl.logfile import read_log
+from hpsctl.logfile import DTYPES, read_log
 from tests.conftest import ROOT, hpsctl
 from tests.test_replay import _monitor_capture
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -30,7 +31,9 @@ from .protocol import ImuSample
 from .station import Kind, Received, Station, Tick, speed_event, speed_input
 
 CLOSE_WAIT_S = 0.3
-PUBLISH_EVERY_S = 0.1  # the dashboard redraws at 10 Hz; a snapshot costs two sorts of up to 2000 values
+# The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is
+# timed on the wall clock: on the simulated clock (--fast) 0.1 s passes every few hundred microseconds.
+PUBLISH_EVERY_S = 0.1
 
 
 class Truth(Protocol):
@@ -140,8 +143,9 @@ class ControlLoop:
                             gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
 
     def _publish(self, t: float, *, force: bool = False) -> None:
-        if force or t - self._published_s >= PUBLISH_EVERY_S:
-            self._published_s = t
+        wall = time.monotonic()
+        if force or wall - self._published_s >= PUBLISH_EVERY_S:
+            self._published_s = wall
             self.snapshot = self._snapshot(t)  # one reference assignment: readers see the old or the new one
 
     def _event(self, t: float, text: str) -> None:

@@ -57,8 +57,9 @@ def test_an_exception_in_a_benchmark_thread_exits_non_zero_before_any_figure() -
         import threading, time
         from harness import start
         start()
-        threading.Thread(target=lambda: 1 / 0, name="drawer").start()
-        time.sleep(5)
+        drawer = threading.Thread(target=lambda: 1 / 0, name="drawer")
+        drawer.start()
+        drawer.join()  # the thread's excepthook has run by now, however busy the machine
         print("figures")
     """)
     assert r.returncode != 0 and "figures" not in r.stdout

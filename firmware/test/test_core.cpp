@@ -373,6 +373,13 @@ void run_for(hps::Board& b, FakeHal& hal, uint32_t us) {
 
 const uint8_t kKey[16] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15};
 
+hps::BoardConfig keyed_board_config() {
+  hps::BoardConfig c = board_config();
+  c.key.bytes = kKey;
+  c.key.length = sizeof(kKey);
+  return c;
+}
+
 std::vector<uint8_t> command(uint32_t counter, int16_t port, int16_t stbd, uint8_t flags = 0, uint32_t nonce = 0,
                              bool sign = false) {
   hps::Command c = {flags, counter, port, stbd};
@@ -528,9 +535,7 @@ void test_board_batches_to_the_hosts_frame_size() {
 void test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut() {
   FakeHal hal;
   FakeTransport radio(hps::kTransportBle, 20);
-  hps::BoardConfig c = board_config();
-  c.key.bytes = kKey;
-  c.key.length = sizeof(kKey);
+  hps::BoardConfig c = keyed_board_config();
   const uint32_t nonce = 0x5EED;
   hps::Board board(hal, c, nonce);
   board.add_transport(radio, 16);
@@ -655,9 +660,7 @@ void test_the_epoch_counts_board_time_wraps_into_telemetry_tags() {
   hal.t = 0xFFFFF000u;  // 4 ms before micros() wraps
   hal.next_sample = hal.t;
   FakeTransport usb(hps::kTransportUsb);
-  hps::BoardConfig c = board_config();
-  c.key.bytes = kKey;
-  c.key.length = sizeof(kKey);
+  hps::BoardConfig c = keyed_board_config();
   hps::Board board(hal, c, 0x77);
   board.add_transport(usb, 1);
   board.begin();
@@ -709,9 +712,7 @@ void test_one_udp_holder_and_its_idle_timeout() {
 void test_a_keyed_board_signs_everything_and_a_bad_key_refuses_everything() {
   FakeHal hal;
   FakeTransport usb(hps::kTransportUsb);
-  hps::BoardConfig c = board_config();
-  c.key.bytes = kKey;
-  c.key.length = sizeof(kKey);
+  hps::BoardConfig c = keyed_board_config();
   const uint32_t nonce = 0x5EED;
   hps::Board board(hal, c, nonce);
   board.add_transport(usb, 1);

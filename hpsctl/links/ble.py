@@ -51,6 +51,13 @@ class BleBackends:
     client: type[BaseBleakClient] | None = None
     scanner: type[BaseBleakScanner] | None = None
 
+    def client_args(self) -> dict[str, Any]:
+        """BleakClient's keyword for this backend: none for the OS's own."""
+        return {} if self.client is None else {"backend": self.client}
+
+    def scanner_args(self) -> dict[str, Any]:
+        return {} if self.scanner is None else {"backend": self.scanner}
+
 
 class Found(NamedTuple):
     device: BLEDevice
@@ -82,10 +89,7 @@ async def discover(timeout_s: float, backends: BleBackends = BleBackends()) -> l
     from bleak import BleakScanner
 
     try:
-        if backends.scanner is None:
-            found = await BleakScanner.discover(timeout=timeout_s, return_adv=True)
-        else:
-            found = await BleakScanner.discover(timeout=timeout_s, return_adv=True, backend=backends.scanner)
+        found = await BleakScanner.discover(timeout=timeout_s, return_adv=True, **backends.scanner_args())
     except _scanner_errors() as e:
         raise bluetooth_error(e) from None
     return [Found(d, a) for d, a in found.values() if _advertises_service(a)]
@@ -194,7 +198,7 @@ class BleLink(Mailbox):
     async def _find(self) -> BLEDevice:
         from bleak import BleakScanner
 
-        extra: dict[str, Any] = {} if self.backends.scanner is None else {"backend": self.backends.scanner}
+        extra = self.backends.scanner_args()
         try:
             if self.address:
                 device = await BleakScanner.find_device_by_address(self.address, timeout=self.scan_timeout_s,
@@ -218,9 +222,8 @@ class BleLink(Mailbox):
 
         device = await self._find()
         label = f"{device.name or DEVICE_NAME} {device.address}"
-        extra: dict[str, Any] = {} if self.backends.client is None else {"backend": self.backends.client}
         client = BleakClient(device, disconnected_callback=self._on_disconnect, timeout=self.connect_timeout_s,
-                             **extra)
+                             **self.backends.client_args())
         try:
             await client.connect()
         except (TimeoutError, asyncio.TimeoutError):  # one class from Python 3.11 on, two before

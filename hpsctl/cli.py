@@ -51,7 +51,7 @@ Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # 
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
-             "sim.link_loss": "the in-process link's"}
+             "sim.link_loss": "the in-process link's", "track.": "replay --track's"}
 SIMBOARD_UNUSED = HOST_ONLY
 CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
 SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
@@ -59,9 +59,10 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                  "link.": "a replay talks to no board",
                  **{f"vehicle.{k}": "the vehicle is not simulated in a replay" for k in (
                      "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
-                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
+                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3", "yaw_inertia_kg_m2")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
-                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps",
+                     "rudder_arm_m")}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
                   "loop.stale_after_periods": "the linear model has no link"}
@@ -108,6 +109,8 @@ def run(
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+    gps: Annotated[Optional[str], typer.Option(help="A serial GPS (NMEA) to log, for surface tests.")] = None,
+    gps_baud: Annotated[int, typer.Option(min=1200, max=921600, help="The GPS's baud rate.")] = 9600,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from .calibrate_cli import calibration_for_run
@@ -132,6 +135,8 @@ def run(
         raise HpsctlError("give --name or --address, not both")
     if fast and kind != "sim":
         raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
+    if fast and gps is not None:
+        raise HpsctlError("--gps reads a real GPS in real time, and --fast runs on the simulated clock: drop --fast")
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
     cal = calibration_for_run(calibration, no_calibration, err_console)
@@ -146,7 +151,7 @@ def run(
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path)
+                      ble_address=address, mcap_path=mcap_path, gps_port=gps, gps_baud=gps_baud)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -213,6 +218,8 @@ def replay(
     calibration: Annotated[Optional[Path], typer.Option(help="Use this calibration, not the recorded one.")] = None,
     out: Annotated[Optional[Path], typer.Option(help="Write the replayed rows to this CSV.")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Draw roll, rate, fins and link events to this PNG.")] = None,
+    track: Annotated[Optional[Path], typer.Option(
+        help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout.")] = False,
     no_gyro_rescale: Annotated[bool, typer.Option(
         "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
@@ -223,7 +230,7 @@ def replay(
     refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
     summary = replay_log(log, config_path=config, overrides=list(set_ or []), calibration_path=calibration, out=out,
                          plot=plot, rescale_gyro=not no_gyro_rescale, err=err_console,
-                         show=None if json_ else out_console)
+                         show=None if json_ else out_console, track=track)
     if json_:
         _print_json(summary)
 

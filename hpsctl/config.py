@@ -55,6 +55,9 @@ class VehicleConfig:
                                                "the bare hull's cross-flow; the fins' comes from their drag. "
                                                "Assumed")
     speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "thesis section 2.1.5")
+    yaw_inertia_kg_m2: float = num(280.0, 1.0, 100000.0, "kg m^2", "about the vertical, with the pilot and the "
+                                   "water the hull carries sideways; for the simulator's turns. Assumed "
+                                   "(configs/underdawg.toml shows the estimate)")
     water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
 
 
@@ -64,6 +67,8 @@ class FinConfig:
     span_m: float = num(0.5, 0.005, 2.0, "m", "thesis table 3.4")
     moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift (all four fins)")
     rudder_count: int = num(2, 0, 2, "", "fins besides the two elevators (the pilot's rudders): they damp roll")
+    rudder_arm_m: float = num(1.0, 0.05, 20.0, "m", "centre of gravity to the rudders' centre of lift, along the "
+                              "hull: their turning moment. Assumed: at the stern of the 2.72 m hull (table 2.1)")
     lift_slope_per_rad: float = num(0.0, 0.0, 10.0, "1/rad",
                                     "0 = Helmbold low-aspect-ratio estimate from chord and span")
     stall_deg: float = num(22.0, 1.0, 60.0, "deg", "assumed")
@@ -215,6 +220,22 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class TrackConfig:
+    """What `replay --track`'s drift bound assumes of the gyro and the speed input (docs/track.md)."""
+
+    gyro_bias_residual_dps: float = num(0.1, 0.0, 100.0, "deg/s", "yaw bias left after hpsctl calibrate (it "
+                                        "moves with temperature); assumed")
+    uncalibrated_gyro_bias_dps: float = num(10.0, 0.0, 1000.0, "deg/s", "yaw bias of a gyro never calibrated: "
+                                            "a MEMS part's zero-rate offset as shipped; assumed")
+    gyro_noise_density_dps_rt_hz: float = num(0.007, 0.0, 10.0, "deg/s/sqrt(Hz)", "angle random walk: "
+                                              "sim.sensor.gyro_noise_dps over sqrt(odr_hz / 2); assumed for a "
+                                              "real board")
+    gyro_scale_error: float = num(0.01, 0.0, 1.0, "", "fraction of the angle turned; assumed")
+    speed_uncertainty: float = num(0.1, 0.0, 1.0, "", "fraction: how far the speed input may be from the true "
+                                   "speed (a pilot's pace); assumed")
+
+
+@dataclass(frozen=True)
 class LinkConfig:
     key_hex: str = field(default="", metadata={
         "doc": "link key, the firmware's HPS_LINK_KEY_HEX (32-64 hex digits); empty = commands are not authenticated"})
@@ -232,6 +253,7 @@ class Config:
     loop: LoopConfig = field(default_factory=LoopConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
 
     @property
     def link_key(self) -> bytes | None:

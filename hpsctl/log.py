@@ -14,8 +14,10 @@ row, then one row per event. `kind` says what a row is: `imu` (one received
 sample, raw counts and board time, with the estimate after it), `cmd` (one
 command sent), `hello` / `status` (the board's frame, hex in `detail`), and
 `event` (link and loop events, text in `detail`). Columns that do not apply
-to a kind are empty. Only frames the station accepted are logged as rows
-(a forged or unverifiable one is an event), so replay needs no key.
+to a kind are empty, and a row may leave off the columns after `detail`
+(the simulator's true position, on `cmd` rows): the writer fills them.
+Only frames the station accepted are logged as rows (a forged or
+unverifiable one is an event), so replay needs no key.
 """
 
 from __future__ import annotations
@@ -38,12 +40,15 @@ META_PREFIX = "# meta: "
 COLUMNS = ("host_time_s", "kind", "board_time_us", "seq",
            "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw",
            "roll_deg", "roll_rate_dps", "rate_setpoint_dps", "delta_deg",
-           "port_deg", "starboard_deg", "state", "true_roll_deg", "detail")
+           "port_deg", "starboard_deg", "state", "true_roll_deg", "detail",
+           "true_x_m", "true_y_m", "true_heading_deg")
+ROW_FIELDS = len(COLUMNS)
 DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin for a late wake-up and formatting
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
 
 Row = tuple[Any, ...]
+_PAD: Row = (None,) * 3  # the columns after detail: only the simulator's cmd rows carry them
 
 
 class CsvLog:
@@ -90,7 +95,7 @@ class CsvLog:
             while n:
                 batch = [popleft() for _ in range(min(n, BATCH_ROWS))]
                 n -= len(batch)
-                writer.writerows(batch)
+                writer.writerows(r if len(r) == ROW_FIELDS else r + _PAD[len(r) - ROW_FIELDS:] for r in batch)
                 self._flush(buf)
                 buf.seek(0)
                 buf.truncate()

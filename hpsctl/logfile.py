@@ -35,6 +35,7 @@ from .errors import HpsctlError
 from .imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
 from .log import COLUMNS, FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
 from .session import HelloVerdict
+from .track import Pose
 
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
 NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
@@ -133,7 +134,7 @@ def _ends_with_newline(path: Path) -> bool:
 # A row is a plain tuple, the cheapest thing to build, pickle and unpack on
 # replay's hot path (a one-hour log is 730 000 rows):
 #   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
-#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
+#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg, true_pose)
 #   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
 Row = tuple[Any, ...]
 
@@ -216,7 +217,8 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
         sp_i = ix.get("rate_setpoint_dps", -1)
         state_i = ix.get("state", -1)
         truth_i = ix.get("true_roll_deg", -1)
-        detail_i = ix.get("detail", len(COLUMNS) - 1)
+        pose_i = (ix["true_x_m"], ix["true_y_m"], ix["true_heading_deg"]) if "true_heading_deg" in ix else None
+        detail_i = ix.get("detail", COLUMNS.index("detail"))
         previous: p.Hello | None = None
         pending: Row | None = None  # held back one row: the last one may be cut off
         pending_line = 0
@@ -246,9 +248,12 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
                     roll_text = row[roll_i] if roll_i >= 0 else ""
                     rate_text = row[rate_i] if rate_i >= 0 else ""
                     sp_text = row[sp_i] if sp_i >= 0 else ""
+                    pose = None
+                    if pose_i is not None and row[pose_i[0]]:
+                        pose = Pose(_finite(row[pose_i[0]]), _finite(row[pose_i[1]]), _finite(row[pose_i[2]]))
                     rec = ("cmd", t, _finite(row[port_i]), _finite(row[stbd_i]),
                            _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
-                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth, pose)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)
@@ -496,7 +501,7 @@ def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
     for row in rows:
         if row[0] == "imu":
             _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
-            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
+            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * (len(COLUMNS) - 10)
 
 
 def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:

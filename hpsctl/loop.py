@@ -29,6 +29,7 @@ from .log import CsvLog
 from .metrics import RunMetrics
 from .protocol import ImuSample
 from .station import Kind, Received, Station, Tick, speed_event, speed_input
+from .track import Pose
 
 CLOSE_WAIT_S = 0.3
 # The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is
@@ -37,12 +38,15 @@ PUBLISH_EVERY_S = 0.1
 
 
 class Truth(Protocol):
-    """What only a simulated board knows: the true roll."""
+    """What only a simulated board knows: the true roll, and where the vehicle is."""
 
     def truth(self, sample: ImuSample) -> float | None: ...
 
     @property
     def true_roll_deg(self) -> float: ...
+
+    @property
+    def true_pose(self) -> Pose: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -62,6 +66,12 @@ class LoopSnapshot:
 
 class RowSink(Protocol):
     def write(self, row: tuple[object, ...]) -> None: ...
+
+
+class EventSource(Protocol):
+    """Something beside the board whose findings the log keeps at the tick they arrive (a GPS)."""
+
+    def take_events(self) -> list[str]: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -99,7 +109,8 @@ def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, 
 class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
-                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None) -> None:
+                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
+                 event_sources: tuple[EventSource, ...] = ()) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -109,6 +120,7 @@ class ControlLoop:
         self.truth = truth
         self.check_control = check_control
         self.raw_frames = raw_frames
+        self.event_sources = event_sources
         self.period_s = station.period_s
         self.last_tick: Tick | None = None
         self.finished = threading.Event()
@@ -221,6 +233,9 @@ class ControlLoop:
                 station.set_speed_m_s(speed)
                 self._event(t, speed_event(speed, station.gain_scale))
             self._drain(t)
+            for source in self.event_sources:
+                for text in source.take_events():
+                    self._event(t, text)
             station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)
             for frame in tick.frames:
@@ -244,7 +259,8 @@ class ControlLoop:
                 log.write((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                            tick.roll_deg if known else None, tick.rate_dps if known else None,
                            tick.rate_setpoint_dps, tick.delta_deg,
-                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None))
+                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None)
+                          + (truth.true_pose if truth else ()))
             self.last_tick = tick
             self._publish(t)
             if self.check_control:

@@ -1,12 +1,14 @@
-"""`replay --plot`: roll, rate and fins over time, with the limits and link events."""
+"""`replay --plot`: roll, rate and fins over time, with the limits and link events; `replay --track`: the path."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 from .errors import ANALYSIS_EXTRA, HpsctlError
 from .replay import Trace
+from .track import Track
 
 EVENT_COLOURS = {"lost": "tab:red", "reconnected": "tab:green", "stale": "tab:orange", "bad frame": "tab:purple"}
 
@@ -72,3 +74,106 @@ def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: flo
     ax_roll.set_title(title)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def _every(n: int, most: int = 4000) -> int:
+    """A stride that keeps at most `most` points: an hour's track is 370 000 samples."""
+    return max(1, n // most)
+
+
+def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> None:
+    """The path in plan view coloured by roll, and over time, with the deadband excursions, the truth (simulator)
+    and the GPS fixes (latitude against longitude), and the drift the estimate should be read against."""
+    plt = pyplot()
+    from matplotlib.collections import LineCollection
+
+    if len(track.t_s) < 2:
+        raise HpsctlError("nothing to track: the log has fewer than two IMU samples the station accepted")
+    gps = track.gps
+    fig = plt.figure(figsize=(13, 8.5))
+    grid = fig.add_gridspec(2, 3 if gps else 2, width_ratios=[1.4, 1, 1] if gps else [1.4, 1])
+    ax_plan = fig.add_subplot(grid[:, 0])
+    ax_xy = fig.add_subplot(grid[0, 1])
+    ax_roll = fig.add_subplot(grid[1, 1], sharex=ax_xy)
+    k = _every(len(track.t_s))
+    t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
+    # plan view: x along the start's direction (up), y to starboard (right)
+    segments = [((y[i], x[i]), (y[i + 1], x[i + 1])) for i in range(len(t) - 1)]
+    limit = max(2.0 * deadband_deg, max(abs(r) for r in roll if r == r) if any(r == r for r in roll) else 1.0)
+    lines = LineCollection(segments, cmap="coolwarm", norm=plt.Normalize(-limit, limit), lw=2.0)
+    lines.set_array([0.5 * (roll[i] + roll[i + 1]) for i in range(len(t) - 1)])
+    ax_plan.add_collection(lines)
+    fig.colorbar(lines, ax=ax_plan, shrink=0.6, label="roll (deg), + = starboard down")
+    out = [i for i, r in enumerate(track.roll_deg) if abs(r) > deadband_deg]
+    if out:
+        ax_plan.plot([track.y_m[i] for i in out], [track.x_m[i] for i in out], ".", color="k", ms=3,
+                     label=f"|roll| > {deadband_deg:g} deg ({len(out)} samples)")
+    ax_plan.plot([y[0]], [x[0]], "o", color="tab:green", label="start")
+    bound = track.drift_bound_m
+    ax_plan.add_patch(plt.Circle((track.y_m[-1], track.x_m[-1]), bound, fill=False, ls=":", color="tab:red",
+                                 label=f"expected drift: within {bound:.1f} m"))
+    if track.true_x_m:
+        kt = _every(len(track.true_t_s))
+        ax_plan.plot(track.true_y_m[::kt], track.true_x_m[::kt], "--", color="k", lw=1.0, label="true path (simulator)")
+        err = track.end_error_m
+        ax_plan.plot([track.true_y_m[-1], track.y_m[-1]], [track.true_x_m[-1], track.x_m[-1]], "-", color="tab:red",
+                     lw=1.5, label=f"end error {err:.2f} m" if err is not None else None)
+    ax_plan.set_aspect("equal", adjustable="datalim")
+    ax_plan.autoscale_view()
+    ax_plan.set_xlabel("to starboard of the start line (m)")
+    ax_plan.set_ylabel("along the start direction (m)")
+    ax_plan.set_title("plan view, dead-reckoned (gyro heading, speed input)")
+    ax_xy.plot(t, x, label="along (estimate)")
+    ax_xy.plot(t, y, label="across (estimate)")
+    if track.true_x_m:
+        kt = _every(len(track.true_t_s))
+        ax_xy.plot(track.true_t_s[::kt], track.true_x_m[::kt], "--", color="k", lw=0.8, label="true (simulator)")
+        ax_xy.plot(track.true_t_s[::kt], track.true_y_m[::kt], "--", color="k", lw=0.8)
+    ax_xy.set_ylabel("position (m)")
+    ax_xy.set_title("path over time")
+    ax_roll.axhspan(-deadband_deg, deadband_deg, color="0.9", label=f"deadband +-{deadband_deg:g} deg")
+    ax_roll.plot(t, roll, lw=0.8, label="roll estimate")
+    ax_head = ax_roll.twinx()
+    ax_head.plot(t, track.heading_deg[::k], color="tab:purple", lw=1.0, label="heading")
+    ax_head.set_ylabel("heading (deg), + = to starboard", color="tab:purple")
+    ax_roll.set_ylabel("roll (deg)")
+    ax_roll.set_xlabel("time (s)")
+    for ax in (ax_xy, ax_roll):
+        for i0, i1 in _spans(track.t_s, track.roll_deg, deadband_deg):
+            ax.axvspan(track.t_s[i0], track.t_s[i1], color="tab:red", alpha=0.15, lw=0)
+    if gps:
+        ax_gps = fig.add_subplot(grid[:, 2])
+        ax_gps.plot([f.lon_deg for f in gps], [f.lat_deg for f in gps], ".-", color="tab:blue", ms=4,
+                    label=f"GPS ({len(gps)} fixes)")
+        ax_gps.plot([gps[0].lon_deg], [gps[0].lat_deg], "o", color="tab:green", label="first fix")
+        ax_gps.set_xlabel("longitude (deg)")
+        ax_gps.set_ylabel("latitude (deg)")
+        ax_gps.ticklabel_format(useOffset=False, style="plain")
+        ax_gps.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
+        ax_gps.set_title("GPS: latitude against longitude")
+        ax_gps.legend(loc="best", fontsize=8)
+        ax_gps.grid(True, alpha=0.3)
+    for ax in (ax_plan, ax_xy, ax_roll):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    gyro = "calibrated gyro" if track.calibrated else "uncalibrated gyro: run hpsctl calibrate"
+    fig.suptitle(f"{title}: {track.distance_m:.1f} m; no magnetometer, expected drift up to {bound:.1f} m "
+                 f"({gyro})")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _spans(t: list[float], roll: list[float], deadband_deg: float) -> list[tuple[int, int]]:
+    """Index ranges where |roll| is outside the deadband."""
+    spans: list[tuple[int, int]] = []
+    start = None
+    for i, r in enumerate(roll):
+        outside = abs(r) > deadband_deg
+        if outside and start is None:
+            start = i
+        elif not outside and start is not None:
+            spans.append((start, i))
+            start = None
+    if start is not None:
+        spans.append((start, len(t) - 1))
+    return spans

@@ -17,11 +17,13 @@ from typing import Any
 
 from . import protocol as p
 from .config import Config
-from .imu import Calibration
+from .gps import GpsFix, gps_from_event
+from .imu import DEG, Calibration
 from .logfile import Row
 from .metrics import RunMetrics
 from .protocol import ImuSample
 from .station import ControlState, Station, Tick, speed_from_event
+from .track import DeadReckoner, Track, TrackBound
 
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
             "fin_travel_deg", "saturated_s")
@@ -48,10 +50,11 @@ class ReplayResult:
     logged: dict[str, Any] | None
     trace: Trace
     rows: list[tuple[Any, ...]]
+    track: Track | None = None
 
 
 def _logged_tick(row: Row) -> Tick:
-    _, t, port, stbd, roll, rate, sp, state, _ = row
+    _, t, port, stbd, roll, rate, sp, state = row[:8]
     return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
                 roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
                 rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
@@ -63,17 +66,18 @@ def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
     t_next = 0.0
     for row in rows:
         while row[0] == "imu" and row[1] > t_next + 1e-9:
-            yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+            yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None, None)
             t_next += period_s
         yield row
-    yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+    yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None, None)
 
 
 def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
-           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
+           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False, track: bool = False,
            progress: Callable[[], None] | None = None) -> ReplayResult:
-    """Feed log rows (see hpsctl.logfile) to a station; `compare` also scores the logged commands.
+    """Feed log rows (see hpsctl.logfile) to a station; `compare` also scores the logged commands, `track`
+    dead-reckons the path (hpsctl.track).
 
     `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
     """
@@ -89,6 +93,8 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
     sample_cls = ImuSample
     on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
+    reckoner: DeadReckoner | None = None
+    fixes: list[GpsFix] = []
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
@@ -97,6 +103,13 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
             t, truth = row[1], row[10]
             for e in on_samples((sample_cls(*row[2:10]),), t):
                 on_estimate(e, truth)
+                if track:
+                    if reckoner is None:  # after the HELLO: whether the calibration applies is known
+                        reckoner = DeadReckoner(
+                            TrackBound.for_config(config.track, calibrated=station.calibration_applied),
+                            config.mounting.lever_arm_m, calibrated=station.calibration_applied)
+                    reckoner.update(t_us=e.sample.t_us, host_t_s=t, rate_rad_s=station.vehicle_rate_rad_s(e.sample),
+                                    roll_rad=e.roll_deg * DEG, speed_m_s=station.speed_m_s)
                 if keep_rows:
                     s = e.sample
                     out.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz, e.roll_deg,
@@ -104,6 +117,8 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
         elif kind == "cmd":
             t, truth = row[1], row[8]
             tick = tick_at(t)
+            if reckoner is not None and row[9] is not None:
+                reckoner.on_truth(t, row[9])
             on_tick(tick, 0.0, 0.0, truth)
             if has_commands:
                 if logged is not None:
@@ -147,6 +162,10 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
             speed = speed_from_event(text)
             if speed is not None:  # a speed input during the run: schedule the gains as it did
                 station.set_speed_m_s(speed)
+            elif track:
+                fix = gps_from_event(text)
+                if fix is not None:
+                    fixes.append(fix)
             if keep_trace:
                 trace.events.append((row[1], row[2]))
     summary = metrics.summary()
@@ -158,7 +177,9 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
     summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
     summary["loop_compute_p50_ms"] = None
     logged_summary = logged.summary() if logged is not None else None
-    return ReplayResult(summary, logged_summary, trace, out)
+    tracked = reckoner.track if reckoner is not None else Track(calibrated=station.calibration_applied)
+    tracked.gps = fixes
+    return ReplayResult(summary, logged_summary, trace, out, tracked if track else None)
 
 
 def what_if(logged: dict[str, Any], replayed: dict[str, Any]) -> dict[str, dict[str, float | None]]:

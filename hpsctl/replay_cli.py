@@ -18,6 +18,7 @@ from .log import CsvLog
 from .logfile import open_rows
 from .outputs import check_plot, target
 from .replay import ReplayResult, replay, what_if
+from .track import Track
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 
@@ -31,14 +32,15 @@ def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
 
 def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
             out: Path | None, plot: Path | None, rescale_gyro: bool, err: Console,
-            show: Console | None) -> dict[str, Any]:
+            show: Console | None, track: Path | None = None) -> dict[str, Any]:
     if out is not None:
         out_target = target(out, "--out")
         if out_target.note:
             err.print(out_target.note)
         out = out_target.path
-    if plot is not None:
-        check_plot(plot)
+    for png in (plot, track):
+        if png is not None:
+            check_plot(png)
     info, records = open_rows(path, rescale_gyro)
     first = next(records, None)
     if first is None:
@@ -77,7 +79,8 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
         result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
                         keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
                         disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
-                        compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read))
+                        compare=what_if_run, track=track is not None,
+                        progress=lambda: bar.update(task, completed=info.bytes_read))
     summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
     if info.bad_lines:
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
@@ -101,9 +104,26 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
                    f"replay of {path.name}" + (" (what-if)" if what_if_run else ""))
         summary["plot"] = str(plot)
         err.print(f"wrote {plot}")
+    if track is not None and result.track is not None:
+        from .plot import plot_track
+
+        tr = result.track
+        summary["track"] = tr.summary()
+        plot_track(tr, track, config.control.deadband_deg, f"track of {path.name}")
+        summary["track"]["png"] = str(track)
+        err.print(track_line(tr))
+        err.print(f"wrote {track}")
     if show is not None:
         show.print(summary_table(summary, config))
     return summary
+
+
+def track_line(tr: Track) -> str:
+    """The track's numbers in one line, with the drift it should be read against."""
+    end = "" if tr.end_error_m is None else f", {tr.end_error_m:.2f} m from the true end"
+    gyro = "calibrated gyro" if tr.calibrated else "UNCALIBRATED gyro (run hpsctl calibrate)"
+    return (f"track: {tr.distance_m:.1f} m dead-reckoned{end}; no magnetometer, so it may drift up to "
+            f"{tr.drift_bound_m:.1f} m by the end ({gyro}; docs/track.md)")
 
 
 def _summary(result: ReplayResult, fmt: str, bad_lines: list[int], reasons: dict[int, str], what_if_run: bool,

@@ -69,6 +69,8 @@ class RunOptions:
     ble_name: str | None = None
     ble_address: str | None = None
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
+    gps_port: str | None = None  # a serial GPS (NMEA), logged as events
+    gps_baud: int = 9600
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -133,6 +135,7 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "link": opts.link,
         "scenario": opts.scenario if opts.link == "sim" else None,
         "seed": opts.seed,
+        "gps_port": opts.gps_port,
         "fast": opts.fast,
         "open_loop": opts.open_loop,
         "config_source": opts.config_source,
@@ -165,7 +168,17 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
         check_writable(opts.log_path, "--log")
-    prep = prepare(opts)
+    gps = None
+    if opts.gps_port is not None:
+        from .gps_reader import GpsReader
+
+        gps = GpsReader(opts.gps_port, opts.gps_baud)  # a port that cannot open ends the run before it starts
+    try:
+        prep = prepare(opts)
+    except BaseException:
+        if gps is not None:
+            gps.close()
+        raise
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
@@ -187,10 +200,16 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         prep.link.close()
         if log:
             log.close()
+        if gps is not None:
+            gps.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth,
+                       event_sources=() if gps is None else (gps,))
+    if gps is not None:
+        gps.start()
+        err.print(f"gps: reading NMEA from {gps.port}")
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -238,6 +257,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             thread.join(timeout=5.0)
             sys.setswitchinterval(switch_interval)
             prep.link.close()
+            if gps is not None:
+                gps.close()
             if log:
                 log.close()
             if mcap:
@@ -280,6 +301,11 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
         "neutral_ack_ms": None if closed is None else closed.after_ms,
     })
+    if gps is not None:
+        summary.update(gps.summary())
+        c = gps.counts
+        bad = f", {c.bad_lines} bad line(s) skipped (last: {c.last_bad})" if c.bad_lines else ""
+        err.print(f"gps: {c.fixes} fixes from {gps.port}{bad}")
     if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
         err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
                   f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "

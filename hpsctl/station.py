@@ -21,7 +21,7 @@ from .control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd
 from .control.schedule import gain_scale
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
-from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from .imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from .session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
@@ -324,6 +324,12 @@ class Station:
         if out:
             self._last_sample_s = t_s
         return tuple(out)
+
+    def vehicle_rate_rad_s(self, sample: p.ImuSample) -> Vec3:
+        """A sample's gyro in the vehicle frame, scaled, mounted and calibrated as the estimator takes it."""
+        if self._scaler is None:
+            return (math.nan, math.nan, math.nan)
+        return self._scaler.gyro(sample.gx, sample.gy, sample.gz)
 
     def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> bool:
         """An authentic STATUS; False when it is older than the last one (ignored)."""

@@ -23,7 +23,8 @@ def test_rows_reach_the_disk_within_100_ms_while_running(tmp_path: Path) -> None
         log.write((0.5, "event") + (None,) * 16 + ("hello",))
         time.sleep(0.3)
         rows = _rows(path)  # read by another handle, before close
-        assert rows[0] == list(COLUMNS) and rows[1][0] == "0.5" and rows[1][-1] == "hello"
+        assert rows[0] == list(COLUMNS) and rows[1][0] == "0.5" and rows[1][COLUMNS.index("detail")] == "hello"
+        assert len(rows[1]) == len(COLUMNS)  # the columns after detail, which the row left off, are filled
     finally:
         log.close()
 

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from ..clock import Clock, SimClock
 from ..protocol import ImuSample, Packetizer, cobs_frame
 from ..sim.board import SimBoard
+from ..track import Pose
 from .base import LinkEvent, LinkState
 
 
@@ -123,3 +124,7 @@ class SimLink:
     @property
     def true_roll_deg(self) -> float:
         return self.board.true_roll_deg
+
+    @property
+    def true_pose(self) -> Pose:
+        return self.board.true_pose

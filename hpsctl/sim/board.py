@@ -24,7 +24,9 @@ from .. import __version__
 from .. import protocol as p
 from ..config import Config
 from ..imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
+from ..track import Pose
 from .firmware import FirmwareCore, Reply
+from .horizontal import HorizontalPlant
 from .plant import RollPlant
 from .scenarios import Scenario
 from .sensor import ImuSensor
@@ -52,6 +54,8 @@ class SimBoard:
         self._rng_disturb = random.Random(seed * 7919 + 2)
         self._rng_boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
+        self.horizontal = HorizontalPlant(config)
+        self._pilot_rudder_deg: float | None = None
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None
@@ -131,6 +135,16 @@ class SimBoard:
     def true_roll_deg(self) -> float:
         return self.plant.roll_rad / DEG
 
+    @property
+    def true_pose(self) -> Pose:
+        h = self.horizontal
+        x, y = h.board_position_m(self.plant.roll_rad)
+        return Pose(x, y, h.heading_rad / DEG)
+
+    def set_rudder_deg(self, deg: float | None) -> None:
+        """The pilot's yaw, as a rudder angle (positive: nose to starboard); None: the scenario's script."""
+        self._pilot_rudder_deg = deg
+
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
 
@@ -197,7 +211,12 @@ class SimBoard:
         return self.t_s < self.scenario.release_at_s
 
     def _external_moment(self) -> float:
-        return self.scenario.external_moment_n_m(self.t_s, self.plant.roll_rad) + self._random_moment
+        m = self.scenario.external_moment_n_m(self.t_s, self.plant.roll_rad) + self._random_moment
+        h = self.horizontal
+        return m + h.roll_moment_n_m(self.plant.speed_m_s) if h.turn_rate_rad_s else m
+
+    def _surge_m_s(self) -> float:
+        return 0.0 if self._held() or self.pose_deg is not None else self.plant.speed_m_s
 
     def next_event_s(self) -> float:
         """When the board next has work (a sample, batch flush, servo pulse, STATUS, HELLO, a host frame due)."""
@@ -212,8 +231,12 @@ class SimBoard:
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
-                self.plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad,
-                                self._servo_stbd_rad, self._external_moment())
+                dt = (nxt - self.t_us) * 1e-6
+                plant = self.plant
+                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment())
+                pilot = self._pilot_rudder_deg
+                self.horizontal.rudder_deg = self.scenario.rudder_deg(self.t_s) if pilot is None else pilot
+                self.horizontal.step(dt, speed_m_s=self._surge_m_s(), roll_rad=plant.roll_rad)
                 self.t_us = int(nxt)
                 if self._held():
                     self.plant.hold(self.scenario.initial_roll_deg * DEG)
@@ -263,8 +286,11 @@ class SimBoard:
         if self.pose_deg is None and self._held():
             return plant.roll_rad, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         if self.pose_deg is None:
-            w = (plant.rate_rad_s, 0.0, 0.0)
-            return plant.roll_rad, 0.0, w, (plant.current_accel(self._external_moment()), 0.0, 0.0)
+            # turning at r in the horizontal plane, rolled by phi: the body feels r about its tilted z axis
+            roll, r, rdot = plant.roll_rad, self.horizontal.turn_rate_rad_s, self.horizontal.turn_accel_rad_s2
+            s, c = math.sin(roll), math.cos(roll)
+            w = (plant.rate_rad_s, r * s, r * c)
+            return roll, 0.0, w, (plant.current_accel(self._external_moment()), rdot * s, rdot * c)
         roll, pitch = self.pose_deg[0] * DEG, self.pose_deg[1] * DEG
         since_bump = self.t_us - self._bump_at_us
         if self._bump_at_us >= 0 and 0 <= since_bump < 1_000_000:  # a hand knocks the table
@@ -277,7 +303,7 @@ class SimBoard:
 
     def _sample(self) -> None:
         roll, pitch, w, wdot = self._attitude()
-        counts = self.sensor.read(roll, pitch, w, wdot)
+        counts = self.sensor.read(roll, pitch, w, wdot, self.horizontal.centripetal_m_s2(self._surge_m_s()))
         seq = self._periods & 0xFF
         t = self.micros()
         self.truth[seq] = (t, roll / DEG)

@@ -38,6 +38,16 @@ class Scenario:
     cadence_hz: float = 1.0
     list_moment_n_m: float = 0.0  # at level; it falls with cos(roll)
     disturbance_rms_n_m: float = 0.0
+    rudder_deg_from_s: tuple[tuple[float, float], ...] = ()  # (from t_s, rudder_deg): the helm's script
+
+    def rudder_deg(self, t_s: float) -> float:
+        """The rudder the script holds at t_s (positive: nose to starboard)."""
+        deg = 0.0
+        for start_s, value in self.rudder_deg_from_s:
+            if t_s < start_s:
+                break
+            deg = value
+        return deg
 
     @property
     def disturbance_at_s(self) -> float:
@@ -60,7 +70,16 @@ DESCRIPTIONS = {
     "prop-torque": "the pilot starts pedalling: the propeller's reaction torque, with its ripple",
     "initial-roll": "released from a rolled attitude",
     "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel",
+    "course": "a 25 m pool's course, pedalling: 20 s straight, a 180 deg turn to starboard in 25 s, back",
 }
+COURSE_TURN_AT_S = 20.0
+COURSE_TURN_S = 25.0
+
+
+def course_rudder_deg(config: Config) -> float:
+    """The rudder that turns the hull through 180 deg in COURSE_TURN_S (sim.horizontal: the turn rate settles
+    at K delta = v delta / l, and a first-order lag turns as much as the steady rate for as long)."""
+    return math.degrees(math.pi * config.fins.rudder_arm_m / (config.vehicle.speed_m_s * COURSE_TURN_S))
 
 
 def make_scenario(name: str, config: Config) -> Scenario:
@@ -78,4 +97,10 @@ def make_scenario(name: str, config: Config) -> Scenario:
     if name == "list":
         return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim),
                         disturbance_rms_n_m=rms)
+    if name == "course":
+        return Scenario(name, DESCRIPTIONS[name], prop_torque_n_m=propeller_torque_n_m(sim),
+                        prop_torque_at_s=sim.prop_torque_at_s, ripple=sim.cadence_ripple,
+                        cadence_hz=sim.cadence_rpm / 60.0, disturbance_rms_n_m=rms,
+                        rudder_deg_from_s=((COURSE_TURN_AT_S, course_rudder_deg(config)),
+                                           (COURSE_TURN_AT_S + COURSE_TURN_S, 0.0)))
     raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")

@@ -44,20 +44,23 @@ class ImuSensor:
         self._bias = tuple(b * DEG for b in cfg.gyro_bias_dps)
         self._offset = tuple(o * 1e-3 * G0_M_S2 for o in cfg.accel_offset_mg)
 
-    def specific_force(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3) -> Vec3:
-        """Vehicle-frame specific force at the sensor (m/s^2)."""
+    def specific_force(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3,
+                       centripetal_m_s2: float = 0.0) -> Vec3:
+        """Vehicle-frame specific force at the sensor (m/s^2); `centripetal_m_s2`: the hull's own acceleration
+        in a turn, horizontal, to starboard."""
         r = self.lever_arm_m
         a = tuple(x + y for x, y in zip(_cross(wdot, r), _cross(w, _cross(w, r)), strict=True))
+        sphi, cphi = math.sin(roll_rad), math.cos(roll_rad)
         cth = math.cos(pitch_rad)
-        g = (-G0_M_S2 * math.sin(pitch_rad), G0_M_S2 * math.sin(roll_rad) * cth,
-             G0_M_S2 * math.cos(roll_rad) * cth)
-        return (a[0] - g[0], a[1] - g[1], a[2] - g[2])
+        g = (-G0_M_S2 * math.sin(pitch_rad), G0_M_S2 * sphi * cth, G0_M_S2 * cphi * cth)
+        ay, az = centripetal_m_s2 * cphi, -centripetal_m_s2 * sphi
+        return (a[0] - g[0], a[1] + ay - g[1], a[2] + az - g[2])
 
-    def read(self, roll_rad: float, pitch_rad: float, w: Vec3,
-             wdot: Vec3) -> tuple[int, int, int, int, int, int]:
-        """(gx, gy, gz, ax, ay, az) counts for a vehicle attitude, rate and angular accel."""
+    def read(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3,
+             centripetal_m_s2: float = 0.0) -> tuple[int, int, int, int, int, int]:
+        """(gx, gy, gz, ax, ay, az) counts for a vehicle attitude, rate, angular accel (and turn)."""
         m = self.vehicle_to_board
-        f = mat_vec(m, self.specific_force(roll_rad, pitch_rad, w, wdot))
+        f = mat_vec(m, self.specific_force(roll_rad, pitch_rad, w, wdot, centripetal_m_s2))
         wb = mat_vec(m, w)
         gauss = self.rng.gauss
         scale, off, bias = self.cfg.accel_scale, self._offset, self._bias

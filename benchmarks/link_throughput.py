@@ -30,14 +30,14 @@ from collections.abc import Callable
 
 from harness import BenchmarkFailed, check, spread, start  # benchmarks/harness.py: run these as scripts
 
-from hpsctl import protocol as p
-from hpsctl.clock import WallClock
-from hpsctl.config import load_config
-from hpsctl.health import percentile
+from hpsctl.core import protocol as p
+from hpsctl.core.health import percentile
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station
 from hpsctl.links.base import Link
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
-from hpsctl.station import Station
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 
 
 def our_stream(size: int) -> tuple[bytes, int]:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from harness import check, spread, start
 
-from hpsctl.log import CsvLog
+from hpsctl.log.writer import CsvLog
 
 IMU_HZ, CMD_HZ, STATUS_HZ = 104.0, 100.0, 5.0
 

@@ -24,15 +24,15 @@ import time
 from harness import BenchmarkFailed, check, start  # benchmarks/harness.py: run these as scripts
 from rich.console import Console
 
-from hpsctl.clock import WallClock
-from hpsctl.config import load_config
-from hpsctl.dashboard import View, render
+from hpsctl.commands.dashboard import View, render
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station, Tick
 from hpsctl.links.sim import SimLink
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station, Tick
 
 
 def draw(loop: ControlLoop, station: Station, clock: WallClock, stop: threading.Event, drawn: list[int]) -> None:

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from harness import child, hpsctl, spread, start
 
-WATCHED = ("numpy", "matplotlib", "control", "scipy", "pydantic", "hpsctl.wizard", "hpsctl.calibration", "typer",
-           "rich", "serial", "bleak")
+WATCHED = ("numpy", "matplotlib", "control", "scipy", "pydantic", "hpsctl.commands.wizard",
+           "hpsctl.runtime.calibration", "typer", "rich", "serial", "bleak")
 
 
 def import_profile(cwd: Path) -> tuple[float, list[tuple[int, str, float]]]:

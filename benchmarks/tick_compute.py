@@ -16,11 +16,11 @@ import time
 
 from harness import check, start  # benchmarks/harness.py: run these as scripts
 
-from hpsctl import protocol as p
-from hpsctl.config import load_config
+from hpsctl.core import protocol as p
+from hpsctl.core.station import ENGAGED, Kind, Station
+from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import ENGAGED, Kind, Station
 
 
 def frames(n: int) -> list[bytes]:

@@ -1,3 +1,3 @@
-from .entry import main
+from hpsctl.commands.entry import main
 
 main()

@@ -52,10 +52,10 @@ from bumble.host import Host
 from bumble.link import LocalLink
 from bumble.transport.common import AsyncPipeSink
 
-from hpsctl import protocol as p
-from hpsctl.config import load_config
+from hpsctl.core import protocol as p
 from hpsctl.links import ble
 from hpsctl.links.ble import BleBackends
+from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 

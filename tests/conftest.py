@@ -13,11 +13,12 @@ from typing import Any
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.config import Config, load_config
+from hpsctl.core import protocol as p
+from hpsctl.core.config import Config
+from hpsctl.core.station import Station
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.simulate import simulate_run
 from hpsctl.sim.board import SimBoard
-from hpsctl.simulate import simulate_run
-from hpsctl.station import Station
 
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = ROOT / "tests" / "vectors" / "protocol_v2.json"

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hpsctl.analysis import analyze, suggest, suggested_config
-from hpsctl.config import load_config
-from hpsctl.simulate import simulate, simulate_run
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.simulate import simulate, simulate_run
+from hpsctl.sim.analysis import analyze, suggest, suggested_config
 from tests.conftest import ListLog, hpsctl
 
 
@@ -60,7 +60,7 @@ def test_margins_agree_with_the_simulator() -> None:
 
 
 def test_the_servo_rate_limit_by_its_describing_function() -> None:
-    from hpsctl.analysis import rate_limit_describing_function
+    from hpsctl.sim.analysis import rate_limit_describing_function
 
     n = rate_limit_describing_function(np.array([1.0, 2.0, 0.1]))
     assert n[0] == pytest.approx(1.0) and n[1] == pytest.approx(1.0)  # the servo keeps up
@@ -159,7 +159,7 @@ def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller
     So fin effort is set by the mean lean: the baselines' points lie on the line through the cascade's
     sweep, and more allowance costs less fin.
     """
-    from hpsctl.bench import fin_effort_line
+    from hpsctl.commands.bench import fin_effort_line
 
     png = tmp_path / "tradeoff.png"
     r = hpsctl("bench", "control", "--scenario", "noise", "--speeds", "0.5", "--seeds", "1",

@@ -1,7 +1,7 @@
 """The layers of docs/architecture.md, checked on the source: no module imports a layer above its own.
 
-A module's layer is named in LAYERS; a module this test does not know fails it, so a new module has to be
-placed on purpose (and the doc kept true)."""
+Each folder under hpsctl/ is one layer's (LAYERS); a folder this test does not know fails it, so a new one is
+placed on purpose, and every module has to be named in the doc, so the doc stays true."""
 
 from __future__ import annotations
 
@@ -11,57 +11,65 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1] / "hpsctl"
 
 # Lowest first. Core: pure, deterministic, no I/O, threads or wall clock. Model: the simulated vehicle and
-# board, and the analysis of that model, pure as well. Shell: links, the loop, logs, the terminal.
+# board, and the analysis of that model, pure as well. Shell: links, logs, the loop and what runs around it.
 # Commands: the CLI and what each command does.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "core": ("protocol", "imu", "estimator", "control", "station", "session", "board_clock", "health", "config",
-             "errors", "metrics", "free_roll", "keys", "topics"),
-    "model": ("sim", "analysis"),
-    "shell": ("links", "loop", "clock", "signals", "log", "logfile", "replay", "calibration", "outputs",
-              "dashboard", "plot", "mcap_log"),
-    "commands": ("cli", "entry", "__main__", "run", "simboard", "simulate", "wizard", "bench", "analyze_cli",
-                 "calibrate_cli", "replay_cli", "export", "export_cli"),
+    "core": ("core",),
+    "model": ("sim",),
+    "shell": ("links", "log", "runtime"),
+    "commands": ("commands", "__main__"),
 }
-RANK = {name: rank for rank, (_, names) in enumerate(LAYERS.items()) for name in names}
+RANK = {folder: rank for rank, (_, folders) in enumerate(LAYERS.items()) for folder in folders}
+PURE = ("core", "sim")  # the layers that may not touch a clock, a thread or a file
+IMPURE_MODULES = ("threading", "time", "socket", "serial", "asyncio", "subprocess", "select", "os", "pathlib")
 
 
-def _top(path: Path) -> str:
-    """The first name under hpsctl/: a module, or a package (control, sim, links)."""
+def _folder(path: Path) -> str:
+    """The first name under hpsctl/: a layer's folder, or __main__."""
     return path.relative_to(ROOT).with_suffix("").parts[0]
 
 
-def _imported(path: Path) -> set[str]:
-    """The first names under hpsctl of what `path` imports (relative or absolute)."""
-    package = path.relative_to(ROOT).parent.parts
-    names: set[str] = set()
+def _imports(path: Path) -> list[str]:
+    """The absolute dotted names `path` imports (relative imports resolved)."""
+    package = ["hpsctl", *path.relative_to(ROOT).parent.parts]
+    names: list[str] = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = list(package[: len(package) - (node.level - 1)])
-                parts = base + (node.module.split(".") if node.module else [])
-                names.update([parts[0]] if parts else [a.name for a in node.names])
-            elif node.module and node.module.split(".")[0] == "hpsctl":
-                parts = node.module.split(".")[1:]
-                names.update(parts[:1] or [a.name for a in node.names])
+            base = package[: len(package) - (node.level - 1)] if node.level else []
+            module = ".".join(base + ([node.module] if node.module else []))
+            names += [module] if node.module else [f"{module}.{a.name}" for a in node.names]
         elif isinstance(node, ast.Import):
-            names.update(a.name.split(".")[1] for a in node.names if a.name.startswith("hpsctl."))
-    return names - {"__version__"}
+            names += [a.name for a in node.names]
+    return names
 
 
-def test_every_module_has_a_layer_and_imports_none_above_it() -> None:
-    sources = [p for p in ROOT.rglob("*.py") if p.name != "__init__.py" or p.parent != ROOT]
-    unplaced = sorted({_top(p) for p in sources} - set(RANK))
-    assert not unplaced, f"place these in tests/test_architecture.py and docs/architecture.md: {unplaced}"
+def _sources() -> list[Path]:
+    return sorted(p for p in ROOT.rglob("*.py") if p.parent != ROOT or p.name == "__main__.py")
+
+
+def test_every_module_is_in_a_layer_and_imports_none_above_it() -> None:
+    unplaced = sorted({_folder(p) for p in _sources()} - set(RANK))
+    assert not unplaced, f"place these folders in tests/test_architecture.py and docs/architecture.md: {unplaced}"
     upward = []
-    for path in sources:
-        own = _top(path)
-        for name in _imported(path):
-            if name in RANK and RANK[name] > RANK[own]:
+    for path in _sources():
+        own = _folder(path)
+        for name in _imports(path):
+            parts = name.split(".")
+            if parts[0] == "hpsctl" and len(parts) > 1 and RANK.get(parts[1], -1) > RANK[own]:
                 upward.append(f"{path.relative_to(ROOT)} ({own}) imports {name}")
     assert not upward, upward
 
 
-def test_the_doc_names_every_layer_the_test_knows() -> None:
+def test_the_pure_layers_import_no_clock_thread_or_io() -> None:
+    impure = [f"{p.relative_to(ROOT)} imports {name}" for p in _sources() if _folder(p) in PURE
+              for name in _imports(p) if name.split(".")[0] in IMPURE_MODULES]
+    assert not impure, impure
+
+
+def test_the_doc_names_every_folder_and_module() -> None:
     doc = (ROOT.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
-    missing = [f"{layer}: {name}" for layer, names in LAYERS.items() for name in names if f"`{name}`" not in doc]
-    assert not missing, missing
+    folders = [f for names in LAYERS.values() for f in names if f != "__main__" and f"`{f}/`" not in doc]
+    assert not folders, f"docs/architecture.md does not name these folders: {folders}"
+    modules = sorted({p.stem for p in _sources() if p.stem not in ("__init__", "__main__")})
+    missing = [m for m in modules if f"`{m}`" not in doc]
+    assert not missing, f"docs/architecture.md does not name these modules: {missing}"

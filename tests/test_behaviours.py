@@ -16,16 +16,16 @@ from pathlib import Path
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.config import load_config
-from hpsctl.control.pid import RatePid
-from hpsctl.dashboard import BAR_RANGE_DEG, horizon_bar
-from hpsctl.estimator import EstimatorSettings, RollEstimator
-from hpsctl.imu import G0_M_S2
-from hpsctl.log import CsvLog
-from hpsctl.metrics import RunMetrics
-from hpsctl.simulate import simulate_run
-from hpsctl.station import ControlState, Station, Tick
+from hpsctl.commands.dashboard import BAR_RANGE_DEG, horizon_bar
+from hpsctl.core import protocol as p
+from hpsctl.core.control.pid import RatePid
+from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.imu import G0_M_S2
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import ControlState, Station, Tick
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.simulate import simulate_run
 from tests.conftest import adopt
 
 DEG = math.pi / 180.0

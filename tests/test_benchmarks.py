@@ -83,7 +83,7 @@ def test_a_control_loop_error_fails_the_lateness_benchmark(tmp_path: object) -> 
         import sys
         sys.argv = ["loop_lateness.py"]
         import loop_lateness
-        from hpsctl.station import Station
+        from hpsctl.core.station import Station
         def broken(self, t_s):
             raise RuntimeError("station broke")
         Station.tick = broken

@@ -15,15 +15,15 @@ from contextlib import contextmanager
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.clock import WallClock
-from hpsctl.config import load_config
-from hpsctl.errors import HpsctlError
+from hpsctl.commands.run import check_packet_size
+from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station
 from hpsctl.links import ble
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
-from hpsctl.run import check_packet_size
-from hpsctl.station import Station
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from tests.ble_stack import Radio
 from tests.conftest import ListLog, hpsctl
 

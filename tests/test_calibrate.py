@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from hpsctl import calibration as cal
-from hpsctl.calibration import load_calibration
-from hpsctl.clock import SimClock
-from hpsctl.config import load_config
-from hpsctl.errors import HpsctlError
-from hpsctl.imu import DEG, G0_M_S2, rotation_rpy_deg
+from hpsctl.commands.wizard import Sampler, SimOperator, run_wizard
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import DEG, G0_M_S2, rotation_rpy_deg
 from hpsctl.links.sim import SimLink
+from hpsctl.runtime import calibration as cal
+from hpsctl.runtime.calibration import load_calibration
+from hpsctl.runtime.clock import SimClock
+from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.wizard import Sampler, SimOperator, run_wizard
 from tests.conftest import hpsctl
 
 INJECTED = ["--set", "sim.sensor.gyro_bias_dps=[1.5, -0.7, 0.4]",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hpsctl import protocol
+from hpsctl.core import protocol
 from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
@@ -211,7 +211,7 @@ def test_key_reader_takes_single_keys_and_restores_the_terminal() -> None:
     import queue
     import termios
 
-    from hpsctl.keys import KeyReader
+    from hpsctl.commands.keys import KeyReader
 
     master, slave = pty.openpty()
     got: queue.Queue[str] = queue.Queue()
@@ -238,7 +238,7 @@ def test_version_and_help() -> None:
 
 
 def test_json_output_is_strict_json_even_for_non_finite_figures() -> None:
-    from hpsctl.cli import _finite
+    from hpsctl.commands.cli import _finite
 
     assert _finite({"gm": float("inf"), "steps": [float("nan"), 1.5], "n": 3}) == {"gm": None, "steps": [None, 1.5],
                                                                                     "n": 3}

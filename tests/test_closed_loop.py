@@ -8,16 +8,16 @@ from dataclasses import replace
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.clock import SimClock
-from hpsctl.config import load_config
+from hpsctl.core import protocol as p
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
+from hpsctl.runtime.clock import SimClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
+from hpsctl.runtime.simulate import simulate
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.simulate import simulate
-from hpsctl.station import Station
 from tests.conftest import ListLog, adopt, opened, sim_run
 
 
@@ -101,7 +101,7 @@ def test_stable_with_latency_and_loss() -> None:
 
 def test_a_slow_link_needs_gains_designed_for_its_delay() -> None:
     """100 ms each way: the default gains oscillate; analyze --suggest's gains for that delay hold."""
-    from hpsctl.analysis import suggest, suggested_config
+    from hpsctl.sim.analysis import suggest, suggested_config
 
     slow = load_config(overrides=["sim.link_latency_ms=100", "sim.link_loss=0.1"])
     s, _, _ = sim_run("initial-roll", 20.0, config=slow)

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from hpsctl.config import Config, load_config, to_dict
-from hpsctl.errors import HpsctlError
+from hpsctl.core.config import Config, to_dict
+from hpsctl.core.errors import HpsctlError
+from hpsctl.runtime.config_file import load_config
 from tests.conftest import ROOT
 
 

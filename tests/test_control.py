@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from hpsctl.config import load_config
-from hpsctl.control import CascadeController, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
-from hpsctl.station import build_controller
+from hpsctl.core.control import CascadeController, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
+from hpsctl.core.station import build_controller
+from hpsctl.runtime.config_file import load_config
 
 DT = 0.01
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from hpsctl.errors import HpsctlError
-from hpsctl.replay_cli import execute
+from hpsctl.commands.replay import execute
+from hpsctl.core.errors import HpsctlError
 from tests.conftest import hpsctl
 
 SEED = 20261215

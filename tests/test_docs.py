@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hpsctl.config import reference_markdown
+from hpsctl.core.config import reference_markdown
 from tests.conftest import ROOT
 
 README = (ROOT / "README.md").read_text()

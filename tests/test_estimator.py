@@ -7,12 +7,13 @@ import random
 from collections.abc import Iterable, Iterator
 from dataclasses import replace
 
-from hpsctl import protocol as p
-from hpsctl.config import MountingConfig, SensorSimConfig, load_config
-from hpsctl.estimator import EstimatorSettings, RollEstimator
-from hpsctl.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from hpsctl.core import protocol as p
+from hpsctl.core.config import MountingConfig, SensorSimConfig
+from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from hpsctl.core.station import Station
+from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.sensor import ImuSensor
-from hpsctl.station import Station
 from tests.conftest import adopt
 
 Motion = tuple[float, float, float, float]  # t (s), roll (rad), rate (rad/s), roll acceleration (rad/s^2)

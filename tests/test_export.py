@@ -18,8 +18,8 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from hpsctl.log import COLUMNS
-from hpsctl.logfile import DTYPES, read_log
+from hpsctl.log.reader import DTYPES, read_log
+from hpsctl.log.writer import COLUMNS
 from tests.conftest import ROOT, hpsctl
 from tests.test_replay import _monitor_capture
 

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 import serial
 
-from hpsctl import protocol as p
+from hpsctl.core import protocol as p
 from tests.simboards import NEUTRAL, build_virtual_board, make_firmware, virtual_board
 
 _make = make_firmware

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from hpsctl.errors import HpsctlError
-from hpsctl.imu import (
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import (
     DEG,
     G0_M_S2,
     Calibration,

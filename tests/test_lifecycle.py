@@ -29,16 +29,16 @@ from typing import Any
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.clock import SimClock
-from hpsctl.config import load_config
-from hpsctl.errors import HpsctlError
+from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
+from hpsctl.runtime.clock import SimClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station
 from tests.conftest import ListLog
 from tests.simboards import NEUTRAL, SimBoardProcess, VirtualBoard, build_virtual_board, ports_env
 

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from hpsctl import protocol as p
+from hpsctl.core import protocol as p
 from hpsctl.links.serial import SerialLink
 from hpsctl.links.threaded import LinkLost
 

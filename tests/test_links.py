@@ -17,14 +17,14 @@ from typing import Any
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.clock import WallClock
-from hpsctl.config import load_config
-from hpsctl.errors import HpsctlError
+from hpsctl.commands.wizard import Sampler
+from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.station import Station
 from hpsctl.links.serial import SerialLink, _explain
 from hpsctl.links.udp import UdpLink
-from hpsctl.station import Station
-from hpsctl.wizard import Sampler
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.config_file import load_config
 from tests.conftest import adopt
 from tests.simboards import SimBoardProcess, ports_env, simboard
 

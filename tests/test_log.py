@@ -7,8 +7,8 @@ import json
 import time
 from pathlib import Path
 
-from hpsctl.log import COLUMNS, FORMAT_TAG, META_PREFIX, CsvLog
-from hpsctl.outputs import free_path
+from hpsctl.log.writer import COLUMNS, FORMAT_TAG, META_PREFIX, CsvLog
+from hpsctl.runtime.outputs import free_path
 
 
 def _rows(path: Path) -> list[list[str]]:

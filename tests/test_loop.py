@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import threading
 
-from hpsctl.clock import SimClock, WallClock
-from hpsctl.config import load_config
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station, Tick, speed_from_event
 from hpsctl.links.sim import SimLink
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
+from hpsctl.runtime.clock import SimClock, WallClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station, Tick, speed_from_event
 from tests.conftest import ListLog
 
 

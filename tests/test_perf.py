@@ -14,17 +14,17 @@ from pathlib import Path
 
 import pytest
 
-from hpsctl import log as log_module
-from hpsctl.clock import WallClock
-from hpsctl.config import load_config
-from hpsctl.health import percentile
+from hpsctl.core.health import percentile
+from hpsctl.core.metrics import Histogram, RunMetrics
+from hpsctl.core.station import ControlState, Station, Tick
 from hpsctl.links.sim import SimLink
-from hpsctl.log import CsvLog
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import Histogram, RunMetrics
+from hpsctl.log import writer as log_module
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import ControlState, Station, Tick
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -65,7 +65,7 @@ def test_run_metrics_keep_nothing_per_tick() -> None:
     for k in range(2000, 52_000):
         m.on_tick(_tick(k * 0.01), 1e-5 * (k % 7), 2e-5)
     # Only what the metrics allocated: other tests' threads in this worker allocate meanwhile.
-    ours = [tracemalloc.Filter(True, "*/hpsctl/metrics.py"), tracemalloc.Filter(True, "*/hpsctl/health.py")]
+    ours = [tracemalloc.Filter(True, "*/hpsctl/core/metrics.py"), tracemalloc.Filter(True, "*/hpsctl/core/health.py")]
     after = tracemalloc.take_snapshot().filter_traces(ours)
     grown = sum(s.size_diff for s in after.compare_to(before.filter_traces(ours), "filename"))
     tracemalloc.stop()
@@ -151,10 +151,11 @@ def test_the_simulated_board_thread_sleeps_to_its_next_event() -> None:
 
 
 def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> None:
-    code = ("import sys; from hpsctl.cli import main\n"
+    code = ("import sys; from hpsctl.commands.cli import main\n"
             "try:\n    main(['run', '--fast', '--duration', '0.2', '--json', '--no-log'])\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
-            "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.wizard', 'hpsctl.calibration']\n"
+            "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.commands.wizard',\n"
+            "         'hpsctl.runtime.calibration']\n"
             "print(json.dumps([m for m in heavy if m in sys.modules]), file=sys.stderr)\n")
     r = subprocess.run([sys.executable, "-c", "import json\n" + code], capture_output=True, text=True, cwd=tmp_path,
                        timeout=60)

@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from hpsctl.config import load_config
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.simulate import simulate
 from hpsctl.sim.plant import FinSection, RollPlant, helmbold_lift_slope, linear_model
 from hpsctl.sim.scenarios import list_moment_n_m, propeller_torque_n_m
-from hpsctl.simulate import simulate
 from tests.conftest import hpsctl
 
 
@@ -85,7 +85,7 @@ def test_past_the_stall_no_controller_pins_the_fins() -> None:
     """Stall at 15 deg with 40 % of the lift left past it: every controller stops at the usable lift (12 deg),
     so none drives a fin into the stall, where more deflection gives less lift, and holds it at 45 deg.
     (Commanded up to the structural 45 deg, the thesis's PID and the cascade sat there for most of the run.)"""
-    from hpsctl.bench import SCENARIOS, run_one
+    from hpsctl.commands.bench import SCENARIOS, run_one
 
     for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
         cfg = load_config(overrides=[f"control.controller={ctrl}", "fins.stall_deg=15", "fins.post_stall_floor=0.4"])

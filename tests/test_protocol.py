@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from hpsctl import protocol as p
+from hpsctl.core import protocol as p
 from tests.vectors.generate import hello as make_hello
 
 

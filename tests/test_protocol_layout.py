@@ -12,7 +12,7 @@ import hashlib
 import hmac
 import struct
 
-from hpsctl import protocol as p
+from hpsctl.core import protocol as p
 
 KEY = bytes(range(16))
 NONCE = 0x01020304

@@ -15,15 +15,15 @@ from collections.abc import Callable
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.clock import SimClock
-from hpsctl.config import load_config
-from hpsctl.dashboard import render, status_line
+from hpsctl.commands.dashboard import render, status_line
+from hpsctl.commands.run import dashboard_view
+from hpsctl.core import protocol as p
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import Station
 from hpsctl.links.base import LinkEvent, LinkState
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
-from hpsctl.run import dashboard_view
-from hpsctl.station import Station
+from hpsctl.runtime.clock import SimClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 
 # As after a reconnect: a burst of frames in one tick, then silence. At a 1 Hz loop, a burst every
 # second tick arrives at the very tick at which the burst before it leaves the 1 s window of

@@ -1,4 +1,4 @@
-"""The host's side of the session lifecycle (hpsctl.session, through the Station) against the host_rules vectors,
+"""The host's side of the session lifecycle (hpsctl.core.session, through the Station) against the host_rules vectors,
 and the station's guards at the edges of a board session."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ from typing import Any
 
 import pytest
 
-from hpsctl import protocol as p
-from hpsctl.config import load_config
-from hpsctl.control import ControlOutput
-from hpsctl.session import HelloVerdict, HostSession
-from hpsctl.station import ControlState, Station
+from hpsctl.core import protocol as p
+from hpsctl.core.control import ControlOutput
+from hpsctl.core.session import HelloVerdict, HostSession
+from hpsctl.core.station import ControlState, Station
+from hpsctl.runtime.config_file import load_config
 from tests.vectors.generate import hello as base_hello
 from tests.vectors.generate import status
 
@@ -188,11 +188,11 @@ def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
     """A link that spoils every command's tag: the board refuses them all, and the operator sees why."""
     import threading
 
-    from hpsctl.clock import SimClock
-    from hpsctl.dashboard import View, status_line
+    from hpsctl.commands.dashboard import View, status_line
+    from hpsctl.core.metrics import RunMetrics
     from hpsctl.links.sim import SimLink
-    from hpsctl.loop import ControlLoop
-    from hpsctl.metrics import RunMetrics
+    from hpsctl.runtime.clock import SimClock
+    from hpsctl.runtime.loop import ControlLoop
     from hpsctl.sim.board import SimBoard
     from hpsctl.sim.scenarios import make_scenario
 

@@ -1,5 +1,5 @@
 // Wire protocol v2, board side. docs/protocol.md is the authority; this file
-// and hpsctl/protocol.py both pass tests/vectors/protocol_v2.json.
+// and hpsctl/core/protocol.py both pass tests/vectors/protocol_v2.json.
 //
 // Portable C++11: fixed-width types, no Arduino headers, no heap, no exceptions.
 #ifndef HPS_PROTOCOL_H

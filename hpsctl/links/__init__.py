@@ -1,5 +1,5 @@
 """Links carry bare frames between hpsctl and a board, whatever the medium."""
 
-from .base import Link, LinkEvent, LinkState
+from hpsctl.links.base import Link, LinkEvent, LinkState
 
 __all__ = ["Link", "LinkEvent", "LinkState"]

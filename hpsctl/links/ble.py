@@ -20,9 +20,9 @@ import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from ..errors import HpsctlError
-from ..protocol import BLE_DEFAULT_PAYLOAD, MAX_FRAME_BYTES, FrameError, FrameType, Hello, Open, decode
-from .base import LinkState, Mailbox
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.protocol import BLE_DEFAULT_PAYLOAD, MAX_FRAME_BYTES, FrameError, FrameType, Hello, Open, decode
+from hpsctl.links.base import LinkState, Mailbox
 
 if TYPE_CHECKING:
     from bleak import BleakClient

@@ -7,10 +7,10 @@ import os
 
 import serial
 
-from ..errors import HpsctlError
-from ..protocol import Packetizer, cobs_frame
-from . import ports
-from .threaded import LinkLost, ThreadedLink
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.protocol import Packetizer, cobs_frame
+from hpsctl.links import ports
+from hpsctl.links.threaded import LinkLost, ThreadedLink
 
 # USB CDC ignores the baud rate, but 1200 baud with DTR low resets a SAMD board
 # into its bootloader (ArduinoCore-samd CDC.cpp): never ask for that one.

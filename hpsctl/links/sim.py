@@ -15,10 +15,10 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
-from ..clock import Clock, SimClock
-from ..protocol import ImuSample, Packetizer, cobs_frame
-from ..sim.board import SimBoard
-from .base import LinkEvent, LinkState
+from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
+from hpsctl.links.base import LinkEvent, LinkState
+from hpsctl.runtime.clock import Clock, SimClock
+from hpsctl.sim.board import SimBoard
 
 
 class SimLink:

@@ -12,8 +12,8 @@ import contextlib
 import threading
 import time
 
-from ..errors import HpsctlError
-from .base import LinkState, Mailbox
+from hpsctl.core.errors import HpsctlError
+from hpsctl.links.base import LinkState, Mailbox
 
 
 class LinkLost(Exception):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import socket
 import time
 
-from ..errors import HpsctlError
-from ..protocol import CommandFlag, FrameType
-from .threaded import ThreadedLink
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.protocol import CommandFlag, FrameType
+from hpsctl.links.threaded import ThreadedLink
 
 DEFAULT_PORT = 5005
 MAX_DATAGRAM = 1500

@@ -20,14 +20,14 @@ import random
 from collections import deque
 from collections.abc import Callable
 
-from .. import __version__
-from .. import protocol as p
-from ..config import Config
-from ..imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
-from .firmware import FirmwareCore, Reply
-from .plant import RollPlant
-from .scenarios import Scenario
-from .sensor import ImuSensor
+from hpsctl import __version__
+from hpsctl.core import protocol as p
+from hpsctl.core.config import Config
+from hpsctl.core.imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
+from hpsctl.sim.firmware import FirmwareCore, Reply
+from hpsctl.sim.plant import RollPlant
+from hpsctl.sim.scenarios import Scenario
+from hpsctl.sim.sensor import ImuSensor
 
 SERVO_PERIOD_US = 20_000
 STATUS_PERIOD_US = 200_000

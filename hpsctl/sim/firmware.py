@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from .. import protocol as p
+from hpsctl.core import protocol as p
 
 
 class Reply(Enum):

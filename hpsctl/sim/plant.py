@@ -15,7 +15,7 @@ component in the roll direction:
 The elevators take the coupled command; the rudders (the pilot's, held for
 roll) only damp. Fin roll damping, its growth with speed, stall under fast
 roll and the cross-flow drag of a slow hull all come out of that one
-model; c and c2 are the bare hull's. Signs follow hpsctl.control: positive
+model; c and c2 are the bare hull's. Signs follow hpsctl.core.control: positive
 roll is starboard-down, and a positive port deflection makes a positive
 moment.
 """
@@ -26,9 +26,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..config import FinConfig, VehicleConfig
-from ..errors import HpsctlError
-from ..imu import DEG, G0_M_S2
+from hpsctl.core.config import FinConfig, VehicleConfig
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import DEG, G0_M_S2
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin

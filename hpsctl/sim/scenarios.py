@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..config import Config, SimConfig, VehicleConfig
-from ..errors import HpsctlError
-from ..imu import G0_M_S2
+from hpsctl.core.config import Config, SimConfig, VehicleConfig
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import G0_M_S2
 
 
 def propeller_torque_n_m(sim: SimConfig) -> float:

@@ -11,8 +11,18 @@ from __future__ import annotations
 import math
 import random
 
-from ..config import MountingConfig, SensorSimConfig
-from ..imu import DEG, G0_M_S2, WHOAMI_CHIPS, SensorSettings, Vec3, mat_mul, mat_vec, rotation_rpy_deg, transpose
+from hpsctl.core.config import MountingConfig, SensorSimConfig
+from hpsctl.core.imu import (
+    DEG,
+    G0_M_S2,
+    WHOAMI_CHIPS,
+    SensorSettings,
+    Vec3,
+    mat_mul,
+    mat_vec,
+    rotation_rpy_deg,
+    transpose,
+)
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:

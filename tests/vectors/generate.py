@@ -19,7 +19,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from hpsctl import protocol as p
+from hpsctl.core import protocol as p
 
 KEY = bytes(range(0x10, 0x30))  # 32 bytes
 OTHER_KEY = bytes(32)

@@ -1,0 +1,1 @@
+"""What each `hpsctl` command does: one module per command, with the dashboard and the plots."""

@@ -1,0 +1,281 @@
+"""`hpsctl analyze` and `hpsctl bench control`: tables, JSON and plots around analysis.py and bench.py."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from hpsctl.commands.bench import (
+    CONTROLLERS,
+    SCENARIOS,
+    fin_effort_line,
+    lean_tradeoff,
+    robustness,
+    run_bench,
+    speed_sweep,
+)
+from hpsctl.commands.plot import pyplot, save_figure
+from hpsctl.core.config import Config
+from hpsctl.core.errors import HpsctlError
+from hpsctl.sim.analysis import analyze, build_loops, python_control, suggest, suggested_config
+from hpsctl.sim.scenarios import propeller_torque_n_m
+
+
+def _f(x: Any, fmt: str = ".2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def analysis_table(a: dict[str, Any]) -> Table:
+    pl = a["plant"]
+    t = Table(title=f"{a['controller']} at {a['speed_m_s']:g} m/s (gain scale {a['gain_scale']:.3g}, "
+                    f"loop delay {a['loop_delay_ms']:.0f} ms)")
+    t.add_column("loop")
+    t.add_column("gain margin", justify="right")
+    t.add_column("phase margin", justify="right")
+    t.add_column("crossover", justify="right")
+    t.add_column("delay margin", justify="right")
+    f = a["fin"]
+    t.add_row("at the fin (binding)", f"{_f(f['gain_margin_db'], '.1f')} dB", f"{_f(f['phase_margin_deg'], '.0f')} deg",
+              f"{_f(f['crossover_hz'], '.2f')} Hz", f"{_f(f['delay_margin_ms'], '.0f')} ms")
+    for name in ("inner", "outer"):
+        m = a[name]
+        if m is None or a["inner"] is None:
+            continue  # a single loop is the loop at the fin
+        label = "inner (rate)" if name == "inner" else "outer (roll)"
+        t.add_row(label, f"{_f(m['gain_margin_db'], '.1f')} dB", f"{_f(m['phase_margin_deg'], '.0f')} deg",
+                  f"{_f(m['crossover_hz'], '.2f')} Hz", "")
+    s, pt = a.get("step"), a.get("prop_torque")
+    lines = [f"plant: inertia {pl['roll_inertia_total_kg_m2']:.1f} kg m^2 ({pl['roll_inertia_added_kg_m2']:.1f} of it "
+             f"the fins' added), period {pl['natural_period_s']:.2f} s, damping ratio {pl['damping_ratio']:.2f} "
+             f"({pl['fin_damping_n_m_s']:.0f} of {pl['damping_n_m_s']:.0f} N m s/rad from the fins)"]
+    b = a["binding"]
+    if b["figure"] is not None:
+        what = "gain margin" if b["figure"] == "gain_margin_db" else "phase margin"
+        lines.append(f"binding: the {what} at the fin, {b['of_target']:.2f} of its target (6 dB / 45 deg); the "
+                     f"loop takes {_f(f['delay_margin_ms'], '.0f')} ms more latency before it goes unstable")
+    sr = a["servo_rate_limit"]
+    lines.append(f"with the servo's {sr['rate_dps']:g} deg/s rate limit, fins swinging +-{sr['swing_deg']:g} deg: "
+                 f"{_f(sr['fin_gain_margin_db'], '.1f')} dB / {_f(sr['fin_phase_margin_deg'], '.0f')} deg / "
+                 f"{_f(sr['delay_margin_ms'], '.0f')} ms at the fin (it follows up to "
+                 f"+-{_f(sr['largest_swing_followed_at_crossover_deg'], '.0f')} deg at the crossover)")
+    lines.append(f"closed-loop bandwidth {_f(a['bandwidth_hz'])} Hz")
+    if s:
+        lines.append(f"roll step: rise {_f(s['rise_time_s'])} s, overshoot {_f(s['overshoot_pct'], '.1f')} %, "
+                     f"2 % settling {_f(s['settling_time_s'])} s")
+    if pt:
+        lines.append(f"{pt['torque_n_m']:.1f} N m propeller torque step: peak {_f(pt['peak_roll_deg'])} deg, "
+                     f"settles in {_f(pt['settling_time_s'])} s (linear: deadband, stall and servo rate left out)")
+    if not a["stable"]:
+        lines.append("[bold red]the closed loop is unstable[/]")
+    t.caption = "\n".join(lines)
+    return t
+
+
+def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
+    plt = pyplot()
+    ct = python_control()
+    import numpy as np
+
+    loops = build_loops(config, speed)
+    w = np.logspace(-2, 2.5, 600) * 2 * np.pi
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    at_fin = np.asarray(loops.fin_rational(1j * w)).ravel() * np.exp(-1j * w * loops.delay_s)
+    curves = [(at_fin, "at the fin (binding)")]
+    if loops.inner is not None:
+        curves += [(ct.frequency_response(loops.inner, w).complex.ravel(), "inner (rate)"),
+                   (ct.frequency_response(loops.outer, w).complex.ravel(), "outer (roll)")]
+    for resp, label in curves:
+        mag = 20 * np.log10(np.abs(resp))
+        phase = np.degrees(np.unwrap(np.angle(resp)))
+        axes[0][0].semilogx(w / (2 * np.pi), mag, label=label)
+        axes[1][0].semilogx(w / (2 * np.pi), phase, label=label)
+    axes[0][0].axhline(0, color="k", lw=0.6)
+    axes[1][0].axhline(-180, color="k", lw=0.6)
+    axes[0][0].set_ylabel("loop gain (dB)")
+    axes[1][0].set_ylabel("phase (deg)")
+    axes[1][0].set_xlabel("frequency (Hz)")
+    axes[0][0].set_title("Bode: loop gains broken at the fin")
+    t = np.linspace(0, 10, 2001)
+    step = ct.step_response(loops.closed, T=t)
+    axes[0][1].plot(t, np.ravel(step.outputs))
+    axes[0][1].set_title("roll setpoint step (1 deg)")
+    axes[0][1].set_ylabel("roll (deg)")
+    q = propeller_torque_n_m(config.sim)
+    torque = ct.step_response(loops.torque * q, T=t)
+    axes[1][1].plot(t, np.degrees(np.ravel(torque.outputs)))
+    band = config.control.deadband_deg
+    axes[1][1].axhspan(-band, band, color="0.9")
+    axes[1][1].set_title(f"{q:.1f} N m propeller torque step (linear, no deadband)")
+    axes[1][1].set_ylabel("roll (deg)")
+    axes[1][1].set_xlabel("time (s)")
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend()
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def run_analyze(config: Config, speed: float | None, plot: Path | None, do_suggest: bool,
+                bandwidth_hz: float | None, show: Console | None) -> dict[str, Any]:
+    if do_suggest:
+        result = suggest(config, bandwidth_hz)
+        if show is not None:
+            show.print(analysis_table(result))
+            sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
+            show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):")
+            show.print(f"  {sets}", soft_wrap=True)  # one line, to paste whole
+        if plot is not None:
+            plot_analysis(suggested_config(config, result), None, plot)
+            _wrote(plot)
+        return result
+    result = analyze(config, speed)
+    if show is not None:
+        show.print(analysis_table(result))
+    if plot is not None:
+        plot_analysis(config, speed, plot)
+        _wrote(plot)
+    return result
+
+
+def _wrote(path: Path) -> None:
+    print(f"wrote {path}", file=sys.stderr)
+
+
+def _return(m: dict[str, Any]) -> str:
+    """Seed-averaged return time, or how many of the runs came back when some did not."""
+    back = m["return_time_s"]
+    return _f(back) + " s" if back is not None else f"no ({m['returned']}/{m['runs']})"
+
+
+def bench_table(result: dict[str, Any], name: str, speed: str, robust: dict[str, Any]) -> Table:
+    t = Table(title=f"{name} at {speed} m/s ({result['seeds']} seed(s), true roll; figures about each "
+                    "controller's own lean)")
+    for col in ("controller", "lean", "peak", "return", "ISE", "int delta^2", "fin travel", "roll rms",
+                "fin effort", "at the fin: GM / PM / delay"):
+        t.add_column(col, justify="left" if col == "controller" else "right")
+    for ctrl, m in result["scenarios"][name]["speeds"][speed].items():
+        g = robust.get(ctrl, {}).get(speed)
+        margins = "-" if g is None else (f"{_f(g['fin_gain_margin_db'], '.0f')} dB / "
+                                         f"{_f(g['fin_phase_margin_deg'], '.0f')} deg / "
+                                         f"{_f(g['delay_margin_ms'], '.0f')} ms")
+        ml = m["matched_lean"]
+        back = ml["return_time_s"]
+        t.add_row(ctrl, f"{_f(ml['lean_deg'])} deg", f"{_f(ml['peak_deg'])} deg",
+                  _f(back) + " s" if back is not None else f"no ({ml['returned']}/{m['runs']})",
+                  f"{_f(ml['ise_deg2_s'], '.1f')}", f"{_f(ml['fin_sq_deg2_s'], '.0f')}",
+                  f"{_f(ml['fin_travel_deg'], '.0f')} deg", f"{_f(m['roll_rms_deg'])} deg",
+                  f"{_f(m['fin_effort_deg_s'], '.0f')} deg s", margins)
+    return t
+
+
+def speed_table(sweep: dict[str, Any]) -> Table:
+    t = Table(title="speed scheduling: one gain set across speeds (cascade, the same pilot power at each)")
+    for col in ("speed", "gains", "prop-torque return", "rms", "saturated", "initial-roll return", "rms",
+                "saturated"):
+        t.add_column(col, justify="right")
+    for v, row in sweep.items():
+        for label in ("fixed", "scheduled"):
+            p, r = row[label]["prop-torque"], row[label]["initial-roll"]
+            t.add_row(f"{v} m/s", label,
+                      _f(p["return_time_s"]) + " s" if p["return_time_s"] is not None else "no",
+                      f"{_f(p['roll_rms_deg'])}", f"{_f(p['saturated_s'])} s",
+                      _f(r["return_time_s"]) + " s" if r["return_time_s"] is not None else "no",
+                      f"{_f(r['roll_rms_deg'])}", f"{_f(r['saturated_s'])} s")
+    return t
+
+
+def tradeoff_table(tradeoff: dict[str, Any]) -> Table:
+    t = Table(title="lean against fin: prop-torque, control.lean_allowance_deg swept")
+    for col in ("controller", "lean allowance", "mean roll", "roll rms", "max |roll|", "return", "fin effort"):
+        t.add_column(col, justify="right")
+    for ctrl, rows in tradeoff.items():
+        for r in rows:
+            t.add_row(ctrl, f"{r['lean_allowance_deg']:g} deg", f"{_f(r['roll_mean_deg'])} deg",
+                      f"{_f(r['roll_rms_deg'])} deg", f"{_f(r['roll_max_abs_deg'])} deg", _return(r),
+                      f"{_f(r['fin_effort_deg_s'], '.0f')} deg s")
+    t.caption = ("a steady torque is carried by the fins or by the hull's righting moment: "
+                 "less lean costs more fin, whatever the controller")
+    return t
+
+
+def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
+    plt = pyplot()
+    fig, (ax_rms, ax_lean) = plt.subplots(1, 2, figsize=(12, 5))
+    for k, (ctrl, rows) in enumerate(tradeoff.items()):
+        effort = [r["fin_effort_deg_s"] for r in rows]
+        rms = [r["roll_rms_deg"] for r in rows]
+        line, = ax_rms.plot(effort, rms, marker="o", label=ctrl)
+        for r, x, y in zip(rows, effort, rms, strict=True) if len(rows) > 1 else ():
+            ax_rms.annotate(f"{r['lean_allowance_deg']:g}", (x, y), textcoords="offset points",
+                            xytext=(6, 4) if k % 2 == 0 else (-4, -12), fontsize=8, color=line.get_color())
+        ax_lean.plot([r["roll_mean_deg"] for r in rows], effort, marker="o", ls="none", color=line.get_color(),
+                     label=ctrl)
+    intercept, slope = fin_effort_line(tradeoff)
+    leans = [r["roll_mean_deg"] for rows in tradeoff.values() for r in rows]
+    span = [min(leans), max(leans)]
+    ax_lean.plot(span, [intercept + slope * x for x in span], color="0.6", lw=0.8, zorder=0,
+                 label=f"{intercept:.0f} {slope:+.0f} x lean (the cascade's sweep)")
+    ax_rms.set_xlabel("fin effort, integral of |delta| (deg s)")
+    ax_rms.set_ylabel("roll RMS (deg)")
+    ax_rms.set_title("roll against fin (labels: lean allowance, deg)")
+    ax_lean.set_xlabel("mean roll (deg)")
+    ax_lean.set_ylabel("fin effort (deg s)")
+    ax_lean.set_title("the fin a steady torque needs depends on the lean alone")
+    for ax in (ax_rms, ax_lean):
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.suptitle("propeller-torque step, control.lean_allowance_deg swept")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
+                      speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
+                      tradeoff: list[float] | None = None, plot: Path | None = None) -> dict[str, Any]:
+    names = scenarios or [n for n in SCENARIOS if not SCENARIOS[n].degraded]
+    unknown = [s for s in names if s not in SCENARIOS]
+    if unknown:
+        raise HpsctlError(f"unknown bench scenario {unknown[0]!r}: choose from {', '.join(SCENARIOS)}")
+    from hpsctl.commands.bench import suggested_for
+
+    nominal = suggested_for(config, False) if with_suggested else None
+    degraded = suggested_for(config, True) if with_suggested else None
+    with err.status("benchmarking") as status:
+        result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
+                           progress=lambda text: status.update(f"benchmarking {text}"))
+        result["robustness"] = robustness(config, speeds, nominal)
+        if any(SCENARIOS[n].degraded for n in names):
+            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True)
+        if scheduling:
+            result["scheduling"] = speed_sweep(config, list(speeds), 1,
+                                               lambda text: status.update(f"speed sweep {text}"))
+        if tradeoff:
+            result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
+                                               lambda text: status.update(f"lean trade-off {text}"))
+    result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
+
+    def gains(c: Config) -> dict[str, float]:
+        return {"control.inner.kp": c.control.inner.kp, "control.inner.ki": c.control.inner.ki,
+                "control.inner.kd": c.control.inner.kd, "control.outer.kp_per_s": c.control.outer.kp_per_s}
+
+    if nominal is not None and degraded is not None:
+        result["suggested_gains"] = {"nominal": gains(nominal), "degraded": gains(degraded)}
+    if show is not None:
+        for name in names:
+            robust = result["robustness_degraded"] if SCENARIOS[name].degraded else result["robustness"]
+            for v in result["speeds"]:
+                show.print(bench_table(result, name, v, robust))
+        if scheduling:
+            show.print(speed_table(result["scheduling"]))
+        if tradeoff:
+            show.print(tradeoff_table(result["tradeoff"]))
+    if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results
+        plot_tradeoff(result["tradeoff"], plot)
+        result["plot"] = str(plot)
+        err.print(f"wrote {plot}")
+    return result

@@ -1,0 +1,280 @@
+"""`hpsctl bench control`: controllers side by side on the same simulated vehicle, speeds and seeds.
+
+Every (scenario, speed, controller) runs on the simulated clock with the
+same seeds; the figures are averaged over the seeds and scored on the true
+roll. Controllers, the baselines as published:
+- none: fins held neutral (the vehicle's own righting moment and fin damping);
+- thesis: the thesis's PID, Kp 4 Ki 1 Kd 1 on the error past a +-2 deg dead
+  zone, its output held to +-45 deg (control/thesis.py);
+- px4-uuv-pd: PX4's uuv_att_control roll PD, UUV_ROLL_P 4.0 and UUV_ROLL_D 1.5
+  on radians with +-1 = 45 deg (control/px4.py);
+- cascade: the configured cascade (by default `analyze --suggest`'s design);
+- suggested: with --suggested, `analyze --suggest`'s gains for this config
+  and, on the degraded link, for its delay.
+Every controller's command stops at the fins' usable lift (fins.command_limit_deg).
+
+Under a steady torque the fins carry what the hull's righting moment does
+not, so fin effort is set by the mean lean and comparing "roll RMS at no
+more fin" compares leans. The headline figures are therefore taken about
+each controller's own steady lean (`matched_lean`): its peak deviation after
+the event, the time until it stays within 1 deg of that lean, the
+transient ISE, the integral of delta^2 (drag grows with lift^2) and the fin
+travel (servo wear); `lean_deg` says what the lean was.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from hpsctl.core.config import Config
+from hpsctl.core.errors import HpsctlError
+from hpsctl.runtime.simulate import simulate_run
+
+CONTROLLERS = ("none", "thesis", "px4-uuv-pd", "cascade")
+METRICS = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s",
+           "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "structural_limit_s")
+MATCHED = ("lean_deg", "peak_deg", "return_time_s", "ise_deg2_s", "fin_sq_deg2_s", "fin_travel_deg")
+SPEEDS = (0.3, 0.5, 1.0, 2.0)
+DEGRADED_LATENCY_MS = 100.0
+DEGRADED_LOSS = 0.10
+STEADY_FRACTION = 0.25  # the lean is the mean roll over the run's last quarter
+RETURN_BAND_DEG = 1.0  # back: within this of its own lean (the sensor noise and divers' moments stay inside)
+
+
+@dataclass(frozen=True)
+class BenchScenario:
+    name: str
+    sim_scenario: str
+    duration_s: float
+    degraded: bool = False
+
+
+SCENARIOS = {s.name: s for s in (
+    BenchScenario("prop-torque", "prop-torque", 40.0),
+    BenchScenario("initial-roll", "initial-roll", 20.0),
+    BenchScenario("noise", "calm", 30.0),
+    BenchScenario("list", "list", 30.0),
+    BenchScenario("prop-torque-degraded", "prop-torque", 40.0, True),
+    BenchScenario("initial-roll-degraded", "initial-roll", 20.0, True),
+    BenchScenario("noise-degraded", "calm", 30.0, True),
+)}
+
+
+def controller_config(base: Config, name: str, suggested: Config | None = None) -> tuple[Config, bool]:
+    """(config, open_loop) for a named controller; the baselines with their published gains."""
+    c = base.control
+    if name == "none":
+        return base, True
+    if name == "thesis":
+        thesis = replace(c.thesis, kp=4.0, ki=1.0, kd=1.0, dead_zone_deg=2.0, output_limit_deg=45.0)
+        return replace(base, control=replace(c, controller="thesis", thesis=thesis)), False
+    if name == "px4-uuv-pd":
+        px4 = replace(c.px4, roll_p=4.0, roll_d=1.5, full_deflection_deg=45.0)
+        return replace(base, control=replace(c, controller="px4-uuv-pd", px4=px4)), False
+    if name == "cascade":
+        return replace(base, control=replace(c, controller="cascade")), False
+    if name == "suggested" and suggested is not None:
+        return suggested, False
+    raise HpsctlError(f"unknown controller {name!r}")
+
+
+def _degrade(cfg: Config) -> Config:
+    return replace(cfg, sim=replace(cfg.sim, link_latency_ms=DEGRADED_LATENCY_MS, link_loss=DEGRADED_LOSS))
+
+
+def at_speed(cfg: Config, speed_m_s: float) -> Config:
+    return replace(cfg, vehicle=replace(cfg.vehicle, speed_m_s=speed_m_s))
+
+
+class _Trace:
+    """The rows a simulated run would log, kept as the columns the figures need."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.roll: list[float] = []
+        self.delta: list[float] = []
+
+    def write(self, row: tuple[Any, ...]) -> None:
+        if row[1] == "cmd" and row[17] is not None:
+            self.t.append(row[0])
+            self.roll.append(row[17])  # the true roll
+            self.delta.append(row[13] or 0.0)
+
+
+def matched_lean(trace: _Trace, event_at_s: float, period_s: float, *, torque_step: bool) -> dict[str, float | None]:
+    """Figures about the run's own steady lean, from the event on.
+
+    peak_deg: after a torque step, the largest roll the step caused (from
+    level, where the hull was); after a release, the overshoot, the largest
+    deviation from the lean once the roll has first reached it.
+    return_time_s: until the roll stays within RETURN_BAND_DEG of its lean.
+    ise_deg2_s: the integral of (roll - lean)^2 from the event.
+    """
+    n = len(trace.t)
+    if n == 0:
+        return dict.fromkeys(MATCHED)
+    steady = trace.roll[int(n * (1 - STEADY_FRACTION)):]
+    lean = statistics.fmean(steady) if steady else 0.0
+    peak = ise = fin_sq = travel = 0.0
+    last_outside: float | None = None
+    inside_at_end = True
+    prev: float | None = None
+    side = 0.0  # the sign of the deviation at the event (0: not yet seen)
+    crossed = False  # the roll has reached its lean: from then on a deviation is an overshoot
+    for t, roll, delta in zip(trace.t, trace.roll, trace.delta, strict=True):
+        if prev is not None:
+            travel += abs(delta - prev)
+        prev = delta
+        fin_sq += delta * delta * period_s
+        if t < event_at_s:
+            continue
+        dev = roll - lean
+        ise += dev * dev * period_s
+        if side == 0.0:
+            side = 1.0 if dev >= 0.0 else -1.0
+        crossed = crossed or dev * side <= 0.0
+        if torque_step:
+            peak = max(peak, abs(roll))
+        elif crossed:
+            peak = max(peak, abs(dev))
+        inside_at_end = abs(dev) <= RETURN_BAND_DEG
+        if not inside_at_end:
+            last_outside = t
+    back = None if not inside_at_end else 0.0 if last_outside is None else last_outside + period_s - event_at_s
+    return {"lean_deg": lean, "peak_deg": peak, "return_time_s": back, "ise_deg2_s": ise,
+            "fin_sq_deg2_s": fin_sq, "fin_travel_deg": travel}
+
+
+def _mean(values: list[Any]) -> float | None:
+    return None if any(v is None for v in values) else statistics.fmean(values)
+
+
+def _average(runs: list[dict[str, Any]], lean_runs: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {key: _mean([r.get(key) for r in runs]) for key in METRICS}
+    out["returned"] = sum(r["return_time_s"] is not None for r in runs)
+    out["runs"] = len(runs)
+    out["matched_lean"] = {key: _mean([r[key] for r in lean_runs]) for key in MATCHED}
+    out["matched_lean"]["returned"] = sum(r["return_time_s"] is not None for r in lean_runs)
+    return out
+
+
+def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run summary, matched-lean figures) for one seed."""
+    trace = _Trace()
+    run = simulate_run(cfg, scenario.sim_scenario, scenario.duration_s, seed, open_loop, score_truth=True, log=trace)
+    summary = dict(run.summary)
+    limit = cfg.fins.limit_deg - 1e-6  # the structural limit: a fin past the stall, pinned
+    summary["structural_limit_s"] = sum(run.station.period_s for d in trace.delta if abs(d) >= limit)
+    sc = run.board.scenario
+    return summary, matched_lean(trace, sc.disturbance_at_s, run.station.period_s,
+                                 torque_step=sc.prop_torque_n_m != 0.0 or sc.list_moment_n_m != 0.0)
+
+
+def suggested_for(base: Config, degraded: bool) -> Config:
+    from hpsctl.sim.analysis import suggest, suggested_config
+
+    link = _degrade(base) if degraded else base
+    return suggested_config(link, suggest(link))
+
+
+def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
+              with_suggested: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    names = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
+    designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
+    results: dict[str, Any] = {}
+    for sc_name in scenarios:
+        sc = SCENARIOS[sc_name]
+        by_speed: dict[str, Any] = {}
+        for v in speeds:
+            row: dict[str, Any] = {}
+            for ctrl in names:
+                cfg, open_loop = controller_config(base, ctrl, designs.get(sc.degraded))
+                cfg = at_speed(_degrade(cfg) if sc.degraded else cfg, v)
+                if progress:
+                    progress(f"{sc_name} at {v:g} m/s: {ctrl}")
+                pairs = [run_one(cfg, sc, k, open_loop) for k in range(seeds)]
+                row[ctrl] = _average([p[0] for p in pairs], [p[1] for p in pairs])
+            by_speed[f"{v:g}"] = row
+        results[sc_name] = {"speeds": by_speed}
+    return {"scenarios": results, "seeds": seeds, "speeds": [f"{v:g}" for v in speeds]}
+
+
+def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Config | None = None,
+               degraded: bool = False) -> dict[str, Any]:
+    """Each controller's margins at the fin (the plant input) and its delay margin, per speed."""
+    from hpsctl.sim.analysis import analyze
+
+    out: dict[str, Any] = {}
+    for ctrl in [c for c in CONTROLLERS if c != "none"] + (["suggested"] if suggested is not None else []):
+        cfg, _ = controller_config(base, ctrl, suggested)
+        cfg = _degrade(cfg) if degraded else cfg
+        out[ctrl] = {}
+        for v in speeds:
+            a = analyze(cfg, v)
+            fin = a["fin"]
+            out[ctrl][f"{v:g}"] = {"fin_gain_margin_db": fin["gain_margin_db"],
+                                   "fin_phase_margin_deg": fin["phase_margin_deg"],
+                                   "delay_margin_ms": fin["delay_margin_ms"], "stable": a["stable"]}
+    return out
+
+
+def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The cascade with fixed and with speed-scheduled gains across water speeds.
+
+    The pilot's power and cadence, and so the propeller's torque, stay the
+    same at every speed (a speed-independent effort; the fins' authority
+    and their damping grow with v^2 and v).
+    """
+    out: dict[str, Any] = {}
+    for v in speeds:
+        row: dict[str, Any] = {}
+        for label, scheduled in (("fixed", False), ("scheduled", True)):
+            cfg = at_speed(replace(base, control=replace(base.control, controller="cascade",
+                                                          speed_scheduling=scheduled)), v)
+            row[label] = {}
+            for sc in ("prop-torque", "initial-roll"):
+                if progress:
+                    progress(f"{v:g} m/s {label}: {sc}")
+                pairs = [run_one(cfg, SCENARIOS[sc], k, False) for k in range(seeds)]
+                row[label][sc] = _average([p[0] for p in pairs], [p[1] for p in pairs])
+        out[f"{v:g}"] = row
+    return out
+
+
+def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
+                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Roll against fin on the propeller-torque step: the cascade for each lean allowance, the baselines once.
+
+    Under a steady torque T the fins supply what the hull's righting moment
+    (m g GM sin phi) does not, so a mean lean spares fin in proportion: each
+    controller's point lies on the same line of fin effort against mean
+    lean, whatever its design.
+    """
+    sc = SCENARIOS["prop-torque"]
+    out: dict[str, Any] = {}
+    for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
+        rows = []
+        for a in allowances if ctrl == "cascade" else [base.control.lean_allowance_deg]:
+            cfg, _ = controller_config(replace(base, control=replace(base.control, lean_allowance_deg=a)), ctrl)
+            if progress:
+                progress(f"{ctrl}: lean allowance {a:g} deg")
+            pairs = [run_one(cfg, sc, k, False) for k in range(seeds)]
+            rows.append({"lean_allowance_deg": a, **_average([p[0] for p in pairs], [p[1] for p in pairs])})
+        out[ctrl] = rows
+    return out
+
+
+def fin_effort_line(tradeoff: dict[str, Any]) -> tuple[float, float]:
+    """(intercept, slope) of fin effort against mean roll through the cascade's sweep (least squares)."""
+    rows = tradeoff["cascade"]
+    xs = [r["roll_mean_deg"] for r in rows]
+    ys = [r["fin_effort_deg_s"] for r in rows]
+    if len(rows) < 2 or max(xs) - min(xs) < 1e-9:
+        return (ys[0] if ys else math.nan), 0.0
+    fit = statistics.linear_regression(xs, ys)
+    return fit.intercept, fit.slope

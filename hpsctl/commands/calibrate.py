@@ -1,0 +1,93 @@
+"""`hpsctl calibrate`: pick the data source, run the wizard (or read a log), write the file.
+
+`hpsctl run` imports this module for `calibration_for_run`, so the wizard and
+the fits (numpy) are imported inside the functions that use them: a run
+without a calibration file loads neither.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+
+from hpsctl.core.imu import Calibration, rotation_rpy_deg
+
+if TYPE_CHECKING:
+    from hpsctl.commands.run import RunOptions
+
+DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.runtime.calibration.DEFAULT_PATH, without importing numpy
+
+
+def _backup(out: Path, console: Console) -> None:
+    if out.exists():
+        backup = out.with_name(out.name + ".bak")
+        shutil.copy2(out, backup)
+        console.print(f"[dim]kept the previous calibration as {backup}[/]")
+
+
+def from_log(log: Path, *, out: Path, still_s: float, console: Console) -> Calibration:
+    from hpsctl.commands.wizard import gyro_bias_from_log, results_table
+    from hpsctl.runtime.calibration import load_calibration, save_calibration
+
+    bias, board, noise = gyro_bias_from_log(log, still_s)
+    base = Calibration()
+    if out.exists():
+        old = load_calibration(out)
+        if old.board_uid in (None, board["uid"]):
+            base = old  # keep its accelerometer and level results
+        else:
+            console.print(f"[yellow]{out} is for board {old.board_uid:#010x}, the log for "
+                          f"{board['uid']:#010x}: starting a new calibration[/]")
+    cal = replace(base, gyro_bias_rad_s=bias, board_uid=board["uid"], source=str(out))
+    _backup(out, console)
+    save_calibration(out, cal, board, {"gyro_noise_dps": noise, "still_s": still_s,
+                                       "gyro_source": f"log {log}", "poses": 0})
+    console.print(results_table(cal, {"gyro_noise_dps": noise, "poses": 0}))
+    console.print(f"wrote {out} (gyro bias from the stillest {still_s:g} s of {log})")
+    return cal
+
+
+def wizard(opts: RunOptions, *, out: Path, still_s: float, yes: bool, console: Console) -> Calibration:
+    from hpsctl.commands.run import prepare
+    from hpsctl.commands.wizard import HumanOperator, Operator, Sampler, SimOperator, results_table, run_wizard
+    from hpsctl.links.sim import SimLink
+    from hpsctl.runtime.calibration import save_calibration
+
+    prep = prepare(opts)
+    link = prep.link
+    operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)
+    link.open()
+    try:
+        sampler = Sampler(link, prep.clock, opts.config.link_key)
+        result = run_wizard(sampler, operator, rotation_rpy_deg(*opts.config.mounting.board_to_vehicle_rpy_deg),
+                            console, still_s)
+    finally:
+        link.close()
+    cal = replace(result.calibration, source=str(out))
+    _backup(out, console)
+    save_calibration(out, cal, result.board, result.fit)
+    console.print(results_table(cal, result.fit))
+    restarted = f", {result.restarts} step(s) repeated" if result.restarts else ""
+    console.print(f"wrote {out}{restarted}; hpsctl run and replay apply it from there")
+    return cal
+
+
+def calibration_for_run(path: Path | None, disabled: bool, console: Console) -> Calibration | None:
+    """What `run` applies: --calibration, else calibration.toml if it exists; never with --no-calibration."""
+    if disabled:
+        return None
+    if path is None:
+        if not DEFAULT_CALIBRATION.exists():
+            return None
+        path = DEFAULT_CALIBRATION
+    from hpsctl.runtime.calibration import load_calibration
+
+    cal = load_calibration(path)
+    board = f"board {cal.board_uid:#010x}" if cal.board_uid else "any board"
+    console.print(f"[dim]calibration: {path} ({board})[/]")
+    return cal
+

@@ -1,0 +1,445 @@
+"""The `hpsctl` command line."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+from hpsctl import __version__
+from hpsctl.core.config import refuse_unused
+from hpsctl.core.errors import HpsctlError
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.outputs import check_plot, target
+from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
+from hpsctl.sim.scenarios import DESCRIPTIONS
+
+app = typer.Typer(
+    name="hpsctl",
+    help="Ground station for an autonomous submarine roll controller.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
+# Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
+out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
+
+
+class LinkKind(str, Enum):
+    sim = "sim"
+    serial = "serial"
+    udp = "udp"
+    ble = "ble"
+
+
+class ControllerKind(str, Enum):
+    cascade = "cascade"
+    thesis = "thesis"
+
+
+Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
+
+# The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
+HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
+             "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
+             "sim.link_loss": "the in-process link's"}
+SIMBOARD_UNUSED = HOST_ONLY
+CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
+SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
+REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simulated",
+                 "link.": "a replay talks to no board",
+                 **{f"vehicle.{k}": "the vehicle is not simulated in a replay" for k in (
+                     "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
+                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
+                 **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
+                  "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
+                  "loop.stale_after_periods": "the linear model has no link"}
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"hpsctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    pass
+
+
+@app.command()
+def run(
+    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (see configs/).")] = None,
+    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
+    duration: Annotated[Optional[float], typer.Option(
+        min=0.01, max=1e7, help="Seconds to run (default: until Ctrl-C).")] = None,
+    rate: Annotated[Optional[float], typer.Option(
+        min=1, max=2000, help="Control loop rate in Hz (default: config).")] = None,
+    log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
+    no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
+    mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
+    fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
+    controller: Annotated[Optional[ControllerKind], typer.Option(help="Override control.controller.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
+    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
+    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
+    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
+    name: Annotated[Optional[str], typer.Option(help="BLE device name to connect to.")] = None,
+    address: Annotated[Optional[str], typer.Option(help="BLE device address to connect to.")] = None,
+    calibration: Annotated[Optional[Path], typer.Option(
+        help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
+    no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+) -> None:
+    """Run the closed loop: estimate roll, control the fins, log everything."""
+    from hpsctl.commands.calibrate import calibration_for_run
+    from hpsctl.commands.run import RunOptions, execute
+
+    overrides = list(set_ or [])
+    if rate is not None:
+        overrides.append(f"loop.rate_hz={rate}")
+    if controller is not None:
+        overrides.append(f"control.controller='{controller.value}'")
+    cfg = load_config(config, overrides)
+    kind = link.value if link else "sim"
+    if kind != "sim":
+        refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
+    if port is not None and kind != "serial":
+        raise HpsctlError("--port goes with --link serial")
+    if (host is not None) != (kind == "udp"):
+        raise HpsctlError("--link udp needs --host (the board's IP address); --host goes with --link udp")
+    if (name is not None or address is not None) and kind != "ble":
+        raise HpsctlError("--name and --address go with --link ble")
+    if name is not None and address is not None:
+        raise HpsctlError("give --name or --address, not both")
+    if fast and kind != "sim":
+        raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
+    if fast and duration is None:
+        raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
+    cal = calibration_for_run(calibration, no_calibration, err_console)
+    if no_log and log is not None:
+        raise HpsctlError("give --log PATH or --no-log, not both")
+    log_target = None if no_log else target(log if log is not None else Path("logs") / "", "--log")
+    if log_target is not None and log_target.note:
+        err_console.print(log_target.note)
+    log_path = None if log_target is None else log_target.path
+    mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
+                      scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
+                      open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
+                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
+                      ble_address=address, mcap_path=mcap_path)
+    summary = execute(opts, err_console, out_console)
+    if json_:
+        _print_json(summary)
+
+
+def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
+    from hpsctl.log.mcap_writer import require_mcap
+
+    if log_path is None:
+        raise HpsctlError("--mcap records beside the CSV log, which stays the source of truth: drop --no-log")
+    require_mcap()
+    if mcap.is_dir() or str(mcap).endswith(os.sep):  # a folder: the log's name, as an MCAP
+        mcap = mcap / log_path.with_suffix(".mcap").name
+    if mcap.resolve() == log_path.resolve():
+        raise HpsctlError(f"--mcap {mcap} is the CSV log's path: give the MCAP its own, "
+                          f"e.g. {mcap.with_suffix('.mcap')}")
+    t = target(mcap, "--mcap")
+    if t.note:
+        err_console.print(t.note)
+    return t.path
+
+
+@app.command()
+def calibrate(
+    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
+    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
+    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
+    name: Annotated[Optional[str], typer.Option(help="BLE device name.")] = None,
+    address: Annotated[Optional[str], typer.Option(help="BLE device address.")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (mounting, and the simulator).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    out: Annotated[Path, typer.Option(help="Where to write the calibration.")] = Path("calibration.toml"),
+    from_log: Annotated[Optional[Path], typer.Option(
+        help="Take the gyro bias from a still stretch of this log.")] = None,
+    yes: Annotated[bool, typer.Option("--yes", help="Do not wait for Enter (the simulator poses itself).")] = False,
+    still_s: Annotated[float, typer.Option(min=1.0, max=120.0, help="Seconds to hold still for the gyro.")] = 5.0,
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+) -> None:
+    """Calibrate the IMU: gyro bias, six-pose accelerometer fit, level reference."""
+    from hpsctl.commands.calibrate import from_log as calibrate_from_log
+    from hpsctl.commands.calibrate import wizard
+    from hpsctl.commands.run import RunOptions
+
+    if from_log is not None:
+        calibrate_from_log(from_log, out=out, still_s=still_s, console=out_console)
+        return
+    cfg = load_config(config, list(set_ or []))
+    kind = link.value if link else "sim"
+    refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
+    if link is None:
+        err_console.print("no --link given: calibrating the simulated board (--link sim)")
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
+                      scenario="calm", fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
+                      ble_name=name, ble_address=address)
+    wizard(opts, out=out, still_s=still_s, yes=yes, console=out_console)
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
+    config: Annotated[Optional[Path], typer.Option(help="Replay with this config instead of the recorded one.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="What-if: override KEY=VALUE.")] = None,
+    calibration: Annotated[Optional[Path], typer.Option(help="Use this calibration, not the recorded one.")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Write the replayed rows to this CSV.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Draw roll, rate, fins and link events to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout.")] = False,
+    no_gyro_rescale: Annotated[bool, typer.Option(
+        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
+) -> None:
+    """Re-run estimation and control from a log; what-if with other settings; plot."""
+    from hpsctl.commands.replay import execute as replay_log
+
+    refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
+    summary = replay_log(log, config_path=config, overrides=list(set_ or []), calibration_path=calibration, out=out,
+                         plot=plot, rescale_gyro=not no_gyro_rescale, err=err_console,
+                         show=None if json_ else out_console)
+    if json_:
+        _print_json(summary)
+
+
+@app.command()
+def export(
+    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
+    mcap: Annotated[Optional[Path], typer.Option(help="Write the topics to this MCAP file (Foxglove).")] = None,
+    parquet: Annotated[Optional[Path], typer.Option(help="Write the rows to this Parquet file.")] = None,
+    plotjuggler: Annotated[Optional[Path], typer.Option(help="Write a CSV PlotJuggler opens as it is.")] = None,
+    no_gyro_rescale: Annotated[bool, typer.Option(
+        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
+) -> None:
+    """Convert a log for Foxglove (MCAP), pandas (Parquet) or PlotJuggler."""
+    from hpsctl.commands.export import execute as export_log
+
+    export_log(log, mcap=mcap, parquet=parquet, plotjuggler=plotjuggler, rescale_gyro=not no_gyro_rescale,
+               err=err_console)
+
+
+@app.command("analyze")
+def analyze_command(
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    speed: Annotated[Optional[float], typer.Option(min=0.05, max=10.0, help="Water speed in m/s.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Bode plots and step responses to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
+    suggest: Annotated[bool, typer.Option("--suggest", help="Propose cascade gains for the model.")] = False,
+    bandwidth_hz: Annotated[Optional[float], typer.Option(
+        min=0.05, max=20.0, help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).")] = None,
+) -> None:
+    """Margins, crossovers, bandwidth and step responses of the roll loops (python-control)."""
+    from hpsctl.commands.analyze import run_analyze
+
+    if bandwidth_hz is not None and not suggest:
+        raise HpsctlError("--bandwidth-hz goes with --suggest")
+    if plot is not None:
+        check_plot(plot)
+    refuse_unused(list(set_ or []), ANALYZE_UNUSED, "analyze")
+    cfg = load_config(config, list(set_ or []))
+    result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
+    if json_:
+        _print_json(result)
+
+
+def _finite(x: object) -> object:
+    """NaN and infinities (an unstable loop's margins, a run with no samples) become null: valid JSON."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _print_json(obj: object) -> None:
+    print(json.dumps(_finite(obj), sort_keys=True, allow_nan=False))
+
+
+def _numbers(option: str, text: str, example: str, lo: float, hi: float, each: str) -> list[float]:
+    """A comma-separated list of numbers, each from lo to hi, or one clear error."""
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = []
+    if not values:
+        raise HpsctlError(f"{option} {text!r}: expected numbers separated by commas, e.g. {example}")
+    if not all(lo <= v <= hi for v in values):
+        raise HpsctlError(f"{option} {text!r}: each {each}")
+    return values
+
+
+bench_app = typer.Typer(help="Benchmarks on the simulated vehicle.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("control")
+def bench_control(
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and the cascade).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
+    seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
+    suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
+    speeds: Annotated[str, typer.Option(help="Comma-separated water speeds (m/s) to bench at.")] = "0.3,0.5,1,2",
+    scheduling: Annotated[bool, typer.Option(
+        "--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")] = False,
+    tradeoff: Annotated[Optional[str], typer.Option(
+        help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
+             "e.g. 0,0.5,1,1.5.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Draw the --tradeoff sweep to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
+) -> None:
+    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
+    from hpsctl.commands.analyze import run_bench_control
+
+    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
+    cfg = load_config(config, list(set_ or []))
+    speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
+    most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
+    allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
+                          f"lean allowance must be 0 to {most:g} deg "
+                          "(control.deadband_deg less control.deadband_release_deg)") if tradeoff else None
+    if plot is not None and not allowances:
+        raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
+    if plot is not None:
+        check_plot(plot)
+    result = run_bench_control(cfg, scenario, seeds=seeds, with_suggested=suggested, speeds=speed_list,
+                               scheduling=scheduling, err=err_console, show=None if json_ else out_console,
+                               tradeoff=allowances, plot=plot)
+    if json_:
+        _print_json(result)
+
+
+@app.command()
+def simboard(
+    serial_pty: Annotated[bool, typer.Option("--serial-pty", help="Serve on a new pseudo-terminal.")] = False,
+    udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT (port 0: any free one).")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
+    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
+    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    control: Annotated[bool, typer.Option(
+        "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
+    device_link: Annotated[Optional[str], typer.Option(
+        help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")] = None,
+) -> None:
+    """A simulated board in its own process, speaking protocol v2 as the firmware does.
+
+    With --serial-pty the first line of stdout is the pseudo-terminal's path;
+    with --udp it is 'udp HOST:PORT'. Runs until Ctrl-C or SIGTERM.
+    """
+    from hpsctl.commands.simboard import serve_pty, serve_udp
+
+    if serial_pty == (udp is not None):
+        raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
+    if device_link is not None and not serial_pty:
+        raise HpsctlError("--device-link goes with --serial-pty")
+    refuse_unused(list(set_ or []), SIMBOARD_UNUSED, "simboard")
+    cfg = load_config(config, list(set_ or []))
+    if serial_pty:
+        serve_pty(cfg, scenario.value, seed, serial_number, controlled=control, device_link=device_link)
+    else:
+        assert udp is not None
+        serve_udp(cfg, scenario.value, seed, udp, controlled=control)
+
+
+@app.command("ports")
+def ports_command() -> None:
+    """List serial ports with their USB ids, marking likely boards."""
+    from rich.table import Table
+
+    from hpsctl.links import ports
+
+    found = ports.scan()
+    if not found:
+        print("no serial ports found")
+        return
+    table = Table(title="serial ports")
+    for col in ("port", "VID:PID", "serial number", "description", "board?"):
+        table.add_column(col)
+    for p in found:
+        table.add_row(p.device, p.ids, p.serial_number or "-", p.description, p.note)
+    out_console.print(table)
+
+
+@app.command()
+def scan(
+    timeout: Annotated[float, typer.Option(min=0.5, max=120, help="Seconds to scan.")] = 5.0,
+) -> None:
+    """List BLE devices that advertise the hps_link service."""
+    import asyncio
+
+    from hpsctl.links import ble
+
+    found = asyncio.run(ble.discover(timeout))
+    for line in ble.scan_lines(found, timeout):
+        print(line)
+
+
+try:  # typer < 0.25 raises click's own exceptions; newer ones vendor click
+    import click
+
+    _USAGE_ERRORS: tuple[type[Exception], ...] = (typer.TyperException, click.ClickException)
+    _ABORTS: tuple[type[BaseException], ...] = (typer.Abort, click.exceptions.Abort)
+except ImportError:  # pragma: no cover - depends on the installed typer
+    _USAGE_ERRORS = (typer.TyperException,)
+    _ABORTS = (typer.Abort,)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: every failure the user can fix is one line and a non-zero exit."""
+    try:
+        with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
+            command = typer.main.get_command(app)
+            code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+    except HpsctlError as e:
+        print(f"hpsctl: error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except _USAGE_ERRORS as e:
+        ctx = getattr(e, "ctx", None)
+        if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help(), file=sys.stderr)
+            sys.exit(2)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        message = e.format_message() if hasattr(e, "format_message") else str(e)
+        print(f"hpsctl: error: {message}{hint}", file=sys.stderr)
+        sys.exit(getattr(e, "exit_code", 2))
+    except _ABORTS:
+        print("hpsctl: aborted", file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        print("hpsctl: interrupted", file=sys.stderr)
+        sys.exit(130)
+    if pressed_during_cleanup():  # Ctrl-C again while the run was closing: it finished, but say it was cut
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)

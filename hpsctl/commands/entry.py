@@ -1,0 +1,32 @@
+"""The `hpsctl` command's first moments: a signal while the CLI is still loading ends it quietly.
+
+Importing the CLI (typer, rich, the commands) takes a few hundred milliseconds. Until then no link is
+open and no fin has been commanded, so Ctrl-C, kill or a closed terminal may simply exit, with the
+usual 130 and no traceback; afterwards `hpsctl.commands.cli.main` takes over the signals.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from types import FrameType
+
+_EARLY = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _quit(signum: int, frame: FrameType | None) -> None:
+    sys.stderr.write("hpsctl: interrupted while starting (nothing was sent to a board)\n")
+    sys.stderr.flush()
+    os._exit(130)  # mid-import: nothing to clean up, and unwinding an import would print a traceback
+
+
+def main() -> None:
+    for s in _EARLY:
+        signal.signal(s, _quit)
+    from hpsctl.commands.cli import main as cli_main
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    cli_main()

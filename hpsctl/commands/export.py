@@ -1,0 +1,39 @@
+"""`hpsctl export LOG`: check the options, convert, say what was written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+
+from hpsctl.core.errors import HpsctlError
+from hpsctl.log.export import Exported, export_mcap, export_parquet, export_plotjuggler
+
+
+def execute(log: Path, *, mcap: Path | None, parquet: Path | None, plotjuggler: Path | None, rescale_gyro: bool,
+            err: Console) -> list[Exported]:
+    if mcap is None and parquet is None and plotjuggler is None:
+        raise HpsctlError("say what to write: --mcap OUT.mcap, --parquet OUT.parquet or --plotjuggler OUT.csv")
+    done = []
+    if mcap is not None:
+        r = export_mcap(log, mcap, rescale_gyro=rescale_gyro)
+        counts = ", ".join(f"{topic} {n}" for topic, n in r.messages.items())
+        done.append(r)
+        _say(err, r, f"messages: {counts}")
+    if parquet is not None:
+        r = export_parquet(log, parquet, rescale_gyro=rescale_gyro)
+        done.append(r)
+        _say(err, r, f"{r.messages['rows']} rows")
+    if plotjuggler is not None:
+        r = export_plotjuggler(log, plotjuggler)
+        done.append(r)
+        _say(err, r, f"{r.messages['rows']} rows; in PlotJuggler choose host_time_s as the time column")
+    return done
+
+
+def _say(err: Console, r: Exported, what: str) -> None:
+    for note in r.notes:
+        err.print(f"[dim]{note}[/]")
+    if r.note:
+        err.print(r.note)
+    err.print(f"wrote {r.path} ({what})")

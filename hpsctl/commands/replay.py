@@ -1,0 +1,147 @@
+"""`hpsctl replay LOG`: read a log, replay it through the station, report, plot."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from hpsctl.core.config import Config, loggable, upgrade_recorded
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import Calibration
+from hpsctl.log.reader import open_rows
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.calibration import calibration_from_record, load_calibration
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.outputs import check_plot, target
+from hpsctl.runtime.replay import ReplayResult, replay, what_if
+
+PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
+
+
+def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
+    data = meta.get("calibration")
+    if not data:
+        return None
+    return calibration_from_record(data, "the log's recorded calibration")
+
+
+def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
+            out: Path | None, plot: Path | None, rescale_gyro: bool, err: Console,
+            show: Console | None) -> dict[str, Any]:
+    if out is not None:
+        out_target = target(out, "--out")
+        if out_target.note:
+            err.print(out_target.note)
+        out = out_target.path
+    if plot is not None:
+        check_plot(plot)
+    info, records = open_rows(path, rescale_gyro)
+    first = next(records, None)
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows to replay" + (
+            f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
+    stream = itertools.chain([first], records)
+    recorded = info.meta.get("config")
+    what_if_run = config_path is not None or bool(overrides)
+    if config_path is not None:
+        config = load_config(config_path, overrides)
+    elif recorded is not None:
+        if not isinstance(recorded, dict):
+            raise HpsctlError("the log's recorded config is not a table of settings: pass --config")
+        info.notes.extend(upgrade_recorded(recorded))
+        try:
+            config = load_config(data=recorded)
+        except HpsctlError as e:
+            raise HpsctlError(f"the log's recorded config does not load ({e}): pass --config") from None
+        if overrides:  # the recorded config is sound, so what fails now is a --set
+            config = load_config(data=recorded, overrides=overrides, data_source="--set")
+    else:
+        config = load_config(overrides=overrides)
+        info.notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")
+    calibration = load_calibration(calibration_path) if calibration_path else _recorded_calibration(info.meta)
+    for note in info.notes:
+        err.print(f"[dim]{note}[/]")
+    has_commands = info.format == "hpsctl"
+    disturbance = 0.0
+    if info.meta.get("scenario") == "prop-torque":
+        disturbance = config.sim.prop_torque_at_s
+
+    show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
+    with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
+        task = bar.add_task("replay", total=max(1, info.size_bytes))
+        result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
+                        keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
+                        disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
+                        compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read))
+    summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
+    if info.bad_lines:
+        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+        err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
+    if out is not None:
+        # A log in its own right: the source's settings, the config it was replayed with, every row.
+        meta = {**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
+                "config": loggable(config)}
+        log = CsvLog(out, meta, option="--out")
+        for row in result.rows:
+            log.write(row)
+        log.close()
+        if log.error:
+            raise HpsctlError(f"{log.error}: pass another --out path")
+        summary["out"] = str(out)
+        err.print(f"wrote {out} ({log.rows} rows)")
+    if plot is not None:
+        from hpsctl.commands.plot import plot_trace
+
+        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg,
+                   f"replay of {path.name}" + (" (what-if)" if what_if_run else ""))
+        summary["plot"] = str(plot)
+        err.print(f"wrote {plot}")
+    if show is not None:
+        show.print(summary_table(summary, config))
+    return summary
+
+
+def _summary(result: ReplayResult, fmt: str, bad_lines: list[int], reasons: dict[int, str], what_if_run: bool,
+             calibration: Calibration | None) -> dict[str, Any]:
+    s = dict(result.summary)
+    s["format"] = fmt
+    s["bad_rows"] = len(bad_lines)
+    s["bad_lines"] = bad_lines[:100]
+    s["bad_row_reasons"] = {str(k): reasons[k] for k in bad_lines[:20]}
+    s["calibration"] = None if calibration is None else calibration.source or "recorded in the log"
+    if result.logged is not None:
+        s["what_if"] = what_if(result.logged, result.summary) if what_if_run else None
+    return s
+
+
+def summary_table(s: dict[str, Any], config: Config) -> Table:
+    t = Table(title=f"replay ({s['format']})")
+    t.add_column("metric")
+    t.add_column("replayed", justify="right")
+    changes = s.get("what_if")
+    if changes:
+        t.add_column("logged", justify="right")
+        t.add_column("change", justify="right")
+
+    def fmt(x: Any) -> str:
+        return "-" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
+
+    for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
+                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_samples",
+                "max_command_diff_deg", "bad_rows"):
+        row = [key, fmt(s.get(key))]
+        if changes:
+            c = changes.get(key)
+            row += [fmt(c["logged"]), fmt(c["change"])] if c else ["", ""]
+        t.add_row(*row)
+    if changes:
+        t.caption = ("what-if: the same recorded motion with other settings; the vehicle's response "
+                     "to the new commands is not simulated")
+    return t
+

@@ -1,0 +1,353 @@
+"""`hpsctl run`: wire a link, the station, the loop, the log and the dashboard."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import platform
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from hpsctl import __version__
+from hpsctl.commands.dashboard import View, render, status_line
+from hpsctl.commands.keys import KeyReader
+from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import Calibration
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.protocol import KEYED_MIN_PACKET
+from hpsctl.core.station import SPEED_STEP_M_S, Station
+from hpsctl.links.base import Link
+from hpsctl.links.sim import SimLink
+from hpsctl.log.mcap_writer import McapRecorder, Tee
+from hpsctl.log.topics import start_ns_of
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.clock import Clock, SimClock, WallClock
+from hpsctl.runtime.loop import ControlLoop, Truth
+from hpsctl.runtime.outputs import check_writable
+from hpsctl.runtime.signals import uninterrupted
+from hpsctl.sim.board import SimBoard
+from hpsctl.sim.scenarios import make_scenario
+
+DASHBOARD_HZ = 10
+SLOW_LINK_MS = 30.0
+NO_BOARD_HINTS = {
+    "serial": "is hps_link flashed and running? (a board that prints text runs another sketch; "
+              "close any serial monitor)",
+    "udp": "is the board powered, on the same network, and built with HPS_RADIO_WIFI_UDP? "
+           "(it prints its address on USB serial)",
+    "ble": "is the board running hps_link built with HPS_RADIO_BLE?",
+}
+
+
+@dataclass(kw_only=True)
+class RunOptions:
+    config: Config
+    config_source: str
+    link: str = "sim"
+    scenario: str = "prop-torque"
+    duration_s: float | None = None
+    log_path: Path | None = None
+    fast: bool = False
+    seed: int = 0
+    open_loop: bool = False
+    dashboard: bool = True
+    json: bool = False
+    calibration: Calibration | None = None
+    announce_default_link: bool = False
+    port: str | None = None
+    host: str | None = None
+    udp_port: int = 5005
+    ble_name: str | None = None
+    ble_address: str | None = None
+    mcap_path: Path | None = None  # the topics, live, beside the CSV log
+    extra_meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Prepared:
+    link: Link
+    clock: Clock
+    truth: Truth | None
+    disturbance_at_s: float
+
+
+def _prepare_sim(opts: RunOptions) -> Prepared:
+    cfg = opts.config
+    scenario = make_scenario(opts.scenario, cfg)
+    clock: Clock = SimClock() if opts.fast else WallClock.for_period(1.0 / cfg.loop.rate_hz)
+    board = SimBoard(cfg, scenario, opts.seed)
+    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, opts.seed)
+    return Prepared(link, clock, link, scenario.disturbance_at_s)
+
+
+def prepare(opts: RunOptions) -> Prepared:
+    if opts.link == "sim":
+        return _prepare_sim(opts)
+    clock = WallClock.for_period(1.0 / opts.config.loop.rate_hz)
+    link: Link
+    if opts.link == "serial":
+        from hpsctl.links.serial import SerialLink
+
+        link = SerialLink(opts.port)
+    elif opts.link == "udp":
+        from hpsctl.links.udp import UdpLink
+
+        if not opts.host:
+            raise HpsctlError("--link udp needs --host: the board's IP address (it prints it on USB serial)")
+        link = UdpLink(opts.host, opts.udp_port, command_rate_hz=opts.config.link.udp_command_rate_hz)
+    elif opts.link == "ble":
+        from hpsctl.links.ble import BleLink
+
+        link = BleLink(name=opts.ble_name, address=opts.ble_address)
+    else:
+        raise HpsctlError(f"unknown link {opts.link!r}: use sim, serial, udp or ble")
+    link.bind_clock(clock.now)
+    return Prepared(link, clock, None, 0.0)
+
+
+def check_packet_size(link: Link, cfg: Config) -> None:
+    """A keyed board's frames carry an 8-byte tag: a link whose packets cannot hold them is refused now,
+    not discovered as silence once the loop runs."""
+    size = link.max_frame_bytes
+    if cfg.link_key is not None and 0 < size < KEYED_MIN_PACKET:
+        raise HpsctlError(f"{link.description}: this link carries {size}-byte packets (BLE MTU {size + 3}), and "
+                          f"a keyed board's frames need {KEYED_MIN_PACKET} (MTU {KEYED_MIN_PACKET + 3}); "
+                          "this platform did not raise the MTU: use --link serial or udp, or run without a key")
+
+
+def run_meta(opts: RunOptions) -> dict[str, Any]:
+    return {
+        "hpsctl": __version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "link": opts.link,
+        "scenario": opts.scenario if opts.link == "sim" else None,
+        "seed": opts.seed,
+        "fast": opts.fast,
+        "open_loop": opts.open_loop,
+        "config_source": opts.config_source,
+        "config": loggable(opts.config),
+        "link_key_sha256": key_fingerprint(opts.config),
+        "calibration": None if opts.calibration is None else {
+            "source": opts.calibration.source,
+            **{k: v for k, v in to_dict(opts.calibration).items() if k != "source"}},
+        **opts.extra_meta,
+    }
+
+
+def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool) -> View:
+    """What the dashboard draws now: the loop's latest snapshot, never the loop's own state, which its
+    thread changes while the dashboard's thread reads."""
+    snap, cfg = loop.snapshot, loop.station.config
+    status = snap.status
+    return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
+                now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
+                deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
+                failsafe=bool(status and status.failsafe), override=bool(status and status.override),
+                speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
+                board_refused=snap.board_refused,
+                refusal=status.refusal.name.lower() if status is not None else "",
+                write_errors=link.write_errors)  # an int the link's own thread counts
+
+
+def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
+    """Run until the duration ends or Ctrl-C; return the summary."""
+    if opts.log_path:
+        check_writable(opts.log_path, "--log")
+    prep = prepare(opts)
+    cfg = opts.config
+    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
+    metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
+                         prep.disturbance_at_s, free_roll=opts.open_loop)
+    # Human messages go to stderr, so they never spoil --json on stdout.
+    if opts.announce_default_link:
+        err.print("no --link given: using the simulated board (--link sim)")
+    prep.link.open()
+    log: CsvLog | None = None
+    mcap: McapRecorder | None = None
+    try:
+        check_packet_size(prep.link, cfg)
+        meta = run_meta(opts)
+        log = CsvLog(opts.log_path, meta) if opts.log_path else None
+        if opts.mcap_path is not None:
+            mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
+                                meta=meta)
+    except HpsctlError:
+        prep.link.close()
+        if log:
+            log.close()
+        raise
+    err.print(f"[dim]link: {prep.link.description}[/]")
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
+    stop = threading.Event()
+    thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
+                              daemon=True)
+    wall_start = time.monotonic()
+    interrupted = False
+    # A thread that wants the GIL waits up to the switch interval (5 ms by
+    # default) while another holds it; drawing the dashboard would then make
+    # ticks 3.6 ms late at p99; at 0.1 ms, under 0.6 ms (benchmarks/loop_lateness.py).
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch_interval, 0.0001))
+    thread.start()
+
+    def view() -> View:
+        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active)
+
+    def on_key(ch: str) -> None:
+        if ch in "+=":
+            loop.request_speed(loop.speed_m_s + SPEED_STEP_M_S)
+        elif ch in "-_":
+            loop.request_speed(loop.speed_m_s - SPEED_STEP_M_S)
+
+    keys = KeyReader(on_key)
+
+    try:
+        with keys:  # the terminal is restored before anything else is printed
+            if opts.dashboard and err.is_terminal:
+                with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
+                          transient=False) as live:
+                    while not loop.finished.wait(1.0 / DASHBOARD_HZ):
+                        live.update(render(view()))
+                    live.update(render(view()))
+            else:
+                next_line = time.monotonic() + 1.0
+                while not loop.finished.wait(0.05):
+                    if time.monotonic() >= next_line:
+                        print(status_line(view()), file=sys.stderr, flush=True)
+                        next_line += 1.0
+    except KeyboardInterrupt:
+        interrupted = True
+        stop.set()
+        loop.finished.wait(5.0)
+    finally:
+        with uninterrupted():  # a second Ctrl-C must not cut the log short
+            stop.set()
+            thread.join(timeout=5.0)
+            sys.setswitchinterval(switch_interval)
+            prep.link.close()
+            if log:
+                log.close()
+            if mcap:
+                mcap.close()
+    closed = loop.close_result
+    if closed is not None:
+        err.print(closed.text)
+    if loop.error is not None:
+        if isinstance(loop.error, HpsctlError):
+            raise loop.error
+        raise HpsctlError(f"the control loop stopped: {loop.error!r}") from loop.error
+    if station.hello is None:
+        why = station.session.refusal_text()  # a board that answered, but not usably: say what was wrong
+        if why is not None:
+            raise HpsctlError(why)
+        if opts.link != "sim":
+            raise HpsctlError(f"no data from the board over {prep.link.description} in "
+                              f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
+
+    summary = metrics.summary()
+    if summary["samples"] == 0 and not interrupted:
+        kept = f"; the log {log.path} is kept" if log else ""
+        raise HpsctlError(f"the run received no samples from the board in {summary['duration_s']:g} s over "
+                          f"{prep.link.description}{kept}: is the board streaming, and the run long enough?")
+    summary.update(station.health.summary(prep.clock.now()))
+    summary["frames_per_s"] = round(station.health.frames / summary["duration_s"], 3) if summary["duration_s"] else 0.0
+    summary.update({
+        "link": opts.link,
+        "scenario": opts.scenario if opts.link == "sim" else None,
+        "controller": "open-loop" if opts.open_loop else cfg.control.controller,
+        "speed_m_s": station.speed_m_s,
+        "interrupted": interrupted,
+        "wall_time_s": round(time.monotonic() - wall_start, 3),
+        "log": str(log.path) if log else None,
+        "log_rows": log.rows if log else 0,
+        "calibration": opts.calibration.source if opts.calibration else None,
+        "calibration_applied": station.calibration_applied,
+        "board_refused": station.session.board_refused,
+        "link_write_errors": prep.link.write_errors,
+        "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
+        "neutral_ack_ms": None if closed is None else closed.after_ms,
+    })
+    if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
+        err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
+                  f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "
+                  "it was not applied; run hpsctl calibrate for this board")
+    rtt = summary.get("rtt_p50_ms")
+    if rtt is not None and rtt > SLOW_LINK_MS and opts.link != "sim":
+        err.print(f"[yellow]note:[/] commands took {rtt:.0f} ms round trip (p50). The default gains assume about "
+                  f"20 ms of loop delay; gains for this link: hpsctl analyze --suggest "
+                  f"--set sim.link_latency_ms={rtt / 2:.0f}")
+    if log and log.error:
+        summary["log_error"] = log.error
+        err.print(f"[bold red]warning:[/] {log.error}")
+    elif log:
+        err.print(f"wrote {log.path} ({log.rows} rows)")
+    if mcap is not None:
+        summary["mcap"] = str(mcap.path)
+        summary["mcap_error"] = mcap.error
+        err.print(f"[bold red]warning:[/] {mcap.error}" if mcap.error else
+                  f"wrote {mcap.path} ({mcap.messages} messages)")
+    if not opts.json:
+        out.print(summary_table(summary))
+    return summary
+
+
+def summary_table(s: dict[str, Any]) -> Table:
+    rows = [
+        ("samples", s["samples"], ""), ("duration", s["duration_s"], "s"),
+        ("mean roll", s["roll_mean_deg"], "deg"), ("roll rms", s["roll_rms_deg"], "deg"),
+        ("max |roll|", s["roll_max_abs_deg"], "deg"),
+        ("time outside deadband", s["time_outside_deadband_s"], "s"),
+        ("return inside deadband", s["return_time_s"], "s"),
+        ("fin effort", s["fin_effort_deg_s"], "deg s"), ("fin travel", s["fin_travel_deg"], "deg"),
+        ("saturated", s["saturated_s"], "s"),
+        ("speed at the end", s["speed_m_s"], "m/s"),
+        ("loop lateness p99", s["loop_lateness_p99_ms"], "ms"),
+        ("frames/s", s["frames_per_s"], ""), ("lost samples", s["lost_samples"], ""),
+        ("loss", s["loss_pct"], "%"), ("crc errors", s["crc_errors"], ""),
+        ("resyncs", s["resyncs"], ""), ("duplicates / reordered", f"{s['duplicates']} / {s['reordered']}", ""),
+        ("command rtt p50 / p99", "-" if s["rtt_p50_ms"] is None
+         else f"{s['rtt_p50_ms']:.2f} / {s['rtt_p99_ms']:.2f}", "ms"),
+        ("reconnects", s["reconnects"], ""),
+        ("board sessions (boots seen)", s["board_sessions"], ""),
+        ("refused by the board", s["board_refused"], "frames"),
+        ("not sent by the link", s["link_write_errors"], "frames"),
+        ("unauthenticated, ignored", s["unauthenticated_frames"], "frames"),
+        ("fins neutral at the end", "acknowledged" if s["fins_neutral_acknowledged"] else "not acknowledged", ""),
+    ]
+    if s["outages_s"]:
+        rows.append(("outages", ", ".join(f"{x:.2f}" for x in s["outages_s"]), "s"))
+    if "estimate_rmse_deg" in s:
+        rows.append(("estimate rmse (vs truth)", s["estimate_rmse_deg"], "deg"))
+        rows.append(("estimate error at start-up (vs truth)", s["estimate_startup_error_deg"], "deg"))
+        rows.append(("estimate error while rolling, max (vs truth)", s["estimate_tracking_error_deg"], "deg"))
+    fr = s.get("free_roll")
+    if fr is not None and "error" in fr:
+        rows.append(("free roll", fr["error"], ""))
+    elif fr is not None:
+        rows.append(("free roll: natural period (compare hpsctl analyze)", fr["natural_period_s"], "s"))
+        rows.append(("free roll: damping ratio", fr["damping_ratio"], ""))
+    table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for name, value, unit in rows:
+        text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
+        table.add_row(name, text, unit)
+    table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows" if s.get("log") else "")
+    return table
+
+
+

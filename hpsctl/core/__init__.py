@@ -1,0 +1,1 @@
+"""The functional core: frames and time in, estimates, commands and frames out. No I/O, threads or clock."""

@@ -1,0 +1,484 @@
+"""The TOML configuration: dataclasses validated once, at load.
+
+Every field carries its unit, range and meaning in its metadata; the loader
+walks the dataclasses, so an unknown key or a value out of range is reported
+as one line naming the file, the key, the value and what is allowed.
+The defaults are the Underdawg's (`configs/underdawg.toml` states them with
+their sources; a test keeps the two equal).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import sys
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+from hpsctl.core.errors import HpsctlError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+def num(default: float, lo: float | None = None, hi: float | None = None, unit: str = "",
+        doc: str = "") -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "unit": unit, "doc": doc})
+
+
+def vec(default: tuple[float, float, float], unit: str = "", doc: str = "",
+        lo: float | None = None, hi: float | None = None) -> Any:
+    return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi})
+
+
+def choice(default: str, options: tuple[str, ...], doc: str = "") -> Any:
+    return field(default=default, metadata={"options": options, "doc": doc})
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    name: str = field(default="underdawg", metadata={"doc": "label shown in logs"})
+    mass_kg: float = num(181.44, 0.1, 5000, "kg", "thesis table 2.1")
+    metacentric_height_m: float = num(0.0366, 0.0001, 2.0, "m",
+                                      "z_CB - z_CG, thesis table 2.2")
+    roll_inertia_kg_m2: float = num(7.0, 0.001, 1000, "kg m^2",
+                                    "rigid body with the pilot; the fins' added inertia comes from [fins]. "
+                                    "Assumed: not in the thesis (configs/underdawg.toml shows the estimate)")
+    roll_damping_n_m_s: float = num(0.5, 0.0, 1000, "N m s/rad",
+                                    "the bare hull's (skin friction); the fins' comes from their lift. Assumed")
+    roll_damping_quadratic_n_m_s2: float = num(2.0, 0.0, 1000, "N m s^2/rad^2",
+                                               "the bare hull's cross-flow; the fins' comes from their drag. "
+                                               "Assumed")
+    speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "thesis section 2.1.5")
+    water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
+
+
+@dataclass(frozen=True)
+class FinConfig:
+    chord_m: float = num(0.247, 0.005, 2.0, "m", "thesis table 3.4")
+    span_m: float = num(0.5, 0.005, 2.0, "m", "thesis table 3.4")
+    moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift (all four fins)")
+    rudder_count: int = num(2, 0, 2, "", "fins besides the two elevators (the pilot's rudders): they damp roll")
+    lift_slope_per_rad: float = num(0.0, 0.0, 10.0, "1/rad",
+                                    "0 = Helmbold low-aspect-ratio estimate from chord and span")
+    stall_deg: float = num(22.0, 1.0, 60.0, "deg", "assumed")
+    post_stall_floor: float = num(0.7, 0.0, 1.0, "", "lift left past the stall, as a fraction of the peak")
+    post_stall_drop_deg: float = num(22.0, 0.5, 60.0, "deg", "how far past the stall the lift falls to the floor")
+    zero_lift_drag: float = num(0.01, 0.0, 1.0, "", "C_D0 of the section; assumed")
+    cross_flow_drag: float = num(1.2, 0.0, 3.0, "", "C_D of the fin broadside to the flow (a flat plate's)")
+    stall_margin_deg: float = num(3.0, 0.0, 30.0, "deg", "commands stop this far below the stall: the usable lift")
+    limit_deg: float = num(45.0, 1.0, 90.0, "deg", "thesis fin limit (structural)")
+    pitch_trim_deg: float = num(0.0, -30.0, 30.0, "deg", "common-mode trim on both fins")
+    servo_rate_dps: float = num(300.0, 1.0, 5000.0, "deg/s", "assumed hobby servo under load")
+
+    @property
+    def command_limit_deg(self) -> float:
+        """The largest deflection hpsctl commands: the structural limit, or a margin below the stall if less.
+
+        Past the stall more deflection gives less lift, so a controller that
+        asks for more would drive the fin further into the stall and lock it there.
+        """
+        return min(self.limit_deg, self.stall_deg - self.stall_margin_deg)
+
+
+@dataclass(frozen=True)
+class MountingConfig:
+    board_to_vehicle_rpy_deg: tuple[float, float, float] = vec(
+        (180.0, 0.0, 0.0), "deg",
+        "board->vehicle rotation (roll, pitch, yaw); 180,0,0 = component side up, antenna forward")
+    lever_arm_m: tuple[float, float, float] = vec(
+        (0.4, 0.0, -0.12), "m", "board position from the roll axis, vehicle frame (z down)")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    time_constant_s: float = num(1.0, 0.02, 100.0, "s", "accelerometer blend time constant")
+    bias_time_constant_s: float = num(20.0, 0.5, 10000.0, "s", "gyro-bias tracking time")
+    accel_gate_g: float = num(0.15, 0.01, 2.0, "g", "|f| deviation at which accel is ignored")
+    lever_arm_compensation: bool = field(default=True, metadata={"doc": "subtract w'xr + wx(wxr)"})
+    rate_derivative_cutoff_hz: float = num(8.0, 0.1, 200.0, "Hz")
+
+
+@dataclass(frozen=True)
+class OuterLoopConfig:
+    kp_per_s: float = num(3.9161, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
+    rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
+
+
+@dataclass(frozen=True)
+class InnerLoopConfig:
+    kp: float = num(4.9131, 0.0, 100.0, "deg/(deg/s)", "analyze --suggest: SIMC, tau_c = 0.1 s (docs/control.md)")
+    ki: float = num(9.6201, 0.0, 1000.0, "deg/deg", "SIMC: kp / (4 (tau_c + delay))")
+    kd: float = num(0.0, 0.0, 100.0, "deg/(deg/s^2)")
+    ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
+    i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
+    d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
+    rate_cutoff_hz: float = num(30.0, 0.0, 1000.0, "Hz", "low-pass on the measured rate, as PX4's "
+                                "IMU_GYRO_CUTOFF: keeps gyro noise off the fins (0: none)")
+
+
+@dataclass(frozen=True)
+class ThesisPidConfig:
+    kp: float = num(4.0, 0.0, 100.0, "deg/deg", "thesis section 4.4")
+    ki: float = num(1.0, 0.0, 100.0, "deg/(deg s)", "thesis section 4.4")
+    kd: float = num(1.0, 0.0, 100.0, "deg/(deg/s)", "thesis section 4.4")
+    dead_zone_deg: float = num(2.0, 0.0, 30.0, "deg", "its actuator constraint, thesis figure 4.13")
+    output_limit_deg: float = num(45.0, 1.0, 90.0, "deg", "its output constraint, thesis figure 4.14")
+
+
+@dataclass(frozen=True)
+class Px4PdConfig:
+    roll_p: float = num(4.0, 0.0, 100.0, "1/rad", "UUV_ROLL_P, PX4's default: normalised output per rad")
+    roll_d: float = num(1.5, 0.0, 100.0, "s/rad", "UUV_ROLL_D, PX4's default: normalised output per rad/s")
+    full_deflection_deg: float = num(45.0, 1.0, 90.0, "deg", "the deflection PX4's +-1 stands for")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    controller: str = choice("cascade", ("cascade", "thesis", "px4-uuv-pd"),
+                             "cascade: hpsctl's; thesis: the thesis's PID as published; px4-uuv-pd: PX4's UUV PD")
+    roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
+    deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
+    deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",
+                                      "error (beyond the lean allowance) at which a correction ends")
+    deadband_settle_s: float = num(1.0, 0.0, 30.0, "s", "how long the error stays that small before it does")
+    lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
+                                    "aims for within this of the setpoint, and the hull's righting moment "
+                                    "carries part of a steady torque")
+    reengage_ramp_dps: float = num(30.0, 0.1, 1000.0, "deg/s", "on re-engaging, the roll reference moves from "
+                                   "the roll then to the setpoint at this rate")
+    speed_scheduling: bool = field(default=True, metadata={
+        "doc": "scale the inner-loop gains by (reference_speed / speed)^2: fin authority grows with v^2"})
+    reference_speed_m_s: float = num(0.5, 0.05, 10.0, "m/s", "the speed the inner gains are tuned for")
+    schedule_min: float = num(0.05, 0.001, 1.0, "", "smallest gain scale (fast)")
+    schedule_max: float = num(4.0, 1.0, 100.0, "", "largest gain scale (slow)")
+    outer: OuterLoopConfig = field(default_factory=OuterLoopConfig)
+    inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    thesis: ThesisPidConfig = field(default_factory=ThesisPidConfig)
+    px4: Px4PdConfig = field(default_factory=Px4PdConfig)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = num(100.0, 1.0, 2000.0, "Hz")
+    stale_after_periods: int = num(5, 1, 1000, "periods", "no new sample this long -> neutral")
+
+
+@dataclass(frozen=True)
+class SensorSimConfig:
+    accel_fs_g: int = field(default=2, metadata={"options": (2, 4, 8, 16), "unit": "g"})
+    gyro_fs_dps: int = field(default=245, metadata={"options": (125, 245, 500, 1000, 2000),
+                                                    "unit": "dps"})
+    odr_hz: float = field(default=104.0, metadata={"options": (52.0, 104.0, 208.0, 416.0),
+                                                   "unit": "Hz"})
+    gyro_noise_dps: float = num(0.05, 0.0, 100.0, "deg/s rms")
+    accel_noise_mg: float = num(1.0, 0.0, 1000.0, "mg rms")
+    gyro_bias_dps: tuple[float, float, float] = vec((0.3, -0.2, 0.1), "deg/s", "board frame")
+    accel_offset_mg: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "mg", "board frame")
+    accel_scale: tuple[float, float, float] = vec((1.0, 1.0, 1.0), "", "board frame", 0.5, 1.5)
+    whoami: int = field(default=0x69, metadata={"options": (0x69, 0x6A, 0x6C)})
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
+    disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
+    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "at the propeller: its reaction torque on the hull is "
+                               "power / shaft speed. Assumed: a start at the thesis's 0.5 m/s")
+    cadence_rpm: float = num(60.0, 10.0, 200.0, "rpm", "pedalling cadence; assumed")
+    prop_rpm_per_cadence: float = num(1.0, 0.1, 20.0, "", "drive ratio (propeller rpm per crank rpm); assumed")
+    prop_turns_starboard_down: bool = field(default=True, metadata={
+        "doc": "the propeller's reaction rolls the hull starboard-down (positive roll)"})
+    cadence_ripple: float = num(0.5, 0.0, 1.0, "", "torque ripple at twice the cadence, as a fraction of the "
+                                "mean (two pedal strokes per turn); assumed")
+    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling")
+    list_cg_offset_m: float = num(0.0038, -0.1, 0.1, "m", "for the list scenario: y_G - y_B, thesis table 2.2 "
+                                  "(0.0041 - 0.0003) before ballast")
+    initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll scenario")
+    release_at_s: float = num(0.0, 0.0, 1e6, "s", "initial-roll: divers hold the hull at initial_roll_deg until "
+                              "then (as in a pool test of the free roll)")
+    samples_per_frame: int = num(1, 1, 16, "", "IMU samples batched per frame")
+    link_latency_ms: float = num(0.0, 0.0, 5000.0, "ms", "one-way, each direction")
+    link_loss: float = num(0.0, 0.0, 0.9, "", "fraction of frames dropped, each direction")
+    board_time_start_us: int = num(0, 0, 2**32 - 1, "us", "board clock at power-on")
+    failsafe_ms: int = num(300, 20, 10000, "ms")
+    mounting_error_rpy_deg: tuple[float, float, float] = vec(
+        (0.0, 0.0, 0.0), "deg", "how the real mounting differs from [mounting] (the level calibration finds it)",
+        -30.0, 30.0)
+    calibration_bump_at_s: float = num(-1.0, -1.0, 1e6, "s",
+                                       "the simulated user jostles the board for 1 s then (-1: never)")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    key_hex: str = field(default="", metadata={
+        "doc": "link key, the firmware's HPS_LINK_KEY_HEX (32-64 hex digits); empty = commands are not authenticated"})
+    udp_command_rate_hz: float = num(25.0, 1.0, 200.0, "Hz",
+                                     "most commands per second over UDP (each costs the NINA ~10 ms)")
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    fins: FinConfig = field(default_factory=FinConfig)
+    mounting: MountingConfig = field(default_factory=MountingConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+
+    @property
+    def link_key(self) -> bytes | None:
+        return bytes.fromhex(self.link.key_hex) if self.link.key_hex else None
+
+
+def _bound(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"  # a board id's 4294967295, not 4.29497e+09
+
+
+def _describe(meta: typing.Mapping[str, Any]) -> str:
+    if "options" in meta:
+        return "one of " + ", ".join(str(o) for o in meta["options"])
+    lo, hi, unit = meta.get("lo"), meta.get("hi"), meta.get("unit", "")
+    unit = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        return f"a number from {_bound(lo)} to {_bound(hi)}{unit}"
+    return f"a number{unit}"
+
+
+def _convert(value: Any, tp: Any, meta: typing.Mapping[str, Any], where: str) -> Any:
+    def bad(what: str) -> HpsctlError:
+        return HpsctlError(f"{where} = {value!r}: {what}")
+
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad("expected true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad("expected a string" + (f" ({_describe(meta)})" if "options" in meta else ""))
+        if "options" in meta and value not in meta["options"]:
+            raise bad(f"expected {_describe(meta)}")
+        return value
+    if tp in (int, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad(f"expected {_describe(meta)}")
+        if tp is int and not (isinstance(value, int) or float(value).is_integer()):
+            raise bad("expected a whole number")
+        out = tp(value)
+        if isinstance(out, float) and not math.isfinite(out):
+            raise bad("expected a finite number")
+        if "options" in meta and out not in meta["options"]:
+            raise bad(f"expected {_describe(meta)}")
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if (lo is not None and out < lo) or (hi is not None and out > hi):
+            raise bad(f"expected {_describe(meta)}")
+        return out
+    if origin is tuple:
+        if not isinstance(value, list) or len(value) != 3:
+            raise bad("expected a list of 3 numbers")
+        return tuple(_convert(v, float, meta, f"{where}[{i}]") for i, v in enumerate(value))
+    raise AssertionError(f"unsupported config type {tp}")  # pragma: no cover
+
+
+# Keys an earlier version had, and what took their place.
+RETIRED = {
+    "sim.prop_torque_n_m": "sim.pilot_power_w and sim.cadence_rpm (the torque is power / shaft speed: "
+                           "8 N m is 50 W at 60 rpm)",
+    "control.thesis.i_limit_deg": "nothing: the thesis's PID as published has no integrator clamp",
+}
+
+
+def upgrade_recorded(data: dict[str, Any]) -> list[str]:
+    """Bring a config an earlier version recorded (in a log) up to this one, in place; notes on what changed."""
+    notes = []
+    sim = data.get("sim")
+    if isinstance(sim, dict) and "prop_torque_n_m" in sim:
+        q = sim.pop("prop_torque_n_m")
+        if isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q):
+            cadence = sim.get("cadence_rpm", 60.0)
+            cadence = cadence if isinstance(cadence, (int, float)) and cadence > 0 else 60.0
+            sim["pilot_power_w"] = min(2000.0, abs(q) * cadence * 2 * math.pi / 60.0)
+            sim["cadence_rpm"] = cadence
+            sim["prop_turns_starboard_down"] = q >= 0
+            sim["cadence_ripple"] = 0.0
+            notes.append(f"the log's config has sim.prop_torque_n_m = {q:g}: replayed as "
+                         f"sim.pilot_power_w = {sim['pilot_power_w']:.3g} at {cadence:g} rpm, without ripple")
+    thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
+    if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
+        notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")
+    return notes
+
+
+def _build(cls: type, data: typing.Mapping[str, Any], prefix: str, source: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            if f"{prefix}{key}" in RETIRED:
+                raise HpsctlError(f"{source}: '{prefix}{key}' is no longer a setting: use "
+                                  f"{RETIRED[prefix + key]}")
+            known = ", ".join(fields)
+            raise HpsctlError(f"{source}: unknown key '{prefix}{key}' (known here: {known})")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        tp, where = hints[name], f"{source}: {prefix}{name}"
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(data[name], dict):
+                raise HpsctlError(f"{where} must be a table ([{prefix}{name}])")
+            kwargs[name] = _build(tp, data[name], f"{prefix}{name}.", source)  # type: ignore[arg-type]
+        else:
+            kwargs[name] = _convert(data[name], tp, f.metadata, where)
+    return cls(**kwargs)
+
+
+T = typing.TypeVar("T")
+
+
+def from_table(cls: type[T], data: typing.Mapping[str, Any], source: str) -> T:
+    """A (nested) dataclass of config-style fields from a parsed TOML table, validated as a config is."""
+    if not isinstance(data, dict):
+        raise HpsctlError(f"{source} is not a table")
+    built: T = _build(cls, data, "", source)
+    return built
+
+
+def _check(cfg: Config, source: str) -> Config:
+    c = cfg.control
+    if c.deadband_release_deg > c.deadband_deg:
+        raise HpsctlError(f"{source}: control.deadband_release_deg = {c.deadband_release_deg:g} "
+                          f"must not exceed control.deadband_deg = {c.deadband_deg:g}")
+    if c.lean_allowance_deg + c.deadband_release_deg > c.deadband_deg:
+        raise HpsctlError(f"{source}: control.lean_allowance_deg + control.deadband_release_deg = "
+                          f"{c.lean_allowance_deg + c.deadband_release_deg:g} must not exceed "
+                          f"control.deadband_deg = {c.deadband_deg:g}")
+    f = cfg.fins
+    if f.stall_deg + f.post_stall_drop_deg >= 90.0:
+        raise HpsctlError(f"{source}: fins.stall_deg + fins.post_stall_drop_deg = "
+                          f"{f.stall_deg + f.post_stall_drop_deg:g} must be below 90 deg")
+    if f.stall_margin_deg >= f.stall_deg:
+        raise HpsctlError(f"{source}: fins.stall_margin_deg = {f.stall_margin_deg:g} must be smaller than "
+                          f"fins.stall_deg = {f.stall_deg:g}")
+    if abs(f.pitch_trim_deg) >= f.command_limit_deg:
+        raise HpsctlError(f"{source}: fins.pitch_trim_deg = {f.pitch_trim_deg:g} must be smaller than the "
+                          f"command limit {f.command_limit_deg:g} deg (fins.limit_deg, or fins.stall_deg less "
+                          "fins.stall_margin_deg)")
+    key = cfg.link.key_hex
+    if key:
+        try:
+            raw = bytes.fromhex(key)
+        except ValueError:
+            raw = b""
+        if not 16 <= len(raw) <= 32:
+            raise HpsctlError(f"{source}: link.key_hex must be 32 to 64 hex digits "
+                              "(make one with: python3 -c 'import secrets; print(secrets.token_hex(16))')")
+    return cfg
+
+
+def refuse_unused(overrides: typing.Sequence[str], unused: typing.Mapping[str, str], command: str) -> None:
+    """A --set that `command` would ignore is an error naming the key: `unused` maps a key, or a section
+    ending in '.', to why this command has no use for it."""
+    for text in overrides:
+        key = ".".join(parse_override(text)[0])
+        for prefix, why in unused.items():
+            if key == prefix or (prefix.endswith(".") and key.startswith(prefix)):
+                raise HpsctlError(f"--set {text}: {command} does not use {key} ({why})")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """'control.inner.kp=0.2' -> (['control','inner','kp'], 0.2); values are TOML."""
+    if "=" not in text:
+        raise HpsctlError(f"--set {text!r}: expected KEY=VALUE, e.g. control.inner.kp=0.2")
+    key, raw = (part.strip() for part in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word is a string: controller=thesis
+    return key.split("."), value
+
+
+def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
+    for part in path[:-1]:
+        data = data.setdefault(part, {})
+        if not isinstance(data, dict):
+            raise HpsctlError(f"--set {'.'.join(path)}: {part} is not a table")
+    data[path[-1]] = value
+
+
+def build_config(data: typing.Mapping[str, Any] | None = None, overrides: typing.Sequence[str] = (),
+                 source: str = "defaults") -> Config:
+    """Defaults, then `data` (a parsed file, named `source` in errors), then --set overrides; all validated."""
+    merged = _deepcopy(data) if data is not None else {}
+    for text in overrides:
+        keys, value = parse_override(text)
+        _merge(merged, keys, value)
+        if source == "defaults":
+            source = "--set"
+    return _check(_build(Config, merged, "", source), source)
+
+
+def _deepcopy(d: typing.Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deepcopy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A TOML/JSON-ready dict that `build_config(data)` turns back into `cfg`."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def loggable(cfg: Config) -> dict[str, Any]:
+    """`to_dict`, minus the link key: logs get shared, and the key would let anyone command the fins."""
+    out = to_dict(cfg)
+    out["link"]["key_hex"] = ""
+    return out
+
+
+def key_fingerprint(cfg: Config) -> str | None:
+    """Enough of the key's SHA-256 to tell which key a log was made with, and no more."""
+    key = cfg.link_key
+    return None if key is None else hashlib.sha256(key).hexdigest()[:8]
+
+
+def reference_markdown() -> str:
+    """docs/config.md, from the dataclasses themselves (a test keeps the file current)."""
+    lines = ["# Configuration reference", "",
+             "Generated from `hpsctl/core/config.py`; `configs/underdawg.toml` gives the same defaults",
+             "with their sources. Any key may be left out. `--set KEY=VALUE` overrides one.", ""]
+
+    def table(cls: type, prefix: str) -> None:
+        hints = typing.get_type_hints(cls)
+        rows: list[str] = []
+        subs: list[tuple[type, str]] = []
+        for f in dataclasses.fields(cls):
+            tp = hints[f.name]
+            if dataclasses.is_dataclass(tp):
+                subs.append((typing.cast(type, tp), f"{prefix}{f.name}"))
+                continue
+            default = f.default
+            shown = (f'"{default}"' if isinstance(default, str)
+                     else str(default).lower() if isinstance(default, bool)
+                     else f"[{', '.join(f'{x:g}' for x in default)}]" if isinstance(default, tuple)
+                     else f"{default:g}" if isinstance(default, float) else str(default))
+            allowed = _describe(f.metadata) if ("lo" in f.metadata or "options" in f.metadata) else ""
+            rows.append(f"| `{f.name}` | {shown} | {f.metadata.get('unit', '')} | {allowed} | "
+                        f"{f.metadata.get('doc', '')} |")
+        if rows:
+            lines.extend([f"## [{prefix.rstrip('.')}]", "", "| key | default | unit | allowed | meaning |",
+                          "|---|---|---|---|---|", *rows, ""])
+        for tp, name in subs:
+            table(tp, f"{name}.")
+
+    table(Config, "")
+    return "\n".join(lines)

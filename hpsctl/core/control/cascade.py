@@ -1,0 +1,46 @@
+"""Cascade roll controller: outer P on roll angle, inner PID on roll rate."""
+
+from __future__ import annotations
+
+from hpsctl.core.control.controller import ControlOutput
+from hpsctl.core.control.deadband import Deadband
+from hpsctl.core.control.pid import RatePid
+from hpsctl.core.control.reference import RollReference
+
+
+class CascadeController:
+    """roll error -> (deadband) -> rate setpoint (clamped) -> RatePid -> delta.
+
+    outer_kp is in (deg/s) per deg, i.e. 1/s; rate_limit_dps clamps the
+    setpoint. Inside the deadband the setpoint is zero and the inner
+    integrator holds its value: the fins keep the trim that cancels a steady
+    torque and still damp the roll rate, but nothing fights the hull's own
+    righting moment (which is what a rate integrator would do, turning every
+    small gyro bias into a slow drift).
+    """
+
+    def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
+                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0) -> None:
+        self.outer_kp = outer_kp
+        self.rate_limit_dps = rate_limit_dps
+        self.inner = inner
+        self.deadband = deadband
+        self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
+
+    def set_gain_scale(self, factor: float) -> None:
+        self.inner.scale_gains(factor)
+
+    def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
+        self.deadband.reset()
+        self.reference.start_at(roll_deg)
+        self.inner.reset(delta_deg, rate_dps, 0.0)  # zero roll error, so a zero rate setpoint
+
+    def _rate_setpoint(self, roll_deg: float) -> float:
+        sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
+        lim = self.rate_limit_dps
+        return -lim if sp < -lim else lim if sp > lim else sp
+
+    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
+        sp = self._rate_setpoint(roll_deg)
+        delta, saturated = self.inner.update(sp, rate_dps, self.deadband.active)
+        return ControlOutput(delta, sp, self.deadband.active, saturated)

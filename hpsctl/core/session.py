@@ -1,0 +1,461 @@
+"""The host's side of a protocol session: docs/protocol.md, "Session lifecycle". Pure.
+
+`HostSession` decides which board frames to trust and which host frames to
+send. It adopts a HELLO only when it answers the host's current challenge
+(and, with a link key, verifies), tells a board reboot from a replay or a
+forgery, keeps the host's counter above the board's `last_counter`, reads
+the board's refusals and acknowledgements from STATUS, and ends a session
+with CLOSE. Time is an input: nothing here reads a clock or does I/O.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
+
+from hpsctl.core import protocol as p
+from hpsctl.core.board_clock import BoardClock, Step
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import SensorSettings
+
+OPEN_RETRY_S = 0.5
+KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
+NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why
+UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
+COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
+_SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
+_CLOSE_BIT = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
+# What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
+_PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
+             "unauthenticated", "unexpected_tag")
+
+
+class Phase(str, Enum):
+    WAITING = "waiting"  # for a HELLO that answers the challenge
+    OPENING = "opening"  # keyed: the authenticated OPEN is out
+    OPEN = "open"
+
+
+class HelloVerdict(str, Enum):
+    """What a HELLO did. The log keeps the adopted ones with their verdict, and replay applies it."""
+
+    NEW_BOARD_OPEN = "new board session, open"
+    NEW_BOARD_OPENING = "new board session, opening"
+    OPENING = "opening"  # keyed: the (next) authenticated OPEN goes out
+    OPEN = "session open"
+    SAME = "same board"
+    BUSY = "busy"  # the board answered that another host holds its session
+    PROBE = "probe"  # another nonce, not answering the challenge: ask again
+    IGNORED = "ignored"  # unasked, with nothing new
+    FAILED = "failed"  # unverifiable or unusable: counted in `problems`
+
+    @property
+    def adopts(self) -> bool:
+        return self in _ADOPTING
+
+    @property
+    def new_board(self) -> bool:
+        return self in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENING)
+
+
+_ADOPTING = frozenset({HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENING, HelloVerdict.OPENING,
+                       HelloVerdict.OPEN, HelloVerdict.SAME})
+
+
+class StatusOutcome(NamedTuple):
+    accepted: bool
+    rtt_ms: float | None = None  # the command round trip this STATUS completes
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BoardSession:
+    """One boot of the board, as adopted from its HELLO."""
+
+    number: int  # 1 for the first board session of a run
+    hello: p.Hello
+    settings: SensorSettings
+    started_s: float
+
+
+class Epochs:
+    """Which wrap of board time a frame's t_us falls in, for its tag: counted from the last known
+    (t_us, epoch), from a HELLO or a verified frame."""
+
+    def __init__(self, t_us: int, epoch: int) -> None:
+        self.t_us, self.epoch = t_us, epoch
+
+    def of(self, t_us: int) -> int:
+        d = ((t_us - self.t_us + 0x80000000) & 0xFFFFFFFF) - 0x80000000  # signed distance
+        if d >= 0:
+            return self.epoch + (1 if t_us < self.t_us else 0)  # forward, across the wrap or not
+        return self.epoch - (1 if t_us > self.t_us else 0)  # backward, across the wrap or not
+
+    def seen(self, t_us: int) -> None:
+        epoch = self.of(t_us)
+        if epoch > self.epoch or (epoch == self.epoch and t_us > self.t_us):
+            self.t_us, self.epoch = t_us, epoch
+
+
+def hello_problem(hello: p.Hello, key: bytes | None, raw: bytes) -> tuple[str, str] | None:
+    """Why a HELLO cannot start a session with this host: (kind, one line with the fix), or None."""
+    flags = hello.flags
+    if flags & p.HelloFlag.KEY_ERROR:
+        return ("board_key_error", "the board's HPS_LINK_KEY_HEX is malformed, so it refuses every command: set it "
+                                   "to 32-64 hex digits in firmware/hps_link/config.h and flash it again")
+    if key is None:
+        if flags & p.HelloFlag.AUTH_REQUIRED:
+            return ("needs_key", "the board requires a link key (it was built with HPS_LINK_KEY_HEX): set [link] "
+                                 "key_hex in your config to the same value")
+    else:
+        if not flags & p.HelloFlag.AUTH_REQUIRED or hello.tag is None:
+            return ("downgrade", "the board has no link key but [link] key_hex is set: refusing to run "
+                                 "unauthenticated; build the firmware with the same HPS_LINK_KEY_HEX, or remove "
+                                 "key_hex from your config")
+        if not p.verify(raw, key, hello.session_nonce):
+            return ("wrong_key", "the board's HELLO does not verify with [link] key_hex: the board was built "
+                                 "with another key (HPS_LINK_KEY_HEX in its config.h)")
+    try:
+        SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
+    except HpsctlError as e:
+        return ("bad_imu", str(e))
+    if hello.last_counter >= COUNTER_CEILING:
+        return ("bad_counter", f"the board reports a command counter of {hello.last_counter}, more than any run "
+                               "reaches: a forged HELLO, or power-cycle the board")
+    return None
+
+
+class HostSession:
+    """Handshake, counters, trust and acknowledgements for one run against one board."""
+
+    def __init__(self, *, key: bytes | None, entropy: bytes, keyed: bool | None = None,
+                 max_frame_bytes: int = 0) -> None:
+        """`keyed` without `key`: replaying a keyed run, whose log holds no key."""
+        self.key = key
+        self.keyed = key is not None if keyed is None else keyed
+        self._entropy = entropy
+        self._draws = 0
+        self.challenge = self._draw()
+        self.max_frame_bytes = max_frame_bytes
+        self.phase = Phase.WAITING
+        self.board: BoardSession | None = None
+        self.sessions = 0
+        self.ever_open = False  # in this board session: commands may go out
+        self.opened_s = -math.inf  # when the phase last became OPEN
+        self.counter = 0  # the last one used
+        self.acked_counter = 0  # the highest counter the board acknowledged in this board session
+        # acked_counter when the first OPEN with this challenge went out: a HELLO answering it was made
+        # later, so a board that did not reboot has at least this last_counter. Later acks prove nothing:
+        # on BLE the HELLO is read after the STATUS notifications that followed it.
+        self._acked_when_asked: int | None = None
+        self.commands_sent = 0  # in the whole run
+        self._open_due_s = -math.inf
+        self._last_open_s = -math.inf
+        self._last_sent_s = -math.inf  # any host frame
+        self._probe_for_time = False
+        self._probing = False  # the next OPEN asks plainly, whatever the phase
+        self._unanswered = 0  # authenticated OPENs since the last answer
+        self._epochs: Epochs | None = None
+        self._status_clock = BoardClock()
+        self.problems: dict[str, int] = {}  # kind -> count, for frames refused here
+        self.problem_text: dict[str, str] = {}
+        self.last_problem = ""
+        self.first_hello_s: float | None = None
+        self.last_applied_s: float | None = None  # host time of the last acknowledged command
+        self.status: p.Status | None = None
+        self.status_s = -math.inf
+        self.board_refused = 0  # host frames the board refused in this run (from STATUS)
+        self._rejected_seen: int | None = None
+        self.busy_seen = False
+        self._sent_counter = [-1] * (_SENT_MASK + 1)
+        self._sent_t = [0.0] * (_SENT_MASK + 1)
+        self._sent_close = [False] * (_SENT_MASK + 1)
+        self._rtt_seen: int | None = None
+        self.close_sent_s: float | None = None
+        self.close_acked_s: float | None = None
+
+    # -- challenges and counters ------------------------------------------------------------
+    def _draw(self) -> int:
+        """The next challenge: unpredictable without the entropy, reproducible with it."""
+        while True:
+            self._draws += 1
+            digest = hashlib.sha256(self._entropy + self._draws.to_bytes(8, "little")).digest()
+            value = int.from_bytes(digest[:4], "little")
+            if value:  # 0 means "none" on the wire
+                return value
+
+    def _next_counter(self) -> int:
+        if self.counter >= p.COUNTER_MAX:
+            raise HpsctlError("the command counter reached 2^32 - 1 in this boot of the board: power-cycle it")
+        self.counter += 1
+        return self.counter
+
+    def problem(self, kind: str, text: str) -> None:
+        """A frame this host could not use, and why: counted, and the run's likely cause if nothing works."""
+        self.problems[kind] = self.problems.get(kind, 0) + 1
+        self.problem_text[kind] = text
+        self.last_problem = kind
+
+    # -- board frames ---------------------------------------------------------------------------
+    def judge_hello(self, hello: p.Hello, raw: bytes, t_s: float) -> HelloVerdict:
+        """Judge one HELLO (decoded from `raw`); `apply_hello` acts on an adopting verdict.
+
+        A HELLO that shows a problem (a wrong key, a downgrade, an unknown IMU...) is counted and
+        ignored, before a board session as after: it may be a forgery. If nothing better comes, the
+        run ends naming it (no_control_cause).
+        """
+        if self.first_hello_s is None:
+            self.first_hello_s = t_s
+        found = hello_problem(hello, self.key, raw)
+        if found is not None:
+            self.problem(*found)
+            return HelloVerdict.FAILED
+        board = self.board
+        if hello.challenge != self.challenge:
+            if board is not None and hello.session_nonce != board.hello.session_nonce:
+                self._probe(t_s)  # a reboot answers this at once
+                return HelloVerdict.PROBE
+            return HelloVerdict.IGNORED
+        # A fresh answer: it tells the truth about the board's boot.
+        asked = self.acked_counter if self._acked_when_asked is None else self._acked_when_asked
+        self.challenge = self._draw()
+        self._acked_when_asked = None
+        self._unanswered = 0
+        rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
+                    or hello.last_counter < asked
+                    or (self._probe_for_time and self.acked_counter == 0))
+        self._probe_for_time = False
+        if hello.flags & p.HelloFlag.BUSY:
+            self.busy_seen = True
+            self.problem("busy", "another host holds the board's session (a second hpsctl, on another link or "
+                                 "laptop?): stop it, or wait for it to end")
+            self.counter = max(self.counter, hello.last_counter)  # to take over once the other host leaves
+            if self.phase != Phase.OPEN:
+                self.phase = Phase.WAITING
+            return HelloVerdict.BUSY
+        opened = bool(hello.flags & p.HelloFlag.OPENED)  # the board says this host holds its session
+        if rebooted:
+            if opened:
+                return HelloVerdict.NEW_BOARD_OPEN
+            return HelloVerdict.NEW_BOARD_OPENING if self.keyed else HelloVerdict.IGNORED
+        if self.phase == Phase.OPEN:
+            return HelloVerdict.SAME
+        if opened:
+            return HelloVerdict.OPEN
+        return HelloVerdict.OPENING if self.keyed else HelloVerdict.IGNORED
+
+    def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
+        """Adopt `hello` as `verdict` says (live: from `judge_hello`; replay: from the log)."""
+        board = self.board
+        before = self.counter
+        if verdict.new_board or board is None:
+            self.sessions += 1
+            settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code,
+                                                 hello.odr_code)
+            self.board = BoardSession(number=self.sessions, hello=hello, settings=settings, started_s=t_s)
+            self.acked_counter = 0
+            self.ever_open = False
+            self.status, self._rejected_seen = None, None
+            self._status_clock.reset()
+            self._sent_counter = [-1] * (_SENT_MASK + 1)
+            self._rtt_seen = None
+            self._epochs = Epochs(hello.t_us, hello.epoch)
+        else:
+            self.board = BoardSession(number=board.number, hello=hello, settings=board.settings,
+                                      started_s=board.started_s)
+            if self._epochs is None:
+                self._epochs = Epochs(hello.t_us, hello.epoch)
+            else:
+                self._epochs.seen(hello.t_us)
+        # Never down: commands of the old board session may still be on their way, and a rebooted board
+        # that took one would count the lower numbers that follow as replays.
+        self.counter = max(self.counter, hello.last_counter)
+        if verdict in (HelloVerdict.NEW_BOARD_OPENING, HelloVerdict.OPENING):
+            if verdict.new_board or self.phase != Phase.OPENING or self.counter > before:
+                self._open_due_s = t_s  # the (next) authenticated OPEN goes out at once
+            self.phase = Phase.OPENING
+        elif verdict in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.OPEN):
+            self.phase = Phase.OPEN
+            self.ever_open = True
+            self.opened_s = t_s
+            self._open_due_s = math.inf
+            self._last_sent_s = max(self._last_sent_s, t_s)  # the keep-alive counts from here
+
+    def _probe(self, t_s: float) -> None:
+        """Ask plainly, soon: at once, or 0.5 s after the last OPEN."""
+        self._probing = True
+        self._open_due_s = min(self._open_due_s, max(t_s, self._last_open_s + OPEN_RETRY_S))
+
+    def verify_board_frame(self, raw: bytes, tag: bytes | None, t_us: int) -> bool:
+        """A board frame of the current board session (IMU, STATUS, with its board time): is it authentic?"""
+        board = self.board
+        if board is None:
+            return False
+        if self.key is None:
+            if tag is not None:
+                self.problem("unexpected_tag", "a board frame carried a tag the host has no key for")
+                return False
+            return True
+        epochs = self._epochs
+        assert epochs is not None
+        if tag is None or not p.verify(raw, self.key, board.hello.session_nonce, epochs.of(t_us)):
+            self.problem("unauthenticated", "board frames that do not verify with [link] key_hex were ignored "
+                                            "(a forgery, a recording, or another boot of the board)")
+            return False
+        epochs.seen(t_us)
+        return True
+
+    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> StatusOutcome:
+        """An authentic STATUS: is it newer than the last one (and no further ahead than the host's own
+        clock allows), and which round trip does it complete?"""
+        step, _ = self._status_clock.place(status.t_us, t_s)
+        if step is not Step.FORWARD:
+            return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
+        self.status, self.status_s = status, t_s
+        seen = self._rejected_seen
+        if seen is not None and self.close_acked_s is None:
+            # Once one of our CLOSEs ended the session, all the host sends is more CLOSEs (one a tick
+            # until the ack arrives), and the board refuses them for want of a session: not news.
+            self.board_refused += (status.commands_rejected - seen) & 0xFFFF
+        self._rejected_seen = status.commands_rejected
+        slot = status.last_command & _SENT_MASK
+        counter = self._sent_counter[slot]
+        if counter < 0 or counter & 0xFFFF != status.last_command:
+            return StatusOutcome(accepted=True)
+        if status.flags & p.StatusFlag.COMMANDED and counter > self.acked_counter:
+            self.acked_counter = counter
+            self.last_applied_s = t_s
+        if (self._sent_close[slot] and self.close_acked_s is None and status.port_cdeg == 0
+                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & p.StatusFlag.SESSION):
+            self.close_acked_s = t_s  # the board ended the session on one of our CLOSEs, fins neutral
+        if counter == self._rtt_seen or status.command_age_us >= p.COMMAND_AGE_MAX_US:
+            return StatusOutcome(accepted=True)
+        self._rtt_seen = counter
+        rx = t_s if arrived_s is None else arrived_s
+        rtt_ms = round(((rx - self._sent_t[slot]) - status.command_age_us * 1e-6) * 1e3, 6) + 0.0
+        return StatusOutcome(accepted=True, rtt_ms=rtt_ms)
+
+    def board_time_suspect(self, t_s: float) -> None:
+        """Board time went back, or ran implausibly ahead: ask the board who it is."""
+        self._probe_for_time = True
+        self._probe(t_s)
+
+    def data_stale(self, t_s: float) -> None:
+        """No valid sample for the stale time: open again, from a fresh challenge."""
+        self._reopen(t_s)
+
+    def link_restored(self, t_s: float) -> None:
+        """The link is back after an outage. The board ended the session when it went (USB: DTR dropped;
+        BLE: the central disconnected; UDP: 2 s idle), and streams again before anyone opens one, so
+        fresh data would not show it: open again, from a fresh challenge, at once (the OPENs sent while
+        it was down went nowhere)."""
+        self._reopen(t_s)
+        self._open_due_s = t_s
+
+    def _reopen(self, t_s: float) -> None:
+        if self.phase == Phase.OPEN:
+            self.phase = Phase.WAITING
+            self._probe(t_s)
+
+    # -- host frames ----------------------------------------------------------------------------
+    def open_frame(self, t_s: float) -> bytes | None:
+        """The OPEN due at `t_s`, if one is: plain (the challenge) or, keyed, authenticated.
+
+        In OPEN, a host that has sent nothing for KEEPALIVE_S re-opens, so that
+        the board keeps its session.
+        """
+        keepalive = self.phase == Phase.OPEN and t_s - self._last_sent_s >= KEEPALIVE_S
+        if t_s < self._open_due_s and not keepalive:
+            return None
+        if self.phase == Phase.OPENING and not self._probing:
+            self._unanswered += 1
+            if self._unanswered > UNANSWERED_OPENS:  # nobody answers the board's old nonce: ask who is there
+                self.phase = Phase.WAITING
+                self._unanswered = 0
+        self._last_open_s = self._last_sent_s = t_s
+        if self._acked_when_asked is None:
+            self._acked_when_asked = self.acked_counter
+        self._open_due_s = math.inf if self.phase == Phase.OPEN else t_s + OPEN_RETRY_S
+        board = self.board
+        authenticated = ((self.phase == Phase.OPENING or keepalive) and not self._probing
+                         and board is not None and self.key is not None)
+        self._probing = False
+        if authenticated:
+            assert board is not None and self.key is not None
+            return p.encode_open(self.challenge, self.max_frame_bytes, key=self.key, counter=self._next_counter(),
+                                 nonce=board.hello.session_nonce)
+        return p.encode_open(self.challenge, self.max_frame_bytes)
+
+    @property
+    def may_command(self) -> bool:
+        """Commands go out once the board session has been open (NEUTRAL while stale)."""
+        return self.board is not None and self.ever_open
+
+    def command_frame(self, port_cdeg: int, starboard_cdeg: int, flags: int, t_s: float) -> tuple[int, bytes]:
+        """(counter, frame) of the next COMMAND, remembered for its acknowledgement."""
+        board = self.board
+        assert board is not None
+        counter = self._next_counter()
+        self._last_sent_s = t_s
+        self.commands_sent += 1
+        slot = counter & _SENT_MASK
+        self._sent_counter[slot] = counter
+        self._sent_t[slot] = t_s
+        self._sent_close[slot] = bool(flags & _CLOSE_BIT)
+        if self.key is None:
+            return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags)
+        return counter, p.encode_command(counter, port_cdeg, starboard_cdeg, flags, key=self.key,
+                                         nonce=board.hello.session_nonce)
+
+    def close_frame(self, t_s: float) -> bytes | None:
+        """A CLOSE, when this board session has been open; None when it never was (no command to undo)."""
+        if not self.may_command:
+            return None
+        if self.close_sent_s is None:
+            self.close_sent_s = t_s
+        return self.command_frame(0, 0, p.CommandFlag.CLOSE | p.CommandFlag.NEUTRAL, t_s)[1]
+
+    # -- what the shell shows and decides ---------------------------------------------------------
+    def refusal_text(self) -> str | None:
+        """The most telling problem this host met, as one line with the fix, if any."""
+        for kind in _PROBLEMS:
+            if kind in self.problems:
+                return self.problem_text[kind]
+        return None
+
+    def no_control_cause(self, t_s: float) -> str | None:
+        """Why the board has applied no command for NO_CONTROL_S since the first HELLO, if it has not."""
+        since = self.last_applied_s if self.last_applied_s is not None else self.first_hello_s
+        if since is None or t_s - since < NO_CONTROL_S:
+            return None
+        status = self.status
+        if status is not None and status.override and t_s - self.status_s <= 1.0:
+            return None  # the pilot holds the override: not a fault
+        if self.last_applied_s is not None:
+            return None  # control was there and is only interrupted: the dashboard shows why
+        text = self.refusal_text()
+        if text is not None:
+            return text
+        refusal = status.refusal if status is not None else p.Refusal.NONE
+        if refusal == p.Refusal.AUTH:
+            return ("the board refuses the commands' tags: its key (HPS_LINK_KEY_HEX) differs from [link] "
+                    "key_hex, or it rebooted and this host missed the new nonce")
+        if refusal == p.Refusal.NO_SESSION:
+            return "the board says this host holds no session: another host opened it, or the link changed"
+        if refusal == p.Refusal.STALE:
+            return "the board refuses the commands as replays (their counter is too low)"
+        if refusal == p.Refusal.VERSION:
+            return f"the board refuses this hpsctl's protocol version {p.PROTOCOL_VERSION}: flash matching firmware"
+        if self.board is None:
+            return "the board never answered this host's OPEN (its HELLO did not echo the challenge)"
+        if self.phase == Phase.OPENING:
+            return "the board never opened a session for this host's authenticated OPEN"
+        if status is None:
+            return "the board sends no STATUS, so no command was ever acknowledged"
+        return "the board applied none of this host's commands"
+
+    @property
+    def close_acknowledged(self) -> bool:
+        return self.close_acked_s is not None

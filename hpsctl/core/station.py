@@ -1,0 +1,392 @@
+"""The ground station's core: frames in, fin commands out. Pure and deterministic.
+
+The live loop and replay both drive this class, so a replay with the
+recorded config reproduces the recorded commands exactly. Every input
+carries the host time at which the loop processed it; nothing here reads
+a clock, sleeps, or does I/O. The protocol session (what to trust, what to
+send) is `hpsctl.core.session`; this class adds scaling, estimation and control,
+and starts them afresh at each new board session (a reboot).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import Enum
+
+from hpsctl.core import protocol as p
+from hpsctl.core.board_clock import BoardClock, Step
+from hpsctl.core.config import Config, VehicleConfig
+from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
+from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.health import LinkHealth
+from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from hpsctl.core.session import HelloVerdict, HostSession, Phase
+
+STATUS_FRESH_S = 0.5
+UNAUTHENTIC = ("wrong_key", "downgrade", "unauthenticated", "needs_key", "unexpected_tag")
+_RAD_TO_DEG = 1.0 / DEG
+_NEUTRAL = int(p.CommandFlag.NEUTRAL)
+
+
+class ControlState(str, Enum):
+    WAITING = "waiting"  # no board session yet, or not open
+    STALE = "stale"
+    OPEN_LOOP = "open-loop"
+    OVERRIDE = "override"
+    DEADBAND = "deadband"
+    ACTIVE = "active"
+    SATURATED = "saturated"
+
+
+ENGAGED = (ControlState.DEADBAND, ControlState.ACTIVE, ControlState.SATURATED)
+
+
+class Kind(str, Enum):
+    """What a received frame was, and what became of it."""
+
+    HELLO = "hello"  # adopted: the log keeps it, with its verdict
+    HELLO_IGNORED = "hello ignored"
+    IMU = "imu"
+    STATUS = "status"
+    IGNORED = "ignored"  # authentic but out of date, or not a board frame
+    REFUSED = "refused"  # unauthenticated board frame
+    ERROR = "error"  # failed to decode
+
+
+@dataclass(slots=True)
+class Estimate:
+    """One accepted sample and the roll estimate right after it."""
+
+    sample: p.ImuSample
+    roll_deg: float
+    rate_dps: float
+    seeded: bool = True  # settled enough for control to act on it
+
+
+@dataclass(slots=True, kw_only=True)
+class Received:
+    kind: Kind
+    frame: p.Frame | None = None
+    estimates: tuple[Estimate, ...] = ()
+    error: p.FrameError | None = None
+    verdict: HelloVerdict | None = None
+    note: str = ""  # for the log's event row, when something worth saying happened
+
+
+@dataclass(slots=True, kw_only=True)
+class Tick:
+    t_s: float
+    state: ControlState
+    roll_deg: float
+    rate_dps: float
+    rate_setpoint_dps: float
+    delta_deg: float
+    port_deg: float
+    starboard_deg: float
+    command_seq: int | None
+    frames: tuple[bytes, ...]
+    fault: str = ""  # a command the station refused to send (and sent neutral instead)
+
+
+def fin_mixer(config: Config) -> FinMixer:
+    """Every controller's output is held to the usable lift (fins.command_limit_deg), not the structural limit."""
+    return FinMixer(config.fins.command_limit_deg, config.fins.pitch_trim_deg)
+
+
+def build_controller(config: Config) -> Controller:
+    c = config.control
+    dt = 1.0 / config.loop.rate_hz
+    mixer = fin_mixer(config)
+    if c.controller == "thesis":
+        t = c.thesis
+        return ThesisPid(t.kp, t.ki, t.kd, dt_s=dt, dead_zone_deg=t.dead_zone_deg,
+                         output_limit_deg=min(t.output_limit_deg, mixer.delta_limit_deg),
+                         roll_setpoint_deg=c.roll_setpoint_deg)
+    if c.controller == "px4-uuv-pd":
+        x = c.px4
+        return Px4UuvPd(x.roll_p, x.roll_d, full_deflection_deg=x.full_deflection_deg,
+                        output_limit_deg=mixer.delta_limit_deg, roll_setpoint_deg=c.roll_setpoint_deg)
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
+                        c.lean_allowance_deg)
+    i = c.inner
+    inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
+                    mixer.delta_limit_deg, i.rate_cutoff_hz)
+    return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
+                             c.roll_setpoint_deg, c.reengage_ramp_dps)
+
+
+def estimator_settings(config: Config) -> EstimatorSettings:
+    e = config.estimator
+    return EstimatorSettings(e.time_constant_s, e.bias_time_constant_s, e.accel_gate_g,
+                             config.mounting.lever_arm_m, e.lever_arm_compensation,
+                             e.rate_derivative_cutoff_hz)
+
+
+SPEED_STEP_M_S = 0.1  # one press of + or - on the dashboard
+_SPEED = next(f.metadata for f in fields(VehicleConfig) if f.name == "speed_m_s")
+SPEED_RANGE_M_S = (_SPEED["lo"], _SPEED["hi"])  # what the config accepts
+
+
+def speed_event(speed_m_s: float, gain_scale: float) -> str:
+    """The log's record of a speed input; replay reads it back with `speed_from_event`."""
+    return f"speed {speed_m_s:.3f} m/s: inner gains x{gain_scale:.4g}"
+
+
+def speed_from_event(text: str) -> float | None:
+    if not text.startswith("speed ") or " m/s" not in text:
+        return None
+    try:
+        return float(text[6:text.index(" m/s")])
+    except ValueError:
+        return None
+
+
+def speed_input(speed_m_s: float) -> float:
+    """A speed as the log records it (3 decimals), inside vehicle.speed_m_s's range, so that
+    the live run and its replay schedule the gains from the very same number."""
+    lo, hi = SPEED_RANGE_M_S
+    return float(f"{min(hi, max(lo, speed_m_s)):.3f}")
+
+
+def _cdeg(deg: float) -> int:
+    return round(deg * 100)
+
+
+class Station:
+    def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
+                 entropy: bytes = b"hpsctl", keyed: bool | None = None) -> None:
+        """`entropy` makes the session's challenges unpredictable (the shell passes os.urandom);
+        `keyed` tells replay, which has no key, that the run it replays had one."""
+        self.config = config
+        self.calibration = calibration
+        self.open_loop = open_loop
+        self.period_s = 1.0 / config.loop.rate_hz
+        self.mounting = rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg)
+        self.mixer = fin_mixer(config)
+        self.controller = build_controller(config)
+        self.gain_scale = 1.0
+        self.set_speed_m_s(config.vehicle.speed_m_s)
+        self.estimator = RollEstimator(estimator_settings(config))
+        self.health = LinkHealth()
+        self.key = config.link_key
+        self.session = HostSession(key=self.key, entropy=entropy,
+                                   keyed=self.key is not None if keyed is None else keyed)
+        self.settings: SensorSettings | None = None
+        self._scaler: Scaler | None = None
+        self._clock = BoardClock()
+        self._period_us = 1e6 / 104.0
+        self.stale_after_s = config.loop.stale_after_periods * self.period_s
+        self._last_sample_s: float | None = None
+        self._engaged = False
+        self.calibration_applied = False
+        self.samples_before_hello = 0
+
+    @property
+    def hello(self) -> p.Hello | None:
+        board = self.session.board
+        return None if board is None else board.hello
+
+    @property
+    def status(self) -> p.Status | None:
+        return self.session.status
+
+    def set_speed_m_s(self, speed_m_s: float) -> None:
+        """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it."""
+        self.speed_m_s = speed_m_s
+        self.gain_scale = gain_scale(self.config.control, speed_m_s)
+        self.controller.set_gain_scale(self.gain_scale)
+
+    def set_link_resyncs(self, resyncs: int) -> None:
+        """The link's own count of bytes its stream decoder threw away, for the link health."""
+        self.health.resyncs = resyncs
+
+    def set_max_frame_bytes(self, n: int) -> None:
+        """The link's largest packet from the board (BLE: MTU - 3), for OPEN; 0: the medium's default."""
+        self.session.max_frame_bytes = n
+
+    def on_link_up(self, outage_s: float | None, t_s: float) -> None:
+        """The link connected at `t_s`; `outage_s` when that ends an outage."""
+        if outage_s is not None:
+            self.health.reconnects += 1
+            self.health.outages_s.append(outage_s)
+            self.session.link_restored(t_s)
+
+    # -- inputs ----------------------------------------------------------------
+    def receive(self, raw: bytes, t_s: float, arrived_s: float | None = None) -> Received:
+        """Decode one bare frame and act on it at tick time `t_s`.
+
+        `arrived_s`, when the link knows it, is only used to time round trips.
+        """
+        health = self.health
+        try:
+            frame = p.decode(raw)
+        except p.FrameError as e:
+            if e.kind == "crc":
+                health.crc_errors += 1
+            else:
+                health.malformed += 1
+                if e.kind == "version":
+                    self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
+                                                    "firmware in firmware/hps_link from this hpsctl's release")
+            return Received(kind=Kind.ERROR, error=e)
+        health.on_frame(t_s)
+        session = self.session
+        if session.board is None and isinstance(frame, (p.ImuFrame, p.Status)):
+            if isinstance(frame, p.ImuFrame):
+                self.samples_before_hello += len(frame.samples)
+            return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
+        if isinstance(frame, p.ImuFrame):
+            if not session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us):
+                health.unauthenticated += 1
+                return Received(kind=Kind.REFUSED, frame=frame)
+            return self._on_imu(frame, t_s)
+        if isinstance(frame, p.Status):
+            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
+                health.unauthenticated += 1
+                return Received(kind=Kind.REFUSED, frame=frame)
+            if not self.on_status(frame, t_s, arrived_s):
+                return Received(kind=Kind.IGNORED, frame=frame)
+            return Received(kind=Kind.STATUS, frame=frame)
+        if isinstance(frame, p.Hello):
+            verdict = session.judge_hello(frame, raw, t_s)
+            if verdict.adopts:
+                self.apply_hello(frame, verdict, t_s)
+                return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
+            if verdict == HelloVerdict.FAILED:
+                if session.last_problem in UNAUTHENTIC:
+                    health.unauthenticated += 1
+                else:
+                    health.bad_hellos += 1
+            note = ("" if verdict == HelloVerdict.IGNORED
+                    else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
+            return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
+        health.malformed += 1  # a host frame coming back: a loop in the wiring, or an echo
+        return Received(kind=Kind.IGNORED, frame=frame)
+
+    def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
+        """Act on a HELLO the session adopted (live), or that a log says was adopted (replay)."""
+        old = self.session.board
+        self.session.apply_hello(hello, verdict, t_s)
+        if not verdict.new_board:
+            return
+        board = self.session.board
+        assert board is not None
+        if old is not None and self._last_sample_s is not None:
+            # the samples the board did not send while it restarted
+            self.health.sequence.lost += max(0, round((t_s - self._last_sample_s) * board.settings.odr_hz) - 1)
+        self._clock.reset()
+        self.health.sequence.reset()
+        self.health.board_sessions = board.number
+        self.estimator.reset()
+        self._engaged = False
+        self._last_sample_s = None
+        settings = board.settings
+        cal = self.calibration
+        # Another board's offsets would be worse than none: refuse them, and say so.
+        self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
+        self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
+        self.settings = settings
+        self._period_us = 1e6 / settings.odr_hz
+        keyed = self.session.keyed
+        batch = p.batch_for(self.session.max_frame_bytes or p.MAX_FRAME_BYTES, hello.max_samples_per_frame,
+                            keyed=keyed)
+        if hello.transport == p.Transport.BLE and not self.session.max_frame_bytes:
+            batch = 1
+        interval = p.frame_interval_s(batch, settings.odr_hz)
+        self.stale_after_s = max(self.config.loop.stale_after_periods * self.period_s,
+                                 2 * interval + self.period_s)
+
+    def _on_imu(self, frame: p.ImuFrame, t_s: float) -> Received:
+        estimates = self.on_samples(frame.samples, t_s)
+        return Received(kind=Kind.IMU, frame=frame, estimates=estimates)
+
+    def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
+        scaler = self._scaler
+        if scaler is None:
+            self.samples_before_hello += len(samples)
+            return ()
+        out = []
+        place, classify = self._clock.place, self.health.sequence.classify
+        est, health, period = self.estimator, self.health, self._period_us
+        for s in samples:
+            step, t_us = place(s.t_us, t_s)
+            if step is Step.BACKWARDS or step is Step.AHEAD:
+                health.implausible_time += 1
+                self.session.board_time_suspect(t_s)
+                continue
+            if classify(s.seq, s.t_us, period) != "new":
+                continue
+            health.samples += 1
+            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded))
+        if out:
+            self._last_sample_s = t_s
+        return tuple(out)
+
+    def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> bool:
+        """An authentic STATUS; False when it is older than the last one (ignored)."""
+        outcome = self.session.on_status(status, t_s, arrived_s)
+        if outcome.rtt_ms is not None:
+            self.health.rtt_ms.append(outcome.rtt_ms)
+        return outcome.accepted
+
+    # -- the control tick --------------------------------------------------------
+    def tick(self, t_s: float) -> Tick:
+        session = self.session
+        est = self.estimator
+        seeded = est.seeded
+        roll = est.roll_rad * _RAD_TO_DEG if seeded else math.nan
+        rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
+        last = self._last_sample_s
+        fresh = seeded and last is not None and t_s - last <= self.stale_after_s
+        if session.phase == Phase.OPEN and t_s - max(last if last is not None else -math.inf,
+                                                     session.opened_s) > self.stale_after_s:
+            session.data_stale(t_s)
+        frames: list[bytes] = []
+        opening = session.open_frame(t_s)
+        if opening is not None:
+            frames.append(opening)
+        if not session.may_command:
+            self._engaged = False
+            return Tick(t_s=t_s, state=ControlState.WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
+                        delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
+
+        status = session.status
+        override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
+        sp = delta = 0.0
+        if not fresh:
+            state = ControlState.STALE
+        elif self.open_loop:
+            state = ControlState.OPEN_LOOP
+        elif override:
+            state = ControlState.OVERRIDE
+        else:
+            if not self._engaged:
+                applied = 0.0
+                if status is not None and t_s - session.status_s <= STATUS_FRESH_S:
+                    applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
+                self.controller.reset(applied, roll, rate)
+            out = self.controller.update(roll, rate)
+            sp, delta = out.rate_setpoint_dps, out.delta_deg
+            state = (ControlState.SATURATED if out.saturated else ControlState.ACTIVE if out.engaged
+                     else ControlState.DEADBAND)
+        engaged = state in ENGAGED
+        fault = ""
+        if engaged and not (math.isfinite(delta) and math.isfinite(sp)):
+            # Never a NaN on the wire, nor an infinity clamped to a full fin: neutral, start the controller
+            # afresh at the next tick, and say so.
+            fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
+            state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
+        port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
+        self._engaged = engaged
+        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)
+        frames.append(frame)
+        return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
+                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)
+
+    def close_frame(self, t_s: float) -> bytes | None:
+        """CLOSE: fins neutral and the session ends. None when no command ever went out."""
+        self._engaged = False
+        return self.session.close_frame(t_s)

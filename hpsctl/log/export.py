@@ -1,0 +1,164 @@
+"""`hpsctl export LOG`: a log (or a serial-monitor capture) in the formats other tools read.
+
+MCAP (Foxglove; the topics of hpsctl.log.topics), a pandas DataFrame
+(`read_log`), Parquet, and a PlotJuggler CSV. The CSV log stays the source
+of truth: an export never changes it, and a file it writes appears only
+once it is whole (written beside it, then renamed).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hpsctl.core.config import Config, upgrade_recorded
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import Calibration
+from hpsctl.log.mcap_writer import add_message, require_mcap, start_writer
+from hpsctl.log.reader import LogInfo, Row, detect, open_rows, pandas_or_hint, read_log
+from hpsctl.log.topics import TOPICS, Message, TopicBuilder, start_ns_of
+from hpsctl.runtime.calibration import calibration_from_record
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.outputs import check_writable, free_path
+
+
+@dataclass
+class Exported:
+    path: Path
+    messages: dict[str, int] = field(default_factory=dict)
+    note: str | None = None  # the asked-for path existed: `path` is the next free name
+    notes: list[str] = field(default_factory=list)  # what the reader found: settings it upgraded, damaged rows
+
+
+def _findings(info: LogInfo) -> list[str]:
+    notes = list(info.notes)
+    if info.bad_lines:
+        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+        notes.append(f"skipped {len(info.bad_lines)} unreadable row(s): line {shown}")
+    return notes
+
+
+def _output(out: Path, option: str) -> tuple[Path, str | None]:
+    if out.is_dir():
+        raise HpsctlError(f"{option} {out} is a directory: give a file name, e.g. {out / 'session'}")
+    check_writable(out, option)
+    free = free_path(out)
+    return free, None if free == out else f"{out} exists: writing {free} instead"
+
+
+def _recorded(info: LogInfo) -> tuple[Config, Calibration | None]:
+    """The config and calibration the log recorded, as replay reads them; defaults without."""
+    recorded = info.meta.get("config")
+    config = load_config()
+    if isinstance(recorded, dict):
+        info.notes.extend(upgrade_recorded(recorded))
+        try:
+            config = load_config(data=recorded)
+        except HpsctlError as e:
+            info.notes.append(f"the log's recorded config does not load ({e}): exporting with hpsctl's defaults")
+    data = info.meta.get("calibration")
+    return config, calibration_from_record(data, "the log's recorded calibration") if data else None
+
+
+def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Message]]:
+    """Every topic message of a log, in log order."""
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    first = next(rows, None)
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows to export" + (
+            f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
+    config, calibration = _recorded(info)
+    builder = TopicBuilder.for_config(config, calibration, start_ns_of(info.meta))
+
+    def stream() -> Iterator[Message]:
+        last: Row = first
+        yield from builder.rows(first)
+        for row in rows:
+            last = row
+            yield from builder.rows(row)
+        yield from builder.finish(last[1])
+
+    return info, stream()
+
+
+def _atomic(path: Path) -> Path:
+    return path.with_name(f".{path.name}.partial")
+
+
+def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
+    writer_cls = require_mcap()
+    detect(path)  # a bad input is named before anything is written
+    target, note = _output(out, "--mcap")
+    info, stream = messages(path, rescale_gyro=rescale_gyro)
+    result = Exported(target, {topic: 0 for topic in TOPICS}, note)
+    partial = _atomic(target)
+    try:
+        with open(partial, "wb") as f:
+            writer, channels = start_writer(writer_cls, f, {"source": str(path), "format": info.format,
+                                                            "meta": json.dumps(info.meta, sort_keys=True)})
+            counts = result.messages
+            for m in stream:
+                n = counts[m.topic]
+                add_message(writer, channels[m.topic], m.time_ns, n, m.data)
+                counts[m.topic] = n + 1
+            writer.finish()
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    result.notes = _findings(info)
+    return result
+
+
+# -- pandas ----------------------------------------------------------------------------
+def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True) -> Exported:
+    pandas_or_hint()
+    try:
+        import pyarrow  # noqa: F401 - pandas' Parquet engine
+    except ImportError:
+        raise HpsctlError("--parquet needs pyarrow: pip install -e '.[parquet]'") from None
+    detect(path)
+    target, note = _output(out, "--parquet")
+    df = read_log(path, rescale_gyro=rescale_gyro)
+    partial = _atomic(target)
+    try:
+        df.to_parquet(partial, engine="pyarrow", index=False)
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --parquet path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    return Exported(target, {"rows": len(df)}, note, [f"skipped {len(df.attrs['bad_lines'])} unreadable row(s)"]
+                    if df.attrs["bad_lines"] else [])
+
+
+
+# -- PlotJuggler -------------------------------------------------------------------------
+def export_plotjuggler(path: Path, out: Path) -> Exported:
+    """The log without its two `#` lines: PlotJuggler's CSV loader takes the first line as the header
+    (and guesses the delimiter from it), so the format tag would make every column a word of it."""
+    info = detect(path)
+    if info.format != "hpsctl":
+        raise HpsctlError(f"--plotjuggler converts hpsctl CSV logs; {path} is a {info.format} capture: "
+                          "replay it with --out CSV first, then export that")
+    target, note = _output(out, "--plotjuggler")
+    partial = _atomic(target)
+    rows = 0
+    try:
+        with open(path, encoding="utf-8", errors="replace", newline="") as src, \
+                open(partial, "w", encoding="utf-8", newline="") as dst:
+            for line in src:
+                if line.startswith("#"):
+                    continue
+                dst.write(line)
+                rows += 1
+        os.replace(partial, target)
+    except OSError as e:
+        raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --plotjuggler path") from None
+    finally:
+        partial.unlink(missing_ok=True)
+    return Exported(target, {"rows": max(0, rows - 1)}, note)

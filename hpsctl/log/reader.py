@@ -1,0 +1,538 @@
+"""Reading run logs back: hpsctl's own CSV, and the thesis sketch's serial-monitor captures.
+
+A log is turned into `Record`s in file order. Damaged rows (a crash's
+truncated last line, a corrupted or short row) are skipped and counted with
+their line numbers; a file that cannot be a log at all raises HpsctlError
+with one line saying why.
+
+The serial-monitor format is what the thesis's Arduino sketch printed, as
+the Arduino IDE captured it with timestamps on:
+
+    22:41:47.155 -> 0.64, -0.64, 0.46, -1.34, -4.09, -2.20
+
+accel in g (scaled by 2/32768) and gyro in deg/s (scaled by 250/32768, or
+the Arduino_LSM6DS3 library's 2000/32768 on its own range). The LSM6DS3's
+gyro sensitivity is 8.75 mdps/LSB at +-245 dps, so those rates read 12.8 %
+low: `GYRO_RESCALE` corrects them unless told not to.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import re
+import struct
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
+from hpsctl.core.session import HelloVerdict
+from hpsctl.log.writer import COLUMNS, FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
+
+GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
+NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
+I16 = (-32768, 32767)
+_MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
+REQUIRED = ("host_time_s", "kind", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
+            "gz_raw", "port_deg", "starboard_deg")
+
+
+@dataclass(slots=True)
+class Record:
+    """One log row: kind is imu, cmd, hello, status or event."""
+
+    kind: str
+    t_s: float
+    sample: p.ImuSample | None = None
+    frame: p.Frame | None = None
+    port_deg: float = 0.0
+    starboard_deg: float = 0.0
+    roll_deg: float | None = None
+    rate_dps: float | None = None
+    rate_setpoint_dps: float | None = None
+    state: str = ""
+    true_roll_deg: float | None = None
+    text: str = ""
+
+
+@dataclass
+class LogInfo:
+    path: Path
+    format: str  # "hpsctl" or "serial-monitor"
+    meta: dict[str, Any] = field(default_factory=dict)
+    bad_lines: list[int] = field(default_factory=list)
+    bad_reasons: dict[int, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    size_bytes: int = 0
+    bytes_read: int = 0
+    avg_row_bytes: int = 80  # for progress: text-mode files cannot tell() while iterated
+
+    def bad(self, line: int, why: str) -> None:
+        self.bad_lines.append(line)
+        self.bad_reasons[line] = why
+
+
+def _open_text(path: Path) -> tuple[Any, str]:
+    try:
+        # Replacement, not an exception: a damaged byte makes its row bad, not the whole log unreadable.
+        f = open(path, encoding="utf-8", errors="replace", newline="")  # noqa: SIM115 - the caller closes it
+    except FileNotFoundError:
+        raise HpsctlError(f"log {path} not found") from None
+    except IsADirectoryError:
+        raise HpsctlError(f"{path} is a directory, not a log") from None
+    except OSError as e:
+        raise HpsctlError(f"cannot read log {path}: {e.strerror or e}") from None
+    head = f.read(4096)
+    if head.count(NOT_UTF8) > 16:
+        f.close()
+        raise HpsctlError(f"{path} is not a text file, so not a log: hpsctl reads its own CSV logs and "
+                          "Arduino serial-monitor captures")
+    f.seek(0)
+    return f, head
+
+
+def detect(path: Path) -> LogInfo:
+    f, head = _open_text(path)
+    f.close()
+    info = LogInfo(path, "", size_bytes=path.stat().st_size)
+    if not head.strip():
+        raise HpsctlError(f"log {path} is empty: nothing to replay")
+    if "\x00" in head:
+        raise HpsctlError(f"{path} is a binary file, not a log: hpsctl reads its own CSV logs and "
+                          "Arduino serial-monitor captures")
+    lines = head.splitlines()
+    if lines[0].startswith(FORMAT_PREFIX) or lines[0].startswith("host_time_s,"):
+        info.format = "hpsctl"
+        data = [ln for ln in lines[:-1] if not ln.startswith(("#", "host_time_s"))]
+        if data:
+            info.avg_row_bytes = max(1, sum(len(ln) + 1 for ln in data) // len(data))
+        return info
+    if any(_MONITOR.match(ln) for ln in lines[:30]):
+        info.format = "serial-monitor"
+        return info
+    raise HpsctlError(f"{path} is neither an hpsctl log (first line '{FORMAT_TAG}') nor an Arduino "
+                      "serial-monitor capture (lines like '22:41:47.155 -> 0.64, -0.64, 0.46, ...')")
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return True
+        f.seek(-1, 2)
+        return f.read(1) == b"\n"
+
+
+# A row is a plain tuple, the cheapest thing to build, pickle and unpack on
+# replay's hot path (a one-hour log is 730 000 rows):
+#   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
+#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
+#   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
+Row = tuple[Any, ...]
+
+def _finite(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):
+        raise ValueError(f"{text[:20]!r} is not a finite number")
+    return x
+
+
+def _int(text: str, lo: int, hi: int) -> int:
+    if len(text) > 12:
+        raise ValueError(f"{text[:12]!r}... has too many digits")
+    x = int(text)
+    if not lo <= x <= hi:
+        raise ValueError(f"{x} is outside {lo}..{hi}")
+    return x
+
+
+_V1_HELLO = struct.Struct("<BB3BBBBBIHBBI")  # protocol v1 (hps_link 0.1): 23 bytes, no counter or challenge
+
+
+def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple[p.Hello, HelloVerdict]:
+    """A logged HELLO and what the live station made of it; v1 logs recorded every HELLO without a verdict."""
+    if len(raw) == _V1_HELLO.size + 2 and raw[:1] == b"\x01" and raw[1:2] == b"\x01":
+        if p.crc16(raw[:-2]) != struct.unpack_from("<H", raw, len(raw) - 2)[0]:
+            raise p.FrameError("crc", "v1 HELLO")
+        (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags,
+         nonce) = _V1_HELLO.unpack_from(raw)
+        hello = p.Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
+                        gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
+                        max_samples_per_frame=batch, flags=flags & 0x0F, transport=(flags >> 4) & 0x03,
+                        session_nonce=nonce)
+        SensorSettings.from_codes(who, afs, gfs, odr)
+        new = previous is None or previous.session_nonce != nonce
+        return hello, HelloVerdict.NEW_BOARD_OPEN if new else HelloVerdict.SAME
+    frame = p.decode(raw)
+    if not isinstance(frame, p.Hello):
+        raise ValueError(f"a hello row holds a {type(frame).__name__} frame")
+    SensorSettings.from_codes(frame.whoami, frame.accel_fs_code, frame.gyro_fs_code, frame.odr_code)
+    return frame, HelloVerdict(verdict_text)
+
+
+def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
+    complete = _ends_with_newline(info.path)
+    f, _ = _open_text(info.path)
+    with f:
+        line_no = 0
+        header: list[str] | None = None
+        for raw_line in f:
+            line_no += 1
+            info.bytes_read += len(raw_line)
+            if raw_line.startswith("#"):
+                if raw_line.startswith(META_PREFIX):
+                    try:
+                        meta = json.loads(raw_line[len(META_PREFIX):])
+                    except json.JSONDecodeError:
+                        meta = None
+                    if isinstance(meta, dict):
+                        info.meta = meta
+                    else:
+                        info.bad(line_no, "unreadable meta line (not a JSON object)")
+                continue
+            header = next(csv.reader([raw_line]))
+            break
+        if header is None:
+            raise HpsctlError(f"log {info.path} has no header row: it ends inside its comments")
+        missing = [c for c in REQUIRED if c not in header]
+        if missing:
+            raise HpsctlError(f"log {info.path} lacks the column(s) {', '.join(missing)}: "
+                              "it was not written by hpsctl run, or its header is damaged")
+        ix = {name: header.index(name) for name in header}
+        n_cols = len(header)
+        t_i, k_i, bt_i, seq_i = ix["host_time_s"], ix["kind"], ix["board_time_us"], ix["seq"]
+        gx_i, gy_i, gz_i = ix["gx_raw"], ix["gy_raw"], ix["gz_raw"]
+        ax_i, ay_i, az_i = ix["ax_raw"], ix["ay_raw"], ix["az_raw"]
+        port_i, stbd_i = ix["port_deg"], ix["starboard_deg"]
+        roll_i = ix.get("roll_deg", -1)
+        rate_i = ix.get("roll_rate_dps", -1)
+        sp_i = ix.get("rate_setpoint_dps", -1)
+        state_i = ix.get("state", -1)
+        truth_i = ix.get("true_roll_deg", -1)
+        detail_i = ix.get("detail", len(COLUMNS) - 1)
+        previous: p.Hello | None = None
+        pending: Row | None = None  # held back one row: the last one may be cut off
+        pending_line = 0
+        rows_read = 0
+        split_csv = csv.reader
+        for text in f:
+            line_no += 1
+            rows_read += 1
+            if NOT_UTF8 in text:
+                info.bad(line_no, "bytes that are not UTF-8")
+                continue
+            # Sample and command rows never hold quotes: str.split is twice as fast as csv here.
+            row = text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text]))
+            if len(row) != n_cols:
+                info.bad(line_no, f"{len(row)} fields instead of {n_cols}")
+                continue
+            try:
+                kind = row[k_i]
+                t = _finite(row[t_i])
+                truth_text = row[truth_i] if truth_i >= 0 else ""
+                truth = _finite(truth_text) if truth_text else None
+                if kind == "imu":
+                    rec: Row = ("imu", t, _int(row[seq_i], 0, 0xFF), _int(row[bt_i], 0, 0xFFFFFFFF),
+                                _int(row[gx_i], *I16), _int(row[gy_i], *I16), _int(row[gz_i], *I16),
+                                _int(row[ax_i], *I16), _int(row[ay_i], *I16), _int(row[az_i], *I16), truth)
+                elif kind == "cmd":
+                    roll_text = row[roll_i] if roll_i >= 0 else ""
+                    rate_text = row[rate_i] if rate_i >= 0 else ""
+                    sp_text = row[sp_i] if sp_i >= 0 else ""
+                    rec = ("cmd", t, _finite(row[port_i]), _finite(row[stbd_i]),
+                           _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
+                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                elif kind == "hello":
+                    hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
+                                                previous)
+                    previous = hello
+                    rec = ("hello", t, hello, verdict)
+                elif kind == "status":
+                    status = p.decode(bytes.fromhex(row[detail_i]))
+                    if not isinstance(status, p.Status):
+                        raise ValueError(f"a status row holds a {type(status).__name__} frame")
+                    rec = ("status", t, status)
+                elif kind == "event":
+                    rec = ("event", t, row[detail_i])
+                else:
+                    info.bad(line_no, f"unknown row kind {kind!r}")
+                    continue
+            except (ValueError, p.FrameError, struct.error, HpsctlError) as e:
+                info.bad(line_no, f"unreadable value ({e})")
+                continue
+            if pending is not None:
+                yield pending
+            pending, pending_line = rec, line_no
+            if rows_read & 1023 == 0:
+                info.bytes_read += 1024 * info.avg_row_bytes
+        if pending is not None:
+            if complete or pending_line != line_no:
+                yield pending
+            else:  # the last line, cut off mid-row (a crash): its numbers may be cut too
+                info.bad(pending_line, "truncated last line")
+
+
+_BATCH = 4096
+
+
+def _worker(path: str, conn: Any) -> None:
+    """Parse in a child process and stream batches of rows, then the file's findings."""
+    info = detect(Path(path))
+    try:
+        batch: list[Row] = []
+        sent_meta = False
+        for row in _parse_hpsctl_rows(info):
+            if not sent_meta:
+                conn.send(("meta", info.meta))
+                sent_meta = True
+            batch.append(row)
+            if len(batch) == _BATCH:
+                conn.send(("rows", batch, info.bytes_read))
+                batch = []
+        if not sent_meta:
+            conn.send(("meta", info.meta))
+        conn.send(("rows", batch, info.bytes_read))
+        conn.send(("end", info.bad_lines, info.bad_reasons))
+    except HpsctlError as e:
+        conn.send(("error", str(e)))
+    finally:
+        conn.close()
+
+
+def _parallel_rows(info: LogInfo) -> Iterator[Row]:
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_worker, args=(str(info.path), send), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        while True:
+            try:
+                msg = recv.recv()
+            except EOFError:
+                raise HpsctlError(f"reading {info.path} failed: the reader process ended early") from None
+            tag = msg[0]
+            if tag == "rows":
+                info.bytes_read = msg[2]
+                yield from msg[1]
+            elif tag == "meta":
+                info.meta = msg[1]
+            elif tag == "end":
+                for line, why in zip(msg[1], (msg[2][k] for k in msg[1]), strict=True):
+                    info.bad(line, why)
+                return
+            else:
+                raise HpsctlError(msg[1])
+    finally:
+        recv.close()
+        proc.join(timeout=5)
+        if proc.is_alive():
+            proc.kill()
+
+
+PARALLEL_FROM_BYTES = 4_000_000  # below this a second process costs more than it saves
+
+
+def hpsctl_rows(info: LogInfo, parallel: bool = True) -> Iterator[Row]:
+    """Rows of an hpsctl log; a large one is parsed in a second process while replay runs."""
+    if parallel and sys.platform == "linux" and info.size_bytes >= PARALLEL_FROM_BYTES:
+        return _parallel_rows(info)
+    return _parse_hpsctl_rows(info)
+
+
+def to_record(row: Row) -> Record:
+    kind = row[0]
+    if kind == "imu":
+        return Record("imu", row[1], p.ImuSample(*row[2:10]), true_roll_deg=row[10])
+    if kind == "cmd":
+        return Record("cmd", row[1], None, None, row[2], row[3], row[4], row[5], row[6], row[7], row[8])
+    if kind in ("hello", "status"):
+        return Record(kind, row[1], frame=row[2], state=row[3].value if kind == "hello" else "")
+    return Record("event", row[1], text=row[2])
+
+
+def read_hpsctl(info: LogInfo) -> Iterator[Record]:
+    """Records of an hpsctl CSV log; fills info.meta from its header comment."""
+    return (to_record(row) for row in _parse_hpsctl_rows(info))
+
+
+def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Row]:
+    """The thesis sketch's capture, as raw counts at +-2 g / +-245 dps, led by a made-up HELLO."""
+    accel_lsb_g = ACCEL_MG_PER_LSB[2] * 1e-3
+    gyro_lsb_dps = GYRO_MDPS_PER_LSB[245] * 1e-3
+    scale = GYRO_RESCALE if rescale_gyro else 1.0
+    f, _ = _open_text(info.path)
+    times: list[float] = []
+    rows: list[tuple[int, float, list[float]]] = []
+    with f:
+        for line_no, line in enumerate(f, start=1):
+            info.bytes_read += len(line)
+            if NOT_UTF8 in line:
+                info.bad(line_no, "bytes that are not UTF-8")
+                continue
+            m = _MONITOR.match(line)
+            if not m:
+                if line.strip():
+                    info.bad(line_no, "not a 'HH:MM:SS.mmm -> values' line")
+                continue
+            hh, mm, ss, ms, rest = m.groups()
+            if int(hh) > 23 or int(mm) > 59 or int(ss) > 59:
+                info.bad(line_no, f"{hh}:{mm}:{ss} is not a time of day")
+                continue
+            try:
+                values = [_finite(v) for v in rest.split(",")]
+            except ValueError as e:
+                info.bad(line_no, f"unreadable number ({e})")
+                continue
+            if len(values) != 6:
+                info.bad(line_no, f"{len(values)} values instead of 6 (ax, ay, az in g, gx, gy, gz in deg/s)")
+                continue
+            rows.append((line_no, int(hh) * 3600 + int(mm) * 60 + int(ss) + int(ms) / 1000.0, values))
+    rows = _monotonic(rows, info)
+    times = [t for _, t, _ in rows]
+    if not rows:
+        raise HpsctlError(f"log {info.path} has no readable sample lines")
+    t0 = rows[0][1]
+    span = rows[-1][1] - t0
+    if span > max(60.0, 10 * len(rows) * 0.1):  # ten times what the rows hold at a slow 10 Hz
+        raise HpsctlError(f"log {info.path}: its timestamps span {span:.0f} s for {len(rows)} samples, so its "
+                          "clock jumps: it cannot be replayed in time order")
+    gaps = sorted(b - a for a, b in itertools.pairwise(times) if b > a)
+    period = gaps[len(gaps) // 2] if gaps else 0.01
+    rate = 1.0 / period
+    odr = min((52.0, 104.0, 208.0, 416.0), key=lambda x: abs(x - rate))
+    info.notes.append(f"serial-monitor capture: {len(rows)} samples at about {rate:.0f} Hz")
+    info.notes.append(
+        f"gyro rates multiplied by {GYRO_RESCALE:.4f}: the thesis sketch scaled them by 250/32768, "
+        "the datasheet says 8.75 mdps/LSB (--no-gyro-rescale for captures from a corrected sketch)"
+        if rescale_gyro else "gyro rates used as captured (--no-gyro-rescale)")
+    info.meta.setdefault("serial_monitor", {"samples": len(rows), "rate_hz": rate,
+                                            "gyro_rescale": scale})
+    yield ("hello", 0.0, p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=(0, 0, 0), whoami=0x69,
+                                 accel_fs_code=0, gyro_fs_code=0, odr_code=odr_code(odr), board_uid=0,
+                                 failsafe_ms=0, max_samples_per_frame=1, flags=0, transport=0, session_nonce=0),
+           HelloVerdict.NEW_BOARD_OPEN)
+
+    def count(x: float, lsb: float) -> int:
+        return max(-32768, min(32767, round(x / lsb)))
+
+    for k, (_, t, v) in enumerate(rows):
+        yield ("imu", t - t0, k & 0xFF, round((t - t0) * 1e6) & 0xFFFFFFFF,
+               count(v[3] * scale, gyro_lsb_dps), count(v[4] * scale, gyro_lsb_dps),
+               count(v[5] * scale, gyro_lsb_dps),
+               count(v[0], accel_lsb_g), count(v[1], accel_lsb_g), count(v[2], accel_lsb_g), None)
+
+
+MIDNIGHT_S = 86400.0
+JUMP_S = 10.0  # a capture's clock may pause this long; a longer jump needs the next line to agree
+
+
+def _monotonic(rows: list[tuple[int, float, list[float]]], info: LogInfo) -> list[tuple[int, float, list[float]]]:
+    """Time of day -> a clock that only runs forward: past midnight once, and rows whose time goes back,
+    or jumps ahead alone, become bad rows (a capture's clock is the serial monitor's, not the board's)."""
+    out: list[tuple[int, float, list[float]]] = []
+    day = 0.0
+    for k, (line_no, tod, values) in enumerate(rows):
+        t = tod + day
+        if out:
+            last = out[-1][1]
+            if t < last and last - day > MIDNIGHT_S - 600 and tod < 600:  # a real midnight: 23:5x to 00:0x
+                day += MIDNIGHT_S
+                t += MIDNIGHT_S
+            if t < last:
+                info.bad(line_no, "its time goes back")
+                continue
+            if t - last > JUMP_S:
+                following = rows[k + 1][1] + day if k + 1 < len(rows) else None
+                if following is None or not 0 <= following - t <= JUMP_S:
+                    info.bad(line_no, f"its time jumps {t - last:.0f} s ahead")
+                    continue
+        out.append((line_no, t, values))
+    return out
+
+
+def open_rows(path: Path, rescale_gyro: bool = True, parallel: bool = True) -> tuple[LogInfo, Iterator[Row]]:
+    """The log's rows, for replay."""
+    info = detect(path)
+    if info.format == "hpsctl":
+        return info, hpsctl_rows(info, parallel)
+    return info, serial_monitor_rows(info, rescale_gyro)
+
+
+def open_log(path: Path, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Record]]:
+    """The log's records (the readable form of its rows)."""
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    return info, (to_record(row) for row in rows)
+
+
+# -- the log as a pandas DataFrame ---------------------------------------------------------
+INT_COLUMNS = ("board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw")
+TEXT_COLUMNS = ("kind", "state", "detail")
+FLOAT_COLUMNS = tuple(c for c in COLUMNS if c not in INT_COLUMNS + TEXT_COLUMNS)
+DTYPES = {**{c: "Int64" for c in INT_COLUMNS}, **{c: "string" for c in TEXT_COLUMNS},
+          **{c: "float64" for c in FLOAT_COLUMNS}}
+
+
+def pandas_or_hint() -> Any:
+    """pandas, which is optional, or one line saying how to install it."""
+    try:
+        import pandas
+    except ImportError:
+        raise HpsctlError("read_log and --parquet need pandas: pip install -e '.[export]'") from None
+    return pandas
+
+
+def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
+    """A serial-monitor capture's rows in the log's columns (raw counts at +-2 g / +-245 dps)."""
+    for row in rows:
+        if row[0] == "imu":
+            _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
+            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
+
+
+def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
+    """The log as a pandas DataFrame: one row per log row, the log's columns and units, with
+    nullable integer columns (`Int64`) and text as `string`; the meta block is `df.attrs`.
+
+    A serial-monitor capture gives its samples as `imu` rows, in raw counts as replay reads them.
+    """
+    pd = pandas_or_hint()
+    path = Path(path)
+    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    if info.format == "hpsctl":
+        with open(path, encoding="utf-8", errors="replace") as f:
+            comments = 0
+            for line in f:
+                if not line.startswith("#"):
+                    break
+                comments += 1
+        for _ in rows:  # reads the meta block (and finds damaged rows) as replay does
+            pass
+        # Everything as text first, so a damaged value becomes a missing one instead of failing the whole file.
+        raw = pd.read_csv(path, skiprows=comments, dtype=str, keep_default_na=False, on_bad_lines="skip",
+                          encoding_errors="replace")
+        df = pd.DataFrame({c: _column(pd, raw[c] if c in raw else pd.Series([""] * len(raw)), c) for c in COLUMNS})
+    else:
+        df = pd.DataFrame(list(_capture_rows(rows)), columns=list(COLUMNS)).astype(DTYPES)
+    df.attrs.update(info.meta)
+    df.attrs["format"] = info.format
+    df.attrs["bad_lines"] = list(info.bad_lines)
+    return df
+
+
+def _column(pd: Any, text: Any, name: str) -> Any:
+    if name in TEXT_COLUMNS:
+        return text.where(text != "", None).astype("string")
+    numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    if name in INT_COLUMNS:
+        return numbers.round().astype("Int64")
+    return numbers.astype("float64")

@@ -1,0 +1,334 @@
+"""Log rows -> Foxglove-style topic messages (JSON, with JSON schemas). Pure: no I/O, no clock.
+
+`hpsctl export --mcap` feeds every row of a log through `TopicBuilder`; a
+live recorder can feed it the rows the loop logs, so both write the same
+topics. Rows are the tuples hpsctl.log.reader reads (see its Row comment).
+
+Time: every message's `timestamp` (and the MCAP log time) is the host time
+at which the row was processed, as the CSV log records it, from the run's
+start at `start_ns` (the log's `started_utc`). The board's own clock is in
+`/imu`'s `board_time_s` (unwrapped, from the board session's first sample).
+
+`/hull` is a foxglove.FrameTransform (frame `pool` to frame `hull`, a
+rotation about the vehicle's x axis by the estimated roll) so that
+Foxglove's 3D panel shows the hull rolling; `/events` is a foxglove.Log, for
+its Log panel. The other topics use hpsctl's own schemas, named `hpsctl.*`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from hpsctl.core import protocol as p
+from hpsctl.core.board_clock import BoardClock, Step
+from hpsctl.core.config import Config
+from hpsctl.core.health import SampleSequence
+from hpsctl.core.imu import Calibration, Mat3, Scaler, SensorSettings, Vec3, rotation_rpy_deg
+from hpsctl.core.session import HelloVerdict
+
+Row = tuple[Any, ...]
+LINK_WINDOW_S = 1.0
+PARENT_FRAME = "pool"
+HULL_FRAME = "hull"
+
+# foxglove.Time as Foxglove's published JSON schemas spell it (foxglove-sdk, schemas/jsonschema).
+_TIME: dict[str, Any] = {
+    "type": "object", "title": "time",
+    "properties": {"sec": {"type": "integer", "minimum": 0},
+                   "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
+}
+
+
+def _xyz(title: str, unit: str) -> dict[str, Any]:
+    return {"title": title, "type": "object", "description": unit,
+            "properties": {k: {"type": "number"} for k in "xyz"}, "required": ["x", "y", "z"]}
+
+
+def _number(description: str) -> dict[str, Any]:
+    return {"type": "number", "description": description}
+
+
+def _object(title: str, description: str, properties: dict[str, Any], required: list[str]) -> dict[str, Any]:
+    return {"title": title, "description": description, "type": "object", "properties": properties,
+            "required": required}
+
+
+# foxglove.FrameTransform and foxglove.Log: the fields, types and required lists of Foxglove's published
+# JSON schemas (descriptions shortened; foxglove.Log's newer optional lineage fields left out).
+FRAME_TRANSFORM = _object(
+    "foxglove.FrameTransform", "A transform between two reference frames in 3D space",
+    {"timestamp": {**_TIME, "description": "Timestamp of transform"},
+     "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+     "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+     "translation": {**_xyz("foxglove.Vector3", "Translation component of the transform")},
+     "rotation": {"title": "foxglove.Quaternion", "type": "object", "description": "Rotation component",
+                  "properties": {k: {"type": "number"} for k in "xyzw"}, "required": ["x", "y", "z", "w"]}},
+    ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"])
+LOG_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+FOXGLOVE_LOG = _object(
+    "foxglove.Log", "A log message",
+    {"timestamp": {**_TIME, "description": "Timestamp of log message"},
+     "level": {"title": "foxglove.LogLevel", "description": "Log level",
+               "oneOf": [{"title": name, "const": v} for name, v in LOG_LEVELS.items()]},
+     "message": {"type": "string", "description": "Log message"},
+     "name": {"type": "string", "description": "Process or node name"},
+     "file": {"type": "string", "description": "Filename"},
+     "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}},
+    ["timestamp", "level", "message", "name", "file", "line"])
+
+IMU = _object(
+    "hpsctl.Imu", "One IMU sample, scaled and calibrated as the station does, in the vehicle frame",
+    {"timestamp": {**_TIME, "description": "host time the sample was processed"},
+     "board_time_s": _number("board time since the board session's first sample, s"),
+     "board_time_us": {"type": "integer", "description": "board time as sent (wrapping u32), us"},
+     "seq": {"type": "integer", "description": "sample counter (u8)"},
+     "frame_id": {"type": "string"},
+     "angular_velocity_rad_s": _xyz("hpsctl.Vector3", "rad/s"),
+     "linear_acceleration_m_s2": _xyz("hpsctl.Vector3", "specific force, m/s^2"),
+     "true_roll_deg": _number("simulator only: true roll at the sample, deg")},
+    ["timestamp", "board_time_s", "board_time_us", "seq", "frame_id", "angular_velocity_rad_s",
+     "linear_acceleration_m_s2"])
+
+
+def _tick(title: str, description: str, numbers: dict[str, str], required: list[str]) -> dict[str, Any]:
+    """A schema of one control tick's numbers, with its time and the controller's state."""
+    return _object(title, description,
+                   {"timestamp": {**_TIME, "description": "the control tick"},
+                    **{name: _number(text) for name, text in numbers.items()},
+                    "state": {"type": "string", "description": "controller state"}},
+                   ["timestamp", *required, "state"])
+
+
+ROLL = _tick("hpsctl.Roll", "The roll estimate and the rate setpoint at one control tick (absent while unknown)",
+             {"roll_deg": "estimated roll, deg", "roll_rate_dps": "estimated roll rate, deg/s",
+              "rate_setpoint_dps": "the cascade's roll-rate setpoint, deg/s",
+              "true_roll_deg": "simulator only: true roll, deg"}, [])
+FINS = _tick("hpsctl.Fins", "The fin commands sent at one control tick, with their limits",
+             {"port_deg": "port fin command, deg", "starboard_deg": "starboard fin command, deg",
+              "delta_deg": "coupled deflection, (port - starboard) / 2, deg",
+              "limit_deg": "fins.limit_deg: the structural limit, deg",
+              "command_limit_deg": "fins.command_limit_deg: what the controller may command, deg"},
+             ["port_deg", "starboard_deg", "delta_deg", "limit_deg", "command_limit_deg"])
+LINK = _object(
+    "hpsctl.Link", "Link health over the last window (one a second of host time), as the log shows it",
+    {"timestamp": {**_TIME, "description": "the window's end"},
+     "window_s": _number("the window's length, s"),
+     "samples": {"type": "integer", "description": "samples received in the window"},
+     "samples_per_s": _number("samples received per second"),
+     "lost_samples": {"type": "integer", "description": "gaps in the sample counter in the window"},
+     "loss_pct": _number("lost / (received + lost), %"),
+     "duplicates": {"type": "integer", "description": "samples received twice in the window"},
+     "events": {"type": "integer", "description": "link and loop events logged in the window"},
+     "board_crc_errors": {"type": "integer", "description": "the board's count of bad host frames (last STATUS)"},
+     "board_commands_rejected": {"type": "integer", "description": "host frames the board refused (last STATUS)"},
+     "failsafe": {"type": "boolean", "description": "the board's failsafe was on (last STATUS)"}},
+    ["timestamp", "window_s", "samples", "samples_per_s", "lost_samples", "loss_pct", "duplicates", "events"])
+
+TOPICS: dict[str, dict[str, Any]] = {"/imu": IMU, "/roll": ROLL, "/fins": FINS, "/hull": FRAME_TRANSFORM,
+                                     "/link": LINK, "/events": FOXGLOVE_LOG}
+
+WARNING_WORDS = ("lost", "stale", "bad frame", "refused", "failed", "not acknowledged", "non-finite", "forged")
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    topic: str
+    time_ns: int  # host time: the MCAP log and publish time
+    data: dict[str, Any]
+
+
+def _stamp(time_ns: int) -> dict[str, int]:
+    sec, nsec = divmod(time_ns, 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def _vec(v: Vec3) -> dict[str, float]:
+    return {"x": v[0], "y": v[1], "z": v[2]}
+
+
+def roll_quaternion(roll_deg: float) -> dict[str, float]:
+    """A rotation by roll about x (the vehicle's forward axis): the hull's attitude for a 3D view."""
+    half = 0.5 * math.radians(roll_deg)
+    return {"x": math.sin(half), "y": 0.0, "z": 0.0, "w": math.cos(half)}
+
+
+def event_level(text: str) -> int:
+    low = text.lower()
+    return LOG_LEVELS["WARNING"] if any(w in low for w in WARNING_WORDS) else LOG_LEVELS["INFO"]
+
+
+class TopicBuilder:
+    """Turns log rows, in file order, into topic messages; `finish` closes the last link window."""
+
+    def __init__(self, *, start_ns: int, mounting: Mat3, calibration: Calibration | None, fin_limit_deg: float,
+                 command_limit_deg: float) -> None:
+        self.start_ns = start_ns
+        self.mounting = mounting
+        self.calibration = calibration
+        self.fin_limit_deg = fin_limit_deg
+        self.command_limit_deg = command_limit_deg
+        self._scaler: Scaler | None = None
+        self._period_us = 1e6 / 104.0
+        self._clock = BoardClock()
+        self._sequence = SampleSequence()
+        self._window_start_s: float | None = None
+        self._window: dict[str, int] = {"samples": 0, "lost": 0, "duplicates": 0, "events": 0}
+        self._lost_before = 0
+        self._duplicates_before = 0
+        self._status: p.Status | None = None
+        self.samples_before_hello = 0
+
+    @classmethod
+    def for_config(cls, config: Config, calibration: Calibration | None, start_ns: int) -> TopicBuilder:
+        return cls(start_ns=start_ns, mounting=rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
+                   calibration=calibration, fin_limit_deg=config.fins.limit_deg,
+                   command_limit_deg=config.fins.command_limit_deg)
+
+    def _ns(self, t_s: float) -> int:
+        return self.start_ns + round(t_s * 1e9)
+
+    def rows(self, row: Row) -> list[Message]:
+        """The messages one row makes (and the link windows it closes)."""
+        kind, t = row[0], row[1]
+        out = self._close_windows(t)
+        ns = self._ns(t)
+        if kind == "imu":
+            out.extend(self._imu(row, ns))
+        elif kind == "cmd":
+            out.extend(self._cmd(row, ns))
+        elif kind == "hello":
+            out.append(self._hello(row[2], row[3], ns))
+        elif kind == "status":
+            self._status = row[2]
+        elif kind == "event":
+            self._window["events"] += 1
+            out.append(self._log(ns, row[2], event_level(row[2])))
+        return out
+
+    def finish(self, t_s: float) -> list[Message]:
+        """The last, partial, link window, ending at `t_s` (the log's last row)."""
+        if self._window_start_s is None:
+            return []
+        return [self._link(self._window_start_s, t_s)]
+
+    # -- rows --------------------------------------------------------------------
+    def _imu(self, row: Row, ns: int) -> list[Message]:
+        _, t, seq, t_us, gx, gy, gz, ax, ay, az, truth = row
+        scaler = self._scaler
+        if scaler is None:  # as the station does: nothing to scale with before a HELLO
+            self.samples_before_hello += 1
+            return []
+        step, board_us = self._clock.place(t_us, t)
+        if step is not Step.BACKWARDS and step is not Step.AHEAD:
+            verdict = self._sequence.classify(seq, t_us, self._period_us)
+            if verdict == "new":
+                self._window["samples"] += 1
+        data: dict[str, Any] = {
+            "timestamp": _stamp(ns), "board_time_s": board_us * 1e-6, "board_time_us": t_us, "seq": seq,
+            "frame_id": HULL_FRAME, "angular_velocity_rad_s": _vec(scaler.gyro(gx, gy, gz)),
+            "linear_acceleration_m_s2": _vec(scaler.accel(ax, ay, az))}
+        if truth is not None:
+            data["true_roll_deg"] = truth
+        return [Message("/imu", ns, data)]
+
+    def _cmd(self, row: Row, ns: int) -> list[Message]:
+        _, _, port, stbd, roll, rate, sp, state, truth = row
+        stamp = _stamp(ns)
+        state = state or "waiting"
+        r: dict[str, Any] = {"timestamp": stamp, "state": state}
+        for key, value in (("roll_deg", roll), ("roll_rate_dps", rate), ("rate_setpoint_dps", sp),
+                           ("true_roll_deg", truth)):
+            if value is not None:
+                r[key] = value
+        out = [Message("/roll", ns, r),
+               Message("/fins", ns, {"timestamp": stamp, "port_deg": port, "starboard_deg": stbd,
+                                     "delta_deg": 0.5 * (port - stbd), "limit_deg": self.fin_limit_deg,
+                                     "command_limit_deg": self.command_limit_deg, "state": state})]
+        if roll is not None:
+            out.append(Message("/hull", ns, {"timestamp": stamp, "parent_frame_id": PARENT_FRAME,
+                                             "child_frame_id": HULL_FRAME,
+                                             "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                             "rotation": roll_quaternion(roll)}))
+        return out
+
+    def _hello(self, hello: p.Hello, verdict: HelloVerdict, ns: int) -> Message:
+        settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
+        if verdict.new_board or self._scaler is None:
+            cal = self.calibration
+            applies = cal is not None and cal.board_uid in (None, hello.board_uid)  # as the station decides
+            self._scaler = Scaler(settings, self.mounting, cal if applies else None)
+            self._period_us = 1e6 / settings.odr_hz
+            self._clock.reset()
+            self._sequence.reset()
+        text = (f"HELLO from board {hello.board_uid:#010x} ({settings.chip}, {settings.odr_hz:g} Hz, "
+                f"+-{settings.accel_fs_g} g, +-{settings.gyro_fs_dps} dps): {verdict.value}")
+        return self._log(ns, text, LOG_LEVELS["INFO"])
+
+    def _log(self, ns: int, text: str, level: int) -> Message:
+        return Message("/events", ns, {"timestamp": _stamp(ns), "level": level, "message": text, "name": "hpsctl",
+                                       "file": "", "line": 0})
+
+    # -- link windows --------------------------------------------------------------
+    def _close_windows(self, t_s: float) -> list[Message]:
+        if self._window_start_s is None:
+            self._window_start_s = math.floor(t_s / LINK_WINDOW_S) * LINK_WINDOW_S
+            return []
+        out = []
+        while t_s >= self._window_start_s + LINK_WINDOW_S:
+            end = self._window_start_s + LINK_WINDOW_S
+            out.append(self._link(self._window_start_s, end))
+            self._window_start_s = end
+        return out
+
+    def _link(self, start_s: float, end_s: float) -> Message:
+        w, seq = self._window, self._sequence
+        lost = seq.lost - self._lost_before
+        dups = seq.duplicates - self._duplicates_before
+        self._lost_before, self._duplicates_before = seq.lost, seq.duplicates
+        span = max(end_s - start_s, 1e-9)
+        got = w["samples"]
+        ns = self._ns(end_s)
+        data: dict[str, Any] = {"timestamp": _stamp(ns), "window_s": end_s - start_s, "samples": got,
+                                "samples_per_s": got / span, "lost_samples": lost,
+                                "loss_pct": 100.0 * lost / (got + lost) if got + lost else 0.0,
+                                "duplicates": dups, "events": w["events"]}
+        status = self._status
+        if status is not None:
+            data.update(board_crc_errors=status.crc_errors, board_commands_rejected=status.commands_rejected,
+                        failsafe=status.failsafe)
+        self._window = {"samples": 0, "lost": 0, "duplicates": 0, "events": 0}
+        return Message("/link", ns, data)
+
+
+def start_ns_of(meta: dict[str, Any]) -> int:
+    """The run's start (UTC, whole seconds) as the log's meta records it; a capture has none: 0."""
+    try:
+        started = dt.datetime.fromisoformat(str(meta["started_utc"]))
+    except (KeyError, ValueError):
+        return 0
+    if started.tzinfo is None:
+        started = started.replace(tzinfo=dt.timezone.utc)
+    return round(started.timestamp()) * 1_000_000_000
+
+
+def from_log_row(row: tuple[Any, ...]) -> Row | None:
+    """A row as the loop hands it to the CSV log (hpsctl.log.writer.COLUMNS) -> the row hpsctl.log.reader reads back;
+    None for one that is not a topic's (an unknown kind)."""
+    t, kind = row[0], row[1]
+    if kind == "imu":
+        # COLUMNS: t, kind, board_time_us, seq, ax, ay, az, gx, gy, gz, ..., true_roll_deg (17)
+        return ("imu", t, row[3], row[2], row[7], row[8], row[9], row[4], row[5], row[6], row[17])
+    if kind == "cmd":
+        return ("cmd", t, row[14], row[15], row[10], row[11], row[12], row[16] or "", row[17])
+    if kind == "hello":
+        hello = p.decode(bytes.fromhex(row[18]))
+        return ("hello", t, hello, HelloVerdict(row[16])) if isinstance(hello, p.Hello) else None
+    if kind == "status":
+        status = p.decode(bytes.fromhex(row[18]))
+        return ("status", t, status) if isinstance(status, p.Status) else None
+    if kind == "event":
+        return ("event", t, row[18])
+    return None

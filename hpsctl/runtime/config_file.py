@@ -1,0 +1,34 @@
+"""The configuration file: read it, then hand the table to the core's validation (hpsctl.core.config)."""
+
+from __future__ import annotations
+
+import sys
+import typing
+from pathlib import Path
+from typing import Any
+
+from hpsctl.core.config import Config, build_config
+from hpsctl.core.errors import HpsctlError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:
+    import tomli as tomllib
+
+
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
+                data: typing.Mapping[str, Any] | None = None, data_source: str = "recorded config") -> Config:
+    """Defaults, then the file (or `data`, named `data_source` in errors), then --set overrides; all validated."""
+    if path is None:
+        return build_config(data, overrides, data_source if data is not None else "defaults")
+    p = Path(path)
+    try:
+        table = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise HpsctlError(f"config file {p} not found: pass an existing file to --config "
+                          "(see configs/ for examples)") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise HpsctlError(f"config file {p} cannot be read: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise HpsctlError(f"config file {p} is not valid TOML: {e}") from None
+    return build_config(table, overrides, str(p))

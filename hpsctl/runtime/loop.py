@@ -1,0 +1,294 @@
+"""The fixed-rate control loop: its own thread, absolute deadlines, no drift.
+
+Each tick drains the link, feeds every frame to the station, runs the
+controller once on the freshest estimate and sends the command. Deadlines
+are k*period from the start, so lateness does not accumulate; after an
+overrun the missed ticks are skipped, not caught up. The clock is injected:
+on the simulated clock the same loop runs as fast as the CPU allows.
+
+However the loop ends (its duration, a stop request, an error), it then
+closes the session: CLOSE every tick until the board's STATUS acknowledges
+neutral fins, for at most CLOSE_WAIT_S.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.health import HealthSnapshot
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.protocol import ImuSample
+from hpsctl.core.station import Kind, Received, Station, Tick, speed_event, speed_input
+from hpsctl.links.base import Link
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.clock import Clock
+
+CLOSE_WAIT_S = 0.3
+# The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is
+# timed on the wall clock: on the simulated clock (--fast) 0.1 s passes every few hundred microseconds.
+PUBLISH_EVERY_S = 0.1
+
+
+class Truth(Protocol):
+    """What only a simulated board knows: the true roll."""
+
+    def truth(self, sample: ImuSample) -> float | None: ...
+
+    @property
+    def true_roll_deg(self) -> float: ...
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoopSnapshot:
+    """What other threads (the dashboard) may know of a running loop: the loop's thread replaces it whole,
+    and nothing in it is shared with the loop, whose own state those threads never read."""
+
+    t_s: float
+    tick: Tick | None
+    health: HealthSnapshot
+    status: p.Status | None
+    board_refused: int
+    speed_m_s: float
+    gain_scale: float
+    lateness_p99_ms: float | None
+
+
+class RowSink(Protocol):
+    def write(self, row: tuple[object, ...]) -> None: ...
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CloseResult:
+    """How the session ended, for the summary: were the fins left neutral, and who says so."""
+
+    sent: bool  # a CLOSE went out (False: this boot of the board was never commanded by this run)
+    acknowledged: bool
+    after_ms: float | None  # from the first CLOSE to the acknowledging STATUS
+    commanded_before: bool = False  # commands went to an earlier boot of the board in this run
+
+    @property
+    def text(self) -> str:
+        if not self.sent and self.commanded_before:
+            return ("fins neutral: the board restarted and this run never commanded its new boot, which starts "
+                    "with neutral fins")
+        if not self.sent:
+            return "fins neutral: no command was ever sent"
+        if self.acknowledged:
+            return f"fins neutral: acknowledged by the board in {self.after_ms:.0f} ms"
+        return (f"fins: the board did not acknowledge neutral within {CLOSE_WAIT_S * 1e3:.0f} ms; its failsafe "
+                "centres them once commands stop")
+
+
+def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, ...]]:
+    rows: list[tuple[object, ...]] = []
+    for e in r.estimates:
+        s = e.sample
+        rows.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz,
+                     e.roll_deg, e.rate_dps, None, None, None, None, None,
+                     truth.truth(s) if truth else None, None))
+    return rows
+
+
+class ControlLoop:
+    def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
+                 log: CsvLog | RowSink | None = None, truth: Truth | None = None,
+                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None) -> None:
+        """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
+        self.station = station
+        self.link = link
+        self.clock = clock
+        self.metrics = metrics
+        self.log = log
+        self.truth = truth
+        self.check_control = check_control
+        self.raw_frames = raw_frames
+        self.period_s = station.period_s
+        self.last_tick: Tick | None = None
+        self.finished = threading.Event()
+        self.error: BaseException | None = None
+        self.close_result: CloseResult | None = None
+        self._speed_request: float | None = None  # the latest input, set by request_speed
+        self._speed_applied: float | None = None
+        self._refused_logged = 0
+        self.snapshot = self._snapshot(clock.now())
+        self._published_s = -math.inf
+
+    def request_speed(self, speed_m_s: float) -> float:
+        """A pilot or telemetry speed input, from any thread; the next tick applies and logs it.
+
+        The request is the latest value, never cleared by the loop, so a
+        request made while a tick runs is applied at the next one, not lost.
+        """
+        v = speed_input(speed_m_s)
+        self._speed_request = v  # one reference assignment: safe across threads
+        return v
+
+    @property
+    def speed_m_s(self) -> float:
+        """The speed the gains are scheduled for, counting a request not applied yet."""
+        pending = self._speed_request
+        return self.snapshot.speed_m_s if pending is None else pending
+
+    def _snapshot(self, t: float) -> LoopSnapshot:
+        station = self.station
+        return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
+                            board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
+                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
+
+    def _publish(self, t: float, *, force: bool = False) -> None:
+        wall = time.monotonic()
+        if force or wall - self._published_s >= PUBLISH_EVERY_S:
+            self._published_s = wall
+            self.snapshot = self._snapshot(t)  # one reference assignment: readers see the old or the new one
+
+    def _event(self, t: float, text: str) -> None:
+        if self.log:
+            self.log.write((t, "event") + (None,) * 16 + (text,))
+
+    def run(self, duration_s: float | None, stop: threading.Event) -> None:
+        try:
+            self._run(duration_s, stop)
+        except BaseException as e:  # reported by the caller, which owns the terminal
+            self.error = e
+        finally:
+            try:
+                self._close()
+            except BaseException as e:  # a link that died on the way out: the board's failsafe remains
+                if self.error is None:
+                    self.error = e
+            try:
+                self._publish(self.clock.now(), force=True)
+            finally:
+                self.finished.set()
+
+    def _drain(self, t: float) -> None:
+        station, log, metrics, truth = self.station, self.log, self.metrics, self.truth
+        for ev in self.link.take_events():
+            if ev.kind == "up":
+                station.set_max_frame_bytes(self.link.max_frame_bytes)  # a BLE reconnect may bring another MTU
+                station.on_link_up(ev.outage_s, t)
+            self._event(t, ev.text)
+        for arrived, raw in self.link.poll():
+            r = station.receive(raw, t, arrived)
+            kind = r.kind
+            if kind is Kind.IMU:
+                for e in r.estimates:
+                    metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
+                if log:
+                    for row in _imu_rows(t, r, truth):
+                        log.write(row)
+            elif log is None:
+                continue
+            elif kind is Kind.STATUS:
+                log.write((t, "status") + (None,) * 16 + (raw.hex(),))
+            elif kind is Kind.HELLO:
+                assert r.verdict is not None and isinstance(r.frame, p.Hello)
+                log.write((t, "hello") + (None,) * 14 + (r.verdict.value,) + (None, raw.hex()))
+                if r.verdict.new_board:
+                    h = r.frame
+                    self._event(t, f"board session {station.session.sessions}: nonce {h.session_nonce:#010x}, "
+                                   f"reset cause {p.ResetCause(h.reset_cause)!r}, counter from {h.last_counter}")
+            elif kind is Kind.ERROR and r.error is not None:
+                self._event(t, f"bad frame: {r.error}")
+            elif r.note:
+                self._event(t, r.note)
+
+    def _run(self, duration_s: float | None, stop: threading.Event) -> None:
+        clock, station, link, log, metrics = self.clock, self.station, self.link, self.log, self.metrics
+        truth = self.truth
+        period = self.period_s
+        start = clock.now()
+        k = 0
+        n_ticks = None if duration_s is None else max(1, round(duration_s / period))
+        was_stale = True
+        station.set_max_frame_bytes(link.max_frame_bytes)
+        session = station.session
+        while not stop.is_set() and (n_ticks is None or k < n_ticks):
+            deadline = start + k * period
+            clock.sleep_until(deadline)
+            t = clock.now()
+            lateness = t - deadline
+            speed = self._speed_request
+            if speed is not None and speed != self._speed_applied:
+                self._speed_applied = speed
+                station.set_speed_m_s(speed)
+                self._event(t, speed_event(speed, station.gain_scale))
+            self._drain(t)
+            station.set_link_resyncs(link.resyncs)
+            tick = station.tick(t)
+            for frame in tick.frames:
+                link.send(frame)
+            compute = clock.now() - t
+            true_roll = truth.true_roll_deg if truth else None
+            metrics.on_tick(tick, lateness, compute, true_roll)
+            if tick.fault:
+                self._event(t, tick.fault)
+            stale = tick.state in ("stale", "waiting")
+            if stale != was_stale:
+                self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
+                was_stale = stale
+            refused = session.board_refused
+            if refused != self._refused_logged and session.status is not None:
+                self._refused_logged = refused
+                self._event(t, f"the board refused {refused} host frames so far (last: "
+                               f"{session.status.refusal.name.lower()})")
+            if log:
+                known = not math.isnan(tick.roll_deg)
+                log.write((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
+                           tick.roll_deg if known else None, tick.rate_dps if known else None,
+                           tick.rate_setpoint_dps, tick.delta_deg,
+                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None))
+            self.last_tick = tick
+            self._publish(t)
+            if self.check_control:
+                cause = session.no_control_cause(t)
+                if cause is not None:
+                    raise HpsctlError(f"no command was applied by the board in {t - (session.first_hello_s or 0):.0f} "
+                                      f"s: {cause}")
+            k += 1
+            # A deadline whose whole period has already passed is skipped; a tick
+            # that is merely late runs at once and its lateness is recorded.
+            skip = int((clock.now() - (start + k * period)) // period)
+            if skip > 0:
+                metrics.skipped_ticks += skip
+                k += skip
+
+    def _close(self) -> None:
+        """CLOSE every period until the board acknowledges neutral fins, for at most CLOSE_WAIT_S."""
+        clock, station, link, session = self.clock, self.station, self.link, self.station.session
+        start = clock.now()
+        try:
+            first = station.close_frame(start)
+        except HpsctlError:  # no counter left: the board's failsafe is all there is
+            first = None
+        if first is None:
+            self.close_result = CloseResult(sent=False, acknowledged=False, after_ms=None,
+                                            commanded_before=session.commands_sent > 0)
+            return
+        link.send(first)
+        k = 1
+        while not session.close_acknowledged:
+            deadline = start + k * self.period_s
+            if deadline - start > CLOSE_WAIT_S + 1e-9:
+                break
+            clock.sleep_until(deadline)
+            t = clock.now()
+            self._drain(t)
+            if session.close_acknowledged:
+                break
+            frame = station.close_frame(t)
+            if frame is not None:
+                link.send(frame)
+            k += 1
+        acked = session.close_acked_s
+        sent = session.close_sent_s
+        after = None if acked is None or sent is None else round((acked - sent) * 1e3, 3)
+        self.close_result = CloseResult(sent=True, acknowledged=acked is not None, after_ms=after)
+        self._event(clock.now(), self.close_result.text)

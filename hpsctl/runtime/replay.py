@@ -1,0 +1,170 @@
+"""Replay: the station fed from a log instead of a link.
+
+Every sample, HELLO and STATUS goes to the same `Station` methods the live
+loop calls, at the tick time it was processed, and every logged command row
+is a `Station.tick`. With the config recorded in the log the replayed fin
+commands are the logged ones, bit for bit; with other settings (a what-if)
+they show what that controller would have commanded *on the same recorded
+motion*: the vehicle's response to the new commands is not simulated.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+from hpsctl.core import protocol as p
+from hpsctl.core.config import Config
+from hpsctl.core.imu import Calibration
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.protocol import ImuSample
+from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
+from hpsctl.log.reader import Row
+
+COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
+            "fin_travel_deg", "saturated_s")
+
+
+@dataclass
+class Trace:
+    """What a plot needs, sampled at the ticks."""
+
+    t_s: list[float] = field(default_factory=list)
+    roll_deg: list[float] = field(default_factory=list)
+    true_roll_deg: list[float] = field(default_factory=list)
+    rate_dps: list[float] = field(default_factory=list)
+    rate_setpoint_dps: list[float] = field(default_factory=list)
+    port_deg: list[float] = field(default_factory=list)
+    starboard_deg: list[float] = field(default_factory=list)
+    logged_port_deg: list[float] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+@dataclass
+class ReplayResult:
+    summary: dict[str, Any]
+    logged: dict[str, Any] | None
+    trace: Trace
+    rows: list[tuple[Any, ...]]
+
+
+def _logged_tick(row: Row) -> Tick:
+    _, t, port, stbd, roll, rate, sp, state, _ = row
+    return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
+                roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
+                rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
+                command_seq=None, frames=())
+
+
+def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
+    """For captures without command rows: a tick at each period, after the samples up to it."""
+    t_next = 0.0
+    for row in rows:
+        while row[0] == "imu" and row[1] > t_next + 1e-9:
+            yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+            t_next += period_s
+        yield row
+    yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+
+
+def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | None = None,
+           open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
+           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
+           progress: Callable[[], None] | None = None) -> ReplayResult:
+    """Feed log rows (see hpsctl.log.reader) to a station; `compare` also scores the logged commands.
+
+    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
+    """
+    station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
+    deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
+    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
+    logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
+              if has_commands and compare else None)
+    trace = Trace()
+    out: list[tuple[Any, ...]] = []
+    max_diff = 0.0
+    crc_events = 0
+    sample_cls = ImuSample
+    on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
+    stream = rows if has_commands else _ticks_for(rows, station.period_s)
+    for n, row in enumerate(stream, 1):
+        if progress is not None and n & 4095 == 0:
+            progress()
+        kind = row[0]
+        if kind == "imu":
+            t, truth = row[1], row[10]
+            for e in on_samples((sample_cls(*row[2:10]),), t):
+                on_estimate(e, truth)
+                if keep_rows:
+                    s = e.sample
+                    out.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz, e.roll_deg,
+                                e.rate_dps, None, None, None, None, None, truth, None))
+        elif kind == "cmd":
+            t, truth = row[1], row[8]
+            tick = tick_at(t)
+            on_tick(tick, 0.0, 0.0, truth)
+            if has_commands:
+                if logged is not None:
+                    logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
+                diff = abs(tick.port_deg - row[2])
+                diff2 = abs(tick.starboard_deg - row[3])
+                if diff2 > diff:
+                    diff = diff2
+                if diff > max_diff:
+                    max_diff = diff
+            if keep_rows:
+                known = not math.isnan(tick.roll_deg)
+                out.append((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
+                            tick.roll_deg if known else None, tick.rate_dps if known else None,
+                            tick.rate_setpoint_dps, tick.delta_deg, tick.port_deg, tick.starboard_deg,
+                            tick.state.value, truth, None))
+            if keep_trace:
+                tr = trace
+                tr.t_s.append(t)
+                tr.roll_deg.append(tick.roll_deg)
+                tr.true_roll_deg.append(math.nan if truth is None else truth)
+                tr.rate_dps.append(tick.rate_dps)
+                tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
+                tr.port_deg.append(tick.port_deg)
+                tr.starboard_deg.append(tick.starboard_deg)
+                tr.logged_port_deg.append(row[2] if has_commands else math.nan)
+        elif kind == "hello":
+            station.apply_hello(row[2], row[3], row[1])
+            if keep_rows:
+                out.append((row[1], "hello") + (None,) * 14 + (row[3].value, None, p.encode(row[2]).hex()))
+        elif kind == "status":
+            station.on_status(row[2], row[1])
+            if keep_rows:
+                out.append((row[1], "status") + (None,) * 16 + (p.encode(row[2]).hex(),))
+        elif kind == "event":
+            text = row[2]
+            if keep_rows:
+                out.append((row[1], "event") + (None,) * 16 + (text,))
+            if text.startswith("bad frame: crc"):
+                crc_events += 1
+            speed = speed_from_event(text)
+            if speed is not None:  # a speed input during the run: schedule the gains as it did
+                station.set_speed_m_s(speed)
+            if keep_trace:
+                trace.events.append((row[1], row[2]))
+    summary = metrics.summary()
+    health = station.health.summary(station.health.last_frame_s or 0.0)
+    summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
+                    "duplicates": health["duplicates"], "reordered": health["reordered"],
+                    "crc_errors": crc_events})
+    summary["max_command_diff_deg"] = max_diff if has_commands else None
+    summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
+    summary["loop_compute_p50_ms"] = None
+    logged_summary = logged.summary() if logged is not None else None
+    return ReplayResult(summary, logged_summary, trace, out)
+
+
+def what_if(logged: dict[str, Any], replayed: dict[str, Any]) -> dict[str, dict[str, float | None]]:
+    """Logged against replayed, for the metrics a what-if changes."""
+    out: dict[str, dict[str, float | None]] = {}
+    for key in COMPARED:
+        a, b = logged.get(key), replayed.get(key)
+        out[key] = {"logged": a, "replayed": b, "change": None if a is None or b is None else b - a}
+    return out

@@ -1,0 +1,431 @@
+"""`hpsctl analyze`: the roll loops linearised, with python-control.
+
+The plant is the simulator's, linearised about level at one speed
+(sim/plant.py's `linear_model`):
+
+    I phi'' + c phi' + K phi = b delta + M,   K = m g GM,   b = rho v^2 S r dCL/dalpha
+
+where I includes the fins' added inertia and c their roll damping, which
+grows with v (stall, the fins' cross-flow drag, the hull's quadratic
+damping and the servo's rate limit drop out near level). Everything
+between a sample and the fin acting is lumped into one delay,
+`loop_delay_s`: a loop period (the sample's age plus the command's hold),
+half a servo refresh (the servos take a new pulse every 20 ms) and the
+link's latency both ways. Deadbands are left out: this is the loop once it
+acts.
+
+Margins are given three ways. The binding ones are at the fin, the plant
+input: the loop broken where the command enters the vehicle, every
+controller path closed through it (L_fin = C(s) G(s) e^-sT), a single-input
+loop whatever the controller's structure; the delay margin is the extra
+latency that loop takes before it goes unstable (the smallest phase margin
+over each gain crossover, divided by its frequency, with the exact delay).
+For the cascade, its inner loop (rate) and outer loop (roll, inner closed)
+are also given: each alone overstates the robustness, since the other
+loop's phase loss is hidden inside it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+from hpsctl.core.config import Config
+from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
+from hpsctl.sim.plant import LinearRollModel, linear_model
+from hpsctl.sim.scenarios import propeller_torque_n_m
+
+SERVO_PERIOD_S = 0.020
+PADE_ORDER = 4
+GAIN_MARGIN_TARGET_DB = 6.0
+PHASE_MARGIN_TARGET_DEG = 45.0
+
+
+def python_control() -> Any:
+    """The python-control module, or one line saying how to install it: run does not need it."""
+    try:
+        import control
+    except ImportError:
+        raise HpsctlError(f"python-control is not installed (analyze and suggested gains need it): "
+                          f"{ANALYSIS_EXTRA}") from None
+    return control
+
+
+def loop_delay_s(config: Config) -> float:
+    return 1.0 / config.loop.rate_hz + SERVO_PERIOD_S / 2 + 2 * config.sim.link_latency_ms * 1e-3
+
+
+def roll_model(config: Config, speed_m_s: float | None = None) -> LinearRollModel:
+    return linear_model(config.vehicle, config.fins, speed_m_s)
+
+
+def _margins(ct: Any, loop: Any) -> dict[str, float | None]:
+    gm, pm, wcg, wcp = ct.margin(loop)
+
+    def finite(x: float) -> bool:
+        return x is not None and math.isfinite(x) and x > 0
+
+    return {
+        "gain_margin_db": 20 * math.log10(gm) if finite(gm) else None,
+        "phase_margin_deg": float(pm) if pm is not None and math.isfinite(pm) else None,
+        "crossover_hz": float(wcp) / (2 * math.pi) if finite(wcp) else None,
+        "phase_crossover_hz": float(wcg) / (2 * math.pi) if finite(wcg) else None,
+    }
+
+
+def fin_margins(rational: Any, delay_s: float) -> dict[str, float | None]:
+    """Gain, phase and delay margin of L(s) = rational(s) e^-s delay, from its exact frequency response.
+
+    The gain margin is the one nearest 0 dB over the phase crossovers (-180
+    deg, every branch of the unwrapped phase; negative where the loop gain
+    is above 1 there), the phase margin the smallest over
+    the gain crossovers, and the delay margin the smallest of each gain
+    crossover's phase margin over its frequency.
+    """
+    import numpy as np
+
+    w = np.logspace(-3, 4, 40000)
+    resp = np.asarray(rational(1j * w)).ravel() * np.exp(-1j * w * delay_s)
+    mag = np.abs(resp)
+    phase = np.unwrap(np.angle(resp))
+    # gain crossovers: |L| passes 1
+    gm_db: float | None = None
+    pm_deg: float | None = None
+    dm_s: float | None = None
+    wc_hz: float | None = None
+    log_mag = np.log(mag)
+    for k in np.nonzero(np.sign(log_mag[:-1]) != np.sign(log_mag[1:]))[0]:
+        f = log_mag[k] / (log_mag[k] - log_mag[k + 1])
+        wc = w[k] + f * (w[k + 1] - w[k])
+        ph = phase[k] + f * (phase[k + 1] - phase[k])
+        pm_rad = (ph + 2 * math.pi) % (2 * math.pi) - math.pi  # 180 deg + the phase, within +-180 deg
+        pm = math.degrees(pm_rad)
+        dm = pm_rad / wc if pm_rad > 0 else 0.0
+        if pm_deg is None or pm < pm_deg:
+            pm_deg, wc_hz = pm, wc / (2 * math.pi)
+        if dm_s is None or dm < dm_s:
+            dm_s = dm
+    # phase crossovers: the phase passes -180 deg (or -540, ...)
+    shifted = (phase + math.pi) / (2 * math.pi)
+    branch = np.floor(shifted)
+    for k in np.nonzero(branch[:-1] != branch[1:])[0]:
+        if abs(int(branch[k]) - int(branch[k + 1])) != 1:
+            continue
+        edge = max(branch[k], branch[k + 1])
+        f = (edge - shifted[k]) / (shifted[k + 1] - shifted[k])
+        m = mag[k] + f * (mag[k + 1] - mag[k])
+        if edge % 2 == 0 and m > 0:  # an odd multiple of -180 deg
+            g = -20 * math.log10(m)
+            if gm_db is None or abs(g) < abs(gm_db):  # the crossover nearest 0 dB; negative: unstable there
+                gm_db = g
+    return {"gain_margin_db": gm_db, "phase_margin_deg": pm_deg, "crossover_hz": wc_hz,
+            "delay_margin_ms": None if dm_s is None else dm_s * 1e3}
+
+
+def rate_limit_describing_function(rho: Any) -> Any:
+    """What a rate limit does to a sinusoid: the fundamental of the output over the input's (complex).
+
+    It depends on rho = R / (A omega) alone (R the rate limit, A the swing,
+    omega the frequency): 1 where rho >= 1 (the servo keeps up), less and
+    lagging below (the output turns into a triangle). Computed once on a grid
+    by running a rate limiter over a sinusoid, then interpolated.
+    """
+    import numpy as np
+
+    grid, table = _rate_limit_table()
+    r = np.clip(np.asarray(rho, dtype=float), grid[0], 1.0)
+    return np.interp(r, grid, table.real) + 1j * np.interp(r, grid, table.imag)
+
+
+_RATE_TABLE: tuple[Any, Any] | None = None
+
+
+def _rate_limit_table() -> tuple[Any, Any]:
+    global _RATE_TABLE
+    if _RATE_TABLE is None:
+        import numpy as np
+
+        steps = 4000  # per period
+        t = np.arange(3 * steps) / steps * 2 * np.pi  # three periods of omega t, the last one used
+        x = np.sin(t)
+        grid = np.linspace(0.02, 1.0, 200)
+        table = np.empty(len(grid), dtype=complex)
+        basis = np.exp(-1j * t[2 * steps:])
+        x1 = np.mean(x[2 * steps:] * basis)
+        for k, rho in enumerate(grid):
+            step = rho * 2 * np.pi / steps  # the most the output moves per step, for a unit swing
+            y = np.empty_like(x)
+            level = 0.0
+            for i, target in enumerate(x):
+                level += min(step, max(-step, target - level))
+                y[i] = level
+            table[k] = np.mean(y[2 * steps:] * basis) / x1
+        _RATE_TABLE = (grid, table)
+    return _RATE_TABLE
+
+
+def servo_rate_effect(loops: Loops, rate_dps: float, swing_deg: float) -> dict[str, float | None]:
+    """The loop at the fin with the servo's rate limit, for fins swinging `swing_deg` (the describing function).
+
+    Small swings are followed and the margins are the linear ones; a swing
+    as large as the command limit, near the crossover, may not be, and the
+    limit's lag then eats into the phase and delay margins.
+    """
+    import numpy as np
+
+    def with_limit(s: Any) -> Any:
+        w = np.abs(np.imag(s))
+        rho = rate_dps / (swing_deg * np.maximum(w, 1e-9))  # the swing's top rate, deg * rad/s = deg/s
+        return loops.fin_rational(s) * rate_limit_describing_function(rho)
+
+    linear = fin_margins(loops.fin_rational, loops.delay_s)
+    limited = fin_margins(with_limit, loops.delay_s)
+    wc = linear["crossover_hz"]
+    return {"rate_dps": rate_dps, "swing_deg": swing_deg,
+            "largest_swing_followed_at_crossover_deg": None if not wc else rate_dps / (2 * math.pi * wc),
+            "fin_gain_margin_db": limited["gain_margin_db"], "fin_phase_margin_deg": limited["phase_margin_deg"],
+            "delay_margin_ms": limited["delay_margin_ms"]}
+
+
+@dataclass
+class Loops:
+    model: LinearRollModel
+    delay_s: float
+    inner: Any | None  # the cascade's rate loop, Pade delay
+    outer: Any  # the cascade's roll loop with the inner closed; a single-loop controller's loop
+    fin: Any  # the controller's transfer from roll to fin (negative feedback), for the loop at the fin
+    fin_rational: Any  # C(s) G(s) without the delay
+    closed: Any  # roll setpoint -> roll
+    torque: Any  # propeller torque (N m) -> roll (rad)
+    gain_scale: float
+
+
+def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
+    ct = python_control()
+    m = roll_model(config, speed_m_s)
+    delay_s = loop_delay_s(config)
+    s = ct.tf("s")
+    plant_m = 1 / (m.inertia_kg_m2 * s**2 + m.damping_n_m_s * s + m.stiffness_n_m)  # torque -> roll
+    plant = m.fin_gain_n_m * plant_m  # fin deflection -> roll
+    num, den = ct.pade(delay_s, PADE_ORDER)
+    delay = ct.tf(num, den)
+    c = config.control
+    deg_per_rad = 180.0 / math.pi
+    if c.controller in ("thesis", "px4-uuv-pd"):
+        if c.controller == "thesis":
+            t = c.thesis
+            n = 100.0  # Simulink's derivative filter (control/thesis.py)
+            feedback = t.kp + t.ki / s + t.kd * n * s / (s + n)
+            setpoint = feedback  # the thesis differentiates the error
+        else:
+            x = c.px4
+            scale = x.full_deflection_deg / deg_per_rad  # deg fin per deg roll, per unit of PX4's gain
+            feedback = scale * (x.roll_p + x.roll_d * s)
+            setpoint = scale * x.roll_p + 0 * s  # the D term acts on the rate
+        loop = ct.minreal(feedback * plant * delay, verbose=False)
+        closed = ct.minreal(setpoint * plant * delay / (1 + loop), verbose=False)
+        torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
+        return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
+                     torque, 1.0)
+    scale = gain_scale(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+    i = c.inner
+    tf_d = 1.0 / (2 * math.pi * i.d_cutoff_hz)
+    c_pi = scale * (i.kp + i.ki / s)
+    c_d = scale * i.kd * s / (tf_d * s + 1)
+    rate_filter = 1 / (s / (2 * math.pi * i.rate_cutoff_hz) + 1) if i.rate_cutoff_hz > 0 else 1
+    rate_plant = plant * s
+    inner = (c_pi + c_d) * rate_filter * rate_plant * delay
+    # setpoint enters through P and I only: the derivative acts on the measurement
+    t_in = ct.minreal(c_pi * rate_plant * delay / (1 + inner), verbose=False)
+    outer = ct.minreal(c.outer.kp_per_s * t_in / s, verbose=False)
+    closed = ct.minreal(ct.feedback(outer, 1), verbose=False)
+    controller = c_pi * c.outer.kp_per_s + (c_pi + c_d) * rate_filter * s
+    torque = ct.minreal(ct.feedback(plant_m, controller * m.fin_gain_n_m * delay), verbose=False)
+    return Loops(m, delay_s, inner, outer, controller, ct.minreal(controller * plant, verbose=False), closed,
+                 torque, scale)
+
+
+def binding_margin(fin: dict[str, float | None]) -> dict[str, Any]:
+    """Which of the margins at the fin is nearest its usual target (6 dB, 45 deg)."""
+    gm, pm = fin["gain_margin_db"], fin["phase_margin_deg"]
+    ratios = {}
+    if gm is not None:
+        ratios["gain_margin_db"] = gm / GAIN_MARGIN_TARGET_DB
+    if pm is not None:
+        ratios["phase_margin_deg"] = pm / PHASE_MARGIN_TARGET_DEG
+    if not ratios:
+        return {"figure": None, "value": None, "of_target": None}
+    key = min(ratios, key=lambda k: ratios[k])
+    return {"figure": key, "value": fin[key], "of_target": ratios[key]}
+
+
+def plant_summary(model: LinearRollModel) -> dict[str, float]:
+    return {"speed_m_s": model.speed_m_s, "roll_inertia_total_kg_m2": model.inertia_kg_m2,
+            "roll_inertia_added_kg_m2": model.added_inertia_kg_m2, "natural_period_s": model.natural_period_s,
+            "damping_ratio": model.damping_ratio, "damping_n_m_s": model.damping_n_m_s,
+            "fin_damping_n_m_s": model.fin_damping_n_m_s, "stiffness_n_m_per_rad": model.stiffness_n_m,
+            "fin_gain_n_m_per_rad": model.fin_gain_n_m}
+
+
+def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
+    import warnings
+
+    import numpy as np
+
+    # python-control divides by zero on loops whose margins are infinite; the results handle that
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _analyze(config, speed_m_s)
+
+
+def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
+    ct = python_control()
+    loops = build_loops(config, speed_m_s)
+    fin = fin_margins(loops.fin_rational, loops.delay_s)
+    out: dict[str, Any] = {
+        "controller": config.control.controller,
+        "speed_m_s": loops.model.speed_m_s,
+        "gain_scale": loops.gain_scale,
+        "plant": plant_summary(loops.model),
+        "loop_delay_ms": loops.delay_s * 1e3,
+        "fin": fin,
+        "binding": binding_margin(fin),
+        "inner": None if loops.inner is None else _margins(ct, loops.inner),
+        "outer": _margins(ct, loops.outer),
+        "servo_rate_limit": servo_rate_effect(loops, config.fins.servo_rate_dps,
+                                              config.fins.command_limit_deg - abs(config.fins.pitch_trim_deg)),
+    }
+    stable = all(p.real < 0 for p in ct.poles(loops.closed))
+    out["stable"] = bool(stable)
+    bw = ct.bandwidth(loops.closed)
+    out["bandwidth_hz"] = float(bw) / (2 * math.pi) if bw is not None and math.isfinite(bw) else None
+    if stable:
+        info = ct.step_info(loops.closed, SettlingTimeThreshold=0.02)
+        out["step"] = {"rise_time_s": float(info["RiseTime"]), "overshoot_pct": float(info["Overshoot"]),
+                       "settling_time_s": float(info["SettlingTime"])}
+        torque = propeller_torque_n_m(config.sim)
+        t = _horizon(loops)
+        resp = ct.step_response(loops.torque * torque, T=t)
+        roll_deg = [math.degrees(float(x)) for x in resp.outputs]
+        peak = max(roll_deg, key=abs)
+        band = config.control.deadband_deg
+        outside = [k for k, r in enumerate(roll_deg) if abs(r) > band]
+        settle = [k for k, r in enumerate(roll_deg) if abs(r) > 0.02 * abs(peak)]
+        out["prop_torque"] = {"torque_n_m": torque, "peak_roll_deg": peak,
+                              "steady_roll_deg": math.degrees(float(ct.dcgain(loops.torque * torque))),
+                              "return_time_s": _after(t, outside),
+                              "settling_time_s": _after(t, settle)}
+    else:
+        out["step"] = None
+        out["prop_torque"] = None
+    return out
+
+
+def _after(t: Any, indices: list[int]) -> float | None:
+    """The time after the last of `indices`; None if that is the end (it never got there)."""
+    if not indices:
+        return 0.0
+    if indices[-1] + 1 >= len(t):
+        return None
+    return float(t[indices[-1] + 1])
+
+
+def _horizon(loops: Loops) -> Any:
+    import numpy as np
+
+    return np.linspace(0.0, 30.0, 6001)
+
+
+# -- tuning help -------------------------------------------------------------------------
+
+SIMC_STEP = 1.15  # tau_c search factor
+SIMC_MIN_TAU_C = 0.01
+SIMC_MAX_TAU_C = 3.0
+
+
+def suggest(config: Config, bandwidth_hz: float | None = None, min_gain_margin_db: float = 10.0,
+            min_phase_margin_deg: float = 70.0) -> dict[str, Any]:
+    """Cascade gains from SIMC (Skogestad 2003) on the linear model.
+
+    Above the roll mode the rate plant b s / (I s^2 + c s + K) looks like an
+    integrator k' = b / I with the loop delay theta, for which SIMC gives a
+    PI with kp = 1 / (k' (tau_c + theta)) and ki = kp / (4 (tau_c + theta)).
+    The closed inner loop then looks to the roll angle like an integrator
+    delayed by tau_c + theta, for which SIMC's P controller with its own
+    tau_c equal to that delay is kp_outer = 1 / (2 (tau_c + theta)).
+
+    tau_c is 1 / (2 pi bandwidth_hz) when a bandwidth is asked for; else the
+    smallest (fastest) tau_c whose loops keep GM >= 10 dB and PM >= 70 deg
+    on the linear model. The margins are wider than the usual 6 dB / 45 deg
+    because the model leaves out what bites first on the vehicle: the
+    servo's rate limit, stall and the deadband. Gains are for the reference
+    speed; speed scheduling scales them from there.
+    """
+    import warnings
+
+    import numpy as np
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _suggest(config, bandwidth_hz, min_gain_margin_db, min_phase_margin_deg)
+
+
+def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: float,
+             min_phase_margin_deg: float) -> dict[str, Any]:
+    ct = python_control()
+    ref = replace(config, vehicle=replace(config.vehicle, speed_m_s=config.control.reference_speed_m_s),
+                  control=replace(config.control, controller="cascade"))
+    m = roll_model(ref)
+    k_int = m.fin_gain_n_m / m.inertia_kg_m2
+    delay_s = loop_delay_s(ref)
+    cutoff = ref.control.inner.rate_cutoff_hz
+    # SIMC's half rule, simplified: a small lag (the rate filter's) adds to the delay
+    theta = delay_s + (1.0 / (2 * math.pi * cutoff) if cutoff > 0 else 0.0)
+
+    def design(tau_c: float) -> Config:
+        kp = 1.0 / (k_int * (tau_c + theta))
+        ki = kp / (4.0 * (tau_c + theta))
+        inner = replace(ref.control.inner, kp=round(kp, 4), ki=round(ki, 4), kd=0.0)
+        outer = replace(ref.control.outer, kp_per_s=round(1.0 / (2.0 * (tau_c + theta)), 4))
+        return replace(ref, control=replace(ref.control, inner=inner, outer=outer))
+
+    def ok(cfg: Config) -> bool:
+        loops = build_loops(cfg)
+        checks = [(_margins(ct, loop), min_gain_margin_db, min_phase_margin_deg) for loop in (loops.inner, loops.outer)]
+        # and at the fin, where the two loops' phase losses add up: the usual 6 dB / 45 deg
+        checks.append((fin_margins(loops.fin_rational, loops.delay_s), GAIN_MARGIN_TARGET_DB, PHASE_MARGIN_TARGET_DEG))
+        for mg, min_gm, min_pm in checks:
+            gm, pm = mg["gain_margin_db"], mg["phase_margin_deg"]
+            # no gain crossover (pm None): the loop gain stays below 1, as a heavily fin-damped rate loop's can
+            if (gm is not None and gm < min_gm) or (pm is not None and pm < min_pm):
+                return False
+        return all(p.real < 0 for p in ct.poles(loops.closed))
+
+    if bandwidth_hz is not None:
+        tau_c = 1.0 / (2 * math.pi * bandwidth_hz)
+        chosen = design(tau_c)
+    else:
+        # from tight (tau_c = the delay, SIMC's "tight control") toward slower, until the margins hold
+        tau_c = max(theta, SIMC_MIN_TAU_C)
+        while not ok(chosen := design(tau_c)):
+            tau_c *= SIMC_STEP
+            if tau_c > SIMC_MAX_TAU_C:
+                raise HpsctlError("no cascade design meets the margins at this loop delay: shorten the delay "
+                                  "(a faster loop or link) or ask for a bandwidth with --bandwidth-hz")
+    result = _analyze(chosen, None)
+    i, o = chosen.control.inner, chosen.control.outer
+    result["suggested"] = {"control.inner.kp": i.kp, "control.inner.ki": i.ki, "control.inner.kd": i.kd,
+                           "control.outer.kp_per_s": o.kp_per_s}
+    result["design"] = {"method": "SIMC on the linear roll model", "tau_c_s": tau_c, "delay_s": theta,
+                        "integrator_gain_per_s2": k_int}
+    return result
+
+
+def suggested_config(config: Config, result: dict[str, Any]) -> Config:
+    s = result["suggested"]
+    inner = replace(config.control.inner, kp=s["control.inner.kp"], ki=s["control.inner.ki"],
+                    kd=s["control.inner.kd"])
+    outer = replace(config.control.outer, kp_per_s=s["control.outer.kp_per_s"])
+    return replace(config, control=replace(config.control, controller="cascade", inner=inner, outer=outer))

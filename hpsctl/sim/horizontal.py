@@ -30,10 +30,10 @@ from __future__ import annotations
 
 import math
 
-from ..config import Config
-from ..imu import DEG
-from ..track import board_offset_m
-from .plant import lift_slope_per_rad
+from hpsctl.core.config import Config
+from hpsctl.core.imu import DEG
+from hpsctl.core.track import board_offset_m
+from hpsctl.sim.plant import lift_slope_per_rad
 
 
 class HorizontalPlant:

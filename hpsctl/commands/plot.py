@@ -21,7 +21,7 @@ def pyplot() -> Any:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise HpsctlError(f"matplotlib is not installed (--plot needs it): {ANALYSIS_EXTRA}") from None
+        raise HpsctlError(f"matplotlib is not installed (--plot and --track need it): {ANALYSIS_EXTRA}") from None
     return plt
 
 
@@ -86,6 +86,7 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     and the GPS fixes (latitude against longitude), and the drift the estimate should be read against."""
     plt = pyplot()
     from matplotlib.collections import LineCollection
+    from matplotlib.ticker import MaxNLocator
 
     if len(track.t_s) < 2:
         raise HpsctlError("nothing to track: the log has fewer than two IMU samples the station accepted")
@@ -118,11 +119,15 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
         err = track.end_error_m
         ax_plan.plot([track.true_y_m[-1], track.y_m[-1]], [track.true_x_m[-1], track.x_m[-1]], "-", color="tab:red",
                      lw=1.5, label=f"end error {err:.2f} m" if err is not None else None)
+    # the path sets the view: a wide drift circle (an uncalibrated gyro) is cut, not the path shrunk to a dot
+    xs, ys = x + track.true_x_m, y + track.true_y_m
+    span = max(1.0, max(xs) - min(xs), max(ys) - min(ys))
+    ax_plan.set_xlim(min(ys) - 0.15 * span, max(ys) + 0.15 * span)
+    ax_plan.set_ylim(min(xs) - 0.15 * span, max(xs) + 0.15 * span)
     ax_plan.set_aspect("equal", adjustable="datalim")
-    ax_plan.autoscale_view()
     ax_plan.set_xlabel("to starboard of the start line (m)")
     ax_plan.set_ylabel("along the start direction (m)")
-    ax_plan.set_title("plan view, dead-reckoned (gyro heading, speed input)")
+    ax_plan.set_title("plan view: gyro heading, speed input")
     ax_xy.plot(t, x, label="along (estimate)")
     ax_xy.plot(t, y, label="across (estimate)")
     if track.true_x_m:
@@ -149,6 +154,8 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
         ax_gps.set_xlabel("longitude (deg)")
         ax_gps.set_ylabel("latitude (deg)")
         ax_gps.ticklabel_format(useOffset=False, style="plain")
+        ax_gps.xaxis.set_major_locator(MaxNLocator(3))
+        ax_gps.yaxis.set_major_locator(MaxNLocator(5))
         ax_gps.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
         ax_gps.set_title("GPS: latitude against longitude")
         ax_gps.legend(loc="best", fontsize=8)

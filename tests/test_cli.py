@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from hpsctl.core import protocol
+from hpsctl.log.writer import COLUMNS
 from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 
@@ -147,7 +148,8 @@ def test_ctrl_c_kill_or_a_closed_terminal_end_cleanly_with_a_summary(tmp_path: P
     text = log.read_text()
     assert text.endswith("\n")  # the log was closed properly: every row whole
     assert len(_cmd_rows(log)) == summary["ticks"]
-    statuses = [protocol.decode(bytes.fromhex(r.split(",")[-1])) for r in text.splitlines() if ",status," in r]
+    detail = COLUMNS.index("detail")
+    statuses = [protocol.decode(bytes.fromhex(r.split(",")[detail])) for r in text.splitlines() if ",status," in r]
     last = statuses[-1]  # the board's acknowledgement of the CLOSE: fins neutral, session ended
     assert isinstance(last, protocol.Status) and (last.port_cdeg, last.starboard_cdeg) == (0, 0)
     assert last.failsafe and not last.flags & protocol.StatusFlag.SESSION

@@ -18,6 +18,7 @@ import pytest
 import serial
 
 from hpsctl.core import protocol as p
+from hpsctl.log.writer import COLUMNS
 from tests.simboards import NEUTRAL, build_virtual_board, make_firmware, virtual_board
 
 _make = make_firmware
@@ -70,7 +71,7 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
     # seq gap in what the board sent, and the host counts it lost, as on the board. Nothing may be lost on
     # the link: the host's count is at most the gaps the board sent (those before its first sample it misses).
     assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps and s["crc_errors"] == 0
-    hellos = [p.decode(bytes.fromhex(line.split(",")[-1])) for line in log.read_text().splitlines()
+    hellos = [p.decode(bytes.fromhex(line.split(",")[COLUMNS.index("detail")])) for line in log.read_text().splitlines()
               if ",hello," in line]
     assert hellos and all(isinstance(h, p.Hello) and h.whoami == 0x69 and h.odr_code == 4 for h in hellos)
     assert abs(s["roll_max_abs_deg"] - 6.0) < 0.2  # the scripted attitude, scaled by hpsctl

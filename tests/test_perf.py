@@ -94,7 +94,8 @@ def test_log_writer_wakes_per_batch_not_per_row(tmp_path: Path) -> None:
     log.close()
     assert log.rows == 200 and log.error is None
     assert woke <= 2 / log_module.DRAIN_EVERY_S, woke  # 20 drains a second (a wake-up may count twice)
-    assert [ln.rsplit(",", 1)[1] for ln in (tmp_path / "run.csv").read_text().splitlines()[3:]][-1] == "row 199"
+    detail = log_module.COLUMNS.index("detail")
+    assert [ln.split(",")[detail] for ln in (tmp_path / "run.csv").read_text().splitlines()[3:]][-1] == "row 199"
 
 
 def test_log_rows_reach_the_disk_within_a_drain_while_running(tmp_path: Path) -> None:

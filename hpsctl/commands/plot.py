@@ -100,8 +100,8 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
     # plan view: x along the start's direction (up), y to starboard (right)
     segments = [((y[i], x[i]), (y[i + 1], x[i + 1])) for i in range(len(t) - 1)]
-    limit = max(2.0 * deadband_deg, max(abs(r) for r in roll if r == r) if any(r == r for r in roll) else 1.0)
-    lines = LineCollection(segments, cmap="coolwarm", norm=plt.Normalize(-limit, limit), lw=2.0)
+    limit = max(deadband_deg, max((abs(r) for r in roll if r == r), default=1.0))
+    lines = LineCollection(segments, cmap="coolwarm", norm=plt.Normalize(-limit, limit), lw=3.5)
     lines.set_array([0.5 * (roll[i] + roll[i + 1]) for i in range(len(t) - 1)])
     ax_plan.add_collection(lines)
     fig.colorbar(lines, ax=ax_plan, shrink=0.6, label="roll (deg), + = starboard down")
@@ -115,16 +115,17 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
                                  label=f"expected drift: within {bound:.1f} m"))
     if track.true_x_m:
         kt = _every(len(track.true_t_s))
-        ax_plan.plot(track.true_y_m[::kt], track.true_x_m[::kt], "--", color="k", lw=1.0, label="true path (simulator)")
+        ax_plan.plot(track.true_y_m[::kt], track.true_x_m[::kt], "--", color="k", lw=0.7, label="true path (simulator)")
         err = track.end_error_m
         ax_plan.plot([track.true_y_m[-1], track.y_m[-1]], [track.true_x_m[-1], track.x_m[-1]], "-", color="tab:red",
                      lw=1.5, label=f"end error {err:.2f} m" if err is not None else None)
     # the path sets the view: a wide drift circle (an uncalibrated gyro) is cut, not the path shrunk to a dot
     xs, ys = x + track.true_x_m, y + track.true_y_m
-    span = max(1.0, max(xs) - min(xs), max(ys) - min(ys))
-    ax_plan.set_xlim(min(ys) - 0.15 * span, max(ys) + 0.15 * span)
-    ax_plan.set_ylim(min(xs) - 0.15 * span, max(xs) + 0.15 * span)
-    ax_plan.set_aspect("equal", adjustable="datalim")
+    half = 0.65 * max(1.0, max(xs) - min(xs), max(ys) - min(ys))
+    mid_x, mid_y = 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))
+    ax_plan.set_xlim(mid_y - half, mid_y + half)
+    ax_plan.set_ylim(mid_x - half, mid_x + half)
+    ax_plan.set_aspect("equal", adjustable="box")
     ax_plan.set_xlabel("to starboard of the start line (m)")
     ax_plan.set_ylabel("along the start direction (m)")
     ax_plan.set_title("plan view: gyro heading, speed input")

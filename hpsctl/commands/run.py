@@ -31,6 +31,7 @@ from hpsctl.log.mcap_writer import McapRecorder, Tee
 from hpsctl.log.topics import start_ns_of
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import Clock, SimClock, WallClock
+from hpsctl.runtime.gps_reader import GpsCounts, GpsReader
 from hpsctl.runtime.loop import ControlLoop, Truth
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -148,7 +149,8 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
     }
 
 
-def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool) -> View:
+def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool,
+                   gps: GpsReader | None = None) -> View:
     """What the dashboard draws now: the loop's latest snapshot, never the loop's own state, which its
     thread changes while the dashboard's thread reads."""
     snap, cfg = loop.snapshot, loop.station.config
@@ -161,7 +163,12 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
                 board_refused=snap.board_refused,
                 refusal=status.refusal.name.lower() if status is not None else "",
-                write_errors=link.write_errors)  # an int the link's own thread counts
+                write_errors=link.write_errors,  # an int the link's own thread counts
+                gps="" if gps is None else gps_text(gps.counts))
+
+
+def gps_text(c: GpsCounts) -> str:
+    return f"{c.fixes} fixes, {c.bad_lines} bad lines"
 
 
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
@@ -170,8 +177,6 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         check_writable(opts.log_path, "--log")
     gps = None
     if opts.gps_port is not None:
-        from hpsctl.runtime.gps_reader import GpsReader
-
         gps = GpsReader(opts.gps_port, opts.gps_baud)  # a port that cannot open ends the run before it starts
     try:
         prep = prepare(opts)
@@ -223,7 +228,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     thread.start()
 
     def view() -> View:
-        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active)
+        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active, gps=gps)
 
     def on_key(ch: str) -> None:
         if ch in "+=":

@@ -4,6 +4,7 @@ by hand-made frames. The session lifecycle across every transport is tests/test_
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import select
@@ -71,8 +72,9 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
     # seq gap in what the board sent, and the host counts it lost, as on the board. Nothing may be lost on
     # the link: the host's count is at most the gaps the board sent (those before its first sample it misses).
     assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps and s["crc_errors"] == 0
-    hellos = [p.decode(bytes.fromhex(line.split(",")[COLUMNS.index("detail")])) for line in log.read_text().splitlines()
-              if ",hello," in line]
+    detail = COLUMNS.index("detail")  # a hello row's state holds a comma: read it as CSV
+    hellos = [p.decode(bytes.fromhex(row[detail])) for row in csv.reader(log.read_text().splitlines())
+              if row[1:2] == ["hello"]]
     assert hellos and all(isinstance(h, p.Hello) and h.whoami == 0x69 and h.odr_code == 4 for h in hellos)
     assert abs(s["roll_max_abs_deg"] - 6.0) < 0.2  # the scripted attitude, scaled by hpsctl
     port = [us for _, fin, us in pulses if fin == 0]

@@ -27,23 +27,23 @@ from pathlib import Path
 
 from harness import check, spread, start
 
+from hpsctl.log.rows import LogRow
 from hpsctl.log.writer import CsvLog
 
 IMU_HZ, CMD_HZ, STATUS_HZ = 104.0, 100.0, 5.0
 
 
-def imu_row(t: float, k: int) -> tuple[object, ...]:
-    return (t, "imu", k * 9615, k & 0xFF, 12, -34, 16384, 5, -7, 3, 0.123456789, -1.5, None, None, None, None,
-            None, 0.1234, None)
+def imu_row(t: float, k: int) -> LogRow:
+    return LogRow(t, "imu", k * 9615, k & 0xFF, 12, -34, 16384, 5, -7, 3, 0.123456789, -1.5, true_roll_deg=0.1234)
 
 
-def cmd_row(t: float, k: int) -> tuple[object, ...]:
-    return (t, "cmd", None, k, None, None, None, None, None, None, 0.123456789, -1.5, 0.5, 1.25, 1.25, -1.25,
-            "active", 0.1234, None)
+def cmd_row(t: float, k: int) -> LogRow:
+    return LogRow(t, "cmd", None, k, None, None, None, None, None, None, 0.123456789, -1.5, 0.5, 1.25, 1.25, -1.25,
+                  "active", 0.1234)
 
 
-def status_row(t: float, k: int) -> tuple[object, ...]:
-    return (t, "status") + (None,) * 16 + ("0b" * 24,)
+def status_row(t: float, k: int) -> LogRow:
+    return LogRow(t, "status", detail="0b" * 24)
 
 
 def feed(log: CsvLog, seconds: float, stamp: bool = False) -> tuple[int, float]:

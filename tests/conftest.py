@@ -16,6 +16,7 @@ import pytest
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.station import Station
+from hpsctl.log.rows import CmdRow, EventRow, LogRow, read_back
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
 from hpsctl.sim.board import SimBoard
@@ -106,11 +107,18 @@ class ListLog:
     """Collects the rows the loop would write, for in-process tests."""
 
     def __init__(self) -> None:
-        self.rows: list[tuple[Any, ...]] = []
+        self.rows: list[LogRow] = []
         self.path = None
 
-    def write(self, row: tuple[Any, ...]) -> None:
+    def write(self, row: LogRow) -> None:
         self.rows.append(row)
+
+    def commands(self) -> list[CmdRow]:
+        """The command rows as a reader gives them back: numbers, not empty cells."""
+        return [r for r in map(read_back, self.rows) if isinstance(r, CmdRow)]
+
+    def events(self) -> list[EventRow]:
+        return [r for r in map(read_back, self.rows) if isinstance(r, EventRow)]
 
 
 def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int = 0,

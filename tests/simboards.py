@@ -127,6 +127,14 @@ class VirtualBoard:
         counts = [int(n) for _, tag, n in self._lines() if tag == "G"]
         return counts[-1] if counts else 0
 
+    def missed_ticks_between(self, start_s: float, end_s: float) -> int:
+        """SysTick interrupts the board's process missed (descheduled) between two of its times: each one
+        puts a failsafe's count of ticks a millisecond later."""
+        marks = [(int(t) * 1e-6, int(n)) for t, tag, n in self._lines() if tag == "M"]
+        before = max((n for t, n in marks if t <= start_s), default=0)
+        until = max((n for t, n in marks if t <= end_s), default=0)
+        return until - before
+
     def last_command_s(self) -> float:
         return self.commands()[-1]
 

@@ -37,7 +37,7 @@ def _settled(latency_ms: float) -> tuple[dict[str, Any], float]:
     cfg = load_config(overrides=[f"sim.link_latency_ms={latency_ms}", "sim.disturbance_rms_n_m=0"])
     log = ListLog()
     simulate_run(cfg, "initial-roll", 20.0, log=log)
-    fins = [r[13] for r in log.rows if r[1] == "cmd" and r[0] > 15.0]
+    fins = [r.delta_deg for r in log.commands() if r.t_s > 15.0]
     return analyze(cfg), max(fins) - min(fins)
 
 

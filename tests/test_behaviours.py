@@ -23,6 +23,7 @@ from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.imu import G0_M_S2
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import ControlState, Station, Tick
+from hpsctl.log.rows import event_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
@@ -239,7 +240,7 @@ def test_while_rows_are_written_new_ones_reach_the_disk_every_tenth_of_a_second(
     for k in range(300):
         while time.monotonic() < start + k * 0.01:
             time.sleep(0.001)
-        log.write((f"{k * 0.01:.2f}", "event") + (None,) * 16 + ("row",))
+        log.write(event_row(round(k * 0.01, 2), "row"))
     writing.clear()
     log.close()
     done.set()

@@ -87,10 +87,10 @@ class Run:
 
     def commands(self) -> list[tuple[float, float]]:
         """(host time, port fin command) of every tick."""
-        return [(r[0], r[14]) for r in list(self.log.rows) if r[1] == "cmd"]
+        return [(r.t_s, r.port_deg) for r in self.log.commands()]
 
     def events(self) -> list[str]:
-        return [r[-1] for r in self.log.rows if r[1] == "event"]
+        return [r.text for r in self.log.events()]
 
 
 def closed_neutral(radio: Radio, run: Run) -> None:

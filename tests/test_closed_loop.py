@@ -40,8 +40,9 @@ def test_prop_torque_is_rejected_and_held_inside_the_deadband() -> None:
     log = ListLog()
     s, _, _ = sim_run("prop-torque", 40.0, log=log)
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
-    after = [r for r in log.rows if r[1] == "cmd" and r[0] > 2.0 + s["return_time_s"]]
-    assert after and max(abs(r[17]) for r in after) < 2.0  # truth, not only the estimate
+    after = [r for r in log.commands() if r.t_s > 2.0 + s["return_time_s"]]
+    truth = [r.true_roll_deg for r in after if r.true_roll_deg is not None]
+    assert after and len(truth) == len(after) and max(map(abs, truth)) < 2.0  # truth, not only the estimate
     # The pedalling ripple's peaks (12 N m) ask for more than the usable lift (19 deg) for a moment, each stroke
     # at first; never for long.
     assert s["saturated_s"] < 1.0
@@ -139,15 +140,15 @@ def test_override_is_honoured_and_reengage_is_bumpless() -> None:
 
     clock.on_advance(pilot)
     loop.run(16.0, threading.Event())
-    cmds = [r for r in log.rows if r[1] == "cmd"]
-    before = [r for r in cmds if 9.0 < r[0] < 10.0]
-    assert before and min(abs(r[13]) for r in before) > 5.0  # holding the prop torque
-    assert {r[16] for r in cmds if 10.5 < r[0] < 11.9} == {"override"}
+    cmds = log.commands()
+    before = [r for r in cmds if 9.0 < r.t_s < 10.0]
+    assert before and min(abs(r.delta_deg) for r in before) > 5.0  # holding the prop torque
+    assert {r.state for r in cmds if 10.5 < r.t_s < 11.9} == {"override"}
     assert fins_in_override and set(fins_in_override) == {0}
-    resumed = [r for r in cmds if r[0] > 12.0 and r[16] != "override"]
+    resumed = [r for r in cmds if r.t_s > 12.0 and r.state != "override"]
     # the board held the fins neutral, so control resumes from neutral, not from its old -13 deg
-    assert abs(resumed[0][13]) < 2.0
-    assert min(abs(r[13]) for r in cmds if r[0] > 15.0) > 5.0  # and soon holds the torque again
+    assert abs(resumed[0].delta_deg) < 2.0
+    assert min(abs(r.delta_deg) for r in cmds if r.t_s > 15.0) > 5.0  # and soon holds the torque again
 
 
 def test_station_commands_neutral_when_data_goes_stale() -> None:

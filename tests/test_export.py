@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 
 from hpsctl.log.reader import DTYPES, read_log
-from hpsctl.log.writer import COLUMNS
+from hpsctl.log.rows import COLUMNS
 from tests.conftest import ROOT, hpsctl
 from tests.test_replay import _monitor_capture
 

@@ -269,9 +269,23 @@ def test_kill_9_of_the_host_leaves_the_firmware_to_centre_the_fins(tmp_path: Pat
         vb.wait_for_neutral_after_last_command()
         last = vb.last_command_s()
         neutral = [t for t, fin, us in vb.pulses() if us == NEUTRAL and t > last]
+        missed_ms = vb.missed_ticks_between(last, neutral[0])
     assert len(neutral) >= 2
-    # measured on the board's clock: its 300 ms, +2 ms for the 1 ms interrupt and the log's resolution
-    assert 0.298 <= neutral[0] - last <= 0.302, (neutral[0] - last)
+    # measured on the board's clock: its 300 ms (300 SysTicks), +2 ms for the 1 ms interrupt and the log's
+    # resolution, and a millisecond for each tick a busy machine kept the virtual board from taking
+    assert 0.298 <= neutral[0] - last <= 0.302 + missed_ms * 1e-3, (neutral[0] - last, missed_ms)
+
+
+def _wait_until_caught(pid: int, signum: int, timeout_s: float = 30.0) -> None:
+    """Until process `pid` catches `signum` (Linux: the SigCgt mask in /proc/PID/status)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        status = Path(f"/proc/{pid}/status").read_text()
+        caught = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("SigCgt:")), 16)
+        if caught >> (signum - 1) & 1:
+            return
+        time.sleep(0.0005)
+    raise AssertionError(f"process {pid} never caught signal {signum}")
 
 
 def test_a_ctrl_c_in_the_first_moments_has_no_traceback_and_moves_nothing(tmp_path: Path,
@@ -281,7 +295,10 @@ def test_a_ctrl_c_in_the_first_moments_has_no_traceback_and_moves_nothing(tmp_pa
         assert vb is not None
         proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *b.host, "--no-log", "--no-dashboard"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-        time.sleep(0.1)  # on purpose: not waiting for readiness is what this test is about
+        # Not waiting for readiness is what this test is about, but the signal has to come after the
+        # interpreter's own start-up (a SIGINT inside site.py is Python's, before any hpsctl code runs): the
+        # moment hpsctl's first handler is installed, its SIGHUP is caught, while the CLI is still importing.
+        _wait_until_caught(proc.pid, signal.SIGHUP)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
         pulses = vb.pulses()
@@ -324,12 +341,11 @@ def test_sim_reboot_is_a_new_board_session_with_control_back_in_half_a_second(sa
     assert loop.error is None and b.boots == 2
     station = loop.station
     assert station.session.sessions == 2 and station.health.board_sessions == 2
-    rows = [dict(zip(("t", "kind"), r[:2], strict=True)) | {"state": r[16]} for r in log.rows]
-    hellos = [r["t"] for r in rows if r["kind"] == "hello" and str(r["state"]).startswith("new board")]
+    hellos = [r.host_time_s for r in log.rows if r.kind == "hello" and str(r.state).startswith("new board")]
     assert len(hellos) == 2 and hellos[1] >= rebooted[0]
-    back = next(r["t"] for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED and r["t"] > hellos[1])
+    back = next(r.t_s for r in log.commands() if r.state in ENGAGED and r.t_s > hellos[1])
     assert back - hellos[1] <= RESUME_S
-    ports = [r[14] for r in log.rows if r[1] == "cmd"]
+    ports = [r.port_deg for r in log.commands()]
     assert all(math.isfinite(x) for x in ports)
     assert loop.close_result is not None and loop.close_result.acknowledged
 
@@ -344,7 +360,7 @@ def test_sim_host_restart_with_a_key_continues_the_counter() -> None:
     second.run(2.0, threading.Event())
     assert first.error is None and second.error is None
     assert second.station.session.board_refused == 0
-    engaged = next(r[0] for r in log.rows if r[1] == "cmd" and r[16] in ENGAGED)
+    engaged = next(r.host_time_s for r in log.rows if r.kind == "cmd" and r.state in ENGAGED)
     assert engaged - start <= RESTART_S
     assert b.core.rejected == 0 and second.close_result is not None and second.close_result.acknowledged
 
@@ -382,7 +398,7 @@ def test_sim_forged_hellos_change_nothing(keyed: bool) -> None:
     clock.on_advance(forge)
     loop.run(6.0, threading.Event())
     assert loop.error is None and loop.station.session.sessions == 1
-    after = {r[16] for r in log.rows if r[1] == "cmd" and r[0] > 3.0}
+    after = {r.state for r in log.rows if r.kind == "cmd" and r.host_time_s > 3.0}
     assert after <= ENGAGED
     if keyed:
         assert loop.station.health.unauthenticated == 3

@@ -7,7 +7,8 @@ import json
 import time
 from pathlib import Path
 
-from hpsctl.log.writer import COLUMNS, FORMAT_TAG, META_PREFIX, CsvLog
+from hpsctl.log.rows import COLUMNS, LogRow, event_row
+from hpsctl.log.writer import FORMAT_TAG, META_PREFIX, CsvLog
 from hpsctl.runtime.outputs import free_path
 
 
@@ -20,7 +21,7 @@ def test_rows_reach_the_disk_within_100_ms_while_running(tmp_path: Path) -> None
     path = tmp_path / "run.csv"
     log = CsvLog(path, {"config": {}})
     try:
-        log.write((0.5, "event") + (None,) * 16 + ("hello",))
+        log.write(event_row(0.5, "hello"))
         time.sleep(0.3)
         rows = _rows(path)  # read by another handle, before close
         assert rows[0] == list(COLUMNS) and rows[1][0] == "0.5" and rows[1][-1] == "hello"
@@ -32,7 +33,7 @@ def test_meta_line_and_exact_floats(tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
     log = CsvLog(path, {"seed": 3})
     x = 0.1 + 0.2
-    log.write((x, "cmd") + (None,) * 17)
+    log.write(LogRow(x, "cmd"))
     log.close()
     lines = path.read_text().splitlines()
     assert lines[0] == FORMAT_TAG

@@ -29,7 +29,7 @@ def _loop(clock: SimClock | WallClock, rate_hz: float = 100.0,
 
 
 def _tick_times(log: ListLog) -> list[float]:
-    return [r[0] for r in log.rows if r[1] == "cmd"]
+    return [r.host_time_s for r in log.rows if r.kind == "cmd"]
 
 
 def test_ticks_land_on_absolute_deadlines_on_the_simulated_clock() -> None:
@@ -87,9 +87,9 @@ def test_a_speed_request_is_applied_once_at_the_next_tick_and_logged() -> None:
     assert loop.request_speed(0.6000000001) == 0.6  # as the log will record it
     assert loop.station.gain_scale == 1.0 and loop.speed_m_s == 0.6  # pending until the loop ticks
     loop.run(0.5, threading.Event())
-    events = [r for r in log.rows if r[1] == "event" and r[-1].startswith("speed")]
-    assert [(r[0], r[-1]) for r in events] == [(0.0, "speed 0.600 m/s: inner gains x0.6944")]
+    events = [r for r in log.rows if r.kind == "event" and (r.detail or "").startswith("speed")]
+    assert [(r.host_time_s, r.detail) for r in events] == [(0.0, "speed 0.600 m/s: inner gains x0.6944")]
     assert loop.station.gain_scale == (0.5 / 0.6) ** 2
-    assert speed_from_event(events[0][-1]) == 0.6
+    assert speed_from_event(events[0].detail or "") == 0.6
     assert loop.request_speed(-3.0) == 0.05 and loop.request_speed(99.0) == 10.0  # the config's range
     assert speed_from_event("speed of sound unknown") is None

@@ -19,6 +19,7 @@ from hpsctl.core.metrics import Histogram, RunMetrics
 from hpsctl.core.station import ControlState, Station, Tick
 from hpsctl.links.sim import SimLink
 from hpsctl.log import writer as log_module
+from hpsctl.log.rows import LogRow, event_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.config_file import load_config
@@ -88,7 +89,7 @@ def test_log_writer_wakes_per_batch_not_per_row(tmp_path: Path) -> None:
     before = _switches(tid)
     t0 = time.monotonic()
     for k in range(200):  # 1 s of a 100 Hz run's rows, each when it falls due
-        log.write((k * 0.005, "event") + (None,) * 16 + (f"row {k}",))
+        log.write(event_row(k * 0.005, f"row {k}"))
         time.sleep(max(0.0, t0 + (k + 1) * 0.005 - time.monotonic()))
     woke = (_switches(tid) - before) / (time.monotonic() - t0)
     log.close()
@@ -101,7 +102,7 @@ def test_log_rows_reach_the_disk_within_a_drain_while_running(tmp_path: Path) ->
     path = tmp_path / "run.csv"
     log = CsvLog(path, {})
     try:
-        log.write((0.5, "event") + (None,) * 16 + ("first",))
+        log.write(event_row(0.5, "first"))
         t0 = time.monotonic()
         while "first" not in path.read_text():
             assert time.monotonic() - t0 < 2.0
@@ -117,7 +118,7 @@ def test_a_burst_of_rows_is_written_whole_and_in_order(tmp_path: Path) -> None:
     log = CsvLog(path, {})
     n = 3 * log_module.BATCH_ROWS + 17
     for k in range(n):
-        log.write((k, "cmd") + (None,) * 17)
+        log.write(LogRow(k, "cmd"))
     log.close()
     rows = path.read_text().splitlines()[3:]
     assert log.rows == n and [int(r.split(",", 1)[0]) for r in rows] == list(range(n))
@@ -171,7 +172,7 @@ def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path:
     log = CsvLog(path, {})
     most = 0
     for k in range(2000):
-        log.write((k, "cmd") + (None,) * 17)
+        log.write(LogRow(k, "cmd"))
         most = max(most, len(log._rows))
     log.close()
     rows = path.read_text().splitlines()[3:]

@@ -148,6 +148,16 @@ class VirtualHal : public hps::Hal {
       std::fflush(servo_log_);
     }
   }
+  // SysTick interrupts the process missed while it was descheduled (a total). A real board takes a pending
+  // interrupt once, late, and the ones in between never happen; so here, and the failsafe's 300 ticks then
+  // span 300 ms plus what was missed. A test allows for exactly that.
+  void note_missed_ticks(uint32_t total) {
+    std::lock_guard<std::mutex> lock(log_mutex_);
+    if (servo_log_) {
+      std::fprintf(servo_log_, "%u M %u\n", process_us(), total);
+      std::fflush(servo_log_);
+    }
+  }
   // The seq gaps in the IMU frames the board sent: the periods its loop missed (the process was
   // descheduled) and the IMU overwrote. A test tells them from samples lost on the link.
   void note_sent_gaps(uint32_t n) {
@@ -331,10 +341,17 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "virtual_board: no real-time priority for the SysTick thread; its timing is the OS's\n");
     }
     Clock::time_point next = Clock::now();
-    uint32_t seen = 0;
+    uint32_t seen = 0, missed = 0;
     while (running) {
       next += std::chrono::milliseconds(1);
       std::this_thread::sleep_until(next);
+      Clock::time_point now = Clock::now();
+      if (now - next >= std::chrono::milliseconds(1)) {  // woken late: the ticks in between are lost
+        auto lost = std::chrono::duration_cast<std::chrono::milliseconds>(now - next).count();
+        missed += static_cast<uint32_t>(lost);
+        next += std::chrono::milliseconds(lost);
+        hal.note_missed_ticks(missed);
+      }
       std::lock_guard<std::mutex> lock(firmware_mutex);
       fw->board.failsafe_interrupt();
       // Noted here, where the failsafe sees it, so that a test times the failsafe against what it counts from.

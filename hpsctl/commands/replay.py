@@ -40,7 +40,7 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
         out = out_target.path
     if plot is not None:
         check_plot(plot)
-    info, records = open_rows(path, rescale_gyro)
+    info, records = open_rows(path, rescale_gyro=rescale_gyro)
     first = next(records, None)
     if first is None:
         raise HpsctlError(f"log {path} holds no rows to replay" + (

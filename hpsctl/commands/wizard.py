@@ -26,7 +26,8 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG, G0_M_S2, Calibration, Mat3, Scaler, SensorSettings, rotation_rpy_deg
 from hpsctl.core.session import HostSession, Phase
 from hpsctl.links.base import Link
-from hpsctl.log.reader import open_log
+from hpsctl.log.reader import open_rows
+from hpsctl.log.rows import HelloRow, ImuRow
 from hpsctl.runtime import calibration as cal
 from hpsctl.runtime.clock import Clock
 from hpsctl.sim.board import SimBoard
@@ -242,14 +243,14 @@ def run_wizard(sampler: Sampler, operator: Operator, mounting: Mat3, console: Co
 
 def gyro_bias_from_log(path: Path, still_s: float) -> tuple[tuple[float, float, float], dict[str, Any], float]:
     """The gyro bias over the stillest `still_s` of a log: (bias rad/s, board info, noise dps)."""
-    _, records = open_log(path)
+    _, rows = open_rows(path, parallel=False)
     hello: p.Hello | None = None
     raw: list[tuple[int, ...]] = []
-    for rec in records:
-        if rec.kind == "hello" and isinstance(rec.frame, p.Hello):
-            hello = hello or rec.frame
-        elif rec.kind == "imu" and rec.sample is not None:
-            s = rec.sample
+    for row in rows:
+        if isinstance(row, HelloRow):
+            hello = hello or row.hello
+        elif isinstance(row, ImuRow):
+            s = row.sample
             raw.append((s.t_us, s.gx, s.gy, s.gz, s.ax, s.ay, s.az))
     if hello is None or not raw:
         raise HpsctlError(f"log {path} has no HELLO and samples to compute a gyro bias from")

@@ -18,7 +18,8 @@ from hpsctl.core.config import Config, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.log.mcap_writer import add_message, require_mcap, start_writer
-from hpsctl.log.reader import LogInfo, Row, detect, open_rows, pandas_or_hint, read_log
+from hpsctl.log.reader import LogInfo, detect, open_rows, pandas_or_hint, read_log
+from hpsctl.log.rows import ReadRow
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, start_ns_of
 from hpsctl.runtime.calibration import calibration_from_record
 from hpsctl.runtime.config_file import load_config
@@ -65,7 +66,7 @@ def _recorded(info: LogInfo) -> tuple[Config, Calibration | None]:
 
 def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Message]]:
     """Every topic message of a log, in log order."""
-    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    info, rows = open_rows(path, rescale_gyro=rescale_gyro, parallel=False)
     first = next(rows, None)
     if first is None:
         raise HpsctlError(f"log {path} holds no rows to export" + (
@@ -74,12 +75,12 @@ def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterato
     builder = TopicBuilder.for_config(config, calibration, start_ns_of(info.meta))
 
     def stream() -> Iterator[Message]:
-        last: Row = first
+        last: ReadRow = first
         yield from builder.rows(first)
         for row in rows:
             last = row
             yield from builder.rows(row)
-        yield from builder.finish(last[1])
+        yield from builder.finish(last.t_s)
 
     return info, stream()
 

@@ -21,7 +21,8 @@ from typing import Any
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
-from hpsctl.log.topics import TOPICS, TopicBuilder, from_log_row
+from hpsctl.log.rows import LogRow, read_back
+from hpsctl.log.topics import TOPICS, TopicBuilder
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
@@ -69,11 +70,11 @@ class McapRecorder:
                                                                              "meta": json.dumps(meta, sort_keys=True)})
         self._builder = TopicBuilder.for_config(config, calibration, start_ns)
         self._last_t = 0.0
-        self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[LogRow | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name="mcap-log", daemon=True)
         self._thread.start()
 
-    def write(self, row: tuple[Any, ...]) -> None:
+    def write(self, row: LogRow) -> None:
         """Queue one CSV-log row (the loop thread does no more)."""
         self._queue.put(row)
 
@@ -92,12 +93,12 @@ class McapRecorder:
                 if self.error is None:
                     self._record(row)
 
-    def _record(self, row: tuple[Any, ...]) -> None:
+    def _record(self, row: LogRow) -> None:
         try:
-            read = from_log_row(row)
+            read = read_back(row)
             if read is None:
                 return
-            self._last_t = read[1]
+            self._last_t = read.t_s
             for m in self._builder.rows(read):
                 self._add(m.topic, m.time_ns, m.data)
         except OSError as e:
@@ -129,6 +130,6 @@ class Tee:
     def __init__(self, *sinks: Any) -> None:
         self.sinks = sinks
 
-    def write(self, row: tuple[Any, ...]) -> None:
+    def write(self, row: LogRow) -> None:
         for sink in self.sinks:
             sink.write(row)

@@ -1,6 +1,6 @@
 """Reading run logs back: hpsctl's own CSV, and the thesis sketch's serial-monitor captures.
 
-A log is turned into `Record`s in file order. Damaged rows (a crash's
+A log is turned into typed rows (hpsctl.log.rows) in file order. Damaged rows (a crash's
 truncated last line, a corrupted or short row) are skipped and counted with
 their line numbers; a file that cannot be a log at all raises HpsctlError
 with one line saying why.
@@ -33,8 +33,20 @@ from typing import Any
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
+from hpsctl.core.protocol import ImuSample
 from hpsctl.core.session import HelloVerdict
-from hpsctl.log.writer import COLUMNS, FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
+from hpsctl.log.rows import (
+    COLUMNS,
+    CmdRow,
+    EventRow,
+    HelloRow,
+    ImuRow,
+    LogRow,
+    ReadRow,
+    StatusRow,
+    sample_row,
+)
+from hpsctl.log.writer import FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
 
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
 NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
@@ -42,24 +54,6 @@ I16 = (-32768, 32767)
 _MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
 REQUIRED = ("host_time_s", "kind", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
             "gz_raw", "port_deg", "starboard_deg")
-
-
-@dataclass(slots=True)
-class Record:
-    """One log row: kind is imu, cmd, hello, status or event."""
-
-    kind: str
-    t_s: float
-    sample: p.ImuSample | None = None
-    frame: p.Frame | None = None
-    port_deg: float = 0.0
-    starboard_deg: float = 0.0
-    roll_deg: float | None = None
-    rate_dps: float | None = None
-    rate_setpoint_dps: float | None = None
-    state: str = ""
-    true_roll_deg: float | None = None
-    text: str = ""
 
 
 @dataclass
@@ -130,13 +124,6 @@ def _ends_with_newline(path: Path) -> bool:
         return f.read(1) == b"\n"
 
 
-# A row is a plain tuple, the cheapest thing to build, pickle and unpack on
-# replay's hot path (a one-hour log is 730 000 rows):
-#   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
-#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
-#   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
-Row = tuple[Any, ...]
-
 def _finite(text: str) -> float:
     x = float(text)
     if not math.isfinite(x):
@@ -177,7 +164,7 @@ def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple
     return frame, HelloVerdict(verdict_text)
 
 
-def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
+def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
     complete = _ends_with_newline(info.path)
     f, _ = _open_text(info.path)
     with f:
@@ -218,7 +205,7 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
         truth_i = ix.get("true_roll_deg", -1)
         detail_i = ix.get("detail", len(COLUMNS) - 1)
         previous: p.Hello | None = None
-        pending: Row | None = None  # held back one row: the last one may be cut off
+        pending: ReadRow | None = None  # held back one row: the last one may be cut off
         pending_line = 0
         rows_read = 0
         split_csv = csv.reader
@@ -238,29 +225,31 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
                 t = _finite(row[t_i])
                 truth_text = row[truth_i] if truth_i >= 0 else ""
                 truth = _finite(truth_text) if truth_text else None
+                rec: ReadRow
                 if kind == "imu":
-                    rec: Row = ("imu", t, _int(row[seq_i], 0, 0xFF), _int(row[bt_i], 0, 0xFFFFFFFF),
-                                _int(row[gx_i], *I16), _int(row[gy_i], *I16), _int(row[gz_i], *I16),
-                                _int(row[ax_i], *I16), _int(row[ay_i], *I16), _int(row[az_i], *I16), truth)
+                    rec = ImuRow(t, ImuSample(_int(row[seq_i], 0, 0xFF), _int(row[bt_i], 0, 0xFFFFFFFF),
+                                              _int(row[gx_i], *I16), _int(row[gy_i], *I16), _int(row[gz_i], *I16),
+                                              _int(row[ax_i], *I16), _int(row[ay_i], *I16), _int(row[az_i], *I16)),
+                                 truth)
                 elif kind == "cmd":
                     roll_text = row[roll_i] if roll_i >= 0 else ""
                     rate_text = row[rate_i] if rate_i >= 0 else ""
                     sp_text = row[sp_i] if sp_i >= 0 else ""
-                    rec = ("cmd", t, _finite(row[port_i]), _finite(row[stbd_i]),
-                           _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
-                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                    rec = CmdRow(t, _finite(row[port_i]), _finite(row[stbd_i]),
+                                 _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
+                                 _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)
                     previous = hello
-                    rec = ("hello", t, hello, verdict)
+                    rec = HelloRow(t, hello, verdict)
                 elif kind == "status":
                     status = p.decode(bytes.fromhex(row[detail_i]))
                     if not isinstance(status, p.Status):
                         raise ValueError(f"a status row holds a {type(status).__name__} frame")
-                    rec = ("status", t, status)
+                    rec = StatusRow(t, status)
                 elif kind == "event":
-                    rec = ("event", t, row[detail_i])
+                    rec = EventRow(t, row[detail_i])
                 else:
                     info.bad(line_no, f"unknown row kind {kind!r}")
                     continue
@@ -286,7 +275,7 @@ def _worker(path: str, conn: Any) -> None:
     """Parse in a child process and stream batches of rows, then the file's findings."""
     info = detect(Path(path))
     try:
-        batch: list[Row] = []
+        batch: list[ReadRow] = []
         sent_meta = False
         for row in _parse_hpsctl_rows(info):
             if not sent_meta:
@@ -306,7 +295,7 @@ def _worker(path: str, conn: Any) -> None:
         conn.close()
 
 
-def _parallel_rows(info: LogInfo) -> Iterator[Row]:
+def _parallel_rows(info: LogInfo) -> Iterator[ReadRow]:
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork")
@@ -342,30 +331,14 @@ def _parallel_rows(info: LogInfo) -> Iterator[Row]:
 PARALLEL_FROM_BYTES = 4_000_000  # below this a second process costs more than it saves
 
 
-def hpsctl_rows(info: LogInfo, parallel: bool = True) -> Iterator[Row]:
+def hpsctl_rows(info: LogInfo, *, parallel: bool = True) -> Iterator[ReadRow]:
     """Rows of an hpsctl log; a large one is parsed in a second process while replay runs."""
     if parallel and sys.platform == "linux" and info.size_bytes >= PARALLEL_FROM_BYTES:
         return _parallel_rows(info)
     return _parse_hpsctl_rows(info)
 
 
-def to_record(row: Row) -> Record:
-    kind = row[0]
-    if kind == "imu":
-        return Record("imu", row[1], p.ImuSample(*row[2:10]), true_roll_deg=row[10])
-    if kind == "cmd":
-        return Record("cmd", row[1], None, None, row[2], row[3], row[4], row[5], row[6], row[7], row[8])
-    if kind in ("hello", "status"):
-        return Record(kind, row[1], frame=row[2], state=row[3].value if kind == "hello" else "")
-    return Record("event", row[1], text=row[2])
-
-
-def read_hpsctl(info: LogInfo) -> Iterator[Record]:
-    """Records of an hpsctl CSV log; fills info.meta from its header comment."""
-    return (to_record(row) for row in _parse_hpsctl_rows(info))
-
-
-def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Row]:
+def serial_monitor_rows(info: LogInfo, *, rescale_gyro: bool = True) -> Iterator[ReadRow]:
     """The thesis sketch's capture, as raw counts at +-2 g / +-245 dps, led by a made-up HELLO."""
     accel_lsb_g = ACCEL_MG_PER_LSB[2] * 1e-3
     gyro_lsb_dps = GYRO_MDPS_PER_LSB[245] * 1e-3
@@ -417,19 +390,19 @@ def serial_monitor_rows(info: LogInfo, rescale_gyro: bool = True) -> Iterator[Ro
         if rescale_gyro else "gyro rates used as captured (--no-gyro-rescale)")
     info.meta.setdefault("serial_monitor", {"samples": len(rows), "rate_hz": rate,
                                             "gyro_rescale": scale})
-    yield ("hello", 0.0, p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=(0, 0, 0), whoami=0x69,
+    yield HelloRow(0.0, p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=(0, 0, 0), whoami=0x69,
                                  accel_fs_code=0, gyro_fs_code=0, odr_code=odr_code(odr), board_uid=0,
                                  failsafe_ms=0, max_samples_per_frame=1, flags=0, transport=0, session_nonce=0),
-           HelloVerdict.NEW_BOARD_OPEN)
+                   HelloVerdict.NEW_BOARD_OPEN)
 
     def count(x: float, lsb: float) -> int:
         return max(-32768, min(32767, round(x / lsb)))
 
     for k, (_, t, v) in enumerate(rows):
-        yield ("imu", t - t0, k & 0xFF, round((t - t0) * 1e6) & 0xFFFFFFFF,
-               count(v[3] * scale, gyro_lsb_dps), count(v[4] * scale, gyro_lsb_dps),
-               count(v[5] * scale, gyro_lsb_dps),
-               count(v[0], accel_lsb_g), count(v[1], accel_lsb_g), count(v[2], accel_lsb_g), None)
+        yield ImuRow(t - t0, ImuSample(k & 0xFF, round((t - t0) * 1e6) & 0xFFFFFFFF,
+                                       count(v[3] * scale, gyro_lsb_dps), count(v[4] * scale, gyro_lsb_dps),
+                                       count(v[5] * scale, gyro_lsb_dps),
+                                       count(v[0], accel_lsb_g), count(v[1], accel_lsb_g), count(v[2], accel_lsb_g)))
 
 
 MIDNIGHT_S = 86400.0
@@ -460,18 +433,12 @@ def _monotonic(rows: list[tuple[int, float, list[float]]], info: LogInfo) -> lis
     return out
 
 
-def open_rows(path: Path, rescale_gyro: bool = True, parallel: bool = True) -> tuple[LogInfo, Iterator[Row]]:
+def open_rows(path: Path, *, rescale_gyro: bool = True, parallel: bool = True) -> tuple[LogInfo, Iterator[ReadRow]]:
     """The log's rows, for replay."""
     info = detect(path)
     if info.format == "hpsctl":
-        return info, hpsctl_rows(info, parallel)
-    return info, serial_monitor_rows(info, rescale_gyro)
-
-
-def open_log(path: Path, rescale_gyro: bool = True) -> tuple[LogInfo, Iterator[Record]]:
-    """The log's records (the readable form of its rows)."""
-    info, rows = open_rows(path, rescale_gyro, parallel=False)
-    return info, (to_record(row) for row in rows)
+        return info, hpsctl_rows(info, parallel=parallel)
+    return info, serial_monitor_rows(info, rescale_gyro=rescale_gyro)
 
 
 # -- the log as a pandas DataFrame ---------------------------------------------------------
@@ -491,12 +458,11 @@ def pandas_or_hint() -> Any:
     return pandas
 
 
-def _capture_rows(rows: Iterator[Row]) -> Iterator[tuple[Any, ...]]:
+def _capture_rows(rows: Iterator[ReadRow]) -> Iterator[LogRow]:
     """A serial-monitor capture's rows in the log's columns (raw counts at +-2 g / +-245 dps)."""
     for row in rows:
-        if row[0] == "imu":
-            _, t, seq, t_us, gx, gy, gz, ax, ay, az, _ = row
-            yield (t, "imu", t_us, seq, ax, ay, az, gx, gy, gz) + (None,) * 9
+        if type(row) is ImuRow:
+            yield sample_row(row.t_s, row.sample)
 
 
 def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
@@ -507,7 +473,7 @@ def read_log(path: str | Path, *, rescale_gyro: bool = True) -> Any:
     """
     pd = pandas_or_hint()
     path = Path(path)
-    info, rows = open_rows(path, rescale_gyro, parallel=False)
+    info, rows = open_rows(path, rescale_gyro=rescale_gyro, parallel=False)
     if info.format == "hpsctl":
         with open(path, encoding="utf-8", errors="replace") as f:
             comments = 0

@@ -2,7 +2,8 @@
 
 `hpsctl export --mcap` feeds every row of a log through `TopicBuilder`; a
 live recorder can feed it the rows the loop logs, so both write the same
-topics. Rows are the tuples hpsctl.log.reader reads (see its Row comment).
+topics. Rows are the typed rows a reader gives back (hpsctl.log.rows; a live
+recorder turns each row it is handed into one with `rows.read_back`).
 
 Time: every message's `timestamp` (and the MCAP log time) is the host time
 at which the row was processed, as the CSV log records it, from the run's
@@ -28,8 +29,8 @@ from hpsctl.core.config import Config
 from hpsctl.core.health import SampleSequence
 from hpsctl.core.imu import Calibration, Mat3, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from hpsctl.core.session import HelloVerdict
+from hpsctl.log.rows import CmdRow, HelloRow, ImuRow, ReadRow, StatusRow
 
-Row = tuple[Any, ...]
 LINK_WINDOW_S = 1.0
 PARENT_FRAME = "pool"
 HULL_FRAME = "hull"
@@ -190,22 +191,22 @@ class TopicBuilder:
     def _ns(self, t_s: float) -> int:
         return self.start_ns + round(t_s * 1e9)
 
-    def rows(self, row: Row) -> list[Message]:
+    def rows(self, row: ReadRow) -> list[Message]:
         """The messages one row makes (and the link windows it closes)."""
-        kind, t = row[0], row[1]
+        t = row.t_s
         out = self._close_windows(t)
         ns = self._ns(t)
-        if kind == "imu":
+        if isinstance(row, ImuRow):
             out.extend(self._imu(row, ns))
-        elif kind == "cmd":
+        elif isinstance(row, CmdRow):
             out.extend(self._cmd(row, ns))
-        elif kind == "hello":
-            out.append(self._hello(row[2], row[3], ns))
-        elif kind == "status":
-            self._status = row[2]
-        elif kind == "event":
+        elif isinstance(row, HelloRow):
+            out.append(self._hello(row.hello, row.verdict, ns))
+        elif isinstance(row, StatusRow):
+            self._status = row.status
+        else:
             self._window["events"] += 1
-            out.append(self._log(ns, row[2], event_level(row[2])))
+            out.append(self._log(ns, row.text, event_level(row.text)))
         return out
 
     def finish(self, t_s: float) -> list[Message]:
@@ -215,8 +216,8 @@ class TopicBuilder:
         return [self._link(self._window_start_s, t_s)]
 
     # -- rows --------------------------------------------------------------------
-    def _imu(self, row: Row, ns: int) -> list[Message]:
-        _, t, seq, t_us, gx, gy, gz, ax, ay, az, truth = row
+    def _imu(self, row: ImuRow, ns: int) -> list[Message]:
+        t, (seq, t_us, gx, gy, gz, ax, ay, az), truth = row
         scaler = self._scaler
         if scaler is None:  # as the station does: nothing to scale with before a HELLO
             self.samples_before_hello += 1
@@ -234,8 +235,8 @@ class TopicBuilder:
             data["true_roll_deg"] = truth
         return [Message("/imu", ns, data)]
 
-    def _cmd(self, row: Row, ns: int) -> list[Message]:
-        _, _, port, stbd, roll, rate, sp, state, truth = row
+    def _cmd(self, row: CmdRow, ns: int) -> list[Message]:
+        _, port, stbd, roll, rate, sp, state, truth = row
         stamp = _stamp(ns)
         state = state or "waiting"
         r: dict[str, Any] = {"timestamp": stamp, "state": state}
@@ -312,23 +313,3 @@ def start_ns_of(meta: dict[str, Any]) -> int:
     if started.tzinfo is None:
         started = started.replace(tzinfo=dt.timezone.utc)
     return round(started.timestamp()) * 1_000_000_000
-
-
-def from_log_row(row: tuple[Any, ...]) -> Row | None:
-    """A row as the loop hands it to the CSV log (hpsctl.log.writer.COLUMNS) -> the row hpsctl.log.reader reads back;
-    None for one that is not a topic's (an unknown kind)."""
-    t, kind = row[0], row[1]
-    if kind == "imu":
-        # COLUMNS: t, kind, board_time_us, seq, ax, ay, az, gx, gy, gz, ..., true_roll_deg (17)
-        return ("imu", t, row[3], row[2], row[7], row[8], row[9], row[4], row[5], row[6], row[17])
-    if kind == "cmd":
-        return ("cmd", t, row[14], row[15], row[10], row[11], row[12], row[16] or "", row[17])
-    if kind == "hello":
-        hello = p.decode(bytes.fromhex(row[18]))
-        return ("hello", t, hello, HelloVerdict(row[16])) if isinstance(hello, p.Hello) else None
-    if kind == "status":
-        status = p.decode(bytes.fromhex(row[18]))
-        return ("status", t, status) if isinstance(status, p.Status) else None
-    if kind == "event":
-        return ("event", t, row[18])
-    return None

@@ -1,6 +1,6 @@
 """The CSV run log: lossless, written from its own thread in batches, on disk within 0.1 s.
 
-The loop thread only appends each row (a tuple) to a deque, about 0.1 us;
+The loop thread only appends each row (a `LogRow`, a NamedTuple) to a deque, about 0.1 us;
 the writer thread wakes every DRAIN_EVERY_S, or as soon as BATCH_ROWS rows
 are waiting (the simulated clock makes rows thousands of times faster than
 real time), formats the rows and hands them to the operating system. So a
@@ -30,21 +30,15 @@ from pathlib import Path
 from typing import Any
 
 from hpsctl.core.errors import HpsctlError
+from hpsctl.log.rows import COLUMNS, LogRow
 from hpsctl.runtime.outputs import check_writable
 
 FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
 FORMAT_PREFIX = "# hpsctl log v"
 META_PREFIX = "# meta: "
-COLUMNS = ("host_time_s", "kind", "board_time_us", "seq",
-           "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw", "gz_raw",
-           "roll_deg", "roll_rate_dps", "rate_setpoint_dps", "delta_deg",
-           "port_deg", "starboard_deg", "state", "true_roll_deg", "detail")
 DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin for a late wake-up and formatting
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
-
-Row = tuple[Any, ...]
-
 
 class CsvLog:
     def __init__(self, path: Path, meta: dict[str, Any], option: str = "--log") -> None:
@@ -61,14 +55,14 @@ class CsvLog:
         self._file.write(f"{FORMAT_TAG}\n{META_PREFIX}{json.dumps(meta, sort_keys=True)}\n")
         csv.writer(self._file).writerow(COLUMNS)
         self._file.flush()
-        self._rows: collections.deque[Row] = collections.deque()  # append and popleft are thread-safe
+        self._rows: collections.deque[LogRow] = collections.deque()  # append and popleft are thread-safe
         self._wake = threading.Event()
         self._drained = threading.Event()
         self._closing = False
         self._thread = threading.Thread(target=self._run, name="csv-log", daemon=True)
         self._thread.start()
 
-    def write(self, row: Row) -> None:
+    def write(self, row: LogRow) -> None:
         """Queue one row (the loop thread never touches the file)."""
         rows = self._rows
         rows.append(row)

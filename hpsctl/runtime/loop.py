@@ -25,8 +25,9 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.protocol import ImuSample
-from hpsctl.core.station import Kind, Received, Station, Tick, speed_event, speed_input
+from hpsctl.core.station import Kind, Station, Tick, speed_event, speed_input
 from hpsctl.links.base import Link
+from hpsctl.log.rows import LogRow, command_row, event_row, hello_row, sample_row, status_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import Clock
 
@@ -61,7 +62,7 @@ class LoopSnapshot:
 
 
 class RowSink(Protocol):
-    def write(self, row: tuple[object, ...]) -> None: ...
+    def write(self, row: LogRow) -> None: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -84,16 +85,6 @@ class CloseResult:
             return f"fins neutral: acknowledged by the board in {self.after_ms:.0f} ms"
         return (f"fins: the board did not acknowledge neutral within {CLOSE_WAIT_S * 1e3:.0f} ms; its failsafe "
                 "centres them once commands stop")
-
-
-def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, ...]]:
-    rows: list[tuple[object, ...]] = []
-    for e in r.estimates:
-        s = e.sample
-        rows.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz,
-                     e.roll_deg, e.rate_dps, None, None, None, None, None,
-                     truth.truth(s) if truth else None, None))
-    return rows
 
 
 class ControlLoop:
@@ -150,7 +141,7 @@ class ControlLoop:
 
     def _event(self, t: float, text: str) -> None:
         if self.log:
-            self.log.write((t, "event") + (None,) * 16 + (text,))
+            self.log.write(event_row(t, text))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:
         try:
@@ -182,15 +173,16 @@ class ControlLoop:
                 for e in r.estimates:
                     metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
                 if log:
-                    for row in _imu_rows(t, r, truth):
-                        log.write(row)
+                    for e in r.estimates:
+                        log.write(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
+                                             true_roll_deg=truth.truth(e.sample) if truth else None))
             elif log is None:
                 continue
             elif kind is Kind.STATUS:
-                log.write((t, "status") + (None,) * 16 + (raw.hex(),))
+                log.write(status_row(t, raw))
             elif kind is Kind.HELLO:
                 assert r.verdict is not None and isinstance(r.frame, p.Hello)
-                log.write((t, "hello") + (None,) * 14 + (r.verdict.value,) + (None, raw.hex()))
+                log.write(hello_row(t, raw, r.verdict))
                 if r.verdict.new_board:
                     h = r.frame
                     self._event(t, f"board session {station.session.sessions}: nonce {h.session_nonce:#010x}, "
@@ -240,11 +232,7 @@ class ControlLoop:
                 self._event(t, f"the board refused {refused} host frames so far (last: "
                                f"{session.status.refusal.name.lower()})")
             if log:
-                known = not math.isnan(tick.roll_deg)
-                log.write((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
-                           tick.roll_deg if known else None, tick.rate_dps if known else None,
-                           tick.rate_setpoint_dps, tick.delta_deg,
-                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None))
+                log.write(command_row(t, tick, true_roll))
             self.last_tick = tick
             self._publish(t)
             if self.check_control:

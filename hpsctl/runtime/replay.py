@@ -19,9 +19,21 @@ from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
-from hpsctl.core.protocol import ImuSample
 from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
-from hpsctl.log.reader import Row
+from hpsctl.log.rows import (
+    CmdRow,
+    EventRow,
+    HelloRow,
+    ImuRow,
+    LogRow,
+    ReadRow,
+    StatusRow,
+    command_row,
+    event_row,
+    hello_row,
+    sample_row,
+    status_row,
+)
 
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
             "fin_travel_deg", "saturated_s")
@@ -47,29 +59,29 @@ class ReplayResult:
     summary: dict[str, Any]
     logged: dict[str, Any] | None
     trace: Trace
-    rows: list[tuple[Any, ...]]
+    rows: list[LogRow]  # kept on request: the rows a live run would have written
 
 
-def _logged_tick(row: Row) -> Tick:
-    _, t, port, stbd, roll, rate, sp, state, _ = row
+def _logged_tick(row: CmdRow) -> Tick:
+    t, port, stbd, roll, rate, sp, state, _ = row
     return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
                 roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
                 rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
                 command_seq=None, frames=())
 
 
-def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
+def _ticks_for(rows: Iterator[ReadRow], period_s: float) -> Iterator[ReadRow]:
     """For captures without command rows: a tick at each period, after the samples up to it."""
     t_next = 0.0
     for row in rows:
-        while row[0] == "imu" and row[1] > t_next + 1e-9:
-            yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+        while type(row) is ImuRow and row.t_s > t_next + 1e-9:
+            yield CmdRow(t_next, 0.0, 0.0)
             t_next += period_s
         yield row
-    yield ("cmd", t_next, 0.0, 0.0, None, None, None, "", None)
+    yield CmdRow(t_next, 0.0, 0.0)
 
 
-def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | None = None,
+def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
            keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
            progress: Callable[[], None] | None = None) -> ReplayResult:
@@ -83,43 +95,37 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
               if has_commands and compare else None)
     trace = Trace()
-    out: list[tuple[Any, ...]] = []
+    out: list[LogRow] = []
     max_diff = 0.0
     crc_events = 0
-    sample_cls = ImuSample
     on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
-        kind = row[0]
-        if kind == "imu":
-            t, truth = row[1], row[10]
-            for e in on_samples((sample_cls(*row[2:10]),), t):
+        if isinstance(row, ImuRow):
+            t, sample, truth = row
+            for e in on_samples((sample,), t):
                 on_estimate(e, truth)
                 if keep_rows:
-                    s = e.sample
-                    out.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz, e.roll_deg,
-                                e.rate_dps, None, None, None, None, None, truth, None))
-        elif kind == "cmd":
-            t, truth = row[1], row[8]
+                    out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
+                                          true_roll_deg=truth))
+        elif isinstance(row, CmdRow):
+            t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
+            truth = row.true_roll_deg
             tick = tick_at(t)
             on_tick(tick, 0.0, 0.0, truth)
             if has_commands:
                 if logged is not None:
                     logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
-                diff = abs(tick.port_deg - row[2])
-                diff2 = abs(tick.starboard_deg - row[3])
+                diff = abs(tick.port_deg - port)
+                diff2 = abs(tick.starboard_deg - stbd)
                 if diff2 > diff:
                     diff = diff2
                 if diff > max_diff:
                     max_diff = diff
             if keep_rows:
-                known = not math.isnan(tick.roll_deg)
-                out.append((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
-                            tick.roll_deg if known else None, tick.rate_dps if known else None,
-                            tick.rate_setpoint_dps, tick.delta_deg, tick.port_deg, tick.starboard_deg,
-                            tick.state.value, truth, None))
+                out.append(command_row(t, tick, truth))
             if keep_trace:
                 tr = trace
                 tr.t_s.append(t)
@@ -129,26 +135,26 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
                 tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
                 tr.port_deg.append(tick.port_deg)
                 tr.starboard_deg.append(tick.starboard_deg)
-                tr.logged_port_deg.append(row[2] if has_commands else math.nan)
-        elif kind == "hello":
-            station.apply_hello(row[2], row[3], row[1])
+                tr.logged_port_deg.append(port if has_commands else math.nan)
+        elif isinstance(row, HelloRow):
+            station.apply_hello(row.hello, row.verdict, row.t_s)
             if keep_rows:
-                out.append((row[1], "hello") + (None,) * 14 + (row[3].value, None, p.encode(row[2]).hex()))
-        elif kind == "status":
-            station.on_status(row[2], row[1])
+                out.append(hello_row(row.t_s, p.encode(row.hello), row.verdict))
+        elif isinstance(row, StatusRow):
+            station.on_status(row.status, row.t_s)
             if keep_rows:
-                out.append((row[1], "status") + (None,) * 16 + (p.encode(row[2]).hex(),))
-        elif kind == "event":
-            text = row[2]
+                out.append(status_row(row.t_s, p.encode(row.status)))
+        elif isinstance(row, EventRow):
+            text = row.text
             if keep_rows:
-                out.append((row[1], "event") + (None,) * 16 + (text,))
+                out.append(event_row(row.t_s, text))
             if text.startswith("bad frame: crc"):
                 crc_events += 1
             speed = speed_from_event(text)
             if speed is not None:  # a speed input during the run: schedule the gains as it did
                 station.set_speed_m_s(speed)
             if keep_trace:
-                trace.events.append((row[1], row[2]))
+                trace.events.append((row.t_s, text))
     summary = metrics.summary()
     health = station.health.summary(station.health.last_frame_s or 0.0)
     summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from hpsctl.core import protocol
-from hpsctl.log.writer import COLUMNS
+from hpsctl.log.rows import COLUMNS
 from tests.conftest import hpsctl, hpsctl_on_a_terminal
 
 

@@ -19,7 +19,7 @@ import pytest
 import serial
 
 from hpsctl.core import protocol as p
-from hpsctl.log.writer import COLUMNS
+from hpsctl.log.rows import COLUMNS
 from tests.simboards import NEUTRAL, build_virtual_board, make_firmware, virtual_board
 
 _make = make_firmware

@@ -14,7 +14,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG
 from hpsctl.core.track import DeadReckoner, Pose, TrackBound
 from hpsctl.log.reader import open_rows
-from hpsctl.log.writer import COLUMNS
+from hpsctl.log.rows import COLUMNS, CmdRow
 from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.horizontal import HorizontalPlant
@@ -63,7 +63,7 @@ def test_course_dead_reckoned_end_is_within_the_drift_bound(course: Path) -> Non
 
 def test_the_course_is_a_pool_length_a_turn_and_back(course: Path) -> None:
     _, rows = open_rows(course)
-    poses = [(row[1], row[9]) for row in rows if row[0] == "cmd" and row[9] is not None]
+    poses = [(row.t_s, row.true_pose) for row in rows if isinstance(row, CmdRow) and row.true_pose is not None]
     heading_at = {round(t): pose.heading_deg for t, pose in poses}
     far = max(pose.x_m for _, pose in poses)
     end = poses[-1][1]

@@ -42,7 +42,7 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
     for png in (plot, track):
         if png is not None:
             check_plot(png)
-    info, records = open_rows(path, rescale_gyro)
+    info, records = open_rows(path, rescale_gyro=rescale_gyro)
     first = next(records, None)
     if first is None:
         raise HpsctlError(f"log {path} holds no rows to replay" + (

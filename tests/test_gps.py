@@ -102,7 +102,7 @@ def test_a_recorded_nmea_stream_over_a_pty_is_logged_replayed_and_drawn_in_lat_l
     s = json.loads(out)
     assert (s["gps_fixes"], s["gps_bad_lines"], s["gps_port"]) == (FIXES, BAD, gps_port)
     assert f"gps: {FIXES} fixes from {gps_port}, {BAD} bad line(s) skipped" in "".join(seen) + err
-    assert " gps=" in err  # the status line counts them as they come
+    assert " gps_fixes=" in err  # the status line counts them as they come
     png = tmp_path / "surface.png"
     r = hpsctl("replay", str(log), "--track", str(png), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -180,3 +180,17 @@ def test_replay_track_refuses_a_bad_png_path_before_replaying(course: Path, tmp_
 def test_a_course_scenario_name_that_does_not_exist_is_one_line() -> None:
     with pytest.raises(HpsctlError, match="course"):
         make_scenario("coarse", Config())
+
+
+def test_the_pilots_yaw_takes_the_rudder_from_the_script_and_gives_it_back() -> None:
+    """The one input a pilot's yaw (the gamepad) drives: SimBoard.set_rudder_deg."""
+    cfg = load_config(overrides=["sim.disturbance_rms_n_m=0"])
+    board = SimBoard(cfg, make_scenario("course", cfg))
+    board.set_rudder_deg(-8.0)  # to port, on a straight stretch of the script
+    board.advance_to(10.0)
+    k, _ = board.horizontal.nomoto(cfg.vehicle.speed_m_s)
+    assert board.horizontal.turn_rate_rad_s == pytest.approx(-k * 8 * DEG, rel=0.01)
+    assert board.true_pose.heading_deg < -30.0
+    board.set_rudder_deg(None)  # the script again: straight until its turn
+    board.advance_to(19.0)
+    assert abs(board.horizontal.turn_rate_rad_s) < 1e-3

@@ -40,7 +40,8 @@ class View:
     board_refused: int = 0  # host frames the board refused, from its STATUS
     refusal: str = ""  # why it last refused one
     write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
-    gps: str = ""  # run --gps: fixes and bad lines so far
+    gps_fixes: int | None = None  # run --gps: fixes so far (None: no GPS)
+    gps_bad_lines: int = 0
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -110,8 +111,8 @@ def render(v: View) -> Panel:
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     if v.write_errors:
         table.add_row("[bold red]not sent[/]", f"{v.write_errors} host frames", "", "")
-    if v.gps:
-        table.add_row("gps", v.gps, "", "")
+    if v.gps_fixes is not None:
+        table.add_row("gps fixes", str(v.gps_fixes), "bad NMEA lines", str(v.gps_bad_lines))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
         parts.append(Text.from_markup("  ".join(flags)))
@@ -131,4 +132,4 @@ def status_line(v: View) -> str:
             f"speed={v.speed_m_s:.2f}m/s "
             f"link={v.link_state} {h.frames_per_s:.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}"
-            + (f" gps={v.gps.replace(' ', '')}" if v.gps else ""))
+            + (f" gps_fixes={v.gps_fixes} bad_nmea={v.gps_bad_lines}" if v.gps_fixes is not None else ""))

@@ -31,7 +31,7 @@ from hpsctl.log.mcap_writer import McapRecorder, Tee
 from hpsctl.log.topics import start_ns_of
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import Clock, SimClock, WallClock
-from hpsctl.runtime.gps_reader import GpsCounts, GpsReader
+from hpsctl.runtime.gps_reader import GpsReader
 from hpsctl.runtime.loop import ControlLoop, Truth
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -155,6 +155,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
     thread changes while the dashboard's thread reads."""
     snap, cfg = loop.snapshot, loop.station.config
     status = snap.status
+    found = None if gps is None else gps.counts  # one snapshot, read once
     return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
                 now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
                 deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
@@ -164,11 +165,8 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 board_refused=snap.board_refused,
                 refusal=status.refusal.name.lower() if status is not None else "",
                 write_errors=link.write_errors,  # an int the link's own thread counts
-                gps="" if gps is None else gps_text(gps.counts))
-
-
-def gps_text(c: GpsCounts) -> str:
-    return f"{c.fixes} fixes, {c.bad_lines} bad lines"
+                gps_fixes=None if found is None else found.fixes,
+                gps_bad_lines=0 if found is None else found.bad_lines)
 
 
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:

@@ -14,8 +14,8 @@ row, then one row per event. `kind` says what a row is: `imu` (one received
 sample, raw counts and board time, with the estimate after it), `cmd` (one
 command sent), `hello` / `status` (the board's frame, hex in `detail`), and
 `event` (link and loop events, text in `detail`). Columns that do not apply
-to a kind are empty. Only frames the station accepted are logged as rows (a forged or
-unverifiable one is an event), so replay needs no key.
+to a kind are empty. Only frames the station accepted are logged as rows
+(a forged or unverifiable one is an event), so replay needs no key.
 """
 
 from __future__ import annotations

@@ -5,14 +5,15 @@ follows the rudder through a first-order Nomoto model,
 
     T r' + r = K delta cos(phi),        T = I_z / N_r,   K = N_delta / N_r,
 
-with r the turn rate in the horizontal plane. Both pilot's rudders (the
+with r the turn rate in the horizontal plane. The pilot's two rudders (the
 cross form's vertical pair, `fins.rudder_count`) sit `fins.rudder_arm_m`
 behind the centre of gravity: each makes a side force 1/2 rho v^2 S a delta
 there (N_delta), and a hull turning at r meets them at an inflow angle
 r l / v, which damps the turn (N_r = n 1/2 rho v S a l^2). So K = v / l: the
 rudders alone turn the hull until they meet the water edge-on. A rolled hull
 tilts its rudders out of the horizontal plane by phi, hence the cos(phi).
-The rudder's angle of attack is held below the fin's stall.
+The deflection counts up to the fin's stall angle, no further. First order:
+the hull points along its path (no drift angle in a turn).
 
 Roll couples back the other way too. A turn's centripetal force acts on the
 centre of gravity, `vehicle.metacentric_height_m` below the centre of

@@ -92,10 +92,10 @@ def test_feed_forward_deflects_the_fins_toward_the_rate_asked_for() -> None:
     fins hold ff x setpoint toward it (positive fin rolls starboard down, as positive rate does); a
     re-engage seeded at that output continues from it.
     """
-    pid = RatePid(0.0, 0.0, 0.0, 0.2, 30.0, 10.0, 0.01, 45.0)
+    pid = RatePid(kp=0.0, ki=0.0, kd=0.0, ff=0.2, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=0.01, output_limit_deg=45.0)
     assert pid.update(10.0, 10.0)[0] == pytest.approx(2.0)
     assert pid.update(-10.0, -10.0)[0] == pytest.approx(-2.0)
-    pid = RatePid(1.0, 2.0, 0.0, 0.2, 30.0, 10.0, 0.01, 45.0)
+    pid = RatePid(kp=1.0, ki=2.0, kd=0.0, ff=0.2, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=0.01, output_limit_deg=45.0)
     pid.reset(output_deg=5.0, rate_dps=8.0, setpoint_dps=8.0)
     assert pid.update(8.0, 8.0)[0] == pytest.approx(5.0, abs=0.2)
 

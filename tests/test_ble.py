@@ -15,7 +15,6 @@ from contextlib import contextmanager
 
 import pytest
 
-from hpsctl.commands.run import check_packet_size
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
@@ -23,6 +22,7 @@ from hpsctl.core.station import Station
 from hpsctl.links import ble
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.connect import check_packet_size
 from hpsctl.runtime.loop import ControlLoop
 from tests.ble_stack import Radio
 from tests.conftest import ListLog, hpsctl

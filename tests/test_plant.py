@@ -7,9 +7,10 @@ import math
 
 import pytest
 
+from hpsctl.core.fin_lift import helmbold_lift_slope
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate
-from hpsctl.sim.plant import FinSection, RollPlant, helmbold_lift_slope, linear_model
+from hpsctl.sim.plant import FinSection, RollPlant, linear_model
 from hpsctl.sim.scenarios import list_moment_n_m, propeller_torque_n_m
 from tests.conftest import hpsctl
 

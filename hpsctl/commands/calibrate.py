@@ -17,7 +17,8 @@ from rich.console import Console
 from hpsctl.core.imu import Calibration, rotation_rpy_deg
 
 if TYPE_CHECKING:
-    from hpsctl.commands.run import RunOptions
+    from hpsctl.core.config import Config
+    from hpsctl.runtime.connect import LinkChoice
 
 DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.runtime.calibration.DEFAULT_PATH, without importing numpy
 
@@ -51,19 +52,21 @@ def from_log(log: Path, *, out: Path, still_s: float, console: Console) -> Calib
     return cal
 
 
-def wizard(opts: RunOptions, *, out: Path, still_s: float, yes: bool, console: Console) -> Calibration:
-    from hpsctl.commands.run import prepare
+def wizard(choice: LinkChoice, config: Config, *, out: Path, still_s: float, yes: bool,
+           console: Console) -> Calibration:
     from hpsctl.commands.wizard import HumanOperator, Operator, Sampler, SimOperator, results_table, run_wizard
     from hpsctl.links.sim import SimLink
     from hpsctl.runtime.calibration import save_calibration
+    from hpsctl.runtime.connect import check_packet_size, connect
 
-    prep = prepare(opts)
-    link = prep.link
+    connection = connect(choice, config)
+    link = connection.link
     operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)
     link.open()
     try:
-        sampler = Sampler(link, prep.clock, opts.config.link_key)
-        result = run_wizard(sampler, operator, rotation_rpy_deg(*opts.config.mounting.board_to_vehicle_rpy_deg),
+        check_packet_size(link, config)
+        sampler = Sampler(link, connection.clock, config.link_key)
+        result = run_wizard(sampler, operator, rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
                             console, still_s)
     finally:
         link.close()

@@ -49,6 +49,16 @@ class ControllerKind(str, Enum):
 
 Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
 
+# Options several commands share, declared once (a command's own help, where it differs, stays its own).
+LinkOption = Annotated[Optional[LinkKind], typer.Option("--link", help="Board link; default: the simulated board.")]
+PortOption = Annotated[Optional[str], typer.Option("--port", help="Serial port (default: find the board by USB id).")]
+HostOption = Annotated[Optional[str], typer.Option("--host", help="The board's address, for --link udp.")]
+UdpPortOption = Annotated[int, typer.Option("--udp-port", min=1, max=65535, help="The board's UDP port.")]
+BleNameOption = Annotated[Optional[str], typer.Option("--name", help="BLE device name to connect to.")]
+BleAddressOption = Annotated[Optional[str], typer.Option("--address", help="BLE device address to connect to.")]
+SetOption = Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")]
+SeedOption = Annotated[int, typer.Option("--seed", min=0, max=2**31, help="Simulator seed.")]
+
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
@@ -84,7 +94,7 @@ def _root(
 
 @app.command()
 def run(
-    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    link: LinkOption = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (see configs/).")] = None,
     scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
     duration: Annotated[Optional[float], typer.Option(
@@ -95,17 +105,17 @@ def run(
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
     mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
     controller: Annotated[Optional[ControllerKind], typer.Option(help="Override control.controller.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
-    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
-    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
-    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
-    name: Annotated[Optional[str], typer.Option(help="BLE device name to connect to.")] = None,
-    address: Annotated[Optional[str], typer.Option(help="BLE device address to connect to.")] = None,
+    port: PortOption = None,
+    host: HostOption = None,
+    udp_port: UdpPortOption = 5005,
+    name: BleNameOption = None,
+    address: BleAddressOption = None,
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
@@ -113,6 +123,7 @@ def run(
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from hpsctl.commands.calibrate import calibration_for_run
     from hpsctl.commands.run import RunOptions, execute
+    from hpsctl.runtime.connect import LinkChoice, link_kind
 
     overrides = list(set_ or [])
     if rate is not None:
@@ -123,16 +134,9 @@ def run(
     kind = link.value if link else "sim"
     if kind != "sim":
         refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
-    if port is not None and kind != "serial":
-        raise HpsctlError("--port goes with --link serial")
-    if (host is not None) != (kind == "udp"):
-        raise HpsctlError("--link udp needs --host (the board's IP address); --host goes with --link udp")
-    if (name is not None or address is not None) and kind != "ble":
-        raise HpsctlError("--name and --address go with --link ble")
-    if name is not None and address is not None:
-        raise HpsctlError("give --name or --address, not both")
-    if fast and kind != "sim":
-        raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
+    choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
+                        ble_address=address, scenario=scenario.value, seed=seed, fast=fast)
+    choice.check()
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
     cal = calibration_for_run(calibration, no_calibration, err_console)
@@ -143,11 +147,9 @@ def run(
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
     mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
-    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
-                      scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
-                      open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
-                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path)
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
+                      duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
+                      json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -172,25 +174,25 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
 
 @app.command()
 def calibrate(
-    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
-    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
-    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
-    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
-    name: Annotated[Optional[str], typer.Option(help="BLE device name.")] = None,
-    address: Annotated[Optional[str], typer.Option(help="BLE device address.")] = None,
+    link: LinkOption = None,
+    port: PortOption = None,
+    host: HostOption = None,
+    udp_port: UdpPortOption = 5005,
+    name: BleNameOption = None,
+    address: BleAddressOption = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (mounting, and the simulator).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     out: Annotated[Path, typer.Option(help="Where to write the calibration.")] = Path("calibration.toml"),
     from_log: Annotated[Optional[Path], typer.Option(
         help="Take the gyro bias from a still stretch of this log.")] = None,
     yes: Annotated[bool, typer.Option("--yes", help="Do not wait for Enter (the simulator poses itself).")] = False,
     still_s: Annotated[float, typer.Option(min=1.0, max=120.0, help="Seconds to hold still for the gyro.")] = 5.0,
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
 ) -> None:
     """Calibrate the IMU: gyro bias, six-pose accelerometer fit, level reference."""
     from hpsctl.commands.calibrate import from_log as calibrate_from_log
     from hpsctl.commands.calibrate import wizard
-    from hpsctl.commands.run import RunOptions
+    from hpsctl.runtime.connect import LinkChoice, link_kind
 
     if from_log is not None:
         calibrate_from_log(from_log, out=out, still_s=still_s, console=out_console)
@@ -200,10 +202,10 @@ def calibrate(
     refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
     if link is None:
         err_console.print("no --link given: calibrating the simulated board (--link sim)")
-    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
-                      scenario="calm", fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
-                      ble_name=name, ble_address=address)
-    wizard(opts, out=out, still_s=still_s, yes=yes, console=out_console)
+    choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
+                        ble_address=address, scenario="calm", seed=seed, fast=kind == "sim" and yes)
+    choice.check()
+    wizard(choice, cfg, out=out, still_s=still_s, yes=yes, console=out_console)
 
 
 @app.command()
@@ -248,7 +250,7 @@ def export(
 @app.command("analyze")
 def analyze_command(
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     speed: Annotated[Optional[float], typer.Option(min=0.05, max=10.0, help="Water speed in m/s.")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Bode plots and step responses to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
@@ -305,7 +307,7 @@ app.add_typer(bench_app, name="bench")
 @bench_app.command("control")
 def bench_control(
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and the cascade).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
     seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
     suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
@@ -345,9 +347,9 @@ def simboard(
     udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT (port 0: any free one).")] = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
     scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
     serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     control: Annotated[bool, typer.Option(
         "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
     device_link: Annotated[Optional[str], typer.Option(

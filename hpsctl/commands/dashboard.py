@@ -12,7 +12,8 @@ from rich.table import Table
 from rich.text import Text
 
 from hpsctl.core.health import HealthSnapshot
-from hpsctl.core.station import Tick
+from hpsctl.core.limits import clamp
+from hpsctl.core.station import ControlState, Tick
 
 BAR_WIDTH = 45
 BAR_RANGE_DEG = 30.0
@@ -47,7 +48,7 @@ def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
     half = BAR_WIDTH // 2
     pos = None
     if not math.isnan(roll_deg):
-        pos = half + round(max(-1.0, min(1.0, roll_deg / BAR_RANGE_DEG)) * half)
+        pos = half + round(clamp(roll_deg / BAR_RANGE_DEG, -1.0, 1.0) * half)
     marker = "bold green" if not math.isnan(roll_deg) and abs(roll_deg) <= deadband_deg else "bold red"
     text = Text(f"port down {BAR_RANGE_DEG:g} ")
     for i in range(BAR_WIDTH):
@@ -75,13 +76,13 @@ def render(v: View) -> Panel:
     roll = t.roll_deg if t else math.nan
     state = t.state.value if t else "starting"
     flags = []
-    if state in ("stale", "waiting"):
+    if t and t.state in (ControlState.STALE, ControlState.WAITING):
         flags.append("[bold yellow]STALE[/]")
     if v.failsafe:
         flags.append("[bold yellow]BOARD FAILSAFE[/]")
     if v.override:
         flags.append("[bold magenta]PILOT OVERRIDE[/]")
-    if t and t.state == "saturated":
+    if t and t.state is ControlState.SATURATED:
         flags.append("[bold red]SATURATED[/]")
     if v.board_refused:
         flags.append(f"[bold red]BOARD REFUSES COMMANDS ({v.refusal})[/]")
@@ -118,7 +119,7 @@ def render(v: View) -> Panel:
 def status_line(v: View) -> str:
     t = v.tick
     h = v.health
-    if t is None or t.state == "waiting":
+    if t is None or t.state is ControlState.WAITING:
         return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
                      f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else "",

@@ -23,19 +23,15 @@ from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
-from hpsctl.core.protocol import KEYED_MIN_PACKET
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
-from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import McapRecorder, Tee
 from hpsctl.log.topics import start_ns_of
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.clock import Clock, SimClock, WallClock
-from hpsctl.runtime.loop import ControlLoop, Truth
+from hpsctl.runtime.connect import LinkChoice, check_packet_size, connect
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
-from hpsctl.sim.board import SimBoard
-from hpsctl.sim.scenarios import make_scenario
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -52,76 +48,16 @@ NO_BOARD_HINTS = {
 class RunOptions:
     config: Config
     config_source: str
-    link: str = "sim"
-    scenario: str = "prop-torque"
+    link: LinkChoice = field(default_factory=LinkChoice)
     duration_s: float | None = None
     log_path: Path | None = None
-    fast: bool = False
-    seed: int = 0
     open_loop: bool = False
     dashboard: bool = True
     json: bool = False
     calibration: Calibration | None = None
     announce_default_link: bool = False
-    port: str | None = None
-    host: str | None = None
-    udp_port: int = 5005
-    ble_name: str | None = None
-    ble_address: str | None = None
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
     extra_meta: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class Prepared:
-    link: Link
-    clock: Clock
-    truth: Truth | None
-    disturbance_at_s: float
-
-
-def _prepare_sim(opts: RunOptions) -> Prepared:
-    cfg = opts.config
-    scenario = make_scenario(opts.scenario, cfg)
-    clock: Clock = SimClock() if opts.fast else WallClock.for_period(1.0 / cfg.loop.rate_hz)
-    board = SimBoard(cfg, scenario, opts.seed)
-    link = SimLink(board, clock, cfg.sim.link_latency_ms * 1e-3, cfg.sim.link_loss, opts.seed)
-    return Prepared(link, clock, link, scenario.disturbance_at_s)
-
-
-def prepare(opts: RunOptions) -> Prepared:
-    if opts.link == "sim":
-        return _prepare_sim(opts)
-    clock = WallClock.for_period(1.0 / opts.config.loop.rate_hz)
-    link: Link
-    if opts.link == "serial":
-        from hpsctl.links.serial import SerialLink
-
-        link = SerialLink(opts.port)
-    elif opts.link == "udp":
-        from hpsctl.links.udp import UdpLink
-
-        if not opts.host:
-            raise HpsctlError("--link udp needs --host: the board's IP address (it prints it on USB serial)")
-        link = UdpLink(opts.host, opts.udp_port, command_rate_hz=opts.config.link.udp_command_rate_hz)
-    elif opts.link == "ble":
-        from hpsctl.links.ble import BleLink
-
-        link = BleLink(name=opts.ble_name, address=opts.ble_address)
-    else:
-        raise HpsctlError(f"unknown link {opts.link!r}: use sim, serial, udp or ble")
-    link.bind_clock(clock.now)
-    return Prepared(link, clock, None, 0.0)
-
-
-def check_packet_size(link: Link, cfg: Config) -> None:
-    """A keyed board's frames carry an 8-byte tag: a link whose packets cannot hold them is refused now,
-    not discovered as silence once the loop runs."""
-    size = link.max_frame_bytes
-    if cfg.link_key is not None and 0 < size < KEYED_MIN_PACKET:
-        raise HpsctlError(f"{link.description}: this link carries {size}-byte packets (BLE MTU {size + 3}), and "
-                          f"a keyed board's frames need {KEYED_MIN_PACKET} (MTU {KEYED_MIN_PACKET + 3}); "
-                          "this platform did not raise the MTU: use --link serial or udp, or run without a key")
 
 
 def run_meta(opts: RunOptions) -> dict[str, Any]:
@@ -130,10 +66,10 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "link": opts.link,
-        "scenario": opts.scenario if opts.link == "sim" else None,
-        "seed": opts.seed,
-        "fast": opts.fast,
+        "link": opts.link.kind,
+        "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
+        "seed": opts.link.seed,
+        "fast": opts.link.fast,
         "open_loop": opts.open_loop,
         "config_source": opts.config_source,
         "config": loggable(opts.config),
@@ -165,7 +101,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
         check_writable(opts.log_path, "--log")
-    prep = prepare(opts)
+    prep = connect(opts.link, opts.config)
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
@@ -253,9 +189,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         why = station.session.refusal_text()  # a board that answered, but not usably: say what was wrong
         if why is not None:
             raise HpsctlError(why)
-        if opts.link != "sim":
+        if opts.link.kind != "sim":
             raise HpsctlError(f"no data from the board over {prep.link.description} in "
-                              f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link]}")
+                              f"{time.monotonic() - wall_start:.0f} s: {NO_BOARD_HINTS[opts.link.kind]}")
 
     summary = metrics.summary()
     if summary["samples"] == 0 and not interrupted:
@@ -265,8 +201,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     summary.update(station.health.summary(prep.clock.now()))
     summary["frames_per_s"] = round(station.health.frames / summary["duration_s"], 3) if summary["duration_s"] else 0.0
     summary.update({
-        "link": opts.link,
-        "scenario": opts.scenario if opts.link == "sim" else None,
+        "link": opts.link.kind,
+        "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
         "controller": "open-loop" if opts.open_loop else cfg.control.controller,
         "speed_m_s": station.speed_m_s,
         "interrupted": interrupted,
@@ -285,7 +221,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                   f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "
                   "it was not applied; run hpsctl calibrate for this board")
     rtt = summary.get("rtt_p50_ms")
-    if rtt is not None and rtt > SLOW_LINK_MS and opts.link != "sim":
+    if rtt is not None and rtt > SLOW_LINK_MS and opts.link.kind != "sim":
         err.print(f"[yellow]note:[/] commands took {rtt:.0f} ms round trip (p50). The default gains assume about "
                   f"20 ms of loop delay; gains for this link: hpsctl analyze --suggest "
                   f"--set sim.link_latency_ms={rtt / 2:.0f}")

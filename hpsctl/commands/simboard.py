@@ -28,6 +28,7 @@ from pathlib import Path
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.limits import clamp
 from hpsctl.links import ports
 from hpsctl.runtime.clock import WallClock
 from hpsctl.sim.board import SimBoard
@@ -60,7 +61,7 @@ def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], bo
     sources: list[int | socket.socket] = [source, sys.stdin.fileno()] if controlled else [source]
     with contextlib.suppress(KeyboardInterrupt):  # hpsctl's main turns kill into one
         while True:
-            wait = min(MAX_WAIT_S, max(0.0, board.next_event_s() - clock.now()))
+            wait = clamp(board.next_event_s() - clock.now(), 0.0, MAX_WAIT_S)
             ready = select.select(sources, [], [], wait)[0]
             board.advance_to(clock.now())
             if source in ready:

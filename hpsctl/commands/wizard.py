@@ -84,10 +84,6 @@ class Sampler:
                         sink.append(self._scaler.gyro(s.gx, s.gy, s.gz) + self._scaler.accel(s.ax, s.ay, s.az))
 
     def connect(self, timeout_s: float = 5.0) -> p.Hello:
-        size = self.link.max_frame_bytes
-        if self.key is not None and 0 < size < p.KEYED_MIN_PACKET:
-            raise HpsctlError(f"this link carries {size}-byte packets (BLE MTU {size + 3}); a keyed board's frames "
-                              f"need {p.KEYED_MIN_PACKET}: use --link serial or udp")
         deadline = self.clock.now() + timeout_s
         while self.hello is None or self.session.phase != Phase.OPEN:
             if self.clock.now() > deadline:

@@ -8,6 +8,7 @@ from typing import Any
 
 from hpsctl.core.free_roll import NoRelease, fit_free_roll
 from hpsctl.core.health import percentile
+from hpsctl.core.limits import clamp
 from hpsctl.core.station import Estimate, Tick
 
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
@@ -66,7 +67,7 @@ class Histogram:
             x = self.max
         else:
             x = self.FLOOR_S * self.RATIO ** (k - 0.5)
-        return min(self.max, max(self.min, x))
+        return clamp(x, self.min, self.max)
 
 
 class RunMetrics:

@@ -22,6 +22,7 @@ from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from hpsctl.core.limits import clamp
 from hpsctl.core.session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
@@ -111,8 +112,8 @@ def build_controller(config: Config) -> Controller:
     deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
                         c.lean_allowance_deg)
     i = c.inner
-    inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
-                    mixer.delta_limit_deg, i.rate_cutoff_hz)
+    inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
+                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps)
 
@@ -147,7 +148,7 @@ def speed_input(speed_m_s: float) -> float:
     """A speed as the log records it (3 decimals), inside vehicle.speed_m_s's range, so that
     the live run and its replay schedule the gains from the very same number."""
     lo, hi = SPEED_RANGE_M_S
-    return float(f"{min(hi, max(lo, speed_m_s)):.3f}")
+    return float(f"{clamp(speed_m_s, lo, hi):.3f}")
 
 
 def _cdeg(deg: float) -> int:

@@ -33,6 +33,7 @@ from typing import Any
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
+from hpsctl.core.limits import clamp
 from hpsctl.core.protocol import ImuSample
 from hpsctl.core.session import HelloVerdict
 from hpsctl.log.rows import (
@@ -396,7 +397,7 @@ def serial_monitor_rows(info: LogInfo, *, rescale_gyro: bool = True) -> Iterator
                    HelloVerdict.NEW_BOARD_OPEN)
 
     def count(x: float, lsb: float) -> int:
-        return max(-32768, min(32767, round(x / lsb)))
+        return round(clamp(x / lsb, -32768, 32767))
 
     for k, (_, t, v) in enumerate(rows):
         yield ImuRow(t - t0, ImuSample(k & 0xFF, round((t - t0) * 1e6) & 0xFFFFFFFF,

@@ -31,6 +31,7 @@ from hpsctl import __version__
 from hpsctl.core.config import from_table, num, vec
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG, G0_M_S2, Calibration, Mat3, mat_vec, transpose
+from hpsctl.core.limits import clamp
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -127,7 +128,7 @@ def expected_board_direction(pose: str, mounting: Mat3) -> tuple[float, float, f
 def angle_deg(a: Any, b: Any) -> float:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    return math.degrees(math.acos(clamp(c, -1.0, 1.0)))
 
 
 def check_pose(pose: str, mean_m_s2: Array, mounting: Mat3) -> str | None:

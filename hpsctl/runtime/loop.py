@@ -25,7 +25,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.protocol import ImuSample
-from hpsctl.core.station import Kind, Station, Tick, speed_event, speed_input
+from hpsctl.core.station import ControlState, Kind, Station, Tick, speed_event, speed_input
 from hpsctl.links.base import Link
 from hpsctl.log.rows import LogRow, command_row, event_row, hello_row, sample_row, status_row
 from hpsctl.log.writer import CsvLog
@@ -222,7 +222,7 @@ class ControlLoop:
             metrics.on_tick(tick, lateness, compute, true_roll)
             if tick.fault:
                 self._event(t, tick.fault)
-            stale = tick.state in ("stale", "waiting")
+            stale = tick.state is ControlState.STALE or tick.state is ControlState.WAITING
             if stale != was_stale:
                 self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
                 was_stale = stale

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from hpsctl.core import protocol as p
+from hpsctl.core.limits import clamp_abs
 
 
 class Reply(Enum):
@@ -136,8 +137,8 @@ class FirmwareCore:
             self.port_cdeg = self.starboard_cdeg = 0
         else:
             lim = self.fin_limit_cdeg
-            self.port_cdeg = max(-lim, min(lim, frame.port_cdeg))
-            self.starboard_cdeg = max(-lim, min(lim, frame.starboard_cdeg))
+            self.port_cdeg = round(clamp_abs(frame.port_cdeg, lim))
+            self.starboard_cdeg = round(clamp_abs(frame.starboard_cdeg, lim))
         self.last_valid_us = now_us
         return Outcome(name="applied")
 

@@ -28,20 +28,13 @@ from dataclasses import dataclass
 
 from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG, G0_M_S2
+from hpsctl.core.limits import clamp_abs
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
 _FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged
-
-
-def helmbold_lift_slope(aspect_ratio: float) -> float:
-    """dC_L/d(alpha) per rad for a low-aspect-ratio wing (Helmbold's equation)."""
-    return 2.0 * math.pi * aspect_ratio / (2.0 + math.sqrt(aspect_ratio ** 2 + 4.0))
-
-
-def lift_slope_per_rad(fins: FinConfig) -> float:
-    return fins.lift_slope_per_rad or helmbold_lift_slope(fins.span_m / fins.chord_m)
 
 
 def fin_added_mass_kg(fins: FinConfig, water_density_kg_m3: float) -> float:
@@ -215,9 +208,8 @@ class RollPlant:
         max_move = self.servo_rate_rad_s * h
         accel = self._accel_function()
         for _ in range(n):
-            self.port_rad += max(-max_move, min(max_move, port_target_rad - self.port_rad))
-            self.starboard_rad += max(-max_move, min(max_move,
-                                                     starboard_target_rad - self.starboard_rad))
+            self.port_rad += clamp_abs(port_target_rad - self.port_rad, max_move)
+            self.starboard_rad += clamp_abs(starboard_target_rad - self.starboard_rad, max_move)
             port, stbd = self.port_rad, self.starboard_rad
             x, v = self.roll_rad, self.rate_rad_s
             k1x, k1v = v, accel(x, v, m_ext, port, stbd)

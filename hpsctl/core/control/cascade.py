@@ -33,7 +33,7 @@ class CascadeController:
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
         self.reference.start_at(roll_deg)
-        self.inner.reset(delta_deg, rate_dps, 0.0)  # zero roll error, so a zero rate setpoint
+        self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
     def _rate_setpoint(self, roll_deg: float) -> float:
         sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
@@ -42,5 +42,5 @@ class CascadeController:
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
         sp = self._rate_setpoint(roll_deg)
-        delta, saturated = self.inner.update(sp, rate_dps, self.deadband.active)
+        delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)
         return ControlOutput(delta, sp, self.deadband.active, saturated)

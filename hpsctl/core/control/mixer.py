@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from hpsctl.core.limits import clamp_abs
+
 
 class FinMixer:
     def __init__(self, limit_deg: float, pitch_trim_deg: float = 0.0) -> None:
@@ -20,8 +22,7 @@ class FinMixer:
         lim = self.limit_deg
         port = delta_deg + self.pitch_trim_deg
         stbd = self.pitch_trim_deg - delta_deg
-        return (-lim if port < -lim else lim if port > lim else port,
-                -lim if stbd < -lim else lim if stbd > lim else stbd)
+        return clamp_abs(port, lim), clamp_abs(stbd, lim)
 
     @staticmethod
     def delta_of(port_deg: float, starboard_deg: float) -> float:

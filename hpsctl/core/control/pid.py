@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import math
 
+from hpsctl.core.limits import clamp_abs
+
 
 def _lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
     """The smoothing factor of a first-order low-pass at `cutoff_hz` sampled every `dt_s`."""
     rc = 1.0 / (2.0 * math.pi * cutoff_hz)
     return dt_s / (rc + dt_s)
-
-
-def _clamp(x: float, limit: float) -> float:
-    return -limit if x < -limit else limit if x > limit else x
 
 
 class RatePid:
@@ -37,7 +35,7 @@ class RatePid:
     its limit, the integrator only moves back toward the unsaturated side.
     """
 
-    def __init__(self, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
+    def __init__(self, *, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
                  d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0) -> None:
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
@@ -53,7 +51,7 @@ class RatePid:
         kp, ki, kd, ff = self._base
         self.kp, self.ki, self.kd, self.ff = kp * factor, ki * factor, kd * factor, ff * factor
 
-    def reset(self, output_deg: float = 0.0, rate_dps: float = 0.0,
+    def reset(self, output_deg: float = 0.0, *, rate_dps: float = 0.0,
               setpoint_dps: float = 0.0) -> None:
         """Seed the state so that the next output continues from `output_deg`.
 
@@ -66,12 +64,11 @@ class RatePid:
         if self.ki == 0.0:
             self.integral_deg = 0.0
             return
-        self.integral_deg = _clamp(
+        self.integral_deg = clamp_abs(
             output_deg - self.kp * (setpoint_dps - rate_dps) - self.ff * setpoint_dps,
             self.i_limit_deg)
 
-    def update(self, setpoint_dps: float, rate_dps: float,
-               integrate: bool = True) -> tuple[float, bool]:
+    def update(self, setpoint_dps: float, rate_dps: float, *, integrate: bool = True) -> tuple[float, bool]:
         """(deflection_deg clamped to the output limit, saturated).
 
         With `integrate` false the integrator holds its value (the cascade
@@ -89,5 +86,5 @@ class RatePid:
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
         if integrate and not ((raw >= lim and error > 0.0) or (raw <= -lim and error < 0.0)):
-            self.integral_deg = _clamp(self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg)
-        return _clamp(raw, lim), saturated
+            self.integral_deg = clamp_abs(self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg)
+        return clamp_abs(raw, lim), saturated

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from hpsctl.core.config import ControlConfig
+from hpsctl.core.limits import clamp
 
 
 def gain_scale(control: ControlConfig, speed_m_s: float) -> float:
@@ -11,4 +12,4 @@ def gain_scale(control: ControlConfig, speed_m_s: float) -> float:
     if not control.speed_scheduling:
         return 1.0
     scale = (control.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2
-    return min(control.schedule_max, max(control.schedule_min, scale))
+    return clamp(scale, control.schedule_min, control.schedule_max)

@@ -13,6 +13,7 @@ Zone), and the derivative is filtered with N = 100 1/s (Simulink's PID).
 from __future__ import annotations
 
 from hpsctl.core.control.controller import ControlOutput
+from hpsctl.core.limits import clamp_abs
 
 SIMULINK_DERIVATIVE_N_PER_S = 100.0
 
@@ -54,5 +55,5 @@ class ThesisPid:
         self._d_filtered += self._d_alpha * (slope - self._d_filtered)
         raw = self.kp * error + self.integral_deg + self.kd * self._d_filtered
         lim = self.output_limit_deg
-        delta = -lim if raw < -lim else lim if raw > lim else raw
+        delta = clamp_abs(raw, lim)
         return ControlOutput(delta, 0.0, error != 0.0, raw != delta)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -14,7 +15,7 @@ import typer
 from rich.console import Console
 
 from . import __version__
-from .config import load_config, refuse_unused
+from .config import PilotConfig, load_config, refuse_unused
 from .errors import HpsctlError
 from .outputs import check_plot, target
 from .signals import interrupt_on_termination, pressed_during_cleanup
@@ -51,9 +52,10 @@ Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # 
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
-             "sim.link_loss": "the in-process link's"}
+             "sim.link_loss": "the in-process link's", "pilot.": "the ground station's"}
 SIMBOARD_UNUSED = HOST_ONLY
-CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
+CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop",
+                "pilot.": "calibration takes no pilot inputs"}
 SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
 REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simulated",
                  "link.": "a replay talks to no board",
@@ -61,7 +63,10 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                      "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
                      "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
-                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")},
+                 # the log holds the pilot's inputs as mapped; only what the station does with an override is open
+                 **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
+                    for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
                   "loop.stale_after_periods": "the linear model has no link"}
@@ -108,6 +113,9 @@ def run(
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+    gamepad: Annotated[Optional[str], typer.Option(
+        is_flag=False, flag_value="", metavar="[INDEX|NAME]",
+        help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from .calibrate_cli import calibration_for_run
@@ -119,6 +127,10 @@ def run(
     if controller is not None:
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
+    if gamepad is not None:
+        from .gamepad import load_sdl
+
+        load_sdl()  # before anything moves: without the library, one line saying what to install
     kind = link.value if link else "sim"
     if kind != "sim":
         refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
@@ -146,7 +158,7 @@ def run(
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path)
+                      ble_address=address, mcap_path=mcap_path, gamepad=gamepad)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)

@@ -222,6 +222,37 @@ class LinkConfig:
                                      "most commands per second over UDP (each costs the NINA ~10 ms)")
 
 
+# SDL's game-controller names (SDL_GameControllerGetStringForAxis/Button): SDL maps each pad it knows, the F310
+# in its XInput and its DirectInput mode alike, onto this one layout, so the [pilot] section names these.
+PAD_AXES = ("leftx", "lefty", "rightx", "righty", "lefttrigger", "righttrigger")
+PAD_BUTTONS = ("a", "b", "x", "y", "back", "guide", "start", "leftstick", "rightstick", "leftshoulder",
+               "rightshoulder", "dpup", "dpdown", "dpleft", "dpright")
+
+
+@dataclass(frozen=True)
+class PilotConfig:
+    roll_axis: str = choice("leftx", PAD_AXES, "roll-setpoint offset (right: starboard down); in a direct "
+                            "override, the fin")
+    pitch_axis: str = choice("lefty", PAD_AXES, "pitch trim as common-mode fin (forward: trailing edges down)")
+    throttle_axis: str = choice("righty", PAD_AXES, "throttle, 0.5 of its range at rest as in the thesis "
+                                "(forward: more): the speed input")
+    yaw_axis: str = choice("rightx", PAD_AXES, "yaw (rudder), -1 to 1, right positive")
+    engage_button: str = choice("start", PAD_BUTTONS, "press: autopilot off (fins neutral) or on again, "
+                                "bumplessly")
+    override_button: str = choice("rightshoulder", PAD_BUTTONS, "hold: manual override (pilot.override)")
+    speed_up_button: str = choice("dpup", PAD_BUTTONS, "press: the speed at rest throttle up a step")
+    speed_down_button: str = choice("dpdown", PAD_BUTTONS, "press: the speed at rest throttle down a step")
+    override: str = choice("neutral", ("neutral", "direct"), "what the override holds: neutral fins, or the "
+                           "roll axis straight to the fin (pilot.max_direct_fin_deg)")
+    max_roll_deg: float = num(10.0, 0.0, 30.0, "deg", "roll-setpoint offset at full stick")
+    max_pitch_deg: float = num(5.0, 0.0, 15.0, "deg", "common-mode fin at full stick")
+    max_direct_fin_deg: float = num(10.0, 0.0, 45.0, "deg", "coupled fin at full stick in a direct override "
+                                    "(held to the command limit)")
+    deadzone: float = num(0.1, 0.0, 0.9, "", "stick travel that counts as centred, a fraction of full")
+    expo: float = num(0.3, 0.0, 1.0, "", "0 linear, 1 cubic: finer control near the centre")
+    speed_step_m_s: float = num(0.1, 0.01, 2.0, "m/s", "one speed step (as the + and - keys)")
+
+
 @dataclass(frozen=True)
 class Config:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -232,6 +263,7 @@ class Config:
     loop: LoopConfig = field(default_factory=LoopConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    pilot: PilotConfig = field(default_factory=PilotConfig)
 
     @property
     def link_key(self) -> bytes | None:
@@ -372,6 +404,10 @@ def _check(cfg: Config, source: str) -> Config:
         raise HpsctlError(f"{source}: fins.pitch_trim_deg = {f.pitch_trim_deg:g} must be smaller than the "
                           f"command limit {f.command_limit_deg:g} deg (fins.limit_deg, or fins.stall_deg less "
                           "fins.stall_margin_deg)")
+    pitch = abs(f.pitch_trim_deg) + cfg.pilot.max_pitch_deg
+    if pitch >= f.command_limit_deg:
+        raise HpsctlError(f"{source}: |fins.pitch_trim_deg| + pilot.max_pitch_deg = {pitch:g} must be smaller than "
+                          f"the command limit {f.command_limit_deg:g} deg")
     key = cfg.link.key_hex
     if key:
         try:

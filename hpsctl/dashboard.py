@@ -12,6 +12,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .health import HealthSnapshot
+from .pilot import PadReading, PilotInput
 from .station import Tick
 
 BAR_WIDTH = 45
@@ -40,6 +41,17 @@ class View:
     board_refused: int = 0  # host frames the board refused, from its STATUS
     refusal: str = ""  # why it last refused one
     write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
+    pilot: PilotInput | None = None  # with --gamepad
+    pad: PadReading | None = None
+
+
+def pilot_line(pilot: PilotInput, pad: PadReading | None) -> str:
+    """The gamepad and what the pilot asks for."""
+    if pad is None or not pad.connected:
+        where = f"gamepad LOST ({pad.name}), inputs neutral" if pad is not None and pad.name else "no gamepad yet"
+    else:
+        where = pad.name
+    return f"{where}: {pilot.text}"
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -85,6 +97,10 @@ def render(v: View) -> Panel:
         flags.append("[bold red]SATURATED[/]")
     if v.board_refused:
         flags.append(f"[bold red]BOARD REFUSES COMMANDS ({v.refusal})[/]")
+    if v.pilot is not None and v.pad is not None and v.pad.name and not v.pad.connected:
+        flags.append("[bold yellow]GAMEPAD LOST[/]")
+    if v.pilot is not None and not v.pilot.autopilot:
+        flags.append("[bold magenta]AUTOPILOT OFF[/]")
     table.add_row("roll", f"{_f(roll, '+6.2f', ' deg')}", "state", state)
     table.add_row("roll rate", _f(t.rate_dps if t else None, "+6.2f", " deg/s"),
                   "rate setpoint", _f(t.rate_setpoint_dps if t else None, "+6.2f", " deg/s"))
@@ -109,6 +125,8 @@ def render(v: View) -> Panel:
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     if v.write_errors:
         table.add_row("[bold red]not sent[/]", f"{v.write_errors} host frames", "", "")
+    if v.pilot is not None:
+        table.add_row("pilot", pilot_line(v.pilot, v.pad), "", "")
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
         parts.append(Text.from_markup("  ".join(flags)))
@@ -123,8 +141,9 @@ def status_line(v: View) -> str:
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
                      f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else "",
                      f" NOT_SENT={v.write_errors}" if v.write_errors else ""))
+    pilot = f"pilot=[{pilot_line(v.pilot, v.pad)}] " if v.pilot is not None else ""
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
-            f"speed={v.speed_m_s:.2f}m/s "
+            f"speed={v.speed_m_s:.2f}m/s {pilot}"
             f"link={v.link_state} {h.frames_per_s:.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")

@@ -27,8 +27,11 @@ from .health import HealthSnapshot
 from .links.base import Link
 from .log import CsvLog
 from .metrics import RunMetrics
+from .pilot import PadReading, PilotInput, pilot_event
+from .pilot import start as pilot_start
+from .pilot import step as pilot_step
 from .protocol import ImuSample
-from .station import Kind, Received, Station, Tick, speed_event, speed_input
+from .station import SPEED_RANGE_M_S, Kind, Received, Station, Tick, speed_event, speed_input
 
 CLOSE_WAIT_S = 0.3
 # The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is
@@ -58,6 +61,15 @@ class LoopSnapshot:
     speed_m_s: float
     gain_scale: float
     lateness_p99_ms: float | None
+    pilot: PilotInput | None = None  # with a gamepad
+    pad: PadReading | None = None
+
+
+class PilotSource(Protocol):
+    """The gamepad reader: its latest reading, replaced whole by its own thread."""
+
+    @property
+    def reading(self) -> PadReading: ...
 
 
 class RowSink(Protocol):
@@ -99,7 +111,8 @@ def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, 
 class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
-                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None) -> None:
+                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
+                 pilot: PilotSource | None = None) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -109,6 +122,10 @@ class ControlLoop:
         self.truth = truth
         self.check_control = check_control
         self.raw_frames = raw_frames
+        self.pilot = pilot
+        self._pilot = pilot_start(station.pilot.speed_m_s)
+        self._pad: PadReading | None = None
+        self._pad_name = ""
         self.period_s = station.period_s
         self.last_tick: Tick | None = None
         self.finished = threading.Event()
@@ -140,7 +157,8 @@ class ControlLoop:
         station = self.station
         return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
                             board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
-                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
+                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms(),
+                            pilot=station.pilot if self.pilot is not None else None, pad=self._pad)
 
     def _publish(self, t: float, *, force: bool = False) -> None:
         wall = time.monotonic()
@@ -151,6 +169,25 @@ class ControlLoop:
     def _event(self, t: float, text: str) -> None:
         if self.log:
             self.log.write((t, "event") + (None,) * 16 + (text,))
+
+    def _pilot_tick(self, t: float, source: PilotSource) -> None:
+        """The gamepad's latest reading into pilot inputs; each new input is logged, and replay applies it at
+        this same tick."""
+        pad = source.reading
+        if pad is self._pad:
+            return
+        self._pad = pad
+        if pad.connected != self._pilot.connected:
+            if pad.connected:
+                self._pad_name = pad.name
+            self._event(t, f"gamepad connected: {pad.name}" if pad.connected
+                        else f"gamepad lost ({self._pad_name}): pilot inputs neutral")
+        station = self.station
+        self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
+        pilot = self._pilot.input
+        if pilot != station.pilot:
+            station.set_pilot(pilot)
+            self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:
         try:
@@ -220,6 +257,8 @@ class ControlLoop:
                 self._speed_applied = speed
                 station.set_speed_m_s(speed)
                 self._event(t, speed_event(speed, station.gain_scale))
+            if self.pilot is not None:
+                self._pilot_tick(t, self.pilot)
             self._drain(t)
             station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)

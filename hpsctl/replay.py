@@ -20,6 +20,7 @@ from .config import Config
 from .imu import Calibration
 from .logfile import Row
 from .metrics import RunMetrics
+from .pilot import pilot_from_event
 from .protocol import ImuSample
 from .station import ControlState, Station, Tick, speed_from_event
 
@@ -147,6 +148,9 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
             speed = speed_from_event(text)
             if speed is not None:  # a speed input during the run: schedule the gains as it did
                 station.set_speed_m_s(speed)
+            pilot = pilot_from_event(text)
+            if pilot is not None:  # the gamepad's, at the tick the run applied it
+                station.set_pilot(pilot)
             if keep_trace:
                 trace.events.append((row[1], row[2]))
     summary = metrics.summary()

@@ -21,6 +21,7 @@ from .clock import Clock, SimClock, WallClock
 from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
+from .gamepad import GamepadReader
 from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
@@ -69,6 +70,7 @@ class RunOptions:
     ble_name: str | None = None
     ble_address: str | None = None
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
+    gamepad: str | None = None  # pilot inputs from a gamepad: "" the first one, else an SDL device index or a name
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -158,7 +160,19 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
                 board_refused=snap.board_refused,
                 refusal=status.refusal.name.lower() if status is not None else "",
-                write_errors=link.write_errors)  # an int the link's own thread counts
+                write_errors=link.write_errors,  # an int the link's own thread counts
+                pilot=snap.pilot, pad=snap.pad)
+
+
+def start_gamepad(want: str | None, err: Console) -> GamepadReader:
+    """The gamepad's reader thread, started; says which pad it found (or that it waits for one)."""
+    pad = GamepadReader(want or None)
+    pad.__enter__()
+    found = pad.reading
+    asked = f" matching {want!r}" if want else ""
+    err.print(f"gamepad: {found.name}" if found.connected else
+              f"gamepad: none{asked} connected yet: pilot inputs neutral until one is")
+    return pad
 
 
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
@@ -173,7 +187,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
-    prep.link.open()
+    pad = start_gamepad(opts.gamepad, err) if opts.gamepad is not None else None
+    try:
+        prep.link.open()
+    except BaseException:
+        if pad is not None:
+            pad.close()
+        raise
     log: CsvLog | None = None
     mcap: McapRecorder | None = None
     try:
@@ -187,10 +207,12 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         prep.link.close()
         if log:
             log.close()
+        if pad is not None:
+            pad.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -238,6 +260,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             thread.join(timeout=5.0)
             sys.setswitchinterval(switch_interval)
             prep.link.close()
+            if pad is not None:
+                pad.close()
             if log:
                 log.close()
             if mcap:

@@ -22,6 +22,7 @@ from .control.schedule import gain_scale
 from .estimator import EstimatorSettings, RollEstimator
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from .pilot import PilotInput
 from .session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
@@ -34,7 +35,9 @@ class ControlState(str, Enum):
     WAITING = "waiting"  # no board session yet, or not open
     STALE = "stale"
     OPEN_LOOP = "open-loop"
-    OVERRIDE = "override"
+    OVERRIDE = "override"  # the board's own override input
+    MANUAL = "manual"  # the pilot's override button: neutral fins, or the pilot's fin (pilot.override)
+    AUTOPILOT_OFF = "autopilot-off"  # the pilot switched the autopilot off: neutral fins
     DEADBAND = "deadband"
     ACTIVE = "active"
     SATURATED = "saturated"
@@ -168,6 +171,7 @@ class Station:
         self.controller = build_controller(config)
         self.gain_scale = 1.0
         self.set_speed_m_s(config.vehicle.speed_m_s)
+        self.pilot = PilotInput(speed_m_s=speed_input(config.vehicle.speed_m_s))
         self.estimator = RollEstimator(estimator_settings(config))
         self.health = LinkHealth()
         self.key = config.link_key
@@ -197,6 +201,18 @@ class Station:
         self.speed_m_s = speed_m_s
         self.gain_scale = gain_scale(self.config.control, speed_m_s)
         self.controller.set_gain_scale(self.gain_scale)
+
+    def set_pilot(self, pilot: PilotInput) -> None:
+        """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay."""
+        old, self.pilot = self.pilot, pilot
+        if pilot.roll_offset_deg != old.roll_offset_deg:
+            self.controller.set_roll_setpoint(self.config.control.roll_setpoint_deg + pilot.roll_offset_deg)
+        if pilot.pitch_trim_deg != old.pitch_trim_deg:
+            # The controllers keep the delta limit of the configured trim; the mixer holds each fin to the limit.
+            fins = self.config.fins
+            self.mixer = FinMixer(fins.command_limit_deg, fins.pitch_trim_deg + pilot.pitch_trim_deg)
+        if pilot.speed_m_s != old.speed_m_s:
+            self.set_speed_m_s(pilot.speed_m_s)
 
     def set_link_resyncs(self, resyncs: int) -> None:
         """The link's own count of bytes its stream decoder threw away, for the link health."""
@@ -355,13 +371,22 @@ class Station:
 
         status = session.status
         override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
+        pilot = self.pilot
         sp = delta = 0.0
+        direct = False  # the pilot's own fin command
         if not fresh:
             state = ControlState.STALE
         elif self.open_loop:
             state = ControlState.OPEN_LOOP
         elif override:
             state = ControlState.OVERRIDE
+        elif pilot.override:
+            state = ControlState.MANUAL
+            direct = self.config.pilot.override == "direct"
+            lim = self.mixer.delta_limit_deg
+            delta = max(-lim, min(lim, pilot.direct_fin_deg)) if direct else 0.0
+        elif not pilot.autopilot:
+            state = ControlState.AUTOPILOT_OFF
         else:
             if not self._engaged:
                 applied = 0.0
@@ -379,9 +404,11 @@ class Station:
             # afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
             state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
-        port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
+        # Re-engaging after anything but control (the pilot's fin included) starts from the fins the board reports.
+        commanding = engaged or direct
+        port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
         self._engaged = engaged
-        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)
+        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if commanding else _NEUTRAL, t_s)
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)

@@ -30,6 +30,9 @@ class CascadeController:
     def set_gain_scale(self, factor: float) -> None:
         self.inner.scale_gains(factor)
 
+    def set_roll_setpoint(self, roll_deg: float) -> None:
+        self.reference.setpoint_deg = roll_deg
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         self.deadband.reset()
         self.reference.start_at(roll_deg)

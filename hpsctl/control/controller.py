@@ -20,6 +20,9 @@ class Controller(Protocol):
     def set_gain_scale(self, factor: float) -> None:
         """Speed scheduling: multiply the gains that act through fin authority."""
 
+    def set_roll_setpoint(self, roll_deg: float) -> None:
+        """A new roll setpoint (the pilot's offset): the cascade's reference ramps to it."""
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         """Re-engage bumplessly: the next update at this roll and rate outputs `delta_deg`.
 

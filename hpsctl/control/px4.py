@@ -29,6 +29,10 @@ class Px4UuvPd:
     def set_gain_scale(self, factor: float) -> None:
         """Fixed gains: it is the baseline as published."""
 
+    def set_roll_setpoint(self, roll_deg: float) -> None:
+        """As published: a step in the reference."""
+        self.setpoint_rad = math.radians(roll_deg)
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         """Stateless: nothing to seed."""
 

@@ -38,6 +38,10 @@ class ThesisPid:
     def set_gain_scale(self, factor: float) -> None:
         """Fixed gains: it is the baseline as published."""
 
+    def set_roll_setpoint(self, roll_deg: float) -> None:
+        """As published: a step in the reference."""
+        self.setpoint_deg = roll_deg
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         """Start (or re-engage) holding the fins where they are: the integrator takes the deflection the
         board holds (0 at the start of a run, as the thesis's model starts), and the derivative starts

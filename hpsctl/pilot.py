@@ -107,8 +107,8 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
         inp = PilotInput(speed_m_s=_speed(state.rest_speed_m_s, THROTTLE_AT_REST, lo, hi),
                          autopilot=state.input.autopilot)
         return PilotState(input=inp, rest_speed_m_s=state.rest_speed_m_s, presses=state.presses, connected=False)
-    # A pad that (re)connects brings counters from its own start: its presses count from now on.
-    before = state.presses if state.connected else pad.presses
+    # The reader counts a pad's presses from when it opened it: a pad that (re)connects starts from none.
+    before = state.presses if state.connected else (0,) * len(PAD_BUTTONS)
 
     def presses(button: str) -> int:
         i = PAD_BUTTONS.index(button)

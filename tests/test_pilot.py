@@ -1,0 +1,110 @@
+"""The pilot's mapping on its own: stick shaping, the buttons, neutral on loss, and the log's record (pure)."""
+
+from __future__ import annotations
+
+import pytest
+
+from hpsctl.config import PAD_AXES, PAD_BUTTONS, PilotConfig, load_config
+from hpsctl.errors import HpsctlError
+from hpsctl.pilot import (
+    NO_PAD,
+    PadReading,
+    PilotInput,
+    PilotState,
+    pilot_event,
+    pilot_from_event,
+    shape,
+    start,
+    step,
+)
+from hpsctl.station import SPEED_RANGE_M_S
+
+CFG = PilotConfig()
+
+
+def pad(*, presses: dict[str, int] | None = None, held: frozenset[str] = frozenset(), **axes: float) -> PadReading:
+    counts = presses or {}
+    return PadReading(connected=True, name="pad", axes=tuple(axes.get(a, 0.0) for a in PAD_AXES), held=held,
+                      presses=tuple(counts.get(b, 0) for b in PAD_BUTTONS))
+
+
+def after(*readings: PadReading, cfg: PilotConfig = CFG, state: PilotState | None = None) -> PilotInput:
+    s = state or start(0.5)
+    for r in readings:
+        s = step(s, r, cfg, speed_range_m_s=SPEED_RANGE_M_S)
+    return s.input
+
+
+def test_shape_has_a_deadzone_keeps_full_stick_full_and_expo_softens_the_centre() -> None:
+    assert shape(0.09, 0.1, 0.3) == 0.0 and shape(-0.1, 0.1, 0.3) == 0.0
+    assert shape(1.0, 0.1, 0.3) == 1.0 and shape(-1.0, 0.1, 0.3) == -1.0
+    assert shape(0.55, 0.1, 0.0) == pytest.approx(0.5)  # rescaled past the deadzone: no step at its edge
+    assert shape(0.55, 0.1, 1.0) == pytest.approx(0.125)  # cubic
+    assert shape(0.55, 0.1, 0.3) == pytest.approx(0.7 * 0.5 + 0.3 * 0.125)
+    assert shape(-0.55, 0.1, 0.3) == -shape(0.55, 0.1, 0.3)
+
+
+def test_sticks_give_roll_offset_pitch_trim_yaw_and_throttle_within_their_limits() -> None:
+    inp = after(pad(leftx=1.0, lefty=-1.0, rightx=-0.55, righty=0.0))
+    assert inp.roll_offset_deg == CFG.max_roll_deg
+    assert inp.pitch_trim_deg == CFG.max_pitch_deg  # stick forward (SDL: negative y): trailing edges down
+    assert inp.yaw == pytest.approx(-shape(0.55, CFG.deadzone, CFG.expo), abs=1e-3)
+    assert inp.throttle == 0.5 and inp.speed_m_s == 0.5  # the thesis's throttle at rest: the configured speed
+    full = after(pad(righty=-1.0))
+    assert full.throttle == 1.0 and full.speed_m_s == 1.0
+    none = after(pad(righty=1.0))
+    assert none.throttle == 0.0 and none.speed_m_s == SPEED_RANGE_M_S[0]
+    small = after(pad(leftx=-0.5), cfg=PilotConfig(max_roll_deg=4.0, deadzone=0.0, expo=0.0))
+    assert small.roll_offset_deg == -2.0
+
+
+def test_the_engage_button_toggles_the_autopilot_and_counts_presses_between_ticks() -> None:
+    s = start(0.5)
+    for n, engaged in ((1, False), (2, True), (4, True), (5, False)):  # 2 -> 4: two presses within one tick
+        s = step(s, pad(presses={"start": n}), CFG, speed_range_m_s=SPEED_RANGE_M_S)
+        assert s.input.autopilot is engaged, n
+    assert after(pad(held=frozenset({"start"}))).autopilot  # held is not a press: the counter says
+
+
+def test_override_is_held_neutral_or_direct_fin() -> None:
+    held = frozenset({"rightshoulder"})
+    neutral = after(pad(leftx=1.0, held=held))
+    assert neutral.override and neutral.direct_fin_deg == 0.0
+    direct = after(pad(leftx=-1.0, held=held), cfg=PilotConfig(override="direct"))
+    assert direct.override and direct.direct_fin_deg == -PilotConfig().max_direct_fin_deg
+    assert not after(pad(leftx=-1.0), cfg=PilotConfig(override="direct")).override
+
+
+def test_speed_steps_move_the_rest_speed_within_the_configs_range() -> None:
+    s = step(start(0.5), pad(presses={"dpup": 3}), CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert s.input.speed_m_s == 0.8 and s.rest_speed_m_s == 0.8
+    s = step(s, pad(presses={"dpup": 3, "dpdown": 1}, righty=-1.0), CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert s.input.speed_m_s == 1.4  # full throttle: twice the rest speed
+    lowest = step(start(0.5), pad(presses={"dpdown": 50}), CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert lowest.input.speed_m_s == SPEED_RANGE_M_S[0]
+
+
+def test_a_lost_pad_leaves_neutral_inputs_and_one_that_returns_counts_its_presses_afresh() -> None:
+    s = start(0.5)
+    s = step(s, pad(leftx=1.0, righty=-1.0, presses={"start": 1, "dpup": 2}, held=frozenset({"rightshoulder"})),
+             CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert not s.input.autopilot and s.input.override
+    lost = step(s, NO_PAD, CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert lost.input == PilotInput(speed_m_s=0.7, autopilot=False)  # sticks centred, no override
+    back = step(lost, pad(presses={"start": 1}), CFG, speed_range_m_s=SPEED_RANGE_M_S)
+    assert back.input.autopilot  # the reader counts a reopened pad's presses from 0: one press, not none
+
+
+@pytest.mark.parametrize("inp", [
+    PilotInput(speed_m_s=0.5),
+    PilotInput(roll_offset_deg=-9.871, pitch_trim_deg=4.2, yaw=-0.333, throttle=0.917, speed_m_s=1.834,
+               autopilot=False, override=True, direct_fin_deg=-7.5),
+])
+def test_the_pilot_event_reads_back_as_the_same_input(inp: PilotInput) -> None:
+    assert pilot_from_event(pilot_event(inp)) == inp
+    assert pilot_from_event("speed 0.600 m/s: inner gains x0.694") is None
+
+
+def test_a_pitch_range_that_would_reach_the_fin_limit_is_refused() -> None:
+    with pytest.raises(HpsctlError, match=r"pilot\.max_pitch_deg"):
+        load_config(overrides=["fins.pitch_trim_deg=10", "pilot.max_pitch_deg=10"])

@@ -22,18 +22,19 @@ from typing import Any
 
 import pytest
 
-from hpsctl.clock import SimClock
-from hpsctl.config import PAD_AXES, PAD_BUTTONS, Config, load_config
-from hpsctl.errors import HpsctlError
+from hpsctl.commands.run import RunOptions, run_meta
+from hpsctl.core.config import PAD_AXES, PAD_BUTTONS, Config
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.pilot import PadReading, pilot_from_event
+from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.log import CsvLog
-from hpsctl.loop import ControlLoop
-from hpsctl.metrics import RunMetrics
-from hpsctl.pilot import PadReading, pilot_from_event
-from hpsctl.run import RunOptions, run_meta
+from hpsctl.log.writer import CsvLog
+from hpsctl.runtime.clock import SimClock
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from hpsctl.station import Station
 from tests.conftest import ROOT, ListLog, hpsctl
 
 F310_XINPUT = (0x046D, 0xC21D, b"Logitech Gamepad F310")
@@ -42,7 +43,7 @@ BUMP_DEG = 1.0  # the most the fins may move at the tick the controller takes ov
 
 
 def _sdl() -> Any:
-    from hpsctl.gamepad import load_sdl
+    from hpsctl.runtime.gamepad import load_sdl
 
     try:
         return load_sdl()
@@ -122,7 +123,7 @@ class PadRun:
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,
                  log: CsvLog | None = None) -> PadRun:
-    from hpsctl.gamepad import GamepadReader
+    from hpsctl.runtime.gamepad import GamepadReader
 
     clock = SimClock()
     sc = make_scenario(scenario, cfg)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from hpsctl.config import PAD_AXES, PAD_BUTTONS, PilotConfig, load_config
-from hpsctl.errors import HpsctlError
-from hpsctl.pilot import (
+from hpsctl.core.config import PAD_AXES, PAD_BUTTONS, PilotConfig
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.pilot import (
     NO_PAD,
     PadReading,
     PilotInput,
@@ -17,7 +17,8 @@ from hpsctl.pilot import (
     start,
     step,
 )
-from hpsctl.station import SPEED_RANGE_M_S
+from hpsctl.core.station import SPEED_RANGE_M_S
+from hpsctl.runtime.config_file import load_config
 
 CFG = PilotConfig()
 

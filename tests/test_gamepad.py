@@ -231,7 +231,7 @@ def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPa
     assert manual and all(r[16] == "manual" for r in manual)
     assert all(r[13] == pytest.approx(pilot_fin, abs=1e-9) for r in manual)
     j = _first_engaged(cmds, 22.0)
-    assert abs(cmds[j][13] - pilot_fin) <= BUMP_DEG, (cmds[j], pilot_fin)  # from the pilot's fin
+    assert all(abs(r[13] - pilot_fin) <= BUMP_DEG for r in cmds[j:j + 5]), (cmds[j:j + 5], pilot_fin)
 
 
 def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_again(
@@ -293,6 +293,56 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     assert len(pilots) >= 12
 
 
+# The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them
+# under on Linux: (GUID, USB product id, axes, buttons, raw leftx, raw righty, raw start, raw RB).
+F310_MODES = {
+    "xinput": ("030000006d0400001dc2000014400000", 0xC21D, 6, 11, 0, 4, 7, 5),
+    "directinput": ("030000006d04000016c2000011010000", 0xC216, 4, 12, 0, 3, 9, 5),
+}
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the database GUIDs used here are SDL's Linux ones")
+@pytest.mark.parametrize("mode", sorted(F310_MODES))
+def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: str) -> None:
+    """A virtual joystick with the F310's raw layout, given the mapping SDL's built-in database holds for the real
+    pad: hpsctl's defaults (left stick across, right stick fore and aft, Start, RB) read the right controls."""
+    sdl = _sdl()
+    guid, product, n_axes, n_buttons, leftx, righty, start_b, rb = F310_MODES[mode]
+    sdl.SDL_SetHint(sdl.SDL_HINT_NO_SIGNAL_HANDLERS, b"1")
+    assert sdl.SDL_InitSubSystem(sdl.SDL_INIT_GAMECONTROLLER) == 0
+    try:
+        builtin = sdl.SDL_GameControllerMappingForGUID(sdl.SDL_JoystickGetGUIDFromString(guid.encode()))
+        assert builtin, f"SDL's database has no mapping for the F310 in {mode} mode"
+        desc = sdl.SDL_VirtualJoystickDesc()
+        desc.version = sdl.SDL_VIRTUAL_JOYSTICK_DESC_VERSION
+        desc.type = sdl.SDL_JOYSTICK_TYPE_UNKNOWN  # a bare joystick: only a mapping makes it a game controller
+        desc.naxes, desc.nbuttons, desc.nhats = n_axes, n_buttons, 1
+        desc.vendor_id, desc.product_id = 0x046D, product
+        desc.name = b"F310 " + mode.encode()
+        index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
+        if index < 0:
+            pytest.skip(f"SDL made no virtual joystick: {sdl.SDL_GetError().decode()}")
+        virtual = ctypes.create_string_buffer(33)
+        sdl.SDL_JoystickGetGUIDString(sdl.SDL_JoystickGetDeviceGUID(index), virtual, 33)
+        assert sdl.SDL_GameControllerAddMapping(virtual.value + builtin[builtin.index(b","):]) >= 0
+        joystick = sdl.SDL_JoystickOpen(index)
+        from hpsctl.runtime.gamepad import GamepadReader
+
+        with GamepadReader() as reader:
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, leftx, 32767) == 0
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, righty, -32768) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, start_b, 1) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, rb, 1) == 0
+            got = reader.wait_for(lambda r: r.connected and r.axis("leftx") == 1.0 and r.axis("righty") == -1.0
+                                  and {"start", "rightshoulder"} <= r.held, WAIT_S)
+            assert got is not None, reader.reading
+            assert got.axis("rightx") == 0.0 and got.axis("lefty") == 0.0
+        sdl.SDL_JoystickClose(joystick)
+        sdl.SDL_JoystickDetachVirtual(index)
+    finally:
+        sdl.SDL_QuitSubSystem(sdl.SDL_INIT_GAMECONTROLLER)
+
+
 def test_without_the_library_gamepad_says_what_to_install_before_anything_moves(tmp_path: Path) -> None:
     """The one test double here: a `sdl2` that fails to import, as on a machine without the gamepad extra (the
     suite's own environment has it, and removing it would break the other tests)."""
@@ -307,3 +357,14 @@ def test_without_the_library_gamepad_says_what_to_install_before_anything_moves(
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install -e '.[gamepad]'" in lines[0], r.stderr
     assert not (tmp_path / "x.csv").exists() and "link:" not in r.stderr
+
+
+def test_gamepad_without_a_value_takes_the_first_pad_and_a_run_without_one_waits_for_it(tmp_path: Path) -> None:
+    _sdl()
+    for args in (["--gamepad", "--fast", "--duration", "2"], ["--fast", "--duration", "2", "--gamepad"]):
+        r = hpsctl("run", *args, "--no-log", "--json", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "gamepad: none connected yet: pilot inputs neutral until one is" in r.stderr
+        assert json.loads(r.stdout)["duration_s"] == pytest.approx(2.0, abs=0.05)  # --fast was not taken as a NAME
+    named = hpsctl("run", "--gamepad", "F310", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
+    assert named.returncode == 0 and "none matching 'F310'" in named.stderr, named.stderr

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-import pytest
+import io
 
+import pytest
+from rich.console import Console
+
+from hpsctl.commands.dashboard import View, render
 from hpsctl.core.config import PAD_AXES, PAD_BUTTONS, PilotConfig
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.health import LinkHealth
 from hpsctl.core.pilot import (
     NO_PAD,
     PadReading,
@@ -109,3 +114,26 @@ def test_the_pilot_event_reads_back_as_the_same_input(inp: PilotInput) -> None:
 def test_a_pitch_range_that_would_reach_the_fin_limit_is_refused() -> None:
     with pytest.raises(HpsctlError, match=r"pilot\.max_pitch_deg"):
         load_config(overrides=["fins.pitch_trim_deg=10", "pilot.max_pitch_deg=10"])
+
+
+def _view(pilot: PilotInput | None, pad: PadReading | None) -> View:
+    return View(tick=None, health=LinkHealth().snapshot(0.0), link_name="sim", link_state="up", now_s=1.0,
+                lateness_p99_ms=None, deadband_deg=2.0, fin_limit_deg=45.0, log_path=None, log_rows=0, failsafe=False,
+                override=False, speed_m_s=0.5, gain_scale=1.0, speed_keys=False, pilot=pilot, pad=pad)
+
+
+def _drawn(view: View) -> str:
+    console = Console(record=True, width=160, file=io.StringIO())
+    console.print(render(view))
+    return console.export_text()
+
+
+def test_the_dashboard_shows_the_pilot_inputs_and_a_lost_pad() -> None:
+    inp = PilotInput(roll_offset_deg=3.5, yaw=-0.25, throttle=0.75, speed_m_s=0.75, autopilot=False)
+    live = _drawn(_view(inp, pad(leftx=0.4)))
+    assert "pad: roll +3.5 deg  pitch +0.0 deg  yaw -0.25  throttle 0.75  autopilot OFF" in live
+    assert "AUTOPILOT OFF" in live and "GAMEPAD LOST" not in live
+    lost = _drawn(_view(inp, PadReading(connected=False, name="Logitech Gamepad F310")))
+    assert "gamepad LOST (Logitech Gamepad F310), inputs neutral" in lost and "GAMEPAD LOST" in lost
+    assert "no gamepad yet" in _drawn(_view(PilotInput(speed_m_s=0.5), NO_PAD))
+    assert "pilot" not in _drawn(_view(None, None))  # a run without --gamepad has no pilot line

@@ -115,7 +115,7 @@ def run(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
     gamepad: Annotated[Optional[str], typer.Option(
-        is_flag=False, flag_value="", metavar="[INDEX|NAME]",
+        metavar="[INDEX|NAME]",
         help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
@@ -428,12 +428,27 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     _ABORTS = (typer.Abort,)
 
 
+OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out ("": the first gamepad)
+
+
+def _optional_values(args: list[str]) -> list[str]:
+    """`--gamepad` alone (last, or before another option) as `--gamepad ""`: typer has no option whose value
+    may be left out."""
+    out: list[str] = []
+    for i, arg in enumerate(args):
+        out.append(arg)
+        if arg in OPTIONAL_VALUE and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            out.append("")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
     try:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
             command = typer.main.get_command(app)
-            code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+            args = _optional_values(sys.argv[1:] if argv is None else argv)
+            code = command.main(args=args, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)

@@ -70,7 +70,8 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                     for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
-                  "loop.stale_after_periods": "the linear model has no link"}
+                  "loop.stale_after_periods": "the linear model has no link",
+                  "pilot.": "the linear model has no pilot"}
 
 
 def _version(value: bool) -> None:
@@ -333,7 +334,8 @@ def bench_control(
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from hpsctl.commands.analyze import run_bench_control
 
-    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
+    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process",
+                                     "pilot.": "bench runs without a gamepad"}, "bench")
     cfg = load_config(config, list(set_ or []))
     speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
     most = cfg.control.deadband_deg - cfg.control.deadband_release_deg

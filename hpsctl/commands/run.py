@@ -166,8 +166,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
 
 def start_gamepad(want: str | None, err: Console) -> GamepadReader:
     """The gamepad's reader thread, started; says which pad it found (or that it waits for one)."""
-    pad = GamepadReader(want or None)
-    pad.__enter__()
+    pad = GamepadReader(want or None).start()
     found = pad.reading
     asked = f" matching {want!r}" if want else ""
     err.print(f"gamepad: {found.name}" if found.connected else
@@ -269,6 +268,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     closed = loop.close_result
     if closed is not None:
         err.print(closed.text)
+    if pad is not None and pad.error:
+        err.print(f"[bold red]warning:[/] {pad.error}; the pilot inputs went neutral then")
     if loop.error is not None:
         if isinstance(loop.error, HpsctlError):
             raise loop.error

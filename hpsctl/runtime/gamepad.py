@@ -59,9 +59,13 @@ class GamepadReader:
         self._thread = threading.Thread(target=self._run, name="gamepad", daemon=True)
 
     def __enter__(self) -> GamepadReader:
+        return self.start()
+
+    def start(self) -> GamepadReader:
+        """Start the thread; returns once it has looked for a pad (`reading` says what it found)."""
         self._thread.start()
         self._ready.wait(10.0)
-        if self.error is not None:
+        if self.error is not None and not self.reading.connected:
             self.close()
             raise HpsctlError(self.error)
         return self
@@ -98,6 +102,14 @@ class GamepadReader:
         return want.casefold() in name.casefold()
 
     def _run(self) -> None:
+        try:
+            self._read()
+        except Exception as e:  # a reader that died must not leave its last stick deflections in charge
+            self.error = f"--gamepad: the gamepad's reader stopped: {e!r}"
+            self._publish(PadReading(connected=False, name=self.reading.name or "gamepad"))
+            self._ready.set()
+
+    def _read(self) -> None:
         sdl = self.sdl
         # SDL would otherwise turn Ctrl-C and SIGTERM into its own quit events, and hpsctl would never see them.
         sdl.SDL_SetHint(sdl.SDL_HINT_NO_SIGNAL_HANDLERS, b"1")

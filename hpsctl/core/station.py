@@ -404,7 +404,8 @@ class Station:
             # afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
             state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
-        # Re-engaging after anything but control (the pilot's fin included) starts from the fins the board reports.
+        # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
+        # fins the board reports, as after the board's own override.
         commanding = engaged or direct
         port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
         self._engaged = engaged

@@ -245,7 +245,7 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
         Action(12.5, lambda: virtual_pad.axis("leftx", -1.0), _axis("leftx", -1.0)),
     ])
     events = run.events()
-    lost = [t for t, text in events if text.startswith("gamepad lost")]
+    lost = [t for t, text in events if text.startswith("gamepad disconnected")]
     back = [t for t, text in events if text.startswith("gamepad connected")]
     assert len(lost) == 1 and 6.0 <= lost[0] < 6.02
     assert len(back) == 2 and back[0] == 0.0 and 12.0 <= back[1] < 12.02  # at the start, and again

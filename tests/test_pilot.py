@@ -132,8 +132,8 @@ def test_the_dashboard_shows_the_pilot_inputs_and_a_lost_pad() -> None:
     inp = PilotInput(roll_offset_deg=3.5, yaw=-0.25, throttle=0.75, speed_m_s=0.75, autopilot=False)
     live = _drawn(_view(inp, pad(leftx=0.4)))
     assert "pad: roll +3.5 deg  pitch +0.0 deg  yaw -0.25  throttle 0.75  autopilot OFF" in live
-    assert "AUTOPILOT OFF" in live and "GAMEPAD LOST" not in live
+    assert "AUTOPILOT OFF" in live and "GAMEPAD DISCONNECTED" not in live
     lost = _drawn(_view(inp, PadReading(connected=False, name="Logitech Gamepad F310")))
-    assert "gamepad LOST (Logitech Gamepad F310), inputs neutral" in lost and "GAMEPAD LOST" in lost
+    assert "gamepad DISCONNECTED (Logitech Gamepad F310), inputs neutral" in lost and "GAMEPAD DISCONNECTED" in lost
     assert "no gamepad yet" in _drawn(_view(PilotInput(speed_m_s=0.5), NO_PAD))
     assert "pilot" not in _drawn(_view(None, None))  # a run without --gamepad has no pilot line

@@ -47,10 +47,12 @@ class View:
 
 def pilot_line(pilot: PilotInput, pad: PadReading | None) -> str:
     """The gamepad and what the pilot asks for."""
-    if pad is None or not pad.connected:
-        where = f"gamepad LOST ({pad.name}), inputs neutral" if pad is not None and pad.name else "no gamepad yet"
-    else:
+    if pad is not None and pad.connected:
         where = pad.name
+    elif pad is not None and pad.name:
+        where = f"gamepad DISCONNECTED ({pad.name}), inputs neutral"
+    else:
+        where = "no gamepad yet"
     return f"{where}: {pilot.text}"
 
 
@@ -98,7 +100,7 @@ def render(v: View) -> Panel:
     if v.board_refused:
         flags.append(f"[bold red]BOARD REFUSES COMMANDS ({v.refusal})[/]")
     if v.pilot is not None and v.pad is not None and v.pad.name and not v.pad.connected:
-        flags.append("[bold yellow]GAMEPAD LOST[/]")
+        flags.append("[bold yellow]GAMEPAD DISCONNECTED[/]")
     if v.pilot is not None and not v.pilot.autopilot:
         flags.append("[bold magenta]AUTOPILOT OFF[/]")
     table.add_row("roll", f"{_f(roll, '+6.2f', ' deg')}", "state", state)

@@ -39,7 +39,8 @@ def load_sdl() -> ModuleType:
             warnings.simplefilter("ignore")  # PySDL2 announces which SDL2 binary it found, on stderr
             import sdl2
     except (ImportError, RuntimeError) as e:  # no PySDL2, or no SDL2 library for it (pysdl2-dll brings one)
-        raise HpsctlError(f"--gamepad needs PySDL2 and the SDL2 library: {INSTALL} ({e})") from None
+        raise HpsctlError(f"--gamepad needs PySDL2 and the SDL2 library: {INSTALL} (where pysdl2-dll has no "
+                          f"build, the system's SDL2: apt install libsdl2-2.0-0) ({e})") from None
     module: ModuleType = sdl2
     return module
 

@@ -181,7 +181,7 @@ class ControlLoop:
             if pad.connected:
                 self._pad_name = pad.name
             self._event(t, f"gamepad connected: {pad.name}" if pad.connected
-                        else f"gamepad lost ({self._pad_name}): pilot inputs neutral")
+                        else f"gamepad disconnected ({self._pad_name}): pilot inputs neutral")
         station = self.station
         self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
         pilot = self._pilot.input

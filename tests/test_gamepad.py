@@ -29,9 +29,11 @@ from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
+from hpsctl.log.mcap_writer import Tee
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.gamepad import GamepadReader, load_sdl
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
@@ -43,8 +45,6 @@ BUMP_DEG = 1.0  # the most the fins may move at the tick the controller takes ov
 
 
 def _sdl() -> Any:
-    from hpsctl.runtime.gamepad import load_sdl
-
     try:
         return load_sdl()
     except HpsctlError as e:
@@ -123,8 +123,6 @@ class PadRun:
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,
                  log: CsvLog | None = None) -> PadRun:
-    from hpsctl.runtime.gamepad import GamepadReader
-
     clock = SimClock()
     sc = make_scenario(scenario, cfg)
     link = SimLink(SimBoard(cfg, sc, 0), clock)
@@ -145,7 +143,7 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
 
         clock.on_advance(at)
         sink = ListLog()
-        tee = _Both(sink, log) if log is not None else sink
+        tee = Tee(sink, log) if log is not None else sink
         loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=tee, truth=link,
                            pilot=reader)
         loop.run(duration_s, threading.Event())
@@ -154,15 +152,6 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
         raise loop.error
     assert not pending, "actions left: the run ended before their time"
     return PadRun(station, sink.rows)
-
-
-class _Both:
-    def __init__(self, a: ListLog, b: CsvLog) -> None:
-        self.a, self.b = a, b
-
-    def write(self, row: tuple[object, ...]) -> None:
-        self.a.write(row)
-        self.b.write(row)
 
 
 def _axis(name: str, value: float) -> Callable[[PadReading], bool]:
@@ -326,8 +315,6 @@ def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: 
         sdl.SDL_JoystickGetGUIDString(sdl.SDL_JoystickGetDeviceGUID(index), virtual, 33)
         assert sdl.SDL_GameControllerAddMapping(virtual.value + builtin[builtin.index(b","):]) >= 0
         joystick = sdl.SDL_JoystickOpen(index)
-        from hpsctl.runtime.gamepad import GamepadReader
-
         with GamepadReader() as reader:
             assert sdl.SDL_JoystickSetVirtualAxis(joystick, leftx, 32767) == 0
             assert sdl.SDL_JoystickSetVirtualAxis(joystick, righty, -32768) == 0

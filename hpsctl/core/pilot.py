@@ -1,6 +1,6 @@
 """The pilot's gamepad as control inputs: stick shaping, the button logic, and the log's record of them. Pure.
 
-A `PadReading` is what the gamepad reader (hpsctl.gamepad, the shell) saw
+A `PadReading` is what the gamepad reader (hpsctl.runtime.gamepad, the shell) saw
 last, in SDL's game-controller layout; `step` turns the readings, one per
 control tick, into a `PilotInput`, the only thing the station takes
 (`Station.set_pilot`). Every value a `PilotInput` holds is rounded as the
@@ -27,8 +27,8 @@ def _q(x: float) -> float:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PadReading:
     """One look at the pad: axes in PAD_AXES order (sticks -1 to 1, SDL's sign: right and back positive;
-    triggers 0 to 1), the buttons held, and how often each was pressed since the reader started (so a press
-    shorter than a control tick still counts)."""
+    triggers 0 to 1), the buttons held, and how often each was pressed since the reader opened this pad (so a
+    press shorter than a control tick still counts)."""
 
     connected: bool
     name: str = ""

@@ -172,13 +172,10 @@ def test_the_left_stick_moves_the_roll_setpoint_and_the_vehicle_follows_within_t
         Action(12.0, lambda: virtual_pad.axis("leftx", 0.0), _axis("leftx", 0.0)),
     ])
     band = cfg.control.deadband_deg
-    # the estimate's own error (about 0.2 deg rms here) is on top of the band the controller holds the estimate in
-    margin = 0.3
-    leaning = run.cmds(6.0, 12.0)
-    assert max(abs(r[17] - cfg.pilot.max_roll_deg) for r in leaning) <= band + margin
-    assert min(r[17] for r in leaning) > 7.0
-    level = run.cmds(17.0, 24.0)
-    assert max(abs(r[17]) for r in level) <= band + margin
+    leaning = run.cmds(5.0, 12.0)  # the true roll, not only the estimate; within the band 1.5 s after the stick
+    assert max(abs(r[17] - cfg.pilot.max_roll_deg) for r in leaning) <= band
+    level = run.cmds(15.0, 24.0)
+    assert max(abs(r[17]) for r in level) <= band
     pilot = [pilot_from_event(text) for _, text in run.events()]
     assert [p.roll_offset_deg for p in pilot if p is not None] == [10.0, 0.0]
 
@@ -241,7 +238,7 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
     after_loss = [pilot_from_event(text) for t, text in events if t == lost[0]]
     neutral = next(p for p in after_loss if p is not None)
     assert neutral.roll_offset_deg == 0.0 and neutral.throttle == 0.5 and neutral.autopilot
-    assert max(abs(r[17]) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg + 0.3  # level again
+    assert max(abs(r[17]) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
     assert run.station.pilot.roll_offset_deg == -cfg.pilot.max_roll_deg  # the pad back in charge
     assert max(r[17] for r in run.cmds(17.0, 20.0)) < -7.0
 

@@ -275,8 +275,12 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["max_command_diff_deg"] == 0.0
-    pilots = [text for _, text in run.events() if text.startswith("pilot:")]
+    pilots = [p for p in (pilot_from_event(text) for _, text in run.events()) if p is not None]
     assert len(pilots) >= 12
+    assert any(p.yaw == pytest.approx(0.244, abs=1e-3) for p in pilots)  # right stick across: logged for the sim
+    limit = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
+    trimmed = [r for r in run.cmds(1.6, 2.9) if r[16] in ("deadband", "active") and max(abs(r[14]), abs(r[15])) < limit]
+    assert trimmed and all((r[14] + r[15]) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
 
 
 # The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them

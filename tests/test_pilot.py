@@ -22,7 +22,7 @@ from hpsctl.core.pilot import (
     start,
     step,
 )
-from hpsctl.core.station import SPEED_RANGE_M_S
+from hpsctl.core.station import SPEED_RANGE_M_S, Station
 from hpsctl.runtime.config_file import load_config
 
 CFG = PilotConfig()
@@ -137,3 +137,27 @@ def test_the_dashboard_shows_the_pilot_inputs_and_a_lost_pad() -> None:
     assert "gamepad DISCONNECTED (Logitech Gamepad F310), inputs neutral" in lost and "GAMEPAD DISCONNECTED" in lost
     assert "no gamepad yet" in _drawn(_view(PilotInput(speed_m_s=0.5), NO_PAD))
     assert "pilot" not in _drawn(_view(None, None))  # a run without --gamepad has no pilot line
+
+
+@pytest.mark.parametrize("controller", ["cascade", "thesis", "px4-uuv-pd"])
+def test_every_controller_steers_to_the_pilots_roll_setpoint(controller: str) -> None:
+    """Level, with the setpoint moved 6 deg starboard-down, each controller asks for positive (starboard-down)
+    moment; at the new setpoint it asks for none."""
+    station = Station(load_config(overrides=[f"control.controller='{controller}'"]))
+    station.set_pilot(PilotInput(roll_offset_deg=6.0, speed_m_s=0.5))
+    ctl = station.controller
+    ctl.reset(0.0, 0.0, 0.0)
+    outs = [ctl.update(0.0, 0.0).delta_deg for _ in range(50)]  # the cascade's reference ramps there in 0.2 s
+    assert outs[-1] > 1.0
+    ctl.reset(0.0, 6.0, 0.0)
+    assert all(abs(ctl.update(6.0, 0.0).delta_deg) < 1e-9 for _ in range(50))
+
+
+def test_the_pilots_pitch_trim_moves_both_fins_alike() -> None:
+    station = Station(load_config())
+    before = station.mixer.mix(3.0)
+    station.set_pilot(PilotInput(pitch_trim_deg=2.5, speed_m_s=0.5))
+    port, stbd = station.mixer.mix(3.0)
+    assert (port - before[0], stbd - before[1]) == (2.5, 2.5)
+    station.set_pilot(PilotInput(speed_m_s=0.8))  # a new speed input schedules the gains, as the keys do
+    assert station.speed_m_s == 0.8 and station.gain_scale == pytest.approx((0.5 / 0.8) ** 2)

@@ -15,8 +15,8 @@ import os
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -112,7 +112,7 @@ class Action:
 @dataclass
 class PadRun:
     station: Station
-    rows: list[tuple[Any, ...]] = field(default_factory=list)
+    rows: Sequence[tuple[Any, ...]] = ()  # LogRows, read by column index
 
     def cmds(self, t0: float, t1: float) -> list[tuple[Any, ...]]:
         return [r for r in self.rows if r[1] == "cmd" and t0 <= r[0] < t1]

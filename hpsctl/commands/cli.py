@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -14,7 +15,7 @@ import typer
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.core.config import refuse_unused
+from hpsctl.core.config import PilotConfig, refuse_unused
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_plot, target
@@ -62,9 +63,10 @@ SeedOption = Annotated[int, typer.Option("--seed", min=0, max=2**31, help="Simul
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
-             "sim.link_loss": "the in-process link's"}
+             "sim.link_loss": "the in-process link's", "pilot.": "the ground station's"}
 SIMBOARD_UNUSED = HOST_ONLY
-CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
+CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop",
+                "pilot.": "calibration takes no pilot inputs"}
 SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
 REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simulated",
                  "link.": "a replay talks to no board",
@@ -72,10 +74,14 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                      "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
                      "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
-                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")},
+                 # the log holds the pilot's inputs as mapped; only what the station does with an override is open
+                 **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
+                    for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
-                  "loop.stale_after_periods": "the linear model has no link"}
+                  "loop.stale_after_periods": "the linear model has no link",
+                  "pilot.": "the linear model has no pilot"}
 
 
 def _version(value: bool) -> None:
@@ -119,6 +125,9 @@ def run(
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+    gamepad: Annotated[Optional[str], typer.Option(
+        metavar="[INDEX|NAME]",
+        help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from hpsctl.commands.calibrate import calibration_for_run
@@ -131,6 +140,10 @@ def run(
     if controller is not None:
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
+    if gamepad is not None:
+        from hpsctl.runtime.gamepad import load_sdl
+
+        load_sdl()  # before anything moves: without the library, one line saying what to install
     kind = link.value if link else "sim"
     if kind != "sim":
         refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
@@ -149,7 +162,8 @@ def run(
     mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
                       duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
-                      json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path)
+                      json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path,
+                      gamepad=gamepad)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -323,7 +337,8 @@ def bench_control(
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from hpsctl.commands.analyze import run_bench_control
 
-    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
+    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process",
+                                     "pilot.": "bench runs without a gamepad"}, "bench")
     cfg = load_config(config, list(set_ or []))
     speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
     most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
@@ -418,12 +433,27 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     _ABORTS = (typer.Abort,)
 
 
+OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out ("": the first gamepad)
+
+
+def _optional_values(args: list[str]) -> list[str]:
+    """`--gamepad` alone (last, or before another option) as `--gamepad ""`: typer has no option whose value
+    may be left out."""
+    out: list[str] = []
+    for i, arg in enumerate(args):
+        out.append(arg)
+        if arg in OPTIONAL_VALUE and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            out.append("")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
     try:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
             command = typer.main.get_command(app)
-            code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+            args = _optional_values(sys.argv[1:] if argv is None else argv)
+            code = command.main(args=args, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)

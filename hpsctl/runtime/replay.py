@@ -19,6 +19,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.pilot import pilot_from_event
 from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
 from hpsctl.log.rows import (
     CmdRow,
@@ -153,6 +154,9 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
             speed = speed_from_event(text)
             if speed is not None:  # a speed input during the run: schedule the gains as it did
                 station.set_speed_m_s(speed)
+            pilot = pilot_from_event(text)
+            if pilot is not None:  # the gamepad's, at the tick the run applied it
+                station.set_pilot(pilot)
             if keep_trace:
                 trace.events.append((row.t_s, text))
     summary = metrics.summary()

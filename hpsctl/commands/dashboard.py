@@ -12,7 +12,9 @@ from rich.table import Table
 from rich.text import Text
 
 from hpsctl.core.health import HealthSnapshot
-from hpsctl.core.station import Tick
+from hpsctl.core.limits import clamp
+from hpsctl.core.pilot import PadReading, PilotInput
+from hpsctl.core.station import ControlState, Tick
 
 BAR_WIDTH = 45
 BAR_RANGE_DEG = 30.0
@@ -40,8 +42,21 @@ class View:
     board_refused: int = 0  # host frames the board refused, from its STATUS
     refusal: str = ""  # why it last refused one
     write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
+    pilot: PilotInput | None = None  # with --gamepad
+    pad: PadReading | None = None
     gps_fixes: int | None = None  # run --gps: fixes so far (None: no GPS)
     gps_bad_lines: int = 0
+
+
+def pilot_line(pilot: PilotInput, pad: PadReading | None) -> str:
+    """The gamepad and what the pilot asks for."""
+    if pad is not None and pad.connected:
+        where = pad.name
+    elif pad is not None and pad.name:
+        where = f"gamepad DISCONNECTED ({pad.name}), inputs neutral"
+    else:
+        where = "no gamepad yet"
+    return f"{where}: {pilot.text}"
 
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
@@ -49,7 +64,7 @@ def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
     half = BAR_WIDTH // 2
     pos = None
     if not math.isnan(roll_deg):
-        pos = half + round(max(-1.0, min(1.0, roll_deg / BAR_RANGE_DEG)) * half)
+        pos = half + round(clamp(roll_deg / BAR_RANGE_DEG, -1.0, 1.0) * half)
     marker = "bold green" if not math.isnan(roll_deg) and abs(roll_deg) <= deadband_deg else "bold red"
     text = Text(f"port down {BAR_RANGE_DEG:g} ")
     for i in range(BAR_WIDTH):
@@ -77,16 +92,20 @@ def render(v: View) -> Panel:
     roll = t.roll_deg if t else math.nan
     state = t.state.value if t else "starting"
     flags = []
-    if state in ("stale", "waiting"):
+    if t and t.state in (ControlState.STALE, ControlState.WAITING):
         flags.append("[bold yellow]STALE[/]")
     if v.failsafe:
         flags.append("[bold yellow]BOARD FAILSAFE[/]")
     if v.override:
         flags.append("[bold magenta]PILOT OVERRIDE[/]")
-    if t and t.state == "saturated":
+    if t and t.state is ControlState.SATURATED:
         flags.append("[bold red]SATURATED[/]")
     if v.board_refused:
         flags.append(f"[bold red]BOARD REFUSES COMMANDS ({v.refusal})[/]")
+    if v.pilot is not None and v.pad is not None and v.pad.name and not v.pad.connected:
+        flags.append("[bold yellow]GAMEPAD DISCONNECTED[/]")
+    if v.pilot is not None and not v.pilot.autopilot:
+        flags.append("[bold magenta]AUTOPILOT OFF[/]")
     table.add_row("roll", f"{_f(roll, '+6.2f', ' deg')}", "state", state)
     table.add_row("roll rate", _f(t.rate_dps if t else None, "+6.2f", " deg/s"),
                   "rate setpoint", _f(t.rate_setpoint_dps if t else None, "+6.2f", " deg/s"))
@@ -111,6 +130,8 @@ def render(v: View) -> Panel:
     table.add_row("log", v.log_path or "off", "rows", str(v.log_rows))
     if v.write_errors:
         table.add_row("[bold red]not sent[/]", f"{v.write_errors} host frames", "", "")
+    if v.pilot is not None:
+        table.add_row("pilot", pilot_line(v.pilot, v.pad), "", "")
     if v.gps_fixes is not None:
         table.add_row("gps fixes", str(v.gps_fixes), "bad NMEA lines", str(v.gps_bad_lines))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
@@ -122,14 +143,15 @@ def render(v: View) -> Panel:
 def status_line(v: View) -> str:
     t = v.tick
     h = v.health
-    if t is None or t.state == "waiting":
+    if t is None or t.state is ControlState.WAITING:
         return f"t={v.now_s:.1f}s waiting for the board (no HELLO yet) link={v.link_state} log_rows={v.log_rows}"
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
                      f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else "",
                      f" NOT_SENT={v.write_errors}" if v.write_errors else ""))
+    pilot = f"pilot=[{pilot_line(v.pilot, v.pad)}] " if v.pilot is not None else ""
     return (f"t={v.now_s:.1f}s roll={_f(t.roll_deg, unit='deg')} rate={_f(t.rate_dps, unit='deg/s')} "
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
-            f"speed={v.speed_m_s:.2f}m/s "
+            f"speed={v.speed_m_s:.2f}m/s {pilot}"
             f"link={v.link_state} {h.frames_per_s:.0f}fr/s loss={h.loss_pct:.2f}% "
             f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}"
             + (f" gps_fixes={v.gps_fixes} bad_nmea={v.gps_bad_lines}" if v.gps_fixes is not None else ""))

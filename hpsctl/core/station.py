@@ -22,6 +22,8 @@ from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
+from hpsctl.core.limits import clamp
+from hpsctl.core.pilot import PilotInput
 from hpsctl.core.session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
@@ -34,7 +36,9 @@ class ControlState(str, Enum):
     WAITING = "waiting"  # no board session yet, or not open
     STALE = "stale"
     OPEN_LOOP = "open-loop"
-    OVERRIDE = "override"
+    OVERRIDE = "override"  # the board's own override input
+    MANUAL = "manual"  # the pilot's override button: neutral fins, or the pilot's fin (pilot.override)
+    AUTOPILOT_OFF = "autopilot-off"  # the pilot switched the autopilot off: neutral fins
     DEADBAND = "deadband"
     ACTIVE = "active"
     SATURATED = "saturated"
@@ -111,8 +115,8 @@ def build_controller(config: Config) -> Controller:
     deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
                         c.lean_allowance_deg)
     i = c.inner
-    inner = RatePid(i.kp, i.ki, i.kd, i.ff, i.i_limit_deg, i.d_cutoff_hz, dt,
-                    mixer.delta_limit_deg, i.rate_cutoff_hz)
+    inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
+                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps)
 
@@ -147,7 +151,7 @@ def speed_input(speed_m_s: float) -> float:
     """A speed as the log records it (3 decimals), inside vehicle.speed_m_s's range, so that
     the live run and its replay schedule the gains from the very same number."""
     lo, hi = SPEED_RANGE_M_S
-    return float(f"{min(hi, max(lo, speed_m_s)):.3f}")
+    return float(f"{clamp(speed_m_s, lo, hi):.3f}")
 
 
 def _cdeg(deg: float) -> int:
@@ -168,6 +172,7 @@ class Station:
         self.controller = build_controller(config)
         self.gain_scale = 1.0
         self.set_speed_m_s(config.vehicle.speed_m_s)
+        self.pilot = PilotInput(speed_m_s=speed_input(config.vehicle.speed_m_s))
         self.estimator = RollEstimator(estimator_settings(config))
         self.health = LinkHealth()
         self.key = config.link_key
@@ -197,6 +202,18 @@ class Station:
         self.speed_m_s = speed_m_s
         self.gain_scale = gain_scale(self.config.control, speed_m_s)
         self.controller.set_gain_scale(self.gain_scale)
+
+    def set_pilot(self, pilot: PilotInput) -> None:
+        """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay."""
+        old, self.pilot = self.pilot, pilot
+        if pilot.roll_offset_deg != old.roll_offset_deg:
+            self.controller.set_roll_setpoint(self.config.control.roll_setpoint_deg + pilot.roll_offset_deg)
+        if pilot.pitch_trim_deg != old.pitch_trim_deg:
+            # The controllers keep the delta limit of the configured trim; the mixer holds each fin to the limit.
+            fins = self.config.fins
+            self.mixer = FinMixer(fins.command_limit_deg, fins.pitch_trim_deg + pilot.pitch_trim_deg)
+        if pilot.speed_m_s != old.speed_m_s:
+            self.set_speed_m_s(pilot.speed_m_s)
 
     def set_link_resyncs(self, resyncs: int) -> None:
         """The link's own count of bytes its stream decoder threw away, for the link health."""
@@ -361,13 +378,22 @@ class Station:
 
         status = session.status
         override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
+        pilot = self.pilot
         sp = delta = 0.0
+        direct = False  # the pilot's own fin command
         if not fresh:
             state = ControlState.STALE
         elif self.open_loop:
             state = ControlState.OPEN_LOOP
         elif override:
             state = ControlState.OVERRIDE
+        elif pilot.override:
+            state = ControlState.MANUAL
+            direct = self.config.pilot.override == "direct"
+            lim = self.mixer.delta_limit_deg
+            delta = max(-lim, min(lim, pilot.direct_fin_deg)) if direct else 0.0
+        elif not pilot.autopilot:
+            state = ControlState.AUTOPILOT_OFF
         else:
             if not self._engaged:
                 applied = 0.0
@@ -385,9 +411,12 @@ class Station:
             # afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
             state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
-        port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
+        # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
+        # fins the board reports, as after the board's own override.
+        commanding = engaged or direct
+        port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
         self._engaged = engaged
-        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)
+        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if commanding else _NEUTRAL, t_s)
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)

@@ -24,8 +24,11 @@ from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.pilot import PadReading, PilotInput, pilot_event
+from hpsctl.core.pilot import start as pilot_start
+from hpsctl.core.pilot import step as pilot_step
 from hpsctl.core.protocol import ImuSample
-from hpsctl.core.station import Kind, Station, Tick, speed_event, speed_input
+from hpsctl.core.station import SPEED_RANGE_M_S, ControlState, Kind, Station, Tick, speed_event, speed_input
 from hpsctl.core.track import Pose
 from hpsctl.links.base import Link
 from hpsctl.log.rows import LogRow, command_row, event_row, hello_row, sample_row, status_row
@@ -63,6 +66,15 @@ class LoopSnapshot:
     speed_m_s: float
     gain_scale: float
     lateness_p99_ms: float | None
+    pilot: PilotInput | None = None  # with a gamepad
+    pad: PadReading | None = None
+
+
+class PilotSource(Protocol):
+    """The gamepad reader: its latest reading, replaced whole by its own thread."""
+
+    @property
+    def reading(self) -> PadReading: ...
 
 
 class RowSink(Protocol):
@@ -101,7 +113,7 @@ class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
                  check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
-                 event_sources: tuple[EventSource, ...] = ()) -> None:
+                 pilot: PilotSource | None = None, event_sources: tuple[EventSource, ...] = ()) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -111,6 +123,10 @@ class ControlLoop:
         self.truth = truth
         self.check_control = check_control
         self.raw_frames = raw_frames
+        self.pilot = pilot
+        self._pilot = pilot_start(station.pilot.speed_m_s)
+        self._pad: PadReading | None = None
+        self._pad_name = ""
         self.event_sources = event_sources
         self.period_s = station.period_s
         self.last_tick: Tick | None = None
@@ -143,7 +159,8 @@ class ControlLoop:
         station = self.station
         return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
                             board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
-                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
+                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms(),
+                            pilot=station.pilot if self.pilot is not None else None, pad=self._pad)
 
     def _publish(self, t: float, *, force: bool = False) -> None:
         wall = time.monotonic()
@@ -154,6 +171,25 @@ class ControlLoop:
     def _event(self, t: float, text: str) -> None:
         if self.log:
             self.log.write(event_row(t, text))
+
+    def _pilot_tick(self, t: float, source: PilotSource) -> None:
+        """The gamepad's latest reading into pilot inputs; each new input is logged, and replay applies it at
+        this same tick."""
+        pad = source.reading
+        if pad is self._pad:
+            return
+        self._pad = pad
+        if pad.connected != self._pilot.connected:
+            if pad.connected:
+                self._pad_name = pad.name
+            self._event(t, f"gamepad connected: {pad.name}" if pad.connected
+                        else f"gamepad disconnected ({self._pad_name}): pilot inputs neutral")
+        station = self.station
+        self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
+        pilot = self._pilot.input
+        if pilot != station.pilot:
+            station.set_pilot(pilot)
+            self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:
         try:
@@ -224,6 +260,8 @@ class ControlLoop:
                 self._speed_applied = speed
                 station.set_speed_m_s(speed)
                 self._event(t, speed_event(speed, station.gain_scale))
+            if self.pilot is not None:
+                self._pilot_tick(t, self.pilot)
             self._drain(t)
             for source in self.event_sources:
                 for text in source.take_events():
@@ -237,7 +275,7 @@ class ControlLoop:
             metrics.on_tick(tick, lateness, compute, true_roll)
             if tick.fault:
                 self._event(t, tick.fault)
-            stale = tick.state in ("stale", "waiting")
+            stale = tick.state is ControlState.STALE or tick.state is ControlState.WAITING
             if stale != was_stale:
                 self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
                 was_stale = stale

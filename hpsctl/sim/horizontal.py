@@ -32,9 +32,9 @@ from __future__ import annotations
 import math
 
 from hpsctl.core.config import Config
+from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG
 from hpsctl.core.track import board_offset_m
-from hpsctl.sim.plant import lift_slope_per_rad
 
 
 class HorizontalPlant:

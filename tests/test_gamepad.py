@@ -30,6 +30,7 @@ from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
+from hpsctl.log.rows import COLUMNS
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
@@ -37,6 +38,7 @@ from hpsctl.runtime.connect import LinkChoice
 from hpsctl.runtime.gamepad import GamepadReader, load_sdl
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
+from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.scenarios import make_scenario
 from tests.conftest import ROOT, ListLog, hpsctl
 
@@ -357,3 +359,19 @@ def test_gamepad_without_a_value_takes_the_first_pad_and_a_run_without_one_waits
         assert json.loads(r.stdout)["duration_s"] == pytest.approx(2.0, abs=0.05)  # --fast was not taken as a NAME
     named = hpsctl("run", "--gamepad", "F310", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
     assert named.returncode == 0 and "none matching 'F310'" in named.stderr, named.stderr
+
+
+def test_the_gamepads_yaw_stick_steers_the_simulated_hull(virtual_pad: VirtualPad) -> None:
+    """The route model's rudder (sim/horizontal.py, tests/test_track.py): full right stick, full starboard rudder."""
+    cfg = load_config(overrides=["sim.disturbance_rms_n_m=0"])
+    run = run_with_pad(cfg, "calm", 12.0, [
+        Action(2.0, lambda: virtual_pad.axis("rightx", 1.0), _axis("rightx", 1.0)),
+        Action(6.0, lambda: virtual_pad.axis("rightx", 0.0), _axis("rightx", 0.0)),
+    ])
+    heading = COLUMNS.index("true_heading_deg")
+    at = {round(r[0], 2): r[heading] for r in run.cmds(0.0, 12.0)}
+    k, _ = HorizontalPlant(cfg).nomoto(cfg.vehicle.speed_m_s)
+    turned = k * cfg.fins.command_limit_deg * (6.0 - 2.0)  # deg: the steady rate for as long as it was held
+    assert abs(at[2.0]) < 1e-9  # straight on before the stick
+    assert at[11.5] == pytest.approx(turned, rel=0.05)  # the lag in and out cancel, once settled
+    assert at[11.9] - at[11.5] < 0.01 * turned  # stick centred: straight on again

@@ -194,3 +194,4 @@ def test_the_pilots_yaw_takes_the_rudder_from_the_script_and_gives_it_back() -> 
     board.set_rudder_deg(None)  # the script again: straight until its turn
     board.advance_to(19.0)
     assert abs(board.horizontal.turn_rate_rad_s) < 1e-3
+

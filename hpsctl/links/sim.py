@@ -128,3 +128,7 @@ class SimLink:
     @property
     def true_pose(self) -> Pose:
         return self.board.true_pose
+
+    def set_rudder_deg(self, deg: float | None) -> None:
+        """The pilot's yaw as the simulated hull's rudder (one float, read by the board's thread)."""
+        self.board.set_rudder_deg(deg)

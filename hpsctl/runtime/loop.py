@@ -52,6 +52,9 @@ class Truth(Protocol):
     @property
     def true_pose(self) -> Pose: ...
 
+    def set_rudder_deg(self, deg: float | None) -> None:
+        """The simulated hull's rudder, from the pilot's yaw (None: the scenario's script)."""
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LoopSnapshot:
@@ -188,6 +191,9 @@ class ControlLoop:
         self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
         pilot = self._pilot.input
         if pilot != station.pilot:
+            if pilot.yaw != station.pilot.yaw and self.truth is not None:
+                # on the simulator the yaw stick is the rudder, full stick at the fins' usable limit
+                self.truth.set_rudder_deg(pilot.yaw * station.config.fins.command_limit_deg)
             station.set_pilot(pilot)
             self._event(t, pilot_event(pilot))
 

@@ -19,7 +19,7 @@ from hpsctl.core.metrics import Histogram, RunMetrics
 from hpsctl.core.station import ControlState, Station, Tick
 from hpsctl.links.sim import SimLink
 from hpsctl.log import writer as log_module
-from hpsctl.log.rows import LogRow, event_row
+from hpsctl.log.rows import COLUMNS, LogRow, event_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.config_file import load_config
@@ -95,7 +95,8 @@ def test_log_writer_wakes_per_batch_not_per_row(tmp_path: Path) -> None:
     log.close()
     assert log.rows == 200 and log.error is None
     assert woke <= 2 / log_module.DRAIN_EVERY_S, woke  # 20 drains a second (a wake-up may count twice)
-    assert [ln.rsplit(",", 1)[1] for ln in (tmp_path / "run.csv").read_text().splitlines()[3:]][-1] == "row 199"
+    detail = COLUMNS.index("detail")
+    assert [ln.split(",")[detail] for ln in (tmp_path / "run.csv").read_text().splitlines()[3:]][-1] == "row 199"
 
 
 def test_log_rows_reach_the_disk_within_a_drain_while_running(tmp_path: Path) -> None:

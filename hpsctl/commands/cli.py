@@ -63,7 +63,8 @@ SeedOption = Annotated[int, typer.Option("--seed", min=0, max=2**31, help="Simul
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
-             "sim.link_loss": "the in-process link's", "pilot.": "the ground station's"}
+             "sim.link_loss": "the in-process link's", "pilot.": "the ground station's",
+             "track.": "replay --track's"}
 SIMBOARD_UNUSED = HOST_ONLY
 CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop",
                 "pilot.": "calibration takes no pilot inputs"}
@@ -72,9 +73,10 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                  "link.": "a replay talks to no board",
                  **{f"vehicle.{k}": "the vehicle is not simulated in a replay" for k in (
                      "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
-                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
+                     "roll_damping_quadratic_n_m_s2", "water_density_kg_m3", "yaw_inertia_kg_m2")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
-                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")},
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps",
+                     "rudder_arm_m")},
                  # the log holds the pilot's inputs as mapped; only what the station does with an override is open
                  **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
                     for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
@@ -128,6 +130,8 @@ def run(
     gamepad: Annotated[Optional[str], typer.Option(
         metavar="[INDEX|NAME]",
         help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
+    gps: Annotated[Optional[str], typer.Option(help="A serial GPS (NMEA) to log, for surface tests.")] = None,
+    gps_baud: Annotated[int, typer.Option(min=1200, max=921600, help="The GPS's baud rate.")] = 9600,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from hpsctl.commands.calibrate import calibration_for_run
@@ -150,6 +154,8 @@ def run(
     choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
                         ble_address=address, scenario=scenario.value, seed=seed, fast=fast)
     choice.check()
+    if fast and gps is not None:
+        raise HpsctlError("--gps reads a real GPS in real time, and --fast runs on the simulated clock: drop --fast")
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
     cal = calibration_for_run(calibration, no_calibration, err_console)
@@ -163,7 +169,7 @@ def run(
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
                       duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
                       json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path,
-                      gamepad=gamepad)
+                      gamepad=gamepad, gps_port=gps, gps_baud=gps_baud)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -230,6 +236,8 @@ def replay(
     calibration: Annotated[Optional[Path], typer.Option(help="Use this calibration, not the recorded one.")] = None,
     out: Annotated[Optional[Path], typer.Option(help="Write the replayed rows to this CSV.")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Draw roll, rate, fins and link events to this PNG.")] = None,
+    track: Annotated[Optional[Path], typer.Option(
+        help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout.")] = False,
     no_gyro_rescale: Annotated[bool, typer.Option(
         "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
@@ -240,7 +248,7 @@ def replay(
     refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
     summary = replay_log(log, config_path=config, overrides=list(set_ or []), calibration_path=calibration, out=out,
                          plot=plot, rescale_gyro=not no_gyro_rescale, err=err_console,
-                         show=None if json_ else out_console)
+                         show=None if json_ else out_console, track=track)
     if json_:
         _print_json(summary)
 

@@ -44,6 +44,8 @@ class View:
     write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
     pilot: PilotInput | None = None  # with --gamepad
     pad: PadReading | None = None
+    gps_fixes: int | None = None  # run --gps: fixes so far (None: no GPS)
+    gps_bad_lines: int = 0
 
 
 def pilot_line(pilot: PilotInput, pad: PadReading | None) -> str:
@@ -130,6 +132,8 @@ def render(v: View) -> Panel:
         table.add_row("[bold red]not sent[/]", f"{v.write_errors} host frames", "", "")
     if v.pilot is not None:
         table.add_row("pilot", pilot_line(v.pilot, v.pad), "", "")
+    if v.gps_fixes is not None:
+        table.add_row("gps fixes", str(v.gps_fixes), "bad NMEA lines", str(v.gps_bad_lines))
     parts: list[Any] = [horizon_bar(roll, v.deadband_deg), table]
     if flags:
         parts.append(Text.from_markup("  ".join(flags)))
@@ -149,4 +153,5 @@ def status_line(v: View) -> str:
             f"port={t.port_deg:+.2f} stbd={t.starboard_deg:+.2f} state={t.state.value}{flags} "
             f"speed={v.speed_m_s:.2f}m/s {pilot}"
             f"link={v.link_state} {h.frames_per_s:.0f}fr/s loss={h.loss_pct:.2f}% "
-            f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}")
+            f"lat_p99={_f(v.lateness_p99_ms, '.3f', 'ms')} log_rows={v.log_rows}"
+            + (f" gps_fixes={v.gps_fixes} bad_nmea={v.gps_bad_lines}" if v.gps_fixes is not None else ""))

@@ -30,6 +30,7 @@ from hpsctl.log.topics import start_ns_of
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import LinkChoice, check_packet_size, connect
 from hpsctl.runtime.gamepad import GamepadReader
+from hpsctl.runtime.gps_reader import GpsReader
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -59,6 +60,8 @@ class RunOptions:
     announce_default_link: bool = False
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
     gamepad: str | None = None  # pilot inputs from a gamepad: "" the first one, else an SDL device index or a name
+    gps_port: str | None = None  # a serial GPS (NMEA), logged as events
+    gps_baud: int = 9600
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -71,6 +74,7 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "link": opts.link.kind,
         "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
         "seed": opts.link.seed,
+        "gps_port": opts.gps_port,
         "fast": opts.link.fast,
         "open_loop": opts.open_loop,
         "config_source": opts.config_source,
@@ -83,11 +87,13 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
     }
 
 
-def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool) -> View:
+def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_keys: bool,
+                   gps: GpsReader | None = None) -> View:
     """What the dashboard draws now: the loop's latest snapshot, never the loop's own state, which its
     thread changes while the dashboard's thread reads."""
     snap, cfg = loop.snapshot, loop.station.config
     status = snap.status
+    found = None if gps is None else gps.counts  # one snapshot, read once
     return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
                 now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
                 deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
@@ -97,7 +103,9 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 board_refused=snap.board_refused,
                 refusal=status.refusal.name.lower() if status is not None else "",
                 write_errors=link.write_errors,  # an int the link's own thread counts
-                pilot=snap.pilot, pad=snap.pad)
+                pilot=snap.pilot, pad=snap.pad,
+                gps_fixes=None if found is None else found.fixes,
+                gps_bad_lines=0 if found is None else found.bad_lines)
 
 
 def start_gamepad(want: str | None, err: Console) -> GamepadReader:
@@ -114,7 +122,15 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
         check_writable(opts.log_path, "--log")
-    prep = connect(opts.link, opts.config)
+    gps = None
+    if opts.gps_port is not None:
+        gps = GpsReader(opts.gps_port, opts.gps_baud)  # a port that cannot open ends the run before it starts
+    try:
+        prep = connect(opts.link, opts.config)
+    except BaseException:
+        if gps is not None:
+            gps.close()
+        raise
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
@@ -128,6 +144,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     except BaseException:
         if pad is not None:
             pad.close()
+        if gps is not None:
+            gps.close()
         raise
     log: CsvLog | None = None
     mcap: McapRecorder | None = None
@@ -144,10 +162,16 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             log.close()
         if pad is not None:
             pad.close()
+        if gps is not None:
+            gps.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad)
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad,
+                       event_sources=() if gps is None else (gps,))
+    if gps is not None:
+        gps.start()
+        err.print(f"gps: reading NMEA from {gps.port}")
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -161,7 +185,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     thread.start()
 
     def view() -> View:
-        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active)
+        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active, gps=gps)
 
     def on_key(ch: str) -> None:
         if ch in "+=":
@@ -197,6 +221,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             prep.link.close()
             if pad is not None:
                 pad.close()
+            if gps is not None:
+                gps.close()
             if log:
                 log.close()
             if mcap:
@@ -241,6 +267,11 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
         "neutral_ack_ms": None if closed is None else closed.after_ms,
     })
+    if gps is not None:
+        summary.update(gps.summary())
+        c = gps.counts
+        bad = f", {c.bad_lines} bad line(s) skipped (last: {c.last_bad})" if c.bad_lines else ""
+        err.print(f"gps: {c.fixes} fixes from {gps.port}{bad}")
     if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
         err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
                   f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "

@@ -21,7 +21,7 @@ from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixe
 from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.health import LinkHealth
-from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
+from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from hpsctl.core.limits import clamp
 from hpsctl.core.pilot import PilotInput
 from hpsctl.core.session import HelloVerdict, HostSession, Phase
@@ -341,6 +341,12 @@ class Station:
         if out:
             self._last_sample_s = t_s
         return tuple(out)
+
+    def vehicle_rate_rad_s(self, sample: p.ImuSample) -> Vec3:
+        """A sample's gyro in the vehicle frame, scaled, mounted and calibrated as the estimator takes it."""
+        if self._scaler is None:
+            return (math.nan, math.nan, math.nan)
+        return self._scaler.gyro(sample.gx, sample.gy, sample.gz)
 
     def on_status(self, status: p.Status, t_s: float, arrived_s: float | None = None) -> bool:
         """An authentic STATUS; False when it is older than the last one (ignored)."""

@@ -16,6 +16,7 @@ from collections import deque
 from collections.abc import Callable
 
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
+from hpsctl.core.track import Pose
 from hpsctl.links.base import LinkEvent, LinkState
 from hpsctl.runtime.clock import Clock, SimClock
 from hpsctl.sim.board import SimBoard
@@ -123,3 +124,11 @@ class SimLink:
     @property
     def true_roll_deg(self) -> float:
         return self.board.true_roll_deg
+
+    @property
+    def true_pose(self) -> Pose:
+        return self.board.true_pose
+
+    def set_rudder_deg(self, deg: float | None) -> None:
+        """The pilot's yaw as the simulated hull's rudder (one float, read by the board's thread)."""
+        self.board.set_rudder_deg(deg)

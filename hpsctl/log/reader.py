@@ -36,6 +36,7 @@ from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings,
 from hpsctl.core.limits import clamp
 from hpsctl.core.protocol import ImuSample
 from hpsctl.core.session import HelloVerdict
+from hpsctl.core.track import Pose
 from hpsctl.log.rows import (
     COLUMNS,
     CmdRow,
@@ -204,7 +205,8 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
         sp_i = ix.get("rate_setpoint_dps", -1)
         state_i = ix.get("state", -1)
         truth_i = ix.get("true_roll_deg", -1)
-        detail_i = ix.get("detail", len(COLUMNS) - 1)
+        pose_i = (ix["true_x_m"], ix["true_y_m"], ix["true_heading_deg"]) if "true_heading_deg" in ix else None
+        detail_i = ix.get("detail", COLUMNS.index("detail"))
         previous: p.Hello | None = None
         pending: ReadRow | None = None  # held back one row: the last one may be cut off
         pending_line = 0
@@ -236,9 +238,13 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
                     roll_text = row[roll_i] if roll_i >= 0 else ""
                     rate_text = row[rate_i] if rate_i >= 0 else ""
                     sp_text = row[sp_i] if sp_i >= 0 else ""
+                    pose = None
+                    if pose_i is not None and row[pose_i[0]]:
+                        pose = Pose(_finite(row[pose_i[0]]), _finite(row[pose_i[1]]), _finite(row[pose_i[2]]))
                     rec = CmdRow(t, _finite(row[port_i]), _finite(row[stbd_i]),
                                  _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
-                                 _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                                 _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth,
+                                 pose)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)

@@ -17,6 +17,7 @@ from typing import Literal, NamedTuple
 from hpsctl.core import protocol as p
 from hpsctl.core.session import HelloVerdict
 from hpsctl.core.station import Tick
+from hpsctl.core.track import Pose
 
 Kind = Literal["imu", "cmd", "hello", "status", "event"]
 
@@ -43,6 +44,9 @@ class LogRow(NamedTuple):
     state: str | None = None  # a cmd row's ControlState, a hello row's HelloVerdict
     true_roll_deg: float | None = None  # the simulator's truth
     detail: str | None = None  # a frame's bytes in hex (hello, status), an event's text
+    true_x_m: float | None = None  # the simulator's truth on a cmd row: where the board is, from the start
+    true_y_m: float | None = None
+    true_heading_deg: float | None = None
 
 
 COLUMNS: tuple[str, ...] = LogRow._fields
@@ -55,11 +59,12 @@ def sample_row(t_s: float, sample: p.ImuSample, *, roll_deg: float | None = None
                   true_roll_deg=true_roll_deg)
 
 
-def command_row(t_s: float, tick: Tick, true_roll_deg: float | None) -> LogRow:
+def command_row(t_s: float, tick: Tick, true_roll_deg: float | None, true_pose: Pose | None = None) -> LogRow:
     known = tick.roll_deg == tick.roll_deg  # not NaN: no estimate yet is an empty cell
+    pose = (None, None, None) if true_pose is None else true_pose
     return LogRow(t_s, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                   tick.roll_deg if known else None, tick.rate_dps if known else None, tick.rate_setpoint_dps,
-                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state.value, true_roll_deg)
+                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state.value, true_roll_deg, None, *pose)
 
 
 def hello_row(t_s: float, raw: bytes, verdict: HelloVerdict) -> LogRow:
@@ -89,6 +94,7 @@ class CmdRow(NamedTuple):
     rate_setpoint_dps: float | None = None
     state: str = ""  # a ControlState's value; a capture's ticks have none
     true_roll_deg: float | None = None
+    true_pose: Pose | None = None  # the simulator's, from the true_x_m, true_y_m, true_heading_deg columns
 
     @property
     def delta_deg(self) -> float:
@@ -124,8 +130,10 @@ def read_back(row: LogRow) -> ReadRow | None:
                              row.gz_raw or 0, row.ax_raw or 0, row.ay_raw or 0, row.az_raw or 0)
         return ImuRow(t, sample, row.true_roll_deg)
     if kind == "cmd":
+        pose = (None if row.true_x_m is None or row.true_y_m is None or row.true_heading_deg is None
+                else Pose(row.true_x_m, row.true_y_m, row.true_heading_deg))
         return CmdRow(t, row.port_deg or 0.0, row.starboard_deg or 0.0, row.roll_deg, row.roll_rate_dps,
-                      row.rate_setpoint_dps, row.state or "", row.true_roll_deg)
+                      row.rate_setpoint_dps, row.state or "", row.true_roll_deg, pose)
     if kind == "hello":
         hello = p.decode(bytes.fromhex(row.detail or ""))
         return HelloRow(t, hello, HelloVerdict(row.state)) if isinstance(hello, p.Hello) else None

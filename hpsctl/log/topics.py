@@ -236,7 +236,7 @@ class TopicBuilder:
         return [Message("/imu", ns, data)]
 
     def _cmd(self, row: CmdRow, ns: int) -> list[Message]:
-        _, port, stbd, roll, rate, sp, state, truth = row
+        _, port, stbd, roll, rate, sp, state, truth = row[:8]
         stamp = _stamp(ns)
         state = state or "waiting"
         r: dict[str, Any] = {"timestamp": stamp, "state": state}

@@ -29,6 +29,7 @@ from hpsctl.core.pilot import start as pilot_start
 from hpsctl.core.pilot import step as pilot_step
 from hpsctl.core.protocol import ImuSample
 from hpsctl.core.station import SPEED_RANGE_M_S, ControlState, Kind, Station, Tick, speed_event, speed_input
+from hpsctl.core.track import Pose
 from hpsctl.links.base import Link
 from hpsctl.log.rows import LogRow, command_row, event_row, hello_row, sample_row, status_row
 from hpsctl.log.writer import CsvLog
@@ -41,12 +42,18 @@ PUBLISH_EVERY_S = 0.1
 
 
 class Truth(Protocol):
-    """What only a simulated board knows: the true roll."""
+    """What only a simulated board knows: the true roll, and where the vehicle is."""
 
     def truth(self, sample: ImuSample) -> float | None: ...
 
     @property
     def true_roll_deg(self) -> float: ...
+
+    @property
+    def true_pose(self) -> Pose: ...
+
+    def set_rudder_deg(self, deg: float | None) -> None:
+        """The simulated hull's rudder, from the pilot's yaw (None: the scenario's script)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -77,6 +84,12 @@ class RowSink(Protocol):
     def write(self, row: LogRow) -> None: ...
 
 
+class EventSource(Protocol):
+    """Something beside the board whose findings the log keeps at the tick they arrive (a GPS)."""
+
+    def take_events(self) -> list[str]: ...
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CloseResult:
     """How the session ended, for the summary: were the fins left neutral, and who says so."""
@@ -103,7 +116,7 @@ class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
                  check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
-                 pilot: PilotSource | None = None) -> None:
+                 pilot: PilotSource | None = None, event_sources: tuple[EventSource, ...] = ()) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -117,6 +130,7 @@ class ControlLoop:
         self._pilot = pilot_start(station.pilot.speed_m_s)
         self._pad: PadReading | None = None
         self._pad_name = ""
+        self.event_sources = event_sources
         self.period_s = station.period_s
         self.last_tick: Tick | None = None
         self.finished = threading.Event()
@@ -177,6 +191,9 @@ class ControlLoop:
         self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
         pilot = self._pilot.input
         if pilot != station.pilot:
+            if pilot.yaw != station.pilot.yaw and self.truth is not None:
+                # on the simulator the yaw stick is the rudder, full stick at the fins' usable limit
+                self.truth.set_rudder_deg(pilot.yaw * station.config.fins.command_limit_deg)
             station.set_pilot(pilot)
             self._event(t, pilot_event(pilot))
 
@@ -252,6 +269,9 @@ class ControlLoop:
             if self.pilot is not None:
                 self._pilot_tick(t, self.pilot)
             self._drain(t)
+            for source in self.event_sources:
+                for text in source.take_events():
+                    self._event(t, text)
             station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)
             for frame in tick.frames:
@@ -271,7 +291,7 @@ class ControlLoop:
                 self._event(t, f"the board refused {refused} host frames so far (last: "
                                f"{session.status.refusal.name.lower()})")
             if log:
-                log.write(command_row(t, tick, true_roll))
+                log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
             self.last_tick = tick
             self._publish(t)
             if self.check_control:

@@ -17,10 +17,12 @@ from typing import Any
 
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
-from hpsctl.core.imu import Calibration
+from hpsctl.core.gps import GpsFix, gps_from_event
+from hpsctl.core.imu import DEG, Calibration
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.pilot import pilot_from_event
 from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
+from hpsctl.core.track import DeadReckoner, Track, TrackBound
 from hpsctl.log.rows import (
     CmdRow,
     EventRow,
@@ -61,10 +63,11 @@ class ReplayResult:
     logged: dict[str, Any] | None
     trace: Trace
     rows: list[LogRow]  # kept on request: the rows a live run would have written
+    track: Track | None = None
 
 
 def _logged_tick(row: CmdRow) -> Tick:
-    t, port, stbd, roll, rate, sp, state, _ = row
+    t, port, stbd, roll, rate, sp, state = row[:7]
     return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
                 roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
                 rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
@@ -84,9 +87,10 @@ def _ticks_for(rows: Iterator[ReadRow], period_s: float) -> Iterator[ReadRow]:
 
 def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
-           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
+           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False, track: bool = False,
            progress: Callable[[], None] | None = None) -> ReplayResult:
-    """Feed log rows (see hpsctl.log.reader) to a station; `compare` also scores the logged commands.
+    """Feed log rows (see hpsctl.log.reader) to a station; `compare` also scores the logged commands, `track`
+    dead-reckons the path (hpsctl.core.track).
 
     `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
     """
@@ -101,6 +105,8 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     crc_events = 0
     on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
+    reckoner: DeadReckoner | None = None
+    fixes: list[GpsFix] = []
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
@@ -108,6 +114,13 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
             t, sample, truth = row
             for e in on_samples((sample,), t):
                 on_estimate(e, truth)
+                if track:
+                    if reckoner is None:  # after the HELLO: whether the calibration applies is known
+                        reckoner = DeadReckoner(
+                            TrackBound.for_config(config.track, calibrated=station.calibration_applied),
+                            config.mounting.lever_arm_m, calibrated=station.calibration_applied)
+                    reckoner.update(t_us=e.sample.t_us, host_t_s=t, rate_rad_s=station.vehicle_rate_rad_s(e.sample),
+                                    roll_rad=e.roll_deg * DEG, speed_m_s=station.speed_m_s)
                 if keep_rows:
                     out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
                                           true_roll_deg=truth))
@@ -115,6 +128,8 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
             t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
             truth = row.true_roll_deg
             tick = tick_at(t)
+            if reckoner is not None and row.true_pose is not None:
+                reckoner.on_truth(t, row.true_pose)
             on_tick(tick, 0.0, 0.0, truth)
             if has_commands:
                 if logged is not None:
@@ -126,7 +141,7 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
                 if diff > max_diff:
                     max_diff = diff
             if keep_rows:
-                out.append(command_row(t, tick, truth))
+                out.append(command_row(t, tick, truth, row.true_pose))
             if keep_trace:
                 tr = trace
                 tr.t_s.append(t)
@@ -157,6 +172,10 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
             pilot = pilot_from_event(text)
             if pilot is not None:  # the gamepad's, at the tick the run applied it
                 station.set_pilot(pilot)
+            elif track:
+                fix = gps_from_event(text)
+                if fix is not None:
+                    fixes.append(fix)
             if keep_trace:
                 trace.events.append((row.t_s, text))
     summary = metrics.summary()
@@ -168,7 +187,9 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
     summary["loop_compute_p50_ms"] = None
     logged_summary = logged.summary() if logged is not None else None
-    return ReplayResult(summary, logged_summary, trace, out)
+    tracked = reckoner.track if reckoner is not None else Track(calibrated=station.calibration_applied)
+    tracked.gps = fixes
+    return ReplayResult(summary, logged_summary, trace, out, tracked if track else None)
 
 
 def what_if(logged: dict[str, Any], replayed: dict[str, Any]) -> dict[str, dict[str, float | None]]:

@@ -1,6 +1,8 @@
-"""The `hpsctl` command line."""
+"""The `hpsctl` command line.
 
-from __future__ import annotations
+No `from __future__ import annotations` here: typer reads every command's annotations at each start, and
+as strings each would be compiled and evaluated again (about 10 ms of every command's start-up).
+"""
 
 import json
 import math
@@ -8,7 +10,7 @@ import os
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
@@ -405,12 +407,13 @@ def scan(
         print(line)
 
 
-try:  # typer < 0.25 raises click's own exceptions; newer ones vendor click
-    import click
-
-    _USAGE_ERRORS: tuple[type[Exception], ...] = (typer.TyperException, click.ClickException)
-    _ABORTS: tuple[type[BaseException], ...] = (typer.Abort, click.exceptions.Abort)
-except ImportError:  # pragma: no cover - depends on the installed typer
+# typer < 0.25 raises click's own exceptions, and has imported click by now; newer ones vendor click, and
+# importing an installed click that nothing uses would cost every command ~7 ms of start-up.
+_click: Any = sys.modules.get("click")
+if _click is not None:  # pragma: no cover - depends on the installed typer
+    _USAGE_ERRORS: tuple[type[Exception], ...] = (typer.TyperException, _click.ClickException)
+    _ABORTS: tuple[type[BaseException], ...] = (typer.Abort, _click.exceptions.Abort)
+else:
     _USAGE_ERRORS = (typer.TyperException,)
     _ABORTS = (typer.Abort,)
 

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
-
-from rich.console import Group
-from rich.panel import Panel
-from rich.table import Table
-from rich.text import Text
+from typing import TYPE_CHECKING, Any
 
 from .health import HealthSnapshot
 from .station import Tick
+
+if TYPE_CHECKING:  # rich's widgets are imported when the panel is drawn: a run without it starts faster
+    from rich.panel import Panel
+    from rich.text import Text
 
 BAR_WIDTH = 45
 BAR_RANGE_DEG = 30.0
@@ -44,6 +43,8 @@ class View:
 
 def horizon_bar(roll_deg: float, deadband_deg: float) -> Text:
     """One line of attitude: port-down on the left, the deadband shaded, the vehicle as O."""
+    from rich.text import Text
+
     half = BAR_WIDTH // 2
     pos = None
     if not math.isnan(roll_deg):
@@ -65,6 +66,11 @@ def _f(x: float | None, fmt: str = "+.2f", unit: str = "") -> str:
 
 
 def render(v: View) -> Panel:
+    from rich.console import Group
+    from rich.panel import Panel
+    from rich.table import Table
+    from rich.text import Text
+
     t = v.tick
     h = v.health
     table = Table.grid(padding=(0, 2))

@@ -6,7 +6,6 @@ import math
 from collections import deque
 from typing import Any
 
-from .free_roll import NoRelease, fit_free_roll
 from .health import percentile
 from .station import Estimate, Tick
 
@@ -217,6 +216,8 @@ class RunMetrics:
             out["true_roll_rms_deg"] = math.sqrt(self._true_sq / self._true_n)
             out["true_roll_max_abs_deg"] = self._true_max
         if self._free is not None:
+            from .free_roll import NoRelease, fit_free_roll  # only an --open-loop run fits: the others start faster
+
             try:
                 out["free_roll"] = fit_free_roll(*self._free).as_dict()
             except NoRelease as e:

@@ -10,11 +10,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.live import Live
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from . import __version__
 from .clock import Clock, SimClock, WallClock
@@ -26,8 +22,7 @@ from .keys import KeyReader
 from .links.base import Link
 from .links.sim import SimLink
 from .log import CsvLog
-from .loop import ControlLoop, Truth
-from .mcap_log import McapRecorder, Tee
+from .loop import ControlLoop, RowSink, Truth
 from .metrics import RunMetrics
 from .outputs import check_writable
 from .protocol import KEYED_MIN_PACKET
@@ -35,7 +30,12 @@ from .signals import uninterrupted
 from .sim.board import SimBoard
 from .sim.scenarios import make_scenario
 from .station import SPEED_STEP_M_S, Station
-from .topics import start_ns_of
+
+if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs when used: start-up is CPU too
+    from rich.console import Console
+    from rich.table import Table
+
+    from .mcap_log import McapRecorder
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -124,11 +124,22 @@ def check_packet_size(link: Link, cfg: Config) -> None:
                           "this platform did not raise the MTU: use --link serial or udp, or run without a key")
 
 
+def platform_text() -> str:
+    """platform.platform() on Linux without the processor, which it asks `uname -p` for in a subprocess (about
+    10 ms of every run's start); that field is blank or the machine's name there, so the text is the same but
+    for platform()'s escaping of characters no kernel release string holds."""
+    if sys.platform != "linux":
+        return platform.platform()
+    u = platform.uname()  # its processor is computed only when asked for
+    libc, version = platform.libc_ver()
+    return "-".join(x for x in (u.system, u.release, u.machine, "with", libc + version) if x)
+
+
 def run_meta(opts: RunOptions) -> dict[str, Any]:
     return {
         "hpsctl": __version__,
         "python": platform.python_version(),
-        "platform": platform.platform(),
+        "platform": platform_text(),
         "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "link": opts.link,
         "scenario": opts.scenario if opts.link == "sim" else None,
@@ -181,6 +192,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         meta = run_meta(opts)
         log = CsvLog(opts.log_path, meta) if opts.log_path else None
         if opts.mcap_path is not None:
+            from .mcap_log import McapRecorder
+            from .topics import start_ns_of
+
             mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
                                 meta=meta)
     except HpsctlError:
@@ -189,8 +203,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             log.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
-    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
+    sink: CsvLog | RowSink | None = log
+    if log and mcap:
+        from .mcap_log import Tee
+
+        sink = Tee(log, mcap)
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics, log=sink,
+                       truth=prep.truth)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -217,6 +236,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     try:
         with keys:  # the terminal is restored before anything else is printed
             if opts.dashboard and err.is_terminal:
+                from rich.live import Live
+
                 with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
                           transient=False) as live:
                     while not loop.finished.wait(1.0 / DASHBOARD_HZ):
@@ -339,6 +360,8 @@ def summary_table(s: dict[str, Any]) -> Table:
     elif fr is not None:
         rows.append(("free roll: natural period (compare hpsctl analyze)", fr["natural_period_s"], "s"))
         rows.append(("free roll: damping ratio", fr["damping_ratio"], ""))
+    from rich.table import Table
+
     table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))
     table.add_column("metric")
     table.add_column("value", justify="right")

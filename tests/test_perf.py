@@ -154,7 +154,8 @@ def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> No
     code = ("import sys; from hpsctl.cli import main\n"
             "try:\n    main(['run', '--fast', '--duration', '0.2', '--json', '--no-log'])\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
-            "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.wizard', 'hpsctl.calibration']\n"
+            "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.wizard', 'hpsctl.calibration',\n"
+            "         'hpsctl.mcap_log', 'hpsctl.topics', 'hpsctl.free_roll', 'rich.live', 'rich.table']\n"
             "print(json.dumps([m for m in heavy if m in sys.modules]), file=sys.stderr)\n")
     r = subprocess.run([sys.executable, "-c", "import json\n" + code], capture_output=True, text=True, cwd=tmp_path,
                        timeout=60)

@@ -26,6 +26,11 @@ class Step(str, Enum):
     AHEAD = "ahead"  # further ahead than the host's clock allows
 
 
+# As module names: CPython 3.11 looks an enum member up through a Python-level descriptor (about 0.1 us),
+# and every sample is placed.
+_FORWARD, _BEHIND, _BACKWARDS, _AHEAD = Step.FORWARD, Step.BEHIND, Step.BACKWARDS, Step.AHEAD
+
+
 class BoardClock:
     def __init__(self) -> None:
         self.reset()
@@ -43,16 +48,16 @@ class BoardClock:
         last = self._raw
         if last is None:
             self._raw, self._newest_host_s = raw_us, host_s
-            return Step.FORWARD, 0
+            return _FORWARD, 0
         d = ((raw_us - last + _HALF) & 0xFFFFFFFF) - _HALF  # signed: -2^31 .. 2^31 - 1
         if d > 0:
             allowed_s = AHEAD_RATIO * max(0.0, host_s - self._newest_host_s) + AHEAD_SLACK_S
             if d * 1e-6 > allowed_s:
-                return Step.AHEAD, self._newest_us + d
+                return _AHEAD, self._newest_us + d
             self._raw = raw_us
             self._newest_us += d
             self._newest_host_s = host_s
-            return Step.FORWARD, self._newest_us
+            return _FORWARD, self._newest_us
         if -d > BACKWARDS_S * 1e6:
-            return Step.BACKWARDS, self._newest_us + d
-        return Step.BEHIND, self._newest_us + d
+            return _BACKWARDS, self._newest_us + d
+        return _BEHIND, self._newest_us + d

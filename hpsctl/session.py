@@ -39,6 +39,9 @@ class Phase(str, Enum):
     OPEN = "open"
 
 
+_OPEN = Phase.OPEN  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a tick
+
+
 class HelloVerdict(str, Enum):
     """What a HELLO did. The log keeps the adopted ones with their verdict, and replay applies it."""
 
@@ -366,7 +369,7 @@ class HostSession:
         In OPEN, a host that has sent nothing for KEEPALIVE_S re-opens, so that
         the board keeps its session.
         """
-        keepalive = self.phase == Phase.OPEN and t_s - self._last_sent_s >= KEEPALIVE_S
+        keepalive = self.phase == _OPEN and t_s - self._last_sent_s >= KEEPALIVE_S
         if t_s < self._open_due_s and not keepalive:
             return None
         if self.phase == Phase.OPENING and not self._probing:

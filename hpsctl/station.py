@@ -55,6 +55,16 @@ class Kind(str, Enum):
     ERROR = "error"  # failed to decode
 
 
+# The members the per-tick path names, as module names: CPython 3.11 looks an enum member up through a
+# Python-level descriptor, about 0.1 us a lookup, and a tick made seven of them (benchmarks/tick_compute.py).
+_WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
+                                           ControlState.OVERRIDE)
+_DEADBAND, _ACTIVE, _SATURATED = ENGAGED
+_IMU = Kind.IMU
+_OPEN = Phase.OPEN
+_BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
+
+
 @dataclass(slots=True)
 class Estimate:
     """One accepted sample and the roll estimate right after it."""
@@ -300,7 +310,7 @@ class Station:
 
     def _on_imu(self, frame: p.ImuFrame, t_s: float) -> Received:
         estimates = self.on_samples(frame.samples, t_s)
-        return Received(kind=Kind.IMU, frame=frame, estimates=estimates)
+        return Received(kind=_IMU, frame=frame, estimates=estimates)
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         scaler = self._scaler
@@ -312,7 +322,7 @@ class Station:
         est, health, period = self.estimator, self.health, self._period_us
         for s in samples:
             step, t_us = place(s.t_us, t_s)
-            if step is Step.BACKWARDS or step is Step.AHEAD:
+            if step is _BACKWARDS or step is _AHEAD:
                 health.implausible_time += 1
                 self.session.board_time_suspect(t_s)
                 continue
@@ -341,7 +351,7 @@ class Station:
         rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
         last = self._last_sample_s
         fresh = seeded and last is not None and t_s - last <= self.stale_after_s
-        if session.phase == Phase.OPEN and t_s - max(last if last is not None else -math.inf,
+        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
                                                      session.opened_s) > self.stale_after_s:
             session.data_stale(t_s)
         frames: list[bytes] = []
@@ -350,18 +360,18 @@ class Station:
             frames.append(opening)
         if not session.may_command:
             self._engaged = False
-            return Tick(t_s=t_s, state=ControlState.WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
+            return Tick(t_s=t_s, state=_WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
                         delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
 
         status = session.status
         override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
         sp = delta = 0.0
         if not fresh:
-            state = ControlState.STALE
+            state = _STALE
         elif self.open_loop:
-            state = ControlState.OPEN_LOOP
+            state = _OPEN_LOOP
         elif override:
-            state = ControlState.OVERRIDE
+            state = _OVERRIDE
         else:
             if not self._engaged:
                 applied = 0.0
@@ -370,15 +380,14 @@ class Station:
                 self.controller.reset(applied, roll, rate)
             out = self.controller.update(roll, rate)
             sp, delta = out.rate_setpoint_dps, out.delta_deg
-            state = (ControlState.SATURATED if out.saturated else ControlState.ACTIVE if out.engaged
-                     else ControlState.DEADBAND)
+            state = _SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND
         engaged = state in ENGAGED
         fault = ""
         if engaged and not (math.isfinite(delta) and math.isfinite(sp)):
             # Never a NaN on the wire, nor an infinity clamped to a full fin: neutral, start the controller
             # afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
-            state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
+            state, sp, delta, engaged = _STALE, 0.0, 0.0, False
         port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
         self._engaged = engaged
         counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)

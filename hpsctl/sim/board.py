@@ -47,6 +47,8 @@ class SimBoard:
         self.config = config
         self.scenario = scenario
         self.transport = transport
+        # the firmware ends a UDP session its holder left idle; read once, not at every event
+        self._session_idle_us = UDP_SESSION_IDLE_US if transport == p.Transport.UDP else 0
         sim = config.sim
         self._rng_sensor = random.Random(seed * 7919 + 1)
         self._rng_disturb = random.Random(seed * 7919 + 2)
@@ -207,23 +209,23 @@ class SimBoard:
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
+        plant, inbox, idle_us = self.plant, self._inbox, self._session_idle_us
         while True:
-            inbox_us = self._inbox[0][0] if self._inbox else math.inf
+            inbox_us = inbox[0][0] if inbox else math.inf
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
-                self.plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad,
-                                self._servo_stbd_rad, self._external_moment())
+                plant.step((nxt - self.t_us) * 1e-6, self._servo_port_rad, self._servo_stbd_rad,
+                           self._external_moment())
                 self.t_us = int(nxt)
                 if self._held():
-                    self.plant.hold(self.scenario.initial_roll_deg * DEG)
+                    plant.hold(self.scenario.initial_roll_deg * DEG)
             now = self.t_us
-            while self._inbox and self._inbox[0][0] <= now:
-                _, frame, peer = self._inbox.popleft()
+            while inbox and inbox[0][0] <= now:
+                _, frame, peer = inbox.popleft()
                 self._on_host_frame(frame, peer)
             core = self.core
-            idle_us = UDP_SESSION_IDLE_US if self.transport == p.Transport.UDP else 0
-            if core.poll(self.t_us - self._boot_us, session_timeout_us=idle_us):
+            if core.poll(now - self._boot_us, session_timeout_us=idle_us):
                 self.session_peer = None
             if now >= self._next_servo_us:
                 self._servo_port_rad = core.port_cdeg * 0.01 * DEG

@@ -165,6 +165,7 @@ class RollPlant:
     def set_speed(self, speed_m_s: float) -> None:
         self.speed_m_s = speed_m_s
         self._check_stiffness()
+        self._accel = self._accel_function()  # built once per speed: the board steps the plant ~200 times a second
 
     def linear(self) -> LinearRollModel:
         return linear_model(self._vehicle, self._fins, self.speed_m_s)
@@ -213,13 +214,17 @@ class RollPlant:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
         max_move = self.servo_rate_rad_s * h
-        accel = self._accel_function()
+        accel = self._accel
+        # The state in locals for the loop, stored back after it: the same operations, the same bits.
+        port, stbd, x, v = self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s
         for _ in range(n):
-            self.port_rad += max(-max_move, min(max_move, port_target_rad - self.port_rad))
-            self.starboard_rad += max(-max_move, min(max_move,
-                                                     starboard_target_rad - self.starboard_rad))
-            port, stbd = self.port_rad, self.starboard_rad
-            x, v = self.roll_rad, self.rate_rad_s
+            # the servos' slew limit, max(-max_move, min(max_move, d)) written out (builtin calls cost here)
+            d = port_target_rad - port
+            d = d if d < max_move else max_move
+            port += d if d > -max_move else -max_move
+            d = starboard_target_rad - stbd
+            d = d if d < max_move else max_move
+            stbd += d if d > -max_move else -max_move
             k1x, k1v = v, accel(x, v, m_ext, port, stbd)
             k2x = v + 0.5 * h * k1v
             k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port, stbd)
@@ -227,8 +232,8 @@ class RollPlant:
             k3v = accel(x + 0.5 * h * k2x, k3x, m_ext, port, stbd)
             k4x = v + h * k3v
             k4v = accel(x + h * k3x, k4x, m_ext, port, stbd)
-            self.roll_rad = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
-            self.rate_rad_s = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            x, v = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x), v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, x, v
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
                               "and sim.* values")
@@ -260,10 +265,15 @@ class RollPlant:
             lift = lp + ls
             sp, ss = sin(a_port), sin(a_stbd)
             drag = (cd0 + cd90 * sp * sp) + (cd0 + cd90 * ss * ss)
-            if rudders:
-                lift += rudders * lift_of(-gamma)
-                sr = sin(-gamma)
-                drag += rudders * (cd0 + cd90 * sr * sr)
+            if rudders:  # held at zero: their angle of attack is -gamma, inlined as the elevators' above
+                a_r = -gamma
+                if a_r >= 0.0:
+                    lr = slope * a_r if a_r <= linear_to else lift_of(a_r)
+                else:
+                    lr = -(slope * gamma) if gamma <= linear_to else lift_of(a_r)
+                lift += rudders * lr
+                # sin(-gamma) squared is sin_g squared: the C library's sin is odd to the bit
+                drag += rudders * (cd0 + cd90 * sin_g * sin_g)
             m_fins = q_s_r * (lift * cos_g - drag * sin_g)
             return (m_fins + m_ext - damping * rate - damping_quad * rate * abs(rate)
                     - restoring * sin(roll)) / inertia
@@ -276,4 +286,5 @@ class RollPlant:
         self.rate_rad_s = 0.0
 
     def current_accel(self, m_ext: float) -> float:
-        return self.roll_accel(self.roll_rad, self.rate_rad_s, m_ext)
+        """roll_accel now, by the integrator's copy of it (the same bits: tests/test_plant.py)."""
+        return self._accel(self.roll_rad, self.rate_rad_s, m_ext, self.port_rad, self.starboard_rad)

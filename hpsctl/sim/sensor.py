@@ -47,7 +47,8 @@ class ImuSensor:
     def specific_force(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3) -> Vec3:
         """Vehicle-frame specific force at the sensor (m/s^2)."""
         r = self.lever_arm_m
-        a = tuple(x + y for x, y in zip(_cross(wdot, r), _cross(w, _cross(w, r)), strict=True))
+        tangential, centripetal = _cross(wdot, r), _cross(w, _cross(w, r))
+        a = (tangential[0] + centripetal[0], tangential[1] + centripetal[1], tangential[2] + centripetal[2])
         cth = math.cos(pitch_rad)
         g = (-G0_M_S2 * math.sin(pitch_rad), G0_M_S2 * math.sin(roll_rad) * cth,
              G0_M_S2 * math.cos(roll_rad) * cth)

@@ -7,7 +7,7 @@ from collections import deque
 from typing import Any
 
 from .health import percentile
-from .station import Estimate, Tick
+from .station import ControlState, Estimate, Tick
 
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
 RECENT_TICKS = 1000  # the dashboard's lateness p99 is over this many ticks
@@ -115,7 +115,7 @@ class RunMetrics:
         self.compute = Histogram()
         self.recent_lateness_s: deque[float] = deque(maxlen=RECENT_TICKS)  # for the dashboard
         self.skipped_ticks = 0
-        self.states: dict[str, int] = {}
+        self._states: dict[ControlState, int] = {}
 
     def on_tick(self, tick: Tick, lateness_s: float = 0.0, compute_s: float = 0.0,
                 true_roll_deg: float | None = None) -> None:
@@ -129,8 +129,8 @@ class RunMetrics:
             self.lateness.add(lateness_s)
             self.compute.add(compute_s)
             self.recent_lateness_s.append(lateness_s)
-        states = self.states
-        state = tick.state.value
+        states = self._states  # by member: an enum's .value is a Python-level property, read at the summary
+        state = tick.state
         states[state] = states.get(state, 0) + 1
         if self._free is not None and tick.roll_deg == tick.roll_deg:
             self._free[0].append(t)
@@ -177,6 +177,11 @@ class RunMetrics:
                 elif abs(estimate.rate_dps) >= MOVING_DPS and a > self._tracking_err:
                     self._tracking_err = a
 
+    @property
+    def states(self) -> dict[str, int]:
+        """Ticks in each control state, by the state's name."""
+        return {state.value: n for state, n in self._states.items()}
+
     def recent_lateness_p99_ms(self) -> float | None:
         """Lateness p99 over the last RECENT_TICKS ticks (the dashboard's), None before the first."""
         p99 = percentile(self.recent_lateness_s, 99)
@@ -206,7 +211,7 @@ class RunMetrics:
             "loop_lateness_p99_ms": None if p99 is None else p99 * 1e3,
             "loop_compute_p50_ms": (self.compute.percentile(50) or 0.0) * 1e3,
             "skipped_ticks": self.skipped_ticks,
-            "states": dict(self.states),
+            "states": self.states,
         }
         if self._err_n:
             out["estimate_rmse_deg"] = math.sqrt(self._err_sq / self._err_n)

@@ -210,7 +210,9 @@ _HELLO = struct.Struct("<BB3BBBBBIHBBIBIIIH")
 HELLO_BYTES = _HELLO.size + 2
 _IMU_HEAD = struct.Struct("<BBI6h")
 _IMU_TYPE = int(FrameType.IMU)
-_sample = ImuSample
+# tuple.__new__ builds a NamedTuple from a tuple of its fields in C, without the Python-level __new__ a call of
+# the class runs (0.4 us of the 1.4 us that decoding a one-sample frame took): only where the arity is certain.
+_new_tuple = tuple.__new__
 crc_hqx = binascii.crc_hqx
 _IMU_NEXT = struct.Struct("<H6h")
 _STATUS = struct.Struct("<BBIHHhhHH")
@@ -382,7 +384,7 @@ def decode(data: bytes) -> Frame:
     kind = data[0]
     if kind == _IMU_TYPE:
         if n == IMU_FIRST_BYTES:  # one sample, unkeyed: nearly all of the traffic, kept short
-            return ImuFrame((_sample(*_IMU_HEAD.unpack_from(data)[1:]),))
+            return _new_tuple(ImuFrame, ((_new_tuple(ImuSample, _IMU_HEAD.unpack_from(data)[1:]),), None))
         return _decode_imu(data)
     if kind == FrameType.STATUS:
         tag = _board_tag(data, STATUS_BYTES, "STATUS")

@@ -86,7 +86,7 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
     out: list[tuple[Any, ...]] = []
     max_diff = 0.0
     crc_events = 0
-    sample_cls = ImuSample
+    new_sample = tuple.__new__  # an ImuSample from the row's eight fields in C (a call of the class is Python)
     on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
     for n, row in enumerate(stream, 1):
@@ -95,7 +95,7 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
         kind = row[0]
         if kind == "imu":
             t, truth = row[1], row[10]
-            for e in on_samples((sample_cls(*row[2:10]),), t):
+            for e in on_samples((new_sample(ImuSample, row[2:10]),), t):
                 on_estimate(e, truth)
                 if keep_rows:
                     s = e.sample

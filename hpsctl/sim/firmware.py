@@ -42,6 +42,11 @@ class Outcome:
         return self.name == "applied"
 
 
+# The outcomes that carry nothing of the frame, made once (they are frozen): building a frozen dataclass costs
+# ~2 us, and the board answers ~100 commands a second.
+_APPLIED = Outcome(name="applied")
+_OVERRIDE = Outcome(name="override")
+_CLOSED = Outcome(name="closed", reply=Reply.STATUS, closed=True)
 _CLOSE_BIT, _NEUTRAL_BIT = int(p.CommandFlag.CLOSE), int(p.CommandFlag.NEUTRAL)  # plain ints: IntFlag & is slow
 _REFUSAL = {"crc": p.Refusal.CRC, "truncated": p.Refusal.MALFORMED, "oversize": p.Refusal.MALFORMED,
             "bad_length": p.Refusal.MALFORMED, "unknown_type": p.Refusal.MALFORMED,
@@ -127,9 +132,9 @@ class FirmwareCore:
             self.port_cdeg = self.starboard_cdeg = 0
             self.last_valid_us = None
             self.session, self.session_origin = False, None
-            return Outcome(name="closed", reply=Reply.STATUS, closed=True)
+            return _CLOSED
         if self.override:
-            return Outcome(name="override")
+            return _OVERRIDE
         self.applied_counter = frame.counter
         self.commanded = True
         if frame.flags & _NEUTRAL_BIT:
@@ -139,7 +144,7 @@ class FirmwareCore:
             self.port_cdeg = max(-lim, min(lim, frame.port_cdeg))
             self.starboard_cdeg = max(-lim, min(lim, frame.starboard_cdeg))
         self.last_valid_us = now_us
-        return Outcome(name="applied")
+        return _APPLIED
 
     def _on_open(self, frame: p.Open, raw: bytes, now_us: int, origin: object) -> Outcome:
         # Every OPEN of this version is answered with a HELLO, refused ones too: the host learns the

@@ -140,20 +140,24 @@ class Scaler:
         level = rotation_rpy_deg(cal.level_roll_deg, cal.level_pitch_deg, 0.0)
         r = mat_mul(level, mounting)
         kg, ka = settings.gyro_rad_s_per_lsb, settings.accel_m_s2_per_lsb
-        self._mg = tuple(tuple(r[i][j] * kg for j in range(3)) for i in range(3))
-        self._bg = mat_vec(r, cal.gyro_bias_rad_s)
         sa = cal.accel_scale
-        self._ma = tuple(tuple(r[i][j] * ka / sa[j] for j in range(3)) for i in range(3))
-        self._ba = mat_vec(r, tuple(cal.accel_offset_m_s2[j] / sa[j] for j in range(3)))  # type: ignore[arg-type]
+        mg = tuple(tuple(r[i][j] * kg for j in range(3)) for i in range(3))
+        ma = tuple(tuple(r[i][j] * ka / sa[j] for j in range(3)) for i in range(3))
+        bg = mat_vec(r, cal.gyro_bias_rad_s)
+        ba = mat_vec(r, tuple(cal.accel_offset_m_s2[j] / sa[j] for j in range(3)))  # type: ignore[arg-type]
+        # Each map as 12 flat numbers, matrix row by row and then the offset: one unpacking per sample
+        # instead of 24 nested index operations (a third of the scaling's cost).
+        self._gyro_map = (*mg[0], *mg[1], *mg[2], *bg)
+        self._accel_map = (*ma[0], *ma[1], *ma[2], *ba)
 
     def gyro(self, gx: int, gy: int, gz: int) -> Vec3:
-        m, b = self._mg, self._bg
-        return (m[0][0] * gx + m[0][1] * gy + m[0][2] * gz - b[0],
-                m[1][0] * gx + m[1][1] * gy + m[1][2] * gz - b[1],
-                m[2][0] * gx + m[2][1] * gy + m[2][2] * gz - b[2])
+        m00, m01, m02, m10, m11, m12, m20, m21, m22, b0, b1, b2 = self._gyro_map
+        return (m00 * gx + m01 * gy + m02 * gz - b0,
+                m10 * gx + m11 * gy + m12 * gz - b1,
+                m20 * gx + m21 * gy + m22 * gz - b2)
 
     def accel(self, ax: int, ay: int, az: int) -> Vec3:
-        m, b = self._ma, self._ba
-        return (m[0][0] * ax + m[0][1] * ay + m[0][2] * az - b[0],
-                m[1][0] * ax + m[1][1] * ay + m[1][2] * az - b[1],
-                m[2][0] * ax + m[2][1] * ay + m[2][2] * az - b[2])
+        m00, m01, m02, m10, m11, m12, m20, m21, m22, b0, b1, b2 = self._accel_map
+        return (m00 * ax + m01 * ay + m02 * az - b0,
+                m10 * ax + m11 * ay + m12 * az - b1,
+                m20 * ax + m21 * ay + m22 * az - b2)

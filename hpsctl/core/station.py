@@ -321,15 +321,16 @@ class Station:
         place, classify = self._clock.place, self.health.sequence.classify
         est, health, period = self.estimator, self.health, self._period_us
         for s in samples:
-            step, t_us = place(s.t_us, t_s)
+            seq, raw_us, gx, gy, gz, ax, ay, az = s  # one unpacking, not eight attribute lookups
+            step, t_us = place(raw_us, t_s)
             if step is _BACKWARDS or step is _AHEAD:
                 health.implausible_time += 1
                 self.session.board_time_suspect(t_s)
                 continue
-            if classify(s.seq, s.t_us, period) != "new":
+            if classify(seq, raw_us, period) != "new":
                 continue
             health.samples += 1
-            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
             out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded))
         if out:
             self._last_sample_s = t_s

@@ -96,6 +96,18 @@ def hpsctl(*args: str) -> list[str]:
     return [sys.executable, "-m", "hpsctl", *args]
 
 
+def versions(against: str | None) -> list[tuple[str, dict[str, str] | None]]:
+    """(label, child environment) of the hpsctl under test and, with `against` (the folder that holds another
+    hpsctl package: an export of another commit), of that one, which the benchmarks alternate run by run so
+    that both see the same load."""
+    if against is None:
+        return [("", None)]
+    if not (Path(against) / "hpsctl" / "__init__.py").is_file():
+        raise BenchmarkFailed(f"--against {against}: no hpsctl package in that folder")
+    base = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return [("this", None), (f"against {against}", {**base, "PYTHONPATH": str(Path(against).resolve())})]
+
+
 def spread(values: Sequence[float], fmt: str = ".2f", unit: str = "") -> str:
     """min / median / max, the form every repeated figure is given in."""
     check(len(values) > 0, "no measurement to report")

@@ -1,6 +1,6 @@
 """Replay speed: how many times faster than real time a 100 Hz log replays.
 
-    python benchmarks/replay_speed.py [--minutes 60]
+    python benchmarks/replay_speed.py [--minutes 60] [--runs 3] [--against DIR]
 
 Makes a log of that length with `hpsctl run --fast` (the simulated board at
 100 Hz: ~104 IMU rows and 100 command rows a second), then times
@@ -9,6 +9,11 @@ start-up is included), and checks the replay reproduced every command.
 Reported: the log's duration over the replay's wall time (min / median /
 max over the runs), and its CPU time (user + system, the parsing process
 included).
+
+With `--against DIR` (a folder that holds another hpsctl package, e.g. an
+export of main: `git archive main hpsctl | tar -x -C DIR`) each run of this
+hpsctl is followed by one of that one, under the same load, and both are
+reported.
 """
 
 from __future__ import annotations
@@ -18,31 +23,38 @@ import json
 import tempfile
 from pathlib import Path
 
-from harness import check, child, hpsctl, spread, start  # benchmarks/harness.py: run these as scripts
+from harness import check, child, hpsctl, spread, start, versions  # benchmarks/harness.py: run these as scripts
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--against", help="a folder holding another hpsctl package, alternated run by run on the same log")
     args = ap.parse_args()
     start()
+    runs = versions(args.against)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "long.csv"
         seconds = args.minutes * 60
         child(hpsctl("run", "--fast", "--scenario", "calm", "--duration", f"{seconds:g}", "--log", str(log),
                      "--no-calibration", "--no-dashboard"), cwd=Path(d), timeout_s=7200)
         print(f"log: {seconds / 60:g} min at 100 Hz, {log.stat().st_size / 1e6:.0f} MB", flush=True)
-        ratios, cpus = [], []
+        ratios: dict[str, list[float]] = {label: [] for label, _ in runs}
+        cpus: dict[str, list[float]] = {label: [] for label, _ in runs}
         for _ in range(args.runs):
-            r = child(hpsctl("replay", str(log), "--json"), cwd=Path(d))
-            summary = json.loads(r.stdout)
-            check(summary["max_command_diff_deg"] == 0.0, f"max_command_diff_deg {summary['max_command_diff_deg']}")
-            check(abs(summary["duration_s"] - seconds) < 1.0, f"replayed {summary['duration_s']} s of {seconds:g}")
-            ratios.append(seconds / r.wall_s)
-            cpus.append(r.cpu_s)
-        print(f"replay of {seconds / 60:g} min: {spread(ratios, '.0f', 'x')} real time (wall); "
-              f"CPU {spread(cpus, '.2f', ' s')}; max_command_diff_deg 0")
+            for label, env in runs:
+                r = child(hpsctl("replay", str(log), "--json"), cwd=Path(d), env=env)
+                summary = json.loads(r.stdout)
+                check(summary["max_command_diff_deg"] == 0.0,
+                      f"max_command_diff_deg {summary['max_command_diff_deg']}")
+                check(abs(summary["duration_s"] - seconds) < 1.0, f"replayed {summary['duration_s']} s of {seconds:g}")
+                ratios[label].append(seconds / r.wall_s)
+                cpus[label].append(r.cpu_s)
+        for label, _ in runs:
+            print(f"replay of {seconds / 60:g} min{' (' + label + ')' if label else ''}: "
+                  f"{spread(ratios[label], '.0f', 'x')} real time (wall); CPU {spread(cpus[label], '.2f', ' s')}; "
+                  "max_command_diff_deg 0")
 
 if __name__ == "__main__":
     main()

@@ -1,6 +1,6 @@
 """Start-up cost of `hpsctl run`: CPU time of a one-second --fast run, and where the imports go.
 
-    python benchmarks/startup.py [--runs 10]
+    python benchmarks/startup.py [--runs 10] [--against DIR]
 
 1. `hpsctl run --fast --duration 1 --json` (log on, in a temporary
    directory) as a new process, its CPU time (user + system), min / median /
@@ -8,6 +8,11 @@
 2. The same command under `python -X importtime`: the total import time, the
    heaviest top-level packages (cumulative), and whether numpy, matplotlib,
    python-control, scipy, pydantic or the calibration wizard were imported.
+
+With `--against DIR` (a folder that holds another hpsctl package, e.g. an
+export of main: `git archive main hpsctl | tar -x -C DIR`) each run of this
+hpsctl is followed by one of that one, under the same load, and both are
+reported.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness import child, hpsctl, spread, start
+from harness import child, hpsctl, spread, start, versions
 
 WATCHED = ("numpy", "matplotlib", "control", "scipy", "pydantic", "hpsctl.commands.wizard",
            "hpsctl.runtime.calibration", "typer", "rich", "serial", "bleak")
@@ -43,15 +48,21 @@ def import_profile(cwd: Path) -> tuple[float, list[tuple[int, str, float]]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--against", help="a folder holding another hpsctl package, alternated run by run")
     args = ap.parse_args()
     start()
-    cpus, walls = [], []
+    runs = versions(args.against)
+    cpus: dict[str, list[float]] = {label: [] for label, _ in runs}
+    walls: dict[str, list[float]] = {label: [] for label, _ in runs}
     with tempfile.TemporaryDirectory() as d:
         for _ in range(args.runs):
-            r = child(hpsctl("run", "--fast", "--duration", "1", "--json"), cwd=Path(d))
-            cpus.append(r.cpu_s)
-            walls.append(r.wall_s)
-        print(f"run --fast --duration 1 --json: CPU {spread(cpus, '.3f', ' s')}; wall {spread(walls, '.3f', ' s')}")
+            for label, env in runs:
+                r = child(hpsctl("run", "--fast", "--duration", "1", "--json"), cwd=Path(d), env=env)
+                cpus[label].append(r.cpu_s)
+                walls[label].append(r.wall_s)
+        for label, _ in runs:
+            print(f"run --fast --duration 1 --json{' (' + label + ')' if label else ''}: "
+                  f"CPU {spread(cpus[label], '.3f', ' s')}; wall {spread(walls[label], '.3f', ' s')}")
         total, rows = import_profile(Path(d))
     print(f"-X importtime: {total:.0f} ms of imports in all; the heaviest at the first two levels (cumulative):")
     for level, name, ms in sorted((r for r in rows if r[0] <= 1), key=lambda r: -r[2])[:12]:

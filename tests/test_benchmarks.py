@@ -10,6 +10,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -45,6 +46,16 @@ def test_benchmark_smoke_run(script: str) -> None:
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.startswith("machine: ") and needle in r.stdout, r.stdout
+
+
+def test_a_benchmark_alternates_with_another_hpsctl_and_refuses_a_folder_without_one(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, str(BENCH / "startup.py"), "--runs", "1", "--against", str(ROOT)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "--json (this): CPU" in r.stdout and f"--json (against {ROOT}): CPU" in r.stdout, r.stdout
+    r = subprocess.run([sys.executable, str(BENCH / "startup.py"), "--runs", "1", "--against", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "no hpsctl package" in r.stderr and ": CPU" not in r.stdout
 
 
 def _snippet(code: str) -> subprocess.CompletedProcess[str]:

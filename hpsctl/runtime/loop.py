@@ -25,7 +25,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.protocol import ImuSample
-from hpsctl.core.station import Kind, Received, Station, Tick, speed_event, speed_input
+from hpsctl.core.station import Estimate, Kind, Station, Tick, speed_event, speed_input
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import Clock
@@ -86,14 +86,13 @@ class CloseResult:
                 "centres them once commands stop")
 
 
-def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, ...]]:
-    rows: list[tuple[object, ...]] = []
-    for e in r.estimates:
-        s = e.sample
-        rows.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz,
-                     e.roll_deg, e.rate_dps, None, None, None, None, None,
-                     truth.truth(s) if truth else None, None))
-    return rows
+def _imu_row(t: float, e: Estimate, true_roll_deg: float | None) -> tuple[object, ...]:
+    s = e.sample
+    return (t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz, e.roll_deg, e.rate_dps,
+            None, None, None, None, None, true_roll_deg, None)
+
+
+_IMU = Kind.IMU  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a frame
 
 
 class ControlLoop:
@@ -178,12 +177,12 @@ class ControlLoop:
         for arrived, raw in self.link.poll():
             r = station.receive(raw, t, arrived)
             kind = r.kind
-            if kind is Kind.IMU:
+            if kind is _IMU:
                 for e in r.estimates:
-                    metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
-                if log:
-                    for row in _imu_rows(t, r, truth):
-                        log.write(row)
+                    true_deg = truth.truth(e.sample) if truth else None  # looked up once, for both
+                    metrics.on_estimate(e, true_deg)
+                    if log:
+                        log.write(_imu_row(t, e, true_deg))
             elif log is None:
                 continue
             elif kind is Kind.STATUS:

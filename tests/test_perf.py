@@ -164,6 +164,21 @@ def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> No
     assert json.loads(r.stderr.strip().splitlines()[-1]) == []
 
 
+def test_replay_of_a_log_without_a_calibration_imports_no_numpy(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    made = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "0.3", "--log", str(log),
+                           "--no-calibration", "--no-dashboard"], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=60)
+    assert made.returncode == 0, made.stderr
+    code = ("import json, sys; from hpsctl.commands.cli import main\n"
+            f"try:\n    main(['replay', {str(log)!r}, '--json'])\n"
+            "except SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "print(json.dumps([m for m in ('numpy', 'scipy', 'matplotlib') if m in sys.modules]), file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stderr.strip().splitlines()[-1]) == []
+
+
 def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path: Path,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(log_module, "BATCH_ROWS", 4)

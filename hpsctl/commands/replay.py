@@ -15,7 +15,6 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.log.reader import open_rows
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.calibration import calibration_from_record, load_calibration
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_plot, target
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
@@ -27,6 +26,8 @@ def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
     data = meta.get("calibration")
     if not data:
         return None
+    from hpsctl.runtime.calibration import calibration_from_record  # numpy: only for a log that holds one
+
     return calibration_from_record(data, "the log's recorded calibration")
 
 
@@ -63,7 +64,12 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
     else:
         config = load_config(overrides=overrides)
         info.notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")
-    calibration = load_calibration(calibration_path) if calibration_path else _recorded_calibration(info.meta)
+    if calibration_path:
+        from hpsctl.runtime.calibration import load_calibration  # numpy, about 0.1 s of CPU: only when asked
+
+        calibration: Calibration | None = load_calibration(calibration_path)
+    else:
+        calibration = _recorded_calibration(info.meta)
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
     has_commands = info.format == "hpsctl"

@@ -19,6 +19,7 @@ from hpsctl.core.metrics import Histogram, RunMetrics
 from hpsctl.core.station import ControlState, Station, Tick
 from hpsctl.links.sim import SimLink
 from hpsctl.log import writer as log_module
+from hpsctl.log.rows import LogRow, event_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.config_file import load_config
@@ -88,7 +89,7 @@ def test_log_writer_wakes_per_batch_not_per_row(tmp_path: Path) -> None:
     before = _switches(tid)
     t0 = time.monotonic()
     for k in range(200):  # 1 s of a 100 Hz run's rows, each when it falls due
-        log.write((k * 0.005, "event") + (None,) * 16 + (f"row {k}",))
+        log.write(event_row(k * 0.005, f"row {k}"))
         time.sleep(max(0.0, t0 + (k + 1) * 0.005 - time.monotonic()))
     woke = (_switches(tid) - before) / (time.monotonic() - t0)
     log.close()
@@ -101,7 +102,7 @@ def test_log_rows_reach_the_disk_within_a_drain_while_running(tmp_path: Path) ->
     path = tmp_path / "run.csv"
     log = CsvLog(path, {})
     try:
-        log.write((0.5, "event") + (None,) * 16 + ("first",))
+        log.write(event_row(0.5, "first"))
         t0 = time.monotonic()
         while "first" not in path.read_text():
             assert time.monotonic() - t0 < 2.0
@@ -117,7 +118,7 @@ def test_a_burst_of_rows_is_written_whole_and_in_order(tmp_path: Path) -> None:
     log = CsvLog(path, {})
     n = 3 * log_module.BATCH_ROWS + 17
     for k in range(n):
-        log.write((k, "cmd") + (None,) * 17)
+        log.write(LogRow(k, "cmd"))
     log.close()
     rows = path.read_text().splitlines()[3:]
     assert log.rows == n and [int(r.split(",", 1)[0]) for r in rows] == list(range(n))
@@ -179,6 +180,24 @@ def test_replay_of_a_log_without_a_calibration_imports_no_numpy(tmp_path: Path) 
     assert json.loads(r.stderr.strip().splitlines()[-1]) == []
 
 
+def test_rows_from_the_reader_process_are_the_typed_rows_a_sequential_read_gives(tmp_path: Path) -> None:
+    """They cross the pipe as plain tuples (cheap to pickle) and are rebuilt: same values, same types."""
+    from hpsctl.log.reader import _parallel_rows, _parse_hpsctl_rows, detect
+
+    log = tmp_path / "run.csv"
+    made = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "2", "--log", str(log),
+                           "--no-calibration", "--no-dashboard"], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=60)
+    assert made.returncode == 0, made.stderr
+    sequential = list(_parse_hpsctl_rows(detect(log)))
+    info = detect(log)
+    parallel = list(_parallel_rows(info))
+    assert parallel == sequential and info.meta["config"]
+    assert [type(r) for r in parallel] == [type(r) for r in sequential]
+    assert {type(r).__name__ for r in parallel} >= {"ImuRow", "CmdRow", "HelloRow", "StatusRow", "EventRow"}
+    assert all(type(r.sample).__name__ == "ImuSample" for r in parallel if type(r).__name__ == "ImuRow")
+
+
 def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path: Path,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(log_module, "BATCH_ROWS", 4)
@@ -187,7 +206,7 @@ def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path:
     log = CsvLog(path, {})
     most = 0
     for k in range(2000):
-        log.write((k, "cmd") + (None,) * 17)
+        log.write(LogRow(k, "cmd"))
         most = max(most, len(log._rows))
     log.close()
     rows = path.read_text().splitlines()[3:]

@@ -353,7 +353,7 @@ class Station:
         last = self._last_sample_s
         fresh = seeded and last is not None and t_s - last <= self.stale_after_s
         if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
-                                                     session.opened_s) > self.stale_after_s:
+                                                session.opened_s) > self.stale_after_s:
             session.data_stale(t_s)
         frames: list[bytes] = []
         opening = session.open_frame(t_s)

@@ -182,7 +182,9 @@ def test_replay_of_a_log_without_a_calibration_imports_no_numpy(tmp_path: Path) 
 
 def test_rows_from_the_reader_process_are_the_typed_rows_a_sequential_read_gives(tmp_path: Path) -> None:
     """They cross the pipe as plain tuples (cheap to pickle) and are rebuilt: same values, same types."""
+    from hpsctl.core.protocol import ImuSample
     from hpsctl.log.reader import _parallel_rows, _parse_hpsctl_rows, detect
+    from hpsctl.log.rows import ImuRow
 
     log = tmp_path / "run.csv"
     made = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "2", "--log", str(log),
@@ -195,7 +197,7 @@ def test_rows_from_the_reader_process_are_the_typed_rows_a_sequential_read_gives
     assert parallel == sequential and info.meta["config"]
     assert [type(r) for r in parallel] == [type(r) for r in sequential]
     assert {type(r).__name__ for r in parallel} >= {"ImuRow", "CmdRow", "HelloRow", "StatusRow", "EventRow"}
-    assert all(type(r.sample).__name__ == "ImuSample" for r in parallel if type(r).__name__ == "ImuRow")
+    assert all(type(r.sample) is ImuSample for r in parallel if isinstance(r, ImuRow))
 
 
 def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path: Path,

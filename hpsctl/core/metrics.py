@@ -7,6 +7,7 @@ from collections import deque
 from typing import Any
 
 from hpsctl.core.health import percentile
+from hpsctl.core.limits import clamp
 from hpsctl.core.station import ControlState, Estimate, Tick
 
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
@@ -65,7 +66,7 @@ class Histogram:
             x = self.max
         else:
             x = self.FLOOR_S * self.RATIO ** (k - 0.5)
-        return min(self.max, max(self.min, x))
+        return clamp(x, self.min, self.max)
 
 
 class RunMetrics:

@@ -28,20 +28,13 @@ from dataclasses import dataclass
 
 from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG, G0_M_S2
+from hpsctl.core.limits import clamp_abs
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
 _FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged
-
-
-def helmbold_lift_slope(aspect_ratio: float) -> float:
-    """dC_L/d(alpha) per rad for a low-aspect-ratio wing (Helmbold's equation)."""
-    return 2.0 * math.pi * aspect_ratio / (2.0 + math.sqrt(aspect_ratio ** 2 + 4.0))
-
-
-def lift_slope_per_rad(fins: FinConfig) -> float:
-    return fins.lift_slope_per_rad or helmbold_lift_slope(fins.span_m / fins.chord_m)
 
 
 def fin_added_mass_kg(fins: FinConfig, water_density_kg_m3: float) -> float:
@@ -218,13 +211,8 @@ class RollPlant:
         # The state in locals for the loop, stored back after it: the same operations, the same bits.
         port, stbd, x, v = self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s
         for _ in range(n):
-            # the servos' slew limit, max(-max_move, min(max_move, d)) written out (builtin calls cost here)
-            d = port_target_rad - port
-            d = d if d < max_move else max_move
-            port += d if d > -max_move else -max_move
-            d = starboard_target_rad - stbd
-            d = d if d < max_move else max_move
-            stbd += d if d > -max_move else -max_move
+            port += clamp_abs(port_target_rad - port, max_move)  # the servos' slew limit
+            stbd += clamp_abs(starboard_target_rad - stbd, max_move)
             k1x, k1v = v, accel(x, v, m_ext, port, stbd)
             k2x = v + 0.5 * h * k1v
             k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port, stbd)

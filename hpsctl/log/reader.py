@@ -270,9 +270,9 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
 
 
 _BATCH = 4096
-# Between the reader process and replay, rows travel as plain tuples led by their type's index: pickling a
-# NamedTuple costs a Python-level call per row at each end (about 1.4 s each way for a one-hour log), a plain
-# tuple a tenth of that. tuple.__new__ rebuilds them in C, without the NamedTuples' own __new__.
+# Between the reader process and replay, rows travel as plain tuples led by their type's index: a NamedTuple
+# pickles and unpickles through a Python-level call per object (a one-hour log's rows: 1.3 s to pickle, 0.9 s
+# to unpickle), plain tuples with this conversion 0.6 and 0.55 s. tuple.__new__ rebuilds the rows in C.
 _WIRE_TYPES: tuple[type[ReadRow], ...] = (ImuRow, CmdRow, HelloRow, StatusRow, EventRow)
 _WIRE_CODE = {cls: code for code, cls in enumerate(_WIRE_TYPES)}
 _new_tuple = tuple.__new__

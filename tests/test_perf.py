@@ -157,12 +157,48 @@ def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> No
             "try:\n    main(['run', '--fast', '--duration', '0.2', '--json', '--no-log'])\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
             "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.commands.wizard',\n"
-            "         'hpsctl.runtime.calibration']\n"
+            "         'hpsctl.runtime.calibration', 'hpsctl.log.mcap_writer', 'hpsctl.log.topics',\n"
+            "         'hpsctl.core.free_roll', 'rich.live', 'rich.table']\n"
             "print(json.dumps([m for m in heavy if m in sys.modules]), file=sys.stderr)\n")
     r = subprocess.run([sys.executable, "-c", "import json\n" + code], capture_output=True, text=True, cwd=tmp_path,
                        timeout=60)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stderr.strip().splitlines()[-1]) == []
+
+
+def test_replay_of_a_log_without_a_calibration_imports_no_numpy(tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    made = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "0.3", "--log", str(log),
+                           "--no-calibration", "--no-dashboard"], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=60)
+    assert made.returncode == 0, made.stderr
+    code = ("import json, sys; from hpsctl.commands.cli import main\n"
+            f"try:\n    main(['replay', {str(log)!r}, '--json'])\n"
+            "except SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "print(json.dumps([m for m in ('numpy', 'scipy', 'matplotlib') if m in sys.modules]), file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stderr.strip().splitlines()[-1]) == []
+
+
+def test_rows_from_the_reader_process_are_the_typed_rows_a_sequential_read_gives(tmp_path: Path) -> None:
+    """They cross the pipe as plain tuples (cheap to pickle) and are rebuilt: same values, same types."""
+    from hpsctl.core.protocol import ImuSample
+    from hpsctl.log.reader import _parallel_rows, _parse_hpsctl_rows, detect
+    from hpsctl.log.rows import ImuRow
+
+    log = tmp_path / "run.csv"
+    made = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "2", "--log", str(log),
+                           "--no-calibration", "--no-dashboard"], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=60)
+    assert made.returncode == 0, made.stderr
+    sequential = list(_parse_hpsctl_rows(detect(log)))
+    info = detect(log)
+    parallel = list(_parallel_rows(info))
+    assert parallel == sequential and info.meta["config"]
+    assert [type(r) for r in parallel] == [type(r) for r in sequential]
+    assert {type(r).__name__ for r in parallel} >= {"ImuRow", "CmdRow", "HelloRow", "StatusRow", "EventRow"}
+    assert all(type(r.sample) is ImuSample for r in parallel if isinstance(r, ImuRow))
 
 
 def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path: Path,

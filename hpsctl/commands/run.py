@@ -10,11 +10,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.live import Live
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from hpsctl import __version__
 from hpsctl.commands.dashboard import View, render, status_line
@@ -25,15 +21,19 @@ from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
-from hpsctl.log.mcap_writer import McapRecorder, Tee
-from hpsctl.log.topics import start_ns_of
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import LinkChoice, check_packet_size, connect
 from hpsctl.runtime.gamepad import GamepadReader
 from hpsctl.runtime.gps_reader import GpsReader
-from hpsctl.runtime.loop import ControlLoop
+from hpsctl.runtime.loop import ControlLoop, RowSink
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
+
+if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs when used: start-up is CPU too
+    from rich.console import Console
+    from rich.table import Table
+
+    from hpsctl.log.mcap_writer import McapRecorder
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -65,11 +65,22 @@ class RunOptions:
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
+def platform_text() -> str:
+    """platform.platform() on Linux without the processor, which it asks `uname -p` for in a subprocess (about
+    10 ms of every run's start); that field is blank or the machine's name there, so the text is the same but
+    for platform()'s escaping of characters no kernel release string holds."""
+    if sys.platform != "linux":
+        return platform.platform()
+    u = platform.uname()  # its processor is computed only when asked for
+    libc, version = platform.libc_ver()
+    return "-".join(x for x in (u.system, u.release, u.machine, "with", libc + version) if x)
+
+
 def run_meta(opts: RunOptions) -> dict[str, Any]:
     return {
         "hpsctl": __version__,
         "python": platform.python_version(),
-        "platform": platform.platform(),
+        "platform": platform_text(),
         "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "link": opts.link.kind,
         "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
@@ -154,6 +165,9 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         meta = run_meta(opts)
         log = CsvLog(opts.log_path, meta) if opts.log_path else None
         if opts.mcap_path is not None:
+            from hpsctl.log.mcap_writer import McapRecorder
+            from hpsctl.log.topics import start_ns_of
+
             mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
                                 meta=meta)
     except HpsctlError:
@@ -166,9 +180,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             gps.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
-    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad,
-                       event_sources=() if gps is None else (gps,))
+    sink: CsvLog | RowSink | None = log
+    if log and mcap:
+        from hpsctl.log.mcap_writer import Tee
+
+        sink = Tee(log, mcap)
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics, log=sink,
+                       truth=prep.truth, pilot=pad, event_sources=() if gps is None else (gps,))
     if gps is not None:
         gps.start()
         err.print(f"gps: reading NMEA from {gps.port}")
@@ -198,6 +216,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     try:
         with keys:  # the terminal is restored before anything else is printed
             if opts.dashboard and err.is_terminal:
+                from rich.live import Live
+
                 with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
                           transient=False) as live:
                     while not loop.finished.wait(1.0 / DASHBOARD_HZ):
@@ -331,6 +351,8 @@ def summary_table(s: dict[str, Any]) -> Table:
     elif fr is not None:
         rows.append(("free roll: natural period (compare hpsctl analyze)", fr["natural_period_s"], "s"))
         rows.append(("free roll: damping ratio", fr["damping_ratio"], ""))
+    from rich.table import Table
+
     table = Table(title="hpsctl run summary" + (" (interrupted)" if s.get("interrupted") else ""))
     table.add_column("metric")
     table.add_column("value", justify="right")

@@ -22,7 +22,7 @@ from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
-from hpsctl.core.limits import clamp
+from hpsctl.core.limits import clamp, clamp_abs
 from hpsctl.core.pilot import PilotInput
 from hpsctl.core.session import HelloVerdict, HostSession, Phase
 
@@ -57,6 +57,16 @@ class Kind(str, Enum):
     IGNORED = "ignored"  # authentic but out of date, or not a board frame
     REFUSED = "refused"  # unauthenticated board frame
     ERROR = "error"  # failed to decode
+
+
+# The members the per-tick path names, as module names: CPython 3.11 looks an enum member up through a
+# Python-level descriptor, about 0.1 us a lookup, and a tick made seven of them (benchmarks/tick_compute.py).
+_WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
+                                           ControlState.OVERRIDE)
+_DEADBAND, _ACTIVE, _SATURATED = ENGAGED
+_IMU = Kind.IMU
+_OPEN = Phase.OPEN
+_BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
 
 
 @dataclass(slots=True)
@@ -317,7 +327,7 @@ class Station:
 
     def _on_imu(self, frame: p.ImuFrame, t_s: float) -> Received:
         estimates = self.on_samples(frame.samples, t_s)
-        return Received(kind=Kind.IMU, frame=frame, estimates=estimates)
+        return Received(kind=_IMU, frame=frame, estimates=estimates)
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         scaler = self._scaler
@@ -328,15 +338,16 @@ class Station:
         place, classify = self._clock.place, self.health.sequence.classify
         est, health, period = self.estimator, self.health, self._period_us
         for s in samples:
-            step, t_us = place(s.t_us, t_s)
-            if step is Step.BACKWARDS or step is Step.AHEAD:
+            seq, raw_us, gx, gy, gz, ax, ay, az = s  # one unpacking, not eight attribute lookups
+            step, t_us = place(raw_us, t_s)
+            if step is _BACKWARDS or step is _AHEAD:
                 health.implausible_time += 1
                 self.session.board_time_suspect(t_s)
                 continue
-            if classify(s.seq, s.t_us, period) != "new":
+            if classify(seq, raw_us, period) != "new":
                 continue
             health.samples += 1
-            est.update(t_us * 1e-6, scaler.gyro(s.gx, s.gy, s.gz), scaler.accel(s.ax, s.ay, s.az))
+            est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
             out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded))
         if out:
             self._last_sample_s = t_s
@@ -364,8 +375,8 @@ class Station:
         rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
         last = self._last_sample_s
         fresh = seeded and last is not None and t_s - last <= self.stale_after_s
-        if session.phase == Phase.OPEN and t_s - max(last if last is not None else -math.inf,
-                                                     session.opened_s) > self.stale_after_s:
+        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
+                                                session.opened_s) > self.stale_after_s:
             session.data_stale(t_s)
         frames: list[bytes] = []
         opening = session.open_frame(t_s)
@@ -373,7 +384,7 @@ class Station:
             frames.append(opening)
         if not session.may_command:
             self._engaged = False
-            return Tick(t_s=t_s, state=ControlState.WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
+            return Tick(t_s=t_s, state=_WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
                         delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
 
         status = session.status
@@ -382,16 +393,16 @@ class Station:
         sp = delta = 0.0
         direct = False  # the pilot's own fin command
         if not fresh:
-            state = ControlState.STALE
+            state = _STALE
         elif self.open_loop:
-            state = ControlState.OPEN_LOOP
+            state = _OPEN_LOOP
         elif override:
-            state = ControlState.OVERRIDE
+            state = _OVERRIDE
         elif pilot.override:
             state = ControlState.MANUAL
             direct = self.config.pilot.override == "direct"
             lim = self.mixer.delta_limit_deg
-            delta = max(-lim, min(lim, pilot.direct_fin_deg)) if direct else 0.0
+            delta = clamp_abs(pilot.direct_fin_deg, lim) if direct else 0.0
         elif not pilot.autopilot:
             state = ControlState.AUTOPILOT_OFF
         else:
@@ -402,15 +413,14 @@ class Station:
                 self.controller.reset(applied, roll, rate)
             out = self.controller.update(roll, rate)
             sp, delta = out.rate_setpoint_dps, out.delta_deg
-            state = (ControlState.SATURATED if out.saturated else ControlState.ACTIVE if out.engaged
-                     else ControlState.DEADBAND)
+            state = _SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND
         engaged = state in ENGAGED
         fault = ""
-        if engaged and not (math.isfinite(delta) and math.isfinite(sp)):
-            # Never a NaN on the wire, nor an infinity clamped to a full fin: neutral, start the controller
-            # afresh at the next tick, and say so.
+        if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
+            # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
+            # direct one): neutral, start the controller afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
-            state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
+            state, sp, delta, engaged, direct = _STALE, 0.0, 0.0, False, False
         # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
         # fins the board reports, as after the board's own override.
         commanding = engaged or direct

@@ -112,6 +112,9 @@ class CloseResult:
                 "centres them once commands stop")
 
 
+_IMU = Kind.IMU  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a frame
+
+
 class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
@@ -223,13 +226,13 @@ class ControlLoop:
         for arrived, raw in self.link.poll():
             r = station.receive(raw, t, arrived)
             kind = r.kind
-            if kind is Kind.IMU:
+            if kind is _IMU:
                 for e in r.estimates:
-                    metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
-                if log:
-                    for e in r.estimates:
+                    true_deg = truth.truth(e.sample) if truth else None  # looked up once, for both
+                    metrics.on_estimate(e, true_deg)
+                    if log:
                         log.write(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
-                                             true_roll_deg=truth.truth(e.sample) if truth else None))
+                                             true_roll_deg=true_deg))
             elif log is None:
                 continue
             elif kind is Kind.STATUS:

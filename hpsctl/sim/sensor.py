@@ -59,7 +59,8 @@ class ImuSensor:
         """Vehicle-frame specific force at the sensor (m/s^2); `centripetal_m_s2`: the hull's own acceleration
         in a turn, horizontal, to starboard."""
         r = self.lever_arm_m
-        a = tuple(x + y for x, y in zip(_cross(wdot, r), _cross(w, _cross(w, r)), strict=True))
+        tangential, centripetal = _cross(wdot, r), _cross(w, _cross(w, r))
+        a = (tangential[0] + centripetal[0], tangential[1] + centripetal[1], tangential[2] + centripetal[2])
         sphi, cphi = math.sin(roll_rad), math.cos(roll_rad)
         cth = math.cos(pitch_rad)
         g = (-G0_M_S2 * math.sin(pitch_rad), G0_M_S2 * sphi * cth, G0_M_S2 * cphi * cth)

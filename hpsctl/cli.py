@@ -8,7 +8,7 @@ import os
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 from rich.console import Console
@@ -19,6 +19,9 @@ from .errors import HpsctlError
 from .outputs import check_plot, target
 from .signals import interrupt_on_termination, pressed_during_cleanup
 from .sim.scenarios import DESCRIPTIONS
+
+if TYPE_CHECKING:
+    from .foxglove_server import ServeAddress
 
 app = typer.Typer(
     name="hpsctl",
@@ -93,6 +96,8 @@ def run(
     log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
     mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
+    foxglove: Annotated[Optional[str], typer.Option(
+        metavar="[HOST:]PORT", help="Serve the topics live to Foxglove (host: 127.0.0.1 unless given).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
     seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
@@ -142,11 +147,12 @@ def run(
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
     mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
+    serve = None if foxglove is None else _foxglove_address(foxglove)
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path)
+                      ble_address=address, mcap_path=mcap_path, foxglove=serve)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -167,6 +173,14 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
     if t.note:
         err_console.print(t.note)
     return t.path
+
+
+def _foxglove_address(text: str) -> ServeAddress:
+    from .foxglove_server import parse_address, require_foxglove
+
+    address = parse_address(text)
+    require_foxglove()
+    return address
 
 
 @app.command()

@@ -21,7 +21,7 @@ from typing import Any
 from .config import Config
 from .errors import HpsctlError
 from .imu import Calibration
-from .topics import TOPICS, TopicBuilder, from_log_row
+from .topics import TOPICS, TopicBuilder, encode, from_log_row
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
@@ -49,7 +49,7 @@ def start_writer(writer_cls: Any, f: Any, metadata: dict[str, str]) -> tuple[Any
 
 def add_message(writer: Any, channel: int, time_ns: int, sequence: int, data: dict[str, Any]) -> None:
     writer.add_message(channel, log_time=time_ns, publish_time=time_ns, sequence=sequence,
-                       data=json.dumps(data, separators=(",", ":")).encode())
+                       data=encode(data))
 
 
 class McapRecorder:

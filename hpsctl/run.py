@@ -21,6 +21,7 @@ from .clock import Clock, SimClock, WallClock
 from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
+from .foxglove_server import DeadlineGuard, FoxgloveServer, ServeAddress
 from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
@@ -69,6 +70,7 @@ class RunOptions:
     ble_name: str | None = None
     ble_address: str | None = None
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
+    foxglove: ServeAddress | None = None  # the topics, served live to Foxglove
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -173,12 +175,27 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
-    prep.link.open()
+    meta = run_meta(opts)
+    # Bound before the link opens: a port in use ends the run before anything moves or is written.
+    guard = None if not isinstance(prep.clock, WallClock) else DeadlineGuard(
+        now=prep.clock.now, period_s=station.period_s, spin_s=prep.clock.spin_s)
+    fox = None if opts.foxglove is None else FoxgloveServer(opts.foxglove, config=cfg, calibration=opts.calibration,
+                                                             start_ns=start_ns_of(meta), guard=guard)
+    if fox is not None:
+        err.print(f"foxglove: serving {fox.url} (Foxglove: Open connection, Foxglove WebSocket)")
+        if not fox.address.loopback:
+            err.print(f"[yellow]note:[/] anyone who can reach {fox.address.host} port {fox.address.port} can watch "
+                      "this run: the Foxglove protocol has no authentication (hpsctl only publishes)")
+    try:
+        prep.link.open()
+    except BaseException:
+        if fox:
+            fox.close()
+        raise
     log: CsvLog | None = None
     mcap: McapRecorder | None = None
     try:
         check_packet_size(prep.link, cfg)
-        meta = run_meta(opts)
         log = CsvLog(opts.log_path, meta) if opts.log_path else None
         if opts.mcap_path is not None:
             mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
@@ -187,10 +204,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         prep.link.close()
         if log:
             log.close()
+        if fox:
+            fox.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
+    sinks = [sink for sink in (log, mcap, fox) if sink is not None]
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth)
+                       log=sinks[0] if len(sinks) == 1 else Tee(*sinks) if sinks else None, truth=prep.truth)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)
@@ -242,6 +262,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                 log.close()
             if mcap:
                 mcap.close()
+            if fox:
+                fox.close()
     closed = loop.close_result
     if closed is not None:
         err.print(closed.text)
@@ -299,6 +321,15 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         summary["mcap_error"] = mcap.error
         err.print(f"[bold red]warning:[/] {mcap.error}" if mcap.error else
                   f"wrote {mcap.path} ({mcap.messages} messages)")
+    if fox is not None:
+        summary.update(foxglove=fox.url, foxglove_published=fox.published, foxglove_dropped_rows=fox.dropped_rows,
+                       foxglove_error=fox.error)
+        behind = " (the publisher fell behind the loop)" if fox.dropped_rows else ""
+        err.print(f"[bold red]warning:[/] {fox.error}" if fox.error else
+                  f"foxglove: published {fox.published} messages to subscribers on {fox.url}; "
+                  f"{fox.dropped_rows} rows dropped{behind}")
+        if fox.unclosed:
+            err.print(f"[yellow]note:[/] {fox.unclosed}")
     if not opts.json:
         out.print(summary_table(summary))
     return summary
@@ -347,6 +378,9 @@ def summary_table(s: dict[str, Any]) -> Table:
         text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
         table.add_row(name, text, unit)
     table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows" if s.get("log") else "")
+    if s.get("foxglove"):
+        table.add_row("foxglove: published / dropped", f"{s['foxglove_published']} / {s['foxglove_dropped_rows']}",
+                      "messages / rows")
     return table
 
 

@@ -18,6 +18,7 @@ its Log panel. The other topics use hpsctl's own schemas, named `hpsctl.*`.
 from __future__ import annotations
 
 import datetime as dt
+import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -138,6 +139,11 @@ class Message:
     topic: str
     time_ns: int  # host time: the MCAP log and publish time
     data: dict[str, Any]
+
+
+def encode(data: dict[str, Any]) -> bytes:
+    """A message's JSON as the MCAP and the live server both carry it."""
+    return json.dumps(data, separators=(",", ":")).encode()
 
 
 def _stamp(time_ns: int) -> dict[str, int]:

@@ -1,0 +1,313 @@
+"""hpsctl run --foxglove: the live topics over the Foxglove WebSocket protocol, through the real CLI, the real
+foxglove-sdk server and a real WebSocket client (websockets' own protocol code over a socket this test holds, so
+that it decides when, and whether, to read)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pty
+import re
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+from websockets.client import ClientProtocol
+from websockets.frames import Frame, Opcode
+from websockets.http11 import Response
+from websockets.typing import Subprotocol
+from websockets.uri import parse_uri
+
+from hpsctl.errors import HpsctlError
+from hpsctl.foxglove_server import DeadlineGuard, RowQueue, ServeAddress, parse_address
+from hpsctl.topics import TOPICS
+from tests.conftest import ROOT, hpsctl
+from tests.test_export import _without
+
+# foxglove-sdk 0.30's server accepts only this subprotocol (rust/foxglove/src/websocket/handshake.rs) and answers
+# 400 to a client that offers only the older "foxglove.websocket.v1"; the messages are the protocol's v1 either way.
+SUBPROTOCOL = "foxglove.sdk.v1"
+MESSAGE_DATA = 0x01  # the server's binary opcode: u8 opcode, u32 subscription id, u64 log time (little endian)
+TIMEOUT_S = 60.0
+
+
+def _start(*args: str, stdin: int | None = None) -> tuple[subprocess.Popen[str], str]:
+    """`hpsctl run ... --foxglove 127.0.0.1:0` as a subprocess, and the URL it says it bound."""
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--no-log", "--no-dashboard", "--json",
+                          "--foxglove", "127.0.0.1:0", *args], stdin=stdin, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    assert p.stderr is not None
+    said = ""
+    while True:
+        assert select.select([p.stderr], [], [], TIMEOUT_S)[0], said
+        line = p.stderr.readline()
+        assert line, said
+        said += line
+        found = re.search(r"foxglove: serving (ws://127\.0\.0\.1:(\d+)) ", line)
+        if found:
+            assert int(found.group(2)) > 0
+            return p, found.group(1)
+
+
+@dataclass
+class Channel:
+    id: int
+    topic: str
+    schema: dict[str, Any]
+
+
+class Client:
+    """A Foxglove WebSocket client: the handshake and frames by websockets' sans-I/O protocol, the socket ours."""
+
+    def __init__(self, url: str, *, receive_buffer: int | None = None) -> None:
+        uri = parse_uri(url)
+        self.sock = socket.socket()
+        if receive_buffer is not None:  # before connect, so that the window it advertises is small from the start
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
+        self.sock.connect((uri.host, uri.port))
+        self.protocol = ClientProtocol(uri, subprotocols=[Subprotocol(SUBPROTOCOL)])
+        self.protocol.send_request(self.protocol.connect())
+        self._flush()
+        self.response: Response | None = None
+        self._pending: deque[Frame] = deque()
+        self.server_info = self._text()
+        self.advertise = self._text()
+        self.channels = {c["id"]: Channel(c["id"], c["topic"], json.loads(c["schema"]))
+                         for c in self.advertise["channels"]}
+        self.subscriptions: dict[int, Channel] = {}
+
+    def _flush(self) -> None:
+        self.sock.sendall(b"".join(self.protocol.data_to_send()))
+
+    def frames(self, timeout_s: float = TIMEOUT_S) -> Iterator[Frame]:
+        """Frames as they arrive, until the connection ends."""
+        while True:
+            while self._pending:  # kept here, not in a generator: a caller may stop after any frame
+                yield self._pending.popleft()
+            assert select.select([self.sock], [], [], timeout_s)[0], "the server went silent"
+            data = self.sock.recv(1 << 16)
+            if not data:
+                return
+            self.protocol.receive_data(data)
+            self._flush()  # pongs, and the answer to a close
+            for event in self.protocol.events_received():
+                if isinstance(event, Response):
+                    self.response = event
+                    assert event.status_code == 101, event
+                elif isinstance(event, Frame):
+                    self._pending.append(event)
+
+    def _text(self) -> dict[str, Any]:
+        frame = next(f for f in self.frames() if f.opcode is Opcode.TEXT)
+        message: dict[str, Any] = json.loads(bytes(frame.data))
+        return message
+
+    def subscribe_all(self) -> None:
+        self.subscriptions = {n: c for n, c in enumerate(self.channels.values(), start=100)}
+        subscribe = {"op": "subscribe", "subscriptions": [{"id": n, "channelId": c.id}
+                                                          for n, c in self.subscriptions.items()]}
+        self.protocol.send_text(json.dumps(subscribe).encode())
+        self._flush()
+
+    def messages(self) -> Iterator[tuple[str, int, dict[str, Any]]]:
+        """(topic, log time ns, message) of each messageData frame, each checked against its advertised schema."""
+        for frame in self.frames():
+            if frame.opcode is not Opcode.BINARY:
+                continue
+            opcode, subscription, log_time = struct.unpack_from("<BIQ", frame.data)
+            assert opcode == MESSAGE_DATA
+            channel = self.subscriptions[subscription]
+            data = json.loads(bytes(frame.data[13:]))
+            jsonschema.validate(data, channel.schema)
+            yield channel.topic, log_time, data
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() -> None:
+    master, slave = pty.openpty()  # a terminal on stdin: the speed keys, for an event in the middle of the run
+    p, url = _start("--link", "sim", stdin=slave)
+    os.close(slave)
+    client = Client(url)
+    try:
+        info = client.server_info
+        assert info["op"] == "serverInfo" and info["name"] == "hpsctl"
+        # Only a viewer: no client publishing, services or parameters, nothing a client could send to a fin.
+        assert info["capabilities"] == [] and not info.get("supportedEncodings")
+        assert client.response is not None and client.response.headers["Sec-WebSocket-Protocol"] == SUBPROTOCOL
+        advertised = {c.topic: c for c in client.channels.values()}
+        assert set(advertised) == set(TOPICS)
+        for raw in client.advertise["channels"]:  # the same schemas as the MCAP: one source, hpsctl.topics
+            assert raw["encoding"] == "json" and raw["schemaEncoding"] == "jsonschema"
+            assert raw["schemaName"] == TOPICS[raw["topic"]]["title"]
+            assert json.loads(raw["schema"]) == TOPICS[raw["topic"]]
+        client.subscribe_all()
+        first: dict[str, dict[str, Any]] = {}
+        rolls: dict[int, float] = {}
+        hull_checked = typed = False
+        received = 0
+        for topic, log_time, data in client.messages():
+            received += 1
+            assert log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            first.setdefault(topic, data)
+            if not typed:  # the subscriptions are live: the pilot presses + (speed up), a logged event
+                os.write(master, b"+")
+                typed = True
+            if topic == "/roll" and "roll_deg" in data:
+                rolls[log_time] = data["roll_deg"]
+            if topic == "/hull" and log_time in rolls:  # the 3D panel's hull rolls by the tick's estimate
+                assert (data["parent_frame_id"], data["child_frame_id"]) == ("pool", "hull")
+                q = data["rotation"]
+                assert math.isclose(math.degrees(2 * math.atan2(q["x"], q["w"])), rolls[log_time], abs_tol=1e-9)
+                hull_checked = True
+            if topic == "/events" and "speed" in data["message"]:
+                first["/events"] = data
+            if set(first) == set(TOPICS) and hull_checked and "speed" in first["/events"]["message"]:
+                break
+        assert first["/imu"]["frame_id"] == "hull"
+        assert 9.0 < math.hypot(*first["/imu"]["linear_acceleration_m_s2"].values()) < 10.6
+        assert first["/fins"]["limit_deg"] > 0 and first["/link"]["samples_per_s"] > 50
+        assert "speed 0.600 m/s" in first["/events"]["message"], first["/events"]
+    finally:
+        client.close()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=TIMEOUT_S)
+        os.close(master)
+    assert p.returncode == 0, err
+    s = json.loads(out)
+    assert s["foxglove"] == url and s["foxglove_error"] is None and s["foxglove_dropped_rows"] == 0
+    assert s["foxglove_published"] >= received
+    assert "fins neutral: acknowledged" in err
+    assert f"published {s['foxglove_published']} messages to subscribers on {url}" in err
+
+
+def _lateness_run(*, stalled_client: bool) -> dict[str, Any]:
+    """A 1 kHz run on the wall clock, at real-time priority; with a client that subscribes and never reads."""
+    args = ["chrt", "-f", "10", sys.executable, "-m", "hpsctl", "run", "--link", "sim", "--no-log",
+            "--no-dashboard", "--json", "--rate", "1000", "--set", "sim.sensor.odr_hz=416", "--duration", "5"]
+    if not stalled_client:
+        r = subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        s: dict[str, Any] = json.loads(r.stdout)
+        return s
+    p = subprocess.Popen([*args, "--foxglove", "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, cwd=ROOT)
+    assert p.stderr is not None
+    said = ""
+    while (found := re.search(r"foxglove: serving (ws://\S+) ", said)) is None:
+        assert select.select([p.stderr], [], [], TIMEOUT_S)[0], said
+        line = p.stderr.readline()
+        assert line, said
+        said += line
+    client = Client(found.group(1), receive_buffer=4096)
+    try:
+        client.subscribe_all()
+        out, err = p.communicate(timeout=TIMEOUT_S)  # the client reads nothing
+    finally:
+        client.close()
+    assert p.returncode == 0, said + err
+    return dict(json.loads(out), stderr=said + err)
+
+
+def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
+    """Lateness p99 with a subscribed client that never reads, within 0.1 ms of the same run without one.
+
+    Designed against flakiness on a shared machine: the runs are at real-time priority (SCHED_FIFO), so other
+    processes' load does not decide their tails; at 1 kHz, 5000 ticks a run; interleaved, no-client and client
+    twice each, and each compared by its better run (load only ever adds lateness). At 1 kHz the client is sent
+    about 0.7 MB/s, more than loopback's socket buffers take in 5 s (its own is kept small), so it really stalls
+    the server, which drops that client's oldest messages; and the run still ends on time.
+    """
+    try:
+        subprocess.run(["chrt", "-f", "10", "true"], check=True, capture_output=True)
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("needs chrt and SCHED_FIFO (root or CAP_SYS_NICE) to measure lateness apart from the load")
+    without, with_client = [], []
+    for _ in range(2):
+        without.append(_lateness_run(stalled_client=False))
+        with_client.append(_lateness_run(stalled_client=True))
+    for s in with_client:
+        assert s["foxglove_error"] is None and s["foxglove_dropped_rows"] == 0 and s["foxglove_published"] > 10_000, s
+        # Its socket was full to the end: the server could not even send it a close (and the run ended regardless).
+        assert "stopped reading was not closed" in s["stderr"], s["stderr"]
+    p99_without = min(s["loop_lateness_p99_ms"] for s in without)
+    p99_with = min(s["loop_lateness_p99_ms"] for s in with_client)
+    assert p99_with <= p99_without + 0.1, (without, with_client)
+
+
+def test_the_row_queue_drops_when_full_never_a_hello_and_counts() -> None:
+    q = RowQueue(3)
+    for n in range(5):
+        q.put((float(n), "imu"))
+    q.put((5.0, "hello"))
+    assert q.dropped == 2
+    assert [r[0] for r in q.take()] == [0.0, 1.0, 2.0, 5.0] and q.take() == []
+    q.put((6.0, "cmd"))
+    assert [r[0] for r in q.take()] == [6.0] and q.dropped == 2
+
+
+def test_the_guard_sleeps_through_a_deadline_close_at_hand_only() -> None:
+    t = [0.0]
+    guard = DeadlineGuard(now=lambda: t[0], period_s=0.01, spin_s=0.0004)
+    for k in range(10):
+        guard.on_tick(0.5 + k * 0.01 + (0.003 if k == 4 else 1e-6))  # one tick 3 ms late moves nothing
+    t[0] = 0.5 + 20 * 0.01 + 0.005  # 5 ms to the next deadline: no wait
+    before = time.monotonic()
+    guard.wait_clear()
+    assert time.monotonic() - before < 0.002
+    t[0] = 0.5 + 21 * 0.01 - 0.0003  # 0.3 ms to it, inside the spin and a switch interval: sleep past it
+    before = time.monotonic()
+    guard.wait_clear()
+    assert time.monotonic() - before >= 0.0002
+
+
+@pytest.mark.parametrize(("text", "host", "port"), [
+    ("8765", "127.0.0.1", 8765), ("0", "127.0.0.1", 0), ("127.0.0.1:0", "127.0.0.1", 0),
+    ("0.0.0.0:8765", "0.0.0.0", 8765), ("[::1]:9000", "::1", 9000), ("localhost:8765", "localhost", 8765)])
+def test_addresses(text: str, host: str, port: int) -> None:
+    assert parse_address(text) == ServeAddress(host, port)
+    assert parse_address(text).loopback == (host != "0.0.0.0")
+    assert ServeAddress("::1", 9).url == "ws://[::1]:9"
+
+
+@pytest.mark.parametrize("text", ["abc", "99999", "host:", ":8765", "::1:8765", "[::1]", "[name]:80", "-1"])
+def test_a_bad_address_is_one_line_before_anything_moves(text: str, tmp_path: Path) -> None:
+    with pytest.raises(HpsctlError):
+        parse_address(text)
+    r = hpsctl("run", "--link", "sim", "--duration", "1", "--log", "x.csv", "--foxglove", text, cwd=tmp_path)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert r.stderr.startswith("hpsctl: error: --foxglove") and "e.g. --foxglove 8765" in r.stderr, r.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_port_in_use_is_one_line_and_nothing_is_written(tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = hpsctl("run", "--link", "sim", "--duration", "1", "--log", "x.csv", "--foxglove", f"127.0.0.1:{port}",
+                   cwd=tmp_path)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"--foxglove 127.0.0.1:{port}: cannot serve there" in r.stderr and "or 0 for any free one" in r.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_without_the_sdk_it_says_what_to_install(tmp_path: Path) -> None:
+    r = _without(tmp_path, ("foxglove",), "run", "--link", "sim", "--duration", "1", "--log", "x.csv",
+                 "--foxglove", "8765")
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "pip install -e '.[foxglove]'" in r.stderr
+    assert not (tmp_path / "x.csv").exists()

@@ -30,9 +30,10 @@ from websockets.http11 import Response
 from websockets.typing import Subprotocol
 from websockets.uri import parse_uri
 
-from hpsctl.errors import HpsctlError
-from hpsctl.foxglove_server import DeadlineGuard, RowQueue, ServeAddress, parse_address
-from hpsctl.topics import TOPICS
+from hpsctl.core.errors import HpsctlError
+from hpsctl.log.foxglove_server import DeadlineGuard, RowQueue, ServeAddress, parse_address
+from hpsctl.log.rows import LogRow
+from hpsctl.log.topics import TOPICS
 from tests.conftest import ROOT, hpsctl
 from tests.test_export import _without
 
@@ -251,12 +252,12 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
 def test_the_row_queue_drops_when_full_never_a_hello_and_counts() -> None:
     q = RowQueue(3)
     for n in range(5):
-        q.put((float(n), "imu"))
-    q.put((5.0, "hello"))
+        q.put(LogRow(float(n), "imu"))
+    q.put(LogRow(5.0, "hello"))
     assert q.dropped == 2
-    assert [r[0] for r in q.take()] == [0.0, 1.0, 2.0, 5.0] and q.take() == []
-    q.put((6.0, "cmd"))
-    assert [r[0] for r in q.take()] == [6.0] and q.dropped == 2
+    assert [r.host_time_s for r in q.take()] == [0.0, 1.0, 2.0, 5.0] and q.take() == []
+    q.put(LogRow(6.0, "cmd"))
+    assert [r.host_time_s for r in q.take()] == [6.0] and q.dropped == 2
 
 
 def test_the_guard_sleeps_through_a_deadline_close_at_hand_only() -> None:

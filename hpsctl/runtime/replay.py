@@ -1,0 +1,176 @@
+"""Replay: the station fed from a log instead of a link.
+
+Every sample, HELLO and STATUS goes to the same `Station` methods the live
+loop calls, at the tick time it was processed, and every logged command row
+is a `Station.tick`. With the config recorded in the log the replayed fin
+commands are the logged ones, bit for bit; with other settings (a what-if)
+they show what that controller would have commanded *on the same recorded
+motion*: the vehicle's response to the new commands is not simulated.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+from hpsctl.core import protocol as p
+from hpsctl.core.config import Config
+from hpsctl.core.imu import Calibration
+from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
+from hpsctl.log.rows import (
+    CmdRow,
+    EventRow,
+    HelloRow,
+    ImuRow,
+    LogRow,
+    ReadRow,
+    StatusRow,
+    command_row,
+    event_row,
+    hello_row,
+    sample_row,
+    status_row,
+)
+
+COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
+            "fin_travel_deg", "saturated_s")
+
+
+@dataclass
+class Trace:
+    """What a plot needs, sampled at the ticks."""
+
+    t_s: list[float] = field(default_factory=list)
+    roll_deg: list[float] = field(default_factory=list)
+    true_roll_deg: list[float] = field(default_factory=list)
+    rate_dps: list[float] = field(default_factory=list)
+    rate_setpoint_dps: list[float] = field(default_factory=list)
+    port_deg: list[float] = field(default_factory=list)
+    starboard_deg: list[float] = field(default_factory=list)
+    logged_port_deg: list[float] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+@dataclass
+class ReplayResult:
+    summary: dict[str, Any]
+    logged: dict[str, Any] | None
+    trace: Trace
+    rows: list[LogRow]  # kept on request: the rows a live run would have written
+
+
+def _logged_tick(row: CmdRow) -> Tick:
+    t, port, stbd, roll, rate, sp, state, _ = row
+    return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
+                roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
+                rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
+                command_seq=None, frames=())
+
+
+def _ticks_for(rows: Iterator[ReadRow], period_s: float) -> Iterator[ReadRow]:
+    """For captures without command rows: a tick at each period, after the samples up to it."""
+    t_next = 0.0
+    for row in rows:
+        while type(row) is ImuRow and row.t_s > t_next + 1e-9:
+            yield CmdRow(t_next, 0.0, 0.0)
+            t_next += period_s
+        yield row
+    yield CmdRow(t_next, 0.0, 0.0)
+
+
+def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration | None = None,
+           open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
+           keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
+           progress: Callable[[], None] | None = None) -> ReplayResult:
+    """Feed log rows (see hpsctl.log.reader) to a station; `compare` also scores the logged commands.
+
+    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
+    """
+    station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
+    deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
+    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
+    logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
+              if has_commands and compare else None)
+    trace = Trace()
+    out: list[LogRow] = []
+    max_diff = 0.0
+    crc_events = 0
+    on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
+    stream = rows if has_commands else _ticks_for(rows, station.period_s)
+    for n, row in enumerate(stream, 1):
+        if progress is not None and n & 4095 == 0:
+            progress()
+        if isinstance(row, ImuRow):
+            t, sample, truth = row
+            for e in on_samples((sample,), t):
+                on_estimate(e, truth)
+                if keep_rows:
+                    out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
+                                          true_roll_deg=truth))
+        elif isinstance(row, CmdRow):
+            t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
+            truth = row.true_roll_deg
+            tick = tick_at(t)
+            on_tick(tick, 0.0, 0.0, truth)
+            if has_commands:
+                if logged is not None:
+                    logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
+                diff = abs(tick.port_deg - port)
+                diff2 = abs(tick.starboard_deg - stbd)
+                if diff2 > diff:
+                    diff = diff2
+                if diff > max_diff:
+                    max_diff = diff
+            if keep_rows:
+                out.append(command_row(t, tick, truth))
+            if keep_trace:
+                tr = trace
+                tr.t_s.append(t)
+                tr.roll_deg.append(tick.roll_deg)
+                tr.true_roll_deg.append(math.nan if truth is None else truth)
+                tr.rate_dps.append(tick.rate_dps)
+                tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
+                tr.port_deg.append(tick.port_deg)
+                tr.starboard_deg.append(tick.starboard_deg)
+                tr.logged_port_deg.append(port if has_commands else math.nan)
+        elif isinstance(row, HelloRow):
+            station.apply_hello(row.hello, row.verdict, row.t_s)
+            if keep_rows:
+                out.append(hello_row(row.t_s, p.encode(row.hello), row.verdict))
+        elif isinstance(row, StatusRow):
+            station.on_status(row.status, row.t_s)
+            if keep_rows:
+                out.append(status_row(row.t_s, p.encode(row.status)))
+        elif isinstance(row, EventRow):
+            text = row.text
+            if keep_rows:
+                out.append(event_row(row.t_s, text))
+            if text.startswith("bad frame: crc"):
+                crc_events += 1
+            speed = speed_from_event(text)
+            if speed is not None:  # a speed input during the run: schedule the gains as it did
+                station.set_speed_m_s(speed)
+            if keep_trace:
+                trace.events.append((row.t_s, text))
+    summary = metrics.summary()
+    health = station.health.summary(station.health.last_frame_s or 0.0)
+    summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
+                    "duplicates": health["duplicates"], "reordered": health["reordered"],
+                    "crc_errors": crc_events})
+    summary["max_command_diff_deg"] = max_diff if has_commands else None
+    summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
+    summary["loop_compute_p50_ms"] = None
+    logged_summary = logged.summary() if logged is not None else None
+    return ReplayResult(summary, logged_summary, trace, out)
+
+
+def what_if(logged: dict[str, Any], replayed: dict[str, Any]) -> dict[str, dict[str, float | None]]:
+    """Logged against replayed, for the metrics a what-if changes."""
+    out: dict[str, dict[str, float | None]] = {}
+    for key in COMPARED:
+        a, b = logged.get(key), replayed.get(key)
+        out[key] = {"logged": a, "replayed": b, "change": None if a is None or b is None else b - a}
+    return out

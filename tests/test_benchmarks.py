@@ -27,6 +27,7 @@ SMOKE = {
     "startup.py": (["--runs", "1"], "imported: numpy"),
     "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),
     "log_writer.py": (["--seconds", "0.3", "--kills", "1"], "kill -9: rows lost"),
+    "foxglove_lateness.py": (["--rate", "100", "--seconds", "0.5", "--rounds", "1"], "client that never reads"),
 }
 
 

@@ -41,6 +41,8 @@ def test_every_readme_hpsctl_command_works(tmp_path: Path) -> None:
     cmds = _readme_hpsctl_commands()
     assert len(cmds) >= 5
     for args in cmds:
+        # The README's port for --foxglove is Foxglove's default; here any free one, as other suites may run at once.
+        args = ["127.0.0.1:0" if args[i - 1 : i] == ["--foxglove"] else a for i, a in enumerate(args)]
         argv = [sys.executable, "-m", "hpsctl", *[str(ROOT / a) if a.startswith("configs/") else a
                                                   for a in args]]
         if args[0] != "run" or "--fast" in args:

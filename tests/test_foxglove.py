@@ -312,3 +312,38 @@ def test_without_the_sdk_it_says_what_to_install(tmp_path: Path) -> None:
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "pip install -e '.[foxglove]'" in r.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+def _leaves(node: Any) -> list[str]:
+    return [node] if isinstance(node, str) else _leaves(node["first"]) + _leaves(node["second"])
+
+
+def test_the_layout_shows_what_the_server_publishes() -> None:
+    """docs/foxglove/hpsctl.json, in the layout format Foxglove's Import from file reads (as its SDK's own examples
+    are): every panel placed, each config's keys ones the SDK's layout types know, every path a published field."""
+    import foxglove.layouts as fl
+
+    layout = json.loads((ROOT / "docs" / "foxglove" / "hpsctl.json").read_text())
+    panels = layout["configById"]
+    assert sorted(_leaves(layout["layout"])) == sorted(panels)
+    known = {"Plot": fl.PlotConfig(), "3D": fl.ThreeDeeConfig(), "StateTransitions": fl.StateTransitionsConfig(),
+             "RawMessages": fl.RawMessagesConfig(), "RosOut": fl.LogConfig()}  # RosOut: the Log panel's id
+    series = {"Plot": fl.PlotSeries(), "StateTransitions": fl.StateTransitionsSeries()}
+    paths = []
+    for panel_id, config in panels.items():
+        kind = panel_id.split("!")[0]
+        assert set(config) - {"foxglovePanelTitle"} <= set(known[kind]._to_dict()), panel_id
+        for s in config.get("paths", []):
+            assert set(s) <= set(series[kind]._to_dict()), (panel_id, s)
+            paths.append(s["value"])
+        paths += [config[k] for k in ("topicPath", "topicToRender") if k in config]
+    for path in paths:
+        topic, _, field = path.partition(".")
+        assert topic in TOPICS and (not field or field in TOPICS[topic]["properties"]), path
+    assert {p.partition(".")[0] for p in paths} >= {"/roll", "/fins", "/link", "/events"}
+    three_d = panels["3D!hull"]
+    assert set(three_d["scene"]) <= set(fl.BaseRendererSceneSettings()._to_dict())
+    assert set(three_d["scene"]["transforms"]) <= set(fl.BaseRendererTransforms()._to_dict())
+    assert set(three_d["cameraState"]) <= set(fl.ThreeDeeCameraState()._to_dict())
+    assert three_d["followTf"] == "pool" and TOPICS["/hull"]["title"] == "foxglove.FrameTransform"
+    assert TOPICS[panels["RosOut!events"]["topicToRender"]]["title"] == "foxglove.Log"

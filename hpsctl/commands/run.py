@@ -176,12 +176,13 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
     meta = run_meta(opts)
-    # Bound before the link opens: a port in use ends the run before anything moves or is written.
-    guard = None if not isinstance(prep.clock, WallClock) else DeadlineGuard(
-        now=prep.clock.now, period_s=station.period_s, spin_s=prep.clock.spin_s)
-    fox = None if opts.foxglove is None else FoxgloveServer(opts.foxglove, config=cfg, calibration=opts.calibration,
-                                                             start_ns=start_ns_of(meta), guard=guard)
-    if fox is not None:
+    fox = None
+    if opts.foxglove is not None:  # bound before the link opens: a port in use ends the run before anything moves
+        clock = prep.clock
+        guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
+                              spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
+        fox = FoxgloveServer(opts.foxglove, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
+                             guard=guard)
         err.print(f"foxglove: serving {fox.url} (Foxglove: Open connection, Foxglove WebSocket)")
         if not fox.address.loopback:
             err.print(f"[yellow]note:[/] anyone who can reach {fox.address.host} port {fox.address.port} can watch "

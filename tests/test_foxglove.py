@@ -160,8 +160,10 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
         rolls: dict[int, float] = {}
         hull_checked = typed = False
         received = 0
+        deadline = time.monotonic() + TIMEOUT_S
         for topic, log_time, data in client.messages():
             received += 1
+            assert time.monotonic() < deadline, f"in {TIMEOUT_S:g} s, only {sorted(first)}, hull {hull_checked}"
             assert log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
             first.setdefault(topic, data)
             if not typed:  # the subscriptions are live: the pilot presses + (speed up), a logged event

@@ -37,7 +37,7 @@ from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
 
 INSTALL = "pip install -e '.[foxglove]'"
 DEFAULT_HOST = "127.0.0.1"
-QUEUE_ROWS = 20_000  # about 50 s of a 100 Hz run's rows: a publisher that falls further behind drops
+QUEUE_ROWS = 20_000  # about 100 s of a 100 Hz run's rows (205 a second): a publisher further behind drops
 DRAIN_EVERY_S = 0.05  # woken on a cadence, not per row: a thread woken by each row competes for the GIL
 STOP_WAIT_S = 1.0  # for the SDK to close its clients (see close)
 BACKLOG_MESSAGES = 256  # per client, in the SDK: about 0.6 s of a 100 Hz run; a client further behind loses its oldest

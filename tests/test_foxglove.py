@@ -225,6 +225,10 @@ def _lateness_run(*, stalled_client: bool) -> dict[str, Any]:
     return dict(json.loads(out), stderr=said + err)
 
 
+@pytest.mark.skipif(not os.environ.get("HPSCTL_RT_TESTS"), reason=(
+    "runs hpsctl at real-time priority, which starves the suite's other real-time tests run beside it (their "
+    "stale counts failed 2 runs in 2 with it alongside, 0 in 2 without): run it on its own, "
+    "HPSCTL_RT_TESTS=1 python -m pytest -n0 tests/test_foxglove.py -k never_reads"))
 def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
     """Lateness p99 with a subscribed client that never reads, within 0.1 ms of the same run without one.
 

@@ -32,6 +32,14 @@ def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return log
 
 
+def test_the_default_log_goes_into_a_logs_folder_made_on_the_first_run(tmp_path: Path) -> None:
+    r = hpsctl("run", "--fast", "--duration", "1", "--no-calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "logs").is_dir(), "the first run wrote a file named logs, not a folder of logs"
+    made = list((tmp_path / "logs").glob("hpsctl-*.csv"))
+    assert len(made) == 1 and made[0].read_text().startswith("# hpsctl log")
+
+
 def test_log_dir_gets_a_timestamped_file_inside_and_every_file_written_is_reported(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()

@@ -11,7 +11,7 @@ import os
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich.console import Console
@@ -23,6 +23,9 @@ from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_plot, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
 from hpsctl.sim.scenarios import DESCRIPTIONS
+
+if TYPE_CHECKING:
+    from hpsctl.log.foxglove_server import ServeAddress
 
 app = typer.Typer(
     name="hpsctl",
@@ -114,6 +117,8 @@ def run(
     log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
     mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
+    foxglove: Annotated[Optional[str], typer.Option(
+        metavar="[HOST:]PORT", help="Serve the topics live to Foxglove (host: 127.0.0.1 unless given).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
     seed: SeedOption = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
@@ -163,15 +168,17 @@ def run(
     cal = calibration_for_run(calibration, no_calibration, err_console)
     if no_log and log is not None:
         raise HpsctlError("give --log PATH or --no-log, not both")
-    log_target = None if no_log else target(log if log is not None else Path("logs") / "", "--log")
+    log_target = None if no_log else (target(log, "--log") if log is not None else
+                                      target(Path("logs"), "--log", directory=True))
     if log_target is not None and log_target.note:
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
     mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
+    serve = None if foxglove is None else _foxglove_address(foxglove)
     opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
                       duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
                       json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path,
-                      gamepad=gamepad, gps_port=gps, gps_baud=gps_baud)
+                      gamepad=gamepad, gps_port=gps, gps_baud=gps_baud, foxglove=serve)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -192,6 +199,14 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
     if t.note:
         err_console.print(t.note)
     return t.path
+
+
+def _foxglove_address(text: str) -> "ServeAddress":
+    from hpsctl.log.foxglove_server import parse_address, require_foxglove
+
+    address = parse_address(text)
+    require_foxglove()
+    return address
 
 
 @app.command()

@@ -33,7 +33,9 @@ if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs w
     from rich.console import Console
     from rich.table import Table
 
+    from hpsctl.log.foxglove_server import FoxgloveServer, ServeAddress
     from hpsctl.log.mcap_writer import McapRecorder
+    from hpsctl.runtime.clock import Clock
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -62,6 +64,7 @@ class RunOptions:
     gamepad: str | None = None  # pilot inputs from a gamepad: "" the first one, else an SDL device index or a name
     gps_port: str | None = None  # a serial GPS (NMEA), logged as events
     gps_baud: int = 9600
+    foxglove: ServeAddress | None = None  # the topics, served live to Foxglove
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -129,6 +132,25 @@ def start_gamepad(want: str | None, err: Console) -> GamepadReader:
     return pad
 
 
+def start_foxglove(opts: RunOptions, meta: dict[str, Any], station: Station, clock: Clock,
+                   err: Console) -> FoxgloveServer:
+    """The live server, bound (a port in use is one line), and where to connect to it."""
+    from hpsctl.log.foxglove_server import DeadlineGuard, FoxgloveServer
+    from hpsctl.log.topics import start_ns_of
+    from hpsctl.runtime.clock import WallClock
+
+    assert opts.foxglove is not None
+    guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
+                          spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
+    fox = FoxgloveServer(opts.foxglove, config=opts.config, calibration=opts.calibration,
+                         start_ns=start_ns_of(meta), guard=guard)
+    err.print(f"foxglove: serving {fox.url} (Foxglove: Open connection, Foxglove WebSocket)")
+    if not fox.address.loopback:
+        err.print(f"[yellow]note:[/] anyone who can reach {fox.address.host} port {fox.address.port} can watch "
+                  "this run: the Foxglove protocol has no authentication (hpsctl only publishes)")
+    return fox
+
+
 def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary."""
     if opts.log_path:
@@ -149,20 +171,23 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
-    pad = start_gamepad(opts.gamepad, err) if opts.gamepad is not None else None
+    meta = run_meta(opts)
+    fox: FoxgloveServer | None = None
+    pad: GamepadReader | None = None
     try:
+        pad = start_gamepad(opts.gamepad, err) if opts.gamepad is not None else None
+        if opts.foxglove is not None:  # bound before the link opens: a port in use ends the run before anything moves
+            fox = start_foxglove(opts, meta, station, prep.clock, err)
         prep.link.open()
     except BaseException:
-        if pad is not None:
-            pad.close()
-        if gps is not None:
-            gps.close()
+        for resource in (fox, pad, gps):
+            if resource is not None:
+                resource.close()
         raise
     log: CsvLog | None = None
     mcap: McapRecorder | None = None
     try:
         check_packet_size(prep.link, cfg)
-        meta = run_meta(opts)
         log = CsvLog(opts.log_path, meta) if opts.log_path else None
         if opts.mcap_path is not None:
             from hpsctl.log.mcap_writer import McapRecorder
@@ -172,21 +197,19 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                                 meta=meta)
     except HpsctlError:
         prep.link.close()
-        if log:
-            log.close()
-        if pad is not None:
-            pad.close()
-        if gps is not None:
-            gps.close()
+        for opened in (log, fox, pad, gps):
+            if opened is not None:
+                opened.close()
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
-    sink: CsvLog | RowSink | None = log
-    if log and mcap:
+    sinks: list[CsvLog | RowSink] = [sink for sink in (log, mcap, fox) if sink is not None]
+    if len(sinks) > 1:
         from hpsctl.log.mcap_writer import Tee
 
-        sink = Tee(log, mcap)
-    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics, log=sink,
-                       truth=prep.truth, pilot=pad, event_sources=() if gps is None else (gps,))
+        sinks = [Tee(*sinks)]
+    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
+                       log=sinks[0] if sinks else None, truth=prep.truth, pilot=pad,
+                       event_sources=() if gps is None else (gps,))
     if gps is not None:
         gps.start()
         err.print(f"gps: reading NMEA from {gps.port}")
@@ -247,6 +270,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
                 log.close()
             if mcap:
                 mcap.close()
+            if fox:
+                fox.close()
     closed = loop.close_result
     if closed is not None:
         err.print(closed.text)
@@ -311,6 +336,15 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         summary["mcap_error"] = mcap.error
         err.print(f"[bold red]warning:[/] {mcap.error}" if mcap.error else
                   f"wrote {mcap.path} ({mcap.messages} messages)")
+    if fox is not None:
+        summary.update(foxglove=fox.url, foxglove_published=fox.published, foxglove_dropped_rows=fox.dropped_rows,
+                       foxglove_error=fox.error)
+        behind = " (the publisher fell behind the loop)" if fox.dropped_rows else ""
+        err.print(f"[bold red]warning:[/] {fox.error}" if fox.error else
+                  f"foxglove: published {fox.published} messages to subscribers on {fox.url}; "
+                  f"{fox.dropped_rows} rows dropped{behind}")
+        if fox.unclosed:
+            err.print(f"[yellow]note:[/] {fox.unclosed}")
     if not opts.json:
         out.print(summary_table(summary))
     return summary
@@ -361,6 +395,9 @@ def summary_table(s: dict[str, Any]) -> Table:
         text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
         table.add_row(name, text, unit)
     table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows" if s.get("log") else "")
+    if s.get("foxglove"):
+        table.add_row("foxglove: published / dropped", f"{s['foxglove_published']} / {s['foxglove_dropped_rows']}",
+                      "messages / rows")
     return table
 
 

@@ -22,7 +22,7 @@ from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
-from hpsctl.log.topics import TOPICS, TopicBuilder
+from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
@@ -50,7 +50,7 @@ def start_writer(writer_cls: Any, f: Any, metadata: dict[str, str]) -> tuple[Any
 
 def add_message(writer: Any, channel: int, time_ns: int, sequence: int, data: dict[str, Any]) -> None:
     writer.add_message(channel, log_time=time_ns, publish_time=time_ns, sequence=sequence,
-                       data=json.dumps(data, separators=(",", ":")).encode())
+                       data=encode(data))
 
 
 class McapRecorder:

@@ -48,9 +48,11 @@ def stamped_name(prefix: str = "hpsctl") -> str:
     return f"{prefix}-{dt.datetime.now().strftime('%Y%m%d-%H%M%S')}.csv"
 
 
-def target(given: Path, option: str) -> Target:
-    """A log or CSV output: inside `given` if it is a directory (or ends in a separator), never over a file."""
-    path = given / stamped_name() if given.is_dir() or str(given).endswith(os.sep) else given
+def target(given: Path, option: str, *, directory: bool = False) -> Target:
+    """A log or CSV output: inside `given` if it is a directory (or ends in a separator, or `directory`: a
+    folder that may not exist yet, as the default logs/ on a first run), never over a file."""
+    inside = directory or given.is_dir() or str(given).endswith(os.sep)
+    path = given / stamped_name() if inside else given
     check_writable(path, option)
     free = free_path(path)
     return Target(free, path if free != path else None)

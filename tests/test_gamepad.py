@@ -30,6 +30,7 @@ from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
+from hpsctl.log.rows import LogRow
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
@@ -113,20 +114,21 @@ class Action:
 @dataclass
 class PadRun:
     station: Station
-    rows: Sequence[tuple[Any, ...]] = ()  # LogRows, read by column index
+    rows: Sequence[LogRow] = ()
 
-    def cmds(self, t0: float, t1: float) -> list[tuple[Any, ...]]:
-        return [r for r in self.rows if r[1] == "cmd" and t0 <= r[0] < t1]
+    def cmds(self, t0: float, t1: float) -> list[LogRow]:
+        return [r for r in self.rows if r.kind == "cmd" and t0 <= r.host_time_s < t1]
 
     def events(self) -> list[tuple[float, str]]:
-        return [(r[0], r[18]) for r in self.rows if r[1] == "event"]
+        return [(r.host_time_s, r.detail or "") for r in self.rows if r.kind == "event"]
 
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,
                  log: CsvLog | None = None) -> PadRun:
     clock = SimClock()
     sc = make_scenario(scenario, cfg)
-    link = SimLink(SimBoard(cfg, sc, 0), clock)
+    board = SimBoard(cfg, sc, 0)
+    link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
@@ -174,20 +176,35 @@ def test_the_left_stick_moves_the_roll_setpoint_and_the_vehicle_follows_within_t
     ])
     band = cfg.control.deadband_deg
     leaning = run.cmds(5.0, 12.0)  # the true roll, not only the estimate; within the band 1.5 s after the stick
-    assert max(abs(r[17] - cfg.pilot.max_roll_deg) for r in leaning) <= band
+    assert max(abs(_true_roll(r) - cfg.pilot.max_roll_deg) for r in leaning) <= band
     level = run.cmds(15.0, 24.0)
-    assert max(abs(r[17]) for r in level) <= band
+    assert max(abs(_true_roll(r)) for r in level) <= band
     pilot = [pilot_from_event(text) for _, text in run.events()]
     assert [p.roll_offset_deg for p in pilot if p is not None] == [10.0, 0.0]
 
 
-def _first_engaged(rows: list[tuple[Any, ...]], after_s: float) -> int:
-    return next(i for i, r in enumerate(rows) if r[1] == "cmd" and r[0] > after_s
-                and r[16] in ("deadband", "active", "saturated"))
+def _true_roll(row: LogRow) -> float:
+    assert row.true_roll_deg is not None, row
+    return row.true_roll_deg
 
 
-def _cmd_rows(run: PadRun) -> list[tuple[Any, ...]]:
-    return [r for r in run.rows if r[1] == "cmd"]
+def _delta(row: LogRow) -> float:
+    assert row.delta_deg is not None, row
+    return row.delta_deg
+
+
+def _fins_deg(row: LogRow) -> tuple[float, float]:
+    assert row.port_deg is not None and row.starboard_deg is not None, row
+    return row.port_deg, row.starboard_deg
+
+
+def _first_engaged(rows: list[LogRow], after_s: float) -> int:
+    return next(i for i, r in enumerate(rows) if r.kind == "cmd" and r.host_time_s > after_s
+                and r.state in ("deadband", "active", "saturated"))
+
+
+def _cmd_rows(run: PadRun) -> list[LogRow]:
+    return [r for r in run.rows if r.kind == "cmd"]
 
 
 def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPad) -> None:
@@ -204,21 +221,21 @@ def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPa
         Action(22.0, lambda: virtual_pad.axis("leftx", 0.0), _axis("leftx", 0.0)),
     ])
     cmds = _cmd_rows(run)
-    holding = [r[13] for r in run.cmds(8.0, 10.0)]
+    holding = [_delta(r) for r in run.cmds(8.0, 10.0)]
     assert min(abs(d) for d in holding) > 2.0  # the torque needs fin: a bump would show
     off = run.cmds(10.05, 12.0)
-    assert off and all(r[16] == "autopilot-off" and r[14] == r[15] == 0.0 for r in off)
+    assert off and all(r.state == "autopilot-off" and r.port_deg == r.starboard_deg == 0.0 for r in off)
     i = _first_engaged(cmds, 12.0)
-    assert abs(cmds[i][13] - 0.0) <= BUMP_DEG, cmds[i]  # from the neutral fins, not the old integrator
+    assert abs(_delta(cmds[i]) - 0.0) <= BUMP_DEG, cmds[i]  # from the neutral fins, not the old integrator
     # the handover itself; the correction of the roll that built up meanwhile follows at the controller's pace
-    assert all(abs(r[13]) <= BUMP_DEG for r in cmds[i:i + 5])
+    assert all(abs(_delta(r)) <= BUMP_DEG for r in cmds[i:i + 5])
 
     pilot_fin = -round(cfg.pilot.max_direct_fin_deg * (0.7 * (0.5 / 0.9) + 0.3 * (0.5 / 0.9) ** 3), 3)
     manual = run.cmds(20.6, 22.0)
-    assert manual and all(r[16] == "manual" for r in manual)
-    assert all(r[13] == pytest.approx(pilot_fin, abs=1e-9) for r in manual)
+    assert manual and all(r.state == "manual" for r in manual)
+    assert all(_delta(r) == pytest.approx(pilot_fin, abs=1e-9) for r in manual)
     j = _first_engaged(cmds, 22.0)
-    assert all(abs(r[13] - pilot_fin) <= BUMP_DEG for r in cmds[j:j + 5]), (cmds[j:j + 5], pilot_fin)
+    assert all(abs(_delta(r) - pilot_fin) <= BUMP_DEG for r in cmds[j:j + 5]), (cmds[j:j + 5], pilot_fin)
 
 
 def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_again(
@@ -239,9 +256,9 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
     after_loss = [pilot_from_event(text) for t, text in events if t == lost[0]]
     neutral = next(p for p in after_loss if p is not None)
     assert neutral.roll_offset_deg == 0.0 and neutral.throttle == 0.5 and neutral.autopilot
-    assert max(abs(r[17]) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
+    assert max(abs(_true_roll(r)) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
     assert run.station.pilot.roll_offset_deg == -cfg.pilot.max_roll_deg  # the pad back in charge
-    assert max(r[17] for r in run.cmds(17.0, 20.0)) < -7.0
+    assert max(_true_roll(r) for r in run.cmds(17.0, 20.0)) < -7.0
 
 
 def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_path: Path) -> None:
@@ -269,7 +286,7 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
         ], log=log)
     finally:
         log.close()
-    states = {r[16] for r in _cmd_rows(run)}
+    states = {r.state for r in _cmd_rows(run)}
     assert {"manual", "autopilot-off", "active"} <= states
     assert run.station.speed_m_s != cfg.vehicle.speed_m_s  # the throttle and the steps moved the speed input
     r = hpsctl("replay", str(path), "--json", cwd=tmp_path)
@@ -279,9 +296,9 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     pilots = [p for p in (pilot_from_event(text) for _, text in run.events()) if p is not None]
     assert len(pilots) >= 12
     assert any(p.yaw == pytest.approx(0.244, abs=1e-3) for p in pilots)  # right stick across: logged for the sim
-    limit = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
-    trimmed = [r for r in run.cmds(1.6, 2.9) if r[16] in ("deadband", "active") and max(abs(r[14]), abs(r[15])) < limit]
-    assert trimmed and all((r[14] + r[15]) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
+    lim = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
+    trimmed = [r for r in run.cmds(1.6, 2.9) if r.state in ("deadband", "active") and max(map(abs, _fins_deg(r))) < lim]
+    assert trimmed and all(sum(_fins_deg(r)) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
 
 
 # The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them

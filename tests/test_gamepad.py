@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import statistics
 import subprocess
 import sys
 import threading
@@ -114,6 +115,7 @@ class Action:
 @dataclass
 class PadRun:
     station: Station
+    board: SimBoard
     rows: Sequence[LogRow] = ()
 
     def cmds(self, t0: float, t1: float) -> list[LogRow]:
@@ -148,13 +150,13 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
         sink = ListLog()
         tee = Tee(sink, log) if log is not None else sink
         loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=tee, truth=link,
-                           pilot=reader)
+                           pilot=reader, vehicle=link)
         loop.run(duration_s, threading.Event())
     link.close()
     if loop.error is not None:
         raise loop.error
     assert not pending, "actions left: the run ended before their time"
-    return PadRun(station, sink.rows)
+    return PadRun(station, board, sink.rows)
 
 
 def _axis(name: str, value: float) -> Callable[[PadReading], bool]:
@@ -289,6 +291,7 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     states = {r.state for r in _cmd_rows(run)}
     assert {"manual", "autopilot-off", "active"} <= states
     assert run.station.speed_m_s != cfg.vehicle.speed_m_s  # the throttle and the steps moved the speed input
+    assert run.board.plant.speed_m_s == run.station.pilot.speed_m_s == 0.6  # the hull at the stepped rest speed
     r = hpsctl("replay", str(path), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
@@ -299,6 +302,22 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     lim = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
     trimmed = [r for r in run.cmds(1.6, 2.9) if r.state in ("deadband", "active") and max(map(abs, _fins_deg(r))) < lim]
     assert trimmed and all(sum(_fins_deg(r)) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
+
+
+def test_the_throttle_drives_the_simulated_hull_and_so_the_fin_it_takes(virtual_pad: VirtualPad) -> None:
+    """The plant's fin lift goes with v squared: under the propeller's steady torque, at a matched mean lean, full
+    throttle (twice the water speed) holds the hull with a quarter of the fin. Were only the gains rescheduled, the
+    hull would still need the same fin."""
+    cfg = load_config()
+    run = run_with_pad(cfg, "prop-torque", 24.0, [
+        Action(12.0, lambda: virtual_pad.axis("righty", -1.0), _axis("righty", -1.0)),  # full throttle
+    ])
+    assert run.station.pilot.speed_m_s == run.board.plant.speed_m_s == 2 * cfg.vehicle.speed_m_s
+    slow, fast = run.cmds(8.0, 12.0), run.cmds(20.0, 24.0)
+    lean = [statistics.fmean(_true_roll(r) for r in rows) for rows in (slow, fast)]
+    fin = [statistics.fmean(_delta(r) for r in rows) for rows in (slow, fast)]
+    assert abs(lean[1] - lean[0]) < 0.5, lean  # matched, or the restoring moment would take a share
+    assert fin[1] / fin[0] == pytest.approx(0.25, abs=0.05), fin
 
 
 # The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them

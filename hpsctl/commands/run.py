@@ -147,7 +147,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         raise
     err.print(f"[dim]link: {prep.link.description}[/]")
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad)
+                       log=Tee(log, mcap) if log and mcap else log, truth=prep.truth, pilot=pad,
+                       vehicle=prep.vehicle)
     stop = threading.Event()
     thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
                               daemon=True)

@@ -15,6 +15,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
+from hpsctl.core.pilot import PilotInput
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
 from hpsctl.links.base import LinkEvent, LinkState
 from hpsctl.runtime.clock import Clock, SimClock
@@ -111,6 +112,11 @@ class SimLink:
             self.board.deliver(f, at)
         if self._runner is not None:
             self._wake.set()
+
+    def set_pilot(self, pilot: PilotInput) -> None:
+        """What the pilot does to the simulated hull itself, beside what the station makes of it: the throttle's
+        water speed (fin lift goes with its square). Called on the loop's thread, after `Station.set_pilot`."""
+        self.board.set_water_speed_m_s(pilot.speed_m_s)
 
     def take_events(self) -> list[LinkEvent]:
         return []

@@ -11,7 +11,7 @@ from hpsctl.core.protocol import KEYED_MIN_PACKET
 from hpsctl.links.base import Link
 from hpsctl.links.sim import SimLink
 from hpsctl.runtime.clock import Clock, SimClock, WallClock
-from hpsctl.runtime.loop import Truth
+from hpsctl.runtime.loop import SimulatedVehicle, Truth
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 
@@ -62,6 +62,7 @@ class Connection:
     clock: Clock
     truth: Truth | None  # the simulated vehicle's true roll; None for a real board
     disturbance_at_s: float  # when the scenario's disturbance starts (0 for a real board)
+    vehicle: SimulatedVehicle | None = None  # the simulated hull, which the pilot's throttle drives
 
 
 def connect(choice: LinkChoice, config: Config) -> Connection:
@@ -72,7 +73,7 @@ def connect(choice: LinkChoice, config: Config) -> Connection:
         clock: Clock = SimClock() if choice.fast else WallClock.for_period(1.0 / config.loop.rate_hz)
         board = SimBoard(config, scenario, choice.seed)
         sim = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, choice.seed)
-        return Connection(sim, clock, sim, scenario.disturbance_at_s)
+        return Connection(sim, clock, sim, scenario.disturbance_at_s, vehicle=sim)
     clock = WallClock.for_period(1.0 / config.loop.rate_hz)
     link: Link
     if choice.kind == "serial":

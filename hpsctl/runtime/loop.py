@@ -73,6 +73,12 @@ class PilotSource(Protocol):
     def reading(self) -> PadReading: ...
 
 
+class SimulatedVehicle(Protocol):
+    """The simulator's hull, which the pilot drives beside the station (SimLink.set_pilot)."""
+
+    def set_pilot(self, pilot: PilotInput) -> None: ...
+
+
 class RowSink(Protocol):
     def write(self, row: LogRow) -> None: ...
 
@@ -103,7 +109,7 @@ class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
                  check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
-                 pilot: PilotSource | None = None) -> None:
+                 pilot: PilotSource | None = None, vehicle: SimulatedVehicle | None = None) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -114,6 +120,7 @@ class ControlLoop:
         self.check_control = check_control
         self.raw_frames = raw_frames
         self.pilot = pilot
+        self.vehicle = vehicle
         self._pilot = pilot_start(station.pilot.speed_m_s)
         self._pad: PadReading | None = None
         self._pad_name = ""
@@ -178,6 +185,8 @@ class ControlLoop:
         pilot = self._pilot.input
         if pilot != station.pilot:
             station.set_pilot(pilot)
+            if self.vehicle is not None:
+                self.vehicle.set_pilot(pilot)
             self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:

@@ -52,6 +52,7 @@ class SimBoard:
         self._rng_disturb = random.Random(seed * 7919 + 2)
         self._rng_boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
+        self._water_speed_m_s = self.plant.speed_m_s  # the pilot's, for the plant at its next step
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None
@@ -134,6 +135,11 @@ class SimBoard:
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
 
+    def set_water_speed_m_s(self, speed_m_s: float) -> None:
+        """The hull's speed through the water from now on (the pilot's throttle), from the host's thread: the
+        plant belongs to the thread that advances the board, which takes the new speed up at its next step."""
+        self._water_speed_m_s = speed_m_s  # one assignment: that thread reads the old speed or the new one
+
     def hello(self, *, challenge: int | None = None, busy: bool = False, opened: bool = False) -> p.Hello:
         s = self.config.sim.sensor
         flags = p.HelloFlag.OVERRIDE_INPUT | (p.HelloFlag.AUTH_REQUIRED if self.key else 0)
@@ -207,6 +213,9 @@ class SimBoard:
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
+        speed = self._water_speed_m_s
+        if speed != self.plant.speed_m_s:
+            self.plant.set_speed(speed)
         while True:
             inbox_us = self._inbox[0][0] if self._inbox else math.inf
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,

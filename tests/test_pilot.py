@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 
 import pytest
 from rich.console import Console
@@ -161,3 +162,28 @@ def test_the_pilots_pitch_trim_moves_both_fins_alike() -> None:
     assert (port - before[0], stbd - before[1]) == (2.5, 2.5)
     station.set_pilot(PilotInput(speed_m_s=0.8))  # a new speed input schedules the gains, as the keys do
     assert station.speed_m_s == 0.8 and station.gain_scale == pytest.approx((0.5 / 0.8) ** 2)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e6, -1e6])
+def test_a_pilot_input_no_pad_could_give_is_taken_as_neutral(bad: float) -> None:
+    """A damaged log's pilot event (replay reads 'nan' as a number) or a broken reading: no fin past the pilot's
+    limits, no fin at all for a direct fin that is not a number (min and max would have made it the full fin)."""
+    cfg = load_config(overrides=["pilot.override='direct'"])
+    station = Station(cfg)
+    station.set_pilot(PilotInput(roll_offset_deg=bad, pitch_trim_deg=bad, yaw=bad, throttle=bad, speed_m_s=bad,
+                                 override=True, direct_fin_deg=bad))
+    assert station.pilot == PilotInput(speed_m_s=cfg.vehicle.speed_m_s, override=True)
+    assert station.mixer.mix(0.0) == (cfg.fins.pitch_trim_deg, cfg.fins.pitch_trim_deg)
+    assert station.speed_m_s == cfg.vehicle.speed_m_s
+    assert shape(bad, CFG.deadzone, CFG.expo) == 0.0  # a stick reading past full travel is centred
+
+
+def test_what_step_makes_is_applied_unchanged_even_at_a_limit_the_log_rounds() -> None:
+    """Full stick at a limit with more decimals than the log keeps: the rounded limit is still in range."""
+    cfg = load_config(overrides=["pilot.override='direct'", "pilot.max_direct_fin_deg=7.7777",
+                                 "pilot.max_roll_deg=9.9996"])
+    inp = after(pad(leftx=1.0, held=frozenset({"rightshoulder"})), cfg=cfg.pilot)
+    assert inp.direct_fin_deg == 7.778 and inp.roll_offset_deg == 10.0
+    station = Station(cfg)
+    station.set_pilot(inp)
+    assert station.pilot == inp

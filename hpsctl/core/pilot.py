@@ -10,7 +10,6 @@ log writes it (`pilot_event`), so a replay that reads the event back
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 
@@ -85,9 +84,10 @@ def start(speed_m_s: float) -> PilotState:
 
 
 def shape(x: float, deadzone: float, expo: float) -> float:
-    """A stick's -1..1 after the deadzone (rescaled so full stick stays 1) and expo (1-e) x + e x^3."""
+    """A stick's -1..1 after the deadzone (rescaled so full stick stays 1) and expo (1-e) x + e x^3. A reading no
+    stick gives (not a number, or past full travel) is centred: a broken reading must not be full stick."""
     mag = abs(x)
-    if mag <= deadzone or math.isnan(x):
+    if not mag <= 1.0 or mag <= deadzone:
         return 0.0
     y = min(1.0, (mag - deadzone) / (1.0 - deadzone))
     y = (1.0 - expo) * y + expo * y * y * y
@@ -131,6 +131,24 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
                      autopilot=autopilot, override=override,
                      direct_fin_deg=_q(roll * cfg.max_direct_fin_deg) if override and cfg.override == "direct" else 0.0)
     return PilotState(input=inp, rest_speed_m_s=rest, presses=pad.presses, connected=True)
+
+
+def bounded(inp: PilotInput, cfg: PilotConfig, *, speed_range_m_s: tuple[float, float],
+            rest_speed_m_s: float) -> PilotInput:
+    """`inp` with each number that `step` could not have made (not finite, or past its limit, as a damaged log
+    may hold) at its neutral value instead: such an input never moves a fin past the pilot's limits. What `step`
+    makes comes back unchanged, so a replay applies the very numbers the run did."""
+
+    def within(x: float, limit: float) -> float:
+        return x if abs(x) <= _q(limit) else 0.0  # as `step` rounds: full stick is the limit rounded; NaN is out
+
+    lo, hi = speed_range_m_s
+    speed = inp.speed_m_s if _q(lo) <= inp.speed_m_s <= _q(hi) else rest_speed_m_s
+    throttle = inp.throttle if 0.0 <= inp.throttle <= 1.0 else THROTTLE_AT_REST
+    return PilotInput(roll_offset_deg=within(inp.roll_offset_deg, cfg.max_roll_deg),
+                      pitch_trim_deg=within(inp.pitch_trim_deg, cfg.max_pitch_deg), yaw=within(inp.yaw, 1.0),
+                      throttle=throttle, speed_m_s=speed, autopilot=inp.autopilot, override=inp.override,
+                      direct_fin_deg=within(inp.direct_fin_deg, cfg.max_direct_fin_deg))
 
 
 def pilot_event(inp: PilotInput) -> str:

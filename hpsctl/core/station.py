@@ -23,7 +23,7 @@ from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 from hpsctl.core.limits import clamp
-from hpsctl.core.pilot import PilotInput
+from hpsctl.core.pilot import PilotInput, bounded
 from hpsctl.core.session import HelloVerdict, HostSession, Phase
 
 STATUS_FRESH_S = 0.5
@@ -204,7 +204,10 @@ class Station:
         self.controller.set_gain_scale(self.gain_scale)
 
     def set_pilot(self, pilot: PilotInput) -> None:
-        """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay."""
+        """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay; a number
+        out of its range (a damaged log) is taken as neutral."""
+        pilot = bounded(pilot, self.config.pilot, speed_range_m_s=SPEED_RANGE_M_S,
+                        rest_speed_m_s=speed_input(self.config.vehicle.speed_m_s))
         old, self.pilot = self.pilot, pilot
         if pilot.roll_offset_deg != old.roll_offset_deg:
             self.controller.set_roll_setpoint(self.config.control.roll_setpoint_deg + pilot.roll_offset_deg)

@@ -117,6 +117,7 @@ class PadRun:
     station: Station
     board: SimBoard
     rows: Sequence[LogRow] = ()
+    reader_error: str | None = None  # why the gamepad's reader thread stopped, if it did
 
     def cmds(self, t0: float, t1: float) -> list[LogRow]:
         return [r for r in self.rows if r.kind == "cmd" and t0 <= r.host_time_s < t1]
@@ -156,7 +157,7 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
     if loop.error is not None:
         raise loop.error
     assert not pending, "actions left: the run ended before their time"
-    return PadRun(station, board, sink.rows)
+    return PadRun(station, board, sink.rows, reader.error)
 
 
 def _axis(name: str, value: float) -> Callable[[PadReading], bool]:
@@ -261,6 +262,27 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
     assert max(abs(_true_roll(r)) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
     assert run.station.pilot.roll_offset_deg == -cfg.pilot.max_roll_deg  # the pad back in charge
     assert max(_true_roll(r) for r in run.cmds(17.0, 20.0)) < -7.0
+
+
+def test_a_reader_thread_that_dies_leaves_neutral_inputs_and_says_why(
+        virtual_pad: VirtualPad, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one fault injected into the real library: from 5 s, SDL's axis read raises inside the reader's thread,
+    as a broken SDL might. The reader's last reading held the stick hard over; the inputs must not stay there."""
+
+    def broken(*args: object) -> int:
+        raise OSError("SDL_GameControllerGetAxis failed")
+
+    cfg = load_config()
+    run = run_with_pad(cfg, "calm", 12.0, [
+        Action(1.0, lambda: virtual_pad.axis("leftx", 1.0), _axis("leftx", 1.0)),
+        Action(5.0, lambda: monkeypatch.setattr(virtual_pad.sdl, "SDL_GameControllerGetAxis", broken),
+               lambda r: not r.connected),
+    ])
+    assert run.reader_error is not None and "SDL_GameControllerGetAxis failed" in run.reader_error
+    lost = [t for t, text in run.events() if text.startswith("gamepad disconnected")]
+    assert len(lost) == 1 and 5.0 <= lost[0] < 5.02
+    assert run.station.pilot.roll_offset_deg == 0.0
+    assert max(abs(_true_roll(r)) for r in run.cmds(9.0, 12.0)) <= cfg.control.deadband_deg  # level again
 
 
 def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_path: Path) -> None:

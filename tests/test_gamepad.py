@@ -19,7 +19,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -42,7 +42,14 @@ from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 from tests.conftest import ROOT, ListLog, hpsctl
 
-F310_XINPUT = (0x046D, 0xC21D, b"Logitech Gamepad F310")
+
+class UsbPad(NamedTuple):
+    vendor_id: int
+    product_id: int
+    name: bytes
+
+
+F310_XINPUT = UsbPad(0x046D, 0xC21D, b"Logitech Gamepad F310")
 WAIT_S = 10.0  # for the reader thread to publish what the test set: far more than it takes on a busy machine
 BUMP_DEG = 1.0  # the most the fins may move at the tick the controller takes over again
 
@@ -69,7 +76,7 @@ class VirtualPad:
         desc.version = sdl.SDL_VIRTUAL_JOYSTICK_DESC_VERSION
         desc.type = sdl.SDL_JOYSTICK_TYPE_GAMECONTROLLER
         desc.naxes, desc.nbuttons, desc.nhats = len(PAD_AXES), len(PAD_BUTTONS), 0
-        desc.vendor_id, desc.product_id, desc.name = F310_XINPUT
+        desc.vendor_id, desc.product_id, desc.name = F310_XINPUT.vendor_id, F310_XINPUT.product_id, F310_XINPUT.name
         self.index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
         if self.index < 0:
             pytest.skip(f"SDL made no virtual joystick: {sdl.SDL_GetError().decode()}")
@@ -82,8 +89,10 @@ class VirtualPad:
         self.joystick = None
 
     def axis(self, name: str, value: float) -> None:
-        # the virtual layout is SDL's own order (the mapping SDL made for it says a0 = leftx, ...)
-        raw = max(-32768, min(32767, round(value * 32767)))
+        # the virtual layout is SDL's own order (the mapping SDL made for it says a0 = leftx, ...); a trigger's 0 to 1
+        # is its raw axis's whole travel, which SDL reads as 0 to 32767 (it rests at -32768)
+        trigger = name.endswith("trigger")
+        raw = max(-32768, min(32767, round(-32768 + value * 65535 if trigger else value * 32767)))
         assert self.sdl.SDL_JoystickSetVirtualAxis(self.joystick, PAD_AXES.index(name), raw) == 0
 
     def button(self, name: str, down: bool) -> None:
@@ -119,11 +128,16 @@ class PadRun:
     rows: Sequence[LogRow] = ()
     reader_error: str | None = None  # why the gamepad's reader thread stopped, if it did
 
-    def cmds(self, t0: float, t1: float) -> list[LogRow]:
-        return [r for r in self.rows if r.kind == "cmd" and t0 <= r.host_time_s < t1]
+    def cmds(self, from_s: float, to_s: float) -> list[LogRow]:
+        return [r for r in self.rows if r.kind == "cmd" and from_s <= r.host_time_s < to_s]
 
-    def events(self) -> list[tuple[float, str]]:
-        return [(r.host_time_s, r.detail or "") for r in self.rows if r.kind == "event"]
+    def events(self) -> list[Event]:
+        return [Event(r.host_time_s, r.detail or "") for r in self.rows if r.kind == "event"]
+
+
+class Event(NamedTuple):
+    t_s: float
+    text: str
 
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,
@@ -342,11 +356,37 @@ def test_the_throttle_drives_the_simulated_hull_and_so_the_fin_it_takes(virtual_
     assert fin[1] / fin[0] == pytest.approx(0.25, abs=0.05), fin
 
 
-# The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them
-# under on Linux: (GUID, USB product id, axes, buttons, raw leftx, raw righty, raw start, raw RB).
-F310_MODES = {
-    "xinput": ("030000006d0400001dc2000014400000", 0xC21D, 6, 11, 0, 4, 7, 5),
-    "directinput": ("030000006d04000016c2000011010000", 0xC216, 4, 12, 0, 3, 9, 5),
+def test_the_reader_scales_sdls_ranges_sticks_to_plus_minus_1_and_triggers_from_0_to_1(
+        virtual_pad: VirtualPad) -> None:
+    """SDL gives a stick -32768 to 32767 and a trigger 0 to 32767 (at rest at its raw axis's minimum)."""
+    with GamepadReader() as reader:
+        assert reader.wait_for(lambda r: r.connected and r.axis("lefttrigger") == 0.0, WAIT_S), reader.reading
+        virtual_pad.axis("lefttrigger", 1.0)
+        lefty = PAD_AXES.index("lefty")  # raw -32768, one count past -32767: still full stick, no more
+        assert virtual_pad.sdl.SDL_JoystickSetVirtualAxis(virtual_pad.joystick, lefty, -32768) == 0
+        virtual_pad.axis("rightx", 0.5)
+        got = reader.wait_for(lambda r: r.axis("lefttrigger") == 1.0 and r.axis("lefty") == -1.0
+                              and r.axis("rightx") > 0.0, WAIT_S)
+        assert got is not None, reader.reading
+        assert got.axis("rightx") == round(0.5 * 32767) / 32767 and got.axis("righttrigger") == 0.0
+
+
+class RawLayout(NamedTuple):
+    """The F310's own raw layout in one of its modes, under the GUID SDL's database files it on Linux."""
+
+    guid: str
+    product_id: int
+    n_axes: int
+    n_buttons: int
+    leftx: int  # the raw axis or button each default control is
+    righty: int
+    start: int
+    rightshoulder: int
+
+
+F310_MODES = {  # the switch on its back
+    "xinput": RawLayout("030000006d0400001dc2000014400000", 0xC21D, 6, 11, 0, 4, 7, 5),
+    "directinput": RawLayout("030000006d04000016c2000011010000", 0xC216, 4, 12, 0, 3, 9, 5),
 }
 
 
@@ -356,17 +396,17 @@ def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: 
     """A virtual joystick with the F310's raw layout, given the mapping SDL's built-in database holds for the real
     pad: hpsctl's defaults (left stick across, right stick fore and aft, Start, RB) read the right controls."""
     sdl = _sdl()
-    guid, product, n_axes, n_buttons, leftx, righty, start_b, rb = F310_MODES[mode]
+    raw = F310_MODES[mode]
     sdl.SDL_SetHint(sdl.SDL_HINT_NO_SIGNAL_HANDLERS, b"1")
     assert sdl.SDL_InitSubSystem(sdl.SDL_INIT_GAMECONTROLLER) == 0
     try:
-        builtin = sdl.SDL_GameControllerMappingForGUID(sdl.SDL_JoystickGetGUIDFromString(guid.encode()))
+        builtin = sdl.SDL_GameControllerMappingForGUID(sdl.SDL_JoystickGetGUIDFromString(raw.guid.encode()))
         assert builtin, f"SDL's database has no mapping for the F310 in {mode} mode"
         desc = sdl.SDL_VirtualJoystickDesc()
         desc.version = sdl.SDL_VIRTUAL_JOYSTICK_DESC_VERSION
         desc.type = sdl.SDL_JOYSTICK_TYPE_UNKNOWN  # a bare joystick: only a mapping makes it a game controller
-        desc.naxes, desc.nbuttons, desc.nhats = n_axes, n_buttons, 1
-        desc.vendor_id, desc.product_id = 0x046D, product
+        desc.naxes, desc.nbuttons, desc.nhats = raw.n_axes, raw.n_buttons, 1
+        desc.vendor_id, desc.product_id = 0x046D, raw.product_id
         desc.name = b"F310 " + mode.encode()
         index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
         if index < 0:
@@ -376,10 +416,10 @@ def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: 
         assert sdl.SDL_GameControllerAddMapping(virtual.value + builtin[builtin.index(b","):]) >= 0
         joystick = sdl.SDL_JoystickOpen(index)
         with GamepadReader() as reader:
-            assert sdl.SDL_JoystickSetVirtualAxis(joystick, leftx, 32767) == 0
-            assert sdl.SDL_JoystickSetVirtualAxis(joystick, righty, -32768) == 0
-            assert sdl.SDL_JoystickSetVirtualButton(joystick, start_b, 1) == 0
-            assert sdl.SDL_JoystickSetVirtualButton(joystick, rb, 1) == 0
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, raw.leftx, 32767) == 0
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, raw.righty, -32768) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, raw.start, 1) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, raw.rightshoulder, 1) == 0
             got = reader.wait_for(lambda r: r.connected and r.axis("leftx") == 1.0 and r.axis("righty") == -1.0
                                   and {"start", "rightshoulder"} <= r.held, WAIT_S)
             assert got is not None, reader.reading

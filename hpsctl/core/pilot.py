@@ -94,8 +94,9 @@ def shape(x: float, deadzone: float, expo: float) -> float:
     return y if x > 0 else -y
 
 
-def _speed(rest_m_s: float, throttle: float, lo: float, hi: float) -> float:
+def _speed(rest_m_s: float, throttle: float, *, range_m_s: tuple[float, float]) -> float:
     """Rest throttle is the rest speed; full throttle twice it, none the slowest the config allows."""
+    lo, hi = range_m_s
     return _q(min(hi, max(lo, rest_m_s * throttle / THROTTLE_AT_REST)))
 
 
@@ -104,7 +105,7 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
     override), the autopilot as it was, and the rest speed where the steps left it."""
     lo, hi = speed_range_m_s
     if not pad.connected:
-        inp = PilotInput(speed_m_s=_speed(state.rest_speed_m_s, THROTTLE_AT_REST, lo, hi),
+        inp = PilotInput(speed_m_s=_speed(state.rest_speed_m_s, THROTTLE_AT_REST, range_m_s=speed_range_m_s),
                          autopilot=state.input.autopilot)
         return PilotState(input=inp, rest_speed_m_s=state.rest_speed_m_s, presses=state.presses, connected=False)
     # The reader counts a pad's presses from when it opened it: a pad that (re)connects starts from none.
@@ -126,8 +127,8 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
     roll = stick(cfg.roll_axis)
     throttle = _q(min(1.0, max(0.0, THROTTLE_AT_REST - THROTTLE_AT_REST * stick(cfg.throttle_axis))))
     inp = PilotInput(roll_offset_deg=_q(roll * cfg.max_roll_deg),
-                     pitch_trim_deg=_q(-stick(cfg.pitch_axis) * cfg.max_pitch_deg),
-                     yaw=_q(stick(cfg.yaw_axis)), throttle=throttle, speed_m_s=_speed(rest, throttle, lo, hi),
+                     pitch_trim_deg=_q(-stick(cfg.pitch_axis) * cfg.max_pitch_deg), yaw=_q(stick(cfg.yaw_axis)),
+                     throttle=throttle, speed_m_s=_speed(rest, throttle, range_m_s=speed_range_m_s),
                      autopilot=autopilot, override=override,
                      direct_fin_deg=_q(roll * cfg.max_direct_fin_deg) if override and cfg.override == "direct" else 0.0)
     return PilotState(input=inp, rest_speed_m_s=rest, presses=pad.presses, connected=True)

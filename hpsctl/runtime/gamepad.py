@@ -112,9 +112,11 @@ class GamepadReader:
 
     def _read(self) -> None:
         sdl = self.sdl
-        # SDL would otherwise turn Ctrl-C and SIGTERM into its own quit events, and hpsctl would never see them.
+        # SDL would otherwise take SIGINT and SIGTERM wherever their handler is still the default (SDL_quit.c) and
+        # turn them into quit events no one reads: a process using this reader outside hpsctl's handlers could not
+        # be stopped with kill.
         sdl.SDL_SetHint(sdl.SDL_HINT_NO_SIGNAL_HANDLERS, b"1")
-        # No window here: a pad's events count without one having the focus.
+        # SDL drops a pad's events only while it has a window without the focus; none here, but say so.
         sdl.SDL_SetHint(sdl.SDL_HINT_JOYSTICK_ALLOW_BACKGROUND_EVENTS, b"1")
         if sdl.SDL_InitSubSystem(sdl.SDL_INIT_GAMECONTROLLER) != 0:
             self.error = f"--gamepad: SDL could not start its game-controller support: {sdl.SDL_GetError().decode()}"

@@ -186,7 +186,7 @@ class ControlLoop:
         if pilot != station.pilot:
             station.set_pilot(pilot)
             if self.vehicle is not None:
-                self.vehicle.set_pilot(pilot)
+                self.vehicle.set_pilot(station.pilot)  # as the station took it: numbers in range
             self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:

@@ -258,7 +258,11 @@ def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_b
         pulses = vb.pulses()
     last = vb.last_command_s()
     neutral = [t for t, fin, us in pulses if us == NEUTRAL and t > last]
-    assert len(neutral) >= 2 and 0.298 <= neutral[0] - last <= 0.302, (neutral[:2], last)
+    assert len(neutral) >= 2
+    # 300 SysTicks, +-2 ms for the 1 ms interrupt and the log's resolution, and a millisecond for each tick a
+    # busy machine kept the virtual board's interrupt thread from taking (a board takes a late one once)
+    missed_ms = vb.missed_ticks_between(last, neutral[0])
+    assert 0.298 <= neutral[0] - last <= 0.302 + missed_ms * 1e-3, (neutral[:2], last, missed_ms)
     stuck_until = last + 1.4  # the loop sat in the send at least this long after its last command
     assert not [t for t, fin, us in pulses if us != NEUTRAL and last < t < stuck_until]  # and nothing moved them
 

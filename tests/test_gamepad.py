@@ -12,13 +12,14 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import statistics
 import subprocess
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -30,7 +31,7 @@ from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
-from hpsctl.log.rows import COLUMNS
+from hpsctl.log.rows import LogRow
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
@@ -42,7 +43,14 @@ from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.scenarios import make_scenario
 from tests.conftest import ROOT, ListLog, hpsctl
 
-F310_XINPUT = (0x046D, 0xC21D, b"Logitech Gamepad F310")
+
+class UsbPad(NamedTuple):
+    vendor_id: int
+    product_id: int
+    name: bytes
+
+
+F310_XINPUT = UsbPad(0x046D, 0xC21D, b"Logitech Gamepad F310")
 WAIT_S = 10.0  # for the reader thread to publish what the test set: far more than it takes on a busy machine
 BUMP_DEG = 1.0  # the most the fins may move at the tick the controller takes over again
 
@@ -69,7 +77,7 @@ class VirtualPad:
         desc.version = sdl.SDL_VIRTUAL_JOYSTICK_DESC_VERSION
         desc.type = sdl.SDL_JOYSTICK_TYPE_GAMECONTROLLER
         desc.naxes, desc.nbuttons, desc.nhats = len(PAD_AXES), len(PAD_BUTTONS), 0
-        desc.vendor_id, desc.product_id, desc.name = F310_XINPUT
+        desc.vendor_id, desc.product_id, desc.name = F310_XINPUT.vendor_id, F310_XINPUT.product_id, F310_XINPUT.name
         self.index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
         if self.index < 0:
             pytest.skip(f"SDL made no virtual joystick: {sdl.SDL_GetError().decode()}")
@@ -82,8 +90,10 @@ class VirtualPad:
         self.joystick = None
 
     def axis(self, name: str, value: float) -> None:
-        # the virtual layout is SDL's own order (the mapping SDL made for it says a0 = leftx, ...)
-        raw = max(-32768, min(32767, round(value * 32767)))
+        # the virtual layout is SDL's own order (the mapping SDL made for it says a0 = leftx, ...); a trigger's 0 to 1
+        # is its raw axis's whole travel, which SDL reads as 0 to 32767 (it rests at -32768)
+        trigger = name.endswith("trigger")
+        raw = max(-32768, min(32767, round(-32768 + value * 65535 if trigger else value * 32767)))
         assert self.sdl.SDL_JoystickSetVirtualAxis(self.joystick, PAD_AXES.index(name), raw) == 0
 
     def button(self, name: str, down: bool) -> None:
@@ -115,20 +125,28 @@ class Action:
 @dataclass
 class PadRun:
     station: Station
-    rows: Sequence[tuple[Any, ...]] = ()  # LogRows, read by column index
+    board: SimBoard
+    rows: Sequence[LogRow] = ()
+    reader_error: str | None = None  # why the gamepad's reader thread stopped, if it did
 
-    def cmds(self, t0: float, t1: float) -> list[tuple[Any, ...]]:
-        return [r for r in self.rows if r[1] == "cmd" and t0 <= r[0] < t1]
+    def cmds(self, from_s: float, to_s: float) -> list[LogRow]:
+        return [r for r in self.rows if r.kind == "cmd" and from_s <= r.host_time_s < to_s]
 
-    def events(self) -> list[tuple[float, str]]:
-        return [(r[0], r[18]) for r in self.rows if r[1] == "event"]
+    def events(self) -> list[Event]:
+        return [Event(r.host_time_s, r.detail or "") for r in self.rows if r.kind == "event"]
+
+
+class Event(NamedTuple):
+    t_s: float
+    text: str
 
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,
                  log: CsvLog | None = None) -> PadRun:
     clock = SimClock()
     sc = make_scenario(scenario, cfg)
-    link = SimLink(SimBoard(cfg, sc, 0), clock)
+    board = SimBoard(cfg, sc, 0)
+    link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
@@ -148,13 +166,13 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
         sink = ListLog()
         tee = Tee(sink, log) if log is not None else sink
         loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=tee, truth=link,
-                           pilot=reader)
+                           pilot=reader, vehicle=link)
         loop.run(duration_s, threading.Event())
     link.close()
     if loop.error is not None:
         raise loop.error
     assert not pending, "actions left: the run ended before their time"
-    return PadRun(station, sink.rows)
+    return PadRun(station, board, sink.rows, reader.error)
 
 
 def _axis(name: str, value: float) -> Callable[[PadReading], bool]:
@@ -176,20 +194,35 @@ def test_the_left_stick_moves_the_roll_setpoint_and_the_vehicle_follows_within_t
     ])
     band = cfg.control.deadband_deg
     leaning = run.cmds(5.0, 12.0)  # the true roll, not only the estimate; within the band 1.5 s after the stick
-    assert max(abs(r[17] - cfg.pilot.max_roll_deg) for r in leaning) <= band
+    assert max(abs(_true_roll(r) - cfg.pilot.max_roll_deg) for r in leaning) <= band
     level = run.cmds(15.0, 24.0)
-    assert max(abs(r[17]) for r in level) <= band
+    assert max(abs(_true_roll(r)) for r in level) <= band
     pilot = [pilot_from_event(text) for _, text in run.events()]
     assert [p.roll_offset_deg for p in pilot if p is not None] == [10.0, 0.0]
 
 
-def _first_engaged(rows: list[tuple[Any, ...]], after_s: float) -> int:
-    return next(i for i, r in enumerate(rows) if r[1] == "cmd" and r[0] > after_s
-                and r[16] in ("deadband", "active", "saturated"))
+def _true_roll(row: LogRow) -> float:
+    assert row.true_roll_deg is not None, row
+    return row.true_roll_deg
 
 
-def _cmd_rows(run: PadRun) -> list[tuple[Any, ...]]:
-    return [r for r in run.rows if r[1] == "cmd"]
+def _delta(row: LogRow) -> float:
+    assert row.delta_deg is not None, row
+    return row.delta_deg
+
+
+def _fins_deg(row: LogRow) -> tuple[float, float]:
+    assert row.port_deg is not None and row.starboard_deg is not None, row
+    return row.port_deg, row.starboard_deg
+
+
+def _first_engaged(rows: list[LogRow], after_s: float) -> int:
+    return next(i for i, r in enumerate(rows) if r.kind == "cmd" and r.host_time_s > after_s
+                and r.state in ("deadband", "active", "saturated"))
+
+
+def _cmd_rows(run: PadRun) -> list[LogRow]:
+    return [r for r in run.rows if r.kind == "cmd"]
 
 
 def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPad) -> None:
@@ -206,21 +239,21 @@ def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPa
         Action(22.0, lambda: virtual_pad.axis("leftx", 0.0), _axis("leftx", 0.0)),
     ])
     cmds = _cmd_rows(run)
-    holding = [r[13] for r in run.cmds(8.0, 10.0)]
+    holding = [_delta(r) for r in run.cmds(8.0, 10.0)]
     assert min(abs(d) for d in holding) > 2.0  # the torque needs fin: a bump would show
     off = run.cmds(10.05, 12.0)
-    assert off and all(r[16] == "autopilot-off" and r[14] == r[15] == 0.0 for r in off)
+    assert off and all(r.state == "autopilot-off" and r.port_deg == r.starboard_deg == 0.0 for r in off)
     i = _first_engaged(cmds, 12.0)
-    assert abs(cmds[i][13] - 0.0) <= BUMP_DEG, cmds[i]  # from the neutral fins, not the old integrator
+    assert abs(_delta(cmds[i]) - 0.0) <= BUMP_DEG, cmds[i]  # from the neutral fins, not the old integrator
     # the handover itself; the correction of the roll that built up meanwhile follows at the controller's pace
-    assert all(abs(r[13]) <= BUMP_DEG for r in cmds[i:i + 5])
+    assert all(abs(_delta(r)) <= BUMP_DEG for r in cmds[i:i + 5])
 
     pilot_fin = -round(cfg.pilot.max_direct_fin_deg * (0.7 * (0.5 / 0.9) + 0.3 * (0.5 / 0.9) ** 3), 3)
     manual = run.cmds(20.6, 22.0)
-    assert manual and all(r[16] == "manual" for r in manual)
-    assert all(r[13] == pytest.approx(pilot_fin, abs=1e-9) for r in manual)
+    assert manual and all(r.state == "manual" for r in manual)
+    assert all(_delta(r) == pytest.approx(pilot_fin, abs=1e-9) for r in manual)
     j = _first_engaged(cmds, 22.0)
-    assert all(abs(r[13] - pilot_fin) <= BUMP_DEG for r in cmds[j:j + 5]), (cmds[j:j + 5], pilot_fin)
+    assert all(abs(_delta(r) - pilot_fin) <= BUMP_DEG for r in cmds[j:j + 5]), (cmds[j:j + 5], pilot_fin)
 
 
 def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_again(
@@ -241,9 +274,30 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
     after_loss = [pilot_from_event(text) for t, text in events if t == lost[0]]
     neutral = next(p for p in after_loss if p is not None)
     assert neutral.roll_offset_deg == 0.0 and neutral.throttle == 0.5 and neutral.autopilot
-    assert max(abs(r[17]) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
+    assert max(abs(_true_roll(r)) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
     assert run.station.pilot.roll_offset_deg == -cfg.pilot.max_roll_deg  # the pad back in charge
-    assert max(r[17] for r in run.cmds(17.0, 20.0)) < -7.0
+    assert max(_true_roll(r) for r in run.cmds(17.0, 20.0)) < -7.0
+
+
+def test_a_reader_thread_that_dies_leaves_neutral_inputs_and_says_why(
+        virtual_pad: VirtualPad, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one fault injected into the real library: from 5 s, SDL's axis read raises inside the reader's thread,
+    as a broken SDL might. The reader's last reading held the stick hard over; the inputs must not stay there."""
+
+    def broken(*args: object) -> int:
+        raise OSError("SDL_GameControllerGetAxis failed")
+
+    cfg = load_config()
+    run = run_with_pad(cfg, "calm", 12.0, [
+        Action(1.0, lambda: virtual_pad.axis("leftx", 1.0), _axis("leftx", 1.0)),
+        Action(5.0, lambda: monkeypatch.setattr(virtual_pad.sdl, "SDL_GameControllerGetAxis", broken),
+               lambda r: not r.connected),
+    ])
+    assert run.reader_error is not None and "SDL_GameControllerGetAxis failed" in run.reader_error
+    lost = [t for t, text in run.events() if text.startswith("gamepad disconnected")]
+    assert len(lost) == 1 and 5.0 <= lost[0] < 5.02
+    assert run.station.pilot.roll_offset_deg == 0.0
+    assert max(abs(_true_roll(r)) for r in run.cmds(9.0, 12.0)) <= cfg.control.deadband_deg  # level again
 
 
 def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_path: Path) -> None:
@@ -271,9 +325,10 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
         ], log=log)
     finally:
         log.close()
-    states = {r[16] for r in _cmd_rows(run)}
+    states = {r.state for r in _cmd_rows(run)}
     assert {"manual", "autopilot-off", "active"} <= states
     assert run.station.speed_m_s != cfg.vehicle.speed_m_s  # the throttle and the steps moved the speed input
+    assert run.board.plant.speed_m_s == run.station.pilot.speed_m_s == 0.6  # the hull at the stepped rest speed
     r = hpsctl("replay", str(path), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
@@ -281,16 +336,58 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     pilots = [p for p in (pilot_from_event(text) for _, text in run.events()) if p is not None]
     assert len(pilots) >= 12
     assert any(p.yaw == pytest.approx(0.244, abs=1e-3) for p in pilots)  # right stick across: logged for the sim
-    limit = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
-    trimmed = [r for r in run.cmds(1.6, 2.9) if r[16] in ("deadband", "active") and max(abs(r[14]), abs(r[15])) < limit]
-    assert trimmed and all((r[14] + r[15]) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
+    lim = cfg.fins.command_limit_deg  # a fin held at its limit takes less than the trim
+    trimmed = [r for r in run.cmds(1.6, 2.9) if r.state in ("deadband", "active") and max(map(abs, _fins_deg(r))) < lim]
+    assert trimmed and all(sum(_fins_deg(r)) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
 
 
-# The F310's own raw layouts in its two modes (the switch on its back), with the USB ids SDL's database files them
-# under on Linux: (GUID, USB product id, axes, buttons, raw leftx, raw righty, raw start, raw RB).
-F310_MODES = {
-    "xinput": ("030000006d0400001dc2000014400000", 0xC21D, 6, 11, 0, 4, 7, 5),
-    "directinput": ("030000006d04000016c2000011010000", 0xC216, 4, 12, 0, 3, 9, 5),
+def test_the_throttle_drives_the_simulated_hull_and_so_the_fin_it_takes(virtual_pad: VirtualPad) -> None:
+    """The plant's fin lift goes with v squared: under the propeller's steady torque, at a matched mean lean, full
+    throttle (twice the water speed) holds the hull with a quarter of the fin. Were only the gains rescheduled, the
+    hull would still need the same fin."""
+    cfg = load_config()
+    run = run_with_pad(cfg, "prop-torque", 24.0, [
+        Action(12.0, lambda: virtual_pad.axis("righty", -1.0), _axis("righty", -1.0)),  # full throttle
+    ])
+    assert run.station.pilot.speed_m_s == run.board.plant.speed_m_s == 2 * cfg.vehicle.speed_m_s
+    slow, fast = run.cmds(8.0, 12.0), run.cmds(20.0, 24.0)
+    lean = [statistics.fmean(_true_roll(r) for r in rows) for rows in (slow, fast)]
+    fin = [statistics.fmean(_delta(r) for r in rows) for rows in (slow, fast)]
+    assert abs(lean[1] - lean[0]) < 0.5, lean  # matched, or the restoring moment would take a share
+    assert fin[1] / fin[0] == pytest.approx(0.25, abs=0.05), fin
+
+
+def test_the_reader_scales_sdls_ranges_sticks_to_plus_minus_1_and_triggers_from_0_to_1(
+        virtual_pad: VirtualPad) -> None:
+    """SDL gives a stick -32768 to 32767 and a trigger 0 to 32767 (at rest at its raw axis's minimum)."""
+    with GamepadReader() as reader:
+        assert reader.wait_for(lambda r: r.connected and r.axis("lefttrigger") == 0.0, WAIT_S), reader.reading
+        virtual_pad.axis("lefttrigger", 1.0)
+        lefty = PAD_AXES.index("lefty")  # raw -32768, one count past -32767: still full stick, no more
+        assert virtual_pad.sdl.SDL_JoystickSetVirtualAxis(virtual_pad.joystick, lefty, -32768) == 0
+        virtual_pad.axis("rightx", 0.5)
+        got = reader.wait_for(lambda r: r.axis("lefttrigger") == 1.0 and r.axis("lefty") == -1.0
+                              and r.axis("rightx") > 0.0, WAIT_S)
+        assert got is not None, reader.reading
+        assert got.axis("rightx") == round(0.5 * 32767) / 32767 and got.axis("righttrigger") == 0.0
+
+
+class RawLayout(NamedTuple):
+    """The F310's own raw layout in one of its modes, under the GUID SDL's database files it on Linux."""
+
+    guid: str
+    product_id: int
+    n_axes: int
+    n_buttons: int
+    leftx: int  # the raw axis or button each default control is
+    righty: int
+    start: int
+    rightshoulder: int
+
+
+F310_MODES = {  # the switch on its back
+    "xinput": RawLayout("030000006d0400001dc2000014400000", 0xC21D, 6, 11, 0, 4, 7, 5),
+    "directinput": RawLayout("030000006d04000016c2000011010000", 0xC216, 4, 12, 0, 3, 9, 5),
 }
 
 
@@ -300,17 +397,17 @@ def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: 
     """A virtual joystick with the F310's raw layout, given the mapping SDL's built-in database holds for the real
     pad: hpsctl's defaults (left stick across, right stick fore and aft, Start, RB) read the right controls."""
     sdl = _sdl()
-    guid, product, n_axes, n_buttons, leftx, righty, start_b, rb = F310_MODES[mode]
+    raw = F310_MODES[mode]
     sdl.SDL_SetHint(sdl.SDL_HINT_NO_SIGNAL_HANDLERS, b"1")
     assert sdl.SDL_InitSubSystem(sdl.SDL_INIT_GAMECONTROLLER) == 0
     try:
-        builtin = sdl.SDL_GameControllerMappingForGUID(sdl.SDL_JoystickGetGUIDFromString(guid.encode()))
+        builtin = sdl.SDL_GameControllerMappingForGUID(sdl.SDL_JoystickGetGUIDFromString(raw.guid.encode()))
         assert builtin, f"SDL's database has no mapping for the F310 in {mode} mode"
         desc = sdl.SDL_VirtualJoystickDesc()
         desc.version = sdl.SDL_VIRTUAL_JOYSTICK_DESC_VERSION
         desc.type = sdl.SDL_JOYSTICK_TYPE_UNKNOWN  # a bare joystick: only a mapping makes it a game controller
-        desc.naxes, desc.nbuttons, desc.nhats = n_axes, n_buttons, 1
-        desc.vendor_id, desc.product_id = 0x046D, product
+        desc.naxes, desc.nbuttons, desc.nhats = raw.n_axes, raw.n_buttons, 1
+        desc.vendor_id, desc.product_id = 0x046D, raw.product_id
         desc.name = b"F310 " + mode.encode()
         index = sdl.SDL_JoystickAttachVirtualEx(ctypes.byref(desc))
         if index < 0:
@@ -320,10 +417,10 @@ def test_sdls_own_mapping_gives_the_f310_the_default_layout_in_both_modes(mode: 
         assert sdl.SDL_GameControllerAddMapping(virtual.value + builtin[builtin.index(b","):]) >= 0
         joystick = sdl.SDL_JoystickOpen(index)
         with GamepadReader() as reader:
-            assert sdl.SDL_JoystickSetVirtualAxis(joystick, leftx, 32767) == 0
-            assert sdl.SDL_JoystickSetVirtualAxis(joystick, righty, -32768) == 0
-            assert sdl.SDL_JoystickSetVirtualButton(joystick, start_b, 1) == 0
-            assert sdl.SDL_JoystickSetVirtualButton(joystick, rb, 1) == 0
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, raw.leftx, 32767) == 0
+            assert sdl.SDL_JoystickSetVirtualAxis(joystick, raw.righty, -32768) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, raw.start, 1) == 0
+            assert sdl.SDL_JoystickSetVirtualButton(joystick, raw.rightshoulder, 1) == 0
             got = reader.wait_for(lambda r: r.connected and r.axis("leftx") == 1.0 and r.axis("righty") == -1.0
                                   and {"start", "rightshoulder"} <= r.held, WAIT_S)
             assert got is not None, reader.reading
@@ -368,8 +465,7 @@ def test_the_gamepads_yaw_stick_steers_the_simulated_hull(virtual_pad: VirtualPa
         Action(2.0, lambda: virtual_pad.axis("rightx", 1.0), _axis("rightx", 1.0)),
         Action(6.0, lambda: virtual_pad.axis("rightx", 0.0), _axis("rightx", 0.0)),
     ])
-    heading = COLUMNS.index("true_heading_deg")
-    at = {round(r[0], 2): r[heading] for r in run.cmds(0.0, 12.0)}
+    at = {round(r.host_time_s, 2): r.true_heading_deg or 0.0 for r in run.cmds(0.0, 12.0)}
     k, _ = HorizontalPlant(cfg).nomoto(cfg.vehicle.speed_m_s)
     turned = k * cfg.fins.command_limit_deg * (6.0 - 2.0)  # deg: the steady rate for as long as it was held
     assert abs(at[2.0]) < 1e-9  # straight on before the stick

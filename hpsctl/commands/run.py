@@ -209,7 +209,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         sinks = [Tee(*sinks)]
     loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
                        log=sinks[0] if sinks else None, truth=prep.truth, pilot=pad,
-                       event_sources=() if gps is None else (gps,))
+                       vehicle=prep.vehicle, event_sources=() if gps is None else (gps,))
     if gps is not None:
         gps.start()
         err.print(f"gps: reading NMEA from {gps.port}")

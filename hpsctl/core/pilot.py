@@ -10,7 +10,6 @@ log writes it (`pilot_event`), so a replay that reads the event back
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 
@@ -85,17 +84,19 @@ def start(speed_m_s: float) -> PilotState:
 
 
 def shape(x: float, deadzone: float, expo: float) -> float:
-    """A stick's -1..1 after the deadzone (rescaled so full stick stays 1) and expo (1-e) x + e x^3."""
+    """A stick's -1..1 after the deadzone (rescaled so full stick stays 1) and expo (1-e) x + e x^3. A reading no
+    stick gives (not a number, or past full travel) is centred: a broken reading must not be full stick."""
     mag = abs(x)
-    if mag <= deadzone or math.isnan(x):
+    if not mag <= 1.0 or mag <= deadzone:
         return 0.0
     y = min(1.0, (mag - deadzone) / (1.0 - deadzone))
     y = (1.0 - expo) * y + expo * y * y * y
     return y if x > 0 else -y
 
 
-def _speed(rest_m_s: float, throttle: float, lo: float, hi: float) -> float:
+def _speed(rest_m_s: float, throttle: float, *, range_m_s: tuple[float, float]) -> float:
     """Rest throttle is the rest speed; full throttle twice it, none the slowest the config allows."""
+    lo, hi = range_m_s
     return _q(min(hi, max(lo, rest_m_s * throttle / THROTTLE_AT_REST)))
 
 
@@ -104,7 +105,7 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
     override), the autopilot as it was, and the rest speed where the steps left it."""
     lo, hi = speed_range_m_s
     if not pad.connected:
-        inp = PilotInput(speed_m_s=_speed(state.rest_speed_m_s, THROTTLE_AT_REST, lo, hi),
+        inp = PilotInput(speed_m_s=_speed(state.rest_speed_m_s, THROTTLE_AT_REST, range_m_s=speed_range_m_s),
                          autopilot=state.input.autopilot)
         return PilotState(input=inp, rest_speed_m_s=state.rest_speed_m_s, presses=state.presses, connected=False)
     # The reader counts a pad's presses from when it opened it: a pad that (re)connects starts from none.
@@ -126,11 +127,29 @@ def step(state: PilotState, pad: PadReading, cfg: PilotConfig, *, speed_range_m_
     roll = stick(cfg.roll_axis)
     throttle = _q(min(1.0, max(0.0, THROTTLE_AT_REST - THROTTLE_AT_REST * stick(cfg.throttle_axis))))
     inp = PilotInput(roll_offset_deg=_q(roll * cfg.max_roll_deg),
-                     pitch_trim_deg=_q(-stick(cfg.pitch_axis) * cfg.max_pitch_deg),
-                     yaw=_q(stick(cfg.yaw_axis)), throttle=throttle, speed_m_s=_speed(rest, throttle, lo, hi),
+                     pitch_trim_deg=_q(-stick(cfg.pitch_axis) * cfg.max_pitch_deg), yaw=_q(stick(cfg.yaw_axis)),
+                     throttle=throttle, speed_m_s=_speed(rest, throttle, range_m_s=speed_range_m_s),
                      autopilot=autopilot, override=override,
                      direct_fin_deg=_q(roll * cfg.max_direct_fin_deg) if override and cfg.override == "direct" else 0.0)
     return PilotState(input=inp, rest_speed_m_s=rest, presses=pad.presses, connected=True)
+
+
+def bounded(inp: PilotInput, cfg: PilotConfig, *, speed_range_m_s: tuple[float, float],
+            rest_speed_m_s: float) -> PilotInput:
+    """`inp` with each number that `step` could not have made (not finite, or past its limit, as a damaged log
+    may hold) at its neutral value instead: such an input never moves a fin past the pilot's limits. What `step`
+    makes comes back unchanged, so a replay applies the very numbers the run did."""
+
+    def within(x: float, limit: float) -> float:
+        return x if abs(x) <= _q(limit) else 0.0  # as `step` rounds: full stick is the limit rounded; NaN is out
+
+    lo, hi = speed_range_m_s
+    speed = inp.speed_m_s if _q(lo) <= inp.speed_m_s <= _q(hi) else rest_speed_m_s
+    throttle = inp.throttle if 0.0 <= inp.throttle <= 1.0 else THROTTLE_AT_REST
+    return PilotInput(roll_offset_deg=within(inp.roll_offset_deg, cfg.max_roll_deg),
+                      pitch_trim_deg=within(inp.pitch_trim_deg, cfg.max_pitch_deg), yaw=within(inp.yaw, 1.0),
+                      throttle=throttle, speed_m_s=speed, autopilot=inp.autopilot, override=inp.override,
+                      direct_fin_deg=within(inp.direct_fin_deg, cfg.max_direct_fin_deg))
 
 
 def pilot_event(inp: PilotInput) -> str:

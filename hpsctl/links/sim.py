@@ -15,6 +15,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
+from hpsctl.core.pilot import PilotInput
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
 from hpsctl.core.track import Pose
 from hpsctl.links.base import LinkEvent, LinkState
@@ -40,6 +41,7 @@ class SimLink:
         self._stop = threading.Event()
         self._wake = threading.Event()  # a host frame for the board: it may be due before its next event
         self._runner: threading.Thread | None = None
+        self._pilot_yaw = 0.0  # the yaw the rudder was last set from
         self._state = LinkState.CONNECTING
         board.attach(self._from_board)
 
@@ -112,6 +114,16 @@ class SimLink:
             self.board.deliver(f, at)
         if self._runner is not None:
             self._wake.set()
+
+    def set_pilot(self, pilot: PilotInput) -> None:
+        """What the pilot does to the simulated hull itself, beside what the station makes of it: the throttle's
+        water speed (fin lift goes with its square), and the yaw stick as the rudder of the horizontal-plane
+        model, full stick at the fins' usable limit. Called on the loop's thread, after `Station.set_pilot`."""
+        board = self.board
+        board.set_water_speed_m_s(pilot.speed_m_s)
+        if pilot.yaw != self._pilot_yaw:  # until the stick first moves, the scenario's script steers
+            self._pilot_yaw = pilot.yaw
+            board.set_rudder_deg(pilot.yaw * board.config.fins.command_limit_deg)
 
     def take_events(self) -> list[LinkEvent]:
         return []

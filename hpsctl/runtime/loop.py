@@ -52,9 +52,6 @@ class Truth(Protocol):
     @property
     def true_pose(self) -> Pose: ...
 
-    def set_rudder_deg(self, deg: float | None) -> None:
-        """The simulated hull's rudder, from the pilot's yaw (None: the scenario's script)."""
-
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LoopSnapshot:
@@ -78,6 +75,12 @@ class PilotSource(Protocol):
 
     @property
     def reading(self) -> PadReading: ...
+
+
+class SimulatedVehicle(Protocol):
+    """The simulator's hull, which the pilot drives beside the station (SimLink.set_pilot)."""
+
+    def set_pilot(self, pilot: PilotInput) -> None: ...
 
 
 class RowSink(Protocol):
@@ -119,7 +122,8 @@ class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
                  check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
-                 pilot: PilotSource | None = None, event_sources: tuple[EventSource, ...] = ()) -> None:
+                 pilot: PilotSource | None = None, vehicle: SimulatedVehicle | None = None,
+                 event_sources: tuple[EventSource, ...] = ()) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -130,6 +134,7 @@ class ControlLoop:
         self.check_control = check_control
         self.raw_frames = raw_frames
         self.pilot = pilot
+        self.vehicle = vehicle
         self._pilot = pilot_start(station.pilot.speed_m_s)
         self._pad: PadReading | None = None
         self._pad_name = ""
@@ -194,10 +199,9 @@ class ControlLoop:
         self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
         pilot = self._pilot.input
         if pilot != station.pilot:
-            if pilot.yaw != station.pilot.yaw and self.truth is not None:
-                # on the simulator the yaw stick is the rudder, full stick at the fins' usable limit
-                self.truth.set_rudder_deg(pilot.yaw * station.config.fins.command_limit_deg)
             station.set_pilot(pilot)
+            if self.vehicle is not None:
+                self.vehicle.set_pilot(station.pilot)  # as the station took it: numbers in range
             self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:

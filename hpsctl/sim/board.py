@@ -58,6 +58,7 @@ class SimBoard:
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
         self.horizontal = HorizontalPlant(config)
         self._pilot_rudder_deg: float | None = None
+        self._water_speed_m_s = self.plant.speed_m_s  # the pilot's, for the plant at its next step
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None
@@ -150,6 +151,11 @@ class SimBoard:
     def set_override(self, active: bool) -> None:
         self.core.set_override(active)
 
+    def set_water_speed_m_s(self, speed_m_s: float) -> None:
+        """The hull's speed through the water from now on (the pilot's throttle), from the host's thread: the
+        plant belongs to the thread that advances the board, which takes the new speed up at its next step."""
+        self._water_speed_m_s = speed_m_s  # one assignment: that thread reads the old speed or the new one
+
     def hello(self, *, challenge: int | None = None, busy: bool = False, opened: bool = False) -> p.Hello:
         s = self.config.sim.sensor
         flags = p.HelloFlag.OVERRIDE_INPUT | (p.HelloFlag.AUTH_REQUIRED if self.key else 0)
@@ -228,6 +234,9 @@ class SimBoard:
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
+        speed = self._water_speed_m_s
+        if speed != self.plant.speed_m_s:
+            self.plant.set_speed(speed)
         plant, inbox, idle_us = self.plant, self._inbox, self._session_idle_us
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf

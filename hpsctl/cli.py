@@ -108,11 +108,16 @@ def run(
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+    excite: Annotated[Optional[str], typer.Option(
+        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.1-3Hz:5deg:60s "
+             "(alone with --open-loop).")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     from .calibrate_cli import calibration_for_run
+    from .excitation import parse_excitation
     from .run import RunOptions, execute
 
+    excitation = None if excite is None else parse_excitation(excite)
     overrides = list(set_ or [])
     if rate is not None:
         overrides.append(f"loop.rate_hz={rate}")
@@ -146,7 +151,7 @@ def run(
                       scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
                       open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
                       announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path)
+                      ble_address=address, mcap_path=mcap_path, excitation=excitation)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)

@@ -199,7 +199,10 @@ class SimConfig:
     prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling")
     list_cg_offset_m: float = num(0.0038, -0.1, 0.1, "m", "for the list scenario: y_G - y_B, thesis table 2.2 "
                                   "(0.0041 - 0.0003) before ballast")
-    initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll scenario")
+    initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll and decay scenarios")
+    incline_weight_kg: float = num(5.0, 0.0, 500.0, "kg", "for the incline scenario: the weight moved across")
+    incline_shift_m: float = num(0.3, -5.0, 5.0, "m", "for the incline scenario: how far to starboard")
+    incline_shift_at_s: float = num(0.0, 0.0, 1e6, "s", "for the incline scenario: when (0: 15 s in)")
     release_at_s: float = num(0.0, 0.0, 1e6, "s", "initial-roll: divers hold the hull at initial_roll_deg until "
                               "then (as in a pool test of the free roll)")
     samples_per_frame: int = num(1, 1, 16, "", "IMU samples batched per frame")

@@ -133,7 +133,7 @@ def _ends_with_newline(path: Path) -> bool:
 # A row is a plain tuple, the cheapest thing to build, pickle and unpack on
 # replay's hot path (a one-hour log is 730 000 rows):
 #   ("imu", t_s, seq, t_us, gx, gy, gz, ax, ay, az, true_roll_deg)
-#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg)
+#   ("cmd", t_s, port_deg, starboard_deg, roll_deg, rate_dps, rate_setpoint_dps, state, true_roll_deg, excite_deg)
 #   ("hello", t_s, frame, verdict)   ("status", t_s, frame)   ("event", t_s, text)
 Row = tuple[Any, ...]
 
@@ -248,7 +248,8 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[Row]:
                     sp_text = row[sp_i] if sp_i >= 0 else ""
                     rec = ("cmd", t, _finite(row[port_i]), _finite(row[stbd_i]),
                            _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
-                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth)
+                           _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth,
+                           _finite(row[detail_i]) if row[detail_i] else None)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)

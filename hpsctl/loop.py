@@ -210,6 +210,7 @@ class ControlLoop:
         was_stale = True
         station.set_max_frame_bytes(link.max_frame_bytes)
         session = station.session
+        excited = station.excitation is not None
         while not stop.is_set() and (n_ticks is None or k < n_ticks):
             deadline = start + k * period
             clock.sleep_until(deadline)
@@ -244,7 +245,8 @@ class ControlLoop:
                 log.write((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                            tick.roll_deg if known else None, tick.rate_dps if known else None,
                            tick.rate_setpoint_dps, tick.delta_deg,
-                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll, None))
+                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll,
+                           tick.excite_deg if excited else None))
             self.last_tick = tick
             self._publish(t)
             if self.check_control:

@@ -17,6 +17,7 @@ from typing import Any
 
 from . import protocol as p
 from .config import Config
+from .excitation import Excitation
 from .imu import Calibration
 from .logfile import Row
 from .metrics import RunMetrics
@@ -51,7 +52,7 @@ class ReplayResult:
 
 
 def _logged_tick(row: Row) -> Tick:
-    _, t, port, stbd, roll, rate, sp, state, _ = row
+    _, t, port, stbd, roll, rate, sp, state = row[:8]
     return Tick(t_s=t, state=ControlState(state) if state else ControlState.WAITING,
                 roll_deg=math.nan if roll is None else roll, rate_dps=math.nan if rate is None else rate,
                 rate_setpoint_dps=sp or 0.0, delta_deg=0.5 * (port - stbd), port_deg=port, starboard_deg=stbd,
@@ -72,12 +73,14 @@ def _ticks_for(rows: Iterator[Row], period_s: float) -> Iterator[Row]:
 def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
            keep_rows: bool = False, keep_trace: bool = False, compare: bool = False,
-           progress: Callable[[], None] | None = None) -> ReplayResult:
+           progress: Callable[[], None] | None = None, excitation: Excitation | None = None) -> ReplayResult:
     """Feed log rows (see hpsctl.logfile) to a station; `compare` also scores the logged commands.
 
-    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
+    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps;
+    `excitation`: the run's --excite, recomputed from the tick times as the live station did.
     """
-    station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
+    station = Station(config, calibration, open_loop=open_loop, keyed=keyed, excitation=excitation)
+    excited = excitation is not None
     deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
     metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
@@ -119,7 +122,7 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
                 out.append((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                             tick.roll_deg if known else None, tick.rate_dps if known else None,
                             tick.rate_setpoint_dps, tick.delta_deg, tick.port_deg, tick.starboard_deg,
-                            tick.state.value, truth, None))
+                            tick.state.value, truth, tick.excite_deg if excited else None))
             if keep_trace:
                 tr = trace
                 tr.t_s.append(t)

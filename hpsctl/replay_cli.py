@@ -13,6 +13,7 @@ from rich.table import Table
 from .calibration import calibration_from_record, load_calibration
 from .config import Config, load_config, loggable, upgrade_recorded
 from .errors import HpsctlError
+from .excitation import Excitation, parse_excitation
 from .imu import Calibration
 from .log import CsvLog
 from .logfile import open_rows
@@ -27,6 +28,16 @@ def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
     if not data:
         return None
     return calibration_from_record(data, "the log's recorded calibration")
+
+
+def recorded_excitation(meta: dict[str, Any]) -> Excitation | None:
+    """The run's --excite, from the spec its log records."""
+    spec = meta.get("excitation")
+    if spec is None:
+        return None
+    if not isinstance(spec, str):
+        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.1-3Hz:5deg:60s'")
+    return parse_excitation(spec)
 
 
 def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
@@ -77,7 +88,8 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
         result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
                         keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
                         disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
-                        compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read))
+                        compare=what_if_run, progress=lambda: bar.update(task, completed=info.bytes_read),
+                        excitation=recorded_excitation(info.meta))
     summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
     if info.bad_lines:
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")

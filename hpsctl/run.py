@@ -21,6 +21,7 @@ from .clock import Clock, SimClock, WallClock
 from .config import Config, key_fingerprint, loggable, to_dict
 from .dashboard import View, render, status_line
 from .errors import HpsctlError
+from .excitation import Excitation
 from .imu import Calibration
 from .keys import KeyReader
 from .links.base import Link
@@ -69,6 +70,7 @@ class RunOptions:
     ble_name: str | None = None
     ble_address: str | None = None
     mcap_path: Path | None = None  # the topics, live, beside the CSV log
+    excitation: Excitation | None = None  # run --excite: added to the fin command
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -135,6 +137,7 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "seed": opts.seed,
         "fast": opts.fast,
         "open_loop": opts.open_loop,
+        "excitation": None if opts.excitation is None else opts.excitation.spec,
         "config_source": opts.config_source,
         "config": loggable(opts.config),
         "link_key_sha256": key_fingerprint(opts.config),
@@ -167,9 +170,16 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         check_writable(opts.log_path, "--log")
     prep = prepare(opts)
     cfg = opts.config
-    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
+    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16),
+                      excitation=opts.excitation)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
-                         prep.disturbance_at_s, free_roll=opts.open_loop)
+                         prep.disturbance_at_s, free_roll=opts.open_loop and opts.excitation is None)
+    if station.excitation is not None:
+        e = station.excitation
+        clamp = "" if opts.excitation is None or e == opts.excitation else (
+            f" (amplitude held to the fins' command limit, {e.amplitude_deg:g} deg)")
+        err.print(f"excitation: {e.spec}{clamp}, {'alone' if opts.open_loop else 'added to the controller'}, "
+                  "from the first tick with fresh data")
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
@@ -268,6 +278,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "link": opts.link,
         "scenario": opts.scenario if opts.link == "sim" else None,
         "controller": "open-loop" if opts.open_loop else cfg.control.controller,
+        "excitation": None if station.excitation is None else station.excitation.spec,
         "speed_m_s": station.speed_m_s,
         "interrupted": interrupted,
         "wall_time_s": round(time.monotonic() - wall_start, 3),

@@ -8,6 +8,7 @@ from typing import Any, NamedTuple
 
 from .clock import SimClock
 from .config import Config
+from .excitation import Excitation
 from .links.sim import SimLink
 from .loop import ControlLoop
 from .metrics import RunMetrics
@@ -23,17 +24,19 @@ class SimRun(NamedTuple):
 
 
 def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0,
-                 open_loop: bool = False, score_truth: bool = False, log: Any = None) -> SimRun:
+                 open_loop: bool = False, score_truth: bool = False, log: Any = None,
+                 excitation: Excitation | None = None) -> SimRun:
     """Run `scenario` for `duration_s`; the summary plus the station and board, to inspect.
 
-    `log`, if given, takes each row the loop would write (anything with `write(row)`).
+    `log`, if given, takes each row the loop would write (anything with `write(row)`); `excitation` is
+    run --excite's.
     """
     sc = make_scenario(scenario, config)
     clock = SimClock()
     board = SimBoard(config, sc, seed)
     link = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, seed)
     link.open()
-    station = Station(config, open_loop=open_loop)
+    station = Station(config, open_loop=open_loop, excitation=excitation)
     metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
                          sc.disturbance_at_s, score_truth=score_truth)
     loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=log, truth=link)

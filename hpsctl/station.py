@@ -20,6 +20,7 @@ from .config import Config, VehicleConfig
 from .control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
 from .control.schedule import gain_scale
 from .estimator import EstimatorSettings, RollEstimator
+from .excitation import Excitation
 from .health import LinkHealth
 from .imu import DEG, Calibration, Scaler, SensorSettings, rotation_rpy_deg
 from .session import HelloVerdict, HostSession, Phase
@@ -88,6 +89,7 @@ class Tick:
     command_seq: int | None
     frames: tuple[bytes, ...]
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
+    excite_deg: float = 0.0  # the excitation in delta_deg (run --excite)
 
 
 def fin_mixer(config: Config) -> FinMixer:
@@ -156,9 +158,10 @@ def _cdeg(deg: float) -> int:
 
 class Station:
     def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
-                 entropy: bytes = b"hpsctl", keyed: bool | None = None) -> None:
+                 entropy: bytes = b"hpsctl", keyed: bool | None = None, excitation: Excitation | None = None) -> None:
         """`entropy` makes the session's challenges unpredictable (the shell passes os.urandom);
-        `keyed` tells replay, which has no key, that the run it replays had one."""
+        `keyed` tells replay, which has no key, that the run it replays had one; `excitation` is added to
+        the fin command from the first tick that may command on fresh data."""
         self.config = config
         self.calibration = calibration
         self.open_loop = open_loop
@@ -182,6 +185,9 @@ class Station:
         self._engaged = False
         self.calibration_applied = False
         self.samples_before_hello = 0
+        self.excitation = None if excitation is None else excitation.clamped(self.mixer.delta_limit_deg)
+        self._excite = None if self.excitation is None else self.excitation.signal()
+        self.excite_started_s: float | None = None
 
     @property
     def hello(self) -> p.Hello | None:
@@ -373,6 +379,15 @@ class Station:
             state = (ControlState.SATURATED if out.saturated else ControlState.ACTIVE if out.engaged
                      else ControlState.DEADBAND)
         engaged = state in ENGAGED
+        excite = 0.0
+        if self._excite is not None and fresh and not override:
+            if self.excite_started_s is None:
+                self.excite_started_s = t_s
+            since = t_s - self.excite_started_s
+            if since < self._excite.excitation.duration_s and math.isfinite(delta):
+                excite = self._excite.value_deg(since)
+                delta = max(-self.mixer.delta_limit_deg, min(self.mixer.delta_limit_deg, delta + excite))
+                engaged = engaged or state is ControlState.OPEN_LOOP
         fault = ""
         if engaged and not (math.isfinite(delta) and math.isfinite(sp)):
             # Never a NaN on the wire, nor an infinity clamped to a full fin: neutral, start the controller
@@ -380,11 +395,12 @@ class Station:
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
             state, sp, delta, engaged = ControlState.STALE, 0.0, 0.0, False
         port, stbd = self.mixer.mix(delta) if engaged else (0.0, 0.0)
-        self._engaged = engaged
+        self._engaged = engaged and state is not ControlState.OPEN_LOOP
         counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if engaged else _NEUTRAL, t_s)
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
-                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)
+                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
+                    excite_deg=excite if engaged else 0.0)
 
     def close_frame(self, t_s: float) -> bytes | None:
         """CLOSE: fins neutral and the session ends. None when no command ever went out."""

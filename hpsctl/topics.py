@@ -235,7 +235,7 @@ class TopicBuilder:
         return [Message("/imu", ns, data)]
 
     def _cmd(self, row: Row, ns: int) -> list[Message]:
-        _, _, port, stbd, roll, rate, sp, state, truth = row
+        _, _, port, stbd, roll, rate, sp, state, truth = row[:9]
         stamp = _stamp(ns)
         state = state or "waiting"
         r: dict[str, Any] = {"timestamp": stamp, "state": state}
@@ -322,7 +322,7 @@ def from_log_row(row: tuple[Any, ...]) -> Row | None:
         # COLUMNS: t, kind, board_time_us, seq, ax, ay, az, gx, gy, gz, ..., true_roll_deg (17)
         return ("imu", t, row[3], row[2], row[7], row[8], row[9], row[4], row[5], row[6], row[17])
     if kind == "cmd":
-        return ("cmd", t, row[14], row[15], row[10], row[11], row[12], row[16] or "", row[17])
+        return ("cmd", t, row[14], row[15], row[10], row[11], row[12], row[16] or "", row[17], row[18])
     if kind == "hello":
         hello = p.decode(bytes.fromhex(row[18]))
         return ("hello", t, hello, HelloVerdict(row[16])) if isinstance(hello, p.Hello) else None

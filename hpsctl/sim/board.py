@@ -52,6 +52,8 @@ class SimBoard:
         self._rng_disturb = random.Random(seed * 7919 + 2)
         self._rng_boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
+        if scenario.speed_m_s is not None:
+            self.plant.set_speed(scenario.speed_m_s)
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None

@@ -37,7 +37,10 @@ class Scenario:
     ripple: float = 0.0  # fraction of the mean, at twice the cadence
     cadence_hz: float = 1.0
     list_moment_n_m: float = 0.0  # at level; it falls with cos(roll)
+    list_step_n_m: float = 0.0  # added to the list moment from list_step_at_s on (a weight moved across)
+    list_step_at_s: float = math.inf
     disturbance_rms_n_m: float = 0.0
+    speed_m_s: float | None = None  # the water speed the hull moves at; None: vehicle.speed_m_s
 
     @property
     def disturbance_at_s(self) -> float:
@@ -47,7 +50,8 @@ class Scenario:
         return 0.0
 
     def external_moment_n_m(self, t_s: float, roll_rad: float = 0.0) -> float:
-        m = self.list_moment_n_m * math.cos(roll_rad) if self.list_moment_n_m else 0.0
+        heel = self.list_moment_n_m + (self.list_step_n_m if t_s >= self.list_step_at_s else 0.0)
+        m = heel * math.cos(roll_rad) if heel else 0.0
         if t_s >= self.prop_torque_at_s:
             # two pedal strokes a turn: the torque peaks twice per crank revolution
             phase = 2.0 * math.pi * 2.0 * self.cadence_hz * (t_s - self.prop_torque_at_s)
@@ -60,7 +64,11 @@ DESCRIPTIONS = {
     "prop-torque": "the pilot starts pedalling: the propeller's reaction torque, with its ripple",
     "initial-roll": "released from a rolled attitude",
     "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel",
+    "decay": "roll decay test: held at initial_roll_deg in still water, released (fins neutral)",
+    "incline": "inclining test: in still water, a known weight moved across the hull (a steady heel)",
 }
+DECAY_RELEASE_S = 2.0  # the decay scenario's release when sim.release_at_s is 0: the estimator settles first
+INCLINE_SHIFT_S = 15.0  # the inclining scenario's weight moves then, when sim.incline_shift_at_s is 0
 
 
 def make_scenario(name: str, config: Config) -> Scenario:
@@ -78,4 +86,12 @@ def make_scenario(name: str, config: Config) -> Scenario:
     if name == "list":
         return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim),
                         disturbance_rms_n_m=rms)
+    if name == "decay":
+        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg,
+                        release_at_s=sim.release_at_s or DECAY_RELEASE_S, disturbance_rms_n_m=rms, speed_m_s=0.0)
+    if name == "incline":
+        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=0.0,
+                        list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
+                        list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S, disturbance_rms_n_m=rms,
+                        speed_m_s=0.0)
     raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")

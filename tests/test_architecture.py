@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1] / "hpsctl"
 # Commands: the CLI and what each command does.
 LAYERS: dict[str, tuple[str, ...]] = {
     "core": ("protocol", "imu", "estimator", "control", "station", "session", "board_clock", "health", "config",
-             "errors", "metrics", "free_roll", "keys", "topics", "excitation"),
+             "errors", "metrics", "free_roll", "keys", "topics", "excitation", "identify"),
     "model": ("sim", "analysis"),
     "shell": ("links", "loop", "clock", "signals", "log", "logfile", "replay", "calibration", "outputs",
               "dashboard", "plot", "mcap_log"),

@@ -275,6 +275,42 @@ def analyze_command(
         _print_json(result)
 
 
+class IdentifyTest(str, Enum):
+    decay = "decay"
+    incline = "incline"
+    fin = "fin"
+
+
+@app.command("identify")
+def identify_command(
+    logs: Annotated[list[Path], typer.Argument(help="hpsctl run logs of one pool test (several decays: one each).")],
+    test: Annotated[Optional[IdentifyTest], typer.Option(help="Which test the logs are (default: guessed).")] = None,
+    config: Annotated[Optional[Path], typer.Option(
+        help="The vehicle as known so far (mass, GM, inertia, fins); default: the log's recorded config.")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Write the identified model as a config to this TOML.")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="Draw the model against the data to this PNG.")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
+    weight_kg: Annotated[Optional[float], typer.Option(
+        min=0.001, max=500.0, help="--test incline: the weight moved across (kg).")] = None,
+    shift_m: Annotated[Optional[float], typer.Option(
+        min=-5.0, max=5.0, help="--test incline: how far it moved (m, positive to starboard).")] = None,
+    find_gm: Annotated[bool, typer.Option(
+        "--find-gm", help="--test decay: GM from the config's inertia (default: the inertia from its GM).")] = False,
+) -> None:
+    """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest."""
+    from hpsctl.commands.identify import execute as identify_logs
+
+    if (weight_kg is not None or shift_m is not None) and test is not IdentifyTest.incline:
+        raise HpsctlError("--weight-kg and --shift-m go with --test incline")
+    if find_gm and test is not IdentifyTest.decay:
+        raise HpsctlError("--find-gm goes with --test decay")
+    summary = identify_logs(logs, test=None if test is None else test.value, config_path=config, out=out, plot=plot,
+                            weight_kg=weight_kg, shift_m=shift_m, find_gm=find_gm, err=err_console,
+                            show=None if json_ else out_console)
+    if json_:
+        _print_json(summary)
+
+
 def _finite(x: object) -> object:
     """NaN and infinities (an unstable loop's margins, a run with no samples) become null: valid JSON."""
     if isinstance(x, float):

@@ -1,0 +1,247 @@
+"""`hpsctl identify LOG...`: the vehicle's roll model from pool-test logs, as a config `analyze --suggest` takes.
+
+Each log is replayed through the station (hpsctl.runtime.replay) with the
+config, calibration and excitation it recorded, which gives the roll and rate
+the station estimated and the commands it sent; the fits are
+hpsctl.core.identify's. The identified values are mapped back onto the
+config's own parameters (the rigid inertia beside the fins' added inertia,
+the hull's damping beside the fins'), so the linear model `analyze` builds
+from the written config has the identified inertia, damping, stiffness, fin
+effectiveness and delay.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import itertools
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from hpsctl.commands.replay import _recorded_calibration, recorded_excitation
+from hpsctl.core.config import Config, to_dict, upgrade_recorded
+from hpsctl.core.errors import HpsctlError
+from hpsctl.core.identify import Identified, Motion, TestNeeds, fit_decay, fit_fin, fit_incline, motion_from_rows
+from hpsctl.log.reader import open_rows
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.outputs import check_plot, check_writable
+from hpsctl.runtime.replay import replay
+from hpsctl.sim.analysis import SERVO_PERIOD_S, roll_model
+from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+TESTS = ("decay", "incline", "fin")
+NEEDS = {
+    "decay": "a decay log (run --open-loop: the hull held at 10-15 deg in still water, then released)",
+    "incline": "an inclining log (run --open-loop in still water, a weight moved across halfway through)",
+    "fin": "a run at speed with --excite",
+}
+
+
+def log_motion(path: Path) -> tuple[Motion, Config, dict[str, Any]]:
+    """The station's estimate over a log, replayed with what the log recorded."""
+    info, rows = open_rows(path)
+    first = next(rows, None)
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows")
+    if info.format != "hpsctl":
+        raise HpsctlError(f"{path} is a serial-monitor capture: identify needs an hpsctl run log (its commands "
+                          "and timing)")
+    recorded = info.meta.get("config")
+    if not isinstance(recorded, dict):
+        raise HpsctlError(f"log {path} records no config: identify needs a log written by hpsctl run")
+    upgrade_recorded(recorded)
+    config = load_config(data=recorded, data_source=f"{path}'s recorded config")
+    result = replay(itertools.chain([first], rows), config, calibration=_recorded_calibration(info.meta),
+                    open_loop=bool(info.meta.get("open_loop")), keyed=info.meta.get("link_key_sha256") is not None,
+                    keep_rows=True, excitation=recorded_excitation(info.meta))
+    try:
+        motion = motion_from_rows(result.rows, 1.0 / config.loop.rate_hz)
+    except TestNeeds as e:
+        raise HpsctlError(f"{path}: {e}") from None
+    return motion, config, info.meta
+
+
+def guess_test(meta: dict[str, Any], motion: Motion) -> str:
+    import numpy as np
+
+    if meta.get("excitation"):
+        return "fin"
+    # a release swings the hull fast; a weight moved across heels it slowly
+    return "decay" if float(np.max(np.abs(motion.rate_rad_s))) > math.radians(5.0) else "incline"
+
+
+def identify(logs: list[Path], *, test: str | None, config_path: Path | None, weight_kg: float | None,
+             shift_m: float | None, find_gm: bool, err: Console) -> tuple[Identified, Config]:
+    if not logs:
+        raise HpsctlError("give at least one log")
+    motions, metas = [], []
+    log_config: Config | None = None
+    for path in logs:
+        m, cfg, meta = log_motion(path)
+        motions.append(m)
+        metas.append(meta)
+        log_config = log_config or cfg
+    assert log_config is not None
+    model = load_config(config_path) if config_path is not None else log_config
+    kinds = {guess_test(meta, m) for meta, m in zip(metas, motions, strict=True)}
+    if test is None:
+        if len(kinds) > 1:
+            raise HpsctlError(f"these logs are of different tests ({', '.join(sorted(kinds))}): give --test and "
+                              "the logs of that test")
+        test = kinds.pop()
+        err.print(f"[dim]--test {test} (guessed from the log{'s' if len(logs) > 1 else ''})[/]")
+    if test != "fin" and any(meta.get("excitation") for meta in metas):
+        raise HpsctlError(f"--test {test} needs {NEEDS[test]}; this log has an excitation (run --excite): it is "
+                          "a fin test (--test fin)")
+    v = model.vehicle
+    try:
+        if test == "incline":
+            if weight_kg is None or shift_m is None:
+                raise HpsctlError("--test incline needs --weight-kg (the weight moved) and --shift-m (how far, "
+                                  "positive to starboard)")
+            if len(motions) != 1:
+                raise HpsctlError("--test incline takes one log (the weight moved once in it)")
+            return fit_incline(motions[0], weight_kg=weight_kg, shift_m=shift_m, mass_kg=v.mass_kg), model
+        if test == "decay":
+            if find_gm:
+                total = roll_model(model).inertia_kg_m2
+                return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
+                                 inertia_kg_m2=total), model
+            return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
+                             metacentric_height_m=v.metacentric_height_m), model
+        if len(motions) != 1:
+            raise HpsctlError("--test fin takes one log (one excitation at one speed)")
+        speed = log_config.vehicle.speed_m_s
+        return fit_fin(motions[0], inertia_kg_m2=roll_model(model, speed).inertia_kg_m2, speed_m_s=speed), model
+    except TestNeeds as e:
+        raise HpsctlError(f"--test {test}: {e}") from None
+
+
+def identified_values(result: Identified, model: Config) -> dict[str, dict[str, float]]:
+    """The config keys the result sets, as the simulator's model reads them."""
+    e = {k: x.value for k, x in result.estimates.items()}
+    v, f = model.vehicle, model.fins
+    out: dict[str, dict[str, float]] = {}
+    if "metacentric_height_m" in e:
+        out.setdefault("vehicle", {})["metacentric_height_m"] = e["metacentric_height_m"]
+    if result.test == "decay":
+        veh = out.setdefault("vehicle", {})
+        if "metacentric_height_m" not in e:
+            veh["roll_inertia_kg_m2"] = max(0.001, e["roll_inertia_kg_m2"] - added_inertia_kg_m2(v, f))
+        fins_quad = (fin_count(f) * 0.5 * v.water_density_kg_m3 * f.chord_m * f.span_m * f.moment_arm_m ** 3
+                     * (f.zero_lift_drag + f.cross_flow_drag))
+        veh["roll_damping_quadratic_n_m_s2"] = max(0.0, e["quadratic_damping_n_m_s2"] - fins_quad)
+    if result.test == "fin":
+        speed = e["speed_m_s"]
+        q_s_r = 0.5 * v.water_density_kg_m3 * speed * speed * f.chord_m * f.span_m * f.moment_arm_m
+        slope = e["fin_effectiveness_n_m_per_rad"] / (2.0 * q_s_r)
+        fin_damping = (fin_count(f) * 0.5 * v.water_density_kg_m3 * speed * f.chord_m * f.span_m
+                       * f.moment_arm_m ** 2 * (slope + f.zero_lift_drag))
+        out["fins"] = {"lift_slope_per_rad": min(10.0, slope)}
+        out.setdefault("vehicle", {})["roll_damping_n_m_s"] = max(0.0, e["roll_damping_n_m_s"] - fin_damping)
+        latency = (e["loop_delay_s"] - 1.0 / model.loop.rate_hz - SERVO_PERIOD_S / 2) / 2
+        out["sim"] = {"link_latency_ms": round(max(0.0, latency) * 1e3, 2)}
+    return out
+
+
+def apply_values(model: Config, values: dict[str, dict[str, float]]) -> Config:
+    data = to_dict(model)
+    for section, keys in values.items():
+        data[section].update(keys)
+    return load_config(data=data, data_source="the identified model")
+
+
+def write_model(path: Path, *, result: Identified, values: dict[str, dict[str, float]], logs: list[Path],
+                base: Path | None) -> None:
+    """A config fragment: the --config file's own settings (if any) with the identified ones set, each marked."""
+    import tomli_w
+
+    check_writable(path, "--out")
+    data: dict[str, Any] = {}
+    if base is not None:
+        data = tomllib.loads(base.read_text(encoding="utf-8"))  # load_config has read it already
+    for section, keys in values.items():
+        data.setdefault(section, {}).update(keys)
+    today = dt.date.today().isoformat()
+    names = ", ".join(p.name for p in logs)
+    lines = [f"# identified from {names} on {today} by hpsctl identify --test {result.test}"
+             + (f" (over {base})" if base else ""), "# estimates, with their 95 % intervals:"]
+    for name, est in result.estimates.items():
+        lines.append(f"#   {name} = {est.value:.5g} {est.unit} [{est.ci95[0]:.5g}, {est.ci95[1]:.5g}]")
+    for section, keys in values.items():
+        for key, value in keys.items():
+            lines.append(f"#   {section}.{key} = {value:.6g}: identified from {names} on {today}")
+    lines.append("# then: hpsctl analyze --suggest --config THIS_FILE")
+    try:
+        path.write_text("\n".join(lines) + "\n" + tomli_w.dumps(data), encoding="utf-8")
+    except OSError as e:
+        raise HpsctlError(f"cannot write {path}: {e.strerror or e}; pass a writable path to --out") from None
+
+
+def result_table(result: Identified) -> Table:
+    t = Table(title=f"hpsctl identify --test {result.test}")
+    for col in ("estimate", "value", "95 % interval", "unit"):
+        t.add_column(col, justify="left" if col == "estimate" else "right")
+    for name, e in result.estimates.items():
+        t.add_row(name, f"{e.value:.4g}", f"{e.ci95[0]:.4g} .. {e.ci95[1]:.4g}", e.unit)
+    t.caption = "\n".join([f"fit residual {result.residual_rms:.3g} {result.residual_unit} rms over "
+                           f"{result.samples} samples", *result.notes])
+    return t
+
+
+def plot_result(result: Identified, path: Path) -> None:
+    from hpsctl.commands.plot import pyplot, save_figure
+
+    plt = pyplot()
+    fig, axes = plt.subplots(len(result.curves), 1, figsize=(11, 3.2 * len(result.curves)), squeeze=False)
+    for ax, c in zip(axes[:, 0], result.curves, strict=True):
+        ax.plot(c.t_s, c.data, lw=0.8, label="data (the station's estimate)")
+        ax.plot(c.t_s, c.model, lw=1.2, label="model")
+        ax.set_ylabel(f"{c.label} ({c.unit})")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"identify --test {result.test}: model against data")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def execute(logs: list[Path], *, test: str | None, config_path: Path | None, out: Path | None, plot: Path | None,
+            weight_kg: float | None, shift_m: float | None, find_gm: bool, err: Console,
+            show: Console | None) -> dict[str, Any]:
+    if plot is not None:
+        check_plot(plot)
+    if out is not None:
+        check_writable(out, "--out")
+    result, model = identify(logs, test=test, config_path=config_path, weight_kg=weight_kg, shift_m=shift_m,
+                             find_gm=find_gm, err=err)
+    values = identified_values(result, model)
+    apply_values(model, values)  # the written model must load: a value out of a config range fails here
+    summary = result.as_dict()
+    summary["config"] = values
+    if out is not None:
+        write_model(out, result=result, values=values, logs=logs, base=config_path)
+        summary["out"] = str(out)
+        err.print(f"wrote {out}: next, hpsctl analyze --suggest --config {out}")
+    if plot is not None:
+        plot_result(result, plot)
+        summary["plot"] = str(plot)
+        err.print(f"wrote {plot}")
+    if show is not None:
+        show.print(result_table(result))
+    return summary
+
+
+def model_with(model: Config, result: Identified) -> Config:
+    """`model` with what `result` identified: what --out writes, as a Config."""
+    return apply_values(model, identified_values(result, model))
+

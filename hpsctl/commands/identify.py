@@ -64,7 +64,8 @@ def log_motion(path: Path) -> tuple[Motion, Config, dict[str, Any]]:
                     open_loop=bool(info.meta.get("open_loop")), keyed=info.meta.get("link_key_sha256") is not None,
                     keep_rows=True, excitation=recorded_excitation(info.meta))
     try:
-        motion = motion_from_rows(result.rows, 1.0 / config.loop.rate_hz)
+        motion = motion_from_rows(result.rows, 1.0 / config.loop.rate_hz,
+                                  config.fins.command_limit_deg - abs(config.fins.pitch_trim_deg))
     except TestNeeds as e:
         raise HpsctlError(f"{path}: {e}") from None
     return motion, config, info.meta

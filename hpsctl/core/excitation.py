@@ -101,7 +101,7 @@ def _number(text: str, spec: str, what: str) -> float:
     try:
         x = float(text)
     except ValueError:
-        raise _bad(spec, f"{text!r} is not a number of {what}") from None
+        raise _bad(spec, f"{text!r} is not a number ({what})") from None
     if not math.isfinite(x) or x <= 0:
         raise _bad(spec, f"the {what} must be a positive number")
     return x
@@ -129,13 +129,13 @@ def parse_excitation(spec: str) -> Excitation:
             band = low[:-2].split("-")
             if len(band) > 2:
                 raise _bad(spec, f"{part!r}: a band is one frequency or two, like 0.1-3Hz")
-            lo, hi = (_number(b, spec, "Hz") for b in (band[0], band[-1]))
+            lo, hi = (_number(b, spec, "band, Hz") for b in (band[0], band[-1]))
             if lo > hi or hi > MAX_BAND_HZ:
                 raise _bad(spec, f"{part!r}: the band must rise, up to {MAX_BAND_HZ:g} Hz")
         elif low.endswith("deg"):
-            amplitude = _number(low[:-3], spec, "deg")
+            amplitude = _number(low[:-3], spec, "amplitude, deg")
         elif low.endswith("s"):
-            duration = _number(low[:-1], spec, "seconds")
+            duration = _number(low[:-1], spec, "duration, s")
             if duration > MAX_DURATION_S:
                 raise _bad(spec, f"{part!r}: at most {MAX_DURATION_S:g} s")
         else:

@@ -122,8 +122,10 @@ class Identified:
 
 # -- signals -----------------------------------------------------------------------------------
 
-def motion_from_rows(rows: Sequence[tuple[Any, ...]], period_s: float) -> Motion:
-    """Loop-format rows (hpsctl.log.COLUMNS: what run logs and replay --out writes) -> Motion."""
+def motion_from_rows(rows: Sequence[tuple[Any, ...]], period_s: float, limit_deg: float = math.inf) -> Motion:
+    """Loop-format rows (hpsctl.log.COLUMNS: what run logs and replay --out writes) -> Motion.
+
+    `limit_deg`: the coupled deflection's limit; a command there is saturated, as a saturated state is."""
     import numpy as np
 
     host, board, roll, rate = [], [], [], []
@@ -138,7 +140,7 @@ def motion_from_rows(rows: Sequence[tuple[Any, ...]], period_s: float) -> Motion
             ct.append(r[0])
             delta.append(0.5 * (r[14] - r[15]))
             excite.append(math.nan if r[18] is None else float(r[18]))
-            sat.append(r[16] == "saturated")
+            sat.append(r[16] == "saturated" or abs(delta[-1]) >= limit_deg - 1e-6)
     if len(host) < 50:
         raise TestNeeds(f"the log has {len(host)} roll estimates: too short for any test")
     board_us = np.asarray(board, dtype=np.int64)
@@ -242,7 +244,13 @@ def find_release(m: Motion) -> Release:
         raise TestNeeds("the hull was heeled but never released: a decay test needs it let go")
     k_move = int(moving[0])
     before = (t > t[k_move] - 1.0) & (t < t[k_move] - 0.3)
-    held = float(np.mean(roll[before])) if before.sum() >= 5 else float(roll[k0])
+    if before.sum() < 5 or np.any(np.abs(rate[before]) > 2.0 * DEG):
+        raise TestNeeds("the hull was not held still before it moved: a decay test needs the hull held at 10-15 "
+                        "deg, still for a moment, then released")
+    held = float(np.mean(roll[before]))
+    if abs(held) < MIN_RELEASE_DEG * DEG:
+        raise TestNeeds(f"the hull moved from {held / DEG:.1f} deg: a decay test needs the hull held at 10-15 deg "
+                        "and released (at least 5)")
     # back from where it got going to where it left the held angle
     k_rel = k_move
     while k_rel > 0 and abs(roll[k_rel - 1] - held) > 0.05 * DEG and abs(rate[k_rel - 1]) > 0.3 * DEG:

@@ -110,7 +110,7 @@ def run(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
     excite: Annotated[Optional[str], typer.Option(
-        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.1-3Hz:5deg:60s "
+        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.2-5Hz:5deg:60s "
              "(alone with --open-loop).")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""

@@ -22,7 +22,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from hpsctl.commands.replay import _recorded_calibration, recorded_excitation
+from hpsctl.commands.replay import recorded_calibration, recorded_excitation
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.identify import Identified, Motion, TestNeeds, fit_decay, fit_fin, fit_incline, motion_from_rows
@@ -60,7 +60,7 @@ def log_motion(path: Path) -> tuple[Motion, Config, dict[str, Any]]:
         raise HpsctlError(f"log {path} records no config: identify needs a log written by hpsctl run")
     upgrade_recorded(recorded)
     config = load_config(data=recorded, data_source=f"{path}'s recorded config")
-    result = replay(itertools.chain([first], rows), config, calibration=_recorded_calibration(info.meta),
+    result = replay(itertools.chain([first], rows), config, calibration=recorded_calibration(info.meta),
                     open_loop=bool(info.meta.get("open_loop")), keyed=info.meta.get("link_key_sha256") is not None,
                     keep_rows=True, excitation=recorded_excitation(info.meta))
     try:

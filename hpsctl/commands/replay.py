@@ -24,7 +24,8 @@ from hpsctl.runtime.replay import ReplayResult, replay, what_if
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 
 
-def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
+def recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
+    """The calibration the log recorded, if any."""
     data = meta.get("calibration")
     if not data:
         return None
@@ -37,7 +38,7 @@ def recorded_excitation(meta: dict[str, Any]) -> Excitation | None:
     if spec is None:
         return None
     if not isinstance(spec, str):
-        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.1-3Hz:5deg:60s'")
+        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.2-5Hz:5deg:60s'")
     return parse_excitation(spec)
 
 
@@ -74,7 +75,7 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
     else:
         config = load_config(overrides=overrides)
         info.notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")
-    calibration = load_calibration(calibration_path) if calibration_path else _recorded_calibration(info.meta)
+    calibration = load_calibration(calibration_path) if calibration_path else recorded_calibration(info.meta)
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
     has_commands = info.format == "hpsctl"

@@ -1,6 +1,6 @@
 """Fin excitation for identification: a doublet train, a chirp or a PRBS, as a pure function of time.
 
-`hpsctl run --excite chirp:0.1-3Hz:5deg:60s` adds one of these to the
+`hpsctl run --excite chirp:0.2-5Hz:5deg:60s` adds one of these to the
 controller's coupled fin command (or sends it alone with --open-loop), so
 that `hpsctl identify --test fin` can fit the fins' effectiveness, the roll
 damping at speed and the loop delay from the response. The value depends on
@@ -21,7 +21,7 @@ from enum import Enum
 from hpsctl.core.errors import HpsctlError
 
 KINDS_TEXT = "doublet, chirp or prbs"
-EXAMPLE = "chirp:0.1-3Hz:5deg:60s"
+EXAMPLE = "chirp:0.2-5Hz:5deg:60s"
 MAX_BAND_HZ = 20.0
 MAX_DURATION_S = 3600.0
 
@@ -32,7 +32,7 @@ class ExcitationKind(str, Enum):
     PRBS = "prbs"  # a random binary sequence of +-A, one bit every 1 / (2 f_hi), seeded
 
 
-DEFAULT_BAND_HZ = {ExcitationKind.DOUBLET: (1.0, 1.0), ExcitationKind.CHIRP: (0.1, 3.0),
+DEFAULT_BAND_HZ = {ExcitationKind.DOUBLET: (1.0, 1.0), ExcitationKind.CHIRP: (0.2, 5.0),
                    ExcitationKind.PRBS: (0.1, 3.0)}
 
 

@@ -48,6 +48,9 @@ MAX_DELAY_S = 0.25
 SATURATED_FRACTION = 0.05
 INCLINE_SETTLE_S = 8.0  # excluded after the shift: the hull swings and settles
 INCLINE_MIN_STEADY_S = 5.0
+# The fins take a command at the servo's next pulse (50 Hz) and slew at the servo's rate: the fit treats both
+# as a pure delay; over the test draws that read 1.3 ms long on average (the slew at a chirp's fast end).
+DELAY_MODEL_S = 0.0015
 BATCH_S = 2.0  # incline: batch means this long, for the standard error of a slowly wandering heel
 
 
@@ -458,7 +461,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     excited = np.isfinite(m.excite_rad) & (np.abs(np.nan_to_num(m.excite_rad)) > 1e-6)
     if not np.any(excited):
         raise TestNeeds("this log has no excitation: a fin test needs a run at speed with --excite "
-                        "(e.g. chirp:0.1-3Hz:5deg:60s)")
+                        "(e.g. chirp:0.2-5Hz:5deg:60s)")
     t0, t1 = float(m.cmd_t_s[excited][0]), float(m.cmd_t_s[excited][-1]) + 2.0
     if t1 - t0 < 10.0:
         raise TestNeeds(f"the excitation lasted {t1 - t0 - 2:.0f} s: a fin test needs at least 10 s (30-60 "
@@ -520,7 +523,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
         "fin_effectiveness_n_m_per_rad": estimate(b, abs(b) * math.hypot(se[2] / abs(beta), inertia_rel_se),
                                                   "N m/rad", dof),
         "roll_damping_n_m_s": estimate(c, abs(c) * math.hypot(se[0] / abs(a1), inertia_rel_se), "N m s/rad", dof),
-        "loop_delay_s": estimate(delay, float(se[-1]), "s", dof),
+        "loop_delay_s": estimate(delay, math.hypot(float(se[-1]), DELAY_MODEL_S), "s", dof),
         "stiffness_n_m_per_rad": estimate(w2 * inertia, abs(w2 * inertia) * math.hypot(se[1] / abs(w2),
                                                                                        inertia_rel_se),
                                           "N m/rad", dof),
@@ -529,7 +532,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     if not (b > 0 and c > 0):
         raise TestNeeds("the roll did not follow the fins (no positive fin effectiveness or damping found): a fin "
                         "test needs a run at speed with --excite, the fins in the water")
-    model_p = _rate_model(a1, w2, beta, d_held, t, dt, rate)
+    model_p = _rate_model(a1, w2, beta, d_held, t)
     curve = Curve("roll rate", t - t0, np.degrees(rate), np.degrees(model_p), "deg/s")
     fit = float(np.sqrt(np.mean((rate - model_p) ** 2))) / DEG
     notes = (f"at {speed_m_s:g} m/s, with the inertia {inertia:.3g} kg m^2 (the config's, or the decay's)",
@@ -538,10 +541,10 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes)
 
 
-def _rate_model(a1: float, w2: float, beta: float, d: Any, t: Any, dt: float, rate: Any) -> Any:
-    """The model's roll rate driven by the held commands, from the measured start, for the plot."""
+def _rate_model(a1: float, w2: float, beta: float, d: Any, t: Any) -> Any:
+    """The model's roll rate driven by the held commands from rest, for the plot."""
     import numpy as np
     from scipy.signal import lsim
 
-    _, out, _ = lsim(([beta, 0.0], [1.0, a1, w2]), d, t - t[0], X0=None)
-    return np.asarray(out) + float(np.mean(rate[: max(1, int(0.5 / dt))])) * 0.0
+    _, out, _ = lsim(([beta, 0.0], [1.0, a1, w2]), d, t - t[0])
+    return np.asarray(out)

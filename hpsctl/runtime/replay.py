@@ -82,7 +82,8 @@ def replay(rows: Iterator[Row], config: Config, *, calibration: Calibration | No
     station = Station(config, calibration, open_loop=open_loop, keyed=keyed, excitation=excitation)
     excited = excitation is not None
     deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
-    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
+    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False,
+                         free_roll=open_loop and not excited)
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
               if has_commands and compare else None)
     trace = Trace()

@@ -23,6 +23,7 @@ from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.imu import G0_M_S2
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import ControlState, Station, Tick
+from hpsctl.log.rows import event_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
@@ -91,10 +92,10 @@ def test_feed_forward_deflects_the_fins_toward_the_rate_asked_for() -> None:
     fins hold ff x setpoint toward it (positive fin rolls starboard down, as positive rate does); a
     re-engage seeded at that output continues from it.
     """
-    pid = RatePid(0.0, 0.0, 0.0, 0.2, 30.0, 10.0, 0.01, 45.0)
+    pid = RatePid(kp=0.0, ki=0.0, kd=0.0, ff=0.2, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=0.01, output_limit_deg=45.0)
     assert pid.update(10.0, 10.0)[0] == pytest.approx(2.0)
     assert pid.update(-10.0, -10.0)[0] == pytest.approx(-2.0)
-    pid = RatePid(1.0, 2.0, 0.0, 0.2, 30.0, 10.0, 0.01, 45.0)
+    pid = RatePid(kp=1.0, ki=2.0, kd=0.0, ff=0.2, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=0.01, output_limit_deg=45.0)
     pid.reset(output_deg=5.0, rate_dps=8.0, setpoint_dps=8.0)
     assert pid.update(8.0, 8.0)[0] == pytest.approx(5.0, abs=0.2)
 
@@ -239,7 +240,7 @@ def test_while_rows_are_written_new_ones_reach_the_disk_every_tenth_of_a_second(
     for k in range(300):
         while time.monotonic() < start + k * 0.01:
             time.sleep(0.001)
-        log.write((f"{k * 0.01:.2f}", "event") + (None,) * 16 + ("row",))
+        log.write(event_row(round(k * 0.01, 2), "row"))
     writing.clear()
     log.close()
     done.set()

@@ -15,7 +15,6 @@ from contextlib import contextmanager
 
 import pytest
 
-from hpsctl.commands.run import check_packet_size
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
@@ -23,6 +22,7 @@ from hpsctl.core.station import Station
 from hpsctl.links import ble
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.connect import check_packet_size
 from hpsctl.runtime.loop import ControlLoop
 from tests.ble_stack import Radio
 from tests.conftest import ListLog, hpsctl
@@ -87,10 +87,10 @@ class Run:
 
     def commands(self) -> list[tuple[float, float]]:
         """(host time, port fin command) of every tick."""
-        return [(r[0], r[14]) for r in list(self.log.rows) if r[1] == "cmd"]
+        return [(r.t_s, r.port_deg) for r in self.log.commands()]
 
     def events(self) -> list[str]:
-        return [r[-1] for r in self.log.rows if r[1] == "event"]
+        return [r.text for r in self.log.events()]
 
 
 def closed_neutral(radio: Radio, run: Run) -> None:

@@ -213,8 +213,9 @@ def test_ctrl_c_during_an_excitation_leaves_the_fins_neutral(tmp_path: Path) -> 
     _, err = p.communicate(timeout=20)
     assert p.returncode == 0 and "Traceback" not in err, early + err
     assert "fins neutral: acknowledged by the board" in early + err
-    moved = [line for line in (tmp_path / "x.csv").read_text().splitlines() if ",cmd," in line and
-             line.rsplit(",", 1)[1] not in ("", "0.0")]
+    lines = [line for line in (tmp_path / "x.csv").read_text().splitlines() if not line.startswith("#")]
+    column = lines[0].split(",").index("excite_deg")
+    moved = [line for line in lines if ",cmd," in line and line.split(",")[column] not in ("", "0.0")]
     assert moved, "the excitation never reached the fins"
 
 
@@ -284,8 +285,10 @@ def test_a_replayed_excite_log_reproduces_its_commands(pool: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["max_command_diff_deg"] == 0.0
     # the excitation is in the log, per tick, and made the fins move
-    rows = [line.split(",") for line in (pool / "fin.csv").read_text().splitlines() if ",cmd," in line]
-    excite = [float(row[-1]) for row in rows if row[-1]]
+    lines = [line for line in (pool / "fin.csv").read_text().splitlines() if not line.startswith("#")]
+    column = lines[0].split(",").index("excite_deg")
+    cells = [line.split(",")[column] for line in lines if ",cmd," in line]
+    excite = [float(x) for x in cells if x]
     assert len(excite) > 3000 and max(excite) == pytest.approx(5.0, abs=0.01)
     assert min(excite) == pytest.approx(-5.0, abs=0.01)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -14,7 +15,7 @@ import typer
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.core.config import refuse_unused
+from hpsctl.core.config import PilotConfig, refuse_unused
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_plot, target
@@ -49,12 +50,23 @@ class ControllerKind(str, Enum):
 
 Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
 
+# Options several commands share, declared once (a command's own help, where it differs, stays its own).
+LinkOption = Annotated[Optional[LinkKind], typer.Option("--link", help="Board link; default: the simulated board.")]
+PortOption = Annotated[Optional[str], typer.Option("--port", help="Serial port (default: find the board by USB id).")]
+HostOption = Annotated[Optional[str], typer.Option("--host", help="The board's address, for --link udp.")]
+UdpPortOption = Annotated[int, typer.Option("--udp-port", min=1, max=65535, help="The board's UDP port.")]
+BleNameOption = Annotated[Optional[str], typer.Option("--name", help="BLE device name to connect to.")]
+BleAddressOption = Annotated[Optional[str], typer.Option("--address", help="BLE device address to connect to.")]
+SetOption = Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")]
+SeedOption = Annotated[int, typer.Option("--seed", min=0, max=2**31, help="Simulator seed.")]
+
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
              "link.udp_command_rate_hz": "the ground station's", "sim.link_latency_ms": "the in-process link's",
-             "sim.link_loss": "the in-process link's"}
+             "sim.link_loss": "the in-process link's", "pilot.": "the ground station's"}
 SIMBOARD_UNUSED = HOST_ONLY
-CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop"}
+CONTROL_ONLY = {"control.": "calibration sends no commands", "loop.": "calibration runs no control loop",
+                "pilot.": "calibration takes no pilot inputs"}
 SIM_ONLY = {"sim.": "the simulated board's: this calibration talks to a real one"}
 REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simulated",
                  "link.": "a replay talks to no board",
@@ -62,10 +74,14 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                      "mass_kg", "metacentric_height_m", "roll_inertia_kg_m2", "roll_damping_n_m_s",
                      "roll_damping_quadratic_n_m_s2", "water_density_kg_m3")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
-                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")}}
+                     "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps")},
+                 # the log holds the pilot's inputs as mapped; only what the station does with an override is open
+                 **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
+                    for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
-                  "loop.stale_after_periods": "the linear model has no link"}
+                  "loop.stale_after_periods": "the linear model has no link",
+                  "pilot.": "the linear model has no pilot"}
 
 
 def _version(value: bool) -> None:
@@ -84,7 +100,7 @@ def _root(
 
 @app.command()
 def run(
-    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
+    link: LinkOption = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (see configs/).")] = None,
     scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
     duration: Annotated[Optional[float], typer.Option(
@@ -95,20 +111,23 @@ def run(
     no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
     mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
     fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
     open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
     controller: Annotated[Optional[ControllerKind], typer.Option(help="Override control.controller.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
-    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
-    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
-    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
-    name: Annotated[Optional[str], typer.Option(help="BLE device name to connect to.")] = None,
-    address: Annotated[Optional[str], typer.Option(help="BLE device address to connect to.")] = None,
+    port: PortOption = None,
+    host: HostOption = None,
+    udp_port: UdpPortOption = 5005,
+    name: BleNameOption = None,
+    address: BleAddressOption = None,
     calibration: Annotated[Optional[Path], typer.Option(
         help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
     no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
+    gamepad: Annotated[Optional[str], typer.Option(
+        metavar="[INDEX|NAME]",
+        help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
     excite: Annotated[Optional[str], typer.Option(
         help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.2-5Hz:5deg:60s "
              "(alone with --open-loop).")] = None,
@@ -117,6 +136,7 @@ def run(
     from hpsctl.commands.calibrate import calibration_for_run
     from hpsctl.commands.run import RunOptions, execute
     from hpsctl.core.excitation import parse_excitation
+    from hpsctl.runtime.connect import LinkChoice, link_kind
 
     excitation = None if excite is None else parse_excitation(excite)
     overrides = list(set_ or [])
@@ -125,19 +145,16 @@ def run(
     if controller is not None:
         overrides.append(f"control.controller='{controller.value}'")
     cfg = load_config(config, overrides)
+    if gamepad is not None:
+        from hpsctl.runtime.gamepad import load_sdl
+
+        load_sdl()  # before anything moves: without the library, one line saying what to install
     kind = link.value if link else "sim"
     if kind != "sim":
         refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
-    if port is not None and kind != "serial":
-        raise HpsctlError("--port goes with --link serial")
-    if (host is not None) != (kind == "udp"):
-        raise HpsctlError("--link udp needs --host (the board's IP address); --host goes with --link udp")
-    if (name is not None or address is not None) and kind != "ble":
-        raise HpsctlError("--name and --address go with --link ble")
-    if name is not None and address is not None:
-        raise HpsctlError("give --name or --address, not both")
-    if fast and kind != "sim":
-        raise HpsctlError("--fast runs on the simulated clock and works only with --link sim")
+    choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
+                        ble_address=address, scenario=scenario.value, seed=seed, fast=fast)
+    choice.check()
     if fast and duration is None:
         raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
     cal = calibration_for_run(calibration, no_calibration, err_console)
@@ -148,11 +165,10 @@ def run(
         err_console.print(log_target.note)
     log_path = None if log_target is None else log_target.path
     mcap_path = None if mcap is None else _mcap_target(mcap, log_path)
-    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
-                      scenario=scenario.value, duration_s=duration, log_path=log_path, fast=fast, seed=seed,
-                      open_loop=open_loop, dashboard=not no_dashboard, json=json_, calibration=cal,
-                      announce_default_link=link is None, port=port, host=host, udp_port=udp_port, ble_name=name,
-                      ble_address=address, mcap_path=mcap_path, excitation=excitation)
+    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
+                      duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
+                      json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path,
+                      gamepad=gamepad, excitation=excitation)
     summary = execute(opts, err_console, out_console)
     if json_:
         _print_json(summary)
@@ -177,25 +193,25 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
 
 @app.command()
 def calibrate(
-    link: Annotated[Optional[LinkKind], typer.Option(help="Board link; default: the simulated board.")] = None,
-    port: Annotated[Optional[str], typer.Option(help="Serial port (default: find the board by USB id).")] = None,
-    host: Annotated[Optional[str], typer.Option(help="The board's address, for --link udp.")] = None,
-    udp_port: Annotated[int, typer.Option(min=1, max=65535, help="The board's UDP port.")] = 5005,
-    name: Annotated[Optional[str], typer.Option(help="BLE device name.")] = None,
-    address: Annotated[Optional[str], typer.Option(help="BLE device address.")] = None,
+    link: LinkOption = None,
+    port: PortOption = None,
+    host: HostOption = None,
+    udp_port: UdpPortOption = 5005,
+    name: BleNameOption = None,
+    address: BleAddressOption = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (mounting, and the simulator).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     out: Annotated[Path, typer.Option(help="Where to write the calibration.")] = Path("calibration.toml"),
     from_log: Annotated[Optional[Path], typer.Option(
         help="Take the gyro bias from a still stretch of this log.")] = None,
     yes: Annotated[bool, typer.Option("--yes", help="Do not wait for Enter (the simulator poses itself).")] = False,
     still_s: Annotated[float, typer.Option(min=1.0, max=120.0, help="Seconds to hold still for the gyro.")] = 5.0,
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
 ) -> None:
     """Calibrate the IMU: gyro bias, six-pose accelerometer fit, level reference."""
     from hpsctl.commands.calibrate import from_log as calibrate_from_log
     from hpsctl.commands.calibrate import wizard
-    from hpsctl.commands.run import RunOptions
+    from hpsctl.runtime.connect import LinkChoice, link_kind
 
     if from_log is not None:
         calibrate_from_log(from_log, out=out, still_s=still_s, console=out_console)
@@ -205,10 +221,10 @@ def calibrate(
     refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
     if link is None:
         err_console.print("no --link given: calibrating the simulated board (--link sim)")
-    opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=kind,
-                      scenario="calm", fast=kind == "sim" and yes, seed=seed, port=port, host=host, udp_port=udp_port,
-                      ble_name=name, ble_address=address)
-    wizard(opts, out=out, still_s=still_s, yes=yes, console=out_console)
+    choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
+                        ble_address=address, scenario="calm", seed=seed, fast=kind == "sim" and yes)
+    choice.check()
+    wizard(choice, cfg, out=out, still_s=still_s, yes=yes, console=out_console)
 
 
 @app.command()
@@ -253,7 +269,7 @@ def export(
 @app.command("analyze")
 def analyze_command(
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     speed: Annotated[Optional[float], typer.Option(min=0.05, max=10.0, help="Water speed in m/s.")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Bode plots and step responses to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
@@ -346,7 +362,7 @@ app.add_typer(bench_app, name="bench")
 @bench_app.command("control")
 def bench_control(
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and the cascade).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
     seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
     suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
@@ -362,7 +378,8 @@ def bench_control(
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from hpsctl.commands.analyze import run_bench_control
 
-    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process"}, "bench")
+    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process",
+                                     "pilot.": "bench runs without a gamepad"}, "bench")
     cfg = load_config(config, list(set_ or []))
     speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
     most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
@@ -386,9 +403,9 @@ def simboard(
     udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT (port 0: any free one).")] = None,
     config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
     scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
-    seed: Annotated[int, typer.Option(min=0, max=2**31, help="Simulator seed.")] = 0,
+    seed: SeedOption = 0,
     serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")] = None,
+    set_: SetOption = None,
     control: Annotated[bool, typer.Option(
         "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
     device_link: Annotated[Optional[str], typer.Option(
@@ -457,12 +474,27 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     _ABORTS = (typer.Abort,)
 
 
+OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out ("": the first gamepad)
+
+
+def _optional_values(args: list[str]) -> list[str]:
+    """`--gamepad` alone (last, or before another option) as `--gamepad ""`: typer has no option whose value
+    may be left out."""
+    out: list[str] = []
+    for i, arg in enumerate(args):
+        out.append(arg)
+        if arg in OPTIONAL_VALUE and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            out.append("")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
     try:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
             command = typer.main.get_command(app)
-            code = command.main(args=argv, prog_name="hpsctl", standalone_mode=False)
+            args = _optional_values(sys.argv[1:] if argv is None else argv)
+            code = command.main(args=args, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)

@@ -125,8 +125,8 @@ class Identified:
 
 # -- signals -----------------------------------------------------------------------------------
 
-def motion_from_rows(rows: Sequence[tuple[Any, ...]], period_s: float, limit_deg: float = math.inf) -> Motion:
-    """Loop-format rows (hpsctl.log.COLUMNS: what run logs and replay --out writes) -> Motion.
+def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = math.inf) -> Motion:
+    """Rows as the loop writes them (hpsctl.log.rows.LogRow: what run logs and replay --out writes) -> Motion.
 
     `limit_deg`: the coupled deflection's limit; a command there is saturated, as a saturated state is."""
     import numpy as np
@@ -134,16 +134,16 @@ def motion_from_rows(rows: Sequence[tuple[Any, ...]], period_s: float, limit_deg
     host, board, roll, rate = [], [], [], []
     ct, delta, excite, sat = [], [], [], []
     for r in rows:
-        if r[1] == "imu" and r[10] is not None:
-            host.append(r[0])
-            board.append(r[2])
-            roll.append(r[10])
-            rate.append(r[11])
-        elif r[1] == "cmd":
-            ct.append(r[0])
-            delta.append(0.5 * (r[14] - r[15]))
-            excite.append(math.nan if r[18] is None else float(r[18]))
-            sat.append(r[16] == "saturated" or abs(delta[-1]) >= limit_deg - 1e-6)
+        if r.kind == "imu" and r.roll_deg is not None:
+            host.append(r.host_time_s)
+            board.append(r.board_time_us)
+            roll.append(r.roll_deg)
+            rate.append(r.roll_rate_dps)
+        elif r.kind == "cmd":
+            ct.append(r.host_time_s)
+            delta.append(0.5 * (r.port_deg - r.starboard_deg))
+            excite.append(math.nan if r.excite_deg is None else float(r.excite_deg))
+            sat.append(r.state == "saturated" or abs(delta[-1]) >= limit_deg - 1e-6)
     if len(host) < 50:
         raise TestNeeds(f"the log has {len(host)} roll estimates: too short for any test")
     board_us = np.asarray(board, dtype=np.int64)

@@ -24,9 +24,13 @@ from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.pilot import PadReading, PilotInput, pilot_event
+from hpsctl.core.pilot import start as pilot_start
+from hpsctl.core.pilot import step as pilot_step
 from hpsctl.core.protocol import ImuSample
-from hpsctl.core.station import Kind, Received, Station, Tick, speed_event, speed_input
+from hpsctl.core.station import SPEED_RANGE_M_S, ControlState, Kind, Station, Tick, speed_event, speed_input
 from hpsctl.links.base import Link
+from hpsctl.log.rows import LogRow, command_row, event_row, hello_row, sample_row, status_row
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import Clock
 
@@ -58,10 +62,19 @@ class LoopSnapshot:
     speed_m_s: float
     gain_scale: float
     lateness_p99_ms: float | None
+    pilot: PilotInput | None = None  # with a gamepad
+    pad: PadReading | None = None
+
+
+class PilotSource(Protocol):
+    """The gamepad reader: its latest reading, replaced whole by its own thread."""
+
+    @property
+    def reading(self) -> PadReading: ...
 
 
 class RowSink(Protocol):
-    def write(self, row: tuple[object, ...]) -> None: ...
+    def write(self, row: LogRow) -> None: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -86,20 +99,11 @@ class CloseResult:
                 "centres them once commands stop")
 
 
-def _imu_rows(t: float, r: Received, truth: Truth | None) -> list[tuple[object, ...]]:
-    rows: list[tuple[object, ...]] = []
-    for e in r.estimates:
-        s = e.sample
-        rows.append((t, "imu", s.t_us, s.seq, s.ax, s.ay, s.az, s.gx, s.gy, s.gz,
-                     e.roll_deg, e.rate_dps, None, None, None, None, None,
-                     truth.truth(s) if truth else None, None))
-    return rows
-
-
 class ControlLoop:
     def __init__(self, *, station: Station, link: Link, clock: Clock, metrics: RunMetrics,
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
-                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None) -> None:
+                 check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
+                 pilot: PilotSource | None = None) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s."""
         self.station = station
         self.link = link
@@ -109,6 +113,10 @@ class ControlLoop:
         self.truth = truth
         self.check_control = check_control
         self.raw_frames = raw_frames
+        self.pilot = pilot
+        self._pilot = pilot_start(station.pilot.speed_m_s)
+        self._pad: PadReading | None = None
+        self._pad_name = ""
         self.period_s = station.period_s
         self.last_tick: Tick | None = None
         self.finished = threading.Event()
@@ -140,7 +148,8 @@ class ControlLoop:
         station = self.station
         return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
                             board_refused=station.session.board_refused, speed_m_s=station.speed_m_s,
-                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms())
+                            gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms(),
+                            pilot=station.pilot if self.pilot is not None else None, pad=self._pad)
 
     def _publish(self, t: float, *, force: bool = False) -> None:
         wall = time.monotonic()
@@ -150,7 +159,26 @@ class ControlLoop:
 
     def _event(self, t: float, text: str) -> None:
         if self.log:
-            self.log.write((t, "event") + (None,) * 16 + (text,))
+            self.log.write(event_row(t, text))
+
+    def _pilot_tick(self, t: float, source: PilotSource) -> None:
+        """The gamepad's latest reading into pilot inputs; each new input is logged, and replay applies it at
+        this same tick."""
+        pad = source.reading
+        if pad is self._pad:
+            return
+        self._pad = pad
+        if pad.connected != self._pilot.connected:
+            if pad.connected:
+                self._pad_name = pad.name
+            self._event(t, f"gamepad connected: {pad.name}" if pad.connected
+                        else f"gamepad disconnected ({self._pad_name}): pilot inputs neutral")
+        station = self.station
+        self._pilot = pilot_step(self._pilot, pad, station.config.pilot, speed_range_m_s=SPEED_RANGE_M_S)
+        pilot = self._pilot.input
+        if pilot != station.pilot:
+            station.set_pilot(pilot)
+            self._event(t, pilot_event(pilot))
 
     def run(self, duration_s: float | None, stop: threading.Event) -> None:
         try:
@@ -182,15 +210,16 @@ class ControlLoop:
                 for e in r.estimates:
                     metrics.on_estimate(e, truth.truth(e.sample) if truth else None)
                 if log:
-                    for row in _imu_rows(t, r, truth):
-                        log.write(row)
+                    for e in r.estimates:
+                        log.write(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
+                                             true_roll_deg=truth.truth(e.sample) if truth else None))
             elif log is None:
                 continue
             elif kind is Kind.STATUS:
-                log.write((t, "status") + (None,) * 16 + (raw.hex(),))
+                log.write(status_row(t, raw))
             elif kind is Kind.HELLO:
                 assert r.verdict is not None and isinstance(r.frame, p.Hello)
-                log.write((t, "hello") + (None,) * 14 + (r.verdict.value,) + (None, raw.hex()))
+                log.write(hello_row(t, raw, r.verdict))
                 if r.verdict.new_board:
                     h = r.frame
                     self._event(t, f"board session {station.session.sessions}: nonce {h.session_nonce:#010x}, "
@@ -210,7 +239,6 @@ class ControlLoop:
         was_stale = True
         station.set_max_frame_bytes(link.max_frame_bytes)
         session = station.session
-        excited = station.excitation is not None
         while not stop.is_set() and (n_ticks is None or k < n_ticks):
             deadline = start + k * period
             clock.sleep_until(deadline)
@@ -221,6 +249,8 @@ class ControlLoop:
                 self._speed_applied = speed
                 station.set_speed_m_s(speed)
                 self._event(t, speed_event(speed, station.gain_scale))
+            if self.pilot is not None:
+                self._pilot_tick(t, self.pilot)
             self._drain(t)
             station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)
@@ -231,7 +261,7 @@ class ControlLoop:
             metrics.on_tick(tick, lateness, compute, true_roll)
             if tick.fault:
                 self._event(t, tick.fault)
-            stale = tick.state in ("stale", "waiting")
+            stale = tick.state is ControlState.STALE or tick.state is ControlState.WAITING
             if stale != was_stale:
                 self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
                 was_stale = stale
@@ -241,12 +271,7 @@ class ControlLoop:
                 self._event(t, f"the board refused {refused} host frames so far (last: "
                                f"{session.status.refusal.name.lower()})")
             if log:
-                known = not math.isnan(tick.roll_deg)
-                log.write((t, "cmd", None, tick.command_seq, None, None, None, None, None, None,
-                           tick.roll_deg if known else None, tick.rate_dps if known else None,
-                           tick.rate_setpoint_dps, tick.delta_deg,
-                           tick.port_deg, tick.starboard_deg, tick.state.value, true_roll,
-                           tick.excite_deg if excited else None))
+                log.write(command_row(t, tick, true_roll))
             self.last_tick = tick
             self._publish(t)
             if self.check_control:

@@ -13,6 +13,7 @@ Zone), and the derivative is filtered with N = 100 1/s (Simulink's PID).
 from __future__ import annotations
 
 from hpsctl.core.control.controller import ControlOutput
+from hpsctl.core.limits import clamp_abs
 
 SIMULINK_DERIVATIVE_N_PER_S = 100.0
 
@@ -38,6 +39,10 @@ class ThesisPid:
     def set_gain_scale(self, factor: float) -> None:
         """Fixed gains: it is the baseline as published."""
 
+    def set_roll_setpoint(self, roll_deg: float) -> None:
+        """As published: a step in the reference."""
+        self.setpoint_deg = roll_deg
+
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
         """Start (or re-engage) holding the fins where they are: the integrator takes the deflection the
         board holds (0 at the start of a run, as the thesis's model starts), and the derivative starts
@@ -54,5 +59,5 @@ class ThesisPid:
         self._d_filtered += self._d_alpha * (slope - self._d_filtered)
         raw = self.kp * error + self.integral_deg + self.kd * self._d_filtered
         lim = self.output_limit_deg
-        delta = -lim if raw < -lim else lim if raw > lim else raw
+        delta = clamp_abs(raw, lim)
         return ControlOutput(delta, 0.0, error != 0.0, raw != delta)

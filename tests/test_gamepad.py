@@ -30,6 +30,7 @@ from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
+from hpsctl.log.rows import COLUMNS
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
@@ -119,7 +120,7 @@ class PadRun:
         return [r for r in self.rows if r[1] == "cmd" and t0 <= r[0] < t1]
 
     def events(self) -> list[tuple[float, str]]:
-        return [(r[0], r[18]) for r in self.rows if r[1] == "event"]
+        return [(r[0], r[COLUMNS.index("detail")]) for r in self.rows if r[1] == "event"]
 
 
 def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Action], *,

@@ -12,6 +12,7 @@ from rich.table import Table
 
 from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.excitation import Excitation, parse_excitation
 from hpsctl.core.imu import Calibration
 from hpsctl.core.track import Track
 from hpsctl.log.reader import open_rows
@@ -23,13 +24,24 @@ from hpsctl.runtime.replay import ReplayResult, replay, what_if
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 
 
-def _recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
+def recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
+    """The calibration the log recorded, if any."""
     data = meta.get("calibration")
     if not data:
         return None
     from hpsctl.runtime.calibration import calibration_from_record  # numpy: only for a log that holds one
 
     return calibration_from_record(data, "the log's recorded calibration")
+
+
+def recorded_excitation(meta: dict[str, Any]) -> Excitation | None:
+    """The run's --excite, from the spec its log records."""
+    spec = meta.get("excitation")
+    if spec is None:
+        return None
+    if not isinstance(spec, str):
+        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.2-5Hz:5deg:60s'")
+    return parse_excitation(spec)
 
 
 def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
@@ -71,7 +83,7 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
 
         calibration: Calibration | None = load_calibration(calibration_path)
     else:
-        calibration = _recorded_calibration(info.meta)
+        calibration = recorded_calibration(info.meta)
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
     has_commands = info.format == "hpsctl"
@@ -87,7 +99,8 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
                         keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
                         disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
                         compare=what_if_run, track=track is not None,
-                        progress=lambda: bar.update(task, completed=info.bytes_read))
+                        progress=lambda: bar.update(task, completed=info.bytes_read),
+                        excitation=recorded_excitation(info.meta))
     summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
     if info.bad_lines:
         shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")

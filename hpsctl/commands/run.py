@@ -17,6 +17,7 @@ from hpsctl.commands.dashboard import View, render, status_line
 from hpsctl.commands.keys import KeyReader
 from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.excitation import Excitation
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import SPEED_STEP_M_S, Station
@@ -65,6 +66,7 @@ class RunOptions:
     gps_port: str | None = None  # a serial GPS (NMEA), logged as events
     gps_baud: int = 9600
     foxglove: ServeAddress | None = None  # the topics, served live to Foxglove
+    excitation: Excitation | None = None  # run --excite: added to the fin command
     extra_meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -91,6 +93,7 @@ def run_meta(opts: RunOptions) -> dict[str, Any]:
         "gps_port": opts.gps_port,
         "fast": opts.link.fast,
         "open_loop": opts.open_loop,
+        "excitation": None if opts.excitation is None else opts.excitation.spec,
         "config_source": opts.config_source,
         "config": loggable(opts.config),
         "link_key_sha256": key_fingerprint(opts.config),
@@ -165,9 +168,16 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
             gps.close()
         raise
     cfg = opts.config
-    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16))
+    station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16),
+                      excitation=opts.excitation)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
-                         prep.disturbance_at_s, free_roll=opts.open_loop)
+                         prep.disturbance_at_s, free_roll=opts.open_loop and opts.excitation is None)
+    if station.excitation is not None:
+        e = station.excitation
+        clamp = "" if opts.excitation is None or e == opts.excitation else (
+            f" (amplitude held to the fins' command limit, {e.amplitude_deg:g} deg)")
+        err.print(f"excitation: {e.spec}{clamp}, {'alone' if opts.open_loop else 'added to the controller'}, "
+                  "from the first tick with fresh data")
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
@@ -300,6 +310,7 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         "link": opts.link.kind,
         "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
         "controller": "open-loop" if opts.open_loop else cfg.control.controller,
+        "excitation": None if station.excitation is None else station.excitation.spec,
         "speed_m_s": station.speed_m_s,
         "interrupted": interrupted,
         "wall_time_s": round(time.monotonic() - wall_start, 3),

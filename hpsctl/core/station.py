@@ -20,6 +20,7 @@ from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
 from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.excitation import Excitation
 from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from hpsctl.core.limits import clamp, clamp_abs
@@ -102,6 +103,7 @@ class Tick:
     command_seq: int | None
     frames: tuple[bytes, ...]
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
+    excite_deg: float | None = None  # the excitation in delta_deg; None without run --excite
 
 
 def fin_mixer(config: Config) -> FinMixer:
@@ -170,9 +172,10 @@ def _cdeg(deg: float) -> int:
 
 class Station:
     def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
-                 entropy: bytes = b"hpsctl", keyed: bool | None = None) -> None:
+                 entropy: bytes = b"hpsctl", keyed: bool | None = None, excitation: Excitation | None = None) -> None:
         """`entropy` makes the session's challenges unpredictable (the shell passes os.urandom);
-        `keyed` tells replay, which has no key, that the run it replays had one."""
+        `keyed` tells replay, which has no key, that the run it replays had one; `excitation` is added to
+        the fin command from the first tick that may command on fresh data."""
         self.config = config
         self.calibration = calibration
         self.open_loop = open_loop
@@ -197,6 +200,9 @@ class Station:
         self._engaged = False
         self.calibration_applied = False
         self.samples_before_hello = 0
+        self.excitation = None if excitation is None else excitation.clamped(self.mixer.delta_limit_deg)
+        self._excite = None if self.excitation is None else self.excitation.signal()
+        self.excite_started_s: float | None = None
 
     @property
     def hello(self) -> p.Hello | None:
@@ -418,6 +424,15 @@ class Station:
             sp, delta = out.rate_setpoint_dps, out.delta_deg
             state = _SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND
         engaged = state in ENGAGED
+        excite, exciting = 0.0, False  # exciting: the excitation alone moves the fins (open loop)
+        if self._excite is not None and (engaged or state is ControlState.OPEN_LOOP):
+            if self.excite_started_s is None:
+                self.excite_started_s = t_s
+            since = t_s - self.excite_started_s
+            if since < self._excite.excitation.duration_s and math.isfinite(delta):
+                excite = self._excite.value_deg(since)
+                delta = clamp_abs(delta + excite, self.mixer.delta_limit_deg)
+                exciting = state is ControlState.OPEN_LOOP
         fault = ""
         if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
             # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
@@ -426,13 +441,14 @@ class Station:
             state, sp, delta, engaged, direct = _STALE, 0.0, 0.0, False, False
         # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
         # fins the board reports, as after the board's own override.
-        commanding = engaged or direct
+        commanding = engaged or direct or exciting
         port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
         self._engaged = engaged
         counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if commanding else _NEUTRAL, t_s)
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
-                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault)
+                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
+                    excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
 
     def close_frame(self, t_s: float) -> bytes | None:
         """CLOSE: fins neutral and the session ends. None when no command ever went out."""

@@ -207,6 +207,7 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
         truth_i = ix.get("true_roll_deg", -1)
         pose_i = (ix["true_x_m"], ix["true_y_m"], ix["true_heading_deg"]) if "true_heading_deg" in ix else None
         detail_i = ix.get("detail", COLUMNS.index("detail"))
+        excite_i = ix.get("excite_deg", -1)  # logs before run --excite have none
         previous: p.Hello | None = None
         pending: ReadRow | None = None  # held back one row: the last one may be cut off
         pending_line = 0
@@ -244,7 +245,7 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
                     rec = CmdRow(t, _finite(row[port_i]), _finite(row[stbd_i]),
                                  _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
                                  _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth,
-                                 pose)
+                                 pose, _finite(row[excite_i]) if excite_i >= 0 and row[excite_i] else None)
                 elif kind == "hello":
                     hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
                                                 previous)

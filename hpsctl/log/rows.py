@@ -43,6 +43,7 @@ class LogRow(NamedTuple):
     starboard_deg: float | None = None
     state: str | None = None  # a cmd row's ControlState, a hello row's HelloVerdict
     true_roll_deg: float | None = None  # the simulator's truth
+    excite_deg: float | None = None  # run --excite: the excitation in this cmd row's delta_deg
     detail: str | None = None  # a frame's bytes in hex (hello, status), an event's text
     true_x_m: float | None = None  # the simulator's truth on a cmd row: where the board is, from the start
     true_y_m: float | None = None
@@ -64,7 +65,8 @@ def command_row(t_s: float, tick: Tick, true_roll_deg: float | None, true_pose: 
     pose = (None, None, None) if true_pose is None else true_pose
     return LogRow(t_s, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                   tick.roll_deg if known else None, tick.rate_dps if known else None, tick.rate_setpoint_dps,
-                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state.value, true_roll_deg, None, *pose)
+                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state.value, true_roll_deg,
+                  tick.excite_deg, None, *pose)
 
 
 def hello_row(t_s: float, raw: bytes, verdict: HelloVerdict) -> LogRow:
@@ -95,6 +97,7 @@ class CmdRow(NamedTuple):
     state: str = ""  # a ControlState's value; a capture's ticks have none
     true_roll_deg: float | None = None
     true_pose: Pose | None = None  # the simulator's, from the true_x_m, true_y_m, true_heading_deg columns
+    excite_deg: float | None = None  # run --excite's part of the deflection
 
     @property
     def delta_deg(self) -> float:
@@ -133,7 +136,7 @@ def read_back(row: LogRow) -> ReadRow | None:
         pose = (None if row.true_x_m is None or row.true_y_m is None or row.true_heading_deg is None
                 else Pose(row.true_x_m, row.true_y_m, row.true_heading_deg))
         return CmdRow(t, row.port_deg or 0.0, row.starboard_deg or 0.0, row.roll_deg, row.roll_rate_dps,
-                      row.rate_setpoint_dps, row.state or "", row.true_roll_deg, pose)
+                      row.rate_setpoint_dps, row.state or "", row.true_roll_deg, pose, row.excite_deg)
     if kind == "hello":
         hello = p.decode(bytes.fromhex(row.detail or ""))
         return HelloRow(t, hello, HelloVerdict(row.state)) if isinstance(hello, p.Hello) else None

@@ -17,6 +17,7 @@ from typing import Any
 
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
+from hpsctl.core.excitation import Excitation
 from hpsctl.core.gps import GpsFix, gps_from_event
 from hpsctl.core.imu import DEG, Calibration
 from hpsctl.core.metrics import RunMetrics
@@ -88,15 +89,18 @@ def _ticks_for(rows: Iterator[ReadRow], period_s: float) -> Iterator[ReadRow]:
 def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration | None = None,
            open_loop: bool = False, keyed: bool = False, has_commands: bool = True, disturbance_at_s: float = 0.0,
            keep_rows: bool = False, keep_trace: bool = False, compare: bool = False, track: bool = False,
-           progress: Callable[[], None] | None = None) -> ReplayResult:
+           progress: Callable[[], None] | None = None, excitation: Excitation | None = None) -> ReplayResult:
     """Feed log rows (see hpsctl.log.reader) to a station; `compare` also scores the logged commands, `track`
     dead-reckons the path (hpsctl.core.track).
 
-    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps.
+    `keyed`: the run had a link key (its log holds none), so its sessions opened in two steps;
+    `excitation`: the run's --excite, recomputed from the tick times as the live station did.
     """
-    station = Station(config, calibration, open_loop=open_loop, keyed=keyed)
+    station = Station(config, calibration, open_loop=open_loop, keyed=keyed, excitation=excitation)
+    excited = excitation is not None
     deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
-    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False, free_roll=open_loop)
+    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False,
+                         free_roll=open_loop and not excited)
     logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
               if has_commands and compare else None)
     trace = Trace()

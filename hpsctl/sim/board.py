@@ -56,6 +56,8 @@ class SimBoard:
         self._rng_disturb = random.Random(seed * 7919 + 2)
         self._rng_boot = random.Random(seed * 7919 + 3)
         self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
+        if scenario.speed_m_s is not None:
+            self.plant.set_speed(scenario.speed_m_s)
         self.horizontal = HorizontalPlant(config)
         self._pilot_rudder_deg: float | None = None
         self._water_speed_m_s = self.plant.speed_m_s  # the pilot's, for the plant at its next step

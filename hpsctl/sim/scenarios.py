@@ -37,7 +37,10 @@ class Scenario:
     ripple: float = 0.0  # fraction of the mean, at twice the cadence
     cadence_hz: float = 1.0
     list_moment_n_m: float = 0.0  # at level; it falls with cos(roll)
+    list_step_n_m: float = 0.0  # added to the list moment from list_step_at_s on (a weight moved across)
+    list_step_at_s: float = math.inf
     disturbance_rms_n_m: float = 0.0
+    speed_m_s: float | None = None  # the water speed the hull moves at; None: vehicle.speed_m_s
     rudder_deg_from_s: tuple[tuple[float, float], ...] = ()  # (from t_s, rudder_deg): the helm's script
 
     def rudder_deg(self, t_s: float) -> float:
@@ -57,7 +60,8 @@ class Scenario:
         return 0.0
 
     def external_moment_n_m(self, t_s: float, roll_rad: float = 0.0) -> float:
-        m = self.list_moment_n_m * math.cos(roll_rad) if self.list_moment_n_m else 0.0
+        heel = self.list_moment_n_m + (self.list_step_n_m if t_s >= self.list_step_at_s else 0.0)
+        m = heel * math.cos(roll_rad) if heel else 0.0
         if t_s >= self.prop_torque_at_s:
             # two pedal strokes a turn: the torque peaks twice per crank revolution
             phase = 2.0 * math.pi * 2.0 * self.cadence_hz * (t_s - self.prop_torque_at_s)
@@ -71,9 +75,13 @@ DESCRIPTIONS = {
     "initial-roll": "released from a rolled attitude",
     "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel",
     "course": "a 25 m pool's course, pedalling: 20 s straight, a 180 deg turn to starboard in 25 s, back",
+    "decay": "roll decay test: held at initial_roll_deg in still water, released (fins neutral)",
+    "incline": "inclining test: in still water, a known weight moved across the hull (a steady heel)",
 }
 COURSE_TURN_AT_S = 20.0
 COURSE_TURN_S = 25.0
+DECAY_RELEASE_S = 2.0  # the decay scenario's release when sim.release_at_s is 0: the estimator settles first
+INCLINE_SHIFT_S = 15.0  # the inclining scenario's weight moves then, when sim.incline_shift_at_s is 0
 
 
 def course_rudder_deg(config: Config) -> float:
@@ -103,4 +111,12 @@ def make_scenario(name: str, config: Config) -> Scenario:
                         cadence_hz=sim.cadence_rpm / 60.0, disturbance_rms_n_m=rms,
                         rudder_deg_from_s=((COURSE_TURN_AT_S, course_rudder_deg(config)),
                                            (COURSE_TURN_AT_S + COURSE_TURN_S, 0.0)))
+    if name == "decay":
+        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg,
+                        release_at_s=sim.release_at_s or DECAY_RELEASE_S, disturbance_rms_n_m=rms, speed_m_s=0.0)
+    if name == "incline":
+        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=0.0,
+                        list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
+                        list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S, disturbance_rms_n_m=rms,
+                        speed_m_s=0.0)
     raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")

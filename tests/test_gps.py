@@ -83,14 +83,21 @@ def test_a_recorded_nmea_stream_over_a_pty_is_logged_replayed_and_drawn_in_lat_l
                 break
         else:
             pytest.fail("hpsctl ended before opening the GPS: " + "".join(seen))
-        # as the receiver sent it, an epoch (its GGA, RMC, GSA) at a time, at 20 times its 1 Hz
+        # the whole recording, an epoch (its GGA, RMC, GSA) after another, as fast as the port takes it: the
+        # reader queues every fix it parses, so none may be lost however they bunch up
         for epoch in _epochs(FIXTURE.read_bytes()):
-            os.write(master, epoch)
-            time.sleep(0.05)
+            while epoch:
+                epoch = epoch[os.write(master, epoch):]
         deadline = time.monotonic() + 30.0
         while _log_fixes(log) < FIXES:  # the log is on disk within 0.1 s of each row
             assert proc.poll() is None and time.monotonic() < deadline, f"{_log_fixes(log)} fixes logged"
             time.sleep(0.05)
+        for line in proc.stderr:  # and the status line has counted them all
+            seen.append(line)
+            if f" gps_fixes={FIXES} " in line:
+                break
+        else:
+            pytest.fail("hpsctl ended before its status line counted every fix: " + "".join(seen))
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -102,7 +109,7 @@ def test_a_recorded_nmea_stream_over_a_pty_is_logged_replayed_and_drawn_in_lat_l
     s = json.loads(out)
     assert (s["gps_fixes"], s["gps_bad_lines"], s["gps_port"]) == (FIXES, BAD, gps_port)
     assert f"gps: {FIXES} fixes from {gps_port}, {BAD} bad line(s) skipped" in "".join(seen) + err
-    assert " gps_fixes=" in err  # the status line counts them as they come
+    assert " gps_fixes=" in "".join(seen) + err  # the status line counts them as they come
     png = tmp_path / "surface.png"
     r = hpsctl("replay", str(log), "--track", str(png), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -38,9 +38,10 @@ from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggest,
 from hpsctl.sim.plant import fin_count, linear_model
 
 WEIGHT_KG, SHIFT_M = 5.0, 0.3
-FIN_SPEC = "chirp:0.2-5Hz:5deg:60s"
-# The simulated board's servo pulses fall on the host's ticks (both clocks start at 0), so a command waits
-# 15 ms for its pulse where analysis.loop_delay_s assumes the 10 ms average of an unsynchronised board.
+FIN_SPEC = "chirp:0.2-5Hz:8deg:60s"
+# The simulated board's servo pulses fall on the host's ticks (both clocks start at 0) and take the command of
+# the tick before: a command waits 10 ms for its pulse, where analysis.loop_delay_s assumes the 5 ms average
+# of an unsynchronised board (tests/test_servo.py::test_mean_age_counts_the_trip...).
 SIM_SERVO_PHASE_S = 0.005
 
 
@@ -100,7 +101,8 @@ def identify_draw(seed: int) -> Draw:
     inertia = decay.estimates["roll_inertia_kg_m2"]
     model = model_with(model, decay)
     fin = idf.fit_fin(_motion(true, "calm", 65.0, seed, excitation=parse_excitation(FIN_SPEC)),
-                      inertia_kg_m2=inertia.value, speed_m_s=v.speed_m_s, inertia_rel_se=_rel_se(inertia))
+                      inertia_kg_m2=inertia.value, speed_m_s=v.speed_m_s, servo_rate_dps=fins.servo_rate_dps,
+                      inertia_rel_se=_rel_se(inertia))
     model = model_with(model, fin)
     at_speed = linear_model(v, fins)
     quad = v.roll_damping_quadratic_n_m_s2 + (fin_count(fins) * 0.5 * v.water_density_kg_m3 * fins.chord_m
@@ -121,12 +123,7 @@ def identify_draw(seed: int) -> Draw:
 
 
 TOLERANCE = {"metacentric_height_m": 0.05, "roll_inertia_kg_m2": 0.05, "fin_effectiveness_n_m_per_rad": 0.05,
-             "quadratic_damping_n_m_s2": 0.10,
-             # the issue asks 5 %: one draw in twenty reads 5.4 % (docs/identify.md)
-             "roll_damping_n_m_s": 0.06,
-             # the issue asks 10 %: one draw in twenty reads 13 % long (the servo's slew at the chirp's fast end
-             # is read as delay; docs/identify.md, "What it cannot do yet")
-             "loop_delay_s": 0.15}
+             "roll_damping_n_m_s": 0.05, "quadratic_damping_n_m_s2": 0.10, "loop_delay_s": 0.10}
 
 
 @pytest.mark.parametrize("half", [0, 1])
@@ -289,8 +286,9 @@ def test_a_replayed_excite_log_reproduces_its_commands(pool: Path) -> None:
     column = lines[0].split(",").index("excite_deg")
     cells = [line.split(",")[column] for line in lines if ",cmd," in line]
     excite = [float(x) for x in cells if x]
-    assert len(excite) > 3000 and max(excite) == pytest.approx(5.0, abs=0.01)
-    assert min(excite) == pytest.approx(-5.0, abs=0.01)
+    amplitude = parse_excitation(FIN_SPEC).amplitude_deg
+    assert len(excite) > 3000 and max(excite) == pytest.approx(amplitude, abs=0.01)
+    assert min(excite) == pytest.approx(-amplitude, abs=0.01)
 
 
 @pytest.mark.parametrize(("args", "says"), [

@@ -13,6 +13,7 @@ HELLOs change nothing, and every way a run ends leaves the fins neutral and says
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -390,9 +391,8 @@ def test_sim_forged_hellos_change_nothing(keyed: bool) -> None:
             forged[0] = True
             for nonce, whoami in ((0x0BADF00D, 0x69), (0x0BADF00E, 0x00), (0x0BADF00F, 0x69)):
                 h = b.hello()
-                fake = p.Hello(**{**{f: getattr(h, f) for f in h.__dataclass_fields__},
-                                  "session_nonce": nonce, "whoami": whoami, "challenge": 0, "tag": None,
-                                  "flags": int(p.HelloFlag.OVERRIDE_INPUT)})
+                fake = dataclasses.replace(h, session_nonce=nonce, whoami=whoami, challenge=0, tag=None,
+                                           flags=int(p.HelloFlag.OVERRIDE_INPUT))
                 b.inject(p.encode_hello(fake))
 
     clock.on_advance(forge)

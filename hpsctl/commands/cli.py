@@ -140,7 +140,7 @@ def run(
     gps: Annotated[Optional[str], typer.Option(help="A serial GPS (NMEA) to log, for surface tests.")] = None,
     gps_baud: Annotated[int, typer.Option(min=1200, max=921600, help="The GPS's baud rate.")] = 9600,
     excite: Annotated[Optional[str], typer.Option(
-        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.2-5Hz:5deg:60s "
+        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.2-5Hz:8deg:60s "
              "(alone with --open-loop).")] = None,
 ) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""

@@ -26,11 +26,12 @@ from hpsctl.commands.replay import recorded_calibration, recorded_excitation
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.identify import Identified, Motion, TestNeeds, fit_decay, fit_fin, fit_incline, motion_from_rows
+from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.log.reader import open_rows
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_plot, check_writable
 from hpsctl.runtime.replay import replay
-from hpsctl.sim.analysis import SERVO_PERIOD_S, roll_model
+from hpsctl.sim.analysis import roll_model
 from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
 
 if sys.version_info >= (3, 11):
@@ -122,7 +123,8 @@ def identify(logs: list[Path], *, test: str | None, config_path: Path | None, we
         if len(motions) != 1:
             raise HpsctlError("--test fin takes one log (one excitation at one speed)")
         speed = log_config.vehicle.speed_m_s
-        return fit_fin(motions[0], inertia_kg_m2=roll_model(model, speed).inertia_kg_m2, speed_m_s=speed), model
+        return fit_fin(motions[0], inertia_kg_m2=roll_model(model, speed).inertia_kg_m2, speed_m_s=speed,
+                       servo_rate_dps=model.fins.servo_rate_dps), model
     except TestNeeds as e:
         raise HpsctlError(f"--test {test}: {e}") from None
 

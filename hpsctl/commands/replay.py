@@ -40,7 +40,7 @@ def recorded_excitation(meta: dict[str, Any]) -> Excitation | None:
     if spec is None:
         return None
     if not isinstance(spec, str):
-        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.2-5Hz:5deg:60s'")
+        raise HpsctlError("the log's recorded excitation is not a spec like 'chirp:0.2-5Hz:8deg:60s'")
     return parse_excitation(spec)
 
 

@@ -1,6 +1,6 @@
 """Fin excitation for identification: a doublet train, a chirp or a PRBS, as a pure function of time.
 
-`hpsctl run --excite chirp:0.2-5Hz:5deg:60s` adds one of these to the
+`hpsctl run --excite chirp:0.2-5Hz:8deg:60s` adds one of these to the
 controller's coupled fin command (or sends it alone with --open-loop), so
 that `hpsctl identify --test fin` can fit the fins' effectiveness, the roll
 damping at speed and the loop delay from the response. The value depends on
@@ -8,7 +8,7 @@ the time since the excitation started and on the spec alone (a PRBS on its
 seed too), so a replay of the log computes the very same commands.
 
 Spec: the kind, then any of a band (`2Hz` or `0.1-3Hz`), an amplitude
-(`5deg`), a duration (`60s`) and, for prbs, `seed=N`, separated by colons.
+(`8deg`), a duration (`60s`) and, for prbs, `seed=N`, separated by colons.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from enum import Enum
 from hpsctl.core.errors import HpsctlError
 
 KINDS_TEXT = "doublet, chirp or prbs"
-EXAMPLE = "chirp:0.2-5Hz:5deg:60s"
+EXAMPLE = "chirp:0.2-5Hz:8deg:60s"
 MAX_BAND_HZ = 20.0
 MAX_DURATION_S = 3600.0
 

@@ -17,7 +17,7 @@ turns a log into them), with K = m g GM:
   steady heel before and after, GM = w d / (m (tan phi1 - tan phi0)).
 - *fin* (a run --excite log at speed): b / I and c / I (the damping at
   speed, the fins' lift included), and the delay, from the response to the
-  commanded fins; with I known, b and c.
+  fins as the servo moved them (its 50 Hz pulses and its slew, hpsctl.core.servo); with I known, b and c.
 
 The fits are equation-error regressions (phi'' from the smoothed rate) solved
 with instrumental variables: the random moments on the hull (divers, walls)
@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from hpsctl.core.imu import DEG, G0_M_S2
+from hpsctl.core.servo import SERVO_PERIOD_S, servo_mean, servo_track
 
 MIN_RELEASE_DEG = 5.0
 MIN_FREE_PERIODS = 3.0  # of free roll after a release
@@ -48,9 +49,9 @@ MAX_DELAY_S = 0.25
 SATURATED_FRACTION = 0.05
 INCLINE_SETTLE_S = 8.0  # excluded after the shift: the hull swings and settles
 INCLINE_MIN_STEADY_S = 5.0
-# The fins take a command at the servo's next pulse (50 Hz) and slew at the servo's rate: the fit treats both
-# as a pure delay; over the test draws that read 1.3 ms long on average (the slew at a chirp's fast end).
-DELAY_MODEL_S = 0.0015
+# What the fin test's model of the servo leaves out (its rate is the config's, the host's ticks jitter): over
+# the test draws the delay read within 0.5 ms of the truth, which its interval carries beside the fit's own.
+DELAY_MODEL_S = 0.0005
 BATCH_S = 2.0  # incline: batch means this long, for the standard error of a slowly wandering heel
 
 
@@ -160,7 +161,7 @@ def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = ma
     placed, roll_d, rate_d = placed[order], np.asarray(roll)[order], np.asarray(rate)[order]
     keep = np.concatenate([[True], np.diff(placed) > 0])
     placed, roll_d, rate_d = placed[keep], roll_d[keep], rate_d[keep]
-    dt = float(np.median(np.diff(placed)))
+    dt = float(placed[-1] - placed[0]) / (len(placed) - 1)  # the samples' own spacing: the grid falls on them
     grid = np.arange(placed[0], placed[-1], dt)
     return Motion(grid, np.radians(np.interp(grid, placed, roll_d)), np.radians(np.interp(grid, placed, rate_d)),
                   np.asarray(ct, dtype=float), np.radians(np.asarray(delta, dtype=float)),
@@ -181,6 +182,15 @@ def _derivative(x: Any, dt: float) -> Any:
     import numpy as np
 
     return np.gradient(_smooth(x, dt), dt)
+
+
+def _window_mean(x: Any) -> Any:
+    """The mean over [t - dt, t + dt] of a smooth signal sampled every dt (Simpson's rule)."""
+    import numpy as np
+
+    out = np.convolve(x, np.array([1.0, 4.0, 1.0]) / 6.0, mode="same")
+    out[0], out[-1] = x[0], x[-1]
+    return out
 
 
 def _hold(t_cmd: Any, values: Any, t: Any) -> Any:
@@ -451,17 +461,20 @@ def _batch_mean(x: Any, dt: float) -> tuple[float, float]:
 
 # -- the fin excitation ------------------------------------------------------------------------------
 
-def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se: float = 0.0) -> Identified:
-    """b / I, c / I and K / I at speed from the response to the commanded fins; delay by a scan, then
-    instrumental variables from the excitation."""
+def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps: float,
+            inertia_rel_se: float = 0.0) -> Identified:
+    """b / I, c / I and K / I at speed from the response to the fins as the servo moved them; the delay and
+    the servo's pulse phase by a scan, then instrumental variables from the excitation.
+
+    `servo_rate_dps`: the servo's slew rate (fins.servo_rate_dps). The fit models the servo's pulses and its
+    slew (hpsctl.core.servo), so the delay it reports is the loop's, not the slew's lag at a chirp's fast end."""
     import numpy as np
     from scipy.optimize import minimize_scalar
-    from scipy.signal import lsim
 
     excited = np.isfinite(m.excite_rad) & (np.abs(np.nan_to_num(m.excite_rad)) > 1e-6)
     if not np.any(excited):
         raise TestNeeds("this log has no excitation: a fin test needs a run at speed with --excite "
-                        "(e.g. chirp:0.2-5Hz:5deg:60s)")
+                        "(e.g. chirp:0.2-5Hz:8deg:60s)")
     t0, t1 = float(m.cmd_t_s[excited][0]), float(m.cmd_t_s[excited][-1]) + 2.0
     if t1 - t0 < 10.0:
         raise TestNeeds(f"the excitation lasted {t1 - t0 - 2:.0f} s: a fin test needs at least 10 s (30-60 "
@@ -477,34 +490,77 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     rate = m.rate_rad_s[sel]
     roll = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])  # the gyro's: no accel error
     tn = (t - t.mean()) / max(t[-1] - t[0], 1e-9)
+    # A central difference is exactly the mean of the derivative over [t - dt, t + dt]: so every other term of
+    # the equation is that same mean (Simpson's weights on the samples, in closed form for the fins), where
+    # taking the terms at t reads a 5 Hz acceleration 1.5 % low against them.
     p, x = _smooth(rate, dt), _smooth(roll, dt)
     y = np.gradient(p, dt)
+    p, x = _window_mean(p), _window_mean(x)
     excite = np.nan_to_num(m.excite_rad)
     nuisance = [np.ones_like(t), tn, tn * tn]  # the gyro's remaining bias, integrated
+    slew_rad_s = servo_rate_dps * DEG
 
-    def design(tau: float) -> Any:
-        d = _smooth(_hold(m.cmd_t_s, m.delta_rad, t - tau), dt)
-        return np.column_stack([-p, -x, d, *nuisance])
+    def fin(values: Any, phase_s: float, delay_s: float, rate_rad_s: float) -> Any:
+        track = servo_track(m.cmd_t_s, values, pulse_phase_s=phase_s, delay_s=delay_s, rate_rad_s=rate_rad_s,
+                            span_s=(float(t[0]) - 2 * dt, float(t[-1]) + 2 * dt))
+        return _smooth(servo_mean(track, t, 2 * dt), dt)
 
-    def ssr(tau: float) -> float:
-        a = design(tau)
-        r = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+    # The scans change only the fins' column: the others are projected out once, and each candidate costs
+    # one more column's projection instead of a least-squares solve.
+    q, _ = np.linalg.qr(np.column_stack([-p, -x, *nuisance]))
+    y_rest = y - q @ (q.T @ y)
+
+    def ssr(f: Any) -> float:
+        f_rest = f - q @ (q.T @ f)
+        return float(y_rest @ y_rest - (f_rest @ y_rest) ** 2 / (f_rest @ f_rest))
+
+    def held(tau: float) -> Any:
+        return _smooth(_hold(m.cmd_t_s, m.delta_rad, t - tau), dt)
+
+    def design(phase_s: float, delay_s: float) -> Any:
+        return np.column_stack([-p, -x, fin(m.delta_rad, phase_s, delay_s, slew_rad_s), *nuisance])
+
+    def iv(a: Any, e_held: Any) -> tuple[Any, Any]:
+        """The instrumental-variable estimate: the instruments are the model's own response to the excitation
+        alone, which the random moments on the hull do not touch."""
+        theta = np.linalg.lstsq(a, y, rcond=None)[0]
+        for _ in range(3):
+            a1, w2, beta = (float(v) for v in theta[:3])
+            xe = _response(beta, max(a1, 1e-6), max(w2, 1e-6), e_held, dt)
+            pe = np.gradient(xe, dt)
+            z = np.column_stack([-_smooth(pe, dt), -_smooth(xe, dt), e_held, *nuisance])
+            theta = np.linalg.solve(z.T @ a, z.T @ y)
+        return theta, z
+
+    # The delay as if the servo were a pure delay, coarsely; then the servo's pulse phase and the delay before
+    # it, near that (the pulses add half a pulse period and up to one of the host's periods on top). The delay
+    # only picks which command a pulse takes, so it is a scan; the phase moves the fins continuously.
+    grid = np.arange(0.0, MAX_DELAY_S, 0.005)
+    coarse = float(grid[int(np.argmin([ssr(held(g)) for g in grid]))])
+    phases = np.arange(0.0, SERVO_PERIOD_S, 0.002)
+    delays = np.arange(max(0.0, coarse - SERVO_PERIOD_S - 2 * m.period_s), coarse + 0.0051, 0.0025)
+    _, phase, tau = min((ssr(fin(m.delta_rad, ph, de, slew_rad_s)), float(ph), float(de)) for ph in phases
+                         for de in delays)
+    # Least squares lets the random moments pull the phase and delay (and through them the damping, 3 % at
+    # 5 deg); so they are found again with the other terms at the instrumental-variable estimate, where only
+    # the fins' own column is left to fit, which the open-loop excitation alone sets.
+    def fin_ssr(phase_s: float, delay_s: float, rest: Any) -> float:
+        f = fin(m.delta_rad, phase_s, delay_s, slew_rad_s)
+        r = rest - (f @ rest) / (f @ f) * f
         return float(r @ r)
 
-    grid = np.arange(0.0, MAX_DELAY_S, 0.005)
-    coarse = float(grid[int(np.argmin([ssr(g) for g in grid]))])
-    tau = float(minimize_scalar(ssr, bounds=(max(0.0, coarse - 0.01), coarse + 0.01), method="bounded",
-                                options={"xatol": 1e-4}).x)
-    a = design(tau)
-    theta = np.linalg.lstsq(a, y, rcond=None)[0]
-    e_held = _smooth(_hold(m.cmd_t_s, excite, t - tau), dt)
+    for _ in range(2):
+        theta, _ = iv(design(phase, tau), fin(excite, phase, tau, math.inf))
+        rest = y - np.delete(design(phase, tau), 2, axis=1) @ np.delete(theta, 2)
+        _, phase, tau = min((fin_ssr(ph, de, rest), float(ph), float(de))
+                            for ph in phase + np.arange(-0.003, 0.0031, 0.001)
+                            for de in tau + np.arange(-0.01, 0.0101, 0.0025) if de >= 0.0)
+        phase = float(minimize_scalar(fin_ssr, bounds=(phase - 0.001, phase + 0.001), args=(tau, rest),
+                                      method="bounded", options={"xatol": 1e-4}).x)
+    a = design(phase, tau)
+    e_held = fin(excite, phase, tau, math.inf)
     d_held = a[:, 2]
-    for _ in range(3):
-        a1, w2, beta = (float(v) for v in theta[:3])
-        _, xe, _ = lsim(([beta], [1.0, max(a1, 1e-6), max(w2, 1e-6)]), e_held, t - t[0])
-        pe = np.gradient(xe, dt)
-        z = np.column_stack([-_smooth(pe, dt), -_smooth(xe, dt), e_held, *nuisance])
-        theta = np.linalg.solve(z.T @ a, z.T @ y)
+    theta, z = iv(a, e_held)
     # the delay's column, linearised at the estimate (d/dtau of beta delta(t - tau)), for its interval
     beta = float(theta[2])
     g = -beta * np.gradient(d_held, dt)
@@ -518,7 +574,11 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     inertia = inertia_kg_m2
     b = beta * inertia
     c = a1 * inertia
-    delay = tau + m.sample_age_s + 0.5 * m.period_s
+    # a sample to the fin: the sample's age at the tick that used it (from the log), then the command's age
+    # at the fin, from that tick through the pulse that took it to the middle of that pulse's hold
+    held_s = servo_track(m.cmd_t_s, m.delta_rad, pulse_phase_s=phase, delay_s=tau, rate_rad_s=math.inf,
+                         span_s=(float(t[0]), float(t[-1]))).mean_age_s()
+    delay = held_s + m.sample_age_s
     est = {
         "fin_effectiveness_n_m_per_rad": estimate(b, abs(b) * math.hypot(se[2] / abs(beta), inertia_rel_se),
                                                   "N m/rad", dof),
@@ -535,10 +595,20 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, inertia_rel_se
     model_p = _rate_model(a1, w2, beta, d_held, t)
     curve = Curve("roll rate", t - t0, np.degrees(rate), np.degrees(model_p), "deg/s")
     fit = float(np.sqrt(np.mean((rate - model_p) ** 2))) / DEG
+    slew = "no slew limit" if math.isinf(servo_rate_dps) else f"slewing at {servo_rate_dps:g} deg/s"
     notes = (f"at {speed_m_s:g} m/s, with the inertia {inertia:.3g} kg m^2 (the config's, or the decay's)",
-             f"delay: {tau * 1e3:.0f} ms from a command to the fins' effect, {m.sample_age_s * 1e3:.1f} ms sample "
-             f"age, half a {m.period_s * 1e3:.0f} ms period's hold")
+             f"delay: {m.sample_age_s * 1e3:.1f} ms from a sample to its tick, {held_s * 1e3:.1f} ms from a "
+             f"command to the fins (the servo's 50 Hz pulses {slew}, modelled: {tau * 1e3:.1f} ms to the board, "
+             f"pulses at {phase * 1e3:.1f} ms on the log's clock)")
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes)
+
+
+def _response(beta: float, a1: float, w2: float, u: Any, dt: float) -> Any:
+    """The roll of phi'' + a1 phi' + w2 phi = beta u from rest, u held over each sample (exact for that)."""
+    from scipy.signal import cont2discrete, lfilter
+
+    num, den, _ = cont2discrete(([beta], [1.0, a1, w2]), dt, method="zoh")
+    return lfilter(num.ravel(), den, u)
 
 
 def _rate_model(a1: float, w2: float, beta: float, d: Any, t: Any) -> Any:

@@ -34,10 +34,10 @@ from typing import Any
 from hpsctl.core.config import Config
 from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
+from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.sim.plant import LinearRollModel, linear_model
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
-SERVO_PERIOD_S = 0.020
 PADE_ORDER = 4
 GAIN_MARGIN_TARGET_DB = 6.0
 PHASE_MARGIN_TARGET_DEG = 45.0

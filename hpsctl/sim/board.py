@@ -24,6 +24,7 @@ from hpsctl import __version__
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
+from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.core.track import Pose
 from hpsctl.sim.firmware import FirmwareCore, Reply
 from hpsctl.sim.horizontal import HorizontalPlant
@@ -31,7 +32,7 @@ from hpsctl.sim.plant import RollPlant
 from hpsctl.sim.scenarios import Scenario
 from hpsctl.sim.sensor import ImuSensor
 
-SERVO_PERIOD_US = 20_000
+SERVO_PERIOD_US = round(SERVO_PERIOD_S * 1e6)
 STATUS_PERIOD_US = 200_000
 HELLO_PERIOD_US = 1_000_000
 UDP_SESSION_IDLE_US = 2_000_000  # a UDP session with no valid frame from its holder this long ends

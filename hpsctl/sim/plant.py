@@ -210,17 +210,24 @@ class RollPlant:
         accel = self._accel
         # The state in locals for the loop, stored back after it: the same operations, the same bits.
         port, stbd, x, v = self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s
+        half_move = 0.5 * max_move
         for _ in range(n):
-            port += clamp_abs(port_target_rad - port, max_move)  # the servos' slew limit
-            stbd += clamp_abs(starboard_target_rad - stbd, max_move)
+            # The servos slew at their rate through the step, and RK4 takes the fins where they are at each
+            # stage's time: moving them the whole step's way at its start put the fins ~1 ms ahead of a servo,
+            # which hpsctl identify read as 1 ms less delay.
+            port_mid = port + clamp_abs(port_target_rad - port, half_move)
+            stbd_mid = stbd + clamp_abs(starboard_target_rad - stbd, half_move)
+            port_end = port + clamp_abs(port_target_rad - port, max_move)
+            stbd_end = stbd + clamp_abs(starboard_target_rad - stbd, max_move)
             k1x, k1v = v, accel(x, v, m_ext, port, stbd)
             k2x = v + 0.5 * h * k1v
-            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port, stbd)
+            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port_mid, stbd_mid)
             k3x = v + 0.5 * h * k2v
-            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext, port, stbd)
+            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext, port_mid, stbd_mid)
             k4x = v + h * k3v
-            k4v = accel(x + h * k3x, k4x, m_ext, port, stbd)
+            k4v = accel(x + h * k3x, k4x, m_ext, port_end, stbd_end)
             x, v = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x), v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            port, stbd = port_end, stbd_end
         self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, x, v
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "

@@ -17,6 +17,7 @@ import typer
 from rich.console import Console
 
 from hpsctl import __version__
+from hpsctl.commands import coerce
 from hpsctl.core.config import PilotConfig, refuse_unused
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.config_file import load_config
@@ -26,6 +27,8 @@ from hpsctl.sim.scenarios import DESCRIPTIONS
 
 if TYPE_CHECKING:
     from hpsctl.log.foxglove_server import ServeAddress
+
+coerce.install()  # before any command is parsed: see hpsctl/commands/coerce.py
 
 app = typer.Typer(
     name="hpsctl",

@@ -24,8 +24,6 @@ from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import LinkChoice, check_packet_size, connect
-from hpsctl.runtime.gamepad import GamepadReader
-from hpsctl.runtime.gps_reader import GpsReader
 from hpsctl.runtime.loop import ControlLoop, RowSink
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -37,6 +35,8 @@ if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs w
     from hpsctl.log.foxglove_server import FoxgloveServer, ServeAddress
     from hpsctl.log.mcap_writer import McapRecorder
     from hpsctl.runtime.clock import Clock
+    from hpsctl.runtime.gamepad import GamepadReader
+    from hpsctl.runtime.gps_reader import GpsReader
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
@@ -127,6 +127,8 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
 
 def start_gamepad(want: str | None, err: Console) -> GamepadReader:
     """The gamepad's reader thread, started; says which pad it found (or that it waits for one)."""
+    from hpsctl.runtime.gamepad import GamepadReader  # ctypes and SDL's loader: only with --gamepad
+
     pad = GamepadReader(want or None).start()
     found = pad.reading
     asked = f" matching {want!r}" if want else ""
@@ -160,6 +162,8 @@ def execute(opts: RunOptions, err: Console, out: Console) -> dict[str, Any]:
         check_writable(opts.log_path, "--log")
     gps = None
     if opts.gps_port is not None:
+        from hpsctl.runtime.gps_reader import GpsReader  # only with --gps
+
         gps = GpsReader(opts.gps_port, opts.gps_baud)  # a port that cannot open ends the run before it starts
     try:
         prep = connect(opts.link, opts.config)

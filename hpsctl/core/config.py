@@ -19,11 +19,6 @@ from typing import Any
 
 from hpsctl.core.errors import HpsctlError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
-
 
 def num(default: float, lo: float | None = None, hi: float | None = None, unit: str = "",
         doc: str = "") -> Any:
@@ -454,14 +449,25 @@ def refuse_unused(overrides: typing.Sequence[str], unused: typing.Mapping[str, s
                 raise HpsctlError(f"--set {text}: {command} does not use {key} ({why})")
 
 
+def toml_parser() -> Any:
+    """tomllib (tomli before Python 3.11), imported when first needed: a run with no --set and no --config
+    parses no TOML, and starts faster without it."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    return tomllib
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """'control.inner.kp=0.2' -> (['control','inner','kp'], 0.2); values are TOML."""
     if "=" not in text:
         raise HpsctlError(f"--set {text!r}: expected KEY=VALUE, e.g. control.inner.kp=0.2")
     key, raw = (part.strip() for part in text.split("=", 1))
+    toml = toml_parser()
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+        value = toml.loads(f"v = {raw}")["v"]
+    except toml.TOMLDecodeError:
         value = raw  # a bare word is a string: controller=thesis
     return key.split("."), value
 

@@ -30,11 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from hpsctl.core.config import TrackConfig
-from hpsctl.core.gps import GpsFix, path_length_m
 from hpsctl.core.imu import DEG, Vec3
+
+if TYPE_CHECKING:  # the NMEA module is the GPS's: a run without --gps (and the log's rows) need not load it
+    from hpsctl.core.gps import GpsFix
 
 _GAP_S = 0.2  # a board-time step longer than this (a reboot, lost samples) is timed by the host instead
 
@@ -107,6 +109,8 @@ class Track:
                                               "end_error_m": None if end is None else round(end, 3),
                                               "drift_bound_m": round(self.drift_bound_m, 3)}
         if self.gps:
+            from hpsctl.core.gps import path_length_m
+
             out["gps_fixes"] = len(self.gps)
             out["gps_distance_m"] = round(path_length_m(self.gps), 3)
         return out

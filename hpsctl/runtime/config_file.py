@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 import typing
 from pathlib import Path
 from typing import Any
 
-from hpsctl.core.config import Config, build_config
+from hpsctl.core.config import Config, build_config, toml_parser
 from hpsctl.core.errors import HpsctlError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:
-    import tomli as tomllib
 
 
 def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
@@ -22,6 +16,7 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
     if path is None:
         return build_config(data, overrides, data_source if data is not None else "defaults")
     p = Path(path)
+    tomllib = toml_parser()
     try:
         table = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -155,7 +155,7 @@ def test_the_simulated_board_thread_sleeps_to_its_next_event() -> None:
 
 def test_run_imports_no_numpy_matplotlib_control_or_wizard(tmp_path: Path) -> None:
     code = ("import sys; from hpsctl.commands.cli import main\n"
-            "try:\n    main(['run', '--fast', '--duration', '0.2', '--json', '--no-log'])\n"
+            "try:\n    main(['run', '--fast', '--duration', '0.2', '--json', '--log', 'run.csv'])\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
             "heavy = ['numpy', 'matplotlib', 'control', 'scipy', 'hpsctl.commands.wizard',\n"
             "         'hpsctl.runtime.calibration', 'hpsctl.log.mcap_writer', 'hpsctl.log.topics',\n"
@@ -232,7 +232,8 @@ def _outcome(coerce: Any, value: Any, param: Any, ctx: Any) -> tuple[str, str]:
 PLAIN_INPUTS = ("0", "1", "-1", "7", "007", "-0", "1.5", "0.01", "2000", "2001", "65535", "65536", "1e3", "1E-2",
                 "nan", "inf", "-inf", " 1", "1 ", "1_0", "+1", ".5", "5.", "1.2.3", "", "abc", "\u0663", "\u00b2",
                 "99999999999999999999", "0.1234567890123456789", "sim", "SIM", "cascade", "prop-torque",
-                "decay", "chirp:0.2-5Hz:5deg:60s", "x.csv", "/nonexistent/x.toml", ".", 3, 2.5, True, None)
+                "decay", "chirp:0.2-5Hz:5deg:60s", "x.csv", "/nonexistent/x.toml", ".", "a\x00b", "-", Path("x.csv"),
+                3, 2.5, True, None)
 
 
 def test_plain_coercion_gives_typers_own_result_for_every_parameter_of_every_command(tmp_path: Path) -> None:
@@ -258,10 +259,12 @@ def test_plain_coercion_gives_typers_own_result_for_every_parameter_of_every_com
         params.extend((command, p) for p in command.params)
     assert len(params) > 80
     direct = 0
+    (tmp_path / "file.csv").write_text("x\n")
     for command, param in params:
         ctx = _click.Context(command)
         d = param.type_descriptor
-        inputs: list[Any] = [*PLAIN_INPUTS, param.default, str(tmp_path)]
+        inputs: list[Any] = [*PLAIN_INPUTS, param.default, str(tmp_path), str(tmp_path / "no" / "such"),
+                             str(tmp_path / "file.csv")]
         if param.multiple or param.nargs == -1:
             inputs = [(), ("1",), ("sim", "2.5"), [str(tmp_path)], ("a=1", "b=2"), *inputs]
         leaf = coerce.plain_coercion(d.validation_annotation, d.parameter_info)

@@ -5,10 +5,10 @@ typer (0.29) converts every parameter a command is given, its defaults included,
 was about a third of a `run --fast --json` start (docs/benchmarks.md). hpsctl's options are all plain: a
 number in a range, a string, an enum choice, a path, or a list of those. For a value whose result is
 certain (a number written as plain digits inside its range, a string, a choice or a path, which typer's
-own adapters hand to the same `coerce_cli_choice` and `coerce_cli_path` used here), this module gives
-that result directly. Anything else, an error above all, is decided by typer's own adapter, built then:
-so every message and every edge case (`1e3`, `nan`, a number out of range, a bad choice) stays typer's.
-`tests/test_perf.py` compares both on every parameter of every command.
+own adapters hand to the same `coerce_cli_choice` and `coerce_cli_path` used here, a path as a `Path`),
+this module gives that result directly. Anything else, an error above all, is decided by typer's own
+adapter, built then: so every message and every edge case (`1e3`, `nan`, a number out of range, a bad
+choice) stays typer's. `tests/test_perf.py` compares both on every parameter of every command.
 
 `install` does nothing on a typer without these internals (older or newer than 0.29's layout).
 """
@@ -108,6 +108,12 @@ def _leaf(annotation: Any, info: Any) -> Leaf | None:
     if annotation is Path:
 
         def path(value: Any, param: Any, ctx: Any) -> Any:
+            # typer's coerce_cli_path makes a Path of a str through a pydantic adapter: given the Path, it
+            # goes on to its checks (exists, dir_okay and the rest) without one
+            if type(value) is str and value and "\x00" not in value:
+                value = Path(value)
+            elif not isinstance(value, Path):
+                raise _Unsure
             return _param_types.coerce_cli_path(value, info, path_type=Path, param=param, ctx=ctx)
 
         return path

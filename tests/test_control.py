@@ -204,3 +204,38 @@ def test_mixer_couples_fins_equal_and_opposite() -> None:
     assert t.mix(10.0) == (15.0, -5.0)
     assert t.delta_limit_deg == 40.0
     assert FinMixer.delta_of(15.0, -5.0) == 10.0
+
+
+def test_the_written_out_clamps_of_the_mixer_and_the_rate_pid_are_limits_clamp_abs() -> None:
+    """FinMixer.mix and RatePid.update clamp inline (they run every tick): the same results as clamp_abs,
+    NaN, infinities and signed zeros included."""
+    import random
+
+    from hpsctl.core.limits import clamp_abs
+
+    rng = random.Random(3)
+    odd = [math.nan, math.inf, -math.inf, 0.0, -0.0, 45.0, -45.0, 44.999, 45.001]
+    mixer = FinMixer(45.0, 2.5)
+    for d in odd + [rng.uniform(-120, 120) for _ in range(2000)]:
+        got, want = mixer.mix(d), (clamp_abs(d + 2.5, 45.0), clamp_abs(2.5 - d, 45.0))
+        assert repr(got) == repr(want), d
+    ours, ref = pid(kp=0.5, ki=200.0, i_limit_deg=20.0), pid(kp=0.5, ki=200.0, i_limit_deg=20.0)
+    clamped = 0
+    for k in range(5000):
+        big = 60.0 if k % 4 == 0 else 8.0  # mostly small errors: the integrator runs into its own limit
+        sp, rate, integrate = rng.uniform(-big, big), rng.choice([rng.uniform(-big, big), 0.0]), rng.random() < 0.8
+        got = ours.update(sp, rate, integrate=integrate)
+        # the update written plainly, with clamp_abs (the reference's own state, stepped by hand)
+        ref._rate_filtered += ref._rate_alpha * (rate - ref._rate_filtered)
+        r = ref._rate_filtered
+        error, accel = sp - r, (r - ref._prev_rate) / ref.dt_s
+        ref._prev_rate = r
+        ref._d_filtered += ref._d_alpha * (accel - ref._d_filtered)
+        raw = ref.kp * error + ref.integral_deg + ref.ff * sp - ref.kd * ref._d_filtered
+        lim = ref.output_limit_deg
+        if integrate and not ((raw >= lim and error > 0.0) or (raw <= -lim and error < 0.0)):
+            ref.integral_deg = clamp_abs(ref.integral_deg + ref.ki * error * ref.dt_s, ref.i_limit_deg)
+        assert got == (clamp_abs(raw, lim), raw >= lim or raw <= -lim)
+        assert ours.integral_deg == ref.integral_deg
+        clamped += abs(ref.integral_deg) == ref.i_limit_deg
+    assert clamped > 100, clamped

@@ -132,3 +132,51 @@ def test_the_integrators_inlined_acceleration_is_roll_accel_bit_for_bit() -> Non
             roll, rate, m = rng.uniform(-1, 1), rng.choice([0.0, rng.uniform(-3, 3)]), rng.uniform(-20, 20)
             plant.port_rad, plant.starboard_rad = port, stbd
             assert accel(roll, rate, m, port, stbd) == plant.roll_accel(roll, rate, m), (port, stbd, roll, rate, m)
+
+
+def test_the_sensors_six_normals_are_six_gauss_calls_bit_for_bit() -> None:
+    """ImuSensor.read draws its noise through six_normals (for speed): the same numbers as random.gauss, and the
+    generator left in the same state, from a fresh one and from one with a normal kept back."""
+    import random
+
+    from hpsctl.sim.sensor import six_normals
+
+    for seed in range(20):
+        ours, theirs = random.Random(seed), random.Random(seed)
+        if seed % 2:  # an odd number drawn before: gauss keeps the pair's second normal for the next call
+            ours.gauss(0.0, 1.0), theirs.gauss(0.0, 1.0)
+        for _ in range(2000):
+            want = tuple(theirs.gauss(0.0, 1.0) for _ in range(6))
+            got = six_normals(ours)
+            assert [x.hex() for x in got] == [x.hex() for x in want], seed
+        assert ours.getstate() == theirs.getstate()
+
+
+def test_the_plants_step_is_textbook_rk4_with_the_slew_limit_bit_for_bit() -> None:
+    """RollPlant.step takes its products once and writes the slew clamp out (for speed): the same bits as RK4
+    written plainly with roll_accel and limits.clamp_abs."""
+    import random
+
+    from hpsctl.core.limits import clamp_abs
+
+    cfg = load_config()
+    plant, ref = RollPlant(cfg.vehicle, cfg.fins, 3.0), RollPlant(cfg.vehicle, cfg.fins, 3.0)
+    rng = random.Random(5)
+    for _ in range(3000):
+        dt, m = rng.uniform(1e-5, 0.012), rng.uniform(-9, 9)
+        port_t, stbd_t = rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8)
+        plant.step(dt, port_t, stbd_t, m)
+        n = max(1, math.ceil(dt / 0.002 - 1e-9))
+        h = dt / n
+        for _ in range(n):
+            ref.port_rad += clamp_abs(port_t - ref.port_rad, ref.servo_rate_rad_s * h)
+            ref.starboard_rad += clamp_abs(stbd_t - ref.starboard_rad, ref.servo_rate_rad_s * h)
+            x, v = ref.roll_rad, ref.rate_rad_s
+            k1x, k1v = v, ref.roll_accel(x, v, m)
+            k2x, k2v = v + 0.5 * h * k1v, ref.roll_accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v, m)
+            k3x, k3v = v + 0.5 * h * k2v, ref.roll_accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v, m)
+            k4x, k4v = v + h * k3v, ref.roll_accel(x + h * k3x, v + h * k3v, m)
+            ref.roll_rad = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+            ref.rate_rad_s = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        got = (plant.roll_rad, plant.rate_rad_s, plant.port_rad, plant.starboard_rad)
+        assert got == (ref.roll_rad, ref.rate_rad_s, ref.port_rad, ref.starboard_rad)

@@ -61,15 +61,11 @@ class RollEstimator:
         self.bias_rad_s = 0.0
         self.initialised = False
         self.samples = 0
+        self.seeded = False  # initialised, and settled enough for control to act on it (SEED_SAMPLES taken)
         self._t_s = 0.0
         self._w: Vec3 = (0.0, 0.0, 0.0)
         self._wdot: Vec3 = (0.0, 0.0, 0.0)
         self._window: list[tuple[float, Vec3, Vec3]] = []  # the start-up samples (board s, rad/s, m/s^2)
-
-    @property
-    def seeded(self) -> bool:
-        """Initialised, and settled enough for control to act on it."""
-        return self.samples >= SEED_SAMPLES
 
     def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
         """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
@@ -79,6 +75,7 @@ class RollEstimator:
             if not _SEED_G[0] <= g <= _SEED_G[1]:
                 return  # seed from a sample that shows gravity, not a knock
             self.samples = 1
+            self.seeded = SEED_SAMPLES <= 1
             self.roll_rad, self.pitch_rad = math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
             self._t_s, self._w, self.initialised = t_s, w, True
             self.rate_rad_s = w[0]
@@ -89,6 +86,7 @@ class RollEstimator:
             return
         self._t_s = t_s
         self.samples += 1
+        self.seeded = self.samples >= SEED_SAMPLES  # an attribute, not a property: read twice a tick
         if dt > _MAX_DT_S:
             dt = _MAX_DT_S
 

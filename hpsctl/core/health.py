@@ -51,7 +51,8 @@ class SampleSequence:
             for k in range(1, d):
                 seen[(newest + k) & 0xFF] = _MISSING
             self.lost += d - 1
-            self._accept(seq, t_us)
+            self._newest, self._newest_t = seq, t_us  # _accept, written out: the path of every sample
+            seen[seq] = _SEEN
             return "new"
         mark = self._seen[seq]
         if mark == _SEEN:

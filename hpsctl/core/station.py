@@ -166,10 +166,6 @@ def speed_input(speed_m_s: float) -> float:
     return float(f"{clamp(speed_m_s, lo, hi):.3f}")
 
 
-def _cdeg(deg: float) -> int:
-    return round(deg * 100)
-
-
 class Station:
     def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
                  entropy: bytes = b"hpsctl", keyed: bool | None = None, excitation: Excitation | None = None) -> None:
@@ -277,7 +273,7 @@ class Station:
             if not session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us):
                 health.unauthenticated += 1
                 return Received(kind=Kind.REFUSED, frame=frame)
-            return self._on_imu(frame, t_s)
+            return Received(kind=_IMU, frame=frame, estimates=self.on_samples(frame.samples, t_s))
         if isinstance(frame, p.Status):
             if not session.verify_board_frame(raw, frame.tag, frame.t_us):
                 health.unauthenticated += 1
@@ -333,10 +329,6 @@ class Station:
         interval = p.frame_interval_s(batch, settings.odr_hz)
         self.stale_after_s = max(self.config.loop.stale_after_periods * self.period_s,
                                  2 * interval + self.period_s)
-
-    def _on_imu(self, frame: p.ImuFrame, t_s: float) -> Received:
-        estimates = self.on_samples(frame.samples, t_s)
-        return Received(kind=_IMU, frame=frame, estimates=estimates)
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         scaler = self._scaler
@@ -444,7 +436,8 @@ class Station:
         commanding = engaged or direct or exciting
         port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
         self._engaged = engaged
-        counter, frame = session.command_frame(_cdeg(port), _cdeg(stbd), 0 if commanding else _NEUTRAL, t_s)
+        counter, frame = session.command_frame(round(port * 100), round(stbd * 100), 0 if commanding else _NEUTRAL,
+                                               t_s)  # centidegrees
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,

@@ -30,7 +30,6 @@ from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG, G0_M_S2
-from hpsctl.core.limits import clamp_abs
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
@@ -208,19 +207,24 @@ class RollPlant:
         h = dt / n
         max_move = self.servo_rate_rad_s * h
         accel = self._accel
-        # The state in locals for the loop, stored back after it: the same operations, the same bits.
+        # The state in locals for the loop, stored back after it; `0.5 * h * k` is `(0.5 * h) * k` and
+        # `h / 6.0 * s` is `(h / 6.0) * s`, so the products are taken once: the same operations, the same bits.
+        half_h, sixth_h, low = 0.5 * h, h / 6.0, -max_move
         port, stbd, x, v = self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s
         for _ in range(n):
-            port += clamp_abs(port_target_rad - port, max_move)  # the servos' slew limit
-            stbd += clamp_abs(starboard_target_rad - stbd, max_move)
-            k1x, k1v = v, accel(x, v, m_ext, port, stbd)
-            k2x = v + 0.5 * h * k1v
-            k2v = accel(x + 0.5 * h * k1x, k2x, m_ext, port, stbd)
-            k3x = v + 0.5 * h * k2v
-            k3v = accel(x + 0.5 * h * k2x, k3x, m_ext, port, stbd)
+            # the servos' slew limit: limits.clamp_abs, written out
+            d = port_target_rad - port
+            port += low if d < low else max_move if d > max_move else d
+            d = starboard_target_rad - stbd
+            stbd += low if d < low else max_move if d > max_move else d
+            k1v = accel(x, v, m_ext, port, stbd)
+            k2x = v + half_h * k1v
+            k2v = accel(x + half_h * v, k2x, m_ext, port, stbd)
+            k3x = v + half_h * k2v
+            k3v = accel(x + half_h * k2x, k3x, m_ext, port, stbd)
             k4x = v + h * k3v
             k4v = accel(x + h * k3x, k4x, m_ext, port, stbd)
-            x, v = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x), v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            x, v = x + sixth_h * (v + 2 * k2x + 2 * k3x + k4x), v + sixth_h * (k1v + 2 * k2v + 2 * k3v + k4v)
         self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, x, v
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
@@ -235,11 +239,12 @@ class RollPlant:
         slope, linear_to, lift_of, cd0, cd90 = sec.slope, sec.stall_rad, sec.lift, sec.cd0, sec.cd90
         damping, damping_quad, restoring, inertia = self.damping, self.damping_quad, self.restoring_n_m, self.inertia
         atan2, sin, cos = math.atan2, math.sin, math.cos
+        speed_sq = speed * speed
 
         def accel(roll: float, rate: float, m_ext: float, port: float, stbd: float) -> float:
             sideways = rate * arm
             gamma = atan2(sideways, speed)
-            q_s_r = half_rho_s * (speed * speed + sideways * sideways) * arm
+            q_s_r = half_rho_s * (speed_sq + sideways * sideways) * arm
             cos_g, sin_g = cos(gamma), sin(gamma)
             a_port, a_stbd = port - gamma, -stbd - gamma
             if a_port >= 0.0:

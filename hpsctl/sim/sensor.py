@@ -29,6 +29,31 @@ def _cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+_TAU = math.tau  # random.TWOPI
+
+
+def six_normals(rng: random.Random) -> tuple[float, float, float, float, float, float]:
+    """What six `rng.gauss(0.0, 1.0)` calls return, bit for bit, and the generator left as they leave it.
+
+    `random.Random.gauss` draws its normals in pairs (Box-Muller, the second kept in `gauss_next`) through a
+    Python-level call each; a reading takes six, so three pairs written out here cost half as much. Only from
+    a generator with no normal kept back (always, when every draw comes six at a time); otherwise its own
+    calls. tests/test_plant.py compares the two."""
+    if rng.gauss_next is not None:  # type: ignore[attr-defined]
+        g = rng.gauss
+        return g(0.0, 1.0), g(0.0, 1.0), g(0.0, 1.0), g(0.0, 1.0), g(0.0, 1.0), g(0.0, 1.0)
+    uniform, sqrt, log, cos, sin = rng.random, math.sqrt, math.log, math.cos, math.sin
+    x0 = uniform() * _TAU
+    r0 = sqrt(-2.0 * log(1.0 - uniform()))
+    x1 = uniform() * _TAU
+    r1 = sqrt(-2.0 * log(1.0 - uniform()))
+    x2 = uniform() * _TAU
+    r2 = sqrt(-2.0 * log(1.0 - uniform()))
+    # gauss returns mu + z * sigma: with mu 0.0 and sigma 1.0 that is 0.0 + z (which makes a -0.0 a 0.0)
+    return (0.0 + cos(x0) * r0, 0.0 + sin(x0) * r0, 0.0 + cos(x1) * r1, 0.0 + sin(x1) * r1,
+            0.0 + cos(x2) * r2, 0.0 + sin(x2) * r2)
+
+
 def _count(x: float) -> int:
     c = round(x)
     return -32768 if c < -32768 else 32767 if c > 32767 else c
@@ -73,14 +98,14 @@ class ImuSensor:
         m = self.vehicle_to_board
         f = mat_vec(m, self.specific_force(roll_rad, pitch_rad, w, wdot, centripetal_m_s2))
         wb = mat_vec(m, w)
-        gauss = self.rng.gauss
+        n0, n1, n2, n3, n4, n5 = six_normals(self.rng)
         scale, off, bias = self.cfg.accel_scale, self._offset, self._bias
         gn, an, kg, ka = self._gyro_noise, self._accel_noise, self._gyro_lsb, self._accel_lsb
         return (
-            _count((wb[0] + bias[0] + gn * gauss(0.0, 1.0)) / kg),
-            _count((wb[1] + bias[1] + gn * gauss(0.0, 1.0)) / kg),
-            _count((wb[2] + bias[2] + gn * gauss(0.0, 1.0)) / kg),
-            _count((scale[0] * f[0] + off[0] + an * gauss(0.0, 1.0)) / ka),
-            _count((scale[1] * f[1] + off[1] + an * gauss(0.0, 1.0)) / ka),
-            _count((scale[2] * f[2] + off[2] + an * gauss(0.0, 1.0)) / ka),
+            _count((wb[0] + bias[0] + gn * n0) / kg),
+            _count((wb[1] + bias[1] + gn * n1) / kg),
+            _count((wb[2] + bias[2] + gn * n2) / kg),
+            _count((scale[0] * f[0] + off[0] + an * n3) / ka),
+            _count((scale[1] * f[1] + off[1] + an * n4) / ka),
+            _count((scale[2] * f[2] + off[2] + an * n5) / ka),
         )

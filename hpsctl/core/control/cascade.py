@@ -38,12 +38,9 @@ class CascadeController:
         self.reference.start_at(roll_deg)
         self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
-    def _rate_setpoint(self, roll_deg: float) -> float:
+    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
         sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
         lim = self.rate_limit_dps
-        return -lim if sp < -lim else lim if sp > lim else sp
-
-    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
-        sp = self._rate_setpoint(roll_deg)
+        sp = -lim if sp < -lim else lim if sp > lim else sp
         delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)
         return ControlOutput(delta, sp, self.deadband.active, saturated)

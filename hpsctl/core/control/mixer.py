@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from hpsctl.core.limits import clamp_abs
-
 
 class FinMixer:
     def __init__(self, limit_deg: float, pitch_trim_deg: float = 0.0) -> None:
@@ -19,10 +17,12 @@ class FinMixer:
 
     def mix(self, delta_deg: float) -> tuple[float, float]:
         """(port_deg, starboard_deg), each clamped to +-limit."""
-        lim = self.limit_deg
+        lim, low = self.limit_deg, -self.limit_deg
         port = delta_deg + self.pitch_trim_deg
         stbd = self.pitch_trim_deg - delta_deg
-        return clamp_abs(port, lim), clamp_abs(stbd, lim)
+        # limits.clamp_abs twice, written out: this runs every tick (tests/test_control.py checks the two agree)
+        return (low if port < low else lim if port > lim else port,
+                low if stbd < low else lim if stbd > lim else stbd)
 
     @staticmethod
     def delta_of(port_deg: float, starboard_deg: float) -> float:

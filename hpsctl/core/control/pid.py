@@ -85,6 +85,9 @@ class RatePid:
                - self.kd * self._d_filtered)
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
-        if integrate and not ((raw >= lim and error > 0.0) or (raw <= -lim and error < 0.0)):
-            self.integral_deg = clamp_abs(self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg)
-        return clamp_abs(raw, lim), saturated
+        low = -lim
+        if integrate and not ((raw >= lim and error > 0.0) or (raw <= low and error < 0.0)):
+            i, i_lim = self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg
+            # limits.clamp_abs, here and below written out: this runs every tick (tests/test_control.py)
+            self.integral_deg = -i_lim if i < -i_lim else i_lim if i > i_lim else i
+        return low if raw < low else lim if raw > lim else raw, saturated

@@ -116,6 +116,7 @@ class CloseResult:
 
 
 _IMU = Kind.IMU  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a frame
+_STALE, _WAITING = ControlState.STALE, ControlState.WAITING  # likewise, every tick
 
 
 class ControlLoop:
@@ -288,7 +289,8 @@ class ControlLoop:
             metrics.on_tick(tick, lateness, compute, true_roll)
             if tick.fault:
                 self._event(t, tick.fault)
-            stale = tick.state is ControlState.STALE or tick.state is ControlState.WAITING
+            state = tick.state
+            stale = state is _STALE or state is _WAITING
             if stale != was_stale:
                 self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
                 was_stale = stale

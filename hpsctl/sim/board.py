@@ -220,8 +220,8 @@ class SimBoard:
         """Divers hold the hull at the scenario's initial roll until its release."""
         return self.t_s < self.scenario.release_at_s
 
-    def _external_moment(self) -> float:
-        m = self.scenario.external_moment_n_m(self.t_s, self.plant.roll_rad) + self._random_moment
+    def _external_moment(self, t_s: float) -> float:
+        m = self.scenario.external_moment_n_m(t_s, self.plant.roll_rad) + self._random_moment
         h = self.horizontal
         return m + h.roll_moment_n_m(self.plant.speed_m_s) if h.turn_rate_rad_s else m
 
@@ -239,20 +239,23 @@ class SimBoard:
         speed = self._water_speed_m_s
         if speed != self.plant.speed_m_s:
             self.plant.set_speed(speed)
-        plant, inbox, idle_us = self.plant, self._inbox, self._session_idle_us
+        plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
+                # t_s, _held() and _surge_m_s() of the step's start, each taken once (they were four calls a step)
+                t_s = self.t_us * 1e-6
                 dt = (nxt - self.t_us) * 1e-6
-                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment())
+                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s))
                 pilot = self._pilot_rudder_deg
-                self.horizontal.rudder_deg = self.scenario.rudder_deg(self.t_s) if pilot is None else pilot
-                self.horizontal.step(dt, speed_m_s=self._surge_m_s(), roll_rad=plant.roll_rad)
+                self.horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
+                surge = 0.0 if t_s < scenario.release_at_s or self.pose_deg is not None else plant.speed_m_s
+                self.horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
                 self.t_us = int(nxt)
-                if self._held():
-                    plant.hold(self.scenario.initial_roll_deg * DEG)
+                if self.t_us * 1e-6 < scenario.release_at_s:  # _held() now
+                    plant.hold(scenario.initial_roll_deg * DEG)
             now = self.t_us
             while inbox and inbox[0][0] <= now:
                 _, frame, peer = inbox.popleft()
@@ -302,7 +305,7 @@ class SimBoard:
             roll, r, rdot = plant.roll_rad, self.horizontal.turn_rate_rad_s, self.horizontal.turn_accel_rad_s2
             s, c = math.sin(roll), math.cos(roll)
             w = (plant.rate_rad_s, r * s, r * c)
-            return roll, 0.0, w, (plant.current_accel(self._external_moment()), rdot * s, rdot * c)
+            return roll, 0.0, w, (plant.current_accel(self._external_moment(self.t_s)), rdot * s, rdot * c)
         roll, pitch = self.pose_deg[0] * DEG, self.pose_deg[1] * DEG
         since_bump = self.t_us - self._bump_at_us
         if self._bump_at_us >= 0 and 0 <= since_bump < 1_000_000:  # a hand knocks the table

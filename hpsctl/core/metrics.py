@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any
+from typing import Any, ClassVar
 
 from hpsctl.core.health import percentile
 from hpsctl.core.limits import clamp
@@ -26,11 +26,13 @@ class Histogram:
     max are exact.
     """
 
-    RATIO = 1.01
-    FLOOR_S = 1e-7
-    CEILING_S = 1e3
-    _LOG_RATIO = math.log(RATIO)
-    BINS = math.ceil(math.log(CEILING_S / FLOOR_S) / _LOG_RATIO) + 1  # bin 0: below the floor
+    # ClassVar: a compiled (mypyc) class makes plain class attributes instance defaults, which the class body
+    # cannot read and a computed one is left unset by
+    RATIO: ClassVar[float] = 1.01
+    FLOOR_S: ClassVar[float] = 1e-7
+    CEILING_S: ClassVar[float] = 1e3
+    _LOG_RATIO: ClassVar[float] = math.log(RATIO)
+    BINS: ClassVar[int] = math.ceil(math.log(CEILING_S / FLOOR_S) / _LOG_RATIO) + 1  # bin 0: below the floor
 
     def __init__(self) -> None:
         self.counts = [0] * (self.BINS + 1)  # the last: at or above the ceiling

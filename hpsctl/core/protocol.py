@@ -19,7 +19,7 @@ import hmac
 import struct
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import NamedTuple, Union
+from typing import ClassVar, NamedTuple, Union
 
 from cobs import cobs
 
@@ -494,7 +494,7 @@ class Packetizer:
     counted as one resync and dropped; the next delimiter starts afresh.
     """
 
-    MAX_ENCODED = MAX_FRAME_BYTES + MAX_FRAME_BYTES // 254 + 1
+    MAX_ENCODED: ClassVar[int] = MAX_FRAME_BYTES + MAX_FRAME_BYTES // 254 + 1
 
     def __init__(self) -> None:
         self._buf = bytearray()

@@ -326,7 +326,7 @@ class SimBoard:
             return
         self._batch.append(p.ImuSample(seq, t, *counts))
         if len(self._batch) == 1:
-            self._flush_at_us = self.t_us + p.BATCH_FLUSH_US
+            self._flush_at_us = float(self.t_us + p.BATCH_FLUSH_US)  # a float like its math.inf (mypyc)
             self._batch_epoch = self.epoch()
         if len(self._batch) >= self._batch_size:
             self._flush()

@@ -24,6 +24,11 @@ def _quit(signum: int, frame: FrameType | None) -> None:
 def main() -> None:
     for s in _EARLY:
         signal.signal(s, _quit)
+    from hpsctl.runtime.compiled import stale_compiled
+
+    for source in stale_compiled():
+        sys.stderr.write(f"hpsctl: warning: {source} was edited after it was compiled, and the compiled module "
+                         "runs instead: rebuild (HPSCTL_COMPILE=1 pip install .) or delete hpsctl's .so files\n")
     from hpsctl.commands.cli import main as cli_main
 
     signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -105,7 +105,7 @@ class ResetCause(IntFlag):
 class FrameError(ValueError):
     """A frame that fails validation. `kind` is one of KINDS."""
 
-    KINDS = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "version")
+    KINDS: ClassVar[tuple[str, ...]] = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "version")
 
     def __init__(self, kind: str, detail: str) -> None:
         assert kind in self.KINDS

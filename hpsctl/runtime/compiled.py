@@ -1,0 +1,39 @@
+"""The compiled build's one hazard: a compiled module older than the source beside it.
+
+`HPSCTL_COMPILE=1 pip install .` (setup.py) compiles the pure layers with mypyc. Python imports a compiled
+module instead of the .py next to it, so if a source is edited after it was compiled (an in-place build in a
+checkout), the old code runs without a sign. `stale_compiled` names each such source; `hpsctl` warns at start
+(hpsctl.commands.entry). It only lists folders, so a pure-Python install pays nothing for it.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib.machinery import EXTENSION_SUFFIXES
+
+PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+COMPILED_FOLDERS = ("core", os.path.join("core", "control"), "sim")  # setup.py compiles in these
+# an install writes a compiled module and its source within milliseconds of each other, in either order
+SLACK_S = 2.0
+
+
+def stale_compiled(package: str = PACKAGE) -> list[str]:
+    """The sources under `package` modified more than SLACK_S after their compiled modules."""
+    stale: list[str] = []
+    for folder in COMPILED_FOLDERS:
+        try:
+            entries = list(os.scandir(os.path.join(package, folder)))
+        except OSError:
+            continue
+        for entry in entries:
+            suffix = next((s for s in EXTENSION_SUFFIXES if entry.name.endswith(s)), None)
+            if suffix is None:
+                continue
+            source = os.path.join(package, folder, entry.name[: -len(suffix)] + ".py")
+            try:
+                edited_s = os.stat(source).st_mtime
+            except OSError:
+                continue  # compiled without a source beside it: nothing to be out of date with
+            if edited_s > entry.stat().st_mtime + SLACK_S:
+                stale.append(source)
+    return sorted(stale)

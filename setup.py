@@ -1,0 +1,68 @@
+"""Optional compilation of hpsctl's pure layers with mypyc (docs/benchmarks.md, "Compiled with mypyc").
+
+    HPSCTL_COMPILE=1 pip install .
+
+compiles hpsctl/core and hpsctl/sim (but the modules in NOT_COMPILED) to C extensions. Without
+HPSCTL_COMPILE=1 nothing here runs and the package is the pure-Python one, as every editable install is:
+a compiled module shadows the .py beside it, so an edited file would silently not run. Where no C compiler
+works the build says so and falls back to pure Python, which behaves the same, only slower.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_ext import build_ext
+
+MYPY = "mypy>=1.10,<3"  # the test extra's range: mypyc is part of mypy
+NOT_COMPILED = {
+    # its dataclasses are filled from TOML values, which a compiled class type-checks (an int setting given
+    # as 1.0 would raise), and it runs once per run
+    "hpsctl/core/config.py",
+    # numpy, scipy and python-control do the work in these, once per run or command
+    "hpsctl/core/identify.py",
+    "hpsctl/core/free_roll.py",
+    "hpsctl/sim/analysis.py",
+}
+
+
+def _note(text: str) -> None:
+    sys.stderr.write(f"hpsctl build: {text}\n")
+
+
+class _OptionalBuildExt(build_ext):
+    """Builds the compiled modules, or none of them: without a working C compiler, pure Python."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as e:  # distutils' compiler errors have no common base besides Exception
+            for out in self.get_outputs():  # a shim without its shared library would fail at import
+                Path(out).unlink(missing_ok=True)
+            _note(f"compiling failed ({type(e).__name__}: {e}); installing pure Python instead")
+
+
+def _compiled() -> list[object]:
+    if os.environ.get("HPSCTL_COMPILE") != "1":
+        return []
+    if {"editable_wheel", "develop"} & set(sys.argv):
+        _note("HPSCTL_COMPILE=1 ignored for an editable install: compiled modules would shadow edited sources")
+        return []
+    try:
+        from mypyc.build import mypycify
+    except ImportError:
+        return []  # pip asks for setup_requires first, then builds again with mypy installed
+    here = Path(__file__).parent
+    paths = sorted(p.relative_to(here).as_posix() for d in ("core", "sim") for p in (here / "hpsctl" / d).rglob("*.py"))
+    return list(mypycify([p for p in paths if p not in NOT_COMPILED], group_name="hpsctl", opt_level="3"))
+
+
+extensions = _compiled()
+setup(
+    ext_modules=extensions,
+    cmdclass={"build_ext": _OptionalBuildExt},
+    setup_requires=[MYPY] if os.environ.get("HPSCTL_COMPILE") == "1" and not extensions else [],
+)

@@ -5,7 +5,8 @@
 One tick here is what the loop does at 100 Hz with a one-sample IMU frame:
 `Station.receive` on the bare frame, then `Station.tick`, which runs the
 cascade and encodes the COMMAND. Frames come from the simulated board ahead
-of time so that only the station is timed. Prints median, p90 and p99 in us.
+of time so that only the station is timed. Prints median, p90 and p99 in us (wall clock, per tick),
+and the CPU time of the whole loop per tick.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ def frames(n: int) -> list[bytes]:
     return out[:n]
 
 
-def measure(ticks: int, controller: str = "cascade") -> list[float]:
+def measure(ticks: int, controller: str = "cascade") -> tuple[list[float], float]:
+    """(wall us of each tick after the warm-up, CPU us per tick over the whole loop: the shared machine's
+    other work is not in it, this loop's own bookkeeping is)"""
     cfg = load_config(overrides=[f"control.controller={controller}"])
     station = Station(cfg)
     board = SimBoard(cfg, make_scenario("initial-roll", cfg), 1)
@@ -46,6 +49,7 @@ def measure(ticks: int, controller: str = "cascade") -> list[float]:
     clock = time.perf_counter_ns
     out = []
     engaged = 0
+    cpu0 = time.thread_time()
     for k, raw in enumerate(data):
         t = k * period
         t0 = clock()
@@ -54,8 +58,9 @@ def measure(ticks: int, controller: str = "cascade") -> list[float]:
         out.append((clock() - t0) / 1e3)
         check(len(got.estimates) == 1 and len(tick.frames) == 1, f"tick {k}: no estimate or no command")
         engaged += tick.state in ENGAGED
+    cpu_us = (time.thread_time() - cpu0) / len(data) * 1e6
     check(engaged >= 0.9 * len(data), f"the controller ran on {engaged} of {len(data)} ticks")
-    return out[min(100, len(out) // 10):]  # leave out the warm-up
+    return out[min(100, len(out) // 10):], cpu_us  # leave out the warm-up
 
 
 def main() -> None:
@@ -64,11 +69,12 @@ def main() -> None:
     args = ap.parse_args()
     start()
     for controller in ("cascade", "thesis"):
-        us = sorted(measure(args.ticks, controller))
+        wall_us, cpu_us = measure(args.ticks, controller)
+        us = sorted(wall_us)
         check(len(us) >= 2, f"{len(us)} ticks measured: give more --ticks")
         q = statistics.quantiles(us, n=100)
         print(f"{controller:8s} per tick: median {statistics.median(us):.2f} us, p90 {q[89]:.2f} us, "
-              f"p99 {q[98]:.2f} us over {len(us)} ticks")
+              f"p99 {q[98]:.2f} us over {len(us)} ticks; CPU {cpu_us:.2f} us per tick over the loop")
 
 
 if __name__ == "__main__":

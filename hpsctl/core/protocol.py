@@ -19,7 +19,7 @@ import hmac
 import struct
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import NamedTuple, Union
+from typing import ClassVar, NamedTuple, Union
 
 from cobs import cobs
 
@@ -105,7 +105,7 @@ class ResetCause(IntFlag):
 class FrameError(ValueError):
     """A frame that fails validation. `kind` is one of KINDS."""
 
-    KINDS = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "version")
+    KINDS: ClassVar[tuple[str, ...]] = ("truncated", "oversize", "crc", "unknown_type", "bad_length", "version")
 
     def __init__(self, kind: str, detail: str) -> None:
         assert kind in self.KINDS
@@ -494,7 +494,7 @@ class Packetizer:
     counted as one resync and dropped; the next delimiter starts afresh.
     """
 
-    MAX_ENCODED = MAX_FRAME_BYTES + MAX_FRAME_BYTES // 254 + 1
+    MAX_ENCODED: ClassVar[int] = MAX_FRAME_BYTES + MAX_FRAME_BYTES // 254 + 1
 
     def __init__(self) -> None:
         self._buf = bytearray()

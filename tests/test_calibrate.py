@@ -43,6 +43,9 @@ def test_wizard_recovers_injected_errors(tmp_path: Path) -> None:
     text = out.read_text()
     assert "uid = " in text and 'chip = "LSM6DS3"' in text and "residual_mg" in text
     assert float(text.split("residual_mg = ")[1].split()[0]) < 3.0
+    # stdout is a pipe here: each step's heading is one short line, not a rule as wide as the pipe's console
+    steps = [line for line in r.stdout.splitlines() if "1/3 gyro bias" in line or "2/3 accelerometer" in line]
+    assert len(steps) == 2 and all(len(line) < 80 for line in steps), steps
 
 
 def test_wizard_restarts_the_gyro_step_when_the_board_moves(tmp_path: Path) -> None:

@@ -92,7 +92,9 @@ def test_no_link_means_the_simulator_and_says_so() -> None:
 
 def test_bad_flag_values_are_one_line() -> None:
     _one_line_error(hpsctl("run", "--rate", "0"), "--rate")
-    _one_line_error(hpsctl("run", "--link", "carrier-pigeon"), "--link")
+    link = hpsctl("run", "--link", "carrier-pigeon")
+    _one_line_error(link, "--link", "'carrier-pigeon' is not one of 'sim', 'serial', 'udp', 'ble'")
+    assert "Value error" not in link.stderr  # pydantic's own prefix says nothing to a user
     _one_line_error(hpsctl("run", "--scenario", "storm"), "--scenario")
     _one_line_error(hpsctl("run", "--duration", "abc"), "--duration")
     _one_line_error(hpsctl("run", "--bogus"), "--bogus")

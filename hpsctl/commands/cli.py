@@ -535,6 +535,7 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(2)
         hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
         message = e.format_message() if hasattr(e, "format_message") else str(e)
+        message = message.replace(": Value error, ", ": ")  # pydantic's prefix for a choice's ValueError
         print(f"hpsctl: error: {message}{hint}", file=sys.stderr)
         sys.exit(getattr(e, "exit_code", 2))
     except _ABORTS:

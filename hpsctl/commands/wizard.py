@@ -172,6 +172,15 @@ def board_info(hello: p.Hello, settings: SensorSettings) -> dict[str, Any]:
             "gyro_fs_dps": settings.gyro_fs_dps, "firmware": ".".join(str(x) for x in hello.firmware_version)}
 
 
+def _step(console: Console, title: str) -> None:
+    """A step's heading: a rule across a terminal; one short line into a pipe or file, whose console is as wide
+    as no line gets wrapped (hpsctl.commands.cli.out_console), which a rule would fill."""
+    if console.is_terminal:
+        console.rule(title)
+    else:
+        console.print(f"-- {title} --")
+
+
 def run_wizard(sampler: Sampler, operator: Operator, mounting: Mat3, console: Console,
                still_s: float = 5.0) -> WizardResult:
     hello = sampler.connect()
@@ -180,7 +189,7 @@ def run_wizard(sampler: Sampler, operator: Operator, mounting: Mat3, console: Co
                   f"+-{sampler.settings.accel_fs_g} g, +-{sampler.settings.gyro_fs_dps} dps")
     restarts = 0
 
-    console.rule("1/3 gyro bias")
+    _step(console, "1/3 gyro bias")
     for _ in range(GYRO_ATTEMPTS):
         operator.place("level", f"Put the board down level and do not touch it for {still_s:g} s.")
         gyro, accel = _sample(sampler, console, "keep still", still_s)
@@ -196,7 +205,7 @@ def run_wizard(sampler: Sampler, operator: Operator, mounting: Mat3, console: Co
     noise = float(np.mean(np.std(gyro, axis=0))) / DEG
     console.print(f"  gyro bias {[round(b / DEG, 3) for b in bias]} deg/s, noise {noise:.3f} deg/s")
 
-    console.rule("2/3 accelerometer: six poses")
+    _step(console, "2/3 accelerometer: six poses")
     means: dict[str, Any] = {}
     raw: list[Any] = []
     for pose, (text, _) in cal.POSES.items():
@@ -223,7 +232,7 @@ def run_wizard(sampler: Sampler, operator: Operator, mounting: Mat3, console: Co
     console.print(f"  offset {[round(o / G0_M_S2 * 1000, 2) for o in fit.offset_m_s2]} mg, "
                   f"scale {[round(s, 4) for s in fit.scale]}, residual {fit.residual_mg:.2f} mg")
 
-    console.rule("3/3 level reference")
+    _step(console, "3/3 level reference")
     operator.place("level", "Mount the board in the vehicle and set the vehicle level.")
     _, accel_l = _sample(sampler, console, "level", LEVEL_S)
     # accel_l is board-frame and uncalibrated: apply offset, scale and mounting as the station would

@@ -37,8 +37,9 @@ def test_a_big_step_is_slewed_across_pulses_and_a_pulse_takes_the_latest_command
     assert servo_angle(late, np.array([0.110, 0.1251])) == pytest.approx([0.0, 0.03 * DEG], abs=1e-6)
 
 
-def test_the_closed_form_integral_is_the_angle_s_own() -> None:
-    track = servo_track(TICKS, _commands(), pulse_phase_s=0.007, delay_s=0.003, rate_rad_s=RATE,
+@pytest.mark.parametrize("rate_rad_s", [RATE, math.inf])  # inf: a servo that reaches each target at once
+def test_the_closed_form_integral_is_the_angle_s_own(rate_rad_s: float) -> None:
+    track = servo_track(TICKS, _commands(), pulse_phase_s=0.007, delay_s=0.003, rate_rad_s=rate_rad_s,
                         span_s=(0.0, 1.0))
     fine = np.arange(0.05, 0.95, 1e-6)
     numeric = np.cumsum(servo_angle(track, fine)) * 1e-6
@@ -46,7 +47,9 @@ def test_the_closed_form_integral_is_the_angle_s_own() -> None:
     assert np.max(np.abs(closed - numeric)) < 1e-6 * 25 * DEG  # one micro-step of the largest angle
     grid = np.arange(0.1, 0.9, 0.0096)
     direct = [float(np.mean(servo_angle(track, np.linspace(t - 0.0048, t + 0.0048, 20001)))) for t in grid]
-    assert servo_mean(track, grid, 0.0096) == pytest.approx(direct, abs=1e-4 * DEG)
+    # 20001 points resolve a jump (an instant servo's) to a 20000th of it
+    resolution = 0.0 if math.isfinite(rate_rad_s) else float(np.max(np.abs(np.diff(track.target_rad)))) / 20000
+    assert servo_mean(track, grid, 0.0096) == pytest.approx(direct, abs=1e-4 * DEG + resolution)
 
 
 def test_the_model_follows_the_simulated_plant_s_servo() -> None:

@@ -76,11 +76,13 @@ def servo_area(track: ServoTrack, t_s: Any) -> Any:
     import numpy as np
 
     pulses, start, target = track.pulse_t_s, track.start_rad, track.target_rad
-    step = target - start
-    ramp = (np.minimum(np.abs(step) / track.rate_rad_s, SERVO_PERIOD_S) if math.isfinite(track.rate_rad_s)
-            else np.zeros_like(step))
-    slope = np.sign(step) * track.rate_rad_s if math.isfinite(track.rate_rad_s) else np.zeros_like(step)
-    end = start + slope * ramp
+    if math.isfinite(track.rate_rad_s):
+        step = target - start
+        ramp = np.minimum(np.abs(step) / track.rate_rad_s, SERVO_PERIOD_S)
+        slope = np.sign(step) * track.rate_rad_s
+        end = start + slope * ramp
+    else:  # at the target from the pulse on
+        ramp, slope, end = np.zeros_like(target), np.zeros_like(target), target
 
     def within(i: Any, u: Any) -> Any:
         r = np.minimum(u, ramp[i])

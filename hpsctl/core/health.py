@@ -51,8 +51,7 @@ class SampleSequence:
             for k in range(1, d):
                 seen[(newest + k) & 0xFF] = _MISSING
             self.lost += d - 1
-            self._newest, self._newest_t = seq, t_us  # _accept, written out: the path of every sample
-            seen[seq] = _SEEN
+            self._accept(seq, t_us)
             return "new"
         mark = self._seen[seq]
         if mark == _SEEN:

@@ -312,9 +312,9 @@ _COMMAND_TYPE = int(FrameType.COMMAND)
 def encode_command(counter: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0, *,
                    key: bytes | None = None, nonce: int = 0) -> bytes:
     """A COMMAND; with `key` it carries an HMAC tag bound to `nonce`."""
-    if key is None:  # seal, written out: one a tick
-        body = _COMMAND.pack(_COMMAND_TYPE, flags & ~_AUTH_BIT, counter & COUNTER_MAX, port_cdeg, starboard_cdeg)
-        return body + _CRC.pack(crc_hqx(body, 0xFFFF))
+    if key is None:
+        return seal(_COMMAND.pack(_COMMAND_TYPE, flags & ~_AUTH_BIT, counter & COUNTER_MAX, port_cdeg,
+                                  starboard_cdeg))
     body = _COMMAND.pack(_COMMAND_TYPE, flags | _AUTH_BIT, counter & COUNTER_MAX, port_cdeg, starboard_cdeg)
     return seal(body + auth_tag(key, nonce, body))
 

@@ -27,7 +27,6 @@ NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the ru
 UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
 COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
 _SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
-COUNTER_SPENT = "the command counter reached 2^32 - 1 in this boot of the board: power-cycle it"
 _CLOSE_BIT = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
 # What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
 _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
@@ -192,7 +191,7 @@ class HostSession:
 
     def _next_counter(self) -> int:
         if self.counter >= p.COUNTER_MAX:
-            raise HpsctlError(COUNTER_SPENT)
+            raise HpsctlError("the command counter reached 2^32 - 1 in this boot of the board: power-cycle it")
         self.counter += 1
         return self.counter
 
@@ -401,10 +400,7 @@ class HostSession:
         """(counter, frame) of the next COMMAND, remembered for its acknowledgement."""
         board = self.board
         assert board is not None
-        counter = self.counter + 1  # _next_counter, written out: this runs every tick
-        if counter > p.COUNTER_MAX:
-            raise HpsctlError(COUNTER_SPENT)
-        self.counter = counter
+        counter = self._next_counter()
         self._last_sent_s = t_s
         self.commands_sent += 1
         slot = counter & _SENT_MASK

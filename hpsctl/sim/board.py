@@ -246,16 +246,14 @@ class SimBoard:
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
-                # t_s, _held() and _surge_m_s() of the step's start, each taken once (they were four calls a step)
-                t_s = self.t_us * 1e-6
+                t_s = self.t_s  # the step's start
                 dt = (nxt - self.t_us) * 1e-6
                 plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s))
                 pilot = self._pilot_rudder_deg
                 self.horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
-                surge = 0.0 if t_s < scenario.release_at_s or self.pose_deg is not None else plant.speed_m_s
-                self.horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
+                self.horizontal.step(dt, speed_m_s=self._surge_m_s(), roll_rad=plant.roll_rad)
                 self.t_us = int(nxt)
-                if self.t_us * 1e-6 < scenario.release_at_s:  # _held() now
+                if self._held():
                     plant.hold(scenario.initial_roll_deg * DEG)
             now = self.t_us
             while inbox and inbox[0][0] <= now:

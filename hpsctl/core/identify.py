@@ -550,8 +550,9 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
         return float(r @ r)
 
     for _ in range(2):
-        theta, _ = iv(design(phase, tau), fin(excite, phase, tau, math.inf))
-        rest = y - np.delete(design(phase, tau), 2, axis=1) @ np.delete(theta, 2)
+        a = design(phase, tau)
+        theta, _ = iv(a, fin(excite, phase, tau, math.inf))
+        rest = y - np.delete(a, 2, axis=1) @ np.delete(theta, 2)
         _, phase, tau = min((fin_ssr(ph, de, rest), float(ph), float(de))
                             for ph in phase + np.arange(-0.003, 0.0031, 0.001)
                             for de in tau + np.arange(-0.01, 0.0101, 0.0025) if de >= 0.0)
@@ -595,10 +596,10 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     model_p = _rate_model(a1, w2, beta, d_held, t)
     curve = Curve("roll rate", t - t0, np.degrees(rate), np.degrees(model_p), "deg/s")
     fit = float(np.sqrt(np.mean((rate - model_p) ** 2))) / DEG
-    slew = "no slew limit" if math.isinf(servo_rate_dps) else f"slewing at {servo_rate_dps:g} deg/s"
     notes = (f"at {speed_m_s:g} m/s, with the inertia {inertia:.3g} kg m^2 (the config's, or the decay's)",
              f"delay: {m.sample_age_s * 1e3:.1f} ms from a sample to its tick, {held_s * 1e3:.1f} ms from a "
-             f"command to the fins (the servo's 50 Hz pulses {slew}, modelled: {tau * 1e3:.1f} ms to the board, "
+             f"command to the fins (the servo's 50 Hz pulses slewing at {servo_rate_dps:g} deg/s, modelled: "
+             f"{tau * 1e3:.1f} ms to the board, "
              f"pulses at {phase * 1e3:.1f} ms on the log's clock)")
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes)
 

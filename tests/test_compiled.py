@@ -59,10 +59,6 @@ def test_the_compiled_build_is_compiled_from_this_tree(tmp_path: Path) -> None:
 
 
 @needs_build
-@pytest.mark.xfail(strict=False, reason=(
-    "open (issue 31): since this session's merges the compiled build's rows differ from pure Python's from the "
-    "13th row of a run on (roll_deg of an IMU row); leaving core/estimator.py interpreted did not remove it, "
-    "so the cause is still to be traced"))
 def test_compiled_and_pure_run_and_replay_to_the_same_commands(tmp_path: Path) -> None:
     run = ("run", "--fast", "--duration", "60", "--seed", "5", "--no-calibration", "--no-dashboard",
            "--scenario", "prop-torque", "--set", "sim.link_loss=0.05", "--set", "sim.link_latency_ms=40")

@@ -1,12 +1,13 @@
-"""The control loop's lateness p99 with `run --foxglove` serving a client that never reads, and without.
+"""The control loop's lateness p99 with `run --foxglove` serving a client that never reads, and with the logs.
 
     python benchmarks/foxglove_lateness.py [--rate HZ] [--seconds S] [--rounds N] [--fifo]
 
-Each round runs `hpsctl run --link sim` on the wall clock three times,
-interleaved: without --foxglove, with --foxglove and no client, and with a
+Each round runs `hpsctl run --link sim` on the wall clock five times,
+interleaved: without --foxglove, with --foxglove and no client, with a
 client that connects, subscribes to every channel and never reads (its
 receive buffer kept small, so that at 1 kHz it stalls the server within
-seconds). `--fifo` runs them at real-time priority (chrt -f 10), which takes
+seconds), and (without a server) with the CSV log, then with the CSV log and
+`--mcap`. `--fifo` runs them at real-time priority (chrt -f 10), which takes
 other processes' load out of the tails. Lateness p99 is the run's own
 (`loop_lateness_p99_ms` of --json); each configuration's runs are given as
 min / median / max, with the ticks skipped, and for the stalled client how
@@ -21,7 +22,9 @@ import re
 import socket
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from harness import BenchmarkFailed, check, hpsctl, spread, start  # benchmarks/harness.py: run these as scripts
 from websockets.client import ClientProtocol
@@ -60,9 +63,15 @@ def stall(url: str) -> socket.socket:
     return sock
 
 
-def one_run(kind: str, argv: list[str]) -> dict[str, float]:
-    serve = kind != "no server"
+def one_run(kind: str, argv: list[str], folder: Path) -> dict[str, float]:
+    serve = kind in ("server, no client", "client that never reads")
     cmd = [*argv, *(["--foxglove", "127.0.0.1:0"] if serve else [])]
+    if kind.startswith("CSV log"):  # a fresh file each run: an existing one would be kept and written beside
+        for old in folder.iterdir():
+            old.unlink()
+        cmd[cmd.index("--no-log"):cmd.index("--no-log") + 1] = ["--log", str(folder / "run.csv")]
+        if "MCAP" in kind:
+            cmd += ["--mcap", str(folder / "run.mcap")]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stderr is not None
     sock = None
@@ -98,12 +107,13 @@ def main() -> None:
     prefix = ["chrt", "-f", "10"] if args.fifo else []
     argv = [*prefix, *hpsctl("run", "--link", "sim", "--no-log", "--no-dashboard", "--json", "--rate", f"{args.rate:g}",
                              "--set", "sim.sensor.odr_hz=416", "--duration", f"{args.seconds:g}")]
-    kinds = ("no server", "server, no client", "client that never reads")
+    kinds = ("no server", "server, no client", "client that never reads", "CSV log", "CSV log and MCAP")
     results: dict[str, list[dict[str, float]]] = {k: [] for k in kinds}
     t0 = time.monotonic()
-    for _ in range(args.rounds):
-        for kind in kinds:
-            results[kind].append(one_run(kind, argv))
+    with tempfile.TemporaryDirectory() as folder:
+        for _ in range(args.rounds):
+            for kind in kinds:
+                results[kind].append(one_run(kind, argv, Path(folder)))
     print(f"{args.rate:g} Hz, {args.seconds:g} s runs, {args.rounds} rounds interleaved"
           f"{', SCHED_FIFO' if args.fifo else ''} ({time.monotonic() - t0:.0f} s)")
     for kind in kinds:

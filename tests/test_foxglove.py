@@ -15,6 +15,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -31,9 +32,11 @@ from websockets.typing import Subprotocol
 from websockets.uri import parse_uri
 
 from hpsctl.core.errors import HpsctlError
-from hpsctl.log.foxglove_server import DeadlineGuard, RowQueue, ServeAddress, parse_address
+from hpsctl.log.foxglove_server import RowQueue, ServeAddress, parse_address
 from hpsctl.log.rows import LogRow
 from hpsctl.log.topics import TOPICS
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.deadline_guard import DeadlineGuard
 from tests.conftest import ROOT, hpsctl
 from tests.test_export import _without
 
@@ -267,19 +270,63 @@ def test_the_row_queue_drops_when_full_never_a_hello_and_counts() -> None:
     assert [r.host_time_s for r in q.take()] == [6.0] and q.dropped == 2
 
 
-def test_the_guard_sleeps_through_a_deadline_close_at_hand_only() -> None:
-    t = [0.0]
-    guard = DeadlineGuard(now=lambda: t[0], period_s=0.01, spin_s=0.0004)
-    for k in range(10):
-        guard.on_tick(0.5 + k * 0.01 + (0.003 if k == 4 else 1e-6))  # one tick 3 ms late moves nothing
-    t[0] = 0.5 + 20 * 0.01 + 0.005  # 5 ms to the next deadline: no wait
-    before = time.monotonic()
+def test_the_guard_keeps_off_a_deadline_at_hand_and_waits_for_a_loop_that_is_due() -> None:
+    clock = WallClock(spin_s=0.0004)  # the real clock; its loop's wake-ups are set by hand
+    guard = DeadlineGuard(clock, period_s=1.0)
+
+    def cleared_in_s() -> float:
+        before = time.monotonic()
+        guard.wait_clear()
+        return time.monotonic() - before
+
+    assert cleared_in_s() < 0.05  # no tick yet: nothing to keep clear of
+    clock.woke_for_s = clock.now() - 0.001  # the next deadline is a second off
+    assert cleared_in_s() < 0.05
+    clock.woke_for_s = clock.now() - 3.0  # the loop stopped ticking: no wait either
+    assert cleared_in_s() < 0.05
+    # The next deadline within the spin and a switch interval: the guard waits for the loop to wake for it
+    # (a thread does, 0.05 s after it passed), and only then returns.
+    clock.woke_for_s = clock.now() - 1.0 + 0.0003
+    woke_at: list[float] = []
+
+    def the_loop_wakes() -> None:
+        due = clock.woke_for_s + 1.0  # type: ignore[operator]
+        while clock.now() < due + 0.05:
+            time.sleep(0.001)
+        woke_at.append(time.monotonic())
+        clock.woke_for_s = due
+
+    loop = threading.Thread(target=the_loop_wakes)
+    loop.start()
+    waited = cleared_in_s()
+    returned = time.monotonic()
+    loop.join()
+    assert woke_at and returned >= woke_at[0], (waited, woke_at)
+    assert returned - woke_at[0] < 0.5  # not the second it would wait for a loop that does not tick
+
+
+def test_the_guard_leaves_room_for_its_slowest_recent_work() -> None:
+    clock = WallClock(spin_s=0.0004)
+    guard = DeadlineGuard(clock, period_s=1.0)
+    with guard.clear():
+        time.sleep(0.02)
+    assert 0.02 <= guard.cost_s < 0.5
+    clock.woke_for_s = clock.now() - 1.0 + 0.015  # 15 ms to the next deadline: too little for 20 ms of work
+    woke_at: list[float] = []
+
+    def the_loop_wakes() -> None:
+        due = clock.woke_for_s + 1.0  # type: ignore[operator]
+        while clock.now() < due:
+            time.sleep(0.001)
+        woke_at.append(time.monotonic())
+        clock.woke_for_s = due
+
+    loop = threading.Thread(target=the_loop_wakes)
+    loop.start()
     guard.wait_clear()
-    assert time.monotonic() - before < 0.002
-    t[0] = 0.5 + 21 * 0.01 - 0.0003  # 0.3 ms to it, inside the spin and a switch interval: sleep past it
-    before = time.monotonic()
-    guard.wait_clear()
-    assert time.monotonic() - before >= 0.0002
+    returned = time.monotonic()
+    loop.join()
+    assert woke_at and returned >= woke_at[0]
 
 
 @pytest.mark.parametrize(("text", "host", "port"), [

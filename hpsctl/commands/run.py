@@ -24,6 +24,7 @@ from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
+from hpsctl.runtime.deadline_guard import deadline_guard
 from hpsctl.runtime.loop import ControlLoop, RowSink, TuneRequests
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -153,15 +154,13 @@ def start_gamepad(want: str | None, err: Console) -> GamepadReader:
 def start_foxglove(opts: RunOptions, meta: dict[str, Any], station: Station, clock: Clock,
                    err: Console) -> FoxgloveServer:
     """The live server, bound (a port in use is one line), and where to connect to it."""
-    from hpsctl.log.foxglove_server import DeadlineGuard, FoxgloveServer
+    from hpsctl.log.foxglove_server import FoxgloveServer
     from hpsctl.log.topics import start_ns_of
-    from hpsctl.runtime.clock import WallClock
 
     assert opts.foxglove is not None
-    guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
-                          spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
     fox = FoxgloveServer(opts.foxglove, config=opts.config, calibration=opts.calibration,
-                         start_ns=start_ns_of(meta), guard=guard, gps=opts.gps_port is not None)
+                         start_ns=start_ns_of(meta), guard=deadline_guard(clock, period_s=station.period_s),
+                         gps=opts.gps_port is not None)
     err.print(f"foxglove: serving {fox.url} (Foxglove: Open connection, Foxglove WebSocket)")
     if not fox.address.loopback:
         err.print(f"[yellow]note:[/] anyone who can reach {fox.address.host} port {fox.address.port} can watch "
@@ -172,15 +171,11 @@ def start_foxglove(opts: RunOptions, meta: dict[str, Any], station: Station, clo
 def start_mavlink(opts: RunOptions, station: Station, clock: Clock, tunes: TuneRequests,
                   err: Console) -> MavlinkServer:
     """The MAVLink stream, open; PARAM_SET reaches the loop (through `tunes`) only with --mavlink-tune."""
-    from hpsctl.log.foxglove_server import DeadlineGuard
     from hpsctl.log.mavlink import SYSTEM_ID, MavlinkServer
-    from hpsctl.runtime.clock import WallClock
 
     assert opts.mavlink is not None
-    guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
-                          spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
     mav = MavlinkServer(opts.mavlink, config=opts.config, tune=tunes.put if opts.mavlink_tune else None,
-                        guard=guard)
+                        guard=deadline_guard(clock, period_s=station.period_s))
     tuning = ("a ground station may set the gains of the controller in use, within their ranges"
               if opts.mavlink_tune else "parameters read-only")
     err.print(f"mavlink: {opts.mavlink} as a MAVLink 2 submarine, system {SYSTEM_ID}; {tuning}")
@@ -293,13 +288,15 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
     mcap: McapRecorder | None = None
     try:
         check_packet_size(prep.link, cfg)
-        log = CsvLog(opts.log_path, meta) if opts.log_path else None
+        period_s = station.period_s
+        log = (CsvLog(opts.log_path, meta, guard=deadline_guard(prep.clock, period_s=period_s))
+               if opts.log_path else None)
         if opts.mcap_path is not None:
             from hpsctl.log.mcap_writer import McapRecorder
             from hpsctl.log.topics import start_ns_of
 
             mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
-                                meta=meta)
+                                meta=meta, guard=deadline_guard(prep.clock, period_s=period_s))
     except HpsctlError:
         prep.link.close()
         for opened in (log, fox, mav, pad, gps):

@@ -21,11 +21,8 @@ It binds to 127.0.0.1 unless another host is given.
 from __future__ import annotations
 
 import ipaddress
-import statistics
 import threading
-import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +31,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
+from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[foxglove]'"
 DEFAULT_HOST = "127.0.0.1"
@@ -123,51 +121,6 @@ class RowQueue:
                 return rows
 
 
-class DeadlineGuard:
-    """Keeps the publisher off the GIL while the control loop is about to start a tick.
-
-    The loop wakes `spin_s` before each deadline and spins up to it; a
-    thread that wants the GIL meanwhile takes it for up to a switch interval
-    (0.1 ms in a run), and the tick starts that much late. So the publisher
-    sleeps through each deadline's last `spin_s` plus a switch interval,
-    on the loop's own clock. Deadlines are a grid of the loop's period; its
-    phase is taken from the ticks' times as the loop logs them: the median
-    of the last ticks' phases, since most ticks start within microseconds of
-    their deadline (a late one only moves the median a little).
-    """
-
-    SAMPLES = 64
-    SWITCH_S = 0.0001  # the GIL switch interval hpsctl run sets
-
-    def __init__(self, *, now: Callable[[], float], period_s: float, spin_s: float) -> None:
-        self.now = now
-        self.period_s = period_s
-        self.window_s = spin_s + self.SWITCH_S
-        self._ref: float | None = None
-        self._offset: float | None = None
-        self._phases: list[float] = []
-
-    def on_tick(self, t_s: float) -> None:
-        """A tick's start, on the loop's clock (a cmd row's time)."""
-        p = self.period_s
-        if self._ref is None:
-            self._ref = t_s
-        self._phases.append((t_s - self._ref + p / 2) % p - p / 2)
-        if self._offset is None or len(self._phases) >= self.SAMPLES:
-            self._offset = statistics.median(self._phases)
-            if len(self._phases) >= self.SAMPLES:
-                self._phases.clear()
-
-    def wait_clear(self) -> None:
-        """Return at once, or after the next deadline if it is closer than the window."""
-        if self._ref is None or self._offset is None:
-            return
-        p = self.period_s
-        to_next = p - (self.now() - self._ref - self._offset) % p
-        if to_next < self.window_s:
-            time.sleep(to_next)
-
-
 class FoxgloveServer:
     """Serve the run's topics live; `write` is the loop's side, the rest runs on this object's thread."""
 
@@ -226,21 +179,21 @@ class FoxgloveServer:
         for row in self._queue.take():
             if self.error is not None:
                 return
-            if guard is not None:
-                if row.kind == "cmd":
-                    guard.on_tick(row.host_time_s)
-                guard.wait_clear()
-            try:
-                read = read_back(row)
-                if read is None:
-                    continue
-                self._last_t = read.t_s
-                for m in self._builder.rows(read):
-                    self._publish(m)
-            except (ValueError, HpsctlError):  # a row the CSV keeps but no topic can show: serving goes on
-                self.skipped_rows += 1
-            except Exception as e:  # the viewer stops; the run, its log and its fins do not
-                self.error = f"the Foxglove server stopped publishing after {self.published} messages: {e!r}"
+            with guarded(guard):
+                self._serve(row)
+
+    def _serve(self, row: LogRow) -> None:
+        try:
+            read = read_back(row)
+            if read is None:
+                return
+            self._last_t = read.t_s
+            for m in self._builder.rows(read):
+                self._publish(m)
+        except (ValueError, HpsctlError):  # a row the CSV keeps but no topic can show: serving goes on
+            self.skipped_rows += 1
+        except Exception as e:  # the viewer stops; the run, its log and its fins do not
+            self.error = f"the Foxglove server stopped publishing after {self.published} messages: {e!r}"
 
     def _publish(self, m: Message) -> None:
         channel = self._channels.get(m.topic)

@@ -39,9 +39,10 @@ from hpsctl.core.tuning import (
     tune_config,
     tune_from_event,
 )
-from hpsctl.log.foxglove_server import DeadlineGuard, RowQueue
+from hpsctl.log.foxglove_server import RowQueue
 from hpsctl.log.rows import CmdRow, EventRow, ImuRow, LogRow, ReadRow, read_back
 from hpsctl.log.topics import LOG_LEVELS, event_level
+from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[mavlink]'"
 DEFAULT_URL = "udpout:127.0.0.1:14550"  # where QGroundControl listens
@@ -300,17 +301,17 @@ class MavlinkServer:
     def _drain(self) -> None:
         guard = self._guard
         for row in self._queue.take():
-            if guard is not None:
-                if row.kind == "cmd":
-                    guard.on_tick(row.host_time_s)
-                guard.wait_clear()
-            read = read_back(row)
-            if read is None:
-                continue
-            for m in self._stream.rows(read):
-                self._send(m.message)
-            if isinstance(read, EventRow):
-                self._answer_tune(read.text)
+            with guarded(guard):
+                self._serve(row)
+
+    def _serve(self, row: LogRow) -> None:
+        read = read_back(row)
+        if read is None:
+            return
+        for m in self._stream.rows(read):
+            self._send(m.message)
+        if isinstance(read, EventRow):
+            self._answer_tune(read.text)
 
     def _answer_tune(self, text: str) -> None:
         tuned = tune_from_event(text)

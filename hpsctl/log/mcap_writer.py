@@ -32,6 +32,7 @@ from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 from hpsctl.log.writer import LogFile, create, reason
+from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
@@ -65,8 +66,11 @@ def add_message(writer: Any, channel: int, time_ns: int, sequence: int, data: di
 
 class McapRecorder:
     def __init__(self, path: Path, *, config: Config, calibration: Calibration | None, start_ns: int,
-                 meta: dict[str, Any], opener: Callable[[Path], LogFile] = LogFile) -> None:
-        """`opener`: how the file is made (a test's file that fills up)."""
+                 meta: dict[str, Any], opener: Callable[[Path], LogFile] = LogFile,
+                 guard: DeadlineGuard | None = None) -> None:
+        """`opener`: how the file is made (a test's file that fills up); `guard`: the loop's deadlines, kept
+        clear of row by row."""
+        self._guard = guard
         writer_cls = require_mcap()
         self.path = path
         self.messages = 0  # messages in committed chunks
@@ -120,7 +124,8 @@ class McapRecorder:
                 if row is None:
                     return
                 if self.error is None:
-                    self._record(row)
+                    with guarded(self._guard):
+                        self._record(row)
                 else:
                     self.rows_lost += 1
             if self.error is None and time.monotonic() - self._committed_at >= COMMIT_EVERY_S:

@@ -41,6 +41,7 @@ from typing import Any
 
 from hpsctl.core.errors import HpsctlError
 from hpsctl.log.rows import COLUMNS, LogRow
+from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 from hpsctl.runtime.outputs import check_writable, is_stream
 
 FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
@@ -48,6 +49,7 @@ FORMAT_PREFIX = "# hpsctl log v"
 META_PREFIX = "# meta: "
 DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin for a late wake-up and formatting
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
+GUARDED_ROWS = 16  # rows formatted at a time between the loop's deadlines: about 0.1 ms
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
 
 
@@ -125,9 +127,11 @@ def create(path: Path, header: bytes, option: str, opener: Callable[[Path], LogF
 
 class CsvLog:
     def __init__(self, path: Path, meta: dict[str, Any], option: str = "--log", *,
-                 opener: Callable[[Path], LogFile] = LogFile) -> None:
+                 opener: Callable[[Path], LogFile] = LogFile, guard: DeadlineGuard | None = None) -> None:
         """`option`: the command-line option the path came from, for the error that names it; `opener`: how
-        the file is made (a test's file that fills up)."""
+        the file is made (a test's file that fills up); `guard`: the loop's deadlines, kept clear of while
+        formatting (csv's writerows holds the GIL for a whole batch)."""
+        self._guard = guard
         self.path = path
         self.rows = 0  # rows in the file (written by the writer thread only)
         self.rows_lost = 0  # rows queued after the log failed: not in the file
@@ -177,7 +181,9 @@ class CsvLog:
                 if self.error is not None:
                     self.rows_lost += len(batch)
                     continue
-                writer.writerows(batch)
+                for k in range(0, len(batch), GUARDED_ROWS):
+                    with guarded(self._guard):
+                        writer.writerows(batch[k:k + GUARDED_ROWS])
                 self._put(batch, buf.getvalue().encode("utf-8"))
                 buf.seek(0)
                 buf.truncate()

@@ -29,6 +29,9 @@ class WallClock:
     def __init__(self, spin_s: float = 0.0004) -> None:
         self._t0 = time.perf_counter()
         self.spin_s = spin_s
+        # The deadline the last sleep_until returned for, set by the one thread that sleeps on this clock (the
+        # loop's): helper threads read it to keep off the GIL while the loop is due (DeadlineGuard).
+        self.woke_for_s: float | None = None
 
     @classmethod
     def for_period(cls, period_s: float) -> WallClock:
@@ -45,6 +48,7 @@ class WallClock:
             time.sleep(coarse)
         while time.perf_counter() < target:
             pass
+        self.woke_for_s = t
 
 
 class SimClock:

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 import jsonschema
 import pandas as pd
@@ -22,6 +23,7 @@ import pytest
 from mcap.reader import make_reader
 
 from hpsctl.core.errors import HpsctlError
+from hpsctl.log import plotjuggler
 from hpsctl.log.reader import DTYPES, GPS_COLUMNS, read_log
 from hpsctl.log.rows import COLUMNS
 from hpsctl.runtime.config_file import load_config
@@ -228,18 +230,37 @@ def _plotjuggler_delimiter(first_line: str) -> str:
     return max(eligible, key=lambda d: (counts[d], priority[d])) if eligible else ","
 
 
-def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> None:
+def test_plotjuggler_gets_a_series_per_column_in_si_with_a_header_first_line(sim_log: Path, tmp_path: Path) -> None:
     # As the log is, PlotJuggler's loader would take '# hpsctl log v2' for the header, split at spaces.
     assert _plotjuggler_delimiter(sim_log.read_text().splitlines()[0]) == " "
     out = tmp_path / "pj.csv"
     r = hpsctl("export", str(sim_log), "--plotjuggler", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     lines = out.read_text().splitlines()
-    assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == list(COLUMNS)
-    assert lines[0].split(",")[0] == "host_time_s" and "host_time_s" in r.stderr
-    assert lines[1:] == [line for line in sim_log.read_text().splitlines()[3:]]
-    stamps = [float(line.split(",")[0]) for line in lines[1:]]
+    assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == plotjuggler.columns()
+    assert lines[0].split(",")[0] == "time_s" and "time_s" in r.stderr
+    rows = list(csv.DictReader(lines))
+    stamps = [float(row["time_s"]) for row in rows]
     assert stamps == sorted(stamps)  # PlotJuggler warns about a time column that goes back
+    start = json.loads(sim_log.read_text().splitlines()[1].removeprefix("# meta: "))["started_utc"]
+    assert abs(stamps[0] - dt.datetime.fromisoformat(start).timestamp()) < 1.0  # seconds since 1970, as the MCAP
+    # One series per counter: the IMU's 8-bit counter alone in /imu/seq, never the command's 32-bit one.
+    logged = [row for row in _rows(sim_log) if row["kind"] == "imu"]
+    seqs = [int(row["/imu/seq"]) for row in rows if row["/imu/seq"]]
+    assert seqs == [int(row["seq"]) for row in logged] and max(seqs) <= 255
+    # The gyro in rad/s: the raw counts at 8.75 mdps per count (+-245 dps), this run being uncalibrated.
+    gyro = [float(row["/imu/angular_velocity_rad_s/x"]) for row in rows if row["/imu/seq"]]
+    for value, row in zip(gyro, logged, strict=True):
+        assert math.isclose(value, math.radians(int(row["gx_raw"]) * 8.75e-3), rel_tol=1e-9, abs_tol=1e-12)
+    # STATUS decoded into numbers, text kept as text, each column only on its own topic's rows.
+    assert any(row["/link/board_crc_errors"] == "0" for row in rows)
+    assert any(row["/events/message"].startswith("HELLO from board") for row in rows)
+    for row in rows:
+        topics = {name.split("/")[1] for name, value in row.items() if name != "time_s" and value}
+        assert len(topics) == 1, row
+    # The layout in docs plots columns this file has, each with points.
+    curves = [c.get("name") for c in ElementTree.parse(ROOT / "docs" / "plotjuggler-layout.xml").iter("curve")]
+    assert curves and all(any(row[name] for row in rows) for name in curves), curves
 
 
 def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None:

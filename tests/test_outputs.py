@@ -253,4 +253,4 @@ def test_a_device_given_as_an_output_is_written_as_such(short_log: Path, tmp_pat
     assert "# hpsctl log v2" in r.stdout and not list(tmp_path.iterdir()), r.stderr
     r = piped("export", str(short_log), "--plotjuggler", "/dev/stdout")
     assert r.returncode == 0, r.stderr
-    assert "host_time_s" in r.stdout.splitlines()[0] and not list(tmp_path.iterdir()), r.stdout[:200]
+    assert r.stdout.splitlines()[0].startswith("time_s,/imu/") and not list(tmp_path.iterdir()), r.stdout[:200]

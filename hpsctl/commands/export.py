@@ -26,9 +26,10 @@ def execute(log: Path, *, mcap: Path | None, parquet: Path | None, plotjuggler: 
         done.append(r)
         _say(err, r, f"{r.messages['rows']} rows")
     if plotjuggler is not None:
-        r = export_plotjuggler(log, plotjuggler, force=force)
+        r = export_plotjuggler(log, plotjuggler, rescale_gyro=rescale_gyro, force=force)
         done.append(r)
-        _say(err, r, f"{r.messages['rows']} rows; in PlotJuggler choose host_time_s as the time column")
+        _say(err, r, f"{r.messages['rows']} messages, a column per series; in PlotJuggler choose time_s as the "
+                     "time column (the layout: docs/plotjuggler-layout.xml)")
     if tlog is not None:
         r = export_tlog(log, tlog, rescale_gyro=rescale_gyro, force=force)
         done.append(r)

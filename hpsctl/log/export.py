@@ -1,7 +1,7 @@
 """`hpsctl export LOG`: a log (or a serial-monitor capture) in the formats other tools read.
 
 MCAP (Foxglove; the topics of hpsctl.log.topics), a pandas DataFrame
-(`read_log`), Parquet, and a PlotJuggler CSV. The CSV log stays the source
+(`read_log`), Parquet, and a PlotJuggler CSV of the topics. The CSV log stays the source
 of truth: an export never changes it, and a file it writes appears only
 once it is whole (written beside it, then renamed).
 """
@@ -142,23 +142,16 @@ def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True, force: b
 
 
 # -- PlotJuggler -------------------------------------------------------------------------
-def export_plotjuggler(path: Path, out: Path, *, force: bool = False) -> Exported:
-    """The log without its two `#` lines: PlotJuggler's CSV loader takes the first line as the header
-    (and guesses the delimiter from it), so the format tag would make every column a word of it."""
-    info = detect(path)
-    if info.format != "hpsctl":
-        raise HpsctlError(f"--plotjuggler converts hpsctl CSV logs; {path} is a {info.format} capture: "
-                          "replay it with --out CSV first, then export that")
+def export_plotjuggler(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool = False) -> Exported:
+    """The log's topics as one CSV, a series per column (hpsctl.log.plotjuggler)."""
+    from hpsctl.log import plotjuggler
+
+    detect(path)
     target, note = _output(out, "--plotjuggler", force)
-    rows = 0
+    info, stream = messages(path, rescale_gyro=rescale_gyro)
     try:
-        with whole(target) as partial, open(path, encoding="utf-8", errors="replace", newline="") as src, \
-                open(partial, "w", encoding="utf-8", newline="") as dst:
-            for line in src:
-                if line.startswith("#"):
-                    continue
-                dst.write(line)
-                rows += 1
+        with whole(target) as partial, open(partial, "w", encoding="utf-8", newline="") as f:
+            rows = plotjuggler.write(stream, f)
     except OSError as e:
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --plotjuggler path") from None
-    return Exported(target, {"rows": max(0, rows - 1)}, note)
+    return Exported(target, {"rows": rows}, note, _findings(info))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import errno
+import itertools
 import json
 import math
 import os
@@ -364,6 +365,40 @@ def test_a_live_mcap_whose_disk_fills_keeps_its_committed_chunks(tmp_path: Path,
         except EndOfFile:
             pass
     assert read == rec.messages > 0 and path.stat().st_size <= 60_000
+
+
+def test_a_killed_run_loses_at_most_about_half_a_second_of_its_mcap(tmp_path: Path) -> None:
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    log, live = tmp_path / "run.csv", tmp_path / "live.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "sim", "--duration", "60", "--no-dashboard",
+                          "--no-calibration", "--log", str(log), "--mcap", str(live)], cwd=tmp_path,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(lambda: live.exists() and live.stat().st_size > 0, timeout_s=60)
+        grew_at, sizes = [], [live.stat().st_size]
+        while len(grew_at) < 6:  # the file grows at each committed chunk
+            _wait(lambda: live.stat().st_size != sizes[-1], timeout_s=10)
+            sizes.append(live.stat().st_size)
+            grew_at.append(time.monotonic())
+        killed_at = time.time()
+        p.kill()
+    finally:
+        p.kill()
+        p.wait()
+    gaps = sorted(b - a for a, b in itertools.pairwise(grew_at))
+    assert gaps[len(gaps) // 2] < 0.75, gaps  # chunks twice a second, not once
+    last_ns = 0
+    with open(live, "rb") as f:  # no summary: a streaming reader takes every whole chunk
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    last_ns = max(last_ns, record.log_time)
+        except EndOfFile:
+            pass
+    assert 0 < killed_at - last_ns / 1e9 < 1.5  # half a second of chunk, a drain, and a busy machine's delays
 
 
 def test_a_live_mcap_whose_start_does_not_fit_is_refused(tmp_path: Path) -> None:

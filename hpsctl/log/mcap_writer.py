@@ -7,8 +7,10 @@ same code as `hpsctl export --mcap`) and writes them. A run that is killed
 leaves an MCAP without its summary; `hpsctl export LOG --mcap OUT` makes a
 whole one again from the CSV.
 
-Chunks are committed every COMMIT_EVERY_S: what is committed is in the file
-(a killed run loses at most that much). A write that fails (a full disk, an
+Chunks are committed every COMMIT_EVERY_S (half a second): what is committed
+is in the file, readable by a streaming reader (mcap's StreamReader; the
+indexed reader needs the summary a killed run did not write), so a killed
+run loses at most that much of its MCAP, plus a drain. A write that fails (a full disk, an
 I/O error) or a file that vanishes stops the recording: the file is cut back
 to its last committed chunk (readable, without a summary), `rows` counts
 the rows it holds, `rows_lost` those it does not, and the run goes on. Its
@@ -36,7 +38,7 @@ from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
-COMMIT_EVERY_S = 1.0  # a chunk a second: 36 000 chunk indexes in a 10 h run's summary, about 3 MB
+COMMIT_EVERY_S = 0.5  # a killed run loses at most about this much; 72 000 chunk indexes (~6 MB) in a 10 h run
 
 
 def require_mcap() -> Any:

@@ -401,3 +401,67 @@ def test_the_layout_shows_what_the_server_publishes() -> None:
     assert set(three_d["cameraState"]) <= set(fl.ThreeDeeCameraState()._to_dict())
     assert three_d["followTf"] == "pool" and TOPICS["/hull"]["title"] == "foxglove.FrameTransform"
     assert TOPICS[panels["RosOut!events"]["topicToRender"]]["title"] == "foxglove.Log"
+
+
+_PROTO_JSON_TYPES = {1: "number", 2: "number", 3: "integer", 4: "integer", 5: "integer", 6: "integer", 7: "integer",
+                     8: "boolean", 9: "string", 11: "object", 13: "integer", 15: "integer", 16: "integer",
+                     17: "integer", 18: "integer"}  # google.protobuf FieldDescriptorProto.Type -> JSON Schema
+
+
+def _proto_messages(schema_data: bytes) -> dict[str, Any]:
+    from google.protobuf import descriptor_pb2
+
+    found: dict[str, Any] = {}
+
+    def add(prefix: str, message: Any) -> None:
+        name = f"{prefix}.{message.name}"
+        found[name] = message
+        for nested in message.nested_type:
+            add(name, nested)
+        for enum in message.enum_type:
+            found[f"{name}.{enum.name}"] = enum
+
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+        for message in file.message_type:
+            add(f".{file.package}", message)
+        for enum in file.enum_type:
+            found[f".{file.package}.{enum.name}"] = enum
+    return found
+
+
+def _check_against_proto(where: str, ours: dict[str, Any], message: Any, known: dict[str, Any]) -> None:
+    fields = {f.name: f for f in message.field}
+    for name, prop in ours.get("properties", {}).items():
+        assert name in fields, f"{where}.{name}: not a field of the SDK's {message.name}"
+        field = fields[name]
+        if field.label == 3:  # repeated
+            assert prop["type"] == "array", f"{where}.{name}"
+            assert prop["items"]["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
+        elif field.type == 14:  # an enum: the same names for the same numbers
+            theirs = {v.name: v.number for v in known[field.type_name].value}
+            assert {o["title"]: o["const"] for o in prop["oneOf"]} == theirs, f"{where}.{name}"
+        elif field.type == 11 and field.type_name == ".google.protobuf.Timestamp":
+            assert set(prop["properties"]) == {"sec", "nsec"}, f"{where}.{name}"
+        else:
+            assert prop["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
+            if field.type == 11:
+                _check_against_proto(f"{where}.{name}", prop, known[field.type_name], known)
+
+
+def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
+    """topics.py keeps JSON copies of foxglove.FrameTransform, Log and LocationFix (the SDK ships them as protobuf
+    descriptors only): every field of each copy is a field of the SDK's message of the same type, and its enums
+    have the SDK's names and numbers."""
+    pytest.importorskip("google.protobuf", reason="protobuf reads the SDK's schemas (in the test extra)")
+    import foxglove.messages
+
+    checked = []
+    for topic, ours in TOPICS.items():
+        if not ours["title"].startswith("foxglove."):
+            continue
+        sdk = getattr(foxglove.messages, ours["title"].removeprefix("foxglove.")).get_schema()
+        assert sdk.name == ours["title"] and sdk.encoding == "protobuf"
+        known = _proto_messages(sdk.data)
+        _check_against_proto(topic, ours, known["." + sdk.name], known)
+        checked.append(topic)
+    assert checked == ["/hull", "/events", "/gps"]

@@ -378,7 +378,8 @@ def test_a_killed_run_loses_at_most_about_half_a_second_of_its_mcap(tmp_path: Pa
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         _wait(lambda: live.exists() and live.stat().st_size > 0, timeout_s=60)
-        grew_at, sizes = [], [live.stat().st_size]
+        grew_at: list[float] = []
+        sizes = [live.stat().st_size]
         while len(grew_at) < 6:  # the file grows at each committed chunk
             _wait(lambda: live.stat().st_size != sizes[-1], timeout_s=10)
             sizes.append(live.stat().st_size)

@@ -144,3 +144,9 @@ def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int =
     """A whole closed loop on the simulated clock, in-process, scored on the estimate."""
     cfg = config or load_config(overrides=overrides)
     return tuple(simulate_run(cfg, scenario, duration_s, seed, open_loop, log=log))  # type: ignore[return-value]
+
+
+def stamp_ns(data: dict[str, Any]) -> int:
+    """A topic message's own time: its `timestamp`, or a foxglove.SceneUpdate's first entity's."""
+    stamp = data["timestamp"] if "timestamp" in data else data["entities"][0]["timestamp"]
+    return int(stamp["sec"]) * 10**9 + int(stamp["nsec"])

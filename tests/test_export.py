@@ -29,10 +29,10 @@ from hpsctl.log.reader import DTYPES, GPS_COLUMNS, read_log
 from hpsctl.log.rows import COLUMNS
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
-from tests.conftest import ROOT, FullAfter, ListLog, hpsctl
+from tests.conftest import ROOT, FullAfter, ListLog, hpsctl, stamp_ns
 from tests.test_replay import _monitor_capture
 
-TOPICS = ("/imu", "/roll", "/fins", "/hull", "/link", "/events", "/gps")
+TOPICS = ("/imu", "/roll", "/fins", "/hull", "/hull_shape", "/link", "/events", "/gps")
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def _read_mcap(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
             assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
             data = json.loads(message.data)
             jsonschema.validate(data, json.loads(schema.data))
-            assert message.log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            assert message.log_time == stamp_ns(data)
             out.setdefault(channel.topic, []).append((message.log_time, data))
     return out
 
@@ -78,6 +78,7 @@ def test_mcap_of_a_sim_log_has_a_message_per_row_on_each_topic(sim_log: Path, tm
                 "/hull": sum(1 for row in cmds if row["roll_deg"]),
                 "/events": kinds.count("event") + kinds.count("hello"),
                 "/link": math.floor(times[-1]) - math.floor(times[0]) + 1, "/gps": 0}
+    expected["/hull_shape"] = expected["/link"] - 1  # with each whole link window: the last one is cut short
     assert {topic: len(got.get(topic, [])) for topic in TOPICS} == expected
     assert expected["/imu"] > 400 and expected["/hull"] > 400
 

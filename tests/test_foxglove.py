@@ -37,7 +37,7 @@ from hpsctl.log.rows import LogRow
 from hpsctl.log.topics import TOPICS
 from hpsctl.runtime.clock import WallClock
 from hpsctl.runtime.deadline_guard import DeadlineGuard
-from tests.conftest import ROOT, hpsctl
+from tests.conftest import ROOT, hpsctl, stamp_ns
 from tests.test_export import _without
 
 # foxglove-sdk 0.30's server accepts only this subprotocol (rust/foxglove/src/websocket/handshake.rs) and answers
@@ -167,7 +167,7 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
         for topic, log_time, data in client.messages():
             received += 1
             assert time.monotonic() < deadline, f"in {TIMEOUT_S:g} s, only {sorted(first)}, hull {hull_checked}"
-            assert log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            assert log_time == stamp_ns(data)
             first.setdefault(topic, data)
             if not typed:  # the subscriptions are live: the pilot presses + (speed up), a logged event
                 os.write(master, b"+")
@@ -391,15 +391,22 @@ def test_the_layout_shows_what_the_server_publishes() -> None:
             assert set(s) <= set(series[kind]._to_dict()), (panel_id, s)
             paths.append(s["value"])
         paths += [config[k] for k in ("topicPath", "topicToRender") if k in config]
-    for path in paths:
-        topic, _, field = path.partition(".")
-        assert topic in TOPICS and (not field or field in TOPICS[topic]["properties"]), path
-    assert {p.partition(".")[0] for p in paths} >= {"/roll", "/fins", "/link", "/events"}
+    for path in paths:  # a topic, then fields down its schema, then Foxglove's math (.@negative, .@degrees)
+        topic, *fields = path.split(".")
+        assert topic in TOPICS, path
+        schema = TOPICS[topic]
+        for field in (f for f in fields if not f.startswith("@")):
+            assert field in schema.get("properties", {}), path
+            schema = schema["properties"][field]
+        assert "properties" not in schema or not fields, f"{path}: a plot needs a number, not an object"
+    assert {p.partition(".")[0] for p in paths} >= {"/roll", "/fins", "/imu", "/link", "/events"}
     three_d = panels["3D!hull"]
     assert set(three_d["scene"]) <= set(fl.BaseRendererSceneSettings()._to_dict())
     assert set(three_d["scene"]["transforms"]) <= set(fl.BaseRendererTransforms()._to_dict())
     assert set(three_d["cameraState"]) <= set(fl.ThreeDeeCameraState()._to_dict())
     assert three_d["followTf"] == "pool" and TOPICS["/hull"]["title"] == "foxglove.FrameTransform"
+    assert set(three_d["topics"]) == {"/hull", "/hull_shape"}
+    assert TOPICS["/hull_shape"]["title"] == "foxglove.SceneUpdate"
     assert TOPICS[panels["RosOut!events"]["topicToRender"]]["title"] == "foxglove.Log"
 
 
@@ -437,10 +444,12 @@ def _check_against_proto(where: str, ours: dict[str, Any], message: Any, known: 
         if field.label == 3:  # repeated
             assert prop["type"] == "array", f"{where}.{name}"
             assert prop["items"]["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
+            if field.type == 11:
+                _check_against_proto(f"{where}.{name}[]", prop["items"], known[field.type_name], known)
         elif field.type == 14:  # an enum: the same names for the same numbers
             theirs = {v.name: v.number for v in known[field.type_name].value}
             assert {o["title"]: o["const"] for o in prop["oneOf"]} == theirs, f"{where}.{name}"
-        elif field.type == 11 and field.type_name == ".google.protobuf.Timestamp":
+        elif field.type == 11 and field.type_name in (".google.protobuf.Timestamp", ".google.protobuf.Duration"):
             assert set(prop["properties"]) == {"sec", "nsec"}, f"{where}.{name}"
         else:
             assert prop["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
@@ -449,8 +458,8 @@ def _check_against_proto(where: str, ours: dict[str, Any], message: Any, known: 
 
 
 def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
-    """topics.py keeps JSON copies of foxglove.FrameTransform, Log and LocationFix (the SDK ships them as protobuf
-    descriptors only): every field of each copy is a field of the SDK's message of the same type, and its enums
+    """topics.py keeps JSON copies of foxglove.FrameTransform, SceneUpdate, Log and LocationFix (the SDK ships them as
+    protobuf descriptors only): every field of each copy is a field of the SDK's message of the same type, and its enums
     have the SDK's names and numbers."""
     pytest.importorskip("google.protobuf", reason="protobuf reads the SDK's schemas (in the test extra)")
     import foxglove.messages
@@ -464,4 +473,4 @@ def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
         known = _proto_messages(sdk.data)
         _check_against_proto(topic, ours, known["." + sdk.name], known)
         checked.append(topic)
-    assert checked == ["/hull", "/events", "/gps"]
+    assert checked == ["/hull", "/hull_shape", "/events", "/gps"]

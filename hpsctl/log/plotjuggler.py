@@ -53,7 +53,7 @@ def _values(prefix: str, data: dict[str, Any], out: dict[str, str]) -> None:
         if isinstance(value, dict):
             _values(name, value, out)
         elif isinstance(value, list):
-            out.update((f"{name}[{i}]", repr(float(v))) for i, v in enumerate(value))
+            out.update((f"{name}[{i}]", repr(float(v))) for i, v in enumerate(value) if isinstance(v, (int, float)))
         elif isinstance(value, bool):
             out[name] = "1" if value else "0"
         elif isinstance(value, (int, float)):
@@ -70,10 +70,12 @@ def write(messages: Iterable[Message], f: TextIO) -> int:
     writer.writerow(header)
     rows = 0
     for m in messages:
-        cells = [""] * len(header)
-        cells[0] = f"{m.time_ns // 1_000_000_000}.{m.time_ns % 1_000_000_000:09d}"
         values: dict[str, str] = {}
         _values(m.topic, m.data, values)
+        if not values:  # a drawing (/hull_shape): nothing to plot
+            continue
+        cells = [""] * len(header)
+        cells[0] = f"{m.time_ns // 1_000_000_000}.{m.time_ns % 1_000_000_000:09d}"
         for name, text in values.items():
             k = index.get(name)
             if k is not None:

@@ -12,8 +12,9 @@ start at `start_ns` (the log's `started_utc`). The board's own clock is in
 
 `/hull` is a foxglove.FrameTransform (frame `pool` to frame `hull`, a
 rotation about the vehicle's x axis by the estimated roll) so that
-Foxglove's 3D panel shows the hull rolling; `/events` is a foxglove.Log, for
-its Log panel. The other topics use hpsctl's own schemas, named `hpsctl.*`.
+Foxglove's 3D panel shows the hull rolling, and `/hull_shape` a
+foxglove.SceneUpdate drawing a hull and its fins in frame `hull` (once a
+second); `/events` is a foxglove.Log, for its Log panel. The other topics use hpsctl's own schemas, named `hpsctl.*`.
 """
 
 from __future__ import annotations
@@ -97,6 +98,57 @@ LOCATION_FIX = _object(
                                              ("KNOWN", 3))]}},
     ["timestamp", "frame_id", "latitude", "longitude", "altitude", "position_covariance",
      "position_covariance_type"])
+_POSE = {"title": "foxglove.Pose", "type": "object", "description": "Position and orientation",
+         "properties": {"position": _xyz("foxglove.Vector3", "Point in 3D space"),
+                        "orientation": {"title": "foxglove.Quaternion", "type": "object",
+                                        "description": "Quaternion rotation",
+                                        "properties": {k: {"type": "number"} for k in "xyzw"},
+                                        "required": ["x", "y", "z", "w"]}},
+         "required": ["position", "orientation"]}
+_COLOR = {"title": "foxglove.Color", "type": "object", "description": "Color in RGBA, 0 to 1",
+          "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in "rgba"},
+          "required": ["r", "g", "b", "a"]}
+
+
+def _primitive(title: str, extra: dict[str, Any]) -> dict[str, Any]:
+    return {"title": title, "type": "object", "description": "A primitive of a scene entity",
+            "properties": {"pose": _POSE, "size": _xyz("foxglove.Vector3", "Size, m"), **extra, "color": _COLOR},
+            "required": ["pose", "size", *extra, "color"]}
+
+
+# foxglove.SceneUpdate as far as the hull's shape needs it (entities of cubes and cylinders; Foxglove's schema
+# has more primitive kinds, all optional): the fields and types of the SDK's own (a test checks them).
+SCENE_UPDATE = _object(
+    "foxglove.SceneUpdate", "An update to the entities displayed in a 3D scene",
+    {"deletions": {"type": "array", "description": "Scene entities to delete", "items": {
+        "title": "foxglove.SceneEntityDeletion", "type": "object", "description": "Command to remove entities",
+        "properties": {"timestamp": {**_TIME, "description": "Timestamp of the deletion"},
+                       "type": {"title": "foxglove.SceneEntityDeletionType", "description": "Type of deletion",
+                                "oneOf": [{"title": "MATCHING_ID", "const": 0}, {"title": "ALL", "const": 1}]},
+                       "id": {"type": "string", "description": "Identifier of the entity to remove"}},
+        "required": ["timestamp", "type", "id"]}},
+     "entities": {"type": "array", "description": "Scene entities to add or replace", "items": {
+         "title": "foxglove.SceneEntity", "type": "object", "description": "A visual element in a 3D scene",
+         "properties": {
+             "timestamp": {**_TIME, "description": "Timestamp of the entity"},
+             "frame_id": {"type": "string", "description": "Frame of reference"},
+             "id": {"type": "string", "description": "Identifier for the entity"},
+             "lifetime": {"type": "object", "title": "duration", "description": "0: until replaced or deleted",
+                          "properties": {"sec": {"type": "integer"},
+                                         "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+             "frame_locked": {"type": "boolean", "description": "Moves with its frame"},
+             "cubes": {"type": "array", "description": "Cube primitives",
+                       "items": _primitive("foxglove.CubePrimitive", {})},
+             "cylinders": {"type": "array", "description": "Cylinder primitives",
+                           "items": _primitive("foxglove.CylinderPrimitive", {
+                               "bottom_scale": _number("0-1, the bottom face's diameter over size.x"),
+                               "top_scale": _number("0-1, the top face's diameter over size.x")})}},
+         "required": ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "cubes", "cylinders"]}}},
+    ["deletions", "entities"])
+# The hull as a picture in the 3D panel, not a model: the configs give no hull length (assumed 3 m, a human-powered
+# submarine's), a radius of 0.27 m (configs/underdawg.toml's note), fins from fins.chord_m and fins.moment_arm_m.
+HULL_LENGTH_M = 3.0
+HULL_RADIUS_M = 0.27
 GPS_UERE_M = 5.0  # a consumer receiver's range error: HDOP x this is its horizontal sigma (assumed)
 
 IMU = _object(
@@ -125,7 +177,8 @@ def _tick(title: str, description: str, numbers: dict[str, str], required: list[
 ROLL = _tick("hpsctl.Roll", "The roll estimate and the rate setpoint at one control tick (absent while unknown)",
              {"roll_deg": "estimated roll, deg", "roll_rate_dps": "estimated roll rate, deg/s",
               "rate_setpoint_dps": "the cascade's roll-rate setpoint, deg/s",
-              "true_roll_deg": "simulator only: true roll, deg"}, [])
+              "deadband_deg": "control.deadband_deg: within it the controller leaves the fins, deg",
+              "true_roll_deg": "simulator only: true roll, deg"}, ["deadband_deg"])
 FINS = _tick("hpsctl.Fins", "The fin commands sent at one control tick, with their limits",
              {"port_deg": "port fin command, deg", "starboard_deg": "starboard fin command, deg",
               "delta_deg": "coupled deflection, (port - starboard) / 2, deg",
@@ -148,7 +201,8 @@ LINK = _object(
     ["timestamp", "window_s", "samples", "samples_per_s", "lost_samples", "loss_pct", "duplicates", "events"])
 
 TOPICS: dict[str, dict[str, Any]] = {"/imu": IMU, "/roll": ROLL, "/fins": FINS, "/hull": FRAME_TRANSFORM,
-                                     "/link": LINK, "/events": FOXGLOVE_LOG, "/gps": LOCATION_FIX}
+                                     "/hull_shape": SCENE_UPDATE, "/link": LINK, "/events": FOXGLOVE_LOG,
+                                     "/gps": LOCATION_FIX}
 
 # An event's level from its words (the log keeps text): a fault that stops something, or a condition to watch.
 ERROR_WORDS = ("non-finite", "stopped", "malformed", "fault", "died", "incomplete")
@@ -204,8 +258,11 @@ class TopicBuilder:
     """Turns log rows, in file order, into topic messages; `finish` closes the last link window."""
 
     def __init__(self, *, start_ns: int, mounting: Mat3, calibration: Calibration | None, fin_limit_deg: float,
-                 command_limit_deg: float) -> None:
+                 command_limit_deg: float, deadband_deg: float, fin_chord_m: float, fin_span_m: float,
+                 fin_arm_m: float) -> None:
         self.start_ns = start_ns
+        self.deadband_deg = deadband_deg
+        self._fin = (fin_chord_m, fin_span_m, fin_arm_m)
         self.mounting = mounting
         self.calibration = calibration
         self.fin_limit_deg = fin_limit_deg
@@ -223,9 +280,11 @@ class TopicBuilder:
 
     @classmethod
     def for_config(cls, config: Config, calibration: Calibration | None, start_ns: int) -> TopicBuilder:
+        fins = config.fins
         return cls(start_ns=start_ns, mounting=rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
-                   calibration=calibration, fin_limit_deg=config.fins.limit_deg,
-                   command_limit_deg=config.fins.command_limit_deg)
+                   calibration=calibration, fin_limit_deg=fins.limit_deg, command_limit_deg=fins.command_limit_deg,
+                   deadband_deg=config.control.deadband_deg, fin_chord_m=fins.chord_m, fin_span_m=fins.span_m,
+                   fin_arm_m=fins.moment_arm_m)
 
     def _ns(self, t_s: float) -> int:
         return self.start_ns + round(t_s * 1e9)
@@ -281,7 +340,7 @@ class TopicBuilder:
         _, port, stbd, roll, rate, sp, state, truth = row[:8]
         stamp = _stamp(ns)
         state = state or "waiting"
-        r: dict[str, Any] = {"timestamp": stamp, "state": state}
+        r: dict[str, Any] = {"timestamp": stamp, "deadband_deg": self.deadband_deg, "state": state}
         for key, value in (("roll_deg", roll), ("roll_rate_dps", rate), ("rate_setpoint_dps", sp),
                            ("true_roll_deg", truth)):
             if value is not None:
@@ -323,6 +382,7 @@ class TopicBuilder:
         while t_s >= self._window_start_s + LINK_WINDOW_S:
             end = self._window_start_s + LINK_WINDOW_S
             out.append(self._link(self._window_start_s, end))
+            out.append(self._hull_shape(self._ns(end)))
             self._window_start_s = end
         return out
 
@@ -344,6 +404,26 @@ class TopicBuilder:
                         failsafe=status.failsafe)
         self._window = {"samples": 0, "lost": 0, "duplicates": 0, "events": 0}
         return Message("/link", ns, data)
+
+    def _hull_shape(self, ns: int) -> Message:
+        """The hull and its fins in frame `hull`, sent with each link window so a viewer that joins late has it."""
+        chord, span, arm = self._fin
+        flat = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+        along_x = {"x": 0.0, "y": math.sqrt(0.5), "z": 0.0, "w": math.sqrt(0.5)}  # a cylinder's axis is its z
+        grey = {"r": 0.8, "g": 0.8, "b": 0.85, "a": 0.6}
+        fin = {"r": 0.95, "g": 0.45, "b": 0.3, "a": 0.9}
+        tail_x = -0.4 * HULL_LENGTH_M
+
+        def cube(y_m: float) -> dict[str, Any]:
+            return {"pose": {"position": {"x": tail_x, "y": y_m, "z": 0.0}, "orientation": flat},
+                    "size": {"x": chord, "y": span, "z": 0.02}, "color": fin}
+
+        entity = {"timestamp": _stamp(ns), "frame_id": HULL_FRAME, "id": "hull", "lifetime": {"sec": 0, "nsec": 0},
+                  "frame_locked": True, "cubes": [cube(arm), cube(-arm)],
+                  "cylinders": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": along_x},
+                                 "size": {"x": 2 * HULL_RADIUS_M, "y": 2 * HULL_RADIUS_M, "z": HULL_LENGTH_M},
+                                 "bottom_scale": 1.0, "top_scale": 1.0, "color": grey}]}
+        return Message("/hull_shape", ns, {"deletions": [], "entities": [entity]})
 
 
 def start_ns_of(meta: dict[str, Any]) -> int:

@@ -116,3 +116,47 @@ def test_bad_frames_are_logged_one_row_per_kind_per_second_with_their_count() ->
     assert 2 <= len(rows) <= 4, rows
     counted = sum([bad_frames_in(text) for text in rows])
     assert counted == loop.station.health.crc_errors >= 200 * 50
+
+
+def test_the_boards_own_losses_reach_the_log_the_snapshot_the_dashboard_and_the_summary() -> None:
+    """A keyed simulated board that asked-for HEALTH reports telemetry it could not send (here: three frames,
+    counted as the firmware counts them): one event row says so, the published snapshot and the dashboard
+    show it, and the summary's counts come from it. Mutation: a host that does not ask for HEALTH gets none."""
+    from hpsctl.commands.dashboard import View, render, status_line
+    from hpsctl.commands.run import board_losses_summary
+
+    cfg = load_config(overrides=["link.key_hex='000102030405060708090a0b0c0d0e0f'"])
+    board = SimBoard(cfg, make_scenario("calm", cfg), 0)
+    clock = SimClock()
+    link = SimLink(board, clock)
+    link.open()
+    station = Station(cfg, entropy=b"x")
+    log = ListLog()
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(station.period_s, 2, 45), log=log,
+                       truth=link)
+    poll = link.poll
+
+    def losing() -> list[tuple[float, bytes]]:
+        if 1.6 <= clock.now() < 1.61:
+            board.unsent_frames += 3  # as the firmware's Board::transmit counts a frame too long for the host
+        return poll()
+
+    link.poll = losing  # type: ignore[method-assign]
+    loop.run(3.5, threading.Event())
+    lost = station.session.losses
+    assert lost.reports >= 2 and lost.tx_unsent == 3 and lost.queue_drops == 0
+    events = [r.detail or "" for r in log.rows if r.kind == "event" and (r.detail or "").startswith("board health")]
+    assert events == ["board health: telemetry too long to send +3 (3 this run)"]
+    snap = loop.snapshot
+    assert snap.board_losses.tx_unsent == 3 and snap.board_losses is not lost  # a copy, never the loop's own
+    s = board_losses_summary(lost)
+    assert s["board_tx_unsent"] == 3 and s["board_health_reports"] == lost.reports and s["board_tx_failed"] == 0
+    view = View(tick=loop.last_tick, health=station.health.snapshot(3.5), link_name="sim", link_state="up", now_s=3.5,
+                lateness_p99_ms=None, deadband_deg=2, fin_limit_deg=45, log_path=None, log_rows=0, failsafe=False,
+                override=False, speed_m_s=0.5, gain_scale=1.0, speed_keys=False, board_losses=snap.board_losses)
+    assert "BOARD_LOST=3" in status_line(view)
+    from rich.console import Console
+    console = Console(width=160, record=True)
+    console.print(render(view))
+    assert "0 BLE queue drops, 0 USB garbage, 3 unsent, 0 send failures" in console.export_text()
+    assert board_losses_summary(type(lost)())["board_queue_drops"] is None  # a board that sends no HEALTH

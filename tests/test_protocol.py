@@ -78,7 +78,7 @@ def test_tags_verify_only_with_the_key_the_nonce_and_the_bytes(vectors: dict[str
     key = bytes.fromhex(vectors["auth"]["key_hex"])
     nonce = vectors["auth"]["session_nonce"]
     signed = [v for v in vectors["frames"] if v.get("auth_valid")]
-    assert {v["type"] for v in signed} == {"HELLO", "IMU", "STATUS", "COMMAND", "OPEN"}  # both directions
+    assert {v["type"] for v in signed} == {"HELLO", "IMU", "STATUS", "HEALTH", "COMMAND", "OPEN"}  # both directions
     for v in signed:
         raw = bytes.fromhex(v["hex"])
         frame = p.decode(raw)
@@ -137,6 +137,8 @@ def test_the_ble_packet_sizes_of_the_vectors(vectors: dict[str, Any]) -> None:
         "imu_one_sample_keyed": len(p.encode_imu([sample], key=key, nonce=nonce)),
         "imu_next_sample": len(p.encode_imu([sample, following])) - len(p.encode_imu([sample])),
         "status": len(p.encode_status(status)), "status_keyed": len(p.encode_status(status, key=key, nonce=nonce)),
+        "health": len(p.encode_health(p.Health(t_us=0))),
+        "health_keyed": len(p.encode_health(p.Health(t_us=0), key=key, nonce=nonce)),
         "command": len(p.encode_command(1, 0, 0, 0)),
         "command_keyed": len(p.encode_command(1, 0, 0, 0, key=key, nonce=nonce)),
         "open": len(p.encode_open(1)), "open_keyed": len(p.encode_open(1, key=key, counter=1, nonce=nonce)),
@@ -147,3 +149,6 @@ def test_the_ble_packet_sizes_of_the_vectors(vectors: dict[str, Any]) -> None:
     assert ble["keyed_min_payload"] == p.KEYED_MIN_PACKET == ble["keyed_min_mtu"] - ble["att_header_bytes"]
     assert ble["keyed_min_payload"] == max(ble["frame_bytes"]["imu_one_sample_keyed"],
                                            ble["frame_bytes"]["status_keyed"])
+    # HEALTH needs no more than the others: one default notification unkeyed, the keyed minimum keyed
+    assert ble["frame_bytes"]["health"] <= ble["default_payload"]
+    assert ble["frame_bytes"]["health_keyed"] <= ble["keyed_min_payload"]

@@ -159,3 +159,26 @@ def test_open_both_ways() -> None:
         (0x80, 2, 61, 0xC0000001, 0x80000009, tag(signed))
     assert p.encode(o) == keyed
     assert p.encode_open(0xC0000001, 61, key=KEY, counter=0x80000009, nonce=NONCE) == keyed
+
+
+def test_health_layout() -> None:
+    body = bytes([0x04, 200]) + struct.pack("<I", 0xA1B2C3D4) + struct.pack("<HHHHH", 3, 0xFFFF, 7, 0x8000, 2)
+    raw = body + crc(body)
+    assert len(raw) == 18  # one BLE notification at the default MTU, with room to spare
+    h = p.decode(raw)
+    assert isinstance(h, p.Health)
+    assert (h.pass_max_ms, h.t_us, h.queue_drops, h.stream_resyncs, h.tx_unsent, h.tx_failed, h.imu_restarts,
+            h.tag) == (200, 0xA1B2C3D4, 3, 0xFFFF, 7, 0x8000, 2, None)
+    assert p.encode_health(h) == raw and p.encode(h) == raw
+    assert p.encode_health(p.Health(t_us=0, pass_max_ms=4000))[1] == 255  # a pass of 255 ms or more
+    signed = body + tag(body, epoch=9) + crc(body + tag(body, epoch=9))
+    assert len(signed) == 26 and p.encode_health(h, key=KEY, nonce=NONCE, epoch=9) == signed
+    assert p.verify(signed, KEY, NONCE, 9) and not p.verify(signed, KEY, NONCE, 8)
+
+
+def test_open_asks_for_health_with_flag_bit_0() -> None:
+    body = bytes([0x11, 0x01, 2, 0]) + struct.pack("<I", 5)
+    assert p.encode_open(5, health=True) == body + crc(body)
+    signed = bytes([0x11, 0x81, 2, 64]) + struct.pack("<II", 5, 10)
+    assert p.encode_open(5, 64, key=KEY, counter=10, nonce=NONCE, health=True) == \
+        signed + tag(signed) + crc(signed + tag(signed))

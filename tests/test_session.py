@@ -286,3 +286,54 @@ def test_the_boards_crc_drops_are_counted_from_its_status_across_the_u16_wrap() 
     for k, (t_s, crc) in enumerate([(0.2, 65530), (0.4, 65534), (0.6, 3)]):
         session.on_status(status(last_command=0, t_us=round(t_s * 1e6), commands_rejected=0, crc_errors=crc), t_s)
         assert session.board_crc_drops == [0, 4, 9][k]
+
+
+def _open_session(session: HostSession, t_s: float = 0.0, **hello: Any) -> None:
+    first = p.decode(session.open_frame(t_s) or b"")
+    assert isinstance(first, p.Open)
+    h = base_hello(challenge=session.challenge, flags=int(p.HelloFlag.OPENED), **hello)
+    session.apply_hello(h, session.judge_hello(h, p.encode_hello(h), t_s), t_s)
+
+
+def test_the_host_asks_for_health_in_every_open() -> None:
+    # An older board ignores the bit; a board that has HEALTH sends it only to a host that set it.
+    keyed = HostSession(key=bytes(16), entropy=b"test")
+    plain = p.decode(keyed.open_frame(0.0) or b"")
+    assert isinstance(plain, p.Open) and plain.flags & p.OpenFlag.HEALTH and plain.tag is None
+    raw = p.encode_hello(base_hello(challenge=keyed.challenge, flags=int(p.HelloFlag.AUTH_REQUIRED)), key=bytes(16))
+    h = p.decode(raw)
+    assert isinstance(h, p.Hello)
+    keyed.apply_hello(h, keyed.judge_hello(h, raw, 0.0), 0.0)
+    signed = p.decode(keyed.open_frame(0.0) or b"")
+    assert isinstance(signed, p.Open) and signed.tag is not None
+    assert signed.flags == int(p.OpenFlag.HEALTH | p.OpenFlag.AUTH)
+
+
+def test_the_boards_own_losses_are_summed_from_its_health_across_the_u16_wrap() -> None:
+    # HEALTH's counts are since the board's boot: the first of the run is the baseline, the rest add their
+    # differences, wrap-safe; a replayed (older) HEALTH changes nothing; the longest pass is the run's maximum.
+    session = HostSession(key=None, entropy=b"test")
+    _open_session(session)
+    assert session.losses.reports == 0
+    counts = [(0.9, 65530, 1, 5, 40), (1.9, 65534, 3, 5, 3), (2.9, 2, 3, 7, 0)]  # (t, queue, resyncs, unsent, ms)
+    rose = []
+    for t_s, queue, resyncs, unsent, ms in counts:
+        rose.append(session.on_health(p.Health(t_us=round(t_s * 1e6), queue_drops=queue, stream_resyncs=resyncs,
+                                               tx_unsent=unsent, pass_max_ms=ms), t_s))
+    assert rose == [{}, {"queue_drops": 4, "stream_resyncs": 2}, {"queue_drops": 4, "tx_unsent": 2}]
+    lost = session.losses
+    assert (lost.reports, lost.queue_drops, lost.stream_resyncs, lost.tx_unsent, lost.tx_failed) == (3, 8, 2, 2, 0)
+    assert lost.pass_max_ms == 40
+    assert session.on_health(p.Health(t_us=round(1.5e6), queue_drops=1000), 3.0) is None  # older: a replay
+    assert lost.queue_drops == 8 and lost.reports == 3
+
+
+def test_a_board_that_rebooted_in_the_run_counts_its_losses_from_its_boot() -> None:
+    session = HostSession(key=None, entropy=b"test")
+    _open_session(session)
+    session.on_health(p.Health(t_us=1_000_000, tx_failed=50), 1.0)  # the baseline: from before the run
+    _open_session(session, 5.0, session_nonce=0x0BADCAFE, t_us=10_000)  # a reboot: another nonce
+    assert session.sessions == 2
+    assert session.on_health(p.Health(t_us=1_000_000, tx_failed=3, imu_restarts=1), 6.0) == \
+        {"tx_failed": 3, "imu_restarts": 1}
+    assert (session.losses.tx_failed, session.losses.imu_restarts) == (3, 1)

@@ -294,7 +294,14 @@ ArduinoHal hal;
 class UsbStream : public hps::ByteStream {
  public:
   int read_byte() override { return Serial.available() > 0 ? Serial.read() : -1; }
-  void write_bytes(const uint8_t* data, size_t n) override { Serial.write(data, n); }
+  // A failed write is counted by StreamTransport (HEALTH's tx_failed). ArduinoCore-samd 1.8.14 reports one
+  // oddly: USBDeviceClass::send returns -1 as a uint32_t when the 70 ms TX timeout runs out (a host that
+  // stopped reading) or USB is not configured, and Serial_::write passes that on (r > 0) as 0xFFFFFFFF
+  // (USB/USBCore.cpp, USB/CDC.cpp): more than was asked means nothing was taken.
+  size_t write_bytes(const uint8_t* data, size_t n) override {
+    size_t r = Serial.write(data, n);
+    return r <= n ? r : 0;
+  }
   // Without a host holding the port open, writes would only wait out the
   // USB core's 70 ms TX timeout; DTR says someone is there.
   bool host_present() override { return Serial.dtr(); }
@@ -383,14 +390,18 @@ class UdpTransport : public hps::Transport {
   }
   void unbind_session() override { session_ = false; }
   bool connected() override { return true; }
+  uint32_t send_failures() const override { return send_failures_; }
 
  private:
   void write_to(IPAddress ip, uint16_t port, const uint8_t* frame, size_t n) {
-    // The datagram is built in RAM and written once: each write() is an SPI command.
-    udp_.beginPacket(ip, port);
-    udp_.write(frame, n);
-    udp_.endPacket();
+    // The datagram is built in RAM and written once: each write() is an SPI command. beginPacket and
+    // endPacket return 0 when the NINA refused (no socket, no buffer): HEALTH's tx_failed.
+    bool ok = udp_.beginPacket(ip, port) == 1;
+    ok = ok && udp_.write(frame, n) == n;
+    ok = ok && udp_.endPacket() == 1;
+    if (!ok) send_failures_++;
   }
+  uint32_t send_failures_ = 0;
   WiFiUDP udp_;
   IPAddress last_ip_, session_ip_;
   uint16_t last_port_ = 0, session_port_ = 0;
@@ -403,23 +414,21 @@ BLECharacteristic telemetry("7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLENotify, h
 const int kCommandValueBytes = 32;  // a keyed COMMAND is 22 bytes, an authenticated OPEN 28
 BLECharacteristic command("7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLEWriteWithoutResponse, kCommandValueBytes);
 BLECharacteristic info("7b1e0004-8a8c-4c2d-9d3f-5d1a3c6e2b10", BLERead, hps::kMaxHelloBytes, false);
-hps::FrameQueue<4, kCommandValueBytes> written_commands;
-
-// Every write, in order (see FrameQueue). ArduinoBLE calls this from whichever of its calls polls the
-// controller (BLE.poll, BLE.connected, a notification waiting for buffers): always in loop(), never
-// in an interrupt, so the queue needs no lock.
-void on_command_written(BLEDevice, BLECharacteristic c) {
-  written_commands.push(c.value(), static_cast<size_t>(c.valueLength()));
-}
-
-class BleTransport : public hps::Transport {
+// Every write goes into the transport's FrameQueue, in order; when it is full the oldest goes and is counted
+// (HEALTH's queue_drops). ArduinoBLE calls the written handler from whichever of its calls polls the
+// controller (BLE.poll, BLE.connected, a notification waiting for buffers in HCIClass::sendAclPkt): always
+// in loop(), never in an interrupt, so the queue needs no lock.
+class BleTransport : public hps::QueuedTransport<4, kCommandValueBytes> {
  public:
   uint8_t kind() const override { return hps::kTransportBle; }
   void poll() override { BLE.poll(); }
-  size_t receive(uint8_t* frame, size_t capacity) override { return written_commands.pop(frame, capacity); }
   // ArduinoBLE truncates a notification to MTU - 3 without a word (utility/ATT.cpp): the host's
-  // OPEN says how large a frame it takes, and the board batches to fit.
-  void send(const uint8_t* frame, size_t n) override { telemetry.writeValue(frame, static_cast<int>(n)); }
+  // OPEN says how large a frame it takes, and the board batches to fit. writeValue returns the bytes
+  // notified: 0 when no central is connected any more (ATTClass::handleNotify), fewer when it cut the frame.
+  void send(const uint8_t* frame, size_t n) override {
+    if (telemetry.writeValue(frame, static_cast<int>(n)) != static_cast<int>(n)) send_failures_++;
+  }
+  uint32_t send_failures() const override { return send_failures_; }
   // HELLO is the info characteristic's value (a default notification cannot hold it); a CLOSE's
   // STATUS goes out as a notification like any other.
   void reply(const uint8_t* frame, size_t n) override {
@@ -431,8 +440,13 @@ class BleTransport : public hps::Transport {
   }
   bool connected() override { return BLE.connected() && telemetry.subscribed(); }
   size_t default_max_frame() const override { return 20; }  // ATT MTU 23 until the host says more
+
+ private:
+  uint32_t send_failures_ = 0;
 };
 BleTransport radio;
+
+void on_command_written(BLEDevice, BLECharacteristic c) { radio.written(c.value(), static_cast<size_t>(c.valueLength())); }
 #endif
 
 UsbStream usb_stream;

@@ -55,7 +55,8 @@ size_t StreamTransport::receive(uint8_t* frame, size_t capacity) {
 }
 
 void StreamTransport::send(const uint8_t* frame, size_t n) {
-  stream_.write_bytes(encoded_, cobs_encode(frame, n, encoded_));
+  size_t m = cobs_encode(frame, n, encoded_);
+  if (stream_.write_bytes(encoded_, m) < m) send_failures_++;
 }
 
 Board::Board(Hal& hal, const BoardConfig& config, uint32_t session_nonce)
@@ -80,6 +81,8 @@ Board::Board(Hal& hal, const BoardConfig& config, uint32_t session_nonce)
       next_status_us_(0),
       next_hello_us_(0),
       next_fault_report_us_(0),
+      next_health_us_(0),
+      pass_max_us_(0),
       trips_seen_(0),
       unsent_(0),
       clock_us_(0),
@@ -97,6 +100,7 @@ void Board::add_transport(Transport& transport, uint8_t max_samples) {
   s.cap = max_samples < 1 ? 1 : max_samples > kMaxSamplesPerFrame ? kMaxSamplesPerFrame : max_samples;
   set_max_frame(s, transport.default_max_frame());
   s.pending = 0;
+  s.health = false;
 }
 
 void Board::set_max_frame(Slot& slot, size_t max_frame) {
@@ -136,6 +140,7 @@ bool Board::begin() {
   clock_us_ = hal_.micros();
   uint32_t now = clock_us_;
   next_status_us_ = now + kStatusPeriodUs;
+  next_health_us_ = now + kHealthPeriodUs;
   next_hello_us_ = now;
   next_fault_report_us_ = now;
   return !imu_fault_;
@@ -213,6 +218,7 @@ void Board::handle_host_frames(int index, uint32_t now) {
       bound_ = index;
       flush(slot);
       set_max_frame(slot, r.max_frame_bytes ? r.max_frame_bytes : t.default_max_frame());
+      slot.health = (in[1] & kOpenHealth) != 0;  // an opening frame is an OPEN: its flags ask for HEALTH or not
     }
     if (r.closed || (before >= 0 && holder() < 0)) {
       flush(slot);
@@ -347,9 +353,30 @@ void Board::report_imu_fault() {
   hal_.log_line(text);
 }
 
+Health Board::health(uint32_t now) const {
+  Health h;
+  uint32_t ms = pass_max_us_ / 1000u;
+  h.pass_max_ms = static_cast<uint8_t>(ms < 255u ? ms : 255u);
+  h.t_us = now;
+  uint32_t queue = 0, resyncs = 0, failed = 0;
+  for (int i = 0; i < n_slots_; i++) {
+    queue += slots_[i].transport->queue_drops();
+    resyncs += slots_[i].transport->stream_resyncs();
+    failed += slots_[i].transport->send_failures();
+  }
+  // Sent wrapping at 2^16: the host adds the differences.
+  h.queue_drops = static_cast<uint16_t>(queue);
+  h.stream_resyncs = static_cast<uint16_t>(resyncs);
+  h.tx_unsent = static_cast<uint16_t>(unsent_);
+  h.tx_failed = static_cast<uint16_t>(failed);
+  h.imu_restarts = static_cast<uint16_t>(imu_restarts_);
+  return h;
+}
+
 void Board::periodic(uint32_t now) {
   for (int i = 0; i < n_slots_; i++) {
     Slot& slot = slots_[i];
+    if (!streaming(i)) slot.health = false;  // the host that asked is gone; the next one says in its OPEN
     // Wrap-safe, and signed: a sample read later in this pass is stamped after `now`, and unsigned
     // `now - t_us` would then be ~4e9, flushing every sample alone (issue 25).
     if (slot.pending && due(now, slot.samples[0].t_us + kBatchFlushUs)) flush(slot);
@@ -363,6 +390,17 @@ void Board::periodic(uint32_t now) {
     for (int i = 0; i < n_slots_; i++) {
       if (streaming(i)) transmit(slots_[i], n, false);
     }
+  }
+  if (due(now, next_health_us_)) {
+    next_health_us_ += kHealthPeriodUs;
+    if (due(now, next_health_us_)) next_health_us_ = now + kHealthPeriodUs;
+    size_t n = 0;
+    for (int i = 0; i < n_slots_; i++) {
+      if (!slots_[i].health) continue;
+      if (n == 0) n = sealed_telemetry(health_body(health(now), frame_), epoch_);
+      transmit(slots_[i], n, false);
+    }
+    pass_max_us_ = 0;  // each HEALTH has the longest pass since the one before
   }
   if (due(now, next_hello_us_)) {
     next_hello_us_ += kHelloPeriodUs;
@@ -407,6 +445,8 @@ void Board::poll() {
     }
   }
   periodic(now);
+  uint32_t pass_us = clock() - now;
+  if (pass_us > pass_max_us_) pass_max_us_ = pass_us;
 }
 
 }  // namespace hps

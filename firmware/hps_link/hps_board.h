@@ -38,6 +38,7 @@ const uint32_t kHostFramesBudgetUs = 1500;
 
 const uint32_t kStatusPeriodUs = 200000;
 const uint32_t kHelloPeriodUs = 1000000;
+const uint32_t kHealthPeriodUs = 1000000;  // HEALTH, to a host that asked for it in OPEN
 const uint32_t kFaultReportUs = 2000000;
 const uint32_t kUdpSessionIdleUs = 2000000;  // a UDP holder silent this long loses the session
 // An IMU that gave no sample for this long (and at least kImuSilentPeriods sample periods) is in fault:
@@ -81,10 +82,12 @@ class Board {
     uint8_t batch;
     size_t max_frame;  // the host's, from OPEN, else the medium's: a longer frame is never sent
     size_t pending;
+    bool health;     // its host's OPEN asked for HEALTH frames
     uint16_t epoch;  // of the first pending sample
     ImuSample samples[kMaxSamplesPerFrame];
   };
   Hello hello(const Slot& slot, bool busy, bool opened);
+  Health health(uint32_t now) const;
   uint32_t clock();                             // micros(), and the wraps since boot it has seen
   size_t sealed(size_t body);                   // frame_ with its tag and CRC (HELLO)
   size_t sealed_telemetry(size_t body, uint16_t epoch);  // IMU, STATUS: the tag covers the epoch
@@ -126,6 +129,8 @@ class Board {
   uint32_t next_status_us_;
   uint32_t next_hello_us_;
   uint32_t next_fault_report_us_;
+  uint32_t next_health_us_;
+  uint32_t pass_max_us_;  // the longest poll() since the last HEALTH
   uint16_t pulse_us_[2];
   uint16_t neutral_us_[2];
   uint32_t trips_seen_;  // failsafe trips the loop has caught up with

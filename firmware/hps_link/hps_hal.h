@@ -52,6 +52,10 @@ class Transport {
   // UDP has no connection: true, and the board streams only to the session's holder.
   virtual bool connected() = 0;
   virtual size_t default_max_frame() const { return kMaxFrameBytes; }
+  // What this medium lost on the board, running totals (docs/protocol.md, HEALTH).
+  virtual uint32_t queue_drops() const { return 0; }     // host frames its receive queue dropped, full
+  virtual uint32_t stream_resyncs() const { return 0; }  // a byte stream's runs of bytes that were not a frame
+  virtual uint32_t send_failures() const { return 0; }   // frames it did not take (not sent, or cut short)
 };
 
 // Frames a radio library hands over one at a time, kept in order until the main loop reads them.
@@ -94,12 +98,25 @@ class FrameQueue {
   uint32_t dropped_ = 0;
 };
 
+// A transport whose host frames a radio library hands over one at a time (BLE's written handler): they
+// wait in a FrameQueue, and what the queue drops is this transport's queue_drops in HEALTH.
+template <size_t kDepth, size_t kBytes>
+class QueuedTransport : public Transport {
+ public:
+  void written(const uint8_t* frame, size_t n) { queue_.push(frame, n); }
+  size_t receive(uint8_t* frame, size_t capacity) override { return queue_.pop(frame, capacity); }
+  uint32_t queue_drops() const override { return queue_.dropped(); }
+
+ protected:
+  FrameQueue<kDepth, kBytes> queue_;
+};
+
 // What a COBS stream transport needs from Arduino's Stream (or a pty).
 class ByteStream {
  public:
   virtual ~ByteStream() {}
   virtual int read_byte() = 0;  // -1 when nothing is waiting
-  virtual void write_bytes(const uint8_t* data, size_t n) = 0;
+  virtual size_t write_bytes(const uint8_t* data, size_t n) = 0;  // the bytes it took (fewer: a timeout)
   virtual bool host_present() = 0;  // USB: the host holds DTR
 };
 
@@ -115,10 +132,13 @@ class StreamTransport : public Transport {
   void send(const uint8_t* frame, size_t n) override;
   bool connected() override { return stream_.host_present(); }
   uint32_t resyncs() const { return decoder_.resyncs(); }
+  uint32_t stream_resyncs() const override { return decoder_.resyncs(); }
+  uint32_t send_failures() const override { return send_failures_; }
 
  private:
   ByteStream& stream_;
   uint8_t kind_;
+  uint32_t send_failures_ = 0;
   StreamDecoder decoder_;
   uint8_t encoded_[kMaxEncodedBytes];
 };

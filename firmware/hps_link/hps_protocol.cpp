@@ -214,6 +214,18 @@ size_t status_body(const Status& s, uint8_t* out) {
   return 18;
 }
 
+size_t health_body(const Health& h, uint8_t* out) {
+  out[0] = kHealth;
+  out[1] = h.pass_max_ms;
+  put32(out + 2, h.t_us);
+  put16(out + 6, h.queue_drops);
+  put16(out + 8, h.stream_resyncs);
+  put16(out + 10, h.tx_unsent);
+  put16(out + 12, h.tx_failed);
+  put16(out + 14, h.imu_restarts);
+  return 16;
+}
+
 size_t command_body(const Command& c, bool authenticated, uint8_t* out) {
   out[0] = kCommand;
   out[1] = static_cast<uint8_t>(authenticated ? (c.flags | kCommandAuth) : (c.flags & ~kCommandAuth));
@@ -281,6 +293,19 @@ FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
       s.starboard_cdeg = geti16(d + 12);
       s.crc_errors = get16(d + 14);
       s.commands_rejected = get16(d + 16);
+      take_tag(d, n, tagged, out);
+      return kOk;
+    }
+    case kHealth: {
+      if ((e = board_length(n, kHealthBytes, tagged)) != kOk) return e;
+      Health& h = out.health;
+      h.pass_max_ms = d[1];
+      h.t_us = get32(d + 2);
+      h.queue_drops = get16(d + 6);
+      h.stream_resyncs = get16(d + 8);
+      h.tx_unsent = get16(d + 10);
+      h.tx_failed = get16(d + 12);
+      h.imu_restarts = get16(d + 14);
       take_tag(d, n, tagged, out);
       return kOk;
     }

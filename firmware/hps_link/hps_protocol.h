@@ -19,6 +19,7 @@ const size_t kTagBytes = 8;
 const int16_t kCdegLimit = 9000;  // beyond +-90.00 deg a command is malformed
 const size_t kHelloBytes = 38;    // + kTagBytes with a key
 const size_t kStatusBytes = 20;   // + kTagBytes with a key
+const size_t kHealthBytes = 18;   // + kTagBytes with a key
 const size_t kCommandBytes = 12;  // + kTagBytes with AUTH
 const size_t kOpenBytes = 10;     // + 4 (counter) + kTagBytes with AUTH
 const size_t kMaxHelloBytes = kHelloBytes + kTagBytes;
@@ -27,7 +28,7 @@ const uint32_t kBatchFlushUs = 15000;  // a batched sample never waits longer th
 // COBS adds one byte per 254 plus one, and the stream adds the 0x00 delimiter.
 const size_t kMaxEncodedBytes = kMaxFrameBytes + kMaxFrameBytes / 254 + 2;
 
-enum FrameType { kHello = 0x01, kImu = 0x02, kStatus = 0x03, kCommand = 0x10, kOpen = 0x11 };
+enum FrameType { kHello = 0x01, kImu = 0x02, kStatus = 0x03, kHealth = 0x04, kCommand = 0x10, kOpen = 0x11 };
 enum HelloFlag {
   kHelloAuthRequired = 0x01,
   kHelloOverrideInput = 0x02,
@@ -57,6 +58,8 @@ enum Refusal {
   kRefusalNoSession = 7
 };
 enum CommandFlag { kCommandNeutral = 0x01, kCommandClose = 0x02, kCommandAuth = 0x80 };
+// OPEN's flags: AUTH is kCommandAuth's bit. A board without HEALTH frames ignores kOpenHealth.
+enum OpenFlag { kOpenHealth = 0x01 };
 // SAMD21 PM.RCAUSE bits, as HELLO reports them.
 enum ResetCause {
   kResetPowerOn = 0x01,
@@ -118,6 +121,17 @@ struct Status {
   uint16_t commands_rejected;
 };
 
+// What the board itself lost (docs/protocol.md, HEALTH): running totals since boot, sent wrapping at 2^16.
+struct Health {
+  uint8_t pass_max_ms;  // the longest loop pass since the previous HEALTH, saturating at 255
+  uint32_t t_us;
+  uint16_t queue_drops;     // host frames a transport's receive queue dropped, full (BLE)
+  uint16_t stream_resyncs;  // USB: runs of bytes that were not a frame
+  uint16_t tx_unsent;       // telemetry longer than the host takes, not sent
+  uint16_t tx_failed;       // frames the medium did not take
+  uint16_t imu_restarts;
+};
+
 struct Command {
   uint8_t flags;
   uint32_t counter;
@@ -138,6 +152,7 @@ struct Decoded {
   uint8_t type;
   Hello hello;
   Status status;
+  Health health;
   Command command;
   Open open;
   bool has_tag;
@@ -153,13 +168,14 @@ struct Decoded {
 size_t hello_body(const Hello& h, uint8_t* out);
 size_t imu_body(const ImuSample* samples, size_t n, uint8_t* out);
 size_t status_body(const Status& s, uint8_t* out);
+size_t health_body(const Health& h, uint8_t* out);
 size_t command_body(const Command& c, bool authenticated, uint8_t* out);
 size_t open_body(const Open& o, bool authenticated, uint8_t* out);
 
 // Ends a body: the tag (with a key: HMAC-SHA256(key, nonce_le32 || body)[:8]) and the CRC.
 // Returns the frame's length; 0 for an empty body. For HELLO, OPEN, COMMAND.
 size_t seal(uint8_t* out, size_t body_length, const Key* key, uint32_t nonce);
-// The same for telemetry (IMU, STATUS), whose tag also covers the board-time epoch:
+// The same for telemetry (IMU, STATUS, HEALTH), whose tag also covers the board-time epoch:
 // HMAC-SHA256(key, nonce_le32 || epoch_le16 || body)[:8]. The epoch is not sent.
 size_t seal_telemetry(uint8_t* out, size_t body_length, const Key* key, uint32_t nonce, uint16_t epoch);
 // The tag a frame of `signed_length` bytes should carry, for checking one (telemetry: with its epoch).

@@ -66,7 +66,7 @@ struct Bytes : hps::ByteStream {
   std::vector<uint8_t> in;
   size_t at = 0;
   int read_byte() override { return at < in.size() ? in[at++] : -1; }
-  void write_bytes(const uint8_t*, size_t) override {}
+  size_t write_bytes(const uint8_t*, size_t n) override { return n; }
   bool host_present() override { return true; }
 };
 

@@ -20,7 +20,7 @@ struct StubHal : hps::Hal {
 
 struct StubStream : hps::ByteStream {
   int read_byte() override { return -1; }
-  void write_bytes(const uint8_t*, size_t) override {}
+  size_t write_bytes(const uint8_t*, size_t n) override { return n; }
   bool host_present() override { return true; }
 };
 

@@ -100,6 +100,14 @@ void test_frames(const Value& doc) {
                     s.command_age_us == static_cast<uint32_t>(f["command_age_us"].i()),
                 where);
       body = hps::status_body(s, out);
+    } else if (type == "HEALTH") {
+      const hps::Health& h = d.health;
+      CHECK_MSG(h.pass_max_ms == f["pass_max_ms"].i() && h.t_us == static_cast<uint32_t>(f["t_us"].i()) &&
+                    h.queue_drops == f["queue_drops"].i() && h.stream_resyncs == f["stream_resyncs"].i() &&
+                    h.tx_unsent == f["tx_unsent"].i() && h.tx_failed == f["tx_failed"].i() &&
+                    h.imu_restarts == f["imu_restarts"].i(),
+                where);
+      body = hps::health_body(h, out);
     } else if (type == "COMMAND") {
       const hps::Command& c = d.command;
       CHECK_MSG(c.counter == static_cast<uint32_t>(f["counter"].i()) && c.port_cdeg == f["port_cdeg"].i() &&
@@ -119,7 +127,7 @@ void test_frames(const Value& doc) {
     }
     // Re-encoded, and signed with the vectors' key where the vector is signed: the same bytes.
     uint32_t frame_nonce = type == "HELLO" ? d.hello.session_nonce : nonce;
-    bool telemetry = type == "IMU" || type == "STATUS";
+    bool telemetry = type == "IMU" || type == "STATUS" || type == "HEALTH";
     uint16_t epoch = v.has("epoch") ? static_cast<uint16_t>(v["epoch"].i()) : 0;
     size_t n = telemetry ? hps::seal_telemetry(out, body, d.has_tag ? &k : nullptr, frame_nonce, epoch)
                          : hps::seal(out, body, d.has_tag ? &k : nullptr, frame_nonce);
@@ -430,8 +438,8 @@ std::vector<uint8_t> command(uint32_t counter, int16_t port, int16_t stbd, uint8
 }
 
 std::vector<uint8_t> open_frame(uint32_t challenge, uint8_t max_frame = 0, uint32_t counter = 0, uint32_t nonce = 0,
-                                bool sign = false) {
-  hps::Open o = {0, hps::kProtocolVersion, max_frame, challenge, counter};
+                                bool sign = false, uint8_t flags = 0) {
+  hps::Open o = {flags, hps::kProtocolVersion, max_frame, challenge, counter};
   uint8_t out[hps::kMaxFrameBytes];
   hps::Key k = {kKey, sizeof(kKey)};
   size_t n = hps::seal(out, hps::open_body(o, sign, out), sign ? &k : nullptr, nonce);
@@ -506,6 +514,8 @@ void test_ble_packet_sizes(const Value& doc) {
   CHECK(f["imu_next_sample"].i() == static_cast<long long>(hps::kImuNextBytes));
   CHECK(f["status"].i() == static_cast<long long>(hps::kStatusBytes));
   CHECK(f["status_keyed"].i() == static_cast<long long>(hps::kStatusBytes + hps::kTagBytes));
+  CHECK(f["health"].i() == static_cast<long long>(hps::kHealthBytes));
+  CHECK(f["health_keyed"].i() == static_cast<long long>(hps::kHealthBytes + hps::kTagBytes));
   CHECK(f["hello"].i() == static_cast<long long>(hps::kHelloBytes));
   CHECK(f["hello_keyed"].i() == static_cast<long long>(hps::kMaxHelloBytes));
   CHECK(f["command"].i() == static_cast<long long>(hps::kCommandBytes));
@@ -519,15 +529,15 @@ void test_ble_packet_sizes(const Value& doc) {
 
 // The BLE transport's receive() is a FrameQueue filled by ArduinoBLE's written handler: an OPEN and
 // the tick's COMMAND written in one BLE.poll() must both reach the board, in order.
-struct QueuedTransport : hps::Transport {
-  hps::FrameQueue<4, 32> queue;
+// The sketch's BleTransport is hps::QueuedTransport<4, 32> with ArduinoBLE's calls: this is it without them.
+struct QueuedTransport : hps::QueuedTransport<4, 32> {
+  hps::FrameQueue<4, 32>& queue = queue_;
   std::vector<std::vector<uint8_t>> sent;
   uint8_t kind() const override { return hps::kTransportBle; }
-  size_t receive(uint8_t* frame, size_t cap) override { return queue.pop(frame, cap); }
   void send(const uint8_t* frame, size_t n) override { sent.push_back(std::vector<uint8_t>(frame, frame + n)); }
   bool connected() override { return true; }
   size_t default_max_frame() const override { return 20; }
-  void write(const std::vector<uint8_t>& f) { queue.push(f.data(), f.size()); }
+  void write(const std::vector<uint8_t>& f) { written(f.data(), f.size()); }
 };
 
 void test_writes_in_one_radio_poll_all_reach_the_board_in_order() {
@@ -554,6 +564,67 @@ void test_writes_in_one_radio_poll_all_reach_the_board_in_order() {
   ble.queue.push(long_frame.data(), 5);
   CHECK(ble.queue.pop(out, sizeof(out)) == 5);
 }
+
+std::vector<hps::Health> healths(const std::vector<std::vector<uint8_t>>& sent) {
+  std::vector<hps::Health> out;
+  for (const auto& f : sent) {
+    if (f[0] == hps::kHealth) out.push_back(decoded(f).health);
+  }
+  return out;
+}
+
+// HEALTH goes once a second, only to a host whose opening OPEN asked for it (an older host never does),
+// and stops when that host goes; the next host says in its own OPEN.
+void test_health_goes_only_to_a_host_that_asked() {
+  FakeHal hal;
+  FakeTransport usb(hps::kTransportUsb);
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(usb, 1);
+  CHECK(board.begin());
+  usb.push(open_frame(1, 0));  // an OPEN of a host that predates HEALTH
+  run_for(board, hal, 3000000);
+  CHECK(board.gate().session() && usb.count(hps::kHealth) == 0);
+  usb.push(open_frame(2, 0, 0, 0, false, hps::kOpenHealth));
+  usb.sent.clear();
+  run_for(board, hal, 3050000);
+  std::vector<hps::Health> h = healths(usb.sent);
+  CHECK_MSG(h.size() >= 3 && h.size() <= 4, "HEALTH frames in 3.05 s: " + std::to_string(h.size()));
+  for (size_t k = 1; k < h.size(); k++) CHECK(h[k].t_us - h[k - 1].t_us >= 999000 && h[k].t_us - h[k - 1].t_us <= 1001000);
+  for (const auto& f : usb.sent) CHECK(f[0] != hps::kHealth || f.size() == hps::kHealthBytes);
+  usb.present = false;  // the host closed the port
+  run_for(board, hal, 1000000);
+  usb.present = true;  // another host, which has not asked
+  usb.sent.clear();
+  run_for(board, hal, 2500000);
+  CHECK(usb.count(hps::kImu) > 100 && usb.count(hps::kHealth) == 0);
+}
+
+// A USB stream whose host stops reading: writes time out and take fewer bytes than the frame.
+struct ShortStream : hps::ByteStream {
+  std::vector<uint8_t> in;
+  size_t at = 0;
+  bool full = false;
+  size_t written = 0;
+  int read_byte() override { return at < in.size() ? in[at++] : -1; }
+  size_t write_bytes(const uint8_t*, size_t n) override {
+    written += full ? 0 : n;
+    return full ? n / 2 : n;
+  }
+  bool host_present() override { return true; }
+  void push(const std::vector<uint8_t>& bytes) { in.insert(in.end(), bytes.begin(), bytes.end()); }
+  void push_frame(const std::vector<uint8_t>& f) {
+    uint8_t enc[hps::kMaxEncodedBytes];
+    size_t n = hps::cobs_encode(f.data(), f.size(), enc);
+    push(std::vector<uint8_t>(enc, enc + n));
+  }
+};
+
+struct QueuedTransport;
+void write_commands(QueuedTransport& ble, uint32_t first, uint32_t last);
+
+// The board's own losses reach the host in HEALTH: the BLE queue's drops, a USB stream's garbage and its
+// writes that timed out, telemetry too long for the host, the IMU's restarts, and the longest loop pass.
+void test_health_counts_what_the_board_lost();
 
 void test_board_batches_to_the_hosts_frame_size() {
   FakeHal hal;
@@ -637,6 +708,65 @@ void test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut() {
   run_for(board, hal, 300000);
   CHECK(radio.count(hps::kImu) > 10);
   for (const auto& f : radio.sent) CHECK(f.size() <= 244);
+}
+
+void write_commands(QueuedTransport& ble, uint32_t first, uint32_t last) {
+  for (uint32_t c = first; c <= last; c++) ble.write(command(c, 100, -100));
+}
+
+void test_health_counts_what_the_board_lost() {
+  FakeHal hal;
+  ShortStream stream;
+  hps::StreamTransport usb(stream);
+  QueuedTransport ble;
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(usb, 1);
+  board.add_transport(ble, 16);
+  CHECK(board.begin());
+  ble.write(open_frame(3, 20, 0, 0, false, hps::kOpenHealth));
+  run_for(board, hal, 2000);
+  CHECK(board.gate().session());
+  write_commands(ble, 1, 6);  // six writes before the loop reads: the queue keeps four, drops two
+  stream.push({0x13, 0x37, 0xFF, 0x00, 0x01, 0x00});  // two runs of garbage on USB
+  run_for(board, hal, 1100000);
+  CHECK(board.gate().last_counter() == 6 && board.gate().refusal() == hps::kRefusalNone);
+  std::vector<hps::Health> h = healths(ble.sent);
+  CHECK_MSG(h.size() == 1, "HEALTH frames: " + std::to_string(h.size()));
+  if (h.size() != 1) return;
+  CHECK_MSG(h[0].queue_drops == 2 && h[0].stream_resyncs == 2 && h[0].tx_failed == 0 && h[0].imu_restarts == 0,
+            "queue " + std::to_string(h[0].queue_drops) + " resyncs " + std::to_string(h[0].stream_resyncs) +
+                " failed " + std::to_string(h[0].tx_failed));
+  stream.full = true;  // the USB host stops reading: every HELLO, IMU and STATUS write times out
+  run_for(board, hal, 1000000);
+  stream.full = false;
+  h = healths(ble.sent);
+  CHECK(h.size() == 2);
+  if (h.size() != 2) return;
+  CHECK_MSG(h[1].tx_failed >= 90, "tx_failed " + std::to_string(h[1].tx_failed));  // ~104 IMU, 5 STATUS, 1 HELLO a second
+  CHECK(h[1].queue_drops == 2 && h[1].stream_resyncs == 2);
+}
+
+// A pass held up in a radio library (here: 40 ms in the transport's poll) shows in HEALTH's pass_max_ms,
+// and the next HEALTH, after passes back to normal, no longer does.
+void test_health_reports_the_longest_pass() {
+  FakeHal hal;
+  FakeTransport radio(hps::kTransportBle, 20);
+  radio.hal = &hal;
+  hps::Board board(hal, board_config(), 7);
+  board.add_transport(radio, 16);
+  CHECK(board.begin());
+  radio.push(open_frame(3, 244, 0, 0, false, hps::kOpenHealth));
+  run_for(board, hal, 500000);
+  radio.stall_us = 40000;
+  board.poll();
+  radio.stall_us = 0;
+  run_for(board, hal, 600000);
+  run_for(board, hal, 1000000);
+  std::vector<hps::Health> h = healths(radio.sent);
+  CHECK_MSG(h.size() == 2, "HEALTH frames: " + std::to_string(h.size()));
+  if (h.size() != 2) return;
+  CHECK_MSG(h[0].pass_max_ms >= 40 && h[0].pass_max_ms <= 42, "pass_max_ms " + std::to_string(h[0].pass_max_ms));
+  CHECK_MSG(h[1].pass_max_ms <= 2, "pass_max_ms after " + std::to_string(h[1].pass_max_ms));
 }
 
 void test_board_refuses_an_unknown_imu_and_takes_the_tr_c() {
@@ -880,6 +1010,9 @@ int main(int argc, char** argv) {
   test_writes_in_one_radio_poll_all_reach_the_board_in_order();
   test_board_batches_to_the_hosts_frame_size();
   test_a_keyed_board_never_sends_a_notification_the_mtu_would_cut();
+  test_health_goes_only_to_a_host_that_asked();
+  test_health_counts_what_the_board_lost();
+  test_health_reports_the_longest_pass();
   test_samples_are_batched_on_a_clock_that_moves(hps::kTransportUdp, 4);
   test_samples_are_batched_on_a_clock_that_moves(hps::kTransportBle, 16);
   test_board_refuses_an_unknown_imu_and_takes_the_tr_c();

@@ -307,7 +307,7 @@ struct EndlessStream : hps::ByteStream {
     reads++;
     return reads > 1000000 ? -1 : 0x55;  // a host sending bytes faster than they are read, no delimiter
   }
-  void write_bytes(const uint8_t*, size_t) override {}
+  size_t write_bytes(const uint8_t*, size_t n) override { return n; }
   bool host_present() override { return true; }
 };
 

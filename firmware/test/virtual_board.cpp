@@ -92,7 +92,7 @@ class PtyStream : public hps::ByteStream {
     }
     return buf_[at_++];
   }
-  void write_bytes(const uint8_t* data, size_t n) override {
+  size_t write_bytes(const uint8_t* data, size_t n) override {
     int stall = stall_ms.exchange(0);
     Clock::time_point until = Clock::now() + std::chrono::milliseconds(stall);
     while (stall > 0 && Clock::now() < until) {  // a send that blocks, until it returns or the watchdog fires
@@ -100,8 +100,8 @@ class PtyStream : public hps::ByteStream {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     ssize_t w = ::write(fd_, data, n);  // a full pty drops the frame, as USB CDC does
-    (void)w;
     spend_us(host_clock::kUsbSendUs);
+    return w > 0 ? static_cast<size_t>(w) : 0;
   }
   bool host_present() override { return true; }
   std::atomic<int> stall_ms{0};

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 from hpsctl.core.health import HealthSnapshot
 from hpsctl.core.limits import clamp
 from hpsctl.core.pilot import PadReading, PilotInput
+from hpsctl.core.session import BoardLosses
 from hpsctl.core.station import ControlState, Tick
 
 if TYPE_CHECKING:  # rich's widgets are imported when the panel is drawn: a run without it starts faster
@@ -40,6 +41,7 @@ class View:
     speed_keys: bool  # + and - change the speed
     board_refused: int = 0  # host frames the board refused, from its STATUS
     board_crc_drops: int = 0  # host frames the board dropped for a bad CRC, from its STATUS
+    board_losses: BoardLosses | None = None  # what the board lost on its own, from its HEALTH (a copy)
     refusal: str = ""  # why it last refused one
     write_errors: int = 0  # host frames the link could not send (BLE: refused by the stack, or too long)
     pilot: PilotInput | None = None  # with --gamepad
@@ -132,6 +134,9 @@ def render(v: View) -> Panel:
                   "loss", f"{h.loss_pct:.2f} % ({h.lost_samples} samples lost)")
     table.add_row("crc errors", f"{h.crc_errors} (board: {v.board_crc_drops})", "rtt p50/p99",
                   f"{_f(h.rtt_p50_ms, '.1f')}/{_f(h.rtt_p99_ms, '.1f')} ms")
+    lost = v.board_losses
+    longest = "-" if lost is None or not lost.reports else f"{lost.pass_max_ms} ms ({lost.imu_restarts} IMU restarts)"
+    table.add_row("board lost", board_losses_text(lost), "board's longest pass", longest)
     since = None if h.last_frame_s is None else v.now_s - h.last_frame_s
     outages = ", ".join(f"{x:.1f}" for x in h.outages_s[-3:]) + " s" if h.outages_s else "none"
     table.add_row("last frame", _f(since, ".2f", " s ago"), "reconnects",
@@ -160,6 +165,22 @@ def _log_stopped(v: View) -> str:
     return f" LOG_STOPPED(lost={v.log_rows_lost})" if v.log_error else ""
 
 
+def board_losses_text(lost: BoardLosses | None) -> str:
+    """What the board lost on its own (HEALTH), next to its CRC drops; a board that sends no HEALTH says so."""
+    if lost is None or not lost.reports:
+        return "no HEALTH yet (firmware older than the HEALTH frame sends none)"
+    return (f"{lost.queue_drops} BLE queue drops, {lost.stream_resyncs} USB garbage, {lost.tx_unsent} unsent, "
+            f"{lost.tx_failed} send failures")
+
+
+def _board_lost(v: View) -> str:
+    lost = v.board_losses
+    if lost is None:
+        return ""
+    n = lost.queue_drops + lost.stream_resyncs + lost.tx_unsent + lost.tx_failed
+    return f" BOARD_LOST={n}" if n else ""
+
+
 def status_line(v: View) -> str:
     t = v.tick
     h = v.health
@@ -170,7 +191,7 @@ def status_line(v: View) -> str:
                 + _log_stopped(v))
     flags = "".join((" FAILSAFE" if v.failsafe else "", " OVERRIDE" if v.override else "",
                      f" REFUSED={v.board_refused}({v.refusal})" if v.board_refused else "",
-                     f" NOT_SENT={v.write_errors}" if v.write_errors else "",
+                     f" NOT_SENT={v.write_errors}" if v.write_errors else "", _board_lost(v),
                      f" SKIPPED={v.skipped_ticks}" if v.skipped_ticks else "",
                      f" FORGED={h.forged}" if h.forged else "", f" DROPPED={h.dropped}" if h.dropped else ""))
     pilot = f"pilot=[{pilot_line(v.pilot, v.pad)}] " if v.pilot is not None else ""

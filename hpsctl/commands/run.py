@@ -20,6 +20,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.session import LOSS_COUNTS, BoardLosses
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
@@ -129,7 +130,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 log_rows_lost=log.rows_lost if log else 0, log_error=log.error if log else None,
                 failsafe=bool(status and status.failsafe), override=bool(status and status.override),
                 speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
-                board_refused=snap.board_refused, board_crc_drops=snap.board_crc_drops,
+                board_refused=snap.board_refused, board_crc_drops=snap.board_crc_drops, board_losses=snap.board_losses,
                 refusal=status.refusal.name.lower() if status is not None else "",
                 write_errors=link.write_errors,  # an int the link's own thread counts
                 pilot=snap.pilot, pad=snap.pad,
@@ -441,6 +442,7 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
         "calibration_applied": station.calibration_applied,
         "board_refused": station.session.board_refused,
         "board_crc_drops": station.session.board_crc_drops,
+        **board_losses_summary(station.session.losses),
         "link_write_errors": prep.link.write_errors,
         "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
         "neutral_ack_ms": None if closed is None else closed.after_ms,
@@ -504,6 +506,15 @@ def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console,
         out.print(summary_table(summary))
 
 
+def board_losses_summary(lost: BoardLosses) -> dict[str, int | None]:
+    """The board's own losses for the summary and --json: None where its firmware sent no HEALTH."""
+    reported = lost.reports > 0
+    out: dict[str, int | None] = {"board_health_reports": lost.reports}
+    for name in (*LOSS_COUNTS, "pass_max_ms"):
+        out["board_" + name] = getattr(lost, name) if reported else None
+    return out
+
+
 def summary_table(s: dict[str, Any]) -> Table:
     rows = [
         ("samples", s["samples"], ""), ("duration", s["duration_s"], "s"),
@@ -524,6 +535,10 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("board sessions (boots seen)", s["board_sessions"], ""),
         ("refused by the board", s["board_refused"], "frames"),
         ("dropped by the board, bad CRC", s["board_crc_drops"], "frames"),
+        ("lost by the board (its HEALTH)", "not reported by this firmware" if s["board_health_reports"] == 0 else
+         f"{s['board_queue_drops']} BLE queue / {s['board_stream_resyncs']} USB garbage / {s['board_tx_unsent']} "
+         f"unsent / {s['board_tx_failed']} send failures", "frames"),
+        ("board's longest loop pass", s["board_pass_max_ms"], "ms"),
         ("not sent by the link", s["link_write_errors"], "frames"),
         ("unauthenticated, ignored", s["unauthenticated_frames"], "frames"),
         ("forged / dropped before the loop", f"{s['forged_frames']} / {s['dropped_frames']}", "frames"),

@@ -40,6 +40,7 @@ class FrameType(IntEnum):
     HELLO = 0x01
     IMU = 0x02
     STATUS = 0x03
+    HEALTH = 0x04  # only to a host whose OPEN asked for it (OpenFlag.HEALTH)
     COMMAND = 0x10
     OPEN = 0x11
 
@@ -90,6 +91,11 @@ class CommandFlag(IntFlag):
     NEUTRAL = 0x01  # host asks for neutral fins (its data is stale, or open loop)
     CLOSE = 0x02  # host is leaving: fins neutral, session ends, STATUS at once
     AUTH = 0x80  # a tag follows the values
+
+
+class OpenFlag(IntFlag):
+    HEALTH = 0x01  # send this host HEALTH frames (a board that predates them ignores the bit)
+    AUTH = 0x80  # counter and tag follow
 
 
 class ResetCause(IntFlag):
@@ -201,6 +207,20 @@ class Status:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class Health:
+    """What the board itself lost (docs/protocol.md, HEALTH): running totals since boot, each wrapping at 2^16."""
+
+    t_us: int
+    pass_max_ms: int = 0  # the longest main-loop pass since the previous HEALTH, saturating at 255
+    queue_drops: int = 0  # host frames its receive queue dropped, full (BLE's written-value queue)
+    stream_resyncs: int = 0  # USB: runs of bytes that were not a frame
+    tx_unsent: int = 0  # telemetry longer than the host takes, not sent
+    tx_failed: int = 0  # frames the medium did not take
+    imu_restarts: int = 0  # the IMU started again after a fault
+    tag: bytes | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Command:
     counter: int
     port_cdeg: int
@@ -219,7 +239,7 @@ class Open:
     tag: bytes | None = None
 
 
-Frame = Union[Hello, ImuFrame, Status, Command, Open]
+Frame = Union[Hello, ImuFrame, Status, Health, Command, Open]
 
 _HELLO = struct.Struct("<BB3BBBBBIHBBIBIIIH")
 HELLO_BYTES = _HELLO.size + 2
@@ -233,6 +253,8 @@ _IMU_NEXT = struct.Struct("<H6h")
 _STATUS = struct.Struct("<BBIHHhhHH")
 STATUS_BYTES = _STATUS.size + 2
 COMMAND_AGE_MAX_US = 0xFFFF * 10
+_HEALTH = struct.Struct("<BBIHHHHH")
+HEALTH_BYTES = _HEALTH.size + 2
 _COMMAND = struct.Struct("<BBIhh")
 COMMAND_BYTES = _COMMAND.size + 2
 _OPEN = struct.Struct("<BBBBI")
@@ -320,8 +342,18 @@ def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0, epoch:
     return _signed(_status_body(s), key, nonce, epoch)
 
 
+def _health_body(h: Health) -> bytes:
+    return _HEALTH.pack(FrameType.HEALTH, min(h.pass_max_ms, 255), h.t_us & 0xFFFFFFFF, h.queue_drops & 0xFFFF,
+                        h.stream_resyncs & 0xFFFF, h.tx_unsent & 0xFFFF, h.tx_failed & 0xFFFF, h.imu_restarts & 0xFFFF)
+
+
+def encode_health(h: Health, *, key: bytes | None = None, nonce: int = 0, epoch: int = 0) -> bytes:
+    return _signed(_health_body(h), key, nonce, epoch)
+
+
 _AUTH_BIT = int(CommandFlag.AUTH)  # plain ints: IntFlag arithmetic is slow on the hot path
 _COMMAND_TYPE = int(FrameType.COMMAND)
+_HEALTH_BIT = int(OpenFlag.HEALTH)
 
 
 def encode_command(counter: int, port_cdeg: int, starboard_cdeg: int, flags: int = 0, *,
@@ -335,9 +367,10 @@ def encode_command(counter: int, port_cdeg: int, starboard_cdeg: int, flags: int
 
 
 def encode_open(challenge: int, max_frame_bytes: int = 0, *, key: bytes | None = None, counter: int = 0,
-                nonce: int = 0) -> bytes:
-    """OPEN; `max_frame_bytes` tells the board how large a packet the host takes (BLE: MTU - 3)."""
-    flags = _AUTH_BIT if key is not None else 0
+                nonce: int = 0, health: bool = False) -> bytes:
+    """OPEN; `max_frame_bytes` tells the board how large a packet the host takes (BLE: MTU - 3); `health` asks
+    for HEALTH frames."""
+    flags = (_AUTH_BIT if key is not None else 0) | (_HEALTH_BIT if health else 0)
     body = _OPEN.pack(FrameType.OPEN, flags, PROTOCOL_VERSION, min(max_frame_bytes, MAX_FRAME_BYTES),
                       challenge & COUNTER_MAX)
     if key is None:
@@ -354,6 +387,8 @@ def encode(frame: Frame) -> bytes:
         return _tagged(_imu_body(frame.samples), frame.tag)
     if isinstance(frame, Status):
         return _tagged(_status_body(frame), frame.tag)
+    if isinstance(frame, Health):
+        return _tagged(_health_body(frame), frame.tag)
     if isinstance(frame, Command):
         flags = (frame.flags | _AUTH_BIT) if frame.tag is not None else (frame.flags & ~_AUTH_BIT)
         return _tagged(_COMMAND.pack(FrameType.COMMAND, flags, frame.counter, frame.port_cdeg,
@@ -406,6 +441,11 @@ def decode(data: bytes) -> Frame:
         _, flags, t_us, last, age, port, stbd, crc_err, rejected = _STATUS.unpack_from(data)
         return Status(flags=flags, t_us=t_us, last_command=last, port_cdeg=port, starboard_cdeg=stbd,
                       crc_errors=crc_err, commands_rejected=rejected, command_age_us=age * 10, tag=tag)
+    if kind == FrameType.HEALTH:
+        tag = _board_tag(data, HEALTH_BYTES, "HEALTH")
+        _, pass_ms, t_us, queue, resyncs, unsent, failed, restarts = _HEALTH.unpack_from(data)
+        return Health(t_us=t_us, pass_max_ms=pass_ms, queue_drops=queue, stream_resyncs=resyncs, tx_unsent=unsent,
+                      tx_failed=failed, imu_restarts=restarts, tag=tag)
     if kind == FrameType.HELLO:
         if n >= 4 and data[1] != PROTOCOL_VERSION:
             raise FrameError("version", f"HELLO of protocol version {data[1]}, this hpsctl speaks "

@@ -28,9 +28,11 @@ AHEAD_SLACK_US = 500_000  # and one further ahead than 1.05 x the host time sinc
 # Frames per second from one source, of a type nothing here can verify, and the burst allowed above that: a
 # board sends at most one IMU frame a sample (1.66 kHz at the highest ODR), STATUS at 50 Hz, a HELLO per OPEN.
 RATES = {int(p.FrameType.IMU): (4000.0, 400), int(p.FrameType.STATUS): (500.0, 50), int(p.FrameType.HELLO): (20.0, 10),
+         int(p.FrameType.HEALTH): (20.0, 10),
          0x100: (50.0, 20), 0x200: (50.0, 20)}
 MAX_SOURCES = 64  # buckets kept; more sources than this and they start afresh (a spoofed-address flood)
 _IMU, _STATUS, _HELLO = int(p.FrameType.IMU), int(p.FrameType.STATUS), int(p.FrameType.HELLO)
+_HEALTH = int(p.FrameType.HEALTH)
 _T_US = struct.Struct("<I")
 _CRC = struct.Struct("<H")
 _EPOCH = struct.Struct("<H")
@@ -38,6 +40,8 @@ _LATE = 0x100  # authentic telemetry no newer than its type's newest: UDP reorde
 _AHEAD = 0x200  # telemetry further ahead than the host's clock allows: verified only this often
 _HELLO_FIELDS = struct.Struct("<BB3BBBBBIHBBIBIIIH")  # as protocol.decode reads a HELLO
 _KEYED_STATUS = p.STATUS_BYTES + p.AUTH_TAG_BYTES
+_KEYED_HEALTH = p.HEALTH_BYTES + p.AUTH_TAG_BYTES
+_WHAT = {_IMU: "IMU frame", _STATUS: "STATUS frame", _HEALTH: "HEALTH frame"}
 _FORGED_HELLO = ("forged", "a HELLO whose tag does not verify")
 
 
@@ -85,7 +89,8 @@ class _Boot:
     """One board session as the screen knows it."""
 
     def __init__(self, t_us: int, epoch: int, t_s: float) -> None:
-        self.newest = {_IMU: _Newest(t_us, epoch, t_s), _STATUS: _Newest(t_us, epoch, t_s)}
+        self.newest = {_IMU: _Newest(t_us, epoch, t_s), _STATUS: _Newest(t_us, epoch, t_s),
+                       _HEALTH: _Newest(t_us, epoch, t_s)}
 
 
 class _Tagger:
@@ -161,6 +166,10 @@ class FrameScreen:
             if n < 20:
                 return "malformed", f"a board frame of {n} bytes"
             return self._telemetry(raw, kind, view, t_s, source)
+        if kind == _HEALTH:
+            if n not in (p.HEALTH_BYTES, _KEYED_HEALTH):
+                return "malformed", f"a HEALTH frame of {n} bytes"
+            return self._telemetry(raw, kind, view, t_s, source)
         return "malformed", f"frame type {kind:#04x} is not the board's"
 
     def _limited(self, source: object, kind: int, t_s: float, what: str) -> tuple[str, str] | None:
@@ -210,14 +219,17 @@ class FrameScreen:
 
     def _telemetry(self, raw: bytes, kind: int, view: ScreenView, t_s: float,
                    source: object) -> tuple[str, str] | None:
-        what = "IMU frame" if kind == _IMU else "STATUS frame"
+        what = _WHAT[kind]
         key = view.key
         nonces = self._nonces(view, t_s) if key is not None else []
         if not nonces:  # nothing to verify against: unkeyed, or no board session yet
             return self._limited(source, kind, t_s, what + "s")
         assert key is not None
         n = len(raw)
-        tagged = n == _KEYED_STATUS if kind == _STATUS else (n - p.IMU_FIRST_BYTES - p.AUTH_TAG_BYTES) % 14 == 0
+        if kind == _IMU:
+            tagged = (n - p.IMU_FIRST_BYTES - p.AUTH_TAG_BYTES) % 14 == 0
+        else:
+            tagged = n == (_KEYED_STATUS if kind == _STATUS else _KEYED_HEALTH)
         if not tagged:
             return "forged", f"an untagged {what} on a keyed link"
         t_us = _T_US.unpack_from(raw, 2)[0]

@@ -88,6 +88,34 @@ class BoardSession:
     started_s: float
 
 
+@dataclass(slots=True)
+class BoardLosses:
+    """What the board itself lost in this run, from its HEALTH frames (docs/protocol.md, HEALTH): the sums of the
+    differences between consecutive HEALTH frames of each board session, and the longest loop pass reported."""
+
+    reports: int = 0  # HEALTH frames accepted: 0 means the firmware does not send them (it predates them)
+    queue_drops: int = 0
+    stream_resyncs: int = 0
+    tx_unsent: int = 0
+    tx_failed: int = 0
+    imu_restarts: int = 0
+    pass_max_ms: int = 0
+
+    def add(self, last: p.Health, now: p.Health) -> dict[str, int]:
+        """`now`'s counts above `last`'s (each wraps at 2^16), added; the ones that rose, by how much."""
+        rose: dict[str, int] = {}
+        for name in LOSS_COUNTS:
+            d = (getattr(now, name) - getattr(last, name)) & 0xFFFF
+            if d:
+                setattr(self, name, getattr(self, name) + d)
+                rose[name] = d
+        return rose
+
+
+LOSS_COUNTS = ("queue_drops", "stream_resyncs", "tx_unsent", "tx_failed", "imu_restarts")
+_NO_LOSSES = p.Health(t_us=0)  # a board's counts at its boot
+
+
 class Epochs:
     """Which wrap of board time a frame's t_us falls in, for its tag: counted from the last known
     (t_us, epoch), from a HELLO or a verified frame."""
@@ -185,6 +213,9 @@ class HostSession:
         self._rejected_seen: int | None = None
         self.board_crc_drops = 0  # host frames the board dropped for a bad CRC in this run (from STATUS)
         self._crc_seen: int | None = None
+        self.losses = BoardLosses()  # what the board lost on its own, from HEALTH
+        self.health: p.Health | None = None  # the newest of this board session
+        self._health_clock = BoardClock()
         self.busy_seen = False
         self._sent_counter = [-1] * (_SENT_MASK + 1)
         self._sent_t = [0.0] * (_SENT_MASK + 1)
@@ -285,6 +316,10 @@ class HostSession:
             self.ever_open = False
             self.status, self._rejected_seen, self._crc_seen = None, None, None
             self._status_clock.reset()
+            # A board that rebooted in this run counts from its boot, within the run; the first board session's
+            # first HEALTH is the baseline instead (its counts may be from before the run).
+            self.health = None if self.sessions == 1 else _NO_LOSSES
+            self._health_clock.reset()
             self._sent_counter = [-1] * (_SENT_MASK + 1)
             self._rtt_seen = None
             self._epochs = Epochs(hello.t_us, hello.epoch)
@@ -366,6 +401,18 @@ class HostSession:
         rtt_ms = round(((rx - self._sent_t[slot]) - status.command_age_us * 1e-6) * 1e3, 6) + 0.0
         return StatusOutcome(accepted=True, rtt_ms=rtt_ms)
 
+    def on_health(self, health: p.Health, t_s: float) -> dict[str, int] | None:
+        """An authentic HEALTH: None when it is no newer than the last one (a replay, or reordered; ignored),
+        else the counts that rose since the last one (losses, IMU restarts), by how much."""
+        step, _ = self._health_clock.place(health.t_us, t_s)
+        if step is not Step.FORWARD:
+            return None
+        last, self.health = self.health, health
+        losses = self.losses
+        losses.reports += 1
+        losses.pass_max_ms = max(losses.pass_max_ms, health.pass_max_ms)
+        return {} if last is None else losses.add(last, health)
+
     def board_time_suspect(self, t_s: float) -> None:
         """Board time went back, or ran implausibly ahead: ask the board who it is."""
         self._probe_for_time = True
@@ -414,8 +461,8 @@ class HostSession:
         if authenticated:
             assert board is not None and self.key is not None
             return p.encode_open(self.challenge, self.max_frame_bytes, key=self.key, counter=self._next_counter(),
-                                 nonce=board.hello.session_nonce)
-        return p.encode_open(self.challenge, self.max_frame_bytes)
+                                 nonce=board.hello.session_nonce, health=True)
+        return p.encode_open(self.challenge, self.max_frame_bytes, health=True)
 
     @property
     def may_command(self) -> bool:

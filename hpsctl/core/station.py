@@ -25,7 +25,7 @@ from hpsctl.core.health import LinkHealth
 from hpsctl.core.imu import DEG, Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from hpsctl.core.limits import clamp, clamp_abs
 from hpsctl.core.pilot import PilotInput, bounded
-from hpsctl.core.session import HelloVerdict, HostSession, Phase
+from hpsctl.core.session import BoardLosses, HelloVerdict, HostSession, Phase
 from hpsctl.core.tuning import param_value, tune_config, tune_event
 
 STATUS_FRESH_S = 0.5
@@ -56,6 +56,7 @@ class Kind(str, Enum):
     HELLO_IGNORED = "hello ignored"
     IMU = "imu"
     STATUS = "status"
+    HEALTH = "health"  # what the board lost rose (or its IMU restarted): the log says so
     IGNORED = "ignored"  # authentic but out of date, or not a board frame
     REFUSED = "refused"  # unauthenticated board frame
     ERROR = "error"  # failed to decode
@@ -89,6 +90,17 @@ class Received:
     error: p.FrameError | None = None
     verdict: HelloVerdict | None = None
     note: str = ""  # for the log's event row, when something worth saying happened
+
+
+LOSS_WORDS = {"queue_drops": "host frames its BLE queue dropped", "stream_resyncs": "USB garbage runs",
+              "tx_unsent": "telemetry too long to send", "tx_failed": "sends that failed",
+              "imu_restarts": "IMU restarts"}
+
+
+def losses_note(rose: dict[str, int], losses: BoardLosses) -> str:
+    """The log's event row for a HEALTH that shows new losses: what rose, and the run's totals."""
+    parts = [f"{LOSS_WORDS[name]} +{d} ({getattr(losses, name)} this run)" for name, d in rose.items()]
+    return "board health: " + ", ".join(parts)
 
 
 @dataclass(slots=True, kw_only=True)
@@ -281,7 +293,7 @@ class Station:
             return Received(kind=Kind.ERROR, error=e)
         health.on_frame(t_s)
         session = self.session
-        if session.board is None and isinstance(frame, (p.ImuFrame, p.Status)):
+        if session.board is None and isinstance(frame, (p.ImuFrame, p.Status, p.Health)):
             if isinstance(frame, p.ImuFrame):
                 self.samples_before_hello += len(frame.samples)
             return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
@@ -297,6 +309,14 @@ class Station:
             if not self.on_status(frame, t_s, arrived_s):
                 return Received(kind=Kind.IGNORED, frame=frame)
             return Received(kind=Kind.STATUS, frame=frame)
+        if isinstance(frame, p.Health):
+            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
+                health.unauthenticated += 1
+                return Received(kind=Kind.REFUSED, frame=frame)
+            rose = session.on_health(frame, t_s)
+            if rose is None:
+                return Received(kind=Kind.IGNORED, frame=frame)
+            return Received(kind=Kind.HEALTH, frame=frame, note=losses_note(rose, session.losses) if rose else "")
         if isinstance(frame, p.Hello):
             verdict = session.judge_hello(frame, raw, t_s)
             if verdict.adopts:

@@ -13,6 +13,7 @@ neutral fins, for at most CLOSE_WAIT_S.
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import time
@@ -30,6 +31,7 @@ from hpsctl.core.pilot import start as pilot_start
 from hpsctl.core.pilot import step as pilot_step
 from hpsctl.core.protocol import ImuSample
 from hpsctl.core.screen import FrameScreen, ScreenView
+from hpsctl.core.session import BoardLosses
 from hpsctl.core.station import SPEED_RANGE_M_S, ControlState, Kind, Station, Tick, speed_event, speed_input
 from hpsctl.core.track import Pose
 from hpsctl.core.tuning import PARAMS, tune_refused_event
@@ -68,6 +70,7 @@ class LoopSnapshot:
     status: p.Status | None
     board_refused: int
     board_crc_drops: int
+    board_losses: BoardLosses  # a copy: the loop's own goes on changing
     speed_m_s: float
     gain_scale: float
     lateness_p99_ms: float | None
@@ -217,7 +220,8 @@ class ControlLoop:
         station = self.station
         return LoopSnapshot(t_s=t, tick=self.last_tick, health=station.health.snapshot(t), status=station.status,
                             board_refused=station.session.board_refused,
-                            board_crc_drops=station.session.board_crc_drops, speed_m_s=station.speed_m_s,
+                            board_crc_drops=station.session.board_crc_drops,
+                            board_losses=copy.copy(station.session.losses), speed_m_s=station.speed_m_s,
                             gain_scale=station.gain_scale, lateness_p99_ms=self.metrics.recent_lateness_p99_ms(),
                             skipped_ticks=self.metrics.skipped_ticks,
                             hello_refusal=None if station.session.may_command else station.session.refusal_text(),

@@ -3,7 +3,7 @@
 The board keeps integer microseconds from power-on and works through its
 events in time order: IMU samples at the output data rate, batch flushes
 (15 ms), servo refreshes at 50 Hz (a new command reaches the fin only at the
-next pulse), STATUS at 5 Hz, HELLO once a second on USB, and host frames at
+next pulse), STATUS at 5 Hz, HEALTH once a second to a host that asked, HELLO once a second on USB, and host frames at
 their arrival times. Between events the roll plant is integrated. Nothing
 here reads a clock: `advance_to` is driven by the simulated or the wall
 clock from outside.
@@ -35,6 +35,7 @@ from hpsctl.sim.sensor import ImuSensor
 
 SERVO_PERIOD_US = round(SERVO_PERIOD_S * 1e6)
 STATUS_PERIOD_US = 200_000
+HEALTH_PERIOD_US = 1_000_000  # to a host whose OPEN asked for it
 HELLO_PERIOD_US = 1_000_000
 UDP_SESSION_IDLE_US = 2_000_000  # a UDP session with no valid frame from its holder this long ends
 DISTURBANCE_TAU_S = 0.5
@@ -105,6 +106,8 @@ class SimBoard:
         self._periods = 0  # sample periods since boot: the IMU counter
         self._next_sample_us = self.t_us
         self._next_status_us = self.t_us + STATUS_PERIOD_US
+        self._next_health_us = self.t_us + HEALTH_PERIOD_US
+        self._health = False  # the session's host asked for HEALTH in its OPEN
         self._next_hello_us = self.t_us if self.transport == p.Transport.USB else math.inf
         self._flush_at_us = math.inf
         self._batch: list[p.ImuSample] = []
@@ -243,7 +246,7 @@ class SimBoard:
         """When the board next has work (a sample, batch flush, servo pulse, STATUS, HELLO, a host frame due)."""
         inbox_us = self._inbox[0][0] if self._inbox else math.inf
         return min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_hello_us,
-                   self._flush_at_us, inbox_us) * 1e-6
+                   self._next_health_us, self._flush_at_us, inbox_us) * 1e-6
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
@@ -253,7 +256,7 @@ class SimBoard:
         plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf
-            nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us,
+            nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_health_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
             if nxt > self.t_us:
                 t_s = self.t_s  # the step's start
@@ -288,6 +291,11 @@ class SimBoard:
                 if self._streaming():
                     self._emit(self._status_frame())
                 self._next_status_us += STATUS_PERIOD_US
+            if now >= self._next_health_us:
+                self._health = self._health and self._streaming()  # the host that asked is gone
+                if self._health:
+                    self._emit(self._health_frame())
+                self._next_health_us += HEALTH_PERIOD_US
             if now >= self._next_hello_us:
                 self._emit(self.hello_frame(opened=self.core.session))
                 self._next_hello_us += HELLO_PERIOD_US
@@ -296,6 +304,12 @@ class SimBoard:
 
     def _status_frame(self) -> bytes:
         return p.encode_status(self.core.status(self.t_us - self._boot_us, self.micros()), key=self.key,
+                               nonce=self.core.session_nonce, epoch=self.epoch())
+
+    def _health_frame(self) -> bytes:
+        """What the firmware lost; a simulated board has no radio queue, no stream to garble and no loop to hold
+        up: only telemetry too long for the host."""
+        return p.encode_health(p.Health(t_us=self.micros(), tx_unsent=self.unsent_frames & 0xFFFF), key=self.key,
                                nonce=self.core.session_nonce, epoch=self.epoch())
 
     def set_pose(self, roll_deg: float, pitch_deg: float) -> None:
@@ -357,6 +371,7 @@ class SimBoard:
             self.session_peer = peer
             self._max_frame = result.max_frame_bytes or self._default_max_frame()
             self._batch_size = p.batch_for(self._max_frame, self._batch_cap, keyed=self.key is not None)
+            self._health = bool(raw[1] & p.OpenFlag.HEALTH)  # an opening frame is an OPEN
         if result.closed:
             self._flush()
             self.session_peer = None

@@ -72,6 +72,13 @@ def status(**changes: Any) -> p.Status:
     return p.Status(**base)
 
 
+def health(**changes: Any) -> p.Health:
+    base: dict[str, Any] = {"pass_max_ms": 12, "t_us": 0xFFFFFF00, "queue_drops": 2, "stream_resyncs": 65535,
+                            "tx_unsent": 1, "tx_failed": 4, "imu_restarts": 0x0102}
+    base.update(changes)
+    return p.Health(**base)
+
+
 EPOCH = 3  # the board-time wraps the signed telemetry vectors were made in
 
 
@@ -107,6 +114,11 @@ def frames() -> list[dict[str, object]]:
         entry("status signed, last refusal no_session", p.encode_status(
             status(flags=int(p.StatusFlag.SESSION) | (int(p.Refusal.NO_SESSION) << 5)), key=KEY, nonce=NONCE,
             epoch=EPOCH), **signed),
+        entry("health (18 bytes: one default BLE notification)", p.encode_health(health())),
+        entry("health, nothing lost, a pass of 255 ms or more", p.encode_health(
+            health(pass_max_ms=255, t_us=0, queue_drops=0, stream_resyncs=0, tx_unsent=0, tx_failed=0,
+                   imu_restarts=0))),
+        entry("health signed (26 bytes)", p.encode_health(health(), key=KEY, nonce=NONCE, epoch=EPOCH), **signed),
         entry("command", p.encode_command(1, 1234, -1234)),
         entry("command neutral, counter 2^32 - 1", p.encode_command(0xFFFFFFFF, 0, 0, p.CommandFlag.NEUTRAL)),
         entry("command authenticated (20 bytes: one default BLE write)",
@@ -116,6 +128,9 @@ def frames() -> list[dict[str, object]]:
         entry("open", p.encode_open(0x01020304)),
         entry("open from a BLE central with MTU 247", p.encode_open(0xFFFFFFFF, 244)),
         entry("open authenticated", p.encode_open(0xCAFEF00D, 0, key=KEY, counter=1, nonce=NONCE), auth_valid=True),
+        entry("open asking for HEALTH", p.encode_open(0x01020304, health=True)),
+        entry("open authenticated, asking for HEALTH, MTU 247",
+              p.encode_open(0xCAFEF00D, 244, key=KEY, counter=2, nonce=NONCE, health=True), auth_valid=True),
     ]
 
 
@@ -144,6 +159,9 @@ def errors() -> list[dict[str, object]]:
          "error": "bad_length"},
         {"name": "status 29 bytes", "hex": p.seal(p.encode_status(status())[:-2] + bytes(9)).hex(),
          "error": "oversize"},
+        {"name": "health 19 bytes", "hex": p.seal(p.encode_health(health())[:-2] + b"\x00").hex(),
+         "error": "bad_length"},
+        {"name": "health 17 bytes", "hex": p.seal(p.encode_health(health())[:-3]).hex(), "error": "truncated"},
         {"name": "command claims auth but has no tag", "hex": p.seal(bytes([0x10, 0x80]) + cmd[2:10]).hex(),
          "error": "truncated"},
         {"name": "command with a tag it does not claim", "hex": p.seal(cmd[:-2] + bytes(8)).hex(),
@@ -321,7 +339,31 @@ def board_rules() -> list[dict[str, Any]]:
              step(10, cmd(2, 100, -100), "auth", (0, 0), rejected=2),
              step(20, cmd(3, 100, -100, **K), "auth", (0, 0), rejected=3, session=False),
          ]},
+        {"name": "an OPEN asking for HEALTH opens like any other; a HEALTH sent to the board is not a host frame",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": None, "session_nonce": NONCE,
+         "steps": [
+             step(0, p.encode_open(9, 244, health=True).hex(), "opened", (0, 0), reply="hello", challenge=9,
+                  max_frame_bytes=244, session=True),
+             step(10, cmd(1, 100, -100), "applied", (100, -100)),
+             step(20, p.encode_health(health()).hex(), "not a host frame", (100, -100), refusal="malformed",
+                  rejected=1),
+         ]},
+        {"name": "keyed: an authenticated OPEN asking for HEALTH opens; the flag is under the tag",
+         "fin_limit_cdeg": 4500, "failsafe_ms": 300, "key_hex": KEY.hex(), "session_nonce": NONCE,
+         "steps": [
+             step(0, p.encode_open(5, 244, key=KEY, counter=1, nonce=NONCE, health=True).hex(), "opened", (0, 0),
+                  reply="hello", session=True, last_counter=1),
+             step(10, _flip_flag(p.encode_open(6, 244, key=KEY, counter=2, nonce=NONCE, health=True)), "auth",
+                  (0, 0), refusal="auth", rejected=1, reply="hello", last_counter=1),
+         ]},
     ]
+
+
+def _flip_flag(frame: bytes) -> str:
+    """`frame` with OPEN's HEALTH bit cleared and its CRC made good again: only the tag can tell."""
+    body = bytearray(frame[:-2])
+    body[1] &= ~int(p.OpenFlag.HEALTH) & 0xFF
+    return p.seal(bytes(body)).hex()
 
 
 def _h(**changes: Any) -> dict[str, Any]:
@@ -591,8 +633,9 @@ def ble_packets() -> dict[str, Any]:
     return {
         "default_mtu": 23, "att_header_bytes": 3, "default_payload": 20,
         "frame_bytes": {"imu_one_sample": 20, "imu_one_sample_keyed": 28, "imu_next_sample": 14,
-                        "status": 20, "status_keyed": 28, "command": 12, "command_keyed": 20,
-                        "open": 10, "open_keyed": 22, "hello": 38, "hello_keyed": 46},
+                        "status": 20, "status_keyed": 28, "health": 18, "health_keyed": 26,
+                        "command": 12, "command_keyed": 20, "open": 10, "open_keyed": 22,
+                        "hello": 38, "hello_keyed": 46},
         # a keyed board's smallest telemetry frame, and the MTU that carries it: below it, refused
         "keyed_min_payload": 28, "keyed_min_mtu": 31,
     }

@@ -158,7 +158,8 @@ def test_at_the_default_mtu_every_frame_fits_twenty_bytes_and_the_commands_are_a
         run = Run(link)
         run.until("200 commands applied", lambda: radio.board.core.applied_counter >= 200)
         closed_neutral(radio, run)
-    assert set(radio.sizes) <= {20} and radio.truncated == []  # IMU and STATUS frames both fit 20 bytes
+    # IMU and STATUS frames are 20 bytes, HEALTH 18: all fit the default notification
+    assert set(radio.sizes) <= {20, p.HEALTH_BYTES} and p.HEALTH_BYTES in radio.sizes and radio.truncated == []
     imu = imu_frames(run.frames)
     assert len(imu) > 100 and {len(f.samples) for f in imu} == {1}
     assert run.station.session.board_refused == 0

@@ -55,3 +55,21 @@ def test_the_inbox_is_bounded_and_drops_its_oldest_with_a_count() -> None:
     got = box.poll()
     assert len(got) == INBOX_MAX and got[0] == (88.0, frames[88])
     assert box.screen.dropped["inbox_full"] == 88
+
+
+def _health(t_us: int, key: bytes | None = KEY, nonce: int = NONCE) -> bytes:
+    return p.encode_health(p.Health(t_us=t_us, queue_drops=3), key=key, nonce=nonce, epoch=0)
+
+
+def test_keyed_health_is_screened_like_status_and_unkeyed_health_within_its_rate() -> None:
+    screen = FrameScreen()
+    screen.publish(VIEW)
+    assert screen.admit(_health(1_500_000), 0.5)
+    assert not screen.admit(_health(2_500_000, key=bytes(16)), 1.5)  # another key's tag
+    assert not screen.admit(_health(2_500_000, key=None), 1.5)  # untagged on a keyed link
+    assert not screen.admit(_health(1_500_000 - 600_000), 1.5)  # authentic, far older than the newest: a replay
+    assert not screen.admit(p.seal(_health(2_500_000)[:-2] + bytes(8)), 1.5)  # 34 bytes: no HEALTH's length
+    assert screen.dropped == {**screen.dropped, "forged": 2, "stale": 1, "malformed": 1}
+    assert screen.admit(_health(2_500_000), 1.5)
+    plain = FrameScreen()  # no key: nothing to verify, so HEALTH passes only within 20 a second (burst 10)
+    assert sum(plain.admit(_health(1000 * k, key=None), 0.0) for k in range(100)) == 10

@@ -323,6 +323,23 @@ def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_b
     assert not [t for t, fin, us in pulses if us != NEUTRAL and last < t < stuck_until]  # and nothing moved them
 
 
+def test_the_firmwares_health_reaches_the_run_summary(virtual_board_bin: Path, tmp_path: Path) -> None:
+    """The firmware's own HEALTH over a pty, end to end: hpsctl asks for it in OPEN, the board measures its loop
+    (here one pass held 300 ms in a USB write, as a radio library can hold it), and the summary says so."""
+    with virtual_board(virtual_board_bin, tmp_path) as vb:
+        proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", vb.pty,
+                                 "--duration", "4", "--json", "--no-dashboard", "--no-log"], cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        vb.wait_for(lambda: len(vb.commands()) > 20, "hpsctl in control")
+        vb.control("stall 300")
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    s = json.loads(out)
+    assert s["board_health_reports"] >= 2, s  # once a second, from the first OPEN on
+    assert 300 <= s["board_pass_max_ms"] < 1000, s["board_pass_max_ms"]  # the held pass (4 ms steps); no watchdog
+    assert s["board_queue_drops"] == s["board_stream_resyncs"] == s["board_tx_unsent"] == 0, s
+
+
 def test_fuzzing_the_firmware_core_finds_nothing() -> None:
     r = _make("fuzz", "FUZZ_RUNS=20000")  # .ci/run runs the full 10^6 as make -C firmware fuzz
     assert r.returncode == 0, r.stdout + r.stderr

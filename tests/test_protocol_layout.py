@@ -168,9 +168,10 @@ def test_health_layout() -> None:
     h = p.decode(raw)
     assert isinstance(h, p.Health)
     assert (h.pass_max_ms, h.t_us, h.queue_drops, h.stream_resyncs, h.tx_unsent, h.tx_failed, h.imu_restarts,
-            h.tag) == (200, 0xA1B2C3D4, 3, 0xFFFF, 7, 0x8000, 2, None)
+            h.tag) == (800, 0xA1B2C3D4, 3, 0xFFFF, 7, 0x8000, 2, None)  # 200 steps of 4 ms
     assert p.encode_health(h) == raw and p.encode(h) == raw
-    assert p.encode_health(p.Health(t_us=0, pass_max_ms=4000))[1] == 255  # a pass of 255 ms or more
+    assert p.encode_health(p.Health(t_us=0, pass_max_ms=4000))[1] == 255  # a pass of 1020 ms or more
+    assert p.encode_health(p.Health(t_us=0, pass_max_ms=303))[1] == 75  # 4 ms steps, rounded down
     signed = body + tag(body, epoch=9) + crc(body + tag(body, epoch=9))
     assert len(signed) == 26 and p.encode_health(h, key=KEY, nonce=NONCE, epoch=9) == signed
     assert p.verify(signed, KEY, NONCE, 9) and not p.verify(signed, KEY, NONCE, 8)

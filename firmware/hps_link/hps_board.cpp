@@ -356,7 +356,7 @@ void Board::report_imu_fault() {
 Health Board::health(uint32_t now) const {
   Health h;
   uint32_t ms = pass_max_us_ / 1000u;
-  h.pass_max_ms = static_cast<uint8_t>(ms < 255u ? ms : 255u);
+  h.pass_max_ms = static_cast<uint16_t>(ms < 0xFFFFu ? ms : 0xFFFFu);  // health_body sends it in 4 ms steps
   h.t_us = now;
   uint32_t queue = 0, resyncs = 0, failed = 0;
   for (int i = 0; i < n_slots_; i++) {

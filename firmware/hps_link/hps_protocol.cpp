@@ -216,7 +216,8 @@ size_t status_body(const Status& s, uint8_t* out) {
 
 size_t health_body(const Health& h, uint8_t* out) {
   out[0] = kHealth;
-  out[1] = h.pass_max_ms;
+  uint16_t steps = static_cast<uint16_t>(h.pass_max_ms / kPassStepMs);
+  out[1] = static_cast<uint8_t>(steps < 255 ? steps : 255);
   put32(out + 2, h.t_us);
   put16(out + 6, h.queue_drops);
   put16(out + 8, h.stream_resyncs);
@@ -299,7 +300,7 @@ FrameError decode(const uint8_t* d, size_t n, Decoded& out) {
     case kHealth: {
       if ((e = board_length(n, kHealthBytes, tagged)) != kOk) return e;
       Health& h = out.health;
-      h.pass_max_ms = d[1];
+      h.pass_max_ms = static_cast<uint16_t>(d[1] * kPassStepMs);
       h.t_us = get32(d + 2);
       h.queue_drops = get16(d + 6);
       h.stream_resyncs = get16(d + 8);

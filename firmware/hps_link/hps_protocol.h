@@ -20,6 +20,7 @@ const int16_t kCdegLimit = 9000;  // beyond +-90.00 deg a command is malformed
 const size_t kHelloBytes = 38;    // + kTagBytes with a key
 const size_t kStatusBytes = 20;   // + kTagBytes with a key
 const size_t kHealthBytes = 18;   // + kTagBytes with a key
+const uint16_t kPassStepMs = 4;   // HEALTH's pass_max unit: 255 steps (1020 ms) outlast the 1 s watchdog
 const size_t kCommandBytes = 12;  // + kTagBytes with AUTH
 const size_t kOpenBytes = 10;     // + 4 (counter) + kTagBytes with AUTH
 const size_t kMaxHelloBytes = kHelloBytes + kTagBytes;
@@ -123,7 +124,7 @@ struct Status {
 
 // What the board itself lost (docs/protocol.md, HEALTH): running totals since boot, sent wrapping at 2^16.
 struct Health {
-  uint8_t pass_max_ms;  // the longest loop pass since the previous HEALTH, saturating at 255
+  uint16_t pass_max_ms;  // the longest loop pass since the previous HEALTH; sent in kPassStepMs steps, rounded down
   uint32_t t_us;
   uint16_t queue_drops;     // host frames a transport's receive queue dropped, full (BLE)
   uint16_t stream_resyncs;  // USB: runs of bytes that were not a frame

@@ -765,7 +765,7 @@ void test_health_reports_the_longest_pass() {
   std::vector<hps::Health> h = healths(radio.sent);
   CHECK_MSG(h.size() == 2, "HEALTH frames: " + std::to_string(h.size()));
   if (h.size() != 2) return;
-  CHECK_MSG(h[0].pass_max_ms >= 40 && h[0].pass_max_ms <= 42, "pass_max_ms " + std::to_string(h[0].pass_max_ms));
+  CHECK_MSG(h[0].pass_max_ms >= 40 && h[0].pass_max_ms <= 44, "pass_max_ms " + std::to_string(h[0].pass_max_ms));
   CHECK_MSG(h[1].pass_max_ms <= 2, "pass_max_ms after " + std::to_string(h[1].pass_max_ms));
 }
 

@@ -211,7 +211,7 @@ class Health:
     """What the board itself lost (docs/protocol.md, HEALTH): running totals since boot, each wrapping at 2^16."""
 
     t_us: int
-    pass_max_ms: int = 0  # the longest main-loop pass since the previous HEALTH, saturating at 255
+    pass_max_ms: int = 0  # the longest main-loop pass since the previous HEALTH; sent in 4 ms steps, up to 1020
     queue_drops: int = 0  # host frames its receive queue dropped, full (BLE's written-value queue)
     stream_resyncs: int = 0  # USB: runs of bytes that were not a frame
     tx_unsent: int = 0  # telemetry longer than the host takes, not sent
@@ -255,6 +255,7 @@ STATUS_BYTES = _STATUS.size + 2
 COMMAND_AGE_MAX_US = 0xFFFF * 10
 _HEALTH = struct.Struct("<BBIHHHHH")
 HEALTH_BYTES = _HEALTH.size + 2
+PASS_STEP_MS = 4  # HEALTH's pass_max is sent in these steps, rounded down: 255 of them outlast the 1 s watchdog
 _COMMAND = struct.Struct("<BBIhh")
 COMMAND_BYTES = _COMMAND.size + 2
 _OPEN = struct.Struct("<BBBBI")
@@ -343,7 +344,7 @@ def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0, epoch:
 
 
 def _health_body(h: Health) -> bytes:
-    return _HEALTH.pack(FrameType.HEALTH, min(h.pass_max_ms, 255), h.t_us & 0xFFFFFFFF, h.queue_drops & 0xFFFF,
+    return _HEALTH.pack(FrameType.HEALTH, min(h.pass_max_ms // PASS_STEP_MS, 255), h.t_us & 0xFFFFFFFF, h.queue_drops & 0xFFFF,
                         h.stream_resyncs & 0xFFFF, h.tx_unsent & 0xFFFF, h.tx_failed & 0xFFFF, h.imu_restarts & 0xFFFF)
 
 
@@ -444,7 +445,7 @@ def decode(data: bytes) -> Frame:
     if kind == FrameType.HEALTH:
         tag = _board_tag(data, HEALTH_BYTES, "HEALTH")
         _, pass_ms, t_us, queue, resyncs, unsent, failed, restarts = _HEALTH.unpack_from(data)
-        return Health(t_us=t_us, pass_max_ms=pass_ms, queue_drops=queue, stream_resyncs=resyncs, tx_unsent=unsent,
+        return Health(t_us=t_us, pass_max_ms=pass_ms * PASS_STEP_MS, queue_drops=queue, stream_resyncs=resyncs, tx_unsent=unsent,
                       tx_failed=failed, imu_restarts=restarts, tag=tag)
     if kind == FrameType.HELLO:
         if n >= 4 and data[1] != PROTOCOL_VERSION:

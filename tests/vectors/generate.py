@@ -115,8 +115,8 @@ def frames() -> list[dict[str, object]]:
             status(flags=int(p.StatusFlag.SESSION) | (int(p.Refusal.NO_SESSION) << 5)), key=KEY, nonce=NONCE,
             epoch=EPOCH), **signed),
         entry("health (18 bytes: one default BLE notification)", p.encode_health(health())),
-        entry("health, nothing lost, a pass of 255 ms or more", p.encode_health(
-            health(pass_max_ms=255, t_us=0, queue_drops=0, stream_resyncs=0, tx_unsent=0, tx_failed=0,
+        entry("health, nothing lost, a pass of 1020 ms or more", p.encode_health(
+            health(pass_max_ms=1020, t_us=0, queue_drops=0, stream_resyncs=0, tx_unsent=0, tx_failed=0,
                    imu_restarts=0))),
         entry("health signed (26 bytes)", p.encode_health(health(), key=KEY, nonce=NONCE, epoch=EPOCH), **signed),
         entry("command", p.encode_command(1, 1234, -1234)),

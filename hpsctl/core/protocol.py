@@ -344,8 +344,9 @@ def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0, epoch:
 
 
 def _health_body(h: Health) -> bytes:
-    return _HEALTH.pack(FrameType.HEALTH, min(h.pass_max_ms // PASS_STEP_MS, 255), h.t_us & 0xFFFFFFFF, h.queue_drops & 0xFFFF,
-                        h.stream_resyncs & 0xFFFF, h.tx_unsent & 0xFFFF, h.tx_failed & 0xFFFF, h.imu_restarts & 0xFFFF)
+    return _HEALTH.pack(FrameType.HEALTH, min(h.pass_max_ms // PASS_STEP_MS, 255), h.t_us & 0xFFFFFFFF,
+                        h.queue_drops & 0xFFFF, h.stream_resyncs & 0xFFFF, h.tx_unsent & 0xFFFF, h.tx_failed & 0xFFFF,
+                        h.imu_restarts & 0xFFFF)
 
 
 def encode_health(h: Health, *, key: bytes | None = None, nonce: int = 0, epoch: int = 0) -> bytes:
@@ -444,9 +445,9 @@ def decode(data: bytes) -> Frame:
                       crc_errors=crc_err, commands_rejected=rejected, command_age_us=age * 10, tag=tag)
     if kind == FrameType.HEALTH:
         tag = _board_tag(data, HEALTH_BYTES, "HEALTH")
-        _, pass_ms, t_us, queue, resyncs, unsent, failed, restarts = _HEALTH.unpack_from(data)
-        return Health(t_us=t_us, pass_max_ms=pass_ms * PASS_STEP_MS, queue_drops=queue, stream_resyncs=resyncs, tx_unsent=unsent,
-                      tx_failed=failed, imu_restarts=restarts, tag=tag)
+        _, steps, t_us, queue, resyncs, unsent, failed, restarts = _HEALTH.unpack_from(data)
+        return Health(t_us=t_us, pass_max_ms=steps * PASS_STEP_MS, queue_drops=queue, stream_resyncs=resyncs,
+                      tx_unsent=unsent, tx_failed=failed, imu_restarts=restarts, tag=tag)
     if kind == FrameType.HELLO:
         if n >= 4 and data[1] != PROTOCOL_VERSION:
             raise FrameError("version", f"HELLO of protocol version {data[1]}, this hpsctl speaks "

@@ -7,8 +7,9 @@ Each round runs four configurations, interleaved so that all see the same load: 
 port nobody reads (the flooder's own CPU on this machine, which is not hpsctl's doing); CRC-valid HELLOs tagged
 with random keys; tagged IMU frames of random keys and board times. The flooder is its own process (raw socket:
 root, loopback only), at the same niceness as hpsctl and the board (`--nice`, applied to all three), and floods
-from the moment the run's log says control is on until the run has ended, its CLOSE included. hpsctl's peak
-RSS and CPU time come from the kernel (wait4); "skipped" is the run's skipped ticks over its scheduled ticks;
+from the moment the run's log says control is on until the run has ended, its CLOSE included. hpsctl's CPU
+time comes from the kernel (wait4: its children's included, the UDP link's screen process); its peak RSS is
+sampled every 20 ms, its children's added; "skipped" is the run's skipped ticks over its scheduled ticks;
 the log growth is the flood run's log size over the no-flood run's of the same round, per minute of flood.
 The machine's load average is printed before each round.
 """
@@ -25,10 +26,11 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-from harness import check, hpsctl, spread, start  # benchmarks/harness.py: run these as scripts
+from harness import check, hpsctl, spread, start, versions  # benchmarks/harness.py: run these as scripts
 
 from hpsctl.core import protocol as p
 
@@ -78,6 +80,25 @@ def flood(src_port: int, dst_port: int, kind: str, rate_per_s: float) -> None:
     print(sent, time.monotonic() - t0, time.process_time() - cpu0, flush=True)
 
 
+def _rss_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return next((int(line.split()[1]) for line in f if line.startswith("VmRSS:")), 0)
+    except OSError:
+        return 0
+
+
+def _watch_rss(pid: int, stop: threading.Event, peak: list[float]) -> None:
+    """Peak of hpsctl's RSS plus its children's (the UDP link's screen process), sampled every 20 ms."""
+    while not stop.wait(0.02):
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as f:
+                children = [int(x) for x in f.read().split()]
+        except OSError:
+            children = []
+        peak[0] = max(peak[0], (_rss_kb(pid) + sum(_rss_kb(c) for c in children)) / 1024)
+
+
 def _wait_for(log: Path, needle: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not (log.exists() and needle in log.read_text(errors="replace")):
@@ -85,13 +106,13 @@ def _wait_for(log: Path, needle: str, proc: subprocess.Popen[bytes], timeout_s: 
         time.sleep(0.02)
 
 
-def one_run(tmp: Path, kind: str, args: argparse.Namespace) -> dict[str, float]:
+def one_run(tmp: Path, kind: str, args: argparse.Namespace, version_env: dict[str, str] | None) -> dict[str, float]:
     cfg = tmp / "keyed.toml"
     cfg.write_text(f'[link]\nkey_hex = "{KEY}"\n')
     log, err_path = tmp / "run.csv", tmp / "run.err"
     log.unlink(missing_ok=True)
     nice = ["nice", "-n", str(args.nice)]
-    env = dict(os.environ, HPSCTL_PORTS_DIR=str(tmp))
+    env = dict(version_env or os.environ, HPSCTL_PORTS_DIR=str(tmp))
     board = subprocess.Popen([*nice, *hpsctl("simboard", "--udp", "127.0.0.1:0", "--config", str(cfg))],
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, cwd=tmp)
     try:
@@ -104,6 +125,9 @@ def one_run(tmp: Path, kind: str, args: argparse.Namespace) -> dict[str, float]:
                                                    "127.0.0.1", "--udp-port", str(board_port), "--duration",
                                                    f"{args.seconds:g}", "--json", "--no-dashboard", "--log",
                                                    str(log))], cwd=tmp, env=env, stdout=out, stderr=err)
+            stop, peak = threading.Event(), [0.0]
+            watch = threading.Thread(target=_watch_rss, args=(run.pid, stop, peak), daemon=True)
+            watch.start()
             flooder = None
             if kind != "no flood":
                 while (m := re.search(r"from local port (\d+)", err_path.read_text())) is None:
@@ -116,6 +140,8 @@ def one_run(tmp: Path, kind: str, args: argparse.Namespace) -> dict[str, float]:
                                            stdout=subprocess.PIPE, text=True)
             _, status, usage = os.wait4(run.pid, 0)
             run.returncode = os.waitstatus_to_exitcode(status)
+            stop.set()
+            watch.join()
             flood_sent, flood_s, flood_cpu_s = 0, 0.0, 0.0
             if flooder is not None:
                 said, _ = flooder.communicate(input="", timeout=30)
@@ -129,7 +155,7 @@ def one_run(tmp: Path, kind: str, args: argparse.Namespace) -> dict[str, float]:
     check(run.returncode == 0, f"{kind}: hpsctl exited {run.returncode}: {err_path.read_text()[-2000:]}")
     s = json.loads(summary)
     scheduled = s["ticks"] + s["skipped_ticks"]
-    return {"skipped_pct": 100 * s["skipped_ticks"] / scheduled, "rss_mb": usage.ru_maxrss / 1024,
+    return {"skipped_pct": 100 * s["skipped_ticks"] / scheduled, "rss_mb": peak[0],
             "cpu_s": usage.ru_utime + usage.ru_stime, "log_bytes": log.stat().st_size,
             "close_ok": float(s["fins_neutral_acknowledged"]), "forged": s["forged_frames"],
             "dropped": s["dropped_frames"], "frames_per_s": s["frames_per_s"], "lost": s["lost_samples"],
@@ -146,16 +172,23 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--rate", type=float, default=20_000.0, help="forged datagrams per second")
     ap.add_argument("--nice", type=int, default=0, help="niceness of hpsctl, the board and the flooder alike")
+    ap.add_argument("--kinds", default=",".join(KINDS), help=f"which of {', '.join(KINDS)} (comma-separated)")
+    ap.add_argument("--against", help="a folder with another hpsctl package (an export of another commit), run "
+                    "alternately with this one")
     ap.add_argument("--burners", type=int, default=0,
                     help="CPU-bound processes at the same niceness, for the whole benchmark: a busy machine")
     args = ap.parse_args()
     start()
     check(hasattr(os, "geteuid") and os.geteuid() == 0, "spoofing the board's address needs a raw socket (root)")
-    results: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
+    args.kinds = [k for k in KINDS if k in args.kinds.split(",")]
+    check("no flood" in args.kinds, "--kinds must include 'no flood': the flood runs are measured against it")
+    labelled = versions(args.against)
+    results: dict[str, list[dict[str, float]]] = {f"{k}{f' ({label})' if label else ''}": []
+                                                  for label, _ in labelled for k in args.kinds}
     burners = [subprocess.Popen(["nice", "-n", str(args.nice), sys.executable, "-c", "while True: pass"])
                for _ in range(args.burners)]
     try:
-        _rounds(args, results)
+        _rounds(args, labelled, results)
     finally:
         for b in burners:
             b.kill()
@@ -163,29 +196,36 @@ def main() -> None:
     report(results)
 
 
-def _rounds(args: argparse.Namespace, results: dict[str, list[dict[str, float]]]) -> None:
+def _rounds(args: argparse.Namespace, labelled: list[tuple[str, dict[str, str] | None]],
+            results: dict[str, list[dict[str, float]]]) -> None:
     with tempfile.TemporaryDirectory() as d:
         for r in range(args.rounds):
             print(f"round {r + 1}: load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
-            base_log = 0
-            for kind in KINDS:
-                x = one_run(Path(d), kind, args)
-                if kind == "no flood":
-                    base_log = int(x["log_bytes"])
-                x["log_mb_per_min"] = (x["log_bytes"] - base_log) / 1e6 / (x["flood_s"] / 60) if x["flood_s"] else 0
-                results[kind].append(x)
-                print(f"  {kind}: skipped {x['skipped_pct']:.2f} %, p99 {x['p99_ms']:.2f} ms, peak RSS "
-                      f"{x['rss_mb']:.1f} MB, CPU {x['cpu_s']:.2f} s, log {x['log_mb_per_min']:+.3f} MB/min, "
-                      f"CLOSE {'acknowledged' if x['close_ok'] else 'NOT acknowledged'}, forged {x['forged']:.0f}, "
-                      f"dropped {x['dropped']:.0f}, lost samples {x['lost']:.0f}, frames/s {x['frames_per_s']:.0f}"
-                      + (f"; flood {x['flood_sent']:.0f} at {x['flood_rate']:.0f}/s for {x['flood_s']:.1f} s, "
-                         f"its CPU {x['flood_cpu_s']:.2f} s" if x["flood_s"] else ""), flush=True)
+            for label, env in labelled:
+                _round(Path(d), args, label, env, results)
+
+
+def _round(d: Path, args: argparse.Namespace, label: str, env: dict[str, str] | None,
+           results: dict[str, list[dict[str, float]]]) -> None:
+    base_log = 0
+    for kind in args.kinds:
+        x = one_run(d, kind, args, env)
+        if kind == "no flood":
+            base_log = int(x["log_bytes"])
+        x["log_mb_per_min"] = (x["log_bytes"] - base_log) / 1e6 / (x["flood_s"] / 60) if x["flood_s"] else 0
+        name = f"{kind}{f' ({label})' if label else ''}"
+        results[name].append(x)
+        print(f"  {name}: skipped {x['skipped_pct']:.2f} %, p99 {x['p99_ms']:.2f} ms, peak RSS "
+              f"{x['rss_mb']:.1f} MB, CPU {x['cpu_s']:.2f} s, log {x['log_mb_per_min']:+.3f} MB/min, "
+              f"CLOSE {'acknowledged' if x['close_ok'] else 'NOT acknowledged'}, forged {x['forged']:.0f}, "
+              f"dropped {x['dropped']:.0f}, lost samples {x['lost']:.0f}, frames/s {x['frames_per_s']:.0f}"
+              + (f"; flood {x['flood_sent']:.0f} at {x['flood_rate']:.0f}/s for {x['flood_s']:.1f} s, "
+                 f"its CPU {x['flood_cpu_s']:.2f} s" if x["flood_s"] else ""), flush=True)
 
 
 def report(results: dict[str, list[dict[str, float]]]) -> None:
-    base_rss = min(x["rss_mb"] for x in results["no flood"])
-    for kind in KINDS:
-        xs = results[kind]
+    for kind, xs in results.items():
+        base_rss = min(x["rss_mb"] for x in results[kind.replace(kind.split(" (")[0], "no flood")])
         print(f"{kind}: skipped ticks {spread([x['skipped_pct'] for x in xs], '.2f', ' %')}; peak RSS over no flood "
               f"{spread([x['rss_mb'] - base_rss for x in xs], '+.1f', ' MB')}; hpsctl CPU "
               f"{spread([x['cpu_s'] for x in xs], '.2f', ' s')}; log growth "

@@ -7,6 +7,7 @@ non-zero instead of printing numbers it did not measure.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -30,6 +31,7 @@ SMOKE = {
     "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),
     "log_writer.py": (["--seconds", "0.3", "--kills", "1"], "kill -9: rows lost"),
     "foxglove_lateness.py": (["--rate", "100", "--seconds", "0.5", "--rounds", "1"], "client that never reads"),
+    "udp_flood.py": (["--seconds", "1.5", "--rounds", "1", "--kinds", "no flood,forged IMU"], "forged IMU: skipped"),
 }
 
 
@@ -43,6 +45,8 @@ def test_benchmark_smoke_run(script: str) -> None:
     args, needle = SMOKE[script]
     if script == "link_throughput.py":
         pytest.importorskip("pymavlink")  # the bench extra; the test extra installs it too
+    if script == "udp_flood.py" and (sys.platform != "linux" or os.geteuid() != 0):
+        pytest.skip("spoofs the board's address with a raw socket: root on Linux")
     if script == "log_writer.py" and sys.platform != "linux":
         pytest.skip("counts the writer thread's wake-ups in /proc")
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)

@@ -114,18 +114,36 @@ def _kernel_drops(port: int) -> int:
     return 0
 
 
-def _peak_rss_mb(pid: int, stop: threading.Event, out: list[float]) -> None:
-    peak = 0
+def _proc_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return next((int(line.split()[1]) for line in f if line.startswith("VmRSS:")), 0)
+    except OSError:
+        return 0
+
+
+def _cpu_s(pid: int) -> float | None:
+    """The process's own CPU time (utime + stime; not its children's)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _watch(pid: int, stop: threading.Event, out: dict[str, float]) -> None:
+    """Peak RSS of hpsctl and its children (the UDP link's screen process), and hpsctl's own CPU time as last
+    seen before it ended."""
+    peak, cpu = 0, 0.0
     while not stop.is_set():
         try:
-            with open(f"/proc/{pid}/status") as f:
-                for line in f:
-                    if line.startswith("VmRSS:"):
-                        peak = max(peak, int(line.split()[1]))
+            children = [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
         except OSError:
-            break
+            children = []
+        peak = max(peak, _proc_kb(pid) + sum(_proc_kb(c) for c in children))
+        cpu = _cpu_s(pid) or cpu
         time.sleep(0.02)
-    out.append(peak / 1024)
+    out["rss_mb"], out["own_cpu_s"] = peak / 1024, cpu
 
 
 DISCARD_PORT = 9  # where the control run's flood goes: nobody reads it, and the flooder costs the CPU the same
@@ -141,8 +159,8 @@ def _run(tmp: Path, name: str, flood: Callable[[random.Random], Callable[[], byt
                                 "--host", "127.0.0.1", "--udp-port", str(board.udp_port), "--duration", str(RUN_S),
                                 "--json", "--no-dashboard", "--log", str(log)], cwd=tmp, env=ports_env(tmp),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        stop, rss = threading.Event(), list[float]()
-        watch = threading.Thread(target=_peak_rss_mb, args=(run.pid, stop, rss), daemon=True)
+        stop, seen = threading.Event(), dict[str, float]()
+        watch = threading.Thread(target=_watch, args=(run.pid, stop, seen), daemon=True)
         watch.start()
         assert run.stderr is not None
         early = ""
@@ -166,7 +184,8 @@ def _run(tmp: Path, name: str, flood: Callable[[random.Random], Callable[[], byt
             watch.join(timeout=5)
     assert run.returncode == 0, early + err
     s: dict[str, Any] = json.loads(out)
-    s["rss_mb"], s["log_bytes"] = rss[0], log.stat().st_size
+    s.update(seen)
+    s["log_bytes"] = log.stat().st_size
     s["flood_sent"], s["flood_rate_per_s"], s["kernel_drops"] = flooder.sent, flooder.rate_per_s, s_drops
     return s
 
@@ -178,14 +197,16 @@ def test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing(t
     # flooder's own CPU is part of what the loop competes with, and that is not hpsctl's doing).
     base = _run(tmp_path, "base", _forged_hellos, at_hpsctl=False)
     print(f"flood elsewhere: skipped {base['skipped_ticks']} of {base['ticks'] + base['skipped_ticks']} ticks; "
-          f"lateness p99 {base['loop_lateness_p99_ms']:.2f} ms; frames/s {base['frames_per_s']}")
+          f"lateness p99 {base['loop_lateness_p99_ms']:.2f} ms; frames/s {base['frames_per_s']}; hpsctl's own CPU "
+          f"{base['own_cpu_s']:.2f} s")
     for name, flood in (("hellos", _forged_hellos), ("imu", _forged_imu)):
         s = _run(tmp_path, name, flood)
         print(f"{name}: {s['flood_rate_per_s']:.0f}/s sent ({s['flood_sent']}); skipped {s['skipped_ticks']} of "
               f"{s['ticks'] + s['skipped_ticks']} ticks; rss {s['rss_mb']:.1f} MB (control {base['rss_mb']:.1f}); "
               f"log {s['log_bytes'] - base['log_bytes']:+d} bytes; forged {s['forged_frames']}, dropped "
               f"{s['dropped_frames']}, by the kernel {s['kernel_drops']}; lost samples {s['lost_samples']}; "
-              f"frames/s {s['frames_per_s']}; lateness p99 {s['loop_lateness_p99_ms']:.2f} ms")
+              f"frames/s {s['frames_per_s']}; lateness p99 {s['loop_lateness_p99_ms']:.2f} ms; hpsctl's own CPU "
+              f"{s['own_cpu_s']:.2f} s")
         assert s["flood_rate_per_s"] > 0.6 * RATE_PER_S, s["flood_rate_per_s"]  # what Python reaches here, loaded
         # The goal is 1 %. On this shared 2-core machine, with other jobs keeping it busy, the measured figure
         # (printed above) is several %: 15 % over the control run still catches the frames screened on the loop's

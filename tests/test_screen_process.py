@@ -1,0 +1,125 @@
+"""The UDP link's screen process (links/screen_process.py), with real sockets and real processes: the board's frames
+reach the loop, the bad ones are judged in the child and counted in the link's screen, a child that dies is
+started again, a Ctrl-C leaves it running, and it ends with its parent."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+from hpsctl.core import protocol as p
+from hpsctl.core.screen import FrameScreen
+from hpsctl.links.udp import SCREEN_PROCESS, UdpLink
+
+pytestmark = pytest.mark.skipif(not SCREEN_PROCESS, reason="the screen process needs POSIX (pass_fds)")
+
+
+def _until(what: Callable[[], object], timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not what():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+@contextmanager
+def _board_and_link() -> Iterator[tuple[socket.socket, tuple[str, int], UdpLink]]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as board:
+        board.bind(("127.0.0.1", 0))
+        board.settimeout(10.0)
+        link = UdpLink("127.0.0.1", board.getsockname()[1])
+        try:
+            link.open()
+            link.send(p.encode_open(1))
+            host = board.recvfrom(2048)[1]
+            yield board, host, link
+        finally:
+            link.close()
+
+
+def _imu(seq: int) -> bytes:
+    return p.encode_imu([p.ImuSample(seq & 0xFF, 1000 + 600 * seq, 0, 0, 0, 0, 0, 16384)])
+
+
+def _exchange(board: socket.socket, host: tuple[str, int], link: UdpLink, seqs: range) -> list[bytes]:
+    """Each frame of `seqs` after a CRC-damaged one; what reached the loop."""
+    got: list[bytes] = []
+
+    def arrived() -> bool:
+        got.extend(raw for _, raw in link.poll())
+        return len(got) >= len(seqs)
+
+    for seq in seqs:
+        board.sendto(b"\x02 not a frame at all", host)
+        board.sendto(_imu(seq), host)
+    _until(arrived)
+    return got
+
+
+def _child_pid(link: UdpLink) -> int:
+    process = link._process
+    assert process is not None and process._proc is not None
+    return process._proc.pid
+
+
+def test_frames_are_judged_in_the_child_and_counted_in_the_links_screen(monkeypatch: pytest.MonkeyPatch) -> None:
+    def not_here(*_: object) -> None:
+        raise AssertionError("judged on the loop's process")
+
+    monkeypatch.setattr(FrameScreen, "_judge", not_here)  # this process's screens only: the child imports its own
+    with _board_and_link() as (board, host, link):
+        got = _exchange(board, host, link, range(20))
+        _until(lambda: link.screen.dropped["crc"] >= 20)  # the child's counts come every 50 ms
+    assert got == [_imu(seq) for seq in range(20)]
+    assert link.screen.dropped["crc"] == 20 and "CRC" in link.screen.last_drop["crc"]
+    assert link.screen_restarts == 0
+
+
+def test_a_ctrl_c_leaves_the_child_running_and_a_child_that_dies_is_started_again() -> None:
+    with _board_and_link() as (board, host, link):
+        child = _child_pid(link)
+        assert os.getpgid(child) != os.getpgid(0)  # a Ctrl-C at the terminal does not reach it
+        assert _exchange(board, host, link, range(5)) == [_imu(seq) for seq in range(5)]
+        os.kill(child, signal.SIGINT)  # nor does one sent to it alone end it
+        assert _exchange(board, host, link, range(5, 10)) == [_imu(seq) for seq in range(5, 10)]
+        assert link.screen_restarts == 0 and _child_pid(link) == child
+        os.kill(child, signal.SIGKILL)
+        _until(lambda: link.screen_restarts == 1)
+        assert _child_pid(link) != child
+        assert _exchange(board, host, link, range(10, 15)) == [_imu(seq) for seq in range(10, 15)]
+
+
+def _ended(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state in ("Z", "X")  # a zombie has ended: its new parent has not reaped it yet
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states in /proc")
+def test_the_child_ends_with_its_parent() -> None:
+    code = ("import socket, sys, time\n"
+            "from hpsctl.links.udp import UdpLink\n"
+            "b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); b.bind(('127.0.0.1', 0))\n"
+            "link = UdpLink('127.0.0.1', b.getsockname()[1]); link.open()\n"
+            "print(link._process._proc.pid, flush=True); time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        child = int(parent.stdout.readline())
+        assert not _ended(child)
+        parent.kill()  # kill -9: nothing of the parent's runs, its end of the pair closes with it
+        parent.wait(timeout=10)
+        _until(lambda: _ended(child))
+    finally:
+        if parent.poll() is None:
+            parent.kill()

@@ -88,6 +88,16 @@ def _rss_kb(pid: int) -> int:
         return 0
 
 
+def _execed(child: int) -> bool:
+    """Whether the child runs its own program yet: between fork and exec it shares all of hpsctl's pages, and
+    counting them twice is no memory anyone uses."""
+    try:
+        with open(f"/proc/{child}/cmdline", "rb") as f:
+            return b"screen_process" in f.read()
+    except OSError:
+        return False
+
+
 def _watch_rss(pid: int, stop: threading.Event, peak: list[float]) -> None:
     """Peak of hpsctl's RSS plus its children's (the UDP link's screen process), sampled every 20 ms."""
     while not stop.wait(0.02):
@@ -96,7 +106,7 @@ def _watch_rss(pid: int, stop: threading.Event, peak: list[float]) -> None:
                 children = [int(x) for x in f.read().split()]
         except OSError:
             children = []
-        peak[0] = max(peak[0], (_rss_kb(pid) + sum(_rss_kb(c) for c in children)) / 1024)
+        peak[0] = max(peak[0], (_rss_kb(pid) + sum(_rss_kb(c) for c in children if _execed(c))) / 1024)
 
 
 def _wait_for(log: Path, needle: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:

@@ -122,6 +122,15 @@ def _proc_kb(pid: int) -> int:
         return 0
 
 
+def _execed(child: int) -> bool:
+    """Whether the child runs its own program yet: between fork and exec it shares all of hpsctl's pages, and
+    counting them twice is no memory anyone uses."""
+    try:
+        return b"screen_process" in Path(f"/proc/{child}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 def _cpu_s(pid: int) -> float | None:
     """The process's own CPU time (utime + stime; not its children's)."""
     try:
@@ -140,7 +149,7 @@ def _watch(pid: int, stop: threading.Event, out: dict[str, float]) -> None:
             children = [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
         except OSError:
             children = []
-        peak = max(peak, _proc_kb(pid) + sum(_proc_kb(c) for c in children))
+        peak = max(peak, _proc_kb(pid) + sum(_proc_kb(c) for c in children if _execed(c)))
         cpu = _cpu_s(pid) or cpu
         time.sleep(0.02)
     out["rss_mb"], out["own_cpu_s"] = peak / 1024, cpu
@@ -208,10 +217,13 @@ def test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing(t
               f"frames/s {s['frames_per_s']}; lateness p99 {s['loop_lateness_p99_ms']:.2f} ms; hpsctl's own CPU "
               f"{s['own_cpu_s']:.2f} s")
         assert s["flood_rate_per_s"] > 0.6 * RATE_PER_S, s["flood_rate_per_s"]  # what Python reaches here, loaded
-        # The goal is 1 %. On this shared 2-core machine, with other jobs keeping it busy, the measured figure
-        # (printed above) is several %: 15 % over the control run still catches the frames screened on the loop's
-        # thread, which skipped 41-93 % of the ticks.
+        # The goal is 1 % (docs/benchmarks.md, "UDP flood": met at load 4-9 on 2 CPUs, the flooder included). On
+        # a shared machine the other jobs' load alone skips several % (11 % at load 12, flood or not): 15 % over
+        # the control run is robust there and still catches frames screened on the loop's thread (41-93 %).
         assert s["skipped_ticks"] <= base["skipped_ticks"] + 0.15 * (s["ticks"] + s["skipped_ticks"])
+        # The flood's work is not hpsctl's process's but its UDP screen process's: hpsctl's own CPU grew 0.10 s
+        # for these ~50,000 forged datagrams (2 us each); screened on its reader thread, 0.29-0.39 s (6-8 us).
+        assert s["own_cpu_s"] < base["own_cpu_s"] + 0.25
         assert s["rss_mb"] < base["rss_mb"] + 20
         assert s["fins_neutral_acknowledged"] and s["board_refused"] == 0
         # counted apart: the forged frames are not traffic (some may have been dropped by the kernel's buffer)

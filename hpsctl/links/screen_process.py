@@ -140,8 +140,8 @@ class ScreenProcess:
 
     def _restart(self) -> None:
         self._stop()
-        self.restarts += 1
         self._start()
+        self.restarts += 1  # once the new child is there
 
     def _stop(self) -> None:
         """Shut the pair: the child sends its last counts and ends; they are read up to its end."""

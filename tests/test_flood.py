@@ -1,8 +1,8 @@
 """A flood of forged frames over UDP, spoofed from the board's own address, against a real `hpsctl run` and a real
 `hpsctl simboard`: control goes on, memory and the log stay bounded, the forged frames are counted apart.
 
-The flood comes from a raw socket in this test process, on loopback only, bounded in count and time: IP and UDP
-headers written here, with the board's address and port as the source, which is what an attacker on the
+The flood comes from a raw socket in this test process (hpsctl's is another), on loopback only, bounded in
+count and time: IP and UDP headers written here, with the board's address and port as the source, which is what an attacker on the
 board's network can send (so the host's connected socket takes them as the board's). Raw sockets need root
 (CAP_NET_RAW): without it the test is skipped, and says so.
 """
@@ -221,8 +221,10 @@ def test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing(t
         # a shared machine the other jobs' load alone skips several % (11 % at load 12, flood or not): 15 % over
         # the control run is robust there and still catches frames screened on the loop's thread (41-93 %).
         assert s["skipped_ticks"] <= base["skipped_ticks"] + 0.15 * (s["ticks"] + s["skipped_ticks"])
-        # The flood's work is not hpsctl's process's but its UDP screen process's: hpsctl's own CPU grew 0.10 s
-        # for these ~50,000 forged datagrams (2 us each); screened on its reader thread, 0.29-0.39 s (6-8 us).
+        # The flood's work is not hpsctl's process's but its UDP screen process's: hpsctl's own CPU grew 0.04-0.11
+        # s for these ~50,000 forged datagrams; screened on its reader thread, 0.29-0.39 s at load 8 (at load 14,
+        # 0.07-0.16 s: held to its share, that thread left most of the flood to the kernel, which dropped it). That
+        # the frames are judged in the child is test_screen_process's to hold; this bounds what leaks back.
         assert s["own_cpu_s"] < base["own_cpu_s"] + 0.25
         assert s["rss_mb"] < base["rss_mb"] + 20
         assert s["fins_neutral_acknowledged"] and s["board_refused"] == 0

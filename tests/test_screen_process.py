@@ -18,9 +18,9 @@ import pytest
 
 from hpsctl.core import protocol as p
 from hpsctl.core.screen import FrameScreen
-from hpsctl.links.udp import SCREEN_PROCESS, UdpLink
+from hpsctl.links.udp import UdpLink
 
-pytestmark = pytest.mark.skipif(not SCREEN_PROCESS, reason="the screen process needs POSIX (pass_fds)")
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="the screen process needs POSIX (pass_fds)")
 
 
 def _until(what: Callable[[], object], timeout_s: float = 20.0) -> None:

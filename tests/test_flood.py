@@ -2,9 +2,9 @@
 `hpsctl simboard`: control goes on, memory and the log stay bounded, the forged frames are counted apart.
 
 The flood comes from a raw socket in this test process (hpsctl's is another), on loopback only, bounded in
-count and time: IP and UDP headers written here, with the board's address and port as the source, which is what an attacker on the
-board's network can send (so the host's connected socket takes them as the board's). Raw sockets need root
-(CAP_NET_RAW): without it the test is skipped, and says so.
+count and time: IP and UDP headers written here, with the board's address and port as the source, which is
+what an attacker on the board's network can send (so the host's connected socket takes them as the board's).
+Raw sockets need root (CAP_NET_RAW): without it the test is skipped, and says so.
 """
 
 from __future__ import annotations

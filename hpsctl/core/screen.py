@@ -1,4 +1,5 @@
-"""Board frames judged on the link's reader thread, before they reach the loop: docs/protocol.md, "Floods". Pure.
+"""Board frames judged on the link's reader thread (UDP: in its screen process), before they reach the loop:
+docs/protocol.md, "Floods". Pure.
 
 A flood of forged frames must cost the loop nothing it needs. Each arriving frame is checked here in the
 order of cost: length and CRC, then the cheap session and counter checks (its board time against the newest

@@ -123,3 +123,16 @@ def test_the_child_ends_with_its_parent() -> None:
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_without_a_screen_process_the_reader_thread_screens_and_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    def unsupported(*_: object) -> None:
+        raise OSError(93, "Protocol not supported")  # macOS has no seqpacket pairs
+
+    monkeypatch.setattr(socket, "socketpair", unsupported)
+    with _board_and_link() as (board, host, link):
+        assert link._process is None
+        assert _exchange(board, host, link, range(5)) == [_imu(seq) for seq in range(5)]
+        assert link.screen.dropped["crc"] == 5  # counted on this process's reader thread, at once
+        events = [e.text for e in link.take_events()]
+    assert any("screened on the reader thread" in e and "Protocol not supported" in e for e in events), events

@@ -99,6 +99,9 @@ class ScreenProcess:
                 [sys.executable, "-m", "hpsctl.links.screen_process", str(self._sock.fileno()), str(theirs.fileno())],
                 pass_fds=(self._sock.fileno(), theirs.fileno()), stdin=subprocess.DEVNULL, env=env,
                 start_new_session=True)  # out of the terminal's process group: a Ctrl-C is the parent's alone
+        except BaseException:
+            mine.close()
+            raise
         finally:
             theirs.close()
         mine.setblocking(False)

@@ -8,6 +8,7 @@ import time
 
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.protocol import CommandFlag, FrameType
+from hpsctl.links.base import LinkEvent
 from hpsctl.links.screen_process import RelayScreen, ScreenProcess
 from hpsctl.links.threaded import ThreadedLink
 
@@ -68,9 +69,10 @@ class UdpLink(ThreadedLink):
         if self._relay is not None:
             try:
                 self._process = self._relay.process = ScreenProcess(sock, self._relay)
-            except OSError as e:
-                sock.close()
-                raise HpsctlError(f"cannot start the UDP link's screen process: {e.strerror or e}") from None
+            except OSError as e:  # no seqpacket pairs here (macOS), or no process to spare: screened as before
+                self._relay = None
+                self._events.append(LinkEvent("info", f"UDP: frames screened on the reader thread (no screen "
+                                                      f"process: {e.strerror or e})"))
         return f"{where} (from local port {sock.getsockname()[1]})"
 
     @property

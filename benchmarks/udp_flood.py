@@ -1,7 +1,8 @@
 """A real `hpsctl run --link udp` (keyed) against a real `hpsctl simboard`, under a 20,000/s flood of forged frames
 spoofed from the board's own address (issue 24): skipped ticks, peak RSS, log growth, CLOSE, what was counted.
 
-    python benchmarks/udp_flood.py [--seconds S] [--rounds N] [--rate PER_S] [--nice N]
+    python benchmarks/udp_flood.py [--seconds S] [--rounds N] [--rate PER_S] [--nice N] [--burners N]
+                                   [--kinds K,...] [--against FOLDER]
 
 Each round runs four configurations, interleaved so that all see the same load: no flood; the flood aimed at a
 port nobody reads (the flooder's own CPU on this machine, which is not hpsctl's doing); CRC-valid HELLOs tagged
@@ -11,7 +12,9 @@ from the moment the run's log says control is on until the run has ended, its CL
 time comes from the kernel (wait4: its children's included, the UDP link's screen process); its peak RSS is
 sampled every 20 ms, its children's added; "skipped" is the run's skipped ticks over its scheduled ticks;
 the log growth is the flood run's log size over the no-flood run's of the same round, per minute of flood.
-The machine's load average is printed before each round.
+The machine's load average is printed before each round. `--burners N` adds N CPU-bound processes at the same
+niceness for the whole benchmark (a busy machine); `--against` alternates, round by round, with the hpsctl package
+in FOLDER (an export of another commit).
 """
 
 from __future__ import annotations

@@ -87,6 +87,7 @@ class ScreenProcess:
         self._screen = screen
         self._pair: socket.socket | None = None
         self._proc: subprocess.Popen[bytes] | None = None
+        self._pending: ScreenView | None = None  # a view the child has yet to take
         self.restarts = 0
         self._start()
 
@@ -106,15 +107,24 @@ class ScreenProcess:
             theirs.close()
         mine.setblocking(False)
         self._pair = mine
-        view = self._screen.view
-        if view != ScreenView():
-            self.publish(view)
+        self.publish(self._screen.view)  # the newest: the screen takes a view before it comes here
 
     def publish(self, view: ScreenView) -> None:
-        pair = self._pair
-        if pair is not None:
-            with contextlib.suppress(OSError):  # the child is gone: read() restarts it, with the view
-                pair.sendall(_view_message(view))
+        """From the loop's thread; a view the child could not take now (its pair full, or it is being started
+        again) is sent by the reader thread's next read."""
+        self._pending = view
+        self._flush()
+
+    def _flush(self) -> None:
+        view, pair = self._pending, self._pair
+        if view is None or pair is None:
+            return
+        try:
+            pair.send(_view_message(view))
+        except OSError:
+            return
+        if self._pending is view:
+            self._pending = None
 
     def read(self) -> list[bytes]:
         """The frames that passed the child's screen within about 50 ms; its counts go to the screen. A child that
@@ -122,6 +132,7 @@ class ScreenProcess:
         pair = self._pair
         if pair is None:
             return []
+        self._flush()
         frames: list[bytes] = []
         if not select.select([pair], [], [], READ_WAIT_S)[0]:
             return frames

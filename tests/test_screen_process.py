@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from hpsctl.core import protocol as p
-from hpsctl.core.screen import FrameScreen
+from hpsctl.core.screen import FrameScreen, ScreenView
 from hpsctl.links.udp import UdpLink
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the screen process needs POSIX (pass_fds)")
@@ -81,6 +81,30 @@ def test_frames_are_judged_in_the_child_and_counted_in_the_links_screen(monkeypa
     assert got == [_imu(seq) for seq in range(20)]
     assert link.screen.dropped["crc"] == 20 and "CRC" in link.screen.last_drop["crc"]
     assert link.screen_restarts == 0
+
+
+def test_the_loops_board_session_reaches_the_child() -> None:
+    """Keyed: the child knows the adopted board session from the loop's view, so a frame tagged with another key is
+    refused there (as forged) and the board's own pass."""
+    key, nonce = bytes(range(16)), 0x1234ABCD
+
+    def imu(seq: int, with_key: bytes) -> bytes:
+        sample = p.ImuSample(seq, 2000 + 600 * seq, 0, 0, 0, 0, 0, 16384)
+        return p.encode_imu([sample], key=with_key, nonce=nonce)
+
+    with _board_and_link() as (board, host, link):
+        link.screen.publish(ScreenView(key=key, nonce=nonce, t_us=1000, epoch=0, challenge=5))  # the loop's call
+        got: list[bytes] = []
+        for seq in range(5):
+            board.sendto(imu(seq, bytes(16)), host)
+            board.sendto(imu(seq, key), host)
+
+        def arrived() -> bool:
+            got.extend(raw for _, raw in link.poll())
+            return len(got) >= 5 and link.screen.dropped["forged"] >= 5
+
+        _until(arrived)
+    assert got == [imu(seq, key) for seq in range(5)] and link.screen.dropped["forged"] == 5
 
 
 def test_a_ctrl_c_leaves_the_child_running_and_a_child_that_dies_is_started_again() -> None:

@@ -116,8 +116,15 @@ def test_a_ctrl_c_leaves_the_child_running_and_a_child_that_dies_is_started_agai
         assert _exchange(board, host, link, range(5, 10)) == [_imu(seq) for seq in range(5, 10)]
         assert link.screen_restarts == 0 and _child_pid(link) == child
         os.kill(child, signal.SIGKILL)
-        _until(lambda: link.screen_restarts == 1)
-        assert _child_pid(link) != child
+        said: list[str] = []
+
+        def restarted() -> bool:
+            said.extend(e.text for e in link.take_events() if "screen process" in e.text)
+            return bool(said)
+
+        _until(restarted)
+        assert said == [f"UDP: the screen process ended (exit status {-signal.SIGKILL}) and was started again"]
+        assert link.screen_restarts == 1 and _child_pid(link) != child
         assert _exchange(board, host, link, range(10, 15)) == [_imu(seq) for seq in range(10, 15)]
 
 

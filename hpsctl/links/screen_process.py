@@ -89,6 +89,7 @@ class ScreenProcess:
         self._proc: subprocess.Popen[bytes] | None = None
         self._pending: ScreenView | None = None  # a view the child has yet to take
         self.restarts = 0
+        self.last_exit: int | None = None  # the exit status of the child that ended last
         self._start()
 
     def _start(self) -> None:
@@ -171,10 +172,10 @@ class ScreenProcess:
         proc, self._proc = self._proc, None
         if proc is not None:
             try:
-                proc.wait(timeout=STOP_WAIT_S)
+                self.last_exit = proc.wait(timeout=STOP_WAIT_S)
             except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.wait()
+                self.last_exit = proc.wait()
 
     def close(self) -> None:
         self._stop()

@@ -81,8 +81,14 @@ class UdpLink(ThreadedLink):
         return 0 if self._process is None else self._process.restarts
 
     def _receive(self) -> list[bytes]:
-        if self._process is not None:
-            return self._process.read()
+        process = self._process
+        if process is not None:
+            restarts = process.restarts
+            frames = process.read()
+            if process.restarts != restarts:
+                self._events.append(LinkEvent("info", f"UDP: the screen process ended (exit status "
+                                                      f"{process.last_exit}) and was started again"))
+            return frames
         sock = self._sock
         if sock is None:
             return []

@@ -1,10 +1,10 @@
 """A flood of forged frames over UDP, spoofed from the board's own address, against a real `hpsctl run` and a real
 `hpsctl simboard`: control goes on, memory and the log stay bounded, the forged frames are counted apart.
 
-The flood comes from a raw socket in this test process, on loopback only, bounded in count and time: IP and UDP
-headers written here, with the board's address and port as the source, which is what an attacker on the
-board's network can send (so the host's connected socket takes them as the board's). Raw sockets need root
-(CAP_NET_RAW): without it the test is skipped, and says so.
+The flood comes from a raw socket in this test process (hpsctl's is another), on loopback only, bounded in
+count and time: IP and UDP headers written here, with the board's address and port as the source, which is
+what an attacker on the board's network can send (so the host's connected socket takes them as the board's).
+Raw sockets need root (CAP_NET_RAW): without it the test is skipped, and says so.
 """
 
 from __future__ import annotations
@@ -114,18 +114,45 @@ def _kernel_drops(port: int) -> int:
     return 0
 
 
-def _peak_rss_mb(pid: int, stop: threading.Event, out: list[float]) -> None:
-    peak = 0
+def _proc_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return next((int(line.split()[1]) for line in f if line.startswith("VmRSS:")), 0)
+    except OSError:
+        return 0
+
+
+def _execed(child: int) -> bool:
+    """Whether the child runs its own program yet: between fork and exec it shares all of hpsctl's pages, and
+    counting them twice is no memory anyone uses."""
+    try:
+        return b"screen_process" in Path(f"/proc/{child}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+def _cpu_s(pid: int) -> float | None:
+    """The process's own CPU time (utime + stime; not its children's)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _watch(pid: int, stop: threading.Event, out: dict[str, float]) -> None:
+    """Peak RSS of hpsctl and its children (the UDP link's screen process), and hpsctl's own CPU time as last
+    seen before it ended."""
+    peak, cpu = 0, 0.0
     while not stop.is_set():
         try:
-            with open(f"/proc/{pid}/status") as f:
-                for line in f:
-                    if line.startswith("VmRSS:"):
-                        peak = max(peak, int(line.split()[1]))
+            children = [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
         except OSError:
-            break
+            children = []
+        peak = max(peak, _proc_kb(pid) + sum(_proc_kb(c) for c in children if _execed(c)))
+        cpu = _cpu_s(pid) or cpu
         time.sleep(0.02)
-    out.append(peak / 1024)
+    out["rss_mb"], out["own_cpu_s"] = peak / 1024, cpu
 
 
 DISCARD_PORT = 9  # where the control run's flood goes: nobody reads it, and the flooder costs the CPU the same
@@ -141,8 +168,8 @@ def _run(tmp: Path, name: str, flood: Callable[[random.Random], Callable[[], byt
                                 "--host", "127.0.0.1", "--udp-port", str(board.udp_port), "--duration", str(RUN_S),
                                 "--json", "--no-dashboard", "--log", str(log)], cwd=tmp, env=ports_env(tmp),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        stop, rss = threading.Event(), list[float]()
-        watch = threading.Thread(target=_peak_rss_mb, args=(run.pid, stop, rss), daemon=True)
+        stop, seen = threading.Event(), dict[str, float]()
+        watch = threading.Thread(target=_watch, args=(run.pid, stop, seen), daemon=True)
         watch.start()
         assert run.stderr is not None
         early = ""
@@ -166,7 +193,8 @@ def _run(tmp: Path, name: str, flood: Callable[[random.Random], Callable[[], byt
             watch.join(timeout=5)
     assert run.returncode == 0, early + err
     s: dict[str, Any] = json.loads(out)
-    s["rss_mb"], s["log_bytes"] = rss[0], log.stat().st_size
+    s.update(seen)
+    s["log_bytes"] = log.stat().st_size
     s["flood_sent"], s["flood_rate_per_s"], s["kernel_drops"] = flooder.sent, flooder.rate_per_s, s_drops
     return s
 
@@ -178,19 +206,26 @@ def test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing(t
     # flooder's own CPU is part of what the loop competes with, and that is not hpsctl's doing).
     base = _run(tmp_path, "base", _forged_hellos, at_hpsctl=False)
     print(f"flood elsewhere: skipped {base['skipped_ticks']} of {base['ticks'] + base['skipped_ticks']} ticks; "
-          f"lateness p99 {base['loop_lateness_p99_ms']:.2f} ms; frames/s {base['frames_per_s']}")
+          f"lateness p99 {base['loop_lateness_p99_ms']:.2f} ms; frames/s {base['frames_per_s']}; hpsctl's own CPU "
+          f"{base['own_cpu_s']:.2f} s")
     for name, flood in (("hellos", _forged_hellos), ("imu", _forged_imu)):
         s = _run(tmp_path, name, flood)
         print(f"{name}: {s['flood_rate_per_s']:.0f}/s sent ({s['flood_sent']}); skipped {s['skipped_ticks']} of "
               f"{s['ticks'] + s['skipped_ticks']} ticks; rss {s['rss_mb']:.1f} MB (control {base['rss_mb']:.1f}); "
               f"log {s['log_bytes'] - base['log_bytes']:+d} bytes; forged {s['forged_frames']}, dropped "
               f"{s['dropped_frames']}, by the kernel {s['kernel_drops']}; lost samples {s['lost_samples']}; "
-              f"frames/s {s['frames_per_s']}; lateness p99 {s['loop_lateness_p99_ms']:.2f} ms")
+              f"frames/s {s['frames_per_s']}; lateness p99 {s['loop_lateness_p99_ms']:.2f} ms; hpsctl's own CPU "
+              f"{s['own_cpu_s']:.2f} s")
         assert s["flood_rate_per_s"] > 0.6 * RATE_PER_S, s["flood_rate_per_s"]  # what Python reaches here, loaded
-        # The goal is 1 %. On this shared 2-core machine, with other jobs keeping it busy, the measured figure
-        # (printed above) is several %: 15 % over the control run still catches the frames screened on the loop's
-        # thread, which skipped 41-93 % of the ticks.
+        # The goal is 1 % (docs/benchmarks.md, "UDP flood": met at load 4-9 on 2 CPUs, the flooder included). On
+        # a shared machine the other jobs' load alone skips several % (11 % at load 12, flood or not): 15 % over
+        # the control run is robust there and still catches frames screened on the loop's thread (41-93 %).
         assert s["skipped_ticks"] <= base["skipped_ticks"] + 0.15 * (s["ticks"] + s["skipped_ticks"])
+        # The flood's work is not hpsctl's process's but its UDP screen process's: hpsctl's own CPU grew 0.04-0.11
+        # s for these ~50,000 forged datagrams; screened on its reader thread, 0.29-0.39 s at load 8 (at load 14,
+        # 0.07-0.16 s: held to its share, that thread left most of the flood to the kernel, which dropped it). That
+        # the frames are judged in the child is test_screen_process's to hold; this bounds what leaks back.
+        assert s["own_cpu_s"] < base["own_cpu_s"] + 0.25
         assert s["rss_mb"] < base["rss_mb"] + 20
         assert s["fins_neutral_acknowledged"] and s["board_refused"] == 0
         # counted apart: the forged frames are not traffic (some may have been dropped by the kernel's buffer)

@@ -1,10 +1,10 @@
-"""Start-up cost of `hpsctl run`: CPU time of a one-second --fast run, and where the imports go.
+"""Start-up cost of `hpsctl`: CPU time of its help and of a one-second --fast run, and where the imports go.
 
     python benchmarks/startup.py [--runs 10] [--against DIR]
 
-1. `hpsctl run --fast --duration 1 --json` (log on, in a temporary
-   directory) as a new process, its CPU time (user + system), min / median /
-   max over the runs.
+1. `hpsctl --help`, `hpsctl run --help` and `hpsctl run --fast --duration 1
+   --json` (log on, in a temporary directory), each as a new process, its CPU
+   time (user + system), min / median / max over the runs.
 2. The same command under `python -X importtime`: the total import time, the
    heaviest top-level packages (cumulative), and whether numpy, matplotlib,
    python-control, scipy, pydantic or the calibration wizard were imported.
@@ -24,8 +24,9 @@ from pathlib import Path
 
 from harness import child, hpsctl, spread, start, versions
 
+COMMANDS = ("--help", "run --help", "run --fast --duration 1 --json")
 WATCHED = ("numpy", "matplotlib", "control", "scipy", "pydantic", "hpsctl.commands.wizard",
-           "hpsctl.runtime.calibration", "typer", "rich", "serial", "bleak")
+           "hpsctl.runtime.calibration", "typer", "click", "rich", "serial", "bleak")
 
 
 def import_profile(cwd: Path) -> tuple[float, list[tuple[int, str, float]]]:
@@ -52,17 +53,18 @@ def main() -> None:
     args = ap.parse_args()
     start()
     runs = versions(args.against)
-    cpus: dict[str, list[float]] = {label: [] for label, _ in runs}
-    walls: dict[str, list[float]] = {label: [] for label, _ in runs}
+    cpus: dict[tuple[str, str], list[float]] = {(c, label): [] for c in COMMANDS for label, _ in runs}
+    walls: dict[tuple[str, str], list[float]] = {key: [] for key in cpus}
     with tempfile.TemporaryDirectory() as d:
         for _ in range(args.runs):
-            for label, env in runs:
-                r = child(hpsctl("run", "--fast", "--duration", "1", "--json"), cwd=Path(d), env=env)
-                cpus[label].append(r.cpu_s)
-                walls[label].append(r.wall_s)
-        for label, _ in runs:
-            print(f"run --fast --duration 1 --json{' (' + label + ')' if label else ''}: "
-                  f"CPU {spread(cpus[label], '.3f', ' s')}; wall {spread(walls[label], '.3f', ' s')}")
+            for command in COMMANDS:
+                for label, env in runs:
+                    r = child(hpsctl(*command.split()), cwd=Path(d), env=env)
+                    cpus[command, label].append(r.cpu_s)
+                    walls[command, label].append(r.wall_s)
+        for (command, label), cpu in cpus.items():
+            print(f"{command}{' (' + label + ')' if label else ''}: "
+                  f"CPU {spread(cpu, '.3f', ' s')}; wall {spread(walls[command, label], '.3f', ' s')}")
         total, rows = import_profile(Path(d))
     print(f"-X importtime: {total:.0f} ms of imports in all; the heaviest at the first two levels (cumulative):")
     for level, name, ms in sorted((r for r in rows if r[0] <= 1), key=lambda r: -r[2])[:12]:

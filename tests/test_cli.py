@@ -264,9 +264,9 @@ def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str
     (["run", "--duration", "5", "--duration", "10"], "--duration given twice (5, then 10): give it once"),
     (["run", "--link", "sim", "--link=udp"], "--link given twice (sim, then udp): give it once"),
     (["bench", "control", "--seeds", "1", "--seeds", "2"], "--seeds given twice (1, then 2)"),
-    (["run", "--duration", "nan"], "--duration nan: give a finite number"),
-    (["analyze", "--speed", "-inf"], "--speed -inf: give a finite number"),
-    (["run", "--seed", "2147483648"], "less than or equal to 2147483647"),
+    (["run", "--duration", "nan"], "'--duration': nan is not a finite number"),
+    (["analyze", "--speed", "-inf"], "'--speed': -inf is not in the range 0.05<=x<=10.0"),
+    (["run", "--seed", "2147483648"], "'--seed': 2147483648 is not in the range 0<=x<=2147483647"),
 ])
 def test_a_repeated_or_non_finite_option_is_one_line_naming_it(args: list[str], says: str,
                                                                capsys: pytest.CaptureFixture[str]) -> None:

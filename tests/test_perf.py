@@ -11,7 +11,6 @@ import threading
 import time
 import tracemalloc
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -219,61 +218,16 @@ def test_a_writer_far_behind_holds_the_producer_back_and_loses_nothing(tmp_path:
     assert most <= 16 + 1  # it waited for the writer rather than queue without bound
 
 
-
-def _outcome(coerce: Any, value: Any, param: Any, ctx: Any) -> tuple[str, str]:
-    """What coercing `value` ends with: its type and repr, or the exception's type and message."""
-    try:
-        out = coerce(value, param, ctx)
-    except Exception as e:
-        return f"raised {type(e).__name__}", str(e)
-    return type(out).__name__, repr(out)
-
-
-PLAIN_INPUTS = ("0", "1", "-1", "7", "007", "-0", "1.5", "0.01", "2000", "2001", "65535", "65536", "1e3", "1E-2",
-                "nan", "inf", "-inf", " 1", "1 ", "1_0", "+1", ".5", "5.", "1.2.3", "", "abc", "\u0663", "\u00b2",
-                "99999999999999999999", "0.1234567890123456789", "sim", "SIM", "cascade", "prop-torque",
-                "decay", "chirp:0.2-5Hz:5deg:60s", "x.csv", "/nonexistent/x.toml", ".", "a\x00b", "-", Path("x.csv"),
-                3, 2.5, True, None)
-
-
-def test_plain_coercion_gives_typers_own_result_for_every_parameter_of_every_command(tmp_path: Path) -> None:
-    """hpsctl.commands.coerce skips pydantic for plain values: the value (and type) or the error it ends with
-    must be the one typer's own adapter gives, for every parameter the CLI has."""
-    from typer import _click, _coercion
-    from typer.main import get_command
-
-    from hpsctl.commands import coerce
-    from hpsctl.commands.cli import app
-
-    def typers(value: Any, param: Any, ctx: Any) -> Any:
-        return _coercion.build_runtime_param(param.type_descriptor).coerce(value, param=param, ctx=ctx)
-
-    def ours(value: Any, param: Any, ctx: Any) -> Any:
-        return param.get_runtime_param().coerce(value, param=param, ctx=ctx)
-
-    commands: list[Any] = [get_command(app)]
-    params: list[tuple[Any, Any]] = []
-    while commands:
-        command = commands.pop()
-        commands.extend(getattr(command, "commands", {}).values())
-        params.extend((command, p) for p in command.params)
-    assert len(params) > 80
-    direct = 0
-    (tmp_path / "file.csv").write_text("x\n")
-    for command, param in params:
-        ctx = _click.Context(command)
-        d = param.type_descriptor
-        inputs: list[Any] = [*PLAIN_INPUTS, param.default, str(tmp_path), str(tmp_path / "no" / "such"),
-                             str(tmp_path / "file.csv")]
-        if param.multiple or param.nargs == -1:
-            inputs = [(), ("1",), ("sim", "2.5"), [str(tmp_path)], ("a=1", "b=2"), *inputs]
-        leaf = coerce.plain_coercion(d.validation_annotation, d.parameter_info)
-        for value in inputs:
-            expected = _outcome(typers, value, param, ctx)
-            assert _outcome(ours, value, param, ctx) == expected, (command.name, param.name, value)
-            if leaf is not None:
-                got = _outcome(leaf, value, param, ctx)
-                if not got[0].startswith("raised"):
-                    direct += 1
-                    assert got == expected, (command.name, param.name, value)
-    assert direct > 500, direct  # most of the valid ones were decided without typer's adapter
+def test_help_loads_the_command_line_only(tmp_path: Path) -> None:
+    """`hpsctl --help` and a command's help import the CLI's declarations and nothing that runs a command: no
+    typer or pydantic (the CLI is click's), no numpy, no command module (docs/benchmarks.md, start-up)."""
+    code = ("import json, sys; from hpsctl.commands.cli import main\n"
+            "for argv in (['--help'], ['run', '--help'], ['bench', 'control', '--help'], ['--version']):\n"
+            "    try:\n        main(argv)\n    except SystemExit as e:\n        assert e.code == 0, (argv, e.code)\n"
+            "heavy = ['typer', 'pydantic', 'numpy', 'scipy', 'hpsctl.commands.run', 'hpsctl.commands.analyze',\n"
+            "         'hpsctl.runtime.connect', 'hpsctl.core.station', 'rich.table', 'rich.live']\n"
+            "print(json.dumps([m for m in heavy if m in sys.modules]), file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "Usage: hpsctl run [OPTIONS]" in r.stdout and "hpsctl 0." in r.stdout
+    assert json.loads(r.stderr.strip().splitlines()[-1]) == []

@@ -1,23 +1,24 @@
-"""The `hpsctl` command line.
+"""The `hpsctl` command line, on click.
 
-No `from __future__ import annotations` here: typer reads every command's annotations at each start, and
-as strings each would be compiled and evaluated again (about 10 ms of every command's start-up).
+Each option says its own metavar (typer's `<path>`, `<float range>`... which the help has always shown), and
+an argument its help, which click's arguments have no place for: `_Argument` and `_Command` add one.
 """
+
+from __future__ import annotations
 
 import dataclasses
 import json
 import math
 import os
 import sys
-from enum import Enum
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Optional
+from typing import TYPE_CHECKING, Any
 
-import typer
+import click
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.commands import coerce
 from hpsctl.core.config import PilotConfig, refuse_unused
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.config_file import load_config
@@ -28,52 +29,147 @@ from hpsctl.sim.scenarios import DESCRIPTIONS
 if TYPE_CHECKING:
     from hpsctl.log.foxglove_server import ServeAddress
 
-coerce.install()  # before any command is parsed: see hpsctl/commands/coerce.py
-
-app = typer.Typer(
-    name="hpsctl",
-    help="Ground station for an autonomous submarine roll controller.",
-    add_completion=False,
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,
-)
-
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
 # Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
 
-
-class LinkKind(str, Enum):
-    sim = "sim"
-    serial = "serial"
-    udp = "udp"
-    ble = "ble"
-
-
-class ControllerKind(str, Enum):
-    cascade = "cascade"
-    thesis = "thesis"
-
-
-Scenario = Enum("Scenario", {name: name for name in DESCRIPTIONS}, type=str)  # type: ignore[misc]
-
-# Options several commands share, declared once (a command's own help, where it differs, stays its own).
-LinkOption = Annotated[Optional[LinkKind], typer.Option("--link", help="Board link; default: the simulated board.")]
-PortOption = Annotated[Optional[str], typer.Option("--port", help="Serial port (default: find the board by USB id).")]
-HostOption = Annotated[Optional[str], typer.Option("--host", help="The board's address, for --link udp.")]
-UdpPortOption = Annotated[int, typer.Option("--udp-port", min=1, max=65535, help="The board's UDP port.")]
-BleNameOption = Annotated[Optional[str], typer.Option("--name", help="BLE device name to connect to.")]
-BleAddressOption = Annotated[Optional[str], typer.Option("--address", help="BLE device address to connect to.")]
-HciOption = Annotated[Optional[str], typer.Option(
-    "--hci", metavar="SPEC", help="BLE through Bumble as the Bluetooth host instead of the OS's stack: usb:0 (a USB "
-                                  "dongle), serial:PORT,BAUD, tcp-client:HOST:PORT (needs the ble-hci extra).")]
-SetOption = Annotated[Optional[list[str]], typer.Option("--set", help="Override a config value: KEY=VALUE.")]
-ForceOption = Annotated[bool, typer.Option(
-    "--force", help="Replace an existing output file (default: write beside it as NAME.1.EXT, NAME.2.EXT...).")]
+LINKS = ("sim", "serial", "udp", "ble")
+CONTROLLERS = ("cascade", "thesis")
+SCENARIOS = tuple(DESCRIPTIONS)
+IDENTIFY_TESTS = ("decay", "incline", "fin")
+OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
 # A signed 32-bit seed: what the C and numpy simulators of the tests and tools that read a log's seed take.
 SEED_MAX = 2**31 - 1
-SeedOption = Annotated[int, typer.Option("--seed", min=0, max=SEED_MAX, help="Simulator seed.")]
+
+
+class _Number(click.FloatRange):
+    """A float within its range; NaN, which compares false with both ends, is refused too."""
+
+    name = "number"  # click says "'abc' is not a valid number."
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value} is not a finite number", param, ctx)
+        return number
+
+
+class _Integer(click.IntRange):
+    name = "integer"  # click says "'1.5' is not a valid integer."
+
+
+class _Argument(click.Argument):
+    """An argument with a help line, shown under "Arguments:" (`_Command.format_options`)."""
+
+    def __init__(self, decls: list[str], *, help: str, label: str, **attrs: Any) -> None:
+        super().__init__(decls, **attrs)
+        self.help = help
+        self.label = label  # the type, as the help shows it
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str]:
+        name = f"{self.name}{'...' if self.nargs != 1 else ''} {self.label}"
+        text = self.help or ""
+        return name, f"{text}  [required]" if self.required else text
+
+    def get_error_hint(self, ctx: click.Context | None) -> str:
+        return f"'{self.name}'"  # "Missing argument 'log'.", not its usage metavar
+
+
+class _Command(click.Command):
+    def format_help(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # click < 8.5's own order; 8.5 would add a "Positional arguments" section of its own
+        self.format_usage(ctx, formatter)
+        self.format_help_text(ctx, formatter)
+        self.format_options(ctx, formatter)
+        self.format_epilog(ctx, formatter)
+
+    def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        sections: dict[str, list[tuple[str, str]]] = {"Arguments": [], "Options": []}
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is not None:
+                sections["Arguments" if isinstance(param, click.Argument) else "Options"].append(record)
+        for title, records in sections.items():
+            if records:
+                with formatter.section(title):
+                    formatter.write_dl(records)
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        check_options(self, args, ctx)
+        return super().parse_args(ctx, args)
+
+
+class _Group(click.Group):
+    command_class = _Command
+    group_class = type  # click's word for "a subgroup is of this group's class"
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(self.commands)  # in the order they are declared, not alphabetical
+
+
+Decorator = Callable[[Callable[..., Any]], Callable[..., Any]]
+PATH = click.Path(path_type=Path)
+
+
+def _path(*decls: str, help: str, default: Path | None = None) -> Decorator:
+    return click.option(*decls, type=PATH, metavar="<path>", default=default, help=help)
+
+
+def _text(*decls: str, help: str, metavar: str = "<str>", default: str | None = None) -> Decorator:
+    return click.option(*decls, metavar=metavar, default=default, help=help)
+
+
+def _texts(*decls: str, help: str) -> Decorator:
+    """A repeatable option: a tuple of every value given, in order."""
+    return click.option(*decls, multiple=True, metavar="<list[str]>", help=help)
+
+
+def _choice(decl: str, choices: tuple[str, ...], *, help: str, default: str | None = None) -> Decorator:
+    return click.option(decl, type=click.Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
+                        help=help)
+
+
+def _float(decl: str, lo: float, hi: float, *, help: str, default: float | None = None) -> Decorator:
+    return click.option(decl, type=_Number(lo, hi), metavar="<float range>", default=default, help=help)
+
+
+def _int(decl: str, lo: int, hi: int, *, help: str, default: int) -> Decorator:
+    return click.option(decl, type=_Integer(lo, hi), metavar="<int range>", default=default, help=help)
+
+
+def _flag(*decls: str, help: str) -> Decorator:
+    """`--x` alone, or `--x/--no-x` (the pair typer made of an option it was given no name for)."""
+    return click.option(*decls, is_flag=True, default=False, help=help)
+
+
+# Options several commands share, declared once (a command's own help, where it differs, stays its own).
+link_option = _choice("--link", LINKS, help="Board link; default: the simulated board.")
+port_option = _text("--port", help="Serial port (default: find the board by USB id).")
+host_option = _text("--host", help="The board's address, for --link udp.")
+udp_port_option = _int("--udp-port", 1, 65535, default=5005, help="The board's UDP port.")
+ble_name_option = _text("--name", help="BLE device name to connect to.")
+ble_address_option = _text("--address", help="BLE device address to connect to.")
+hci_option = _text("--hci", metavar="SPEC", help=(
+    "BLE through Bumble as the Bluetooth host instead of the OS's stack: usb:0 (a USB dongle), serial:PORT,BAUD, "
+    "tcp-client:HOST:PORT (needs the ble-hci extra)."))
+set_option = _texts("--set", "set_", help="Override a config value: KEY=VALUE.")
+force_option = _flag("--force", help="Replace an existing output file (default: write beside it as NAME.1.EXT, "
+                                    "NAME.2.EXT...).")
+seed_option = _int("--seed", 0, SEED_MAX, default=0, help="Simulator seed.")
+
+
+def _together(*decorators: Decorator) -> Decorator:
+    """Options declared as one, in this order."""
+    def apply(f: Callable[..., Any]) -> Callable[..., Any]:
+        for decorator in reversed(decorators):
+            f = decorator(f)
+        return f
+    return apply
+
+
+board_options = _together(port_option, host_option, udp_port_option, ble_name_option, ble_address_option,
+                          hci_option)  # where the board is, for each --link
+
 
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
 HOST_ONLY = {"control.": "the ground station's", "estimator.": "the ground station's", "loop.": "the ground station's",
@@ -101,65 +197,57 @@ ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting."
                   "pilot.": "the linear model has no pilot"}
 
 
-def _version(value: bool) -> None:
+
+def _version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
     if value:
         print(f"hpsctl {__version__}")
-        raise typer.Exit()
+        ctx.exit()
 
 
-@app.callback()
-def _root(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                          help="Print the version and exit.")] = False,
-) -> None:
-    pass
+@click.group(cls=_Group, context_settings={"show_default": True})
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_version,
+              help="Print the version and exit.")
+def app() -> None:
+    """Ground station for an autonomous submarine roll controller."""
 
 
 @app.command()
-def run(
-    link: LinkOption = None,
-    config: Annotated[Optional[Path], typer.Option(help="TOML config (see configs/).")] = None,
-    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
-    duration: Annotated[Optional[float], typer.Option(
-        min=0.01, max=1e7, help="Seconds to run (default: until Ctrl-C).")] = None,
-    rate: Annotated[Optional[float], typer.Option(
-        min=1, max=2000, help="Control loop rate in Hz (default: config).")] = None,
-    log: Annotated[Optional[Path], typer.Option(help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")] = None,
-    no_log: Annotated[bool, typer.Option("--no-log", help="Do not write a log.")] = False,
-    mcap: Annotated[Optional[Path], typer.Option(help="Also record the topics to this MCAP file (Foxglove).")] = None,
-    foxglove: Annotated[Optional[str], typer.Option(
-        metavar="[HOST:]PORT", help="Serve the topics live to Foxglove (host: 127.0.0.1 unless given).")] = None,
-    fast: Annotated[bool, typer.Option(help="Simulated clock: run as fast as the CPU allows (sim only).")] = False,
-    seed: SeedOption = 0,
-    open_loop: Annotated[bool, typer.Option(help="Estimate and log, but keep the fins neutral.")] = False,
-    controller: Annotated[Optional[ControllerKind], typer.Option(help="Override control.controller.")] = None,
-    set_: SetOption = None,
-    no_dashboard: Annotated[bool, typer.Option(help="One status line per second instead of the dashboard.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout at the end.")] = False,
-    port: PortOption = None,
-    host: HostOption = None,
-    udp_port: UdpPortOption = 5005,
-    name: BleNameOption = None,
-    address: BleAddressOption = None,
-    hci: HciOption = None,
-    calibration: Annotated[Optional[Path], typer.Option(
-        help="Calibration TOML (default: calibration.toml here, if it exists).")] = None,
-    no_calibration: Annotated[bool, typer.Option("--no-calibration", help="Apply no calibration.")] = False,
-    gamepad: Annotated[Optional[str], typer.Option(
-        metavar="[INDEX|NAME]",
-        help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")] = None,
-    gps: Annotated[Optional[str], typer.Option(help="A serial GPS (NMEA) to log, for surface tests.")] = None,
-    gps_baud: Annotated[int, typer.Option(min=1200, max=921600, help="The GPS's baud rate.")] = 9600,
-    excite: Annotated[Optional[str], typer.Option(
-        help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. chirp:0.2-5Hz:8deg:60s "
-             "(alone with --open-loop).")] = None,
-    mavlink: Annotated[Optional[str], typer.Option(
-        metavar="URL", help="Also stream the run as a MAVLink 2 submarine to QGroundControl or MAVProxy: a pymavlink "
-                            "connection string, e.g. udpout:127.0.0.1:14550 (needs the mavlink extra).")] = None,
-    mavlink_tune: Annotated[bool, typer.Option(
-        "--mavlink-tune", help="Let the MAVLink ground station set the controller's gains (PARAM_SET, within each "
-                               "gain's range; applied at the next tick and logged).")] = False,
-) -> None:
+@link_option
+@_path("--config", help="TOML config (see configs/).")
+@_choice("--scenario", SCENARIOS, default="prop-torque", help="Simulator scenario.")
+@_float("--duration", 0.01, 1e7, help="Seconds to run (default: until Ctrl-C).")
+@_float("--rate", 1, 2000, help="Control loop rate in Hz (default: config).")
+@_path("--log", help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")
+@_flag("--no-log", help="Do not write a log.")
+@_path("--mcap", help="Also record the topics to this MCAP file (Foxglove).")
+@_text("--foxglove", metavar="[HOST:]PORT", help="Serve the topics live to Foxglove (host: 127.0.0.1 unless given).")
+@_flag("--fast/--no-fast", help="Simulated clock: run as fast as the CPU allows (sim only).")
+@seed_option
+@_flag("--open-loop/--no-open-loop", help="Estimate and log, but keep the fins neutral.")
+@_choice("--controller", CONTROLLERS, help="Override control.controller.")
+@set_option
+@_flag("--no-dashboard/--no-no-dashboard", help="One status line per second instead of the dashboard.")
+@_flag("--json", "json_", help="Print one JSON summary to stdout at the end.")
+@board_options
+@_path("--calibration", help="Calibration TOML (default: calibration.toml here, if it exists).")
+@_flag("--no-calibration", help="Apply no calibration.")
+@click.option("--gamepad", is_flag=False, flag_value="", metavar="[INDEX|NAME]",
+              help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")
+@_text("--gps", help="A serial GPS (NMEA) to log, for surface tests.")
+@_int("--gps-baud", 1200, 921600, default=9600, help="The GPS's baud rate.")
+@_text("--excite", help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. "
+                        "chirp:0.2-5Hz:8deg:60s (alone with --open-loop).")
+@_text("--mavlink", metavar="URL", help=(
+    "Also stream the run as a MAVLink 2 submarine to QGroundControl or MAVProxy: a pymavlink connection string, "
+    "e.g. udpout:127.0.0.1:14550 (needs the mavlink extra)."))
+@_flag("--mavlink-tune", help="Let the MAVLink ground station set the controller's gains (PARAM_SET, within each "
+                              "gain's range; applied at the next tick and logged).")
+def run(*, link: str | None, config: Path | None, scenario: str, duration: float | None, rate: float | None,
+        log: Path | None, no_log: bool, mcap: Path | None, foxglove: str | None, fast: bool, seed: int,
+        open_loop: bool, controller: str | None, set_: tuple[str, ...], no_dashboard: bool, json_: bool,
+        port: str | None, host: str | None, udp_port: int, name: str | None, address: str | None,
+        hci: str | None, calibration: Path | None, no_calibration: bool, gamepad: str | None, gps: str | None,
+        gps_baud: int, excite: str | None, mavlink: str | None, mavlink_tune: bool) -> None:
     """Run the closed loop: estimate roll, control the fins, log everything."""
     with JsonReport(json_) as report:  # refused runs too: the error, its exit code and the counters so far
         from hpsctl.commands.calibrate import calibration_for_run
@@ -168,21 +256,21 @@ def run(
         from hpsctl.runtime.connect import LinkChoice, link_kind
 
         excitation = None if excite is None else parse_excitation(excite)
-        overrides = list(set_ or [])
+        overrides = list(set_)
         if rate is not None:
             overrides.append(f"loop.rate_hz={rate}")
         if controller is not None:
-            overrides.append(f"control.controller='{controller.value}'")
+            overrides.append(f"control.controller='{controller}'")
         cfg = load_config(config, overrides)
         if gamepad is not None:
             from hpsctl.runtime.gamepad import load_sdl
 
             load_sdl()  # before anything moves: without the library, one line saying what to install
-        kind = link.value if link else "sim"
+        kind = link or "sim"
         if kind != "sim":
             refuse_unused(overrides, {"sim.": "the simulated board's: this run talks to a real one"}, "run")
         choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
-                            ble_address=address, ble_hci=hci, scenario=scenario.value, seed=seed, fast=fast)
+                            ble_address=address, ble_hci=hci, scenario=scenario, seed=seed, fast=fast)
         choice.check()
         if fast and gps is not None:
             raise HpsctlError("--gps reads a real GPS in real time, and --fast runs on the simulated clock: "
@@ -212,7 +300,7 @@ def run(
                           excitation=excitation, mavlink=mavlink, mavlink_tune=mavlink_tune)
         execute(opts, err_console, out_console, report=report.data)
     if report.data.get("exit_code"):
-        raise typer.Exit(report.data["exit_code"])  # the log is incomplete: the summary says how
+        raise click.exceptions.Exit(report.data["exit_code"])  # the log is incomplete: the summary says how
 
 
 def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
@@ -232,7 +320,7 @@ def _mcap_target(mcap: Path, log_path: Path | None) -> Path:
     return t.path
 
 
-def _foxglove_address(text: str) -> "ServeAddress":
+def _foxglove_address(text: str) -> ServeAddress:
     from hpsctl.log.foxglove_server import parse_address, require_foxglove
 
     address = parse_address(text)
@@ -241,25 +329,19 @@ def _foxglove_address(text: str) -> "ServeAddress":
 
 
 @app.command()
-def calibrate(
-    link: LinkOption = None,
-    port: PortOption = None,
-    host: HostOption = None,
-    udp_port: UdpPortOption = 5005,
-    name: BleNameOption = None,
-    address: BleAddressOption = None,
-    hci: HciOption = None,
-    config: Annotated[Optional[Path], typer.Option(help="TOML config (mounting, and the simulator).")] = None,
-    set_: SetOption = None,
-    out: Annotated[Path, typer.Option(help="Where to write the calibration.")] = Path("calibration.toml"),
-    from_log: Annotated[Optional[Path], typer.Option(
-        help="Take the gyro bias from a still stretch of this log.")] = None,
-    yes: Annotated[bool, typer.Option("--yes", help="Do not wait for Enter (the simulator poses itself).")] = False,
-    still_s: Annotated[float, typer.Option(min=1.0, max=120.0, help="Seconds to hold still for the gyro.")] = 5.0,
-    seed: SeedOption = 0,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Replace an existing --out (default: keep it as NAME.bak, NAME.1.bak...).")] = False,
-) -> None:
+@link_option
+@board_options
+@_path("--config", help="TOML config (mounting, and the simulator).")
+@set_option
+@_path("--out", default=Path("calibration.toml"), help="Where to write the calibration.")
+@_path("--from-log", help="Take the gyro bias from a still stretch of this log.")
+@_flag("--yes", help="Do not wait for Enter (the simulator poses itself).")
+@_float("--still-s", 1.0, 120.0, default=5.0, help="Seconds to hold still for the gyro.")
+@seed_option
+@_flag("--force", help="Replace an existing --out (default: keep it as NAME.bak, NAME.1.bak...).")
+def calibrate(*, link: str | None, port: str | None, host: str | None, udp_port: int, name: str | None,
+              address: str | None, hci: str | None, config: Path | None, set_: tuple[str, ...], out: Path,
+              from_log: Path | None, yes: bool, still_s: float, seed: int, force: bool) -> None:
     """Calibrate the IMU: gyro bias, six-pose accelerometer fit, level reference."""
     from hpsctl.commands.calibrate import from_log as calibrate_from_log
     from hpsctl.commands.calibrate import wizard
@@ -268,9 +350,9 @@ def calibrate(
     if from_log is not None:
         calibrate_from_log(from_log, out=out, still_s=still_s, console=out_console, force=force)
         return
-    cfg = load_config(config, list(set_ or []))
-    kind = link.value if link else "sim"
-    refuse_unused(list(set_ or []), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
+    cfg = load_config(config, list(set_))
+    kind = link or "sim"
+    refuse_unused(list(set_), {**CONTROL_ONLY, **({} if kind == "sim" else SIM_ONLY)}, "calibrate")
     if link is None:
         err_console.print("no --link given: calibrating the simulated board (--link sim)")
     choice = LinkChoice(kind=link_kind(kind), port=port, host=host, udp_port=udp_port, ble_name=name,
@@ -279,44 +361,47 @@ def calibrate(
     wizard(choice, cfg, out=out, still_s=still_s, yes=yes, console=out_console, force=force)
 
 
+def _log_argument(help: str, *, many: bool = False) -> Decorator:
+    if many:
+        return click.argument("logs", cls=_Argument, type=PATH, nargs=-1, required=True, metavar="{logs}...",
+                              label="<list[Path]>", help=help)
+    return click.argument("log", cls=_Argument, type=PATH, metavar="{log}", label="<path>", help=help)
+
+
 @app.command()
-def replay(
-    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
-    config: Annotated[Optional[Path], typer.Option(help="Replay with this config instead of the recorded one.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="What-if: override KEY=VALUE.")] = None,
-    calibration: Annotated[Optional[Path], typer.Option(help="Use this calibration, not the recorded one.")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="Write the replayed rows to this CSV.")] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Draw roll, rate, fins and link events to this PNG.")] = None,
-    track: Annotated[Optional[Path], typer.Option(
-        help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print one JSON summary to stdout.")] = False,
-    no_gyro_rescale: Annotated[bool, typer.Option(
-        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
-    force: ForceOption = False,
-) -> None:
+@_log_argument("An hpsctl CSV log, or an Arduino serial-monitor capture.")
+@_path("--config", help="Replay with this config instead of the recorded one.")
+@_texts("--set", "set_", help="What-if: override KEY=VALUE.")
+@_path("--calibration", help="Use this calibration, not the recorded one.")
+@_path("--out", help="Write the replayed rows to this CSV.")
+@_path("--plot", help="Draw roll, rate, fins and link events to this PNG.")
+@_path("--track", help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")
+@_flag("--json", "json_", help="Print one JSON summary to stdout.")
+@_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
+@force_option
+def replay(*, log: Path, config: Path | None, set_: tuple[str, ...], calibration: Path | None, out: Path | None,
+           plot: Path | None, track: Path | None, json_: bool, no_gyro_rescale: bool, force: bool) -> None:
     """Re-run estimation and control from a log; what-if with other settings; plot."""
     from hpsctl.commands.replay import execute as replay_log
 
     with JsonReport(json_) as report:
-        refuse_unused(list(set_ or []), REPLAY_UNUSED, "replay")
-        report.data.update(replay_log(log, config_path=config, overrides=list(set_ or []),
+        refuse_unused(list(set_), REPLAY_UNUSED, "replay")
+        report.data.update(replay_log(log, config_path=config, overrides=list(set_),
                                       calibration_path=calibration, out=out, plot=plot,
                                       rescale_gyro=not no_gyro_rescale, err=err_console,
                                       show=None if json_ else out_console, track=track, force=force))
 
 
 @app.command()
-def export(
-    log: Annotated[Path, typer.Argument(help="An hpsctl CSV log, or an Arduino serial-monitor capture.")],
-    mcap: Annotated[Optional[Path], typer.Option(help="Write the topics to this MCAP file (Foxglove).")] = None,
-    parquet: Annotated[Optional[Path], typer.Option(help="Write the rows to this Parquet file.")] = None,
-    plotjuggler: Annotated[Optional[Path], typer.Option(help="Write a CSV PlotJuggler opens as it is.")] = None,
-    tlog: Annotated[Optional[Path], typer.Option(
-        help="Write the MAVLink messages of run --mavlink to this .tlog (MAVProxy, QGroundControl).")] = None,
-    no_gyro_rescale: Annotated[bool, typer.Option(
-        "--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")] = False,
-    force: ForceOption = False,
-) -> None:
+@_log_argument("An hpsctl CSV log, or an Arduino serial-monitor capture.")
+@_path("--mcap", help="Write the topics to this MCAP file (Foxglove).")
+@_path("--parquet", help="Write the rows to this Parquet file.")
+@_path("--plotjuggler", help="Write a CSV PlotJuggler opens as it is.")
+@_path("--tlog", help="Write the MAVLink messages of run --mavlink to this .tlog (MAVProxy, QGroundControl).")
+@_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
+@force_option
+def export(*, log: Path, mcap: Path | None, parquet: Path | None, plotjuggler: Path | None, tlog: Path | None,
+           no_gyro_rescale: bool, force: bool) -> None:
     """Convert a log for Foxglove (MCAP), pandas (Parquet), PlotJuggler or MAVLink tools (.tlog)."""
     from hpsctl.commands.export import execute as export_log
 
@@ -325,64 +410,54 @@ def export(
 
 
 @app.command("analyze")
-def analyze_command(
-    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and controller).")] = None,
-    set_: SetOption = None,
-    speed: Annotated[Optional[float], typer.Option(min=0.05, max=10.0, help="Water speed in m/s.")] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Bode plots and step responses to this PNG.")] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
-    suggest: Annotated[bool, typer.Option("--suggest", help="Propose cascade gains for the model.")] = False,
-    bandwidth_hz: Annotated[Optional[float], typer.Option(
-        min=0.05, max=20.0, help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).")] = None,
-    force: ForceOption = False,
-) -> None:
+@_path("--config", help="TOML config (vehicle and controller).")
+@set_option
+@_float("--speed", 0.05, 10.0, help="Water speed in m/s.")
+@_path("--plot", help="Bode plots and step responses to this PNG.")
+@_flag("--json", "json_", help="Print one JSON object to stdout.")
+@_flag("--suggest", help="Propose cascade gains for the model.")
+@_float("--bandwidth-hz", 0.05, 20.0, help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).")
+@force_option
+def analyze_command(*, config: Path | None, set_: tuple[str, ...], speed: float | None, plot: Path | None,
+                    json_: bool, suggest: bool, bandwidth_hz: float | None, force: bool) -> None:
     """Margins, crossovers, bandwidth and step responses of the roll loops (python-control)."""
     from hpsctl.commands.analyze import run_analyze
 
     if bandwidth_hz is not None and not suggest:
         raise HpsctlError("--bandwidth-hz goes with --suggest")
-    refuse_unused(list(set_ or []), ANALYZE_UNUSED, "analyze")
+    refuse_unused(list(set_), ANALYZE_UNUSED, "analyze")
     if plot is not None:
         plot = _plot_target(plot, force)
-    cfg = load_config(config, list(set_ or []))
+    cfg = load_config(config, list(set_))
     result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
     if json_:
         _print_json(result)
 
 
-class IdentifyTest(str, Enum):
-    decay = "decay"
-    incline = "incline"
-    fin = "fin"
-
-
 @app.command("identify")
-def identify_command(
-    logs: Annotated[list[Path], typer.Argument(help="hpsctl run logs of one pool test (several decays: one each).")],
-    test: Annotated[Optional[IdentifyTest], typer.Option(help="Which test the logs are (default: guessed).")] = None,
-    config: Annotated[Optional[Path], typer.Option(
-        help="The vehicle as known so far (mass, GM, inertia, fins); default: the log's recorded config.")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="Write the identified model as a config to this TOML.")] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Draw the model against the data to this PNG.")] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
-    weight_kg: Annotated[Optional[float], typer.Option(
-        min=0.001, max=500.0, help="--test incline: the weight moved across (kg).")] = None,
-    shift_m: Annotated[Optional[float], typer.Option(
-        min=-5.0, max=5.0, help="--test incline: how far it moved (m, positive to starboard).")] = None,
-    find_gm: Annotated[bool, typer.Option(
-        "--find-gm", help="--test decay: GM from the config's inertia (default: the inertia from its GM).")] = False,
-    force: ForceOption = False,
-) -> None:
+@_log_argument("hpsctl run logs of one pool test (several decays: one each).", many=True)
+@_choice("--test", IDENTIFY_TESTS, help="Which test the logs are (default: guessed).")
+@_path("--config", help="The vehicle as known so far (mass, GM, inertia, fins); default: the log's recorded config.")
+@_path("--out", help="Write the identified model as a config to this TOML.")
+@_path("--plot", help="Draw the model against the data to this PNG.")
+@_flag("--json", "json_", help="Print one JSON object to stdout.")
+@_float("--weight-kg", 0.001, 500.0, help="--test incline: the weight moved across (kg).")
+@_float("--shift-m", -5.0, 5.0, help="--test incline: how far it moved (m, positive to starboard).")
+@_flag("--find-gm", help="--test decay: GM from the config's inertia (default: the inertia from its GM).")
+@force_option
+def identify_command(*, logs: tuple[Path, ...], test: str | None, config: Path | None, out: Path | None,
+                     plot: Path | None, json_: bool, weight_kg: float | None, shift_m: float | None, find_gm: bool,
+                     force: bool) -> None:
     """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest."""
     from hpsctl.commands.identify import execute as identify_logs
 
-    if (weight_kg is not None or shift_m is not None) and test is not IdentifyTest.incline:
+    if (weight_kg is not None or shift_m is not None) and test != "incline":
         raise HpsctlError("--weight-kg and --shift-m go with --test incline")
-    if find_gm and test is not IdentifyTest.decay:
+    if find_gm and test != "decay":
         raise HpsctlError("--find-gm goes with --test decay")
-    summary = identify_logs(logs, test=None if test is None else test.value, config_path=config, out=out, plot=plot,
-                            weight_kg=weight_kg, shift_m=shift_m, find_gm=find_gm, err=err_console,
-                            show=None if json_ else out_console, force=force)
+    summary = identify_logs(list(logs), test=test, config_path=config, out=out, plot=plot, weight_kg=weight_kg,
+                            shift_m=shift_m, find_gm=find_gm, err=err_console, show=None if json_ else out_console,
+                            force=force)
     if json_:
         _print_json(summary)
 
@@ -410,20 +485,19 @@ def _print_json(obj: object) -> None:
 
 
 def _error_text(e: BaseException) -> str:
-    if isinstance(e, (KeyboardInterrupt, *_ABORTS)):
+    if isinstance(e, (KeyboardInterrupt, click.Abort)):
         return "interrupted"
-    if isinstance(e, _USAGE_ERRORS):
-        message = e.format_message() if hasattr(e, "format_message") else str(e)
-        return message.replace(": Value error, ", ": ")  # pydantic's prefix for a choice's ValueError
+    if isinstance(e, click.ClickException):
+        return e.format_message()
     return str(e) or type(e).__name__
 
 
 def _exit_code(e: BaseException) -> int:
     """The exit code main() gives for `e`: 1 an error, 2 a usage error, 130 an interruption."""
-    if isinstance(e, (KeyboardInterrupt, *_ABORTS)):
+    if isinstance(e, (KeyboardInterrupt, click.Abort)):
         return 130
-    if isinstance(e, _USAGE_ERRORS):
-        return int(getattr(e, "exit_code", 2))
+    if isinstance(e, click.ClickException):
+        return e.exit_code
     return 1
 
 
@@ -437,7 +511,7 @@ class JsonReport:
         self.enabled = enabled
         self.data: dict[str, Any] = {}
 
-    def __enter__(self) -> "JsonReport":
+    def __enter__(self) -> JsonReport:
         return self
 
     def __exit__(self, kind: object, e: BaseException | None, tb: object) -> None:
@@ -464,63 +538,18 @@ def _numbers(option: str, text: str, example: str, lo: float, hi: float, each: s
     return values
 
 
-bench_app = typer.Typer(help="Benchmarks on the simulated vehicle.", no_args_is_help=True)
-app.add_typer(bench_app, name="bench")
-
-
-@bench_app.command("control")
-def bench_control(
-    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle and the cascade).")] = None,
-    set_: SetOption = None,
-    scenario: Annotated[Optional[list[str]], typer.Option(help="Bench scenario (repeatable; default: all).")] = None,
-    seeds: Annotated[int, typer.Option(min=1, max=50, help="Seeds per scenario, averaged.")] = 3,
-    suggested: Annotated[bool, typer.Option("--suggested", help="Also run analyze --suggest's gains.")] = False,
-    speeds: Annotated[str, typer.Option(help="Comma-separated water speeds (m/s) to bench at.")] = "0.3,0.5,1,2",
-    scheduling: Annotated[bool, typer.Option(
-        "--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")] = False,
-    tradeoff: Annotated[Optional[str], typer.Option(
-        help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
-             "e.g. 0,0.5,1,1.5.")] = None,
-    plot: Annotated[Optional[Path], typer.Option(help="Draw the --tradeoff sweep to this PNG.")] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
-    force: ForceOption = False,
-) -> None:
-    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
-    from hpsctl.commands.analyze import run_bench_control
-
-    refuse_unused(list(set_ or []), {"link.": "the link's: bench runs the simulated board in-process",
-                                     "pilot.": "bench runs without a gamepad"}, "bench")
-    cfg = load_config(config, list(set_ or []))
-    speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
-    most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
-    allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
-                          f"lean allowance must be 0 to {most:g} deg "
-                          "(control.deadband_deg less control.deadband_release_deg)") if tradeoff else None
-    if plot is not None and not allowances:
-        raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
-    if plot is not None:
-        plot = _plot_target(plot, force)
-    result = run_bench_control(cfg, scenario, seeds=seeds, with_suggested=suggested, speeds=speed_list,
-                               scheduling=scheduling, err=err_console, show=None if json_ else out_console,
-                               tradeoff=allowances, plot=plot)
-    if json_:
-        _print_json(result)
-
-
 @app.command()
-def simboard(
-    serial_pty: Annotated[bool, typer.Option("--serial-pty", help="Serve on a new pseudo-terminal.")] = False,
-    udp: Annotated[Optional[str], typer.Option(help="Serve on UDP HOST:PORT (port 0: any free one).")] = None,
-    config: Annotated[Optional[Path], typer.Option(help="TOML config (vehicle, sensor, link key).")] = None,
-    scenario: Annotated[Scenario, typer.Option(help="Simulator scenario.")] = "prop-torque",  # type: ignore[assignment]
-    seed: SeedOption = 0,
-    serial_number: Annotated[str, typer.Option(help="USB serial number the board reports.")] = "SIM0001",
-    set_: SetOption = None,
-    control: Annotated[bool, typer.Option(
-        "--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")] = False,
-    device_link: Annotated[Optional[str], typer.Option(
-        help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")] = None,
-) -> None:
+@_flag("--serial-pty", help="Serve on a new pseudo-terminal.")
+@_text("--udp", help="Serve on UDP HOST:PORT (port 0: any free one).")
+@_path("--config", help="TOML config (vehicle, sensor, link key).")
+@_choice("--scenario", SCENARIOS, default="prop-torque", help="Simulator scenario.")
+@seed_option
+@_text("--serial-number", default="SIM0001", help="USB serial number the board reports.")
+@set_option
+@_flag("--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")
+@_text("--device-link", help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")
+def simboard(*, serial_pty: bool, udp: str | None, config: Path | None, scenario: str, seed: int,
+             serial_number: str, set_: tuple[str, ...], control: bool, device_link: str | None) -> None:
     """A simulated board in its own process, speaking protocol v2 as the firmware does.
 
     With --serial-pty the first line of stdout is the pseudo-terminal's path;
@@ -532,13 +561,13 @@ def simboard(
         raise HpsctlError("choose one of --serial-pty or --udp HOST:PORT")
     if device_link is not None and not serial_pty:
         raise HpsctlError("--device-link goes with --serial-pty")
-    refuse_unused(list(set_ or []), SIMBOARD_UNUSED, "simboard")
-    cfg = load_config(config, list(set_ or []))
+    refuse_unused(list(set_), SIMBOARD_UNUSED, "simboard")
+    cfg = load_config(config, list(set_))
     if serial_pty:
-        serve_pty(cfg, scenario.value, seed, serial_number, controlled=control, device_link=device_link)
+        serve_pty(cfg, scenario, seed, serial_number, controlled=control, device_link=device_link)
     else:
         assert udp is not None
-        serve_udp(cfg, scenario.value, seed, udp, controlled=control)
+        serve_udp(cfg, scenario, seed, udp, controlled=control)
 
 
 @app.command("ports")
@@ -561,10 +590,9 @@ def ports_command() -> None:
 
 
 @app.command()
-def scan(
-    timeout: Annotated[float, typer.Option(min=0.5, max=120, help="Seconds to scan.")] = 5.0,
-    hci: HciOption = None,
-) -> None:
+@_float("--timeout", 0.5, 120, default=5.0, help="Seconds to scan.")
+@hci_option
+def scan(*, timeout: float, hci: str | None) -> None:
     """List BLE devices that advertise the hps_link service."""
     import asyncio
 
@@ -588,99 +616,96 @@ def scan(
         print(line)
 
 
-# typer < 0.25 raises click's own exceptions, and has imported click by now; newer ones vendor click, and
-# importing an installed click that nothing uses would cost every command ~7 ms of start-up.
-_click: Any = sys.modules.get("click")
-if _click is not None:  # pragma: no cover - depends on the installed typer
-    _USAGE_ERRORS: tuple[type[Exception], ...] = (typer.TyperException, _click.ClickException)
-    _ABORTS: tuple[type[BaseException], ...] = (typer.Abort, _click.exceptions.Abort)
-else:
-    _USAGE_ERRORS = (typer.TyperException,)
-    _ABORTS = (typer.Abort,)
+@app.group("bench")
+def bench_app() -> None:
+    """Benchmarks on the simulated vehicle."""
 
 
-_UsageError: type[Exception] = typer.BadParameter.__mro__[1]  # click's UsageError, vendored or not
+@bench_app.command("control")
+@_path("--config", help="TOML config (vehicle and the cascade).")
+@set_option
+@_texts("--scenario", help="Bench scenario (repeatable; default: all).")
+@_int("--seeds", 1, 50, default=3, help="Seeds per scenario, averaged.")
+@_flag("--suggested", help="Also run analyze --suggest's gains.")
+@_text("--speeds", default="0.3,0.5,1,2", help="Comma-separated water speeds (m/s) to bench at.")
+@_flag("--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")
+@_text("--tradeoff", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
+                          "e.g. 0,0.5,1,1.5.")
+@_path("--plot", help="Draw the --tradeoff sweep to this PNG.")
+@_flag("--json", "json_", help="Print one JSON object to stdout.")
+@force_option
+def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
+                  suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, plot: Path | None,
+                  json_: bool, force: bool) -> None:
+    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
+    from hpsctl.commands.analyze import run_bench_control
+
+    refuse_unused(list(set_), {"link.": "the link's: bench runs the simulated board in-process",
+                               "pilot.": "bench runs without a gamepad"}, "bench")
+    cfg = load_config(config, list(set_))
+    speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
+    most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
+    allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
+                          f"lean allowance must be 0 to {most:g} deg "
+                          "(control.deadband_deg less control.deadband_release_deg)") if tradeoff else None
+    if plot is not None and not allowances:
+        raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
+    if plot is not None:
+        plot = _plot_target(plot, force)
+    result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
+                               speeds=speed_list, scheduling=scheduling, err=err_console,
+                               show=None if json_ else out_console, tradeoff=allowances, plot=plot)
+    if json_:
+        _print_json(result)
 
 
-def _leaf_command(command: Any, args: list[str]) -> tuple[Any, list[str]]:
-    """The (sub)command `args` name, and the arguments it is given."""
-    while hasattr(command, "commands"):
-        names = [i for i, a in enumerate(args) if not a.startswith("-")]
-        if not names or args[names[0]] not in command.commands:
-            return None, []
-        command, args = command.commands[args[names[0]]], args[names[0] + 1:]
-    return command, args
-
-
-def check_options(command: Any, args: list[str]) -> None:
-    """What click lets through: a single-value option given twice (click keeps the last), and a number option
-    given NaN or an infinity (typer's range check then says "less than or equal to ...")."""
-    leaf, rest = _leaf_command(command, args)
-    if leaf is None:
-        return
-    options = {name: p for p in leaf.params if getattr(p, "opts", None) and p.param_type_name == "option"
+def check_options(command: click.Command, args: list[str], ctx: click.Context | None = None) -> None:
+    """What click lets through: a single-value option given twice (click keeps the last). `args` are the
+    command's own, as `_Command.parse_args` is given them."""
+    options = {name: p for p in command.params if isinstance(p, click.Option)
                for name in (*p.opts, *p.secondary_opts)}
     seen: dict[str, str] = {}
     i = 0
-    while i < len(rest) and rest[i] != "--":
-        name, eq, value = rest[i].partition("=")
+    while i < len(args) and args[i] != "--":
+        name, eq, value = args[i].partition("=")
         p = options.get(name)
         i += 1
         if p is None or p.is_flag or p.count:
             continue
-        if not eq and i < len(rest):
-            value, i = rest[i], i + 1
+        # click's rule for a value that may be left out: the next argument is not it if it looks like an option
+        left_out = not eq and name in OPTIONAL_VALUE and (i == len(args) or (args[i][:1] == "-" and len(args[i]) > 1))
+        if not eq and i < len(args) and not left_out:
+            value, i = args[i], i + 1
         if p.multiple or p.nargs != 1:
             continue
-        if p.name in seen:
-            raise _UsageError(f"{name} given twice ({seen[p.name]}, then {value}): give it once")
-        seen[p.name] = value
-        if getattr(p, "type_descriptor", None) is not None and p.type_descriptor.validation_annotation is float:
-            try:
-                finite = math.isfinite(float(value))
-            except ValueError:
-                continue  # not a number: typer says so
-            if not finite:
-                raise _UsageError(f"{name} {value}: give a finite number")
-
-
-OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out ("": the first gamepad)
-
-
-def _optional_values(args: list[str]) -> list[str]:
-    """`--gamepad` alone (last, or before another option) as `--gamepad ""`: typer has no option whose value
-    may be left out."""
-    out: list[str] = []
-    for i, arg in enumerate(args):
-        out.append(arg)
-        if arg in OPTIONAL_VALUE and (i + 1 == len(args) or args[i + 1].startswith("-")):
-            out.append("")
-    return out
+        key, shown = p.name or name, "without a value" if left_out else value
+        if key in seen:
+            raise click.UsageError(f"{name} given twice ({seen[key]}, then {shown}): give it once", ctx)
+        seen[key] = shown
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every failure the user can fix is one line and a non-zero exit."""
-    args = _optional_values(sys.argv[1:] if argv is None else argv)
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
-            command = typer.main.get_command(app)
-            check_options(command, args)
-            code = command.main(args=args, prog_name="hpsctl", standalone_mode=False)
+            code = app.main(args=args, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)
-    except _USAGE_ERRORS as e:
+    except click.ClickException as e:
         if "--json" in args[:args.index("--") if "--" in args else None] and not JsonReport.printed:
             _print_json({"error": _error_text(e), "exit_code": _exit_code(e)})  # refused while parsing its options
         ctx = getattr(e, "ctx", None)
-        if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+        if isinstance(e, click.exceptions.NoArgsIsHelpError) and ctx is not None:
             print(ctx.get_help(), file=sys.stderr)
             sys.exit(2)
         hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
         print(f"hpsctl: error: {_error_text(e)}{hint}", file=sys.stderr)
-        sys.exit(getattr(e, "exit_code", 2))
-    except _ABORTS:
-        print("hpsctl: aborted", file=sys.stderr)
+        sys.exit(e.exit_code)
+    except click.Abort as e:  # click's word for Ctrl-C (and for an end of input nothing caught)
+        print("hpsctl: interrupted" if isinstance(e.__context__, KeyboardInterrupt) else "hpsctl: aborted",
+              file=sys.stderr)
         sys.exit(130)
     except KeyboardInterrupt:
         print("hpsctl: interrupted", file=sys.stderr)

@@ -1,6 +1,6 @@
 """The `hpsctl` command's first moments: a signal while the CLI is still loading ends it quietly.
 
-Importing the CLI (typer, rich, the commands) takes a few hundred milliseconds. Until then no link is
+Importing the CLI (click, rich, the commands) takes a few hundred milliseconds. Until then no link is
 open and no fin has been commanded, so Ctrl-C, kill or a closed terminal may simply exit, with the
 usual 130 and no traceback; afterwards `hpsctl.commands.cli.main` takes over the signals.
 """

@@ -1,0 +1,212 @@
+"""Every option of every command: what --help shows of it is what the parser takes, each refusal is one line
+naming the option and what it takes, and a value given twice is refused. In this process, parsing only: no
+command runs (click's `make_context` parses without invoking; a refusal ends `main` before any work)."""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import click
+import pytest
+
+from hpsctl.commands.cli import JsonReport, app, main
+
+
+def _commands(group: click.Group, path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], click.Command]]:
+    for name, command in group.commands.items():
+        if isinstance(command, click.Group):
+            yield from _commands(command, (*path, name))
+        else:
+            yield (*path, name), command
+
+
+COMMANDS = dict(_commands(app))
+OPTIONS = [(path, o) for path, command in COMMANDS.items() for o in command.params if isinstance(o, click.Option)]
+NUMBERS = [(path, o) for path, o in OPTIONS if isinstance(o.type, (click.IntRange, click.FloatRange))]
+CHOICES = [(path, o) for path, o in OPTIONS if isinstance(o.type, click.Choice)]
+SINGLE = [(path, o) for path, o in OPTIONS if not o.is_flag and not o.multiple]
+MANY = [(path, o) for path, o in OPTIONS if o.multiple]
+
+
+@pytest.fixture(autouse=True)
+def _nothing_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A command that is not refused fails its test at once, rather than run (a run would go on until Ctrl-C)."""
+    def ran(path: tuple[str, ...]) -> Callable[..., None]:
+        def callback(**params: object) -> None:
+            raise AssertionError(f"hpsctl {' '.join(path)} ran with {params}: nothing refused it")
+        return callback
+
+    for path, command in COMMANDS.items():
+        monkeypatch.setattr(command, "callback", ran(path))
+
+
+def _id(path: tuple[str, ...], option: click.Option) -> str:
+    return f"{' '.join(path)} {option.opts[0]}"
+
+
+def _ids(cases: list[tuple[tuple[str, ...], click.Option]]) -> list[str]:
+    return [_id(*c) for c in cases]
+
+
+def _arguments(command: click.Command) -> list[str]:
+    """A value for each required argument (a log path), so that parsing gets as far as the options."""
+    return ["x.csv" for p in command.params if isinstance(p, click.Argument) and p.required]
+
+
+def _parse(path: tuple[str, ...], *args: str) -> dict[str, object]:
+    command = COMMANDS[path]
+    with command.make_context(path[-1], [*args, *_arguments(command)]) as ctx:
+        return ctx.params
+
+
+def _refused(capsys: pytest.CaptureFixture[str], path: tuple[str, ...], *args: str) -> str:
+    """The one line `hpsctl PATH ARGS` is refused with (exit 2, nothing on stdout)."""
+    JsonReport.printed = False
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main([*path, *args, *_arguments(COMMANDS[path])])
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    assert e.value.code == 2 and not out and len(lines) == 1 and lines[0].startswith("hpsctl: error: "), err
+    assert lines[0].endswith(f"(see 'hpsctl {' '.join(path)} --help')"), lines[0]
+    return lines[0]
+
+
+def _help(capsys: pytest.CaptureFixture[str], path: tuple[str, ...]) -> str:
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main([*path, "--help"])
+    out, err = capsys.readouterr()
+    assert e.value.code == 0 and not err
+    return out
+
+
+def test_the_commands_are_all_there_in_the_order_they_are_listed(capsys: pytest.CaptureFixture[str]) -> None:
+    assert sorted(" ".join(p) for p in COMMANDS) == ["analyze", "bench control", "calibrate", "export", "identify",
+                                                     "ports", "replay", "run", "scan", "simboard"]
+    assert len(OPTIONS) > 80 and len(NUMBERS) >= 14 and len(CHOICES) >= 6
+    listed = re.findall(r"^  (\w+)  ", _help(capsys, ()).partition("Commands:")[2], re.MULTILINE)
+    assert listed == ["run", "calibrate", "replay", "export", "analyze", "identify", "simboard", "ports", "scan",
+                      "bench"]
+
+
+@pytest.mark.parametrize("path", list(COMMANDS), ids=[" ".join(p) for p in COMMANDS])
+def test_help_shows_every_option_with_its_metavar_help_default_and_range(capsys: pytest.CaptureFixture[str],
+                                                                        path: tuple[str, ...]) -> None:
+    text = _help(capsys, path)
+    flat = "".join(text.split())  # click wraps the help to the terminal, breaking words at a hyphen too
+    defaults = _parse(path)
+    arguments = [p for p in COMMANDS[path].params if isinstance(p, click.Argument)]
+    for argument in arguments:  # under their own heading, with their help, before the options
+        record = "".join(" ".join(argument.get_help_record(click.Context(COMMANDS[path]))).split())
+        assert "".join(text.partition("Arguments:")[2].partition("Options:")[0].split()) == record, text
+        assert f" {{{argument.name}}}" in text.splitlines()[0], text  # the usage line
+    assert ("Arguments:" in text) == bool(arguments)
+    for option in COMMANDS[path].params:
+        if not isinstance(option, click.Option):
+            continue
+        default = defaults[option.name or ""]
+        names = " / ".join(option.opts + option.secondary_opts)
+        shown = names if option.is_flag else f"{names} {option.metavar}"
+        assert option.metavar or option.is_flag, names
+        assert re.search(rf"^  {re.escape(shown)}(  | *$)", text, re.MULTILINE), (shown, text)
+        assert option.help and "".join(option.help.split()) in flat, names
+        extras = []
+        if option.secondary_opts:
+            extras.append(f"default: {option.secondary_opts[0][2:]}")  # every flag pair is off unless given
+        elif default is not None and default is not False and default != ():
+            extras.append(f"default: {default}")
+        if isinstance(option.type, (click.IntRange, click.FloatRange)):
+            extras.append(f"{option.type.min}<=x<={option.type.max}")
+        if extras:
+            assert "".join(f"[{'; '.join(extras)}]".split()) in flat, (names, extras)
+
+
+@pytest.mark.parametrize(("path", "option"), NUMBERS, ids=_ids(NUMBERS))
+def test_a_number_takes_both_ends_of_its_range_and_refuses_past_them(capsys: pytest.CaptureFixture[str],
+                                                                     path: tuple[str, ...],
+                                                                     option: click.Option) -> None:
+    name, (lo, hi) = option.opts[0], (option.type.min, option.type.max)  # type: ignore[attr-defined]
+    assert lo is not None and hi is not None, name
+    kind = int if isinstance(option.type, click.IntRange) else float
+    for end in (lo, hi):
+        got = _parse(path, name, str(end))[option.name or ""]
+        assert got == end and type(got) is kind, (name, end, got)
+    step = 1 if kind is int else max(abs(lo), abs(hi), 1) * 1e-6
+    for past in (lo - step, hi + step):
+        line = _refused(capsys, path, name, str(past))
+        assert f"Invalid value for '{name}': " in line and f"is not in the range {lo}<=x<={hi}." in line, line
+    line = _refused(capsys, path, name, "abc")
+    assert f"'{name}': 'abc' is not a valid {'integer' if kind is int else 'number'}." in line, line
+    if kind is float:
+        assert f"'{name}': nan is not a finite number" in _refused(capsys, path, name, "nan")
+        for infinite in ("inf", "-inf"):
+            assert "is not in the range" in _refused(capsys, path, name, infinite)
+    default = _parse(path)[option.name or ""]
+    assert default is None or (type(default) is kind and lo <= default <= hi), (name, default)
+
+
+@pytest.mark.parametrize(("path", "option"), CHOICES, ids=_ids(CHOICES))
+def test_a_choice_takes_each_of_its_choices_and_refuses_another_naming_them_all(
+        capsys: pytest.CaptureFixture[str], path: tuple[str, ...], option: click.Option) -> None:
+    name, choices = option.opts[0], list(option.type.choices)  # type: ignore[attr-defined]
+    assert option.metavar == f"<{'|'.join(choices)}>"
+    for choice in choices:
+        assert _parse(path, name, choice)[option.name or ""] == choice
+    line = _refused(capsys, path, name, choices[0].upper())  # choices are case-sensitive
+    assert f"'{name}': '{choices[0].upper()}' is not one of {', '.join(map(repr, choices))}." in line, line
+
+
+@pytest.mark.parametrize(("path", "option"), SINGLE, ids=_ids(SINGLE))
+def test_a_single_value_option_given_twice_is_refused_naming_both(capsys: pytest.CaptureFixture[str],
+                                                                  path: tuple[str, ...],
+                                                                  option: click.Option) -> None:
+    name = option.opts[0]
+    line = _refused(capsys, path, name, "1", f"{name}=2")
+    assert f"hpsctl: error: {name} given twice (1, then 2): give it once" in line, line
+
+
+def test_a_value_that_may_be_left_out_is_not_taken_from_the_next_option(capsys: pytest.CaptureFixture[str]) -> None:
+    assert _parse(("run",), "--gamepad")["gamepad"] == ""  # the first gamepad
+    assert _parse(("run",), "--gamepad", "2", "--fast")["gamepad"] == "2"
+    params = _parse(("run",), "--gamepad", "--seed", "3")
+    assert (params["gamepad"], params["seed"]) == ("", 3)
+    line = _refused(capsys, ("run",), "--gamepad", "--seed", "1", "--seed", "2")
+    assert "--seed given twice (1, then 2)" in line, line
+    line = _refused(capsys, ("run",), "--gamepad", "--gamepad", "1")
+    assert "--gamepad given twice (without a value, then 1)" in line, line
+
+
+@pytest.mark.parametrize(("path", "option"), MANY, ids=_ids(MANY))
+def test_a_repeatable_option_keeps_every_value_in_order(path: tuple[str, ...], option: click.Option) -> None:
+    name = option.opts[0]
+    assert _parse(path)[option.name or ""] == ()
+    assert _parse(path, name, "b=2", f"{name}=a=1", name, "b=2")[option.name or ""] == ("b=2", "a=1", "b=2")
+
+
+def test_flags_and_their_negations_and_paths_parse_to_what_the_commands_take() -> None:
+    for path, option in OPTIONS:
+        key = option.name or ""
+        if option.is_flag:
+            assert _parse(path, option.opts[0])[key] is True and _parse(path)[key] is False, option.opts
+            for negation in option.secondary_opts:
+                assert _parse(path, option.opts[0], negation)[key] is False, negation
+        elif isinstance(option.type, click.Path):
+            assert _parse(path, option.opts[0], "some/where.csv")[key] == Path("some/where.csv")
+    assert math.isclose(_parse(("run",), "--duration", "1e1")["duration"], 10.0)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("path", [p for p, c in COMMANDS.items() if _arguments(c)], ids=" ".join)
+def test_a_missing_argument_is_named_as_the_help_names_it(capsys: pytest.CaptureFixture[str],
+                                                          path: tuple[str, ...]) -> None:
+    (argument,) = (p for p in COMMANDS[path].params if isinstance(p, click.Argument))
+    json_ = any("--json" in p.opts for p in COMMANDS[path].params)
+    with pytest.raises(SystemExit) as e:
+        main([*path, *(["--json"] if json_ else [])])
+    out, err = capsys.readouterr()
+    said = f"Missing argument '{argument.name}'."
+    assert e.value.code == 2 and err == f"hpsctl: error: {said} (see 'hpsctl {' '.join(path)} --help')\n", err
+    assert out == (f'{{"error": "{said}", "exit_code": 2}}\n' if json_ else "")  # --json: the refusal, as JSON

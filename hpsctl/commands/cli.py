@@ -1,7 +1,8 @@
 """The `hpsctl` command line, on click.
 
-Each option says its own metavar (typer's `<path>`, `<float range>`... which the help has always shown), and
-an argument its help, which click's arguments have no place for: `_Argument` and `_Command` add one.
+Each option says its own metavar (typer's `<path>`, `<float range>`..., which the help has always shown), and
+an argument its help under "Arguments:" (`_Argument`, `_Command`): click before 8.5 has no help for an
+argument, and 8.5 heads them "Positional arguments".
 """
 
 from __future__ import annotations

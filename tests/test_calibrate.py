@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -136,9 +137,25 @@ def test_run_applies_the_calibration_and_says_which(tmp_path: Path) -> None:
     assert a["calibration"] == "calibration.toml" and a["calibration_applied"]
     b = json.loads(hpsctl(*args, "--no-calibration", cwd=tmp_path).stdout)
     assert a["estimate_rmse_deg"] < 0.1 < b["estimate_rmse_deg"]
-    other = hpsctl(*args, "--seed", "7", cwd=tmp_path)  # another simulated board
-    assert json.loads(other.stdout)["calibration_applied"] is False
-    assert "was not applied" in other.stderr
+
+
+
+def test_a_calibration_for_another_board_ends_the_run_at_its_hello_before_any_fin_moves(tmp_path: Path) -> None:
+    r = hpsctl("calibrate", "--yes", *INJECTED, cwd=tmp_path)  # writes ./calibration.toml, for board seed 0
+    assert r.returncode == 0, r.stderr
+    log = tmp_path / "other.csv"
+    other = hpsctl("run", "--fast", "--duration", "20", "--json", "--log", str(log), "--seed", "7", *INJECTED,
+                   cwd=tmp_path)  # another simulated board
+    assert other.returncode == 1, other.stderr
+    s = json.loads(other.stdout)
+    assert "was made on board" in s["error"] and "--no-calibration" in s["error"] and not s["calibration_applied"]
+    assert "calibration.toml was made on board" in other.stderr and "fins neutral: acknowledged" in other.stderr
+    rows = list(csv.DictReader(line for line in log.read_text().splitlines() if not line.startswith("#")))
+    hello_s = next(float(row["host_time_s"]) for row in rows if row["kind"] == "hello")
+    refused = next(row for row in rows if row["kind"] == "event" and "calibration refused" in row["detail"])
+    assert float(refused["host_time_s"]) - hello_s < 1.0  # said when it is known
+    fins = [(float(row["port_deg"]), float(row["starboard_deg"])) for row in rows if row["kind"] == "cmd"]
+    assert fins and all(f == (0.0, 0.0) for f in fins)  # no fin moved on the wrong offsets, or on none
 
 
 def test_bad_calibration_file_is_one_line(tmp_path: Path) -> None:

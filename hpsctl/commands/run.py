@@ -470,10 +470,6 @@ def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console,
         c = gps.counts
         bad = f", {c.bad_lines} bad line(s) skipped (last: {c.last_bad})" if c.bad_lines else ""
         err.print(f"gps: {c.fixes} fixes from {gps.port}{bad}")
-    if opts.calibration is not None and station.hello is not None and not station.calibration_applied:
-        err.print(f"[bold yellow]warning:[/] {opts.calibration.source} was made on board "
-                  f"{opts.calibration.board_uid:#010x}, not this one ({station.hello.board_uid:#010x}): "
-                  "it was not applied; run hpsctl calibrate for this board")
     rtt = summary.get("rtt_p50_ms")
     if rtt is not None and rtt > SLOW_LINK_MS and opts.link.kind != "sim":
         err.print(f"[yellow]note:[/] commands took {rtt:.0f} ms round trip (p50). The default gains assume about "

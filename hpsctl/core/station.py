@@ -208,6 +208,8 @@ class Station:
         self._last_sample_s: float | None = None
         self._engaged = False
         self.calibration_applied = False
+        # The board a calibration was made on, when a HELLO came from another one: its offsets were refused.
+        self.foreign_calibration_uid: int | None = None
         self.samples_before_hello = 0
         self.excitation = None if excitation is None else excitation.clamped(self.mixer.delta_limit_deg)
         self._excite = None if self.excitation is None else self.excitation.signal()
@@ -352,6 +354,7 @@ class Station:
         cal = self.calibration
         # Another board's offsets would be worse than none: refuse them, and say so.
         self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
+        self.foreign_calibration_uid = None if cal is None or self.calibration_applied else cal.board_uid
         self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
         self.settings = settings
         self._period_us = 1e6 / settings.odr_hz

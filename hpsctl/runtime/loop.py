@@ -157,9 +157,13 @@ class ControlLoop:
                  log: CsvLog | RowSink | None = None, truth: Truth | None = None,
                  check_control: bool = True, raw_frames: Callable[[bytes, float], None] | None = None,
                  pilot: PilotSource | None = None, vehicle: SimulatedVehicle | None = None,
-                 event_sources: tuple[EventSource, ...] = (), tunes: TuneRequests | None = None) -> None:
+                 event_sources: tuple[EventSource, ...] = (), tunes: TuneRequests | None = None,
+                 refuse_foreign_calibration: bool = True) -> None:
         """`check_control`: end the run, naming why, when the board applies no command for 5 s; `tunes`: gain
-        changes from another thread (a MAVLink ground station's), applied at the next tick."""
+        changes from another thread (a MAVLink ground station's), applied at the next tick;
+        `refuse_foreign_calibration`: end the run at the HELLO of a board the calibration was not made on, before
+        any command that is not neutral."""
+        self.refuse_foreign_calibration = refuse_foreign_calibration
         self.station = station
         self.link = link
         self.clock = clock
@@ -319,6 +323,18 @@ class ControlLoop:
             elif r.note:
                 self._event(t, r.note)
 
+    def _refuse_calibration(self, t: float) -> None:
+        """Another board's offsets would be worse than none, and no offsets is not what was asked for."""
+        station = self.station
+        cal, hello = station.calibration, station.hello
+        assert cal is not None and hello is not None and station.foreign_calibration_uid is not None
+        made_on = station.foreign_calibration_uid
+        text = (f"{cal.source or 'the calibration'} was made on board {made_on:#010x}, not on this one "
+                f"({hello.board_uid:#010x}): run hpsctl calibrate for this board, or pass --no-calibration to run "
+                "it uncalibrated")
+        self._event(t, f"calibration refused: {text}")
+        raise HpsctlError(text)
+
     def _publish_screen(self) -> None:
         """The session as the link's screen needs it, when its board session or challenge changed."""
         session = self.station.session
@@ -382,6 +398,8 @@ class ControlLoop:
             if self.pilot is not None:
                 self._pilot_tick(t, self.pilot)
             self._drain(t)
+            if station.foreign_calibration_uid is not None and self.refuse_foreign_calibration:
+                self._refuse_calibration(t)
             for source in self.event_sources:
                 for text in source.take_events():
                     self._event(t, text)

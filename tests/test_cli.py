@@ -38,15 +38,16 @@ def _cmd_rows(path: Path) -> list[dict[str, str]]:
 
 def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
-    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "prop-torque", "--duration", "60",
+    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "sprint", "--duration", "60",
                "--json", "--log", str(log))
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
                 "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "speed_m_s",
-                "loop_lateness_p99_ms", "lost_samples", "crc_errors", "estimate_rmse_deg"):
+                "loop_lateness_p99_ms", "lost_samples", "crc_errors", "estimate_rmse_deg", "true_speed_end_m_s"):
         assert key in s, key
     assert s["duration_s"] == 60.0 and s["samples"] > 6000
+    assert s["true_speed_end_m_s"] > 0.6  # 50 W: the sprint drives the hull from 0.5 m/s to ~1 m/s
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
     settled = [float(x["roll_deg"]) for x in _cmd_rows(log)
                if float(x["host_time_s"]) > 2.0 + s["return_time_s"]]
@@ -54,7 +55,7 @@ def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> No
 
 
 def test_open_loop_does_not_return(tmp_path: Path) -> None:
-    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "prop-torque", "--duration", "60",
+    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "sprint", "--duration", "60",
                "--json", "--open-loop", "--no-log")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)

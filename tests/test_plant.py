@@ -90,7 +90,7 @@ def test_past_the_stall_no_controller_pins_the_fins() -> None:
 
     for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
         cfg = load_config(overrides=[f"control.controller={ctrl}", "fins.stall_deg=15", "fins.post_stall_floor=0.4"])
-        summary, lean = run_one(cfg, SCENARIOS["prop-torque"], 0, False)
+        summary, lean = run_one(cfg, SCENARIOS["sprint"], 0, False)
         assert summary["structural_limit_s"] <= 1.0, ctrl
         assert summary["roll_max_abs_deg"] < 8.0 and lean["return_time_s"] is not None, ctrl
 
@@ -131,7 +131,8 @@ def test_the_integrators_inlined_acceleration_is_roll_accel_bit_for_bit() -> Non
             port, stbd = (rng.choice([0.0, -0.0, rng.uniform(-1.2, 1.2), rng.uniform(-0.35, 0.35)]) for _ in "ps")
             roll, rate, m = rng.uniform(-1, 1), rng.choice([0.0, rng.uniform(-3, 3)]), rng.uniform(-20, 20)
             plant.port_rad, plant.starboard_rad = port, stbd
-            assert accel(roll, rate, m, port, stbd) == plant.roll_accel(roll, rate, m), (port, stbd, roll, rate, m)
+            got = accel(roll, rate, m, port, stbd, speed)
+            assert got == plant.roll_accel(roll, rate, m), (port, stbd, roll, rate, m)
 
 
 def test_the_sensors_six_normals_are_six_gauss_calls_bit_for_bit() -> None:

@@ -54,6 +54,10 @@ class BenchScenario:
 
 
 SCENARIOS = {s.name: s for s in (
+    BenchScenario("push-off", "push-off", 40.0),
+    BenchScenario("cruise", "cruise", 40.0),
+    BenchScenario("sprint", "sprint", 40.0),
+    BenchScenario("turn", "course", 70.0),
     BenchScenario("prop-torque", "prop-torque", 40.0),
     BenchScenario("initial-roll", "initial-roll", 20.0),
     BenchScenario("noise", "calm", 30.0),
@@ -171,7 +175,7 @@ def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) ->
     summary["structural_limit_s"] = sum(run.station.period_s for d in trace.delta if abs(d) >= limit)
     sc = run.board.scenario
     return summary, matched_lean(trace, sc.disturbance_at_s, run.station.period_s,
-                                 torque_step=sc.prop_torque_n_m != 0.0 or sc.list_moment_n_m != 0.0)
+                                 torque_step=sc.torque_step)
 
 
 def suggested_for(base: Config, degraded: bool) -> Config:

@@ -21,6 +21,7 @@ from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import Target, output, plot_output, target
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
+from hpsctl.sim.scenarios import DESCRIPTIONS, make_scenario
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 
@@ -86,9 +87,8 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
     has_commands = info.format == "hpsctl"
-    disturbance = 0.0
-    if info.meta.get("scenario") == "prop-torque":
-        disturbance = config.sim.prop_torque_at_s
+    scenario = info.meta.get("scenario")
+    disturbance = make_scenario(scenario, config).disturbance_at_s if scenario in DESCRIPTIONS else 0.0
 
     show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
     with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),

@@ -430,6 +430,7 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
         "controller": "open-loop" if opts.open_loop else cfg.control.controller,
         "excitation": None if station.excitation is None else station.excitation.spec,
         "speed_m_s": station.speed_m_s,
+        "true_speed_end_m_s": None if prep.vehicle is None else round(prep.vehicle.true_speed_m_s, 4),
         "interrupted": run.interrupted,
         "wall_time_s": round(time.monotonic() - run.wall_start, 3),
         "log": str(log.path) if log else None,

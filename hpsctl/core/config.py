@@ -54,6 +54,20 @@ class VehicleConfig:
                                    "water the hull carries sideways; for the simulator's turns. Assumed "
                                    "(configs/underdawg.toml shows the estimate)")
     water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
+    pilot_mass_kg: float = num(75.0, 0.0, 500.0, "kg", "the pilot, not in table 2.1's mass: moves with the hull "
+                               "in surge. Assumed")
+    floodwater_kg: float = num(290.0, 0.0, 100000.0, "kg", "the water inside the free-flooding hull, carried "
+                               "along in surge. Assumed: table 2.1's contained 0.406 m^3 less the pilot and "
+                               "the equipment (configs/underdawg.toml shows the estimate)")
+    surge_added_mass_kg: float = num(25.0, 0.0, 100000.0, "kg", "the water the hull pushes ahead of it (a "
+                                     "slender body's k1 ~0.06 of its displaced water). Assumed")
+    drag_coefficient: float = num(0.2, 0.005, 3.0, "", "C_D on frontal_area_m2, hull with its fins and "
+                                  "openings. Assumed: 0.1-0.3 for a flooded, streamlined hull")
+    frontal_area_m2: float = num(0.3, 0.001, 100.0, "m^2", "the hull's cross-section: its beam by its draft "
+                                 "(thesis section 2.1.1) as an ellipse. Assumed: ~0.5 x 0.75 m")
+    propeller_efficiency: float = num(0.6, 0.05, 1.0, "", "thrust power over the pilot's shaft power. Assumed")
+    propeller_diameter_m: float = num(0.6, 0.05, 5.0, "m", "bounds the thrust at rest (momentum theory). "
+                                      "Assumed: the 2-bladed propeller (table 2.1) inside the hull's draft")
 
 
 @dataclass(frozen=True)
@@ -190,15 +204,17 @@ class SensorSimConfig:
 class SimConfig:
     sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
     disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
-    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "at the propeller: its reaction torque on the hull is "
-                               "power / shaft speed. Assumed: a start at the thesis's 0.5 m/s")
+    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "the pilot's sprint (push-off and sprint scenarios), at "
+                               "the propeller shaft: its reaction torque on the hull is power / shaft speed. "
+                               "Assumed: a hard effort for a pedalling pilot")
     cadence_rpm: float = num(60.0, 10.0, 200.0, "rpm", "pedalling cadence; assumed")
     prop_rpm_per_cadence: float = num(1.0, 0.1, 20.0, "", "drive ratio (propeller rpm per crank rpm); assumed")
     prop_turns_starboard_down: bool = field(default=True, metadata={
         "doc": "the propeller's reaction rolls the hull starboard-down (positive roll)"})
     cadence_ripple: float = num(0.5, 0.0, 1.0, "", "torque ripple at twice the cadence, as a fraction of the "
                                 "mean (two pedal strokes per turn); assumed")
-    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling")
+    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling (prop-torque, push-off) "
+                                  "or steps the power up (sprint)")
     list_cg_offset_m: float = num(0.0038, -0.1, 0.1, "m", "for the list scenario: y_G - y_B, thesis table 2.2 "
                                   "(0.0041 - 0.0003) before ballast")
     initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll and decay scenarios")

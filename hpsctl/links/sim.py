@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 from hpsctl.core.pilot import PilotInput
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
+from hpsctl.core.station import speed_input
 from hpsctl.core.track import Pose
 from hpsctl.links.base import LinkEvent, LinkState
 from hpsctl.runtime.clock import Clock, SimClock
@@ -42,6 +43,7 @@ class SimLink:
         self._wake = threading.Event()  # a host frame for the board: it may be due before its next event
         self._runner: threading.Thread | None = None
         self._pilot_yaw = 0.0  # the yaw the rudder was last set from
+        self._pilot_speed_m_s = speed_input(board.config.vehicle.speed_m_s)  # the speed input at rest
         self._state = LinkState.CONNECTING
         board.attach(self._from_board)
 
@@ -116,11 +118,15 @@ class SimLink:
             self._wake.set()
 
     def set_pilot(self, pilot: PilotInput) -> None:
-        """What the pilot does to the simulated hull itself, beside what the station makes of it: the throttle's
-        water speed (fin lift goes with its square), and the yaw stick as the rudder of the horizontal-plane
-        model, full stick at the fins' usable limit. Called on the loop's thread, after `Station.set_pilot`."""
+        """What the pilot does to the simulated hull itself, beside what the station makes of it: the throttle as
+        the power that holds its speed (the hull gets there at its surge time constant; fin lift goes with the
+        speed's square), and the yaw stick as the rudder of the horizontal-plane model, full stick at the fins'
+        usable limit. Until either first moves, the scenario's script pedals and steers. Called on the loop's
+        thread, after `Station.set_pilot`."""
         board = self.board
-        board.set_water_speed_m_s(pilot.speed_m_s)
+        if pilot.speed_m_s != self._pilot_speed_m_s:
+            self._pilot_speed_m_s = pilot.speed_m_s
+            board.set_water_speed_m_s(pilot.speed_m_s)
         if pilot.yaw != self._pilot_yaw:  # until the stick first moves, the scenario's script steers
             self._pilot_yaw = pilot.yaw
             board.set_rudder_deg(pilot.yaw * board.config.fins.command_limit_deg)
@@ -136,6 +142,11 @@ class SimLink:
     @property
     def true_roll_deg(self) -> float:
         return self.board.true_roll_deg
+
+    @property
+    def true_speed_m_s(self) -> float:
+        """The simulated hull's water speed now (its surge state)."""
+        return self.board.true_speed_m_s
 
     @property
     def true_pose(self) -> Pose:

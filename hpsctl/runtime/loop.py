@@ -43,6 +43,7 @@ CLOSE_WAIT_S = 0.3
 # timed on the wall clock: on the simulated clock (--fast) 0.1 s passes every few hundred microseconds.
 PUBLISH_EVERY_S = 0.1
 BAD_FRAMES_EVERY_S = 1.0  # bad and dropped frames are logged as one row per kind per this much loop time
+SPEED_LOG_STEP_M_S = 0.01  # the simulated speed log's resolution: 2 % of the thesis's 0.5 m/s
 
 
 class Truth(Protocol):
@@ -89,6 +90,9 @@ class SimulatedVehicle(Protocol):
     """The simulator's hull, which the pilot drives beside the station (SimLink.set_pilot)."""
 
     def set_pilot(self, pilot: PilotInput) -> None: ...
+
+    @property
+    def true_speed_m_s(self) -> float: ...
 
 
 class RowSink(Protocol):
@@ -179,6 +183,7 @@ class ControlLoop:
         self._speed_request: float | None = None  # the latest input, set by request_speed
         self._speed_applied: float | None = None
         self.tunes = tunes
+        self._speed_logged = speed_input(station.config.vehicle.speed_m_s)  # what the station starts on
         self._refused_logged = 0
         screen = getattr(link, "screen", None)  # a link that screens frames on its own thread (links.base.Mailbox)
         self._screen = screen if isinstance(screen, FrameScreen) else None
@@ -206,6 +211,15 @@ class ControlLoop:
             except HpsctlError as e:
                 param = next((p.param_id for p in PARAMS if p.key == key), key)
                 self._event(t, tune_refused_event(param, str(e)))
+
+    def _read_speed_log(self, true_speed_m_s: float) -> None:
+        """The simulated hull's speed log (a paddle wheel, or the pilot calling the pace): its water speed to
+        SPEED_LOG_STEP_M_S becomes the speed input each time it moves a step, so the gains are scheduled on
+        the speed the plant has and the log records it (replay applies it at the same tick)."""
+        v = speed_input(round(true_speed_m_s / SPEED_LOG_STEP_M_S) * SPEED_LOG_STEP_M_S)
+        if v != self._speed_logged:
+            self._speed_logged = v
+            self._speed_request = v
 
     @property
     def speed_m_s(self) -> float:
@@ -368,6 +382,8 @@ class ControlLoop:
                 idle.clear()  # the link's reader holds off until this tick is done
             t = clock.now()
             lateness = t - deadline
+            if self.vehicle is not None:
+                self._read_speed_log(self.vehicle.true_speed_m_s)
             speed = self._speed_request
             if speed is not None and speed != self._speed_applied:
                 self._speed_applied = speed

@@ -39,13 +39,14 @@ def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0
     station = Station(config, open_loop=open_loop, excitation=excitation)
     metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
                          sc.disturbance_at_s, score_truth=score_truth)
-    loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=log, truth=link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=log, truth=link, vehicle=link)
     loop.run(duration_s, threading.Event())
     if loop.error is not None:
         raise loop.error
     out = metrics.summary()
     out.update(station.health.summary(clock.now()))
     out["estimator_gaps"] = station.estimator.gaps
+    out["true_speed_end_m_s"] = board.true_speed_m_s
     return SimRun(out, station, board)
 
 

@@ -31,10 +31,11 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from hpsctl.core.config import Config
+from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control.schedule import gain_scale
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
 from hpsctl.core.servo import SERVO_PERIOD_S
+from hpsctl.core.surge import cruise_power_w, drag_area_m2, surge_mass_kg, surge_time_constant_s
 from hpsctl.sim.plant import LinearRollModel, linear_model
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
@@ -269,6 +270,13 @@ def plant_summary(model: LinearRollModel) -> dict[str, float]:
             "fin_gain_n_m_per_rad": model.fin_gain_n_m}
 
 
+def surge_summary(vehicle: VehicleConfig, speed_m_s: float) -> dict[str, float | None]:
+    """The surge plant at a speed: the power that holds it, the thrust's time constant there, the mass."""
+    return {"cruise_power_w": cruise_power_w(vehicle, speed_m_s),
+            "surge_time_constant_s": surge_time_constant_s(vehicle, speed_m_s) if speed_m_s > 0 else None,
+            "surge_mass_kg": surge_mass_kg(vehicle), "drag_area_m2": drag_area_m2(vehicle)}
+
+
 def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
     import warnings
 
@@ -288,7 +296,7 @@ def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
         "controller": config.control.controller,
         "speed_m_s": loops.model.speed_m_s,
         "gain_scale": loops.gain_scale,
-        "plant": plant_summary(loops.model),
+        "plant": {**plant_summary(loops.model), **surge_summary(config.vehicle, loops.model.speed_m_s)},
         "loop_delay_ms": loops.delay_s * 1e3,
         "fin": fin,
         "binding": binding_margin(fin),

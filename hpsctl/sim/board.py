@@ -25,6 +25,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.core.imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
 from hpsctl.core.servo import SERVO_PERIOD_S
+from hpsctl.core.surge import cruise_power_w
 from hpsctl.core.track import Pose
 from hpsctl.sim.firmware import FirmwareCore, Reply
 from hpsctl.sim.horizontal import HorizontalPlant
@@ -57,12 +58,10 @@ class SimBoard:
         self._rng_sensor = random.Random(seed * 7919 + 1)
         self._rng_disturb = random.Random(seed * 7919 + 2)
         self._rng_boot = random.Random(seed * 7919 + 3)
-        self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg)
-        if scenario.speed_m_s is not None:
-            self.plant.set_speed(scenario.speed_m_s)
+        self.plant = RollPlant(config.vehicle, config.fins, scenario.initial_roll_deg, scenario.initial_speed_m_s)
         self.horizontal = HorizontalPlant(config)
         self._pilot_rudder_deg: float | None = None
-        self._water_speed_m_s = self.plant.speed_m_s  # the pilot's, for the plant at its next step
+        self._pilot_power_w: float | None = None  # the pilot's throttle; None: the scenario's script pedals
         self.sensor = ImuSensor(sim.sensor, config.mounting, self._rng_sensor, sim.mounting_error_rpy_deg)
         # While someone holds the board in a pose (calibration), the plant is not in charge.
         self.pose_deg: tuple[float, float] | None = None
@@ -163,9 +162,19 @@ class SimBoard:
         self.core.set_override(active)
 
     def set_water_speed_m_s(self, speed_m_s: float) -> None:
-        """The hull's speed through the water from now on (the pilot's throttle), from the host's thread: the
-        plant belongs to the thread that advances the board, which takes the new speed up at its next step."""
-        self._water_speed_m_s = speed_m_s  # one assignment: that thread reads the old speed or the new one
+        """The pilot's throttle: from now on the pilot pedals at the power that holds `speed_m_s`, and the hull
+        gets there at its surge time constant (core.surge). From the host's thread: the plant belongs to the
+        thread that advances the board, which takes the new power up at its next step."""
+        self._pilot_power_w = cruise_power_w(self.config.vehicle, speed_m_s)  # one assignment: old or new
+
+    def power_w(self, t_s: float) -> float:
+        """The pilot's shaft power at t_s: the throttle's, once it has moved, else the scenario's script."""
+        pilot = self._pilot_power_w
+        return self.scenario.power_w(t_s) if pilot is None else pilot
+
+    @property
+    def true_speed_m_s(self) -> float:
+        return self.plant.speed_m_s
 
     def hello(self, *, challenge: int | None = None, busy: bool = False, opened: bool = False) -> p.Hello:
         s = self.config.sim.sensor
@@ -232,7 +241,9 @@ class SimBoard:
         return self.t_s < self.scenario.release_at_s
 
     def _external_moment(self, t_s: float) -> float:
-        m = self.scenario.external_moment_n_m(t_s, self.plant.roll_rad) + self._random_moment
+        sc = self.scenario
+        m = (sc.external_moment_n_m(t_s, self.plant.roll_rad) + sc.propeller_moment_n_m(t_s, self.power_w(t_s))
+             + self._random_moment)
         h = self.horizontal
         return m + h.roll_moment_n_m(self.plant.speed_m_s) if h.turn_rate_rad_s else m
 
@@ -247,9 +258,6 @@ class SimBoard:
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
-        speed = self._water_speed_m_s
-        if speed != self.plant.speed_m_s:
-            self.plant.set_speed(speed)
         plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf
@@ -258,7 +266,8 @@ class SimBoard:
             if nxt > self.t_us:
                 t_s = self.t_s  # the step's start
                 dt = (nxt - self.t_us) * 1e-6
-                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s))
+                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s),
+                           self.power_w(t_s))
                 pilot = self._pilot_rudder_deg
                 self.horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
                 self.horizontal.step(dt, speed_m_s=self._surge_m_s(), roll_rad=plant.roll_rad)

@@ -1,6 +1,7 @@
 """The horizontal plane: where the simulated vehicle goes, as the roll plant rolls it.
 
-Surge is the water speed the roll plant runs at (the scheduling speed). Yaw
+Surge is the roll plant's speed state (core/surge.py: the pilot's power against
+the hull's drag), the speed the fins' lift and damping read too. Yaw
 follows the rudder through a first-order Nomoto model,
 
     T r' + r = K delta cos(phi),        T = I_z / N_r,   K = N_delta / N_r,

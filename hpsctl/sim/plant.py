@@ -15,7 +15,8 @@ component in the roll direction:
 The elevators take the coupled command; the rudders (the pilot's, held for
 roll) only damp. Fin roll damping, its growth with speed, stall under fast
 roll and the cross-flow drag of a slow hull all come out of that one
-model; c and c2 are the bare hull's. Signs follow hpsctl.core.control: positive
+model; c and c2 are the bare hull's. The water speed v is a state (core/surge.py): the
+pilot's power drives it against the hull's drag, and every step reads it. Signs follow hpsctl.core.control: positive
 roll is starboard-down, and a positive port deflection makes a positive
 moment.
 """
@@ -30,6 +31,7 @@ from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG, G0_M_S2
+from hpsctl.core.surge import Surge
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
@@ -136,7 +138,11 @@ class FinSection:
 
 
 class RollPlant:
-    def __init__(self, vehicle: VehicleConfig, fins: FinConfig, roll_deg: float = 0.0) -> None:
+    """The roll dynamics, at a water speed that is a state of its own (core.surge): the board advances it with the
+    pilot's power, and the fins' lift, damping and authority read it at every step."""
+
+    def __init__(self, vehicle: VehicleConfig, fins: FinConfig, roll_deg: float = 0.0,
+                 speed_m_s: float | None = None) -> None:
         self.rigid_inertia = vehicle.roll_inertia_kg_m2
         self.inertia = vehicle.roll_inertia_kg_m2 + added_inertia_kg_m2(vehicle, fins)
         self.damping = vehicle.roll_damping_n_m_s
@@ -148,23 +154,37 @@ class RollPlant:
         self.servo_rate_rad_s = fins.servo_rate_dps * DEG
         self._vehicle, self._fins = vehicle, fins
         self._half_rho_s = 0.5 * vehicle.water_density_kg_m3 * fins.chord_m * fins.span_m
-        self.set_speed(vehicle.speed_m_s)
+        self.surge = Surge(vehicle, vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+        self._checked_speed_m_s = -1.0
+        self._accel = self._accel_function()
+        self.set_speed(self.surge.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
         self.port_rad = 0.0
         self.starboard_rad = 0.0
 
+    @property
+    def speed_m_s(self) -> float:
+        return self.surge.speed_m_s
+
     def set_speed(self, speed_m_s: float) -> None:
-        self.speed_m_s = speed_m_s
-        self._check_stiffness()
-        self._accel = self._accel_function()  # built once per speed: the board steps the plant ~200 times a second
+        """Put the hull at a water speed (the surge state)."""
+        self.surge.speed_m_s = speed_m_s
+        self._check_speed()
+
+    def _check_speed(self) -> None:
+        """Fin damping grows with speed: the integrator's limit is checked again only past the fastest speed
+        checked so far (with 10 % headroom), not at every step."""
+        if self.surge.speed_m_s > self._checked_speed_m_s:
+            self._checked_speed_m_s = 1.1 * self.surge.speed_m_s
+            self._check_stiffness(self._checked_speed_m_s)
 
     def linear(self) -> LinearRollModel:
         return linear_model(self._vehicle, self._fins, self.speed_m_s)
 
-    def _check_stiffness(self) -> None:
+    def _check_stiffness(self, speed_m_s: float) -> None:
         """Refuse a vehicle the integrator cannot follow, rather than diverge into a math error mid-run."""
-        m = self.linear()
+        m = linear_model(self._vehicle, self._fins, speed_m_s)
         i, c, k = m.inertia_kg_m2, m.damping_n_m_s, m.stiffness_n_m
         disc = c * c - 4 * i * k
         fastest = (c + math.sqrt(disc)) / (2 * i) if disc > 0 else math.sqrt(k / i)
@@ -175,7 +195,7 @@ class RollPlant:
                 f"the simulated vehicle is too stiff for its {_MAX_STEP_S * 1e3:g} ms integration step: "
                 f"vehicle.roll_inertia_kg_m2 = {self.rigid_inertia:g} (with the fins' added inertia {i:g}), "
                 f"a damping of {c:g} N m s/rad (vehicle.roll_damping_n_m_s = {self.damping:g} plus the fins' at "
-                f"{self.speed_m_s:g} m/s), roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a "
+                f"{speed_m_s:g} m/s), roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a "
                 f"restoring {k:g} N m/rad make a {fastest:.0f} 1/s mode (at most {_RK4_LIMIT / _MAX_STEP_S:.0f}): "
                 "raise the inertia or lower the damping")
 
@@ -201,12 +221,20 @@ class RollPlant:
                 - self.restoring_n_m * math.sin(roll)) / self.inertia
 
     def step(self, dt: float, port_target_rad: float, starboard_target_rad: float,
-             m_ext: float) -> None:
-        """Advance by dt (any length; split into RK4 steps of at most 2 ms)."""
+             m_ext: float, power_w: float | None = None) -> None:
+        """Advance by dt (any length; split into RK4 steps of at most 2 ms) at the speed at its start; then the
+        surge by dt on the pilot's `power_w` (None: the speed held, as a towed hull's)."""
+        self._roll_step(dt, port_target_rad, starboard_target_rad, m_ext)
+        if power_w is not None:
+            self.surge.step(dt, power_w)
+            self._check_speed()
+
+    def _roll_step(self, dt: float, port_target_rad: float, starboard_target_rad: float, m_ext: float) -> None:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
         max_move = self.servo_rate_rad_s * h
         accel = self._accel
+        speed = self.surge.speed_m_s
         # The state in locals for the loop, stored back after it; `0.5 * h * k` is `(0.5 * h) * k` and
         # `h / 6.0 * s` is `(h / 6.0) * s`, so the products are taken once: the same operations, the same bits.
         half_h, sixth_h, low = 0.5 * h, h / 6.0, -max_move
@@ -222,13 +250,13 @@ class RollPlant:
             d = starboard_target_rad - stbd
             stbd_mid = stbd + (-half_move if d < -half_move else half_move if d > half_move else d)
             stbd_end = stbd + (low if d < low else max_move if d > max_move else d)
-            k1v = accel(x, v, m_ext, port, stbd)
+            k1v = accel(x, v, m_ext, port, stbd, speed)
             k2x = v + half_h * k1v
-            k2v = accel(x + half_h * v, k2x, m_ext, port_mid, stbd_mid)
+            k2v = accel(x + half_h * v, k2x, m_ext, port_mid, stbd_mid, speed)
             k3x = v + half_h * k2v
-            k3v = accel(x + half_h * k2x, k3x, m_ext, port_mid, stbd_mid)
+            k3v = accel(x + half_h * k2x, k3x, m_ext, port_mid, stbd_mid, speed)
             k4x = v + h * k3v
-            k4v = accel(x + h * k3x, k4x, m_ext, port_end, stbd_end)
+            k4v = accel(x + h * k3x, k4x, m_ext, port_end, stbd_end, speed)
             x, v = x + sixth_h * (v + 2 * k2x + 2 * k3x + k4x), v + sixth_h * (k1v + 2 * k2v + 2 * k3v + k4v)
             port, stbd = port_end, stbd_end
         self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, x, v
@@ -236,21 +264,21 @@ class RollPlant:
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
                               "and sim.* values")
 
-    def _accel_function(self) -> Callable[[float, float, float, float, float], float]:
-        """`roll_accel` with the fins at (port, stbd), as one function of locals: the same operations in the same
-        order, so the same bits (tests/test_plant.py checks), at half the cost. RK4 calls it four times a step."""
-        speed, arm, half_rho_s, rudders = self.speed_m_s, self.arm_m, self._half_rho_s, self.rudders
+    def _accel_function(self) -> Callable[[float, float, float, float, float, float], float]:
+        """`roll_accel` with the fins at (port, stbd) at a water speed, as one function of locals: the same
+        operations in the same order, so the same bits (tests/test_plant.py checks), at half the cost. RK4 calls
+        it four times a step."""
+        arm, half_rho_s, rudders = self.arm_m, self._half_rho_s, self.rudders
         sec = self.section
         # up to the stall C_L = slope |alpha| with alpha's sign, inlined; past it, FinSection.lift itself
         slope, linear_to, lift_of, cd0, cd90 = sec.slope, sec.stall_rad, sec.lift, sec.cd0, sec.cd90
         damping, damping_quad, restoring, inertia = self.damping, self.damping_quad, self.restoring_n_m, self.inertia
         atan2, sin, cos = math.atan2, math.sin, math.cos
-        speed_sq = speed * speed
 
-        def accel(roll: float, rate: float, m_ext: float, port: float, stbd: float) -> float:
+        def accel(roll: float, rate: float, m_ext: float, port: float, stbd: float, speed: float) -> float:
             sideways = rate * arm
             gamma = atan2(sideways, speed)
-            q_s_r = half_rho_s * (speed_sq + sideways * sideways) * arm
+            q_s_r = half_rho_s * (speed * speed + sideways * sideways) * arm
             cos_g, sin_g = cos(gamma), sin(gamma)
             a_port, a_stbd = port - gamma, -stbd - gamma
             if a_port >= 0.0:
@@ -286,4 +314,5 @@ class RollPlant:
 
     def current_accel(self, m_ext: float) -> float:
         """roll_accel now, by the integrator's copy of it (the same bits: tests/test_plant.py)."""
-        return self._accel(self.roll_rad, self.rate_rad_s, m_ext, self.port_rad, self.starboard_rad)
+        return self._accel(self.roll_rad, self.rate_rad_s, m_ext, self.port_rad, self.starboard_rad,
+                           self.surge.speed_m_s)

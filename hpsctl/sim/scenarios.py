@@ -8,16 +8,20 @@ from dataclasses import dataclass
 from hpsctl.core.config import Config, SimConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import G0_M_S2
+from hpsctl.core.surge import cruise_power_w
 
 
-def propeller_torque_n_m(sim: SimConfig) -> float:
+def shaft_rad_s(sim: SimConfig) -> float:
+    return sim.cadence_rpm * sim.prop_rpm_per_cadence * 2 * math.pi / 60.0
+
+
+def propeller_torque_n_m(sim: SimConfig, power_w: float | None = None) -> float:
     """The mean reaction torque of the propeller on the hull: Q = P / omega of the shaft.
 
-    At 50 W and 60 rpm (direct drive) that is 8.0 N m. It does not depend
-    on the water speed: the pilot's power and cadence set it.
+    At 50 W (sim.pilot_power_w, the sprint) and 60 rpm (direct drive) that is 8.0 N m; the ~6 W a
+    cruise at 0.5 m/s takes make 1.0 N m. The pilot's power and cadence set it, not the water speed.
     """
-    shaft_rad_s = sim.cadence_rpm * sim.prop_rpm_per_cadence * 2 * math.pi / 60.0
-    q = sim.pilot_power_w / shaft_rad_s
+    q = (sim.pilot_power_w if power_w is None else power_w) / shaft_rad_s(sim)
     return q if sim.prop_turns_starboard_down else -q
 
 
@@ -32,49 +36,74 @@ class Scenario:
     description: str
     initial_roll_deg: float = 0.0
     release_at_s: float = 0.0  # held at initial_roll_deg until then
-    prop_torque_n_m: float = 0.0  # the mean
-    prop_torque_at_s: float = math.inf
+    initial_speed_m_s: float = 0.0  # the water speed at the start (the surge plant takes it from there)
+    power_w_from_s: tuple[tuple[float, float], ...] = ()  # (from t_s, shaft power W): the pilot's script
+    torque_per_w: float = 0.0  # the propeller's reaction torque per watt of shaft power (1 / omega, signed)
     ripple: float = 0.0  # fraction of the mean, at twice the cadence
     cadence_hz: float = 1.0
     list_moment_n_m: float = 0.0  # at level; it falls with cos(roll)
     list_step_n_m: float = 0.0  # added to the list moment from list_step_at_s on (a weight moved across)
     list_step_at_s: float = math.inf
     disturbance_rms_n_m: float = 0.0
-    speed_m_s: float | None = None  # the water speed the hull moves at; None: vehicle.speed_m_s
     rudder_deg_from_s: tuple[tuple[float, float], ...] = ()  # (from t_s, rudder_deg): the helm's script
 
     def rudder_deg(self, t_s: float) -> float:
         """The rudder the script holds at t_s (positive: nose to starboard)."""
-        deg = 0.0
-        for start_s, value in self.rudder_deg_from_s:
-            if t_s < start_s:
-                break
-            deg = value
-        return deg
+        return _scripted(self.rudder_deg_from_s, t_s)
+
+    def power_w(self, t_s: float) -> float:
+        """The pilot's shaft power the script holds at t_s."""
+        return _scripted(self.power_w_from_s, t_s)
 
     @property
     def disturbance_at_s(self) -> float:
-        """When the event that the controller must recover from happens."""
-        if math.isfinite(self.prop_torque_at_s) and self.prop_torque_n_m:
-            return self.prop_torque_at_s
+        """When the event that the controller must recover from happens: the first change of power after the
+        start (the pilot starts pedalling or sprints), else the start."""
+        for start_s, _ in self.power_w_from_s:
+            if start_s > 0.0:
+                return start_s
         return 0.0
 
+    @property
+    def torque_step(self) -> bool:
+        """The event is a torque step (the propeller's or a list), not a release."""
+        return self.disturbance_at_s > 0.0 or self.list_moment_n_m != 0.0
+
+    def propeller_moment_n_m(self, t_s: float, power_w: float) -> float:
+        """The propeller's reaction at `power_w`: P / omega, with two pedal strokes a turn (the torque peaks
+        twice per crank revolution)."""
+        if power_w <= 0.0 or not self.torque_per_w:
+            return 0.0
+        phase = 2.0 * math.pi * 2.0 * self.cadence_hz * t_s
+        return self.torque_per_w * power_w * (1.0 + self.ripple * math.sin(phase))
+
     def external_moment_n_m(self, t_s: float, roll_rad: float = 0.0) -> float:
+        """The list's and the inclining weight's moment (the propeller's is `propeller_moment_n_m`)."""
         heel = self.list_moment_n_m + (self.list_step_n_m if t_s >= self.list_step_at_s else 0.0)
-        m = heel * math.cos(roll_rad) if heel else 0.0
-        if t_s >= self.prop_torque_at_s:
-            # two pedal strokes a turn: the torque peaks twice per crank revolution
-            phase = 2.0 * math.pi * 2.0 * self.cadence_hz * (t_s - self.prop_torque_at_s)
-            m += self.prop_torque_n_m * (1.0 + self.ripple * math.sin(phase))
-        return m
+        return heel * math.cos(roll_rad) if heel else 0.0
+
+
+def _scripted(script: tuple[tuple[float, float], ...], t_s: float) -> float:
+    value = 0.0
+    for start_s, v in script:
+        if t_s < start_s:
+            break
+        value = v
+    return value
 
 
 DESCRIPTIONS = {
-    "calm": "level start, small random moments and sensor noise only",
-    "prop-torque": "the pilot starts pedalling: the propeller's reaction torque, with its ripple",
-    "initial-roll": "released from a rolled attitude",
-    "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel",
-    "course": "a 25 m pool's course, pedalling: 20 s straight, a 180 deg turn to starboard in 25 s, back",
+    "calm": "cruising at vehicle.speed_m_s on the power that holds it: its small steady propeller torque, "
+            "random moments and sensor noise",
+    "cruise": "gliding at vehicle.speed_m_s, the pilot starts pedalling at the power that holds it "
+              "(sim.prop_torque_at_s): the propeller's torque from the power actually needed",
+    "prop-torque": "as cruise (the name the bench and earlier logs use)",
+    "sprint": "cruising at vehicle.speed_m_s, the pilot steps up to sim.pilot_power_w: the torque steps and "
+              "the hull speeds up",
+    "push-off": "from rest, the pilot pedals at sim.pilot_power_w: full torque before the fins have any speed",
+    "initial-roll": "released from a rolled attitude, cruising",
+    "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel, cruising",
+    "course": "a 25 m pool's course, cruising: 20 s straight, a 180 deg turn to starboard in 25 s, back",
     "decay": "roll decay test: held at initial_roll_deg in still water, released (fins neutral)",
     "incline": "inclining test: in still water, a known weight moved across the hull (a steady heel)",
 }
@@ -90,33 +119,40 @@ def course_rudder_deg(config: Config) -> float:
     return math.degrees(math.pi * config.fins.rudder_arm_m / (config.vehicle.speed_m_s * COURSE_TURN_S))
 
 
+def _powers(name: str, config: Config) -> tuple[float, tuple[tuple[float, float], ...]]:
+    """(initial speed, the pilot's power script) of a scenario."""
+    v, sim = config.vehicle.speed_m_s, config.sim
+    cruise = cruise_power_w(config.vehicle)
+    if name in ("decay", "incline"):
+        return 0.0, ()
+    if name in ("cruise", "prop-torque"):
+        return v, ((sim.prop_torque_at_s, cruise),)
+    if name == "sprint":
+        return v, ((0.0, cruise), (sim.prop_torque_at_s, sim.pilot_power_w))
+    if name == "push-off":
+        return 0.0, ((sim.prop_torque_at_s, sim.pilot_power_w),)
+    return v, ((0.0, cruise),)
+
+
 def make_scenario(name: str, config: Config) -> Scenario:
+    if name not in DESCRIPTIONS:
+        raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")
     sim = config.sim
-    rms = sim.disturbance_rms_n_m
-    if name == "calm":
-        return Scenario(name, DESCRIPTIONS[name], disturbance_rms_n_m=rms)
-    if name == "prop-torque":
-        return Scenario(name, DESCRIPTIONS[name], prop_torque_n_m=propeller_torque_n_m(sim),
-                        prop_torque_at_s=sim.prop_torque_at_s, ripple=sim.cadence_ripple,
-                        cadence_hz=sim.cadence_rpm / 60.0, disturbance_rms_n_m=rms)
-    if name == "initial-roll":
-        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg,
-                        release_at_s=sim.release_at_s, disturbance_rms_n_m=rms)
+    speed, powers = _powers(name, config)
+    common = {"initial_speed_m_s": speed, "power_w_from_s": powers, "disturbance_rms_n_m": sim.disturbance_rms_n_m,
+              "torque_per_w": propeller_torque_n_m(sim, 1.0), "ripple": sim.cadence_ripple,
+              "cadence_hz": sim.cadence_rpm / 60.0}
+    if name in ("initial-roll", "decay"):
+        release = sim.release_at_s or (DECAY_RELEASE_S if name == "decay" else 0.0)
+        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg, release_at_s=release,
+                        **common)
     if name == "list":
-        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim),
-                        disturbance_rms_n_m=rms)
+        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim), **common)
     if name == "course":
-        return Scenario(name, DESCRIPTIONS[name], prop_torque_n_m=propeller_torque_n_m(sim),
-                        prop_torque_at_s=sim.prop_torque_at_s, ripple=sim.cadence_ripple,
-                        cadence_hz=sim.cadence_rpm / 60.0, disturbance_rms_n_m=rms,
+        return Scenario(name, DESCRIPTIONS[name], **common,
                         rudder_deg_from_s=((COURSE_TURN_AT_S, course_rudder_deg(config)),
                                            (COURSE_TURN_AT_S + COURSE_TURN_S, 0.0)))
-    if name == "decay":
-        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg,
-                        release_at_s=sim.release_at_s or DECAY_RELEASE_S, disturbance_rms_n_m=rms, speed_m_s=0.0)
     if name == "incline":
-        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=0.0,
-                        list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
-                        list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S, disturbance_rms_n_m=rms,
-                        speed_m_s=0.0)
-    raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")
+        return Scenario(name, DESCRIPTIONS[name], list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
+                        list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S, **common)
+    return Scenario(name, DESCRIPTIONS[name], **common)

@@ -8,6 +8,7 @@ from dataclasses import replace
 import pytest
 
 from hpsctl.core import surge
+from hpsctl.core.config import Config
 from hpsctl.core.imu import G0_M_S2
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
@@ -16,7 +17,7 @@ from hpsctl.sim.plant import linear_model
 from hpsctl.sim.scenarios import make_scenario, propeller_torque_n_m
 
 
-def _speeds(cfg, scenario: str, duration_s: float, every_s: float = 0.5) -> tuple[list[float], SimBoard]:
+def _speeds(cfg: Config, scenario: str, duration_s: float, every_s: float = 0.5) -> tuple[list[float], SimBoard]:
     """The true water speed along an open-loop run of the board alone (fins neutral), every `every_s`."""
     board = SimBoard(cfg, make_scenario(scenario, cfg), 0)
     out = []
@@ -66,7 +67,7 @@ def test_the_floodwater_is_surge_mass_it_sets_the_time_to_speed_up() -> None:
     heavy = replace(cfg, vehicle=replace(cfg.vehicle, floodwater_kg=more_water))
     assert surge.surge_mass_kg(heavy.vehicle) == pytest.approx(2 * surge.surge_mass_kg(cfg.vehicle))
 
-    def time_to(c, target: float) -> float:
+    def time_to(c: Config, target: float) -> float:
         s = surge.Surge(c.vehicle, 0.0)
         t = 0.0
         while s.speed_m_s < target:

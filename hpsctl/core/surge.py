@@ -40,7 +40,7 @@ def static_thrust_n(vehicle: VehicleConfig, power_w: float) -> float:
     """The thrust at zero speed (momentum theory for the propeller's disk, at the propulsive efficiency)."""
     disk_m2 = 0.25 * math.pi * vehicle.propeller_diameter_m ** 2
     useful = vehicle.propeller_efficiency * max(power_w, 0.0)
-    return useful ** (2.0 / 3.0) * (2.0 * vehicle.water_density_kg_m3 * disk_m2) ** (1.0 / 3.0)
+    return float(useful ** (2.0 / 3.0) * (2.0 * vehicle.water_density_kg_m3 * disk_m2) ** (1.0 / 3.0))
 
 
 def thrust_n(vehicle: VehicleConfig, power_w: float, speed_m_s: float) -> float:
@@ -73,8 +73,8 @@ def steady_speed_m_s(vehicle: VehicleConfig, power_w: float) -> float:
     """The speed a steady power settles at (thrust eta P / v against drag: v^3 = 2 eta P / (rho C_D A))."""
     if power_w <= 0.0:
         return 0.0
-    v = (2.0 * vehicle.propeller_efficiency * power_w
-         / (vehicle.water_density_kg_m3 * drag_area_m2(vehicle))) ** (1.0 / 3.0)
+    v = float((2.0 * vehicle.propeller_efficiency * power_w
+               / (vehicle.water_density_kg_m3 * drag_area_m2(vehicle))) ** (1.0 / 3.0))
     bound = static_thrust_n(vehicle, power_w)
     if drag_n(vehicle, v) > bound:  # still on the static bound there: drag meets the bollard thrust
         v = math.sqrt(2.0 * bound / (vehicle.water_density_kg_m3 * drag_area_m2(vehicle)))

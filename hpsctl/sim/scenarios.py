@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hpsctl.core.config import Config, SimConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
@@ -139,20 +139,18 @@ def make_scenario(name: str, config: Config) -> Scenario:
         raise HpsctlError(f"unknown scenario '{name}': choose one of {', '.join(DESCRIPTIONS)}")
     sim = config.sim
     speed, powers = _powers(name, config)
-    common = {"initial_speed_m_s": speed, "power_w_from_s": powers, "disturbance_rms_n_m": sim.disturbance_rms_n_m,
-              "torque_per_w": propeller_torque_n_m(sim, 1.0), "ripple": sim.cadence_ripple,
-              "cadence_hz": sim.cadence_rpm / 60.0}
+    base = Scenario(name, DESCRIPTIONS[name], initial_speed_m_s=speed, power_w_from_s=powers,
+                    disturbance_rms_n_m=sim.disturbance_rms_n_m, torque_per_w=propeller_torque_n_m(sim, 1.0),
+                    ripple=sim.cadence_ripple, cadence_hz=sim.cadence_rpm / 60.0)
     if name in ("initial-roll", "decay"):
         release = sim.release_at_s or (DECAY_RELEASE_S if name == "decay" else 0.0)
-        return Scenario(name, DESCRIPTIONS[name], initial_roll_deg=sim.initial_roll_deg, release_at_s=release,
-                        **common)
+        return replace(base, initial_roll_deg=sim.initial_roll_deg, release_at_s=release)
     if name == "list":
-        return Scenario(name, DESCRIPTIONS[name], list_moment_n_m=list_moment_n_m(config.vehicle, sim), **common)
+        return replace(base, list_moment_n_m=list_moment_n_m(config.vehicle, sim))
     if name == "course":
-        return Scenario(name, DESCRIPTIONS[name], **common,
-                        rudder_deg_from_s=((COURSE_TURN_AT_S, course_rudder_deg(config)),
-                                           (COURSE_TURN_AT_S + COURSE_TURN_S, 0.0)))
+        return replace(base, rudder_deg_from_s=((COURSE_TURN_AT_S, course_rudder_deg(config)),
+                                                (COURSE_TURN_AT_S + COURSE_TURN_S, 0.0)))
     if name == "incline":
-        return Scenario(name, DESCRIPTIONS[name], list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
-                        list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S, **common)
-    return Scenario(name, DESCRIPTIONS[name], **common)
+        return replace(base, list_step_n_m=sim.incline_weight_kg * G0_M_S2 * sim.incline_shift_m,
+                       list_step_at_s=sim.incline_shift_at_s or INCLINE_SHIFT_S)
+    return base

@@ -138,7 +138,7 @@ class ListLog:
         return [r for r in map(read_back, self.rows) if isinstance(r, EventRow)]
 
 
-def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int = 0,
+def sim_run(scenario: str = "sprint", duration_s: float = 30.0, seed: int = 0,
             config: Config | None = None, open_loop: bool = False, overrides: tuple[str, ...] = (),
             log: ListLog | None = None) -> tuple[dict[str, Any], Station, SimBoard]:
     """A whole closed loop on the simulated clock, in-process, scored on the estimate."""

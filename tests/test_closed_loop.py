@@ -38,7 +38,7 @@ def test_positive_delta_rolls_the_vehicle_starboard_down() -> None:
 
 def test_prop_torque_is_rejected_and_held_inside_the_deadband() -> None:
     log = ListLog()
-    s, _, _ = sim_run("prop-torque", 40.0, log=log)
+    s, _, _ = sim_run("sprint", 40.0, log=log)
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
     after = [r for r in log.commands() if r.t_s > 2.0 + s["return_time_s"]]
     truth = [r.true_roll_deg for r in after if r.true_roll_deg is not None]
@@ -49,22 +49,18 @@ def test_prop_torque_is_rejected_and_held_inside_the_deadband() -> None:
 
 
 def test_a_lean_allowance_lets_the_hull_carry_part_of_a_steady_torque() -> None:
-    """Leaning a degree, the righting moment (1.1 N m/deg) takes part of the 8 N m, and the fins do less:
-    by as much as the extra lean carries (fin effort is fixed by the mean lean).
+    """Leaning a degree, the righting moment (1.1 N m/deg) takes part of the list's 6.8 N m (a steady torque
+    at a steady speed: the sprint's changes as the hull speeds up), and the fins do less: by as much as the
+    extra lean carries (fin effort is fixed by the mean lean).
 
-    Without the allowance the hull rests inside the band where the deadband let go (0.0 to +0.6 deg over
-    seeds 0-7); with it, between the allowance less and plus the release (1.1 to 1.6 deg), the band's edge
-    being allowance + release, which the pedal ripple pokes over for moments. This test once asked for a
-    level mean under 0.3 deg, a return within 3 s and 15 % less fin: those held only while the estimator
-    stood 0.3 deg high and its rate read high as it slowly learnt the simulated +0.3 deg/s gyro bias, a trim
-    against this torque. With an unbiased gyro the same code gave 0.47 deg, 9.4 s and 14 %; with the bias
-    reversed, 0.78 deg."""
-    level = simulate(load_config(), "prop-torque", 40.0)
-    lean = simulate(load_config(overrides=["control.lean_allowance_deg=1.5"]), "prop-torque", 40.0)
+    Without the allowance the hull rests inside the band where the deadband let go; with it, between the
+    allowance less and plus the release, the band's edge being allowance + release."""
+    level = simulate(load_config(), "list", 40.0)
+    lean = simulate(load_config(overrides=["control.lean_allowance_deg=1.5"]), "list", 40.0)
     assert abs(level["roll_mean_deg"]) < 1.0 and 0.8 < lean["roll_mean_deg"] < 2.0
     extra = lean["roll_mean_deg"] - level["roll_mean_deg"]
     assert extra > 0.4
-    assert lean["fin_effort_deg_s"] / level["fin_effort_deg_s"] == pytest.approx(1.0 - 1.1 * extra / 8.0, abs=0.05)
+    assert lean["fin_effort_deg_s"] / level["fin_effort_deg_s"] == pytest.approx(1.0 - 1.1 * extra / 6.8, abs=0.05)
     assert lean["time_outside_deadband_s"] < 1.0
     assert lean["roll_max_abs_deg"] < 2.6
 
@@ -77,7 +73,7 @@ def test_the_rate_filter_cuts_fin_jitter_without_costing_roll() -> None:
 
 
 def test_without_control_the_torque_holds_the_vehicle_rolled() -> None:
-    s, _, _ = sim_run("prop-torque", 40.0, open_loop=True)
+    s, _, _ = sim_run("sprint", 40.0, open_loop=True)
     assert s["return_time_s"] is None
     assert 5.0 < s["true_roll_rms_deg"] < 10.0
     assert s["fin_effort_deg_s"] == 0.0
@@ -106,7 +102,7 @@ def test_same_seed_same_run_other_seed_other_run() -> None:
 def test_stable_with_latency_and_loss() -> None:
     """A radio-like link (20 ms each way, 10 % loss) with the default gains."""
     cfg = load_config(overrides=["sim.link_latency_ms=20", "sim.link_loss=0.1"])
-    s, _, _ = sim_run("prop-torque", 40.0, config=cfg)
+    s, _, _ = sim_run("sprint", 40.0, config=cfg)
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
     assert 7.0 < s["loss_pct"] < 13.0
 
@@ -136,12 +132,13 @@ def test_board_failsafe_returns_fins_to_neutral() -> None:
 def test_override_is_honoured_and_reengage_is_bumpless() -> None:
     log = ListLog()
     cfg = load_config()
-    board = SimBoard(cfg, make_scenario("prop-torque", cfg), 0)
+    board = SimBoard(cfg, make_scenario("sprint", cfg), 0)
     clock = SimClock()
     link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
-    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45), log=log, truth=link)
+    loop = ControlLoop(station=station, link=link, clock=clock, metrics=RunMetrics(0.01, 2, 45), log=log,
+                       truth=link, vehicle=link)
     fins_in_override: list[int] = []
 
     def pilot(t: float) -> None:
@@ -153,13 +150,13 @@ def test_override_is_honoured_and_reengage_is_bumpless() -> None:
     loop.run(16.0, threading.Event())
     cmds = log.commands()
     before = [r for r in cmds if 9.0 < r.t_s < 10.0]
-    assert before and min(abs(r.delta_deg) for r in before) > 5.0  # holding the prop torque
+    assert before and min(abs(r.delta_deg) for r in before) > 2.0  # holding the sprint's torque (at ~0.85 m/s)
     assert {r.state for r in cmds if 10.5 < r.t_s < 11.9} == {"override"}
     assert fins_in_override and set(fins_in_override) == {0}
     resumed = [r for r in cmds if r.t_s > 12.0 and r.state != "override"]
     # the board held the fins neutral, so control resumes from neutral, not from its old -13 deg
     assert abs(resumed[0].delta_deg) < 2.0
-    assert min(abs(r.delta_deg) for r in cmds if r.t_s > 15.0) > 5.0  # and soon holds the torque again
+    assert min(abs(r.delta_deg) for r in cmds if r.t_s > 15.0) > 2.0  # and soon holds the torque again
 
 
 def test_station_commands_neutral_when_data_goes_stale() -> None:
@@ -179,5 +176,5 @@ def test_station_commands_neutral_when_data_goes_stale() -> None:
 def test_unwrap_across_board_time_wrap_in_closed_loop() -> None:
     cfg = load_config()
     cfg = replace(cfg, sim=replace(cfg.sim, board_time_start_us=2**32 - 3_000_000))
-    s, _, _ = sim_run("prop-torque", 20.0, config=cfg)
+    s, _, _ = sim_run("sprint", 20.0, config=cfg)
     assert s["return_time_s"] is not None and s["lost_samples"] == 0

@@ -12,7 +12,6 @@ from __future__ import annotations
 import ctypes
 import json
 import os
-import statistics
 import subprocess
 import sys
 import threading
@@ -29,6 +28,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
+from hpsctl.core.surge import cruise_power_w
 from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
 from hpsctl.log.rows import LogRow
@@ -230,7 +230,7 @@ def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPa
     neutral; switched on again, the controller starts from the neutral fins the board reports and not from the
     integrator it had. A direct override holds the pilot's fin; released, control starts from that fin."""
     cfg = load_config(overrides=["pilot.override='direct'"])
-    run = run_with_pad(cfg, "prop-torque", 30.0, [
+    run = run_with_pad(cfg, "sprint", 30.0, [
         *_press(virtual_pad, "start", 10.0, 1),  # autopilot off
         *_press(virtual_pad, "start", 12.0, 2),  # and on again
         Action(20.0, lambda: virtual_pad.axis("leftx", -0.6), _axis("leftx", -0.6)),
@@ -305,9 +305,9 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     cfg = load_config(overrides=["pilot.override='direct'"])
     path = tmp_path / "pad.csv"
     log = CsvLog(path, run_meta(RunOptions(config=cfg, config_source="defaults",
-                                           link=LinkChoice(scenario="prop-torque", fast=True))))
+                                           link=LinkChoice(scenario="sprint", fast=True))))
     try:
-        run = run_with_pad(cfg, "prop-torque", 16.0, [
+        run = run_with_pad(cfg, "sprint", 16.0, [
             Action(1.0, lambda: virtual_pad.axis("leftx", 0.8), _axis("leftx", 0.8)),
             Action(1.5, lambda: virtual_pad.axis("lefty", -0.5), _axis("lefty", -0.5)),
             Action(2.0, lambda: virtual_pad.axis("rightx", 0.4), _axis("rightx", 0.4)),
@@ -328,7 +328,8 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     states = {r.state for r in _cmd_rows(run)}
     assert {"manual", "autopilot-off", "active"} <= states
     assert run.station.speed_m_s != cfg.vehicle.speed_m_s  # the throttle and the steps moved the speed input
-    assert run.board.plant.speed_m_s == run.station.pilot.speed_m_s == 0.6  # the hull at the stepped rest speed
+    assert run.station.pilot.speed_m_s == 0.6  # the stepped rest speed: the simulated pilot pedals for it
+    assert run.board.power_w(16.0) == pytest.approx(cruise_power_w(cfg.vehicle, 0.6))
     r = hpsctl("replay", str(path), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
@@ -341,20 +342,18 @@ def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_
     assert trimmed and all(sum(_fins_deg(r)) / 2 == pytest.approx(1.687, abs=1e-3) for r in trimmed)  # common mode
 
 
-def test_the_throttle_drives_the_simulated_hull_and_so_the_fin_it_takes(virtual_pad: VirtualPad) -> None:
-    """The plant's fin lift goes with v squared: under the propeller's steady torque, at a matched mean lean, full
-    throttle (twice the water speed) holds the hull with a quarter of the fin. Were only the gains rescheduled, the
-    hull would still need the same fin."""
+def test_the_throttle_drives_the_simulated_hull_and_the_schedule_follows_its_speed(virtual_pad: VirtualPad) -> None:
+    """Full throttle (twice the rest speed) is the power that holds 1 m/s: the hull gets there at its surge time
+    constant, and the gains are scheduled on the speed it has (the simulated speed log), not the one asked for."""
     cfg = load_config()
-    run = run_with_pad(cfg, "prop-torque", 24.0, [
+    run = run_with_pad(cfg, "cruise", 24.0, [
         Action(12.0, lambda: virtual_pad.axis("righty", -1.0), _axis("righty", -1.0)),  # full throttle
     ])
-    assert run.station.pilot.speed_m_s == run.board.plant.speed_m_s == 2 * cfg.vehicle.speed_m_s
-    slow, fast = run.cmds(8.0, 12.0), run.cmds(20.0, 24.0)
-    lean = [statistics.fmean(_true_roll(r) for r in rows) for rows in (slow, fast)]
-    fin = [statistics.fmean(_delta(r) for r in rows) for rows in (slow, fast)]
-    assert abs(lean[1] - lean[0]) < 0.5, lean  # matched, or the restoring moment would take a share
-    assert fin[1] / fin[0] == pytest.approx(0.25, abs=0.05), fin
+    assert run.station.pilot.speed_m_s == 2 * cfg.vehicle.speed_m_s
+    assert run.board.power_w(24.0) == pytest.approx(cruise_power_w(cfg.vehicle, 1.0))
+    true = run.board.true_speed_m_s
+    assert 0.8 < true < 1.0  # on its way: 12 s at a surge time constant of ~6 s at 1 m/s
+    assert run.station.speed_m_s == pytest.approx(true, abs=0.011)
 
 
 def test_the_reader_scales_sdls_ranges_sticks_to_plus_minus_1_and_triggers_from_0_to_1(

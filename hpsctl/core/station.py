@@ -18,7 +18,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
-from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.health import LinkHealth
@@ -213,8 +213,9 @@ class Station:
     def set_speed_m_s(self, speed_m_s: float) -> None:
         """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it."""
         self.speed_m_s = speed_m_s
-        self.gain_scale = gain_scale(self.config.control, speed_m_s)
-        self.controller.set_gain_scale(self.gain_scale)
+        scales = gain_scales(self.config.control, speed_m_s)
+        self.gain_scale = scales.proportional
+        self.controller.set_gain_scale(scales)
 
     def set_pilot(self, pilot: PilotInput) -> None:
         """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay; a number

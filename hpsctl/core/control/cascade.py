@@ -6,6 +6,7 @@ from hpsctl.core.control.controller import ControlOutput
 from hpsctl.core.control.deadband import Deadband
 from hpsctl.core.control.pid import RatePid
 from hpsctl.core.control.reference import RollReference
+from hpsctl.core.control.schedule import GainScale
 
 
 class CascadeController:
@@ -27,8 +28,8 @@ class CascadeController:
         self.deadband = deadband
         self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
 
-    def set_gain_scale(self, factor: float) -> None:
-        self.inner.scale_gains(factor)
+    def set_gain_scale(self, scale: GainScale) -> None:
+        self.inner.scale_gains(scale.proportional, scale.integral)
 
     def set_roll_setpoint(self, roll_deg: float) -> None:
         self.reference.setpoint_deg = roll_deg

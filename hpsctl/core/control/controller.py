@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+from hpsctl.core.control.schedule import GainScale
+
 
 @dataclass(slots=True)
 class ControlOutput:
@@ -17,8 +19,8 @@ class ControlOutput:
 class Controller(Protocol):
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput: ...
 
-    def set_gain_scale(self, factor: float) -> None:
-        """Speed scheduling: multiply the gains that act through fin authority."""
+    def set_gain_scale(self, scale: GainScale) -> None:
+        """Speed scheduling: multiply the gains that act through fin authority (core.control.schedule)."""
 
     def set_roll_setpoint(self, roll_deg: float) -> None:
         """A new roll setpoint (the pilot's offset): the cascade's reference ramps to it."""

@@ -39,6 +39,8 @@ class RatePid:
                  d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0) -> None:
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
+        self._factor = 1.0
+        self.integral_deg = 0.0
         self.i_limit_deg = i_limit_deg
         self.output_limit_deg = output_limit_deg
         self.dt_s = dt_s
@@ -46,10 +48,17 @@ class RatePid:
         self._rate_alpha = _lowpass_alpha(rate_cutoff_hz, dt_s) if rate_cutoff_hz > 0.0 else 1.0
         self.reset()
 
-    def scale_gains(self, factor: float) -> None:
-        """Multiply kp, ki, kd and ff by `factor` (speed scheduling); the integrator keeps its output."""
+    def scale_gains(self, factor: float, integral_factor: float | None = None) -> None:
+        """Multiply kp, kd and ff by `factor` and ki by `integral_factor` (speed scheduling: core.control.schedule;
+        None: `factor` too). The integrator holds the trim a steady torque needs, and a fin's moment goes with
+        the same authority `factor` undoes: the trim is rescaled with it, or a hull that speeds up under a steady
+        torque would be over-trimmed by the ratio (a sprint's 0.5 -> 1 m/s: four times the fin it needs)."""
         kp, ki, kd, ff = self._base
-        self.kp, self.ki, self.kd, self.ff = kp * factor, ki * factor, kd * factor, ff * factor
+        old = self._factor
+        self._factor = factor
+        self.kp, self.kd, self.ff = kp * factor, kd * factor, ff * factor
+        self.ki = ki * (factor if integral_factor is None else integral_factor)
+        self.integral_deg = clamp_abs(self.integral_deg * factor / old, self.i_limit_deg)
 
     def reset(self, output_deg: float = 0.0, *, rate_dps: float = 0.0,
               setpoint_dps: float = 0.0) -> None:

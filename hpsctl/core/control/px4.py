@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from hpsctl.core.control.controller import ControlOutput
+from hpsctl.core.control.schedule import GainScale
 
 
 class Px4UuvPd:
@@ -26,7 +27,7 @@ class Px4UuvPd:
         self.output_limit_deg = output_limit_deg
         self.setpoint_rad = math.radians(roll_setpoint_deg)
 
-    def set_gain_scale(self, factor: float) -> None:
+    def set_gain_scale(self, scale: GainScale) -> None:
         """Fixed gains: it is the baseline as published."""
 
     def set_roll_setpoint(self, roll_deg: float) -> None:

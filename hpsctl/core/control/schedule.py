@@ -1,15 +1,40 @@
-"""Gain scheduling on water speed: fin authority grows with v^2, so the inner-loop gains are scaled by
-(v_ref / v)^2, clamped, as ArduPilot's fixed-wing roll controller does with airspeed."""
+"""Gain scheduling on water speed, from the model: SIMC (Skogestad 2003) evaluated at each speed.
+
+Fin authority b grows with v^2 and the fins' roll damping c with v, the inertia I not at all. SIMC's
+proportional gain kp = I / (b (tau_c + theta)) does not depend on the damping: kp goes with (v_ref / v)^2,
+as ArduPilot's fixed-wing roll controller scales by airspeed. Its integral time is min(I / c, 4 (tau_c +
+theta)), and I / c falls below 4 (tau_c + theta) above ~0.34 m/s on the Underdawg: there tau_i goes with
+v_ref / v, so ki = kp / tau_i goes with v_ref / v, not its square. With the integral scaled as kp, a
+2 m/s loop took 19 s to take out a torque step where this takes ~2 s (issue 27).
+"""
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
 
 from hpsctl.core.config import ControlConfig
 from hpsctl.core.limits import clamp
 
 
-def gain_scale(control: ControlConfig, speed_m_s: float) -> float:
-    """The inner-loop gain multiplier at `speed_m_s` (m/s); 1 without speed scheduling."""
+class GainScale(NamedTuple):
+    """Multipliers on the inner loop's gains at a speed: `proportional` on kp, kd and ff (1 / b), `integral` on
+    ki; 1 and 1 at the reference speed or without scheduling."""
+
+    proportional: float
+    integral: float
+
+
+NOT_SCHEDULED = GainScale(1.0, 1.0)
+
+
+def gain_scales(control: ControlConfig, speed_m_s: float) -> GainScale:
     if not control.speed_scheduling:
-        return 1.0
-    scale = (control.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2
-    return clamp(scale, control.schedule_min, control.schedule_max)
+        return NOT_SCHEDULED
+    p = clamp((control.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2, control.schedule_min, control.schedule_max)
+    return GainScale(p, math.sqrt(p))  # v_ref / v, inside the same clamp's range
+
+
+def gain_scale(control: ControlConfig, speed_m_s: float) -> float:
+    """The proportional multiplier at `speed_m_s` (m/s): (v_ref / v)^2, clamped; 1 without speed scheduling."""
+    return gain_scales(control, speed_m_s).proportional

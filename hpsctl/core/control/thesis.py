@@ -13,6 +13,7 @@ Zone), and the derivative is filtered with N = 100 1/s (Simulink's PID).
 from __future__ import annotations
 
 from hpsctl.core.control.controller import ControlOutput
+from hpsctl.core.control.schedule import GainScale
 from hpsctl.core.limits import clamp_abs
 
 SIMULINK_DERIVATIVE_N_PER_S = 100.0
@@ -36,7 +37,7 @@ class ThesisPid:
         self._prev_error = 0.0
         self._d_filtered = 0.0
 
-    def set_gain_scale(self, factor: float) -> None:
+    def set_gain_scale(self, scale: GainScale) -> None:
         """Fixed gains: it is the baseline as published."""
 
     def set_roll_setpoint(self, roll_deg: float) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import pytest
 
@@ -15,8 +16,8 @@ DT = 0.01
 
 
 def pid(**kw: float) -> RatePid:
-    args = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
-                output_limit_deg=45.0)
+    args: dict[str, Any] = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
+                                output_limit_deg=45.0)
     args.update(kw)
     return RatePid(**args)
 

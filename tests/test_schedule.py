@@ -46,3 +46,20 @@ def test_the_held_trim_follows_the_fins_authority_when_the_speed_changes() -> No
     assert out == pytest.approx(2.0)
     pid.scale_gains(1.0, 1.0)
     assert pid.integral_deg == pytest.approx(8.0)
+
+
+def test_the_ripple_notch_takes_out_twice_the_cadence_and_passes_the_roll_mode_and_dc() -> None:
+    import math
+
+    from hpsctl.core.control.pid import Notch
+
+    def gain(f_hz: float) -> float:
+        n = Notch.design(2.0, 1.5, 0.01)
+        out = [n.filter(math.sin(2 * math.pi * f_hz * k * 0.01)) for k in range(3000)]
+        return max(abs(y) for y in out[2000:])
+
+    assert gain(2.0) < 0.02  # the pedal ripple: -34 dB and more
+    assert gain(0.25) > 0.97  # the roll mode's frequency passes
+    n = Notch.design(2.0, 1.5, 0.01)
+    n.reset(3.0)
+    assert n.filter(3.0) == pytest.approx(3.0)  # unity at DC: a steady rate is not changed

@@ -134,6 +134,10 @@ class InnerLoopConfig:
     ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
     i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
     d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
+    notch_hz: float = num(0.0, 0.0, 100.0, "Hz", "notch on the measured rate at the pedal ripple, twice the "
+                          "cadence (sim.cadence_rpm 60: 2 Hz); 0: none. Off by default: at 2 Hz it sits near "
+                          "the crossover and takes the margin at the fin from 60 to 23 deg (docs/control.md)")
+    notch_width_hz: float = num(1.5, 0.05, 100.0, "Hz", "the notch's -3 dB width: a pilot's cadence wanders")
     rate_cutoff_hz: float = num(30.0, 0.0, 1000.0, "Hz", "low-pass on the measured rate, as PX4's "
                                 "IMU_GYRO_CUTOFF: keeps gyro noise off the fins (0: none)")
 

@@ -18,6 +18,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
+from hpsctl.core.control.pid import Notch
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
@@ -129,7 +130,8 @@ def build_controller(config: Config) -> Controller:
                         c.lean_allowance_deg)
     i = c.inner
     inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
-                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz)
+                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
+                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps)
 

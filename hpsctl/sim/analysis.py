@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from hpsctl.core.config import Config, VehicleConfig
-from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
 from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.core.surge import cruise_power_w, drag_area_m2, surge_mass_kg, surge_time_constant_s
@@ -230,12 +230,16 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
         torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
         return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
                      torque, 1.0)
-    scale = gain_scale(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+    scales = gain_scales(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+    scale = scales.proportional
     i = c.inner
     tf_d = 1.0 / (2 * math.pi * i.d_cutoff_hz)
-    c_pi = scale * (i.kp + i.ki / s)
+    c_pi = scale * i.kp + scales.integral * i.ki / s
     c_d = scale * i.kd * s / (tf_d * s + 1)
     rate_filter = 1 / (s / (2 * math.pi * i.rate_cutoff_hz) + 1) if i.rate_cutoff_hz > 0 else 1
+    if i.notch_hz > 0:  # the pedal-ripple notch (core.control.pid.Notch), as the continuous notch it samples
+        w0 = 2 * math.pi * i.notch_hz
+        rate_filter = rate_filter * (s * s + w0 * w0) / (s * s + w0 * (i.notch_width_hz / i.notch_hz) * s + w0 * w0)
     rate_plant = plant * s
     inner = (c_pi + c_d) * rate_filter * rate_plant * delay
     # setpoint enters through P and I only: the derivative acts on the measurement

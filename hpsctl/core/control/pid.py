@@ -13,6 +13,33 @@ def _lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
     return dt_s / (rc + dt_s)
 
 
+class Notch:
+    """A second-order notch (RBJ's biquad, direct form I) on the measured rate: the cascade does not spend fin
+    on the pedal ripple at twice the cadence, which it cannot cancel and need not (PX4 offers the same on the
+    gyro, IMU_GYRO_NF0_FRQ)."""
+
+    def __init__(self, b: tuple[float, float, float], a: tuple[float, float]) -> None:
+        self.b, self.a = b, a
+        self.reset(0.0)
+
+    @classmethod
+    def design(cls, centre_hz: float, width_hz: float, dt_s: float) -> Notch:
+        w0 = 2.0 * math.pi * centre_hz * dt_s
+        alpha = math.sin(w0) / (2.0 * centre_hz / width_hz)
+        a0, c = 1.0 + alpha, -2.0 * math.cos(w0)
+        return cls((1.0 / a0, c / a0, 1.0 / a0), (c / a0, (1.0 - alpha) / a0))
+
+    def reset(self, value: float) -> None:
+        """Settled at `value` (unity gain at DC)."""
+        self._x1 = self._x2 = self._y1 = self._y2 = value
+
+    def filter(self, x: float) -> float:
+        (b0, b1, b2), (a1, a2) = self.b, self.a
+        y = b0 * x + b1 * self._x1 + b2 * self._x2 - a1 * self._y1 - a2 * self._y2
+        self._x2, self._x1, self._y2, self._y1 = self._x1, x, self._y1, y
+        return y
+
+
 class RatePid:
     """Roll-rate error -> coupled fin deflection.
 
@@ -36,7 +63,9 @@ class RatePid:
     """
 
     def __init__(self, *, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
-                 d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0) -> None:
+                 d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0,
+                 notch: Notch | None = None) -> None:
+        self.notch = notch
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
         self._factor = 1.0
@@ -69,6 +98,8 @@ class RatePid:
         """
         self._rate_filtered = rate_dps
         self._prev_rate = rate_dps
+        if self.notch is not None:
+            self.notch.reset(rate_dps)
         self._d_filtered = 0.0
         if self.ki == 0.0:
             self.integral_deg = 0.0
@@ -83,6 +114,8 @@ class RatePid:
         With `integrate` false the integrator holds its value (the cascade
         does this inside the deadband).
         """
+        if self.notch is not None:
+            rate_dps = self.notch.filter(rate_dps)
         self._rate_filtered += self._rate_alpha * (rate_dps - self._rate_filtered)
         rate_dps = self._rate_filtered
         error = setpoint_dps - rate_dps

@@ -104,6 +104,7 @@ DESCRIPTIONS = {
     "initial-roll": "released from a rolled attitude, cruising",
     "list": "a centre of gravity off the centreline (the thesis's, before ballast): a steady heel, cruising",
     "course": "a 25 m pool's course, cruising: 20 s straight, a 180 deg turn to starboard in 25 s, back",
+    "coast": "coast-down test: gliding from vehicle.speed_m_s with the pilot still (no power, no torque)",
     "decay": "roll decay test: held at initial_roll_deg in still water, released (fins neutral)",
     "incline": "inclining test: in still water, a known weight moved across the hull (a steady heel)",
 }
@@ -125,6 +126,8 @@ def _powers(name: str, config: Config) -> tuple[float, tuple[tuple[float, float]
     cruise = cruise_power_w(config.vehicle)
     if name in ("decay", "incline"):
         return 0.0, ()
+    if name == "coast":
+        return v, ()
     if name in ("cruise", "prop-torque"):
         return v, ((sim.prop_torque_at_s, cruise),)
     if name == "sprint":

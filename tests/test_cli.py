@@ -188,9 +188,12 @@ def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
 
 
 def test_speed_keys_schedule_the_gains_and_replay_follows_them(tmp_path: Path) -> None:
-    """+ and - on the terminal are the pilot's speed input: logged, shown, and replayed exactly."""
+    """+ and - on the terminal are the pilot's speed input: logged, shown, and replayed exactly. The simulated
+    hull's speed log also sets the input each time the hull's speed moves a 0.01 m/s step; in the calm
+    scenario the hull holds 0.5 m/s, so only the keys move it here."""
     log = tmp_path / "speed.csv"
-    code, text = hpsctl_on_a_terminal("run", "--duration", "4", "--log", str(log), cwd=tmp_path, timeout=30,
+    code, text = hpsctl_on_a_terminal("run", "--scenario", "calm", "--duration", "4", "--log", str(log),
+                                      cwd=tmp_path, timeout=30,
                                       keys=[(0.3, b"+"), (0.8, b"+"), (1.5, b"-")], ready=b"(+/- keys)")
     assert code == 0, text
     assert "(+/- keys)" in text and "0.70 m/s" in text

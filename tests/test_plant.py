@@ -61,10 +61,15 @@ def test_the_propeller_torque_is_power_over_shaft_speed() -> None:
 def test_free_roll_from_an_open_loop_run_agrees_with_analyze(speed: float) -> None:
     """Held at 15 deg for a second and let go, fins neutral, in calm water: the fit of the estimated roll
     gives analyze's linearised period within 2 % and damping ratio within 10 %, under- (0.3, 0.5 m/s) and
-    overdamped (2 m/s) alike."""
+    overdamped (2 m/s) alike.
+
+    The pilot pedals the power that holds the speed, and its reaction P / omega leans the hull: at 2 m/s that
+    is ~400 W, 64 N m on a direct drive, a lean far off the linear model (period 2.5 s, zeta 7.4 fitted). The
+    test gears the propeller up (200 rpm cadence, 20:1: 0.96 N m), where the free roll is the hull's own."""
     run = hpsctl("run", "--fast", "--open-loop", "--scenario", "initial-roll", "--duration", "20", "--no-log",
                  "--json", "--set", f"vehicle.speed_m_s={speed}", "--set", "sim.release_at_s=1",
-                 "--set", "sim.disturbance_rms_n_m=0")
+                 "--set", "sim.disturbance_rms_n_m=0", "--set", "sim.prop_rpm_per_cadence=20",
+                 "--set", "sim.cadence_rpm=200")
     assert run.returncode == 0, run.stderr
     fit = json.loads(run.stdout)["free_roll"]
     an = hpsctl("analyze", "--json", "--speed", str(speed))

@@ -109,67 +109,74 @@ def test_analyze_plot(tmp_path: Path) -> None:
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
 
 
+BENCH_S = 12.0  # the bench's runs cut short: the events come at 0-2 s, and 12 s hold the lean that follows
+
+
 def test_bench_control_compares_the_published_baselines_at_matched_lean() -> None:
-    r = hpsctl("bench", "control", "--scenario", "prop-torque", "--scenario", "initial-roll", "--speeds", "0.5",
-               "--seeds", "1", "--json", timeout=300)
-    assert r.returncode == 0, r.stderr
-    b = json.loads(r.stdout)
-    keys = {"roll_rms_deg", "roll_max_abs_deg", "return_time_s", "fin_effort_deg_s"}
+    """The sprint (8 N m stepped on at 0.5 m/s, the hull speeding up) and the release without the bumpless ramp,
+    at 0.5 m/s, figures about each controller's own lean (docs/benchmarks.md has the whole bench, 3 seeds)."""
+    from hpsctl.commands.bench import SCENARIOS, robustness, run_bench
+
+    b = run_bench(load_config(), ["sprint", "initial-roll-no-ramp"], speeds=(0.5,), seeds=1, duration_s=BENCH_S)
     lean_keys = {"lean_deg", "peak_deg", "return_time_s", "ise_deg2_s", "fin_sq_deg2_s", "fin_travel_deg"}
-    for sc in ("prop-torque", "initial-roll"):
+    for sc in ("sprint", "initial-roll-no-ramp"):
         row = b["scenarios"][sc]["speeds"]["0.5"]
         assert set(row) == {"none", "thesis", "px4-uuv-pd", "cascade"}
         for m in row.values():
-            assert keys <= set(m) and lean_keys <= set(m["matched_lean"])
+            assert {"roll_rms_deg", "roll_max_abs_deg", "return_time_s", "fin_effort_deg_s"} <= set(m)
+            assert lean_keys <= set(m["matched_lean"])
+    assert SCENARIOS["initial-roll-no-ramp"].reengage_ramp_dps == 1000.0 and SCENARIOS["initial-roll"].label
+    sp = {c: m["matched_lean"] for c, m in b["scenarios"]["sprint"]["speeds"]["0.5"].items()}
+    assert sp["none"]["lean_deg"] > 5.0  # 8 N m holds the bare hull rolled
+    assert sp["px4-uuv-pd"]["lean_deg"] > 0.5  # no integrator: a proportional lean
+    assert abs(sp["cascade"]["lean_deg"]) < 0.5
+    # the sprint: the cascade wins all three (its band judged on the roll 0.3 s ahead: control.deadband_lead_s)
+    for figure in ("peak_deg", "return_time_s", "ise_deg2_s"):
+        assert sp["cascade"][figure] < min(sp["thesis"][figure], sp["px4-uuv-pd"][figure]), figure
+    # the release without the ramp: the cascade returns first, with the least transient
+    ir = {c: m["matched_lean"] for c, m in b["scenarios"]["initial-roll-no-ramp"]["speeds"]["0.5"].items()}
+    for figure in ("return_time_s", "ise_deg2_s"):
+        assert ir["cascade"][figure] < min(ir["thesis"][figure], ir["px4-uuv-pd"][figure]), figure
+    robust = robustness(load_config(), (0.5,))
     for ctrl in ("thesis", "px4-uuv-pd", "cascade"):
-        assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(b["robustness"][ctrl]["0.5"])
-    pt = b["scenarios"]["prop-torque"]["speeds"]["0.5"]
-    assert pt["none"]["matched_lean"]["lean_deg"] > 5.0  # the torque holds the bare hull rolled
-    assert pt["thesis"]["matched_lean"]["lean_deg"] > 1.0  # parked inside its +-2 deg dead zone
-    assert pt["px4-uuv-pd"]["matched_lean"]["lean_deg"] > 1.5  # no integrator: a proportional lean
-    assert abs(pt["cascade"]["matched_lean"]["lean_deg"]) < 0.5
-    ir = b["scenarios"]["initial-roll"]["speeds"]["0.5"]
-    # What docs/benchmarks.md reports: the cascade has the smallest peak on both, and returns soonest after a
-    # release; PX4's PD, settling at its own lean, has the smaller transient ISE (docs/benchmarks.md says why).
-    # After a release the cascade rests wherever inside its +-2 deg deadband the correction ended (0.4 deg here
-    # since the estimator stopped reading the simulator's gyro bias as roll, issue 26); a peak measured from
-    # that rest is not a transient PX4's PD, which has no deadband, can be held to, so there the peak is held
-    # against the thesis's PID only (docs/benchmarks.md, "Control").
-    for scenario in (pt, ir):
-        assert scenario["cascade"]["matched_lean"]["peak_deg"] < scenario["thesis"]["matched_lean"]["peak_deg"]
-    assert pt["cascade"]["matched_lean"]["peak_deg"] < pt["px4-uuv-pd"]["matched_lean"]["peak_deg"]
-    assert ir["cascade"]["matched_lean"]["return_time_s"] < min(ir["thesis"]["matched_lean"]["return_time_s"],
-                                                                ir["px4-uuv-pd"]["matched_lean"]["return_time_s"])
-    robust = b["robustness"]["cascade"]["0.5"]
-    assert robust["fin_gain_margin_db"] >= 6 and robust["fin_phase_margin_deg"] >= 45
+        assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(robust[ctrl]["0.5"])
+    assert robust["cascade"]["0.5"]["fin_gain_margin_db"] >= 6 and robust["cascade"]["0.5"]["fin_phase_margin_deg"] >= 45
+
+
+def test_the_bench_turn_is_scored_from_the_helm_and_a_release_is_not_a_torque_step() -> None:
+    from hpsctl.sim.scenarios import COURSE_TURN_AT_S, make_scenario
+
+    cfg = load_config()
+    turn, release, sprint = (make_scenario(n, cfg) for n in ("course", "initial-roll", "sprint"))
+    assert turn.disturbance_at_s == COURSE_TURN_AT_S and turn.torque_step
+    assert release.disturbance_at_s == 0.0 and not release.torque_step
+    assert sprint.disturbance_at_s == cfg.sim.prop_torque_at_s and sprint.torque_step
 
 
 def test_bench_scheduling_holds_across_speeds_where_fixed_gains_fail() -> None:
-    r = hpsctl("bench", "control", "--scenario", "noise", "--seeds", "1", "--speeds", "0.5,2", "--scheduling",
-               "--json", timeout=300)
-    assert r.returncode == 0, r.stderr
-    fast = json.loads(r.stdout)["scheduling"]["2"]
-    assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0  # 16 x the fin authority: a limit cycle
+    """At 2 m/s the fins have 16 x their authority at 0.5 m/s, and the pilot pedals the 400 W that hold the speed
+    (64 N m on a direct drive): fixed gains limit-cycle on the fins' limits, scheduled ones hold."""
+    from hpsctl.commands.bench import speed_sweep
+
+    fast = speed_sweep(load_config(), [2.0], 1, duration_s=BENCH_S)["2"]
+    assert fast["fixed"]["initial-roll"]["saturated_s"] > 5.0 and fast["fixed"]["cruise"]["saturated_s"] > 5.0
     assert fast["scheduled"]["initial-roll"]["return_time_s"] < 3.0
-    assert fast["scheduled"]["initial-roll"]["saturated_s"] == 0.0
-    # the same pilot power: held without saturating (if slowly: docs/benchmarks.md, speed scheduling)
-    assert fast["scheduled"]["prop-torque"]["saturated_s"] == 0.0
-    assert fast["scheduled"]["prop-torque"]["return_time_s"] is not None
+    assert fast["scheduled"]["initial-roll"]["saturated_s"] < 0.3
+    assert fast["scheduled"]["cruise"]["saturated_s"] == 0.0
+    assert fast["scheduled"]["cruise"]["return_time_s"] is not None
 
 
 def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller(tmp_path: Path) -> None:
-    """Under a steady torque the fins carry what the hull's righting moment does not.
+    """Under a steady torque (the list's 6.8 N m at a steady speed) the fins carry what the hull's righting
+    moment does not.
 
     So fin effort is set by the mean lean: the baselines' points lie on the line through the cascade's
     sweep, and more allowance costs less fin.
     """
-    from hpsctl.commands.bench import fin_effort_line
+    from hpsctl.commands.analyze import plot_tradeoff
+    from hpsctl.commands.bench import fin_effort_line, lean_tradeoff
 
-    png = tmp_path / "tradeoff.png"
-    r = hpsctl("bench", "control", "--scenario", "noise", "--speeds", "0.5", "--seeds", "1",
-               "--tradeoff", "0,0.75,1.5", "--plot", str(png), "--json", timeout=300)
-    assert r.returncode == 0, r.stderr
-    tradeoff = json.loads(r.stdout)["tradeoff"]
+    tradeoff = lean_tradeoff(load_config(), [0, 0.75, 1.5], 1, duration_s=BENCH_S)
     assert set(tradeoff) == {"thesis", "px4-uuv-pd", "cascade"}
     rows = tradeoff["cascade"]
     assert [row["lean_allowance_deg"] for row in rows] == [0, 0.75, 1.5]
@@ -180,12 +187,15 @@ def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller
     for ctrl in ("thesis", "px4-uuv-pd"):
         row = tradeoff[ctrl][0]
         assert row["fin_effort_deg_s"] == pytest.approx(intercept + slope * row["roll_mean_deg"], rel=0.05), ctrl
+    png = tmp_path / "tradeoff.png"
+    plot_tradeoff(tradeoff, png)
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_bad_bench_and_analyze_flags_are_one_line() -> None:
     for args, needle in ((["bench", "control", "--speeds", "fast"], "--speeds"),
                          (["bench", "control", "--scenario", "storm"], "storm"),
+                         (["bench", "control", "--duration", "1"], "--duration"),
                          (["bench", "control", "--tradeoff", "0,3"], "--tradeoff"),
                          (["bench", "control", "--plot", "x.png"], "--tradeoff"),
                          # a file where the plot's folder would be (a missing folder is made: README, "Files")

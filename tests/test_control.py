@@ -49,6 +49,24 @@ def test_lean_allowance_aims_a_correction_at_the_allowance_not_at_level() -> Non
         Deadband(2.0, 0.5, allowance_deg=1.6)
 
 
+def test_a_predicted_roll_outside_the_band_engages_it_and_holds_it_until_both_are_back() -> None:
+    db = Deadband(2.0, 0.5)
+    assert db(1.5, 1.9) == 0.0 and not db.active  # both inside
+    assert db(1.5, 2.4) == 1.5 and db.active  # rising through the band: act on the error itself
+    assert db(0.3, 0.9) == 0.3 and db.active  # the error is back, its prediction not yet
+    assert db(0.3, 0.4) == 0.0 and not db.active
+
+
+def test_the_cascade_with_a_lead_acts_on_a_rising_roll_inside_the_band_and_not_on_one_at_rest() -> None:
+    """deadband_lead_s: a roll of 1.5 deg rising at 3 deg/s is 2.4 deg in 0.3 s; at rest it is left alone."""
+    lead = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5), deadband_lead_s=0.3)
+    assert lead.update(roll_deg=1.5, rate_dps=0.0).engaged is False
+    out = lead.update(roll_deg=1.5, rate_dps=3.0)
+    assert out.engaged and out.rate_setpoint_dps == pytest.approx(-3.0)  # outer kp 2/s on the 1.5 deg error
+    plain = cascade()
+    assert not plain.update(roll_deg=1.5, rate_dps=3.0).engaged
+
+
 def test_cascade_does_not_chase_errors_inside_the_deadband() -> None:
     c = cascade()
     for _ in range(200):

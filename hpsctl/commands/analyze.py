@@ -155,8 +155,9 @@ def _return(m: dict[str, Any]) -> str:
 
 
 def bench_table(result: dict[str, Any], name: str, speed: str, robust: dict[str, Any]) -> Table:
+    label = SCENARIOS[name].label
     t = Table(title=f"{name} at {speed} m/s ({result['seeds']} seed(s), true roll; figures about each "
-                    "controller's own lean)")
+                    "controller's own lean)" + (f"\n{label}" if label else ""))
     for col in ("controller", "lean", "peak", "return", "ISE", "int delta^2", "fin travel", "roll rms",
                 "fin effort", "at the fin: GM / PM / delay"):
         t.add_column(col, justify="left" if col == "controller" else "right")
@@ -176,13 +177,13 @@ def bench_table(result: dict[str, Any], name: str, speed: str, robust: dict[str,
 
 
 def speed_table(sweep: dict[str, Any]) -> Table:
-    t = Table(title="speed scheduling: one gain set across speeds (cascade, the same pilot power at each)")
-    for col in ("speed", "gains", "prop-torque return", "rms", "saturated", "initial-roll return", "rms",
+    t = Table(title="speed scheduling: one gain set across speeds (cascade, the power that holds each speed)")
+    for col in ("speed", "gains", "cruise return", "rms", "saturated", "initial-roll return", "rms",
                 "saturated"):
         t.add_column(col, justify="right")
     for v, row in sweep.items():
         for label in ("fixed", "scheduled"):
-            p, r = row[label]["prop-torque"], row[label]["initial-roll"]
+            p, r = row[label]["cruise"], row[label]["initial-roll"]
             t.add_row(f"{v} m/s", label,
                       _f(p["return_time_s"]) + " s" if p["return_time_s"] is not None else "no",
                       f"{_f(p['roll_rms_deg'])}", f"{_f(p['saturated_s'])} s",
@@ -192,7 +193,7 @@ def speed_table(sweep: dict[str, Any]) -> Table:
 
 
 def tradeoff_table(tradeoff: dict[str, Any]) -> Table:
-    t = Table(title="lean against fin: prop-torque, control.lean_allowance_deg swept")
+    t = Table(title="lean against fin: the list's steady heel, control.lean_allowance_deg swept")
     for col in ("controller", "lean allowance", "mean roll", "roll rms", "max |roll|", "return", "fin effort"):
         t.add_column(col, justify="right")
     for ctrl, rows in tradeoff.items():
@@ -231,14 +232,15 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
     for ax in (ax_rms, ax_lean):
         ax.grid(True, alpha=0.3)
         ax.legend()
-    fig.suptitle("propeller-torque step, control.lean_allowance_deg swept")
+    fig.suptitle("the list's steady heel, control.lean_allowance_deg swept")
     fig.tight_layout()
     save_figure(fig, path)
 
 
 def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
                       speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
-                      tradeoff: list[float] | None = None, plot: Path | None = None) -> dict[str, Any]:
+                      tradeoff: list[float] | None = None, plot: Path | None = None,
+                      duration_s: float | None = None) -> dict[str, Any]:
     names = scenarios or [n for n in SCENARIOS if not SCENARIOS[n].degraded]
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
@@ -249,16 +251,16 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
     degraded = suggested_for(config, True) if with_suggested else None
     with err.status("benchmarking") as status:
         result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
-                           progress=lambda text: status.update(f"benchmarking {text}"))
+                           progress=lambda text: status.update(f"benchmarking {text}"), duration_s=duration_s)
         result["robustness"] = robustness(config, speeds, nominal)
         if any(SCENARIOS[n].degraded for n in names):
             result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True)
         if scheduling:
             result["scheduling"] = speed_sweep(config, list(speeds), 1,
-                                               lambda text: status.update(f"speed sweep {text}"))
+                                               lambda text: status.update(f"speed sweep {text}"), duration_s)
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
-                                               lambda text: status.update(f"lean trade-off {text}"))
+                                               lambda text: status.update(f"lean trade-off {text}"), duration_s)
     result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:

@@ -51,18 +51,24 @@ class BenchScenario:
     sim_scenario: str
     duration_s: float
     degraded: bool = False
+    reengage_ramp_dps: float | None = None  # the release without the bumpless ramp; None: control.reengage_ramp_dps
+    label: str = ""
 
+
+NO_RAMP_DPS = 1000.0  # control.reengage_ramp_dps's most: a 15 deg release is met within two ticks
 
 SCENARIOS = {s.name: s for s in (
-    BenchScenario("push-off", "push-off", 40.0),
-    BenchScenario("cruise", "cruise", 40.0),
-    BenchScenario("sprint", "sprint", 40.0),
-    BenchScenario("turn", "course", 70.0),
-    BenchScenario("prop-torque", "prop-torque", 40.0),
-    BenchScenario("initial-roll", "initial-roll", 20.0),
-    BenchScenario("noise", "calm", 30.0),
-    BenchScenario("list", "list", 30.0),
-    BenchScenario("prop-torque-degraded", "prop-torque", 40.0, True),
+    BenchScenario("push-off", "push-off", 40.0, label="from rest, 50 W: 8 N m before the fins have speed"),
+    BenchScenario("cruise", "cruise", 40.0, label="the pilot starts on the ~6 W that holds the speed: ~1 N m"),
+    BenchScenario("sprint", "sprint", 40.0, label="a cruise, then 50 W: 8 N m, and the hull speeds up to ~1 m/s"),
+    BenchScenario("turn", "course", 60.0, label="a 180 deg turn from 20 s to 45 s: the turn's roll moment"),
+    BenchScenario("initial-roll", "initial-roll", 20.0,
+                  label="released at 15 deg, engaged through the 30 deg/s bumpless ramp (as after a failsafe)"),
+    BenchScenario("initial-roll-no-ramp", "initial-roll", 20.0, reengage_ramp_dps=NO_RAMP_DPS,
+                  label="released at 15 deg, engaged without the ramp: the controller's own response"),
+    BenchScenario("noise", "calm", 30.0, label="cruising: the divers' moments, the ripple, sensor noise"),
+    BenchScenario("list", "list", 30.0, label="a steady 6.8 N m heel at a steady speed"),
+    BenchScenario("sprint-degraded", "sprint", 40.0, True),
     BenchScenario("initial-roll-degraded", "initial-roll", 20.0, True),
     BenchScenario("noise-degraded", "calm", 30.0, True),
 )}
@@ -168,6 +174,8 @@ def _average(runs: list[dict[str, Any]], lean_runs: list[dict[str, Any]]) -> dic
 
 def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) -> tuple[dict[str, Any], dict[str, Any]]:
     """(run summary, matched-lean figures) for one seed."""
+    if scenario.reengage_ramp_dps is not None:
+        cfg = replace(cfg, control=replace(cfg.control, reengage_ramp_dps=scenario.reengage_ramp_dps))
     trace = _Trace()
     run = simulate_run(cfg, scenario.sim_scenario, scenario.duration_s, seed, open_loop, score_truth=True, log=trace)
     summary = dict(run.summary)
@@ -185,13 +193,20 @@ def suggested_for(base: Config, degraded: bool) -> Config:
     return suggested_config(link, suggest(link))
 
 
+def bench_scenario(name: str, duration_s: float | None = None) -> BenchScenario:
+    """A bench scenario, for `duration_s` instead of its own length if given (a quick look, or a test)."""
+    sc = SCENARIOS[name]
+    return sc if duration_s is None else replace(sc, duration_s=duration_s)
+
+
 def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
-              with_suggested: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+              with_suggested: bool = False, progress: Callable[[str], None] | None = None,
+              duration_s: float | None = None) -> dict[str, Any]:
     names = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
     designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
     results: dict[str, Any] = {}
     for sc_name in scenarios:
-        sc = SCENARIOS[sc_name]
+        sc = bench_scenario(sc_name, duration_s)
         by_speed: dict[str, Any] = {}
         for v in speeds:
             row: dict[str, Any] = {}
@@ -226,13 +241,16 @@ def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Conf
     return out
 
 
+SWEEP_SCENARIOS = ("cruise", "initial-roll")
+
+
 def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[str], None] | None = None, duration_s: float | None = None) -> dict[str, Any]:
     """The cascade with fixed and with speed-scheduled gains across water speeds.
 
-    The pilot's power and cadence, and so the propeller's torque, stay the
-    same at every speed (a speed-independent effort; the fins' authority
-    and their damping grow with v^2 and v).
+    At each speed the pilot pedals the power that holds it, so the propeller's torque P / omega grows with
+    v^3 (1 N m at 0.5 m/s, 64 N m at 2 m/s on a direct drive), as the fins' authority grows with v^2 and
+    their damping with v.
     """
     out: dict[str, Any] = {}
     for v in speeds:
@@ -241,25 +259,28 @@ def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
             cfg = at_speed(replace(base, control=replace(base.control, controller="cascade",
                                                           speed_scheduling=scheduled)), v)
             row[label] = {}
-            for sc in ("prop-torque", "initial-roll"):
+            for sc in SWEEP_SCENARIOS:
                 if progress:
                     progress(f"{v:g} m/s {label}: {sc}")
-                pairs = [run_one(cfg, SCENARIOS[sc], k, False) for k in range(seeds)]
+                pairs = [run_one(cfg, bench_scenario(sc, duration_s), k, False) for k in range(seeds)]
                 row[label][sc] = _average([p[0] for p in pairs], [p[1] for p in pairs])
         out[f"{v:g}"] = row
     return out
 
 
+TRADEOFF_SCENARIO = "list"  # a steady torque at a steady speed (the sprint's torque is met at a rising speed)
+
+
 def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
-                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Roll against fin on the propeller-torque step: the cascade for each lean allowance, the baselines once.
+                  progress: Callable[[str], None] | None = None, duration_s: float | None = None) -> dict[str, Any]:
+    """Roll against fin under the list's steady torque: the cascade for each lean allowance, the baselines once.
 
     Under a steady torque T the fins supply what the hull's righting moment
     (m g GM sin phi) does not, so a mean lean spares fin in proportion: each
     controller's point lies on the same line of fin effort against mean
     lean, whatever its design.
     """
-    sc = SCENARIOS["prop-torque"]
+    sc = bench_scenario(TRADEOFF_SCENARIO, duration_s)
     out: dict[str, Any] = {}
     for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
         rows = []

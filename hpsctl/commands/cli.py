@@ -479,8 +479,10 @@ def bench_control(
     scheduling: Annotated[bool, typer.Option(
         "--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")] = False,
     tradeoff: Annotated[Optional[str], typer.Option(
-        help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
-             "e.g. 0,0.5,1,1.5.")] = None,
+        help="Comma-separated lean allowances (deg) for the roll-against-fin sweep under the list's steady "
+             "heel, e.g. 0,0.5,1,1.5.")] = None,
+    duration: Annotated[Optional[float], typer.Option(
+        min=5.0, max=600.0, help="Seconds each run lasts (default: each scenario's own, 20-60 s).")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="Draw the --tradeoff sweep to this PNG.")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object to stdout.")] = False,
     force: ForceOption = False,
@@ -502,7 +504,7 @@ def bench_control(
         plot = _plot_target(plot, force)
     result = run_bench_control(cfg, scenario, seeds=seeds, with_suggested=suggested, speeds=speed_list,
                                scheduling=scheduling, err=err_console, show=None if json_ else out_console,
-                               tradeoff=allowances, plot=plot)
+                               tradeoff=allowances, plot=plot, duration_s=duration)
     if json_:
         _print_json(result)
 

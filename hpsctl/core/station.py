@@ -133,7 +133,7 @@ def build_controller(config: Config) -> Controller:
                     dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
                     notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg, c.reengage_ramp_dps)
+                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s)
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:

@@ -58,15 +58,13 @@ class Scenario:
     @property
     def disturbance_at_s(self) -> float:
         """When the event that the controller must recover from happens: the first change of power after the
-        start (the pilot starts pedalling or sprints), else the start."""
-        for start_s, _ in self.power_w_from_s:
-            if start_s > 0.0:
-                return start_s
-        return 0.0
+        start (the pilot starts pedalling or sprints) or of the helm (a turn), else the start."""
+        changes = [s for s, _ in (*self.power_w_from_s, *self.rudder_deg_from_s) if s > 0.0]
+        return min(changes, default=0.0)
 
     @property
     def torque_step(self) -> bool:
-        """The event is a torque step (the propeller's or a list), not a release."""
+        """The event is a torque step (the propeller's, a turn's or a list), not a release."""
         return self.disturbance_at_s > 0.0 or self.list_moment_n_m != 0.0
 
     def propeller_moment_n_m(self, t_s: float, power_w: float) -> float:

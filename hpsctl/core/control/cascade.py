@@ -18,14 +18,20 @@ class CascadeController:
     torque and still damp the roll rate, but nothing fights the hull's own
     righting moment (which is what a rate integrator would do, turning every
     small gyro bias into a slow drift).
+
+    `deadband_lead_s` > 0 judges the band on the roll predicted that far
+    ahead at the present rate as well (core.control.deadband): the loop acts
+    before a rising roll leaves the band.
     """
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
-                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0) -> None:
+                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0,
+                 deadband_lead_s: float = 0.0) -> None:
         self.outer_kp = outer_kp
         self.rate_limit_dps = rate_limit_dps
         self.inner = inner
         self.deadband = deadband
+        self.deadband_lead_s = deadband_lead_s
         self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
 
     def set_gain_scale(self, scale: GainScale) -> None:
@@ -40,7 +46,9 @@ class CascadeController:
         self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
-        sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
+        error = self.reference.advance() - roll_deg
+        lead = self.deadband_lead_s
+        sp = self.outer_kp * (self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error))
         lim = self.rate_limit_dps
         sp = -lim if sp < -lim else lim if sp > lim else sp
         delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)

@@ -19,6 +19,12 @@ class Deadband:
     (it acts on the error beyond the allowance), so that under a steady
     torque the hull's righting moment carries part of it. 0 aims for the
     reference itself: the least roll, and the most fin.
+
+    With a `predicted_error_deg` (the error the roll will have a lead time
+    ahead at its present rate), the band engages when either the error or
+    its prediction leaves it, and lets go only when both are back: a torque
+    step is met while the roll is still rising through the band, not once it
+    has left it, and a roll at rest inside the band is still left alone.
     """
 
     def __init__(self, width_deg: float, release_deg: float, settle_ticks: int = 0,
@@ -38,9 +44,9 @@ class Deadband:
         self.active = False
         self._settled = 0
 
-    def __call__(self, error_deg: float) -> float:
+    def __call__(self, error_deg: float, predicted_error_deg: float | None = None) -> float:
         """The error the controller should act on (0 while inside the band)."""
-        magnitude = abs(error_deg)
+        magnitude = abs(error_deg) if predicted_error_deg is None else max(abs(error_deg), abs(predicted_error_deg))
         if self.active:
             if magnitude <= self.allowance_deg + self.release_deg:
                 self._settled += 1

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import io
 import random
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
 from hpsctl.core.coast import fit_coast
+from hpsctl.core.errors import HpsctlError
 from hpsctl.core.surge import drag_area_m2, surge_mass_kg
 from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
+from tests.conftest import hpsctl
 
 
 def _glide(cd: float, area: float, seed: int, noise_m_s: float = 0.005) -> tuple[list[float], list[float], float]:
@@ -48,3 +52,41 @@ def test_the_glide_fixes_drag_over_mass_so_a_wrong_mass_gives_a_wrong_drag_area(
 def test_a_glide_too_short_or_stopped_is_refused_in_one_line() -> None:
     with pytest.raises(ValueError, match="at least 3 speeds"):
         fit_coast([0.0, 1.0], [0.5, 0.49], surge_mass_kg=571.0, water_density_kg_m3=1000.0)
+
+
+@pytest.mark.parametrize(("cd", "area", "floodwater_kg"), [(0.12, 0.25, 200.0), (0.3, 0.4, 290.0)])
+def test_identify_test_coast_recovers_the_drag_area_from_a_run_log(tmp_path: Path, cd: float, area: float,
+                                                                   floodwater_kg: float) -> None:
+    """hpsctl run's glide (the coast scenario, fins neutral), its speed as the simulated speed log records it
+    (a 0.01 m/s step), fitted by identify --test coast on the log's recorded vehicle: C_D A within 5 %, and
+    the config it writes holds C_D on the recorded frontal area."""
+    from rich.console import Console
+
+    from hpsctl.commands.identify import execute
+
+    log = tmp_path / "glide.csv"
+    r = hpsctl("run", "--fast", "--scenario", "coast", "--open-loop", "--duration", "30", "--log", str(log),
+               "--set", f"vehicle.drag_coefficient={cd}", "--set", f"vehicle.frontal_area_m2={area}",
+               "--set", f"vehicle.floodwater_kg={floodwater_kg}", timeout=120)
+    assert r.returncode == 0, r.stderr
+    quiet = Console(file=io.StringIO())
+    summary = execute([log], test="coast", config_path=None, out=tmp_path / "m.toml", plot=None, weight_kg=None,
+                      shift_m=None, find_gm=False, err=quiet, show=None)
+    got = summary["estimates"]["drag_area_m2"]
+    assert got["value"] == pytest.approx(cd * area, rel=0.05)
+    assert summary["config"]["vehicle"]["drag_coefficient"] == pytest.approx(cd, rel=0.05)
+    assert summary["samples"] >= 10
+    assert "drag_coefficient" in (tmp_path / "m.toml").read_text()
+
+
+def test_identify_test_coast_on_a_log_without_a_glide_says_what_it_needs(tmp_path: Path) -> None:
+    from rich.console import Console
+
+    from hpsctl.commands.identify import execute
+
+    log = tmp_path / "calm.csv"
+    r = hpsctl("run", "--fast", "--scenario", "calm", "--open-loop", "--duration", "3", "--log", str(log))
+    assert r.returncode == 0, r.stderr
+    with pytest.raises(HpsctlError, match="--test coast needs a glide"):
+        execute([log], test="coast", config_path=None, out=None, plot=None, weight_kg=None, shift_m=None,
+                find_gm=False, err=Console(file=io.StringIO()), show=None)

@@ -354,6 +354,7 @@ class IdentifyTest(str, Enum):
     decay = "decay"
     incline = "incline"
     fin = "fin"
+    coast = "coast"
 
 
 @app.command("identify")
@@ -373,7 +374,8 @@ def identify_command(
         "--find-gm", help="--test decay: GM from the config's inertia (default: the inertia from its GM).")] = False,
     force: ForceOption = False,
 ) -> None:
-    """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest."""
+    """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest; the hull's
+    drag from a glide (coast)."""
     from hpsctl.commands.identify import execute as identify_logs
 
     if (weight_kg is not None or shift_m is not None) and test is not IdentifyTest.incline:

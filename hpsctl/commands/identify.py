@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as dt
 import itertools
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -22,12 +23,15 @@ from rich.console import Console
 from rich.table import Table
 
 from hpsctl.commands.replay import recorded_calibration, recorded_excitation
+from hpsctl.core.coast import fit_coast
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.identify import (
+    Curve,
     Identified,
     Motion,
     TestNeeds,
+    estimate,
     find_release,
     find_shift,
     fit_decay,
@@ -36,19 +40,24 @@ from hpsctl.core.identify import (
     motion_from_rows,
 )
 from hpsctl.core.servo import SERVO_PERIOD_S
+from hpsctl.core.station import speed_from_event
+from hpsctl.core.surge import surge_mass_kg
 from hpsctl.log.reader import open_rows
+from hpsctl.log.rows import EventRow
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import check_writable, output, plot_output
 from hpsctl.runtime.replay import replay
 from hpsctl.sim.analysis import roll_model
 from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
 
-TESTS = ("decay", "incline", "fin")
+TESTS = ("decay", "incline", "fin", "coast")
 MAX_LIFT_SLOPE_PER_RAD = 10.0  # fins.lift_slope_per_rad's own bound: thin-aerofoil theory gives 2 pi
 NEEDS = {
     "decay": "a decay log (run --open-loop: the hull held at 10-15 deg in still water, then released)",
     "incline": "an inclining log (run --open-loop in still water, a weight moved across halfway through)",
     "fin": "a run at speed with --excite",
+    "coast": "a glide with the pilot still (run --open-loop, fins neutral), its speed in the log (a speed log or "
+             "the pilot's speed input)",
 }
 
 
@@ -86,8 +95,8 @@ def guess_test(meta: dict[str, Any], motion: Motion) -> str:
         except TestNeeds:
             continue
         return test
-    raise HpsctlError("no release, weight shift or excitation found in this log; pass --test (decay, incline or "
-                      "fin) to be told what the test needs")
+    raise HpsctlError("no release, weight shift or excitation found in this log; pass --test (decay, incline, "
+                      "fin or coast) to be told what the test needs")
 
 
 # What the next step needs from the vehicle and that a log records: a --config that says otherwise is named.
@@ -111,6 +120,8 @@ def identify(logs: list[Path], *, test: str | None, config_path: Path | None, we
     the run knew it: its mass, fins, servo, mounting)."""
     if not logs:
         raise HpsctlError("give at least one log")
+    if test == "coast":
+        return coast(logs, config_path)
     motions, metas = [], []
     log_config: Config | None = None
     for path in logs:
@@ -136,6 +147,67 @@ def identify(logs: list[Path], *, test: str | None, config_path: Path | None, we
         raise HpsctlError(f"--test {test}: {e}") from None
     if config_path is not None:
         result = replace(result, warnings=(*disagreements(model, log_config, config_path), *result.warnings))
+    return result, model
+
+
+def log_speeds(path: Path) -> tuple[list[tuple[float, float]], Config]:
+    """The speed inputs a run log recorded, as (t_s, m/s) from the speed it started on, and its config."""
+    info, rows = open_rows(path)
+    first = next(rows, None)  # the header is read with the first row
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows")
+    recorded = info.meta.get("config") if info.format == "hpsctl" else None
+    if not isinstance(recorded, dict):
+        raise HpsctlError(f"log {path} records no config: identify needs a log written by hpsctl run")
+    upgrade_recorded(recorded)
+    config = load_config(data=recorded, data_source=f"{path}'s recorded config")
+    speeds = [(0.0, config.vehicle.speed_m_s)]
+    for row in itertools.chain([first], rows):
+        if isinstance(row, EventRow):
+            v = speed_from_event(row.text)
+            if v is not None:
+                speeds.append((row.t_s, v))
+    return speeds, config
+
+
+def glide(speeds: list[tuple[float, float]]) -> tuple[list[float], list[float]]:
+    """The glide in a speed record: from its fastest on, while the speed falls.
+
+    A speed log that reports each step of its resolution changes its reading where the speed crosses the
+    half-way between two readings: at each change the speed was the mean of the two (the readings themselves
+    lag by half a step)."""
+    t = [b[0] for b in speeds[1:]]
+    v = [0.5 * (a[1] + b[1]) for a, b in itertools.pairwise(speeds)]
+    if not v:
+        return [], []
+    start = max(range(len(v)), key=lambda i: v[i])
+    end = start + 1
+    while end < len(v) and v[end] < v[end - 1]:
+        end += 1
+    return t[start:end], v[start:end]
+
+
+def coast(logs: list[Path], config_path: Path | None) -> tuple[Identified, Config]:
+    """C_D A from one glide (core.coast), given the surge mass of --config's vehicle (else the log's)."""
+    if len(logs) != 1:
+        raise HpsctlError("--test coast takes one log (one glide)")
+    speeds, log_config = log_speeds(logs[0])
+    model = load_config(config_path) if config_path is not None else log_config
+    t, v = glide(speeds)
+    mass = surge_mass_kg(model.vehicle)
+    try:
+        fit = fit_coast(t, v, surge_mass_kg=mass, water_density_kg_m3=model.vehicle.water_density_kg_m3)
+    except ValueError as e:
+        raise HpsctlError(f"--test coast needs {NEEDS['coast']}: {e}") from None
+    if fit.drag_area_m2 <= 0.0:
+        raise HpsctlError(f"--test coast needs {NEEDS['coast']}: the speed in {logs[0]} does not fall as a glide's")
+    modelled = [1.0 / (1.0 / fit.speed0_m_s + fit.deceleration_per_m * x) for x in t]
+    resid = (math.fsum((a - b) ** 2 for a, b in zip(v, modelled, strict=True)) / len(v)) ** 0.5
+    notes = (f"given the surge mass {mass:.0f} kg (vehicle, pilot, floodwater and added mass: core.surge): a glide "
+             "fixes drag over mass, so C_D A scales with it",)
+    result = Identified("coast", {"drag_area_m2": estimate(fit.drag_area_m2, fit.drag_area_se_m2, "m^2", fit.samples - 2),
+                                  "speed0_m_s": estimate(fit.speed0_m_s, 0.0, "m/s")},
+                        resid, "m/s", fit.samples, (Curve("speed", t, v, modelled, "m/s"),), notes)
     return result, model
 
 
@@ -207,6 +279,8 @@ def identified_values(result: Identified, model: Config) -> tuple[dict[str, dict
         veh["roll_damping_quadratic_n_m_s2"] = max(0.0, hull_quad)
     if result.test == "fin":
         _fin_values(result, model, out, warnings)
+    if result.test == "coast":  # the config holds C_D on the frontal area: the area is taken as known
+        out["vehicle"] = {"drag_coefficient": e["drag_area_m2"] / v.frontal_area_m2}
     return out, warnings
 
 

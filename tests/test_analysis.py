@@ -140,7 +140,8 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
     robust = robustness(load_config(), (0.5,))
     for ctrl in ("thesis", "px4-uuv-pd", "cascade"):
         assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(robust[ctrl]["0.5"])
-    assert robust["cascade"]["0.5"]["fin_gain_margin_db"] >= 6 and robust["cascade"]["0.5"]["fin_phase_margin_deg"] >= 45
+    cascade_margins = robust["cascade"]["0.5"]
+    assert cascade_margins["fin_gain_margin_db"] >= 6 and cascade_margins["fin_phase_margin_deg"] >= 45
 
 
 def test_the_bench_turn_is_scored_from_the_helm_and_a_release_is_not_a_torque_step() -> None:

@@ -205,9 +205,9 @@ def coast(logs: list[Path], config_path: Path | None) -> tuple[Identified, Confi
     resid = (math.fsum((a - b) ** 2 for a, b in zip(v, modelled, strict=True)) / len(v)) ** 0.5
     notes = (f"given the surge mass {mass:.0f} kg (vehicle, pilot, floodwater and added mass: core.surge): a glide "
              "fixes drag over mass, so C_D A scales with it",)
-    result = Identified("coast", {"drag_area_m2": estimate(fit.drag_area_m2, fit.drag_area_se_m2, "m^2", fit.samples - 2),
-                                  "speed0_m_s": estimate(fit.speed0_m_s, 0.0, "m/s")},
-                        resid, "m/s", fit.samples, (Curve("speed", t, v, modelled, "m/s"),), notes)
+    estimates = {"drag_area_m2": estimate(fit.drag_area_m2, fit.drag_area_se_m2, "m^2", fit.samples - 2),
+                 "speed0_m_s": estimate(fit.speed0_m_s, 0.0, "m/s")}
+    result = Identified("coast", estimates, resid, "m/s", fit.samples, (Curve("speed", t, v, modelled, "m/s"),), notes)
     return result, model
 
 

@@ -21,7 +21,8 @@ class CascadeController:
 
     `deadband_lead_s` > 0 judges the band on the roll predicted that far
     ahead at the present rate as well (core.control.deadband): the loop acts
-    before a rising roll leaves the band.
+    before a rising roll leaves the band. Not while the reference ramps back
+    after re-engaging: the handover stays bumpless.
     """
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
@@ -46,8 +47,11 @@ class CascadeController:
         self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
-        error = self.reference.advance() - roll_deg
-        lead = self.deadband_lead_s
+        ref = self.reference
+        error = ref.advance() - roll_deg
+        # the lead judges a roll moving away from a reference at rest; during the re-engage ramp the band acts as
+        # the thesis's, so a hull still rolling when control comes back is taken over from the fins it has
+        lead = self.deadband_lead_s if ref.deg == ref.setpoint_deg else 0.0
         sp = self.outer_kp * (self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error))
         lim = self.rate_limit_dps
         sp = -lim if sp < -lim else lim if sp > lim else sp

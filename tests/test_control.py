@@ -258,3 +258,15 @@ def test_the_written_out_clamps_of_the_mixer_and_the_rate_pid_are_limits_clamp_a
         assert ours.integral_deg == ref.integral_deg
         clamped += abs(ref.integral_deg) == ref.i_limit_deg
     assert clamped > 100, clamped
+
+
+def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_ran_with() -> None:
+    from hpsctl.core.config import to_dict, upgrade_recorded
+    from hpsctl.runtime.config_file import load_config
+
+    recorded = to_dict(load_config())
+    del recorded["control"]["deadband_lead_s"]
+    notes = upgrade_recorded(recorded)
+    assert recorded["control"]["deadband_lead_s"] == 0.0 and any("deadband_lead_s" in n for n in notes)
+    now = to_dict(load_config())
+    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run

@@ -425,6 +425,10 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
             sim["cadence_ripple"] = 0.0
             notes.append(f"the log's config has sim.prop_torque_n_m = {q:g}: replayed as "
                          f"sim.pilot_power_w = {sim['pilot_power_w']:.3g} at {cadence:g} rpm, without ripple")
+    control = data.get("control")
+    if isinstance(control, dict) and "deadband_lead_s" not in control:
+        control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
+        notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
         notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")

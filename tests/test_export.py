@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import errno
+import itertools
 import json
 import math
 import os
@@ -15,6 +16,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 import jsonschema
 import pandas as pd
@@ -22,14 +24,15 @@ import pytest
 from mcap.reader import make_reader
 
 from hpsctl.core.errors import HpsctlError
+from hpsctl.log import plotjuggler
 from hpsctl.log.reader import DTYPES, GPS_COLUMNS, read_log
 from hpsctl.log.rows import COLUMNS
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
-from tests.conftest import ROOT, FullAfter, ListLog, hpsctl
+from tests.conftest import ROOT, FullAfter, ListLog, hpsctl, stamp_ns
 from tests.test_replay import _monitor_capture
 
-TOPICS = ("/imu", "/roll", "/fins", "/hull", "/link", "/events", "/gps")
+TOPICS = ("/imu", "/roll", "/fins", "/hull", "/hull_shape", "/link", "/events", "/gps")
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +59,7 @@ def _read_mcap(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
             assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
             data = json.loads(message.data)
             jsonschema.validate(data, json.loads(schema.data))
-            assert message.log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            assert message.log_time == stamp_ns(data)
             out.setdefault(channel.topic, []).append((message.log_time, data))
     return out
 
@@ -75,6 +78,7 @@ def test_mcap_of_a_sim_log_has_a_message_per_row_on_each_topic(sim_log: Path, tm
                 "/hull": sum(1 for row in cmds if row["roll_deg"]),
                 "/events": kinds.count("event") + kinds.count("hello"),
                 "/link": math.floor(times[-1]) - math.floor(times[0]) + 1, "/gps": 0}
+    expected["/hull_shape"] = expected["/link"] - 1  # with each whole link window: the last one is cut short
     assert {topic: len(got.get(topic, [])) for topic in TOPICS} == expected
     assert expected["/imu"] > 400 and expected["/hull"] > 400
 
@@ -228,18 +232,37 @@ def _plotjuggler_delimiter(first_line: str) -> str:
     return max(eligible, key=lambda d: (counts[d], priority[d])) if eligible else ","
 
 
-def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> None:
+def test_plotjuggler_gets_a_series_per_column_in_si_with_a_header_first_line(sim_log: Path, tmp_path: Path) -> None:
     # As the log is, PlotJuggler's loader would take '# hpsctl log v2' for the header, split at spaces.
     assert _plotjuggler_delimiter(sim_log.read_text().splitlines()[0]) == " "
     out = tmp_path / "pj.csv"
     r = hpsctl("export", str(sim_log), "--plotjuggler", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     lines = out.read_text().splitlines()
-    assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == list(COLUMNS)
-    assert lines[0].split(",")[0] == "host_time_s" and "host_time_s" in r.stderr
-    assert lines[1:] == [line for line in sim_log.read_text().splitlines()[3:]]
-    stamps = [float(line.split(",")[0]) for line in lines[1:]]
+    assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == plotjuggler.columns()
+    assert lines[0].split(",")[0] == "time_s" and "time_s" in r.stderr
+    rows = list(csv.DictReader(lines))
+    stamps = [float(row["time_s"]) for row in rows]
     assert stamps == sorted(stamps)  # PlotJuggler warns about a time column that goes back
+    start = json.loads(sim_log.read_text().splitlines()[1].removeprefix("# meta: "))["started_utc"]
+    assert abs(stamps[0] - dt.datetime.fromisoformat(start).timestamp()) < 1.0  # seconds since 1970, as the MCAP
+    # One series per counter: the IMU's 8-bit counter alone in /imu/seq, never the command's 32-bit one.
+    logged = [row for row in _rows(sim_log) if row["kind"] == "imu"]
+    seqs = [int(row["/imu/seq"]) for row in rows if row["/imu/seq"]]
+    assert seqs == [int(row["seq"]) for row in logged] and max(seqs) <= 255
+    # The gyro in rad/s: the raw counts at 8.75 mdps per count (+-245 dps), this run being uncalibrated.
+    gyro = [float(row["/imu/angular_velocity_rad_s/x"]) for row in rows if row["/imu/seq"]]
+    for value, row in zip(gyro, logged, strict=True):
+        assert math.isclose(value, math.radians(int(row["gx_raw"]) * 8.75e-3), rel_tol=1e-9, abs_tol=1e-12)
+    # STATUS decoded into numbers, text kept as text, each column only on its own topic's rows.
+    assert any(row["/link/board_crc_errors"] == "0" for row in rows)
+    assert any(row["/events/message"].startswith("HELLO from board") for row in rows)
+    for row in rows:
+        topics = {name.split("/")[1] for name, value in row.items() if name != "time_s" and value}
+        assert len(topics) == 1, row
+    # The layout in docs plots columns this file has, each with points.
+    curves = [c.get("name") for c in ElementTree.parse(ROOT / "docs" / "plotjuggler-layout.xml").iter("curve")]
+    assert curves and all(any(row[name] for row in rows) for name in curves), curves
 
 
 def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None:
@@ -343,6 +366,41 @@ def test_a_live_mcap_whose_disk_fills_keeps_its_committed_chunks(tmp_path: Path,
         except EndOfFile:
             pass
     assert read == rec.messages > 0 and path.stat().st_size <= 60_000
+
+
+def test_a_killed_run_loses_at_most_about_half_a_second_of_its_mcap(tmp_path: Path) -> None:
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    log, live = tmp_path / "run.csv", tmp_path / "live.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "sim", "--duration", "60", "--no-dashboard",
+                          "--no-calibration", "--log", str(log), "--mcap", str(live)], cwd=tmp_path,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(lambda: live.exists() and live.stat().st_size > 0, timeout_s=60)
+        grew_at: list[float] = []
+        sizes = [live.stat().st_size]
+        while len(grew_at) < 6:  # the file grows at each committed chunk
+            _wait(lambda: live.stat().st_size != sizes[-1], timeout_s=10)
+            sizes.append(live.stat().st_size)
+            grew_at.append(time.monotonic())
+        killed_at = time.time()
+        p.kill()
+    finally:
+        p.kill()
+        p.wait()
+    gaps = sorted(b - a for a, b in itertools.pairwise(grew_at))
+    assert gaps[len(gaps) // 2] < 0.75, gaps  # chunks twice a second, not once
+    last_ns = 0
+    with open(live, "rb") as f:  # no summary: a streaming reader takes every whole chunk
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    last_ns = max(last_ns, record.log_time)
+        except EndOfFile:
+            pass
+    assert 0 < killed_at - last_ns / 1e9 < 1.5  # half a second of chunk, a drain, and a busy machine's delays
 
 
 def test_a_live_mcap_whose_start_does_not_fit_is_refused(tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -31,10 +32,12 @@ from websockets.typing import Subprotocol
 from websockets.uri import parse_uri
 
 from hpsctl.core.errors import HpsctlError
-from hpsctl.log.foxglove_server import DeadlineGuard, RowQueue, ServeAddress, parse_address
+from hpsctl.log.foxglove_server import RowQueue, ServeAddress, parse_address
 from hpsctl.log.rows import LogRow
 from hpsctl.log.topics import TOPICS
-from tests.conftest import ROOT, hpsctl
+from hpsctl.runtime.clock import WallClock
+from hpsctl.runtime.deadline_guard import DeadlineGuard
+from tests.conftest import ROOT, hpsctl, stamp_ns
 from tests.test_export import _without
 
 # foxglove-sdk 0.30's server accepts only this subprotocol (rust/foxglove/src/websocket/handshake.rs) and answers
@@ -164,7 +167,7 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
         for topic, log_time, data in client.messages():
             received += 1
             assert time.monotonic() < deadline, f"in {TIMEOUT_S:g} s, only {sorted(first)}, hull {hull_checked}"
-            assert log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
+            assert log_time == stamp_ns(data)
             first.setdefault(topic, data)
             if not typed:  # the subscriptions are live: the pilot presses + (speed up), a logged event
                 os.write(master, b"+")
@@ -267,19 +270,63 @@ def test_the_row_queue_drops_when_full_never_a_hello_and_counts() -> None:
     assert [r.host_time_s for r in q.take()] == [6.0] and q.dropped == 2
 
 
-def test_the_guard_sleeps_through_a_deadline_close_at_hand_only() -> None:
-    t = [0.0]
-    guard = DeadlineGuard(now=lambda: t[0], period_s=0.01, spin_s=0.0004)
-    for k in range(10):
-        guard.on_tick(0.5 + k * 0.01 + (0.003 if k == 4 else 1e-6))  # one tick 3 ms late moves nothing
-    t[0] = 0.5 + 20 * 0.01 + 0.005  # 5 ms to the next deadline: no wait
-    before = time.monotonic()
+def test_the_guard_keeps_off_a_deadline_at_hand_and_waits_for_a_loop_that_is_due() -> None:
+    clock = WallClock(spin_s=0.0004)  # the real clock; its loop's wake-ups are set by hand
+    guard = DeadlineGuard(clock, period_s=1.0)
+
+    def cleared_in_s() -> float:
+        before = time.monotonic()
+        guard.wait_clear()
+        return time.monotonic() - before
+
+    assert cleared_in_s() < 0.05  # no tick yet: nothing to keep clear of
+    clock.woke_for_s = clock.now() - 0.001  # the next deadline is a second off
+    assert cleared_in_s() < 0.05
+    clock.woke_for_s = clock.now() - 3.0  # the loop stopped ticking: no wait either
+    assert cleared_in_s() < 0.05
+    # The next deadline within the spin and a switch interval: the guard waits for the loop to wake for it
+    # (a thread does, 0.05 s after it passed), and only then returns.
+    clock.woke_for_s = clock.now() - 1.0 + 0.0003
+    woke_at: list[float] = []
+
+    def the_loop_wakes() -> None:
+        due = clock.woke_for_s + 1.0  # type: ignore[operator]
+        while clock.now() < due + 0.05:
+            time.sleep(0.001)
+        woke_at.append(time.monotonic())
+        clock.woke_for_s = due
+
+    loop = threading.Thread(target=the_loop_wakes)
+    loop.start()
+    waited = cleared_in_s()
+    returned = time.monotonic()
+    loop.join()
+    assert woke_at and returned >= woke_at[0], (waited, woke_at)
+    assert returned - woke_at[0] < 0.5  # not the second it would wait for a loop that does not tick
+
+
+def test_the_guard_leaves_room_for_its_slowest_recent_work() -> None:
+    clock = WallClock(spin_s=0.0004)
+    guard = DeadlineGuard(clock, period_s=1.0)
+    with guard.clear():
+        time.sleep(0.02)
+    assert 0.02 <= guard.cost_s < 0.5
+    clock.woke_for_s = clock.now() - 1.0 + 0.015  # 15 ms to the next deadline: too little for 20 ms of work
+    woke_at: list[float] = []
+
+    def the_loop_wakes() -> None:
+        due = clock.woke_for_s + 1.0  # type: ignore[operator]
+        while clock.now() < due:
+            time.sleep(0.001)
+        woke_at.append(time.monotonic())
+        clock.woke_for_s = due
+
+    loop = threading.Thread(target=the_loop_wakes)
+    loop.start()
     guard.wait_clear()
-    assert time.monotonic() - before < 0.002
-    t[0] = 0.5 + 21 * 0.01 - 0.0003  # 0.3 ms to it, inside the spin and a switch interval: sleep past it
-    before = time.monotonic()
-    guard.wait_clear()
-    assert time.monotonic() - before >= 0.0002
+    returned = time.monotonic()
+    loop.join()
+    assert woke_at and returned >= woke_at[0]
 
 
 @pytest.mark.parametrize(("text", "host", "port"), [
@@ -344,13 +391,86 @@ def test_the_layout_shows_what_the_server_publishes() -> None:
             assert set(s) <= set(series[kind]._to_dict()), (panel_id, s)
             paths.append(s["value"])
         paths += [config[k] for k in ("topicPath", "topicToRender") if k in config]
-    for path in paths:
-        topic, _, field = path.partition(".")
-        assert topic in TOPICS and (not field or field in TOPICS[topic]["properties"]), path
-    assert {p.partition(".")[0] for p in paths} >= {"/roll", "/fins", "/link", "/events"}
+    for path in paths:  # a topic, then fields down its schema, then Foxglove's math (.@negative, .@degrees)
+        topic, *fields = path.split(".")
+        assert topic in TOPICS, path
+        schema = TOPICS[topic]
+        for field in (f for f in fields if not f.startswith("@")):
+            assert field in schema.get("properties", {}), path
+            schema = schema["properties"][field]
+        assert "properties" not in schema or not fields, f"{path}: a plot needs a number, not an object"
+    assert {p.partition(".")[0] for p in paths} >= {"/roll", "/fins", "/imu", "/link", "/events"}
     three_d = panels["3D!hull"]
     assert set(three_d["scene"]) <= set(fl.BaseRendererSceneSettings()._to_dict())
     assert set(three_d["scene"]["transforms"]) <= set(fl.BaseRendererTransforms()._to_dict())
     assert set(three_d["cameraState"]) <= set(fl.ThreeDeeCameraState()._to_dict())
     assert three_d["followTf"] == "pool" and TOPICS["/hull"]["title"] == "foxglove.FrameTransform"
+    assert set(three_d["topics"]) == {"/hull", "/hull_shape"}
+    assert TOPICS["/hull_shape"]["title"] == "foxglove.SceneUpdate"
     assert TOPICS[panels["RosOut!events"]["topicToRender"]]["title"] == "foxglove.Log"
+
+
+_PROTO_JSON_TYPES = {1: "number", 2: "number", 3: "integer", 4: "integer", 5: "integer", 6: "integer", 7: "integer",
+                     8: "boolean", 9: "string", 11: "object", 13: "integer", 15: "integer", 16: "integer",
+                     17: "integer", 18: "integer"}  # google.protobuf FieldDescriptorProto.Type -> JSON Schema
+
+
+def _proto_messages(schema_data: bytes) -> dict[str, Any]:
+    from google.protobuf import descriptor_pb2
+
+    found: dict[str, Any] = {}
+
+    def add(prefix: str, message: Any) -> None:
+        name = f"{prefix}.{message.name}"
+        found[name] = message
+        for nested in message.nested_type:
+            add(name, nested)
+        for enum in message.enum_type:
+            found[f"{name}.{enum.name}"] = enum
+
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+        for message in file.message_type:
+            add(f".{file.package}", message)
+        for enum in file.enum_type:
+            found[f".{file.package}.{enum.name}"] = enum
+    return found
+
+
+def _check_against_proto(where: str, ours: dict[str, Any], message: Any, known: dict[str, Any]) -> None:
+    fields = {f.name: f for f in message.field}
+    for name, prop in ours.get("properties", {}).items():
+        assert name in fields, f"{where}.{name}: not a field of the SDK's {message.name}"
+        field = fields[name]
+        if field.label == 3:  # repeated
+            assert prop["type"] == "array", f"{where}.{name}"
+            assert prop["items"]["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
+            if field.type == 11:
+                _check_against_proto(f"{where}.{name}[]", prop["items"], known[field.type_name], known)
+        elif field.type == 14:  # an enum: the same names for the same numbers
+            theirs = {v.name: v.number for v in known[field.type_name].value}
+            assert {o["title"]: o["const"] for o in prop["oneOf"]} == theirs, f"{where}.{name}"
+        elif field.type == 11 and field.type_name in (".google.protobuf.Timestamp", ".google.protobuf.Duration"):
+            assert set(prop["properties"]) == {"sec", "nsec"}, f"{where}.{name}"
+        else:
+            assert prop["type"] == _PROTO_JSON_TYPES[field.type], f"{where}.{name}"
+            if field.type == 11:
+                _check_against_proto(f"{where}.{name}", prop, known[field.type_name], known)
+
+
+def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
+    """topics.py keeps JSON copies of foxglove.FrameTransform, SceneUpdate, Log and LocationFix (the SDK ships them as
+    protobuf descriptors only): every field of each copy is a field of the SDK's message of the same type, and its enums
+    have the SDK's names and numbers."""
+    pytest.importorskip("google.protobuf", reason="protobuf reads the SDK's schemas (in the test extra)")
+    import foxglove.messages
+
+    checked = []
+    for topic, ours in TOPICS.items():
+        if not ours["title"].startswith("foxglove."):
+            continue
+        sdk = getattr(foxglove.messages, ours["title"].removeprefix("foxglove.")).get_schema()
+        assert sdk.name == ours["title"] and sdk.encoding == "protobuf"
+        known = _proto_messages(sdk.data)
+        _check_against_proto(topic, ours, known["." + sdk.name], known)
+        checked.append(topic)
+    assert checked == ["/hull", "/hull_shape", "/events", "/gps"]

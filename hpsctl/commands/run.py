@@ -20,10 +20,12 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.session import LOSS_COUNTS, BoardLosses
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
+from hpsctl.runtime.deadline_guard import deadline_guard
 from hpsctl.runtime.loop import ControlLoop, RowSink, TuneRequests
 from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
@@ -129,7 +131,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 log_rows_lost=log.rows_lost if log else 0, log_error=log.error if log else None,
                 failsafe=bool(status and status.failsafe), override=bool(status and status.override),
                 speed_m_s=loop.speed_m_s, gain_scale=snap.gain_scale, speed_keys=speed_keys,
-                board_refused=snap.board_refused, board_crc_drops=snap.board_crc_drops,
+                board_refused=snap.board_refused, board_crc_drops=snap.board_crc_drops, board_losses=snap.board_losses,
                 refusal=status.refusal.name.lower() if status is not None else "",
                 write_errors=link.write_errors,  # an int the link's own thread counts
                 pilot=snap.pilot, pad=snap.pad,
@@ -153,15 +155,13 @@ def start_gamepad(want: str | None, err: Console) -> GamepadReader:
 def start_foxglove(opts: RunOptions, meta: dict[str, Any], station: Station, clock: Clock,
                    err: Console) -> FoxgloveServer:
     """The live server, bound (a port in use is one line), and where to connect to it."""
-    from hpsctl.log.foxglove_server import DeadlineGuard, FoxgloveServer
+    from hpsctl.log.foxglove_server import FoxgloveServer
     from hpsctl.log.topics import start_ns_of
-    from hpsctl.runtime.clock import WallClock
 
     assert opts.foxglove is not None
-    guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
-                          spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
     fox = FoxgloveServer(opts.foxglove, config=opts.config, calibration=opts.calibration,
-                         start_ns=start_ns_of(meta), guard=guard, gps=opts.gps_port is not None)
+                         start_ns=start_ns_of(meta), guard=deadline_guard(clock, period_s=station.period_s),
+                         gps=opts.gps_port is not None)
     err.print(f"foxglove: serving {fox.url} (Foxglove: Open connection, Foxglove WebSocket)")
     if not fox.address.loopback:
         err.print(f"[yellow]note:[/] anyone who can reach {fox.address.host} port {fox.address.port} can watch "
@@ -172,15 +172,11 @@ def start_foxglove(opts: RunOptions, meta: dict[str, Any], station: Station, clo
 def start_mavlink(opts: RunOptions, station: Station, clock: Clock, tunes: TuneRequests,
                   err: Console) -> MavlinkServer:
     """The MAVLink stream, open; PARAM_SET reaches the loop (through `tunes`) only with --mavlink-tune."""
-    from hpsctl.log.foxglove_server import DeadlineGuard
     from hpsctl.log.mavlink import SYSTEM_ID, MavlinkServer
-    from hpsctl.runtime.clock import WallClock
 
     assert opts.mavlink is not None
-    guard = DeadlineGuard(now=clock.now, period_s=station.period_s,
-                          spin_s=clock.spin_s) if isinstance(clock, WallClock) else None
     mav = MavlinkServer(opts.mavlink, config=opts.config, tune=tunes.put if opts.mavlink_tune else None,
-                        guard=guard)
+                        guard=deadline_guard(clock, period_s=station.period_s))
     tuning = ("a ground station may set the gains of the controller in use, within their ranges"
               if opts.mavlink_tune else "parameters read-only")
     err.print(f"mavlink: {opts.mavlink} as a MAVLink 2 submarine, system {SYSTEM_ID}; {tuning}")
@@ -293,13 +289,15 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
     mcap: McapRecorder | None = None
     try:
         check_packet_size(prep.link, cfg)
-        log = CsvLog(opts.log_path, meta) if opts.log_path else None
+        period_s = station.period_s
+        log = (CsvLog(opts.log_path, meta, guard=deadline_guard(prep.clock, period_s=period_s))
+               if opts.log_path else None)
         if opts.mcap_path is not None:
             from hpsctl.log.mcap_writer import McapRecorder
             from hpsctl.log.topics import start_ns_of
 
             mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
-                                meta=meta)
+                                meta=meta, guard=deadline_guard(prep.clock, period_s=period_s))
     except HpsctlError:
         prep.link.close()
         for opened in (log, fox, mav, pad, gps):
@@ -442,6 +440,7 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
         "calibration_applied": station.calibration_applied,
         "board_refused": station.session.board_refused,
         "board_crc_drops": station.session.board_crc_drops,
+        **board_losses_summary(station.session.losses),
         "link_write_errors": prep.link.write_errors,
         "fins_neutral_acknowledged": closed.acknowledged if closed is not None else False,
         "neutral_ack_ms": None if closed is None else closed.after_ms,
@@ -505,6 +504,15 @@ def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console,
         out.print(summary_table(summary))
 
 
+def board_losses_summary(lost: BoardLosses) -> dict[str, int | None]:
+    """The board's own losses for the summary and --json: None where its firmware sent no HEALTH."""
+    reported = lost.reports > 0
+    out: dict[str, int | None] = {"board_health_reports": lost.reports}
+    for name in (*LOSS_COUNTS, "pass_max_ms"):
+        out["board_" + name] = getattr(lost, name) if reported else None
+    return out
+
+
 def summary_table(s: dict[str, Any]) -> Table:
     rows = [
         ("samples", s["samples"], ""), ("duration", s["duration_s"], "s"),
@@ -525,6 +533,10 @@ def summary_table(s: dict[str, Any]) -> Table:
         ("board sessions (boots seen)", s["board_sessions"], ""),
         ("refused by the board", s["board_refused"], "frames"),
         ("dropped by the board, bad CRC", s["board_crc_drops"], "frames"),
+        ("lost by the board (its HEALTH)", "not reported by this firmware" if s["board_health_reports"] == 0 else
+         f"{s['board_queue_drops']} BLE queue / {s['board_stream_resyncs']} USB garbage / {s['board_tx_unsent']} "
+         f"unsent / {s['board_tx_failed']} send failures", "frames"),
+        ("board's longest loop pass", s["board_pass_max_ms"], "ms"),
         ("not sent by the link", s["link_write_errors"], "frames"),
         ("unauthenticated, ignored", s["unauthenticated_frames"], "frames"),
         ("forged / dropped before the loop", f"{s['forged_frames']} / {s['dropped_frames']}", "frames"),

@@ -7,8 +7,10 @@ same code as `hpsctl export --mcap`) and writes them. A run that is killed
 leaves an MCAP without its summary; `hpsctl export LOG --mcap OUT` makes a
 whole one again from the CSV.
 
-Chunks are committed every COMMIT_EVERY_S: what is committed is in the file
-(a killed run loses at most that much). A write that fails (a full disk, an
+Chunks are committed every COMMIT_EVERY_S (half a second): what is committed
+is in the file, readable by a streaming reader (mcap's StreamReader; the
+indexed reader needs the summary a killed run did not write), so a killed
+run loses at most that much of its MCAP, plus a drain. A write that fails (a full disk, an
 I/O error) or a file that vanishes stops the recording: the file is cut back
 to its last committed chunk (readable, without a summary), `rows` counts
 the rows it holds, `rows_lost` those it does not, and the run goes on. Its
@@ -32,10 +34,11 @@ from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 from hpsctl.log.writer import LogFile, create, reason
+from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1
-COMMIT_EVERY_S = 1.0  # a chunk a second: 36 000 chunk indexes in a 10 h run's summary, about 3 MB
+COMMIT_EVERY_S = 0.5  # a killed run loses at most about this much; 72 000 chunk indexes (~6 MB) in a 10 h run
 
 
 def require_mcap() -> Any:
@@ -65,8 +68,11 @@ def add_message(writer: Any, channel: int, time_ns: int, sequence: int, data: di
 
 class McapRecorder:
     def __init__(self, path: Path, *, config: Config, calibration: Calibration | None, start_ns: int,
-                 meta: dict[str, Any], opener: Callable[[Path], LogFile] = LogFile) -> None:
-        """`opener`: how the file is made (a test's file that fills up)."""
+                 meta: dict[str, Any], opener: Callable[[Path], LogFile] = LogFile,
+                 guard: DeadlineGuard | None = None) -> None:
+        """`opener`: how the file is made (a test's file that fills up); `guard`: the loop's deadlines, kept
+        clear of row by row."""
+        self._guard = guard
         writer_cls = require_mcap()
         self.path = path
         self.messages = 0  # messages in committed chunks
@@ -120,7 +126,8 @@ class McapRecorder:
                 if row is None:
                     return
                 if self.error is None:
-                    self._record(row)
+                    with guarded(self._guard):
+                        self._record(row)
                 else:
                     self.rows_lost += 1
             if self.error is None and time.monotonic() - self._committed_at >= COMMIT_EVERY_S:

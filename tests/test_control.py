@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import pytest
 
@@ -15,8 +16,8 @@ DT = 0.01
 
 
 def pid(**kw: float) -> RatePid:
-    args = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
-                output_limit_deg=45.0)
+    args: dict[str, Any] = dict(kp=1.0, ki=2.0, kd=0.0, ff=0.0, i_limit_deg=30.0, d_cutoff_hz=10.0, dt_s=DT,
+                                output_limit_deg=45.0)
     args.update(kw)
     return RatePid(**args)
 
@@ -46,6 +47,24 @@ def test_lean_allowance_aims_a_correction_at_the_allowance_not_at_level() -> Non
     assert db(1.4) == 0.0 and not db.active  # settled for more than 2 ticks
     with pytest.raises(ValueError, match="allowance"):
         Deadband(2.0, 0.5, allowance_deg=1.6)
+
+
+def test_a_predicted_roll_outside_the_band_engages_it_and_holds_it_until_both_are_back() -> None:
+    db = Deadband(2.0, 0.5)
+    assert db(1.5, 1.9) == 0.0 and not db.active  # both inside
+    assert db(1.5, 2.4) == 1.5 and db.active  # rising through the band: act on the error itself
+    assert db(0.3, 0.9) == 0.3 and db.active  # the error is back, its prediction not yet
+    assert db(0.3, 0.4) == 0.0 and not db.active
+
+
+def test_the_cascade_with_a_lead_acts_on_a_rising_roll_inside_the_band_and_not_on_one_at_rest() -> None:
+    """deadband_lead_s: a roll of 1.5 deg rising at 3 deg/s is 2.4 deg in 0.3 s; at rest it is left alone."""
+    lead = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5), deadband_lead_s=0.3)
+    assert lead.update(roll_deg=1.5, rate_dps=0.0).engaged is False
+    out = lead.update(roll_deg=1.5, rate_dps=3.0)
+    assert out.engaged and out.rate_setpoint_dps == pytest.approx(-3.0)  # outer kp 2/s on the 1.5 deg error
+    plain = cascade()
+    assert not plain.update(roll_deg=1.5, rate_dps=3.0).engaged
 
 
 def test_cascade_does_not_chase_errors_inside_the_deadband() -> None:
@@ -239,3 +258,15 @@ def test_the_written_out_clamps_of_the_mixer_and_the_rate_pid_are_limits_clamp_a
         assert ours.integral_deg == ref.integral_deg
         clamped += abs(ref.integral_deg) == ref.i_limit_deg
     assert clamped > 100, clamped
+
+
+def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_ran_with() -> None:
+    from hpsctl.core.config import to_dict, upgrade_recorded
+    from hpsctl.runtime.config_file import load_config
+
+    recorded = to_dict(load_config())
+    del recorded["control"]["deadband_lead_s"]
+    notes = upgrade_recorded(recorded)
+    assert recorded["control"]["deadband_lead_s"] == 0.0 and any("deadband_lead_s" in n for n in notes)
+    now = to_dict(load_config())
+    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run

@@ -37,7 +37,7 @@ out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10
 LINKS = ("sim", "serial", "udp", "ble")
 CONTROLLERS = ("cascade", "thesis")
 SCENARIOS = tuple(DESCRIPTIONS)
-IDENTIFY_TESTS = ("decay", "incline", "fin")
+IDENTIFY_TESTS = ("decay", "incline", "fin", "coast")
 OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
 # A signed 32-bit seed: what the C and numpy simulators of the tests and tools that read a log's seed take.
 SEED_MAX = 2**31 - 1
@@ -449,7 +449,8 @@ def analyze_command(*, config: Path | None, set_: tuple[str, ...], speed: float 
 def identify_command(*, logs: tuple[Path, ...], test: str | None, config: Path | None, out: Path | None,
                      plot: Path | None, json_: bool, weight_kg: float | None, shift_m: float | None, find_gm: bool,
                      force: bool) -> None:
-    """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest."""
+    """The roll model from pool tests (roll decay, inclining, fin excitation), for analyze --suggest; the hull's
+    drag from a glide (coast)."""
     from hpsctl.commands.identify import execute as identify_logs
 
     if (weight_kg is not None or shift_m is not None) and test != "incline":
@@ -630,14 +631,15 @@ def bench_app() -> None:
 @_flag("--suggested", help="Also run analyze --suggest's gains.")
 @_text("--speeds", default="0.3,0.5,1,2", help="Comma-separated water speeds (m/s) to bench at.")
 @_flag("--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")
-@_text("--tradeoff", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep on prop-torque, "
-                          "e.g. 0,0.5,1,1.5.")
+@_text("--tradeoff", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep under the list's "
+                          "steady heel, e.g. 0,0.5,1,1.5.")
+@_float("--duration", 5.0, 600.0, help="Seconds each run lasts (default: each scenario's own, 20-60 s).")
 @_path("--plot", help="Draw the --tradeoff sweep to this PNG.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
 @force_option
 def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
-                  suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, plot: Path | None,
-                  json_: bool, force: bool) -> None:
+                  suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, duration: float | None,
+                  plot: Path | None, json_: bool, force: bool) -> None:
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from hpsctl.commands.analyze import run_bench_control
 
@@ -655,7 +657,8 @@ def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple
         plot = _plot_target(plot, force)
     result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
                                speeds=speed_list, scheduling=scheduling, err=err_console,
-                               show=None if json_ else out_console, tradeoff=allowances, plot=plot)
+                               show=None if json_ else out_console, tradeoff=allowances, plot=plot,
+                               duration_s=duration)
     if json_:
         _print_json(result)
 

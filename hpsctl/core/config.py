@@ -54,6 +54,20 @@ class VehicleConfig:
                                    "water the hull carries sideways; for the simulator's turns. Assumed "
                                    "(configs/underdawg.toml shows the estimate)")
     water_density_kg_m3: float = num(1000.0, 900, 1100, "kg/m^3", "thesis section 3.14")
+    pilot_mass_kg: float = num(75.0, 0.0, 500.0, "kg", "the pilot, not in table 2.1's mass: moves with the hull "
+                               "in surge. Assumed")
+    floodwater_kg: float = num(290.0, 0.0, 100000.0, "kg", "the water inside the free-flooding hull, carried "
+                               "along in surge. Assumed: table 2.1's contained 0.406 m^3 less the pilot and "
+                               "the equipment (configs/underdawg.toml shows the estimate)")
+    surge_added_mass_kg: float = num(25.0, 0.0, 100000.0, "kg", "the water the hull pushes ahead of it (a "
+                                     "slender body's k1 ~0.06 of its displaced water). Assumed")
+    drag_coefficient: float = num(0.2, 0.005, 3.0, "", "C_D on frontal_area_m2, hull with its fins and "
+                                  "openings. Assumed: 0.1-0.3 for a flooded, streamlined hull")
+    frontal_area_m2: float = num(0.3, 0.001, 100.0, "m^2", "the hull's cross-section: its beam by its draft "
+                                 "(thesis section 2.1.1) as an ellipse. Assumed: ~0.5 x 0.75 m")
+    propeller_efficiency: float = num(0.6, 0.05, 1.0, "", "thrust power over the pilot's shaft power. Assumed")
+    propeller_diameter_m: float = num(0.6, 0.05, 5.0, "m", "bounds the thrust at rest (momentum theory). "
+                                      "Assumed: the 2-bladed propeller (table 2.1) inside the hull's draft")
 
 
 @dataclass(frozen=True)
@@ -120,6 +134,10 @@ class InnerLoopConfig:
     ff: float = num(0.0, 0.0, 100.0, "deg/(deg/s)")
     i_limit_deg: float = num(30.0, 0.0, 90.0, "deg")
     d_cutoff_hz: float = num(10.0, 0.1, 500.0, "Hz", "low-pass on the derivative")
+    notch_hz: float = num(0.0, 0.0, 100.0, "Hz", "notch on the measured rate at the pedal ripple, twice the "
+                          "cadence (sim.cadence_rpm 60: 2 Hz); 0: none. Off by default: at 2 Hz it sits near "
+                          "the crossover and takes the margin at the fin from 60 to 23 deg (docs/control.md)")
+    notch_width_hz: float = num(1.5, 0.05, 100.0, "Hz", "the notch's -3 dB width: a pilot's cadence wanders")
     rate_cutoff_hz: float = num(30.0, 0.0, 1000.0, "Hz", "low-pass on the measured rate, as PX4's "
                                 "IMU_GYRO_CUTOFF: keeps gyro noise off the fins (0: none)")
 
@@ -149,6 +167,10 @@ class ControlConfig:
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",
                                       "error (beyond the lean allowance) at which a correction ends")
     deadband_settle_s: float = num(1.0, 0.0, 30.0, "s", "how long the error stays that small before it does")
+    deadband_lead_s: float = num(0.3, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
+                                 "at the present rate as well: it acts before a rising roll leaves the band "
+                                 "(0: on the roll alone, as the thesis's). 0.3 s: bench control's sprint "
+                                 "(docs/benchmarks.md)")
     lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
                                     "aims for within this of the setpoint, and the hull's righting moment "
                                     "carries part of a steady torque")
@@ -190,15 +212,17 @@ class SensorSimConfig:
 class SimConfig:
     sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
     disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
-    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "at the propeller: its reaction torque on the hull is "
-                               "power / shaft speed. Assumed: a start at the thesis's 0.5 m/s")
+    pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "the pilot's sprint (push-off and sprint scenarios), at "
+                               "the propeller shaft: its reaction torque on the hull is power / shaft speed. "
+                               "Assumed: a hard effort for a pedalling pilot")
     cadence_rpm: float = num(60.0, 10.0, 200.0, "rpm", "pedalling cadence; assumed")
     prop_rpm_per_cadence: float = num(1.0, 0.1, 20.0, "", "drive ratio (propeller rpm per crank rpm); assumed")
     prop_turns_starboard_down: bool = field(default=True, metadata={
         "doc": "the propeller's reaction rolls the hull starboard-down (positive roll)"})
     cadence_ripple: float = num(0.5, 0.0, 1.0, "", "torque ripple at twice the cadence, as a fraction of the "
                                 "mean (two pedal strokes per turn); assumed")
-    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling")
+    prop_torque_at_s: float = num(2.0, 0.0, 1e6, "s", "when the pilot starts pedalling (prop-torque, push-off) "
+                                  "or steps the power up (sprint)")
     list_cg_offset_m: float = num(0.0038, -0.1, 0.1, "m", "for the list scenario: y_G - y_B, thesis table 2.2 "
                                   "(0.0041 - 0.0003) before ballast")
     initial_roll_deg: float = num(15.0, -90.0, 90.0, "deg", "for the initial-roll and decay scenarios")
@@ -401,6 +425,10 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
             sim["cadence_ripple"] = 0.0
             notes.append(f"the log's config has sim.prop_torque_n_m = {q:g}: replayed as "
                          f"sim.pilot_power_w = {sim['pilot_power_w']:.3g} at {cadence:g} rpm, without ripple")
+    control = data.get("control")
+    if isinstance(control, dict) and "deadband_lead_s" not in control:
+        control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
+        notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
         notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")

@@ -18,7 +18,8 @@ from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
-from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.control.pid import Notch
+from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.health import LinkHealth
@@ -141,9 +142,10 @@ def build_controller(config: Config) -> Controller:
                         c.lean_allowance_deg)
     i = c.inner
     inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
-                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz)
+                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
+                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg, c.reengage_ramp_dps)
+                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s)
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:
@@ -227,8 +229,9 @@ class Station:
     def set_speed_m_s(self, speed_m_s: float) -> None:
         """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it."""
         self.speed_m_s = speed_m_s
-        self.gain_scale = gain_scale(self.config.control, speed_m_s)
-        self.controller.set_gain_scale(self.gain_scale)
+        scales = gain_scales(self.config.control, speed_m_s)
+        self.gain_scale = scales.proportional
+        self.controller.set_gain_scale(scales)
 
     def set_pilot(self, pilot: PilotInput) -> None:
         """The pilot's inputs (hpsctl.pilot), live from the gamepad or read back from the log by replay; a number

@@ -31,10 +31,11 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from hpsctl.core.config import Config
-from hpsctl.core.control.schedule import gain_scale
+from hpsctl.core.config import Config, VehicleConfig
+from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
 from hpsctl.core.servo import SERVO_PERIOD_S
+from hpsctl.core.surge import cruise_power_w, drag_area_m2, surge_mass_kg, surge_time_constant_s
 from hpsctl.sim.plant import LinearRollModel, linear_model
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
@@ -229,12 +230,16 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
         torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
         return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
                      torque, 1.0)
-    scale = gain_scale(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+    scales = gain_scales(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
+    scale = scales.proportional
     i = c.inner
     tf_d = 1.0 / (2 * math.pi * i.d_cutoff_hz)
-    c_pi = scale * (i.kp + i.ki / s)
+    c_pi = scale * i.kp + scales.integral * i.ki / s
     c_d = scale * i.kd * s / (tf_d * s + 1)
     rate_filter = 1 / (s / (2 * math.pi * i.rate_cutoff_hz) + 1) if i.rate_cutoff_hz > 0 else 1
+    if i.notch_hz > 0:  # the pedal-ripple notch (core.control.pid.Notch), as the continuous notch it samples
+        w0 = 2 * math.pi * i.notch_hz
+        rate_filter = rate_filter * (s * s + w0 * w0) / (s * s + w0 * (i.notch_width_hz / i.notch_hz) * s + w0 * w0)
     rate_plant = plant * s
     inner = (c_pi + c_d) * rate_filter * rate_plant * delay
     # setpoint enters through P and I only: the derivative acts on the measurement
@@ -269,6 +274,13 @@ def plant_summary(model: LinearRollModel) -> dict[str, float]:
             "fin_gain_n_m_per_rad": model.fin_gain_n_m}
 
 
+def surge_summary(vehicle: VehicleConfig, speed_m_s: float) -> dict[str, float | None]:
+    """The surge plant at a speed: the power that holds it, the thrust's time constant there, the mass."""
+    return {"cruise_power_w": cruise_power_w(vehicle, speed_m_s),
+            "surge_time_constant_s": surge_time_constant_s(vehicle, speed_m_s) if speed_m_s > 0 else None,
+            "surge_mass_kg": surge_mass_kg(vehicle), "drag_area_m2": drag_area_m2(vehicle)}
+
+
 def analyze(config: Config, speed_m_s: float | None = None) -> dict[str, Any]:
     import warnings
 
@@ -288,7 +300,7 @@ def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
         "controller": config.control.controller,
         "speed_m_s": loops.model.speed_m_s,
         "gain_scale": loops.gain_scale,
-        "plant": plant_summary(loops.model),
+        "plant": {**plant_summary(loops.model), **surge_summary(config.vehicle, loops.model.speed_m_s)},
         "loop_delay_ms": loops.delay_s * 1e3,
         "fin": fin,
         "binding": binding_margin(fin),

@@ -6,6 +6,7 @@ from hpsctl.core.control.controller import ControlOutput
 from hpsctl.core.control.deadband import Deadband
 from hpsctl.core.control.pid import RatePid
 from hpsctl.core.control.reference import RollReference
+from hpsctl.core.control.schedule import GainScale
 
 
 class CascadeController:
@@ -17,18 +18,25 @@ class CascadeController:
     torque and still damp the roll rate, but nothing fights the hull's own
     righting moment (which is what a rate integrator would do, turning every
     small gyro bias into a slow drift).
+
+    `deadband_lead_s` > 0 judges the band on the roll predicted that far
+    ahead at the present rate as well (core.control.deadband): the loop acts
+    before a rising roll leaves the band. Not while the reference ramps back
+    after re-engaging: the handover stays bumpless.
     """
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
-                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0) -> None:
+                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0,
+                 deadband_lead_s: float = 0.0) -> None:
         self.outer_kp = outer_kp
         self.rate_limit_dps = rate_limit_dps
         self.inner = inner
         self.deadband = deadband
+        self.deadband_lead_s = deadband_lead_s
         self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
 
-    def set_gain_scale(self, factor: float) -> None:
-        self.inner.scale_gains(factor)
+    def set_gain_scale(self, scale: GainScale) -> None:
+        self.inner.scale_gains(scale.proportional, scale.integral)
 
     def set_roll_setpoint(self, roll_deg: float) -> None:
         self.reference.setpoint_deg = roll_deg
@@ -39,7 +47,12 @@ class CascadeController:
         self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
-        sp = self.outer_kp * self.deadband(self.reference.advance() - roll_deg)
+        ref = self.reference
+        error = ref.advance() - roll_deg
+        # the lead judges a roll moving away from a reference at rest; during the re-engage ramp the band acts as
+        # the thesis's, so a hull still rolling when control comes back is taken over from the fins it has
+        lead = self.deadband_lead_s if ref.deg == ref.setpoint_deg else 0.0
+        sp = self.outer_kp * (self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error))
         lim = self.rate_limit_dps
         sp = -lim if sp < -lim else lim if sp > lim else sp
         delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)

@@ -26,7 +26,7 @@ from hpsctl.log.reader import DTYPES, GPS_COLUMNS, read_log
 from hpsctl.log.rows import COLUMNS
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
-from tests.conftest import ROOT, FullAfter, ListLog, hpsctl
+from tests.conftest import ROOT, FullAfter, ListLog, hpsctl_here
 from tests.test_replay import _monitor_capture
 
 TOPICS = ("/imu", "/roll", "/fins", "/hull", "/link", "/events", "/gps")
@@ -36,7 +36,7 @@ TOPICS = ("/imu", "/roll", "/fins", "/hull", "/link", "/events", "/gps")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("export")
     log = d / "run.csv"
-    r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration",
+    r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration",
                "--set", "sim.link_loss=0.05", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
@@ -50,12 +50,20 @@ def _rows(log: Path) -> list[dict[str, str]]:
 def _read_mcap(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
     """Every message by topic, each checked against the JSON schema its channel names."""
     out: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+    # One validator a schema, its schema checked once: jsonschema.validate checks the schema itself again at each
+    # call, which was nine tenths of this helper's time (about 25 s of CPU for a 5 s log).
+    validators: dict[bytes, Any] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
             assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
             data = json.loads(message.data)
-            jsonschema.validate(data, json.loads(schema.data))
+            if schema.data not in validators:
+                spec = json.loads(schema.data)
+                kind = jsonschema.validators.validator_for(spec)
+                kind.check_schema(spec)
+                validators[schema.data] = kind(spec)
+            validators[schema.data].validate(data)
             assert message.log_time == data["timestamp"]["sec"] * 10**9 + data["timestamp"]["nsec"]
             out.setdefault(channel.topic, []).append((message.log_time, data))
     return out
@@ -63,7 +71,7 @@ def _read_mcap(path: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
 
 def test_mcap_of_a_sim_log_has_a_message_per_row_on_each_topic(sim_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
-    r = hpsctl("export", str(sim_log), "--mcap", str(out), cwd=tmp_path)
+    r = hpsctl_here("export", str(sim_log), "--mcap", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert f"wrote {out}" in r.stderr
     got = _read_mcap(out)
@@ -105,7 +113,7 @@ def test_a_serial_monitor_capture_converts_too(tmp_path: Path) -> None:
     cap = tmp_path / "thesis.txt"
     _monitor_capture(cap)
     out = tmp_path / "thesis.mcap"
-    r = hpsctl("export", str(cap), "--mcap", str(out), cwd=tmp_path)
+    r = hpsctl_here("export", str(cap), "--mcap", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     got = _read_mcap(out)
     assert len(got["/imu"]) == 2000 and len(got["/events"]) == 1 and "/roll" not in got
@@ -121,7 +129,7 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(case: str, tmp_path: Path) ->
     text.write_text("shopping list\neggs\n")
     args = {"missing": ("nope.csv", "--mcap", "x.mcap"), "not a log": (str(text), "--mcap", "x.mcap"),
             "directory out": (str(text), "--mcap", str(tmp_path)), "no output": (str(text),)}[case]
-    r = hpsctl("export", *args, cwd=tmp_path)
+    r = hpsctl_here("export", *args, cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.startswith("hpsctl: error: ")
@@ -175,7 +183,7 @@ def test_read_log_keeps_a_damaged_log_and_reads_a_capture(sim_log: Path, tmp_pat
     fields[COLUMNS.index("gx_raw")] = "12x"
     lines[bad] = ",".join(fields)
     damaged.write_text("".join(lines) + "0.5,imu,12")  # a corrupted value, and a crash's cut last line
-    r = hpsctl("export", str(damaged), "--mcap", str(tmp_path / "damaged.mcap"), cwd=tmp_path)
+    r = hpsctl_here("export", str(damaged), "--mcap", str(tmp_path / "damaged.mcap"), cwd=tmp_path)
     assert r.returncode == 0 and f"skipped 2 unreadable row(s): line {bad + 1}, {len(lines) + 1}" in r.stderr, r.stderr
     df = read_log(damaged)
     assert len(df) == len(lines) - 3 + 1  # every row kept, the damaged values missing
@@ -211,7 +219,7 @@ def test_read_log_in_one_pass_gives_the_frame_the_row_by_row_reader_gives(sim_lo
 
 def test_parquet_holds_the_same_frame(sim_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "run.parquet"
-    r = hpsctl("export", str(sim_log), "--parquet", str(out), cwd=tmp_path)
+    r = hpsctl_here("export", str(sim_log), "--parquet", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     back = pd.read_parquet(out)
     df = read_log(sim_log)
@@ -232,7 +240,7 @@ def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> 
     # As the log is, PlotJuggler's loader would take '# hpsctl log v2' for the header, split at spaces.
     assert _plotjuggler_delimiter(sim_log.read_text().splitlines()[0]) == " "
     out = tmp_path / "pj.csv"
-    r = hpsctl("export", str(sim_log), "--plotjuggler", str(out), cwd=tmp_path)
+    r = hpsctl_here("export", str(sim_log), "--plotjuggler", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     lines = out.read_text().splitlines()
     assert _plotjuggler_delimiter(lines[0]) == "," and lines[0].split(",") == list(COLUMNS)
@@ -244,18 +252,18 @@ def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> 
 
 def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None:
     log, live, exported = tmp_path / "run.csv", tmp_path / "live.mcap", tmp_path / "exported.mcap"
-    r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--mcap", str(live), "--no-calibration",
+    r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--mcap", str(live), "--no-calibration",
                "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["mcap"] == str(live) and s["mcap_error"] is None
     folder = tmp_path / "logs"
     folder.mkdir()
-    r = hpsctl("run", "--fast", "--duration", "1", "--log", f"{folder}/", "--mcap", f"{folder}/", cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--log", f"{folder}/", "--mcap", f"{folder}/", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     made = sorted(p.suffix for p in folder.iterdir())
     assert made == [".csv", ".mcap"] and len({p.stem for p in folder.iterdir()}) == 1  # a folder: the log's name
-    r = hpsctl("export", str(log), "--mcap", str(exported), cwd=tmp_path)
+    r = hpsctl_here("export", str(log), "--mcap", str(exported), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     recorded, converted = _read_mcap(live), _read_mcap(exported)
     assert set(recorded) == set(TOPICS) - {"/gps"}  # no --gps in this run
@@ -265,9 +273,9 @@ def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None
 @pytest.mark.parametrize("case", ["no log", "the log's path", "no mcap library"])
 def test_run_mcap_refusals_are_one_line(case: str, tmp_path: Path) -> None:
     if case == "no log":
-        r = hpsctl("run", "--fast", "--duration", "1", "--no-log", "--mcap", "x.mcap", cwd=tmp_path)
+        r = hpsctl_here("run", "--fast", "--duration", "1", "--no-log", "--mcap", "x.mcap", cwd=tmp_path)
     elif case == "the log's path":
-        r = hpsctl("run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.csv", cwd=tmp_path)
+        r = hpsctl_here("run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.csv", cwd=tmp_path)
     else:
         r = _without(tmp_path, ("mcap",), "run", "--fast", "--duration", "1", "--log", "x.csv", "--mcap", "x.mcap")
     assert r.returncode == 1, r.stderr
@@ -285,11 +293,11 @@ def test_imu_is_in_the_vehicle_frame_with_the_recorded_mounting(tmp_path: Path) 
     for name, yaw in (("straight", 0.0), ("turned", 180.0)):
         log, out = tmp_path / f"{name}.csv", tmp_path / f"{name}.mcap"
         # open loop, released from a roll: the same motion whatever the estimator makes of the board
-        r = hpsctl("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration", "--open-loop",
+        r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration", "--open-loop",
                    "--scenario", "initial-roll", "--set", f"mounting.board_to_vehicle_rpy_deg=[0.0, 0.0, {yaw}]",
                    cwd=tmp_path)
         assert r.returncode == 0, r.stderr
-        assert hpsctl("export", str(log), "--mcap", str(out), cwd=tmp_path).returncode == 0
+        assert hpsctl_here("export", str(log), "--mcap", str(out), cwd=tmp_path).returncode == 0
         rates.append({d["board_time_us"]: d["angular_velocity_rad_s"]["x"] for _, d in _read_mcap(out)["/imu"]})
     straight, turned = rates
     both = straight.keys() & turned.keys()

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import contextlib
 import errno
+import io
 import json
 import os
 import pty
@@ -65,6 +67,42 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
     env = dict(os.environ, COLUMNS="120")
     return subprocess.run([sys.executable, "-m", "hpsctl", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout, input=input)
+
+
+def hpsctl_here(*args: str, cwd: Path | None = None, input: str | None = None) -> subprocess.CompletedProcess[str]:
+    """The `hpsctl` command's own function (hpsctl.commands.cli.main, what `python -m hpsctl` calls once it has
+    loaded) in this process: for a test whose point is what the command does with its options and files, not
+    its process. It saves each call the interpreter's start and the CLI's import (about 0.4 s of CPU).
+    Like `hpsctl()` it gives a CompletedProcess: stdout and stderr as a pipe would carry them (not a terminal),
+    the exit code main() ends with, and `input` as stdin. Signals, start-up and the process's own exit code are
+    what the subprocess tests (tests/test_cli.py and the like) are for."""
+    from hpsctl.commands.cli import JsonReport
+    from hpsctl.commands.cli import main as cli_main
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = list(args)
+    before = os.getcwd(), sys.stdin, os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "120"
+    JsonReport.printed = False  # one process, one command: the flag main() reads starts false in each
+    code: int | str | None = 0
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        sys.stdin = io.StringIO(input or "")
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                cli_main(argv)
+            except SystemExit as e:
+                code = e.code
+    finally:
+        os.chdir(before[0])
+        sys.stdin = before[1]
+        if before[2] is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = before[2]
+    returncode = code if isinstance(code, int) else (0 if code is None else 1)
+    return subprocess.CompletedProcess(["hpsctl", *argv], returncode, out.getvalue(), err.getvalue())
 
 
 def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: float = 30.0,
@@ -144,3 +182,27 @@ def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int =
     """A whole closed loop on the simulated clock, in-process, scored on the estimate."""
     cfg = config or load_config(overrides=overrides)
     return tuple(simulate_run(cfg, scenario, duration_s, seed, open_loop, log=log))  # type: ignore[return-value]
+
+
+# The suite's longest tests (CPU seconds measured on 2026-12-24; docs/benchmarks.md, "The test suite"), started
+# first: the workers (pytest-xdist's --dist load) take tests in collection order, so each of these begins while
+# the many short ones can still fill the other worker, and none is left running alone at the end.
+SLOW_FIRST = (
+    "tests/test_identify.py::test_identify_recovers_random_plants_and_their_gains_hold",  # ~90 s each half
+    "tests/test_docs.py::test_every_readme_hpsctl_command_works",  # ~120 s over its groups, bench's two the most
+    "tests/test_analysis.py::test_bench_",  # 15-27 s each
+    "tests/test_gps.py::test_a_recorded_nmea_stream_over_a_pty",  # 15 s
+    "tests/test_analysis.py::test_suggest_", "tests/test_analysis.py::test_margins_",
+    "tests/test_analysis.py::test_analyze_",  # 7-10 s each
+    "tests/test_firmware.py::test_firmware_core_host_tests_pass",  # compiles under ASan when firmware/build is new
+    "tests/test_firmware.py::test_fuzzing_", "tests/test_firmware_emulator.py",
+    "tests/test_closed_loop.py::test_a_slow_link_",
+)
+
+
+def _slow_rank(item: pytest.Item) -> int:
+    return next((k for k, prefix in enumerate(SLOW_FIRST) if item.nodeid.startswith(prefix)), len(SLOW_FIRST))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    items.sort(key=_slow_rank)  # stable: the rest keep their order, the same in every worker

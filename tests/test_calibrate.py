@@ -19,7 +19,7 @@ from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl_here
 
 INJECTED = ["--set", "sim.sensor.gyro_bias_dps=[1.5, -0.7, 0.4]",
             "--set", "sim.sensor.accel_offset_mg=[20, -15, 30]",
@@ -37,7 +37,7 @@ def _check_recovered(path: Path) -> None:
 
 def test_wizard_recovers_injected_errors(tmp_path: Path) -> None:
     out = tmp_path / "cal.toml"
-    r = hpsctl("calibrate", "--yes", "--out", str(out), *INJECTED, cwd=tmp_path)
+    r = hpsctl_here("calibrate", "--yes", "--out", str(out), *INJECTED, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     _check_recovered(out)
     text = out.read_text()
@@ -50,7 +50,7 @@ def test_wizard_recovers_injected_errors(tmp_path: Path) -> None:
 
 def test_wizard_restarts_the_gyro_step_when_the_board_moves(tmp_path: Path) -> None:
     out = tmp_path / "cal.toml"
-    r = hpsctl("calibrate", "--yes", "--out", str(out), *INJECTED, "--set", "sim.calibration_bump_at_s=1.0",
+    r = hpsctl_here("calibrate", "--yes", "--out", str(out), *INJECTED, "--set", "sim.calibration_bump_at_s=1.0",
                cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "the board moved" in r.stdout and "restarting this step" in r.stdout
@@ -60,7 +60,7 @@ def test_wizard_restarts_the_gyro_step_when_the_board_moves(tmp_path: Path) -> N
 def test_previous_calibration_is_kept(tmp_path: Path) -> None:
     out = tmp_path / "cal.toml"
     out.write_text("old")
-    r = hpsctl("calibrate", "--yes", "--out", str(out), cwd=tmp_path)
+    r = hpsctl_here("calibrate", "--yes", "--out", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "cal.toml.bak").read_text() == "old"
 
@@ -104,12 +104,12 @@ def test_fit_and_checks() -> None:
 
 def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
     log = tmp_path / "still.csv"
-    r = hpsctl("run", "--fast", "--duration", "20", "--scenario", "calm", "--open-loop", "--log", str(log),
+    r = hpsctl_here("run", "--fast", "--duration", "20", "--scenario", "calm", "--open-loop", "--log", str(log),
                "--set", "sim.disturbance_rms_n_m=0", "--set", "sim.sensor.gyro_bias_dps=[0.8, -0.3, 0.2]",
                "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = tmp_path / "cal.toml"
-    r = hpsctl("calibrate", "--from-log", str(log), "--out", str(out), cwd=tmp_path)
+    r = hpsctl_here("calibrate", "--from-log", str(log), "--out", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     c = load_calibration(out)
     assert np.allclose([b / DEG for b in c.gyro_bias_rad_s], [0.8, -0.3, 0.2], atol=0.05)
@@ -118,25 +118,25 @@ def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
 
 def test_from_a_log_without_a_still_stretch_says_so(tmp_path: Path) -> None:
     log = tmp_path / "moving.csv"
-    hpsctl("run", "--fast", "--duration", "8", "--scenario", "initial-roll", "--open-loop", "--log", str(log),
+    hpsctl_here("run", "--fast", "--duration", "8", "--scenario", "initial-roll", "--open-loop", "--log", str(log),
            "--no-calibration", cwd=tmp_path)
-    r = hpsctl("calibrate", "--from-log", str(log), "--out", str(tmp_path / "c.toml"), "--still-s", "6",
+    r = hpsctl_here("calibrate", "--from-log", str(log), "--out", str(tmp_path / "c.toml"), "--still-s", "6",
                cwd=tmp_path)
     assert r.returncode == 1 and "no still stretch" in r.stderr and len(r.stderr.splitlines()) == 1
 
 
 def test_run_applies_the_calibration_and_says_which(tmp_path: Path) -> None:
-    r = hpsctl("calibrate", "--yes", *INJECTED, cwd=tmp_path)  # writes ./calibration.toml
+    r = hpsctl_here("calibrate", "--yes", *INJECTED, cwd=tmp_path)  # writes ./calibration.toml
     assert r.returncode == 0, r.stderr
     args = ["run", "--fast", "--duration", "20", "--json", "--no-log", *INJECTED]
-    with_cal = hpsctl(*args, cwd=tmp_path)
+    with_cal = hpsctl_here(*args, cwd=tmp_path)
     assert with_cal.returncode == 0, with_cal.stderr
     assert "calibration: calibration.toml" in with_cal.stderr
     a = json.loads(with_cal.stdout)
     assert a["calibration"] == "calibration.toml" and a["calibration_applied"]
-    b = json.loads(hpsctl(*args, "--no-calibration", cwd=tmp_path).stdout)
+    b = json.loads(hpsctl_here(*args, "--no-calibration", cwd=tmp_path).stdout)
     assert a["estimate_rmse_deg"] < 0.1 < b["estimate_rmse_deg"]
-    other = hpsctl(*args, "--seed", "7", cwd=tmp_path)  # another simulated board
+    other = hpsctl_here(*args, "--seed", "7", cwd=tmp_path)  # another simulated board
     assert json.loads(other.stdout)["calibration_applied"] is False
     assert "was not applied" in other.stderr
 
@@ -144,20 +144,20 @@ def test_run_applies_the_calibration_and_says_which(tmp_path: Path) -> None:
 def test_bad_calibration_file_is_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[gyro]\nbias_dps = [1, 2]\n")
-    r = hpsctl("run", "--fast", "--duration", "1", "--calibration", str(bad), cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--calibration", str(bad), cwd=tmp_path)
     assert r.returncode == 1 and "bias_dps" in r.stderr and len(r.stderr.splitlines()) == 1
-    r = hpsctl("run", "--fast", "--duration", "1", "--calibration", str(tmp_path / "none.toml"), cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--calibration", str(tmp_path / "none.toml"), cwd=tmp_path)
     assert r.returncode == 1 and "not found" in r.stderr
 
 
 def test_a_calibration_from_a_log_whose_name_has_a_quote_is_applied_by_run(tmp_path: Path) -> None:
     log = tmp_path / 'pool "A" still.csv'
-    r = hpsctl("run", "--fast", "--duration", "12", "--scenario", "calm", "--open-loop", "--log", str(log),
+    r = hpsctl_here("run", "--fast", "--duration", "12", "--scenario", "calm", "--open-loop", "--log", str(log),
                "--set", "sim.disturbance_rms_n_m=0", "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    r = hpsctl("calibrate", "--from-log", str(log), "--out", "c.toml", "--still-s", "6", cwd=tmp_path)
+    r = hpsctl_here("calibrate", "--from-log", str(log), "--out", "c.toml", "--still-s", "6", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    r = hpsctl("run", "--fast", "--duration", "2", "--json", "--no-log", "--calibration", "c.toml", cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "2", "--json", "--no-log", "--calibration", "c.toml", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["calibration_applied"] is True
 
@@ -176,6 +176,6 @@ _MEASURED = "[gyro]\nbias_dps = [0.1, 0, 0]\n[accel]\noffset_mg = [0, 0, 0]\nsca
 ])
 def test_a_wrong_value_in_the_calibration_file_is_one_line_naming_it(tmp_path: Path, text: str, named: str) -> None:
     (tmp_path / "calibration.toml").write_text(text)
-    r = hpsctl("run", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     assert len(r.stderr.splitlines()) == 1 and named in r.stderr and "hpsctl calibrate" in r.stderr, r.stderr

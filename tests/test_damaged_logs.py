@@ -21,7 +21,7 @@ from rich.console import Console
 
 from hpsctl.commands.replay import execute
 from hpsctl.core.errors import HpsctlError
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl_here
 
 SEED = 20261215
 CASES_PER_KIND = 48  # x 12 kinds: 576 cases
@@ -41,7 +41,7 @@ BAD_META = ["[1, 2]", "3", "null", '"text"', '{"config": 5}', '{"config": [1]}',
 def base(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
     d = tmp_path_factory.mktemp("damaged-base")
     log = d / "run.csv"
-    r = hpsctl("run", "--fast", "--duration", "1.5", "--log", str(log), "--no-calibration", cwd=d)
+    r = hpsctl_here("run", "--fast", "--duration", "1.5", "--log", str(log), "--no-calibration", cwd=d)
     assert r.returncode == 0, r.stderr
     rng = random.Random(SEED)
     lines = []

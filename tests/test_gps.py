@@ -24,7 +24,7 @@ import pytest
 from hpsctl.core.gps import NmeaParser, gps_event, gps_from_event
 from hpsctl.log.reader import open_rows, read_log
 from hpsctl.log.rows import EventRow
-from tests.conftest import ROOT, hpsctl
+from tests.conftest import ROOT, hpsctl_here
 from tests.test_export import _read_mcap
 
 FIXTURE = ROOT / "tests" / "vectors" / "gps_lake.nmea"
@@ -114,7 +114,7 @@ def test_a_recorded_nmea_stream_over_a_pty_is_logged_replayed_and_drawn_in_lat_l
     assert f"gps: {FIXES} fixes from {gps_port}, {BAD} bad line(s) skipped" in "".join(seen) + err
     assert " gps_fixes=" in "".join(seen) + err  # the status line counts them as they come
     png = tmp_path / "surface.png"
-    r = hpsctl("replay", str(log), "--track", str(png), "--json", cwd=tmp_path)
+    r = hpsctl_here("replay", str(log), "--track", str(png), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     replayed = json.loads(r.stdout)
     assert replayed["max_command_diff_deg"] == 0.0  # the GPS events change no command
@@ -127,7 +127,7 @@ def test_a_recorded_nmea_stream_over_a_pty_is_logged_replayed_and_drawn_in_lat_l
 def _fixes_are_positions(log: Path, tmp_path: Path) -> None:
     """Each fix is a foxglove.LocationFix on /gps (Foxglove's Map panel) and numbers in read_log's columns."""
     mcap = tmp_path / "surface.mcap"
-    r = hpsctl("export", str(log), "--mcap", str(mcap), cwd=tmp_path)
+    r = hpsctl_here("export", str(log), "--mcap", str(mcap), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     located = _read_mcap(mcap)["/gps"]  # each message checked against its schema
     events = [e.text for e in open_rows(log)[1] if isinstance(e, EventRow) and gps_from_event(e.text)]
@@ -141,11 +141,11 @@ def _fixes_are_positions(log: Path, tmp_path: Path) -> None:
 
 
 def test_a_gps_port_that_cannot_open_is_one_line(tmp_path: Path) -> None:
-    r = hpsctl("run", "--gps", str(tmp_path / "ttyGPS0"), "--duration", "1", "--no-log", cwd=tmp_path)
+    r = hpsctl_here("run", "--gps", str(tmp_path / "ttyGPS0"), "--duration", "1", "--no-log", cwd=tmp_path)
     assert r.returncode == 1
     assert "cannot open the GPS port" in r.stderr and "--gps" in r.stderr and len(r.stderr.splitlines()) == 1
 
 
 def test_gps_and_the_simulated_clock_do_not_mix(tmp_path: Path) -> None:
-    r = hpsctl("run", "--gps", "/dev/null", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
+    r = hpsctl_here("run", "--gps", "/dev/null", "--fast", "--duration", "1", "--no-log", cwd=tmp_path)
     assert r.returncode == 1 and "drop --fast" in r.stderr and len(r.stderr.splitlines()) == 1

@@ -24,7 +24,7 @@ from hpsctl.core.tuning import PARAMS, params_for, tune_from_event
 from hpsctl.log.mavlink import CUSTOM_MODE, MavlinkStream, new_mav, require_mavlink, severity_of
 from hpsctl.log.reader import open_rows
 from hpsctl.log.rows import CmdRow, EventRow
-from tests.conftest import ROOT, hpsctl
+from tests.conftest import ROOT, hpsctl_here
 
 TIMEOUT_S = 60.0
 MAV_TYPE_SUBMARINE = 12
@@ -124,7 +124,7 @@ def test_a_ground_station_sees_the_submarine_reads_its_gains_and_tunes_one_withi
     _, rows = open_rows(log)
     events = [r.text for r in rows if isinstance(r, EventRow)]
     assert [tune_from_event(t) for t in events if tune_from_event(t)] == [("control.inner.kp", 3.2)]
-    replayed = json.loads(hpsctl("replay", str(log), "--json", cwd=ROOT).stdout)
+    replayed = json.loads(hpsctl_here("replay", str(log), "--json", cwd=ROOT).stdout)
     assert replayed["max_command_diff_deg"] == 0.0
 
 
@@ -183,8 +183,8 @@ def test_every_tunable_parameter_is_a_gain_of_a_controller_and_fits_mavlink() ->
 def test_export_tlog_is_read_back_by_pymavlink_with_the_run_s_attitude(tmp_path: Path,
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     log, tlog = tmp_path / "run.csv", tmp_path / "run.tlog"
-    assert hpsctl("run", "--fast", "--duration", "3", "--log", str(log), cwd=ROOT).returncode == 0
-    done = hpsctl("export", str(log), "--tlog", str(tlog), cwd=ROOT)
+    assert hpsctl_here("run", "--fast", "--duration", "3", "--log", str(log), cwd=ROOT).returncode == 0
+    done = hpsctl_here("export", str(log), "--tlog", str(tlog), cwd=ROOT)
     assert done.returncode == 0, done.stderr
     monkeypatch.setenv("MAVLINK20", "1")
     from pymavlink import mavutil

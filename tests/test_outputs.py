@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl_here
 
 
 def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> str:
@@ -27,13 +27,13 @@ def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> str:
 def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("outputs")
     log = d / "run.csv"
-    r = hpsctl("run", "--fast", "--duration", "2", "--log", str(log), "--no-calibration", cwd=d)
+    r = hpsctl_here("run", "--fast", "--duration", "2", "--log", str(log), "--no-calibration", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 
 
 def test_the_default_log_goes_into_a_logs_folder_made_on_the_first_run(tmp_path: Path) -> None:
-    r = hpsctl("run", "--fast", "--duration", "1", "--no-calibration", cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "logs").is_dir(), "the first run wrote a file named logs, not a folder of logs"
     made = list((tmp_path / "logs").glob("hpsctl-*.csv"))
@@ -43,12 +43,12 @@ def test_the_default_log_goes_into_a_logs_folder_made_on_the_first_run(tmp_path:
 def test_log_dir_gets_a_timestamped_file_inside_and_every_file_written_is_reported(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
-    r = hpsctl("run", "--fast", "--duration", "1", "--log", str(logs), "--no-calibration", cwd=tmp_path)
+    r = hpsctl_here("run", "--fast", "--duration", "1", "--log", str(logs), "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     made = list(logs.glob("hpsctl-*.csv"))
     assert len(made) == 1 and not (tmp_path / "logs.1").exists()
     assert re.search(rf"^wrote {re.escape(str(made[0]))} \(\d+ rows\)$", r.stderr, re.M), r.stderr
-    again = hpsctl("run", "--fast", "--duration", "1", "--log", str(made[0]), "--no-calibration", "--json",
+    again = hpsctl_here("run", "--fast", "--duration", "1", "--log", str(made[0]), "--no-calibration", "--json",
                    cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     renamed = made[0].with_name(made[0].stem + ".1.csv")
@@ -59,23 +59,23 @@ def test_log_dir_gets_a_timestamped_file_inside_and_every_file_written_is_report
 
 @pytest.mark.parametrize("plot", ["x.jpg2", "noext"])
 def test_a_plot_format_is_checked_before_the_work(plot: str, short_log: Path, tmp_path: Path) -> None:
-    _one_line(hpsctl("replay", str(short_log), "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
-    _one_line(hpsctl("analyze", "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
+    _one_line(hpsctl_here("replay", str(short_log), "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
+    _one_line(hpsctl_here("analyze", "--plot", str(tmp_path / plot), cwd=tmp_path), "--plot")
     assert not list(tmp_path.iterdir())
 
 
 def test_replay_out_names_its_own_option_and_writes_a_log_that_replays(short_log: Path, tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
-    _one_line(hpsctl("replay", str(short_log), "--out", str(blocker / "x.csv"), cwd=tmp_path), "--out")
+    _one_line(hpsctl_here("replay", str(short_log), "--out", str(blocker / "x.csv"), cwd=tmp_path), "--out")
     out = tmp_path / "again.csv"
-    r = hpsctl("replay", str(short_log), "--out", str(out), "--json", cwd=tmp_path)
+    r = hpsctl_here("replay", str(short_log), "--out", str(out), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert re.search(rf"^wrote {re.escape(str(out))} \(\d+ rows\)$", r.stderr, re.M), r.stderr
     kinds = {line.split(",")[1] for line in out.read_text().splitlines()[3:]}
     assert {"hello", "status", "event", "imu", "cmd"} <= kinds
     first = json.loads(r.stdout)
-    second = hpsctl("replay", str(out), "--json", cwd=tmp_path)
+    second = hpsctl_here("replay", str(out), "--json", cwd=tmp_path)
     assert second.returncode == 0, second.stderr
     s = json.loads(second.stdout)
     assert s["samples"] == first["samples"] > 100 and s["max_command_diff_deg"] == 0
@@ -102,17 +102,17 @@ def test_piped_output_is_whole(tmp_path: Path) -> None:
     (["bench", "control", "--set", "link.key_hex='00112233445566778899aabbccddeeff'"], "bench does not use link"),
 ])
 def test_a_set_that_a_command_would_ignore_is_refused(args: list[str], word: str, tmp_path: Path) -> None:
-    _one_line(hpsctl(*args, cwd=tmp_path), word)
+    _one_line(hpsctl_here(*args, cwd=tmp_path), word)
 
 
 def test_a_replay_what_if_of_the_simulator_is_refused(short_log: Path, tmp_path: Path) -> None:
-    _one_line(hpsctl("replay", str(short_log), "--set", "vehicle.roll_inertia_kg_m2=20", cwd=tmp_path),
+    _one_line(hpsctl_here("replay", str(short_log), "--set", "vehicle.roll_inertia_kg_m2=20", cwd=tmp_path),
               "replay does not use vehicle.roll_inertia_kg_m2", "not simulated")
 
 
 def test_a_vehicle_the_integrator_cannot_follow_is_refused_with_the_values(tmp_path: Path) -> None:
     # tiny fins, so that their added inertia does not rescue it
-    _one_line(hpsctl("run", "--fast", "--duration", "5", "--no-log", "--set", "vehicle.roll_inertia_kg_m2=0.001",
+    _one_line(hpsctl_here("run", "--fast", "--duration", "5", "--no-log", "--set", "vehicle.roll_inertia_kg_m2=0.001",
                      "--set", "vehicle.roll_damping_n_m_s=1000", "--set", "fins.chord_m=0.005",
                      "--set", "fins.span_m=0.005", cwd=tmp_path),
               "too stiff", "roll_inertia_kg_m2 = 0.001", "roll_damping_n_m_s = 1000")
@@ -120,13 +120,13 @@ def test_a_vehicle_the_integrator_cannot_follow_is_refused_with_the_values(tmp_p
 
 def test_a_run_without_samples_exits_non_zero_and_keeps_its_log(tmp_path: Path) -> None:
     log = tmp_path / "empty.csv"
-    line = _one_line(hpsctl("run", "--fast", "--rate", "1", "--duration", "1", "--log", str(log), cwd=tmp_path),
+    line = _one_line(hpsctl_here("run", "--fast", "--rate", "1", "--duration", "1", "--log", str(log), cwd=tmp_path),
                      "no samples")  # one tick a second: the board's answer to OPEN comes after the run
     assert str(log) in line and log.exists()
 
 
 def test_calibrate_from_a_log_does_not_claim_a_pose_fit(short_log: Path, tmp_path: Path) -> None:
-    r = hpsctl("calibrate", "--from-log", str(short_log), "--still-s", "1", "--out", str(tmp_path / "c.toml"),
+    r = hpsctl_here("calibrate", "--from-log", str(short_log), "--still-s", "1", "--out", str(tmp_path / "c.toml"),
                cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "over 0 poses" not in r.stdout and "kept from before" in r.stdout
@@ -151,7 +151,7 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 def decay_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("decay")
     log = d / "decay.csv"
-    r = hpsctl("run", "--fast", "--scenario", "decay", "--open-loop", "--duration", "10", "--log", str(log),
+    r = hpsctl_here("run", "--fast", "--scenario", "decay", "--open-loop", "--duration", "10", "--log", str(log),
                "--no-calibration", cwd=d)
     assert r.returncode == 0, r.stderr
     return log

@@ -11,21 +11,21 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import hpsctl, hpsctl_on_a_terminal
+from tests.conftest import hpsctl_here, hpsctl_on_a_terminal
 
 
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("replay")
     log = d / "run.csv"
-    r = hpsctl("run", "--fast", "--duration", "30", "--log", str(log), "--no-calibration",
+    r = hpsctl_here("run", "--fast", "--duration", "30", "--log", str(log), "--no-calibration",
                "--set", "sim.link_loss=0.05", "--set", "sim.link_latency_ms=40", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 
 
 def _replay(*args: str, cwd: Path) -> dict[str, Any]:
-    r = hpsctl("replay", *args, "--json", cwd=cwd)
+    r = hpsctl_here("replay", *args, "--json", cwd=cwd)
     assert r.returncode == 0, r.stderr
     summary: dict[str, Any] = json.loads(r.stdout)
     return summary
@@ -42,7 +42,7 @@ def test_replay_reproduces_the_logged_commands(sim_log: Path, tmp_path: Path) ->
 
 def test_replay_of_a_wall_clock_run_is_exact_too(tmp_path: Path) -> None:
     log = tmp_path / "wall.csv"
-    r = hpsctl("run", "--duration", "2", "--no-dashboard", "--log", str(log), "--no-calibration", cwd=tmp_path)
+    r = hpsctl_here("run", "--duration", "2", "--no-dashboard", "--log", str(log), "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert _replay(str(log), cwd=tmp_path)["max_command_diff_deg"] == 0.0
 
@@ -54,13 +54,13 @@ def test_what_if_reports_the_change(sim_log: Path, tmp_path: Path) -> None:
                                               "fin_effort_deg_s", "saturated_s"}
     assert w["fin_effort_deg_s"]["change"] != 0.0
     assert s["max_command_diff_deg"] > 0.01
-    table = hpsctl("replay", str(sim_log), "--set", "control.inner.kp=3.0", cwd=tmp_path)
+    table = hpsctl_here("replay", str(sim_log), "--set", "control.inner.kp=3.0", cwd=tmp_path)
     assert "what-if" in table.stdout and "not simulated" in table.stdout
 
 
 def test_a_bad_what_if_setting_is_blamed_on_the_set_not_the_log(sim_log: Path, tmp_path: Path) -> None:
     for bad, needle in (("nonsense.key=1", "unknown key 'nonsense'"), ("control.inner.kp=-3", "control.inner.kp")):
-        r = hpsctl("replay", str(sim_log), "--set", bad, cwd=tmp_path)
+        r = hpsctl_here("replay", str(sim_log), "--set", bad, cwd=tmp_path)
         assert r.returncode == 1 and len(r.stderr.splitlines()) == 1
         assert r.stderr.startswith("hpsctl: error: --set:") and needle in r.stderr and "recorded" not in r.stderr
 
@@ -98,7 +98,7 @@ def test_serial_monitor_capture_with_the_gyro_rescaled(tmp_path: Path) -> None:
     # the board sits component side up: board y is vehicle -y, so the capture's +roll reads as -roll
     for flag, expected in ((), amplitude), (("--no-gyro-rescale",), amplitude / 1.1469):
         out = tmp_path / f"out{len(flag)}.csv"
-        r = hpsctl("replay", str(cap), "--out", str(out), "--json", *flag, cwd=tmp_path)
+        r = hpsctl_here("replay", str(cap), "--out", str(out), "--json", *flag, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         s = json.loads(r.stdout)
         assert s["format"] == "serial-monitor" and s["bad_rows"] == 1 and s["bad_lines"] == [501]
@@ -118,13 +118,13 @@ def _one_line(r: object, *needles: str) -> None:
 
 def test_files_that_cannot_be_logs(tmp_path: Path) -> None:
     (tmp_path / "empty.csv").write_text("")
-    _one_line(hpsctl("replay", str(tmp_path / "empty.csv"), cwd=tmp_path), "empty")
+    _one_line(hpsctl_here("replay", str(tmp_path / "empty.csv"), cwd=tmp_path), "empty")
     (tmp_path / "blob.csv").write_bytes(bytes(range(256)) * 4)
-    _one_line(hpsctl("replay", str(tmp_path / "blob.csv"), cwd=tmp_path), "not a text file")
+    _one_line(hpsctl_here("replay", str(tmp_path / "blob.csv"), cwd=tmp_path), "not a text file")
     (tmp_path / "other.csv").write_text("a,b,c\n1,2,3\n")
-    _one_line(hpsctl("replay", str(tmp_path / "other.csv"), cwd=tmp_path), "neither an hpsctl log")
-    _one_line(hpsctl("replay", str(tmp_path / "missing.csv"), cwd=tmp_path), "not found")
-    _one_line(hpsctl("replay", str(tmp_path), cwd=tmp_path), "directory")
+    _one_line(hpsctl_here("replay", str(tmp_path / "other.csv"), cwd=tmp_path), "neither an hpsctl log")
+    _one_line(hpsctl_here("replay", str(tmp_path / "missing.csv"), cwd=tmp_path), "not found")
+    _one_line(hpsctl_here("replay", str(tmp_path), cwd=tmp_path), "directory")
 
 
 def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path) -> None:
@@ -145,13 +145,13 @@ def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path)
     (tmp_path / "headonly.csv").write_text("\n".join(head[:3]) + "\n")
     head[2] = head[2].replace("gx_raw", "gx")
     (tmp_path / "nocol.csv").write_text("\n".join(head[:50]) + "\n")
-    _one_line(hpsctl("replay", str(tmp_path / "nocol.csv"), cwd=tmp_path), "lacks the column", "gx_raw")
-    _one_line(hpsctl("replay", str(tmp_path / "headonly.csv"), cwd=tmp_path), "no rows")
+    _one_line(hpsctl_here("replay", str(tmp_path / "nocol.csv"), cwd=tmp_path), "lacks the column", "gx_raw")
+    _one_line(hpsctl_here("replay", str(tmp_path / "headonly.csv"), cwd=tmp_path), "no rows")
 
 
 def test_a_long_log_shows_progress_on_a_terminal(tmp_path: Path) -> None:
     log = tmp_path / "long.csv"
-    assert hpsctl("run", "--fast", "--duration", "150", "--log", str(log), "--no-calibration",
+    assert hpsctl_here("run", "--fast", "--duration", "150", "--log", str(log), "--no-calibration",
                   cwd=tmp_path).returncode == 0
     assert log.stat().st_size > 2_000_000
     code, text = hpsctl_on_a_terminal("replay", str(log), cwd=tmp_path, columns=100)

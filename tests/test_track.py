@@ -19,7 +19,7 @@ from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.scenarios import COURSE_TURN_AT_S, COURSE_TURN_S, make_scenario
-from tests.conftest import hpsctl
+from tests.conftest import hpsctl_here
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # In the simulator the speed input is the true speed and the gyro bias does not move after calibration, so
@@ -32,9 +32,9 @@ SIM_END_ERROR_M = 0.2
 def course(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A calibrated board, then 60 s of --scenario course on a fixed seed: the log."""
     tmp = tmp_path_factory.mktemp("course")
-    r = hpsctl("calibrate", "--yes", "--seed", "7", cwd=tmp)  # the same simulated board as the run
+    r = hpsctl_here("calibrate", "--yes", "--seed", "7", cwd=tmp)  # the same simulated board as the run
     assert r.returncode == 0, r.stderr
-    r = hpsctl("run", "--fast", "--scenario", "course", "--duration", "60", "--seed", "7", "--log", "course.csv",
+    r = hpsctl_here("run", "--fast", "--scenario", "course", "--duration", "60", "--seed", "7", "--log", "course.csv",
                "--json", cwd=tmp)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["calibration_applied"]
@@ -42,7 +42,7 @@ def course(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _replay_track(log: Path, png: Path) -> tuple[dict[str, object], str]:
-    r = hpsctl("replay", str(log), "--track", str(png), "--json", cwd=log.parent)
+    r = hpsctl_here("replay", str(log), "--track", str(png), "--json", cwd=log.parent)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout), r.stderr
 
@@ -75,7 +75,7 @@ def test_the_course_is_a_pool_length_a_turn_and_back(course: Path) -> None:
 
 def test_an_uncalibrated_gyro_gets_the_wide_bound_and_says_so(tmp_path: Path) -> None:
     log = tmp_path / "raw.csv"
-    r = hpsctl("run", "--fast", "--scenario", "course", "--duration", "20", "--log", str(log), "--no-calibration",
+    r = hpsctl_here("run", "--fast", "--scenario", "course", "--duration", "20", "--log", str(log), "--no-calibration",
                cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s, err = _replay_track(log, tmp_path / "raw.png")
@@ -175,7 +175,7 @@ def test_the_simulated_gyro_feels_the_turn_on_the_vertical_axis() -> None:
 def test_replay_track_refuses_a_bad_png_path_before_replaying(course: Path, tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"  # a missing folder is made (README, "Files hpsctl writes"); a file is no folder
     blocker.write_text("")
-    r = hpsctl("replay", str(course), "--track", str(blocker / "t.png"), cwd=tmp_path)
+    r = hpsctl_here("replay", str(course), "--track", str(blocker / "t.png"), cwd=tmp_path)
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "--track" in r.stderr
 

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from hpsctl.core.config import reference_markdown
 from tests.conftest import ROOT
 
@@ -37,10 +39,47 @@ def _readme_hpsctl_commands() -> list[list[str]]:
     return cmds
 
 
-def test_every_readme_hpsctl_command_works(tmp_path: Path) -> None:
-    cmds = _readme_hpsctl_commands()
-    assert len(cmds) >= 5
-    for args in cmds:
+# A file a README command names: a later command that names it too reads what the earlier one wrote.
+_FILE = re.compile(r"[\w.-]+\.(?:csv|png|toml|mcap|parquet|tlog)")
+
+
+def _readme_chains() -> list[list[list[str]]]:
+    """The README's hpsctl commands in groups, each in the README's order: a command that names a file an
+    earlier one named (`replay session.csv` after `run ... --log session.csv`) is in that one's group. The
+    groups are independent, so the suite's workers run them side by side (together they were its longest
+    test, about 2 minutes of CPU in one)."""
+    chains: list[tuple[set[str], list[list[str]]]] = []
+    for args in _readme_hpsctl_commands():
+        files = {a for a in args if _FILE.fullmatch(a)}
+        joined = [c for c in chains if c[0] & files]
+        merged: tuple[set[str], list[list[str]]] = (set(files), [])
+        for c in joined:  # in the README's order: each group only ever grows at its end
+            merged[0].update(c[0])
+            merged[1].extend(c[1])
+            chains.remove(c)
+        merged[1].append(args)
+        chains.append(merged)
+    return [cmds for _, cmds in chains]
+
+
+def test_the_readme_commands_fall_into_independent_groups() -> None:
+    """Every README command is in exactly one group, and a command that reads a file runs after the one that
+    wrote it."""
+    chains = _readme_chains()
+    assert sorted(map(tuple, (c for chain in chains for c in chain))) == sorted(map(tuple, _readme_hpsctl_commands()))
+    assert len(chains) >= 5
+    by_first = {" ".join(chain[0]): chain for chain in chains}
+    session = by_first["run --fast --duration 60 --log session.csv"]
+    assert [c[0] for c in session] == ["run", "replay", "replay", "export", "export", "export", "export"]
+    identify = ["identify", "fin.csv", "--out", "model.toml", "--plot", "fin.png"]
+    fin = next(chain for chain in chains if identify in chain)
+    assert fin[0][0] == "run" and fin[-1] == ["analyze", "--suggest", "--config", "model.toml"]
+
+
+@pytest.mark.parametrize("chain", _readme_chains(), ids=lambda chain: " ".join(chain[0]))
+def test_every_readme_hpsctl_command_works(chain: list[list[str]], tmp_path: Path) -> None:
+    assert len(_readme_hpsctl_commands()) >= 5
+    for args in chain:
         # The README's port for --foxglove is Foxglove's default; here any free one, as other suites may run at once.
         args = ["127.0.0.1:0" if args[i - 1 : i] == ["--foxglove"] else a for i, a in enumerate(args)]
         argv = [sys.executable, "-m", "hpsctl", *[str(ROOT / a) if a.startswith("configs/") else a

@@ -51,7 +51,7 @@ def test_wizard_recovers_injected_errors(tmp_path: Path) -> None:
 def test_wizard_restarts_the_gyro_step_when_the_board_moves(tmp_path: Path) -> None:
     out = tmp_path / "cal.toml"
     r = hpsctl_here("calibrate", "--yes", "--out", str(out), *INJECTED, "--set", "sim.calibration_bump_at_s=1.0",
-               cwd=tmp_path)
+                    cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "the board moved" in r.stdout and "restarting this step" in r.stdout
     _check_recovered(out)
@@ -105,8 +105,8 @@ def test_fit_and_checks() -> None:
 def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
     log = tmp_path / "still.csv"
     r = hpsctl_here("run", "--fast", "--duration", "20", "--scenario", "calm", "--open-loop", "--log", str(log),
-               "--set", "sim.disturbance_rms_n_m=0", "--set", "sim.sensor.gyro_bias_dps=[0.8, -0.3, 0.2]",
-               "--no-calibration", cwd=tmp_path)
+                    "--set", "sim.disturbance_rms_n_m=0", "--set", "sim.sensor.gyro_bias_dps=[0.8, -0.3, 0.2]",
+                    "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = tmp_path / "cal.toml"
     r = hpsctl_here("calibrate", "--from-log", str(log), "--out", str(out), cwd=tmp_path)
@@ -119,9 +119,9 @@ def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
 def test_from_a_log_without_a_still_stretch_says_so(tmp_path: Path) -> None:
     log = tmp_path / "moving.csv"
     hpsctl_here("run", "--fast", "--duration", "8", "--scenario", "initial-roll", "--open-loop", "--log", str(log),
-           "--no-calibration", cwd=tmp_path)
+                "--no-calibration", cwd=tmp_path)
     r = hpsctl_here("calibrate", "--from-log", str(log), "--out", str(tmp_path / "c.toml"), "--still-s", "6",
-               cwd=tmp_path)
+                    cwd=tmp_path)
     assert r.returncode == 1 and "no still stretch" in r.stderr and len(r.stderr.splitlines()) == 1
 
 
@@ -153,7 +153,7 @@ def test_bad_calibration_file_is_one_line(tmp_path: Path) -> None:
 def test_a_calibration_from_a_log_whose_name_has_a_quote_is_applied_by_run(tmp_path: Path) -> None:
     log = tmp_path / 'pool "A" still.csv'
     r = hpsctl_here("run", "--fast", "--duration", "12", "--scenario", "calm", "--open-loop", "--log", str(log),
-               "--set", "sim.disturbance_rms_n_m=0", "--no-calibration", cwd=tmp_path)
+                    "--set", "sim.disturbance_rms_n_m=0", "--no-calibration", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     r = hpsctl_here("calibrate", "--from-log", str(log), "--out", "c.toml", "--still-s", "6", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -37,7 +37,7 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("export")
     log = d / "run.csv"
     r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration",
-               "--set", "sim.link_loss=0.05", cwd=d)
+                    "--set", "sim.link_loss=0.05", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 
@@ -253,7 +253,7 @@ def test_plotjuggler_gets_a_header_first_line(sim_log: Path, tmp_path: Path) -> 
 def test_run_records_the_same_topics_live_beside_the_csv(tmp_path: Path) -> None:
     log, live, exported = tmp_path / "run.csv", tmp_path / "live.mcap", tmp_path / "exported.mcap"
     r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--mcap", str(live), "--no-calibration",
-               "--json", cwd=tmp_path)
+                    "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["mcap"] == str(live) and s["mcap_error"] is None
@@ -294,8 +294,8 @@ def test_imu_is_in_the_vehicle_frame_with_the_recorded_mounting(tmp_path: Path) 
         log, out = tmp_path / f"{name}.csv", tmp_path / f"{name}.mcap"
         # open loop, released from a roll: the same motion whatever the estimator makes of the board
         r = hpsctl_here("run", "--fast", "--duration", "5", "--log", str(log), "--no-calibration", "--open-loop",
-                   "--scenario", "initial-roll", "--set", f"mounting.board_to_vehicle_rpy_deg=[0.0, 0.0, {yaw}]",
-                   cwd=tmp_path)
+                        "--scenario", "initial-roll", "--set", f"mounting.board_to_vehicle_rpy_deg=[0.0, 0.0, {yaw}]",
+                        cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         assert hpsctl_here("export", str(log), "--mcap", str(out), cwd=tmp_path).returncode == 0
         rates.append({d["board_time_us"]: d["angular_velocity_rad_s"]["x"] for _, d in _read_mcap(out)["/imu"]})

@@ -49,7 +49,7 @@ def test_log_dir_gets_a_timestamped_file_inside_and_every_file_written_is_report
     assert len(made) == 1 and not (tmp_path / "logs.1").exists()
     assert re.search(rf"^wrote {re.escape(str(made[0]))} \(\d+ rows\)$", r.stderr, re.M), r.stderr
     again = hpsctl_here("run", "--fast", "--duration", "1", "--log", str(made[0]), "--no-calibration", "--json",
-                   cwd=tmp_path)
+                        cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     renamed = made[0].with_name(made[0].stem + ".1.csv")
     assert renamed.exists() and f"{made[0]} exists: writing {renamed} instead" in again.stderr  # said, with --json
@@ -113,8 +113,8 @@ def test_a_replay_what_if_of_the_simulator_is_refused(short_log: Path, tmp_path:
 def test_a_vehicle_the_integrator_cannot_follow_is_refused_with_the_values(tmp_path: Path) -> None:
     # tiny fins, so that their added inertia does not rescue it
     _one_line(hpsctl_here("run", "--fast", "--duration", "5", "--no-log", "--set", "vehicle.roll_inertia_kg_m2=0.001",
-                     "--set", "vehicle.roll_damping_n_m_s=1000", "--set", "fins.chord_m=0.005",
-                     "--set", "fins.span_m=0.005", cwd=tmp_path),
+                          "--set", "vehicle.roll_damping_n_m_s=1000", "--set", "fins.chord_m=0.005",
+                          "--set", "fins.span_m=0.005", cwd=tmp_path),
               "too stiff", "roll_inertia_kg_m2 = 0.001", "roll_damping_n_m_s = 1000")
 
 
@@ -127,7 +127,7 @@ def test_a_run_without_samples_exits_non_zero_and_keeps_its_log(tmp_path: Path) 
 
 def test_calibrate_from_a_log_does_not_claim_a_pose_fit(short_log: Path, tmp_path: Path) -> None:
     r = hpsctl_here("calibrate", "--from-log", str(short_log), "--still-s", "1", "--out", str(tmp_path / "c.toml"),
-               cwd=tmp_path)
+                    cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "over 0 poses" not in r.stdout and "kept from before" in r.stdout
 
@@ -152,7 +152,7 @@ def decay_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("decay")
     log = d / "decay.csv"
     r = hpsctl_here("run", "--fast", "--scenario", "decay", "--open-loop", "--duration", "10", "--log", str(log),
-               "--no-calibration", cwd=d)
+                    "--no-calibration", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 

@@ -19,7 +19,7 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("replay")
     log = d / "run.csv"
     r = hpsctl_here("run", "--fast", "--duration", "30", "--log", str(log), "--no-calibration",
-               "--set", "sim.link_loss=0.05", "--set", "sim.link_latency_ms=40", cwd=d)
+                    "--set", "sim.link_loss=0.05", "--set", "sim.link_latency_ms=40", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 
@@ -152,7 +152,7 @@ def test_damaged_logs_skip_and_count_the_bad_rows(sim_log: Path, tmp_path: Path)
 def test_a_long_log_shows_progress_on_a_terminal(tmp_path: Path) -> None:
     log = tmp_path / "long.csv"
     assert hpsctl_here("run", "--fast", "--duration", "150", "--log", str(log), "--no-calibration",
-                  cwd=tmp_path).returncode == 0
+                       cwd=tmp_path).returncode == 0
     assert log.stat().st_size > 2_000_000
     code, text = hpsctl_on_a_terminal("replay", str(log), cwd=tmp_path, columns=100)
     assert code == 0 and "replaying" in text

@@ -35,7 +35,7 @@ def course(tmp_path_factory: pytest.TempPathFactory) -> Path:
     r = hpsctl_here("calibrate", "--yes", "--seed", "7", cwd=tmp)  # the same simulated board as the run
     assert r.returncode == 0, r.stderr
     r = hpsctl_here("run", "--fast", "--scenario", "course", "--duration", "60", "--seed", "7", "--log", "course.csv",
-               "--json", cwd=tmp)
+                    "--json", cwd=tmp)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["calibration_applied"]
     return tmp / "course.csv"
@@ -76,7 +76,7 @@ def test_the_course_is_a_pool_length_a_turn_and_back(course: Path) -> None:
 def test_an_uncalibrated_gyro_gets_the_wide_bound_and_says_so(tmp_path: Path) -> None:
     log = tmp_path / "raw.csv"
     r = hpsctl_here("run", "--fast", "--scenario", "course", "--duration", "20", "--log", str(log), "--no-calibration",
-               cwd=tmp_path)
+                    cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s, err = _replay_track(log, tmp_path / "raw.png")
     track = s["track"]

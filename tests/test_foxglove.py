@@ -67,6 +67,12 @@ class Channel:
     id: int
     topic: str
     schema: dict[str, Any]
+    validator: Any = None  # its schema's, checked once: jsonschema.validate checks the schema again at every call
+
+    def __post_init__(self) -> None:
+        kind = jsonschema.validators.validator_for(self.schema)
+        kind.check_schema(self.schema)
+        self.validator = kind(self.schema)
 
 
 class Client:
@@ -131,7 +137,7 @@ class Client:
             assert opcode == MESSAGE_DATA
             channel = self.subscriptions[subscription]
             data = json.loads(bytes(frame.data[13:]))
-            jsonschema.validate(data, channel.schema)
+            channel.validator.validate(data)
             yield channel.topic, log_time, data
 
     def close(self) -> None:

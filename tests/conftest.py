@@ -206,3 +206,27 @@ def _slow_rank(item: pytest.Item) -> int:
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items.sort(key=_slow_rank)  # stable: the rest keep their order, the same in every worker
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """With HPSCTL_TEST_TIMES=DIR, each test's wall and CPU time (this process's and its waited-for children's,
+    setup to teardown) as one JSON line in DIR/WORKER.jsonl: on a shared machine CPU time is the figure that
+    compares (docs/benchmarks.md, "The test suite")."""
+    folder = os.environ.get("HPSCTL_TEST_TIMES")
+    if not folder:
+        yield
+        return
+    import resource
+
+    def cpu_s() -> tuple[float, float]:
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime
+
+    wall0, (own0, children0) = time.monotonic(), cpu_s()
+    yield
+    wall1, (own1, children1) = time.monotonic(), cpu_s()
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    with open(Path(folder) / f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}.jsonl", "a") as f:
+        f.write(json.dumps({"test": item.nodeid, "wall_s": round(wall1 - wall0, 3),
+                            "cpu_s": round(own1 - own0 + children1 - children0, 3)}) + "\n")

@@ -104,3 +104,14 @@ def test_a_control_loop_error_fails_the_lateness_benchmark(tmp_path: object) -> 
         print("figures")
     """)
     assert r.returncode != 0 and "figures" not in r.stdout and "station broke" in r.stderr
+
+
+def test_the_slowest_tests_are_collected_first(request: pytest.FixtureRequest) -> None:
+    """conftest.SLOW_FIRST names tests that exist, and they come before every other test of this session."""
+    from tests.conftest import SLOW_FIRST, _slow_rank
+
+    for prefix in SLOW_FIRST:
+        path, _, name = prefix.partition("::")
+        assert (ROOT / path).exists() and f"def {name}" in (ROOT / path).read_text(), prefix
+    ranks = [_slow_rank(item) for item in request.session.items]
+    assert ranks == sorted(ranks)

@@ -189,6 +189,7 @@ def sim_run(scenario: str = "prop-torque", duration_s: float = 30.0, seed: int =
 # the many short ones can still fill the other worker, and none is left running alone at the end.
 SLOW_FIRST = (
     "tests/test_identify.py::test_identify_recovers_random_plants_and_their_gains_hold",  # ~90 s each half
+    "tests/test_identify.py::test_pool_session_end_to_end",  # ~90 s, most of it the pool logs its fixture writes
     "tests/test_docs.py::test_every_readme_hpsctl_command_works",  # ~120 s over its groups, bench's two the most
     "tests/test_analysis.py::test_bench_",  # 15-27 s each
     "tests/test_gps.py::test_a_recorded_nmea_stream_over_a_pty",  # 15 s

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import contextlib
 import errno
+import io
 import json
 import os
 import pty
@@ -65,6 +67,42 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
     env = dict(os.environ, COLUMNS="120")
     return subprocess.run([sys.executable, "-m", "hpsctl", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout, input=input)
+
+
+def hpsctl_here(*args: str, cwd: Path | None = None, input: str | None = None) -> subprocess.CompletedProcess[str]:
+    """The `hpsctl` command's own function (hpsctl.commands.cli.main, what `python -m hpsctl` calls once it has
+    loaded) in this process: for a test whose point is what the command does with its options and files, not
+    its process. It saves each call the interpreter's start and the CLI's import (about 0.4 s of CPU).
+    Like `hpsctl()` it gives a CompletedProcess: stdout and stderr as a pipe would carry them (not a terminal),
+    the exit code main() ends with, and `input` as stdin. Signals, start-up and the process's own exit code are
+    what the subprocess tests (tests/test_cli.py and the like) are for."""
+    from hpsctl.commands.cli import JsonReport
+    from hpsctl.commands.cli import main as cli_main
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = list(args)
+    before = os.getcwd(), sys.stdin, os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "120"
+    JsonReport.printed = False  # one process, one command: the flag main() reads starts false in each
+    code: int | str | None = 0
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        sys.stdin = io.StringIO(input or "")
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                cli_main(argv)
+            except SystemExit as e:
+                code = e.code
+    finally:
+        os.chdir(before[0])
+        sys.stdin = before[1]
+        if before[2] is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = before[2]
+    returncode = code if isinstance(code, int) else (0 if code is None else 1)
+    return subprocess.CompletedProcess(["hpsctl", *argv], returncode, out.getvalue(), err.getvalue())
 
 
 def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: float = 30.0,
@@ -150,3 +188,52 @@ def stamp_ns(data: dict[str, Any]) -> int:
     """A topic message's own time: its `timestamp`, or a foxglove.SceneUpdate's first entity's."""
     stamp = data["timestamp"] if "timestamp" in data else data["entities"][0]["timestamp"]
     return int(stamp["sec"]) * 10**9 + int(stamp["nsec"])
+
+
+# The suite's longest tests (CPU seconds measured on 2026-12-24; docs/benchmarks.md, "The test suite"), started
+# first: the workers (pytest-xdist's --dist load) take tests in collection order, so each of these begins while
+# the many short ones can still fill the other worker, and none is left running alone at the end.
+SLOW_FIRST = (
+    "tests/test_identify.py::test_identify_recovers_random_plants_and_their_gains_hold",  # ~90 s each half
+    "tests/test_identify.py::test_pool_session_end_to_end",  # ~90 s, most of it the pool logs its fixture writes
+    "tests/test_docs.py::test_every_readme_hpsctl_command_works",  # ~120 s over its groups, bench's two the most
+    "tests/test_analysis.py::test_bench_",  # 15-27 s each
+    "tests/test_gps.py::test_a_recorded_nmea_stream_over_a_pty",  # 15 s
+    "tests/test_analysis.py::test_suggest_", "tests/test_analysis.py::test_margins_",
+    "tests/test_analysis.py::test_analyze_",  # 7-10 s each
+    "tests/test_firmware.py::test_firmware_core_host_tests_pass",  # compiles under ASan when firmware/build is new
+    "tests/test_firmware.py::test_fuzzing_", "tests/test_firmware_emulator.py",
+    "tests/test_closed_loop.py::test_a_slow_link_",
+)
+
+
+def _slow_rank(item: pytest.Item) -> int:
+    return next((k for k, prefix in enumerate(SLOW_FIRST) if item.nodeid.startswith(prefix)), len(SLOW_FIRST))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    items.sort(key=_slow_rank)  # stable: the rest keep their order, the same in every worker
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """With HPSCTL_TEST_TIMES=DIR, each test's wall and CPU time (this process's and its waited-for children's,
+    setup to teardown) as one JSON line in DIR/WORKER.jsonl: on a shared machine CPU time is the figure that
+    compares (docs/benchmarks.md, "The test suite")."""
+    folder = os.environ.get("HPSCTL_TEST_TIMES")
+    if not folder:
+        yield
+        return
+    import resource
+
+    def cpu_s() -> tuple[float, float]:
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime
+
+    wall0, (own0, children0) = time.monotonic(), cpu_s()
+    yield
+    wall1, (own1, children1) = time.monotonic(), cpu_s()
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    with open(Path(folder) / f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}.jsonl", "a") as f:
+        f.write(json.dumps({"test": item.nodeid, "wall_s": round(wall1 - wall0, 3),
+                            "cpu_s": round(own1 - own0 + children1 - children0, 3)}) + "\n")

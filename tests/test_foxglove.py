@@ -70,6 +70,12 @@ class Channel:
     id: int
     topic: str
     schema: dict[str, Any]
+    validator: Any = None  # its schema's, checked once: jsonschema.validate checks the schema again at every call
+
+    def __post_init__(self) -> None:
+        kind = jsonschema.validators.validator_for(self.schema)
+        kind.check_schema(self.schema)
+        self.validator = kind(self.schema)
 
 
 class Client:
@@ -134,7 +140,7 @@ class Client:
             assert opcode == MESSAGE_DATA
             channel = self.subscriptions[subscription]
             data = json.loads(bytes(frame.data[13:]))
-            jsonschema.validate(data, channel.schema)
+            channel.validator.validate(data)
             yield channel.topic, log_time, data
 
     def close(self) -> None:
@@ -143,7 +149,9 @@ class Client:
 
 def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() -> None:
     master, slave = pty.openpty()  # a terminal on stdin: the speed keys, for an event in the middle of the run
-    p, url = _start("--link", "sim", stdin=slave)
+    # calm: the simulated hull holds its speed, so the only speed event is the pilot's key (in a scenario whose
+    # speed moves, the hull's speed log sets the input at each 0.01 m/s step)
+    p, url = _start("--link", "sim", "--scenario", "calm", stdin=slave)
     os.close(slave)
     client = Client(url)
     try:
@@ -179,9 +187,9 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
                 q = data["rotation"]
                 assert math.isclose(math.degrees(2 * math.atan2(q["x"], q["w"])), rolls[log_time], abs_tol=1e-9)
                 hull_checked = True
-            if topic == "/events" and "speed" in data["message"]:
+            if topic == "/events" and "speed 0.600" in data["message"]:
                 first["/events"] = data
-            if set(first) == set(TOPICS) - {"/gps"} and hull_checked and "speed" in first["/events"]["message"]:
+            if set(first) == set(TOPICS) - {"/gps"} and hull_checked and "speed 0.600" in first["/events"]["message"]:
                 # /gps carries fixes only with --gps
                 break
         assert first["/imu"]["frame_id"] == "hull"

@@ -246,7 +246,7 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
 
     Designed against flakiness on a shared machine: the runs are at real-time priority (SCHED_FIFO), so other
     processes' load does not decide their tails; at 1 kHz, 5000 ticks a run; interleaved, no-client and client
-    twice each, and each compared by its better run (load only ever adds lateness). At 1 kHz the client is sent
+    three times each, and each compared by its best run (load only ever adds lateness). At 1 kHz the client is sent
     about 0.7 MB/s, more than loopback's socket buffers take in 5 s (its own is kept small), so it really stalls
     the server, which drops that client's oldest messages; and the run still ends on time.
     """
@@ -255,7 +255,7 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("needs chrt and SCHED_FIFO (root or CAP_SYS_NICE) to measure lateness apart from the load")
     without, with_client = [], []
-    for _ in range(2):
+    for _ in range(3):  # three of each: this machine's own hiccups (a 1-5 ms p99 in one 5 s run of ten) pass
         without.append(_lateness_run(stalled_client=False))
         with_client.append(_lateness_run(stalled_client=True))
     for s in with_client:

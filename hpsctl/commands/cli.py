@@ -20,12 +20,10 @@ import click
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.core.config import PilotConfig, refuse_unused
 from hpsctl.core.errors import HpsctlError
-from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
-from hpsctl.sim.scenarios import DESCRIPTIONS
+from hpsctl.sim.scenario_names import DESCRIPTIONS
 
 if TYPE_CHECKING:
     from hpsctl.log.foxglove_server import ServeAddress
@@ -188,10 +186,16 @@ REPLAY_UNUSED = {"sim.": "a replay re-runs the recorded motion: nothing is simul
                      "roll_damping_quadratic_n_m_s2", "water_density_kg_m3", "yaw_inertia_kg_m2")},
                  **{f"fins.{k}": "the vehicle is not simulated in a replay" for k in (
                      "chord_m", "span_m", "moment_arm_m", "lift_slope_per_rad", "stall_deg", "servo_rate_dps",
-                     "rudder_arm_m")},
-                 # the log holds the pilot's inputs as mapped; only what the station does with an override is open
-                 **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
-                    for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
+                     "rudder_arm_m")}}
+
+
+def _replay_unused() -> dict[str, str]:
+    """REPLAY_UNUSED and the pilot's mapping: the log holds the pilot's inputs as mapped; only what the station
+    does with an override is open (built when replay runs: the config's import is no part of a start)."""
+    from hpsctl.core.config import PilotConfig
+
+    return {**REPLAY_UNUSED, **{f"pilot.{f.name}": "the log holds the pilot's inputs as the run mapped them"
+                                for f in dataclasses.fields(PilotConfig) if f.name != "override"}}
 ANALYZE_UNUSED = {"estimator.": "the linear model has no estimator", "mounting.": "the linear model has no sensor",
                   "link.": "the linear model has no link", "sim.sensor.": "the linear model has no sensor",
                   "loop.stale_after_periods": "the linear model has no link",
@@ -386,7 +390,7 @@ def replay(*, log: Path, config: Path | None, set_: tuple[str, ...], calibration
     from hpsctl.commands.replay import execute as replay_log
 
     with JsonReport(json_) as report:
-        refuse_unused(list(set_), REPLAY_UNUSED, "replay")
+        refuse_unused(list(set_), _replay_unused(), "replay")
         report.data.update(replay_log(log, config_path=config, overrides=list(set_),
                                       calibration_path=calibration, out=out, plot=plot,
                                       rescale_gyro=not no_gyro_rescale, err=err_console,
@@ -717,3 +721,17 @@ def main(argv: list[str] | None = None) -> None:
     if pressed_during_cleanup():  # Ctrl-C again while the run was closing: it finished, but say it was cut
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+# The config module and its file reader, imported when a command runs, not at each start: its dataclasses
+# take ~60 ms to build, a fifth of `hpsctl --help` (docs/benchmarks.md, "Start-up").
+def refuse_unused(overrides: list[str], unused: dict[str, str], command: str) -> None:
+    from hpsctl.core.config import refuse_unused as refuse
+
+    refuse(overrides, unused, command)
+
+
+def load_config(*args: Any, **kwargs: Any) -> Any:
+    from hpsctl.runtime.config_file import load_config as load
+
+    return load(*args, **kwargs)

@@ -21,7 +21,8 @@ from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import Target, output, plot_output, target
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
-from hpsctl.sim.scenarios import DESCRIPTIONS, make_scenario
+from hpsctl.sim.scenario_names import DESCRIPTIONS
+from hpsctl.sim.scenarios import make_scenario
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 

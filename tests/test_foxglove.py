@@ -318,7 +318,7 @@ def test_the_guard_leaves_room_for_its_slowest_recent_work() -> None:
     guard = DeadlineGuard(clock, period_s=1.0)
     with guard.clear():
         time.sleep(0.02)
-    assert 0.02 <= guard.cost_s < 0.5
+    assert 0.02 <= guard.cost_s <= 0.5  # at most half the period, however slow a busy machine made the work
     clock.woke_for_s = clock.now() - 1.0 + 0.015  # 15 ms to the next deadline: too little for 20 ms of work
     woke_at: list[float] = []
 

@@ -2,8 +2,9 @@
 
     python benchmarks/foxglove_lateness.py [--rate HZ] [--seconds S] [--rounds N] [--fifo]
 
-Each round runs `hpsctl run --link sim` on the wall clock five times,
+Each round runs `hpsctl run --link sim` on the wall clock six times,
 interleaved: without --foxglove, with --foxglove and no client, with a
+client that subscribes to every channel and reads everything, with a
 client that connects, subscribes to every channel and never reads (its
 receive buffer kept small, so that at 1 kHz it stalls the server within
 seconds), and (without a server) with the CSV log, then with the CSV log and
@@ -23,6 +24,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -37,11 +39,12 @@ from hpsctl.log.topics import TOPICS
 SUBPROTOCOL = Subprotocol("foxglove.sdk.v1")  # what foxglove-sdk 0.30's server accepts
 
 
-def stall(url: str) -> socket.socket:
-    """Connect, read serverInfo and advertise, subscribe to every channel; then this socket is never read."""
+def subscribe(url: str, *, reads: bool) -> socket.socket:
+    """Connect, read serverInfo and advertise, subscribe to every channel; a client that `reads` not, never again."""
     uri = parse_uri(url)
     sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connect: the window it advertises
+    if not reads:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connect: the window it advertises
     sock.settimeout(30)
     sock.connect((uri.host, uri.port))
     protocol = ClientProtocol(uri, subprotocols=[SUBPROTOCOL])
@@ -60,11 +63,21 @@ def stall(url: str) -> socket.socket:
     protocol.send_text(json.dumps({"op": "subscribe", "subscriptions": [
         {"id": c["id"], "channelId": c["id"]} for c in channels]}).encode())
     sock.sendall(b"".join(protocol.data_to_send()))
+    if reads:  # raw bytes until the server closes: the frames are not decoded, as a viewer's would not cost us
+        threading.Thread(target=_read_all, args=(sock,), name="reading-client", daemon=True).start()
     return sock
 
 
+def _read_all(sock: socket.socket) -> None:
+    try:
+        while sock.recv(1 << 16):
+            pass
+    except OSError:  # closed by the run's end
+        pass
+
+
 def one_run(kind: str, argv: list[str], folder: Path) -> dict[str, float]:
-    serve = kind in ("server, no client", "client that never reads")
+    serve = kind in ("server, no client", "client that reads", "client that never reads")
     cmd = [*argv, *(["--foxglove", "127.0.0.1:0"] if serve else [])]
     if kind.startswith("CSV log"):  # a fresh file each run: an existing one would be kept and written beside
         for old in folder.iterdir():
@@ -81,8 +94,8 @@ def one_run(kind: str, argv: list[str], folder: Path) -> dict[str, float]:
             line = p.stderr.readline()
             check(bool(line), f"the run ended before it served: {said}")
             said += line
-        if kind == "client that never reads":
-            sock = stall(found.group(1))
+        if kind != "server, no client":
+            sock = subscribe(found.group(1), reads=kind == "client that reads")
     out, err = p.communicate(timeout=600)
     if sock is not None:
         sock.close()
@@ -90,7 +103,7 @@ def one_run(kind: str, argv: list[str], folder: Path) -> dict[str, float]:
         raise BenchmarkFailed(f"{' '.join(cmd)} exited {p.returncode}:\n{(said + err)[-3000:]}")
     s = json.loads(out)
     check(s.get("foxglove_error") is None, f"the server failed: {s.get('foxglove_error')}")
-    if kind == "client that never reads":
+    if kind.startswith("client"):
         check(s["foxglove_published"] > 0, "nothing was published to the client")
     return {"p99": s["loop_lateness_p99_ms"], "skipped": s["skipped_ticks"],
             "published": s.get("foxglove_published", 0), "stalled": float("not closed" in err)}
@@ -107,7 +120,8 @@ def main() -> None:
     prefix = ["chrt", "-f", "10"] if args.fifo else []
     argv = [*prefix, *hpsctl("run", "--link", "sim", "--no-log", "--no-dashboard", "--json", "--rate", f"{args.rate:g}",
                              "--set", "sim.sensor.odr_hz=416", "--duration", f"{args.seconds:g}")]
-    kinds = ("no server", "server, no client", "client that never reads", "CSV log", "CSV log and MCAP")
+    kinds = ("no server", "server, no client", "client that reads", "client that never reads", "CSV log",
+             "CSV log and MCAP")
     results: dict[str, list[dict[str, float]]] = {k: [] for k in kinds}
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as folder:

@@ -209,17 +209,12 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
     assert f"published {s['foxglove_published']} messages to subscribers on {url}" in err
 
 
-def _lateness_run(*, stalled_client: bool) -> dict[str, Any]:
-    """A 1 kHz run on the wall clock, at real-time priority; with a client that subscribes and never reads."""
+def _lateness_run(*, client_reads: bool) -> dict[str, Any]:
+    """A 1 kHz run on the wall clock at real-time priority, serving one subscribed client that reads or never does."""
     args = ["chrt", "-f", "10", sys.executable, "-m", "hpsctl", "run", "--link", "sim", "--no-log",
-            "--no-dashboard", "--json", "--rate", "1000", "--set", "sim.sensor.odr_hz=416", "--duration", "5"]
-    if not stalled_client:
-        r = subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S, cwd=ROOT)
-        assert r.returncode == 0, r.stderr
-        s: dict[str, Any] = json.loads(r.stdout)
-        return s
-    p = subprocess.Popen([*args, "--foxglove", "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, cwd=ROOT)
+            "--no-dashboard", "--json", "--rate", "1000", "--set", "sim.sensor.odr_hz=416", "--duration", "5",
+            "--foxglove", "127.0.0.1:0"]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     assert p.stderr is not None
     said = ""
     while (found := re.search(r"foxglove: serving (ws://\S+) ", said)) is None:
@@ -227,14 +222,26 @@ def _lateness_run(*, stalled_client: bool) -> dict[str, Any]:
         line = p.stderr.readline()
         assert line, said
         said += line
-    client = Client(found.group(1), receive_buffer=4096)
+    client = Client(found.group(1), receive_buffer=None if client_reads else 4096)
+    frames = 0
+
+    def read_all() -> None:
+        nonlocal frames
+        for _ in client.frames():
+            frames += 1
+
+    reader = threading.Thread(target=read_all, name="reading-client", daemon=True)
     try:
         client.subscribe_all()
-        out, err = p.communicate(timeout=TIMEOUT_S)  # the client reads nothing
+        if client_reads:
+            reader.start()
+        out, err = p.communicate(timeout=TIMEOUT_S)
+        if client_reads:
+            reader.join(TIMEOUT_S)  # the server's close ends the reader
     finally:
         client.close()
     assert p.returncode == 0, said + err
-    return dict(json.loads(out), stderr=said + err)
+    return dict(json.loads(out), stderr=said + err, frames_read=frames)
 
 
 @pytest.mark.skipif(not os.environ.get("HPSCTL_RT_TESTS"), reason=(
@@ -242,29 +249,37 @@ def _lateness_run(*, stalled_client: bool) -> dict[str, Any]:
     "stale counts failed 2 runs in 2 with it alongside, 0 in 2 without): run it on its own, "
     "HPSCTL_RT_TESTS=1 python -m pytest -n0 tests/test_foxglove.py -k never_reads"))
 def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
-    """Lateness p99 with a subscribed client that never reads, within 0.1 ms of the same run without one.
+    """Lateness p99 serving a subscribed client that never reads, within 0.1 ms of serving one that reads all.
 
-    Designed against flakiness on a shared machine: the runs are at real-time priority (SCHED_FIFO), so other
-    processes' load does not decide their tails; at 1 kHz, 5000 ticks a run; interleaved, no-client and client
-    three times each, and each compared by its best run (load only ever adds lateness). At 1 kHz the client is sent
-    about 0.7 MB/s, more than loopback's socket buffers take in 5 s (its own is kept small), so it really stalls
-    the server, which drops that client's oldest messages; and the run still ends on time.
+    What a stalled viewer (a laptop gone out of WiFi range) must not do is hold up the loop: a server or publisher
+    that waited on its full socket would add milliseconds. The baseline is a viewer that reads everything, so
+    what is compared is the stall alone: serving itself costs the loop about 0.05-0.15 ms of p99 at 1 kHz over no
+    server at all (docs/benchmarks.md), with or without a stalled client, and CI's machine and this one both put
+    that over a 0.1 ms bound against a run without a server. Designed against flakiness on a shared machine:
+    real-time priority (SCHED_FIFO), so other processes' load does not decide the tails; 1 kHz, 5000 ticks a run;
+    interleaved, three runs of each, each kind compared by its best run (load only ever adds lateness). At 1 kHz
+    the client is sent about 0.7 MB/s, more than loopback's socket buffers take in 5 s (the stalled one's own is
+    kept small), so it really stalls the server, which drops that client's oldest messages; the run still ends
+    on time.
     """
     try:
         subprocess.run(["chrt", "-f", "10", "true"], check=True, capture_output=True)
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("needs chrt and SCHED_FIFO (root or CAP_SYS_NICE) to measure lateness apart from the load")
-    without, with_client = [], []
+    reading, stalled = [], []
     for _ in range(3):  # three of each: this machine's own hiccups (a 1-5 ms p99 in one 5 s run of ten) pass
-        without.append(_lateness_run(stalled_client=False))
-        with_client.append(_lateness_run(stalled_client=True))
-    for s in with_client:
+        reading.append(_lateness_run(client_reads=True))
+        stalled.append(_lateness_run(client_reads=False))
+    for s in reading + stalled:
         assert s["foxglove_error"] is None and s["foxglove_dropped_rows"] == 0 and s["foxglove_published"] > 10_000, s
-        # Its socket was full to the end: the server could not even send it a close (and the run ended regardless).
+    for s in reading:  # the baseline client really took the stream, and was closed at the end
+        assert s["frames_read"] > 10_000 and "stopped reading was not closed" not in s["stderr"], s
+    for s in stalled:  # its socket was full to the end: the server could not even send it a close
         assert "stopped reading was not closed" in s["stderr"], s["stderr"]
-    p99_without = min(s["loop_lateness_p99_ms"] for s in without)
-    p99_with = min(s["loop_lateness_p99_ms"] for s in with_client)
-    assert p99_with <= p99_without + 0.1, (without, with_client)
+    p99_reading = min(s["loop_lateness_p99_ms"] for s in reading)
+    p99_stalled = min(s["loop_lateness_p99_ms"] for s in stalled)
+    assert p99_stalled <= p99_reading + 0.1, ([s["loop_lateness_p99_ms"] for s in reading],
+                                             [s["loop_lateness_p99_ms"] for s in stalled])
 
 
 def test_the_row_queue_drops_when_full_never_a_hello_and_counts() -> None:

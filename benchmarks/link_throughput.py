@@ -35,7 +35,7 @@ from hpsctl.core.health import percentile
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.base import Link
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 

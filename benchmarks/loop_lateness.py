@@ -28,7 +28,7 @@ from hpsctl.commands.dashboard import View, render
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station, Tick
 from hpsctl.links.sim import SimLink
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard

@@ -8,30 +8,36 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1] / "hpsctl"
 
-# Lowest first. Core: pure, deterministic, no I/O, threads or wall clock. Model: the simulated vehicle and
-# board, and the analysis of that model, pure as well. Shell: links, logs, the loop and what runs around it.
-# Commands: the CLI and what each command does.
-LAYERS: dict[str, tuple[str, ...]] = {
-    "core": ("core",),
-    "model": ("sim",),
-    "shell": ("links", "log", "runtime"),
-    "commands": ("commands", "__main__"),
+# What each folder may import besides itself. Core: pure, deterministic, no I/O, threads or wall clock. Model
+# (sim): the simulated vehicle and board, and the analysis of that model, pure as well. The shell in three
+# steps: platform (the clock, files, the deadline guard), then links and log side by side (neither imports the
+# other), then runtime (the loop and what runs around it). Commands: the CLI and what each command does.
+BELOW: dict[str, frozenset[str]] = {
+    "core": frozenset(),
+    "sim": frozenset({"core"}),
+    "platform": frozenset({"core"}),
+    "links": frozenset({"core", "sim", "platform"}),  # links/sim runs the simulated board
+    "log": frozenset({"core", "platform"}),
+    "runtime": frozenset({"core", "sim", "platform", "links", "log"}),
+    "commands": frozenset({"core", "sim", "platform", "links", "log", "runtime"}),
+    "__main__": frozenset({"commands"}),
 }
-RANK = {folder: rank for rank, (_, folders) in enumerate(LAYERS.items()) for folder in folders}
 PURE = ("core", "sim")  # the layers that may not touch a clock, a thread or a file
 IMPURE_MODULES = ("threading", "time", "socket", "serial", "asyncio", "subprocess", "select", "os", "pathlib")
 
 
-def _folder(path: Path) -> str:
-    """The first name under hpsctl/: a layer's folder, or __main__."""
-    return path.relative_to(ROOT).with_suffix("").parts[0]
+def _folder(path: Path, root: Path = ROOT) -> str:
+    """The first name under hpsctl/ (`root`): a layer's folder, or __main__."""
+    return path.relative_to(root).with_suffix("").parts[0]
 
 
-def _imports(path: Path) -> list[str]:
+def _imports(path: Path, root: Path = ROOT) -> list[str]:
     """The absolute dotted names `path` imports (relative imports resolved)."""
-    package = ["hpsctl", *path.relative_to(ROOT).parent.parts]
+    package = ["hpsctl", *path.relative_to(root).parent.parts]
     names: list[str] = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom):
@@ -48,16 +54,35 @@ def _sources() -> list[Path]:
 
 
 def test_every_module_is_in_a_layer_and_imports_none_above_it() -> None:
-    unplaced = sorted({_folder(p) for p in _sources()} - set(RANK))
+    unplaced = sorted({_folder(p) for p in _sources()} - set(BELOW))
     assert not unplaced, f"place these folders in tests/test_architecture.py and docs/architecture.md: {unplaced}"
-    upward = []
-    for path in _sources():
-        own = _folder(path)
-        for name in _imports(path):
-            parts = name.split(".")
-            if parts[0] == "hpsctl" and len(parts) > 1 and RANK.get(parts[1], -1) > RANK[own]:
-                upward.append(f"{path.relative_to(ROOT)} ({own}) imports {name}")
+    upward = _upward(_sources())
     assert not upward, upward
+
+
+def _upward(paths: list[Path], root: Path = ROOT) -> list[str]:
+    """Each import of a folder that `BELOW` does not allow its importer (the hpsctl package's own names aside)."""
+    found = []
+    for path in paths:
+        own = _folder(path, root)
+        for name in _imports(path, root):
+            parts = name.split(".")
+            if parts[0] == "hpsctl" and len(parts) > 1 and parts[1] in BELOW and parts[1] != own \
+                    and parts[1] not in BELOW[own]:
+                found.append(f"{path.relative_to(root)} ({own}) imports {name}")
+    return found
+
+
+@pytest.mark.parametrize(("planted", "where"), [
+    ("from hpsctl.runtime.loop import Loop", "links"), ("from hpsctl.runtime.replay import replay", "log"),
+    ("import hpsctl.links.base", "log"), ("from hpsctl.log.rows import LogRow", "links"),
+    ("from hpsctl.links.base import Link", "platform"), ("from hpsctl.platform.clock import WallClock", "core")])
+def test_an_import_against_the_layers_is_caught(tmp_path: Path, planted: str, where: str) -> None:
+    # A module planted in a copy of the folder, importing what that folder may not: the same check as on the tree.
+    (tmp_path / where).mkdir()
+    path = tmp_path / where / "planted.py"
+    path.write_text(planted + "\n", encoding="utf-8")
+    assert _upward([path], tmp_path) == [f"{where}/planted.py ({where}) imports {planted.split()[1]}"]
 
 
 def test_the_pure_layers_import_no_clock_thread_or_io() -> None:
@@ -68,7 +93,7 @@ def test_the_pure_layers_import_no_clock_thread_or_io() -> None:
 
 def test_the_doc_names_every_folder_and_module() -> None:
     doc = (ROOT.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
-    folders = [f for names in LAYERS.values() for f in names if f != "__main__" and f"`{f}/`" not in doc]
+    folders = [f for f in BELOW if f != "__main__" and f"`{f}/`" not in doc]
     assert not folders, f"docs/architecture.md does not name these folders: {folders}"
     modules = sorted({p.stem for p in _sources() if p.stem not in ("__init__", "__main__")})
     missing = [m for m in modules if f"`{m}`" not in doc]

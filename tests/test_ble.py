@@ -20,7 +20,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links import ble
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.connect import check_packet_size
 from hpsctl.runtime.loop import ControlLoop

@@ -14,9 +14,9 @@ from hpsctl.commands.wizard import Sampler, SimOperator, run_wizard
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG, G0_M_S2, rotation_rpy_deg
 from hpsctl.links.sim import SimLink
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime import calibration as cal
 from hpsctl.runtime.calibration import load_calibration
-from hpsctl.runtime.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario

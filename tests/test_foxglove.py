@@ -35,8 +35,8 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.log.foxglove_server import RowQueue, ServeAddress, parse_address
 from hpsctl.log.rows import LogRow
 from hpsctl.log.topics import TOPICS
-from hpsctl.runtime.clock import WallClock
-from hpsctl.runtime.deadline_guard import DeadlineGuard
+from hpsctl.platform.clock import WallClock
+from hpsctl.platform.deadline_guard import DeadlineGuard
 from tests.conftest import ROOT, hpsctl, stamp_ns
 from tests.test_export import _without
 

@@ -33,7 +33,7 @@ from hpsctl.links.sim import SimLink
 from hpsctl.log.mcap_writer import Tee
 from hpsctl.log.rows import LogRow
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.connect import LinkChoice
 from hpsctl.runtime.gamepad import GamepadReader, load_sdl

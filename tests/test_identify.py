@@ -40,7 +40,7 @@ from hpsctl.core.identify import Estimate, Motion, motion_from_rows
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.simulate import simulate_run

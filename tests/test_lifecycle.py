@@ -35,7 +35,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard

@@ -25,7 +25,7 @@ from hpsctl.core.station import Station
 from hpsctl.links.base import LinkState
 from hpsctl.links.serial import SerialLink
 from hpsctl.links.udp import UdpLink
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from tests.simboards import BoardForker, ForkedBoard, SimBoardProcess, ports_env

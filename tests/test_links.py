@@ -23,7 +23,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.station import Station
 from hpsctl.links.serial import SerialLink, _explain
 from hpsctl.links.udp import UdpLink
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from tests.conftest import adopt
 from tests.simboards import SimBoardProcess, ports_env, simboard

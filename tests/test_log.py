@@ -21,7 +21,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.log.reader import open_rows
 from hpsctl.log.rows import COLUMNS, LogRow, event_row
 from hpsctl.log.writer import FORMAT_TAG, META_PREFIX, CsvLog
-from hpsctl.runtime.outputs import free_path
+from hpsctl.platform.outputs import free_path
 from tests.conftest import FullAfter
 
 

@@ -9,7 +9,7 @@ from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station, Tick, speed_from_event
 from hpsctl.links.sim import SimLink
 from hpsctl.log.rows import bad_frames_in
-from hpsctl.runtime.clock import SimClock, WallClock
+from hpsctl.platform.clock import SimClock, WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
@@ -65,15 +65,32 @@ def test_overrun_skips_missed_ticks_without_drift() -> None:
     assert all(abs(t * 100 - round(t * 100)) < 1e-9 for t in times[22:])
 
 
-def test_wall_clock_loop_keeps_its_grid() -> None:
-    """Absolute deadlines: after 1 s at 100 Hz the last tick is at 0.99 s, not later."""
+class _Oversleeping(SimClock):
+    """A clock whose every sleep ends 0.3 ms after the deadline asked for, as a wall clock's does on a busy machine."""
+
+    def sleep_until(self, t: float) -> None:
+        super().sleep_until(t + 0.0003)
+
+
+def test_a_loop_whose_sleeps_end_late_keeps_its_grid() -> None:
+    """Absolute deadlines: each tick 0.3 ms late, never more; sleeping a period per tick would drift 30 ms in 1 s."""
+    loop, log = _loop(_Oversleeping())
+    loop.run(1.0, threading.Event())
+    times = _tick_times(log)
+    assert len(times) == 100 and loop.metrics.skipped_ticks == 0
+    assert all(abs(t - k / 100 - 0.0003) < 1e-9 for k, t in enumerate(times)), times[-3:]
+
+
+def test_wall_clock_loop_ticks_every_period_and_never_early() -> None:
+    """On the wall clock: a tick for every period of 1 s at 100 Hz (run or skipped), none before its deadline.
+
+    The grid itself is held deterministically above: on a machine under load the wall clock's sleeps end up to
+    milliseconds late (1.00x s from the first tick to the last, seen at load 12), which says nothing of drift."""
     loop, log = _loop(WallClock())
     loop.run(1.0, threading.Event())
     times = _tick_times(log)
     assert len(times) + loop.metrics.skipped_ticks == 100
     assert loop.metrics.lateness.min >= 0.0  # never early
-    # sleeping a period per tick would have drifted past 0.995 s by now
-    assert times[-1] - times[0] < 0.995
 
 
 def test_stop_event_ends_the_loop() -> None:

@@ -21,7 +21,7 @@ from hpsctl.links.sim import SimLink
 from hpsctl.log import writer as log_module
 from hpsctl.log.rows import COLUMNS, LogRow, event_row
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
@@ -77,8 +77,9 @@ def test_run_metrics_keep_nothing_per_tick() -> None:
 
 
 def _switches(tid: int) -> int:
+    """The times the thread went to sleep: its voluntary switches (a busy machine's preemptions are not wake-ups)."""
     with open(f"/proc/self/task/{tid}/status", encoding="ascii") as f:
-        return sum(int(line.split()[1]) for line in f if "ctxt_switches" in line)
+        return sum(int(line.split()[1]) for line in f if line.startswith("voluntary_ctxt_switches"))
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="counts the writer thread's context switches in /proc")

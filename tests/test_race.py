@@ -21,7 +21,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.base import LinkEvent, LinkState
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 

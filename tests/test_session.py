@@ -191,7 +191,7 @@ def test_the_boards_refusals_reach_the_status_line_within_a_second() -> None:
     from hpsctl.commands.dashboard import View, status_line
     from hpsctl.core.metrics import RunMetrics
     from hpsctl.links.sim import SimLink
-    from hpsctl.runtime.clock import SimClock
+    from hpsctl.platform.clock import SimClock
     from hpsctl.runtime.loop import ControlLoop
     from hpsctl.sim.board import SimBoard
     from hpsctl.sim.scenarios import make_scenario

@@ -8,7 +8,7 @@ import time
 
 from hpsctl.commands.run import started_utc
 from hpsctl.log.topics import start_ns_of
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 
 
 def test_started_utc_is_the_wall_time_of_the_run_clock_s_zero_within_a_millisecond() -> None:

@@ -25,8 +25,8 @@ DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.runtime.calibration.DEF
 
 def _backup(out: Path, console: Console, force: bool) -> None:
     """`run` reads the calibration by its name, so the new one takes it and the old one is kept beside it
-    under the next free backup name (hpsctl.runtime.outputs); --force keeps none."""
-    from hpsctl.runtime.outputs import backup_path, is_stream
+    under the next free backup name (hpsctl.platform.outputs); --force keeps none."""
+    from hpsctl.platform.outputs import backup_path, is_stream
 
     if out.exists() and not is_stream(out):
         if force:
@@ -40,7 +40,7 @@ def _backup(out: Path, console: Console, force: bool) -> None:
 def _check_out(out: Path) -> bool:
     """--out checked (and its missing folders made) before the work, as every output; whether it is a file
     that already holds a calibration."""
-    from hpsctl.runtime.outputs import is_stream, output
+    from hpsctl.platform.outputs import is_stream, output
 
     output(out, "--out", force=True)  # the name is kept: the old file is backed up instead
     return out.exists() and not is_stream(out)

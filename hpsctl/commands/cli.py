@@ -21,7 +21,7 @@ from rich.console import Console
 
 from hpsctl import __version__
 from hpsctl.core.errors import HpsctlError
-from hpsctl.runtime.outputs import plot_output, target
+from hpsctl.platform.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 

@@ -44,8 +44,8 @@ from hpsctl.core.station import speed_from_event
 from hpsctl.core.surge import surge_mass_kg
 from hpsctl.log.reader import open_rows
 from hpsctl.log.rows import EventRow
+from hpsctl.platform.outputs import check_writable, output, plot_output
 from hpsctl.runtime.config_file import load_config
-from hpsctl.runtime.outputs import check_writable, output, plot_output
 from hpsctl.runtime.replay import replay
 from hpsctl.sim.analysis import roll_model
 from hpsctl.sim.plant import added_inertia_kg_m2, fin_count

@@ -14,12 +14,12 @@ from rich.table import Table
 from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
-from hpsctl.core.imu import Calibration
+from hpsctl.core.imu import Calibration, calibration_from_record
 from hpsctl.core.track import Track
 from hpsctl.log.reader import open_rows
 from hpsctl.log.writer import CsvLog
+from hpsctl.platform.outputs import Target, output, plot_output, target
 from hpsctl.runtime.config_file import load_config
-from hpsctl.runtime.outputs import Target, output, plot_output, target
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
@@ -32,8 +32,6 @@ def recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
     data = meta.get("calibration")
     if not data:
         return None
-    from hpsctl.runtime.calibration import calibration_from_record  # numpy: only for a log that holds one
-
     return calibration_from_record(data, "the log's recorded calibration")
 
 

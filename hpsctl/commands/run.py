@@ -24,10 +24,10 @@ from hpsctl.core.session import LOSS_COUNTS, BoardLosses
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
+from hpsctl.platform.deadline_guard import deadline_guard
+from hpsctl.platform.outputs import check_writable
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
-from hpsctl.runtime.deadline_guard import deadline_guard
 from hpsctl.runtime.loop import ControlLoop, RowSink, TuneRequests
-from hpsctl.runtime.outputs import check_writable
 from hpsctl.runtime.signals import uninterrupted
 
 if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs when used: start-up is CPU too
@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs w
     from hpsctl.log.foxglove_server import FoxgloveServer, ServeAddress
     from hpsctl.log.mavlink import MavlinkServer
     from hpsctl.log.mcap_writer import McapRecorder
-    from hpsctl.runtime.clock import Clock
+    from hpsctl.platform.clock import Clock
     from hpsctl.runtime.gamepad import GamepadReader
     from hpsctl.runtime.gps_reader import GpsReader
 

@@ -30,7 +30,7 @@ from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.limits import clamp
 from hpsctl.links import ports
-from hpsctl.runtime.clock import WallClock
+from hpsctl.platform.clock import WallClock
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 

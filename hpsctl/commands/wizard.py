@@ -28,8 +28,8 @@ from hpsctl.core.session import HostSession, Phase
 from hpsctl.links.base import Link
 from hpsctl.log.reader import open_rows
 from hpsctl.log.rows import HelloRow, ImuRow
+from hpsctl.platform.clock import Clock
 from hpsctl.runtime import calibration as cal
-from hpsctl.runtime.clock import Clock
 from hpsctl.sim.board import SimBoard
 
 IDENTITY = rotation_rpy_deg(0.0, 0.0, 0.0)

@@ -20,7 +20,7 @@ from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
 from hpsctl.core.station import speed_input
 from hpsctl.core.track import Pose
 from hpsctl.links.base import LinkEvent, LinkState
-from hpsctl.runtime.clock import Clock, SimClock
+from hpsctl.platform.clock import Clock, SimClock
 from hpsctl.sim.board import SimBoard
 
 

@@ -13,16 +13,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hpsctl.core.config import Config, upgrade_recorded
+from hpsctl.core.config import Config, build_config, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
-from hpsctl.core.imu import Calibration
+from hpsctl.core.imu import Calibration, calibration_from_record
 from hpsctl.log.mcap_writer import add_message, require_mcap, start_writer
 from hpsctl.log.reader import LogInfo, detect, open_rows, pandas_or_hint, read_log
 from hpsctl.log.rows import ReadRow
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, start_ns_of
-from hpsctl.runtime.calibration import calibration_from_record
-from hpsctl.runtime.config_file import load_config
-from hpsctl.runtime.outputs import output, whole
+from hpsctl.platform.outputs import output, whole
 
 
 @dataclass
@@ -49,11 +47,11 @@ def _output(out: Path, option: str, force: bool) -> tuple[Path, str | None]:
 def _recorded(info: LogInfo) -> tuple[Config, Calibration | None]:
     """The config and calibration the log recorded, as replay reads them; defaults without."""
     recorded = info.meta.get("config")
-    config = load_config()
+    config = build_config()
     if isinstance(recorded, dict):
         info.notes.extend(upgrade_recorded(recorded))
         try:
-            config = load_config(data=recorded)
+            config = build_config(recorded, (), "recorded config")
         except HpsctlError as e:
             info.notes.append(f"the log's recorded config does not load ({e}): exporting with hpsctl's defaults")
     data = info.meta.get("calibration")

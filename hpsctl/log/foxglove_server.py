@@ -31,7 +31,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
-from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
+from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[foxglove]'"
 DEFAULT_HOST = "127.0.0.1"

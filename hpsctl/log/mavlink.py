@@ -42,7 +42,7 @@ from hpsctl.core.tuning import (
 from hpsctl.log.foxglove_server import RowQueue
 from hpsctl.log.rows import CmdRow, EventRow, ImuRow, LogRow, ReadRow, read_back
 from hpsctl.log.topics import LOG_LEVELS, event_level
-from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
+from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[mavlink]'"
 DEFAULT_URL = "udpout:127.0.0.1:14550"  # where QGroundControl listens

@@ -34,7 +34,7 @@ from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 from hpsctl.log.writer import LogFile, create, reason
-from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
+from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
 INSTALL = "pip install -e '.[export]'"
 DRAIN_EVERY_S = 0.1

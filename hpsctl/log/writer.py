@@ -41,8 +41,8 @@ from typing import Any
 
 from hpsctl.core.errors import HpsctlError
 from hpsctl.log.rows import COLUMNS, LogRow
-from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
-from hpsctl.runtime.outputs import check_writable, is_stream
+from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
+from hpsctl.platform.outputs import check_writable, is_stream
 
 FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
 FORMAT_PREFIX = "# hpsctl log v"

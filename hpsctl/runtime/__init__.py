@@ -1,1 +1,1 @@
-"""The imperative shell around the core: the loop and its clocks, signals, replay, the files a run uses."""
+"""The imperative shell around the core: the loop, signals, replay, simulation, and the files a run reads."""

@@ -233,45 +233,6 @@ def save_calibration(path: Path, cal: Calibration, board: dict[str, Any], fit: d
         raise HpsctlError(f"cannot write the calibration {path}: {e.strerror or e}") from None
 
 
-def _numbers(value: Any, n: int, what: str) -> tuple[float, ...]:
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise HpsctlError(f"{what} must be a list of {n} numbers")
-    out = []
-    for x in value:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise HpsctlError(f"{what} must be a list of {n} finite numbers, not {value!r}")
-        out.append(float(x))
-    return tuple(out)
-
-
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise HpsctlError(f"{what} must be a finite number, not {value!r}")
-    return float(value)
-
-
-def calibration_from_record(data: Any, where: str) -> Calibration:
-    """A calibration as a log records it (the Calibration's own fields), checked as a file is."""
-    if not isinstance(data, dict):
-        raise HpsctlError(f"{where} is not a table of calibration values")
-    try:
-        bias = _numbers(data.get("gyro_bias_rad_s", [0.0, 0.0, 0.0]), 3, f"{where}: gyro_bias_rad_s")
-        offset = _numbers(data.get("accel_offset_m_s2", [0.0, 0.0, 0.0]), 3, f"{where}: accel_offset_m_s2")
-        scale = _numbers(data.get("accel_scale", [1.0, 1.0, 1.0]), 3, f"{where}: accel_scale")
-        roll = _number(data.get("level_roll_deg", 0.0), f"{where}: level_roll_deg")
-        pitch = _number(data.get("level_pitch_deg", 0.0), f"{where}: level_pitch_deg")
-    except HpsctlError as e:
-        raise HpsctlError(f"{e}: pass --calibration, or --no-calibration") from None
-    if not all(0.5 < x < 1.5 for x in scale):
-        raise HpsctlError(f"{where}: accel_scale {list(scale)} is not near 1: pass --calibration")
-    uid = data.get("board_uid")
-    if uid is not None and (isinstance(uid, bool) or not isinstance(uid, int) or not 0 <= uid < 2**32):
-        raise HpsctlError(f"{where}: board_uid {uid!r} is not a board's id: pass --calibration")
-    source = data.get("source")
-    return Calibration(bias, offset, scale, roll, pitch,  # type: ignore[arg-type]
-                       source=source if isinstance(source, str) else None, board_uid=uid)
-
-
 def load_calibration(path: Path) -> Calibration:
     where = str(path)
     try:

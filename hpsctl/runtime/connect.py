@@ -10,7 +10,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.protocol import KEYED_MIN_PACKET
 from hpsctl.links.base import Link
 from hpsctl.links.sim import SimLink
-from hpsctl.runtime.clock import Clock, SimClock, WallClock
+from hpsctl.platform.clock import Clock, SimClock, WallClock
 from hpsctl.runtime.loop import SimulatedVehicle, Truth
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario

@@ -38,7 +38,7 @@ from hpsctl.core.tuning import PARAMS, tune_refused_event
 from hpsctl.links.base import Link
 from hpsctl.log.rows import LogRow, bad_frames_event, command_row, event_row, hello_row, sample_row, status_row
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.clock import Clock
+from hpsctl.platform.clock import Clock
 
 CLOSE_WAIT_S = 0.3
 # The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is

@@ -11,7 +11,7 @@ from hpsctl.core.excitation import Excitation
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario

@@ -24,7 +24,7 @@ from hpsctl.core.imu import Calibration
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.log.writer import CsvLog
-from hpsctl.runtime.clock import SimClock
+from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.connect import LinkChoice
 from hpsctl.runtime.loop import ControlLoop

@@ -12,7 +12,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from hpsctl.runtime.clock import Clock, WallClock
+from hpsctl.platform.clock import Clock, WallClock
 
 
 class DeadlineGuard:

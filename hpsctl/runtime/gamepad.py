@@ -122,52 +122,73 @@ class GamepadReader:
             self.error = f"--gamepad: SDL could not start its game-controller support: {sdl.SDL_GetError().decode()}"
             self._ready.set()
             return
-        axes = [sdl.SDL_GameControllerGetAxisFromString(n.encode()) for n in PAD_AXES]
-        buttons = [sdl.SDL_GameControllerGetButtonFromString(n.encode()) for n in PAD_BUTTONS]
-        slot = {code: i for i, code in enumerate(buttons)}
-        pad = None
-        instance = -1
-        name = ""
-        presses = [0] * len(PAD_BUTTONS)
-        event = sdl.SDL_Event()
+        pad = _OpenPad(sdl)
         try:
             while True:
-                removed = False
-                while sdl.SDL_PollEvent(ctypes.byref(event)):
-                    if event.type == sdl.SDL_CONTROLLERDEVICEREMOVED and event.cdevice.which == instance:
-                        removed = True
-                    elif (event.type == sdl.SDL_CONTROLLERBUTTONDOWN and event.cbutton.which == instance
-                          and event.cbutton.button in slot):
-                        presses[slot[event.cbutton.button]] += 1
-                if removed or (pad is not None and not sdl.SDL_GameControllerGetAttached(pad)):
-                    sdl.SDL_GameControllerClose(pad)
-                    pad, instance = None, -1
-                    self._publish(PadReading(connected=False, name=name))
-                if pad is None:
-                    for index in range(sdl.SDL_NumJoysticks()):
-                        if self._matches(index):
-                            pad = sdl.SDL_GameControllerOpen(index)
-                            if pad:
-                                instance = sdl.SDL_JoystickInstanceID(sdl.SDL_GameControllerGetJoystick(pad))
-                                name = (sdl.SDL_GameControllerName(pad) or b"game controller").decode(errors="replace")
-                                presses = [0] * len(PAD_BUTTONS)  # a new pad's presses count from now
-                                break
-                            pad = None
-                if pad is not None:
-                    reading = PadReading(
-                        connected=True, name=name,
-                        axes=tuple(max(-1.0, min(1.0, sdl.SDL_GameControllerGetAxis(pad, a) / AXIS_FULL))
-                                   for a in axes),
-                        held=frozenset(n for n, b in zip(PAD_BUTTONS, buttons, strict=True)
-                                       if sdl.SDL_GameControllerGetButton(pad, b)),
-                        presses=tuple(presses))
-                    if reading != self.reading:
-                        self._publish(reading)
+                if pad.poll_events():
+                    self._publish(PadReading(connected=False, name=pad.name))
+                if pad.handle is None:
+                    pad.open_first(self._matches)
+                if pad.handle is not None and (reading := pad.reading()) != self.reading:
+                    self._publish(reading)
                 self._ready.set()
                 if self._stop.wait(self.period_s):
                     return
         finally:
-            if pad is not None:
-                sdl.SDL_GameControllerClose(pad)
+            pad.close()
             sdl.SDL_QuitSubSystem(sdl.SDL_INIT_GAMECONTROLLER)
             self._ready.set()
+
+
+class _OpenPad:
+    """The one game controller the reader has open (`handle` None while there is none), and its presses."""
+
+    def __init__(self, sdl: ModuleType) -> None:
+        self.sdl = sdl
+        self.axes = [sdl.SDL_GameControllerGetAxisFromString(n.encode()) for n in PAD_AXES]
+        self.buttons = [sdl.SDL_GameControllerGetButtonFromString(n.encode()) for n in PAD_BUTTONS]
+        self.slot = {code: i for i, code in enumerate(self.buttons)}
+        self.handle: object | None = None
+        self.instance = -1
+        self.name = ""
+        self.presses = [0] * len(PAD_BUTTONS)
+        self._event = sdl.SDL_Event()
+
+    def poll_events(self) -> bool:
+        """Count the open pad's button presses; True when it went away (and is closed now)."""
+        sdl, event, removed = self.sdl, self._event, False
+        while sdl.SDL_PollEvent(ctypes.byref(event)):
+            if event.type == sdl.SDL_CONTROLLERDEVICEREMOVED and event.cdevice.which == self.instance:
+                removed = True
+            elif (event.type == sdl.SDL_CONTROLLERBUTTONDOWN and event.cbutton.which == self.instance
+                  and event.cbutton.button in self.slot):
+                self.presses[self.slot[event.cbutton.button]] += 1
+        if removed or (self.handle is not None and not sdl.SDL_GameControllerGetAttached(self.handle)):
+            self.close()
+            return True
+        return False
+
+    def open_first(self, matches: Callable[[int], bool]) -> None:
+        """Open the first game controller that `matches`, if one is there."""
+        sdl = self.sdl
+        for index in range(sdl.SDL_NumJoysticks()):
+            if matches(index) and (handle := sdl.SDL_GameControllerOpen(index)):
+                self.handle = handle
+                self.instance = sdl.SDL_JoystickInstanceID(sdl.SDL_GameControllerGetJoystick(handle))
+                self.name = (sdl.SDL_GameControllerName(handle) or b"game controller").decode(errors="replace")
+                self.presses = [0] * len(PAD_BUTTONS)  # a new pad's presses count from now
+                return
+
+    def reading(self) -> PadReading:
+        sdl, pad = self.sdl, self.handle
+        return PadReading(
+            connected=True, name=self.name,
+            axes=tuple(max(-1.0, min(1.0, sdl.SDL_GameControllerGetAxis(pad, a) / AXIS_FULL)) for a in self.axes),
+            held=frozenset(n for n, b in zip(PAD_BUTTONS, self.buttons, strict=True)
+                           if sdl.SDL_GameControllerGetButton(pad, b)),
+            presses=tuple(self.presses))
+
+    def close(self) -> None:
+        if self.handle is not None:
+            self.sdl.SDL_GameControllerClose(self.handle)
+        self.handle, self.instance = None, -1

@@ -85,9 +85,6 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     """The path in plan view coloured by roll, and over time, with the deadband excursions, the truth (simulator)
     and the GPS fixes (latitude against longitude), and the drift the estimate should be read against."""
     plt = pyplot()
-    from matplotlib.collections import LineCollection
-    from matplotlib.ticker import MaxNLocator
-
     if len(track.t_s) < 2:
         raise HpsctlError("nothing to track: the log has fewer than two IMU samples the station accepted")
     gps = track.gps
@@ -96,39 +93,62 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     ax_plan = fig.add_subplot(grid[:, 0])
     ax_xy = fig.add_subplot(grid[0, 1])
     ax_roll = fig.add_subplot(grid[1, 1], sharex=ax_xy)
+    _plan_view(plt, ax_plan, track, deadband_deg)
+    _track_over_time(ax_xy, ax_roll, track, deadband_deg)
+    if gps:
+        _gps_fixes(fig.add_subplot(grid[:, 2]), gps)
+    for ax in (ax_plan, ax_xy, ax_roll):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    gyro = "calibrated gyro" if track.calibrated else "uncalibrated gyro: run hpsctl calibrate"
+    fig.suptitle(f"{title}: {track.distance_m:.1f} m; no magnetometer, expected drift up to "
+                 f"{track.drift_bound_m:.1f} m ({gyro})")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _plan_view(plt: Any, ax: Any, track: Track, deadband_deg: float) -> None:
+    """x along the start's direction (up), y to starboard (right), coloured by roll; the drift circle at the end."""
+    from matplotlib.collections import LineCollection
+
     k = _every(len(track.t_s))
     t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
-    # plan view: x along the start's direction (up), y to starboard (right)
     segments = [((y[i], x[i]), (y[i + 1], x[i + 1])) for i in range(len(t) - 1)]
     limit = max(deadband_deg, max((abs(r) for r in roll if r == r), default=1.0))
     lines = LineCollection(segments, cmap="coolwarm", norm=plt.Normalize(-limit, limit), lw=3.5)
     lines.set_array([0.5 * (roll[i] + roll[i + 1]) for i in range(len(t) - 1)])
-    ax_plan.add_collection(lines)
-    fig.colorbar(lines, ax=ax_plan, shrink=0.6, label="roll (deg), + = starboard down")
+    ax.add_collection(lines)
+    ax.figure.colorbar(lines, ax=ax, shrink=0.6, label="roll (deg), + = starboard down")
     out = [i for i, r in enumerate(track.roll_deg) if abs(r) > deadband_deg]
     if out:
-        ax_plan.plot([track.y_m[i] for i in out], [track.x_m[i] for i in out], ".", color="k", ms=3,
-                     label=f"|roll| > {deadband_deg:g} deg ({len(out)} samples)")
-    ax_plan.plot([y[0]], [x[0]], "o", color="tab:green", label="start")
+        ax.plot([track.y_m[i] for i in out], [track.x_m[i] for i in out], ".", color="k", ms=3,
+                label=f"|roll| > {deadband_deg:g} deg ({len(out)} samples)")
+    ax.plot([y[0]], [x[0]], "o", color="tab:green", label="start")
     bound = track.drift_bound_m
-    ax_plan.add_patch(plt.Circle((track.y_m[-1], track.x_m[-1]), bound, fill=False, ls=":", color="tab:red",
-                                 label=f"expected drift: within {bound:.1f} m"))
+    ax.add_patch(plt.Circle((track.y_m[-1], track.x_m[-1]), bound, fill=False, ls=":", color="tab:red",
+                            label=f"expected drift: within {bound:.1f} m"))
     if track.true_x_m:
         kt = _every(len(track.true_t_s))
-        ax_plan.plot(track.true_y_m[::kt], track.true_x_m[::kt], "--", color="k", lw=0.7, label="true path (simulator)")
+        ax.plot(track.true_y_m[::kt], track.true_x_m[::kt], "--", color="k", lw=0.7, label="true path (simulator)")
         err = track.end_error_m
-        ax_plan.plot([track.true_y_m[-1], track.y_m[-1]], [track.true_x_m[-1], track.x_m[-1]], "-", color="tab:red",
-                     lw=1.5, label=f"end error {err:.2f} m" if err is not None else None)
+        ax.plot([track.true_y_m[-1], track.y_m[-1]], [track.true_x_m[-1], track.x_m[-1]], "-", color="tab:red",
+                lw=1.5, label=f"end error {err:.2f} m" if err is not None else None)
     # the path sets the view: a wide drift circle (an uncalibrated gyro) is cut, not the path shrunk to a dot
     xs, ys = x + track.true_x_m, y + track.true_y_m
     half = 0.65 * max(1.0, max(xs) - min(xs), max(ys) - min(ys))
     mid_x, mid_y = 0.5 * (max(xs) + min(xs)), 0.5 * (max(ys) + min(ys))
-    ax_plan.set_xlim(mid_y - half, mid_y + half)
-    ax_plan.set_ylim(mid_x - half, mid_x + half)
-    ax_plan.set_aspect("equal", adjustable="box")
-    ax_plan.set_xlabel("to starboard of the start line (m)")
-    ax_plan.set_ylabel("along the start direction (m)")
-    ax_plan.set_title("plan view: gyro heading, speed input")
+    ax.set_xlim(mid_y - half, mid_y + half)
+    ax.set_ylim(mid_x - half, mid_x + half)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("to starboard of the start line (m)")
+    ax.set_ylabel("along the start direction (m)")
+    ax.set_title("plan view: gyro heading, speed input")
+
+
+def _track_over_time(ax_xy: Any, ax_roll: Any, track: Track, deadband_deg: float) -> None:
+    """The path's two coordinates, and roll with heading, against time; the deadband excursions shaded."""
+    k = _every(len(track.t_s))
+    t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
     ax_xy.plot(t, x, label="along (estimate)")
     ax_xy.plot(t, y, label="across (estimate)")
     if track.true_x_m:
@@ -147,28 +167,24 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     for ax in (ax_xy, ax_roll):
         for i0, i1 in _spans(track.t_s, track.roll_deg, deadband_deg):
             ax.axvspan(track.t_s[i0], track.t_s[i1], color="tab:red", alpha=0.15, lw=0)
-    if gps:
-        ax_gps = fig.add_subplot(grid[:, 2])
-        ax_gps.plot([f.lon_deg for f in gps], [f.lat_deg for f in gps], ".-", color="tab:blue", ms=4,
-                    label=f"GPS ({len(gps)} fixes)")
-        ax_gps.plot([gps[0].lon_deg], [gps[0].lat_deg], "o", color="tab:green", label="first fix")
-        ax_gps.set_xlabel("longitude (deg)")
-        ax_gps.set_ylabel("latitude (deg)")
-        ax_gps.ticklabel_format(useOffset=False, style="plain")
-        ax_gps.xaxis.set_major_locator(MaxNLocator(3))
-        ax_gps.yaxis.set_major_locator(MaxNLocator(5))
-        ax_gps.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
-        ax_gps.set_title("GPS: latitude against longitude")
-        ax_gps.legend(loc="best", fontsize=8)
-        ax_gps.grid(True, alpha=0.3)
-    for ax in (ax_plan, ax_xy, ax_roll):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    gyro = "calibrated gyro" if track.calibrated else "uncalibrated gyro: run hpsctl calibrate"
-    fig.suptitle(f"{title}: {track.distance_m:.1f} m; no magnetometer, expected drift up to {bound:.1f} m "
-                 f"({gyro})")
-    fig.tight_layout()
-    save_figure(fig, path)
+
+
+def _gps_fixes(ax: Any, gps: Any) -> None:
+    """Latitude against longitude, at the fixes' own aspect."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.plot([f.lon_deg for f in gps], [f.lat_deg for f in gps], ".-", color="tab:blue", ms=4,
+            label=f"GPS ({len(gps)} fixes)")
+    ax.plot([gps[0].lon_deg], [gps[0].lat_deg], "o", color="tab:green", label="first fix")
+    ax.set_xlabel("longitude (deg)")
+    ax.set_ylabel("latitude (deg)")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.xaxis.set_major_locator(MaxNLocator(3))
+    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
+    ax.set_title("GPS: latitude against longitude")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
 
 
 def _spans(t: list[float], roll: list[float], deadband_deg: float) -> list[tuple[int, int]]:

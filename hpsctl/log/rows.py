@@ -143,14 +143,9 @@ def read_back(row: LogRow) -> ReadRow | None:
     None for a frame that does not decode to its kind."""
     t, kind = row.host_time_s, row.kind
     if kind == "imu":
-        sample = p.ImuSample(row.seq or 0, row.board_time_us or 0, row.gx_raw or 0, row.gy_raw or 0,
-                             row.gz_raw or 0, row.ax_raw or 0, row.ay_raw or 0, row.az_raw or 0)
-        return ImuRow(t, sample, row.true_roll_deg)
+        return _imu_back(row)
     if kind == "cmd":
-        pose = (None if row.true_x_m is None or row.true_y_m is None or row.true_heading_deg is None
-                else Pose(row.true_x_m, row.true_y_m, row.true_heading_deg))
-        return CmdRow(t, row.port_deg or 0.0, row.starboard_deg or 0.0, row.roll_deg, row.roll_rate_dps,
-                      row.rate_setpoint_dps, row.state or "", row.true_roll_deg, pose, row.excite_deg)
+        return _cmd_back(row)
     if kind == "hello":
         hello = p.decode(bytes.fromhex(row.detail or ""))
         return HelloRow(t, hello, HelloVerdict(row.state)) if isinstance(hello, p.Hello) else None
@@ -158,3 +153,16 @@ def read_back(row: LogRow) -> ReadRow | None:
         status = p.decode(bytes.fromhex(row.detail or ""))
         return StatusRow(t, status) if isinstance(status, p.Status) else None
     return EventRow(t, row.detail or "")
+
+
+def _imu_back(row: LogRow) -> ImuRow:
+    sample = p.ImuSample(row.seq or 0, row.board_time_us or 0, row.gx_raw or 0, row.gy_raw or 0,
+                         row.gz_raw or 0, row.ax_raw or 0, row.ay_raw or 0, row.az_raw or 0)
+    return ImuRow(row.host_time_s, sample, row.true_roll_deg)
+
+
+def _cmd_back(row: LogRow) -> CmdRow:
+    pose = (None if row.true_x_m is None or row.true_y_m is None or row.true_heading_deg is None
+            else Pose(row.true_x_m, row.true_y_m, row.true_heading_deg))
+    return CmdRow(row.host_time_s, row.port_deg or 0.0, row.starboard_deg or 0.0, row.roll_deg, row.roll_rate_dps,
+                  row.rate_setpoint_dps, row.state or "", row.true_roll_deg, pose, row.excite_deg)

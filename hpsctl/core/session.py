@@ -256,34 +256,10 @@ class HostSession:
         """
         if self.first_hello_s is None:
             self.first_hello_s = t_s
-        found = hello_problem(hello, self.key, raw)
-        if found is not None:
-            self.problem(*found)
-            return HelloVerdict.FAILED
-        board = self.board
-        if hello.challenge != self.challenge:
-            if board is not None and hello.session_nonce != board.hello.session_nonce:
-                self._probe(t_s)  # a reboot answers this at once
-                return HelloVerdict.PROBE
-            return HelloVerdict.IGNORED
-        if self.key is None and self._adopted_s is not None:
-            allowed = self.counter + COUNTER_STEP + int(COUNTER_STEP_PER_S * max(0.0, t_s - self._adopted_s))
-            if hello.last_counter > allowed:
-                ahead = hello.last_counter - self.counter
-                self.problem("bad_counter", f"an unkeyed HELLO put the board's command counter at "
-                                            f"{hello.last_counter}, {ahead} above this host's: more than any host "
-                                            "sends since the last HELLO (a forged HELLO; a key stops these)")
-                return HelloVerdict.FAILED
-        # A fresh answer: it tells the truth about the board's boot.
-        asked = self.acked_counter if self._acked_when_asked is None else self._acked_when_asked
-        self.challenge = self._draw()
-        self._acked_when_asked = None
-        self._unanswered = 0
-        rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
-                    or hello.last_counter < asked
-                    or (self._probe_for_time and self.acked_counter == 0))
-        self._probe_for_time = False
-        self._adopted_s = t_s  # the counter follows this one (busy ones too)
+        refused = self._refused_hello(hello, raw, t_s)
+        if refused is not None:
+            return refused
+        rebooted = self._take_answer(hello, t_s)
         if hello.flags & p.HelloFlag.BUSY:
             self.busy_seen = True
             self.problem("busy", "another host holds the board's session (a second hpsctl, on another link or "
@@ -302,6 +278,42 @@ class HostSession:
         if opened:
             return HelloVerdict.OPEN
         return HelloVerdict.OPENING if self.keyed else HelloVerdict.IGNORED
+
+    def _refused_hello(self, hello: p.Hello, raw: bytes, t_s: float) -> HelloVerdict | None:
+        """The verdict on a HELLO that is not a fresh answer to this host's challenge; None for one that is."""
+        found = hello_problem(hello, self.key, raw)
+        if found is not None:
+            self.problem(*found)
+            return HelloVerdict.FAILED
+        board = self.board
+        if hello.challenge != self.challenge:
+            if board is not None and hello.session_nonce != board.hello.session_nonce:
+                self._probe(t_s)  # a reboot answers this at once
+                return HelloVerdict.PROBE
+            return HelloVerdict.IGNORED
+        if self.key is None and self._adopted_s is not None:
+            allowed = self.counter + COUNTER_STEP + int(COUNTER_STEP_PER_S * max(0.0, t_s - self._adopted_s))
+            if hello.last_counter > allowed:
+                ahead = hello.last_counter - self.counter
+                self.problem("bad_counter", f"an unkeyed HELLO put the board's command counter at "
+                                            f"{hello.last_counter}, {ahead} above this host's: more than any host "
+                                            "sends since the last HELLO (a forged HELLO; a key stops these)")
+                return HelloVerdict.FAILED
+        return None
+
+    def _take_answer(self, hello: p.Hello, t_s: float) -> bool:
+        """A fresh answer tells the truth about the board's boot: a new challenge drawn; True if it rebooted."""
+        board = self.board
+        asked = self.acked_counter if self._acked_when_asked is None else self._acked_when_asked
+        self.challenge = self._draw()
+        self._acked_when_asked = None
+        self._unanswered = 0
+        rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
+                    or hello.last_counter < asked
+                    or (self._probe_for_time and self.acked_counter == 0))
+        self._probe_for_time = False
+        self._adopted_s = t_s  # the counter follows this one (busy ones too)
+        return rebooted
 
     def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
         """Adopt `hello` as `verdict` says (live: from `judge_hello`; replay: from the log)."""

@@ -117,18 +117,9 @@ class FirmwareCore:
         if not isinstance(frame, p.Command):
             return self._refuse("not a host frame")
         close = bool(frame.flags & _CLOSE_BIT)
-        # The cheap checks before the tag (docs/protocol.md, "Board rules" 8 to 13): they change nothing and
-        # answer nothing, so the firmware spends no HMAC on a forged frame that fails one.
-        if self.key_error or (self.key is not None and frame.tag is None):
-            return self._refuse("auth")
-        if origin != self.session_origin or not self.session:
-            if close and not self._authentic(raw, frame.tag):
-                return self._refuse("auth")  # a forged CLOSE gets no STATUS
-            return self._refuse("no_session", Reply.STATUS if close else Reply.NONE)
-        if frame.counter <= self.last_counter:
-            return self._refuse("stale")
-        if not self._authentic(raw, frame.tag):
-            return self._refuse("auth")
+        refused = self._refused_command(frame, raw, origin, close=close)
+        if refused is not None:
+            return refused
         self.last_counter = frame.counter
         self.session_frame_us = now_us
         if abs(frame.port_cdeg) > p.CDEG_LIMIT or abs(frame.starboard_cdeg) > p.CDEG_LIMIT:
@@ -142,6 +133,26 @@ class FirmwareCore:
             return _CLOSED
         if self.override:
             return _OVERRIDE
+        self._apply(frame, now_us)
+        return _APPLIED
+
+    def _refused_command(self, frame: p.Command, raw: bytes, origin: object, *, close: bool) -> Outcome | None:
+        """The refusal of a COMMAND that is not this session's next authentic one; None for one that is."""
+        # The cheap checks before the tag (docs/protocol.md, "Board rules" 8 to 13): they change nothing and
+        # answer nothing, so the firmware spends no HMAC on a forged frame that fails one.
+        if self.key_error or (self.key is not None and frame.tag is None):
+            return self._refuse("auth")
+        if origin != self.session_origin or not self.session:
+            if close and not self._authentic(raw, frame.tag):
+                return self._refuse("auth")  # a forged CLOSE gets no STATUS
+            return self._refuse("no_session", Reply.STATUS if close else Reply.NONE)
+        if frame.counter <= self.last_counter:
+            return self._refuse("stale")
+        if not self._authentic(raw, frame.tag):
+            return self._refuse("auth")
+        return None
+
+    def _apply(self, frame: p.Command, now_us: int) -> None:
         self.applied_counter = frame.counter
         self.commanded = True
         if frame.flags & _NEUTRAL_BIT:
@@ -151,7 +162,6 @@ class FirmwareCore:
             self.port_cdeg = round(clamp_abs(frame.port_cdeg, lim))
             self.starboard_cdeg = round(clamp_abs(frame.starboard_cdeg, lim))
         self.last_valid_us = now_us
-        return _APPLIED
 
     def _on_open(self, frame: p.Open, raw: bytes, now_us: int, origin: object) -> Outcome:
         # Every OPEN of this version is answered with a HELLO, refused ones too: the host learns the

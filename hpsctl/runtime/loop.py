@@ -192,6 +192,7 @@ class ControlLoop:
         self.tunes = tunes
         self._speed_logged = speed_input(station.config.vehicle.speed_m_s)  # what the station starts on
         self._refused_logged = 0
+        self._was_stale = True  # the last tick's: stale or waiting (an event when that changes)
         screen = getattr(link, "screen", None)  # a link that screens frames on its own thread (links.base.Mailbox)
         self._screen = screen if isinstance(screen, FrameScreen) else None
         self._screen_for: tuple[int | None, int] | None = None
@@ -382,15 +383,13 @@ class ControlLoop:
         self.station.health.screened = counts
 
     def _run(self, duration_s: float | None, stop: threading.Event) -> None:
-        clock, station, link, log, metrics = self.clock, self.station, self.link, self.log, self.metrics
-        truth, tunes = self.truth, self.tunes
+        clock, station, link, metrics = self.clock, self.station, self.link, self.metrics
         period = self.period_s
         start = clock.now()
         k = 0
         n_ticks = None if duration_s is None else max(1, round(duration_s / period))
-        was_stale = True
+        self._was_stale = True
         station.set_max_frame_bytes(link.max_frame_bytes)
-        session = station.session
         self._publish_screen()
         idle = getattr(link, "loop_idle", None)  # links.base.Mailbox's
         if not isinstance(idle, threading.Event):
@@ -401,54 +400,13 @@ class ControlLoop:
             if idle is not None:
                 idle.clear()  # the link's reader holds off until this tick is done
             t = clock.now()
-            lateness = t - deadline
-            if self.vehicle is not None:
-                self._read_speed_log(self.vehicle.true_speed_m_s)
-            speed = self._speed_request
-            if speed is not None and speed != self._speed_applied:
-                self._speed_applied = speed
-                station.set_speed_m_s(speed)
-                self._event(t, speed_event(speed, station.gain_scale))
-            if tunes is not None and tunes:
-                self._apply_tunes(t, tunes)
-            if self.pilot is not None:
-                self._pilot_tick(t, self.pilot)
-            self._drain(t)
-            if station.foreign_calibration_uid is not None and self.refuse_foreign_calibration:
-                self._refuse_calibration(t)
-            for source in self.event_sources:
-                for text in source.take_events():
-                    self._event(t, text)
-            station.set_link_resyncs(link.resyncs)
+            self._before_tick(t)
             tick = station.tick(t)
             for frame in tick.frames:
                 link.send(frame)
             self._publish_screen()
             self._log_bad_frames(t)
-            compute = clock.now() - t
-            true_roll = truth.true_roll_deg if truth else None
-            metrics.on_tick(tick, lateness, compute, true_roll)
-            if tick.fault:
-                self._event(t, tick.fault)
-            state = tick.state
-            stale = state is _STALE or state is _WAITING
-            if stale != was_stale:
-                self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
-                was_stale = stale
-            refused = session.board_refused
-            if refused != self._refused_logged and session.status is not None:
-                self._refused_logged = refused
-                self._event(t, f"the board refused {refused} host frames so far (last: "
-                               f"{session.status.refusal.name.lower()})")
-            if log:
-                log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
-            self.last_tick = tick
-            self._publish(t)
-            if self.check_control:
-                cause = session.no_control_cause(t)
-                if cause is not None:
-                    raise HpsctlError(f"no command was applied by the board in {t - (session.first_hello_s or 0):.0f} "
-                                      f"s: {cause}")
+            self._after_tick(t, tick, lateness_s=t - deadline, compute_s=clock.now() - t)
             if idle is not None:
                 idle.set()
             k += 1
@@ -460,6 +418,55 @@ class ControlLoop:
                 for j in range(skip):  # each skipped tick counts in the lateness, as late as it now is
                     metrics.on_skipped(now - (start + (k + j) * period))
                 k += skip
+
+    def _before_tick(self, t: float) -> None:
+        """What reaches the station between ticks, in order: speed, tunes, the pilot, the link's frames, events."""
+        station = self.station
+        if self.vehicle is not None:
+            self._read_speed_log(self.vehicle.true_speed_m_s)
+        speed = self._speed_request
+        if speed is not None and speed != self._speed_applied:
+            self._speed_applied = speed
+            station.set_speed_m_s(speed)
+            self._event(t, speed_event(speed, station.gain_scale))
+        if self.tunes:
+            self._apply_tunes(t, self.tunes)
+        if self.pilot is not None:
+            self._pilot_tick(t, self.pilot)
+        self._drain(t)
+        if station.foreign_calibration_uid is not None and self.refuse_foreign_calibration:
+            self._refuse_calibration(t)
+        for source in self.event_sources:
+            for text in source.take_events():
+                self._event(t, text)
+        station.set_link_resyncs(self.link.resyncs)
+
+    def _after_tick(self, t: float, tick: Tick, *, lateness_s: float, compute_s: float) -> None:
+        """The tick measured, its events and row logged, its snapshot published; a run that cannot control ended."""
+        truth, session = self.truth, self.station.session
+        true_roll = truth.true_roll_deg if truth else None
+        self.metrics.on_tick(tick, lateness_s, compute_s, true_roll)
+        if tick.fault:
+            self._event(t, tick.fault)
+        state = tick.state
+        stale = state is _STALE or state is _WAITING
+        if stale != self._was_stale:
+            self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
+            self._was_stale = stale
+        refused = session.board_refused
+        if refused != self._refused_logged and session.status is not None:
+            self._refused_logged = refused
+            self._event(t, f"the board refused {refused} host frames so far (last: "
+                           f"{session.status.refusal.name.lower()})")
+        if self.log:
+            self.log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
+        self.last_tick = tick
+        self._publish(t)
+        if self.check_control:
+            cause = session.no_control_cause(t)
+            if cause is not None:
+                raise HpsctlError(f"no command was applied by the board in {t - (session.first_hello_s or 0):.0f} "
+                                  f"s: {cause}")
 
     def _close(self) -> None:
         """CLOSE every period until the board acknowledges neutral fins, for at most CLOSE_WAIT_S."""

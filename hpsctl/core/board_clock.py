@@ -20,6 +20,7 @@ _HALF = 0x80000000
 
 
 class Step(str, Enum):
+    """Where a sample's board time falls against the newest one so far."""
     FORWARD = "forward"  # newer than every sample so far
     BEHIND = "behind"  # a little older than the newest: reordered or duplicated
     BACKWARDS = "backwards"  # far older: the board restarted, or a replay
@@ -32,10 +33,13 @@ _FORWARD, _BEHIND, _BACKWARDS, _AHEAD = Step.FORWARD, Step.BEHIND, Step.BACKWARD
 
 
 class BoardClock:
+    """The board's 32-bit microsecond clock unwrapped into one time line, each sample placed on it."""
+
     def __init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
+        """Forget every sample: the next one starts the time line (a new board session)."""
         self._raw: int | None = None
         self._newest_us = 0
         self._newest_host_s = 0.0

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 
 class CoastFit(NamedTuple):
+    """A glide's fit: C_D A with its standard error, the deceleration slope, the first speed, the samples used."""
     drag_area_m2: float  # C_D A
     drag_area_se_m2: float  # its standard error from the fit alone
     deceleration_per_m: float  # k / m_eff, 1/m: the slope of 1/v against t

@@ -27,6 +27,7 @@ MAX_DURATION_S = 3600.0
 
 
 class ExcitationKind(str, Enum):
+    """The shape of a `run --excite` signal."""
     DOUBLET = "doublet"  # +A for half a period, -A for the next half, then rest for two periods; repeated
     CHIRP = "chirp"  # a sine sweeping the band, its frequency rising exponentially (equal time per octave)
     PRBS = "prbs"  # a random binary sequence of +-A, one bit every 1 / (2 f_hi), seeded
@@ -38,6 +39,7 @@ DEFAULT_BAND_HZ = {ExcitationKind.DOUBLET: (1.0, 1.0), ExcitationKind.CHIRP: (0.
 
 @dataclass(frozen=True)
 class Excitation:
+    """A `run --excite` spec: its kind, amplitude, band, length and seed, as the log records it."""
     kind: ExcitationKind
     amplitude_deg: float
     f_lo_hz: float
@@ -59,6 +61,7 @@ class Excitation:
         return Excitation(self.kind, limit_deg, self.f_lo_hz, self.f_hi_hz, self.duration_s, self.seed)
 
     def signal(self) -> ExcitationSignal:
+        """The signal this spec describes, to be sampled at times since it started."""
         return ExcitationSignal(self)
 
 
@@ -74,6 +77,7 @@ class ExcitationSignal:
         self._bits = [1.0 if rng.getrandbits(1) else -1.0 for _ in range(n_bits)]
 
     def value_deg(self, t_s: float) -> float:
+        """The coupled deflection (deg) at `t_s` since the excitation started; 0 outside its duration."""
         e = self.excitation
         if not 0.0 <= t_s < e.duration_s:
             return 0.0

@@ -27,6 +27,7 @@ MIN_SAMPLES = 50
 
 @dataclass(frozen=True)
 class FreeRoll:
+    """A release's fit: natural period, damping ratio, the heel it was let go from and when, and the fit's residual."""
     natural_period_s: float
     damping_ratio: float
     release_deg: float
@@ -35,6 +36,7 @@ class FreeRoll:
     samples: int
 
     def as_dict(self) -> dict[str, float | int]:
+        """The fit as `--json` and the log's event give it."""
         return {"natural_period_s": self.natural_period_s, "damping_ratio": self.damping_ratio,
                 "release_deg": self.release_deg, "released_at_s": self.released_at_s,
                 "residual_rms_deg": self.residual_rms_deg, "samples": self.samples}

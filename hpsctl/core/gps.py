@@ -28,6 +28,7 @@ _EVENT = re.compile(r"^gps fix (-?\d+\.\d+) (-?\d+\.\d+) q (\d+) sats (\d+|-) hd
 
 
 class GpsFix(NamedTuple):
+    """One position from a GGA or RMC sentence, with the receiver's quality, satellites, HDOP and UTC."""
     lat_deg: float
     lon_deg: float
     quality: int  # GGA's fix quality (1 GPS, 2 DGPS, ...); RMC gives none: 1
@@ -38,6 +39,7 @@ class GpsFix(NamedTuple):
 
 
 def gps_event(fix: GpsFix) -> str:
+    """The fix as the log's event text (`gps_from_event` reads it back)."""
     sats = "-" if fix.sats is None else str(fix.sats)
     hdop = "-" if fix.hdop is None else f"{fix.hdop:.1f}"
     return (f"{EVENT_PREFIX}{fix.lat_deg:.7f} {fix.lon_deg:.7f} q {fix.quality} sats {sats} hdop {hdop} "
@@ -57,6 +59,7 @@ def gps_from_event(text: str) -> GpsFix | None:
 
 
 def pynmea2_or_hint() -> Any:
+    """pynmea2, or one line saying which extra to install."""
     try:
         import pynmea2
     except ImportError:
@@ -66,6 +69,7 @@ def pynmea2_or_hint() -> Any:
 
 @dataclass
 class NmeaCounts:
+    """What a GPS stream held so far: sentences, fixes, sentences without a fix, bad lines, other types."""
     sentences: int = 0  # well-formed, checksum right
     fixes: int = 0
     no_fix: int = 0  # well-formed, but the receiver has no position yet
@@ -91,6 +95,7 @@ class NmeaParser:
         self._last_utc: str | None = None
 
     def feed(self, line: str) -> GpsFix | None:
+        """One line from the receiver: its fix, or None (counted in `counts` either way)."""
         text = line.strip()
         if not text:
             return None
@@ -161,5 +166,6 @@ def local_m(fixes: list[GpsFix]) -> tuple[list[float], list[float]]:
 
 
 def path_length_m(fixes: list[GpsFix]) -> float:
+    """The length of the path through `fixes`, in metres on the local plane of the first."""
     north, east = local_m(fixes)
     return sum(math.hypot(north[i + 1] - north[i], east[i + 1] - east[i]) for i in range(len(fixes) - 1))

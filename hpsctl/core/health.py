@@ -125,6 +125,7 @@ class LinkHealth:
     _recent: deque[float] = field(default_factory=deque)
 
     def on_frame(self, t_s: float) -> None:
+        """A board frame arrived at `t_s`: counted, and kept for the last second's rate."""
         self.frames += 1
         self.last_frame_s = t_s
         recent = self._recent
@@ -133,12 +134,14 @@ class LinkHealth:
             recent.popleft()
 
     def frames_per_s(self, now_s: float) -> float:
+        """Board frames in the second before `now_s`."""
         recent = self._recent
         while recent and recent[0] < now_s - 1.0:
             recent.popleft()
         return float(len(recent))
 
     def snapshot(self, now_s: float) -> HealthSnapshot:
+        """The link's health at `now_s`, frozen, for another thread (the dashboard) to read."""
         return HealthSnapshot(t_s=now_s, frames_per_s=self.frames_per_s(now_s), loss_pct=self.loss_pct,
                               lost_samples=self.sequence.lost,
                               crc_errors=self.crc_errors + self.screened.get("crc", 0),
@@ -161,6 +164,7 @@ class LinkHealth:
 
     @property
     def lost_samples(self) -> int:
+        """IMU samples the sequence numbers say never arrived."""
         return self.sequence.lost
 
     @property
@@ -171,6 +175,7 @@ class LinkHealth:
         return 100.0 * lost / total if total else 0.0
 
     def summary(self, now_s: float) -> dict[str, float | int | list[float] | dict[str, int] | None]:
+        """The link's figures for the run's summary and `--json`."""
         return {
             "frames": self.frames,
             "frames_per_s": self.frames_per_s(now_s),

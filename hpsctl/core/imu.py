@@ -32,14 +32,17 @@ ODR_HZ = {1: 12.5, 2: 26.0, 3: 52.0, 4: 104.0, 5: 208.0, 6: 416.0, 7: 833.0,
 
 
 def accel_fs_code(fs_g: int) -> int:
+    """The LSM6DS3 register code of an accelerometer full scale in g (00=2, 01=16, 10=4, 11=8)."""
     return {v: k for k, v in ACCEL_FS_G.items()}[fs_g]
 
 
 def gyro_fs_code(fs_dps: int) -> int:
+    """The LSM6DS3 register code of a gyro full scale in deg/s."""
     return {v: k for k, v in GYRO_FS_DPS.items()}[fs_dps]
 
 
 def odr_code(odr_hz: float) -> int:
+    """The LSM6DS3 register code of an output data rate in Hz."""
     return {v: k for k, v in ODR_HZ.items()}[odr_hz]
 
 
@@ -54,14 +57,17 @@ class SensorSettings:
 
     @property
     def accel_m_s2_per_lsb(self) -> float:
+        """One accelerometer count in m/s^2 at this full scale (the datasheet's mg/LSB)."""
         return ACCEL_MG_PER_LSB[self.accel_fs_g] * 1e-3 * G0_M_S2
 
     @property
     def gyro_rad_s_per_lsb(self) -> float:
+        """One gyro count in rad/s at this full scale (8.75 mdps/LSB at 245 deg/s)."""
         return GYRO_MDPS_PER_LSB[self.gyro_fs_dps] * 1e-3 * DEG
 
     @classmethod
     def from_codes(cls, whoami: int, accel_code: int, gyro_code: int, odr: int) -> SensorSettings:
+        """The settings a HELLO reports; HpsctlError (one line) for an IMU or a code hpsctl does not know."""
         if whoami not in WHOAMI_CHIPS:
             found = "no IMU answered" if whoami == 0 else f"IMU WHO_AM_I {whoami:#04x}"
             raise HpsctlError(f"board reports {found}; hpsctl knows 0x69 (LSM6DS3), 0x6A (LSM6DS3TR-C) and "
@@ -94,17 +100,20 @@ def rotation_rpy_deg(roll: float, pitch: float, yaw: float) -> Mat3:
 
 
 def mat_vec(m: Mat3, v: Vec3) -> Vec3:
+    """The 3x3 matrix `m` times the vector `v`."""
     return (m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
             m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
             m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2])
 
 
 def mat_mul(a: Mat3, b: Mat3) -> Mat3:
+    """The 3x3 product `a` `b`."""
     return tuple(tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3))
                  for i in range(3))  # type: ignore[return-value]
 
 
 def transpose(m: Mat3) -> Mat3:
+    """The transpose of `m` (its inverse, for a rotation)."""
     return tuple(tuple(m[j][i] for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
@@ -152,12 +161,14 @@ class Scaler:
         self._accel_map = (*ma[0], *ma[1], *ma[2], *ba)
 
     def gyro(self, gx: int, gy: int, gz: int) -> Vec3:
+        """Raw gyro counts -> vehicle-frame rate, rad/s, calibrated."""
         m00, m01, m02, m10, m11, m12, m20, m21, m22, b0, b1, b2 = self._gyro_map
         return (m00 * gx + m01 * gy + m02 * gz - b0,
                 m10 * gx + m11 * gy + m12 * gz - b1,
                 m20 * gx + m21 * gy + m22 * gz - b2)
 
     def accel(self, ax: int, ay: int, az: int) -> Vec3:
+        """Raw accelerometer counts -> vehicle-frame specific force, m/s^2, calibrated."""
         m00, m01, m02, m10, m11, m12, m20, m21, m22, b0, b1, b2 = self._accel_map
         return (m00 * ax + m01 * ay + m02 * az - b0,
                 m10 * ax + m11 * ay + m12 * az - b1,

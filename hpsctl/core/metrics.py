@@ -41,6 +41,7 @@ class Histogram:
         self.max = -math.inf
 
     def add(self, x: float) -> None:
+        """Count one value (seconds) in its bin, and in the minimum and maximum."""
         self.n += 1
         if x < self.min:
             self.min = x
@@ -130,6 +131,7 @@ class RunMetrics:
 
     def on_tick(self, tick: Tick, lateness_s: float = 0.0, compute_s: float = 0.0,
                 true_roll_deg: float | None = None) -> None:
+        """One tick's command, its lateness and compute time, and (simulator) the true roll."""
         dt = self.period_s
         t = tick.t_s
         self.ticks += 1
@@ -176,6 +178,7 @@ class RunMetrics:
             self._true_max = max(self._true_max, abs(true_roll_deg))
 
     def on_estimate(self, estimate: Estimate, true_deg: float | None) -> None:
+        """One sample's estimate, against the true roll where the simulator gives it."""
         self.samples += 1
         if true_deg is not None:
             e = estimate.roll_deg - true_deg
@@ -199,6 +202,7 @@ class RunMetrics:
         return None if p99 is None else p99 * 1e3
 
     def summary(self) -> dict[str, Any]:
+        """The run's figures, as the summary line and `--json` give them."""
         duration = 0.0 if self._t0 is None else self._t_last - self._t0 + self.period_s
         if not self._inside_at_end:
             ret: float | None = None

@@ -36,9 +36,11 @@ class PadReading:
     presses: tuple[int, ...] = (0,) * len(PAD_BUTTONS)
 
     def axis(self, name: str) -> float:
+        """The named axis's position, -1 to 1."""
         return self.axes[PAD_AXES.index(name)]
 
     def pressed(self, name: str) -> int:
+        """How many times the named button was pressed since the pad was opened."""
         return self.presses[PAD_BUTTONS.index(name)]
 
 
@@ -165,6 +167,7 @@ _EVENT = re.compile(r"pilot: roll (\S+) deg, pitch (\S+) deg, yaw (\S+), throttl
 
 
 def pilot_from_event(text: str) -> PilotInput | None:
+    """The pilot's input recorded in a log event, or None for any other event."""
     m = _EVENT.match(text)
     if m is None:
         return None

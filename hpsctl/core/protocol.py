@@ -38,6 +38,7 @@ KEYED_MIN_PACKET = IMU_FIRST_BYTES + AUTH_TAG_BYTES  # 28: a signed one-sample I
 
 
 class FrameType(IntEnum):
+    """The first byte of every frame (docs/protocol.md)."""
     HELLO = 0x01
     IMU = 0x02
     STATUS = 0x03
@@ -47,6 +48,7 @@ class FrameType(IntEnum):
 
 
 class HelloFlag(IntFlag):
+    """HELLO's flags byte (bits 4-5 hold the transport instead)."""
     AUTH_REQUIRED = 0x01
     OVERRIDE_INPUT = 0x02
     KEY_ERROR = 0x04  # the board's key is malformed: it refuses every command
@@ -59,12 +61,14 @@ _HELLO_FLAG_BITS = 0xCF
 
 
 class Transport(IntEnum):
+    """The medium a board's HELLO says it answers on."""
     USB = 0
     UDP = 1
     BLE = 2
 
 
 class StatusFlag(IntFlag):
+    """STATUS's flags byte (bits 5-7 hold the last refusal instead)."""
     FAILSAFE = 0x01
     OVERRIDE = 0x02
     IMU_FAULT = 0x04
@@ -89,12 +93,14 @@ class Refusal(IntEnum):
 
 
 class CommandFlag(IntFlag):
+    """COMMAND's flags byte."""
     NEUTRAL = 0x01  # host asks for neutral fins (its data is stale, or open loop)
     CLOSE = 0x02  # host is leaving: fins neutral, session ends, STATUS at once
     AUTH = 0x80  # a tag follows the values
 
 
 class OpenFlag(IntFlag):
+    """OPEN's flags byte."""
     HEALTH = 0x01  # send this host HEALTH frames (a board that predates them ignores the bit)
     AUTH = 0x80  # counter and tag follow
 
@@ -137,6 +143,7 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Hello:
+    """The board's HELLO: who it is, its IMU settings, its session nonce and counters, and the challenge it answers."""
     protocol_version: int
     firmware_version: tuple[int, int, int]
     whoami: int
@@ -184,6 +191,7 @@ class ImuFrame(NamedTuple):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Status:
+    """The board's STATUS: the fins it holds, the last command it applied, its counts and the last refusal."""
     flags: int
     t_us: int
     last_command: int  # low 16 bits of the counter of the last applied COMMAND
@@ -196,14 +204,17 @@ class Status:
 
     @property
     def failsafe(self) -> bool:
+        """The board's failsafe has the fins neutral."""
         return bool(self.flags & _FAILSAFE_BIT)
 
     @property
     def override(self) -> bool:
+        """The pilot's override input holds the fins."""
         return bool(self.flags & _OVERRIDE_BIT)
 
     @property
     def refusal(self) -> Refusal:
+        """Why the board refused the last host frame it refused."""
         return Refusal((self.flags >> 5) & 0x07)
 
 
@@ -223,6 +234,7 @@ class Health:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Command:
+    """A host COMMAND: the counter, each fin's deflection in centidegrees, the flags and the tag if keyed."""
     counter: int
     port_cdeg: int
     starboard_cdeg: int
@@ -232,6 +244,7 @@ class Command:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Open:
+    """A host OPEN: the challenge the board must answer, the largest frame the host takes, flags, counter and tag."""
     challenge: int
     max_frame_bytes: int = 0  # the largest frame the host takes in one packet; 0 = the medium's default
     flags: int = 0
@@ -341,6 +354,7 @@ def _status_body(s: Status) -> bytes:
 
 
 def encode_status(s: Status, *, key: bytes | None = None, nonce: int = 0, epoch: int = 0) -> bytes:
+    """STATUS as the board sends it (signed with `key` when given): for tests and the simulated board."""
     return _signed(_status_body(s), key, nonce, epoch)
 
 
@@ -351,6 +365,7 @@ def _health_body(h: Health) -> bytes:
 
 
 def encode_health(h: Health, *, key: bytes | None = None, nonce: int = 0, epoch: int = 0) -> bytes:
+    """HEALTH as the board sends it (signed with `key` when given): for tests and the simulated board."""
     return _signed(_health_body(h), key, nonce, epoch)
 
 
@@ -574,6 +589,7 @@ class Packetizer:
         self.resyncs = 0
 
     def feed(self, data: bytes) -> list[bytes]:
+        """Bytes from a stream link -> the COBS-decoded frames completed in them (garbage counted in `resyncs`)."""
         frames: list[bytes] = []
         if not data:
             return frames

@@ -58,6 +58,8 @@ class ScreenView:
 
 
 class TokenBucket:
+    """A rate limit: `rate_per_s` tokens a second, at most `burst` saved up."""
+
     def __init__(self, rate_per_s: float, burst: int) -> None:
         self.rate, self.burst = rate_per_s, float(burst)
         self.tokens = float(burst)
@@ -65,6 +67,7 @@ class TokenBucket:
         self.why = ("rate_limited", "")  # what a drop by this bucket is counted as, made once
 
     def take(self, t_s: float) -> bool:
+        """Take one token at `t_s`; False when none is left (the frame is dropped)."""
         if self.t_s is not None:
             self.tokens = min(self.burst, self.tokens + (t_s - self.t_s) * self.rate)
         self.t_s = t_s
@@ -117,6 +120,12 @@ class _Tagger:
 
 
 class FrameScreen:
+    """Board frames judged before the loop sees them: CRC, the session's and counters' cheap checks, the tag, rates.
+
+    Run on a link's reader thread or in the UDP link's screen process; `view` is the loop's side of what it
+    needs to know (the adopted board session), and `dropped` counts what it kept from the loop, by kind.
+    """
+
     def __init__(self) -> None:
         self.view = ScreenView()
         self.dropped = dict.fromkeys(DROP_KINDS, 0)

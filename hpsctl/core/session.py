@@ -39,6 +39,7 @@ _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "
 
 
 class Phase(str, Enum):
+    """Where the host's side of the board session is."""
     WAITING = "waiting"  # for a HELLO that answers the challenge
     OPENING = "opening"  # keyed: the authenticated OPEN is out
     OPEN = "open"
@@ -62,10 +63,12 @@ class HelloVerdict(str, Enum):
 
     @property
     def adopts(self) -> bool:
+        """The HELLO is adopted as the board's current state."""
         return self in _ADOPTING
 
     @property
     def new_board(self) -> bool:
+        """The HELLO starts a new board session (a new board, or the same one rebooted)."""
         return self in (HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENING)
 
 
@@ -74,6 +77,7 @@ _ADOPTING = frozenset({HelloVerdict.NEW_BOARD_OPEN, HelloVerdict.NEW_BOARD_OPENI
 
 
 class StatusOutcome(NamedTuple):
+    """What a STATUS did: accepted or not, and the command round trip it completes."""
     accepted: bool
     rtt_ms: float | None = None  # the command round trip this STATUS completes
 
@@ -124,12 +128,14 @@ class Epochs:
         self.t_us, self.epoch = t_us, epoch
 
     def of(self, t_us: int) -> int:
+        """The wrap count of board time `t_us` near the newest one seen (either side of a wrap)."""
         d = ((t_us - self.t_us + 0x80000000) & 0xFFFFFFFF) - 0x80000000  # signed distance
         if d >= 0:
             return self.epoch + (1 if t_us < self.t_us else 0)  # forward, across the wrap or not
         return self.epoch - (1 if t_us > self.t_us else 0)  # backward, across the wrap or not
 
     def seen(self, t_us: int) -> None:
+        """`t_us` arrived: it becomes the newest board time if it is."""
         epoch = self.of(t_us)
         if epoch > self.epoch or (epoch == self.epoch and t_us > self.t_us):
             self.t_us, self.epoch = t_us, epoch
@@ -547,4 +553,5 @@ class HostSession:
 
     @property
     def close_acknowledged(self) -> bool:
+        """The board's STATUS acknowledged the CLOSE: fins neutral, session ended."""
         return self.close_acked_s is not None

@@ -33,6 +33,7 @@ def drag_area_m2(vehicle: VehicleConfig) -> float:
 
 
 def drag_n(vehicle: VehicleConfig, speed_m_s: float) -> float:
+    """The hull's drag at `speed_m_s`, N (quadratic, against the motion)."""
     return 0.5 * vehicle.water_density_kg_m3 * drag_area_m2(vehicle) * speed_m_s * abs(speed_m_s)
 
 
@@ -44,6 +45,7 @@ def static_thrust_n(vehicle: VehicleConfig, power_w: float) -> float:
 
 
 def thrust_n(vehicle: VehicleConfig, power_w: float, speed_m_s: float) -> float:
+    """The propeller's thrust from shaft power at speed, N: eta P / v, bounded by the static thrust."""
     if power_w <= 0.0:
         return 0.0
     bound = static_thrust_n(vehicle, power_w)
@@ -53,6 +55,7 @@ def thrust_n(vehicle: VehicleConfig, power_w: float, speed_m_s: float) -> float:
 
 
 def surge_accel_m_s2(vehicle: VehicleConfig, power_w: float, speed_m_s: float) -> float:
+    """Thrust minus drag over the surge mass (floodwater and added mass included), m/s^2."""
     return (thrust_n(vehicle, power_w, speed_m_s) - drag_n(vehicle, speed_m_s)) / surge_mass_kg(vehicle)
 
 

@@ -70,11 +70,13 @@ class TrackBound:
 
     @classmethod
     def for_config(cls, track: TrackConfig, *, calibrated: bool) -> TrackBound:
+        """The drift bound's error terms from the config, for a calibrated gyro or not."""
         bias = track.gyro_bias_residual_dps if calibrated else track.uncalibrated_gyro_bias_dps
         return cls(gyro_bias_rad_s=bias * DEG, noise_density_rad_rt_s=track.gyro_noise_density_dps_rt_hz * DEG,
                    scale_error=track.gyro_scale_error, speed_error=track.speed_uncertainty)
 
     def heading_error_rad(self, elapsed_s: float, turned_rad: float) -> float:
+        """The heading error expected after `elapsed_s` with `turned_rad` turned (bias, 3 sigma noise, scale)."""
         return (self.gyro_bias_rad_s * elapsed_s + 3.0 * self.noise_density_rad_rt_s * math.sqrt(elapsed_s)
                 + self.scale_error * turned_rad)
 
@@ -104,6 +106,7 @@ class Track:
         return math.hypot(self.x_m[-1] - self.true_x_m[-1], self.y_m[-1] - self.true_y_m[-1])
 
     def summary(self) -> dict[str, float | int | None]:
+        """The track's figures for `--json`: distance, end error (simulator), drift bound, GPS path length."""
         end = self.end_error_m
         out: dict[str, float | int | None] = {"distance_m": round(self.distance_m, 3),
                                               "end_error_m": None if end is None else round(end, 3),
@@ -162,6 +165,7 @@ class DeadReckoner:
         tr.roll_deg.append(roll_rad / DEG)
 
     def on_truth(self, t_s: float, pose: Pose) -> None:
+        """The simulator's true pose at a tick, kept beside the estimate."""
         tr = self.track
         tr.true_t_s.append(t_s)
         tr.true_x_m.append(pose.x_m)

@@ -35,6 +35,7 @@ class Param:
 
     @property
     def tunable(self) -> bool:
+        """A MAVLink PARAM_SET may change this one (with `--mavlink-tune`); limits may not."""
         return self.controller is not None
 
 
@@ -68,10 +69,12 @@ def params_for(config: Config) -> tuple[Param, ...]:
 
 
 def param_by_id(param_id: str) -> Param | None:
+    """The parameter a MAVLink id names, or None."""
     return next((p for p in PARAMS if p.param_id == param_id), None)
 
 
 def param_value(config: Config, key: str) -> float:
+    """The config's value at a dotted key, as a float."""
     node: Any = config
     for part in key.split("."):
         node = getattr(node, part)
@@ -88,6 +91,7 @@ def _field_meta(key: str) -> dict[str, Any]:
 
 
 def range_text(key: str) -> str:
+    """The range a config key allows, in words, with its unit."""
     meta = _field_meta(key)
     return f"{meta['lo']:g} to {meta['hi']:g} {meta.get('unit', '')}".rstrip()
 
@@ -125,6 +129,7 @@ def tune_event(key: str, value: float, old: float) -> str:
 
 
 def tune_refused_event(param_id: str, why: str) -> str:
+    """The log event of a refused PARAM_SET."""
     return f"tune refused: {param_id}: {why}"
 
 

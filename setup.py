@@ -1,4 +1,4 @@
-"""Optional compilation of hpsctl's pure layers with mypyc (docs/benchmarks.md, "Compiled with mypyc").
+"""Optional compilation of hpsctl's pure layers with mypyc (docs/benchmarks.md, "Compiled build").
 
     HPSCTL_COMPILE=1 pip install .
 

@@ -114,7 +114,7 @@ BENCH_S = 12.0  # the bench's runs cut short: the events come at 0-2 s, and 12 s
 
 def test_bench_control_compares_the_published_baselines_at_matched_lean() -> None:
     """The sprint (8 N m stepped on at 0.5 m/s, the hull speeding up) and the release without the bumpless ramp,
-    at 0.5 m/s, figures about each controller's own lean (docs/benchmarks.md has the whole bench, 3 seeds)."""
+    at 0.5 m/s, figures about each controller's own lean (docs/bench.md has the whole bench, 3 seeds)."""
     from hpsctl.commands.bench import SCENARIOS, robustness, run_bench
 
     b = run_bench(load_config(), ["sprint", "initial-roll-no-ramp"], speeds=(0.5,), seeds=1, duration_s=BENCH_S)

@@ -254,8 +254,9 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
     What a stalled viewer (a laptop gone out of WiFi range) must not do is hold up the loop: a server or publisher
     that waited on its full socket would add milliseconds. The baseline is a viewer that reads everything, so
     what is compared is the stall alone: serving itself costs the loop about 0.05-0.15 ms of p99 at 1 kHz over no
-    server at all (docs/benchmarks.md), with or without a stalled client, and CI's machine and this one both put
-    that over a 0.1 ms bound against a run without a server. Designed against flakiness on a shared machine:
+    server at all (docs/benchmarks.md, "Loop lateness and live servers"), with or without a stalled client, and
+    CI's machine and this one both put that over a 0.1 ms bound against a run without a server. Designed against
+    flakiness on a shared machine:
     real-time priority (SCHED_FIFO), so other processes' load does not decide the tails; 1 kHz, 5000 ticks a run;
     interleaved, three runs of each, each kind compared by its best run (load only ever adds lateness). At 1 kHz
     the client is sent about 0.7 MB/s, more than loopback's socket buffers take in 5 s (the stalled one's own is

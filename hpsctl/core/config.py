@@ -170,7 +170,7 @@ class ControlConfig:
     deadband_lead_s: float = num(0.3, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
                                  "at the present rate as well: it acts before a rising roll leaves the band "
                                  "(0: on the roll alone, as the thesis's). 0.3 s: bench control's sprint "
-                                 "(docs/benchmarks.md)")
+                                 "(docs/bench.md, Deadband lead)")
     lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
                                     "aims for within this of the setpoint, and the hull's righting moment "
                                     "carries part of a steady torque")

@@ -1,6 +1,6 @@
 """Helper threads (log writer, live servers) kept off the GIL while the control loop is due to tick.
 
-Measured at 1 kHz at real-time priority (docs/benchmarks.md, "Live Foxglove server and loop lateness"):
+Measured at 1 kHz at real-time priority (docs/benchmarks.md, "Loop lateness and live servers"):
 a publisher that only avoided the last spin-plus-switch-interval before each deadline still made the loop's
 p99 lateness 0.1-0.2 ms worse, because it also took the GIL from a loop that woke late and ran pieces of work
 longer than the room left before the next deadline.

@@ -111,3 +111,38 @@ def test_config_reference_is_current() -> None:
 def test_docs_links_exist() -> None:
     for target in re.findall(r"\]\(((?:docs|configs)/[^)#]*)", README):
         assert (ROOT / target).exists(), target
+
+
+def _anchor(heading: str) -> str:
+    """A heading's anchor as GitHub makes it: lower case, punctuation but `-` and `_` dropped, spaces to `-`."""
+    return re.sub(r"[^\w\- ]", "", heading.replace("`", "").strip().lower()).replace(" ", "-")
+
+
+def _headings(doc: Path) -> set[str]:
+    return {m.group(1).replace("`", "").strip() for m in re.finditer(r"^#+ (.+)$", doc.read_text(), re.M)}
+
+
+def _citing_files() -> list[Path]:
+    roots = [ROOT / "README.md", ROOT / "setup.py", *(ROOT / "docs").glob("*.md"), *(ROOT / "configs").glob("*")]
+    for folder in ("hpsctl", "tests", "benchmarks"):
+        roots += (ROOT / folder).rglob("*.py")
+    return [*roots, *(ROOT / ".ci").iterdir()]
+
+
+def test_a_cited_section_of_a_doc_is_a_heading_it_has() -> None:
+    """A link to a doc's section (its anchor) and a citation of one by its quoted heading, in the README, the docs,
+    code comments, configs and CI, name a heading the doc has: a section renamed or folded away breaks here, not
+    in front of a reader."""
+    missing = []
+    for path in _citing_files():
+        text = re.sub(r"\s+", " ", path.read_text())
+        here = path.parent if path.parent.name == "docs" else ROOT
+        for doc, anchor in re.findall(r"\]\(((?:docs/)?[\w-]+\.md)#([^)]+)\)", text):
+            target = (here / doc) if (here / doc).exists() else ROOT / "docs" / doc
+            if anchor not in {_anchor(h) for h in _headings(target)}:
+                missing.append(f"{path.relative_to(ROOT)}: {doc}#{anchor}")
+        for doc, heading in re.findall(r"(docs/[\w-]+\.md),? \(?\"([^\"]+)\"", text):
+            # a heading's first words name it too: "HEALTH" for "HEALTH (0x04), 18 bytes, 26 with a key"
+            if not any(h == heading or h.startswith(heading + " ") for h in _headings(ROOT / doc)):
+                missing.append(f"{path.relative_to(ROOT)}: {doc} \"{heading}\"")
+    assert not missing, missing

@@ -1,4 +1,9 @@
-"""Optional compilation of hpsctl's pure layers with mypyc (docs/benchmarks.md, "Compiled with mypyc").
+"""The simulator's C kernel at every install, and the optional compilation of the pure layers with mypyc.
+
+Every install, editable ones too, builds hpsctl/sim/_kernel.c (the simulated board's plant and IMU, loaded by
+hpsctl/sim/kernel.py; docs/benchmarks.md, "The simulator's kernel"). It is a module of its own that no .py
+shadows, so an editable install can have it; where no C compiler works the build says so and the simulator runs
+its Python, which gives the same numbers, only slower.
 
     HPSCTL_COMPILE=1 pip install .
 
@@ -14,7 +19,7 @@ import os
 import sys
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 MYPY = "mypy>=1.10,<3"  # the test extra's range: mypyc is part of mypy
@@ -33,16 +38,37 @@ def _note(text: str) -> None:
     sys.stderr.write(f"hpsctl build: {text}\n")
 
 
+# The kernel must give the bits its Python gives: no fused multiply-adds, no library calls merged (sincos)
+KERNEL = Extension("hpsctl.sim._kernel", ["hpsctl/sim/_kernel.c"],
+                   extra_compile_args=[] if sys.platform == "win32" else ["-ffp-contract=off", "-fno-builtin"])
+
+
 class _OptionalBuildExt(build_ext):
-    """Builds the compiled modules, or none of them: without a working C compiler, pure Python."""
+    """Builds the compiled modules, or none of them: without a working C compiler, pure Python. The kernel is
+    tried on its own too, so a failed mypyc build still leaves the simulator compiled."""
 
     def run(self) -> None:
         try:
             super().run()
         except Exception as e:  # distutils' compiler errors have no common base besides Exception
-            for out in self.get_outputs():  # a shim without its shared library would fail at import
-                Path(out).unlink(missing_ok=True)
+            self._drop_outputs()
             _note(f"compiling failed ({type(e).__name__}: {e}); installing pure Python instead")
+            if len(self.extensions) > 1:
+                self._kernel_alone()
+
+    def _kernel_alone(self) -> None:
+        self.extensions = [KERNEL]
+        try:
+            super().run()
+        except Exception as e:
+            self._drop_outputs()
+            _note(f"compiling the simulator's kernel failed too ({type(e).__name__}: {e})")
+        else:
+            _note("the simulator's kernel is compiled")
+
+    def _drop_outputs(self) -> None:
+        for out in self.get_outputs():  # a shim without its shared library would fail at import
+            Path(out).unlink(missing_ok=True)
 
 
 def _compiled() -> list[object]:
@@ -62,7 +88,7 @@ def _compiled() -> list[object]:
 
 extensions = _compiled()
 setup(
-    ext_modules=extensions,
+    ext_modules=[KERNEL, *extensions],
     cmdclass={"build_ext": _OptionalBuildExt},
     setup_requires=[MYPY] if os.environ.get("HPSCTL_COMPILE") == "1" and not extensions else [],
 )

@@ -92,4 +92,10 @@ def test_a_source_edited_after_it_was_compiled_is_named(tmp_path: Path) -> None:
             built = core / f"{name}{EXTENSION_SUFFIXES[0]}"
             built.write_bytes(b"")
             os.utime(built, (compiled_s, compiled_s))
-    assert stale_compiled(str(tmp_path)) == [str(core / "edited.py")]
+    sim = tmp_path / "sim"  # the simulator's C kernel: its source is a .c
+    sim.mkdir()
+    (sim / "_kernel.c").write_text("")
+    os.utime(sim / "_kernel.c", (1010.0, 1010.0))
+    (sim / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
+    os.utime(sim / f"_kernel{EXTENSION_SUFFIXES[0]}", (1000.0, 1000.0))
+    assert stale_compiled(str(tmp_path)) == [str(core / "edited.py"), str(sim / "_kernel.c")]

@@ -2,8 +2,9 @@
 
 `HPSCTL_COMPILE=1 pip install .` (setup.py) compiles the pure layers with mypyc. Python imports a compiled
 module instead of the .py next to it, so if a source is edited after it was compiled (an in-place build in a
-checkout), the old code runs without a sign. `stale_compiled` names each such source; `hpsctl` warns at start
-(hpsctl.commands.entry). It only lists folders, so a pure-Python install pays nothing for it.
+checkout), the old code runs without a sign. The simulator's C kernel (hpsctl/sim/_kernel.c, built in place by
+every editable install) is the same hazard for its .c source. `stale_compiled` names each such source; `hpsctl`
+warns at start (hpsctl.commands.entry). It only lists folders, so a pure-Python install pays nothing for it.
 """
 
 from __future__ import annotations
@@ -29,11 +30,12 @@ def stale_compiled(package: str = PACKAGE) -> list[str]:
             suffix = next((s for s in EXTENSION_SUFFIXES if entry.name.endswith(s)), None)
             if suffix is None:
                 continue
-            source = os.path.join(package, folder, entry.name[: -len(suffix)] + ".py")
-            try:
-                edited_s = os.stat(source).st_mtime
-            except OSError:
-                continue  # compiled without a source beside it: nothing to be out of date with
-            if edited_s > entry.stat().st_mtime + SLACK_S:
-                stale.append(source)
+            stem = os.path.join(package, folder, entry.name[: -len(suffix)])
+            for source in (stem + ".py", stem + ".c"):
+                try:
+                    edited_s = os.stat(source).st_mtime
+                except OSError:
+                    continue  # compiled without this source beside it: nothing to be out of date with
+                if edited_s > entry.stat().st_mtime + SLACK_S:
+                    stale.append(source)
     return sorted(stale)

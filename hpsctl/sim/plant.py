@@ -31,7 +31,8 @@ from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG, G0_M_S2
-from hpsctl.core.surge import Surge
+from hpsctl.core.surge import Surge, drag_area_m2, surge_mass_kg
+from hpsctl.sim import kernel
 
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
@@ -156,7 +157,22 @@ class RollPlant:
         self._half_rho_s = 0.5 * vehicle.water_density_kg_m3 * fins.chord_m * fins.span_m
         self.surge = Surge(vehicle, vehicle.speed_m_s if speed_m_s is None else speed_m_s)
         self._checked_speed_m_s = -1.0
-        self._accel = self._accel_function()
+        self._accel: Callable[[float, float, float, float, float, float], float]
+        self._substeps: Callable[..., tuple[float, float, float, float]]
+        self._surge_step: Callable[[float, float, float], float] | None = None  # None: self.surge.step
+        if kernel.compiled is None:
+            self._accel, self._substeps = self._accel_function(), self._rk4_substeps
+        else:  # the same arithmetic in C (hpsctl/sim/kernel.py)
+            sec, rho = self.section, vehicle.water_density_kg_m3
+            disk_m2 = 0.25 * math.pi * vehicle.propeller_diameter_m ** 2  # core.surge.static_thrust_n's factors
+            compiled = kernel.compiled.RollKernel(
+                arm=self.arm_m, half_rho_s=self._half_rho_s, rudders=self.rudders, slope=sec.slope,
+                stall=sec.stall_rad, peak=sec.peak, floor=sec.floor, drop=sec.drop_rad, cd0=sec.cd0, cd90=sec.cd90,
+                damping=self.damping, damping_quad=self.damping_quad, restoring=self.restoring_n_m,
+                inertia=self.inertia, efficiency=vehicle.propeller_efficiency,
+                static_factor=(2.0 * rho * disk_m2) ** (1.0 / 3.0), drag_factor=0.5 * rho * drag_area_m2(vehicle),
+                surge_mass=surge_mass_kg(vehicle))
+            self._accel, self._substeps, self._surge_step = compiled.accel, compiled.step, compiled.surge
         self.set_speed(self.surge.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
@@ -226,19 +242,34 @@ class RollPlant:
         surge by dt on the pilot's `power_w` (None: the speed held, as a towed hull's)."""
         self._roll_step(dt, port_target_rad, starboard_target_rad, m_ext)
         if power_w is not None:
-            self.surge.step(dt, power_w)
+            if self._surge_step is None:
+                self.surge.step(dt, power_w)
+            else:  # Surge.step's arithmetic, compiled
+                self.surge.speed_m_s = self._surge_step(dt, power_w, self.surge.speed_m_s)
             self._check_speed()
 
     def _roll_step(self, dt: float, port_target_rad: float, starboard_target_rad: float, m_ext: float) -> None:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
-        max_move = self.servo_rate_rad_s * h
+        try:
+            self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = self._substeps(
+                n, h, self.servo_rate_rad_s * h, port_target_rad, starboard_target_rad, m_ext, self.surge.speed_m_s,
+                self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s)
+        except ValueError:  # Python's sin of an infinite roll; the kernel's is a NaN, caught below
+            self.roll_rad = math.nan
+        if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
+            raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
+                              "and sim.* values")
+
+    def _rk4_substeps(self, n: int, h: float, max_move: float, port_target_rad: float, starboard_target_rad: float,
+                      m_ext: float, speed: float, port: float, stbd: float, x: float,
+                      v: float) -> tuple[float, float, float, float]:
+        """n RK4 substeps of h, the servos slewing at most max_move a substep: (port, stbd, roll, rate) after
+        them. The compiled kernel's step does the same operations in the same order."""
         accel = self._accel
-        speed = self.surge.speed_m_s
-        # The state in locals for the loop, stored back after it; `0.5 * h * k` is `(0.5 * h) * k` and
-        # `h / 6.0 * s` is `(h / 6.0) * s`, so the products are taken once: the same operations, the same bits.
+        # `0.5 * h * k` is `(0.5 * h) * k` and `h / 6.0 * s` is `(h / 6.0) * s`, so the products are taken once:
+        # the same operations, the same bits.
         half_h, sixth_h, low = 0.5 * h, h / 6.0, -max_move
-        port, stbd, x, v = self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s
         half_move = 0.5 * max_move
         for _ in range(n):
             # The servos slew at their rate through the step, and RK4 takes the fins where they are at each
@@ -259,15 +290,12 @@ class RollPlant:
             k4v = accel(x + h * k3x, k4x, m_ext, port_end, stbd_end, speed)
             x, v = x + sixth_h * (v + 2 * k2x + 2 * k3x + k4x), v + sixth_h * (k1v + 2 * k2v + 2 * k3v + k4v)
             port, stbd = port_end, stbd_end
-        self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, x, v
-        if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
-            raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
-                              "and sim.* values")
+        return port, stbd, x, v
 
     def _accel_function(self) -> Callable[[float, float, float, float, float, float], float]:
         """`roll_accel` with the fins at (port, stbd) at a water speed, as one function of locals: the same
         operations in the same order, so the same bits (tests/test_plant.py checks), at half the cost. RK4 calls
-        it four times a step."""
+        it four times a step (the compiled kernel's accel, where it was built: tests/test_kernel.py)."""
         arm, half_rho_s, rudders = self.arm_m, self._half_rho_s, self.rudders
         sec = self.section
         # up to the stall C_L = slope |alpha| with alpha's sign, inlined; past it, FinSection.lift itself

@@ -23,6 +23,7 @@ from hpsctl.core.imu import (
     rotation_rpy_deg,
     transpose,
 )
+from hpsctl.sim import kernel
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
@@ -78,6 +79,18 @@ class ImuSensor:
         self._accel_noise = cfg.accel_noise_mg * 1e-3 * G0_M_S2
         self._bias = tuple(b * DEG for b in cfg.gyro_bias_dps)
         self._offset = tuple(o * 1e-3 * G0_M_S2 for o in cfg.accel_offset_mg)
+        # The compiled kernel carries a copy of `rng`'s state from here on and draws the noise itself (the same
+        # numbers: hpsctl/sim/kernel.py): the sensor owns the generator it is given.
+        self._compiled = None if kernel.compiled is None else kernel.compiled.ImuKernel(
+            vehicle_to_board=tuple(x for row in self.vehicle_to_board for x in row), lever_arm_m=self.lever_arm_m,
+            scale=cfg.accel_scale, offset=self._offset, bias=self._bias, gyro_noise=self._gyro_noise,
+            accel_noise=self._accel_noise, gyro_lsb=self._gyro_lsb, accel_lsb=self._accel_lsb,
+            rng_state=rng.getstate())
+
+    def rng_state(self) -> tuple[object, ...]:
+        """The noise generator's state, as `random.Random.getstate` gives it (the compiled kernel's copy, if it
+        draws the noise)."""
+        return self.rng.getstate() if self._compiled is None else self._compiled.getstate()
 
     def specific_force(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3,
                        centripetal_m_s2: float = 0.0) -> Vec3:
@@ -95,6 +108,10 @@ class ImuSensor:
     def read(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3,
              centripetal_m_s2: float = 0.0) -> tuple[int, int, int, int, int, int]:
         """(gx, gy, gz, ax, ay, az) counts for a vehicle attitude, rate, angular accel (and turn)."""
+        if self._compiled is not None:
+            counts: tuple[int, int, int, int, int, int] = self._compiled.read(
+                roll_rad, pitch_rad, w[0], w[1], w[2], wdot[0], wdot[1], wdot[2], centripetal_m_s2)
+            return counts
         m = self.vehicle_to_board
         f = mat_vec(m, self.specific_force(roll_rad, pitch_rad, w, wdot, centripetal_m_s2))
         wb = mat_vec(m, w)

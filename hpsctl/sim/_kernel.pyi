@@ -1,0 +1,24 @@
+# The types of hpsctl/sim/_kernel.c, the C extension hpsctl/sim/kernel.py loads.
+from typing import Any
+
+API: int
+
+class RollKernel:
+    def __init__(self, *, arm: float, half_rho_s: float, rudders: float, slope: float, stall: float, peak: float,
+                 floor: float, drop: float, cd0: float, cd90: float, damping: float, damping_quad: float,
+                 restoring: float, inertia: float, efficiency: float, static_factor: float, drag_factor: float,
+                 surge_mass: float) -> None: ...
+    def surge(self, dt: float, power: float, speed: float, /) -> float: ...
+    def accel(self, roll: float, rate: float, m_ext: float, port: float, stbd: float, speed: float, /) -> float: ...
+    def step(self, n: int, h: float, max_move: float, port_target: float, stbd_target: float, m_ext: float,
+             speed: float, port: float, stbd: float, roll: float,
+             rate: float, /) -> tuple[float, float, float, float]: ...
+
+class ImuKernel:
+    def __init__(self, *, vehicle_to_board: tuple[float, ...], lever_arm_m: tuple[float, float, float],
+                 scale: tuple[float, float, float], offset: tuple[float, ...], bias: tuple[float, ...],
+                 gyro_noise: float, accel_noise: float, gyro_lsb: float, accel_lsb: float,
+                 rng_state: tuple[Any, ...]) -> None: ...
+    def read(self, roll: float, pitch: float, w0: float, w1: float, w2: float, wdot0: float, wdot1: float,
+             wdot2: float, centripetal: float, /) -> tuple[int, int, int, int, int, int]: ...
+    def getstate(self) -> tuple[Any, ...]: ...

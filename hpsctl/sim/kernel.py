@@ -1,0 +1,29 @@
+"""The simulated board's per-step physics compiled: the roll plant's RK4 step with its fin model, and the IMU's
+reading with its noise, in C (hpsctl/sim/_kernel.c, built by setup.py at every install that has a C compiler).
+
+Where it was not built, or is of another version than these sources expect (an old build beside edited sources),
+`compiled` is None and RollPlant and ImuSensor run their own Python, which is the same arithmetic in the same
+order: the same bits (tests/test_kernel.py), only slower (docs/benchmarks.md, "The simulator's kernel").
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+API = 1  # _kernel.c's API: a build of another one is not used
+
+
+def _load() -> ModuleType | None:
+    try:
+        from hpsctl.sim import _kernel
+    except ImportError:
+        return None
+    return _kernel if getattr(_kernel, "API", None) == API else None
+
+
+compiled = _load()
+
+
+def description() -> str:
+    """For a summary or a bug report: which simulator ran."""
+    return "compiled (C)" if compiled is not None else "pure Python"

@@ -5,7 +5,8 @@
 Each run is a new `hpsctl run --fast --duration S --json` process (start-up
 included) at 100 Hz writing its CSV log in a temporary directory. Reported:
 simulated seconds over wall seconds, and the process's CPU time, min /
-median / max over the runs.
+median / max over the runs, and which simulator this hpsctl runs (its C
+kernel, or the Python where the install could not build it).
 
 With `--against DIR` (a folder that holds another hpsctl package, e.g. an
 export of main: `git archive main hpsctl | tar -x -C DIR`) each run of this
@@ -31,6 +32,9 @@ def main() -> None:
     ap.add_argument("--against", help="a folder holding another hpsctl package, alternated run by run")
     args = ap.parse_args()
     start()
+    from hpsctl.sim import kernel
+
+    print(f"simulator: {kernel.description()}", flush=True)
     runs = versions(args.against)
     ratios: dict[str, list[float]] = {label: [] for label, _ in runs}
     cpus: dict[str, list[float]] = {label: [] for label, _ in runs}

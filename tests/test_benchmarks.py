@@ -27,6 +27,7 @@ SMOKE = {
     "read_log_speed.py": (["--minutes", "0.05", "--runs", "1"], "read_log / pandas.read_csv"),
     "memory.py": (["--durations", "0.5,1"], "peak RSS"),
     "fast_speed.py": (["--seconds", "1", "--runs", "1"], "real time on CPU"),
+    "sim_kernel.py": (["--calls", "200", "--rounds", "1"], "python: RollPlant.step (4.8 ms) CPU"),
     "startup.py": (["--runs", "1"], "imported: numpy"),
     "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),
     "log_writer.py": (["--seconds", "0.3", "--kills", "1"], "kill -9: rows lost"),
@@ -47,6 +48,11 @@ def test_benchmark_smoke_run(script: str) -> None:
         pytest.importorskip("pymavlink")  # the bench extra; the test extra installs it too
     if script == "udp_flood.py" and (sys.platform != "linux" or os.geteuid() != 0):
         pytest.skip("spoofs the board's address with a raw socket: root on Linux")
+    if script == "sim_kernel.py":
+        from hpsctl.sim import kernel
+
+        if kernel.compiled is None:
+            pytest.skip("the simulator's C kernel is not built here")
     if script == "log_writer.py" and sys.platform != "linux":
         pytest.skip("counts the writer thread's wake-ups in /proc")
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)

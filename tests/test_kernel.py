@@ -90,6 +90,24 @@ def test_the_kernels_rk4_and_surge_steps_are_the_pythons_bit_for_bit(monkeypatch
 
 
 @needs_kernel
+def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
+    """Over glides, sprints and steps long enough to take the midpoint below zero (clamped, as Surge.step)."""
+    from hpsctl.core.surge import Surge
+
+    cfg = load_config()
+    compiled = RollPlant(cfg.vehicle, cfg.fins)._surge_step
+    assert compiled is not None
+    rng = random.Random(8)
+    for _ in range(20000):
+        dt = rng.choice([rng.uniform(1e-5, 0.012), rng.uniform(0.1, 100.0)])
+        power = rng.choice([0.0, -0.0, -2.0, rng.uniform(0.0, 60.0), rng.uniform(0.0, 1e-3)])
+        speed = rng.choice([0.0, rng.uniform(0.0, 1e-3), rng.uniform(0.0, 3.0), rng.uniform(3.0, 30.0)])
+        surge = Surge(cfg.vehicle, speed)
+        surge.step(dt, power)
+        assert compiled(dt, power, speed).hex() == surge.speed_m_s.hex(), (dt, power, speed)
+
+
+@needs_kernel
 def test_the_kernel_says_a_diverging_vehicle_as_the_python_does(monkeypatch: pytest.MonkeyPatch) -> None:
     from hpsctl.core.errors import HpsctlError
 

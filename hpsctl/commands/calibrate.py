@@ -75,19 +75,18 @@ def wizard(choice: LinkChoice, config: Config, *, out: Path, still_s: float, yes
     from hpsctl.links.sim import SimLink
     from hpsctl.runtime.calibration import save_calibration
     from hpsctl.runtime.connect import check_packet_size, connect
+    from hpsctl.runtime.signals import CleanupStack
 
     _check_out(out)
     connection = connect(choice, config)
     link = connection.link
     operator: Operator = SimOperator(link.board, console) if isinstance(link, SimLink) else HumanOperator(console, yes)
-    link.open()
-    try:
+    with CleanupStack() as stack:  # the link closed however the wizard ends, a second Ctrl-C too
+        stack.enter_context(link)
         check_packet_size(link, config)
         sampler = Sampler(link, connection.clock, config.link_key)
         result = run_wizard(sampler, operator, rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg),
                             console, still_s)
-    finally:
-        link.close()
     cal = replace(result.calibration, source=str(out))
     _backup(out, console, force)
     save_calibration(out, cal, result.board, result.fit)

@@ -701,6 +701,9 @@ def main(argv: list[str] | None = None) -> None:
     except HpsctlError as e:
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)
+    except OSError as e:  # a file, port or terminal that failed on the way: what was open is closed by now
+        print(f"hpsctl: error: {e}", file=sys.stderr)
+        sys.exit(1)
     except click.ClickException as e:
         if "--json" in args[:args.index("--") if "--" in args else None] and not JsonReport.printed:
             _print_json({"error": _error_text(e), "exit_code": _exit_code(e)})  # refused while parsing its options

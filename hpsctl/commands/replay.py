@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Generator
 from pathlib import Path
 from typing import Any
 
@@ -16,11 +17,12 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
 from hpsctl.core.imu import Calibration
 from hpsctl.core.track import Track
-from hpsctl.log.reader import open_rows
+from hpsctl.log.reader import LogInfo, open_rows
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.outputs import Target, output, plot_output, target
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
+from hpsctl.runtime.signals import CleanupStack
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
 
@@ -50,35 +52,62 @@ def recorded_excitation(meta: dict[str, Any]) -> Excitation | None:
 def execute(path: Path, *, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
             out: Path | None, plot: Path | None, rescale_gyro: bool, err: Console,
             show: Console | None, track: Path | None = None, force: bool = False) -> dict[str, Any]:
-    out_target = None if out is None else _out_target(out, force)
-    out = None if out_target is None else out_target.path
-    plot = None if plot is None else _said(plot_output(plot, force=force), err)
-    track = None if track is None else _said(plot_output(track, "--track", force=force), err)
-    if out_target is not None:
-        _said(out_target, err)
-    info, records = open_rows(path, rescale_gyro=rescale_gyro)
-    first = next(records, None)
-    if first is None:
-        raise HpsctlError(f"log {path} holds no rows to replay" + (
-            f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
-    stream = itertools.chain([first], records)
-    recorded = info.meta.get("config")
-    what_if_run = config_path is not None or bool(overrides)
-    if config_path is not None:
-        config = load_config(config_path, overrides)
-    elif recorded is not None:
-        if not isinstance(recorded, dict):
-            raise HpsctlError("the log's recorded config is not a table of settings: pass --config")
-        info.notes.extend(upgrade_recorded(recorded))
-        try:
-            config = load_config(data=recorded)
-        except HpsctlError as e:
-            raise HpsctlError(f"the log's recorded config does not load ({e}): pass --config") from None
-        if overrides:  # the recorded config is sound, so what fails now is a --set
-            config = load_config(data=recorded, overrides=overrides, data_source="--set")
-    else:
-        config = load_config(overrides=overrides)
-        info.notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")
+    out_target, plot, track = _targets(out, plot, track, force, err)
+    with CleanupStack() as stack:  # the log's reader (and its parsing process) closed however the replay ends
+        info, records = open_rows(path, rescale_gyro=rescale_gyro)
+        if isinstance(records, Generator):
+            stack.callback(records.close)
+        first = next(records, None)
+        if first is None:
+            raise HpsctlError(f"log {path} holds no rows to replay" + (
+                f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
+        what_if_run = config_path is not None or bool(overrides)
+        config, calibration, disturbance = _setup(info, config_path, overrides, calibration_path, err)
+        show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
+        with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                      TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
+            task = bar.add_task("replay", total=max(1, info.size_bytes))
+            result = replay(itertools.chain([first], records), config, calibration=calibration,
+                            open_loop=bool(info.meta.get("open_loop")),
+                            keyed=info.meta.get("link_key_sha256") is not None, has_commands=info.format == "hpsctl",
+                            disturbance_at_s=disturbance, keep_rows=out_target is not None, keep_trace=plot is not None,
+                            compare=what_if_run, track=track is not None,
+                            progress=lambda: bar.update(task, completed=info.bytes_read),
+                            excitation=recorded_excitation(info.meta))
+    summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
+    _not_lost(summary, info.misplaced_samples)
+    if info.bad_lines:
+        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+        err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
+    _write_outputs(result, summary, out=out_target, plot=plot, track=track, config=config, err=err,
+                   meta={**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
+                         "config": loggable(config)},
+                   title=f"replay of {path.name}" + (" (what-if)" if what_if_run else ""), name=path.name)
+    if show is not None:
+        show.print(summary_table(summary, config))
+    return summary
+
+
+def _write_outputs(result: ReplayResult, summary: dict[str, Any], *, out: Target | None, plot: Path | None,
+                   track: Path | None, config: Config, err: Console, meta: dict[str, Any], title: str,
+                   name: str) -> None:
+    """--out, --plot and --track, each said and named in the summary."""
+    if out is not None:
+        _write_out(out, result, meta, summary, err)
+    if plot is not None:
+        from hpsctl.commands.plot import plot_trace
+
+        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg, title)
+        summary["plot"] = str(plot)
+        err.print(f"wrote {plot}")
+    if track is not None and result.track is not None:
+        _write_track(result.track, track, config, f"track of {name}", summary, err)
+
+
+def _setup(info: LogInfo, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
+           err: Console) -> tuple[Config, Calibration | None, float]:
+    """The config, the calibration and the disturbance's start the replay runs with; says the log's notes."""
+    config = _config(info.meta, info.notes, config_path, overrides)
     if calibration_path:
         from hpsctl.runtime.calibration import load_calibration  # numpy, about 0.1 s of CPU: only when asked
 
@@ -87,59 +116,67 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
         calibration = recorded_calibration(info.meta)
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
-    has_commands = info.format == "hpsctl"
     scenario = info.meta.get("scenario")
     disturbance = make_scenario(scenario, config).disturbance_at_s if scenario in DESCRIPTIONS else 0.0
+    return config, calibration, disturbance
 
-    show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
-    with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
-        task = bar.add_task("replay", total=max(1, info.size_bytes))
-        result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
-                        keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
-                        disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
-                        compare=what_if_run, track=track is not None,
-                        progress=lambda: bar.update(task, completed=info.bytes_read),
-                        excitation=recorded_excitation(info.meta))
-    summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
-    _not_lost(summary, info.misplaced_samples)
-    if info.bad_lines:
-        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
-        err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
-    if out is not None:
-        # A log in its own right: the source's settings, the config it was replayed with, every row.
-        meta = {**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
-                "config": loggable(config)}
-        if out_target is not None and out_target.replaces:
-            out.unlink()  # --force: the log file is created new
-        log = CsvLog(out, meta, option="--out")
+
+def _config(meta: dict[str, Any], notes: list[str], config_path: Path | None, overrides: list[str]) -> Config:
+    """What the replay runs with: --config, else the log's recorded config (upgraded, its notes added), else the
+    defaults; with --set on top."""
+    recorded = meta.get("config")
+    if config_path is not None:
+        return load_config(config_path, overrides)
+    if recorded is None:
+        notes.append("no config recorded in the log: using hpsctl's defaults (or --config)")
+        return load_config(overrides=overrides)
+    if not isinstance(recorded, dict):
+        raise HpsctlError("the log's recorded config is not a table of settings: pass --config")
+    notes.extend(upgrade_recorded(recorded))
+    try:
+        config = load_config(data=recorded)
+    except HpsctlError as e:
+        raise HpsctlError(f"the log's recorded config does not load ({e}): pass --config") from None
+    if overrides:  # the recorded config is sound, so what fails now is a --set
+        config = load_config(data=recorded, overrides=overrides, data_source="--set")
+    return config
+
+
+def _write_out(out: Target, result: ReplayResult, meta: dict[str, Any], summary: dict[str, Any],
+               err: Console) -> None:
+    """--out: a log in its own right: the source's settings, the config it was replayed with, every row."""
+    if out.replaces:
+        out.path.unlink()  # --force: the log file is created new
+    with CsvLog(out.path, meta, option="--out") as log:
         for row in result.rows:
             log.write(row)
-        log.close()
-        if log.error:
-            raise HpsctlError(f"cannot write {out}: {log.error} after {log.rows} of {len(result.rows)} rows; "
-                              "pass another --out path")
-        summary["out"] = str(out)
-        err.print(f"wrote {out} ({log.rows} rows)")
-    if plot is not None:
-        from hpsctl.commands.plot import plot_trace
+    if log.error:
+        raise HpsctlError(f"cannot write {out.path}: {log.error} after {log.rows} of {len(result.rows)} rows; "
+                          "pass another --out path")
+    summary["out"] = str(out.path)
+    err.print(f"wrote {out.path} ({log.rows} rows)")
 
-        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg,
-                   f"replay of {path.name}" + (" (what-if)" if what_if_run else ""))
-        summary["plot"] = str(plot)
-        err.print(f"wrote {plot}")
-    if track is not None and result.track is not None:
-        from hpsctl.commands.plot import plot_track
 
-        tr = result.track
-        summary["track"] = tr.summary()
-        plot_track(tr, track, config.control.deadband_deg, f"track of {path.name}")
-        summary["track"]["png"] = str(track)
-        err.print(track_line(tr))
-        err.print(f"wrote {track}")
-    if show is not None:
-        show.print(summary_table(summary, config))
-    return summary
+def _write_track(tr: Track, png: Path, config: Config, title: str, summary: dict[str, Any], err: Console) -> None:
+    """--track: the dead-reckoned path's figures into the summary, its picture to `png`."""
+    from hpsctl.commands.plot import plot_track
+
+    summary["track"] = tr.summary()
+    plot_track(tr, png, config.control.deadband_deg, title)
+    summary["track"]["png"] = str(png)
+    err.print(track_line(tr))
+    err.print(f"wrote {png}")
+
+
+def _targets(out: Path | None, plot: Path | None, track: Path | None, force: bool,
+             err: Console) -> tuple[Target | None, Path | None, Path | None]:
+    """Where --out, --plot and --track write, each checked (and its note said) before the replay's work."""
+    out_target = None if out is None else _out_target(out, force)
+    plot = None if plot is None else _said(plot_output(plot, force=force), err)
+    track = None if track is None else _said(plot_output(track, "--track", force=force), err)
+    if out_target is not None:
+        _said(out_target, err)
+    return out_target, plot, track
 
 
 def _out_target(out: Path, force: bool) -> Target:

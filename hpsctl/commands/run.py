@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import os
 import platform
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,9 +28,9 @@ from hpsctl.links.base import Link
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
 from hpsctl.runtime.deadline_guard import deadline_guard
-from hpsctl.runtime.loop import ControlLoop, RowSink, TuneRequests
+from hpsctl.runtime.loop import CloseResult, ControlLoop, RowSink, TuneRequests
 from hpsctl.runtime.outputs import check_writable
-from hpsctl.runtime.signals import uninterrupted
+from hpsctl.runtime.signals import CleanupStack
 
 if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs when used: start-up is CPU too
     from rich.console import Console
@@ -140,11 +142,11 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
                 hello_refusal=snap.hello_refusal, hello_seen=snap.hello_seen)
 
 
-def start_gamepad(want: str | None, err: Console) -> GamepadReader:
-    """The gamepad's reader thread, started; says which pad it found (or that it waits for one)."""
+def start_gamepad(want: str | None, err: Console, stack: contextlib.ExitStack) -> GamepadReader:
+    """The gamepad's reader thread, started onto `stack`; says which pad it found (or that it waits for one)."""
     from hpsctl.runtime.gamepad import GamepadReader  # ctypes and SDL's loader: only with --gamepad
 
-    pad = GamepadReader(want or None).start()
+    pad = stack.enter_context(GamepadReader(want or None))
     found = pad.reading
     asked = f" matching {want!r}" if want else ""
     err.print(f"gamepad: {found.name}" if found.connected else
@@ -190,26 +192,33 @@ EXIT_LOG_INCOMPLETE = 3  # the run ended as asked, but its log or MCAP lacks row
 class Started:
     """What a run has started so far: its summary is made from this, however the run ends."""
 
+    watch: OutputWatch
     wall_start: float = field(default_factory=time.monotonic)
     station: Station | None = None
     metrics: RunMetrics | None = None
     prep: Connection | None = None
     loop: ControlLoop | None = None
+    loop_started: bool = False
     log: CsvLog | None = None
     mcap: McapRecorder | None = None
     fox: FoxgloveServer | None = None
     mav: MavlinkServer | None = None
     gps: GpsReader | None = None
+    pad: GamepadReader | None = None
     interrupted: bool = False
 
 
 class OutputWatch:
     """Says at once, in one line each, that the log or the MCAP stopped: their threads only set `warning`."""
 
-    def __init__(self, outputs: tuple[CsvLog | McapRecorder | None, ...], err: Console) -> None:
-        self.outputs = [o for o in outputs if o is not None]
+    def __init__(self, err: Console) -> None:
+        self.outputs: list[CsvLog | McapRecorder] = []
         self.err = err
         self.told: set[int] = set()
+
+    def add(self, output: CsvLog | McapRecorder | None) -> None:
+        if output is not None:
+            self.outputs.append(output)
 
     def check(self, t_s: float) -> None:
         for output in self.outputs:
@@ -223,9 +232,12 @@ def execute(opts: RunOptions, err: Console, out: Console, *,
             report: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run until the duration ends or Ctrl-C; return the summary. However the run ends, a refusal too, `report`
     gets the summary so far (what --json prints beside the error)."""
-    run = Started()
+    run = Started(OutputWatch(err))
     try:
-        _run(opts, err, run)
+        try:
+            _run(opts, err, run)
+        except OSError as e:  # a file, port or terminal that failed on the way: all is closed by now
+            raise HpsctlError(f"the run stopped: {e}") from e
         summary = summarize(opts, run)
         _check_outcome(opts, run, summary)
     except BaseException:
@@ -239,26 +251,74 @@ def execute(opts: RunOptions, err: Console, out: Console, *,
 
 
 def _run(opts: RunOptions, err: Console, run: Started) -> None:
-    """Start everything, run the loop to its end, and close everything; `run` holds each part as it starts."""
+    """Start everything, run the loop to its end; whatever started is closed, in reverse order, however the run
+    ends (an exception on the way too), and the loop's CLOSE goes out before the link closes."""
+    with CleanupStack() as stack:
+        loop = _start(opts, err, run, stack)
+        run.wall_start = time.monotonic()
+        stop = stack.enter_context(_running(loop, opts.duration_s))
+        run.loop_started = True
+        try:
+            _watch(opts, err, run, loop)
+        except KeyboardInterrupt:
+            run.interrupted = True
+            stop.set()
+            loop.finished.wait(5.0)
+
+
+def _start(opts: RunOptions, err: Console, run: Started, stack: contextlib.ExitStack) -> ControlLoop:
+    """Each part, opened onto `stack` (which closes it) and into `run`: the ones a user can get wrong (a GPS port,
+    a server's port in use) before the link opens, so nothing on the board moves on their account."""
     if opts.log_path:
         check_writable(opts.log_path, "--log")
-    gps = None
     if opts.gps_port is not None:
         from hpsctl.runtime.gps_reader import GpsReader  # only with --gps
 
-        gps = GpsReader(opts.gps_port, opts.gps_baud)  # a port that cannot open ends the run before it starts
-    try:
-        prep = connect(opts.link, opts.config)
-    except BaseException:
-        if gps is not None:
-            gps.close()
-        raise
+        run.gps = stack.enter_context(GpsReader(opts.gps_port, opts.gps_baud))
+    prep = run.prep = connect(opts.link, opts.config)
+    station, metrics = _station(opts, prep, err, run)
+    meta = run_meta(opts, prep.clock)
+    tunes = TuneRequests()
+    if opts.gamepad is not None:
+        run.pad = start_gamepad(opts.gamepad, err, stack)
+    if opts.foxglove is not None:
+        run.fox = stack.enter_context(start_foxglove(opts, meta, station, prep.clock, err))
+    if opts.mavlink is not None:
+        run.mav = stack.enter_context(start_mavlink(opts, station, prep.clock, tunes, err))
+    link = stack.enter_context(prep.link)
+    stack.callback(_ended, run, err)  # after the loop's CLOSE and the logs' close, before the link's
+    check_packet_size(link, opts.config)
+    if opts.log_path:
+        run.log = stack.enter_context(CsvLog(opts.log_path, meta,
+                                             guard=deadline_guard(prep.clock, period_s=station.period_s)))
+    if opts.mcap_path is not None:
+        run.mcap = stack.enter_context(start_mcap(opts, meta, station, prep.clock))
+    run.watch.add(run.log)
+    run.watch.add(run.mcap)
+    err.print(f"[dim]link: {link.description}[/]")
+    sinks: list[CsvLog | RowSink] = [sink for sink in (run.log, run.mcap, run.fox, run.mav) if sink is not None]
+    if len(sinks) > 1:
+        from hpsctl.log.mcap_writer import Tee
+
+        sinks = [Tee(*sinks)]
+    gps = run.gps
+    run.loop = ControlLoop(station=station, link=link, clock=prep.clock, metrics=metrics,
+                           log=sinks[0] if sinks else None, truth=prep.truth, pilot=run.pad,
+                           vehicle=prep.vehicle, event_sources=() if gps is None else (gps,), tunes=tunes)
+    if gps is not None:
+        gps.start()
+        err.print(f"gps: reading NMEA from {gps.port}")
+    return run.loop
+
+
+def _station(opts: RunOptions, prep: Connection, err: Console, run: Started) -> tuple[Station, RunMetrics]:
+    """The station and its metrics, into `run`; says what excitation it adds."""
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16),
                       excitation=opts.excitation)
     metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
                          prep.disturbance_at_s, free_roll=opts.open_loop and opts.excitation is None)
-    run.prep, run.station, run.metrics = prep, station, metrics
+    run.station, run.metrics = station, metrics
     if station.excitation is not None:
         e = station.excitation
         clamp = "" if opts.excitation is None or e == opts.excitation else (
@@ -268,71 +328,48 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
     # Human messages go to stderr, so they never spoil --json on stdout.
     if opts.announce_default_link:
         err.print("no --link given: using the simulated board (--link sim)")
-    meta = run_meta(opts, prep.clock)
-    fox: FoxgloveServer | None = None
-    mav: MavlinkServer | None = None
-    pad: GamepadReader | None = None
-    tunes = TuneRequests()
-    try:
-        pad = start_gamepad(opts.gamepad, err) if opts.gamepad is not None else None
-        if opts.foxglove is not None:  # bound before the link opens: a port in use ends the run before anything moves
-            fox = start_foxglove(opts, meta, station, prep.clock, err)
-        if opts.mavlink is not None:
-            mav = start_mavlink(opts, station, prep.clock, tunes, err)
-        prep.link.open()
-    except BaseException:
-        for resource in (fox, mav, pad, gps):
-            if resource is not None:
-                resource.close()
-        raise
-    log: CsvLog | None = None
-    mcap: McapRecorder | None = None
-    try:
-        check_packet_size(prep.link, cfg)
-        period_s = station.period_s
-        log = (CsvLog(opts.log_path, meta, guard=deadline_guard(prep.clock, period_s=period_s))
-               if opts.log_path else None)
-        if opts.mcap_path is not None:
-            from hpsctl.log.mcap_writer import McapRecorder
-            from hpsctl.log.topics import start_ns_of
+    return station, metrics
 
-            mcap = McapRecorder(opts.mcap_path, config=cfg, calibration=opts.calibration, start_ns=start_ns_of(meta),
-                                meta=meta, guard=deadline_guard(prep.clock, period_s=period_s))
-    except HpsctlError:
-        prep.link.close()
-        for opened in (log, fox, mav, pad, gps):
-            if opened is not None:
-                opened.close()
-        raise
-    run.log, run.mcap, run.fox, run.mav, run.gps = log, mcap, fox, mav, gps
-    err.print(f"[dim]link: {prep.link.description}[/]")
-    sinks: list[CsvLog | RowSink] = [sink for sink in (log, mcap, fox, mav) if sink is not None]
-    if len(sinks) > 1:
-        from hpsctl.log.mcap_writer import Tee
 
-        sinks = [Tee(*sinks)]
-    loop = ControlLoop(station=station, link=prep.link, clock=prep.clock, metrics=metrics,
-                       log=sinks[0] if sinks else None, truth=prep.truth, pilot=pad,
-                       vehicle=prep.vehicle, event_sources=() if gps is None else (gps,), tunes=tunes)
-    run.loop = loop
-    if gps is not None:
-        gps.start()
-        err.print(f"gps: reading NMEA from {gps.port}")
+def start_mcap(opts: RunOptions, meta: dict[str, Any], station: Station, clock: Clock) -> McapRecorder:
+    """The MCAP beside the CSV log (--mcap), its header written."""
+    from hpsctl.log.mcap_writer import McapRecorder
+    from hpsctl.log.topics import start_ns_of
+
+    assert opts.mcap_path is not None
+    return McapRecorder(opts.mcap_path, config=opts.config, calibration=opts.calibration,
+                        start_ns=start_ns_of(meta), meta=meta, guard=deadline_guard(clock, period_s=station.period_s))
+
+
+@contextlib.contextmanager
+def _running(loop: ControlLoop, duration_s: float | None) -> Iterator[threading.Event]:
+    """The loop on its thread until the block ends, then stopped (its CLOSE sent, while the link is open); gives
+    the event that stops it."""
     stop = threading.Event()
-    thread = threading.Thread(target=loop.run, args=(opts.duration_s, stop), name="control-loop",
-                              daemon=True)
-    run.wall_start = time.monotonic()
+    thread = threading.Thread(target=loop.run, args=(duration_s, stop), name="control-loop", daemon=True)
     # A thread that wants the GIL waits up to the switch interval (5 ms by
     # default) while another holds it; drawing the dashboard would then make
     # ticks 3.6 ms late at p99; at 0.1 ms, under 0.6 ms (benchmarks/loop_lateness.py).
     switch_interval = sys.getswitchinterval()
     sys.setswitchinterval(min(switch_interval, 0.0001))
-    thread.start()
-    watch = OutputWatch((log, mcap), err)
+    try:
+        thread.start()
+        yield stop
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        sys.setswitchinterval(switch_interval)
+
+
+def _watch(opts: RunOptions, err: Console, run: Started, loop: ControlLoop) -> None:
+    """The main thread while the loop runs: the dashboard (or a status line a second), the speed keys, and a
+    stopped log said within 0.1 s."""
+    assert run.prep is not None
+    link, watch = run.prep.link, run.watch
 
     def view() -> View:
-        watch.check(loop.snapshot.t_s)  # the main thread's every wake-up: a stopped log is said within 0.1 s
-        return dashboard_view(loop, link=prep.link, log=log, speed_keys=keys.active, gps=gps)
+        watch.check(loop.snapshot.t_s)
+        return dashboard_view(loop, link=link, log=run.log, speed_keys=keys.active, gps=run.gps)
 
     def on_key(ch: str) -> None:
         if ch in "+=":
@@ -341,50 +378,37 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
             loop.request_speed(loop.speed_m_s - SPEED_STEP_M_S)
 
     keys = KeyReader(on_key)
+    with keys:  # the terminal is restored before anything else is printed
+        if opts.dashboard and err.is_terminal:
+            from rich.live import Live
 
-    try:
-        with keys:  # the terminal is restored before anything else is printed
-            if opts.dashboard and err.is_terminal:
-                from rich.live import Live
-
-                with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ,
-                          transient=False) as live:
-                    while not loop.finished.wait(1.0 / DASHBOARD_HZ):
-                        live.update(render(view()))
+            with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ, transient=False) as live:
+                while not loop.finished.wait(1.0 / DASHBOARD_HZ):
                     live.update(render(view()))
-            else:
-                next_line = time.monotonic() + 1.0
-                while not loop.finished.wait(0.05):
-                    watch.check(loop.snapshot.t_s)
-                    if time.monotonic() >= next_line:
-                        print(status_line(view()), file=sys.stderr, flush=True)
-                        next_line += 1.0
-    except KeyboardInterrupt:
-        run.interrupted = True
-        stop.set()
-        loop.finished.wait(5.0)
-    finally:
-        with uninterrupted():  # a second Ctrl-C must not cut the log short
-            stop.set()
-            thread.join(timeout=5.0)
-            sys.setswitchinterval(switch_interval)
-            prep.link.close()
-            if pad is not None:
-                pad.close()
-            if gps is not None:
-                gps.close()
-            if log:
-                log.close()
-            if mcap:
-                mcap.close()
-            if fox:
-                fox.close()
-            if mav:
-                mav.close()
-    watch.check(loop.snapshot.t_s)  # one that stopped in the last moments, or at close
-    closed = loop.close_result
+                live.update(render(view()))
+        else:
+            next_line = time.monotonic() + 1.0
+            while not loop.finished.wait(0.05):
+                watch.check(loop.snapshot.t_s)
+                if time.monotonic() >= next_line:
+                    print(status_line(view()), file=sys.stderr, flush=True)
+                    next_line += 1.0
+
+
+def _ended(run: Started, err: Console) -> None:
+    """Once the loop has stopped and the logs are closed, however the run ended: a log that stopped in the last
+    moments, where the fins were left, a gamepad that failed."""
+    loop = run.loop
+    run.watch.check(0.0 if loop is None else loop.snapshot.t_s)
+    closed = None if loop is None else loop.close_result
     if closed is not None:
         err.print(closed.text)
+    elif not run.loop_started:  # the board has had no command from this run: it holds its fins neutral
+        err.print(CloseResult(sent=False, acknowledged=False, after_ms=None).text)
+    else:
+        err.print("[bold red]fins: the control loop did not stop in time to send CLOSE;[/] the board's failsafe "
+                  "centres them once commands stop")
+    pad = run.pad
     if pad is not None and pad.error:
         err.print(f"[bold red]warning:[/] {pad.error}; the pilot inputs went neutral then")
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import abc
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 from hpsctl.core.screen import FrameScreen
 
@@ -72,6 +73,7 @@ class Link(Protocol):
 
     def close(self) -> None: ...
 
+
     def bind_clock(self, now: Callable[[], float]) -> None:
         """The loop's clock, for stamping arrivals; call before open()."""
         ...
@@ -83,6 +85,39 @@ class Link(Protocol):
     def take_events(self) -> list[LinkEvent]:
         """Link events since the last call."""
         ...
+
+
+class OwnedLink(Link, Protocol):
+    """A link as its opener holds it: in a `with` block (`Opens`), closed however the block ends."""
+
+    def __enter__(self) -> OwnedLink: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+_Opened = TypeVar("_Opened", bound="Opens")
+
+
+class Opens(abc.ABC):
+    """A link in a `with` block, as pyserial's Serial and python-can's Bus are: opened on entry (and closed
+    again if opening fails part way, which may have started a thread), closed on exit."""
+
+    @abc.abstractmethod
+    def open(self) -> None: ...
+
+    @abc.abstractmethod
+    def close(self) -> None: ...
+
+    def __enter__(self: _Opened) -> _Opened:
+        try:
+            self.open()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class Mailbox:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.protocol import BLE_DEFAULT_PAYLOAD, MAX_FRAME_BYTES, FrameError, FrameType, Hello, Open, decode
-from hpsctl.links.base import LinkState, Mailbox
+from hpsctl.links.base import LinkState, Mailbox, Opens
 
 if TYPE_CHECKING:
     from bleak import BleakClient
@@ -106,7 +106,7 @@ def scan_lines(found: list[Found], timeout_s: float) -> list[str]:
             f"RSSI {f.advertisement.rssi} dBm" for f in found]
 
 
-class BleLink(Mailbox):
+class BleLink(Mailbox, Opens):
     name = "ble"
 
     def __init__(self, *, name: str | None = None, address: str | None = None,

@@ -19,12 +19,12 @@ from hpsctl.core.pilot import PilotInput
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
 from hpsctl.core.station import speed_input
 from hpsctl.core.track import Pose
-from hpsctl.links.base import LinkEvent, LinkState
+from hpsctl.links.base import LinkEvent, LinkState, Opens
 from hpsctl.runtime.clock import Clock, SimClock
 from hpsctl.sim.board import SimBoard
 
 
-class SimLink:
+class SimLink(Opens):
     name = "sim"
 
     def __init__(self, board: SimBoard, clock: Clock, latency_s: float = 0.0,

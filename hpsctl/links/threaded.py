@@ -21,7 +21,7 @@ import threading
 import time
 
 from hpsctl.core.errors import HpsctlError
-from hpsctl.links.base import LinkEvent, LinkState, Mailbox
+from hpsctl.links.base import LinkEvent, LinkState, Mailbox, Opens
 
 READER_SHARE = 0.25  # of each SHARE_WINDOW_S at most, the reader thread computes (screening a flood)
 SHARE_WINDOW_S = 0.02
@@ -33,7 +33,7 @@ class LinkLost(Exception):
     """The transport is gone (unplugged, closed, unreachable)."""
 
 
-class ThreadedLink(Mailbox):
+class ThreadedLink(Mailbox, Opens):
     name = "threaded"
     description = ""
 

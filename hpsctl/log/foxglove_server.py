@@ -20,6 +20,7 @@ It binds to 127.0.0.1 unless another host is given.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import threading
 from collections import deque
@@ -121,7 +122,7 @@ class RowQueue:
                 return rows
 
 
-class FoxgloveServer:
+class FoxgloveServer(contextlib.AbstractContextManager["FoxgloveServer"]):
     """Serve the run's topics live; `write` is the loop's side, the rest runs on this object's thread."""
 
     def __init__(self, address: ServeAddress, *, config: Config, calibration: Calibration | None,
@@ -202,6 +203,9 @@ class FoxgloveServer:
         if channel.has_sinks():  # nobody subscribed: no JSON to encode
             channel.log(encode(m.data), log_time=m.time_ns)
             self.published += 1
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         """Publish what is queued and the last link window, then stop serving."""

@@ -249,7 +249,7 @@ def write_tlog(rows: Iterable[ReadRow], f: BinaryIO, *, config: Config, start_us
     return counts
 
 
-class MavlinkServer:
+class MavlinkServer(contextlib.AbstractContextManager["MavlinkServer"]):
     """The live stream: `write` is the loop's side; sending and the parameter protocol run on this thread."""
 
     def __init__(self, url: str, *, config: Config, tune: Callable[[str, float], None] | None,
@@ -387,6 +387,9 @@ class MavlinkServer:
         param = param_by_id(param_id)
         if param is not None:
             self._send_param(param.key)
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         """Send what is queued, then close the connection."""

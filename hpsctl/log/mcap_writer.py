@@ -66,7 +66,7 @@ def add_message(writer: Any, channel: int, time_ns: int, sequence: int, data: di
                        data=encode(data))
 
 
-class McapRecorder:
+class McapRecorder(contextlib.AbstractContextManager["McapRecorder"]):
     def __init__(self, path: Path, *, config: Config, calibration: Calibration | None, start_ns: int,
                  meta: dict[str, Any], opener: Callable[[Path], LogFile] = LogFile,
                  guard: DeadlineGuard | None = None) -> None:
@@ -183,6 +183,9 @@ class McapRecorder:
             self._add(m.topic, m.time_ns, m.data)
         self._writer.finish()
         self._file.sync()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         self._queue.put(None)

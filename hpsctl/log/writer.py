@@ -125,7 +125,7 @@ def create(path: Path, header: bytes, option: str, opener: Callable[[Path], LogF
     return f
 
 
-class CsvLog:
+class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
     def __init__(self, path: Path, meta: dict[str, Any], option: str = "--log", *,
                  opener: Callable[[Path], LogFile] = LogFile, guard: DeadlineGuard | None = None) -> None:
         """`option`: the command-line option the path came from, for the error that names it; `opener`: how
@@ -221,6 +221,9 @@ class CsvLog:
         self.rows_lost += lost
         self.failed_at = time.monotonic()
         self.error = why
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         self._closing = True

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Literal
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.protocol import KEYED_MIN_PACKET
-from hpsctl.links.base import Link
+from hpsctl.links.base import Link, OwnedLink
 from hpsctl.links.sim import SimLink
 from hpsctl.runtime.clock import Clock, SimClock, WallClock
 from hpsctl.runtime.loop import SimulatedVehicle, Truth
@@ -64,7 +64,7 @@ class LinkChoice:
 
 @dataclass(frozen=True)
 class Connection:
-    link: Link
+    link: OwnedLink
     clock: Clock
     truth: Truth | None  # the simulated vehicle's true roll; None for a real board
     disturbance_at_s: float  # when the scenario's disturbance starts (0 for a real board)
@@ -81,7 +81,7 @@ def connect(choice: LinkChoice, config: Config) -> Connection:
         sim = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, choice.seed)
         return Connection(sim, clock, sim, scenario.disturbance_at_s, vehicle=sim)
     clock = WallClock.for_period(1.0 / config.loop.rate_hz)
-    link: Link
+    link: OwnedLink
     if choice.kind == "serial":
         from hpsctl.links.serial import SerialLink
 

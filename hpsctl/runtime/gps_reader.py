@@ -31,7 +31,7 @@ class GpsCounts:
     last_bad: str = ""
 
 
-class GpsReader:
+class GpsReader(contextlib.AbstractContextManager["GpsReader"]):
     def __init__(self, port: str, baud: int) -> None:
         self.port = port
         self.parser = NmeaParser()  # says what to install before any port is opened
@@ -76,6 +76,9 @@ class GpsReader:
             c = parser.counts
             if (c.fixes, c.bad) != (self.counts.fixes, self.counts.bad_lines):
                 self.counts = GpsCounts(c.fixes, c.bad, c.ignored, c.no_fix, parser.last_bad)
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         self._stop.set()

@@ -6,7 +6,7 @@ import contextlib
 import signal
 import threading
 from collections.abc import Callable, Iterator
-from types import FrameType
+from types import FrameType, TracebackType
 from typing import Union
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
@@ -56,3 +56,13 @@ def uninterrupted() -> contextlib.AbstractContextManager[None]:
 
 def pressed_during_cleanup() -> int:
     return _Pressed.count
+
+
+class CleanupStack(contextlib.ExitStack):
+    """An ExitStack whose unwinding no Ctrl-C, SIGTERM or SIGHUP cuts short: whatever a command opened is
+    closed, in reverse order, however the command ends (its end, an exception, a signal)."""
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:
+        with uninterrupted():
+            return bool(super().__exit__(exc_type, exc, tb))

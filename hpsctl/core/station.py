@@ -68,6 +68,7 @@ class Kind(str, Enum):
 _WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
                                            ControlState.OVERRIDE)
 _DEADBAND, _ACTIVE, _SATURATED = ENGAGED
+_MANUAL = ControlState.MANUAL
 _IMU = Kind.IMU
 _OPEN = Phase.OPEN
 _BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
@@ -118,6 +119,33 @@ class Tick:
     frames: tuple[bytes, ...]
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
     excite_deg: float | None = None  # the excitation in delta_deg; None without run --excite
+
+
+def mode(*, may_command: bool, fresh: bool, open_loop: bool, board_override: bool, pilot_override: bool,
+         autopilot: bool) -> ControlState:
+    """Who moves the fins this tick; the first that holds wins:
+
+    1. no open board session: WAITING (nothing may be commanded);
+    2. no fresh estimate: STALE (neutral);
+    3. run --open-loop: OPEN_LOOP (neutral, or the excitation alone);
+    4. the board's own override input: OVERRIDE (the board's);
+    5. the pilot's override button: MANUAL (neutral, or the pilot's direct fin);
+    6. the pilot switched the autopilot off: AUTOPILOT_OFF (neutral);
+    7. else the controller: ACTIVE, which its output then makes DEADBAND, ACTIVE or SATURATED.
+    """
+    if not may_command:
+        return _WAITING
+    if not fresh:
+        return _STALE
+    if open_loop:
+        return _OPEN_LOOP
+    if board_override:
+        return _OVERRIDE
+    if pilot_override:
+        return _MANUAL
+    if not autopilot:
+        return ControlState.AUTOPILOT_OFF
+    return _ACTIVE
 
 
 def fin_mixer(config: Config) -> FinMixer:
@@ -409,62 +437,68 @@ class Station:
 
     # -- the control tick --------------------------------------------------------
     def tick(self, t_s: float) -> Tick:
+        """The tick at `t_s`: who commands the fins (`mode`), the controller if it does, then the command shaped
+        (excitation, the guard against a non-finite one, the mixer) and framed."""
         session = self.session
         est = self.estimator
         seeded = est.seeded
         roll = est.roll_rad * _RAD_TO_DEG if seeded else math.nan
         rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
-        last = self._last_sample_s
-        fresh = seeded and last is not None and t_s - last <= self.stale_after_s
-        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
-                                                session.opened_s) > self.stale_after_s:
-            session.data_stale(t_s)
+        fresh = self._fresh(t_s, seeded)
         frames: list[bytes] = []
         opening = session.open_frame(t_s)
         if opening is not None:
             frames.append(opening)
-        if not session.may_command:
+        status = session.status
+        if status is not None and t_s - session.status_s > STATUS_FRESH_S:
+            status = None  # too old to say where the fins are, or whether the board's override is on
+        pilot = self.pilot
+        state = mode(may_command=session.may_command, fresh=fresh, open_loop=self.open_loop,
+                     board_override=status is not None and status.override, pilot_override=pilot.override,
+                     autopilot=pilot.autopilot)
+        if state is _WAITING:
             self._engaged = False
             return Tick(t_s=t_s, state=_WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
                         delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
-
-        status = session.status
-        override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
-        pilot = self.pilot
         sp = delta = 0.0
         direct = False  # the pilot's own fin command
-        if not fresh:
-            state = _STALE
-        elif self.open_loop:
-            state = _OPEN_LOOP
-        elif override:
-            state = _OVERRIDE
-        elif pilot.override:
-            state = ControlState.MANUAL
-            direct = self.config.pilot.override == "direct"
-            lim = self.mixer.delta_limit_deg
-            delta = clamp_abs(pilot.direct_fin_deg, lim) if direct else 0.0
-        elif not pilot.autopilot:
-            state = ControlState.AUTOPILOT_OFF
-        else:
-            if not self._engaged:
-                applied = 0.0
-                if status is not None and t_s - session.status_s <= STATUS_FRESH_S:
-                    applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
-                self.controller.reset(applied, roll, rate)
-            out = self.controller.update(roll, rate)
-            sp, delta = out.rate_setpoint_dps, out.delta_deg
-            state = _SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND
+        if state is _ACTIVE:
+            state, sp, delta = self._control(roll, rate, status)
+        elif state is _MANUAL and self.config.pilot.override == "direct":
+            direct = True
+            delta = clamp_abs(pilot.direct_fin_deg, self.mixer.delta_limit_deg)
+        return self._shape(t_s, state, roll=roll, rate=rate, sp=sp, delta=delta, direct=direct, frames=frames)
+
+    def _fresh(self, t_s: float, seeded: bool) -> bool:
+        """Whether the estimate is fresh enough to act on; an open session with no data for too long is told."""
+        last, session = self._last_sample_s, self.session
+        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
+                                                session.opened_s) > self.stale_after_s:
+            session.data_stale(t_s)
+        return seeded and last is not None and t_s - last <= self.stale_after_s
+
+    def _control(self, roll: float, rate: float, status: p.Status | None) -> tuple[ControlState, float, float]:
+        """The controller's (state, rate setpoint, delta); on engaging, it starts from the fins the board reports
+        (`status`, when fresh), so that taking over moves nothing."""
+        if not self._engaged:
+            applied = 0.0
+            if status is not None:
+                applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
+            self.controller.reset(applied, roll, rate)
+        out = self.controller.update(roll, rate)
+        return (_SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND), out.rate_setpoint_dps, \
+            out.delta_deg
+
+    def _shape(self, t_s: float, state: ControlState, *, roll: float, rate: float, sp: float, delta: float,
+               direct: bool, frames: list[bytes]) -> Tick:
+        """The command `mode` and the controller chose, made safe to send: the excitation added, a non-finite one
+        replaced by neutral, the fins mixed (the mixer's saturation back to the controller), and framed."""
         engaged = state in ENGAGED
-        excite, exciting = 0.0, False  # exciting: the excitation alone moves the fins (open loop)
-        if self._excite is not None and (engaged or state is ControlState.OPEN_LOOP):
-            if self.excite_started_s is None:
-                self.excite_started_s = t_s
-            since = t_s - self.excite_started_s
-            if since < self._excite.excitation.duration_s and math.isfinite(delta):
-                excite = self._excite.value_deg(since)
-                delta = clamp_abs(delta + excite, self.mixer.delta_limit_deg)
-                exciting = state is ControlState.OPEN_LOOP
+        excited = self._excited(t_s, state, engaged, delta)
+        exciting = excited is not None and state is _OPEN_LOOP  # the excitation alone moves the fins
+        excite = 0.0 if excited is None else excited
+        if excited is not None:
+            delta = clamp_abs(delta + excited, self.mixer.delta_limit_deg)
         fault = ""
         if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
             # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
@@ -475,13 +509,35 @@ class Station:
         # fins the board reports, as after the board's own override.
         commanding = engaged or direct or exciting
         port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
+        if engaged:
+            state = self._saturation_to_controller(state, delta)
         self._engaged = engaged
-        counter, frame = session.command_frame(round(port * 100), round(stbd * 100), 0 if commanding else _NEUTRAL,
-                                               t_s)  # centidegrees
+        counter, frame = self.session.command_frame(round(port * 100), round(stbd * 100),
+                                                    0 if commanding else _NEUTRAL, t_s)  # centidegrees
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
                     excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
+
+    def _saturation_to_controller(self, state: ControlState, delta: float) -> ControlState:
+        """The mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
+        whose fin the mixer cut is a saturated one."""
+        cut_up, cut_down = self.mixer.saturation(delta)
+        self.controller.set_saturation(cut_up, cut_down)
+        return _SATURATED if (cut_up or cut_down) and state is _ACTIVE else state
+
+    def _excited(self, t_s: float, state: ControlState, engaged: bool, delta: float) -> float | None:
+        """The excitation to add at `t_s`: from the first tick the controller is engaged (or, open loop, the data
+        fresh), for its duration; None outside it, and on a command that is not a number."""
+        signal = self._excite
+        if signal is None or not (engaged or state is _OPEN_LOOP):
+            return None
+        if self.excite_started_s is None:
+            self.excite_started_s = t_s
+        since = t_s - self.excite_started_s
+        if since >= signal.excitation.duration_s or not math.isfinite(delta):
+            return None
+        return signal.value_deg(since)
 
     def close_frame(self, t_s: float) -> bytes | None:
         """CLOSE: fins neutral and the session ends. None when no command ever went out."""

@@ -38,6 +38,9 @@ class CascadeController:
     def set_gain_scale(self, scale: GainScale) -> None:
         self.inner.scale_gains(scale.proportional, scale.integral)
 
+    def set_saturation(self, positive: bool, negative: bool) -> None:
+        self.inner.set_saturation(positive, negative)
+
     def set_roll_setpoint(self, roll_deg: float) -> None:
         self.reference.setpoint_deg = roll_deg
 

@@ -22,6 +22,11 @@ class Controller(Protocol):
     def set_gain_scale(self, scale: GainScale) -> None:
         """Speed scheduling: multiply the gains that act through fin authority (core.control.schedule)."""
 
+    def set_saturation(self, positive: bool, negative: bool) -> None:
+        """What the mixer did with the last output: a fin cut at its limit in the direction a larger (`positive`)
+        or a smaller (`negative`) delta moves it. An integrator stops charging in that direction, as PX4's rate
+        controller does with its allocator's saturation status (RateControl::setSaturationStatus)."""
+
     def set_roll_setpoint(self, roll_deg: float) -> None:
         """A new roll setpoint (the pilot's offset): the cascade's reference ramps to it."""
 

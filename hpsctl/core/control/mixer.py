@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+CUT_TOLERANCE_DEG = 1e-9  # (limit - trim) + trim may round above the limit
+
 
 class FinMixer:
     def __init__(self, limit_deg: float, pitch_trim_deg: float = 0.0) -> None:
@@ -23,6 +25,15 @@ class FinMixer:
         # limits.clamp_abs twice, written out: this runs every tick (tests/test_control.py checks the two agree)
         return (low if port < low else lim if port > lim else port,
                 low if stbd < low else lim if stbd > lim else stbd)
+
+    def saturation(self, delta_deg: float) -> tuple[bool, bool]:
+        """(positive, negative): `mix` cuts a fin at its limit that a larger, or a smaller, delta would move further
+        (port goes with delta, starboard against it). A fin exactly at its limit is not cut: a controller held
+        to `delta_limit_deg` with the configured trim never saturates the mix, within rounding."""
+        lim = self.limit_deg + CUT_TOLERANCE_DEG
+        port = delta_deg + self.pitch_trim_deg
+        stbd = self.pitch_trim_deg - delta_deg
+        return port > lim or stbd < -lim, port < -lim or stbd > lim
 
     @staticmethod
     def delta_of(port_deg: float, starboard_deg: float) -> float:

@@ -59,7 +59,9 @@ class RatePid:
     The I and D terms use the nominal loop period `dt_s`, not the measured
     one, so a late tick does not spike the derivative. Anti-windup is an
     integrator clamp plus conditional integration: while the output sits on
-    its limit, the integrator only moves back toward the unsaturated side.
+    its limit, or the mixer has cut a fin at its limit (`set_saturation`: a
+    pilot's pitch trim takes fin the controller's limit does not know of),
+    the integrator only moves back toward the unsaturated side.
     """
 
     def __init__(self, *, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
@@ -73,6 +75,7 @@ class RatePid:
         self.i_limit_deg = i_limit_deg
         self.output_limit_deg = output_limit_deg
         self.dt_s = dt_s
+        self._saturated_positive = self._saturated_negative = False
         self._d_alpha = _lowpass_alpha(d_cutoff_hz, dt_s)
         self._rate_alpha = _lowpass_alpha(rate_cutoff_hz, dt_s) if rate_cutoff_hz > 0.0 else 1.0
         self.reset()
@@ -88,6 +91,11 @@ class RatePid:
         self.kp, self.kd, self.ff = kp * factor, kd * factor, ff * factor
         self.ki = ki * (factor if integral_factor is None else integral_factor)
         self.integral_deg = clamp_abs(self.integral_deg * factor / old, self.i_limit_deg)
+
+    def set_saturation(self, positive: bool, negative: bool) -> None:
+        """The mixer cut a fin at its limit in the direction a larger (`positive`) or a smaller (`negative`)
+        output moves it: the integrator does not charge that way (PX4's RateControl::setSaturationStatus)."""
+        self._saturated_positive, self._saturated_negative = positive, negative
 
     def reset(self, output_deg: float = 0.0, *, rate_dps: float = 0.0,
               setpoint_dps: float = 0.0) -> None:
@@ -128,7 +136,9 @@ class RatePid:
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
         low = -lim
-        if integrate and not ((raw >= lim and error > 0.0) or (raw <= low and error < 0.0)):
+        up = raw >= lim or self._saturated_positive
+        down = raw <= low or self._saturated_negative
+        if integrate and not ((up and error > 0.0) or (down and error < 0.0)):
             i, i_lim = self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg
             # limits.clamp_abs, here and below written out: this runs every tick (tests/test_control.py)
             self.integral_deg = -i_lim if i < -i_lim else i_lim if i > i_lim else i

@@ -30,6 +30,9 @@ class Px4UuvPd:
     def set_gain_scale(self, scale: GainScale) -> None:
         """Fixed gains: it is the baseline as published."""
 
+    def set_saturation(self, positive: bool, negative: bool) -> None:
+        """Nothing to hold: a PD has no integrator."""
+
     def set_roll_setpoint(self, roll_deg: float) -> None:
         """As published: a step in the reference."""
         self.setpoint_rad = math.radians(roll_deg)

@@ -40,6 +40,9 @@ class ThesisPid:
     def set_gain_scale(self, scale: GainScale) -> None:
         """Fixed gains: it is the baseline as published."""
 
+    def set_saturation(self, positive: bool, negative: bool) -> None:
+        """Not heard: the baseline as published, whose integrator has no anti-windup."""
+
     def set_roll_setpoint(self, roll_deg: float) -> None:
         """As published: a step in the reference."""
         self.setpoint_deg = roll_deg

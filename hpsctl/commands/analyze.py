@@ -11,8 +11,8 @@ from rich.console import Console
 from rich.table import Table
 
 from hpsctl.commands.bench import (
-    CONTROLLERS,
     SCENARIOS,
+    bench_controllers,
     fin_effort_line,
     lean_tradeoff,
     robustness,
@@ -261,7 +261,7 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
                                                lambda text: status.update(f"lean trade-off {text}"), duration_s)
-    result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
+    result["controllers"] = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:
         return {"control.inner.kp": c.control.inner.kp, "control.inner.ki": c.control.inner.ki,

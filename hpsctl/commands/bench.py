@@ -31,10 +31,16 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from hpsctl.core.config import Config
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.control.registry import controller_entry, controllers
 from hpsctl.runtime.simulate import simulate_run
 
-CONTROLLERS = ("none", "thesis", "px4-uuv-pd", "cascade")
+
+def bench_controllers() -> tuple[str, ...]:
+    """Open loop ("none"), the published baselines, then the others: from core.control.registry, when asked."""
+    entries = controllers()
+    return ("none", *(e.name for e in entries if e.baseline), *(e.name for e in entries if not e.baseline))
+
+
 METRICS = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s",
            "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "structural_limit_s")
 MATCHED = ("lean_deg", "peak_deg", "return_time_s", "ise_deg2_s", "fin_sq_deg2_s", "fin_travel_deg")
@@ -79,17 +85,12 @@ def controller_config(base: Config, name: str, suggested: Config | None = None) 
     c = base.control
     if name == "none":
         return base, True
-    if name == "thesis":
-        thesis = replace(c.thesis, kp=4.0, ki=1.0, kd=1.0, dead_zone_deg=2.0, output_limit_deg=45.0)
-        return replace(base, control=replace(c, controller="thesis", thesis=thesis)), False
-    if name == "px4-uuv-pd":
-        px4 = replace(c.px4, roll_p=4.0, roll_d=1.5, full_deflection_deg=45.0)
-        return replace(base, control=replace(c, controller="px4-uuv-pd", px4=px4)), False
-    if name == "cascade":
-        return replace(base, control=replace(c, controller="cascade")), False
     if name == "suggested" and suggested is not None:
         return suggested, False
-    raise HpsctlError(f"unknown controller {name!r}")
+    entry = controller_entry(name)
+    if entry.published is not None:
+        return entry.published(base), False
+    return replace(base, control=replace(c, controller=name)), False
 
 
 def _degrade(cfg: Config) -> Config:
@@ -202,7 +203,7 @@ def bench_scenario(name: str, duration_s: float | None = None) -> BenchScenario:
 def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
               with_suggested: bool = False, progress: Callable[[str], None] | None = None,
               duration_s: float | None = None) -> dict[str, Any]:
-    names = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
+    names = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
     designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
     results: dict[str, Any] = {}
     for sc_name in scenarios:
@@ -228,7 +229,7 @@ def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Conf
     from hpsctl.sim.analysis import analyze
 
     out: dict[str, Any] = {}
-    for ctrl in [c for c in CONTROLLERS if c != "none"] + (["suggested"] if suggested is not None else []):
+    for ctrl in [c for c in bench_controllers() if c != "none"] + (["suggested"] if suggested is not None else []):
         cfg, _ = controller_config(base, ctrl, suggested)
         cfg = _degrade(cfg) if degraded else cfg
         out[ctrl] = {}

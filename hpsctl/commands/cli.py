@@ -33,7 +33,6 @@ err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
 
 LINKS = ("sim", "serial", "udp", "ble")
-CONTROLLERS = ("cascade", "thesis")
 SCENARIOS = tuple(DESCRIPTIONS)
 IDENTIFY_TESTS = ("decay", "incline", "fin", "coast")
 OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
@@ -229,7 +228,7 @@ def app() -> None:
 @_flag("--fast/--no-fast", help="Simulated clock: run as fast as the CPU allows (sim only).")
 @seed_option
 @_flag("--open-loop/--no-open-loop", help="Estimate and log, but keep the fins neutral.")
-@_choice("--controller", CONTROLLERS, help="Override control.controller.")
+@_text("--controller", metavar="<name>", help="Override control.controller.")
 @set_option
 @_flag("--no-dashboard/--no-no-dashboard", help="One status line per second instead of the dashboard.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout at the end.")
@@ -265,7 +264,9 @@ def run(*, link: str | None, config: Path | None, scenario: str, duration: float
         if rate is not None:
             overrides.append(f"loop.rate_hz={rate}")
         if controller is not None:
-            overrides.append(f"control.controller='{controller}'")
+            from hpsctl.core.control.registry import controller_entry  # the names registered, read now
+
+            overrides.append(f"control.controller='{controller_entry(controller).name}'")
         cfg = load_config(config, overrides)
         if gamepad is not None:
             from hpsctl.runtime.gamepad import load_sdl

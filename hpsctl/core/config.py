@@ -15,9 +15,11 @@ import math
 import reprlib
 import sys
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hpsctl.core.control.registry import CONTROLLER_NAMES, controllers
 from hpsctl.core.errors import HpsctlError
 
 
@@ -31,7 +33,7 @@ def vec(default: tuple[float, float, float], unit: str = "", doc: str = "", *, l
     return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi})
 
 
-def choice(default: str, options: tuple[str, ...], doc: str = "") -> Any:
+def choice(default: str, options: Sequence[str], doc: str = "") -> Any:
     return field(default=default, metadata={"options": options, "doc": doc})
 
 
@@ -160,8 +162,7 @@ class Px4PdConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    controller: str = choice("cascade", ("cascade", "thesis", "px4-uuv-pd"),
-                             "cascade: hpsctl's; thesis: the thesis's PID as published; px4-uuv-pd: PX4's UUV PD")
+    controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{e.name}: {e.about}" for e in controllers()))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",

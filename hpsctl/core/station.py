@@ -17,8 +17,7 @@ from enum import Enum
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
-from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
-from hpsctl.core.control.pid import Notch
+from hpsctl.core.control import Controller, FinMixer, registry
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
@@ -154,26 +153,8 @@ def fin_mixer(config: Config) -> FinMixer:
 
 
 def build_controller(config: Config) -> Controller:
-    c = config.control
-    dt = 1.0 / config.loop.rate_hz
-    mixer = fin_mixer(config)
-    if c.controller == "thesis":
-        t = c.thesis
-        return ThesisPid(t.kp, t.ki, t.kd, dt_s=dt, dead_zone_deg=t.dead_zone_deg,
-                         output_limit_deg=min(t.output_limit_deg, mixer.delta_limit_deg),
-                         roll_setpoint_deg=c.roll_setpoint_deg)
-    if c.controller == "px4-uuv-pd":
-        x = c.px4
-        return Px4UuvPd(x.roll_p, x.roll_d, full_deflection_deg=x.full_deflection_deg,
-                        output_limit_deg=mixer.delta_limit_deg, roll_setpoint_deg=c.roll_setpoint_deg)
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
-                        c.lean_allowance_deg)
-    i = c.inner
-    inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
-                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
-                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
-    return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s)
+    """The configured controller (core.control.registry), held to the mixer of the configured trim."""
+    return registry.build_controller(config, fin_mixer(config))
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:

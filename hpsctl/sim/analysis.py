@@ -28,6 +28,7 @@ loop's phase loss is hidden inside it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -203,33 +204,60 @@ class Loops:
     gain_scale: float
 
 
+@dataclass(frozen=True)
+class _Plant:
+    """What every controller's linear model closes its loop around: the roll model at a speed, and the delay."""
+
+    ct: Any  # python-control
+    s: Any
+    model: LinearRollModel
+    delay_s: float
+    torque: Any  # propeller torque (N m) -> roll (rad)
+    fin: Any  # fin deflection -> roll
+    delay: Any  # Pade
+
+
 def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
+    """The loops of the configured controller (its model in LINEAR_MODELS) around the roll model at a speed."""
+    model = LINEAR_MODELS.get(config.control.controller)
+    if model is None:
+        raise HpsctlError(f"no linear model of controller {config.control.controller!r} to analyze: the models "
+                          f"are {', '.join(LINEAR_MODELS)} (add one to hpsctl.sim.analysis.LINEAR_MODELS)")
     ct = python_control()
     m = roll_model(config, speed_m_s)
     delay_s = loop_delay_s(config)
     s = ct.tf("s")
     plant_m = 1 / (m.inertia_kg_m2 * s**2 + m.damping_n_m_s * s + m.stiffness_n_m)  # torque -> roll
-    plant = m.fin_gain_n_m * plant_m  # fin deflection -> roll
     num, den = ct.pade(delay_s, PADE_ORDER)
-    delay = ct.tf(num, den)
-    c = config.control
-    deg_per_rad = 180.0 / math.pi
-    if c.controller in ("thesis", "px4-uuv-pd"):
-        if c.controller == "thesis":
-            t = c.thesis
-            n = 100.0  # Simulink's derivative filter (control/thesis.py)
-            feedback = t.kp + t.ki / s + t.kd * n * s / (s + n)
-            setpoint = feedback  # the thesis differentiates the error
-        else:
-            x = c.px4
-            scale = x.full_deflection_deg / deg_per_rad  # deg fin per deg roll, per unit of PX4's gain
-            feedback = scale * (x.roll_p + x.roll_d * s)
-            setpoint = scale * x.roll_p + 0 * s  # the D term acts on the rate
-        loop = ct.minreal(feedback * plant * delay, verbose=False)
-        closed = ct.minreal(setpoint * plant * delay / (1 + loop), verbose=False)
-        torque = ct.minreal(ct.feedback(plant_m, feedback * m.fin_gain_n_m * delay), verbose=False)
-        return Loops(m, delay_s, None, loop, feedback, ct.minreal(feedback * plant, verbose=False), closed,
-                     torque, 1.0)
+    return model(config, _Plant(ct, s, m, delay_s, plant_m, m.fin_gain_n_m * plant_m, ct.tf(num, den)), speed_m_s)
+
+
+def _single_loop(p: _Plant, feedback: Any, setpoint: Any) -> Loops:
+    """A controller that closes one loop on roll: `feedback` from the measured roll, `setpoint` from the
+    reference."""
+    ct = p.ct
+    loop = ct.minreal(feedback * p.fin * p.delay, verbose=False)
+    closed = ct.minreal(setpoint * p.fin * p.delay / (1 + loop), verbose=False)
+    torque = ct.minreal(ct.feedback(p.torque, feedback * p.model.fin_gain_n_m * p.delay), verbose=False)
+    return Loops(p.model, p.delay_s, None, loop, feedback, ct.minreal(feedback * p.fin, verbose=False), closed,
+                 torque, 1.0)
+
+
+def _thesis_loops(config: Config, p: _Plant, speed_m_s: float | None) -> Loops:
+    t, s = config.control.thesis, p.s
+    n = 100.0  # Simulink's derivative filter (control/thesis.py)
+    feedback = t.kp + t.ki / s + t.kd * n * s / (s + n)
+    return _single_loop(p, feedback, feedback)  # the thesis differentiates the error
+
+
+def _px4_loops(config: Config, p: _Plant, speed_m_s: float | None) -> Loops:
+    x, s = config.control.px4, p.s
+    scale = x.full_deflection_deg / (180.0 / math.pi)  # deg fin per deg roll, per unit of PX4's gain
+    return _single_loop(p, scale * (x.roll_p + x.roll_d * s), scale * x.roll_p + 0 * s)  # D acts on the rate
+
+
+def _cascade_loops(config: Config, p: _Plant, speed_m_s: float | None) -> Loops:
+    ct, s, c = p.ct, p.s, config.control
     scales = gain_scales(c, config.vehicle.speed_m_s if speed_m_s is None else speed_m_s)
     scale = scales.proportional
     i = c.inner
@@ -240,16 +268,21 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     if i.notch_hz > 0:  # the pedal-ripple notch (core.control.pid.Notch), as the continuous notch it samples
         w0 = 2 * math.pi * i.notch_hz
         rate_filter = rate_filter * (s * s + w0 * w0) / (s * s + w0 * (i.notch_width_hz / i.notch_hz) * s + w0 * w0)
-    rate_plant = plant * s
-    inner = (c_pi + c_d) * rate_filter * rate_plant * delay
+    rate_plant = p.fin * s
+    inner = (c_pi + c_d) * rate_filter * rate_plant * p.delay
     # setpoint enters through P and I only: the derivative acts on the measurement
-    t_in = ct.minreal(c_pi * rate_plant * delay / (1 + inner), verbose=False)
+    t_in = ct.minreal(c_pi * rate_plant * p.delay / (1 + inner), verbose=False)
     outer = ct.minreal(c.outer.kp_per_s * t_in / s, verbose=False)
     closed = ct.minreal(ct.feedback(outer, 1), verbose=False)
     controller = c_pi * c.outer.kp_per_s + (c_pi + c_d) * rate_filter * s
-    torque = ct.minreal(ct.feedback(plant_m, controller * m.fin_gain_n_m * delay), verbose=False)
-    return Loops(m, delay_s, inner, outer, controller, ct.minreal(controller * plant, verbose=False), closed,
+    torque = ct.minreal(ct.feedback(p.torque, controller * p.model.fin_gain_n_m * p.delay), verbose=False)
+    return Loops(p.model, p.delay_s, inner, outer, controller, ct.minreal(controller * p.fin, verbose=False), closed,
                  torque, scale)
+
+
+# Each controller's linear model, by its name in core.control.registry (tests/test_registry.py: the keys agree).
+LINEAR_MODELS: dict[str, Callable[[Config, _Plant, float | None], Loops]] = {
+    "cascade": _cascade_loops, "thesis": _thesis_loops, "px4-uuv-pd": _px4_loops}
 
 
 def binding_margin(fin: dict[str, float | None]) -> dict[str, Any]:

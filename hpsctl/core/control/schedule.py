@@ -11,10 +11,12 @@ v_ref / v, so ki = kp / tau_i goes with v_ref / v, not its square. With the inte
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-from hpsctl.core.config import ControlConfig
 from hpsctl.core.limits import clamp
+
+if TYPE_CHECKING:  # the config's choice of controller is read from core.control.registry: no import cycle
+    from hpsctl.core.config import ControlConfig
 
 
 class GainScale(NamedTuple):

@@ -1,0 +1,151 @@
+"""The controllers hpsctl can fly, by the name `control.controller` gives each: one entry a controller, and every
+list of controllers (the config's choice, run --controller, analyze, bench control) read from here.
+
+sim.analysis keys its linear models by the same names (tests/test_registry.py checks the two agree).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, overload
+
+from hpsctl.core.control.cascade import CascadeController
+from hpsctl.core.control.controller import Controller
+from hpsctl.core.control.deadband import Deadband
+from hpsctl.core.control.mixer import FinMixer
+from hpsctl.core.control.pid import Notch, RatePid
+from hpsctl.core.control.px4 import Px4UuvPd
+from hpsctl.core.control.thesis import ThesisPid
+from hpsctl.core.errors import HpsctlError
+
+if TYPE_CHECKING:
+    from hpsctl.core.config import Config
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerEntry:
+    """A controller: its name, what it is, the [control] sections that hold its gains,
+    how to build it from a config and the fin mixer, and, for a published baseline, the config with the gains
+    as published (bench control runs those)."""
+
+    name: str
+    about: str
+    sections: tuple[str, ...]
+    build: Callable[[Config, FinMixer], Controller]
+    published: Callable[[Config], Config] | None = None
+
+    @property
+    def baseline(self) -> bool:
+        return self.published is not None
+
+
+_ENTRIES: dict[str, ControllerEntry] = {}
+
+
+class _Names(Sequence[str]):
+    """The registered names, in registration order, read when used: a choice made from it sees every entry."""
+
+    @overload
+    def __getitem__(self, i: int) -> str: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> Sequence[str]: ...
+
+    def __getitem__(self, i: int | slice) -> str | Sequence[str]:
+        return list(_ENTRIES)[i]
+
+    def __len__(self) -> int:
+        return len(_ENTRIES)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(_ENTRIES))
+
+    def __contains__(self, name: object) -> bool:
+        return name in _ENTRIES
+
+    def __repr__(self) -> str:
+        return repr(tuple(_ENTRIES))
+
+
+CONTROLLER_NAMES: Sequence[str] = _Names()
+
+
+def register(entry: ControllerEntry) -> ControllerEntry:
+    """Add a controller; its name may not be taken."""
+    if entry.name in _ENTRIES:
+        raise ValueError(f"controller {entry.name!r} is registered already")
+    _ENTRIES[entry.name] = entry
+    return entry
+
+
+def unregister(name: str) -> None:
+    """Remove a controller registered for a while (a test's)."""
+    del _ENTRIES[name]
+
+
+def controllers() -> tuple[ControllerEntry, ...]:
+    """Every entry, in registration order."""
+    return tuple(_ENTRIES.values())
+
+
+def controller_entry(name: str) -> ControllerEntry:
+    """The entry of `name`; one line naming the choices for a name no entry has."""
+    entry = _ENTRIES.get(name)
+    if entry is None:
+        raise HpsctlError(f"unknown controller {name!r}: choose from {', '.join(_ENTRIES)}")
+    return entry
+
+
+def build_controller(config: Config, mixer: FinMixer) -> Controller:
+    """The configured controller, its output held to the mixer's delta limit."""
+    return controller_entry(config.control.controller).build(config, mixer)
+
+
+def _cascade(config: Config, mixer: FinMixer) -> Controller:
+    c = config.control
+    dt = 1.0 / config.loop.rate_hz
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
+                        c.lean_allowance_deg)
+    i = c.inner
+    inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
+                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
+                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
+    return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
+                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s)
+
+
+def _thesis(config: Config, mixer: FinMixer) -> Controller:
+    c = config.control
+    t = c.thesis
+    return ThesisPid(t.kp, t.ki, t.kd, dt_s=1.0 / config.loop.rate_hz, dead_zone_deg=t.dead_zone_deg,
+                     output_limit_deg=min(t.output_limit_deg, mixer.delta_limit_deg),
+                     roll_setpoint_deg=c.roll_setpoint_deg)
+
+
+def _thesis_published(config: Config) -> Config:
+    """Kp=4 Ki=1 Kd=1, the +-2 deg dead zone and the 45 deg output constraint (thesis figures 4.13, 4.14)."""
+    c = config.control
+    thesis = replace(c.thesis, kp=4.0, ki=1.0, kd=1.0, dead_zone_deg=2.0, output_limit_deg=45.0)
+    return replace(config, control=replace(c, controller="thesis", thesis=thesis))
+
+
+def _px4(config: Config, mixer: FinMixer) -> Controller:
+    c = config.control
+    x = c.px4
+    return Px4UuvPd(x.roll_p, x.roll_d, full_deflection_deg=x.full_deflection_deg,
+                    output_limit_deg=mixer.delta_limit_deg, roll_setpoint_deg=c.roll_setpoint_deg)
+
+
+def _px4_published(config: Config) -> Config:
+    """PX4's uuv_att_control defaults: UUV_ROLL_P 4.0, UUV_ROLL_D 1.5, +-1 standing for 45 deg."""
+    c = config.control
+    px4 = replace(c.px4, roll_p=4.0, roll_d=1.5, full_deflection_deg=45.0)
+    return replace(config, control=replace(c, controller="px4-uuv-pd", px4=px4))
+
+
+register(ControllerEntry(name="cascade", about="hpsctl's", sections=("outer", "inner"), build=_cascade))
+register(ControllerEntry(name="thesis", about="the thesis's PID as published", sections=("thesis",), build=_thesis,
+                         published=_thesis_published))
+register(ControllerEntry(name="px4-uuv-pd", about="PX4's UUV PD", sections=("px4",), build=_px4,
+                         published=_px4_published))

@@ -11,14 +11,16 @@ import pytest
 
 from hpsctl.core.config import Config
 from hpsctl.core.control import ControlOutput, FinMixer
-from hpsctl.core.control.registry import CONTROLLER_NAMES, ControllerEntry, controllers, register, unregister
+from hpsctl.core.control.names import CONTROLLER_NAMES
+from hpsctl.core.control.registry import ControllerEntry, controllers, register, unregister
 from hpsctl.core.control.schedule import GainScale
 from hpsctl.sim import analysis
 from tests.conftest import hpsctl_here
 
 
 def test_every_controller_has_a_linear_model_and_every_model_a_controller() -> None:
-    assert list(analysis.LINEAR_MODELS) == list(CONTROLLER_NAMES) == ["cascade", "thesis", "px4-uuv-pd"]
+    assert (list(analysis.LINEAR_MODELS) == list(CONTROLLER_NAMES) == [e.name for e in controllers()]
+            == ["cascade", "thesis", "px4-uuv-pd"])
     assert [e.name for e in controllers() if e.baseline] == ["thesis", "px4-uuv-pd"]
 
 
@@ -83,13 +85,15 @@ def test_a_controller_added_to_the_registry_alone_is_in_run_analyze_and_bench(ro
     assert roll_p in bench["robustness"]
 
 
-def test_an_unknown_controller_is_one_line_and_exit_1(tmp_path: Path) -> None:
-    for args in (["run", "--controller", "pid9", "--fast", "--duration", "1", "--no-log"],
-                 ["analyze", "--set", "control.controller='pid9'"]):
+def test_an_unknown_controller_is_one_line_naming_the_controllers_and_a_non_zero_exit(tmp_path: Path) -> None:
+    for args, code, named in ((["run", "--controller", "pid9", "--fast", "--duration", "1", "--no-log"], 2,
+                               "'pid9' is not one of 'cascade', 'thesis', 'px4-uuv-pd'"),
+                              (["analyze", "--set", "control.controller='pid9'"], 1,
+                               "'pid9': expected one of cascade, thesis, px4-uuv-pd")):
         r = hpsctl_here(*args, cwd=tmp_path)
-        assert r.returncode == 1 and r.stdout == ""
+        assert r.returncode == code and r.stdout == ""
         (line,) = r.stderr.splitlines()
-        assert "'pid9'" in line and "cascade, thesis, px4-uuv-pd" in line, line
+        assert named in line, line
 
 
 def test_a_controller_without_a_linear_model_is_not_analyzed_as_the_cascade(tmp_path: Path) -> None:
@@ -102,3 +106,33 @@ def test_a_controller_without_a_linear_model_is_not_analyzed_as_the_cascade(tmp_
     assert r.returncode == 1
     (line,) = r.stderr.splitlines()
     assert "no linear model of controller 'unmodelled'" in line, line
+
+
+def test_every_link_in_the_registry_loads_lazily_and_is_what_run_and_calibrate_choose_from() -> None:
+    import subprocess
+    import sys
+
+    from hpsctl.commands.cli import app
+    from hpsctl.links.base import Opens
+    from hpsctl.links.registry import LINK_NAMES, LINKS
+    from hpsctl.runtime.connect import LINK_ARGUMENTS
+
+    assert list(LINK_ARGUMENTS) == [n for n in LINK_NAMES if n != "sim"]  # the simulated board is made apart
+    for entry in LINKS.values():
+        cls = entry.load()
+        assert issubclass(cls, Opens) and getattr(cls, "name") == entry.name  # noqa: B009 (a class attribute)
+    for command in ("run", "calibrate"):
+        (link,) = [o for o in app.commands[command].params if o.name == "link"]
+        assert tuple(link.type.choices) == LINK_NAMES  # type: ignore[attr-defined]
+    # the CLI's start imports no link's module, nor the links' interface
+    code = "import sys, hpsctl.commands.cli; print(sorted(m for m in sys.modules if m.startswith('hpsctl.links')))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "['hpsctl.links', 'hpsctl.links.registry']"
+
+
+def test_an_unknown_link_is_one_line_naming_the_links() -> None:
+    from hpsctl.core.errors import HpsctlError
+    from hpsctl.runtime.connect import LinkChoice
+
+    with pytest.raises(HpsctlError, match=r"^unknown link 'can': use sim, serial, udp or ble$"):
+        LinkChoice(kind="can").check()

@@ -12,7 +12,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +20,9 @@ import click
 from rich.console import Console
 
 from hpsctl import __version__
+from hpsctl.core.control.names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
+from hpsctl.links.registry import LINK_NAMES
 from hpsctl.runtime.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
 from hpsctl.sim.scenario_names import DESCRIPTIONS
@@ -32,7 +34,6 @@ err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is
 # Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
 
-LINKS = ("sim", "serial", "udp", "ble")
 SCENARIOS = tuple(DESCRIPTIONS)
 IDENTIFY_TESTS = ("decay", "incline", "fin", "coast")
 OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
@@ -122,8 +123,25 @@ def _texts(*decls: str, help: str) -> Decorator:
     return click.option(*decls, multiple=True, metavar="<list[str]>", help=help)
 
 
-def _choice(decl: str, choices: tuple[str, ...], *, help: str, default: str | None = None) -> Decorator:
-    return click.option(decl, type=click.Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
+class _Choice(click.Choice[str]):
+    """A choice among names read when the option is parsed: a registry's (core.control.names) sees a controller
+    registered after the command line was built."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self._names = names
+        super().__init__(tuple(names))
+
+    @property
+    def choices(self) -> tuple[str, ...]:
+        return tuple(self._names)
+
+    @choices.setter
+    def choices(self, value: Sequence[str]) -> None:
+        """click's own __init__ sets them: they are `names`'s."""
+
+
+def _choice(decl: str, choices: Sequence[str], *, help: str, default: str | None = None) -> Decorator:
+    return click.option(decl, type=_Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
                         help=help)
 
 
@@ -141,7 +159,7 @@ def _flag(*decls: str, help: str) -> Decorator:
 
 
 # Options several commands share, declared once (a command's own help, where it differs, stays its own).
-link_option = _choice("--link", LINKS, help="Board link; default: the simulated board.")
+link_option = _choice("--link", LINK_NAMES, help="Board link; default: the simulated board.")
 port_option = _text("--port", help="Serial port (default: find the board by USB id).")
 host_option = _text("--host", help="The board's address, for --link udp.")
 udp_port_option = _int("--udp-port", 1, 65535, default=5005, help="The board's UDP port.")
@@ -228,7 +246,7 @@ def app() -> None:
 @_flag("--fast/--no-fast", help="Simulated clock: run as fast as the CPU allows (sim only).")
 @seed_option
 @_flag("--open-loop/--no-open-loop", help="Estimate and log, but keep the fins neutral.")
-@_text("--controller", metavar="<name>", help="Override control.controller.")
+@_choice("--controller", CONTROLLER_NAMES, help="Override control.controller.")
 @set_option
 @_flag("--no-dashboard/--no-no-dashboard", help="One status line per second instead of the dashboard.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout at the end.")
@@ -264,9 +282,7 @@ def run(*, link: str | None, config: Path | None, scenario: str, duration: float
         if rate is not None:
             overrides.append(f"loop.rate_hz={rate}")
         if controller is not None:
-            from hpsctl.core.control.registry import controller_entry  # the names registered, read now
-
-            overrides.append(f"control.controller='{controller_entry(controller).name}'")
+            overrides.append(f"control.controller='{controller}'")
         cfg = load_config(config, overrides)
         if gamepad is not None:
             from hpsctl.runtime.gamepad import load_sdl

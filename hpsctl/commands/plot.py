@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
 from hpsctl.core.track import Track
 from hpsctl.runtime.replay import Trace
+
+if TYPE_CHECKING:
+    from hpsctl.core.gps import GpsFix
 
 EVENT_COLOURS = {"lost": "tab:red", "reconnected": "tab:green", "stale": "tab:orange", "bad frame": "tab:purple"}
 
@@ -85,9 +88,6 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     """The path in plan view coloured by roll, and over time, with the deadband excursions, the truth (simulator)
     and the GPS fixes (latitude against longitude), and the drift the estimate should be read against."""
     plt = pyplot()
-    from matplotlib.collections import LineCollection
-    from matplotlib.ticker import MaxNLocator
-
     if len(track.t_s) < 2:
         raise HpsctlError("nothing to track: the log has fewer than two IMU samples the station accepted")
     gps = track.gps
@@ -97,6 +97,42 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     ax_xy = fig.add_subplot(grid[0, 1])
     ax_roll = fig.add_subplot(grid[1, 1], sharex=ax_xy)
     k = _every(len(track.t_s))
+    t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
+    bound = _plan_view(plt, fig, ax_plan, track, deadband_deg, k)
+    ax_xy.plot(t, x, label="along (estimate)")
+    ax_xy.plot(t, y, label="across (estimate)")
+    if track.true_x_m:
+        kt = _every(len(track.true_t_s))
+        ax_xy.plot(track.true_t_s[::kt], track.true_x_m[::kt], "--", color="k", lw=0.8, label="true (simulator)")
+        ax_xy.plot(track.true_t_s[::kt], track.true_y_m[::kt], "--", color="k", lw=0.8)
+    ax_xy.set_ylabel("position (m)")
+    ax_xy.set_title("path over time")
+    ax_roll.axhspan(-deadband_deg, deadband_deg, color="0.9", label=f"deadband +-{deadband_deg:g} deg")
+    ax_roll.plot(t, roll, lw=0.8, label="roll estimate")
+    ax_head = ax_roll.twinx()
+    ax_head.plot(t, track.heading_deg[::k], color="tab:purple", lw=1.0, label="heading")
+    ax_head.set_ylabel("heading (deg), + = to starboard", color="tab:purple")
+    ax_roll.set_ylabel("roll (deg)")
+    ax_roll.set_xlabel("time (s)")
+    for ax in (ax_xy, ax_roll):
+        for i0, i1 in _spans(track.t_s, track.roll_deg, deadband_deg):
+            ax.axvspan(track.t_s[i0], track.t_s[i1], color="tab:red", alpha=0.15, lw=0)
+    if gps:
+        _gps_panel(fig.add_subplot(grid[:, 2]), gps)
+    for ax in (ax_plan, ax_xy, ax_roll):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    gyro = "calibrated gyro" if track.calibrated else "uncalibrated gyro: run hpsctl calibrate"
+    fig.suptitle(f"{title}: {track.distance_m:.1f} m; no magnetometer, expected drift up to {bound:.1f} m "
+                 f"({gyro})")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _plan_view(plt: Any, fig: Any, ax_plan: Any, track: Track, deadband_deg: float, k: int) -> float:
+    """The path seen from above, coloured by roll, the truth beside it; the drift bound back."""
+    from matplotlib.collections import LineCollection
+
     t, x, y, roll = track.t_s[::k], track.x_m[::k], track.y_m[::k], track.roll_deg[::k]
     # plan view: x along the start's direction (up), y to starboard (right)
     segments = [((y[i], x[i]), (y[i + 1], x[i + 1])) for i in range(len(t) - 1)]
@@ -129,47 +165,25 @@ def plot_track(track: Track, path: Path, deadband_deg: float, title: str) -> Non
     ax_plan.set_xlabel("to starboard of the start line (m)")
     ax_plan.set_ylabel("along the start direction (m)")
     ax_plan.set_title("plan view: gyro heading, speed input")
-    ax_xy.plot(t, x, label="along (estimate)")
-    ax_xy.plot(t, y, label="across (estimate)")
-    if track.true_x_m:
-        kt = _every(len(track.true_t_s))
-        ax_xy.plot(track.true_t_s[::kt], track.true_x_m[::kt], "--", color="k", lw=0.8, label="true (simulator)")
-        ax_xy.plot(track.true_t_s[::kt], track.true_y_m[::kt], "--", color="k", lw=0.8)
-    ax_xy.set_ylabel("position (m)")
-    ax_xy.set_title("path over time")
-    ax_roll.axhspan(-deadband_deg, deadband_deg, color="0.9", label=f"deadband +-{deadband_deg:g} deg")
-    ax_roll.plot(t, roll, lw=0.8, label="roll estimate")
-    ax_head = ax_roll.twinx()
-    ax_head.plot(t, track.heading_deg[::k], color="tab:purple", lw=1.0, label="heading")
-    ax_head.set_ylabel("heading (deg), + = to starboard", color="tab:purple")
-    ax_roll.set_ylabel("roll (deg)")
-    ax_roll.set_xlabel("time (s)")
-    for ax in (ax_xy, ax_roll):
-        for i0, i1 in _spans(track.t_s, track.roll_deg, deadband_deg):
-            ax.axvspan(track.t_s[i0], track.t_s[i1], color="tab:red", alpha=0.15, lw=0)
-    if gps:
-        ax_gps = fig.add_subplot(grid[:, 2])
-        ax_gps.plot([f.lon_deg for f in gps], [f.lat_deg for f in gps], ".-", color="tab:blue", ms=4,
-                    label=f"GPS ({len(gps)} fixes)")
-        ax_gps.plot([gps[0].lon_deg], [gps[0].lat_deg], "o", color="tab:green", label="first fix")
-        ax_gps.set_xlabel("longitude (deg)")
-        ax_gps.set_ylabel("latitude (deg)")
-        ax_gps.ticklabel_format(useOffset=False, style="plain")
-        ax_gps.xaxis.set_major_locator(MaxNLocator(3))
-        ax_gps.yaxis.set_major_locator(MaxNLocator(5))
-        ax_gps.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
-        ax_gps.set_title("GPS: latitude against longitude")
-        ax_gps.legend(loc="best", fontsize=8)
-        ax_gps.grid(True, alpha=0.3)
-    for ax in (ax_plan, ax_xy, ax_roll):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    gyro = "calibrated gyro" if track.calibrated else "uncalibrated gyro: run hpsctl calibrate"
-    fig.suptitle(f"{title}: {track.distance_m:.1f} m; no magnetometer, expected drift up to {bound:.1f} m "
-                 f"({gyro})")
-    fig.tight_layout()
-    save_figure(fig, path)
+    return bound
 
+
+def _gps_panel(ax_gps: Any, gps: list[GpsFix]) -> None:
+    """The GPS's fixes, latitude against longitude, at the latitude's aspect."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax_gps.plot([f.lon_deg for f in gps], [f.lat_deg for f in gps], ".-", color="tab:blue", ms=4,
+                label=f"GPS ({len(gps)} fixes)")
+    ax_gps.plot([gps[0].lon_deg], [gps[0].lat_deg], "o", color="tab:green", label="first fix")
+    ax_gps.set_xlabel("longitude (deg)")
+    ax_gps.set_ylabel("latitude (deg)")
+    ax_gps.ticklabel_format(useOffset=False, style="plain")
+    ax_gps.xaxis.set_major_locator(MaxNLocator(3))
+    ax_gps.yaxis.set_major_locator(MaxNLocator(5))
+    ax_gps.set_aspect(1.0 / max(0.01, math.cos(math.radians(gps[0].lat_deg))), adjustable="datalim")
+    ax_gps.set_title("GPS: latitude against longitude")
+    ax_gps.legend(loc="best", fontsize=8)
+    ax_gps.grid(True, alpha=0.3)
 
 def _spans(t: list[float], roll: list[float], deadband_deg: float) -> list[tuple[int, int]]:
     """Index ranges where |roll| is outside the deadband."""

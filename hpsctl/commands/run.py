@@ -25,6 +25,7 @@ from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.session import LOSS_COUNTS, BoardLosses
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
+from hpsctl.links.registry import link_entry
 from hpsctl.log.writer import CsvLog
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
 from hpsctl.runtime.deadline_guard import deadline_guard
@@ -45,13 +46,6 @@ if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs w
 
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
-NO_BOARD_HINTS = {
-    "serial": "is hps_link flashed and running? (a board that prints text runs another sketch; "
-              "close any serial monitor)",
-    "udp": "is the board powered, on the same network, and built with HPS_RADIO_WIFI_UDP? "
-           "(it prints its address on USB serial)",
-    "ble": "is the board running hps_link built with HPS_RADIO_BLE?",
-}
 
 
 @dataclass(kw_only=True)
@@ -427,7 +421,7 @@ def _check_outcome(opts: RunOptions, run: Started, summary: dict[str, Any]) -> N
             raise HpsctlError(why)
         if opts.link.kind != "sim":
             raise HpsctlError(f"no data from the board over {prep.link.description} in "
-                              f"{time.monotonic() - run.wall_start:.0f} s: {NO_BOARD_HINTS[opts.link.kind]}")
+                              f"{time.monotonic() - run.wall_start:.0f} s: {link_entry(opts.link.kind).no_board_hint}")
     if summary["samples"] == 0 and not run.interrupted:
         kept = f"; the log {log.path} is kept" if log else ""
         raise HpsctlError(f"the run received no samples from the board in {summary['duration_s']:g} s over "
@@ -445,7 +439,7 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
     summary["estimator_gaps"] = station.estimator.gaps  # intervals that restarted the attitude from gravity
     summary["frames_per_s"] = round(station.health.frames / summary["duration_s"], 3) if summary["duration_s"] else 0.0
     closed = None if loop is None else loop.close_result
-    log, mcap, fox, gps = run.log, run.mcap, run.fox, run.gps
+    log, mcap = run.log, run.mcap
     summary.update({
         "link": opts.link.kind,
         "scenario": opts.link.scenario if opts.link.kind == "sim" else None,
@@ -455,11 +449,7 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
         "true_speed_end_m_s": None if prep.vehicle is None else round(prep.vehicle.true_speed_m_s, 4),
         "interrupted": run.interrupted,
         "wall_time_s": round(time.monotonic() - run.wall_start, 3),
-        "log": str(log.path) if log else None,
-        "log_rows": log.rows if log else 0,
-        "log_rows_lost": log.rows_lost if log else 0,
-        "log_error": None if log is None else log.error,
-        "log_complete": (log is None or log.error is None) and (mcap is None or mcap.error is None),
+        **_log_summary(log, mcap),
         "calibration": opts.calibration.source if opts.calibration else None,
         "calibration_applied": station.calibration_applied,
         "board_refused": station.session.board_refused,
@@ -471,6 +461,20 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
     })
     summary["exit_code"] = 0 if summary["log_complete"] else EXIT_LOG_INCOMPLETE
     summary["error"] = None
+    summary.update(_outputs_summary(opts, run))
+    return summary
+
+
+def _log_summary(log: CsvLog | None, mcap: McapRecorder | None) -> dict[str, Any]:
+    return {"log": str(log.path) if log else None, "log_rows": log.rows if log else 0,
+            "log_rows_lost": log.rows_lost if log else 0, "log_error": None if log is None else log.error,
+            "log_complete": (log is None or log.error is None) and (mcap is None or mcap.error is None)}
+
+
+def _outputs_summary(opts: RunOptions, run: Started) -> dict[str, Any]:
+    """The figures of the MCAP, Foxglove, MAVLink and GPS, for those the run had."""
+    summary: dict[str, Any] = {}
+    mcap, fox, gps = run.mcap, run.fox, run.gps
     if mcap is not None:
         summary.update(mcap=str(mcap.path), mcap_error=mcap.error, mcap_messages=mcap.messages, mcap_rows=mcap.rows,
                        mcap_rows_lost=mcap.rows_lost)
@@ -489,8 +493,8 @@ def summarize(opts: RunOptions, run: Started) -> dict[str, Any]:
 
 def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console, out: Console) -> None:
     """What a finished run says beside its summary: notes, warnings, the files it wrote."""
-    station, log, mcap, fox, gps = run.station, run.log, run.mcap, run.fox, run.gps
-    assert station is not None
+    gps = run.gps
+    assert run.station is not None
     if gps is not None:
         c = gps.counts
         bad = f", {c.bad_lines} bad line(s) skipped (last: {c.last_bad})" if c.bad_lines else ""
@@ -500,6 +504,14 @@ def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console,
         err.print(f"[yellow]note:[/] commands took {rtt:.0f} ms round trip (p50). The default gains assume about "
                   f"20 ms of loop delay; gains for this link: hpsctl analyze --suggest "
                   f"--set sim.link_latency_ms={rtt / 2:.0f}")
+    _tell_outputs(opts, run, err)
+    if not opts.json:
+        out.print(summary_table(summary))
+
+
+def _tell_outputs(opts: RunOptions, run: Started, err: Console) -> None:
+    """What the log, the MCAP, Foxglove and MAVLink did, a line each."""
+    log, mcap, fox = run.log, run.mcap, run.fox
     for name, output in (("log", log), ("MCAP", mcap)):
         if output is not None and output.error:
             err.print(f"[bold red]{name} incomplete:[/] {output.path} holds {output.rows} rows, {output.rows_lost} "
@@ -520,8 +532,6 @@ def _tell(opts: RunOptions, run: Started, summary: dict[str, Any], err: Console,
         err.print(f"[bold red]warning:[/] {mav.error}" if mav.error else
                   f"mavlink: sent {mav.sent} messages to {opts.mavlink}; {mav.param_sets} gain change(s) asked, "
                   f"{mav.param_refused} refused; {mav.bad_messages} malformed message(s) ignored")
-    if not opts.json:
-        out.print(summary_table(summary))
 
 
 def board_losses_summary(lost: BoardLosses) -> dict[str, int | None]:

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from hpsctl.core.control.registry import CONTROLLER_NAMES, controllers
+from hpsctl.core.control.names import ABOUT, CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
 
 
@@ -162,7 +162,7 @@ class Px4PdConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{e.name}: {e.about}" for e in controllers()))
+    controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{k}: {v}" for k, v in ABOUT.items()))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any
 
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.protocol import KEYED_MIN_PACKET
 from hpsctl.links.base import Link, OwnedLink
+from hpsctl.links.registry import link_entry
 from hpsctl.links.sim import SimLink
 from hpsctl.runtime.clock import Clock, SimClock, WallClock
 from hpsctl.runtime.loop import SimulatedVehicle, Truth
@@ -18,15 +20,11 @@ from hpsctl.sim.scenarios import make_scenario
 if TYPE_CHECKING:
     from hpsctl.links.ble import BleBackends  # bleak's import: only for a BLE link
 
-LinkKind = Literal["sim", "serial", "udp", "ble"]
-LINK_KINDS: tuple[LinkKind, ...] = ("sim", "serial", "udp", "ble")
 
 
-def link_kind(name: str) -> LinkKind:
-    for kind in LINK_KINDS:
-        if kind == name:
-            return kind
-    raise HpsctlError(f"unknown link {name!r}: use sim, serial, udp or ble")
+def link_kind(name: str) -> str:
+    """`name`, if it is a link's (hpsctl.links.registry); one line otherwise."""
+    return link_entry(name).name
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -34,7 +32,7 @@ class LinkChoice:
     """A real board over serial, UDP or BLE, or the simulated one (its scenario and seed, on the wall clock or,
     `fast`, the simulated one); built from the command line and checked as a whole by `check`."""
 
-    kind: LinkKind = "sim"
+    kind: str = "sim"  # a name in hpsctl.links.registry
     port: str | None = None  # serial; None: find the board by its USB id
     host: str | None = None  # udp: the board's address
     udp_port: int = 5005
@@ -81,23 +79,25 @@ def connect(choice: LinkChoice, config: Config) -> Connection:
         sim = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, choice.seed)
         return Connection(sim, clock, sim, scenario.disturbance_at_s, vehicle=sim)
     clock = WallClock.for_period(1.0 / config.loop.rate_hz)
-    link: OwnedLink
-    if choice.kind == "serial":
-        from hpsctl.links.serial import SerialLink
-
-        link = SerialLink(choice.port)
-    elif choice.kind == "udp":
-        from hpsctl.links.udp import UdpLink
-
-        assert choice.host is not None  # check() saw to it
-        link = UdpLink(choice.host, choice.udp_port, command_rate_hz=config.link.udp_command_rate_hz)
-    else:
-        from hpsctl.links.ble import BleBackends, BleLink
-
-        backends = ble_backends(choice.ble_hci) if choice.ble_hci is not None else BleBackends()
-        link = BleLink(name=choice.ble_name, address=choice.ble_address, backends=backends)
+    link: OwnedLink = link_entry(choice.kind).load()(**LINK_ARGUMENTS[choice.kind](choice, config))
     link.bind_clock(clock.now)
     return Connection(link, clock, None, 0.0)
+
+
+def _ble(choice: LinkChoice, config: Config) -> dict[str, Any]:
+    spec = choice.ble_hci
+    return {"name": choice.ble_name, "address": choice.ble_address,
+            **({} if spec is None else {"backends": ble_backends(spec)})}
+
+
+# What each real board's link is made with, from the choice and the config; keyed as hpsctl.links.registry
+# (tests/test_registry.py: the keys agree).
+LINK_ARGUMENTS: dict[str, Callable[[LinkChoice, Config], dict[str, Any]]] = {
+    "serial": lambda choice, config: {"port": choice.port},
+    "udp": lambda choice, config: {"host": choice.host, "port": choice.udp_port,
+                                   "command_rate_hz": config.link.udp_command_rate_hz},
+    "ble": _ble,
+}
 
 
 def ble_backends(spec: str) -> BleBackends:

@@ -383,7 +383,7 @@ class ControlLoop:
 
     def _run(self, duration_s: float | None, stop: threading.Event) -> None:
         clock, station, link, log, metrics = self.clock, self.station, self.link, self.log, self.metrics
-        truth, tunes = self.truth, self.tunes
+        truth = self.truth
         period = self.period_s
         start = clock.now()
         k = 0
@@ -402,23 +402,7 @@ class ControlLoop:
                 idle.clear()  # the link's reader holds off until this tick is done
             t = clock.now()
             lateness = t - deadline
-            if self.vehicle is not None:
-                self._read_speed_log(self.vehicle.true_speed_m_s)
-            speed = self._speed_request
-            if speed is not None and speed != self._speed_applied:
-                self._speed_applied = speed
-                station.set_speed_m_s(speed)
-                self._event(t, speed_event(speed, station.gain_scale))
-            if tunes is not None and tunes:
-                self._apply_tunes(t, tunes)
-            if self.pilot is not None:
-                self._pilot_tick(t, self.pilot)
-            self._drain(t)
-            if station.foreign_calibration_uid is not None and self.refuse_foreign_calibration:
-                self._refuse_calibration(t)
-            for source in self.event_sources:
-                for text in source.take_events():
-                    self._event(t, text)
+            self._inputs(t)
             station.set_link_resyncs(link.resyncs)
             tick = station.tick(t)
             for frame in tick.frames:
@@ -428,18 +412,7 @@ class ControlLoop:
             compute = clock.now() - t
             true_roll = truth.true_roll_deg if truth else None
             metrics.on_tick(tick, lateness, compute, true_roll)
-            if tick.fault:
-                self._event(t, tick.fault)
-            state = tick.state
-            stale = state is _STALE or state is _WAITING
-            if stale != was_stale:
-                self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
-                was_stale = stale
-            refused = session.board_refused
-            if refused != self._refused_logged and session.status is not None:
-                self._refused_logged = refused
-                self._event(t, f"the board refused {refused} host frames so far (last: "
-                               f"{session.status.refusal.name.lower()})")
+            was_stale = self._tell_tick(t, tick, was_stale)
             if log:
                 log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
             self.last_tick = tick
@@ -460,6 +433,46 @@ class ControlLoop:
                 for j in range(skip):  # each skipped tick counts in the lateness, as late as it now is
                     metrics.on_skipped(now - (start + (k + j) * period))
                 k += skip
+
+    def _inputs(self, t: float) -> None:
+        """Everything that reaches the station before its tick at `t`: the speed and gain inputs, the pilot's, the
+        link's frames and events, and the events of other sources (a GPS)."""
+        station = self.station
+        if self.vehicle is not None:
+            self._read_speed_log(self.vehicle.true_speed_m_s)
+        speed = self._speed_request
+        if speed is not None and speed != self._speed_applied:
+            self._speed_applied = speed
+            station.set_speed_m_s(speed)
+            self._event(t, speed_event(speed, station.gain_scale))
+        tunes = self.tunes
+        if tunes is not None and tunes:
+            self._apply_tunes(t, tunes)
+        if self.pilot is not None:
+            self._pilot_tick(t, self.pilot)
+        self._drain(t)
+        if station.foreign_calibration_uid is not None and self.refuse_foreign_calibration:
+            self._refuse_calibration(t)
+        for source in self.event_sources:
+            for text in source.take_events():
+                self._event(t, text)
+
+    def _tell_tick(self, t: float, tick: Tick, was_stale: bool) -> bool:
+        """The log's events of the tick at `t`: a refused command, data gone stale or fresh again, the board's
+        refusals so far; whether the data is stale now."""
+        if tick.fault:
+            self._event(t, tick.fault)
+        state = tick.state
+        stale = state is _STALE or state is _WAITING
+        if stale != was_stale:
+            self._event(t, "data stale: fins neutral" if stale else "data fresh: control on")
+        session = self.station.session
+        refused = session.board_refused
+        if refused != self._refused_logged and session.status is not None:
+            self._refused_logged = refused
+            self._event(t, f"the board refused {refused} host frames so far (last: "
+                           f"{session.status.refusal.name.lower()})")
+        return stale
 
     def _close(self) -> None:
         """CLOSE every period until the board acknowledges neutral fins, for at most CLOSE_WAIT_S."""

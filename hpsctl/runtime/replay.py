@@ -23,7 +23,7 @@ from hpsctl.core.gps import GpsFix, gps_from_event
 from hpsctl.core.imu import DEG, Calibration
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.pilot import pilot_from_event
-from hpsctl.core.station import ControlState, Station, Tick, speed_from_event
+from hpsctl.core.station import ControlState, Estimate, Station, Tick, speed_from_event
 from hpsctl.core.track import DeadReckoner, Track, TrackBound
 from hpsctl.core.tuning import tune_from_event
 from hpsctl.log.rows import (
@@ -100,111 +100,140 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     `excitation`: the run's --excite, recomputed from the tick times as the live station did.
     """
     station = Station(config, calibration, open_loop=open_loop, keyed=keyed, excitation=excitation)
-    excited = excitation is not None
-    deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
-    metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False,
-                         free_roll=open_loop and not excited)
-    logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
-              if has_commands and compare else None)
-    trace = Trace()
-    out: list[LogRow] = []
-    max_diff = 0.0
-    crc_events = 0
-    tunes_skipped = 0
-    on_samples, tick_at, on_estimate, on_tick = station.on_samples, station.tick, metrics.on_estimate, metrics.on_tick
+    r = _Replay(station, config, disturbance_at_s=disturbance_at_s, has_commands=has_commands, compare=compare,
+                keep_rows=keep_rows, keep_trace=keep_trace, track=track, excited=excitation is not None)
+    handlers: dict[type, Callable[[Any], None]] = {ImuRow: r.imu, CmdRow: r.command, HelloRow: r.hello,
+                                                   StatusRow: r.status, EventRow: r.event}
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
-    reckoner: DeadReckoner | None = None
-    fixes: list[GpsFix] = []
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
-        if isinstance(row, ImuRow):
-            t, sample, truth = row
-            for e in on_samples((sample,), t):
-                on_estimate(e, truth)
-                if track:
-                    if reckoner is None:  # after the HELLO: whether the calibration applies is known
-                        reckoner = DeadReckoner(
-                            TrackBound.for_config(config.track, calibrated=station.calibration_applied),
-                            config.mounting.lever_arm_m, calibrated=station.calibration_applied)
-                    reckoner.update(t_us=e.sample.t_us, host_t_s=t, rate_rad_s=station.vehicle_rate_rad_s(e.sample),
-                                    roll_rad=e.roll_deg * DEG, speed_m_s=station.speed_m_s)
-                if keep_rows:
-                    out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
-                                          true_roll_deg=truth))
-        elif isinstance(row, CmdRow):
-            t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
-            truth = row.true_roll_deg
-            tick = tick_at(t)
-            if reckoner is not None and row.true_pose is not None:
-                reckoner.on_truth(t, row.true_pose)
-            on_tick(tick, 0.0, 0.0, truth)
-            if has_commands:
-                if logged is not None:
-                    logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
-                diff = abs(tick.port_deg - port)
-                diff2 = abs(tick.starboard_deg - stbd)
-                if diff2 > diff:
-                    diff = diff2
-                if diff > max_diff:
-                    max_diff = diff
-            if keep_rows:
-                out.append(command_row(t, tick, truth, row.true_pose))
-            if keep_trace:
-                tr = trace
-                tr.t_s.append(t)
-                tr.roll_deg.append(tick.roll_deg)
-                tr.true_roll_deg.append(math.nan if truth is None else truth)
-                tr.rate_dps.append(tick.rate_dps)
-                tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
-                tr.port_deg.append(tick.port_deg)
-                tr.starboard_deg.append(tick.starboard_deg)
-                tr.logged_port_deg.append(port if has_commands else math.nan)
-        elif isinstance(row, HelloRow):
-            station.apply_hello(row.hello, row.verdict, row.t_s)
-            if keep_rows:
-                out.append(hello_row(row.t_s, p.encode(row.hello), row.verdict))
-        elif isinstance(row, StatusRow):
-            station.on_status(row.status, row.t_s)
-            if keep_rows:
-                out.append(status_row(row.t_s, p.encode(row.status)))
-        elif isinstance(row, EventRow):
-            text = row.text
-            if keep_rows:
-                out.append(event_row(row.t_s, text))
-            if text.startswith("bad frame: crc"):
-                crc_events += bad_frames_in(text)
-            speed = speed_from_event(text)
-            if speed is not None:  # a speed input during the run: schedule the gains as it did
-                station.set_speed_m_s(speed)
-            tuned = tune_from_event(text)
-            if tuned is not None:  # a ground station's gain change, at the tick the run applied it
-                try:
-                    station.tune(*tuned)
-                except HpsctlError:  # a what-if with another controller: that gain is not its own
-                    tunes_skipped += 1
-            pilot = pilot_from_event(text)
-            if pilot is not None:  # the gamepad's, at the tick the run applied it
-                station.set_pilot(pilot)
-            elif track:
-                fix = gps_from_event(text)
-                if fix is not None:
-                    fixes.append(fix)
-            if keep_trace:
-                trace.events.append((row.t_s, text))
-    summary = metrics.summary()
-    health = station.health.summary(station.health.last_frame_s or 0.0)
-    summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
-                    "duplicates": health["duplicates"], "reordered": health["reordered"],
-                    "crc_errors": crc_events, "estimator_gaps": station.estimator.gaps})
-    summary["max_command_diff_deg"] = max_diff if has_commands else None
-    summary["tunes_not_applied"] = tunes_skipped
-    summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
-    summary["loop_compute_p50_ms"] = None
-    logged_summary = logged.summary() if logged is not None else None
-    tracked = reckoner.track if reckoner is not None else Track(calibrated=station.calibration_applied)
-    tracked.gps = fixes
-    return ReplayResult(summary, logged_summary, trace, out, tracked if track else None)
+        handlers[type(row)](row)
+    return r.result()
+
+
+class _Replay:
+    """One replay's state: the station, the metrics of the replayed (and the logged) commands, what is kept."""
+
+    def __init__(self, station: Station, config: Config, *, disturbance_at_s: float, has_commands: bool,
+                 compare: bool, keep_rows: bool, keep_trace: bool, track: bool, excited: bool) -> None:
+        self.station, self.config = station, config
+        deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
+        self.metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False,
+                                  free_roll=station.open_loop and not excited)
+        self.logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
+                       if has_commands and compare else None)
+        self.has_commands, self.keep_rows, self.keep_trace, self.track = has_commands, keep_rows, keep_trace, track
+        self.trace = Trace()
+        self.out: list[LogRow] = []
+        self.max_diff = 0.0
+        self.crc_events = 0
+        self.tunes_skipped = 0
+        self.reckoner: DeadReckoner | None = None
+        self.fixes: list[GpsFix] = []
+
+    def imu(self, row: ImuRow) -> None:
+        t, sample, truth = row
+        station, track = self.station, self.track
+        for e in station.on_samples((sample,), t):
+            self.metrics.on_estimate(e, truth)
+            if track:
+                self._reckon(t, e)
+            if self.keep_rows:
+                self.out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
+                                           true_roll_deg=truth))
+
+    def _reckon(self, t: float, e: Estimate) -> None:
+        station, config = self.station, self.config
+        reckoner = self.reckoner
+        if reckoner is None:  # after the HELLO: whether the calibration applies is known
+            reckoner = self.reckoner = DeadReckoner(
+                TrackBound.for_config(config.track, calibrated=station.calibration_applied),
+                config.mounting.lever_arm_m, calibrated=station.calibration_applied)
+        reckoner.update(t_us=e.sample.t_us, host_t_s=t, rate_rad_s=station.vehicle_rate_rad_s(e.sample),
+                        roll_rad=e.roll_deg * DEG, speed_m_s=station.speed_m_s)
+
+    def command(self, row: CmdRow) -> None:
+        t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
+        truth = row.true_roll_deg
+        tick = self.station.tick(t)
+        if self.reckoner is not None and row.true_pose is not None:
+            self.reckoner.on_truth(t, row.true_pose)
+        self.metrics.on_tick(tick, 0.0, 0.0, truth)
+        if self.has_commands:
+            if self.logged is not None:
+                self.logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
+            diff = abs(tick.port_deg - port)
+            diff2 = abs(tick.starboard_deg - stbd)
+            if diff2 > diff:
+                diff = diff2
+            if diff > self.max_diff:  # written so, not with max(): a NaN is never the largest
+                self.max_diff = diff
+        if self.keep_rows:
+            self.out.append(command_row(t, tick, truth, row.true_pose))
+        if self.keep_trace:
+            tr = self.trace
+            tr.t_s.append(t)
+            tr.roll_deg.append(tick.roll_deg)
+            tr.true_roll_deg.append(math.nan if truth is None else truth)
+            tr.rate_dps.append(tick.rate_dps)
+            tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
+            tr.port_deg.append(tick.port_deg)
+            tr.starboard_deg.append(tick.starboard_deg)
+            tr.logged_port_deg.append(port if self.has_commands else math.nan)
+
+    def hello(self, row: HelloRow) -> None:
+        self.station.apply_hello(row.hello, row.verdict, row.t_s)
+        if self.keep_rows:
+            self.out.append(hello_row(row.t_s, p.encode(row.hello), row.verdict))
+
+    def status(self, row: StatusRow) -> None:
+        self.station.on_status(row.status, row.t_s)
+        if self.keep_rows:
+            self.out.append(status_row(row.t_s, p.encode(row.status)))
+
+    def event(self, row: EventRow) -> None:
+        """An event row: kept, and the inputs it records applied at the tick the run applied them."""
+        text, station = row.text, self.station
+        if self.keep_rows:
+            self.out.append(event_row(row.t_s, text))
+        if text.startswith("bad frame: crc"):
+            self.crc_events += bad_frames_in(text)
+        speed = speed_from_event(text)
+        if speed is not None:  # a speed input during the run: schedule the gains as it did
+            station.set_speed_m_s(speed)
+        tuned = tune_from_event(text)
+        if tuned is not None:  # a ground station's gain change
+            try:
+                station.tune(*tuned)
+            except HpsctlError:  # a what-if with another controller: that gain is not its own
+                self.tunes_skipped += 1
+        pilot = pilot_from_event(text)
+        if pilot is not None:  # the gamepad's
+            station.set_pilot(pilot)
+        elif self.track:
+            fix = gps_from_event(text)
+            if fix is not None:
+                self.fixes.append(fix)
+        if self.keep_trace:
+            self.trace.events.append((row.t_s, text))
+
+    def result(self) -> ReplayResult:
+        station = self.station
+        summary = self.metrics.summary()
+        health = station.health.summary(station.health.last_frame_s or 0.0)
+        summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
+                        "duplicates": health["duplicates"], "reordered": health["reordered"],
+                        "crc_errors": self.crc_events, "estimator_gaps": station.estimator.gaps})
+        summary["max_command_diff_deg"] = self.max_diff if self.has_commands else None
+        summary["tunes_not_applied"] = self.tunes_skipped
+        summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
+        summary["loop_compute_p50_ms"] = None
+        logged_summary = self.logged.summary() if self.logged is not None else None
+        reckoner = self.reckoner
+        tracked = reckoner.track if reckoner is not None else Track(calibrated=station.calibration_applied)
+        tracked.gps = self.fixes
+        return ReplayResult(summary, logged_summary, self.trace, self.out, tracked if self.track else None)
 
 
 def what_if(logged: dict[str, Any], replayed: dict[str, Any]) -> dict[str, dict[str, float | None]]:

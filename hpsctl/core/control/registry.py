@@ -6,14 +6,15 @@ sim.analysis keys its linear models by the same names (tests/test_registry.py ch
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, overload
+from typing import TYPE_CHECKING
 
 from hpsctl.core.control.cascade import CascadeController
 from hpsctl.core.control.controller import Controller
 from hpsctl.core.control.deadband import Deadband
 from hpsctl.core.control.mixer import FinMixer
+from hpsctl.core.control.names import ABOUT
 from hpsctl.core.control.pid import Notch, RatePid
 from hpsctl.core.control.px4 import Px4UuvPd
 from hpsctl.core.control.thesis import ThesisPid
@@ -30,10 +31,14 @@ class ControllerEntry:
     as published (bench control runs those)."""
 
     name: str
-    about: str
     sections: tuple[str, ...]
     build: Callable[[Config, FinMixer], Controller]
     published: Callable[[Config], Config] | None = None
+    about: str = ""  # core.control.names has the built-in controllers'
+
+    def __post_init__(self) -> None:
+        if not self.about:
+            object.__setattr__(self, "about", ABOUT.get(self.name, ""))
 
     @property
     def baseline(self) -> bool:
@@ -43,38 +48,11 @@ class ControllerEntry:
 _ENTRIES: dict[str, ControllerEntry] = {}
 
 
-class _Names(Sequence[str]):
-    """The registered names, in registration order, read when used: a choice made from it sees every entry."""
-
-    @overload
-    def __getitem__(self, i: int) -> str: ...
-
-    @overload
-    def __getitem__(self, i: slice) -> Sequence[str]: ...
-
-    def __getitem__(self, i: int | slice) -> str | Sequence[str]:
-        return list(_ENTRIES)[i]
-
-    def __len__(self) -> int:
-        return len(_ENTRIES)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(list(_ENTRIES))
-
-    def __contains__(self, name: object) -> bool:
-        return name in _ENTRIES
-
-    def __repr__(self) -> str:
-        return repr(tuple(_ENTRIES))
-
-
-CONTROLLER_NAMES: Sequence[str] = _Names()
-
-
 def register(entry: ControllerEntry) -> ControllerEntry:
-    """Add a controller; its name may not be taken."""
+    """Add a controller (its name, if new, to core.control.names too); a name may be registered once."""
     if entry.name in _ENTRIES:
         raise ValueError(f"controller {entry.name!r} is registered already")
+    ABOUT.setdefault(entry.name, entry.about)
     _ENTRIES[entry.name] = entry
     return entry
 
@@ -82,6 +60,7 @@ def register(entry: ControllerEntry) -> ControllerEntry:
 def unregister(name: str) -> None:
     """Remove a controller registered for a while (a test's)."""
     del _ENTRIES[name]
+    del ABOUT[name]
 
 
 def controllers() -> tuple[ControllerEntry, ...]:
@@ -144,8 +123,8 @@ def _px4_published(config: Config) -> Config:
     return replace(config, control=replace(c, controller="px4-uuv-pd", px4=px4))
 
 
-register(ControllerEntry(name="cascade", about="hpsctl's", sections=("outer", "inner"), build=_cascade))
-register(ControllerEntry(name="thesis", about="the thesis's PID as published", sections=("thesis",), build=_thesis,
+register(ControllerEntry(name="cascade", sections=("outer", "inner"), build=_cascade))
+register(ControllerEntry(name="thesis", sections=("thesis",), build=_thesis,
                          published=_thesis_published))
-register(ControllerEntry(name="px4-uuv-pd", about="PX4's UUV PD", sections=("px4",), build=_px4,
+register(ControllerEntry(name="px4-uuv-pd", sections=("px4",), build=_px4,
                          published=_px4_published))

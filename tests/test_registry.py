@@ -11,9 +11,9 @@ import pytest
 
 from hpsctl.core.config import Config
 from hpsctl.core.control import ControlOutput, FinMixer
-from hpsctl.core.control.names import CONTROLLER_NAMES
 from hpsctl.core.control.registry import ControllerEntry, controllers, register, unregister
 from hpsctl.core.control.schedule import GainScale
+from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.sim import analysis
 from tests.conftest import hpsctl_here
 

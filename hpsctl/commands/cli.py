@@ -12,7 +12,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +20,7 @@ import click
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.core.control.names import CONTROLLER_NAMES
+from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
 from hpsctl.links.registry import LINK_NAMES
 from hpsctl.runtime.outputs import plot_output, target
@@ -124,10 +124,10 @@ def _texts(*decls: str, help: str) -> Decorator:
 
 
 class _Choice(click.Choice[str]):
-    """A choice among names read when the option is parsed: a registry's (core.control.names) sees a controller
-    registered after the command line was built."""
+    """A choice among names read when the option is parsed: a registry's (core.controller_names) sees a
+    controller registered after the command line was built."""
 
-    def __init__(self, names: Sequence[str]) -> None:
+    def __init__(self, names: Collection[str]) -> None:
         self._names = names
         super().__init__(tuple(names))
 
@@ -136,11 +136,11 @@ class _Choice(click.Choice[str]):
         return tuple(self._names)
 
     @choices.setter
-    def choices(self, value: Sequence[str]) -> None:
+    def choices(self, value: Collection[str]) -> None:
         """click's own __init__ sets them: they are `names`'s."""
 
 
-def _choice(decl: str, choices: Sequence[str], *, help: str, default: str | None = None) -> Decorator:
+def _choice(decl: str, choices: Collection[str], *, help: str, default: str | None = None) -> Decorator:
     return click.option(decl, type=_Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
                         help=help)
 

@@ -15,11 +15,11 @@ import math
 import reprlib
 import sys
 import typing
-from collections.abc import Sequence
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Any
 
-from hpsctl.core.control.names import ABOUT, CONTROLLER_NAMES
+from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
 
 
@@ -33,7 +33,7 @@ def vec(default: tuple[float, float, float], unit: str = "", doc: str = "", *, l
     return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi})
 
 
-def choice(default: str, options: Sequence[str], doc: str = "") -> Any:
+def choice(default: str, options: Collection[str], doc: str = "") -> Any:
     return field(default=default, metadata={"options": options, "doc": doc})
 
 
@@ -162,7 +162,7 @@ class Px4PdConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{k}: {v}" for k, v in ABOUT.items()))
+    controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{k}: {v}" for k, v in CONTROLLER_NAMES.items()))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
     deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",

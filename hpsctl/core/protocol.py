@@ -17,6 +17,7 @@ import binascii
 import hashlib
 import hmac
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import ClassVar, NamedTuple, Union
@@ -448,39 +449,55 @@ def decode(data: bytes) -> Frame:
         _, steps, t_us, queue, resyncs, unsent, failed, restarts = _HEALTH.unpack_from(data)
         return Health(t_us=t_us, pass_max_ms=steps * PASS_STEP_MS, queue_drops=queue, stream_resyncs=resyncs,
                       tx_unsent=unsent, tx_failed=failed, imu_restarts=restarts, tag=tag)
-    if kind == FrameType.HELLO:
-        if n >= 4 and data[1] != PROTOCOL_VERSION:
-            raise FrameError("version", f"HELLO of protocol version {data[1]}, this hpsctl speaks "
-                                        f"{PROTOCOL_VERSION}")
-        tag = _board_tag(data, HELLO_BYTES, "HELLO")
-        (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags, nonce, reset, last,
-         challenge, t_us, epoch) = _HELLO.unpack_from(data)
-        return Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
-                     gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
-                     max_samples_per_frame=batch, flags=flags & _HELLO_FLAG_BITS, transport=(flags >> 4) & 0x03,
-                     session_nonce=nonce, reset_cause=reset, last_counter=last, challenge=challenge, t_us=t_us,
-                     epoch=epoch, tag=tag)
-    if kind == FrameType.COMMAND:
-        if n < COMMAND_BYTES:
-            _expect(n, COMMAND_BYTES, "COMMAND")
-        _, flags, counter, port, stbd = _COMMAND.unpack_from(data)
-        authed = bool(flags & _AUTH_BIT)
-        _expect(n, COMMAND_BYTES + (AUTH_TAG_BYTES if authed else 0), "COMMAND")
-        return Command(counter=counter, port_cdeg=port, starboard_cdeg=stbd, flags=flags,
-                       tag=bytes(data[_COMMAND.size:_COMMAND.size + AUTH_TAG_BYTES]) if authed else None)
-    if kind == FrameType.OPEN:
-        if n >= 5 and data[2] != PROTOCOL_VERSION:
-            raise FrameError("version", f"OPEN of protocol version {data[2]}")
-        if n < OPEN_BYTES:
-            _expect(n, OPEN_BYTES, "OPEN")
-        _, flags, version, max_frame, challenge = _OPEN.unpack_from(data)
-        authed = bool(flags & _AUTH_BIT)
-        _expect(n, OPEN_BYTES + (_COUNTER.size + AUTH_TAG_BYTES if authed else 0), "OPEN")
-        counter = _COUNTER.unpack_from(data, _OPEN.size)[0] if authed else 0
-        at = _OPEN.size + _COUNTER.size
-        return Open(challenge=challenge, max_frame_bytes=max_frame, flags=flags, protocol_version=version,
-                    counter=counter, tag=bytes(data[at:at + AUTH_TAG_BYTES]) if authed else None)
+    decoder = _HOST_AND_HELLO.get(kind)
+    if decoder is not None:
+        return decoder(data)
     raise FrameError("unknown_type", f"frame type {kind:#04x}")
+
+
+def _decode_hello(data: bytes) -> Hello:
+    n = len(data)
+    if n >= 4 and data[1] != PROTOCOL_VERSION:
+        raise FrameError("version", f"HELLO of protocol version {data[1]}, this hpsctl speaks "
+                                    f"{PROTOCOL_VERSION}")
+    tag = _board_tag(data, HELLO_BYTES, "HELLO")
+    (_, ver, fw0, fw1, fw2, who, afs, gfs, odr, uid, failsafe, batch, flags, nonce, reset, last,
+     challenge, t_us, epoch) = _HELLO.unpack_from(data)
+    return Hello(protocol_version=ver, firmware_version=(fw0, fw1, fw2), whoami=who, accel_fs_code=afs,
+                 gyro_fs_code=gfs, odr_code=odr, board_uid=uid, failsafe_ms=failsafe,
+                 max_samples_per_frame=batch, flags=flags & _HELLO_FLAG_BITS, transport=(flags >> 4) & 0x03,
+                 session_nonce=nonce, reset_cause=reset, last_counter=last, challenge=challenge, t_us=t_us,
+                 epoch=epoch, tag=tag)
+
+
+def _decode_command(data: bytes) -> Command:
+    n = len(data)
+    if n < COMMAND_BYTES:
+        _expect(n, COMMAND_BYTES, "COMMAND")
+    _, flags, counter, port, stbd = _COMMAND.unpack_from(data)
+    authed = bool(flags & _AUTH_BIT)
+    _expect(n, COMMAND_BYTES + (AUTH_TAG_BYTES if authed else 0), "COMMAND")
+    return Command(counter=counter, port_cdeg=port, starboard_cdeg=stbd, flags=flags,
+                   tag=bytes(data[_COMMAND.size:_COMMAND.size + AUTH_TAG_BYTES]) if authed else None)
+
+
+def _decode_open(data: bytes) -> Open:
+    n = len(data)
+    if n >= 5 and data[2] != PROTOCOL_VERSION:
+        raise FrameError("version", f"OPEN of protocol version {data[2]}")
+    if n < OPEN_BYTES:
+        _expect(n, OPEN_BYTES, "OPEN")
+    _, flags, version, max_frame, challenge = _OPEN.unpack_from(data)
+    authed = bool(flags & _AUTH_BIT)
+    _expect(n, OPEN_BYTES + (_COUNTER.size + AUTH_TAG_BYTES if authed else 0), "OPEN")
+    counter = _COUNTER.unpack_from(data, _OPEN.size)[0] if authed else 0
+    at = _OPEN.size + _COUNTER.size
+    return Open(challenge=challenge, max_frame_bytes=max_frame, flags=flags, protocol_version=version,
+                counter=counter, tag=bytes(data[at:at + AUTH_TAG_BYTES]) if authed else None)
+
+
+_HOST_AND_HELLO: dict[int, Callable[[bytes], Frame]] = {
+    FrameType.HELLO: _decode_hello, FrameType.COMMAND: _decode_command, FrameType.OPEN: _decode_open}
 
 
 def _decode_imu(data: bytes) -> ImuFrame:

@@ -297,14 +297,7 @@ class Station:
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
-            if e.kind == "crc":
-                health.crc_errors += 1
-            else:
-                health.malformed += 1
-                if e.kind == "version":
-                    self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
-                                                    "firmware in firmware/hps_link from this hpsctl's release")
-            return Received(kind=Kind.ERROR, error=e)
+            return self._undecodable(e)
         health.on_frame(t_s)
         session = self.session
         if session.board is None and isinstance(frame, (p.ImuFrame, p.Status, p.Health)):
@@ -312,40 +305,60 @@ class Station:
                 self.samples_before_hello += len(frame.samples)
             return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
         if isinstance(frame, p.ImuFrame):
-            if not session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.samples[0].t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             return Received(kind=_IMU, frame=frame, estimates=self.on_samples(frame.samples, t_s))
         if isinstance(frame, p.Status):
-            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             if not self.on_status(frame, t_s, arrived_s):
                 return Received(kind=Kind.IGNORED, frame=frame)
             return Received(kind=Kind.STATUS, frame=frame)
         if isinstance(frame, p.Health):
-            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             rose = session.on_health(frame, t_s)
             if rose is None:
                 return Received(kind=Kind.IGNORED, frame=frame)
             return Received(kind=Kind.HEALTH, frame=frame, note=losses_note(rose, session.losses) if rose else "")
         if isinstance(frame, p.Hello):
-            verdict = session.judge_hello(frame, raw, t_s)
-            if verdict.adopts:
-                self.apply_hello(frame, verdict, t_s)
-                return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
-            if verdict == HelloVerdict.FAILED:
-                if session.last_problem in UNAUTHENTIC:
-                    health.unauthenticated += 1
-                else:
-                    health.bad_hellos += 1
-            note = ("" if verdict == HelloVerdict.IGNORED
-                    else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
-            return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
+            return self._on_hello(frame, raw, t_s)
         health.malformed += 1  # a host frame coming back: a loop in the wiring, or an echo
         return Received(kind=Kind.IGNORED, frame=frame)
+
+    def _undecodable(self, e: p.FrameError) -> Received:
+        """A frame that did not decode, counted by why; another protocol version is the session's problem."""
+        if e.kind == "crc":
+            self.health.crc_errors += 1
+        else:
+            self.health.malformed += 1
+            if e.kind == "version":
+                self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
+                                                "firmware in firmware/hps_link from this hpsctl's release")
+        return Received(kind=Kind.ERROR, error=e)
+
+    def _unauthentic(self, raw: bytes, tag: bytes | None, t_us: int) -> bool:
+        """A board frame the session does not verify: counted, and refused."""
+        if self.session.verify_board_frame(raw, tag, t_us):
+            return False
+        self.health.unauthenticated += 1
+        return True
+
+    def _on_hello(self, frame: p.Hello, raw: bytes, t_s: float) -> Received:
+        """A HELLO, judged by the session: adopted, or ignored with the reason the log keeps."""
+        session, health = self.session, self.health
+        verdict = session.judge_hello(frame, raw, t_s)
+        if verdict.adopts:
+            self.apply_hello(frame, verdict, t_s)
+            return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
+        if verdict == HelloVerdict.FAILED:
+            if session.last_problem in UNAUTHENTIC:
+                health.unauthenticated += 1
+            else:
+                health.bad_hellos += 1
+        note = ("" if verdict == HelloVerdict.IGNORED
+                else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
+        return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
 
     def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
         """Act on a HELLO the session adopted (live), or that a log says was adopted (replay)."""

@@ -14,10 +14,10 @@ from hpsctl.core.control.cascade import CascadeController
 from hpsctl.core.control.controller import Controller
 from hpsctl.core.control.deadband import Deadband
 from hpsctl.core.control.mixer import FinMixer
-from hpsctl.core.control.names import ABOUT
 from hpsctl.core.control.pid import Notch, RatePid
 from hpsctl.core.control.px4 import Px4UuvPd
 from hpsctl.core.control.thesis import ThesisPid
+from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
 
 if TYPE_CHECKING:
@@ -34,11 +34,7 @@ class ControllerEntry:
     sections: tuple[str, ...]
     build: Callable[[Config, FinMixer], Controller]
     published: Callable[[Config], Config] | None = None
-    about: str = ""  # core.control.names has the built-in controllers'
-
-    def __post_init__(self) -> None:
-        if not self.about:
-            object.__setattr__(self, "about", ABOUT.get(self.name, ""))
+    about: str = ""  # what it is, for one registered later (core.controller_names has the built-in ones')
 
     @property
     def baseline(self) -> bool:
@@ -49,10 +45,10 @@ _ENTRIES: dict[str, ControllerEntry] = {}
 
 
 def register(entry: ControllerEntry) -> ControllerEntry:
-    """Add a controller (its name, if new, to core.control.names too); a name may be registered once."""
+    """Add a controller (its name, if new, to core.controller_names too); a name may be registered once."""
     if entry.name in _ENTRIES:
         raise ValueError(f"controller {entry.name!r} is registered already")
-    ABOUT.setdefault(entry.name, entry.about)
+    CONTROLLER_NAMES.setdefault(entry.name, entry.about)
     _ENTRIES[entry.name] = entry
     return entry
 
@@ -60,7 +56,7 @@ def register(entry: ControllerEntry) -> ControllerEntry:
 def unregister(name: str) -> None:
     """Remove a controller registered for a while (a test's)."""
     del _ENTRIES[name]
-    del ABOUT[name]
+    del CONTROLLER_NAMES[name]
 
 
 def controllers() -> tuple[ControllerEntry, ...]:

@@ -429,6 +429,8 @@ class ControlLoop:
             # that is merely late runs at once and its lateness is recorded.
             now = clock.now()
             skip = int((now - (start + k * period)) // period)
+            if n_ticks is not None:
+                skip = min(skip, n_ticks - k)  # the run's own ticks only: none past its end is skipped
             if skip > 0:
                 for j in range(skip):  # each skipped tick counts in the lateness, as late as it now is
                     metrics.on_skipped(now - (start + (k + j) * period))

@@ -12,7 +12,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +20,9 @@ import click
 from rich.console import Console
 
 from hpsctl import __version__
+from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
+from hpsctl.links.registry import LINK_NAMES
 from hpsctl.platform.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
 from hpsctl.sim.scenario_names import DESCRIPTIONS
@@ -32,8 +34,6 @@ err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is
 # Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)
 
-LINKS = ("sim", "serial", "udp", "ble")
-CONTROLLERS = ("cascade", "thesis")
 SCENARIOS = tuple(DESCRIPTIONS)
 IDENTIFY_TESTS = ("decay", "incline", "fin", "coast")
 OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
@@ -123,8 +123,25 @@ def _texts(*decls: str, help: str) -> Decorator:
     return click.option(*decls, multiple=True, metavar="<list[str]>", help=help)
 
 
-def _choice(decl: str, choices: tuple[str, ...], *, help: str, default: str | None = None) -> Decorator:
-    return click.option(decl, type=click.Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
+class _Choice(click.Choice[str]):
+    """A choice among names read when the option is parsed: a registry's (core.controller_names) sees a
+    controller registered after the command line was built."""
+
+    def __init__(self, names: Collection[str]) -> None:
+        self._names = names
+        super().__init__(tuple(names))
+
+    @property
+    def choices(self) -> tuple[str, ...]:
+        return tuple(self._names)
+
+    @choices.setter
+    def choices(self, value: Collection[str]) -> None:
+        """click's own __init__ sets them: they are `names`'s."""
+
+
+def _choice(decl: str, choices: Collection[str], *, help: str, default: str | None = None) -> Decorator:
+    return click.option(decl, type=_Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
                         help=help)
 
 
@@ -142,7 +159,7 @@ def _flag(*decls: str, help: str) -> Decorator:
 
 
 # Options several commands share, declared once (a command's own help, where it differs, stays its own).
-link_option = _choice("--link", LINKS, help="Board link; default: the simulated board.")
+link_option = _choice("--link", LINK_NAMES, help="Board link; default: the simulated board.")
 port_option = _text("--port", help="Serial port (default: find the board by USB id).")
 host_option = _text("--host", help="The board's address, for --link udp.")
 udp_port_option = _int("--udp-port", 1, 65535, default=5005, help="The board's UDP port.")
@@ -229,7 +246,7 @@ def app() -> None:
 @_flag("--fast/--no-fast", help="Simulated clock: run as fast as the CPU allows (sim only).")
 @seed_option
 @_flag("--open-loop/--no-open-loop", help="Estimate and log, but keep the fins neutral.")
-@_choice("--controller", CONTROLLERS, help="Override control.controller.")
+@_choice("--controller", CONTROLLER_NAMES, help="Override control.controller.")
 @set_option
 @_flag("--no-dashboard/--no-no-dashboard", help="One status line per second instead of the dashboard.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout at the end.")
@@ -699,6 +716,9 @@ def main(argv: list[str] | None = None) -> None:
         with interrupt_on_termination():  # `kill` and a closed terminal end a command as Ctrl-C does
             code = app.main(args=args, prog_name="hpsctl", standalone_mode=False)
     except HpsctlError as e:
+        print(f"hpsctl: error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except OSError as e:  # a file, port or terminal that failed on the way: what was open is closed by now
         print(f"hpsctl: error: {e}", file=sys.stderr)
         sys.exit(1)
     except click.ClickException as e:

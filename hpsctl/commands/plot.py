@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
+from hpsctl.core.gps import GpsFix
 from hpsctl.core.track import Track
 from hpsctl.runtime.replay import Trace
 
@@ -169,7 +170,7 @@ def _track_over_time(ax_xy: Any, ax_roll: Any, track: Track, deadband_deg: float
             ax.axvspan(track.t_s[i0], track.t_s[i1], color="tab:red", alpha=0.15, lw=0)
 
 
-def _gps_fixes(ax: Any, gps: Any) -> None:
+def _gps_fixes(ax: Any, gps: list[GpsFix]) -> None:
     """Latitude against longitude, at the fixes' own aspect."""
     from matplotlib.ticker import MaxNLocator
 

@@ -513,6 +513,7 @@ def _decode_open(data: bytes) -> Open:
                 counter=counter, tag=bytes(data[at:at + AUTH_TAG_BYTES]) if authed else None)
 
 
+
 def _decode_imu(data: bytes) -> ImuFrame:
     n = len(data)
     if n == IMU_FIRST_BYTES:  # the common case, kept short

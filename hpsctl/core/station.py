@@ -17,8 +17,7 @@ from enum import Enum
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
-from hpsctl.core.control import CascadeController, Controller, Deadband, FinMixer, Px4UuvPd, RatePid, ThesisPid
-from hpsctl.core.control.pid import Notch
+from hpsctl.core.control import Controller, FinMixer, registry
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
@@ -68,6 +67,7 @@ class Kind(str, Enum):
 _WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
                                            ControlState.OVERRIDE)
 _DEADBAND, _ACTIVE, _SATURATED = ENGAGED
+_MANUAL = ControlState.MANUAL
 _IMU = Kind.IMU
 _OPEN = Phase.OPEN
 _BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
@@ -120,32 +120,41 @@ class Tick:
     excite_deg: float | None = None  # the excitation in delta_deg; None without run --excite
 
 
+def mode(*, may_command: bool, fresh: bool, open_loop: bool, board_override: bool, pilot_override: bool,
+         autopilot: bool) -> ControlState:
+    """Who moves the fins this tick; the first that holds wins:
+
+    1. no open board session: WAITING (nothing may be commanded);
+    2. no fresh estimate: STALE (neutral);
+    3. run --open-loop: OPEN_LOOP (neutral, or the excitation alone);
+    4. the board's own override input: OVERRIDE (the board's);
+    5. the pilot's override button: MANUAL (neutral, or the pilot's direct fin);
+    6. the pilot switched the autopilot off: AUTOPILOT_OFF (neutral);
+    7. else the controller: ACTIVE, which its output then makes DEADBAND, ACTIVE or SATURATED.
+    """
+    if not may_command:
+        return _WAITING
+    if not fresh:
+        return _STALE
+    if open_loop:
+        return _OPEN_LOOP
+    if board_override:
+        return _OVERRIDE
+    if pilot_override:
+        return _MANUAL
+    if not autopilot:
+        return ControlState.AUTOPILOT_OFF
+    return _ACTIVE
+
+
 def fin_mixer(config: Config) -> FinMixer:
     """Every controller's output is held to the usable lift (fins.command_limit_deg), not the structural limit."""
     return FinMixer(config.fins.command_limit_deg, config.fins.pitch_trim_deg)
 
 
 def build_controller(config: Config) -> Controller:
-    c = config.control
-    dt = 1.0 / config.loop.rate_hz
-    mixer = fin_mixer(config)
-    if c.controller == "thesis":
-        t = c.thesis
-        return ThesisPid(t.kp, t.ki, t.kd, dt_s=dt, dead_zone_deg=t.dead_zone_deg,
-                         output_limit_deg=min(t.output_limit_deg, mixer.delta_limit_deg),
-                         roll_setpoint_deg=c.roll_setpoint_deg)
-    if c.controller == "px4-uuv-pd":
-        x = c.px4
-        return Px4UuvPd(x.roll_p, x.roll_d, full_deflection_deg=x.full_deflection_deg,
-                        output_limit_deg=mixer.delta_limit_deg, roll_setpoint_deg=c.roll_setpoint_deg)
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
-                        c.lean_allowance_deg)
-    i = c.inner
-    inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
-                    dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
-                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
-    return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s)
+    """The configured controller (core.control.registry), held to the mixer of the configured trim."""
+    return registry.build_controller(config, fin_mixer(config))
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:
@@ -288,14 +297,7 @@ class Station:
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
-            if e.kind == "crc":
-                health.crc_errors += 1
-            else:
-                health.malformed += 1
-                if e.kind == "version":
-                    self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
-                                                    "firmware in firmware/hps_link from this hpsctl's release")
-            return Received(kind=Kind.ERROR, error=e)
+            return self._undecodable(e)
         health.on_frame(t_s)
         session = self.session
         if session.board is None and isinstance(frame, (p.ImuFrame, p.Status, p.Health)):
@@ -303,40 +305,60 @@ class Station:
                 self.samples_before_hello += len(frame.samples)
             return Received(kind=Kind.IGNORED, frame=frame)  # nothing to check it against yet
         if isinstance(frame, p.ImuFrame):
-            if not session.verify_board_frame(raw, frame.tag, frame.samples[0].t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.samples[0].t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             return Received(kind=_IMU, frame=frame, estimates=self.on_samples(frame.samples, t_s))
         if isinstance(frame, p.Status):
-            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             if not self.on_status(frame, t_s, arrived_s):
                 return Received(kind=Kind.IGNORED, frame=frame)
             return Received(kind=Kind.STATUS, frame=frame)
         if isinstance(frame, p.Health):
-            if not session.verify_board_frame(raw, frame.tag, frame.t_us):
-                health.unauthenticated += 1
+            if self._unauthentic(raw, frame.tag, frame.t_us):
                 return Received(kind=Kind.REFUSED, frame=frame)
             rose = session.on_health(frame, t_s)
             if rose is None:
                 return Received(kind=Kind.IGNORED, frame=frame)
             return Received(kind=Kind.HEALTH, frame=frame, note=losses_note(rose, session.losses) if rose else "")
         if isinstance(frame, p.Hello):
-            verdict = session.judge_hello(frame, raw, t_s)
-            if verdict.adopts:
-                self.apply_hello(frame, verdict, t_s)
-                return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
-            if verdict == HelloVerdict.FAILED:
-                if session.last_problem in UNAUTHENTIC:
-                    health.unauthenticated += 1
-                else:
-                    health.bad_hellos += 1
-            note = ("" if verdict == HelloVerdict.IGNORED
-                    else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
-            return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
+            return self._on_hello(frame, raw, t_s)
         health.malformed += 1  # a host frame coming back: a loop in the wiring, or an echo
         return Received(kind=Kind.IGNORED, frame=frame)
+
+    def _undecodable(self, e: p.FrameError) -> Received:
+        """A frame that did not decode, counted by why; another protocol version is the session's problem."""
+        if e.kind == "crc":
+            self.health.crc_errors += 1
+        else:
+            self.health.malformed += 1
+            if e.kind == "version":
+                self.session.problem("version", f"the board speaks another protocol version ({e}): flash the "
+                                                "firmware in firmware/hps_link from this hpsctl's release")
+        return Received(kind=Kind.ERROR, error=e)
+
+    def _unauthentic(self, raw: bytes, tag: bytes | None, t_us: int) -> bool:
+        """A board frame the session does not verify: counted, and refused."""
+        if self.session.verify_board_frame(raw, tag, t_us):
+            return False
+        self.health.unauthenticated += 1
+        return True
+
+    def _on_hello(self, frame: p.Hello, raw: bytes, t_s: float) -> Received:
+        """A HELLO, judged by the session: adopted, or ignored with the reason the log keeps."""
+        session, health = self.session, self.health
+        verdict = session.judge_hello(frame, raw, t_s)
+        if verdict.adopts:
+            self.apply_hello(frame, verdict, t_s)
+            return Received(kind=Kind.HELLO, frame=frame, verdict=verdict)
+        if verdict == HelloVerdict.FAILED:
+            if session.last_problem in UNAUTHENTIC:
+                health.unauthenticated += 1
+            else:
+                health.bad_hellos += 1
+        note = ("" if verdict == HelloVerdict.IGNORED
+                else f"HELLO (nonce {frame.session_nonce:#010x}): {verdict.value}")
+        return Received(kind=Kind.HELLO_IGNORED, frame=frame, verdict=verdict, note=note)
 
     def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
         """Act on a HELLO the session adopted (live), or that a log says was adopted (replay)."""
@@ -409,62 +431,68 @@ class Station:
 
     # -- the control tick --------------------------------------------------------
     def tick(self, t_s: float) -> Tick:
+        """The tick at `t_s`: who commands the fins (`mode`), the controller if it does, then the command shaped
+        (excitation, the guard against a non-finite one, the mixer) and framed."""
         session = self.session
         est = self.estimator
         seeded = est.seeded
         roll = est.roll_rad * _RAD_TO_DEG if seeded else math.nan
         rate = est.rate_rad_s * _RAD_TO_DEG if seeded else math.nan
-        last = self._last_sample_s
-        fresh = seeded and last is not None and t_s - last <= self.stale_after_s
-        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
-                                                session.opened_s) > self.stale_after_s:
-            session.data_stale(t_s)
+        fresh = self._fresh(t_s, seeded)
         frames: list[bytes] = []
         opening = session.open_frame(t_s)
         if opening is not None:
             frames.append(opening)
-        if not session.may_command:
+        status = session.status
+        if status is not None and t_s - session.status_s > STATUS_FRESH_S:
+            status = None  # too old to say where the fins are, or whether the board's override is on
+        pilot = self.pilot
+        state = mode(may_command=session.may_command, fresh=fresh, open_loop=self.open_loop,
+                     board_override=status is not None and status.override, pilot_override=pilot.override,
+                     autopilot=pilot.autopilot)
+        if state is _WAITING:
             self._engaged = False
             return Tick(t_s=t_s, state=_WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
                         delta_deg=0.0, port_deg=0.0, starboard_deg=0.0, command_seq=None, frames=tuple(frames))
-
-        status = session.status
-        override = status is not None and status.override and t_s - session.status_s <= STATUS_FRESH_S
-        pilot = self.pilot
         sp = delta = 0.0
         direct = False  # the pilot's own fin command
-        if not fresh:
-            state = _STALE
-        elif self.open_loop:
-            state = _OPEN_LOOP
-        elif override:
-            state = _OVERRIDE
-        elif pilot.override:
-            state = ControlState.MANUAL
-            direct = self.config.pilot.override == "direct"
-            lim = self.mixer.delta_limit_deg
-            delta = clamp_abs(pilot.direct_fin_deg, lim) if direct else 0.0
-        elif not pilot.autopilot:
-            state = ControlState.AUTOPILOT_OFF
-        else:
-            if not self._engaged:
-                applied = 0.0
-                if status is not None and t_s - session.status_s <= STATUS_FRESH_S:
-                    applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
-                self.controller.reset(applied, roll, rate)
-            out = self.controller.update(roll, rate)
-            sp, delta = out.rate_setpoint_dps, out.delta_deg
-            state = _SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND
+        if state is _ACTIVE:
+            state, sp, delta = self._control(roll, rate, status)
+        elif state is _MANUAL and self.config.pilot.override == "direct":
+            direct = True
+            delta = clamp_abs(pilot.direct_fin_deg, self.mixer.delta_limit_deg)
+        return self._shape(t_s, state, roll=roll, rate=rate, sp=sp, delta=delta, direct=direct, frames=frames)
+
+    def _fresh(self, t_s: float, seeded: bool) -> bool:
+        """Whether the estimate is fresh enough to act on; an open session with no data for too long is told."""
+        last, session = self._last_sample_s, self.session
+        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
+                                                session.opened_s) > self.stale_after_s:
+            session.data_stale(t_s)
+        return seeded and last is not None and t_s - last <= self.stale_after_s
+
+    def _control(self, roll: float, rate: float, status: p.Status | None) -> tuple[ControlState, float, float]:
+        """The controller's (state, rate setpoint, delta); on engaging, it starts from the fins the board reports
+        (`status`, when fresh), so that taking over moves nothing."""
+        if not self._engaged:
+            applied = 0.0
+            if status is not None:
+                applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
+            self.controller.reset(applied, roll, rate)
+        out = self.controller.update(roll, rate)
+        return (_SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND), out.rate_setpoint_dps, \
+            out.delta_deg
+
+    def _shape(self, t_s: float, state: ControlState, *, roll: float, rate: float, sp: float, delta: float,
+               direct: bool, frames: list[bytes]) -> Tick:
+        """The command `mode` and the controller chose, made safe to send: the excitation added, a non-finite one
+        replaced by neutral, the fins mixed (the mixer's saturation back to the controller), and framed."""
         engaged = state in ENGAGED
-        excite, exciting = 0.0, False  # exciting: the excitation alone moves the fins (open loop)
-        if self._excite is not None and (engaged or state is ControlState.OPEN_LOOP):
-            if self.excite_started_s is None:
-                self.excite_started_s = t_s
-            since = t_s - self.excite_started_s
-            if since < self._excite.excitation.duration_s and math.isfinite(delta):
-                excite = self._excite.value_deg(since)
-                delta = clamp_abs(delta + excite, self.mixer.delta_limit_deg)
-                exciting = state is ControlState.OPEN_LOOP
+        excited = self._excited(t_s, state, engaged, delta)
+        exciting = excited is not None and state is _OPEN_LOOP  # the excitation alone moves the fins
+        excite = 0.0 if excited is None else excited
+        if excited is not None:
+            delta = clamp_abs(delta + excited, self.mixer.delta_limit_deg)
         fault = ""
         if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
             # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
@@ -475,13 +503,35 @@ class Station:
         # fins the board reports, as after the board's own override.
         commanding = engaged or direct or exciting
         port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
+        if engaged:
+            state = self._saturation_to_controller(state, delta)
         self._engaged = engaged
-        counter, frame = session.command_frame(round(port * 100), round(stbd * 100), 0 if commanding else _NEUTRAL,
-                                               t_s)  # centidegrees
+        counter, frame = self.session.command_frame(round(port * 100), round(stbd * 100),
+                                                    0 if commanding else _NEUTRAL, t_s)  # centidegrees
         frames.append(frame)
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
                     excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
+
+    def _saturation_to_controller(self, state: ControlState, delta: float) -> ControlState:
+        """The mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
+        whose fin the mixer cut is a saturated one."""
+        cut_up, cut_down = self.mixer.saturation(delta)
+        self.controller.set_saturation(cut_up, cut_down)
+        return _SATURATED if (cut_up or cut_down) and state is _ACTIVE else state
+
+    def _excited(self, t_s: float, state: ControlState, engaged: bool, delta: float) -> float | None:
+        """The excitation to add at `t_s`: from the first tick the controller is engaged (or, open loop, the data
+        fresh), for its duration; None outside it, and on a command that is not a number."""
+        signal = self._excite
+        if signal is None or not (engaged or state is _OPEN_LOOP):
+            return None
+        if self.excite_started_s is None:
+            self.excite_started_s = t_s
+        since = t_s - self.excite_started_s
+        if since >= signal.excitation.duration_s or not math.isfinite(delta):
+            return None
+        return signal.value_deg(since)
 
     def close_frame(self, t_s: float) -> bytes | None:
         """CLOSE: fins neutral and the session ends. None when no command ever went out."""

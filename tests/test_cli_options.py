@@ -103,20 +103,22 @@ def test_help_shows_every_option_with_its_metavar_help_default_and_range(capsys:
     for argument in arguments:  # under their own heading, with their help, before the options
         record = "".join(" ".join(argument.get_help_record(click.Context(COMMANDS[path]))).split())
         assert "".join(text.partition("Arguments:")[2].partition("Options:")[0].split()) == record, text
-        assert f" {{{argument.name}}}" in text.splitlines()[0], text  # the usage line
+        assert f" {argument.make_metavar(click.Context(COMMANDS[path]))}" in text.splitlines()[0], text  # usage
     assert ("Arguments:" in text) == bool(arguments)
     for option in COMMANDS[path].params:
         if not isinstance(option, click.Option):
             continue
         default = defaults[option.name or ""]
         names = " / ".join(option.opts + option.secondary_opts)
-        shown = names if option.is_flag else f"{names} {option.metavar}"
-        assert option.metavar or option.is_flag, names
+        metavar = option.make_metavar(click.Context(COMMANDS[path]))
+        shown = names if option.is_flag else f"{names} {metavar}"
         assert re.search(rf"^  {re.escape(shown)}(  | *$)", text, re.MULTILINE), (shown, text)
         assert option.help and "".join(option.help.split()) in flat, names
         extras = []
-        if option.secondary_opts:
-            extras.append(f"default: {option.secondary_opts[0][2:]}")  # every flag pair is off unless given
+        if isinstance(option.show_default, str):  # a default said in words
+            extras.append(f"default: {option.show_default}")
+        elif option.secondary_opts:
+            extras.append(f"default: {(option.opts if option.default else option.secondary_opts)[0][2:]}")
         elif default is not None and default is not False and default != ():
             extras.append(f"default: {default}")
         if isinstance(option.type, (click.IntRange, click.FloatRange)):
@@ -153,9 +155,9 @@ def test_a_number_takes_both_ends_of_its_range_and_refuses_past_them(capsys: pyt
 def test_a_choice_takes_each_of_its_choices_and_refuses_another_naming_them_all(
         capsys: pytest.CaptureFixture[str], path: tuple[str, ...], option: click.Option) -> None:
     name, choices = option.opts[0], list(option.type.choices)  # type: ignore[attr-defined]
-    assert option.metavar == f"<{'|'.join(choices)}>"
+    assert option.make_metavar(click.Context(COMMANDS[path])) == f"[{'|'.join(choices)}]"  # click's, listing them
     for choice in choices:
-        assert _parse(path, name, choice)[option.name or ""] == choice
+        assert _parse(path, name, choice)[option.name or ""] == ((choice,) if option.multiple else choice)
     line = _refused(capsys, path, name, choices[0].upper())  # choices are case-sensitive
     assert f"'{name}': '{choices[0].upper()}' is not one of {', '.join(map(repr, choices))}." in line, line
 
@@ -184,14 +186,15 @@ def test_a_value_that_may_be_left_out_is_not_taken_from_the_next_option(capsys: 
 def test_a_repeatable_option_keeps_every_value_in_order(path: tuple[str, ...], option: click.Option) -> None:
     name = option.opts[0]
     assert _parse(path)[option.name or ""] == ()
-    assert _parse(path, name, "b=2", f"{name}=a=1", name, "b=2")[option.name or ""] == ("b=2", "a=1", "b=2")
+    b, a = option.type.choices[:2] if isinstance(option.type, click.Choice) else ("b=2", "a=1")
+    assert _parse(path, name, b, f"{name}={a}", name, b)[option.name or ""] == (b, a, b)
 
 
 def test_flags_and_their_negations_and_paths_parse_to_what_the_commands_take() -> None:
     for path, option in OPTIONS:
         key = option.name or ""
         if option.is_flag:
-            assert _parse(path, option.opts[0])[key] is True and _parse(path)[key] is False, option.opts
+            assert _parse(path, option.opts[0])[key] is True and _parse(path)[key] is option.default, option.opts
             for negation in option.secondary_opts:
                 assert _parse(path, option.opts[0], negation)[key] is False, negation
         elif isinstance(option.type, click.Path):
@@ -210,3 +213,50 @@ def test_a_missing_argument_is_named_as_the_help_names_it(capsys: pytest.Capture
     said = f"Missing argument '{argument.name}'."
     assert e.value.code == 2 and err == f"hpsctl: error: {said} (see 'hpsctl {' '.join(path)} --help')\n", err
     assert out == (f'{{"error": "{said}", "exit_code": 2}}\n' if json_ else "")  # --json: the refusal, as JSON
+
+
+# A placeholder that names a type (typer's <list[str]>, <float range>, a {log} usage line, click's TEXT) where
+# a user needs to be told what to write.
+TYPE_NAME = re.compile(r"<[^>]*>|\{[^}]*\}|\b(?:str|int|float|bool|list|Path|TEXT|INTEGER|FLOAT|RANGE|BOOLEAN)\b")
+EXTRAS = {**{(" ".join(p), o.opts[0]): "analysis" for p, o in OPTIONS if o.opts[0] in ("--plot", "--track")},
+          ("run", "--mcap"): "export", ("run", "--foxglove"): "foxglove", ("run", "--gamepad"): "gamepad",
+          ("run", "--gps"): "gps", ("run", "--mavlink"): "mavlink", ("run", "--hci"): "ble-hci",
+          ("calibrate", "--hci"): "ble-hci", ("scan", "--hci"): "ble-hci", ("export", "--mcap"): "export",
+          ("export", "--parquet"): "parquet", ("export", "--tlog"): "mavlink"}
+
+
+def _placeholders(text: str) -> list[str]:
+    """The usage line's arguments and each option's or argument's left column, as the help shows them."""
+    usage = text.splitlines()[0].partition("[OPTIONS]")[2]
+    return [usage, *re.findall(r"^  (\S.*?)(?:  |$)", text, re.MULTILINE)]
+
+
+@pytest.mark.parametrize("path", [(), ("bench",), *COMMANDS], ids=lambda p: " ".join(p) or "hpsctl")
+def test_help_says_each_value_in_words_and_what_repeats_defaults_and_needs(capsys: pytest.CaptureFixture[str],
+                                                                         path: tuple[str, ...]) -> None:
+    text = _help(capsys, (*path, "--help"))
+    assert _help(capsys, (*path, "-h")) == text  # click's short form too
+    assert "-h, --help" in text
+    placeholders = _placeholders(text)
+    assert len(placeholders) > 1 and "--no-no-" not in text
+    named_types = [p for p in placeholders if TYPE_NAME.search(re.sub(r"\[[\w-]+(\|[\w-]+)+\]", "", p))]  # not a choice
+    assert not named_types, named_types
+    flat = "".join(text.split())  # click wraps the help to the terminal, breaking words at a hyphen too
+    for option in COMMANDS[path].params if path in COMMANDS else ():
+        record = " ".join(option.get_help_record(click.Context(COMMANDS[path], show_default=True)) or ())
+        assert "".join(record.split()) in flat, record
+        assert ("Repeatable." in record) == option.multiple, record
+        extra = EXTRAS.get((" ".join(path), option.opts[0]))
+        said = re.findall(r"\[needs the (\S+) extra: \.venv/bin/pip install -e '\.\[(\S+)\]'\]", record)
+        assert said == ([(extra, extra)] if extra else []), record
+
+
+def test_the_defaults_the_help_says_in_words_are_the_configs_and_the_bench_scenarios_are_all_listed() -> None:
+    from hpsctl.commands import bench, cli
+    from hpsctl.core.config import Config
+
+    c = Config()
+    assert cli.RATE_DEFAULT.startswith(f"{c.loop.rate_hz:g} (") and "loop.rate_hz" in cli.RATE_DEFAULT
+    assert cli.SPEED_DEFAULT.startswith(f"{c.vehicle.speed_m_s:g} (") and "vehicle.speed_m_s" in cli.SPEED_DEFAULT
+    assert cli.CONTROLLER_DEFAULT.startswith(f"{c.control.controller} (")
+    assert tuple(bench.SCENARIOS) == cli.BENCH_SCENARIOS

@@ -1,8 +1,9 @@
 """The `hpsctl` command line, on click.
 
-Each option says its own metavar (typer's `<path>`, `<float range>`..., which the help has always shown), and
-an argument its help under "Arguments:" (`_Argument`, `_Command`): click before 8.5 has no help for an
-argument, and 8.5 heads them "Positional arguments".
+Each option names its value in words (SECONDS, TOML, KEY=VALUE; a choice lists its choices, [a|b]), says
+"Repeatable." if it is, its default, and the extra it needs (`needs`); an argument has its help under
+"Arguments:" (`_Argument`, `_Command`): click before 8.5 has no help for an argument, and 8.5 heads them
+"Positional arguments".
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from hpsctl import __version__
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
-from hpsctl.sim.scenario_names import DESCRIPTIONS
+from hpsctl.sim.scenario_names import BENCH_SCENARIO_NAMES, DESCRIPTIONS
 
 if TYPE_CHECKING:
     from hpsctl.log.foxglove_server import ServeAddress
@@ -36,6 +37,12 @@ LINKS = ("sim", "serial", "udp", "ble")
 CONTROLLERS = ("cascade", "thesis")
 SCENARIOS = tuple(DESCRIPTIONS)
 IDENTIFY_TESTS = ("decay", "incline", "fin", "coast")
+BENCH_SCENARIOS = BENCH_SCENARIO_NAMES
+# Defaults that are the config's, said in the help without loading the config (tests/test_cli_options.py
+# checks them against it): the config is no part of a start.
+RATE_DEFAULT = "100 (the config's loop.rate_hz)"
+SPEED_DEFAULT = "0.5 (the config's vehicle.speed_m_s)"
+CONTROLLER_DEFAULT = "cascade (the config's control.controller)"
 OPTIONAL_VALUE = ("--gamepad",)  # options whose value may be left out (click's flag_value): check_options
 # A signed 32-bit seed: what the C and numpy simulators of the tests and tools that read a log's seed take.
 SEED_MAX = 2**31 - 1
@@ -57,16 +64,25 @@ class _Integer(click.IntRange):
     name = "integer"  # click says "'1.5' is not a valid integer."
 
 
+class _Option(click.Option):
+    """A default said in words (show_default="until Ctrl-C") as it is, without click's parentheses."""
+
+    def get_help_extra(self, ctx: click.Context) -> Any:
+        extra = super().get_help_extra(ctx)
+        if isinstance(self.show_default, str):
+            extra["default"] = self.show_default
+        return extra
+
+
 class _Argument(click.Argument):
     """An argument with a help line, shown under "Arguments:" (`_Command.format_options`)."""
 
-    def __init__(self, decls: list[str], *, help: str, label: str, **attrs: Any) -> None:
+    def __init__(self, decls: list[str], *, help: str, **attrs: Any) -> None:
         super().__init__(decls, **attrs)
         self.help = help
-        self.label = label  # the type, as the help shows it
 
     def get_help_record(self, ctx: click.Context) -> tuple[str, str]:
-        name = f"{self.name}{'...' if self.nargs != 1 else ''} {self.label}"
+        name = self.make_metavar(ctx)
         text = self.help or ""
         return name, f"{text}  [required]" if self.required else text
 
@@ -110,51 +126,67 @@ Decorator = Callable[[Callable[..., Any]], Callable[..., Any]]
 PATH = click.Path(path_type=Path)
 
 
-def _path(*decls: str, help: str, default: Path | None = None) -> Decorator:
-    return click.option(*decls, type=PATH, metavar="<path>", default=default, help=help)
+def _path(*decls: str, help: str, metavar: str = "FILE", default: Path | None = None,
+          show_default: bool | str = True) -> Decorator:
+    return click.option(*decls, cls=_Option, type=PATH, metavar=metavar, default=default, help=help,
+                        show_default=show_default)
 
 
-def _text(*decls: str, help: str, metavar: str = "<str>", default: str | None = None) -> Decorator:
-    return click.option(*decls, metavar=metavar, default=default, help=help)
+def _text(*decls: str, help: str, metavar: str, default: str | None = None,
+          show_default: bool | str = True) -> Decorator:
+    return click.option(*decls, cls=_Option, metavar=metavar, default=default, help=help, show_default=show_default)
 
 
-def _texts(*decls: str, help: str) -> Decorator:
+def _texts(*decls: str, help: str, metavar: str) -> Decorator:
     """A repeatable option: a tuple of every value given, in order."""
-    return click.option(*decls, multiple=True, metavar="<list[str]>", help=help)
+    return click.option(*decls, cls=_Option, multiple=True, metavar=metavar, help=f"{help} {REPEATABLE}")
 
 
-def _choice(decl: str, choices: tuple[str, ...], *, help: str, default: str | None = None) -> Decorator:
-    return click.option(decl, type=click.Choice(choices), metavar=f"<{'|'.join(choices)}>", default=default,
-                        help=help)
+def _choice(decl: str, choices: tuple[str, ...], *, help: str, default: str | None = None,
+            show_default: bool | str = True, multiple: bool = False) -> Decorator:
+    """click's own metavar for a choice, [a|b|c]: the choices listed where the option is."""
+    return click.option(decl, cls=_Option, type=click.Choice(choices), default=() if multiple else default,
+                        help=f"{help} {REPEATABLE}" if multiple else help, show_default=show_default,
+                        multiple=multiple)
 
 
-def _float(decl: str, lo: float, hi: float, *, help: str, default: float | None = None) -> Decorator:
-    return click.option(decl, type=_Number(lo, hi), metavar="<float range>", default=default, help=help)
+def _float(decl: str, lo: float, hi: float, *, help: str, metavar: str, default: float | None = None,
+           show_default: bool | str = True) -> Decorator:
+    return click.option(decl, cls=_Option, type=_Number(lo, hi), metavar=metavar, default=default, help=help,
+                        show_default=show_default)
 
 
-def _int(decl: str, lo: int, hi: int, *, help: str, default: int) -> Decorator:
-    return click.option(decl, type=_Integer(lo, hi), metavar="<int range>", default=default, help=help)
+def _int(decl: str, lo: int, hi: int, *, help: str, metavar: str, default: int) -> Decorator:
+    return click.option(decl, cls=_Option, type=_Integer(lo, hi), metavar=metavar, default=default, help=help)
 
 
-def _flag(*decls: str, help: str) -> Decorator:
-    """`--x` alone, or `--x/--no-x` (the pair typer made of an option it was given no name for)."""
-    return click.option(*decls, is_flag=True, default=False, help=help)
+def _flag(*decls: str, help: str, default: bool = False) -> Decorator:
+    """`--x` alone, or `--x/--no-x`."""
+    return click.option(*decls, cls=_Option, is_flag=True, default=default, help=help)
+
+
+REPEATABLE = "Repeatable."
+
+
+def needs(extra: str) -> str:
+    """What an option's help says of the extra it needs: the same words as the error without it."""
+    return f"[needs the {extra} extra: .venv/bin/pip install -e '.[{extra}]']"
 
 
 # Options several commands share, declared once (a command's own help, where it differs, stays its own).
-link_option = _choice("--link", LINKS, help="Board link; default: the simulated board.")
-port_option = _text("--port", help="Serial port (default: find the board by USB id).")
-host_option = _text("--host", help="The board's address, for --link udp.")
-udp_port_option = _int("--udp-port", 1, 65535, default=5005, help="The board's UDP port.")
-ble_name_option = _text("--name", help="BLE device name to connect to.")
-ble_address_option = _text("--address", help="BLE device address to connect to.")
+link_option = _choice("--link", LINKS, help="Board link.", show_default="sim, the simulated board")
+port_option = _text("--port", metavar="DEVICE", help="Serial port.", show_default="the board found by its USB id")
+host_option = _text("--host", metavar="ADDRESS", help="The board's address, for --link udp.")
+udp_port_option = _int("--udp-port", 1, 65535, metavar="PORT", default=5005, help="The board's UDP port.")
+ble_name_option = _text("--name", metavar="NAME", help="BLE device name to connect to.")
+ble_address_option = _text("--address", metavar="ADDRESS", help="BLE device address to connect to.")
 hci_option = _text("--hci", metavar="SPEC", help=(
     "BLE through Bumble as the Bluetooth host instead of the OS's stack: usb:0 (a USB dongle), serial:PORT,BAUD, "
-    "tcp-client:HOST:PORT (needs the ble-hci extra)."))
-set_option = _texts("--set", "set_", help="Override a config value: KEY=VALUE.")
+    f"tcp-client:HOST:PORT {needs('ble-hci')}."))
+set_option = _texts("--set", "set_", metavar="KEY=VALUE", help="Override a config value.")
 force_option = _flag("--force", help="Replace an existing output file (default: write beside it as NAME.1.EXT, "
                                     "NAME.2.EXT...).")
-seed_option = _int("--seed", 0, SEED_MAX, default=0, help="Simulator seed.")
+seed_option = _int("--seed", 0, SEED_MAX, metavar="N", default=0, help="Simulator seed.")
 
 
 def _together(*decorators: Decorator) -> Decorator:
@@ -209,7 +241,7 @@ def _version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
         ctx.exit()
 
 
-@click.group(cls=_Group, context_settings={"show_default": True})
+@click.group(cls=_Group, context_settings={"show_default": True, "help_option_names": ["-h", "--help"]})
 @click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_version,
               help="Print the version and exit.")
 def app() -> None:
@@ -218,38 +250,42 @@ def app() -> None:
 
 @app.command()
 @link_option
-@_path("--config", help="TOML config (see configs/).")
+@_path("--config", metavar="TOML", help="Config file (see configs/).")
 @_choice("--scenario", SCENARIOS, default="prop-torque", help="Simulator scenario.")
-@_float("--duration", 0.01, 1e7, help="Seconds to run (default: until Ctrl-C).")
-@_float("--rate", 1, 2000, help="Control loop rate in Hz (default: config).")
-@_path("--log", help="CSV log path (default: logs/hpsctl-DATE-TIME.csv).")
+@_float("--duration", 0.01, 1e7, metavar="SECONDS", help="How long to run.", show_default="until Ctrl-C")
+@_float("--rate", 1, 2000, metavar="HZ", help="Control loop rate.", show_default=RATE_DEFAULT)
+@_path("--log", metavar="CSV", help="Where to write the log.", show_default="logs/hpsctl-DATE-TIME.csv")
 @_flag("--no-log", help="Do not write a log.")
-@_path("--mcap", help="Also record the topics to this MCAP file (Foxglove).")
-@_text("--foxglove", metavar="[HOST:]PORT", help="Serve the topics live to Foxglove (host: 127.0.0.1 unless given).")
+@_path("--mcap", metavar="MCAP", help=f"Also record the topics to this MCAP file (Foxglove) {needs('export')}.")
+@_text("--foxglove", metavar="[HOST:]PORT",
+       help=f"Serve the topics live to Foxglove (host: 127.0.0.1 unless given) {needs('foxglove')}.")
 @_flag("--fast/--no-fast", help="Simulated clock: run as fast as the CPU allows (sim only).")
 @seed_option
 @_flag("--open-loop/--no-open-loop", help="Estimate and log, but keep the fins neutral.")
-@_choice("--controller", CONTROLLERS, help="Override control.controller.")
+@_choice("--controller", CONTROLLERS, help="Override control.controller.", show_default=CONTROLLER_DEFAULT)
 @set_option
-@_flag("--no-dashboard/--no-no-dashboard", help="One status line per second instead of the dashboard.")
+@_flag("--dashboard/--no-dashboard", default=True,
+       help="The live dashboard on a terminal; --no-dashboard: one status line per second instead.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout at the end.")
 @board_options
-@_path("--calibration", help="Calibration TOML (default: calibration.toml here, if it exists).")
+@_path("--calibration", metavar="TOML", help="Calibration to apply.",
+       show_default="calibration.toml here, if it exists")
 @_flag("--no-calibration", help="Apply no calibration.")
-@click.option("--gamepad", is_flag=False, flag_value="", metavar="[INDEX|NAME]",
-              help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME.")
-@_text("--gps", help="A serial GPS (NMEA) to log, for surface tests.")
-@_int("--gps-baud", 1200, 921600, default=9600, help="The GPS's baud rate.")
-@_text("--excite", help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. "
+@click.option("--gamepad", cls=_Option, is_flag=False, flag_value="", metavar="[INDEX|NAME]",
+              help="Pilot inputs from a gamepad ([pilot] config): the first one, SDL's device INDEX, or a NAME "
+                   f"{needs('gamepad')}.")
+@_text("--gps", metavar="DEVICE", help=f"A serial GPS (NMEA) to log, for surface tests {needs('gps')}.")
+@_int("--gps-baud", 1200, 921600, metavar="BAUD", default=9600, help="The GPS's baud rate.")
+@_text("--excite", metavar="SPEC", help="Add a fin excitation for hpsctl identify: doublet, chirp or prbs, e.g. "
                         "chirp:0.2-5Hz:8deg:60s (alone with --open-loop).")
 @_text("--mavlink", metavar="URL", help=(
     "Also stream the run as a MAVLink 2 submarine to QGroundControl or MAVProxy: a pymavlink connection string, "
-    "e.g. udpout:127.0.0.1:14550 (needs the mavlink extra)."))
+    f"e.g. udpout:127.0.0.1:14550 {needs('mavlink')}."))
 @_flag("--mavlink-tune", help="Let the MAVLink ground station set the controller's gains (PARAM_SET, within each "
                               "gain's range; applied at the next tick and logged).")
 def run(*, link: str | None, config: Path | None, scenario: str, duration: float | None, rate: float | None,
         log: Path | None, no_log: bool, mcap: Path | None, foxglove: str | None, fast: bool, seed: int,
-        open_loop: bool, controller: str | None, set_: tuple[str, ...], no_dashboard: bool, json_: bool,
+        open_loop: bool, controller: str | None, set_: tuple[str, ...], dashboard: bool, json_: bool,
         port: str | None, host: str | None, udp_port: int, name: str | None, address: str | None,
         hci: str | None, calibration: Path | None, no_calibration: bool, gamepad: str | None, gps: str | None,
         gps_baud: int, excite: str | None, mavlink: str | None, mavlink_tune: bool) -> None:
@@ -299,7 +335,7 @@ def run(*, link: str | None, config: Path | None, scenario: str, duration: float
 
             require_mavlink()  # before anything moves: without pymavlink, one line saying what to install
         opts = RunOptions(config=cfg, config_source=str(config) if config else "defaults", link=choice,
-                          duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=not no_dashboard,
+                          duration_s=duration, log_path=log_path, open_loop=open_loop, dashboard=dashboard,
                           json=json_, calibration=cal, announce_default_link=link is None, mcap_path=mcap_path,
                           gamepad=gamepad, gps_port=gps, gps_baud=gps_baud, foxglove=serve,
                           excitation=excitation, mavlink=mavlink, mavlink_tune=mavlink_tune)
@@ -336,12 +372,12 @@ def _foxglove_address(text: str) -> ServeAddress:
 @app.command()
 @link_option
 @board_options
-@_path("--config", help="TOML config (mounting, and the simulator).")
+@_path("--config", metavar="TOML", help="Config file (mounting, and the simulator).")
 @set_option
-@_path("--out", default=Path("calibration.toml"), help="Where to write the calibration.")
-@_path("--from-log", help="Take the gyro bias from a still stretch of this log.")
+@_path("--out", metavar="TOML", default=Path("calibration.toml"), help="Where to write the calibration.")
+@_path("--from-log", metavar="CSV", help="Take the gyro bias from a still stretch of this log.")
 @_flag("--yes", help="Do not wait for Enter (the simulator poses itself).")
-@_float("--still-s", 1.0, 120.0, default=5.0, help="Seconds to hold still for the gyro.")
+@_float("--still-s", 1.0, 120.0, metavar="SECONDS", default=5.0, help="Seconds to hold still for the gyro.")
 @seed_option
 @_flag("--force", help="Replace an existing --out (default: keep it as NAME.bak, NAME.1.bak...).")
 def calibrate(*, link: str | None, port: str | None, host: str | None, udp_port: int, name: str | None,
@@ -368,19 +404,20 @@ def calibrate(*, link: str | None, port: str | None, host: str | None, udp_port:
 
 def _log_argument(help: str, *, many: bool = False) -> Decorator:
     if many:
-        return click.argument("logs", cls=_Argument, type=PATH, nargs=-1, required=True, metavar="{logs}...",
-                              label="<list[Path]>", help=help)
-    return click.argument("log", cls=_Argument, type=PATH, metavar="{log}", label="<path>", help=help)
+        return click.argument("logs", cls=_Argument, type=PATH, nargs=-1, required=True, metavar="LOG...",
+                              help=help)
+    return click.argument("log", cls=_Argument, type=PATH, metavar="LOG", help=help)
 
 
 @app.command()
 @_log_argument("An hpsctl CSV log, or an Arduino serial-monitor capture.")
-@_path("--config", help="Replay with this config instead of the recorded one.")
-@_texts("--set", "set_", help="What-if: override KEY=VALUE.")
-@_path("--calibration", help="Use this calibration, not the recorded one.")
-@_path("--out", help="Write the replayed rows to this CSV.")
-@_path("--plot", help="Draw roll, rate, fins and link events to this PNG.")
-@_path("--track", help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")
+@_path("--config", metavar="TOML", help="Replay with this config instead of the recorded one.")
+@_texts("--set", "set_", metavar="KEY=VALUE", help="What-if: override a config value.")
+@_path("--calibration", metavar="TOML", help="Use this calibration, not the recorded one.")
+@_path("--out", metavar="CSV", help="Write the replayed rows to this CSV.")
+@_path("--plot", metavar="PNG", help=f"Draw roll, rate, fins and link events to this PNG {needs('analysis')}.")
+@_path("--track", metavar="PNG",
+       help=f"Draw the dead-reckoned track (and the true one, or GPS) to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout.")
 @_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
 @force_option
@@ -399,10 +436,11 @@ def replay(*, log: Path, config: Path | None, set_: tuple[str, ...], calibration
 
 @app.command()
 @_log_argument("An hpsctl CSV log, or an Arduino serial-monitor capture.")
-@_path("--mcap", help="Write the topics to this MCAP file (Foxglove).")
-@_path("--parquet", help="Write the rows to this Parquet file.")
-@_path("--plotjuggler", help="Write a CSV PlotJuggler opens as it is.")
-@_path("--tlog", help="Write the MAVLink messages of run --mavlink to this .tlog (MAVProxy, QGroundControl).")
+@_path("--mcap", metavar="MCAP", help=f"Write the topics to this MCAP file (Foxglove) {needs('export')}.")
+@_path("--parquet", metavar="PARQUET", help=f"Write the rows to this Parquet file {needs('parquet')}.")
+@_path("--plotjuggler", metavar="CSV", help="Write a CSV PlotJuggler opens as it is.")
+@_path("--tlog", metavar="TLOG", help="Write the MAVLink messages of run --mavlink to this .tlog (MAVProxy, "
+                                      f"QGroundControl) {needs('mavlink')}.")
 @_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
 @force_option
 def export(*, log: Path, mcap: Path | None, parquet: Path | None, plotjuggler: Path | None, tlog: Path | None,
@@ -415,17 +453,22 @@ def export(*, log: Path, mcap: Path | None, parquet: Path | None, plotjuggler: P
 
 
 @app.command("analyze")
-@_path("--config", help="TOML config (vehicle and controller).")
+@_path("--config", metavar="TOML", help="Config file (vehicle and controller).")
 @set_option
-@_float("--speed", 0.05, 10.0, help="Water speed in m/s.")
-@_path("--plot", help="Bode plots and step responses to this PNG.")
+@_float("--speed", 0.05, 10.0, metavar="M/S", help="Water speed.", show_default=SPEED_DEFAULT)
+@_path("--plot", metavar="PNG", help=f"Bode plots and step responses to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
 @_flag("--suggest", help="Propose cascade gains for the model.")
-@_float("--bandwidth-hz", 0.05, 20.0, help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).")
+@_float("--bandwidth-hz", 0.05, 20.0, metavar="HZ",
+        help="With --suggest: the rate loop's bandwidth (SIMC tau_c = 1/(2 pi f)).",
+        show_default="the fastest whose margins hold (10 dB, 45 deg; 6 dB, 45 deg at the fin)")
 @force_option
 def analyze_command(*, config: Path | None, set_: tuple[str, ...], speed: float | None, plot: Path | None,
                     json_: bool, suggest: bool, bandwidth_hz: float | None, force: bool) -> None:
-    """Margins, crossovers, bandwidth and step responses of the roll loops (python-control)."""
+    """Margins, crossovers, bandwidth and step responses of the roll loops (python-control).
+
+    [needs the analysis extra: .venv/bin/pip install -e '.[analysis]']
+    """
     from hpsctl.commands.analyze import run_analyze
 
     if bandwidth_hz is not None and not suggest:
@@ -441,13 +484,14 @@ def analyze_command(*, config: Path | None, set_: tuple[str, ...], speed: float 
 
 @app.command("identify")
 @_log_argument("hpsctl run logs of one pool test (several decays: one each).", many=True)
-@_choice("--test", IDENTIFY_TESTS, help="Which test the logs are (default: guessed).")
-@_path("--config", help="The vehicle as known so far (mass, GM, inertia, fins); default: the log's recorded config.")
-@_path("--out", help="Write the identified model as a config to this TOML.")
-@_path("--plot", help="Draw the model against the data to this PNG.")
+@_choice("--test", IDENTIFY_TESTS, help="Which test the logs are.", show_default="found in the logs")
+@_path("--config", metavar="TOML", help="The vehicle as known so far (mass, GM, inertia, fins).",
+       show_default="the log's recorded config")
+@_path("--out", metavar="TOML", help="Write the identified model as a config to this TOML.")
+@_path("--plot", metavar="PNG", help=f"Draw the model against the data to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
-@_float("--weight-kg", 0.001, 500.0, help="--test incline: the weight moved across (kg).")
-@_float("--shift-m", -5.0, 5.0, help="--test incline: how far it moved (m, positive to starboard).")
+@_float("--weight-kg", 0.001, 500.0, metavar="KG", help="--test incline: the weight moved across (kg).")
+@_float("--shift-m", -5.0, 5.0, metavar="M", help="--test incline: how far it moved (m, positive to starboard).")
 @_flag("--find-gm", help="--test decay: GM from the config's inertia (default: the inertia from its GM).")
 @force_option
 def identify_command(*, logs: tuple[Path, ...], test: str | None, config: Path | None, out: Path | None,
@@ -546,14 +590,15 @@ def _numbers(option: str, text: str, example: str, lo: float, hi: float, each: s
 
 @app.command()
 @_flag("--serial-pty", help="Serve on a new pseudo-terminal.")
-@_text("--udp", help="Serve on UDP HOST:PORT (port 0: any free one).")
-@_path("--config", help="TOML config (vehicle, sensor, link key).")
+@_text("--udp", metavar="HOST:PORT", help="Serve on UDP (port 0: any free one).")
+@_path("--config", metavar="TOML", help="Config file (vehicle, sensor, link key).")
 @_choice("--scenario", SCENARIOS, default="prop-torque", help="Simulator scenario.")
 @seed_option
-@_text("--serial-number", default="SIM0001", help="USB serial number the board reports.")
+@_text("--serial-number", metavar="SERIAL", default="SIM0001", help="USB serial number the board reports.")
 @set_option
 @_flag("--control", help="Read control lines on stdin: reboot, reboot-same, forge-hello NONCE WHOAMI.")
-@_text("--device-link", help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")
+@_text("--device-link", metavar="PATH",
+       help="With --serial-pty: also name the pty PATH (a symlink), and register it under that name.")
 def simboard(*, serial_pty: bool, udp: str | None, config: Path | None, scenario: str, seed: int,
              serial_number: str, set_: tuple[str, ...], control: bool, device_link: str | None) -> None:
     """A simulated board in its own process, speaking protocol v2 as the firmware does.
@@ -596,7 +641,7 @@ def ports_command() -> None:
 
 
 @app.command()
-@_float("--timeout", 0.5, 120, default=5.0, help="Seconds to scan.")
+@_float("--timeout", 0.5, 120, metavar="SECONDS", default=5.0, help="Seconds to scan.")
 @hci_option
 def scan(*, timeout: float, hci: str | None) -> None:
     """List BLE devices that advertise the hps_link service."""
@@ -628,23 +673,28 @@ def bench_app() -> None:
 
 
 @bench_app.command("control")
-@_path("--config", help="TOML config (vehicle and the cascade).")
+@_path("--config", metavar="TOML", help="Config file (vehicle and the cascade).")
 @set_option
-@_texts("--scenario", help="Bench scenario (repeatable; default: all).")
-@_int("--seeds", 1, 50, default=3, help="Seeds per scenario, averaged.")
+@_choice("--scenario", BENCH_SCENARIOS, multiple=True, help="Bench scenario.",
+         show_default="all but the -degraded ones")
+@_int("--seeds", 1, 50, metavar="N", default=3, help="Seeds per scenario, averaged.")
 @_flag("--suggested", help="Also run analyze --suggest's gains.")
-@_text("--speeds", default="0.3,0.5,1,2", help="Comma-separated water speeds (m/s) to bench at.")
+@_text("--speeds", metavar="M/S,...", default="0.3,0.5,1,2", help="Comma-separated water speeds (m/s) to bench at.")
 @_flag("--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")
-@_text("--tradeoff", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep under the list's "
-                          "steady heel, e.g. 0,0.5,1,1.5.")
-@_float("--duration", 5.0, 600.0, help="Seconds each run lasts (default: each scenario's own, 20-60 s).")
-@_path("--plot", help="Draw the --tradeoff sweep to this PNG.")
+@_text("--tradeoff", metavar="DEG,...", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep "
+                                             "under the list's steady heel, e.g. 0,0.5,1,1.5.")
+@_float("--duration", 5.0, 600.0, metavar="SECONDS", help="How long each run lasts.",
+        show_default="each scenario's own, 20-60 s")
+@_path("--plot", metavar="PNG", help=f"Draw the --tradeoff sweep to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
 @force_option
 def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
                   suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, duration: float | None,
                   plot: Path | None, json_: bool, force: bool) -> None:
-    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
+    """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side.
+
+    [needs the analysis extra: .venv/bin/pip install -e '.[analysis]']
+    """
     from hpsctl.commands.analyze import run_bench_control
 
     refuse_unused(list(set_), {"link.": "the link's: bench runs the simulated board in-process",

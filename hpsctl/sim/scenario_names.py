@@ -17,3 +17,7 @@ DESCRIPTIONS = {
     "decay": "roll decay test: held at initial_roll_deg in still water, released (fins neutral)",
     "incline": "inclining test: in still water, a known weight moved across the hull (a steady heel)",
 }
+
+# `hpsctl bench control --scenario`'s choices: hpsctl/commands/bench.py's SCENARIOS, by name (a test checks).
+BENCH_SCENARIO_NAMES = ("push-off", "cruise", "sprint", "turn", "initial-roll", "initial-roll-no-ramp", "noise", "list",
+                        "sprint-degraded", "initial-roll-degraded", "noise-degraded")

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from hpsctl.core.config import reference_markdown
-from tests.conftest import ROOT
+from tests.conftest import ROOT, hpsctl_on_a_terminal
+from tests.test_progress import bar_drawn
 
 README = (ROOT / "README.md").read_text()
 
@@ -76,14 +77,42 @@ def test_the_readme_commands_fall_into_independent_groups() -> None:
     assert fin[0][0] == "run" and fin[-1] == ["analyze", "--suggest", "--config", "model.toml"]
 
 
+def _progress_title(args: list[str]) -> str | None:
+    """The progress a README command shows, for those that take more than about 2 s (issue 29 measured each):
+    bench, analyze, identify, replay's plots, export --mcap, and the free-roll fit after run --open-loop."""
+    if args[0] in ("bench", "analyze", "identify"):
+        return args[0]
+    if args[0] == "replay" and ("--plot" in args or "--track" in args):
+        return "replay"
+    if args[0] == "export" and "--mcap" in args:
+        return "export"
+    if args[0] == "run" and "--open-loop" in args and not any(a.startswith("--excite") for a in args):
+        return "fitting the free roll"
+    return None
+
+
+def test_each_kind_of_slow_readme_command_is_checked_for_its_progress() -> None:
+    titles = [t for t in map(_progress_title, _readme_hpsctl_commands()) if t is not None]
+    assert set(titles) == {"bench", "analyze", "identify", "replay", "export", "fitting the free roll"}, titles
+    assert len(titles) >= 10
+
+
 @pytest.mark.parametrize("chain", _readme_chains(), ids=lambda chain: " ".join(chain[0]))
 def test_every_readme_hpsctl_command_works(chain: list[list[str]], tmp_path: Path) -> None:
+    """Each README command does what it says; each that takes more than about 2 s shows its progress bar with the
+    time left on a terminal (a real pseudo-terminal: its stdin, stdout and stderr)."""
     assert len(_readme_hpsctl_commands()) >= 5
     for args in chain:
         # The README's port for --foxglove is Foxglove's default; here any free one, as other suites may run at once.
         args = ["127.0.0.1:0" if args[i - 1 : i] == ["--foxglove"] else a for i, a in enumerate(args)]
-        argv = [sys.executable, "-m", "hpsctl", *[str(ROOT / a) if a.startswith("configs/") else a
-                                                  for a in args]]
+        args = [str(ROOT / a) if a.startswith("configs/") else a for a in args]
+        argv = [sys.executable, "-m", "hpsctl", *args]
+        title = _progress_title(args)
+        if title is not None:
+            code, drawn = hpsctl_on_a_terminal(*args, cwd=tmp_path, timeout=120)
+            assert code == 0 and "Traceback" not in drawn, (args, drawn[-3000:])
+            assert bar_drawn(drawn, title), (args, drawn[-3000:])
+            continue
         if args[0] != "run" or "--fast" in args:
             r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
             assert r.returncode == 0, (args, r.stderr)

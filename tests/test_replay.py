@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import hpsctl_here, hpsctl_on_a_terminal
+from tests.test_progress import bar_drawn
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +156,7 @@ def test_a_long_log_shows_progress_on_a_terminal(tmp_path: Path) -> None:
                        cwd=tmp_path).returncode == 0
     assert log.stat().st_size > 2_000_000
     code, text = hpsctl_on_a_terminal("replay", str(log), cwd=tmp_path, columns=100)
-    assert code == 0 and "replaying" in text
+    assert code == 0 and bar_drawn(text, "replay"), text
 
 
 def _replay_here(path: Path) -> dict[str, Any]:

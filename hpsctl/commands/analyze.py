@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ from hpsctl.commands.bench import (
     speed_sweep,
 )
 from hpsctl.commands.plot import pyplot, save_figure
+from hpsctl.commands.progress import Steps
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.sim.analysis import analyze, build_loops, python_control, suggest, suggested_config
@@ -120,32 +120,41 @@ def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
     save_figure(fig, path)
 
 
+# Each step's share of analyze's time (CPU seconds on an idle machine, about): python-control's import, the
+# analysis (its servo rate-limit table the first time), --suggest's search, a plot with matplotlib's import.
+LOAD_WEIGHT, ANALYZE_WEIGHT, SUGGEST_WEIGHT, PLOT_WEIGHT = 3.0, 4.5, 6.0, 2.0
+
+
+def _load_python_control(steps: Steps) -> None:
+    python_control()
+    steps.done("python-control loaded", LOAD_WEIGHT)
+
+
 def run_analyze(config: Config, speed: float | None, plot: Path | None, do_suggest: bool,
-                bandwidth_hz: float | None, show: Console | None) -> dict[str, Any]:
-    if do_suggest:
-        result = suggest(config, bandwidth_hz)
-        if show is not None:
+                bandwidth_hz: float | None, show: Console | None, err: Console) -> dict[str, Any]:
+    total = LOAD_WEIGHT + (SUGGEST_WEIGHT if do_suggest else ANALYZE_WEIGHT) + (PLOT_WEIGHT if plot else 0.0)
+    with Steps(err, "analyze", total) as steps:
+        _load_python_control(steps)
+        if do_suggest:
+            result = suggest(config, bandwidth_hz)
+            steps.done(f"gains suggested (tau_c {result['design']['tau_c_s']:.3f} s)", SUGGEST_WEIGHT)
+        else:
+            result = analyze(config, speed)
+            steps.done("margins and step responses", ANALYZE_WEIGHT)
+        if show is not None:  # before the plot: a plot that cannot be drawn costs no results
             show.print(analysis_table(result))
-            sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
-            show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):")
-            show.print(f"  {sets}", soft_wrap=True)  # one line, to paste whole
+            if do_suggest:
+                sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
+                show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):")
+                show.print(f"  {sets}", soft_wrap=True)  # one line, to paste whole
         if plot is not None:
-            plot_analysis(suggested_config(config, result), None, plot)
-            _wrote(plot)
-            result["plot"] = str(plot)
-        return result
-    result = analyze(config, speed)
-    if show is not None:
-        show.print(analysis_table(result))
+            plot_analysis(suggested_config(config, result) if do_suggest else config, None if do_suggest else speed,
+                          plot)
+            steps.done(f"plot drawn: {plot}", PLOT_WEIGHT)
     if plot is not None:
-        plot_analysis(config, speed, plot)
-        _wrote(plot)
+        err.print(f"wrote {plot}")
         result["plot"] = str(plot)
     return result
-
-
-def _wrote(path: Path) -> None:
-    print(f"wrote {path}", file=sys.stderr)
 
 
 def _return(m: dict[str, Any]) -> str:
@@ -249,18 +258,24 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
 
     nominal = suggested_for(config, False) if with_suggested else None
     degraded = suggested_for(config, True) if with_suggested else None
-    with err.status("benchmarking") as status:
+    controllers = len(CONTROLLERS) + with_suggested
+    margins = (controllers - 1) * len(speeds) * (1 + any(SCENARIOS[n].degraded for n in names))
+    # a part's weight: its simulations (seeds of them), a margin's about one simulation's CPU
+    total = (len(names) * len(speeds) * controllers * seeds + margins + 4 * len(speeds) * scheduling
+             + ((len(tradeoff) + 2) * seeds if tradeoff else 0) + LOAD_WEIGHT)
+    with Steps(err, "bench", total) as steps:
         result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
-                           progress=lambda text: status.update(f"benchmarking {text}"), duration_s=duration_s)
-        result["robustness"] = robustness(config, speeds, nominal)
+                           progress=lambda part: steps.done(part, seeds), duration_s=duration_s)
+        _load_python_control(steps)
+        result["robustness"] = robustness(config, speeds, nominal, progress=steps)
         if any(SCENARIOS[n].degraded for n in names):
-            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True)
+            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True, progress=steps)
         if scheduling:
-            result["scheduling"] = speed_sweep(config, list(speeds), 1,
-                                               lambda text: status.update(f"speed sweep {text}"), duration_s)
+            result["scheduling"] = speed_sweep(config, list(speeds), 1, lambda part: steps.done(f"speed sweep {part}"),
+                                               duration_s)
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
-                                               lambda text: status.update(f"lean trade-off {text}"), duration_s)
+                                               lambda part: steps.done(f"lean trade-off {part}", seeds), duration_s)
     result["controllers"] = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:

@@ -202,6 +202,7 @@ def bench_scenario(name: str, duration_s: float | None = None) -> BenchScenario:
 def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
               with_suggested: bool = False, progress: Callable[[str], None] | None = None,
               duration_s: float | None = None) -> dict[str, Any]:
+    """Each scenario at each speed under each controller; `progress(part)` as each part (its seeds) finishes."""
     names = [*CONTROLLERS, *(["suggested"] if with_suggested else [])]
     designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
     results: dict[str, Any] = {}
@@ -213,17 +214,17 @@ def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] =
             for ctrl in names:
                 cfg, open_loop = controller_config(base, ctrl, designs.get(sc.degraded))
                 cfg = at_speed(_degrade(cfg) if sc.degraded else cfg, v)
-                if progress:
-                    progress(f"{sc_name} at {v:g} m/s: {ctrl}")
                 pairs = [run_one(cfg, sc, k, open_loop) for k in range(seeds)]
                 row[ctrl] = _average([p[0] for p in pairs], [p[1] for p in pairs])
+                if progress:
+                    progress(f"{sc_name} at {v:g} m/s: {ctrl}")
             by_speed[f"{v:g}"] = row
         results[sc_name] = {"speeds": by_speed}
     return {"scenarios": results, "seeds": seeds, "speeds": [f"{v:g}" for v in speeds]}
 
 
 def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Config | None = None,
-               degraded: bool = False) -> dict[str, Any]:
+               degraded: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Each controller's margins at the fin (the plant input) and its delay margin, per speed."""
     from hpsctl.sim.analysis import analyze
 
@@ -238,6 +239,8 @@ def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Conf
             out[ctrl][f"{v:g}"] = {"fin_gain_margin_db": fin["gain_margin_db"],
                                    "fin_phase_margin_deg": fin["phase_margin_deg"],
                                    "delay_margin_ms": fin["delay_margin_ms"], "stable": a["stable"]}
+            if progress:
+                progress(f"margins of {ctrl} at {v:g} m/s" + (" (degraded)" if degraded else ""))
     return out
 
 
@@ -260,10 +263,10 @@ def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
                                                           speed_scheduling=scheduled)), v)
             row[label] = {}
             for sc in SWEEP_SCENARIOS:
-                if progress:
-                    progress(f"{v:g} m/s {label}: {sc}")
                 pairs = [run_one(cfg, bench_scenario(sc, duration_s), k, False) for k in range(seeds)]
                 row[label][sc] = _average([p[0] for p in pairs], [p[1] for p in pairs])
+                if progress:
+                    progress(f"{v:g} m/s {label}: {sc}")
         out[f"{v:g}"] = row
     return out
 
@@ -286,10 +289,10 @@ def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
         rows = []
         for a in allowances if ctrl == "cascade" else [base.control.lean_allowance_deg]:
             cfg, _ = controller_config(replace(base, control=replace(base.control, lean_allowance_deg=a)), ctrl)
-            if progress:
-                progress(f"{ctrl}: lean allowance {a:g} deg")
             pairs = [run_one(cfg, sc, k, False) for k in range(seeds)]
             rows.append({"lean_allowance_deg": a, **_average([p[0] for p in pairs], [p[1] for p in pairs])})
+            if progress:
+                progress(f"{ctrl}: lean allowance {a:g} deg")
         out[ctrl] = rows
     return out
 

@@ -477,7 +477,7 @@ def analyze_command(*, config: Path | None, set_: tuple[str, ...], speed: float 
     if plot is not None:
         plot = _plot_target(plot, force)
     cfg = load_config(config, list(set_))
-    result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console)
+    result = run_analyze(cfg, speed, plot, suggest, bandwidth_hz, None if json_ else out_console, err_console)
     if json_:
         _print_json(result)
 

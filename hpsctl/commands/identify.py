@@ -22,6 +22,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hpsctl.commands.progress import Steps
 from hpsctl.commands.replay import recorded_calibration, recorded_excitation
 from hpsctl.core.coast import fit_coast
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
@@ -376,6 +377,10 @@ def plot_result(result: Identified, path: Path) -> None:
     save_figure(fig, path)
 
 
+# Shares of identify's time, for the progress bar's time left: reading the logs and the fit, a plot.
+FIT_WEIGHT, PLOT_WEIGHT = 3.0, 2.0
+
+
 def execute(logs: list[Path], *, test: str | None, config_path: Path | None, out: Path | None, plot: Path | None,
             weight_kg: float | None, shift_m: float | None, find_gm: bool, err: Console,
             show: Console | None, force: bool = False) -> dict[str, Any]:
@@ -385,27 +390,30 @@ def execute(logs: list[Path], *, test: str | None, config_path: Path | None, out
     if out is not None:
         out_target = output(out, "--out", force=force)
         out = out_target.path
-    result, model = identify(logs, test=test, config_path=config_path, weight_kg=weight_kg, shift_m=shift_m,
-                             find_gm=find_gm, err=err)
-    values, warnings = identified_values(result, model)
-    apply_values(model, values)  # the written model must load: a value out of a config range fails here
-    result = replace(result, warnings=(*result.warnings, *warnings))
-    for w in result.warnings:
-        err.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
-    summary = result.as_dict()
-    summary["config"] = values
-    if out is not None:
-        write_model(out, result=result, model=model, values=values, logs=logs, base=config_path)
-        summary["out"] = str(out)
-        if out_target.note:
-            err.print(out_target.note)
-        err.print(f"wrote {out}: next, hpsctl analyze --suggest --config {out}")
-    if plot is not None:
-        plot_result(result, plot)
-        summary["plot"] = str(plot)
-        if plot_target.note:
-            err.print(plot_target.note)
-        err.print(f"wrote {plot}")
+    with Steps(err, "identify", FIT_WEIGHT + (PLOT_WEIGHT if plot is not None else 0.0)) as steps:
+        result, model = identify(logs, test=test, config_path=config_path, weight_kg=weight_kg, shift_m=shift_m,
+                                 find_gm=find_gm, err=err)
+        steps.done(f"{len(logs)} log{'s' if len(logs) > 1 else ''} read, the model fitted", FIT_WEIGHT)
+        values, warnings = identified_values(result, model)
+        apply_values(model, values)  # the written model must load: a value out of a config range fails here
+        result = replace(result, warnings=(*result.warnings, *warnings))
+        for w in result.warnings:
+            err.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
+        summary = result.as_dict()
+        summary["config"] = values
+        if out is not None:
+            write_model(out, result=result, model=model, values=values, logs=logs, base=config_path)
+            summary["out"] = str(out)
+            if out_target.note:
+                err.print(out_target.note)
+            err.print(f"wrote {out}: next, hpsctl analyze --suggest --config {out}")
+        if plot is not None:
+            plot_result(result, plot)
+            summary["plot"] = str(plot)
+            if plot_target.note:
+                err.print(plot_target.note)
+            steps.done(f"wrote {plot}", PLOT_WEIGHT, echo=False)
+            err.print(f"wrote {plot}")
     if show is not None:
         show.print(result_table(result))
     return summary

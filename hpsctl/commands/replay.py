@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from hpsctl.commands.progress import Steps
 from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
@@ -25,6 +25,7 @@ from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
+PLOT_BYTES = 1_500_000  # a plot takes about as long as replaying this much of a log (the bar's time left)
 
 
 def recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
@@ -91,52 +92,55 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
     scenario = info.meta.get("scenario")
     disturbance = make_scenario(scenario, config).disturbance_at_s if scenario in DESCRIPTIONS else 0.0
 
-    show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
-    with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
-        task = bar.add_task("replay", total=max(1, info.size_bytes))
+    drawings = (plot is not None) + (track is not None)
+    size = max(1, info.size_bytes)
+    with Steps(err, "replay", size + drawings * PLOT_BYTES,
+               shown=bool(drawings) or info.size_bytes >= PROGRESS_FROM_BYTES) as steps:
         result = replay(stream, config, calibration=calibration, open_loop=bool(info.meta.get("open_loop")),
                         keyed=info.meta.get("link_key_sha256") is not None, has_commands=has_commands,
                         disturbance_at_s=disturbance, keep_rows=out is not None, keep_trace=plot is not None,
                         compare=what_if_run, track=track is not None,
-                        progress=lambda: bar.update(task, completed=info.bytes_read),
-                        excitation=recorded_excitation(info.meta))
-    summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
-    _not_lost(summary, info.misplaced_samples)
-    if info.bad_lines:
-        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
-        err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
-    if out is not None:
-        # A log in its own right: the source's settings, the config it was replayed with, every row.
-        meta = {**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
-                "config": loggable(config)}
-        if out_target is not None and out_target.replaces:
-            out.unlink()  # --force: the log file is created new
-        log = CsvLog(out, meta, option="--out")
-        for row in result.rows:
-            log.write(row)
-        log.close()
-        if log.error:
-            raise HpsctlError(f"cannot write {out}: {log.error} after {log.rows} of {len(result.rows)} rows; "
-                              "pass another --out path")
-        summary["out"] = str(out)
-        err.print(f"wrote {out} ({log.rows} rows)")
-    if plot is not None:
-        from hpsctl.commands.plot import plot_trace
+                        progress=lambda: steps.at(info.bytes_read), excitation=recorded_excitation(info.meta))
+        steps.done(f"replayed {result.summary.get('samples', 0)} samples", size - steps.completed)  # the rest read
+        summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
+        _not_lost(summary, info.misplaced_samples)
+        if info.bad_lines:
+            shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+            err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
+        if out is not None:
+            # A log in its own right: the source's settings, the config it was replayed with, every row.
+            meta = {**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
+                    "config": loggable(config)}
+            if out_target is not None and out_target.replaces:
+                out.unlink()  # --force: the log file is created new
+            log = CsvLog(out, meta, option="--out")
+            for row in result.rows:
+                log.write(row)
+            log.close()
+            if log.error:
+                raise HpsctlError(f"cannot write {out}: {log.error} after {log.rows} of {len(result.rows)} rows; "
+                                  "pass another --out path")
+            summary["out"] = str(out)
+            err.print(f"wrote {out} ({log.rows} rows)")
+        if plot is not None:
+            from hpsctl.commands.plot import plot_trace
 
-        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg,
-                   f"replay of {path.name}" + (" (what-if)" if what_if_run else ""))
-        summary["plot"] = str(plot)
-        err.print(f"wrote {plot}")
-    if track is not None and result.track is not None:
-        from hpsctl.commands.plot import plot_track
+            plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.command_limit_deg,
+                       f"replay of {path.name}" + (" (what-if)" if what_if_run else ""),
+                       structural_limit_deg=config.fins.limit_deg)
+            summary["plot"] = str(plot)
+            steps.done(f"plot drawn: {plot}", PLOT_BYTES)
+            err.print(f"wrote {plot}")
+        if track is not None and result.track is not None:
+            from hpsctl.commands.plot import plot_track
 
-        tr = result.track
-        summary["track"] = tr.summary()
-        plot_track(tr, track, config.control.deadband_deg, f"track of {path.name}")
-        summary["track"]["png"] = str(track)
-        err.print(track_line(tr))
-        err.print(f"wrote {track}")
+            tr = result.track
+            summary["track"] = tr.summary()
+            plot_track(tr, track, config.control.deadband_deg, f"track of {path.name}")
+            summary["track"]["png"] = str(track)
+            steps.done(f"track drawn: {track}", PLOT_BYTES)
+            err.print(track_line(tr))
+            err.print(f"wrote {track}")
     if show is not None:
         show.print(summary_table(summary, config))
     return summary

@@ -8,13 +8,14 @@ import platform
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hpsctl import __version__
-from hpsctl.commands.dashboard import View, render, status_line
+from hpsctl.commands.dashboard import MiddlePath, View, render, status_line
 from hpsctl.commands.keys import KeyReader
+from hpsctl.commands.progress import Steps
 from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
@@ -127,6 +128,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
     return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
                 now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
                 deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                command_limit_deg=cfg.fins.command_limit_deg,
                 log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
                 log_rows_lost=log.rows_lost if log else 0, log_error=log.error if log else None,
                 failsafe=bool(status and status.failsafe), override=bool(status and status.override),
@@ -226,7 +228,10 @@ def execute(opts: RunOptions, err: Console, out: Console, *,
     run = Started()
     try:
         _run(opts, err, run)
-        summary = summarize(opts, run)
+        # an --open-loop run fits the hull's free roll at the end: seconds after "fins neutral"
+        with Steps(err, "fitting the free roll", None, shown=opts.open_loop and opts.excitation is None) as steps:
+            summary = summarize(opts, run)
+            steps.done("the summary's free roll fitted" if "free_roll" in summary else "summarized")
         _check_outcome(opts, run, summary)
     except BaseException:
         if report is not None:
@@ -351,7 +356,8 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
                           transient=False) as live:
                     while not loop.finished.wait(1.0 / DASHBOARD_HZ):
                         live.update(render(view()))
-                    live.update(render(view()))
+                    closed = loop.close_result  # the last frame: a normal end's neutral fins are no alarm
+                    live.update(render(replace(view(), ended=closed is not None and closed.acknowledged)))
             else:
                 next_line = time.monotonic() + 1.0
                 while not loop.finished.wait(0.05):
@@ -561,7 +567,8 @@ def summary_table(s: dict[str, Any]) -> Table:
         text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
         table.add_row(name, text, unit)
     lost = f", {s['log_rows_lost']} lost ({s['log_error']})" if s.get("log_error") else ""
-    table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows{lost}" if s.get("log") else "")
+    table.add_row("log", MiddlePath(s["log"]) if s["log"] else "off",  # the file's name kept on a narrow terminal
+                  f"{s['log_rows']} rows{lost}" if s.get("log") else "")
     if s.get("foxglove"):
         table.add_row("foxglove: published / dropped", f"{s['foxglove_published']} / {s['foxglove_dropped_rows']}",
                       "messages / rows")

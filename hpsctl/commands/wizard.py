@@ -18,9 +18,9 @@ from typing import Any, Protocol
 
 import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from hpsctl.commands.progress import Steps
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG, G0_M_S2, Calibration, Mat3, Scaler, SensorSettings, rotation_rpy_deg
@@ -162,10 +162,10 @@ class WizardResult:
 
 
 def _sample(sampler: Sampler, console: Console, label: str, seconds: float) -> tuple[Any, Any]:
-    with Progress(TextColumn("  {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(label, total=1.0)
-        return sampler.collect(seconds, lambda f: bar.update(task, completed=f))
+    with Steps(console, f"  {label}", 1.0) as steps:
+        got = sampler.collect(seconds, steps.at)
+        steps.done(f"{seconds:g} s sampled", 0.0)
+        return got
 
 
 def board_info(hello: p.Hello, settings: SensorSettings) -> dict[str, Any]:

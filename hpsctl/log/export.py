@@ -9,7 +9,7 @@ once it is whole (written beside it, then renamed).
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,7 +81,9 @@ def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterato
     return info, stream()
 
 
-def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool = False) -> Exported:
+def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool = False,
+                progress: Callable[[float], None] | None = None) -> Exported:
+    """The log's topics as an MCAP; `progress(share)` of the log read, now and then."""
     writer_cls = require_mcap()
     detect(path)  # a bad input is named before anything is written
     target, note = _output(out, "--mcap", force)
@@ -92,10 +94,12 @@ def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool
             writer, channels = start_writer(writer_cls, f, {"source": str(path), "format": info.format,
                                                             "meta": json.dumps(info.meta, sort_keys=True)})
             counts = result.messages
-            for m in stream:
+            for k, m in enumerate(stream):
                 n = counts[m.topic]
                 add_message(writer, channels[m.topic], m.time_ns, n, m.data)
                 counts[m.topic] = n + 1
+                if progress is not None and k & 4095 == 0:
+                    progress(info.bytes_read / max(1, info.size_bytes))
             writer.finish()
     except OSError as e:
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None

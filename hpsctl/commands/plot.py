@@ -37,7 +37,10 @@ def save_figure(fig: Any, path: Path) -> None:
         plt.close(fig)
 
 
-def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: float, title: str) -> None:
+def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: float, title: str, *,
+               structural_limit_deg: float | None = None) -> None:
+    """`fin_limit_deg`: where the commands stop (fins.command_limit_deg), drawn; the structural limit, where
+    it is another, in its label only (at 45 deg it would squash the fins' traces to a fifth of the axis)."""
     plt = pyplot()
     if not trace.t_s:
         raise HpsctlError("nothing to plot: the log has no control ticks")
@@ -51,7 +54,10 @@ def plot_trace(trace: Trace, path: Path, deadband_deg: float, fin_limit_deg: flo
     ax_rate.plot(t, trace.rate_dps, lw=0.8, label="roll rate")
     ax_rate.plot(t, trace.rate_setpoint_dps, lw=1.0, label="rate setpoint")
     ax_rate.set_ylabel("deg/s")
-    ax_fin.axhline(fin_limit_deg, color="tab:red", lw=0.8, ls=":", label=f"fin limit +-{fin_limit_deg:g} deg")
+    structural = ("" if structural_limit_deg is None or structural_limit_deg == fin_limit_deg
+                  else f" (structural +-{structural_limit_deg:g})")
+    ax_fin.axhline(fin_limit_deg, color="tab:red", lw=0.8, ls=":",
+                   label=f"command limit +-{fin_limit_deg:g} deg{structural}")
     ax_fin.axhline(-fin_limit_deg, color="tab:red", lw=0.8, ls=":")
     ax_fin.plot(t, trace.port_deg, lw=1.0, label="port (replayed)")
     ax_fin.plot(t, trace.starboard_deg, lw=1.0, label="starboard (replayed)")

@@ -251,23 +251,38 @@ def test_datagrams_the_os_refuses_are_link_write_errors() -> None:
 
 def test_garbage_from_the_board_address_does_not_keep_a_udp_link_up() -> None:
     """A dead board's address keeps sending noise (another program, a loop in the network): only a valid board
-    frame is the board, so the link goes lost after its silence time, as with no datagrams at all."""
+    frame is the board, so the link is never up on noise (a UDP link is up at the board's first valid frame),
+    and one that was up goes lost after its silence time, as with no datagrams at all."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as board:
         board.bind(("127.0.0.1", 0))
         link = UdpLink("127.0.0.1", board.getsockname()[1], silence_lost_s=0.3)
         try:
             link.open()
+            assert link.state == LinkState.CONNECTING  # a socket is open: nobody has answered
             link.send(p.encode_open(1))
             host = board.recvfrom(2048)[1]
+            states = set()
             deadline = time.monotonic() + 5.0
-            while link.state == LinkState.UP and time.monotonic() < deadline:
+            while link.screen.dropped["crc"] < 30 and time.monotonic() < deadline:  # until the noise was screened
+                board.sendto(b"\x02 noise, not a frame", host)
+                states.add(link.state)
+                time.sleep(0.01)
+            assert states == {LinkState.CONNECTING} and link.screen.dropped["crc"] >= 30, states
+            assert not link.poll()  # nor does the noise reach the loop
+            board.sendto(p.encode_status(p.Status(flags=0, t_us=0, last_command=0, port_cdeg=0, starboard_cdeg=0,
+                                                  crc_errors=0, commands_rejected=0, command_age_us=0)),
+                         host)  # a board frame: up
+            deadline = time.monotonic() + 5.0
+            while link.state != LinkState.UP and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert link.state == LinkState.UP
+            while link.state == LinkState.UP and time.monotonic() < deadline:  # noise again: lost, when silent
                 board.sendto(b"\x02 noise, not a frame", host)
                 time.sleep(0.01)
             state = link.state
-            assert not link.poll()  # nor does the noise reach the loop
         finally:
             link.close()
-    assert state == LinkState.LOST and link.screen.dropped["crc"] > 0
+    assert state == LinkState.LOST
 
 
 def test_the_status_line_says_why_the_hellos_are_refused() -> None:

@@ -383,10 +383,16 @@ def test_no_board_at_the_address_ends_with_the_reason_and_keeps_the_log(tmp_path
               "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
     assert r.returncode == 1 and "Traceback" not in r.stderr
     last = r.stderr.strip().splitlines()[-1]
-    assert last.startswith("hpsctl: error: no data from the board over 127.0.0.1:") and "HPS_RADIO_WIFI_UDP" in last
+    assert last.startswith("hpsctl: error: the board was never heard over 127.0.0.1:") and "HPS_RADIO_WIFI_UDP" in last
     assert any("waiting for the board" in line for line in r.stderr.splitlines())
+    # a socket that sends to nobody is no link: never "up", never "connected" (issue 29 item 8)
+    status = [line for line in r.stderr.splitlines() if line.startswith("t=")]
+    assert status and all("link=connecting" in line for line in status), status
+    assert "connected" not in r.stderr, r.stderr
     rows = _rows(log)
     assert rows and all(x["state"] == "waiting" for x in rows if x["kind"] == "cmd")  # the log is whole
+    assert not any("connected" in x["detail"] for x in rows if x["kind"] == "event")
+    assert f"; logged {len(rows)} rows (" in last and f"kB) of what it sent to {log}:" in last, last
 
 
 def test_udp_without_host_is_one_line(tmp_path: Path) -> None:

@@ -395,6 +395,14 @@ def _run(opts: RunOptions, err: Console, run: Started) -> None:
         err.print(f"[bold red]warning:[/] {pad.error}; the pilot inputs went neutral then")
 
 
+def _logged(log: CsvLog | None) -> str:
+    """How much a run that never heard its board logged all the same (the OPENs and neutral commands it sent)."""
+    if log is None:
+        return ""
+    size = log.path.stat().st_size if log.path.exists() else 0
+    return f"; logged {log.rows} rows ({size / 1000:.0f} kB) of what it sent to {log.path}"
+
+
 def _check_outcome(opts: RunOptions, run: Started, summary: dict[str, Any]) -> None:
     """A run that ended without doing its job is an error that says why (with its summary so far)."""
     loop, station, prep, log = run.loop, run.station, run.prep, run.log
@@ -408,8 +416,9 @@ def _check_outcome(opts: RunOptions, run: Started, summary: dict[str, Any]) -> N
         if why is not None:
             raise HpsctlError(why)
         if opts.link.kind != "sim":
-            raise HpsctlError(f"no data from the board over {prep.link.description} in "
-                              f"{time.monotonic() - run.wall_start:.0f} s: {NO_BOARD_HINTS[opts.link.kind]}")
+            raise HpsctlError(f"the board was never heard over {prep.link.description} in "
+                              f"{time.monotonic() - run.wall_start:.0f} s{_logged(log)}: "
+                              f"{NO_BOARD_HINTS[opts.link.kind]}")
     if summary["samples"] == 0 and not run.interrupted:
         kept = f"; the log {log.path} is kept" if log else ""
         raise HpsctlError(f"the run received no samples from the board in {summary['duration_s']:g} s over "

@@ -84,7 +84,13 @@ class ThreadedLink(Mailbox):
         described = self._connect(first=True)
         if described is None:
             raise HpsctlError(f"{self.name} link: could not connect")
-        self._up(described)
+        if self.silence_lost_s is None:
+            self._up(described)  # a stream's port is the board's: open is connected
+        else:
+            # A datagram socket opens whether or not anyone is there: the link is up at the board's first valid
+            # frame (_serve), not before; until then the OPENs go out (send) and the dashboard says connecting.
+            self.description = described
+            self._events.append(LinkEvent("info", f"{self.name}: sending to {described}, waiting for the board"))
         self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
         self._thread.start()
 

@@ -482,3 +482,24 @@ def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
         _check_against_proto(topic, ours, known["." + sdk.name], known)
         checked.append(topic)
     assert checked == ["/hull", "/hull_shape", "/events", "/gps"]
+
+
+def test_the_sdks_own_log_lines_are_prefixed_as_hpsctls(capfd: pytest.CaptureFixture[str]) -> None:
+    """A client refused at the handshake: the SDK's "Dropping client ...: handshake failed" (its Rust server's,
+    through Python's logging) is one stderr line that says it is foxglove's, not a bare line among the run's."""
+    from hpsctl.core.config import Config
+    from hpsctl.log.foxglove_server import FoxgloveServer
+
+    server = FoxgloveServer(ServeAddress("127.0.0.1", 0), config=Config(), calibration=None, start_ns=0)
+    try:
+        with socket.create_connection(("127.0.0.1", server.address.port), timeout=5) as sock:
+            sock.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")  # no WebSocket upgrade: refused
+            sock.recv(100)  # until the server drops it
+        said, deadline = "", time.monotonic() + 10
+        while "Dropping client" not in said and time.monotonic() < deadline:
+            said += capfd.readouterr().err
+            time.sleep(0.02)
+    finally:
+        server.close()
+    dropped = [line for line in said.splitlines() if "Dropping client" in line]
+    assert dropped and all(line.startswith("foxglove: Dropping client 127.0.0.1:") for line in dropped), said

@@ -21,6 +21,8 @@ It binds to 127.0.0.1 unless another host is given.
 from __future__ import annotations
 
 import ipaddress
+import logging
+import sys
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -84,6 +86,22 @@ def _is_ipv6(host: str) -> bool:
         return False
 
 
+class _SdkLines(logging.Handler):
+    """The SDK's own log lines ("Dropping client ...: handshake failed", from its Rust server through Python's
+    logging) said as hpsctl's are: one line on stderr, prefixed with where it comes from."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"foxglove: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
+def route_sdk_logging() -> None:
+    """Before the server starts: without a handler Python prints the SDK's warnings bare among the run's lines."""
+    sdk = logging.getLogger("foxglove")
+    if not any(isinstance(h, _SdkLines) for h in sdk.handlers):
+        sdk.addHandler(_SdkLines(logging.WARNING))
+        sdk.propagate = False
+
+
 def require_foxglove() -> Any:
     try:
         import foxglove
@@ -131,6 +149,7 @@ class FoxgloveServer:
         the run reads a GPS, so /gps is served (a channel no fix ever reaches cost a never-reading client's
         loop up to a millisecond of lateness at p99, measured)."""
         foxglove = require_foxglove()
+        route_sdk_logging()
         # This run's own channels and server, not the SDK's global ones; kept: its channels hold it weakly.
         self._context = context = foxglove.Context()
         self._channels = {topic: foxglove.Channel(topic, schema=schema, context=context)

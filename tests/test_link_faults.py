@@ -258,7 +258,7 @@ def test_garbage_from_the_board_address_does_not_keep_a_udp_link_up() -> None:
         link = UdpLink("127.0.0.1", board.getsockname()[1], silence_lost_s=0.3)
         try:
             link.open()
-            assert link.state == LinkState.CONNECTING  # a socket is open: nobody has answered
+            assert {link.state} == {LinkState.CONNECTING}  # a socket is open: nobody has answered
             link.send(p.encode_open(1))
             host = board.recvfrom(2048)[1]
             states = set()

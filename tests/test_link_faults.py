@@ -275,14 +275,14 @@ def test_garbage_from_the_board_address_does_not_keep_a_udp_link_up() -> None:
             deadline = time.monotonic() + 5.0
             while link.state != LinkState.UP and time.monotonic() < deadline:
                 time.sleep(0.01)
-            assert link.state == LinkState.UP
-            while link.state == LinkState.UP and time.monotonic() < deadline:  # noise again: lost, when silent
+            went = [link.state]
+            while went[-1] == LinkState.UP and time.monotonic() < deadline:  # noise again: lost, when silent
                 board.sendto(b"\x02 noise, not a frame", host)
                 time.sleep(0.01)
-            state = link.state
+                went.append(link.state)
         finally:
             link.close()
-    assert state == LinkState.LOST
+    assert went[0] == LinkState.UP and went[-1] == LinkState.LOST, went
 
 
 def test_the_status_line_says_why_the_hellos_are_refused() -> None:

@@ -96,6 +96,24 @@ def test_piped_output_is_whole(tmp_path: Path) -> None:
     assert suggest.returncode == 0, suggest.stderr
     sets = [ln for ln in suggest.stdout.splitlines() if "--set" in ln]
     assert len(sets) == 1 and sets[0].count("--set") == 4  # the suggested command line, on one line
+    # the caption: each of its lines whole, from the first column, not centred and wrapped to the table's width
+    lines = suggest.stdout.splitlines()
+    for start, end in (("plant: inertia ", "from the fins)"), ("binding: the ", "before it goes unstable"),
+                       ("closed-loop bandwidth ", " Hz"), ("roll step: rise ", " s")):
+        assert any(ln.startswith(start) and ln.endswith(end) for ln in lines), (start, suggest.stdout)
+
+
+def test_replays_table_has_labels_and_units_and_its_caption_whole_when_piped(short_log: Path, tmp_path: Path) -> None:
+    r = hpsctl_here("replay", str(short_log), "--set", "control.inner.kp=1.5", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = {cells[0]: cells[1:] for cells in ([c.strip() for c in ln.strip("│").split("│")]
+                                              for ln in r.stdout.splitlines() if ln.startswith("│"))}
+    assert rows["mean roll"][-1] == "deg" and re.fullmatch(r"-?\d+\.\d{3}", rows["mean roll"][0]), rows
+    assert rows["fin effort"][-1] == "deg s" and rows["duration"][-1] == "s", rows
+    assert re.fullmatch(r"[+-]\d+\.\d{3}", rows["fin effort"][2]), rows  # the what-if's change, signed
+    assert not any("_" in label for label in rows), rows  # no raw keys
+    assert ("what-if: the same recorded motion with other settings; the vehicle's response to the new commands "
+            "is not simulated") in r.stdout.splitlines(), r.stdout
 
 
 @pytest.mark.parametrize(("args", "word"), [

@@ -20,6 +20,7 @@ from hpsctl.commands.bench import (
 )
 from hpsctl.commands.plot import pyplot, save_figure
 from hpsctl.commands.progress import Steps
+from hpsctl.commands.tables import show_table
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
 from hpsctl.sim.analysis import analyze, build_loops, python_control, suggest, suggested_config
@@ -142,7 +143,7 @@ def run_analyze(config: Config, speed: float | None, plot: Path | None, do_sugge
             result = analyze(config, speed)
             steps.done("margins and step responses", ANALYZE_WEIGHT)
         if show is not None:  # before the plot: a plot that cannot be drawn costs no results
-            show.print(analysis_table(result))
+            show_table(show, analysis_table(result))
             if do_suggest:
                 sets = " ".join(f"--set {k}={v:g}" for k, v in result["suggested"].items())
                 show.print(f"suggested ({result['design']['method']}, tau_c {result['design']['tau_c_s']:.3f} s):")
@@ -292,7 +293,7 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
         if scheduling:
             show.print(speed_table(result["scheduling"]))
         if tradeoff:
-            show.print(tradeoff_table(result["tradeoff"]))
+            show_table(show, tradeoff_table(result["tradeoff"]))
     if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results
         plot_tradeoff(result["tradeoff"], plot)
         result["plot"] = str(plot)

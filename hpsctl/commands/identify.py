@@ -24,6 +24,7 @@ from rich.table import Table
 
 from hpsctl.commands.progress import Steps
 from hpsctl.commands.replay import recorded_calibration, recorded_excitation
+from hpsctl.commands.tables import show_table
 from hpsctl.core.coast import fit_coast
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
@@ -415,7 +416,7 @@ def execute(logs: list[Path], *, test: str | None, config_path: Path | None, out
             steps.done(f"wrote {plot}", PLOT_WEIGHT, echo=False)
             err.print(f"wrote {plot}")
     if show is not None:
-        show.print(result_table(result))
+        show_table(show, result_table(result))
     return summary
 
 

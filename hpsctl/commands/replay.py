@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hpsctl.commands.progress import Steps
+from hpsctl.commands.tables import show_table
 from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
@@ -142,7 +143,7 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
             err.print(track_line(tr))
             err.print(f"wrote {track}")
     if show is not None:
-        show.print(summary_table(summary, config))
+        show_table(show, summary_table(summary, config))
     return summary
 
 
@@ -188,6 +189,17 @@ def _not_lost(s: dict[str, Any], misplaced: int) -> None:
         s["loss_pct"] = round(100.0 * lost / (received + lost), 3) if received + lost else 0.0
 
 
+# replay's figures as run's summary names them: (key, label, unit)
+SUMMARY_ROWS = (
+    ("samples", "samples", ""), ("duration_s", "duration", "s"), ("roll_mean_deg", "mean roll", "deg"),
+    ("roll_rms_deg", "roll rms", "deg"), ("roll_max_abs_deg", "max |roll|", "deg"),
+    ("time_outside_deadband_s", "time outside deadband", "s"), ("fin_effort_deg_s", "fin effort", "deg s"),
+    ("fin_travel_deg", "fin travel", "deg"), ("saturated_s", "saturated", "s"),
+    ("lost_samples", "lost samples", ""), ("max_command_diff_deg", "largest command difference from the log", "deg"),
+    ("bad_rows", "unreadable rows", ""),
+)
+
+
 def summary_table(s: dict[str, Any], config: Config) -> Table:
     t = Table(title=f"replay ({s['format']})")
     t.add_column("metric")
@@ -196,20 +208,18 @@ def summary_table(s: dict[str, Any], config: Config) -> Table:
     if changes:
         t.add_column("logged", justify="right")
         t.add_column("change", justify="right")
+    t.add_column("unit")
 
-    def fmt(x: Any) -> str:
-        return "-" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
+    def fmt(x: Any, sign: str = "") -> str:
+        return "-" if x is None else f"{x:{sign}.3f}" if isinstance(x, float) else str(x)
 
-    for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
-                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_samples",
-                "max_command_diff_deg", "bad_rows"):
-        row = [key, fmt(s.get(key))]
+    for key, label, unit in SUMMARY_ROWS:
+        row = [label, fmt(s.get(key))]
         if changes:
             c = changes.get(key)
-            row += [fmt(c["logged"]), fmt(c["change"])] if c else ["", ""]
-        t.add_row(*row)
+            row += [fmt(c["logged"]), fmt(c["change"], "+")] if c else ["", ""]
+        t.add_row(*row, unit)
     if changes:
         t.caption = ("what-if: the same recorded motion with other settings; the vehicle's response "
                      "to the new commands is not simulated")
     return t
-

@@ -140,3 +140,63 @@ def test_config_reference_is_current() -> None:
 def test_docs_links_exist() -> None:
     for target in re.findall(r"\]\(((?:docs|configs)/[^)#]*)", README):
         assert (ROOT / target).exists(), target
+
+
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "firmware" / "README.md"]
+# a command word: at the start of a line or a prompt, or after && ; | (, not a module (-m hpsctl) or a file's name
+_COMMAND = re.compile(r"(?:^|\$ |&& |; |\| |\()(?:[A-Z_]+=\S+ )*(\S*?)(hpsctl|pip|pytest|python)(?=\s|$)")
+
+
+def test_every_console_command_in_the_docs_says_venv_bin() -> None:
+    """With or without an active venv the docs' commands work as written: .venv/bin/ before each of hpsctl, pip,
+    pytest and python (the bare pip of a GPS block went to the system's Python)."""
+    bare = []
+    for path in DOCS:
+        for _, block in re.findall(r"```(sh|console|bash)\n(.*?)```", path.read_text(), re.S):
+            for line in block.splitlines():
+                for where, _word in _COMMAND.findall(line.split("#")[0]):
+                    if where != ".venv/bin/":
+                        bare.append(f"{path.relative_to(ROOT)}: {line}")
+    assert not bare, "\n".join(bare)
+    inline = [m for m in re.findall(r"`([^`]*\bpip install[^`]*)`", README) if ".venv/bin/pip" not in m]
+    assert not inline, inline
+
+
+def test_each_missing_extra_says_the_venvs_pip_as_the_help_does() -> None:
+    from hpsctl.commands.cli import needs
+    from hpsctl.core.errors import ANALYSIS_EXTRA, install_command
+    from hpsctl.core.gps import GPS_EXTRA
+    from hpsctl.links import ble_bumble
+    from hpsctl.log import foxglove_server, mavlink, mcap_writer
+    from hpsctl.runtime import gamepad
+
+    said = {"analysis": ANALYSIS_EXTRA, "gps": GPS_EXTRA, "ble-hci": ble_bumble.INSTALL,
+            "foxglove": foxglove_server.INSTALL, "mavlink": mavlink.INSTALL, "export": mcap_writer.INSTALL,
+            "gamepad": gamepad.INSTALL}
+    for extra, text in said.items():
+        assert text.startswith(f".venv/bin/pip install -e '.[{extra}]'"), (extra, text)
+        assert install_command(extra) in needs(extra)
+    sources = [p.read_text() for p in (ROOT / "hpsctl").rglob("*.py")]
+    assert not [s for s in sources if re.search(r"[^/]pip install -e '", s)]  # none spelt out without the venv
+
+
+def test_the_docs_agree_on_what_the_throttle_does_to_the_simulated_hull() -> None:
+    """README and docs/track.md disagreed (it sets the hull's speed; "not yet"), and docs/pilot.md still said
+    the hull is at the new speed from the next step: the code pedals the power that holds the speed, which the
+    hull reaches at its surge time constant (SimBoard.set_water_speed_m_s)."""
+    from hpsctl.sim.board import SimBoard
+
+    assert "surge time constant" in (SimBoard.set_water_speed_m_s.__doc__ or "")
+    for path in (ROOT / "README.md", ROOT / "docs" / "track.md", ROOT / "docs" / "pilot.md"):
+        text = " ".join(path.read_text().split())
+        assert "not yet the simulated hull" not in text and "no surge dynamics" not in text, path
+        claims = [s for s in re.split(r"(?<=\.)\s", text) if "throttle" in s and "surge time constant" in s]
+        assert claims, path
+
+
+def test_the_readmes_replay_comment_names_a_figure_replay_prints() -> None:
+    from hpsctl.commands.replay import SUMMARY_ROWS
+
+    said = re.search(r"replay session\.csv +# the same commands again: (.+) 0\n", README)
+    assert said is not None and said[1] in {label for _, label, _ in SUMMARY_ROWS} | {
+        label.removesuffix(" from the log") for _, label, _ in SUMMARY_ROWS}, said

@@ -21,7 +21,7 @@ import click
 from rich.console import Console
 
 from hpsctl import __version__
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.runtime.outputs import plot_output, target
 from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_cleanup
 from hpsctl.sim.scenario_names import BENCH_SCENARIO_NAMES, DESCRIPTIONS
@@ -170,7 +170,7 @@ REPEATABLE = "Repeatable."
 
 def needs(extra: str) -> str:
     """What an option's help says of the extra it needs: the same words as the error without it."""
-    return f"[needs the {extra} extra: .venv/bin/pip install -e '.[{extra}]']"
+    return f"[needs the {extra} extra: {install_command(extra)}]"
 
 
 # Options several commands share, declared once (a command's own help, where it differs, stays its own).

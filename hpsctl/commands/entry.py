@@ -28,7 +28,8 @@ def main() -> None:
 
     for source in stale_compiled():
         sys.stderr.write(f"hpsctl: warning: {source} was edited after it was compiled, and the compiled module "
-                         "runs instead: rebuild (HPSCTL_COMPILE=1 pip install .) or delete hpsctl's .so files\n")
+                         "runs instead: rebuild (HPSCTL_COMPILE=1 .venv/bin/pip install .) or delete hpsctl's .so "
+                         "files\n")
     from hpsctl.commands.cli import main as cli_main
 
     signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -6,6 +6,11 @@ class HpsctlError(Exception):
 
 
 
-# What to install for analyze and --plot, which the default install leaves out (the README installs
-# from a checkout, with pip install -e).
-ANALYSIS_EXTRA = "pip install -e '.[analysis]' in hpsctl's checkout"
+def install_command(extra: str) -> str:
+    """The command that installs an extra, as the README's setup has it (a venv in hpsctl's checkout, `.venv`):
+    the same words in each missing-extra error and in the help of each option that needs one."""
+    return f".venv/bin/pip install -e '.[{extra}]'"
+
+
+# What to install for analyze and --plot, which the default install leaves out.
+ANALYSIS_EXTRA = f"{install_command('analysis')} in hpsctl's checkout"

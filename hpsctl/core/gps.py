@@ -20,9 +20,9 @@ import re
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 
-GPS_EXTRA = "pip install -e '.[gps]' in hpsctl's checkout (pynmea2)"
+GPS_EXTRA = f"{install_command('gps')} in hpsctl's checkout (pynmea2)"
 EVENT_PREFIX = "gps fix "
 _EVENT = re.compile(r"^gps fix (-?\d+\.\d+) (-?\d+\.\d+) q (\d+) sats (\d+|-) hdop (\d+\.\d+|-) utc (\S+) (\w+)$")
 

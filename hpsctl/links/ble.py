@@ -152,7 +152,7 @@ class BleLink(Mailbox):
         try:
             import bleak  # noqa: F401
         except ImportError as e:  # pragma: no cover - bleak is a dependency
-            raise HpsctlError(f"BLE needs the bleak package: pip install bleak ({e})") from None
+            raise HpsctlError(f"BLE needs the bleak package: .venv/bin/pip install -e . ({e})") from None
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="ble", daemon=True)
         self._thread.start()

@@ -29,11 +29,11 @@ from bumble.device import Connection, Device, Peer
 from bumble.gatt import Characteristic
 from bumble.hci import Address
 
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.links import ble
 from hpsctl.links.ble import BleBackends
 
-INSTALL = "pip install -e '.[ble-hci]'"
+INSTALL = install_command("ble-hci")
 DEFAULT_MTU = 23
 REQUESTED_MTU = 247  # what the central asks for: the Nano 33 IoT's NINA accepts it (ArduinoBLE's ATT_MAX_MTU)
 HOST_ADDRESS = "F0:F1:F2:F3:F4:F5"  # a random static address for hpsctl's own host

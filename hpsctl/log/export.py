@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hpsctl.core.config import Config, upgrade_recorded
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.imu import Calibration
 from hpsctl.log.mcap_writer import add_message, require_mcap, start_writer
 from hpsctl.log.reader import LogInfo, detect, open_rows, pandas_or_hint, read_log
@@ -131,7 +131,7 @@ def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True, force: b
     try:
         import pyarrow  # noqa: F401 - pandas' Parquet engine
     except ImportError:
-        raise HpsctlError("--parquet needs pyarrow: pip install -e '.[parquet]'") from None
+        raise HpsctlError(f"--parquet needs pyarrow: {install_command('parquet')}") from None
     detect(path)
     target, note = _output(out, "--parquet", force)
     df = read_log(path, rescale_gyro=rescale_gyro)

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from hpsctl.core.config import Config
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
 from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
-INSTALL = "pip install -e '.[foxglove]'"
+INSTALL = install_command("foxglove")
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_ROWS = 20_000  # about 100 s of a 100 Hz run's rows (205 a second): a publisher further behind drops
 DRAIN_EVERY_S = 0.05  # woken on a cadence, not per row: a thread woken by each row competes for the GIL

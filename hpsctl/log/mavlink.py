@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 from hpsctl.core.config import Config
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.gps import GpsFix, gps_from_event
 from hpsctl.core.station import ControlState, speed_from_event
 from hpsctl.core.tuning import (
@@ -44,7 +44,7 @@ from hpsctl.log.rows import CmdRow, EventRow, ImuRow, LogRow, ReadRow, read_back
 from hpsctl.log.topics import LOG_LEVELS, event_level
 from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
-INSTALL = "pip install -e '.[mavlink]'"
+INSTALL = install_command("mavlink")
 DEFAULT_URL = "udpout:127.0.0.1:14550"  # where QGroundControl listens
 SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: what ground stations look for

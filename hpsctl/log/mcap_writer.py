@@ -29,14 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from hpsctl.core.config import Config
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 from hpsctl.log.writer import LogFile, create, reason
 from hpsctl.runtime.deadline_guard import DeadlineGuard, guarded
 
-INSTALL = "pip install -e '.[export]'"
+INSTALL = install_command("export")
 DRAIN_EVERY_S = 0.1
 COMMIT_EVERY_S = 0.5  # a killed run loses at most about this much; 72 000 chunk indexes (~6 MB) in a 10 h run
 

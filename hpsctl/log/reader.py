@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from hpsctl.core import protocol as p
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.gps import EVENT_PREFIX as GPS_EVENT_PREFIX
 from hpsctl.core.gps import gps_from_event
 from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
@@ -615,7 +615,7 @@ def pandas_or_hint() -> Any:
     try:
         import pandas
     except ImportError:
-        raise HpsctlError("read_log and --parquet need pandas: pip install -e '.[export]'") from None
+        raise HpsctlError(f"read_log and --parquet need pandas: {install_command('export')}") from None
     return pandas
 
 

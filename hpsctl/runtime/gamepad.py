@@ -24,10 +24,10 @@ from collections.abc import Callable
 from types import ModuleType
 
 from hpsctl.core.config import PAD_AXES, PAD_BUTTONS
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.pilot import NO_PAD, PadReading
 
-INSTALL = "pip install -e '.[gamepad]'"
+INSTALL = install_command("gamepad")
 POLL_HZ = 250.0  # above the loop's 100 Hz: a reading is never a tick old
 AXIS_FULL = 32767.0
 

@@ -185,6 +185,9 @@ def test_dashboard_on_a_terminal(tmp_path: Path) -> None:
     assert code == 0
     for needle in ("hpsctl", "roll", "starboard fin", "frames/s", "loop lateness p99", "port down"):
         assert needle in text, needle
+    last = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", text.rsplit("hpsctl  t=", 1)[1])  # the last frame drawn
+    assert "ENDED: fins neutral" in last and "BOARD FAILSAFE" not in last, last  # a normal end is no alarm
+    assert "+-19 deg (structural 45)" in last and "+-45 deg" not in last, last  # where the commands stop
 
 
 def test_speed_keys_schedule_the_gains_and_replay_follows_them(tmp_path: Path) -> None:

@@ -84,8 +84,12 @@ def test_the_slow_commands_piped_say_each_part_as_it_finishes(tmp_path: Path) ->
     assert [p for p, _ in _parts(r.stderr, "analyze")] == ["python-control loaded", "margins and step responses",
                                                             "plot drawn: bode.png"], r.stderr
 
-    assert hpsctl_here("run", "--fast", "--duration", "5", "--log", "s.csv", "--no-calibration",
-                       cwd=tmp_path).returncode == 0
+    r = hpsctl_here("run", "--fast", "--open-loop", "--scenario", "initial-roll", "--set", "sim.release_at_s=1",
+                    "--duration", "6", "--log", "s.csv", "--no-calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    fitted = _parts(r.stderr, "fitting the free roll")  # after "fins neutral": seconds of scipy
+    assert [p for p, share in fitted] == ["the summary's free roll fitted"] and fitted[0][1] is None, r.stderr
+    assert r.stderr.index("fins neutral") < r.stderr.index("fitting the free roll"), r.stderr
     r = hpsctl_here("replay", "s.csv", "--plot", "s.png", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     replayed = _parts(r.stderr, "replay")

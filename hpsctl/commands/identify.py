@@ -394,9 +394,10 @@ def execute(logs: list[Path], *, test: str | None, config_path: Path | None, out
     with Steps(err, "identify", FIT_WEIGHT + (PLOT_WEIGHT if plot is not None else 0.0)) as steps:
         result, model = identify(logs, test=test, config_path=config_path, weight_kg=weight_kg, shift_m=shift_m,
                                  find_gm=find_gm, err=err)
-        steps.done(f"{len(logs)} log{'s' if len(logs) > 1 else ''} read, the model fitted", FIT_WEIGHT)
         values, warnings = identified_values(result, model)
         apply_values(model, values)  # the written model must load: a value out of a config range fails here
+        # said once the fit is known good: a refused fit is its error line alone
+        steps.done(f"{len(logs)} log{'s' if len(logs) > 1 else ''} read, the model fitted", FIT_WEIGHT)
         result = replace(result, warnings=(*result.warnings, *warnings))
         for w in result.warnings:
             err.print(f"[yellow]warning:[/] {w}", soft_wrap=True)

@@ -11,16 +11,12 @@ from __future__ import annotations
 
 import time
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+
+if TYPE_CHECKING:  # rich.progress (rich.live, rich.table) is imported when a bar is drawn: not at each run's start
+    from rich.progress import Progress, TaskID
 
 
 class Steps:
@@ -44,6 +40,8 @@ class Steps:
     def __enter__(self) -> Steps:
         self._start = time.monotonic()
         if self.shown and self.console.is_terminal:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
             self._bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                                  TimeRemainingColumn(), TimeElapsedColumn(), TextColumn("{task.fields[part]}"),
                                  console=self.console, transient=True)

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from hpsctl.core.config import reference_markdown
-from tests.conftest import ROOT
+from tests.conftest import ROOT, hpsctl_on_a_terminal
+from tests.test_progress import bar_drawn
 
 README = (ROOT / "README.md").read_text()
 
@@ -76,14 +77,42 @@ def test_the_readme_commands_fall_into_independent_groups() -> None:
     assert fin[0][0] == "run" and fin[-1] == ["analyze", "--suggest", "--config", "model.toml"]
 
 
+def _progress_title(args: list[str]) -> str | None:
+    """The progress a README command shows, for those that take more than about 2 s (issue 29 measured each):
+    bench, analyze, identify, replay's plots, export --mcap, and the free-roll fit after run --open-loop."""
+    if args[0] in ("bench", "analyze", "identify"):
+        return args[0]
+    if args[0] == "replay" and ("--plot" in args or "--track" in args):
+        return "replay"
+    if args[0] == "export" and "--mcap" in args:
+        return "export"
+    if args[0] == "run" and "--open-loop" in args and not any(a.startswith("--excite") for a in args):
+        return "fitting the free roll"
+    return None
+
+
+def test_each_kind_of_slow_readme_command_is_checked_for_its_progress() -> None:
+    titles = [t for t in map(_progress_title, _readme_hpsctl_commands()) if t is not None]
+    assert set(titles) == {"bench", "analyze", "identify", "replay", "export", "fitting the free roll"}, titles
+    assert len(titles) >= 10
+
+
 @pytest.mark.parametrize("chain", _readme_chains(), ids=lambda chain: " ".join(chain[0]))
 def test_every_readme_hpsctl_command_works(chain: list[list[str]], tmp_path: Path) -> None:
+    """Each README command does what it says; each that takes more than about 2 s shows its progress bar with the
+    time left on a terminal (a real pseudo-terminal: its stdin, stdout and stderr)."""
     assert len(_readme_hpsctl_commands()) >= 5
     for args in chain:
         # The README's port for --foxglove is Foxglove's default; here any free one, as other suites may run at once.
         args = ["127.0.0.1:0" if args[i - 1 : i] == ["--foxglove"] else a for i, a in enumerate(args)]
-        argv = [sys.executable, "-m", "hpsctl", *[str(ROOT / a) if a.startswith("configs/") else a
-                                                  for a in args]]
+        args = [str(ROOT / a) if a.startswith("configs/") else a for a in args]
+        argv = [sys.executable, "-m", "hpsctl", *args]
+        title = _progress_title(args)
+        if title is not None:
+            code, drawn = hpsctl_on_a_terminal(*args, cwd=tmp_path, timeout=120)
+            assert code == 0 and "Traceback" not in drawn, (args, drawn[-3000:])
+            assert bar_drawn(drawn, title), (args, drawn[-3000:])
+            continue
         if args[0] != "run" or "--fast" in args:
             r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
             assert r.returncode == 0, (args, r.stderr)
@@ -146,3 +175,63 @@ def test_a_cited_section_of_a_doc_is_a_heading_it_has() -> None:
             if not any(h == heading or h.startswith(heading + " ") for h in _headings(ROOT / doc)):
                 missing.append(f"{path.relative_to(ROOT)}: {doc} \"{heading}\"")
     assert not missing, missing
+
+
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "firmware" / "README.md"]
+# a command word: at the start of a line or a prompt, or after && ; | (, not a module (-m hpsctl) or a file's name
+_COMMAND = re.compile(r"(?:^|\$ |&& |; |\| |\()(?:[A-Z_]+=\S+ )*(\S*?)(hpsctl|pip|pytest|python)(?=\s|$)")
+
+
+def test_every_console_command_in_the_docs_says_venv_bin() -> None:
+    """With or without an active venv the docs' commands work as written: .venv/bin/ before each of hpsctl, pip,
+    pytest and python (the bare pip of a GPS block went to the system's Python)."""
+    bare = []
+    for path in DOCS:
+        for _, block in re.findall(r"```(sh|console|bash)\n(.*?)```", path.read_text(), re.S):
+            for line in block.splitlines():
+                for where, _word in _COMMAND.findall(line.split("#")[0]):
+                    if where != ".venv/bin/":
+                        bare.append(f"{path.relative_to(ROOT)}: {line}")
+    assert not bare, "\n".join(bare)
+    inline = [m for m in re.findall(r"`([^`]*\bpip install[^`]*)`", README) if ".venv/bin/pip" not in m]
+    assert not inline, inline
+
+
+def test_each_missing_extra_says_the_venvs_pip_as_the_help_does() -> None:
+    from hpsctl.commands.cli import needs
+    from hpsctl.core.errors import ANALYSIS_EXTRA, install_command
+    from hpsctl.core.gps import GPS_EXTRA
+    from hpsctl.links import ble_bumble
+    from hpsctl.log import foxglove_server, mavlink, mcap_writer
+    from hpsctl.runtime import gamepad
+
+    said = {"analysis": ANALYSIS_EXTRA, "gps": GPS_EXTRA, "ble-hci": ble_bumble.INSTALL,
+            "foxglove": foxglove_server.INSTALL, "mavlink": mavlink.INSTALL, "export": mcap_writer.INSTALL,
+            "gamepad": gamepad.INSTALL}
+    for extra, text in said.items():
+        assert text.startswith(f".venv/bin/pip install -e '.[{extra}]'"), (extra, text)
+        assert install_command(extra) in needs(extra)
+    sources = [p.read_text() for p in (ROOT / "hpsctl").rglob("*.py")]
+    assert not [s for s in sources if re.search(r"[^/]pip install -e '", s)]  # none spelt out without the venv
+
+
+def test_the_docs_agree_on_what_the_throttle_does_to_the_simulated_hull() -> None:
+    """README and docs/track.md disagreed (it sets the hull's speed; "not yet"), and docs/pilot.md still said
+    the hull is at the new speed from the next step: the code pedals the power that holds the speed, which the
+    hull reaches at its surge time constant (SimBoard.set_water_speed_m_s)."""
+    from hpsctl.sim.board import SimBoard
+
+    assert "surge time constant" in (SimBoard.set_water_speed_m_s.__doc__ or "")
+    for path in (ROOT / "README.md", ROOT / "docs" / "track.md", ROOT / "docs" / "pilot.md"):
+        text = " ".join(path.read_text().split())
+        assert "not yet the simulated hull" not in text and "no surge dynamics" not in text, path
+        claims = [s for s in re.split(r"(?<=\.)\s", text) if "throttle" in s and "surge time constant" in s]
+        assert claims, path
+
+
+def test_the_readmes_replay_comment_names_a_figure_replay_prints() -> None:
+    from hpsctl.commands.replay import SUMMARY_ROWS
+
+    said = re.search(r"replay session\.csv +# the same commands again: (.+) 0\n", README)
+    assert said is not None and said[1] in {label for _, label, _ in SUMMARY_ROWS} | {
+        label.removesuffix(" from the log") for _, label, _ in SUMMARY_ROWS}, said

@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from hpsctl.commands.progress import Steps
+from hpsctl.commands.tables import show_table
 from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
@@ -27,6 +28,7 @@ from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
 
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
+PLOT_BYTES = 1_500_000  # a plot takes about as long as replaying this much of a log (the bar's time left)
 
 
 def recorded_calibration(meta: dict[str, Any]) -> Calibration | None:
@@ -61,45 +63,49 @@ def execute(path: Path, *, config_path: Path | None, overrides: list[str], calib
                 f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
         what_if_run = config_path is not None or bool(overrides)
         config, calibration, disturbance = _setup(info, config_path, overrides, calibration_path, err)
-        show_bar = err.is_terminal and info.size_bytes >= PROGRESS_FROM_BYTES
-        with Progress(TextColumn("replaying"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                      TimeRemainingColumn(), console=err, transient=True, disable=not show_bar) as bar:
-            task = bar.add_task("replay", total=max(1, info.size_bytes))
-            result = replay(itertools.chain([first], records), config, calibration=calibration,
-                            open_loop=bool(info.meta.get("open_loop")),
-                            keyed=info.meta.get("link_key_sha256") is not None, has_commands=info.format == "hpsctl",
-                            disturbance_at_s=disturbance, keep_rows=out_target is not None, keep_trace=plot is not None,
-                            compare=what_if_run, track=track is not None,
-                            progress=lambda: bar.update(task, completed=info.bytes_read),
-                            excitation=recorded_excitation(info.meta))
-    summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
-    _not_lost(summary, info.misplaced_samples)
-    if info.bad_lines:
-        shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
-        err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
-    _write_outputs(result, summary, out=out_target, plot=plot, track=track, config=config, err=err,
-                   meta={**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
-                         "config": loggable(config)},
-                   title=f"replay of {path.name}" + (" (what-if)" if what_if_run else ""), name=path.name)
+        drawings = (plot is not None) + (track is not None)
+        size = max(1, info.size_bytes)
+        steps = stack.enter_context(Steps(err, "replay", size + drawings * PLOT_BYTES,
+                                          shown=bool(drawings) or info.size_bytes >= PROGRESS_FROM_BYTES))
+        result = replay(itertools.chain([first], records), config, calibration=calibration,
+                        open_loop=bool(info.meta.get("open_loop")),
+                        keyed=info.meta.get("link_key_sha256") is not None, has_commands=info.format == "hpsctl",
+                        disturbance_at_s=disturbance, keep_rows=out_target is not None, keep_trace=plot is not None,
+                        compare=what_if_run, track=track is not None,
+                        progress=lambda: steps.at(info.bytes_read), excitation=recorded_excitation(info.meta))
+        steps.done(f"replayed {result.summary.get('samples', 0)} samples", size - steps.completed)  # the rest read
+        summary = _summary(result, info.format, info.bad_lines, info.bad_reasons, what_if_run, calibration)
+        _not_lost(summary, info.misplaced_samples)
+        if info.bad_lines:
+            shown = ", ".join(str(n) for n in info.bad_lines[:10]) + (" ..." if len(info.bad_lines) > 10 else "")
+            err.print(f"[yellow]skipped {len(info.bad_lines)} unreadable row(s): line {shown}[/]")
+        _write_outputs(result, summary, out=out_target, plot=plot, track=track, config=config, err=err,
+                       meta={**info.meta, "replay_of": str(path), "format": info.format, "what_if": what_if_run,
+                             "config": loggable(config)},
+                       title=f"replay of {path.name}" + (" (what-if)" if what_if_run else ""), name=path.name,
+                       steps=steps)
     if show is not None:
-        show.print(summary_table(summary, config))
+        show_table(show, summary_table(summary, config))
     return summary
 
 
 def _write_outputs(result: ReplayResult, summary: dict[str, Any], *, out: Target | None, plot: Path | None,
                    track: Path | None, config: Config, err: Console, meta: dict[str, Any], title: str,
-                   name: str) -> None:
+                   name: str, steps: Steps) -> None:
     """--out, --plot and --track, each said and named in the summary."""
     if out is not None:
         _write_out(out, result, meta, summary, err)
     if plot is not None:
         from hpsctl.commands.plot import plot_trace
 
-        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.limit_deg, title)
+        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.command_limit_deg, title,
+                   structural_limit_deg=config.fins.limit_deg)
         summary["plot"] = str(plot)
+        steps.done(f"plot drawn: {plot}", PLOT_BYTES)
         err.print(f"wrote {plot}")
     if track is not None and result.track is not None:
         _write_track(result.track, track, config, f"track of {name}", summary, err)
+        steps.done(f"track drawn: {track}", PLOT_BYTES)
 
 
 def _setup(info: LogInfo, config_path: Path | None, overrides: list[str], calibration_path: Path | None,
@@ -219,6 +225,17 @@ def _not_lost(s: dict[str, Any], misplaced: int) -> None:
         s["loss_pct"] = round(100.0 * lost / (received + lost), 3) if received + lost else 0.0
 
 
+# replay's figures as run's summary names them: (key, label, unit)
+SUMMARY_ROWS = (
+    ("samples", "samples", ""), ("duration_s", "duration", "s"), ("roll_mean_deg", "mean roll", "deg"),
+    ("roll_rms_deg", "roll rms", "deg"), ("roll_max_abs_deg", "max |roll|", "deg"),
+    ("time_outside_deadband_s", "time outside deadband", "s"), ("fin_effort_deg_s", "fin effort", "deg s"),
+    ("fin_travel_deg", "fin travel", "deg"), ("saturated_s", "saturated", "s"),
+    ("lost_samples", "lost samples", ""), ("max_command_diff_deg", "largest command difference from the log", "deg"),
+    ("bad_rows", "unreadable rows", ""),
+)
+
+
 def summary_table(s: dict[str, Any], config: Config) -> Table:
     t = Table(title=f"replay ({s['format']})")
     t.add_column("metric")
@@ -227,20 +244,18 @@ def summary_table(s: dict[str, Any], config: Config) -> Table:
     if changes:
         t.add_column("logged", justify="right")
         t.add_column("change", justify="right")
+    t.add_column("unit")
 
-    def fmt(x: Any) -> str:
-        return "-" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
+    def fmt(x: Any, sign: str = "") -> str:
+        return "-" if x is None else f"{x:{sign}.3f}" if isinstance(x, float) else str(x)
 
-    for key in ("samples", "duration_s", "roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg",
-                "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg", "saturated_s", "lost_samples",
-                "max_command_diff_deg", "bad_rows"):
-        row = [key, fmt(s.get(key))]
+    for key, label, unit in SUMMARY_ROWS:
+        row = [label, fmt(s.get(key))]
         if changes:
             c = changes.get(key)
-            row += [fmt(c["logged"]), fmt(c["change"])] if c else ["", ""]
-        t.add_row(*row)
+            row += [fmt(c["logged"]), fmt(c["change"], "+")] if c else ["", ""]
+        t.add_row(*row, unit)
     if changes:
         t.caption = ("what-if: the same recorded motion with other settings; the vehicle's response "
                      "to the new commands is not simulated")
     return t
-

@@ -10,13 +10,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hpsctl import __version__
-from hpsctl.commands.dashboard import View, render, status_line
+from hpsctl.commands.dashboard import MiddlePath, View, render, status_line
 from hpsctl.commands.keys import KeyReader
+from hpsctl.commands.progress import Steps
 from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
@@ -123,6 +124,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
     return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
                 now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
                 deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                command_limit_deg=cfg.fins.command_limit_deg,
                 log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
                 log_rows_lost=log.rows_lost if log else 0, log_error=log.error if log else None,
                 failsafe=bool(status and status.failsafe), override=bool(status and status.override),
@@ -232,7 +234,10 @@ def execute(opts: RunOptions, err: Console, out: Console, *,
             _run(opts, err, run)
         except OSError as e:  # a file, port or terminal that failed on the way: all is closed by now
             raise HpsctlError(f"the run stopped: {e}") from e
-        summary = summarize(opts, run)
+        # an --open-loop run fits the hull's free roll at the end: seconds after "fins neutral"
+        with Steps(err, "fitting the free roll", None, shown=opts.open_loop and opts.excitation is None) as steps:
+            summary = summarize(opts, run)
+            steps.done("the summary's free roll fitted" if "free_roll" in summary else "summarized")
         _check_outcome(opts, run, summary)
     except BaseException:
         if report is not None:
@@ -379,7 +384,8 @@ def _watch(opts: RunOptions, err: Console, run: Started, loop: ControlLoop) -> N
             with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ, transient=False) as live:
                 while not loop.finished.wait(1.0 / DASHBOARD_HZ):
                     live.update(render(view()))
-                live.update(render(view()))
+                closed = loop.close_result  # the last frame: a normal end's neutral fins are no alarm
+                live.update(render(replace(view(), ended=closed is not None and closed.acknowledged)))
         else:
             next_line = time.monotonic() + 1.0
             while not loop.finished.wait(0.05):
@@ -407,6 +413,14 @@ def _ended(run: Started, err: Console) -> None:
         err.print(f"[bold red]warning:[/] {pad.error}; the pilot inputs went neutral then")
 
 
+def _logged(log: CsvLog | None) -> str:
+    """How much a run that never heard its board logged all the same (the OPENs and neutral commands it sent)."""
+    if log is None:
+        return ""
+    size = log.path.stat().st_size if log.path.exists() else 0
+    return f"; logged {log.rows} rows ({size / 1000:.0f} kB) of what it sent to {log.path}"
+
+
 def _check_outcome(opts: RunOptions, run: Started, summary: dict[str, Any]) -> None:
     """A run that ended without doing its job is an error that says why (with its summary so far)."""
     loop, station, prep, log = run.loop, run.station, run.prep, run.log
@@ -420,8 +434,9 @@ def _check_outcome(opts: RunOptions, run: Started, summary: dict[str, Any]) -> N
         if why is not None:
             raise HpsctlError(why)
         if opts.link.kind != "sim":
-            raise HpsctlError(f"no data from the board over {prep.link.description} in "
-                              f"{time.monotonic() - run.wall_start:.0f} s: {link_entry(opts.link.kind).no_board_hint}")
+            raise HpsctlError(f"the board was never heard over {prep.link.description} in "
+                              f"{time.monotonic() - run.wall_start:.0f} s{_logged(log)}: "
+                              f"{link_entry(opts.link.kind).no_board_hint}")
     if summary["samples"] == 0 and not run.interrupted:
         kept = f"; the log {log.path} is kept" if log else ""
         raise HpsctlError(f"the run received no samples from the board in {summary['duration_s']:g} s over "
@@ -595,7 +610,8 @@ def summary_table(s: dict[str, Any]) -> Table:
         text = "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
         table.add_row(name, text, unit)
     lost = f", {s['log_rows_lost']} lost ({s['log_error']})" if s.get("log_error") else ""
-    table.add_row("log", s["log"] or "off", f"{s['log_rows']} rows{lost}" if s.get("log") else "")
+    table.add_row("log", MiddlePath(s["log"]) if s["log"] else "off",  # the file's name kept on a narrow terminal
+                  f"{s['log_rows']} rows{lost}" if s.get("log") else "")
     if s.get("foxglove"):
         table.add_row("foxglove: published / dropped", f"{s['foxglove_published']} / {s['foxglove_dropped_rows']}",
                       "messages / rows")

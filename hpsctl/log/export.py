@@ -9,12 +9,12 @@ once it is whole (written beside it, then renamed).
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hpsctl.core.config import Config, build_config, upgrade_recorded
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.imu import Calibration, calibration_from_record
 from hpsctl.log.mcap_writer import add_message, require_mcap, start_writer
 from hpsctl.log.reader import LogInfo, detect, open_rows, pandas_or_hint, read_log
@@ -79,7 +79,9 @@ def messages(path: Path, *, rescale_gyro: bool = True) -> tuple[LogInfo, Iterato
     return info, stream()
 
 
-def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool = False) -> Exported:
+def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool = False,
+                progress: Callable[[float], None] | None = None) -> Exported:
+    """The log's topics as an MCAP; `progress(share)` of the log read, now and then."""
     writer_cls = require_mcap()
     detect(path)  # a bad input is named before anything is written
     target, note = _output(out, "--mcap", force)
@@ -90,10 +92,12 @@ def export_mcap(path: Path, out: Path, *, rescale_gyro: bool = True, force: bool
             writer, channels = start_writer(writer_cls, f, {"source": str(path), "format": info.format,
                                                             "meta": json.dumps(info.meta, sort_keys=True)})
             counts = result.messages
-            for m in stream:
+            for k, m in enumerate(stream):
                 n = counts[m.topic]
                 add_message(writer, channels[m.topic], m.time_ns, n, m.data)
                 counts[m.topic] = n + 1
+                if progress is not None and k & 4095 == 0:
+                    progress(info.bytes_read / max(1, info.size_bytes))
             writer.finish()
     except OSError as e:
         raise HpsctlError(f"cannot write {target}: {e.strerror or e}; pass another --mcap path") from None
@@ -125,7 +129,7 @@ def export_parquet(path: Path, out: Path, *, rescale_gyro: bool = True, force: b
     try:
         import pyarrow  # noqa: F401 - pandas' Parquet engine
     except ImportError:
-        raise HpsctlError("--parquet needs pyarrow: pip install -e '.[parquet]'") from None
+        raise HpsctlError(f"--parquet needs pyarrow: {install_command('parquet')}") from None
     detect(path)
     target, note = _output(out, "--parquet", force)
     df = read_log(path, rescale_gyro=rescale_gyro)

@@ -22,19 +22,21 @@ from __future__ import annotations
 
 import contextlib
 import ipaddress
+import logging
+import sys
 import threading
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 from hpsctl.core.config import Config
-from hpsctl.core.errors import HpsctlError
+from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.imu import Calibration
 from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
-INSTALL = "pip install -e '.[foxglove]'"
+INSTALL = install_command("foxglove")
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_ROWS = 20_000  # about 100 s of a 100 Hz run's rows (205 a second): a publisher further behind drops
 DRAIN_EVERY_S = 0.05  # woken on a cadence, not per row: a thread woken by each row competes for the GIL
@@ -85,6 +87,22 @@ def _is_ipv6(host: str) -> bool:
         return False
 
 
+class _SdkLines(logging.Handler):
+    """The SDK's own log lines ("Dropping client ...: handshake failed", from its Rust server through Python's
+    logging) said as hpsctl's are: one line on stderr, prefixed with where it comes from."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"foxglove: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
+def route_sdk_logging() -> None:
+    """Before the server starts: without a handler Python prints the SDK's warnings bare among the run's lines."""
+    sdk = logging.getLogger("foxglove")
+    if not any(isinstance(h, _SdkLines) for h in sdk.handlers):
+        sdk.addHandler(_SdkLines(logging.WARNING))
+        sdk.propagate = False
+
+
 def require_foxglove() -> Any:
     try:
         import foxglove
@@ -132,6 +150,7 @@ class FoxgloveServer(contextlib.AbstractContextManager["FoxgloveServer"]):
         the run reads a GPS, so /gps is served (a channel no fix ever reaches cost a never-reading client's
         loop up to a millisecond of lateness at p99, measured)."""
         foxglove = require_foxglove()
+        route_sdk_logging()
         # This run's own channels and server, not the SDK's global ones; kept: its channels hold it weakly.
         self._context = context = foxglove.Context()
         self._channels = {topic: foxglove.Channel(topic, schema=schema, context=context)

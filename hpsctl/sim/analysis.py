@@ -217,12 +217,18 @@ class _Plant:
     delay: Any  # Pade
 
 
+def controller_model(controller: str) -> Callable[[Config, _Plant, float | None], Loops]:
+    """The controller's linear model; HpsctlError (one line) for a controller that has none."""
+    model = LINEAR_MODELS.get(controller)
+    if model is None:
+        raise HpsctlError(f"no linear model of controller {controller!r} to analyze: the models "
+                          f"are {', '.join(LINEAR_MODELS)} (add one to hpsctl.sim.analysis.LINEAR_MODELS)")
+    return model
+
+
 def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     """The loops of the configured controller (its model in LINEAR_MODELS) around the roll model at a speed."""
-    model = LINEAR_MODELS.get(config.control.controller)
-    if model is None:
-        raise HpsctlError(f"no linear model of controller {config.control.controller!r} to analyze: the models "
-                          f"are {', '.join(LINEAR_MODELS)} (add one to hpsctl.sim.analysis.LINEAR_MODELS)")
+    model = controller_model(config.control.controller)
     ct = python_control()
     m = roll_model(config, speed_m_s)
     delay_s = loop_delay_s(config)

@@ -32,8 +32,9 @@ from tests.independent_sim.cache import cache_root, sessions
 
 # Writing the 24 sessions takes minutes and fitting them about 5 CPU-minutes: more than the whole suite may
 # spend (README, "Run the whole test suite"), so it runs on request, alone:
-# HPSCTL_SLOW_TESTS=1 .venv/bin/python -m pytest tests/test_identify_independent.py
-pytestmark = pytest.mark.skipif(not os.environ.get("HPSCTL_SLOW_TESTS"), reason=(
+# HPSCTL_SLOW_TESTS=1 .venv/bin/python -m pytest tests/test_identify_independent.py (the draws' own checks
+# run always)
+slow = pytest.mark.skipif(not os.environ.get("HPSCTL_SLOW_TESTS"), reason=(
     "identify on the independent simulator: 24 pool sessions, minutes of CPU; run it with "
     "HPSCTL_SLOW_TESTS=1 python -m pytest tests/test_identify_independent.py"))
 
@@ -150,6 +151,7 @@ def _marked(names: frozenset[str], reason: str) -> list[object]:
             for n in ESTIMATES]
 
 
+@slow
 @pytest.mark.parametrize("name", _marked(NOT_YET_COVERED, "issue 26: identify's interval misses the independent "
                                                           "simulator's truth too often (items 2-6)"))
 def test_each_interval_contains_the_truth_in_18_of_20(results: list[ChainResult], name: str) -> None:
@@ -158,6 +160,7 @@ def test_each_interval_contains_the_truth_in_18_of_20(results: list[ChainResult]
     assert n >= NEEDED_COVERED * len(noisy) / 20, f"{name}: {n}/{len(noisy)} covered\n{coverage_table(results)}"
 
 
+@slow
 @pytest.mark.parametrize("name", _marked(NOT_YET_UNBIASED, "issue 26: identify is biased on clean independent "
                                                            "sessions (items 2-4)"))
 def test_clean_sessions_are_identified_within_3_percent(results: list[ChainResult], name: str) -> None:
@@ -167,19 +170,42 @@ def test_clean_sessions_are_identified_within_3_percent(results: list[ChainResul
 
 
 def test_the_draws_span_a_third_to_three_times_every_unknown() -> None:
-    """The twenty draws reach into both ends of the range of each unknown, not only the middle."""
-    from tests.independent_sim.truth import NOMINAL
+    """The twenty draws reach into both ends of the range of each unknown (1/3x to 3x, or to what physics allows:
+    tests/independent_sim/truth.py), not only the middle."""
+    from tests.independent_sim.truth import CEILING, NOMINAL
 
     truths = [draw(s) for s in NUISANCE_SEEDS]
     delay = [t.link_up_s + t.link_down_s + t.servo_dead_s for t in truths]
     for name, nominal in NOMINAL.items():
         values = delay if name == "transport_delay_s" else [getattr(t, name) for t in truths]
         ratios = [v / nominal for v in values]
-        assert min(ratios) >= 1 / 3 - 1e-9 and max(ratios) <= 3 + 1e-9, name
-        assert min(ratios) < 0.6 and max(ratios) > 1.7, f"{name}: {min(ratios):.2f}-{max(ratios):.2f}"
+        ceiling = CEILING.get(name, 3.0)
+        assert min(ratios) >= 1 / 3 - 1e-9 and max(ratios) <= ceiling + 1e-9, name
+        assert min(ratios) < 3 ** -0.5 and max(ratios) > ceiling ** 0.5, f"{name}: {min(ratios):.2f}-{max(ratios):.2f}"
     assert {t.calibration is None for t in truths} == {True, False}  # calibrated and uncalibrated boards
 
 
+def test_every_draw_is_a_vehicle_that_can_exist() -> None:
+    """Against the team's fins as hpsctl's config describes them (its own added-inertia and lift formulas, not
+    the draw's): a total inertia above the water the fins carry, a lift slope below the thin aerofoil's 2 pi, a
+    damping at speed above the elevators' own lift damping. (The draws once gave totals down to 9.6 kg m^2,
+    below the fins' 15.9, which identify rightly refused: six of the twenty-four sessions.)"""
+    from hpsctl.core.config import Config
+    from hpsctl.sim.plant import added_inertia_kg_m2
+
+    cfg = Config()
+    f = cfg.fins
+    for truth in [draw(s) for s in NUISANCE_SEEDS] + [draw(s, clean=True) for s in CLEAN_SEEDS]:
+        assert truth.inertia_kg_m2 > added_inertia_kg_m2(cfg.vehicle, f), truth.seed
+        q_s_r = 0.5 * cfg.vehicle.water_density_kg_m3 * truth.speed_m_s ** 2 * f.chord_m * f.span_m * f.moment_arm_m
+        slope = truth.fin_effectiveness_n_m_per_rad / (2.0 * q_s_r)
+        assert slope < 2.0 * math.pi, truth.seed
+        elevators = 2 * 0.5 * cfg.vehicle.water_density_kg_m3 * truth.speed_m_s * f.chord_m * f.span_m * (
+            f.moment_arm_m ** 2) * slope
+        assert truth.damping_at_speed_n_m_s > elevators, truth.seed
+
+
+@slow
 def test_replay_accepts_the_logs_with_their_commands() -> None:
     """hpsctl replay takes the independent board's logs as a real run's, and the fin test's excitation comes
     back command for command (the station that wrote them is hpsctl's own)."""

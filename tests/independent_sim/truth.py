@@ -1,11 +1,21 @@
 """The vehicle and the pool session behind one set of logs: every unknown, every nuisance, drawn from a seed.
 
-Nominal values are the Underdawg's as hpsctl's docs give them (docs/identify.md, configs/underdawg.toml):
-total roll inertia 22.9 kg m^2 (7.0 rigid + 15.9 the fins carry), GM 3.66 cm, mass 181.44 kg, linear
-damping at rest 0.5 N m s/rad, quadratic damping 29.2 N m s^2/rad^2 (the hull's 2 and the fins' cross
-flow, 4 x 0.5 rho c s r^3 (C_D0 + C_Dcf) = 27.2), fin effectiveness 36.4 N m/rad and damping 66 N m s/rad at
-0.5 m/s, a 300 deg/s servo. Each unknown is drawn log-uniformly over 1/3x to 3x of its nominal; draws whose
-natural period falls outside 1.5-7 s (a hull no team would test this way) are drawn again.
+Nominal values are the Underdawg's as hpsctl's docs give them (docs/identify.md, configs/underdawg.toml): rigid
+roll inertia 7.0 kg m^2 (hull, pilot and what water moves with them), GM 3.66 cm, mass 181.44 kg, linear damping
+at rest 0.5 N m s/rad, quadratic damping 29.2 N m s^2/rad^2 (the hull's 2 and the fins' cross flow, 4 x 0.5 rho
+c s r^3 (C_D0 + C_Dcf) = 27.2), fin effectiveness 36.4 N m/rad and damping 66 N m s/rad at 0.5 m/s, a 300 deg/s
+servo. Each unknown is drawn log-uniformly over 1/3x to 3x of its nominal where the physics of the team's fins
+(their size is measured, `team_config` gives hpsctl's defaults) allows it, and only as far as it does:
+
+- the total roll inertia is the rigid one plus the water the fins carry round (`fins_added_inertia_kg_m2`,
+  17.5 kg m^2), which their size fixes: it cannot be drawn below that part, so the rigid inertia is the
+  unknown drawn over 1/3x-3x and the total spans 0.81x-1.57x of its nominal 24.5;
+- the fin effectiveness is 2 q S r a with a lift slope a no fin exceeds in attached flow, the thin aerofoil's
+  2 pi /rad (an infinite span's; a finite fin's is less): 1/3x to 2.4x;
+- the damping at speed holds the elevators' own lift damping, rho v S r^2 a = E r / v with the same slope, so it
+  is that plus what the rest of the vehicle adds at speed (rudders, hull), the latter drawn over 1/3x-3x.
+
+Draws whose natural period falls outside 1.5-7 s (a hull no team would test this way) are drawn again.
 """
 
 from __future__ import annotations
@@ -17,18 +27,54 @@ from dataclasses import dataclass, field
 G_M_S2 = 9.80665
 REFERENCE_SPEED_M_S = 0.5  # the speed the nominal fin figures are for
 
+# The team's fins (hpsctl's default [fins]: thesis table 3.4, the arm assumed), as a tape measures them.
+FIN_CHORD_M, FIN_SPAN_M, FIN_ARM_M, FIN_COUNT, ELEVATORS = 0.247, 0.5, 0.45, 4, 2
+WATER_KG_M3 = 1000.0
+THIN_AEROFOIL_SLOPE_PER_RAD = 2.0 * math.pi
+
+
+def fins_added_inertia_kg_m2() -> float:
+    """The water the fins carry round as the hull rolls.
+
+    A flat plate moving normal to itself carries pi/4 rho c^2 per unit span (the 2-D plate's added mass: Newman,
+    Marine Hydrodynamics, 1977, sec. 4.13), reduced for the fin's finite aspect ratio by 1/sqrt(1 + 1/AR) (the
+    thesis's own eq. 3.85; assumed, it is a strip-theory estimate). Rolling, each strip moves at p r, so a fin
+    from r_c - b/2 to r_c + b/2 adds m' (b r_c^2 + b^3 / 12) (10 % more than its added mass at its centre's
+    arm). The hull, a body of revolution turning about its own axis, moves no water in potential flow (its
+    surface slides tangentially): it adds none; the floodwater a free-flooding hull holds is barely spun up in a
+    few seconds' roll (a viscous layer of sqrt(nu T), ~2 mm), and what the pilot and the frame push round is in
+    the rigid inertia."""
+    aspect = FIN_SPAN_M / FIN_CHORD_M
+    per_span = 0.25 * math.pi * WATER_KG_M3 * FIN_CHORD_M ** 2 / math.sqrt(1.0 + 1.0 / aspect)
+    return FIN_COUNT * per_span * (FIN_SPAN_M * FIN_ARM_M ** 2 + FIN_SPAN_M ** 3 / 12.0)
+
+
+def elevators_damping_per_effectiveness_s() -> float:
+    """The elevators' lift damping over their effectiveness, at REFERENCE_SPEED_M_S: a fin at r sees p r / v of
+    angle of attack, so rho v S r^2 a against E = rho v^2 S r a for the pair: r / v."""
+    return FIN_ARM_M / REFERENCE_SPEED_M_S
+
+
+def max_fin_effectiveness_ref_n_m_per_rad() -> float:
+    return ELEVATORS * 0.5 * WATER_KG_M3 * REFERENCE_SPEED_M_S ** 2 * FIN_CHORD_M * FIN_SPAN_M * FIN_ARM_M * (
+        THIN_AEROFOIL_SLOPE_PER_RAD)
+
+
 NOMINAL = {
-    "inertia_kg_m2": 22.9,
+    "rigid_inertia_kg_m2": 7.0,
     "damping_rest_n_m_s": 0.5,
     "quadratic_damping_n_m_s2": 29.2,
     "metacentric_height_m": 0.0366,
     "fin_effectiveness_ref_n_m_per_rad": 36.4,
-    "damping_at_speed_ref_n_m_s": 66.0,
+    # the damping at speed beyond the elevators' lift (66 - 0.5 at rest - 0.9 s x 36.4): rudders, hull
+    "damping_beyond_elevators_ref_n_m_s": 32.7,
     "transport_delay_s": 0.005,  # link up + link down + the servo's own dead time
     "servo_rate_dps": 300.0,
     "mass_kg": 181.44,
 }
 PERIOD_RANGE_S = (1.5, 7.0)
+# How far each unknown can go above its nominal (3x, or what physics allows)
+CEILING = {"fin_effectiveness_ref_n_m_per_rad": max_fin_effectiveness_ref_n_m_per_rad() / 36.4}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -78,12 +124,12 @@ class Truth:
 
     seed: int
     clean: bool
-    inertia_kg_m2: float  # total: rigid plus the water the hull and fins carry round
+    rigid_inertia_kg_m2: float  # hull, pilot and what moves with them; the fins' added water is on top
     damping_rest_n_m_s: float  # linear, in still water (the hull's skin friction)
     quadratic_damping_n_m_s2: float  # total: hull and fins' cross flow, M = -B2 p |p|
     metacentric_height_m: float
     fin_effectiveness_ref_n_m_per_rad: float  # at REFERENCE_SPEED_M_S; grows as v^2
-    damping_at_speed_ref_n_m_s: float  # linear, hull plus fins' lift, at REFERENCE_SPEED_M_S; the fins' part grows as v
+    damping_beyond_elevators_ref_n_m_s: float  # linear, at REFERENCE_SPEED_M_S beside the elevators' lift: grows as v
     link_up_s: float
     link_down_s: float
     servo_dead_s: float
@@ -102,6 +148,17 @@ class Truth:
     sensor: Sensor = field(default_factory=Sensor)
     nuisances: Nuisances = field(default_factory=Nuisances)
     calibration: CalibrationKnown | None = None
+
+    @property
+    def inertia_kg_m2(self) -> float:
+        """Total: rigid plus the water the fins carry round."""
+        return self.rigid_inertia_kg_m2 + fins_added_inertia_kg_m2()
+
+    @property
+    def damping_at_speed_ref_n_m_s(self) -> float:
+        """Linear, at REFERENCE_SPEED_M_S: at rest, the elevators' lift, the rest of the vehicle's at speed."""
+        elevators = self.fin_effectiveness_ref_n_m_per_rad * elevators_damping_per_effectiveness_s()
+        return self.damping_rest_n_m_s + elevators + self.damping_beyond_elevators_ref_n_m_s
 
     @property
     def stiffness_n_m_per_rad(self) -> float:
@@ -129,15 +186,15 @@ class Truth:
         return b / (2.0 * math.sqrt(k * i))
 
 
-def _spread(rng: random.Random, nominal: float) -> float:
-    return nominal * math.exp(rng.uniform(math.log(1 / 3), math.log(3)))
+def _spread(rng: random.Random, nominal: float, ceiling: float = 3.0) -> float:
+    return nominal * math.exp(rng.uniform(math.log(1 / 3), math.log(ceiling)))
 
 
 def _unknowns(rng: random.Random) -> dict[str, float]:
     while True:
-        u = {name: _spread(rng, value) for name, value in NOMINAL.items()}
+        u = {name: _spread(rng, value, CEILING.get(name, 3.0)) for name, value in NOMINAL.items()}
         k = u["mass_kg"] * G_M_S2 * u["metacentric_height_m"]
-        period = 2.0 * math.pi * math.sqrt(u["inertia_kg_m2"] / k)
+        period = 2.0 * math.pi * math.sqrt((u["rigid_inertia_kg_m2"] + fins_added_inertia_kg_m2()) / k)
         if PERIOD_RANGE_S[0] <= period <= PERIOD_RANGE_S[1]:
             return u
 

@@ -30,7 +30,7 @@ from hpsctl.runtime.connect import LinkChoice
 from hpsctl.runtime.loop import ControlLoop
 from tests.independent_sim.board import PoolBoard
 from tests.independent_sim.lsm6ds3 import Lsm6ds3
-from tests.independent_sim.pool import GRID_S, Hull, Weight, hands_for, random_moment
+from tests.independent_sim.pool import GRID_S, HANDS_STIFFNESS, Hull, Weight, hands_for, random_moment
 from tests.independent_sim.truth import G_M_S2, Nuisances, Sensor, Truth
 
 EXCITATION = "chirp:0.2-5Hz:8deg:60s"
@@ -138,6 +138,21 @@ def _moments(truth: Truth, rng: random.Random, duration_s: float, *,
     return grid, ripple
 
 
+def release_amplitude_rad(truth: Truth, release: int) -> float:
+    """How far from its rest the hull was when let go: the hands are a stiff spring (pool.HANDS_STIFFNESS times
+    the hull's own), so they hold it short of their heel by about sin(heel) / 40, 2.5 % of it (the wobble
+    aside): K sin(phi) - M_list cos(phi) + k_hands (phi - heel) = 0."""
+    hull = Hull(truth, speed_m_s=0.0, moment_grid=[0.0] * 3)
+    rest = hull.equilibrium_rad(0.0)
+    heel = math.radians(truth.heels_deg[release])
+    k, hands = hull.stiffness, HANDS_STIFFNESS * hull.stiffness
+    phi = heel
+    for _ in range(30):
+        f = k * math.sin(phi) - hull.list_n_m * math.cos(phi) + hands * (phi - heel)
+        phi -= f / (k * math.cos(phi) + hull.list_n_m * math.sin(phi) + hands)
+    return abs(phi - rest)
+
+
 def loop_delay_s(board: PoolBoard, station: Station, excite_s: float) -> float:
     """docs/identify.md's loop delay, measured on the run: the sample's age at the tick (mean over the ticks of
     the excitation), then from the tick that sent a command to its pulse's target being taken by the servo
@@ -187,8 +202,7 @@ def write_session(directory: Path, truth: Truth, *, clean: bool) -> Session:
         _run(path, truth, cfg, cfg_path, cal, hull=hull, duration_s=duration, rng=rng,
              breakpoints=(hands.release_s, hands.clear_s))
         decays.append(path)
-        rest = Hull(truth, speed_m_s=0.0, moment_grid=[0.0] * 3).equilibrium_rad(0.0)
-        amplitudes.append(abs(hands.heel_rad - rest))
+        amplitudes.append(release_amplitude_rad(truth, r))
 
     grid, ripple = _moments(truth, rng, FIN_LOG_S, pilot=True)
     hull = Hull(truth, speed_m_s=truth.speed_m_s, moment_grid=grid, speed_ripple=ripple)

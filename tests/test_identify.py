@@ -509,3 +509,22 @@ def test_the_fin_fit_warns_of_lift_saturating() -> None:
     stalling = load_config(overrides=["fins.stall_deg=6", "fins.stall_margin_deg=0"])
     fit = _fin_fit(_fin_motion(true, "chirp:0.2-5Hz:16deg:60s", plant=stalling), true)
     assert len(fit.warnings) == 1 and "the fins' lift saturates during the excitation" in fit.warnings[0], fit.warnings
+
+
+def test_an_inclining_test_with_an_uncalibrated_gyro_gives_the_same_gm_either_way() -> None:
+    """An inclining log with a 2 deg/s roll-gyro offset left uncalibrated, either way: the same GM as each other
+    and within 3 % of the truth, its interval holding it. Issue 26 found GM +15 to +19 % with such a bias and no
+    warning, when the estimator learnt a bias over 20 s: the heel before the move held more of the bias's error
+    than the heel after. The estimator now learns it from the hull's still start and at the Kalman rate
+    (core/estimator.py): -1.2 and -1.6 % here, 0.4 % apart (-1.4 % with the default 0.3 deg/s), and -1.7 and
+    -1.8 % on the independent simulator (seed 100). Mutation checked: without the still start-up the two are
+    1.1 % apart, which fails it."""
+    truth = load_config().vehicle.metacentric_height_m
+    gm = []
+    for bias_dps in (2.0, -2.0):
+        cfg = load_config(overrides=[f"sim.sensor.gyro_bias_dps=[{bias_dps}, 0.0, 0.0]"])
+        fit = idf.fit_incline(_motion(cfg, "incline", 60.0, 0), weight_kg=WEIGHT_KG, shift_m=SHIFT_M,
+                              mass_kg=cfg.vehicle.mass_kg).estimates["metacentric_height_m"]
+        assert fit.contains(truth) and abs(fit.value / truth - 1.0) < 0.03, (bias_dps, fit)
+        gm.append(fit.value)
+    assert abs(gm[0] / gm[1] - 1.0) < 0.007, gm

@@ -358,7 +358,7 @@ HELD_INERTIA, HELD_STIFFNESS, HELD_QUAD = 12.0, 65.0, 30.0  # a hull like the Un
 
 
 def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: float = 0.15, bias_dps: float = 0.3,
-                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0) -> Motion:
+                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0) -> Motion:
     """A decay as divers do it, outside hpsctl's simulator (which holds the hull exactly and lets go at once):
     the hands wobble the held hull (1.3 Hz) and their moment fades over `let_go_s`; the station's rate reads
     `bias_dps` high and its roll the standing error that bias leaves in a 1 s complementary filter. The
@@ -376,7 +376,8 @@ def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: 
 
     def f(s: float, y: Any) -> tuple[float, float]:
         hand = hand_n_m * max(0.0, 1.0 - (s - release_s) / let_go_s) if let_go_s > 0 else 0.0
-        return y[1], (hand - HELD_QUAD * y[1] * abs(y[1]) - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
+        return y[1], (hand - HELD_QUAD * y[1] * abs(y[1]) - linear_n_m_s * y[1]
+                      - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
 
     free = solve_ivp(f, (release_s, duration_s), (x0, amp * w * math.cos(w * release_s)), t_eval=t[~held],
                      rtol=1e-9, atol=1e-12, max_step=0.01)
@@ -407,6 +408,23 @@ def test_a_release_by_hand_is_found_where_it_happens_and_either_side_gives_the_s
         assert inertia == pytest.approx(HELD_INERTIA, rel=0.005) and quad == pytest.approx(HELD_QUAD, rel=0.01)
     assert found[15.0][0] == pytest.approx(found[-15.0][0], rel=0.003)
     assert found[15.0][1] == pytest.approx(found[-15.0][1], rel=0.01)
+
+
+def test_the_decay_fits_the_linear_damping_at_rest_beside_the_quadratic() -> None:
+    """A hull whose linear damping at rest is 1.5 N m s/rad, three times the config's assumed 0.5: held at 0.5
+    the quadratic damping absorbs the difference (it read 10 % high here; 6-31 % on the independent simulator's
+    draws), fitted with the config's value as a prior of its own size it is found, and the quadratic with it.
+    Mutation checked: the prior's sd at 1e-6 (held at 0.5 through it: +11 %) fails it; here +0.3 %, 1.49 found."""
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k, linear_n_m_s=1.5) for k in range(3)]
+    gm = HELD_STIFFNESS / (181.44 * 9.80665)
+    held = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=0.5, metacentric_height_m=gm)
+    fitted = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=0.5, linear_damping_sd_n_m_s=0.5,
+                           metacentric_height_m=gm)
+    quad = fitted.estimates["quadratic_damping_n_m_s2"]
+    assert held.estimates["quadratic_damping_n_m_s2"].value > HELD_QUAD * 1.05
+    assert quad.contains(HELD_QUAD) and quad.value == pytest.approx(HELD_QUAD, rel=0.03), quad
+    assert fitted.estimates["linear_damping_n_m_s"].contains(1.5), fitted.estimates["linear_damping_n_m_s"]
+    assert fitted.estimates["roll_inertia_kg_m2"].value == pytest.approx(HELD_INERTIA, rel=0.01)
 
 
 def test_an_uncalibrated_gyro_is_named_as_such_and_taken_out() -> None:

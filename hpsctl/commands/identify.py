@@ -51,6 +51,7 @@ from hpsctl.sim.analysis import roll_model
 from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
 
 TESTS = ("decay", "incline", "fin", "coast")
+LINEAR_DAMPING_SD_FLOOR_N_M_S = 0.1  # a config that says 0 is not taken as knowing it is 0
 MAX_LIFT_SLOPE_PER_RAD = 10.0  # fins.lift_slope_per_rad's own bound: thin-aerofoil theory gives 2 pi
 NEEDS = {
     "decay": "a decay log (run --open-loop: the hull held at 10-15 deg in still water, then released)",
@@ -225,7 +226,10 @@ def _fit(test: str, motions: list[Motion], model: Config, log_config: Config, *,
         if find_gm:
             return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
                              inertia_kg_m2=roll_model(model).inertia_kg_m2)
+        # the hull's linear damping at rest is fitted, the config's (assumed) known to within its own size: held
+        # at it, a hull with twice that read the quadratic damping 5-30 % high (docs/identify.md)
         return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
+                         linear_damping_sd_n_m_s=max(v.roll_damping_n_m_s, LINEAR_DAMPING_SD_FLOOR_N_M_S),
                          metacentric_height_m=v.metacentric_height_m, gm_rel_se=known.metacentric_height_rel_se)
     if len(motions) != 1:
         raise HpsctlError("--test fin takes one log (one excitation at one speed)")

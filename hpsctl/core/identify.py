@@ -374,10 +374,15 @@ def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release) -> 
 
 
 def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s: float,
-              metacentric_height_m: float | None = None, inertia_kg_m2: float | None = None,
-              gm_rel_se: float = 0.0) -> Identified:
+              linear_damping_sd_n_m_s: float | None = None, metacentric_height_m: float | None = None,
+              inertia_kg_m2: float | None = None, gm_rel_se: float = 0.0) -> Identified:
     """The free roll after one release per motion, fitted jointly. Give GM (then I is found) or I (then GM).
 
+    `linear_damping_n_m_s`: the hull's linear damping at rest, taken as known; with `linear_damping_sd_n_m_s` it
+    is fitted beside the quadratic instead, with that as what was known before (a prior of that standard
+    deviation, combined with the fit's own estimate): the decay's amplitude falling from 15 to 3 deg tells the two
+    apart (the quadratic's share of each swing's loss shrinks with the amplitude, the linear one's does not) where
+    the random moments are small, and the prior holds the linear term where they are not.
     `gm_rel_se`: the relative standard error of the given GM (from an inclining test), carried into I's."""
     import numpy as np
 
@@ -392,10 +397,15 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
         releases.append(find_release(m))
     stiffness = None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m
     n = len(releases)
-    # with K known, c / I = (c / K) w2: the damping enters the regressor of w2; with I known, a1 is fixed
+    free_linear = linear_damping_sd_n_m_s is not None
+    c_held = linear_damping_n_m_s
+    # with K known, c / I = (c / K) w2: a held damping enters the regressor of w2; with I known, a1 is fixed.
+    # Fitted, a1 = c / I is a column of its own (theta[2]), the releases' biases after it.
+    first_bias = 3 if free_linear else 2
     rows_a, rows_y = [], []
     for j, r in enumerate(releases):
-        a, y = _decay_design(r, float(r.t_s[1] - r.t_s[0]), stiffness, linear_damping_n_m_s, inertia_kg_m2, n, j)
+        a, y = _decay_design(r, float(r.t_s[1] - r.t_s[0]), stiffness, c_held, inertia_kg_m2, n, j,
+                             free_linear=free_linear)
         rows_a.append(a)
         rows_y.append(y)
     big_a, big_y = np.vstack(rows_a), np.concatenate(rows_y)
@@ -404,10 +414,12 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
         zs = []
         for j, r in enumerate(releases):
             a2, w2 = theta[0], theta[1]
-            a1 = (linear_damping_n_m_s * w2 / stiffness if stiffness is not None
-                  else linear_damping_n_m_s / float(inertia_kg_m2 or 1.0))
-            xs, ps = _free_response(a2, w2, a1, theta[2 + j], r)
-            zs.append(_decay_columns(xs, ps, stiffness, linear_damping_n_m_s, n, j))
+            if free_linear:
+                a1 = max(0.0, float(theta[2]))
+            else:
+                a1 = (c_held * w2 / stiffness if stiffness is not None else c_held / float(inertia_kg_m2 or 1.0))
+            xs, ps = _free_response(a2, w2, a1, theta[first_bias + j], r)
+            zs.append(_decay_columns(xs, ps, stiffness, c_held, n, j, free_linear=free_linear))
         big_z = np.vstack(zs)
         theta = np.linalg.solve(big_z.T @ big_a, big_z.T @ big_y)
     resid = big_y - big_a @ theta
@@ -415,6 +427,9 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     segments = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n)]
     block = max(1, round(BATCH_S / float(releases[0].t_s[1] - releases[0].t_s[0])))
     cov, n_eff = _iv_cov(big_z, big_a, resid, segments, block)
+    if free_linear and float(theta[1]) > 0:
+        theta, cov = _with_prior(theta, cov, 2, linear_damping_n_m_s, float(linear_damping_sd_n_m_s or 0.0),
+                                 float(theta[1]) / stiffness if stiffness is not None else 1.0 / (inertia_kg_m2 or 1.0))
     a2, w2 = float(theta[0]), float(theta[1])
     if not (w2 > 0 and a2 > 0):
         raise TestNeeds("the free roll does not fit a restoring hull (no oscillation found): a decay test needs "
@@ -443,24 +458,54 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
         est["roll_inertia_kg_m2"] = Estimate(inertia, (inertia, inertia), "kg m^2")
         c2 = a2 * inertia
         rel_c2 = se_a2 / a2
+        rel_i = 0.0
     est["quadratic_damping_n_m_s2"] = estimate(c2, c2 * rel_c2, "N m s^2/rad^2", dof)
-    amp = float(np.mean([abs(r.held_rad) for r in releases]))
-    # the linear damping that takes out as much energy per cycle at the release's amplitude
-    zeta = (linear_damping_n_m_s + 8.0 / (3.0 * math.pi) * wn * amp * c2) / (2.0 * math.sqrt(stiffness * inertia))
-    # zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I: its quadratic part is a2 = c2 / I's, whatever GM is
-    est["damping_ratio"] = estimate(zeta, 4.0 / (3.0 * math.pi) * amp * se_a2, "", dof)
+    # each release's amplitude from the hull's rest, not from level: a listing hull swings about its list, which
+    # the release's constant moment (its bias term, over K / I) gives
+    amp = float(np.mean([abs(r.held_rad - math.asin(max(-1.0, min(1.0, float(theta[first_bias + j]) / w2))))
+                         for j, r in enumerate(releases)]))
+    # the linear damping that takes out as much energy per cycle at the release's amplitude:
+    # zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I, in a1 = c / I and a2 = c2 / I whatever GM is
+    quad_part = 4.0 / (3.0 * math.pi) * amp
+    if free_linear:
+        a1 = float(theta[2])
+        c = a1 * inertia
+        zeta = a1 / (2.0 * wn) + quad_part * a2
+        grad = np.zeros(len(theta))
+        grad[0], grad[1], grad[2] = quad_part, -a1 / (4.0 * wn ** 3), 1.0 / (2.0 * wn)
+        se_zeta = math.sqrt(max(0.0, float(grad @ cov @ grad)))
+        rel_c = math.hypot(math.sqrt(cov[2, 2]) / abs(a1), rel_i) if a1 else math.inf
+        est["linear_damping_n_m_s"] = estimate(c, abs(c) * rel_c, "N m s/rad", dof)
+    else:
+        c = c_held
+        zeta = (c + 8.0 / (3.0 * math.pi) * wn * amp * c2) / (2.0 * math.sqrt(stiffness * inertia))
+        se_zeta = quad_part * se_a2
+    est["damping_ratio"] = estimate(zeta, se_zeta, "", dof)
     curves = []
     for j, r in enumerate(releases):
-        xs, _ = _free_response(a2, w2, linear_damping_n_m_s / inertia, float(theta[2 + j]), r)
+        xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[first_bias + j]), r)
         curves.append(Curve(f"release {j + 1}", r.t_s - r.released_at_s, np.degrees(r.roll_rad), np.degrees(xs),
                             "deg"))
     fit_rms = float(np.sqrt(np.mean(np.concatenate([(c.data - c.model) ** 2 for c in curves]))))
-    notes = (f"linear damping at rest taken as {linear_damping_n_m_s:g} N m s/rad (the config's "
-             "vehicle.roll_damping_n_m_s): still, the quadratic damping hides it",
+    linear_note = (f"linear damping at rest fitted: {c:.3g} N m s/rad (the hull's skin friction; the fin test "
+                   "gives the damping at speed)" if free_linear else
+                   f"linear damping at rest taken as {c:g} N m s/rad (the config's vehicle.roll_damping_n_m_s)")
+    notes = (linear_note,
              f"{n} release(s) from {amp / DEG:.1f} deg on average; each fitted from {HANDS_CLEAR_S:g} s after the "
              "hull got going (hands clear), from the roll and rate measured there")
     return Identified("decay", est, fit_rms, "deg", len(big_y), tuple(curves), notes,
                       _decay_warnings(motions, releases, period))
+
+
+def _with_prior(theta: Any, cov: Any, k: int, mean: float, sd: float, scale: float) -> tuple[Any, Any]:
+    """The estimate conditioned on a prior of parameter k (mean +- sd, in the units that `scale` turns into
+    theta's): the Gaussian update of (theta, cov) by one more observation, mean * scale = theta[k] + error."""
+    import numpy as np
+
+    h = np.zeros(len(theta))
+    h[k] = 1.0
+    gain = cov @ h / (float(h @ cov @ h) + (sd * scale) ** 2)
+    return theta + gain * (mean * scale - float(theta[k])), cov - np.outer(gain, h @ cov)
 
 
 def _decay_warnings(motions: Sequence[Motion], releases: Sequence[Release], period_s: float) -> tuple[str, ...]:
@@ -477,21 +522,24 @@ def _decay_warnings(motions: Sequence[Motion], releases: Sequence[Release], peri
     return tuple(warnings)
 
 
-def _decay_columns(x: Any, p: Any, stiffness: float | None, c: float, n: int, j: int) -> Any:
+def _decay_columns(x: Any, p: Any, stiffness: float | None, c: float, n: int, j: int, *,
+                   free_linear: bool = False) -> Any:
     import numpy as np
 
-    restoring = -(np.sin(x) + (c / stiffness) * p) if stiffness is not None else -np.sin(x)
     biases = np.zeros((len(x), n))
     biases[:, j] = 1.0
+    if free_linear:
+        return np.column_stack([-p * np.abs(p), -np.sin(x), -p, biases])
+    restoring = -(np.sin(x) + (c / stiffness) * p) if stiffness is not None else -np.sin(x)
     return np.column_stack([-p * np.abs(p), restoring, biases])
 
 
 def _decay_design(r: Release, dt: float, stiffness: float | None, c: float, inertia: float | None, n: int,
-                  j: int) -> tuple[Any, Any]:
+                  j: int, *, free_linear: bool = False) -> tuple[Any, Any]:
     x, p = _smooth(r.roll_rad, dt), _smooth(r.rate_rad_s, dt)
     accel = _derivative(r.rate_rad_s, dt)
-    y = accel if stiffness is not None else accel + (c / float(inertia or 1.0)) * p
-    return _decay_columns(x, p, stiffness, c, n, j), y
+    y = accel if stiffness is not None or free_linear else accel + (c / float(inertia or 1.0)) * p
+    return _decay_columns(x, p, stiffness, c, n, j, free_linear=free_linear), y
 
 
 # -- the inclining test ----------------------------------------------------------------------------

@@ -45,15 +45,14 @@ CLEAN_BIAS = 0.03
 ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_m_s2", "natural_period_s",
              "damping_ratio", "fin_effectiveness_n_m_per_rad", "roll_damping_n_m_s", "loop_delay_s",
              "stiffness_n_m_per_rad")
-# What identify does not meet yet (measured on this branch's main, 2026-12-24; see the report in coverage.md).
-# The `ident` branch fixes identify against this simulator and removes names from these as they pass.
-# Measured on `ident` (2026-12-24, 00:40): GM 19/20 covered, clean within 0.5 %. The rest: the decay refuses
-# five sessions (9, 10, 13 and clean 102, 103: the total inertia drawn below the fins' added part that the
-# default [fins] geometry gives, 15.9 kg m^2) and two more as "not held still" (15, 18: a listing hull's first
-# swing leaned past the hold; find_release fixed for it after, not yet measured through the chain), so no later
-# estimate reaches 18 of 20; over the 15 that ran, the quadratic damping was covered 11 times, the damping ratio 12.
-NOT_YET_COVERED = frozenset(ESTIMATES) - {"metacentric_height_m"}
-NOT_YET_UNBIASED = frozenset(ESTIMATES) - {"metacentric_height_m"}
+# What identify does not meet yet, as measured on `ident` (2026-12-24 06:06, the draws of every vehicle that can
+# exist, identify with the decay's linear damping at rest fitted): no session refused; covered GM 19/20, inertia
+# 19/20, period 18/20, fin effectiveness, damping at speed and stiffness 20/20; quadratic damping 16/20 (seeds 1,
+# 5, 11, 14), damping ratio 17/20 (5, 11, 14), delay 17/20 (1, 2, 18). Clean within 2.6 % but the delay (-4.0 %,
+# seed 101). Seed 11 (a 1.6 s period) misses GM, inertia, period, quadratic damping and damping ratio at once
+# with intervals of 0.2-0.6 %: GM and the inertia still hold 18 of 20 with it. docs/identify.md has the table.
+NOT_YET_COVERED = frozenset({"quadratic_damping_n_m_s2", "damping_ratio", "loop_delay_s"})
+NOT_YET_UNBIASED = frozenset({"loop_delay_s"})
 
 
 @dataclass(frozen=True, slots=True)

@@ -156,14 +156,14 @@ def _rate_limit_table() -> tuple[Any, Any]:
         table = np.empty(len(grid), dtype=complex)
         basis = np.exp(-1j * t[2 * steps:])
         x1 = np.mean(x[2 * steps:] * basis)
-        for k, rho in enumerate(grid):
-            step = rho * 2 * np.pi / steps  # the most the output moves per step, for a unit swing
-            y = np.empty_like(x)
-            level = 0.0
-            for i, target in enumerate(x):
-                level += min(step, max(-step, target - level))
-                y[i] = level
-            table[k] = np.mean(y[2 * steps:] * basis) / x1
+        step = grid * 2 * np.pi / steps  # the most the output moves per step, for a unit swing
+        y = np.empty((len(grid), len(x)))
+        level = np.zeros(len(grid))
+        for i, target in enumerate(x):  # every swing at once: one pass over time, not one a grid point (4 s)
+            level += np.clip(target - level, -step, step)
+            y[:, i] = level
+        for k in range(len(grid)):
+            table[k] = np.mean(y[k, 2 * steps:] * basis) / x1
         _RATE_TABLE = (grid, table)
     return _RATE_TABLE
 

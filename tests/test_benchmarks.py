@@ -32,6 +32,8 @@ SMOKE = {
     "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),
     "log_writer.py": (["--seconds", "0.3", "--kills", "1"], "kill -9: rows lost"),
     "foxglove_lateness.py": (["--rate", "100", "--seconds", "0.5", "--rounds", "1"], "client that never reads"),
+    "study_speed.py": (["--", "--scenario", "list", "--speeds", "0.5", "--seeds", "1", "--duration", "5"],
+                       "the same byte for byte"),
     "udp_flood.py": (["--seconds", "1.5", "--rounds", "1", "--kinds", "no flood,forged IMU"], "forged IMU: skipped"),
 }
 
@@ -53,6 +55,8 @@ def test_benchmark_smoke_run(script: str) -> None:
 
         if kernel.compiled is None:
             pytest.skip("the simulator's C kernel is not built here")
+    if script == "study_speed.py" and sys.platform != "linux":
+        pytest.skip("counts the pool's processes as their subreaper (prctl)")
     if script == "log_writer.py" and sys.platform != "linux":
         pytest.skip("counts the writer thread's wake-ups in /proc")
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -240,7 +241,8 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
 def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
                       speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
                       tradeoff: list[float] | None = None, plot: Path | None = None,
-                      duration_s: float | None = None) -> dict[str, Any]:
+                      duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
+    """The bench and the studies asked for, their runs on `executor` (None: one after another here)."""
     names = scenarios or [n for n in SCENARIOS if not SCENARIOS[n].degraded]
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
@@ -251,16 +253,21 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
     degraded = suggested_for(config, True) if with_suggested else None
     with err.status("benchmarking") as status:
         result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
-                           progress=lambda text: status.update(f"benchmarking {text}"), duration_s=duration_s)
-        result["robustness"] = robustness(config, speeds, nominal)
+                           progress=lambda text: status.update(f"benchmarking {text}"), duration_s=duration_s,
+                           executor=executor)
+        margins = lambda text: status.update(f"margins {text}")  # noqa: E731
+        result["robustness"] = robustness(config, speeds, nominal, executor=executor, progress=margins)
         if any(SCENARIOS[n].degraded for n in names):
-            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True)
+            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True, executor=executor,
+                                                       progress=margins)
         if scheduling:
             result["scheduling"] = speed_sweep(config, list(speeds), 1,
-                                               lambda text: status.update(f"speed sweep {text}"), duration_s)
+                                               lambda text: status.update(f"speed sweep {text}"), duration_s,
+                                               executor=executor)
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
-                                               lambda text: status.update(f"lean trade-off {text}"), duration_s)
+                                               lambda text: status.update(f"lean trade-off {text}"), duration_s,
+                                               executor=executor)
     result["controllers"] = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:

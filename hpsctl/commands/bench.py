@@ -27,12 +27,14 @@ from __future__ import annotations
 import math
 import statistics
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from typing import Any
 
 from hpsctl.core.config import Config
 from hpsctl.core.control.registry import controller_entry, controllers
 from hpsctl.runtime.simulate import simulate_run
+from hpsctl.runtime.study import Call, Part, run_calls, run_parts
 
 
 def bench_controllers() -> tuple[str, ...]:
@@ -187,6 +189,14 @@ def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) ->
                                  torque_step=sc.torque_step)
 
 
+def _seeds(cfg: Config, scenario: BenchScenario, seeds: int, open_loop: bool) -> list[Call]:
+    return [Call(run_one, (cfg, scenario, k, open_loop), cost=scenario.duration_s) for k in range(seeds)]
+
+
+def _averaged(pairs: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
+    return _average([p[0] for p in pairs], [p[1] for p in pairs])
+
+
 def suggested_for(base: Config, degraded: bool) -> Config:
     from hpsctl.sim.analysis import suggest, suggested_config
 
@@ -202,78 +212,85 @@ def bench_scenario(name: str, duration_s: float | None = None) -> BenchScenario:
 
 def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
               with_suggested: bool = False, progress: Callable[[str], None] | None = None,
-              duration_s: float | None = None) -> dict[str, Any]:
+              duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
+    """Every (scenario, speed, controller)'s seeds as independent runs on `executor` (None: in this process);
+    `progress` names each (scenario, speed, controller) as its last seed finishes."""
     names = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
     designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
-    results: dict[str, Any] = {}
+    keys, parts = [], []
     for sc_name in scenarios:
         sc = bench_scenario(sc_name, duration_s)
-        by_speed: dict[str, Any] = {}
         for v in speeds:
-            row: dict[str, Any] = {}
             for ctrl in names:
                 cfg, open_loop = controller_config(base, ctrl, designs.get(sc.degraded))
                 cfg = at_speed(_degrade(cfg) if sc.degraded else cfg, v)
-                if progress:
-                    progress(f"{sc_name} at {v:g} m/s: {ctrl}")
-                pairs = [run_one(cfg, sc, k, open_loop) for k in range(seeds)]
-                row[ctrl] = _average([p[0] for p in pairs], [p[1] for p in pairs])
-            by_speed[f"{v:g}"] = row
-        results[sc_name] = {"speeds": by_speed}
+                keys.append((sc_name, f"{v:g}", ctrl))
+                parts.append(Part(f"{sc_name} at {v:g} m/s: {ctrl}", _seeds(cfg, sc, seeds, open_loop)))
+    results: dict[str, Any] = {name: {"speeds": {f"{v:g}": {} for v in speeds}} for name in scenarios}
+    for (sc_name, v_key, ctrl), pairs in zip(keys, run_parts(executor, parts, progress), strict=True):
+        results[sc_name]["speeds"][v_key][ctrl] = _averaged(pairs)
     return {"scenarios": results, "seeds": seeds, "speeds": [f"{v:g}" for v in speeds]}
 
 
-def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Config | None = None,
-               degraded: bool = False) -> dict[str, Any]:
-    """Each controller's margins at the fin (the plant input) and its delay margin, per speed."""
+def margins_at(cfg: Config, speed_m_s: float) -> dict[str, Any]:
+    """One controller's margins at the fin and its delay margin, at one speed."""
     from hpsctl.sim.analysis import analyze
 
-    out: dict[str, Any] = {}
+    a = analyze(cfg, speed_m_s)
+    fin = a["fin"]
+    return {"fin_gain_margin_db": fin["gain_margin_db"], "fin_phase_margin_deg": fin["phase_margin_deg"],
+            "delay_margin_ms": fin["delay_margin_ms"], "stable": a["stable"]}
+
+
+def robustness(base: Config, speeds: tuple[float, ...] = SPEEDS, suggested: Config | None = None,
+               degraded: bool = False, executor: Executor | None = None,
+               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Each controller's margins at the fin (the plant input) and its delay margin, per speed."""
+    keys, calls = [], []
     for ctrl in [c for c in bench_controllers() if c != "none"] + (["suggested"] if suggested is not None else []):
         cfg, _ = controller_config(base, ctrl, suggested)
         cfg = _degrade(cfg) if degraded else cfg
-        out[ctrl] = {}
         for v in speeds:
-            a = analyze(cfg, v)
-            fin = a["fin"]
-            out[ctrl][f"{v:g}"] = {"fin_gain_margin_db": fin["gain_margin_db"],
-                                   "fin_phase_margin_deg": fin["phase_margin_deg"],
-                                   "delay_margin_ms": fin["delay_margin_ms"], "stable": a["stable"]}
+            keys.append((ctrl, f"{v:g}"))
+            calls.append(Call(margins_at, (cfg, v)))
+    out: dict[str, Any] = {ctrl: {} for ctrl, _ in keys}
+    label = [f"{ctrl} at {v_key} m/s" for ctrl, v_key in keys]
+    for (ctrl, v_key), margins in zip(keys, run_calls(executor, calls, progress, label.__getitem__), strict=True):
+        out[ctrl][v_key] = margins
     return out
 
 
 SWEEP_SCENARIOS = ("cruise", "initial-roll")
 
 
-def speed_sweep(base: Config, speeds: list[float], seeds: int = 1,
-                progress: Callable[[str], None] | None = None, duration_s: float | None = None) -> dict[str, Any]:
+def speed_sweep(base: Config, speeds: list[float], seeds: int = 1, progress: Callable[[str], None] | None = None,
+                duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
     """The cascade with fixed and with speed-scheduled gains across water speeds.
 
     At each speed the pilot pedals the power that holds it, so the propeller's torque P / omega grows with
     v^3 (1 N m at 0.5 m/s, 64 N m at 2 m/s on a direct drive), as the fins' authority grows with v^2 and
     their damping with v.
     """
-    out: dict[str, Any] = {}
+    keys, parts = [], []
     for v in speeds:
-        row: dict[str, Any] = {}
         for label, scheduled in (("fixed", False), ("scheduled", True)):
             cfg = at_speed(replace(base, control=replace(base.control, controller="cascade",
                                                           speed_scheduling=scheduled)), v)
-            row[label] = {}
             for sc in SWEEP_SCENARIOS:
-                if progress:
-                    progress(f"{v:g} m/s {label}: {sc}")
-                pairs = [run_one(cfg, bench_scenario(sc, duration_s), k, False) for k in range(seeds)]
-                row[label][sc] = _average([p[0] for p in pairs], [p[1] for p in pairs])
-        out[f"{v:g}"] = row
+                keys.append((f"{v:g}", label, sc))
+                parts.append(Part(f"{v:g} m/s {label}: {sc}", _seeds(cfg, bench_scenario(sc, duration_s), seeds,
+                                                                       False)))
+    out: dict[str, Any] = {f"{v:g}": {"fixed": {}, "scheduled": {}} for v in speeds}
+    for (v_key, label, sc), pairs in zip(keys, run_parts(executor, parts, progress), strict=True):
+        out[v_key][label][sc] = _averaged(pairs)
     return out
 
 
 TRADEOFF_SCENARIO = "list"  # a steady torque at a steady speed (the sprint's torque is met at a rising speed)
 
 
-def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
-                  progress: Callable[[str], None] | None = None, duration_s: float | None = None) -> dict[str, Any]:
+def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3, progress: Callable[[str], None] | None = None,
+                  duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
     """Roll against fin under the list's steady torque: the cascade for each lean allowance, the baselines once.
 
     Under a steady torque T the fins supply what the hull's righting moment
@@ -282,16 +299,15 @@ def lean_tradeoff(base: Config, allowances: list[float], seeds: int = 3,
     lean, whatever its design.
     """
     sc = bench_scenario(TRADEOFF_SCENARIO, duration_s)
-    out: dict[str, Any] = {}
+    keys, parts = [], []
     for ctrl in ("cascade", "thesis", "px4-uuv-pd"):
-        rows = []
         for a in allowances if ctrl == "cascade" else [base.control.lean_allowance_deg]:
             cfg, _ = controller_config(replace(base, control=replace(base.control, lean_allowance_deg=a)), ctrl)
-            if progress:
-                progress(f"{ctrl}: lean allowance {a:g} deg")
-            pairs = [run_one(cfg, sc, k, False) for k in range(seeds)]
-            rows.append({"lean_allowance_deg": a, **_average([p[0] for p in pairs], [p[1] for p in pairs])})
-        out[ctrl] = rows
+            keys.append((ctrl, a))
+            parts.append(Part(f"{ctrl}: lean allowance {a:g} deg", _seeds(cfg, sc, seeds, False)))
+    out: dict[str, Any] = {ctrl: [] for ctrl, _ in keys}
+    for (ctrl, a), pairs in zip(keys, run_parts(executor, parts, progress), strict=True):
+        out[ctrl].append({"lean_allowance_deg": a, **_averaged(pairs)})
     return out
 
 

@@ -28,6 +28,9 @@ from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_clea
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 
 if TYPE_CHECKING:
+    import contextlib
+    from concurrent.futures import Executor
+
     from hpsctl.log.foxglove_server import ServeAddress
 
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
@@ -185,6 +188,20 @@ def _together(*decorators: Decorator) -> Decorator:
 
 board_options = _together(port_option, host_option, udp_port_option, ble_name_option, ble_address_option,
                           hci_option)  # where the board is, for each --link
+# where a study's independent simulations run (hpsctl.runtime.study)
+study_options = _together(
+    click.option("--workers", type=_Integer(1, 1024), metavar="<int range>", default=None,
+                 help="Processes for the simulations (default: all cores; 1: one after another in this one)."),
+    _text("--dask", metavar="tcp://HOST:PORT", help="Run the simulations on this Dask scheduler's workers "
+                                                  "instead (needs the dask extra)."))
+
+
+def _study_executor(workers: int | None, dask: str | None) -> contextlib.AbstractContextManager[Executor]:
+    if workers is not None and dask is not None:
+        raise HpsctlError("--workers is this machine's processes and --dask a cluster's: give one of them")
+    from hpsctl.runtime.study import study_executor
+
+    return study_executor(workers=workers, dask=dask)
 
 
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
@@ -657,10 +674,11 @@ def bench_app() -> None:
 @_float("--duration", 5.0, 600.0, help="Seconds each run lasts (default: each scenario's own, 20-60 s).")
 @_path("--plot", help="Draw the --tradeoff sweep to this PNG.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
+@study_options
 @force_option
 def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
                   suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, duration: float | None,
-                  plot: Path | None, json_: bool, force: bool) -> None:
+                  plot: Path | None, json_: bool, workers: int | None, dask: str | None, force: bool) -> None:
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side."""
     from hpsctl.commands.analyze import run_bench_control
 
@@ -676,10 +694,11 @@ def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     if plot is not None:
         plot = _plot_target(plot, force)
-    result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
-                               speeds=speed_list, scheduling=scheduling, err=err_console,
-                               show=None if json_ else out_console, tradeoff=allowances, plot=plot,
-                               duration_s=duration)
+    with _study_executor(workers, dask) as executor:
+        result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
+                                   speeds=speed_list, scheduling=scheduling, err=err_console,
+                                   show=None if json_ else out_console, tradeoff=allowances, plot=plot,
+                                   duration_s=duration, executor=executor)
     if json_:
         _print_json(result)
 

@@ -1,4 +1,5 @@
-"""A study's simulations on a process pool and on a Dask cluster: the same JSON, byte for byte, as one by one.
+"""A study's simulations on a process pool and on a Dask cluster: the same JSON, byte for byte, as one by one;
+and replay --sweep, the what-if study.
 
 The pools here are real (forkserver processes; a Dask LocalCluster with its scheduler on loopback TCP), each
 running a short bench: what is checked is where the runs go and how their results come back, not the figures
@@ -7,13 +8,16 @@ running a short bench: what is checked is where the runs go and how their result
 
 from __future__ import annotations
 
+import json
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from hpsctl.commands.replay import SWEPT
 from hpsctl.runtime import study
 from hpsctl.runtime.study import Call, Part, run_parts
 from tests.conftest import hpsctl_here
@@ -95,3 +99,53 @@ def test_an_unreachable_scheduler_and_two_places_at_once_are_one_line(monkeypatc
                        (["--workers", "0"], "--workers")):
         r = hpsctl_here(*BENCH, *args)
         assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, (args, r.stderr)
+
+
+# -- replay --sweep -----------------------------------------------------------------------------------------------
+
+SWEEP = "control.inner.kp=0.5:1.5:0.5"
+
+
+@pytest.fixture(scope="module")
+def sprint_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("sweep")
+    r = hpsctl_here("run", "--fast", "--scenario", "sprint", "--duration", "12", "--log", "sprint.csv",
+                    "--no-calibration", "--no-dashboard", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d / "sprint.csv"
+
+
+def test_a_sweep_is_one_what_if_a_value_the_same_on_a_pool(sprint_log: Path) -> None:
+    one = hpsctl_here("replay", str(sprint_log), "--sweep", SWEEP, "--json", "--workers", "1")
+    pool = hpsctl_here("replay", str(sprint_log), "--sweep", SWEEP, "--json", "--workers", "2")
+    assert one.returncode == 0 and pool.returncode == 0, one.stderr + pool.stderr
+    assert pool.stdout == one.stdout
+    s = json.loads(one.stdout)
+    assert s["sweep"]["key"] == "control.inner.kp" and [r["value"] for r in s["sweep"]["rows"]] == [0.5, 1.0, 1.5]
+    for row in s["sweep"]["rows"]:  # each row is what `replay --set KEY=VALUE` finds
+        single = json.loads(hpsctl_here("replay", str(sprint_log), "--set", f"control.inner.kp={row['value']}",
+                                        "--json").stdout)
+        assert {k: single[k] for k in SWEPT} == {k: row[k] for k in SWEPT}
+        assert {k: single["what_if"][k]["logged"] for k in s["logged"]} == s["logged"]
+    efforts = [r["fin_effort_deg_s"] for r in s["sweep"]["rows"]]
+    assert len(set(efforts)) == 3  # the value reached the controller
+    table = hpsctl_here("replay", str(sprint_log), "--sweep", SWEEP, "--workers", "1").stdout
+    assert "logged" in table and all(f" {v} " in table for v in ("0.5", "1", "1.5"))
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--sweep", "control.inner.kp=2:1:0.5"], "TO at least FROM"),
+    (["--sweep", "control.inner.kp=1:2:0"], "STEP must be above 0"),
+    (["--sweep", "control.inner.kp=1:2"], "KEY=FROM:TO:STEP"),
+    (["--sweep", "control.inner.kp=a:2:1"], "are numbers"),
+    (["--sweep", "control.inner.kp=0:1000:0.5"], "at most 1000"),
+    (["--sweep", "control.inner.kq=1:2:1"], "kq"),
+    (["--sweep", "control.inner.kp=-2:-1:1"], "control.inner.kp"),  # out of the key's range
+    (["--sweep", "sim.link_loss=0:0.2:0.1"], "sim."),  # a replay simulates nothing
+    (["--sweep", SWEEP, "--set", "control.inner.kp=2"], "drop its --set"),
+    (["--sweep", SWEEP, "--out", "x.csv"], "drop them or --sweep"),
+    (["--workers", "2"], "--sweep"),
+])
+def test_a_bad_sweep_is_one_line(sprint_log: Path, args: list[str], says: str) -> None:
+    r = hpsctl_here("replay", str(sprint_log), *args, cwd=sprint_log.parent)
+    assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr

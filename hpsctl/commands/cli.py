@@ -417,18 +417,45 @@ def _log_argument(help: str, *, many: bool = False) -> Decorator:
 @_path("--track", help="Draw the dead-reckoned track (and the true one, or GPS) to this PNG.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout.")
 @_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
+@_text("--sweep", metavar="KEY=FROM:TO:STEP", help="What-if once a value of KEY, one row each, e.g. "
+                                                   "control.inner.kp=0.5:2:0.25.")
+@study_options
 @force_option
 def replay(*, log: Path, config: Path | None, set_: tuple[str, ...], calibration: Path | None, out: Path | None,
-           plot: Path | None, track: Path | None, json_: bool, no_gyro_rescale: bool, force: bool) -> None:
+           plot: Path | None, track: Path | None, json_: bool, no_gyro_rescale: bool, sweep: str | None,
+           workers: int | None, dask: str | None, force: bool) -> None:
     """Re-run estimation and control from a log; what-if with other settings; plot."""
     from hpsctl.commands.replay import execute as replay_log
 
     with JsonReport(json_) as report:
+        if sweep is not None:
+            report.data.update(_sweep(log, sweep, config=config, set_=set_, calibration=calibration,
+                                      rescale_gyro=not no_gyro_rescale, json_=json_, workers=workers, dask=dask,
+                                      single=(out, plot, track)))
+            return
+        if workers is not None or dask is not None:
+            raise HpsctlError("--workers and --dask place --sweep's replays: a single replay runs here")
         refuse_unused(list(set_), _replay_unused(), "replay")
         report.data.update(replay_log(log, config_path=config, overrides=list(set_),
                                       calibration_path=calibration, out=out, plot=plot,
                                       rescale_gyro=not no_gyro_rescale, err=err_console,
                                       show=None if json_ else out_console, track=track, force=force))
+
+
+def _sweep(log: Path, text: str, *, config: Path | None, set_: tuple[str, ...], calibration: Path | None,
+           rescale_gyro: bool, json_: bool, workers: int | None, dask: str | None,
+           single: tuple[Path | None, ...]) -> dict[str, Any]:
+    from hpsctl.commands.replay import parse_sweep, sweep
+
+    spec = parse_sweep(text)
+    refuse_unused([*set_, spec.override(spec.values[0])], _replay_unused(), "replay")
+    if any(p is not None for p in single):
+        raise HpsctlError("--sweep replays the log once a value: --out, --plot and --track take a single replay; "
+                          "drop them or --sweep")
+    with _study_executor(workers, dask) as executor, err_console.status("sweeping") as status:
+        return sweep(log, spec, config_path=config, overrides=list(set_), calibration_path=calibration,
+                     rescale_gyro=rescale_gyro, err=err_console, show=None if json_ else out_console,
+                     executor=executor, progress=lambda text: status.update(f"sweeping: {text} replayed"))
 
 
 @app.command()

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import math
 import os
-from collections.abc import Generator
+from collections.abc import Callable, Generator, Iterator
+from concurrent.futures import Executor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,11 +21,13 @@ from hpsctl.core.excitation import Excitation, parse_excitation
 from hpsctl.core.imu import Calibration, calibration_from_record
 from hpsctl.core.track import Track
 from hpsctl.log.reader import LogInfo, open_rows
+from hpsctl.log.rows import ReadRow
 from hpsctl.log.writer import CsvLog
 from hpsctl.platform.outputs import Target, output, plot_output, target
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.replay import ReplayResult, replay, what_if
 from hpsctl.runtime.signals import CleanupStack
+from hpsctl.runtime.study import Call, run_calls
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
 
@@ -106,17 +111,10 @@ def _setup(info: LogInfo, config_path: Path | None, overrides: list[str], calibr
            err: Console) -> tuple[Config, Calibration | None, float]:
     """The config, the calibration and the disturbance's start the replay runs with; says the log's notes."""
     config = _config(info.meta, info.notes, config_path, overrides)
-    if calibration_path:
-        from hpsctl.runtime.calibration import load_calibration  # numpy, about 0.1 s of CPU: only when asked
-
-        calibration: Calibration | None = load_calibration(calibration_path)
-    else:
-        calibration = recorded_calibration(info.meta)
+    calibration = _calibration(info, calibration_path)
     for note in info.notes:
         err.print(f"[dim]{note}[/]")
-    scenario = info.meta.get("scenario")
-    disturbance = make_scenario(scenario, config).disturbance_at_s if scenario in DESCRIPTIONS else 0.0
-    return config, calibration, disturbance
+    return config, calibration, _disturbance_at_s(info, config)
 
 
 def _config(meta: dict[str, Any], notes: list[str], config_path: Path | None, overrides: list[str]) -> Config:
@@ -175,6 +173,34 @@ def _targets(out: Path | None, plot: Path | None, track: Path | None, force: boo
     if out_target is not None:
         _said(out_target, err)
     return out_target, plot, track
+
+
+def _opened(path: Path, rescale_gyro: bool) -> tuple[LogInfo, Iterator[ReadRow]]:
+    """The log's rows, its first already read: the header (its recorded config, calibration...) is in `info`."""
+    info, records = open_rows(path, rescale_gyro=rescale_gyro)
+    first = next(records, None)
+    if first is None:
+        raise HpsctlError(f"log {path} holds no rows to replay" + (
+            f" ({len(info.bad_lines)} unreadable)" if info.bad_lines else ""))
+    return info, itertools.chain([first], records)
+
+
+def replay_config(info: LogInfo, config_path: Path | None, overrides: list[str]) -> Config:
+    """The config a replay runs (`_config`), for the header `info` read; what it assumed goes into its notes."""
+    return _config(info.meta, info.notes, config_path, overrides)
+
+
+def _calibration(info: LogInfo, calibration_path: Path | None) -> Calibration | None:
+    if calibration_path:
+        from hpsctl.runtime.calibration import load_calibration  # numpy, about 0.1 s of CPU: only when asked
+
+        return load_calibration(calibration_path)
+    return recorded_calibration(info.meta)
+
+
+def _disturbance_at_s(info: LogInfo, config: Config) -> float:
+    scenario = info.meta.get("scenario")
+    return make_scenario(scenario, config).disturbance_at_s if scenario in DESCRIPTIONS else 0.0
 
 
 def _out_target(out: Path, force: bool) -> Target:
@@ -244,3 +270,99 @@ def summary_table(s: dict[str, Any], config: Config) -> Table:
                      "to the new commands is not simulated")
     return t
 
+
+
+# -- replay --sweep: one what-if a value ------------------------------------------------------
+
+SWEEP_MOST_VALUES = 1000
+SWEPT = ("roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s", "fin_travel_deg",
+         "saturated_s", "max_command_diff_deg")
+SWEEP_EXAMPLE = "control.inner.kp=0.5:2:0.25"
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """replay --sweep KEY=FROM:TO:STEP: the values FROM, FROM + STEP, ... up to TO (included)."""
+
+    key: str
+    values: tuple[float, ...]
+
+    def override(self, value: float) -> str:
+        return f"{self.key}={value!r}"
+
+
+def parse_sweep(text: str) -> Sweep:
+    key, eq, spec = text.partition("=")
+    parts = spec.split(":")
+    if not eq or not key.strip() or len(parts) != 3:
+        raise HpsctlError(f"--sweep {text!r}: give KEY=FROM:TO:STEP, e.g. {SWEEP_EXAMPLE}")
+    try:
+        lo, hi, step = (float(x) for x in parts)
+    except ValueError:
+        raise HpsctlError(f"--sweep {text!r}: FROM, TO and STEP are numbers, e.g. {SWEEP_EXAMPLE}") from None
+    if not all(math.isfinite(x) for x in (lo, hi, step)) or step <= 0 or hi < lo:
+        raise HpsctlError(f"--sweep {text!r}: STEP must be above 0 and TO at least FROM, e.g. {SWEEP_EXAMPLE}")
+    count = math.floor((hi - lo) / step + 1e-9) + 1
+    if count > SWEEP_MOST_VALUES:
+        raise HpsctlError(f"--sweep {text!r} is {count} values: at most {SWEEP_MOST_VALUES}; take a larger STEP")
+    # rounded: 0.1 + 2 * 0.1 is 0.30000000000000004, and the value is shown and set as the user would type it
+    return Sweep(key.strip(), tuple(round(lo + k * step, 12) for k in range(count)))
+
+
+def what_if_figures(path: Path, config_path: Path | None, overrides: tuple[str, ...],
+                    calibration_path: Path | None, rescale_gyro: bool) -> dict[str, Any]:
+    """One what-if replay of the log, reduced to the figures a sweep compares (and the logged ones)."""
+    info, stream = _opened(path, rescale_gyro)
+    config = replay_config(info, config_path, list(overrides))
+    result = replay(stream, config, calibration=_calibration(info, calibration_path),
+                    open_loop=bool(info.meta.get("open_loop")), keyed=info.meta.get("link_key_sha256") is not None,
+                    has_commands=info.format == "hpsctl", disturbance_at_s=_disturbance_at_s(info, config),
+                    compare=True, excitation=recorded_excitation(info.meta))
+    logged = result.logged or {}
+    return {"replayed": {k: result.summary.get(k) for k in SWEPT},
+            "logged": {k: logged.get(k) for k in SWEPT if k in logged} or None,
+            "samples": result.summary.get("samples"), "bad_rows": len(info.bad_lines)}
+
+
+def sweep(path: Path, spec: Sweep, *, config_path: Path | None, overrides: list[str],
+          calibration_path: Path | None, rescale_gyro: bool, err: Console, show: Console | None,
+          executor: Executor | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The log replayed once a value of `spec.key` (with the other --set overrides), each on `executor`."""
+    if any(o.partition("=")[0].strip() == spec.key for o in overrides):
+        raise HpsctlError(f"--sweep sets {spec.key}: drop its --set")
+    info, _ = _opened(path, rescale_gyro)  # the header: every value's config is checked here first
+    for value in spec.values:
+        replay_config(info, config_path, [*overrides, spec.override(value)])
+    for note in dict.fromkeys(info.notes):
+        err.print(f"[dim]{note}[/]")
+    where = path.resolve()  # a worker's folder is not this one (on a cluster, the log must be on a shared disk)
+    calibration = None if calibration_path is None else calibration_path.resolve()
+    calls = [Call(what_if_figures, (where, config_path and config_path.resolve(),
+                                    (*overrides, spec.override(v)), calibration, rescale_gyro)) for v in spec.values]
+    rows = run_calls(executor, calls, progress, lambda k: f"{spec.key}={spec.values[k]:g}")
+    summary = {"format": info.format, "samples": rows[0]["samples"], "bad_rows": rows[0]["bad_rows"],
+               "logged": rows[0]["logged"],
+               "sweep": {"key": spec.key, "rows": [{"value": v, **r["replayed"]} for v, r in
+                                                   zip(spec.values, rows, strict=True)]}}
+    if show is not None:
+        show.print(sweep_table(summary))
+    return summary
+
+
+def sweep_table(s: dict[str, Any]) -> Table:
+    key = s["sweep"]["key"]
+    t = Table(title=f"replay --sweep {key} ({s['format']}, {s['samples']} samples)")
+    t.add_column(key, justify="right")
+    for name in SWEPT:
+        t.add_column(name, justify="right")
+
+    def fmt(x: Any) -> str:
+        return "-" if x is None else f"{x:.4g}" if isinstance(x, float) else str(x)
+
+    if s["logged"]:
+        t.add_row("logged", *(fmt(s["logged"].get(k)) for k in SWEPT))
+    for row in s["sweep"]["rows"]:
+        t.add_row(f"{row['value']:g}", *(fmt(row[k]) for k in SWEPT))
+    t.caption = ("each row: the same recorded motion with that value; the vehicle's response to the new commands "
+                 "is not simulated")
+    return t

@@ -13,11 +13,11 @@ import pytest
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate, simulate_run
 from hpsctl.sim.analysis import analyze, suggest, suggested_config
-from tests.conftest import ROOT, ListLog, hpsctl
+from tests.conftest import ROOT, ListLog, hpsctl_here
 
 
 def test_analyze_json_has_the_plant_the_margins_at_the_fin_and_the_step() -> None:
-    r = hpsctl("analyze", "--json")
+    r = hpsctl_here("analyze", "--json")
     assert r.returncode == 0, r.stderr
     a = json.loads(r.stdout)
     for loop in ("inner", "outer"):
@@ -98,13 +98,13 @@ def test_suggest_meets_its_margins_and_works_on_the_simulator() -> None:
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
     slow_link = suggest(load_config(overrides=["sim.link_latency_ms=100"]))
     assert slow_link["suggested"]["control.inner.kp"] < result["suggested"]["control.inner.kp"]
-    r = hpsctl("analyze", "--suggest")
+    r = hpsctl_here("analyze", "--suggest")
     assert r.returncode == 0 and "--set control.inner.kp=" in r.stdout
 
 
 def test_analyze_plot(tmp_path: Path) -> None:
     png = tmp_path / "bode.png"
-    r = hpsctl("analyze", "--plot", str(png))
+    r = hpsctl_here("analyze", "--plot", str(png))
     assert r.returncode == 0, r.stderr
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
 
@@ -204,5 +204,5 @@ def test_bad_bench_and_analyze_flags_are_one_line() -> None:
                           "--plot"),
                          (["analyze", "--bandwidth-hz", "1"], "--suggest"),
                          (["analyze", "--speed", "0"], "--speed")):
-        r = hpsctl(*args)
+        r = hpsctl_here(*args)
         assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, (args, r.stderr)

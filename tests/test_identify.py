@@ -44,6 +44,7 @@ from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.simulate import simulate_run
+from hpsctl.runtime.study import Call, all_cores, run_calls, study_executor
 from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggest, suggested_config
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.plant import fin_count, linear_model
@@ -137,11 +138,23 @@ TOLERANCE = {"metacentric_height_m": 0.05, "roll_inertia_kg_m2": 0.05, "fin_effe
              "roll_damping_n_m_s": 0.05, "quadratic_damping_n_m_s2": 0.10, "loop_delay_s": 0.10}
 
 
+def _draw_workers() -> int:
+    """Processes for a half's draws: this machine's cores over the suite's workers (pytest-xdist's count)."""
+    return max(1, all_cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+
+
 @pytest.mark.parametrize("half", [0, 1])
 def test_identify_recovers_random_plants_and_their_gains_hold(half: int) -> None:
     """Ten draws each (twenty in all); every interval must contain the truth in 9 of each 10 draws, which is
-    at least 18 of 20."""
-    draws = [identify_draw(seed) for seed in range(10 * half, 10 * half + 10)]
+    at least 18 of 20.
+
+    The draws are independent, so they run on the cores the suite's other workers leave (`_draw_workers`): on a
+    2-core machine under the README's `-n auto` that is this process alone, as before; alone (`-n0`), or with
+    more cores than workers, the ten take a fraction of the wall time, and the same draws give the same figures
+    (each is seeded), gathered in seed order."""
+    seeds = range(10 * half, 10 * half + 10)
+    with study_executor(workers=_draw_workers()) as pool:
+        draws: list[Draw] = run_calls(pool, [Call(identify_draw, (seed,)) for seed in seeds])
     lines, bad = [], []
     covered = dict.fromkeys(TOLERANCE, 0)
     for d in draws:

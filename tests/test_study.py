@@ -9,8 +9,12 @@ running a short bench: what is checked is where the runs go and how their result
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
 import sys
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -149,3 +153,36 @@ def test_a_sweep_is_one_what_if_a_value_the_same_on_a_pool(sprint_log: Path) -> 
 def test_a_bad_sweep_is_one_line(sprint_log: Path, args: list[str], says: str) -> None:
     r = hpsctl_here("replay", str(sprint_log), *args, cwd=sprint_log.parent)
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr
+
+
+def _fork_server_of(pid: int) -> bool:
+    """Whether `pid` has started its pool's fork server (a child running multiprocessing.forkserver)."""
+    for child in Path("/proc").glob("[0-9]*"):
+        try:
+            stat = (child / "stat").read_text()
+            cmdline = (child / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and b"multiprocessing.forkserver" in cmdline:
+            return True
+    return False
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="finds the fork server in /proc")
+def test_ctrl_c_on_a_pool_is_the_commands_one_line(tmp_path: Path) -> None:
+    """A terminal's Ctrl-C goes to the whole process group: the fork server (still importing numpy and scipy
+    when it comes early) and the workers leave it to the command, which stops the study and says so."""
+    proc = subprocess.Popen([sys.executable, "-m", "hpsctl", *BENCH, "--workers", "2"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not _fork_server_of(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.poll() is None, "the bench ended before its pool started"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130 and err.strip() == "hpsctl: interrupted", err

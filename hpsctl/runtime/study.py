@@ -20,12 +20,14 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
 from hpsctl.core.errors import HpsctlError
+from hpsctl.runtime.signals import pressed_during_cleanup, uninterrupted
 
 DASK_EXTRA = ".venv/bin/pip install -e '.[dask]'"
 # What a worker imports before it takes its first call: the simulator, the analysis and python-control
@@ -82,7 +84,24 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     context = multiprocessing.get_context(_start_method())
     if isinstance(context, multiprocessing.context.ForkServerContext):
         context.set_forkserver_preload(list(PRELOAD))  # the server imports them once; a missing one is skipped
+        _start_fork_server()
     return ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupt)
+
+
+def _start_fork_server() -> None:
+    """Start the fork server with Ctrl-C ignored, which it keeps across its exec and passes to every worker: a
+    Ctrl-C while it still imports (seconds on a busy machine) would print its traceback among the command's
+    one line. The command's own Ctrl-C is ignored for the moment the server takes to start, not more."""
+    from multiprocessing import forkserver
+
+    if threading.current_thread() is not threading.main_thread():
+        forkserver.ensure_running()  # only the main thread may set a handler (and only it takes Ctrl-C)
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def dask_executor(address: str) -> tuple[Executor, Callable[[], None]]:
@@ -135,9 +154,15 @@ def run_parts(executor: Executor | None, parts: Sequence[Part],
     order = sorted(range(len(calls)), key=lambda i: -calls[i][2].cost)  # stable: equal costs keep their order
     futures: dict[Future[Any], tuple[int, int]] = {}
     try:
-        for i in order:
-            p, k, call = calls[i]
-            futures[executor.submit(call.fn, *call.args)] = (p, k)
+        pressed = pressed_during_cleanup()
+        # A pool starts its processes as calls are submitted: a Ctrl-C in the middle of a start leaves a worker
+        # half made, which prints its traceback as it fails. Held until every call is in, then acted on.
+        with uninterrupted():
+            for i in order:
+                p, k, call = calls[i]
+                futures[executor.submit(call.fn, *call.args)] = (p, k)
+        if pressed_during_cleanup() > pressed:
+            raise KeyboardInterrupt
         results: list[list[Any]] = [[None] * len(part.calls) for part in parts]
         left = [len(part.calls) for part in parts]
         for part in parts:
@@ -169,7 +194,7 @@ def _result(future: Future[Any]) -> Any:
     except ModuleNotFoundError as e:
         if e.name and e.name.split(".")[0] == "hpsctl":
             raise HpsctlError("the Dask workers cannot import hpsctl: install this hpsctl on them "
-                              "(docs/benchmarks.md, \"On a cluster\")") from None
+                              "(docs/control.md, \"Studies on every core, or on a cluster\")") from None
         raise
 
 

@@ -70,7 +70,7 @@ def test_the_readme_commands_fall_into_independent_groups() -> None:
     assert len(chains) >= 5
     by_first = {" ".join(chain[0]): chain for chain in chains}
     session = by_first["run --fast --duration 60 --log session.csv"]
-    assert [c[0] for c in session] == ["run", "replay", "replay", "export", "export", "export", "export"]
+    assert [c[0] for c in session] == ["run", "replay", "replay", "replay", "export", "export", "export", "export"]
     identify = ["identify", "fin.csv", "--out", "model.toml", "--plot", "fin.png"]
     fin = next(chain for chain in chains if identify in chain)
     assert fin[0][0] == "run" and fin[-1] == ["analyze", "--suggest", "--config", "model.toml"]

@@ -22,6 +22,7 @@ from typing import Any
 import pytest
 
 from hpsctl.commands.replay import SWEPT
+from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime import study
 from hpsctl.runtime.study import Call, Part, run_parts
 from tests.conftest import hpsctl_here
@@ -186,3 +187,12 @@ def test_ctrl_c_on_a_pool_is_the_commands_one_line(tmp_path: Path) -> None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode == 130 and err.strip() == "hpsctl: interrupted", err
+
+
+def _ends_its_process() -> None:
+    os._exit(9)  # what the kernel's OOM killer does to a worker, as far as the pool can tell
+
+
+def test_a_worker_that_dies_is_one_line_not_a_broken_pool() -> None:
+    with pytest.raises(HpsctlError, match="ended before its run did"), study.study_executor(workers=2) as pool:
+        study.run_calls(pool, [Call(_ends_its_process, ())])

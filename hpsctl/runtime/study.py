@@ -22,7 +22,7 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -191,6 +191,9 @@ def _in_order(part: Part, progress: Callable[[str], None] | None) -> list[Any]:
 def _result(future: Future[Any]) -> Any:
     try:
         return future.result()
+    except BrokenExecutor:
+        raise HpsctlError("a worker process of the study ended before its run did (out of memory, or killed): "
+                          "run it again, with fewer --workers if memory is short") from None
     except ModuleNotFoundError as e:
         if e.name and e.name.split(".")[0] == "hpsctl":
             raise HpsctlError("the Dask workers cannot import hpsctl: install this hpsctl on them "

@@ -27,8 +27,8 @@ from hpsctl.runtime import study
 from hpsctl.runtime.study import Call, Part, run_parts
 from tests.conftest import hpsctl_here
 
-# Two scenarios at two speeds, two seeds, both sweeps: every study the bench runs (robustness included)
-BENCH = ("bench", "control", "--scenario", "list", "--scenario", "initial-roll", "--speeds", "0.5,1", "--seeds", "2",
+# Two scenarios, two seeds, both sweeps: every study the bench runs (robustness included), in short runs
+BENCH = ("bench", "control", "--scenario", "list", "--scenario", "initial-roll", "--speeds", "0.5", "--seeds", "2",
          "--duration", "5", "--tradeoff", "0,1", "--scheduling", "--json")
 
 

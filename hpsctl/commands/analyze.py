@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -251,7 +252,8 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
 def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
                       speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
                       tradeoff: list[float] | None = None, plot: Path | None = None,
-                      duration_s: float | None = None) -> dict[str, Any]:
+                      duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
+    """The bench and the studies asked for, their runs on `executor` (None: one after another here)."""
     names = scenarios or [n for n in SCENARIOS if not SCENARIOS[n].degraded]
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
@@ -267,17 +269,21 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
              + ((len(tradeoff) + 2) * seeds if tradeoff else 0) + LOAD_WEIGHT)
     with Steps(err, "bench", total) as steps:
         result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
-                           progress=lambda part: steps.done(part, seeds), duration_s=duration_s)
+                           progress=lambda part: steps.done(part, seeds), duration_s=duration_s,
+                           executor=executor)
         _load_python_control(steps)
-        result["robustness"] = robustness(config, speeds, nominal, progress=steps)
+        result["robustness"] = robustness(config, speeds, nominal, executor=executor,
+                                          progress=lambda part: steps(f"margins of {part}"))
         if any(SCENARIOS[n].degraded for n in names):
-            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True, progress=steps)
+            result["robustness_degraded"] = robustness(config, speeds, degraded, degraded=True, executor=executor,
+                                                       progress=lambda part: steps(f"margins of {part} (degraded)"))
         if scheduling:
             result["scheduling"] = speed_sweep(config, list(speeds), 1, lambda part: steps.done(f"speed sweep {part}"),
-                                               duration_s)
+                                               duration_s, executor=executor)
         if tradeoff:
             result["tradeoff"] = lean_tradeoff(config, tradeoff, seeds,
-                                               lambda part: steps.done(f"lean trade-off {part}", seeds), duration_s)
+                                               lambda part: steps.done(f"lean trade-off {part}", seeds), duration_s,
+                                               executor=executor)
     result["controllers"] = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
 
     def gains(c: Config) -> dict[str, float]:

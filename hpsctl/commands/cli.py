@@ -29,6 +29,9 @@ from hpsctl.runtime.signals import interrupt_on_termination, pressed_during_clea
 from hpsctl.sim.scenario_names import BENCH_SCENARIO_NAMES, DESCRIPTIONS
 
 if TYPE_CHECKING:
+    import contextlib
+    from concurrent.futures import Executor
+
     from hpsctl.log.foxglove_server import ServeAddress
 
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
@@ -217,6 +220,20 @@ def _together(*decorators: Decorator) -> Decorator:
 
 board_options = _together(port_option, host_option, udp_port_option, ble_name_option, ble_address_option,
                           hci_option)  # where the board is, for each --link
+# where a study's independent simulations run (hpsctl.runtime.study)
+study_options = _together(
+    click.option("--workers", type=_Integer(1, 1024), metavar="<int range>", default=None,
+                 help="Processes for the simulations (default: all cores; 1: one after another in this one)."),
+    _text("--dask", metavar="tcp://HOST:PORT", help="Run the simulations on this Dask scheduler's workers "
+                                                  "instead (needs the dask extra)."))
+
+
+def _study_executor(workers: int | None, dask: str | None) -> contextlib.AbstractContextManager[Executor]:
+    if workers is not None and dask is not None:
+        raise HpsctlError("--workers is this machine's processes and --dask a cluster's: give one of them")
+    from hpsctl.runtime.study import study_executor
+
+    return study_executor(workers=workers, dask=dask)
 
 
 # The config keys a command has no use for, with why: a --set of one is refused rather than ignored.
@@ -437,18 +454,45 @@ def _log_argument(help: str, *, many: bool = False) -> Decorator:
        help=f"Draw the dead-reckoned track (and the true one, or GPS) to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON summary to stdout.")
 @_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
+@_text("--sweep", metavar="KEY=FROM:TO:STEP", help="What-if once a value of KEY, one row each, e.g. "
+                                                   "control.inner.kp=0.5:2:0.25.")
+@study_options
 @force_option
 def replay(*, log: Path, config: Path | None, set_: tuple[str, ...], calibration: Path | None, out: Path | None,
-           plot: Path | None, track: Path | None, json_: bool, no_gyro_rescale: bool, force: bool) -> None:
+           plot: Path | None, track: Path | None, json_: bool, no_gyro_rescale: bool, sweep: str | None,
+           workers: int | None, dask: str | None, force: bool) -> None:
     """Re-run estimation and control from a log; what-if with other settings; plot."""
     from hpsctl.commands.replay import execute as replay_log
 
     with JsonReport(json_) as report:
+        if sweep is not None:
+            report.data.update(_sweep(log, sweep, config=config, set_=set_, calibration=calibration,
+                                      rescale_gyro=not no_gyro_rescale, json_=json_, workers=workers, dask=dask,
+                                      single=(out, plot, track)))
+            return
+        if workers is not None or dask is not None:
+            raise HpsctlError("--workers and --dask place --sweep's replays: a single replay runs here")
         refuse_unused(list(set_), _replay_unused(), "replay")
         report.data.update(replay_log(log, config_path=config, overrides=list(set_),
                                       calibration_path=calibration, out=out, plot=plot,
                                       rescale_gyro=not no_gyro_rescale, err=err_console,
                                       show=None if json_ else out_console, track=track, force=force))
+
+
+def _sweep(log: Path, text: str, *, config: Path | None, set_: tuple[str, ...], calibration: Path | None,
+           rescale_gyro: bool, json_: bool, workers: int | None, dask: str | None,
+           single: tuple[Path | None, ...]) -> dict[str, Any]:
+    from hpsctl.commands.replay import parse_sweep, sweep
+
+    spec = parse_sweep(text)
+    refuse_unused([*set_, spec.override(spec.values[0])], _replay_unused(), "replay")
+    if any(p is not None for p in single):
+        raise HpsctlError("--sweep replays the log once a value: --out, --plot and --track take a single replay; "
+                          "drop them or --sweep")
+    with _study_executor(workers, dask) as executor, err_console.status("sweeping") as status:
+        return sweep(log, spec, config_path=config, overrides=list(set_), calibration_path=calibration,
+                     rescale_gyro=rescale_gyro, err=err_console, show=None if json_ else out_console,
+                     executor=executor, progress=lambda text: status.update(f"sweeping: {text} replayed"))
 
 
 @app.command()
@@ -704,10 +748,11 @@ def bench_app() -> None:
         show_default="each scenario's own, 20-60 s")
 @_path("--plot", metavar="PNG", help=f"Draw the --tradeoff sweep to this PNG {needs('analysis')}.")
 @_flag("--json", "json_", help="Print one JSON object to stdout.")
+@study_options
 @force_option
 def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
                   suggested: bool, speeds: str, scheduling: bool, tradeoff: str | None, duration: float | None,
-                  plot: Path | None, json_: bool, force: bool) -> None:
+                  plot: Path | None, json_: bool, workers: int | None, dask: str | None, force: bool) -> None:
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side.
 
     [needs the analysis extra: .venv/bin/pip install -e '.[analysis]']
@@ -726,10 +771,11 @@ def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple
         raise HpsctlError("--plot draws the lean trade-off: give --tradeoff too, e.g. --tradeoff 0,0.5,1,1.5")
     if plot is not None:
         plot = _plot_target(plot, force)
-    result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
-                               speeds=speed_list, scheduling=scheduling, err=err_console,
-                               show=None if json_ else out_console, tradeoff=allowances, plot=plot,
-                               duration_s=duration)
+    with _study_executor(workers, dask) as executor:
+        result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggested,
+                                   speeds=speed_list, scheduling=scheduling, err=err_console,
+                                   show=None if json_ else out_console, tradeoff=allowances, plot=plot,
+                                   duration_s=duration, executor=executor)
     if json_:
         _print_json(result)
 

@@ -98,3 +98,63 @@ def test_the_doc_names_every_folder_and_module() -> None:
     modules = sorted({p.stem for p in _sources() if p.stem not in ("__init__", "__main__")})
     missing = [m for m in modules if f"`{m}`" not in doc]
     assert not missing, f"docs/architecture.md does not name these modules: {missing}"
+
+
+def _top_level(tree: ast.Module) -> tuple[set[str], list[str]]:
+    """The names a module binds at its top level, and its public functions and classes."""
+    bound: set[str] = set()
+    public: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            bound.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            bound.add(node.id)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            bound.update((a.asname or a.name).split(".")[0] for a in node.names)
+    public = [n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+              and not n.name.startswith("_")]
+    return bound, public
+
+
+def _declared_all(tree: ast.Module) -> list[str] | None:
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in node.targets):
+            return list(ast.literal_eval(node.value))
+    return None
+
+
+def test_every_module_declares_its_public_names() -> None:
+    """`__all__` in every module: each of its public functions and classes named, and nothing it does not bind."""
+    problems = []
+    for path in _sources():
+        if path.name == "__main__.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        declared = _declared_all(tree)
+        where = path.relative_to(ROOT)
+        if declared is None:
+            problems.append(f"{where}: no __all__")
+            continue
+        bound, public = _top_level(tree)
+        problems += [f"{where}: __all__ names {n}, which it does not define" for n in declared if n not in bound]
+        problems += [f"{where}: {n} is public but not in __all__ (or name it _{n})" for n in public
+                     if n not in declared]
+    assert not problems, problems
+
+
+def test_the_core_documents_every_public_function_and_class() -> None:
+    missing = []
+    for path in _sources():
+        if _folder(path) != "core":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in tree.body:
+            if not isinstance(node, (ast.FunctionDef, ast.ClassDef)) or node.name.startswith("_"):
+                continue
+            if ast.get_docstring(node) is None:
+                missing.append(f"{path.relative_to(ROOT)}: {node.name}")
+            if isinstance(node, ast.ClassDef):
+                missing += [f"{path.relative_to(ROOT)}: {node.name}.{m.name}" for m in node.body
+                            if isinstance(m, ast.FunctionDef) and not m.name.startswith("_")
+                            and ast.get_docstring(m) is None]
+    assert not missing, missing

@@ -27,6 +27,17 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.sim.analysis import analyze, build_loops, controller_model, python_control, suggest, suggested_config
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
+__all__ = [
+    "analysis_table",
+    "bench_table",
+    "plot_analysis",
+    "plot_tradeoff",
+    "run_analyze",
+    "run_bench_control",
+    "speed_table",
+    "tradeoff_table",
+]
+
 
 def _f(x: Any, fmt: str = ".2f") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)

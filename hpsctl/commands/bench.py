@@ -36,6 +36,24 @@ from hpsctl.core.control.registry import controller_entry, controllers
 from hpsctl.runtime.simulate import simulate_run
 from hpsctl.runtime.study import Call, Part, run_calls, run_parts
 
+__all__ = [
+    "SCENARIOS",
+    "BenchScenario",
+    "at_speed",
+    "bench_controllers",
+    "bench_scenario",
+    "controller_config",
+    "fin_effort_line",
+    "lean_tradeoff",
+    "margins_at",
+    "matched_lean",
+    "robustness",
+    "run_bench",
+    "run_one",
+    "speed_sweep",
+    "suggested_for",
+]
+
 
 def bench_controllers() -> tuple[str, ...]:
     """Open loop ("none"), the published baselines, then the others: from core.control.registry, when asked."""

@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from hpsctl.core.config import Config
     from hpsctl.runtime.connect import LinkChoice
 
+__all__ = ["calibration_for_run", "from_log", "wizard"]
+
 DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.runtime.calibration.DEFAULT_PATH, without importing numpy
 
 

@@ -34,6 +34,27 @@ if TYPE_CHECKING:
 
     from hpsctl.log.foxglove_server import ServeAddress
 
+__all__ = [
+    "JsonReport",
+    "analyze_command",
+    "app",
+    "bench_app",
+    "bench_control",
+    "calibrate",
+    "check_options",
+    "export",
+    "identify_command",
+    "load_config",
+    "main",
+    "needs",
+    "ports_command",
+    "refuse_unused",
+    "replay",
+    "run",
+    "scan",
+    "simboard",
+]
+
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)  # a path is never broken in two
 # Piped (not a terminal), output must be whole: no table cut to 80 columns, no command line broken in two.
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 10_000)

@@ -16,6 +16,20 @@ if TYPE_CHECKING:  # rich's widgets are imported when the panel is drawn: a run 
     from rich.panel import Panel
     from rich.text import Text
 
+__all__ = [
+    "BAR_RANGE_DEG",
+    "Dashboard",
+    "MiddlePath",
+    "View",
+    "board_losses_short",
+    "board_losses_text",
+    "horizon_bar",
+    "middle",
+    "pilot_line",
+    "render",
+    "status_line",
+]
+
 BAR_WIDTH = 45
 BAR_RANGE_DEG = 30.0
 

@@ -12,6 +12,8 @@ import signal
 import sys
 from types import FrameType
 
+__all__ = ["main"]
+
 _EARLY = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 

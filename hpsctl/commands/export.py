@@ -10,6 +10,8 @@ from hpsctl.commands.progress import Steps
 from hpsctl.core.errors import HpsctlError
 from hpsctl.log.export import Exported, export_mcap, export_parquet, export_plotjuggler, export_tlog
 
+__all__ = ["execute"]
+
 
 def execute(log: Path, *, mcap: Path | None, parquet: Path | None, plotjuggler: Path | None, rescale_gyro: bool,
             err: Console, tlog: Path | None = None, force: bool = False) -> list[Exported]:

@@ -52,6 +52,24 @@ from hpsctl.runtime.replay import replay
 from hpsctl.sim.analysis import roll_model
 from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
 
+__all__ = [
+    "apply_values",
+    "coast",
+    "disagreements",
+    "execute",
+    "fins_cross_flow_n_m_s2",
+    "glide",
+    "guess_test",
+    "identified_values",
+    "identify",
+    "log_motion",
+    "log_speeds",
+    "model_with",
+    "plot_result",
+    "result_table",
+    "write_model",
+]
+
 TESTS = ("decay", "incline", "fin", "coast")
 LINEAR_DAMPING_SD_FLOOR_N_M_S = 0.1  # a config that says 0 is not taken as knowing it is 0
 MAX_LIFT_SLOPE_PER_RAD = 10.0  # fins.lift_slope_per_rad's own bound: thin-aerofoil theory gives 2 pi

@@ -10,6 +10,8 @@ import threading
 from collections.abc import Callable
 from typing import Any, TextIO
 
+__all__ = ["KeyReader"]
+
 
 class KeyReader:
     """Calls `on_key(character)` for each key pressed on the terminal, from its own thread.

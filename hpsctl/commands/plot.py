@@ -11,6 +11,8 @@ from hpsctl.core.gps import GpsFix
 from hpsctl.core.track import Track
 from hpsctl.runtime.replay import Trace
 
+__all__ = ["plot_trace", "plot_track", "pyplot", "save_figure"]
+
 EVENT_COLOURS = {"lost": "tab:red", "reconnected": "tab:green", "stale": "tab:orange", "bad frame": "tab:purple"}
 
 

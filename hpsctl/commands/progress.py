@@ -18,6 +18,8 @@ from rich.console import Console
 if TYPE_CHECKING:  # rich.progress (rich.live, rich.table) is imported when a bar is drawn: not at each run's start
     from rich.progress import Progress, TaskID
 
+__all__ = ["Steps"]
+
 
 class Steps:
     """`with Steps(err, "bench", total=48) as steps: ... steps.done("sprint at 0.5 m/s: cascade")`.

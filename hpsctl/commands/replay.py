@@ -32,6 +32,22 @@ from hpsctl.runtime.study import Call, run_calls
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 from hpsctl.sim.scenarios import make_scenario
 
+__all__ = [
+    "SUMMARY_ROWS",
+    "SWEPT",
+    "Sweep",
+    "execute",
+    "parse_sweep",
+    "recorded_calibration",
+    "recorded_excitation",
+    "replay_config",
+    "summary_table",
+    "sweep",
+    "sweep_table",
+    "track_line",
+    "what_if_figures",
+]
+
 PROGRESS_FROM_BYTES = 2_000_000  # about 5 s of work: below that a bar only flickers
 PLOT_BYTES = 1_500_000  # a plot takes about as long as replaying this much of a log (the bar's time left)
 

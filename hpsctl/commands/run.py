@@ -45,6 +45,24 @@ if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs w
     from hpsctl.runtime.gamepad import GamepadReader
     from hpsctl.runtime.gps_reader import GpsReader
 
+__all__ = [
+    "OutputWatch",
+    "RunOptions",
+    "Started",
+    "board_losses_summary",
+    "dashboard_view",
+    "execute",
+    "platform_text",
+    "run_meta",
+    "start_foxglove",
+    "start_gamepad",
+    "start_mavlink",
+    "start_mcap",
+    "started_utc",
+    "summarize",
+    "summary_table",
+]
+
 DASHBOARD_HZ = 10
 SLOW_LINK_MS = 30.0
 

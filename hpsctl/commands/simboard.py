@@ -34,6 +34,8 @@ from hpsctl.platform.clock import WallClock
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 
+__all__ = ["control", "parse_hostport", "serve_pty", "serve_udp"]
+
 MAX_WAIT_S = 1.0  # the longest it sleeps with nothing to do (a board with no timer due: never, in practice)
 
 

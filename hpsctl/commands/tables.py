@@ -9,6 +9,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+__all__ = ["show_table"]
+
 
 def show_table(console: Console, table: Table) -> None:
     caption: Any = table.caption

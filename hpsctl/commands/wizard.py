@@ -32,6 +32,18 @@ from hpsctl.platform.clock import Clock
 from hpsctl.runtime import calibration as cal
 from hpsctl.sim.board import SimBoard
 
+__all__ = [
+    "HumanOperator",
+    "Operator",
+    "Sampler",
+    "SimOperator",
+    "WizardResult",
+    "board_info",
+    "gyro_bias_from_log",
+    "results_table",
+    "run_wizard",
+]
+
 IDENTITY = rotation_rpy_deg(0.0, 0.0, 0.0)
 POSE_S = 1.0
 LEVEL_S = 2.0

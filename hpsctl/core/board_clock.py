@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from enum import Enum
 
+__all__ = ["BoardClock", "Step"]
+
 BACKWARDS_S = 1.0
 AHEAD_RATIO = 1.05
 AHEAD_SLACK_S = 0.5

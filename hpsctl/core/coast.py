@@ -16,6 +16,8 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+__all__ = ["CoastFit", "fit_coast"]
+
 
 class CoastFit(NamedTuple):
     """A glide's fit: C_D A with its standard error, the deceleration slope, the first speed, the samples used."""

@@ -22,9 +22,46 @@ from typing import Any
 from hpsctl.core.controller_names import CONTROLLER_NAMES
 from hpsctl.core.errors import HpsctlError
 
+__all__ = [
+    "PAD_AXES",
+    "PAD_BUTTONS",
+    "TOO_DEEP",
+    "Config",
+    "ControlConfig",
+    "EstimatorConfig",
+    "FinConfig",
+    "IdentifiedConfig",
+    "InnerLoopConfig",
+    "LinkConfig",
+    "LoopConfig",
+    "MountingConfig",
+    "OuterLoopConfig",
+    "PilotConfig",
+    "Px4PdConfig",
+    "SensorSimConfig",
+    "SimConfig",
+    "ThesisPidConfig",
+    "TrackConfig",
+    "VehicleConfig",
+    "build_config",
+    "choice",
+    "from_table",
+    "key_fingerprint",
+    "loggable",
+    "num",
+    "parse_override",
+    "reference_markdown",
+    "refuse_unused",
+    "to_dict",
+    "toml_parser",
+    "upgrade_recorded",
+    "vec",
+]
+
 
 def num(default: float, lo: float | None = None, hi: float | None = None, unit: str = "",
         doc: str = "") -> Any:
+    """A number setting's field: its default, range, unit and source (the doc the reference tables show)."""
     return field(default=default, metadata={"lo": lo, "hi": hi, "unit": unit, "doc": doc})
 
 
@@ -34,11 +71,13 @@ def vec(default: tuple[float, float, float], unit: str = "", doc: str = "", *, l
 
 
 def choice(default: str, options: Collection[str], doc: str = "") -> Any:
+    """A setting's field that takes one of `options`."""
     return field(default=default, metadata={"options": options, "doc": doc})
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
+    """[vehicle]: the hull's mass, stability, inertia, damping, speed and propulsion, each with its source."""
     name: str = field(default="underdawg", metadata={"doc": "label shown in logs"})
     mass_kg: float = num(181.44, 0.1, 5000, "kg", "thesis table 2.1")
     metacentric_height_m: float = num(0.0366, 0.0001, 2.0, "m",
@@ -74,6 +113,7 @@ class VehicleConfig:
 
 @dataclass(frozen=True)
 class FinConfig:
+    """[fins]: the elevators' size, arm, lift and limits, and the rudders that damp roll."""
     chord_m: float = num(0.247, 0.005, 2.0, "m", "thesis table 3.4")
     span_m: float = num(0.5, 0.005, 2.0, "m", "thesis table 3.4")
     moment_arm_m: float = num(0.45, 0.005, 5.0, "m", "assumed: roll axis to fin centre of lift (all four fins)")
@@ -104,6 +144,7 @@ class FinConfig:
 
 @dataclass(frozen=True)
 class MountingConfig:
+    """[mounting]: how the board sits in the hull: its rotation and its lever arm from the roll axis."""
     board_to_vehicle_rpy_deg: tuple[float, float, float] = vec(
         (180.0, 0.0, 0.0), "deg",
         "board->vehicle rotation (roll, pitch, yaw); 180,0,0 = component side up, antenna forward",
@@ -115,6 +156,7 @@ class MountingConfig:
 
 @dataclass(frozen=True)
 class EstimatorConfig:
+    """[estimator]: the complementary filter's time constants, accelerometer gate and lever-arm compensation."""
     time_constant_s: float = num(1.0, 0.02, 100.0, "s", "accelerometer blend time constant")
     bias_time_constant_s: float = num(20.0, 0.5, 10000.0, "s", "gyro-bias tracking time")
     accel_gate_g: float = num(0.15, 0.01, 2.0, "g", "|f| deviation at which accel is ignored")
@@ -124,12 +166,14 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class OuterLoopConfig:
+    """[control.outer]: the cascade's roll loop (roll error to rate setpoint)."""
     kp_per_s: float = num(3.9161, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
     rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
 
 
 @dataclass(frozen=True)
 class InnerLoopConfig:
+    """[control.inner]: the cascade's rate PID (rate error to fin deflection)."""
     kp: float = num(4.9131, 0.0, 100.0, "deg/(deg/s)", "analyze --suggest: SIMC, tau_c = 0.1 s (docs/control.md)")
     ki: float = num(9.6201, 0.0, 1000.0, "deg/deg", "SIMC: kp / (4 (tau_c + delay))")
     kd: float = num(0.0, 0.0, 100.0, "deg/(deg/s^2)")
@@ -146,6 +190,7 @@ class InnerLoopConfig:
 
 @dataclass(frozen=True)
 class ThesisPidConfig:
+    """[control.thesis]: the thesis's PID as published (section 4.4), a baseline."""
     kp: float = num(4.0, 0.0, 100.0, "deg/deg", "thesis section 4.4")
     ki: float = num(1.0, 0.0, 100.0, "deg/(deg s)", "thesis section 4.4")
     kd: float = num(1.0, 0.0, 100.0, "deg/(deg/s)", "thesis section 4.4")
@@ -155,6 +200,7 @@ class ThesisPidConfig:
 
 @dataclass(frozen=True)
 class Px4PdConfig:
+    """[control.px4]: PX4's UUV attitude PD with its defaults, a baseline."""
     roll_p: float = num(4.0, 0.0, 100.0, "1/rad", "UUV_ROLL_P, PX4's default: normalised output per rad")
     roll_d: float = num(1.5, 0.0, 100.0, "s/rad", "UUV_ROLL_D, PX4's default: normalised output per rad/s")
     full_deflection_deg: float = num(45.0, 1.0, 90.0, "deg", "the deflection PX4's +-1 stands for")
@@ -162,6 +208,7 @@ class Px4PdConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
+    """[control]: which controller, the setpoint, the deadband and its release, lean allowance and scheduling."""
     controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{k}: {v}" for k, v in CONTROLLER_NAMES.items()))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
     deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
@@ -190,12 +237,14 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class LoopConfig:
+    """[loop]: the control rate and when data counts as stale."""
     rate_hz: float = num(100.0, 1.0, 2000.0, "Hz")
     stale_after_periods: int = num(5, 1, 1000, "periods", "no new sample this long -> neutral")
 
 
 @dataclass(frozen=True)
 class SensorSimConfig:
+    """[sim.sensor]: the simulated IMU's settings and errors."""
     accel_fs_g: int = field(default=2, metadata={"options": (2, 4, 8, 16), "unit": "g"})
     gyro_fs_dps: int = field(default=245, metadata={"options": (125, 245, 500, 1000, 2000),
                                                     "unit": "dps"})
@@ -211,6 +260,7 @@ class SensorSimConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """[sim]: the simulated pool: disturbances, the pilot's power and cadence, the link's faults."""
     sensor: SensorSimConfig = field(default_factory=SensorSimConfig)
     disturbance_rms_n_m: float = num(0.3, 0.0, 1000.0, "N m", "random moment (divers, walls)")
     pilot_power_w: float = num(50.0, 0.0, 2000.0, "W", "the pilot's sprint (push-off and sprint scenarios), at "
@@ -277,6 +327,7 @@ class IdentifiedConfig:
 
 @dataclass(frozen=True)
 class LinkConfig:
+    """[link]: the link key and the UDP command rate."""
     key_hex: str = field(default="", metadata={
         "doc": "link key, the firmware's HPS_LINK_KEY_HEX (32-64 hex digits); empty = commands are not authenticated"})
     udp_command_rate_hz: float = num(25.0, 1.0, 200.0, "Hz",
@@ -292,6 +343,7 @@ PAD_BUTTONS = ("a", "b", "x", "y", "back", "guide", "start", "leftstick", "right
 
 @dataclass(frozen=True)
 class PilotConfig:
+    """[pilot]: the gamepad's axes and buttons, deadzone, expo and limits."""
     roll_axis: str = choice("leftx", PAD_AXES, "roll-setpoint offset (right: starboard down); in a direct "
                             "override, the fin")
     pitch_axis: str = choice("lefty", PAD_AXES, "pitch trim as common-mode fin (forward: trailing edges down)")
@@ -316,6 +368,7 @@ class PilotConfig:
 
 @dataclass(frozen=True)
 class Config:
+    """Every setting, validated: built from defaults, a TOML file and --set overrides (`build_config`)."""
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     fins: FinConfig = field(default_factory=FinConfig)
     mounting: MountingConfig = field(default_factory=MountingConfig)
@@ -330,6 +383,7 @@ class Config:
 
     @property
     def link_key(self) -> bytes | None:
+        """The link key as bytes, or None for an unkeyed link."""
         return bytes.fromhex(self.link.key_hex) if self.link.key_hex else None
 
 

@@ -1,5 +1,7 @@
 """The one error type that reaches the user as a single line."""
 
+__all__ = ["ANALYSIS_EXTRA", "HpsctlError", "install_command"]
+
 
 class HpsctlError(Exception):
     """A problem the user can fix: the message names it and says how."""

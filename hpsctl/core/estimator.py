@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 from hpsctl.core.imu import DEG, G0_M_S2, Vec3
 
+__all__ = ["EstimatorSettings", "RollEstimator", "noise_densities"]
+
 SEED_SAMPLES = 8  # control waits this many samples after a (re)start: rate, derivative and bias settle
 _SEED_G = (0.5, 1.5)  # the first sample must look like gravity: not taken mid-shake
 _INV_G = 1.0 / G0_M_S2
@@ -67,6 +69,7 @@ STILL_MIN_S = 0.5  # a run counts once it has lasted this long: a hull released 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
+    """The estimator's constants, from [estimator] and the mounting's lever arm."""
     time_constant_s: float = 1.0
     bias_time_constant_s: float = 20.0
     accel_gate_g: float = 0.15
@@ -112,6 +115,7 @@ class RollEstimator:
         self.reset()
 
     def reset(self) -> None:
+        """Forget the state: the next sample seeds roll from the accelerometer."""
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
         self.rate_rad_s = 0.0

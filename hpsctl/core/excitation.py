@@ -20,6 +20,8 @@ from enum import Enum
 
 from hpsctl.core.errors import HpsctlError
 
+__all__ = ["Excitation", "ExcitationKind", "ExcitationSignal", "parse_excitation"]
+
 KINDS_TEXT = "doublet, chirp or prbs"
 EXAMPLE = "chirp:0.2-5Hz:8deg:60s"
 MAX_BAND_HZ = 20.0

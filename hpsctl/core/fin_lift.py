@@ -6,6 +6,8 @@ import math
 
 from hpsctl.core.config import FinConfig
 
+__all__ = ["helmbold_lift_slope", "lift_slope_per_rad"]
+
 
 def helmbold_lift_slope(aspect_ratio: float) -> float:
     """dC_L/d(alpha) per rad for a low-aspect-ratio wing (Helmbold's equation)."""

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+__all__ = ["FreeRoll", "NoRelease", "fit_free_roll"]
+
 MIN_RELEASE_DEG = 3.0  # below this the release is lost in the noise
 FIT_SPAN_S = 30.0
 MIN_SAMPLES = 50

@@ -22,6 +22,19 @@ from typing import Any, NamedTuple
 
 from hpsctl.core.errors import HpsctlError, install_command
 
+__all__ = [
+    "EVENT_PREFIX",
+    "GPS_EXTRA",
+    "GpsFix",
+    "NmeaCounts",
+    "NmeaParser",
+    "gps_event",
+    "gps_from_event",
+    "local_m",
+    "path_length_m",
+    "pynmea2_or_hint",
+]
+
 GPS_EXTRA = f"{install_command('gps')} in hpsctl's checkout (pynmea2)"
 EVENT_PREFIX = "gps fix "
 _EVENT = re.compile(r"^gps fix (-?\d+\.\d+) (-?\d+\.\d+) q (\d+) sats (\d+|-) hdop (\d+\.\d+|-) utc (\S+) (\w+)$")

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 from hpsctl.core.screen import FORGED_KINDS
 
+__all__ = ["HealthSnapshot", "LinkHealth", "SampleSequence", "percentile"]
+
 _WINDOW = 256
 _HALF = 128
 _SEEN, _MISSING = 1, 2  # window marks; a fresh bytearray's 0 means not yet known

@@ -41,6 +41,23 @@ from typing import Any, NamedTuple
 from hpsctl.core.imu import DEG, G0_M_S2
 from hpsctl.core.servo import SERVO_PERIOD_S, servo_mean, servo_track
 
+__all__ = [
+    "Curve",
+    "Estimate",
+    "Identified",
+    "Motion",
+    "Release",
+    "Shift",
+    "TestNeeds",
+    "estimate",
+    "find_release",
+    "find_shift",
+    "fit_decay",
+    "fit_fin",
+    "fit_incline",
+    "motion_from_rows",
+]
+
 MIN_RELEASE_DEG = 5.0
 DECAY_SPAN_S = 25.0
 MOVE_DPS = 3.0  # the hull is moving once its rate (less its median) passes this or a quarter of its peak
@@ -73,19 +90,23 @@ class TestNeeds(ValueError):
 
 @dataclass(frozen=True)
 class Estimate:
+    """A fitted value with its 95 % interval, unit and standard error."""
     value: float
     ci95: tuple[float, float]
     unit: str
     se: float = 0.0  # the standard error the interval came from (0: taken as known)
 
     def as_dict(self) -> dict[str, Any]:
+        """The estimate as `--json` gives it."""
         return {"value": self.value, "ci95": [self.ci95[0], self.ci95[1]], "unit": self.unit}
 
     def contains(self, x: float) -> bool:
+        """`x` lies in the 95 % interval."""
         return self.ci95[0] <= x <= self.ci95[1]
 
 
 def estimate(value: float, se: float, unit: str, dof: float = math.inf) -> Estimate:
+    """An estimate whose interval is Student's t at `dof` degrees of freedom times `se`."""
     q = _t95(dof)
     return Estimate(value, (value - q * se, value + q * se), unit, se)
 
@@ -125,6 +146,7 @@ class Curve(NamedTuple):
 
 @dataclass(frozen=True)
 class Identified:
+    """One test's fit: its estimates, residual, samples, the curves to plot, notes and warnings."""
     test: str
     estimates: dict[str, Estimate]
     residual_rms: float
@@ -135,6 +157,7 @@ class Identified:
     warnings: tuple[str, ...] = field(default_factory=tuple)  # one line each: the fit ran, but look at this
 
     def as_dict(self) -> dict[str, Any]:
+        """The fit as `--json` gives it."""
         return {"test": self.test, "estimates": {k: e.as_dict() for k, e in self.estimates.items()},
                 "residual_rms": self.residual_rms, "residual_unit": self.residual_unit, "samples": self.samples,
                 "notes": list(self.notes), "warnings": list(self.warnings)}

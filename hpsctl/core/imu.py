@@ -13,6 +13,27 @@ from typing import Any
 
 from hpsctl.core.errors import HpsctlError
 
+__all__ = [
+    "ACCEL_MG_PER_LSB",
+    "DEG",
+    "G0_M_S2",
+    "GYRO_MDPS_PER_LSB",
+    "WHOAMI_CHIPS",
+    "Calibration",
+    "Mat3",
+    "Scaler",
+    "SensorSettings",
+    "Vec3",
+    "accel_fs_code",
+    "calibration_from_record",
+    "gyro_fs_code",
+    "mat_mul",
+    "mat_vec",
+    "odr_code",
+    "rotation_rpy_deg",
+    "transpose",
+]
+
 G0_M_S2 = 9.80665
 DEG = math.pi / 180.0
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+__all__ = ["clamp", "clamp_abs"]
+
 
 def clamp(x: float, lo: float, hi: float) -> float:
     """`x` limited to [lo, hi] (lo <= hi); a NaN stays NaN, for the caller's own check to catch."""

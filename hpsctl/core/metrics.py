@@ -10,6 +10,8 @@ from hpsctl.core.health import percentile
 from hpsctl.core.limits import clamp
 from hpsctl.core.station import ControlState, Estimate, Tick
 
+__all__ = ["Histogram", "RunMetrics"]
+
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
 RECENT_TICKS = 1000  # the dashboard's lateness p99 is over this many ticks
 

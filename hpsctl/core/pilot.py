@@ -15,6 +15,19 @@ from dataclasses import dataclass
 
 from hpsctl.core.config import PAD_AXES, PAD_BUTTONS, PilotConfig
 
+__all__ = [
+    "NO_PAD",
+    "PadReading",
+    "PilotInput",
+    "PilotState",
+    "bounded",
+    "pilot_event",
+    "pilot_from_event",
+    "shape",
+    "start",
+    "step",
+]
+
 THROTTLE_AT_REST = 0.5  # the thesis's default: half the throttle's range
 
 

@@ -24,6 +24,45 @@ from typing import ClassVar, NamedTuple, Union
 
 from cobs import cobs
 
+__all__ = [
+    "BLE_DEFAULT_PAYLOAD",
+    "KEYED_MIN_PACKET",
+    "MAX_FRAME_BYTES",
+    "Command",
+    "CommandFlag",
+    "FrameError",
+    "FrameType",
+    "Health",
+    "Hello",
+    "HelloFlag",
+    "ImuFrame",
+    "ImuSample",
+    "Open",
+    "OpenFlag",
+    "Packetizer",
+    "Refusal",
+    "ResetCause",
+    "Status",
+    "StatusFlag",
+    "Transport",
+    "auth_tag",
+    "batch_for",
+    "cobs_frame",
+    "crc16",
+    "decode",
+    "encode",
+    "encode_command",
+    "encode_health",
+    "encode_hello",
+    "encode_imu",
+    "encode_open",
+    "encode_status",
+    "frame_interval_s",
+    "reset_cause_text",
+    "seal",
+    "verify",
+]
+
 PROTOCOL_VERSION = 2
 MAX_FRAME_BYTES = 244  # an ATT_MTU of 247 minus the 3-byte notification header
 MAX_SAMPLES_PER_FRAME = 16

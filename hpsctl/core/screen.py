@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from hpsctl.core import protocol as p
 from hpsctl.core.session import Epochs
 
+__all__ = ["FORGED_KINDS", "FrameScreen", "ScreenView", "TokenBucket"]
+
 DROP_KINDS = ("crc", "malformed", "forged", "stale", "rate_limited", "inbox_full")
 FORGED_KINDS = ("forged", "stale")  # frames that claim to be the board's and are refused
 LATE_WINDOW_US = 500_000  # a frame this much older than the newest is a replay (or forged), not UDP reordering

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+__all__ = ["SERVO_PERIOD_S", "ServoTrack", "servo_angle", "servo_area", "servo_mean", "servo_track"]
+
 SERVO_PERIOD_S = 0.020  # the servo pulse's period: 50 Hz, the standard for hobby servos
 
 

@@ -21,6 +21,18 @@ from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import SensorSettings
 
+__all__ = [
+    "LOSS_COUNTS",
+    "BoardLosses",
+    "BoardSession",
+    "Epochs",
+    "HelloVerdict",
+    "HostSession",
+    "Phase",
+    "StatusOutcome",
+    "hello_problem",
+]
+
 OPEN_RETRY_S = 0.5
 KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
 NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why

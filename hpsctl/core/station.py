@@ -28,6 +28,26 @@ from hpsctl.core.pilot import PilotInput, bounded
 from hpsctl.core.session import BoardLosses, HelloVerdict, HostSession, Phase
 from hpsctl.core.tuning import param_value, tune_config, tune_event
 
+__all__ = [
+    "ENGAGED",
+    "SPEED_RANGE_M_S",
+    "SPEED_STEP_M_S",
+    "ControlState",
+    "Estimate",
+    "Kind",
+    "Received",
+    "Station",
+    "Tick",
+    "build_controller",
+    "estimator_settings",
+    "fin_mixer",
+    "losses_note",
+    "mode",
+    "speed_event",
+    "speed_from_event",
+    "speed_input",
+]
+
 STATUS_FRESH_S = 0.5
 UNAUTHENTIC = ("wrong_key", "downgrade", "unauthenticated", "needs_key", "unexpected_tag", "unverified_key_error")
 _RAD_TO_DEG = 1.0 / DEG
@@ -35,6 +55,7 @@ _NEUTRAL = int(p.CommandFlag.NEUTRAL)
 
 
 class ControlState(str, Enum):
+    """Who commands the fins at a tick, in the log's words."""
     WAITING = "waiting"  # no board session yet, or not open
     STALE = "stale"
     OPEN_LOOP = "open-loop"
@@ -85,6 +106,7 @@ class Estimate:
 
 @dataclass(slots=True, kw_only=True)
 class Received:
+    """What one board frame was, did and told the station."""
     kind: Kind
     frame: p.Frame | None = None
     estimates: tuple[Estimate, ...] = ()
@@ -106,6 +128,7 @@ def losses_note(rose: dict[str, int], losses: BoardLosses) -> str:
 
 @dataclass(slots=True, kw_only=True)
 class Tick:
+    """One control tick: the state, the estimate, the command and the frames to send."""
     t_s: float
     state: ControlState
     roll_deg: float
@@ -158,6 +181,7 @@ def build_controller(config: Config) -> Controller:
 
 
 def estimator_settings(config: Config) -> EstimatorSettings:
+    """The estimator's settings from the config."""
     e = config.estimator
     return EstimatorSettings(e.time_constant_s, e.bias_time_constant_s, e.accel_gate_g,
                              config.mounting.lever_arm_m, e.lever_arm_compensation,
@@ -175,6 +199,7 @@ def speed_event(speed_m_s: float, gain_scale: float) -> str:
 
 
 def speed_from_event(text: str) -> float | None:
+    """The speed a log's speed event set, or None for any other event."""
     if not text.startswith("speed ") or " m/s" not in text:
         return None
     try:
@@ -191,6 +216,11 @@ def speed_input(speed_m_s: float) -> float:
 
 
 class Station:
+    """The ground station's pipeline, pure: board frames in, estimates, commands and host frames out.
+
+    Time is an input (`receive(raw, t_s)`, `tick(t_s)`); the shell owns the clock, the link and the log.
+    """
+
     def __init__(self, config: Config, calibration: Calibration | None = None, *, open_loop: bool = False,
                  entropy: bytes = b"hpsctl", keyed: bool | None = None, excitation: Excitation | None = None) -> None:
         """`entropy` makes the session's challenges unpredictable (the shell passes os.urandom);
@@ -228,11 +258,13 @@ class Station:
 
     @property
     def hello(self) -> p.Hello | None:
+        """The adopted board session's HELLO, or None before one."""
         board = self.session.board
         return None if board is None else board.hello
 
     @property
     def status(self) -> p.Status | None:
+        """The board's last accepted STATUS."""
         return self.session.status
 
     def set_speed_m_s(self, speed_m_s: float) -> None:
@@ -393,6 +425,7 @@ class Station:
                                  2 * interval + self.period_s)
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
+        """IMU samples in: placed on the board's time line, scaled, estimated; the estimates they gave."""
         scaler = self._scaler
         if scaler is None:
             self.samples_before_hello += len(samples)

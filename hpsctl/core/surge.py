@@ -21,6 +21,20 @@ import math
 
 from hpsctl.core.config import VehicleConfig
 
+__all__ = [
+    "Surge",
+    "coast_speed_m_s",
+    "cruise_power_w",
+    "drag_area_m2",
+    "drag_n",
+    "static_thrust_n",
+    "steady_speed_m_s",
+    "surge_accel_m_s2",
+    "surge_mass_kg",
+    "surge_time_constant_s",
+    "thrust_n",
+]
+
 
 def surge_mass_kg(vehicle: VehicleConfig) -> float:
     """The mass the thrust accelerates: vehicle, pilot, floodwater and the surge added mass."""

@@ -38,6 +38,8 @@ from hpsctl.core.imu import DEG, Vec3
 if TYPE_CHECKING:  # the NMEA module is the GPS's: a run without --gps (and the log's rows) need not load it
     from hpsctl.core.gps import GpsFix
 
+__all__ = ["DeadReckoner", "Pose", "Track", "TrackBound", "board_offset_m"]
+
 _GAP_S = 0.2  # a board-time step longer than this (a reboot, lost samples) is timed by the host instead
 
 

@@ -90,7 +90,7 @@ def _field_meta(key: str) -> dict[str, Any]:
     return {} if found is None else dict(found.metadata)  # a property (fins.command_limit_deg) has none
 
 
-def range_text(key: str) -> str:
+def _range_text(key: str) -> str:
     """The range a config key allows, in words, with its unit."""
     meta = _field_meta(key)
     return f"{meta['lo']:g} to {meta['hi']:g} {meta.get('unit', '')}".rstrip()
@@ -107,7 +107,7 @@ def tune_config(config: Config, key: str, value: float) -> Config:
         raise HpsctlError(f"{param.param_id} ({key}) is a gain of the {param.controller} controller, and this "
                           f"run uses {config.control.controller}")
     if not math.isfinite(value):
-        raise HpsctlError(f"{param.param_id} = {value!r}: expected a finite number ({range_text(key)})")
+        raise HpsctlError(f"{param.param_id} = {value!r}: expected a finite number ({_range_text(key)})")
     data = to_dict(config)
     node = data
     *path, leaf = key.split(".")

@@ -13,6 +13,8 @@ from typing import Protocol, TypeVar
 
 from hpsctl.core.screen import FrameScreen
 
+__all__ = ["INBOX_MAX", "Link", "LinkEvent", "LinkState", "Mailbox", "Opens", "OwnedLink"]
+
 INBOX_MAX = 512  # frames waiting for the loop; a fuller inbox drops its oldest (a flood, or a loop held up)
 
 

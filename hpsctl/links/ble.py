@@ -33,6 +33,8 @@ if TYPE_CHECKING:
     from bleak.backends.device import BLEDevice
     from bleak.backends.scanner import AdvertisementData, BaseBleakScanner
 
+__all__ = ["BleBackends", "BleLink", "Found", "bluetooth_error", "discover", "scan_lines"]
+
 SERVICE_UUID = "7b1e0001-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 TELEMETRY_UUID = "7b1e0002-8a8c-4c2d-9d3f-5d1a3c6e2b10"
 COMMAND_UUID = "7b1e0003-8a8c-4c2d-9d3f-5d1a3c6e2b10"

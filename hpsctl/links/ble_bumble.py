@@ -33,6 +33,8 @@ from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.links import ble
 from hpsctl.links.ble import BleBackends
 
+__all__ = ["BumbleClient", "BumbleScanner", "HciRadio", "Radio", "hci_backends", "require_bumble"]
+
 INSTALL = install_command("ble-hci")
 DEFAULT_MTU = 23
 REQUESTED_MTU = 247  # what the central asks for: the Nano 33 IoT's NINA accepts it (ArduinoBLE's ATT_MAX_MTU)

@@ -16,6 +16,8 @@ from pathlib import Path
 
 from serial.tools import list_ports
 
+__all__ = ["Port", "boards", "register_simulated", "registry_dir", "scan"]
+
 ARDUINO_VID = 0x2341
 NANO_33_IOT_PID = 0x8057
 NANO_33_IOT_BOOTLOADER_PID = 0x0057

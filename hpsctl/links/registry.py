@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 from hpsctl.core.errors import HpsctlError
 
+__all__ = ["LINKS", "LINK_NAMES", "LinkEntry", "link_entry"]
+
 
 @dataclass(frozen=True, kw_only=True)
 class LinkEntry:

@@ -30,6 +30,8 @@ from pathlib import Path
 
 from hpsctl.core.screen import FrameScreen, ScreenView
 
+__all__ = ["RelayScreen", "ScreenProcess", "main", "serve"]
+
 REPORT_S = 0.05  # how often the child sends its drop counts
 BATCH = 64  # datagrams read before the pair is looked at again
 MAX_DATAGRAM = 1500

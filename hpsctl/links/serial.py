@@ -12,6 +12,8 @@ from hpsctl.core.protocol import Packetizer, cobs_frame
 from hpsctl.links import ports
 from hpsctl.links.threaded import LinkLost, ThreadedLink
 
+__all__ = ["SerialLink", "holders"]
+
 # USB CDC ignores the baud rate, but 1200 baud with DTR low resets a SAMD board
 # into its bootloader (ArduinoCore-samd CDC.cpp): never ask for that one.
 BAUD = 115200

@@ -23,6 +23,8 @@ from hpsctl.links.base import LinkEvent, LinkState, Opens
 from hpsctl.platform.clock import Clock, SimClock
 from hpsctl.sim.board import SimBoard
 
+__all__ = ["SimLink"]
+
 
 class SimLink(Opens):
     name = "sim"

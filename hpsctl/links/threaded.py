@@ -23,6 +23,8 @@ import time
 from hpsctl.core.errors import HpsctlError
 from hpsctl.links.base import LinkEvent, LinkState, Mailbox, Opens
 
+__all__ = ["LinkLost", "ThreadedLink"]
+
 READER_SHARE = 0.25  # of each SHARE_WINDOW_S at most, the reader thread computes (screening a flood)
 SHARE_WINDOW_S = 0.02
 IDLE_WAIT_S = 0.02  # at most: a loop that stopped mid-tick does not stop the reader

@@ -12,6 +12,8 @@ from hpsctl.links.base import LinkEvent
 from hpsctl.links.screen_process import RelayScreen, ScreenProcess
 from hpsctl.links.threaded import ThreadedLink
 
+__all__ = ["UdpLink"]
+
 DEFAULT_PORT = 5005
 MAX_DATAGRAM = 1500
 RECV_BATCH = 64  # datagrams read before they are screened: a flood never piles up unscreened

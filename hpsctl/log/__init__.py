@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+__all__ = ["read_log"]
+
 
 def read_log(path: Any) -> Any:
     """The log at `path` as a pandas DataFrame, the meta block as attrs (see hpsctl.log.reader.read_log)."""

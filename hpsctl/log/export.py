@@ -22,6 +22,8 @@ from hpsctl.log.rows import ReadRow
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, start_ns_of
 from hpsctl.platform.outputs import output, whole
 
+__all__ = ["Exported", "export_mcap", "export_parquet", "export_plotjuggler", "export_tlog", "messages"]
+
 
 @dataclass
 class Exported:

@@ -36,6 +36,8 @@ from hpsctl.log.rows import LogRow, read_back
 from hpsctl.log.topics import TOPICS, Message, TopicBuilder, encode
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
+__all__ = ["FoxgloveServer", "RowQueue", "ServeAddress", "parse_address", "require_foxglove", "route_sdk_logging"]
+
 INSTALL = install_command("foxglove")
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_ROWS = 20_000  # about 100 s of a 100 Hz run's rows (205 a second): a publisher further behind drops

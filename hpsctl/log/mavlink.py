@@ -44,6 +44,20 @@ from hpsctl.log.rows import CmdRow, EventRow, ImuRow, LogRow, ReadRow, read_back
 from hpsctl.log.topics import LOG_LEVELS, event_level
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
+__all__ = [
+    "CUSTOM_MODE",
+    "SYSTEM_ID",
+    "MavlinkServer",
+    "MavlinkStream",
+    "Outgoing",
+    "fix_type",
+    "new_mav",
+    "pulse_us",
+    "require_mavlink",
+    "severity_of",
+    "write_tlog",
+]
+
 INSTALL = install_command("mavlink")
 DEFAULT_URL = "udpout:127.0.0.1:14550"  # where QGroundControl listens
 SYSTEM_ID = 1

@@ -36,6 +36,8 @@ from hpsctl.log.topics import TOPICS, TopicBuilder, encode
 from hpsctl.log.writer import LogFile, create, reason
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 
+__all__ = ["McapRecorder", "Tee", "add_message", "require_mcap", "start_writer"]
+
 INSTALL = install_command("export")
 DRAIN_EVERY_S = 0.1
 COMMIT_EVERY_S = 0.5  # a killed run loses at most about this much; 72 000 chunk indexes (~6 MB) in a 10 h run

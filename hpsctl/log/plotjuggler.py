@@ -20,6 +20,8 @@ from typing import Any, TextIO
 
 from hpsctl.log.topics import TOPICS, Message
 
+__all__ = ["columns", "write"]
+
 TIME_COLUMN = "time_s"
 # Constant per run (frame names, the event source) or carried by the time column: not series.
 NOT_SERIES = {"timestamp", "frame_id", "parent_frame_id", "child_frame_id", "name", "file", "line"}

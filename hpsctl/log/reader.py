@@ -52,6 +52,20 @@ from hpsctl.log.rows import (
 )
 from hpsctl.log.writer import FORMAT_PREFIX, FORMAT_TAG, META_PREFIX
 
+__all__ = [
+    "DTYPES",
+    "GPS_COLUMNS",
+    "LogInfo",
+    "RowOrder",
+    "detect",
+    "hpsctl_rows",
+    "missing_columns",
+    "open_rows",
+    "pandas_or_hint",
+    "read_log",
+    "serial_monitor_rows",
+]
+
 GYRO_RESCALE = 8.75 / (250.0 * 1000.0 / 32768.0)  # 1.1469: datasheet over the thesis's scale
 NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
 I16 = (-32768, 32767)

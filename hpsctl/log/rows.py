@@ -19,6 +19,25 @@ from hpsctl.core.session import HelloVerdict
 from hpsctl.core.station import Tick
 from hpsctl.core.track import Pose
 
+__all__ = [
+    "COLUMNS",
+    "CmdRow",
+    "EventRow",
+    "HelloRow",
+    "ImuRow",
+    "LogRow",
+    "ReadRow",
+    "StatusRow",
+    "bad_frames_event",
+    "bad_frames_in",
+    "command_row",
+    "event_row",
+    "hello_row",
+    "read_back",
+    "sample_row",
+    "status_row",
+]
+
 Kind = Literal["imu", "cmd", "hello", "status", "event"]
 
 

@@ -34,6 +34,18 @@ from hpsctl.core.imu import Calibration, Mat3, Scaler, SensorSettings, Vec3, rot
 from hpsctl.core.session import HelloVerdict
 from hpsctl.log.rows import CmdRow, HelloRow, ImuRow, ReadRow, StatusRow
 
+__all__ = [
+    "LOG_LEVELS",
+    "TOPICS",
+    "Message",
+    "TopicBuilder",
+    "encode",
+    "event_level",
+    "location_fix",
+    "roll_quaternion",
+    "start_ns_of",
+]
+
 LINK_WINDOW_S = 1.0
 PARENT_FRAME = "pool"
 HULL_FRAME = "hull"

@@ -44,6 +44,8 @@ from hpsctl.log.rows import COLUMNS, LogRow
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 from hpsctl.platform.outputs import check_writable, is_stream
 
+__all__ = ["FORMAT_PREFIX", "FORMAT_TAG", "META_PREFIX", "CsvLog", "LogFile", "create", "reason"]
+
 FORMAT_TAG = "# hpsctl log v2"  # v2: protocol v2 HELLOs with the station's verdict; v1 logs still replay
 FORMAT_PREFIX = "# hpsctl log v"
 META_PREFIX = "# meta: "

@@ -2,3 +2,5 @@
 
 The shell's lowest layer: links, logs and the runtime use it, and it imports only the core.
 """
+
+__all__ = []

@@ -6,6 +6,8 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
+__all__ = ["Clock", "SimClock", "WallClock"]
+
 
 class Clock(Protocol):
     def now(self) -> float:

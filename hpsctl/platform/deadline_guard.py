@@ -14,6 +14,8 @@ from contextlib import contextmanager
 
 from hpsctl.platform.clock import Clock, WallClock
 
+__all__ = ["DeadlineGuard", "deadline_guard", "guarded"]
+
 
 class DeadlineGuard:
     """Keeps a helper thread (a publisher) off the GIL while the control loop is due to start a tick.

@@ -22,6 +22,20 @@ from pathlib import Path
 
 from hpsctl.core.errors import HpsctlError
 
+__all__ = [
+    "Target",
+    "backup_path",
+    "check_plot",
+    "check_writable",
+    "free_path",
+    "is_stream",
+    "output",
+    "plot_output",
+    "stamped_name",
+    "target",
+    "whole",
+]
+
 PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "jpg", "jpeg", "tif", "tiff", "webp", "eps", "ps")
 
 

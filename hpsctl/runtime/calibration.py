@@ -33,6 +33,26 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import DEG, G0_M_S2, Calibration, Mat3, mat_vec, transpose
 from hpsctl.core.limits import clamp
 
+__all__ = [
+    "AccelFit",
+    "AccelRecord",
+    "BoardRecord",
+    "CalibrationFile",
+    "GyroRecord",
+    "LevelRecord",
+    "Stillness",
+    "angle_deg",
+    "check_distinct",
+    "check_pose",
+    "expected_board_direction",
+    "fit_ellipsoid",
+    "gyro_bias",
+    "level_angles",
+    "load_calibration",
+    "save_calibration",
+    "stillness",
+]
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10

@@ -12,6 +12,8 @@ from __future__ import annotations
 import os
 from importlib.machinery import EXTENSION_SUFFIXES
 
+__all__ = ["SLACK_S", "stale_compiled"]
+
 PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMPILED_FOLDERS = ("core", os.path.join("core", "control"), "sim")  # setup.py compiles in these
 # an install writes a compiled module and its source within milliseconds of each other, in either order

@@ -9,6 +9,8 @@ from typing import Any
 from hpsctl.core.config import TOO_DEEP, Config, build_config, toml_parser
 from hpsctl.core.errors import HpsctlError
 
+__all__ = ["load_config"]
+
 
 def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
                 data: typing.Mapping[str, Any] | None = None, data_source: str = "recorded config") -> Config:

@@ -20,6 +20,8 @@ from hpsctl.sim.scenarios import make_scenario
 if TYPE_CHECKING:
     from hpsctl.links.ble import BleBackends  # bleak's import: only for a BLE link
 
+__all__ = ["LINK_ARGUMENTS", "Connection", "LinkChoice", "ble_backends", "check_packet_size", "connect", "link_kind"]
+
 
 
 def link_kind(name: str) -> str:

@@ -27,6 +27,8 @@ from hpsctl.core.config import PAD_AXES, PAD_BUTTONS
 from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.pilot import NO_PAD, PadReading
 
+__all__ = ["GamepadReader", "load_sdl"]
+
 INSTALL = install_command("gamepad")
 POLL_HZ = 250.0  # above the loop's 100 Hz: a reading is never a tick old
 AXIS_FULL = 32767.0

@@ -19,6 +19,8 @@ from typing import Any
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.gps import NmeaParser, gps_event
 
+__all__ = ["GpsCounts", "GpsReader"]
+
 MAX_LINE_BYTES = 200  # NMEA 0183 allows 82; a port streaming something else is cut into bad lines
 
 

@@ -40,6 +40,18 @@ from hpsctl.log.rows import LogRow, bad_frames_event, command_row, event_row, he
 from hpsctl.log.writer import CsvLog
 from hpsctl.platform.clock import Clock
 
+__all__ = [
+    "CloseResult",
+    "ControlLoop",
+    "EventSource",
+    "LoopSnapshot",
+    "PilotSource",
+    "RowSink",
+    "SimulatedVehicle",
+    "Truth",
+    "TuneRequests",
+]
+
 CLOSE_WAIT_S = 0.3
 # The dashboard redraws at 10 Hz of wall time; a snapshot costs two sorts of up to 2000 values, so it is
 # timed on the wall clock: on the simulated clock (--fast) 0.1 s passes every few hundred microseconds.

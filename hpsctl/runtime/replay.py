@@ -42,6 +42,8 @@ from hpsctl.log.rows import (
     status_row,
 )
 
+__all__ = ["ReplayResult", "Trace", "replay", "what_if"]
+
 COMPARED = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "time_outside_deadband_s", "fin_effort_deg_s",
             "fin_travel_deg", "saturated_s")
 

@@ -9,6 +9,8 @@ from collections.abc import Callable, Iterator
 from types import FrameType, TracebackType
 from typing import Union
 
+__all__ = ["CleanupStack", "interrupt_on_termination", "pressed_during_cleanup", "uninterrupted"]
+
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
 Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
 

@@ -16,6 +16,8 @@ from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 
+__all__ = ["SimRun", "simulate", "simulate_run"]
+
 
 class SimRun(NamedTuple):
     summary: dict[str, Any]

@@ -29,6 +29,18 @@ from typing import Any
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime.signals import pressed_during_cleanup, uninterrupted
 
+__all__ = [
+    "Call",
+    "InProcess",
+    "Part",
+    "all_cores",
+    "dask_executor",
+    "process_pool",
+    "run_calls",
+    "run_parts",
+    "study_executor",
+]
+
 DASK_EXTRA = ".venv/bin/pip install -e '.[dask]'"
 # What a worker imports before it takes its first call: the simulator, the analysis and python-control
 PRELOAD = ("hpsctl.commands.bench", "hpsctl.runtime.replay", "hpsctl.sim.analysis", "control")

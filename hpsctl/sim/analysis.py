@@ -40,6 +40,24 @@ from hpsctl.core.surge import cruise_power_w, drag_area_m2, surge_mass_kg, surge
 from hpsctl.sim.plant import LinearRollModel, linear_model
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
+__all__ = [
+    "Loops",
+    "analyze",
+    "binding_margin",
+    "build_loops",
+    "controller_model",
+    "fin_margins",
+    "loop_delay_s",
+    "plant_summary",
+    "python_control",
+    "rate_limit_describing_function",
+    "roll_model",
+    "servo_rate_effect",
+    "suggest",
+    "suggested_config",
+    "surge_summary",
+]
+
 PADE_ORDER = 4
 GAIN_MARGIN_TARGET_DB = 6.0
 PHASE_MARGIN_TARGET_DEG = 45.0

@@ -34,6 +34,8 @@ from hpsctl.sim.plant import RollPlant
 from hpsctl.sim.scenarios import Scenario
 from hpsctl.sim.sensor import ImuSensor
 
+__all__ = ["SimBoard", "firmware_version"]
+
 SERVO_PERIOD_US = round(SERVO_PERIOD_S * 1e6)
 STATUS_PERIOD_US = 200_000
 HEALTH_PERIOD_US = 1_000_000  # to a host whose OPEN asked for it

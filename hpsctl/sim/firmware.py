@@ -20,6 +20,8 @@ from enum import Enum
 from hpsctl.core import protocol as p
 from hpsctl.core.limits import clamp_abs
 
+__all__ = ["FirmwareCore", "Outcome", "Reply"]
+
 
 class Reply(Enum):
     NONE = "none"

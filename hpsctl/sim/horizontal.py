@@ -37,6 +37,8 @@ from hpsctl.core.fin_lift import lift_slope_per_rad
 from hpsctl.core.imu import DEG
 from hpsctl.core.track import board_offset_m
 
+__all__ = ["HorizontalPlant"]
+
 
 class HorizontalPlant:
     def __init__(self, config: Config) -> None:

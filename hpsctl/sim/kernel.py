@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from types import ModuleType
 
+__all__ = ["description"]
+
 API = 1  # _kernel.c's API: a build of another one is not used
 
 

@@ -5,6 +5,8 @@ the bits sit above the count's low 16, so 65 536 consecutive boots never repeat 
 
 from __future__ import annotations
 
+__all__ = ["mix32", "session_nonce"]
+
 _MASK = 0xFFFFFFFF
 
 

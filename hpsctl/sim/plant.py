@@ -34,6 +34,16 @@ from hpsctl.core.imu import DEG, G0_M_S2
 from hpsctl.core.surge import Surge, drag_area_m2, surge_mass_kg
 from hpsctl.sim import kernel
 
+__all__ = [
+    "FinSection",
+    "LinearRollModel",
+    "RollPlant",
+    "added_inertia_kg_m2",
+    "fin_added_mass_kg",
+    "fin_count",
+    "linear_model",
+]
+
 _MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
 _FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged

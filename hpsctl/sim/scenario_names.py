@@ -1,6 +1,8 @@
 """The simulator's scenarios by name, with what each plays: data only, so that the command line lists them
 without importing the config and the simulator (each command's start, docs/benchmarks.md "Start-up")."""
 
+__all__ = ["BENCH_SCENARIO_NAMES", "DESCRIPTIONS"]
+
 DESCRIPTIONS = {
     "calm": "cruising at vehicle.speed_m_s on the power that holds it: its small steady propeller torque, "
             "random moments and sensor noise",

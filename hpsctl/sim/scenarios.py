@@ -11,6 +11,17 @@ from hpsctl.core.imu import G0_M_S2
 from hpsctl.core.surge import cruise_power_w
 from hpsctl.sim.scenario_names import DESCRIPTIONS
 
+__all__ = [
+    "COURSE_TURN_AT_S",
+    "COURSE_TURN_S",
+    "Scenario",
+    "course_rudder_deg",
+    "list_moment_n_m",
+    "make_scenario",
+    "propeller_torque_n_m",
+    "shaft_rad_s",
+]
+
 
 def shaft_rad_s(sim: SimConfig) -> float:
     return sim.cadence_rpm * sim.prop_rpm_per_cadence * 2 * math.pi / 60.0

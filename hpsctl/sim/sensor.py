@@ -25,6 +25,8 @@ from hpsctl.core.imu import (
 )
 from hpsctl.sim import kernel
 
+__all__ = ["ImuSensor", "six_normals"]
+
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])

@@ -8,6 +8,8 @@ from hpsctl.core.control.pid import RatePid
 from hpsctl.core.control.reference import RollReference
 from hpsctl.core.control.schedule import GainScale
 
+__all__ = ["CascadeController"]
+
 
 class CascadeController:
     """roll error -> (deadband) -> rate setpoint (clamped) -> RatePid -> delta.
@@ -36,20 +38,25 @@ class CascadeController:
         self.reference = RollReference(roll_setpoint_deg, reengage_ramp_dps, inner.dt_s)
 
     def set_gain_scale(self, scale: GainScale) -> None:
+        """Speed scheduling: the rate PID's gains times the schedule's factors."""
         self.inner.scale_gains(scale.proportional, scale.integral)
 
     def set_saturation(self, positive: bool, negative: bool) -> None:
+        """Which way the mixer cut the last command: the rate PID integrates no further that way."""
         self.inner.set_saturation(positive, negative)
 
     def set_roll_setpoint(self, roll_deg: float) -> None:
+        """A new roll setpoint, reached along the reference's ramp."""
         self.reference.setpoint_deg = roll_deg
 
     def reset(self, delta_deg: float, roll_deg: float, rate_dps: float) -> None:
+        """Engage bumplessly from the fins' `delta_deg` at this roll and rate."""
         self.deadband.reset()
         self.reference.start_at(roll_deg)
         self.inner.reset(delta_deg, rate_dps=rate_dps, setpoint_dps=0.0)  # zero roll error, so a zero rate setpoint
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
+        """One tick: the roll through the deadband to a rate setpoint, the rate PID to the deflection."""
         ref = self.reference
         error = ref.advance() - roll_deg
         # the lead judges a roll moving away from a reference at rest; during the re-engage ramp the band acts as

@@ -7,9 +7,12 @@ from typing import Protocol
 
 from hpsctl.core.control.schedule import GainScale
 
+__all__ = ["ControlOutput", "Controller"]
+
 
 @dataclass(slots=True)
 class ControlOutput:
+    """What a controller commands at a tick, and whether it acted and was cut."""
     delta_deg: float  # coupled fin deflection, already inside the mixer's delta limit
     rate_setpoint_dps: float
     engaged: bool  # outside the deadband (acting on the roll error)
@@ -17,7 +20,10 @@ class ControlOutput:
 
 
 class Controller(Protocol):
-    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput: ...
+    """What the station asks of every controller (the cascade, the baselines)."""
+
+    def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
+        """One tick: the command for this roll estimate and rate."""
 
     def set_gain_scale(self, scale: GainScale) -> None:
         """Speed scheduling: multiply the gains that act through fin authority (core.control.schedule)."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+__all__ = ["Deadband"]
+
 
 class Deadband:
     """Ignore roll errors inside +-`width_deg`; once outside, act until the error
@@ -41,6 +43,7 @@ class Deadband:
         self._settled = 0
 
     def reset(self) -> None:
+        """Inside the band again, not yet settled."""
         self.active = False
         self._settled = 0
 

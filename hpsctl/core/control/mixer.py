@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+__all__ = ["FinMixer"]
+
 CUT_TOLERANCE_DEG = 1e-9  # (limit - trim) + trim may round above the limit
 
 
 class FinMixer:
+    """The coupled deflection and the pilot's pitch trim to port and starboard fins, each inside the limit."""
+
     def __init__(self, limit_deg: float, pitch_trim_deg: float = 0.0) -> None:
         if abs(pitch_trim_deg) >= limit_deg:
             raise ValueError("pitch trim must be smaller than the fin limit")

@@ -6,6 +6,8 @@ import math
 
 from hpsctl.core.limits import clamp_abs
 
+__all__ = ["Notch", "RatePid"]
+
 
 def _lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
     """The smoothing factor of a first-order low-pass at `cutoff_hz` sampled every `dt_s`."""
@@ -24,6 +26,7 @@ class Notch:
 
     @classmethod
     def design(cls, centre_hz: float, width_hz: float, dt_s: float) -> Notch:
+        """A second-order notch at `centre_hz`, `width_hz` wide, for samples `dt_s` apart (RBJ's biquad)."""
         w0 = 2.0 * math.pi * centre_hz * dt_s
         alpha = math.sin(w0) / (2.0 * centre_hz / width_hz)
         a0, c = 1.0 + alpha, -2.0 * math.cos(w0)
@@ -34,6 +37,7 @@ class Notch:
         self._x1 = self._x2 = self._y1 = self._y2 = value
 
     def filter(self, x: float) -> float:
+        """The next output for input `x`."""
         (b0, b1, b2), (a1, a2) = self.b, self.a
         y = b0 * x + b1 * self._x1 + b2 * self._x2 - a1 * self._y1 - a2 * self._y2
         self._x2, self._x1, self._y2, self._y1 = self._x1, x, self._y1, y

@@ -18,8 +18,12 @@ import math
 from hpsctl.core.control.controller import ControlOutput
 from hpsctl.core.control.schedule import GainScale
 
+__all__ = ["Px4UuvPd"]
+
 
 class Px4UuvPd:
+    """PX4's UUV attitude controller's roll channel as published: a PD on sin(roll error) and the rate."""
+
     def __init__(self, roll_p: float, roll_d: float, *, full_deflection_deg: float,
                  output_limit_deg: float, roll_setpoint_deg: float = 0.0) -> None:
         self.roll_p, self.roll_d = roll_p, roll_d
@@ -41,6 +45,7 @@ class Px4UuvPd:
         """Stateless: nothing to seed."""
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
+        """One tick: the normalised PD output, as a deflection inside the output limit."""
         u = (-self.roll_p * math.sin(math.radians(roll_deg) - self.setpoint_rad)
              - self.roll_d * math.radians(rate_dps))
         u = -1.0 if u < -1.0 else 1.0 if u > 1.0 else u

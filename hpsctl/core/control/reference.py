@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+__all__ = ["RollReference"]
+
 
 class RollReference:
     """Where the controller wants the roll, in deg; moves at most `ramp_dps` toward the setpoint.
@@ -20,9 +22,11 @@ class RollReference:
         self.deg = setpoint_deg
 
     def start_at(self, roll_deg: float) -> None:
+        """Start the ramp from the roll the hull is at (a bumpless engage)."""
         self.deg = roll_deg
 
     def advance(self) -> float:
+        """One tick's step toward the setpoint; the reference now."""
         gap = self.setpoint_deg - self.deg
         step = self.step_deg
         self.deg = self.setpoint_deg if -step <= gap <= step else self.deg + (step if gap > 0 else -step)

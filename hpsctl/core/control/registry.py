@@ -23,6 +23,8 @@ from hpsctl.core.errors import HpsctlError
 if TYPE_CHECKING:
     from hpsctl.core.config import Config
 
+__all__ = ["ControllerEntry", "build_controller", "controller_entry", "controllers", "register", "unregister"]
+
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerEntry:
@@ -38,6 +40,7 @@ class ControllerEntry:
 
     @property
     def baseline(self) -> bool:
+        """A published controller, benchmarked with its published gains."""
         return self.published is not None
 
 

@@ -18,6 +18,8 @@ from hpsctl.core.limits import clamp
 if TYPE_CHECKING:  # the config's choice of controller is read from core.control.registry: no import cycle
     from hpsctl.core.config import ControlConfig
 
+__all__ = ["NOT_SCHEDULED", "GainScale", "gain_scale", "gain_scales"]
+
 
 class GainScale(NamedTuple):
     """Multipliers on the inner loop's gains at a speed: `proportional` on kp, kd and ff (1 / b), `integral` on
@@ -31,6 +33,7 @@ NOT_SCHEDULED = GainScale(1.0, 1.0)
 
 
 def gain_scales(control: ControlConfig, speed_m_s: float) -> GainScale:
+    """The rate PID's gain factors at `speed_m_s`: kp by (v_ref/v)^2, ki by v_ref/v, clamped."""
     if not control.speed_scheduling:
         return NOT_SCHEDULED
     p = clamp((control.reference_speed_m_s / max(speed_m_s, 1e-3)) ** 2, control.schedule_min, control.schedule_max)

@@ -16,14 +16,19 @@ from hpsctl.core.control.controller import ControlOutput
 from hpsctl.core.control.schedule import GainScale
 from hpsctl.core.limits import clamp_abs
 
+__all__ = ["ThesisPid", "dead_zone"]
+
 SIMULINK_DERIVATIVE_N_PER_S = 100.0
 
 
 def dead_zone(x: float, band: float) -> float:
+    """`x` less the band, 0 inside it (the thesis's actuator constraint)."""
     return x - band if x > band else x + band if x < -band else 0.0
 
 
 class ThesisPid:
+    """The thesis's PID on the roll error through its dead zone, with its output limit (section 4.4)."""
+
     def __init__(self, kp: float, ki: float, kd: float, *, dt_s: float, dead_zone_deg: float,
                  output_limit_deg: float, roll_setpoint_deg: float = 0.0) -> None:
         self.kp, self.ki, self.kd = kp, ki, kd
@@ -56,6 +61,7 @@ class ThesisPid:
         self._d_filtered = 0.0
 
     def update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
+        """One tick: the PID's deflection inside the output limit."""
         error = dead_zone(self.setpoint_deg - roll_deg, self.dead_zone_deg)
         self.integral_deg += self.ki * error * self.dt_s
         slope = (error - self._prev_error) / self.dt_s

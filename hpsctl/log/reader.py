@@ -201,54 +201,9 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
     complete = _ends_with_newline(info.path)
     f, _ = _open_text(info.path)
     with f:
-        line_no = 0
-        header: list[str] | None = None
-        for raw_line in f:
-            line_no += 1
-            info.bytes_read += len(raw_line)
-            if raw_line.startswith("#"):
-                if raw_line.startswith(META_PREFIX):
-                    try:
-                        meta = json.loads(raw_line[len(META_PREFIX):])
-                    except (json.JSONDecodeError, RecursionError):  # RecursionError: nested thousands deep
-                        meta = None
-                    if isinstance(meta, dict):
-                        info.meta = meta
-                    else:
-                        info.bad(line_no, "unreadable meta line (not a JSON object)")
-                continue
-            header = next(csv.reader([raw_line]))
-            if "kind" not in header and line_no < 3:  # the file's first line, cut short: a bad line, not the header
-                info.bad(line_no, "not a log line (the file's start cut off?)")
-                header = None
-                continue
-            if header != list(COLUMNS) and ",".join(COLUMNS).endswith(raw_line.rstrip("\r\n")) and \
-                    missing_columns(header):  # the header row itself, cut at its start
-                info.bad(line_no, "the header row is cut short: read as this version's columns")
-                header = list(COLUMNS)
-            break
-        if header is None:
-            raise HpsctlError(f"log {info.path} has no header row: it ends inside its comments")
-        missing = missing_columns(header)
-        if missing:
-            raise HpsctlError(f"log {info.path} lacks the column(s) {', '.join(missing)}: "
-                              "it was not written by hpsctl run, or its header is damaged")
-        ix = {name: header.index(name) for name in header}
+        header, line_no = _read_header(f, info)
+        columns = _Columns(header)
         n_cols = len(header)
-        t_i, k_i, bt_i, seq_i = ix["host_time_s"], ix["kind"], ix["board_time_us"], ix["seq"]
-        gx_i, gy_i, gz_i = ix["gx_raw"], ix["gy_raw"], ix["gz_raw"]
-        ax_i, ay_i, az_i = ix["ax_raw"], ix["ay_raw"], ix["az_raw"]
-        port_i, stbd_i = ix["port_deg"], ix["starboard_deg"]
-        roll_i = ix.get("roll_deg", -1)
-        rate_i = ix.get("roll_rate_dps", -1)
-        sp_i = ix.get("rate_setpoint_dps", -1)
-        state_i = ix.get("state", -1)
-        truth_i = ix.get("true_roll_deg", -1)
-        pose_columns = ("true_x_m", "true_y_m", "true_heading_deg")  # all three, or none (a damaged header: none)
-        pose_i = tuple(ix[c] for c in pose_columns) if all(c in ix for c in pose_columns) else None
-        detail_i = ix.get("detail", COLUMNS.index("detail"))
-        excite_i = ix.get("excite_deg", -1)  # logs before run --excite have none
-        previous: p.Hello | None = None
         order = RowOrder(info)
         rows_read = 0
         split_csv = csv.reader
@@ -264,49 +219,119 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
                 info.bad(line_no, f"{len(row)} fields instead of {n_cols}")
                 continue
             try:
-                kind = row[k_i]
-                t = _finite(row[t_i])
-                truth_text = row[truth_i] if truth_i >= 0 else ""
-                truth = _finite(truth_text) if truth_text else None
-                rec: ReadRow
-                if kind == "imu":
-                    rec = ImuRow(t, ImuSample(_int(row[seq_i], 0, 0xFF), _int(row[bt_i], 0, 0xFFFFFFFF),
-                                              _int(row[gx_i], *I16), _int(row[gy_i], *I16), _int(row[gz_i], *I16),
-                                              _int(row[ax_i], *I16), _int(row[ay_i], *I16), _int(row[az_i], *I16)),
-                                 truth)
-                elif kind == "cmd":
-                    roll_text = row[roll_i] if roll_i >= 0 else ""
-                    rate_text = row[rate_i] if rate_i >= 0 else ""
-                    sp_text = row[sp_i] if sp_i >= 0 else ""
-                    pose = None
-                    if pose_i is not None and row[pose_i[0]]:
-                        pose = Pose(_finite(row[pose_i[0]]), _finite(row[pose_i[1]]), _finite(row[pose_i[2]]))
-                    rec = CmdRow(t, _finite(row[port_i]), _finite(row[stbd_i]),
-                                 _finite(roll_text) if roll_text else None, _finite(rate_text) if rate_text else None,
-                                 _finite(sp_text) if sp_text else None, row[state_i] if state_i >= 0 else "", truth,
-                                 pose, _finite(row[excite_i]) if excite_i >= 0 and row[excite_i] else None)
-                elif kind == "hello":
-                    hello, verdict = _hello_row(bytes.fromhex(row[detail_i]), row[state_i] if state_i >= 0 else "",
-                                                previous)
-                    previous = hello
-                    rec = HelloRow(t, hello, verdict)
-                elif kind == "status":
-                    status = p.decode(bytes.fromhex(row[detail_i]))
-                    if not isinstance(status, p.Status):
-                        raise ValueError(f"a status row holds a {type(status).__name__} frame")
-                    rec = StatusRow(t, status)
-                elif kind == "event":
-                    rec = EventRow(t, row[detail_i])
-                else:
-                    info.bad(line_no, f"unknown row kind {kind!r}")
-                    continue
+                rec = columns.read(row)
             except (ValueError, p.FrameError, struct.error, HpsctlError) as e:
                 info.bad(line_no, f"unreadable value ({e})")
+                continue
+            if rec is None:
+                info.bad(line_no, f"unknown row kind {row[columns.k_i]!r}")
                 continue
             yield from order.push(rec, line_no, text)
             if rows_read & 1023 == 0:
                 info.bytes_read += 1024 * info.avg_row_bytes
         yield from order.finish(cut_last=None if complete else line_no)
+
+
+def _read_header(f: Iterator[str], info: LogInfo) -> tuple[list[str], int]:
+    """The meta lines (into `info.meta`) and the header row, checked; the header and the line it was on."""
+    line_no = 0
+    header: list[str] | None = None
+    for raw_line in f:
+        line_no += 1
+        info.bytes_read += len(raw_line)
+        if raw_line.startswith("#"):
+            if raw_line.startswith(META_PREFIX):
+                try:
+                    meta = json.loads(raw_line[len(META_PREFIX):])
+                except (json.JSONDecodeError, RecursionError):  # RecursionError: nested thousands deep
+                    meta = None
+                if isinstance(meta, dict):
+                    info.meta = meta
+                else:
+                    info.bad(line_no, "unreadable meta line (not a JSON object)")
+            continue
+        header = next(csv.reader([raw_line]))
+        if "kind" not in header and line_no < 3:  # the file's first line, cut short: a bad line, not the header
+            info.bad(line_no, "not a log line (the file's start cut off?)")
+            header = None
+            continue
+        if header != list(COLUMNS) and ",".join(COLUMNS).endswith(raw_line.rstrip("\r\n")) and \
+                missing_columns(header):  # the header row itself, cut at its start
+            info.bad(line_no, "the header row is cut short: read as this version's columns")
+            header = list(COLUMNS)
+        break
+    if header is None:
+        raise HpsctlError(f"log {info.path} has no header row: it ends inside its comments")
+    missing = missing_columns(header)
+    if missing:
+        raise HpsctlError(f"log {info.path} lacks the column(s) {', '.join(missing)}: "
+                          "it was not written by hpsctl run, or its header is damaged")
+    return header, line_no
+
+
+class _Columns:
+    """Where this log's header puts each column, and a row of it read as its typed row (the careful path)."""
+
+    def __init__(self, header: list[str]) -> None:
+        ix = {name: header.index(name) for name in header}
+        self.t_i, self.k_i, self.bt_i, self.seq_i = ix["host_time_s"], ix["kind"], ix["board_time_us"], ix["seq"]
+        self.gyro_i = (ix["gx_raw"], ix["gy_raw"], ix["gz_raw"])
+        self.accel_i = (ix["ax_raw"], ix["ay_raw"], ix["az_raw"])
+        self.port_i, self.stbd_i = ix["port_deg"], ix["starboard_deg"]
+        self.roll_i = ix.get("roll_deg", -1)
+        self.rate_i = ix.get("roll_rate_dps", -1)
+        self.sp_i = ix.get("rate_setpoint_dps", -1)
+        self.state_i = ix.get("state", -1)
+        self.truth_i = ix.get("true_roll_deg", -1)
+        pose_columns = ("true_x_m", "true_y_m", "true_heading_deg")  # all three, or none (a damaged header: none)
+        self.pose_i = tuple(ix[c] for c in pose_columns) if all(c in ix for c in pose_columns) else None
+        self.detail_i = ix.get("detail", COLUMNS.index("detail"))
+        self.excite_i = ix.get("excite_deg", -1)  # logs before run --excite have none
+        self.previous: p.Hello | None = None
+
+    def read(self, row: list[str]) -> ReadRow | None:
+        """The row's typed row; None for a kind hpsctl does not write. ValueError and the like for a bad value."""
+        kind = row[self.k_i]
+        t = _finite(row[self.t_i])
+        truth_text = row[self.truth_i] if self.truth_i >= 0 else ""
+        truth = _finite(truth_text) if truth_text else None
+        if kind == "imu":
+            (gx, gy, gz), (ax, ay, az) = self.gyro_i, self.accel_i
+            return ImuRow(t, ImuSample(_int(row[self.seq_i], 0, 0xFF), _int(row[self.bt_i], 0, 0xFFFFFFFF),
+                                       _int(row[gx], *I16), _int(row[gy], *I16), _int(row[gz], *I16),
+                                       _int(row[ax], *I16), _int(row[ay], *I16), _int(row[az], *I16)), truth)
+        if kind == "cmd":
+            return self._cmd(row, t, truth)
+        if kind == "hello":
+            hello, verdict = _hello_row(bytes.fromhex(row[self.detail_i]), self._state(row), self.previous)
+            self.previous = hello
+            return HelloRow(t, hello, verdict)
+        if kind == "status":
+            status = p.decode(bytes.fromhex(row[self.detail_i]))
+            if not isinstance(status, p.Status):
+                raise ValueError(f"a status row holds a {type(status).__name__} frame")
+            return StatusRow(t, status)
+        if kind == "event":
+            return EventRow(t, row[self.detail_i])
+        return None
+
+    def _state(self, row: list[str]) -> str:
+        return row[self.state_i] if self.state_i >= 0 else ""
+
+    def _cmd(self, row: list[str], t: float, truth: float | None) -> CmdRow:
+        pose = None
+        pose_i = self.pose_i
+        if pose_i is not None and row[pose_i[0]]:
+            pose = Pose(_finite(row[pose_i[0]]), _finite(row[pose_i[1]]), _finite(row[pose_i[2]]))
+        return CmdRow(t, _finite(row[self.port_i]), _finite(row[self.stbd_i]), _optional(row, self.roll_i),
+                      _optional(row, self.rate_i), _optional(row, self.sp_i), self._state(row), truth, pose,
+                      _optional(row, self.excite_i))
+
+
+def _optional(row: list[str], i: int) -> float | None:
+    """The number in column `i`; None for an empty cell or a column this log does not have (-1)."""
+    text = row[i] if i >= 0 else ""
+    return _finite(text) if text else None
 
 
 ASIDE_ROWS = 16  # rows out of place held to be replayed at their time; more than this are dropped

@@ -132,7 +132,13 @@ def test_run_applies_the_calibration_and_says_which(tmp_path: Path) -> None:
     args = ["run", "--fast", "--duration", "20", "--json", "--no-log", *INJECTED]
     with_cal = hpsctl_here(*args, cwd=tmp_path)
     assert with_cal.returncode == 0, with_cal.stderr
-    assert "calibration: calibration.toml" in with_cal.stderr
+    said = with_cal.stderr.splitlines()
+    (line,) = [n for n, text in enumerate(said) if "calibration: calibration.toml" in text]
+    assert any("link: " in text for text in said[:line]), said  # once the run has its link
+    # A run refused for something else says that alone, not which calibration it would have applied first.
+    refused = hpsctl_here(*args, "--mavlink-tune", cwd=tmp_path)
+    assert refused.returncode == 1 and len(refused.stderr.splitlines()) == 1, refused.stderr
+    assert "--mavlink-tune" in refused.stderr and "calibration" not in refused.stderr
     a = json.loads(with_cal.stdout)
     assert a["calibration"] == "calibration.toml" and a["calibration_applied"]
     b = json.loads(hpsctl_here(*args, "--no-calibration", cwd=tmp_path).stdout)

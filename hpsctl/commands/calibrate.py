@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from hpsctl.core.config import Config
     from hpsctl.runtime.connect import LinkChoice
 
-__all__ = ["calibration_for_run", "from_log", "wizard"]
+__all__ = ["calibration_for_run", "calibration_line", "from_log", "wizard"]
 
 DEFAULT_CALIBRATION = Path("calibration.toml")  # hpsctl.runtime.calibration.DEFAULT_PATH, without importing numpy
 
@@ -98,7 +98,7 @@ def wizard(choice: LinkChoice, config: Config, *, out: Path, still_s: float, yes
     return cal
 
 
-def calibration_for_run(path: Path | None, disabled: bool, console: Console) -> Calibration | None:
+def calibration_for_run(path: Path | None, *, disabled: bool) -> Calibration | None:
     """What `run` applies: --calibration, else calibration.toml if it exists; never with --no-calibration."""
     if disabled:
         return None
@@ -108,8 +108,11 @@ def calibration_for_run(path: Path | None, disabled: bool, console: Console) -> 
         path = DEFAULT_CALIBRATION
     from hpsctl.runtime.calibration import load_calibration
 
-    cal = load_calibration(path)
+    return load_calibration(path)  # said once the run has its link (`calibration_line`), not before another error
+
+
+def calibration_line(cal: Calibration) -> str:
+    """The run's line naming the calibration it applies and the board it was made on."""
     board = f"board {cal.board_uid:#010x}" if cal.board_uid else "any board"
-    console.print(f"[dim]calibration: {path} ({board})[/]")
-    return cal
+    return f"[dim]calibration: {cal.source} ({board})[/]"
 

@@ -373,7 +373,7 @@ def run(*, link: str | None, config: Path | None, scenario: str, duration: float
                               "drop --fast")
         if fast and duration is None:
             raise HpsctlError("--fast needs --duration: the simulated clock would otherwise never stop")
-        cal = calibration_for_run(calibration, no_calibration, err_console)
+        cal = calibration_for_run(calibration, disabled=no_calibration)
         if no_log and log is not None:
             raise HpsctlError("give --log PATH or --no-log, not both")
         log_target = None if no_log else (target(log, "--log") if log is not None else

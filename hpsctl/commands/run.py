@@ -313,6 +313,10 @@ def _start(opts: RunOptions, err: Console, run: Started, stack: contextlib.ExitS
     run.watch.add(run.log)
     run.watch.add(run.mcap)
     err.print(f"[dim]link: {link.description}[/]")
+    if opts.calibration is not None:
+        from hpsctl.commands.calibrate import calibration_line
+
+        err.print(calibration_line(opts.calibration))
     sinks: list[CsvLog | RowSink] = [sink for sink in (run.log, run.mcap, run.fox, run.mav) if sink is not None]
     if len(sinks) > 1:
         from hpsctl.log.mcap_writer import Tee

@@ -55,8 +55,9 @@ def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> No
 
 
 def test_open_loop_does_not_return(tmp_path: Path) -> None:
+    # the free roll's fit at the end is seconds of CPU (about 13 s of wall at load 4): room for a busy machine
     r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "sprint", "--duration", "60",
-               "--json", "--open-loop", "--no-log")
+               "--json", "--open-loop", "--no-log", timeout=240.0)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["return_time_s"] is None and s["time_outside_deadband_s"] > 50

@@ -222,7 +222,8 @@ EXTRAS = {**{(" ".join(p), o.opts[0]): "analysis" for p, o in OPTIONS if o.opts[
           ("run", "--mcap"): "export", ("run", "--foxglove"): "foxglove", ("run", "--gamepad"): "gamepad",
           ("run", "--gps"): "gps", ("run", "--mavlink"): "mavlink", ("run", "--hci"): "ble-hci",
           ("calibrate", "--hci"): "ble-hci", ("scan", "--hci"): "ble-hci", ("export", "--mcap"): "export",
-          ("export", "--parquet"): "parquet", ("export", "--tlog"): "mavlink"}
+          ("export", "--parquet"): "parquet", ("export", "--tlog"): "mavlink", ("bench control", "--dask"): "dask",
+          ("replay", "--dask"): "dask"}
 
 
 def _placeholders(text: str) -> list[str]:

@@ -181,16 +181,23 @@ def decay_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # Every command that writes a file, with the --json key that names it ("" : the command has no --json).
 WRITERS = [
-    (["export", "{log}", "--plotjuggler", "{out}"], "pj.csv", ""),
-    (["export", "{log}", "--mcap", "{out}"], "topics.mcap", ""),
-    (["export", "{log}", "--tlog", "{out}"], "run.tlog", ""),
+    (["export", "{log}", "--plotjuggler", "{out}", "--json"], "pj.csv", "plotjuggler"),
+    (["export", "{log}", "--mcap", "{out}", "--json"], "topics.mcap", "mcap"),
+    (["export", "{log}", "--tlog", "{out}", "--json"], "run.tlog", "tlog"),
     (["replay", "{log}", "--out", "{out}", "--json"], "replayed.csv", "out"),
     (["replay", "{log}", "--plot", "{out}", "--json"], "replay.png", "plot"),
     (["replay", "{log}", "--track", "{out}", "--json"], "track.png", "track.png"),
     (["analyze", "--plot", "{out}", "--json"], "bode.png", "plot"),
     (["identify", "{decay}", "--test", "decay", "--out", "{out}", "--json"], "model.toml", "out"),
     (["identify", "{decay}", "--test", "decay", "--plot", "{out}", "--json"], "model.png", "plot"),
+    (["bench", "control", "--scenario", "cruise", "--speeds", "0.5", "--seeds", "1", "--duration", "5",
+      "--tradeoff", "0", "--workers", "1", "--plot", "{out}", "--json"], "tradeoff.png", "plot"),
 ]
+# A run's log and MCAP are never replaced (no --force): a second run writes beside them, and says where.
+RUN_WRITERS = [(["run", "--fast", "--duration", "1", "--no-calibration", "--log", "{out}", "--json"], "run.csv", "log"),
+               (["run", "--fast", "--duration", "1", "--no-calibration", "--log", "{out}.csv", "--mcap", "{out}",
+                 "--json"],
+                "run.mcap", "mcap")]
 
 
 def _json_path(stdout: str, key: str) -> str:
@@ -212,6 +219,7 @@ def _quick_drawings(monkeypatch: pytest.MonkeyPatch) -> None:
         path.write_bytes(b"stand-in " + repr(args[0])[:40].encode())
 
     monkeypatch.setattr(analyze, "plot_analysis", stand_in)
+    monkeypatch.setattr(analyze, "plot_tradeoff", stand_in)
     monkeypatch.setattr(identify, "plot_result", stand_in)
     monkeypatch.setattr(plot, "plot_track", stand_in)
 
@@ -246,6 +254,24 @@ def test_an_existing_output_is_never_replaced_unless_forced(args: list[str], nam
     assert not path.with_name(f"{path.stem}.2{path.suffix}").exists()
     if key:
         assert _json_path(out, key) == str(path), out
+
+
+@pytest.mark.parametrize(("args", "name", "key"), RUN_WRITERS, ids=["run --log", "run --mcap"])
+def test_a_second_run_writes_beside_the_first_ones_files(args: list[str], name: str, key: str, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    if "--mcap" in args:
+        pytest.importorskip("mcap")
+    path = tmp_path / "new" / name
+    argv = [a.format(out=path) for a in args]
+    code, out, err = _cli(capsys, *argv)
+    assert code == 0, err
+    first = path.read_bytes()
+    assert first and f"wrote {path}" in err and json.loads(out)[key] == str(path)
+    code, out, err = _cli(capsys, *argv)
+    assert code == 0, err
+    beside = path.with_name(f"{path.stem}.1{path.suffix}")
+    assert path.read_bytes() == first and f"{path} exists: writing {beside} instead" in err, err
+    assert f"wrote {beside}" in err and json.loads(out)[key] == str(beside)
 
 
 def test_each_calibration_is_kept_under_its_own_backup_name(short_log: Path, tmp_path: Path,

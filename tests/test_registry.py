@@ -76,8 +76,10 @@ def test_a_controller_added_to_the_registry_alone_is_in_run_analyze_and_bench(ro
     cascade = json.loads(hpsctl_here("analyze", "--json", cwd=tmp_path).stdout)
     assert a["fin"] != cascade["fin"]  # its own loop's margins, not the cascade's
 
+    # --workers 1: a pool's workers import the registry afresh, so a controller registered in this process at run
+    # time is not in them (a registered one is a module the workers import too: not built yet)
     r = hpsctl_here("bench", "control", "--scenario", "initial-roll", "--seeds", "1", "--speeds", "0.5",
-                    "--duration", "5", "--json", cwd=tmp_path)
+                    "--duration", "5", "--json", "--workers", "1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     bench = json.loads(r.stdout)
     assert bench["controllers"] == ["none", "thesis", "px4-uuv-pd", "cascade", roll_p]

@@ -93,6 +93,7 @@ def test_a_part_that_fails_to_open_leaves_everything_closed_and_the_fins_neutral
         monkeypatch.setattr(run_mod, "CsvLog", no_space)
     if failing == "mcap":
         monkeypatch.setattr(run_mod, "start_mcap", no_space)
+    threads_before = set(threading.enumerate())
     before = PARTS[:PARTS.index(failing)]
     args = [opt for part in before for opt in OPTIONS.get(part, [])] + OPTIONS.get(failing, [])
     r = hpsctl_here("run", "--link", "sim", "--duration", "5", "--no-dashboard", "--log", str(tmp_path / "run.csv"),
@@ -106,7 +107,8 @@ def test_a_part_that_fails_to_open_leaves_everything_closed_and_the_fins_neutral
     assert [p.name for p in opened] == [p for p in before if p in OPTIONS]
     assert all(p.closed for p in opened), [p.name for p in opened if not p.closed]
     assert len(links) == (0 if failing == "gps" else 1)  # a GPS port is opened before the link is made
-    assert not any(t.name == "simboard" for t in threading.enumerate())
+    # this run's board threads (another test's in this process, still ending, is not this run's)
+    assert not [t for t in threading.enumerate() if t.name == "simboard" and t not in threads_before]
     for link in links:
         assert link.state is not LinkState.UP
         core = link.board.core

@@ -243,10 +243,11 @@ board_options = _together(port_option, host_option, udp_port_option, ble_name_op
                           hci_option)  # where the board is, for each --link
 # where a study's independent simulations run (hpsctl.runtime.study)
 study_options = _together(
-    click.option("--workers", type=_Integer(1, 1024), metavar="<int range>", default=None,
-                 help="Processes for the simulations (default: all cores; 1: one after another in this one)."),
+    click.option("--workers", cls=_Option, type=_Integer(1, 1024), metavar="N", default=None,
+                 help="Processes for the simulations (1: one after another in this one).",
+                 show_default="all cores"),
     _text("--dask", metavar="tcp://HOST:PORT", help="Run the simulations on this Dask scheduler's workers "
-                                                  "instead (needs the dask extra)."))
+                                                  f"instead {needs('dask')}."))
 
 
 def _study_executor(workers: int | None, dask: str | None) -> contextlib.AbstractContextManager[Executor]:
@@ -524,14 +525,19 @@ def _sweep(log: Path, text: str, *, config: Path | None, set_: tuple[str, ...], 
 @_path("--tlog", metavar="TLOG", help="Write the MAVLink messages of run --mavlink to this .tlog (MAVProxy, "
                                       f"QGroundControl) {needs('mavlink')}.")
 @_flag("--no-gyro-rescale", help="Serial-monitor captures: take gyro rates as captured.")
+@_flag("--json", "json_", help="Print one JSON object to stdout: each file written (its format's key) and its "
+                               "counts.")
 @force_option
 def export(*, log: Path, mcap: Path | None, parquet: Path | None, plotjuggler: Path | None, tlog: Path | None,
-           no_gyro_rescale: bool, force: bool) -> None:
+           no_gyro_rescale: bool, json_: bool, force: bool) -> None:
     """Convert a log for Foxglove (MCAP), pandas (Parquet), PlotJuggler or MAVLink tools (.tlog)."""
     from hpsctl.commands.export import execute as export_log
+    from hpsctl.commands.export import summary as export_summary
 
-    export_log(log, mcap=mcap, parquet=parquet, plotjuggler=plotjuggler, rescale_gyro=not no_gyro_rescale,
-               err=err_console, tlog=tlog, force=force)
+    written = export_log(log, mcap=mcap, parquet=parquet, plotjuggler=plotjuggler, rescale_gyro=not no_gyro_rescale,
+                         err=err_console, tlog=tlog, force=force)
+    if json_:
+        _print_json(export_summary(log, written))
 
 
 @app.command("analyze")

@@ -189,6 +189,10 @@ def _write_track(tr: Track, png: Path, config: Config, title: str, summary: dict
 def _targets(out: Path | None, plot: Path | None, track: Path | None, force: bool,
              err: Console) -> tuple[Target | None, Path | None, Path | None]:
     """Where --out, --plot and --track write, each checked (and its note said) before the replay's work."""
+    if plot is not None or track is not None:
+        from hpsctl.commands.plot import pyplot
+
+        pyplot()  # without matplotlib, its one line before any of the replay's work (and its progress)
     out_target = None if out is None else _out_target(out, force)
     plot = None if plot is None else _said(plot_output(plot, force=force), err)
     track = None if track is None else _said(plot_output(track, "--track", force=force), err)

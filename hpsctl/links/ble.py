@@ -192,6 +192,7 @@ class BleLink(Mailbox, Opens):
         loop.call_soon_threadsafe(loop.stop)
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        self._loop = None  # closed once: a second close (an `Opens` block after a failed open) has nothing to stop
         self._state = LinkState.LOST
 
     # -- on the BLE thread -----------------------------------------------------------

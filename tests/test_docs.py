@@ -131,6 +131,20 @@ def test_every_readme_hpsctl_command_works(chain: list[list[str]], tmp_path: Pat
         out, err = p.communicate(timeout=20)
         assert p.returncode == 0 and "Traceback" not in err, (args, early + err)
         assert "hpsctl run summary" in out
+    _assert_ignored_by_the_clone(tmp_path)
+
+
+def _assert_ignored_by_the_clone(folder: Path) -> None:
+    """What the README's commands wrote (run here as in a clone's top folder) is what the clone's .gitignore
+    ignores: a newcomer who follows the README keeps a clean `git status`."""
+    written = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
+    inside = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--is-inside-work-tree"], capture_output=True,
+                            text=True)
+    if not written or inside.stdout.strip() != "true":  # an unpacked release has no .git to ask
+        return
+    r = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "--no-index", "--stdin"], input="\n".join(written),
+                       capture_output=True, text=True)
+    assert not set(written) - set(r.stdout.split()), sorted(set(written) - set(r.stdout.split()))
 
 
 def test_config_reference_is_current() -> None:

@@ -179,7 +179,9 @@ def test_a_run_logging_into_a_200_kb_filesystem_keeps_controlling_and_says_so(tm
     assert warned_at - full_at[0] < 1.0, (warned_at - full_at[0], text)
     assert [ln for ln in lines if ln.startswith("warning: the log")] == [next(
         ln for ln in lines if ln.startswith("warning: the log"))]  # said once, not every second
-    assert "LOG_STOPPED" in text and f"{summary['log_rows']} rows" in text
+    assert f"{summary['log_rows']} rows" in text
+    # the status line (once a wall-clock second) flags it; a --fast run may end before its next one
+    assert "LOG_STOPPED" in text or fast, text
     # control went on to the end, and the board acknowledged neutral fins
     assert summary["samples"] >= 0.9 * summary["duration_s"] * 104 and summary["fins_neutral_acknowledged"]
     assert summary["duration_s"] == pytest.approx(30.0 if fast else 5.0, abs=0.05)

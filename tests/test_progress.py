@@ -72,10 +72,13 @@ def test_the_slow_commands_piped_say_each_part_as_it_finishes(tmp_path: Path) ->
                     cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     parts = _parts(r.stderr, "bench")
-    # each controller's run, python-control's import, each closed loop's margins: as each finished, in order
+    # each controller's run, python-control's import, each closed loop's margins: as each finished (on the
+    # process pool, in the order they finish: the runs' and the margins' among themselves may change places)
     controllers = ("none", "thesis", "px4-uuv-pd", "cascade")
-    assert [p for p, _ in parts] == [*(f"sprint at 0.5 m/s: {c}" for c in controllers), "python-control loaded",
-                                     *(f"margins of {c} at 0.5 m/s" for c in controllers[1:])], parts
+    names = [p for p, _ in parts]
+    assert len(names) == 8 and names[4] == "python-control loaded", parts
+    assert sorted(names[:4]) == sorted(f"sprint at 0.5 m/s: {c}" for c in controllers), parts
+    assert sorted(names[5:]) == sorted(f"margins of {c} at 0.5 m/s" for c in controllers[1:]), parts
     shares = [s for _, s in parts]
     assert shares == sorted(shares) and shares[-1] == 100, shares  # type: ignore[type-var]
 

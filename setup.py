@@ -28,7 +28,8 @@ NOT_COMPILED = {
     # as 1.0 would raise), and it runs once per run
     "hpsctl/core/config.py",
     # numpy, scipy and python-control do the work in these, once per run or command
-    "hpsctl/core/identify.py",
+    *(f"hpsctl/core/identify/{m}.py"
+      for m in ("__init__", "decay", "fin", "incline", "intervals", "motion", "results")),
     "hpsctl/core/free_roll.py",
     "hpsctl/sim/analysis.py",
 }

@@ -1,0 +1,327 @@
+"""The roll decay: held at a heel in still water and released, fins neutral; K / I and c2 / I from the free
+response (see the package's docstring)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+from hpsctl.core.identify.intervals import BATCH_S, iv_cov, with_prior
+from hpsctl.core.identify.motion import Motion, clip_warnings, derivative, smooth
+from hpsctl.core.identify.results import DEGENERATE_REL_SE, Curve, Estimate, Identified, TestNeeds, estimate
+from hpsctl.core.imu import DEG, G0_M_S2
+
+__all__ = [
+    "Release",
+    "find_release",
+    "fit_decay",
+]
+
+MIN_RELEASE_DEG = 5.0
+DECAY_SPAN_S = 25.0
+MOVE_DPS = 3.0  # the hull is moving once its rate (less its median) passes this or a quarter of its peak
+HANDS_CLEAR_S = 0.3  # after the hull got going the hands are off it: they let go over ~0.15 s
+HOLD_S, HOLD_GAP_S = 1.2, 0.3  # the hold: from HOLD_S to HOLD_GAP_S before the hull got going
+HOLD_RATE_DPS, HOLD_SPREAD_DEG = 2.0, 2.0  # still: the rate varies less than this (rms), the roll spans less
+RELEASE_BAND_DEG = 0.1  # the release is where the roll leaves the hold's band (this, or 3x the hands' wobble)
+UNCALIBRATED_DPS = 1.0  # a roll rate this far off zero with the hull held still: the gyro is not calibrated
+
+
+
+class Release(NamedTuple):
+    """One release's free roll, from the moment the hands were clear: the rate with the gyro's remaining bias
+    taken out, and the roll integrated from it (placed on the station's roll over the window)."""
+
+    t_s: Any
+    roll_rad: Any
+    rate_rad_s: Any
+    released_at_s: float  # where the hull left the held angle
+    start_s: float  # the fit's start: HANDS_CLEAR_S after the hull got going
+    held_rad: float
+    bias_rad_s: float  # the roll rate's offset while held (the station's estimate less the truth), taken out
+    free_s: float  # free roll logged after the release
+
+
+def find_release(m: Motion) -> Release:
+    """The release: where the hull, held still at a heel, got going, and the hold before it.
+
+    Hands wobble (a tenth of a degree or two) and take a moment to let go: the hold is judged by how much the
+    rate varies (not by its mean, which an uncalibrated gyro offsets), the release is placed where the roll
+    leaves the hold's band, and the fit starts once the hands are clear, from the state measured there."""
+    import numpy as np
+
+    t, roll, rate = m.t_s, m.roll_rad, m.rate_rad_s
+    centred = rate - float(np.median(rate))  # a gyro's offset moves every sample alike
+    lean = np.abs(roll)
+    # the heel before the first fast motion: the first swing past a listing hull's rest can lean further
+    fast = np.nonzero(np.abs(centred) > max(MOVE_DPS * DEG, 0.25 * float(np.max(np.abs(centred)))))[0]
+    k0 = int(np.argmax(lean[: max(1, int(fast[0]) if len(fast) else len(lean) * 3 // 4)]))
+    if lean[k0] < MIN_RELEASE_DEG * DEG:
+        raise TestNeeds(f"the largest heel was {lean[k0] / DEG:.1f} deg: a decay test needs the hull held at "
+                        "10-15 deg and released (at least 5)")
+    after = np.abs(centred[k0:])
+    moving = np.nonzero(after > max(MOVE_DPS * DEG, 0.25 * float(np.max(after))))[0]
+    if not len(moving):
+        raise TestNeeds("the hull was heeled but never released: a decay test needs it let go")
+    k_move = k0 + int(moving[0])
+    hold = (t >= t[k_move] - HOLD_S) & (t <= t[k_move] - HOLD_GAP_S)
+    if hold.sum() < 5:
+        raise TestNeeds(f"the log starts {t[k_move] - t[0]:.1f} s before the hull moved: a decay test needs the "
+                        "hull held still for a second or two, logged, before the release")
+    th, xh, ph = t[hold], roll[hold], rate[hold]
+    slope, x_mid = np.polyfit(th - th.mean(), xh, 1)
+    wobble_rad = float(np.std(xh - (x_mid + slope * (th - th.mean()))))
+    if float(np.std(ph)) > HOLD_RATE_DPS * DEG or float(np.ptp(xh)) > HOLD_SPREAD_DEG * DEG:
+        raise TestNeeds("the hull was not held still before it moved (it swung by "
+                        f"{float(np.ptp(xh)) / DEG:.1f} deg): a decay test needs the hull held at 10-15 deg, still "
+                        "for a moment, then released")
+    held = float(x_mid)
+    if abs(held) < MIN_RELEASE_DEG * DEG:
+        raise TestNeeds(f"the hull moved from {held / DEG:.1f} deg: a decay test needs the hull held at 10-15 deg "
+                        "and released (at least 5)")
+    # back from where it got going to where it left the hold's band
+    band = max(RELEASE_BAND_DEG * DEG, 3.0 * wobble_rad)
+    k_rel = k_move
+    while k_rel > 0 and t[k_rel - 1] > th[-1] and abs(roll[k_rel - 1] - held) > band:
+        k_rel -= 1
+    released_at = float(t[k_rel])
+    window = (t >= th[0]) & (t <= released_at + DECAY_SPAN_S)
+    tw, xw, pw = t[window], roll[window], rate[window]
+    # The rate's remaining offset, from the station's own roll over the window: d/dt (integral of the rate minus
+    # the roll) is the offset, here a slow quadratic (the station's bias estimate still settling).
+    dt = float(t[1] - t[0])
+    turned = np.concatenate([[0.0], np.cumsum(0.5 * (pw[1:] + pw[:-1]) * dt)])
+    tau = tw - released_at
+    c2, c1, _ = np.polyfit(tau, turned - xw, 2)
+    bias = c1 + 2.0 * c2 * tau
+    p = pw - bias
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * dt)])
+    x += float(np.mean(xw - x))  # the gyro's roll, placed on the station's (its lever-arm errors average out)
+    start = float(t[k_move]) + HANDS_CLEAR_S
+    sel = tw >= start
+    return Release(tw[sel], x[sel], p[sel], released_at, float(tw[sel][0]), held, float(c1),
+                   float(t[-1]) - released_at)
+
+
+def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release) -> tuple[Any, Any]:
+    """The model's roll from the state measured where the fit starts (the smoothed roll and rate there)."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    def f(_: float, y: Any) -> tuple[float, float]:
+        return y[1], -a1 * y[1] - a2 * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + bias
+
+    dt = float(r.t_s[1] - r.t_s[0])
+    x0, p0 = float(smooth(r.roll_rad, dt)[0]), float(smooth(r.rate_rad_s, dt)[0])
+    out = solve_ivp(f, (float(r.t_s[0]), float(r.t_s[-1])), (x0, p0), t_eval=r.t_s, rtol=1e-6, atol=1e-9,
+                    method="LSODA")
+    if not out.success or out.y.shape[1] != len(r.t_s):
+        return np.zeros_like(r.t_s), np.zeros_like(r.t_s)
+    return out.y[0], out.y[1]
+
+
+class _DecaySetup(NamedTuple):
+    """What the decay's regression holds fixed: K (given GM) or I, and the linear damping, held or fitted."""
+
+    stiffness: float | None
+    inertia: float | None
+    c_held: float
+    free_linear: bool
+    n: int
+
+    @property
+    def first_bias(self) -> int:
+        """theta: a2, w2, (a1 when fitted), then each release's constant moment."""
+        return 3 if self.free_linear else 2
+
+    def a1(self, theta: Any) -> float:
+        """c / I at theta: fitted, or from the held c (with K known, c / I = (c / K) w2)."""
+        if self.free_linear:
+            return max(0.0, float(theta[2]))
+        if self.stiffness is not None:
+            return self.c_held * float(theta[1]) / self.stiffness
+        return self.c_held / float(self.inertia or 1.0)
+
+
+def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s: float,
+              linear_damping_sd_n_m_s: float | None = None, metacentric_height_m: float | None = None,
+              inertia_kg_m2: float | None = None, gm_rel_se: float = 0.0) -> Identified:
+    """The free roll after one release per motion, fitted jointly. Give GM (then I is found) or I (then GM).
+
+    `linear_damping_n_m_s`: the hull's linear damping at rest, taken as known; with `linear_damping_sd_n_m_s` it
+    is fitted beside the quadratic instead, with that as what was known before (a prior of that standard
+    deviation, combined with the fit's own estimate): the decay's amplitude falling from 15 to 3 deg tells the two
+    apart (the quadratic's share of each swing's loss shrinks with the amplitude, the linear one's does not) where
+    the random moments are small, and the prior holds the linear term where they are not.
+    `gm_rel_se`: the relative standard error of the given GM (from an inclining test), carried into I's."""
+    if (metacentric_height_m is None) == (inertia_kg_m2 is None):
+        raise ValueError("give the metacentric height or the inertia")
+    import numpy as np
+
+    releases = [_decay_release(m) for m in motions]
+    setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
+                        inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases))
+    theta, cov, n_eff = _decay_regression(releases, setup)
+    if setup.free_linear and float(theta[1]) > 0:
+        theta, cov = with_prior(theta, cov, 2, linear_damping_n_m_s, float(linear_damping_sd_n_m_s or 0.0),
+                                 float(theta[1]) / setup.stiffness if setup.stiffness is not None
+                                 else 1.0 / (inertia_kg_m2 or 1.0))
+    a2, w2 = float(theta[0]), float(theta[1])
+    if not (w2 > 0 and a2 > 0):
+        raise TestNeeds("the free roll does not fit a restoring hull (no oscillation found): a decay test needs "
+                        "the hull released in still water with the fins neutral")
+    se_w2 = math.sqrt(cov[1, 1])
+    if se_w2 / w2 > DEGENERATE_REL_SE:
+        raise TestNeeds(f"the fit is degenerate (the stiffness over the inertia is {w2:.3g} +- {1.96 * se_w2:.2g} "
+                        "1/s^2): a decay test needs the hull released from 10-15 deg and logged for 20 s")
+    dof = n_eff - len(theta)
+    est, inertia, c = _decay_estimates(theta, cov, dof, setup, mass_kg=mass_kg, gm_rel_se=gm_rel_se)
+    # each release's amplitude from the hull's rest, not from level: a listing hull swings about its list, which
+    # the release's constant moment (its bias term, over K / I) gives
+    amp = float(np.mean([abs(r.held_rad - math.asin(max(-1.0, min(1.0, float(theta[setup.first_bias + j]) / w2))))
+                         for j, r in enumerate(releases)]))
+    est["damping_ratio"] = _damping_ratio(theta, cov, dof, setup, amp, inertia=inertia, c=c)
+    curves = []
+    for j, r in enumerate(releases):
+        xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[setup.first_bias + j]), r)
+        curves.append(Curve(f"release {j + 1}", r.t_s - r.released_at_s, np.degrees(r.roll_rad), np.degrees(xs),
+                            "deg"))
+    fit_rms = float(np.sqrt(np.mean(np.concatenate([(c.data - c.model) ** 2 for c in curves]))))
+    linear_note = (f"linear damping at rest fitted: {c:.3g} N m s/rad (the hull's skin friction; the fin test "
+                   "gives the damping at speed)" if setup.free_linear else
+                   f"linear damping at rest taken as {c:g} N m s/rad (the config's vehicle.roll_damping_n_m_s)")
+    notes = (linear_note,
+             f"{setup.n} release(s) from {amp / DEG:.1f} deg on average; each fitted from {HANDS_CLEAR_S:g} s after "
+             "the hull got going (hands clear), from the roll and rate measured there")
+    samples = sum(len(r.t_s) for r in releases)
+    return Identified("decay", est, fit_rms, "deg", samples, tuple(curves), notes,
+                      _decay_warnings(motions, releases, 2 * math.pi / math.sqrt(w2)))
+
+
+def _decay_release(m: Motion) -> Release:
+    """One decay log's release, once its fins are known to have stayed neutral."""
+    import numpy as np
+
+    moved = m.cmd_t_s >= 0
+    if np.any(np.abs(m.delta_rad[moved]) > 0.05 * DEG) or np.any(np.isfinite(m.excite_rad)):
+        raise TestNeeds("the fins moved during this log: a decay test needs them neutral (run --open-loop, "
+                        "without --excite)")
+    return find_release(m)
+
+
+def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, float]:
+    """theta (a2 = c2 / I, w2 = K / I, a1 = c / I if fitted, each release's constant moment over I), its
+    covariance and the number of batches: least squares seeds the instruments, the free response from each
+    release's measured state."""
+    import numpy as np
+
+    rows_a, rows_y = [], []
+    for j, r in enumerate(releases):
+        a, y = _decay_design(r, float(r.t_s[1] - r.t_s[0]), setup.stiffness, setup.c_held, setup.inertia, setup.n,
+                             j, free_linear=setup.free_linear)
+        rows_a.append(a)
+        rows_y.append(y)
+    big_a, big_y = np.vstack(rows_a), np.concatenate(rows_y)
+    theta = np.linalg.lstsq(big_a, big_y, rcond=None)[0]  # the first guess seeds the instruments
+    for _ in range(4):
+        zs = []
+        for j, r in enumerate(releases):
+            xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r)
+            zs.append(_decay_columns(xs, ps, setup.stiffness, setup.c_held, setup.n, j,
+                                     free_linear=setup.free_linear))
+        big_z = np.vstack(zs)
+        theta = np.linalg.solve(big_z.T @ big_a, big_z.T @ big_y)
+    resid = big_y - big_a @ theta
+    bounds = np.cumsum([0] + [len(a) for a in rows_a])
+    segments = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(setup.n)]
+    block = max(1, round(BATCH_S / float(releases[0].t_s[1] - releases[0].t_s[0])))
+    cov, n_eff = iv_cov(big_z, big_a, resid, segments, block)
+    return theta, cov, n_eff
+
+
+def _decay_estimates(theta: Any, cov: Any, dof: float, setup: _DecaySetup, *, mass_kg: float,
+                     gm_rel_se: float) -> tuple[dict[str, Estimate], float, float]:
+    """Period, inertia (or GM), quadratic and (fitted) linear damping; and the inertia and c they rest on."""
+    a2, w2 = float(theta[0]), float(theta[1])
+    se_a2, se_w2 = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
+    est: dict[str, Estimate] = {}
+    period = 2 * math.pi / math.sqrt(w2)
+    est["natural_period_s"] = estimate(period, 0.5 * period * se_w2 / w2, "s", dof)
+    if setup.stiffness is not None:
+        inertia = setup.stiffness / w2
+        rel_i = math.hypot(se_w2 / w2, gm_rel_se)
+        est["roll_inertia_kg_m2"] = estimate(inertia, inertia * rel_i, "kg m^2", dof)
+        rho = cov[0, 1] / (se_a2 * se_w2)
+        rel_c2 = math.sqrt(max(0.0, (se_a2 / a2) ** 2 + rel_i ** 2 - 2 * rho * (se_a2 / a2) * (se_w2 / w2)))
+    else:
+        inertia = float(setup.inertia)  # type: ignore[arg-type]
+        gm = w2 * inertia / (mass_kg * G0_M_S2)
+        est["metacentric_height_m"] = estimate(gm, gm * se_w2 / w2, "m", dof)
+        est["roll_inertia_kg_m2"] = Estimate(inertia, (inertia, inertia), "kg m^2")
+        rel_c2 = se_a2 / a2
+        rel_i = 0.0
+    c2 = a2 * inertia
+    est["quadratic_damping_n_m_s2"] = estimate(c2, c2 * rel_c2, "N m s^2/rad^2", dof)
+    c = setup.c_held
+    if setup.free_linear:
+        a1 = float(theta[2])
+        c = a1 * inertia
+        rel_c = math.hypot(math.sqrt(cov[2, 2]) / abs(a1), rel_i) if a1 else math.inf
+        est["linear_damping_n_m_s"] = estimate(c, abs(c) * rel_c, "N m s/rad", dof)
+    return est, inertia, c
+
+
+def _damping_ratio(theta: Any, cov: Any, dof: float, setup: _DecaySetup, amp: float, *, inertia: float,
+                   c: float) -> Estimate:
+    """The linear damping that takes out as much energy per cycle at the releases' amplitude, over the critical:
+    zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I, in a1 = c / I and a2 = c2 / I whatever GM is."""
+    import numpy as np
+
+    a2, w2 = float(theta[0]), float(theta[1])
+    wn = math.sqrt(w2)
+    quad_part = 4.0 / (3.0 * math.pi) * amp
+    if setup.free_linear:
+        a1 = float(theta[2])
+        zeta = a1 / (2.0 * wn) + quad_part * a2
+        grad = np.zeros(len(theta))
+        grad[0], grad[1], grad[2] = quad_part, -a1 / (4.0 * wn ** 3), 1.0 / (2.0 * wn)
+        return estimate(zeta, math.sqrt(max(0.0, float(grad @ cov @ grad))), "", dof)
+    stiffness = w2 * inertia
+    zeta = (c + 8.0 / (3.0 * math.pi) * wn * amp * a2 * inertia) / (2.0 * math.sqrt(stiffness * inertia))
+    return estimate(zeta, quad_part * math.sqrt(cov[0, 0]), "", dof)
+
+
+
+def _decay_warnings(motions: Sequence[Motion], releases: Sequence[Release], period_s: float) -> tuple[str, ...]:
+    warnings = [w for m in motions for w in clip_warnings(m)]
+    for j, r in enumerate(releases):
+        which = f"release {j + 1}" if len(releases) > 1 else "the release"
+        if r.free_s < period_s:
+            warnings.append(f"{which} has {r.free_s:.1f} s of free roll, less than one period ({period_s:.1f} s): "
+                            "log 20 s after each release")
+        if abs(r.bias_rad_s) > UNCALIBRATED_DPS * DEG:
+            warnings.append(f"{which}: the roll rate read {r.bias_rad_s / DEG:+.1f} deg/s with the hull held still: "
+                            "the gyro is not calibrated (run hpsctl calibrate on the board); the fit took the offset "
+                            "out")
+    return tuple(warnings)
+
+
+def _decay_columns(x: Any, p: Any, stiffness: float | None, c: float, n: int, j: int, *,
+                   free_linear: bool = False) -> Any:
+    import numpy as np
+
+    biases = np.zeros((len(x), n))
+    biases[:, j] = 1.0
+    if free_linear:
+        return np.column_stack([-p * np.abs(p), -np.sin(x), -p, biases])
+    restoring = -(np.sin(x) + (c / stiffness) * p) if stiffness is not None else -np.sin(x)
+    return np.column_stack([-p * np.abs(p), restoring, biases])
+
+
+def _decay_design(r: Release, dt: float, stiffness: float | None, c: float, inertia: float | None, n: int,
+                  j: int, *, free_linear: bool = False) -> tuple[Any, Any]:
+    x, p = smooth(r.roll_rad, dt), smooth(r.rate_rad_s, dt)
+    accel = derivative(r.rate_rad_s, dt)
+    y = accel if stiffness is not None or free_linear else accel + (c / float(inertia or 1.0)) * p
+    return _decay_columns(x, p, stiffness, c, n, j, free_linear=free_linear), y

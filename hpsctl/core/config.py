@@ -213,6 +213,9 @@ class InnerLoopConfig:
     lift_lag_bandwidth_hz: float = num(0.3, 0.0, 100.0, "Hz", "the lag's inverse acts below this (the lift's slow "
                                        "building, not the pedal ripple at 2 Hz, which it would double); 0: at "
                                        "every frequency. 0.3: bench control's sprint (docs/bench.md)")
+    handover_s: float = num(0.3, 0.0, 10.0, "s", "on engaging, the part of the first command that is not the "
+                            "fins' trim (kp on the rate then) fades over this: bumpless, and no gyro bias stored as "
+                            "trim (docs/control.md). Assumed: about the rate loop's closed-loop time (tau_c 0.2 s)")
 
 
 @dataclass(frozen=True)

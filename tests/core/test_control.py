@@ -158,6 +158,17 @@ def test_bumpless_reengage_continues_from_the_applied_fins() -> None:
     assert t.update(roll_deg=5.0, rate_dps=0.0).delta_deg == pytest.approx(7.0 + 4 * -3.0 - 3.0 * DT)
 
 
+def test_engaging_on_a_biased_gyro_stores_no_trim_the_handover_fades_instead() -> None:
+    # At start-up the estimator has not yet learnt the gyro's bias: the hull at rest reads 0.3 deg/s. The first
+    # output is still the fins the board holds (bumpless), but kp times that rate must not become a trim that the
+    # deadband's frozen integrator then holds for good (it leaned a cruising hull 1.9 deg).
+    c = CascadeController(2.0, 30.0, pid(kp=5.0, handover_s=0.3), Deadband(2.0, 0.5))
+    c.reset(delta_deg=0.0, roll_deg=0.1, rate_dps=0.3)
+    assert c.update(roll_deg=0.1, rate_dps=0.3).delta_deg == pytest.approx(0.0, abs=1e-9)
+    outs = [c.update(roll_deg=0.1, rate_dps=0.0).delta_deg for _ in range(200)]  # the bias learnt: at rest
+    assert c.inner.integral_deg == 0.0 and abs(outs[-1]) < 0.01 and abs(outs[10]) > 0.5  # faded, not at once
+
+
 def test_reengage_far_from_level_ramps_in_and_does_not_charge_the_integrator_against_the_error() -> None:
     # Seeding I so that the first output cancels a 15 deg error would store
     # +kp*error in it, and the fins would push the wrong way once P let go.

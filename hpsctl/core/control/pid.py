@@ -66,12 +66,21 @@ class RatePid:
     its limit, or the mixer has cut a fin at its limit (`set_saturation`: a
     pilot's pitch trim takes fin the controller's limit does not know of),
     the integrator only moves back toward the unsaturated side.
+
+    Engaging (`reset`) is bumpless without storing a trim that is not one: the integrator takes the deflection the
+    board holds, and the rest of the first output (kp and ff on the rate error then) goes into a handover offset
+    that fades over `handover_s`. Seeding the integrator with all of it, as before, stored kp times the rate at
+    the engage: at start-up a gyro bias the estimator had not yet learnt (0.3 deg/s: 1.6 deg of fin on the
+    default gains), held for good by the deadband's frozen integrator, which leaned a cruising hull to the band's
+    edge (docs/bench.md).
     """
 
     def __init__(self, *, kp: float, ki: float, kd: float, ff: float, i_limit_deg: float,
                  d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0,
-                 notch: Notch | None = None) -> None:
+                 notch: Notch | None = None, handover_s: float = 0.0) -> None:
         self.notch = notch
+        self._handover_keep = math.exp(-dt_s / handover_s) if handover_s > 0.0 else 0.0
+        self.handover_deg = 0.0
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
         self._factor = 1.0
@@ -108,22 +117,20 @@ class RatePid:
 
     def reset(self, output_deg: float = 0.0, *, rate_dps: float = 0.0,
               setpoint_dps: float = 0.0) -> None:
-        """Seed the state so that the next output continues from `output_deg`.
+        """Seed the state so that the next output continues from `output_deg`: the integrator holds it as the
+        trim, the handover offset the rest, fading.
 
-        Without integral action (ki = 0) there is no state to seed: the
-        integrator stays at zero, or it would hold that output for ever.
+        Without integral action (ki = 0) the integrator stays at zero, or it
+        would hold that output for ever: the handover offset carries it all.
         """
         self._rate_filtered = rate_dps
         self._prev_rate = rate_dps
         if self.notch is not None:
             self.notch.reset(rate_dps)
         self._d_filtered = 0.0
-        if self.ki == 0.0:
-            self.integral_deg = 0.0
-            return
-        self.integral_deg = clamp_abs(
-            output_deg - self.kp * (setpoint_dps - rate_dps) - self.ff * setpoint_dps,
-            self.i_limit_deg)
+        self.integral_deg = 0.0 if self.ki == 0.0 else clamp_abs(output_deg, self.i_limit_deg)
+        self.handover_deg = (output_deg - self.integral_deg - self.kp * (setpoint_dps - rate_dps)
+                             - self.ff * setpoint_dps)
 
     def update(self, setpoint_dps: float, rate_dps: float, *, integrate: bool = True) -> tuple[float, bool]:
         """(deflection_deg clamped to the output limit, saturated).
@@ -141,7 +148,8 @@ class RatePid:
         self._d_filtered += self._d_alpha * (accel - self._d_filtered)
 
         raw = (self.kp * error + self.integral_deg + self.ff * setpoint_dps
-               - self.kd * self._d_filtered)
+               - self.kd * self._d_filtered + self.handover_deg)
+        self.handover_deg *= self._handover_keep
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
         up = raw >= lim or self._saturated_positive

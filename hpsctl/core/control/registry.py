@@ -90,7 +90,8 @@ def _cascade(config: Config, mixer: FinMixer) -> Controller:
     i = c.inner
     inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
                     dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
-                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None)
+                    notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None,
+                    handover_s=i.handover_s)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s,
                              lift_lag=_lift_lag(config, dt, mixer.delta_limit_deg))

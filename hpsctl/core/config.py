@@ -215,7 +215,8 @@ class InnerLoopConfig:
                                        "every frequency. 0.3: bench control's sprint (docs/bench.md)")
     handover_s: float = num(0.3, 0.0, 10.0, "s", "on engaging, the part of the first command that is not the "
                             "fins' trim (kp on the rate then) fades over this: bumpless, and no gyro bias stored as "
-                            "trim (docs/control.md). Assumed: about the rate loop's closed-loop time (tau_c 0.2 s)")
+                            "trim (docs/control.md); 0: none, the integrator takes it all (before 2026-12-24). Assumed: about the rate "
+                            "loop's closed-loop time (tau_c 0.2 s)")
 
 
 @dataclass(frozen=True)
@@ -250,6 +251,9 @@ class ControlConfig:
                                  "at the present rate as well: it acts before a rising roll leaves the band "
                                  "(0: on the roll alone, as the thesis's). 0.3 s: bench control's sprint "
                                  "(docs/bench.md, Deadband lead)")
+    deadband_inside_gain: float = num(0.0, 0.0, 1.0, "", "the cascade's outer loop acts on this fraction of the "
+                                      "error inside the band, its integrator held: a spring against a small "
+                                      "torque for more fin travel (0: the thesis's band; docs/bench.md)")
     lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
                                     "aims for within this of the setpoint, and the hull's righting moment "
                                     "carries part of a steady torque")
@@ -532,6 +536,10 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
         control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
         notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
     notes += _upgrade_inner(control)
+    inner = control.get("inner") if isinstance(control, dict) else None
+    if isinstance(inner, dict) and "handover_s" not in inner:
+        inner["handover_s"] = 0.0  # its engage stored the whole first command as trim: replayed so
+        notes.append("the log's config predates control.inner.handover_s: replayed with 0 (its engage as it ran)")
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
         notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")

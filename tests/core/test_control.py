@@ -57,6 +57,16 @@ def test_a_predicted_roll_outside_the_band_engages_it_and_holds_it_until_both_ar
     assert db(0.3, 0.4) == 0.0 and not db.active
 
 
+def test_inside_gain_lets_a_fraction_of_the_error_through_the_band_without_engaging_it() -> None:
+    db = Deadband(2.0, 0.5, inside_gain=0.3)
+    assert db(1.5) == pytest.approx(0.45) and not db.active  # a spring inside the band
+    assert db(2.5) == 2.5 and db.active  # outside: the whole error
+    c = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5, inside_gain=0.3))
+    for _ in range(100):
+        out = c.update(roll_deg=1.5, rate_dps=0.0)
+    assert out.rate_setpoint_dps == pytest.approx(-0.9) and c.inner.integral_deg == 0.0  # the integrator held
+
+
 def test_the_cascade_with_a_lead_acts_on_a_rising_roll_inside_the_band_and_not_on_one_at_rest() -> None:
     """deadband_lead_s: a roll of 1.5 deg rising at 3 deg/s is 2.4 deg in 0.3 s; at rest it is left alone."""
     lead = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5), deadband_lead_s=0.3)
@@ -281,3 +291,15 @@ def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_
     assert recorded["control"]["deadband_lead_s"] == 0.0 and any("deadband_lead_s" in n for n in notes)
     now = to_dict(load_config())
     assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run
+
+
+def test_a_log_recorded_before_the_handover_replays_with_the_engage_it_ran_with() -> None:
+    from hpsctl.core.config import to_dict, upgrade_recorded
+
+    recorded = to_dict(load_config())
+    del recorded["control"]["inner"]["handover_s"]
+    assert any("handover_s" in n for n in upgrade_recorded(recorded))
+    assert recorded["control"]["inner"]["handover_s"] == 0.0
+    old = pid(kp=5.0)  # handover_s 0: the whole first command in the integrator
+    old.reset(0.0, rate_dps=0.3)
+    assert old.integral_deg == pytest.approx(1.5) and old.handover_deg == 0.0

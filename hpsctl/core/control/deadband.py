@@ -27,10 +27,15 @@ class Deadband:
     its prediction leaves it, and lets go only when both are back: a torque
     step is met while the roll is still rising through the band, not once it
     has left it, and a roll at rest inside the band is still left alone.
+
+    `inside_gain` > 0 lets a fraction of the error through inside the band
+    (the cascade still holds its integrator there): a proportional spring
+    that keeps a small torque's lean down without the integrator's
+    learning, for more fin travel (docs/bench.md). 0 is the thesis's band.
     """
 
     def __init__(self, width_deg: float, release_deg: float, settle_ticks: int = 0,
-                 allowance_deg: float = 0.0) -> None:
+                 allowance_deg: float = 0.0, inside_gain: float = 0.0) -> None:
         if not 0.0 <= release_deg <= width_deg:
             raise ValueError("deadband release must lie between 0 and the deadband width")
         if not 0.0 <= allowance_deg <= width_deg - release_deg:
@@ -39,6 +44,7 @@ class Deadband:
         self.release_deg = release_deg
         self.settle_ticks = settle_ticks
         self.allowance_deg = allowance_deg
+        self.inside_gain = inside_gain
         self.active = False
         self._settled = 0
 
@@ -60,7 +66,8 @@ class Deadband:
         elif magnitude > self.width_deg:
             self.active = True
             self._settled = 0
-        if not self.active:
+        if not self.active and self.inside_gain == 0.0:
             return 0.0
         a = self.allowance_deg
-        return error_deg - a if error_deg > a else error_deg + a if error_deg < -a else 0.0
+        beyond = error_deg - a if error_deg > a else error_deg + a if error_deg < -a else 0.0
+        return beyond if self.active else self.inside_gain * beyond

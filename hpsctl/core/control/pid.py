@@ -69,7 +69,7 @@ class RatePid:
 
     Engaging (`reset`) is bumpless without storing a trim that is not one: the integrator takes the deflection the
     board holds, and the rest of the first output (kp and ff on the rate error then) goes into a handover offset
-    that fades over `handover_s`. Seeding the integrator with all of it, as before, stored kp times the rate at
+    that fades over `handover_s` (0: none, the integrator takes it all, as a log recorded before replays). Seeding the integrator with all of it, as before, stored kp times the rate at
     the engage: at start-up a gyro bias the estimator had not yet learnt (0.3 deg/s: 1.6 deg of fin on the
     default gains), held for good by the deadband's frozen integrator, which leaned a cruising hull to the band's
     edge (docs/bench.md).
@@ -79,7 +79,7 @@ class RatePid:
                  d_cutoff_hz: float, dt_s: float, output_limit_deg: float, rate_cutoff_hz: float = 0.0,
                  notch: Notch | None = None, handover_s: float = 0.0) -> None:
         self.notch = notch
-        self._handover_keep = math.exp(-dt_s / handover_s) if handover_s > 0.0 else 0.0
+        self._handover_keep = math.exp(-dt_s / handover_s) if handover_s > 0.0 else None
         self.handover_deg = 0.0
         self.kp, self.ki, self.kd, self.ff = kp, ki, kd, ff
         self._base = (kp, ki, kd, ff)
@@ -128,9 +128,13 @@ class RatePid:
         if self.notch is not None:
             self.notch.reset(rate_dps)
         self._d_filtered = 0.0
+        rest = self.kp * (setpoint_dps - rate_dps) + self.ff * setpoint_dps
+        if self._handover_keep is None:  # handover_s 0: all of it stored in the integrator, as before the offset
+            self.handover_deg = 0.0
+            self.integral_deg = 0.0 if self.ki == 0.0 else clamp_abs(output_deg - rest, self.i_limit_deg)
+            return
         self.integral_deg = 0.0 if self.ki == 0.0 else clamp_abs(output_deg, self.i_limit_deg)
-        self.handover_deg = (output_deg - self.integral_deg - self.kp * (setpoint_dps - rate_dps)
-                             - self.ff * setpoint_dps)
+        self.handover_deg = output_deg - self.integral_deg - rest
 
     def update(self, setpoint_dps: float, rate_dps: float, *, integrate: bool = True) -> tuple[float, bool]:
         """(deflection_deg clamped to the output limit, saturated).
@@ -149,7 +153,7 @@ class RatePid:
 
         raw = (self.kp * error + self.integral_deg + self.ff * setpoint_dps
                - self.kd * self._d_filtered + self.handover_deg)
-        self.handover_deg *= self._handover_keep
+        self.handover_deg *= self._handover_keep or 0.0
         lim = self.output_limit_deg
         saturated = raw >= lim or raw <= -lim
         up = raw >= lim or self._saturated_positive

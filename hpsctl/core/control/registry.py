@@ -86,7 +86,7 @@ def _cascade(config: Config, mixer: FinMixer) -> Controller:
     c = config.control
     dt = 1.0 / config.loop.rate_hz
     deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
-                        c.lean_allowance_deg)
+                        c.lean_allowance_deg, c.deadband_inside_gain)
     i = c.inner
     inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
                     dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,

@@ -215,8 +215,8 @@ class InnerLoopConfig:
                                        "every frequency. 0.3: bench control's sprint (docs/bench.md)")
     handover_s: float = num(0.3, 0.0, 10.0, "s", "on engaging, the part of the first command that is not the "
                             "fins' trim (kp on the rate then) fades over this: bumpless, and no gyro bias stored as "
-                            "trim (docs/control.md); 0: none, the integrator takes it all (before 2026-12-24). Assumed: about the rate "
-                            "loop's closed-loop time (tau_c 0.2 s)")
+                            "trim (docs/control.md); 0: none, the integrator takes it all (before 2026-12-24). "
+                            "Assumed: about the rate loop's closed-loop time (tau_c 0.2 s)")
 
 
 @dataclass(frozen=True)

@@ -67,11 +67,12 @@ class RatePid:
     pilot's pitch trim takes fin the controller's limit does not know of),
     the integrator only moves back toward the unsaturated side.
 
-    Engaging (`reset`) is bumpless without storing a trim that is not one: the integrator takes the deflection the
-    board holds, and the rest of the first output (kp and ff on the rate error then) goes into a handover offset
-    that fades over `handover_s` (0: none, the integrator takes it all, as a log recorded before replays). Seeding the integrator with all of it, as before, stored kp times the rate at
-    the engage: at start-up a gyro bias the estimator had not yet learnt (0.3 deg/s: 1.6 deg of fin on the
-    default gains), held for good by the deadband's frozen integrator, which leaned a cruising hull to the band's
+    Engaging (`reset`) is bumpless without storing a trim that is not one: the integrator takes the
+    deflection the board holds, and the rest of the first output (kp and ff on the rate error then) goes
+    into a handover offset that fades over `handover_s` (0: none, the integrator takes it all, as a log
+    recorded before replays). Seeding the integrator with all of it stored kp times the rate at the engage:
+    at start-up a gyro bias the estimator had not yet learnt (0.3 deg/s: 1.6 deg of fin on the default
+    gains), held for good by the deadband's frozen integrator, which leaned a cruising hull to the band's
     edge (docs/bench.md).
     """
 

@@ -190,6 +190,12 @@ class OuterLoopConfig:
     """[control.outer]: the cascade's roll loop (roll error to rate setpoint)."""
     kp_per_s: float = num(2.1625, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
     rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
+    large_error_gain: float = num(1.5, 1.0, 10.0, "", "the gain grows with the error to this many times kp_per_s at "
+                                  "large_error_deg: a release is taken out faster, the loop near level as designed "
+                                  "(1: linear). 1.5: bench control's release (docs/bench.md); 41.6 deg / 132 ms at "
+                                  "the fin there (analyze with kp_per_s times it)")
+    large_error_deg: float = num(2.0, 0.01, 90.0, "deg", "the roll error (beyond the deadband's allowance) at which "
+                                 "the gain has grown to large_error_gain times kp_per_s: the band's width")
 
 
 @dataclass(frozen=True)
@@ -516,6 +522,21 @@ def _upgrade_inner(control: Any) -> list[str]:
     return ["the log's config predates control.inner.lift_lag_inverse: replayed without it (as it ran)"]
 
 
+# the cascade's settings added since logs were first recorded, each with the value that replays a log as it ran
+_CASCADE_SINCE = (("inner", "handover_s", 0.0, "its engage stored the whole first command as trim"),
+                  ("outer", "large_error_gain", 1.0, "its outer gain was the same at any error"))
+
+
+def _upgrade_cascade(control: Any) -> list[str]:
+    notes = []
+    for section, key, ran, why in _CASCADE_SINCE:
+        table = control.get(section) if isinstance(control, dict) else None
+        if isinstance(table, dict) and key not in table:
+            table[key] = ran
+            notes.append(f"the log's config predates control.{section}.{key}: replayed with {ran:g} ({why})")
+    return notes
+
+
 def upgrade_recorded(data: dict[str, Any]) -> list[str]:
     """Bring a config an earlier version recorded (in a log) up to this one, in place; notes on what changed."""
     notes = []
@@ -535,11 +556,7 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
     if isinstance(control, dict) and "deadband_lead_s" not in control:
         control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
         notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
-    notes += _upgrade_inner(control)
-    inner = control.get("inner") if isinstance(control, dict) else None
-    if isinstance(inner, dict) and "handover_s" not in inner:
-        inner["handover_s"] = 0.0  # its engage stored the whole first command as trim: replayed so
-        notes.append("the log's config predates control.inner.handover_s: replayed with 0 (its engage as it ran)")
+    notes += _upgrade_inner(control) + _upgrade_cascade(control)
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
         notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")

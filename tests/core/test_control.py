@@ -67,6 +67,13 @@ def test_inside_gain_lets_a_fraction_of_the_error_through_the_band_without_engag
     assert out.rate_setpoint_dps == pytest.approx(-0.9) and c.inner.integral_deg == 0.0  # the integrator held
 
 
+def test_the_outer_gain_grows_with_the_error_to_its_large_error_gain() -> None:
+    c = CascadeController(2.0, 100.0, pid(), Deadband(0.0, 0.0), large_error_gain=1.5, large_error_deg=2.0)
+    assert c.update(roll_deg=0.01, rate_dps=0.0).rate_setpoint_dps == pytest.approx(-0.02, rel=0.01)  # near level
+    assert c.update(roll_deg=1.0, rate_dps=0.0).rate_setpoint_dps == pytest.approx(-2.5)  # halfway: 1.25 times
+    assert c.update(roll_deg=-8.0, rate_dps=0.0).rate_setpoint_dps == pytest.approx(24.0)  # 1.5 times beyond 2 deg
+
+
 def test_the_cascade_with_a_lead_acts_on_a_rising_roll_inside_the_band_and_not_on_one_at_rest() -> None:
     """deadband_lead_s: a roll of 1.5 deg rising at 3 deg/s is 2.4 deg in 0.3 s; at rest it is left alone."""
     lead = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5), deadband_lead_s=0.3)
@@ -293,13 +300,13 @@ def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_
     assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run
 
 
-def test_a_log_recorded_before_the_handover_replays_with_the_engage_it_ran_with() -> None:
+def test_a_log_recorded_before_the_handover_and_the_growing_gain_replays_as_it_ran() -> None:
     from hpsctl.core.config import to_dict, upgrade_recorded
 
     recorded = to_dict(load_config())
-    del recorded["control"]["inner"]["handover_s"]
-    assert any("handover_s" in n for n in upgrade_recorded(recorded))
-    assert recorded["control"]["inner"]["handover_s"] == 0.0
+    del recorded["control"]["inner"]["handover_s"], recorded["control"]["outer"]["large_error_gain"]
+    assert len(upgrade_recorded(recorded)) == 2
+    assert recorded["control"]["inner"]["handover_s"] == 0.0 and recorded["control"]["outer"]["large_error_gain"] == 1
     old = pid(kp=5.0)  # handover_s 0: the whole first command in the integrator
     old.reset(0.0, rate_dps=0.3)
     assert old.integral_deg == pytest.approx(1.5) and old.handover_deg == 0.0

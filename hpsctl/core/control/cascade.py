@@ -28,6 +28,10 @@ class CascadeController:
     before a rising roll leaves the band. Not while the reference ramps back
     after re-engaging: the handover stays bumpless.
 
+    `large_error_gain` > 1 raises the outer gain with the error, from `outer_kp` at level to that many times it
+    at `large_error_deg` and beyond: near level (the margins `analyze` gives) the loop is the design, and a large
+    error (a release) is taken out faster where the fins are on their limit anyway.
+
     With a `lift_lag` (core.control.lift_lag) the rate PID's output is the lift it wants, and the fins are sent the
     deflection whose lagging lift that is: the integrator charges against lift that has arrived, not lift still
     building, and the loop sees the quasi-steady fins it was designed on.
@@ -35,8 +39,11 @@ class CascadeController:
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
                  deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0,
-                 deadband_lead_s: float = 0.0, lift_lag: LiftLagInverse | None = None) -> None:
+                 deadband_lead_s: float = 0.0, lift_lag: LiftLagInverse | None = None,
+                 large_error_gain: float = 1.0, large_error_deg: float = 2.0) -> None:
         self.outer_kp = outer_kp
+        self.large_error_gain = large_error_gain
+        self.large_error_deg = large_error_deg
         self.rate_limit_dps = rate_limit_dps
         self.inner = inner
         self.deadband = deadband
@@ -75,8 +82,9 @@ class CascadeController:
         # the lead judges a roll moving away from a reference at rest; during the re-engage ramp the band acts as
         # the thesis's, so a hull still rolling when control comes back is taken over from the fins it has
         lead = self.deadband_lead_s if ref.deg == ref.setpoint_deg else 0.0
-        sp = self.outer_kp * (self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error))
-        sp = clamp_abs(sp, self.rate_limit_dps)
+        acted = self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error)
+        grown = (self.large_error_gain - 1.0) * min(abs(acted) / self.large_error_deg, 1.0)
+        sp = clamp_abs(self.outer_kp * (1.0 + grown) * acted, self.rate_limit_dps)
         delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)
         if self.lift_lag is not None:
             delta = self.lift_lag.command(delta, self.inner.filtered_rate_dps)

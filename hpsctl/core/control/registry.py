@@ -94,7 +94,8 @@ def _cascade(config: Config, mixer: FinMixer) -> Controller:
                     handover_s=i.handover_s)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
                              c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s,
-                             lift_lag=_lift_lag(config, dt, mixer.delta_limit_deg))
+                             lift_lag=_lift_lag(config, dt, mixer.delta_limit_deg),
+                             large_error_gain=c.outer.large_error_gain, large_error_deg=c.outer.large_error_deg)
 
 
 def _lift_lag(config: Config, dt_s: float, limit_deg: float) -> LiftLagInverse | None:

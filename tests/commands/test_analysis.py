@@ -138,11 +138,13 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
     # trim learned against lift that has arrived: core/control/lift_lag.py; docs/bench.md)
     for figure in ("peak_deg", "return_time_s", "ise_deg2_s"):
         assert sp["cascade"][figure] < min(sp["thesis"][figure], sp["px4-uuv-pd"][figure]), figure
-    # the release without the ramp: the least overshoot and less transient than the thesis's PID, but more than PX4's
-    # PD, which has no deadband (docs/bench.md says what winning would cost)
+    # the release without the ramp: the least overshoot, and back within 1 deg of its lean before either, by the outer
+    # gain grown with the error (1.31 s against PX4's 1.38 s here; 1.85 s with a linear outer loop); its ISE within
+    # 5 % of PX4's (3 seeds of 20 s: 127.6 against 128.1, docs/bench.md)
     ir = {c: m["matched_lean"] for c, m in b["scenarios"]["initial-roll-no-ramp"]["speeds"]["0.5"].items()}
-    assert ir["cascade"]["peak_deg"] < min(ir["thesis"]["peak_deg"], ir["px4-uuv-pd"]["peak_deg"])
-    assert ir["px4-uuv-pd"]["ise_deg2_s"] < ir["cascade"]["ise_deg2_s"] < ir["thesis"]["ise_deg2_s"]
+    for figure in ("peak_deg", "return_time_s"):
+        assert ir["cascade"][figure] < min(ir["thesis"][figure], ir["px4-uuv-pd"][figure]), figure
+    assert ir["cascade"]["ise_deg2_s"] == pytest.approx(ir["px4-uuv-pd"]["ise_deg2_s"], rel=0.05)
     robust = robustness(load_config(), (0.5,))
     for ctrl in ("thesis", "px4-uuv-pd", "cascade"):
         assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(robust[ctrl]["0.5"])

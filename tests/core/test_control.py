@@ -186,6 +186,15 @@ def test_engaging_on_a_biased_gyro_stores_no_trim_the_handover_fades_instead() -
     assert c.inner.integral_deg == 0.0 and abs(outs[-1]) < 0.01 and abs(outs[10]) > 0.5  # faded, not at once
 
 
+def test_the_configured_cascade_has_the_handover_the_grown_gain_and_the_spring_of_its_config() -> None:
+    cfg = load_config(None, ["control.deadband_inside_gain=0.25"])
+    c = build_controller(cfg)
+    assert isinstance(c, CascadeController) and c.deadband.inside_gain == 0.25
+    assert c.large_error_gain == cfg.control.outer.large_error_gain == 1.5
+    c.reset(delta_deg=0.0, roll_deg=0.0, rate_dps=0.3)
+    assert c.inner.integral_deg == 0.0 and c.inner.handover_deg == pytest.approx(0.3 * c.inner.kp)
+
+
 def test_reengage_far_from_level_ramps_in_and_does_not_charge_the_integrator_against_the_error() -> None:
     # Seeding I so that the first output cancels a 15 deg error would store
     # +kp*error in it, and the fins would push the wrong way once P let go.

@@ -253,9 +253,9 @@ class ControlConfig:
                                       "error (beyond the lean allowance) at which a correction ends")
     deadband_settle_s: float = num(3.0, 0.0, 30.0, "s", "how long the error stays that small before it does: the "
                                     "integrator learns the trim, the lift lag's correction settled (docs/bench.md)")
-    deadband_lead_s: float = num(0.3, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
+    deadband_lead_s: float = num(0.6, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
                                  "at the present rate as well: it acts before a rising roll leaves the band "
-                                 "(0: on the roll alone, as the thesis's). 0.3 s: bench control's sprint "
+                                 "(0: on the roll alone, as the thesis's). 0.6 s: bench control's list and sprint "
                                  "(docs/bench.md, Deadband lead)")
     deadband_inside_gain: float = num(0.0, 0.0, 1.0, "", "the cascade's outer loop acts on this fraction of the "
                                       "error inside the band, its integrator held: a spring against a small "

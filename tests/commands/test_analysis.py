@@ -134,7 +134,7 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
     assert sp["none"]["lean_deg"] > 5.0  # 8 N m holds the bare hull rolled
     assert sp["px4-uuv-pd"]["lean_deg"] > 0.5  # no integrator: a proportional lean
     assert abs(sp["cascade"]["lean_deg"]) < 0.5  # the integrator's trim: the lift lag's inverse leaves no tail
-    # the sprint: the cascade wins peak, return and ISE against both (its band judged on the roll 0.3 s ahead, the
+    # the sprint: the cascade wins peak, return and ISE against both (its band judged on the roll 0.6 s ahead, the
     # trim learned against lift that has arrived: core/control/lift_lag.py; docs/bench.md)
     for figure in ("peak_deg", "return_time_s", "ise_deg2_s"):
         assert sp["cascade"][figure] < min(sp["thesis"][figure], sp["px4-uuv-pd"][figure]), figure

@@ -306,7 +306,7 @@ def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_
     notes = upgrade_recorded(recorded)
     assert recorded["control"]["deadband_lead_s"] == 0.0 and any("deadband_lead_s" in n for n in notes)
     now = to_dict(load_config())
-    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run
+    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.6  # a log of today's: as run
 
 
 def test_a_log_recorded_before_the_handover_and_the_growing_gain_replays_as_it_ran() -> None:

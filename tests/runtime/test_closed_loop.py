@@ -150,7 +150,8 @@ def test_override_is_honoured_and_reengage_is_bumpless() -> None:
     loop.run(16.0, threading.Event())
     cmds = log.commands()
     before = [r for r in cmds if 9.0 < r.t_s < 10.0]
-    assert before and min(abs(r.delta_deg) for r in before) > 2.0  # holding the sprint's torque (at ~0.85 m/s)
+    held = [r.delta_deg for r in before]  # holding the sprint's torque (at ~0.85 m/s), the pedal ripple swinging it
+    assert held and min(abs(d) for d in held) > 1.0 and abs(sum(held) / len(held)) > 2.5
     assert {r.state for r in cmds if 10.5 < r.t_s < 11.9} == {"override"}
     assert fins_in_override and set(fins_in_override) == {0}
     resumed = [r for r in cmds if r.t_s > 12.0 and r.state != "override"]

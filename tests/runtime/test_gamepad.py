@@ -240,7 +240,8 @@ def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPa
     ])
     cmds = _cmd_rows(run)
     holding = [_delta(r) for r in run.cmds(8.0, 10.0)]
-    assert min(abs(d) for d in holding) > 2.0  # the torque needs fin: a bump would show
+    # the torque needs fin (3.8 deg on the mean, the pedal ripple swinging it): a bump would show
+    assert min(abs(d) for d in holding) > 1.0 and abs(sum(holding) / len(holding)) > 3.0
     off = run.cmds(10.05, 12.0)
     assert off and all(r.state == "autopilot-off" and r.port_deg == r.starboard_deg == 0.0 for r in off)
     i = _first_engaged(cmds, 12.0)

@@ -190,6 +190,12 @@ class OuterLoopConfig:
     """[control.outer]: the cascade's roll loop (roll error to rate setpoint)."""
     kp_per_s: float = num(2.1625, 0.0, 100.0, "1/s", "(deg/s) of rate setpoint per deg of roll error")
     rate_limit_dps: float = num(30.0, 0.1, 1000.0, "deg/s")
+    large_error_gain: float = num(1.5, 1.0, 10.0, "", "the gain grows with the error to this many times kp_per_s at "
+                                  "large_error_deg: a release is taken out faster, the loop near level as designed "
+                                  "(1: linear). 1.5: bench control's release (docs/bench.md); 41.6 deg / 132 ms at "
+                                  "the fin there (analyze with kp_per_s times it)")
+    large_error_deg: float = num(2.0, 0.01, 90.0, "deg", "the roll error (beyond the deadband's allowance) at which "
+                                 "the gain has grown to large_error_gain times kp_per_s: the band's width")
 
 
 @dataclass(frozen=True)
@@ -213,6 +219,10 @@ class InnerLoopConfig:
     lift_lag_bandwidth_hz: float = num(0.3, 0.0, 100.0, "Hz", "the lag's inverse acts below this (the lift's slow "
                                        "building, not the pedal ripple at 2 Hz, which it would double); 0: at "
                                        "every frequency. 0.3: bench control's sprint (docs/bench.md)")
+    handover_s: float = num(0.3, 0.0, 10.0, "s", "on engaging, the part of the first command that is not the "
+                            "fins' trim (kp on the rate then) fades over this: bumpless, and no gyro bias stored as "
+                            "trim (docs/control.md); 0: none, the integrator takes it all (before 2026-12-24). "
+                            "Assumed: about the rate loop's closed-loop time (tau_c 0.2 s)")
 
 
 @dataclass(frozen=True)
@@ -243,10 +253,13 @@ class ControlConfig:
                                       "error (beyond the lean allowance) at which a correction ends")
     deadband_settle_s: float = num(3.0, 0.0, 30.0, "s", "how long the error stays that small before it does: the "
                                     "integrator learns the trim, the lift lag's correction settled (docs/bench.md)")
-    deadband_lead_s: float = num(0.3, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
+    deadband_lead_s: float = num(0.6, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "
                                  "at the present rate as well: it acts before a rising roll leaves the band "
-                                 "(0: on the roll alone, as the thesis's). 0.3 s: bench control's sprint "
+                                 "(0: on the roll alone, as the thesis's). 0.6 s: bench control's list and sprint "
                                  "(docs/bench.md, Deadband lead)")
+    deadband_inside_gain: float = num(0.0, 0.0, 1.0, "", "the cascade's outer loop acts on this fraction of the "
+                                      "error inside the band, its integrator held: a spring against a small "
+                                      "torque for more fin travel (0: the thesis's band; docs/bench.md)")
     lean_allowance_deg: float = num(0.0, 0.0, 30.0, "deg", "steady lean accepted to spare fin: a correction "
                                     "aims for within this of the setpoint, and the hull's righting moment "
                                     "carries part of a steady torque")
@@ -509,6 +522,21 @@ def _upgrade_inner(control: Any) -> list[str]:
     return ["the log's config predates control.inner.lift_lag_inverse: replayed without it (as it ran)"]
 
 
+# the cascade's settings added since logs were first recorded, each with the value that replays a log as it ran
+_CASCADE_SINCE = (("inner", "handover_s", 0.0, "its engage stored the whole first command as trim"),
+                  ("outer", "large_error_gain", 1.0, "its outer gain was the same at any error"))
+
+
+def _upgrade_cascade(control: Any) -> list[str]:
+    notes = []
+    for section, key, ran, why in _CASCADE_SINCE:
+        table = control.get(section) if isinstance(control, dict) else None
+        if isinstance(table, dict) and key not in table:
+            table[key] = ran
+            notes.append(f"the log's config predates control.{section}.{key}: replayed with {ran:g} ({why})")
+    return notes
+
+
 def upgrade_recorded(data: dict[str, Any]) -> list[str]:
     """Bring a config an earlier version recorded (in a log) up to this one, in place; notes on what changed."""
     notes = []
@@ -528,7 +556,7 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
     if isinstance(control, dict) and "deadband_lead_s" not in control:
         control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
         notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
-    notes += _upgrade_inner(control)
+    notes += _upgrade_inner(control) + _upgrade_cascade(control)
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:
         notes.append("the log's config has control.thesis.i_limit_deg: the thesis's PID as published has none")

@@ -134,15 +134,18 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
     assert sp["none"]["lean_deg"] > 5.0  # 8 N m holds the bare hull rolled
     assert sp["px4-uuv-pd"]["lean_deg"] > 0.5  # no integrator: a proportional lean
     assert abs(sp["cascade"]["lean_deg"]) < 0.5  # the integrator's trim: the lift lag's inverse leaves no tail
-    # the sprint: the cascade wins peak, return and ISE against both (its band judged on the roll 0.3 s ahead, the
+    # the sprint: the cascade wins peak, return and ISE against both (its band judged on the roll 0.6 s ahead, the
     # trim learned against lift that has arrived: core/control/lift_lag.py; docs/bench.md)
     for figure in ("peak_deg", "return_time_s", "ise_deg2_s"):
         assert sp["cascade"][figure] < min(sp["thesis"][figure], sp["px4-uuv-pd"][figure]), figure
-    # the release without the ramp: the least overshoot and less transient than the thesis's PID, but more than PX4's
-    # PD, which has no deadband (docs/bench.md says what winning would cost)
+    # the release without the ramp: back within 1 deg of its lean before either, by the outer gain grown with the
+    # error (1.31 s against PX4's 1.38 s here; 1.85 s with a linear outer loop), less overshoot than PX4's (the
+    # thesis's is 0.28 deg here, 0.42 over 3 seeds of 20 s against the cascade's 0.32), its ISE within 5 % of PX4's
+    # (128.2 against 128.1 over 3 seeds, docs/bench.md)
     ir = {c: m["matched_lean"] for c, m in b["scenarios"]["initial-roll-no-ramp"]["speeds"]["0.5"].items()}
-    assert ir["cascade"]["peak_deg"] < min(ir["thesis"]["peak_deg"], ir["px4-uuv-pd"]["peak_deg"])
-    assert ir["px4-uuv-pd"]["ise_deg2_s"] < ir["cascade"]["ise_deg2_s"] < ir["thesis"]["ise_deg2_s"]
+    assert ir["cascade"]["return_time_s"] < min(ir["thesis"]["return_time_s"], ir["px4-uuv-pd"]["return_time_s"])
+    assert ir["cascade"]["peak_deg"] < ir["px4-uuv-pd"]["peak_deg"]
+    assert ir["cascade"]["ise_deg2_s"] == pytest.approx(ir["px4-uuv-pd"]["ise_deg2_s"], rel=0.05)
     robust = robustness(load_config(), (0.5,))
     for ctrl in ("thesis", "px4-uuv-pd", "cascade"):
         assert {"fin_gain_margin_db", "fin_phase_margin_deg", "delay_margin_ms"} <= set(robust[ctrl]["0.5"])

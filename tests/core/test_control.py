@@ -57,6 +57,23 @@ def test_a_predicted_roll_outside_the_band_engages_it_and_holds_it_until_both_ar
     assert db(0.3, 0.4) == 0.0 and not db.active
 
 
+def test_inside_gain_lets_a_fraction_of_the_error_through_the_band_without_engaging_it() -> None:
+    db = Deadband(2.0, 0.5, inside_gain=0.3)
+    assert db(1.5) == pytest.approx(0.45) and not db.active  # a spring inside the band
+    assert db(2.5) == 2.5 and db.active  # outside: the whole error
+    c = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5, inside_gain=0.3))
+    for _ in range(100):
+        out = c.update(roll_deg=1.5, rate_dps=0.0)
+    assert out.rate_setpoint_dps == pytest.approx(-0.9) and c.inner.integral_deg == 0.0  # the integrator held
+
+
+def test_the_outer_gain_grows_with_the_error_to_its_large_error_gain() -> None:
+    c = CascadeController(2.0, 100.0, pid(), Deadband(0.0, 0.0), large_error_gain=1.5, large_error_deg=2.0)
+    assert c.update(roll_deg=0.01, rate_dps=0.0).rate_setpoint_dps == pytest.approx(-0.02, rel=0.01)  # near level
+    assert c.update(roll_deg=1.0, rate_dps=0.0).rate_setpoint_dps == pytest.approx(-2.5)  # halfway: 1.25 times
+    assert c.update(roll_deg=-8.0, rate_dps=0.0).rate_setpoint_dps == pytest.approx(24.0)  # 1.5 times beyond 2 deg
+
+
 def test_the_cascade_with_a_lead_acts_on_a_rising_roll_inside_the_band_and_not_on_one_at_rest() -> None:
     """deadband_lead_s: a roll of 1.5 deg rising at 3 deg/s is 2.4 deg in 0.3 s; at rest it is left alone."""
     lead = CascadeController(2.0, 30.0, pid(), Deadband(2.0, 0.5), deadband_lead_s=0.3)
@@ -156,6 +173,26 @@ def test_bumpless_reengage_continues_from_the_applied_fins() -> None:
     assert t.update(roll_deg=1.0, rate_dps=-1.0).delta_deg == pytest.approx(7.0)  # inside its dead zone
     t.reset(delta_deg=7.0, roll_deg=5.0, rate_dps=0.0)
     assert t.update(roll_deg=5.0, rate_dps=0.0).delta_deg == pytest.approx(7.0 + 4 * -3.0 - 3.0 * DT)
+
+
+def test_engaging_on_a_biased_gyro_stores_no_trim_the_handover_fades_instead() -> None:
+    # At start-up the estimator has not yet learnt the gyro's bias: the hull at rest reads 0.3 deg/s. The first
+    # output is still the fins the board holds (bumpless), but kp times that rate must not become a trim that the
+    # deadband's frozen integrator then holds for good (it leaned a cruising hull 1.9 deg).
+    c = CascadeController(2.0, 30.0, pid(kp=5.0, handover_s=0.3), Deadband(2.0, 0.5))
+    c.reset(delta_deg=0.0, roll_deg=0.1, rate_dps=0.3)
+    assert c.update(roll_deg=0.1, rate_dps=0.3).delta_deg == pytest.approx(0.0, abs=1e-9)
+    outs = [c.update(roll_deg=0.1, rate_dps=0.0).delta_deg for _ in range(200)]  # the bias learnt: at rest
+    assert c.inner.integral_deg == 0.0 and abs(outs[-1]) < 0.01 and abs(outs[10]) > 0.5  # faded, not at once
+
+
+def test_the_configured_cascade_has_the_handover_the_grown_gain_and_the_spring_of_its_config() -> None:
+    cfg = load_config(None, ["control.deadband_inside_gain=0.25"])
+    c = build_controller(cfg)
+    assert isinstance(c, CascadeController) and c.deadband.inside_gain == 0.25
+    assert c.large_error_gain == cfg.control.outer.large_error_gain == 1.5
+    c.reset(delta_deg=0.0, roll_deg=0.0, rate_dps=0.3)
+    assert c.inner.integral_deg == 0.0 and c.inner.handover_deg == pytest.approx(0.3 * c.inner.kp)
 
 
 def test_reengage_far_from_level_ramps_in_and_does_not_charge_the_integrator_against_the_error() -> None:
@@ -269,4 +306,16 @@ def test_a_log_recorded_before_the_deadband_lead_replays_with_the_plain_band_it_
     notes = upgrade_recorded(recorded)
     assert recorded["control"]["deadband_lead_s"] == 0.0 and any("deadband_lead_s" in n for n in notes)
     now = to_dict(load_config())
-    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.3  # a log of today's: as run
+    assert upgrade_recorded(now) == [] and now["control"]["deadband_lead_s"] == 0.6  # a log of today's: as run
+
+
+def test_a_log_recorded_before_the_handover_and_the_growing_gain_replays_as_it_ran() -> None:
+    from hpsctl.core.config import to_dict, upgrade_recorded
+
+    recorded = to_dict(load_config())
+    del recorded["control"]["inner"]["handover_s"], recorded["control"]["outer"]["large_error_gain"]
+    assert len(upgrade_recorded(recorded)) == 2
+    assert recorded["control"]["inner"]["handover_s"] == 0.0 and recorded["control"]["outer"]["large_error_gain"] == 1
+    old = pid(kp=5.0)  # handover_s 0: the whole first command in the integrator
+    old.reset(0.0, rate_dps=0.3)
+    assert old.integral_deg == pytest.approx(1.5) and old.handover_deg == 0.0

@@ -117,10 +117,10 @@ class Fault(str, Enum):
     BAD_HELLO = "bad hello"  # a HELLO that verifies (or needs not) but cannot start a session
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Admitted:
+class Admitted(NamedTuple):
     """What the gate (`HostSession.admit`) made of one board frame. `frame` is there only for a frame the
-    session trusts (and for an ignored one, harmless to show); a refused one's is not handed on."""
+    session trusts (and for an ignored one, harmless to show); a refused one's is not handed on. A NamedTuple,
+    made by keyword: one a frame, and a frozen dataclass's __init__ (a setattr a field) cost 4.5 us of it."""
     kind: Kind
     frame: p.Frame | None = None
     error: p.FrameError | None = None

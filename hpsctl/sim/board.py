@@ -34,6 +34,9 @@ from hpsctl.sim.plant import RollPlant
 from hpsctl.sim.scenarios import Scenario
 from hpsctl.sim.sensor import ImuSensor
 
+ImuSample = p.ImuSample
+_new_sample = tuple.__new__  # a NamedTuple from a tuple, as protocol.decode builds them: no __new__ in Python
+
 __all__ = ["SimBoard", "firmware_version"]
 
 SERVO_PERIOD_US = round(SERVO_PERIOD_S * 1e6)
@@ -55,6 +58,7 @@ class SimBoard:
         self.config = config
         self.scenario = scenario
         self.transport = transport
+        self._udp = transport == p.Transport.UDP  # an enum's comparison, at every sample otherwise
         # the firmware ends a UDP session its holder left idle; read once, not at every event
         self._session_idle_us = UDP_SESSION_IDLE_US if transport == p.Transport.UDP else 0
         sim = config.sim
@@ -237,7 +241,7 @@ class SimBoard:
             self._max_frame, self._batch_size = self._default_max_frame(), self._default_batch()
 
     def _streaming(self) -> bool:
-        if self.transport == p.Transport.UDP:
+        if self._udp:
             return self.core.session
         return self._host_connected
 
@@ -266,22 +270,27 @@ class SimBoard:
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
         plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
+        horizontal, release_s = self.horizontal, scenario.release_at_s
+        # power_w, _held and _surge_m_s written out: the same operations on the same values (a step's Python
+        # was a third of the board's)
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf
             nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_health_us,
                       self._next_hello_us, self._flush_at_us, inbox_us, target)
-            if nxt > self.t_us:
-                t_s = self.t_s  # the step's start
-                dt = (nxt - self.t_us) * 1e-6
-                power = self.power_w(t_s)
+            now = self.t_us
+            if nxt > now:
+                t_s = now * 1e-6  # the step's start
+                dt = (nxt - now) * 1e-6
+                pilot_power = self._pilot_power_w
+                power = scenario.power_w(t_s) if pilot_power is None else pilot_power
                 plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s, power), power)
                 pilot = self._pilot_rudder_deg
-                self.horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
-                self.horizontal.step(dt, speed_m_s=self._surge_m_s(), roll_rad=plant.roll_rad)
-                self.t_us = int(nxt)
-                if self._held():
+                horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
+                surge = 0.0 if t_s < release_s or self.pose_deg is not None else plant.speed_m_s
+                horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
+                self.t_us = now = int(nxt)
+                if now * 1e-6 < release_s:
                     plant.hold(scenario.initial_roll_deg * DEG)
-            now = self.t_us
             while inbox and inbox[0][0] <= now:
                 _, frame, peer = inbox.popleft()
                 self._on_host_frame(frame, peer)
@@ -358,25 +367,35 @@ class SimBoard:
         roll, pitch, w, wdot = self._attitude()
         counts = self.sensor.read(roll, pitch, w, wdot, self.horizontal.centripetal_m_s2(self._surge_m_s()))
         seq = self._periods & 0xFF
-        t = self.micros()
+        since = self._clock_start_us + self.t_us - self._boot_us  # micros() and epoch() from one sum
+        t = since & 0xFFFFFFFF
         self.truth[seq] = (t, roll / DEG)
-        self._periods += 1
-        self._next_sample_us = self._boot_us + round(self._periods * 1e6 / self._odr_hz)
+        self._periods = periods = self._periods + 1
+        self._next_sample_us = self._boot_us + round(periods * 1e6 / self._odr_hz)
         if not self._streaming():
             self._batch = []
             return
-        self._batch.append(p.ImuSample(seq, t, *counts))
-        if len(self._batch) == 1:
+        batch = self._batch
+        batch.append(_new_sample(ImuSample, (seq, t, *counts)))
+        if len(batch) == 1:
+            self._batch_epoch = since >> 32
+            if self._batch_size == 1:  # USB's default: sent at once, as _flush would
+                self._flush_at_us = math.inf
+                self._send_batch()
+                return
             self._flush_at_us = float(self.t_us + p.BATCH_FLUSH_US)  # a float like its math.inf (mypyc)
-            self._batch_epoch = self.epoch()
-        if len(self._batch) >= self._batch_size:
+        if len(batch) >= self._batch_size:
             self._flush()
 
     def _flush(self) -> None:
         self._flush_at_us = math.inf
         if self._batch and self._streaming():
-            self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce,
-                                    epoch=self._batch_epoch))
+            self._send_batch()
+        self._batch = []
+
+    def _send_batch(self) -> None:
+        """The batch as one IMU frame, sent; the batch emptied."""
+        self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce, epoch=self._batch_epoch))
         self._batch = []
 
     def _on_host_frame(self, raw: bytes, peer: object) -> None:

@@ -223,7 +223,8 @@ class RollEstimator:
 
         # Propagate: the trapezoid on the Euler rates, and below 20 Hz the quadratic through the last three.
         phi, theta = self.roll_rad, self.pitch_rad
-        ep, et = self._euler(phi, theta, w)
+        sphi, cphi = math.sin(phi), math.cos(phi)  # _euler, written out
+        ep, et = p + math.tan(theta) * (q * sphi + r * cphi), q * cphi - r * sphi
         ep0, et0 = self._e
         self._e = (ep, et)
         b, bt = self.bias_rad_s, self.pitch_bias_rad_s
@@ -348,10 +349,16 @@ class RollEstimator:
         """Whether this sample keeps the start-up's still run going (and, if so, joins its means)."""
         n = self._still_n
         mw, mf = self._still_w, self._still_f
-        if n and any(abs(w[i] - mw[i]) > STILL_RAD_S or abs(f[i] - mf[i]) * _INV_G > STILL_G for i in range(3)):
+        w0, w1, w2 = w
+        f0, f1, f2 = f
+        # each axis's rate and force, in the order a loop over the axes takes them (written out: a generator a
+        # sample was a tenth of a replay's estimator)
+        if n and (abs(w0 - mw[0]) > STILL_RAD_S or abs(f0 - mf[0]) * _INV_G > STILL_G
+                  or abs(w1 - mw[1]) > STILL_RAD_S or abs(f1 - mf[1]) * _INV_G > STILL_G
+                  or abs(w2 - mw[2]) > STILL_RAD_S or abs(f2 - mf[2]) * _INV_G > STILL_G):
             return False
         n += 1
         self._still_n = n
-        self._still_w = (mw[0] + (w[0] - mw[0]) / n, mw[1] + (w[1] - mw[1]) / n, mw[2] + (w[2] - mw[2]) / n)
-        self._still_f = (mf[0] + (f[0] - mf[0]) / n, mf[1] + (f[1] - mf[1]) / n, mf[2] + (f[2] - mf[2]) / n)
+        self._still_w = (mw[0] + (w0 - mw[0]) / n, mw[1] + (w1 - mw[1]) / n, mw[2] + (w2 - mw[2]) / n)
+        self._still_f = (mf[0] + (f0 - mf[0]) / n, mf[1] + (f1 - mf[1]) / n, mf[2] + (f2 - mf[2]) / n)
         return True

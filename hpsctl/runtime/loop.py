@@ -203,7 +203,7 @@ class ControlLoop:
         self._speed_applied: float | None = None
         self.tunes = tunes
         self._speed_logged = speed_input(station.config.vehicle.speed_m_s)  # what the station starts on
-        self._speed_read = math.nan  # the simulated hull's speed log's last reading
+        self._speed_steps: int | None = None  # the simulated hull's speed log's last reading, in its steps
         self._refused_logged = 0
         self._was_stale = True  # the last tick's: stale or waiting (an event when that changes)
         screen = getattr(link, "screen", None)  # a link that screens frames on its own thread (links.base.Mailbox)
@@ -237,10 +237,11 @@ class ControlLoop:
         """The simulated hull's speed log (a paddle wheel, or the pilot calling the pace): its water speed to
         SPEED_LOG_STEP_M_S becomes the speed input each time it moves a step, so the gains are scheduled on
         the speed the plant has and the log records it (replay applies it at the same tick)."""
-        if true_speed_m_s == self._speed_read:  # read once a tick, moving a step in seconds: formatted on a change
+        steps = round(true_speed_m_s / SPEED_LOG_STEP_M_S)  # read once a tick, moving a step in seconds:
+        if steps == self._speed_steps:  # formatted (speed_input, ~3 us) only when the reading moves a step
             return
-        self._speed_read = true_speed_m_s
-        v = speed_input(round(true_speed_m_s / SPEED_LOG_STEP_M_S) * SPEED_LOG_STEP_M_S)
+        self._speed_steps = steps
+        v = speed_input(steps * SPEED_LOG_STEP_M_S)
         if v != self._speed_logged:
             self._speed_logged = v
             self._speed_request = v

@@ -313,11 +313,13 @@ class RollPlant:
         surge by dt on the pilot's `power_w` (None: the speed held, as a towed hull's)."""
         self._roll_step(dt, port_target_rad, starboard_target_rad, m_ext)
         if power_w is not None:
+            surge = self.surge
             if self._surge_step is None:
-                self.surge.step(dt, power_w)
+                surge.step(dt, power_w)
             else:  # Surge.step's arithmetic, compiled
-                self.surge.speed_m_s = self._surge_step(dt, power_w, self.surge.speed_m_s)
-            self._check_speed()
+                surge.speed_m_s = self._surge_step(dt, power_w, surge.speed_m_s)
+            if surge.speed_m_s > self._checked_speed_m_s:  # _check_speed's test, at every step
+                self._check_speed()
 
     def _roll_step(self, dt: float, port_target_rad: float, starboard_target_rad: float, m_ext: float) -> None:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))

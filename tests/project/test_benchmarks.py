@@ -27,6 +27,7 @@ SMOKE = {
     "read_log_speed.py": (["--minutes", "0.05", "--runs", "1"], "read_log / pandas.read_csv"),
     "memory.py": (["--durations", "0.5,1"], "peak RSS"),
     "fast_speed.py": (["--seconds", "1", "--runs", "1"], "real time on CPU"),
+    "fast_instructions.py": (["--seconds", "1", "--no-valgrind"], "the run without valgrind"),
     "sim_kernel.py": (["--calls", "200", "--rounds", "1"], "python: RollPlant.step (4.8 ms) CPU"),
     "startup.py": (["--runs", "1"], "imported: numpy"),
     "idle_cpu.py": (["--seconds", "0.5", "--runs", "1"], "log on: CPU"),

@@ -175,8 +175,11 @@ def test_station_commands_neutral_when_data_goes_stale() -> None:
     assert isinstance(cmd, p.Command) and cmd.flags & p.CommandFlag.NEUTRAL
 
 
-def test_unwrap_across_board_time_wrap_in_closed_loop() -> None:
+@pytest.mark.parametrize("key_hex", ["", "5a" * 32])
+def test_unwrap_across_board_time_wrap_in_closed_loop(key_hex: str) -> None:
+    """Keyed, every telemetry tag covers its epoch: the simulated board's frames after the wrap must verify too."""
     cfg = load_config()
-    cfg = replace(cfg, sim=replace(cfg.sim, board_time_start_us=2**32 - 3_000_000))
+    cfg = replace(cfg, sim=replace(cfg.sim, board_time_start_us=2**32 - 3_000_000),
+                  link=replace(cfg.link, key_hex=key_hex))
     s, _, _ = sim_run("sprint", 20.0, config=cfg)
-    assert s["return_time_s"] is not None and s["lost_samples"] == 0
+    assert s["return_time_s"] is not None and s["lost_samples"] == 0 and s["unauthenticated_frames"] == 0

@@ -270,3 +270,23 @@ def test_a_pause_in_a_capture_is_counted_and_the_roll_after_it_is_gravity_s(tmp_
     assert len(est) == len(kept)
     after = [(e, truth[k]) for e, k in zip(est, kept, strict=True) if 235 <= k < 300]
     assert max(abs(e - x) for e, x in after) < 0.5
+
+
+@pytest.mark.parametrize("channel", range(6))
+def test_a_still_run_ends_at_a_change_on_any_one_axis(channel: int) -> None:
+    """Mutation: an axis's rate or force left out of the still check (written out axis by axis for speed).
+
+    A board still for 0.2 s, then one sample moved on one channel only (a rate by 5 deg/s, past STILL_RAD_S's 4;
+    a force by 0.05 g, past STILL_G's 0.03): the still run (the estimator's `_still`) ends there, and not before."""
+    est = RollEstimator(EstimatorSettings())
+    g = 9.80665
+    for k in range(20):
+        est.update(k / 104, (0.0, 0.0, 0.0), (0.0, 0.0, -g))
+    assert est._still
+    w, f = [0.0, 0.0, 0.0], [0.0, 0.0, -g]
+    if channel < 3:
+        w[channel] = 5.0 * DEG
+    else:
+        f[channel - 3] += 0.05 * g
+    est.update(20 / 104, (w[0], w[1], w[2]), (f[0], f[1], f[2]))
+    assert not est._still

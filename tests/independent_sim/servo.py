@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+SLEW_END_TOLERANCE_S = 1e-9  # within a nanosecond of its end a slew is over (a 700 deg/s horn: 7e-7 deg)
+
 
 @dataclass(slots=True)
 class HobbyServo:
@@ -31,11 +33,13 @@ class HobbyServo:
         return self.since_s + abs(self.target_deg - self.position_deg) / self.rate_dps
 
     def speed_dps(self, t_s: float) -> float:
-        """The horn's rate just after t_s."""
-        gap = self.target_deg - self.position_deg
-        if self.rate_dps * (t_s - self.since_s) >= abs(gap) - 1e-12:
+        """The horn's rate just after t_s: 0 from the slew's end on. Compared in time, as the board schedules
+        that end (slew_end_s): 25 s into a log, t_s - since_s carries ~4e-15 s of rounding, which at 700 deg/s
+        is more than a 1e-12 deg tolerance on the angle, and the slew then ran on past its target until the
+        next event."""
+        if t_s >= self.slew_end_s() - SLEW_END_TOLERANCE_S:
             return 0.0
-        return math.copysign(self.rate_dps, gap)
+        return math.copysign(self.rate_dps, self.target_deg - self.position_deg)
 
     def take(self, target_deg: float, t_s: float) -> None:
         """A new target from t_s on."""

@@ -186,3 +186,20 @@ def test_a_held_deflection_gives_the_quasi_steady_effectiveness() -> None:
         y = integrate_vector(f, 0.0, 40.0, [0j] * (2 + n_lag), 0.02)
         lean = truth.fin_effectiveness_n_m_per_rad * math.radians(2.0) / truth.stiffness_n_m_per_rad
         assert math.sin(y[0].real) == pytest.approx(lean, rel=2e-3), world
+
+
+def test_a_slew_ends_at_its_target_late_in_a_log() -> None:
+    """The servo stops at its target whenever in the log the slew ends: 20-70 s in, t - since carries rounding
+    that at 700 deg/s exceeded an angle tolerance, and the board's hull then felt the fin ramp on past its target
+    until the next event (up to a sample period: the fin test's delay read 0.9 ms short on seed 101)."""
+    from tests.independent_sim.servo import HobbyServo
+
+    ran_on = []
+    for k in range(2000):
+        servo = HobbyServo(678.2, 0.0, position_deg=7.91)
+        t0 = 20.0 + 0.02 * k + 0.0076769 + 1e-7 * (k % 7)
+        servo.take(7.91 + 0.07 * (1 + k % 5), t0)
+        end = servo.slew_end_s()
+        if servo.speed_dps(end) != 0.0 or servo.at(end) != pytest.approx(servo.target_deg, abs=1e-9):
+            ran_on.append(k)
+    assert not ran_on, f"{len(ran_on)} of 2000 slews still moving at their end"

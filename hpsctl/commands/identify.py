@@ -43,6 +43,7 @@ from hpsctl.core.identify import (
     lift_lag_at,
     motion_from_rows,
 )
+from hpsctl.core.identify.incline import ACCEL_CALIBRATED_TAN_REL_SE, ACCEL_UNCALIBRATED_TAN_REL_SE
 from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.core.station import speed_from_event
 from hpsctl.core.surge import surge_mass_kg
@@ -172,7 +173,8 @@ def identify(logs: list[Path], *, test: str | None, config_path: Path | None, we
         raise HpsctlError(f"--test {test} needs {NEEDS[test]}; this log has an excitation (run --excite): it is "
                           "a fin test (--test fin)")
     try:
-        result = _fit(test, motions, model, log_config, weight_kg=weight_kg, shift_m=shift_m, find_gm=find_gm)
+        result = _fit(test, motions, model, log_config, weight_kg=weight_kg, shift_m=shift_m, find_gm=find_gm,
+                      calibrated=all(recorded_calibration(meta) is not None for meta in metas))
     except TestNeeds as e:
         raise HpsctlError(f"--test {test}: {e}") from None
     if config_path is not None:
@@ -243,7 +245,7 @@ def coast(logs: list[Path], config_path: Path | None) -> tuple[Identified, Confi
 
 
 def _fit(test: str, motions: list[Motion], model: Config, log_config: Config, *, weight_kg: float | None,
-         shift_m: float | None, find_gm: bool) -> Identified:
+         shift_m: float | None, find_gm: bool, calibrated: bool) -> Identified:
     v, known = model.vehicle, model.identified
     if test == "incline":
         if weight_kg is None or shift_m is None:
@@ -251,7 +253,9 @@ def _fit(test: str, motions: list[Motion], model: Config, log_config: Config, *,
                               "positive to starboard)")
         if len(motions) != 1:
             raise HpsctlError("--test incline takes one log (the weight moved once in it)")
-        return fit_incline(motions[0], weight_kg=weight_kg, shift_m=shift_m, mass_kg=v.mass_kg)
+        return fit_incline(motions[0], weight_kg=weight_kg, shift_m=shift_m, mass_kg=v.mass_kg,
+                           accel_tan_rel_se=ACCEL_CALIBRATED_TAN_REL_SE if calibrated else
+                           ACCEL_UNCALIBRATED_TAN_REL_SE)
     if test == "decay":
         if find_gm:
             return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,

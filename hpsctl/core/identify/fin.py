@@ -30,6 +30,10 @@ SATURATED_FRACTION = 0.05
 # What the fin test's model of the servo leaves out (its rate is the config's, the host's ticks jitter): over
 # the test draws the delay read within 0.5 ms of the truth, which its interval carries beside the fit's own.
 DELAY_MODEL_S = 0.0005
+# The pedal ripple's line (twice a cadence of 30-150 rpm) and the share of the band's residual power in its
+# five bins that tells it from the chirp's misfit
+RIPPLE_BAND_HZ = (1.0, 5.0)
+RIPPLE_LINE_SHARE = 0.15
 
 
 
@@ -151,6 +155,16 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
         """b's column: the angle of attack's lift, lagging (the fins at rest before the excitation: settled)."""
         return lag.applied(deflection, dt) - k_rate * wp
 
+    def held(tau: float) -> Any:
+        return fin_column(smooth(hold(m.cmd_t_s, m.delta_rad, t - tau), dt))
+
+    # The pilot's pedal strokes: a moment at one frequency through the whole test (twice the cadence), which the
+    # phase and delay scans would otherwise fit with the chirp's instant at that frequency. Found as a line in
+    # what a first fit leaves, and taken out beside the bias.
+    ripple_hz = _ripple_line_hz(_rest_of(y, [-p, -x, *nuisance, held(0.02)]), dt)
+    if ripple_hz is not None:
+        nuisance += [np.sin(2 * math.pi * ripple_hz * t), np.cos(2 * math.pi * ripple_hz * t)]
+
     # The scans change only the fins' column: the others are projected out once, and each candidate costs
     # one more column's projection instead of a least-squares solve.
     q, _ = np.linalg.qr(np.column_stack([-p, -x, *nuisance]))
@@ -159,9 +173,6 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     def ssr(f: Any) -> float:
         f_rest = f - q @ (q.T @ f)
         return float(y_rest @ y_rest - (f_rest @ y_rest) ** 2 / (f_rest @ f_rest))
-
-    def held(tau: float) -> Any:
-        return fin_column(smooth(hold(m.cmd_t_s, m.delta_rad, t - tau), dt))
 
     def design(phase_s: float, delay_s: float) -> Any:
         return np.column_stack([-p, -x, fin_column(fin(m.delta_rad, phase_s, delay_s, slew_rad_s)), *nuisance])
@@ -268,8 +279,40 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
              f"pulses at {phase * 1e3:.1f} ms on the log's clock)",
              f"the hull's quadratic damping {quadratic_damping_n_m_s2:g} N m s^2/rad^2 (the config's, from the "
              "decay) taken as known",
-             _lag_note(lag))
+             _lag_note(lag),
+             "no pedal ripple found in the response" if ripple_hz is None else
+             f"a pedal ripple at {ripple_hz:.2f} Hz (twice the cadence) taken out beside the gyro's bias")
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes, tuple(warnings))
+
+
+def _rest_of(y: Any, columns: list[Any]) -> Any:
+    """What least squares on `columns` leaves of y."""
+    import numpy as np
+
+    a = np.column_stack(columns)
+    return y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+
+
+def _ripple_line_hz(rest: Any, dt: float) -> float | None:
+    """The frequency of a steady sinusoid in `rest` within RIPPLE_BAND_HZ, or None if there is none: a line that
+    carries RIPPLE_LINE_SHARE of the band's power in a few bins, where the chirp's misfit spreads over the band
+    (a chirp spends a few tenths of a second in each bin, a pedal stroke the whole test). Its peak is placed
+    between bins by the parabola through the log-power of the three around it."""
+    import numpy as np
+
+    n = len(rest)
+    power = np.abs(np.fft.rfft(rest * np.hanning(n))) ** 2
+    f = np.fft.rfftfreq(n, dt)
+    band = np.flatnonzero((f >= RIPPLE_BAND_HZ[0]) & (f <= RIPPLE_BAND_HZ[1]))
+    if len(band) < 10:
+        return None
+    k = int(band[np.argmax(power[band])])
+    line = float(np.sum(power[k - 2:k + 3]))
+    if line < RIPPLE_LINE_SHARE * float(np.sum(power[band])):
+        return None
+    a, b, c = np.log(power[k - 1:k + 2])
+    shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
+    return float(f[k] + shift * (f[1] - f[0]))
 
 
 def _fin_warnings(rel_b: float, lift: tuple[Any, Any, float], rest: Any, servo_rate_dps: float,

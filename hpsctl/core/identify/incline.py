@@ -11,6 +11,8 @@ from hpsctl.core.identify.results import Curve, Identified, TestNeeds, estimate
 from hpsctl.core.imu import DEG
 
 __all__ = [
+    "ACCEL_CALIBRATED_TAN_REL_SE",
+    "ACCEL_UNCALIBRATED_TAN_REL_SE",
     "Shift",
     "find_shift",
     "fit_incline",
@@ -18,6 +20,13 @@ __all__ = [
 
 INCLINE_SETTLE_S = 8.0  # excluded after the shift: the hull swings and settles
 INCLINE_MIN_STEADY_S = 5.0
+# What the accelerometer's own errors leave in tan(phi1) - tan(phi0), relative (one standard deviation): the heel
+# is atan(f_y / f_z), so a z offset o_z reads the change o_z / g off and a y-to-z scale ratio s reads it s - 1
+# off, the same on both sides of the move, which no stretch of the log can show. Uncalibrated: the LSM6DS3's
+# zero-g offset (+-40 mg typical, datasheet DocID026899 table 3), taken as 20 mg, and each axis's sensitivity
+# within 1 % (assumed); calibrated (hpsctl calibrate's six faces): 3 mg and 0.3 % (assumed).
+ACCEL_UNCALIBRATED_TAN_REL_SE = math.hypot(0.020, 0.01 * math.sqrt(2.0))
+ACCEL_CALIBRATED_TAN_REL_SE = math.hypot(0.003, 0.003 * math.sqrt(2.0))
 
 
 
@@ -66,8 +75,13 @@ def find_shift(m: Motion) -> Shift:
     return Shift(split, pre, post, m0, se0, m1, se1)
 
 
-def fit_incline(m: Motion, *, weight_kg: float, shift_m: float, mass_kg: float) -> Identified:
-    """GM = w d / (m (tan phi1 - tan phi0)) from the steady heel before and after the weight moved."""
+def fit_incline(m: Motion, *, weight_kg: float, shift_m: float, mass_kg: float,
+                accel_tan_rel_se: float = 0.0) -> Identified:
+    """GM = w d / (m (tan phi1 - tan phi0)) from the steady heel before and after the weight moved.
+
+    `accel_tan_rel_se`: the accelerometer's calibration error in the heel change, relative (one standard
+    deviation: ACCEL_UNCALIBRATED_TAN_REL_SE or ACCEL_CALIBRATED_TAN_REL_SE), carried into GM's interval beside
+    the heel's noise."""
     import numpy as np
 
     if np.any(np.abs(m.delta_rad) > 0.05 * DEG) or np.any(np.isfinite(m.excite_rad)):
@@ -85,13 +99,16 @@ def fit_incline(m: Motion, *, weight_kg: float, shift_m: float, mass_kg: float) 
     gm = moment / (mass_kg * dtan)
     se_dtan = math.hypot(se0 / math.cos(m0) ** 2, se1 / math.cos(m1) ** 2)
     n_batches = (len(s.pre) + len(s.post)) * dt / BATCH_S
-    est = {"metacentric_height_m": estimate(gm, gm * se_dtan / abs(dtan), "m", n_batches - 2),
+    est = {"metacentric_height_m": estimate(gm, gm * math.hypot(se_dtan / abs(dtan), accel_tan_rel_se), "m",
+                                            n_batches - 2),
            "heel_change_deg": estimate((m1 - m0) / DEG, noise / DEG, "deg", n_batches - 2)}
     model = np.where(np.arange(len(t)) < s.split, m0, m1)
     resid = float(np.sqrt(np.mean(np.concatenate([s.pre - m0, s.post - m1]) ** 2))) / DEG
     curve = Curve("heel", t - t[0], np.degrees(roll), np.degrees(model), "deg")
     notes = (f"weight {weight_kg:g} kg moved {shift_m:+g} m at {t[s.split] - t[0]:.1f} s; displacement "
-             f"{mass_kg:g} kg",)
+             f"{mass_kg:g} kg",
+             f"the accelerometer's calibration error in the heel change taken as +-{100 * accel_tan_rel_se:.1f} % "
+             "(one standard deviation)")
     return Identified("incline", est, resid, "deg", len(s.pre) + len(s.post), (curve,), notes, clip_warnings(m))
 
 

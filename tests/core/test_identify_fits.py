@@ -1,0 +1,99 @@
+"""The pool tests' fits (core/identify/) on motions built in closed form, without a simulated run: what a
+fit must take out or carry, each on a log made to hold it."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from hpsctl.core import identify as idf
+from hpsctl.core.excitation import parse_excitation
+from hpsctl.core.identify import Motion
+from hpsctl.core.identify.incline import ACCEL_UNCALIBRATED_TAN_REL_SE
+from hpsctl.core.servo import servo_angle, servo_track
+
+INERTIA, FIN_GAIN, DAMPING, STIFFNESS = 25.0, 42.0, 95.0, 65.0  # kg m^2, N m/rad, N m s/rad, N m/rad
+SERVO_DPS = 300.0
+PULSE_PHASE_S, TO_BOARD_S, SAMPLE_AGE_S = 0.0137, 0.006, 0.005
+
+
+def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0) -> tuple[Motion, float]:
+    """An open-loop chirp:0.2-5Hz:8deg:60s at 100 Hz through hpsctl's servo model onto a linear hull, with a
+    pedal ripple of `ripple_n_m` at `ripple_hz` on it, the gyro sampled at 104 Hz; and the loop delay's truth."""
+    import numpy as np
+    from scipy.signal import lsim
+
+    rng = np.random.default_rng(seed)
+    sweep = parse_excitation("chirp:0.2-5Hz:8deg:60s").signal()
+    cmd_t = np.arange(0.0, 64.0, 0.01)
+    excite = np.array([math.radians(sweep.value_deg(t - 2.0)) if 2.0 <= t < 62.0 else math.nan for t in cmd_t])
+    delta = np.nan_to_num(excite)
+    fine = np.arange(-1.0, 64.5, 5e-4)
+    track = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S,
+                        rate_rad_s=math.radians(SERVO_DPS), span_s=(float(fine[0]), float(fine[-1])))
+    moment = FIN_GAIN * servo_angle(track, fine) + ripple_n_m * np.sin(2 * math.pi * ripple_hz * fine + 0.4)
+    _, rate, _ = lsim(([1.0, 0.0], [INERTIA, DAMPING, STIFFNESS]), moment, fine - fine[0])
+    t = np.arange(0.003, 63.5, 1 / 104)
+    rate_t = np.interp(t, fine, rate) + rng.normal(0.0, math.radians(0.05), len(t))
+    roll = np.concatenate([[0.0], np.cumsum(0.5 * (rate_t[1:] + rate_t[:-1]) * np.diff(t))])
+    held = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S, rate_rad_s=math.inf,
+                       span_s=(2.0, 62.0))
+    m = Motion(t, roll, rate_t, cmd_t, delta, excite, np.zeros(len(cmd_t), dtype=bool), SAMPLE_AGE_S, 0.01)
+    return m, held.mean_age_s() + SAMPLE_AGE_S
+
+
+def _fit(m: Motion) -> Any:
+    return idf.fit_fin(m, inertia_kg_m2=INERTIA, speed_m_s=0.5, servo_rate_dps=SERVO_DPS)
+
+
+def test_the_fin_fit_takes_a_pedal_ripple_out() -> None:
+    """A pedal ripple at 2.1 Hz as large as the 8 deg chirp's moment: found in what a first fit leaves and taken
+    out beside the bias, so the delay and the fins' effectiveness read as without it. (Without the ripple's
+    columns the delay read 10 % long here; on hpsctl's own simulator's draws the ripple took it 2.4 % short on
+    average.)"""
+    m, delay = _fin_motion(ripple_n_m=4.0)
+    fit = _fit(m)
+    assert any("pedal ripple at 2.10 Hz" in n for n in fit.notes), fit.notes
+    assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.01)
+    assert fit.estimates["fin_effectiveness_n_m_per_rad"].value == pytest.approx(FIN_GAIN, rel=0.005)
+    assert fit.estimates["roll_damping_n_m_s"].value == pytest.approx(DAMPING, rel=0.005)
+
+
+def test_a_fin_test_without_a_ripple_finds_none() -> None:
+    m, delay = _fin_motion(ripple_n_m=0.0)
+    fit = _fit(m)
+    assert any("no pedal ripple found" in n for n in fit.notes), fit.notes
+    assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.01)
+
+
+def _incline_motion(seed: int = 0) -> Motion:
+    """A hull heeled 5 deg by a weight moved at 25 s of 60, its heel noisy by 0.05 deg."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 60.0, 1 / 104)
+    heel = np.radians(5.0) / (1.0 + np.exp(-(t - 26.0) / 0.3))
+    cmd_t = np.arange(0.0, 60.0, 0.01)
+    return Motion(t, heel + rng.normal(0.0, math.radians(0.05), len(t)), np.gradient(heel, t), cmd_t,
+                  np.zeros(len(cmd_t)), np.full(len(cmd_t), math.nan), np.zeros(len(cmd_t), dtype=bool), 0.005,
+                  0.01)
+
+
+def test_gm_carries_the_accelerometers_calibration_error() -> None:
+    """The heel is atan(f_y / f_z): an uncalibrated accelerometer's z offset and scale ratio read the heel change
+    off by a share no stretch of the log can show (issue 26: an independent draw's 29 mg offset read GM 2.2 %
+    low within an interval of +-0.3 %). GM's interval carries it: at least +-1.96 x ACCEL_UNCALIBRATED_TAN_REL_SE
+    beside a heel this quiet, where the heel's noise alone gives a fraction of that."""
+    m = _incline_motion()
+    kw = {"weight_kg": 5.0, "shift_m": 0.3, "mass_kg": 181.44}
+    alone = idf.fit_incline(m, **kw).estimates["metacentric_height_m"]  # type: ignore[arg-type]
+    carried = idf.fit_incline(m, accel_tan_rel_se=ACCEL_UNCALIBRATED_TAN_REL_SE,
+                              **kw).estimates["metacentric_height_m"]  # type: ignore[arg-type]
+    assert carried.value == alone.value
+
+    def half(e: Any) -> float:
+        return 0.5 * (e.ci95[1] - e.ci95[0]) / e.value
+
+    assert half(carried) > 1.96 * ACCEL_UNCALIBRATED_TAN_REL_SE > 2 * half(alone)

@@ -507,12 +507,14 @@ def test_clipped_gyro_counts_warn() -> None:
 
 
 def test_the_board_clock_is_placed_on_the_hosts() -> None:
-    """A board crystal 0.5 % fast: the samples land where the host saw them, not 0.1 s off after 20 s."""
+    """A board crystal 0.5 % fast: the samples land where the host saw them, not 0.1 s off after 20 s, and the
+    host's seconds per board second are found (the fin fit times the servo's pulses by them)."""
     m = held_release(seed=0)
     rows = [r._replace(board_time_us=round(r.board_time_us * 1.005)) if r.kind == "imu" else r
             for r in _rows_of(m, clip_counts=None)]
-    spacing = float(motion_from_rows(rows, 0.01).t_s[1] - motion_from_rows(rows, 0.01).t_s[0])
-    assert spacing == pytest.approx(1 / 104, rel=2e-4)
+    placed = motion_from_rows(rows, 0.01)
+    assert float(placed.t_s[1] - placed.t_s[0]) == pytest.approx(1 / 104, rel=2e-4)
+    assert placed.host_per_board == pytest.approx(1 / 1.005, rel=2e-4)
 
 
 def _fin_motion(true: Config, spec: str, seed: int = 0, *, plant: Config | None = None) -> Motion:

@@ -12,16 +12,18 @@ from hpsctl.core import identify as idf
 from hpsctl.core.excitation import parse_excitation
 from hpsctl.core.identify import Motion
 from hpsctl.core.identify.incline import ACCEL_UNCALIBRATED_TAN_REL_SE
-from hpsctl.core.servo import servo_angle, servo_track
+from hpsctl.core.servo import SERVO_PERIOD_S, servo_angle, servo_track
 
 INERTIA, FIN_GAIN, DAMPING, STIFFNESS = 25.0, 42.0, 95.0, 65.0  # kg m^2, N m/rad, N m s/rad, N m/rad
 SERVO_DPS = 300.0
 PULSE_PHASE_S, TO_BOARD_S, SAMPLE_AGE_S = 0.0137, 0.006, 0.005
 
 
-def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0) -> tuple[Motion, float]:
+def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0,
+                host_per_board: float = 1.0) -> tuple[Motion, float]:
     """An open-loop chirp:0.2-5Hz:8deg:60s at 100 Hz through hpsctl's servo model onto a linear hull, with a
-    pedal ripple of `ripple_n_m` at `ripple_hz` on it, the gyro sampled at 104 Hz; and the loop delay's truth."""
+    pedal ripple of `ripple_n_m` at `ripple_hz` on it, the gyro sampled at 104 Hz, the servo's pulses timed by a
+    board whose second is `host_per_board` of the host's; and the loop delay's truth."""
     import numpy as np
     from scipy.signal import lsim
 
@@ -31,16 +33,18 @@ def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0) -> 
     excite = np.array([math.radians(sweep.value_deg(t - 2.0)) if 2.0 <= t < 62.0 else math.nan for t in cmd_t])
     delta = np.nan_to_num(excite)
     fine = np.arange(-1.0, 64.5, 5e-4)
+    period = SERVO_PERIOD_S * host_per_board
     track = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S,
-                        rate_rad_s=math.radians(SERVO_DPS), span_s=(float(fine[0]), float(fine[-1])))
+                        rate_rad_s=math.radians(SERVO_DPS), span_s=(float(fine[0]), float(fine[-1])), period_s=period)
     moment = FIN_GAIN * servo_angle(track, fine) + ripple_n_m * np.sin(2 * math.pi * ripple_hz * fine + 0.4)
     _, rate, _ = lsim(([1.0, 0.0], [INERTIA, DAMPING, STIFFNESS]), moment, fine - fine[0])
     t = np.arange(0.003, 63.5, 1 / 104)
     rate_t = np.interp(t, fine, rate) + rng.normal(0.0, math.radians(0.05), len(t))
     roll = np.concatenate([[0.0], np.cumsum(0.5 * (rate_t[1:] + rate_t[:-1]) * np.diff(t))])
     held = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S, rate_rad_s=math.inf,
-                       span_s=(2.0, 62.0))
-    m = Motion(t, roll, rate_t, cmd_t, delta, excite, np.zeros(len(cmd_t), dtype=bool), SAMPLE_AGE_S, 0.01)
+                       span_s=(2.0, 62.0), period_s=period)
+    m = Motion(t, roll, rate_t, cmd_t, delta, excite, np.zeros(len(cmd_t), dtype=bool), SAMPLE_AGE_S, 0.01,
+               host_per_board=host_per_board)
     return m, held.mean_age_s() + SAMPLE_AGE_S
 
 
@@ -68,6 +72,14 @@ def test_a_fin_test_without_a_ripple_finds_none() -> None:
     assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.01)
 
 
+def test_the_servos_pulses_are_timed_by_the_boards_crystal() -> None:
+    """A board 300 ppm fast: its 50 Hz pulses drift 18 ms against the host's clock over the minute, most of a
+    pulse period. The fit times them by the board's clock (Motion.host_per_board, from placing its samples):
+    the delay as with a true crystal. (Timed by the host's, it read 1.2 % short here.)"""
+    m, delay = _fin_motion(ripple_n_m=0.0, host_per_board=1.0 - 3e-4)
+    assert _fit(m).estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.005)
+
+
 def _incline_motion(seed: int = 0) -> Motion:
     """A hull heeled 5 deg by a weight moved at 25 s of 60, its heel noisy by 0.05 deg."""
     import numpy as np
@@ -88,12 +100,12 @@ def test_gm_carries_the_accelerometers_calibration_error() -> None:
     beside a heel this quiet, where the heel's noise alone gives a fraction of that."""
     m = _incline_motion()
     kw = {"weight_kg": 5.0, "shift_m": 0.3, "mass_kg": 181.44}
-    alone = idf.fit_incline(m, **kw).estimates["metacentric_height_m"]  # type: ignore[arg-type]
+    alone = idf.fit_incline(m, **kw).estimates["metacentric_height_m"]
     carried = idf.fit_incline(m, accel_tan_rel_se=ACCEL_UNCALIBRATED_TAN_REL_SE,
-                              **kw).estimates["metacentric_height_m"]  # type: ignore[arg-type]
+                              **kw).estimates["metacentric_height_m"]
     assert carried.value == alone.value
 
     def half(e: Any) -> float:
-        return 0.5 * (e.ci95[1] - e.ci95[0]) / e.value
+        return float(0.5 * (e.ci95[1] - e.ci95[0]) / e.value)
 
     assert half(carried) > 1.96 * ACCEL_UNCALIBRATED_TAN_REL_SE > 2 * half(alone)

@@ -104,7 +104,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     and reports the damping at speed with the lift settled, c = c0 + b k, as the quasi-steady model's c. Without a
     lag it is the quasi-steady fit exactly (the columns span the same space)."""
     import numpy as np
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import minimize
 
     excited = np.isfinite(m.excite_rad) & (np.abs(np.nan_to_num(m.excite_rad)) > 1e-6)
     if not np.any(excited):
@@ -145,10 +145,13 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     excite = np.nan_to_num(m.excite_rad)
     nuisance = [np.ones_like(t), tn, tn * tn]  # the gyro's remaining bias, integrated
     slew_rad_s = servo_rate_dps * DEG
+    # the board times its pulses by its own crystal: on the log's clock they drift by its error (300 ppm is 18 ms
+    # over a minute, most of a pulse period)
+    pulse_period = SERVO_PERIOD_S * m.host_per_board
 
     def fin(values: Any, phase_s: float, delay_s: float, rate_rad_s: float) -> Any:
         track = servo_track(m.cmd_t_s, values, pulse_phase_s=phase_s, delay_s=delay_s, rate_rad_s=rate_rad_s,
-                            span_s=(float(t[0]) - 2 * dt, float(t[-1]) + 2 * dt))
+                            span_s=(float(t[0]) - 2 * dt, float(t[-1]) + 2 * dt), period_s=pulse_period)
         return smooth(servo_mean(track, t, 2 * dt), dt)
 
     def fin_column(deflection: Any) -> Any:
@@ -196,7 +199,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     # only picks which command a pulse takes, so it is a scan; the phase moves the fins continuously.
     grid = np.arange(0.0, MAX_DELAY_S, 0.005)
     coarse = float(grid[int(np.argmin([ssr(held(g)) for g in grid]))])
-    phases = np.arange(0.0, SERVO_PERIOD_S, 0.002)
+    phases = np.arange(0.0, pulse_period, 0.002)
     delays = np.arange(max(0.0, coarse - SERVO_PERIOD_S - 2 * m.period_s), coarse + 0.0051, 0.0025)
     _, phase, tau = min((ssr(fin(m.delta_rad, ph, de, slew_rad_s)), float(ph), float(de)) for ph in phases
                          for de in delays)
@@ -215,8 +218,14 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
         _, phase, tau = min((fin_ssr(ph, de, rest), float(ph), float(de))
                             for ph in phase + np.arange(-0.003, 0.0031, 0.001)
                             for de in tau + np.arange(-0.01, 0.0101, 0.0025) if de >= 0.0)
-        phase = float(minimize_scalar(fin_ssr, bounds=(phase - 0.001, phase + 0.001), args=(tau, rest),
-                                      method="bounded", options={"xatol": 1e-4}).x)
+        # the phase moves the fins continuously; with the board's crystal off the host's the pulses also slide
+        # past the ticks, and the delay then picks where each pulse's command changes: continuous too (and flat
+        # where the pulses do not slide), so both are refined together
+        phase, tau = (float(v) for v in minimize(
+            lambda v, r=rest: fin_ssr(float(v[0]), max(0.0, float(v[1])), r), np.array([phase, tau]),
+            method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 0.0, "initial_simplex": np.array(
+                [[phase, tau], [phase + 0.001, tau], [phase, tau + 0.00125]])}).x)
+        tau = max(0.0, tau)
     a = design(phase, tau)
     e_held = fin(excite, phase, tau, math.inf)
     d_held = fin(m.delta_rad, phase, tau, slew_rad_s)
@@ -239,7 +248,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     # a sample to the fin: the sample's age at the tick that used it (from the log), then the command's age
     # at the fin, from that tick through the pulse that took it to the middle of that pulse's hold
     held_s = servo_track(m.cmd_t_s, m.delta_rad, pulse_phase_s=phase, delay_s=tau, rate_rad_s=math.inf,
-                         span_s=(float(t[0]), float(t[-1]))).mean_age_s()
+                         span_s=(float(t[0]), float(t[-1])), period_s=pulse_period).mean_age_s()
     delay = held_s + m.sample_age_s
     est = {
         "fin_effectiveness_n_m_per_rad": estimate(b, abs(b) * math.hypot(se[2] / abs(beta), inertia_rel_se),

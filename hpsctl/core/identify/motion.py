@@ -39,6 +39,7 @@ class Motion(NamedTuple):
     period_s: float  # the control loop's
     gyro_clipped: int = 0  # samples at a gyro axis's extreme count (clipped)
     clipped_rate_dps: float = math.nan  # the largest roll rate the station saw at those
+    host_per_board: float = 1.0  # the host's seconds per board second (the board's crystal against the host's)
 
 
 def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = math.inf) -> Motion:
@@ -71,7 +72,7 @@ def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = ma
                         "unbroken board session")
     board_s = np.concatenate([[0.0], np.cumsum(steps)]) * 1e-6
     host_s = np.asarray(host, dtype=float)
-    placed = _on_host_clock(board_s, host_s)
+    placed, host_per_board = _on_host_clock(board_s, host_s)
     order = np.argsort(placed, kind="stable")
     rate_d = np.asarray(rate)
     clipped = _clipped(np.asarray(gyro, dtype=np.int64))
@@ -85,23 +86,24 @@ def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = ma
     return Motion(grid, np.radians(np.interp(grid, placed, roll_d)), np.radians(np.interp(grid, placed, rate_d)),
                   np.asarray(ct, dtype=float), np.radians(np.asarray(delta, dtype=float)),
                   np.radians(np.asarray(excite, dtype=float)), np.asarray(sat, dtype=bool), age, period_s,
-                  int(np.sum(clipped)), clipped_dps)
+                  int(np.sum(clipped)), clipped_dps, host_per_board)
 
 
-def _on_host_clock(board_s: Any, host_s: Any) -> Any:
-    """Board times placed on the host's clock: the host receives each sample some time after the board took
-    it, never before, so the least lag over a stretch is the clocks' offset there; a board's crystal runs a
-    little fast or slow (its ODR with it), which a line through those least lags takes out."""
+def _on_host_clock(board_s: Any, host_s: Any) -> tuple[Any, float]:
+    """Board times placed on the host's clock, and the host's seconds per board second: the host receives each
+    sample some time after the board took it, never before, so the least lag over a stretch is the clocks'
+    offset there; a board's crystal runs a little fast or slow (its ODR with it), which a line through those
+    least lags takes out."""
     import numpy as np
 
     lag = host_s - board_s
     chunks = np.array_split(np.arange(len(lag)), max(1, min(20, len(lag) // 500)))
     if len(chunks) < 4:
-        return board_s + float(np.min(lag))
+        return board_s + float(np.min(lag)), 1.0
     at = [int(c[np.argmin(lag[c])]) for c in chunks]
     slope, offset = np.polyfit(board_s[at], lag[at], 1)
     line = offset + slope * board_s
-    return board_s + line + float(np.min(lag - line))
+    return board_s + line + float(np.min(lag - line)), 1.0 + float(slope)
 
 
 def _clipped(gyro_counts: Any) -> Any:

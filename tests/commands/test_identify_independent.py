@@ -75,8 +75,16 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # unsteady-midchord: still water as unsteady; every fin test refused (degenerate, "did not follow the fins", or a
 # lift slope past 2 pi): the pitch-rate terms alone (3/4-chord downwash, apparent camber) lead the lift by 56-81 deg
 # from 0.5 to 2 Hz.
+# On `fin` (2026-12-24, sixth session): the independent servo's slew ran on past its target until the next event
+# (a float tolerance in servo.py, fixed: the hull felt the fins early, which the fit read as 0.9 ms less delay);
+# GM's interval carries the accelerometer's calibration error; the fin fit takes the pedal ripple out and times
+# the servo's pulses by the board's crystal. Covered GM 20/20 (seeds 11 and 13 had missed with intervals of
+# 0.2-0.3 %: an uncalibrated 29 mg z offset, a calibration's 0.5 % scale error), inertia 20/20, quadratic damping
+# 18/20, period 19/20, damping ratio 14/20, fin effectiveness 20/20, damping at speed 19/20, delay 15/20 (seeds 0,
+# 2, 4, 5, 10: confident offsets of -23 to +16 %), stiffness 19/20; clean within 0.8 % but the quadratic damping
+# (+3.1 %, seed 101). The delay with the slew fixed alone: 17/20, clean -0.6 to +0.8 %.
 NOT_YET_COVERED = frozenset({"damping_ratio", "loop_delay_s"})
-NOT_YET_UNBIASED = frozenset({"loop_delay_s"})
+NOT_YET_UNBIASED: frozenset[str] = frozenset()
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta), where hpsctl's defaults give them Wagner's (fins.wagner_*), which identify takes as known physics:
 # so there its team's config says what its fins are, quasi-steady, and those logs are cached apart. In the unsteady

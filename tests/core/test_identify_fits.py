@@ -65,19 +65,15 @@ def test_the_fin_fit_takes_a_pedal_ripple_out() -> None:
     assert fit.estimates["roll_damping_n_m_s"].value == pytest.approx(DAMPING, rel=0.005)
 
 
-def test_a_fin_test_without_a_ripple_finds_none() -> None:
-    m, delay = _fin_motion(ripple_n_m=0.0)
-    fit = _fit(m)
-    assert any("no pedal ripple found" in n for n in fit.notes), fit.notes
-    assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.01)
-
-
 def test_the_servos_pulses_are_timed_by_the_boards_crystal() -> None:
     """A board 300 ppm fast: its 50 Hz pulses drift 18 ms against the host's clock over the minute, most of a
     pulse period. The fit times them by the board's clock (Motion.host_per_board, from placing its samples):
-    the delay as with a true crystal. (Timed by the host's, it read 1.2 % short here.)"""
+    the delay as with a true crystal. (Timed by the host's, it read 1.2 % short here; with the phase and the
+    delay to the board refined one after the other, 3.3 % short.) No ripple is on this hull, and none is found."""
     m, delay = _fin_motion(ripple_n_m=0.0, host_per_board=1.0 - 3e-4)
-    assert _fit(m).estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.005)
+    fit = _fit(m)
+    assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.005)
+    assert any("no pedal ripple found" in n for n in fit.notes), fit.notes
 
 
 def _incline_motion(seed: int = 0) -> Motion:

@@ -30,6 +30,10 @@ SATURATED_FRACTION = 0.05
 # What the fin test's model of the servo leaves out (its rate is the config's, the host's ticks jitter): over
 # the test draws the delay read within 0.5 ms of the truth, which its interval carries beside the fit's own.
 DELAY_MODEL_S = 0.0005
+# The pedal ripple's line (twice a cadence of 30-150 rpm) and the share of the band's residual power in its
+# five bins that tells it from the chirp's misfit
+RIPPLE_BAND_HZ = (1.0, 5.0)
+RIPPLE_LINE_SHARE = 0.15
 
 
 
@@ -100,7 +104,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     and reports the damping at speed with the lift settled, c = c0 + b k, as the quasi-steady model's c. Without a
     lag it is the quasi-steady fit exactly (the columns span the same space)."""
     import numpy as np
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import minimize
 
     excited = np.isfinite(m.excite_rad) & (np.abs(np.nan_to_num(m.excite_rad)) > 1e-6)
     if not np.any(excited):
@@ -141,15 +145,28 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     excite = np.nan_to_num(m.excite_rad)
     nuisance = [np.ones_like(t), tn, tn * tn]  # the gyro's remaining bias, integrated
     slew_rad_s = servo_rate_dps * DEG
+    # the board times its pulses by its own crystal: on the log's clock they drift by its error (300 ppm is 18 ms
+    # over a minute, most of a pulse period)
+    pulse_period = SERVO_PERIOD_S * m.host_per_board
 
     def fin(values: Any, phase_s: float, delay_s: float, rate_rad_s: float) -> Any:
         track = servo_track(m.cmd_t_s, values, pulse_phase_s=phase_s, delay_s=delay_s, rate_rad_s=rate_rad_s,
-                            span_s=(float(t[0]) - 2 * dt, float(t[-1]) + 2 * dt))
+                            span_s=(float(t[0]) - 2 * dt, float(t[-1]) + 2 * dt), period_s=pulse_period)
         return smooth(servo_mean(track, t, 2 * dt), dt)
 
     def fin_column(deflection: Any) -> Any:
         """b's column: the angle of attack's lift, lagging (the fins at rest before the excitation: settled)."""
         return lag.applied(deflection, dt) - k_rate * wp
+
+    def held(tau: float) -> Any:
+        return fin_column(smooth(hold(m.cmd_t_s, m.delta_rad, t - tau), dt))
+
+    # The pilot's pedal strokes: a moment at one frequency through the whole test (twice the cadence), which the
+    # phase and delay scans would otherwise fit with the chirp's instant at that frequency. Found as a line in
+    # what a first fit leaves, and taken out beside the bias.
+    ripple_hz = _ripple_line_hz(_rest_of(y, [-p, -x, *nuisance, held(0.02)]), dt)
+    if ripple_hz is not None:
+        nuisance += [np.sin(2 * math.pi * ripple_hz * t), np.cos(2 * math.pi * ripple_hz * t)]
 
     # The scans change only the fins' column: the others are projected out once, and each candidate costs
     # one more column's projection instead of a least-squares solve.
@@ -159,9 +176,6 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     def ssr(f: Any) -> float:
         f_rest = f - q @ (q.T @ f)
         return float(y_rest @ y_rest - (f_rest @ y_rest) ** 2 / (f_rest @ f_rest))
-
-    def held(tau: float) -> Any:
-        return fin_column(smooth(hold(m.cmd_t_s, m.delta_rad, t - tau), dt))
 
     def design(phase_s: float, delay_s: float) -> Any:
         return np.column_stack([-p, -x, fin_column(fin(m.delta_rad, phase_s, delay_s, slew_rad_s)), *nuisance])
@@ -185,7 +199,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     # only picks which command a pulse takes, so it is a scan; the phase moves the fins continuously.
     grid = np.arange(0.0, MAX_DELAY_S, 0.005)
     coarse = float(grid[int(np.argmin([ssr(held(g)) for g in grid]))])
-    phases = np.arange(0.0, SERVO_PERIOD_S, 0.002)
+    phases = np.arange(0.0, pulse_period, 0.002)
     delays = np.arange(max(0.0, coarse - SERVO_PERIOD_S - 2 * m.period_s), coarse + 0.0051, 0.0025)
     _, phase, tau = min((ssr(fin(m.delta_rad, ph, de, slew_rad_s)), float(ph), float(de)) for ph in phases
                          for de in delays)
@@ -204,8 +218,14 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
         _, phase, tau = min((fin_ssr(ph, de, rest), float(ph), float(de))
                             for ph in phase + np.arange(-0.003, 0.0031, 0.001)
                             for de in tau + np.arange(-0.01, 0.0101, 0.0025) if de >= 0.0)
-        phase = float(minimize_scalar(fin_ssr, bounds=(phase - 0.001, phase + 0.001), args=(tau, rest),
-                                      method="bounded", options={"xatol": 1e-4}).x)
+        # the phase moves the fins continuously; with the board's crystal off the host's the pulses also slide
+        # past the ticks, and the delay then picks where each pulse's command changes: continuous too (and flat
+        # where the pulses do not slide), so both are refined together
+        phase, tau = (float(v) for v in minimize(
+            lambda v, r=rest: fin_ssr(float(v[0]), max(0.0, float(v[1])), r), np.array([phase, tau]),
+            method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 0.0, "initial_simplex": np.array(
+                [[phase, tau], [phase + 0.001, tau], [phase, tau + 0.00125]])}).x)
+        tau = max(0.0, tau)
     a = design(phase, tau)
     e_held = fin(excite, phase, tau, math.inf)
     d_held = fin(m.delta_rad, phase, tau, slew_rad_s)
@@ -228,7 +248,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     # a sample to the fin: the sample's age at the tick that used it (from the log), then the command's age
     # at the fin, from that tick through the pulse that took it to the middle of that pulse's hold
     held_s = servo_track(m.cmd_t_s, m.delta_rad, pulse_phase_s=phase, delay_s=tau, rate_rad_s=math.inf,
-                         span_s=(float(t[0]), float(t[-1]))).mean_age_s()
+                         span_s=(float(t[0]), float(t[-1])), period_s=pulse_period).mean_age_s()
     delay = held_s + m.sample_age_s
     est = {
         "fin_effectiveness_n_m_per_rad": estimate(b, abs(b) * math.hypot(se[2] / abs(beta), inertia_rel_se),
@@ -268,8 +288,40 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
              f"pulses at {phase * 1e3:.1f} ms on the log's clock)",
              f"the hull's quadratic damping {quadratic_damping_n_m_s2:g} N m s^2/rad^2 (the config's, from the "
              "decay) taken as known",
-             _lag_note(lag))
+             _lag_note(lag),
+             "no pedal ripple found in the response" if ripple_hz is None else
+             f"a pedal ripple at {ripple_hz:.2f} Hz (twice the cadence) taken out beside the gyro's bias")
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes, tuple(warnings))
+
+
+def _rest_of(y: Any, columns: list[Any]) -> Any:
+    """What least squares on `columns` leaves of y."""
+    import numpy as np
+
+    a = np.column_stack(columns)
+    return y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+
+
+def _ripple_line_hz(rest: Any, dt: float) -> float | None:
+    """The frequency of a steady sinusoid in `rest` within RIPPLE_BAND_HZ, or None if there is none: a line that
+    carries RIPPLE_LINE_SHARE of the band's power in a few bins, where the chirp's misfit spreads over the band
+    (a chirp spends a few tenths of a second in each bin, a pedal stroke the whole test). Its peak is placed
+    between bins by the parabola through the log-power of the three around it."""
+    import numpy as np
+
+    n = len(rest)
+    power = np.abs(np.fft.rfft(rest * np.hanning(n))) ** 2
+    f = np.fft.rfftfreq(n, dt)
+    band = np.flatnonzero((f >= RIPPLE_BAND_HZ[0]) & (f <= RIPPLE_BAND_HZ[1]))
+    if len(band) < 10:
+        return None
+    k = int(band[np.argmax(power[band])])
+    line = float(np.sum(power[k - 2:k + 3]))
+    if line < RIPPLE_LINE_SHARE * float(np.sum(power[band])):
+        return None
+    a, b, c = np.log(power[k - 1:k + 2])
+    shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
+    return float(f[k] + shift * (f[1] - f[0]))
 
 
 def _fin_warnings(rel_b: float, lift: tuple[Any, Any, float], rest: Any, servo_rate_dps: float,

@@ -62,6 +62,7 @@ __all__ = [
     "roll_model",
     "servo_rate_effect",
     "suggest",
+    "suggested_gains",
     "suggested_config",
     "surge_summary",
 ]
@@ -387,10 +388,31 @@ def plant_summary(model: LinearRollModel, torque_to_roll: Any = None) -> dict[st
 FREE_ROLL_HEEL_DEG = 15.0
 
 
+# linear_free_roll's fits by what they depend on (the stiffness, torque_to_roll's coefficients), newest last: a
+# fit is about 2 s of CPU (five least-squares starts), and bench's robustness table analyzes three controllers on
+# one plant at each speed (the fit is the plant's alone, without the controller), analyze --suggest the design it
+# has just searched, a study's pool worker the same plant part after part.
+_FREE_ROLLS: dict[tuple[Any, ...], dict[str, float | None]] = {}
+_FREE_ROLLS_KEPT = 64
+
+
 def linear_free_roll(model: LinearRollModel, torque_to_roll: Any) -> dict[str, float | None]:
     """The linear model held at 15 deg and let go, fins neutral, fitted as a pool's release is (core.free_roll):
     with the lift's lag the roll is no longer second order, so its period and damping ratio are what the fit of a
-    second-order response gives, as they are for the vehicle's."""
+    second-order response gives, as they are for the vehicle's. Fitted once a process for the same plant."""
+    import numpy as np
+
+    ct = python_control()
+    num, den = ct.tfdata(torque_to_roll)
+    key = (model.stiffness_n_m, *(tuple(float(c) for c in np.ravel(part)) for row in (num, den) for part in row[0]))
+    if key not in _FREE_ROLLS:
+        _FREE_ROLLS[key] = _fit_linear_free_roll(model, torque_to_roll)
+        while len(_FREE_ROLLS) > _FREE_ROLLS_KEPT:
+            del _FREE_ROLLS[next(iter(_FREE_ROLLS))]
+    return dict(_FREE_ROLLS[key])
+
+
+def _fit_linear_free_roll(model: LinearRollModel, torque_to_roll: Any) -> dict[str, float | None]:
     import numpy as np
 
     from hpsctl.core.free_roll import fit_free_roll
@@ -517,11 +539,25 @@ def suggest(config: Config, bandwidth_hz: float | None = None, min_gain_margin_d
 
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        return _suggest(config, bandwidth_hz, min_gain_margin_db, min_phase_margin_deg)
+        chosen, gains = _suggest(config, bandwidth_hz, min_gain_margin_db, min_phase_margin_deg)
+        return {**_analyze(chosen, None), **gains}
+
+
+def suggested_gains(config: Config, bandwidth_hz: float | None = None, min_gain_margin_db: float = 10.0,
+                    min_phase_margin_deg: float = 70.0) -> dict[str, Any]:
+    """suggest's "suggested" gains and "design", without its analysis of the chosen design (more than half of
+    suggest's CPU): for a caller that only applies the gains (suggested_config takes either)."""
+    import warnings
+
+    import numpy as np
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _suggest(config, bandwidth_hz, min_gain_margin_db, min_phase_margin_deg)[1]
 
 
 def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: float,
-             min_phase_margin_deg: float) -> dict[str, Any]:
+             min_phase_margin_deg: float) -> tuple[Config, dict[str, Any]]:
     ct = python_control()
     ref = replace(config, vehicle=replace(config.vehicle, speed_m_s=config.control.reference_speed_m_s),
                   control=replace(config.control, controller="cascade"))
@@ -573,13 +609,11 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
             if tau_c > SIMC_MAX_TAU_C:
                 raise HpsctlError("no cascade design meets the margins at this loop delay: shorten the delay "
                                   "(a faster loop or link) or ask for a bandwidth with --bandwidth-hz")
-    result = _analyze(chosen, None)
     i, o = chosen.control.inner, chosen.control.outer
-    result["suggested"] = {"control.inner.kp": i.kp, "control.inner.ki": i.ki, "control.inner.kd": i.kd,
-                           "control.outer.kp_per_s": o.kp_per_s}
-    result["design"] = {"method": "SIMC on the linear roll model", "tau_c_s": tau_c, "delay_s": theta,
-                        "integrator_gain_per_s2": k_int}
-    return result
+    return chosen, {"suggested": {"control.inner.kp": i.kp, "control.inner.ki": i.ki, "control.inner.kd": i.kd,
+                                  "control.outer.kp_per_s": o.kp_per_s},
+                    "design": {"method": "SIMC on the linear roll model", "tau_c_s": tau_c, "delay_s": theta,
+                               "integrator_gain_per_s2": k_int}}
 
 
 def suggested_config(config: Config, result: dict[str, Any]) -> Config:

@@ -12,7 +12,7 @@ import pytest
 
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate, simulate_run
-from hpsctl.sim.analysis import analyze, suggest, suggested_config
+from hpsctl.sim.analysis import analyze, suggest, suggested_config, suggested_gains
 from tests.conftest import ROOT, ListLog, hpsctl_here
 
 
@@ -98,9 +98,11 @@ def test_suggest_meets_its_margins_and_works_on_the_simulator() -> None:
     result = suggest(cfg)
     for loop in ("inner", "outer"):
         assert result[loop]["gain_margin_db"] >= 10 and result[loop]["phase_margin_deg"] >= 70
+    # the gains alone (what identify's tests and bench apply) are the same design, without its analysis
+    assert suggested_gains(cfg) == {"suggested": result["suggested"], "design": result["design"]}
     s = simulate(suggested_config(cfg, result), "initial-roll", 20.0)
     assert s["return_time_s"] is not None and s["return_time_s"] < 3.0
-    slow_link = suggest(load_config(overrides=["sim.link_latency_ms=100"]))
+    slow_link = suggested_gains(load_config(overrides=["sim.link_latency_ms=100"]))
     assert slow_link["suggested"]["control.inner.kp"] < result["suggested"]["control.inner.kp"]
     r = hpsctl_here("analyze", "--suggest")
     assert r.returncode == 0 and "--set control.inner.kp=" in r.stdout

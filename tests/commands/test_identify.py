@@ -46,7 +46,7 @@ from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.simulate import simulate_run
 from hpsctl.runtime.study import Call, all_cores, run_calls, study_executor
-from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggest, suggested_config
+from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggested_config, suggested_gains
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.plant import fin_count, linear_model
 from hpsctl.sim.scenarios import make_scenario
@@ -138,8 +138,9 @@ def identify_draw(seed: int) -> Draw:
         "roll_damping_n_m_s": (fin.estimates["roll_damping_n_m_s"], at_speed.damping_n_m_s),
         "loop_delay_s": (fin.estimates["loop_delay_s"], loop_delay_s(true) + SIM_SERVO_PHASE_S),
     }
-    # gains suggested for the identified model, on the true plant, at the fin
-    loops = build_loops(suggested_config(true, suggest(model)))
+    # gains suggested for the identified model (analyze --suggest's, without its analysis of them), on the true
+    # plant, at the fin
+    loops = build_loops(suggested_config(true, suggested_gains(model)))
     margins = fin_margins(loops.fin_rational, loops.delay_s)
     return Draw(seed, found, margins["gain_margin_db"] or math.inf, margins["phase_margin_deg"] or math.inf)
 

@@ -3,11 +3,13 @@ every option honoured or refused, and exit codes that tell the truth."""
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -225,12 +227,32 @@ def _quick_drawings(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(plot, "plot_track", stand_in)
 
 
+def _studies_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where bench control's plot goes is the point here, not its simulations (6 s of CPU a call): its studies
+    run for real on the first call and give the same results again on the second and the --force one."""
+    from hpsctl.commands import analyze
+
+    for name in ("run_bench", "robustness", "lean_tradeoff"):
+        study, results = getattr(analyze, name), {}
+
+        def once(*args: object, _study: Any = study, _results: dict[str, Any] = results, **kwargs: object) -> Any:
+            key = repr(([a for a in args if not callable(a)],  # the progress callback is new each call
+                        sorted((k, v) for k, v in kwargs.items() if k not in ("progress", "executor"))))
+            if key not in _results:
+                _results[key] = _study(*args, **kwargs)
+            return copy.deepcopy(_results[key])
+
+        monkeypatch.setattr(analyze, name, once)
+
+
 @pytest.mark.parametrize(("args", "name", "key"), WRITERS, ids=[" ".join(w[0][:3]) for w in WRITERS])
 def test_an_existing_output_is_never_replaced_unless_forced(args: list[str], name: str, key: str, short_log: Path,
                                                             decay_log: Path, tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str],
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     _quick_drawings(monkeypatch)
+    if args[0] == "bench":
+        _studies_once(monkeypatch)
     if "--mcap" in args:
         pytest.importorskip("mcap")
     if "--tlog" in args:

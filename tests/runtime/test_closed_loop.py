@@ -109,12 +109,12 @@ def test_stable_with_latency_and_loss() -> None:
 
 def test_a_slow_link_needs_gains_designed_for_its_delay() -> None:
     """100 ms each way: the default gains oscillate; analyze --suggest's gains for that delay hold."""
-    from hpsctl.sim.analysis import suggest, suggested_config
+    from hpsctl.sim.analysis import suggested_config, suggested_gains
 
     slow = load_config(overrides=["sim.link_latency_ms=100", "sim.link_loss=0.1"])
     s, _, _ = sim_run("initial-roll", 20.0, config=slow)
     assert s["return_time_s"] is None or s["saturated_s"] > 1.0
-    s, _, _ = sim_run("initial-roll", 20.0, config=suggested_config(slow, suggest(slow)))
+    s, _, _ = sim_run("initial-roll", 20.0, config=suggested_config(slow, suggested_gains(slow)))
     assert s["return_time_s"] is not None and s["saturated_s"] == 0.0
 
 

@@ -388,10 +388,9 @@ def plant_summary(model: LinearRollModel, torque_to_roll: Any = None) -> dict[st
 FREE_ROLL_HEEL_DEG = 15.0
 
 
-# linear_free_roll's fits by what they depend on (the stiffness, torque_to_roll's coefficients), newest last: a
-# fit is about 2 s of CPU (five least-squares starts), and bench's robustness table analyzes three controllers on
-# one plant at each speed (the fit is the plant's alone, without the controller), analyze --suggest the design it
-# has just searched, a study's pool worker the same plant part after part.
+# linear_free_roll's fits by what they depend on (the stiffness, torque_to_roll's coefficients): a fit is about
+# 2 s of CPU (five least-squares starts), and bench's robustness table analyzes three controllers on one plant at
+# each speed (the free roll is the plant's alone, without the controller), in one process or a pool worker.
 _FREE_ROLLS: dict[tuple[Any, ...], dict[str, float | None]] = {}
 _FREE_ROLLS_KEPT = 64
 
@@ -405,11 +404,13 @@ def linear_free_roll(model: LinearRollModel, torque_to_roll: Any) -> dict[str, f
     ct = python_control()
     num, den = ct.tfdata(torque_to_roll)
     key = (model.stiffness_n_m, *(tuple(float(c) for c in np.ravel(part)) for row in (num, den) for part in row[0]))
-    if key not in _FREE_ROLLS:
-        _FREE_ROLLS[key] = _fit_linear_free_roll(model, torque_to_roll)
-        while len(_FREE_ROLLS) > _FREE_ROLLS_KEPT:
-            del _FREE_ROLLS[next(iter(_FREE_ROLLS))]
-    return dict(_FREE_ROLLS[key])
+    fit = _FREE_ROLLS.get(key)
+    if fit is None:
+        fit = _fit_linear_free_roll(model, torque_to_roll)
+        if len(_FREE_ROLLS) >= _FREE_ROLLS_KEPT:  # a long sweep's: start again (one step, safe beside a thread's)
+            _FREE_ROLLS.clear()
+        _FREE_ROLLS[key] = fit
+    return dict(fit)
 
 
 def _fit_linear_free_roll(model: LinearRollModel, torque_to_roll: Any) -> dict[str, float | None]:

@@ -62,8 +62,8 @@ __all__ = [
     "roll_model",
     "servo_rate_effect",
     "suggest",
-    "suggested_gains",
     "suggested_config",
+    "suggested_gains",
     "surge_summary",
 ]
 

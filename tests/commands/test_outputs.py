@@ -233,7 +233,8 @@ def _studies_once(monkeypatch: pytest.MonkeyPatch) -> None:
     from hpsctl.commands import analyze
 
     for name in ("run_bench", "robustness", "lean_tradeoff"):
-        study, results = getattr(analyze, name), {}
+        study = getattr(analyze, name)
+        results: dict[str, Any] = {}
 
         def once(*args: object, _study: Any = study, _results: dict[str, Any] = results, **kwargs: object) -> Any:
             key = repr(([a for a in args if not callable(a)],  # the progress callback is new each call

@@ -582,3 +582,38 @@ def test_an_inclining_test_with_an_uncalibrated_gyro_gives_the_same_gm_either_wa
         assert fit.contains(truth) and abs(fit.value / truth - 1.0) < 0.03, (bias_dps, fit)
         gm.append(fit.value)
     assert abs(gm[0] / gm[1] - 1.0) < 0.007, gm
+
+
+def test_a_linear_damping_at_rest_below_zero_is_held_at_zero() -> None:
+    """Skin friction only takes energy out: where the swings and the prior put the hull's linear damping below
+    zero (here a prior of -1 +- 0.01 on a hull with none), the fit takes the most likely hull with it at zero, the
+    quadratic moved with it along their covariance, and says so; the interval stays the unconstrained one's.
+    Mutation checked: without the floor the linear damping reads -0.65 and the quadratic 7 % high (here +0.1 %)."""
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k) for k in range(3)]
+    fit = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=-1.0, linear_damping_sd_n_m_s=0.01,
+                        metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665))
+    linear = fit.estimates["linear_damping_n_m_s"]
+    assert linear.value == pytest.approx(0.0, abs=1e-9) and linear.ci95[0] < 0.0 < linear.ci95[1], linear
+    assert fit.estimates["quadratic_damping_n_m_s2"].value == pytest.approx(HELD_QUAD, rel=0.02)
+    assert any("held at 0" in n for n in fit.notes), fit.notes
+
+
+def test_an_interval_counts_the_batches_that_carry_its_variance() -> None:
+    """A decay's information is in its first swings: the t quantile of an interval takes the degrees of freedom of
+    its variance from the batches' shares (Satterthwaite's), not their count. Ten equal batches give 10; one
+    batch carrying nearly all of it gives about 1; a part known without sampling error (a prior's) adds to them.
+    On the held releases the damping ratio's interval is wider than the batches' count made it (mutation checked:
+    effective_dof returning the count fails it)."""
+    import numpy as np
+    from scipy.stats import t
+
+    from hpsctl.core.identify.intervals import effective_dof
+
+    h = np.array([1.0, 0.0])
+    assert effective_dof(np.array([[1.0, 5.0]] * 10), h) == pytest.approx(10.0)
+    assert effective_dof(np.array([[10.0, 0.0]] + [[0.1, 0.0]] * 9), h) == pytest.approx(1.0, abs=0.01)
+    assert effective_dof(np.array([[1.0, 0.0]] * 4), h, known_var=4.0) == pytest.approx(16.0)
+    fit = _held_fit([held_release(heel_deg=15.0 * (-1) ** k, seed=k) for k in range(3)])
+    zeta = fit.estimates["damping_ratio"]
+    batches = 3 * int(20.0 / 2.0)  # 2 s batches of each release's 20 s of free roll
+    assert (zeta.ci95[1] - zeta.value) / zeta.se > t.ppf(0.975, batches - 5) * 1.02, zeta

@@ -65,6 +65,10 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # inertia 18/20, quadratic damping 17/20, period 19/20, damping ratio 14/20, fin effectiveness 20/20, damping at
 # speed 19/20, delay 18/20, stiffness 20/20; clean within 1.1 % but the quadratic damping (+3.1 %) and the delay
 # (-4.1 %, seed 101, inside its +-4.4 % interval). docs/identify.md has the tables.
+# On `decay` (2026-12-24, sixth session: the decay's interval takes its t quantile from the batches that carry its
+# variance, and a linear damping at rest the swings put below 0 is held at 0): covered GM 18, inertia 18, quadratic
+# damping 19 (before 17), period 19, damping ratio 16 (before 14: seeds 1, 2, 11, 12 miss by +5.7, +9.8, +11.1,
+# -7.1 % with intervals of 3-8 %); clean within 1.1 % but the quadratic damping (+3.1 %, seed 101, as before).
 # The worlds, measured 2026-12-24 (fifth session) with `fins`'s identify (covered of 20; clean errors):
 # quasi-steady: GM 18, inertia 18, B2 17 (clean up to +6.0 %), period 19, damping ratio 15, fin effectiveness 20
 # (+3.8 %), damping at speed 19 (+3.9 %), delay 18, stiffness 19: seed 101 carries the clean maxima.

@@ -7,7 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
-from hpsctl.core.identify.intervals import BATCH_S, iv_cov, with_prior
+from hpsctl.core.identify.intervals import BATCH_S, effective_dof, iv_influence, with_prior
 from hpsctl.core.identify.motion import Motion, clip_warnings, derivative, smooth
 from hpsctl.core.identify.results import DEGENERATE_REL_SE, Curve, Estimate, Identified, TestNeeds, estimate
 from hpsctl.core.imu import DEG, G0_M_S2
@@ -162,11 +162,21 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     releases = [_decay_release(m) for m in motions]
     setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
                         inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases))
-    theta, cov, n_eff = _decay_regression(releases, setup)
+    theta, cov, influence = _decay_regression(releases, setup)
+    floored = False
     if setup.free_linear and float(theta[1]) > 0:
+        prior_free = cov
         theta, cov = with_prior(theta, cov, 2, linear_damping_n_m_s, float(linear_damping_sd_n_m_s or 0.0),
                                  float(theta[1]) / setup.stiffness if setup.stiffness is not None
                                  else 1.0 / (inertia_kg_m2 or 1.0))
+        # the update moves each batch's share as it moves the estimate: theta - gain (theta_2 - prior)
+        gain = (prior_free[:, 2] - cov[:, 2]) / prior_free[2, 2]
+        influence = influence - np.outer(influence[:, 2], gain)
+        if float(theta[2]) < 0.0:
+            # skin friction takes energy out: the most likely hull with c >= 0 is the one at c = 0, the rest moved
+            # with it along their covariance; the interval stays the unconstrained one's (a little wider)
+            theta = theta - cov[:, 2] / cov[2, 2] * float(theta[2])
+            floored = True
     a2, w2 = float(theta[0]), float(theta[1])
     if not (w2 > 0 and a2 > 0):
         raise TestNeeds("the free roll does not fit a restoring hull (no oscillation found): a decay test needs "
@@ -175,13 +185,13 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     if se_w2 / w2 > DEGENERATE_REL_SE:
         raise TestNeeds(f"the fit is degenerate (the stiffness over the inertia is {w2:.3g} +- {1.96 * se_w2:.2g} "
                         "1/s^2): a decay test needs the hull released from 10-15 deg and logged for 20 s")
-    dof = n_eff - len(theta)
-    est, inertia, c = _decay_estimates(theta, cov, dof, setup, mass_kg=mass_kg, gm_rel_se=gm_rel_se)
+    spread = _Spread(cov, influence, len(influence) - len(theta))
+    est, inertia, c = _decay_estimates(theta, spread, setup, mass_kg=mass_kg, gm_rel_se=gm_rel_se)
     # each release's amplitude from the hull's rest, not from level: a listing hull swings about its list, which
     # the release's constant moment (its bias term, over K / I) gives
     amp = float(np.mean([abs(r.held_rad - math.asin(max(-1.0, min(1.0, float(theta[setup.first_bias + j]) / w2))))
                          for j, r in enumerate(releases)]))
-    est["damping_ratio"] = _damping_ratio(theta, cov, dof, setup, amp, inertia=inertia, c=c)
+    est["damping_ratio"] = _damping_ratio(theta, spread, setup, amp, inertia=inertia, c=c)
     curves = []
     for j, r in enumerate(releases):
         xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[setup.first_bias + j]), r)
@@ -189,7 +199,8 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
                             "deg"))
     fit_rms = float(np.sqrt(np.mean(np.concatenate([(c.data - c.model) ** 2 for c in curves]))))
     linear_note = (f"linear damping at rest fitted: {c:.3g} N m s/rad (the hull's skin friction; the fin test "
-                   "gives the damping at speed)" if setup.free_linear else
+                   "gives the damping at speed)" + (": the swings put it below 0, so it is held at 0, the rest moved "
+                                                   "with it" if floored else "") if setup.free_linear else
                    f"linear damping at rest taken as {c:g} N m s/rad (the config's vehicle.roll_damping_n_m_s)")
     notes = (linear_note,
              f"{setup.n} release(s) from {amp / DEG:.1f} deg on average; each fitted from {HANDS_CLEAR_S:g} s after "
@@ -210,10 +221,10 @@ def _decay_release(m: Motion) -> Release:
     return find_release(m)
 
 
-def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, float]:
+def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, Any]:
     """theta (a2 = c2 / I, w2 = K / I, a1 = c / I if fitted, each release's constant moment over I), its
-    covariance and the number of batches: least squares seeds the instruments, the free response from each
-    release's measured state."""
+    covariance and each batch's share of its error (iv_influence): least squares seeds the instruments, the free
+    response from each release's measured state."""
     import numpy as np
 
     rows_a, rows_y = [], []
@@ -236,60 +247,88 @@ def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[
     bounds = np.cumsum([0] + [len(a) for a in rows_a])
     segments = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(setup.n)]
     block = max(1, round(BATCH_S / float(releases[0].t_s[1] - releases[0].t_s[0])))
-    cov, n_eff = iv_cov(big_z, big_a, resid, segments, block)
-    return theta, cov, n_eff
+    influence = iv_influence(big_z, big_a, resid, segments, block)
+    return theta, influence.T @ influence, influence
 
 
-def _decay_estimates(theta: Any, cov: Any, dof: float, setup: _DecaySetup, *, mass_kg: float,
+class _Spread(NamedTuple):
+    """theta's covariance, each batch's share of its error and the batches' degrees of freedom."""
+
+    cov: Any
+    influence: Any
+    batch_dof: float
+
+    def dof(self, h: Any, known_var: float = 0.0) -> float:
+        """The degrees of freedom of h'theta's variance (`known_var`: a part without sampling error, in the same
+        units, such as GM's): the batches' count, or fewer where a few batches carry most of it. The linear damping's
+        prior is known too: what the covariance holds beyond the batches' shares."""
+        import numpy as np
+
+        prior = float(h @ self.cov @ h) - float(np.sum((self.influence @ h) ** 2))
+        return min(self.batch_dof, effective_dof(self.influence, h, known_var + max(0.0, prior)))
+
+
+def _decay_estimates(theta: Any, spread: _Spread, setup: _DecaySetup, *, mass_kg: float,
                      gm_rel_se: float) -> tuple[dict[str, Estimate], float, float]:
     """Period, inertia (or GM), quadratic and (fitted) linear damping; and the inertia and c they rest on."""
+    import numpy as np
+
+    cov = spread.cov
     a2, w2 = float(theta[0]), float(theta[1])
     se_a2, se_w2 = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
     est: dict[str, Estimate] = {}
     period = 2 * math.pi / math.sqrt(w2)
-    est["natural_period_s"] = estimate(period, 0.5 * period * se_w2 / w2, "s", dof)
+    on_w2, on_a2 = np.zeros(len(theta)), np.zeros(len(theta))
+    on_w2[1], on_a2[0] = 1.0 / w2, 1.0 / a2  # relative: d log w2, d log a2
+    est["natural_period_s"] = estimate(period, 0.5 * period * se_w2 / w2, "s", spread.dof(on_w2))
     if setup.stiffness is not None:
         inertia = setup.stiffness / w2
         rel_i = math.hypot(se_w2 / w2, gm_rel_se)
-        est["roll_inertia_kg_m2"] = estimate(inertia, inertia * rel_i, "kg m^2", dof)
+        est["roll_inertia_kg_m2"] = estimate(inertia, inertia * rel_i, "kg m^2", spread.dof(on_w2, gm_rel_se ** 2))
         rho = cov[0, 1] / (se_a2 * se_w2)
         rel_c2 = math.sqrt(max(0.0, (se_a2 / a2) ** 2 + rel_i ** 2 - 2 * rho * (se_a2 / a2) * (se_w2 / w2)))
+        dof_c2 = spread.dof(on_a2 - on_w2, gm_rel_se ** 2)
     else:
         inertia = float(setup.inertia)  # type: ignore[arg-type]
         gm = w2 * inertia / (mass_kg * G0_M_S2)
-        est["metacentric_height_m"] = estimate(gm, gm * se_w2 / w2, "m", dof)
+        est["metacentric_height_m"] = estimate(gm, gm * se_w2 / w2, "m", spread.dof(on_w2))
         est["roll_inertia_kg_m2"] = Estimate(inertia, (inertia, inertia), "kg m^2")
         rel_c2 = se_a2 / a2
         rel_i = 0.0
+        dof_c2 = spread.dof(on_a2)
     c2 = a2 * inertia
-    est["quadratic_damping_n_m_s2"] = estimate(c2, c2 * rel_c2, "N m s^2/rad^2", dof)
+    est["quadratic_damping_n_m_s2"] = estimate(c2, c2 * rel_c2, "N m s^2/rad^2", dof_c2)
     c = setup.c_held
     if setup.free_linear:
         a1 = float(theta[2])
         c = a1 * inertia
-        rel_c = math.hypot(math.sqrt(cov[2, 2]) / abs(a1), rel_i) if a1 else math.inf
-        est["linear_damping_n_m_s"] = estimate(c, abs(c) * rel_c, "N m s/rad", dof)
+        on_a1 = np.zeros(len(theta))
+        on_a1[2] = 1.0
+        est["linear_damping_n_m_s"] = estimate(c, math.hypot(inertia * math.sqrt(cov[2, 2]), c * rel_i), "N m s/rad",
+                                               spread.dof(on_a1))
     return est, inertia, c
 
 
-def _damping_ratio(theta: Any, cov: Any, dof: float, setup: _DecaySetup, amp: float, *, inertia: float,
+def _damping_ratio(theta: Any, spread: _Spread, setup: _DecaySetup, amp: float, *, inertia: float,
                    c: float) -> Estimate:
     """The linear damping that takes out as much energy per cycle at the releases' amplitude, over the critical:
     zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I, in a1 = c / I and a2 = c2 / I whatever GM is."""
     import numpy as np
 
+    cov = spread.cov
     a2, w2 = float(theta[0]), float(theta[1])
     wn = math.sqrt(w2)
     quad_part = 4.0 / (3.0 * math.pi) * amp
+    grad = np.zeros(len(theta))
     if setup.free_linear:
         a1 = float(theta[2])
         zeta = a1 / (2.0 * wn) + quad_part * a2
-        grad = np.zeros(len(theta))
         grad[0], grad[1], grad[2] = quad_part, -a1 / (4.0 * wn ** 3), 1.0 / (2.0 * wn)
-        return estimate(zeta, math.sqrt(max(0.0, float(grad @ cov @ grad))), "", dof)
+        return estimate(zeta, math.sqrt(max(0.0, float(grad @ cov @ grad))), "", spread.dof(grad))
     stiffness = w2 * inertia
     zeta = (c + 8.0 / (3.0 * math.pi) * wn * amp * a2 * inertia) / (2.0 * math.sqrt(stiffness * inertia))
-    return estimate(zeta, quad_part * math.sqrt(cov[0, 0]), "", dof)
+    grad[0] = quad_part
+    return estimate(zeta, quad_part * math.sqrt(cov[0, 0]), "", spread.dof(grad))
 
 
 

@@ -10,7 +10,9 @@ from typing import Any
 __all__ = [
     "BATCH_S",
     "batch_mean",
+    "effective_dof",
     "iv_cov",
+    "iv_influence",
     "with_prior",
 ]
 
@@ -25,21 +27,37 @@ def iv_cov(z: Any, a: Any, e: Any, segments: Sequence[slice], block: int) -> tup
     differentiated rate, so a Newey-West window chosen from the residual's own correlation is too short for
     the slow part, which is what moves the estimate: its intervals held the truth half as often as they
     said. Batches longer than the moment's correlation are independent whatever its spectrum."""
+    influence = iv_influence(z, a, e, segments, block)
+    return influence.T @ influence, float(len(influence))
+
+
+def iv_influence(z: Any, a: Any, e: Any, segments: Sequence[slice], block: int) -> Any:
+    """Each batch's share of the instrumental-variable estimate's error (one row per batch, `block` samples long
+    within each segment): (Z'A)^-1 times the batch's sum of scores. Their outer products sum to iv_cov's."""
     import numpy as np
 
     za_inv = np.linalg.inv(z.T @ a)
     u = z * e[:, None]
-    s = np.zeros((z.shape[1], z.shape[1]))
-    batches = 0
+    rows: list[Any] = []
     for seg in segments:
         us = u[seg]
         n = max(1, len(us) // block)
-        for k in range(n):
-            g = us[k * block: len(us) if k == n - 1 else (k + 1) * block].sum(axis=0)
-            s += np.outer(g, g)
-        batches += n
-    return za_inv @ s @ za_inv.T, float(batches)
+        rows.extend(za_inv @ us[k * block: len(us) if k == n - 1 else (k + 1) * block].sum(axis=0) for k in range(n))
+    return np.array(rows)
 
+
+def effective_dof(influence: Any, h: Any, known_var: float = 0.0) -> float:
+    """The degrees of freedom of the variance of h'theta that the batches give (Satterthwaite's): (sum s_k + known)^2
+    / sum s_k^2 with s_k = (h' row_k)^2, `known_var` a part known without sampling error (a prior's).
+
+    A decay's information is in its first swings, so a few batches carry most of the variance: counting every batch
+    took the t quantile of 20 degrees of freedom where the variance had 4-6, and the intervals held the truth less
+    often than they said."""
+    import numpy as np
+
+    s = (np.asarray(influence) @ np.asarray(h)) ** 2
+    total, squares = float(np.sum(s)) + known_var, float(np.sum(s ** 2))
+    return total * total / squares if squares > 0 else math.inf
 
 
 def with_prior(theta: Any, cov: Any, k: int, mean: float, sd: float, scale: float) -> tuple[Any, Any]:

@@ -28,11 +28,12 @@ from hpsctl.commands.tables import show_table
 from hpsctl.core.coast import fit_coast
 from hpsctl.core.config import Config, to_dict, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
-from hpsctl.core.fin_lift import span_integral
+from hpsctl.core.fin_lift import span_integral, span_strips
 from hpsctl.core.identify import (
     Curve,
     Identified,
     Motion,
+    QuadraticLaw,
     TestNeeds,
     estimate,
     find_release,
@@ -52,7 +53,7 @@ from hpsctl.platform.outputs import check_writable, output, plot_output
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.replay import replay
 from hpsctl.sim.analysis import roll_model
-from hpsctl.sim.plant import added_inertia_kg_m2, fin_count
+from hpsctl.sim.plant import FinSection, added_inertia_kg_m2, fin_count
 
 __all__ = [
     "apply_values",
@@ -253,15 +254,17 @@ def _fit(test: str, motions: list[Motion], model: Config, log_config: Config, *,
             raise HpsctlError("--test incline takes one log (the weight moved once in it)")
         return fit_incline(motions[0], weight_kg=weight_kg, shift_m=shift_m, mass_kg=v.mass_kg)
     if test == "decay":
+        law = still_water_law(model)
         if find_gm:
             return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
-                             inertia_kg_m2=roll_model(model).inertia_kg_m2)
+                             inertia_kg_m2=roll_model(model).inertia_kg_m2, quadratic_law=law)
         # the hull's linear damping at rest is fitted, the config's (assumed) known to a factor of a few: held
         # at it, a hull with twice that read the quadratic damping 5-30 % high (docs/identify.md)
         return fit_decay(motions, mass_kg=v.mass_kg, linear_damping_n_m_s=v.roll_damping_n_m_s,
                          linear_damping_sd_n_m_s=max(LINEAR_DAMPING_PRIOR_FACTOR * v.roll_damping_n_m_s,
                                                      LINEAR_DAMPING_SD_FLOOR_N_M_S),
-                         metacentric_height_m=v.metacentric_height_m, gm_rel_se=known.metacentric_height_rel_se)
+                         metacentric_height_m=v.metacentric_height_m, gm_rel_se=known.metacentric_height_rel_se,
+                         quadratic_law=law)
     if len(motions) != 1:
         raise HpsctlError("--test fin takes one log (one excitation at one speed)")
     speed = log_config.vehicle.speed_m_s
@@ -273,11 +276,53 @@ def _fit(test: str, motions: list[Motion], model: Config, log_config: Config, *,
                    quadratic_damping_n_m_s2=quadratic, lift_lag=lift_lag_at(model.fins, speed))
 
 
+# the amplitudes (rad) the still-water law is tabulated on: 0.1 to 60 deg, closer where KC^(-1/3) bends
+STILL_WATER_AMPLITUDES_RAD = tuple(math.radians(0.1) * (600.0 ** (k / 79)) for k in range(80))
+
+
+def still_water_law(model: Config) -> QuadraticLaw | None:
+    """The still-water quadratic damping's dependence on the swing's amplitude, as hpsctl's plant has it: the
+    hull's own, plus each fin strip's broadside drag at its Keulegan-Carpenter number (FinSection.oscillating_drag,
+    C_D = kc_drag_scale KC^(-1/3), at most kc_drag_max, at least cross_flow_drag), r^3 over the span. None with the
+    law off (fins.kc_drag_scale 0): a constant B2."""
+    v, f = model.vehicle, model.fins
+    if f.kc_drag_scale <= 0.0:
+        return None
+    section = FinSection(f)
+    half_rho_c = 0.5 * v.water_density_kg_m3 * f.chord_m
+    strips = span_strips(f)
+    b2 = tuple(v.roll_damping_quadratic_n_m_s2 + fin_count(f) * sum(
+        half_rho_c * s.width_m * s.radius_m ** 3 * (section.cd0 + section.oscillating_drag(s.radius_m, a, 1.0, 0.0))
+        for s in strips) for a in STILL_WATER_AMPLITUDES_RAD)
+    return QuadraticLaw(STILL_WATER_AMPLITUDES_RAD, b2)
+
+
 def fins_cross_flow_n_m_s2(model: Config) -> float:
     """The fins' share of the still-water quadratic damping: their broadside drag at their moment arm."""
     v, f = model.vehicle, model.fins
     return (fin_count(f) * 0.5 * v.water_density_kg_m3 * f.chord_m * span_integral(f, 3)
             * (f.zero_lift_drag + f.cross_flow_drag))
+
+
+STILL_WATER_SCALE_WARN = (0.5, 2.0)  # the decay's level of the still-water law this far off the config's: said
+
+
+def _still_water_values(scale: float, model: Config, out: dict[str, dict[str, float]], warnings: list[str]) -> None:
+    """The decay fitted the level of the config's still-water law (still_water_law): the law scaled by it, the
+    hull's quadratic damping and the fins' Keulegan-Carpenter drag alike. Under way the fins' excess drag fades (the
+    wake is left behind), so what the fin test takes as the quadratic damping at speed is the hull's and the fins'
+    steady cross flow."""
+    v, f = model.vehicle, model.fins
+    hull = scale * v.roll_damping_quadratic_n_m_s2
+    out["vehicle"]["roll_damping_quadratic_n_m_s2"] = hull
+    out.setdefault("fins", {}).update(kc_drag_scale=scale * f.kc_drag_scale, kc_drag_max=scale * f.kc_drag_max)
+    out.setdefault("identified", {})["quadratic_damping_n_m_s2"] = hull + fins_cross_flow_n_m_s2(model)
+    lo, hi = STILL_WATER_SCALE_WARN
+    if not lo <= scale <= hi:
+        warnings.append(f"the still-water damping is {scale:.2f} times what the config's law gives "
+                        f"(fins.kc_drag_scale {f.kc_drag_scale:g}, the fins' size, "
+                        f"vehicle.roll_damping_quadratic_n_m_s2 {v.roll_damping_quadratic_n_m_s2:g}): check the "
+                        "fins' size in --config; the law is written scaled by it")
 
 
 def identified_values(result: Identified, model: Config) -> tuple[dict[str, dict[str, float]], list[str]]:
@@ -305,6 +350,9 @@ def identified_values(result: Identified, model: Config) -> tuple[dict[str, dict
             veh["roll_inertia_kg_m2"] = rigid
             out.setdefault("identified", {})["roll_inertia_rel_se"] = _rel_se(result, "roll_inertia_kg_m2")
         fins_quad = fins_cross_flow_n_m_s2(model)
+        if "still_water_drag_scale" in e:
+            _still_water_values(e["still_water_drag_scale"], model, out, warnings)
+            return out, warnings
         out.setdefault("identified", {})["quadratic_damping_n_m_s2"] = e["quadratic_damping_n_m_s2"]
         hull_quad = e["quadratic_damping_n_m_s2"] - fins_quad
         if hull_quad < 0:

@@ -393,11 +393,13 @@ HELD_INERTIA, HELD_STIFFNESS, HELD_QUAD = 12.0, 65.0, 30.0  # a hull like the Un
 
 
 def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: float = 0.15, bias_dps: float = 0.3,
-                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0) -> Motion:
+                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0,
+                 quad_law: idf.QuadraticLaw | None = None) -> Motion:
     """A decay as divers do it, outside hpsctl's simulator (which holds the hull exactly and lets go at once):
     the hands wobble the held hull (1.3 Hz) and their moment fades over `let_go_s`; the station's rate reads
     `bias_dps` high and its roll the standing error that bias leaves in a 1 s complementary filter. The
-    station's view of it, on the grid motion_from_rows gives."""
+    station's view of it, on the grid motion_from_rows gives. `quad_law`: B2 at the swing's amplitude about level
+    (the Keulegan-Carpenter drag) instead of HELD_QUAD."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
@@ -409,9 +411,12 @@ def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: 
     x0 = math.radians(heel_deg) + amp * math.sin(w * release_s)
     hand_n_m = HELD_STIFFNESS * math.sin(x0)
 
+    wn = math.sqrt(HELD_STIFFNESS / HELD_INERTIA)
+
     def f(s: float, y: Any) -> tuple[float, float]:
         hand = hand_n_m * max(0.0, 1.0 - (s - release_s) / let_go_s) if let_go_s > 0 else 0.0
-        return y[1], (hand - HELD_QUAD * y[1] * abs(y[1]) - linear_n_m_s * y[1]
+        quad = HELD_QUAD if quad_law is None else float(quad_law.at(math.hypot(y[0], y[1] / wn)))
+        return y[1], (hand - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
                       - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
 
     free = solve_ivp(f, (release_s, duration_s), (x0, amp * w * math.cos(w * release_s)), t_eval=t[~held],
@@ -617,3 +622,31 @@ def test_an_interval_counts_the_batches_that_carry_its_variance() -> None:
     zeta = fit.estimates["damping_ratio"]
     batches = 3 * int(20.0 / 2.0)  # 2 s batches of each release's 20 s of free roll
     assert (zeta.ci95[1] - zeta.value) / zeta.se > t.ppf(0.975, batches - 5) * 1.02, zeta
+
+
+def test_the_decay_fits_the_still_water_drag_through_its_keulegan_carpenter_law() -> None:
+    """A fin swinging in still water meets its own wake: its drag coefficient follows KC^(-1/3), several times the
+    steady one and growing as the swing shrinks (fins.kc_drag_scale). Released from 15 deg into that drag at 1.3x
+    the config's law, a p|p| model reads the quadratic damping 14 % high and the inertia 1.3 % low; the fit through
+    the config's law finds its level (1.302), B2 at the releases' amplitude (-0.3 %) and the inertia (+0.05 %).
+    Mutation checked: the law's shape taken as 1 in the regression (_DecaySetup.shape returning None) fails it."""
+    from hpsctl.commands.identify import still_water_law
+    from hpsctl.runtime.config_file import load_config
+
+    underdawg = still_water_law(load_config(overrides=["fins.kc_drag_scale=8"]))
+    assert underdawg is not None and still_water_law(load_config(overrides=["fins.kc_drag_scale=0"])) is None
+    # the Underdawg's fins' law (B2 217 at 15 deg, 369 at 3) on this lighter hull: its shape at an eighth of its level
+    law = idf.QuadraticLaw(underdawg.amplitude_rad, tuple(0.12 * b for b in underdawg.n_m_s2))
+    true_law = idf.QuadraticLaw(law.amplitude_rad, tuple(1.3 * b for b in law.n_m_s2))
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k, quad_law=true_law) for k in range(3)]
+    fit = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=0.0,
+                        metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665), quadratic_law=law)
+    e = fit.estimates
+    assert e["roll_inertia_kg_m2"].value == pytest.approx(HELD_INERTIA, rel=0.01), e["roll_inertia_kg_m2"]
+    scale = e["still_water_drag_scale"]
+    assert scale.value == pytest.approx(1.3, rel=0.02) and scale.contains(1.3), scale
+    held = 0.985 * math.radians(15.0)  # the hands' stiffness holds the hull a little short of their heel
+    assert e["quadratic_damping_n_m_s2"].value == pytest.approx(float(true_law.at(held)), rel=0.03)
+    plain = _held_fit(motions)  # a constant B2: the drag's growth as the swing shrinks goes elsewhere
+    assert plain.estimates["quadratic_damping_n_m_s2"].value > 1.1 * float(true_law.at(held))
+    assert plain.estimates["roll_inertia_kg_m2"].value < 0.99 * HELD_INERTIA

@@ -35,7 +35,7 @@ residuals are not independent), widened by the t quantile of the
 effective number of independent stretches.
 """
 
-from hpsctl.core.identify.decay import Release, find_release, fit_decay
+from hpsctl.core.identify.decay import QuadraticLaw, Release, find_release, fit_decay
 from hpsctl.core.identify.fin import LiftLag, fit_fin, lift_lag_at
 from hpsctl.core.identify.incline import Shift, find_shift, fit_incline
 from hpsctl.core.identify.motion import Motion, motion_from_rows
@@ -47,6 +47,7 @@ __all__ = [
     "Identified",
     "LiftLag",
     "Motion",
+    "QuadraticLaw",
     "Release",
     "Shift",
     "TestNeeds",

@@ -4,7 +4,7 @@ response (see the package's docstring)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from hpsctl.core.identify.intervals import BATCH_S, effective_dof, iv_influence, with_prior
@@ -13,6 +13,7 @@ from hpsctl.core.identify.results import DEGENERATE_REL_SE, Curve, Estimate, Ide
 from hpsctl.core.imu import DEG, G0_M_S2
 
 __all__ = [
+    "QuadraticLaw",
     "Release",
     "find_release",
     "fit_decay",
@@ -27,6 +28,22 @@ HOLD_RATE_DPS, HOLD_SPREAD_DEG = 2.0, 2.0  # still: the rate varies less than th
 RELEASE_BAND_DEG = 0.1  # the release is where the roll leaves the hold's band (this, or 3x the hands' wobble)
 UNCALIBRATED_DPS = 1.0  # a roll rate this far off zero with the hull held still: the gyro is not calibrated
 
+
+
+class QuadraticLaw(NamedTuple):
+    """A still-water quadratic damping that depends on how far the hull swings: B2(A), N m s^2/rad^2, tabulated on
+    amplitudes (rad, rising). A fin swinging in still water meets the wake it shed half a swing before, so its drag
+    coefficient follows the Keulegan-Carpenter number (2 pi r A / c at radius r) as KC^(-1/3) (Graham 1980): the
+    shape is known from the fins' size and the drag law, its level is what the decay measures."""
+
+    amplitude_rad: tuple[float, ...]
+    n_m_s2: tuple[float, ...]
+
+    def at(self, amplitude_rad: Any) -> Any:
+        """B2 at these amplitudes (held at the table's ends beyond them)."""
+        import numpy as np
+
+        return np.interp(amplitude_rad, self.amplitude_rad, self.n_m_s2)
 
 
 class Release(NamedTuple):
@@ -104,13 +121,16 @@ def find_release(m: Motion) -> Release:
                    float(t[-1]) - released_at)
 
 
-def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release) -> tuple[Any, Any]:
-    """The model's roll from the state measured where the fit starts (the smoothed roll and rate there)."""
+def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release,
+                   shape: Callable[[Any, Any], Any] | None = None) -> tuple[Any, Any]:
+    """The model's roll from the state measured where the fit starts (the smoothed roll and rate there); `shape`:
+    the quadratic damping's factor at (roll, rate), 1 without a law."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
     def f(_: float, y: Any) -> tuple[float, float]:
-        return y[1], -a1 * y[1] - a2 * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + bias
+        quad = a2 if shape is None else a2 * float(shape(y[0], y[1]))
+        return y[1], -a1 * y[1] - quad * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + bias
 
     dt = float(r.t_s[1] - r.t_s[0])
     x0, p0 = float(smooth(r.roll_rad, dt)[0]), float(smooth(r.rate_rad_s, dt)[0])
@@ -129,6 +149,8 @@ class _DecaySetup(NamedTuple):
     c_held: float
     free_linear: bool
     n: int
+    law: QuadraticLaw | None = None
+    reference_rad: float = 0.0  # a2 is the quadratic damping over I at this amplitude (with a law)
 
     @property
     def first_bias(self) -> int:
@@ -143,10 +165,24 @@ class _DecaySetup(NamedTuple):
             return self.c_held * float(theta[1]) / self.stiffness
         return self.c_held / float(self.inertia or 1.0)
 
+    def shape(self, theta: Any, j: int) -> Callable[[Any, Any], Any] | None:
+        """B2(A) / B2(reference) at (roll, rate) for release j, A the swing's amplitude about that release's rest
+        (its constant moment over K / I, theta's) as an oscillation at theta's K / I has it; None without a law."""
+        import numpy as np
+
+        law = self.law
+        if law is None:
+            return None
+        w2 = max(float(theta[1]), 1e-9)
+        rest = math.asin(max(-1.0, min(1.0, float(theta[self.first_bias + j]) / w2)))
+        at_reference = float(law.at(self.reference_rad))
+        return lambda x, p: law.at(np.hypot(x - rest, p / math.sqrt(w2))) / at_reference
+
 
 def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s: float,
               linear_damping_sd_n_m_s: float | None = None, metacentric_height_m: float | None = None,
-              inertia_kg_m2: float | None = None, gm_rel_se: float = 0.0) -> Identified:
+              inertia_kg_m2: float | None = None, gm_rel_se: float = 0.0,
+              quadratic_law: QuadraticLaw | None = None) -> Identified:
     """The free roll after one release per motion, fitted jointly. Give GM (then I is found) or I (then GM).
 
     `linear_damping_n_m_s`: the hull's linear damping at rest, taken as known; with `linear_damping_sd_n_m_s` it
@@ -154,14 +190,18 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     deviation, combined with the fit's own estimate): the decay's amplitude falling from 15 to 3 deg tells the two
     apart (the quadratic's share of each swing's loss shrinks with the amplitude, the linear one's does not) where
     the random moments are small, and the prior holds the linear term where they are not.
-    `gm_rel_se`: the relative standard error of the given GM (from an inclining test), carried into I's."""
+    `gm_rel_se`: the relative standard error of the given GM (from an inclining test), carried into I's.
+    `quadratic_law`: the still-water quadratic damping's dependence on the amplitude (the fins' Keulegan-Carpenter
+    drag), whose level is fitted: the estimate is then B2 at the releases' amplitude, and `still_water_drag_scale`
+    the level over the law's."""
     if (metacentric_height_m is None) == (inertia_kg_m2 is None):
         raise ValueError("give the metacentric height or the inertia")
     import numpy as np
 
     releases = [_decay_release(m) for m in motions]
     setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
-                        inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases))
+                        inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases),
+                        quadratic_law, float(np.mean([abs(r.held_rad) for r in releases])))
     theta, cov, influence = _decay_regression(releases, setup)
     floored = False
     if setup.free_linear and float(theta[1]) > 0:
@@ -191,10 +231,20 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     # the release's constant moment (its bias term, over K / I) gives
     amp = float(np.mean([abs(r.held_rad - math.asin(max(-1.0, min(1.0, float(theta[setup.first_bias + j]) / w2))))
                          for j, r in enumerate(releases)]))
-    est["damping_ratio"] = _damping_ratio(theta, spread, setup, amp, inertia=inertia, c=c)
+    factor = 1.0 if quadratic_law is None else float(quadratic_law.at(amp) / quadratic_law.at(setup.reference_rad))
+    if quadratic_law is not None:  # B2 at the releases' amplitude (from their rest), and the law's level
+        b2 = est["quadratic_damping_n_m_s2"]
+        est["quadratic_damping_n_m_s2"] = Estimate(b2.value * factor, (b2.ci95[0] * factor, b2.ci95[1] * factor),
+                                                   b2.unit, b2.se * factor)
+        law_b2, at_amp = float(quadratic_law.at(amp)), est["quadratic_damping_n_m_s2"]
+        est["still_water_drag_scale"] = Estimate(at_amp.value / law_b2,
+                                                 (at_amp.ci95[0] / law_b2, at_amp.ci95[1] / law_b2), "",
+                                                 at_amp.se / law_b2)
+    est["damping_ratio"] = _damping_ratio(theta, spread, setup, amp, inertia=inertia, c=c, factor=factor)
     curves = []
     for j, r in enumerate(releases):
-        xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[setup.first_bias + j]), r)
+        xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[setup.first_bias + j]), r,
+                               setup.shape(theta, j))
         curves.append(Curve(f"release {j + 1}", r.t_s - r.released_at_s, np.degrees(r.roll_rad), np.degrees(xs),
                             "deg"))
     fit_rms = float(np.sqrt(np.mean(np.concatenate([(c.data - c.model) ** 2 for c in curves]))))
@@ -224,27 +274,36 @@ def _decay_release(m: Motion) -> Release:
 def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, Any]:
     """theta (a2 = c2 / I, w2 = K / I, a1 = c / I if fitted, each release's constant moment over I), its
     covariance and each batch's share of its error (iv_influence): least squares seeds the instruments, the free
-    response from each release's measured state."""
+    response from each release's measured state. With a quadratic law its columns depend on theta (the swing's
+    amplitude about each release's rest), so they are built again at each step."""
     import numpy as np
 
-    rows_a, rows_y = [], []
-    for j, r in enumerate(releases):
-        a, y = _decay_design(r, float(r.t_s[1] - r.t_s[0]), setup.stiffness, setup.c_held, setup.inertia, setup.n,
-                             j, free_linear=setup.free_linear)
-        rows_a.append(a)
-        rows_y.append(y)
-    big_a, big_y = np.vstack(rows_a), np.concatenate(rows_y)
+    def design(theta: Any | None) -> tuple[Any, Any, list[int]]:
+        rows_a, rows_y = [], []
+        for j, r in enumerate(releases):
+            a, y = _decay_design(r, float(r.t_s[1] - r.t_s[0]), setup, j,
+                                 None if theta is None else setup.shape(theta, j))
+            rows_a.append(a)
+            rows_y.append(y)
+        return np.vstack(rows_a), np.concatenate(rows_y), [len(a) for a in rows_a]
+
+    big_a, big_y, lengths = design(None)
     theta = np.linalg.lstsq(big_a, big_y, rcond=None)[0]  # the first guess seeds the instruments
+    if setup.law is not None:
+        big_a, big_y, _ = design(theta)
+        theta = np.linalg.lstsq(big_a, big_y, rcond=None)[0]
     for _ in range(4):
         zs = []
         for j, r in enumerate(releases):
-            xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r)
-            zs.append(_decay_columns(xs, ps, setup.stiffness, setup.c_held, setup.n, j,
-                                     free_linear=setup.free_linear))
+            shape = setup.shape(theta, j)
+            xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r, shape)
+            zs.append(_decay_columns(xs, ps, setup, j, None if shape is None else shape(xs, ps)))
         big_z = np.vstack(zs)
+        if setup.law is not None:
+            big_a, big_y, _ = design(theta)
         theta = np.linalg.solve(big_z.T @ big_a, big_z.T @ big_y)
     resid = big_y - big_a @ theta
-    bounds = np.cumsum([0] + [len(a) for a in rows_a])
+    bounds = np.cumsum([0, *lengths])
     segments = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(setup.n)]
     block = max(1, round(BATCH_S / float(releases[0].t_s[1] - releases[0].t_s[0])))
     influence = iv_influence(big_z, big_a, resid, segments, block)
@@ -310,15 +369,16 @@ def _decay_estimates(theta: Any, spread: _Spread, setup: _DecaySetup, *, mass_kg
 
 
 def _damping_ratio(theta: Any, spread: _Spread, setup: _DecaySetup, amp: float, *, inertia: float,
-                   c: float) -> Estimate:
+                   c: float, factor: float = 1.0) -> Estimate:
     """The linear damping that takes out as much energy per cycle at the releases' amplitude, over the critical:
-    zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I, in a1 = c / I and a2 = c2 / I whatever GM is."""
+    zeta = c / (2 I wn) + 4 / (3 pi) amp c2 / I, in a1 = c / I and a2 = c2 / I whatever GM is (`factor`: the
+    quadratic damping at amp over a2's, with a law)."""
     import numpy as np
 
     cov = spread.cov
     a2, w2 = float(theta[0]), float(theta[1])
     wn = math.sqrt(w2)
-    quad_part = 4.0 / (3.0 * math.pi) * amp
+    quad_part = 4.0 / (3.0 * math.pi) * amp * factor
     grad = np.zeros(len(theta))
     if setup.free_linear:
         a1 = float(theta[2])
@@ -326,7 +386,7 @@ def _damping_ratio(theta: Any, spread: _Spread, setup: _DecaySetup, amp: float, 
         grad[0], grad[1], grad[2] = quad_part, -a1 / (4.0 * wn ** 3), 1.0 / (2.0 * wn)
         return estimate(zeta, math.sqrt(max(0.0, float(grad @ cov @ grad))), "", spread.dof(grad))
     stiffness = w2 * inertia
-    zeta = (c + 8.0 / (3.0 * math.pi) * wn * amp * a2 * inertia) / (2.0 * math.sqrt(stiffness * inertia))
+    zeta = (c + 8.0 / (3.0 * math.pi) * wn * amp * factor * a2 * inertia) / (2.0 * math.sqrt(stiffness * inertia))
     grad[0] = quad_part
     return estimate(zeta, quad_part * math.sqrt(cov[0, 0]), "", spread.dof(grad))
 
@@ -346,21 +406,24 @@ def _decay_warnings(motions: Sequence[Motion], releases: Sequence[Release], peri
     return tuple(warnings)
 
 
-def _decay_columns(x: Any, p: Any, stiffness: float | None, c: float, n: int, j: int, *,
-                   free_linear: bool = False) -> Any:
+def _decay_columns(x: Any, p: Any, setup: _DecaySetup, j: int, quad_factor: Any = None) -> Any:
+    """The regression's columns at (roll, rate); `quad_factor`: the quadratic law's B2(A) / B2(reference) there."""
     import numpy as np
 
-    biases = np.zeros((len(x), n))
+    biases = np.zeros((len(x), setup.n))
     biases[:, j] = 1.0
-    if free_linear:
-        return np.column_stack([-p * np.abs(p), -np.sin(x), -p, biases])
+    quad = -p * np.abs(p) * (1.0 if quad_factor is None else quad_factor)
+    if setup.free_linear:
+        return np.column_stack([quad, -np.sin(x), -p, biases])
+    stiffness, c = setup.stiffness, setup.c_held
     restoring = -(np.sin(x) + (c / stiffness) * p) if stiffness is not None else -np.sin(x)
-    return np.column_stack([-p * np.abs(p), restoring, biases])
+    return np.column_stack([quad, restoring, biases])
 
 
-def _decay_design(r: Release, dt: float, stiffness: float | None, c: float, inertia: float | None, n: int,
-                  j: int, *, free_linear: bool = False) -> tuple[Any, Any]:
+def _decay_design(r: Release, dt: float, setup: _DecaySetup, j: int,
+                  shape: Callable[[Any, Any], Any] | None) -> tuple[Any, Any]:
     x, p = smooth(r.roll_rad, dt), smooth(r.rate_rad_s, dt)
     accel = derivative(r.rate_rad_s, dt)
-    y = accel if stiffness is not None or free_linear else accel + (c / float(inertia or 1.0)) * p
-    return _decay_columns(x, p, stiffness, c, n, j, free_linear=free_linear), y
+    known_linear = setup.stiffness is None and not setup.free_linear
+    y = accel + (setup.c_held / float(setup.inertia or 1.0)) * p if known_linear else accel
+    return _decay_columns(x, p, setup, j, None if shape is None else shape(x, p)), y

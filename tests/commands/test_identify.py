@@ -31,7 +31,7 @@ import tomli_w
 from rich.console import Console
 
 from hpsctl.commands.identify import execute as identify_logs
-from hpsctl.commands.identify import model_with
+from hpsctl.commands.identify import model_with, still_water_law
 from hpsctl.core import identify as idf
 from hpsctl.core.config import Config, to_dict
 from hpsctl.core.errors import HpsctlError
@@ -115,7 +115,8 @@ def identify_draw(seed: int) -> Draw:
     model = model_with(model, incline)
     decay = idf.fit_decay([_motion(true, "decay", 20.0, 10 * seed + k) for k in range(3)], mass_kg=v.mass_kg,
                           linear_damping_n_m_s=model.vehicle.roll_damping_n_m_s,
-                          metacentric_height_m=gm.value, gm_rel_se=model.identified.metacentric_height_rel_se)
+                          metacentric_height_m=gm.value, gm_rel_se=model.identified.metacentric_height_rel_se,
+                          quadratic_law=still_water_law(model))
     inertia = decay.estimates["roll_inertia_kg_m2"]
     model = model_with(model, decay)
     fin = idf.fit_fin(_motion(true, "calm", 65.0, seed, excitation=parse_excitation(FIN_SPEC)),
@@ -127,9 +128,12 @@ def identify_draw(seed: int) -> Draw:
                       lift_lag=idf.lift_lag_at(model.fins, v.speed_m_s))
     model = model_with(model, fin)
     at_speed = linear_model(v, fins)
-    quad = v.roll_damping_quadratic_n_m_s2 + (fin_count(fins) * 0.5 * v.water_density_kg_m3 * fins.chord_m
-                                              * span_integral(fins, 3)
-                                              * (fins.zero_lift_drag + fins.cross_flow_drag))
+    # in still water the fins' drag follows the Keulegan-Carpenter number (fins.kc_drag_scale): B2 at the
+    # releases' amplitude (the decay scenario's, about level), else the steady cross flow's constant one
+    true_law = still_water_law(true)
+    quad = (float(true_law.at(math.radians(abs(true.sim.initial_roll_deg)))) if true_law is not None else
+            v.roll_damping_quadratic_n_m_s2 + (fin_count(fins) * 0.5 * v.water_density_kg_m3 * fins.chord_m
+                                               * span_integral(fins, 3) * (fins.zero_lift_drag + fins.cross_flow_drag)))
     found = {
         "metacentric_height_m": (gm, v.metacentric_height_m),
         "roll_inertia_kg_m2": (inertia, at_speed.inertia_kg_m2),

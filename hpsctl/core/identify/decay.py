@@ -3,8 +3,9 @@ response (see the package's docstring)."""
 
 from __future__ import annotations
 
+import bisect
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 from hpsctl.core.identify.intervals import BATCH_S, effective_dof, iv_influence, with_prior
@@ -44,6 +45,35 @@ class QuadraticLaw(NamedTuple):
         import numpy as np
 
         return np.interp(amplitude_rad, self.amplitude_rad, self.n_m_s2)
+
+    def at_one(self, amplitude_rad: float) -> float:
+        """B2 at one amplitude, as `at` gives it, without numpy's per-call cost (the free response's integrator
+        asks for it at every step)."""
+        xs, ys = self.amplitude_rad, self.n_m_s2
+        if amplitude_rad <= xs[0]:
+            return ys[0]
+        if amplitude_rad >= xs[-1]:
+            return ys[-1]
+        k = bisect.bisect_right(xs, amplitude_rad)
+        return ys[k - 1] + (ys[k] - ys[k - 1]) * (amplitude_rad - xs[k - 1]) / (xs[k] - xs[k - 1])
+
+
+class _Shape(NamedTuple):
+    """The quadratic damping's factor B2(A) / B2(reference) for one release, A the swing's amplitude about its rest
+    as an oscillation at omega_n has it."""
+
+    law: QuadraticLaw
+    at_reference: float
+    rest_rad: float
+    omega_n: float
+
+    def many(self, x: Any, p: Any) -> Any:
+        import numpy as np
+
+        return self.law.at(np.hypot(x - self.rest_rad, p / self.omega_n)) / self.at_reference
+
+    def one(self, x: float, p: float) -> float:
+        return self.law.at_one(math.hypot(x - self.rest_rad, p / self.omega_n)) / self.at_reference
 
 
 class Release(NamedTuple):
@@ -122,14 +152,14 @@ def find_release(m: Motion) -> Release:
 
 
 def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release,
-                   shape: Callable[[Any, Any], Any] | None = None) -> tuple[Any, Any]:
+                   shape: _Shape | None = None) -> tuple[Any, Any]:
     """The model's roll from the state measured where the fit starts (the smoothed roll and rate there); `shape`:
     the quadratic damping's factor at (roll, rate), 1 without a law."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
     def f(_: float, y: Any) -> tuple[float, float]:
-        quad = a2 if shape is None else a2 * float(shape(y[0], y[1]))
+        quad = a2 if shape is None else a2 * shape.one(float(y[0]), float(y[1]))
         return y[1], -a1 * y[1] - quad * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + bias
 
     dt = float(r.t_s[1] - r.t_s[0])
@@ -165,18 +195,15 @@ class _DecaySetup(NamedTuple):
             return self.c_held * float(theta[1]) / self.stiffness
         return self.c_held / float(self.inertia or 1.0)
 
-    def shape(self, theta: Any, j: int) -> Callable[[Any, Any], Any] | None:
-        """B2(A) / B2(reference) at (roll, rate) for release j, A the swing's amplitude about that release's rest
-        (its constant moment over K / I, theta's) as an oscillation at theta's K / I has it; None without a law."""
-        import numpy as np
-
+    def shape(self, theta: Any, j: int) -> _Shape | None:
+        """The law's factor for release j at theta: its rest from its constant moment over K / I, omega_n from
+        K / I; None without a law."""
         law = self.law
         if law is None:
             return None
         w2 = max(float(theta[1]), 1e-9)
         rest = math.asin(max(-1.0, min(1.0, float(theta[self.first_bias + j]) / w2)))
-        at_reference = float(law.at(self.reference_rad))
-        return lambda x, p: law.at(np.hypot(x - rest, p / math.sqrt(w2))) / at_reference
+        return _Shape(law, law.at_one(self.reference_rad), rest, math.sqrt(w2))
 
 
 def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s: float,
@@ -297,7 +324,7 @@ def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[
         for j, r in enumerate(releases):
             shape = setup.shape(theta, j)
             xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r, shape)
-            zs.append(_decay_columns(xs, ps, setup, j, None if shape is None else shape(xs, ps)))
+            zs.append(_decay_columns(xs, ps, setup, j, None if shape is None else shape.many(xs, ps)))
         big_z = np.vstack(zs)
         if setup.law is not None:
             big_a, big_y, _ = design(theta)
@@ -420,10 +447,9 @@ def _decay_columns(x: Any, p: Any, setup: _DecaySetup, j: int, quad_factor: Any 
     return np.column_stack([quad, restoring, biases])
 
 
-def _decay_design(r: Release, dt: float, setup: _DecaySetup, j: int,
-                  shape: Callable[[Any, Any], Any] | None) -> tuple[Any, Any]:
+def _decay_design(r: Release, dt: float, setup: _DecaySetup, j: int, shape: _Shape | None) -> tuple[Any, Any]:
     x, p = smooth(r.roll_rad, dt), smooth(r.rate_rad_s, dt)
     accel = derivative(r.rate_rad_s, dt)
     known_linear = setup.stiffness is None and not setup.free_linear
     y = accel + (setup.c_held / float(setup.inertia or 1.0)) * p if known_linear else accel
-    return _decay_columns(x, p, setup, j, None if shape is None else shape(x, p)), y
+    return _decay_columns(x, p, setup, j, None if shape is None else shape.many(x, p)), y

@@ -130,11 +130,11 @@ class FinConfig:
     post_stall_drop_deg: float = num(22.0, 0.5, 60.0, "deg", "how far past the stall the lift falls to the floor")
     zero_lift_drag: float = num(0.01, 0.0, 1.0, "", "C_D0 of the section; assumed")
     cross_flow_drag: float = num(1.2, 0.0, 3.0, "", "C_D of the fin broadside to the flow (a flat plate's)")
-    kc_drag_scale: float = num(0.0, 0.0, 30.0, "", "still water: a plate oscillating normal to itself has C_D = "
+    kc_drag_scale: float = num(8.0, 0.0, 30.0, "", "still water: a plate oscillating normal to itself has C_D = "
                                "scale KC^(-1/3) at a low Keulegan-Carpenter number KC = 2 pi (amplitude) / chord "
                                "(Graham, J. Fluid Mech. 97, 1980: 8 for a flat plate; 5.5 at KC 3), where "
-                               "cross_flow_drag is the steady flow's; 0: cross_flow_drag at any amplitude (the "
-                               "default until identify's decay fit models it: docs/bench.md, still water)")
+                               "cross_flow_drag is the steady flow's; identify's decay fits its level "
+                               "(docs/identify.md); 0: cross_flow_drag at any amplitude")
     kc_drag_max: float = num(10.0, 0.0, 30.0, "", "C_D at the smallest amplitudes, where KC^(-1/3) grows without "
                              "bound; the upper end of Keulegan and Carpenter's plates (J. Res. NBS 60, 1958)")
     wagner_a1: float = num(0.165, 0.0, 1.0, "", "unsteady lift: the circulatory lift's slow lagging share (R. T. "

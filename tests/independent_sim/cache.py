@@ -1,5 +1,5 @@
-"""Sessions written once and kept: the logs depend only on this package's code, hpsctl's version and the seed,
-so a cache under the temporary directory, keyed by those, serves every later test run."""
+"""Sessions written once and kept: the logs depend only on this package's code, hpsctl's version and defaults and the
+seed, so a cache under the temporary directory, keyed by those, serves every later test run."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from hpsctl import __version__
+from hpsctl.core.config import Config, to_dict
 from tests.independent_sim.session import Session, without_nuisances, write_session
 from tests.independent_sim.truth import World, draw
 
@@ -19,7 +20,8 @@ HERE = Path(__file__).parent
 
 
 def cache_root() -> Path:
-    digest = hashlib.sha256(__version__.encode())
+    # the logs record the config the station ran with, the team's on hpsctl's defaults: a default's change is theirs
+    digest = hashlib.sha256(__version__.encode() + json.dumps(to_dict(Config()), sort_keys=True).encode())
     for source in sorted(HERE.glob("*.py")):
         if source.name.startswith("test_"):
             continue  # the simulator's own physics tests do not change its logs

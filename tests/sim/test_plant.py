@@ -50,9 +50,9 @@ def test_fin_roll_damping_comes_from_each_fins_angle_of_attack() -> None:
 def test_still_water_drag_follows_the_keulegan_carpenter_number() -> None:
     """A plate swinging normal to itself in still water: C_D = 8 KC^(-1/3) (5.5 at KC 3, inside the 5-10 measured
     for plates), at most fins.kc_drag_max, never below the steady cross-flow drag; under way the wake is left
-    behind and the excess fades; kc_drag_scale 0 (the default, until identify's decay fit models it) is the steady
-    coefficient at any amplitude."""
-    assert load_config().fins.kc_drag_scale == 0.0
+    behind and the excess fades; on by default (8, Graham's; identify's decay fits its level), and kc_drag_scale 0
+    is the steady coefficient at any amplitude."""
+    assert load_config().fins.kc_drag_scale == 8.0
     cfg = load_config(overrides=["fins.kc_drag_scale=8"])
     sec = FinSection(cfg.fins)
     plant = RollPlant(cfg.vehicle, cfg.fins)

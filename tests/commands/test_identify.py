@@ -654,3 +654,29 @@ def test_the_decay_fits_the_still_water_drag_through_its_keulegan_carpenter_law(
     plain = _held_fit(motions)  # a constant B2: the drag's growth as the swing shrinks goes elsewhere
     assert plain.estimates["quadratic_damping_n_m_s2"].value > 1.1 * float(true_law.at(held))
     assert plain.estimates["roll_inertia_kg_m2"].value < 0.99 * HELD_INERTIA
+
+
+def test_the_decay_writes_the_still_water_law_scaled_by_its_fitted_level() -> None:
+    """--out holds the config's still-water law times the decay's level (the fins' Keulegan-Carpenter drag and the
+    hull's quadratic damping alike), and for the fin test at speed the steady cross flow (the excess fades under
+    way); a level outside 0.5-2 of the law's is said. Mutation checked: writing kc_drag_scale unscaled fails it."""
+    from hpsctl.commands.identify import fins_cross_flow_n_m_s2, identified_values
+    from hpsctl.runtime.config_file import load_config
+
+    model = load_config(overrides=["fins.kc_drag_scale=8"])
+    v = model.vehicle
+
+    def decay(scale: float) -> idf.Identified:
+        est = {"roll_inertia_kg_m2": Estimate(40.0, (39.0, 41.0), "kg m^2", 0.5),
+               "quadratic_damping_n_m_s2": Estimate(250.0, (240.0, 260.0), "N m s^2/rad^2", 5.0),
+               "still_water_drag_scale": Estimate(scale, (0.95 * scale, 1.05 * scale), "", 0.025 * scale)}
+        return idf.Identified("decay", est, 0.1, "deg", 100, (), (), ())
+
+    out, warnings = identified_values(decay(1.3), model)
+    assert out["fins"]["kc_drag_scale"] == pytest.approx(1.3 * 8.0) and not warnings
+    assert out["fins"]["kc_drag_max"] == pytest.approx(1.3 * model.fins.kc_drag_max)
+    assert out["vehicle"]["roll_damping_quadratic_n_m_s2"] == pytest.approx(1.3 * v.roll_damping_quadratic_n_m_s2)
+    assert out["identified"]["quadratic_damping_n_m_s2"] == pytest.approx(
+        1.3 * v.roll_damping_quadratic_n_m_s2 + fins_cross_flow_n_m_s2(model))
+    _, warnings = identified_values(decay(3.0), model)
+    assert len(warnings) == 1 and "3.00 times what the config's law gives" in warnings[0], warnings

@@ -31,7 +31,7 @@ import tomli_w
 from rich.console import Console
 
 from hpsctl.commands.identify import execute as identify_logs
-from hpsctl.commands.identify import model_with
+from hpsctl.commands.identify import model_with, still_water_law
 from hpsctl.core import identify as idf
 from hpsctl.core.config import Config, to_dict
 from hpsctl.core.errors import HpsctlError
@@ -115,7 +115,8 @@ def identify_draw(seed: int) -> Draw:
     model = model_with(model, incline)
     decay = idf.fit_decay([_motion(true, "decay", 20.0, 10 * seed + k) for k in range(3)], mass_kg=v.mass_kg,
                           linear_damping_n_m_s=model.vehicle.roll_damping_n_m_s,
-                          metacentric_height_m=gm.value, gm_rel_se=model.identified.metacentric_height_rel_se)
+                          metacentric_height_m=gm.value, gm_rel_se=model.identified.metacentric_height_rel_se,
+                          quadratic_law=still_water_law(model))
     inertia = decay.estimates["roll_inertia_kg_m2"]
     model = model_with(model, decay)
     fin = idf.fit_fin(_motion(true, "calm", 65.0, seed, excitation=parse_excitation(FIN_SPEC)),
@@ -127,9 +128,12 @@ def identify_draw(seed: int) -> Draw:
                       lift_lag=idf.lift_lag_at(model.fins, v.speed_m_s))
     model = model_with(model, fin)
     at_speed = linear_model(v, fins)
-    quad = v.roll_damping_quadratic_n_m_s2 + (fin_count(fins) * 0.5 * v.water_density_kg_m3 * fins.chord_m
-                                              * span_integral(fins, 3)
-                                              * (fins.zero_lift_drag + fins.cross_flow_drag))
+    # in still water the fins' drag follows the Keulegan-Carpenter number (fins.kc_drag_scale): B2 at the
+    # releases' amplitude (the decay scenario's, about level), else the steady cross flow's constant one
+    true_law = still_water_law(true)
+    quad = (float(true_law.at(math.radians(abs(true.sim.initial_roll_deg)))) if true_law is not None else
+            v.roll_damping_quadratic_n_m_s2 + (fin_count(fins) * 0.5 * v.water_density_kg_m3 * fins.chord_m
+                                               * span_integral(fins, 3) * (fins.zero_lift_drag + fins.cross_flow_drag)))
     found = {
         "metacentric_height_m": (gm, v.metacentric_height_m),
         "roll_inertia_kg_m2": (inertia, at_speed.inertia_kg_m2),
@@ -394,11 +398,13 @@ HELD_INERTIA, HELD_STIFFNESS, HELD_QUAD = 12.0, 65.0, 30.0  # a hull like the Un
 
 
 def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: float = 0.15, bias_dps: float = 0.3,
-                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0) -> Motion:
+                 release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0,
+                 quad_law: idf.QuadraticLaw | None = None) -> Motion:
     """A decay as divers do it, outside hpsctl's simulator (which holds the hull exactly and lets go at once):
     the hands wobble the held hull (1.3 Hz) and their moment fades over `let_go_s`; the station's rate reads
     `bias_dps` high and its roll the standing error that bias leaves in a 1 s complementary filter. The
-    station's view of it, on the grid motion_from_rows gives."""
+    station's view of it, on the grid motion_from_rows gives. `quad_law`: B2 at the swing's amplitude about level
+    (the Keulegan-Carpenter drag) instead of HELD_QUAD."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
@@ -410,9 +416,12 @@ def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: 
     x0 = math.radians(heel_deg) + amp * math.sin(w * release_s)
     hand_n_m = HELD_STIFFNESS * math.sin(x0)
 
+    wn = math.sqrt(HELD_STIFFNESS / HELD_INERTIA)
+
     def f(s: float, y: Any) -> tuple[float, float]:
         hand = hand_n_m * max(0.0, 1.0 - (s - release_s) / let_go_s) if let_go_s > 0 else 0.0
-        return y[1], (hand - HELD_QUAD * y[1] * abs(y[1]) - linear_n_m_s * y[1]
+        quad = HELD_QUAD if quad_law is None else float(quad_law.at(math.hypot(y[0], y[1] / wn)))
+        return y[1], (hand - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
                       - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
 
     free = solve_ivp(f, (release_s, duration_s), (x0, amp * w * math.cos(w * release_s)), t_eval=t[~held],
@@ -585,3 +594,92 @@ def test_an_inclining_test_with_an_uncalibrated_gyro_gives_the_same_gm_either_wa
         assert fit.contains(truth) and abs(fit.value / truth - 1.0) < 0.03, (bias_dps, fit)
         gm.append(fit.value)
     assert abs(gm[0] / gm[1] - 1.0) < 0.007, gm
+
+
+def test_a_linear_damping_at_rest_below_zero_is_held_at_zero() -> None:
+    """Skin friction only takes energy out: where the swings and the prior put the hull's linear damping below
+    zero (here a prior of -1 +- 0.01 on a hull with none), the fit takes the most likely hull with it at zero, the
+    quadratic moved with it along their covariance, and says so; the interval stays the unconstrained one's.
+    Mutation checked: without the floor the linear damping reads -0.65 and the quadratic 7 % high (here +0.1 %)."""
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k) for k in range(3)]
+    fit = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=-1.0, linear_damping_sd_n_m_s=0.01,
+                        metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665))
+    linear = fit.estimates["linear_damping_n_m_s"]
+    assert linear.value == pytest.approx(0.0, abs=1e-9) and linear.ci95[0] < 0.0 < linear.ci95[1], linear
+    assert fit.estimates["quadratic_damping_n_m_s2"].value == pytest.approx(HELD_QUAD, rel=0.02)
+    assert any("held at 0" in n for n in fit.notes), fit.notes
+
+
+def test_an_interval_counts_the_batches_that_carry_its_variance() -> None:
+    """A decay's information is in its first swings: the t quantile of an interval takes the degrees of freedom of
+    its variance from the batches' shares (Satterthwaite's), not their count. Ten equal batches give 10; one
+    batch carrying nearly all of it gives about 1; a part known without sampling error (a prior's) adds to them.
+    On the held releases the damping ratio's interval is wider than the batches' count made it (mutation checked:
+    effective_dof returning the count fails it)."""
+    import numpy as np
+    from scipy.stats import t
+
+    from hpsctl.core.identify.intervals import effective_dof
+
+    h = np.array([1.0, 0.0])
+    assert effective_dof(np.array([[1.0, 5.0]] * 10), h) == pytest.approx(10.0)
+    assert effective_dof(np.array([[10.0, 0.0]] + [[0.1, 0.0]] * 9), h) == pytest.approx(1.0, abs=0.01)
+    assert effective_dof(np.array([[1.0, 0.0]] * 4), h, known_var=4.0) == pytest.approx(16.0)
+    fit = _held_fit([held_release(heel_deg=15.0 * (-1) ** k, seed=k) for k in range(3)])
+    zeta = fit.estimates["damping_ratio"]
+    batches = 3 * int(20.0 / 2.0)  # 2 s batches of each release's 20 s of free roll
+    assert (zeta.ci95[1] - zeta.value) / zeta.se > t.ppf(0.975, batches - 5) * 1.02, zeta
+
+
+def test_the_decay_fits_the_still_water_drag_through_its_keulegan_carpenter_law() -> None:
+    """A fin swinging in still water meets its own wake: its drag coefficient follows KC^(-1/3), several times the
+    steady one and growing as the swing shrinks (fins.kc_drag_scale). Released from 15 deg into that drag at 1.3x
+    the config's law, a p|p| model reads the quadratic damping 14 % high and the inertia 1.3 % low; the fit through
+    the config's law finds its level (1.302), B2 at the releases' amplitude (-0.3 %) and the inertia (+0.05 %).
+    Mutation checked: the law's shape taken as 1 in the regression (_DecaySetup.shape returning None) fails it."""
+    from hpsctl.commands.identify import still_water_law
+    from hpsctl.runtime.config_file import load_config
+
+    underdawg = still_water_law(load_config(overrides=["fins.kc_drag_scale=8"]))
+    assert underdawg is not None and still_water_law(load_config(overrides=["fins.kc_drag_scale=0"])) is None
+    # the Underdawg's fins' law (B2 217 at 15 deg, 369 at 3) on this lighter hull: its shape at an eighth of its level
+    law = idf.QuadraticLaw(underdawg.amplitude_rad, tuple(0.12 * b for b in underdawg.n_m_s2))
+    true_law = idf.QuadraticLaw(law.amplitude_rad, tuple(1.3 * b for b in law.n_m_s2))
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k, quad_law=true_law) for k in range(3)]
+    fit = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=0.0,
+                        metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665), quadratic_law=law)
+    e = fit.estimates
+    assert e["roll_inertia_kg_m2"].value == pytest.approx(HELD_INERTIA, rel=0.01), e["roll_inertia_kg_m2"]
+    scale = e["still_water_drag_scale"]
+    assert scale.value == pytest.approx(1.3, rel=0.02) and scale.contains(1.3), scale
+    held = 0.985 * math.radians(15.0)  # the hands' stiffness holds the hull a little short of their heel
+    assert e["quadratic_damping_n_m_s2"].value == pytest.approx(float(true_law.at(held)), rel=0.03)
+    plain = _held_fit(motions)  # a constant B2: the drag's growth as the swing shrinks goes elsewhere
+    assert plain.estimates["quadratic_damping_n_m_s2"].value > 1.1 * float(true_law.at(held))
+    assert plain.estimates["roll_inertia_kg_m2"].value < 0.99 * HELD_INERTIA
+
+
+def test_the_decay_writes_the_still_water_law_scaled_by_its_fitted_level() -> None:
+    """--out holds the config's still-water law times the decay's level (the fins' Keulegan-Carpenter drag and the
+    hull's quadratic damping alike), and for the fin test at speed the steady cross flow (the excess fades under
+    way); a level outside 0.5-2 of the law's is said. Mutation checked: writing kc_drag_scale unscaled fails it."""
+    from hpsctl.commands.identify import fins_cross_flow_n_m_s2, identified_values
+    from hpsctl.runtime.config_file import load_config
+
+    model = load_config(overrides=["fins.kc_drag_scale=8"])
+    v = model.vehicle
+
+    def decay(scale: float) -> idf.Identified:
+        est = {"roll_inertia_kg_m2": Estimate(40.0, (39.0, 41.0), "kg m^2", 0.5),
+               "quadratic_damping_n_m_s2": Estimate(250.0, (240.0, 260.0), "N m s^2/rad^2", 5.0),
+               "still_water_drag_scale": Estimate(scale, (0.95 * scale, 1.05 * scale), "", 0.025 * scale)}
+        return idf.Identified("decay", est, 0.1, "deg", 100, (), (), ())
+
+    out, warnings = identified_values(decay(1.3), model)
+    assert out["fins"]["kc_drag_scale"] == pytest.approx(1.3 * 8.0) and not warnings
+    assert out["fins"]["kc_drag_max"] == pytest.approx(1.3 * model.fins.kc_drag_max)
+    assert out["vehicle"]["roll_damping_quadratic_n_m_s2"] == pytest.approx(1.3 * v.roll_damping_quadratic_n_m_s2)
+    assert out["identified"]["quadratic_damping_n_m_s2"] == pytest.approx(
+        1.3 * v.roll_damping_quadratic_n_m_s2 + fins_cross_flow_n_m_s2(model))
+    _, warnings = identified_values(decay(3.0), model)
+    assert len(warnings) == 1 and "3.00 times what the config's law gives" in warnings[0], warnings

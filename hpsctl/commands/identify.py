@@ -71,6 +71,7 @@ __all__ = [
     "model_with",
     "plot_result",
     "result_table",
+    "still_water_law",
     "write_model",
 ]
 

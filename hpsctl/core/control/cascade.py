@@ -38,7 +38,7 @@ class CascadeController:
     """
 
     def __init__(self, outer_kp: float, rate_limit_dps: float, inner: RatePid,
-                 deadband: Deadband, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0,
+                 deadband: Deadband, *, roll_setpoint_deg: float = 0.0, reengage_ramp_dps: float = 30.0,
                  deadband_lead_s: float = 0.0, lift_lag: LiftLagInverse | None = None,
                  large_error_gain: float = 1.0, large_error_deg: float = 2.0) -> None:
         self.outer_kp = outer_kp

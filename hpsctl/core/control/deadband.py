@@ -34,7 +34,7 @@ class Deadband:
     learning, for more fin travel (docs/bench.md). 0 is the thesis's band.
     """
 
-    def __init__(self, width_deg: float, release_deg: float, settle_ticks: int = 0,
+    def __init__(self, width_deg: float, release_deg: float, *, settle_ticks: int = 0,
                  allowance_deg: float = 0.0, inside_gain: float = 0.0) -> None:
         if not 0.0 <= release_deg <= width_deg:
             raise ValueError("deadband release must lie between 0 and the deadband width")

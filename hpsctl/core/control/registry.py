@@ -85,15 +85,16 @@ def build_controller(config: Config, mixer: FinMixer) -> Controller:
 def _cascade(config: Config, mixer: FinMixer) -> Controller:
     c = config.control
     dt = 1.0 / config.loop.rate_hz
-    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, round(c.deadband_settle_s / dt),
-                        c.lean_allowance_deg, c.deadband_inside_gain)
+    deadband = Deadband(c.deadband_deg, c.deadband_release_deg, settle_ticks=round(c.deadband_settle_s / dt),
+                        allowance_deg=c.lean_allowance_deg, inside_gain=c.deadband_inside_gain)
     i = c.inner
     inner = RatePid(kp=i.kp, ki=i.ki, kd=i.kd, ff=i.ff, i_limit_deg=i.i_limit_deg, d_cutoff_hz=i.d_cutoff_hz,
                     dt_s=dt, output_limit_deg=mixer.delta_limit_deg, rate_cutoff_hz=i.rate_cutoff_hz,
                     notch=Notch.design(i.notch_hz, i.notch_width_hz, dt) if i.notch_hz > 0.0 else None,
                     handover_s=i.handover_s)
     return CascadeController(c.outer.kp_per_s, c.outer.rate_limit_dps, inner, deadband,
-                             c.roll_setpoint_deg, c.reengage_ramp_dps, c.deadband_lead_s,
+                             roll_setpoint_deg=c.roll_setpoint_deg, reengage_ramp_dps=c.reengage_ramp_dps,
+                             deadband_lead_s=c.deadband_lead_s,
                              lift_lag=_lift_lag(config, dt, mixer.delta_limit_deg),
                              large_error_gain=c.outer.large_error_gain, large_error_deg=c.outer.large_error_deg)
 

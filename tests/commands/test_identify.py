@@ -220,18 +220,32 @@ def test_excitation_amplitude_is_held_to_the_command_limit() -> None:
     assert run.summary["fin_travel_deg"] > 0
 
 
-@pytest.mark.parametrize(("spec", "says"), [
+BAD_EXCITATIONS = [
     ("wiggle:1Hz", "unknown kind 'wiggle'"), ("chirp:3-1Hz", "the band must rise"),
     ("chirp:0.1-3Hz:-5deg", "the amplitude, deg must be a positive number"), ("chirp:fast", "'fast' is not a band"),
     ("doublet:1-2Hz", "a doublet has one frequency"), ("chirp:1Hz:seed=3", "a seed goes with prbs only"),
-])
+]
+
+
+def _refused_in_one_line(r: subprocess.CompletedProcess[str], says: str) -> None:
+    assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(("spec", "says"), BAD_EXCITATIONS)
 def test_a_bad_excitation_spec_is_one_line(spec: str, says: str) -> None:
+    """Each refusal through the command's own function (what run does with --excite is the point); the process's
+    exit code and stderr, once, below."""
     with pytest.raises(HpsctlError, match=says):
         parse_excitation(spec)
-    r = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "1", "--no-log", "--excite",
-                        spec], capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0 and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and says in r.stderr
+    _refused_in_one_line(hpsctl_here("run", "--fast", "--duration", "1", "--no-log", "--excite", spec), says)
+
+
+def test_a_bad_excitation_spec_ends_the_process_non_zero_in_one_line() -> None:
+    spec, says = BAD_EXCITATIONS[0]
+    _refused_in_one_line(subprocess.run([sys.executable, "-m", "hpsctl", "run", "--fast", "--duration", "1",
+                                         "--no-log", "--excite", spec], capture_output=True, text=True, timeout=60),
+                         says)
 
 
 def test_ctrl_c_during_an_excitation_leaves_the_fins_neutral(tmp_path: Path) -> None:

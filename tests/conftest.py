@@ -132,6 +132,37 @@ def hpsctl_here(*args: str, cwd: Path | None = None, input: str | None = None,
     return subprocess.CompletedProcess(["hpsctl", *argv], returncode, out.getvalue(), err.getvalue())
 
 
+def cores_per_worker() -> int:
+    """Processes a test's study may use: this machine's cores over the suite's workers (pytest-xdist's count). On
+    a 2-core machine under the README's `-n auto` that is 1, the study in the test's process: a pool there only
+    adds its workers' start-up (a third more CPU) to cores the suite's workers already fill."""
+    from hpsctl.runtime.study import all_cores
+
+    return max(1, all_cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+
+
+@contextlib.contextmanager
+def free_roll_unfitted() -> Iterator[None]:
+    """`run --open-loop`'s summary without its free-roll fit (a second or two of least squares a run, after the
+    log is closed: the log is the same): for a test that makes logs that way and never reads the summary's
+    free roll. The fit itself is tests/sim/test_plant.py's and test_progress's; its summary says it was not."""
+    from hpsctl.core import free_roll
+
+    def unfitted(*_: object) -> free_roll.FreeRoll:
+        raise free_roll.NoRelease("not fitted here: the test reads the log, not this")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(free_roll, "fit_free_roll", unfitted)
+        yield
+
+
+@pytest.fixture
+def free_roll_not_read() -> Iterator[None]:
+    """For a test whose `run --open-loop` logs are what it reads, not their summaries (`free_roll_unfitted`)."""
+    with free_roll_unfitted():
+        yield
+
+
 def hpsctl_on_a_terminal(*args: str, cwd: Path, columns: int = 110, timeout: float = 30.0,
                          keys: Sequence[tuple[float, bytes]] = (), ready: bytes = b"") -> tuple[int, str]:
     """Run the real CLI with a pseudo-terminal as its stdin, stdout and stderr: (exit code, all it drew).

@@ -15,7 +15,6 @@ import io
 import itertools
 import json
 import math
-import os
 import random
 import select
 import signal
@@ -45,12 +44,12 @@ from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.simulate import simulate_run
-from hpsctl.runtime.study import Call, all_cores, run_calls, study_executor
+from hpsctl.runtime.study import Call, run_calls, study_executor
 from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggested_config, suggested_gains
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.plant import fin_count, linear_model
 from hpsctl.sim.scenarios import make_scenario
-from tests.conftest import hpsctl_here, made_once
+from tests.conftest import cores_per_worker, free_roll_unfitted, hpsctl_here, made_once
 
 WEIGHT_KG, SHIFT_M = 5.0, 0.3
 FIN_SPEC = "chirp:0.2-5Hz:8deg:60s"
@@ -153,23 +152,18 @@ TOLERANCE = {"metacentric_height_m": 0.05, "roll_inertia_kg_m2": 0.05, "fin_effe
              "roll_damping_n_m_s": 0.05, "quadratic_damping_n_m_s2": 0.10, "loop_delay_s": 0.10}
 
 
-def _draw_workers() -> int:
-    """Processes for a half's draws: this machine's cores over the suite's workers (pytest-xdist's count)."""
-    return max(1, all_cores() // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
-
-
 @pytest.mark.parametrize("half", [0, 1])
 def test_identify_recovers_random_plants_and_their_gains_hold(half: int) -> None:
     """Six draws each (the twelve of the hypercube); every estimate within its tolerance in every draw, and
     every interval must contain the truth in 5 of each 6 draws, which is at least 10 of 12.
 
-    The draws are independent, so they run on the cores the suite's other workers leave (`_draw_workers`): on a
+    The draws are independent, so they run on the cores the suite's other workers leave (`cores_per_worker`): on a
     2-core machine under the README's `-n auto` that is this process alone, as before; alone (`-n0`), or with
     more cores than workers, the six take a fraction of the wall time, and the same draws give the same figures
     (each is seeded), gathered in seed order."""
     half_n = DRAWS // 2
     seeds = range(half_n * half, half_n * half + half_n)
-    with study_executor(workers=_draw_workers()) as pool:
+    with study_executor(workers=cores_per_worker()) as pool:
         draws: list[Draw] = run_calls(pool, [Call(identify_draw, (seed,)) for seed in seeds])
     lines, bad = [], []
     covered = dict.fromkeys(TOLERANCE, 0)
@@ -300,9 +294,10 @@ def _pool_session(d: Path) -> None:
             ("tiny.csv", ["--scenario", "calm", "--duration", "35", "--excite", "chirp:0.2-5Hz:0.3deg:30s",
                           "--open-loop"]),
             ("closed.csv", ["--scenario", "calm", "--duration", "15"])]
-    for name, args in runs:
-        r = _hpsctl("run", "--fast", "--no-dashboard", "--json", "--log", name, *args, *POOL_VEHICLE, cwd=d)
-        assert r.returncode == 0, r.stderr
+    with free_roll_unfitted():  # the open-loop runs' summaries are not read: their logs are the session
+        for name, args in runs:
+            r = _hpsctl("run", "--fast", "--no-dashboard", "--json", "--log", name, *args, *POOL_VEHICLE, cwd=d)
+            assert r.returncode == 0, r.stderr
 
 
 def _identify_json(pool: Path, *args: str) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import hpsctl_here
+from tests.conftest import free_roll_unfitted, hpsctl_here
 
 
 def _one_line(r: subprocess.CompletedProcess[str], *words: str) -> str:
@@ -86,11 +86,12 @@ def test_replay_out_names_its_own_option_and_writes_a_log_that_replays(short_log
 def test_piped_output_is_whole(tmp_path: Path) -> None:
     env_free = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # no COLUMNS: what a pipe gets
     # one speed: its table (about 136 columns) is as much wider than a pipe's default 80 as the four speeds' is,
-    # for a quarter of their 25 s of CPU; in the command's process (--workers 1: the same results as on a pool,
-    # tests/runtime/test_study.py), without the pool's start-up (a third more CPU on a 2-core machine)
+    # for a quarter of their 25 s of CPU, in 5 s runs (the table's width is its labels', not the runs' length);
+    # in the command's process (--workers 1: the same results as on a pool, tests/runtime/test_study.py), without
+    # the pool's start-up (a third more CPU on a 2-core machine)
     bench = subprocess.run([sys.executable, "-m", "hpsctl", "bench", "control", "--scenario", "initial-roll",
-                            "--seeds", "1", "--speeds", "0.5", "--workers", "1"], capture_output=True, text=True,
-                           timeout=300, cwd=tmp_path, env=env_free)
+                            "--seeds", "1", "--speeds", "0.5", "--duration", "5", "--workers", "1"],
+                           capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env_free)
     assert bench.returncode == 0, bench.stderr
     assert "…" not in bench.stdout and re.search(r"│ cascade +│", bench.stdout), bench.stdout
     assert max(len(line) for line in bench.stdout.splitlines() if "│ cascade" in line) > 100
@@ -176,8 +177,9 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 def decay_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("decay")
     log = d / "decay.csv"
-    r = hpsctl_here("run", "--fast", "--scenario", "decay", "--open-loop", "--duration", "10", "--log", str(log),
-                    "--no-calibration", cwd=d)
+    with free_roll_unfitted():  # its tests read the log
+        r = hpsctl_here("run", "--fast", "--scenario", "decay", "--open-loop", "--duration", "10", "--log", str(log),
+                        "--no-calibration", cwd=d)
     assert r.returncode == 0, r.stderr
     return log
 

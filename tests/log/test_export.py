@@ -308,6 +308,7 @@ def test_run_mcap_refusals_are_one_line(case: str, tmp_path: Path) -> None:
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.csv").exists()
 
 
+@pytest.mark.usefixtures("free_roll_not_read")
 def test_imu_is_in_the_vehicle_frame_with_the_recorded_mounting(tmp_path: Path) -> None:
     """A board mounted turned round (yaw 180) sends x and y negated; the export turns them back with the
     mounting the log recorded, as the station does, so the hull's roll rate reads as on a board mounted straight

@@ -14,7 +14,7 @@ import pytest
 
 from hpsctl.core.config import reference_markdown
 from tests.commands.test_progress import bar_drawn
-from tests.conftest import ROOT, hpsctl_here, hpsctl_on_a_terminal
+from tests.conftest import ROOT, cores_per_worker, hpsctl_here, hpsctl_on_a_terminal
 
 README = (ROOT / "README.md").read_text()
 
@@ -106,6 +106,10 @@ def test_every_readme_hpsctl_command_works(chain: list[list[str]], tmp_path: Pat
         # The README's port for --foxglove is Foxglove's default; here any free one, as other suites may run at once.
         args = ["127.0.0.1:0" if args[i - 1 : i] == ["--foxglove"] else a for i, a in enumerate(args)]
         args = [str(ROOT / a) if a.startswith("configs/") else a for a in args]
+        if (args[0] == "bench" or "--sweep" in args) and "--workers" not in args:
+            # all cores, the README's default, less the cores the suite's other workers fill: the same results
+            # (tests/runtime/test_study.py), without a pool's start-up where it has no core to itself
+            args = [*args, "--workers", str(cores_per_worker())]
         argv = [sys.executable, "-m", "hpsctl", *args]
         title = _progress_title(args)
         if title is not None:

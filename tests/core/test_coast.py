@@ -54,7 +54,6 @@ def test_a_glide_too_short_or_stopped_is_refused_in_one_line() -> None:
         fit_coast([0.0, 1.0], [0.5, 0.49], surge_mass_kg=571.0, water_density_kg_m3=1000.0)
 
 
-@pytest.mark.usefixtures("free_roll_not_read")
 @pytest.mark.parametrize(("cd", "area", "floodwater_kg"), [(0.12, 0.25, 200.0), (0.3, 0.4, 290.0)])
 def test_identify_test_coast_recovers_the_drag_area_from_a_run_log(tmp_path: Path, cd: float, area: float,
                                                                    floodwater_kg: float) -> None:
@@ -80,7 +79,6 @@ def test_identify_test_coast_recovers_the_drag_area_from_a_run_log(tmp_path: Pat
     assert "drag_coefficient" in (tmp_path / "m.toml").read_text()
 
 
-@pytest.mark.usefixtures("free_roll_not_read")
 def test_identify_test_coast_on_a_log_without_a_glide_says_what_it_needs(tmp_path: Path) -> None:
     from rich.console import Console
 

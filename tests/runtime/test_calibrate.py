@@ -103,7 +103,6 @@ def test_fit_and_checks() -> None:
     assert still.still and not moving.still
 
 
-@pytest.mark.usefixtures("free_roll_not_read")
 def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
     log = tmp_path / "still.csv"
     r = hpsctl_here("run", "--fast", "--duration", "20", "--scenario", "calm", "--open-loop", "--log", str(log),
@@ -175,7 +174,6 @@ def test_bad_calibration_file_is_one_line(tmp_path: Path) -> None:
     assert r.returncode == 1 and "not found" in r.stderr
 
 
-@pytest.mark.usefixtures("free_roll_not_read")
 def test_a_calibration_from_a_log_whose_name_has_a_quote_is_applied_by_run(tmp_path: Path) -> None:
     log = tmp_path / 'pool "A" still.csv'
     r = hpsctl_here("run", "--fast", "--duration", "12", "--scenario", "calm", "--open-loop", "--log", str(log),

@@ -18,8 +18,11 @@ CORE := hps_link/hps_protocol.cpp hps_link/hps_core.cpp hps_link/hps_sha256.cpp 
 HEADERS := $(wildcard hps_link/*.h) $(wildcard test/*.h)
 WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
 # HPS_HOST_CLOCK: the host HALs' moving clock charges each SHA-256 block its M0+ time (test/host_clock.h).
-HOST_FLAGS := -std=c++11 -O1 -g $(WARN) -fsanitize=address,undefined -fno-omit-frame-pointer -DHPS_HOST_CLOCK
-TEST_FLAGS := -std=c++17 -O1 -g -Wall -Wextra -Werror -fsanitize=address,undefined -fno-omit-frame-pointer
+# -g1: line tables, which is what an ASan or UBSan report prints (function, file, line); -g's variable locations
+# are for a debugger (make DEBUG=-g), and cost test_core.cpp's compile 47 s of CPU against 25.
+DEBUG ?= -g1
+HOST_FLAGS := -std=c++11 -O1 $(DEBUG) $(WARN) -fsanitize=address,undefined -fno-omit-frame-pointer -DHPS_HOST_CLOCK
+TEST_FLAGS := -std=c++17 -O1 $(DEBUG) -Wall -Wextra -Werror -fsanitize=address,undefined -fno-omit-frame-pointer
 ARM_FLAGS := -mcpu=cortex-m0plus -mthumb -Os -fno-exceptions -fno-rtti -std=gnu++11 \
 	-ffunction-sections -fdata-sections $(WARN)
 VECTORS := ../tests/vectors/protocol_v2.json

@@ -79,11 +79,19 @@ FIRMWARE = ROOT / "firmware"
 NEUTRAL = 1500  # the virtual board's neutral servo pulse, us
 
 
-def make_firmware(target: str, *args: str) -> subprocess.CompletedProcess[str]:
-    """make in firmware/, one at a time: the test workers share firmware/build."""
+@contextlib.contextmanager
+def firmware_build_held() -> Iterator[None]:
+    """firmware/build to this test alone while it lasts: the test workers share it, and a make writes its files
+    in place (`make emulate` rewrites emu.sym each time: read meanwhile, it was empty)."""
     (FIRMWARE / "build").mkdir(exist_ok=True)
     with open(FIRMWARE / "build" / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
+def make_firmware(target: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """make in firmware/, one at a time (`firmware_build_held`)."""
+    with firmware_build_held():
         return subprocess.run(["make", "-s", "-C", str(FIRMWARE), target, *args], capture_output=True, text=True,
                               timeout=600)
 

@@ -8,12 +8,13 @@ import importlib.util
 import json
 import shutil
 import sys
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import pytest
 
-from tests.simboards import FIRMWARE, make_firmware
+from tests.simboards import FIRMWARE, firmware_build_held, make_firmware
 
 pytestmark = pytest.mark.skipif(
     shutil.which("arm-none-eabi-g++") is None,
@@ -32,6 +33,17 @@ def report() -> dict[str, Any]:
     return dict(json.loads(lines[-1]))
 
 
+@pytest.fixture(scope="module")
+def built(report: dict[str, Any], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The image, symbols, hooks and host trace that `make emulate` ran on, copied while no other worker's make
+    rewrites them, for the tests that start an emulator of their own."""
+    mine = tmp_path_factory.mktemp("emu")
+    with firmware_build_held():
+        for name in ("emu.bin", "emu.sym", "emu_hooks.so", "board_rules.host"):
+            shutil.copy2(EMU / name, mine / name)
+    return mine
+
+
 def _emulate_module() -> ModuleType:
     spec = importlib.util.spec_from_file_location("emulate", FIRMWARE / "test" / "emulate.py")
     assert spec is not None and spec.loader is not None
@@ -40,14 +52,14 @@ def _emulate_module() -> ModuleType:
     return module
 
 
-def _emulator(module: ModuleType) -> Any:
+def _emulator(module: ModuleType, built: Path) -> Any:
     symbols = {}
-    for line in (EMU / "emu.sym").read_text().splitlines():
+    for line in (built / "emu.sym").read_text().splitlines():
         parts = line.split()
         if len(parts) == 3:
             symbols[parts[2]] = int(parts[0], 16)
     costs = module.host_costs(FIRMWARE / "test" / "host_clock.h")
-    return module.Emulator((EMU / "emu.bin").read_bytes(), symbols, costs, EMU / "emu_hooks.so")
+    return module.Emulator((built / "emu.bin").read_bytes(), symbols, costs, built / "emu_hooks.so")
 
 
 def _steps() -> int:
@@ -58,18 +70,19 @@ def test_every_board_rule_step_on_the_m0plus_is_the_host_builds(report: dict[str
     assert report["vectors_failed"] == 0 and report["vectors_passed"] == _steps() >= 72, report
 
 
-def test_a_step_that_differs_from_the_host_build_is_reported(report: dict[str, Any]) -> None:
+def test_a_step_that_differs_from_the_host_build_is_reported(built: Path) -> None:
     module = _emulate_module()
-    emu = _emulator(module)
-    host = (EMU / "board_rules.host").read_text().splitlines()
+    emu = _emulator(module, built)
+    host = (built / "board_rules.host").read_text().splitlines()
     host[3] = host[3].replace("outcome=stale", "outcome=applied")  # the host build deciding otherwise
     passed, failures = module.run_board_rules(emu, json.loads(VECTORS.read_text()), host)
     assert passed == _steps() - 1 and len(failures) == 1 and "the host build's step was" in failures[0], failures
 
 
-def test_an_unaligned_access_is_counted_as_the_fault_the_m0plus_takes(report: dict[str, Any]) -> None:
+def test_an_unaligned_access_is_counted_as_the_fault_the_m0plus_takes(report: dict[str, Any],
+                                                                       built: Path) -> None:
     assert report["unaligned_faults"] == 0
-    emu = _emulator(_emulate_module())
+    emu = _emulator(_emulate_module(), built)
     ram = emu.sym["g_emu"]
     emu.call("emu_read_word", ram)
     assert emu.unaligned == 0
@@ -97,11 +110,11 @@ def test_a_forged_flood_costs_no_imu_sample_and_not_the_host_its_control(report:
     assert report["host_in_control_in_flood"], report
 
 
-def test_a_pass_held_past_a_sample_period_loses_samples_in_the_emulated_imu(report: dict[str, Any]) -> None:
+def test_a_pass_held_past_a_sample_period_loses_samples_in_the_emulated_imu(built: Path) -> None:
     # the check above can fail: a loop held up 30 ms misses three or four sample periods, and the IMU kept
     # only the newest
     module = _emulate_module()
-    emu = _emulator(module)
+    emu = _emulator(module, built)
     doc = json.loads(VECTORS.read_text())
     session = module.Session(emu, bytes.fromhex(doc["auth"]["key_hex"]), doc["auth"]["session_nonce"])
     session.run(60_000, stall_us=30_000)

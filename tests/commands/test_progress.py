@@ -13,7 +13,7 @@ from pathlib import Path
 from rich.console import Console
 
 from hpsctl.commands.progress import Steps
-from tests.conftest import hpsctl_here
+from tests.conftest import cores_per_worker, hpsctl_here
 
 PART = re.compile(r"^(\w[\w ]*): (.+) \((?:(\d+) %, )?(\d+\.\d) s\)$")
 
@@ -68,8 +68,10 @@ def test_on_a_terminal_a_bar_with_the_time_left_and_piped_a_line_per_part() -> N
 
 
 def test_the_slow_commands_piped_say_each_part_as_it_finishes(tmp_path: Path) -> None:
+    # on the cores the suite's workers leave (`cores_per_worker`): in its process on 2 cores, where a pool only adds
+    # its start-up; the parts are said as they finish either way (a pool's order: tests/runtime/test_study.py)
     r = hpsctl_here("bench", "control", "--scenario", "sprint", "--speeds", "0.5", "--seeds", "1", "--duration", "5",
-                    cwd=tmp_path)
+                    "--workers", str(cores_per_worker()), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     parts = _parts(r.stderr, "bench")
     # each controller's run, python-control's import, each closed loop's margins: as each finished (on the

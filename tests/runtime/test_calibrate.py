@@ -117,6 +117,7 @@ def test_gyro_bias_from_a_log(tmp_path: Path) -> None:
     assert c.accel_scale == (1.0, 1.0, 1.0)  # nothing else is invented
 
 
+@pytest.mark.usefixtures("free_roll_not_read")
 def test_from_a_log_without_a_still_stretch_says_so(tmp_path: Path) -> None:
     log = tmp_path / "moving.csv"
     hpsctl_here("run", "--fast", "--duration", "8", "--scenario", "initial-roll", "--open-loop", "--log", str(log),

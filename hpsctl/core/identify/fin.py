@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 
 from hpsctl.core.config import FinConfig
 from hpsctl.core.fin_lift import span_integral, wagner_lags
-from hpsctl.core.identify.intervals import BATCH_S, iv_cov
+from hpsctl.core.identify.intervals import BATCH_S, effective_dof, iv_cov
 from hpsctl.core.identify.motion import Motion, clip_warnings, hold, smooth, window_mean
 from hpsctl.core.identify.results import DEGENERATE_REL_SE, Curve, Estimate, Identified, TestNeeds, estimate
 from hpsctl.core.imu import DEG
@@ -30,6 +30,12 @@ SATURATED_FRACTION = 0.05
 # What the fin test's model of the servo leaves out (its rate is the config's, the host's ticks jitter): over
 # the test draws the delay read within 0.5 ms of the truth, which its interval carries beside the fit's own.
 DELAY_MODEL_S = 0.0005
+# The pulses' assignments scanned (_assignments): the delay's step, the mean age's that makes a new one, the
+# phase's either side, and how much more residual than the estimate's leaves one unrefined
+DELAY_PROFILE_STEP_S = 0.00005
+DELAY_PROFILE_AGE_S = 0.00025
+DELAY_PROFILE_PHASE_S = 0.0005
+DELAY_PROFILE_FAR = 0.03
 # The pedal ripple's line (twice a cadence of 30-150 rpm) and the share of the band's residual power in its
 # five bins that tells it from the chirp's misfit
 RIPPLE_BAND_HZ = (1.0, 5.0)
@@ -226,6 +232,18 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
             method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 0.0, "initial_simplex": np.array(
                 [[phase, tau], [phase + 0.001, tau], [phase, tau + 0.00125]])}).x)
         tau = max(0.0, tau)
+
+    def age_s(phase_s: float, delay_s: float) -> float:
+        """The command's mean age at the fin, from its tick to the middle of its pulse's hold."""
+        return float(servo_track(m.cmd_t_s, m.delta_rad, pulse_phase_s=phase_s, delay_s=delay_s,
+                                 rate_rad_s=math.inf, span_s=(float(t[0]), float(t[-1])),
+                                 period_s=pulse_period).mean_age_s())
+
+    # the pulses' assignments scanned whole, where the refinement may have stopped on a plateau
+    best = min(_assignments(lambda ph, de, r=rest: fin_ssr(ph, de, r), age_s, phase_s=phase, delay_s=tau,
+                            tick_s=m.period_s), key=lambda r: r.ssr)
+    if best.ssr < fin_ssr(phase, tau, rest):
+        phase, tau = phase + best.shift_s, max(0.0, best.delay_s + best.shift_s)
     a = design(phase, tau)
     e_held = fin(excite, phase, tau, math.inf)
     d_held = fin(m.delta_rad, phase, tau, slew_rad_s)
@@ -247,14 +265,28 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     c = a1 * inertia
     # a sample to the fin: the sample's age at the tick that used it (from the log), then the command's age
     # at the fin, from that tick through the pulse that took it to the middle of that pulse's hold
-    held_s = servo_track(m.cmd_t_s, m.delta_rad, pulse_phase_s=phase, delay_s=tau, rate_rad_s=math.inf,
-                         span_s=(float(t[0]), float(t[-1])), period_s=pulse_period).mean_age_s()
+    held_s = age_s(phase, tau)
     delay = held_s + m.sample_age_s
+    rest = y - np.delete(a, 2, axis=1) @ np.delete(theta, 2)
+    # the delay's interval: the linearised one about each of the pulses' assignments that the residual cannot
+    # tell from the estimate's (its continuous part is the phase's, the same about each)
+    fitted = a[:, 2] * float(a[:, 2] @ rest) / float(a[:, 2] @ a[:, 2])
+    ages = [held_s]
+    for r in _assignments(lambda ph, de: fin_ssr(ph, de, rest), age_s, phase_s=phase, delay_s=tau,
+                          tick_s=m.period_s):
+        if r.curvature > 0.0 and abs(r.age_s - held_s) > DELAY_PROFILE_AGE_S:
+            f = fin_column(fin(m.delta_rad, phase + r.shift_s, r.delay_s + r.shift_s, slew_rad_s))
+            f = f * float(f @ rest) / float(f @ f)
+            if _plausible(f - fitted, rest - f, max(1, round(BATCH_S / dt))):
+                ages.append(r.age_s)
+    q95 = estimate(0.0, 1.0, "s", dof).ci95[1]
+    half = q95 * math.hypot(float(se[-1]), DELAY_MODEL_S)
+    delay_lo, delay_hi = min(ages) + m.sample_age_s - half, max(ages) + m.sample_age_s + half
     est = {
         "fin_effectiveness_n_m_per_rad": estimate(b, abs(b) * math.hypot(se[2] / abs(beta), inertia_rel_se),
                                                   "N m/rad", dof),
         "roll_damping_n_m_s": estimate(c, abs(c) * math.hypot(se_a1 / abs(a1), inertia_rel_se), "N m s/rad", dof),
-        "loop_delay_s": estimate(delay, math.hypot(float(se[-1]), DELAY_MODEL_S), "s", dof),
+        "loop_delay_s": Estimate(delay, (delay_lo, delay_hi), "s", (delay_hi - delay_lo) / (2.0 * q95)),
         "stiffness_n_m_per_rad": estimate(w2 * inertia, abs(w2 * inertia) * math.hypot(se[1] / abs(w2),
                                                                                        inertia_rel_se),
                                           "N m/rad", dof),
@@ -268,7 +300,6 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
     if not (b > 0 and c > 0):
         raise TestNeeds("the roll did not follow the fins (no positive fin effectiveness or damping found): a fin "
                         "test needs a run at speed with --excite, the fins in the water")
-    rest = y - np.delete(a, 2, axis=1) @ np.delete(theta, 2)
     # the deflection's lift saturating, through the same lag (not the whole angle of attack: its roll rate's part
     # peaks at the roll mode, where a cubic in it read 9 % on a linear plant, the random moments' misfit)
     warnings = [*clip_warnings(m), *_fin_warnings(rel_b, (a[:, 2], lag.applied(d_held ** 3, dt),
@@ -292,6 +323,66 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
              "no pedal ripple found in the response" if ripple_hz is None else
              f"a pedal ripple at {ripple_hz:.2f} Hz (twice the cadence) taken out beside the gyro's bias")
     return Identified("fin", est, fit, "deg/s", len(y), (curve,), notes, tuple(warnings))
+
+
+class _Assignment(NamedTuple):
+    """One way the servo's pulses take the commands (a delay at the estimate's phase), its phase fitted."""
+
+    delay_s: float  # the delay that gives it at the estimate's phase
+    shift_s: float  # the phase (and the delay with it) that fits it best, from the estimate's
+    ssr: float  # the residual there
+    curvature: float  # d2 ssr / d shift2 (0: not refined)
+    age_s: float  # the command's mean age at the fin there
+
+
+def _assignments(ssr_at: Any, age_at: Any, *, phase_s: float, delay_s: float, tick_s: float) -> list[_Assignment]:
+    """Every way the pulses can take the commands within a tick of the estimate, each with its phase fitted.
+
+    The phase moves the pulses and the fins with them continuously; the delay only picks which command each pulse
+    takes (their assignment), and the residual is flat in it between the points where a pulse's command changes.
+    With the board's crystal off the host's the pulses slide past the ticks, and the delay picks where a pulse
+    first takes a newer command, a tick's more age on one side of that point: where that side is the chirp's slow
+    start the response hardly tells the two apart (10 ms at 0.3 Hz is a degree of phase), and a local search
+    stops on a plateau. So the delay is scanned finely over a tick either side, and each new assignment (the mean
+    age moved by DELAY_PROFILE_AGE_S) refined in the phase with the delay moving with it (the assignment kept): a
+    parabola through three points, the age moving 1:1 with the shift."""
+    import numpy as np
+
+    h = DELAY_PROFILE_PHASE_S
+    reference = ssr_at(phase_s, delay_s)
+    out, last = [], math.nan
+    for de in delay_s + np.arange(-tick_s - 0.0005, tick_s + 0.0005, DELAY_PROFILE_STEP_S):
+        de = float(de)
+        age = age_at(phase_s, de)
+        if de < 0.0 or abs(age - last) < DELAY_PROFILE_AGE_S:
+            continue
+        last = age
+        s1 = ssr_at(phase_s, de)
+        if s1 > reference * (1.0 + DELAY_PROFILE_FAR):
+            out.append(_Assignment(de, 0.0, s1, 0.0, age))
+            continue
+        s0, s2 = ssr_at(phase_s - h, de - h), ssr_at(phase_s + h, de + h)
+        curvature = (s0 + s2 - 2.0 * s1) / (h * h)
+        slope = (s2 - s0) / (2.0 * h)
+        if curvature <= 0.0:
+            out.append(_Assignment(de, 0.0, min(s0, s1, s2), 0.0, age))
+            continue
+        shift = float(np.clip(-slope / curvature, -2.0 * h, 2.0 * h))
+        out.append(_Assignment(de, shift, s1 + slope * shift + 0.5 * curvature * shift * shift, curvature,
+                               age + shift))
+    return out
+
+
+def _plausible(d: Any, e: Any, block: int) -> bool:
+    """Whether the residual `e` of a candidate fit could have left the difference `d` to another by chance: the
+    score d'e against its variance from batch means (`block` samples long), at a t quantile of the degrees of
+    freedom the batches give it (Satterthwaite's: a difference in the chirp's slow start is a few batches')."""
+    import numpy as np
+
+    n = max(1, len(d) // block)
+    sums = np.array([float(d[k * block:(k + 1) * block] @ e[k * block:(k + 1) * block]) for k in range(n)])
+    dof = effective_dof(sums[:, None], np.array([1.0]))
+    return abs(float(np.sum(sums))) <= estimate(0.0, 1.0, "", dof).ci95[1] * math.sqrt(float(sums @ sums))
 
 
 def _rest_of(y: Any, columns: list[Any]) -> Any:

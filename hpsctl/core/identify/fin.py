@@ -36,6 +36,8 @@ DELAY_PROFILE_STEP_S = 0.00005
 DELAY_PROFILE_AGE_S = 0.00025
 DELAY_PROFILE_PHASE_S = 0.0005
 DELAY_PROFILE_FAR = 0.03
+# the batches that test an assignment: a difference in the chirp's slow start is slow itself (5 s at 0.2 Hz)
+DELAY_PLAUSIBLE_BATCH_S = 6.0
 # The pedal ripple's line (twice a cadence of 30-150 rpm) and the share of the band's residual power in its
 # five bins that tells it from the chirp's misfit
 RIPPLE_BAND_HZ = (1.0, 5.0)
@@ -277,7 +279,7 @@ def fit_fin(m: Motion, *, inertia_kg_m2: float, speed_m_s: float, servo_rate_dps
         if r.curvature > 0.0 and abs(r.age_s - held_s) > DELAY_PROFILE_AGE_S:
             f = fin_column(fin(m.delta_rad, phase + r.shift_s, r.delay_s + r.shift_s, slew_rad_s))
             f = f * float(f @ rest) / float(f @ f)
-            if _plausible(f - fitted, rest - f, max(1, round(BATCH_S / dt))):
+            if _plausible(f - fitted, rest - f, max(1, round(DELAY_PLAUSIBLE_BATCH_S / dt))):
                 ages.append(r.age_s)
     q95 = estimate(0.0, 1.0, "s", dof).ci95[1]
     half = q95 * math.hypot(float(se[-1]), DELAY_MODEL_S)

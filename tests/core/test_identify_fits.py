@@ -19,11 +19,12 @@ SERVO_DPS = 300.0
 PULSE_PHASE_S, TO_BOARD_S, SAMPLE_AGE_S = 0.0137, 0.006, 0.005
 
 
-def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0,
-                host_per_board: float = 1.0) -> tuple[Motion, float]:
+def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0, host_per_board: float = 1.0,
+                to_board_s: float = TO_BOARD_S, moment_rms_n_m: float = 0.0) -> tuple[Motion, float]:
     """An open-loop chirp:0.2-5Hz:8deg:60s at 100 Hz through hpsctl's servo model onto a linear hull, with a
-    pedal ripple of `ripple_n_m` at `ripple_hz` on it, the gyro sampled at 104 Hz, the servo's pulses timed by a
-    board whose second is `host_per_board` of the host's; and the loop delay's truth."""
+    pedal ripple of `ripple_n_m` at `ripple_hz` on it and a slow random moment (`moment_rms_n_m`, white noise
+    through 0.5 s), the gyro sampled at 104 Hz, the servo's pulses timed by a board whose second is
+    `host_per_board` of the host's, each taking the command `to_board_s` old; and the loop delay's truth."""
     import numpy as np
     from scipy.signal import lsim
 
@@ -34,14 +35,20 @@ def _fin_motion(*, ripple_n_m: float, ripple_hz: float = 2.1, seed: int = 0,
     delta = np.nan_to_num(excite)
     fine = np.arange(-1.0, 64.5, 5e-4)
     period = SERVO_PERIOD_S * host_per_board
-    track = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S,
+    track = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=to_board_s,
                         rate_rad_s=math.radians(SERVO_DPS), span_s=(float(fine[0]), float(fine[-1])), period_s=period)
     moment = FIN_GAIN * servo_angle(track, fine) + ripple_n_m * np.sin(2 * math.pi * ripple_hz * fine + 0.4)
+    if moment_rms_n_m:
+        from scipy.signal import lfilter
+
+        step = float(fine[1] - fine[0])
+        slow = lfilter([step / 0.5], [1.0, step / 0.5 - 1.0], rng.normal(0.0, 1.0, len(fine)))
+        moment = moment + moment_rms_n_m * slow / float(np.std(slow))
     _, rate, _ = lsim(([1.0, 0.0], [INERTIA, DAMPING, STIFFNESS]), moment, fine - fine[0])
     t = np.arange(0.003, 63.5, 1 / 104)
     rate_t = np.interp(t, fine, rate) + rng.normal(0.0, math.radians(0.05), len(t))
     roll = np.concatenate([[0.0], np.cumsum(0.5 * (rate_t[1:] + rate_t[:-1]) * np.diff(t))])
-    held = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=TO_BOARD_S, rate_rad_s=math.inf,
+    held = servo_track(cmd_t, delta, pulse_phase_s=PULSE_PHASE_S, delay_s=to_board_s, rate_rad_s=math.inf,
                        span_s=(2.0, 62.0), period_s=period)
     m = Motion(t, roll, rate_t, cmd_t, delta, excite, np.zeros(len(cmd_t), dtype=bool), SAMPLE_AGE_S, 0.01,
                host_per_board=host_per_board)
@@ -74,6 +81,19 @@ def test_the_servos_pulses_are_timed_by_the_boards_crystal() -> None:
     fit = _fit(m)
     assert fit.estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.005)
     assert any("no pedal ripple found" in n for n in fit.notes), fit.notes
+
+
+def test_a_pulse_that_takes_a_newer_command_midway_is_placed_and_its_doubt_carried() -> None:
+    """A board 50 ppm fast: its pulses slide 3 ms past the 100 Hz ticks over the minute, and from about 30 s on
+    each takes a command one tick newer (the mean age 4 ms more than at the start's). Without random moments the
+    fit places that point (the delay within 1 %); under a slow random moment the chirp's slow start hardly tells
+    where it is, and the interval spans the assignments the residual cannot tell apart (the linearised one alone,
+    +-1.4 ms about 24.1 ms, missed the truth here)."""
+    m, delay = _fin_motion(ripple_n_m=0.0, host_per_board=1.0 - 5e-5, to_board_s=0.0022)
+    assert _fit(m).estimates["loop_delay_s"].value == pytest.approx(delay, rel=0.01)
+    m, delay = _fin_motion(ripple_n_m=0.0, host_per_board=1.0 - 5e-5, to_board_s=0.0022, moment_rms_n_m=1.0,
+                           seed=1)
+    assert _fit(m).estimates["loop_delay_s"].contains(delay)
 
 
 def _incline_motion(seed: int = 0) -> Motion:

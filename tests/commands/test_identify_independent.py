@@ -92,7 +92,13 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # 18/20, period 19/20, damping ratio 14/20, fin effectiveness 20/20, damping at speed 19/20, delay 15/20 (seeds 0,
 # 2, 4, 5, 10: confident offsets of -23 to +16 %), stiffness 19/20; clean within 0.8 % but the quadratic damping
 # (+3.1 %, seed 101). The delay with the slew fixed alone: 17/20, clean -0.6 to +0.8 %.
-NOT_YET_COVERED = frozenset({"damping_ratio", "loop_delay_s"})
+# On `delay` (2026-12-24, seventh session): the five delay misses were the board's crystal (each came back inside
+# its interval with the clock error at 0, not with the speed ripple, cadence ripple or ODR error off): its pulses
+# slide past the ticks, and where a pulse first takes a newer command sits in the chirp's slow start, which hardly
+# tells it; the fit scans the pulses' assignments whole and the interval spans those the residual cannot tell
+# apart (batches of 6 s). Delay 20/20 (worst -23.0 %, seed 10, inside its interval 39 % wide), clean -0.6..+0.8 %;
+# the rest unchanged.
+NOT_YET_COVERED = frozenset({"damping_ratio"})
 NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta) and their still-water drag has one coefficient, where hpsctl's defaults give them Wagner's lag

@@ -28,12 +28,14 @@ HOLD_S, HOLD_GAP_S = 1.2, 0.3  # the hold: from HOLD_S to HOLD_GAP_S before the 
 HOLD_RATE_DPS, HOLD_SPREAD_DEG = 2.0, 2.0  # still: the rate varies less than this (rms), the roll spans less
 RELEASE_BAND_DEG = 0.1  # the release is where the roll leaves the hold's band (this, or 3x the hands' wobble)
 UNCALIBRATED_DPS = 1.0  # a roll rate this far off zero with the hull held still: the gyro is not calibrated
-# Each release's constant moment is fitted as a polynomial of this order in the time since the fit's start: a rate
-# offset left in the rate (find_release's, placed on the station's roll, reads that roll's own errors: its filter's
-# lag, an accelerometer's offsets, both following the swing's envelope) moves the integrated roll's centre by a
-# line and a parabola, which the fit read as damping that grows with the amplitude (clean draws: the linear
-# damping 6-11 % low and the quadratic 0.5-1.3 % high, over six noise draws each; docs/identify.md).
-DRIFT_ORDER = 2
+# Each release's constant moment is fitted as a polynomial of this order in the time since the fit's start: the
+# rate offset find_release leaves (placed on the station's roll, it reads that roll's own errors, its filter's lag
+# and residues that follow the swing's envelope) moves the integrated roll's centre along a line, which the fit
+# read as damping that grows with the amplitude (clean draws of the independent simulator: the linear damping
+# 6-11 % low, the quadratic 0.5-1.3 % high over six noise draws each; with this, within +-2.5 % and +-0.5 %). The
+# second order also takes out an uncalibrated accelerometer's share (5 % on the damping ratio) but narrows the
+# intervals below what holds on hpsctl's own held releases (docs/identify.md).
+DRIFT_ORDER = 1
 
 
 

@@ -92,16 +92,14 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # 18/20, period 19/20, damping ratio 14/20, fin effectiveness 20/20, damping at speed 19/20, delay 15/20 (seeds 0,
 # 2, 4, 5, 10: confident offsets of -23 to +16 %), stiffness 19/20; clean within 0.8 % but the quadratic damping
 # (+3.1 %, seed 101). The delay with the slew fixed alone: 17/20, clean -0.6 to +0.8 %.
-# On `damping` (2026-12-24, seventh session: each release's constant moment fitted with a drift, a line in time, so
-# the rate offset find_release leaves, placed on the station's roll whose own errors follow the swing, no longer
-# reads as damping that grows with the amplitude: on six noise draws of each clean seed the linear damping read
-# -11 to -1 % and the quadratic +0.1 to +1.3 %, now -2 to +2 % and -0.3 to +0.4 %): covered GM 20, inertia 20,
-# quadratic damping 19, period 20, damping ratio 16 (seeds 2, 6, 12, 13: +13.5, -9.8, -4.8, -2.0 % in +-9.9, 10.3,
-# 3.3, 1.4 %: under the random moments its error is 2-4 standard errors rms over noise draws, and seeds 6 and 11
-# carry an uncalibrated accelerometer's 5 %), fin effectiveness 20, damping at speed 19, delay 15, stiffness 19;
-# clean within 0.8 % but the quadratic damping's +2.5 % (seed 101, its noise: 1.3 % sd over noise draws).
+# On `damping` (2026-12-24, seventh session): the clean draws' split traced to find_release's rate offset (read off
+# the station's roll, whose own errors follow the swing: on six noise draws of each clean seed the linear damping
+# read -11 to -1 %, the quadratic +0.1 to +1.3 %). Each release's constant moment fitted with a drift (a line in
+# time) took them to -2 to +2 % and -0.3 to +0.4 % and the cached table to GM 20, inertia 20, B2 19, period 20,
+# damping ratio 16 (seeds 2, 6, 12, 13), clean within 0.8 % but B2 +2.5 % (seed 101, its noise), but it narrowed
+# hpsctl's own held releases' intervals below their error: not kept (docs/identify.md). Main's table holds.
 NOT_YET_COVERED = frozenset({"damping_ratio", "loop_delay_s"})
-NOT_YET_UNBIASED: frozenset[str] = frozenset()
+NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta) and their still-water drag has one coefficient, where hpsctl's defaults give them Wagner's lag
 # (fins.wagner_*) and a Keulegan-Carpenter drag (fins.kc_drag_*), which identify takes as known physics: so there its

@@ -28,14 +28,6 @@ HOLD_S, HOLD_GAP_S = 1.2, 0.3  # the hold: from HOLD_S to HOLD_GAP_S before the 
 HOLD_RATE_DPS, HOLD_SPREAD_DEG = 2.0, 2.0  # still: the rate varies less than this (rms), the roll spans less
 RELEASE_BAND_DEG = 0.1  # the release is where the roll leaves the hold's band (this, or 3x the hands' wobble)
 UNCALIBRATED_DPS = 1.0  # a roll rate this far off zero with the hull held still: the gyro is not calibrated
-# Each release's constant moment is fitted as a polynomial of this order in the time since the fit's start: the
-# rate offset find_release leaves (placed on the station's roll, it reads that roll's own errors, its filter's lag
-# and residues that follow the swing's envelope) moves the integrated roll's centre along a line, which the fit
-# read as damping that grows with the amplitude (clean draws of the independent simulator: the linear damping
-# 6-11 % low, the quadratic 0.5-1.3 % high over six noise draws each; with this, within +-2.5 % and +-0.5 %). The
-# second order also takes out an uncalibrated accelerometer's share (5 % on the damping ratio) but narrows the
-# intervals below what holds on hpsctl's own held releases (docs/identify.md).
-DRIFT_ORDER = 1
 
 
 
@@ -160,19 +152,15 @@ def find_release(m: Motion) -> Release:
 
 
 def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release,
-                   shape: _Shape | None = None, drift: tuple[float, ...] = ()) -> tuple[Any, Any]:
+                   shape: _Shape | None = None) -> tuple[Any, Any]:
     """The model's roll from the state measured where the fit starts (the smoothed roll and rate there); `shape`:
-    the quadratic damping's factor at (roll, rate), 1 without a law; `drift`: the constant moment's change, the
-    coefficients of t, t^2, ... from the fit's start."""
+    the quadratic damping's factor at (roll, rate), 1 without a law."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    t0 = float(r.t_s[0])
-
-    def f(t: float, y: Any) -> tuple[float, float]:
+    def f(_: float, y: Any) -> tuple[float, float]:
         quad = a2 if shape is None else a2 * shape.one(float(y[0]), float(y[1]))
-        moment = bias + sum(d * (t - t0) ** (k + 1) for k, d in enumerate(drift))
-        return y[1], -a1 * y[1] - quad * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + moment
+        return y[1], -a1 * y[1] - quad * y[1] * abs(y[1]) - w2 * math.sin(y[0]) + bias
 
     dt = float(r.t_s[1] - r.t_s[0])
     x0, p0 = float(smooth(r.roll_rad, dt)[0]), float(smooth(r.rate_rad_s, dt)[0])
@@ -193,15 +181,10 @@ class _DecaySetup(NamedTuple):
     n: int
     law: QuadraticLaw | None = None
     reference_rad: float = 0.0  # a2 is the quadratic damping over I at this amplitude (with a law)
-    drift: int = 0  # the order of each release's constant moment in time (DRIFT_ORDER)
-
-    def drift_of(self, theta: Any, j: int) -> tuple[float, ...]:
-        """Release j's drift coefficients at theta (after every release's constant moment, one block per order)."""
-        return tuple(float(theta[self.first_bias + self.n * (k + 1) + j]) for k in range(self.drift))
 
     @property
     def first_bias(self) -> int:
-        """theta: a2, w2, (a1 when fitted), then each release's constant moment, then their drifts."""
+        """theta: a2, w2, (a1 when fitted), then each release's constant moment."""
         return 3 if self.free_linear else 2
 
     def a1(self, theta: Any) -> float:
@@ -245,7 +228,7 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     releases = [_decay_release(m) for m in motions]
     setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
                         inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases),
-                        quadratic_law, float(np.mean([abs(r.held_rad) for r in releases])), DRIFT_ORDER)
+                        quadratic_law, float(np.mean([abs(r.held_rad) for r in releases])))
     theta, cov, influence = _decay_regression(releases, setup)
     floored = False
     if setup.free_linear and float(theta[1]) > 0:
@@ -288,7 +271,7 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
     curves = []
     for j, r in enumerate(releases):
         xs, _ = _free_response(a2, w2, max(0.0, c) / inertia, float(theta[setup.first_bias + j]), r,
-                               setup.shape(theta, j), setup.drift_of(theta, j))
+                               setup.shape(theta, j))
         curves.append(Curve(f"release {j + 1}", r.t_s - r.released_at_s, np.degrees(r.roll_rad), np.degrees(xs),
                             "deg"))
     fit_rms = float(np.sqrt(np.mean(np.concatenate([(c.data - c.model) ** 2 for c in curves]))))
@@ -316,7 +299,7 @@ def _decay_release(m: Motion) -> Release:
 
 
 def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, Any]:
-    """theta (a2 = c2 / I, w2 = K / I, a1 = c / I if fitted, each release's constant moment over I and its drift), its
+    """theta (a2 = c2 / I, w2 = K / I, a1 = c / I if fitted, each release's constant moment over I), its
     covariance and each batch's share of its error (iv_influence): least squares seeds the instruments, the free
     response from each release's measured state. With a quadratic law its columns depend on theta (the swing's
     amplitude about each release's rest), so they are built again at each step."""
@@ -340,10 +323,8 @@ def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[
         zs = []
         for j, r in enumerate(releases):
             shape = setup.shape(theta, j)
-            xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r, shape,
-                                    setup.drift_of(theta, j))
-            zs.append(_decay_columns(xs, ps, setup, j, None if shape is None else shape.many(xs, ps),
-                                     r.t_s - r.t_s[0]))
+            xs, ps = _free_response(theta[0], theta[1], setup.a1(theta), theta[setup.first_bias + j], r, shape)
+            zs.append(_decay_columns(xs, ps, setup, j, None if shape is None else shape.many(xs, ps)))
         big_z = np.vstack(zs)
         if setup.law is not None:
             big_a, big_y, _ = design(theta)
@@ -452,17 +433,12 @@ def _decay_warnings(motions: Sequence[Motion], releases: Sequence[Release], peri
     return tuple(warnings)
 
 
-def _decay_columns(x: Any, p: Any, setup: _DecaySetup, j: int, quad_factor: Any = None, tau: Any = None) -> Any:
-    """The regression's columns at (roll, rate); `quad_factor`: the quadratic law's B2(A) / B2(reference) there;
-    `tau`: the time since the fit's start, for the constant moment's drift."""
+def _decay_columns(x: Any, p: Any, setup: _DecaySetup, j: int, quad_factor: Any = None) -> Any:
+    """The regression's columns at (roll, rate); `quad_factor`: the quadratic law's B2(A) / B2(reference) there."""
     import numpy as np
 
     biases = np.zeros((len(x), setup.n))
     biases[:, j] = 1.0
-    for k in range(setup.drift):
-        drifts = np.zeros((len(x), setup.n))
-        drifts[:, j] = tau ** (k + 1)
-        biases = np.column_stack([biases, drifts])
     quad = -p * np.abs(p) * (1.0 if quad_factor is None else quad_factor)
     if setup.free_linear:
         return np.column_stack([quad, -np.sin(x), -p, biases])
@@ -476,4 +452,4 @@ def _decay_design(r: Release, dt: float, setup: _DecaySetup, j: int, shape: _Sha
     accel = derivative(r.rate_rad_s, dt)
     known_linear = setup.stiffness is None and not setup.free_linear
     y = accel + (setup.c_held / float(setup.inertia or 1.0)) * p if known_linear else accel
-    return _decay_columns(x, p, setup, j, None if shape is None else shape.many(x, p), r.t_s - r.t_s[0]), y
+    return _decay_columns(x, p, setup, j, None if shape is None else shape.many(x, p)), y

@@ -98,6 +98,12 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # tells it; the fit scans the pulses' assignments whole and the interval spans those the residual cannot tell
 # apart (batches of 6 s). Delay 20/20 (worst -23.0 %, seed 10, inside its interval 39 % wide), clean -0.6..+0.8 %;
 # the rest unchanged.
+# On `damping` (2026-12-24, seventh session): the clean draws' split traced to find_release's rate offset (read off
+# the station's roll, whose own errors follow the swing: on six noise draws of each clean seed the linear damping
+# read -11 to -1 %, the quadratic +0.1 to +1.3 %). Each release's constant moment fitted with a drift (a line in
+# time) took them to -2 to +2 % and -0.3 to +0.4 % and the cached table to GM 20, inertia 20, B2 19, period 20,
+# damping ratio 16 (seeds 2, 6, 12, 13), clean within 0.8 % but B2 +2.5 % (seed 101, its noise), but it narrowed
+# hpsctl's own held releases' intervals below their error: not kept (docs/identify.md). Main's table holds.
 NOT_YET_COVERED = frozenset({"damping_ratio"})
 NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:

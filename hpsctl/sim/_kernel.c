@@ -12,7 +12,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 3 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 4 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -390,10 +390,9 @@ static void mat_vec(const double *m, const double *v, double *out) {
 
 #define G0_M_S2 9.80665
 
-/* read(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal) -> (gx, gy, gz, ax, ay, az) counts */
-static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[9];
-    if (doubles(args, nargs, 9, a, "read") < 0) return NULL;
+/* ImuSensor.read's arithmetic on a[0..8] = (roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal): the six
+ * counts (gx, gy, gz, ax, ay, az) */
+static int reading(ImuKernel *self, const double *a, long *out) {
     double roll = a[0], pitch = a[1], w[3] = {a[2], a[3], a[4]}, wdot[3] = {a[5], a[6], a[7]}, c = a[8];
     double tangential[3], ww[3], centripetal[3], acc[3], f[3], fb[3], wb[3];
     cross(wdot, self->lever, tangential);
@@ -410,19 +409,91 @@ static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize
     mat_vec(self->m, w, wb);
     double n[6];
     for (int i = 0; i < 6; i++) n[i] = gauss(self);
-    long out[6];
     double gn = self->gyro_noise, an = self->accel_noise, kg = self->gyro_lsb, ka = self->accel_lsb;
     for (int i = 0; i < 3; i++) {
-        if (count((wb[i] + self->bias[i] + gn * n[i]) / kg, &out[i]) < 0) return NULL;
+        if (count((wb[i] + self->bias[i] + gn * n[i]) / kg, &out[i]) < 0) return -1;
     }
     for (int i = 0; i < 3; i++) {
-        if (count((self->scale[i] * fb[i] + self->offset[i] + an * n[3 + i]) / ka, &out[3 + i]) < 0) return NULL;
+        if (count((self->scale[i] * fb[i] + self->offset[i] + an * n[3 + i]) / ka, &out[3 + i]) < 0) return -1;
     }
+    return 0;
+}
+
+/* read(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal) -> (gx, gy, gz, ax, ay, az) counts */
+static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[9];
+    long out[6];
+    if (doubles(args, nargs, 9, a, "read") < 0 || reading(self, a, out) < 0) return NULL;
     return Py_BuildValue("(llllll)", out[0], out[1], out[2], out[3], out[4], out[5]);
+}
+
+#define IMU_TYPE 0x02
+#define IMU_HEAD_BYTES 18 /* docs/protocol.md's IMU frame: type u8, seq u8, t_us u32, six i16 */
+#define IMU_NEXT_BYTES 14 /* each later sample: dt_us u16, six i16 */
+
+static void put_u16(unsigned char *b, unsigned long v) {
+    b[0] = (unsigned char)(v & 0xFF);
+    b[1] = (unsigned char)((v >> 8) & 0xFF);
+}
+
+/* CRC-16/CCITT-FALSE, as protocol.crc16 (binascii.crc_hqx from 0xFFFF) */
+static unsigned int crc16(const unsigned char *b, size_t n) {
+    unsigned int crc = 0xFFFF;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= (unsigned int)b[i] << 8;
+        for (int k = 0; k < 8; k++) crc = crc & 0x8000 ? ((crc << 1) ^ 0x1021) & 0xFFFF : (crc << 1) & 0xFFFF;
+    }
+    return crc;
+}
+
+/* piece(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal, seq, t_us, prev_t_us, seal) -> bytes: one
+ * reading as its part of an IMU frame (ImuSensor.piece): a frame's head (prev_t_us < 0) or a later sample (its
+ * time step from prev_t_us); with seal, a head made a whole one-sample frame (its CRC appended) */
+static PyObject *ImuKernel_piece(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[9];
+    long out[6];
+    if (nargs != 13) {
+        PyErr_Format(PyExc_TypeError, "piece takes 13 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    if (doubles(args, 9, 9, a, "piece") < 0) return NULL;
+    long long seq = PyLong_AsLongLong(args[9]), t_us = PyLong_AsLongLong(args[10]);
+    long long prev_t_us = PyLong_AsLongLong(args[11]);
+    int seal = PyObject_IsTrue(args[12]);
+    if (PyErr_Occurred() || seal < 0 || reading(self, a, out) < 0) return NULL;
+    unsigned char b[IMU_HEAD_BYTES + 2];
+    unsigned char *counts;
+    size_t size;
+    if (prev_t_us < 0) {
+        unsigned long t = (unsigned long)(t_us & 0xFFFFFFFF);
+        b[0] = IMU_TYPE;
+        b[1] = (unsigned char)(seq & 0xFF);
+        put_u16(b + 2, t & 0xFFFF);
+        put_u16(b + 4, t >> 16);
+        counts = b + 6;
+        size = IMU_HEAD_BYTES;
+    } else {
+        long long dt = (t_us - prev_t_us) & 0xFFFFFFFF;
+        if (dt > 0xFFFF) {
+            PyErr_SetString(PyExc_ValueError, "batched samples must be < 65.536 ms apart");
+            return NULL;
+        }
+        put_u16(b, (unsigned long)dt);
+        counts = b + 2;
+        size = IMU_NEXT_BYTES;
+        seal = 0;
+    }
+    for (int i = 0; i < 6; i++) put_u16(counts + 2 * i, (unsigned long)(out[i] & 0xFFFF));
+    if (seal) {
+        put_u16(b + size, crc16(b, size));
+        size += 2;
+    }
+    return PyBytes_FromStringAndSize((const char *)b, (Py_ssize_t)size);
 }
 
 static PyMethodDef ImuKernel_methods[] = {
     {"read", (PyCFunction)(void (*)(void))ImuKernel_read, METH_FASTCALL, "one reading, as raw counts"},
+    {"piece", (PyCFunction)(void (*)(void))ImuKernel_piece, METH_FASTCALL, "one reading, as its IMU frame's bytes"},
     {"getstate", (PyCFunction)ImuKernel_getstate, METH_NOARGS, "the noise generator's random.Random state"},
     {NULL, NULL, 0, NULL},
 };

@@ -34,9 +34,6 @@ from hpsctl.sim.plant import RollPlant
 from hpsctl.sim.scenarios import Scenario
 from hpsctl.sim.sensor import ImuSensor
 
-ImuSample = p.ImuSample
-_new_sample = tuple.__new__  # a NamedTuple from a tuple, as protocol.decode builds them: no __new__ in Python
-
 __all__ = ["SimBoard", "firmware_version"]
 
 SERVO_PERIOD_US = round(SERVO_PERIOD_S * 1e6)
@@ -115,7 +112,8 @@ class SimBoard:
         self._health = False  # the session's host asked for HEALTH in its OPEN
         self._next_hello_us = self.t_us if self.transport == p.Transport.USB else math.inf
         self._flush_at_us = math.inf
-        self._batch: list[p.ImuSample] = []
+        self._batch: list[bytes] = []  # the waiting samples, each its part of the IMU frame (ImuSensor.piece)
+        self._batch_t_us = 0  # the last one's board time
         self._batch_epoch = 0
         # BLE notifications carry 20 bytes until the host says otherwise in OPEN
         self._max_frame = self._default_max_frame()
@@ -365,21 +363,30 @@ class SimBoard:
 
     def _sample(self) -> None:
         roll, pitch, w, wdot = self._attitude()
-        counts = self.sensor.read(roll, pitch, w, wdot, self.horizontal.centripetal_m_s2(self._surge_m_s()))
         seq = self._periods & 0xFF
         since = self._clock_start_us + self.t_us - self._boot_us  # micros() and epoch() from one sum
         t = since & 0xFFFFFFFF
         self.truth[seq] = (t, roll / DEG)
         self._periods = periods = self._periods + 1
         self._next_sample_us = self._boot_us + round(periods * 1e6 / self._odr_hz)
-        if not self._streaming():
+        batch = self._batch
+        first = not batch
+        # USB's default, one sample a frame without a key: the whole frame from the kernel, sent at once
+        alone = first and self._batch_size == 1 and self.key is None
+        piece = self.sensor.piece(roll, pitch, w, wdot, self.horizontal.centripetal_m_s2(self._surge_m_s()),
+                                  seq=seq, t_us=t, prev_t_us=-1 if first else self._batch_t_us, seal=alone)
+        if not self._streaming():  # read all the same: the noise generator moves on
             self._batch = []
             return
-        batch = self._batch
-        batch.append(_new_sample(ImuSample, (seq, t, *counts)))
-        if len(batch) == 1:
+        if alone:
+            self._flush_at_us = math.inf
+            self._emit(piece)
+            return
+        batch.append(piece)
+        self._batch_t_us = t
+        if first:
             self._batch_epoch = since >> 32
-            if self._batch_size == 1:  # USB's default: sent at once, as _flush would
+            if self._batch_size == 1:  # a key's tag: sent at once, as _flush would
                 self._flush_at_us = math.inf
                 self._send_batch()
                 return
@@ -394,8 +401,11 @@ class SimBoard:
         self._batch = []
 
     def _send_batch(self) -> None:
-        """The batch as one IMU frame, sent; the batch emptied."""
-        self._emit(p.encode_imu(self._batch, key=self.key, nonce=self.core.session_nonce, epoch=self._batch_epoch))
+        """The batch as one IMU frame (signed with the key, if any), sent; the batch emptied."""
+        body = b"".join(self._batch)
+        key = self.key
+        self._emit(p.seal(body if key is None else
+                          body + p.auth_tag(key, self.core.session_nonce, body, self._batch_epoch)))
         self._batch = []
 
     def _on_host_frame(self, raw: bytes, peer: object) -> None:

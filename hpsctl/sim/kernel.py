@@ -12,7 +12,7 @@ from types import ModuleType
 
 __all__ = ["description"]
 
-API = 3  # _kernel.c's API: a build of another one is not used
+API = 4  # _kernel.c's API: a build of another one is not used
 
 
 def _load() -> ModuleType | None:

@@ -8,8 +8,10 @@ quantised at the datasheet sensitivity and saturated at the int16 range.
 
 from __future__ import annotations
 
+import binascii
 import math
 import random
+import struct
 
 from hpsctl.core.config import MountingConfig, SensorSimConfig
 from hpsctl.core.imu import (
@@ -26,6 +28,13 @@ from hpsctl.core.imu import (
 from hpsctl.sim import kernel
 
 __all__ = ["ImuSensor", "six_normals"]
+
+# docs/protocol.md's IMU frame: a head (type, seq, t_us, six counts), then each later sample (its time step from
+# the one before, six counts); tests/sim/test_kernel.py holds the frames made of them to protocol.encode_imu
+_IMU_HEAD = struct.Struct("<BBI6h")
+_IMU_NEXT = struct.Struct("<H6h")
+_CRC = struct.Struct("<H")
+_IMU_TYPE = 0x02
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
@@ -128,3 +137,20 @@ class ImuSensor:
             _count((scale[1] * f[1] + off[1] + an * n4) / ka),
             _count((scale[2] * f[2] + off[2] + an * n5) / ka),
         )
+
+    def piece(self, roll_rad: float, pitch_rad: float, w: Vec3, wdot: Vec3, centripetal_m_s2: float, *, seq: int,
+              t_us: int, prev_t_us: int, seal: bool) -> bytes:
+        """`read`'s reading as its part of an IMU frame: the frame's head (`prev_t_us` < 0) or a later sample, its
+        time step from `prev_t_us`; with `seal`, a head made a whole one-sample frame (its CRC appended). The
+        compiled kernel reads and packs in one call (docs/benchmarks.md, "Where a `--fast` tick goes")."""
+        if self._compiled is not None:
+            return self._compiled.piece(roll_rad, pitch_rad, w[0], w[1], w[2], wdot[0], wdot[1], wdot[2],
+                                        centripetal_m_s2, seq, t_us, prev_t_us, seal)
+        counts = self.read(roll_rad, pitch_rad, w, wdot, centripetal_m_s2)
+        if prev_t_us >= 0:
+            dt = (t_us - prev_t_us) & 0xFFFFFFFF
+            if dt > 0xFFFF:
+                raise ValueError("batched samples must be < 65.536 ms apart")
+            return _IMU_NEXT.pack(dt, *counts)
+        head = _IMU_HEAD.pack(_IMU_TYPE, seq & 0xFF, t_us & 0xFFFFFFFF, *counts)
+        return head + _CRC.pack(binascii.crc_hqx(head, 0xFFFF)) if seal else head

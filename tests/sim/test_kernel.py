@@ -166,3 +166,79 @@ def test_a_run_on_the_kernel_is_a_run_on_the_python_row_for_row(monkeypatch: pyt
         runs.append(([{k: v for k, v in r._asdict().items() if k != "detail"} for r in rows], run.summary))
     assert len(runs[0][0]) > 1000
     assert runs[0] == runs[1]
+
+
+def _frames_of_pieces(sensor: ImuSensor, twin: ImuSensor, motion: random.Random, *, samples: int, seq: int,
+                      t_us: int, step_us: int, key: bytes | None) -> tuple[bytes, list[Any]]:
+    """One IMU frame built of `sensor.piece`s as the simulated board builds it, and its samples as `twin.read`
+    gives them (a sensor like it, from the same generator state)."""
+    from hpsctl.core import protocol as p
+
+    pieces, want, prev = [], [], -1
+    for k in range(samples):
+        roll, pitch = motion.uniform(-1.6, 1.6), motion.choice([0.0, motion.uniform(-0.5, 0.5)])
+        w = tuple(motion.uniform(-2, 2) * (60.0 if k == 2 else 1.0) for _ in "xyz")  # one saturates
+        wdot = tuple(motion.uniform(-20, 20) for _ in "xyz")
+        c = motion.choice([0.0, motion.uniform(-1, 1)])
+        t = (t_us + k * step_us) & 0xFFFFFFFF
+        alone = samples == 1 and key is None
+        pieces.append(sensor.piece(roll, pitch, w, wdot, c, seq=(seq + k) & 0xFF, t_us=t, prev_t_us=prev,
+                                   seal=alone))
+        want.append(p.ImuSample((seq + k) & 0xFF, t, *twin.read(roll, pitch, w, wdot, c)))  # type: ignore[arg-type]
+        prev = t
+    body = b"".join(pieces)
+    if samples == 1 and key is None:
+        return body, want
+    return p.seal(body if key is None else body + p.auth_tag(key, 7, body, 3)), want
+
+
+@pytest.mark.parametrize("pure", [False, True])
+@pytest.mark.parametrize(("samples", "seq", "t_us", "key"), [
+    (1, 0, 1000, None), (1, 255, 0xFFFFFFF0, b"k" * 16), (3, 254, 0xFFFFD000, None), (16, 0, 0, None),
+    (16, 250, 0xFFFFFF00, b"k" * 16)])
+def test_an_imu_frame_of_the_sensors_pieces_is_protocols_frame_of_its_readings(
+        pure: bool, samples: int, seq: int, t_us: int, key: bytes | None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The board sends frames of `ImuSensor.piece`s (the kernel's bytes, where built): byte for byte what
+    protocol.encode_imu (held to tests/vectors/) makes of the same readings, seq and board time wrapping, a frame
+    of sixteen, signed or not; and the station's decoder reads the readings back."""
+    from hpsctl.core import protocol as p
+
+    if pure:
+        _pure(monkeypatch)
+    elif kernel.compiled is None:
+        pytest.skip("the simulator's C kernel is not built here")
+    cfg = load_config(overrides=["mounting.lever_arm_m=[0.02, -0.05, 0.11]", "sim.sensor.gyro_bias_dps=[0.3, -1, 2]"])
+    sensor, twin = (ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(samples + seq), (1.5, -2.0, 3.0))
+                    for _ in "st")
+    assert (sensor._compiled is None) == pure
+    twin._compiled = None  # its own Python's read
+    frame, want = _frames_of_pieces(sensor, twin, random.Random(seq), samples=samples, seq=seq, t_us=t_us,
+                                    step_us=9615, key=key)
+    assert frame == p.encode_imu(want, key=key, nonce=7, epoch=3)
+    assert any(c in (32767, -32768) for s in want for c in s[2:]) == (samples > 2)
+    decoded = p.decode(frame)
+    assert list(decoded.samples) == want  # type: ignore[union-attr]
+
+
+@needs_kernel
+def test_the_kernels_imu_pieces_are_the_pythons_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Heads, sealed heads and later samples, and the noise generator's state after them; a step over 65.535 ms
+    refused by both, as encode_imu refuses it."""
+    cfg = load_config()
+    compiled = ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(2))
+    _pure(monkeypatch)
+    pure = ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(2))
+    motion = random.Random(9)
+    for _ in range(3000):
+        roll, rate = motion.uniform(-1.6, 1.6), motion.uniform(-3, 3)
+        t = motion.getrandbits(32)
+        prev = motion.choice([-1, (t - motion.randrange(0, 0x10000)) & 0xFFFFFFFF])
+        kw: dict[str, Any] = {"seq": motion.randrange(256), "t_us": t, "prev_t_us": prev,
+                              "seal": motion.random() < 0.5}
+        args: tuple[Any, ...] = (roll, 0.0, (rate, 0.1, -0.2), (motion.uniform(-9, 9), 0.0, 0.0), 0.0)
+        assert compiled.piece(*args, **kw) == pure.piece(*args, **kw), kw
+    assert compiled.rng_state() == pure.rng_state()
+    for sensor in (compiled, pure):
+        with pytest.raises(ValueError, match="65.536 ms"):
+            sensor.piece(0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, seq=1, t_us=0x10000, prev_t_us=0,
+                         seal=False)

@@ -40,7 +40,7 @@ from hpsctl.commands.entry import main
 main()
 """
 
-HEAVY = ("csv_writerows", "float_repr", "RollKernel_step", "PyObject_Str")
+HEAVY = ("csv_writerows", "float_repr", "RollKernel_advance", "PyObject_Str")
 
 
 def _run_argv(python: str, seconds: float, d: str) -> list[str]:

@@ -132,15 +132,11 @@ static PyObject *RollKernel_accel(RollKernel *self, PyObject *const *args, Py_ss
 
 static double clamp_move(double d, double low, double high) { return d < low ? low : d > high ? high : d; }
 
-/* step(n, h, max_move, port_target, stbd_target, m_ext, speed, port, stbd, roll, rate, y1, y2) -> (port, stbd,
- * roll, rate, y1, y2): RollPlant._rk4_substeps's loop of n RK4 substeps of h, the servos slewing at max_move a
- * substep */
-static PyObject *RollKernel_step(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[13];
-    if (doubles(args, nargs, 13, a, "step") < 0) return NULL;
-    long n = (long)a[0];
-    double h = a[1], max_move = a[2], port_t = a[3], stbd_t = a[4], m = a[5], speed = a[6];
-    double port = a[7], stbd = a[8], x = a[9], v = a[10], y1 = a[11], y2 = a[12];
+/* RollPlant._rk4_substeps's loop of n RK4 substeps of h, the servos slewing at max_move a substep: st = (port, stbd,
+ * roll, rate, y1, y2) in, and after them */
+static void substeps(const RollKernel *self, long n, double h, double max_move, double port_t, double stbd_t,
+                     double m, double speed, double *st) {
+    double port = st[0], stbd = st[1], x = st[2], v = st[3], y1 = st[4], y2 = st[5];
     double half_h = 0.5 * h, sixth_h = h / 6.0, low = -max_move, half_move = 0.5 * max_move;
     double k1[3], k2[3], k3[3], k4[3];
     for (long i = 0; i < n; i++) {
@@ -167,7 +163,12 @@ static PyObject *RollKernel_step(RollKernel *self, PyObject *const *args, Py_ssi
         port = port_end;
         stbd = stbd_end;
     }
-    return Py_BuildValue("(dddddd)", port, stbd, x, v, y1, y2);
+    st[0] = port;
+    st[1] = stbd;
+    st[2] = x;
+    st[3] = v;
+    st[4] = y1;
+    st[5] = y2;
 }
 
 /* core/surge.py's surge_accel_m_s2, for a power > 0 where it reaches static_thrust_n */
@@ -186,21 +187,36 @@ static double surge_accel(const RollKernel *k, double power, double v) {
     return (thrust - k->drag_factor * v * fabs(v)) / k->surge_mass;
 }
 
-/* surge(dt, power, speed) -> speed: core.surge.Surge.step (the midpoint rule, never below zero) */
-static PyObject *RollKernel_surge(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[3];
-    if (doubles(args, nargs, 3, a, "surge") < 0) return NULL;
-    double dt = a[0], power = a[1], v = a[2];
+/* core.surge.Surge.step: the midpoint rule, never below zero */
+static double surge_next(const RollKernel *self, double dt, double power, double v) {
     double mid = v + 0.5 * dt * surge_accel(self, power, v);
     mid = mid > 0.0 ? mid : 0.0; /* Python's max(0.0, x): 0.0 unless x > 0.0 (a NaN too) */
     double next = v + dt * surge_accel(self, power, mid);
-    return PyFloat_FromDouble(next > 0.0 ? next : 0.0);
+    return next > 0.0 ? next : 0.0;
+}
+
+/* advance(dt, max_substep, servo_rate, port_target, stbd_target, m_ext, power, speed, port, stbd, roll, rate, y1,
+ * y2) -> (port, stbd, roll, rate, y1, y2, speed): RollPlant.step in one call, its roll split into RK4 substeps of
+ * at most max_substep at the speed at the start, then the surge on `power` (a NaN: the speed held) */
+static PyObject *RollKernel_advance(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[14];
+    if (doubles(args, nargs, 14, a, "advance") < 0) return NULL;
+    double dt = a[0], power = a[6], speed = a[7];
+    double q = ceil(dt / a[1] - 1e-9); /* _roll_step's max(1, math.ceil(dt / _MAX_STEP_S - 1e-9)) */
+    if (!(q < 2147483647.0)) { /* math.ceil raises for a NaN or an infinity */
+        PyErr_SetString(PyExc_ValueError, "a step of no finite length");
+        return NULL;
+    }
+    long n = q < 1.0 ? 1 : (long)q;
+    double h = dt / (double)n;
+    substeps(self, n, h, a[2] * h, a[3], a[4], a[5], speed, a + 8);
+    if (!isnan(power)) speed = surge_next(self, dt, power, speed);
+    return Py_BuildValue("(ddddddd)", a[8], a[9], a[10], a[11], a[12], a[13], speed);
 }
 
 static PyMethodDef RollKernel_methods[] = {
-    {"surge", (PyCFunction)(void (*)(void))RollKernel_surge, METH_FASTCALL, "one surge step"},
     {"accel", (PyCFunction)(void (*)(void))RollKernel_accel, METH_FASTCALL, "roll_accel at a state"},
-    {"step", (PyCFunction)(void (*)(void))RollKernel_step, METH_FASTCALL, "n RK4 substeps"},
+    {"advance", (PyCFunction)(void (*)(void))RollKernel_advance, METH_FASTCALL, "RollPlant.step: roll and surge"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -221,10 +221,9 @@ class RollPlant:
         self.surge = Surge(vehicle, vehicle.speed_m_s if speed_m_s is None else speed_m_s)
         self._checked_speed_m_s = -1.0
         self._accel: Accel
-        self._substeps: Callable[..., tuple[float, float, float, float, float, float]]
-        self._surge_step: Callable[[float, float, float], float] | None = None  # None: self.surge.step
+        self._advance: Callable[..., tuple[float, float, float, float, float, float, float]] | None = None
         if kernel.compiled is None:
-            self._accel, self._substeps = self._accel_function(), self._rk4_substeps
+            self._accel = self._accel_function()
         else:  # the same arithmetic in C (hpsctl/sim/kernel.py)
             sec, rho = self.section, vehicle.water_density_kg_m3
             disk_m2 = 0.25 * math.pi * vehicle.propeller_diameter_m ** 2  # core.surge.static_thrust_n's factors
@@ -240,7 +239,7 @@ class RollPlant:
                 inertia=self.inertia, efficiency=vehicle.propeller_efficiency,
                 static_factor=(2.0 * rho * disk_m2) ** (1.0 / 3.0), drag_factor=0.5 * rho * drag_area_m2(vehicle),
                 surge_mass=surge_mass_kg(vehicle))
-            self._accel, self._substeps, self._surge_step = compiled.accel, compiled.step, compiled.surge
+            self._accel, self._advance = compiled.accel, compiled.advance
         self.set_speed(self.surge.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
@@ -311,26 +310,38 @@ class RollPlant:
              m_ext: float, power_w: float | None = None) -> None:
         """Advance by dt (any length; split into RK4 steps of at most 2 ms) at the speed at its start; then the
         surge by dt on the pilot's `power_w` (None: the speed held, as a towed hull's)."""
-        self._roll_step(dt, port_target_rad, starboard_target_rad, m_ext)
-        if power_w is not None:
-            surge = self.surge
-            if self._surge_step is None:
+        surge = self.surge
+        advance = self._advance
+        if advance is None:
+            self._roll_step(dt, port_target_rad, starboard_target_rad, m_ext)
+            if power_w is not None:
                 surge.step(dt, power_w)
-            else:  # Surge.step's arithmetic, compiled
-                surge.speed_m_s = self._surge_step(dt, power_w, surge.speed_m_s)
-            if surge.speed_m_s > self._checked_speed_m_s:  # _check_speed's test, at every step
-                self._check_speed()
+        else:  # _roll_step's and Surge.step's arithmetic in one compiled call: a step's Python was half its cost
+            y1, y2 = self.lift_lag_n_m
+            port, stbd, roll, rate, y1, y2, speed = advance(
+                dt, _MAX_STEP_S, self.servo_rate_rad_s, port_target_rad, starboard_target_rad, m_ext,
+                math.nan if power_w is None else power_w, surge.speed_m_s, self.port_rad, self.starboard_rad,
+                self.roll_rad, self.rate_rad_s, y1, y2)
+            self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, roll, rate
+            self.lift_lag_n_m = (y1, y2)
+            self._check_finite()
+            surge.speed_m_s = speed
+        if surge.speed_m_s > self._checked_speed_m_s:  # _check_speed's test, at every step
+            self._check_speed()
 
     def _roll_step(self, dt: float, port_target_rad: float, starboard_target_rad: float, m_ext: float) -> None:
         n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
         h = dt / n
         try:
-            self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s, y1, y2 = self._substeps(
+            self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s, y1, y2 = self._rk4_substeps(
                 n, h, self.servo_rate_rad_s * h, port_target_rad, starboard_target_rad, m_ext, self.surge.speed_m_s,
                 self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s, *self.lift_lag_n_m)
             self.lift_lag_n_m = (y1, y2)
         except ValueError:  # Python's sin of an infinite roll; the kernel's is a NaN, caught below
             self.roll_rad = math.nan
+        self._check_finite()
+
+    def _check_finite(self) -> None:
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.rate_rad_s)):
             raise HpsctlError("the simulated vehicle diverged (its roll is no longer a number): check the vehicle.* "
                               "and sim.* values")

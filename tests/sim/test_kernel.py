@@ -75,7 +75,7 @@ def test_the_kernels_rk4_and_surge_steps_are_the_pythons_bit_for_bit(monkeypatch
     compiled = RollPlant(cfg.vehicle, cfg.fins, 3.0)
     _pure(monkeypatch)
     pure = RollPlant(cfg.vehicle, cfg.fins, 3.0)
-    assert compiled._substeps != pure._substeps  # the one compiled, the other the Python
+    assert compiled._advance is not None and pure._advance is None  # the one compiled, the other the Python
     rng = random.Random(5)
     for i in range(3000):
         dt, m = rng.uniform(1e-5, 0.012), rng.uniform(-40, 40)
@@ -98,8 +98,8 @@ def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
     from hpsctl.core.surge import Surge
 
     cfg = load_config()
-    compiled = RollPlant(cfg.vehicle, cfg.fins)._surge_step
-    assert compiled is not None
+    advance = RollPlant(cfg.vehicle, cfg.fins)._advance
+    assert advance is not None
     rng = random.Random(8)
     for _ in range(20000):
         dt = rng.choice([rng.uniform(1e-5, 0.012), rng.uniform(0.1, 100.0)])
@@ -107,7 +107,8 @@ def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
         speed = rng.choice([0.0, rng.uniform(0.0, 1e-3), rng.uniform(0.0, 3.0), rng.uniform(3.0, 30.0)])
         surge = Surge(cfg.vehicle, speed)
         surge.step(dt, power)
-        assert compiled(dt, power, speed).hex() == surge.speed_m_s.hex(), (dt, power, speed)
+        assert advance(dt, 0.002, 0.0, 0.0, 0.0, 0.0, power, speed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[6].hex() == \
+            surge.speed_m_s.hex(), (dt, power, speed)
 
 
 @needs_kernel
@@ -162,7 +163,7 @@ def test_a_run_on_the_kernel_is_a_run_on_the_python_row_for_row(monkeypatch: pyt
         rows: list[Any] = []
         log = types.SimpleNamespace(write=rows.append)
         run = simulate_run(cfg, "course", 6.0, seed=4, log=log)
-        assert (run.board.plant._substeps == run.board.plant._rk4_substeps) == pure
+        assert (run.board.plant._advance is None) == pure
         runs.append(([{k: v for k, v in r._asdict().items() if k != "detail"} for r in rows], run.summary))
     assert len(runs[0][0]) > 1000
     assert runs[0] == runs[1]

@@ -243,10 +243,6 @@ class SimBoard:
             return self.core.session
         return self._host_connected
 
-    def _held(self) -> bool:
-        """Divers hold the hull at the scenario's initial roll until its release."""
-        return self.t_s < self.scenario.release_at_s
-
     def _external_moment(self, t_s: float, power_w: float) -> float:
         """The moment on the hull at `t_s` but the fins': list, propeller (at the pilot's `power_w` then), waves,
         a turn's."""
@@ -255,9 +251,6 @@ class SimBoard:
              + self._random_moment)
         h = self.horizontal
         return m + h.roll_moment_n_m(self.plant.speed_m_s) if h.turn_rate_rad_s else m
-
-    def _surge_m_s(self) -> float:
-        return 0.0 if self._held() or self.pose_deg is not None else self.plant.speed_m_s
 
     def next_event_s(self) -> float:
         """When the board next has work (a sample, batch flush, servo pulse, STATUS, HELLO, a host frame due)."""
@@ -269,7 +262,7 @@ class SimBoard:
         target = round(t_s * 1e6)
         plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
         horizontal, release_s = self.horizontal, scenario.release_at_s
-        # power_w, _held and _surge_m_s written out: the same operations on the same values (a step's Python
+        # power_w, the hold and the surge written out: the same operations on the same values (a step's Python
         # was a third of the board's)
         while True:
             inbox_us = inbox[0][0] if inbox else math.inf
@@ -339,30 +332,36 @@ class SimBoard:
     def release_pose(self) -> None:
         self.pose_deg = None
 
-    def _attitude(self) -> tuple[float, float, Vec3, Vec3]:
-        plant = self.plant
-        if self.pose_deg is None and self._held():
-            return plant.roll_rad, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        if self.pose_deg is None:
+    def _attitude(self) -> tuple[float, float, Vec3, Vec3, float]:
+        """(roll, pitch, body rates, their derivatives, the turn's centripetal acceleration) for the IMU."""
+        plant, pose = self.plant, self.pose_deg
+        # divers hold the hull at the scenario's initial roll until its release; the pilot's power as in advance_to
+        t_s = self.t_us * 1e-6
+        held = t_s < self.scenario.release_at_s
+        centripetal = self.horizontal.centripetal_m_s2(0.0 if held or pose is not None else plant.speed_m_s)
+        if pose is None and held:
+            return plant.roll_rad, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), centripetal
+        if pose is None:
             # turning at r in the horizontal plane, rolled by phi: the body feels r about its tilted z axis
             roll, r, rdot = plant.roll_rad, self.horizontal.turn_rate_rad_s, self.horizontal.turn_accel_rad_s2
             s, c = math.sin(roll), math.cos(roll)
             w = (plant.rate_rad_s, r * s, r * c)
-            t_s = self.t_s
-            return roll, 0.0, w, (plant.current_accel(self._external_moment(t_s, self.power_w(t_s))), rdot * s,
-                                  rdot * c)
-        roll, pitch = self.pose_deg[0] * DEG, self.pose_deg[1] * DEG
+            pilot = self._pilot_power_w
+            power = self.scenario.power_w(t_s) if pilot is None else pilot
+            return roll, 0.0, w, (plant.current_accel(self._external_moment(t_s, power)), rdot * s,
+                                  rdot * c), centripetal
+        roll, pitch = pose[0] * DEG, pose[1] * DEG
         since_bump = self.t_us - self._bump_at_us
         if self._bump_at_us >= 0 and 0 <= since_bump < 1_000_000:  # a hand knocks the table
             wn = 2 * math.pi * 2.0
             a = 4.0 * DEG
             ph = wn * since_bump * 1e-6
             return (roll + a * math.sin(ph), pitch, (a * wn * math.cos(ph), 0.0, 0.0),
-                    (-a * wn * wn * math.sin(ph), 0.0, 0.0))
-        return roll, pitch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+                    (-a * wn * wn * math.sin(ph), 0.0, 0.0), centripetal)
+        return roll, pitch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), centripetal
 
     def _sample(self) -> None:
-        roll, pitch, w, wdot = self._attitude()
+        roll, pitch, w, wdot, centripetal = self._attitude()
         seq = self._periods & 0xFF
         since = self._clock_start_us + self.t_us - self._boot_us  # micros() and epoch() from one sum
         t = since & 0xFFFFFFFF
@@ -373,8 +372,7 @@ class SimBoard:
         first = not batch
         # USB's default, one sample a frame without a key: the whole frame from the kernel, sent at once
         alone = first and self._batch_size == 1 and self.key is None
-        piece = self.sensor.piece(roll, pitch, w, wdot, self.horizontal.centripetal_m_s2(self._surge_m_s()),
-                                  seq=seq, t_us=t, prev_t_us=-1 if first else self._batch_t_us, seal=alone)
+        piece = self.sensor.piece(roll, pitch, w, wdot, centripetal, seq=seq, t_us=t, prev_t_us=-1 if first else self._batch_t_us, seal=alone)
         if not self._streaming():  # read all the same: the noise generator moves on
             self._batch = []
             return

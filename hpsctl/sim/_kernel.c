@@ -12,7 +12,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 4 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 5 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -525,10 +525,40 @@ static PyTypeObject ImuKernelType = {
     .tp_methods = ImuKernel_methods,
 };
 
+/* ---- the firmware's COMMAND ----------------------------------------------------------------------- */
+
+#define COMMAND_TYPE 0x10
+#define COMMAND_AUTH 0x80
+#define COMMAND_BYTES 12 /* type u8, flags u8, counter u32, port i16, starboard i16, CRC u16 */
+
+static long get_i16(const unsigned char *b) {
+    long v = (long)b[0] | ((long)b[1] << 8);
+    return v >= 0x8000 ? v - 0x10000 : v;
+}
+
+/* plain_command(raw) -> (flags, counter, port_cdeg, starboard_cdeg) for a whole, unsigned COMMAND (its length, type
+ * and CRC right, no AUTH flag); None for any other bytes, which protocol.decode then judges (FirmwareCore.on_frame) */
+static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
+    char *data;
+    Py_ssize_t n;
+    if (PyBytes_AsStringAndSize(raw, &data, &n) < 0) return NULL;
+    const unsigned char *b = (const unsigned char *)data;
+    if (n != COMMAND_BYTES || b[0] != COMMAND_TYPE || (b[1] & COMMAND_AUTH)) Py_RETURN_NONE;
+    if (crc16(b, COMMAND_BYTES - 2) != ((unsigned int)b[10] | ((unsigned int)b[11] << 8))) Py_RETURN_NONE;
+    unsigned long counter = (unsigned long)b[2] | ((unsigned long)b[3] << 8) | ((unsigned long)b[4] << 16)
+                            | ((unsigned long)b[5] << 24);
+    return Py_BuildValue("(ikll)", (int)b[1], counter, get_i16(b + 6), get_i16(b + 8));
+}
+
+static PyMethodDef module_methods[] = {
+    {"plain_command", (PyCFunction)plain_command, METH_O, "an unsigned COMMAND's fields, or None"},
+    {NULL, NULL, 0, NULL},
+};
+
 /* ---- the module -------------------------------------------------------------------------------- */
 
 static struct PyModuleDef kernel_module = {
-    PyModuleDef_HEAD_INIT, "hpsctl.sim._kernel", "The simulated board's physics, compiled", -1, NULL,
+    PyModuleDef_HEAD_INIT, "hpsctl.sim._kernel", "The simulated board's physics, compiled", -1, module_methods,
     NULL, NULL, NULL, NULL,
 };
 

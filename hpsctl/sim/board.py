@@ -372,7 +372,8 @@ class SimBoard:
         first = not batch
         # USB's default, one sample a frame without a key: the whole frame from the kernel, sent at once
         alone = first and self._batch_size == 1 and self.key is None
-        piece = self.sensor.piece(roll, pitch, w, wdot, centripetal, seq=seq, t_us=t, prev_t_us=-1 if first else self._batch_t_us, seal=alone)
+        piece = self.sensor.piece(roll, pitch, w, wdot, centripetal, seq=seq, t_us=t,
+                                  prev_t_us=-1 if first else self._batch_t_us, seal=alone)
         if not self._streaming():  # read all the same: the noise generator moves on
             self._batch = []
             return

@@ -19,6 +19,7 @@ from enum import Enum
 
 from hpsctl.core import protocol as p
 from hpsctl.core.limits import clamp_abs
+from hpsctl.sim import kernel
 
 __all__ = ["FirmwareCore", "Outcome", "Reply"]
 
@@ -79,6 +80,7 @@ class FirmwareCore:
         self.crc_errors = 0
         self.rejected = 0
         self.refusal = p.Refusal.NONE
+        self._plain_command = None if kernel.compiled is None else kernel.compiled.plain_command
 
     @property
     def keyed(self) -> bool:
@@ -108,6 +110,13 @@ class FirmwareCore:
         return tag is not None and p.verify(raw, self.key, self.session_nonce)
 
     def on_frame(self, raw: bytes, now_us: int, origin: object = 0) -> Outcome:
+        # An unsigned COMMAND whose length, type and CRC are right, read by the compiled kernel: the board's
+        # ~100 a second skip protocol.decode's frozen Command. Any other bytes go to protocol.decode.
+        plain = None if self._plain_command is None else self._plain_command(raw)
+        if plain is not None:
+            flags, counter, port, stbd = plain
+            return self._on_command(raw, now_us, origin, flags=flags, counter=counter, port_cdeg=port,
+                                    starboard_cdeg=stbd, tag=None)
         try:
             frame = p.decode(raw)
         except p.FrameError as e:
@@ -118,16 +127,21 @@ class FirmwareCore:
             return self._on_open(frame, raw, now_us, origin)
         if not isinstance(frame, p.Command):
             return self._refuse("not a host frame")
-        close = bool(frame.flags & _CLOSE_BIT)
-        refused = self._refused_command(frame, raw, origin, close=close)
+        return self._on_command(raw, now_us, origin, flags=frame.flags, counter=frame.counter,
+                                port_cdeg=frame.port_cdeg, starboard_cdeg=frame.starboard_cdeg, tag=frame.tag)
+
+    def _on_command(self, raw: bytes, now_us: int, origin: object, *, flags: int, counter: int, port_cdeg: int,
+                    starboard_cdeg: int, tag: bytes | None) -> Outcome:
+        close = bool(flags & _CLOSE_BIT)
+        refused = self._refused_command(raw, origin, counter=counter, tag=tag, close=close)
         if refused is not None:
             return refused
-        self.last_counter = frame.counter
+        self.last_counter = counter
         self.session_frame_us = now_us
-        if abs(frame.port_cdeg) > p.CDEG_LIMIT or abs(frame.starboard_cdeg) > p.CDEG_LIMIT:
+        if abs(port_cdeg) > p.CDEG_LIMIT or abs(starboard_cdeg) > p.CDEG_LIMIT:
             return self._refuse("range")
         if close:  # before the override: the fins go neutral either way, and the host must hear so
-            self.applied_counter = frame.counter
+            self.applied_counter = counter
             self.commanded = True
             self.port_cdeg = self.starboard_cdeg = 0
             self.last_valid_us = None
@@ -135,35 +149,33 @@ class FirmwareCore:
             return _CLOSED
         if self.override:
             return _OVERRIDE
-        self._apply(frame, now_us)
-        return _APPLIED
-
-    def _refused_command(self, frame: p.Command, raw: bytes, origin: object, *, close: bool) -> Outcome | None:
-        """The refusal of a COMMAND that is not this session's next authentic one; None for one that is."""
-        # The cheap checks before the tag (docs/protocol.md, "Board rules" 8 to 13): they change nothing and
-        # answer nothing, so the firmware spends no HMAC on a forged frame that fails one.
-        if self.key_error or (self.key is not None and frame.tag is None):
-            return self._refuse("auth")
-        if origin != self.session_origin or not self.session:
-            if close and not self._authentic(raw, frame.tag):
-                return self._refuse("auth")  # a forged CLOSE gets no STATUS
-            return self._refuse("no_session", Reply.STATUS if close else Reply.NONE)
-        if frame.counter <= self.last_counter:
-            return self._refuse("stale")
-        if not self._authentic(raw, frame.tag):
-            return self._refuse("auth")
-        return None
-
-    def _apply(self, frame: p.Command, now_us: int) -> None:
-        self.applied_counter = frame.counter
+        self.applied_counter = counter
         self.commanded = True
-        if frame.flags & _NEUTRAL_BIT:
+        if flags & _NEUTRAL_BIT:
             self.port_cdeg = self.starboard_cdeg = 0
         else:
             lim = self.fin_limit_cdeg
-            self.port_cdeg = round(clamp_abs(frame.port_cdeg, lim))
-            self.starboard_cdeg = round(clamp_abs(frame.starboard_cdeg, lim))
+            self.port_cdeg = round(clamp_abs(port_cdeg, lim))
+            self.starboard_cdeg = round(clamp_abs(starboard_cdeg, lim))
         self.last_valid_us = now_us
+        return _APPLIED
+
+    def _refused_command(self, raw: bytes, origin: object, *, counter: int, tag: bytes | None,
+                         close: bool) -> Outcome | None:
+        """The refusal of a COMMAND that is not this session's next authentic one; None for one that is."""
+        # The cheap checks before the tag (docs/protocol.md, "Board rules" 8 to 13): they change nothing and
+        # answer nothing, so the firmware spends no HMAC on a forged frame that fails one.
+        if self.key_error or (self.key is not None and tag is None):
+            return self._refuse("auth")
+        if origin != self.session_origin or not self.session:
+            if close and not self._authentic(raw, tag):
+                return self._refuse("auth")  # a forged CLOSE gets no STATUS
+            return self._refuse("no_session", Reply.STATUS if close else Reply.NONE)
+        if counter <= self.last_counter:
+            return self._refuse("stale")
+        if not self._authentic(raw, tag):
+            return self._refuse("auth")
+        return None
 
     def _on_open(self, frame: p.Open, raw: bytes, now_us: int, origin: object) -> Outcome:
         # Every OPEN of this version is answered with a HELLO, refused ones too: the host learns the

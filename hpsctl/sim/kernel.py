@@ -12,7 +12,7 @@ from types import ModuleType
 
 __all__ = ["description"]
 
-API = 4  # _kernel.c's API: a build of another one is not used
+API = 5  # _kernel.c's API: a build of another one is not used
 
 
 def _load() -> ModuleType | None:

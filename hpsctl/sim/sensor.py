@@ -144,8 +144,9 @@ class ImuSensor:
         time step from `prev_t_us`; with `seal`, a head made a whole one-sample frame (its CRC appended). The
         compiled kernel reads and packs in one call (docs/benchmarks.md, "Where a `--fast` tick goes")."""
         if self._compiled is not None:
-            return self._compiled.piece(roll_rad, pitch_rad, w[0], w[1], w[2], wdot[0], wdot[1], wdot[2],
-                                        centripetal_m_s2, seq, t_us, prev_t_us, seal)
+            piece: bytes = self._compiled.piece(roll_rad, pitch_rad, w[0], w[1], w[2], wdot[0], wdot[1], wdot[2],
+                                                centripetal_m_s2, seq, t_us, prev_t_us, seal)
+            return piece
         counts = self.read(roll_rad, pitch_rad, w, wdot, centripetal_m_s2)
         if prev_t_us >= 0:
             dt = (t_us - prev_t_us) & 0xFFFFFFFF

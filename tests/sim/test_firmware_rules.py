@@ -7,16 +7,26 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
+from hpsctl.sim import kernel
 from hpsctl.sim.firmware import FirmwareCore, Reply
 
 
-def test_board_rule_vectors(vectors: dict[str, Any]) -> None:
+@pytest.mark.parametrize("pure", [False, True])
+def test_board_rule_vectors(vectors: dict[str, Any], pure: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Both ways the firmware reads a COMMAND: the compiled kernel's (an unsigned, whole one) and protocol.decode."""
+    if pure:
+        monkeypatch.setattr(kernel, "compiled", None)
+    elif kernel.compiled is None:
+        pytest.skip("the simulator's C kernel is not built here")
     assert len(vectors["board_rules"]) >= 6
     seen_outcomes = set()
     for case in vectors["board_rules"]:
         key = bytes.fromhex(case["key_hex"]) if case["key_hex"] else None
         core = FirmwareCore(fin_limit_cdeg=case["fin_limit_cdeg"], failsafe_us=case["failsafe_ms"] * 1000, key=key,
                             session_nonce=case["session_nonce"], key_error=case.get("key_error", False))
+        assert (core._plain_command is None) == pure
         timeout_us = case.get("session_timeout_ms", 0) * 1000
         for step in case["steps"]:
             now = step["t_ms"] * 1000

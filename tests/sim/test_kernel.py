@@ -178,14 +178,14 @@ def _frames_of_pieces(sensor: ImuSensor, twin: ImuSensor, motion: random.Random,
     pieces, want, prev = [], [], -1
     for k in range(samples):
         roll, pitch = motion.uniform(-1.6, 1.6), motion.choice([0.0, motion.uniform(-0.5, 0.5)])
-        w = tuple(motion.uniform(-2, 2) * (60.0 if k == 2 else 1.0) for _ in "xyz")  # one saturates
-        wdot = tuple(motion.uniform(-20, 20) for _ in "xyz")
+        w: Any = tuple(motion.uniform(-2, 2) * (60.0 if k == 2 else 1.0) for _ in "xyz")  # one saturates
+        wdot: Any = tuple(motion.uniform(-20, 20) for _ in "xyz")
         c = motion.choice([0.0, motion.uniform(-1, 1)])
         t = (t_us + k * step_us) & 0xFFFFFFFF
         alone = samples == 1 and key is None
         pieces.append(sensor.piece(roll, pitch, w, wdot, c, seq=(seq + k) & 0xFF, t_us=t, prev_t_us=prev,
                                    seal=alone))
-        want.append(p.ImuSample((seq + k) & 0xFF, t, *twin.read(roll, pitch, w, wdot, c)))  # type: ignore[arg-type]
+        want.append(p.ImuSample((seq + k) & 0xFF, t, *twin.read(roll, pitch, w, wdot, c)))
         prev = t
     body = b"".join(pieces)
     if samples == 1 and key is None:
@@ -240,6 +240,38 @@ def test_the_kernels_imu_pieces_are_the_pythons_bit_for_bit(monkeypatch: pytest.
         assert compiled.piece(*args, **kw) == pure.piece(*args, **kw), kw
     assert compiled.rng_state() == pure.rng_state()
     for sensor in (compiled, pure):
-        with pytest.raises(ValueError, match="65.536 ms"):
+        with pytest.raises(ValueError, match=r"65\.536 ms"):
             sensor.piece(0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, seq=1, t_us=0x10000, prev_t_us=0,
                          seal=False)
+
+
+@needs_kernel
+def test_the_kernels_plain_command_is_protocols_decode_of_an_unsigned_command() -> None:
+    """Fields for exactly the frames protocol.decode reads as an unsigned COMMAND, None for every other: signed
+    ones, other types, a bit flipped anywhere (CRC), a byte short or over; negative deflections, large counters."""
+    from hpsctl.core import protocol as p
+
+    plain = kernel.compiled.plain_command  # type: ignore[union-attr]
+    rng = random.Random(4)
+    frames = [p.encode_open(challenge=7), p.encode_command(3, 1, 2, key=b"k" * 16, nonce=9)]
+    for _ in range(3000):
+        flags = rng.choice([0, int(p.CommandFlag.NEUTRAL), int(p.CommandFlag.CLOSE), rng.randrange(0x80)])
+        raw = p.encode_command(rng.choice([0, 1, rng.getrandbits(32)]), rng.randrange(-32768, 32768),
+                               rng.randrange(-32768, 32768), flags)
+        frames.append(raw)
+        k = rng.randrange(len(raw))
+        frames.append(raw[:k] + bytes([raw[k] ^ (1 << rng.randrange(8))]) + raw[k + 1:])
+        frames.append(raw[:rng.randrange(len(raw))])
+        frames.append(raw + bytes([rng.randrange(256)]))
+    decoded = 0
+    for raw in frames:
+        try:
+            frame = p.decode(raw)
+        except p.FrameError:
+            frame = None
+        if isinstance(frame, p.Command) and frame.tag is None:
+            assert plain(raw) == (frame.flags, frame.counter, frame.port_cdeg, frame.starboard_cdeg), raw.hex()
+            decoded += 1
+        else:
+            assert plain(raw) is None, raw.hex()
+    assert decoded == 3000  # the unchanged ones: the CRC catches every single flipped bit

@@ -1,5 +1,6 @@
-/* The simulated board's per-step physics in C: the roll plant's RK4 step with its fin model, and the IMU's
- * reading with its noise (hpsctl/sim/kernel.py loads it; docs/benchmarks.md, "The simulator's kernel").
+/* The simulated board's per-step work in C: the roll plant's RK4 step with its fin model and the surge, the IMU's
+ * reading with its noise and its bytes in an IMU frame, and the firmware's read of an unsigned COMMAND
+ * (hpsctl/sim/kernel.py loads it; docs/benchmarks.md, "The simulator's kernel").
  *
  * Each function is the same arithmetic, in the same order, as the Python it stands in for (RollPlant's
  * integrator in plant.py, ImuSensor.read in sensor.py, random.Random's gauss for the noise), so both give the

@@ -248,7 +248,8 @@ def test_the_kernels_imu_pieces_are_the_pythons_bit_for_bit(monkeypatch: pytest.
 @needs_kernel
 def test_the_kernels_plain_command_is_protocols_decode_of_an_unsigned_command() -> None:
     """Fields for exactly the frames protocol.decode reads as an unsigned COMMAND, None for every other: signed
-    ones, other types, a bit flipped anywhere (CRC), a byte short or over; negative deflections, large counters."""
+    ones, other types, a bit flipped anywhere (CRC), a byte short or over, the AUTH flag without a tag; negative
+    deflections, large counters."""
     from hpsctl.core import protocol as p
 
     plain = kernel.compiled.plain_command  # type: ignore[union-attr]
@@ -263,6 +264,7 @@ def test_the_kernels_plain_command_is_protocols_decode_of_an_unsigned_command() 
         frames.append(raw[:k] + bytes([raw[k] ^ (1 << rng.randrange(8))]) + raw[k + 1:])
         frames.append(raw[:rng.randrange(len(raw))])
         frames.append(raw + bytes([rng.randrange(256)]))
+        frames.append(p.seal(bytes([raw[0], raw[1] | 0x80]) + raw[2:-2]))  # AUTH without its tag: bad_length
     decoded = 0
     for raw in frames:
         try:

@@ -1,5 +1,6 @@
-/* The simulated board's per-step physics in C: the roll plant's RK4 step with its fin model, and the IMU's
- * reading with its noise (hpsctl/sim/kernel.py loads it; docs/benchmarks.md, "The simulator's kernel").
+/* The simulated board's per-step work in C: the roll plant's RK4 step with its fin model and the surge, the IMU's
+ * reading with its noise and its bytes in an IMU frame, and the firmware's read of an unsigned COMMAND
+ * (hpsctl/sim/kernel.py loads it; docs/benchmarks.md, "The simulator's kernel").
  *
  * Each function is the same arithmetic, in the same order, as the Python it stands in for (RollPlant's
  * integrator in plant.py, ImuSensor.read in sensor.py, random.Random's gauss for the noise), so both give the
@@ -12,7 +13,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 3 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 5 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -132,15 +133,11 @@ static PyObject *RollKernel_accel(RollKernel *self, PyObject *const *args, Py_ss
 
 static double clamp_move(double d, double low, double high) { return d < low ? low : d > high ? high : d; }
 
-/* step(n, h, max_move, port_target, stbd_target, m_ext, speed, port, stbd, roll, rate, y1, y2) -> (port, stbd,
- * roll, rate, y1, y2): RollPlant._rk4_substeps's loop of n RK4 substeps of h, the servos slewing at max_move a
- * substep */
-static PyObject *RollKernel_step(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[13];
-    if (doubles(args, nargs, 13, a, "step") < 0) return NULL;
-    long n = (long)a[0];
-    double h = a[1], max_move = a[2], port_t = a[3], stbd_t = a[4], m = a[5], speed = a[6];
-    double port = a[7], stbd = a[8], x = a[9], v = a[10], y1 = a[11], y2 = a[12];
+/* RollPlant._rk4_substeps's loop of n RK4 substeps of h, the servos slewing at max_move a substep: st = (port, stbd,
+ * roll, rate, y1, y2) in, and after them */
+static void substeps(const RollKernel *self, long n, double h, double max_move, double port_t, double stbd_t,
+                     double m, double speed, double *st) {
+    double port = st[0], stbd = st[1], x = st[2], v = st[3], y1 = st[4], y2 = st[5];
     double half_h = 0.5 * h, sixth_h = h / 6.0, low = -max_move, half_move = 0.5 * max_move;
     double k1[3], k2[3], k3[3], k4[3];
     for (long i = 0; i < n; i++) {
@@ -167,7 +164,12 @@ static PyObject *RollKernel_step(RollKernel *self, PyObject *const *args, Py_ssi
         port = port_end;
         stbd = stbd_end;
     }
-    return Py_BuildValue("(dddddd)", port, stbd, x, v, y1, y2);
+    st[0] = port;
+    st[1] = stbd;
+    st[2] = x;
+    st[3] = v;
+    st[4] = y1;
+    st[5] = y2;
 }
 
 /* core/surge.py's surge_accel_m_s2, for a power > 0 where it reaches static_thrust_n */
@@ -186,21 +188,36 @@ static double surge_accel(const RollKernel *k, double power, double v) {
     return (thrust - k->drag_factor * v * fabs(v)) / k->surge_mass;
 }
 
-/* surge(dt, power, speed) -> speed: core.surge.Surge.step (the midpoint rule, never below zero) */
-static PyObject *RollKernel_surge(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[3];
-    if (doubles(args, nargs, 3, a, "surge") < 0) return NULL;
-    double dt = a[0], power = a[1], v = a[2];
+/* core.surge.Surge.step: the midpoint rule, never below zero */
+static double surge_next(const RollKernel *self, double dt, double power, double v) {
     double mid = v + 0.5 * dt * surge_accel(self, power, v);
     mid = mid > 0.0 ? mid : 0.0; /* Python's max(0.0, x): 0.0 unless x > 0.0 (a NaN too) */
     double next = v + dt * surge_accel(self, power, mid);
-    return PyFloat_FromDouble(next > 0.0 ? next : 0.0);
+    return next > 0.0 ? next : 0.0;
+}
+
+/* advance(dt, max_substep, servo_rate, port_target, stbd_target, m_ext, power, speed, port, stbd, roll, rate, y1,
+ * y2) -> (port, stbd, roll, rate, y1, y2, speed): RollPlant.step in one call, its roll split into RK4 substeps of
+ * at most max_substep at the speed at the start, then the surge on `power` (a NaN: the speed held) */
+static PyObject *RollKernel_advance(RollKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[14];
+    if (doubles(args, nargs, 14, a, "advance") < 0) return NULL;
+    double dt = a[0], power = a[6], speed = a[7];
+    double q = ceil(dt / a[1] - 1e-9); /* _roll_step's max(1, math.ceil(dt / _MAX_STEP_S - 1e-9)) */
+    if (!(q < 2147483647.0)) { /* math.ceil raises for a NaN or an infinity */
+        PyErr_SetString(PyExc_ValueError, "a step of no finite length");
+        return NULL;
+    }
+    long n = q < 1.0 ? 1 : (long)q;
+    double h = dt / (double)n;
+    substeps(self, n, h, a[2] * h, a[3], a[4], a[5], speed, a + 8);
+    if (!isnan(power)) speed = surge_next(self, dt, power, speed);
+    return Py_BuildValue("(ddddddd)", a[8], a[9], a[10], a[11], a[12], a[13], speed);
 }
 
 static PyMethodDef RollKernel_methods[] = {
-    {"surge", (PyCFunction)(void (*)(void))RollKernel_surge, METH_FASTCALL, "one surge step"},
     {"accel", (PyCFunction)(void (*)(void))RollKernel_accel, METH_FASTCALL, "roll_accel at a state"},
-    {"step", (PyCFunction)(void (*)(void))RollKernel_step, METH_FASTCALL, "n RK4 substeps"},
+    {"advance", (PyCFunction)(void (*)(void))RollKernel_advance, METH_FASTCALL, "RollPlant.step: roll and surge"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -390,10 +407,9 @@ static void mat_vec(const double *m, const double *v, double *out) {
 
 #define G0_M_S2 9.80665
 
-/* read(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal) -> (gx, gy, gz, ax, ay, az) counts */
-static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
-    double a[9];
-    if (doubles(args, nargs, 9, a, "read") < 0) return NULL;
+/* ImuSensor.read's arithmetic on a[0..8] = (roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal): the six
+ * counts (gx, gy, gz, ax, ay, az) */
+static int reading(ImuKernel *self, const double *a, long *out) {
     double roll = a[0], pitch = a[1], w[3] = {a[2], a[3], a[4]}, wdot[3] = {a[5], a[6], a[7]}, c = a[8];
     double tangential[3], ww[3], centripetal[3], acc[3], f[3], fb[3], wb[3];
     cross(wdot, self->lever, tangential);
@@ -410,19 +426,91 @@ static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize
     mat_vec(self->m, w, wb);
     double n[6];
     for (int i = 0; i < 6; i++) n[i] = gauss(self);
-    long out[6];
     double gn = self->gyro_noise, an = self->accel_noise, kg = self->gyro_lsb, ka = self->accel_lsb;
     for (int i = 0; i < 3; i++) {
-        if (count((wb[i] + self->bias[i] + gn * n[i]) / kg, &out[i]) < 0) return NULL;
+        if (count((wb[i] + self->bias[i] + gn * n[i]) / kg, &out[i]) < 0) return -1;
     }
     for (int i = 0; i < 3; i++) {
-        if (count((self->scale[i] * fb[i] + self->offset[i] + an * n[3 + i]) / ka, &out[3 + i]) < 0) return NULL;
+        if (count((self->scale[i] * fb[i] + self->offset[i] + an * n[3 + i]) / ka, &out[3 + i]) < 0) return -1;
     }
+    return 0;
+}
+
+/* read(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal) -> (gx, gy, gz, ax, ay, az) counts */
+static PyObject *ImuKernel_read(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[9];
+    long out[6];
+    if (doubles(args, nargs, 9, a, "read") < 0 || reading(self, a, out) < 0) return NULL;
     return Py_BuildValue("(llllll)", out[0], out[1], out[2], out[3], out[4], out[5]);
+}
+
+#define IMU_TYPE 0x02
+#define IMU_HEAD_BYTES 18 /* docs/protocol.md's IMU frame: type u8, seq u8, t_us u32, six i16 */
+#define IMU_NEXT_BYTES 14 /* each later sample: dt_us u16, six i16 */
+
+static void put_u16(unsigned char *b, unsigned long v) {
+    b[0] = (unsigned char)(v & 0xFF);
+    b[1] = (unsigned char)((v >> 8) & 0xFF);
+}
+
+/* CRC-16/CCITT-FALSE, as protocol.crc16 (binascii.crc_hqx from 0xFFFF) */
+static unsigned int crc16(const unsigned char *b, size_t n) {
+    unsigned int crc = 0xFFFF;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= (unsigned int)b[i] << 8;
+        for (int k = 0; k < 8; k++) crc = crc & 0x8000 ? ((crc << 1) ^ 0x1021) & 0xFFFF : (crc << 1) & 0xFFFF;
+    }
+    return crc;
+}
+
+/* piece(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal, seq, t_us, prev_t_us, seal) -> bytes: one
+ * reading as its part of an IMU frame (ImuSensor.piece): a frame's head (prev_t_us < 0) or a later sample (its
+ * time step from prev_t_us); with seal, a head made a whole one-sample frame (its CRC appended) */
+static PyObject *ImuKernel_piece(ImuKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    double a[9];
+    long out[6];
+    if (nargs != 13) {
+        PyErr_Format(PyExc_TypeError, "piece takes 13 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    if (doubles(args, 9, 9, a, "piece") < 0) return NULL;
+    long long seq = PyLong_AsLongLong(args[9]), t_us = PyLong_AsLongLong(args[10]);
+    long long prev_t_us = PyLong_AsLongLong(args[11]);
+    int seal = PyObject_IsTrue(args[12]);
+    if (PyErr_Occurred() || seal < 0 || reading(self, a, out) < 0) return NULL;
+    unsigned char b[IMU_HEAD_BYTES + 2];
+    unsigned char *counts;
+    size_t size;
+    if (prev_t_us < 0) {
+        unsigned long t = (unsigned long)(t_us & 0xFFFFFFFF);
+        b[0] = IMU_TYPE;
+        b[1] = (unsigned char)(seq & 0xFF);
+        put_u16(b + 2, t & 0xFFFF);
+        put_u16(b + 4, t >> 16);
+        counts = b + 6;
+        size = IMU_HEAD_BYTES;
+    } else {
+        long long dt = (t_us - prev_t_us) & 0xFFFFFFFF;
+        if (dt > 0xFFFF) {
+            PyErr_SetString(PyExc_ValueError, "batched samples must be < 65.536 ms apart");
+            return NULL;
+        }
+        put_u16(b, (unsigned long)dt);
+        counts = b + 2;
+        size = IMU_NEXT_BYTES;
+        seal = 0;
+    }
+    for (int i = 0; i < 6; i++) put_u16(counts + 2 * i, (unsigned long)(out[i] & 0xFFFF));
+    if (seal) {
+        put_u16(b + size, crc16(b, size));
+        size += 2;
+    }
+    return PyBytes_FromStringAndSize((const char *)b, (Py_ssize_t)size);
 }
 
 static PyMethodDef ImuKernel_methods[] = {
     {"read", (PyCFunction)(void (*)(void))ImuKernel_read, METH_FASTCALL, "one reading, as raw counts"},
+    {"piece", (PyCFunction)(void (*)(void))ImuKernel_piece, METH_FASTCALL, "one reading, as its IMU frame's bytes"},
     {"getstate", (PyCFunction)ImuKernel_getstate, METH_NOARGS, "the noise generator's random.Random state"},
     {NULL, NULL, 0, NULL},
 };
@@ -438,10 +526,40 @@ static PyTypeObject ImuKernelType = {
     .tp_methods = ImuKernel_methods,
 };
 
+/* ---- the firmware's COMMAND ----------------------------------------------------------------------- */
+
+#define COMMAND_TYPE 0x10
+#define COMMAND_AUTH 0x80
+#define COMMAND_BYTES 12 /* type u8, flags u8, counter u32, port i16, starboard i16, CRC u16 */
+
+static long get_i16(const unsigned char *b) {
+    long v = (long)b[0] | ((long)b[1] << 8);
+    return v >= 0x8000 ? v - 0x10000 : v;
+}
+
+/* plain_command(raw) -> (flags, counter, port_cdeg, starboard_cdeg) for a whole, unsigned COMMAND (its length, type
+ * and CRC right, no AUTH flag); None for any other bytes, which protocol.decode then judges (FirmwareCore.on_frame) */
+static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
+    char *data;
+    Py_ssize_t n;
+    if (PyBytes_AsStringAndSize(raw, &data, &n) < 0) return NULL;
+    const unsigned char *b = (const unsigned char *)data;
+    if (n != COMMAND_BYTES || b[0] != COMMAND_TYPE || (b[1] & COMMAND_AUTH)) Py_RETURN_NONE;
+    if (crc16(b, COMMAND_BYTES - 2) != ((unsigned int)b[10] | ((unsigned int)b[11] << 8))) Py_RETURN_NONE;
+    unsigned long counter = (unsigned long)b[2] | ((unsigned long)b[3] << 8) | ((unsigned long)b[4] << 16)
+                            | ((unsigned long)b[5] << 24);
+    return Py_BuildValue("(ikll)", (int)b[1], counter, get_i16(b + 6), get_i16(b + 8));
+}
+
+static PyMethodDef module_methods[] = {
+    {"plain_command", (PyCFunction)plain_command, METH_O, "an unsigned COMMAND's fields, or None"},
+    {NULL, NULL, 0, NULL},
+};
+
 /* ---- the module -------------------------------------------------------------------------------- */
 
 static struct PyModuleDef kernel_module = {
-    PyModuleDef_HEAD_INIT, "hpsctl.sim._kernel", "The simulated board's physics, compiled", -1, NULL,
+    PyModuleDef_HEAD_INIT, "hpsctl.sim._kernel", "The simulated board's physics, compiled", -1, module_methods,
     NULL, NULL, NULL, NULL,
 };
 

@@ -75,7 +75,7 @@ def test_the_kernels_rk4_and_surge_steps_are_the_pythons_bit_for_bit(monkeypatch
     compiled = RollPlant(cfg.vehicle, cfg.fins, 3.0)
     _pure(monkeypatch)
     pure = RollPlant(cfg.vehicle, cfg.fins, 3.0)
-    assert compiled._substeps != pure._substeps  # the one compiled, the other the Python
+    assert compiled._advance is not None and pure._advance is None  # the one compiled, the other the Python
     rng = random.Random(5)
     for i in range(3000):
         dt, m = rng.uniform(1e-5, 0.012), rng.uniform(-40, 40)
@@ -98,8 +98,8 @@ def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
     from hpsctl.core.surge import Surge
 
     cfg = load_config()
-    compiled = RollPlant(cfg.vehicle, cfg.fins)._surge_step
-    assert compiled is not None
+    advance = RollPlant(cfg.vehicle, cfg.fins)._advance
+    assert advance is not None
     rng = random.Random(8)
     for _ in range(20000):
         dt = rng.choice([rng.uniform(1e-5, 0.012), rng.uniform(0.1, 100.0)])
@@ -107,7 +107,8 @@ def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
         speed = rng.choice([0.0, rng.uniform(0.0, 1e-3), rng.uniform(0.0, 3.0), rng.uniform(3.0, 30.0)])
         surge = Surge(cfg.vehicle, speed)
         surge.step(dt, power)
-        assert compiled(dt, power, speed).hex() == surge.speed_m_s.hex(), (dt, power, speed)
+        assert advance(dt, 0.002, 0.0, 0.0, 0.0, 0.0, power, speed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[6].hex() == \
+            surge.speed_m_s.hex(), (dt, power, speed)
 
 
 @needs_kernel
@@ -162,7 +163,117 @@ def test_a_run_on_the_kernel_is_a_run_on_the_python_row_for_row(monkeypatch: pyt
         rows: list[Any] = []
         log = types.SimpleNamespace(write=rows.append)
         run = simulate_run(cfg, "course", 6.0, seed=4, log=log)
-        assert (run.board.plant._substeps == run.board.plant._rk4_substeps) == pure
+        assert (run.board.plant._advance is None) == pure
         runs.append(([{k: v for k, v in r._asdict().items() if k != "detail"} for r in rows], run.summary))
     assert len(runs[0][0]) > 1000
     assert runs[0] == runs[1]
+
+
+def _frames_of_pieces(sensor: ImuSensor, twin: ImuSensor, motion: random.Random, *, samples: int, seq: int,
+                      t_us: int, step_us: int, key: bytes | None) -> tuple[bytes, list[Any]]:
+    """One IMU frame built of `sensor.piece`s as the simulated board builds it, and its samples as `twin.read`
+    gives them (a sensor like it, from the same generator state)."""
+    from hpsctl.core import protocol as p
+
+    pieces, want, prev = [], [], -1
+    for k in range(samples):
+        roll, pitch = motion.uniform(-1.6, 1.6), motion.choice([0.0, motion.uniform(-0.5, 0.5)])
+        w: Any = tuple(motion.uniform(-2, 2) * (60.0 if k == 2 else 1.0) for _ in "xyz")  # one saturates
+        wdot: Any = tuple(motion.uniform(-20, 20) for _ in "xyz")
+        c = motion.choice([0.0, motion.uniform(-1, 1)])
+        t = (t_us + k * step_us) & 0xFFFFFFFF
+        alone = samples == 1 and key is None
+        pieces.append(sensor.piece(roll, pitch, w, wdot, c, seq=(seq + k) & 0xFF, t_us=t, prev_t_us=prev,
+                                   seal=alone))
+        want.append(p.ImuSample((seq + k) & 0xFF, t, *twin.read(roll, pitch, w, wdot, c)))
+        prev = t
+    body = b"".join(pieces)
+    if samples == 1 and key is None:
+        return body, want
+    return p.seal(body if key is None else body + p.auth_tag(key, 7, body, 3)), want
+
+
+@pytest.mark.parametrize("pure", [False, True])
+@pytest.mark.parametrize(("samples", "seq", "t_us", "key"), [
+    (1, 0, 1000, None), (1, 255, 0xFFFFFFF0, b"k" * 16), (3, 254, 0xFFFFD000, None), (16, 0, 0, None),
+    (16, 250, 0xFFFFFF00, b"k" * 16)])
+def test_an_imu_frame_of_the_sensors_pieces_is_protocols_frame_of_its_readings(
+        pure: bool, samples: int, seq: int, t_us: int, key: bytes | None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The board sends frames of `ImuSensor.piece`s (the kernel's bytes, where built): byte for byte what
+    protocol.encode_imu (held to tests/vectors/) makes of the same readings, seq and board time wrapping, a frame
+    of sixteen, signed or not; and the station's decoder reads the readings back."""
+    from hpsctl.core import protocol as p
+
+    if pure:
+        _pure(monkeypatch)
+    elif kernel.compiled is None:
+        pytest.skip("the simulator's C kernel is not built here")
+    cfg = load_config(overrides=["mounting.lever_arm_m=[0.02, -0.05, 0.11]", "sim.sensor.gyro_bias_dps=[0.3, -1, 2]"])
+    sensor, twin = (ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(samples + seq), (1.5, -2.0, 3.0))
+                    for _ in "st")
+    assert (sensor._compiled is None) == pure
+    twin._compiled = None  # its own Python's read
+    frame, want = _frames_of_pieces(sensor, twin, random.Random(seq), samples=samples, seq=seq, t_us=t_us,
+                                    step_us=9615, key=key)
+    assert frame == p.encode_imu(want, key=key, nonce=7, epoch=3)
+    assert any(c in (32767, -32768) for s in want for c in s[2:]) == (samples > 2)
+    decoded = p.decode(frame)
+    assert list(decoded.samples) == want  # type: ignore[union-attr]
+
+
+@needs_kernel
+def test_the_kernels_imu_pieces_are_the_pythons_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Heads, sealed heads and later samples, and the noise generator's state after them; a step over 65.535 ms
+    refused by both, as encode_imu refuses it."""
+    cfg = load_config()
+    compiled = ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(2))
+    _pure(monkeypatch)
+    pure = ImuSensor(cfg.sim.sensor, cfg.mounting, random.Random(2))
+    motion = random.Random(9)
+    for _ in range(3000):
+        roll, rate = motion.uniform(-1.6, 1.6), motion.uniform(-3, 3)
+        t = motion.getrandbits(32)
+        prev = motion.choice([-1, (t - motion.randrange(0, 0x10000)) & 0xFFFFFFFF])
+        kw: dict[str, Any] = {"seq": motion.randrange(256), "t_us": t, "prev_t_us": prev,
+                              "seal": motion.random() < 0.5}
+        args: tuple[Any, ...] = (roll, 0.0, (rate, 0.1, -0.2), (motion.uniform(-9, 9), 0.0, 0.0), 0.0)
+        assert compiled.piece(*args, **kw) == pure.piece(*args, **kw), kw
+    assert compiled.rng_state() == pure.rng_state()
+    for sensor in (compiled, pure):
+        with pytest.raises(ValueError, match=r"65\.536 ms"):
+            sensor.piece(0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, seq=1, t_us=0x10000, prev_t_us=0,
+                         seal=False)
+
+
+@needs_kernel
+def test_the_kernels_plain_command_is_protocols_decode_of_an_unsigned_command() -> None:
+    """Fields for exactly the frames protocol.decode reads as an unsigned COMMAND, None for every other: signed
+    ones, other types, a bit flipped anywhere (CRC), a byte short or over, the AUTH flag without a tag; negative
+    deflections, large counters."""
+    from hpsctl.core import protocol as p
+
+    plain = kernel.compiled.plain_command  # type: ignore[union-attr]
+    rng = random.Random(4)
+    frames = [p.encode_open(challenge=7), p.encode_command(3, 1, 2, key=b"k" * 16, nonce=9)]
+    for _ in range(3000):
+        flags = rng.choice([0, int(p.CommandFlag.NEUTRAL), int(p.CommandFlag.CLOSE), rng.randrange(0x80)])
+        raw = p.encode_command(rng.choice([0, 1, rng.getrandbits(32)]), rng.randrange(-32768, 32768),
+                               rng.randrange(-32768, 32768), flags)
+        frames.append(raw)
+        k = rng.randrange(len(raw))
+        frames.append(raw[:k] + bytes([raw[k] ^ (1 << rng.randrange(8))]) + raw[k + 1:])
+        frames.append(raw[:rng.randrange(len(raw))])
+        frames.append(raw + bytes([rng.randrange(256)]))
+        frames.append(p.seal(bytes([raw[0], raw[1] | 0x80]) + raw[2:-2]))  # AUTH without its tag: bad_length
+    decoded = 0
+    for raw in frames:
+        try:
+            frame = p.decode(raw)
+        except p.FrameError:
+            frame = None
+        if isinstance(frame, p.Command) and frame.tag is None:
+            assert plain(raw) == (frame.flags, frame.counter, frame.port_cdeg, frame.starboard_cdeg), raw.hex()
+            decoded += 1
+        else:
+            assert plain(raw) is None, raw.hex()
+    assert decoded == 3000  # the unchanged ones: the CRC catches every single flipped bit

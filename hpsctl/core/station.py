@@ -239,13 +239,14 @@ class Station:
         self.set_speed_m_s(config.vehicle.speed_m_s)
         self.pilot = PilotInput(speed_m_s=speed_input(config.vehicle.speed_m_s))
         self.estimator = RollEstimator(estimator_settings(config))
-        self.health = LinkHealth()
         self.key = config.link_key
         self.session = HostSession(key=self.key, entropy=entropy,
                                    keyed=self.key is not None if keyed is None else keyed)
         self.settings: SensorSettings | None = None
         self._scaler: Scaler | None = None
         self._clock = BoardClock()
+        self.health = LinkHealth()
+        self._place, self._classify = self._clock.place, self.health.sequence.classify  # bound once: a sample each
         self._period_us = 1e6 / 104.0
         self.stale_after_s = config.loop.stale_after_periods * self.period_s
         self._last_sample_s: float | None = None
@@ -398,28 +399,29 @@ class Station:
 
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         """IMU samples in: placed on the board's time line, scaled, estimated; the estimates they gave."""
+        on_sample = self.on_sample
+        return tuple(e for e in [on_sample(s, t_s) for s in samples] if e is not None)
+
+    def on_sample(self, sample: p.ImuSample, t_s: float) -> Estimate | None:
+        """One IMU sample in (`on_samples`' step: replay's rows hold one each); its estimate, or None for a sample
+        that gave none (before a HELLO, a duplicate, a board time out of line)."""
         scaler = self._scaler
         if scaler is None:
-            self.samples_before_hello += len(samples)
-            return ()
-        out = []
-        place, classify = self._clock.place, self.health.sequence.classify
-        est, health, period = self.estimator, self.health, self._period_us
-        for s in samples:
-            seq, raw_us, gx, gy, gz, ax, ay, az = s  # one unpacking, not eight attribute lookups
-            step, t_us = place(raw_us, t_s)
-            if step is _BACKWARDS or step is _AHEAD:
-                health.implausible_time += 1
-                self.session.board_time_suspect(t_s)
-                continue
-            if classify(seq, raw_us, period) != "new":
-                continue
-            health.samples += 1
-            est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
-            out.append(Estimate(s, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded))
-        if out:
-            self._last_sample_s = t_s
-        return tuple(out)
+            self.samples_before_hello += 1
+            return None
+        seq, raw_us, gx, gy, gz, ax, ay, az = sample  # one unpacking, not eight attribute lookups
+        step, t_us = self._place(raw_us, t_s)
+        if step is _BACKWARDS or step is _AHEAD:
+            self.health.implausible_time += 1
+            self.session.board_time_suspect(t_s)
+            return None
+        if self._classify(seq, raw_us, self._period_us) != "new":
+            return None
+        self.health.samples += 1
+        est = self.estimator
+        est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
+        self._last_sample_s = t_s
+        return Estimate(sample, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded)
 
     def vehicle_rate_rad_s(self, sample: p.ImuSample) -> Vec3:
         """A sample's gyro in the vehicle frame, scaled, mounted and calibrated as the estimator takes it."""
@@ -453,9 +455,13 @@ class Station:
         if status is not None and t_s - session.status_s > STATUS_FRESH_S:
             status = None  # too old to say where the fins are, or whether the board's override is on
         pilot = self.pilot
-        state = mode(may_command=session.may_command, fresh=fresh, open_loop=self.open_loop,
-                     board_override=status is not None and status.override, pilot_override=pilot.override,
-                     autopilot=pilot.autopilot)
+        board_override = status is not None and status.override
+        if fresh and pilot.autopilot and not (self.open_loop or board_override or pilot.override) \
+                and session.may_command:
+            state = _ACTIVE  # what `mode` gives when every input leaves the fins to the controller: most ticks
+        else:
+            state = mode(may_command=session.may_command, fresh=fresh, open_loop=self.open_loop,
+                         board_override=board_override, pilot_override=pilot.override, autopilot=pilot.autopilot)
         if state is _WAITING:
             self._engaged = False
             return Tick(t_s=t_s, state=_WAITING, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=0.0,
@@ -493,8 +499,8 @@ class Station:
                direct: bool, frames: list[bytes]) -> Tick:
         """The command `mode` and the controller chose, made safe to send: the excitation added, a non-finite one
         replaced by neutral, the fins mixed (the mixer's saturation back to the controller), and framed."""
-        engaged = state in ENGAGED
-        excited = self._excited(t_s, state, engaged, delta)
+        engaged = state is _ACTIVE or state is _DEADBAND or state is _SATURATED  # in ENGAGED, without a tuple scan
+        excited = None if self._excite is None else self._excited(t_s, state, engaged, delta)
         exciting = excited is not None and state is _OPEN_LOOP  # the excitation alone moves the fins
         excite = 0.0 if excited is None else excited
         if excited is not None:

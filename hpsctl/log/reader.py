@@ -22,6 +22,7 @@ import csv
 import itertools
 import json
 import math
+import operator
 import re
 import struct
 import sys
@@ -205,33 +206,47 @@ def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
     with f:
         header, line_no = _read_header(f, info)
         columns = _Columns(header)
-        n_cols = len(header)
         order = RowOrder(info)
-        rows_read = 0
-        split_csv = csv.reader
-        for text in f:
-            line_no += 1
-            rows_read += 1
-            if NOT_UTF8 in text:
-                info.bad(line_no, "bytes that are not UTF-8")
-                continue
-            # Sample and command rows never hold quotes: str.split is twice as fast as csv here.
-            row = text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text]))
-            if len(row) != n_cols:
-                info.bad(line_no, f"{len(row)} fields instead of {n_cols}")
-                continue
-            try:
-                rec = columns.read(row)
-            except (ValueError, p.FrameError, struct.error, HpsctlError) as e:
-                info.bad(line_no, f"unreadable value ({e})")
-                continue
-            if rec is None:
-                info.bad(line_no, f"unknown row kind {row[columns.k_i]!r}")
-                continue
-            yield from order.push(rec, line_no, text)
-            if rows_read & 1023 == 0:
-                info.bytes_read += 1024 * info.avg_row_bytes
+        bulk = _Bulk(columns, len(header))
+        while lines := list(itertools.islice(f, CHUNK_LINES)):
+            rows = bulk.rows(lines)
+            through = None if rows is None else order.push_run(rows, line_no + len(lines), lines[-1])
+            if through is None:  # a chunk with an odd line (or a HELLO): line by line, naming each bad one
+                yield from _careful_lines(lines, line_no, columns, order, info)
+            else:
+                yield from through
+                if len(lines) == CHUNK_LINES:
+                    info.bytes_read += CHUNK_LINES * info.avg_row_bytes
+            line_no += len(lines)
         yield from order.finish(cut_last=None if complete else line_no)
+
+
+def _careful_lines(lines: list[str], line_no: int, columns: _Columns, order: RowOrder,
+                   info: LogInfo) -> Iterator[ReadRow]:
+    """A chunk's lines one by one (the lines after `line_no`): every bad one named with its line and reason."""
+    n_cols = len(columns.header)
+    split_csv = csv.reader
+    for k, text in enumerate(lines, 1):
+        line = line_no + k
+        if NOT_UTF8 in text:
+            info.bad(line, "bytes that are not UTF-8")
+            continue
+        # Sample and command rows never hold quotes: str.split is twice as fast as csv here.
+        row = text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text]))
+        if len(row) != n_cols:
+            info.bad(line, f"{len(row)} fields instead of {n_cols}")
+            continue
+        try:
+            rec = columns.read(row)
+        except (ValueError, p.FrameError, struct.error, HpsctlError) as e:
+            info.bad(line, f"unreadable value ({e})")
+            continue
+        if rec is None:
+            info.bad(line, f"unknown row kind {row[columns.k_i]!r}")
+            continue
+        yield from order.push(rec, line, text)
+        if k == CHUNK_LINES:
+            info.bytes_read += CHUNK_LINES * info.avg_row_bytes
 
 
 def _read_header(f: Iterator[str], info: LogInfo) -> tuple[list[str], int]:
@@ -275,6 +290,7 @@ class _Columns:
     """Where this log's header puts each column, and a row of it read as its typed row (the careful path)."""
 
     def __init__(self, header: list[str]) -> None:
+        self.header = header
         ix = {name: header.index(name) for name in header}
         self.t_i, self.k_i, self.bt_i, self.seq_i = ix["host_time_s"], ix["kind"], ix["board_time_us"], ix["seq"]
         self.gyro_i = (ix["gx_raw"], ix["gy_raw"], ix["gz_raw"])
@@ -382,6 +398,116 @@ def _optional(row: list[str], i: int) -> float | None:
     return _finite(text) if text else None
 
 
+CHUNK_LINES = 1024  # lines split by the C CSV parser and converted column by column at once
+
+
+def _floats(texts: list[str]) -> list[float | None]:
+    """A column's numbers, None for an empty cell (ValueError for any other cell that is not one)."""
+    if "" not in texts:
+        return list(map(float, texts))
+    return [float(text) if text else None for text in texts]
+
+
+def _finite_all(*columns: list[Any]) -> bool:
+    """Whether every number in these columns is finite (their sum is only if each is; an overflowing sum of
+    finite ones sends the chunk down the careful path, which takes them)."""
+    total = 0.0
+    for column in columns:
+        total += sum(x for x in column if x is not None) if None in column else sum(column)
+    return math.isfinite(total)
+
+
+class _Bulk:
+    """A chunk of a log's lines read at once: split, each column converted in one C-level pass and checked as a
+    whole. Any line the careful path would call bad (or a HELLO, whose verdict depends on
+    the one before) makes the chunk None, and the careful path reads it and names the line."""
+
+    def __init__(self, columns: _Columns, n_cols: int) -> None:
+        self.columns, self.n_cols = columns, n_cols
+        c = columns
+        self._t, self._kind = itemgetter(c.t_i), itemgetter(c.k_i)
+        self._truth = itemgetter(c.truth_i) if c.truth_i >= 0 else None
+        self._counts = c._imu_cells  # seq, board time, gyro, accel
+        # a command row's number cells: every command column, or the careful path (older logs)
+        ok = min(c.roll_i, c.rate_i, c.sp_i, c.excite_i, c.state_i) >= 0 and c.pose_i is not None
+        self._cmd = (tuple(itemgetter(i) for i in (c.port_i, c.stbd_i, c.roll_i, c.rate_i, c.sp_i, c.excite_i,
+                                                    *(c.pose_i or ())))
+                     if ok else None)
+        self._state = itemgetter(c.state_i) if ok else None
+
+    def rows(self, lines: list[str]) -> list[ReadRow] | None:
+        """The chunk's typed rows in file order, or None for a chunk the careful path must read."""
+        if NOT_UTF8 in "".join(lines):
+            return None
+        split_csv = csv.reader
+        try:
+            # Sample and command rows never hold quotes: str.split is twice as fast as the csv module on them.
+            rows = [text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text])) for text in lines]
+            if any(len(row) != self.n_cols for row in rows):
+                return None
+            return self._typed(rows)
+        except (ValueError, csv.Error, p.FrameError, struct.error, HpsctlError):
+            return None
+
+    def _typed(self, rows: list[list[str]]) -> list[ReadRow] | None:
+        kinds = list(map(self._kind, rows))
+        if "hello" in kinds:
+            return None
+        ts = list(map(float, map(self._t, rows)))
+        truths: list[float | None] = _floats(list(map(self._truth, rows))) if self._truth else [None] * len(rows)
+        if not _finite_all(ts, truths):
+            return None
+        is_imu = [kind == "imu" for kind in kinds]
+        is_cmd = [kind == "cmd" for kind in kinds]
+        imu = self._imu(list(itertools.compress(rows, is_imu)), list(itertools.compress(ts, is_imu)),
+                        list(itertools.compress(truths, is_imu)))
+        cmd = self._cmds(list(itertools.compress(rows, is_cmd)), list(itertools.compress(ts, is_cmd)),
+                         list(itertools.compress(truths, is_cmd)))
+        if imu is None or cmd is None:
+            return None
+        imu_it, cmd_it, read = iter(imu), iter(cmd), self.columns.read
+        out = [next(imu_it) if k == "imu" else next(cmd_it) if k == "cmd" else read(row)
+               for k, row in zip(kinds, rows, strict=True)]
+        return None if None in out else out  # type: ignore[return-value]
+
+    def _imu(self, rows: list[list[str]], ts: list[float], truths: list[float | None]) -> list[ImuRow] | None:
+        if not rows:
+            return []
+        cells = list(map(self._counts, rows))
+        if max(map(len, itertools.chain.from_iterable(cells))) > 12:
+            return None
+        values = list(map(tuple, map(map, itertools.repeat(int), cells)))
+        seq, t_us, *counts = zip(*values, strict=True)
+        if min(seq) < 0 or max(seq) > 0xFF or min(t_us) < 0 or max(t_us) > 0xFFFFFFFF or \
+                min(map(min, counts)) < I16[0] or max(map(max, counts)) > I16[1]:
+            return None
+        samples = map(_new_tuple, itertools.repeat(ImuSample), values)
+        return list(map(_new_tuple, itertools.repeat(ImuRow), zip(ts, samples, truths)))
+
+    def _cmds(self, rows: list[list[str]], ts: list[float], truths: list[float | None]) -> list[CmdRow] | None:
+        if not rows:
+            return []
+        if self._cmd is None or self._state is None:
+            return None
+        port_c, stbd_c, *optional_c, x_c, y_c, heading_c = (list(map(g, rows)) for g in self._cmd)
+        ports, stbds = list(map(float, port_c)), list(map(float, stbd_c))
+        roll, rate, sp, excite = map(_floats, optional_c)
+        if "" not in x_c:  # every row's pose (the simulator's)
+            xs, ys, headings = list(map(float, x_c)), list(map(float, y_c)), list(map(float, heading_c))
+            if not _finite_all(xs, ys, headings):
+                return None
+            poses: Iterator[Pose | None] = map(_new_tuple, itertools.repeat(Pose), zip(xs, ys, headings))
+        elif any(x_c):
+            return None  # some rows with a pose, some without: row by row
+        else:
+            poses = itertools.repeat(None)
+        if not _finite_all(ports, stbds, roll, rate, sp, excite):
+            return None
+        states = map(self._state, rows)
+        return list(map(_new_tuple, itertools.repeat(CmdRow),
+                        zip(ts, ports, stbds, roll, rate, sp, states, truths, poses, excite)))
+
+
 ASIDE_ROWS = 16  # rows out of place held to be replayed at their time; more than this are dropped
 
 
@@ -429,6 +555,38 @@ class RowOrder:
         out = self._let_through(held, self.held_line)
         self._hold(row, line, text)
         return out
+
+    def push_run(self, rows: list[ReadRow], last_line: int, last_text: str) -> list[ReadRow] | None:
+        """A chunk's rows pushed at once, ending at `last_line`: the rows let through, when every row is in time
+        order, each once, as the live loop wrote them (what `push` would let through one by one); None when `push`
+        must judge them one by one."""
+        held = self.held
+        if held is None or self.aside or not rows:
+            return None
+        through = [held, *rows[:-1]]
+        if HelloRow in set(map(type, through)):
+            return None  # a new board session restarts the board time: `push` judges it
+        times = [row.t_s for row in through]
+        times.append(rows[-1].t_s)
+        if not all(map(operator.le, times, times[1:])):
+            return None
+        cmd_t = [row.t_s for row in through if type(row) is CmdRow]
+        board_us = [row.sample.t_us for row in through if type(row) is ImuRow]  # type: ignore[union-attr]
+        if cmd_t and not (cmd_t[0] > self.last_cmd_t and all(map(operator.lt, cmd_t, cmd_t[1:]))):
+            return None
+        if board_us:
+            previous = board_us[:-1] if self.last_t_us is None else [self.last_t_us, *board_us[:-1]]
+            ahead = list(map(operator.and_, map(operator.sub, board_us[-len(previous):] if previous else [],
+                                                 previous), itertools.repeat(0xFFFFFFFF)))
+            if ahead and (min(ahead) == 0 or max(ahead) >= 0x80000000):
+                return None
+            self.last_t_us = board_us[-1]
+        if cmd_t:
+            self.last_cmd_t = cmd_t[-1]
+        if times[-2] > self.last_t:
+            self.last_t = times[-2]
+        self._hold(rows[-1], last_line, last_text)
+        return through
 
     def finish(self, *, cut_last: int | None) -> list[ReadRow]:
         """The rows still held; `cut_last`: the file's last line when it does not end with a newline."""
@@ -508,44 +666,60 @@ def _before(aside: ReadRow, row: ReadRow) -> bool:
 
 
 _BATCH = 4096
-# Between the reader process and replay, rows travel as plain tuples led by their type's index: a NamedTuple
-# pickles and unpickles through a Python-level call per object (a one-hour log's rows: 1.3 s to pickle, 0.9 s
-# to unpickle), plain tuples with this conversion 0.6 and 0.55 s. tuple.__new__ rebuilds the rows in C.
+# Between the reader process and replay, a batch of rows travels as columns: a NamedTuple pickles and unpickles
+# through a Python-level call per object, and even plain tuples a row (the wire before) cost replay's process a
+# Python call a row to rebuild. Columns of numbers pickle as flat lists; replay's process rebuilds the typed rows
+# with tuple.__new__ mapped over them in C, and one list comprehension puts them back in file order.
 _WIRE_TYPES: tuple[type[ReadRow], ...] = (ImuRow, CmdRow, HelloRow, StatusRow, EventRow)
 _WIRE_CODE = {cls: code for code, cls in enumerate(_WIRE_TYPES)}
+_IMU_CODE, _CMD_CODE = 0, 1
+_first, _second, _third = itemgetter(0), itemgetter(1), itemgetter(2)
 
 
-def _to_wire(row: ReadRow) -> tuple[Any, ...]:
-    if type(row) is ImuRow:
-        return (0, row.t_s, tuple(row.sample), row.true_roll_deg)
-    return (_WIRE_CODE[type(row)], *row)
+def _to_wire(rows: list[ReadRow]) -> tuple[bytes, list[Any], list[Any], list[Any]]:
+    """A batch as (each row's type code, the samples' columns, the commands' columns, the other rows)."""
+    codes = bytes(map(_WIRE_CODE.__getitem__, map(type, rows)))
+    imu = list(itertools.compress(rows, (code == _IMU_CODE for code in codes)))
+    cmd = list(itertools.compress(rows, (code == _CMD_CODE for code in codes)))
+    other = [tuple(row) for row in rows if type(row) is not ImuRow and type(row) is not CmdRow]
+    samples = [list(map(_first, imu)), list(itertools.chain.from_iterable(map(_second, imu))),
+               list(map(_third, imu))]
+    commands = [list(column) for column in zip(*cmd, strict=True)] if cmd else []
+    if commands:  # a Pose as a plain tuple
+        commands[8] = [pose if pose is None else tuple(pose) for pose in commands[8]]
+    return codes, samples, commands, other
 
 
-def _from_wire(wire: tuple[Any, ...]) -> ReadRow:
-    if wire[0] == 0:
-        row: ReadRow = _new_tuple(ImuRow, (wire[1], _new_tuple(ImuSample, wire[2]), wire[3]))
-        return row
-    rebuilt: ReadRow = _new_tuple(_WIRE_TYPES[wire[0]], wire[1:])
-    return rebuilt
+def _from_wire(codes: bytes, samples: list[Any], commands: list[Any], other: list[Any]) -> list[ReadRow]:
+    """The batch `_to_wire` sent, as typed rows in file order."""
+    new, repeat = _new_tuple, itertools.repeat
+    t_s, counts, truths = samples
+    imu = map(new, repeat(ImuRow), zip(t_s, map(new, repeat(ImuSample), zip(*[iter(counts)] * 8)), truths))
+    if commands:
+        commands[8] = [pose if pose is None else new(Pose, pose) for pose in commands[8]]
+    cmd = map(new, repeat(CmdRow), zip(*commands))
+    rest = iter([new(_WIRE_TYPES[code], row) for code, row in
+                 zip((code for code in codes if code > _CMD_CODE), other, strict=True)])
+    return [next(imu) if code == _IMU_CODE else next(cmd) if code == _CMD_CODE else next(rest) for code in codes]
 
 
 def _worker(path: str, conn: Any) -> None:
     """Parse in a child process and stream batches of rows, then the file's findings."""
     info = detect(Path(path))
     try:
-        batch: list[tuple[Any, ...]] = []
+        batch: list[ReadRow] = []
         sent_meta = False
         for row in _parse_hpsctl_rows(info):
             if not sent_meta:
                 conn.send(("meta", info.meta))
                 sent_meta = True
-            batch.append(_to_wire(row))
+            batch.append(row)
             if len(batch) == _BATCH:
-                conn.send(("rows", batch, info.bytes_read))
+                conn.send(("rows", _to_wire(batch), info.bytes_read))
                 batch = []
         if not sent_meta:
             conn.send(("meta", info.meta))
-        conn.send(("rows", batch, info.bytes_read))
+        conn.send(("rows", _to_wire(batch), info.bytes_read))
         conn.send(("end", info.bad_lines, info.bad_reasons, info.misplaced_samples))
     except HpsctlError as e:
         conn.send(("error", str(e)))
@@ -570,7 +744,7 @@ def _parallel_rows(info: LogInfo) -> Iterator[ReadRow]:
             tag = msg[0]
             if tag == "rows":
                 info.bytes_read = msg[2]
-                yield from map(_from_wire, msg[1])
+                yield from _from_wire(*msg[1])
             elif tag == "meta":
                 info.meta = msg[1]
             elif tag == "end":

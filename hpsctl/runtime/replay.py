@@ -141,14 +141,14 @@ class _Replay:
 
     def imu(self, row: ImuRow) -> None:
         t, sample, truth = row
-        station, track = self.station, self.track
-        for e in station.on_samples((sample,), t):
-            self.metrics.on_estimate(e, truth)
-            if track:
-                self._reckon(t, e)
-            if self.keep_rows:
-                self.out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
-                                           true_roll_deg=truth))
+        e = self.station.on_sample(sample, t)
+        if e is None:
+            return
+        self.metrics.on_estimate(e, truth)
+        if self.track:
+            self._reckon(t, e)
+        if self.keep_rows:
+            self.out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps, true_roll_deg=truth))
 
     def _reckon(self, t: float, e: Estimate) -> None:
         station, config = self.station, self.config

@@ -82,11 +82,16 @@ class CascadeController:
         # the lead judges a roll moving away from a reference at rest; during the re-engage ramp the band acts as
         # the thesis's, so a hull still rolling when control comes back is taken over from the fins it has
         lead = self.deadband_lead_s if ref.deg == ref.setpoint_deg else 0.0
-        acted = self.deadband(error, error - rate_dps * lead) if lead > 0.0 else self.deadband(error)
-        grown = (self.large_error_gain - 1.0) * min(abs(acted) / self.large_error_deg, 1.0)
+        band = self.deadband
+        acted = band(error, error - rate_dps * lead) if lead > 0.0 else band(error)
+        share = abs(acted) / self.large_error_deg
+        grown = (self.large_error_gain - 1.0) * (1.0 if share > 1.0 else share)  # min(share, 1.0), a NaN kept
         sp = clamp_abs(self.outer_kp * (1.0 + grown) * acted, self.rate_limit_dps)
-        delta, saturated = self.inner.update(sp, rate_dps, integrate=self.deadband.active)
-        if self.lift_lag is not None:
-            delta = self.lift_lag.command(delta, self.inner.filtered_rate_dps)
-            saturated = saturated or any(self.lift_lag.cut)
-        return ControlOutput(delta, sp, self.deadband.active, saturated)
+        inner, lag = self.inner, self.lift_lag
+        active = band.active
+        delta, saturated = inner.update(sp, rate_dps, integrate=active)
+        if lag is not None:
+            delta = lag.command(delta, inner.filtered_rate_dps)
+            cut_up, cut_down = lag.cut
+            saturated = saturated or cut_up or cut_down
+        return ControlOutput(delta, sp, active, saturated)

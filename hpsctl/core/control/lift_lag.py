@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from operator import add, mul
 
 from hpsctl.core.fin_lift import WagnerLag
-from hpsctl.core.limits import clamp_abs
 
 __all__ = ["LiftLagInverse"]
 
@@ -43,6 +43,7 @@ class LiftLagInverse:
     def __init__(self, lags: Sequence[WagnerLag], *, speed_m_s: float, dt_s: float, limit_deg: float,
                  damping_arm_m: float, bandwidth_hz: float = 0.0) -> None:
         self.lags = tuple(lag for lag in lags if lag.share > 0.0)
+        self._shares = tuple(lag.share for lag in self.lags)
         self.steady_share = 1.0 - sum(lag.share for lag in self.lags)
         self.damping_arm_m = damping_arm_m
         self.dt_s = dt_s
@@ -78,16 +79,17 @@ class LiftLagInverse:
     def command(self, wanted_deg: float, rate_dps: float) -> float:
         """The deflection to send for the controller's `wanted_deg` at the measured roll rate; a tick on."""
         inflow = self.damping_arm_m / self.speed_m_s * rate_dps
-        lags, states = self.lags, self.states_deg
-        if self._band == 0.0:  # W^-1: s0 q + sum a_i y_i = d - inflow, solved for q
-            lagging = sum(lag.share * y for lag, y in zip(lags, states, strict=True))
-            raw = (wanted_deg - inflow - lagging) / self.steady_share + inflow
+        states, shares, band = self.states_deg, self._shares, self._band
+        if band == 0.0:  # W^-1: s0 q + sum a_i y_i = d - inflow, solved for q
+            raw = (wanted_deg - inflow - sum(map(mul, shares, states))) / self.steady_share + inflow
         else:
             raw = wanted_deg + self.building_deg
-        sent = clamp_abs(raw, self.limit_deg)
+        limit = self.limit_deg
+        sent = -limit if raw < -limit else limit if raw > limit else raw  # clamp_abs, written out
         self.cut = (raw > sent, raw < sent)
         q = sent - inflow
-        building = sum(lag.share * (q - y) for lag, y in zip(lags, states, strict=True))
-        self.building_deg += self._band * (building - self.building_deg)
-        self.states_deg = [y + k * (q - y) for y, k in zip(states, self._keep, strict=True)]
+        gaps = [q - y for y in states]
+        # C-level sums and products, a tick: three generators a tick were a fifth of the cascade's cost
+        self.building_deg += band * (sum(map(mul, shares, gaps)) - self.building_deg)
+        self.states_deg = list(map(add, states, map(mul, self._keep, gaps)))
         return sent

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from hpsctl.core.limits import clamp_abs
-
 __all__ = ["FinMixer"]
 
 CUT_TOLERANCE_DEG = 1e-9  # (limit - trim) + trim may round above the limit
@@ -26,7 +24,9 @@ class FinMixer:
     def mix(self, delta_deg: float) -> tuple[float, float]:
         """(port_deg, starboard_deg), each clamped to +-limit."""
         lim, trim = self.limit_deg, self.pitch_trim_deg
-        return clamp_abs(delta_deg + trim, lim), clamp_abs(trim - delta_deg, lim)
+        port, stbd = delta_deg + trim, trim - delta_deg  # each clamped as clamp_abs does, written out: every tick
+        port = -lim if port < -lim else lim if port > lim else port
+        return port, -lim if stbd < -lim else lim if stbd > lim else stbd
 
     def saturation(self, delta_deg: float) -> tuple[bool, bool]:
         """(positive, negative): `mix` cuts a fin at its limit that a larger, or a smaller, delta would move further

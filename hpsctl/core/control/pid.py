@@ -161,4 +161,4 @@ class RatePid:
         down = raw <= -lim or self._saturated_negative
         if integrate and not ((up and error > 0.0) or (down and error < 0.0)):
             self.integral_deg = clamp_abs(self.integral_deg + self.ki * error * self.dt_s, self.i_limit_deg)
-        return clamp_abs(raw, lim), saturated
+        return (-lim if raw < -lim else lim if raw > lim else raw), saturated  # clamp_abs, written out: a tick

@@ -478,9 +478,10 @@ class Station:
     def _fresh(self, t_s: float, seeded: bool) -> bool:
         """Whether the estimate is fresh enough to act on; an open session with no data for too long is told."""
         last, session = self._last_sample_s, self.session
-        if session.phase == _OPEN and t_s - max(last if last is not None else -math.inf,
-                                                session.opened_s) > self.stale_after_s:
-            session.data_stale(t_s)
+        if session.phase == _OPEN:
+            opened = session.opened_s
+            if t_s - (last if last is not None and last >= opened else opened) > self.stale_after_s:  # max(), inline
+                session.data_stale(t_s)
         return seeded and last is not None and t_s - last <= self.stale_after_s
 
     def _control(self, roll: float, rate: float, status: p.Status | None) -> tuple[ControlState, float, float]:

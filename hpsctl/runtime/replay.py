@@ -108,13 +108,19 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     r = _Replay(station, config, disturbance_at_s=disturbance_at_s, has_commands=has_commands, compare=compare,
                 keep_rows=keep_rows, keep_trace=keep_trace, track=track, excited=excitation is not None,
                 free_roll=free_roll)
-    handlers: dict[type, Callable[[Any], None]] = {ImuRow: r.imu, CmdRow: r.command, HelloRow: r.hello,
-                                                   StatusRow: r.status, EventRow: r.event}
+    handlers: dict[type, Callable[[Any], None]] = {HelloRow: r.hello, StatusRow: r.status, EventRow: r.event}
+    imu, command = r.imu, r.command  # the rows of nearly every tick, tested first
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
-        handlers[type(row)](row)
+        kind = type(row)
+        if kind is ImuRow:
+            imu(row)
+        elif kind is CmdRow:
+            command(row)
+        else:
+            handlers[kind](row)
     return r.result()
 
 

@@ -19,6 +19,7 @@ low: `GYRO_RESCALE` corrects them unless told not to.
 from __future__ import annotations
 
 import csv
+import gc
 import itertools
 import json
 import math
@@ -440,6 +441,10 @@ class _Bulk:
         if NOT_UTF8 in "".join(lines):
             return None
         split_csv = csv.reader
+        collecting = gc.isenabled()
+        # A chunk's cells are thousands of containers alive at once: the cyclic collector would walk them again and
+        # again (twice the reader's collecting, 7 % of its instructions), and none can be in a cycle.
+        gc.disable()
         try:
             # Sample and command rows never hold quotes: str.split is twice as fast as the csv module on them.
             rows = [text.rstrip("\r\n").split(",") if '"' not in text else next(split_csv([text])) for text in lines]
@@ -448,6 +453,9 @@ class _Bulk:
             return self._typed(rows)
         except (ValueError, csv.Error, p.FrameError, struct.error, HpsctlError):
             return None
+        finally:
+            if collecting:
+                gc.enable()
 
     def _typed(self, rows: list[list[str]]) -> list[ReadRow] | None:
         kinds = list(map(self._kind, rows))

@@ -27,7 +27,7 @@ import operator
 import re
 import struct
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from operator import itemgetter
 from pathlib import Path
@@ -490,7 +490,7 @@ class _Bulk:
                 min(map(min, counts)) < I16[0] or max(map(max, counts)) > I16[1]:
             return None
         samples = map(_new_tuple, itertools.repeat(ImuSample), values)
-        return list(map(_new_tuple, itertools.repeat(ImuRow), zip(ts, samples, truths)))
+        return list(map(_new_tuple, itertools.repeat(ImuRow), zip(ts, samples, truths, strict=True)))
 
     def _cmds(self, rows: list[list[str]], ts: list[float], truths: list[float | None]) -> list[CmdRow] | None:
         if not rows:
@@ -504,16 +504,16 @@ class _Bulk:
             xs, ys, headings = list(map(float, x_c)), list(map(float, y_c)), list(map(float, heading_c))
             if not _finite_all(xs, ys, headings):
                 return None
-            poses: Iterator[Pose | None] = map(_new_tuple, itertools.repeat(Pose), zip(xs, ys, headings))
+            poses: Iterable[Pose | None] = map(_new_tuple, itertools.repeat(Pose), zip(xs, ys, headings, strict=True))
         elif any(x_c):
             return None  # some rows with a pose, some without: row by row
         else:
-            poses = itertools.repeat(None)
+            poses = [None] * len(rows)
         if not _finite_all(ports, stbds, roll, rate, sp, excite):
             return None
         states = map(self._state, rows)
         return list(map(_new_tuple, itertools.repeat(CmdRow),
-                        zip(ts, ports, stbds, roll, rate, sp, states, truths, poses, excite)))
+                        zip(ts, ports, stbds, roll, rate, sp, states, truths, poses, excite, strict=True)))
 
 
 ASIDE_ROWS = 16  # rows out of place held to be replayed at their time; more than this are dropped
@@ -579,7 +579,7 @@ class RowOrder:
         if not all(map(operator.le, times, times[1:])):
             return None
         cmd_t = [row.t_s for row in through if type(row) is CmdRow]
-        board_us = [row.sample.t_us for row in through if type(row) is ImuRow]  # type: ignore[union-attr]
+        board_us = [row.sample.t_us for row in through if type(row) is ImuRow]
         if cmd_t and not (cmd_t[0] > self.last_cmd_t and all(map(operator.lt, cmd_t, cmd_t[1:]))):
             return None
         if board_us:
@@ -702,10 +702,11 @@ def _from_wire(codes: bytes, samples: list[Any], commands: list[Any], other: lis
     """The batch `_to_wire` sent, as typed rows in file order."""
     new, repeat = _new_tuple, itertools.repeat
     t_s, counts, truths = samples
-    imu = map(new, repeat(ImuRow), zip(t_s, map(new, repeat(ImuSample), zip(*[iter(counts)] * 8)), truths))
+    imu = map(new, repeat(ImuRow), zip(t_s, map(new, repeat(ImuSample), zip(*[iter(counts)] * 8, strict=True)), truths,
+                                         strict=True))
     if commands:
         commands[8] = [pose if pose is None else new(Pose, pose) for pose in commands[8]]
-    cmd = map(new, repeat(CmdRow), zip(*commands))
+    cmd = map(new, repeat(CmdRow), zip(*commands, strict=True))
     rest = iter([new(_WIRE_TYPES[code], row) for code, row in
                  zip((code for code in codes if code > _CMD_CODE), other, strict=True)])
     return [next(imu) if code == _IMU_CODE else next(cmd) if code == _CMD_CODE else next(rest) for code in codes]

@@ -114,13 +114,12 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
-        kind = type(row)
-        if kind is ImuRow:
+        if type(row) is ImuRow:
             imu(row)
-        elif kind is CmdRow:
+        elif type(row) is CmdRow:
             command(row)
         else:
-            handlers[kind](row)
+            handlers[type(row)](row)
     return r.result()
 
 

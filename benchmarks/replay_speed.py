@@ -1,6 +1,6 @@
 """Replay speed: how many times faster than real time a 100 Hz log replays.
 
-    python benchmarks/replay_speed.py [--minutes 60] [--runs 3] [--against DIR]
+    python benchmarks/replay_speed.py [--minutes 60] [--runs 3] [--against DIR] [--log LOG]
 
 Makes a log of that length with `hpsctl run --fast` (the simulated board at
 100 Hz: ~104 IMU rows and 100 command rows a second), then times
@@ -16,6 +16,7 @@ hpsctl is followed by one of that one, under the same load, and both are
 reported, with the ratio of their median CPU times (before over after).
 The load average is printed before and after: on a shared machine compare
 CPU, not wall. Exits non-zero if a replay fails or differs from the log.
+`--log LOG` replays that log (of `--minutes`' length) instead of making one: an hour's takes minutes to make.
 """
 
 from __future__ import annotations
@@ -34,14 +35,16 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--against", help="a folder holding another hpsctl package, alternated run by run on the same log")
+    ap.add_argument("--log", help="an existing log of that length to replay (not made anew)")
     args = ap.parse_args()
     start()
     runs = versions(args.against)
     with tempfile.TemporaryDirectory() as d:
-        log = Path(d) / "long.csv"
+        log = Path(args.log).resolve() if args.log else Path(d) / "long.csv"
         seconds = args.minutes * 60
-        child(hpsctl("run", "--fast", "--scenario", "calm", "--duration", f"{seconds:g}", "--log", str(log),
-                     "--no-calibration", "--no-dashboard"), cwd=Path(d), timeout_s=7200)
+        if not args.log:
+            child(hpsctl("run", "--fast", "--scenario", "calm", "--duration", f"{seconds:g}", "--log", str(log),
+                         "--no-calibration", "--no-dashboard"), cwd=Path(d), timeout_s=7200)
         print(f"log: {seconds / 60:g} min at 100 Hz, {log.stat().st_size / 1e6:.0f} MB; {load()}", flush=True)
         ratios: dict[str, list[float]] = {label: [] for label, _ in runs}
         walls: dict[str, list[float]] = {label: [] for label, _ in runs}

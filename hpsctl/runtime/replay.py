@@ -108,13 +108,18 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     r = _Replay(station, config, disturbance_at_s=disturbance_at_s, has_commands=has_commands, compare=compare,
                 keep_rows=keep_rows, keep_trace=keep_trace, track=track, excited=excitation is not None,
                 free_roll=free_roll)
-    handlers: dict[type, Callable[[Any], None]] = {ImuRow: r.imu, CmdRow: r.command, HelloRow: r.hello,
-                                                   StatusRow: r.status, EventRow: r.event}
+    handlers: dict[type, Callable[[Any], None]] = {HelloRow: r.hello, StatusRow: r.status, EventRow: r.event}
+    imu, command = r.imu, r.command  # the rows of nearly every tick, tested first
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
             progress()
-        handlers[type(row)](row)
+        if type(row) is ImuRow:
+            imu(row)
+        elif type(row) is CmdRow:
+            command(row)
+        else:
+            handlers[type(row)](row)
     return r.result()
 
 
@@ -141,14 +146,14 @@ class _Replay:
 
     def imu(self, row: ImuRow) -> None:
         t, sample, truth = row
-        station, track = self.station, self.track
-        for e in station.on_samples((sample,), t):
-            self.metrics.on_estimate(e, truth)
-            if track:
-                self._reckon(t, e)
-            if self.keep_rows:
-                self.out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps,
-                                           true_roll_deg=truth))
+        e = self.station.on_sample(sample, t)
+        if e is None:
+            return
+        self.metrics.on_estimate(e, truth)
+        if self.track:
+            self._reckon(t, e)
+        if self.keep_rows:
+            self.out.append(sample_row(t, e.sample, roll_deg=e.roll_deg, rate_dps=e.rate_dps, true_roll_deg=truth))
 
     def _reckon(self, t: float, e: Estimate) -> None:
         station, config = self.station, self.config

@@ -142,7 +142,8 @@ class ImuSensor:
               t_us: int, prev_t_us: int, seal: bool) -> bytes:
         """`read`'s reading as its part of an IMU frame: the frame's head (`prev_t_us` < 0) or a later sample, its
         time step from `prev_t_us`; with `seal`, a head made a whole one-sample frame (its CRC appended). The
-        compiled kernel reads and packs in one call (docs/benchmarks.md, "The board's frames and steps in the kernel")."""
+        compiled kernel reads and packs in one call (docs/benchmarks.md, "The board's frames and steps in the
+        kernel")."""
         if self._compiled is not None:
             piece: bytes = self._compiled.piece(roll_rad, pitch_rad, w[0], w[1], w[2], wdot[0], wdot[1], wdot[2],
                                                 centripetal_m_s2, seq, t_us, prev_t_us, seal)

@@ -107,7 +107,9 @@ def test_the_kernels_surge_step_is_surge_step_bit_for_bit() -> None:
         speed = rng.choice([0.0, rng.uniform(0.0, 1e-3), rng.uniform(0.0, 3.0), rng.uniform(3.0, 30.0)])
         surge = Surge(cfg.vehicle, speed)
         surge.step(dt, power)
-        assert advance(dt, 0.002, 0.0, 0.0, 0.0, 0.0, power, speed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[6].hex() == \
+        # a single roll substep (max_substep = dt): the surge does not read them, and 100 s in 2 ms substeps is
+        # 50 000 RK4 steps a call (the test took 268 s of CPU)
+        assert advance(dt, dt, 0.0, 0.0, 0.0, 0.0, power, speed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[6].hex() == \
             surge.speed_m_s.hex(), (dt, power, speed)
 
 

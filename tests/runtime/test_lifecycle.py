@@ -477,13 +477,17 @@ def test_sim_forged_hellos_change_nothing(keyed: bool) -> None:
 def test_a_second_host_is_told_the_board_is_busy_and_the_first_keeps_control(tmp_path: Path,
                                                                             firmware_bin: Path) -> None:
     with board("udp", tmp_path, firmware_bin) as b:
-        first = HostRun([*b.host, "--duration", "9"], tmp_path, tmp_path / "first.csv")
+        # The first runs until the second has given up: a fixed duration let a busy machine, whose second
+        # interpreter took 7 s to start, end the first before the second had heard it was busy.
+        first = HostRun([*b.host], tmp_path, tmp_path / "first.csv")
         first.controlling()
         second = HostRun([*b.host, "--duration", "20"], tmp_path, tmp_path / "second.csv")
         code2, _, text2 = second.finish()
+        first.proc.send_signal(signal.SIGINT)
         code1, summary1, text1 = first.finish()
     assert code2 == 1 and "another host holds the board's session" in text2.strip().splitlines()[-1], text2
     s = _assert_clean(code1, summary1, text1)
+    assert s["interrupted"]  # it ran until told to stop: it never lost the session to the second
     # The board counts every host's refused frames: the first host sees the second one's OPENs refused.
     assert s["board_sessions"] == 1 and s["board_refused"] > 0
     late = [r["state"] for r in _rows(tmp_path / "first.csv") if r["kind"] == "cmd" and float(r["host_time_s"]) > 2]

@@ -11,7 +11,9 @@ from rich.console import Console
 from rich.table import Table
 
 from hpsctl.commands.bench import (
+    AT_LEAN_FIGURES,
     SCENARIOS,
+    baselines,
     bench_controllers,
     fin_effort_line,
     lean_tradeoff,
@@ -29,6 +31,7 @@ from hpsctl.sim.scenarios import propeller_torque_n_m
 
 __all__ = [
     "analysis_table",
+    "at_lean_table",
     "bench_table",
     "plot_analysis",
     "plot_tradeoff",
@@ -196,6 +199,44 @@ def bench_table(result: dict[str, Any], name: str, speed: str, robust: dict[str,
                   f"{_f(ml['ise_deg2_s'], '.1f')}", f"{_f(ml['fin_sq_deg2_s'], '.0f')}",
                   f"{_f(ml['fin_travel_deg'], '.0f')} deg", f"{_f(m['roll_rms_deg'])} deg",
                   f"{_f(m['fin_effort_deg_s'], '.0f')} deg s", margins)
+        for b, a in m.get("at_lean", {}).items():
+            al = a["matched_lean"]
+            t.add_row(f"{ctrl} at {b}'s lean", f"{_f(al['lean_deg'])} deg (at {_f(al['target_lean_deg'])})",
+                      f"{_f(al['peak_deg'])} deg", _return_at(al, a["runs"]), f"{_f(al['ise_deg2_s'], '.1f')}",
+                      f"{_f(al['fin_sq_deg2_s'], '.0f')}", f"{_f(al['fin_travel_deg'], '.0f')} deg",
+                      f"{_f(a['roll_rms_deg'])} deg", f"{_f(a['fin_effort_deg_s'], '.0f')} deg s", "-")
+    return t
+
+
+def _return_at(ml: dict[str, Any], runs: int) -> str:
+    back = ml["return_time_s"]
+    return _f(back) + " s" if back is not None else f"no ({ml['returned']}/{runs})"
+
+
+_FIGURE = {"peak_deg": ("peak", " deg", ".2f"), "return_time_s": ("return", " s", ".2f"),
+           "ise_deg2_s": ("ISE", "", ".1f")}
+
+
+def at_lean_table(result: dict[str, Any]) -> Table:
+    """Each scenario's peak, return and ISE: the cascade at each baseline's lean against that baseline."""
+    count = result["at_lean"]
+    t = Table(title=f"at matched lean: the cascade at each baseline's lean, against it ({count['lost']} of "
+                    f"{count['figures']} figures lost)")
+    t.add_column("scenario")
+    for f in AT_LEAN_FIGURES:
+        t.add_column(_FIGURE[f][0], justify="right")
+    for name, row in result["scenarios"].items():
+        for v, by_ctrl in row["speeds"].items():
+            verdict = by_ctrl["cascade"]["at_lean_verdict"]
+            cells = []
+            for f in AT_LEAN_FIGURES:
+                _, unit, fmt = _FIGURE[f]
+                vs = "; ".join(f"{_f(a['cascade'], fmt)} vs {b} {_f(a['baseline'], fmt)}{unit}"
+                               for b, a in verdict[f]["against"].items())
+                cells.append(f"{verdict[f]['verdict']}: {vs}")
+            t.add_row(f"{name} at {v} m/s", *cells)
+    t.caption = ("the cascade's roll setpoint is the baseline's lean on the same seed, its figures about that lean: "
+                 "both hold the same lean, so the same steady fin")
     return t
 
 
@@ -263,7 +304,8 @@ def plot_tradeoff(tradeoff: dict[str, Any], path: Path) -> None:
 def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int, with_suggested: bool,
                       speeds: tuple[float, ...], scheduling: bool, err: Console, show: Console | None,
                       tradeoff: list[float] | None = None, plot: Path | None = None,
-                      duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
+                      duration_s: float | None = None, executor: Executor | None = None,
+                      at_baseline_lean: bool = False) -> dict[str, Any]:
     """The bench and the studies asked for, their runs on `executor` (None: one after another here)."""
     names = _bench_scenarios(scenarios)
     from hpsctl.commands.bench import suggested_for
@@ -272,11 +314,12 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
     degraded = suggested_for(config, True) if with_suggested else None
     any_degraded = any(SCENARIOS[n].degraded for n in names)
     total = _bench_weight(len(names), speeds=len(speeds), seeds=seeds, with_suggested=with_suggested,
-                          degraded=any_degraded, scheduling=scheduling, tradeoff=tradeoff)
+                          degraded=any_degraded, scheduling=scheduling, tradeoff=tradeoff,
+                          at_baseline_lean=at_baseline_lean)
     with Steps(err, "bench", total) as steps:
         result = run_bench(config, names, speeds=speeds, seeds=seeds, with_suggested=with_suggested,
                            progress=lambda part: steps.done(part, seeds), duration_s=duration_s,
-                           executor=executor)
+                           executor=executor, at_baseline_lean=at_baseline_lean)
         _load_python_control(steps)
         result["robustness"] = robustness(config, speeds, nominal, executor=executor,
                                           progress=lambda part: steps(f"margins of {part}"))
@@ -295,6 +338,8 @@ def run_bench_control(config: Config, scenarios: list[str] | None, *, seeds: int
         result["suggested_gains"] = {"nominal": _gains(nominal), "degraded": _gains(degraded)}
     if show is not None:
         _show_bench(show, result, names, scheduling=scheduling, tradeoff=bool(tradeoff))
+        if at_baseline_lean:
+            show_table(show, at_lean_table(result))
     if tradeoff and plot is not None:  # after the tables: a plot that cannot be written costs no results
         plot_tradeoff(result["tradeoff"], plot)
         result["plot"] = str(plot)
@@ -312,11 +357,11 @@ def _bench_scenarios(scenarios: list[str] | None) -> list[str]:
 
 
 def _bench_weight(scenarios: int, *, speeds: int, seeds: int, with_suggested: bool, degraded: bool,
-                  scheduling: bool, tradeoff: list[float] | None) -> float:
+                  scheduling: bool, tradeoff: list[float] | None, at_baseline_lean: bool = False) -> float:
     """The bench's progress total: a part's weight is its simulations (seeds of them), a margin's about one
     simulation's CPU."""
-    controllers = len(bench_controllers()) + with_suggested
-    margins = (controllers - 1) * speeds * (1 + degraded)
+    controllers = len(bench_controllers()) + with_suggested + at_baseline_lean * len(baselines())
+    margins = (len(bench_controllers()) + with_suggested - 1) * speeds * (1 + degraded)
     return (scenarios * speeds * controllers * seeds + margins + 4 * speeds * scheduling
             + ((len(tradeoff) + 2) * seeds if tradeoff else 0) + LOAD_WEIGHT)
 

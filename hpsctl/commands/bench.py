@@ -20,6 +20,16 @@ each controller's own steady lean (`matched_lean`): its peak deviation after
 the event, the time until it stays within 1 deg of that lean, the
 transient ISE, the integral of delta^2 (drag grows with lift^2) and the fin
 travel (servo wear); `lean_deg` says what the lean was.
+
+Taken about its own lean, a controller that ends leaning toward the torque
+(PX4's PD has no integrator) is credited about 2 x lean x the integral of
+roll in its ISE, for the lean it keeps. `at_baseline_lean` takes the
+comparison literally: the cascade runs again at each baseline's lean (its
+roll setpoint the baseline's lean on the same seed; its integrator holds
+any lean it is asked to) and is scored about that lean, so both spend the
+same steady fin. The baselines stay as published: they have no setpoint
+the pilot would set, and PX4's PD could reach another lean only through a
+trim of the torque it does not know.
 """
 
 from __future__ import annotations
@@ -39,7 +49,9 @@ from hpsctl.runtime.study import Call, Part, run_calls, run_parts
 __all__ = [
     "SCENARIOS",
     "BenchScenario",
+    "at_lean_verdict",
     "at_speed",
+    "baselines",
     "bench_controllers",
     "bench_scenario",
     "controller_config",
@@ -58,7 +70,12 @@ __all__ = [
 def bench_controllers() -> tuple[str, ...]:
     """Open loop ("none"), the published baselines, then the others: from core.control.registry, when asked."""
     entries = controllers()
-    return ("none", *(e.name for e in entries if e.baseline), *(e.name for e in entries if not e.baseline))
+    return ("none", *baselines(), *(e.name for e in entries if not e.baseline))
+
+
+def baselines() -> tuple[str, ...]:
+    """The published baselines (the thesis's PID, PX4's PD): what the cascade is judged against."""
+    return tuple(e.name for e in controllers() if e.baseline)
 
 
 METRICS = ("roll_mean_deg", "roll_rms_deg", "roll_max_abs_deg", "return_time_s", "time_outside_deadband_s",
@@ -136,20 +153,23 @@ class _Trace:
             self.delta.append(row[13] or 0.0)
 
 
-def matched_lean(trace: _Trace, event_at_s: float, period_s: float, *, torque_step: bool) -> dict[str, float | None]:
-    """Figures about the run's own steady lean, from the event on.
+def matched_lean(trace: _Trace, event_at_s: float, period_s: float, *, torque_step: bool,
+                 about_deg: float | None = None) -> dict[str, float | None]:
+    """Figures about the run's own steady lean (or about `about_deg`, another run's), from the event on.
 
     peak_deg: after a torque step, the largest roll the step caused (from
     level, where the hull was); after a release, the overshoot, the largest
     deviation from the lean once the roll has first reached it.
     return_time_s: until the roll stays within RETURN_BAND_DEG of its lean.
     ise_deg2_s: the integral of (roll - lean)^2 from the event.
+    lean_deg is the run's own lean either way.
     """
     n = len(trace.t)
     if n == 0:
         return dict.fromkeys(MATCHED)
     steady = trace.roll[int(n * (1 - STEADY_FRACTION)):]
-    lean = statistics.fmean(steady) if steady else 0.0
+    own = statistics.fmean(steady) if steady else 0.0
+    lean = own if about_deg is None else about_deg
     peak = ise = fin_sq = travel = 0.0
     last_outside: float | None = None
     inside_at_end = True
@@ -176,7 +196,7 @@ def matched_lean(trace: _Trace, event_at_s: float, period_s: float, *, torque_st
         if not inside_at_end:
             last_outside = t
     back = None if not inside_at_end else 0.0 if last_outside is None else last_outside + period_s - event_at_s
-    return {"lean_deg": lean, "peak_deg": peak, "return_time_s": back, "ise_deg2_s": ise,
+    return {"lean_deg": own, "peak_deg": peak, "return_time_s": back, "ise_deg2_s": ise,
             "fin_sq_deg2_s": fin_sq, "fin_travel_deg": travel}
 
 
@@ -193,10 +213,14 @@ def _average(runs: list[dict[str, Any]], lean_runs: list[dict[str, Any]]) -> dic
     return out
 
 
-def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(run summary, matched-lean figures) for one seed."""
+def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool,
+            at_lean_deg: float | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run summary, matched-lean figures) for one seed; with `at_lean_deg`, the controller's roll setpoint is that
+    lean and the figures are taken about it."""
     if scenario.reengage_ramp_dps is not None:
         cfg = replace(cfg, control=replace(cfg.control, reengage_ramp_dps=scenario.reengage_ramp_dps))
+    if at_lean_deg is not None:
+        cfg = replace(cfg, control=replace(cfg.control, roll_setpoint_deg=at_lean_deg))
     trace = _Trace()
     run = simulate_run(cfg, scenario.sim_scenario, scenario.duration_s, seed, open_loop, score_truth=True, log=trace)
     summary = dict(run.summary)
@@ -204,7 +228,7 @@ def run_one(cfg: Config, scenario: BenchScenario, seed: int, open_loop: bool) ->
     summary["structural_limit_s"] = sum(run.station.period_s for d in trace.delta if abs(d) >= limit)
     sc = run.board.scenario
     return summary, matched_lean(trace, sc.disturbance_at_s, run.station.period_s,
-                                 torque_step=sc.torque_step)
+                                 torque_step=sc.torque_step, about_deg=at_lean_deg)
 
 
 def _seeds(cfg: Config, scenario: BenchScenario, seeds: int, open_loop: bool) -> list[Call]:
@@ -230,9 +254,13 @@ def bench_scenario(name: str, duration_s: float | None = None) -> BenchScenario:
 
 def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] = SPEEDS, seeds: int = 3,
               with_suggested: bool = False, progress: Callable[[str], None] | None = None,
-              duration_s: float | None = None, executor: Executor | None = None) -> dict[str, Any]:
+              duration_s: float | None = None, executor: Executor | None = None,
+              at_baseline_lean: bool = False) -> dict[str, Any]:
     """Every (scenario, speed, controller)'s seeds as independent runs on `executor` (None: in this process);
-    `progress` names each (scenario, speed, controller) as its last seed finishes."""
+    `progress` names each (scenario, speed, controller) as its last seed finishes.
+
+    `at_baseline_lean`: then the cascade at each baseline's lean, seed by seed (the cascade's `at_lean` and
+    `at_lean_verdict`; the whole bench's count in `at_lean`)."""
     names = [*bench_controllers(), *(["suggested"] if with_suggested else [])]
     designs = {d: suggested_for(base, d) for d in (False, True)} if with_suggested else {}
     keys, parts = [], []
@@ -245,9 +273,69 @@ def run_bench(base: Config, scenarios: list[str], *, speeds: tuple[float, ...] =
                 keys.append((sc_name, f"{v:g}", ctrl))
                 parts.append(Part(f"{sc_name} at {v:g} m/s: {ctrl}", _seeds(cfg, sc, seeds, open_loop)))
     results: dict[str, Any] = {name: {"speeds": {f"{v:g}": {} for v in speeds}} for name in scenarios}
+    leans: dict[tuple[str, str, str], list[float | None]] = {}
     for (sc_name, v_key, ctrl), pairs in zip(keys, run_parts(executor, parts, progress), strict=True):
         results[sc_name]["speeds"][v_key][ctrl] = _averaged(pairs)
-    return {"scenarios": results, "seeds": seeds, "speeds": [f"{v:g}" for v in speeds]}
+        leans[sc_name, v_key, ctrl] = [p[1]["lean_deg"] for p in pairs]
+    out = {"scenarios": results, "seeds": seeds, "speeds": [f"{v:g}" for v in speeds]}
+    if at_baseline_lean:
+        out["at_lean"] = _cascade_at_baseline_leans(base, results, leans, duration_s=duration_s, executor=executor,
+                                                    progress=progress)
+    return out
+
+
+def _cascade_at_baseline_leans(base: Config, results: dict[str, Any], leans: dict[tuple[str, str, str], list[Any]],
+                               *, duration_s: float | None, executor: Executor | None,
+                               progress: Callable[[str], None] | None) -> dict[str, Any]:
+    """The cascade again on each seed, its roll setpoint the baseline's lean on that seed, scored about it; into
+    `results` (each cascade row's `at_lean` and `at_lean_verdict`), and the bench's count of figures lost."""
+    cascade, _ = controller_config(base, "cascade")
+    keys, parts = [], []
+    for sc_name, row in results.items():
+        sc = bench_scenario(sc_name, duration_s)
+        for v_key in row["speeds"]:
+            cfg = at_speed(_degrade(cascade) if sc.degraded else cascade, float(v_key))
+            for b in baselines():
+                targets = leans[sc_name, v_key, b]
+                calls = [Call(run_one, (cfg, sc, k, False, lean), cost=sc.duration_s)
+                         for k, lean in enumerate(targets) if lean is not None]
+                keys.append((sc_name, v_key, b, targets))
+                parts.append(Part(f"{sc_name} at {v_key} m/s: cascade at {b}'s lean", calls))
+    for (sc_name, v_key, b, targets), pairs in zip(keys, run_parts(executor, parts, progress), strict=True):
+        m = results[sc_name]["speeds"][v_key]["cascade"]
+        at = m.setdefault("at_lean", {})[b] = _averaged(pairs)
+        at["matched_lean"]["target_lean_deg"] = _mean(targets)
+    lost: list[str] = []
+    for sc_name, row in results.items():
+        for v_key, by_ctrl in row["speeds"].items():
+            verdict = by_ctrl["cascade"]["at_lean_verdict"] = at_lean_verdict(by_ctrl)
+            lost += [f"{sc_name} at {v_key} m/s: {f}" for f, v in verdict.items() if v["verdict"] == "lost"]
+    figures = sum(len(row["speeds"]) for row in results.values()) * len(AT_LEAN_FIGURES)
+    return {"figures": figures, "lost": len(lost), "lost_figures": lost}
+
+
+AT_LEAN_FIGURES = ("peak_deg", "return_time_s", "ise_deg2_s")
+
+
+def _worse(cascade: float | None, baseline: float | None) -> str:
+    """won / tie / lost, a figure that never came (no return) the worst."""
+    c = math.inf if cascade is None else cascade
+    b = math.inf if baseline is None else baseline
+    return "tie" if c == b or abs(c - b) <= 1e-9 else "won" if c < b else "lost"
+
+
+def at_lean_verdict(by_ctrl: dict[str, Any]) -> dict[str, Any]:
+    """Per figure (peak, return, ISE), the cascade at each baseline's lean against that baseline: lost where it
+    loses to either, won where it beats both, a tie otherwise."""
+    at = by_ctrl["cascade"]["at_lean"]
+    out: dict[str, Any] = {}
+    for f in AT_LEAN_FIGURES:
+        against = {b: {"cascade": at[b]["matched_lean"][f], "baseline": by_ctrl[b]["matched_lean"][f],
+                       "verdict": _worse(at[b]["matched_lean"][f], by_ctrl[b]["matched_lean"][f])} for b in at}
+        verdicts = {a["verdict"] for a in against.values()}
+        overall = "lost" if "lost" in verdicts else "won" if verdicts == {"won"} else "tie"
+        out[f] = {"verdict": overall, "against": against}
+    return out
 
 
 def margins_at(cfg: Config, speed_m_s: float) -> dict[str, Any]:

@@ -845,6 +845,8 @@ def bench_app() -> None:
 @_flag("--suggest", help="Also run the gains analyze --suggest proposes.")
 @_text("--speeds", metavar="M/S,...", default="0.3,0.5,1,2", help="Comma-separated water speeds (m/s) to bench at.")
 @_flag("--scheduling", help="Also run the cascade with fixed and with speed-scheduled gains at each speed.")
+@_flag("--at-baseline-lean", help="Also run the cascade at each baseline's lean (its roll setpoint the baseline's "
+                                  "lean on the same seed), scored about that lean: the figures at matched lean.")
 @_text("--tradeoff", metavar="DEG,...", help="Comma-separated lean allowances (deg) for the roll-against-fin sweep "
                                              "under the list's steady heel, e.g. 0,0.5,1,1.5.")
 @_float("--duration", 5.0, 600.0, metavar="SECONDS", help="How long each run lasts.",
@@ -854,8 +856,9 @@ def bench_app() -> None:
 @study_options
 @force_option
 def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple[str, ...], seeds: int,
-                  suggest: bool, speeds: str, scheduling: bool, tradeoff: str | None, duration: float | None,
-                  plot: Path | None, json_: bool, workers: int | None, dask: str | None, force: bool) -> None:
+                  suggest: bool, speeds: str, scheduling: bool, at_baseline_lean: bool, tradeoff: str | None,
+                  duration: float | None, plot: Path | None, json_: bool, workers: int | None, dask: str | None,
+                  force: bool) -> None:
     """The uncontrolled vehicle, the thesis's PID and PX4's PD as published, and the cascade, side by side.
 
     [needs the analysis extra: .venv/bin/pip install -e '.[analysis]']
@@ -878,7 +881,7 @@ def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple
         result = run_bench_control(cfg, list(scenario) or None, seeds=seeds, with_suggested=suggest,
                                    speeds=speed_list, scheduling=scheduling, err=err_console,
                                    show=None if json_ else out_console, tradeoff=allowances, plot=plot,
-                                   duration_s=duration, executor=executor)
+                                   duration_s=duration, executor=executor, at_baseline_lean=at_baseline_lean)
     if json_:
         _print_json(result)
 

@@ -155,6 +155,56 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
     assert cascade_margins["fin_gain_margin_db"] >= 6 and cascade_margins["fin_phase_margin_deg"] >= 45
 
 
+def test_bench_at_baseline_lean_runs_the_cascade_at_each_baselines_lean_and_scores_it_there() -> None:
+    """`--at-baseline-lean`: the sprint's cascade again at the thesis's and at PX4's lean, seed by seed, its figures
+    about that lean (docs/bench.md, "At matched lean"): both then hold the same lean, so the same steady fin."""
+    import io
+
+    from rich.console import Console
+
+    from hpsctl.commands.analyze import run_bench_control
+
+    shown = io.StringIO()
+    b = run_bench_control(load_config(), ["sprint"], seeds=1, with_suggested=False, speeds=(0.5,), scheduling=False,
+                          err=Console(file=io.StringIO()), show=Console(file=shown, width=400),
+                          duration_s=BENCH_S, at_baseline_lean=True)
+    row = b["scenarios"]["sprint"]["speeds"]["0.5"]
+    at = row["cascade"]["at_lean"]
+    assert set(at) == {"thesis", "px4-uuv-pd"}
+    for base in at:
+        own, matched = row[base]["matched_lean"], at[base]["matched_lean"]
+        assert matched["target_lean_deg"] == own["lean_deg"]
+        # the lean reached: its integrator holds the baseline's (each over 0.5 deg here, toward the torque) where the
+        # cascade alone ends level (the test above)
+        assert matched["lean_deg"] == pytest.approx(own["lean_deg"], abs=0.2), base
+    assert min(abs(row[base]["matched_lean"]["lean_deg"]) for base in at) > 0.5
+    verdict = row["cascade"]["at_lean_verdict"]
+    assert set(verdict) == {"peak_deg", "return_time_s", "ise_deg2_s"}
+    for figure in ("peak_deg", "ise_deg2_s"):  # the sprint's, at both leans (the return too over 40 s: docs/bench.md)
+        assert verdict[figure]["verdict"] == "won", (figure, verdict[figure])
+        assert verdict[figure]["against"]["px4-uuv-pd"]["cascade"] == at["px4-uuv-pd"]["matched_lean"][figure]
+    lost = [f for f, v in verdict.items() if v["verdict"] == "lost"]
+    assert b["at_lean"] == {"figures": 3, "lost": len(lost), "lost_figures": [f"sprint at 0.5 m/s: {f}" for f in lost]}
+    assert "cascade at px4-uuv-pd's lean" in shown.getvalue()
+    assert f"{len(lost)} of 3 figures lost" in shown.getvalue()
+
+
+def test_matched_lean_figures_about_another_runs_lean_keep_the_runs_own_lean() -> None:
+    """A run held at 1 deg for 10 s, scored about 0.4 deg (a baseline's lean): ISE 0.6^2 x 10, back at once (0.6
+    within 1 deg of it); about -0.4 never back (1.4 off); about its own lean, nothing; its lean 1 deg either way."""
+    from hpsctl.commands.bench import _Trace, matched_lean
+
+    trace = _Trace()
+    for k in range(1000):
+        trace.write((k * 0.01, "cmd", *[None] * 11, 2.0, None, None, None, 1.0))
+    about = matched_lean(trace, 0.0, 0.01, torque_step=False, about_deg=0.4)
+    own = matched_lean(trace, 0.0, 0.01, torque_step=False)
+    assert about["lean_deg"] == own["lean_deg"] == pytest.approx(1.0)
+    assert about["ise_deg2_s"] == pytest.approx(0.36 * 10.0) and own["ise_deg2_s"] == pytest.approx(0.0)
+    assert about["return_time_s"] == 0.0
+    assert matched_lean(trace, 0.0, 0.01, torque_step=False, about_deg=-0.4)["return_time_s"] is None  # 1.4 off
+
+
 def test_the_bench_turn_is_scored_from_the_helm_and_a_release_is_not_a_torque_step() -> None:
     from hpsctl.sim.scenarios import COURSE_TURN_AT_S, make_scenario
 

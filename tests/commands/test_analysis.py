@@ -157,7 +157,8 @@ def test_bench_control_compares_the_published_baselines_at_matched_lean() -> Non
 
 def test_bench_at_baseline_lean_runs_the_cascade_at_each_baselines_lean_and_scores_it_there() -> None:
     """`--at-baseline-lean`: the sprint's cascade again at the thesis's and at PX4's lean, seed by seed, its figures
-    about that lean (docs/bench.md, "At matched lean"): both then hold the same lean, so the same steady fin."""
+    about that lean (docs/bench.md "At matched lean: --at-baseline-lean"): both then hold the same lean, so the same
+    steady fin."""
     import io
 
     from rich.console import Console

@@ -257,7 +257,18 @@ def controller_model(controller: str) -> Callable[[Config, _Plant, float | None]
 
 def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
     """The loops of the configured controller (its model in LINEAR_MODELS) around the roll model at a speed."""
-    model = controller_model(config.control.controller)
+    model = controller_model(config.control.controller)  # an unknown one is said before python-control is loaded
+    p = _plant(config, speed_m_s)
+    return replace(model(config, p, speed_m_s), open_torque=p.torque)
+
+
+def _closed_around(config: Config, p: _Plant, speed_m_s: float | None) -> Loops:
+    """build_loops on a plant already built for this config's vehicle, fins, loop and link at this speed."""
+    return replace(controller_model(config.control.controller)(config, p, speed_m_s), open_torque=p.torque)
+
+
+def _plant(config: Config, speed_m_s: float | None) -> _Plant:
+    """The roll model at a speed as transfer functions, with the loop's delay: what the gains do not change."""
     ct = python_control()
     m = roll_model(config, speed_m_s)
     delay_s = loop_delay_s(config)
@@ -268,9 +279,8 @@ def build_loops(config: Config, speed_m_s: float | None = None) -> Loops:
                               + lag * m.lift_damping_n_m_s * s + m.stiffness_n_m), verbose=False)  # torque -> roll
     num, den = ct.pade(delay_s, PADE_ORDER)
     fin_moment = lag * m.fin_gain_n_m
-    loops = model(config, _Plant(ct, s, m, delay_s, plant_m, ct.minreal(fin_moment * plant_m, verbose=False),
-                                 ct.tf(num, den), fin_moment), speed_m_s)
-    return replace(loops, open_torque=plant_m)
+    return _Plant(ct, s, m, delay_s, plant_m, ct.minreal(fin_moment * plant_m, verbose=False), ct.tf(num, den),
+                  fin_moment)
 
 
 def lift_lag_tf(ct: Any, m: LinearRollModel) -> Any:
@@ -587,8 +597,11 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
         outer = replace(ref.control.outer, kp_per_s=round(1.0 / (2.0 * (tau_c + theta)), 4))
         return replace(ref, control=replace(ref.control, inner=inner, outer=outer))
 
+    # the gains are all that changes from one design to the next: the plant is built once (a third of a build)
+    plant = _plant(ref, None)
+
     def ok(cfg: Config) -> bool:
-        loops = build_loops(cfg)
+        loops = _closed_around(cfg, plant, None)
         checks = [(_margins(ct, loop), min_gain_margin_db, min_phase_margin_deg) for loop in (loops.inner, loops.outer)]
         # and at the fin, where the two loops' phase losses add up: the usual 6 dB / 45 deg
         checks.append((fin_margins(loops.fin_rational, loops.delay_s), GAIN_MARGIN_TARGET_DB, PHASE_MARGIN_TARGET_DEG))

@@ -244,6 +244,9 @@ class _Plant:
     fin: Any  # fin deflection -> roll
     delay: Any  # Pade
     fin_moment: Any  # fin deflection -> the fins' moment (N m per rad): the gain b, lagged by W(s)
+    # lift_lag_inverse_tf's pair where it is already known for the configs closed around this plant (suggest's
+    # designs, which differ in their gains only); None: from each config
+    lift_lag_inverse: tuple[Any, Any] | None = None
 
 
 def controller_model(controller: str) -> Callable[[Config, _Plant, float | None], Loops]:
@@ -349,7 +352,7 @@ def _cascade_loops(config: Config, p: _Plant, speed_m_s: float | None) -> Loops:
         w0 = 2 * math.pi * i.notch_hz
         rate_filter = rate_filter * (s * s + w0 * w0) / (s * s + w0 * (i.notch_width_hz / i.notch_hz) * s + w0 * w0)
     rate_plant = p.fin * s
-    comp, comp_rate = lift_lag_inverse_tf(config, p, speed_m_s)
+    comp, comp_rate = p.lift_lag_inverse or lift_lag_inverse_tf(config, p, speed_m_s)
     on_rate = ((c_pi + c_d) * comp + comp_rate) * rate_filter  # measured rate -> fin, negated
     inner = on_rate * rate_plant * p.delay
     # setpoint enters through P and I only: the derivative acts on the measurement
@@ -597,8 +600,10 @@ def _suggest(config: Config, bandwidth_hz: float | None, min_gain_margin_db: flo
         outer = replace(ref.control.outer, kp_per_s=round(1.0 / (2.0 * (tau_c + theta)), 4))
         return replace(ref, control=replace(ref.control, inner=inner, outer=outer))
 
-    # the gains are all that changes from one design to the next: the plant is built once (a third of a build)
+    # the gains are all that changes from one design to the next: the plant and the lift lag's inverse are built
+    # once (half of a design's loops)
     plant = _plant(ref, None)
+    plant = replace(plant, lift_lag_inverse=lift_lag_inverse_tf(ref, plant, None))
 
     def ok(cfg: Config) -> bool:
         loops = _closed_around(cfg, plant, None)

@@ -408,14 +408,16 @@ HELD_INERTIA, HELD_STIFFNESS, HELD_QUAD = 12.0, 65.0, 30.0  # a hull like the Un
 
 def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: float = 0.15, bias_dps: float = 0.3,
                  release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0,
-                 quad_law: idf.QuadraticLaw | None = None) -> Motion:
+                 quad_law: idf.QuadraticLaw | None = None, moment_rms_n_m: float = 0.0) -> Motion:
     """A decay as divers do it, outside hpsctl's simulator (which holds the hull exactly and lets go at once):
     the hands wobble the held hull (1.3 Hz) and their moment fades over `let_go_s`; the station's rate reads
     `bias_dps` high and its roll the standing error that bias leaves in a 1 s complementary filter. The
     station's view of it, on the grid motion_from_rows gives. `quad_law`: B2 at the swing's amplitude about level
-    (the Keulegan-Carpenter drag) instead of HELD_QUAD."""
+    (the Keulegan-Carpenter drag) instead of HELD_QUAD. `moment_rms_n_m`: a slow random moment on the free hull
+    (white noise through two lags at 0.4 Hz, as tests/independent_sim/ draws the divers' and walls')."""
     import numpy as np
     from scipy.integrate import solve_ivp
+    from scipy.signal import lfilter
 
     rng = np.random.default_rng(seed)
     w = 2 * math.pi * 1.3
@@ -426,11 +428,18 @@ def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: 
     hand_n_m = HELD_STIFFNESS * math.sin(x0)
 
     wn = math.sqrt(HELD_STIFFNESS / HELD_INERTIA)
+    grid_t = np.arange(release_s, duration_s + 0.02, 0.01)
+    moment = np.zeros_like(grid_t)
+    if moment_rms_n_m:  # a stream of its own: the sensor noise stays the seed's
+        lag = math.exp(-2 * math.pi * 0.4 * 0.01)
+        white = np.random.default_rng((seed, 1)).normal(0.0, 1.0, len(grid_t) + 2000)
+        slow = lfilter([(1 - lag) ** 2], [1.0, -2 * lag, lag * lag], white)[2000:]
+        moment = moment_rms_n_m * slow / float(np.std(slow))
 
     def f(s: float, y: Any) -> tuple[float, float]:
         hand = hand_n_m * max(0.0, 1.0 - (s - release_s) / let_go_s) if let_go_s > 0 else 0.0
         quad = HELD_QUAD if quad_law is None else float(quad_law.at(math.hypot(y[0], y[1] / wn)))
-        return y[1], (hand - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
+        return y[1], (hand + float(np.interp(s, grid_t, moment)) - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
                       - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
 
     free = solve_ivp(f, (release_s, duration_s), (x0, amp * w * math.cos(w * release_s)), t_eval=t[~held],
@@ -638,6 +647,31 @@ def test_an_interval_counts_the_batches_that_carry_its_variance() -> None:
     zeta = fit.estimates["damping_ratio"]
     batches = 3 * int(20.0 / 2.0)  # 2 s batches of each release's 20 s of free roll
     assert (zeta.ci95[1] - zeta.value) / zeta.se > t.ppf(0.975, batches - 5) * 1.02, zeta
+
+
+def test_the_decay_intervals_count_what_the_fit_took_in_of_the_first_swings_error(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Held releases under a slow random moment (0.3 N m rms, white noise through two lags at 0.4 Hz): the moment's
+    effect on the first swings, which carry most of the information, is what moves the estimates, and the fit takes
+    in part of it, so those batches' residuals under-count it; the decay's intervals take each batch's share
+    through its leverage (intervals.iv_influence, leverage_corrected). Here the damping ratio's standard error is
+    1.2 times plain batch means' (the factor is the fit's shape, not the moment's size) and its interval holds the
+    truth (the ratio at 15 deg: 0.278, read 0.258 +- 0.042). Mutation checked: fit_decay's regression without the
+    correction fails it (1.00)."""
+    from hpsctl.core.identify.intervals import iv_influence
+
+    motions = [held_release(heel_deg=15.0 * (-1) ** k, seed=k, moment_rms_n_m=0.3, duration_s=18.0)
+               for k in range(3)]
+    fit = _held_fit(motions)
+    monkeypatch.setattr("hpsctl.core.identify.decay.iv_influence", lambda *args, **_: iv_influence(*args))
+    plain = _held_fit(motions)
+    zeta, zeta_plain = fit.estimates["damping_ratio"], plain.estimates["damping_ratio"]
+    amplitude = math.radians(15.0)  # held there, let go from it (about level: no list)
+    truth = (8.0 / (3.0 * math.pi) * HELD_QUAD * math.sqrt(HELD_STIFFNESS / HELD_INERTIA) * amplitude
+             / (2.0 * math.sqrt(HELD_STIFFNESS * HELD_INERTIA)))
+    assert zeta.se > 1.1 * zeta_plain.se, (zeta, zeta_plain)
+    assert zeta.contains(truth), (zeta, truth)
+    assert fit.estimates["quadratic_damping_n_m_s2"].contains(HELD_QUAD), fit.estimates["quadratic_damping_n_m_s2"]
 
 
 def test_the_decay_fits_the_still_water_drag_through_its_keulegan_carpenter_law() -> None:

@@ -125,3 +125,37 @@ def test_gm_carries_the_accelerometers_calibration_error() -> None:
         return float(0.5 * (e.ci95[1] - e.ci95[0]) / e.value)
 
     assert half(carried) > 1.96 * ACCEL_UNCALIBRATED_TAN_REL_SE > 2 * half(alone)
+
+
+def test_the_batches_shares_carry_what_the_fit_took_in_of_the_few_that_hold_the_information() -> None:
+    """A decay's information is in its first swings, and the random moment on the hull (slow: white noise through
+    two lags at 0.4 Hz, as tests/independent_sim/ draws it) drives its error there; the fit takes in part of those
+    batches' error, so their residuals' batch means under-count it. Over 300 draws of a decaying swing (a 2.5 s
+    period, 6 s time constant, 16 s at 50 Hz, 2 s batches) the leverage-corrected shares' variance is the
+    estimate's own (1.03 of it; within 20 % asked); plain batch means gave 0.68 of it. Mutation checked:
+    iv_influence ignoring leverage_corrected fails it (0.68)."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from hpsctl.core.identify.intervals import iv_influence
+
+    rng = np.random.default_rng(7)
+    dt = 0.02
+    t = np.arange(0.0, 16.0, dt)
+    a = np.column_stack([np.exp(-t / 6.0) * np.sin(2 * math.pi * t / 2.5), np.ones_like(t)])
+    lag = math.exp(-2 * math.pi * 0.4 * dt)
+    errors: list[float] = []
+    corrected: list[float] = []
+    plain: list[float] = []
+    for _ in range(300):
+        slow = lfilter([(1 - lag) ** 2], [1.0, -2 * lag, lag * lag], rng.normal(0.0, 1.0, len(t) + 500))[500:]
+        e = slow / float(np.std(slow)) + 0.3 * rng.normal(0.0, 1.0, len(t))
+        theta = np.linalg.solve(a.T @ a, a.T @ e)  # the truth is 0
+        resid = e - a @ theta
+        errors.append(theta[0])
+        for out, flag in ((corrected, True), (plain, False)):
+            shares = iv_influence(a, a, resid, [slice(0, len(t))], 100, leverage_corrected=flag)
+            out.append(float(np.sum(shares[:, 0] ** 2)))
+    actual = float(np.mean(np.square(errors)))
+    assert 0.8 < float(np.mean(corrected)) / actual < 1.2, float(np.mean(corrected)) / actual
+    assert float(np.mean(plain)) / actual < 0.75  # what the correction is for

@@ -333,7 +333,7 @@ def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[
     bounds = np.cumsum([0, *lengths])
     segments = [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(setup.n)]
     block = max(1, round(BATCH_S / float(releases[0].t_s[1] - releases[0].t_s[0])))
-    influence = iv_influence(big_z, big_a, resid, segments, block)
+    influence = iv_influence(big_z, big_a, resid, segments, block, leverage_corrected=True)
     return theta, influence.T @ influence, influence
 
 

@@ -104,7 +104,13 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # time) took them to -2 to +2 % and -0.3 to +0.4 % and the cached table to GM 20, inertia 20, B2 19, period 20,
 # damping ratio 16 (seeds 2, 6, 12, 13), clean within 0.8 % but B2 +2.5 % (seed 101, its noise), but it narrowed
 # hpsctl's own held releases' intervals below their error: not kept (docs/identify.md). Main's table holds.
-NOT_YET_COVERED = frozenset({"damping_ratio"})
+# On `ratio` (2026-12-24, eighth session): the decay's batches taken through their leverage on the estimate (CR2,
+# core/identify/intervals.py iv_influence): covered GM 20, inertia 20, quadratic damping 20 (before 19), period 19,
+# damping ratio 18 (before 16; seeds 2 and 12 miss, +9.8 % in +-5.9 % and -7.1 % in +-3.7 %), fin effectiveness 20,
+# damping at speed 19, delay 20, stiffness 19; clean as before (within 0.8 % but the quadratic damping's +3.1 %, seed
+# 101). Seeds 11 and 12's damping ratio (uncalibrated) is a bias of the accelerometer's offsets, there with the
+# random moments off and gone with the offsets alone off (docs/identify.md): seed 11 is now inside by its width.
+NOT_YET_COVERED: frozenset[str] = frozenset()
 NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta) and their still-water drag has one coefficient, where hpsctl's defaults give them Wagner's lag

@@ -43,7 +43,7 @@ def iv_influence(z: Any, a: Any, e: Any, segments: Sequence[slice], block: int, 
     plain batch means count too little of it: the decay's damping ratio held the independent simulator's truth 16
     times in 20 (seeds 1, 2, 11, 12 missing by 1.2-2.2 times their half-width), 18 with this. The full inverse,
     the delete-one-batch jackknife (CR3, which this is the square root of), held 18 too but widened the intervals
-    by half again (the clean draws' from +-0.5-1.0 % to +-1.1-1.6 %); a delete-one-release jackknife and release
+    by half again (the clean draws' from +-0.5-1.0 % to +-1.0-1.6 %); a delete-one-release jackknife and release
     clusters (3 releases) saw no more spread than the batches did."""
     import numpy as np
 

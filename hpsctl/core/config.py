@@ -183,6 +183,11 @@ class EstimatorConfig:
     accel_gate_g: float = num(0.15, 0.01, 2.0, "g", "|f| deviation at which accel is ignored")
     lever_arm_compensation: bool = field(default=True, metadata={"doc": "subtract w'xr + wx(wxr)"})
     rate_derivative_cutoff_hz: float = num(8.0, 0.1, 200.0, "Hz")
+    turn_compensation: bool = field(default=True, metadata={
+        "doc": "subtract the hull's own acceleration along its curving path, w x (u, 0, 0): a turn's u r, which "
+               "the accelerometer reads as roll (0.36 deg in the course's turn at 0.5 m/s); u is the speed the "
+               "gains are scheduled on (vehicle.speed_m_s or the pilot's speed input), q and r the gyro's, "
+               "calibrated, less a still start's mean (docs/control.md)"})
 
 
 @dataclass(frozen=True)
@@ -556,6 +561,10 @@ def upgrade_recorded(data: dict[str, Any]) -> list[str]:
     if isinstance(control, dict) and "deadband_lead_s" not in control:
         control["deadband_lead_s"] = 0.0  # the plain band the run had, so that its replay is the run
         notes.append("the log's config predates control.deadband_lead_s: replayed with 0 (the band it ran with)")
+    estimator = data.get("estimator")
+    if isinstance(estimator, dict) and "turn_compensation" not in estimator:
+        estimator["turn_compensation"] = False  # the estimate the run had, so that its replay is the run
+        notes.append("the log's config predates estimator.turn_compensation: replayed without it (as it ran)")
     notes += _upgrade_inner(control) + _upgrade_cascade(control)
     thesis = data.get("control", {}).get("thesis") if isinstance(data.get("control"), dict) else None
     if isinstance(thesis, dict) and thesis.pop("i_limit_deg", None) is not None:

@@ -20,6 +20,14 @@ Why this design:
   centripetal (w x (w x r)) acceleration while the vehicle oscillates; with
   the lever arm known these are subtracted before the gravity direction is
   taken.
+- The hull's own acceleration along its path curving at speed u, w x (u, 0, 0) = (0, u r, -u q) in body
+  axes (a turn's u r across the hull: 0.063 m/s^2 in the course's 180 deg turn at 0.5 m/s, which the
+  accelerometer alone reads as 0.36 deg of roll), is subtracted too (`turn_compensation`): u is the speed
+  the station schedules its gains on (`speed_m_s`), q and r the gyro's body rates after mounting and
+  calibration, less their mean over the start-up's still run when the board sat still for one (a
+  gyro's yaw bias of 1 deg/s would read 0.05 deg of roll at 0.5 m/s). Body r already carries the roll's
+  projection: in a level turn at yaw rate psi' it is psi' cos(roll), and u r is the centripetal
+  acceleration's component across the tilted hull.
 - The roll- and pitch-rate biases are states of the filter, so an imperfect
   gyro calibration leaves no standing error; they start from the mean rate
   of the start-up window when the board sat still in it, else they are
@@ -76,6 +84,7 @@ class EstimatorSettings:
     lever_arm_m: Vec3 = (0.0, 0.0, 0.0)
     lever_arm_compensation: bool = True
     rate_derivative_cutoff_hz: float = 8.0
+    turn_compensation: bool = True
 
 
 def noise_densities(time_constant_s: float, bias_time_constant_s: float) -> tuple[float, float]:
@@ -110,8 +119,9 @@ class RollEstimator:
 
     __slots__ = ("_accel_slow", "_compensate", "_de", "_dt_s", "_dw", "_e", "_gate_inv", "_h", "_p00",
                  "_p01", "_p11", "_q_angle", "_q_bias", "_r", "_rc", "_still", "_still_f", "_still_n", "_still_t0_s",
-                 "_still_w", "_t_s", "_w", "_wdot", "_window", "bias_rad_s", "gaps", "initialised", "longest_gap_s",
-                 "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad", "samples", "seeded", "settings")
+                 "_still_w", "_t_s", "_turn", "_turn_bias", "_w", "_wdot", "_window", "bias_rad_s", "gaps", "initialised",
+                 "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad", "samples", "seeded",
+                 "settings", "speed_m_s")
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.settings = settings
@@ -122,6 +132,8 @@ class RollEstimator:
         self._gate_inv = 1.0 / settings.accel_gate_g
         self._q_angle, self._q_bias = noise_densities(settings.time_constant_s, settings.bias_time_constant_s)
         self._rc = 1.0 / (2.0 * math.pi * settings.rate_derivative_cutoff_hz)
+        self._turn = settings.turn_compensation
+        self.speed_m_s = 0.0  # the water speed (the station's, which schedules the gains): the turn's u
         self.gaps = 0  # intervals that restarted the attitude (see GAP_FACTOR)
         self.longest_gap_s = 0.0
         self.reset()
@@ -139,6 +151,7 @@ class RollEstimator:
         self._t_s = 0.0
         self._dt_s = 0.0  # the usual interval (a running mean of the ones that were not gaps)
         self._p00, self._p01, self._p11 = ACCEL_NOISE_RAD2, 0.0, BIAS_START_RAD_S ** 2
+        self._turn_bias = (0.0, 0.0)  # the pitch and yaw rates' mean over a still run (rad/s): kept across a gap
         self._restart()
 
     def _restart(self) -> None:
@@ -156,8 +169,16 @@ class RollEstimator:
         self._still_w: Vec3 = (0.0, 0.0, 0.0)  # the still run's mean rate and specific force
         self._still_f: Vec3 = (0.0, 0.0, 0.0)
 
+    def _less_path(self, f: Vec3, w: Vec3) -> Vec3:
+        """`f` less the hull's own acceleration along its curving path, w x (u, 0, 0) (see `turn_compensation`)."""
+        u = self.speed_m_s
+        if not (u and self._turn):
+            return f
+        bq, br = self._turn_bias
+        return f[0], f[1] - u * (w[2] - br), f[2] + u * (w[1] - bq)
+
     def _start(self, t_s: float, w: Vec3, f: Vec3) -> None:
-        fx, fy, fz = f
+        fx, fy, fz = self._less_path(f, w)
         g = math.sqrt(fx * fx + fy * fy + fz * fz) * _INV_G
         if not _SEED_G[0] <= g <= _SEED_G[1]:
             return  # seed from a sample that shows gravity, not a knock
@@ -220,6 +241,11 @@ class RollEstimator:
             self._wdot = wdot = (wd0, wd1, wd2)
             fx, fy, fz = _at_the_axis(f, w, wdot, self._r)
             self._w = w
+        u = self.speed_m_s
+        if u and self._turn:  # the path's own acceleration, w x (u, 0, 0) (written out: the per-sample path)
+            bq, br = self._turn_bias
+            fy -= u * (r - br)
+            fz += u * (q - bq)
 
         # Propagate: the trapezoid on the Euler rates, and below 20 Hz the quadratic through the last three.
         phi, theta = self.roll_rad, self.pitch_rad
@@ -283,6 +309,8 @@ class RollEstimator:
             r_acc += self._accel_slow / dt
         elif t_s - self._still_t0_s < STILL_MIN_S:
             r_acc += self._accel_slow / dt  # still, but not for long enough to rule out a release
+        else:
+            self._turn_bias = self._still_w[1], self._still_w[2]  # a still board's pitch and yaw rates: bias
         return r_acc
 
     def _collect(self, t_s: float, w: Vec3, f: Vec3, ep: float) -> None:
@@ -334,6 +362,7 @@ class RollEstimator:
                 wdot = (wd0, wd1, wd2)
             if self._compensate:
                 fx, fy, fz = _at_the_axis((fx, fy, fz), (p, q, r), (wd0, wd1, wd2), self._r)
+            fx, fy, fz = self._less_path((fx, fy, fz), (p, q, r))
             if abs(math.sqrt(fx * fx + fy * fy + fz * fz) * _INV_G - 1.0) * self._gate_inv >= 1.0:
                 continue  # not gravity: a knock
             rolls.append(math.atan2(-fy, -fz) + carried)

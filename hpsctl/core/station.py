@@ -172,7 +172,7 @@ def estimator_settings(config: Config) -> EstimatorSettings:
     e = config.estimator
     return EstimatorSettings(e.time_constant_s, e.bias_time_constant_s, e.accel_gate_g,
                              config.mounting.lever_arm_m, e.lever_arm_compensation,
-                             e.rate_derivative_cutoff_hz)
+                             e.rate_derivative_cutoff_hz, e.turn_compensation)
 
 
 SPEED_STEP_M_S = 0.1  # one press of + or - on the dashboard
@@ -236,9 +236,9 @@ class Station:
         self.mixer = fin_mixer(config)
         self.controller = build_controller(config)
         self.gain_scale = 1.0
+        self.estimator = RollEstimator(estimator_settings(config))
         self.set_speed_m_s(config.vehicle.speed_m_s)
         self.pilot = PilotInput(speed_m_s=speed_input(config.vehicle.speed_m_s))
-        self.estimator = RollEstimator(estimator_settings(config))
         self.key = config.link_key
         self.session = HostSession(key=self.key, entropy=entropy,
                                    keyed=self.key is not None if keyed is None else keyed)
@@ -271,8 +271,9 @@ class Station:
         return self.session.status
 
     def set_speed_m_s(self, speed_m_s: float) -> None:
-        """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it."""
-        self.speed_m_s = speed_m_s
+        """The water speed, from the config or a pilot/telemetry input: the gains are scheduled on it, and the
+        estimator takes the hull's own acceleration in a turn from it."""
+        self.speed_m_s = self.estimator.speed_m_s = speed_m_s
         scales = gain_scales(self.config.control, speed_m_s)
         self.gain_scale = scales.proportional
         self.controller.set_gain_scale(scales)

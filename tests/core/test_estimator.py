@@ -19,9 +19,9 @@ from hpsctl.core.station import Station
 from hpsctl.log.reader import open_rows
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.replay import replay
-from hpsctl.runtime.simulate import simulate
+from hpsctl.runtime.simulate import simulate, simulate_run
 from hpsctl.sim.sensor import ImuSensor
-from tests.conftest import adopt
+from tests.conftest import ListLog, adopt
 
 Motion = tuple[float, float, float, float]  # t (s), roll (rad), rate (rad/s), roll acceleration (rad/s^2)
 
@@ -290,3 +290,57 @@ def test_a_still_run_ends_at_a_change_on_any_one_axis(channel: int) -> None:
         f[channel - 3] += 0.05 * g
     est.update(20 / 104, (w[0], w[1], w[2]), (f[0], f[1], f[2]))
     assert not est._still
+
+
+# -- in a turn: the hull's own acceleration along its path -------------------------------------------------------
+
+
+def _turn_error_deg(*overrides: str) -> tuple[float, float, float]:
+    """The course's 180 deg turn at 0.5 m/s (the helm from 20 s), closed loop on the simulator: (the largest and
+    the mean |estimate - true roll| from 22 s to 30 s, the true roll's rise from before the turn)."""
+    log = ListLog()
+    simulate_run(load_config(overrides=list(overrides)), "course", 30.0, 0, log=log)
+    rows = [(r.host_time_s, r.roll_deg, r.true_roll_deg) for r in log.rows
+            if r.kind == "imu" and r.roll_deg is not None and r.true_roll_deg is not None]
+    turning = [abs(e - t) for s, e, t in rows if 22.0 <= s < 30.0]
+    before = [t for s, _, t in rows if 10.0 <= s < 20.0]
+    during = [t for s, _, t in rows if 22.0 <= s < 30.0]
+    return max(turning), sum(turning) / len(turning), sum(during) / len(during) - sum(before) / len(before)
+
+
+def test_in_a_turn_the_estimate_follows_the_true_roll() -> None:
+    """Mutation: the path's u r term left out of the estimator (`turn_compensation` off, or main before it): the
+    accelerometer reads the turn's 0.063 m/s^2 across the hull as 0.36 deg of roll, the integrator holds the
+    estimate at the setpoint and the true roll sits past it: from 22 s to 30 s on seed 0 the error is at most
+    0.38 deg, 0.33 on average (main before the term); with it, 0.018 and 0.009 deg (the simulated gyro's noise).
+    Two cores' CPU: about 2 s."""
+    worst, mean, rise = _turn_error_deg()
+    assert rise > 0.2  # the turn leans the hull: the figure is taken where the term matters
+    assert worst < 0.1 and mean < 0.04, (worst, mean)
+
+
+def test_the_turn_term_takes_the_yaw_rate_less_a_still_start_s_bias() -> None:
+    """Mutations: the still run's yaw rate not taken as bias; the term's sign or axis wrong. A board that sat still
+    at start-up with a 1 deg/s yaw bias, then a steady turn of 0.1 rad/s at 0.5 m/s, level: the roll is 0."""
+    est = RollEstimator(EstimatorSettings())
+    est.speed_m_s = 0.5
+    bias = 1.0 * DEG
+    t = 0.0
+    for _ in range(int(2.0 * ODR)):  # still: only the bias
+        est.update(t, (0.0, 0.0, bias), (0.0, 0.0, -9.80665))
+        t += 1 / ODR
+    for _ in range(int(20.0 * ODR)):  # turning to starboard: the path's acceleration to starboard, u r
+        est.update(t, (0.0, 0.0, 0.1 + bias), (0.0, 0.5 * 0.1, -9.80665))
+        t += 1 / ODR
+    assert abs(est.roll_rad / DEG) < 0.005, est.roll_rad / DEG  # without the bias: 0.05 deg; without the term 0.29
+
+
+def test_a_log_recorded_before_the_turn_term_replays_without_it() -> None:
+    from hpsctl.core.config import to_dict, upgrade_recorded
+
+    recorded = to_dict(load_config())
+    del recorded["estimator"]["turn_compensation"]
+    notes = upgrade_recorded(recorded)
+    assert recorded["estimator"]["turn_compensation"] is False and any("turn_compensation" in n for n in notes)
+    now = to_dict(load_config())
+    assert upgrade_recorded(now) == [] and now["estimator"]["turn_compensation"] is True  # a log of today's

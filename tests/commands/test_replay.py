@@ -279,3 +279,34 @@ def test_identify_replays_without_the_summarys_free_roll_fit_which_replay_keeps(
     assert r.returncode == 0, r.stderr
     assert fits == []
     assert _replay(str(log), cwd=tmp_path)["free_roll"]["natural_period_s"] > 0 and fits == ["fit"]
+
+
+def test_a_log_recorded_before_the_estimator_s_turn_term_replays_exactly(tmp_path: Path) -> None:
+    """Mutation: no migration of estimator.turn_compensation (an old log replayed with today's default, on). A
+    turn run without the term, its recorded config without the key as an older hpsctl wrote it, replays with
+    diff 0 and says so; with the term on its estimate and so its commands differ (the turn is where it acts)."""
+    from rich.console import Console
+
+    from hpsctl.commands.replay import execute
+    from hpsctl.core.config import loggable
+    from hpsctl.log.writer import CsvLog
+    from hpsctl.runtime.config_file import load_config
+    from hpsctl.runtime.simulate import simulate_run
+
+    config = load_config(overrides=["estimator.turn_compensation=false"])
+    recorded = loggable(config)
+    del recorded["estimator"]["turn_compensation"]
+    log = tmp_path / "turn.csv"
+    with CsvLog(log, {"link": "sim", "scenario": "course", "seed": 0, "config": recorded}) as rows:
+        simulate_run(config, "course", 22.0, 0, log=rows)
+
+    def replayed(*overrides: str) -> tuple[dict[str, Any], str]:
+        err = io.StringIO()
+        summary = execute(log, config_path=None, overrides=list(overrides), calibration_path=None, out=None,
+                          plot=None, rescale_gyro=True, err=Console(file=err, width=200), show=None)
+        return summary, err.getvalue()
+
+    summary, said = replayed()
+    assert summary["max_command_diff_deg"] == 0.0 and "predates estimator.turn_compensation" in said, said
+    on = replayed("estimator.turn_compensation=true")[0]["max_command_diff_deg"]
+    assert on > 0.01, on

@@ -332,7 +332,7 @@ def test_the_turn_term_takes_the_yaw_rate_less_a_still_start_s_bias() -> None:
     for _ in range(int(20.0 * ODR)):  # turning to starboard: the path's acceleration to starboard, u r
         est.update(t, (0.0, 0.0, 0.1 + bias), (0.0, 0.5 * 0.1, -9.80665))
         t += 1 / ODR
-    assert abs(est.roll_rad / DEG) < 0.005, est.roll_rad / DEG  # without the bias: 0.05 deg; without the term 0.29
+    assert abs(est.roll_rad / DEG) < 0.005, est.roll_rad / DEG  # without the bias: 0.05 deg; without the term 0.31
 
 
 def test_a_log_recorded_before_the_turn_term_replays_without_it() -> None:

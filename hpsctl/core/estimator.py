@@ -119,9 +119,9 @@ class RollEstimator:
 
     __slots__ = ("_accel_slow", "_compensate", "_de", "_dt_s", "_dw", "_e", "_gate_inv", "_h", "_p00",
                  "_p01", "_p11", "_q_angle", "_q_bias", "_r", "_rc", "_still", "_still_f", "_still_n", "_still_t0_s",
-                 "_still_w", "_t_s", "_turn", "_turn_bias", "_w", "_wdot", "_window", "bias_rad_s", "gaps", "initialised",
-                 "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad", "samples", "seeded",
-                 "settings", "speed_m_s")
+                 "_still_w", "_t_s", "_turn", "_turn_bias", "_w", "_wdot", "_window", "bias_rad_s", "gaps",
+                 "initialised", "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad", "samples",
+                 "seeded", "settings", "speed_m_s")
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.settings = settings

@@ -119,9 +119,9 @@ class RollEstimator:
 
     __slots__ = ("_accel_slow", "_compensate", "_de", "_dt_s", "_dw", "_e", "_gate_inv", "_h", "_p00",
                  "_p01", "_p11", "_q_angle", "_q_bias", "_r", "_rc", "_still", "_still_f", "_still_n", "_still_t0_s",
-                 "_still_w", "_t_s", "_turn", "_turn_bias", "_w", "_wdot", "_window", "bias_rad_s", "gaps",
-                 "initialised", "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad", "samples",
-                 "seeded", "settings", "speed_m_s")
+                 "_still_w", "_t_s", "_turn", "_turn_bias", "_turn_learns", "_w", "_wdot", "_window", "bias_rad_s",
+                 "gaps", "initialised", "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad",
+                 "samples", "seeded", "settings", "speed_m_s")
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.settings = settings
@@ -152,6 +152,8 @@ class RollEstimator:
         self._dt_s = 0.0  # the usual interval (a running mean of the ones that were not gaps)
         self._p00, self._p01, self._p11 = ACCEL_NOISE_RAD2, 0.0, BIAS_START_RAD_S ** 2
         self._turn_bias = (0.0, 0.0)  # the pitch and yaw rates' mean over a still run (rad/s): kept across a gap
+        # learnt at start-up only: a hull in a steady turn passes for a still one, and after a gap it may be turning
+        self._turn_learns = True
         self._restart()
 
     def _restart(self) -> None:
@@ -309,7 +311,7 @@ class RollEstimator:
             r_acc += self._accel_slow / dt
         elif t_s - self._still_t0_s < STILL_MIN_S:
             r_acc += self._accel_slow / dt  # still, but not for long enough to rule out a release
-        else:
+        elif self._turn_learns:
             self._turn_bias = self._still_w[1], self._still_w[2]  # a still board's pitch and yaw rates: bias
         return r_acc
 
@@ -322,6 +324,7 @@ class RollEstimator:
     def _gap(self, t_s: float, dt: float, w: Vec3, f: Vec3) -> None:
         """Count the gap and start again from this sample's gravity, keeping the biases."""
         self.gaps += 1
+        self._turn_learns = False
         self.longest_gap_s = max(self.longest_gap_s, dt)
         self.initialised = False
         self._restart()

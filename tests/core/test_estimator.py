@@ -320,8 +320,9 @@ def test_in_a_turn_the_estimate_follows_the_true_roll() -> None:
 
 
 def test_the_turn_term_takes_the_yaw_rate_less_a_still_start_s_bias() -> None:
-    """Mutations: the still run's yaw rate not taken as bias; the term's sign or axis wrong. A board that sat still
-    at start-up with a 1 deg/s yaw bias, then a steady turn of 0.1 rad/s at 0.5 m/s, level: the roll is 0."""
+    """Mutations: the still run's yaw rate not taken as bias; the term's sign or axis wrong; the bias learnt again
+    after a gap. A board that sat still at start-up with a 1 deg/s yaw bias, then a steady turn of 0.1 rad/s at
+    0.5 m/s, level, with a 1 s gap in it (the turn after it is as steady as a still board): the roll is 0."""
     est = RollEstimator(EstimatorSettings())
     est.speed_m_s = 0.5
     bias = 1.0 * DEG
@@ -329,10 +330,12 @@ def test_the_turn_term_takes_the_yaw_rate_less_a_still_start_s_bias() -> None:
     for _ in range(int(2.0 * ODR)):  # still: only the bias
         est.update(t, (0.0, 0.0, bias), (0.0, 0.0, -9.80665))
         t += 1 / ODR
-    for _ in range(int(20.0 * ODR)):  # turning to starboard: the path's acceleration to starboard, u r
+    for k in range(int(20.0 * ODR)):  # turning to starboard: the path's acceleration to starboard, u r
         est.update(t, (0.0, 0.0, 0.1 + bias), (0.0, 0.5 * 0.1, -9.80665))
-        t += 1 / ODR
-    assert abs(est.roll_rad / DEG) < 0.005, est.roll_rad / DEG  # without the bias: 0.05 deg; without the term 0.31
+        t += 1.0 if k == int(5.0 * ODR) else 1 / ODR
+    assert est.gaps == 1
+    # without the bias: 0.05 deg; without the term 0.31; learnt again after the gap: 0.29
+    assert abs(est.roll_rad / DEG) < 0.005, est.roll_rad / DEG
 
 
 def test_a_log_recorded_before_the_turn_term_replays_without_it() -> None:

@@ -186,8 +186,8 @@ class EstimatorConfig:
     turn_compensation: bool = field(default=True, metadata={
         "doc": "subtract the hull's own acceleration along its curving path, w x (u, 0, 0): a turn's u r, which "
                "the accelerometer reads as roll (0.36 deg in the course's turn at 0.5 m/s); u is the speed the "
-               "gains are scheduled on (vehicle.speed_m_s or the pilot's speed input), q and r the gyro's, "
-               "calibrated, less a still start's mean (docs/control.md)"})
+               "gains are scheduled on (vehicle.speed_m_s, the pilot's speed input, a speed log), q and r the "
+               "gyro's, calibrated, less a still start's mean (docs/estimator.md)"})
 
 
 @dataclass(frozen=True)

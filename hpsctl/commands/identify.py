@@ -107,13 +107,15 @@ def log_motion(path: Path) -> tuple[Motion, Config, dict[str, Any]]:
         raise HpsctlError(f"log {path} records no config: identify needs a log written by hpsctl run")
     upgrade_recorded(recorded)
     config = load_config(data=recorded, data_source=f"{path}'s recorded config")
-    result = replay(itertools.chain([first], rows), config, calibration=recorded_calibration(info.meta),
+    calibration = recorded_calibration(info.meta)
+    result = replay(itertools.chain([first], rows), config, calibration=calibration,
                     open_loop=bool(info.meta.get("open_loop")), keyed=info.meta.get("link_key_sha256") is not None,
                     keep_rows=True, excitation=recorded_excitation(info.meta),
                     free_roll=False)  # identify fits the rows itself; the summary's fit would be thrown away
     try:
         motion = motion_from_rows(result.rows, 1.0 / config.loop.rate_hz,
-                                  config.fins.command_limit_deg - abs(config.fins.pitch_trim_deg))
+                                  config.fins.command_limit_deg - abs(config.fins.pitch_trim_deg), config=config,
+                                  calibration=calibration)
     except TestNeeds as e:
         raise HpsctlError(f"{path}: {e}") from None
     return motion, config, info.meta

@@ -77,8 +77,8 @@ class _Shape(NamedTuple):
 
 
 class Release(NamedTuple):
-    """One release's free roll, from the moment the hands were clear: the rate with the gyro's remaining bias
-    taken out, and the roll integrated from it (placed on the station's roll over the window)."""
+    """One release's free roll, from the moment the hands were clear: the gyro's rate with its offset taken out,
+    and the roll integrated from it (placed on the station's roll over the window)."""
 
     t_s: Any
     roll_rad: Any
@@ -86,7 +86,8 @@ class Release(NamedTuple):
     released_at_s: float  # where the hull left the held angle
     start_s: float  # the fit's start: HANDS_CLEAR_S after the hull got going
     held_rad: float
-    bias_rad_s: float  # the roll rate's offset while held (the station's estimate less the truth), taken out
+    bias_rad_s: float  # the roll rate's offset at the release, taken out: the calibrated gyro's (the station's rate's
+    # where the motion has no gyro)
     free_s: float  # free roll logged after the release
 
 
@@ -134,21 +135,37 @@ def find_release(m: Motion) -> Release:
         k_rel -= 1
     released_at = float(t[k_rel])
     window = (t >= th[0]) & (t <= released_at + DECAY_SPAN_S)
-    tw, xw, pw = t[window], roll[window], rate[window]
-    # The rate's remaining offset, from the station's own roll over the window: d/dt (integral of the rate minus
-    # the roll) is the offset, here a slow quadratic (the station's bias estimate still settling).
+    tw, xw = t[window], roll[window]
+    # The rate's offset: d/dt (the rate's integral less the roll) over the window.
     dt = float(t[1] - t[0])
-    turned = np.concatenate([[0.0], np.cumsum(0.5 * (pw[1:] + pw[:-1]) * dt)])
     tau = tw - released_at
-    c2, c1, _ = np.polyfit(tau, turned - xw, 2)
-    bias = c1 + 2.0 * c2 * tau
+    if m.gyro_rate_rad_s is None or m.accel_roll_rad is None:
+        # the station's rate against its roll: a slow parabola (its bias estimate still settling)
+        pw = rate[window]
+        drift = np.polyder(np.polyfit(tau, _turned(pw, dt) - xw, 2))
+    else:
+        # The gyro's own offset (before the station's bias estimate, which moves as its filter learns through the
+        # swing) is the board's constant: a line, read against the accelerometer's roll, whose errors do not
+        # follow the swing as the filtered roll's do (its lag, the lever arm's residue) but for a scale (an
+        # accelerometer's offset across the roll axis, its scale errors: a share of the roll, fitted beside).
+        pw, seen = m.gyro_rate_rad_s[window], m.accel_roll_rad[window]
+        columns = np.column_stack([tau, np.ones_like(tau), seen])
+        drift = np.linalg.lstsq(columns, _turned(pw, dt) - seen, rcond=None)[0][:1]
+    bias = np.polyval(drift, tau)
     p = pw - bias
-    x = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * dt)])
+    x = _turned(p, dt)
     x += float(np.mean(xw - x))  # the gyro's roll, placed on the station's (its lever-arm errors average out)
     start = float(t[k_move]) + HANDS_CLEAR_S
     sel = tw >= start
-    return Release(tw[sel], x[sel], p[sel], released_at, float(tw[sel][0]), held, float(c1),
+    return Release(tw[sel], x[sel], p[sel], released_at, float(tw[sel][0]), held, float(drift[-1]),
                    float(t[-1]) - released_at)
+
+
+def _turned(rate: Any, dt: float) -> Any:
+    """The rate's integral from its first sample (the trapezoid)."""
+    import numpy as np
+
+    return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
 
 
 def _free_response(a2: float, w2: float, a1: float, bias: float, r: Release,

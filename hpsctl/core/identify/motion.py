@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from hpsctl.core.identify.results import TestNeeds
+
+if TYPE_CHECKING:
+    from hpsctl.core.config import Config
+    from hpsctl.core.imu import Calibration, Scaler
 
 __all__ = [
     "Motion",
@@ -40,15 +44,26 @@ class Motion(NamedTuple):
     gyro_clipped: int = 0  # samples at a gyro axis's extreme count (clipped)
     clipped_rate_dps: float = math.nan  # the largest roll rate the station saw at those
     host_per_board: float = 1.0  # the host's seconds per board second (the board's crystal against the host's)
+    # The sensors themselves, scaled and calibrated as the station takes them (None where the rows were read without
+    # the config): the gyro's roll rate before the station's bias estimate is taken off (its offset is the board's
+    # own, constant, where the estimate moves), and the accelerometer's roll with the lever arm's accelerations taken
+    # out (from the gyro's rate and its derivative on both sides of each sample: no filter's lag)
+    gyro_rate_rad_s: Any = None
+    accel_roll_rad: Any = None
 
 
-def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = math.inf) -> Motion:
+def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = math.inf, *,
+                     config: Config | None = None, calibration: Calibration | None = None) -> Motion:
     """Rows as the loop writes them (hpsctl.log.rows.LogRow: what run logs and replay --out writes) -> Motion.
 
-    `limit_deg`: the coupled deflection's limit; a command there is saturated, as a saturated state is."""
+    `limit_deg`: the coupled deflection's limit; a command there is saturated, as a saturated state is.
+    `config` (the station's) and `calibration` (the run's): the gyro and accelerometer counts are scaled as the
+    station scaled them (the HELLO's ranges, the mounting, the calibration where it is the board's) into the
+    Motion's gyro_rate_rad_s and accel_roll_rad."""
     import numpy as np
 
-    host, board, roll, rate, gyro = [], [], [], [], []
+    host, board, roll, rate, gyro, accel = [], [], [], [], [], []
+    scaler = None
     ct, delta, excite, sat = [], [], [], []
     for r in rows:
         if r.kind == "imu" and r.roll_deg is not None:
@@ -57,6 +72,9 @@ def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = ma
             roll.append(r.roll_deg)
             rate.append(r.roll_rate_dps)
             gyro.append((r.gx_raw or 0, r.gy_raw or 0, r.gz_raw or 0))
+            accel.append((r.ax_raw or 0, r.ay_raw or 0, r.az_raw or 0))
+        elif r.kind == "hello" and config is not None:
+            scaler = _scaler(r.detail, config, calibration) or scaler
         elif r.kind == "cmd":
             ct.append(r.host_time_s)
             delta.append(0.5 * (r.port_deg - r.starboard_deg))
@@ -83,10 +101,41 @@ def motion_from_rows(rows: Sequence[Any], period_s: float, limit_deg: float = ma
     placed, roll_d, rate_d = placed[keep], roll_d[keep], rate_d[keep]
     dt = float(placed[-1] - placed[0]) / (len(placed) - 1)  # the samples' own spacing: the grid falls on them
     grid = np.arange(placed[0], placed[-1], dt)
+    sensed = (None, None) if scaler is None or config is None else _sensed(
+        grid, placed, np.asarray(gyro)[order][keep], np.asarray(accel)[order][keep], scaler,
+        config.mounting.lever_arm_m)
     return Motion(grid, np.radians(np.interp(grid, placed, roll_d)), np.radians(np.interp(grid, placed, rate_d)),
                   np.asarray(ct, dtype=float), np.radians(np.asarray(delta, dtype=float)),
                   np.radians(np.asarray(excite, dtype=float)), np.asarray(sat, dtype=bool), age, period_s,
-                  int(np.sum(clipped)), clipped_dps, host_per_board)
+                  int(np.sum(clipped)), clipped_dps, host_per_board, *sensed)
+
+
+def _scaler(hello_hex: str | None, config: Config, calibration: Calibration | None) -> Scaler | None:
+    """The counts' scaling a logged HELLO gave the station: its sensor's ranges, the config's mounting, and the
+    calibration where it was made on this board (the station refuses another board's)."""
+    from hpsctl.core import protocol as p
+    from hpsctl.core.imu import Scaler, SensorSettings, rotation_rpy_deg
+
+    hello = p.decode(bytes.fromhex(hello_hex or ""))
+    if not isinstance(hello, p.Hello):
+        return None
+    settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
+    mine = calibration is not None and calibration.board_uid in (None, hello.board_uid)
+    return Scaler(settings, rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg), calibration if mine else None)
+
+
+def _sensed(grid: Any, placed: Any, gyro_counts: Any, accel_counts: Any, scaler: Scaler,
+            arm: tuple[float, float, float]) -> tuple[Any, Any]:
+    """The gyro's roll rate and the accelerometer's roll at the lever arm's foot, on the grid."""
+    import numpy as np
+
+    dt = float(grid[1] - grid[0])
+    w = np.array([np.interp(grid, placed, axis) for axis in np.array([scaler.gyro(*c) for c in gyro_counts]).T])
+    f = np.array([np.interp(grid, placed, axis) for axis in np.array([scaler.accel(*c) for c in accel_counts]).T])
+    wdot = np.array([derivative(axis, dt) for axis in w])
+    r = np.asarray(arm, dtype=float)[:, None]
+    at_axis = f - np.cross(wdot, r, axis=0) - np.cross(w, np.cross(w, r, axis=0), axis=0)
+    return w[0], np.arctan2(-at_axis[1], -at_axis[2])
 
 
 def _on_host_clock(board_s: Any, host_s: Any) -> tuple[Any, float]:

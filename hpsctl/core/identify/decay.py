@@ -28,6 +28,7 @@ HOLD_S, HOLD_GAP_S = 1.2, 0.3  # the hold: from HOLD_S to HOLD_GAP_S before the 
 HOLD_RATE_DPS, HOLD_SPREAD_DEG = 2.0, 2.0  # still: the rate varies less than this (rms), the roll spans less
 RELEASE_BAND_DEG = 0.1  # the release is where the roll leaves the hold's band (this, or 3x the hands' wobble)
 UNCALIBRATED_DPS = 1.0  # a roll rate this far off zero with the hull held still: the gyro is not calibrated
+SHARED_OFFSET_LEVEL = 0.99  # the releases' gyro offsets are read together unless they disagree past this quantile
 
 
 
@@ -89,14 +90,17 @@ class Release(NamedTuple):
     bias_rad_s: float  # the roll rate's offset at the release, taken out: the calibrated gyro's (the station's rate's
     # where the motion has no gyro)
     free_s: float  # free roll logged after the release
+    bias_se_rad_s: float = math.nan  # the gyro's offset's standard error, as its noise sets it (nan: no gyro)
 
 
-def find_release(m: Motion) -> Release:
+def find_release(m: Motion, gyro_offset_rad_s: float | None = None) -> Release:
     """The release: where the hull, held still at a heel, got going, and the hold before it.
 
     Hands wobble (a tenth of a degree or two) and take a moment to let go: the hold is judged by how much the
     rate varies (not by its mean, which an uncalibrated gyro offsets), the release is placed where the roll
-    leaves the hold's band, and the fit starts once the hands are clear, from the state measured there."""
+    leaves the hold's band, and the fit starts once the hands are clear, from the state measured there.
+    `gyro_offset_rad_s`: the gyro's offset where it is known (the session's releases read together), else
+    read from this one."""
     import numpy as np
 
     t, roll, rate = m.t_s, m.roll_rad, m.rate_rad_s
@@ -139,6 +143,7 @@ def find_release(m: Motion) -> Release:
     # The rate's offset: d/dt (the rate's integral less the roll) over the window.
     dt = float(t[1] - t[0])
     tau = tw - released_at
+    bias_se = math.nan
     if m.gyro_rate_rad_s is None or m.accel_roll_rad is None:
         # the station's rate against its roll: a slow parabola (its bias estimate still settling)
         pw = rate[window]
@@ -151,6 +156,12 @@ def find_release(m: Motion) -> Release:
         pw, seen = m.gyro_rate_rad_s[window], m.accel_roll_rad[window]
         columns = np.column_stack([tau, np.ones_like(tau), seen])
         drift = np.linalg.lstsq(columns, _turned(pw, dt) - seen, rcond=None)[0][:1]
+        # its noise: the integral of the gyro's white noise walks, and a line's slope through a walk of D t
+        # over T has the variance 6 D / (5 T), D the noise's variance per sample times the sample's length
+        noise_var = 0.5 * float(np.var(np.diff(m.gyro_rate_rad_s[hold])))
+        bias_se = math.sqrt(1.2 * noise_var * dt / float(tau[-1] - tau[0]))
+        if gyro_offset_rad_s is not None:
+            drift = np.array([gyro_offset_rad_s])
     bias = np.polyval(drift, tau)
     p = pw - bias
     x = _turned(p, dt)
@@ -158,7 +169,7 @@ def find_release(m: Motion) -> Release:
     start = float(t[k_move]) + HANDS_CLEAR_S
     sel = tw >= start
     return Release(tw[sel], x[sel], p[sel], released_at, float(tw[sel][0]), held, float(drift[-1]),
-                   float(t[-1]) - released_at)
+                   float(t[-1]) - released_at, bias_se)
 
 
 def _turned(rate: Any, dt: float) -> Any:
@@ -242,7 +253,7 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
         raise ValueError("give the metacentric height or the inertia")
     import numpy as np
 
-    releases = [_decay_release(m) for m in motions]
+    releases = _decay_releases(motions)
     setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
                         inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases),
                         quadratic_law, float(np.mean([abs(r.held_rad) for r in releases])))
@@ -313,6 +324,25 @@ def _decay_release(m: Motion) -> Release:
         raise TestNeeds("the fins moved during this log: a decay test needs them neutral (run --open-loop, "
                         "without --excite)")
     return find_release(m)
+
+
+def _decay_releases(motions: Sequence[Motion]) -> list[Release]:
+    """Each log's release, the gyro's offset read from them together where their own agree within their noise:
+    it is the board's constant, and each release alone reads it to about a millidegree per second, which the
+    quadratic damping feels (a tenth of a percent per mdps). Where they disagree (a board that warmed, or was
+    calibrated, between logs), each keeps its own."""
+    import numpy as np
+    from scipy.stats import chi2
+
+    releases = [_decay_release(m) for m in motions]
+    se = np.array([r.bias_se_rad_s for r in releases])
+    if len(releases) < 2 or not np.all(se > 0):  # nan (no gyro) is not > 0
+        return releases
+    offsets, weights = np.array([r.bias_rad_s for r in releases]), 1.0 / se ** 2
+    shared = float(np.sum(weights * offsets) / np.sum(weights))
+    if float(np.sum(weights * (offsets - shared) ** 2)) > chi2.ppf(SHARED_OFFSET_LEVEL, len(releases) - 1):
+        return releases
+    return [find_release(m, shared) for m in motions]
 
 
 def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, Any]:

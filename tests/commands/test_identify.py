@@ -71,7 +71,7 @@ def _motion(config: Config, scenario: str, duration_s: float, seed: int, *, open
             excitation: Excitation | None = None) -> Motion:
     sink = Rows()
     simulate_run(config, scenario, duration_s, seed, open_loop=open_loop, log=sink, excitation=excitation)
-    return motion_from_rows(sink.rows, 1.0 / config.loop.rate_hz)
+    return motion_from_rows(sink.rows, 1.0 / config.loop.rate_hz, config=config)  # as identify reads a log
 
 
 # The draws: a Latin hypercube over +-50 % of the five unknowns. Each unknown's range is cut into DRAWS equal
@@ -486,6 +486,88 @@ def test_an_uncalibrated_gyro_is_named_as_such_and_taken_out() -> None:
     assert fit.estimates["roll_inertia_kg_m2"].value == pytest.approx(HELD_INERTIA, rel=0.01)
     assert len(fit.warnings) == 3 and all("the gyro is not calibrated" in w and "+2.0 deg/s" in w
                                           for w in fit.warnings), fit.warnings
+
+
+def logged_release(*, heel_deg: float, seed: int, linear_n_m_s: float = 1.5,
+                   accel_offset_mg: tuple[float, float, float] = (0.0, 20.0, -20.0), bias_dps: float = 0.3,
+                   release_s: float = 3.0, duration_s: float = 23.0) -> Motion:
+    """A decay as the board's counts, read as identify reads a log (hpsctl's own station, replayed, and the counts
+    scaled as it scales them): a gyro whose offset is constant (`bias_dps`, not calibrated), an accelerometer with
+    uncalibrated offsets, the board at the config's lever arm, the hull held still and let go at once. The
+    station's roll carries errors that follow the swing (its filter's lag, the lever arm's residue, the offsets'
+    share of the roll), and its bias estimate moves with them."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from hpsctl.core import protocol as p
+    from hpsctl.core.session import HelloVerdict
+    from hpsctl.log.rows import HelloRow, ImuRow
+    from hpsctl.runtime.replay import replay
+
+    config = load_config()
+    g = 9.80665
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / 104.0)
+
+    def f(_: float, y: Any) -> tuple[float, float]:
+        return y[1], -(HELD_QUAD * y[1] * abs(y[1]) + linear_n_m_s * y[1] + HELD_STIFFNESS * math.sin(y[0])) / (
+            HELD_INERTIA)
+
+    free = solve_ivp(f, (release_s, duration_s), (math.radians(heel_deg), 0.0), dense_output=True, rtol=1e-10,
+                     atol=1e-12)
+    roll, rate = free.sol(np.maximum(t, release_s))
+    accel = np.where(t < release_s, 0.0, [f(0.0, y)[1] for y in zip(roll, rate, strict=True)])
+    _, ry, rz = config.mounting.lever_arm_m
+    force = np.column_stack([np.zeros_like(t), -g * np.sin(roll) - accel * rz - rate ** 2 * ry,
+                             -g * np.cos(roll) + accel * ry - rate ** 2 * rz])
+    gyro = np.column_stack([rate + math.radians(bias_dps), np.zeros_like(t), np.zeros_like(t)])
+    # the board's axes: the config's mounting (180 deg about x) turns y and z over
+    gyro_counts = np.rint(np.degrees(gyro * [1, -1, -1] + rng.normal(0.0, math.radians(0.05), gyro.shape))
+                          / 0.00875).astype(int)
+    accel_counts = np.rint((force * [1, -1, -1] / g * 1000.0 + accel_offset_mg + rng.normal(0.0, 1.0, force.shape))
+                           / 0.061).astype(int)
+    hello = p.Hello(protocol_version=p.PROTOCOL_VERSION, firmware_version=(0, 2, 0), whoami=0x69, accel_fs_code=0,
+                    gyro_fs_code=0, odr_code=4, board_uid=7, failsafe_ms=300, max_samples_per_frame=1, flags=0,
+                    transport=int(p.Transport.USB), session_nonce=1)
+    rows: list[Any] = [HelloRow(0.0, hello, HelloVerdict.NEW_BOARD_OPEN)]
+    rows += [ImuRow(float(tk) + 0.002, p.ImuSample(k % 256, round(float(tk) * 1e6), *map(int, gyro_counts[k]),
+                                                   *map(int, accel_counts[k])), None) for k, tk in enumerate(t)]
+    result = replay(iter(rows), config, open_loop=True, has_commands=False, keep_rows=True, free_roll=False)
+    return motion_from_rows(result.rows, 1.0 / config.loop.rate_hz, config=config)
+
+
+def test_the_releases_rate_offset_is_the_gyros_own_read_against_the_accelerometer() -> None:
+    """The gyro's offset is the board's constant where the station's estimate of it moves, and the station's roll
+    errs with the swing: find_release takes the offset from the gyro's counts (before the station's bias estimate)
+    against the accelerometer's roll (the lever arm's accelerations taken out on both sides of each sample, its
+    offsets' share of the roll fitted beside). On releases logged so (an uncalibrated gyro and accelerometer), the
+    offset within 3 mdps of the gyro's and the damping split right: B2 +0.6 %, the linear damping at rest -1.5 %.
+    Mutation checked: the Motion without its gyro and accelerometer (the offset read off the station's rate and
+    roll, as before) reads the offsets 0.27-0.33 deg/s wrong, B2 +9 % and the linear damping 0.95 for 1.5."""
+    motions = [logged_release(heel_deg=15.0 * (-1) ** k, seed=k) for k in range(3)]
+    offsets_dps = [math.degrees(idf.find_release(m).bias_rad_s) for m in motions]
+    assert all(abs(b - 0.3) < 0.003 for b in offsets_dps), offsets_dps
+    fit = idf.fit_decay(motions, mass_kg=181.44, linear_damping_n_m_s=0.5, linear_damping_sd_n_m_s=0.5,
+                        metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665))
+    e = fit.estimates
+    assert e["quadratic_damping_n_m_s2"].value == pytest.approx(HELD_QUAD, rel=0.015), e["quadratic_damping_n_m_s2"]
+    assert e["linear_damping_n_m_s"].value == pytest.approx(1.5, rel=0.05), e["linear_damping_n_m_s"]
+    assert e["roll_inertia_kg_m2"].value == pytest.approx(HELD_INERTIA, rel=0.005), e["roll_inertia_kg_m2"]
+
+
+def test_a_sessions_releases_read_the_gyros_offset_together_unless_they_disagree() -> None:
+    """The offset is the board's: the releases of one session read it together (each alone to about 1 mdps),
+    unless their own disagree beyond that noise (a board that warmed, or was calibrated, between the logs), when
+    each keeps its own. Mutation checked: sharing always (the 0.33 deg/s log read at the others' mean) or never
+    fails it."""
+    from hpsctl.core.identify.decay import _decay_releases
+
+    motions = [logged_release(heel_deg=15.0 * (-1) ** k, seed=10 + k, duration_s=15.0) for k in range(3)]
+    shared = [math.degrees(r.bias_rad_s) for r in _decay_releases(motions)]
+    assert max(shared) == min(shared) and shared[0] == pytest.approx(0.3, abs=0.002), shared
+    moved = _decay_releases([*motions, logged_release(heel_deg=15.0, seed=13, duration_s=15.0, bias_dps=0.33)])
+    own = [math.degrees(r.bias_rad_s) for r in moved]
+    assert own[3] == pytest.approx(0.33, abs=0.004) and all(abs(b - 0.3) < 0.006 for b in own[:3]), own
 
 
 def test_a_release_shorter_than_a_period_warns() -> None:

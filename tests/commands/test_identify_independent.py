@@ -104,8 +104,13 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # time) took them to -2 to +2 % and -0.3 to +0.4 % and the cached table to GM 20, inertia 20, B2 19, period 20,
 # damping ratio 16 (seeds 2, 6, 12, 13), clean within 0.8 % but B2 +2.5 % (seed 101, its noise), but it narrowed
 # hpsctl's own held releases' intervals below their error: not kept (docs/identify.md). Main's table holds.
+# On `offset` (2026-12-24, eighth session): find_release reads the gyro's offset from its own counts (before the
+# station's bias estimate) against the accelerometer's roll, the session's releases together where they agree within
+# their noise: covered GM 20, inertia 20, B2 20, period 20, damping ratio 17, fin effectiveness 20, damping at speed
+# 19, delay 20, stiffness 19; clean within 3 % (B2 -0.6, +2.7, -0.1, -0.4 %; seed 101's +2.7 % is its noise draw's:
+# +2.67 % with the exact offset). docs/identify.md has the table.
 NOT_YET_COVERED = frozenset({"damping_ratio"})
-NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
+NOT_YET_UNBIASED: frozenset[str] = frozenset()
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta) and their still-water drag has one coefficient, where hpsctl's defaults give them Wagner's lag
 # (fins.wagner_*) and a Keulegan-Carpenter drag (fins.kc_drag_*), which identify takes as known physics: so there its

@@ -110,8 +110,14 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # damping at speed 19, delay 20, stiffness 19; clean as before (within 0.8 % but the quadratic damping's +3.1 %, seed
 # 101). Seeds 11 and 12's damping ratio (uncalibrated) is a bias of the accelerometer's offsets, there with the
 # random moments off and gone with the offsets alone off (docs/identify.md): seed 11 is now inside by its width.
+# On `offset` (2026-12-24, eighth session): find_release reads the gyro's offset from its own counts (before the
+# station's bias estimate) against the accelerometer's roll, the session's releases together where they agree within
+# their noise: covered GM 20, inertia 20, B2 20, period 20, damping ratio 17, fin effectiveness 20, damping at speed
+# 19, delay 20, stiffness 19; clean within 3 % (B2 -0.6, +2.7, -0.1, -0.4 %; seed 101's +2.7 % is its noise draw's:
+# +2.67 % with the exact offset). docs/identify.md has the table.
+# Both merged (the lead, eighth session): measured below in docs/identify.md.
 NOT_YET_COVERED: frozenset[str] = frozenset()
-NOT_YET_UNBIASED = frozenset({"quadratic_damping_n_m_s2"})  # seed 101, +3.1 %
+NOT_YET_UNBIASED: frozenset[str] = frozenset()
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:
 # E(v) delta) and their still-water drag has one coefficient, where hpsctl's defaults give them Wagner's lag
 # (fins.wagner_*) and a Keulegan-Carpenter drag (fins.kc_drag_*), which identify takes as known physics: so there its

@@ -248,9 +248,15 @@ class ControlConfig:
     """[control]: which controller, the setpoint, the deadband and its release, lean allowance and scheduling."""
     controller: str = choice("cascade", CONTROLLER_NAMES, "; ".join(f"{k}: {v}" for k, v in CONTROLLER_NAMES.items()))
     roll_setpoint_deg: float = num(0.0, -45.0, 45.0, "deg")
-    deadband_deg: float = num(2.0, 0.0, 30.0, "deg", "thesis +-2 deg")
-    deadband_release_deg: float = num(0.5, 0.0, 30.0, "deg",
-                                      "error (beyond the lean allowance) at which a correction ends")
+    deadband_deg: float = num(0.0, 0.0, 30.0, "deg", "the cascade's band (the thesis's PID keeps its own, "
+                              "control.thesis.dead_zone_deg). 0: none, since 2026-12-24: at matched lean (bench "
+                              "control --at-baseline-lean, docs/bench.md) the thesis's +-2 deg loses 10 of 24 figures "
+                              "to the thesis's PID and PX4's PD, no band 1, for +3 to +46 % fin travel and 2.7-3x "
+                              "the calm-water fin effort. The thesis's band back: --set control.deadband_deg=2 "
+                              "--set control.deadband_release_deg=0.5")
+    deadband_release_deg: float = num(0.0, 0.0, 30.0, "deg",
+                                      "error (beyond the lean allowance) at which a correction ends: at most the "
+                                      "band (0 with none; 0.5 with the thesis's 2 deg, docs/control.md)")
     deadband_settle_s: float = num(3.0, 0.0, 30.0, "s", "how long the error stays that small before it does: the "
                                     "integrator learns the trim, the lift lag's correction settled (docs/bench.md)")
     deadband_lead_s: float = num(0.6, 0.0, 10.0, "s", "the cascade's band is judged on the roll this far ahead "

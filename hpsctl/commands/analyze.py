@@ -26,6 +26,7 @@ from hpsctl.commands.progress import Steps
 from hpsctl.commands.tables import show_table
 from hpsctl.core.config import Config
 from hpsctl.core.errors import HpsctlError
+from hpsctl.core.metrics import scored_band_deg
 from hpsctl.sim.analysis import analyze, build_loops, controller_model, python_control, suggest, suggested_config
 from hpsctl.sim.scenarios import propeller_torque_n_m
 
@@ -124,7 +125,7 @@ def plot_analysis(config: Config, speed: float | None, path: Path) -> None:
     q = propeller_torque_n_m(config.sim)
     torque = ct.step_response(loops.torque * q, T=t)
     axes[1][1].plot(t, np.degrees(np.ravel(torque.outputs)))
-    band = config.control.deadband_deg
+    band = scored_band_deg(config.control)
     axes[1][1].axhspan(-band, band, color="0.9")
     axes[1][1].set_title(f"{q:.1f} N m propeller torque step (linear, no deadband)")
     axes[1][1].set_ylabel("roll (deg)")

@@ -870,6 +870,10 @@ def bench_control(*, config: Path | None, set_: tuple[str, ...], scenario: tuple
     cfg = load_config(config, list(set_))
     speed_list = tuple(_numbers("--speeds", speeds, "0.3,0.5,1,2", 0.05, 10.0, "speed must be 0.05 to 10 m/s"))
     most = cfg.control.deadband_deg - cfg.control.deadband_release_deg
+    if tradeoff and most <= 0.0:
+        raise HpsctlError("--tradeoff sweeps control.lean_allowance_deg, which acts through the cascade's band, "
+                          "and it has none (control.deadband_deg 0, the default): give one, e.g. "
+                          "--set control.deadband_deg=2 --set control.deadband_release_deg=0.5")
     allowances = _numbers("--tradeoff", tradeoff, "0,0.5,1,1.5", 0.0, most,
                           f"lean allowance must be 0 to {most:g} deg "
                           "(control.deadband_deg less control.deadband_release_deg)") if tradeoff else None

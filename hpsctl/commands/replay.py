@@ -20,6 +20,7 @@ from hpsctl.core.config import Config, loggable, upgrade_recorded
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation, parse_excitation
 from hpsctl.core.imu import Calibration, calibration_from_record
+from hpsctl.core.metrics import scored_band_deg
 from hpsctl.core.track import Track
 from hpsctl.log.reader import LogInfo, open_rows
 from hpsctl.log.rows import ReadRow
@@ -119,7 +120,7 @@ def _write_outputs(result: ReplayResult, summary: dict[str, Any], *, out: Target
     if plot is not None:
         from hpsctl.commands.plot import plot_trace
 
-        plot_trace(result.trace, plot, config.control.deadband_deg, config.fins.command_limit_deg, title,
+        plot_trace(result.trace, plot, scored_band_deg(config.control), config.fins.command_limit_deg, title,
                    structural_limit_deg=config.fins.limit_deg)
         summary["plot"] = str(plot)
         steps.done(f"plot drawn: {plot}", PLOT_BYTES)
@@ -180,7 +181,7 @@ def _write_track(tr: Track, png: Path, config: Config, title: str, summary: dict
     from hpsctl.commands.plot import plot_track
 
     summary["track"] = tr.summary()
-    plot_track(tr, png, config.control.deadband_deg, title)
+    plot_track(tr, png, scored_band_deg(config.control), title)
     summary["track"]["png"] = str(png)
     err.print(track_line(tr))
     err.print(f"wrote {png}")

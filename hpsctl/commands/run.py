@@ -22,7 +22,7 @@ from hpsctl.core.config import Config, key_fingerprint, loggable, to_dict
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.imu import Calibration
-from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.metrics import RunMetrics, scored_band_deg
 from hpsctl.core.session import LOSS_COUNTS, BoardLosses
 from hpsctl.core.station import SPEED_STEP_M_S, Station
 from hpsctl.links.base import Link
@@ -142,7 +142,7 @@ def dashboard_view(loop: ControlLoop, *, link: Link, log: CsvLog | None, speed_k
     found = None if gps is None else gps.counts  # one snapshot, read once
     return View(tick=snap.tick, health=snap.health, link_name=link.name, link_state=link.state.value,
                 now_s=snap.t_s, lateness_p99_ms=snap.lateness_p99_ms,
-                deadband_deg=cfg.control.deadband_deg, fin_limit_deg=cfg.fins.limit_deg,
+                deadband_deg=scored_band_deg(cfg.control), fin_limit_deg=cfg.fins.limit_deg,
                 command_limit_deg=cfg.fins.command_limit_deg,
                 log_path=str(log.path) if log else None, log_rows=log.rows if log else 0,
                 log_rows_lost=log.rows_lost if log else 0, log_error=log.error if log else None,
@@ -338,7 +338,7 @@ def _station(opts: RunOptions, prep: Connection, err: Console, run: Started) -> 
     cfg = opts.config
     station = Station(cfg, opts.calibration, open_loop=opts.open_loop, entropy=os.urandom(16),
                       excitation=opts.excitation)
-    metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
+    metrics = RunMetrics(station.period_s, scored_band_deg(cfg.control), station.mixer.delta_limit_deg,
                          prep.disturbance_at_s, free_roll=opts.open_loop and opts.excitation is None)
     run.station, run.metrics = station, metrics
     if station.excitation is not None:

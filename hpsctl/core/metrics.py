@@ -6,11 +6,22 @@ import math
 from collections import deque
 from typing import Any, ClassVar
 
+from hpsctl.core.config import ControlConfig
 from hpsctl.core.health import percentile
 from hpsctl.core.limits import clamp
 from hpsctl.core.station import ControlState, Estimate, Tick
 
-__all__ = ["Histogram", "RunMetrics"]
+__all__ = ["Histogram", "RunMetrics", "scored_band_deg"]
+
+
+def scored_band_deg(control: ControlConfig) -> float:
+    """The band a run's figures (time outside it, the return into it) and its displays are judged by.
+
+    The cascade's own band where it has one; with none (the default since 2026-12-24) the thesis's +-2 deg
+    (control.thesis.dead_zone_deg), the tolerance its figures were always given against: a band of 0 would
+    make every run "outside" and no return possible.
+    """
+    return control.deadband_deg if control.deadband_deg > 0.0 else control.thesis.dead_zone_deg
 
 MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
 RECENT_TICKS = 1000  # the dashboard's lateness p99 is over this many ticks

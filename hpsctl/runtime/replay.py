@@ -21,7 +21,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.gps import GpsFix, gps_from_event
 from hpsctl.core.imu import DEG, Calibration
-from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.metrics import RunMetrics, scored_band_deg
 from hpsctl.core.pilot import pilot_from_event
 from hpsctl.core.station import ControlState, Estimate, Station, Tick, speed_from_event
 from hpsctl.core.track import DeadReckoner, Track, TrackBound
@@ -130,7 +130,7 @@ class _Replay:
                  compare: bool, keep_rows: bool, keep_trace: bool, track: bool, excited: bool,
                  free_roll: bool) -> None:
         self.station, self.config = station, config
-        deadband, limit = config.control.deadband_deg, station.mixer.delta_limit_deg
+        deadband, limit = scored_band_deg(config.control), station.mixer.delta_limit_deg
         self.metrics = RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False,
                                   free_roll=free_roll and station.open_loop and not excited)
         self.logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)

@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 
 from hpsctl.core.config import Config
 from hpsctl.core.excitation import Excitation
-from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.metrics import RunMetrics, scored_band_deg
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
 from hpsctl.platform.clock import SimClock
@@ -39,7 +39,7 @@ def simulate_run(config: Config, scenario: str, duration_s: float, seed: int = 0
     link = SimLink(board, clock, config.sim.link_latency_ms * 1e-3, config.sim.link_loss, seed)
     link.open()
     station = Station(config, open_loop=open_loop, excitation=excitation)
-    metrics = RunMetrics(station.period_s, config.control.deadband_deg, station.mixer.delta_limit_deg,
+    metrics = RunMetrics(station.period_s, scored_band_deg(config.control), station.mixer.delta_limit_deg,
                          sc.disturbance_at_s, score_truth=score_truth)
     loop = ControlLoop(station=station, link=link, clock=clock, metrics=metrics, log=log, truth=link, vehicle=link)
     loop.run(duration_s, threading.Event())

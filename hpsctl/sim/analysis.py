@@ -40,6 +40,7 @@ from hpsctl.core.config import Config, VehicleConfig
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.errors import ANALYSIS_EXTRA, HpsctlError
 from hpsctl.core.fin_lift import lift_damping_arm_m, wagner_lags
+from hpsctl.core.metrics import scored_band_deg
 from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.core.surge import cruise_power_w, drag_area_m2, surge_mass_kg, surge_time_constant_s
 from hpsctl.sim.plant import LinearRollModel, linear_model
@@ -481,7 +482,7 @@ def _analyze(config: Config, speed_m_s: float | None) -> dict[str, Any]:
         resp = ct.step_response(loops.torque * torque, T=t)
         roll_deg = [math.degrees(float(x)) for x in resp.outputs]
         peak = max(roll_deg, key=abs)
-        band = config.control.deadband_deg
+        band = scored_band_deg(config.control)
         outside = [k for k, r in enumerate(roll_deg) if abs(r) > band]
         settle = [k for k, r in enumerate(roll_deg) if abs(r) > 0.02 * abs(peak)]
         out["prop_torque"] = {"torque_n_m": torque, "peak_roll_deg": peak,

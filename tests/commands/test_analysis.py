@@ -237,12 +237,14 @@ def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller
     moment does not.
 
     So fin effort is set by the mean lean: the baselines' points lie on the line through the cascade's
-    sweep, and more allowance costs less fin.
+    sweep, and more allowance costs less fin. The allowance acts through a band: the thesis's, pinned (the
+    cascade has none by default).
     """
     from hpsctl.commands.analyze import plot_tradeoff
     from hpsctl.commands.bench import fin_effort_line, lean_tradeoff
 
-    tradeoff = lean_tradeoff(load_config(), [0, 0.75, 1.5], 1, duration_s=BENCH_S)
+    band = load_config(overrides=["control.deadband_deg=2", "control.deadband_release_deg=0.5"])
+    tradeoff = lean_tradeoff(band, [0, 0.75, 1.5], 1, duration_s=BENCH_S)
     assert set(tradeoff) == {"thesis", "px4-uuv-pd", "cascade"}
     rows = tradeoff["cascade"]
     assert [row["lean_allowance_deg"] for row in rows] == [0, 0.75, 1.5]
@@ -259,13 +261,16 @@ def test_bench_tradeoff_fin_effort_follows_the_mean_lean_whatever_the_controller
 
 
 def test_bad_bench_and_analyze_flags_are_one_line() -> None:
+    band = ["--set", "control.deadband_deg=2", "--set", "control.deadband_release_deg=0.5"]  # the thesis's
     for args, needle in ((["bench", "control", "--speeds", "fast"], "--speeds"),
                          (["bench", "control", "--scenario", "storm"], "storm"),
                          (["bench", "control", "--duration", "1"], "--duration"),
-                         (["bench", "control", "--tradeoff", "0,3"], "--tradeoff"),
+                         (["bench", "control", "--tradeoff", "0,3", *band], "0 to 1.5 deg"),
+                         # the allowance acts through a band, and the default has none: the line says how to give one
+                         (["bench", "control", "--tradeoff", "0"], "--set control.deadband_deg=2"),
                          (["bench", "control", "--plot", "x.png"], "--tradeoff"),
                          # a file where the plot's folder would be (a missing folder is made: README, "Files")
-                         (["bench", "control", "--tradeoff", "0", "--plot", str(ROOT / "README.md" / "x.png")],
+                         (["bench", "control", "--tradeoff", "0", "--plot", str(ROOT / "README.md" / "x.png"), *band],
                           "--plot"),
                          (["analyze", "--bandwidth-hz", "1"], "--suggest"),
                          (["analyze", "--speed", "0"], "--speed")):

@@ -154,7 +154,7 @@ def test_after_the_pilot_lets_go_control_resumes_from_the_fins_the_pilot_left() 
     adopt(st)
     period_us, t = 9615, 0.0
     ticks: list[Tick] = []
-    for k in range(120):  # ~1.2 s level: seeded and engaged in the deadband
+    for k in range(120):  # ~1.2 s level: seeded and engaged
         t = k * period_us * 1e-6
         st.on_samples((_sample(k, period_us),), t)
         if k == 60:

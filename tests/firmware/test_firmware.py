@@ -287,7 +287,7 @@ def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Pat
     assert s["implausible_time_samples"] == 0 and s["board_sessions"] == 1  # the wrap is no reboot
     lines = log.read_text().splitlines()
     states = [line.split(",")[16] for line in lines if ",cmd," in line]
-    engaged = states[states.index("deadband"):]
+    engaged = states[next(i for i, x in enumerate(states) if x in ("deadband", "active", "saturated")):]
     # Through the wrap at 1.5 s control never let go. A sample refused after the wrap would leave the
     # estimate stale from there to the end (half the run); a busy test machine can hold the board's
     # process or the host for a few periods now and then, which shows as short stale runs only.

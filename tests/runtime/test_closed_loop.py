@@ -54,9 +54,11 @@ def test_a_lean_allowance_lets_the_hull_carry_part_of_a_steady_torque() -> None:
     extra lean carries (fin effort is fixed by the mean lean).
 
     Without the allowance the hull rests inside the band where the deadband let go; with it, between the
-    allowance less and plus the release, the band's edge being allowance + release."""
-    level = simulate(load_config(), "list", 40.0)
-    lean = simulate(load_config(overrides=["control.lean_allowance_deg=1.5"]), "list", 40.0)
+    allowance less and plus the release, the band's edge being allowance + release. The allowance acts through a
+    band: the thesis's, pinned (the cascade has none by default)."""
+    band = ["control.deadband_deg=2", "control.deadband_release_deg=0.5"]
+    level = simulate(load_config(overrides=band), "list", 40.0)
+    lean = simulate(load_config(overrides=[*band, "control.lean_allowance_deg=1.5"]), "list", 40.0)
     assert abs(level["roll_mean_deg"]) < 1.0 and 0.8 < lean["roll_mean_deg"] < 2.0
     extra = lean["roll_mean_deg"] - level["roll_mean_deg"]
     assert extra > 0.4
@@ -68,7 +70,9 @@ def test_a_lean_allowance_lets_the_hull_carry_part_of_a_steady_torque() -> None:
 def test_the_rate_filter_cuts_fin_jitter_without_costing_roll() -> None:
     filtered = simulate(load_config(), "calm", 30.0)
     raw = simulate(load_config(overrides=["control.inner.rate_cutoff_hz=0"]), "calm", 30.0)
-    assert filtered["fin_travel_deg"] < 0.65 * raw["fin_travel_deg"]
+    # with no band (the default) the loop acts on the roll error too: 760 deg of travel in 30 s against 1095 without
+    # the filter (with the thesis's band, which only damps the rate in calm water, under 0.65 of it)
+    assert filtered["fin_travel_deg"] < 0.72 * raw["fin_travel_deg"]
     assert filtered["roll_rms_deg"] == pytest.approx(raw["roll_rms_deg"], rel=0.05)
 
 

@@ -25,7 +25,7 @@ import pytest
 from hpsctl.commands.run import RunOptions, run_meta
 from hpsctl.core.config import PAD_AXES, PAD_BUTTONS, Config
 from hpsctl.core.errors import HpsctlError
-from hpsctl.core.metrics import RunMetrics
+from hpsctl.core.metrics import RunMetrics, scored_band_deg
 from hpsctl.core.pilot import PadReading, pilot_from_event
 from hpsctl.core.station import Station
 from hpsctl.core.surge import cruise_power_w
@@ -149,7 +149,7 @@ def run_with_pad(cfg: Config, scenario: str, duration_s: float, actions: list[Ac
     link = SimLink(board, clock)
     link.open()
     station = Station(cfg)
-    metrics = RunMetrics(station.period_s, cfg.control.deadband_deg, station.mixer.delta_limit_deg,
+    metrics = RunMetrics(station.period_s, scored_band_deg(cfg.control), station.mixer.delta_limit_deg,
                          sc.disturbance_at_s)
     pending = sorted(actions, key=lambda a: a.at_s)
 
@@ -185,15 +185,15 @@ def _press(pad: VirtualPad, name: str, at_s: float, n: int) -> list[Action]:
             Action(at_s + 0.01, lambda: pad.button(name, False), lambda r: name not in r.held)]
 
 
-def test_the_left_stick_moves_the_roll_setpoint_and_the_vehicle_follows_within_the_deadband(
+def test_the_left_stick_moves_the_roll_setpoint_and_the_vehicle_follows_it(
         virtual_pad: VirtualPad) -> None:
     cfg = load_config()
     run = run_with_pad(cfg, "calm", 24.0, [
         Action(2.0, lambda: virtual_pad.axis("leftx", 1.0), _axis("leftx", 1.0)),  # full right: +10 deg
         Action(12.0, lambda: virtual_pad.axis("leftx", 0.0), _axis("leftx", 0.0)),
     ])
-    band = cfg.control.deadband_deg
-    leaning = run.cmds(5.0, 12.0)  # the true roll, not only the estimate; within the band 1.5 s after the stick
+    band = 0.6  # no band (the default) holds the setpoint: 0.45 deg at most off it (measured); the thesis's band 2
+    leaning = run.cmds(5.0, 12.0)  # the true roll, not only the estimate; 3 s after the stick
     assert max(abs(_true_roll(r) - cfg.pilot.max_roll_deg) for r in leaning) <= band
     level = run.cmds(15.0, 24.0)
     assert max(abs(_true_roll(r)) for r in level) <= band
@@ -228,8 +228,13 @@ def _cmd_rows(run: PadRun) -> list[LogRow]:
 def test_engage_and_override_buttons_hand_over_bumplessly(virtual_pad: VirtualPad) -> None:
     """Under the propeller's steady torque the controller holds several degrees of fin. Switched off, the fins go
     neutral; switched on again, the controller starts from the neutral fins the board reports and not from the
-    integrator it had. A direct override holds the pilot's fin; released, control starts from that fin."""
-    cfg = load_config(overrides=["pilot.override='direct'"])
+    integrator it had. A direct override holds the pilot's fin; released, control starts from that fin.
+
+    The thesis's band pinned: it holds off the correction of the roll built up meanwhile for the first ticks, so
+    they show the handover alone. With no band (the default) the re-engage ramp's first 0.3 deg step goes through
+    the loop's stiffness at once: 2.4 deg of fin on the first tick (measured)."""
+    cfg = load_config(overrides=["pilot.override='direct'", "control.deadband_deg=2",
+                                 "control.deadband_release_deg=0.5"])
     run = run_with_pad(cfg, "sprint", 30.0, [
         *_press(virtual_pad, "start", 10.0, 1),  # autopilot off
         *_press(virtual_pad, "start", 12.0, 2),  # and on again
@@ -275,7 +280,7 @@ def test_an_unplugged_pad_leaves_neutral_inputs_and_an_event_and_is_picked_up_ag
     after_loss = [pilot_from_event(text) for t, text in events if t == lost[0]]
     neutral = next(p for p in after_loss if p is not None)
     assert neutral.roll_offset_deg == 0.0 and neutral.throttle == 0.5 and neutral.autopilot
-    assert max(abs(_true_roll(r)) for r in run.cmds(10.0, 12.0)) <= cfg.control.deadband_deg  # level again
+    assert max(abs(_true_roll(r)) for r in run.cmds(10.0, 12.0)) <= 0.1  # level again (0.05 deg, no band)
     assert run.station.pilot.roll_offset_deg == -cfg.pilot.max_roll_deg  # the pad back in charge
     assert max(_true_roll(r) for r in run.cmds(17.0, 20.0)) < -7.0
 
@@ -298,7 +303,7 @@ def test_a_reader_thread_that_dies_leaves_neutral_inputs_and_says_why(
     lost = [t for t, text in run.events() if text.startswith("gamepad disconnected")]
     assert len(lost) == 1 and 5.0 <= lost[0] < 5.02
     assert run.station.pilot.roll_offset_deg == 0.0
-    assert max(abs(_true_roll(r)) for r in run.cmds(9.0, 12.0)) <= cfg.control.deadband_deg  # level again
+    assert max(abs(_true_roll(r)) for r in run.cmds(9.0, 12.0)) <= 0.1  # level again (0.07 deg, no band)
 
 
 def test_a_gamepad_run_replays_with_command_diff_0(virtual_pad: VirtualPad, tmp_path: Path) -> None:

@@ -287,7 +287,11 @@ def _pool_session(d: Path) -> None:
                              "--set", "sim.incline_shift_at_s=25"]),
             *[(f"decay{k}.csv", ["--scenario", "decay", "--open-loop", "--duration", "20", "--seed", str(k)])
               for k in (1, 2, 3)],
-            ("fin.csv", ["--scenario", "calm", "--duration", "65", "--excite", FIN_SPEC]),
+            # closed loop through the thesis's band: with no band (the default since 2026-12-24) the controller's
+            # correction of the sweep's roll biases the fit's damping 8 % low (87.4 against 95.3 N m s; the
+            # open-loop log fits best, docs/identify.md)
+            ("fin.csv", ["--scenario", "calm", "--duration", "65", "--excite", FIN_SPEC,
+                         "--set", "control.deadband_deg=2", "--set", "control.deadband_release_deg=0.5"]),
             ("short.csv", ["--scenario", "calm", "--duration", "8", "--excite", "chirp:0.5-2Hz:3deg:5s"]),
             ("saturated.csv", ["--scenario", "calm", "--duration", "15", "--excite", "prbs:0.5-2Hz:30deg:12s",
                                "--open-loop"]),

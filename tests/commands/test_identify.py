@@ -583,6 +583,34 @@ def test_a_sessions_releases_read_the_gyros_offset_together_unless_they_disagree
     assert own[3] == pytest.approx(0.33, abs=0.004) and all(abs(b - 0.3) < 0.006 for b in own[:3]), own
 
 
+def test_the_offsets_doubt_widens_the_decays_intervals_by_the_releases_scatter(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """An offset read against an uncalibrated accelerometer's roll can be off by more than the gyro's noise says
+    (the independent simulator's seed 13: 9-10 mdps, each release's noise 1.2): the releases' scatter beyond their
+    noise (DerSimonian and Laird's between-release variance) joins each offset's doubt, and the decay's intervals
+    carry it, each offset moved by its standard error and the releases fitted again. Where the offsets agree the
+    intervals grow by 1-2 %; where one log's offset is 30 mdps off the others' (read apart), 4-5 times. Mutation
+    checked: the offsets' covariance left out (ratio 1.0)."""
+    import numpy as np
+
+    from hpsctl.core.identify import decay
+
+    kw: dict[str, Any] = dict(mass_kg=181.44, linear_damping_n_m_s=0.5, linear_damping_sd_n_m_s=0.5,
+                              metacentric_height_m=HELD_STIFFNESS / (181.44 * 9.80665))
+    agree = [logged_release(heel_deg=15.0 * (-1) ** k, seed=10 + k, duration_s=15.0) for k in range(3)]
+    apart = [*agree, logged_release(heel_deg=15.0, seed=13, duration_s=15.0, bias_dps=0.33)]
+    _, doubts = decay._releases_and_offset_doubts(apart)
+    assert len(doubts) == 4 and all(math.degrees(d.sd_rad_s) > 0.01 for d in doubts), doubts  # noise: 1.5 mdps
+    with_doubt = {len(ms): idf.fit_decay(ms, **kw).estimates for ms in (agree, apart)}
+    monkeypatch.setattr(decay, "_offset_cov", lambda *a: np.zeros((len(a[4]), len(a[4]))))
+    without = {len(ms): idf.fit_decay(ms, **kw).estimates for ms in (agree, apart)}
+    for name in ("damping_ratio", "quadratic_damping_n_m_s2"):
+        assert 1.0 < with_doubt[3][name].se / without[3][name].se < 1.1, (name, with_doubt[3][name], without[3][name])
+        assert with_doubt[4][name].se / without[4][name].se > 3.0, (name, with_doubt[4][name], without[4][name])
+    b2 = with_doubt[4]["quadratic_damping_n_m_s2"]
+    assert b2.ci95[0] <= HELD_QUAD <= b2.ci95[1], b2
+
+
 def test_a_release_shorter_than_a_period_warns() -> None:
     period = 2 * math.pi * math.sqrt(HELD_INERTIA / HELD_STIFFNESS)
     fit = _held_fit([held_release(duration_s=3.0 + 0.8 * period, seed=0), held_release(seed=1)])

@@ -115,7 +115,9 @@ ESTIMATES = ("metacentric_height_m", "roll_inertia_kg_m2", "quadratic_damping_n_
 # their noise: covered GM 20, inertia 20, B2 20, period 20, damping ratio 17, fin effectiveness 20, damping at speed
 # 19, delay 20, stiffness 19; clean within 3 % (B2 -0.6, +2.7, -0.1, -0.4 %; seed 101's +2.7 % is its noise draw's:
 # +2.67 % with the exact offset). docs/identify.md has the table.
-# Both merged (the lead, eighth session): measured below in docs/identify.md.
+# Both merged, each gyro offset's doubt (its noise and the releases' scatter beyond it) carried into the decay's
+# intervals (the lead, eighth session): GM 20, inertia 20, B2 20, period 20, damping ratio 18 (seeds 2 and 12
+# miss), fin effectiveness 20, damping at speed 19, delay 20, stiffness 19; clean within 3 % (B2 +2.7 %, seed 101).
 NOT_YET_COVERED: frozenset[str] = frozenset()
 NOT_YET_UNBIASED: frozenset[str] = frozenset()
 # In the quasi-steady world the independent simulator's fins lift without lag (tests/independent_sim/pool.py:

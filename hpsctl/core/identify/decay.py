@@ -253,11 +253,12 @@ def fit_decay(motions: Sequence[Motion], *, mass_kg: float, linear_damping_n_m_s
         raise ValueError("give the metacentric height or the inertia")
     import numpy as np
 
-    releases = _decay_releases(motions)
+    releases, doubts = _releases_and_offset_doubts(motions)
     setup = _DecaySetup(None if metacentric_height_m is None else mass_kg * G0_M_S2 * metacentric_height_m,
                         inertia_kg_m2, linear_damping_n_m_s, linear_damping_sd_n_m_s is not None, len(releases),
                         quadratic_law, float(np.mean([abs(r.held_rad) for r in releases])))
     theta, cov, influence = _decay_regression(releases, setup)
+    cov = cov + _offset_cov(motions, releases, doubts, setup, theta)
     floored = False
     if setup.free_linear and float(theta[1]) > 0:
         prior_free = cov
@@ -331,18 +332,56 @@ def _decay_releases(motions: Sequence[Motion]) -> list[Release]:
     it is the board's constant, and each release alone reads it to about a millidegree per second, which the
     quadratic damping feels (a tenth of a percent per mdps). Where they disagree (a board that warmed, or was
     calibrated, between logs), each keeps its own."""
+    return _releases_and_offset_doubts(motions)[0]
+
+
+class _OffsetDoubt(NamedTuple):
+    """A gyro offset that the releases `members` were read with, and its standard error."""
+
+    members: tuple[int, ...]
+    offset_rad_s: float
+    sd_rad_s: float
+
+
+def _releases_and_offset_doubts(motions: Sequence[Motion]) -> tuple[list[Release], list[_OffsetDoubt]]:
+    """The releases (`_decay_releases`) and the doubt of the offsets they were read with. The releases' scatter
+    beyond their noise (DerSimonian and Laird's between-release variance) is part of each one's doubt: the
+    noise alone does not say how far an offset read against an uncalibrated accelerometer's roll can be off."""
     import numpy as np
     from scipy.stats import chi2
 
     releases = [_decay_release(m) for m in motions]
     se = np.array([r.bias_se_rad_s for r in releases])
-    if len(releases) < 2 or not np.all(se > 0):  # nan (no gyro) is not > 0
-        return releases
+    if not np.all(se > 0):  # nan (no gyro) is not > 0
+        return releases, []
+    k = len(releases)
     offsets, weights = np.array([r.bias_rad_s for r in releases]), 1.0 / se ** 2
     shared = float(np.sum(weights * offsets) / np.sum(weights))
-    if float(np.sum(weights * (offsets - shared) ** 2)) > chi2.ppf(SHARED_OFFSET_LEVEL, len(releases) - 1):
-        return releases
-    return [find_release(m, shared) for m in motions]
+    q = float(np.sum(weights * (offsets - shared) ** 2))
+    spread = float(np.sum(weights) - np.sum(weights ** 2) / np.sum(weights))
+    between = max(0.0, (q - (k - 1)) / spread) if k > 1 else 0.0
+    doubt = se ** 2 + between
+    if k < 2 or q > chi2.ppf(SHARED_OFFSET_LEVEL, k - 1):
+        return releases, [_OffsetDoubt((j,), float(offsets[j]), math.sqrt(float(doubt[j]))) for j in range(k)]
+    return ([find_release(m, shared) for m in motions],
+            [_OffsetDoubt(tuple(range(k)), shared, math.sqrt(1.0 / float(np.sum(1.0 / doubt))))])
+
+
+def _offset_cov(motions: Sequence[Motion], releases: Sequence[Release], doubts: Sequence[_OffsetDoubt],
+                setup: _DecaySetup, theta: Any) -> Any:
+    """theta's covariance from the offsets' doubt: each offset moved by its standard error, the releases read
+    again with it and fitted again (the offset enters every sample's integrated roll, so its effect on the
+    damping is not linear in the batches and the batches' spread does not see it)."""
+    import numpy as np
+
+    cov = np.zeros((len(theta), len(theta)))
+    for d in doubts:
+        moved = list(releases)
+        for j in d.members:
+            moved[j] = find_release(motions[j], d.offset_rad_s + d.sd_rad_s)
+        step = _decay_regression(moved, setup)[0] - theta
+        cov += np.outer(step, step)
+    return cov
 
 
 def _decay_regression(releases: Sequence[Release], setup: _DecaySetup) -> tuple[Any, Any, Any]:

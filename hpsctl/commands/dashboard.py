@@ -169,7 +169,8 @@ def _control_rows(v: View, wide: bool) -> list[_Row]:
         _Row(1, ("port fin", _f(t.port_deg if t else None, "+6.2f", " deg"),
                  "starboard fin", _f(t.starboard_deg if t else None, "+6.2f", " deg"))),
         # where the commands stop (the stall less its margin, or the structure's), the structural limit beside it
-        _Row(4, ("deadband", f"+-{v.deadband_deg:g} deg", "fin limit",
+        # the band the run's figures are judged by (the cascade's, or with none the thesis's: metrics.scored_band_deg)
+        _Row(4, ("roll band", f"+-{v.deadband_deg:g} deg", "fin limit",
                  f"+-{limit:g} deg" + (structural if limit != v.fin_limit_deg else ""))),
         _Row(6, ("speed", f"{v.speed_m_s:.2f} m/s" + ("  (+/- keys)" if v.speed_keys else ""),
                  "inner gains", f"x{v.gain_scale:.3g}")),

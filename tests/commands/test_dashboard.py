@@ -58,7 +58,7 @@ def test_an_80_by_24_terminal_holds_the_whole_panel_unwrapped(columns: int) -> N
     lines = _drawn(_view(failsafe=True), columns, 24)
     assert len(lines) <= 24 and all(len(line) <= columns for line in lines), "\n".join(lines)
     text = "\n".join(lines)
-    for label in ("roll", "roll rate", "port fin", "deadband", "speed", "lateness p99", "frames/s", "crc errors",
+    for label in ("roll", "roll rate", "port fin", "roll band", "speed", "lateness p99", "frames/s", "crc errors",
                   "board lost", "last frame", "duplicates", "refused", "state", "rate setpoint", "starboard fin",
                   "fin limit", "inner gains", "link", "loss", "rtt p50/p99", "longest pass", "reconnects",
                   "reordered", "unauthenticated", "port down", "BOARD FAILSAFE", "SATURATED"):

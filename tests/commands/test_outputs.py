@@ -196,7 +196,8 @@ WRITERS = [
     (["identify", "{decay}", "--test", "decay", "--out", "{out}", "--json"], "model.toml", "out"),
     (["identify", "{decay}", "--test", "decay", "--plot", "{out}", "--json"], "model.png", "plot"),
     (["bench", "control", "--scenario", "cruise", "--speeds", "0.5", "--seeds", "1", "--duration", "5",
-      "--tradeoff", "0", "--workers", "1", "--plot", "{out}", "--json"], "tradeoff.png", "plot"),
+      "--tradeoff", "0", "--workers", "1", "--plot", "{out}", "--json", "--set", "control.deadband_deg=2",
+      "--set", "control.deadband_release_deg=0.5"], "tradeoff.png", "plot"),
 ]
 # A run's log and MCAP are never replaced (no --force): a second run writes beside them, and says where.
 RUN_WRITERS = [(["run", "--fast", "--duration", "1", "--no-calibration", "--log", "{out}", "--json"], "run.csv", "log"),

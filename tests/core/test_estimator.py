@@ -296,10 +296,11 @@ def test_a_still_run_ends_at_a_change_on_any_one_axis(channel: int) -> None:
 
 
 def _turn_error_deg(*overrides: str) -> tuple[float, float, float]:
-    """The course's 180 deg turn at 0.5 m/s (the helm from 20 s), closed loop on the simulator: (the largest and
+    """The course's 180 deg turn at 0.5 m/s (the helm from 20 s), open loop on the simulator (the fins neutral, so
+    the turn's roll moment leans the hull, where the cascade, with no band, would hold it level): (the largest and
     the mean |estimate - true roll| from 22 s to 30 s, the true roll's rise from before the turn)."""
     log = ListLog()
-    simulate_run(load_config(overrides=list(overrides)), "course", 30.0, 0, log=log)
+    simulate_run(load_config(overrides=list(overrides)), "course", 30.0, 0, open_loop=True, log=log)
     rows = [(r.host_time_s, r.roll_deg, r.true_roll_deg) for r in log.rows
             if r.kind == "imu" and r.roll_deg is not None and r.true_roll_deg is not None]
     turning = [abs(e - t) for s, e, t in rows if 22.0 <= s < 30.0]
@@ -310,9 +311,10 @@ def _turn_error_deg(*overrides: str) -> tuple[float, float, float]:
 
 def test_in_a_turn_the_estimate_follows_the_true_roll() -> None:
     """Mutation: the path's u r term left out of the estimator (`turn_compensation` off, or main before it): the
-    accelerometer reads the turn's 0.063 m/s^2 across the hull as 0.36 deg of roll, the integrator holds the
-    estimate at the setpoint and the true roll sits past it: from 22 s to 30 s on seed 0 the error is at most
-    0.38 deg, 0.33 on average (main before the term); with it, 0.018 and 0.009 deg (the simulated gyro's noise).
+    accelerometer reads the turn's 0.063 m/s^2 across the hull as 0.36 deg of roll (closed loop, the integrator
+    then holds the estimate at the setpoint and the true roll sits past it): open loop, from 22 s to 30 s on seed
+    0, the error is at most 0.38 deg, 0.33 on average without the term; with it, 0.018 and 0.009 deg (the
+    simulated gyro's noise), the hull leaning 0.37 deg more than before the turn.
     Two cores' CPU: about 2 s."""
     worst, mean, rise = _turn_error_deg()
     assert rise > 0.2  # the turn leans the hull: the figure is taken where the term matters

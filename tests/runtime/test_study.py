@@ -27,9 +27,11 @@ from hpsctl.runtime import study
 from hpsctl.runtime.study import Call, Part, run_parts
 from tests.conftest import hpsctl_here, made_once
 
-# Two scenarios, two seeds, both sweeps: every study the bench runs (robustness included), in short runs
+# Two scenarios, two seeds, both sweeps: every study the bench runs (robustness included), in short runs; the
+# trade-off sweeps the lean allowance, which acts through the thesis's band (the cascade has none by default)
 BENCH = ("bench", "control", "--scenario", "list", "--scenario", "initial-roll", "--speeds", "0.5", "--seeds", "2",
-         "--duration", "5", "--tradeoff", "0,1", "--scheduling", "--json")
+         "--duration", "5", "--tradeoff", "0,1", "--scheduling", "--json",
+         "--set", "control.deadband_deg=2", "--set", "control.deadband_release_deg=0.5")
 
 
 @pytest.fixture(scope="module")

@@ -611,6 +611,16 @@ def test_the_offsets_doubt_widens_the_decays_intervals_by_the_releases_scatter(
     assert b2.ci95[0] <= HELD_QUAD <= b2.ci95[1], b2
 
 
+def test_a_damaged_hello_row_leaves_the_release_to_the_stations_rate_and_roll() -> None:
+    """A log's HELLO row that is not hex, or not a HELLO, gives no scaling of the counts (the release's offset is then
+    read off the station's rate and roll, as for rows without the config), not a traceback."""
+    from hpsctl.core.identify.motion import _scaler
+
+    assert _scaler("zz", Config(), None) is None
+    assert _scaler("0102", Config(), None) is None
+    assert _scaler(None, Config(), None) is None
+
+
 def test_a_release_shorter_than_a_period_warns() -> None:
     period = 2 * math.pi * math.sqrt(HELD_INERTIA / HELD_STIFFNESS)
     fit = _held_fit([held_release(duration_s=3.0 + 0.8 * period, seed=0), held_release(seed=1)])

@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from hpsctl.core.errors import HpsctlError
 from hpsctl.core.identify.results import TestNeeds
 
 if TYPE_CHECKING:
@@ -116,10 +117,13 @@ def _scaler(hello_hex: str | None, config: Config, calibration: Calibration | No
     from hpsctl.core import protocol as p
     from hpsctl.core.imu import Scaler, SensorSettings, rotation_rpy_deg
 
-    hello = p.decode(bytes.fromhex(hello_hex or ""))
-    if not isinstance(hello, p.Hello):
+    try:
+        hello = p.decode(bytes.fromhex(hello_hex or ""))
+        if not isinstance(hello, p.Hello):
+            return None
+        settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
+    except (ValueError, HpsctlError):  # a damaged row (FrameError is a ValueError): the station's rate and roll then
         return None
-    settings = SensorSettings.from_codes(hello.whoami, hello.accel_fs_code, hello.gyro_fs_code, hello.odr_code)
     mine = calibration is not None and calibration.board_uid in (None, hello.board_uid)
     return Scaler(settings, rotation_rpy_deg(*config.mounting.board_to_vehicle_rpy_deg), calibration if mine else None)
 

@@ -212,7 +212,7 @@ def test_a_client_gets_every_topic_live_valid_against_its_advertised_schema() ->
 def _lateness_run(*, client_reads: bool) -> dict[str, Any]:
     """A 1 kHz run on the wall clock at real-time priority, serving one subscribed client that reads or never does."""
     args = ["chrt", "-f", "10", sys.executable, "-m", "hpsctl", "run", "--link", "sim", "--no-log",
-            "--no-dashboard", "--json", "--rate", "1000", "--set", "sim.sensor.odr_hz=416", "--duration", "5",
+            "--no-dashboard", "--json", "--rate", "1000", "--set", "sim.sensor.odr_hz=416", "--duration", "8",
             "--foxglove", "127.0.0.1:0"]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     assert p.stderr is not None
@@ -244,6 +244,16 @@ def _lateness_run(*, client_reads: bool) -> dict[str, Any]:
     return dict(json.loads(out), stderr=said + err, frames_read=frames)
 
 
+MIN_PAIRS, MAX_PAIRS = 3, 8
+STALL_COST_MS = 0.1  # what a stalled client may add to the loop's lateness p99 over a client that reads all
+
+
+def _floors_agree(reading: list[dict[str, Any]], stalled: list[dict[str, Any]]) -> bool:
+    """The best stalled run's lateness p99 within STALL_COST_MS of the best reading run's."""
+    best = [min(s["loop_lateness_p99_ms"] for s in runs) for runs in (reading, stalled)]
+    return best[1] <= best[0] + STALL_COST_MS
+
+
 @pytest.mark.skipif(not os.environ.get("HPSCTL_RT_TESTS"), reason=(
     "runs hpsctl at real-time priority, which starves the suite's other real-time tests run beside it (their "
     "stale counts failed 2 runs in 2 with it alongside, 0 in 2 without): run it on its own, "
@@ -257,18 +267,25 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
     server at all (docs/benchmarks.md, "Loop lateness and live servers"), with or without a stalled client, and
     CI's machine and this one both put that over a 0.1 ms bound against a run without a server. Designed against
     flakiness on a shared machine:
-    real-time priority (SCHED_FIFO), so other processes' load does not decide the tails; 1 kHz, 5000 ticks a run;
-    interleaved, three runs of each, each kind compared by its best run (load only ever adds lateness). At 1 kHz
-    the client is sent about 0.7 MB/s, more than loopback's socket buffers take in 5 s (the stalled one's own is
-    kept small), so it really stalls the server, which drops that client's oldest messages; the run still ends
-    on time.
+    real-time priority (SCHED_FIFO), so other processes' load does not decide the tails; 1 kHz, 8000 ticks a run;
+    interleaved pairs, each kind compared by its best run (load only ever adds lateness), at least 3 pairs and up to
+    8 until the best runs agree. A VM's own stalls reach this p99 (at 1 kHz a tick's compute was 0.35-0.44 ms on
+    2026-12-24's VM, and a run of either kind read 0.5 to 16 ms): CI failed 2.24 against 0.97 ms on 3 pairs, and
+    here 10 pairs read best 0.50 stalled against 0.68 reading. A stall that cost the loop time would raise every
+    stalled run, which no number of pairs passes: a publisher holding the GIL 1 ms of every 50 ms only when its
+    client stalls failed all 8 pairs (best 0.68 against 0.20 ms). At 1 kHz
+    the client is sent about 0.7 MB/s, 5.6 MB in 8 s, more than loopback's socket buffers take (4 MB at most
+    here; the stalled one's own is kept small), so it really stalls the server, which drops that client's oldest
+    messages; the run still ends on time. In 5 s runs a VM stall that skipped 404 ticks left the client closed
+    (10 994 messages): not stalled.
     """
     try:
         subprocess.run(["chrt", "-f", "10", "true"], check=True, capture_output=True)
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("needs chrt and SCHED_FIFO (root or CAP_SYS_NICE) to measure lateness apart from the load")
-    reading, stalled = [], []
-    for _ in range(3):  # three of each: this machine's own hiccups (a 1-5 ms p99 in one 5 s run of ten) pass
+    reading: list[dict[str, Any]] = []
+    stalled: list[dict[str, Any]] = []
+    while len(reading) < MAX_PAIRS and not (len(reading) >= MIN_PAIRS and _floors_agree(reading, stalled)):
         reading.append(_lateness_run(client_reads=True))
         stalled.append(_lateness_run(client_reads=False))
     for s in reading + stalled:
@@ -277,9 +294,7 @@ def test_a_client_that_never_reads_costs_the_loop_no_lateness() -> None:
         assert s["frames_read"] > 10_000 and "stopped reading was not closed" not in s["stderr"], s
     for s in stalled:  # its socket was full to the end: the server could not even send it a close
         assert "stopped reading was not closed" in s["stderr"], s["stderr"]
-    p99_reading = min(s["loop_lateness_p99_ms"] for s in reading)
-    p99_stalled = min(s["loop_lateness_p99_ms"] for s in stalled)
-    assert p99_stalled <= p99_reading + 0.1, ([s["loop_lateness_p99_ms"] for s in reading],
+    assert _floors_agree(reading, stalled), ([s["loop_lateness_p99_ms"] for s in reading],
                                              [s["loop_lateness_p99_ms"] for s in stalled])
 
 

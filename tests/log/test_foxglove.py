@@ -250,7 +250,7 @@ STALL_COST_MS = 0.1  # what a stalled client may add to the loop's lateness p99 
 
 def _floors_agree(reading: list[dict[str, Any]], stalled: list[dict[str, Any]]) -> bool:
     """The best stalled run's lateness p99 within STALL_COST_MS of the best reading run's."""
-    best = [min(s["loop_lateness_p99_ms"] for s in runs) for runs in (reading, stalled)]
+    best = [min(float(s["loop_lateness_p99_ms"]) for s in runs) for runs in (reading, stalled)]
     return best[1] <= best[0] + STALL_COST_MS
 
 

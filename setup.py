@@ -1,9 +1,10 @@
 """The simulator's C kernel at every install, and the optional compilation of the pure layers with mypyc.
 
 Every install, editable ones too, builds hpsctl/sim/_kernel.c (the simulated board's plant and IMU, loaded by
-hpsctl/sim/kernel.py; docs/benchmarks.md, "The simulator's kernel"). It is a module of its own that no .py
-shadows, so an editable install can have it; where no C compiler works the build says so and the simulator runs
-its Python, which gives the same numbers, only slower.
+hpsctl/sim/kernel.py; docs/benchmarks.md, "The simulator's kernel") and hpsctl/core/_kernel.c (the station's
+estimator, loaded by hpsctl/core/kernel.py; "The station's kernel"). Each is a module of its own that no .py
+shadows, so an editable install can have it; where no C compiler works the build says so and the simulator and
+the station run their Python, which gives the same numbers, only slower.
 
     HPSCTL_COMPILE=1 pip install .
 
@@ -39,14 +40,16 @@ def _note(text: str) -> None:
     sys.stderr.write(f"hpsctl build: {text}\n")
 
 
-# The kernel must give the bits its Python gives: no fused multiply-adds, no library calls merged (sincos)
-KERNEL = Extension("hpsctl.sim._kernel", ["hpsctl/sim/_kernel.c"],
-                   extra_compile_args=[] if sys.platform == "win32" else ["-ffp-contract=off", "-fno-builtin"])
+# The kernels must give the bits their Python gives: no fused multiply-adds, no library calls merged (sincos)
+_EXACT = [] if sys.platform == "win32" else ["-ffp-contract=off", "-fno-builtin"]
+KERNELS = [Extension("hpsctl.sim._kernel", ["hpsctl/sim/_kernel.c"], extra_compile_args=_EXACT),
+           Extension("hpsctl.core._kernel", ["hpsctl/core/_kernel.c"], extra_compile_args=_EXACT)]
 
 
 class _OptionalBuildExt(build_ext):
-    """Builds the compiled modules, or none of them: without a working C compiler, pure Python. The kernel is
-    tried on its own too, so a failed mypyc build still leaves the simulator compiled."""
+    """Builds the compiled modules, or none of them: without a working C compiler, pure Python. The kernels are
+    tried on their own too, so a failed mypyc build still leaves the simulator and the station's estimator
+    compiled."""
 
     def run(self) -> None:
         try:
@@ -55,17 +58,18 @@ class _OptionalBuildExt(build_ext):
             self._drop_outputs()
             _note(f"compiling failed ({type(e).__name__}: {e}); installing pure Python instead")
             if len(self.extensions) > 1:
-                self._kernel_alone()
+                self._kernels_alone()
 
-    def _kernel_alone(self) -> None:
-        self.extensions = [KERNEL]
-        try:
-            super().run()
-        except Exception as e:
-            self._drop_outputs()
-            _note(f"compiling the simulator's kernel failed too ({type(e).__name__}: {e})")
-        else:
-            _note("the simulator's kernel is compiled")
+    def _kernels_alone(self) -> None:
+        for kernel in KERNELS:  # each on its own: one that fails leaves the other compiled
+            self.extensions = [kernel]
+            try:
+                super().run()
+            except Exception as e:
+                self._drop_outputs()
+                _note(f"compiling {kernel.name} failed too ({type(e).__name__}: {e})")
+            else:
+                _note(f"{kernel.name} is compiled")
 
     def _drop_outputs(self) -> None:
         for out in self.get_outputs():  # a shim without its shared library would fail at import
@@ -89,7 +93,7 @@ def _compiled() -> list[object]:
 
 extensions = _compiled()
 setup(
-    ext_modules=[KERNEL, *extensions],
+    ext_modules=[*KERNELS, *extensions],
     cmdclass={"build_ext": _OptionalBuildExt},
     setup_requires=[MYPY] if os.environ.get("HPSCTL_COMPILE") == "1" and not extensions else [],
 )

@@ -45,7 +45,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
+from hpsctl.core import kernel
 from hpsctl.core.imu import DEG, G0_M_S2, Vec3
 
 __all__ = ["EstimatorSettings", "RollEstimator", "noise_densities"]
@@ -114,25 +116,152 @@ def _at_the_axis(f: Vec3, w: Vec3, wdot: Vec3, arm: Vec3) -> Vec3:
             fz - (wd0 * ry - wd1 * rx + p * uy - q * ux))
 
 
-class RollEstimator:
-    """Kalman roll/pitch filter with rate-bias states and lever-arm compensation."""
+class _Filter(Protocol):
+    """The filter's state and steps: _kernel.c's Estimator, or _PythonEstimator where it was not built."""
+    speed_m_s: float
 
-    __slots__ = ("_accel_slow", "_compensate", "_de", "_dt_s", "_dw", "_e", "_gate_inv", "_h", "_p00",
-                 "_p01", "_p11", "_q_angle", "_q_bias", "_r", "_rc", "_still", "_still_f", "_still_n", "_still_t0_s",
-                 "_still_w", "_t_s", "_turn", "_turn_bias", "_turn_learns", "_w", "_wdot", "_window", "bias_rad_s",
-                 "gaps", "initialised", "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad",
-                 "samples", "seeded", "settings", "speed_m_s")
+    @property
+    def roll_rad(self) -> float: ...
+    @property
+    def pitch_rad(self) -> float: ...
+    @property
+    def rate_rad_s(self) -> float: ...
+    @property
+    def bias_rad_s(self) -> float: ...
+    @property
+    def pitch_bias_rad_s(self) -> float: ...
+    @property
+    def gaps(self) -> int: ...
+    @property
+    def longest_gap_s(self) -> float: ...
+    @property
+    def initialised(self) -> bool: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def still(self) -> bool: ...
+    def reset(self) -> None: ...
+    def update(self, t_s: float, w: Vec3, f: Vec3) -> tuple[float, float, bool]: ...
+
+
+class _Constants:
+    """The filter's constants from its settings, computed once: the Python's and the kernel's alike."""
+
+    def __init__(self, settings: EstimatorSettings) -> None:
+        self.r = settings.lever_arm_m if settings.lever_arm_compensation else (0.0, 0.0, 0.0)
+        self.compensate = any(self.r)
+        self.gate_inv = 1.0 / settings.accel_gate_g
+        self.q_angle, self.q_bias = noise_densities(settings.time_constant_s, settings.bias_time_constant_s)
+        self.rc = 1.0 / (2.0 * math.pi * settings.rate_derivative_cutoff_hz)
+        self.turn = settings.turn_compensation
+
+
+def _filter(settings: EstimatorSettings) -> _Filter:
+    """The compiled filter (core.kernel) where it was built, else the same filter in Python."""
+    c = _Constants(settings)
+    if kernel.compiled is None:
+        return _PythonEstimator(c)
+    f: _Filter = kernel.compiled.Estimator(
+        lever_arm_m=c.r, compensate=c.compensate, turn=c.turn, accel_slow=ACCEL_ERROR_DENSITY_RAD2_S,
+        gate_inv=c.gate_inv, q_angle=c.q_angle, q_bias=c.q_bias, rc=c.rc, accel_noise=ACCEL_NOISE_RAD2,
+        bias_start2=BIAS_START_RAD_S ** 2, inv_g=_INV_G, two_pi=_TWO_PI, seed_g_lo=_SEED_G[0], seed_g_hi=_SEED_G[1],
+        gap_factor=GAP_FACTOR, gap_min_s=GAP_MIN_S, higher_order_s=HIGHER_ORDER_FROM_S, still_rad_s=STILL_RAD_S,
+        still_g=STILL_G, still_innovation2=STILL_INNOVATION2, still_min_s=STILL_MIN_S, seed_samples=SEED_SAMPLES)
+    return f
+
+
+class RollEstimator:
+    """Kalman roll/pitch filter with rate-bias states and lever-arm compensation.
+
+    The filter itself is `_kernel.c`'s where the install built it (core.kernel), else `_PythonEstimator`: the same
+    arithmetic in the same order, the same bits. What the station reads a sample (roll, rate, seeded) is kept here
+    as plain attributes, the rest read from the filter.
+    """
+
+    __slots__ = ("_k", "rate_rad_s", "roll_rad", "seeded", "settings")
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.settings = settings
-        self._r = settings.lever_arm_m if settings.lever_arm_compensation else (0.0, 0.0, 0.0)
-        self._compensate = any(self._r)
+        self._k = _filter(settings)
+        self.roll_rad, self.rate_rad_s, self.seeded = 0.0, 0.0, False
+
+    def reset(self) -> None:
+        """Forget the state: the next sample seeds roll from the accelerometer."""
+        self._k.reset()
+        self.roll_rad, self.rate_rad_s, self.seeded = 0.0, 0.0, False
+
+    def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
+        """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
+        self.roll_rad, self.rate_rad_s, self.seeded = self._k.update(t_s, w, f)
+
+    @property
+    def speed_m_s(self) -> float:
+        """The water speed (the station's, which schedules the gains): the turn's u."""
+        return self._k.speed_m_s
+
+    @speed_m_s.setter
+    def speed_m_s(self, speed_m_s: float) -> None:
+        """Set by the station at each speed input."""
+        self._k.speed_m_s = speed_m_s
+
+    @property
+    def pitch_rad(self) -> float:
+        """Pitch (rad)."""
+        return self._k.pitch_rad
+
+    @property
+    def bias_rad_s(self) -> float:
+        """The roll-rate bias the filter has learnt (rad/s)."""
+        return self._k.bias_rad_s
+
+    @property
+    def pitch_bias_rad_s(self) -> float:
+        """The pitch-rate bias the filter has learnt (rad/s)."""
+        return self._k.pitch_bias_rad_s
+
+    @property
+    def gaps(self) -> int:
+        """Intervals that restarted the attitude (see GAP_FACTOR)."""
+        return self._k.gaps
+
+    @property
+    def longest_gap_s(self) -> float:
+        """The longest of those intervals (s)."""
+        return self._k.longest_gap_s
+
+    @property
+    def initialised(self) -> bool:
+        """Whether a sample has seeded the attitude since the last (re)start."""
+        return self._k.initialised
+
+    @property
+    def samples(self) -> int:
+        """Samples taken since the last (re)start."""
+        return self._k.samples
+
+    @property
+    def _still(self) -> bool:
+        return self._k.still
+
+
+class _PythonEstimator:
+    """The filter in Python, where `_kernel.c` was not built: its every step is the kernel's, in the same order."""
+
+    __slots__ = ("_accel_slow", "_compensate", "_de", "_dt_s", "_dw", "_e", "_gate_inv", "_h", "_p00",
+                 "_p01", "_p11", "_q_angle", "_q_bias", "_r", "_rc", "_still_f", "_still_n", "_still_t0_s",
+                 "_still_w", "_t_s", "_turn", "_turn_bias", "_turn_learns", "_w", "_wdot", "_window", "bias_rad_s",
+                 "gaps", "initialised", "longest_gap_s", "pitch_bias_rad_s", "pitch_rad", "rate_rad_s", "roll_rad",
+                 "samples", "seeded", "speed_m_s", "still")
+
+    def __init__(self, c: _Constants) -> None:
+        self._r = c.r
+        self._compensate = c.compensate
         self._accel_slow = ACCEL_ERROR_DENSITY_RAD2_S
         # constants of the hot path, computed once
-        self._gate_inv = 1.0 / settings.accel_gate_g
-        self._q_angle, self._q_bias = noise_densities(settings.time_constant_s, settings.bias_time_constant_s)
-        self._rc = 1.0 / (2.0 * math.pi * settings.rate_derivative_cutoff_hz)
-        self._turn = settings.turn_compensation
+        self._gate_inv = c.gate_inv
+        self._q_angle, self._q_bias = c.q_angle, c.q_bias
+        self._rc = c.rc
+        self._turn = c.turn
         self.speed_m_s = 0.0  # the water speed (the station's, which schedules the gains): the turn's u
         self.gaps = 0  # intervals that restarted the attitude (see GAP_FACTOR)
         self.longest_gap_s = 0.0
@@ -165,7 +294,7 @@ class RollEstimator:
         self._de: tuple[float, float] = (0.0, 0.0)  # their last divided difference
         self._h = 0.0  # the last interval; 0: no divided difference yet
         self._window: list[tuple[float, Vec3, Vec3, float]] = []  # start-up: board s, rad/s, m/s^2, roll rate
-        self._still = True  # still since the start (checked until the first motion)
+        self.still = True  # still since the start (checked until the first motion)
         self._still_t0_s = 0.0  # when the still run began
         self._still_n = 0
         self._still_w: Vec3 = (0.0, 0.0, 0.0)  # the still run's mean rate and specific force
@@ -193,7 +322,7 @@ class RollEstimator:
         self._e = self._euler(phi, theta, w)
         self._p00, self._p01 = ACCEL_NOISE_RAD2, 0.0
         self._window = [(t_s, w, f, self._e[0])]
-        self._still = self._still_check(w, f)
+        self.still = self._still_check(w, f)
         self._still_t0_s = t_s
 
     @staticmethod
@@ -202,8 +331,12 @@ class RollEstimator:
         sphi, cphi = math.sin(phi), math.cos(phi)
         return p + math.tan(theta) * (q * sphi + r * cphi), q * cphi - r * sphi
 
-    def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
-        """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
+    def update(self, t_s: float, w: Vec3, f: Vec3) -> tuple[float, float, bool]:
+        """One sample (RollEstimator.update); the roll, rate and seeded after it, as the kernel's update gives."""
+        self._step(t_s, w, f)
+        return self.roll_rad, self.rate_rad_s, self.seeded
+
+    def _step(self, t_s: float, w: Vec3, f: Vec3) -> None:
         if not self.initialised:
             self._start(t_s, w, f)
             return
@@ -280,7 +413,7 @@ class RollEstimator:
             err = (err + math.pi) % _TWO_PI - math.pi
             err_t = math.atan2(fx, math.hypot(fy, fz)) - theta
             # once the board has moved, the accelerometer always carries its slow error
-            r_acc = (self._still_noise(t_s, dt, w, f, err * err + err_t * err_t, p00) if self._still
+            r_acc = (self._still_noise(t_s, dt, w, f, err * err + err_t * err_t, p00) if self.still
                      else ACCEL_NOISE_RAD2 + self._accel_slow / dt)
             s_inv = 1.0 / (p00 + r_acc / trust)
             k0, k1 = p00 * s_inv, p01 * s_inv
@@ -307,7 +440,7 @@ class RollEstimator:
         """
         r_acc = ACCEL_NOISE_RAD2
         if not (self._still_check(w, f) and innovation2 < STILL_INNOVATION2 * (p00 + r_acc)):
-            self._still = False
+            self.still = False
             r_acc += self._accel_slow / dt
         elif t_s - self._still_t0_s < STILL_MIN_S:
             r_acc += self._accel_slow / dt  # still, but not for long enough to rule out a release

@@ -1,0 +1,170 @@
+"""The station's C kernel (hpsctl/core/_kernel.c) against the Python it stands in for: the same bits.
+
+RollEstimator runs the kernel's filter where the install built it, and its own Python (`_PythonEstimator`) where it
+did not; both must give the same estimates, so the kernel is held here to the Python sample by sample through every
+branch of the filter (the seed, knocks, the still run, gaps, slow intervals, the lever arm, the turn), and a whole
+closed-loop run and its replay to the same rows."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import shutil
+import sys
+import sysconfig
+import types
+from importlib.machinery import EXTENSION_SUFFIXES
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hpsctl.core import kernel
+from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.imu import Vec3
+from hpsctl.runtime.compiled import stale_compiled
+from hpsctl.runtime.config_file import load_config
+from hpsctl.runtime.simulate import simulate_run
+
+needs_kernel = pytest.mark.skipif(kernel.compiled is None, reason="the station's C kernel is not built here")
+G = 9.80665
+
+
+def _compiler() -> bool:
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    return shutil.which(cc) is not None and sys.platform != "win32"
+
+
+@pytest.mark.skipif(not _compiler(), reason="no C compiler: the install runs the station's Python")
+def test_an_install_with_a_c_compiler_runs_the_compiled_estimator() -> None:
+    """The default install's replay speed (docs/benchmarks.md) is the kernel's: setup.py must have built it."""
+    assert kernel.compiled is not None, "setup.py did not build hpsctl/core/_kernel.c: pip install -e . again"
+    assert kernel.compiled.API == kernel.API
+    assert type(RollEstimator(EstimatorSettings())._k).__name__ == "Estimator"
+
+
+def test_a_kernel_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    old = types.ModuleType("hpsctl.core._kernel")
+    old.API = kernel.API - 1  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "hpsctl.core._kernel", old)
+    monkeypatch.delattr("hpsctl.core._kernel", raising=False)
+    assert kernel._load() is None
+
+
+def test_an_edited_kernel_source_is_named_at_start(tmp_path: Path) -> None:
+    """`hpsctl` warns at start of a .c edited after its build (hpsctl.commands.entry): core/ is among the folders
+    it looks in."""
+    core = tmp_path / "core"
+    core.mkdir()
+    (core / "_kernel.c").write_text("")
+    os.utime(core / "_kernel.c", (1010.0, 1010.0))
+    (core / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
+    os.utime(core / f"_kernel{EXTENSION_SUFFIXES[0]}", (1000.0, 1000.0))
+    assert stale_compiled(str(tmp_path)) == [str(core / "_kernel.c")]
+
+
+def _pure(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(kernel, "compiled", None)
+
+
+def _state(est: RollEstimator) -> list[Any]:
+    """Everything the filter tells, floats by their bits."""
+    values = [est.roll_rad, est.rate_rad_s, est.seeded, est.pitch_rad, est.bias_rad_s, est.pitch_bias_rad_s,
+              est.gaps, est.longest_gap_s, est.initialised, est.samples, est._still, est.speed_m_s]
+    return [v.hex() if isinstance(v, float) else v for v in values]
+
+
+def _stream(rng: random.Random, n: int) -> list[tuple[float, Vec3, Vec3, float | None]]:
+    """Samples that take the filter through each of its branches: (t_s, w, f, a new speed or None)."""
+    out: list[tuple[float, Vec3, Vec3, float | None]] = []
+    t, roll, still = 0.0, rng.uniform(-0.5, 0.5), rng.random() < 0.7
+    for k in range(n):
+        dt = rng.choice([1 / 104] * 30 + [1 / 104 * rng.uniform(0.5, 1.5), 0.1, 0.3, 0.5, 0.0, -0.01, 1.5, 5.0])
+        if k > 60 or not still:
+            still = False
+        t += dt
+        rate = 0.0 if still else rng.choice([rng.uniform(-0.5, 0.5), rng.uniform(-3, 3), 0.0])
+        roll += rate * max(dt, 0.0)
+        w = (rate, 0.0 if still else rng.uniform(-0.3, 0.3), 0.0 if still else rng.uniform(-0.3, 0.3))
+        knock = rng.choice([1.0] * 20 + [0.2, 3.0, 1.1])
+        noise = 0.0 if still else 0.2
+        f = (knock * rng.gauss(0.0, noise), -G * math.sin(roll) * knock + rng.gauss(0.0, noise),
+             -G * math.cos(roll) * knock + rng.gauss(0.0, noise))
+        speed = rng.choice([0.0, 0.5, 1.3]) if rng.random() < 0.02 else None
+        out.append((t, w, f, speed))
+    return out
+
+
+SETTINGS = [
+    EstimatorSettings(),
+    EstimatorSettings(lever_arm_m=(0.02, -0.05, 0.11)),
+    EstimatorSettings(lever_arm_m=(0.4, 0.0, -0.3), lever_arm_compensation=False, turn_compensation=False),
+    EstimatorSettings(time_constant_s=0.3, bias_time_constant_s=0.5, accel_gate_g=0.4, lever_arm_m=(0.0, 0.1, 0.0),
+                      rate_derivative_cutoff_hz=2.0),
+]
+
+
+@needs_kernel
+@pytest.mark.parametrize("which", range(len(SETTINGS)))
+def test_the_kernels_estimates_are_the_pythons_bit_for_bit(which: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Sample by sample, every figure the filter tells, after each of 3000 samples of ten streams: at 104 Hz and
+    at 2-10 Hz (the quadratic's terms), with gaps, duplicates and backwards steps, knocks that are not gravity, a
+    still start and none, the water speed changing (the turn's term), resets."""
+    settings = SETTINGS[which]
+    compiled = RollEstimator(settings)
+    _pure(monkeypatch)
+    pure = RollEstimator(settings)
+    assert type(compiled._k).__name__ == "Estimator" and type(pure._k).__name__ == "_PythonEstimator"
+    rng = random.Random(which)
+    for run in range(10):
+        for est in (compiled, pure):
+            est.reset()
+        for t, w, f, speed in _stream(rng, 300):
+            for est in (compiled, pure):
+                if speed is not None:
+                    est.speed_m_s = speed
+                est.update(t, w, f)
+            assert _state(compiled) == _state(pure), (run, t)
+    assert compiled.gaps > 5 and compiled.samples > 0
+
+
+@needs_kernel
+def test_the_kernel_raises_where_the_python_does(monkeypatch: pytest.MonkeyPatch) -> None:
+    """math's special cases kept: a rate that turns the pitch infinite is math.tan's ValueError in both, and
+    a sample of NaNs is taken as the Python takes it."""
+    for pure in (False, True):
+        if pure:
+            _pure(monkeypatch)
+        est = RollEstimator(EstimatorSettings())
+        est.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -G))
+        est.update(0.01, (math.nan, 0.0, 0.0), (math.nan, math.nan, math.nan))
+        assert math.isnan(est.roll_rad) and math.isnan(est.rate_rad_s)
+        est = RollEstimator(EstimatorSettings())
+        est.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -G))
+        for t in (0.01, 0.02):  # a pitch rate past any gyro's, the accelerometer knocked (no correction)
+            est.update(t, (0.0, 1e308, 0.0), (0.0, 0.0, -3.0 * G))
+        assert est.pitch_rad == math.inf
+        with pytest.raises(ValueError, match="math domain error"):  # math.tan(inf)
+            est.update(0.03, (0.0, 0.0, 0.0), (0.0, 0.0, -G))
+
+
+def _run(monkeypatch: pytest.MonkeyPatch, pure: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    if pure:
+        _pure(monkeypatch)
+    rows: list[Any] = []
+    log = types.SimpleNamespace(write=rows.append)
+    cfg = load_config(overrides=["mounting.lever_arm_m=[0.02, -0.05, 0.11]"])
+    run = simulate_run(cfg, "course", 6.0, seed=4, log=log)
+    assert (type(run.station.estimator._k).__name__ == "_PythonEstimator") == pure
+    return [{k: v for k, v in r._asdict().items() if k != "detail"} for r in rows], run.summary
+
+
+@needs_kernel
+def test_a_run_on_the_kernel_is_a_run_on_the_python_row_for_row(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A whole closed loop on the simulator, the lever arm compensated: the same log rows (each estimate and
+    command) and summary whichever filter the station ran (the detail column holds each run's random challenge)."""
+    compiled = _run(monkeypatch, False)
+    pure = _run(monkeypatch, True)
+    assert len(compiled[0]) > 1000
+    assert compiled == pure

@@ -79,12 +79,13 @@ def _stream(rng: random.Random, n: int) -> list[tuple[float, Vec3, Vec3, float |
     """Samples that take the filter through each of its branches: (t_s, w, f, a new speed or None)."""
     out: list[tuple[float, Vec3, Vec3, float | None]] = []
     t, roll, still = 0.0, rng.uniform(-0.5, 0.5), rng.random() < 0.7
+    spin = rng.choice([0.0, 0.0, 5.0, -5.0])  # a hull rolling over and over: the roll wraps at +-180 deg
     for k in range(n):
         dt = rng.choice([1 / 104] * 30 + [1 / 104 * rng.uniform(0.5, 1.5), 0.1, 0.3, 0.5, 0.0, -0.01, 1.5, 5.0])
         if k > 60 or not still:
             still = False
         t += dt
-        rate = 0.0 if still else rng.choice([rng.uniform(-0.5, 0.5), rng.uniform(-3, 3), 0.0])
+        rate = 0.0 if still else spin + rng.choice([rng.uniform(-0.5, 0.5), rng.uniform(-3, 3), 0.0])
         roll += rate * max(dt, 0.0)
         w = (rate, 0.0 if still else rng.uniform(-0.3, 0.3), 0.0 if still else rng.uniform(-0.3, 0.3))
         knock = rng.choice([1.0] * 20 + [0.2, 3.0, 1.1])
@@ -110,7 +111,8 @@ SETTINGS = [
 def test_the_kernels_estimates_are_the_pythons_bit_for_bit(which: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Sample by sample, every figure the filter tells, after each of 3000 samples of ten streams: at 104 Hz and
     at 2-10 Hz (the quadratic's terms), with gaps, duplicates and backwards steps, knocks that are not gravity, a
-    still start and none, the water speed changing (the turn's term), resets."""
+    still start and none, the water speed changing (the turn's term), a hull rolling over both ways (the roll's
+    wrap at +-180 deg), resets."""
     settings = SETTINGS[which]
     compiled = RollEstimator(settings)
     _pure(monkeypatch)

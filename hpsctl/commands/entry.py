@@ -26,12 +26,15 @@ def _quit(signum: int, frame: FrameType | None) -> None:
 def main() -> None:
     for s in _EARLY:
         signal.signal(s, _quit)
-    from hpsctl.runtime.compiled import stale_compiled
+    from hpsctl.runtime.compiled import stale_compiled, unbuilt_kernels
 
     for source in stale_compiled():
         sys.stderr.write(f"hpsctl: warning: {source} was edited after it was compiled, and the compiled module "
                          "runs instead: rebuild (.venv/bin/pip install -e . in a checkout, "
                          "HPSCTL_COMPILE=1 .venv/bin/pip install . for the mypyc build) or delete hpsctl's .so files\n")
+    for source in unbuilt_kernels():
+        sys.stderr.write(f"hpsctl: note: {source} is not compiled, so its Python runs (the same numbers, slower): "
+                         "install a C compiler and Python's headers, then .venv/bin/pip install -e . again\n")
     from hpsctl.commands.cli import main as cli_main
 
     signal.signal(signal.SIGINT, signal.default_int_handler)

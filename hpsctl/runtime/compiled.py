@@ -3,8 +3,11 @@
 `HPSCTL_COMPILE=1 pip install .` (setup.py) compiles the pure layers with mypyc. Python imports a compiled
 module instead of the .py next to it, so if a source is edited after it was compiled (an in-place build in a
 checkout), the old code runs without a sign. The simulator's C kernel (hpsctl/sim/_kernel.c, built in place by
-every editable install) is the same hazard for its .c source. `stale_compiled` names each such source; `hpsctl`
-warns at start (hpsctl.commands.entry). It only lists folders, so a pure-Python install pays nothing for it.
+every editable install) is the same hazard for its .c source, and so is the station's (hpsctl/core/_kernel.c).
+`stale_compiled` names each such source; `hpsctl` warns at start (hpsctl.commands.entry). A kernel's source with
+no build beside it (a checkout installed where no C compiler worked, or its build deleted) runs the Python, the
+same numbers only slower: `unbuilt_kernels` names those, and `hpsctl` says so at start too. Both only list
+folders, so a pure-Python install pays nothing for them.
 """
 
 from __future__ import annotations
@@ -12,10 +15,11 @@ from __future__ import annotations
 import os
 from importlib.machinery import EXTENSION_SUFFIXES
 
-__all__ = ["SLACK_S", "stale_compiled"]
+__all__ = ["SLACK_S", "stale_compiled", "unbuilt_kernels"]
 
 PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMPILED_FOLDERS = ("core", os.path.join("core", "control"), "sim")  # setup.py compiles in these
+KERNEL_FOLDERS = ("core", "sim")  # setup.py's kernels: _kernel.c in each, built by every install
 # an install writes a compiled module and its source within milliseconds of each other, in either order
 SLACK_S = 2.0
 
@@ -41,3 +45,15 @@ def stale_compiled(package: str = PACKAGE) -> list[str]:
                 if edited_s > entry.stat().st_mtime + SLACK_S:
                     stale.append(source)
     return sorted(stale)
+
+
+def unbuilt_kernels(package: str = PACKAGE) -> list[str]:
+    """The kernels' sources under `package` with no compiled module beside them (an install from a wheel carries
+    no .c: nothing is said there)."""
+    unbuilt: list[str] = []
+    for folder in KERNEL_FOLDERS:
+        source = os.path.join(package, folder, "_kernel.c")
+        if os.path.exists(source) and not any(os.path.exists(os.path.join(package, folder, "_kernel" + suffix))
+                                              for suffix in EXTENSION_SUFFIXES):
+            unbuilt.append(source)
+    return unbuilt

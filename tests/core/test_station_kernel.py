@@ -11,6 +11,7 @@ import math
 import os
 import random
 import shutil
+import signal
 import sys
 import sysconfig
 import types
@@ -23,7 +24,8 @@ import pytest
 from hpsctl.core import kernel
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.imu import Vec3
-from hpsctl.runtime.compiled import stale_compiled
+from hpsctl.runtime import compiled as compiled_check
+from hpsctl.runtime.compiled import stale_compiled, unbuilt_kernels
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
 
@@ -62,6 +64,41 @@ def test_an_edited_kernel_source_is_named_at_start(tmp_path: Path) -> None:
     (core / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
     os.utime(core / f"_kernel{EXTENSION_SUFFIXES[0]}", (1000.0, 1000.0))
     assert stale_compiled(str(tmp_path)) == [str(core / "_kernel.c")]
+
+
+def test_a_kernel_source_without_its_build_is_named(tmp_path: Path) -> None:
+    """A checkout installed where no compiler worked runs the Python: `hpsctl` says so at start. Not said for a
+    built kernel, nor for an install without the sources (a wheel)."""
+    for folder in ("core", "sim", "log"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "_kernel.c").write_text("")
+    (tmp_path / "sim" / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
+    assert unbuilt_kernels(str(tmp_path)) == [str(tmp_path / "core" / "_kernel.c")]
+    (tmp_path / "core" / "_kernel.c").unlink()
+    assert unbuilt_kernels(str(tmp_path)) == []
+    assert unbuilt_kernels() == ([] if kernel.compiled is not None else [os.path.join(compiled_check.PACKAGE, "core",
+                                                                                      "_kernel.c")])
+
+
+def test_hpsctl_says_at_start_which_kernel_is_not_built(monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from hpsctl.commands import cli, entry
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    monkeypatch.setattr(compiled_check, "unbuilt_kernels", lambda: ["/pkg/core/_kernel.c"])
+    monkeypatch.setattr(compiled_check, "stale_compiled", lambda: ["/pkg/core/_kernel.c"])
+    monkeypatch.setattr(cli, "main", lambda: None)
+    try:
+        entry.main()
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["hpsctl: warning: /pkg/core/_kernel.c was edited after it was compiled, and the compiled module "
+                   "runs instead: rebuild (.venv/bin/pip install -e . in a checkout, HPSCTL_COMPILE=1 .venv/bin/pip "
+                   "install . for the mypyc build) or delete hpsctl's .so files",
+                   "hpsctl: note: /pkg/core/_kernel.c is not compiled, so its Python runs (the same numbers, slower): "
+                   "install a C compiler and Python's headers, then .venv/bin/pip install -e . again"]
 
 
 def _pure(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -45,13 +45,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Union
+from typing import Protocol
 
 from hpsctl.core import kernel
 from hpsctl.core.imu import DEG, G0_M_S2, Vec3
-
-if TYPE_CHECKING:
-    from hpsctl.core._kernel import Estimator as _CompiledEstimator
 
 __all__ = ["EstimatorSettings", "RollEstimator", "noise_densities"]
 
@@ -119,6 +116,34 @@ def _at_the_axis(f: Vec3, w: Vec3, wdot: Vec3, arm: Vec3) -> Vec3:
             fz - (wd0 * ry - wd1 * rx + p * uy - q * ux))
 
 
+class _Filter(Protocol):
+    """The filter's state and steps: _kernel.c's Estimator, or _PythonEstimator where it was not built."""
+    speed_m_s: float
+
+    @property
+    def roll_rad(self) -> float: ...
+    @property
+    def pitch_rad(self) -> float: ...
+    @property
+    def rate_rad_s(self) -> float: ...
+    @property
+    def bias_rad_s(self) -> float: ...
+    @property
+    def pitch_bias_rad_s(self) -> float: ...
+    @property
+    def gaps(self) -> int: ...
+    @property
+    def longest_gap_s(self) -> float: ...
+    @property
+    def initialised(self) -> bool: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def still(self) -> bool: ...
+    def reset(self) -> None: ...
+    def update(self, t_s: float, w: Vec3, f: Vec3) -> tuple[float, float, bool]: ...
+
+
 class _Constants:
     """The filter's constants from its settings, computed once: the Python's and the kernel's alike."""
 
@@ -131,16 +156,12 @@ class _Constants:
         self.turn = settings.turn_compensation
 
 
-# the filter's state and steps: _kernel.c's Estimator, or _PythonEstimator where it was not built
-_Filter = Union["_PythonEstimator", "_CompiledEstimator"]
-
-
 def _filter(settings: EstimatorSettings) -> _Filter:
     """The compiled filter (core.kernel) where it was built, else the same filter in Python."""
     c = _Constants(settings)
     if kernel.compiled is None:
         return _PythonEstimator(c)
-    f: _CompiledEstimator = kernel.compiled.Estimator(
+    f: _Filter = kernel.compiled.Estimator(
         lever_arm_m=c.r, compensate=c.compensate, turn=c.turn, accel_slow=ACCEL_ERROR_DENSITY_RAD2_S,
         gate_inv=c.gate_inv, q_angle=c.q_angle, q_bias=c.q_bias, rc=c.rc, accel_noise=ACCEL_NOISE_RAD2,
         bias_start2=BIAS_START_RAD_S ** 2, inv_g=_INV_G, two_pi=_TWO_PI, seed_g_lo=_SEED_G[0], seed_g_hi=_SEED_G[1],

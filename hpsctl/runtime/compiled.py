@@ -48,8 +48,8 @@ def stale_compiled(package: str = PACKAGE) -> list[str]:
 
 
 def unbuilt_kernels(package: str = PACKAGE) -> list[str]:
-    """The kernels' sources under `package` with no compiled module beside them (an install from a wheel carries
-    no .c: nothing is said there)."""
+    """The kernels' sources under `package` with no compiled module beside them (an install carries its kernels'
+    .c files: one made where no compiler worked is named too; a package without them, nothing)."""
     unbuilt: list[str] = []
     for folder in KERNEL_FOLDERS:
         source = os.path.join(package, folder, "_kernel.c")

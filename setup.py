@@ -52,6 +52,9 @@ class _OptionalBuildExt(build_ext):
     compiled."""
 
     def run(self) -> None:
+        # run() replaces the compiler's name with its object, which a retry cannot take, and leaves inplace off
+        # when a compile fails (setuptools copies in-place builds after a whole run): both restored for a retry
+        self._options = (self.compiler, self.inplace)
         try:
             super().run()
         except Exception as e:  # distutils' compiler errors have no common base besides Exception
@@ -63,6 +66,7 @@ class _OptionalBuildExt(build_ext):
     def _kernels_alone(self) -> None:
         for kernel in KERNELS:  # each on its own: one that fails leaves the other compiled
             self.extensions = [kernel]
+            self.compiler, self.inplace = self._options
             try:
                 super().run()
             except Exception as e:

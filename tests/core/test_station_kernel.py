@@ -166,6 +166,11 @@ def test_the_kernels_estimates_are_the_pythons_bit_for_bit(which: int, monkeypat
                 est.update(t, w, f)
             assert _state(compiled) == _state(pure), (run, t)
     assert compiled.gaps > 5 and compiled.samples > 0
+    for est in (compiled, pure):  # a reset forgets all but the speed and the gaps' counts, as a new estimator's
+        fresh = RollEstimator(settings)
+        fresh.speed_m_s = est.speed_m_s
+        est.reset()
+        assert _state(est)[:6] + _state(est)[8:] == _state(fresh)[:6] + _state(fresh)[8:]
 
 
 @needs_kernel

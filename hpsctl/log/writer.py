@@ -3,7 +3,10 @@
 The loop thread only appends each row (a `LogRow`, a NamedTuple) to a deque, about 0.1 us;
 the writer thread wakes every DRAIN_EVERY_S, or as soon as BATCH_ROWS rows
 are waiting (the simulated clock makes rows thousands of times faster than
-real time), formats the rows and hands them to the operating system. So a
+real time), formats the rows and hands them to the operating system. A drain
+of APART_ROWS or more (a `--fast` run's) is formatted by a child process
+(log/format_process.py: off the loop's GIL, the same bytes), and written here
+like any other; a child that cannot format it leaves it to this thread. So a
 row is in the kernel's page cache, safe from a kill -9 of hpsctl, at most
 DRAIN_EVERY_S plus one batch's formatting after it was written, and the
 writer wakes 20 times a second instead of once per row.
@@ -40,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from hpsctl.core.errors import HpsctlError
+from hpsctl.log.format_process import RowFormatter
 from hpsctl.log.rows import COLUMNS, LogRow
 from hpsctl.platform.deadline_guard import DeadlineGuard, guarded
 from hpsctl.platform.outputs import check_writable, is_stream
@@ -53,6 +57,7 @@ META_PREFIX = "# meta: "
 DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin for a late wake-up and formatting
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
 GUARDED_ROWS = 16  # rows formatted at a time between the loop's deadlines: about 0.1 ms
+APART_ROWS = 128  # a drain this long (a --fast run's: hundreds; a real-time one's: about 10) is formatted apart
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
 
 
@@ -148,6 +153,7 @@ class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
         self._wake = threading.Event()
         self._drained = threading.Event()
         self._closing = False
+        self._formatter = RowFormatter()  # its process started at the first drain of APART_ROWS
         self._thread = NamedThread(target=self._run, name="csv-log", daemon=True)
         self._thread.start()
 
@@ -184,12 +190,15 @@ class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
                 if self.error is not None:
                     self.rows_lost += len(batch)
                     continue
-                for k in range(0, len(batch), GUARDED_ROWS):
-                    with guarded(self._guard):
-                        writer.writerows(batch[k:k + GUARDED_ROWS])
-                self._put(batch, buf.getvalue().encode("utf-8"))
-                buf.seek(0)
-                buf.truncate()
+                data = self._formatter.format(batch) if len(batch) >= APART_ROWS else None
+                if data is None:
+                    for k in range(0, len(batch), GUARDED_ROWS):
+                        with guarded(self._guard):
+                            writer.writerows(batch[k:k + GUARDED_ROWS])
+                    data = buf.getvalue().encode("utf-8")
+                    buf.seek(0)
+                    buf.truncate()
+                self._put(batch, data)
             if self.error is None:
                 self._check_still_there()
             self._drained.set()
@@ -232,6 +241,7 @@ class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
         self._closing = True
         self._wake.set()
         self._thread.join()
+        self._formatter.close()
         if self.error is None:
             try:
                 self._file.sync()

@@ -1,7 +1,10 @@
 """The simulated board behind an in-process byte link.
 
-Frames cross as COBS bytes in both directions, exactly as over USB serial,
-with optional one-way latency and frame loss. On the simulated clock the
+Frames cross as they would over USB serial, with optional one-way latency
+and frame loss. A frame COBS-framed and read back by a `Packetizer` whose
+stream is clean (every chunk here ends at its delimiter) is the frame itself,
+so a non-empty frame is handed over as it is; an empty one is what the stream
+would make of it, a resync (docs/benchmarks.md, "`--fast` and replay speed"). On the simulated clock the
 board advances with the clock (deterministic for a seed); on the wall clock
 a thread advances it in real time, sleeping until the board's next event (a
 sample, a servo pulse, a STATUS: `SimBoard.next_event_s`) or until the host
@@ -41,7 +44,6 @@ class SimLink(Opens):
         self._rng_down = random.Random(seed * 31 + 6)
         self._to_host: deque[tuple[float, bytes]] = deque()
         self._host_rx = Packetizer()
-        self._board_rx = Packetizer()
         self._stop = threading.Event()
         self._wake = threading.Event()  # a host frame for the board: it may be due before its next event
         self._runner: threading.Thread | None = None
@@ -97,7 +99,7 @@ class SimLink(Opens):
     def _from_board(self, frame: bytes, peer: object) -> None:
         if self.loss and self._rng_down.random() < self.loss:
             return
-        self._to_host.append((self.board.t_s + self.latency_s, cobs_frame(frame)))
+        self._to_host.append((self.board.t_s + self.latency_s, frame))
 
     def bind_clock(self, now: Callable[[], float]) -> None:
         """The simulated link always runs on the clock it was made with."""
@@ -107,16 +109,19 @@ class SimLink(Opens):
         queue = self._to_host
         out: list[tuple[float, bytes]] = []
         while queue and queue[0][0] <= now:
-            at, chunk = queue.popleft()
-            out.extend((at, f) for f in self._host_rx.feed(chunk))
+            item = queue.popleft()
+            if item[1]:
+                out.append(item)
+            else:
+                self._host_rx.feed(cobs_frame(item[1]))  # counted as the stream's garbage
         return out
 
     def send(self, frame: bytes) -> None:
         if self.loss and self._rng_up.random() < self.loss:
             return
         at = self.clock.now() + self.latency_s
-        for f in self._board_rx.feed(cobs_frame(frame)):
-            self.board.deliver(f, at)
+        if frame:  # an empty frame is no frame on the wire: the board's stream drops it as garbage
+            self.board.deliver(frame, at)
         if self._runner is not None:
             self._wake.set()
 

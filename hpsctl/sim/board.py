@@ -31,7 +31,7 @@ from hpsctl.sim.firmware import FirmwareCore, Reply
 from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.nonce import session_nonce
 from hpsctl.sim.plant import RollPlant
-from hpsctl.sim.scenarios import Scenario
+from hpsctl.sim.scenarios import Scenario, ScriptReader
 from hpsctl.sim.sensor import ImuSensor
 
 __all__ = ["SimBoard", "firmware_version"]
@@ -54,6 +54,12 @@ class SimBoard:
                  transport: p.Transport = p.Transport.USB) -> None:
         self.config = config
         self.scenario = scenario
+        self._power_script = ScriptReader(scenario.power_w_from_s)
+        self._rudder_script = ScriptReader(scenario.rudder_deg_from_s)
+        # Scenario's moments written out (_external_moment): the same operations, without two calls a step
+        self._heel_free = not scenario.list_moment_n_m and not scenario.list_step_n_m  # its moment is then 0.0
+        self._torque_per_w, self._ripple = scenario.torque_per_w, scenario.ripple
+        self._pedal_rad_per_s = 2.0 * math.pi * 2.0 * scenario.cadence_hz  # the phase's factors, in their order
         self.transport = transport
         self._udp = transport == p.Transport.UDP  # an enum's comparison, at every sample otherwise
         # the firmware ends a UDP session its holder left idle; read once, not at every event
@@ -246,9 +252,11 @@ class SimBoard:
     def _external_moment(self, t_s: float, power_w: float) -> float:
         """The moment on the hull at `t_s` but the fins': list, propeller (at the pilot's `power_w` then), waves,
         a turn's."""
-        sc = self.scenario
-        m = (sc.external_moment_n_m(t_s, self.plant.roll_rad) + sc.propeller_moment_n_m(t_s, power_w)
-             + self._random_moment)
+        heel = 0.0 if self._heel_free else self.scenario.external_moment_n_m(t_s, self.plant.roll_rad)
+        torque = self._torque_per_w
+        propeller = (0.0 if power_w <= 0.0 or not torque else
+                     torque * power_w * (1.0 + self._ripple * math.sin(self._pedal_rad_per_s * t_s)))
+        m = heel + propeller + self._random_moment
         h = self.horizontal
         return m + h.roll_moment_n_m(self.plant.speed_m_s) if h.turn_rate_rad_s else m
 
@@ -262,6 +270,7 @@ class SimBoard:
         target = round(t_s * 1e6)
         plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
         horizontal, release_s = self.horizontal, scenario.release_at_s
+        power_at, rudder_at = self._power_script.at, self._rudder_script.at
         # power_w, the hold and the surge written out: the same operations on the same values (a step's Python
         # was a third of the board's)
         while True:
@@ -273,10 +282,10 @@ class SimBoard:
                 t_s = now * 1e-6  # the step's start
                 dt = (nxt - now) * 1e-6
                 pilot_power = self._pilot_power_w
-                power = scenario.power_w(t_s) if pilot_power is None else pilot_power
+                power = power_at(t_s) if pilot_power is None else pilot_power
                 plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s, power), power)
                 pilot = self._pilot_rudder_deg
-                horizontal.rudder_deg = scenario.rudder_deg(t_s) if pilot is None else pilot
+                horizontal.rudder_deg = rudder_at(t_s) if pilot is None else pilot
                 surge = 0.0 if t_s < release_s or self.pose_deg is not None else plant.speed_m_s
                 horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
                 self.t_us = now = int(nxt)
@@ -347,7 +356,7 @@ class SimBoard:
             s, c = math.sin(roll), math.cos(roll)
             w = (plant.rate_rad_s, r * s, r * c)
             pilot = self._pilot_power_w
-            power = self.scenario.power_w(t_s) if pilot is None else pilot
+            power = self._power_script.at(t_s) if pilot is None else pilot
             return roll, 0.0, w, (plant.current_accel(self._external_moment(t_s, power)), rdot * s,
                                   rdot * c), centripetal
         roll, pitch = pose[0] * DEG, pose[1] * DEG

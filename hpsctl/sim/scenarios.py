@@ -15,6 +15,7 @@ __all__ = [
     "COURSE_TURN_AT_S",
     "COURSE_TURN_S",
     "Scenario",
+    "ScriptReader",
     "course_rudder_deg",
     "list_moment_n_m",
     "make_scenario",
@@ -100,6 +101,27 @@ def _scripted(script: tuple[tuple[float, float], ...], t_s: float) -> float:
             break
         value = v
     return value
+
+
+class ScriptReader:
+    """A script's value at t_s as the scenario gives it, looked up again only when t_s leaves the span between
+    two of the script's times: within one, every `t_s < start_s` of the lookup comes out the same, and so does
+    its value. The simulated board reads its scripts at every step."""
+
+    __slots__ = ("_from_s", "_script", "_times", "_until_s", "_value")
+
+    def __init__(self, script: tuple[tuple[float, float], ...]) -> None:
+        self._script = script
+        self._times = sorted({start_s for start_s, _ in script})
+        self._from_s, self._until_s, self._value = math.inf, -math.inf, 0.0  # an empty span: looked up at first
+
+    def at(self, t_s: float) -> float:
+        if self._from_s <= t_s < self._until_s:
+            return self._value
+        self._value = value = _scripted(self._script, t_s)
+        self._from_s = max((s for s in self._times if s <= t_s), default=-math.inf)
+        self._until_s = min((s for s in self._times if s > t_s), default=math.inf)
+        return value
 
 
 COURSE_TURN_AT_S = 20.0

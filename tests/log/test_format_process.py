@@ -139,7 +139,7 @@ def test_a_full_disk_through_the_child_keeps_whole_rows(tmp_path: Path) -> None:
         log.write(row)
     log.close()
     assert log._formatter.batches >= 1 and log.error is not None
-    assert 0 < log.rows and log.rows + log.rows_lost == len(rows)
+    assert log.rows > 0 and log.rows + log.rows_lost == len(rows)
     body = path.read_bytes().split(b"\r\n", 1)[1]
     assert body == _csv(rows[:log.rows])
 

@@ -369,10 +369,12 @@ class ControlLoop:
 
     def _publish_screen(self) -> None:
         """The session as the link's screen needs it, when its board session or challenge changed."""
+        if self._screen is None:  # every tick: a link without a screen costs one test
+            return
         session = self.station.session
         board = session.board
         nonce = None if board is None else board.hello.session_nonce
-        if self._screen is None or (nonce, session.challenge) == self._screen_for:
+        if (nonce, session.challenge) == self._screen_for:
             return
         self._screen_for = (nonce, session.challenge)
         hello = None if board is None else board.hello
@@ -448,8 +450,9 @@ class ControlLoop:
             self._speed_applied = speed
             station.set_speed_m_s(speed)
             self._event(t, speed_event(speed, station.gain_scale))
-        if self.tunes:
-            self._apply_tunes(t, self.tunes)
+        tunes = self.tunes
+        if tunes is not None and tunes._queue:  # the deque itself: TuneRequests.__bool__ is a call every tick
+            self._apply_tunes(t, tunes)
         if self.pilot is not None:
             self._pilot_tick(t, self.pilot)
         self._drain(t)

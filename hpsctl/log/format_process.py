@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["RowFormatter", "serve"]
+__all__ = ["RowFormatter", "main", "serve"]
 
 _LENGTH = 8  # a message's length, little-endian, before its bytes
 STOP_WAIT_S = 1.0

@@ -4,7 +4,8 @@ Frames cross as they would over USB serial, with optional one-way latency
 and frame loss. A frame COBS-framed and read back by a `Packetizer` whose
 stream is clean (every chunk here ends at its delimiter) is the frame itself,
 so a non-empty frame is handed over as it is; an empty one is what the stream
-would make of it, a resync (docs/benchmarks.md, "`--fast` and replay speed"). On the simulated clock the
+would make of it, a resync (docs/benchmarks.md, "The log's rows formatted
+apart and the link's frames handed over"). On the simulated clock the
 board advances with the clock (deterministic for a seed); on the wall clock
 a thread advances it in real time, sleeping until the board's next event (a
 sample, a servo pulse, a STATUS: `SimBoard.next_event_s`) or until the host

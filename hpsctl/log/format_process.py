@@ -2,11 +2,11 @@
 
 A row's text is mostly `float.__repr__` (the shortest text that reads back the same float: what keeps replay
 exact), dense C that holds the GIL: in the loop's process the log writer's thread took a quarter of a `--fast`
-run's instructions, and on two cores every thread of one process shares one GIL (docs/benchmarks.md, "`--fast`
-and replay speed"). Here the writer thread hands a batch of rows to a child as one `marshal` message (the rows
-as plain tuples: floats as their 8 bytes, ints, strings, None) and gets back the batch's CSV bytes, which the
-child made with the same `csv.writer` the writer uses: the same bytes. The writer still writes them itself, so
-every way the log keeps its rows (a full disk, a vanished file, the rows lost counted and said) is the
+run's instructions, and on two cores every thread of one process shares one GIL (docs/benchmarks.md, "The log's
+rows formatted apart"). Here the writer thread hands a batch of rows to a child as one `marshal` message (the
+rows as plain tuples: floats as their 8 bytes, ints, strings, None) and gets back the batch's CSV bytes, which
+the child made with the same `csv.writer` the writer uses: the same bytes. The writer still writes them itself,
+so every way the log keeps its rows (a full disk, a vanished file, the rows lost counted and said) is the
 writer's, unchanged; this module only makes text.
 
 A batch the child cannot take (a value `marshal` does not carry, such as an enum) is formatted in the writer's

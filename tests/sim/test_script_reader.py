@@ -6,7 +6,8 @@ import math
 import random
 
 from hpsctl.runtime.config_file import load_config
-from hpsctl.sim.scenarios import DESCRIPTIONS, Scenario, ScriptReader, make_scenario
+from hpsctl.sim.scenario_names import DESCRIPTIONS
+from hpsctl.sim.scenarios import Scenario, ScriptReader, make_scenario
 
 
 def test_a_script_read_by_spans_gives_the_scenario_s_value_at_every_time() -> None:

@@ -20,6 +20,7 @@ from hpsctl.log.format_process import RowFormatter
 from hpsctl.log.rows import LogRow, event_row
 from hpsctl.log.writer import CsvLog
 from tests.conftest import FullAfter
+from tests.links.test_screen_process import _ended
 
 ODD_ROWS = [
     LogRow(0.1 + 0.2, "imu", 2**32 - 1, 255, -32768, 32767, 0, 1, -1, 2, 1e-300, -0.0, float("inf"),
@@ -156,18 +157,10 @@ def test_a_writer_killed_leaves_no_child_behind(tmp_path: Path) -> None:
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
+        assert not _ended(child)
         parent.kill()
-        parent.wait()
-        deadline = time.monotonic() + 20.0
-        while Path(f"/proc/{child}").exists() and "Z" not in _state(child):
-            assert time.monotonic() < deadline, "the child outlived its parent"
-            time.sleep(0.01)
+        parent.wait(timeout=10)
+        _wait(lambda: _ended(child))
     finally:
-        parent.kill()
-
-
-def _state(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, ProcessLookupError):
-        return "Z"
+        if parent.poll() is None:
+            parent.kill()

@@ -23,9 +23,11 @@ import csv
 import io
 import marshal
 import os
+import select
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -34,6 +36,7 @@ __all__ = ["RowFormatter", "main", "serve"]
 
 _LENGTH = 8  # a message's length, little-endian, before its bytes
 STOP_WAIT_S = 1.0
+ANSWER_WAIT_S = 10.0  # a batch sent and its text back: a child started on a machine with four CPU hogs takes seconds
 
 
 def _read_exactly(stream: IO[bytes], n: int) -> bytes:
@@ -41,6 +44,40 @@ def _read_exactly(stream: IO[bytes], n: int) -> bytes:
     if data is None or len(data) != n:
         raise EOFError("the formatting process ended")
     return data
+
+
+def _wait_for(fd: int, *, write: bool, deadline: float) -> None:
+    left = deadline - time.monotonic()
+    ready = select.select([], [fd], [], max(0.0, left))[1] if write else select.select([fd], [], [], max(0.0, left))[0]
+    if not ready:
+        raise TimeoutError("the formatting process did not answer")
+
+
+def _exchange(to_child: int, from_child: int, message: bytes, deadline: float) -> bytes:
+    """One message to the child and its answer, over non-blocking pipes: a child that stops (stopped, stuck, out of
+    memory) costs the writer `ANSWER_WAIT_S`, never the run's end."""
+    out = memoryview(len(message).to_bytes(_LENGTH, "little") + message)
+    while out:
+        try:
+            out = out[os.write(to_child, out):]
+        except BlockingIOError:
+            _wait_for(to_child, write=True, deadline=deadline)
+    answer = bytearray()
+    need = _LENGTH
+    while len(answer) < need:
+        try:
+            chunk = os.read(from_child, max(need - len(answer), 1 << 16))
+        except BlockingIOError:
+            _wait_for(from_child, write=False, deadline=deadline)
+            continue
+        if not chunk:
+            raise EOFError("the formatting process ended")
+        answer += chunk
+        if need == _LENGTH and len(answer) >= _LENGTH:
+            need = _LENGTH + int.from_bytes(answer[:_LENGTH], "little")
+    if len(answer) != need:
+        raise EOFError("the formatting process answered more than it was asked")
+    return bytes(answer[_LENGTH:])
 
 
 def _write_message(stream: IO[bytes], data: bytes) -> None:
@@ -68,10 +105,14 @@ class RowFormatter:
     def _start(self) -> subprocess.Popen[bytes]:
         root = str(Path(__file__).resolve().parents[2])  # the hpsctl this process runs, whatever the child's cwd
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(x for x in (root, os.environ.get("PYTHONPATH")) if x))
-        self._proc = subprocess.Popen([sys.executable, "-m", "hpsctl.log.format_process"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
-                                      close_fds=True, start_new_session=True)  # a Ctrl-C is the parent's alone
-        return self._proc
+        proc = subprocess.Popen([sys.executable, "-m", "hpsctl.log.format_process"], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, bufsize=0,
+                                close_fds=True, start_new_session=True)  # a Ctrl-C is the parent's alone
+        self._proc = proc
+        assert proc.stdin is not None and proc.stdout is not None
+        os.set_blocking(proc.stdin.fileno(), False)
+        os.set_blocking(proc.stdout.fileno(), False)
+        return proc
 
     def format(self, rows: Sequence[tuple[Any, ...]]) -> bytes | None:
         """`rows`' CSV bytes, made by the child; None when the child cannot make them (the caller formats them)."""
@@ -84,9 +125,8 @@ class RowFormatter:
         try:
             proc = self._proc or self._start()
             assert proc.stdin is not None and proc.stdout is not None
-            _write_message(proc.stdin, message)
-            data = _read_message(proc.stdout)
-        except (OSError, EOFError, ValueError):
+            data = _exchange(proc.stdin.fileno(), proc.stdout.fileno(), message, time.monotonic() + ANSWER_WAIT_S)
+        except (OSError, EOFError, ValueError):  # TimeoutError is an OSError
             self.failed = True
             self.close()
             return None
@@ -102,6 +142,8 @@ class RowFormatter:
             if stream is not None:
                 with contextlib.suppress(OSError):
                     stream.close()
+        if self.failed:  # it may be stopped or stuck: it is not waited for
+            proc.kill()
         try:
             proc.wait(timeout=STOP_WAIT_S)
         except subprocess.TimeoutExpired:

@@ -3,18 +3,21 @@ however the child fares."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from hpsctl.core import protocol as p
+from hpsctl.log import format_process
 from hpsctl.log import writer as log_module
 from hpsctl.log.format_process import RowFormatter
 from hpsctl.log.rows import LogRow, event_row
@@ -164,3 +167,32 @@ def test_a_writer_killed_leaves_no_child_behind(tmp_path: Path) -> None:
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_a_child_that_stops_answering_costs_a_wait_not_the_run_s_end(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stopped child (SIGSTOP: a debugger, a machine out of memory): the writer waits ANSWER_WAIT_S, kills it and
+    formats the rows itself. Mutation: the answer waited for without a deadline (close() never returns)."""
+    monkeypatch.setattr(format_process, "ANSWER_WAIT_S", 0.5)
+    path = tmp_path / "run.csv"
+    rows = _rows(4 * log_module.BATCH_ROWS)
+    log = CsvLog(path, {})
+    half = len(rows) // 2
+    for row in rows[:half]:
+        log.write(row)
+    _wait(lambda: log._formatter.batches > 0)
+    child = log._formatter.pid
+    assert child is not None
+    os.kill(child, signal.SIGSTOP)
+    try:
+        for row in rows[half:]:
+            log.write(row)
+        closing = threading.Thread(target=log.close, daemon=True)
+        closing.start()
+        closing.join(timeout=60.0)
+        assert not closing.is_alive(), "close() waited on a stopped child"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGKILL)
+    assert log._formatter.failed and _ended(child)
+    assert log.rows == len(rows) and log.rows_lost == 0 and path.read_bytes().split(b"\r\n", 1)[1] == _csv(rows)

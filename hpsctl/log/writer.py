@@ -4,7 +4,8 @@ The loop thread only appends each row (a `LogRow`, a NamedTuple) to a deque, abo
 the writer thread wakes every DRAIN_EVERY_S, or as soon as BATCH_ROWS rows
 are waiting (the simulated clock makes rows thousands of times faster than
 real time), formats the rows and hands them to the operating system. A drain
-of APART_ROWS or more (a `--fast` run's) is formatted by a child process
+of APART_ROWS or more (a `--fast` run's), once the log holds APART_AFTER_ROWS,
+is formatted by a child process
 (log/format_process.py: off the loop's GIL, the same bytes), and written here
 like any other; a child that cannot format it leaves it to this thread. So a
 row is in the kernel's page cache, safe from a kill -9 of hpsctl, at most
@@ -58,6 +59,9 @@ DRAIN_EVERY_S = 0.05  # half the 0.1 s a kill -9 may cost: the rest is margin fo
 BATCH_ROWS = 2048  # this many waiting rows wake the writer before its time
 GUARDED_ROWS = 16  # rows formatted at a time between the loop's deadlines: about 0.1 ms
 APART_ROWS = 128  # a drain this long (a --fast run's: hundreds; a real-time one's: about 10) is formatted apart
+# ... once the log holds this many rows (40 simulated s): a short run is done before a child would have started (a
+# new interpreter: 0.05 s of CPU idle, seconds on a machine with four CPU hogs, which the run's end would wait for)
+APART_AFTER_ROWS = 8192
 MAX_WAITING_ROWS = 200_000  # a writer this far behind (a disk that stalls) holds back the loop, not the memory
 
 
@@ -153,7 +157,7 @@ class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
         self._wake = threading.Event()
         self._drained = threading.Event()
         self._closing = False
-        self._formatter = RowFormatter()  # its process started at the first drain of APART_ROWS
+        self._formatter = RowFormatter()  # its process started at the first drain formatted apart
         self._thread = NamedThread(target=self._run, name="csv-log", daemon=True)
         self._thread.start()
 
@@ -190,7 +194,8 @@ class CsvLog(contextlib.AbstractContextManager["CsvLog"]):
                 if self.error is not None:
                     self.rows_lost += len(batch)
                     continue
-                data = self._formatter.format(batch) if len(batch) >= APART_ROWS else None
+                apart = len(batch) >= APART_ROWS and self.rows >= APART_AFTER_ROWS
+                data = self._formatter.format(batch) if apart else None
                 if data is None:
                     for k in range(0, len(batch), GUARDED_ROWS):
                         with guarded(self._guard):

@@ -61,7 +61,7 @@ def test_the_child_makes_the_bytes_the_writer_would() -> None:
 
 def test_a_fast_drain_is_formatted_apart_into_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Mutation: the writer formatting every drain itself (the child never used)."""
-    rows = _rows(3 * log_module.BATCH_ROWS + 17)
+    rows = _rows(log_module.APART_AFTER_ROWS + 3 * log_module.BATCH_ROWS + 17)
     apart = CsvLog(tmp_path / "apart.csv", {})
     for row in rows:
         apart.write(row)
@@ -83,6 +83,23 @@ def _wait(condition: object, timeout_s: float = 20.0) -> None:
         time.sleep(0.005)
 
 
+@pytest.fixture
+def apart_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(log_module, "APART_AFTER_ROWS", 0)
+
+
+def test_a_short_log_starts_no_child(tmp_path: Path) -> None:
+    """A short run's rows are formatted in the writer: a child would cost its start (seconds on a busy machine).
+    Mutation: the child started at the first long drain."""
+    log = CsvLog(tmp_path / "run.csv", {})
+    for row in _rows(log_module.APART_AFTER_ROWS - 1):
+        log.write(row)
+    log.close()
+    assert log.rows == log_module.APART_AFTER_ROWS - 1 and log._formatter.pid is None
+    assert log._formatter.batches == 0 and not log._formatter.failed
+
+
+@pytest.mark.usefixtures("apart_at_once")
 def test_a_child_killed_mid_run_loses_no_row(tmp_path: Path) -> None:
     """Mutation: a batch the child did not answer dropped, or written as what the child sent."""
     path = tmp_path / "run.csv"
@@ -116,6 +133,7 @@ def test_a_child_ignores_a_ctrl_c_the_parent_handles() -> None:
         f.close()
 
 
+@pytest.mark.usefixtures("apart_at_once")
 def test_a_value_marshal_does_not_carry_is_formatted_in_the_writer(tmp_path: Path) -> None:
     """An enum (an int subclass) in a row: that batch is formatted in the writer's thread, the next ones apart.
     Mutation: the marshal error not caught (the writer thread dies, the rows are lost)."""
@@ -135,6 +153,7 @@ def test_a_value_marshal_does_not_carry_is_formatted_in_the_writer(tmp_path: Pat
     assert log.rows == len(rows) and path.read_bytes().split(b"\r\n", 1)[1] == _csv(rows)
 
 
+@pytest.mark.usefixtures("apart_at_once")
 def test_a_full_disk_through_the_child_keeps_whole_rows(tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
     log = CsvLog(path, {}, opener=lambda q: FullAfter(q, 50_000))
@@ -150,8 +169,8 @@ def test_a_full_disk_through_the_child_keeps_whole_rows(tmp_path: Path) -> None:
 
 def test_a_writer_killed_leaves_no_child_behind(tmp_path: Path) -> None:
     """The child ends when its input closes: a parent killed -9 closes it."""
-    code = ("import sys, time\nfrom pathlib import Path\nfrom hpsctl.log.writer import CsvLog\n"
-            "from hpsctl.log.rows import event_row\n"
+    code = ("import sys, time\nfrom pathlib import Path\nfrom hpsctl.log import writer\n"
+            "from hpsctl.log.writer import CsvLog\nfrom hpsctl.log.rows import event_row\nwriter.APART_AFTER_ROWS = 0\n"
             f"log = CsvLog(Path({str(tmp_path / 'run.csv')!r}), {{}})\n"
             "for k in range(5000):\n    log.write(event_row(k * 0.01, 'x'))\n"
             "while log._formatter.pid is None:\n    time.sleep(0.005)\n"
@@ -174,6 +193,7 @@ def test_a_child_that_stops_answering_costs_a_wait_not_the_run_s_end(tmp_path: P
     """A stopped child (SIGSTOP: a debugger, a machine out of memory): the writer waits ANSWER_WAIT_S, kills it and
     formats the rows itself. Mutation: the answer waited for without a deadline (close() never returns)."""
     monkeypatch.setattr(format_process, "ANSWER_WAIT_S", 0.5)
+    monkeypatch.setattr(log_module, "APART_AFTER_ROWS", 0)
     path = tmp_path / "run.csv"
     rows = _rows(4 * log_module.BATCH_ROWS)
     log = CsvLog(path, {})

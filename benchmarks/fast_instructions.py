@@ -9,7 +9,10 @@ functions by inclusive count (the CSV writer, float formatting, the kernel). Two
 are paced by the run's own ticks instead: valgrind runs about 50x slower than the real thing, and would do
 them 50x as often, and differently from run to run. The loop's snapshot for the dashboard (every 0.1 s of
 wall time: every 4 to 15 simulated s at 40x to 150x) comes every simulated second, and the log writer's
-drain (every 50 ms) only at its 2048 rows and at the end. With `--against DIR` (another hpsctl package)
+drain (every 50 ms) only at its 2048 rows and at the end; the log's text is made by its child process from the
+first drain (as it is in a run past its first 40 simulated s: `writer.APART_AFTER_ROWS`), whose instructions are
+not counted here (it runs on the other core: docs/benchmarks.md, "The log's rows formatted apart and the link's
+frames handed over"). With `--against DIR` (another hpsctl package)
 each run of this one is followed by one of that one. `--no-valgrind` runs the same thing without valgrind
 (a minute of valgrind's start-up saved; the suite's smoke run) and prints its CPU time instead.
 """
@@ -35,6 +38,7 @@ assert hasattr(loop, "time") and hasattr(writer, "DRAIN_EVERY_S"), "what this dr
 ticks = itertools.count()
 loop.time = types.SimpleNamespace(monotonic=lambda: next(ticks) * 0.001)  # a snapshot every 100 ticks
 writer.DRAIN_EVERY_S = 1e9  # the writer drains at BATCH_ROWS and at the end
+writer.APART_AFTER_ROWS = 0  # the child formats from the first drain, as past 40 s (unused by a writer without one)
 sys.argv = ["hpsctl", *sys.argv[1:]]
 from hpsctl.commands.entry import main
 main()

@@ -99,16 +99,22 @@ def test_a_short_log_starts_no_child(tmp_path: Path) -> None:
     assert log._formatter.batches == 0 and not log._formatter.failed
 
 
-@pytest.mark.usefixtures("apart_at_once")
-def test_a_child_killed_mid_run_loses_no_row(tmp_path: Path) -> None:
-    """Mutation: a batch the child did not answer dropped, or written as what the child sent."""
-    path = tmp_path / "run.csv"
+def _half_written(path: Path) -> tuple[CsvLog, list[LogRow], int]:
+    """A log with the first half of its rows written, the child running and having formatted some."""
     rows = _rows(4 * log_module.BATCH_ROWS)
     log = CsvLog(path, {})
     half = len(rows) // 2
     for row in rows[:half]:
         log.write(row)
     _wait(lambda: log._formatter.batches > 0)
+    return log, rows, half
+
+
+@pytest.mark.usefixtures("apart_at_once")
+def test_a_child_killed_mid_run_loses_no_row(tmp_path: Path) -> None:
+    """Mutation: a batch the child did not answer dropped, or written as what the child sent."""
+    path = tmp_path / "run.csv"
+    log, rows, half = _half_written(path)
     proc = log._formatter._proc
     assert proc is not None
     proc.kill()
@@ -195,12 +201,7 @@ def test_a_child_that_stops_answering_costs_a_wait_not_the_run_s_end(tmp_path: P
     monkeypatch.setattr(format_process, "ANSWER_WAIT_S", 0.5)
     monkeypatch.setattr(log_module, "APART_AFTER_ROWS", 0)
     path = tmp_path / "run.csv"
-    rows = _rows(4 * log_module.BATCH_ROWS)
-    log = CsvLog(path, {})
-    half = len(rows) // 2
-    for row in rows[:half]:
-        log.write(row)
-    _wait(lambda: log._formatter.batches > 0)
+    log, rows, half = _half_written(path)
     child = log._formatter.pid
     assert child is not None
     os.kill(child, signal.SIGSTOP)

@@ -11,6 +11,7 @@ draw, and replays an --excite log with the real hpsctl replay.
 
 from __future__ import annotations
 
+import functools
 import io
 import itertools
 import json
@@ -410,6 +411,25 @@ def test_a_log_that_cannot_give_the_test_gets_one_line(pool: Path, args: list[st
 HELD_INERTIA, HELD_STIFFNESS, HELD_QUAD = 12.0, 65.0, 30.0  # a hull like the Underdawg's, total inertia
 
 
+def _shared(make: Any) -> Any:
+    """A test's made-up motion, made once a process for each set of its arguments: several tests fit the same
+    seeded releases (the by-hand releases' six hold the three alternating ones four other tests fit), each about a
+    second of `solve_ivp`. Its arrays are read-only, so a test that changed one would fail, not another's data."""
+    @functools.cache
+    def once(**kw: Any) -> Motion:
+        m: Motion = make(**kw)
+        for a in m:
+            if hasattr(a, "setflags"):
+                a.setflags(write=False)
+        return m
+
+    @functools.wraps(make)
+    def shared(**kw: Any) -> Motion:
+        return once(**dict(sorted(kw.items())))
+    return shared
+
+
+@_shared
 def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: float = 0.15, bias_dps: float = 0.3,
                  release_s: float = 3.0, duration_s: float = 23.0, seed: int = 0, linear_n_m_s: float = 0.0,
                  quad_law: idf.QuadraticLaw | None = None, moment_rms_n_m: float = 0.0) -> Motion:
@@ -443,7 +463,9 @@ def held_release(*, heel_deg: float = 15.0, wobble_deg: float = 0.15, let_go_s: 
     def f(s: float, y: Any) -> tuple[float, float]:
         hand = hand_n_m * max(0.0, 1.0 - (s - release_s) / let_go_s) if let_go_s > 0 else 0.0
         quad = HELD_QUAD if quad_law is None else float(quad_law.at(math.hypot(y[0], y[1] / wn)))
-        return y[1], (hand + float(np.interp(s, grid_t, moment)) - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
+        # none to interpolate without a moment: the same sums (np.interp's call is about a fifth of a release's CPU)
+        random_n_m = float(np.interp(s, grid_t, moment)) if moment_rms_n_m else 0.0
+        return y[1], (hand + random_n_m - quad * y[1] * abs(y[1]) - linear_n_m_s * y[1]
                       - HELD_STIFFNESS * math.sin(y[0])) / HELD_INERTIA
 
     free = solve_ivp(f, (release_s, duration_s), (x0, amp * w * math.cos(w * release_s)), t_eval=t[~held],
@@ -501,6 +523,7 @@ def test_an_uncalibrated_gyro_is_named_as_such_and_taken_out() -> None:
                                           for w in fit.warnings), fit.warnings
 
 
+@_shared
 def logged_release(*, heel_deg: float, seed: int, linear_n_m_s: float = 1.5,
                    accel_offset_mg: tuple[float, float, float] = (0.0, 20.0, -20.0), bias_dps: float = 0.3,
                    release_s: float = 3.0, duration_s: float = 23.0) -> Motion:

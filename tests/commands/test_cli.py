@@ -56,10 +56,13 @@ def test_prop_torque_returns_inside_the_deadband_and_holds(tmp_path: Path) -> No
     assert len(settled) > 5000 and max(abs(x) for x in settled) <= 2.0
 
 
+@pytest.mark.usefixtures("free_roll_not_read")
 def test_open_loop_does_not_return(tmp_path: Path) -> None:
-    # the free roll's fit at the end is seconds of CPU (about 13 s of wall at load 4): room for a busy machine
-    r = hpsctl("run", "--link", "sim", "--fast", "--scenario", "sprint", "--duration", "60",
-               "--json", "--open-loop", "--no-log", timeout=240.0)
+    """The open-loop acceptance run through the command's own function: the closed-loop one above is the real
+    process (its start, exit code and JSON on stdout); this one's point is what the summary says, and not its free
+    roll's fit (seconds of least squares, tests/sim/test_plant.py's), nor a second interpreter's start."""
+    r = hpsctl_here("run", "--link", "sim", "--fast", "--scenario", "sprint", "--duration", "60",
+                    "--json", "--open-loop", "--no-log")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["return_time_s"] is None and s["time_outside_deadband_s"] > 50

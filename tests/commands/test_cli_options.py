@@ -57,8 +57,11 @@ def _arguments(command: click.Command) -> list[str]:
 
 
 def _parse(path: tuple[str, ...], *args: str) -> dict[str, object]:
+    """The command's parameters from ARGS, in a context with the CLI's settings: click keeps the help option it
+    makes a command's first context with, so a context without `-h` left `hpsctl run -h` an unknown option to the
+    help test after it in the same worker (a worker that started mid-file, under `--dist load`)."""
     command = COMMANDS[path]
-    with command.make_context(path[-1], [*args, *_arguments(command)]) as ctx:
+    with command.make_context(path[-1], [*args, *_arguments(command)], **app.context_settings) as ctx:
         return ctx.params
 
 

@@ -66,6 +66,29 @@ def vectors() -> dict[str, Any]:
     return data
 
 
+def wait_until(condition: Callable[[], object], *, timeout_s: float = 20.0, what: str = "the condition") -> None:
+    """Until `condition()` holds (a state another thread or process reaches), failing after `timeout_s`: a test
+    waits for what it needs, never a fixed time, and a generous bound only costs a test that fails anyway."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out after {timeout_s:g} s waiting for {what}"
+        time.sleep(0.005)
+
+
+def process_ended(pid: int) -> bool:
+    """Whether process `pid` has ended, from /proc (a zombie has ended: its new parent has not reaped it yet)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state in ("Z", "X")
+
+
+# A child script's last line: it stays until the test kills it (its stdin, a pipe the test holds, never closes
+# before), instead of sleeping for a time a busy machine might outlast.
+STAY_UNTIL_KILLED = "sys.stdin.read()\n"
+
+
 def made_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path], None]) -> Path:
     """A folder that `make` fills once in the whole run, whichever pytest-xdist worker asks first (the others
     wait for it), copied into this worker's own temporary folder: an expensive module fixture (a pool session's

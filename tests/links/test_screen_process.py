@@ -9,8 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -19,15 +18,9 @@ import pytest
 from hpsctl.core import protocol as p
 from hpsctl.core.screen import FrameScreen, ScreenView
 from hpsctl.links.udp import UdpLink
+from tests.conftest import STAY_UNTIL_KILLED, process_ended, wait_until
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the screen process needs POSIX (pass_fds)")
-
-
-def _until(what: Callable[[], object], timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not what():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.01)
 
 
 @contextmanager
@@ -60,7 +53,7 @@ def _exchange(board: socket.socket, host: tuple[str, int], link: UdpLink, seqs: 
     for seq in seqs:
         board.sendto(b"\x02 not a frame at all", host)
         board.sendto(_imu(seq), host)
-    _until(arrived)
+    wait_until(arrived)
     return got
 
 
@@ -77,7 +70,7 @@ def test_frames_are_judged_in_the_child_and_counted_in_the_links_screen(monkeypa
     monkeypatch.setattr(FrameScreen, "_judge", not_here)  # this process's screens only: the child imports its own
     with _board_and_link() as (board, host, link):
         got = _exchange(board, host, link, range(20))
-        _until(lambda: link.screen.dropped["crc"] >= 20)  # the child's counts come every 50 ms
+        wait_until(lambda: link.screen.dropped["crc"] >= 20)  # the child's counts come every 50 ms
     assert got == [_imu(seq) for seq in range(20)]
     assert link.screen.dropped["crc"] == 20 and "CRC" in link.screen.last_drop["crc"]
     assert link.screen_restarts == 0
@@ -103,7 +96,7 @@ def test_the_loops_board_session_reaches_the_child() -> None:
             got.extend(raw for _, raw in link.poll())
             return len(got) >= 5 and link.screen.dropped["forged"] >= 5
 
-        _until(arrived)
+        wait_until(arrived)
     assert got == [imu(seq, key) for seq in range(5)] and link.screen.dropped["forged"] == 5
 
 
@@ -122,18 +115,10 @@ def test_a_ctrl_c_leaves_the_child_running_and_a_child_that_dies_is_started_agai
             said.extend(e.text for e in link.take_events() if "screen process" in e.text)
             return bool(said)
 
-        _until(restarted)
+        wait_until(restarted)
         assert said == [f"UDP: the screen process ended (exit status {-signal.SIGKILL}) and was started again"]
         assert link.screen_restarts == 1 and _child_pid(link) != child
         assert _exchange(board, host, link, range(10, 15)) == [_imu(seq) for seq in range(10, 15)]
-
-
-def _ended(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return True
-    return state in ("Z", "X")  # a zombie has ended: its new parent has not reaped it yet
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states in /proc")
@@ -142,15 +127,15 @@ def test_the_child_ends_with_its_parent() -> None:
             "from hpsctl.links.udp import UdpLink\n"
             "b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); b.bind(('127.0.0.1', 0))\n"
             "link = UdpLink('127.0.0.1', b.getsockname()[1]); link.open()\n"
-            "print(link._process._proc.pid, flush=True); time.sleep(60)\n")
-    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+            "print(link._process._proc.pid, flush=True)\n" + STAY_UNTIL_KILLED)
+    parent = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
-        assert not _ended(child)
+        assert not process_ended(child)
         parent.kill()  # kill -9: nothing of the parent's runs, its end of the pair closes with it
         parent.wait(timeout=10)
-        _until(lambda: _ended(child))
+        wait_until(lambda: process_ended(child))
     finally:
         if parent.poll() is None:
             parent.kill()

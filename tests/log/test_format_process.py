@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -22,8 +21,7 @@ from hpsctl.log import writer as log_module
 from hpsctl.log.format_process import RowFormatter
 from hpsctl.log.rows import LogRow, event_row
 from hpsctl.log.writer import CsvLog
-from tests.conftest import FullAfter
-from tests.links.test_screen_process import _ended
+from tests.conftest import STAY_UNTIL_KILLED, FullAfter, process_ended, wait_until
 
 ODD_ROWS = [
     LogRow(0.1 + 0.2, "imu", 2**32 - 1, 255, -32768, 32767, 0, 1, -1, 2, 1e-300, -0.0, float("inf"),
@@ -76,13 +74,6 @@ def test_a_fast_drain_is_formatted_apart_into_the_same_file(tmp_path: Path, monk
     assert apart.rows == here.rows == len(rows) and apart.rows_lost == 0
 
 
-def _wait(condition: object, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():  # type: ignore[operator]
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.005)
-
-
 @pytest.fixture
 def apart_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(log_module, "APART_AFTER_ROWS", 0)
@@ -106,7 +97,7 @@ def _half_written(path: Path) -> tuple[CsvLog, list[LogRow], int]:
     half = len(rows) // 2
     for row in rows[:half]:
         log.write(row)
-    _wait(lambda: log._formatter.batches > 0)
+    wait_until(lambda: log._formatter.batches > 0, what="a batch formatted by the child")
     return log, rows, half
 
 
@@ -179,16 +170,18 @@ def test_a_writer_killed_leaves_no_child_behind(tmp_path: Path) -> None:
             "from hpsctl.log.writer import CsvLog\nfrom hpsctl.log.rows import event_row\nwriter.APART_AFTER_ROWS = 0\n"
             f"log = CsvLog(Path({str(tmp_path / 'run.csv')!r}), {{}})\n"
             "for k in range(5000):\n    log.write(event_row(k * 0.01, 'x'))\n"
-            "while log._formatter.pid is None:\n    time.sleep(0.005)\n"
-            "print(log._formatter.pid, flush=True)\ntime.sleep(60)\n")
-    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+            "deadline = time.monotonic() + 60\n"
+            "while log._formatter.pid is None and time.monotonic() < deadline:  # the writer starts it at a drain\n"
+            "    time.sleep(0.005)\n"
+            "print(log._formatter.pid, flush=True)\n" + STAY_UNTIL_KILLED)
+    parent = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
-        assert not _ended(child)
+        assert not process_ended(child)
         parent.kill()
         parent.wait(timeout=10)
-        _wait(lambda: _ended(child))
+        wait_until(lambda: process_ended(child), what="the child to end")
     finally:
         if parent.poll() is None:
             parent.kill()
@@ -215,5 +208,5 @@ def test_a_child_that_stops_answering_costs_a_wait_not_the_run_s_end(tmp_path: P
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(child, signal.SIGKILL)
-    assert log._formatter.failed and _ended(child)
+    assert log._formatter.failed and process_ended(child)
     assert log.rows == len(rows) and log.rows_lost == 0 and path.read_bytes().split(b"\r\n", 1)[1] == _csv(rows)

@@ -8,22 +8,25 @@ bits (tests/core/test_station_kernel.py), only slower (docs/benchmarks.md, "The 
 
 from __future__ import annotations
 
+import importlib
 from types import ModuleType
 
-__all__ = ["description"]
+__all__ = ["description", "load_kernel"]
 
 API = 1  # _kernel.c's API: a build of another one is not used
 
 
-def _load() -> ModuleType | None:
+def load_kernel(name: str, api: int) -> ModuleType | None:
+    """The C extension `name` if it was built and is of API `api` (an old build beside edited sources is not used),
+    else None: its caller runs its Python. The station's kernel and the simulator's (sim/kernel.py) load by it."""
     try:
-        from hpsctl.core import _kernel
+        module = importlib.import_module(name)
     except ImportError:
         return None
-    return _kernel if getattr(_kernel, "API", None) == API else None
+    return module if getattr(module, "API", None) == api else None
 
 
-compiled = _load()
+compiled = load_kernel("hpsctl.core._kernel", API)
 
 
 def description() -> str:

@@ -10,22 +10,13 @@ which is the same arithmetic in the same order: the same bits and bytes (tests/s
 
 from __future__ import annotations
 
-from types import ModuleType
+from hpsctl.core.kernel import load_kernel
 
 __all__ = ["description"]
 
 API = 5  # _kernel.c's API: a build of another one is not used
 
-
-def _load() -> ModuleType | None:
-    try:
-        from hpsctl.sim import _kernel
-    except ImportError:
-        return None
-    return _kernel if getattr(_kernel, "API", None) == API else None
-
-
-compiled = _load()
+compiled = load_kernel("hpsctl.sim._kernel", API)
 
 
 def description() -> str:

@@ -51,7 +51,7 @@ def test_a_kernel_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch
     old.API = kernel.API - 1  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "hpsctl.core._kernel", old)
     monkeypatch.delattr("hpsctl.core._kernel", raising=False)
-    assert kernel._load() is None
+    assert kernel.load_kernel("hpsctl.core._kernel", kernel.API) is None
 
 
 def test_an_edited_kernel_source_is_named_at_start(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from hpsctl.core.kernel import load_kernel
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.simulate import simulate_run
 from hpsctl.sim import kernel
@@ -42,7 +43,7 @@ def test_a_kernel_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch
     old.API = kernel.API - 1  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "hpsctl.sim._kernel", old)
     monkeypatch.delattr("hpsctl.sim._kernel", raising=False)
-    assert kernel._load() is None
+    assert load_kernel("hpsctl.sim._kernel", kernel.API) is None
 
 
 def _pure(monkeypatch: pytest.MonkeyPatch) -> None:

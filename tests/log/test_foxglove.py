@@ -518,19 +518,34 @@ def test_the_foxglove_schemas_hpsctl_copies_agree_with_the_sdks() -> None:
 def test_the_sdks_own_log_lines_are_prefixed_as_hpsctls(capfd: pytest.CaptureFixture[str]) -> None:
     """A client refused at the handshake: the SDK's "Dropping client ...: handshake failed" (its Rust server's,
     through Python's logging) is one stderr line that says it is foxglove's, not a bare line among the run's."""
+    import logging
+
     from hpsctl.core.config import Config
     from hpsctl.log.foxglove_server import FoxgloveServer
 
+    class Told(logging.Handler):
+        """Called after hpsctl's handler, which the server adds first: its line is written when this is set."""
+        def __init__(self) -> None:
+            super().__init__(logging.WARNING)
+            self.dropped = threading.Event()
+
+        def emit(self, record: logging.LogRecord) -> None:
+            if "Dropping client" in record.getMessage():
+                self.dropped.set()
+
+    told = Told()
     server = FoxgloveServer(ServeAddress("127.0.0.1", 0), config=Config(), calibration=None, start_ns=0)
+    sdk = logging.getLogger("foxglove")
+    sdk.addHandler(told)
     try:
         with socket.create_connection(("127.0.0.1", server.address.port), timeout=5) as sock:
             sock.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")  # no WebSocket upgrade: refused
             sock.recv(100)  # until the server drops it
-        said, deadline = "", time.monotonic() + 10
-        while "Dropping client" not in said and time.monotonic() < deadline:
-            said += capfd.readouterr().err
-            time.sleep(0.02)
+        # Read the capture once the line is out: capfd read while the SDK's thread writes can lose bytes of it
+        assert told.dropped.wait(10), "the SDK never logged the dropped client"
     finally:
+        sdk.removeHandler(told)
         server.close()
+    said = capfd.readouterr().err
     dropped = [line for line in said.splitlines() if "Dropping client" in line]
     assert dropped and all(line.startswith("foxglove: Dropping client 127.0.0.1:") for line in dropped), said

@@ -1,12 +1,14 @@
-/* The station's per-sample estimator in C: core/estimator.py's Kalman roll/pitch filter (hpsctl/core/kernel.py
- * loads it; docs/benchmarks.md, "The station's kernel").
+/* The station's per-sample estimator and per-tick controller in C: core/estimator.py's Kalman roll/pitch filter
+ * and core/control/cascade.py's cascade update (hpsctl/core/kernel.py loads it; docs/benchmarks.md, "The station's
+ * kernel").
  *
- * Every function is the arithmetic of the Python it stands in for (estimator.py's _PythonEstimator), in the same
- * order, so both give the same bits and tests/core/test_station_kernel.py holds them to it over whole runs: IEEE
- * doubles without contraction (setup.py passes -ffp-contract=off -fno-builtin), the C library's sin, cos, tan,
- * atan2 and sqrt, which are the ones Python's math module calls, with the math module's own special cases (a
- * domain error raises ValueError, atan2's infinities), Python's float modulo, and Python's own math.hypot and
- * sum() called where their algorithm is the interpreter's (both changed between CPython versions). The constants
+ * Every function is the arithmetic of the Python it stands in for (estimator.py's _PythonEstimator; the cascade's
+ * reference, deadband, rate PID and lift-lag inverse), in the same order, so both give the same bits:
+ * tests/core/test_station_kernel.py holds the estimator to it over whole runs, test_cascade_kernel.py the cascade
+ * tick by tick. IEEE doubles without contraction (setup.py passes -ffp-contract=off -fno-builtin), the C library's
+ * sin, cos, tan, atan2 and sqrt, which are the ones Python's math module calls, with the math module's own special
+ * cases (a domain error raises ValueError, atan2's infinities), Python's float modulo, and Python's own math.hypot
+ * and (3.12 on) sum() called where their algorithm is the interpreter's (both changed between CPython versions). The constants
  * come from estimator.py, not written again here.
  */
 #define PY_SSIZE_T_CLEAN
@@ -14,7 +16,7 @@
 #include <structmember.h>
 #include <math.h>
 
-#define API 1 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 2 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 #define WINDOW_MAX 16 /* the start-up window holds SEED_SAMPLES samples; the constructor refuses more */
 
 static PyObject *py_hypot; /* math.hypot */
@@ -100,8 +102,15 @@ static int hypot2(double x, double y, double *out) {
     return PyErr_Occurred() ? -1 : 0;
 }
 
-/* sum(xs[:n]) / n as Python's sum() and len() give it (3.12 sums floats compensated, 3.10 and 3.11 do not) */
-static int mean(const double *xs, int n, double *out) {
+/* sum(xs[:n]) as Python's sum() of those floats gives it: 3.10 and 3.11 add them in order from 0 (an int, so a
+ * first -0.0 gives 0.0, as 0.0 + -0.0 does), 3.12 and later compensate, and that sum is the interpreter's own */
+static int py_sum_of(const double *xs, int n, double *out) {
+#if PY_VERSION_HEX < 0x030C0000
+    double s = 0.0;
+    for (int i = 0; i < n; i++) s += xs[i];
+    *out = s;
+    return 0;
+#else
     PyObject *list = PyList_New(n);
     if (list == NULL) return -1;
     for (int i = 0; i < n; i++) {
@@ -115,9 +124,16 @@ static int mean(const double *xs, int n, double *out) {
     PyObject *s = PyObject_CallOneArg(py_sum, list);
     Py_DECREF(list);
     if (s == NULL) return -1;
-    double total = PyFloat_AsDouble(s);
+    *out = PyFloat_AsDouble(s);
     Py_DECREF(s);
-    if (total == -1.0 && PyErr_Occurred()) return -1;
+    return PyErr_Occurred() ? -1 : 0;
+#endif
+}
+
+/* sum(xs[:n]) / n as Python's sum() and len() give it */
+static int mean(const double *xs, int n, double *out) {
+    double total;
+    if (py_sum_of(xs, n, &total) < 0) return -1;
     *out = total / (double)n;
     return 0;
 }
@@ -410,16 +426,21 @@ static int update(Estimator *k, double t_s, const double *w, const double *f) {
 
 /* ---- the Python type ----------------------------------------------------------------------------------------- */
 
-static int vec3(PyObject *seq, double *out, const char *name) {
+/* the floats of a sequence into `out`: exactly `want` of them, or (want < 0) up to -want; how many, or -1 */
+static int numbers(PyObject *seq, double *out, int want, const char *name) {
     PyObject *fast = PySequence_Fast(seq, name);
     if (fast == NULL) return -1;
-    if (PySequence_Fast_GET_SIZE(fast) != 3) {
+    Py_ssize_t size = PySequence_Fast_GET_SIZE(fast);
+    if (want >= 0 ? size != want : size > -want) {
         Py_DECREF(fast);
-        PyErr_Format(PyExc_ValueError, "%s: 3 numbers expected", name);
+        if (want >= 0)
+            PyErr_Format(PyExc_ValueError, "%s: %d numbers expected", name, want);
+        else
+            PyErr_Format(PyExc_ValueError, "%s: %d numbers at most", name, -want);
         return -1;
     }
     PyObject **items = PySequence_Fast_ITEMS(fast);
-    for (int i = 0; i < 3; i++) {
+    for (Py_ssize_t i = 0; i < size; i++) {
         out[i] = PyFloat_AsDouble(items[i]);
         if (out[i] == -1.0 && PyErr_Occurred()) {
             Py_DECREF(fast);
@@ -427,8 +448,10 @@ static int vec3(PyObject *seq, double *out, const char *name) {
         }
     }
     Py_DECREF(fast);
-    return 0;
+    return (int)size;
 }
+
+static int vec3(PyObject *seq, double *out, const char *name) { return numbers(seq, out, 3, name) < 0 ? -1 : 0; }
 
 static int Estimator_init(Estimator *self, PyObject *args, PyObject *kwds) {
     static char *names[] = {"lever_arm_m", "compensate", "turn", "accel_slow", "gate_inv", "q_angle", "q_bias", "rc",
@@ -520,15 +543,403 @@ static PyTypeObject EstimatorType = {
     .tp_members = Estimator_members,
 };
 
+/* ---- the cascade controller ---------------------------------------------------------------------------------- */
+
+/* core/control/cascade.py's CascadeController.update and set_saturation, over the state of its parts (the roll
+ * reference, the deadband, the rate PID with its notch and handover, the lift-lag inverse). The Python objects stay
+ * the authority: `load` copies their every number in, `store` writes the state an update moves back; cascade.py
+ * loads before an update after any change made in Python, and stores before Python reads or changes a part. */
+
+#define LAGS_MAX 8 /* Wagner's function has two terms; the loader refuses more */
+
+typedef struct {
+    PyObject_HEAD
+    /* the cascade's own numbers */
+    double outer_kp, large_error_gain, large_error_deg, rate_limit_dps, deadband_lead_s;
+    /* the roll reference */
+    double ref_setpoint_deg, ref_step_deg, ref_deg;
+    /* the deadband */
+    double width_deg, release_deg, allowance_deg, inside_gain;
+    long settle_ticks, settled;
+    int active;
+    /* the rate PID */
+    int has_notch, has_handover, sat_positive, sat_negative;
+    double nb[3], na[2], nx1, nx2, ny1, ny2;
+    double handover_keep, handover_deg, kp, ki, kd, ff, integral_deg, i_limit_deg, output_limit_deg, dt_s;
+    double d_alpha, rate_alpha, rate_filtered, prev_rate, d_filtered;
+    /* the lift-lag inverse */
+    int has_lag, lags, cut_up, cut_down;
+    double shares[LAGS_MAX], keep[LAGS_MAX], states[LAGS_MAX];
+    double steady_share, damping_arm_m, speed_m_s, lag_limit_deg, band, building_deg;
+} Cascade;
+
+/* sum(map(mul, a, b)) as Python's sum() gives it */
+static int dot(const double *a, const double *b, int n, double *out) {
+    double products[LAGS_MAX];
+    for (int i = 0; i < n; i++) products[i] = a[i] * b[i];
+    return py_sum_of(products, n, out);
+}
+
+/* x / y, or Python's ZeroDivisionError */
+static int divide(double x, double y, double *out) {
+    if (y == 0.0) {
+        PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+        return -1;
+    }
+    *out = x / y;
+    return 0;
+}
+
+static double clamp_abs(double x, double limit) { return x < -limit ? -limit : x > limit ? limit : x; }
+
+/* RollReference.advance */
+static double advance(Cascade *c) {
+    double gap = c->ref_setpoint_deg - c->ref_deg, step = c->ref_step_deg;
+    c->ref_deg = (-step <= gap && gap <= step) ? c->ref_setpoint_deg : c->ref_deg + (gap > 0 ? step : -step);
+    return c->ref_deg;
+}
+
+/* Deadband.__call__, `predicted` used when `lead` */
+static double deadband(Cascade *c, double error, double predicted, int lead) {
+    double magnitude = fabs(error);
+    if (lead && fabs(predicted) > magnitude) magnitude = fabs(predicted); /* max(): the first unless the second is more */
+    if (c->active) {
+        if (magnitude <= c->allowance_deg + c->release_deg) {
+            c->settled += 1;
+            if (c->settled > c->settle_ticks) c->active = 0;
+        } else {
+            c->settled = 0;
+        }
+    } else if (magnitude > c->width_deg) {
+        c->active = 1;
+        c->settled = 0;
+    }
+    if (!c->active && c->inside_gain == 0.0) return 0.0;
+    double a = c->allowance_deg;
+    double beyond = error > a ? error - a : error < -a ? error + a : 0.0;
+    return c->active ? beyond : c->inside_gain * beyond;
+}
+
+/* RatePid.update: the deflection clamped to the output limit, and whether the raw output sat on it */
+static int rate_pid(Cascade *c, double setpoint_dps, double rate_dps, int integrate, double *delta, int *saturated) {
+    if (c->has_notch) { /* Notch.filter */
+        double y = c->nb[0] * rate_dps + c->nb[1] * c->nx1 + c->nb[2] * c->nx2 - c->na[0] * c->ny1 - c->na[1] * c->ny2;
+        c->nx2 = c->nx1;
+        c->nx1 = rate_dps;
+        c->ny2 = c->ny1;
+        c->ny1 = y;
+        rate_dps = y;
+    }
+    c->rate_filtered += c->rate_alpha * (rate_dps - c->rate_filtered);
+    rate_dps = c->rate_filtered;
+    double error = setpoint_dps - rate_dps, accel;
+    if (divide(rate_dps - c->prev_rate, c->dt_s, &accel) < 0) return -1;
+    c->prev_rate = rate_dps;
+    c->d_filtered += c->d_alpha * (accel - c->d_filtered);
+    double raw = c->kp * error + c->integral_deg + c->ff * setpoint_dps - c->kd * c->d_filtered + c->handover_deg;
+    c->handover_deg *= c->has_handover ? c->handover_keep : 0.0;
+    double lim = c->output_limit_deg;
+    *saturated = raw >= lim || raw <= -lim;
+    int up = raw >= lim || c->sat_positive, down = raw <= -lim || c->sat_negative;
+    if (integrate && !((up && error > 0.0) || (down && error < 0.0)))
+        c->integral_deg = clamp_abs(c->integral_deg + c->ki * error * c->dt_s, c->i_limit_deg);
+    *delta = clamp_abs(raw, lim);
+    return 0;
+}
+
+/* LiftLagInverse.command: the deflection to send for the PID's `wanted_deg` at the PID's filtered rate */
+static int lift_lag(Cascade *c, double wanted_deg, double rate_dps, double *sent_out) {
+    double ratio, inflow, raw, held, gaps[LAGS_MAX];
+    if (divide(c->damping_arm_m, c->speed_m_s, &ratio) < 0) return -1;
+    inflow = ratio * rate_dps;
+    if (c->band == 0.0) {
+        if (dot(c->shares, c->states, c->lags, &held) < 0 || divide(wanted_deg - inflow - held, c->steady_share,
+                                                                   &raw) < 0)
+            return -1;
+        raw += inflow;
+    } else {
+        raw = wanted_deg + c->building_deg;
+    }
+    double sent = clamp_abs(raw, c->lag_limit_deg);
+    c->cut_up = raw > sent;
+    c->cut_down = raw < sent;
+    double q = sent - inflow, building;
+    for (int i = 0; i < c->lags; i++) gaps[i] = q - c->states[i];
+    if (dot(c->shares, gaps, c->lags, &building) < 0) return -1;
+    c->building_deg += c->band * (building - c->building_deg);
+    for (int i = 0; i < c->lags; i++) c->states[i] = c->states[i] + c->keep[i] * gaps[i];
+    *sent_out = sent;
+    return 0;
+}
+
+/* CascadeController.update */
+static int cascade(Cascade *c, double roll_deg, double rate_dps, double *delta, double *sp, int *saturated) {
+    double error = advance(c) - roll_deg;
+    double lead = c->ref_deg == c->ref_setpoint_deg ? c->deadband_lead_s : 0.0;
+    double acted = lead > 0.0 ? deadband(c, error, error - rate_dps * lead, 1) : deadband(c, error, 0.0, 0);
+    double share;
+    if (divide(fabs(acted), c->large_error_deg, &share) < 0) return -1;
+    double grown = (c->large_error_gain - 1.0) * (share > 1.0 ? 1.0 : share);
+    *sp = clamp_abs(c->outer_kp * (1.0 + grown) * acted, c->rate_limit_dps);
+    if (rate_pid(c, *sp, rate_dps, c->active, delta, saturated) < 0) return -1;
+    if (c->has_lag) {
+        if (lift_lag(c, *delta, c->rate_filtered, delta) < 0) return -1;
+        *saturated = *saturated || c->cut_up || c->cut_down;
+    }
+    return 0;
+}
+
+/* ---- loading from and storing to the Python objects ---- */
+
+static int get_double(PyObject *o, const char *name, double *out) {
+    PyObject *v = PyObject_GetAttrString(o, name);
+    if (v == NULL) return -1;
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int get_long(PyObject *o, const char *name, long *out) {
+    PyObject *v = PyObject_GetAttrString(o, name);
+    if (v == NULL) return -1;
+    *out = PyLong_AsLong(v);
+    Py_DECREF(v);
+    return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int get_bool(PyObject *o, const char *name, int *out) {
+    PyObject *v = PyObject_GetAttrString(o, name);
+    if (v == NULL) return -1;
+    *out = PyObject_IsTrue(v);
+    Py_DECREF(v);
+    return *out < 0 ? -1 : 0;
+}
+
+/* the numbers of a sequence attribute: `n` of them, or any number up to LAGS_MAX when *n < 0 (then *n is how many) */
+static int get_doubles(PyObject *o, const char *name, double *out, int *n) {
+    PyObject *v = PyObject_GetAttrString(o, name);
+    if (v == NULL) return -1;
+    int got = numbers(v, out, *n >= 0 ? *n : -LAGS_MAX, name);
+    Py_DECREF(v);
+    if (got < 0) return -1;
+    *n = got;
+    return 0;
+}
+
+/* the attribute `name` of `o`, a new reference; None is NULL without an error */
+static int get_part(PyObject *o, const char *name, PyObject **out) {
+    *out = PyObject_GetAttrString(o, name);
+    if (*out == NULL) return -1;
+    if (*out == Py_None) Py_CLEAR(*out);
+    return 0;
+}
+
+static int load_pid(Cascade *c, PyObject *pid) {
+    PyObject *notch, *keep;
+    int two = 2, three = 3;
+    if (get_part(pid, "notch", &notch) < 0) return -1;
+    c->has_notch = notch != NULL;
+    if (notch != NULL) {
+        int bad = get_doubles(notch, "b", c->nb, &three) < 0 || get_doubles(notch, "a", c->na, &two) < 0
+                  || get_double(notch, "_x1", &c->nx1) < 0 || get_double(notch, "_x2", &c->nx2) < 0
+                  || get_double(notch, "_y1", &c->ny1) < 0 || get_double(notch, "_y2", &c->ny2) < 0;
+        Py_DECREF(notch);
+        if (bad) return -1;
+    }
+    if (get_part(pid, "_handover_keep", &keep) < 0) return -1;
+    c->has_handover = keep != NULL;
+    c->handover_keep = keep == NULL ? 0.0 : PyFloat_AsDouble(keep);
+    Py_XDECREF(keep);
+    if (PyErr_Occurred()) return -1;
+    return get_double(pid, "handover_deg", &c->handover_deg) < 0 || get_double(pid, "kp", &c->kp) < 0
+           || get_double(pid, "ki", &c->ki) < 0 || get_double(pid, "kd", &c->kd) < 0 || get_double(pid, "ff", &c->ff) < 0
+           || get_double(pid, "integral_deg", &c->integral_deg) < 0 || get_double(pid, "i_limit_deg", &c->i_limit_deg) < 0
+           || get_double(pid, "output_limit_deg", &c->output_limit_deg) < 0 || get_double(pid, "dt_s", &c->dt_s) < 0
+           || get_double(pid, "_d_alpha", &c->d_alpha) < 0 || get_double(pid, "_rate_alpha", &c->rate_alpha) < 0
+           || get_double(pid, "_rate_filtered", &c->rate_filtered) < 0 || get_double(pid, "_prev_rate", &c->prev_rate) < 0
+           || get_double(pid, "_d_filtered", &c->d_filtered) < 0
+           || get_bool(pid, "_saturated_positive", &c->sat_positive) < 0
+           || get_bool(pid, "_saturated_negative", &c->sat_negative) < 0 ? -1 : 0;
+}
+
+static int load_lag(Cascade *c, PyObject *lag) {
+    PyObject *cut;
+    int any = -1;
+    if (get_doubles(lag, "_shares", c->shares, &any) < 0) return -1;
+    c->lags = any;
+    if (get_doubles(lag, "_keep", c->keep, &any) < 0 || get_doubles(lag, "states_deg", c->states, &any) < 0
+        || get_double(lag, "steady_share", &c->steady_share) < 0 || get_double(lag, "damping_arm_m", &c->damping_arm_m) < 0
+        || get_double(lag, "speed_m_s", &c->speed_m_s) < 0 || get_double(lag, "limit_deg", &c->lag_limit_deg) < 0
+        || get_double(lag, "_band", &c->band) < 0 || get_double(lag, "building_deg", &c->building_deg) < 0)
+        return -1;
+    cut = PyObject_GetAttrString(lag, "cut");
+    if (cut == NULL) return -1;
+    int ok = PyArg_ParseTuple(cut, "pp", &c->cut_up, &c->cut_down);
+    Py_DECREF(cut);
+    return ok ? 0 : -1;
+}
+
+/* load(cascade): every number of a CascadeController and its parts */
+static PyObject *Cascade_load(Cascade *self, PyObject *ctrl) {
+    PyObject *pid = NULL, *band = NULL, *lag = NULL, *ref = NULL;
+    int bad = get_double(ctrl, "outer_kp", &self->outer_kp) < 0
+              || get_double(ctrl, "large_error_gain", &self->large_error_gain) < 0
+              || get_double(ctrl, "large_error_deg", &self->large_error_deg) < 0
+              || get_double(ctrl, "rate_limit_dps", &self->rate_limit_dps) < 0
+              || get_double(ctrl, "deadband_lead_s", &self->deadband_lead_s) < 0
+              || get_part(ctrl, "_inner", &pid) < 0 || get_part(ctrl, "_deadband", &band) < 0
+              || get_part(ctrl, "_lift_lag", &lag) < 0 || get_part(ctrl, "_reference", &ref) < 0;
+    if (!bad && (pid == NULL || band == NULL || ref == NULL)) {
+        PyErr_SetString(PyExc_TypeError, "a cascade has a rate PID, a deadband and a reference");
+        bad = 1;
+    }
+    bad = bad || get_double(ref, "setpoint_deg", &self->ref_setpoint_deg) < 0
+          || get_double(ref, "step_deg", &self->ref_step_deg) < 0 || get_double(ref, "deg", &self->ref_deg) < 0
+          || get_double(band, "width_deg", &self->width_deg) < 0 || get_double(band, "release_deg", &self->release_deg) < 0
+          || get_double(band, "allowance_deg", &self->allowance_deg) < 0
+          || get_double(band, "inside_gain", &self->inside_gain) < 0
+          || get_long(band, "settle_ticks", &self->settle_ticks) < 0 || get_long(band, "_settled", &self->settled) < 0
+          || get_bool(band, "active", &self->active) < 0 || load_pid(self, pid) < 0;
+    self->has_lag = lag != NULL;
+    bad = bad || (lag != NULL && load_lag(self, lag) < 0);
+    Py_XDECREF(pid);
+    Py_XDECREF(band);
+    Py_XDECREF(lag);
+    Py_XDECREF(ref);
+    if (bad) return NULL;
+    Py_RETURN_NONE;
+}
+
+static int set_double(PyObject *o, const char *name, double x) {
+    PyObject *v = PyFloat_FromDouble(x);
+    if (v == NULL) return -1;
+    int r = PyObject_SetAttrString(o, name, v);
+    Py_DECREF(v);
+    return r;
+}
+
+static int set_long(PyObject *o, const char *name, long x) {
+    PyObject *v = PyLong_FromLong(x);
+    if (v == NULL) return -1;
+    int r = PyObject_SetAttrString(o, name, v);
+    Py_DECREF(v);
+    return r;
+}
+
+static int set_bool(PyObject *o, const char *name, int x) {
+    return PyObject_SetAttrString(o, name, x ? Py_True : Py_False);
+}
+
+static int store_lag(Cascade *c, PyObject *lag) {
+    PyObject *states = PyList_New(c->lags);
+    if (states == NULL) return -1;
+    for (int i = 0; i < c->lags; i++) {
+        PyObject *y = PyFloat_FromDouble(c->states[i]);
+        if (y == NULL) {
+            Py_DECREF(states);
+            return -1;
+        }
+        PyList_SET_ITEM(states, i, y);
+    }
+    int r = PyObject_SetAttrString(lag, "states_deg", states);
+    Py_DECREF(states);
+    if (r < 0 || set_double(lag, "building_deg", c->building_deg) < 0) return -1;
+    PyObject *cut = PyTuple_Pack(2, c->cut_up ? Py_True : Py_False, c->cut_down ? Py_True : Py_False);
+    if (cut == NULL) return -1;
+    r = PyObject_SetAttrString(lag, "cut", cut);
+    Py_DECREF(cut);
+    return r;
+}
+
+/* store(cascade): the state an update or set_saturation moves, back into the Python objects */
+static PyObject *Cascade_store(Cascade *self, PyObject *ctrl) {
+    PyObject *pid = NULL, *band = NULL, *lag = NULL, *ref = NULL, *notch = NULL;
+    int bad = get_part(ctrl, "_inner", &pid) < 0 || get_part(ctrl, "_deadband", &band) < 0
+              || get_part(ctrl, "_lift_lag", &lag) < 0 || get_part(ctrl, "_reference", &ref) < 0;
+    if (!bad && (pid == NULL || band == NULL || ref == NULL || (lag == NULL) != !self->has_lag)) {
+        PyErr_SetString(PyExc_TypeError, "not the cascade this kernel was loaded from");
+        bad = 1;
+    }
+    bad = bad || set_double(ref, "deg", self->ref_deg) < 0 || set_bool(band, "active", self->active) < 0
+          || set_long(band, "_settled", self->settled) < 0 || get_part(pid, "notch", &notch) < 0;
+    if (!bad && notch != NULL)
+        bad = set_double(notch, "_x1", self->nx1) < 0 || set_double(notch, "_x2", self->nx2) < 0
+              || set_double(notch, "_y1", self->ny1) < 0 || set_double(notch, "_y2", self->ny2) < 0;
+    bad = bad || set_double(pid, "handover_deg", self->handover_deg) < 0
+          || set_double(pid, "integral_deg", self->integral_deg) < 0
+          || set_double(pid, "_rate_filtered", self->rate_filtered) < 0
+          || set_double(pid, "_prev_rate", self->prev_rate) < 0 || set_double(pid, "_d_filtered", self->d_filtered) < 0
+          || set_bool(pid, "_saturated_positive", self->sat_positive) < 0
+          || set_bool(pid, "_saturated_negative", self->sat_negative) < 0
+          || (lag != NULL && store_lag(self, lag) < 0);
+    Py_XDECREF(pid);
+    Py_XDECREF(band);
+    Py_XDECREF(lag);
+    Py_XDECREF(ref);
+    Py_XDECREF(notch);
+    if (bad) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* update(roll_deg, rate_dps) -> (delta_deg, rate_setpoint_dps, engaged, saturated) */
+static PyObject *Cascade_update(Cascade *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "update takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double roll = PyFloat_AsDouble(args[0]);
+    if (roll == -1.0 && PyErr_Occurred()) return NULL;
+    double rate = PyFloat_AsDouble(args[1]);
+    if (rate == -1.0 && PyErr_Occurred()) return NULL;
+    double delta, sp;
+    int saturated;
+    if (cascade(self, roll, rate, &delta, &sp, &saturated) < 0) return NULL;
+    return Py_BuildValue("(ddNN)", delta, sp, PyBool_FromLong(self->active), PyBool_FromLong(saturated));
+}
+
+/* set_saturation(positive, negative): CascadeController.set_saturation, the lag's own cut added */
+static PyObject *Cascade_set_saturation(Cascade *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "set_saturation takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    int positive = PyObject_IsTrue(args[0]), negative = PyObject_IsTrue(args[1]);
+    if (positive < 0 || negative < 0) return NULL;
+    int lag_up = self->has_lag && self->cut_up, lag_down = self->has_lag && self->cut_down;
+    self->sat_positive = positive || lag_up;
+    self->sat_negative = negative || lag_down;
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef Cascade_methods[] = {
+    {"update", (PyCFunction)(void (*)(void))Cascade_update, METH_FASTCALL,
+     "one tick; (delta_deg, rate_setpoint_dps, engaged, saturated)"},
+    {"set_saturation", (PyCFunction)(void (*)(void))Cascade_set_saturation, METH_FASTCALL,
+     "the mixer's cut fins: the rate PID integrates no further that way"},
+    {"load", (PyCFunction)Cascade_load, METH_O, "every number of a CascadeController and its parts"},
+    {"store", (PyCFunction)Cascade_store, METH_O, "the state back into a CascadeController's parts"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject CascadeType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "hpsctl.core._kernel.Cascade",
+    .tp_basicsize = sizeof(Cascade),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The cascade controller's per-tick update over the numbers of its Python parts",
+    .tp_new = PyType_GenericNew,
+    .tp_methods = Cascade_methods,
+};
+
 /* ---- the module ---------------------------------------------------------------------------------------------- */
 
 static struct PyModuleDef kernel_module = {
-    PyModuleDef_HEAD_INIT, "hpsctl.core._kernel", "The station's estimator, compiled", -1, NULL,
+    PyModuleDef_HEAD_INIT, "hpsctl.core._kernel", "The station's estimator and cascade controller, compiled", -1, NULL,
     NULL, NULL, NULL, NULL,
 };
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&EstimatorType) < 0) return NULL;
+    if (PyType_Ready(&EstimatorType) < 0 || PyType_Ready(&CascadeType) < 0) return NULL;
     PyObject *math = PyImport_ImportModule("math");
     if (math == NULL) return NULL;
     py_hypot = PyObject_GetAttrString(math, "hypot");
@@ -542,7 +953,9 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&kernel_module);
     if (mod == NULL) return NULL;
     Py_INCREF(&EstimatorType);
+    Py_INCREF(&CascadeType);
     if (PyModule_AddObject(mod, "Estimator", (PyObject *)&EstimatorType) < 0
+        || PyModule_AddObject(mod, "Cascade", (PyObject *)&CascadeType) < 0
         || PyModule_AddIntConstant(mod, "API", API) < 0) {
         Py_DECREF(mod);
         return NULL;

@@ -16,7 +16,7 @@
 #include <structmember.h>
 #include <math.h>
 
-#define API 2 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 3 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 #define WINDOW_MAX 16 /* the start-up window holds SEED_SAMPLES samples; the constructor refuses more */
 
 static PyObject *py_hypot; /* math.hypot */
@@ -48,6 +48,9 @@ typedef struct {
     double still_t0_s;
     long still_n;
     double still_w[3], still_f[3];
+    /* the station's Scaler (core/imu.py): its two affine maps, each 9 numbers row by row and 3 offsets */
+    double gyro_map[12], accel_map[12];
+    char scaled;
 } Estimator;
 
 /* ---- the math module's behaviour ----------------------------------------------------------------------------- */
@@ -483,6 +486,8 @@ static PyObject *Estimator_reset(Estimator *self, PyObject *Py_UNUSED(ignored)) 
     Py_RETURN_NONE;
 }
 
+static PyObject *estimate(Estimator *self);
+
 /* update(t_s, w, f) -> (roll_rad, rate_rad_s, seeded) */
 static PyObject *Estimator_update(Estimator *self, PyObject *const *args, Py_ssize_t nargs) {
     double w[3], f[3];
@@ -493,6 +498,11 @@ static PyObject *Estimator_update(Estimator *self, PyObject *const *args, Py_ssi
     double t_s = PyFloat_AsDouble(args[0]);
     if ((t_s == -1.0 && PyErr_Occurred()) || vec3(args[1], w, "w") < 0 || vec3(args[2], f, "f") < 0) return NULL;
     if (update(self, t_s, w, f) < 0) return NULL;
+    return estimate(self);
+}
+
+/* (roll_rad, rate_rad_s, seeded) after an update */
+static PyObject *estimate(Estimator *self) {
     PyObject *out = PyTuple_New(3);
     if (out == NULL) return NULL;
     PyObject *roll = PyFloat_FromDouble(self->roll_rad), *rate = PyFloat_FromDouble(self->rate_rad_s);
@@ -508,8 +518,59 @@ static PyObject *Estimator_update(Estimator *self, PyObject *const *args, Py_ssi
     return out;
 }
 
+/* Scaler.gyro and Scaler.accel: m00 * x + m01 * y + m02 * z - b0, row by row; the counts Python ints or floats,
+ * taken to doubles as Python's float * int does (PyLong_AsDouble) */
+static int scale(const double *m, PyObject *const *counts, double *out) {
+    double x[3];
+    for (int i = 0; i < 3; i++) {
+        x[i] = PyFloat_AsDouble(counts[i]);
+        if (x[i] == -1.0 && PyErr_Occurred()) return -1;
+    }
+    for (int i = 0; i < 3; i++) out[i] = m[3 * i] * x[0] + m[3 * i + 1] * x[1] + m[3 * i + 2] * x[2] - m[9 + i];
+    return 0;
+}
+
+/* set_scale(gyro_map, accel_map): a Scaler's maps, for update_sample */
+static PyObject *Estimator_set_scale(Estimator *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "set_scale takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    if (numbers(args[0], self->gyro_map, 12, "gyro_map") < 0 || numbers(args[1], self->accel_map, 12, "accel_map") < 0)
+        return NULL;
+    self->scaled = 1;
+    Py_RETURN_NONE;
+}
+
+/* update_sample(t_s, sample) -> (roll_rad, rate_rad_s, seeded): an ImuSample's counts (items 2 to 7) scaled by the
+ * maps of set_scale, then `update` */
+static PyObject *Estimator_update_sample(Estimator *self, PyObject *const *args, Py_ssize_t nargs) {
+    double w[3], f[3];
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "update_sample takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    if (!self->scaled) {
+        PyErr_SetString(PyExc_RuntimeError, "update_sample before set_scale");
+        return NULL;
+    }
+    double t_s = PyFloat_AsDouble(args[0]);
+    if (t_s == -1.0 && PyErr_Occurred()) return NULL;
+    if (!PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 8) {
+        PyErr_SetString(PyExc_TypeError, "update_sample: an ImuSample (8 items) expected");
+        return NULL;
+    }
+    PyObject *const *items = &PyTuple_GET_ITEM(args[1], 0);
+    if (scale(self->gyro_map, items + 2, w) < 0 || scale(self->accel_map, items + 5, f) < 0) return NULL;
+    if (update(self, t_s, w, f) < 0) return NULL;
+    return estimate(self);
+}
+
 static PyMethodDef Estimator_methods[] = {
     {"update", (PyCFunction)(void (*)(void))Estimator_update, METH_FASTCALL, "one sample; (roll, rate, seeded)"},
+    {"update_sample", (PyCFunction)(void (*)(void))Estimator_update_sample, METH_FASTCALL,
+     "one ImuSample's counts, scaled by set_scale's maps; (roll, rate, seeded)"},
+    {"set_scale", (PyCFunction)(void (*)(void))Estimator_set_scale, METH_FASTCALL, "a Scaler's two maps"},
     {"reset", (PyCFunction)Estimator_reset, METH_NOARGS, "forget the state"},
     {NULL, NULL, 0, NULL},
 };

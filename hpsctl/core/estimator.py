@@ -44,11 +44,13 @@ Vehicle frame: x forward, y starboard, z down; positive roll = starboard down.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 from hpsctl.core import kernel
-from hpsctl.core.imu import DEG, G0_M_S2, Vec3
+from hpsctl.core.imu import DEG, G0_M_S2, Scaler, Vec3
+from hpsctl.core.protocol import ImuSample
 
 __all__ = ["EstimatorSettings", "RollEstimator", "noise_densities"]
 
@@ -178,12 +180,17 @@ class RollEstimator:
     as plain attributes, the rest read from the filter.
     """
 
-    __slots__ = ("_k", "rate_rad_s", "roll_rad", "seeded", "settings")
+    __slots__ = ("_k", "_scaler", "_update_sample", "rate_rad_s", "roll_rad", "seeded", "settings")
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.settings = settings
         self._k = _filter(settings)
         self.roll_rad, self.rate_rad_s, self.seeded = 0.0, 0.0, False
+        self._scaler: Scaler | None = None
+        # the kernel scales a sample's counts itself (the Scaler's arithmetic, the same bits): two calls and two
+        # tuples a sample fewer
+        self._update_sample: Callable[[float, ImuSample], tuple[float, float, bool]] = \
+            self._scaled_update if isinstance(self._k, _PythonEstimator) else self._k.update_sample  # type: ignore[attr-defined]
 
     def reset(self) -> None:
         """Forget the state: the next sample seeds roll from the accelerometer."""
@@ -193,6 +200,24 @@ class RollEstimator:
     def update(self, t_s: float, w: Vec3, f: Vec3) -> None:
         """One sample: board time (s, unwrapped), rate (rad/s), specific force (m/s^2)."""
         self.roll_rad, self.rate_rad_s, self.seeded = self._k.update(t_s, w, f)
+
+    def scale_with(self, scaler: Scaler) -> None:
+        """The board's scaling (its settings, the mounting, the calibration), for `update_sample`."""
+        self._scaler = scaler
+        if not isinstance(self._k, _PythonEstimator):
+            self._k.set_scale(*scaler.maps)  # type: ignore[attr-defined]
+
+    def update_sample(self, t_s: float, sample: ImuSample) -> None:
+        """`update` with one sample's raw counts, scaled by `scale_with`'s Scaler: board time (s, unwrapped)."""
+        self.roll_rad, self.rate_rad_s, self.seeded = self._update_sample(t_s, sample)
+
+    def _scaled_update(self, t_s: float, sample: ImuSample) -> tuple[float, float, bool]:
+        """update_sample in Python, where the kernel was not built."""
+        scaler = self._scaler
+        if scaler is None:
+            raise RuntimeError("update_sample before scale_with")
+        _, _, gx, gy, gz, ax, ay, az = sample
+        return self._k.update(t_s, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
 
     @property
     def speed_m_s(self) -> float:

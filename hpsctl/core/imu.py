@@ -181,6 +181,12 @@ class Scaler:
         self._gyro_map = (*mg[0], *mg[1], *mg[2], *bg)
         self._accel_map = (*ma[0], *ma[1], *ma[2], *ba)
 
+    @property
+    def maps(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(gyro, accel): each map's 12 numbers, for the estimator's kernel, which scales a sample as `gyro` and
+        `accel` do (core.estimator's RollEstimator.update_sample)."""
+        return self._gyro_map, self._accel_map
+
     def gyro(self, gx: int, gy: int, gz: int) -> Vec3:
         """Raw gyro counts -> vehicle-frame rate, rad/s, calibrated."""
         m00, m01, m02, m10, m11, m12, m20, m21, m22, b0, b1, b2 = self._gyro_map

@@ -15,7 +15,7 @@ from types import ModuleType
 
 __all__ = ["description", "load_kernel"]
 
-API = 2  # _kernel.c's API: a build of another one is not used
+API = 3  # _kernel.c's API: a build of another one is not used
 
 
 def load_kernel(name: str, api: int) -> ModuleType | None:

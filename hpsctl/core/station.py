@@ -387,6 +387,7 @@ class Station:
         self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
         self.foreign_calibration_uid = None if cal is None or self.calibration_applied else cal.board_uid
         self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
+        self.estimator.scale_with(self._scaler)
         self.settings = settings
         self._period_us = 1e6 / settings.odr_hz
         keyed = self.session.keyed
@@ -406,11 +407,10 @@ class Station:
     def on_sample(self, sample: p.ImuSample, t_s: float) -> Estimate | None:
         """One IMU sample in (`on_samples`' step: replay's rows hold one each); its estimate, or None for a sample
         that gave none (before a HELLO, a duplicate, a board time out of line)."""
-        scaler = self._scaler
-        if scaler is None:
+        if self._scaler is None:
             self.samples_before_hello += 1
             return None
-        seq, raw_us, gx, gy, gz, ax, ay, az = sample  # one unpacking, not eight attribute lookups
+        seq, raw_us = sample[0], sample[1]
         step, t_us = self._place(raw_us, t_s)
         if step is _BACKWARDS or step is _AHEAD:
             self.health.implausible_time += 1
@@ -420,7 +420,7 @@ class Station:
             return None
         self.health.samples += 1
         est = self.estimator
-        est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
+        est.update_sample(t_us * 1e-6, sample)  # scaled by the board's Scaler (_on_board), in the kernel
         self._last_sample_s = t_s
         return Estimate(sample, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded)
 

@@ -32,8 +32,9 @@ from hpsctl.sim.scenarios import make_scenario
 
 LEAVES = frozenset({"hpsctl.core.limits", "hpsctl.core.imu"})  # leaf helpers: they call nothing of hpsctl
 KEY_HEX = "00112233445566778899aabbccddeeff"
+# the scaling is the estimator's (RollEstimator.update_sample: the Scaler's maps, in the kernel where it was built)
 THE_ROUTE = ["hpsctl.core.station", "hpsctl.core.session", "hpsctl.core.protocol", "hpsctl.core.board_clock",
-             "hpsctl.core.health", "hpsctl.core.imu", "hpsctl.core.estimator"]
+             "hpsctl.core.health", "hpsctl.core.estimator"]
 
 
 def _module_of(frame: FrameType | None) -> str:
@@ -82,7 +83,7 @@ def visits(entries: list[str]) -> list[str]:
 
 
 def _estimator_update(frame: FrameType) -> bool:
-    return frame.f_code is RollEstimator.update.__code__
+    return frame.f_code is RollEstimator.update_sample.__code__
 
 
 def _a_frame_through_a_link(keyed: bool, kind: p.FrameType = p.FrameType.IMU) -> tuple[Station, bytes, float]:

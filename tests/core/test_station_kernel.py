@@ -23,7 +23,8 @@ import pytest
 
 from hpsctl.core import kernel
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
-from hpsctl.core.imu import Vec3
+from hpsctl.core.imu import Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
+from hpsctl.core.protocol import ImuSample
 from hpsctl.runtime import compiled as compiled_check
 from hpsctl.runtime.compiled import stale_compiled, unbuilt_kernels
 from hpsctl.runtime.config_file import load_config
@@ -171,6 +172,47 @@ def test_the_kernels_estimates_are_the_pythons_bit_for_bit(which: int, monkeypat
         fresh.speed_m_s = est.speed_m_s
         est.reset()
         assert _state(est)[:6] + _state(est)[8:] == _state(fresh)[:6] + _state(fresh)[8:]
+
+
+SCALERS = [
+    Scaler(SensorSettings("LSM6DS3TR-C", 4, 245, 104.0), rotation_rpy_deg(0.0, 0.0, 0.0)),
+    Scaler(SensorSettings("LSM6DSOX", 16, 2000, 208.0), rotation_rpy_deg(180.0, 0.0, 90.0),
+           Calibration(gyro_bias_rad_s=(0.003, -0.011, 0.0007), accel_offset_m_s2=(0.21, -0.05, 0.33),
+                       accel_scale=(1.013, 0.991, 1.004), level_roll_deg=1.7, level_pitch_deg=-0.6)),
+    Scaler(SensorSettings("LSM6DS3", 2, 125, 52.0), rotation_rpy_deg(3.0, -7.0, 11.0),
+           Calibration(accel_scale=(0.97, 1.02, 1.0), level_roll_deg=-12.0)),
+]
+
+
+@needs_kernel
+@pytest.mark.parametrize("which", range(len(SCALERS)))
+def test_the_kernel_scales_a_samples_counts_as_the_scaler_does(which: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """update_sample: the counts scaled in C (the Scaler's maps) give the Python's bits (Scaler.gyro, accel, then
+    the filter), counts from rest to both ends of the int16 range, and a new Scaler between samples."""
+    compiled = RollEstimator(EstimatorSettings(lever_arm_m=(0.02, -0.05, 0.11)))
+    _pure(monkeypatch)
+    pure = RollEstimator(EstimatorSettings(lever_arm_m=(0.02, -0.05, 0.11)))
+    rng = random.Random(which)
+    scaler = SCALERS[which]
+    for est in (compiled, pure):
+        est.scale_with(scaler)
+    for k in range(3000):
+        if k % 1000 == 999:
+            scaler = SCALERS[(which + k) % len(SCALERS)]
+            for est in (compiled, pure):
+                est.scale_with(scaler)
+        lsb = scaler.settings.accel_m_s2_per_lsb
+        if rng.random() < 0.05:
+            counts = [rng.choice((-32768, 32767, 0, -1, 1)) for _ in range(6)]
+        else:
+            counts = [round(rng.gauss(0.0, 300.0)) for _ in range(3)] + [round(rng.gauss(0.0, 0.3 / lsb)),
+                                                                          round(rng.gauss(0.0, 0.3 / lsb)),
+                                                                          round(-G / lsb)]
+        sample = ImuSample(k, k * 9615, *counts)
+        for est in (compiled, pure):
+            est.update_sample(k / 104.0, sample)
+        assert _state(compiled) == _state(pure), k
+    assert compiled.seeded
 
 
 @needs_kernel

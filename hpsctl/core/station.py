@@ -402,6 +402,9 @@ class Station:
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         """IMU samples in: placed on the board's time line, scaled, estimated; the estimates they gave."""
         on_sample = self.on_sample
+        if len(samples) == 1:  # a frame a tick at 100 Hz: no list, generator and tuple of the general case
+            e = on_sample(samples[0], t_s)
+            return () if e is None else (e,)
         return tuple(e for e in [on_sample(s, t_s) for s in samples] if e is not None)
 
     def on_sample(self, sample: p.ImuSample, t_s: float) -> Estimate | None:

@@ -519,9 +519,15 @@ class Station:
         # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
         # fins the board reports, as after the board's own override.
         commanding = engaged or direct or exciting
-        port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
-        if engaged:
-            state = self._saturation_to_controller(state, delta)
+        port = stbd = 0.0
+        if commanding:
+            port, stbd, cut_up, cut_down = self.mixer.mix_cut(delta)
+            if engaged:
+                # the mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
+                # whose fin the mixer cut is a saturated one
+                self.controller.set_saturation(cut_up, cut_down)
+                if (cut_up or cut_down) and state is _ACTIVE:
+                    state = _SATURATED
         self._engaged = engaged
         flags = 0 if commanding else _NEUTRAL
         if self.sends:
@@ -533,13 +539,6 @@ class Station:
         return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
                     port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
                     excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
-
-    def _saturation_to_controller(self, state: ControlState, delta: float) -> ControlState:
-        """The mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
-        whose fin the mixer cut is a saturated one."""
-        cut_up, cut_down = self.mixer.saturation(delta)
-        self.controller.set_saturation(cut_up, cut_down)
-        return _SATURATED if (cut_up or cut_down) and state is _ACTIVE else state
 
     def _excited(self, t_s: float, state: ControlState, engaged: bool, delta: float) -> float | None:
         """The excitation to add at `t_s`: from the first tick the controller is engaged (or, open loop, the data

@@ -23,19 +23,24 @@ class FinMixer:
 
     def mix(self, delta_deg: float) -> tuple[float, float]:
         """(port_deg, starboard_deg), each clamped to +-limit."""
-        lim, trim = self.limit_deg, self.pitch_trim_deg
-        port, stbd = delta_deg + trim, trim - delta_deg  # each clamped as clamp_abs does, written out: every tick
-        port = -lim if port < -lim else lim if port > lim else port
-        return port, -lim if stbd < -lim else lim if stbd > lim else stbd
+        return self.mix_cut(delta_deg)[:2]
 
     def saturation(self, delta_deg: float) -> tuple[bool, bool]:
         """(positive, negative): `mix` cuts a fin at its limit that a larger, or a smaller, delta would move further
         (port goes with delta, starboard against it). A fin exactly at its limit is not cut: a controller held
         to `delta_limit_deg` with the configured trim never saturates the mix, within rounding."""
-        lim = self.limit_deg + CUT_TOLERANCE_DEG
-        port = delta_deg + self.pitch_trim_deg
-        stbd = self.pitch_trim_deg - delta_deg
-        return port > lim or stbd < -lim, port < -lim or stbd > lim
+        return self.mix_cut(delta_deg)[2:]
+
+    def mix_cut(self, delta_deg: float) -> tuple[float, float, bool, bool]:
+        """`mix` and `saturation` in one call, as the station's tick takes them: (port, starboard, positive,
+        negative)."""
+        lim, trim = self.limit_deg, self.pitch_trim_deg
+        port, stbd = delta_deg + trim, trim - delta_deg
+        cut = lim + CUT_TOLERANCE_DEG
+        positive, negative = port > cut or stbd < -cut, port < -cut or stbd > cut
+        # each clamped as clamp_abs does, written out: every tick
+        return (-lim if port < -lim else lim if port > lim else port, -lim if stbd < -lim else lim if stbd > lim
+                else stbd, positive, negative)
 
     @staticmethod
     def delta_of(port_deg: float, starboard_deg: float) -> float:

@@ -1,6 +1,7 @@
-/* The station's per-sample estimator and per-tick controller in C: core/estimator.py's Kalman roll/pitch filter
- * and core/control/cascade.py's cascade update (hpsctl/core/kernel.py loads it; docs/benchmarks.md, "The station's
- * kernel").
+/* The station's per-sample and per-tick path in C: a sample's place on the board's time line and its counter
+ * (core/board_clock.py, core/health.py), its scaling (core/imu.py's Scaler) and core/estimator.py's Kalman roll/pitch
+ * filter, and core/control/cascade.py's cascade update (hpsctl/core/kernel.py loads it; docs/benchmarks.md, "The
+ * station's kernel").
  *
  * Every function is the arithmetic of the Python it stands in for (estimator.py's _PythonEstimator; the cascade's
  * reference, deadband, rate PID and lift-lag inverse), in the same order, so both give the same bits:
@@ -16,7 +17,7 @@
 #include <structmember.h>
 #include <math.h>
 
-#define API 3 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 4 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 #define WINDOW_MAX 16 /* the start-up window holds SEED_SAMPLES samples; the constructor refuses more */
 
 static PyObject *py_hypot; /* math.hypot */
@@ -992,6 +993,234 @@ static PyTypeObject CascadeType = {
     .tp_methods = Cascade_methods,
 };
 
+/* ---- a sample's place on the board's time line, and its counter ---------------------------------------------- */
+
+/* core/board_clock.py's BoardClock.place and core/health.py's SampleSequence.classify: integer arithmetic on board
+ * time and counters (Python's ints, here int64: board time in us, counters u8) and the same float comparisons.
+ * Their Python classes keep their own code where this was not built; tests/core/test_station_kernel.py holds the
+ * two to the same answers and state. */
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *forward, *behind, *backwards, *ahead; /* board_clock.Step's members, handed over */
+    double ahead_ratio, ahead_slack_s, backwards_s;
+    int started;
+    long long raw, newest_us;
+    double newest_host_s;
+} Clock;
+
+static int Clock_init(Clock *self, PyObject *args, PyObject *kwds) {
+    static char *names[] = {"forward", "behind", "backwards", "ahead", "ahead_ratio", "ahead_slack_s", "backwards_s",
+                            NULL};
+    PyObject *f, *b, *bw, *a;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "$OOOOddd", names, &f, &b, &bw, &a, &self->ahead_ratio,
+                                     &self->ahead_slack_s, &self->backwards_s))
+        return -1;
+    Py_INCREF(f);
+    Py_INCREF(b);
+    Py_INCREF(bw);
+    Py_INCREF(a);
+    Py_XSETREF(self->forward, f);
+    Py_XSETREF(self->behind, b);
+    Py_XSETREF(self->backwards, bw);
+    Py_XSETREF(self->ahead, a);
+    self->started = 0;
+    return 0;
+}
+
+static void Clock_dealloc(Clock *self) {
+    Py_XDECREF(self->forward);
+    Py_XDECREF(self->behind);
+    Py_XDECREF(self->backwards);
+    Py_XDECREF(self->ahead);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *Clock_reset(Clock *self, PyObject *Py_UNUSED(ignored)) {
+    self->started = 0;
+    self->newest_us = 0;
+    self->newest_host_s = 0.0;
+    Py_RETURN_NONE;
+}
+
+static PyObject *step(PyObject *which, long long us) { return Py_BuildValue("(OL)", which, us); }
+
+/* place(raw_us, host_s) -> (Step, us since the first sample) */
+static PyObject *Clock_place(Clock *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "place takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    long long raw = PyLong_AsLongLong(args[0]);
+    if (raw == -1 && PyErr_Occurred()) return NULL;
+    double host_s = PyFloat_AsDouble(args[1]);
+    if (host_s == -1.0 && PyErr_Occurred()) return NULL;
+    if (!self->started) {
+        self->started = 1;
+        self->raw = raw;
+        self->newest_host_s = host_s;
+        return step(self->forward, 0);
+    }
+    long long d = (long long)((unsigned long long)(raw - self->raw + 0x80000000LL) & 0xFFFFFFFFULL) - 0x80000000LL;
+    if (d > 0) {
+        double since = host_s - self->newest_host_s;
+        double allowed_s = self->ahead_ratio * (since > 0.0 ? since : 0.0) + self->ahead_slack_s; /* max(0.0, .) */
+        if ((double)d * 1e-6 > allowed_s) return step(self->ahead, self->newest_us + d);
+        self->raw = raw;
+        self->newest_us += d;
+        self->newest_host_s = host_s;
+        return step(self->forward, self->newest_us);
+    }
+    if ((double)(-d) > self->backwards_s * 1e6) return step(self->backwards, self->newest_us + d);
+    return step(self->behind, self->newest_us + d);
+}
+
+static PyMethodDef Clock_methods[] = {
+    {"place", (PyCFunction)(void (*)(void))Clock_place, METH_FASTCALL, "(step, us since the first sample)"},
+    {"reset", (PyCFunction)Clock_reset, METH_NOARGS, "forget every sample"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject ClockType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "hpsctl.core._kernel.Clock",
+    .tp_basicsize = sizeof(Clock),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "BoardClock's time line",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Clock_init,
+    .tp_dealloc = (destructor)Clock_dealloc,
+    .tp_methods = Clock_methods,
+};
+
+#define SEQ_WINDOW 256
+#define SEQ_HALF 128
+#define SEQ_SEEN 1
+#define SEQ_MISSING 2
+
+static PyObject *s_new, *s_duplicate, *s_late; /* classify's answers, interned */
+
+typedef struct {
+    PyObject_HEAD
+    int has_newest;
+    long long newest, newest_t, lost, duplicates, reordered;
+    unsigned char seen[SEQ_WINDOW];
+} Sequence;
+
+/* a bytearray's index as Python takes it (negative from the end), or IndexError */
+static int seq_index(long long seq, int *out) {
+    long long i = seq < 0 ? seq + SEQ_WINDOW : seq;
+    if (i < 0 || i >= SEQ_WINDOW) {
+        PyErr_SetString(PyExc_IndexError, "bytearray index out of range");
+        return -1;
+    }
+    *out = (int)i;
+    return 0;
+}
+
+/* _accept: the newest so far, marked seen */
+static int accept(Sequence *q, long long seq, long long t_us) {
+    int i = 0;
+    q->has_newest = 1;
+    q->newest = seq;
+    q->newest_t = t_us;
+    if (seq_index(seq, &i) < 0) return -1;
+    q->seen[i] = SEQ_SEEN;
+    return 0;
+}
+
+/* round(x) of a float, as Python's float.__round__ gives it: to the nearest, halves to even */
+static int py_round(double x, long long *out) {
+    double r = round(x);
+    if (fabs(x - r) == 0.5) r = 2.0 * round(x / 2.0);
+    if (isnan(r)) {
+        PyErr_SetString(PyExc_ValueError, "cannot convert float NaN to integer");
+        return -1;
+    }
+    if (!(fabs(r) < 9.2e18)) { /* Python's int would hold it; a lost count past int64 is no board's */
+        PyErr_SetString(PyExc_OverflowError, "a gap of more samples than int64 holds");
+        return -1;
+    }
+    *out = (long long)r;
+    return 0;
+}
+
+static PyObject *Sequence_reset(Sequence *self, PyObject *Py_UNUSED(ignored)) {
+    self->has_newest = 0;
+    self->newest_t = 0;
+    memset(self->seen, 0, SEQ_WINDOW);
+    Py_RETURN_NONE;
+}
+
+/* classify(seq, t_us, period_us) -> 'new', 'duplicate' or 'late' */
+static PyObject *Sequence_classify(Sequence *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "classify takes 3 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    long long seq = PyLong_AsLongLong(args[0]), t_us = PyLong_AsLongLong(args[1]);
+    if ((seq == -1 || t_us == -1) && PyErr_Occurred()) return NULL;
+    double period_us = PyFloat_AsDouble(args[2]);
+    if (period_us == -1.0 && PyErr_Occurred()) return NULL;
+    int i = 0;
+    if (!self->has_newest) return accept(self, seq, t_us) < 0 ? NULL : Py_NewRef(s_new);
+    long long dt = (long long)((unsigned long long)(t_us - self->newest_t) & 0xFFFFFFFFULL);
+    if (dt < 0x80000000LL && (double)dt > period_us * (SEQ_HALF - 1)) {
+        long long n;
+        if (period_us == 0.0) {
+            PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+            return NULL;
+        }
+        if (py_round((double)dt / period_us, &n) < 0) return NULL;
+        self->lost += n - 1 > 0 ? n - 1 : 0;
+        memset(self->seen, 0, SEQ_WINDOW);
+        return accept(self, seq, t_us) < 0 ? NULL : Py_NewRef(s_new);
+    }
+    long long d = (long long)((unsigned long long)(seq - self->newest) & 0xFFULL);
+    if (d == 0) {
+        self->duplicates += 1;
+        return Py_NewRef(s_duplicate);
+    }
+    if (d < SEQ_HALF) {
+        for (long long k = 1; k < d; k++) self->seen[(self->newest + k) & 0xFF] = SEQ_MISSING;
+        self->lost += d - 1;
+        return accept(self, seq, t_us) < 0 ? NULL : Py_NewRef(s_new);
+    }
+    if (seq_index(seq, &i) < 0) return NULL;
+    if (self->seen[i] == SEQ_SEEN) {
+        self->duplicates += 1;
+        return Py_NewRef(s_duplicate);
+    }
+    if (self->seen[i] == SEQ_MISSING) self->lost -= 1;
+    self->seen[i] = SEQ_SEEN;
+    self->reordered += 1;
+    return Py_NewRef(s_late);
+}
+
+static PyMethodDef Sequence_methods[] = {
+    {"classify", (PyCFunction)(void (*)(void))Sequence_classify, METH_FASTCALL, "'new', 'duplicate' or 'late'"},
+    {"reset", (PyCFunction)Sequence_reset, METH_NOARGS, "forget the window"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyMemberDef Sequence_members[] = {
+    {"lost", T_LONGLONG, offsetof(Sequence, lost), 0, NULL},
+    {"duplicates", T_LONGLONG, offsetof(Sequence, duplicates), 0, NULL},
+    {"reordered", T_LONGLONG, offsetof(Sequence, reordered), 0, NULL},
+    {NULL, 0, 0, 0, NULL},
+};
+
+static PyTypeObject SequenceType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "hpsctl.core._kernel.Sequence",
+    .tp_basicsize = sizeof(Sequence),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "SampleSequence's counters and window",
+    .tp_new = PyType_GenericNew,
+    .tp_methods = Sequence_methods,
+    .tp_members = Sequence_members,
+};
+
 /* ---- the module ---------------------------------------------------------------------------------------------- */
 
 static struct PyModuleDef kernel_module = {
@@ -1000,7 +1229,13 @@ static struct PyModuleDef kernel_module = {
 };
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&EstimatorType) < 0 || PyType_Ready(&CascadeType) < 0) return NULL;
+    if (PyType_Ready(&EstimatorType) < 0 || PyType_Ready(&CascadeType) < 0 || PyType_Ready(&ClockType) < 0
+        || PyType_Ready(&SequenceType) < 0)
+        return NULL;
+    s_new = PyUnicode_InternFromString("new");
+    s_duplicate = PyUnicode_InternFromString("duplicate");
+    s_late = PyUnicode_InternFromString("late");
+    if (s_new == NULL || s_duplicate == NULL || s_late == NULL) return NULL;
     PyObject *math = PyImport_ImportModule("math");
     if (math == NULL) return NULL;
     py_hypot = PyObject_GetAttrString(math, "hypot");
@@ -1015,8 +1250,12 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     if (mod == NULL) return NULL;
     Py_INCREF(&EstimatorType);
     Py_INCREF(&CascadeType);
+    Py_INCREF(&ClockType);
+    Py_INCREF(&SequenceType);
     if (PyModule_AddObject(mod, "Estimator", (PyObject *)&EstimatorType) < 0
         || PyModule_AddObject(mod, "Cascade", (PyObject *)&CascadeType) < 0
+        || PyModule_AddObject(mod, "Clock", (PyObject *)&ClockType) < 0
+        || PyModule_AddObject(mod, "Sequence", (PyObject *)&SequenceType) < 0
         || PyModule_AddIntConstant(mod, "API", API) < 0) {
         Py_DECREF(mod);
         return NULL;

@@ -11,7 +11,10 @@ the board who it is (docs/protocol.md, "Session lifecycle").
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import Enum
+
+from hpsctl.core import kernel
 
 __all__ = ["BoardClock", "Step"]
 
@@ -35,7 +38,25 @@ _FORWARD, _BEHIND, _BACKWARDS, _AHEAD = Step.FORWARD, Step.BEHIND, Step.BACKWARD
 
 
 class BoardClock:
-    """The board's 32-bit microsecond clock unwrapped into one time line, each sample placed on it."""
+    """The board's 32-bit microsecond clock unwrapped into one time line, each sample placed on it.
+
+    `place` and `reset` are _kernel.c's Clock where the install built it (core.kernel), else `_PythonClock`'s: the
+    same integer arithmetic and comparisons, the same answers (tests/core/test_station_kernel.py). Every sample is
+    placed: the kernel's bound method is called with no Python frame between.
+    """
+
+    __slots__ = ("place", "reset")
+
+    def __init__(self) -> None:
+        impl = _PythonClock() if kernel.compiled is None else kernel.compiled.Clock(
+            forward=_FORWARD, behind=_BEHIND, backwards=_BACKWARDS, ahead=_AHEAD, ahead_ratio=AHEAD_RATIO,
+            ahead_slack_s=AHEAD_SLACK_S, backwards_s=BACKWARDS_S)
+        self.place: Callable[[int, float], tuple[Step, int]] = impl.place
+        self.reset: Callable[[], None] = impl.reset
+
+
+class _PythonClock:
+    """BoardClock in Python, where `_kernel.c` was not built."""
 
     def __init__(self) -> None:
         self.reset()

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from hpsctl.core import kernel
 from hpsctl.core.screen import FORGED_KINDS
 
 __all__ = ["HealthSnapshot", "LinkHealth", "SampleSequence", "percentile"]
@@ -20,7 +22,38 @@ class SampleSequence:
     Gaps count as lost; a late arrival of a sample counted lost moves it
     from `lost` to `reordered`. Gaps longer than half the counter range are
     measured with the board timestamps instead, which do not alias.
+
+    `classify` and `reset` are _kernel.c's Sequence where the install built it (core.kernel), else
+    `_PythonSequence`'s: the same answers and counts (tests/core/test_station_kernel.py). Every sample is
+    classified: the kernel's bound method is called with no Python frame between.
     """
+
+    __slots__ = ("_impl", "classify", "reset")
+
+    def __init__(self) -> None:
+        impl = _PythonSequence() if kernel.compiled is None else kernel.compiled.Sequence()
+        self._impl = impl
+        self.classify: Callable[[int, int, float], str] = impl.classify
+        self.reset: Callable[[], None] = impl.reset
+
+    @property
+    def lost(self) -> int:
+        """Samples missing from the counters (a late one moves to `reordered`)."""
+        return self._impl.lost
+
+    @property
+    def duplicates(self) -> int:
+        """Samples seen twice."""
+        return self._impl.duplicates
+
+    @property
+    def reordered(self) -> int:
+        """Samples that came after a later one."""
+        return self._impl.reordered
+
+
+class _PythonSequence:
+    """SampleSequence in Python, where `_kernel.c` was not built."""
 
     def __init__(self) -> None:
         self.lost = 0

@@ -1,9 +1,9 @@
-"""The station's per-sample estimator and per-tick controller compiled: core/estimator.py's Kalman roll/pitch filter
-and core/control/cascade.py's update in C (hpsctl/core/_kernel.c, built by setup.py at every install that has a C
-compiler).
+"""The station's per-sample and per-tick path compiled: BoardClock.place, SampleSequence.classify, the Scaler's
+arithmetic, core/estimator.py's Kalman roll/pitch filter and core/control/cascade.py's update in C
+(hpsctl/core/_kernel.c, built by setup.py at every install that has a C compiler).
 
 Where it was not built, or is of another version than these sources expect (an old build beside edited sources),
-`compiled` is None and RollEstimator and CascadeController run their own Python, which is the same arithmetic in the
+`compiled` is None and those classes run their own Python, which is the same arithmetic in the
 same order: the same bits (tests/core/test_station_kernel.py, test_cascade_kernel.py), only slower
 (docs/benchmarks.md, "The station's kernel").
 """
@@ -15,7 +15,7 @@ from types import ModuleType
 
 __all__ = ["description", "load_kernel"]
 
-API = 3  # _kernel.c's API: a build of another one is not used
+API = 4  # _kernel.c's API: a build of another one is not used
 
 
 def load_kernel(name: str, api: int) -> ModuleType | None:
@@ -32,5 +32,5 @@ compiled = load_kernel("hpsctl.core._kernel", API)
 
 
 def description() -> str:
-    """For a summary or a bug report: which estimator and cascade ran."""
+    """For a summary or a bug report: which station path ran."""
     return "compiled (C)" if compiled is not None else "pure Python"

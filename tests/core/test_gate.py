@@ -20,6 +20,7 @@ from typing import Any
 
 import pytest
 
+from hpsctl.core import kernel
 from hpsctl.core import protocol as p
 from hpsctl.core.estimator import RollEstimator
 from hpsctl.core.session import Kind
@@ -32,9 +33,13 @@ from hpsctl.sim.scenarios import make_scenario
 
 LEAVES = frozenset({"hpsctl.core.limits", "hpsctl.core.imu"})  # leaf helpers: they call nothing of hpsctl
 KEY_HEX = "00112233445566778899aabbccddeeff"
-# the scaling is the estimator's (RollEstimator.update_sample: the Scaler's maps, in the kernel where it was built)
-THE_ROUTE = ["hpsctl.core.station", "hpsctl.core.session", "hpsctl.core.protocol", "hpsctl.core.board_clock",
-             "hpsctl.core.health", "hpsctl.core.estimator"]
+# The scaling is the estimator's (RollEstimator.update_sample: the Scaler's maps, in the kernel where it was built).
+# Where the station's kernel was built, the sample's place on the board's time line and its counter are its C
+# methods, called straight from the station (BoardClock.place, SampleSequence.classify): no Python frame in
+# board_clock or health to see.
+THE_ROUTE = ["hpsctl.core.station", "hpsctl.core.session", "hpsctl.core.protocol",
+             *(["hpsctl.core.board_clock", "hpsctl.core.health"] if kernel.compiled is None else []),
+             "hpsctl.core.estimator"]
 
 
 def _module_of(frame: FrameType | None) -> str:

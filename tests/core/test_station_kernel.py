@@ -22,7 +22,9 @@ from typing import Any
 import pytest
 
 from hpsctl.core import kernel
+from hpsctl.core.board_clock import BoardClock
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
+from hpsctl.core.health import SampleSequence
 from hpsctl.core.imu import Calibration, Scaler, SensorSettings, Vec3, rotation_rpy_deg
 from hpsctl.core.protocol import ImuSample
 from hpsctl.runtime import compiled as compiled_check
@@ -254,3 +256,85 @@ def test_a_run_on_the_kernel_is_a_run_on_the_python_row_for_row(monkeypatch: pyt
     pure = _run(monkeypatch, True)
     assert len(compiled[0]) > 1000
     assert compiled == pure
+
+
+def _time_line(rng: random.Random, n: int) -> list[tuple[int, int, float, float]]:
+    """(seq, board time, host time, period) of samples as links deliver them: in order, lost, duplicated,
+    reordered, after a long gap, across the u32 wrap, from a board that restarted, ahead of the host's clock."""
+    out: list[tuple[int, int, float, float]] = []
+    seq, t_us, host = rng.randrange(256), rng.choice((0, 2**32 - 50_000, rng.randrange(2**32))), rng.uniform(0, 9)
+    period = rng.choice((9615.0, 1e6 / 208.0, 1e6 / 52.0))
+    for _ in range(n):
+        pick = rng.random()
+        if pick < 0.8:
+            step = 1
+        elif pick < 0.9:
+            step = rng.randint(2, 140)  # lost, some past half the counter range
+        elif pick < 0.95:
+            step = rng.randint(-20, 0)  # duplicated or late
+        else:
+            step = rng.choice((400, 30_000, -5_000))  # a long gap, far ahead, a reboot's time far back
+        seq = (seq + step) % 256
+        t_us = (t_us + round(step * period)) % 2**32
+        host += 0.0 if pick > 0.97 else max(step, 0) * period * 1e-6 * rng.uniform(0.5, 1.5)
+        out.append((seq, t_us, host, period))
+    return out
+
+
+@needs_kernel
+@pytest.mark.parametrize("seed", range(4))
+def test_the_kernels_clock_and_sequence_are_the_pythons(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """BoardClock.place and SampleSequence.classify in C give the Python's answers sample by sample, and the same
+    counts, through losses, duplicates, reordering, long gaps, the board time's wrap, reboots and resets; odd
+    host times (NaN, a clock going back) too."""
+    compiled = (BoardClock(), SampleSequence())
+    _pure(monkeypatch)
+    pure = (BoardClock(), SampleSequence())
+    assert type(compiled[1]._impl).__name__ == "Sequence" and type(pure[1]._impl).__name__ == "_PythonSequence"
+    rng = random.Random(seed)
+    for k, (seq, t_us, host, period) in enumerate(_time_line(rng, 6000)):
+        if k % 1500 == 1499:
+            for clock, sequence in (compiled, pure):
+                clock.reset()
+                sequence.reset()
+        host = math.nan if k % 977 == 0 else host
+        got = [(clock.place(t_us, host), sequence.classify(seq, t_us, period)) for clock, sequence in (compiled,
+                                                                                                     pure)]
+        assert got[0] == got[1], k
+        counts = [(s.lost, s.duplicates, s.reordered) for _, s in (compiled, pure)]
+        assert counts[0] == counts[1], k
+    assert compiled[1].lost > 0 and compiled[1].duplicates > 0 and compiled[1].reordered > 0
+
+
+@needs_kernel
+def test_the_kernels_sequence_raises_where_the_python_does(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A counter out of a byte's range is the bytearray's IndexError in both (after the same counts), a
+    negative one Python's index from the end."""
+    for pure in (False, True):
+        if pure:
+            _pure(monkeypatch)
+        s = SampleSequence()
+        assert s.classify(-1, 0, 9615.0) == "new"  # seen[-1], seen[255]
+        assert s.classify(255, 9615, 9615.0) == "duplicate"
+        with pytest.raises(IndexError):
+            s.classify(300, 2 * 9615, 9615.0)
+        assert (s.lost, s.duplicates) == (44, 1)
+
+
+@needs_kernel
+def test_the_kernels_clock_and_sequence_are_the_pythons_on_their_edges(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The boundaries exactly: a step just as far ahead as the host's clock allows, one just a second back, a gap
+    of a half sample (rounded to even, as Python's round)."""
+    answers = []
+    for pure in (False, True):
+        if pure:
+            _pure(monkeypatch)
+        clock, sequence = BoardClock(), SampleSequence()
+        got: list[Any] = [clock.place(2_000_000, 0.0), clock.place(2_500_000, 0.0), clock.place(3_000_001, 0.0),
+               clock.place(1_500_000, 0.0), clock.place(1_499_999, 0.0)]
+        got += [sequence.classify(0, 0, 10_000.0), sequence.classify(1, 2_005_000, 10_000.0),
+                sequence.classify(2, 2_005_000 + 2_015_000, 10_000.0), sequence.lost]
+        answers.append(got)
+    assert answers[0] == answers[1]
+    assert [step for step, _ in answers[0][:5]] == ["forward", "forward", "ahead", "behind", "backwards"]
+    assert answers[0][-1] == 199 + 201  # 200.5 -> 200, 201.5 -> 202

@@ -328,9 +328,10 @@ class HostSession:
         if isinstance(frame, p.ImuFrame):
             if board is None:  # nothing to check it against yet
                 return Admitted(kind=Kind.IGNORED, samples_before_hello=len(frame.samples))
-            if self._refused(frame.tag, v, frame.samples[0].t_us):
+            # unkeyed and untagged (nearly every frame of an unkeyed link): nothing to refuse, _refused not called
+            if (self.key is not None or frame.tag is not None) and self._refused(frame.tag, v, frame.samples[0].t_us):
                 return Admitted(kind=Kind.REFUSED, fault=Fault.UNAUTHENTICATED)
-            return Admitted(kind=_IMU, frame=frame)
+            return Admitted(_IMU, frame)  # positional: a sample's frame each, and keywords cost a NamedTuple more
         if not isinstance(frame, (p.Status, p.Health)):  # a host frame coming back: a loop in the wiring, an echo
             return Admitted(kind=Kind.IGNORED, frame=frame, fault=Fault.MALFORMED)
         if board is None:

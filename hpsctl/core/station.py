@@ -91,9 +91,10 @@ class Estimate:
     seeded: bool = True  # settled enough for control to act on it
 
 
-@dataclass(slots=True, kw_only=True)
+@dataclass(slots=True)
 class Received:
-    """What one board frame was, did and told the station."""
+    """What one board frame was, did and told the station. Made positionally on the sample path (keywords cost a
+    dataclass's __init__ about twice its positional call); by keyword elsewhere."""
     kind: Kind
     frame: p.Frame | None = None
     estimates: tuple[Estimate, ...] = ()
@@ -113,9 +114,10 @@ def losses_note(rose: dict[str, int], losses: BoardLosses) -> str:
     return "board health: " + ", ".join(parts)
 
 
-@dataclass(slots=True, kw_only=True)
+@dataclass(slots=True)
 class Tick:
-    """One control tick: the state, the estimate, the command and the frames to send."""
+    """One control tick: the state, the estimate, the command and the frames to send. Made positionally by the
+    station's tick (keywords cost a dataclass's __init__ about twice its positional call, every tick)."""
     t_s: float
     state: ControlState
     roll_deg: float
@@ -336,7 +338,7 @@ class Station:
             assert isinstance(frame, p.ImuFrame)
             estimates = self.on_samples(frame.samples, t_s)
             self.health.on_frame(t_s)
-            return Received(kind=_IMU, frame=frame, estimates=estimates)
+            return Received(_IMU, frame, estimates)  # kind, frame, estimates
         return self._on_verdict(got, t_s)
 
     def _on_verdict(self, got: Admitted, t_s: float) -> Received:
@@ -387,6 +389,7 @@ class Station:
         self.calibration_applied = cal is not None and cal.board_uid in (None, hello.board_uid)
         self.foreign_calibration_uid = None if cal is None or self.calibration_applied else cal.board_uid
         self._scaler = Scaler(settings, self.mounting, cal if self.calibration_applied else None)
+        self.estimator.scale_with(self._scaler)
         self.settings = settings
         self._period_us = 1e6 / settings.odr_hz
         keyed = self.session.keyed
@@ -401,16 +404,18 @@ class Station:
     def on_samples(self, samples: tuple[p.ImuSample, ...], t_s: float) -> tuple[Estimate, ...]:
         """IMU samples in: placed on the board's time line, scaled, estimated; the estimates they gave."""
         on_sample = self.on_sample
+        if len(samples) == 1:  # a frame a tick at 100 Hz: no list, generator and tuple of the general case
+            e = on_sample(samples[0], t_s)
+            return () if e is None else (e,)
         return tuple(e for e in [on_sample(s, t_s) for s in samples] if e is not None)
 
     def on_sample(self, sample: p.ImuSample, t_s: float) -> Estimate | None:
         """One IMU sample in (`on_samples`' step: replay's rows hold one each); its estimate, or None for a sample
         that gave none (before a HELLO, a duplicate, a board time out of line)."""
-        scaler = self._scaler
-        if scaler is None:
+        if self._scaler is None:
             self.samples_before_hello += 1
             return None
-        seq, raw_us, gx, gy, gz, ax, ay, az = sample  # one unpacking, not eight attribute lookups
+        seq, raw_us = sample[0], sample[1]
         step, t_us = self._place(raw_us, t_s)
         if step is _BACKWARDS or step is _AHEAD:
             self.health.implausible_time += 1
@@ -420,7 +425,7 @@ class Station:
             return None
         self.health.samples += 1
         est = self.estimator
-        est.update(t_us * 1e-6, scaler.gyro(gx, gy, gz), scaler.accel(ax, ay, az))
+        est.update_sample(t_us * 1e-6, sample)  # scaled by the board's Scaler (_on_board), in the kernel
         self._last_sample_s = t_s
         return Estimate(sample, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded)
 
@@ -516,9 +521,15 @@ class Station:
         # The pilot's direct fin is sent, but the controller stays disengaged: taking over again starts from the
         # fins the board reports, as after the board's own override.
         commanding = engaged or direct or exciting
-        port, stbd = self.mixer.mix(delta) if commanding else (0.0, 0.0)
-        if engaged:
-            state = self._saturation_to_controller(state, delta)
+        port = stbd = 0.0
+        if commanding:
+            port, stbd, cut_up, cut_down = self.mixer.mix_cut(delta)
+            if engaged:
+                # the mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
+                # whose fin the mixer cut is a saturated one
+                self.controller.set_saturation(cut_up, cut_down)
+                if (cut_up or cut_down) and state is _ACTIVE:
+                    state = _SATURATED
         self._engaged = engaged
         flags = 0 if commanding else _NEUTRAL
         if self.sends:
@@ -527,16 +538,10 @@ class Station:
             frames.append(frame)
         else:
             counter = self.session.command_counter(flags, t_s)
-        return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
-                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
-                    excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
-
-    def _saturation_to_controller(self, state: ControlState, delta: float) -> ControlState:
-        """The mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
-        whose fin the mixer cut is a saturated one."""
-        cut_up, cut_down = self.mixer.saturation(delta)
-        self.controller.set_saturation(cut_up, cut_down)
-        return _SATURATED if (cut_up or cut_down) and state is _ACTIVE else state
+        # t_s, state, roll_deg, rate_dps, rate_setpoint_dps, delta_deg, port_deg, starboard_deg, command_seq, frames,
+        # fault, excite_deg
+        return Tick(t_s, state, roll, rate, sp, delta, port, stbd, counter, tuple(frames), fault,
+                    None if self._excite is None else excite if engaged or exciting else 0.0)
 
     def _excited(self, t_s: float, state: ControlState, engaged: bool, delta: float) -> float | None:
         """The excitation to add at `t_s`: from the first tick the controller is engaged (or, open loop, the data

@@ -91,10 +91,9 @@ class Estimate:
     seeded: bool = True  # settled enough for control to act on it
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, kw_only=True)
 class Received:
-    """What one board frame was, did and told the station. Made positionally on the sample path (keywords cost a
-    dataclass's __init__ about twice its positional call); by keyword elsewhere."""
+    """What one board frame was, did and told the station."""
     kind: Kind
     frame: p.Frame | None = None
     estimates: tuple[Estimate, ...] = ()
@@ -114,10 +113,9 @@ def losses_note(rose: dict[str, int], losses: BoardLosses) -> str:
     return "board health: " + ", ".join(parts)
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, kw_only=True)
 class Tick:
-    """One control tick: the state, the estimate, the command and the frames to send. Made positionally by the
-    station's tick (keywords cost a dataclass's __init__ about twice its positional call, every tick)."""
+    """One control tick: the state, the estimate, the command and the frames to send."""
     t_s: float
     state: ControlState
     roll_deg: float
@@ -338,7 +336,7 @@ class Station:
             assert isinstance(frame, p.ImuFrame)
             estimates = self.on_samples(frame.samples, t_s)
             self.health.on_frame(t_s)
-            return Received(_IMU, frame, estimates)  # kind, frame, estimates
+            return Received(kind=_IMU, frame=frame, estimates=estimates)
         return self._on_verdict(got, t_s)
 
     def _on_verdict(self, got: Admitted, t_s: float) -> Received:
@@ -538,10 +536,9 @@ class Station:
             frames.append(frame)
         else:
             counter = self.session.command_counter(flags, t_s)
-        # t_s, state, roll_deg, rate_dps, rate_setpoint_dps, delta_deg, port_deg, starboard_deg, command_seq, frames,
-        # fault, excite_deg
-        return Tick(t_s, state, roll, rate, sp, delta, port, stbd, counter, tuple(frames), fault,
-                    None if self._excite is None else excite if engaged or exciting else 0.0)
+        return Tick(t_s=t_s, state=state, roll_deg=roll, rate_dps=rate, rate_setpoint_dps=sp, delta_deg=delta,
+                    port_deg=port, starboard_deg=stbd, command_seq=counter, frames=tuple(frames), fault=fault,
+                    excite_deg=None if self._excite is None else excite if engaged or exciting else 0.0)
 
     def _excited(self, t_s: float, state: ControlState, engaged: bool, delta: float) -> float | None:
         """The excitation to add at `t_s`: from the first tick the controller is engaged (or, open loop, the data

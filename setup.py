@@ -43,7 +43,8 @@ def _note(text: str) -> None:
 # The kernels must give the bits their Python gives: no fused multiply-adds, no library calls merged (sincos)
 _EXACT = [] if sys.platform == "win32" else ["-ffp-contract=off", "-fno-builtin"]
 KERNELS = [Extension("hpsctl.sim._kernel", ["hpsctl/sim/_kernel.c"], extra_compile_args=_EXACT),
-           Extension("hpsctl.core._kernel", ["hpsctl/core/_kernel.c"], extra_compile_args=_EXACT)]
+           Extension("hpsctl.core._kernel", ["hpsctl/core/_kernel.c"], extra_compile_args=_EXACT),
+           Extension("hpsctl.log._reader", ["hpsctl/log/_reader.c"], extra_compile_args=_EXACT)]
 
 
 class _OptionalBuildExt(build_ext):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import io
 import itertools
 import json
 import math
@@ -27,17 +28,18 @@ import operator
 import re
 import struct
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, NamedTuple, TextIO
 
 from hpsctl.core import protocol as p
 from hpsctl.core.errors import HpsctlError, install_command
 from hpsctl.core.gps import EVENT_PREFIX as GPS_EVENT_PREFIX
 from hpsctl.core.gps import gps_from_event
 from hpsctl.core.imu import ACCEL_MG_PER_LSB, GYRO_MDPS_PER_LSB, SensorSettings, odr_code
+from hpsctl.core.kernel import load_kernel
 from hpsctl.core.limits import clamp
 from hpsctl.core.protocol import ImuSample
 from hpsctl.core.session import HelloVerdict
@@ -74,6 +76,11 @@ NOT_UTF8 = "\ufffd"  # what a byte that is not UTF-8 reads as
 I16 = (-32768, 32767)
 _new_tuple = tuple.__new__  # a NamedTuple built in C, not through its Python-level __new__ (rows, samples)
 _MONITOR = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2})\.(\d{3})\s*->\s*(.*)$")
+READER_API = 1  # _reader.c's API: a build of another one is not used
+# the C parser of a log's chunks (hpsctl/log/_reader.c) where the install built it, else None: the Python reads
+_compiled = load_kernel("hpsctl.log._reader", READER_API)
+if _compiled is not None:
+    _compiled.setup(ImuRow, ImuSample, CmdRow, Pose)  # the rows it makes
 REQUIRED = ("host_time_s", "kind", "board_time_us", "seq", "ax_raw", "ay_raw", "az_raw", "gx_raw", "gy_raw",
             "gz_raw", "port_deg", "starboard_deg")
 
@@ -202,24 +209,159 @@ def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple
 
 
 def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
+    """The log's rows in file order, as `_pieces` gives them, a parsed chunk's made where they are taken."""
+    kernel = _compiled
+    pieces = _pieces(info)
+    if kernel is None:
+        return itertools.chain.from_iterable(pieces)  # type: ignore[arg-type]
+    rows = kernel.rows
+    return itertools.chain.from_iterable(rows(p.chunk, 0, p.stop) if isinstance(p, _Run) else p for p in pieces)
+
+
+class _Run(NamedTuple):
+    """A chunk the C parser read and RowOrder let through: its rows but the last (the row RowOrder holds)."""
+
+    chunk: tuple[Any, ...]
+    stop: int
+
+
+Piece = Sequence[ReadRow] | _Run
+
+
+def _pieces(info: LogInfo) -> Iterator[Piece]:
+    """The log's rows in file order, in pieces: typed rows, or runs of a chunk the C parser read (where it was
+    built: else the text reading's)."""
+    if _compiled is None:
+        yield from _text_pieces(info)
+        return
+    complete = _ends_with_newline(info.path)
+    _open_text(info.path)[0].close()  # the text reading's checks: a file that is there, and text
+    with open(info.path, "rb") as raw:
+        try:
+            header, line_no = _read_header(_byte_lines(raw), info)
+        except _LoneCR:  # lines split where the text reading would not: it reads the log
+            info.meta, info.bytes_read = {}, 0
+            info.bad_lines.clear()
+            info.bad_reasons.clear()
+            yield from _text_pieces(info)
+            return
+        reading = _Reading(info, header)
+        line_no = yield from reading.raw(raw, line_no)
+    yield reading.order.finish(cut_last=None if complete else line_no)
+
+
+def _text_pieces(info: LogInfo) -> Iterator[Piece]:
+    """The log read as text, a chunk of lines at a time."""
     complete = _ends_with_newline(info.path)
     f, _ = _open_text(info.path)
     with f:
         header, line_no = _read_header(f, info)
-        columns = _Columns(header)
-        order = RowOrder(info)
-        bulk = _Bulk(columns, len(header))
+        reading = _Reading(info, header)
+        line_no = yield from reading.text(f, line_no)
+    yield reading.order.finish(cut_last=None if complete else line_no)
+
+
+class _LoneCR(Exception):
+    """A carriage return that does not end a line: the text reading splits a line there, a byte reading not."""
+
+
+def _byte_lines(raw: BinaryIO) -> Iterator[str]:
+    """The file's lines as the text reading gives them, while none holds a carriage return but its line end's."""
+    for line in iter(raw.readline, b""):
+        if line.count(b"\r") != line.count(b"\r\n"):
+            raise _LoneCR
+        yield line.decode("utf-8", "replace")
+
+
+def _text_at(path: Path, offset: int) -> TextIO:
+    """The file as the text reading opens it, from `offset` (the start of a line)."""
+    raw = open(path, "rb")  # noqa: SIM115 - the wrapper closes it
+    raw.seek(offset)
+    return io.TextIOWrapper(raw, encoding="utf-8", errors="replace", newline="")
+
+
+BLOCK_BYTES = 1 << 20  # read at a time by the C parser's reading
+
+
+class _Reading:
+    """One log's reading past its header: the chunks, checked against each other by RowOrder."""
+
+    def __init__(self, info: LogInfo, header: list[str]) -> None:
+        self.info = info
+        self.columns = _Columns(header)
+        self.order = RowOrder(info)
+        self.bulk = _Bulk(self.columns, len(header))
+
+    def text(self, f: Iterator[str], line_no: int) -> Generator[Piece, None, int]:
+        """The rest of a text file's lines after `line_no`, a chunk at a time; the last line's number."""
         while lines := list(itertools.islice(f, CHUNK_LINES)):
-            rows = bulk.rows(lines)
-            through = None if rows is None else order.push_run(rows, line_no + len(lines), lines[-1])
-            if through is None:  # a chunk with an odd line (or a HELLO): line by line, naming each bad one
-                yield from _careful_lines(lines, line_no, columns, order, info)
-            else:
-                yield from through
-                if len(lines) == CHUNK_LINES:
-                    info.bytes_read += CHUNK_LINES * info.avg_row_bytes
+            yield self.lines(lines, line_no)
             line_no += len(lines)
-        yield from order.finish(cut_last=None if complete else line_no)
+        return line_no
+
+    def lines(self, lines: list[str], line_no: int) -> Sequence[ReadRow]:
+        """A chunk's lines (after `line_no`) read at once, or one by one when they hold anything odd."""
+        info, order = self.info, self.order
+        rows = self.bulk.rows(lines)
+        through = None if rows is None else order.push_run(rows, line_no + len(lines), lines[-1])
+        if through is None:  # a chunk with an odd line (or a HELLO): line by line, naming each bad one
+            return list(_careful_lines(lines, line_no, self.columns, order, info))
+        if len(lines) == CHUNK_LINES:
+            info.bytes_read += CHUNK_LINES * info.avg_row_bytes
+        return through
+
+    def raw(self, raw: BinaryIO, line_no: int) -> Generator[Piece, None, int]:
+        """The rest of a binary file after `line_no`, a chunk at a time through the C parser; the last line's
+        number. A chunk it leaves to the Python is read as `lines` reads it."""
+        assert _compiled is not None
+        kernel, layout = _compiled, self.columns.layout()
+        base = raw.tell()
+        if layout is None:  # more columns than the C parser takes
+            with _text_at(self.info.path, base) as f:
+                return (yield from self.text(f, line_no))
+        buf, pos = raw.read(BLOCK_BYTES), 0
+        eof = not buf
+        while True:
+            end = kernel.chunk_end(buf, pos, CHUNK_LINES)
+            if end < 0 and not eof:
+                more = raw.read(BLOCK_BYTES)
+                base, buf, pos, eof = base + pos, buf[pos:] + more, 0, not more
+                continue
+            if end < 0:
+                end = len(buf)
+            if end == pos:
+                return line_no
+            got = kernel.parse(buf, pos, end, layout)
+            if got == kernel.LONE_CR:
+                with _text_at(self.info.path, base + pos) as f:
+                    return (yield from self.text(f, line_no))
+            chunk = None if type(got) is int else self._others_read(got)
+            if chunk is not None:
+                n = chunk[0]
+                last_text = buf[buf.rfind(b"\n", pos, end - 1) + 1:end].decode("ascii")
+                held = self.order.push_parsed(chunk, line_no + n, last_text)
+                if held is not None:
+                    if n == CHUNK_LINES:
+                        self.info.bytes_read += CHUNK_LINES * self.info.avg_row_bytes
+                    yield (held,)
+                    yield _Run(chunk, n - 1)
+                    line_no += n
+                    pos = end
+                    continue
+            # newline="": split where the text reading splits (this chunk has no lone carriage return)
+            lines = list(io.StringIO(buf[pos:end].decode("utf-8", "replace"), newline=""))
+            yield self.lines(lines, line_no)
+            line_no += len(lines)
+            pos = end
+
+    def _others_read(self, got: tuple[Any, ...]) -> tuple[Any, ...] | None:
+        """The parsed chunk with its status and event lines read by the careful reading; None if one is odd."""
+        read = self.columns.read
+        try:
+            others = [read(line.split(",")) for line in got[6]]
+        except (ValueError, p.FrameError, struct.error, HpsctlError):
+            return None
+        return None if None in others else (*got[:6], others)
 
 
 def _careful_lines(lines: list[str], line_no: int, columns: _Columns, order: RowOrder,
@@ -287,6 +429,9 @@ def _read_header(f: Iterator[str], info: LogInfo) -> tuple[list[str], int]:
     return header, line_no
 
 
+MAX_C_COLUMNS = 64  # _reader.c's MAX_COLUMNS
+
+
 class _Columns:
     """Where this log's header puts each column, and a row of it read as its typed row (the careful path)."""
 
@@ -312,6 +457,15 @@ class _Columns:
         # a log with every command column: its numbers taken in one pass (older logs: the careful path only)
         self._cmd_cells = (itemgetter(self.port_i, self.stbd_i, *optional)
                            if min(*optional, self.state_i) >= 0 else None)
+
+    def layout(self) -> tuple[int, ...] | None:
+        """Where the columns `read` reads are, for the C parser (-1: not in this log); None for a log with more
+        columns than it takes."""
+        if len(self.header) > MAX_C_COLUMNS:
+            return None
+        return (len(self.header), self.t_i, self.k_i, self.bt_i, self.seq_i, *self.gyro_i, *self.accel_i, self.port_i,
+                self.stbd_i, self.roll_i, self.rate_i, self.sp_i, self.state_i, self.truth_i, self.excite_i,
+                *(self.pose_i or (-1, -1, -1)))
 
     def read(self, row: list[str]) -> ReadRow | None:
         """The row's typed row; None for a kind hpsctl does not write. ValueError and the like for a bad value."""
@@ -596,6 +750,26 @@ class RowOrder:
         self._hold(rows[-1], last_line, last_text)
         return through
 
+    def push_parsed(self, chunk: tuple[Any, ...], last_line: int, last_text: str) -> ReadRow | None:
+        """`push_run` for a chunk the C parser read (the same tests, made by _reader.c's in_order): the held row,
+        which goes through first, followed by the chunk's rows but its last, which is held; None when `push` must
+        judge them one by one."""
+        held = self.held
+        kind = type(held)
+        if held is None or self.aside or kind is HelloRow:
+            return None
+        t_us = held.sample.t_us if kind is ImuRow else -1  # type: ignore[union-attr]
+        assert _compiled is not None
+        after = _compiled.in_order(chunk, held.t_s, 0 if kind is ImuRow else 1 if kind is CmdRow else 2, t_us,
+                                   self.last_t, self.last_cmd_t, -1 if self.last_t_us is None else self.last_t_us)
+        if after is None:
+            return None
+        self.last_t, self.last_cmd_t, last_t_us = after
+        self.last_t_us = None if last_t_us < 0 else last_t_us
+        n = chunk[0]
+        self._hold(_compiled.rows(chunk, n - 1, n)[0], last_line, last_text)
+        return held
+
     def finish(self, *, cut_last: int | None) -> list[ReadRow]:
         """The rows still held; `cut_last`: the file's last line when it does not end with a newline."""
         out: list[ReadRow] = []
@@ -712,23 +886,61 @@ def _from_wire(codes: bytes, samples: list[Any], commands: list[Any], other: lis
     return [next(imu) if code == _IMU_CODE else next(cmd) if code == _CMD_CODE else next(rest) for code in codes]
 
 
+class _Batch:
+    """Rows on their way to the replaying process, in file order: typed rows as `_to_wire` columns, and the
+    C parser's chunks as they are (a few flat bytes objects: replay's process makes their rows)."""
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[Any, ...]] = []
+        self.typed: list[ReadRow] = []
+        self.rows = 0
+
+    def add(self, piece: Piece) -> None:
+        if isinstance(piece, _Run):
+            self._typed_out()
+            self.parts.append(("chunk", piece.chunk, piece.stop))
+            self.rows += piece.stop
+        else:
+            self.typed.extend(piece)
+            self.rows += len(piece)
+
+    def _typed_out(self) -> None:
+        if self.typed:
+            self.parts.append(("rows", _to_wire(self.typed)))
+            self.typed = []
+
+    def wire(self) -> list[tuple[Any, ...]]:
+        self._typed_out()
+        parts, self.parts, self.rows = self.parts, [], 0
+        return parts
+
+
+def _from_parts(parts: list[tuple[Any, ...]]) -> Iterator[list[ReadRow]]:
+    """A batch `_Batch.wire` sent, as lists of typed rows in file order."""
+    for part in parts:
+        if part[0] == "chunk":
+            assert _compiled is not None  # a forked process: the parent loaded what the child did
+            yield _compiled.rows(part[1], 0, part[2])
+        else:
+            yield _from_wire(*part[1])
+
+
 def _worker(path: str, conn: Any) -> None:
     """Parse in a child process and stream batches of rows, then the file's findings."""
     info = detect(Path(path))
     try:
-        batch: list[ReadRow] = []
+        batch = _Batch()
         sent_meta = False
-        for row in _parse_hpsctl_rows(info):
+        for piece in _pieces(info):
             if not sent_meta:
                 conn.send(("meta", info.meta))
                 sent_meta = True
-            batch.append(row)
-            if len(batch) == _BATCH:
-                conn.send(("rows", _to_wire(batch), info.bytes_read))
-                batch = []
+            batch.add(piece)
+            if batch.rows >= _BATCH:
+                conn.send(("rows", batch.wire(), info.bytes_read))
         if not sent_meta:
             conn.send(("meta", info.meta))
-        conn.send(("rows", _to_wire(batch), info.bytes_read))
+        conn.send(("rows", batch.wire(), info.bytes_read))
         conn.send(("end", info.bad_lines, info.bad_reasons, info.misplaced_samples))
     except HpsctlError as e:
         conn.send(("error", str(e)))
@@ -737,6 +949,12 @@ def _worker(path: str, conn: Any) -> None:
 
 
 def _parallel_rows(info: LogInfo) -> Iterator[ReadRow]:
+    """The rows `_worker` parses in a second process; taken a list at a time (the replaying process resumes no
+    Python generator a row)."""
+    return itertools.chain.from_iterable(_parallel_lists(info))
+
+
+def _parallel_lists(info: LogInfo) -> Iterator[list[ReadRow]]:
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork")
@@ -753,7 +971,7 @@ def _parallel_rows(info: LogInfo) -> Iterator[ReadRow]:
             tag = msg[0]
             if tag == "rows":
                 info.bytes_read = msg[2]
-                yield from _from_wire(*msg[1])
+                yield from _from_parts(msg[1])
             elif tag == "meta":
                 info.meta = msg[1]
             elif tag == "end":

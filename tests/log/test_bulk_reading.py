@@ -80,6 +80,7 @@ def _read(path: Path) -> tuple[Any, ...]:
 @pytest.mark.parametrize("name", list(DAMAGE))
 def test_chunks_read_as_every_line_one_by_one(name: str, run_log: list[str], tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(reader, "_compiled", None)  # the Python's chunks (test_reader_kernel: the C parser's)
     lines = list(run_log)
     DAMAGE[name](lines)
     path = tmp_path / "log.csv"

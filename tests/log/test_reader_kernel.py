@@ -1,0 +1,277 @@
+"""The log reader's C parser (hpsctl/log/_reader.c) against the Python reading it stands in for: the same rows.
+
+Where the install built it, hpsctl.log.reader reads a log's bytes a chunk at a time through it and hands any
+chunk with anything odd in it back to the Python, line by line; where it was not built, the Python reads the
+text. Both must give the same typed rows, bad lines, reasons, misplaced samples, progress and meta, on a clean log
+and on damaged copies of it, in process and through the reading process; and its numbers must be float()'s,
+bit for bit."""
+
+from __future__ import annotations
+
+import math
+import random
+import shutil
+import struct
+import sys
+import sysconfig
+import types
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hpsctl.core import kernel
+from hpsctl.log import reader
+from hpsctl.log.reader import CHUNK_LINES, open_rows
+from hpsctl.log.rows import COLUMNS
+from tests.conftest import hpsctl_here
+
+needs_parser = pytest.mark.skipif(reader._compiled is None, reason="the log reader's C parser is not built here")
+
+
+def _compiler() -> bool:
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    return shutil.which(cc) is not None and sys.platform != "win32"
+
+
+@pytest.mark.skipif(not _compiler(), reason="no C compiler: the install reads logs with the Python")
+def test_an_install_with_a_c_compiler_reads_logs_with_the_c_parser() -> None:
+    assert reader._compiled is not None, "setup.py did not build hpsctl/log/_reader.c: pip install -e . again"
+    assert reader._compiled.API == reader.READER_API
+
+
+def test_a_parser_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    old = types.ModuleType("hpsctl.log._reader")
+    old.API = reader.READER_API - 1  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "hpsctl.log._reader", old)
+    monkeypatch.delattr("hpsctl.log._reader", raising=False)
+    assert kernel.load_kernel("hpsctl.log._reader", reader.READER_API) is None
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    d = tmp_path_factory.mktemp("reader-kernel")
+    log = d / "run.csv"
+    r = hpsctl_here("run", "--fast", "--duration", "11", "--log", str(log), "--no-calibration", cwd=d)
+    assert r.returncode == 0, r.stderr
+    data = log.read_bytes()
+    assert data.count(b"\n") > 2 * CHUNK_LINES + 100  # three chunks
+    return data
+
+
+def _at(lines: list[bytes], kind: bytes, after: int = CHUNK_LINES + 100) -> int:
+    """The index of the first `kind` row at or after `after` lines into the file (in the second chunk)."""
+    return next(i for i in range(after, len(lines)) if lines[i].split(b",")[1:2] == [kind])
+
+
+def _cell(kind: bytes, column: int, text: bytes) -> Callable[[list[bytes]], None]:
+    def damage(lines: list[bytes]) -> None:
+        i = _at(lines, kind)
+        cells = lines[i].split(b",")
+        cells[column] = text
+        lines[i] = b",".join(cells)
+    return damage
+
+
+def _copy(kind: bytes) -> Callable[[list[bytes]], None]:
+    def damage(lines: list[bytes]) -> None:
+        i = _at(lines, kind)
+        lines.insert(i, lines[i])
+    return damage
+
+
+def _swap(lines: list[bytes]) -> None:
+    i = _at(lines, b"cmd")
+    lines[i], lines[i + 1] = lines[i + 1], lines[i]
+
+
+def _moved_up(lines: list[bytes]) -> None:
+    i = _at(lines, b"cmd")
+    lines.insert(i - 6, lines.pop(i))
+
+
+def _moved_down(lines: list[bytes]) -> None:
+    i = _at(lines, b"imu")
+    lines.insert(i + 40, lines.pop(i))
+
+
+def _field_lost(lines: list[bytes]) -> None:
+    i = _at(lines, b"cmd")
+    lines[i] = lines[i].replace(b",", b"", 1)
+
+
+def _replace(old: bytes, new: bytes, kind: bytes = b"imu", after: int = CHUNK_LINES + 100
+             ) -> Callable[[list[bytes]], None]:
+    def damage(lines: list[bytes]) -> None:
+        i = _at(lines, kind, after)
+        lines[i] = lines[i].replace(old, new, 1)
+    return damage
+
+
+def _insert(line: bytes) -> Callable[[list[bytes]], None]:
+    def damage(lines: list[bytes]) -> None:
+        lines.insert(_at(lines, b"imu"), line)
+    return damage
+
+
+def _event_with_a_comma(lines: list[bytes]) -> None:  # csv's quoting, at its neighbour's time
+    i = _at(lines, b"imu")
+    t = lines[i].split(b",")[0]
+    lines.insert(i, t + b',event,,,,,,,,,,,,,,,,,,"a, b",,,\r')
+
+
+def _at_chunk_edge(lines: list[bytes]) -> None:  # a copied sample as the first line of the third chunk
+    header = next(i for i, line in enumerate(lines) if line.startswith(b"host_time_s"))
+    i = header + 1 + 2 * CHUNK_LINES
+    i = next(k for k in range(i - 3, len(lines)) if lines[k].split(b",")[1:2] == [b"imu"])
+    lines.insert(i + 1, lines[i])
+
+
+def _cut(lines: list[bytes]) -> None:  # the last line cut mid-row, without its newline
+    lines[-2] = lines[-2][: len(lines[-2]) // 2]
+    del lines[-1]
+
+
+def _no_last_newline(lines: list[bytes]) -> None:
+    del lines[-1]
+
+
+def _lf_only(lines: list[bytes]) -> None:
+    lines[:] = [line.removesuffix(b"\r") for line in lines]
+
+
+DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
+    "none": lambda lines: None,
+    "a copied command": _copy(b"cmd"), "a copied sample": _copy(b"imu"), "a copied status": _copy(b"status"),
+    "two rows swapped": _swap, "a command moved up": _moved_up, "a sample moved down": _moved_down,
+    "a copy at a chunk's edge": _at_chunk_edge,
+    "a field lost": _field_lost, "a count out of range": _cell(b"imu", 4, b"32768"),
+    "a sequence number out of range": _cell(b"imu", 3, b"256"), "a negative board time": _cell(b"imu", 2, b"-1"),
+    "fourteen digits": _cell(b"imu", 4, b"00000000000001"), "twelve digits": _cell(b"imu", 4, b"000000000001"),
+    "a count as 1.5": _cell(b"imu", 5, b"1.5"), "a count with a plus": _cell(b"imu", 5, b"+5"),
+    "a count -0": _cell(b"imu", 5, b"-0"),
+    "nan as the time": _cell(b"imu", 0, b"nan"), "inf as a fin": _cell(b"cmd", 14, b"inf"),
+    "1e400 as the truth": _cell(b"imu", 17, b"1e400"), "x as the rate": _cell(b"cmd", 11, b"x"),
+    "1_0 as a fin": _cell(b"cmd", 15, b"1_0"), "a space in a number": _cell(b"cmd", 15, b" 1.5"),
+    "1e-400 as the truth": _cell(b"cmd", 17, b"1e-400"), "an empty fin": _cell(b"cmd", 14, b""),
+    "a pose without its y": _cell(b"cmd", 21, b""), "a pose without its x": _cell(b"cmd", 20, b""),
+    "a ninth-column value on a sample": _cell(b"imu", 12, b"x"),
+    "a quote": _replace(b",imu,", b',"imu",'), "bytes that are not UTF-8": _replace(b",imu,", b",im\xff\xfe,"),
+    "a replacement character": _replace(b",imu,", b",imu\xef\xbf\xbd,"), "a NUL byte": _replace(b",imu,", b",i\x00u,"),
+    "a lone carriage return": _replace(b",imu,", b",imu\r,", after=2 * CHUNK_LINES + 100),  # chunk 2 parsed
+    "a blank line": _insert(b"\r"),
+    "an unknown kind": _replace(b",imu,", b",imx,"), "a HELLO later on": _replace(b",status,", b",hello,", b"status"),
+    "an event with a comma": _event_with_a_comma,
+    "a bad status frame": _cell(b"status", 19, b"00ff"),
+    "the last line cut": _cut, "no newline at the end": _no_last_newline, "lines ending in LF alone": _lf_only,
+}
+
+
+# the damage that leaves every line readable (float() and int() take those cells; a status's copy is no fault)
+CLEAN = ("none", "lines ending in LF alone", "twelve digits", "a count -0", "1_0 as a fin", "a space in a number",
+         "1e-400 as the truth", "a pose without its x", "a ninth-column value on a sample", "a count with a plus",
+         "an event with a comma", "a copied status", "a quote")
+
+
+def _read(path: Path, *, parallel: bool = False) -> tuple[Any, ...]:
+    info, rows = open_rows(path, parallel=parallel)
+    if parallel:
+        rows = reader._parallel_rows(info)
+    got = list(rows)
+    return ([(type(row), row) for row in got], [type(getattr(row, "sample", None)) for row in got],
+            [type(getattr(row, "true_pose", None)) for row in got],
+            [tuple(map(type, row)) for row in got],  # None where the Python gives None, floats where floats
+            info.bad_lines, info.bad_reasons, info.misplaced_samples, info.bytes_read, info.meta)
+
+
+def _damaged(run_log: bytes, name: str, tmp_path: Path) -> Path:
+    lines = run_log.split(b"\n")
+    DAMAGE[name](lines)
+    path = tmp_path / "log.csv"
+    path.write_bytes(b"\n".join(lines))
+    return path
+
+
+@needs_parser
+@pytest.mark.parametrize("name", list(DAMAGE))
+def test_the_c_parser_reads_as_the_python(name: str, run_log: bytes, tmp_path: Path,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    path = _damaged(run_log, name, tmp_path)
+    parsed: list[bool] = []  # each chunk the C parser read: whether RowOrder let it through at once
+    push_parsed = reader.RowOrder.push_parsed
+
+    def counted(self: reader.RowOrder, *args: Any) -> Any:
+        out = push_parsed(self, *args)
+        parsed.append(out is not None)
+        return out
+
+    monkeypatch.setattr(reader.RowOrder, "push_parsed", counted)
+    compiled = _read(path)
+    assert any(parsed), "the C parser read no chunk"
+    monkeypatch.setattr(reader, "_compiled", None)
+    python = _read(path)
+    assert compiled == python
+    assert bool(python[4]) == (name not in CLEAN), python[4:6]
+
+
+@needs_parser
+@pytest.mark.parametrize("name", ["none", "a copied sample", "bytes that are not UTF-8", "the last line cut"])
+def test_the_reading_process_sends_what_it_parsed(name: str, run_log: bytes, tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Its chunks cross the pipe as bytes, their rows made in the replaying process: the same rows."""
+    path = _damaged(run_log, name, tmp_path)
+    parallel = _read(path, parallel=True)
+    assert parallel == _read(path)
+    monkeypatch.setattr(reader, "_compiled", None)
+    assert parallel == _read(path)
+
+
+def _chunk_floats(texts: list[str]) -> list[float]:
+    """Each text as a command row's port fin, parsed by the C parser."""
+    assert reader._compiled is not None
+    header = COLUMNS
+    columns = reader._Columns(list(header))
+    layout = columns.layout()
+    lines = []
+    for k, text in enumerate(texts):
+        cells = [""] * len(header)
+        cells[header.index("host_time_s")], cells[header.index("kind")] = str(k), "cmd"
+        cells[header.index("port_deg")], cells[header.index("starboard_deg")] = text, "0.0"
+        lines.append(",".join(cells) + "\r\n")
+    data = "".join(lines).encode()
+    chunk = reader._compiled.parse(data, 0, len(data), layout)
+    assert type(chunk) is tuple, texts
+    return [row.port_deg for row in reader._compiled.rows(chunk, 0, len(texts))]
+
+
+@needs_parser
+def test_its_numbers_are_floats_bits(run_log: bytes) -> None:
+    """float()'s double, bit for bit: every number cell of a log, and the reprs of random doubles of every
+    exponent (17 digits, subnormals, the largest), and decimal texts a repr would not give."""
+    rng = random.Random(20261225)
+    texts = [cell.decode() for line in run_log.split(b"\n") if b",cmd," in line or b",imu," in line
+             for cell in line.rstrip(b"\r").split(b",")[10:] if cell and not cell[:1].isalpha()]  # not the states
+    doubles = [struct.unpack("<d", struct.pack("<Q", rng.getrandbits(64)))[0] for _ in range(4000)]
+    texts += [repr(x) for x in doubles if math.isfinite(x)]
+    texts += [repr(rng.uniform(-1, 1)) for _ in range(2000)] + ["5e-324", "2.2250738585072014e-308",
+              "1.7976931348623157e308", "-0.0", "0.1", "9007199254740993", "1e23", "8.98846567431158e307",
+              "2.4703282292062328e-324", "0.500000000000000166533453693773481063544750213", "1.", ".5"]
+    for start in range(0, len(texts), CHUNK_LINES):
+        part = texts[start:start + CHUNK_LINES]
+        got = _chunk_floats(part)
+        assert [struct.pack("<d", x) for x in got] == [struct.pack("<d", float(t)) for t in part]
+
+
+@needs_parser
+def test_it_leaves_to_the_python_what_float_takes_otherwise() -> None:
+    """Cells that float() reads, or refuses, in ways a repr never needs: the chunk is the Python's."""
+    assert reader._compiled is not None
+    for text in ["nan", "inf", "1e400", "-1e400", "1_0", " 1", "+1", "0x10", "1e", "e5", "-", "", "1.5.5",
+                 "9" * 60]:
+        header = COLUMNS
+        cells = [""] * len(header)
+        cells[0], cells[1], cells[14], cells[15] = "1.0", "cmd", text, "0.0"
+        data = (",".join(cells) + "\r\n").encode()
+        assert reader._compiled.parse(data, 0, len(data), reader._Columns(list(header)).layout()) == \
+            reader._compiled.ODD, text

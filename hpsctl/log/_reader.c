@@ -30,7 +30,7 @@
 #define ODD 0
 #define LONE_CR 1
 
-enum { IMU = 0, CMD = 1, STATUS = 3, EVENT = 4 }; /* reader.py's _WIRE_TYPES codes */
+enum { IMU = 0, CMD = 1, OTHER = 2 }; /* a row's code: a sample, a command, or a status or event the Python read */
 enum { HAS_ROLL = 1, HAS_RATE = 2, HAS_SP = 4, HAS_TRUTH = 8, HAS_EXCITE = 16, HAS_POSE = 32 };
 
 typedef struct {
@@ -298,7 +298,7 @@ static int read_line(const char *p, const char *end, const Layout *L, Chunk *k) 
         got = PyList_Append(k->others, line);
         Py_DECREF(line);
         if (got) return -1;
-        k->codes[row] = cell_is(&c, L->kind, "status") ? STATUS : EVENT;
+        k->codes[row] = OTHER;
     } else {
         return 0; /* a HELLO (its verdict depends on the one before), or a kind hpsctl does not write */
     }
@@ -439,14 +439,14 @@ static int view(PyObject *chunk, View *v) {
     if (PyBytes_GET_SIZE(parts[1]) != v->n || PyBytes_GET_SIZE(parts[2]) != v->n * (Py_ssize_t)sizeof(double)
         || PyBytes_GET_SIZE(parts[3]) % (Py_ssize_t)sizeof(ImuRecord) != 0
         || PyBytes_GET_SIZE(parts[4]) % (Py_ssize_t)sizeof(CmdRecord) != 0) goto bad;
-    Py_ssize_t counted[5] = {0};
+    Py_ssize_t counted[3] = {0};
     for (Py_ssize_t i = 0; i < v->n; i++) {
         unsigned char code = (unsigned char)v->codes[i];
-        if (code > EVENT || code == 2) goto bad;
+        if (code > OTHER) goto bad;
         counted[code]++;
     }
     if (counted[IMU] != v->n_imu || counted[CMD] != v->n_cmd
-        || counted[STATUS] + counted[EVENT] != PyList_GET_SIZE(v->others)) goto bad;
+        || counted[OTHER] != PyList_GET_SIZE(v->others)) goto bad;
     for (Py_ssize_t i = 0; i < v->n_cmd; i++) {
         if ((Py_ssize_t)v->cmd[i].state >= PyList_GET_SIZE(v->states)) goto bad;
     }
@@ -595,9 +595,9 @@ static PyObject *rows(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "start and stop must lie within the chunk");
         return NULL;
     }
-    Py_ssize_t at[5] = {0};
+    Py_ssize_t at[3] = {0};
     for (Py_ssize_t i = 0; i < start; i++) at[(unsigned char)v.codes[i]]++;
-    Py_ssize_t other = at[STATUS] + at[EVENT];
+    Py_ssize_t other = at[OTHER];
     PyObject *out = PyList_New(stop - start);
     if (out == NULL) return NULL;
     for (Py_ssize_t i = start; i < stop; i++) {

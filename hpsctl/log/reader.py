@@ -324,7 +324,7 @@ class _Reading:
         while True:
             end = kernel.chunk_end(buf, pos, CHUNK_LINES)
             if end < 0 and not eof:
-                more = raw.read(BLOCK_BYTES)
+                more = raw.read(max(BLOCK_BYTES, len(buf) - pos))  # doubling: a line of megabytes is read in O(n)
                 base, buf, pos, eof = base + pos, buf[pos:] + more, 0, not more
                 continue
             if end < 0:

@@ -109,9 +109,9 @@ def _replace(old: bytes, new: bytes, kind: bytes = b"imu", after: int = CHUNK_LI
     return damage
 
 
-def _insert(line: bytes) -> Callable[[list[bytes]], None]:
+def _insert(line: bytes, after: int = CHUNK_LINES + 100) -> Callable[[list[bytes]], None]:
     def damage(lines: list[bytes]) -> None:
-        lines.insert(_at(lines, b"imu"), line)
+        lines.insert(_at(lines, b"imu", after), line)
     return damage
 
 
@@ -126,6 +126,22 @@ def _at_chunk_edge(lines: list[bytes]) -> None:  # a copied sample as the first 
     i = header + 1 + 2 * CHUNK_LINES
     i = next(k for k in range(i - 3, len(lines)) if lines[k].split(b",")[1:2] == [b"imu"])
     lines.insert(i + 1, lines[i])
+
+
+def _moved_to_a_chunk_edge(lines: list[bytes]) -> None:  # a sample moved down to the third chunk's first line
+    header = next(i for i, line in enumerate(lines) if line.startswith(b"host_time_s"))
+    edge = header + 1 + 2 * CHUNK_LINES
+    i = next(k for k in range(edge - 40, edge) if lines[k].split(b",")[1:2] == [b"imu"])
+    lines.insert(edge, lines.pop(i))  # the chunks' lines stay where they were: the second one lacks a sample
+
+
+def _board_clock_wraps(lines: list[bytes]) -> None:  # the board's microseconds pass 2**32 in the second chunk
+    wrap_at = int(lines[_at(lines, b"imu")].split(b",")[2])
+    for i, line in enumerate(lines):
+        cells = line.split(b",")
+        if cells[1:2] == [b"imu"]:
+            cells[2] = b"%d" % ((int(cells[2]) - wrap_at) % 2**32)
+            lines[i] = b",".join(cells)
 
 
 def _cut(lines: list[bytes]) -> None:  # the last line cut mid-row, without its newline
@@ -145,7 +161,15 @@ DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
     "none": lambda lines: None,
     "a copied command": _copy(b"cmd"), "a copied sample": _copy(b"imu"), "a copied status": _copy(b"status"),
     "two rows swapped": _swap, "a command moved up": _moved_up, "a sample moved down": _moved_down,
-    "a copy at a chunk's edge": _at_chunk_edge,
+    "a copy at a chunk's edge": _at_chunk_edge, "a sample moved down to a chunk's edge": _moved_to_a_chunk_edge,
+    "the board's clock wrapping": _board_clock_wraps,
+    "a command without its roll": _cell(b"cmd", 10, b""), "a command without its truth": _cell(b"cmd", 17, b""),
+    "a quoted state": _cell(b"cmd", 16, b'"active"'), "a quoted event": _replace(b",data fresh: control on,",
+                                                                                 b',"data fresh: control on",',
+                                                                                 b"event", after=0),
+    "thirteen digits": _cell(b"imu", 4, b"0000000000001"),
+    # more than two chunks of lines to the text reading, in the C parser's third chunk: its progress is the text's
+    "a run of lone carriage returns": _insert(b"\r" * 2200, after=2 * CHUNK_LINES + 100),
     "a field lost": _field_lost, "a count out of range": _cell(b"imu", 4, b"32768"),
     "a sequence number out of range": _cell(b"imu", 3, b"256"), "a negative board time": _cell(b"imu", 2, b"-1"),
     "fourteen digits": _cell(b"imu", 4, b"00000000000001"), "twelve digits": _cell(b"imu", 4, b"000000000001"),
@@ -171,7 +195,8 @@ DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
 # the damage that leaves every line readable (float() and int() take those cells; a status's copy is no fault)
 CLEAN = ("none", "lines ending in LF alone", "twelve digits", "a count -0", "1_0 as a fin", "a space in a number",
          "1e-400 as the truth", "a pose without its x", "a ninth-column value on a sample", "a count with a plus",
-         "an event with a comma", "a copied status", "a quote")
+         "an event with a comma", "a copied status", "a quote", "the board's clock wrapping",
+         "a command without its roll", "a command without its truth", "a quoted state", "a quoted event")
 
 
 def _read(path: Path, *, parallel: bool = False) -> tuple[Any, ...]:
@@ -213,6 +238,8 @@ def test_the_c_parser_reads_as_the_python(name: str, run_log: bytes, tmp_path: P
     python = _read(path)
     assert compiled == python
     assert bool(python[4]) == (name not in CLEAN), python[4:6]
+    if name in CLEAN:  # every chunk it read let through at once (the first, with the HELLO, is the Python's)
+        assert all(parsed), parsed
 
 
 @needs_parser

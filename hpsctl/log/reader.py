@@ -208,14 +208,16 @@ def _hello_row(raw: bytes, verdict_text: str, previous: p.Hello | None) -> tuple
     return frame, HelloVerdict(verdict_text)
 
 
-def _parse_hpsctl_rows(info: LogInfo) -> Iterator[ReadRow]:
-    """The log's rows in file order, as `_pieces` gives them, a parsed chunk's made where they are taken."""
+def _parse_hpsctl_rows(info: LogInfo) -> Generator[ReadRow, None, None]:
+    """The log's rows in file order, as `_pieces` gives them, a parsed chunk's made where they are taken. A
+    generator (its caller closes it to close the file), delegating to a chain of lists: no frame resumed a row."""
     kernel = _compiled
     pieces = _pieces(info)
     if kernel is None:
-        return itertools.chain.from_iterable(pieces)  # type: ignore[arg-type]
+        yield from itertools.chain.from_iterable(pieces)
+        return
     rows = kernel.rows
-    return itertools.chain.from_iterable(rows(p.chunk, 0, p.stop) if isinstance(p, _Run) else p for p in pieces)
+    yield from itertools.chain.from_iterable(rows(p.chunk, 0, p.stop) if isinstance(p, _Run) else p for p in pieces)
 
 
 class _Run(NamedTuple):
@@ -925,8 +927,10 @@ def _from_parts(parts: list[tuple[Any, ...]]) -> Iterator[list[ReadRow]]:
             yield _from_wire(*part[1])
 
 
-def _worker(path: str, conn: Any) -> None:
-    """Parse in a child process and stream batches of rows, then the file's findings."""
+def _worker(path: str, conn: Any, parents_end: Any) -> None:
+    """Parse in a child process and stream batches of rows, then the file's findings; ended at once when the
+    replaying process stops reading (its end of the pipe closed here too, a send finds no reader)."""
+    parents_end.close()
     info = detect(Path(path))
     try:
         batch = _Batch()
@@ -944,22 +948,28 @@ def _worker(path: str, conn: Any) -> None:
         conn.send(("end", info.bad_lines, info.bad_reasons, info.misplaced_samples))
     except HpsctlError as e:
         conn.send(("error", str(e)))
+    except BrokenPipeError:
+        pass  # the replay ended first (an error of its own, or Ctrl-C): nobody wants the rest
     finally:
         conn.close()
 
 
-def _parallel_rows(info: LogInfo) -> Iterator[ReadRow]:
-    """The rows `_worker` parses in a second process; taken a list at a time (the replaying process resumes no
-    Python generator a row)."""
-    return itertools.chain.from_iterable(_parallel_lists(info))
+def _parallel_rows(info: LogInfo) -> Generator[ReadRow, None, None]:
+    """The rows `_worker` parses in a second process, taken a list at a time. A generator: closing it ends the
+    process (replay's cleanup closes it: a process left to the interpreter's exit is killed mid-send)."""
+    lists = _parallel_lists(info)
+    try:
+        yield from itertools.chain.from_iterable(lists)
+    finally:
+        lists.close()
 
 
-def _parallel_lists(info: LogInfo) -> Iterator[list[ReadRow]]:
+def _parallel_lists(info: LogInfo) -> Generator[list[ReadRow], None, None]:
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_worker, args=(str(info.path), send), daemon=True)
+    proc = ctx.Process(target=_worker, args=(str(info.path), send, recv), daemon=True)
     proc.start()
     send.close()
     try:

@@ -9,13 +9,15 @@ bit for bit."""
 from __future__ import annotations
 
 import math
+import multiprocessing
 import random
 import shutil
 import struct
 import sys
 import sysconfig
+import time
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from pathlib import Path
 from typing import Any
 
@@ -302,3 +304,21 @@ def test_it_leaves_to_the_python_what_float_takes_otherwise() -> None:
         data = (",".join(cells) + "\r\n").encode()
         assert reader._compiled.parse(data, 0, len(data), reader._Columns(list(header)).layout()) == \
             reader._compiled.ODD, text
+
+
+def test_a_replay_that_stops_early_ends_the_reading_process(run_log: bytes, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch,
+                                                           capfd: pytest.CaptureFixture[str]) -> None:
+    """Closing the rows (replay's cleanup, after an error of its own) ends the reading process at once, without a
+    traceback: it was left blocked on a full pipe, then killed mid-send by the interpreter's exit."""
+    monkeypatch.setattr(reader, "PARALLEL_FROM_BYTES", 0)
+    path = tmp_path / "log.csv"
+    path.write_bytes(run_log * 2)  # more than a pipe holds: the process blocks in a send
+    _, rows = open_rows(path)
+    assert isinstance(rows, Generator)
+    next(rows)
+    started = time.monotonic()
+    rows.close()
+    assert time.monotonic() - started < 2.0
+    assert multiprocessing.active_children() == []
+    assert "Traceback" not in capfd.readouterr().err

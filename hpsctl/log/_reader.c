@@ -19,6 +19,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -106,25 +107,59 @@ typedef struct {
 
 static int is_digit(char c) { return c >= '0' && c <= '9'; }
 
+/* The powers of ten a double holds exactly */
+static const double EXACT_TENS[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                                    1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+#define EXACT_MANTISSA (1ULL << 53) /* every integer up to it is a double */
+/* one rounding an operation (no x87 extended precision, which would round twice): else no fast path */
+#define FAST_PATH (FLT_EVAL_METHOD == 0)
+
+/* A cell's decimal digits as an integer and a power of ten, as far as a double holds them exactly */
+typedef struct {
+    uint64_t mantissa;
+    int exact;          /* the mantissa is every digit's (none past EXACT_MANTISSA) */
+    Py_ssize_t scale;   /* the digits after the point, less the exponent (while it is short) */
+} Decimal;
+
+static void take_digit(Decimal *d, char c) {
+    unsigned digit = (unsigned)(c - '0');
+    if (d->mantissa > (EXACT_MANTISSA - digit) / 10) d->exact = 0;
+    else d->mantissa = d->mantissa * 10 + digit;
+}
+
 /* float(cell) for a cell in a float repr's form (sign, digits, point, exponent): 1 and *out, or 0 for any other
- * cell and for one that is not finite (the Python's _finite refuses it), -1 for an error raised */
+ * cell and for one that is not finite (the Python's _finite refuses it), -1 for an error raised. A mantissa and a
+ * power of ten that are both exact doubles give the correctly rounded result in one multiplication or division
+ * (Clinger's fast path: the bits PyOS_string_to_double gives); any other cell goes to PyOS_string_to_double. */
 static int cell_float(const char *p, Py_ssize_t len, double *out) {
     if (len == 0 || len >= MAX_CELL) return 0;
     Py_ssize_t i = 0, digits = 0;
-    if (p[0] == '-') i++;
-    for (; i < len && is_digit(p[i]); i++) digits++;
+    Decimal d = {0, 1, 0};
+    int negative = p[0] == '-';
+    if (negative) i++;
+    for (; i < len && is_digit(p[i]); i++, digits++) take_digit(&d, p[i]);
     if (i < len && p[i] == '.') {
-        for (i++; i < len && is_digit(p[i]); i++) digits++;
+        for (i++; i < len && is_digit(p[i]); i++, digits++, d.scale++) take_digit(&d, p[i]);
     }
     if (digits == 0) return 0;
     if (i < len && (p[i] == 'e' || p[i] == 'E')) {
         i++;
+        int exponent_negative = i < len && p[i] == '-';
         if (i < len && (p[i] == '+' || p[i] == '-')) i++;
-        Py_ssize_t exponent_digits = 0;
-        for (; i < len && is_digit(p[i]); i++) exponent_digits++;
+        Py_ssize_t exponent_digits = 0, exponent = 0;
+        for (; i < len && is_digit(p[i]); i++, exponent_digits++) {
+            if (exponent < 1000) exponent = exponent * 10 + (p[i] - '0');
+        }
         if (exponent_digits == 0) return 0;
+        d.scale += exponent_negative ? exponent : -exponent;
     }
     if (i != len) return 0;
+    if (FAST_PATH && d.exact && d.scale >= -22 && d.scale <= 22) {
+        double x = (double)d.mantissa;
+        x = d.scale >= 0 ? x / EXACT_TENS[d.scale] : x * EXACT_TENS[-d.scale];
+        *out = negative ? -x : x;
+        return 1;
+    }
     char text[MAX_CELL];
     memcpy(text, p, (size_t)len);
     text[len] = '\0';

@@ -286,6 +286,15 @@ def test_its_numbers_are_floats_bits(run_log: bytes) -> None:
     texts += [repr(rng.uniform(-1, 1)) for _ in range(2000)] + ["5e-324", "2.2250738585072014e-308",
               "1.7976931348623157e308", "-0.0", "0.1", "9007199254740993", "1e23", "8.98846567431158e307",
               "2.4703282292062328e-324", "0.500000000000000166533453693773481063544750213", "1.", ".5"]
+    # about the fast path's edges: mantissas up to 2**54 (exact up to 2**53), powers of ten past the exact 1e22
+    for _ in range(4000):
+        digits, exponent = str(rng.randrange(2**54 >> rng.randrange(54))), rng.randint(-26, 26)
+        point = rng.randrange(len(digits) + 1)
+        sign = "-" if rng.random() < 0.3 else ""
+        texts.append(f"{sign}{digits[:point] or '0'}.{digits[point:] or '0'}" if rng.random() < 0.5 else
+                     f"{sign}{digits}e{exponent}")
+    texts += ["9007199254740992", "9007199254740992e22", "9007199254740993e-22", "1e22", "1e-22", "1e-23",
+              "0.0000000000000000000001", "4503599627370497.5", "-0e5", "0e-400", "1e0300", "7e-0022"]
     for start in range(0, len(texts), CHUNK_LINES):
         part = texts[start:start + CHUNK_LINES]
         got = _chunk_floats(part)

@@ -9,8 +9,9 @@
  * (a HELLO, a bad cell, a byte that is not ASCII, a cell that float() would still take, such as "1_0") returns
  * ODD and the Python reads the chunk, naming every bad line; a carriage return that does not end a line returns
  * LONE_CR, since the text reading splits lines there. The numbers are the ones float() and int() give: float()
- * is PyOS_string_to_double on the cell (the same correctly rounded conversion), and the checks are the Python's
- * (finite, the counts' ranges, at most 12 characters to an integer).
+ * is PyOS_string_to_double on the cell (the same correctly rounded conversion), or, where the digits and the power
+ * of ten are exact doubles, the one correctly rounded operation that conversion's result is (cell_float); the
+ * checks are the Python's (finite, the counts' ranges, at most 12 characters to an integer).
  *
  * A parsed chunk is a tuple of bytes (each row's kind, its host time, the samples' and the commands' records)
  * with the distinct command states and the lines of the status and event rows, which the Python reads. It

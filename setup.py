@@ -1,10 +1,12 @@
-"""The simulator's C kernel at every install, and the optional compilation of the pure layers with mypyc.
+"""The C kernels at every install, and the optional compilation of the pure layers with mypyc.
 
-Every install, editable ones too, builds hpsctl/sim/_kernel.c (the simulated board's plant and IMU, loaded by
-hpsctl/sim/kernel.py; docs/benchmarks.md, "The simulator's kernel") and hpsctl/core/_kernel.c (the station's
-estimator, loaded by hpsctl/core/kernel.py; "The station's kernel"). Each is a module of its own that no .py
-shadows, so an editable install can have it; where no C compiler works the build says so and the simulator and
-the station run their Python, which gives the same numbers, only slower.
+Every install, editable ones too, builds hpsctl/sim/_kernel.c (the simulated board: its plant, IMU, firmware's
+plain iterations; loaded by hpsctl/sim/kernel.py; docs/benchmarks.md, "The simulator's kernel"),
+hpsctl/core/_kernel.c (the station's estimator with its scaling, the cascade controller, the board clock and the
+sample sequence; loaded by hpsctl/core/kernel.py; "The station's kernel") and hpsctl/log/_reader.c (the log
+reader's bulk parse of a chunk's lines, loaded by hpsctl/log/reader.py). Each is a module of its own that no .py
+shadows, so an editable install can have it; where no C compiler works the build says so and the simulator, the
+station and the reader run their Python, which gives the same numbers, only slower.
 
     HPSCTL_COMPILE=1 pip install .
 

@@ -459,7 +459,10 @@ def _number_problem(value: Any, tp: type, meta: typing.Mapping[str, Any]) -> str
         return f"expected {_describe(meta)}"
     if tp is int and not (isinstance(value, int) or float(value).is_integer()):
         return "expected a whole number"
-    out = tp(value)
+    try:
+        out = tp(value)
+    except OverflowError:  # an integer past a double's range, which TOML and a log's meta may hold
+        return f"expected {_describe(meta)}"
     if isinstance(out, float) and not math.isfinite(out):
         return "expected a finite number"
     if "options" in meta and out not in meta["options"]:

@@ -125,6 +125,14 @@ def test_a_lever_arm_in_millimetres_is_refused_with_the_unit() -> None:
         load_config(overrides=["sim.sensor.gyro_bias_dps=[0, 0, nan]"])
 
 
+def test_an_integer_past_a_doubles_range_is_refused_in_one_line() -> None:
+    """float(10**400) raises OverflowError: it was a traceback from `--set`, a config file or a log's meta."""
+    with pytest.raises(HpsctlError, match=r"item 3 is 1000.*: expected a number from -100 to 100 deg/s"):
+        load_config(overrides=["sim.sensor.gyro_bias_dps=[0, 0, 1" + "0" * 400 + "]"])
+    with pytest.raises(HpsctlError, match=r"vehicle.mass_kg.*expected a number from 0.1 to 5000 kg"):
+        load_config(overrides=["vehicle.mass_kg=1" + "0" * 400])
+
+
 @pytest.mark.parametrize("text", ["a = " + "[" * 5000 + "]" * 5000 + "\n",
                                   "a = " + "{b = " * 3000 + "1" + "}" * 3000 + "\n",
                                   "[" + ".".join(["a"] * 5000) + "]\nx = 1\n"])

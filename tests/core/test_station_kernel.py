@@ -59,24 +59,27 @@ def test_a_kernel_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch
 
 def test_an_edited_kernel_source_is_named_at_start(tmp_path: Path) -> None:
     """`hpsctl` warns at start of a .c edited after its build (hpsctl.commands.entry): core/ is among the folders
-    it looks in."""
-    core = tmp_path / "core"
-    core.mkdir()
-    (core / "_kernel.c").write_text("")
-    os.utime(core / "_kernel.c", (1010.0, 1010.0))
-    (core / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
-    os.utime(core / f"_kernel{EXTENSION_SUFFIXES[0]}", (1000.0, 1000.0))
-    assert stale_compiled(str(tmp_path)) == [str(core / "_kernel.c")]
+    it looks in, and so is log/, which mypyc does not compile (the reader's kernel)."""
+    sources = []
+    for folder, name in (("core", "_kernel"), ("log", "_reader")):
+        (tmp_path / folder).mkdir()
+        for path, at_s in ((tmp_path / folder / f"{name}.c", 1010.0),
+                           (tmp_path / folder / f"{name}{EXTENSION_SUFFIXES[0]}", 1000.0)):
+            path.write_bytes(b"")
+            os.utime(path, (at_s, at_s))
+        sources.append(str(tmp_path / folder / f"{name}.c"))
+    assert stale_compiled(str(tmp_path)) == sources
 
 
 def test_a_kernel_source_without_its_build_is_named(tmp_path: Path) -> None:
     """A checkout installed where no compiler worked runs the Python: `hpsctl` says so at start. Not said for a
     built kernel, nor for an install without the sources (a wheel)."""
-    for folder in ("core", "sim", "log"):
+    for folder, name in (("core", "_kernel"), ("sim", "_kernel"), ("log", "_reader"), ("runtime", "_kernel")):
         (tmp_path / folder).mkdir()
-        (tmp_path / folder / "_kernel.c").write_text("")
+        (tmp_path / folder / f"{name}.c").write_text("")
     (tmp_path / "sim" / f"_kernel{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
-    assert unbuilt_kernels(str(tmp_path)) == [str(tmp_path / "core" / "_kernel.c")]
+    assert unbuilt_kernels(str(tmp_path)) == [str(tmp_path / "core" / "_kernel.c"), str(tmp_path / "log" / "_reader.c")]
+    (tmp_path / "log" / f"_reader{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
     (tmp_path / "core" / "_kernel.c").unlink()
     assert unbuilt_kernels(str(tmp_path)) == []
     assert unbuilt_kernels() == ([] if kernel.compiled is not None else [os.path.join(compiled_check.PACKAGE, "core",

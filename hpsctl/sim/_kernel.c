@@ -13,7 +13,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 5 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 6 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -237,19 +237,24 @@ static PyTypeObject RollKernelType = {
 #define MT_N 624
 #define MT_M 397
 
+/* Python's random.Random: its MT19937 words, their index, and the normal gauss keeps back */
+typedef struct {
+    uint32_t mt[MT_N];
+    int index;
+    int has_next;
+    double gauss_next;
+} Mt;
+
 typedef struct {
     PyObject_HEAD
     double m[9];  /* vehicle to board, row-major */
     double lever[3], scale[3], offset[3], bias[3];
     double gyro_noise, accel_noise, gyro_lsb, accel_lsb;
-    uint32_t mt[MT_N];
-    int index;
-    int has_next;
-    double gauss_next;
+    Mt rng;
 } ImuKernel;
 
 /* CPython's Modules/_randommodule.c, genrand_uint32 */
-static uint32_t genrand_uint32(ImuKernel *self) {
+static uint32_t genrand_uint32(Mt *self) {
     static const uint32_t mag01[2] = {0x0U, 0x9908b0dfU};
     uint32_t y, *mt = self->mt;
     if (self->index >= MT_N) {
@@ -275,13 +280,13 @@ static uint32_t genrand_uint32(ImuKernel *self) {
 }
 
 /* random.Random.random */
-static double uniform(ImuKernel *self) {
+static double uniform(Mt *self) {
     uint32_t a = genrand_uint32(self) >> 5, b = genrand_uint32(self) >> 6;
     return (a * 67108864.0 + b) * (1.0 / 9007199254740992.0);
 }
 
 /* random.Random.gauss(0.0, 1.0): Box-Muller pairs, the second normal kept for the next call */
-static double gauss(ImuKernel *self) {
+static double gauss(Mt *self) {
     double z;
     if (self->has_next) {
         z = self->gauss_next;
@@ -316,7 +321,7 @@ static int seq3(PyObject *seq, double *out, Py_ssize_t n, const char *name) {
 }
 
 /* the generator's state as random.Random.getstate gives it: (3, (624 words, index), gauss_next) */
-static int set_state(ImuKernel *self, PyObject *state) {
+static int set_state(Mt *self, PyObject *state) {
     PyObject *words, *next;
     int version;
     if (!PyArg_ParseTuple(state, "iO!O;a random.Random state", &version, &PyTuple_Type, &words, &next)) return -1;
@@ -356,10 +361,10 @@ static int ImuKernel_init(ImuKernel *self, PyObject *args, PyObject *kwds) {
         || seq3(scale, self->scale, 3, "scale") < 0 || seq3(offset, self->offset, 3, "offset") < 0
         || seq3(bias, self->bias, 3, "bias") < 0)
         return -1;
-    return set_state(self, state);
+    return set_state(&self->rng, state);
 }
 
-static PyObject *ImuKernel_getstate(ImuKernel *self, PyObject *Py_UNUSED(ignored)) {
+static PyObject *get_state(const Mt *self) {
     PyObject *words = PyTuple_New(MT_N + 1);
     if (words == NULL) return NULL;
     for (int i = 0; i < MT_N; i++) {
@@ -379,6 +384,8 @@ static PyObject *ImuKernel_getstate(ImuKernel *self, PyObject *Py_UNUSED(ignored
     if (self->has_next) return Py_BuildValue("(iNd)", 3, words, self->gauss_next);
     return Py_BuildValue("(iNO)", 3, words, Py_None);
 }
+
+static PyObject *ImuKernel_getstate(ImuKernel *self, PyObject *Py_UNUSED(ignored)) { return get_state(&self->rng); }
 
 /* sensor.py's _count: round half to even, saturated at int16; a NaN or an infinity raises as round() does */
 static int count(double x, long *out) {
@@ -425,7 +432,7 @@ static int reading(ImuKernel *self, const double *a, long *out) {
     mat_vec(self->m, f, fb);
     mat_vec(self->m, w, wb);
     double n[6];
-    for (int i = 0; i < 6; i++) n[i] = gauss(self);
+    for (int i = 0; i < 6; i++) n[i] = gauss(&self->rng);
     double gn = self->gyro_noise, an = self->accel_noise, kg = self->gyro_lsb, ka = self->accel_lsb;
     for (int i = 0; i < 3; i++) {
         if (count((wb[i] + self->bias[i] + gn * n[i]) / kg, &out[i]) < 0) return -1;
@@ -463,6 +470,39 @@ static unsigned int crc16(const unsigned char *b, size_t n) {
     return crc;
 }
 
+/* a reading's six counts as its part of an IMU frame into b (IMU_HEAD_BYTES + 2 long): its size, or -1 (an error
+ * set) for a later sample 65.536 ms or more after the one before */
+static Py_ssize_t pack_piece(const long *out, long long seq, long long t_us, long long prev_t_us, int seal,
+                             unsigned char *b) {
+    unsigned char *counts;
+    Py_ssize_t size;
+    if (prev_t_us < 0) {
+        unsigned long t = (unsigned long)(t_us & 0xFFFFFFFF);
+        b[0] = IMU_TYPE;
+        b[1] = (unsigned char)(seq & 0xFF);
+        put_u16(b + 2, t & 0xFFFF);
+        put_u16(b + 4, t >> 16);
+        counts = b + 6;
+        size = IMU_HEAD_BYTES;
+    } else {
+        long long dt = (t_us - prev_t_us) & 0xFFFFFFFF;
+        if (dt > 0xFFFF) {
+            PyErr_SetString(PyExc_ValueError, "batched samples must be < 65.536 ms apart");
+            return -1;
+        }
+        put_u16(b, (unsigned long)dt);
+        counts = b + 2;
+        size = IMU_NEXT_BYTES;
+        seal = 0;
+    }
+    for (int i = 0; i < 6; i++) put_u16(counts + 2 * i, (unsigned long)(out[i] & 0xFFFF));
+    if (seal) {
+        put_u16(b + size, crc16(b, (size_t)size));
+        size += 2;
+    }
+    return size;
+}
+
 /* piece(roll, pitch, w0, w1, w2, wdot0, wdot1, wdot2, centripetal, seq, t_us, prev_t_us, seal) -> bytes: one
  * reading as its part of an IMU frame (ImuSensor.piece): a frame's head (prev_t_us < 0) or a later sample (its
  * time step from prev_t_us); with seal, a head made a whole one-sample frame (its CRC appended) */
@@ -479,33 +519,9 @@ static PyObject *ImuKernel_piece(ImuKernel *self, PyObject *const *args, Py_ssiz
     int seal = PyObject_IsTrue(args[12]);
     if (PyErr_Occurred() || seal < 0 || reading(self, a, out) < 0) return NULL;
     unsigned char b[IMU_HEAD_BYTES + 2];
-    unsigned char *counts;
-    size_t size;
-    if (prev_t_us < 0) {
-        unsigned long t = (unsigned long)(t_us & 0xFFFFFFFF);
-        b[0] = IMU_TYPE;
-        b[1] = (unsigned char)(seq & 0xFF);
-        put_u16(b + 2, t & 0xFFFF);
-        put_u16(b + 4, t >> 16);
-        counts = b + 6;
-        size = IMU_HEAD_BYTES;
-    } else {
-        long long dt = (t_us - prev_t_us) & 0xFFFFFFFF;
-        if (dt > 0xFFFF) {
-            PyErr_SetString(PyExc_ValueError, "batched samples must be < 65.536 ms apart");
-            return NULL;
-        }
-        put_u16(b, (unsigned long)dt);
-        counts = b + 2;
-        size = IMU_NEXT_BYTES;
-        seal = 0;
-    }
-    for (int i = 0; i < 6; i++) put_u16(counts + 2 * i, (unsigned long)(out[i] & 0xFFFF));
-    if (seal) {
-        put_u16(b + size, crc16(b, size));
-        size += 2;
-    }
-    return PyBytes_FromStringAndSize((const char *)b, (Py_ssize_t)size);
+    Py_ssize_t size = pack_piece(out, seq, t_us, prev_t_us, seal, b);
+    if (size < 0) return NULL;
+    return PyBytes_FromStringAndSize((const char *)b, size);
 }
 
 static PyMethodDef ImuKernel_methods[] = {
@@ -551,6 +567,548 @@ static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
     return Py_BuildValue("(ikll)", (int)b[1], counter, get_i16(b + 6), get_i16(b + 8));
 }
 
+/* ---- the board's event loop ------------------------------------------------------------------------ */
+
+/* SimBoard.advance_to's iterations while each is plain: the plant's and the horizontal plane's step between
+ * events, the servo pulse with its random moment, the failsafe's poll, a sample sent alone as a whole IMU frame,
+ * and host frames that are unsigned COMMANDs the session's holder applies. An iteration with anything else in it
+ * (STATUS, HEALTH, HELLO, a batch, an OPEN, a refusal, a key, the divers' hold, a pose, a script's next span, the
+ * integrator's stiffness check or a divergence) is handed back before it starts, and the board's Python runs it:
+ * the firmware's rules other than a plain COMMAND's stay hps_core.cpp's twin in firmware.py alone. Every value is
+ * read from the board's objects at the call and written back at its end: the Python sees the same state. */
+
+#define NEVER INT64_MAX
+#define CDEG_LIMIT 9000  /* protocol.CDEG_LIMIT */
+#define COMMAND_NEUTRAL 0x01
+#define COMMAND_CLOSE 0x02
+#define DEG_RAD (M_PI / 180.0)
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *plant, *surge, *horizontal, *inbox, *truth, *power_script, *rudder_script;
+    RollKernel *roll;
+    ImuKernel *imu;
+    Mt rng; /* the disturbance's generator (SimBoard._rng_disturb's, carried over) */
+    double odr_hz, disturb_a, sigma, torque_per_w, ripple, pedal, list_moment, list_step, list_step_at, release_s;
+    double max_substep, servo_rate;
+    double mass, gm, yaw_inertia, arm, rudders, stall, half_rho_s_a;
+    int heel_free;
+    long long servo_period_us;
+} BoardKernel;
+
+/* the state one call works on: read from the board's objects, written back to them */
+typedef struct {
+    long long t_us, boot_us, clock_start_us, periods, next_sample, next_servo, next_status, next_health, next_hello,
+        flush_at;
+    double servo_port, servo_stbd, random_moment, pilot_power, pilot_rudder; /* a pilot's NaN: the script's */
+    double port, stbd, roll, rate, y1, y2, speed, checked_speed;
+    double x, y, heading, turn_rate, turn_accel, rudder_deg;
+    double power_from, power_until, power_value, rudder_from, rudder_until, rudder_value;
+    long long port_cdeg, stbd_cdeg, last_counter, applied_counter, last_valid_us, session_frame_us, failsafe_us,
+        fin_limit;
+    int commanded, failsafe, override, session, key_error;
+    PyObject *core, *session_origin;
+} Board;
+
+static PyObject *N_t_us, *N_boot_us, *N_clock_start_us, *N_periods, *N_next_sample_us, *N_next_servo_us,
+    *N_next_status_us, *N_next_health_us, *N_next_hello_us, *N_flush_at_us, *N_servo_port_rad, *N_servo_stbd_rad,
+    *N_random_moment, *N_pilot_power_w, *N_pilot_rudder_deg, *N_pose_deg, *N_host_connected, *N_batch,
+    *N_batch_size, *N_core, *N_port_rad, *N_starboard_rad, *N_roll_rad, *N_rate_rad_s, *N_lift_lag_n_m,
+    *N_checked_speed_m_s, *N_speed_m_s, *N_x_m, *N_y_m, *N_heading_rad, *N_turn_rate_rad_s, *N_turn_accel_rad_s2,
+    *N_rudder_deg, *N_from_s, *N_until_s, *N_value, *N_port_cdeg, *N_starboard_cdeg, *N_last_counter,
+    *N_applied_counter, *N_last_valid_us, *N_commanded, *N_override, *N_session, *N_session_origin,
+    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error;
+
+static int intern_names(void) {
+#define NAME(var, text) \
+    if ((var = PyUnicode_InternFromString(text)) == NULL) return -1
+    NAME(N_t_us, "t_us"); NAME(N_boot_us, "_boot_us"); NAME(N_clock_start_us, "_clock_start_us");
+    NAME(N_periods, "_periods"); NAME(N_next_sample_us, "_next_sample_us"); NAME(N_next_servo_us, "_next_servo_us");
+    NAME(N_next_status_us, "_next_status_us"); NAME(N_next_health_us, "_next_health_us");
+    NAME(N_next_hello_us, "_next_hello_us"); NAME(N_flush_at_us, "_flush_at_us");
+    NAME(N_servo_port_rad, "_servo_port_rad"); NAME(N_servo_stbd_rad, "_servo_stbd_rad");
+    NAME(N_random_moment, "_random_moment"); NAME(N_pilot_power_w, "_pilot_power_w");
+    NAME(N_pilot_rudder_deg, "_pilot_rudder_deg"); NAME(N_pose_deg, "pose_deg");
+    NAME(N_host_connected, "_host_connected"); NAME(N_batch, "_batch"); NAME(N_batch_size, "_batch_size");
+    NAME(N_core, "core"); NAME(N_port_rad, "port_rad"); NAME(N_starboard_rad, "starboard_rad");
+    NAME(N_roll_rad, "roll_rad"); NAME(N_rate_rad_s, "rate_rad_s"); NAME(N_lift_lag_n_m, "lift_lag_n_m");
+    NAME(N_checked_speed_m_s, "_checked_speed_m_s"); NAME(N_speed_m_s, "speed_m_s"); NAME(N_x_m, "x_m");
+    NAME(N_y_m, "y_m"); NAME(N_heading_rad, "heading_rad"); NAME(N_turn_rate_rad_s, "turn_rate_rad_s");
+    NAME(N_turn_accel_rad_s2, "turn_accel_rad_s2"); NAME(N_rudder_deg, "rudder_deg"); NAME(N_from_s, "_from_s");
+    NAME(N_until_s, "_until_s"); NAME(N_value, "_value"); NAME(N_port_cdeg, "port_cdeg");
+    NAME(N_starboard_cdeg, "starboard_cdeg"); NAME(N_last_counter, "last_counter");
+    NAME(N_applied_counter, "applied_counter"); NAME(N_last_valid_us, "last_valid_us");
+    NAME(N_commanded, "commanded"); NAME(N_override, "override"); NAME(N_session, "session");
+    NAME(N_session_origin, "session_origin"); NAME(N_session_frame_us, "session_frame_us");
+    NAME(N_failsafe_us, "failsafe_us"); NAME(N_fin_limit_cdeg, "fin_limit_cdeg"); NAME(N_key, "key");
+    NAME(N_key_error, "key_error");
+#undef NAME
+    return 0;
+}
+
+/* an attribute as a double (an int too); -1 with an error set */
+static int get_d(PyObject *o, PyObject *name, double *out) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return *out == -1.0 && PyErr_Occurred() ? -1 : 0;
+}
+
+/* an attribute None or a float: NaN for None */
+static int get_opt_d(PyObject *o, PyObject *name, double *out) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    *out = v == Py_None ? NAN : PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return *out == -1.0 && PyErr_Occurred() ? -1 : 0;
+}
+
+/* an attribute that is an int, or a float time in microseconds (math.inf: NEVER) */
+static int get_ll(PyObject *o, PyObject *name, long long *out) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    if (PyFloat_Check(v)) {
+        double d = PyFloat_AS_DOUBLE(v);
+        *out = isinf(d) && d > 0 ? NEVER : (long long)d;
+    } else {
+        *out = PyLong_AsLongLong(v);
+    }
+    Py_DECREF(v);
+    return *out == -1 && PyErr_Occurred() ? -1 : 0;
+}
+
+static int get_bool(PyObject *o, PyObject *name, int *out) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    *out = PyObject_IsTrue(v);
+    Py_DECREF(v);
+    return *out < 0 ? -1 : 0;
+}
+
+/* an attribute is None: 1, not: 0, an error: -1 */
+static int get_none(PyObject *o, PyObject *name) {
+    PyObject *v = PyObject_GetAttr(o, name);
+    if (v == NULL) return -1;
+    int none = v == Py_None;
+    Py_DECREF(v);
+    return none;
+}
+
+static int set_obj(PyObject *o, PyObject *name, PyObject *v) {
+    if (v == NULL) return -1;
+    int r = PyObject_SetAttr(o, name, v);
+    Py_DECREF(v);
+    return r;
+}
+
+static int set_d(PyObject *o, PyObject *name, double v) { return set_obj(o, name, PyFloat_FromDouble(v)); }
+
+static int set_ll(PyObject *o, PyObject *name, long long v) { return set_obj(o, name, PyLong_FromLongLong(v)); }
+
+/* the call's state from the board's objects; 1: read, 0: the board is not in a state this loop runs, -1: error */
+static int read_board(BoardKernel *k, PyObject *board, Board *b) {
+    int none, connected;
+    long long batch_size;
+    if ((none = get_none(board, N_pose_deg)) < 1) return none;
+    if (get_bool(board, N_host_connected, &connected) < 0 || get_ll(board, N_batch_size, &batch_size) < 0) return -1;
+    PyObject *batch = PyObject_GetAttr(board, N_batch);
+    if (batch == NULL) return -1;
+    Py_ssize_t waiting = PyObject_Length(batch);
+    Py_DECREF(batch);
+    if (waiting < 0) return -1;
+    if (!connected || batch_size != 1 || waiting) return 0;
+    if (get_ll(board, N_t_us, &b->t_us) < 0 || get_ll(board, N_boot_us, &b->boot_us) < 0
+        || get_ll(board, N_clock_start_us, &b->clock_start_us) < 0 || get_ll(board, N_periods, &b->periods) < 0
+        || get_ll(board, N_next_sample_us, &b->next_sample) < 0 || get_ll(board, N_next_servo_us, &b->next_servo) < 0
+        || get_ll(board, N_next_status_us, &b->next_status) < 0
+        || get_ll(board, N_next_health_us, &b->next_health) < 0
+        || get_ll(board, N_next_hello_us, &b->next_hello) < 0 || get_ll(board, N_flush_at_us, &b->flush_at) < 0
+        || get_d(board, N_servo_port_rad, &b->servo_port) < 0 || get_d(board, N_servo_stbd_rad, &b->servo_stbd) < 0
+        || get_d(board, N_random_moment, &b->random_moment) < 0
+        || get_opt_d(board, N_pilot_power_w, &b->pilot_power) < 0
+        || get_opt_d(board, N_pilot_rudder_deg, &b->pilot_rudder) < 0)
+        return -1;
+    if (b->flush_at != NEVER) return 0;
+    PyObject *p = k->plant, *h = k->horizontal;
+    PyObject *lag = PyObject_GetAttr(p, N_lift_lag_n_m);
+    if (lag == NULL) return -1;
+    int bad = !PyTuple_Check(lag) || PyTuple_GET_SIZE(lag) != 2;
+    if (!bad) {
+        b->y1 = PyFloat_AsDouble(PyTuple_GET_ITEM(lag, 0));
+        b->y2 = PyFloat_AsDouble(PyTuple_GET_ITEM(lag, 1));
+    }
+    Py_DECREF(lag);
+    if (bad) {
+        PyErr_SetString(PyExc_TypeError, "lift_lag_n_m: two floats expected");
+        return -1;
+    }
+    if (PyErr_Occurred() || get_d(p, N_port_rad, &b->port) < 0 || get_d(p, N_starboard_rad, &b->stbd) < 0
+        || get_d(p, N_roll_rad, &b->roll) < 0 || get_d(p, N_rate_rad_s, &b->rate) < 0
+        || get_d(p, N_checked_speed_m_s, &b->checked_speed) < 0 || get_d(k->surge, N_speed_m_s, &b->speed) < 0
+        || get_d(h, N_x_m, &b->x) < 0 || get_d(h, N_y_m, &b->y) < 0 || get_d(h, N_heading_rad, &b->heading) < 0
+        || get_d(h, N_turn_rate_rad_s, &b->turn_rate) < 0 || get_d(h, N_turn_accel_rad_s2, &b->turn_accel) < 0
+        || get_d(h, N_rudder_deg, &b->rudder_deg) < 0 || get_d(k->power_script, N_from_s, &b->power_from) < 0
+        || get_d(k->power_script, N_until_s, &b->power_until) < 0
+        || get_d(k->power_script, N_value, &b->power_value) < 0
+        || get_d(k->rudder_script, N_from_s, &b->rudder_from) < 0
+        || get_d(k->rudder_script, N_until_s, &b->rudder_until) < 0
+        || get_d(k->rudder_script, N_value, &b->rudder_value) < 0)
+        return -1;
+    PyObject *c = b->core;
+    if ((none = get_none(c, N_key)) < 1) return none;
+    if (get_bool(c, N_key_error, &b->key_error) < 0 || get_ll(c, N_port_cdeg, &b->port_cdeg) < 0
+        || get_ll(c, N_starboard_cdeg, &b->stbd_cdeg) < 0 || get_ll(c, N_last_counter, &b->last_counter) < 0
+        || get_ll(c, N_applied_counter, &b->applied_counter) < 0 || get_bool(c, N_commanded, &b->commanded) < 0
+        || get_bool(c, N_override, &b->override) < 0 || get_bool(c, N_session, &b->session) < 0
+        || get_ll(c, N_session_frame_us, &b->session_frame_us) < 0 || get_ll(c, N_failsafe_us, &b->failsafe_us) < 0
+        || get_ll(c, N_fin_limit_cdeg, &b->fin_limit) < 0 || (b->failsafe = get_none(c, N_last_valid_us)) < 0)
+        return -1;
+    if (b->key_error) return 0;
+    b->last_valid_us = 0;
+    if (!b->failsafe && get_ll(c, N_last_valid_us, &b->last_valid_us) < 0) return -1;
+    return 1;
+}
+
+/* the state back into the board's objects */
+static int write_board(BoardKernel *k, PyObject *board, const Board *b) {
+    PyObject *p = k->plant, *h = k->horizontal, *c = b->core;
+    if (set_ll(board, N_t_us, b->t_us) < 0 || set_ll(board, N_periods, b->periods) < 0
+        || set_ll(board, N_next_sample_us, b->next_sample) < 0 || set_ll(board, N_next_servo_us, b->next_servo) < 0
+        || set_d(board, N_servo_port_rad, b->servo_port) < 0 || set_d(board, N_servo_stbd_rad, b->servo_stbd) < 0
+        || set_d(board, N_random_moment, b->random_moment) < 0 || set_d(p, N_port_rad, b->port) < 0
+        || set_d(p, N_starboard_rad, b->stbd) < 0 || set_d(p, N_roll_rad, b->roll) < 0
+        || set_d(p, N_rate_rad_s, b->rate) < 0 || set_obj(p, N_lift_lag_n_m, Py_BuildValue("(dd)", b->y1, b->y2)) < 0
+        || set_d(k->surge, N_speed_m_s, b->speed) < 0 || set_d(h, N_x_m, b->x) < 0 || set_d(h, N_y_m, b->y) < 0
+        || set_d(h, N_heading_rad, b->heading) < 0 || set_d(h, N_turn_rate_rad_s, b->turn_rate) < 0
+        || set_d(h, N_turn_accel_rad_s2, b->turn_accel) < 0 || set_d(h, N_rudder_deg, b->rudder_deg) < 0
+        || set_ll(c, N_port_cdeg, b->port_cdeg) < 0 || set_ll(c, N_starboard_cdeg, b->stbd_cdeg) < 0
+        || set_ll(c, N_last_counter, b->last_counter) < 0 || set_ll(c, N_applied_counter, b->applied_counter) < 0
+        || set_obj(c, N_commanded, PyBool_FromLong(b->commanded)) < 0
+        || set_ll(c, N_session_frame_us, b->session_frame_us) < 0)
+        return -1;
+    if (b->failsafe) return PyObject_SetAttr(c, N_last_valid_us, Py_None);
+    return set_ll(c, N_last_valid_us, b->last_valid_us);
+}
+
+/* SimBoard._external_moment at t_s with the pilot's power */
+static double external_moment(const BoardKernel *k, const Board *b, double t_s, double power) {
+    double heel = 0.0;
+    if (!k->heel_free) { /* Scenario.external_moment_n_m */
+        double list = k->list_moment + (t_s >= k->list_step_at ? k->list_step : 0.0);
+        heel = list != 0.0 ? list * cos(b->roll) : 0.0;
+    }
+    double propeller = power <= 0.0 || k->torque_per_w == 0.0
+                           ? 0.0
+                           : k->torque_per_w * power * (1.0 + k->ripple * sin(k->pedal * t_s));
+    double m = heel + propeller + b->random_moment;
+    return b->turn_rate != 0.0 ? m + k->mass * b->speed * b->turn_rate * k->gm : m;
+}
+
+/* HorizontalPlant.step at the surge speed, the hull rolled by roll */
+static void horizontal_step(const BoardKernel *k, Board *b, double dt, double speed, double roll) {
+    if (speed <= 0.0 || k->rudders == 0.0) {
+        b->turn_rate = b->turn_accel = 0.0;
+        return;
+    }
+    double r0 = b->turn_rate;
+    if (r0 == 0.0 && b->rudder_deg == 0.0) {
+        b->x += speed * cos(b->heading) * dt;
+        b->y += speed * sin(b->heading) * dt;
+        b->turn_accel = 0.0;
+        return;
+    }
+    double n_r = k->rudders * k->half_rho_s_a * speed * pow(k->arm, 2.0); /* HorizontalPlant.nomoto */
+    double gain = speed / k->arm, t = k->yaw_inertia / n_r;
+    double m = b->rudder_deg * DEG_RAD < k->stall ? b->rudder_deg * DEG_RAD : k->stall; /* min(stall, x) */
+    double delta = m > -k->stall ? m : -k->stall;                                    /* max(-stall, m) */
+    double a = exp(-dt / t);
+    double target = gain * delta * cos(roll);
+    double r1 = target + (r0 - target) * a;
+    b->turn_accel = (target - r1) / t;
+    if (fabs(r1) < 1e-12 && delta == 0.0) r1 = 0.0;
+    double heading = b->heading + 0.5 * (r0 + r1) * dt;
+    double mid = 0.5 * (b->heading + heading);
+    b->x += speed * cos(mid) * dt;
+    b->y += speed * sin(mid) * dt;
+    b->heading = heading;
+    b->turn_rate = r1;
+}
+
+static int in_span(double t, double from, double until) { return from <= t && t < until; }
+
+/* an inbox entry (at_us, frame, peer) due by `now`: 1 with its fields if it is an unsigned COMMAND this session's
+ * holder sends with a counter above `last`, in range, neither CLOSE nor under override (FirmwareCore's applied
+ * path); 0 for any other (the board's Python takes it) */
+static int plain_applied(const Board *b, PyObject *entry, long long last, long long now, long long *counter,
+                         int *flags, long *port, long *stbd) {
+    if (!PyTuple_Check(entry) || PyTuple_GET_SIZE(entry) != 3) return 0;
+    long long at = PyLong_AsLongLong(PyTuple_GET_ITEM(entry, 0));
+    if (at == -1 && PyErr_Occurred()) return -1;
+    if (at > now) return 0;
+    PyObject *raw = PyTuple_GET_ITEM(entry, 1);
+    if (!PyBytes_Check(raw) || PyBytes_GET_SIZE(raw) != COMMAND_BYTES) return 0;
+    const unsigned char *f = (const unsigned char *)PyBytes_AS_STRING(raw);
+    if (f[0] != COMMAND_TYPE || (f[1] & COMMAND_AUTH)) return 0;
+    if (crc16(f, COMMAND_BYTES - 2) != ((unsigned int)f[10] | ((unsigned int)f[11] << 8))) return 0;
+    if (!b->session || b->override || (f[1] & COMMAND_CLOSE)) return 0;
+    int same = PyObject_RichCompareBool(PyTuple_GET_ITEM(entry, 2), b->session_origin, Py_EQ);
+    if (same <= 0) return same;
+    *counter = (long long)f[2] | ((long long)f[3] << 8) | ((long long)f[4] << 16) | ((long long)f[5] << 24);
+    *port = get_i16(f + 6);
+    *stbd = get_i16(f + 8);
+    *flags = f[1];
+    return *counter > last && labs(*port) <= CDEG_LIMIT && labs(*stbd) <= CDEG_LIMIT;
+}
+
+/* every inbox entry due by `now` plain_applied, in turn: 1; else 0 (-1: an error) */
+static int inbox_plain(const Board *b, PyObject *inbox, long long now) {
+    Py_ssize_t n = PyObject_Length(inbox);
+    if (n < 0) return -1;
+    long long last = b->last_counter, counter;
+    int flags;
+    long port, stbd;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *entry = PySequence_GetItem(inbox, i);
+        if (entry == NULL) return -1;
+        long long at = PyTuple_Check(entry) && PyTuple_GET_SIZE(entry) == 3
+                           ? PyLong_AsLongLong(PyTuple_GET_ITEM(entry, 0)) : 0;
+        int plain = at > now ? 2 : plain_applied(b, entry, last, now, &counter, &flags, &port, &stbd);
+        Py_DECREF(entry);
+        if (PyErr_Occurred()) return -1;
+        if (plain == 2) return 1;
+        if (plain != 1) return plain;
+        last = counter;
+    }
+    return 1;
+}
+
+/* FirmwareCore._on_command's applied path, for an entry plain_applied passed */
+static void apply_command(Board *b, long long counter, int flags, long port, long stbd) {
+    long long now = b->t_us - b->boot_us;
+    b->last_counter = counter;
+    b->session_frame_us = now;
+    b->applied_counter = counter;
+    b->commanded = 1;
+    if (flags & COMMAND_NEUTRAL) {
+        b->port_cdeg = b->stbd_cdeg = 0;
+    } else {
+        long long lim = b->fin_limit;
+        b->port_cdeg = port < -lim ? -lim : port > lim ? lim : port;
+        b->stbd_cdeg = stbd < -lim ? -lim : stbd > lim ? lim : stbd;
+    }
+    b->last_valid_us = now;
+    b->failsafe = 0;
+}
+
+/* the inbox's entries due by now, applied (inbox_plain passed them) */
+static int take_commands(Board *b, PyObject *inbox) {
+    for (;;) {
+        if (PyObject_Length(inbox) <= 0) return PyErr_Occurred() ? -1 : 0;
+        PyObject *entry = PySequence_GetItem(inbox, 0);
+        if (entry == NULL) return -1;
+        long long counter;
+        int flags;
+        long port, stbd;
+        int plain = plain_applied(b, entry, b->last_counter, b->t_us, &counter, &flags, &port, &stbd);
+        Py_DECREF(entry);
+        if (plain < 0) return -1;
+        if (plain == 0) return 0; /* not due: inbox_plain saw every due one plain */
+        PyObject *gone = PyObject_CallMethod(inbox, "popleft", NULL);
+        if (gone == NULL) return -1;
+        Py_DECREF(gone);
+        apply_command(b, counter, flags, port, stbd);
+    }
+}
+
+static long long min_ll(long long a, long long b) { return a < b ? a : b; }
+
+/* the plant's step from now to nxt (a step's Python in SimBoard.advance_to): 1 done, 0 handed back (a script's
+ * next span, the hold, the stiffness check, a divergence: the Python does it), -1 error */
+static int step_to(const BoardKernel *k, Board *b, long long nxt) {
+    double t_s = (double)b->t_us * 1e-6, dt = (double)(nxt - b->t_us) * 1e-6;
+    if (t_s < k->release_s || (double)nxt * 1e-6 < k->release_s) return 0;
+    if (isnan(b->pilot_power) && !in_span(t_s, b->power_from, b->power_until)) return 0;
+    if (isnan(b->pilot_rudder) && !in_span(t_s, b->rudder_from, b->rudder_until)) return 0;
+    double power = isnan(b->pilot_power) ? b->power_value : b->pilot_power;
+    double q = ceil(dt / k->max_substep - 1e-9);
+    if (!(q < 2147483647.0)) return 0;
+    long n = q < 1.0 ? 1 : (long)q;
+    double h = dt / (double)n;
+    double st[6] = {b->port, b->stbd, b->roll, b->rate, b->y1, b->y2};
+    substeps(k->roll, n, h, k->servo_rate * h, b->servo_port, b->servo_stbd, external_moment(k, b, t_s, power),
+             b->speed, st);
+    double speed = surge_next(k->roll, dt, power, b->speed);
+    if (!(isfinite(st[2]) && isfinite(st[3])) || speed > b->checked_speed) return 0;
+    b->port = st[0], b->stbd = st[1], b->roll = st[2], b->rate = st[3], b->y1 = st[4], b->y2 = st[5];
+    b->speed = speed;
+    b->rudder_deg = isnan(b->pilot_rudder) ? b->rudder_value : b->pilot_rudder;
+    horizontal_step(k, b, dt, speed, b->roll);
+    b->t_us = nxt;
+    return 1;
+}
+
+/* SimBoard._attitude and _sample for a sample sent alone: the whole IMU frame */
+static PyObject *sample(BoardKernel *k, Board *b) {
+    double t_s = (double)b->t_us * 1e-6;
+    double power = isnan(b->pilot_power) ? b->power_value : b->pilot_power;
+    double s = sin(b->roll), c = cos(b->roll), out[3];
+    accel(k->roll, b->roll, b->rate, external_moment(k, b, t_s, power), b->port, b->stbd, b->speed, b->y1, b->y2,
+          out);
+    double a[9] = {b->roll, 0.0, b->rate, b->turn_rate * s, b->turn_rate * c, out[0], b->turn_accel * s,
+                   b->turn_accel * c, b->speed * b->turn_rate};
+    long long seq = b->periods & 0xFF, since = b->clock_start_us + b->t_us - b->boot_us;
+    long long t = since & 0xFFFFFFFF;
+    PyObject *key = PyLong_FromLongLong(seq), *truth = Py_BuildValue("(Ld)", t, b->roll / DEG_RAD);
+    int r = key == NULL || truth == NULL ? -1 : PyDict_SetItem(k->truth, key, truth);
+    Py_XDECREF(key);
+    Py_XDECREF(truth);
+    if (r < 0) return NULL;
+    b->periods += 1;
+    b->next_sample = b->boot_us + (long long)nearbyint((double)b->periods * 1e6 / k->odr_hz);
+    long counts[6];
+    unsigned char frame[IMU_HEAD_BYTES + 2];
+    if (reading(k->imu, a, counts) < 0) return NULL;
+    Py_ssize_t size = pack_piece(counts, seq, t, -1, 1, frame);
+    return size < 0 ? NULL : PyBytes_FromStringAndSize((const char *)frame, size);
+}
+
+/* one iteration of SimBoard.advance_to's loop: 1 done (a frame to send in *frame, or none), 0 handed back before
+ * it began, -1 error */
+static int iteration(BoardKernel *k, Board *b, long long target, PyObject **frame) {
+    long long inbox_us = NEVER;
+    if (PyObject_Length(k->inbox) > 0) {
+        PyObject *head = PySequence_GetItem(k->inbox, 0);
+        if (head == NULL) return -1;
+        inbox_us = PyTuple_Check(head) && PyTuple_GET_SIZE(head) == 3 ? PyLong_AsLongLong(PyTuple_GET_ITEM(head, 0))
+                                                                       : -1;
+        Py_DECREF(head);
+        if (PyErr_Occurred()) return -1;
+        if (inbox_us < 0) return 0;
+    }
+    long long nxt = min_ll(min_ll(min_ll(b->next_sample, b->next_servo), min_ll(b->next_status, b->next_health)),
+                           min_ll(min_ll(b->next_hello, b->flush_at), min_ll(inbox_us, target)));
+    long long now = nxt > b->t_us ? nxt : b->t_us;
+    if (now >= b->next_status || now >= b->next_health || now >= b->next_hello || now >= b->flush_at) return 0;
+    double sample_s = (double)now * 1e-6;
+    if (now >= b->next_sample && isnan(b->pilot_power) && !in_span(sample_s, b->power_from, b->power_until))
+        return 0;
+    int plain = inbox_us <= now ? inbox_plain(b, k->inbox, now) : 1;
+    if (plain <= 0) return plain;
+    if (nxt > b->t_us && (plain = step_to(k, b, nxt)) <= 0) return plain;
+    if (inbox_us <= now && take_commands(b, k->inbox) < 0) return -1;
+    if (!b->failsafe && now - b->boot_us - b->last_valid_us > b->failsafe_us) { /* FirmwareCore.poll */
+        b->failsafe = 1;
+        b->port_cdeg = b->stbd_cdeg = 0;
+    }
+    if (now >= b->next_servo) {
+        b->servo_port = (double)b->port_cdeg * 0.01 * DEG_RAD;
+        b->servo_stbd = (double)b->stbd_cdeg * 0.01 * DEG_RAD;
+        double a = k->disturb_a;
+        b->random_moment = a * b->random_moment + k->sigma * sqrt(1.0 - a * a) * gauss(&k->rng);
+        b->next_servo += k->servo_period_us;
+    }
+    if (now >= b->next_sample && (*frame = sample(k, b)) == NULL) return -1;
+    return 1;
+}
+
+/* run(board, target_us) -> None at the target, the bytes of a frame to send (SimBoard._emit) at the end of the
+ * iteration that made it, or False: the board's Python must run the next iteration */
+static PyObject *BoardKernel_run(BoardKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "run(board, target_us)");
+        return NULL;
+    }
+    long long target = PyLong_AsLongLong(args[1]);
+    if (target == -1 && PyErr_Occurred()) return NULL;
+    Board b;
+    b.core = PyObject_GetAttr(args[0], N_core);
+    if (b.core == NULL) return NULL;
+    b.session_origin = PyObject_GetAttr(b.core, N_session_origin);
+    PyObject *result = NULL;
+    int r = b.session_origin == NULL ? -1 : read_board(k, args[0], &b);
+    int ran = 0;
+    while (r == 1) {
+        PyObject *frame = NULL;
+        r = iteration(k, &b, target, &frame);
+        if (r == 1) ran = 1;
+        if (r == 1 && (frame != NULL || b.t_us >= target)) {
+            result = frame != NULL ? frame : Py_NewRef(Py_None);
+            break;
+        }
+    }
+    if (r >= 0 && ran && write_board(k, args[0], &b) < 0) r = -1;
+    Py_DECREF(b.core);
+    Py_XDECREF(b.session_origin);
+    if (r < 0) {
+        Py_XDECREF(result);
+        return NULL;
+    }
+    return result != NULL ? result : Py_NewRef(Py_False);
+}
+
+/* gauss() -> the disturbance generator's next random.Random.gauss(0, 1), for the board's Python iterations */
+static PyObject *BoardKernel_gauss(BoardKernel *k, PyObject *Py_UNUSED(ignored)) {
+    return PyFloat_FromDouble(gauss(&k->rng));
+}
+
+static PyObject *BoardKernel_getstate(BoardKernel *k, PyObject *Py_UNUSED(ignored)) { return get_state(&k->rng); }
+
+static int BoardKernel_init(BoardKernel *k, PyObject *args, PyObject *kwds) {
+    static char *names[] = {"plant", "surge", "horizontal", "inbox", "truth", "power_script", "rudder_script",
+                            "roll", "imu", "rng_state", "odr_hz", "disturb_a", "sigma", "torque_per_w", "ripple",
+                            "pedal", "heel_free", "list_moment", "list_step", "list_step_at", "release_s",
+                            "max_substep", "servo_rate", "mass", "gm", "yaw_inertia", "arm", "rudders", "stall",
+                            "half_rho_s_a", "servo_period_us", NULL};
+    PyObject *plant, *surge, *horizontal, *inbox, *truth, *power_script, *rudder_script, *roll, *imu, *state;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "$OOOOO!OOO!O!Oddddddpddddddddddddd" "L", names, &plant, &surge,
+                                     &horizontal, &inbox, &PyDict_Type, &truth, &power_script, &rudder_script,
+                                     &RollKernelType, &roll, &ImuKernelType, &imu, &state, &k->odr_hz,
+                                     &k->disturb_a, &k->sigma, &k->torque_per_w, &k->ripple, &k->pedal,
+                                     &k->heel_free, &k->list_moment, &k->list_step, &k->list_step_at, &k->release_s,
+                                     &k->max_substep, &k->servo_rate, &k->mass, &k->gm, &k->yaw_inertia, &k->arm,
+                                     &k->rudders, &k->stall, &k->half_rho_s_a, &k->servo_period_us))
+        return -1;
+    if (set_state(&k->rng, state) < 0) return -1;
+    PyObject **slots[] = {&k->plant, &k->surge, &k->horizontal, &k->inbox, &k->truth, &k->power_script,
+                          &k->rudder_script, (PyObject **)&k->roll, (PyObject **)&k->imu};
+    PyObject *given[] = {plant, surge, horizontal, inbox, truth, power_script, rudder_script, roll, imu};
+    for (int i = 0; i < 9; i++) Py_XSETREF(*slots[i], Py_NewRef(given[i]));
+    return 0;
+}
+
+static void BoardKernel_dealloc(BoardKernel *k) {
+    Py_XDECREF(k->plant);
+    Py_XDECREF(k->surge);
+    Py_XDECREF(k->horizontal);
+    Py_XDECREF(k->inbox);
+    Py_XDECREF(k->truth);
+    Py_XDECREF(k->power_script);
+    Py_XDECREF(k->rudder_script);
+    Py_XDECREF(k->roll);
+    Py_XDECREF(k->imu);
+    Py_TYPE(k)->tp_free((PyObject *)k);
+}
+
+static PyMethodDef BoardKernel_methods[] = {
+    {"run", (PyCFunction)(void (*)(void))BoardKernel_run, METH_FASTCALL, "SimBoard.advance_to's plain iterations"},
+    {"gauss", (PyCFunction)BoardKernel_gauss, METH_NOARGS, "the disturbance generator's next normal"},
+    {"getstate", (PyCFunction)BoardKernel_getstate, METH_NOARGS, "the disturbance generator's random.Random state"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject BoardKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "hpsctl.sim._kernel.BoardKernel",
+    .tp_basicsize = sizeof(BoardKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The simulated board's event loop while it is plain",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)BoardKernel_init,
+    .tp_dealloc = (destructor)BoardKernel_dealloc,
+    .tp_methods = BoardKernel_methods,
+};
+
 static PyMethodDef module_methods[] = {
     {"plain_command", (PyCFunction)plain_command, METH_O, "an unsigned COMMAND's fields, or None"},
     {NULL, NULL, 0, NULL},
@@ -564,13 +1122,17 @@ static struct PyModuleDef kernel_module = {
 };
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&RollKernelType) < 0 || PyType_Ready(&ImuKernelType) < 0) return NULL;
+    if (intern_names() < 0 || PyType_Ready(&RollKernelType) < 0 || PyType_Ready(&ImuKernelType) < 0
+        || PyType_Ready(&BoardKernelType) < 0)
+        return NULL;
     PyObject *mod = PyModule_Create(&kernel_module);
     if (mod == NULL) return NULL;
     Py_INCREF(&RollKernelType);
     Py_INCREF(&ImuKernelType);
+    Py_INCREF(&BoardKernelType);
     if (PyModule_AddObject(mod, "RollKernel", (PyObject *)&RollKernelType) < 0
         || PyModule_AddObject(mod, "ImuKernel", (PyObject *)&ImuKernelType) < 0
+        || PyModule_AddObject(mod, "BoardKernel", (PyObject *)&BoardKernelType) < 0
         || PyModule_AddIntConstant(mod, "API", API) < 0) {
         Py_DECREF(mod);
         return NULL;

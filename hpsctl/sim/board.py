@@ -15,10 +15,12 @@ again, no session, fins neutral.
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 from hpsctl import __version__
 from hpsctl.core import protocol as p
@@ -27,10 +29,11 @@ from hpsctl.core.imu import DEG, Vec3, accel_fs_code, gyro_fs_code, odr_code
 from hpsctl.core.servo import SERVO_PERIOD_S
 from hpsctl.core.surge import cruise_power_w
 from hpsctl.core.track import Pose
+from hpsctl.sim import kernel
 from hpsctl.sim.firmware import FirmwareCore, Reply
 from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.nonce import session_nonce
-from hpsctl.sim.plant import RollPlant
+from hpsctl.sim.plant import MAX_STEP_S, RollPlant
 from hpsctl.sim.scenarios import Scenario, ScriptReader
 from hpsctl.sim.sensor import ImuSensor
 
@@ -96,6 +99,28 @@ class SimBoard:
         self.crypto_chip = True  # the ATECC608A gives random bits (False: the boot counter alone, as without it)
         self.boot_count = 0  # the firmware's counter in flash: it survives every reboot
         self._boot(self._next_nonce(), sim.board_time_start_us, p.ResetCause.POWER_ON)
+        self._kernel = self._board_kernel()
+        # the servo pulse's random moment: from the board's kernel's copy of the generator where it runs
+        self._normal = (functools.partial(self._rng_disturb.gauss, 0, 1) if self._kernel is None else
+                        self._kernel.gauss)
+
+    def _board_kernel(self) -> Any:
+        """The kernel's event loop for this board (kernel.py), or None: the board's Python runs every iteration.
+        Not for a key (every frame's tag) or UDP (its session's idle end): those iterations are the Python's."""
+        compiled, sensor = kernel.compiled, self.sensor._compiled
+        if compiled is None or self.plant.compiled is None or sensor is None or self.key is not None or self._udp:
+            return None
+        sc, h = self.scenario, self.horizontal
+        return compiled.BoardKernel(
+            plant=self.plant, surge=self.plant.surge, horizontal=h, inbox=self._inbox, truth=self.truth,
+            power_script=self._power_script, rudder_script=self._rudder_script, roll=self.plant.compiled,
+            imu=sensor, rng_state=self._rng_disturb.getstate(), odr_hz=self._odr_hz, disturb_a=self._disturb_a,
+            sigma=sc.disturbance_rms_n_m, torque_per_w=self._torque_per_w, ripple=self._ripple,
+            pedal=self._pedal_rad_per_s, heel_free=self._heel_free, list_moment=sc.list_moment_n_m,
+            list_step=sc.list_step_n_m, list_step_at=sc.list_step_at_s, release_s=sc.release_at_s,
+            max_substep=MAX_STEP_S, servo_rate=self.plant.servo_rate_rad_s, mass=h.mass_kg, gm=h.gm_m,
+            yaw_inertia=h.yaw_inertia, arm=h.arm_m, rudders=h.rudders, stall=h.stall_rad,
+            half_rho_s_a=h._half_rho_s_a, servo_period_us=SERVO_PERIOD_US)
 
     def _next_nonce(self) -> int:
         self.boot_count += 1
@@ -268,61 +293,76 @@ class SimBoard:
 
     def advance_to(self, t_s: float) -> None:
         target = round(t_s * 1e6)
-        plant, inbox, idle_us, scenario = self.plant, self._inbox, self._session_idle_us, self.scenario
-        horizontal, release_s = self.horizontal, scenario.release_at_s
-        power_at, rudder_at = self._power_script.at, self._rudder_script.at
+        run = self._kernel
+        while True:
+            if run is not None:  # the kernel's iterations while they are plain, each as _iterate's
+                frame = run.run(self, target)
+                if frame is None:
+                    return
+                if frame:  # a sample sent alone, at the end of the iteration that took it
+                    self._emit(frame)
+                    if self.t_us >= target:
+                        return
+                    continue
+            if self._iterate(target) >= target:
+                return
+
+    def _iterate(self, target: int) -> int:
+        """One iteration of advance_to's: the plant stepped to the next event, then the events due; the time."""
+        plant, inbox, scenario, horizontal = self.plant, self._inbox, self.scenario, self.horizontal
         # power_w, the hold and the surge written out: the same operations on the same values (a step's Python
         # was a third of the board's)
-        while True:
-            inbox_us = inbox[0][0] if inbox else math.inf
-            nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_health_us,
-                      self._next_hello_us, self._flush_at_us, inbox_us, target)
-            now = self.t_us
-            if nxt > now:
-                t_s = now * 1e-6  # the step's start
-                dt = (nxt - now) * 1e-6
-                pilot_power = self._pilot_power_w
-                power = power_at(t_s) if pilot_power is None else pilot_power
-                plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s, power), power)
-                pilot = self._pilot_rudder_deg
-                horizontal.rudder_deg = rudder_at(t_s) if pilot is None else pilot
-                surge = 0.0 if t_s < release_s or self.pose_deg is not None else plant.speed_m_s
-                horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
-                self.t_us = now = int(nxt)
-                if now * 1e-6 < release_s:
-                    plant.hold(scenario.initial_roll_deg * DEG)
-            while inbox and inbox[0][0] <= now:
-                _, frame, peer = inbox.popleft()
-                self._on_host_frame(frame, peer)
-            core = self.core
-            if core.poll(now - self._boot_us, session_timeout_us=idle_us):
-                self.session_peer = None
-            if now >= self._next_servo_us:
-                self._servo_port_rad = core.port_cdeg * 0.01 * DEG
-                self._servo_stbd_rad = core.starboard_cdeg * 0.01 * DEG
-                sigma = self.scenario.disturbance_rms_n_m
-                a = self._disturb_a
-                self._random_moment = (a * self._random_moment
-                                       + sigma * math.sqrt(1 - a * a) * self._rng_disturb.gauss(0, 1))
-                self._next_servo_us += SERVO_PERIOD_US
-            if now >= self._next_sample_us:
-                self._sample()
-            if now >= self._flush_at_us:
-                self._flush()
-            if now >= self._next_status_us:
-                if self._streaming():
-                    self._emit(self._status_frame())
-                self._next_status_us += STATUS_PERIOD_US
-            if now >= self._next_health_us:
-                self._health = self._health and self._streaming()  # the host that asked is gone
-                if self._health:
-                    self._emit(self._health_frame())
-                self._next_health_us += HEALTH_PERIOD_US
-            if now >= self._next_hello_us:
-                self._emit(self.hello_frame(opened=self.core.session))
-                self._next_hello_us += HELLO_PERIOD_US
-            if now >= target:
-                return
+        inbox_us = inbox[0][0] if inbox else math.inf
+        nxt = min(self._next_sample_us, self._next_servo_us, self._next_status_us, self._next_health_us,
+                  self._next_hello_us, self._flush_at_us, inbox_us, target)
+        now = self.t_us
+        if nxt > now:
+            t_s = now * 1e-6  # the step's start
+            dt = (nxt - now) * 1e-6
+            pilot_power = self._pilot_power_w
+            power = self._power_script.at(t_s) if pilot_power is None else pilot_power
+            plant.step(dt, self._servo_port_rad, self._servo_stbd_rad, self._external_moment(t_s, power), power)
+            pilot = self._pilot_rudder_deg
+            horizontal.rudder_deg = self._rudder_script.at(t_s) if pilot is None else pilot
+            surge = 0.0 if t_s < scenario.release_at_s or self.pose_deg is not None else plant.speed_m_s
+            horizontal.step(dt, speed_m_s=surge, roll_rad=plant.roll_rad)
+            self.t_us = now = int(nxt)
+            if now * 1e-6 < scenario.release_at_s:
+                plant.hold(scenario.initial_roll_deg * DEG)
+        while inbox and inbox[0][0] <= now:
+            _, frame, peer = inbox.popleft()
+            self._on_host_frame(frame, peer)
+        core = self.core
+        if core.poll(now - self._boot_us, session_timeout_us=self._session_idle_us):
+            self.session_peer = None
+        if now >= self._next_servo_us:
+            self._servo_port_rad = core.port_cdeg * 0.01 * DEG
+            self._servo_stbd_rad = core.starboard_cdeg * 0.01 * DEG
+            sigma = self.scenario.disturbance_rms_n_m
+            a = self._disturb_a
+            self._random_moment = a * self._random_moment + sigma * math.sqrt(1 - a * a) * self._normal()
+            self._next_servo_us += SERVO_PERIOD_US
+        if now >= self._next_sample_us:
+            self._sample()
+        if now >= self._flush_at_us:
+            self._flush()
+        self._reports(now)
+        return now
+
+    def _reports(self, now: int) -> None:
+        """STATUS, HEALTH and HELLO when each is due."""
+        if now >= self._next_status_us:
+            if self._streaming():
+                self._emit(self._status_frame())
+            self._next_status_us += STATUS_PERIOD_US
+        if now >= self._next_health_us:
+            self._health = self._health and self._streaming()  # the host that asked is gone
+            if self._health:
+                self._emit(self._health_frame())
+            self._next_health_us += HEALTH_PERIOD_US
+        if now >= self._next_hello_us:
+            self._emit(self.hello_frame(opened=self.core.session))
+            self._next_hello_us += HELLO_PERIOD_US
 
     def _status_frame(self) -> bytes:
         return p.encode_status(self.core.status(self.t_us - self._boot_us, self.micros()), key=self.key,

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from hpsctl.core.config import FinConfig, VehicleConfig
 from hpsctl.core.errors import HpsctlError
@@ -42,6 +43,7 @@ from hpsctl.core.surge import Surge, drag_area_m2, surge_mass_kg
 from hpsctl.sim import kernel
 
 __all__ = [
+    "MAX_STEP_S",
     "FinSection",
     "LinearRollModel",
     "RollPlant",
@@ -51,7 +53,7 @@ __all__ = [
     "linear_model",
 ]
 
-_MAX_STEP_S = 0.002
+MAX_STEP_S = 0.002
 _RK4_LIMIT = 2.5  # |lambda| * step: RK4 is stable to 2.78 on the real axis; keep a margin
 _FAST_RATE_RAD_S = 10.0  # the roll rate at which the quadratic damping's stiffness is judged
 _THIRD = 1.0 / 3.0  # KC^(1/3) as pow(KC, 1/3): Python's float ** calls the C library's pow, as the kernel does
@@ -222,6 +224,7 @@ class RollPlant:
         self._checked_speed_m_s = -1.0
         self._accel: Accel
         self._advance: Callable[..., tuple[float, float, float, float, float, float, float]] | None = None
+        self.compiled: Any = None  # the kernel's RollKernel, which the board's kernel steps too (sim/board.py)
         if kernel.compiled is None:
             self._accel = self._accel_function()
         else:  # the same arithmetic in C (hpsctl/sim/kernel.py)
@@ -240,6 +243,7 @@ class RollPlant:
                 static_factor=(2.0 * rho * disk_m2) ** (1.0 / 3.0), drag_factor=0.5 * rho * drag_area_m2(vehicle),
                 surge_mass=surge_mass_kg(vehicle))
             self._accel, self._advance = compiled.accel, compiled.advance
+            self.compiled = compiled
         self.set_speed(self.surge.speed_m_s)
         self.roll_rad = roll_deg * DEG
         self.rate_rad_s = 0.0
@@ -278,13 +282,13 @@ class RollPlant:
         fastest = (c + math.sqrt(disc)) / (2 * i) if disc > 0 else math.sqrt(k / i)
         fastest = max(fastest, 2 * (self.damping_quad + self._cross_flow_n_m_s2) * _FAST_RATE_RAD_S / i,
                       *(w for _, w in m.lift_lags))
-        if fastest * _MAX_STEP_S > _RK4_LIMIT:
+        if fastest * MAX_STEP_S > _RK4_LIMIT:
             raise HpsctlError(
-                f"the simulated vehicle is too stiff for its {_MAX_STEP_S * 1e3:g} ms integration step: "
+                f"the simulated vehicle is too stiff for its {MAX_STEP_S * 1e3:g} ms integration step: "
                 f"vehicle.roll_inertia_kg_m2 = {self.rigid_inertia:g} (with the fins' added inertia {i:g}), "
                 f"a damping of {c:g} N m s/rad (vehicle.roll_damping_n_m_s = {self.damping:g} plus the fins' at "
                 f"{speed_m_s:g} m/s), roll_damping_quadratic_n_m_s2 = {self.damping_quad:g} and a "
-                f"restoring {k:g} N m/rad make a {fastest:.0f} 1/s mode (at most {_RK4_LIMIT / _MAX_STEP_S:.0f}): "
+                f"restoring {k:g} N m/rad make a {fastest:.0f} 1/s mode (at most {_RK4_LIMIT / MAX_STEP_S:.0f}): "
                 "raise the inertia or lower the damping")
 
     def fin_moment_n_m(self, port_rad: float, starboard_rad: float, rate_rad_s: float, roll_rad: float = 0.0) -> float:
@@ -319,7 +323,7 @@ class RollPlant:
         else:  # _roll_step's and Surge.step's arithmetic in one compiled call: a step's Python was half its cost
             y1, y2 = self.lift_lag_n_m
             port, stbd, roll, rate, y1, y2, speed = advance(
-                dt, _MAX_STEP_S, self.servo_rate_rad_s, port_target_rad, starboard_target_rad, m_ext,
+                dt, MAX_STEP_S, self.servo_rate_rad_s, port_target_rad, starboard_target_rad, m_ext,
                 math.nan if power_w is None else power_w, surge.speed_m_s, self.port_rad, self.starboard_rad,
                 self.roll_rad, self.rate_rad_s, y1, y2)
             self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s = port, stbd, roll, rate
@@ -330,7 +334,7 @@ class RollPlant:
             self._check_speed()
 
     def _roll_step(self, dt: float, port_target_rad: float, starboard_target_rad: float, m_ext: float) -> None:
-        n = max(1, math.ceil(dt / _MAX_STEP_S - 1e-9))
+        n = max(1, math.ceil(dt / MAX_STEP_S - 1e-9))
         h = dt / n
         try:
             self.port_rad, self.starboard_rad, self.roll_rad, self.rate_rad_s, y1, y2 = self._rk4_substeps(

@@ -13,7 +13,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 6 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 7 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -575,7 +575,8 @@ static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
  * (STATUS, HEALTH, HELLO, a batch, an OPEN, a refusal, a key, the divers' hold, a pose, a script's next span, the
  * integrator's stiffness check or a divergence) is handed back before it starts, and the board's Python runs it:
  * the firmware's rules other than a plain COMMAND's stay hps_core.cpp's twin in firmware.py alone. Every value is
- * read from the board's objects at the call and written back at its end: the Python sees the same state. */
+ * read from the board's objects at the call and written back at its end: the Python sees the same state, but for
+ * the send a sample's frame goes to (SimBoard._emit, within the call), which sees the board's time alone. */
 
 #define NEVER INT64_MAX
 #define CDEG_LIMIT 9000  /* protocol.CDEG_LIMIT */
@@ -617,7 +618,7 @@ static PyObject *N_t_us, *N_boot_us, *N_clock_start_us, *N_periods, *N_next_samp
     *N_checked_speed_m_s, *N_speed_m_s, *N_x_m, *N_y_m, *N_heading_rad, *N_turn_rate_rad_s, *N_turn_accel_rad_s2,
     *N_rudder_deg, *N_from_s, *N_until_s, *N_value, *N_port_cdeg, *N_starboard_cdeg, *N_last_counter,
     *N_applied_counter, *N_last_valid_us, *N_commanded, *N_override, *N_session, *N_session_origin,
-    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error;
+    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error, *N_emit;
 
 static int intern_names(void) {
 #define NAME(var, text) \
@@ -641,7 +642,7 @@ static int intern_names(void) {
     NAME(N_commanded, "commanded"); NAME(N_override, "override"); NAME(N_session, "session");
     NAME(N_session_origin, "session_origin"); NAME(N_session_frame_us, "session_frame_us");
     NAME(N_failsafe_us, "failsafe_us"); NAME(N_fin_limit_cdeg, "fin_limit_cdeg"); NAME(N_key, "key");
-    NAME(N_key_error, "key_error");
+    NAME(N_key_error, "key_error"); NAME(N_emit, "_emit");
 #undef NAME
     return 0;
 }
@@ -1012,8 +1013,17 @@ static int iteration(BoardKernel *k, Board *b, long long target, PyObject **fram
     return 1;
 }
 
-/* run(board, target_us) -> None at the target, the bytes of a frame to send (SimBoard._emit) at the end of the
- * iteration that made it, or False: the board's Python must run the next iteration */
+/* a sample's frame to SimBoard._emit at the end of the iteration that took it, the board's time (the link stamps
+ * the frame with it) written first: one call of run to the target, not one a sample (the state's crossing twice) */
+static int emit(PyObject *board, const Board *b, PyObject *frame) {
+    int r = set_ll(board, N_t_us, b->t_us);
+    PyObject *done = r < 0 ? NULL : PyObject_CallMethodOneArg(board, N_emit, frame);
+    Py_DECREF(frame);
+    Py_XDECREF(done);
+    return done == NULL ? -1 : 0;
+}
+
+/* run(board, target_us) -> None at the target, or False: the board's Python must run the next iteration */
 static PyObject *BoardKernel_run(BoardKernel *k, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "run(board, target_us)");
@@ -1025,26 +1035,20 @@ static PyObject *BoardKernel_run(BoardKernel *k, PyObject *const *args, Py_ssize
     b.core = PyObject_GetAttr(args[0], N_core);
     if (b.core == NULL) return NULL;
     b.session_origin = PyObject_GetAttr(b.core, N_session_origin);
-    PyObject *result = NULL;
     int r = b.session_origin == NULL ? -1 : read_board(k, args[0], &b);
     int ran = 0;
     while (r == 1) {
         PyObject *frame = NULL;
         r = iteration(k, &b, target, &frame);
         if (r == 1) ran = 1;
-        if (r == 1 && (frame != NULL || b.t_us >= target)) {
-            result = frame != NULL ? frame : Py_NewRef(Py_None);
-            break;
-        }
+        if (frame != NULL && emit(args[0], &b, frame) < 0) r = -1;
+        if (r == 1 && b.t_us >= target) break;
     }
     if (r >= 0 && ran && write_board(k, args[0], &b) < 0) r = -1;
     Py_DECREF(b.core);
     Py_XDECREF(b.session_origin);
-    if (r < 0) {
-        Py_XDECREF(result);
-        return NULL;
-    }
-    return result != NULL ? result : Py_NewRef(Py_False);
+    if (r < 0) return NULL;
+    return Py_NewRef(r == 1 ? Py_None : Py_False);
 }
 
 /* gauss() -> the disturbance generator's next random.Random.gauss(0, 1), for the board's Python iterations */

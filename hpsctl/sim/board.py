@@ -171,7 +171,10 @@ class SimBoard:
 
         `peer` is where the frame is addressed: the host that holds the
         session, for telemetry (None on USB and BLE), or the sender of the
-        frame being answered. The link frames bytes for its medium.
+        frame being answered. The link frames bytes for its medium. `send`
+        runs within `advance_to` and may read the board's time (`t_us`,
+        `t_s`) but not the rest of its state, which the kernel's loop
+        writes back only at its end; nor may it change the board.
         """
         self._send = send
 
@@ -295,15 +298,9 @@ class SimBoard:
         target = round(t_s * 1e6)
         run = self._kernel
         while True:
-            if run is not None:  # the kernel's iterations while they are plain, each as _iterate's
-                frame = run.run(self, target)
-                if frame is None:
-                    return
-                if frame:  # a sample sent alone, at the end of the iteration that took it
-                    self._emit(frame)
-                    if self.t_us >= target:
-                        return
-                    continue
+            # the kernel's iterations while they are plain, each as _iterate's (a sample's frame to _emit)
+            if run is not None and run.run(self, target) is None:
+                return
             if self._iterate(target) >= target:
                 return
 

@@ -584,6 +584,13 @@ static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
 #define COMMAND_CLOSE 0x02
 #define DEG_RAD (M_PI / 180.0)
 
+/* the verdict on a type's names, kept while the type is unchanged (its version tag) */
+typedef struct {
+    PyTypeObject *type;
+    unsigned int version;
+    int plain;
+} TypeCheck;
+
 typedef struct {
     PyObject_HEAD
     PyObject *plant, *surge, *horizontal, *inbox, *truth, *power_script, *rudder_script;
@@ -595,6 +602,7 @@ typedef struct {
     double mass, gm, yaw_inertia, arm, rudders, stall, half_rho_s_a;
     int heel_free;
     long long servo_period_us;
+    TypeCheck checks[7]; /* objs_of's, in its order */
 } BoardKernel;
 
 /* the state one call works on: read from the board's objects, written back to them */
@@ -608,7 +616,8 @@ typedef struct {
     long long port_cdeg, stbd_cdeg, last_counter, applied_counter, last_valid_us, session_frame_us, failsafe_us,
         fin_limit;
     int commanded, failsafe, override, session, key_error;
-    PyObject *core, *session_origin;
+    PyObject *session_origin;
+    struct Objs *objs; /* the objects it is read from and written to */
 } Board;
 
 static PyObject *N_t_us, *N_boot_us, *N_clock_start_us, *N_periods, *N_next_sample_us, *N_next_servo_us,
@@ -647,9 +656,56 @@ static int intern_names(void) {
     return 0;
 }
 
+/* An object the loop reads and writes, with its __dict__ where generic getattr and setattr go straight to that for
+ * every name the loop uses on it (its type has no data descriptor of one: a property, a slot, a mypyc attribute):
+ * a lookup in the dict then, not getattr's in the type first and the instance after (the state crosses twice at
+ * every run: a third fewer instructions in it); dict NULL: getattr and setattr */
+typedef struct {
+    PyObject *o, *dict;
+} Obj;
+
+static int names_plain(PyTypeObject *t, PyObject **const *names) {
+    if (t->tp_getattro != PyObject_GenericGetAttr || t->tp_setattro != PyObject_GenericSetAttr) return 0;
+    for (; *names != NULL; names++) {
+        PyObject *d = _PyType_Lookup(t, **names); /* borrowed; it also gives the type a version tag */
+        if (d != NULL && Py_TYPE(d)->tp_descr_set != NULL) return 0;
+    }
+    return 1;
+}
+
+/* o as an Obj (a new reference to its dict, if it is used; obj_done releases it); -1 on an error */
+static int obj_of(TypeCheck *c, PyObject *o, PyObject **const *names, Obj *out) {
+    PyTypeObject *t = Py_TYPE(o);
+    out->o = o;
+    out->dict = NULL;
+    if (c->type != t || c->version != t->tp_version_tag || !PyType_HasFeature(t, Py_TPFLAGS_VALID_VERSION_TAG)) {
+        c->plain = names_plain(t, names);
+        c->type = t;
+        c->version = PyType_HasFeature(t, Py_TPFLAGS_VALID_VERSION_TAG) ? t->tp_version_tag : 0;
+    }
+    if (!c->plain) return 0;
+    out->dict = PyObject_GenericGetDict(o, NULL);
+    if (out->dict != NULL) return 0;
+    if (!PyErr_ExceptionMatches(PyExc_AttributeError)) return -1;
+    PyErr_Clear(); /* no __dict__: getattr */
+    return 0;
+}
+
+static void obj_done(Obj *o) { Py_CLEAR(o->dict); }
+
+/* an attribute, a new reference; NULL with an error set */
+static PyObject *get(const Obj *o, PyObject *name) {
+    if (o->dict != NULL) {
+        PyObject *v = PyDict_GetItemWithError(o->dict, name);
+        if (v != NULL) return Py_NewRef(v);
+        if (PyErr_Occurred()) return NULL;
+    } /* not in the dict: getattr finds it in the type, or raises */
+    return PyObject_GetAttr(o->o, name);
+}
+
 /* an attribute as a double (an int too); -1 with an error set */
-static int get_d(PyObject *o, PyObject *name, double *out) {
-    PyObject *v = PyObject_GetAttr(o, name);
+static int get_d(const Obj *o, PyObject *name, double *out) {
+    PyObject *v = get(o, name);
     if (v == NULL) return -1;
     *out = PyFloat_AsDouble(v);
     Py_DECREF(v);
@@ -657,8 +713,8 @@ static int get_d(PyObject *o, PyObject *name, double *out) {
 }
 
 /* an attribute None or a float: NaN for None */
-static int get_opt_d(PyObject *o, PyObject *name, double *out) {
-    PyObject *v = PyObject_GetAttr(o, name);
+static int get_opt_d(const Obj *o, PyObject *name, double *out) {
+    PyObject *v = get(o, name);
     if (v == NULL) return -1;
     *out = v == Py_None ? NAN : PyFloat_AsDouble(v);
     Py_DECREF(v);
@@ -666,8 +722,8 @@ static int get_opt_d(PyObject *o, PyObject *name, double *out) {
 }
 
 /* an attribute that is an int, or a float time in microseconds (math.inf: NEVER) */
-static int get_ll(PyObject *o, PyObject *name, long long *out) {
-    PyObject *v = PyObject_GetAttr(o, name);
+static int get_ll(const Obj *o, PyObject *name, long long *out) {
+    PyObject *v = get(o, name);
     if (v == NULL) return -1;
     if (PyFloat_Check(v)) {
         double d = PyFloat_AS_DOUBLE(v);
@@ -679,8 +735,8 @@ static int get_ll(PyObject *o, PyObject *name, long long *out) {
     return *out == -1 && PyErr_Occurred() ? -1 : 0;
 }
 
-static int get_bool(PyObject *o, PyObject *name, int *out) {
-    PyObject *v = PyObject_GetAttr(o, name);
+static int get_bool(const Obj *o, PyObject *name, int *out) {
+    PyObject *v = get(o, name);
     if (v == NULL) return -1;
     *out = PyObject_IsTrue(v);
     Py_DECREF(v);
@@ -688,32 +744,76 @@ static int get_bool(PyObject *o, PyObject *name, int *out) {
 }
 
 /* an attribute is None: 1, not: 0, an error: -1 */
-static int get_none(PyObject *o, PyObject *name) {
-    PyObject *v = PyObject_GetAttr(o, name);
+static int get_none(const Obj *o, PyObject *name) {
+    PyObject *v = get(o, name);
     if (v == NULL) return -1;
     int none = v == Py_None;
     Py_DECREF(v);
     return none;
 }
 
-static int set_obj(PyObject *o, PyObject *name, PyObject *v) {
+/* setattr, or the dict's item (what setattr does without a data descriptor); v's reference taken */
+static int set_obj(const Obj *o, PyObject *name, PyObject *v) {
     if (v == NULL) return -1;
-    int r = PyObject_SetAttr(o, name, v);
+    int r = o->dict != NULL ? PyDict_SetItem(o->dict, name, v) : PyObject_SetAttr(o->o, name, v);
     Py_DECREF(v);
     return r;
 }
 
-static int set_d(PyObject *o, PyObject *name, double v) { return set_obj(o, name, PyFloat_FromDouble(v)); }
+static int set_d(const Obj *o, PyObject *name, double v) { return set_obj(o, name, PyFloat_FromDouble(v)); }
 
-static int set_ll(PyObject *o, PyObject *name, long long v) { return set_obj(o, name, PyLong_FromLongLong(v)); }
+static int set_ll(const Obj *o, PyObject *name, long long v) { return set_obj(o, name, PyLong_FromLongLong(v)); }
+
+/* the objects one call reads and writes, each with the names it uses on them (their types' checks in the kernel) */
+struct Objs {
+    Obj board, core, plant, surge, horizontal, power, rudder;
+};
+
+#define OBJS 7
+
+static PyObject **const BOARD_NAMES[] = {&N_t_us, &N_boot_us, &N_clock_start_us, &N_periods, &N_next_sample_us,
+    &N_next_servo_us, &N_next_status_us, &N_next_health_us, &N_next_hello_us, &N_flush_at_us, &N_servo_port_rad,
+    &N_servo_stbd_rad, &N_random_moment, &N_pilot_power_w, &N_pilot_rudder_deg, &N_pose_deg, &N_host_connected,
+    &N_batch, &N_batch_size, &N_core, NULL};
+static PyObject **const CORE_NAMES[] = {&N_key, &N_key_error, &N_port_cdeg, &N_starboard_cdeg, &N_last_counter,
+    &N_applied_counter, &N_commanded, &N_override, &N_session, &N_session_origin, &N_session_frame_us,
+    &N_failsafe_us, &N_fin_limit_cdeg, &N_last_valid_us, NULL};
+static PyObject **const PLANT_NAMES[] = {&N_lift_lag_n_m, &N_port_rad, &N_starboard_rad, &N_roll_rad,
+    &N_rate_rad_s, &N_checked_speed_m_s, NULL};
+static PyObject **const SURGE_NAMES[] = {&N_speed_m_s, NULL};
+static PyObject **const HORIZONTAL_NAMES[] = {&N_x_m, &N_y_m, &N_heading_rad, &N_turn_rate_rad_s,
+    &N_turn_accel_rad_s2, &N_rudder_deg, NULL};
+static PyObject **const SCRIPT_NAMES[] = {&N_from_s, &N_until_s, &N_value, NULL};
+
+static void objs_done(struct Objs *o) {
+    Obj *all[OBJS] = {&o->board, &o->core, &o->plant, &o->surge, &o->horizontal, &o->power, &o->rudder};
+    for (int i = 0; i < OBJS; i++) obj_done(all[i]);
+}
+
+/* the board and its parts as Objs, `core` the board's firmware now (a boot makes a new one); -1 on an error, every
+ * dict released */
+static int objs_of(TypeCheck *checks, PyObject *const *given, struct Objs *o) {
+    Obj *all[OBJS] = {&o->board, &o->core, &o->plant, &o->surge, &o->horizontal, &o->power, &o->rudder};
+    PyObject **const *names[OBJS] = {BOARD_NAMES, CORE_NAMES, PLANT_NAMES, SURGE_NAMES, HORIZONTAL_NAMES,
+                                     SCRIPT_NAMES, SCRIPT_NAMES};
+    for (int i = 0; i < OBJS; i++) all[i]->dict = NULL;
+    for (int i = 0; i < OBJS; i++) {
+        if (obj_of(&checks[i], given[i], names[i], all[i]) < 0) {
+            objs_done(o);
+            return -1;
+        }
+    }
+    return 0;
+}
 
 /* the call's state from the board's objects; 1: read, 0: the board is not in a state this loop runs, -1: error */
-static int read_board(BoardKernel *k, PyObject *board, Board *b) {
+static int read_board(Board *b) {
+    Obj *board = &b->objs->board, *p = &b->objs->plant, *h = &b->objs->horizontal, *c = &b->objs->core;
     int none, connected;
     long long batch_size;
     if ((none = get_none(board, N_pose_deg)) < 1) return none;
     if (get_bool(board, N_host_connected, &connected) < 0 || get_ll(board, N_batch_size, &batch_size) < 0) return -1;
-    PyObject *batch = PyObject_GetAttr(board, N_batch);
+    PyObject *batch = get(board, N_batch);
     if (batch == NULL) return -1;
     Py_ssize_t waiting = PyObject_Length(batch);
     Py_DECREF(batch);
@@ -731,8 +831,7 @@ static int read_board(BoardKernel *k, PyObject *board, Board *b) {
         || get_opt_d(board, N_pilot_rudder_deg, &b->pilot_rudder) < 0)
         return -1;
     if (b->flush_at != NEVER) return 0;
-    PyObject *p = k->plant, *h = k->horizontal;
-    PyObject *lag = PyObject_GetAttr(p, N_lift_lag_n_m);
+    PyObject *lag = get(p, N_lift_lag_n_m);
     if (lag == NULL) return -1;
     int bad = !PyTuple_Check(lag) || PyTuple_GET_SIZE(lag) != 2;
     if (!bad) {
@@ -746,17 +845,16 @@ static int read_board(BoardKernel *k, PyObject *board, Board *b) {
     }
     if (PyErr_Occurred() || get_d(p, N_port_rad, &b->port) < 0 || get_d(p, N_starboard_rad, &b->stbd) < 0
         || get_d(p, N_roll_rad, &b->roll) < 0 || get_d(p, N_rate_rad_s, &b->rate) < 0
-        || get_d(p, N_checked_speed_m_s, &b->checked_speed) < 0 || get_d(k->surge, N_speed_m_s, &b->speed) < 0
+        || get_d(p, N_checked_speed_m_s, &b->checked_speed) < 0 || get_d(&b->objs->surge, N_speed_m_s, &b->speed) < 0
         || get_d(h, N_x_m, &b->x) < 0 || get_d(h, N_y_m, &b->y) < 0 || get_d(h, N_heading_rad, &b->heading) < 0
         || get_d(h, N_turn_rate_rad_s, &b->turn_rate) < 0 || get_d(h, N_turn_accel_rad_s2, &b->turn_accel) < 0
-        || get_d(h, N_rudder_deg, &b->rudder_deg) < 0 || get_d(k->power_script, N_from_s, &b->power_from) < 0
-        || get_d(k->power_script, N_until_s, &b->power_until) < 0
-        || get_d(k->power_script, N_value, &b->power_value) < 0
-        || get_d(k->rudder_script, N_from_s, &b->rudder_from) < 0
-        || get_d(k->rudder_script, N_until_s, &b->rudder_until) < 0
-        || get_d(k->rudder_script, N_value, &b->rudder_value) < 0)
+        || get_d(h, N_rudder_deg, &b->rudder_deg) < 0 || get_d(&b->objs->power, N_from_s, &b->power_from) < 0
+        || get_d(&b->objs->power, N_until_s, &b->power_until) < 0
+        || get_d(&b->objs->power, N_value, &b->power_value) < 0
+        || get_d(&b->objs->rudder, N_from_s, &b->rudder_from) < 0
+        || get_d(&b->objs->rudder, N_until_s, &b->rudder_until) < 0
+        || get_d(&b->objs->rudder, N_value, &b->rudder_value) < 0)
         return -1;
-    PyObject *c = b->core;
     if ((none = get_none(c, N_key)) < 1) return none;
     if (get_bool(c, N_key_error, &b->key_error) < 0 || get_ll(c, N_port_cdeg, &b->port_cdeg) < 0
         || get_ll(c, N_starboard_cdeg, &b->stbd_cdeg) < 0 || get_ll(c, N_last_counter, &b->last_counter) < 0
@@ -772,15 +870,15 @@ static int read_board(BoardKernel *k, PyObject *board, Board *b) {
 }
 
 /* the state back into the board's objects */
-static int write_board(BoardKernel *k, PyObject *board, const Board *b) {
-    PyObject *p = k->plant, *h = k->horizontal, *c = b->core;
+static int write_board(const Board *b) {
+    const Obj *board = &b->objs->board, *p = &b->objs->plant, *h = &b->objs->horizontal, *c = &b->objs->core;
     if (set_ll(board, N_t_us, b->t_us) < 0 || set_ll(board, N_periods, b->periods) < 0
         || set_ll(board, N_next_sample_us, b->next_sample) < 0 || set_ll(board, N_next_servo_us, b->next_servo) < 0
         || set_d(board, N_servo_port_rad, b->servo_port) < 0 || set_d(board, N_servo_stbd_rad, b->servo_stbd) < 0
         || set_d(board, N_random_moment, b->random_moment) < 0 || set_d(p, N_port_rad, b->port) < 0
         || set_d(p, N_starboard_rad, b->stbd) < 0 || set_d(p, N_roll_rad, b->roll) < 0
         || set_d(p, N_rate_rad_s, b->rate) < 0 || set_obj(p, N_lift_lag_n_m, Py_BuildValue("(dd)", b->y1, b->y2)) < 0
-        || set_d(k->surge, N_speed_m_s, b->speed) < 0 || set_d(h, N_x_m, b->x) < 0 || set_d(h, N_y_m, b->y) < 0
+        || set_d(&b->objs->surge, N_speed_m_s, b->speed) < 0 || set_d(h, N_x_m, b->x) < 0 || set_d(h, N_y_m, b->y) < 0
         || set_d(h, N_heading_rad, b->heading) < 0 || set_d(h, N_turn_rate_rad_s, b->turn_rate) < 0
         || set_d(h, N_turn_accel_rad_s2, b->turn_accel) < 0 || set_d(h, N_rudder_deg, b->rudder_deg) < 0
         || set_ll(c, N_port_cdeg, b->port_cdeg) < 0 || set_ll(c, N_starboard_cdeg, b->stbd_cdeg) < 0
@@ -788,7 +886,7 @@ static int write_board(BoardKernel *k, PyObject *board, const Board *b) {
         || set_obj(c, N_commanded, PyBool_FromLong(b->commanded)) < 0
         || set_ll(c, N_session_frame_us, b->session_frame_us) < 0)
         return -1;
-    if (b->failsafe) return PyObject_SetAttr(c, N_last_valid_us, Py_None);
+    if (b->failsafe) return set_obj(c, N_last_valid_us, Py_NewRef(Py_None));
     return set_ll(c, N_last_valid_us, b->last_valid_us);
 }
 
@@ -1015,9 +1113,9 @@ static int iteration(BoardKernel *k, Board *b, long long target, PyObject **fram
 
 /* a sample's frame to SimBoard._emit at the end of the iteration that took it, the board's time (the link stamps
  * the frame with it) written first: one call of run to the target, not one a sample (the state's crossing twice) */
-static int emit(PyObject *board, const Board *b, PyObject *frame) {
-    int r = set_ll(board, N_t_us, b->t_us);
-    PyObject *done = r < 0 ? NULL : PyObject_CallMethodOneArg(board, N_emit, frame);
+static int emit(const Board *b, PyObject *frame) {
+    int r = set_ll(&b->objs->board, N_t_us, b->t_us);
+    PyObject *done = r < 0 ? NULL : PyObject_CallMethodOneArg(b->objs->board.o, N_emit, frame);
     Py_DECREF(frame);
     Py_XDECREF(done);
     return done == NULL ? -1 : 0;
@@ -1031,22 +1129,27 @@ static PyObject *BoardKernel_run(BoardKernel *k, PyObject *const *args, Py_ssize
     }
     long long target = PyLong_AsLongLong(args[1]);
     if (target == -1 && PyErr_Occurred()) return NULL;
-    Board b;
-    b.core = PyObject_GetAttr(args[0], N_core);
-    if (b.core == NULL) return NULL;
-    b.session_origin = PyObject_GetAttr(b.core, N_session_origin);
-    int r = b.session_origin == NULL ? -1 : read_board(k, args[0], &b);
+    PyObject *core = PyObject_GetAttr(args[0], N_core);
+    if (core == NULL) return NULL;
+    PyObject *given[OBJS] = {args[0], core, k->plant, k->surge, k->horizontal, k->power_script, k->rudder_script};
+    struct Objs objs;
+    Board b = {.objs = &objs};
+    int r = objs_of(k->checks, given, &objs);
+    Py_DECREF(core); /* the board holds it */
+    if (r < 0) return NULL;
+    b.session_origin = get(&objs.core, N_session_origin);
+    r = b.session_origin == NULL ? -1 : read_board(&b);
     int ran = 0;
     while (r == 1) {
         PyObject *frame = NULL;
         r = iteration(k, &b, target, &frame);
         if (r == 1) ran = 1;
-        if (frame != NULL && emit(args[0], &b, frame) < 0) r = -1;
+        if (frame != NULL && emit(&b, frame) < 0) r = -1;
         if (r == 1 && b.t_us >= target) break;
     }
-    if (r >= 0 && ran && write_board(k, args[0], &b) < 0) r = -1;
-    Py_DECREF(b.core);
+    if (r >= 0 && ran && write_board(&b) < 0) r = -1;
     Py_XDECREF(b.session_origin);
+    objs_done(&objs);
     if (r < 0) return NULL;
     return Py_NewRef(r == 1 ? Py_None : Py_False);
 }

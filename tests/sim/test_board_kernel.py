@@ -17,6 +17,7 @@ from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
 from hpsctl.sim import kernel
 from hpsctl.sim.board import SimBoard
+from hpsctl.sim.horizontal import HorizontalPlant
 from hpsctl.sim.scenarios import make_scenario
 
 needs_kernel = pytest.mark.skipif(kernel.compiled is None, reason="the simulator's C kernel is not built here")
@@ -134,3 +135,30 @@ def test_the_boards_kernel_runs_the_plain_iterations() -> None:
         board.advance_to(i * 0.01)
     assert board.core.applied_counter == 1000
     assert python < 100  # STATUS, HELLO, the first OPEN: the rest in the kernel
+
+
+@needs_kernel
+def test_the_kernel_sets_through_a_property_the_class_gains_mid_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The kernel puts an attribute straight into its object's __dict__ only while the class has no data
+    descriptor of that name (what setattr would do then): once one appears, it goes through setattr."""
+    cfg = Config()
+    board = SimBoard(cfg, make_scenario("course", cfg), 3)
+    board.attach(lambda frame, peer: None)
+    board.deliver(p.encode_open(7))
+    seen: list[float] = []
+
+    def steps(first: int) -> None:
+        for i in range(first, first + 200):
+            board.deliver(p.encode_command(i, 100, -100), i * 0.01)
+            board.advance_to(i * 0.01)
+
+    def put(plant: HorizontalPlant, value: float) -> None:
+        seen.append(value)
+        plant.__dict__["x_m"] = value
+
+    steps(1)
+    monkeypatch.setattr(HorizontalPlant, "x_m", property(lambda plant: plant.__dict__["x_m"], put), raising=False)
+    assert board.horizontal.x_m > 0  # a lookup: the changed class has a valid version tag again, a new one
+    steps(201)
+    assert len(seen) > 150  # one a run of the kernel's (200), besides the Python's STATUS iterations (10)
+    assert board.horizontal.x_m == seen[-1] > 0

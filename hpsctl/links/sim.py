@@ -19,6 +19,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
+from hpsctl.core.imu import DEG
 from hpsctl.core.pilot import PilotInput
 from hpsctl.core.protocol import ImuSample, Packetizer, cobs_frame
 from hpsctl.core.station import speed_input
@@ -37,6 +38,9 @@ class SimLink(Opens):
     def __init__(self, board: SimBoard, clock: Clock, latency_s: float = 0.0,
                  loss: float = 0.0, seed: int = 0) -> None:
         self.board = board
+        # the loop reads the true roll and speed at every tick: from the board's plant and surge, a call each
+        # (the board's properties went through two and three); the board keeps both for its life
+        self._plant, self._surge = board.plant, board.plant.surge
         self.clock = clock
         self.latency_s = latency_s
         self.loss = loss
@@ -150,12 +154,12 @@ class SimLink(Opens):
 
     @property
     def true_roll_deg(self) -> float:
-        return self.board.true_roll_deg
+        return self._plant.roll_rad / DEG  # SimBoard.true_roll_deg
 
     @property
     def true_speed_m_s(self) -> float:
-        """The simulated hull's water speed now (its surge state)."""
-        return self.board.true_speed_m_s
+        """The simulated hull's water speed now (its surge state: SimBoard.true_speed_m_s)."""
+        return self._surge.speed_m_s
 
     @property
     def true_pose(self) -> Pose:

@@ -627,7 +627,7 @@ static PyObject *N_t_us, *N_boot_us, *N_clock_start_us, *N_periods, *N_next_samp
     *N_checked_speed_m_s, *N_speed_m_s, *N_x_m, *N_y_m, *N_heading_rad, *N_turn_rate_rad_s, *N_turn_accel_rad_s2,
     *N_rudder_deg, *N_from_s, *N_until_s, *N_value, *N_port_cdeg, *N_starboard_cdeg, *N_last_counter,
     *N_applied_counter, *N_last_valid_us, *N_commanded, *N_override, *N_session, *N_session_origin,
-    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error, *N_emit;
+    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error, *N_emit, *N_popleft;
 
 static int intern_names(void) {
 #define NAME(var, text) \
@@ -651,7 +651,7 @@ static int intern_names(void) {
     NAME(N_commanded, "commanded"); NAME(N_override, "override"); NAME(N_session, "session");
     NAME(N_session_origin, "session_origin"); NAME(N_session_frame_us, "session_frame_us");
     NAME(N_failsafe_us, "failsafe_us"); NAME(N_fin_limit_cdeg, "fin_limit_cdeg"); NAME(N_key, "key");
-    NAME(N_key_error, "key_error"); NAME(N_emit, "_emit");
+    NAME(N_key_error, "key_error"); NAME(N_emit, "_emit"); NAME(N_popleft, "popleft");
 #undef NAME
     return 0;
 }
@@ -1013,7 +1013,7 @@ static int take_commands(Board *b, PyObject *inbox) {
         Py_DECREF(entry);
         if (plain < 0) return -1;
         if (plain == 0) return 0; /* not due: inbox_plain saw every due one plain */
-        PyObject *gone = PyObject_CallMethod(inbox, "popleft", NULL);
+        PyObject *gone = PyObject_CallMethodNoArgs(inbox, N_popleft);
         if (gone == NULL) return -1;
         Py_DECREF(gone);
         apply_command(b, counter, flags, port, stbd);

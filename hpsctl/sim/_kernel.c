@@ -13,7 +13,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define API 7 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
+#define API 8 /* kernel.py refuses a build of another version (an old .so beside edited sources) */
 
 /* ---- the roll plant ---------------------------------------------------------------------------- */
 
@@ -603,6 +603,8 @@ typedef struct {
     int heel_free;
     long long servo_period_us;
     TypeCheck checks[7]; /* objs_of's, in its order */
+    PyTypeObject *pose_type; /* core.track.Pose */
+    double lever[3];         /* the board's lever arm, vehicle axes (HorizontalPlant.lever_arm_m) */
 } BoardKernel;
 
 /* the state one call works on: read from the board's objects, written back to them */
@@ -1161,26 +1163,69 @@ static PyObject *BoardKernel_gauss(BoardKernel *k, PyObject *Py_UNUSED(ignored))
 
 static PyObject *BoardKernel_getstate(BoardKernel *k, PyObject *Py_UNUSED(ignored)) { return get_state(&k->rng); }
 
+/* a Pose of (x, y, heading_deg) as the NamedTuple's own __new__ makes it: tuple.__new__(Pose, values) */
+static PyObject *new_pose(PyTypeObject *pose_type, double x, double y, double heading_deg) {
+    PyObject *values = Py_BuildValue("(ddd)", x, y, heading_deg);
+    PyObject *args = values == NULL ? NULL : PyTuple_Pack(1, values);
+    Py_XDECREF(values);
+    PyObject *pose = args == NULL ? NULL : PyTuple_Type.tp_new(pose_type, args, NULL);
+    Py_XDECREF(args);
+    return pose;
+}
+
+/* pose() -> SimBoard.true_pose: where the board is (core/track.py's board_offset_m: the hull's track plus its lever
+ * arm turned by the heading, the arm's height swinging sideways as the hull rolls) and the hull's heading, in
+ * degrees; the loop logs it at every tick */
+static PyObject *BoardKernel_pose(BoardKernel *k, PyObject *Py_UNUSED(ignored)) {
+    Obj h, p;
+    double x, y, heading, roll;
+    if (obj_of(&k->checks[4], k->horizontal, HORIZONTAL_NAMES, &h) < 0) return NULL;
+    if (obj_of(&k->checks[2], k->plant, PLANT_NAMES, &p) < 0) {
+        obj_done(&h);
+        return NULL;
+    }
+    int r = get_d(&h, N_x_m, &x) < 0 || get_d(&h, N_y_m, &y) < 0 || get_d(&h, N_heading_rad, &heading) < 0
+            || get_d(&p, N_roll_rad, &roll) < 0;
+    obj_done(&h);
+    obj_done(&p);
+    if (r) return NULL;
+    if (isinf(roll) || isinf(heading)) { /* math.cos and math.sin of an infinity */
+        PyErr_SetString(PyExc_ValueError, "math domain error");
+        return NULL;
+    }
+    double lx = k->lever[0], ly = k->lever[1], lz = k->lever[2];
+    double side = ly * cos(roll) - lz * sin(roll);
+    double c = cos(heading), s = sin(heading);
+    return new_pose(k->pose_type, x + lx * c - side * s, y + lx * s + side * c, heading / DEG_RAD);
+}
+
 static int BoardKernel_init(BoardKernel *k, PyObject *args, PyObject *kwds) {
     static char *names[] = {"plant", "surge", "horizontal", "inbox", "truth", "power_script", "rudder_script",
                             "roll", "imu", "rng_state", "odr_hz", "disturb_a", "sigma", "torque_per_w", "ripple",
                             "pedal", "heel_free", "list_moment", "list_step", "list_step_at", "release_s",
                             "max_substep", "servo_rate", "mass", "gm", "yaw_inertia", "arm", "rudders", "stall",
-                            "half_rho_s_a", "servo_period_us", NULL};
-    PyObject *plant, *surge, *horizontal, *inbox, *truth, *power_script, *rudder_script, *roll, *imu, *state;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "$OOOOO!OOO!O!Oddddddpddddddddddddd" "L", names, &plant, &surge,
+                            "half_rho_s_a", "servo_period_us", "pose", "lever_arm_m", NULL};
+    PyObject *plant, *surge, *horizontal, *inbox, *truth, *power_script, *rudder_script, *roll, *imu, *state, *lever;
+    PyTypeObject *pose;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "$OOOOO!OOO!O!Oddddddpddddddddddddd" "LO!O", names, &plant, &surge,
                                      &horizontal, &inbox, &PyDict_Type, &truth, &power_script, &rudder_script,
                                      &RollKernelType, &roll, &ImuKernelType, &imu, &state, &k->odr_hz,
                                      &k->disturb_a, &k->sigma, &k->torque_per_w, &k->ripple, &k->pedal,
                                      &k->heel_free, &k->list_moment, &k->list_step, &k->list_step_at, &k->release_s,
                                      &k->max_substep, &k->servo_rate, &k->mass, &k->gm, &k->yaw_inertia, &k->arm,
-                                     &k->rudders, &k->stall, &k->half_rho_s_a, &k->servo_period_us))
+                                     &k->rudders, &k->stall, &k->half_rho_s_a, &k->servo_period_us,
+                                     &PyType_Type, &pose, &lever))
         return -1;
-    if (set_state(&k->rng, state) < 0) return -1;
+    if (!PyType_IsSubtype(pose, &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError, "pose: a tuple's subclass (core.track.Pose) expected");
+        return -1;
+    }
+    if (set_state(&k->rng, state) < 0 || seq3(lever, k->lever, 3, "lever_arm_m") < 0) return -1;
     PyObject **slots[] = {&k->plant, &k->surge, &k->horizontal, &k->inbox, &k->truth, &k->power_script,
-                          &k->rudder_script, (PyObject **)&k->roll, (PyObject **)&k->imu};
-    PyObject *given[] = {plant, surge, horizontal, inbox, truth, power_script, rudder_script, roll, imu};
-    for (int i = 0; i < 9; i++) Py_XSETREF(*slots[i], Py_NewRef(given[i]));
+                          &k->rudder_script, (PyObject **)&k->roll, (PyObject **)&k->imu, (PyObject **)&k->pose_type};
+    PyObject *given[] = {plant, surge, horizontal, inbox, truth, power_script, rudder_script, roll, imu,
+                         (PyObject *)pose};
+    for (int i = 0; i < 10; i++) Py_XSETREF(*slots[i], Py_NewRef(given[i]));
     return 0;
 }
 
@@ -1194,6 +1239,7 @@ static void BoardKernel_dealloc(BoardKernel *k) {
     Py_XDECREF(k->rudder_script);
     Py_XDECREF(k->roll);
     Py_XDECREF(k->imu);
+    Py_XDECREF(k->pose_type);
     Py_TYPE(k)->tp_free((PyObject *)k);
 }
 
@@ -1201,6 +1247,7 @@ static PyMethodDef BoardKernel_methods[] = {
     {"run", (PyCFunction)(void (*)(void))BoardKernel_run, METH_FASTCALL, "SimBoard.advance_to's plain iterations"},
     {"gauss", (PyCFunction)BoardKernel_gauss, METH_NOARGS, "the disturbance generator's next normal"},
     {"getstate", (PyCFunction)BoardKernel_getstate, METH_NOARGS, "the disturbance generator's random.Random state"},
+    {"pose", (PyCFunction)BoardKernel_pose, METH_NOARGS, "SimBoard.true_pose"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,6 +1,8 @@
 # The types of hpsctl/sim/_kernel.c, the C extension hpsctl/sim/kernel.py loads.
 from typing import Any
 
+from hpsctl.core.track import Pose
+
 API: int
 
 class RollKernel:
@@ -35,7 +37,9 @@ class BoardKernel:
                  odr_hz: float, disturb_a: float, sigma: float, torque_per_w: float, ripple: float, pedal: float,
                  heel_free: bool, list_moment: float, list_step: float, list_step_at: float, release_s: float,
                  max_substep: float, servo_rate: float, mass: float, gm: float, yaw_inertia: float, arm: float,
-                 rudders: float, stall: float, half_rho_s_a: float, servo_period_us: int) -> None: ...
+                 rudders: float, stall: float, half_rho_s_a: float, servo_period_us: int, pose: type[Pose],
+                 lever_arm_m: tuple[float, float, float]) -> None: ...
     def run(self, board: Any, target_us: int, /) -> bool | None: ...
     def gauss(self) -> float: ...
     def getstate(self) -> tuple[Any, ...]: ...
+    def pose(self) -> Pose: ...

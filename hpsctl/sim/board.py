@@ -120,7 +120,7 @@ class SimBoard:
             list_step=sc.list_step_n_m, list_step_at=sc.list_step_at_s, release_s=sc.release_at_s,
             max_substep=MAX_STEP_S, servo_rate=self.plant.servo_rate_rad_s, mass=h.mass_kg, gm=h.gm_m,
             yaw_inertia=h.yaw_inertia, arm=h.arm_m, rudders=h.rudders, stall=h.stall_rad,
-            half_rho_s_a=h._half_rho_s_a, servo_period_us=SERVO_PERIOD_US)
+            half_rho_s_a=h._half_rho_s_a, servo_period_us=SERVO_PERIOD_US, pose=Pose, lever_arm_m=h.lever_arm_m)
 
     def _next_nonce(self) -> int:
         self.boot_count += 1
@@ -191,6 +191,8 @@ class SimBoard:
 
     @property
     def true_pose(self) -> Pose:
+        if self._kernel is not None:  # the same arithmetic; the loop logs it at every tick
+            return self._kernel.pose()  # type: ignore[no-any-return]
         h = self.horizontal
         x, y = h.board_position_m(self.plant.roll_rad)
         return Pose(x, y, h.heading_rad / DEG)

@@ -14,7 +14,7 @@ from hpsctl.core.kernel import load_kernel
 
 __all__ = ["description"]
 
-API = 7  # _kernel.c's API: a build of another one is not used
+API = 8  # _kernel.c's API: a build of another one is not used
 
 compiled = load_kernel("hpsctl.sim._kernel", API)
 

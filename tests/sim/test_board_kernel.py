@@ -8,13 +8,18 @@ kernel that drifts from the Python in any of them, or in where it hands back, gi
 
 from __future__ import annotations
 
+import math
 import random
+import struct
+from dataclasses import replace
 from typing import Any
 
 import pytest
 
 from hpsctl.core import protocol as p
 from hpsctl.core.config import Config
+from hpsctl.core.imu import DEG
+from hpsctl.core.track import Pose
 from hpsctl.sim import kernel
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.horizontal import HorizontalPlant
@@ -34,7 +39,7 @@ BOARD = ("t_us", "_periods", "_next_sample_us", "_next_servo_us", "_next_status_
 def _state(board: SimBoard) -> tuple[Any, ...]:
     return (tuple(getattr(board, n) for n in BOARD), tuple(getattr(board.plant, n) for n in PLANT),
             tuple(getattr(board.horizontal, n) for n in HORIZONTAL), tuple(getattr(board.core, n) for n in CORE),
-            dict(board.truth))
+            dict(board.truth), board.true_pose)
 
 
 def _host_frame(rng: random.Random, counter: int) -> tuple[bytes, object]:
@@ -162,3 +167,28 @@ def test_the_kernel_sets_through_a_property_the_class_gains_mid_run(monkeypatch:
     steps(201)
     assert len(seen) > 150  # one a run of the kernel's (200), besides the Python's STATUS iterations (10)
     assert board.horizontal.x_m == seen[-1] > 0
+
+
+@needs_kernel
+def test_the_kernels_pose_is_the_pythons_bit_for_bit() -> None:
+    """SimBoard.true_pose from the kernel and from HorizontalPlant.board_position_m (core.track's board_offset_m)
+    on any state, odd ones too: the same Pose, the same bits."""
+    cfg = Config()
+    cfg = replace(cfg, mounting=replace(cfg.mounting, lever_arm_m=(0.4, 0.07, -0.12)))  # each part of the arm
+    board = SimBoard(cfg, make_scenario("course", cfg), 0)
+    assert board._kernel is not None
+    h, rng = board.horizontal, random.Random(5)
+    odd = [0.0, -0.0, 1e-300, -1e308, math.inf, -math.inf, math.nan, math.pi, 1e17]
+    for _ in range(3000):
+        h.x_m, h.y_m = rng.choice([*odd, rng.uniform(-1e4, 1e4)]), rng.choice([*odd, rng.uniform(-50, 50)])
+        h.heading_rad = rng.choice([*odd, rng.uniform(-20, 20)])
+        board.plant.roll_rad = rng.choice([*odd, rng.uniform(-3.2, 3.2)])
+        try:
+            x, y = h.board_position_m(board.plant.roll_rad)
+        except ValueError:  # math.cos of an infinity
+            with pytest.raises(ValueError, match="math domain error"):
+                board._kernel.pose()
+            continue
+        got, want = board._kernel.pose(), Pose(x, y, h.heading_rad / DEG)
+        assert type(got) is Pose
+        assert struct.pack("<3d", *got) == struct.pack("<3d", *want), (got, want)

@@ -571,11 +571,12 @@ static PyObject *plain_command(PyObject *Py_UNUSED(module), PyObject *raw) {
 
 /* SimBoard.advance_to's iterations while each is plain: the plant's and the horizontal plane's step between
  * events, the servo pulse with its random moment, the failsafe's poll, a sample sent alone as a whole IMU frame,
- * and host frames that are unsigned COMMANDs the session's holder applies. An iteration with anything else in it
- * (STATUS, HEALTH, HELLO, a batch, an OPEN, a refusal, a key, the divers' hold, a pose, a script's next span, the
- * integrator's stiffness check or a divergence) is handed back before it starts, and the board's Python runs it:
- * the firmware's rules other than a plain COMMAND's stay hps_core.cpp's twin in firmware.py alone. Every value is
- * read from the board's objects at the call and written back at its end: the Python sees the same state, but for
+ * and host frames that are unsigned COMMANDs the session's holder applies; STATUS, HEALTH and HELLO at the end of
+ * an iteration are SimBoard._reports', called on the state written back. An iteration with anything else in it (a
+ * batch, an OPEN, a refusal, a key, the divers' hold, a pose, a script's next span, the integrator's stiffness
+ * check or a divergence) is handed back before it starts, and the board's Python runs it: the firmware's rules
+ * other than a plain COMMAND's stay hps_core.cpp's twin in firmware.py alone. Every value is read from the board's
+ * objects at the call and written back at its end (and around _reports): the Python sees the same state, but for
  * the send a sample's frame goes to (SimBoard._emit, within the call), which sees the board's time alone. */
 
 #define NEVER INT64_MAX
@@ -629,7 +630,7 @@ static PyObject *N_t_us, *N_boot_us, *N_clock_start_us, *N_periods, *N_next_samp
     *N_checked_speed_m_s, *N_speed_m_s, *N_x_m, *N_y_m, *N_heading_rad, *N_turn_rate_rad_s, *N_turn_accel_rad_s2,
     *N_rudder_deg, *N_from_s, *N_until_s, *N_value, *N_port_cdeg, *N_starboard_cdeg, *N_last_counter,
     *N_applied_counter, *N_last_valid_us, *N_commanded, *N_override, *N_session, *N_session_origin,
-    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error, *N_emit, *N_popleft;
+    *N_session_frame_us, *N_failsafe_us, *N_fin_limit_cdeg, *N_key, *N_key_error, *N_emit, *N_popleft, *N_reports;
 
 static int intern_names(void) {
 #define NAME(var, text) \
@@ -653,7 +654,7 @@ static int intern_names(void) {
     NAME(N_commanded, "commanded"); NAME(N_override, "override"); NAME(N_session, "session");
     NAME(N_session_origin, "session_origin"); NAME(N_session_frame_us, "session_frame_us");
     NAME(N_failsafe_us, "failsafe_us"); NAME(N_fin_limit_cdeg, "fin_limit_cdeg"); NAME(N_key, "key");
-    NAME(N_key_error, "key_error"); NAME(N_emit, "_emit"); NAME(N_popleft, "popleft");
+    NAME(N_key_error, "key_error"); NAME(N_emit, "_emit"); NAME(N_popleft, "popleft"); NAME(N_reports, "_reports");
 #undef NAME
     return 0;
 }
@@ -1074,8 +1075,8 @@ static PyObject *sample(BoardKernel *k, Board *b) {
     return size < 0 ? NULL : PyBytes_FromStringAndSize((const char *)frame, size);
 }
 
-/* one iteration of SimBoard.advance_to's loop: 1 done (a frame to send in *frame, or none), 0 handed back before
- * it began, -1 error */
+/* one iteration of SimBoard.advance_to's loop: 1 done (a frame to send in *frame, or none), 2 done but for the
+ * reports due (reports), 0 handed back before it began, -1 error */
 static int iteration(BoardKernel *k, Board *b, long long target, PyObject **frame) {
     long long inbox_us = NEVER;
     if (PyObject_Length(k->inbox) > 0) {
@@ -1090,7 +1091,7 @@ static int iteration(BoardKernel *k, Board *b, long long target, PyObject **fram
     long long nxt = min_ll(min_ll(min_ll(b->next_sample, b->next_servo), min_ll(b->next_status, b->next_health)),
                            min_ll(min_ll(b->next_hello, b->flush_at), min_ll(inbox_us, target)));
     long long now = nxt > b->t_us ? nxt : b->t_us;
-    if (now >= b->next_status || now >= b->next_health || now >= b->next_hello || now >= b->flush_at) return 0;
+    if (now >= b->flush_at) return 0;
     double sample_s = (double)now * 1e-6;
     if (now >= b->next_sample && isnan(b->pilot_power) && !in_span(sample_s, b->power_from, b->power_until))
         return 0;
@@ -1110,7 +1111,21 @@ static int iteration(BoardKernel *k, Board *b, long long target, PyObject **fram
         b->next_servo += k->servo_period_us;
     }
     if (now >= b->next_sample && (*frame = sample(k, b)) == NULL) return -1;
-    return 1;
+    return now >= b->next_status || now >= b->next_health || now >= b->next_hello ? 2 : 1;
+}
+
+/* SimBoard._reports (STATUS, HEALTH, HELLO: the firmware's rules in firmware.py) at the end of an iteration, on the
+ * state written back, which is read again after them: 1 read, 0 not plain any more, -1 error */
+static int reports(Board *b) {
+    if (write_board(b) < 0) return -1;
+    PyObject *now = PyLong_FromLongLong(b->t_us);
+    PyObject *done = now == NULL ? NULL : PyObject_CallMethodOneArg(b->objs->board.o, N_reports, now);
+    Py_XDECREF(now);
+    if (done == NULL) return -1;
+    Py_DECREF(done);
+    Py_CLEAR(b->session_origin);
+    b->session_origin = get(&b->objs->core, N_session_origin);
+    return b->session_origin == NULL ? -1 : read_board(b);
 }
 
 /* a sample's frame to SimBoard._emit at the end of the iteration that took it, the board's time (the link stamps
@@ -1145,8 +1160,12 @@ static PyObject *BoardKernel_run(BoardKernel *k, PyObject *const *args, Py_ssize
     while (r == 1) {
         PyObject *frame = NULL;
         r = iteration(k, &b, target, &frame);
-        if (r == 1) ran = 1;
+        if (r >= 1) ran = 1;
         if (frame != NULL && emit(&b, frame) < 0) r = -1;
+        if (r == 2) { /* the state is the board's again after the reports: written only if another iteration runs */
+            ran = 0;
+            r = reports(&b);
+        }
         if (r == 1 && b.t_us >= target) break;
     }
     if (r >= 0 && ran && write_board(&b) < 0) r = -1;

@@ -121,7 +121,7 @@ def test_the_boards_kernel_is_its_python_frame_for_frame(scenario: str, seed: in
 
 @needs_kernel
 def test_the_boards_kernel_runs_the_plain_iterations() -> None:
-    """The kernel is used at all: a calm stream of COMMANDs leaves most iterations to it, not to the Python."""
+    """The kernel is used at all: a calm stream of COMMANDs leaves its iterations to it, not to the Python."""
     cfg = Config()
     board = SimBoard(cfg, make_scenario("calm", cfg), 0)
     board.attach(lambda frame, peer: None)
@@ -139,7 +139,7 @@ def test_the_boards_kernel_runs_the_plain_iterations() -> None:
         board.deliver(p.encode_command(i, 100, -100), i * 0.01)
         board.advance_to(i * 0.01)
     assert board.core.applied_counter == 1000
-    assert python < 100  # STATUS, HELLO, the first OPEN: the rest in the kernel
+    assert python <= 2  # the first OPEN: the rest in the kernel, STATUS and HELLO on the way
 
 
 @needs_kernel

@@ -187,7 +187,9 @@ class RunMetrics:
         if true_roll_deg is not None:
             self._true_sq += true_roll_deg * true_roll_deg
             self._true_n += 1
-            self._true_max = max(self._true_max, abs(true_roll_deg))
+            a = abs(true_roll_deg)
+            if a > self._true_max:  # a test, not max(): a builtin's call every tick
+                self._true_max = a
 
     def on_estimate(self, estimate: Estimate, true_deg: float | None) -> None:
         """One sample's estimate, against the true roll where the simulator gives it."""

@@ -80,11 +80,12 @@ def sample_row(t_s: float, sample: p.ImuSample, *, roll_deg: float | None = None
 
 
 def command_row(t_s: float, tick: Tick, true_roll_deg: float | None, true_pose: Pose | None = None) -> LogRow:
+    # A row every tick: the state's _value_ is its plain attribute; CPython 3.11's .value is a Python-level property
     known = tick.roll_deg == tick.roll_deg  # not NaN: no estimate yet is an empty cell
     pose = (None, None, None) if true_pose is None else true_pose
     return LogRow(t_s, "cmd", None, tick.command_seq, None, None, None, None, None, None,
                   tick.roll_deg if known else None, tick.rate_dps if known else None, tick.rate_setpoint_dps,
-                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state.value, true_roll_deg,
+                  tick.delta_deg, tick.port_deg, tick.starboard_deg, tick.state._value_, true_roll_deg,
                   tick.excite_deg, None, *pose)
 
 

@@ -206,6 +206,7 @@ class ControlLoop:
         self._speed_steps: int | None = None  # the simulated hull's speed log's last reading, in its steps
         self._refused_logged = 0
         self._was_stale = True  # the last tick's: stale or waiting (an event when that changes)
+        self._resyncs: int | None = None  # the link's resyncs the station last took
         screen = getattr(link, "screen", None)  # a link that screens frames on its own thread (links.base.Mailbox)
         self._screen = screen if isinstance(screen, FrameScreen) else None
         self._screen_for: tuple[int | None, int] | None = None
@@ -461,7 +462,10 @@ class ControlLoop:
         for source in self.event_sources:
             for text in source.take_events():
                 self._event(t, text)
-        station.set_link_resyncs(self.link.resyncs)
+        resyncs = self.link.resyncs
+        if resyncs != self._resyncs:  # station.set_link_resyncs's call only when the count moves
+            self._resyncs = resyncs
+            station.set_link_resyncs(resyncs)
 
     def _after_tick(self, t: float, tick: Tick, *, lateness_s: float, compute_s: float) -> None:
         """The tick measured, its events and row logged, its snapshot published; a run that cannot control ended."""
@@ -483,8 +487,9 @@ class ControlLoop:
         if self.log:
             self.log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
         self.last_tick = tick
-        self._publish(t)
-        if self.check_control:
+        if time.monotonic() - self._published_s >= PUBLISH_EVERY_S:  # _publish's test, without its call a tick
+            self._publish(t, force=True)
+        if self.check_control and session.last_applied_s is None:  # once a command is applied there is no cause
             cause = session.no_control_cause(t)
             if cause is not None:
                 raise HpsctlError(f"no command was applied by the board in {t - (session.first_hello_s or 0):.0f} "

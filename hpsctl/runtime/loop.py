@@ -424,8 +424,10 @@ class ControlLoop:
             tick = station.tick(t)
             for frame in tick.frames:
                 link.send(frame)
-            self._publish_screen()
-            self._log_bad_frames(t)
+            if self._screen is not None:  # these two tests here, not in their calls: every tick of a run
+                self._publish_screen()
+            if t - self._bad_logged_s >= BAD_FRAMES_EVERY_S:
+                self._log_bad_frames(t)
             self._after_tick(t, tick, lateness_s=t - deadline, compute_s=clock.now() - t)
             if idle is not None:
                 idle.set()
@@ -434,7 +436,7 @@ class ControlLoop:
             # that is merely late runs at once and its lateness is recorded.
             now = clock.now()
             skip = int((now - (start + k * period)) // period)
-            if n_ticks is not None:
+            if skip > 0 and n_ticks is not None:
                 skip = min(skip, n_ticks - k)  # the run's own ticks only: none past its end is skipped
             if skip > 0:
                 for j in range(skip):  # each skipped tick counts in the lateness, as late as it now is

@@ -206,6 +206,7 @@ class ControlLoop:
         self._speed_steps: int | None = None  # the simulated hull's speed log's last reading, in its steps
         self._refused_logged = 0
         self._was_stale = True  # the last tick's: stale or waiting (an event when that changes)
+        self._resyncs: int | None = None  # the link's resyncs the station last took
         screen = getattr(link, "screen", None)  # a link that screens frames on its own thread (links.base.Mailbox)
         self._screen = screen if isinstance(screen, FrameScreen) else None
         self._screen_for: tuple[int | None, int] | None = None
@@ -423,8 +424,10 @@ class ControlLoop:
             tick = station.tick(t)
             for frame in tick.frames:
                 link.send(frame)
-            self._publish_screen()
-            self._log_bad_frames(t)
+            if self._screen is not None:  # these two tests here, not in their calls: every tick of a run
+                self._publish_screen()
+            if t - self._bad_logged_s >= BAD_FRAMES_EVERY_S:
+                self._log_bad_frames(t)
             self._after_tick(t, tick, lateness_s=t - deadline, compute_s=clock.now() - t)
             if idle is not None:
                 idle.set()
@@ -433,7 +436,7 @@ class ControlLoop:
             # that is merely late runs at once and its lateness is recorded.
             now = clock.now()
             skip = int((now - (start + k * period)) // period)
-            if n_ticks is not None:
+            if skip > 0 and n_ticks is not None:
                 skip = min(skip, n_ticks - k)  # the run's own ticks only: none past its end is skipped
             if skip > 0:
                 for j in range(skip):  # each skipped tick counts in the lateness, as late as it now is
@@ -461,7 +464,10 @@ class ControlLoop:
         for source in self.event_sources:
             for text in source.take_events():
                 self._event(t, text)
-        station.set_link_resyncs(self.link.resyncs)
+        resyncs = self.link.resyncs
+        if resyncs != self._resyncs:  # station.set_link_resyncs's call only when the count moves
+            self._resyncs = resyncs
+            station.set_link_resyncs(resyncs)
 
     def _after_tick(self, t: float, tick: Tick, *, lateness_s: float, compute_s: float) -> None:
         """The tick measured, its events and row logged, its snapshot published; a run that cannot control ended."""
@@ -483,8 +489,9 @@ class ControlLoop:
         if self.log:
             self.log.write(command_row(t, tick, true_roll, truth.true_pose if truth else None))
         self.last_tick = tick
-        self._publish(t)
-        if self.check_control:
+        if time.monotonic() - self._published_s >= PUBLISH_EVERY_S:  # _publish's test, without its call a tick
+            self._publish(t, force=True)
+        if self.check_control and session.last_applied_s is None:  # once a command is applied there is no cause
             cause = session.no_control_cause(t)
             if cause is not None:
                 raise HpsctlError(f"no command was applied by the board in {t - (session.first_hello_s or 0):.0f} "

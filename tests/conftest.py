@@ -277,7 +277,7 @@ def stamp_ns(data: dict[str, Any]) -> int:
 # collection would be one worker's, one after another, while the other ran the short ones. Dealt, each worker
 # starts on its own long ones, and the short ones at the end of each share are what the other steals.
 SLOW_FIRST = (
-    "tests/commands/test_identify.py::test_identify_recovers_random_plants_and_their_gains_hold",
+    "tests/commands/test_identify.py::test_identify_recovers_a_random_plant_and_its_gains_hold",  # twelve draws
     "tests/commands/test_identify.py::test_pool_session_end_to_end",  # with its fixture, the pool's logs
     "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[run --fast --duration 60 --log session",
     "tests/runtime/test_study.py::test_bench_on_a_process_pool_gives_the_same_json_byte_for_byte",  # its fixture

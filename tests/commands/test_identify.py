@@ -16,6 +16,7 @@ import io
 import itertools
 import json
 import math
+import pickle
 import random
 import select
 import signal
@@ -45,12 +46,11 @@ from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
 from hpsctl.runtime.simulate import simulate_run
-from hpsctl.runtime.study import Call, run_calls, study_executor
 from hpsctl.sim.analysis import build_loops, fin_margins, loop_delay_s, suggested_config, suggested_gains
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.plant import fin_count, linear_model
 from hpsctl.sim.scenarios import make_scenario
-from tests.conftest import cores_per_worker, free_roll_unfitted, hpsctl_here, made_once
+from tests.conftest import free_roll_unfitted, hpsctl_here, made_once
 
 WEIGHT_KG, SHIFT_M = 5.0, 0.3
 FIN_SPEC = "chirp:0.2-5Hz:8deg:60s"
@@ -153,34 +153,55 @@ TOLERANCE = {"metacentric_height_m": 0.05, "roll_inertia_kg_m2": 0.05, "fin_effe
              "roll_damping_n_m_s": 0.05, "quadratic_damping_n_m_s2": 0.10, "loop_delay_s": 0.10}
 
 
-@pytest.mark.parametrize("half", [0, 1])
-def test_identify_recovers_random_plants_and_their_gains_hold(half: int) -> None:
-    """Six draws each (the twelve of the hypercube); every estimate within its tolerance in every draw, and
-    every interval must contain the truth in 5 of each 6 draws, which is at least 10 of 12.
+def drawn(tmp_path_factory: pytest.TempPathFactory, seed: int) -> Draw:
+    """`identify_draw(seed)`, made once in the suite's run whichever worker asks first (a draw is about 5 s of
+    CPU): the draw's own test and the coverage test below read the same one."""
+    def make(d: Path) -> None:
+        (d / "draw.pickle").write_bytes(pickle.dumps(identify_draw(seed)))
 
-    The draws are independent, so they run on the cores the suite's other workers leave (`cores_per_worker`): on a
-    2-core machine under the README's `-n auto` that is this process alone, as before; alone (`-n0`), or with
-    more cores than workers, the six take a fraction of the wall time, and the same draws give the same figures
-    (each is seeded), gathered in seed order."""
-    half_n = DRAWS // 2
-    seeds = range(half_n * half, half_n * half + half_n)
-    with study_executor(workers=cores_per_worker()) as pool:
-        draws: list[Draw] = run_calls(pool, [Call(identify_draw, (seed,)) for seed in seeds])
+    made: Draw = pickle.loads((made_once(tmp_path_factory, f"identify-draw-{seed}", make) / "draw.pickle").read_bytes())
+    return made
+
+
+def _draw_lines(d: Draw) -> tuple[list[str], list[str]]:
+    """What a draw found, a line an estimate, and the lines of what is out of its tolerance or margins."""
     lines, bad = [], []
-    covered = dict.fromkeys(TOLERANCE, 0)
-    for d in draws:
-        for name, (est, truth) in d.found.items():
-            err = est.value / truth - 1.0
-            covered[name] += est.contains(truth)
-            lines.append(f"draw {d.seed} {name}: {est.value:.4g} vs {truth:.4g} ({100 * err:+.1f} %), "
-                         f"ci95 {est.ci95[0]:.4g}..{est.ci95[1]:.4g}")
-            if abs(err) > TOLERANCE[name]:
-                bad.append(lines[-1])
-        if d.gain_margin_db < 6.0 or d.phase_margin_deg < 45.0:
-            bad.append(f"draw {d.seed}: suggested gains give {d.gain_margin_db:.1f} dB / {d.phase_margin_deg:.0f} deg "
-                       "on the true plant")
-    short = [f"{name}: {n}/{half_n}" for name, n in covered.items() if n < half_n - 1]
-    assert not bad and not short, "\n".join(bad + short + ["", *lines])
+    for name, (est, truth) in d.found.items():
+        err = est.value / truth - 1.0
+        lines.append(f"draw {d.seed} {name}: {est.value:.4g} vs {truth:.4g} ({100 * err:+.1f} %), "
+                     f"ci95 {est.ci95[0]:.4g}..{est.ci95[1]:.4g}")
+        if abs(err) > TOLERANCE[name]:
+            bad.append(lines[-1])
+    if d.gain_margin_db < 6.0 or d.phase_margin_deg < 45.0:
+        bad.append(f"draw {d.seed}: suggested gains give {d.gain_margin_db:.1f} dB / {d.phase_margin_deg:.0f} deg "
+                   "on the true plant")
+    return lines, bad
+
+
+# One test a draw, not one a half of the hypercube: the twelve (about 5 s of CPU each) spread over the suite's
+# workers, where two halves of six were each the whole tail of a worker.
+@pytest.mark.parametrize("seed", range(DRAWS))
+def test_identify_recovers_a_random_plant_and_its_gains_hold(seed: int,
+                                                             tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Every estimate within its tolerance, and the gains suggested for the identified model hold their margins
+    on the true plant."""
+    lines, bad = _draw_lines(drawn(tmp_path_factory, seed))
+    assert not bad, "\n".join([*bad, "", *lines])
+
+
+def test_identify_s_intervals_contain_the_truth_in_5_of_each_6_draws(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Each half of the hypercube (six draws): every interval must contain the truth in 5 of the 6, which is at
+    least 10 of 12. The draws are the ones their own tests made in this run (made here if this test comes
+    first: each is made once)."""
+    half_n = DRAWS // 2
+    short, lines = [], []
+    for half in (0, 1):
+        draws = [drawn(tmp_path_factory, seed) for seed in range(half_n * half, half_n * half + half_n)]
+        covered = {name: sum(d.found[name][0].contains(d.found[name][1]) for d in draws) for name in TOLERANCE}
+        short += [f"draws {half_n * half}-{half_n * half + half_n - 1} {name}: {n}/{half_n}"
+                  for name, n in covered.items() if n < half_n - 1]
+        lines += [line for d in draws for line in _draw_lines(d)[0]]
+    assert not short, "\n".join([*short, "", *lines])
 
 
 # -- the excitation ---------------------------------------------------------------------------------

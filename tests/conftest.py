@@ -271,30 +271,48 @@ def stamp_ns(data: dict[str, Any]) -> int:
     return int(stamp["sec"]) * 10**9 + int(stamp["nsec"])
 
 
-# The suite's longest tests, longest first (their durations with `--durations`, 2026-12-24; docs/benchmarks.md,
-# "The test suite"). They are dealt out to the workers' first turns, one each in turn (`_dealt`): pytest-xdist's
-# --dist worksteal hands each worker a contiguous share of the collection, so all of them at the head of the
-# collection would be one worker's, one after another, while the other ran the short ones. Dealt, each worker
-# starts on its own long ones, and the short ones at the end of each share are what the other steals.
+# The suite's longest tests, longest first (their wall times with `--durations` on an idle 2-core machine,
+# 2026-12-25; /work/team/suite.md). They are dealt out to the workers' first turns, one each in turn (`_dealt`):
+# pytest-xdist's --dist worksteal hands each worker a contiguous share of the collection, so all of them at the
+# head of the collection would be one worker's, one after another, while the others ran the short ones. Dealt,
+# each worker starts on its own long ones, and the short ones at the end of each share are what the others
+# steal: the run's tail is short tests, not one that started last. Most of these wait (real-time runs over a
+# pty or a socket); the CPU-bound ones (identify's draws, the builds, the README's fin run) run meanwhile.
 SLOW_FIRST = (
-    "tests/commands/test_identify.py::test_identify_recovers_a_random_plant_and_its_gains_hold",  # twelve draws
+    "tests/firmware/test_firmware.py::test_firmware_core_host_tests_pass",  # an ASan build when firmware/build is new
+    "tests/links/test_link_faults.py::test_the_reader_thread_survives_the_board_killed_at_random_moments",
+    "tests/links/test_flood.py::test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing",
+    "tests/runtime/test_study.py::test_bench_on_a_dask_cluster_gives_the_same_json_byte_for_byte",
+    "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[run --fast --open-loop --scenario calm",
     "tests/commands/test_identify.py::test_pool_session_end_to_end",  # with its fixture, the pool's logs
+    "tests/commands/test_outputs.py::test_piped_output_is_whole",
+    "tests/links/test_ble_hci.py::test_a_run_through_bumble_as_the_host_opens_controls_and_ends_acknowledged",
+    "tests/links/test_links.py::test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss",
+    "tests/links/test_link_faults.py::test_a_second_hpsctl_on_a_held_port_",
+    "tests/project/test_benchmarks.py::test_benchmark_smoke_run[study_speed.py]",
+    "tests/links/test_links.py::test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name",
+    "tests/runtime/test_lifecycle.py::test_a_reboot_new_nonce_or_same_is_a_new_board_session",
+    "tests/runtime/test_race.py::test_drawing_the_dashboard_while_sparse_frames_arrive_never_breaks_the_loop",
+    "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[bench control",
+    "tests/firmware/test_firmware.py::test_override_is_honoured",
     "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[run --fast --duration 60 --log session",
     "tests/runtime/test_study.py::test_bench_on_a_process_pool_gives_the_same_json_byte_for_byte",  # its fixture
-    "tests/project/test_benchmarks.py::test_benchmark_smoke_run[study_speed.py]",
-    "tests/commands/test_outputs.py::test_piped_output_is_whole",
-    "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[bench control",
-    "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[run --fast --open-loop --scenario calm",
+    "tests/links/test_links.py::test_closed_loop_over_",
+    "tests/runtime/test_lifecycle.py::test_a_second_host_",
+    "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[analyze",
+    "tests/links/test_links.py::test_forged_and_replayed_commands_are_refused_with_a_key",
+    "tests/runtime/test_lifecycle.py::test_forged_board_hellos_change_nothing",
+    "tests/runtime/test_lifecycle.py::test_a_radio_stuck_",
+    "tests/commands/test_identify.py::test_identify_recovers_a_random_plant_and_its_gains_hold",  # twelve draws
     "tests/firmware/test_firmware.py::test_fuzzing_",
-    "tests/runtime/test_race.py::test_drawing_the_dashboard_while_sparse_frames_arrive_never_breaks_the_loop",
-    "tests/commands/test_progress.py::test_the_slow_commands_piped_say_each_part_as_it_finishes",
-    "tests/firmware/test_firmware.py::test_firmware_core_host_tests_pass",  # an ASan build when firmware/build is new
-    "tests/commands/test_replay.py::test_a_long_log_shows_progress_on_a_terminal",
-    "tests/links/test_flood.py::test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing",
     "tests/project/test_docs.py::test_every_readme_hpsctl_command_works",
-    "tests/runtime/test_study.py::test_bench_on_a_dask_cluster_gives_the_same_json_byte_for_byte",
+    "tests/links/test_links.py::test_the_calibration_sampler_opens_a_keyed_session",
+    "tests/runtime/test_lifecycle.py::test_a_restarted_keyed_host_",
+    "tests/runtime/test_lifecycle.py::test_a_wrong_key_",
+    "tests/commands/test_progress.py::test_the_slow_commands_piped_say_each_part_as_it_finishes",
+    "tests/commands/test_replay.py::test_a_long_log_shows_progress_on_a_terminal",
     "tests/commands/test_analysis.py::test_bench_", "tests/commands/test_analysis.py::test_margins_",
-    "tests/firmware/test_firmware_emulator.py", "tests/runtime/test_lifecycle.py::test_a_second_host_",
+    "tests/firmware/test_firmware_emulator.py",
     "tests/commands/test_identify.py::test_a_log_that_cannot_give_the_test_gets_one_line",
 )
 
@@ -428,7 +446,8 @@ def _pool_cpu_s() -> float:
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     """With HPSCTL_TEST_TIMES=DIR, each test's wall and CPU time (this process's, its waited-for children's and
     its process pool's, setup to teardown) as one JSON line in DIR/WORKER.jsonl: on a shared machine CPU time is
-    the figure that compares (docs/benchmarks.md, "The test suite")."""
+    the figure that compares (docs/benchmarks.md, "The test suite"). Its start (Unix time) shows the run's tail:
+    which tests each worker ran last, and when."""
     folder = os.environ.get("HPSCTL_TEST_TIMES")
     if not folder:
         yield
@@ -439,10 +458,10 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
         return own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime + _pool_cpu_s()
 
-    wall0, (own0, children0) = time.monotonic(), cpu_s()
+    start, wall0, (own0, children0) = time.time(), time.monotonic(), cpu_s()
     yield
     wall1, (own1, children1) = time.monotonic(), cpu_s()
     Path(folder).mkdir(parents=True, exist_ok=True)
     with open(Path(folder) / f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}.jsonl", "a") as f:
-        f.write(json.dumps({"test": item.nodeid, "wall_s": round(wall1 - wall0, 3),
+        f.write(json.dumps({"test": item.nodeid, "start": round(start, 3), "wall_s": round(wall1 - wall0, 3),
                             "cpu_s": round(own1 - own0 + children1 - children0, 3)}) + "\n")

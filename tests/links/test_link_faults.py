@@ -7,6 +7,7 @@ import json
 import os
 import pty
 import random
+import signal
 import socket
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 import pytest
 import serial
@@ -29,38 +31,56 @@ from hpsctl.links.udp import UdpLink
 from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
+from tests.conftest import wait_until
 from tests.simboards import BoardForker, ForkedBoard, SimBoardProcess, ports_env
 from tests.vectors.generate import hello
 
 KILLS = 30
 
 
-def _first_status_line(proc: subprocess.Popen[str]) -> str:
-    """What the run printed up to its first status line (it has the board then)."""
-    assert proc.stderr is not None
-    early = ""
-    while True:
-        line = proc.stderr.readline()
-        assert line, early
-        early += line
-        if line.startswith("t="):
-            return early
+class _StatusLines:
+    """A run's stderr as it comes, each line with when it came (a thread of this test reads them)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[tuple[float, str]] = []
+        assert proc.stderr is not None
+        self.thread = threading.Thread(target=self._read, args=(proc.stderr,), daemon=True)
+        self.thread.start()
+
+    def _read(self, stream: IO[str]) -> None:
+        for line in stream:
+            self.lines.append((time.monotonic(), line))
+
+    def wait_for_status_after(self, t: float) -> None:
+        """Until the run prints a status line (once a second) after monotonic time `t`."""
+        wait_until(lambda: any(at > t and line.startswith("t=") for at, line in self.lines), timeout_s=30.0,
+                   what=f"a status line: {self.text()}")
+
+    def text(self) -> str:
+        return "".join(line for _, line in self.lines)
 
 
 def test_a_second_hpsctl_on_a_held_port_is_told_who_holds_it_and_the_first_is_undisturbed(tmp_path: Path) -> None:
     env = ports_env(tmp_path)
     board = SimBoardProcess(["--serial-pty"], env)
+    # The first runs until the second has given up and a status line more, then is stopped as a user would
+    # (Ctrl-C): a fixed duration (10 s) was a guess at how slowly a busy machine starts the second's interpreter.
     first = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", board.pty,
-                              "--duration", "10", "--json", "--no-dashboard", "--no-log"], cwd=tmp_path, env=env,
+                              "--json", "--no-dashboard", "--no-log"], cwd=tmp_path, env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err = _StatusLines(first)
     try:
-        early = _first_status_line(first)
+        err.wait_for_status_after(0.0)  # it has the board
         second = subprocess.run([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", board.pty,
                                  "--duration", "1", "--no-dashboard", "--no-log"], cwd=tmp_path, env=env,
                                 capture_output=True, text=True, timeout=30)
-        assert first.poll() is None  # still running when the second gave up (a 10 s run: interpreters start slowly
-        # on a busy machine)
-        out, err = first.communicate(timeout=30)
+        assert first.poll() is None, err.text()  # still running when the second gave up
+        err.wait_for_status_after(time.monotonic())  # and it runs on after the second's try
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=30)
+        err.thread.join(timeout=10)
+        assert first.stdout is not None
+        out = first.stdout.read()
     finally:
         if first.poll() is None:
             first.kill()
@@ -69,8 +89,9 @@ def test_a_second_hpsctl_on_a_held_port_is_told_who_holds_it_and_the_first_is_un
     lines = second.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in second.stderr
     assert board.pty in lines[0] and f"pid {first.pid} " in lines[0], lines[0]
-    assert first.returncode == 0, early + err
+    assert first.returncode == 0, err.text()
     s = json.loads(out)
+    assert s["interrupted"], s  # it ran until told to stop
     assert s["board_refused"] == 0 and s["outages_s"] == [] and s["reconnects"] == 0 and s["lost_samples"] == 0
     assert s["fins_neutral_acknowledged"]
 

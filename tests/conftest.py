@@ -357,8 +357,8 @@ EXTRA_WORKERS = 4
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.getoption("markexpr") == "unit":
-        return None  # pytest-xdist's own count: the variable's, or the cores for `-m unit` (its tests never wait)
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None  # pytest-xdist's own provider reads it
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     return cores + min(cores, EXTRA_WORKERS)
 

@@ -347,22 +347,6 @@ UNIT_FOLDERS = frozenset({"core", "sim"})
 TESTS = Path(__file__).resolve().parent
 
 
-# The README's `-n auto`: two workers a core on up to 4 cores, then 4 more than the cores. Most of the suite's wall
-# time on two workers was waiting, not CPU (2026-12-25, idle: 348 s wall against 421 s of CPU on 2 cores): the
-# real-time runs over pseudo-terminals and sockets (tests/links, test_lifecycle, test_ble: ~300 s of a worker's
-# time, under 50 s of CPU), and extra workers run the CPU-bound tests meanwhile. That waiting is a fixed amount
-# of the suite's work, so on more cores it takes no more workers than on four (each worker's start and
-# collection costs about 5 s of CPU). PYTEST_XDIST_AUTO_NUM_WORKERS still sets the count (pytest-xdist's own).
-EXTRA_WORKERS = 4
-
-
-def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None  # pytest-xdist's own provider reads it
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return cores + min(cores, EXTRA_WORKERS)
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         folder = item.path.resolve().parent

@@ -279,9 +279,9 @@ def stamp_ns(data: dict[str, Any]) -> int:
 # steal: the run's tail is short tests, not one that started last. Most of these wait (real-time runs over a
 # pty or a socket); the CPU-bound ones (identify's draws, the builds, the README's fin run) run meanwhile.
 SLOW_FIRST = (
-    # The first two turns of the four workers on 2 cores: the two real-time tests that need CPU of their own (the
-    # flood's sender in this process, Bumble's Python BLE stack on both ends; with four busy loops on the cores
-    # each failed its rate or its control ticks at -n 4) each beside three that mostly wait, not beside a build.
+    # First, the real-time tests that need CPU of their own (the flood's sender in this process, Bumble's Python
+    # BLE stack on both ends: under four busy loops on 2 cores each failed its rate or its control ticks) dealt
+    # beside tests that mostly wait, not beside the firmware's build or a simulation-heavy test.
     "tests/links/test_flood.py::test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing",
     "tests/links/test_link_faults.py::test_the_reader_thread_survives_the_board_killed_at_random_moments",
     "tests/links/test_links.py::test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss",

@@ -279,23 +279,24 @@ def stamp_ns(data: dict[str, Any]) -> int:
 # steal: the run's tail is short tests, not one that started last. Most of these wait (real-time runs over a
 # pty or a socket); the CPU-bound ones (identify's draws, the builds, the README's fin run) run meanwhile.
 SLOW_FIRST = (
-    # First, the real-time tests that need CPU of their own (the flood's sender in this process, Bumble's Python
-    # BLE stack on both ends: under four busy loops on 2 cores each failed its rate or its control ticks) dealt
-    # beside tests that mostly wait, not beside the firmware's build or a simulation-heavy test.
-    "tests/links/test_flood.py::test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing",
-    "tests/links/test_link_faults.py::test_the_reader_thread_survives_the_board_killed_at_random_moments",
-    "tests/links/test_links.py::test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss",
-    "tests/links/test_links.py::test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name",
-    "tests/links/test_ble_hci.py::test_a_run_through_bumble_as_the_host_opens_controls_and_ends_acknowledged",
-    "tests/links/test_link_faults.py::test_a_second_hpsctl_on_a_held_port_",
-    "tests/links/test_links.py::test_closed_loop_over_",
-    # then by wall time, longest first
+    # First, by turns, one that is CPU-bound (even places) and one that mostly waits (odd places): on two workers
+    # each core has one of each kind at the start, and the real-time tests that need CPU of their own (the flood's
+    # sender in this process, Bumble's Python BLE stack on both ends: under four busy loops on 2 cores each failed
+    # its rate or its control ticks) run beside one simulation, not two.
     "tests/firmware/test_firmware.py::test_firmware_core_host_tests_pass",  # an ASan build when firmware/build is new
+    "tests/links/test_link_faults.py::test_the_reader_thread_survives_the_board_killed_at_random_moments",
     "tests/runtime/test_study.py::test_bench_on_a_dask_cluster_gives_the_same_json_byte_for_byte",
+    "tests/links/test_flood.py::test_a_flood_of_forged_hellos_and_tagged_imu_frames_costs_the_loop_nothing",
     "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[run --fast --open-loop --scenario calm",
+    "tests/links/test_links.py::test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss",
     "tests/commands/test_identify.py::test_pool_session_end_to_end",  # with its fixture, the pool's logs
+    "tests/links/test_links.py::test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name",
     "tests/commands/test_outputs.py::test_piped_output_is_whole",
+    "tests/links/test_ble_hci.py::test_a_run_through_bumble_as_the_host_opens_controls_and_ends_acknowledged",
     "tests/project/test_benchmarks.py::test_benchmark_smoke_run[study_speed.py]",
+    "tests/links/test_link_faults.py::test_a_second_hpsctl_on_a_held_port_",
+    # then by wall time, longest first
+    "tests/links/test_links.py::test_closed_loop_over_",
     "tests/runtime/test_lifecycle.py::test_a_reboot_new_nonce_or_same_is_a_new_board_session",
     "tests/runtime/test_race.py::test_drawing_the_dashboard_while_sparse_frames_arrive_never_breaks_the_loop",
     "tests/project/test_docs.py::test_every_readme_hpsctl_command_works[bench control",

@@ -3,7 +3,8 @@
 `HPSCTL_COMPILE=1 pip install .` (setup.py) compiles the pure layers with mypyc. Python imports a compiled
 module instead of the .py next to it, so if a source is edited after it was compiled (an in-place build in a
 checkout), the old code runs without a sign. The simulator's C kernel (hpsctl/sim/_kernel.c, built in place by
-every editable install) is the same hazard for its .c source, and so is the station's (hpsctl/core/_kernel.c).
+every editable install) is the same hazard for its .c source, and so are the station's (hpsctl/core/_kernel.c)
+and the log reader's (hpsctl/log/_reader.c).
 `stale_compiled` names each such source; `hpsctl` warns at start (hpsctl.commands.entry). A kernel's source with
 no build beside it (a checkout installed where no C compiler worked, or its build deleted) runs the Python, the
 same numbers only slower: `unbuilt_kernels` names those, and `hpsctl` says so at start too. Both only list
@@ -19,7 +20,9 @@ __all__ = ["SLACK_S", "stale_compiled", "unbuilt_kernels"]
 
 PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMPILED_FOLDERS = ("core", os.path.join("core", "control"), "sim")  # setup.py compiles in these
-KERNEL_FOLDERS = ("core", "sim")  # setup.py's kernels: _kernel.c in each, built by every install
+# setup.py's KERNELS, built by every install: each a C source (STEM.c) and its module beside it
+KERNEL_STEMS = (os.path.join("core", "_kernel"), os.path.join("sim", "_kernel"), os.path.join("log", "_reader"))
+_SCANNED = tuple(dict.fromkeys([*COMPILED_FOLDERS, *(os.path.dirname(stem) for stem in KERNEL_STEMS)]))
 # an install writes a compiled module and its source within milliseconds of each other, in either order
 SLACK_S = 2.0
 
@@ -27,7 +30,7 @@ SLACK_S = 2.0
 def stale_compiled(package: str = PACKAGE) -> list[str]:
     """The sources under `package` modified more than SLACK_S after their compiled modules."""
     stale: list[str] = []
-    for folder in COMPILED_FOLDERS:
+    for folder in _SCANNED:
         try:
             entries = list(os.scandir(os.path.join(package, folder)))
         except OSError:
@@ -51,9 +54,9 @@ def unbuilt_kernels(package: str = PACKAGE) -> list[str]:
     """The kernels' sources under `package` with no compiled module beside them (an install carries its kernels'
     .c files: one made where no compiler worked is named too; a package without them, nothing)."""
     unbuilt: list[str] = []
-    for folder in KERNEL_FOLDERS:
-        source = os.path.join(package, folder, "_kernel.c")
-        if os.path.exists(source) and not any(os.path.exists(os.path.join(package, folder, "_kernel" + suffix))
+    for stem in KERNEL_STEMS:
+        source = os.path.join(package, stem + ".c")
+        if os.path.exists(source) and not any(os.path.exists(os.path.join(package, stem + suffix))
                                               for suffix in EXTENSION_SUFFIXES):
             unbuilt.append(source)
     return unbuilt

@@ -61,20 +61,26 @@ def test_bench_on_a_dask_cluster_gives_the_same_json_byte_for_byte(one_by_one: s
     assert r.stdout == one_by_one
 
 
-def _chained(k: int, done: list[threading.Event]) -> int:
-    """Finishes only after call k+1 has: the last call submitted finishes first."""
-    if k + 1 < len(done):
-        assert done[k + 1].wait(30.0), f"call {k + 1} never finished"
-    done[k].set()
+def _after_reported(k: int, reported: threading.Event | None) -> int:
+    """Finishes only once the part after its own was reported finished: the last part asked finishes first.
+    (Waiting on the next call's return raced: a call's future is marked done a moment after it returns.)"""
+    if reported is not None:
+        assert reported.wait(30.0), "the next part was never reported"
     return k * k
 
 
 def test_results_come_back_in_the_order_asked_whatever_order_they_finish() -> None:
-    done = [threading.Event() for _ in range(6)]
-    parts = [Part(f"part {p}", [Call(_chained, (k, done)) for k in (2 * p, 2 * p + 1)]) for p in range(3)]
+    reported = {f"part {p}": threading.Event() for p in range(3)}
+    parts = [Part(f"part {p}", [Call(_after_reported, (k, reported.get(f"part {p + 1}"))) for k in (2 * p, 2 * p + 1)])
+             for p in range(3)]
     finished: list[str] = []
-    with ThreadPoolExecutor(6) as pool:  # all at once: each waits on the one after it
-        results = run_parts(pool, parts, finished.append)
+
+    def told(label: str) -> None:
+        finished.append(label)
+        reported[label].set()
+
+    with ThreadPoolExecutor(6) as pool:  # all at once: each part's calls wait on the part after it
+        results = run_parts(pool, parts, told)
     assert results == [[0, 1], [4, 9], [16, 25]]
     assert finished == ["part 2", "part 1", "part 0"]  # as each part's last call finished
 

@@ -65,7 +65,9 @@ static int read_layout(PyObject *seq, Layout *out) {
     for (Py_ssize_t i = 0; i < LAYOUT_FIELDS; i++) {
         v[i] = PyLong_AsSsize_t(PyTuple_GET_ITEM(seq, i));
         if (v[i] == -1 && PyErr_Occurred()) return -1;
-        if (v[i] < -1 || v[i] >= MAX_COLUMNS || (i == 0 && v[i] < 1)) {
+        /* the count takes 1 to MAX_COLUMNS (split_line fills start[0..count-1]); an index, -1 (not in the log) or
+           a cell of the row: one past the count would read a cell no line filled */
+        if (i == 0 ? (v[0] < 1 || v[0] > MAX_COLUMNS) : (v[i] < -1 || v[i] >= v[0])) {
             PyErr_SetString(PyExc_ValueError, "a column index out of range");
             return -1;
         }

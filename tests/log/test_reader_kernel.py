@@ -51,6 +51,21 @@ def test_a_parser_of_another_version_is_not_used(monkeypatch: pytest.MonkeyPatch
     assert kernel.load_kernel("hpsctl.log._reader", reader.READER_API) is None
 
 
+@needs_parser
+def test_a_layout_past_its_own_column_count_is_refused() -> None:
+    """An index at or past the layout's count would read a cell no line filled (split_line fills only that many):
+    refused, whatever the header made of it. Not reachable from a log, whose header makes the layout."""
+    assert reader._compiled is not None
+    layout = reader._Columns(list(COLUMNS)).layout()
+    assert layout is not None
+    line = b",".join([b"1.0", b"event"] + [b""] * (len(COLUMNS) - 2)) + b"\n"
+    reader._compiled.parse(line, 0, len(line), layout)  # the header's own layout is taken
+    for count in (max(layout[1:]), 0, reader.MAX_C_COLUMNS + 1):
+        bad = (count, *layout[1:])
+        with pytest.raises(ValueError, match="a column index out of range"):
+            reader._compiled.parse(line, 0, len(line), bad)
+
+
 @pytest.fixture(scope="module")
 def run_log(tmp_path_factory: pytest.TempPathFactory) -> bytes:
     d = tmp_path_factory.mktemp("reader-kernel")
@@ -159,6 +174,20 @@ def _lf_only(lines: list[bytes]) -> None:
     lines[:] = [line.removesuffix(b"\r") for line in lines]
 
 
+def _columns(n: int) -> Callable[[list[bytes]], None]:
+    """Columns hpsctl does not write added to the header and to every row (empty), to `n` in all: the C parser
+    takes up to MAX_C_COLUMNS, the Python more (a header of exactly 64 was a ValueError traceback)."""
+    def damage(lines: list[bytes]) -> None:
+        header = next(i for i, line in enumerate(lines) if line.startswith(b"host_time_s"))
+        extra = n - (lines[header].count(b",") + 1)
+        names = b"".join(b",x%d" % k for k in range(extra))
+        for i in range(header, len(lines)):
+            body = lines[i].removesuffix(b"\r")
+            if body:
+                lines[i] = body + (names if i == header else b"," * extra) + lines[i][len(body):]
+    return damage
+
+
 DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
     "none": lambda lines: None,
     "a copied command": _copy(b"cmd"), "a copied sample": _copy(b"imu"), "a copied status": _copy(b"status"),
@@ -191,6 +220,8 @@ DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
     "an event with a comma": _event_with_a_comma,
     "a bad status frame": _cell(b"status", 19, b"00ff"),
     "the last line cut": _cut, "no newline at the end": _no_last_newline, "lines ending in LF alone": _lf_only,
+    "63 columns": _columns(reader.MAX_C_COLUMNS - 1), "64 columns": _columns(reader.MAX_C_COLUMNS),
+    "65 columns": _columns(reader.MAX_C_COLUMNS + 1),
 }
 
 
@@ -198,7 +229,8 @@ DAMAGE: dict[str, Callable[[list[bytes]], None]] = {
 CLEAN = ("none", "lines ending in LF alone", "twelve digits", "a count -0", "1_0 as a fin", "a space in a number",
          "1e-400 as the truth", "a pose without its x", "a ninth-column value on a sample", "a count with a plus",
          "an event with a comma", "a copied status", "a quote", "the board's clock wrapping",
-         "a command without its roll", "a command without its truth", "a quoted state", "a quoted event")
+         "a command without its roll", "a command without its truth", "a quoted state", "a quoted event",
+         "63 columns", "64 columns", "65 columns")
 
 
 def _read(path: Path, *, parallel: bool = False) -> tuple[Any, ...]:
@@ -235,7 +267,8 @@ def test_the_c_parser_reads_as_the_python(name: str, run_log: bytes, tmp_path: P
 
     monkeypatch.setattr(reader.RowOrder, "push_parsed", counted)
     compiled = _read(path)
-    assert any(parsed), "the C parser read no chunk"
+    # more columns than the C parser takes: the Python reads every chunk
+    assert any(parsed) == (name != "65 columns"), parsed or "the C parser read no chunk"
     monkeypatch.setattr(reader, "_compiled", None)
     python = _read(path)
     assert compiled == python

@@ -118,6 +118,22 @@ def hpsctl(*args: str, cwd: Path | None = None, timeout: float = 60.0,
                           capture_output=True, text=True, timeout=timeout, input=input)
 
 
+def took_at_once(monkeypatch: pytest.MonkeyPatch, method: str) -> list[bool]:
+    """Each call of `RowOrder.<method>` from here on (a chunk offered whole): whether it let the chunk through."""
+    from hpsctl.log.reader import RowOrder
+
+    verdicts: list[bool] = []
+    offered = getattr(RowOrder, method)
+
+    def counted(self: RowOrder, *args: Any) -> Any:
+        out = offered(self, *args)
+        verdicts.append(out is not None)
+        return out
+
+    monkeypatch.setattr(RowOrder, method, counted)
+    return verdicts
+
+
 def hpsctl_here(*args: str, cwd: Path | None = None, input: str | None = None,
                 columns: int = 120) -> subprocess.CompletedProcess[str]:
     """The `hpsctl` command's own function (hpsctl.commands.cli.main, what `python -m hpsctl` calls once it has

@@ -12,7 +12,7 @@ import pytest
 
 from hpsctl.log import reader
 from hpsctl.log.reader import CHUNK_LINES, open_rows
-from tests.conftest import hpsctl_here
+from tests.conftest import hpsctl_here, took_at_once
 
 
 @pytest.fixture(scope="module")
@@ -85,15 +85,7 @@ def test_chunks_read_as_every_line_one_by_one(name: str, run_log: list[str], tmp
     DAMAGE[name](lines)
     path = tmp_path / "log.csv"
     path.write_text("".join(lines))
-    at_once: list[bool] = []  # each chunk RowOrder was offered at once: whether it let the chunk through
-    push_run = reader.RowOrder.push_run
-
-    def counted(self: reader.RowOrder, *args: Any) -> Any:
-        out = push_run(self, *args)
-        at_once.append(out is not None)
-        return out
-
-    monkeypatch.setattr(reader.RowOrder, "push_run", counted)
+    at_once = took_at_once(monkeypatch, "push_run")  # each chunk RowOrder was offered at once: let through?
     bulk = _read(path)
     # the HELLO's chunk is read line by line, the last (undamaged) at once, the second at once if undamaged
     assert at_once[-1] and (at_once == [True, True]) == (name == "none"), at_once

@@ -27,7 +27,7 @@ from hpsctl.core import kernel
 from hpsctl.log import reader
 from hpsctl.log.reader import CHUNK_LINES, open_rows
 from hpsctl.log.rows import COLUMNS
-from tests.conftest import hpsctl_here
+from tests.conftest import hpsctl_here, took_at_once
 
 needs_parser = pytest.mark.skipif(reader._compiled is None, reason="the log reader's C parser is not built here")
 
@@ -257,15 +257,7 @@ def _damaged(run_log: bytes, name: str, tmp_path: Path) -> Path:
 def test_the_c_parser_reads_as_the_python(name: str, run_log: bytes, tmp_path: Path,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
     path = _damaged(run_log, name, tmp_path)
-    parsed: list[bool] = []  # each chunk the C parser read: whether RowOrder let it through at once
-    push_parsed = reader.RowOrder.push_parsed
-
-    def counted(self: reader.RowOrder, *args: Any) -> Any:
-        out = push_parsed(self, *args)
-        parsed.append(out is not None)
-        return out
-
-    monkeypatch.setattr(reader.RowOrder, "push_parsed", counted)
+    parsed = took_at_once(monkeypatch, "push_parsed")  # each chunk the C parser read: let through at once?
     compiled = _read(path)
     # more columns than the C parser takes: the Python reads every chunk
     assert any(parsed) == (name != "65 columns"), parsed or "the C parser read no chunk"

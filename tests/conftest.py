@@ -364,6 +364,20 @@ UNIT_FOLDERS = frozenset({"core", "sim"})
 TESTS = Path(__file__).resolve().parent
 
 
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """The README's `-n auto`: a worker a core, and one more for every two cores when the machine is not already
+    busy. The real-time tests wait on the clock most of their time: on an idle 2-core machine two workers kept
+    1.14 cores busy (4 min 58 s), three took the same CPU in 3 min 48 s (docs/benchmarks.md, "The test suite").
+    On a machine whose load already fills its cores the extra worker would only take CPU from the real-time tests
+    beside it. PYTEST_XDIST_AUTO_NUM_WORKERS still decides when set (pytest-xdist's own rule)."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    from hpsctl.runtime.study import all_cores
+
+    cores = all_cores()
+    return cores if os.getloadavg()[0] >= cores else cores + cores // 2
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         folder = item.path.resolve().parent

@@ -695,6 +695,13 @@ class Packetizer:
         self._buf = bytearray(tail)
         return frames
 
+    def restart(self) -> None:
+        """A new stream (the port opened again): the head of a frame the old one ended inside goes, since its tail
+        never comes (a pty's or a USB port's hangup drops what was unread) and would spoil the new stream's first
+        frame, the HELLO that answers the first OPEN. The resync count carries on."""
+        self._buf = bytearray()
+        self._discarding = False
+
 
 # Each frame type's decoder but the IMU's (`decode` takes that one first: nearly all of the traffic).
 _DECODERS: dict[int, Callable[[bytes], Frame]] = {

@@ -116,7 +116,7 @@ class SerialLink(ThreadedLink):
                 raise _explain(port.device, e) from None
             return None
         self._ser = ser
-        self._rx = Packetizer() if first else self._rx
+        self._rx.restart()
         if port.vid is not None:
             self._identity = port
         how = "" if self.port_arg else " (found by USB id 2341:8057)"

@@ -74,6 +74,17 @@ def test_packetizer_drops_a_run_longer_than_any_frame_then_resyncs() -> None:
     assert rx.resyncs == 1
 
 
+def test_a_restarted_packetizer_forgets_the_old_streams_unfinished_frame_and_keeps_its_count() -> None:
+    rx = p.Packetizer()
+    good = p.encode_command(1, 0, 0)
+    assert rx.feed(b"\x00\x00" + p.cobs_frame(good)[:4]) == []
+    rx.restart()
+    assert rx.feed(p.cobs_frame(good)) == [good]
+    assert rx.feed(b"\x55" * 600) == [] and rx.resyncs == 1
+    rx.restart()
+    assert rx.feed(p.cobs_frame(good)) == [good] and rx.resyncs == 1  # not discarding the new stream's first
+
+
 def test_tags_verify_only_with_the_key_the_nonce_and_the_bytes(vectors: dict[str, Any]) -> None:
     key = bytes.fromhex(vectors["auth"]["key_hex"])
     nonce = vectors["auth"]["session_nonce"]

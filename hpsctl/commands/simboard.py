@@ -9,12 +9,18 @@ With `--control-stdin`, lines on stdin act on the board, each answered with
 `reboot-same` (the same nonce), `forge-hello NONCE WHOAMI` (an unsigned
 HELLO the firmware did not make). This is how the tests play a power cycle
 or an attacker, and how a user can watch hpsctl ride through one.
+
+Each process is the board powered on again: its boot counter is kept in a
+file beside the port records (`Flash`), as the firmware keeps it in flash,
+so a new process of the same board (the same seed) draws the next boot's
+nonce, not the first boot's again.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import select
 import socket
@@ -34,9 +40,40 @@ from hpsctl.platform.clock import WallClock
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 
-__all__ = ["control", "serve_pty", "serve_udp"]
+__all__ = ["Flash", "control", "serve_pty", "serve_udp"]
 
 MAX_WAIT_S = 1.0  # the longest it sleeps with nothing to do (a board with no timer due: never, in practice)
+
+
+class Flash:
+    """A simulated board's boot counter between its processes, as the firmware keeps it in flash
+    (firmware/hps_link/hps_nonce.cpp): one file a board, a seed being a board (its uid and its noise), in the
+    port registry's folder ($HPSCTL_PORTS_DIR), so that each test's boards count apart. Without it every
+    process would boot with count 1 and draw the same nonce, as a real board does only after an upload of
+    the same build without its crypto chip (docs/protocol.md, "Authentication")."""
+
+    def __init__(self, seed: int) -> None:
+        self.path = ports.registry_dir() / f"simboard-{seed}.boots"
+
+    def power_on(self) -> int:
+        """The count the last process left (its boots so far), taken: this process boots the next one."""
+        return self._update(lambda count: count + 1) - 1
+
+    def keep(self, boot_count: int) -> None:
+        """The count after a reboot in this process, for the next process."""
+        self._update(lambda count: max(count, boot_count))
+
+    def _update(self, change: Callable[[int], int]) -> int:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a+") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)  # two processes of one board starting at once count apart
+            f.seek(0)
+            text = f.read().strip()
+            count = change(int(text) if text.isdigit() else 0)
+            f.seek(0)
+            f.truncate()
+            f.write(f"{count}\n")
+        return count
 
 
 def control(board: SimBoard, line: str) -> str:
@@ -55,8 +92,8 @@ def control(board: SimBoard, line: str) -> str:
     return f"ok {line}"
 
 
-def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard,
-           controlled: bool = False) -> None:
+def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], board: SimBoard, *,
+           flash: Flash, controlled: bool = False) -> None:
     """Step the board at its next event (sample, servo pulse, STATUS, ...) and `receive` whenever `source` has
     input, until Ctrl-C or kill: it sleeps in select() in between, instead of waking every millisecond."""
     clock = WallClock(spin_s=0.0)
@@ -73,12 +110,16 @@ def _serve(source: int | socket.socket, receive: Callable[[WallClock], None], bo
                 if not line:
                     sources = [source]  # stdin closed: no more control
                     continue
-                print(control(board, line.strip()), flush=True)
+                answer = control(board, line.strip())
+                flash.keep(board.boot_count)  # a reboot counted a boot: in flash before the line is answered
+                print(answer, flush=True)
             board.advance_to(clock.now())
 
 
-def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> SimBoard:
-    return SimBoard(cfg, make_scenario(scenario, cfg), seed, transport)
+def _board(cfg: Config, scenario: str, seed: int, transport: p.Transport) -> tuple[SimBoard, Flash]:
+    """The board of `seed` powered on: the next boot of its flash's count."""
+    flash = Flash(seed)
+    return SimBoard(cfg, make_scenario(scenario, cfg), seed, transport, boot_count=flash.power_on()), flash
 
 
 def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, controlled: bool = False,
@@ -98,7 +139,7 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, cont
     os.set_blocking(master, False)
     print(path, flush=True)
     record = ports.register_simulated(path, serial_number)
-    board = _board(cfg, scenario, seed, p.Transport.USB)
+    board, flash = _board(cfg, scenario, seed, p.Transport.USB)
     dropped = 0
 
     def write(frame: bytes, peer: object) -> None:
@@ -122,7 +163,7 @@ def serve_pty(cfg: Config, scenario: str, seed: int, serial_number: str, *, cont
             board.deliver(frame, arrived)
 
     try:
-        _serve(master, receive, board, controlled)
+        _serve(master, receive, board, flash=flash, controlled=controlled)
     finally:
         record.unlink(missing_ok=True)
         if link is not None:
@@ -139,7 +180,7 @@ def serve_udp(cfg: Config, scenario: str, seed: int, host: str, port: int, *, co
         raise HpsctlError(f"cannot listen on UDP {host}:{port}: {e.strerror or e}") from None
     sock.setblocking(False)
     print(f"udp {sock.getsockname()[0]}:{sock.getsockname()[1]}", flush=True)
-    board = _board(cfg, scenario, seed, p.Transport.UDP)
+    board, flash = _board(cfg, scenario, seed, p.Transport.UDP)
 
     def send(frame: bytes, peer: object) -> None:
         if isinstance(peer, tuple):
@@ -156,7 +197,7 @@ def serve_udp(cfg: Config, scenario: str, seed: int, host: str, port: int, *, co
             board.deliver(data, clock.now(), peer)
 
     try:
-        _serve(sock, receive, board, controlled)
+        _serve(sock, receive, board, flash=flash, controlled=controlled)
     finally:
         sock.close()
 

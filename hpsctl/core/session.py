@@ -20,7 +20,7 @@ from enum import Enum
 from typing import NamedTuple
 
 from hpsctl.core import protocol as p
-from hpsctl.core.board_clock import BoardClock, Step
+from hpsctl.core.board_clock import AHEAD_RATIO, BACKWARDS_S, BoardClock, Step
 from hpsctl.core.errors import HpsctlError
 from hpsctl.core.imu import SensorSettings
 
@@ -257,6 +257,11 @@ class HostSession:
         # later, so a board that did not reboot has at least this last_counter. Later acks prove nothing:
         # on BLE the HELLO is read after the STATUS notifications that followed it.
         self._acked_when_asked: int | None = None
+        self._asked_s: float | None = None  # and when it went out
+        # The last adopted HELLO of this board session: its board time since boot (epoch and t_us) and when it was
+        # adopted. A HELLO that answers a later OPEN was made later, so its board time is at least this plus the
+        # host time since at 1/AHEAD_RATIO of the host's pace, in the same boot; far less, and the clock restarted.
+        self._hello_clock: tuple[int, float] | None = None
         self.commands_sent = 0  # in the whole run
         self._open_due_s = -math.inf
         self._last_open_s = -math.inf
@@ -442,15 +447,28 @@ class HostSession:
         """A fresh answer tells the truth about the board's boot: a new challenge drawn; True if it rebooted."""
         board = self.board
         asked = self.acked_counter if self._acked_when_asked is None else self._acked_when_asked
+        clock_restarted = self._clock_restarted(hello)
         self.challenge = self._draw()
-        self._acked_when_asked = None
+        self._acked_when_asked = self._asked_s = None
         self._unanswered = 0
         rebooted = (board is None or hello.session_nonce != board.hello.session_nonce
-                    or hello.last_counter < asked
+                    or hello.last_counter < asked or clock_restarted
                     or (self._probe_for_time and self.acked_counter == 0))
         self._probe_for_time = False
         self._adopted_s = t_s  # the counter follows this one (busy ones too)
         return rebooted
+
+    def _clock_restarted(self, hello: p.Hello) -> bool:
+        """A fresh answer's board time is more than BACKWARDS_S short of the least this board session's clock had
+        reached when the first OPEN with this challenge went out: the board booted again. Its last_counter may not
+        show it: the first of those OPENs opens a rebooted unkeyed board's session and the tick's COMMANDs are
+        applied, so when that OPEN's answer is lost, the answer to the next one counts above what was asked."""
+        ref, asked_s = self._hello_clock, self._asked_s
+        if ref is None or asked_s is None:
+            return False
+        board_us, adopted_s = ref
+        least_us = board_us + max(0.0, asked_s - adopted_s) * 1e6 / AHEAD_RATIO
+        return (hello.epoch << 32 | hello.t_us) < least_us - BACKWARDS_S * 1e6
 
     def apply_hello(self, hello: p.Hello, verdict: HelloVerdict, t_s: float) -> None:
         """Adopt `hello` as `verdict` says (live: from `admit`; replay: from the log)."""
@@ -479,6 +497,7 @@ class HostSession:
                 self._epochs = Epochs(hello.t_us, hello.epoch)
             else:
                 self._epochs.seen(hello.t_us)
+        self._hello_clock = (hello.epoch << 32 | hello.t_us, t_s)
         # Never down: commands of the old board session may still be on their way, and a rebooted board
         # that took one would count the lower numbers that follow as replays.
         self.counter = max(self.counter, hello.last_counter)
@@ -582,7 +601,7 @@ class HostSession:
                 self._unanswered = 0
         self._last_open_s = self._last_sent_s = t_s
         if self._acked_when_asked is None:
-            self._acked_when_asked = self.acked_counter
+            self._acked_when_asked, self._asked_s = self.acked_counter, t_s
         self._open_due_s = math.inf if self.phase == Phase.OPEN else t_s + OPEN_RETRY_S
         board = self.board
         authenticated = ((self.phase == Phase.OPENING or keepalive) and not self._probing

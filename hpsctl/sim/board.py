@@ -54,7 +54,9 @@ def firmware_version() -> tuple[int, int, int]:
 
 class SimBoard:
     def __init__(self, config: Config, scenario: Scenario, seed: int = 0,
-                 transport: p.Transport = p.Transport.USB) -> None:
+                 transport: p.Transport = p.Transport.USB, *, boot_count: int = 0) -> None:
+        """`boot_count`: the firmware's boot counter in flash at power-on, the boots before this one (0: a board
+        fresh from an upload, which erases it); `hpsctl simboard` keeps it across its processes, as flash does."""
         self.config = config
         self.scenario = scenario
         self._power_script = ScriptReader(scenario.power_w_from_s)
@@ -97,7 +99,7 @@ class SimBoard:
         self.boots = 0
         self._host_connected = True
         self.crypto_chip = True  # the ATECC608A gives random bits (False: the boot counter alone, as without it)
-        self.boot_count = 0  # the firmware's counter in flash: it survives every reboot
+        self.boot_count = boot_count  # the firmware's counter in flash: it survives every reboot and power cycle
         self._boot(self._next_nonce(), sim.board_time_start_us, p.ResetCause.POWER_ON)
         self._kernel = self._board_kernel()
         # the servo pulse's random moment: from the board's kernel's copy of the generator where it runs

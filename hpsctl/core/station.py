@@ -81,7 +81,12 @@ _OPEN = Phase.OPEN
 _BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
 
 
-@dataclass(slots=True)
+# The records a sample or a tick makes write their __init__ out: mypyc compiles that one, while the one @dataclass
+# generates runs as Python, called through a keyword dict (a tick of the compiled build spent 8700 of its 19 000
+# instructions making its Tick). @dataclass still gives them their repr, equality and fields().
+
+
+@dataclass(slots=True, kw_only=True)
 class Estimate:
     """One accepted sample and the roll estimate right after it."""
 
@@ -89,6 +94,9 @@ class Estimate:
     roll_deg: float
     rate_dps: float
     seeded: bool = True  # settled enough for control to act on it
+
+    def __init__(self, *, sample: p.ImuSample, roll_deg: float, rate_dps: float, seeded: bool = True) -> None:
+        self.sample, self.roll_deg, self.rate_dps, self.seeded = sample, roll_deg, rate_dps, seeded
 
 
 @dataclass(slots=True, kw_only=True)
@@ -100,6 +108,11 @@ class Received:
     error: p.FrameError | None = None
     verdict: HelloVerdict | None = None
     note: str = ""  # for the log's event row, when something worth saying happened
+
+    def __init__(self, *, kind: Kind, frame: p.Frame | None = None, estimates: tuple[Estimate, ...] = (),
+                 error: p.FrameError | None = None, verdict: HelloVerdict | None = None, note: str = "") -> None:
+        self.kind, self.frame, self.estimates, self.error, self.verdict, self.note = (kind, frame, estimates, error,
+                                                                                      verdict, note)
 
 
 LOSS_WORDS = {"queue_drops": "host frames its BLE queue dropped", "stream_resyncs": "USB garbage runs",
@@ -128,6 +141,14 @@ class Tick:
     frames: tuple[bytes, ...]
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
     excite_deg: float | None = None  # the excitation in delta_deg; None without run --excite
+
+    def __init__(self, *, t_s: float, state: ControlState, roll_deg: float, rate_dps: float, rate_setpoint_dps: float,
+                 delta_deg: float, port_deg: float, starboard_deg: float, command_seq: int | None,
+                 frames: tuple[bytes, ...], fault: str = "", excite_deg: float | None = None) -> None:
+        self.t_s, self.state, self.roll_deg, self.rate_dps = t_s, state, roll_deg, rate_dps
+        self.rate_setpoint_dps, self.delta_deg, self.port_deg, self.starboard_deg = (rate_setpoint_dps, delta_deg,
+                                                                                     port_deg, starboard_deg)
+        self.command_seq, self.frames, self.fault, self.excite_deg = command_seq, frames, fault, excite_deg
 
 
 def mode(*, may_command: bool, fresh: bool, open_loop: bool, board_override: bool, pilot_override: bool,
@@ -425,7 +446,8 @@ class Station:
         est = self.estimator
         est.update_sample(t_us * 1e-6, sample)  # scaled by the board's Scaler (_on_board), in the kernel
         self._last_sample_s = t_s
-        return Estimate(sample, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded)
+        return Estimate(sample=sample, roll_deg=est.roll_rad * _RAD_TO_DEG, rate_dps=est.rate_rad_s * _RAD_TO_DEG,
+                        seeded=est.seeded)
 
     def vehicle_rate_rad_s(self, sample: p.ImuSample) -> Vec3:
         """A sample's gyro in the vehicle frame, scaled, mounted and calibrated as the estimator takes it."""

@@ -128,7 +128,8 @@ class CascadeController:
         if not self._loaded:
             k.load(self)
             self._loaded = True
-        return ControlOutput(*k.update(roll_deg, rate_dps))
+        delta, sp, engaged, saturated = k.update(roll_deg, rate_dps)  # unpacked: a compiled call, not a *args one
+        return ControlOutput(delta_deg=delta, rate_setpoint_dps=sp, engaged=engaged, saturated=saturated)
 
     def _update(self, roll_deg: float, rate_dps: float) -> ControlOutput:
         """`update` in Python, where the kernel was not built: its every step is the kernel's, in the same order."""

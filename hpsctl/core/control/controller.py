@@ -18,6 +18,12 @@ class ControlOutput:
     engaged: bool  # outside the deadband (acting on the roll error)
     saturated: bool
 
+    # The dataclass's own signature, written out: mypyc compiles this __init__, the generated one runs as Python
+    # (2000 instructions of the compiled build's tick); the registry's controllers make theirs positionally.
+    def __init__(self, delta_deg: float, rate_setpoint_dps: float, engaged: bool, saturated: bool) -> None:
+        self.delta_deg, self.rate_setpoint_dps, self.engaged, self.saturated = (delta_deg, rate_setpoint_dps, engaged,
+                                                                                saturated)
+
 
 class Controller(Protocol):
     """What the station asks of every controller (the cascade, the baselines)."""

@@ -9,9 +9,11 @@ from typing import Any, ClassVar
 from hpsctl.core.config import ControlConfig
 from hpsctl.core.health import percentile
 from hpsctl.core.limits import clamp
-from hpsctl.core.station import ControlState, Estimate, Tick
+from hpsctl.core.protocol import ImuSample
+from hpsctl.core.station import ControlState, Estimate, Station, Tick
+from hpsctl.core.track import Pose
 
-__all__ = ["Histogram", "RunMetrics", "scored_band_deg"]
+__all__ = ["CommandRow", "Histogram", "ReplayFeed", "RunMetrics", "SampleRow", "scored_band_deg"]
 
 
 def scored_band_deg(control: ControlConfig) -> float:
@@ -258,3 +260,47 @@ class RunMetrics:
             except NoRelease as e:
                 out["free_roll"] = {"error": f"no free roll to fit: {e}"}
         return out
+
+
+# A log's sample and command rows as its reader gives them (hpsctl.log.rows' ImuRow and CmdRow: NamedTuples, so
+# tuples of these fields; the core cannot import the log layer).
+SampleRow = tuple[float, ImuSample, float | None]
+CommandRow = tuple[float, float, float, float | None, float | None, float | None, str, float | None, Pose | None,
+                   float | None]
+
+
+class ReplayFeed:
+    """A log's samples and commands fed to a station and scored in its metrics, a row at a time: the per-row step
+    of a replay (hpsctl.runtime.replay), here so that the compiled build compiles it (setup.py: a replay's loop
+    called the station and the metrics from Python, 1000 instructions a row).
+
+    `max_diff_deg`: the largest difference of a replayed fin command from the logged one, when `compared` (a log
+    with command rows; a capture's ticks are made up and have none).
+    """
+
+    def __init__(self, station: Station, metrics: RunMetrics, *, compared: bool) -> None:
+        self.station, self.metrics, self.compared = station, metrics, compared
+        self.max_diff_deg = 0.0
+
+    def sample(self, row: SampleRow) -> Estimate | None:
+        """A sample row into the station; its estimate (scored against the row's true roll), or None."""
+        t, sample, truth = row
+        e = self.station.on_sample(sample, t)
+        if e is not None:
+            self.metrics.on_estimate(e, truth)
+        return e
+
+    def command(self, row: CommandRow) -> Tick:
+        """A command row: the station's tick at its time, scored, and its fins against the logged ones."""
+        t, port, stbd = row[0], row[1], row[2]
+        truth = row[7]
+        tick = self.station.tick(t)
+        self.metrics.on_tick(tick, 0.0, 0.0, truth)
+        if self.compared:
+            diff = abs(tick.port_deg - port)
+            diff2 = abs(tick.starboard_deg - stbd)
+            if diff2 > diff:
+                diff = diff2
+            if diff > self.max_diff_deg:  # written so, not with max(): a NaN is never the largest
+                self.max_diff_deg = diff
+        return tick

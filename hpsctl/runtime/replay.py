@@ -21,7 +21,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.excitation import Excitation
 from hpsctl.core.gps import GpsFix, gps_from_event
 from hpsctl.core.imu import DEG, Calibration
-from hpsctl.core.metrics import RunMetrics, scored_band_deg
+from hpsctl.core.metrics import ReplayFeed, RunMetrics, scored_band_deg
 from hpsctl.core.pilot import pilot_from_event
 from hpsctl.core.station import ControlState, Estimate, Station, Tick, speed_from_event
 from hpsctl.core.track import DeadReckoner, Track, TrackBound
@@ -109,7 +109,9 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
                 keep_rows=keep_rows, keep_trace=keep_trace, track=track, excited=excitation is not None,
                 free_roll=free_roll)
     handlers: dict[type, Callable[[Any], None]] = {HelloRow: r.hello, StatusRow: r.status, EventRow: r.event}
-    imu, command = r.imu, r.command  # the rows of nearly every tick, tested first
+    # the rows of nearly every tick, tested first; with nothing to keep or compare, straight to the compiled feed
+    imu: Callable[[ImuRow], object] = r.imu if r.extras else r.feed.sample
+    command: Callable[[CmdRow], object] = r.command if r.extras else r.feed.command
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
     for n, row in enumerate(stream, 1):
         if progress is not None and n & 4095 == 0:
@@ -136,20 +138,20 @@ class _Replay:
         self.logged = (RunMetrics(station.period_s, deadband, limit, disturbance_at_s, timing=False)
                        if has_commands and compare else None)
         self.has_commands, self.keep_rows, self.keep_trace, self.track = has_commands, keep_rows, keep_trace, track
+        self.feed = ReplayFeed(station, self.metrics, compared=has_commands)
+        self.extras = keep_rows or keep_trace or track or self.logged is not None  # more a row than the feed's
         self.trace = Trace()
         self.out: list[LogRow] = []
-        self.max_diff = 0.0
         self.crc_events = 0
         self.tunes_skipped = 0
         self.reckoner: DeadReckoner | None = None
         self.fixes: list[GpsFix] = []
 
     def imu(self, row: ImuRow) -> None:
-        t, sample, truth = row
-        e = self.station.on_sample(sample, t)
+        e = self.feed.sample(row)
         if e is None:
             return
-        self.metrics.on_estimate(e, truth)
+        t, truth = row.t_s, row.true_roll_deg
         if self.track:
             self._reckon(t, e)
         if self.keep_rows:
@@ -166,21 +168,12 @@ class _Replay:
                         roll_rad=e.roll_deg * DEG, speed_m_s=station.speed_m_s)
 
     def command(self, row: CmdRow) -> None:
-        t, port, stbd = row.t_s, row.port_deg, row.starboard_deg
-        truth = row.true_roll_deg
-        tick = self.station.tick(t)
+        tick = self.feed.command(row)
+        t, truth = row.t_s, row.true_roll_deg
         if self.reckoner is not None and row.true_pose is not None:
             self.reckoner.on_truth(t, row.true_pose)
-        self.metrics.on_tick(tick, 0.0, 0.0, truth)
-        if self.has_commands:
-            if self.logged is not None:
-                self.logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
-            diff = abs(tick.port_deg - port)
-            diff2 = abs(tick.starboard_deg - stbd)
-            if diff2 > diff:
-                diff = diff2
-            if diff > self.max_diff:  # written so, not with max(): a NaN is never the largest
-                self.max_diff = diff
+        if self.logged is not None:
+            self.logged.on_tick(_logged_tick(row), 0.0, 0.0, truth)
         if self.keep_rows:
             self.out.append(command_row(t, tick, truth, row.true_pose))
         if self.keep_trace:
@@ -192,7 +185,7 @@ class _Replay:
             tr.rate_setpoint_dps.append(tick.rate_setpoint_dps)
             tr.port_deg.append(tick.port_deg)
             tr.starboard_deg.append(tick.starboard_deg)
-            tr.logged_port_deg.append(port if self.has_commands else math.nan)
+            tr.logged_port_deg.append(row.port_deg if self.has_commands else math.nan)
 
     def hello(self, row: HelloRow) -> None:
         self.station.apply_hello(row.hello, row.verdict, row.t_s)
@@ -237,7 +230,7 @@ class _Replay:
         summary.update({"lost_samples": health["lost_samples"], "loss_pct": health["loss_pct"],
                         "duplicates": health["duplicates"], "reordered": health["reordered"],
                         "crc_errors": self.crc_events, "estimator_gaps": station.estimator.gaps})
-        summary["max_command_diff_deg"] = self.max_diff if self.has_commands else None
+        summary["max_command_diff_deg"] = self.feed.max_diff_deg if self.has_commands else None
         summary["tunes_not_applied"] = self.tunes_skipped
         summary["loop_lateness_p99_ms"] = None  # a replay has no wall clock to be late on
         summary["loop_compute_p50_ms"] = None

@@ -956,7 +956,20 @@ static PyObject *Cascade_update(Cascade *self, PyObject *const *args, Py_ssize_t
     double delta, sp;
     int saturated;
     if (cascade(self, roll, rate, &delta, &sp, &saturated) < 0) return NULL;
-    return Py_BuildValue("(ddNN)", delta, sp, PyBool_FromLong(self->active), PyBool_FromLong(saturated));
+    PyObject *out = PyTuple_New(4); /* made directly: Py_BuildValue reads its format string at every tick */
+    if (out == NULL) return NULL;
+    PyObject *delta_o = PyFloat_FromDouble(delta), *sp_o = PyFloat_FromDouble(sp);
+    if (delta_o == NULL || sp_o == NULL) {
+        Py_XDECREF(delta_o);
+        Py_XDECREF(sp_o);
+        Py_DECREF(out);
+        return NULL;
+    }
+    PyTuple_SET_ITEM(out, 0, delta_o);
+    PyTuple_SET_ITEM(out, 1, sp_o);
+    PyTuple_SET_ITEM(out, 2, PyBool_FromLong(self->active));
+    PyTuple_SET_ITEM(out, 3, PyBool_FromLong(saturated));
+    return out;
 }
 
 /* set_saturation(positive, negative): CascadeController.set_saturation, the lag's own cut added */
@@ -1043,7 +1056,14 @@ static PyObject *Clock_reset(Clock *self, PyObject *Py_UNUSED(ignored)) {
     Py_RETURN_NONE;
 }
 
-static PyObject *step(PyObject *which, long long us) { return Py_BuildValue("(OL)", which, us); }
+/* (which, us): the pair made directly, not by Py_BuildValue, which reads its format string at every sample */
+static PyObject *step(PyObject *which, long long us) {
+    PyObject *n = PyLong_FromLongLong(us);
+    if (n == NULL) return NULL;
+    PyObject *pair = PyTuple_Pack(2, which, n);
+    Py_DECREF(n);
+    return pair;
+}
 
 /* place(raw_us, host_s) -> (Step, us since the first sample) */
 static PyObject *Clock_place(Clock *self, PyObject *const *args, Py_ssize_t nargs) {

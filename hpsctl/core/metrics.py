@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Final
 
 from hpsctl.core.config import ControlConfig
 from hpsctl.core.health import percentile
@@ -25,7 +25,7 @@ def scored_band_deg(control: ControlConfig) -> float:
     """
     return control.deadband_deg if control.deadband_deg > 0.0 else control.thesis.dead_zone_deg
 
-MOVING_DPS = 2.0  # the estimate's tracking error counts while the roll rate is at least this
+MOVING_DPS: Final = 2.0  # the estimate's tracking error counts while the roll rate is at least this
 RECENT_TICKS = 1000  # the dashboard's lateness p99 is over this many ticks
 
 

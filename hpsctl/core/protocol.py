@@ -20,7 +20,7 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import ClassVar, NamedTuple, Union
+from typing import ClassVar, Final, NamedTuple, Union
 
 from cobs import cobs
 
@@ -71,7 +71,7 @@ MAX_FRAME_BYTES = 244  # an ATT_MTU of 247 minus the 3-byte notification header
 MAX_SAMPLES_PER_FRAME = 16
 AUTH_TAG_BYTES = 8
 CDEG_LIMIT = 9000  # commands beyond +-90.00 deg are malformed, not merely large
-COUNTER_MAX = 0xFFFFFFFF
+COUNTER_MAX: Final = 0xFFFFFFFF  # Final: the compiled build reads it from a C variable at each command
 
 IMU_FIRST_BYTES = 20  # type, seq, t_us, 12 raw bytes, crc
 IMU_NEXT_BYTES = 14  # dt_us, 12 raw bytes
@@ -118,7 +118,9 @@ class StatusFlag(IntFlag):
     COMMANDED = 0x10
 
 
-_FAILSAFE_BIT, _OVERRIDE_BIT = int(StatusFlag.FAILSAFE), int(StatusFlag.OVERRIDE)  # plain ints: IntFlag & is slow
+# plain ints: IntFlag & is slow; Final, read from C variables in the compiled build (override: every tick)
+_FAILSAFE_BIT: Final = int(StatusFlag.FAILSAFE)
+_OVERRIDE_BIT: Final = int(StatusFlag.OVERRIDE)
 
 
 class Refusal(IntEnum):

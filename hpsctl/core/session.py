@@ -17,7 +17,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
@@ -40,18 +40,19 @@ __all__ = [
     "hello_problem",
 ]
 
-OPEN_RETRY_S = 0.5
-KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
+# Final, the names a tick reads: the compiled build keeps them in C variables, not in the module's dict
+OPEN_RETRY_S: Final = 0.5
+KEEPALIVE_S: Final = 1.0  # a host sending no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
 NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why
-UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
+UNANSWERED_OPENS: Final = 3  # authenticated OPENs without an answer before the host asks with a plain one again
 COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
 # Unkeyed, after the first adopted HELLO of a run, the host's counter may follow a HELLO's last_counter forward by at
 # most this, plus COUNTER_STEP_PER_S for each second since the last adopted HELLO: no host commands faster, and a
 # forged HELLO can then push the counter (and so the board's) towards the ceiling only at that pace: 25 days.
 COUNTER_STEP = 4096
 COUNTER_STEP_PER_S = 1000.0
-_SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
-_CLOSE_BIT = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
+_SENT_MASK: Final = 4095  # commands remembered for round trips and acknowledgements
+_CLOSE_BIT: Final = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
 # What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
 _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
              "unauthenticated", "unexpected_tag", "unverified_key_error")
@@ -65,7 +66,7 @@ class Phase(str, Enum):
     OPEN = "open"
 
 
-_OPEN = Phase.OPEN  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a tick
+_OPEN: Final = Phase.OPEN  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a tick
 
 
 class HelloVerdict(str, Enum):

@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from enum import Enum
+from typing import Final
 
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
-from hpsctl.core.control import Controller, FinMixer, registry
+from hpsctl.core.control import CascadeController, Controller, FinMixer, registry
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
@@ -49,9 +50,11 @@ __all__ = [
     "speed_input",
 ]
 
-STATUS_FRESH_S = 0.5
-_RAD_TO_DEG = 1.0 / DEG
-_NEUTRAL = int(p.CommandFlag.NEUTRAL)
+# Final: the compiled build keeps these in C variables, not a lookup in the module's dict at each use (125
+# instructions, ten a sample and a tick)
+STATUS_FRESH_S: Final = 0.5
+_RAD_TO_DEG: Final = 1.0 / DEG
+_NEUTRAL: Final = int(p.CommandFlag.NEUTRAL)
 
 
 class ControlState(str, Enum):
@@ -72,13 +75,18 @@ ENGAGED = (ControlState.DEADBAND, ControlState.ACTIVE, ControlState.SATURATED)
 
 # The members the per-tick path names, as module names: CPython 3.11 looks an enum member up through a
 # Python-level descriptor, about 0.1 us a lookup, and a tick made seven of them (benchmarks/tick_compute.py).
-_WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
-                                           ControlState.OVERRIDE)
-_DEADBAND, _ACTIVE, _SATURATED = ENGAGED
-_MANUAL = ControlState.MANUAL
-_IMU = Kind.IMU
-_OPEN = Phase.OPEN
-_BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
+_WAITING: Final = ControlState.WAITING
+_STALE: Final = ControlState.STALE
+_OPEN_LOOP: Final = ControlState.OPEN_LOOP
+_OVERRIDE: Final = ControlState.OVERRIDE
+_DEADBAND: Final = ControlState.DEADBAND
+_ACTIVE: Final = ControlState.ACTIVE
+_SATURATED: Final = ControlState.SATURATED
+_MANUAL: Final = ControlState.MANUAL
+_IMU: Final = Kind.IMU
+_OPEN: Final = Phase.OPEN
+_BACKWARDS: Final = Step.BACKWARDS
+_AHEAD: Final = Step.AHEAD
 
 
 # The records a sample or a tick makes write their __init__ out: mypyc compiles that one, while the one @dataclass
@@ -518,7 +526,11 @@ class Station:
             if status is not None:
                 applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
             self.controller.reset(applied, roll, rate)
-        out = self.controller.update(roll, rate)
+        controller = self.controller
+        if isinstance(controller, CascadeController):  # the default, typed as its class: compiled, a direct call
+            out = controller.update(roll, rate)
+        else:  # any Controller: the compiled build calls it by a Python-level method lookup (2500 instructions)
+            out = controller.update(roll, rate)
         return (_SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND), out.rate_setpoint_dps, \
             out.delta_deg
 
@@ -533,7 +545,9 @@ class Station:
         if excited is not None:
             delta = clamp_abs(delta + excited, self.mixer.delta_limit_deg)
         fault = ""
-        if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
+        # x - x is 0 for a finite x, NaN for an infinity or a NaN: math.isfinite's answer, without the compiled
+        # build's call through the math module (750 instructions a tick)
+        if (engaged or direct) and not (delta - delta == 0.0 and sp - sp == 0.0):
             # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
             # direct one): neutral, start the controller afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
@@ -547,7 +561,11 @@ class Station:
             if engaged:
                 # the mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
                 # whose fin the mixer cut is a saturated one
-                self.controller.set_saturation(cut_up, cut_down)
+                controller = self.controller
+                if isinstance(controller, CascadeController):  # as in _control: a direct call, compiled
+                    controller.set_saturation(cut_up, cut_down)
+                else:
+                    controller.set_saturation(cut_up, cut_down)
                 if (cut_up or cut_down) and state is _ACTIVE:
                     state = _SATURATED
         self._engaged = engaged

@@ -10,6 +10,7 @@ motion*: the vehicle's response to the new commands is not simulated.
 
 from __future__ import annotations
 
+import gc
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -113,15 +114,23 @@ def replay(rows: Iterator[ReadRow], config: Config, *, calibration: Calibration 
     imu: Callable[[ImuRow], object] = r.imu if r.extras else r.feed.sample
     command: Callable[[CmdRow], object] = r.command if r.extras else r.feed.command
     stream = rows if has_commands else _ticks_for(rows, station.period_s)
-    for n, row in enumerate(stream, 1):
-        if progress is not None and n & 4095 == 0:
-            progress()
-        if type(row) is ImuRow:
-            imu(row)
-        elif type(row) is CmdRow:
-            command(row)
-        else:
-            handlers[type(row)](row)
+    collecting = gc.isenabled()
+    # The rows (untracked, but counted) and the records each makes (in no cycle) would start collections that find
+    # nothing: 2 % of a compiled replay's instructions.
+    gc.disable()
+    try:
+        for n, row in enumerate(stream, 1):
+            if progress is not None and n & 4095 == 0:
+                progress()
+            if type(row) is ImuRow:
+                imu(row)
+            elif type(row) is CmdRow:
+                command(row)
+            else:
+                handlers[type(row)](row)
+    finally:
+        if collecting:
+            gc.enable()
     return r.result()
 
 

@@ -8,7 +8,8 @@ Makes a log of that length with `hpsctl run --fast` (the simulated board at
 start-up is included), and checks the replay reproduced every command.
 Reported: the log's duration over the replay's wall time (min / median /
 max over the runs), and its CPU time (user + system, the parsing process
-included).
+included), split into the replaying process's own and the parsing one's (the rest): the wall time follows the
+larger of the two.
 
 With `--against DIR` (a folder that holds another hpsctl package, e.g. an
 export of main: `git archive main hpsctl | tar -x -C DIR`) each run of this
@@ -23,11 +24,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 from pathlib import Path
 
 # benchmarks/harness.py: run these as scripts
 from harness import check, child, compare, hpsctl, load, spread, start, versions
+
+# `python -m hpsctl` that tells its own CPU on stderr at exit; the parsing process, forked, ends by os._exit and
+# tells nothing: its CPU is the rest of the child's (wait4 counts the processes a child waited for)
+TOLD = "replaying process cpu_s "
+_TELLING = ("import atexit, resource, runpy, sys\n"
+            "def tell():\n"
+            "    u = resource.getrusage(resource.RUSAGE_SELF)\n"
+            f"    sys.stderr.write('\\n{TOLD}' + repr(u.ru_utime + u.ru_stime) + '\\n')\n"
+            "atexit.register(tell)\n"
+            "sys.argv = ['hpsctl', *sys.argv[1:]]\n"
+            "runpy.run_module('hpsctl', run_name='__main__')\n")
+
+
+def own_cpu_s(stderr: str) -> float:
+    """The replaying process's CPU, as `_TELLING` told it."""
+    lines = [line for line in stderr.splitlines() if line.startswith(TOLD)]
+    check(len(lines) == 1, f"the replay told its CPU {len(lines)} times")
+    return float(lines[0][len(TOLD):])
 
 
 def main() -> None:
@@ -49,9 +69,10 @@ def main() -> None:
         ratios: dict[str, list[float]] = {label: [] for label, _ in runs}
         walls: dict[str, list[float]] = {label: [] for label, _ in runs}
         cpus: dict[str, list[float]] = {label: [] for label, _ in runs}
+        own: dict[str, list[float]] = {label: [] for label, _ in runs}
         for _ in range(args.runs):
             for label, env in runs:
-                r = child(hpsctl("replay", str(log), "--json"), cwd=Path(d), env=env)
+                r = child([sys.executable, "-c", _TELLING, "replay", str(log), "--json"], cwd=Path(d), env=env)
                 summary = json.loads(r.stdout)
                 check(summary["max_command_diff_deg"] == 0.0,
                       f"max_command_diff_deg {summary['max_command_diff_deg']}")
@@ -59,12 +80,15 @@ def main() -> None:
                 ratios[label].append(seconds / r.wall_s)
                 walls[label].append(r.wall_s)
                 cpus[label].append(r.cpu_s)
+                own[label].append(own_cpu_s(r.stderr))
         for label, _ in runs:
             what = f"replay of {seconds / 60:g} min{' (' + label + ')' if label else ''}"
             print(f"{what}: {spread(ratios[label], '.0f', 'x')} real time (wall), {spread(walls[label], '.2f', ' s')}; "
                   "max_command_diff_deg 0")
             print(f"{what}: CPU {spread(cpus[label], '.2f', ' s')} (both processes); "
                   f"{seconds / max(cpus[label]):.0f}x to {seconds / min(cpus[label]):.0f}x real time on CPU")
+            print(f"{what}: CPU of the replaying process {spread(own[label], '.2f', ' s')}, of the parsing one "
+                  f"{spread([c - o for c, o in zip(cpus[label], own[label], strict=True)], '.2f', ' s')}")
         compare(f"replay of {seconds / 60:g} min", cpus, runs)
         print(f"{load()} at the end", flush=True)
 

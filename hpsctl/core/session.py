@@ -53,6 +53,9 @@ COUNTER_STEP = 4096
 COUNTER_STEP_PER_S = 1000.0
 _SENT_MASK: Final = 4095  # commands remembered for round trips and acknowledgements
 _CLOSE_BIT: Final = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
+_COMMANDED_BIT: Final = int(p.StatusFlag.COMMANDED)  # plain ints too: a STATUS's flags are tested at each one
+_SESSION_BIT: Final = int(p.StatusFlag.SESSION)
+_FORWARD: Final = Step.FORWARD  # a module name, as _OPEN below: a STATUS's and a HEALTH's clock step is tested
 # What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
 _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
              "unauthenticated", "unexpected_tag", "unverified_key_error")
@@ -503,7 +506,7 @@ class HostSession:
         """An authentic STATUS: is it newer than the last one (and no further ahead than the host's own
         clock allows), and which round trip does it complete?"""
         step, _ = self._status_clock.place(status.t_us, t_s)
-        if step is not Step.FORWARD:
+        if step is not _FORWARD:
             return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
         self.status, self.status_s = status, t_s
         seen = self._rejected_seen
@@ -519,11 +522,11 @@ class HostSession:
         counter = self._sent_counter[slot]
         if counter < 0 or counter & 0xFFFF != status.last_command:
             return StatusOutcome(accepted=True)
-        if status.flags & p.StatusFlag.COMMANDED and counter > self.acked_counter:
+        if status.flags & _COMMANDED_BIT and counter > self.acked_counter:
             self.acked_counter = counter
             self.last_applied_s = t_s
         if (self._sent_close[slot] and self.close_acked_s is None and status.port_cdeg == 0
-                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & p.StatusFlag.SESSION):
+                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & _SESSION_BIT):
             self.close_acked_s = t_s  # the board ended the session on one of our CLOSEs, fins neutral
         if counter == self._rtt_seen or status.command_age_us >= p.COMMAND_AGE_MAX_US:
             return StatusOutcome(accepted=True)
@@ -536,7 +539,7 @@ class HostSession:
         """An authentic HEALTH: None when it is no newer than the last one (a replay, or reordered; ignored),
         else the counts that rose since the last one (losses, IMU restarts), by how much."""
         step, _ = self._health_clock.place(health.t_us, t_s)
-        if step is not Step.FORWARD:
+        if step is not _FORWARD:
             return None
         last, self.health = self.health, health
         losses = self.losses

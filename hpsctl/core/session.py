@@ -17,7 +17,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import AHEAD_RATIO, BACKWARDS_S, BoardClock, Step
@@ -40,18 +40,22 @@ __all__ = [
     "hello_problem",
 ]
 
-OPEN_RETRY_S = 0.5
-KEEPALIVE_S = 1.0  # a host that sends no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
+# Final, the names a tick reads: the compiled build keeps them in C variables, not in the module's dict
+OPEN_RETRY_S: Final = 0.5
+KEEPALIVE_S: Final = 1.0  # a host sending no commands (calibration) re-opens this often: UDP sessions idle out in 2 s
 NO_CONTROL_S = 5.0  # no command applied this long after the first HELLO: the run ends, naming why
-UNANSWERED_OPENS = 3  # authenticated OPENs without an answer before the host asks with a plain one again
+UNANSWERED_OPENS: Final = 3  # authenticated OPENs without an answer before the host asks with a plain one again
 COUNTER_CEILING = 1 << 31  # a last_counter above this is no honest board's (248 days of commands at 100 Hz)
 # Unkeyed, after the first adopted HELLO of a run, the host's counter may follow a HELLO's last_counter forward by at
 # most this, plus COUNTER_STEP_PER_S for each second since the last adopted HELLO: no host commands faster, and a
 # forged HELLO can then push the counter (and so the board's) towards the ceiling only at that pace: 25 days.
 COUNTER_STEP = 4096
 COUNTER_STEP_PER_S = 1000.0
-_SENT_MASK = 4095  # commands remembered for round trips and acknowledgements
-_CLOSE_BIT = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
+_SENT_MASK: Final = 4095  # commands remembered for round trips and acknowledgements
+_CLOSE_BIT: Final = int(p.CommandFlag.CLOSE)  # a plain int: IntFlag & costs a new enum member per tick
+_COMMANDED_BIT: Final = int(p.StatusFlag.COMMANDED)  # plain ints too: a STATUS's flags are tested at each one
+_SESSION_BIT: Final = int(p.StatusFlag.SESSION)
+_FORWARD: Final = Step.FORWARD  # a module name, as _OPEN below: a STATUS's and a HEALTH's clock step is tested
 # What makes a board unusable for this host, most telling first (no_control_cause and refusal_text).
 _PROBLEMS = ("busy", "wrong_key", "downgrade", "needs_key", "board_key_error", "version", "bad_imu", "bad_counter",
              "unauthenticated", "unexpected_tag", "unverified_key_error")
@@ -65,7 +69,7 @@ class Phase(str, Enum):
     OPEN = "open"
 
 
-_OPEN = Phase.OPEN  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a tick
+_OPEN: Final = Phase.OPEN  # a module name: CPython 3.11 looks an enum member up through a descriptor, ~0.1 us a tick
 
 
 class HelloVerdict(str, Enum):
@@ -521,7 +525,7 @@ class HostSession:
         """An authentic STATUS: is it newer than the last one (and no further ahead than the host's own
         clock allows), and which round trip does it complete?"""
         step, _ = self._status_clock.place(status.t_us, t_s)
-        if step is not Step.FORWARD:
+        if step is not _FORWARD:
             return StatusOutcome(accepted=False)  # not newer than the last one: a replay, or reordered
         self.status, self.status_s = status, t_s
         seen = self._rejected_seen
@@ -537,11 +541,11 @@ class HostSession:
         counter = self._sent_counter[slot]
         if counter < 0 or counter & 0xFFFF != status.last_command:
             return StatusOutcome(accepted=True)
-        if status.flags & p.StatusFlag.COMMANDED and counter > self.acked_counter:
+        if status.flags & _COMMANDED_BIT and counter > self.acked_counter:
             self.acked_counter = counter
             self.last_applied_s = t_s
         if (self._sent_close[slot] and self.close_acked_s is None and status.port_cdeg == 0
-                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & p.StatusFlag.SESSION):
+                and status.starboard_cdeg == 0 and status.failsafe and not status.flags & _SESSION_BIT):
             self.close_acked_s = t_s  # the board ended the session on one of our CLOSEs, fins neutral
         if counter == self._rtt_seen or status.command_age_us >= p.COMMAND_AGE_MAX_US:
             return StatusOutcome(accepted=True)
@@ -554,7 +558,7 @@ class HostSession:
         """An authentic HEALTH: None when it is no newer than the last one (a replay, or reordered; ignored),
         else the counts that rose since the last one (losses, IMU restarts), by how much."""
         step, _ = self._health_clock.place(health.t_us, t_s)
-        if step is not Step.FORWARD:
+        if step is not _FORWARD:
             return None
         last, self.health = self.health, health
         losses = self.losses

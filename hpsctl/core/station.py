@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from enum import Enum
+from typing import Final
 
 from hpsctl.core import protocol as p
 from hpsctl.core.board_clock import BoardClock, Step
 from hpsctl.core.config import Config, VehicleConfig
-from hpsctl.core.control import Controller, FinMixer, registry
+from hpsctl.core.control import CascadeController, Controller, FinMixer, registry
 from hpsctl.core.control.schedule import gain_scales
 from hpsctl.core.estimator import EstimatorSettings, RollEstimator
 from hpsctl.core.excitation import Excitation
@@ -49,9 +50,11 @@ __all__ = [
     "speed_input",
 ]
 
-STATUS_FRESH_S = 0.5
-_RAD_TO_DEG = 1.0 / DEG
-_NEUTRAL = int(p.CommandFlag.NEUTRAL)
+# Final: the compiled build keeps these in C variables, not a lookup in the module's dict at each use (125
+# instructions, ten a sample and a tick)
+STATUS_FRESH_S: Final = 0.5
+_RAD_TO_DEG: Final = 1.0 / DEG
+_NEUTRAL: Final = int(p.CommandFlag.NEUTRAL)
 
 
 class ControlState(str, Enum):
@@ -72,16 +75,26 @@ ENGAGED = (ControlState.DEADBAND, ControlState.ACTIVE, ControlState.SATURATED)
 
 # The members the per-tick path names, as module names: CPython 3.11 looks an enum member up through a
 # Python-level descriptor, about 0.1 us a lookup, and a tick made seven of them (benchmarks/tick_compute.py).
-_WAITING, _STALE, _OPEN_LOOP, _OVERRIDE = (ControlState.WAITING, ControlState.STALE, ControlState.OPEN_LOOP,
-                                           ControlState.OVERRIDE)
-_DEADBAND, _ACTIVE, _SATURATED = ENGAGED
-_MANUAL = ControlState.MANUAL
-_IMU = Kind.IMU
-_OPEN = Phase.OPEN
-_BACKWARDS, _AHEAD = Step.BACKWARDS, Step.AHEAD
+_WAITING: Final = ControlState.WAITING
+_STALE: Final = ControlState.STALE
+_OPEN_LOOP: Final = ControlState.OPEN_LOOP
+_OVERRIDE: Final = ControlState.OVERRIDE
+_DEADBAND: Final = ControlState.DEADBAND
+_ACTIVE: Final = ControlState.ACTIVE
+_SATURATED: Final = ControlState.SATURATED
+_MANUAL: Final = ControlState.MANUAL
+_IMU: Final = Kind.IMU
+_OPEN: Final = Phase.OPEN
+_BACKWARDS: Final = Step.BACKWARDS
+_AHEAD: Final = Step.AHEAD
 
 
-@dataclass(slots=True)
+# The records a sample or a tick makes write their __init__ out: mypyc compiles that one, while the one @dataclass
+# generates runs as Python, called through a keyword dict (a tick of the compiled build spent 8700 of its 19 000
+# instructions making its Tick). @dataclass still gives them their repr, equality and fields().
+
+
+@dataclass(slots=True, kw_only=True)
 class Estimate:
     """One accepted sample and the roll estimate right after it."""
 
@@ -89,6 +102,9 @@ class Estimate:
     roll_deg: float
     rate_dps: float
     seeded: bool = True  # settled enough for control to act on it
+
+    def __init__(self, *, sample: p.ImuSample, roll_deg: float, rate_dps: float, seeded: bool = True) -> None:
+        self.sample, self.roll_deg, self.rate_dps, self.seeded = sample, roll_deg, rate_dps, seeded
 
 
 @dataclass(slots=True, kw_only=True)
@@ -100,6 +116,11 @@ class Received:
     error: p.FrameError | None = None
     verdict: HelloVerdict | None = None
     note: str = ""  # for the log's event row, when something worth saying happened
+
+    def __init__(self, *, kind: Kind, frame: p.Frame | None = None, estimates: tuple[Estimate, ...] = (),
+                 error: p.FrameError | None = None, verdict: HelloVerdict | None = None, note: str = "") -> None:
+        self.kind, self.frame, self.estimates, self.error, self.verdict, self.note = (kind, frame, estimates, error,
+                                                                                      verdict, note)
 
 
 LOSS_WORDS = {"queue_drops": "host frames its BLE queue dropped", "stream_resyncs": "USB garbage runs",
@@ -128,6 +149,14 @@ class Tick:
     frames: tuple[bytes, ...]
     fault: str = ""  # a command the station refused to send (and sent neutral instead)
     excite_deg: float | None = None  # the excitation in delta_deg; None without run --excite
+
+    def __init__(self, *, t_s: float, state: ControlState, roll_deg: float, rate_dps: float, rate_setpoint_dps: float,
+                 delta_deg: float, port_deg: float, starboard_deg: float, command_seq: int | None,
+                 frames: tuple[bytes, ...], fault: str = "", excite_deg: float | None = None) -> None:
+        self.t_s, self.state, self.roll_deg, self.rate_dps = t_s, state, roll_deg, rate_dps
+        self.rate_setpoint_dps, self.delta_deg, self.port_deg, self.starboard_deg = (rate_setpoint_dps, delta_deg,
+                                                                                     port_deg, starboard_deg)
+        self.command_seq, self.frames, self.fault, self.excite_deg = command_seq, frames, fault, excite_deg
 
 
 def mode(*, may_command: bool, fresh: bool, open_loop: bool, board_override: bool, pilot_override: bool,
@@ -425,7 +454,8 @@ class Station:
         est = self.estimator
         est.update_sample(t_us * 1e-6, sample)  # scaled by the board's Scaler (_on_board), in the kernel
         self._last_sample_s = t_s
-        return Estimate(sample, est.roll_rad * _RAD_TO_DEG, est.rate_rad_s * _RAD_TO_DEG, est.seeded)
+        return Estimate(sample=sample, roll_deg=est.roll_rad * _RAD_TO_DEG, rate_dps=est.rate_rad_s * _RAD_TO_DEG,
+                        seeded=est.seeded)
 
     def vehicle_rate_rad_s(self, sample: p.ImuSample) -> Vec3:
         """A sample's gyro in the vehicle frame, scaled, mounted and calibrated as the estimator takes it."""
@@ -496,7 +526,11 @@ class Station:
             if status is not None:
                 applied = FinMixer.delta_of(status.port_cdeg * 0.01, status.starboard_cdeg * 0.01)
             self.controller.reset(applied, roll, rate)
-        out = self.controller.update(roll, rate)
+        controller = self.controller
+        if isinstance(controller, CascadeController):  # the default, typed as its class: compiled, a direct call
+            out = controller.update(roll, rate)
+        else:  # any Controller: the compiled build calls it by a Python-level method lookup (2500 instructions)
+            out = controller.update(roll, rate)
         return (_SATURATED if out.saturated else _ACTIVE if out.engaged else _DEADBAND), out.rate_setpoint_dps, \
             out.delta_deg
 
@@ -511,7 +545,9 @@ class Station:
         if excited is not None:
             delta = clamp_abs(delta + excited, self.mixer.delta_limit_deg)
         fault = ""
-        if (engaged or direct) and not (math.isfinite(delta) and math.isfinite(sp)):
+        # x - x is 0 for a finite x, NaN for an infinity or a NaN: math.isfinite's answer, without the compiled
+        # build's call through the math module (750 instructions a tick)
+        if (engaged or direct) and not (delta - delta == 0.0 and sp - sp == 0.0):
             # Never a NaN on the wire, nor an infinity clamped to a full fin (the controller's or the pilot's
             # direct one): neutral, start the controller afresh at the next tick, and say so.
             fault = f"non-finite command (delta {delta!r}): sent neutral and reset the controller"
@@ -525,7 +561,11 @@ class Station:
             if engaged:
                 # the mixer's cut fins told to the controller, whose integrator then holds that way; an active tick
                 # whose fin the mixer cut is a saturated one
-                self.controller.set_saturation(cut_up, cut_down)
+                controller = self.controller
+                if isinstance(controller, CascadeController):  # as in _control: a direct call, compiled
+                    controller.set_saturation(cut_up, cut_down)
+                else:
+                    controller.set_saturation(cut_up, cut_down)
                 if (cut_up or cut_down) and state is _ACTIVE:
                     state = _SATURATED
         self._engaged = engaged

@@ -17,13 +17,12 @@ import dataclasses
 import json
 import math
 import os
-import select
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,7 @@ from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.station import Station
 from hpsctl.links.sim import SimLink
+from hpsctl.log.rows import bad_frames_in
 from hpsctl.platform.clock import SimClock
 from hpsctl.runtime.config_file import load_config
 from hpsctl.runtime.loop import ControlLoop
@@ -49,6 +49,10 @@ ENGAGED = {"deadband", "active", "saturated"}
 WIRED = ["serial", "udp", "virtual"]
 RESUME_S = 0.5  # the spec: control back within 0.5 s of the new board session's HELLO
 RESTART_S = 1.0  # the spec: a restarted keyed host has control within 1 s
+# The stretch of control a test checks after its last event (a reboot, the forged HELLOs, the watchdog's reset):
+# the second the reboot test's final stretch always was, counted from the event in the log, not from the run's start.
+HELD_S = 1.0
+UPPER_BOUND = ["--duration", "60"]  # a run the test ends with SIGINT: only so a broken build fails, not hangs
 
 
 def _keyed_config(tmp: Path, key: str) -> Path:
@@ -98,37 +102,92 @@ def board(kind: str, tmp: Path, firmware: Path, key: str | None = None) -> Itera
         b.stop()
 
 
+class LogTail:
+    """A run's CSV log read as it grows: the writer hands each row to the OS within 0.05 s of its tick
+    (docs/log-format.md), so a test waits for what the run did, by the run's own clock, not for a fixed time."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, str]] = []
+        self._fields: list[str] | None = None
+        self._read = 0  # bytes of whole lines taken
+
+    def update(self) -> list[dict[str, str]]:
+        """Every row so far (a line still being written waits for the next call)."""
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._read)
+                data = f.read()
+        except FileNotFoundError:  # the run has not made it yet
+            return self.rows
+        whole = data[:data.rfind(b"\n") + 1]
+        self._read += len(whole)
+        lines = [ln for ln in whole.decode().splitlines() if not ln.startswith("#")]
+        if self._fields is None and lines:
+            self._fields = next(csv.reader([lines.pop(0)]))
+        self.rows += csv.DictReader(lines, fieldnames=self._fields)
+        return self.rows
+
+
 class HostRun:
-    """`hpsctl run` in a subprocess, read line by line as it runs (it prints a status line a second)."""
+    """`hpsctl run` in a subprocess, its log read as it runs. Its `--duration`, if any, is only an upper bound: a
+    test ends the run with SIGINT (`interrupt`) once the log shows what it asserts on."""
 
     def __init__(self, args: list[str], tmp: Path, log: Path) -> None:
         self.log = log
+        self.tail = LogTail(log)
         self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--json", "--no-dashboard",
                                       "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      cwd=tmp, env=ports_env(tmp))
-        self.err: list[str] = []
 
-    def wait_for(self, words: tuple[str, ...], timeout_s: float = 30.0) -> str:
-        """The next stderr line that holds one of `words`."""
-        assert self.proc.stderr is not None
+    def until(self, what: str, found: Callable[[list[dict[str, str]]], float | None], timeout_s: float = 30.0) -> float:
+        """Until `found(rows so far)` gives a host time (of the event it looks for), which it returns."""
         deadline = time.monotonic() + timeout_s
         while True:
-            left = deadline - time.monotonic()
-            assert left > 0, f"hpsctl never printed any of {words}: {''.join(self.err)}"
-            if select.select([self.proc.stderr], [], [], left)[0]:
-                line = self.proc.stderr.readline()
-                assert line, f"hpsctl ended first: {''.join(self.err)}"
-                self.err.append(line)
-                if any(w in line for w in words):
-                    return line
+            ended = self.proc.poll() is not None  # asked first: rows read after it are all the run wrote then
+            t = found(self.tail.update())
+            if t is not None:
+                return t
+            assert not ended, f"hpsctl ended before {what}: {self.proc.communicate()[1]}"
+            assert time.monotonic() < deadline, f"the log never showed {what}"
+            time.sleep(0.02)
 
-    def controlling(self) -> None:
-        self.wait_for(tuple(f"state={s}" for s in ENGAGED))
+    def controlling(self, session: int = 1) -> float:
+        """Until the log has an engaged command in the `session`-th board session: its host time."""
+        return self.until(f"control in board session {session}", lambda rows: _engaged_in(rows, session))
+
+    def held(self, since_s: float, *, what: str) -> None:
+        """Until the log has control ticks HELD_S past `since_s` (what the test then checks of them)."""
+        self.until(what, lambda rows: _last_tick_at(rows, since_s + HELD_S))
+
+    def interrupt(self) -> tuple[int, dict[str, Any] | None, str]:
+        """Ctrl-C, and the run's end (`finish`)."""
+        self.proc.send_signal(signal.SIGINT)
+        return self.finish()
 
     def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
         out, err = self.proc.communicate(timeout=timeout_s)
-        text = "".join(self.err) + err
-        return self.proc.returncode, json.loads(out) if out.strip() else None, text
+        return self.proc.returncode, json.loads(out) if out.strip() else None, err
+
+
+def _new_sessions(rows: list[dict[str, str]]) -> list[float]:
+    """Host times of the HELLOs that started a board session."""
+    return [float(r["host_time_s"]) for r in rows if r["kind"] == "hello" and r["state"].startswith("new board")]
+
+
+def _engaged_in(rows: list[dict[str, str]], session: int) -> float | None:
+    """The host time of the first engaged command of the `session`-th board session, once the log has one."""
+    starts = _new_sessions(rows)
+    if len(starts) < session:
+        return None
+    return next((float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED
+                 and float(r["host_time_s"]) > starts[session - 1]), None)
+
+
+def _last_tick_at(rows: list[dict[str, str]], t_s: float) -> float | None:
+    """The host time of the log's last command, if it is `t_s` or later."""
+    last = next((float(r["host_time_s"]) for r in reversed(rows) if r["kind"] == "cmd"), None)
+    return last if last is not None and last >= t_s else None
 
 
 def _rows(log: Path) -> list[dict[str, str]]:
@@ -146,6 +205,27 @@ def _resume_times(rows: list[dict[str, str]]) -> list[float]:
     return out
 
 
+def _acknowledged(rows: list[dict[str, str]]) -> float | None:
+    """The host time of the first STATUS in which the board says it applied one of this run's engaged commands
+    (its last_command: a counter's low 16 bits), once the log has one."""
+    sent: dict[int, float] = {}
+    for r in rows:
+        t = float(r["host_time_s"])
+        if r["kind"] == "cmd" and r["state"] in ENGAGED:
+            sent.setdefault(int(r["seq"]) & 0xFFFF, t)
+        elif r["kind"] == "status":
+            status = p.decode(bytes.fromhex(r["detail"]))
+            assert isinstance(status, p.Status)
+            if sent.get(status.last_command, math.inf) <= t:
+                return t
+    return None
+
+
+def _deflected(vb: VirtualBoard) -> None:
+    """Until the virtual board has driven a fin off neutral."""
+    vb.wait_for(lambda: any(us != NEUTRAL for _, _, us in vb.pulses()), "a deflected fin")
+
+
 def _assert_clean(code: int, summary: dict[str, Any] | None, text: str) -> dict[str, Any]:
     assert code == 0 and summary is not None, text
     assert "Traceback" not in text and "non-finite" not in text
@@ -159,22 +239,22 @@ def _assert_clean(code: int, summary: dict[str, Any] | None, text: str) -> dict[
 def test_a_reboot_new_nonce_or_same_is_a_new_board_session(kind: str, tmp_path: Path, firmware_bin: Path) -> None:
     log = tmp_path / "reboot.csv"
     with board(kind, tmp_path, firmware_bin) as b:
-        run = HostRun([*b.host, "--duration", "8"], tmp_path, log)
+        run = HostRun([*b.host, *UPPER_BOUND], tmp_path, log)
         run.controlling()
         b.control("reboot")
-        run.controlling()
-        run.wait_for(("t=",))  # a further second of control
+        run.held(run.controlling(session=2), what="a further second of control")
         b.control("reboot-same")
-        run.controlling()
-        code, summary, text = run.finish()
+        back = run.controlling(session=3)
+        run.held(back, what="a second of control after the second reboot")
+        code, summary, text = run.interrupt()
     s = _assert_clean(code, summary, text)
-    assert s["board_sessions"] == 3, text
+    assert s["interrupted"] and s["board_sessions"] == 3, text
     rows = _rows(log)
     resumed = _resume_times(rows)
     assert len(resumed) == 2 and max(resumed) <= RESUME_S, resumed
-    # After each reboot the estimate started afresh and control came back: the final stretch is held
+    # After each reboot the estimate started afresh and control came back: the stretch after it is held
     # (a busy machine may delay a datagram past the stale time now and then: a few stale ticks at most).
-    late = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > 7.0]
+    late = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) >= back]
     assert late and set(late) <= ENGAGED | {"stale"} and late.count("stale") <= 0.05 * len(late)
     reasons = [r["detail"] for r in rows if r["kind"] == "event" and r["detail"].startswith("board session")]
     assert len(reasons) == 3 and "reset cause watchdog," in reasons[1]  # HELLO's reset cause, in words
@@ -187,8 +267,9 @@ def test_a_restarted_keyed_host_has_control_at_once(kind: str, tmp_path: Path, f
         results = []
         for k in range(2):
             log = tmp_path / f"run{k}.csv"
-            run = HostRun([*b.host, "--config", config, "--duration", "2.5"], tmp_path, log)
-            results.append((run.finish(), log))
+            run = HostRun([*b.host, "--config", config, *UPPER_BOUND], tmp_path, log)
+            run.until("a STATUS acknowledging an engaged command", _acknowledged)
+            results.append((run.interrupt(), log))
     for (code, summary, text), log in results:
         s = _assert_clean(code, summary, text)
         assert s["board_refused"] == 0, text  # the second run's counter continued above the first's
@@ -220,16 +301,20 @@ def test_forged_board_hellos_change_nothing(kind: str, keyed: bool, tmp_path: Pa
     key = KEY if keyed else None
     extra = ["--config", str(_keyed_config(tmp_path, KEY))] if keyed else []
     with board(kind, tmp_path, firmware_bin, key=key) as b:
-        run = HostRun([*b.host, *extra, "--duration", "5"], tmp_path, log)
+        run = HostRun([*b.host, *extra, *UPPER_BOUND], tmp_path, log)
         run.controlling()
         engaged_at = time.monotonic()
         b.control("forge-hello 0x0BADF00D 0x69")  # another "boot", in the board's own name
         b.control("forge-hello 0x0BADF00E 0x00")  # an IMU that would refuse the run
         b.control("forge-hello 0x0BADF00F 0x69")
         forged_in = time.monotonic() - engaged_at
-        code, summary, text = run.finish()
+        # Control is checked for a second after the log shows the host has taken all three (keyed, the row that
+        # counts them comes up to a second after them, so the stretch after the HELLOs is longer still).
+        run.held(run.until("the three forged HELLOs", lambda rows: _forged_seen(rows, keyed=keyed)),
+                 what="a second of control after the forged HELLOs")
+        code, summary, text = run.interrupt()
     s = _assert_clean(code, summary, text)
-    assert s["board_sessions"] == 1 and s["board_refused"] == 0, text
+    assert s["interrupted"] and s["board_sessions"] == 1 and s["board_refused"] == 0, text
     rows = _rows(log)
     first = next(float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED)
     after = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > first + 0.2]
@@ -241,8 +326,26 @@ def test_forged_board_hellos_change_nothing(kind: str, keyed: bool, tmp_path: Pa
         assert s["forged_frames"] == 3 and s["frames_per_s"] < 200, s
         assert any(r["kind"] == "event" and r["detail"].startswith("bad frame: forged") for r in rows)
     else:  # unkeyed, nothing can tell them from a reboot's: each was seen (probed), and only noted
-        noted = [r["detail"] for r in rows if r["kind"] == "event" and "0x0badf00" in r["detail"].lower()]
+        noted = [r["detail"] for r in rows if _noted_forgery(r)]
         assert len(noted) == 3, (noted, forged_in)
+
+
+def _noted_forgery(row: dict[str, str]) -> bool:
+    return row["kind"] == "event" and "0x0badf00" in row["detail"].lower()
+
+
+def _forged_seen(rows: list[dict[str, str]], *, keyed: bool) -> float | None:
+    """The host time of the log row by which the host has taken all three forged HELLOs: keyed, the rows counting
+    the forged frames the link refused add up to 3; unkeyed, the third HELLO noted."""
+    seen = 0
+    for r in rows:
+        if keyed and r["kind"] == "event" and r["detail"].startswith("bad frame: forged"):
+            seen += bad_frames_in(r["detail"])
+        elif not keyed:
+            seen += _noted_forgery(r)
+        if seen >= 3:
+            return float(r["host_time_s"])
+    return None
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["ctrl-c", "kill", "hangup"])
@@ -252,6 +355,8 @@ def test_every_signal_ends_the_run_with_the_fins_neutral(kind: str, sig: signal.
     with board(kind, tmp_path, firmware_bin) as b:
         run = HostRun([*b.host], tmp_path, tmp_path / "signal.csv")
         run.controlling()
+        if b.virtual:  # what it asserts of the pulses below: a fin moved before the signal
+            _deflected(b.virtual)
         run.proc.send_signal(sig)
         code, summary, text = run.finish()
         pulses = b.virtual.pulses() if b.virtual else []
@@ -269,7 +374,7 @@ def test_kill_9_of_the_host_leaves_the_firmware_to_centre_the_fins(tmp_path: Pat
         assert vb is not None
         run = HostRun([*b.host], tmp_path, tmp_path / "kill9.csv")
         run.controlling()
-        vb.wait_for(lambda: any(us != NEUTRAL for _, _, us in vb.pulses()), "a deflected fin")
+        _deflected(vb)
         run.proc.kill()
         run.proc.wait(timeout=10)
         vb.wait_for_neutral_after_last_command()
@@ -291,9 +396,9 @@ def test_a_radio_stuck_for_2_s_centres_the_fins_then_the_watchdog_resets_and_the
     with board("virtual", tmp_path, firmware_bin) as b:
         vb = b.virtual
         assert vb is not None
-        run = HostRun([*b.host, "--duration", "6"], tmp_path, log)
+        run = HostRun([*b.host, *UPPER_BOUND], tmp_path, log)
         run.controlling()
-        vb.wait_for(lambda: any(us != NEUTRAL for _, _, us in vb.pulses()), "a deflected fin")
+        _deflected(vb)
         vb.control("stall 2000")
         vb.wait_for_neutral_after_last_command()
         last = vb.last_command_s()
@@ -302,8 +407,11 @@ def test_a_radio_stuck_for_2_s_centres_the_fins_then_the_watchdog_resets_and_the
         # control again: valid commands counted by the new boot, more than a second after the stall began
         vb.wait_for(lambda: any(t > last + 1.0 for t in vb.commands()[-1:]) and len(vb.commands()) > 2,
                     "commands applied after the watchdog reset")
-        code, summary, text = run.finish()
+        back = run.controlling(session=2)
+        run.held(back, what="a second of control after the watchdog reset")
+        code, summary, text = run.interrupt()
     s = _assert_clean(code, summary, text)
+    assert s["interrupted"]
     assert 0.298 <= neutral[0] - last <= 0.302 + missed_ms * 1e-3, (neutral[0] - last, missed_ms)
     assert s["board_sessions"] == 2, text
     rows = _rows(log)
@@ -311,7 +419,7 @@ def test_a_radio_stuck_for_2_s_centres_the_fins_then_the_watchdog_resets_and_the
     assert len(reasons) == 2 and "reset cause watchdog" in reasons[1], reasons
     resumed = _resume_times(rows)
     assert len(resumed) == 1 and resumed[0] <= RESUME_S, resumed
-    late = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) > 5.0]
+    late = [r["state"] for r in rows if r["kind"] == "cmd" and float(r["host_time_s"]) >= back]
     assert late and set(late) <= ENGAGED | {"stale"}
 
 

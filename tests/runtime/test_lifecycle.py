@@ -240,7 +240,10 @@ def test_a_reboot_new_nonce_or_same_is_a_new_board_session(kind: str, tmp_path: 
     log = tmp_path / "reboot.csv"
     with board(kind, tmp_path, firmware_bin) as b:
         run = HostRun([*b.host, *UPPER_BOUND], tmp_path, log)
-        run.controlling()
+        # A second of control before each reboot, as when the test waited for status lines: the old boot's clock
+        # has run on by then, so a host that carried its map of that clock into the new board session is late
+        # to resume (with the first reboot at once, it was not always).
+        run.held(run.controlling(), what="a second of control")
         b.control("reboot")
         run.held(run.controlling(session=2), what="a further second of control")
         b.control("reboot-same")
@@ -397,7 +400,7 @@ def test_a_radio_stuck_for_2_s_centres_the_fins_then_the_watchdog_resets_and_the
         vb = b.virtual
         assert vb is not None
         run = HostRun([*b.host, *UPPER_BOUND], tmp_path, log)
-        run.controlling()
+        run.held(run.controlling(), what="a second of control")  # the old boot's clock runs on: the reboot test
         _deflected(vb)
         vb.control("stall 2000")
         vb.wait_for_neutral_after_last_command()

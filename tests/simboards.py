@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import fcntl
+import json
 import os
 import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO, Any
 
 
 class SimBoardProcess:
@@ -253,3 +257,115 @@ class BoardForker:
     def stop(self) -> None:
         self.proc.kill()
         self.proc.wait(timeout=10)
+
+
+STATUS = "^t="  # for LiveRun.wait_for_line: a status line (once a second), which starts with "t="
+
+
+class LiveRun:
+    """`hpsctl run --json --no-dashboard` in a subprocess, watched while it runs: its stderr lines as they come (a
+    thread of this test reads them; without a terminal it prints a status line a second) and its CSV log as it
+    grows (on disk within 0.1 s of each row). A test ends it with Ctrl-C (`interrupt`) once it has seen what it
+    checks, as a user would: the run CLOSEs the session, the board acknowledges neutral fins, and the summary says
+    `interrupted`. A --duration it is given is only a bound, so that a broken build fails rather than hangs."""
+
+    def __init__(self, args: list[str], *, cwd: Path, env: dict[str, str] | None = None,
+                 log: Path | None = None) -> None:
+        self.log = log
+        logged = ["--log", str(log)] if log is not None else []
+        self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--json", "--no-dashboard",
+                                      *logged], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
+                                     env=env or dict(os.environ, COLUMNS="120"))
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self._rows: list[dict[str, str]] = []
+        self._header: list[str] | None = None
+        self._partial = ""
+        self._log_file: IO[str] | None = None
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.lines.append(line)
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def wait_for(self, done: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
+        """Until `done()`; fails if hpsctl ends first or after `timeout_s`."""
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if self.proc.poll() is not None:
+                self._reader.join(timeout=10)
+                assert done(), f"hpsctl ended before {what}: {self.text()}"
+                return
+            assert time.monotonic() < deadline, f"timed out after {timeout_s:g} s waiting for {what}: {self.text()}"
+            time.sleep(0.01)
+
+    def line_with(self, *words: str, after: int = 0) -> int | None:
+        """The index of the first stderr line from `after` on that holds one of `words` (one that starts with ^:
+        at the line's start, as `STATUS`)."""
+        def holds(line: str) -> bool:
+            return any(line.startswith(w[1:]) if w.startswith("^") else w in line for w in words)
+        return next((k for k in range(after, len(self.lines)) if holds(self.lines[k])), None)
+
+    def wait_for_line(self, *words: str, after: int = 0, timeout_s: float = 30.0) -> int:
+        """The index of the first stderr line from `after` on that holds one of `words`, once it has come."""
+        self.wait_for(lambda: self.line_with(*words, after=after) is not None, f"a line with one of {words}",
+                      timeout_s)
+        found = self.line_with(*words, after=after)
+        assert found is not None
+        return found
+
+    def rows(self) -> list[dict[str, str]]:
+        """The log's rows on disk so far, by column (read on from where the last call stopped)."""
+        assert self.log is not None
+        if self._log_file is None:
+            if not self.log.exists():
+                return self._rows
+            self._log_file = open(self.log, encoding="utf-8", newline="")  # noqa: SIM115 (closed in finish)
+        *whole, self._partial = (self._partial + self._log_file.read()).split("\n")
+        for record in csv.reader(line.rstrip("\r") for line in whole):
+            if self._header is None:
+                if record[:2] == ["host_time_s", "kind"]:  # after the format tag and the meta line
+                    self._header = record
+            elif record:
+                self._rows.append(dict(zip(self._header, record, strict=False)))
+        return self._rows
+
+    def log_time_s(self) -> float:
+        """The host time of the last row on disk (0 before the first)."""
+        rows = self.rows()
+        return float(rows[-1]["host_time_s"]) if rows else 0.0
+
+    def interrupt(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
+        """Ctrl-C, then what `finish` gives."""
+        self.proc.send_signal(signal.SIGINT)
+        return self.finish(timeout_s)
+
+    def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
+        """Once hpsctl has exited: (exit code, its JSON summary or None, all it wrote on stderr)."""
+        code = self.proc.wait(timeout=timeout_s)
+        self._reader.join(timeout=10)
+        assert self.proc.stdout is not None
+        out = self.proc.stdout.read()
+        if self._log_file is not None:
+            self._log_file.close()
+        return code, json.loads(out) if out.strip() else None, self.text()
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+@contextmanager
+def live_run(args: list[str], *, cwd: Path, env: dict[str, str] | None = None,
+             log: Path | None = None) -> Iterator[LiveRun]:
+    """A LiveRun, killed on the way out if the test failed before it ended."""
+    run = LiveRun(args, cwd=cwd, env=env, log=log)
+    try:
+        yield run
+    finally:
+        run.kill()

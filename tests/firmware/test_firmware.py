@@ -7,22 +7,21 @@ from __future__ import annotations
 import csv
 import json
 import re
-import select
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import pytest
 import serial
 
 from hpsctl.core import protocol as p
 from hpsctl.log.rows import COLUMNS
-from tests.simboards import NEUTRAL, build_virtual_board, make_firmware, virtual_board
+from tests.simboards import NEUTRAL, LiveRun, build_virtual_board, live_run, make_firmware, virtual_board
 
 _make = make_firmware
+ODR_HZ = 104  # the virtual board's IMU rate (its HELLO's odr_code 4)
 
 
 @pytest.fixture(scope="session")
@@ -196,30 +195,25 @@ def test_bad_frames_never_move_a_servo(virtual_board_bin: Path, tmp_path: Path) 
     assert moved == {NEUTRAL, _pulse(500)}  # boot neutral, the good command, failsafe neutral
 
 
-def _read_line(stream: Any, timeout_s: float) -> str:
-    ready, _, _ = select.select([stream], [], [], timeout_s)
-    assert ready, "hpsctl printed nothing"
-    return str(stream.readline())
-
-
 def test_override_is_honoured(virtual_board_bin: Path, tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
-    with virtual_board(virtual_board_bin, tmp_path, "--roll-deg", "6") as vb:
-        proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", vb.pty,
-                                 "--duration", "8", "--json", "--no-dashboard", "--log", str(log)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    with virtual_board(virtual_board_bin, tmp_path, "--roll-deg", "6") as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "60"], cwd=tmp_path, log=log) as run:
         vb.wait_for(lambda: any(us < NEUTRAL - 100 for _, fin, us in vb.pulses() if fin == 0), "the fins moved")
+        touched = len(run.lines)
         vb.override.touch()
         switched = vb.pulses()[-1][0]
-        seen = 0
-        while seen < 2:  # two of hpsctl's once-a-second status lines under override: at least 1 s of it
-            seen += " OVERRIDE" in _read_line(proc.stderr, 10.0)
+        # two of hpsctl's once-a-second status lines under override: at least 1 s of it
+        run.wait_for_line(" OVERRIDE", after=run.wait_for_line(" OVERRIDE", after=touched) + 1)
         during = [x for x in vb.pulses() if x[0] > switched + 0.05]
         vb.override.unlink()
-        out, err = proc.communicate(timeout=30)
+        # stopped (Ctrl-C) once the board has moved the fins again, a second after the override began or later
+        vb.wait_for(lambda: any(us < NEUTRAL - 100 for t, fin, us in vb.pulses() if fin == 0 and t > switched + 1.0),
+                    "the fins moved again")
+        code, summary, err = run.interrupt()
         after = vb.pulses()
-    assert proc.returncode == 0, err
-    states = json.loads(out)["states"]
+    assert code == 0 and summary is not None, err
+    states = summary["states"]
     assert states.get("override", 0) > 50  # hpsctl saw it in STATUS and stopped commanding
     assert all(us == NEUTRAL for _, _, us in during[-4:])  # the board held the fins neutral
     assert min(us for t, fin, us in after if fin == 0 and t > switched + 1.0) < NEUTRAL - 100  # resumed
@@ -249,22 +243,32 @@ def test_with_a_key_unauthenticated_commands_never_move_a_servo(virtual_board_bi
 
 
 def test_a_malformed_key_refuses_every_command_and_says_so(virtual_board_bin: Path, tmp_path: Path) -> None:
-    with virtual_board(virtual_board_bin, tmp_path, "--key", "00112233") as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--no-log",
-                        "--set", "link.key_hex='00112233445566778899aabbccddeeff'", cwd=tmp_path)
+    with virtual_board(virtual_board_bin, tmp_path, "--key", "00112233") as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "30", "--no-log",
+                      "--set", "link.key_hex='00112233445566778899aabbccddeeff'"], cwd=tmp_path) as run:
+        code, text = _refused_then_stopped(run)
         pulses = vb.pulses()
-    assert r.returncode == 1
-    last = r.stderr.strip().splitlines()[-1]
-    assert "HPS_LINK_KEY_HEX is malformed" in last and "Traceback" not in r.stderr
+    assert code == 1
+    last = text.strip().splitlines()[-1]
+    assert "HPS_LINK_KEY_HEX is malformed" in last and "Traceback" not in text
     assert {us for _, _, us in pulses} == {NEUTRAL}  # never failed open
 
 
+def _refused_then_stopped(run: LiveRun) -> tuple[int, str]:
+    """Once the status line says the board's HELLOs are refused (from the run's first second on), the run stopped
+    as a user would (Ctrl-C): (exit code, stderr). The one line it ends with is what the tests check."""
+    run.wait_for_line("HELLOs refused")
+    code, _, text = run.interrupt()
+    return code, text
+
+
 def test_an_unknown_imu_is_refused_clearly(virtual_board_bin: Path, tmp_path: Path) -> None:
-    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x42") as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--no-log", cwd=tmp_path)
-    assert r.returncode == 1
-    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("hpsctl: error")]
-    assert len(lines) == 1 and "0x42" in lines[0] and "Traceback" not in r.stderr
+    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x42") as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "30", "--no-log"], cwd=tmp_path) as run:
+        code, text = _refused_then_stopped(run)
+    assert code == 1
+    lines = [ln for ln in text.splitlines() if ln.startswith("hpsctl: error")]
+    assert len(lines) == 1 and "0x42" in lines[0] and "Traceback" not in text
 
 
 def test_an_lsm6ds3tr_c_is_accepted(virtual_board_bin: Path, tmp_path: Path) -> None:
@@ -277,13 +281,16 @@ def test_an_lsm6ds3tr_c_is_accepted(virtual_board_bin: Path, tmp_path: Path) -> 
 
 def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Path) -> None:
     log = tmp_path / "wrap.csv"
-    with virtual_board(virtual_board_bin, tmp_path, "--micros-start", str(2**32 - 1_500_000)) as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--log", str(log),
-                        "--no-dashboard", cwd=tmp_path)
+    with virtual_board(virtual_board_bin, tmp_path, "--micros-start", str(2**32 - 1_500_000)) as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "60"], cwd=tmp_path, log=log) as run:
+        # stopped (Ctrl-C) once 1.2 s of samples after the wrap (board time back under 2**31) are on disk
+        run.wait_for(lambda: sum(r["kind"] == "imu" and int(r["board_time_us"]) < 2**31 for r in run.rows()) > 125,
+                     "samples after the wrap")
+        code, s, err = run.interrupt()
         sent_gaps = vb.sent_gaps()
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
-    assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps  # as above: none lost on the link
+    assert code == 0 and s is not None, err
+    # as above: none lost on the link; and the samples came at the board's rate (at least 250 in 3 s, as before)
+    assert s["samples"] > 0.8 * ODR_HZ * s["duration_s"] and s["lost_samples"] <= sent_gaps
     assert s["implausible_time_samples"] == 0 and s["board_sessions"] == 1  # the wrap is no reboot
     lines = log.read_text().splitlines()
     states = [line.split(",")[16] for line in lines if ",cmd," in line]
@@ -326,15 +333,17 @@ def test_the_failsafe_runs_while_the_firmwares_loop_is_stuck_in_a_send(virtual_b
 def test_the_firmwares_health_reaches_the_run_summary(virtual_board_bin: Path, tmp_path: Path) -> None:
     """The firmware's own HEALTH over a pty, end to end: hpsctl asks for it in OPEN, the board measures its loop
     (here one pass held 300 ms in a USB write, as a radio library can hold it), and the summary says so."""
-    with virtual_board(virtual_board_bin, tmp_path) as vb:
-        proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--port", vb.pty,
-                                 "--duration", "4", "--json", "--no-dashboard", "--no-log"], cwd=tmp_path,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with virtual_board(virtual_board_bin, tmp_path) as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "60", "--no-log"], cwd=tmp_path) as run:
         vb.wait_for(lambda: len(vb.commands()) > 20, "hpsctl in control")
+        held_at = vb.clock_s()
         vb.control("stall 300")
-        out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, err
-    s = json.loads(out)
+        # The board sends HEALTH once a second of its own clock (the one its servo log shows), each with the
+        # longest pass since the one before: by 1.5 s after the held pass began (0.3 s of it), one that holds it
+        # has gone out; then the run is stopped (Ctrl-C).
+        vb.wait_for(lambda: vb.clock_s() > held_at + 1.6, "a second of the board's clock after the held pass")
+        code, s, err = run.interrupt()
+    assert code == 0 and s is not None, err
     assert s["board_health_reports"] >= 2, s  # once a second, from the first OPEN on
     assert 300 <= s["board_pass_max_ms"] < 1000, s["board_pass_max_ms"]  # the held pass (4 ms steps); no watchdog
     assert s["board_queue_drops"] == s["board_stream_resyncs"] == s["board_tx_unsent"] == 0, s

@@ -165,7 +165,9 @@ def test_the_reader_thread_survives_the_board_killed_at_random_moments(tmp_path:
         for k in range(KILLS):
             run = _Run(str(device))
             spare = forker.spawn(tmp_path / f"board-{k + 1}")
-            _kill_and_replace(run, board, spare, device, rng.uniform(0.0, 0.3))
+            # the moment: anywhere in one period of the board's STATUS (200 ms), the slowest of what goes on
+            # between them (the loop's 10 ms ticks, its reader's 50 ms reads, the board's ~10 ms IMU frames)
+            _kill_and_replace(run, board, spare, device, rng.uniform(0.0, 0.2))
             board = spare
             reader = run.link._thread
             dead += reader is None or not reader.is_alive()

@@ -26,7 +26,7 @@ from hpsctl.links.udp import UdpLink
 from hpsctl.platform.clock import WallClock
 from hpsctl.runtime.config_file import load_config
 from tests.conftest import adopt
-from tests.simboards import SimBoardProcess, ports_env, simboard
+from tests.simboards import STATUS, SimBoardProcess, live_run, ports_env, simboard
 
 
 def _free_udp_port() -> int:
@@ -44,6 +44,20 @@ def _rows(log: Path) -> list[dict[str, str]]:
     return list(csv.DictReader(log.read_text().splitlines()[2:]))
 
 
+ENGAGED = {"deadband", "active", "saturated"}
+ODR_HZ = 104  # the simulated board's IMU rate
+
+
+def _engaged_after(rows: list[dict[str, str]], event: str, stretch_s: float = 0.5) -> bool:
+    """Whether the log has an event row with `event` in it, then commands in control for `stretch_s` after it."""
+    at = next((float(r["host_time_s"]) for r in rows if r["kind"] == "event" and event in r["detail"]), None)
+    if at is None:
+        return False
+    engaged = [float(r["host_time_s"]) for r in rows if r["kind"] == "cmd" and r["state"] in ENGAGED
+               and float(r["host_time_s"]) > at]
+    return bool(engaged) and engaged[-1] - engaged[0] >= stretch_s
+
+
 def _held(rows: list[dict[str, str]], after_s: float) -> float:
     late = [abs(float(r["roll_deg"])) for r in rows if r["kind"] == "cmd" and r["roll_deg"]
             and float(r["host_time_s"]) > after_s]
@@ -51,64 +65,79 @@ def _held(rows: list[dict[str, str]], after_s: float) -> float:
     return max(late)
 
 
+TORQUE_AT_S = 1.5  # board time of the propeller's torque step (sim.prop_torque_at_s); the host controls from ~0.6 s
+SETTLE_S = 1.5  # after the torque reaches the host, control has taken it up by then (in 1.25 s, --fast)
+HOLD_S = 1.5  # and holds it this long, checked
+LOSSY_IMU = 250  # IMU datagrams (3 s of them) over the lossy path: any first 150 or more of its pattern lose 18-22 %
+
+
+def _torque_held_from(rows: list[dict[str, str]]) -> float | None:
+    """The host time from which the roll is held after the torque step (SETTLE_S after the first sample of board
+    time TORQUE_AT_S reached the host), once the log has HOLD_S of commands after it; None until then."""
+    at = next((float(r["host_time_s"]) for r in rows if r["kind"] == "imu"
+               and int(r["board_time_us"]) >= TORQUE_AT_S * 1e6), None)
+    if at is None or float(rows[-1]["host_time_s"]) < at + SETTLE_S + HOLD_S:
+        return None
+    return at + SETTLE_S
+
+
+def _closed_loop(link: list[str], tmp_path: Path, log: Path) -> tuple[dict[str, Any], float]:
+    """A run over `link` until the torque step has been taken up and held, stopped then (Ctrl-C): its summary, and
+    the largest |roll| while held."""
+    with live_run([*link, "--duration", "60"], cwd=tmp_path, env=ports_env(tmp_path), log=log) as run:
+        run.wait_for(lambda: _torque_held_from(run.rows()) is not None, "the torque step taken up and held")
+        code, s, err = run.interrupt()
+    assert code == 0 and s is not None, err
+    assert s["interrupted"] and s["samples"] > 0.9 * ODR_HZ * s["duration_s"], s
+    held_from = _torque_held_from(_rows(log))
+    assert held_from is not None
+    return s, _held(_rows(log), held_from)
+
+
 def test_closed_loop_over_a_pty(tmp_path: Path) -> None:
     log = tmp_path / "serial.csv"
-    with simboard("--serial-pty", "--set", "sim.prop_torque_at_s=2", registry=tmp_path) as board:
-        r = _run(["--link", "serial", "--port", board.pty, "--duration", "7", "--json", "--no-dashboard",
-                  "--log", str(log)], tmp_path, tmp_path)
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
-    assert s["samples"] > 600 and s["lost_samples"] == 0 and s["crc_errors"] == 0
+    with simboard("--serial-pty", "--set", f"sim.prop_torque_at_s={TORQUE_AT_S}", registry=tmp_path) as board:
+        s, held = _closed_loop(["--link", "serial", "--port", board.pty], tmp_path, log)
+    assert s["lost_samples"] == 0 and s["crc_errors"] == 0
     assert s["rtt_p50_ms"] is not None and s["rtt_p50_ms"] >= 0
-    assert _held(_rows(log), 5.5) < 2.0  # the torque came at 2 s; control holds it
+    assert held < 2.0  # control takes up the torque and holds it
     assert any(r["kind"] == "status" for r in _rows(log))
 
 
 def test_closed_loop_over_udp(tmp_path: Path) -> None:
     log = tmp_path / "udp.csv"
-    with simboard("--udp-port", "0", "--set", "sim.prop_torque_at_s=2", registry=tmp_path) as board:
-        port = board.udp_port
-        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "7",
-                  "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
-    assert s["samples"] > 600 and s["lost_samples"] == 0
-    assert _held(_rows(log), 5.5) < 2.0
+    with simboard("--udp-port", "0", "--set", f"sim.prop_torque_at_s={TORQUE_AT_S}", registry=tmp_path) as board:
+        s, held = _closed_loop(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(board.udp_port)],
+                               tmp_path, log)
+    assert s["lost_samples"] == 0
+    assert held < 2.0
 
 
 def test_serial_finds_the_board_by_usb_id_and_reconnects_under_a_new_name(tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
     # The board's two names, as udev gives them: the kernel's pty numbers are reused by whoever asks first.
     first = SimBoardProcess(["--serial-pty", "--device-link", str(tmp_path / "ttyACM0")], ports_env(tmp_path))
-    run = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", "--link", "serial", "--duration", "9",
-                            "--json", "--no-dashboard", "--log", str(log)], cwd=tmp_path,
-                           env=ports_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     second = None
-    early = ""
     try:
-        assert run.stderr is not None
-        while True:  # until hpsctl's first status line: it has the board
-            line = run.stderr.readline()
-            assert line, early
-            early += line
-            if line.startswith("t="):
-                break
-        first.kill()
-        killed_at = time.monotonic()
-        second = SimBoardProcess(["--serial-pty", "--device-link", str(tmp_path / "ttyACM1")], ports_env(tmp_path))
-        assert second.pty != first.pty
-        out, err = run.communicate(timeout=60)
-        err = early + err
+        with live_run(["--link", "serial", "--duration", "60"], cwd=tmp_path, env=ports_env(tmp_path),
+                      log=log) as run:
+            run.wait_for_line(STATUS)  # hpsctl's first status line: it has the board
+            first.kill()
+            killed_at = time.monotonic()
+            second = SimBoardProcess(["--serial-pty", "--device-link", str(tmp_path / "ttyACM1")],
+                                     ports_env(tmp_path))
+            assert second.pty != first.pty
+            # Stopped (Ctrl-C) once it has reconnected and has controlled the new board for half a second: what
+            # is asserted below has all happened by then.
+            run.wait_for(lambda: _engaged_after(run.rows(), "reconnected"), "control of the board again")
+            code, s, err = run.interrupt()
     finally:
         first.kill()
         if second:
             second.stop()
-        if run.poll() is None:
-            run.kill()
-    assert run.returncode == 0, err
+    assert code == 0 and s is not None, err
     assert "found by USB id 2341:8057" in err
-    s = json.loads(out)
-    assert s["reconnects"] == 1 and len(s["outages_s"]) == 1
+    assert s["interrupted"] and s["reconnects"] == 1 and len(s["outages_s"]) == 1
     outage = s["outages_s"][0]
     back_after = second.ready_at - killed_at
     assert back_after - 0.2 < outage < back_after + 1.0  # reconnected within 1 s of its return
@@ -207,6 +236,10 @@ class LossyProxy:
         self.port = self.sock_host.getsockname()[1]
         self.host_addr: Any = None
         self.rng = random.Random(seed)
+        # The board's IMU datagrams are dropped by a sequence of their own, one draw each: the same seeded pattern
+        # in every run, however the two directions' threads interleave, so the true loss over a stretch of a given
+        # length is the same each time (it is checked to be near `drop`).
+        self.imu_rng = random.Random(seed)
         self.drop, self.dup, self.reorder = drop, dup, reorder
         self.samples_sent = self.samples_dropped = 0
         self.imu: list[tuple[int, int, bool]] = []  # (board time of the first sample, samples, dropped)
@@ -245,7 +278,7 @@ class LossyProxy:
             if self.host_addr is None:
                 continue
             self.samples_sent += n
-            dropped = self.rng.random() < self.drop
+            dropped = (self.imu_rng if n else self.rng).random() < self.drop
             if n:
                 self.imu.append((int.from_bytes(data[2:6], "little"), n, dropped))
             if dropped:
@@ -271,24 +304,44 @@ class LossyProxy:
 
 def test_lossy_udp_path_keeps_the_loop_stable_and_reports_true_loss(tmp_path: Path) -> None:
     log = tmp_path / "lossy.csv"
-    with simboard("--udp-port", "0", "--set", "sim.prop_torque_at_s=3", registry=tmp_path) as board:
-        port = board.udp_port
-        proxy = LossyProxy(port, drop=0.2, dup=0.05, reorder=0.05)
+    with simboard("--udp-port", "0", "--set", f"sim.prop_torque_at_s={TORQUE_AT_S}", registry=tmp_path) as board:
+        proxy = LossyProxy(board.udp_port, drop=0.2, dup=0.05, reorder=0.05)
         try:
-            r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "10",
-                      "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+            with live_run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "60"],
+                          cwd=tmp_path, env=ports_env(tmp_path), log=log) as run:
+                # stopped (Ctrl-C) once the torque has been taken up and held, and the proxy has passed LOSSY_IMU
+                # of the board's IMU datagrams on (or dropped them)
+                run.wait_for(lambda: _torque_held_from(run.rows()) is not None and len(proxy.imu) >= LOSSY_IMU,
+                             "the torque step held through the lossy path")
+                code, s, err = run.interrupt()
         finally:
             proxy.close()
-    assert r.returncode == 0, r.stderr
-    s = json.loads(r.stdout)
+    assert code == 0 and s is not None, err
     # the truth over exactly the stretch hpsctl saw, first to last sample it received
-    seen = [int(x["board_time_us"]) for x in _rows(log) if x["kind"] == "imu"]
+    rows = _rows(log)
+    seen = [int(x["board_time_us"]) for x in rows if x["kind"] == "imu"]
     window = [(n, dropped) for t, n, dropped in proxy.imu if min(seen) <= t <= max(seen)]
     true_loss = 100.0 * sum(n for n, d in window if d) / sum(n for n, _ in window)
+    print(f"imu datagrams {len(proxy.imu)}, in the window {len(window)}; true loss {true_loss:.2f} %, "
+          f"hpsctl's {s['loss_pct']:.2f} %")
     assert 15 < true_loss < 25
     assert abs(s["loss_pct"] - true_loss) <= 1.0, (s["loss_pct"], true_loss)
     assert s["duplicates"] > 0 and s["reordered"] > 0
-    assert _held(_rows(log), 8.0) < 2.5  # still controlled through 20 % loss
+    held_from = _torque_held_from(rows)
+    assert held_from is not None and _held(rows, held_from) < 2.5  # still controlled through 20 % loss
+
+
+def _statuses(rows: list[dict[str, str]]) -> list[tuple[float, p.Status]]:
+    """(host time, STATUS) of each STATUS row."""
+    frames = [(float(x["host_time_s"]), p.decode(bytes.fromhex(x["detail"]))) for x in rows if x["kind"] == "status"]
+    return [(t, st) for t, st in frames if isinstance(st, p.Status)]
+
+
+def _refused_then(rows: list[dict[str, str]], refused: int, stretch_s: float) -> bool:
+    """Whether a STATUS has counted `refused` commands rejected, and STATUS went on for `stretch_s` after it."""
+    statuses = _statuses(rows)
+    at = next((t for t, st in statuses if st.commands_rejected >= refused), None)
+    return at is not None and statuses[-1][0] >= at + stretch_s
 
 
 def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> None:
@@ -319,13 +372,17 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
         attacker = threading.Thread(target=attack)
         attacker.start()
         try:
-            r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "6",
-                      "--config", str(cfg), "--json", "--no-dashboard", "--log", str(log)], tmp_path, tmp_path)
+            with live_run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(proxy.port), "--duration", "60",
+                           "--config", str(cfg)], cwd=tmp_path, env=ports_env(tmp_path), log=log) as run:
+                # stopped (Ctrl-C) once the board's STATUS has counted the 20 refused and a second of the session
+                # has followed (five more STATUS, each checked below)
+                run.wait_for(lambda: _refused_then(run.rows(), 20, 1.0), "the board refusing the attack")
+                code, summary, err = run.interrupt()
         finally:
             attacker.join()
             proxy.close()
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["samples"] > 400  # the keyed session itself works
+    assert code == 0 and summary is not None, err
+    assert summary["samples"] > 0.8 * ODR_HZ * summary["duration_s"]  # the keyed session itself works
     frames = [p.decode(bytes.fromhex(x["detail"])) for x in _rows(log) if x["kind"] == "status"]
     statuses = [st for st in frames if isinstance(st, p.Status)]
     assert statuses and len(statuses) == len(frames)
@@ -345,13 +402,16 @@ def test_forged_and_replayed_commands_are_refused_with_a_key(tmp_path: Path) -> 
 def test_a_keyed_board_without_the_key_is_one_line(tmp_path: Path) -> None:
     cfg = tmp_path / "keyed.toml"
     cfg.write_text('[link]\nkey_hex = "00112233445566778899aabbccddeeff"\n')
-    with simboard("--udp-port", "0", "--config", str(cfg), registry=tmp_path) as board:
-        port = board.udp_port
-        r = _run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(port), "--duration", "5", "--no-log",
-                  "--no-dashboard"], tmp_path, tmp_path)
-    assert r.returncode == 1
-    last = r.stderr.strip().splitlines()[-1]
-    assert "requires a link key" in last and "key_hex" in last and "Traceback" not in r.stderr
+    with simboard("--udp-port", "0", "--config", str(cfg), registry=tmp_path) as board, \
+            live_run(["--link", "udp", "--host", "127.0.0.1", "--udp-port", str(board.udp_port), "--duration", "30",
+                      "--no-log"], cwd=tmp_path, env=ports_env(tmp_path)) as run:
+        # Its HELLO refused (the status line says why, from the first second on), the run is stopped as a user
+        # would: the one line it ends with is what is checked.
+        run.wait_for_line("HELLOs refused")
+        code, _, text = run.interrupt()
+    assert code == 1
+    last = text.strip().splitlines()[-1]
+    assert "requires a link key" in last and "key_hex" in last and "Traceback" not in text
 
 
 def test_the_calibration_sampler_opens_a_keyed_session(tmp_path: Path) -> None:
@@ -369,7 +429,9 @@ def test_the_calibration_sampler_opens_a_keyed_session(tmp_path: Path) -> None:
             assert sampler.connect().flags & p.HelloFlag.AUTH_REQUIRED
             gyro, accel = sampler.collect(1.0, lambda _: None)
             with pytest.raises(HpsctlError, match="requires a link key"):
-                Sampler(link, clock).connect()
+                # connect() gives up at its timeout and says what it saw: the board, which has just answered within
+                # milliseconds, answers this OPEN too; 2 s (not the wizard's 5) is ample for that HELLO.
+                Sampler(link, clock).connect(timeout_s=2.0)
         finally:
             link.close()
     assert len(gyro) > 50  # a keyed board streams over UDP only after an authenticated OPEN

@@ -8,6 +8,7 @@ import itertools
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -145,7 +146,10 @@ def test_a_run_logging_into_a_200_kb_filesystem_keeps_controlling_and_says_so(tm
     with small_filesystem(tmp_path / "small") as disk:
         _fill_leaving(disk, 60_000)  # a few seconds of rows at the real-time loop's 30 kB/s
         log, mcap = disk / "run.csv", disk / "run.mcap"
-        args = ["--fast", "--duration", "30", "--mcap", str(mcap)] if fast else ["--duration", "5"]
+        # In real time the run is stopped (Ctrl-C) at its first status line after the warning, LOG_STOPPED on it:
+        # by then it has controlled on for up to a second with no log, which the samples' rate below checks. Its
+        # 60 s is only a bound. A --fast run's 30 s take about a second: it runs them.
+        args = ["--fast", "--duration", "30", "--mcap", str(mcap)] if fast else ["--duration", "60"]
         proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--log", str(log), "--json",
                                  "--no-dashboard", "--no-calibration"], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, cwd=tmp_path)
@@ -161,11 +165,16 @@ def test_a_run_logging_into_a_200_kb_filesystem_keeps_controlling_and_says_so(tm
         watcher.start()
         assert proc.stderr is not None and proc.stdout is not None
         warned_at = None
+        stopped = False
         lines = []
         for line in proc.stderr:
             lines.append(line)
             if warned_at is None and line.startswith("warning: the log"):
                 warned_at = time.monotonic()
+            said = warned_at is not None and line.startswith("t=") and "LOG_STOPPED" in line
+            if said and not fast and not stopped:
+                stopped = True  # once: a second Ctrl-C during the run's cleanup would be another thing to test
+                proc.send_signal(signal.SIGINT)
         out = proc.stdout.read()
         code = proc.wait(timeout=60)
         watcher.join()
@@ -185,7 +194,10 @@ def test_a_run_logging_into_a_200_kb_filesystem_keeps_controlling_and_says_so(tm
     assert "LOG_STOPPED" in text or fast, text
     # control went on to the end, and the board acknowledged neutral fins
     assert summary["samples"] >= 0.9 * summary["duration_s"] * 104 and summary["fins_neutral_acknowledged"]
-    assert summary["duration_s"] == pytest.approx(30.0 if fast else 5.0, abs=0.05)
+    if fast:
+        assert summary["duration_s"] == pytest.approx(30.0, abs=0.05) and not summary["interrupted"]
+    else:
+        assert summary["interrupted"] and summary["duration_s"] < 60
     if fast:
         assert summary["mcap_error"] == os.strerror(errno.ENOSPC) and summary["mcap_rows_lost"] > 0
     print(f"\nfast={fast}: warned {warned_at - full_at[0]:.3f} s after the disk filled; rows written "
@@ -206,14 +218,18 @@ def test_a_run_whose_log_header_does_not_fit_does_not_start(tmp_path: Path) -> N
     assert left == ["filler"]  # no partial log left behind
 
 
+ROWS = 150  # 1.5 s of the loop's rows
+
+
 def test_while_rows_are_written_new_ones_reach_the_disk_every_tenth_of_a_second(tmp_path: Path) -> None:
     """Mutation: the log flushed every 0.25 s instead of every 0.1 s.
 
     What a kill -9 (or a flat battery) loses is what is not on disk yet. Rows are written at the
-    loop's 100 Hz for 3 s and the file is watched from outside the writer: new rows must show up
+    loop's 100 Hz for 1.5 s and the file is watched from outside the writer: new rows must show up
     in it at least every 0.1 s or so. The median gap is what is checked: a busy machine that
     starves a thread for a while only makes some gaps longer, never shorter, so it cannot hide a
-    writer that waits a quarter of a second, and it cannot fail a writer that does not.
+    writer that waits a quarter of a second, and it cannot fail a writer that does not (about 15
+    gaps at 0.1 s, 6 at 0.25 s: the median tells them apart).
     """
     path = tmp_path / "run.csv"
     log = CsvLog(path, {})
@@ -239,7 +255,7 @@ def test_while_rows_are_written_new_ones_reach_the_disk_every_tenth_of_a_second(
     watcher.start()
     writing.set()
     start = time.monotonic()
-    for k in range(300):
+    for k in range(ROWS):
         while time.monotonic() < start + k * 0.01:
             time.sleep(0.001)  # not a wait for an event: the rows come at the loop's 100 Hz, the test's stimulus
         log.write(event_row(round(k * 0.01, 2), "row"))
@@ -247,7 +263,7 @@ def test_while_rows_are_written_new_ones_reach_the_disk_every_tenth_of_a_second(
     log.close()
     done.set()
     watcher.join(timeout=10.0)
-    assert len(list(csv.reader(path.read_text(encoding="utf-8").splitlines()[2:]))) == 301  # header + rows
+    assert len(list(csv.reader(path.read_text(encoding="utf-8").splitlines()[2:]))) == ROWS + 1  # header + rows
     gaps = sorted(b - a for a, b in itertools.pairwise(grew))
     assert len(gaps) >= 5, grew
     assert gaps[len(gaps) // 2] < 0.175, gaps

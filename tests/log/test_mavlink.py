@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -83,17 +84,20 @@ def _receive_the_rest(conn: Any, seen: Seen) -> None:
         seen.by_type[m.get_type()].append(m)
 
 
-def _finish(proc: subprocess.Popen[str]) -> dict[str, Any]:
+def _interrupt(proc: subprocess.Popen[str]) -> dict[str, Any]:
+    """Ctrl-C, once the test has seen what it needs, as a user would end the run; its summary."""
+    proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=TIMEOUT_S)
     assert proc.returncode == 0, err
     summary: dict[str, Any] = json.loads(out)
+    assert summary["interrupted"], summary
     return summary
 
 
 def test_a_ground_station_sees_the_submarine_reads_its_gains_and_tunes_one_within_range(
         ground_station: Any, tmp_path: Path) -> None:
     conn, log = ground_station, tmp_path / "run.csv"
-    proc = _start(_port(conn), log, "--mavlink-tune", "--duration", "4")
+    proc = _start(_port(conn), log, "--mavlink-tune", "--duration", "60")  # a bound: it is stopped (Ctrl-C) below
     seen = Seen()
     _receive(conn, seen, lambda s: s.by_type["HEARTBEAT"], proc)
     hb = seen.by_type["HEARTBEAT"][0]
@@ -111,7 +115,8 @@ def test_a_ground_station_sees_the_submarine_reads_its_gains_and_tunes_one_withi
     conn.mav.param_set_send(1, 1, b"FIN_LIMIT", 40.0, 9)  # a limit: read-only
     _receive(conn, seen, lambda s: sum("refused" in t for t in s.texts) >= 2, proc)
     conn.write(b"\xfd\x09\x00\x00\x07\x01\x01garbage, not MAVLink" * 3)
-    summary = _finish(proc)
+    _receive(conn, seen, lambda s: _span_s(s.by_type["ATTITUDE"]) > 2.5, proc)  # what the attitude check needs
+    summary = _interrupt(proc)
     _receive_the_rest(conn, seen)
 
     assert seen.params["IN_KI"] == pytest.approx(build_config().control.inner.ki, rel=1e-6)
@@ -128,10 +133,15 @@ def test_a_ground_station_sees_the_submarine_reads_its_gains_and_tunes_one_withi
     assert replayed["max_command_diff_deg"] == 0.0
 
 
+def _span_s(attitude: list[Any]) -> float:
+    """The run time that ATTITUDE messages span."""
+    return (attitude[-1].time_boot_ms - attitude[0].time_boot_ms) / 1e3 if attitude else 0.0
+
+
 def _attitude_matches_the_log(attitude: list[Any], log: Path) -> None:
     """ATTITUDE at 20 Hz or more of the run's time, each roll the log's within 0.01 deg."""
     ms = [m.time_boot_ms for m in attitude]
-    span_s = (ms[-1] - ms[0]) / 1e3
+    span_s = _span_s(attitude)
     assert span_s > 2.0 and (len(ms) - 1) / span_s >= 20.0
     _, rows = open_rows(log)
     logged = {int(r.t_s * 1e3): r.roll_deg for r in rows if isinstance(r, CmdRow) and r.roll_deg is not None}
@@ -142,13 +152,13 @@ def _attitude_matches_the_log(attitude: list[Any], log: Path) -> None:
 def test_without_mavlink_tune_a_param_set_is_refused_and_nothing_changes(ground_station: Any,
                                                                            tmp_path: Path) -> None:
     conn, log = ground_station, tmp_path / "run.csv"
-    proc = _start(_port(conn), log, "--duration", "3")
+    proc = _start(_port(conn), log, "--duration", "60")  # a bound: it is stopped (Ctrl-C) below
     seen = Seen()
     _receive(conn, seen, lambda s: s.by_type["HEARTBEAT"], proc)
     conn.mav.param_set_send(1, 1, b"IN_KP", 3.2, 9)
     _receive(conn, seen, lambda s: any("read-only" in t for t in s.texts) and "IN_KP" in s.params, proc)
     assert seen.params["IN_KP"] == pytest.approx(build_config().control.inner.kp, rel=1e-6)
-    summary = _finish(proc)
+    summary = _interrupt(proc)
     assert summary["mavlink_param_sets"] == 0 and summary["mavlink_param_refused"] == 1
     _, rows = open_rows(log)
     assert not any(isinstance(r, EventRow) and tune_from_event(r.text) for r in rows)

@@ -5,11 +5,9 @@ by hand-made frames. The session lifecycle across every transport is tests/runti
 from __future__ import annotations
 
 import csv
-import json
 import re
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -103,11 +101,6 @@ def test_the_sketch_stops_the_fins_on_a_fault_and_arms_the_watchdog_before_anyth
     assert 2.8 <= 2.78 + (level - 39) * 0.034 <= 3.0
 
 
-def _hpsctl_run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hpsctl", "run", *args], capture_output=True, text=True,
-                          timeout=60, cwd=cwd)
-
-
 def _pulse(cdeg: int, direction: int = 1) -> int:
     offset = cdeg * direction * 111
     return NEUTRAL + (offset + 500) // 1000 if offset >= 0 else NEUTRAL + (offset - 500) // 1000
@@ -116,17 +109,20 @@ def _pulse(cdeg: int, direction: int = 1) -> int:
 def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtual_board_bin: Path,
                                                                           tmp_path: Path) -> None:
     log = tmp_path / "run.csv"
-    with virtual_board(virtual_board_bin, tmp_path, "--roll-deg", "6") as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "3", "--json", "--no-dashboard",
-                        "--log", str(log), cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
+    with virtual_board(virtual_board_bin, tmp_path, "--roll-deg", "6") as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "60"], cwd=tmp_path, log=log) as run:
+        # stopped (Ctrl-C) once both fins have moved and 1.5 s of the run are on disk
+        run.wait_for(lambda: all(any(us < NEUTRAL - 100 for _, f, us in vb.pulses() if f == fin) for fin in (0, 1))
+                     and run.log_time_s() >= 1.5, "both fins moved")
+        code, s, err = run.interrupt()
+        assert code == 0 and s is not None, err
         pulses = vb.pulses()
         sent_gaps = vb.sent_gaps()
-    s = json.loads(r.stdout)
     # A sample the IMU overwrote while the virtual board's process was descheduled (a busy machine) is a
     # seq gap in what the board sent, and the host counts it lost, as on the board. Nothing may be lost on
     # the link: the host's count is at most the gaps the board sent (those before its first sample it misses).
-    assert s["samples"] > 250 and s["lost_samples"] <= sent_gaps and s["crc_errors"] == 0
+    # The samples came at the board's rate (at least 250 in 3 s, as this test asked of a 3 s run).
+    assert s["samples"] > 0.8 * ODR_HZ * s["duration_s"] and s["lost_samples"] <= sent_gaps and s["crc_errors"] == 0
     detail = COLUMNS.index("detail")  # a hello row's state holds a comma: read it as CSV
     hellos = [p.decode(bytes.fromhex(row[detail])) for row in csv.reader(log.read_text().splitlines())
               if row[1:2] == ["hello"]]
@@ -137,7 +133,7 @@ def test_hpsctl_gets_hello_and_imu_from_the_firmware_and_moves_its_servos(virtua
     assert min(port) < NEUTRAL - 100 and min(stbd) < NEUTRAL - 100  # rolled right: port down, stbd up
     # and hpsctl's CLOSE, acknowledged, left them neutral before it exited
     assert port[-1] == NEUTRAL and stbd[-1] == NEUTRAL
-    assert s["fins_neutral_acknowledged"] and "fins neutral: acknowledged by the board" in r.stderr
+    assert s["fins_neutral_acknowledged"] and "fins neutral: acknowledged by the board" in err
 
 
 def _send(port: serial.Serial, frame: bytes) -> None:
@@ -272,11 +268,12 @@ def test_an_unknown_imu_is_refused_clearly(virtual_board_bin: Path, tmp_path: Pa
 
 
 def test_an_lsm6ds3tr_c_is_accepted(virtual_board_bin: Path, tmp_path: Path) -> None:
-    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x6A") as vb:
-        r = _hpsctl_run("--link", "serial", "--port", vb.pty, "--duration", "2", "--json", "--no-log",
-                        cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["samples"] > 150
+    with virtual_board(virtual_board_bin, tmp_path, "--whoami", "0x6A") as vb, \
+            live_run(["--link", "serial", "--port", vb.pty, "--duration", "60", "--no-log"], cwd=tmp_path) as run:
+        run.wait_for_line("state=")  # a status line with hpsctl in control: then stopped (Ctrl-C)
+        code, s, err = run.interrupt()
+    assert code == 0 and s is not None, err
+    assert s["samples"] > 0.8 * ODR_HZ * s["duration_s"]  # at the board's rate (150 in 2 s, as asked before)
 
 
 def test_virtual_board_time_wraps_cleanly(virtual_board_bin: Path, tmp_path: Path) -> None:

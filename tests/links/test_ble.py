@@ -156,7 +156,10 @@ def test_at_the_default_mtu_every_frame_fits_twenty_bytes_and_the_commands_are_a
     with linked(radio) as link:
         assert link.max_frame_bytes == 20 and "MTU 23" in link.description
         run = Run(link)
-        run.until("200 commands applied", lambda: radio.board.core.applied_counter >= 200)
+        # until what is checked below has come: a HEALTH (once a second), over 100 IMU frames, commands applied
+        run.until("a HEALTH, 100 samples and 100 commands applied",
+                  lambda: p.HEALTH_BYTES in radio.sizes and run.station.health.samples > 100
+                  and radio.board.core.applied_counter >= 100)
         closed_neutral(radio, run)
     # IMU and STATUS frames are 20 bytes, HEALTH 18: all fit the default notification
     assert set(radio.sizes) <= {20, p.HEALTH_BYTES} and p.HEALTH_BYTES in radio.sizes and radio.truncated == []
@@ -187,7 +190,9 @@ def test_full_batches_at_the_highest_odr() -> None:
     radio = Radio(mtu=247, odr_hz=odr_hz)
     with linked(radio) as link:
         run = Run(link)
-        run.until("2000 samples", lambda: run.station.health.samples >= 2000)
+        # 1000 samples: about 145 frames of 7 once the OPEN said 244 bytes, 95 % of which must be full (here one
+        # was not, in 1000 samples as in 2000)
+        run.until("1000 samples", lambda: run.station.health.samples >= 1000)
     full = int(p.BATCH_FLUSH_US * 1e-6 * odr_hz) + 1  # the 15 ms flush rule: 7 samples at 416 Hz
     sizes = [len(f.samples) for f in imu_frames(run.frames)]
     opened = sizes[sizes.index(full):]  # before the OPEN said 244 bytes, the board sent one sample a frame

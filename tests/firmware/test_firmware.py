@@ -336,9 +336,12 @@ def test_the_firmwares_health_reaches_the_run_summary(virtual_board_bin: Path, t
         held_at = vb.clock_s()
         vb.control("stall 300")
         # The board sends HEALTH once a second of its own clock (the one its servo log shows), each with the
-        # longest pass since the one before: by 1.5 s after the held pass began (0.3 s of it), one that holds it
-        # has gone out; then the run is stopped (Ctrl-C).
-        vb.wait_for(lambda: vb.clock_s() > held_at + 1.6, "a second of the board's clock after the held pass")
+        # longest pass since the one before: two have gone out within 2 s of the first command, and one that holds
+        # the held pass within 1 s of its end (0.3 s after it began). Half a second more for hpsctl to read it,
+        # and the run is stopped (Ctrl-C).
+        opened = vb.commands()[0]
+        vb.wait_for(lambda: vb.clock_s() > max(opened + 2.0, held_at + 0.3 + 1.0) + 0.5,
+                    "two HEALTH, one after the held pass")
         code, s, err = run.interrupt()
     assert code == 0 and s is not None, err
     assert s["board_health_reports"] >= 2, s  # once a second, from the first OPEN on

@@ -141,9 +141,11 @@ def _kill_and_replace(run: _Run, board: ForkedBoard, spare: ForkedBoard, device:
     os.replace(tmp, device)  # the board is back, under the same name
     run.wait("reconnected", lambda: run.link.reconnects == 1)
     session = run.station.session
-    # Seen once in a full suite (2026-12-24): this wait ran out its 10 s, cause not traced; the message now says
-    # which board session the run was in and what it had acknowledged. A board session counted after the new
-    # board's is still the new board (no other is under the name).
+    # Seen twice in a full suite (2026-12-24; 2026-12-25 with three workers) stuck in board session 1: the head of a
+    # frame the kill cut off spoiled the new board's first answer (SerialLink keeps no bytes across a reconnect
+    # now, test_serial_reconnect), and every simboard process drew boot 1's nonce (each is a new boot now,
+    # test_reconnect_session). A board session counted after the new board's is still the new board (no other is
+    # under the name).
     run.wait("commands applied again", lambda: session.board is not None and session.board.number >= 2
              and run.acked() > before, timeout_s=20.0,
              state=lambda: f"board session {session.board and session.board.number}, acknowledged {run.acked()} "

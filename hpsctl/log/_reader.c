@@ -10,7 +10,8 @@
  * ODD and the Python reads the chunk, naming every bad line; a carriage return that does not end a line returns
  * LONE_CR, since the text reading splits lines there. The numbers are the ones float() and int() give: float()
  * is PyOS_string_to_double on the cell (the same correctly rounded conversion), or, where the digits and the power
- * of ten are exact doubles, the one correctly rounded operation that conversion's result is (cell_float); the
+ * of ten are exact doubles, the one correctly rounded operation that conversion's result is, or else where
+ * Eisel-Lemire's 128-bit product proves the correctly rounded double (cell_float); the
  * checks are the Python's (finite, the counts' ranges, at most 12 characters to an integer).
  *
  * A parsed chunk is a tuple of bytes (each row's kind, its host time, the samples' and the commands' records)
@@ -117,18 +118,144 @@ static const double EXACT_TENS[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e
 /* one rounding an operation (no x87 extended precision, which would round twice): else no fast path */
 #define FAST_PATH (FLT_EVAL_METHOD == 0)
 
-/* A cell's decimal digits as an integer and a power of ten, as far as a double holds them exactly */
+/* A cell's decimal digits as an integer and a power of ten, as far as a uint64 holds them exactly */
 typedef struct {
     uint64_t mantissa;
-    int exact;          /* the mantissa is every digit's (none past EXACT_MANTISSA) */
+    int exact;          /* the mantissa is every digit's (none lost to a uint64's overflow) */
     Py_ssize_t scale;   /* the digits after the point, less the exponent (while it is short) */
 } Decimal;
 
 static void take_digit(Decimal *d, char c) {
     unsigned digit = (unsigned)(c - '0');
-    if (d->mantissa > (EXACT_MANTISSA - digit) / 10) d->exact = 0;
+    if (d->mantissa > (UINT64_MAX - digit) / 10) d->exact = 0;
     else d->mantissa = d->mantissa * 10 + digit;
 }
+
+#ifdef __SIZEOF_INT128__
+/* Eisel-Lemire (Lemire 2021, "Number Parsing at a Gigabyte per Second"; Go's strconv eiselLemire64): a repr's
+ * 17 digits are past Clinger's 2**53, and PyOS_string_to_double's exact big-number conversion of them is most of
+ * a chunk's time. The mantissa times 5**q's first 128 bits gives the double's bits, or says it cannot be sure
+ * (a product that a truncated bit could carry into the rounding bit, or a tie), and then the slow path decides.
+ * 5**q for q in POW5_MIN..POW5_MAX (a repr in the log needs -27..0): truncated to 128 bits, the top
+ * one set (tests/log/test_reader_decimal.py recomputes them) */
+#define POW5_MIN (-32)
+#define POW5_MAX 32
+static const uint64_t POW5[POW5_MAX - POW5_MIN + 1][2] = {
+    {0xCFB11EAD453994BA, 0x67DE18EDA5814AF2}, /* 5**-32 */
+    {0x81CEB32C4B43FCF4, 0x80EACF948770CED7}, /* 5**-31 */
+    {0xA2425FF75E14FC31, 0xA1258379A94D028D}, /* 5**-30 */
+    {0xCAD2F7F5359A3B3E, 0x096EE45813A04330}, /* 5**-29 */
+    {0xFD87B5F28300CA0D, 0x8BCA9D6E188853FC}, /* 5**-28 */
+    {0x9E74D1B791E07E48, 0x775EA264CF55347D}, /* 5**-27 */
+    {0xC612062576589DDA, 0x95364AFE032A819D}, /* 5**-26 */
+    {0xF79687AED3EEC551, 0x3A83DDBD83F52204}, /* 5**-25 */
+    {0x9ABE14CD44753B52, 0xC4926A9672793542}, /* 5**-24 */
+    {0xC16D9A0095928A27, 0x75B7053C0F178293}, /* 5**-23 */
+    {0xF1C90080BAF72CB1, 0x5324C68B12DD6338}, /* 5**-22 */
+    {0x971DA05074DA7BEE, 0xD3F6FC16EBCA5E03}, /* 5**-21 */
+    {0xBCE5086492111AEA, 0x88F4BB1CA6BCF584}, /* 5**-20 */
+    {0xEC1E4A7DB69561A5, 0x2B31E9E3D06C32E5}, /* 5**-19 */
+    {0x9392EE8E921D5D07, 0x3AFF322E62439FCF}, /* 5**-18 */
+    {0xB877AA3236A4B449, 0x09BEFEB9FAD487C2}, /* 5**-17 */
+    {0xE69594BEC44DE15B, 0x4C2EBE687989A9B3}, /* 5**-16 */
+    {0x901D7CF73AB0ACD9, 0x0F9D37014BF60A10}, /* 5**-15 */
+    {0xB424DC35095CD80F, 0x538484C19EF38C94}, /* 5**-14 */
+    {0xE12E13424BB40E13, 0x2865A5F206B06FB9}, /* 5**-13 */
+    {0x8CBCCC096F5088CB, 0xF93F87B7442E45D3}, /* 5**-12 */
+    {0xAFEBFF0BCB24AAFE, 0xF78F69A51539D748}, /* 5**-11 */
+    {0xDBE6FECEBDEDD5BE, 0xB573440E5A884D1B}, /* 5**-10 */
+    {0x89705F4136B4A597, 0x31680A88F8953030}, /* 5**-9 */
+    {0xABCC77118461CEFC, 0xFDC20D2B36BA7C3D}, /* 5**-8 */
+    {0xD6BF94D5E57A42BC, 0x3D32907604691B4C}, /* 5**-7 */
+    {0x8637BD05AF6C69B5, 0xA63F9A49C2C1B10F}, /* 5**-6 */
+    {0xA7C5AC471B478423, 0x0FCF80DC33721D53}, /* 5**-5 */
+    {0xD1B71758E219652B, 0xD3C36113404EA4A8}, /* 5**-4 */
+    {0x83126E978D4FDF3B, 0x645A1CAC083126E9}, /* 5**-3 */
+    {0xA3D70A3D70A3D70A, 0x3D70A3D70A3D70A3}, /* 5**-2 */
+    {0xCCCCCCCCCCCCCCCC, 0xCCCCCCCCCCCCCCCC}, /* 5**-1 */
+    {0x8000000000000000, 0x0000000000000000}, /* 5**0 */
+    {0xA000000000000000, 0x0000000000000000}, /* 5**1 */
+    {0xC800000000000000, 0x0000000000000000}, /* 5**2 */
+    {0xFA00000000000000, 0x0000000000000000}, /* 5**3 */
+    {0x9C40000000000000, 0x0000000000000000}, /* 5**4 */
+    {0xC350000000000000, 0x0000000000000000}, /* 5**5 */
+    {0xF424000000000000, 0x0000000000000000}, /* 5**6 */
+    {0x9896800000000000, 0x0000000000000000}, /* 5**7 */
+    {0xBEBC200000000000, 0x0000000000000000}, /* 5**8 */
+    {0xEE6B280000000000, 0x0000000000000000}, /* 5**9 */
+    {0x9502F90000000000, 0x0000000000000000}, /* 5**10 */
+    {0xBA43B74000000000, 0x0000000000000000}, /* 5**11 */
+    {0xE8D4A51000000000, 0x0000000000000000}, /* 5**12 */
+    {0x9184E72A00000000, 0x0000000000000000}, /* 5**13 */
+    {0xB5E620F480000000, 0x0000000000000000}, /* 5**14 */
+    {0xE35FA931A0000000, 0x0000000000000000}, /* 5**15 */
+    {0x8E1BC9BF04000000, 0x0000000000000000}, /* 5**16 */
+    {0xB1A2BC2EC5000000, 0x0000000000000000}, /* 5**17 */
+    {0xDE0B6B3A76400000, 0x0000000000000000}, /* 5**18 */
+    {0x8AC7230489E80000, 0x0000000000000000}, /* 5**19 */
+    {0xAD78EBC5AC620000, 0x0000000000000000}, /* 5**20 */
+    {0xD8D726B7177A8000, 0x0000000000000000}, /* 5**21 */
+    {0x878678326EAC9000, 0x0000000000000000}, /* 5**22 */
+    {0xA968163F0A57B400, 0x0000000000000000}, /* 5**23 */
+    {0xD3C21BCECCEDA100, 0x0000000000000000}, /* 5**24 */
+    {0x84595161401484A0, 0x0000000000000000}, /* 5**25 */
+    {0xA56FA5B99019A5C8, 0x0000000000000000}, /* 5**26 */
+    {0xCECB8F27F4200F3A, 0x0000000000000000}, /* 5**27 */
+    {0x813F3978F8940984, 0x4000000000000000}, /* 5**28 */
+    {0xA18F07D736B90BE5, 0x5000000000000000}, /* 5**29 */
+    {0xC9F2C9CD04674EDE, 0xA400000000000000}, /* 5**30 */
+    {0xFC6F7C4045812296, 0x4D00000000000000}, /* 5**31 */
+    {0x9DC5ADA82B70B59D, 0xF020000000000000}, /* 5**32 */
+};
+
+/* floor(q * log2(10)), exact for |q| < 1650, without shifting a negative number */
+static int floor_log2_pow10(int q) { return q >= 0 ? (217706 * q) >> 16 : -((217706 * -q + 65535) >> 16); }
+
+/* The 64 high bits of a * b, and the low ones in *lo */
+static uint64_t mul_high(uint64_t a, uint64_t b, uint64_t *lo) {
+    unsigned __int128 x = (unsigned __int128)a * b;
+    *lo = (uint64_t)x;
+    return (uint64_t)(x >> 64);
+}
+
+/* w * 10**q correctly rounded: 1 and *out, or 0 where the 128-bit product cannot decide or q is past the table
+ * (whose range keeps every w * 10**q within 1e-32..2e51, a normal, finite double) */
+static int eisel_lemire(uint64_t w, int q, double *out) {
+    if (w == 0 || q < POW5_MIN || q > POW5_MAX) return 0;
+    int zeros = __builtin_clzll(w);
+    w <<= zeros;
+    const uint64_t *p = POW5[q - POW5_MIN];
+    uint64_t lo, hi = mul_high(w, p[0], &lo);
+    /* the product's bits past the rounding one all ones: what 5**q's low word adds could carry into them */
+    if ((hi & 0x1FF) == 0x1FF && lo + w < w) {
+        uint64_t y_lo, y_hi = mul_high(w, p[1], &y_lo);
+        uint64_t merged_lo = lo + y_hi, merged_hi = hi + (merged_lo < lo);
+        /* still all ones, and the truncated rest of 5**q could carry: not provable */
+        if ((merged_hi & 0x1FF) == 0x1FF && merged_lo + 1 == 0 && y_lo + w < w) return 0;
+        hi = merged_hi;
+        lo = merged_lo;
+    }
+    unsigned top = (unsigned)(hi >> 63);
+    uint64_t mantissa = hi >> (top + 9); /* 54 bits: the double's 53 and the rounding bit */
+    int exponent = floor_log2_pow10(q) + 64 + 1023 - zeros - (int)(1 ^ top);
+    /* exactly halfway to the even double below, as far as the product shows: a tie the slow path rounds */
+    if (lo == 0 && (hi & 0x1FF) == 0 && (mantissa & 3) == 1) return 0;
+    mantissa = (mantissa + (mantissa & 1)) >> 1;
+    if (mantissa >> 53) {
+        mantissa >>= 1;
+        exponent++;
+    }
+    uint64_t bits = (uint64_t)exponent << 52 | (mantissa & ((1ULL << 52) - 1));
+    memcpy(out, &bits, sizeof bits);
+    return 1;
+}
+#else
+/* no 128-bit product: the slow path */
+static int eisel_lemire(uint64_t w, int q, double *out) {
+    (void)w, (void)q, (void)out;
+    return 0;
+}
+#endif
 
 /* float(cell) for a cell in a float repr's form (sign, digits, point, exponent): 1 and *out, or 0 for any other
  * cell and for one that is not finite (the Python's _finite refuses it), -1 for an error raised. A mantissa and a
@@ -157,9 +284,14 @@ static int cell_float(const char *p, Py_ssize_t len, double *out) {
         d.scale += exponent_negative ? exponent : -exponent;
     }
     if (i != len) return 0;
-    if (FAST_PATH && d.exact && d.scale >= -22 && d.scale <= 22) {
+    if (FAST_PATH && d.exact && d.mantissa <= EXACT_MANTISSA && d.scale >= -22 && d.scale <= 22) {
         double x = (double)d.mantissa;
         x = d.scale >= 0 ? x / EXACT_TENS[d.scale] : x * EXACT_TENS[-d.scale];
+        *out = negative ? -x : x;
+        return 1;
+    }
+    double x;
+    if (d.exact && eisel_lemire(d.mantissa, (int)-d.scale, &x)) { /* |scale| < 10100 */
         *out = negative ? -x : x;
         return 1;
     }
@@ -167,7 +299,7 @@ static int cell_float(const char *p, Py_ssize_t len, double *out) {
     memcpy(text, p, (size_t)len);
     text[len] = '\0';
     char *end = NULL;
-    double x = PyOS_string_to_double(text, &end, NULL); /* what float() calls: overflow gives an infinity */
+    x = PyOS_string_to_double(text, &end, NULL); /* what float() calls: overflow gives an infinity */
     if (x == -1.0 && PyErr_Occurred()) {
         if (!PyErr_ExceptionMatches(PyExc_ValueError)) return -1;
         PyErr_Clear();
@@ -683,7 +815,22 @@ static PyObject *setup(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* The fast path's table entry for 5**q as (high, low) words, or None outside it or without it: for the test that
+ * recomputes the table */
+static PyObject *pow5_entry(PyObject *self, PyObject *args) {
+    int q;
+    if (!PyArg_ParseTuple(args, "i", &q)) return NULL;
+#ifdef __SIZEOF_INT128__
+    if (q >= POW5_MIN && q <= POW5_MAX) {
+        const uint64_t *p = POW5[q - POW5_MIN];
+        return Py_BuildValue("(KK)", (unsigned long long)p[0], (unsigned long long)p[1]);
+    }
+#endif
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef reader_methods[] = {
+    {"_pow5_entry", pow5_entry, METH_VARARGS, "_pow5_entry(q): the fast path's 5**q as (high, low), or None"},
     {"parse", parse, METH_VARARGS, "parse(buf, start, end, layout): a chunk's columns, or ODD or LONE_CR"},
     {"chunk_end", chunk_end, METH_VARARGS, "chunk_end(buf, start, lines): the offset after that many lines, or -1"},
     {"in_order", in_order, METH_VARARGS, "in_order(chunk, held_t, held_kind, held_t_us, last_t, last_cmd_t, "

@@ -531,8 +531,10 @@ static PyObject *parse(PyObject *self, PyObject *args) {
     Py_ssize_t lines = count_lines(p, stop);
     k.codes = PyMem_Malloc((size_t)lines + 1);
     k.times = PyMem_Malloc(((size_t)lines + 1) * sizeof(double));
-    k.imu = PyMem_Malloc(((size_t)lines + 1) * sizeof(ImuRecord));
-    k.cmd = PyMem_Malloc(((size_t)lines + 1) * sizeof(CmdRecord));
+    /* zeroed: a record's padding and the fields its `has` bits leave unset cross to the replaying process as
+       bytes, which are then the same in every run (and no uninitialised memory is written to a pipe) */
+    k.imu = PyMem_Calloc((size_t)lines + 1, sizeof(ImuRecord));
+    k.cmd = PyMem_Calloc((size_t)lines + 1, sizeof(CmdRecord));
     k.states = PyList_New(0);
     k.others = PyList_New(0);
     if (k.codes == NULL || k.times == NULL || k.imu == NULL || k.cmd == NULL) {

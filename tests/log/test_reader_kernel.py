@@ -356,3 +356,20 @@ def test_a_replay_that_stops_early_ends_the_reading_process(run_log: bytes, tmp_
     assert time.monotonic() - started < 2.0
     assert multiprocessing.active_children() == []
     assert "Traceback" not in capfd.readouterr().err
+
+
+@needs_parser
+def test_a_chunks_bytes_are_the_same_whatever_the_memory_held_before(run_log: bytes) -> None:
+    """A chunk crosses to the replaying process as bytes: its records' padding and the fields their `has` bits
+    leave unset are zeros, not what the allocator's memory held (the same log gives the same bytes in every run,
+    and no uninitialised memory goes down the pipe)."""
+    assert reader._compiled is not None
+    lines = [line for line in run_log.split(b"\n") if line and not line.startswith(b"#")]
+    layout = reader._Columns(lines[0].decode().rstrip("\r").split(",")).layout()
+    body = b"\n".join(lines[CHUNK_LINES:2 * CHUNK_LINES]) + b"\n"  # the second chunk: samples and commands
+    chunks = []
+    for litter in (0xAA, 0x55):
+        blocks = [bytes([litter]) * CHUNK_LINES * n for n in (16, 48, 96)]
+        del blocks  # freed, and of the sizes the parser's arrays take: it may well be given them
+        chunks.append(reader._compiled.parse(body, 0, len(body), layout))
+    assert type(chunks[0]) is tuple and chunks[0] == chunks[1]

@@ -160,9 +160,10 @@ def test_the_reader_thread_survives_the_board_killed_at_random_moments(tmp_path:
     forker = BoardForker(ports_env(tmp_path))
     rng = random.Random(24)
     device = tmp_path / "ttyACM0"
-    board = forker.spawn(tmp_path / "board-0")
+    board = spare = forker.spawn(tmp_path / "board-0")
     os.symlink(board.pty, device)
     dead = 0
+    run: _Run | None = None
     try:
         for k in range(KILLS):
             run = _Run(str(device))
@@ -176,8 +177,12 @@ def test_the_reader_thread_survives_the_board_killed_at_random_moments(tmp_path:
             run.end()
             assert run.link.failure is None and run.loop.error is None, (k, run.link.failure, run.loop.error)
             assert run.loop.close_result is not None and run.loop.close_result.acknowledged, k
+            run = None
     finally:
+        if run is not None:  # a cycle failed: its loop's thread would run on for its 30 s
+            run.end()
         board.kill()
+        spare.kill()  # a failed cycle's new board, which served on (one did, for an hour) when only `board` went
         forker.stop()
     assert dead == 0
 

@@ -65,6 +65,18 @@ def _held(rows: list[dict[str, str]], after_s: float) -> float:
     return max(late)
 
 
+# The fins' mean delta that holds the propeller's torque: 1.83 deg in a --fast run of this scenario (0.09 deg of roll
+# left). Neutral fins leave the hull only about 1 deg over, inside the roll bound, so the fins are checked too.
+TORQUE_DELTA_DEG = 1.83
+
+
+def _mean_delta_deg(rows: list[dict[str, str]], after_s: float) -> float:
+    late = [0.5 * (float(r["port_deg"]) - float(r["starboard_deg"])) for r in rows if r["kind"] == "cmd"
+            and float(r["host_time_s"]) > after_s]
+    assert late
+    return sum(late) / len(late)
+
+
 TORQUE_AT_S = 1.5  # board time of the propeller's torque step (sim.prop_torque_at_s); the host controls from ~0.6 s
 SETTLE_S = 1.5  # after the torque reaches the host, control has taken it up by then (in 1.25 s, --fast)
 HOLD_S = 1.5  # and holds it this long, checked
@@ -83,7 +95,7 @@ def _torque_held_from(rows: list[dict[str, str]]) -> float | None:
 
 def _closed_loop(link: list[str], tmp_path: Path, log: Path) -> tuple[dict[str, Any], float]:
     """A run over `link` until the torque step has been taken up and held, stopped then (Ctrl-C): its summary, and
-    the largest |roll| while held."""
+    the largest |roll| while held, the fins carrying the torque meanwhile."""
     with live_run([*link, "--duration", "60"], cwd=tmp_path, env=ports_env(tmp_path), log=log) as run:
         run.wait_for(lambda: _torque_held_from(run.rows()) is not None, "the torque step taken up and held")
         code, s, err = run.interrupt()
@@ -91,6 +103,8 @@ def _closed_loop(link: list[str], tmp_path: Path, log: Path) -> tuple[dict[str, 
     assert s["interrupted"] and s["samples"] > 0.9 * ODR_HZ * s["duration_s"], s
     held_from = _torque_held_from(_rows(log))
     assert held_from is not None
+    delta = _mean_delta_deg(_rows(log), held_from)
+    assert 0.5 * TORQUE_DELTA_DEG < abs(delta) < 2.0 * TORQUE_DELTA_DEG, delta
     return s, _held(_rows(log), held_from)
 
 

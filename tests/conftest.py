@@ -295,10 +295,10 @@ def stamp_ns(data: dict[str, Any]) -> int:
 # steal: the run's tail is short tests, not one that started last. Most of these wait (real-time runs over a
 # pty or a socket); the CPU-bound ones (identify's draws, the builds, the README's fin run) run meanwhile.
 SLOW_FIRST = (
-    # First, by turns, one that is CPU-bound (even places) and one that mostly waits (odd places): on two workers
-    # each core has one of each kind at the start, and the real-time tests that need CPU of their own (the flood's
-    # sender in this process, Bumble's Python BLE stack on both ends: under four busy loops on 2 cores each failed
-    # its rate or its control ticks) run beside one simulation, not two.
+    # First, by turns, one that is CPU-bound (even places) and one that mostly waits (odd places): on two workers (a
+    # busy machine's count) each core has one of each kind at the start, and the real-time tests that need CPU of
+    # their own (the flood's sender in this process, Bumble's Python BLE stack on both ends: under four busy loops on
+    # 2 cores each failed its rate or its control ticks) run beside one simulation, not two.
     "tests/firmware/test_firmware.py::test_firmware_core_host_tests_pass",  # an ASan build when firmware/build is new
     "tests/links/test_link_faults.py::test_the_reader_thread_survives_the_board_killed_at_random_moments",
     "tests/runtime/test_study.py::test_bench_on_a_dask_cluster_gives_the_same_json_byte_for_byte",

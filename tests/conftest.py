@@ -375,7 +375,8 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
     from hpsctl.runtime.study import all_cores
 
     cores = all_cores()
-    return cores if os.getloadavg()[0] >= cores else cores + cores // 2
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float(cores)  # none on Windows: as if busy
+    return cores if load >= cores else cores + cores // 2
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

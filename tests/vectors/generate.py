@@ -451,6 +451,23 @@ def host_rules() -> list[dict[str, Any]]:
               "expect": {"verdict": "new board session, open", "board_sessions": 2}},
              {"t_ms": 22, "frame": "imu", "t_us": 13_000, "expect": {"accepted": 1}},
          ]},
+        {"name": "a same-nonce reboot whose first answer was lost: the next answer's last_counter is above what the "
+                 "board acknowledged (the lost answer's OPEN opened the new boot, which took the tick's COMMANDs), "
+                 "but its board time is far short of where the board session's clock had reached by the first "
+                 "OPEN with this challenge: a new board session",
+         "key_hex": None,
+         "steps": [
+             {"t_ms": 0, **_h(challenge="current", last_counter=0, flags=OPENED, t_us=10_000_000),
+              "expect": {"board_sessions": 1}},
+             {"t_ms": 5, "frame": "imu", "t_us": 10_005_000, "expect": {"accepted": 1}},
+             {"t_ms": 10, "tick": True, "expect": {"command_counter": 1}},
+             {"t_ms": 12, "frame": "status", "last_command": 1, "t_us": 10_012_000, "expect": {"acked_counter": 1}},
+             {"t_ms": 2000, "frame": "imu", "t_us": 3_000, "expect": {"accepted": 0, "implausible": 1}},
+             {"t_ms": 2000, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 2500, "tick": True, "expect": {"open": "plain"}},
+             {"t_ms": 2501, **_h(challenge="current", last_counter=40, flags=OPENED, t_us=520_000),
+              "expect": {"verdict": "new board session, open", "board_sessions": 2}},
+         ]},
         {"name": "board time that runs ahead of the host's clock is dropped (a recording half a wrap old)",
          "key_hex": None,
          "steps": [

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import os
 import signal
@@ -41,7 +40,7 @@ from hpsctl.runtime.loop import ControlLoop
 from hpsctl.sim.board import SimBoard
 from hpsctl.sim.scenarios import make_scenario
 from tests.conftest import ListLog
-from tests.simboards import NEUTRAL, SimBoardProcess, VirtualBoard, build_virtual_board, ports_env
+from tests.simboards import NEUTRAL, LiveRun, SimBoardProcess, VirtualBoard, build_virtual_board, ports_env
 
 KEY = "00112233445566778899aabbccddeeff"
 OTHER_KEY = "ffeeddccbbaa99887766554433221100"
@@ -102,55 +101,25 @@ def board(kind: str, tmp: Path, firmware: Path, key: str | None = None) -> Itera
         b.stop()
 
 
-class LogTail:
-    """A run's CSV log read as it grows: the writer hands each row to the OS within 0.05 s of its tick
-    (docs/log-format.md), so a test waits for what the run did, by the run's own clock, not for a fixed time."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.rows: list[dict[str, str]] = []
-        self._fields: list[str] | None = None
-        self._read = 0  # bytes of whole lines taken
-
-    def update(self) -> list[dict[str, str]]:
-        """Every row so far (a line still being written waits for the next call)."""
-        try:
-            with open(self.path, "rb") as f:
-                f.seek(self._read)
-                data = f.read()
-        except FileNotFoundError:  # the run has not made it yet
-            return self.rows
-        whole = data[:data.rfind(b"\n") + 1]
-        self._read += len(whole)
-        lines = [ln for ln in whole.decode().splitlines() if not ln.startswith("#")]
-        if self._fields is None and lines:
-            self._fields = next(csv.reader([lines.pop(0)]))
-        self.rows += csv.DictReader(lines, fieldnames=self._fields)
-        return self.rows
-
-
-class HostRun:
-    """`hpsctl run` in a subprocess, its log read as it runs. Its `--duration`, if any, is only an upper bound: a
-    test ends the run with SIGINT (`interrupt`) once the log shows what it asserts on."""
+class HostRun(LiveRun):
+    """`hpsctl run` in a subprocess, its log read as it runs (simboards.LiveRun). Its `--duration`, if any, is only
+    an upper bound: a test ends the run with SIGINT (`interrupt`) once the log shows what it asserts on."""
 
     def __init__(self, args: list[str], tmp: Path, log: Path) -> None:
-        self.log = log
-        self.tail = LogTail(log)
-        self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--json", "--no-dashboard",
-                                      "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     cwd=tmp, env=ports_env(tmp))
+        super().__init__(args, cwd=tmp, env=ports_env(tmp), log=log)
 
     def until(self, what: str, found: Callable[[list[dict[str, str]]], float | None], timeout_s: float = 30.0) -> float:
         """Until `found(rows so far)` gives a host time (of the event it looks for), which it returns."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            ended = self.proc.poll() is not None  # asked first: rows read after it are all the run wrote then
-            t = found(self.tail.update())
+        seen: list[float] = []
+
+        def done() -> bool:
+            t = found(self.rows())
             if t is not None:
-                return t
-            assert not ended, f"hpsctl ended before {what}: {self.proc.communicate()[1]}"
-            assert time.monotonic() < deadline, f"the log never showed {what}"
-            time.sleep(0.02)
+                seen.append(t)
+            return t is not None
+
+        self.wait_for(done, f"the log showing {what}", timeout_s)
+        return seen[-1]
 
     def controlling(self, session: int = 1) -> float:
         """Until the log has an engaged command in the `session`-th board session: its host time."""
@@ -159,15 +128,6 @@ class HostRun:
     def held(self, since_s: float, *, what: str) -> None:
         """Until the log has control ticks HELD_S past `since_s` (what the test then checks of them)."""
         self.until(what, lambda rows: _last_tick_at(rows, since_s + HELD_S))
-
-    def interrupt(self) -> tuple[int, dict[str, Any] | None, str]:
-        """Ctrl-C, and the run's end (`finish`)."""
-        self.proc.send_signal(signal.SIGINT)
-        return self.finish()
-
-    def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
-        out, err = self.proc.communicate(timeout=timeout_s)
-        return self.proc.returncode, json.loads(out) if out.strip() else None, err
 
 
 def _new_sessions(rows: list[dict[str, str]]) -> list[float]:

@@ -63,6 +63,8 @@ def test_benchmark_smoke_run(script: str) -> None:
     r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.startswith("machine: ") and needle in r.stdout, r.stdout
+    # an exception in another thread (a reader, a pool's) leaves the exit code 0: its traceback is the sign
+    assert "Traceback" not in r.stdout + r.stderr, r.stdout + r.stderr
 
 
 def test_a_benchmark_alternates_with_another_hpsctl_and_refuses_a_folder_without_one(tmp_path: Path) -> None:

@@ -64,15 +64,19 @@ class Flash:
         self._update(lambda count: max(count, boot_count))
 
     def _update(self, change: Callable[[int], int]) -> int:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a+") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)  # two processes of one board starting at once count apart
-            f.seek(0)
-            text = f.read().strip()
-            count = change(int(text) if text.isdigit() else 0)
-            f.seek(0)
-            f.truncate()
-            f.write(f"{count}\n")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "a+") as f:
+                fcntl.flock(f, fcntl.LOCK_EX)  # two processes of one board starting at once count apart
+                f.seek(0)
+                text = f.read().strip()
+                count = change(int(text) if text.isdigit() else 0)
+                f.seek(0)
+                f.truncate()
+                f.write(f"{count}\n")
+        except OSError as e:
+            raise HpsctlError(f"cannot keep the simulated board's boot count in {self.path} ({e.strerror or e}): "
+                              "set HPSCTL_PORTS_DIR to a folder you can write") from None
         return count
 
 

@@ -14,6 +14,7 @@ import pytest
 
 from hpsctl.commands.simboard import Flash
 from hpsctl.core import protocol as p
+from hpsctl.core.errors import HpsctlError
 from hpsctl.core.metrics import RunMetrics
 from hpsctl.core.session import HelloVerdict, HostSession
 from hpsctl.core.station import Station
@@ -205,3 +206,11 @@ def test_each_simboard_process_is_the_board_powered_on_again(tmp_path: Path, mon
     assert hellos[1].session_nonce & 0xFFFF == salt + 4 & 0xFFFF, [hex(h.session_nonce) for h in hellos]
     monkeypatch.setenv("HPSCTL_PORTS_DIR", str(tmp_path))
     assert Flash(0).path.read_text() == "4\n"
+
+
+def test_a_boot_count_that_cannot_be_kept_is_one_line_naming_the_folder(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "a-file").write_text("")
+    monkeypatch.setenv("HPSCTL_PORTS_DIR", str(tmp_path / "a-file" / "ports"))
+    with pytest.raises(HpsctlError, match=r"boot count in .*a-file/ports/simboard-0\.boots .*set HPSCTL_PORTS_DIR"):
+        Flash(0).power_on()

@@ -128,11 +128,13 @@ class _Run:
         self.link.close()
 
 
-def _kill_and_replace(run: _Run, board: ForkedBoard, spare: ForkedBoard, device: Path, pause_s: float) -> None:
-    """Kill `board` `pause_s` after the run has control, put `spare` under `device`'s name, and wait until the run
-    has control of the new board."""
+def _kill_and_replace(run: _Run, board: ForkedBoard, spare: ForkedBoard, device: Path, samples: int) -> None:
+    """Kill `board` once the run has control and `samples` more of its samples have come, put `spare` under
+    `device`'s name, and wait until the run has control of the new board."""
     run.wait("the board applies a command", lambda: run.acked() > 0)
-    time.sleep(pause_s)  # a random phase of reads and the loop's writes
+    health = run.station.health  # read, never written, here: the loop's thread counts its samples
+    at = health.samples + samples
+    run.wait(f"{samples} samples more", lambda: health.samples >= at)  # a random phase of reads and writes
     board.kill()
     run.wait("the link notices the board is gone", lambda: run.link.state != LinkState.UP)
     before = run.acked()
@@ -168,9 +170,9 @@ def test_the_reader_thread_survives_the_board_killed_at_random_moments(tmp_path:
         for k in range(KILLS):
             run = _Run(str(device))
             spare = forker.spawn(tmp_path / f"board-{k + 1}")
-            # the moment: anywhere in one period of the board's STATUS (200 ms), the slowest of what goes on
-            # between them (the loop's 10 ms ticks, its reader's 50 ms reads, the board's ~10 ms IMU frames)
-            _kill_and_replace(run, board, spare, device, rng.uniform(0.0, 0.2))
+            # the moment: anywhere in one period of the board's STATUS (200 ms: 0 to 20 of its ~10 ms samples), the
+            # slowest of what goes on between them (the loop's 10 ms ticks, its reader's 50 ms reads)
+            _kill_and_replace(run, board, spare, device, rng.randrange(21))
             board = spare
             reader = run.link._thread
             dead += reader is None or not reader.is_alive()

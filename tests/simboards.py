@@ -275,7 +275,7 @@ class LiveRun:
         logged = ["--log", str(log)] if log is not None else []
         self.proc = subprocess.Popen([sys.executable, "-m", "hpsctl", "run", *args, "--json", "--no-dashboard",
                                       *logged], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
-                                     env=env or dict(os.environ, COLUMNS="120"))
+                                     env=dict(env or dict(os.environ, COLUMNS="120"), PYTHONFAULTHANDLER="1"))
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -346,7 +346,14 @@ class LiveRun:
 
     def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any] | None, str]:
         """Once hpsctl has exited: (exit code, its JSON summary or None, all it wrote on stderr)."""
-        code = self.proc.wait(timeout=timeout_s)
+        try:
+            code = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            # What it was doing: PYTHONFAULTHANDLER makes SIGABRT print every thread's stack on stderr.
+            self.proc.send_signal(signal.SIGABRT)
+            self.proc.wait(timeout=10)
+            self._reader.join(timeout=10)
+            raise AssertionError(f"hpsctl did not exit within {timeout_s:g} s: {self.text()}") from None
         self._reader.join(timeout=10)
         assert self.proc.stdout is not None
         out = self.proc.stdout.read()

@@ -51,6 +51,25 @@ class SimBoardProcess:
         answer = self.proc.stdout.readline().strip()
         assert answer == f"ok {line}", answer
 
+    def _post_mortem(self) -> str:
+        """What a process that would not end was doing: the kernel's view of each of its threads (a stopped one, one
+        asleep in the kernel), then every thread's Python stack (PYTHONFAULTHANDLER prints them on SIGABRT)."""
+        tasks = Path(f"/proc/{self.proc.pid}/task")
+        kernel = [_task_line(task) for task in sorted(tasks.iterdir())] if tasks.is_dir() else []
+        with contextlib.suppress(OSError):
+            status = Path(f"/proc/{self.proc.pid}/status").read_text()
+            kernel += [line for line in status.splitlines() if line.startswith(("State", "Sig", "ShdPnd"))]
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.proc.pid, signal.SIGCONT)
+            os.kill(self.proc.pid, signal.SIGABRT)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        self._reader.join(timeout=10)
+        return "\n".join(["the kernel's view:", *kernel, "what it said:", self.text()])
+
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGKILL)
@@ -349,11 +368,7 @@ class LiveRun:
         try:
             code = self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            # What it was doing: PYTHONFAULTHANDLER makes SIGABRT print every thread's stack on stderr.
-            self.proc.send_signal(signal.SIGABRT)
-            self.proc.wait(timeout=10)
-            self._reader.join(timeout=10)
-            raise AssertionError(f"hpsctl did not exit within {timeout_s:g} s: {self.text()}") from None
+            raise AssertionError(f"hpsctl did not exit within {timeout_s:g} s: {self._post_mortem()}") from None
         self._reader.join(timeout=10)
         assert self.proc.stdout is not None
         out = self.proc.stdout.read()
@@ -361,10 +376,39 @@ class LiveRun:
             self._log_file.close()
         return code, json.loads(out) if out.strip() else None, self.text()
 
+    def _post_mortem(self) -> str:
+        """What a process that would not end was doing: the kernel's view of each of its threads (a stopped one, one
+        asleep in the kernel), then every thread's Python stack (PYTHONFAULTHANDLER prints them on SIGABRT)."""
+        tasks = Path(f"/proc/{self.proc.pid}/task")
+        kernel = [_task_line(task) for task in sorted(tasks.iterdir())] if tasks.is_dir() else []
+        with contextlib.suppress(OSError):
+            status = Path(f"/proc/{self.proc.pid}/status").read_text()
+            kernel += [line for line in status.splitlines() if line.startswith(("State", "Sig", "ShdPnd"))]
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.proc.pid, signal.SIGCONT)
+            os.kill(self.proc.pid, signal.SIGABRT)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        self._reader.join(timeout=10)
+        return "\n".join(["the kernel's view:", *kernel, "what it said:", self.text()])
+
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=10)
+
+
+def _task_line(task: Path) -> str:
+    """One thread as the kernel sees it: its id, name, state (R running, S asleep, D in the disk's hands, T stopped)
+    and the kernel function it sleeps in."""
+    try:
+        state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        return f"thread {task.name} {(task / 'comm').read_text().strip()}: {state} in {(task / 'wchan').read_text()}"
+    except OSError as e:
+        return f"thread {task.name}: {e}"
 
 
 @contextmanager

@@ -33,7 +33,7 @@ from hpsctl.platform.outputs import check_writable
 from hpsctl.platform.threads import NamedThread
 from hpsctl.runtime.connect import Connection, LinkChoice, check_packet_size, connect
 from hpsctl.runtime.loop import CloseResult, ControlLoop, RowSink, TuneRequests
-from hpsctl.runtime.signals import CleanupStack
+from hpsctl.runtime.signals import CleanupStack, interrupts_noted
 
 if TYPE_CHECKING:  # the dashboard, the summary table and --mcap import theirs when used: start-up is CPU too
     from rich.console import Console
@@ -400,22 +400,26 @@ def _watch(opts: RunOptions, err: Console, run: Started, loop: ControlLoop) -> N
             loop.request_speed(loop.speed_m_s - SPEED_STEP_M_S)
 
     keys = KeyReader(on_key)
-    with keys:  # the terminal is restored before anything else is printed
+    # the terminal is restored before anything else is printed; a Ctrl-C raised where this thread looks
+    with keys, interrupts_noted() as interrupted:
         if opts.dashboard and err.is_terminal:
             from rich.live import Live
 
             with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ, transient=False) as live:
                 while not loop.finished.wait(1.0 / DASHBOARD_HZ):
+                    interrupted()
                     live.update(render(view()))
                 closed = loop.close_result  # the last frame: a normal end's neutral fins are no alarm
                 live.update(render(replace(view(), ended=closed is not None and closed.acknowledged)))
         else:
             next_line = time.monotonic() + 1.0
             while not loop.finished.wait(0.05):
+                interrupted()
                 watch.check(loop.snapshot.t_s)
                 if time.monotonic() >= next_line:
                     print(status_line(view()), file=sys.stderr, flush=True)
                     next_line += 1.0
+        interrupted()  # one that came as the run ended by itself: said so in the summary
 
 
 def _ended(run: Started, err: Console) -> None:

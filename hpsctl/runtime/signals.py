@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from types import FrameType, TracebackType
 from typing import Union
 
-__all__ = ["CleanupStack", "interrupt_on_termination", "pressed_during_cleanup", "uninterrupted"]
+__all__ = ["CleanupStack", "interrupt_on_termination", "interrupts_noted", "pressed_during_cleanup", "uninterrupted"]
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
 Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
@@ -39,6 +39,35 @@ def interrupt_on_termination() -> contextlib.AbstractContextManager[None]:
     the Ctrl-C path: for a run, fins neutral, log flushed and closed, summary.
     """
     return _handlers(TERMINATING, _interrupt)
+
+
+class _Noted:
+    """Signals that came while the main thread only waits: raised as KeyboardInterrupt where it next looks."""
+
+    count = 0
+
+
+def _note(signum: int, frame: FrameType | None) -> None:
+    _Noted.count += 1
+
+
+@contextlib.contextmanager
+def interrupts_noted() -> Iterator[Callable[[], None]]:
+    """Inside, Ctrl-C, SIGTERM and SIGHUP are noted where they land, and the function given raises
+    KeyboardInterrupt once one has come: the main thread calls it each time it wakes.
+
+    Python raises a signal's KeyboardInterrupt at whatever bytecode the main thread is running; while it waits
+    on the control loop that is inside threading's own code, between a lock's acquire and its release, and
+    a lock left held there would hang the cleanup that follows. Raised here, it leaves from a known line.
+    """
+    before = _Noted.count
+
+    def check() -> None:
+        if _Noted.count != before:
+            raise KeyboardInterrupt
+
+    with _handlers((signal.SIGINT, *TERMINATING), _note):
+        yield check
 
 
 class _Pressed:

@@ -1,0 +1,80 @@
+"""A Ctrl-C while a run waits on its loop is raised where the main thread looks, not inside what it waits on.
+
+These send real signals to this process (pytest runs each test in a worker's main thread, where Python runs
+signal handlers).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import pytest
+from rich.console import Console
+
+from hpsctl.commands import run as run_command
+from hpsctl.runtime.signals import interrupts_noted
+
+pytestmark = pytest.mark.skipif(threading.current_thread() is not threading.main_thread(),
+                                reason="signal handlers run in the main thread only")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_inside_is_noted_where_it_lands_and_raised_by_the_check(signum: int) -> None:
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    with interrupts_noted() as interrupted:
+        interrupted()  # nothing yet
+        os.kill(os.getpid(), signum)
+        landed = True  # the statement after the signal ran: nothing was raised where it landed
+        with pytest.raises(KeyboardInterrupt):
+            interrupted()
+    assert landed
+    assert {s: signal.getsignal(s) for s in before} == before  # the handlers are given back
+
+
+def test_a_check_sees_only_the_signals_of_its_own_block() -> None:
+    with interrupts_noted():
+        os.kill(os.getpid(), signal.SIGINT)
+    with interrupts_noted() as interrupted:
+        interrupted()  # the earlier block's Ctrl-C is not this one's
+
+
+class _Finished:
+    """A loop's `finished` event whose wait is where the Ctrl-C comes: the signal is sent, then the wait goes on
+    to its end (as threading's lock code must, once it has taken a lock)."""
+
+    def __init__(self) -> None:
+        self.waits = 0
+        self.completed = 0
+
+    def wait(self, timeout: float) -> bool:
+        self.waits += 1
+        os.kill(os.getpid(), signal.SIGINT)
+        self.completed += 1  # with Python's own handler, the KeyboardInterrupt comes from the line above
+        return self.waits >= 3  # a watch that never looks ends all the same (and fails the count of waits)
+
+
+@dataclass(frozen=True)
+class _View:
+    ended: bool = False
+
+
+@pytest.mark.parametrize("dashboard", [False, True], ids=["status-lines", "dashboard"])
+def test_the_run_s_watch_raises_a_ctrl_c_after_the_wait_it_came_in_has_ended(dashboard: bool,
+                                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """Mutations: the watch without interrupts_noted (Python's handler raises inside the wait): `completed` is 0;
+    without the look after each wait: three waits."""
+    monkeypatch.setattr(run_command, "dashboard_view", lambda *args, **kwargs: _View())
+    monkeypatch.setattr(run_command, "render", lambda view: "")
+    finished = _Finished()
+    loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)
+    with open(os.devnull, "w") as sink:
+        err = Console(file=sink, force_terminal=dashboard)
+        run = SimpleNamespace(prep=SimpleNamespace(link=None), watch=run_command.OutputWatch(err), log=None, gps=None)
+        with pytest.raises(KeyboardInterrupt):
+            run_command._watch(SimpleNamespace(dashboard=dashboard), err, run, loop)  # type: ignore[arg-type]
+    assert finished.waits == 1 and finished.completed == 1
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

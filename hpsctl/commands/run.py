@@ -400,26 +400,23 @@ def _watch(opts: RunOptions, err: Console, run: Started, loop: ControlLoop) -> N
             loop.request_speed(loop.speed_m_s - SPEED_STEP_M_S)
 
     keys = KeyReader(on_key)
-    # the terminal is restored before anything else is printed; a Ctrl-C raised where this thread looks
-    with keys, interrupts_noted() as interrupted:
+    # the terminal is restored before anything else is printed; a Ctrl-C during a wait raised once it returns
+    with keys, interrupts_noted() as interrupts:
         if opts.dashboard and err.is_terminal:
             from rich.live import Live
 
             with Live(render(view()), console=err, refresh_per_second=DASHBOARD_HZ, transient=False) as live:
-                while not loop.finished.wait(1.0 / DASHBOARD_HZ):
-                    interrupted()
+                while not interrupts.wait(loop.finished, 1.0 / DASHBOARD_HZ):
                     live.update(render(view()))
                 closed = loop.close_result  # the last frame: a normal end's neutral fins are no alarm
                 live.update(render(replace(view(), ended=closed is not None and closed.acknowledged)))
         else:
             next_line = time.monotonic() + 1.0
-            while not loop.finished.wait(0.05):
-                interrupted()
+            while not interrupts.wait(loop.finished, 0.05):
                 watch.check(loop.snapshot.t_s)
                 if time.monotonic() >= next_line:
                     print(status_line(view()), file=sys.stderr, flush=True)
                     next_line += 1.0
-        interrupted()  # one that came as the run ended by itself: said so in the summary
 
 
 def _ended(run: Started, err: Console) -> None:

@@ -7,9 +7,10 @@ import signal
 import threading
 from collections.abc import Callable, Iterator
 from types import FrameType, TracebackType
-from typing import Union
+from typing import Protocol, Union
 
-__all__ = ["CleanupStack", "interrupt_on_termination", "interrupts_noted", "pressed_during_cleanup", "uninterrupted"]
+__all__ = ["CleanupStack", "NotedInterrupts", "interrupt_on_termination", "interrupts_noted", "pressed_during_cleanup",
+           "uninterrupted"]
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
 Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
@@ -42,32 +43,53 @@ def interrupt_on_termination() -> contextlib.AbstractContextManager[None]:
 
 
 class _Noted:
-    """Signals that came while the main thread only waits: raised as KeyboardInterrupt where it next looks."""
+    """Signals that came while the main thread waited on an event: raised as KeyboardInterrupt once it returns."""
 
     count = 0
+    waiting = False
 
 
 def _note(signum: int, frame: FrameType | None) -> None:
+    if not _Noted.waiting:
+        raise KeyboardInterrupt
     _Noted.count += 1
 
 
-@contextlib.contextmanager
-def interrupts_noted() -> Iterator[Callable[[], None]]:
-    """Inside, Ctrl-C, SIGTERM and SIGHUP are noted where they land, and the function given raises
-    KeyboardInterrupt once one has come: the main thread calls it each time it wakes.
+class Waitable(Protocol):
+    def wait(self, timeout: float | None = None) -> bool: ...
 
-    Python raises a signal's KeyboardInterrupt at whatever bytecode the main thread is running; while it waits
-    on the control loop that is inside threading's own code, between a lock's acquire and its release, and
-    a lock left held there would hang the cleanup that follows. Raised here, it leaves from a known line.
-    """
-    before = _Noted.count
 
-    def check() -> None:
-        if _Noted.count != before:
+class NotedInterrupts:
+    """Waits on an event with a Ctrl-C that comes meanwhile raised once the wait has returned (see
+    `interrupts_noted`)."""
+
+    def __init__(self) -> None:
+        self._before = _Noted.count
+
+    def wait(self, event: Waitable, timeout_s: float) -> bool:
+        """`event.wait(timeout_s)`; then KeyboardInterrupt if a signal came since the block began."""
+        _Noted.waiting = True
+        try:
+            done = event.wait(timeout_s)
+        finally:
+            _Noted.waiting = False
+        if _Noted.count != self._before:
             raise KeyboardInterrupt
+        return done
 
+
+@contextlib.contextmanager
+def interrupts_noted() -> Iterator[NotedInterrupts]:
+    """Inside, Ctrl-C, SIGTERM and SIGHUP that come during a `NotedInterrupts.wait` are noted and raised when it
+    returns; elsewhere they raise KeyboardInterrupt where they land, as Python's own handler does (so a write to a
+    terminal that has stopped its output can still be interrupted).
+
+    Python raises a signal's KeyboardInterrupt at whatever bytecode the main thread is running. In
+    `Event.wait` that is threading's own code, between a lock's acquire and its release: a lock released twice, or
+    taken from the thread that holds it, breaks the event the cleanup then waits on.
+    """
     with _handlers((signal.SIGINT, *TERMINATING), _note):
-        yield check
+        yield NotedInterrupts()
 
 
 class _Pressed:

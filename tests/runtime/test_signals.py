@@ -23,23 +23,47 @@ pytestmark = pytest.mark.skipif(threading.current_thread() is not threading.main
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
-def test_a_signal_inside_is_noted_where_it_lands_and_raised_by_the_check(signum: int) -> None:
+def test_a_signal_during_a_wait_is_raised_once_the_wait_has_returned(signum: int) -> None:
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    with interrupts_noted() as interrupted:
-        interrupted()  # nothing yet
-        os.kill(os.getpid(), signum)
-        landed = True  # the statement after the signal ran: nothing was raised where it landed
+    event = threading.Event()
+    main = threading.main_thread().ident
+    assert main is not None
+    sender = threading.Timer(0.05, lambda: signal.pthread_kill(main, signum))  # to the thread that waits
+    with interrupts_noted() as interrupts:
+        assert interrupts.wait(event, 0.0) is False  # nothing yet
+        sender.start()
         with pytest.raises(KeyboardInterrupt):
-            interrupted()
-    assert landed
+            interrupts.wait(event, 0.3)  # the wait runs its course (the run's are 0.05-0.1 s), then it is raised
+    sender.join()
     assert {s: signal.getsignal(s) for s in before} == before  # the handlers are given back
 
 
-def test_a_check_sees_only_the_signals_of_its_own_block() -> None:
-    with interrupts_noted():
+def test_a_signal_outside_a_wait_raises_where_it_lands() -> None:
+    """A write to a terminal whose output is stopped (Ctrl-S) must still be interruptible."""
+    reached = False
+    with interrupts_noted(), pytest.raises(KeyboardInterrupt):
         os.kill(os.getpid(), signal.SIGINT)
-    with interrupts_noted() as interrupted:
-        interrupted()  # the earlier block's Ctrl-C is not this one's
+        reached = True
+    assert not reached
+
+
+def test_a_wait_sees_only_the_signals_of_its_own_block() -> None:
+    event = threading.Event()
+    with interrupts_noted() as interrupts, pytest.raises(KeyboardInterrupt):
+        interrupts.wait(_Signalling(event), 0.0)
+    with interrupts_noted() as interrupts:
+        assert interrupts.wait(event, 0.0) is False  # the earlier block's Ctrl-C is not this one's
+
+
+class _Signalling:
+    """An event whose wait is where the Ctrl-C comes."""
+
+    def __init__(self, event: threading.Event) -> None:
+        self.event = event
+
+    def wait(self, timeout: float | None = None) -> bool:
+        os.kill(os.getpid(), signal.SIGINT)
+        return self.event.wait(timeout)
 
 
 class _Finished:
@@ -50,11 +74,11 @@ class _Finished:
         self.waits = 0
         self.completed = 0
 
-    def wait(self, timeout: float) -> bool:
+    def wait(self, timeout: float | None = None) -> bool:
         self.waits += 1
         os.kill(os.getpid(), signal.SIGINT)
         self.completed += 1  # with Python's own handler, the KeyboardInterrupt comes from the line above
-        return self.waits >= 3  # a watch that never looks ends all the same (and fails the count of waits)
+        return self.waits >= 3  # a watch that never raises it ends all the same
 
 
 @dataclass(frozen=True)
@@ -66,11 +90,11 @@ class _View:
 def test_the_run_s_watch_raises_a_ctrl_c_after_the_wait_it_came_in_has_ended(dashboard: bool,
                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
     """Mutations: the watch without interrupts_noted (Python's handler raises inside the wait): `completed` is 0;
-    without the look after each wait: three waits."""
+    a wait that does not raise what it noted: no KeyboardInterrupt."""
     monkeypatch.setattr(run_command, "dashboard_view", lambda *args, **kwargs: _View())
     monkeypatch.setattr(run_command, "render", lambda view: "")
     finished = _Finished()
-    loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)
+    loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)  # Event's wait
     with open(os.devnull, "w") as sink:
         err = Console(file=sink, force_terminal=dashboard)
         run = SimpleNamespace(prep=SimpleNamespace(link=None), watch=run_command.OutputWatch(err), log=None, gps=None)

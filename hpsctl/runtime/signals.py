@@ -9,8 +9,8 @@ from collections.abc import Callable, Iterator
 from types import FrameType, TracebackType
 from typing import Protocol, Union
 
-__all__ = ["CleanupStack", "NotedInterrupts", "interrupt_on_termination", "interrupts_noted", "pressed_during_cleanup",
-           "uninterrupted"]
+__all__ = ["CleanupStack", "NotedInterrupts", "Waitable", "interrupt_on_termination", "interrupts_noted",
+           "pressed_during_cleanup", "uninterrupted"]
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
 Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
@@ -56,6 +56,8 @@ def _note(signum: int, frame: FrameType | None) -> None:
 
 
 class Waitable(Protocol):
+    """What `NotedInterrupts.wait` waits on: a threading.Event, or anything that waits as one does."""
+
     def wait(self, timeout: float | None = None) -> bool: ...
 
 

@@ -93,6 +93,7 @@ def test_the_run_s_watch_raises_a_ctrl_c_after_the_wait_it_came_in_has_ended(das
     a wait that does not raise what it noted: no KeyboardInterrupt."""
     monkeypatch.setattr(run_command, "dashboard_view", lambda *args, **kwargs: _View())
     monkeypatch.setattr(run_command, "render", lambda view: "")
+    handler = signal.getsignal(signal.SIGINT)
     finished = _Finished()
     loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)  # Event's wait
     with open(os.devnull, "w") as sink:
@@ -101,4 +102,4 @@ def test_the_run_s_watch_raises_a_ctrl_c_after_the_wait_it_came_in_has_ended(das
         with pytest.raises(KeyboardInterrupt):
             run_command._watch(SimpleNamespace(dashboard=dashboard), err, run, loop)  # type: ignore[arg-type]
     assert finished.waits == 1 and finished.completed == 1
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) == handler  # given back

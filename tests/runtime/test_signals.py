@@ -1,6 +1,6 @@
 """A Ctrl-C while a run waits on its loop is raised where the main thread looks, not inside what it waits on.
 
-These send real signals to this process (pytest runs each test in a worker's main thread, where Python runs
+These send real signals to the thread that waits (pytest runs each test in a worker's main thread, where Python runs
 signal handlers).
 """
 
@@ -25,15 +25,28 @@ pytestmark = pytest.mark.skipif(threading.current_thread() is not threading.main
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_a_signal_during_a_wait_is_raised_once_the_wait_has_returned(signum: int) -> None:
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    event = threading.Event()
+    event, entered = threading.Event(), threading.Event()
     main = threading.main_thread().ident
     assert main is not None
-    sender = threading.Timer(0.05, lambda: signal.pthread_kill(main, signum))  # to the thread that waits
+
+    class Entered:
+        """The event, saying when the wait on it has begun."""
+
+        def wait(self, timeout: float | None = None) -> bool:
+            entered.set()
+            return event.wait(timeout)
+
+    def send() -> None:  # once the wait is on: the signal, then the event
+        entered.wait()
+        signal.pthread_kill(main, signum)  # to the thread that waits
+        event.set()
+
+    sender = threading.Thread(target=send)
+    sender.start()
     with interrupts_noted() as interrupts:
-        assert interrupts.wait(event, 0.0) is False  # nothing yet
-        sender.start()
+        assert interrupts.wait(threading.Event(), 0.0) is False  # nothing yet
         with pytest.raises(KeyboardInterrupt):
-            interrupts.wait(event, 0.3)  # the wait runs its course (the run's are 0.05-0.1 s), then it is raised
+            interrupts.wait(Entered(), 60.0)  # woken, and the signal it noted raised on the way out
     sender.join()
     assert {s: signal.getsignal(s) for s in before} == before  # the handlers are given back
 
@@ -42,7 +55,7 @@ def test_a_signal_outside_a_wait_raises_where_it_lands() -> None:
     """A write to a terminal whose output is stopped (Ctrl-S) must still be interruptible."""
     reached = False
     with interrupts_noted(), pytest.raises(KeyboardInterrupt):
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
         reached = True
     assert not reached
 
@@ -62,7 +75,7 @@ class _Signalling:
         self.event = event
 
     def wait(self, timeout: float | None = None) -> bool:
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
         return self.event.wait(timeout)
 
 
@@ -76,7 +89,7 @@ class _Finished:
 
     def wait(self, timeout: float | None = None) -> bool:
         self.waits += 1
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
         self.completed += 1  # with Python's own handler, the KeyboardInterrupt comes from the line above
         return self.waits >= 3  # a watch that never raises it ends all the same
 

@@ -51,25 +51,6 @@ class SimBoardProcess:
         answer = self.proc.stdout.readline().strip()
         assert answer == f"ok {line}", answer
 
-    def _post_mortem(self) -> str:
-        """What a process that would not end was doing: the kernel's view of each of its threads (a stopped one, one
-        asleep in the kernel), then every thread's Python stack (PYTHONFAULTHANDLER prints them on SIGABRT)."""
-        tasks = Path(f"/proc/{self.proc.pid}/task")
-        kernel = [_task_line(task) for task in sorted(tasks.iterdir())] if tasks.is_dir() else []
-        with contextlib.suppress(OSError):
-            status = Path(f"/proc/{self.proc.pid}/status").read_text()
-            kernel += [line for line in status.splitlines() if line.startswith(("State", "Sig", "ShdPnd"))]
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(self.proc.pid, signal.SIGCONT)
-            os.kill(self.proc.pid, signal.SIGABRT)
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-        self._reader.join(timeout=10)
-        return "\n".join(["the kernel's view:", *kernel, "what it said:", self.text()])
-
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGKILL)

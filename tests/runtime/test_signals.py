@@ -37,17 +37,18 @@ def test_a_signal_during_a_wait_is_raised_once_the_wait_has_returned(signum: int
             return event.wait(timeout)
 
     def send() -> None:  # once the wait is on: the signal, then the event
-        entered.wait()
+        if not entered.wait(60.0):
+            return  # the test failed before its wait: nothing to send into
         signal.pthread_kill(main, signum)  # to the thread that waits
         event.set()
 
-    sender = threading.Thread(target=send)
+    sender = threading.Thread(target=send, daemon=True)
     sender.start()
     with interrupts_noted() as interrupts:
         assert interrupts.wait(threading.Event(), 0.0) is False  # nothing yet
         with pytest.raises(KeyboardInterrupt):
             interrupts.wait(Entered(), 60.0)  # woken, and the signal it noted raised on the way out
-    sender.join()
+    sender.join(timeout=60.0)
     assert {s: signal.getsignal(s) for s in before} == before  # the handlers are given back
 
 
@@ -108,7 +109,7 @@ def test_the_run_s_watch_raises_a_ctrl_c_after_the_wait_it_came_in_has_ended(das
     monkeypatch.setattr(run_command, "render", lambda view: "")
     handler = signal.getsignal(signal.SIGINT)
     finished = _Finished()
-    loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)  # Event's wait
+    loop = SimpleNamespace(finished=finished, snapshot=SimpleNamespace(t_s=0.0), close_result=None)  # what _watch reads
     with open(os.devnull, "w") as sink:
         err = Console(file=sink, force_terminal=dashboard)
         run = SimpleNamespace(prep=SimpleNamespace(link=None), watch=run_command.OutputWatch(err), log=None, gps=None)

@@ -18,6 +18,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
+from tests.conftest import wait_until
+
 
 class SimBoardProcess:
     def __init__(self, args: list[str], env: dict[str, str]) -> None:
@@ -294,14 +296,13 @@ class LiveRun:
 
     def wait_for(self, done: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
         """Until `done()`; fails if hpsctl ends first or after `timeout_s`."""
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            if self.proc.poll() is not None:
-                self._reader.join(timeout=10)
-                assert done(), f"hpsctl ended before {what}: {self.text()}"
-                return
-            assert time.monotonic() < deadline, f"timed out after {timeout_s:g} s waiting for {what}: {self.text()}"
-            time.sleep(0.01)
+        try:
+            wait_until(lambda: done() or self.proc.poll() is not None, timeout_s=timeout_s, what=what)
+        except AssertionError as e:
+            raise AssertionError(f"{str(e).splitlines()[0]}: {self.text()}") from None
+        if not done():
+            self._reader.join(timeout=10)  # what it said on its way out
+            assert done(), f"hpsctl ended before {what}: {self.text()}"
 
     def line_with(self, *words: str, after: int = 0) -> int | None:
         """The index of the first stderr line from `after` on that holds one of `words` (one that starts with ^:

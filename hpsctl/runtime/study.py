@@ -84,8 +84,11 @@ def all_cores() -> int:
 
 
 def _ignore_interrupt() -> None:
-    """A worker leaves Ctrl-C to the command, which stops the study and says so (one line, no worker's traceback)."""
+    """A worker leaves Ctrl-C to the command, which stops the study and says so (one line, no worker's traceback).
+    Ignored first, then unblocked (the fork server passes its blocked Ctrl-C on): one still pending is dropped."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _start_method() -> str:
@@ -101,19 +104,40 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def _start_fork_server() -> None:
-    """Start the fork server with Ctrl-C ignored, which it keeps across its exec and passes to every worker: a
-    Ctrl-C while it still imports (seconds on a busy machine) would print its traceback among the command's
-    one line. The command's own Ctrl-C is ignored for the moment the server takes to start, not more."""
-    from multiprocessing import forkserver
+    """Start the fork server with Ctrl-C blocked, which it keeps across its exec until it ignores Ctrl-C after
+    its imports (seconds on a busy machine): a Ctrl-C before then would print its traceback among the command's
+    one line. CPython starts its resource tracker the same way (bpo-33613), so that is started first: it
+    unblocks the signals it blocked.
 
+    The command's own Ctrl-C in that moment is not lost (an ignored one would be, and a terminal's Ctrl-C comes
+    to the whole group as the server starts): in this thread it waits, blocked, and elsewhere it is counted;
+    either way it is raised once the server runs.
+    """
+    from multiprocessing import forkserver, resource_tracker
+
+    resource_tracker.ensure_running()
     if threading.current_thread() is not threading.main_thread():
-        forkserver.ensure_running()  # only the main thread may set a handler (and only it takes Ctrl-C)
+        with _interrupt_blocked():
+            forkserver.ensure_running()  # only the main thread may set a handler (and only it takes Ctrl-C)
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
+    pressed = pressed_during_cleanup()
+    with uninterrupted(), _interrupt_blocked():
         forkserver.ensure_running()
+    if pressed_during_cleanup() > pressed:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _interrupt_blocked() -> Iterator[None]:
+    """Ctrl-C held pending in this thread and in the processes it starts, and delivered on the way out."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def dask_executor(address: str) -> tuple[Executor, Callable[[], None]]:

@@ -200,6 +200,36 @@ def test_ctrl_c_on_a_pool_is_the_commands_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 130 and err.strip() == "hpsctl: interrupted", err
 
 
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="the fork server's start holds Ctrl-C by mask")
+@pytest.mark.parametrize("sent_by", ["this thread", "the process"])
+def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatch: pytest.MonkeyPatch,
+                                                                       sent_by: str) -> None:
+    """The race CI found: a terminal's Ctrl-C comes to the group the moment the server starts, and the command
+    held Ctrl-C ignored for that moment, so it was lost and the study ran on. The real server's start is stood
+    in for (one is already up in this worker); the signal is real, to this thread or to the whole process."""
+    from multiprocessing import forkserver
+
+    held: list[bool] = []
+    ended: list[bool] = []
+
+    def start() -> None:
+        held.append(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))  # what the server inherits
+        if sent_by == "this thread":
+            signal.raise_signal(signal.SIGINT)
+        else:
+            os.kill(os.getpid(), signal.SIGINT)  # the kernel picks a thread that does not block it, if any
+        time.sleep(0.01)  # Python runs a handler between bytecodes: an unheld Ctrl-C would raise in here
+        ended.append(True)
+
+    handler = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(forkserver, "ensure_running", start)
+    with pytest.raises(KeyboardInterrupt):
+        study._start_fork_server()
+    assert held == [True] and ended == [True]  # Ctrl-C held in what the server inherits, and the start not cut
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    assert signal.getsignal(signal.SIGINT) is handler
+
+
 def _ends_its_process() -> None:
     os._exit(9)  # what the kernel's OOM killer does to a worker, as far as the pool can tell
 

@@ -144,7 +144,10 @@ def hpsctl_here(*args: str, cwd: Path | None = None, input: str | None = None,
     what the subprocess tests (tests/commands/test_cli.py and the like) are for."""
     from hpsctl.commands.cli import JsonReport
     from hpsctl.commands.cli import main as cli_main
+    from hpsctl.runtime.signals import pressed_during_cleanup
 
+    # main() ends 130 if Ctrl-C was ever counted in its process: in this one, an earlier test's
+    assert not pressed_during_cleanup(), "a test earlier in this worker left a counted Ctrl-C behind"
     out, err = io.StringIO(), io.StringIO()
     argv = list(args)
     before = os.getcwd(), sys.stdin, os.environ.get("COLUMNS")

@@ -23,7 +23,7 @@ import pytest
 
 from hpsctl.commands.replay import SWEPT
 from hpsctl.core.errors import HpsctlError
-from hpsctl.runtime import study
+from hpsctl.runtime import signals, study
 from hpsctl.runtime.study import Call, Part, run_parts
 from tests.conftest import hpsctl_here, made_once
 
@@ -223,6 +223,8 @@ def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatc
 
     handler = signal.getsignal(signal.SIGINT)
     monkeypatch.setattr(forkserver, "ensure_running", start)
+    # the count is the process's, and a command run in it later (hpsctl_here) would take it for its own Ctrl-C
+    monkeypatch.setattr(signals._Pressed, "count", signals._Pressed.count)
     with pytest.raises(KeyboardInterrupt):
         study._start_fork_server()
     assert held == [True] and ended == [True]  # Ctrl-C held in what the server inherits, and the start not cut

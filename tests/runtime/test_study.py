@@ -25,7 +25,7 @@ from hpsctl.commands.replay import SWEPT
 from hpsctl.core.errors import HpsctlError
 from hpsctl.runtime import signals, study
 from hpsctl.runtime.study import Call, Part, run_parts
-from tests.conftest import hpsctl_here, made_once
+from tests.conftest import hpsctl_here, made_once, wait_until
 
 # Two scenarios, two seeds, both sweeps: every study the bench runs (robustness included), in short runs; the
 # trade-off sweeps the lean allowance, which acts through the thesis's band (the cascade has none by default)
@@ -218,15 +218,28 @@ def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatc
             signal.raise_signal(signal.SIGINT)
         else:
             os.kill(os.getpid(), signal.SIGINT)  # the kernel picks a thread that does not block it, if any
-        time.sleep(0.01)  # Python runs a handler between bytecodes: an unheld Ctrl-C would raise in here
+        # Until the signal is held in the mask or counted by the handler that runs in this thread: an unheld
+        # Ctrl-C would raise in here, and one left to another thread's C handler must not outlast the start
+        wait_until(lambda: signal.SIGINT in signal.sigpending() or signals.pressed_during_cleanup() > before,
+                   what="the Ctrl-C held pending or counted")
         ended.append(True)
 
+    before = signals.pressed_during_cleanup()
     handler = signal.getsignal(signal.SIGINT)
     monkeypatch.setattr(forkserver, "ensure_running", start)
     # the count is the process's, and a command run in it later (hpsctl_here) would take it for its own Ctrl-C
     monkeypatch.setattr(signals._Pressed, "count", signals._Pressed.count)
-    with pytest.raises(KeyboardInterrupt):
-        study._start_fork_server()
+    # a thread that does not block Ctrl-C (a dashboard's refresh, say), so the kernel hands the process's signal
+    # to it whatever other threads this worker has
+    release = threading.Event()
+    bystander = threading.Thread(target=release.wait, name="bystander")
+    bystander.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            study._start_fork_server()
+    finally:
+        release.set()
+        bystander.join()
     assert held == [True] and ended == [True]  # Ctrl-C held in what the server inherits, and the start not cut
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
     assert signal.getsignal(signal.SIGINT) is handler

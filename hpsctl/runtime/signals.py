@@ -9,8 +9,8 @@ from collections.abc import Callable, Iterator
 from types import FrameType, TracebackType
 from typing import Protocol, Union
 
-__all__ = ["CleanupStack", "NotedInterrupts", "Waitable", "interrupt_on_termination", "interrupts_noted",
-           "pressed_during_cleanup", "uninterrupted"]
+__all__ = ["CleanupStack", "NotedInterrupts", "Waitable", "interrupt_on_termination", "interrupts_held",
+           "interrupts_noted", "pressed_during_cleanup", "uninterrupted"]
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # `kill`, a service manager; a closed terminal window
 Handler = Union[Callable[[int, Union[FrameType, None]], None], signal.Handlers]
@@ -43,14 +43,15 @@ def interrupt_on_termination() -> contextlib.AbstractContextManager[None]:
 
 
 class _Noted:
-    """Signals that came while the main thread waited on an event: raised as KeyboardInterrupt once it returns."""
+    """Signals that came while the main thread held them (`NotedInterrupts.held`): raised as KeyboardInterrupt once
+    the block has ended."""
 
     count = 0
-    waiting = False
+    holding = False
 
 
 def _note(signum: int, frame: FrameType | None) -> None:
-    if not _Noted.waiting:
+    if not _Noted.holding:
         raise KeyboardInterrupt
     _Noted.count += 1
 
@@ -62,29 +63,35 @@ class Waitable(Protocol):
 
 
 class NotedInterrupts:
-    """Waits on an event with a Ctrl-C that comes meanwhile raised once the wait has returned (see
-    `interrupts_noted`)."""
+    """Blocks of the main thread that a signal does not cut: one that comes meanwhile is raised once the block
+    has ended (see `interrupts_noted`)."""
 
     def __init__(self) -> None:
         self._before = _Noted.count
 
-    def wait(self, event: Waitable, timeout_s: float) -> bool:
-        """`event.wait(timeout_s)`; then KeyboardInterrupt if a signal came since the block began."""
-        _Noted.waiting = True
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Inside, a signal is noted; on a normal way out, KeyboardInterrupt if one came since `interrupts_noted`
+        began (an exception on its way out goes on as it is)."""
+        outer, _Noted.holding = _Noted.holding, True
         try:
-            done = event.wait(timeout_s)
+            yield
         finally:
-            _Noted.waiting = False
+            _Noted.holding = outer
         if _Noted.count != self._before:
             raise KeyboardInterrupt
-        return done
+
+    def wait(self, event: Waitable, timeout_s: float) -> bool:
+        """`event.wait(timeout_s)`; then KeyboardInterrupt if a signal came since the block began."""
+        with self.held():
+            return event.wait(timeout_s)
 
 
 @contextlib.contextmanager
 def interrupts_noted() -> Iterator[NotedInterrupts]:
-    """Inside, Ctrl-C, SIGTERM and SIGHUP that come during a `NotedInterrupts.wait` are noted and raised when it
-    returns; elsewhere they raise KeyboardInterrupt where they land, as Python's own handler does (so a write to a
-    terminal that has stopped its output can still be interrupted).
+    """Inside, Ctrl-C, SIGTERM and SIGHUP that come during a `NotedInterrupts.held` block (a wait) are noted and
+    raised when it ends; elsewhere they raise KeyboardInterrupt where they land, as Python's own handler does (so a
+    write to a terminal that has stopped its output can still be interrupted).
 
     Python raises a signal's KeyboardInterrupt at whatever bytecode the main thread is running. In
     `Event.wait` that is threading's own code, between a lock's acquire and its release: a lock released twice, or
@@ -92,6 +99,18 @@ def interrupts_noted() -> Iterator[NotedInterrupts]:
     """
     with _handlers((signal.SIGINT, *TERMINATING), _note):
         yield NotedInterrupts()
+
+
+@contextlib.contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Inside, Ctrl-C, SIGTERM and SIGHUP are held and raised as KeyboardInterrupt once the block has ended: for a
+    step a signal must not cut in half (a process's start) that is not cleanup, so the command still ends as a
+    Ctrl-C ends it, just after. Only the main thread takes signals: elsewhere this holds nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    with interrupts_noted() as interrupts, interrupts.held():
+        yield
 
 
 class _Pressed:

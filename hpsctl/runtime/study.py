@@ -20,14 +20,13 @@ import contextlib
 import multiprocessing
 import os
 import signal
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
 from hpsctl.core.errors import HpsctlError
-from hpsctl.runtime.signals import pressed_during_cleanup, uninterrupted
+from hpsctl.runtime.signals import interrupts_held
 
 __all__ = [
     "Call",
@@ -110,21 +109,14 @@ def _start_fork_server() -> None:
     unblocks the signals it blocked.
 
     The command's own Ctrl-C in that moment is not lost (an ignored one would be, and a terminal's Ctrl-C comes
-    to the whole group as the server starts): in this thread it waits, blocked, and elsewhere it is counted;
-    either way it is raised once the server runs.
+    to the whole group as the server starts): in this thread it waits, blocked, and one another thread takes is
+    held; either way it is raised once the server runs.
     """
     from multiprocessing import forkserver, resource_tracker
 
     resource_tracker.ensure_running()
-    if threading.current_thread() is not threading.main_thread():
-        with _interrupt_blocked():
-            forkserver.ensure_running()  # only the main thread may set a handler (and only it takes Ctrl-C)
-        return
-    pressed = pressed_during_cleanup()
-    with uninterrupted(), _interrupt_blocked():
+    with interrupts_held(), _interrupt_blocked():
         forkserver.ensure_running()
-    if pressed_during_cleanup() > pressed:
-        raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -190,15 +182,12 @@ def run_parts(executor: Executor | None, parts: Sequence[Part],
     order = sorted(range(len(calls)), key=lambda i: -calls[i][2].cost)  # stable: equal costs keep their order
     futures: dict[Future[Any], tuple[int, int]] = {}
     try:
-        pressed = pressed_during_cleanup()
         # A pool starts its processes as calls are submitted: a Ctrl-C in the middle of a start leaves a worker
         # half made, which prints its traceback as it fails. Held until every call is in, then acted on.
-        with uninterrupted():
+        with interrupts_held():
             for i in order:
                 p, k, call = calls[i]
                 futures[executor.submit(call.fn, *call.args)] = (p, k)
-        if pressed_during_cleanup() > pressed:
-            raise KeyboardInterrupt
         results: list[list[Any]] = [[None] * len(part.calls) for part in parts]
         left = [len(part.calls) for part in parts]
         for part in parts:

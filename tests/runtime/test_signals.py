@@ -16,7 +16,8 @@ import pytest
 from rich.console import Console
 
 from hpsctl.commands import run as run_command
-from hpsctl.runtime.signals import interrupts_noted
+from hpsctl.runtime import signals
+from hpsctl.runtime.signals import interrupts_held, interrupts_noted
 
 pytestmark = pytest.mark.skipif(threading.current_thread() is not threading.main_thread(),
                                 reason="signal handlers run in the main thread only")
@@ -67,6 +68,21 @@ def test_a_wait_sees_only_the_signals_of_its_own_block() -> None:
         interrupts.wait(_Signalling(event), 0.0)
     with interrupts_noted() as interrupts:
         assert interrupts.wait(event, 0.0) is False  # the earlier block's Ctrl-C is not this one's
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_held_block_runs_to_its_end_and_then_raises(signum: int) -> None:
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    pressed = signals.pressed_during_cleanup()
+    reached = False
+    with pytest.raises(KeyboardInterrupt), interrupts_held():
+        signal.raise_signal(signum)
+        reached = True
+    assert reached
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert signals.pressed_during_cleanup() == pressed  # held is not cleanup: no exit code of its own
+    with interrupts_held():
+        pass  # the last block's signal is not this one's
 
 
 class _Signalling:

@@ -100,6 +100,27 @@ def test_the_costliest_calls_are_submitted_first() -> None:
     assert order == [-2, -1, -3]
 
 
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals come to the main thread")
+def test_a_ctrl_c_while_calls_are_submitted_is_raised_once_all_are_in() -> None:
+    """A pool starts a worker as a call is submitted: a Ctrl-C cutting that start leaves a half-made worker's
+    traceback. Held until the last call is in, then the command's Ctrl-C; the calls not started are dropped."""
+    submitted: list[Any] = []
+
+    class Pressing(ThreadPoolExecutor):
+        def submit(self, fn: Any, /, *args: Any, **kwargs: Any) -> Any:
+            if not submitted:
+                signal.raise_signal(signal.SIGINT)  # Python runs its handler before the next bytecode
+            submitted.append(args[0])
+            return super().submit(fn, *args, **kwargs)
+
+    pressed = signals.pressed_during_cleanup()
+    parts = [Part(f"part {i}", [Call(abs, (-i,))]) for i in range(4)]
+    with Pressing(1) as pool, pytest.raises(KeyboardInterrupt):
+        run_parts(pool, parts)
+    assert submitted == [0, -1, -2, -3]
+    assert signals.pressed_during_cleanup() == pressed  # a Ctrl-C held, not one that came during cleanup
+
+
 def test_a_missing_dask_extra_is_one_line_naming_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "distributed", None)  # what an install without the extra imports
     r = hpsctl_here(*BENCH, "--dask", "tcp://127.0.0.1:8786")
@@ -220,15 +241,13 @@ def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatc
             os.kill(os.getpid(), signal.SIGINT)  # the kernel picks a thread that does not block it, if any
         # Until the signal is held in the mask or counted by the handler that runs in this thread: an unheld
         # Ctrl-C would raise in here, and one left to another thread's C handler must not outlast the start
-        wait_until(lambda: signal.SIGINT in signal.sigpending() or signals.pressed_during_cleanup() > before,
+        wait_until(lambda: signal.SIGINT in signal.sigpending() or signals._Noted.count > noted,
                    what="the Ctrl-C held pending or counted")
         ended.append(True)
 
-    before = signals.pressed_during_cleanup()
+    noted, pressed = signals._Noted.count, signals.pressed_during_cleanup()
     handler = signal.getsignal(signal.SIGINT)
     monkeypatch.setattr(forkserver, "ensure_running", start)
-    # the count is the process's, and a command run in it later (hpsctl_here) would take it for its own Ctrl-C
-    monkeypatch.setattr(signals._Pressed, "count", signals._Pressed.count)
     # a thread that does not block Ctrl-C (a dashboard's refresh, say), so the kernel hands the process's signal
     # to it whatever other threads this worker has
     release = threading.Event()
@@ -243,6 +262,8 @@ def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatc
     assert held == [True] and ended == [True]  # Ctrl-C held in what the server inherits, and the start not cut
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
     assert signal.getsignal(signal.SIGINT) is handler
+    # no cleanup's count: a command run in this process later (hpsctl_here) would take it for its own Ctrl-C
+    assert signals.pressed_during_cleanup() == pressed
 
 
 def _ends_its_process() -> None:

@@ -239,10 +239,14 @@ def test_a_ctrl_c_while_the_fork_server_starts_is_raised_once_it_runs(monkeypatc
             signal.raise_signal(signal.SIGINT)
         else:
             os.kill(os.getpid(), signal.SIGINT)  # the kernel picks a thread that does not block it, if any
-        # Until the signal is held in the mask or counted by the handler that runs in this thread: an unheld
-        # Ctrl-C would raise in here, and one left to another thread's C handler must not outlast the start
-        wait_until(lambda: signal.SIGINT in signal.sigpending() or signals._Noted.count > noted,
-                   what="the Ctrl-C held pending or counted")
+        # Until the signal is where the start holds it (an unheld Ctrl-C would raise in here): pending in this
+        # thread's mask, or, sent to the process, counted once the thread the kernel handed it to (the bystander)
+        # has run its C handler. The process's pending set shows that one before the bystander takes it: too soon,
+        # the start would end first (four hogs on 2 cores caught it, "Signal 2 ignored due to race condition")
+        if sent_by == "this thread":
+            wait_until(lambda: signal.SIGINT in signal.sigpending(), what="the Ctrl-C held pending")
+        else:
+            wait_until(lambda: signals._Noted.count > noted, what="the Ctrl-C counted")
         ended.append(True)
 
     noted, pressed = signals._Noted.count, signals.pressed_during_cleanup()

@@ -103,7 +103,7 @@ def test_the_costliest_calls_are_submitted_first() -> None:
 @pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals come to the main thread")
 def test_a_ctrl_c_while_calls_are_submitted_is_raised_once_all_are_in() -> None:
     """A pool starts a worker as a call is submitted: a Ctrl-C cutting that start leaves a half-made worker's
-    traceback. Held until the last call is in, then the command's Ctrl-C; the calls not started are dropped."""
+    traceback. Held until the last call is in, then raised as the command's Ctrl-C."""
     submitted: list[Any] = []
 
     class Pressing(ThreadPoolExecutor):
